@@ -1,0 +1,91 @@
+"""The I/O boundary of the control loop: one protocol, many arms.
+
+Every arm the loop can drive — the simulated one here, the UDP hardware bridge
+in ``server`` — implements :class:`Backend`: read the sensors for sample k,
+then write the voltage held until sample k + 1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+from flexarm_core.params import Config
+from flexarm_core.plant import ArmPlant
+from flexarm_core.sensors import Sensors
+
+
+class Measurement(NamedTuple):
+    """One sample from a backend.
+
+    t [s] since the run started, theta_m [rad] link-side motor angle, gamma_coup
+    [N m] motor-side coupling torque, ok False when the backend could not
+    produce a valid sample (a fault; the values are then meaningless).
+    """
+
+    t: float
+    theta_m: float
+    gamma_coup: float
+    ok: bool = True
+
+
+@runtime_checkable
+class Backend(Protocol):
+    """An arm the loop can drive, one sample at a time."""
+
+    name: str
+
+    def read(self) -> Measurement: ...
+
+    def write(self, voltage: float) -> None: ...
+
+    def close(self) -> None: ...
+
+    def truth(self) -> tuple[float, float] | None:
+        """True (theta_t [rad], omega0 [rad/s]) where known (simulation), else None."""
+        ...
+
+    def set_tip_mass(self, tip_mass: float) -> None:
+        """Change the payload [kg]; hardware raises NotImplementedError."""
+        ...
+
+
+class SimulatedArm:
+    """The arm of :mod:`flexarm_core.plant` behind its sensors.
+
+    ``read`` samples the sensors at the current time; ``write`` holds the
+    voltage (saturated at ``plant.voltage_limit``) for one sample and advances.
+    """
+
+    name = "simulated"
+
+    def __init__(self, config: Config, rng: np.random.Generator) -> None:
+        self.config = config
+        self.plant = ArmPlant(config.plant, sample_time=config.run.sample_time)
+        self.sensors = Sensors(config.sensors, rng)
+        self._k = 0
+        self.voltage_limit = config.plant.voltage_limit
+
+    @property
+    def t(self) -> float:
+        return self._k * self.plant.sample_time
+
+    def read(self) -> Measurement:
+        x = self.plant.x
+        return Measurement(self.t, self.sensors.encoder(x[0]), self.sensors.strain_gauge(self.plant.coupling_torque))
+
+    def write(self, voltage: float) -> None:
+        u = min(max(voltage, -self.voltage_limit), self.voltage_limit)
+        self.plant.step(u)
+        self._k += 1
+
+    def close(self) -> None:
+        pass
+
+    def truth(self) -> tuple[float, float]:
+        return self.plant.x[2], self.plant.omega0
+
+    def set_tip_mass(self, tip_mass: float) -> None:
+        self.plant.set_params(dataclasses.replace(self.plant.params, tip_mass=tip_mass))

@@ -1,0 +1,187 @@
+"""The adaptive controller: estimator, two-stage GPI, feedforward and re-identification.
+
+One call of :meth:`AdaptiveController.step` is one control period:
+
+1. tip from the sensors, ``theta_t = theta_m - (n/c) Gamma_coup`` (30);
+2. the estimator takes the sample; at its freeze the outer loop is retuned
+   with the new omega0 (certainty equivalence);
+3. while frozen, the residual monitor checks the model still fits and
+   restarts the identification when it does not (a payload change);
+4. outer GPI (28) gives ``theta_m_r = theta_m* + C_o (theta_t* - theta_t)``;
+5. inner GPI (35) gives ``u_c = u_c* + C_i (theta_m_r - theta_m)``;
+6. compensation (18) ``u = u_c + Gamma_coup/k`` and saturation at the limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from flexarm_core.backend import Measurement
+from flexarm_core.estimator import AlgebraicEstimator, EstimatorStatus
+from flexarm_core.gpi import InnerGPI, OuterGPI, inner_gains, outer_gains, transfer_functions
+from flexarm_core.params import Config
+from flexarm_core.residual import ResidualMonitor
+from flexarm_core.trajectory import RestToRest
+
+
+@dataclass(slots=True)
+class StepSignals:
+    """The signals of the latest control period (units: s, rad, V, N m, rad/s)."""
+
+    t: float = 0.0
+    theta_m: float = 0.0
+    theta_t: float = 0.0
+    theta_t_ref: float = 0.0
+    theta_m_ref: float = 0.0
+    u: float = 0.0
+    gamma_coup: float = 0.0
+    omega0_estimate: float = math.nan
+    omega0_used: float = math.nan
+    estimator_status: str = EstimatorStatus.NOT_READY.value
+    saturated: bool = False
+
+
+@dataclass
+class Identification:
+    """One identification: started at ``t_start`` [s] because of ``reason``."""
+
+    t_start: float
+    reason: str
+    t_update: float | None = None
+    omega0_estimate: float | None = None
+    accepted: bool = False
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "t_start": self.t_start,
+            "reason": self.reason,
+            "t_update": self.t_update,
+            "omega0_estimate": self.omega0_estimate,
+            "accepted": self.accepted,
+        }
+
+
+class AdaptiveController:
+    """Estimator + adaptive two-stage GPI for one arm.
+
+    Parameters
+    ----------
+    config : Config
+        Plant constants assumed known (A, B, c, n, k: Table I), controller,
+        estimator and trajectory settings.
+    """
+
+    def __init__(self, config: Config) -> None:
+        self.config = config
+        plant, ctrl, est = config.plant, config.controller, config.estimator
+        h = config.run.sample_time
+        self.n_over_c = plant.gear_ratio / plant.stiffness
+        self.inv_k = 1.0 / plant.torque_constant
+        self.inv_A = 1.0 / plant.A
+        self.B_over_A = plant.B / plant.A
+        self.limit = plant.voltage_limit
+        self.reference = RestToRest(config.trajectory)
+        self.estimator = AlgebraicEstimator(est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h)
+        self.monitor = ResidualMonitor(est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h)
+        self.omega0 = ctrl.omega0_initial
+        self.outer = OuterGPI(outer_gains(self.omega0, ctrl.outer_pole), sample_time=h)
+        self.inner = InnerGPI(
+            inner_gains(ctrl.inner_pole, plant.A, plant.B), sample_time=h, anti_windup=ctrl.anti_windup
+        )
+        self._inv_w2 = 1.0 / self.omega0**2
+        self.adapt = ctrl.adapt
+        # With adaptation off the omega0 in use is knowingly wrong: the residual would always fire.
+        self.auto_reidentify = est.auto_reidentify and ctrl.adapt
+        self.identifications: list[Identification] = [Identification(t_start=0.0, reason="start")]
+        self.events: list[dict[str, Any]] = []
+        self.controller_initial = self.transfer_functions()
+        self.out = StepSignals(omega0_used=self.omega0)
+        self._restart_at: str | None = None
+
+    # ---- commands (take effect at the next sample) ----
+    def reidentify(self, reason: str = "command") -> None:
+        """Restart the identification at the next sample."""
+        self._restart_at = reason
+
+    def set_omega0(self, omega0: float, *, t: float, reason: str) -> None:
+        """Retune the outer loop and the feedforward for ``omega0`` [rad/s] (bumpless, METHOD-NOTES)."""
+        self.omega0 = omega0
+        self._inv_w2 = 1.0 / (omega0 * omega0)
+        self.outer.set_gains(outer_gains(omega0, self.config.controller.outer_pole))
+        self.events.append({"t": t, "type": "omega0_update", "omega0": omega0, "reason": reason})
+
+    def set_poles(self, *, outer_pole: float, inner_pole: float, config: Config) -> None:
+        """Move the closed-loop poles (a config already validated by the caller)."""
+        self.config = config
+        plant = config.plant
+        self.outer.set_gains(outer_gains(self.omega0, outer_pole))
+        self.inner.set_gains(inner_gains(inner_pole, plant.A, plant.B))
+
+    def transfer_functions(self) -> dict[str, dict[str, list[float]]]:
+        return transfer_functions(self.outer.gains, self.inner.gains)
+
+    def feedforward(self) -> dict[str, float]:
+        """Coefficients of (36) and of (23) for the omega0 in use: 1/A, B/A, 1/omega0^2."""
+        return {"inv_A": self.inv_A, "B_over_A": self.B_over_A, "inv_omega0_sq": self._inv_w2}
+
+    # ---- the control period ----
+    def step(self, meas: Measurement) -> float:
+        """One period: sample ``meas`` in, voltage [V] to hold until the next sample out."""
+        t, theta_m, gamma = meas.t, meas.theta_m, meas.gamma_coup
+        theta_t = theta_m - self.n_over_c * gamma
+        self._identify(t, theta_m, gamma)
+
+        r0, r1, r2, r3, r4 = self.reference.evaluate(t)
+        iw2 = self._inv_w2
+        theta_m_star = iw2 * r2 + r0  # (23)
+        e_outer = r0 - theta_t
+        theta_m_ref = theta_m_star + self.outer.output(e_outer)
+        self.outer.update(e_outer)
+        u_ff = self.inv_A * (iw2 * r4 + r2) + self.B_over_A * (iw2 * r3 + r1)  # (36)
+        e_inner = theta_m_ref - theta_m
+        u = u_ff + self.inner.output(e_inner) + gamma * self.inv_k  # (18)
+        sat = 0.0
+        if u > self.limit:
+            u, sat = self.limit, 1.0
+        elif u < -self.limit:
+            u, sat = -self.limit, -1.0
+        self.inner.update(e_inner, saturation=sat)
+
+        o = self.out
+        o.t, o.theta_m, o.theta_t, o.theta_t_ref, o.theta_m_ref = t, theta_m, theta_t, r0, theta_m_ref
+        o.u, o.gamma_coup, o.saturated = u, gamma, sat != 0.0
+        o.omega0_estimate = self.estimator.estimate
+        o.omega0_used = self.omega0
+        o.estimator_status = self.estimator.status.value
+        return u
+
+    def _identify(self, t: float, theta_m: float, gamma: float) -> None:
+        est = self.estimator
+        if self._restart_at is not None:
+            self._start_identification(t, self._restart_at)
+            self._restart_at = None
+        judge = self.auto_reidentify and not est.running
+        if self.monitor.update(theta_m, gamma, self.omega0, judge=judge):
+            self.events.append({"t": t, "type": "residual_mismatch", "ratio": self.monitor.ratio})
+            self._start_identification(t, "residual")
+        if est.running and est.update(t, theta_m, gamma):
+            self._finish_identification(self.identifications[-1], t)
+
+    def _start_identification(self, t: float, reason: str) -> None:
+        self.estimator.restart(t)
+        self.identifications.append(Identification(t_start=t, reason=reason))
+        self.events.append({"t": t, "type": "identification_start", "reason": reason})
+
+    def _finish_identification(self, ident: Identification, t: float) -> None:
+        est = self.estimator
+        ident.t_update = t
+        self.monitor.rearm()
+        if est.status is EstimatorStatus.FROZEN:
+            ident.omega0_estimate = est.frozen_value
+            ident.accepted = self.adapt
+            if self.adapt:
+                self.set_omega0(est.frozen_value, t=t, reason=ident.reason)
+        else:
+            self.events.append({"t": t, "type": "identification_failed", "reason": "no plausible estimate by Delta"})

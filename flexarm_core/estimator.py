@@ -1,0 +1,159 @@
+"""Algebraic on-line estimator of the link's natural frequency (eqs 10-16).
+
+With ``xi = theta_m - (n/c) Gamma_coup`` (the tip angle, eq 4) and ``t`` the
+time since the estimator was (re)started, (10) reads::
+
+    n_e = t^2 xi - 4 int_0^t s xi(s) ds + 2 int_0^t int_0^s xi        (11)
+    d_e = int_0^t int_0^s l^2 Gamma_coup(l) dl ds
+    omega0^2 = (c/n) F n_e / F d_e                                     (13)-(16)
+
+(METHOD-NOTES: (16) needs the factor c/n of (12); (15)'s last line is z8.)
+The formula cancels all initial conditions, so a restart at any instant
+needs no knowledge of the state. The integrals are trapezoidal on the
+samples; F(s) = wn^2/(s^2 + 2 zeta wn s + wn^2) is applied to both by exact
+zero-order-hold discretisation, so the quotient's invariance to F is exact.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from enum import StrEnum
+
+import numpy as np
+from scipy.linalg import expm
+
+from flexarm_core.params import EstimatorParams
+
+CONDITIONING = 0.1  # |d_f| below this fraction of its running peak: near a zero crossing
+
+
+class EstimatorStatus(StrEnum):
+    NOT_READY = "not_ready"  # too early, or the quotient is ill-conditioned / implausible
+    READY = "ready"  # a plausible running estimate exists
+    FROZEN = "frozen"  # identification done; the value is latched
+    FAILED = "failed"  # Delta reached without a plausible estimate; the controller keeps its omega0
+
+
+def filter_matrices(wn: float, zeta: float, h: float) -> tuple[float, float, float, float, float, float]:
+    """ZOH discretisation of F(s) in states (y, y'): returns phi (4, row-major) and gamma (2)."""
+    M = np.array([[0.0, 1.0, 0.0], [-(wn**2), -2.0 * zeta * wn, wn**2], [0.0, 0.0, 0.0]])
+    E = expm(M * h)
+    return E[0, 0], E[0, 1], E[1, 0], E[1, 1], E[0, 2], E[1, 2]
+
+
+class AlgebraicEstimator:
+    """Estimate omega0 [rad/s] from samples of theta_m [rad] and Gamma_coup [N m].
+
+    Parameters
+    ----------
+    params : EstimatorParams
+        Filter, Delta, settle and plausibility settings.
+    stiffness, gear_ratio : float
+        c [N m] and n, assumed known (Sec. II-A).
+    sample_time : float
+        Ts [s].
+    """
+
+    def __init__(self, params: EstimatorParams, *, stiffness: float, gear_ratio: float, sample_time: float) -> None:
+        self.params = params
+        self.c_over_n = stiffness / gear_ratio
+        self.n_over_c = gear_ratio / stiffness
+        self.h = sample_time
+        self._F = filter_matrices(params.filter_wn, params.filter_zeta, sample_time)
+        self._window = max(2, round(params.settle_window / sample_time))
+        self.restart(0.0)
+
+    def restart(self, t: float) -> None:
+        """Start a new identification at time ``t`` [s]; everything before is forgotten."""
+        self.t_start = t
+        self.status = EstimatorStatus.NOT_READY
+        self.estimate = math.nan  # running omega0 estimate (NaN while not ready)
+        self.frozen_value = math.nan
+        self.t_frozen = math.nan
+        self.settled_at = math.nan
+        self.last_good = math.nan
+        self.n_f = self.d_f = 0.0
+        self._first = True
+        self._prev: tuple[float, float, float] = (0.0, 0.0, 0.0)  # tau, xi, gamma
+        self._i1 = self._ixi = self._i2 = self._j1 = self._j2 = 0.0
+        self._fn = [0.0, 0.0]
+        self._fd = [0.0, 0.0]
+        self._peak_d = 0.0
+        self._recent: deque[float] = deque(maxlen=self._window)
+
+    @property
+    def running(self) -> bool:
+        return self.status in (EstimatorStatus.NOT_READY, EstimatorStatus.READY)
+
+    def update(self, t: float, theta_m: float, gamma_coup: float) -> bool:
+        """Take the sample at time ``t``; return True on the sample the estimate freezes."""
+        if not self.running:
+            return False
+        tau = t - self.t_start
+        xi = theta_m - self.n_over_c * gamma_coup
+        if self._first:
+            self._first = False
+        else:
+            tp, xp, gp = self._prev
+            dt2 = 0.5 * (tau - tp)
+            ixi_prev, j1_prev = self._ixi, self._j1
+            self._i1 += dt2 * (tp * xp + tau * xi)
+            self._ixi += dt2 * (xp + xi)
+            self._i2 += dt2 * (ixi_prev + self._ixi)
+            self._j1 += dt2 * (tp * tp * gp + tau * tau * gamma_coup)
+            self._j2 += dt2 * (j1_prev + self._j1)
+        self._prev = (tau, xi, gamma_coup)
+        n_e = tau * tau * xi - 4.0 * self._i1 + 2.0 * self._i2
+        d_e = self._j2
+        # Filter outputs at this sample, then advance the filter with this sample held.
+        self.n_f, self.d_f = self._fn[0], self._fd[0]
+        p00, p01, p10, p11, g0, g1 = self._F
+        fn, fd = self._fn, self._fd
+        self._fn = [p00 * fn[0] + p01 * fn[1] + g0 * n_e, p10 * fn[0] + p11 * fn[1] + g1 * n_e]
+        self._fd = [p00 * fd[0] + p01 * fd[1] + g0 * d_e, p10 * fd[0] + p11 * fd[1] + g1 * d_e]
+        return self._judge(tau)
+
+    def _judge(self, tau: float) -> bool:
+        p = self.params
+        peak = max(self._peak_d, abs(self.d_f))
+        self._peak_d = peak
+        value = math.nan
+        if self.d_f != 0.0 and abs(self.d_f) >= CONDITIONING * peak:
+            w2 = self.c_over_n * self.n_f / self.d_f
+            if w2 > 0.0:
+                value = math.sqrt(w2)
+        good = tau >= p.min_time and p.omega0_min <= value <= p.omega0_max  # False for NaN
+        if good:
+            self.estimate = value
+            self.last_good = value
+            self.status = EstimatorStatus.READY
+            self._recent.append(value)
+        else:
+            self.estimate = math.nan
+            self.status = EstimatorStatus.NOT_READY
+            self._recent.clear()
+        settled = self._settled()
+        if settled and math.isnan(self.settled_at):
+            self.settled_at = tau
+        if (p.early_update and settled) or tau >= p.delta - 1e-9 * self.h:
+            self._freeze(tau)
+            return True
+        return False
+
+    def _settled(self) -> bool:
+        r = self._recent
+        if len(r) < self._window:
+            return False
+        lo, hi = min(r), max(r)
+        return (hi - lo) <= self.params.settle_tolerance * 0.5 * (hi + lo)
+
+    def _freeze(self, tau: float) -> None:
+        value = self.estimate if not math.isnan(self.estimate) else self.last_good
+        self.t_frozen = self.t_start + tau
+        if math.isnan(value):
+            self.status = EstimatorStatus.FAILED
+            return
+        self.frozen_value = value
+        self.estimate = value
+        self.status = EstimatorStatus.FROZEN

@@ -1,0 +1,314 @@
+"""Every tunable of a run, with its unit and valid range, in one place.
+
+The CLI's ``--set KEY=VALUE``, the REST API's nested JSON and the dashboard's
+sliders all read :data:`PARAM_SPECS`, so a range is written once. Defaults are
+the paper's Table I and Sec. IV values where the paper gives one; the others
+are documented at the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+ParamKind = Literal["float", "int", "bool", "choice"]
+
+
+class ParamError(ValueError):
+    """A parameter key or value was rejected; ``key`` names it."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(f"{key}: {message}")
+        self.key = key
+        self.message = message
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Unit, range and meaning of one dotted parameter key."""
+
+    key: str
+    kind: ParamKind
+    unit: str
+    low: float | None
+    high: float | None
+    doc: str
+    choices: tuple[str, ...] = ()
+    optional: bool = False  # accepts "none" (feature off)
+
+    def describe_range(self) -> str:
+        if self.kind == "bool":
+            return "true or false"
+        if self.kind == "choice":
+            return "one of " + ", ".join(self.choices)
+        text = f"[{self.low:g}, {self.high:g}] {self.unit}".rstrip()
+        return text + (" or none" if self.optional else "")
+
+    def parse(self, value: object) -> Any:
+        """Check ``value`` (a string from the CLI or a JSON value) and return it typed."""
+        if self.optional and (value is None or (isinstance(value, str) and value.lower() in {"none", "null", ""})):
+            return None
+        if self.kind == "bool":
+            if isinstance(value, bool):
+                return value
+            if isinstance(value, str) and value.lower() in {"true", "1", "yes", "on", "false", "0", "no", "off"}:
+                return value.lower() in {"true", "1", "yes", "on"}
+            raise ParamError(self.key, f"expected true or false, got {value!r}")
+        if self.kind == "choice":
+            if isinstance(value, str) and value in self.choices:
+                return value
+            raise ParamError(self.key, f"expected {self.describe_range()}, got {value!r}")
+        if isinstance(value, bool):
+            raise ParamError(self.key, f"expected a number in {self.describe_range()}, got {value!r}")
+        try:
+            number = float(value) if isinstance(value, (int, float, str)) else math.nan
+        except ValueError:
+            raise ParamError(self.key, f"expected a number in {self.describe_range()}, got {value!r}") from None
+        if not math.isfinite(number):
+            raise ParamError(self.key, f"must be a finite number in {self.describe_range()}, got {value!r}")
+        assert self.low is not None and self.high is not None
+        if not self.low <= number <= self.high:
+            raise ParamError(self.key, f"{number:g} is outside the allowed range {self.describe_range()}")
+        if self.kind == "int":
+            if number != int(number):
+                raise ParamError(self.key, f"expected a whole number in {self.describe_range()}, got {value!r}")
+            return int(number)
+        return number
+
+
+def _p(default: Any, unit: str, low: float | None, high: float | None, doc: str, **kw: Any) -> Any:
+    return field(default=default, metadata={"unit": unit, "low": low, "high": high, "doc": doc, **kw})
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """DC motor + gear + flexible link with tip mass (eqs 1-3, 19-21; Table I)."""
+
+    motor_inertia: float = _p(6.87e-5, "kg m^2", 1e-7, 1e-1, "motor rotor inertia J (Table I)")
+    viscous_friction: float = _p(1.041e-3, "N m s", 0.0, 1.0, "motor viscous friction v (Table I)")
+    torque_constant: float = _p(0.21, "N m/V", 1e-3, 10.0, "electromechanical constant k (Table I)")
+    gear_ratio: float = _p(50.0, "", 1.0, 1000.0, "reduction ratio n (Table I)")
+    coulomb_torque: float = _p(
+        5e-3,
+        "N m",
+        0.0,
+        1.0,
+        "Coulomb friction magnitude on the motor side; the paper calls it unknown, 5e-3 N m is our assumption",
+    )
+    stiffness: float = _p(1.6, "N m", 1e-2, 100.0, "link stiffness c (Sec. IV)")
+    length: float = _p(0.5, "m", 0.05, 5.0, "link length L (Sec. IV)")
+    tip_mass: float = _p(0.0277, "kg", 1e-3, 1.0, "tip mass m; 27.7 g gives omega0 = 15.2 rad/s")
+    voltage_limit: float = _p(10.0, "V", 0.1, 100.0, "amplifier saturation (Sec. IV: +-10 V)")
+
+    @property
+    def A(self) -> float:
+        """k/(n J) in rad/(V s^2), link side (eq 21)."""
+        return self.torque_constant / (self.gear_ratio * self.motor_inertia)
+
+    @property
+    def B(self) -> float:
+        """v/J in 1/s (eq 21)."""
+        return self.viscous_friction / self.motor_inertia
+
+    @property
+    def omega0(self) -> float:
+        """True natural frequency sqrt(c/(m L^2)) in rad/s (eq 5)."""
+        return omega0_from_tip_mass(self.tip_mass, stiffness=self.stiffness, length=self.length)
+
+
+def omega0_from_tip_mass(tip_mass: float, *, stiffness: float = 1.6, length: float = 0.5) -> float:
+    """omega0 = sqrt(c / (m L^2)) in rad/s for a tip mass in kg."""
+    return math.sqrt(stiffness / (tip_mass * length**2))
+
+
+def tip_mass_from_omega0(omega0: float, *, stiffness: float = 1.6, length: float = 0.5) -> float:
+    """Inverse of :func:`omega0_from_tip_mass`: m = c / (L^2 omega0^2) in kg."""
+    return stiffness / (length**2 * omega0**2)
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Motor encoder and strain gauge (Sec. IV-A)."""
+
+    encoder_resolution: float = _p(7e-5, "rad", 0.0, 1e-2, "encoder step, link side; 0 = exact")
+    torque_noise_std: float = _p(
+        1e-5,
+        "N m",
+        0.0,
+        1e-2,
+        "std of additive Gaussian noise on the coupling torque; 1e-5 N m is about 1% of the peak"
+        " coupling torque of the default 1 rad move (about 1.2e-3 N m)",
+    )
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """Algebraic omega0 estimator (eqs 11, 15, 16) and its freeze/settle/residual rules."""
+
+    method: str = _p("algebraic", "", None, None, "identification method", choices=("algebraic",))
+    delta: float = _p(0.5, "s", 0.01, 10.0, "freeze time Delta after a (re)start (paper: 0.5 s)")
+    filter_wn: float = _p(30.0, "rad/s", 1.0, 500.0, "cut-off of the invariant low-pass filter F(s) (eq 14)")
+    filter_zeta: float = _p(1.0, "", 0.1, 5.0, "damping of F(s)")
+    early_update: bool = _p(False, "", None, None, "update the controller as soon as the estimate has settled")
+    settle_window: float = _p(0.05, "s", 0.004, 1.0, "window over which the estimate must stay put to count as settled")
+    settle_tolerance: float = _p(0.002, "", 1e-5, 0.1, "relative spread allowed over the settle window")
+    min_time: float = _p(0.1, "s", 0.0, 5.0, "no estimate is reported before this time after a (re)start")
+    omega0_min: float = _p(3.0, "rad/s", 0.1, 1000.0, "smallest plausible omega0; anything below is never used")
+    omega0_max: float = _p(100.0, "rad/s", 0.1, 1000.0, "largest plausible omega0")
+    auto_reidentify: bool = _p(True, "", None, None, "restart identification when the model residual grows")
+    residual_threshold: float = _p(0.2, "", 0.01, 10.0, "relative residual that says the model no longer fits")
+    residual_time: float = _p(0.04, "s", 0.002, 2.0, "how long the residual must stay above threshold")
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Two-stage GPI (eqs 28, 31-32, 35, 37-38) and its adaptation."""
+
+    omega0_initial: float = _p(9.0, "rad/s", 0.5, 200.0, "initial guess of omega0 (paper: 9 or 20 rad/s)")
+    adapt: bool = _p(True, "", None, None, "update the controller with the identified omega0")
+    outer_pole: float = _p(10.0, "rad/s", 0.1, 200.0, "outer-loop closed-loop poles at -a (Sec. IV: 10)")
+    inner_pole: float = _p(95.0, "rad/s", 1.0, 2000.0, "inner-loop closed-loop poles at -p (Sec. IV: 95)")
+    anti_windup: bool = _p(True, "", None, None, "hold the inner integrator while the amplifier saturates")
+
+
+@dataclass(frozen=True)
+class TrajectoryParams:
+    """Rest-to-rest tip reference (degree-9 polynomial, 4 continuous derivatives)."""
+
+    amplitude: float = _p(1.0, "rad", -3.2, 3.2, "tip travel of one move")
+    move_time: float = _p(1.0, "s", 0.05, 60.0, "duration of one move")
+    start_time: float = _p(0.0, "s", 0.0, 60.0, "time the first move starts")
+    moves: int = _p(1, "", 1, 1000, "number of moves; even moves go back to the start")
+    dwell_time: float = _p(0.5, "s", 0.0, 60.0, "rest between moves")
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """Length and sampling of a run."""
+
+    duration: float = _p(2.0, "s", 0.01, 3600.0, "run length")
+    sample_time: float = _p(2e-3, "s", 5e-4, 1e-2, "control period Ts (Sec. IV: 2 ms)")
+
+
+@dataclass(frozen=True)
+class PayloadParams:
+    """A tip-mass change during the run (payload-change scenario)."""
+
+    change_time: float | None = _p(None, "s", 0.0, 3600.0, "time of the tip-mass change", optional=True)
+    new_tip_mass: float = _p(0.055, "kg", 1e-3, 1.0, "tip mass after the change")
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole run's parameters; immutable, changed only through :func:`apply_overrides`."""
+
+    plant: PlantParams = field(default_factory=PlantParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
+    estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    trajectory: TrajectoryParams = field(default_factory=TrajectoryParams)
+    run: RunParams = field(default_factory=RunParams)
+    payload: PayloadParams = field(default_factory=PayloadParams)
+
+
+def _build_specs() -> dict[str, ParamSpec]:
+    specs: dict[str, ParamSpec] = {}
+    for group in dataclasses.fields(Config):
+        group_type = group.default_factory
+        for f in dataclasses.fields(group_type):  # type: ignore[arg-type]
+            md = f.metadata
+            if md.get("choices"):
+                kind: ParamKind = "choice"
+            elif isinstance(f.default, bool):
+                kind = "bool"
+            elif isinstance(f.default, int) and not isinstance(f.default, bool):
+                kind = "int"
+            else:
+                kind = "float"
+            key = f"{group.name}.{f.name}"
+            specs[key] = ParamSpec(
+                key=key,
+                kind=kind,
+                unit=md["unit"],
+                low=md["low"],
+                high=md["high"],
+                doc=md["doc"],
+                choices=tuple(md.get("choices", ())),
+                optional=bool(md.get("optional", False)),
+            )
+    return specs
+
+
+PARAM_SPECS: dict[str, ParamSpec] = _build_specs()
+
+
+def register_choice(key: str, choice: str) -> None:
+    """Add an allowed value to a choice parameter (a new estimator method, say)."""
+    spec = PARAM_SPECS[key]
+    if choice not in spec.choices:
+        PARAM_SPECS[key] = dataclasses.replace(spec, choices=(*spec.choices, choice))
+
+
+def _check_consistency(config: Config) -> None:
+    est = config.estimator
+    if est.omega0_min >= est.omega0_max:
+        raise ParamError("estimator.omega0_min", f"must be below estimator.omega0_max ({est.omega0_max:g} rad/s)")
+    if config.controller.inner_pole <= config.controller.outer_pole:
+        raise ParamError(
+            "controller.inner_pole",
+            f"must be faster than controller.outer_pole ({config.controller.outer_pole:g} rad/s)",
+        )
+    if config.run.sample_time * config.controller.inner_pole > 1.0:
+        raise ParamError(
+            "controller.inner_pole",
+            f"p * Ts must stay below 1 for the discrete loop; allowed up to {1.0 / config.run.sample_time:g} rad/s"
+            f" at Ts = {config.run.sample_time:g} s",
+        )
+
+
+def apply_overrides(config: Config, overrides: Mapping[str, object]) -> Config:
+    """Return ``config`` with dotted-key overrides applied, all or nothing.
+
+    Raises :class:`ParamError` naming the first bad key and its allowed range.
+    """
+    changes: dict[str, dict[str, Any]] = {}
+    for key, raw in overrides.items():
+        spec = PARAM_SPECS.get(key)
+        if spec is None:
+            raise ParamError(key, "unknown parameter; known keys: " + ", ".join(sorted(PARAM_SPECS)))
+        group, name = key.split(".", 1)
+        changes.setdefault(group, {})[name] = spec.parse(raw)
+    updated = dataclasses.replace(
+        config,
+        **{g: dataclasses.replace(getattr(config, g), **kv) for g, kv in changes.items()},
+    )
+    _check_consistency(updated)
+    return updated
+
+
+def flatten(nested: Mapping[str, object]) -> dict[str, object]:
+    """``{"plant": {"tip_mass": 0.03}}`` -> ``{"plant.tip_mass": 0.03}``; rejects bad shapes."""
+    flat: dict[str, object] = {}
+    for group, values in nested.items():
+        if not isinstance(values, Mapping):
+            raise ParamError(str(group), 'expected an object of parameters, e.g. {"plant": {"tip_mass": 0.03}}')
+        for name, value in values.items():
+            flat[f"{group}.{name}"] = value
+    return flat
+
+
+def config_from_nested(nested: Mapping[str, object], base: Config | None = None) -> Config:
+    """Apply a nested-JSON parameter object to ``base`` (default: the defaults)."""
+    return apply_overrides(base or Config(), flatten(nested))
+
+
+def config_to_nested(config: Config) -> dict[str, dict[str, Any]]:
+    """The nested-JSON form of a config (same keys as ``--set``)."""
+    return {g.name: dataclasses.asdict(getattr(config, g.name)) for g in dataclasses.fields(Config)}
+
+
+def config_to_flat(config: Config) -> dict[str, Any]:
+    return flatten(config_to_nested(config))

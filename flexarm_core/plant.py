@@ -1,0 +1,172 @@
+"""The arm: DC motor with gear, viscous and Coulomb friction, flexible link with tip mass.
+
+Link-side coordinates (METHOD-NOTES), state ``x = (theta_m, omega_m, theta_t, omega_t)``
+in rad and rad/s::
+
+    theta_m'' = A u - B theta_m' - k_c (theta_m - theta_t) - f_c sgn(theta_m')   (2), (19)-(21)
+    theta_t'' = omega0^2 (theta_m - theta_t)                                     (1)
+
+with ``A = k/(n J)``, ``B = v/J``, ``k_c = c/(n^2 J)`` (the coupling torque (3)
+reflected through the gear) and ``f_c = Gamma_c/(n J)``. The voltage ``u`` is
+held over a sample (zero-order hold).
+
+Between samples the linear part is integrated exactly (matrix exponential).
+Coulomb friction is piecewise constant: while the motor's velocity keeps its
+sign over a whole sample the step is exact; when it reaches zero, the sample
+is re-integrated in ``SUBSTEPS`` exact sub-steps with a stick/slip decision
+(Karnopp) at the zero crossing, so the only error left is the location of the
+crossing inside one sub-step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from flexarm_core.params import PlantParams
+
+SUBSTEPS = 32  # sub-steps per sample near a velocity reversal (62.5 us at Ts = 2 ms)
+
+
+def system_matrix(plant: PlantParams, omega0: float) -> np.ndarray:
+    """Continuous-time ``M`` (4, 4) of ``x' = M x + e2 d``, d the motor drive acceleration."""
+    kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
+    w2 = omega0 * omega0
+    return np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0],
+            [-kc, -plant.B, kc, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+            [w2, 0.0, -w2, 0.0],
+        ]
+    )
+
+
+def discretize(M: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH discretisation: ``Phi = e^(M h)`` (n, n) and ``gamma = int_0^h e^(M s) ds e2`` (n,)."""
+    n = M.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n] = M
+    aug[1, n] = 1.0  # input enters the motor acceleration
+    E = expm(aug * h)
+    return E[:n, :n], E[:n, n]
+
+
+@dataclass(frozen=True)
+class _Step:
+    """Flattened ZOH matrices for one step length (pure-Python floats: faster than numpy at 4x4)."""
+
+    phi: tuple[float, ...]  # 16, row-major
+    gamma: tuple[float, float, float, float]
+    link_phi: tuple[float, float, float, float]  # (theta_t - theta_m, omega_t) while the motor sticks
+
+    @staticmethod
+    def build(plant: PlantParams, omega0: float, h: float) -> _Step:
+        phi, gamma = discretize(system_matrix(plant, omega0), h)
+        c, s = math.cos(omega0 * h), math.sin(omega0 * h)
+        return _Step(
+            phi=tuple(float(v) for v in phi.ravel()),
+            gamma=(float(gamma[0]), float(gamma[1]), float(gamma[2]), float(gamma[3])),
+            link_phi=(c, s / omega0, -omega0 * s, c),
+        )
+
+
+class ArmPlant:
+    """The physical arm, advanced one sample at a time.
+
+    Parameters
+    ----------
+    plant : PlantParams
+        Physical constants (Table I defaults).
+    sample_time : float
+        Hold time of the voltage in s.
+
+    State ``x`` (4,): theta_m [rad], omega_m [rad/s], theta_t [rad], omega_t [rad/s], link side.
+    """
+
+    def __init__(self, plant: PlantParams, *, sample_time: float) -> None:
+        self.sample_time = sample_time
+        self.x = [0.0, 0.0, 0.0, 0.0]
+        self.stuck = True  # the motor starts at rest, held by static friction
+        self._configure(plant)
+
+    def _configure(self, plant: PlantParams) -> None:
+        self.params = plant
+        self.omega0 = plant.omega0
+        self._A = plant.A
+        self._kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
+        self._fc = plant.coulomb_torque / (plant.gear_ratio * plant.motor_inertia)
+        self._full = _Step.build(plant, self.omega0, self.sample_time)
+        self._sub = _Step.build(plant, self.omega0, self.sample_time / SUBSTEPS)
+
+    def set_params(self, plant: PlantParams) -> None:
+        """Change physical constants (a payload change, say); the state carries over."""
+        self._configure(plant)
+
+    @property
+    def coupling_torque(self) -> float:
+        """True coupling torque (c/n)(theta_m - theta_t) in N m, motor side (eq 3)."""
+        return self.params.stiffness / self.params.gear_ratio * (self.x[0] - self.x[2])
+
+    def step(self, voltage: float) -> None:
+        """Advance one sample with ``voltage`` [V] held at the motor terminals."""
+        drive = self._A * voltage
+        if self._fc == 0.0:
+            self.x = _advance(self._full, self.x, drive)
+            self.stuck = False
+            return
+        w = self.x[1]
+        if w != 0.0 and not self.stuck:
+            sign = 1.0 if w > 0.0 else -1.0
+            trial = _advance(self._full, self.x, drive - self._fc * sign)
+            if trial[1] * sign > 0.0:  # no reversal within the sample: exact
+                self.x = trial
+                return
+        for _ in range(SUBSTEPS):
+            self._substep(drive)
+
+    def _substep(self, drive: float) -> None:
+        x, fc = self.x, self._fc
+        if self.stuck or x[1] == 0.0:
+            net = drive - self._kc * (x[0] - x[2])
+            if abs(net) <= fc:  # static friction holds the motor; only the link moves
+                self.stuck = True
+                self.x = _advance_stuck(self._sub, x)
+                return
+            self.stuck = False
+            sign = 1.0 if net > 0.0 else -1.0
+        else:
+            sign = 1.0 if x[1] > 0.0 else -1.0
+        nxt = _advance(self._sub, x, drive - fc * sign)
+        if nxt[1] * sign < 0.0:
+            # The velocity crossed zero inside this sub-step: land on the crossing
+            # (linear in time within 62.5 us) and let the next sub-step decide stick or slip.
+            frac = x[1] / (x[1] - nxt[1])
+            past = 1.0 - frac
+            nxt[0] -= 0.5 * nxt[1] * past * self._sub_h
+            nxt[1] = 0.0
+        self.x = nxt
+
+    @property
+    def _sub_h(self) -> float:
+        return self.sample_time / SUBSTEPS
+
+
+def _advance(step: _Step, x: list[float], drive: float) -> list[float]:
+    p, g = step.phi, step.gamma
+    x0, x1, x2, x3 = x
+    return [
+        p[0] * x0 + p[1] * x1 + p[2] * x2 + p[3] * x3 + g[0] * drive,
+        p[4] * x0 + p[5] * x1 + p[6] * x2 + p[7] * x3 + g[1] * drive,
+        p[8] * x0 + p[9] * x1 + p[10] * x2 + p[11] * x3 + g[2] * drive,
+        p[12] * x0 + p[13] * x1 + p[14] * x2 + p[15] * x3 + g[3] * drive,
+    ]
+
+
+def _advance_stuck(step: _Step, x: list[float]) -> list[float]:
+    c, s_over_w, m_w_s, c2 = step.link_phi
+    rel, wt = x[2] - x[0], x[3]
+    return [x[0], 0.0, x[0] + c * rel + s_over_w * wt, m_w_s * rel + c2 * wt]

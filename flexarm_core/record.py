@@ -1,0 +1,84 @@
+"""Sampled signals of a run, kept in fixed-size chunks.
+
+Columns (units): t [s], theta_m [rad, measured], theta_t [rad, computed from
+the sensors by eq 30], theta_t_ref [rad], theta_m_ref [rad], u [V],
+gamma_coup [N m, measured], omega0_estimate [rad/s, NaN while not ready],
+omega0_used [rad/s, the controller's], theta_t_true [rad, simulation only,
+else NaN], omega0_true [rad/s, simulation only, else NaN].
+"""
+
+from __future__ import annotations
+
+import io
+import math
+
+import numpy as np
+
+from flexarm_core.controller import StepSignals
+
+COLUMNS: tuple[str, ...] = (
+    "t",
+    "theta_m",
+    "theta_t",
+    "theta_t_ref",
+    "theta_m_ref",
+    "u",
+    "gamma_coup",
+    "omega0_estimate",
+    "omega0_used",
+    "theta_t_true",
+    "omega0_true",
+)
+CHUNK = 4096  # rows per chunk: 8 s at 2 ms
+
+
+class Recorder:
+    """Appends one row per period; completed chunks are immutable (a writer may flush them)."""
+
+    def __init__(self) -> None:
+        self.chunks: list[np.ndarray] = []
+        self._buf = np.empty((CHUNK, len(COLUMNS)))
+        self._n = 0  # rows in the open chunk
+
+    def __len__(self) -> int:
+        return len(self.chunks) * CHUNK + self._n
+
+    def append(self, s: StepSignals, truth: tuple[float, float] | None) -> None:
+        tt, wt = truth if truth is not None else (math.nan, math.nan)
+        self._buf[self._n] = (
+            s.t,
+            s.theta_m,
+            s.theta_t,
+            s.theta_t_ref,
+            s.theta_m_ref,
+            s.u,
+            s.gamma_coup,
+            s.omega0_estimate,
+            s.omega0_used,
+            tt,
+            wt,
+        )
+        self._n += 1
+        if self._n == CHUNK:
+            self.chunks.append(self._buf)
+            self._buf = np.empty((CHUNK, len(COLUMNS)))
+            self._n = 0
+
+    def rows(self, start: int = 0) -> np.ndarray:
+        """All rows from ``start`` on, shape (n, len(COLUMNS))."""
+        parts = [*self.chunks, self._buf[: self._n]]
+        return np.concatenate(parts)[start:] if parts else np.empty((0, len(COLUMNS)))
+
+    def columns(self) -> dict[str, np.ndarray]:
+        data = self.rows()
+        return {name: data[:, i].copy() for i, name in enumerate(COLUMNS)}
+
+
+def to_csv(columns: dict[str, np.ndarray]) -> str:
+    """CSV text with a header and full float precision (``repr`` round-trips)."""
+    out = io.StringIO()
+    out.write(",".join(COLUMNS) + "\n")
+    data = np.column_stack([columns[c] for c in COLUMNS]) if columns["t"].size else np.empty((0, len(COLUMNS)))
+    for row in data.tolist():
+        out.write(",".join(repr(v) for v in row) + "\n")
+    return out.getvalue()

@@ -1,0 +1,63 @@
+"""Named experiment presets: the paper's two experiments, Fig. 6's fixed-omega0 arm, a payload change."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from flexarm_core.params import Config, apply_overrides
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    overrides: dict[str, object] = field(default_factory=dict)
+
+    def config(self, base: Config | None = None) -> Config:
+        return apply_overrides(base or Config(), self.overrides)
+
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario(
+            "paper-exp1",
+            "Sec. IV first experiment: true omega0 15.2 rad/s, initial guess 9, update at Delta = 0.5 s",
+            {"controller.omega0_initial": 9.0},
+        ),
+        Scenario(
+            "paper-exp2",
+            "Sec. IV second experiment (Fig. 8): initial guess 20 rad/s",
+            {"controller.omega0_initial": 20.0},
+        ),
+        Scenario(
+            "fixed-omega0",
+            "Fig. 6's comparison: guess 9 rad/s and no adaptation; the tip oscillates",
+            {"controller.omega0_initial": 9.0, "controller.adapt": False},
+        ),
+        Scenario(
+            "payload-change",
+            "back-and-forth moves; the tip mass goes from 27.7 g to 55 g at t = 2.2 s and the arm re-identifies",
+            {
+                "controller.omega0_initial": 9.0,
+                "trajectory.moves": 4,
+                "trajectory.move_time": 1.0,
+                "trajectory.dwell_time": 0.5,
+                "run.duration": 6.0,
+                "payload.change_time": 2.2,
+                "payload.new_tip_mass": 0.055,
+                # Update as soon as the estimate has settled, so the new omega0 lands
+                # within 0.5 s of the change (detection takes ~0.1 s of it).
+                "estimator.early_update": True,
+            },
+        ),
+    )
+}
+
+
+def scenario_config(name: str, base: Config | None = None) -> Config:
+    """The config of scenario ``name``; KeyError lists the known names."""
+    try:
+        return SCENARIOS[name].config(base)
+    except KeyError:
+        raise KeyError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None

@@ -1,0 +1,16 @@
+"""Run a closed loop offline, as fast as the machine allows."""
+
+from __future__ import annotations
+
+from flexarm_core.params import Config
+from flexarm_core.session import RunResult, RunSession
+
+
+def simulate(config: Config, *, seed: int = 0) -> RunResult:
+    """Step :class:`RunSession` on the simulated arm for ``config.run.duration`` seconds."""
+    session = RunSession(config, seed=seed)
+    n = round(config.run.duration / config.run.sample_time)
+    step = session.step
+    for _ in range(n):
+        step()
+    return session.result()
