@@ -137,8 +137,7 @@ class AdaptiveController:
         iw2 = self._inv_w2
         theta_m_star = iw2 * r2 + r0  # (23)
         e_outer = r0 - theta_t
-        theta_m_ref = theta_m_star + self.outer.output(e_outer)
-        self.outer.update(e_outer)
+        theta_m_ref = theta_m_star + self.outer.step(e_outer)
         u_ff = self.inv_A * (iw2 * r4 + r2) + self.B_over_A * (iw2 * r3 + r1)  # (36)
         e_inner = theta_m_ref - theta_m
         u = u_ff + self.inner.output(e_inner) + gamma * self.inv_k  # (18)

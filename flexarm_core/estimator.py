@@ -20,9 +20,7 @@ import math
 from collections import deque
 from enum import StrEnum
 
-import numpy as np
-from scipy.linalg import expm
-
+from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 
 CONDITIONING = 0.1  # |d_f| below this fraction of its running peak: near a zero crossing
@@ -33,13 +31,6 @@ class EstimatorStatus(StrEnum):
     READY = "ready"  # a plausible running estimate exists
     FROZEN = "frozen"  # identification done; the value is latched
     FAILED = "failed"  # Delta reached without a plausible estimate; the controller keeps its omega0
-
-
-def filter_matrices(wn: float, zeta: float, h: float) -> tuple[float, float, float, float, float, float]:
-    """ZOH discretisation of F(s) in states (y, y'): returns phi (4, row-major) and gamma (2)."""
-    M = np.array([[0.0, 1.0, 0.0], [-(wn**2), -2.0 * zeta * wn, wn**2], [0.0, 0.0, 0.0]])
-    E = expm(M * h)
-    return E[0, 0], E[0, 1], E[1, 0], E[1, 1], E[0, 2], E[1, 2]
 
 
 class AlgebraicEstimator:
@@ -60,7 +51,7 @@ class AlgebraicEstimator:
         self.c_over_n = stiffness / gear_ratio
         self.n_over_c = gear_ratio / stiffness
         self.h = sample_time
-        self._F = filter_matrices(params.filter_wn, params.filter_zeta, sample_time)
+        self._F = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
         self._window = max(2, round(params.settle_window / sample_time))
         self.restart(0.0)
 
@@ -77,14 +68,14 @@ class AlgebraicEstimator:
         self._first = True
         self._prev: tuple[float, float, float] = (0.0, 0.0, 0.0)  # tau, xi, gamma
         self._i1 = self._ixi = self._i2 = self._j1 = self._j2 = 0.0
-        self._fn = [0.0, 0.0]
-        self._fd = [0.0, 0.0]
+        self._fn = LowPass2(self._F)
+        self._fd = LowPass2(self._F)
         self._peak_d = 0.0
         self._recent: deque[float] = deque(maxlen=self._window)
 
     @property
     def running(self) -> bool:
-        return self.status in (EstimatorStatus.NOT_READY, EstimatorStatus.READY)
+        return self.status is EstimatorStatus.NOT_READY or self.status is EstimatorStatus.READY
 
     def update(self, t: float, theta_m: float, gamma_coup: float) -> bool:
         """Take the sample at time ``t``; return True on the sample the estimate freezes."""
@@ -106,12 +97,10 @@ class AlgebraicEstimator:
         self._prev = (tau, xi, gamma_coup)
         n_e = tau * tau * xi - 4.0 * self._i1 + 2.0 * self._i2
         d_e = self._j2
-        # Filter outputs at this sample, then advance the filter with this sample held.
-        self.n_f, self.d_f = self._fn[0], self._fd[0]
-        p00, p01, p10, p11, g0, g1 = self._F
-        fn, fd = self._fn, self._fd
-        self._fn = [p00 * fn[0] + p01 * fn[1] + g0 * n_e, p10 * fn[0] + p11 * fn[1] + g1 * n_e]
-        self._fd = [p00 * fd[0] + p01 * fd[1] + g0 * d_e, p10 * fd[0] + p11 * fd[1] + g1 * d_e]
+        # Filter outputs at this sample, then advance the filters with this sample held.
+        self.n_f, self.d_f = self._fn.y, self._fd.y
+        self._fn.advance(n_e)
+        self._fd.advance(d_e)
         return self._judge(tau)
 
     def _judge(self, tau: float) -> bool:

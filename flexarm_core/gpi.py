@@ -90,16 +90,16 @@ class OuterGPI:
         if old is not None and old.g2 != gains.g2:
             self.x *= (old.g0 - old.g1 * old.g2) / (gains.g0 - gains.g1 * gains.g2)
         self.gains = gains
+        self._g1 = gains.g1
         self._c = gains.g0 - gains.g1 * gains.g2
         self._ad = math.exp(-gains.g2 * self.sample_time)
         self._bd = (1.0 - self._ad) / gains.g2
 
-    def output(self, e: float) -> float:
-        return self.gains.g1 * e + self._c * self.x
-
-    def update(self, e: float) -> None:
-        """Advance the state over one sample with ``e`` held."""
-        self.x = self._ad * self.x + self._bd * e
+    def step(self, e: float) -> float:
+        """Output for the error ``e`` of this sample, then advance the state with ``e`` held."""
+        x = self.x
+        self.x = self._ad * x + self._bd * e
+        return self._g1 * e + self._c * x
 
 
 class InnerGPI:

@@ -21,6 +21,7 @@ crossing inside one sub-step.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +29,7 @@ from scipy.linalg import expm
 
 from flexarm_core.params import PlantParams
 
-SUBSTEPS = 32  # sub-steps per sample near a velocity reversal (62.5 us at Ts = 2 ms)
+SUBSTEPS = 32  # resolution of a velocity reversal or breakaway: Ts/32 (62.5 us at Ts = 2 ms)
 
 
 def system_matrix(plant: PlantParams, omega0: float) -> np.ndarray:
@@ -60,18 +61,33 @@ class _Step:
     """Flattened ZOH matrices for one step length (pure-Python floats: faster than numpy at 4x4)."""
 
     phi: tuple[float, ...]  # 16, row-major
-    gamma: tuple[float, float, float, float]
+    gamma: tuple[float, ...]  # 4
     link_phi: tuple[float, float, float, float]  # (theta_t - theta_m, omega_t) while the motor sticks
 
     @staticmethod
-    def build(plant: PlantParams, omega0: float, h: float) -> _Step:
-        phi, gamma = discretize(system_matrix(plant, omega0), h)
+    def from_matrix(E: np.ndarray, omega0: float, h: float) -> _Step:
+        """From the augmented exponential ``E = e^([[M, e2], [0, 0]] h)`` (5, 5)."""
         c, s = math.cos(omega0 * h), math.sin(omega0 * h)
         return _Step(
-            phi=tuple(float(v) for v in phi.ravel()),
-            gamma=(float(gamma[0]), float(gamma[1]), float(gamma[2]), float(gamma[3])),
+            phi=tuple(E[:4, :4].ravel().tolist()),
+            gamma=tuple(E[:4, 4].tolist()),
             link_phi=(c, s / omega0, -omega0 * s, c),
         )
+
+
+def step_tables(plant: PlantParams, omega0: float, h: float, count: int) -> list[_Step]:
+    """Exact steps over 0, h, 2h, ..., count*h: powers of one exponential (e^(M m h) = (e^(M h))^m)."""
+    M = system_matrix(plant, omega0)
+    aug = np.zeros((5, 5))
+    aug[:4, :4] = M
+    aug[1, 4] = 1.0
+    E1 = expm(aug * h)
+    E = np.eye(5)
+    out = []
+    for m in range(count + 1):
+        out.append(_Step.from_matrix(E, omega0, m * h))
+        E = E @ E1
+    return out
 
 
 class ArmPlant:
@@ -99,8 +115,15 @@ class ArmPlant:
         self._A = plant.A
         self._kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
         self._fc = plant.coulomb_torque / (plant.gear_ratio * plant.motor_inertia)
-        self._full = _Step.build(plant, self.omega0, self.sample_time)
-        self._sub = _Step.build(plant, self.omega0, self.sample_time / SUBSTEPS)
+        h = self.sample_time / SUBSTEPS
+        # _seg[m]: exact step over m sub-steps; _seg[SUBSTEPS] is the whole sample.
+        if self._fc:
+            self._seg = step_tables(plant, self.omega0, h, SUBSTEPS)
+            self._full = self._seg[SUBSTEPS]
+        else:  # no friction: only whole samples, from one exponential
+            self._seg = []
+            self._full = step_tables(plant, self.omega0, self.sample_time, 1)[1]
+        self._sub_h = h
 
     def set_params(self, plant: PlantParams) -> None:
         """Change physical constants (a payload change, say); the state carries over."""
@@ -118,41 +141,67 @@ class ArmPlant:
             self.x = _advance(self._full, self.x, drive)
             self.stuck = False
             return
-        w = self.x[1]
-        if w != 0.0 and not self.stuck:
-            sign = 1.0 if w > 0.0 else -1.0
-            trial = _advance(self._full, self.x, drive - self._fc * sign)
-            if trial[1] * sign > 0.0:  # no reversal within the sample: exact
-                self.x = trial
-                return
-        for _ in range(SUBSTEPS):
-            self._substep(drive)
+        left = SUBSTEPS
+        while left:
+            left -= self._segment(drive, left)
 
-    def _substep(self, drive: float) -> None:
-        x, fc = self.x, self._fc
+    def _segment(self, drive: float, left: int) -> int:
+        """Advance as far as the current friction mode holds, at most ``left`` sub-steps; return how far.
+
+        The mode (stuck, or slipping with a fixed sign) is tried over all that
+        is left; if it breaks, bisection finds the sub-step where it first
+        breaks (one event per sample assumed: the link's period is ~0.4 s),
+        the state advances exactly to the start of that sub-step, and the
+        sub-step itself resolves the event.
+        """
+        x, fc, kc = self.x, self._fc, self._kc
         if self.stuck or x[1] == 0.0:
-            net = drive - self._kc * (x[0] - x[2])
-            if abs(net) <= fc:  # static friction holds the motor; only the link moves
+            if abs(drive - kc * (x[0] - x[2])) <= fc:
                 self.stuck = True
-                self.x = _advance_stuck(self._sub, x)
-                return
+                m = self._bisect(lambda y: abs(drive - kc * (y[0] - y[2])) <= fc, None, left)
+                if m == left:
+                    return left
+                self.x = _advance_stuck(self._seg[m], x) if m else x
+                self.x = _advance_stuck(self._seg[1], self.x)  # breakaway during this sub-step
+                self.stuck = False
+                return m + 1
             self.stuck = False
-            sign = 1.0 if net > 0.0 else -1.0
+            sign = 1.0 if drive - kc * (x[0] - x[2]) > 0.0 else -1.0
         else:
             sign = 1.0 if x[1] > 0.0 else -1.0
-        nxt = _advance(self._sub, x, drive - fc * sign)
-        if nxt[1] * sign < 0.0:
-            # The velocity crossed zero inside this sub-step: land on the crossing
-            # (linear in time within 62.5 us) and let the next sub-step decide stick or slip.
-            frac = x[1] / (x[1] - nxt[1])
-            past = 1.0 - frac
-            nxt[0] -= 0.5 * nxt[1] * past * self._sub_h
-            nxt[1] = 0.0
+        d = drive - fc * sign
+        m = self._bisect(lambda y: y[1] * sign > 0.0, d, left)
+        if m == left:
+            return left
+        y = _advance(self._seg[m], x, d) if m else x
+        nxt = _advance(self._seg[1], y, d)
+        # The velocity crosses zero inside this sub-step: land on the crossing
+        # (linear in time over the sub-step) and let the next segment decide stick or slip.
+        past = nxt[1] / (nxt[1] - y[1])
+        nxt[0] -= 0.5 * nxt[1] * past * self._sub_h
+        nxt[1] = 0.0
         self.x = nxt
+        return m + 1
 
-    @property
-    def _sub_h(self) -> float:
-        return self.sample_time / SUBSTEPS
+    def _bisect(self, holds: Callable[[list[float]], bool], drive: float | None, left: int) -> int:
+        """Largest m <= ``left`` such that the mode still holds after m sub-steps (0 if not after 1)."""
+        x = self.x
+
+        def after(m: int) -> list[float]:
+            return _advance_stuck(self._seg[m], x) if drive is None else _advance(self._seg[m], x, drive)
+
+        end = after(left)
+        if holds(end):
+            self.x = end
+            return left
+        lo, hi = 0, left  # holds at lo, fails at hi
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if holds(after(mid)):
+                lo = mid
+            else:
+                hi = mid
+        return lo
 
 
 def _advance(step: _Step, x: list[float], drive: float) -> list[float]:

@@ -30,6 +30,7 @@ COLUMNS: tuple[str, ...] = (
     "omega0_true",
 )
 CHUNK = 4096  # rows per chunk: 8 s at 2 ms
+_NO_TRUTH = (math.nan, math.nan)
 
 
 class Recorder:
@@ -37,37 +38,25 @@ class Recorder:
 
     def __init__(self) -> None:
         self.chunks: list[np.ndarray] = []
-        self._buf = np.empty((CHUNK, len(COLUMNS)))
-        self._n = 0  # rows in the open chunk
+        self._open: list[tuple[float, ...]] = []  # rows of the open chunk (tuples: cheaper than numpy rows)
 
     def __len__(self) -> int:
-        return len(self.chunks) * CHUNK + self._n
+        return len(self.chunks) * CHUNK + len(self._open)
 
     def append(self, s: StepSignals, truth: tuple[float, float] | None) -> None:
-        tt, wt = truth if truth is not None else (math.nan, math.nan)
-        self._buf[self._n] = (
-            s.t,
-            s.theta_m,
-            s.theta_t,
-            s.theta_t_ref,
-            s.theta_m_ref,
-            s.u,
-            s.gamma_coup,
-            s.omega0_estimate,
-            s.omega0_used,
-            tt,
-            wt,
-        )
-        self._n += 1
-        if self._n == CHUNK:
-            self.chunks.append(self._buf)
-            self._buf = np.empty((CHUNK, len(COLUMNS)))
-            self._n = 0
+        tt, wt = truth if truth is not None else _NO_TRUTH
+        self._open.append(
+            (s.t, s.theta_m, s.theta_t, s.theta_t_ref, s.theta_m_ref, s.u, s.gamma_coup,
+             s.omega0_estimate, s.omega0_used, tt, wt)
+        )  # fmt: skip
+        if len(self._open) == CHUNK:
+            self.chunks.append(np.array(self._open))
+            self._open = []
 
     def rows(self, start: int = 0) -> np.ndarray:
         """All rows from ``start`` on, shape (n, len(COLUMNS))."""
-        parts = [*self.chunks, self._buf[: self._n]]
-        return np.concatenate(parts)[start:] if parts else np.empty((0, len(COLUMNS)))
+        parts = [*self.chunks, np.array(self._open, dtype=float).reshape(-1, len(COLUMNS))]
+        return np.concatenate(parts)[start:]
 
     def columns(self) -> dict[str, np.ndarray]:
         data = self.rows()

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from flexarm_core.estimator import filter_matrices
+from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 
 _TAU = 0.02  # s, averaging time of the mean squares
@@ -32,13 +32,13 @@ class ResidualMonitor:
     def __init__(self, params: EstimatorParams, *, stiffness: float, gear_ratio: float, sample_time: float) -> None:
         self.params = params
         self.n_over_c = gear_ratio / stiffness
-        self._F = filter_matrices(params.filter_wn, params.filter_zeta, sample_time)
+        self._F = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
         self._wn2 = params.filter_wn**2
         self._2zwn = 2.0 * params.filter_zeta * params.filter_wn
         self._alpha = 1.0 - math.exp(-sample_time / _TAU)
         self._hold = max(1, round(params.residual_time / sample_time))
-        self._fx = [0.0, 0.0]
-        self._fg = [0.0, 0.0]
+        self._fx = LowPass2(self._F)
+        self._fg = LowPass2(self._F)
         self._xi_prev = math.nan  # NaN: start the filters at rest on the first sample
         self.rearm()
 
@@ -57,17 +57,16 @@ class ResidualMonitor:
         starts; ``judge`` False only feeds them.
         """
         xi = theta_m - self.n_over_c * gamma_coup
-        if math.isnan(self._xi_prev):
-            self._fx, self._fg, self._xi_prev = [xi, 0.0], [gamma_coup, 0.0], xi
-        p00, p01, p10, p11, g0, g1 = self._F
         fx, fg = self._fx, self._fg
+        if math.isnan(self._xi_prev):
+            fx.y, fg.y, self._xi_prev = xi, gamma_coup, xi
         # (F xi)'' at this sample, averaged over the jump of the held input from the
         # previous sample to this one: the one-sided value is only first-order
         # accurate in Ts (a 10-40% error at Ts = 2 ms), the average second-order (0.3%).
-        accel = self._wn2 * (0.5 * (self._xi_prev + xi) - fx[0]) - self._2zwn * fx[1]
-        predicted = omega0 * omega0 * self.n_over_c * fg[0]
-        self._fx = [p00 * fx[0] + p01 * fx[1] + g0 * xi, p10 * fx[0] + p11 * fx[1] + g1 * xi]
-        self._fg = [p00 * fg[0] + p01 * fg[1] + g0 * gamma_coup, p10 * fg[0] + p11 * fg[1] + g1 * gamma_coup]
+        accel = self._wn2 * (0.5 * (self._xi_prev + xi) - fx.y) - self._2zwn * fx.dy
+        predicted = omega0 * omega0 * self.n_over_c * fg.y
+        fx.advance(xi)
+        fg.advance(gamma_coup)
         self._xi_prev = xi
         if not judge:
             return False

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Set up everything the test suite needs on a fresh machine, then run it.
+# Used as-is by .ci/run; README.md names this same command.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# Headless Chromium for the dashboard's browser tests (Debian's package;
+# Playwright's own browser download does not work on these machines).
+if ! command -v chromium >/dev/null 2>&1; then
+    if [ "$(id -u)" = 0 ]; then
+        apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+    else
+        sudo apt-get update -qq
+        sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+    fi
+fi
+
+python3 -m pip install --quiet --disable-pip-version-check -e '.[dev]'
+
+echo "== ruff"
+python3 -m ruff check .
+echo "== mypy"
+python3 -m mypy
+echo "== pytest"
+python3 -m pytest -q "$@"

@@ -1,0 +1,78 @@
+"""``flexarm simulate``: run a scenario offline as fast as the machine allows."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from flexarm_core import PARAM_SPECS, SCENARIOS, ParamError, apply_overrides, scenario_config, simulate
+from flexarm_core.record import to_csv
+from server.jsonsafe import json_safe
+from server.textfiles import write_text_atomic
+
+
+def _key_value(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    return key.strip(), value.strip()
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    keys = "\n".join(f"  {k:<32} {s.describe_range():<28} {s.doc}" for k, s in PARAM_SPECS.items())
+    p = sub.add_parser(
+        "simulate",
+        help="run a scenario offline, as fast as possible",
+        description="Run a scenario on the simulated arm as fast as possible.",
+        epilog="parameters for --set:\n" + keys,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--scenario", default="paper-exp1", help=f"one of {', '.join(SCENARIOS)} (default paper-exp1)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--set", dest="overrides", action="append", type=_key_value, default=[], metavar="KEY=VALUE")
+    p.add_argument("--csv", type=Path, help="write one row per sample")
+    p.add_argument("--plot", type=Path, help="write the paper's figures (4-7) as a PNG")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        config = apply_overrides(scenario_config(args.scenario), dict(args.overrides))
+    except KeyError as exc:
+        print(f"flexarm simulate: {exc.args[0]}", file=sys.stderr)
+        return 2
+    except ParamError as exc:
+        print(f"flexarm simulate: --set {exc}", file=sys.stderr)
+        return 2
+    result = simulate(config, seed=args.seed)
+    summary = {"scenario": args.scenario, **result.summary}
+    if args.csv:
+        write_text_atomic(args.csv, to_csv(result.columns))
+    if args.plot:
+        from server.plots import paper_figures  # matplotlib only when asked
+
+        paper_figures(result, args.plot, seed=args.seed)
+    if args.json:
+        print(json.dumps(json_safe(summary), indent=2))
+    else:
+        _print_summary(summary)
+    return 0
+
+
+def _print_summary(s: dict[str, object]) -> None:
+    def fmt(v: object) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    for key in (
+        "scenario", "omega0_true", "omega0_initial", "omega0_estimate", "t_update", "t_within_1pct",
+        "rms_tip_error_after_update", "max_abs_voltage", "saturated_fraction",
+    ):  # fmt: skip
+        print(f"{key:<28} {fmt(s.get(key))}")
+    idents = s.get("identifications")
+    if isinstance(idents, list) and len(idents) > 1:
+        for i in idents[1:]:
+            print(f"{'re-identification':<28} start {fmt(i['t_start'])} s ({i['reason']}), "
+                  f"update {fmt(i['t_update'])} s, omega0 {fmt(i['omega0_estimate'])} (true {fmt(i['omega0_true'])})")  # fmt: skip

@@ -1,0 +1,85 @@
+"""The paper's figures for one run: omega0 estimate (Fig. 4), tracking (Fig. 5), adaptive vs fixed (Fig. 6), voltage (Fig. 7)."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from flexarm_core import RunResult, apply_overrides, simulate  # noqa: E402
+from server.textfiles import write_bytes_atomic  # noqa: E402
+
+
+def fixed_omega0_twin(result: RunResult, *, seed: int) -> RunResult:
+    """The same run (same seed, same noise) with adaptation off: Fig. 6's comparison."""
+    config = apply_overrides(result.config, {"controller.adapt": False})
+    if result.config.payload.change_time is not None:
+        config = dataclasses.replace(config, payload=result.config.payload)
+    return simulate(config, seed=seed)
+
+
+def paper_figures(result: RunResult, path: Path, *, seed: int, comparison: RunResult | None = None) -> None:
+    """Write a 2x2 PNG of Figs. 4-7 for ``result`` to ``path``."""
+    if comparison is None and result.config.controller.adapt:
+        comparison = fixed_omega0_twin(result, seed=seed)
+    c, s = result.columns, result.summary
+    t = c["t"]
+    fig, ax = plt.subplots(2, 2, figsize=(12, 7.5), sharex=True, constrained_layout=True)
+
+    a = ax[0, 0]
+    a.plot(t, c["omega0_estimate"], label="estimate", color="C0")
+    a.plot(t, c["omega0_used"], label="used by the controller", color="C2", lw=1, ls="--")
+    if np.isfinite(c["omega0_true"]).any():
+        a.plot(t, c["omega0_true"], label="true", color="k", lw=0.8)
+    for ident in s["identifications"]:
+        if ident["t_update"] is not None:
+            a.axvline(ident["t_update"], color="C3", ls=":", lw=1)
+    a.axvline(np.nan, color="C3", ls=":", lw=1, label=f"update (Delta = {result.config.estimator.delta:g} s)")
+    finite = c["omega0_estimate"][np.isfinite(c["omega0_estimate"])]
+    if finite.size:
+        lo, hi = np.percentile(finite, [1, 99])
+        a.set_ylim(min(lo, np.nanmin(c["omega0_used"])) * 0.9, max(hi, np.nanmax(c["omega0_used"])) * 1.1)
+    a.set_ylabel("omega0 [rad/s]")
+    a.set_title("Fig. 4: on-line estimation of omega0")
+    a.legend(loc="lower right", fontsize=8)
+
+    a = ax[0, 1]
+    tip = c["theta_t_true"] if np.isfinite(c["theta_t_true"]).all() else c["theta_t"]
+    a.plot(t, c["theta_t_ref"], color="k", lw=1, label="reference theta_t*")
+    a.plot(t, tip, color="C0", label="tip theta_t (adaptive)")
+    a.plot(t, c["theta_m"], color="C1", lw=0.8, alpha=0.7, label="motor theta_m")
+    a.set_ylabel("angle [rad]")
+    a.set_title("Fig. 5: trajectory tracking with on-line omega0")
+    a.legend(loc="lower right", fontsize=8)
+
+    a = ax[1, 0]
+    a.plot(t, c["theta_t_ref"], color="k", lw=1, label="reference")
+    a.plot(t, tip, color="C0", label="adaptive")
+    if comparison is not None:
+        ct = comparison.columns
+        a.plot(ct["t"], ct["theta_t_true"], color="C3", label=f"fixed omega0 = {comparison.config.controller.omega0_initial:g}")
+    a.set_xlabel("t [s]")
+    a.set_ylabel("tip angle [rad]")
+    a.set_title("Fig. 6: adaptive vs fixed omega0")
+    a.legend(loc="lower right", fontsize=8)
+
+    a = ax[1, 1]
+    lim = result.config.plant.voltage_limit
+    a.plot(t, c["u"], color="C0", lw=0.8)
+    a.axhline(lim, color="k", ls="--", lw=0.8)
+    a.axhline(-lim, color="k", ls="--", lw=0.8)
+    a.set_ylim(-1.15 * lim, 1.15 * lim)
+    a.set_xlabel("t [s]")
+    a.set_ylabel("u [V]")
+    a.set_title("Fig. 7: motor voltage")
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    write_bytes_atomic(path, buf.getvalue())
