@@ -40,7 +40,9 @@ def paper_figures(result: RunResult, path: Path, *, seed: int, comparison: RunRe
     for ident in s["identifications"]:
         if ident["t_update"] is not None:
             a.axvline(ident["t_update"], color="C3", ls=":", lw=1)
-    a.axvline(np.nan, color="C3", ls=":", lw=1, label=f"update (Delta = {result.config.estimator.delta:g} s)")
+    est = result.config.estimator
+    rule = "early, once settled" if est.early_update else f"Delta = {est.delta:g} s"
+    a.axvline(np.nan, color="C3", ls=":", lw=1, label=f"controller update ({rule})")
     finite = c["omega0_estimate"][np.isfinite(c["omega0_estimate"])]
     if finite.size:
         lo, hi = np.percentile(finite, [1, 99])
