@@ -141,6 +141,13 @@ class ArmPlant:
             self.x = _advance(self._full, self.x, drive)
             self.stuck = False
             return
+        w = self.x[1]
+        if w != 0.0 and not self.stuck:  # the common case: slipping one way for the whole sample
+            sign = 1.0 if w > 0.0 else -1.0
+            trial = _advance(self._full, self.x, drive - self._fc * sign)
+            if trial[1] * sign > 0.0:
+                self.x = trial
+                return
         left = SUBSTEPS
         while left:
             left -= self._segment(drive, left)

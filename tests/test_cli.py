@@ -1,0 +1,94 @@
+"""``flexarm scenarios`` and ``flexarm simulate``, called as a user would (in-process)."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from flexarm_core import COLUMNS, SCENARIOS
+from server.cli import main
+
+
+def test_scenarios_lists_every_preset(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    for name in ("paper-exp1", "paper-exp2", "fixed-omega0", "payload-change"):
+        assert name in SCENARIOS
+        assert name in out
+
+
+def test_simulate_json_has_the_documented_summary(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--scenario", "paper-exp1", "--seed", "3", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)  # strict JSON: NaN would not parse as a number here
+    for key in (
+        "omega0_true", "omega0_initial", "omega0_estimate", "t_update", "t_within_1pct", "identifications",
+        "controller_initial", "controller_updated", "feedforward", "rms_tip_error_after_update",
+        "max_abs_voltage", "saturated_fraction",
+    ):  # fmt: skip
+        assert key in s, key
+    assert s["omega0_initial"] == 9.0
+    assert s["t_update"] == pytest.approx(0.5)
+    # Within 1% by Delta is the issue's acceptance figure (METHOD-NOTES: ~0.3% is typical).
+    assert abs(s["omega0_estimate"] / s["omega0_true"] - 1.0) < 0.01
+    for loop in ("outer", "inner"):
+        assert set(s["controller_initial"][loop]) == {"num", "den"}
+    assert s["controller_initial"]["outer"]["den"] == [1.0, 30.0]
+    assert set(s["feedforward"]) >= {"inv_A", "B_over_A"}
+    ident = s["identifications"][0]
+    assert set(ident) >= {"t_start", "t_update", "omega0_estimate", "omega0_true"}
+
+
+def test_simulate_csv_has_a_row_per_sample_at_full_precision(tmp_path: Path) -> None:
+    out = tmp_path / "run.csv"
+    assert main(["simulate", "--scenario", "fixed-omega0", "--csv", str(out), "--set", "run.duration=0.2"]) == 0
+    with out.open() as f:
+        rows = list(csv.reader(f))
+    assert tuple(rows[0]) == COLUMNS
+    assert len(rows) - 1 == 100  # 0.2 s at 2 ms
+    t = [float(r[0]) for r in rows[1:]]
+    assert t[1] - t[0] == pytest.approx(0.002, abs=1e-15)
+    # repr() round-trips: a value re-read equals the float that was written
+    theta = [float(r[COLUMNS.index("theta_t_true")]) for r in rows[1:]]
+    assert any(len(r[COLUMNS.index("theta_t_true")]) > 12 for r in rows[2:])
+    assert all(math.isfinite(v) for v in theta)
+
+
+def test_simulate_plot_writes_a_png(tmp_path: Path) -> None:
+    out = tmp_path / "fig.png"
+    assert main(["simulate", "--scenario", "paper-exp2", "--plot", str(out), "--set", "run.duration=1.0"]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(
+    ("setting", "names"),
+    [
+        ("plant.tip_mass=-0.01", ["plant.tip_mass", "[0.001, 1] kg"]),
+        ("plant.tip_mass=abc", ["plant.tip_mass", "expected a number"]),
+        ("sensors.encoder_resolution=nan", ["sensors.encoder_resolution", "finite"]),
+        ("controller.adapt=maybe", ["controller.adapt", "true or false"]),
+        ("estimator.delta=100", ["estimator.delta", "[0.01, 10] s"]),
+        ("plant.no_such_thing=1", ["plant.no_such_thing", "unknown parameter"]),
+        ("noequals", ["KEY=VALUE"]),
+    ],
+)
+def test_bad_settings_exit_nonzero_naming_the_key(
+    setting: str, names: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) if "=" not in setting else contextlib.nullcontext():
+        code = main(["simulate", "--set", setting, "--json"])
+        assert code == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""  # nothing half-printed on stdout
+    for name in names:
+        assert name in captured.err
+
+
+def test_unknown_scenario_names_the_known_ones(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--scenario", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert "nope" in err and "paper-exp1" in err
