@@ -1,0 +1,48 @@
+"""Which controls are enabled when, and that slider spans respect PARAM_SPECS."""
+
+from __future__ import annotations
+
+import pytest
+
+from flexarm_core import PARAM_SPECS
+from web.controls import BUTTONS, PARAM_CONTROLS, enabled_controls, nested, nested_value
+from web.source import PHASES
+
+
+@pytest.mark.parametrize("phase", PHASES)
+def test_viewer_gets_nothing(phase: str) -> None:
+    assert not any(enabled_controls(phase, operator=False, backend="simulated").values())  # type: ignore[arg-type]
+
+
+def test_phase_table() -> None:
+    idle = enabled_controls("idle", operator=True, backend="simulated")
+    assert idle["start"] and not idle["stop"] and not idle["payload"] and not idle["reidentify"]
+    assert all(idle[c.key] for c in PARAM_CONTROLS) and idle["scenario"]
+    running = enabled_controls("running", operator=True, backend="simulated")
+    assert running["stop"] and running["payload"] and running["reidentify"] and not running["start"]
+    assert not running["scenario"] and not running["reset"]
+    assert running["controller.outer_pole"] and not running["plant.tip_mass"]
+    fault = enabled_controls("fault", operator=True, backend="simulated")
+    assert {k for k, v in fault.items() if v} == {"reset", "estop"}
+    hardware = enabled_controls("running", operator=True, backend="udp-bridge")
+    assert not hardware["payload"] and hardware["stop"]
+
+
+@pytest.mark.parametrize("phase", PHASES)
+def test_emergency_stop_always_available_to_operator(phase: str) -> None:
+    state = enabled_controls(phase, operator=True, backend="udp-bridge")  # type: ignore[arg-type]
+    assert state["estop"] and set(BUTTONS) <= set(state)
+
+
+@pytest.mark.parametrize("control", PARAM_CONTROLS, ids=lambda c: c.key)
+def test_slider_spans_inside_param_specs(control: object) -> None:
+    spec = PARAM_SPECS[control.key]  # type: ignore[attr-defined]
+    low, high = control.span()  # type: ignore[attr-defined]
+    assert spec.low is not None and spec.high is not None
+    assert spec.low <= low < high <= spec.high
+
+
+def test_nested_keys_round_trip() -> None:
+    params = nested("plant.tip_mass", 0.03)
+    assert params == {"plant": {"tip_mass": 0.03}}
+    assert nested_value(params, "plant.tip_mass") == 0.03 and nested_value(params, "run.duration") is None

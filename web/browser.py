@@ -1,0 +1,112 @@
+"""Headless Chromium (Debian's ``chromium`` package) driven by Playwright, for the browser
+tests and :mod:`web.screenshot`. Playwright's own browser download is not used."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+CHROMIUM_PATH = os.environ.get("FLEXARM_CHROMIUM", "/usr/bin/chromium")
+CHROMIUM_ARGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    # WebGL without a GPU: software rasteriser, so the three.js canvas renders.
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+)
+
+
+def chromium_available() -> bool:
+    """True when the browser binary and the Playwright package are both present."""
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return False
+    return os.path.exists(CHROMIUM_PATH) or shutil.which(CHROMIUM_PATH) is not None
+
+
+class Chromium:
+    """Launches browsers from one Playwright instance; each :meth:`new_context` is a separate
+    Chromium process with its own fresh profile (a "second browser", not a second tab)."""
+
+    def __init__(self, playwright: Any, *, width: int, height: int) -> None:
+        self._playwright = playwright
+        self._viewport = {"width": width, "height": height}
+        self._opened: list[tuple[Any, str]] = []
+
+    def new_context(self) -> Any:
+        """A fresh persistent browser context; call ``.new_page()`` on it."""
+        profile = tempfile.mkdtemp(prefix="flexarm-chromium-")
+        context = self._playwright.chromium.launch_persistent_context(
+            profile, executable_path=CHROMIUM_PATH, headless=True, args=list(CHROMIUM_ARGS),
+            viewport=self._viewport,
+        )
+        self._opened.append((context, profile))
+        return context
+
+    def close(self) -> None:
+        """Close every browser opened here and delete their profiles."""
+        for context, profile in reversed(self._opened):
+            try:
+                context.close()
+            finally:
+                shutil.rmtree(profile, ignore_errors=True)
+        self._opened.clear()
+
+
+@contextmanager
+def chromium(*, width: int = 1600, height: int = 900) -> Iterator[Chromium]:
+    """Playwright with Debian's Chromium; browsers get a ``width`` x ``height`` px viewport."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        launcher = Chromium(pw, width=width, height=height)
+        try:
+            yield launcher
+        finally:
+            launcher.close()
+
+
+@contextmanager
+def chromium_context(*, width: int = 1600, height: int = 900) -> Iterator[Any]:
+    """One fresh browser context (see :class:`Chromium`), closed on exit."""
+    with chromium(width=width, height=height) as launcher:
+        yield launcher.new_context()
+
+
+
+
+def wait_for(predicate: Callable[[], object], *, timeout_s: float, what: str, poll_s: float = 0.05) -> None:
+    """Poll ``predicate()`` every ``poll_s`` s until it is truthy; TimeoutError naming ``what``."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+        time.sleep(poll_s)
+
+#: Counts, per animation frame, how often the first uPlot's data array was replaced.
+COUNT_PLOT_UPDATES_JS = """(seconds) => new Promise((resolve) => {
+  const plots = Object.values(window.__viserTestpoints.uplots);
+  let last = plots[0].chart.data[0], updates = 0, frames = 0;
+  const t0 = performance.now();
+  function tick() {
+    frames += 1;
+    const now = plots[0].chart.data[0];
+    if (now !== last) { updates += 1; last = now; }
+    const dt = (performance.now() - t0) / 1000;
+    if (dt < seconds) { requestAnimationFrame(tick); return; }
+    resolve({seconds: dt, plot_updates_per_s: updates / dt, animation_frames_per_s: frames / dt});
+  }
+  requestAnimationFrame(tick);
+})"""

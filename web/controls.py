@@ -1,0 +1,218 @@
+"""Operator controls, one set per browser, so each browser can be operator or viewer.
+
+Every control only enqueues a command with ``source.send`` (GUI callbacks run on viser's
+thread pool); the values shown are synced back from the source's snapshot, so all
+browsers and the REST API see one state. Which controls are enabled follows from the
+phase, the backend and the operator flag (:func:`enabled_controls`, pure).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import viser
+
+from flexarm_core import PARAM_SPECS
+from web.source import MODES, Command, DashboardSource, Mode, Phase, Snapshot
+
+#: After a browser moves a control, snapshot values do not overwrite it for this long (s),
+#: so a slider being dragged does not jump back while the source catches up.
+HOLD_OFF_S = 1.0
+
+
+@dataclass(frozen=True)
+class ParamControl:
+    """A slider for one dotted parameter key; ``low``/``high`` is the slider span (clipped to
+    the key's PARAM_SPECS range); ``live`` means it may change while a run is going."""
+
+    key: str
+    label: str
+    low: float
+    high: float
+    step: float
+    live: bool
+
+    def span(self) -> tuple[float, float]:
+        """Slider span within the allowed range of ``PARAM_SPECS[key]``."""
+        spec = PARAM_SPECS[self.key]
+        assert spec.low is not None and spec.high is not None
+        return max(self.low, spec.low), min(self.high, spec.high)
+
+
+PARAM_CONTROLS: tuple[ParamControl, ...] = (
+    ParamControl("plant.tip_mass", "tip mass (kg)", 0.005, 0.2, 0.0005, live=False),
+    ParamControl("controller.omega0_initial", "ω0 guess (rad/s)", 2.0, 40.0, 0.1, live=False),
+    ParamControl("controller.outer_pole", "outer pole a (rad/s)", 1.0, 60.0, 0.5, live=True),
+    ParamControl("controller.inner_pole", "inner pole p (rad/s)", 20.0, 450.0, 1.0, live=True),
+    ParamControl("estimator.delta", "Δ freeze (s)", 0.05, 2.0, 0.01, live=False),
+    ParamControl("sensors.torque_noise_std", "gauge noise (N m)", 0.0, 1e-4, 1e-6, live=True),
+)
+
+BUTTONS = ("start", "stop", "reset", "estop", "payload", "reidentify")
+
+
+def enabled_controls(phase: Phase, *, operator: bool, backend: str) -> dict[str, bool]:
+    """Which controls make sense now. Keys: the :data:`BUTTONS`, ``scenario``, ``mode``,
+    ``payload_mass`` and every :data:`PARAM_CONTROLS` key. A viewer gets all False;
+    the emergency stop is always available to an operator."""
+    running = phase == "running"
+    configurable = phase in ("idle", "stopped")
+    simulated = backend == "simulated"
+    state = {
+        "start": phase in ("idle", "stopped"),
+        "stop": running,
+        "reset": phase in ("stopped", "fault"),
+        "estop": True,
+        "payload": running and simulated,
+        "payload_mass": running and simulated,
+        "reidentify": running,
+        "scenario": configurable,
+        "mode": configurable,
+    }
+    for control in PARAM_CONTROLS:
+        state[control.key] = configurable or (running and control.live)
+    return {k: (v and operator) for k, v in state.items()}
+
+
+def nested_value(params: dict[str, dict[str, Any]], key: str) -> Any:
+    """``params["plant"]["tip_mass"]`` for ``key = "plant.tip_mass"`` (None if absent)."""
+    group, name = key.split(".", 1)
+    return params.get(group, {}).get(name)
+
+
+def nested(key: str, value: Any) -> dict[str, dict[str, Any]]:
+    """``{"plant": {"tip_mass": value}}`` for ``key = "plant.tip_mass"``."""
+    group, name = key.split(".", 1)
+    return {group: {name: value}}
+
+
+class ClientControls:
+    """The control folder of one browser (built in ``gui``, that client's GUI API)."""
+
+    def __init__(self, gui: viser.GuiApi, source: DashboardSource, *, operator: bool, order: float) -> None:
+        self._source = source
+        self._lock = threading.Lock()
+        self._edited_at: dict[str, float] = {}
+        self.operator = operator
+        snap = source.snapshot()
+        with gui.add_folder("Run", order=order):
+            self._viewer_note = gui.add_markdown(
+                "*Viewer mode: controls are read-only.*", visible=not operator
+            )
+            self._buttons: dict[str, viser.GuiButtonHandle] = {
+                "start": gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY),
+                "stop": gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP),
+                "reset": gui.add_button("Reset", icon=viser.Icon.REFRESH),
+                "estop": gui.add_button("Emergency stop", color="red", icon=viser.Icon.ALERT_OCTAGON),
+            }
+            scenarios = source.scenarios() or [snap["scenario"]]
+            initial = snap["scenario"] if snap["scenario"] in scenarios else scenarios[0]
+            self.scenario = gui.add_dropdown("Scenario", scenarios, initial_value=initial)
+            self.mode = gui.add_dropdown("Mode", MODES, initial_value=snap["mode"])
+        with gui.add_folder("Parameters", order=order + 0.1):
+            self.params: dict[str, viser.GuiSliderHandle[float]] = {}
+            for control in PARAM_CONTROLS:
+                low, high = control.span()
+                value = nested_value(snap["params"], control.key)
+                value = low if value is None else min(max(float(value), low), high)
+                self.params[control.key] = gui.add_slider(
+                    control.label, low, high, control.step, value, hint=PARAM_SPECS[control.key].doc
+                )
+        with gui.add_folder("During the run", order=order + 0.2):
+            spec = PARAM_SPECS["payload.new_tip_mass"]
+            new_mass = nested_value(snap["params"], "payload.new_tip_mass")
+            self.payload_mass = gui.add_number(
+                "new tip mass (kg)", float(new_mass if new_mass is not None else 0.055),
+                min=spec.low, max=spec.high, step=0.0005, hint=spec.doc,
+            )
+            self._buttons["payload"] = gui.add_button("Change payload now", icon=viser.Icon.WEIGHT)
+            self._buttons["reidentify"] = gui.add_button("Re-identify", icon=viser.Icon.ZOOM_QUESTION)
+        self._wire()
+        self.sync(snap)
+
+    # -- commands (thread pool) -------------------------------------------------------
+    def _send(self, command: Command) -> None:
+        if self.operator:  # a viewer's browser could still post events; ignore them
+            self._source.send(command)
+
+    def _start_command(self) -> Command:
+        params: dict[str, dict[str, Any]] = {}
+        for key, handle in self.params.items():
+            group, name = key.split(".", 1)
+            params.setdefault(group, {})[name] = float(handle.value)
+        mode: Mode = "fast" if self.mode.value == "fast" else "realtime"
+        return {"type": "start", "scenario": str(self.scenario.value), "params": params, "mode": mode}
+
+    def _wire(self) -> None:
+        b = self._buttons
+        b["start"].on_click(lambda _: self._send(self._start_command()))
+        b["stop"].on_click(lambda _: self._send({"type": "stop"}))
+        b["reset"].on_click(lambda _: self._send({"type": "reset"}))
+        b["estop"].on_click(lambda _: self._send({"type": "estop"}))
+        b["reidentify"].on_click(lambda _: self._send({"type": "reidentify"}))
+        b["payload"].on_click(
+            lambda _: self._send({"type": "payload", "tip_mass": float(self.payload_mass.value)})
+        )
+
+        @self.scenario.on_update
+        def _(event: viser.GuiEvent[Any]) -> None:
+            if event.client is not None:
+                self._touch("scenario")
+                self._send({"type": "select_scenario", "scenario": str(self.scenario.value)})
+
+        for key, handle in self.params.items():
+            handle.on_update(self._param_callback(key, handle))
+
+    def _param_callback(self, key: str, handle: viser.GuiSliderHandle[float]) -> Any:
+        def on_update(event: viser.GuiEvent[Any]) -> None:
+            if event.client is None:  # our own sync from the snapshot
+                return
+            self._touch(key)
+            self._send({"type": "set_params", "params": nested(key, float(handle.value))})
+
+        return on_update
+
+    def _touch(self, name: str) -> None:
+        with self._lock:
+            self._edited_at[name] = time.monotonic()
+
+    def _recently_edited(self, name: str) -> bool:
+        with self._lock:
+            return time.monotonic() - self._edited_at.get(name, -math.inf) < HOLD_OFF_S
+
+    # -- sync (dashboard thread) ------------------------------------------------------
+    def sync(self, snap: Snapshot) -> None:
+        """Enable/disable for the phase and show the source's values; sends only changes."""
+        state = enabled_controls(snap["phase"], operator=self.operator, backend=snap["backend"])
+        for name, button in self._buttons.items():
+            _set_disabled(button, not state[name])
+        _set_disabled(self.scenario, not state["scenario"])
+        _set_disabled(self.mode, not state["mode"])
+        _set_disabled(self.payload_mass, not state["payload_mass"])
+        if self._viewer_note.visible == self.operator:
+            self._viewer_note.visible = not self.operator
+        for key, handle in self.params.items():
+            _set_disabled(handle, not state[key])
+            value = nested_value(snap["params"], key)
+            if value is not None and not self._recently_edited(key):
+                low, high = (handle.min, handle.max)
+                clipped = min(max(float(value), low), high)
+                if not math.isclose(clipped, handle.value, rel_tol=1e-9, abs_tol=1e-12):
+                    assign_value(handle, clipped)
+        if snap["scenario"] in self.scenario.options and not self._recently_edited("scenario"):
+            assign_value(self.scenario, snap["scenario"])
+
+
+def _set_disabled(handle: Any, disabled: bool) -> None:
+    if handle.disabled != disabled:
+        handle.disabled = disabled
+
+
+def assign_value(handle: Any, value: Any) -> None:
+    """``handle.value = value``: viser's generic ``value`` property types as read-only for mypy.
+    Callbacks see ``event.client is None`` for such server-side assignments."""
+    handle.value = value

@@ -1,0 +1,232 @@
+"""The dashboard: a viser server that shows a :class:`~web.source.DashboardSource`.
+
+One thread (``flexarm-dashboard``) reads the source about 30 times a second and pushes
+the scene, the plots, the status and the controls' state to every browser; it is the
+only writer of shared scene/plot state. GUI callbacks only enqueue commands. Nothing
+here ever waits on the control loop: the source's methods return at once.
+
+Run it against the fake source: ``python -m web.dashboard --port 8080``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+
+import viser
+
+from web.controls import ClientControls, assign_value
+from web.panel import ControllerPanel
+from web.plots import DEFAULT_WINDOW_S, MAX_RETAINED_S, Plots, TelemetryBuffer
+from web.scene import RigScene
+from web.source import DashboardSource, FloatArray
+
+log = logging.getLogger(__name__)
+FRAME_RATE_HZ = 30.0  # scene, status and controls
+PLOT_EVERY = 2  # plots at 15 Hz: each push is ~40 kB per browser, and uPlot scrolls smoothly at 15 Hz
+
+
+@dataclass
+class FrameStats:
+    """Counters of the dashboard thread since start (frames run, plot pushes, scene pushes,
+    and the time the last frame took in s)."""
+
+    frames: int = 0
+    plot_updates: int = 0
+    scene_updates: int = 0
+    last_frame_s: float = 0.0
+    errors: int = 0
+
+
+@dataclass
+class DashboardHandle:
+    """A running dashboard: ``port`` it listens on, ``stop()`` to shut it down."""
+
+    server: viser.ViserServer
+    port: int
+    stats: FrameStats
+    _dashboard: Dashboard = field(repr=False)
+
+    def stop(self) -> None:
+        """Stop the frame thread and the viser server."""
+        self._dashboard.stop()
+
+    @property
+    def scene(self) -> RigScene:
+        """The rig's scene objects (for tests and embedding)."""
+        return self._dashboard.scene
+
+    def set_display(self, *, exaggeration: float | None = None, window_s: float | None = None) -> None:
+        """Set the shared display settings: deflection exaggeration (1 = true scale) and the
+        plots' rolling window in s."""
+        if exaggeration is not None:
+            assign_value(self._dashboard.exaggeration, exaggeration)
+        if window_s is not None:
+            assign_value(self._dashboard.window_s, window_s)
+
+    def set_operator(self, enabled: bool, *, client_id: int | None = None) -> None:
+        """Make one browser (or all, and the default for new ones) operator or viewer."""
+        self._dashboard.set_operator(enabled, client_id=client_id)
+
+
+class Dashboard:
+    """Builds the GUI and the scene on ``server`` and runs the frame thread."""
+
+    def __init__(
+        self, server: viser.ViserServer, source: DashboardSource, *, operator: bool, frame_rate_hz: float
+    ) -> None:
+        self.server, self.source, self.operator = server, source, operator
+        self.period_s = 1.0 / frame_rate_hz
+        self.stats = FrameStats()
+        self.buffer = TelemetryBuffer()
+        self._clients: dict[int, ClientControls] = {}
+        self._clients_lock = threading.Lock()
+        self._stop = threading.Event()
+
+        gui = server.gui
+        gui.configure_theme(control_width="medium", show_share_button=False, brand_color=(25, 113, 194))
+        gui.set_panel_label("flexarm: flexible arm lab")
+        gui.main_panel.dock_left()
+        self.panel = ControllerPanel(gui, status_order=0.0, panel_order=5.0)
+        plots_panel = gui.add_panel()
+        with plots_panel.add_tab("Plots", viser.Icon.CHART_LINE):
+            self.plots = Plots(gui)
+            with gui.add_folder("Display"):
+                self.exaggeration = gui.add_slider(
+                    "deflection ×", 1.0, 20.0, 0.5, 5.0,
+                    hint="Multiplies the drawn beam deflection (θt − θm and θt* − θm); 1 = true scale",
+                )
+                self.window_s = gui.add_slider(
+                    "plot window (s)", 1.0, MAX_RETAINED_S, 0.5, DEFAULT_WINDOW_S,
+                    hint="Rolling window of the plots",
+                )
+        plots_panel.dock_right()
+        plots_panel.set_width(560)
+        self.scene = RigScene(server)
+        self._last_comparison: dict[str, FloatArray] | None = None
+        self._last_pose: tuple[float, ...] = ()
+        self._last_plot_key: tuple[object, ...] = ()
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+        self._thread = threading.Thread(target=self._run, name="flexarm-dashboard", daemon=True)
+        self._thread.start()
+
+    # -- clients ------------------------------------------------------------------------
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        controls = ClientControls(client.gui, self.source, operator=self.operator, order=10.0)
+        with self._clients_lock:
+            self._clients[client.client_id] = controls
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._clients_lock:
+            self._clients.pop(client.client_id, None)
+
+    def set_operator(self, enabled: bool, *, client_id: int | None = None) -> None:
+        with self._clients_lock:
+            if client_id is None:
+                self.operator = enabled
+                targets = list(self._clients.values())
+            else:
+                targets = [self._clients[client_id]] if client_id in self._clients else []
+        for controls in targets:
+            controls.operator = enabled
+
+    # -- the frame thread ---------------------------------------------------------------
+    def _run(self) -> None:
+        deadline = time.monotonic()
+        while not self._stop.is_set():
+            started = time.monotonic()
+            try:
+                self._frame()
+            except Exception:  # a view must not die of one bad snapshot
+                self.stats.errors += 1
+                log.exception("dashboard frame failed")
+            self.stats.frames += 1
+            self.stats.last_frame_s = time.monotonic() - started
+            deadline += self.period_s
+            now = time.monotonic()
+            if deadline < now:  # overran: skip ahead rather than burst
+                deadline = now
+            self._stop.wait(deadline - now)
+
+    def _frame(self) -> None:
+        snap = self.source.snapshot()
+        if snap["run_id"] != self.buffer.run_id:
+            self.buffer.clear(snap["run_id"])
+        last_seq, chunk = self.source.telemetry(self.buffer.last_seq)
+        self.buffer.extend(last_seq, chunk)
+
+        pose = (snap["theta_m"], snap["theta_t"], snap["theta_t_ref"], float(self.exaggeration.value))
+        if pose != self._last_pose:
+            self._last_pose = pose
+            self.scene.update(*pose[:3], exaggeration=pose[3])
+            self.stats.scene_updates += 1
+
+        comparison = self.source.comparison()
+        plot_key = (snap["run_id"], self.buffer.last_seq, len(self.buffer), float(self.window_s.value),
+                    id(comparison), len(snap["identifications"]),
+                    tuple(i["t_update"] for i in snap["identifications"]))
+        if plot_key != self._last_plot_key and self.stats.frames % PLOT_EVERY == 0:
+            self._last_plot_key = plot_key
+            self.plots.update(snap, self.buffer.window(float(self.window_s.value)), comparison)
+            self.stats.plot_updates = self.plots.updates_sent
+        self.plots.update_readout(snap)
+        self.panel.update(snap)
+        with self._clients_lock:
+            clients = list(self._clients.values())
+        for controls in clients:
+            controls.sync(snap)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.server.stop()
+
+
+def start_dashboard(
+    source: DashboardSource,
+    *,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    operator: bool = True,
+    frame_rate_hz: float = FRAME_RATE_HZ,
+    verbose: bool = False,
+) -> DashboardHandle:
+    """Serve the dashboard for ``source`` on ``host:port`` (``port=0``: any free port).
+
+    ``operator=False`` starts every browser as a read-only viewer. Returns at once; the
+    handle's ``port`` is the port actually bound.
+    """
+    server = viser.ViserServer(host=host, port=port, verbose=verbose)
+    dashboard = Dashboard(server, source, operator=operator, frame_rate_hz=frame_rate_hz)
+    return DashboardHandle(server=server, port=server.get_port(), stats=dashboard.stats, _dashboard=dashboard)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Serve the dashboard over the fake source until interrupted."""
+    from web.fake_source import FakeSource
+
+    parser = argparse.ArgumentParser(description="flexarm dashboard over the fake source (development)")
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--port", type=int, default=8080)
+    parser.add_argument("--viewer", action="store_true", help="read-only viewer mode")
+    args = parser.parse_args(argv)
+    source = FakeSource()
+    handle = start_dashboard(source, host=args.host, port=args.port, operator=not args.viewer)
+    print(f"flexarm dashboard on http://{args.host}:{handle.port}/  (Ctrl-C to stop)")
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        handle.stop()
+        source.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

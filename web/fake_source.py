@@ -1,0 +1,247 @@
+"""A self-contained :class:`~web.source.DashboardSource` for tests and development.
+
+It runs the real closed loop (``flexarm_core.RunSession`` on the simulated arm) in a
+background thread paced to wall-clock time (``speed`` x real time, or all at once in
+``fast`` mode), so every command of the protocol does what the server's will. It is not
+the server's real-time loop: pacing is a 10 ms tick that catches up in batches, and the
+"loop timing" it reports is the lateness of those ticks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import queue
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from flexarm_core import (
+    SCENARIOS,
+    AdaptiveController,
+    Config,
+    ParamError,
+    RunSession,
+    apply_overrides,
+    config_to_nested,
+    scenario_config,
+    simulate,
+)
+from flexarm_core.params import flatten
+from web.source import (
+    TELEMETRY_COLUMNS,
+    Command,
+    FloatArray,
+    Identification,
+    Mode,
+    Phase,
+    Snapshot,
+    empty_telemetry,
+)
+
+DEFAULT_SCENARIO = "paper-exp1"
+
+
+class FakeSource:
+    """Simulated arm behind the dashboard protocol.
+
+    ``speed`` scales run time against wall time (1 = real time); ``pause_at`` (s of run time)
+    holds a realtime run at that instant, still "running" (for screenshots); ``tick_s`` is
+    the pacing period in s; ``retain_s`` how much telemetry is kept.
+    """
+
+    def __init__(
+        self, *, speed: float = 1.0, pause_at: float | None = None, seed: int = 0,
+        tick_s: float = 0.01, retain_s: float = 120.0, scenario: str = DEFAULT_SCENARIO,
+    ) -> None:
+        self.speed, self.pause_at, self.seed, self.tick_s, self.retain_s = speed, pause_at, seed, tick_s, retain_s
+        self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._run_ids = itertools.count(1)
+        self._phase: Phase = "idle"
+        self._mode: Mode = "realtime"
+        self._scenario = scenario
+        self._pending: Config = scenario_config(scenario)
+        self._idle_controller = AdaptiveController(self._pending)
+        self._session: RunSession | None = None
+        self._run_id = "run-0"
+        self._fault: str | None = None
+        self._comparison: dict[str, FloatArray] | None = None
+        self._seq = 0  # sequence number of the newest sample ever produced
+        self._chunks: deque[tuple[int, np.ndarray]] = deque()  # (seq of first row, rows)
+        self._lateness_us: deque[float] = deque(maxlen=2000)
+        self._missed = 0
+        self._start_wall = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="fake-source", daemon=True)
+        self._thread.start()
+
+    # -- DashboardSource ----------------------------------------------------------------
+    def scenarios(self) -> list[str]:
+        return list(SCENARIOS)
+
+    def send(self, command: Command) -> None:
+        self._commands.put(command)
+
+    def comparison(self) -> dict[str, FloatArray] | None:
+        with self._lock:
+            return self._comparison
+
+    def telemetry(self, since_seq: int) -> tuple[int, dict[str, FloatArray]]:
+        with self._lock:
+            parts = [rows[max(0, since_seq + 1 - first):] for first, rows in self._chunks
+                     if first + len(rows) - 1 > since_seq]
+            last = self._seq
+        if not parts:
+            return last, empty_telemetry()
+        rows = np.concatenate(parts)
+        return last, {name: rows[:, i].copy() for i, name in enumerate(TELEMETRY_COLUMNS)}
+
+    def snapshot(self) -> Snapshot:
+        with self._lock:
+            session = self._session
+            controller = session.controller if session else self._idle_controller
+            config = session.config if session else self._pending
+            out = controller.out
+            truth = session.backend.truth() if session else None
+            lateness = np.asarray(self._lateness_us) if self._lateness_us else np.zeros(1)
+            tfs = controller.transfer_functions()
+            identifications: list[Identification] = [
+                {"t_start": i.t_start, "t_update": i.t_update, "omega0_estimate": i.omega0_estimate}
+                for i in controller.identifications
+            ] if session else []
+            estimate = out.omega0_estimate if session and math.isfinite(out.omega0_estimate) else None
+            ff = controller.feedforward()
+            return {
+                "phase": self._phase, "mode": self._mode, "run_id": self._run_id,
+                "t": out.t if session else 0.0,
+                "theta_m": out.theta_m if session else 0.0,
+                "theta_t": (truth[0] if truth else out.theta_t) if session else 0.0,
+                "theta_t_ref": out.theta_t_ref if session else 0.0,
+                "u": out.u if session else 0.0,
+                "omega0_estimate": estimate,
+                "omega0_used": float(controller.omega0),
+                "omega0_true": truth[1] if truth else config.plant.omega0,
+                "omega0_initial": config.controller.omega0_initial,
+                "estimator_status": out.estimator_status if session else "not_ready",  # type: ignore[typeddict-item]
+                "identifications": identifications,
+                "controller": {
+                    "outer": {"num": tfs["outer"]["num"], "den": tfs["outer"]["den"]},
+                    "inner": {"num": tfs["inner"]["num"], "den": tfs["inner"]["den"]},
+                    "feedforward": {"inv_A": ff["inv_A"], "B_over_A": ff["B_over_A"],
+                                    "inv_omega0_sq": ff["inv_omega0_sq"]},
+                },
+                "timing": {"p50_us": float(np.percentile(lateness, 50)), "p99_us": float(np.percentile(lateness, 99)),
+                           "max_us": float(lateness.max()), "missed": self._missed},
+                "backend": "simulated", "fault_reason": self._fault,
+                "params": config_to_nested(config), "scenario": self._scenario,
+            }
+
+    def close(self) -> None:
+        """Stop the background thread."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+    # -- the loop -----------------------------------------------------------------------
+    def _loop(self) -> None:
+        deadline = time.monotonic()
+        while not self._stop.is_set():
+            deadline += self.tick_s
+            now = time.monotonic()
+            if deadline < now - self.tick_s:  # fell behind by more than a tick: skip ahead
+                self._missed += int((now - deadline) / self.tick_s)
+                deadline = now
+            self._stop.wait(max(0.0, deadline - now))
+            self._lateness_us.append(max(0.0, time.monotonic() - deadline) * 1e6)
+            while True:
+                try:
+                    command = self._commands.get_nowait()
+                except queue.Empty:
+                    break
+                with self._lock:
+                    self._handle(command)
+            self._advance()
+
+    def _advance(self) -> None:
+        with self._lock:
+            session = self._session
+            if self._phase != "running" or session is None:
+                return
+            if self._mode == "fast":
+                target = session.config.run.duration
+            else:
+                target = (time.monotonic() - self._start_wall) * self.speed
+                if self.pause_at is not None:
+                    target = min(target, self.pause_at)
+            rows = []
+            while session.t < target - 1e-12 and not session.done:
+                s = session.step()
+                truth = session.backend.truth()
+                theta_t, omega0_true = truth if truth else (s.theta_t, math.nan)
+                rows.append((s.t, s.theta_m, theta_t, s.theta_t_ref, s.u, s.omega0_estimate,
+                             s.omega0_used, omega0_true))
+            if rows:
+                self._chunks.append((self._seq + 1, np.asarray(rows, dtype=np.float64)))
+                self._seq += len(rows)
+                while self._chunks and self._chunks[0][1][-1, 0] < rows[-1][0] - self.retain_s:
+                    self._chunks.popleft()
+            if session.done:
+                self._phase = "stopped"
+
+    def _new_run(self, run_id: str | None = None) -> None:
+        self._run_id = run_id or f"run-{next(self._run_ids)}"
+        self._chunks.clear()
+
+    def _handle(self, command: Command) -> None:
+        kind = command["type"]
+        try:
+            if command["type"] == "start" and self._phase in ("idle", "stopped"):
+                config = apply_overrides(scenario_config(command["scenario"]), flatten(command["params"]))
+                self._scenario, self._mode, self._fault = command["scenario"], command["mode"], None
+                self._session = RunSession(config, seed=self.seed)
+                self._comparison = _fixed_omega0_run(config, self.seed)
+                self._new_run()
+                self._phase, self._start_wall = "running", time.monotonic()
+                self._lateness_us.clear()
+                self._missed = 0
+            elif kind == "stop" and self._phase == "running":
+                self._phase = "stopped"
+            elif kind == "reset":
+                self._phase, self._fault, self._session, self._comparison = "idle", None, None, None
+                self._new_run()
+            elif kind == "estop":
+                if self._session is not None:
+                    self._session.emergency_stop()
+                    self._session.step()  # 0 V goes out at once, not at the next tick
+                self._phase, self._fault = "fault", "emergency stop"
+            elif command["type"] == "payload" and self._session is not None and self._phase == "running":
+                self._session.change_payload(float(command["tip_mass"]))
+            elif kind == "reidentify" and self._session is not None and self._phase == "running":
+                self._session.reidentify()
+            elif command["type"] == "set_params":
+                flat = flatten(command["params"])
+                if self._session is not None and self._phase == "running":
+                    self._session.update_params(flat)
+                else:
+                    self._pending = apply_overrides(self._pending, flat)
+                    self._idle_controller = AdaptiveController(self._pending)
+            elif command["type"] == "select_scenario" and self._phase in ("idle", "stopped"):
+                self._pending = scenario_config(command["scenario"])
+                self._idle_controller = AdaptiveController(self._pending)
+                self._scenario = command["scenario"]
+        except (ParamError, KeyError) as exc:  # a rejected command changes nothing
+            self._last_error: str | None = str(exc)
+
+
+def _fixed_omega0_run(config: Config, seed: int) -> dict[str, FloatArray] | None:
+    """Fig. 6's comparison: the same run with adaptation off (None if it already is off)."""
+    if not config.controller.adapt:
+        return None
+    fixed = dataclasses.replace(config, controller=dataclasses.replace(config.controller, adapt=False))
+    columns: dict[str, Any] = simulate(fixed, seed=seed).columns
+    tip = columns["theta_t_true"] if np.isfinite(columns["theta_t_true"]).all() else columns["theta_t"]
+    return {"t": np.asarray(columns["t"], dtype=np.float64), "theta_t": np.asarray(tip, dtype=np.float64)}

@@ -1,0 +1,182 @@
+"""The controller shown in the paper's printed form, and the status line.
+
+Pure formatting (``format_coefficient``, ``format_polynomial``, ``format_transfer_function``)
+plus :class:`ControllerPanel`, which renders a :class:`~web.source.Snapshot` into two
+viser HTML elements and re-sends them only when the text changes.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import time
+from collections.abc import Sequence
+
+import viser
+
+from web.source import ControllerView, Snapshot
+
+MINUS = "\u2212"  # the paper prints a real minus sign
+_SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+#: How long a coefficient change stays highlighted (s), so a class sees the update happen.
+HIGHLIGHT_S = 2.5
+
+
+def _power_of_ten(exponent: int) -> str:
+    return "10" + str(exponent).translate(_SUPERSCRIPT)
+
+
+def format_coefficient(value: float) -> str:
+    """A coefficient's magnitude as the paper prints it (sign handled by the caller).
+
+    Whole numbers print bare (``30``); below 100 two decimals (``2.70``, ``17.65``);
+    up to 10^4 one decimal (``364.8``); from 10^4 three significant digits times a power
+    of ten (``5.61·10⁴``); below 0.1 three significant digits times 10⁻³ or another power
+    (``12.3·10⁻³``, as eq (42)).
+    """
+    x = abs(float(value))
+    if not math.isfinite(x):
+        return "?"
+    if x == 0.0:
+        return "0"
+    if x < 1e4 and abs(x - round(x)) < 1e-9 * max(1.0, x):
+        return str(round(x))
+    if x >= 1e4:
+        exponent = math.floor(math.log10(x))
+        mantissa = x / 10**exponent
+        if round(mantissa, 2) >= 10.0:
+            exponent, mantissa = exponent + 1, mantissa / 10
+        return f"{mantissa:.2f}·{_power_of_ten(exponent)}"
+    if x >= 100.0:
+        return f"{x:.1f}"
+    if x >= 0.1:
+        return f"{x:.2f}"
+    exponent = 3 * math.floor(math.log10(x) / 3)  # engineering: 10⁻³, 10⁻⁶, ...
+    return f"{x / 10**exponent:.3g}·{_power_of_ten(exponent)}"
+
+
+def format_polynomial(coefficients: Sequence[float], *, var: str = "s") -> str:
+    """``[2.7037, -17.654]`` -> ``"2.70 s − 17.65"``; highest power first, zeros skipped.
+    A polynomial with trailing zeros is printed factored, ``[1, 364.8, 0]`` -> ``"s (s + 364.8)"``."""
+    coeffs = [float(c) for c in coefficients]
+    trailing = 0
+    while len(coeffs) > 1 and coeffs[-1] == 0.0:
+        coeffs.pop()
+        trailing += 1
+    degree = len(coeffs) - 1
+    parts: list[str] = []
+    for i, c in enumerate(coeffs):
+        power = degree - i
+        if c == 0.0 and not (power == 0 and not parts):
+            continue
+        magnitude = format_coefficient(c)
+        if power == 0:
+            term = magnitude
+        else:
+            monomial = var if power == 1 else var + str(power).translate(_SUPERSCRIPT)
+            term = monomial if magnitude == "1" else f"{magnitude} {monomial}"
+        negative = c < 0
+        if not parts:
+            parts.append(MINUS + term if negative else term)
+        else:
+            parts.append(f"{MINUS if negative else '+'} {term}")
+    body = " ".join(parts) if parts else "0"
+    if trailing == 0:
+        return body
+    factor = var if trailing == 1 else var + str(trailing).translate(_SUPERSCRIPT)
+    return factor if body == "1" else f"{factor} ({body})"
+
+
+def format_transfer_function(num: Sequence[float], den: Sequence[float]) -> str:
+    """One-line ``"(num)/(den)"``, e.g. eq (41): ``"(2.70 s − 17.65)/(s + 30)"``."""
+    return f"({format_polynomial(num)})/({format_polynomial(den)})"
+
+
+def feedforward_lines(controller: ControllerView) -> tuple[str, str]:
+    """Eq (40) and eq (42)/(44) with the current gains, as plain text."""
+    ff = controller["feedforward"]
+    inner = f"u_c* = {format_coefficient(ff['inv_A'])} θ̈m* + {format_coefficient(ff['B_over_A'])} θ̇m*"
+    outer = f"θm* = {format_coefficient(ff['inv_omega0_sq'])} θ̈t* + θt*"
+    return inner, outer
+
+
+def _fraction_html(num: str, den: str) -> str:
+    return (
+        '<span style="display:inline-flex;flex-direction:column;align-items:center;'
+        'vertical-align:middle;margin:0 4px">'
+        f'<span style="padding:0 4px">{html.escape(num)}</span>'
+        f'<span style="border-top:1px solid currentColor;padding:0 4px">{html.escape(den)}</span>'
+        "</span>"
+    )
+
+
+def controller_html(snapshot: Snapshot, *, highlight: bool = False) -> str:
+    """The panel body: outer and inner GPI (eqs 28/35, printed as 41/43 and 39) and the
+    feedforward (36 -> 40, 23 -> 42/44) with the coefficients in ``snapshot``."""
+    ctl = snapshot["controller"]
+    outer, inner = ctl["outer"], ctl["inner"]
+    ff_inner, ff_outer = feedforward_lines(ctl)
+    accent = "color:#e8590c;font-weight:600" if highlight else ""
+    w_used = format_coefficient(snapshot["omega0_used"])
+    return (
+        '<div style="font-size:0.85em;line-height:1.9">'
+        f'<div>Outer loop, eq (28) tuned with ω0 = <b style="{accent}">{w_used}</b> rad/s</div>'
+        f'<div style="{accent}">(θm − θm*)/(θt* − θt) = '
+        f"{_fraction_html(format_polynomial(outer['num']), format_polynomial(outer['den']))}</div>"
+        f'<div style="{accent}">{html.escape(ff_outer)} <small>(eq 23)</small></div>'
+        "<div>Inner loop, eq (35)</div>"
+        "<div>(u_c − u_c*)/(θm* − θm) = "
+        f"{_fraction_html(format_polynomial(inner['num']), format_polynomial(inner['den']))}</div>"
+        f"<div>{html.escape(ff_inner)} <small>(eq 36)</small></div>"
+        "</div>"
+    )
+
+
+_PHASE_COLOURS = {"idle": "#868e96", "running": "#2f9e44", "stopped": "#1971c2", "fault": "#e03131"}
+
+
+def status_html(snapshot: Snapshot) -> str:
+    """One status block: phase, run time, estimator status, loop timing, backend, fault."""
+    phase = snapshot["phase"]
+    timing = snapshot["timing"]
+    fault = snapshot["fault_reason"]
+    lines = [
+        f'<b style="color:{_PHASE_COLOURS.get(phase, "#868e96")}" data-testid="phase">'
+        f"● {phase.upper()}</b> · {html.escape(snapshot['mode'])} · "
+        f"t = {snapshot['t']:.2f} s · {html.escape(snapshot['scenario'])}",
+        f"estimator: <b>{html.escape(snapshot['estimator_status'])}</b> · "
+        f"backend: {html.escape(snapshot['backend'])}",
+        f"loop lateness p50 {timing['p50_us']:.0f} µs · p99 {timing['p99_us']:.0f} µs · "
+        f"max {timing['max_us']:.0f} µs · missed {timing['missed']}",
+    ]
+    if fault:
+        lines.append(f'<b style="color:#e03131">fault: {html.escape(fault)}</b>')
+    return '<div style="font-size:0.85em;line-height:1.6">' + "<br>".join(lines) + "</div>"
+
+
+class ControllerPanel:
+    """Status line and controller panel in the current GUI container."""
+
+    def __init__(self, gui: viser.GuiApi, *, status_order: float, panel_order: float) -> None:
+        self._status = gui.add_html("", order=status_order)
+        with gui.add_folder("Controller (paper form)", order=panel_order):
+            self._controller = gui.add_html("")
+        self._last_coefficients: str = ""
+        self._changed_at = -math.inf
+
+    def update(self, snapshot: Snapshot) -> None:
+        """Refresh from ``snapshot``; sends to the browsers only what changed."""
+        coefficients = repr(snapshot["controller"])
+        now = time.monotonic()
+        if coefficients != self._last_coefficients:
+            if self._last_coefficients:
+                self._changed_at = now
+            self._last_coefficients = coefficients
+        highlight = now - self._changed_at < HIGHLIGHT_S
+        _set_if_changed(self._status, status_html(snapshot))
+        _set_if_changed(self._controller, controller_html(snapshot, highlight=highlight))
+
+
+def _set_if_changed(handle: viser.GuiHtmlHandle, content: str) -> None:
+    if handle.content != content:
+        handle.content = content

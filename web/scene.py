@@ -1,0 +1,106 @@
+"""The rig in 3D at true scale: base, motor hub, bent beam, tip disc and reference ghost.
+
+z is up; the beam turns in the plane z = 0 about the motor's vertical axis (Fig. 1, 3).
+Lengths are the rig's (Sec. IV-A): L = 0.5 m beam of 3 mm diameter, 90 mm tip disc.
+Only the beam, the hub angle and the two discs change per frame; :meth:`RigScene.update`
+sends them inside one ``atomic()`` block so a browser never sees a half-updated arm.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import viser
+
+from web.beam import (
+    LINK_LENGTH_M,
+    TIP_DISC_DIAMETER_M,
+    beam_points,
+    drawn_angles,
+    polyline_segments,
+)
+
+BEAM_DIAMETER_M = 0.003  # carbon-fibre rod, Sec. IV-A
+BEAM_SEGMENTS = 32
+DISC_HEIGHT_M = 0.012
+HUB_RADIUS_M = 0.018
+_BEAM_COLOUR = (40, 40, 40)
+
+
+def yaw_wxyz(theta: float) -> tuple[float, float, float, float]:
+    """Quaternion (w, x, y, z) of a rotation by ``theta`` rad about +z."""
+    return (math.cos(theta / 2.0), 0.0, 0.0, math.sin(theta / 2.0))
+
+
+def _ring_segments(radius_m: float, *, n: int = 96, z_m: float = 0.0) -> np.ndarray:
+    phi = np.linspace(0.0, 2.0 * math.pi, n + 1)
+    return polyline_segments(np.column_stack((radius_m * np.cos(phi), radius_m * np.sin(phi))), z_m=z_m)
+
+
+def _tick_segments(radius_m: float, *, step_deg: float = 15.0, z_m: float = 0.0) -> np.ndarray:
+    segs = []
+    for deg in np.arange(0.0, 360.0, step_deg):
+        phi = math.radians(deg)
+        inner = radius_m - (0.03 if deg % 90 == 0 else 0.015)
+        d = np.array([math.cos(phi), math.sin(phi), 0.0])
+        segs.append([inner * d + [0, 0, z_m], radius_m * d + [0, 0, z_m]])
+    return np.asarray(segs, dtype=np.float32)
+
+
+class RigScene:
+    """Scene objects of one rig under ``/rig``; ``exaggeration`` magnifies the drawn deflection."""
+
+    def __init__(self, server: viser.ViserServer, *, length_m: float = LINK_LENGTH_M) -> None:
+        self.length_m = length_m
+        scene = server.scene
+        self._server = server
+        scene.set_up_direction("+z")
+        # Looking at the half of the table the paper's moves (0 -> 1 rad) sweep.
+        server.initial_camera.position = (0.22, -0.68, 0.68)
+        server.initial_camera.look_at = (0.2, 0.2, -0.03)
+        server.initial_camera.fov = math.radians(50.0)
+        scene.add_grid("/rig/table", width=1.6, height=1.6, cell_size=0.1, position=(0.0, 0.0, -0.03))
+        scene.add_line_segments(
+            "/rig/protractor", _ring_segments(length_m, z_m=-0.025), (170, 170, 170), thickness=0.002
+        )
+        scene.add_line_segments(
+            "/rig/ticks", _tick_segments(length_m, z_m=-0.025), (150, 150, 150), thickness=0.002
+        )
+        for deg in (0, 90, 180, 270):
+            phi = math.radians(deg)
+            r = length_m + 0.05
+            scene.add_label(f"/rig/label_{deg}", f"{deg}°", position=(r * math.cos(phi), r * math.sin(phi), -0.025),
+                            anchor="center-center")
+        scene.add_cylinder("/rig/base", radius=0.032, height=0.09, color=(70, 76, 84), position=(0.0, 0.0, -0.06))
+        self.hub = scene.add_frame("/rig/hub", show_axes=False)
+        scene.add_cylinder("/rig/hub/shaft", radius=HUB_RADIUS_M, height=0.03, color=(150, 156, 164))
+        scene.add_box("/rig/hub/pointer", color=(230, 120, 30), dimensions=(0.03, 0.006, 0.031),
+                      position=(0.012, 0.0, 0.0))
+        self.beam = scene.add_line_segments(
+            "/rig/beam", self._segments(0.0, 0.0), _BEAM_COLOUR, thickness=BEAM_DIAMETER_M
+        )
+        radius = TIP_DISC_DIAMETER_M / 2.0
+        self.ghost = scene.add_cylinder(
+            "/rig/reference_tip", radius=radius, height=DISC_HEIGHT_M, color=(90, 160, 255),
+            opacity=0.35, position=(length_m, 0.0, 0.0), cast_shadow=False,
+        )
+        self.tip = scene.add_cylinder(
+            "/rig/tip", radius=radius, height=DISC_HEIGHT_M, color=(225, 95, 40), position=(length_m, 0.0, 0.0)
+        )
+        self.updates_sent = 0
+
+    def _segments(self, theta_m: float, theta_tip: float) -> np.ndarray:
+        points = beam_points(theta_m, theta_tip, length_m=self.length_m, n_points=BEAM_SEGMENTS + 1)
+        return polyline_segments(points, z_m=0.0)
+
+    def update(self, theta_m: float, theta_t: float, theta_t_ref: float, *, exaggeration: float = 1.0) -> None:
+        """Move the rig to hub angle ``theta_m``, tip ``theta_t`` and reference ``theta_t_ref`` (rad)."""
+        tip_angle, ref_angle = drawn_angles(theta_m, theta_t, theta_t_ref, exaggeration=exaggeration)
+        L = self.length_m
+        with self._server.atomic():
+            self.hub.wxyz = yaw_wxyz(theta_m)
+            self.beam.points = self._segments(theta_m, tip_angle)
+            self.tip.position = (L * math.cos(tip_angle), L * math.sin(tip_angle), 0.0)
+            self.ghost.position = (L * math.cos(ref_angle), L * math.sin(ref_angle), 0.0)
+        self.updates_sent += 1

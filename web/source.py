@@ -1,0 +1,194 @@
+"""The one interface between the dashboard and whatever runs the arm.
+
+The dashboard is a view: all state (phase, parameters, the run's signals) lives
+in a :class:`DashboardSource`. ``server`` implements it on top of its engine;
+:mod:`web.fake_source` implements it for tests and development. Every method
+must return quickly and must never wait on the control loop: the dashboard
+calls ``snapshot`` and ``telemetry`` about 30 times a second from one thread,
+and ``send`` from GUI callbacks on viser's thread pool.
+
+Units are SI throughout: angles in rad (link side, ``theta_m`` = motor angle / n),
+times in s, frequencies in rad/s, voltages in V, masses in kg.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal, Protocol, TypedDict, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+
+Phase = Literal["idle", "running", "stopped", "fault"]
+Mode = Literal["realtime", "fast"]
+EstimatorStatus = Literal["not_ready", "ready", "frozen", "failed"]
+
+PHASES: tuple[Phase, ...] = ("idle", "running", "stopped", "fault")
+MODES: tuple[Mode, ...] = ("realtime", "fast")
+
+#: Columns of :meth:`DashboardSource.telemetry`, each a float64 array of the same length.
+TELEMETRY_COLUMNS: tuple[str, ...] = (
+    "t",  # s, run time of the sample
+    "theta_m",  # rad, motor angle (link side)
+    "theta_t",  # rad, tip angle (true in simulation, eq (30) reconstruction on hardware)
+    "theta_t_ref",  # rad, tip reference theta_t*
+    "u",  # V, motor voltage written (after saturation)
+    "omega0_estimate",  # rad/s, estimator output; NaN while not ready
+    "omega0_used",  # rad/s, the value the controller is tuned with
+    "omega0_true",  # rad/s, the plant's true omega0; NaN on hardware
+)
+
+
+class Identification(TypedDict):
+    """One identification window: started at ``t_start`` s, controller updated at
+    ``t_update`` s (None while still running) with ``omega0_estimate`` rad/s (None until then)."""
+
+    t_start: float
+    t_update: float | None
+    omega0_estimate: float | None
+
+
+class TransferFunction(TypedDict):
+    """Polynomial coefficients in s, highest power first (numpy.polyval order)."""
+
+    num: list[float]
+    den: list[float]
+
+
+class Feedforward(TypedDict):
+    """Feedforward gains: eq (36)/(40) ``u_c* = inv_A θm*'' + B_over_A θm*'`` (1/A in V s^2/rad,
+    B/A in V s/rad) and eq (23)/(42)/(44) ``θm* = inv_omega0_sq θt*'' + θt*`` (s^2)."""
+
+    inv_A: float
+    B_over_A: float
+    inv_omega0_sq: float
+
+
+class ControllerView(TypedDict):
+    """The two-stage GPI with its current coefficients.
+
+    ``outer``: eq (28), (θm − θm*)/(θt* − θt) = (γ1 s + γ0)/(s + γ2): num [γ1, γ0], den [1, γ2].
+    ``inner``: eq (35), (u_c − u_c*)/(θm* − θm) = (α2 s² + α1 s + α0)/(s (s + α3)):
+    num [α2, α1, α0], den [1, α3, 0].
+    """
+
+    outer: TransferFunction
+    inner: TransferFunction
+    feedforward: Feedforward
+
+
+class Timing(TypedDict):
+    """Lateness of the control loop's periods against their absolute deadlines (µs) and
+    the number of missed periods since the run started."""
+
+    p50_us: float
+    p99_us: float
+    max_us: float
+    missed: int
+
+
+class Snapshot(TypedDict):
+    """The state of the source at one instant; cheap to build, returned by value."""
+
+    phase: Phase
+    mode: Mode
+    run_id: str  # changes whenever a new run starts or the run is reset
+    t: float  # s, run time of the latest sample (0 when idle)
+    theta_m: float  # rad
+    theta_t: float  # rad
+    theta_t_ref: float  # rad
+    u: float  # V
+    omega0_estimate: float | None  # rad/s, None while the estimator is not ready
+    omega0_used: float  # rad/s, the value the controller is tuned with
+    omega0_true: float | None  # rad/s, None on hardware
+    omega0_initial: float  # rad/s, the initial guess omega0_i
+    estimator_status: EstimatorStatus
+    identifications: list[Identification]
+    controller: ControllerView
+    timing: Timing
+    backend: str  # "simulated" | "udp-bridge"
+    fault_reason: str | None
+    params: dict[str, dict[str, Any]]  # nested, keys as flexarm_core.PARAM_SPECS dotted keys
+    scenario: str
+
+
+class StartCommand(TypedDict):
+    """Start a new run of ``scenario`` with the full nested ``params`` in ``mode``."""
+
+    type: Literal["start"]
+    scenario: str
+    params: dict[str, dict[str, Any]]
+    mode: Mode
+
+
+class PayloadCommand(TypedDict):
+    """Change the tip mass now (simulation only), ``tip_mass`` in kg."""
+
+    type: Literal["payload"]
+    tip_mass: float
+
+
+class SetParamsCommand(TypedDict):
+    """Change parameters (nested, partial): the next run's when idle/stopped, live when running."""
+
+    type: Literal["set_params"]
+    params: dict[str, dict[str, Any]]
+
+
+class SelectScenarioCommand(TypedDict):
+    """Load a scenario's preset as the next run's parameters (idle/stopped only)."""
+
+    type: Literal["select_scenario"]
+    scenario: str
+
+
+class SimpleCommand(TypedDict):
+    """``stop`` ends the run; ``reset`` returns to idle and clears a fault; ``estop`` zeroes
+    the voltage at once and faults; ``reidentify`` restarts the identification window."""
+
+    type: Literal["stop", "reset", "estop", "reidentify"]
+
+
+Command = StartCommand | PayloadCommand | SetParamsCommand | SelectScenarioCommand | SimpleCommand
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@runtime_checkable
+class DashboardSource(Protocol):
+    """What the dashboard reads and where it sends commands."""
+
+    def snapshot(self) -> Snapshot:
+        """The current state (see :class:`Snapshot`)."""
+        ...
+
+    def telemetry(self, since_seq: int) -> tuple[int, dict[str, FloatArray]]:
+        """Samples of the current run with sequence number > ``since_seq``.
+
+        Returns ``(last_seq, columns)``: ``columns`` maps every name in
+        :data:`TELEMETRY_COLUMNS` to a float64 array (all the same length, possibly 0),
+        oldest first; ``last_seq`` is the sequence number of the newest sample (pass it
+        back next time). Sequence numbers increase over the source's lifetime and are
+        never reused. ``since_seq=-1`` asks for everything retained of the current run;
+        the source may drop old samples (keep at least the last 60 s) and may return a
+        decimated stream, but never samples of an earlier run.
+        """
+        ...
+
+    def comparison(self) -> dict[str, FloatArray] | None:
+        """The fixed-omega0 comparison run for the current run (columns ``t`` s and
+        ``theta_t`` rad), or None if there is none."""
+        ...
+
+    def send(self, command: Command) -> None:
+        """Enqueue ``command``; never blocks, never raises for a well-formed command.
+        Results show up in later snapshots (a rejected command sets nothing, or a fault)."""
+        ...
+
+    def scenarios(self) -> list[str]:
+        """Names of the scenarios a run can start from (flexarm_core.SCENARIOS)."""
+        ...
+
+
+def empty_telemetry() -> dict[str, FloatArray]:
+    """A telemetry mapping with every column present and no samples."""
+    return {name: np.zeros(0) for name in TELEMETRY_COLUMNS}
