@@ -20,10 +20,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ivp_arm import IvpArm  # noqa: E402
+from ivp_arm import IvpArm
 
-from flexarm_core import RunSession, scenario_config  # noqa: E402
-from flexarm_core.backend import SimulatedArm  # noqa: E402
+from flexarm_core import RunSession, scenario_config
+from flexarm_core.backend import SimulatedArm
 
 
 def _run(scenario: str, seed: int, *, ivp: bool) -> tuple[float, RunSession]:

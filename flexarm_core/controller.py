@@ -19,8 +19,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from flexarm_core.backend import Measurement
-from flexarm_core.estimator import AlgebraicEstimator, EstimatorStatus
+from flexarm_core.estimator import EstimatorStatus
 from flexarm_core.gpi import InnerGPI, OuterGPI, inner_gains, outer_gains, transfer_functions
+from flexarm_core.methods import make_estimator
 from flexarm_core.params import Config
 from flexarm_core.residual import ResidualMonitor
 from flexarm_core.trajectory import RestToRest
@@ -83,7 +84,7 @@ class AdaptiveController:
         self.B_over_A = plant.B / plant.A
         self.limit = plant.voltage_limit
         self.reference = RestToRest(config.trajectory)
-        self.estimator = AlgebraicEstimator(est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h)
+        self.estimator = make_estimator(est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h)
         self.monitor = ResidualMonitor(est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h)
         self.omega0 = ctrl.omega0_initial
         self.outer = OuterGPI(outer_gains(self.omega0, ctrl.outer_pole), sample_time=h)

@@ -1,4 +1,4 @@
-"""Algebraic on-line estimator of the link's natural frequency (eqs 10-16).
+"""On-line estimators of the link's natural frequency: the shared judging, and the algebraic method (eqs 10-16).
 
 With ``xi = theta_m - (n/c) Gamma_coup`` (the tip angle, eq 4) and ``t`` the
 time since the estimator was (re)started, (10) reads::
@@ -33,13 +33,20 @@ class EstimatorStatus(StrEnum):
     FAILED = "failed"  # Delta reached without a plausible estimate; the controller keeps its omega0
 
 
-class AlgebraicEstimator:
-    """Estimate omega0 [rad/s] from samples of theta_m [rad] and Gamma_coup [N m].
+class Omega0Estimator:
+    """What every omega0 identification method shares: restart, plausibility, settle and freeze-at-Delta.
+
+    A method implements :meth:`_reset` (forget its own state) and
+    :meth:`_candidate`, which takes one sample and returns the raw candidate
+    omega0^2 [rad^2/s^2] with a flag saying whether the method considers it
+    well conditioned. This class turns candidates into ``estimate``,
+    ``status``, ``settled_at`` and the frozen value, the same way for every
+    method.
 
     Parameters
     ----------
     params : EstimatorParams
-        Filter, Delta, settle and plausibility settings.
+        Delta, settle and plausibility settings (and the method's own).
     stiffness, gear_ratio : float
         c [N m] and n, assumed known (Sec. II-A).
     sample_time : float
@@ -51,7 +58,6 @@ class AlgebraicEstimator:
         self.c_over_n = stiffness / gear_ratio
         self.n_over_c = gear_ratio / stiffness
         self.h = sample_time
-        self._F = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
         self._window = max(2, round(params.settle_window / sample_time))
         self.restart(0.0)
 
@@ -64,14 +70,15 @@ class AlgebraicEstimator:
         self.t_frozen = math.nan
         self.settled_at = math.nan
         self.last_good = math.nan
-        self.n_f = self.d_f = 0.0
-        self._first = True
-        self._prev: tuple[float, float, float] = (0.0, 0.0, 0.0)  # tau, xi, gamma
-        self._i1 = self._ixi = self._i2 = self._j1 = self._j2 = 0.0
-        self._fn = LowPass2(self._F)
-        self._fd = LowPass2(self._F)
-        self._peak_d = 0.0
         self._recent: deque[float] = deque(maxlen=self._window)
+        self._reset()
+
+    def _reset(self) -> None:
+        raise NotImplementedError
+
+    def _candidate(self, tau: float, theta_m: float, gamma_coup: float) -> tuple[float, bool]:
+        """Take the sample at ``tau`` [s] since the restart; return (omega0^2 candidate, well conditioned)."""
+        raise NotImplementedError
 
     @property
     def running(self) -> bool:
@@ -82,36 +89,14 @@ class AlgebraicEstimator:
         if not self.running:
             return False
         tau = t - self.t_start
-        xi = theta_m - self.n_over_c * gamma_coup
-        if self._first:
-            self._first = False
-        else:
-            tp, xp, gp = self._prev
-            dt2 = 0.5 * (tau - tp)
-            ixi_prev, j1_prev = self._ixi, self._j1
-            self._i1 += dt2 * (tp * xp + tau * xi)
-            self._ixi += dt2 * (xp + xi)
-            self._i2 += dt2 * (ixi_prev + self._ixi)
-            self._j1 += dt2 * (tp * tp * gp + tau * tau * gamma_coup)
-            self._j2 += dt2 * (j1_prev + self._j1)
-        self._prev = (tau, xi, gamma_coup)
-        n_e = tau * tau * xi - 4.0 * self._i1 + 2.0 * self._i2
-        d_e = self._j2
-        # Filter outputs at this sample, then advance the filters with this sample held.
-        self.n_f, self.d_f = self._fn.y, self._fd.y
-        self._fn.advance(n_e)
-        self._fd.advance(d_e)
-        return self._judge(tau)
+        omega0_sq, conditioned = self._candidate(tau, theta_m, gamma_coup)
+        return self._judge(tau, omega0_sq, conditioned)
 
-    def _judge(self, tau: float) -> bool:
+    def _judge(self, tau: float, omega0_sq: float, conditioned: bool) -> bool:
         p = self.params
-        peak = max(self._peak_d, abs(self.d_f))
-        self._peak_d = peak
         value = math.nan
-        if self.d_f != 0.0 and abs(self.d_f) >= CONDITIONING * peak:
-            w2 = self.c_over_n * self.n_f / self.d_f
-            if w2 > 0.0:
-                value = math.sqrt(w2)
+        if conditioned and omega0_sq > 0.0:
+            value = math.sqrt(omega0_sq)
         good = tau >= p.min_time and p.omega0_min <= value <= p.omega0_max  # False for NaN
         if good:
             self.estimate = value
@@ -146,3 +131,51 @@ class AlgebraicEstimator:
         self.frozen_value = value
         self.estimate = value
         self.status = EstimatorStatus.FROZEN
+
+
+class AlgebraicEstimator(Omega0Estimator):
+    """Estimate omega0 [rad/s] from samples of theta_m [rad] and Gamma_coup [N m] by eqs (11)-(16).
+
+    The candidate is ``(c/n) n_f / d_f``; it is well conditioned while
+    ``|d_f|`` is at least ``CONDITIONING`` times its running peak (away from
+    the zero crossings where the quotient spikes, METHOD-NOTES).
+    """
+
+    def __init__(self, params: EstimatorParams, *, stiffness: float, gear_ratio: float, sample_time: float) -> None:
+        self._F = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
+        super().__init__(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time)
+
+    def _reset(self) -> None:
+        self.n_f = self.d_f = 0.0
+        self._first = True
+        self._prev: tuple[float, float, float] = (0.0, 0.0, 0.0)  # tau, xi, gamma
+        self._i1 = self._ixi = self._i2 = self._j1 = self._j2 = 0.0
+        self._fn = LowPass2(self._F)
+        self._fd = LowPass2(self._F)
+        self._peak_d = 0.0
+
+    def _candidate(self, tau: float, theta_m: float, gamma_coup: float) -> tuple[float, bool]:
+        xi = theta_m - self.n_over_c * gamma_coup
+        if self._first:
+            self._first = False
+        else:
+            tp, xp, gp = self._prev
+            dt2 = 0.5 * (tau - tp)
+            ixi_prev, j1_prev = self._ixi, self._j1
+            self._i1 += dt2 * (tp * xp + tau * xi)
+            self._ixi += dt2 * (xp + xi)
+            self._i2 += dt2 * (ixi_prev + self._ixi)
+            self._j1 += dt2 * (tp * tp * gp + tau * tau * gamma_coup)
+            self._j2 += dt2 * (j1_prev + self._j1)
+        self._prev = (tau, xi, gamma_coup)
+        n_e = tau * tau * xi - 4.0 * self._i1 + 2.0 * self._i2
+        d_e = self._j2
+        # Filter outputs at this sample, then advance the filters with this sample held.
+        self.n_f, self.d_f = self._fn.y, self._fd.y
+        self._fn.advance(n_e)
+        self._fd.advance(d_e)
+        peak = max(self._peak_d, abs(self.d_f))
+        self._peak_d = peak
+        if self.d_f == 0.0:
+            return math.nan, False
+        return self.c_over_n * self.n_f / self.d_f, abs(self.d_f) >= CONDITIONING * peak

@@ -146,9 +146,20 @@ class SensorParams:
 
 @dataclass(frozen=True)
 class EstimatorParams:
-    """Algebraic omega0 estimator (eqs 11, 15, 16) and its freeze/settle/residual rules."""
+    """omega0 estimator: the algebraic method (eqs 11, 15, 16) or the SVF least-squares baseline.
 
-    method: str = _p("algebraic", "", None, None, "identification method", choices=("algebraic",))
+    The freeze/settle/plausibility/residual rules are shared by both methods.
+    """
+
+    method: str = _p(
+        "algebraic",
+        "",
+        None,
+        None,
+        "identification method: the paper's algebraic estimator, or least squares on state-variable-filtered"
+        " signals (the textbook baseline)",
+        choices=("algebraic", "svf-ls"),
+    )
     delta: float = _p(0.5, "s", 0.01, 10.0, "freeze time Delta after a (re)start (paper: 0.5 s)")
     filter_wn: float = _p(30.0, "rad/s", 1.0, 500.0, "cut-off of the invariant low-pass filter F(s) (eq 14)")
     filter_zeta: float = _p(1.0, "", 0.1, 5.0, "damping of F(s)")
@@ -161,6 +172,12 @@ class EstimatorParams:
     auto_reidentify: bool = _p(True, "", None, None, "restart identification when the model residual grows")
     residual_threshold: float = _p(0.2, "", 0.01, 10.0, "relative residual that says the model no longer fits")
     residual_time: float = _p(0.04, "s", 0.002, 2.0, "how long the residual must stay above threshold")
+    svf_lambda: float = _p(
+        30.0, "rad/s", 1.0, 500.0, "svf-ls only: pole of the state-variable filter 1/(s + lambda)^2 (double pole)"
+    )
+    forgetting: float = _p(
+        1.0, "", 0.9, 1.0, "svf-ls only: RLS forgetting factor per sample (1 = none; 0.999 forgets in ~2 s at 2 ms)"
+    )
 
 
 @dataclass(frozen=True)

@@ -12,17 +12,21 @@ held over a sample (zero-order hold).
 
 Between samples the linear part is integrated exactly (matrix exponential).
 Coulomb friction is piecewise constant: while the motor's velocity keeps its
-sign over a whole sample the step is exact; when it reaches zero, the sample
-is re-integrated in ``SUBSTEPS`` exact sub-steps with a stick/slip decision
-(Karnopp) at the zero crossing, so the only error left is the location of the
-crossing inside one sub-step.
+sign over a whole sample the step is exact. When the velocity reaches zero,
+bisection over exact segment steps finds the sub-step (of ``SUBSTEPS``) where
+it does, the crossing inside it is located by regula falsi, and the rest of
+the sample continues in the mode decided there (Karnopp: stick while the net
+drive is within the friction torque, else slip the other way). A breakaway
+from sticking is resolved to its sub-step. Against a solve_ivp reference with
+events the angles agree to 1e-12 rad (tests/core/test_plant_integration.py).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
@@ -124,6 +128,11 @@ class ArmPlant:
             self._seg = []
             self._full = step_tables(plant, self.omega0, self.sample_time, 1)[1]
         self._sub_h = h
+        M = system_matrix(plant, self.omega0)
+        self._m16 = tuple(M.ravel().tolist())
+        stuck = M.copy()
+        stuck[0:2, :] = 0.0  # the motor held: theta_m' = 0, omega_m' = 0
+        self._m16_stuck = tuple(stuck.ravel().tolist())
 
     def set_params(self, plant: PlantParams) -> None:
         """Change physical constants (a payload change, say); the state carries over."""
@@ -181,14 +190,36 @@ class ArmPlant:
         if m == left:
             return left
         y = _advance(self._seg[m], x, d) if m else x
-        nxt = _advance(self._seg[1], y, d)
-        # The velocity crosses zero inside this sub-step: land on the crossing
-        # (linear in time over the sub-step) and let the next segment decide stick or slip.
-        past = nxt[1] / (nxt[1] - y[1])
-        nxt[0] -= 0.5 * nxt[1] * past * self._sub_h
-        nxt[1] = 0.0
-        self.x = nxt
+        self.x = self._through_reversal(y, drive, d)
         return m + 1
+
+    def _through_reversal(self, y: list[float], drive: float, d: float) -> list[float]:
+        """Integrate the one sub-step from ``y`` in which the velocity reaches zero.
+
+        The crossing time is found by regula falsi on the trajectory (a Taylor
+        series of the exponential); at the crossing the friction mode is
+        decided afresh (stick, or slip the other way) and the rest of the
+        sub-step is integrated in it. The batch engine runs the same steps
+        over arrays (``flexarm_core.batch.plant``), with the same arithmetic.
+        """
+        h, m = self._sub_h, self._m16
+        lo, hi = 0.0, h
+        w_lo, w_hi = y[1], taylor_step(m, y, d, h)[1]
+        tau = h
+        for _ in range(REVERSAL_ITERATIONS):
+            tau = lo + (hi - lo) * w_lo / (w_lo - w_hi)
+            w = taylor_step(m, y, d, tau)[1]
+            if w * w_lo > 0.0:
+                lo, w_lo = tau, w
+            else:
+                hi, w_hi = tau, w
+        a0, _, a2, a3 = taylor_step(m, y, d, tau)
+        at = (a0, 0.0, a2, a3)
+        net = drive - self._kc * (a0 - a2)
+        self.stuck = abs(net) <= self._fc
+        if self.stuck:
+            return list(taylor_step(self._m16_stuck, at, 0.0, h - tau))
+        return list(taylor_step(m, at, drive - self._fc * (1.0 if net > 0.0 else -1.0), h - tau))
 
     def _bisect(self, holds: Callable[[list[float]], bool], drive: float | None, left: int) -> int:
         """Largest m <= ``left`` such that the mode still holds after m sub-steps (0 if not after 1)."""
@@ -209,6 +240,36 @@ class ArmPlant:
             else:
                 hi = mid
         return lo
+
+
+REVERSAL_ITERATIONS = 3  # regula falsi on a velocity that is linear to 1e-3 over 62.5 us: ~1e-10 s
+
+
+def taylor_step(m: Sequence[Any], x: Any, drive: Any, tau: Any) -> tuple[Any, Any, Any, Any]:
+    """State after ``tau`` [s] from ``x`` under ``x' = M x + e2 drive``: Taylor series to tau^5.
+
+    ``m`` is M row-major (16), ``x`` the four state components. Only + and * are used, so the arguments may be
+    floats or numpy arrays over a batch with bit-identical results. For
+    ``tau`` up to one sub-step ``|M tau| < 0.06`` (omega0 <= 30 rad/s) and the
+    truncation is below 1e-8 relative: 1e-9 rad, far below the encoder step.
+    """
+    x0, x1, x2, x3 = x
+    d0 = m[0] * x0 + m[1] * x1 + m[2] * x2 + m[3] * x3
+    d1 = m[4] * x0 + m[5] * x1 + m[6] * x2 + m[7] * x3 + drive
+    d2 = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11] * x3
+    d3 = m[12] * x0 + m[13] * x1 + m[14] * x2 + m[15] * x3
+    t0, t1, t2, t3 = tau * d0, tau * d1, tau * d2, tau * d3
+    o0, o1, o2, o3 = x0 + t0, x1 + t1, x2 + t2, x3 + t3
+    for k in (2.0, 3.0, 4.0, 5.0):
+        f = tau / k
+        t0, t1, t2, t3 = (
+            f * (m[0] * t0 + m[1] * t1 + m[2] * t2 + m[3] * t3),
+            f * (m[4] * t0 + m[5] * t1 + m[6] * t2 + m[7] * t3),
+            f * (m[8] * t0 + m[9] * t1 + m[10] * t2 + m[11] * t3),
+            f * (m[12] * t0 + m[13] * t1 + m[14] * t2 + m[15] * t3),
+        )
+        o0, o1, o2, o3 = o0 + t0, o1 + t1, o2 + t2, o3 + t3
+    return o0, o1, o2, o3
 
 
 def _advance(step: _Step, x: list[float], drive: float) -> list[float]:

@@ -100,11 +100,12 @@ class RunSession:
             self._payload_due = None
             self._apply_payload(self.config.payload.new_tip_mass, "scheduled")
         meas = self.backend.read()
+        truth = self.backend.truth()  # at sample k, like meas
         u = self.controller.step(meas)
         if self._estopped:
             u = self.controller.out.u = 0.0
         self.backend.write(u)
-        self.recorder.append(self.controller.out, self.backend.truth())
+        self.recorder.append(self.controller.out, truth)
         self.steps += 1
         self.t = self.steps * self.config.run.sample_time
         return self.controller.out

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+# Small matrices only (4x4 plants, 5x5 exponentials): multi-threaded BLAS buys nothing and its
+# spinning threads steal the core the real-time loop runs on. Set before numpy is imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from collections.abc import Sequence
 
 # Each name is a module in server/commands with a register(subparsers) function.

@@ -1,4 +1,4 @@
-"""The paper's figures for one run: omega0 estimate (Fig. 4), tracking (Fig. 5), adaptive vs fixed (Fig. 6), voltage (Fig. 7)."""
+"""The paper's figures for one run: omega0 estimate (Fig. 4), tracking (5), adaptive vs fixed (6), voltage (7)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from flexarm_core import RunResult, apply_overrides, simulate  # noqa: E402
-from server.textfiles import write_bytes_atomic  # noqa: E402
+from flexarm_core import RunResult, apply_overrides, simulate
+from server.textfiles import write_bytes_atomic
 
 
 def fixed_omega0_twin(result: RunResult, *, seed: int) -> RunResult:
@@ -65,7 +65,8 @@ def paper_figures(result: RunResult, path: Path, *, seed: int, comparison: RunRe
     a.plot(t, tip, color="C0", label="adaptive")
     if comparison is not None:
         ct = comparison.columns
-        a.plot(ct["t"], ct["theta_t_true"], color="C3", label=f"fixed omega0 = {comparison.config.controller.omega0_initial:g}")
+        label = f"fixed omega0 = {comparison.config.controller.omega0_initial:g}"
+        a.plot(ct["t"], ct["theta_t_true"], color="C3", label=label)
     a.set_xlabel("t [s]")
     a.set_ylabel("tip angle [rad]")
     a.set_title("Fig. 6: adaptive vs fixed omega0")

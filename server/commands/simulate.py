@@ -74,5 +74,6 @@ def _print_summary(s: dict[str, object]) -> None:
     idents = s.get("identifications")
     if isinstance(idents, list) and len(idents) > 1:
         for i in idents[1:]:
-            print(f"{'re-identification':<28} start {fmt(i['t_start'])} s ({i['reason']}), "
-                  f"update {fmt(i['t_update'])} s, omega0 {fmt(i['omega0_estimate'])} (true {fmt(i['omega0_true'])})")  # fmt: skip
+            start = f"start {fmt(i['t_start'])} s ({i['reason']})"
+            result = f"update {fmt(i['t_update'])} s, omega0 {fmt(i['omega0_estimate'])} (true {fmt(i['omega0_true'])})"
+            print(f"{'re-identification':<28} {start}, {result}")

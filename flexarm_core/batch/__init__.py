@@ -1,0 +1,10 @@
+"""Many closed-loop runs at once: numpy over the batch dimension.
+
+``run_batch(configs, seeds)`` steps B runs of :class:`flexarm_core.RunSession`'s
+loop together; each member's signals equal ``simulate(configs[i], seed=seeds[i])``
+(see :mod:`flexarm_core.batch.loop` for what the batch does not model).
+"""
+
+from flexarm_core.batch.loop import RUN_FIELDS, VARYING_KEYS, BatchResult, check_batch, run_batch
+
+__all__ = ["RUN_FIELDS", "VARYING_KEYS", "BatchResult", "check_batch", "run_batch"]

@@ -1,0 +1,303 @@
+"""The closed loop of :class:`flexarm_core.RunSession` for B runs at once.
+
+One period, for every member together (the same order as ``RunSession.step``):
+sensors (encoder rounding, strain-gauge noise from the member's own
+``default_rng(seed)`` in blocks of 4096 as :class:`flexarm_core.sensors.Sensors`
+draws it), estimator and freeze/update, outer and inner GPI with the
+compensation (18) and saturation, plant. The reference is shared (one
+trajectory per batch); per member may differ: tip mass, initial omega0,
+adaptation on/off, sensor noise and encoder step, estimator method (members
+are grouped by method).
+
+Not modelled here, so rejected: the residual monitor and re-identification
+(``estimator.auto_reidentify`` must be off when ``controller.adapt`` is on) and
+scheduled payload changes. With those off a member's signals equal
+:func:`flexarm_core.simulate` with the same config and seed bit for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexarm_core.batch.estimators import BATCH_ESTIMATORS, FROZEN, STATUS_NAMES, BatchJudge
+from flexarm_core.batch.plant import BatchPlant
+from flexarm_core.gpi import InnerGPI, OuterGPI, inner_gains, outer_gains
+from flexarm_core.params import Config
+from flexarm_core.record import COLUMNS
+from flexarm_core.sensors import _NOISE_BLOCK
+from flexarm_core.summary import WITHIN
+from flexarm_core.trajectory import RestToRest
+
+# Keys that may differ between the members of one batch; everything else must be equal.
+VARYING_KEYS = (
+    "plant.tip_mass",
+    "controller.omega0_initial",
+    "controller.adapt",
+    "sensors.torque_noise_std",
+    "sensors.encoder_resolution",
+    "estimator.method",
+)
+FALSE_SETTLE = 0.02  # "settled, but later more than 2% off" (issue 5)
+
+# Per-run figures (B,) in BatchResult.runs. Times in s, omega0 in rad/s, errors in rad, relative errors unitless.
+RUN_FIELDS = (
+    "seed", "tip_mass", "omega0_true", "omega0_initial", "torque_noise_std", "adapt", "method", "status",
+    "omega0_estimate", "rel_error", "t_update", "accepted", "omega0_final", "t_within_1pct", "settled_at",
+    "false_settle", "max_rel_dev_after_settle", "rms_tip_error", "rms_tip_error_after_update",
+    "max_abs_tip_error_after_update", "rms_tip_error_after_freeze", "max_abs_tip_error_after_freeze",
+    "max_abs_voltage", "saturated_fraction",
+)  # fmt: skip
+
+
+@dataclass
+class BatchResult:
+    """``runs[name]`` (B,) for each of :data:`RUN_FIELDS`; ``columns[name]`` (B, n) per :data:`COLUMNS` if recorded.
+
+    NaN marks a figure that does not apply (no estimate, no update...); ``method``
+    and ``status`` are string arrays.
+    """
+
+    runs: dict[str, np.ndarray]
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.runs["seed"].size)
+
+    def rows(self) -> list[dict[str, object]]:
+        """One dict per run (for CSV/JSON), NaN as None."""
+        out: list[dict[str, object]] = []
+        for i in range(len(self)):
+            row: dict[str, object] = {}
+            for k in RUN_FIELDS:
+                v = self.runs[k][i].item()
+                row[k] = None if isinstance(v, float) and math.isnan(v) else v
+            out.append(row)
+        return out
+
+
+def check_batch(configs: Sequence[Config]) -> None:
+    """Raise ValueError if ``configs`` cannot share one batch (see :data:`VARYING_KEYS`)."""
+    if not configs:
+        raise ValueError("a batch needs at least one config")
+    varying: dict[str, set[str]] = {}
+    for key in VARYING_KEYS:
+        group, name = key.split(".")
+        varying.setdefault(group, set()).add(name)
+    groups = [f.name for f in dataclasses.fields(Config)]
+    base = configs[0]
+    base_fields = {g: _fields(getattr(base, g), varying.get(g, set())) for g in groups}
+    for i, c in enumerate(configs):
+        if c.payload.change_time is not None:
+            raise ValueError(f"run {i}: payload changes are not modelled by the batch engine (payload.change_time)")
+        if c.estimator.auto_reidentify and c.controller.adapt:
+            raise ValueError(f"run {i}: the batch engine has no residual monitor; set estimator.auto_reidentify=false")
+        for g in groups:
+            part = getattr(c, g)
+            if part is getattr(base, g):  # apply_overrides keeps untouched groups: the common, cheap case
+                continue
+            mine = _fields(part, varying.get(g, set()))
+            if mine != base_fields[g]:
+                diff = ", ".join(f"{g}.{k}" for k in mine if mine[k] != base_fields[g][k])
+                raise ValueError(f"run {i} differs from run 0 in {diff}; only {', '.join(VARYING_KEYS)} may vary")
+
+
+def _fields(group: object, skip: set[str]) -> dict[str, object]:
+    return {k: v for k, v in vars(group).items() if k not in skip}
+
+
+def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool = False) -> BatchResult:
+    """Run ``configs[i]`` with sensor seed ``seeds[i]`` for every i, vectorised; see the module docstring.
+
+    ``record`` keeps every signal, (B, n) per column (8 bytes x 11 columns per sample and run).
+    """
+    if len(configs) != len(seeds):
+        raise ValueError(f"{len(configs)} configs but {len(seeds)} seeds")
+    check_batch(configs)
+    B = len(configs)
+    methods = np.array([c.estimator.method for c in configs])
+    runs: dict[str, np.ndarray] = {}
+    columns: dict[str, np.ndarray] = {}
+    for method in dict.fromkeys(methods.tolist()):
+        idx = np.flatnonzero(methods == method)
+        members = idx.tolist()
+        part = _run_group([configs[i] for i in members], [int(seeds[i]) for i in members], record=record)
+        for k, v in part.runs.items():
+            if k not in runs:
+                runs[k] = np.empty(B, dtype=v.dtype if v.dtype.kind != "U" else object)
+            runs[k][idx] = v
+        for k, v in part.columns.items():
+            if k not in columns:
+                columns[k] = np.empty((B, v.shape[1]))
+            columns[k][idx] = v
+    for k in ("method", "status"):
+        runs[k] = runs[k].astype(str)
+    return BatchResult(runs, columns)
+
+
+def _noise(seeds: Sequence[int], stds: np.ndarray, n: int) -> np.ndarray:
+    """(B, n) standard normals: member b's stream of ``default_rng(seeds[b])`` as Sensors draws it.
+
+    Sensors draws blocks of 4096; a Generator fills an array one value after
+    the other, so the first j values of a block of 4096 are the j values of a
+    shorter draw, and the last, partial block is drawn only as far as needed
+    (test_batch checks the equality with single runs).
+    """
+    out = np.zeros((len(seeds), n))
+    for b, seed in enumerate(seeds):
+        if stds[b] == 0.0:
+            continue  # Sensors draws nothing when there is no noise
+        rng = np.random.default_rng(seed)
+        for start in range(0, n, _NOISE_BLOCK):
+            out[b, start : start + _NOISE_BLOCK] = rng.standard_normal(min(_NOISE_BLOCK, n - start))
+    return out
+
+
+def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool) -> BatchResult:
+    cfg = configs[0]
+    B = len(configs)
+    h = cfg.run.sample_time
+    n = round(cfg.run.duration / h)
+    plant, ctrl, est_p = cfg.plant, cfg.controller, cfg.estimator
+
+    arm = BatchPlant([c.plant for c in configs], sample_time=h)
+    std = np.array([c.sensors.torque_noise_std for c in configs])
+    q = np.array([c.sensors.encoder_resolution for c in configs])
+    noise = _noise(seeds, std, n)
+    has_noise, has_q = std != 0.0, q > 0.0
+    q_safe = np.where(has_q, q, 1.0)
+    limit = plant.voltage_limit
+
+    # The controller's constants, computed as AdaptiveController.__init__ does.
+    n_over_c = plant.gear_ratio / plant.stiffness
+    inv_k, inv_A, B_over_A = 1.0 / plant.torque_constant, 1.0 / plant.A, plant.B / plant.A
+    reference = RestToRest(cfg.trajectory)
+    estimator = BATCH_ESTIMATORS[est_p.method](
+        est_p, size=B, n_over_c=n_over_c, c_over_n=plant.stiffness / plant.gear_ratio, h=h
+    )
+    judge = BatchJudge(est_p, size=B, h=h)
+    adapt = np.array([c.controller.adapt for c in configs])
+    omega0 = np.array([c.controller.omega0_initial for c in configs])
+    iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
+    # The discrete GPI coefficients are the core's own objects' (gpi.OuterGPI / InnerGPI.set_gains).
+    outers = {w: OuterGPI(outer_gains(w, ctrl.outer_pole), sample_time=h) for w in set(omega0.tolist())}
+    o_g1 = np.array([outers[w]._g1 for w in omega0.tolist()])
+    o_c = np.array([outers[w]._c for w in omega0.tolist()])
+    o_ad, o_bd = next(iter(outers.values()))._ad, next(iter(outers.values()))._bd
+    inner = InnerGPI(inner_gains(ctrl.inner_pole, plant.A, plant.B), sample_time=h, anti_windup=ctrl.anti_windup)
+    i_a2, i_r1, i_r2, i_ad, i_bd = inner.gains.a2, inner._r1, inner._r2, inner._ad, inner._bd
+    ox, w1, w2 = np.zeros(B), np.zeros(B), np.zeros(B)
+
+    # Online figures (summary.summarize's definitions).
+    w_true = arm.omega0
+    last_out = np.full(B, -1)  # last sample in the identification window with the estimate outside 1%
+    inside_end = np.zeros(B, dtype=bool)
+    max_dev = np.full(B, np.nan)
+    k_update = np.full(B, n)  # the freeze sample: "after the update" for accepted members (n: never)
+    sq_all, sq_after, max_after = np.zeros(B), np.zeros(B), np.zeros(B)
+    cnt_after = np.zeros(B)
+    max_u, n_sat = np.zeros(B), np.zeros(B)
+    cols = {c: np.empty((B, n)) for c in COLUMNS} if record else {}
+
+    for k in range(n):
+        t = k * h
+        # --- read (SimulatedArm.read) ---
+        x0 = arm.x[0]
+        theta_m = np.where(has_q, np.round(x0 / q_safe) * q_safe, x0)
+        g_true = arm.coupling_torque()
+        gamma = np.where(has_noise, g_true + std * noise[:, k], g_true)
+        # --- controller.step ---
+        theta_t = theta_m - n_over_c * gamma
+        running = judge.running
+        if running.any():
+            cand, cond = estimator.candidate(t, theta_m, gamma)
+            froze = judge.judge(t, cand, cond, running)
+            window = running
+            with np.errstate(invalid="ignore"):
+                inside = np.abs(judge.estimate - w_true) <= WITHIN * w_true
+                dev = np.abs(judge.estimate - w_true) / w_true
+            last_out = np.where(window & ~inside, k, last_out)
+            inside_end = np.where(window, inside, inside_end)
+            settled = window & ~np.isnan(judge.settled_at)
+            max_dev = np.where(settled & ~np.isnan(dev), np.fmax(max_dev, dev), max_dev)
+            upd = np.flatnonzero(froze & (judge.status == FROZEN) & adapt)
+            if upd.size:  # AdaptiveController.set_omega0 for these members
+                for b in upd.tolist():
+                    w = float(judge.frozen_value[b])
+                    og = outer_gains(w, ctrl.outer_pole)
+                    omega0[b], iw2[b] = w, 1.0 / (w * w)
+                    o_g1[b], o_c[b] = og.g1, og.g0 - og.g1 * og.g2
+            k_update[froze] = k
+        r0, r1, r2, r3, r4 = reference.evaluate(t)
+        theta_m_star = iw2 * r2 + r0
+        e_outer = r0 - theta_t
+        y_outer = o_g1 * e_outer + o_c * ox
+        ox = o_ad * ox + o_bd * e_outer
+        theta_m_ref = theta_m_star + y_outer
+        u_ff = inv_A * (iw2 * r4 + r2) + B_over_A * (iw2 * r3 + r1)
+        e_inner = theta_m_ref - theta_m
+        u = u_ff + (i_a2 * e_inner + i_r1 * w1 + i_r2 * w2) + gamma * inv_k
+        hi, lo = u > limit, u < -limit
+        u = np.where(hi, limit, np.where(lo, -limit, u))
+        sat = np.where(hi, 1.0, np.where(lo, -1.0, 0.0))
+        hold = (sat * e_inner > 0.0) if ctrl.anti_windup else np.zeros(B, dtype=bool)
+        w1 = np.where(hold, w1, w1 + h * e_inner)
+        w2 = i_ad * w2 + i_bd * e_inner
+        # --- write (SimulatedArm.write: the voltage is already within the limit) ---
+        tip_true = arm.x[2]  # sample k's true tip, before the plant moves on (as RunSession records it)
+        arm.step(u)
+        err = tip_true - r0
+        sq_all += err * err
+        after = k >= k_update
+        sq_after += np.where(after, err * err, 0.0)
+        cnt_after += after
+        max_after = np.where(after, np.maximum(max_after, np.abs(err)), max_after)
+        max_u = np.maximum(max_u, np.abs(u))
+        n_sat += np.abs(u) >= limit
+        if record:
+            for name, v in (
+                ("t", t), ("theta_m", theta_m), ("theta_t", theta_t), ("theta_t_ref", r0),
+                ("theta_m_ref", theta_m_ref), ("u", u), ("gamma_coup", gamma), ("omega0_estimate", judge.estimate),
+                ("omega0_used", omega0), ("theta_t_true", tip_true), ("omega0_true", w_true),
+            ):  # fmt: skip
+                cols[name][:, k] = v
+
+    accepted = (judge.status == FROZEN) & adapt
+    frozen = judge.status == FROZEN
+    has_after = cnt_after > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms_after = np.sqrt(sq_after / cnt_after)
+    # (last_out + 1) * h is summary.time_within's t[first] - t_start, with t = k h as the backend computes it.
+    t_within = np.where(inside_end, (last_out + 1) * h, np.nan)
+    est = np.where(frozen, judge.frozen_value, np.nan)
+    runs = {
+        "seed": np.asarray(seeds, dtype=np.int64),
+        "tip_mass": np.array([c.plant.tip_mass for c in configs]),
+        "omega0_true": w_true,
+        "omega0_initial": np.array([c.controller.omega0_initial for c in configs]),
+        "torque_noise_std": std,
+        "adapt": adapt,
+        "method": np.array([c.estimator.method for c in configs]),
+        "status": np.array([STATUS_NAMES[s] for s in judge.status.tolist()]),
+        "omega0_estimate": est,
+        "rel_error": (est - w_true) / w_true,
+        "t_update": judge.t_frozen,
+        "accepted": accepted,
+        "omega0_final": omega0,
+        "t_within_1pct": t_within,
+        "settled_at": judge.settled_at,
+        "false_settle": ~np.isnan(judge.settled_at) & (np.nan_to_num(max_dev) > FALSE_SETTLE),
+        "max_rel_dev_after_settle": max_dev,
+        "rms_tip_error": np.sqrt(sq_all / n),
+        "rms_tip_error_after_update": np.where(accepted & has_after, rms_after, np.nan),
+        "max_abs_tip_error_after_update": np.where(accepted & has_after, max_after, np.nan),
+        "rms_tip_error_after_freeze": np.where(has_after, rms_after, np.nan),
+        "max_abs_tip_error_after_freeze": np.where(has_after, max_after, np.nan),
+        "max_abs_voltage": max_u,
+        "saturated_fraction": n_sat / n,
+    }
+    return BatchResult(runs, cols)

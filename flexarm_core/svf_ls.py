@@ -1,0 +1,102 @@
+"""Baseline estimator: recursive least squares on state-variable-filtered signals.
+
+The textbook continuous-time alternative to the algebraic method (METHOD-NOTES,
+"a textbook alternative"). The link equation (1) with (4) and the sign of
+METHOD-NOTES is ``xi'' = omega0^2 (n/c) Gamma_coup`` with
+``xi = theta_m - (n/c) Gamma_coup``. Both sides go through the same
+state-variable filter ``F(s) = lambda^2/(s + lambda)^2`` (the 1/(s + lambda)^2 of
+the issue, scaled to unit DC gain; the scale cancels in the regression)::
+
+    y   = F s^2 xi = lambda^2 (xi - F xi) - 2 lambda (F xi)'      target, rad/s^2
+    phi = (n/c) F Gamma_coup                                        regressor, rad
+    y   = omega0^2 phi                                              linear in theta = omega0^2
+
+``theta`` is fitted by scalar recursive least squares with forgetting factor
+``mu`` per sample, started from a diffuse prior (so it is the exponentially
+weighted least-squares solution sum(mu^k phi y) / sum(mu^k phi^2)). Unlike the
+algebraic formula, the filter's initial conditions are not cancelled: the
+filters start at rest at the first sample's values and the transient of the
+unknown initial velocity decays like ``t e^(-lambda t)``.
+
+F is discretised exactly for held inputs (:func:`flexarm_core.lowpass.zoh_coefficients`).
+``(F xi)''`` jumps at each sample with the held input; the mean of its values
+just before and after the sample is used, which is second-order accurate and
+matches the half-sample lag of the filtered regressor (the same construction
+as :mod:`flexarm_core.residual`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TypeVar
+
+import numpy as np
+
+from flexarm_core.estimator import CONDITIONING, Omega0Estimator
+from flexarm_core.lowpass import LowPass2, zoh_coefficients
+from flexarm_core.params import EstimatorParams
+
+P_DIFFUSE = 1e12  # initial covariance [rad^-2]: phi^2 P0 ~ 1e5 even for noise-only phi ~ 3e-4 rad, i.e. no prior
+
+F = TypeVar("F", float, np.ndarray)
+
+
+def svf_target(xi_prev: F, xi: F, fx_y: F, fx_dy: F, *, lam_sq: float, two_lam: float) -> F:
+    """``F s^2 xi`` [rad/s^2] at this sample from the filter state of ``F xi`` before it takes ``xi``.
+
+    Works on floats and on arrays (the batch engine calls it with shape (B,)).
+    """
+    return lam_sq * (0.5 * (xi_prev + xi) - fx_y) - two_lam * fx_dy
+
+
+def rls_update(theta: F, P: F, phi: F, y: F, mu: float) -> tuple[F, F]:
+    """One scalar RLS step for ``y = theta phi`` with forgetting ``mu``: returns (theta, P).
+
+    ``P <- P / (mu + phi^2 P)`` is the scalar form of ``(P - K phi P)/mu``,
+    which cannot lose positivity to rounding.
+    """
+    den = mu + phi * phi * P
+    theta = theta + P * phi / den * (y - phi * theta)
+    return theta, P / den
+
+
+class SVFLeastSquaresEstimator(Omega0Estimator):
+    """omega0 [rad/s] by RLS on SVF-filtered ``theta_m`` [rad] and ``Gamma_coup`` [N m].
+
+    The candidate omega0^2 is the RLS estimate ``theta``; it counts as well
+    conditioned while the information ``1/P`` is at least ``CONDITIONING``
+    times its running peak (with forgetting it drops when excitation stops;
+    without, it only grows). Freeze, settle and plausibility are
+    :class:`~flexarm_core.estimator.Omega0Estimator`'s, as for the algebraic
+    method. Uses ``params.svf_lambda`` [rad/s] and ``params.forgetting``.
+    """
+
+    def __init__(self, params: EstimatorParams, *, stiffness: float, gear_ratio: float, sample_time: float) -> None:
+        self._F = zoh_coefficients(params.svf_lambda, 1.0, sample_time)
+        self._lam_sq = params.svf_lambda**2
+        self._two_lam = 2.0 * params.svf_lambda
+        self._mu = params.forgetting
+        super().__init__(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time)
+
+    def _reset(self) -> None:
+        self._fx = LowPass2(self._F)
+        self._fg = LowPass2(self._F)
+        self._xi_prev = math.nan  # NaN: start the filters at rest at the first sample
+        self.theta = 0.0  # omega0^2 estimate [rad^2/s^2]
+        self.P = P_DIFFUSE
+        self._peak_info = 0.0
+
+    def _candidate(self, tau: float, theta_m: float, gamma_coup: float) -> tuple[float, bool]:
+        xi = theta_m - self.n_over_c * gamma_coup
+        fx, fg = self._fx, self._fg
+        if math.isnan(self._xi_prev):
+            fx.y, fg.y, self._xi_prev = xi, gamma_coup, xi
+        y = svf_target(self._xi_prev, xi, fx.y, fx.dy, lam_sq=self._lam_sq, two_lam=self._two_lam)
+        phi = self.n_over_c * fg.y
+        fx.advance(xi)
+        fg.advance(gamma_coup)
+        self._xi_prev = xi
+        self.theta, self.P = rls_update(self.theta, self.P, phi, y, self._mu)
+        info = 1.0 / self.P
+        self._peak_info = max(self._peak_info, info)
+        return self.theta, info >= CONDITIONING * self._peak_info
