@@ -65,6 +65,7 @@ class Omega0Estimator:
         """Start a new identification at time ``t`` [s]; everything before is forgotten."""
         self.t_start = t
         self.status = EstimatorStatus.NOT_READY
+        self.running = True  # identifying (not_ready or ready); False once frozen or failed
         self.estimate = math.nan  # running omega0 estimate (NaN while not ready)
         self.frozen_value = math.nan
         self.t_frozen = math.nan
@@ -79,10 +80,6 @@ class Omega0Estimator:
     def _candidate(self, tau: float, theta_m: float, gamma_coup: float) -> tuple[float, bool]:
         """Take the sample at ``tau`` [s] since the restart; return (omega0^2 candidate, well conditioned)."""
         raise NotImplementedError
-
-    @property
-    def running(self) -> bool:
-        return self.status is EstimatorStatus.NOT_READY or self.status is EstimatorStatus.READY
 
     def update(self, t: float, theta_m: float, gamma_coup: float) -> bool:
         """Take the sample at time ``t``; return True on the sample the estimate freezes."""
@@ -125,6 +122,7 @@ class Omega0Estimator:
     def _freeze(self, tau: float) -> None:
         value = self.estimate if not math.isnan(self.estimate) else self.last_good
         self.t_frozen = self.t_start + tau
+        self.running = False
         if math.isnan(value):
             self.status = EstimatorStatus.FAILED
             return

@@ -117,6 +117,7 @@ class ArmPlant:
         self.params = plant
         self.omega0 = plant.omega0
         self._A = plant.A
+        self._c_over_n = plant.stiffness / plant.gear_ratio
         self._kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
         self._fc = plant.coulomb_torque / (plant.gear_ratio * plant.motor_inertia)
         h = self.sample_time / SUBSTEPS
@@ -141,7 +142,8 @@ class ArmPlant:
     @property
     def coupling_torque(self) -> float:
         """True coupling torque (c/n)(theta_m - theta_t) in N m, motor side (eq 3)."""
-        return self.params.stiffness / self.params.gear_ratio * (self.x[0] - self.x[2])
+        x = self.x
+        return self._c_over_n * (x[0] - x[2])
 
     def step(self, voltage: float) -> None:
         """Advance one sample with ``voltage`` [V] held at the motor terminals."""
@@ -196,23 +198,14 @@ class ArmPlant:
     def _through_reversal(self, y: list[float], drive: float, d: float) -> list[float]:
         """Integrate the one sub-step from ``y`` in which the velocity reaches zero.
 
-        The crossing time is found by regula falsi on the trajectory (a Taylor
-        series of the exponential); at the crossing the friction mode is
+        The crossing time comes from the velocity's Taylor expansion to second
+        order (:func:`reversal_time`); at the crossing the friction mode is
         decided afresh (stick, or slip the other way) and the rest of the
         sub-step is integrated in it. The batch engine runs the same steps
         over arrays (``flexarm_core.batch.plant``), with the same arithmetic.
         """
         h, m = self._sub_h, self._m16
-        lo, hi = 0.0, h
-        w_lo, w_hi = y[1], taylor_step(m, y, d, h)[1]
-        tau = h
-        for _ in range(REVERSAL_ITERATIONS):
-            tau = lo + (hi - lo) * w_lo / (w_lo - w_hi)
-            w = taylor_step(m, y, d, tau)[1]
-            if w * w_lo > 0.0:
-                lo, w_lo = tau, w
-            else:
-                hi, w_hi = tau, w
+        tau = reversal_time(m, y, d, h, sqrt=math.sqrt, where=_where)
         a0, _, a2, a3 = taylor_step(m, y, d, tau)
         at = (a0, 0.0, a2, a3)
         net = drive - self._kc * (a0 - a2)
@@ -242,7 +235,27 @@ class ArmPlant:
         return lo
 
 
-REVERSAL_ITERATIONS = 3  # regula falsi on a velocity that is linear to 1e-3 over 62.5 us: ~1e-10 s
+def _where(cond: bool, a: Any, b: Any) -> Any:
+    return a if cond else b
+
+
+def reversal_time(m: Sequence[Any], x: Any, drive: Any, h: float, *, sqrt: Any, where: Any) -> Any:
+    """Time [s] within ``(0, h]`` at which the motor velocity ``x[1]`` reaches zero.
+
+    Root nearest zero of ``w + a t + j t^2 / 2`` (the velocity's Taylor series);
+    the next term moves it by ``|w(3) t^3 / 6 a|``, about 1e-13 s over a 62.5 us
+    sub-step. Floats (``math.sqrt``, a conditional) or arrays (``numpy.sqrt``,
+    ``numpy.where``) give the same bits.
+    """
+    x0, x1, x2, x3 = x
+    acc = m[4] * x0 + m[5] * x1 + m[6] * x2 + m[7] * x3 + drive
+    d0, d2, d3 = x1, x3, m[12] * x0 + m[13] * x1 + m[14] * x2 + m[15] * x3
+    jerk = m[4] * d0 + m[5] * acc + m[6] * d2 + m[7] * d3
+    disc = acc * acc - 2.0 * jerk * x1
+    root = sqrt(where(disc > 0.0, disc, 0.0))
+    den = acc + where(acc > 0.0, root, -root)
+    tau = where(den != 0.0, -2.0 * x1 / where(den != 0.0, den, 1.0), h)
+    return where(tau > h, h, where(tau < 0.0, 0.0, tau))
 
 
 def taylor_step(m: Sequence[Any], x: Any, drive: Any, tau: Any) -> tuple[Any, Any, Any, Any]:

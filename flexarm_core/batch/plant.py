@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from flexarm_core.params import PlantParams
-from flexarm_core.plant import REVERSAL_ITERATIONS, SUBSTEPS, ArmPlant, taylor_step
+from flexarm_core.plant import SUBSTEPS, ArmPlant, reversal_time, taylor_step
 
 _Vec = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -157,20 +157,11 @@ class BatchPlant:
     def _through_reversal(
         self, ids: np.ndarray, y: np.ndarray, drive: np.ndarray, d: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``ArmPlant._through_reversal`` over members ``ids``: same regula falsi, same arithmetic."""
+        """``ArmPlant._through_reversal`` over members ``ids``, with the same arithmetic."""
         m = [c[ids] for c in self._m16]
         ms = [c[ids] for c in self._m16_stuck]
         kc, fc, h = self._kc[ids], self._fc[ids], self._sub_h
-        lo, hi = np.zeros(ids.size), np.full(ids.size, h)
-        w_lo, w_hi = y[1], taylor_step(m, y, d, h)[1]
-        tau = hi
-        for _ in range(REVERSAL_ITERATIONS):
-            with np.errstate(invalid="ignore", divide="ignore"):  # members where a stuck branch is taken
-                tau = lo + (hi - lo) * w_lo / (w_lo - w_hi)
-            w = taylor_step(m, y, d, tau)[1]
-            same = w * w_lo > 0.0
-            lo, w_lo = np.where(same, tau, lo), np.where(same, w, w_lo)
-            hi, w_hi = np.where(same, hi, tau), np.where(same, w_hi, w)
+        tau = reversal_time(m, y, d, h, sqrt=np.sqrt, where=np.where)
         a0, _, a2, a3 = taylor_step(m, y, d, tau)
         at = (a0, np.zeros(ids.size), a2, a3)
         net = drive - kc * (a0 - a2)
