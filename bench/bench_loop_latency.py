@@ -1,0 +1,220 @@
+"""Loop lateness of the 2 ms control loop: ours (a SCHED_FIFO child process, sleep + spin)
+against the same loop run as a thread inside the server process.
+
+For each loop it measures lateness against absolute deadlines (p50, p99, p99.9, max in µs)
+and missed periods, idle and while a load generator (a separate process) sends 50 HTTP
+requests/s to the API and keeps 5 WS /api/stream clients connected. The API server is a
+real uvicorn on 127.0.0.1 in this process, so the thread alternatives share its
+interpreter lock exactly as they would in production.
+
+    python bench/bench_loop_latency.py --seconds 60
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import multiprocessing as mp
+import socket
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import httpx
+import uvicorn
+
+from flexarm_core import Config, RunSession, apply_overrides
+from server.api.app import create_app
+from server.rt.pacer import Pacer
+from server.settings import Settings
+
+REQUESTS_PER_S = 50
+STREAM_CLIENTS = 5
+
+
+# ---- load generator (own process) -------------------------------------------------------
+async def _load(url: str, ws_url: str, stop: Any, ready: Any, counts: Any) -> None:
+    import websockets
+
+    async def requests(client: httpx.AsyncClient) -> None:
+        paths = ("/api/state", "/api/params", "/api/runs", "/api/health", "/api/scenarios")
+        pending: set[asyncio.Task[None]] = set()
+
+        async def one(path: str) -> None:
+            await client.get(path)
+            counts[0] += 1
+
+        k, t_next = 0, time.monotonic()
+        while not stop.is_set():  # open loop: a slow answer does not lower the offered rate
+            task = asyncio.create_task(one(paths[k % len(paths)]))
+            pending.add(task)
+            task.add_done_callback(pending.discard)
+            k += 1
+            t_next += 1.0 / REQUESTS_PER_S
+            await asyncio.sleep(max(0.0, t_next - time.monotonic()))
+
+    async def stream(ws: Any) -> None:
+        while not stop.is_set():
+            await ws.recv()
+            counts[1] += 1
+
+    async with httpx.AsyncClient(base_url=url, timeout=10) as client:
+        sockets = [await websockets.connect(f"{ws_url}/api/stream") for _ in range(STREAM_CLIENTS)]
+        await client.get("/api/health")
+        ready.set()
+        await asyncio.gather(requests(client), *(stream(ws) for ws in sockets))
+
+
+def load_main(url: str, ws_url: str, stop: Any, ready: Any, counts: Any) -> None:
+    asyncio.run(_load(url, ws_url, stop, ready, counts))
+
+
+class Load:
+    """The load generator in its own process; the window starts once its clients are connected."""
+
+    def __init__(self, url: str, ws_url: str) -> None:
+        ctx = mp.get_context("spawn")
+        self.stop, self.ready = ctx.Event(), ctx.Event()
+        self.counts = ctx.Array("q", 2, lock=False)
+        self.proc = ctx.Process(target=load_main, args=(url, ws_url, self.stop, self.ready, self.counts))
+
+    def __enter__(self) -> Load:
+        self.proc.start()
+        if not self.ready.wait(60):
+            raise RuntimeError("load generator did not connect")
+        self.t0 = time.monotonic()
+        self.start_counts = (int(self.counts[0]), int(self.counts[1]))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.elapsed = time.monotonic() - self.t0
+        self.requests = int(self.counts[0]) - self.start_counts[0]
+        self.messages = int(self.counts[1]) - self.start_counts[1]
+        self.stop.set()
+        self.proc.join(10)
+        if self.proc.is_alive():
+            self.proc.kill()
+
+
+# ---- the loops under test -------------------------------------------------------------------
+def thread_loop(seconds: float, sample_time: float, *, spin_s: float) -> dict[str, Any]:
+    """The same RunSession, paced by the same Pacer, as a thread in the server process."""
+    config = apply_overrides(Config(), {"run.duration": seconds + 10, "run.sample_time": sample_time})
+    result: dict[str, Any] = {}
+
+    def body() -> None:
+        session = RunSession(config, seed=0)
+        pacer = Pacer(sample_time, spin_s=spin_s)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            pacer.wait()
+            session.step()
+        result.update(pacer.run_stats.figures().as_dict())
+
+    worker = threading.Thread(target=body, name="thread-loop")
+    worker.start()
+    worker.join()
+    return result
+
+
+def _floor_main(seconds: float, sample_time: float, spin_s: float, out: Any) -> None:
+    from server.rt.pacer import request_realtime
+
+    request_realtime(priority=50, cpu=None)
+    pacer = Pacer(sample_time, spin_s=spin_s)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pacer.wait()
+    out.put(pacer.run_stats.figures().as_dict())
+
+
+def floor_loop(seconds: float, sample_time: float, *, spin_s: float) -> dict[str, Any]:
+    """The machine's floor: the bare pacer, no control work, in a SCHED_FIFO process."""
+    ctx = mp.get_context("spawn")
+    out = ctx.Queue()
+    proc = ctx.Process(target=_floor_main, args=(seconds, sample_time, spin_s, out))
+    proc.start()
+    figures: dict[str, Any] = out.get(timeout=seconds + 60)
+    proc.join(10)
+    return figures
+
+
+def child_loop(client: httpx.Client, seconds: float) -> dict[str, Any]:
+    """Ours: a realtime run in the loop process, timed by the loop itself."""
+    run_id = client.post("/api/run/start", json={"duration_s": seconds + 30}).json()["run_id"]
+    time.sleep(seconds)  # measuring for a fixed window, not waiting for a condition
+    client.post("/api/run/stop")
+    timing: dict[str, Any] = client.get(f"/api/runs/{run_id}").json()["timing"]
+    client.post("/api/run/reset")
+    return timing
+
+
+# ---- main -----------------------------------------------------------------------------------
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=60.0, help="measurement per case (default 60)")
+    parser.add_argument("--sample-time", type=float, default=2e-3, help="period in s (default 0.002)")
+    args = parser.parse_args()
+
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
+    settings = Settings(data_dir=Path(tempfile.mkdtemp(prefix="flexarm-bench-")), dashboard_port=0,
+                        port=port, sample_time_s=args.sample_time)
+    server = uvicorn.Server(uvicorn.Config(create_app(settings), log_level="warning"))
+    threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True).start()
+    while not server.started:
+        time.sleep(0.05)
+    url, ws_url = f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}"
+    client = httpx.Client(base_url=url, timeout=30)
+    scheduler = client.get("/api/health").json()["scheduler"]
+
+    cases = {
+        "ours: child process, sleep+spin": lambda: child_loop(client, args.seconds),
+        "thread in server, plain sleep": lambda: thread_loop(args.seconds, args.sample_time, spin_s=0.0),
+        "thread in server, sleep+spin": lambda: thread_loop(args.seconds, args.sample_time,
+                                                            spin_s=settings.spin_s),
+        "floor: bare pacer, FIFO process": lambda: floor_loop(args.seconds, args.sample_time,
+                                                              spin_s=settings.spin_s),
+    }
+    rows = []
+    for load in (False, True):
+        for name, measure in cases.items():
+            if load:
+                with Load(url, ws_url) as gen:
+                    figures = measure()
+                rate = f"{gen.requests / gen.elapsed:.0f} req/s, {gen.messages / gen.elapsed:.0f} msg/s"
+            else:
+                figures, rate = measure(), "-"
+            rows.append((name, "loaded" if load else "idle", figures, rate))
+            print(f"  done: {name} ({rows[-1][1]})", file=sys.stderr, flush=True)
+    client.close()
+    server.should_exit = True
+
+    ours = {cond: fig for name, cond, fig, _ in rows if name.startswith("ours")}
+    print(f"\nloop lateness, {args.seconds:g} s per case at Ts = {args.sample_time * 1e3:g} ms; "
+          f"loop process: {scheduler}; load: {REQUESTS_PER_S} req/s + {STREAM_CLIENTS} stream clients\n")
+    header = (f"{'loop':34} {'cond':7} {'periods':>8} {'missed':>6} {'p50 µs':>8} {'p99 µs':>8} "
+              f"{'p99.9 µs':>9} {'max µs':>9} {'p99 ratio':>9}  achieved load")
+    print(header)
+    print("-" * len(header))
+    for name, cond, fig, rate in rows:
+        ratio = fig["p99_us"] / max(ours[cond]["p99_us"], 1.0)
+        print(f"{name:34} {cond:7} {fig['periods']:8d} {fig['missed']:6d} {fig['p50_us']:8.0f} "
+              f"{fig['p99_us']:8.0f} {fig['p999_us']:9.0f} {fig['max_us']:9.0f} {ratio:8.1f}x  {rate}")
+    print("\np99 ratio = p99 of that loop / p99 of ours under the same condition "
+          "(histogram resolution 1 µs; ours is floored at 1 µs for the ratio).\n"
+          "floor = what this machine gives any SCHED_FIFO process with no work at all: lateness\n"
+          "at or near it is the kernel's and the hypervisor's, not the loop's.")
+    target = all(f["p99_us"] < 100 and f["missed"] == 0 for f in ours.values())
+    print(f"target (ours: p99 < 100 µs, no missed periods): {'met' if target else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,41 @@
+"""HTTP errors that name the bad field and its allowed range."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Request
+
+from flexarm_core import PARAM_SPECS, ParamError
+from server.lab import Lab
+from server.rt.engine import EngineError
+
+STATUS_OF_KIND = {"param": 422, "conflict": 409, "unsupported": 409, "unavailable": 503}
+
+
+def lab_of(request: Request) -> Lab:
+    """FastAPI dependency: the server's :class:`~server.lab.Lab` (set by the lifespan)."""
+    lab: Lab = request.app.state.lab
+    return lab
+
+
+LabDep = Annotated[Lab, Depends(lab_of)]
+
+
+def param_error(exc: ParamError, *, where: str = "body") -> HTTPException:
+    """422 whose detail names the dotted key, the message and the allowed range."""
+    spec = PARAM_SPECS.get(exc.key)
+    return HTTPException(status_code=422, detail=[{
+        "loc": [where, *exc.key.split(".")],
+        "field": exc.key,
+        "msg": f"{exc.key}: {exc.message}",
+        "allowed": spec.describe_range() if spec else None,
+        "unit": spec.unit if spec else None,
+        "type": "param_error",
+    }])
+
+
+def engine_error(exc: EngineError) -> HTTPException:
+    if exc.kind == "param" and exc.key:
+        return param_error(ParamError(exc.key, str(exc)))
+    return HTTPException(status_code=STATUS_OF_KIND.get(exc.kind, 409), detail=str(exc))

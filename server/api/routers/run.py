@@ -1,0 +1,71 @@
+"""POST /api/run/{start,stop,estop,reset,payload,reidentify}: commands to the loop."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+
+from flexarm_core import ParamError, apply_overrides
+from server.api.errors import LabDep, engine_error, param_error
+from server.api.models import PayloadRequest, RunStarted, StartRequest
+from server.lab import Lab
+from server.rt.engine import EngineError
+
+router = APIRouter(prefix="/api/run", tags=["run"])
+
+
+@router.post("/start", response_model=RunStarted)
+def start(lab: LabDep, body: StartRequest | None = None) -> RunStarted:
+    """Start a run (defaults: current params, realtime, seed 0); 409 if one is running."""
+    body = body or StartRequest.model_validate({})
+    try:
+        run_id = lab.start_run(scenario=body.scenario, params=body.params, mode=body.mode,
+                               duration_s=body.duration_s, seed=body.seed)
+    except ParamError as exc:
+        raise param_error(exc) from None
+    except EngineError as exc:
+        raise engine_error(exc) from None
+    return RunStarted(run_id=run_id, mode=body.mode)
+
+
+def _command(lab: Lab, name: str, **kw: Any) -> dict[str, Any]:
+    try:
+        ack = lab.command(name, **kw)
+    except EngineError as exc:
+        raise engine_error(exc) from None
+    return {"ok": True, "t": ack.t, "state": lab.state()}
+
+
+@router.post("/stop")
+def stop(lab: LabDep) -> dict[str, Any]:
+    """End the run now; it is recorded as stopped."""
+    return _command(lab, "stop")
+
+
+@router.post("/estop")
+def estop(lab: LabDep) -> dict[str, Any]:
+    """Emergency stop: 0 V at once, phase fault, run recorded up to here."""
+    return _command(lab, "estop")
+
+
+@router.post("/reset")
+def reset(lab: LabDep) -> dict[str, Any]:
+    """Back to idle, clearing a fault (restarts the loop process if it died)."""
+    return _command(lab, "reset")
+
+
+@router.post("/payload")
+def payload(body: PayloadRequest, lab: LabDep) -> dict[str, Any]:
+    """Change the tip mass (kg) at the next sample; simulated arm only (409 on hardware)."""
+    try:
+        apply_overrides(lab.config, {"plant.tip_mass": body.tip_mass_kg})
+    except ParamError as exc:
+        raise param_error(exc) from None
+    return _command(lab, "payload", tip_mass_kg=body.tip_mass_kg)
+
+
+@router.post("/reidentify")
+def reidentify(lab: LabDep) -> dict[str, Any]:
+    """Restart the omega0 identification at the next sample."""
+    return _command(lab, "reidentify")

@@ -1,0 +1,54 @@
+"""``flexarm serve``: the real-time loop, the REST API and (if available) the dashboard."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    parser = subparsers.add_parser(
+        "serve", help="run the loop and the REST API (default: simulated arm on 127.0.0.1)",
+        description="Start the real-time loop in its own process and serve the REST API; "
+                    "options also read FLEXARM_<NAME> environment variables.",
+    )
+    parser.add_argument("--host", default=None, help="bind address (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=None, help="API port (default 8000)")
+    parser.add_argument("--data-dir", type=Path, default=None,
+                        help="where runs are recorded (default: the user data dir)")
+    parser.add_argument("--backend", choices=("sim", "udp"), default=None,
+                        help="sim = embedded simulated arm (default), udp = a rig (see `flexarm rig`)")
+    parser.add_argument("--rig-address", default=None, help="host:port of the rig (default 127.0.0.1:9870)")
+    parser.add_argument("--sample-time", type=float, default=None, dest="sample_time_s",
+                        help="control period Ts in s, 0.0005-0.01 (default 0.002)")
+    parser.add_argument("--dashboard-port", type=int, default=None,
+                        help="dashboard port (default 8080; 0 = no dashboard)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+    from pydantic import ValidationError
+
+    from server.api.app import create_app, dashboard_url
+    from server.settings import Settings
+
+    given = {k: v for k, v in vars(args).items()
+             if k in Settings.model_fields and v is not None}
+    try:
+        settings = Settings(**given)
+    except ValidationError as exc:
+        for error in exc.errors():
+            field = ".".join(str(part) for part in error["loc"])
+            print(f"flexarm serve: {field}: {error['msg']}", file=sys.stderr)
+        return 2
+    app = create_app(settings)
+    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning")
+    server = uvicorn.Server(config)
+    print(f"flexarm: API docs   http://{settings.host}:{settings.port}/docs", flush=True)
+    dash = dashboard_url(settings)
+    print(f"flexarm: dashboard  {dash or 'disabled (--dashboard-port 0)'}", flush=True)
+    print(f"flexarm: backend {settings.backend}, runs recorded in {settings.data_dir}", flush=True)
+    server.run()
+    return 0

@@ -1,0 +1,175 @@
+"""The dashboard's view of the lab: :class:`web.source.DashboardSource` on top of :class:`Lab`.
+
+Everything here returns at once: ``snapshot`` reads the loop's shared memory and the
+lab's bookkeeping, ``telemetry`` reads a buffer the pump fills, and ``send`` only
+enqueues; a worker thread carries commands to the lab (which waits for the loop's
+answer there, never in a GUI callback).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import queue
+import threading
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from flexarm_core import COLUMNS, SCENARIOS, ParamError, simulate
+from flexarm_core.gpi import inner_gains, outer_gains, transfer_functions
+from server.lab import Lab
+from server.rt.engine import EngineError
+from web.source import TELEMETRY_COLUMNS, Command, FloatArray, Snapshot, empty_telemetry
+
+log = logging.getLogger(__name__)
+RETAIN_S = 120.0  # telemetry kept for the dashboard (the protocol asks for at least 60 s)
+COMPARISON_MAX_S = 30.0  # longer runs get no fixed-omega0 comparison (it is simulated here)
+_COL = {name: COLUMNS.index(name) for name in COLUMNS}
+
+
+class TelemetryBuffer:
+    """The current run's samples with increasing sequence numbers, last ``RETAIN_S`` only."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._chunks: deque[tuple[int, np.ndarray]] = deque()  # (seq of the first row, rows)
+        self._seq = 0
+        self.run_id: str | None = None
+
+    def add(self, serial: int, run_id: str, rows: np.ndarray) -> None:
+        with self._lock:
+            if run_id != self.run_id:
+                self._chunks.clear()
+                self.run_id = run_id
+            self._chunks.append((self._seq + 1, rows))
+            self._seq += rows.shape[0]
+            newest_t = rows[-1, _COL["t"]]
+            while len(self._chunks) > 1 and self._chunks[0][1][-1, _COL["t"]] < newest_t - RETAIN_S:
+                self._chunks.popleft()
+
+    def since(self, since_seq: int) -> tuple[int, dict[str, FloatArray]]:
+        with self._lock:
+            parts = [rows[max(0, since_seq + 1 - first):] for first, rows in self._chunks
+                     if first + rows.shape[0] - 1 > since_seq]
+            last = self._seq
+        if not parts:
+            return last, empty_telemetry()
+        data = np.concatenate(parts)
+        out = {name: data[:, _COL[name]].copy() for name in TELEMETRY_COLUMNS if name in _COL}
+        # the tip as the dashboard draws it: true in simulation, eq (30) on hardware
+        true_tip = data[:, _COL["theta_t_true"]]
+        out["theta_t"] = np.where(np.isfinite(true_tip), true_tip, data[:, _COL["theta_t"]])
+        return last, out
+
+
+class LabDashboardSource:
+    """:class:`web.source.DashboardSource` for a running :class:`Lab`."""
+
+    def __init__(self, lab: Lab) -> None:
+        self.lab = lab
+        self.buffer = TelemetryBuffer()
+        lab.row_listeners.append(self.buffer.add)
+        self.last_error: str | None = None
+        self._comparison: dict[str, FloatArray] | None = None
+        self._commands: queue.SimpleQueue[Command | None] = queue.SimpleQueue()
+        self._worker = threading.Thread(target=self._work, name="dashboard-commands", daemon=True)
+        self._worker.start()
+
+    # ---- reads ----
+    def snapshot(self) -> Snapshot:
+        lab = self.lab
+        state = lab.state()
+        running = state["phase"] in ("running", "stopped", "fault") and state["run_id"] is not None
+        config = lab.run_config if running else lab.config
+        omega0_used = state.get("omega0_used") or config.controller.omega0_initial
+        plant = config.plant
+        tfs = transfer_functions(outer_gains(omega0_used, config.controller.outer_pole),
+                                 inner_gains(config.controller.inner_pole, plant.A, plant.B))
+        timing = state["timing"] or {}
+        true_tip = state.get("theta_t_true")
+        return {
+            "phase": state["phase"], "mode": state["mode"] or "realtime",
+            "run_id": state["run_id"] or "none",
+            "t": state.get("t") or 0.0, "theta_m": state.get("theta_m") or 0.0,
+            "theta_t": true_tip if true_tip is not None else (state.get("theta_t") or 0.0),
+            "theta_t_ref": state.get("theta_t_ref") or 0.0, "u": state.get("u") or 0.0,
+            "omega0_estimate": state.get("omega0_estimate"),
+            "omega0_used": float(omega0_used),
+            "omega0_true": state.get("omega0_true") if lab.backend_spec.kind == "sim" else None,
+            "omega0_initial": config.controller.omega0_initial,
+            "estimator_status": state.get("estimator_status", "not_ready"),
+            "identifications": [
+                {"t_start": w["t_start"], "t_update": w["t_update"], "omega0_estimate": w["omega0_estimate"]}
+                for w in lab.identifications],
+            "controller": {
+                "outer": {"num": tfs["outer"]["num"], "den": tfs["outer"]["den"]},
+                "inner": {"num": tfs["inner"]["num"], "den": tfs["inner"]["den"]},
+                "feedforward": {"inv_A": 1.0 / plant.A, "B_over_A": plant.B / plant.A,
+                                "inv_omega0_sq": 1.0 / (omega0_used * omega0_used)},
+            },
+            "timing": {"p50_us": _num(timing.get("p50_us")), "p99_us": _num(timing.get("p99_us")),
+                       "max_us": _num(timing.get("max_us")), "missed": int(timing.get("missed", 0))},
+            "backend": "simulated" if lab.backend_spec.kind == "sim" else "udp-bridge",
+            "fault_reason": state["fault_reason"] or self.last_error,
+            "params": lab.params(), "scenario": lab.scenario,
+        }
+
+    def telemetry(self, since_seq: int) -> tuple[int, dict[str, FloatArray]]:
+        return self.buffer.since(since_seq)
+
+    def comparison(self) -> dict[str, FloatArray] | None:
+        return self._comparison
+
+    def scenarios(self) -> list[str]:
+        return list(SCENARIOS)
+
+    # ---- commands ----
+    def send(self, command: Command) -> None:
+        self._commands.put(command)
+
+    def close(self) -> None:
+        self._commands.put(None)
+        self._worker.join(5)
+
+    def _work(self) -> None:
+        while (command := self._commands.get()) is not None:
+            try:
+                self._apply(command)
+                self.last_error = None
+            except (ParamError, EngineError, KeyError, ValueError) as exc:
+                self.last_error = f"{command.get('type')}: {exc}"
+                log.warning("dashboard command refused: %s", self.last_error)
+
+    def _apply(self, command: Command) -> None:
+        lab, kind = self.lab, command["type"]
+        if kind == "start":
+            scenario = command.get("scenario")
+            params = command.get("params")
+            self._comparison = None
+            lab.start_run(params=params, mode=command.get("mode", "realtime"))  # type: ignore[arg-type]
+            lab.scenario = str(scenario) if scenario else lab.scenario
+            self._compare(lab.run_config)
+        elif kind == "payload":
+            lab.command("payload", tip_mass_kg=float(command["tip_mass"]))  # type: ignore[typeddict-item]
+        elif kind == "set_params":
+            lab.patch_params(command["params"])  # type: ignore[typeddict-item]
+        elif kind == "select_scenario":
+            lab.select_scenario(str(command["scenario"]))  # type: ignore[typeddict-item]
+        elif kind in ("stop", "reset", "estop", "reidentify"):
+            lab.command(kind)
+
+    def _compare(self, config: Any) -> None:
+        """The same run with omega0 fixed at the initial guess (Fig. 6), simulated aside."""
+        if config.run.duration > COMPARISON_MAX_S or self.lab.backend_spec.kind != "sim":
+            return
+        fixed = dataclasses.replace(config, controller=dataclasses.replace(config.controller, adapt=False))
+        result = simulate(fixed, seed=0)
+        tip = result.columns["theta_t_true"]
+        self._comparison = {"t": result.columns["t"], "theta_t": tip}
+
+
+def _num(x: Any) -> float:
+    return float(x) if x is not None and math.isfinite(float(x)) else 0.0

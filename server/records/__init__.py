@@ -1,0 +1,1 @@
+"""Crash-safe run records on disk."""

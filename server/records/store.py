@@ -1,0 +1,168 @@
+"""The run store: one directory per run under ``<data_dir>/runs``.
+
+Layout of ``runs/<run_id>/``:
+
+- ``metadata.json``: id, kind, status (running, finished, stopped, fault,
+  interrupted), scenario, mode, backend, seed, times, fault reason, timing figures;
+- ``params.json``: the nested parameters the run started with;
+- ``param_log.json``: parameter changes with their run time;
+- ``summary.json``: the ``flexarm simulate --json`` summary plus timing, at the end;
+- ``samples.f64``: the sampled data, rows of ``record.COLUMNS`` as little-endian
+  float64, appended in whole rows and flushed at least every 0.5 s.
+
+JSON files are replaced atomically; the sample file only ever grows, and a
+reader keeps whole rows only, so a kill at any instant leaves a valid record.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import re
+import secrets
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexarm_core.record import COLUMNS, to_csv
+from server.records.atomic import fsync_dir, read_json, write_json_atomic
+
+SAMPLES = "samples.f64"
+ROW_BYTES = 8 * len(COLUMNS)
+_RUN_ID = re.compile(r"^[0-9]{8}T[0-9]{6}-[0-9a-f]{6}$")
+LIVE_STATUSES = {"running"}
+
+
+class UnknownRunError(KeyError):
+    """No run with that id in the store."""
+
+
+def new_run_id() -> str:
+    """``20240131T120000-1a2b3c``: UTC start time plus a random suffix (sortable, unique)."""
+    return f"{dt.datetime.now(dt.UTC):%Y%m%dT%H%M%S}-{secrets.token_hex(3)}"
+
+
+def utc_now() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
+
+
+class RunWriter:
+    """Appends samples to one run and rewrites its JSON files atomically."""
+
+    def __init__(self, directory: Path) -> None:
+        self.directory = directory
+        self.rows_written = 0
+        self._fd = os.open(directory / SAMPLES, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+
+    def append(self, rows: np.ndarray) -> None:
+        """Append rows of shape (n, len(COLUMNS)) in one write, so a kill cuts between rows."""
+        if rows.size == 0:
+            return
+        data = np.ascontiguousarray(rows, dtype="<f8").tobytes()
+        view = memoryview(data)
+        while view:
+            n = os.write(self._fd, view)
+            view = view[n:]
+        self.rows_written += rows.shape[0]
+
+    def sync(self) -> None:
+        os.fsync(self._fd)
+
+    def write_json(self, name: str, obj: Any) -> None:
+        write_json_atomic(self.directory / name, obj)
+
+    def update_metadata(self, **changes: Any) -> dict[str, Any]:
+        meta = read_json(self.directory / "metadata.json")
+        meta.update(changes)
+        self.write_json("metadata.json", meta)
+        return meta
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.fsync(self._fd)
+            os.close(self._fd)
+            self._fd = -1
+
+
+class RunStore:
+    """All run records under ``data_dir``."""
+
+    def __init__(self, data_dir: Path | str) -> None:
+        self.data_dir = Path(data_dir)
+        self.runs_dir = self.data_dir / "runs"
+        self.runs_dir.mkdir(parents=True, exist_ok=True)
+
+    def _dir(self, run_id: str) -> Path:
+        if not _RUN_ID.match(run_id) or not (self.runs_dir / run_id / "metadata.json").is_file():
+            raise UnknownRunError(run_id)
+        return self.runs_dir / run_id
+
+    def create(self, run_id: str, *, metadata: dict[str, Any], params: dict[str, Any]) -> RunWriter:
+        """Make the run's directory; it becomes visible (renamed into place) with all files valid."""
+        staging = self.runs_dir / f".{run_id}.new"
+        staging.mkdir()
+        write_json_atomic(staging / "params.json", params)
+        write_json_atomic(staging / "param_log.json", [])
+        write_json_atomic(staging / "metadata.json", {"id": run_id, "created": utc_now(), **metadata})
+        (staging / SAMPLES).touch()
+        final = self.runs_dir / run_id
+        os.replace(staging, final)
+        fsync_dir(self.runs_dir)
+        return RunWriter(final)
+
+    def delete(self, run_id: str) -> None:
+        shutil.rmtree(self._dir(run_id))
+
+    def mark_interrupted(self, live: set[str] | None = None) -> list[str]:
+        """Runs left ``running`` by a server that died become ``interrupted``; returns their ids."""
+        marked = []
+        for meta in self.list():
+            if meta.get("status") in LIVE_STATUSES and meta["id"] not in (live or set()):
+                directory = self.runs_dir / meta["id"]
+                rows = (directory / SAMPLES).stat().st_size // ROW_BYTES
+                write_json_atomic(directory / "metadata.json", {
+                    **meta, "status": "interrupted", "samples": rows,
+                    "fault_reason": "the server stopped before the run ended; samples kept up to then",
+                })
+                marked.append(meta["id"])
+        return marked
+
+    def list(self) -> list[dict[str, Any]]:
+        """Metadata of every run, oldest first."""
+        out = []
+        for directory in sorted(self.runs_dir.iterdir()):
+            if directory.name.startswith(".") or not _RUN_ID.match(directory.name):
+                continue
+            try:
+                meta = read_json(directory / "metadata.json")
+            except (OSError, ValueError):
+                continue
+            meta["samples"] = (directory / SAMPLES).stat().st_size // ROW_BYTES
+            out.append(meta)
+        return out
+
+    def get(self, run_id: str) -> dict[str, Any]:
+        """Metadata, summary (None while running), parameters and the parameter-change log."""
+        directory = self._dir(run_id)
+        meta = read_json(directory / "metadata.json")
+        meta["samples"] = (directory / SAMPLES).stat().st_size // ROW_BYTES
+        summary_path = directory / "summary.json"
+        return {
+            **meta,
+            "summary": read_json(summary_path) if summary_path.is_file() else None,
+            "params": read_json(directory / "params.json"),
+            "param_log": read_json(directory / "param_log.json"),
+        }
+
+    def columns(self, run_id: str) -> dict[str, np.ndarray]:
+        """The sampled data as ``record.COLUMNS`` arrays (whole rows only)."""
+        raw = (self._dir(run_id) / SAMPLES).read_bytes()
+        usable = len(raw) - len(raw) % ROW_BYTES
+        data = np.frombuffer(raw[:usable], dtype="<f8").reshape(-1, len(COLUMNS))
+        return {name: data[:, i].copy() for i, name in enumerate(COLUMNS)}
+
+    def csv(self, run_id: str) -> str:
+        """The data as the CLI writes it (:func:`flexarm_core.record.to_csv`)."""
+        return to_csv(self.columns(run_id))

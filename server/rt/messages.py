@@ -1,0 +1,133 @@
+"""What crosses between the server and the loop process: small picklable records.
+
+Commands go server -> loop on one queue and take effect at the next sample
+boundary; every command carries ``req`` and is answered by an :class:`Ack`.
+Events go loop -> server; they are rare (a few per run), sampled data never
+travels here (it goes through :mod:`server.rt.shared`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from flexarm_core.params import Config
+
+Mode = Literal["realtime", "fast"]
+BackendKind = Literal["sim", "udp"]
+
+
+@dataclass(frozen=True)
+class BackendSpec:
+    """Which arm a run drives: the simulated one or a rig at ``rig_address`` (host, port)."""
+
+    kind: BackendKind = "sim"
+    rig_address: tuple[str, int] = ("127.0.0.1", 9870)
+    sync_timeout_s: float = 1.0
+    read_timeout_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """How the loop process runs: its default period, priority and watchdog."""
+
+    sample_time_s: float = 2e-3
+    spin_s: float = 300e-6  # spin this long before each deadline; 0 = plain sleep
+    rt_priority: int = 50  # SCHED_FIFO priority; 0 = do not ask
+    cpu: int | None = None  # pin the loop to this CPU
+    watchdog_periods: int = 5  # consecutive bad periods before the loop faults
+    parent_pid: int = 0
+
+
+@dataclass(frozen=True)
+class Start:
+    req: int
+    serial: int
+    config: Config
+    mode: Mode
+    seed: int
+    backend: BackendSpec
+
+
+@dataclass(frozen=True)
+class Stop:
+    req: int
+
+
+@dataclass(frozen=True)
+class EmergencyStop:
+    req: int
+
+
+@dataclass(frozen=True)
+class Reset:
+    req: int
+
+
+@dataclass(frozen=True)
+class Payload:
+    req: int
+    tip_mass_kg: float
+
+
+@dataclass(frozen=True)
+class Reidentify:
+    req: int
+
+
+@dataclass(frozen=True)
+class UpdateParams:
+    req: int
+    overrides: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Shutdown:
+    req: int
+
+
+Command = Start | Stop | EmergencyStop | Reset | Payload | Reidentify | UpdateParams | Shutdown
+
+ErrorKind = Literal["param", "conflict", "unavailable", "unsupported"]
+
+
+@dataclass(frozen=True)
+class Ack:
+    """Answer to command ``req``; on refusal ``kind`` says why and ``key`` names a bad parameter."""
+
+    req: int
+    ok: bool
+    message: str = ""
+    kind: ErrorKind | None = None
+    key: str | None = None
+    t: float | None = None  # run time [s] at which the command takes effect
+
+
+@dataclass(frozen=True)
+class Ready:
+    scheduler: str
+
+
+@dataclass(frozen=True)
+class RunEnded:
+    """A run is over: ``status`` finished, stopped or fault; the record's closing facts."""
+
+    serial: int
+    status: str
+    reason: str | None
+    summary: dict[str, Any]
+    param_log: list[dict[str, Any]]
+    timing: dict[str, Any] | None
+    last_voltage: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Identifications:
+    """The live run's identification windows changed (a start, an update): all of them, as dicts."""
+
+    serial: int
+    windows: list[dict[str, Any]]
+
+
+Event = Ack | Ready | RunEnded | Identifications

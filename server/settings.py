@@ -1,0 +1,38 @@
+"""Server settings: command-line options and ``FLEXARM_*`` environment variables, typed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import platformdirs
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+def default_data_dir() -> Path:
+    """Where runs are kept unless told otherwise: the platform's user data dir for flexarm."""
+    return Path(platformdirs.user_data_dir("flexarm", appauthor=False))
+
+
+class Settings(BaseSettings):
+    """Everything ``flexarm serve`` can be told; each field also reads ``FLEXARM_<NAME>``."""
+
+    model_config = SettingsConfigDict(env_prefix="FLEXARM_", extra="ignore")
+
+    host: str = Field(default="127.0.0.1", description="address the API binds to")
+    port: int = Field(default=8000, ge=0, le=65535, description="API port")
+    dashboard_port: int = Field(default=8080, ge=0, le=65535, description="viser dashboard port; 0 = no dashboard")
+    data_dir: Path = Field(default_factory=default_data_dir, description="where run records are kept")
+    backend: Literal["sim", "udp"] = Field(default="sim", description="sim = embedded simulated arm, udp = rig bridge")
+    rig_address: str = Field(default="127.0.0.1:9870", description="host:port of the rig (backend udp)")
+    rig_sync_timeout_s: float = Field(default=1.0, gt=0, le=30, description="wait for the rig's first frame, s")
+    rig_read_timeout_s: float = Field(
+        default=5e-4, ge=0, le=5e-3, description="wait this long for a late rig frame within a period, s")
+    sample_time_s: float = Field(default=2e-3, ge=5e-4, le=1e-2, description="default control period Ts, s")
+    spin_s: float = Field(default=300e-6, ge=0, le=5e-3, description="spin this long before each deadline, s")
+    rt_priority: int = Field(default=50, ge=0, le=99, description="SCHED_FIFO priority of the loop; 0 = normal")
+    loop_cpu: int | None = Field(default=None, ge=0, description="pin the loop process to this CPU")
+    watchdog_periods: int = Field(default=5, ge=1, le=1000, description="bad periods before the loop faults")
+    experiment_workers: int = Field(default=1, ge=1, le=64, description="processes for POST /api/experiments")
+    stream_rate_hz: float = Field(default=50.0, gt=0, le=500, description="default WS /api/stream rate, Hz")

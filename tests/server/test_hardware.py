@@ -1,0 +1,144 @@
+"""The hardware path over loopback UDP: `flexarm rig`, the bridge, and the watchdog."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from server.io.protocol import (
+    CommandFlags,
+)
+from tests.server.conftest import LiveServer, settings_for, wait_for
+
+# 10 periods (20 ms): the rule under test, with room for a VM scheduling hiccup of the rig
+WATCHDOG_PERIODS = 10
+
+
+def start_rig(*extra: str) -> tuple[subprocess.Popen[str], str]:
+    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "rig", "--address", "127.0.0.1:0",
+                             *extra],
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    match = re.search(r"listening on (127\.0\.0\.1:\d+)", line)
+    assert match, line
+    return proc, match.group(1)
+
+
+@pytest.fixture
+def rig() -> Iterator[tuple[subprocess.Popen[str], str]]:
+    proc, address = start_rig()
+    yield proc, address
+    if proc.poll() is None:
+        proc.kill()
+    proc.wait(10)
+
+
+def udp_server(tmp_path: Path, address: str) -> LiveServer:
+    return LiveServer(settings_for(tmp_path, backend="udp", rig_address=address,
+                                   watchdog_periods=WATCHDOG_PERIODS)).start()
+
+
+def test_run_against_the_rig_emulator(tmp_path: Path, rig: tuple[subprocess.Popen[str], str]) -> None:
+    live = udp_server(tmp_path, rig[1])
+    try:
+        run_id = live.client.post("/api/run/start", json={"duration_s": 1.0}).json()["run_id"]
+        record = live.wait_run_status(run_id, {"finished", "fault"})
+        assert record["status"] == "finished", record.get("fault_reason")
+        summary = record["summary"]
+        assert summary["backend"] == "udp-bridge"
+        assert math.isclose(summary["omega0_estimate"], 15.2, rel_tol=0.01)  # paper: 15.2 rad/s
+        assert record["samples"] == 500
+        # the tip mass of a real arm is changed by hand
+        live.client.post("/api/run/start", json={"duration_s": 60.0})
+        assert live.client.post("/api/run/payload", json={"tip_mass_kg": 0.04}).status_code == 409
+        assert live.client.post("/api/run/start", json={"mode": "fast"}).status_code == 409
+        live.client.post("/api/run/stop")
+    finally:
+        live.stop()
+
+
+def test_killing_the_rig_faults_within_a_few_periods(
+        tmp_path: Path, rig: tuple[subprocess.Popen[str], str]) -> None:
+    live = udp_server(tmp_path, rig[1])
+    try:
+        run_id = live.client.post("/api/run/start", json={"duration_s": 60.0}).json()["run_id"]
+        wait_for(lambda: live.client.get(f"/api/runs/{run_id}").json()["samples"] > 100,
+                 what="samples from the rig")
+        rig[0].kill()
+        state = wait_for(lambda: (s := live.state())["phase"] == "fault" and s, what="fault")
+        assert "backend fault" in state["fault_reason"]
+        assert state["voltage_written"] == 0.0
+        record = live.wait_run_status(run_id, {"fault"})
+        assert record["samples"] > 100 and record["summary"] is not None
+        assert live.client.post("/api/run/start").status_code == 409  # reset first
+        assert live.client.post("/api/run/reset").status_code == 200
+    finally:
+        live.stop()
+
+
+def test_silent_rig_gets_zero_volts_within_a_few_periods(tmp_path: Path) -> None:
+    proc, address = start_rig("--mute-after", "200")
+    live = udp_server(tmp_path, address)
+    try:
+        run_id = live.client.post("/api/run/start", json={"duration_s": 60.0}).json()["run_id"]
+        state = wait_for(lambda: (s := live.state())["phase"] == "fault" and s, what="fault")
+        assert "no new measurement frame" in state["fault_reason"]
+        assert state["voltage_written"] == 0.0
+        record = live.wait_run_status(run_id, {"fault"})
+        assert 190 <= record["samples"] <= 200 + WATCHDOG_PERIODS
+    finally:
+        live.stop()
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=10)
+    match = re.search(r"(\d+) commands while mute; last voltage (\S+) V, flags (\d+)", out)
+    assert match, out
+    # counted in periods, not seconds: the watchdog limit, then 0 V and the amplifier disabled
+    assert int(match.group(1)) <= WATCHDOG_PERIODS + 3
+    assert float(match.group(2)) == 0.0 and int(match.group(3)) == int(CommandFlags.NONE)
+
+
+def test_killed_server_leaves_a_valid_record(tmp_path: Path) -> None:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    env = {**os.environ, "FLEXARM_DASHBOARD_PORT": "0"}
+    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port),
+                             "--data-dir", str(tmp_path)], env=env, stdout=subprocess.DEVNULL)
+    try:
+        import httpx
+
+        client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
+
+        def started() -> str | None:
+            try:
+                return client.post("/api/run/start", json={"duration_s": 600.0}).json()["run_id"]
+            except httpx.TransportError:
+                return None
+
+        run_id = wait_for(started, timeout_s=60, what="the server to start a run")
+        wait_for(lambda: client.get(f"/api/runs/{run_id}").json()["samples"] > 300, what="samples")
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+        client.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    live = LiveServer(settings_for(tmp_path)).start()
+    try:
+        record = live.client.get(f"/api/runs/{run_id}").json()
+        assert record["status"] == "interrupted" and record["samples"] > 300
+        text = live.client.get(f"/api/runs/{run_id}/data.csv").text
+        assert len(text.splitlines()) == record["samples"] + 1
+        assert not [p for p in (tmp_path / "runs").rglob("*") if p.name.startswith(".")]
+    finally:
+        live.stop()
