@@ -33,6 +33,13 @@ CHUNK = 4096  # rows per chunk: 8 s at 2 ms
 _NO_TRUTH = (math.nan, math.nan)
 
 
+def row(s: StepSignals, truth: tuple[float, float] | None) -> tuple[float, ...]:
+    """One sample as a row in :data:`COLUMNS` order; ``truth`` is (theta_t, omega0) or None (hardware)."""
+    tt, wt = truth if truth is not None else _NO_TRUTH
+    return (s.t, s.theta_m, s.theta_t, s.theta_t_ref, s.theta_m_ref, s.u, s.gamma_coup,
+            s.omega0_estimate, s.omega0_used, tt, wt)  # fmt: skip
+
+
 class Recorder:
     """Appends one row per period; completed chunks are immutable (a writer may flush them)."""
 
@@ -44,11 +51,7 @@ class Recorder:
         return len(self.chunks) * CHUNK + len(self._open)
 
     def append(self, s: StepSignals, truth: tuple[float, float] | None) -> None:
-        tt, wt = truth if truth is not None else _NO_TRUTH
-        self._open.append(
-            (s.t, s.theta_m, s.theta_t, s.theta_t_ref, s.theta_m_ref, s.u, s.gamma_coup,
-             s.omega0_estimate, s.omega0_used, tt, wt)
-        )  # fmt: skip
+        self._open.append(row(s, truth))
         if len(self._open) == CHUNK:
             self.chunks.append(np.array(self._open))
             self._open = []

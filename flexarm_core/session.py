@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.backend import Backend, SimulatedArm
+from flexarm_core.backend import Backend, Measurement, SimulatedArm
 from flexarm_core.controller import AdaptiveController, StepSignals
 from flexarm_core.params import Config, ParamError, apply_overrides
 from flexarm_core.record import Recorder
@@ -57,6 +57,7 @@ class RunSession:
         self._estopped = False
         self.t = 0.0
         self.steps = 0
+        self.last_measurement: Measurement | None = None  # its ``ok`` tells a watchdog of backend faults
 
     @property
     def done(self) -> bool:
@@ -99,7 +100,7 @@ class RunSession:
         if self._payload_due is not None and self.t >= self._payload_due - 1e-9:
             self._payload_due = None
             self._apply_payload(self.config.payload.new_tip_mass, "scheduled")
-        meas = self.backend.read()
+        meas = self.last_measurement = self.backend.read()
         truth = self.backend.truth()  # at sample k, like meas
         u = self.controller.step(meas)
         if self._estopped:
