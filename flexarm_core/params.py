@@ -67,6 +67,8 @@ class ParamSpec:
             number = float(value) if isinstance(value, (int, float, str)) else math.nan
         except ValueError:
             raise ParamError(self.key, f"expected a number in {self.describe_range()}, got {value!r}") from None
+        except OverflowError:  # an int beyond float range (JSON allows 10**400)
+            raise ParamError(self.key, f"too large: expected a number in {self.describe_range()}") from None
         if not math.isfinite(number):
             raise ParamError(self.key, f"must be a finite number in {self.describe_range()}, got {value!r}")
         assert self.low is not None and self.high is not None

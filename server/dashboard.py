@@ -21,10 +21,12 @@ def start_dashboard_if_available(lab: Lab, settings: Settings) -> Any:
     except ModuleNotFoundError as exc:
         log.warning("dashboard not available (%s); the API runs without it", exc)
         return None
+    from server.api.auth import TokenChecker
     from server.dashboard_source import LabDashboardSource
 
+    check = TokenChecker(settings.operator_token) if settings.operator_token else None
     return dashboard.start_dashboard(LabDashboardSource(lab), host=settings.host,
-                                     port=settings.dashboard_port)
+                                     port=settings.dashboard_port, check_token=check)
 
 
 def stop_dashboard(handle: Any) -> None:

@@ -219,10 +219,12 @@ class Lab:
                 self.identifications = ev.windows
 
     def _on_run_ended(self, ev: m.RunEnded) -> None:
-        self._close(ev.serial, ev.status, ev.reason, ev.timing, ev.param_log, ev.summary)
+        self._close(ev.serial, ev.status, ev.reason, ev.timing, ev.param_log, ev.summary,
+                    voltage_at_end=ev.last_voltage)
 
     def _close(self, serial: int, status: str, reason: str | None, timing: dict[str, Any] | None,
-               param_log: list[dict[str, Any]], summary: dict[str, Any]) -> None:
+               param_log: list[dict[str, Any]], summary: dict[str, Any], *,
+               voltage_at_end: float | None = None) -> None:
         with self._lock:
             active = self._active.get(serial)
         if active is None:
@@ -232,7 +234,8 @@ class Lab:
         if summary:
             writer.write_json("summary.json", summary)
         writer.update_metadata(status=status, ended=utc_now(), fault_reason=reason, timing=timing,
-                               scheduler=self.engine.scheduler, rows_lost=self.engine.rows_lost)
+                               scheduler=self.engine.scheduler, rows_lost=self.engine.rows_lost,
+                               voltage_at_end=voltage_at_end)  # None: the loop did not report it
         writer.close()
         with self._lock:
             self._active.pop(serial, None)

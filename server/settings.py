@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import ipaddress
 from pathlib import Path
 from typing import Literal
 
 import platformdirs
-from pydantic import Field
+from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+#: Shortest operator token accepted: 16 characters of ``secrets.token_urlsafe`` carry ~96 bits,
+#: far beyond guessing over HTTP; a shorter one is more likely a typo or a placeholder.
+MIN_TOKEN_CHARS = 16
 
 
 def default_data_dir() -> Path:
@@ -16,7 +21,10 @@ def default_data_dir() -> Path:
 
 
 class Settings(BaseSettings):
-    """Everything ``flexarm serve`` can be told; each field also reads ``FLEXARM_<NAME>``."""
+    """Everything ``flexarm serve`` can be told; each field also reads ``FLEXARM_<NAME>``.
+
+    Binding to anything but loopback needs ``operator_token`` (checked here, so no way of
+    building the settings skips it)."""
 
     model_config = SettingsConfigDict(env_prefix="FLEXARM_", extra="ignore")
 
@@ -36,3 +44,31 @@ class Settings(BaseSettings):
     watchdog_periods: int = Field(default=5, ge=1, le=1000, description="bad periods before the loop faults")
     experiment_workers: int = Field(default=1, ge=1, le=64, description="processes for POST /api/experiments")
     stream_rate_hz: float = Field(default=50.0, gt=0, le=500, description="default WS /api/stream rate, Hz")
+    operator_token: SecretStr | None = Field(
+        default=None, min_length=MIN_TOKEN_CHARS,
+        description="bearer token for state-changing requests and the dashboard's controls; "
+                    "required unless host is loopback (e.g. secrets.token_urlsafe())")
+
+    @model_validator(mode="after")
+    def _token_off_loopback(self) -> Settings:
+        check_exposure(self.host, self.operator_token)
+        return self
+
+
+def is_loopback(host: str) -> bool:
+    """True for ``localhost`` and addresses in 127.0.0.0/8 or ``::1``; False for 0.0.0.0, ::, names."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:  # a host name other than localhost: may resolve to anything
+        return False
+
+
+def check_exposure(host: str, operator_token: SecretStr | None) -> None:
+    """Refuse a non-loopback bind without an operator token (ValueError with the fix in it)."""
+    if operator_token is None and not is_loopback(host):
+        raise ValueError(
+            f"binding to {host!r} (not loopback) needs an operator token: pass --operator-token or "
+            "set FLEXARM_OPERATOR_TOKEN (at least "
+            f"{MIN_TOKEN_CHARS} characters), or bind to 127.0.0.1")

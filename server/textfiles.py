@@ -1,4 +1,7 @@
-"""Files written whole or not at all: temp file in the same directory, fsync, rename."""
+"""Files written whole or not at all: temp file in the same directory, fsync, rename.
+
+The one implementation; :mod:`server.records.atomic` (the run records' JSON) builds on it.
+"""
 
 from __future__ import annotations
 
@@ -16,8 +19,23 @@ def _umask() -> int:
 _UMASK = _umask()
 
 
+def fsync_dir(path: Path) -> None:
+    """Make a rename or create in ``path`` durable (no-op where directories cannot be opened)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Replace ``path`` with ``data``; a crash leaves the old file or the new one, never a mix."""
+    """Replace ``path`` with ``data``; a crash leaves the old file or the new one, never a mix.
+
+    The temp file is hidden (``.name.*.tmp``): readers that skip dot files never see it.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -31,11 +49,7 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
+    fsync_dir(path.parent)
 
 
 def write_text_atomic(path: Path, text: str) -> None:

@@ -23,6 +23,7 @@ from web.panel import ControllerPanel
 from web.plots import DEFAULT_WINDOW_S, MAX_RETAINED_S, Plots, TelemetryBuffer
 from web.scene import RigScene
 from web.source import DashboardSource, FloatArray
+from web.unlock import OperatorUnlock, TokenCheck
 
 log = logging.getLogger(__name__)
 FRAME_RATE_HZ = 30.0  # scene, status and controls
@@ -76,9 +77,12 @@ class Dashboard:
     """Builds the GUI and the scene on ``server`` and runs the frame thread."""
 
     def __init__(
-        self, server: viser.ViserServer, source: DashboardSource, *, operator: bool, frame_rate_hz: float
+        self, server: viser.ViserServer, source: DashboardSource, *, operator: bool, frame_rate_hz: float,
+        check_token: TokenCheck | None = None,
     ) -> None:
         self.server, self.source, self.operator = server, source, operator
+        self.check_token = check_token
+        self._unlocks: dict[int, OperatorUnlock] = {}
         self.period_s = 1.0 / frame_rate_hz
         self.stats = FrameStats()
         self.buffer = TelemetryBuffer()
@@ -119,10 +123,17 @@ class Dashboard:
         controls = ClientControls(client.gui, self.source, operator=self.operator, order=10.0)
         with self._clients_lock:
             self._clients[client.client_id] = controls
+        if self.check_token is not None and not self.operator:
+            client_id = client.client_id
+            unlock = OperatorUnlock(client.gui, self.check_token, order=9.0,
+                                    on_unlock=lambda: self.set_operator(True, client_id=client_id))
+            with self._clients_lock:
+                self._unlocks[client_id] = unlock
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._clients_lock:
             self._clients.pop(client.client_id, None)
+            self._unlocks.pop(client.client_id, None)
 
     def set_operator(self, enabled: bool, *, client_id: int | None = None) -> None:
         with self._clients_lock:
@@ -194,14 +205,20 @@ def start_dashboard(
     operator: bool = True,
     frame_rate_hz: float = FRAME_RATE_HZ,
     verbose: bool = False,
+    check_token: TokenCheck | None = None,
 ) -> DashboardHandle:
     """Serve the dashboard for ``source`` on ``host:port`` (``port=0``: any free port).
 
-    ``operator=False`` starts every browser as a read-only viewer. Returns at once; the
-    handle's ``port`` is the port actually bound.
+    ``operator=False`` starts every browser as a read-only viewer. ``check_token`` (a
+    yes/no checker, never the token) makes every browser start as a viewer with an
+    "Operator token" field that unlocks its controls. Returns at once; the handle's
+    ``port`` is the port actually bound.
     """
     server = viser.ViserServer(host=host, port=port, verbose=verbose)
-    dashboard = Dashboard(server, source, operator=operator, frame_rate_hz=frame_rate_hz)
+    if check_token is not None:
+        operator = False
+    dashboard = Dashboard(server, source, operator=operator, frame_rate_hz=frame_rate_hz,
+                          check_token=check_token)
     return DashboardHandle(server=server, port=server.get_port(), stats=dashboard.stats, _dashboard=dashboard)
 
 

@@ -6,10 +6,14 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse
 from starlette.concurrency import run_in_threadpool
 
-from server.api.routers import experiments, health, params, run, runs, scenarios, state, stream
+from server.api.auth import TokenChecker
+from server.api.limits import BodySizeLimit
+from server.api.routers import experiments, health, params, run, runs, scenarios, state, stream, sweeps
+from server.api.validation import validation_error
 from server.dashboard import start_dashboard_if_available, stop_dashboard
 from server.experiments import make_pool
 from server.lab import Lab
@@ -45,7 +49,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version="0.1.0",
         lifespan=lifespan,
     )
-    for module in (health, state, params, scenarios, run, runs, experiments, stream):
+    app.state.check_token = TokenChecker(settings.operator_token) if settings.operator_token else None
+    app.add_middleware(BodySizeLimit)
+    app.add_exception_handler(RequestValidationError, validation_error)
+    for module in (health, state, params, scenarios, run, runs, experiments, sweeps, stream):
         app.include_router(module.router)
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)

@@ -25,10 +25,11 @@ LabDep = Annotated[Lab, Depends(lab_of)]
 def param_error(exc: ParamError, *, where: str = "body") -> HTTPException:
     """422 whose detail names the dotted key, the message and the allowed range."""
     spec = PARAM_SPECS.get(exc.key)
+    name = exc.key if exc.key.strip() else repr(exc.key)  # an empty group name still gets a label
     return HTTPException(status_code=422, detail=[{
         "loc": [where, *exc.key.split(".")],
-        "field": exc.key,
-        "msg": f"{exc.key}: {exc.message}",
+        "field": name,
+        "msg": f"{name}: {exc.message}",
         "allowed": spec.describe_range() if spec else None,
         "unit": spec.unit if spec else None,
         "type": "param_error",

@@ -8,6 +8,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, Field
 
 NestedParams = dict[str, dict[str, Any]]
+#: 2**63 - 1: the seed is kept in run records and must fit an int64 for tools reading them
+MAX_SEED = 2**63 - 1
 
 
 class StartRequest(BaseModel):
@@ -17,7 +19,7 @@ class StartRequest(BaseModel):
     params: NestedParams | None = Field(default=None, description='overrides, e.g. {"plant": {"tip_mass": 0.03}}')
     mode: Literal["realtime", "fast"] = Field(default="realtime", description="paced to the wall clock, or ASAP")
     duration_s: float | None = Field(default=None, description="run length in s (run.duration)")
-    seed: int = Field(default=0, ge=0, description="seed of the simulated arm's sensor noise")
+    seed: int = Field(default=0, ge=0, le=MAX_SEED, description="seed of the simulated arm's sensor noise")
 
 
 class PayloadRequest(BaseModel):
@@ -31,7 +33,7 @@ class ExperimentSpec(BaseModel):
 
     scenario: str | None = None
     params: NestedParams | None = None
-    seed: int = Field(default=0, ge=0)
+    seed: int = Field(default=0, ge=0, le=MAX_SEED)
     duration_s: float | None = None
 
 

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
+
+GRACEFUL_SHUTDOWN_S = 5  # s: longest wait for open connections after SIGTERM/SIGINT
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -24,6 +27,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                         help="control period Ts in s, 0.0005-0.01 (default 0.002)")
     parser.add_argument("--dashboard-port", type=int, default=None,
                         help="dashboard port (default 8080; 0 = no dashboard)")
+    parser.add_argument("--operator-token", default=None, help="needed off loopback; see FLEXARM_OPERATOR_TOKEN")
     parser.set_defaults(func=run)
 
 
@@ -44,11 +48,26 @@ def run(args: argparse.Namespace) -> int:
             print(f"flexarm serve: {field}: {error['msg']}", file=sys.stderr)
         return 2
     app = create_app(settings)
-    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning")
+    # SIGTERM and SIGINT: uvicorn stops accepting, then runs the lifespan's shutdown, which
+    # stops the loop at a sample boundary (0 V, backend closed) and closes the live run's
+    # record with its summary. Open stream clients get this long before they are cut off,
+    # so no client can hold the arm's shutdown.
+    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning",
+                            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S)
     server = uvicorn.Server(config)
     print(f"flexarm: API docs   http://{settings.host}:{settings.port}/docs", flush=True)
     dash = dashboard_url(settings)
     print(f"flexarm: dashboard  {dash or 'disabled (--dashboard-port 0)'}", flush=True)
     print(f"flexarm: backend {settings.backend}, runs recorded in {settings.data_dir}", flush=True)
+    # uvicorn restores these after its shutdown and re-raises the signal that stopped it, so the
+    # exit status still says "terminated by a signal" (128 + signal number) to a supervisor
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, _exit_after_shutdown)
     server.run()
+    print("flexarm: stopped; loop at 0 V, records closed", flush=True)
     return 0
+
+
+def _exit_after_shutdown(signum: int, frame: object) -> None:
+    print(f"flexarm: stopped by {signal.Signals(signum).name}; loop at 0 V, records closed", flush=True)
+    raise SystemExit(128 + signum)

@@ -6,15 +6,20 @@ without blocking and keeps the newest measurement frame, then
 a status, never raised into the loop: a period with no new frame, a frame with
 fault bits set, or a refused socket (rig gone) gives ``Measurement.ok = False``
 and sets :attr:`UdpBridge.fault_reason`; the loop's watchdog decides what to do.
+Truncated, malformed, duplicated, reordered and stale frames are dropped and counted in
+:attr:`UdpBridge.counters` (:mod:`server.io.frame_filter`); a period in which only such
+frames arrived reads as "no new frame", so garbage never reaches the controller.
 """
 
 from __future__ import annotations
 
+import math
 import select
 import socket
 import time
 
 from flexarm_core.backend import Measurement
+from server.io.frame_filter import FrameCounters, screen
 from server.io.protocol import (
     CommandFlags,
     CommandFrame,
@@ -52,6 +57,7 @@ class UdpBridge:
         self.read_timeout_s = read_timeout_s
         self.fault_reason: str | None = None
         self.frames_received = 0
+        self.counters = FrameCounters()
         self.last_voltage = 0.0
         self._seq = 0
         self._last: MeasurementFrame | None = None
@@ -80,6 +86,9 @@ class UdpBridge:
             self._sock.settimeout(max(min(0.1, deadline - time.monotonic()), 1e-3))
             try:
                 frame = decode_measurement(self._sock.recv(64))
+                if not math.isfinite(frame.theta_m + frame.gamma_coup + frame.timestamp):
+                    self.counters.malformed += 1  # garbage as sample 0: wait for a real reply
+                    raise FrameError("non-finite value in the rig's sync reply")
                 break
             except (TimeoutError, ConnectionRefusedError, FrameError):
                 if time.monotonic() >= deadline:
@@ -106,10 +115,11 @@ class UdpBridge:
             except OSError as exc:
                 socket_error = f"rig at {self._where()} unreachable: {exc.strerror or exc}"
                 break
-            try:
-                newest = decode_measurement(data)
-            except FrameError as exc:
-                socket_error = f"bad frame from rig: {exc}"
+            last = self._last
+            assert last is not None
+            frame = screen(data, newest or last, self.counters)
+            if frame is not None:
+                newest = frame
         last = self._last
         assert last is not None
         if newest is None and self._unread:  # sample 0: the answer to the sync frame
@@ -120,8 +130,9 @@ class UdpBridge:
             ready, _, _ = select.select([self._sock], [], [], self.read_timeout_s)
             if ready:
                 return self.read()
-        if newest is None or newest.seq == last.seq:
-            self.fault_reason = socket_error or "no new measurement frame from the rig this period"
+        if newest is None:
+            dropped = f" ({self.counters.dropped} bad frames dropped so far)" if self.counters.dropped else ""
+            self.fault_reason = socket_error or f"no new measurement frame from the rig this period{dropped}"
             return Measurement(last.timestamp - self._t0, last.theta_m, last.gamma_coup, False)
         self._last = newest
         self.frames_received += 1

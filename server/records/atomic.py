@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any
+
+from server.textfiles import fsync_dir, write_text_atomic
+
+__all__ = ["fsync_dir", "json_safe", "read_json", "write_json_atomic"]
 
 
 def json_safe(value: Any) -> Any:
@@ -22,32 +25,13 @@ def json_safe(value: Any) -> Any:
     return value
 
 
-def fsync_dir(path: Path) -> None:
-    """Make a rename or create in ``path`` durable (no-op where directories cannot be opened)."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write ``obj`` as JSON to ``path`` via a temp file, fsync and ``os.replace``.
+    """Write ``obj`` as JSON to ``path`` atomically (:func:`server.textfiles.write_text_atomic`).
 
     A reader sees the old file or the new one, never a part; a crash leaves at most
     a hidden ``.tmp`` file, which readers ignore.
     """
-    text = json.dumps(json_safe(obj), indent=2, allow_nan=False)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    fsync_dir(path.parent)
+    write_text_atomic(path, json.dumps(json_safe(obj), indent=2, allow_nan=False))
 
 
 def read_json(path: Path) -> Any:

@@ -138,10 +138,16 @@ class Engine:
         with self._lock:
             self._waiting[req] = done
         self._commands.put(make(req))
-        if not done[0].wait(timeout_s):
-            with self._lock:
-                self._waiting.pop(req, None)
-            raise EngineError(f"the loop did not answer within {timeout_s:g} s")
+        deadline = time.monotonic() + timeout_s
+        while not done[0].wait(0.1):  # in slices: a loop that exits meanwhile will never answer
+            if time.monotonic() > deadline or not self.alive:
+                if done[0].is_set():
+                    break
+                with self._lock:
+                    self._waiting.pop(req, None)
+                if not self.alive:
+                    raise EngineError("the loop process exited before answering")
+                raise EngineError(f"the loop did not answer within {timeout_s:g} s")
         ack = done[1][0]
         if not ack.ok:
             raise EngineError(ack.message, ack.kind or "conflict", ack.key)
@@ -171,6 +177,13 @@ class Engine:
             if event is not None:
                 self._dispatch(event)
         self._drain_ring()
+        # the loop may have ended a run on its own just before it exited (SIGTERM to the process
+        # group): deliver what it sent, so that run is closed with its summary, not "interrupted"
+        while True:
+            try:
+                self._dispatch(self._events.get_nowait())
+            except (queue.Empty, EOFError, OSError, ValueError):
+                break
 
     def _drain_ring(self) -> None:
         rows, self._ring_pos, lost = self.blocks.rows_since(self._ring_pos)

@@ -12,6 +12,7 @@ import contextlib
 import gc
 import os
 import queue
+import signal
 import sys
 import time
 from typing import Any
@@ -36,7 +37,12 @@ def open_backend(spec: m.BackendSpec, start: m.Start) -> Backend:
     if spec.kind == "udp":
         return UdpBridge(spec.rig_address, sync_timeout_s=spec.sync_timeout_s,
                          read_timeout_s=spec.read_timeout_s)
-    return SimulatedArm(start.config, np.random.default_rng(start.seed))
+    rng = np.random.default_rng(start.seed)
+    if spec.kind == "faults":  # tests only: Settings cannot select it
+        from server.rt.faults import FaultPlan, FaultyArm
+
+        return FaultyArm(start.config, rng, spec.faults or FaultPlan())
+    return SimulatedArm(start.config, rng)
 
 
 class ControlLoop:
@@ -54,6 +60,7 @@ class ControlLoop:
         self.fast = False
         self.phase = Phase.IDLE
         self.running = True
+        self.exit_reason: str | None = None  # set by a signal handler; acted on at the next period
         self.last_voltage = 0.0
         self._ids_marker: tuple[int, float | None] = (0, None)
         self.blocks.status[S.SAMPLE_TIME] = spec.sample_time_s
@@ -68,7 +75,10 @@ class ControlLoop:
                 tick = self.pacer.wait()
             if not fast or steps % FAST_POLL_EVERY == 0:
                 self._poll(commands)
-                if steps % 256 == 0 and os.getppid() != self.spec.parent_pid:
+                if self.exit_reason is not None:
+                    self._end("stopped", self.exit_reason)
+                    self.running = False
+                elif steps % 256 == 0 and os.getppid() != self.spec.parent_pid:
                     self._end("interrupted", "the server process went away")
                     self.running = False
             if self.session is not None:
@@ -94,6 +104,9 @@ class ControlLoop:
         except Exception as exc:  # any backend/controller error ends the run safely
             self._fault(f"{type(exc).__name__} in the control step: {exc}")
             return
+        if backend.trip is not None:
+            self._fault(backend.trip)
+            return
         self.last_voltage = backend.last_voltage
         truth = backend.truth()
         tt, wt = truth if truth is not None else (np.nan, np.nan)
@@ -107,9 +120,7 @@ class ControlLoop:
         if marker != self._ids_marker:  # a few times per run: cheap enough to send
             self._ids_marker = marker
             self.events.put(m.Identifications(self.serial, [i.as_dict() for i in ids]))
-        # Late periods matter only where the plant runs on the wall clock: the simulated arm
-        # advances one sample per step, so a late step changes nothing physically.
-        wall_clock = not self.fast and not isinstance(backend.inner, SimulatedArm)
+        wall_clock = not self.fast and backend.wall_clock  # late periods matter only there
         reason = self.watchdog.check(
             sample_ok=backend.last_ok, missed=tick.missed if wall_clock else 0,
             backend_reason=backend.fault_reason,
@@ -262,6 +273,11 @@ def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any
     # the queue's feeder thread must give the interpreter back within 0.1 ms, not 5 ms
     sys.setswitchinterval(1e-4)
     loop = ControlLoop(spec, blocks, events)
+    # Ctrl-C reaches the whole process group: the server stops this loop through a command.
+    # SIGTERM (a service manager stopping the group, or someone killing this process) ends the
+    # run at the next period: 0 V, record closed as stopped, then exit.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda *_: setattr(loop, "exit_reason", "loop process terminated (SIGTERM)"))
     _warm_up()
     # A full collection walks every object (milliseconds with numpy loaded): move what exists
     # now out of the collector's sight and collect only between runs. A period allocates no

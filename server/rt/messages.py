@@ -12,19 +12,22 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from flexarm_core.params import Config
+from server.rt.faults import FaultPlan
 
 Mode = Literal["realtime", "fast"]
-BackendKind = Literal["sim", "udp"]
+BackendKind = Literal["sim", "udp", "faults"]  # "faults": test-only (server.rt.faults)
 
 
 @dataclass(frozen=True)
 class BackendSpec:
-    """Which arm a run drives: the simulated one or a rig at ``rig_address`` (host, port)."""
+    """Which arm a run drives: the simulated one, a rig at ``rig_address`` (host, port), or
+    (tests only) the simulated one misbehaving per ``faults``."""
 
     kind: BackendKind = "sim"
     rig_address: tuple[str, int] = ("127.0.0.1", 9870)
     sync_timeout_s: float = 1.0
     read_timeout_s: float = 0.0
+    faults: FaultPlan | None = None
 
 
 @dataclass(frozen=True)

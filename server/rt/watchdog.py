@@ -1,15 +1,24 @@
 """The watchdog: a backend wrapper that remembers each sample's status, and the trip rule.
 
-A period is *bad* when the backend returned ``ok=False``, raised, or the loop
+A period is *bad* when the backend returned ``ok=False`` or a non-finite value, raised, or the loop
 woke a whole period late (missed deadline; counted only for backends on the wall
 clock, i.e. hardware in real-time mode). After
 ``limit`` consecutive bad periods the loop commands 0 V and faults; one
 good period clears the count.
+
+NaN never reaches the controller or the arm: a measurement with a non-finite field is
+replaced by the last finite one (held, like a silent backend's) and counted bad, because
+one NaN would poison the controller's integrators for good; a non-finite voltage is
+never written (0 V instead) and trips the loop at once (:attr:`WatchedBackend.trip`).
 """
 
 from __future__ import annotations
 
-from flexarm_core.backend import Backend, Measurement
+import math
+
+from flexarm_core.backend import Backend, Measurement, SimulatedArm
+
+NON_FINITE = "non-finite measurement (NaN/inf) from the backend; last finite sample held"
 
 
 class WatchedBackend:
@@ -20,13 +29,29 @@ class WatchedBackend:
         self.name = inner.name
         self.last_ok = True
         self.last_voltage = 0.0
+        # a late period matters physically only on the wall clock (hardware); the simulated arm
+        # advances one sample per step. A backend may say so itself (``wall_clock`` attribute).
+        self.wall_clock = bool(getattr(inner, "wall_clock", not isinstance(inner, SimulatedArm)))
+        self.non_finite_reads = 0
+        #: set when the loop computed a non-finite voltage (0 V was written instead); the loop faults
+        self.trip: str | None = None
+        self._reason: str | None = None
+        self._held = Measurement(0.0, 0.0, 0.0, False)
 
     def read(self) -> Measurement:
         meas = self.inner.read()
-        self.last_ok = bool(meas.ok)
+        if not (math.isfinite(meas.t) and math.isfinite(meas.theta_m) and math.isfinite(meas.gamma_coup)):
+            self.non_finite_reads += 1
+            self.last_ok, self._reason = False, NON_FINITE
+            return self._held
+        self._held = meas._replace(ok=False)
+        self.last_ok, self._reason = bool(meas.ok), None
         return meas
 
     def write(self, voltage: float) -> None:
+        if not math.isfinite(voltage):
+            self.trip = f"non-finite voltage ({voltage!r}) computed; 0 V written instead"
+            voltage = 0.0
         self.last_voltage = voltage
         self.inner.write(voltage)
 
@@ -41,7 +66,8 @@ class WatchedBackend:
 
     @property
     def fault_reason(self) -> str | None:
-        return getattr(self.inner, "fault_reason", None)
+        return self._reason or getattr(self.inner, "fault_reason", None)
+
 
 
 class Watchdog:

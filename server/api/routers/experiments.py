@@ -9,13 +9,14 @@ from typing import Any
 from fastapi import APIRouter, HTTPException, Request
 
 from flexarm_core import ParamError
+from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
 from server.api.models import ExperimentSpec
 from server.configs import build_config
 from server.experiments import run_experiment
 from server.records.atomic import json_safe
 
-router = APIRouter(prefix="/api", tags=["experiments"])
+router = APIRouter(prefix="/api", tags=["experiments"], dependencies=[OPERATOR])
 MAX_EXPERIMENTS = 200
 
 

@@ -7,6 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body
 
 from flexarm_core import PARAM_SPECS, ParamError
+from server.api.auth import OPERATOR
 from server.api.errors import LabDep, engine_error, param_error
 from server.rt.engine import EngineError
 
@@ -19,7 +20,7 @@ def get_params(lab: LabDep) -> dict[str, Any]:
     return lab.params()
 
 
-@router.patch("")
+@router.patch("", dependencies=[OPERATOR])
 def patch_params(
     body: Annotated[dict[str, Any], Body(examples=[{"plant": {"tip_mass": 0.03}}])],
     lab: LabDep,

@@ -7,12 +7,13 @@ from typing import Any
 from fastapi import APIRouter
 
 from flexarm_core import ParamError, apply_overrides
+from server.api.auth import OPERATOR
 from server.api.errors import LabDep, engine_error, param_error
 from server.api.models import PayloadRequest, RunStarted, StartRequest
 from server.lab import Lab
 from server.rt.engine import EngineError
 
-router = APIRouter(prefix="/api/run", tags=["run"])
+router = APIRouter(prefix="/api/run", tags=["run"], dependencies=[OPERATOR])
 
 
 @router.post("/start", response_model=RunStarted)

@@ -1,0 +1,182 @@
+"""Fault injection inside the loop process: NaN and silent backends, an implausible
+identification, and a storm of overruns. Each test shows the system survives and says so.
+
+The faults come from :class:`server.rt.faults.FaultyArm` (test-only), selected by setting
+the live lab's backend spec; the server itself is a real uvicorn on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from flexarm_core.backend import Measurement
+from server.lab import Lab
+from server.rt import messages as m
+from server.rt.faults import FaultPlan
+from server.rt.shared import RING_INDEX
+from server.rt.watchdog import WatchedBackend
+from tests.server.conftest import LiveServer, settings_for, wait_for
+
+TS = 2e-3  # s, the default sample time
+# 10 periods (20 ms): the rule under test, with room for a scheduling hiccup of a shared VM
+WATCHDOG_PERIODS = 10
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    server = LiveServer(settings_for(tmp_path_factory.mktemp("faults"),
+                                     watchdog_periods=WATCHDOG_PERIODS)).start()
+    yield server
+    server.stop()
+
+
+def lab_of(live: LiveServer) -> Lab:
+    lab: Lab = live.app.state.lab
+    return lab
+
+
+def start_with(live: LiveServer, plan: FaultPlan, **body: Any) -> str:
+    """Start a realtime run on the faulty arm (after clearing any earlier fault)."""
+    assert live.client.post("/api/run/reset").status_code == 200
+    lab_of(live).backend_spec = m.BackendSpec(kind="faults", faults=plan)
+    response = live.client.post("/api/run/start", json={"duration_s": 60.0, **body})
+    assert response.status_code == 200, response.text
+    run_id: str = response.json()["run_id"]
+    return run_id
+
+
+def csv_columns(live: LiveServer, run_id: str) -> dict[str, np.ndarray]:
+    lines = live.client.get(f"/api/runs/{run_id}/data.csv").text.splitlines()
+    data = np.array([line.split(",") for line in lines[1:]], dtype=float).reshape(-1, len(lines[0].split(",")))
+    return {name: data[:, i] for i, name in enumerate(lines[0].split(","))}
+
+
+def ring_lateness_us(live: LiveServer) -> np.ndarray:
+    """Per-sample lateness [µs] of the newest run, from the loop's ring (not part of the record)."""
+    blocks = lab_of(live).engine.blocks
+    serial = blocks.latest_row()
+    assert serial is not None
+    rows = blocks.rows_since(0)[0]
+    rows = rows[rows[:, RING_INDEX["serial"]] == serial[RING_INDEX["serial"]]]
+    lateness: np.ndarray = rows[:, RING_INDEX["lateness_us"]]
+    return lateness
+
+
+@pytest.mark.parametrize(("plan", "reason"), [
+    (FaultPlan(nan_from=300), "non-finite measurement"),
+    (FaultPlan(silent_from=300), "injected silence"),
+], ids=["nan", "silence"])
+def test_bad_backend_gets_zero_volts_and_a_fault(faulty: LiveServer, plan: FaultPlan, reason: str) -> None:
+    run_id = start_with(faulty, plan)
+    state = wait_for(lambda: (s := faulty.state())["phase"] == "fault" and s, what="fault")
+    assert reason in state["fault_reason"] and f"for {WATCHDOG_PERIODS} periods" in state["fault_reason"]
+    assert state["voltage_written"] == 0.0
+    record = faulty.wait_run_status(run_id, {"fault"})
+    assert reason in record["fault_reason"] and record["voltage_at_end"] == 0.0
+    # the watchdog rule, counted in samples: 300 good ones, then exactly the limit of bad ones
+    assert record["samples"] == 300 + WATCHDOG_PERIODS
+    assert record["summary"] is not None
+    cols = csv_columns(faulty, run_id)
+    # FaultyArm raises on a non-finite voltage (the fault reason would then name that): every
+    # voltage computed was finite, from held samples, never from a NaN
+    assert np.isfinite(cols["u"]).all() and np.isfinite(cols["theta_m"]).all()
+    assert faulty.client.post("/api/run/reset").status_code == 200
+    assert faulty.state()["phase"] == "idle"
+
+
+def test_implausible_identification_keeps_the_last_good_omega0(faulty: LiveServer) -> None:
+    # from 1.0 s the arm reads frozen theta_m and zero torque: nothing to identify from
+    run_id = start_with(faulty, FaultPlan(flat_from=500), duration_s=3.0)
+    wait_for(lambda: (s := faulty.state())["t"] is not None and s["t"] > 1.05 and s["run_id"] == run_id,
+             what="the run to reach the uninformative data")
+    omega0_good = faulty.state()["omega0_used"]
+    # paper: 15.2 rad/s from the first identification (tolerance as in test_hardware)
+    assert math.isclose(omega0_good, 15.2, rel_tol=0.01)
+    assert faulty.client.post("/api/run/reidentify").status_code == 200
+    state = wait_for(lambda: (s := faulty.state())["estimator_status"] == "failed" and s,
+                     what="/api/state to report the failed identification")
+    assert state["omega0_used"] == omega0_good
+    record = faulty.wait_run_status(run_id, {"finished"})
+    summary = record["summary"]
+    failed = [e for e in summary["events"] if e["type"] == "identification_failed"]
+    assert failed and failed[0]["reason"] == "no plausible estimate by Delta"
+    assert summary["omega0_final"] == omega0_good
+    cols = csv_columns(faulty, run_id)
+    assert (cols["omega0_used"][cols["t"] > 0.6] == omega0_good).all()
+    commanded = [i for i in summary["identifications"] if i["reason"] == "command"]
+    assert commanded and commanded[0]["omega0_estimate"] is None and not commanded[0]["accepted"]
+
+
+def test_overrun_storm_is_counted_skipped_and_survived(faulty: LiveServer) -> None:
+    stall_periods = 3  # each stalled read sleeps 3 periods (6 ms)
+    storm = tuple(range(300, 340))
+    run_id = start_with(faulty, FaultPlan(stall_at=storm, stall_s=stall_periods * TS), duration_s=1.0)
+    record = faulty.wait_run_status(run_id, {"finished", "fault"})
+    # the simulated arm advances one sample per step: late periods are counted, not faulted
+    assert record["status"] == "finished", record["fault_reason"]
+    assert record["samples"] == 500
+    timing = record["timing"]
+    # skip-ahead: a 3-period stall skips at least 2 deadlines (the sleep can only overshoot)
+    assert timing["missed"] >= len(storm) * (stall_periods - 1)
+    lateness = ring_lateness_us(faulty)
+    after = lateness[storm[-1] + 2: storm[-1] + 52]
+    # with skip-ahead the loop is back on the grid one period after the last stall; catching up
+    # the ~80 skipped deadlines back to back would leave these 50 periods each > 1 period late.
+    # The median tolerates a few noisy wake-ups on a shared machine.
+    assert float(np.median(after)) < TS * 1e6
+    assert faulty.client.get("/api/health").json()["loop_alive"]
+
+
+def test_overrun_storm_on_the_wall_clock_trips_the_watchdog_per_its_rule(faulty: LiveServer) -> None:
+    # one 3-period stall at sample 300 (3 bad periods < 10: survived), then consecutive stalls
+    # from 600 (3 bad periods each: the 4th reaches the limit of 10)
+    plan = FaultPlan(stall_at=(300, *range(600, 640)), stall_s=3 * TS, wall_clock=True)
+    run_id = start_with(faulty, plan)
+    record = faulty.wait_run_status(run_id, {"fault"})
+    assert "missed its deadline" in record["fault_reason"]
+    assert record["voltage_at_end"] == 0.0
+    # tripped in the storm, not at the single stall: sample 604 by the rule; up to 10 more if
+    # the shared machine adds its own late periods or the sleeps overshoot by more than a period
+    assert 600 < record["samples"] <= 615, record["samples"]
+    assert faulty.client.post("/api/run/reset").status_code == 200
+
+
+class _Recorder:
+    """A backend stub: returns ``meas`` and remembers what was written."""
+
+    name = "stub"
+
+    def __init__(self) -> None:
+        self.written: list[float] = []
+        self.meas = Measurement(0.002, 0.1, 0.01, True)
+
+    def read(self) -> Measurement:
+        return self.meas
+
+    def write(self, voltage: float) -> None:
+        self.written.append(voltage)
+
+    def close(self) -> None: ...
+
+    def truth(self) -> None:
+        return None
+
+    def set_tip_mass(self, tip_mass: float) -> None: ...
+
+
+def test_watched_backend_never_passes_nan_either_way() -> None:
+    inner = _Recorder()
+    watched = WatchedBackend(inner)
+    good = watched.read()
+    assert watched.last_ok and good == inner.meas
+    inner.meas = Measurement(0.004, math.nan, 0.01, True)
+    held = watched.read()
+    assert not watched.last_ok and "non-finite" in (watched.fault_reason or "")
+    assert (held.t, held.theta_m, held.gamma_coup, held.ok) == (good.t, good.theta_m, good.gamma_coup, False)
+    watched.write(math.nan)
+    assert inner.written == [0.0] and watched.trip is not None and watched.last_voltage == 0.0
