@@ -53,6 +53,7 @@ class Identification:
     t_update: float | None = None
     omega0_estimate: float | None = None
     accepted: bool = False
+    failure: str | None = None  # why no estimate was accepted (insufficient excitation, ...)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -61,6 +62,7 @@ class Identification:
             "t_update": self.t_update,
             "omega0_estimate": self.omega0_estimate,
             "accepted": self.accepted,
+            "failure": self.failure,
         }
 
 
@@ -184,4 +186,5 @@ class AdaptiveController:
             if self.adapt:
                 self.set_omega0(est.frozen_value, t=t, reason=ident.reason)
         else:
-            self.events.append({"t": t, "type": "identification_failed", "reason": "no plausible estimate by Delta"})
+            ident.failure = est.failure
+            self.events.append({"t": t, "type": "identification_failed", "reason": est.failure})

@@ -59,6 +59,7 @@ class Omega0Estimator:
         self.n_over_c = gear_ratio / stiffness
         self.h = sample_time
         self._window = max(2, round(params.settle_window / sample_time))
+        self._excitation_filter = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
         self.restart(0.0)
 
     def restart(self, t: float) -> None:
@@ -72,6 +73,9 @@ class Omega0Estimator:
         self.settled_at = math.nan
         self.last_good = math.nan
         self._recent: deque[float] = deque(maxlen=self._window)
+        self._excitation = LowPass2(self._excitation_filter)
+        self.peak_excitation = 0.0  # largest |F Gamma_coup| [N m] since the restart
+        self.failure: str | None = None  # why the last identification failed
         self._reset()
 
     def _reset(self) -> None:
@@ -86,6 +90,10 @@ class Omega0Estimator:
         if not self.running:
             return False
         tau = t - self.t_start
+        self._excitation.advance(gamma_coup)
+        excitation = abs(self._excitation.y)
+        if excitation > self.peak_excitation:
+            self.peak_excitation = excitation
         omega0_sq, conditioned = self._candidate(tau, theta_m, gamma_coup)
         return self._judge(tau, omega0_sq, conditioned)
 
@@ -104,7 +112,7 @@ class Omega0Estimator:
             self.estimate = math.nan
             self.status = EstimatorStatus.NOT_READY
             self._recent.clear()
-        settled = self._settled()
+        settled = self._settled() and self.peak_excitation >= p.min_excitation
         if settled and math.isnan(self.settled_at):
             self.settled_at = tau
         if (p.early_update and settled) or tau >= p.delta - 1e-9 * self.h:
@@ -123,7 +131,15 @@ class Omega0Estimator:
         value = self.estimate if not math.isnan(self.estimate) else self.last_good
         self.t_frozen = self.t_start + tau
         self.running = False
+        if self.peak_excitation < self.params.min_excitation:
+            self.failure = (
+                f"insufficient excitation: filtered coupling torque peaked at {self.peak_excitation:.3g} N m,"
+                f" below estimator.min_excitation = {self.params.min_excitation:g} N m (did the arm move?)"
+            )
+            self.status = EstimatorStatus.FAILED
+            return
         if math.isnan(value):
+            self.failure = "no plausible estimate by Delta"
             self.status = EstimatorStatus.FAILED
             return
         self.frozen_value = value

@@ -171,6 +171,12 @@ class EstimatorParams:
     min_time: float = _p(0.1, "s", 0.0, 5.0, "no estimate is reported before this time after a (re)start")
     omega0_min: float = _p(3.0, "rad/s", 0.1, 1000.0, "smallest plausible omega0; anything below is never used")
     omega0_max: float = _p(100.0, "rad/s", 0.1, 1000.0, "largest plausible omega0")
+    min_excitation: float = _p(
+        2e-5, "N m", 0.0, 1.0,
+        "an identification whose coupling torque, low-passed by F(s), never reaches this is refused (the arm"
+        " did not move); 2e-5 N m is ~16x the filtered default noise and ~1/12 of the smallest motion peak"
+        " (omega0 = 30 rad/s, default move); 0 = off",
+    )
     auto_reidentify: bool = _p(True, "", None, None, "restart identification when the model residual grows")
     residual_threshold: float = _p(0.2, "", 0.01, 10.0, "relative residual that says the model no longer fits")
     residual_time: float = _p(0.04, "s", 0.002, 2.0, "how long the residual must stay above threshold")

@@ -117,6 +117,9 @@ class BatchJudge:
         self.status = np.full(size, NOT_READY, dtype=np.int8)
         self.estimate, self.last_good, self.frozen_value = nan.copy(), nan.copy(), nan.copy()
         self.t_frozen, self.settled_at = nan.copy(), nan.copy()
+        self._exc_c = zoh_coefficients(params.filter_wn, params.filter_zeta, h)
+        self._exc_y, self._exc_dy = np.zeros(size), np.zeros(size)
+        self.peak_excitation = np.zeros(size)
         self._ring = np.zeros((size, self.window))
         self._count = np.zeros(size, dtype=np.intp)
         self._pos = np.zeros(size, dtype=np.intp)
@@ -125,9 +128,16 @@ class BatchJudge:
     def running(self) -> np.ndarray:
         return self.status <= READY
 
-    def judge(self, tau: float, omega0_sq: np.ndarray, conditioned: np.ndarray, running: np.ndarray) -> np.ndarray:
+    def judge(
+        self, tau: float, omega0_sq: np.ndarray, conditioned: np.ndarray, running: np.ndarray, gamma: np.ndarray
+    ) -> np.ndarray:
         """Judge this sample's candidates for the ``running`` members; return the mask of those that froze."""
         p = self.p
+        y, dy = _lowpass(self._exc_c, self._exc_y, self._exc_dy, gamma)  # Omega0Estimator.update's excitation
+        self._exc_y, self._exc_dy = np.where(running, y, self._exc_y), np.where(running, dy, self._exc_dy)
+        excitation = np.abs(self._exc_y)
+        self.peak_excitation = np.where(running & (excitation > self.peak_excitation), excitation, self.peak_excitation)
+        excited = self.peak_excitation >= p.min_excitation
         ok = conditioned & (omega0_sq > 0.0)
         value = np.full(omega0_sq.shape, np.nan)
         value[ok] = np.sqrt(omega0_sq[ok])
@@ -149,6 +159,7 @@ class BatchJudge:
             r = self._ring[full]
             lo, hi = r.min(axis=1), r.max(axis=1)
             settled[full] = (hi - lo) <= p.settle_tolerance * 0.5 * (hi + lo)
+        settled &= excited
         self.settled_at = np.where(settled & np.isnan(self.settled_at), tau, self.settled_at)
         if tau >= p.delta - 1e-9 * self.h:
             freeze = running.copy()
@@ -158,7 +169,7 @@ class BatchJudge:
             return np.zeros_like(running)
         value = np.where(np.isnan(self.estimate), self.last_good, self.estimate)
         self.t_frozen = np.where(freeze, 0.0 + tau, self.t_frozen)
-        failed = freeze & np.isnan(value)
+        failed = freeze & (np.isnan(value) | ~excited)
         frozen = freeze & ~failed
         self.frozen_value = np.where(frozen, value, self.frozen_value)
         self.estimate = np.where(frozen, value, self.estimate)

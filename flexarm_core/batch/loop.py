@@ -215,7 +215,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
         running = judge.running
         if running.any():
             cand, cond = estimator.candidate(t, theta_m, gamma)
-            froze = judge.judge(t, cand, cond, running)
+            froze = judge.judge(t, cand, cond, running, gamma)
             window = running
             with np.errstate(invalid="ignore"):
                 inside = np.abs(judge.estimate - w_true) <= WITHIN * w_true

@@ -10,6 +10,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse
 from starlette.concurrency import run_in_threadpool
 
+from server.api.abort import ConnectionAbort
 from server.api.auth import TokenChecker
 from server.api.limits import BodySizeLimit
 from server.api.routers import experiments, health, params, run, runs, scenarios, state, stream, sweeps
@@ -51,6 +52,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.check_token = TokenChecker(settings.operator_token) if settings.operator_token else None
     app.add_middleware(BodySizeLimit)
+    app.add_middleware(ConnectionAbort)  # outermost: sees the server's own send
     app.add_exception_handler(RequestValidationError, validation_error)
     for module in (health, state, params, scenarios, run, runs, experiments, sweeps, stream):
         app.include_router(module.router)

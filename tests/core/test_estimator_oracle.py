@@ -30,7 +30,7 @@ from hypothesis import strategies as st
 from scipy import signal
 from scipy.integrate import cumulative_trapezoid
 
-from flexarm_core import Config, RunSession, apply_overrides, tip_mass_from_omega0
+from flexarm_core import Config, RunSession, apply_overrides, scenario_config, tip_mass_from_omega0
 from flexarm_core.estimator import AlgebraicEstimator, EstimatorStatus
 from flexarm_core.plant import ArmPlant
 
@@ -187,6 +187,10 @@ def test_closed_loop_frozen_value(omega0: float, coulomb: float, restart_time: f
             "estimator.filter_wn": wn,
             "estimator.filter_zeta": zeta,
             "run.duration": restart_time + 0.52,
+            # The restart at 1.23 s comes after the move, when only a ~1e-8 N m ripple is left: the
+            # formula is still exact noise-free (what this test checks), but the excitation guard
+            # rightly refuses such a window; it is tested on its own below.
+            "estimator.min_excitation": 0.0,
         }
     )
     estimate = _closed_loop_estimate(cfg, restart_time=restart_time)
@@ -221,3 +225,23 @@ def test_never_implausible(seed: int, omega0_min: float, span: float, noise: flo
             assert math.isfinite(out.omega0_estimate) and lo <= out.omega0_estimate <= hi, out
         # The controller is never handed anything else: its omega0 is the guess or a plausible estimate.
         assert out.omega0_used == cfg.controller.omega0_initial or lo <= out.omega0_used <= hi
+
+
+def test_identification_at_rest_is_refused_and_the_last_omega0_kept() -> None:
+    """A re-identification commanded while the arm rests (default noise) must not hand the
+    controller a noise-driven omega0 (without the guard it accepted ~24 rad/s for a true 15.2)."""
+    cfg = apply_overrides(scenario_config("paper-exp1"), {"run.duration": 2.5})
+    session = RunSession(cfg, seed=4)
+    while session.t < 1.6:  # the move ends at 1 s; the first identification froze at 0.5 s
+        session.step()
+    before = session.controller.omega0
+    session.reidentify()
+    while not session.done:
+        session.step()
+    ident = session.controller.identifications[-1]
+    assert ident.reason == "command"
+    assert ident.omega0_estimate is None and not ident.accepted
+    assert ident.failure is not None and "insufficient excitation" in ident.failure
+    assert session.controller.omega0 == before
+    assert session.out.estimator_status == "failed"
+    assert any(e["type"] == "identification_failed" for e in session.controller.events)

@@ -104,7 +104,8 @@ def test_implausible_identification_keeps_the_last_good_omega0(faulty: LiveServe
     record = faulty.wait_run_status(run_id, {"finished"})
     summary = record["summary"]
     failed = [e for e in summary["events"] if e["type"] == "identification_failed"]
-    assert failed and failed[0]["reason"] == "no plausible estimate by Delta"
+    # zero torque: the estimator's excitation guard is what refuses it (flexarm_core.estimator)
+    assert failed and "insufficient excitation" in failed[0]["reason"]
     assert summary["omega0_final"] == omega0_good
     cols = csv_columns(faulty, run_id)
     assert (cols["omega0_used"][cols["t"] > 0.6] == omega0_good).all()

@@ -119,10 +119,6 @@ def test_a_stream_client_that_never_reads_stalls_nobody(running: tuple[LiveServe
           f"loop missed {state['timing']['missed']} of {state['timing']['periods']} periods")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "server/api/routers/stream.py: after the send timeout its `finally: await websocket.close()` waits "
-    "on uvicorn's paused transport (writable event) forever, so the handler and the connection live on; "
-    "needs a bounded close (asyncio.wait_for) and an abort of the transport"))
 def test_a_stream_client_that_never_reads_is_dropped(running: tuple[LiveServer, Watcher]) -> None:
     live, _ = running
     stuck = ws_handshake(live.port, "/api/stream?rate_hz=500", rcvbuf=4096)

@@ -43,13 +43,20 @@ def rig() -> Iterator[tuple[subprocess.Popen[str], str]]:
     proc.wait(10)
 
 
-def udp_server(tmp_path: Path, address: str) -> LiveServer:
+# The functional run below checks the data path, not the watchdog: on these shared VMs the
+# whole machine stalls for up to ~100 ms now and then (tests/server/test_soak.py measured a
+# 99 ms max lateness), which a 20 ms watchdog rightly treats as a fault. 100 periods (200 ms)
+# keeps the functional test about the data; the fault tests keep the 10-period rule.
+FUNCTIONAL_WATCHDOG_PERIODS = 100
+
+
+def udp_server(tmp_path: Path, address: str, *, watchdog_periods: int = WATCHDOG_PERIODS) -> LiveServer:
     return LiveServer(settings_for(tmp_path, backend="udp", rig_address=address,
-                                   watchdog_periods=WATCHDOG_PERIODS)).start()
+                                   watchdog_periods=watchdog_periods)).start()
 
 
 def test_run_against_the_rig_emulator(tmp_path: Path, rig: tuple[subprocess.Popen[str], str]) -> None:
-    live = udp_server(tmp_path, rig[1])
+    live = udp_server(tmp_path, rig[1], watchdog_periods=FUNCTIONAL_WATCHDOG_PERIODS)
     try:
         run_id = live.client.post("/api/run/start", json={"duration_s": 1.0}).json()["run_id"]
         record = live.wait_run_status(run_id, {"finished", "fault"})

@@ -6,7 +6,7 @@ import asyncio
 import functools
 from typing import Any
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, Request
 
 from flexarm_core import ParamError
 from server.api.auth import OPERATOR
@@ -27,7 +27,7 @@ async def experiments(specs: list[ExperimentSpec], request: Request,
     return their summaries in order, each with the id of its run record. All are validated
     before any runs: a bad one is a 422 naming its index and field."""
     if len(specs) > MAX_EXPERIMENTS:
-        raise HTTPException(422, f"at most {MAX_EXPERIMENTS} experiments per request, got {len(specs)}")
+        raise param_error(ParamError("body", f"at most {MAX_EXPERIMENTS} experiments per request, got {len(specs)}"))
     configs = []
     for i, spec in enumerate(specs):
         try:

@@ -15,11 +15,13 @@ import time
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
+from server.api.abort import abort
 from server.lab import Lab
 from server.records.atomic import json_safe
 
 router = APIRouter(prefix="/api", tags=["stream"])
 SEND_TIMEOUT_S = 2.0
+CLOSE_TIMEOUT_S = 1.0  # a closing handshake that takes longer is abandoned
 MAX_RATE_HZ = 500.0
 
 
@@ -44,8 +46,10 @@ async def stream(websocket: WebSocket, rate_hz: float | None = None) -> None:
             await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
             next_t = max(next_t + period, time.monotonic())  # slow client: skip, no backlog
             await asyncio.sleep(next_t - time.monotonic())
-    except (WebSocketDisconnect, TimeoutError, RuntimeError, OSError):  # OSError: client gone
+    except TimeoutError:  # a client that stopped reading (before OSError: TimeoutError is one)
+        abort(websocket.scope)  # else the server closes it when the handler returns
+        return
+    except (WebSocketDisconnect, RuntimeError, OSError):  # OSError: client gone
         pass
-    finally:
-        with contextlib.suppress(RuntimeError):
-            await websocket.close()
+    with contextlib.suppress(RuntimeError, TimeoutError):
+        await asyncio.wait_for(websocket.close(), CLOSE_TIMEOUT_S)

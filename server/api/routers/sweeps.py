@@ -7,7 +7,7 @@ import dataclasses
 import functools
 from typing import Any, Literal
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, Request
 from pydantic import BaseModel, Field
 
 from flexarm_core import PARAM_SPECS, ParamError
@@ -51,7 +51,7 @@ async def sweeps(body: SweepRequest, request: Request, lab: LabDep) -> dict[str,
     else:
         n = len(body.omega0) * len(body.omega0_initial) * len(body.noise_scale) * len(body.methods) * body.seeds
         if n > MAX_RUNS:
-            raise HTTPException(422, f"the grid has {n} runs; at most {MAX_RUNS} per request")
+            raise param_error(ParamError("body", f"the grid has {n} runs; at most {MAX_RUNS} per request"))
         points = grid_points(body.omega0, body.omega0_initial, body.noise_scale, body.methods, range(body.seeds))
     spec = PARAM_SPECS["controller.omega0_initial"]
     for p in points:  # the sweep checks omega0 and noise itself; the guess has the controller's range
