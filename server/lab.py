@@ -196,6 +196,11 @@ class Lab:
             "fault_reason": reason if phase == "fault" else None, "backend": self.backend_spec.kind,
             "voltage_written": None if st is None else st["last_voltage"],
             **signals, "timing": timing,
+            "input": None if st is None else {  # what the loop refused to act on, since the backend opened
+                "non_finite_reads": int(st["non_finite_reads"]),
+                "bridge_frames": {k: int(st[f"frames_{k}"])
+                                  for k in ("accepted", "truncated", "malformed", "duplicate", "stale")},
+            },
         }
 
     # ---- pump callbacks (engine thread) ----

@@ -142,6 +142,13 @@ class ControlLoop:
         st[S.HEARTBEAT] = time.monotonic()
         st[S.WATCHDOG_BAD] = self.watchdog.bad
         st[S.SAMPLE_TIME] = pacer.period_ns * 1e-9
+        if with_stats and self.backend is not None:
+            counters = getattr(self.backend.inner, "counters", None)
+            if counters is not None:
+                st[S.FRAMES_ACCEPTED], st[S.FRAMES_TRUNCATED] = counters.accepted, counters.truncated
+                st[S.FRAMES_MALFORMED], st[S.FRAMES_DUPLICATE] = counters.malformed, counters.duplicate
+                st[S.FRAMES_STALE] = counters.stale
+            st[S.NON_FINITE_READS] = self.backend.non_finite_reads
         if with_stats and not self.fast:
             fig = pacer.run_stats.figures()
             st[S.PERIODS], st[S.MISSED] = fig.periods, fig.missed

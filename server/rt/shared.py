@@ -58,6 +58,12 @@ class S(enum.IntEnum):
     SAMPLE_TIME = 15
     ROWS_CONSUMED = 16  # written by the recorder; fast mode waits when the ring is full
     WATCHDOG_BAD = 17  # consecutive bad periods
+    FRAMES_ACCEPTED = 18  # hardware bridge datagrams since the backend opened (server.io.frame_filter)
+    FRAMES_TRUNCATED = 19
+    FRAMES_MALFORMED = 20
+    FRAMES_DUPLICATE = 21
+    FRAMES_STALE = 22
+    NON_FINITE_READS = 23  # measurements with NaN/inf, replaced by the last good one
 
 
 N_STATUS = len(S)

@@ -65,6 +65,10 @@ def test_run_against_the_rig_emulator(tmp_path: Path, rig: tuple[subprocess.Pope
         assert summary["backend"] == "udp-bridge"
         assert math.isclose(summary["omega0_estimate"], 15.2, rel_tol=0.01)  # paper: 15.2 rad/s
         assert record["samples"] == 500
+        frames = live.state()["input"]["bridge_frames"]
+        # every period took one frame from the emulator, none garbage; the counters are published
+        # with the timing figures every STATS_EVERY = 50 periods, so the last < 50 may not show yet
+        assert frames["accepted"] >= 500 - 50 and frames["truncated"] == frames["malformed"] == 0, frames
         # the tip mass of a real arm is changed by hand
         live.client.post("/api/run/start", json={"duration_s": 60.0})
         assert live.client.post("/api/run/payload", json={"tip_mass_kg": 0.04}).status_code == 409
