@@ -38,7 +38,9 @@ class Settings(BaseSettings):
     rig_read_timeout_s: float = Field(
         default=5e-4, ge=0, le=5e-3, description="wait this long for a late rig frame within a period, s")
     sample_time_s: float = Field(default=2e-3, ge=5e-4, le=1e-2, description="default control period Ts, s")
-    spin_s: float = Field(default=300e-6, ge=0, le=5e-3, description="spin this long before each deadline, s")
+    spin_s: float = Field(
+        default=1e-3, ge=0, le=5e-3, description="spin this long before each deadline (at most half the period), s"
+    )
     rt_priority: int = Field(default=50, ge=0, le=99, description="SCHED_FIFO priority of the loop; 0 = normal")
     loop_cpu: int | None = Field(default=None, ge=0, description="pin the loop process to this CPU")
     watchdog_periods: int = Field(default=5, ge=1, le=1000, description="bad periods before the loop faults")

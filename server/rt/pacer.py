@@ -37,11 +37,16 @@ class Pacer:
         Control period in s (0.5e-3 .. 10e-3 in practice).
     spin_s : float, keyword-only
         How long before each deadline to stop sleeping and spin, in s; 0 = plain sleep.
+        Capped at half the period, so the loop never holds its core (and a SCHED_FIFO
+        loop never meets the kernel's real-time throttling). On the VMs this was measured
+        on, sleep overshoots by more than 300 us often enough to make the p99 ~700 us with a
+        300 us spin; with 1 ms the p99 is ~10 us (bench/bench_loop_latency.py).
     """
 
-    def __init__(self, period_s: float, *, spin_s: float = 300e-6) -> None:
+    def __init__(self, period_s: float, *, spin_s: float = 1e-3) -> None:
         self.period_ns = round(period_s * 1e9)
-        self.spin_ns = round(spin_s * 1e9)
+        self._spin_request_ns = round(spin_s * 1e9)
+        self.spin_ns = min(self._spin_request_ns, self.period_ns // 2)
         self.run_stats = LatenessHistogram()
         self.total_stats = LatenessHistogram()
         self._next_ns = time.perf_counter_ns() + self.period_ns
@@ -49,6 +54,7 @@ class Pacer:
     def set_period(self, period_s: float) -> None:
         """Change the period from the next deadline on (between runs)."""
         self.period_ns = round(period_s * 1e9)
+        self.spin_ns = min(self._spin_request_ns, self.period_ns // 2)
         self.reanchor()
 
     def reanchor(self) -> None:
