@@ -44,6 +44,9 @@ _OBSERVER = """
 """
 
 
+COUNTS = (0, 1, 5)  # dashboards open
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -81,23 +84,24 @@ def _measure(api: str, dash: str, n: int, seconds: float, pw: Any) -> dict[str, 
         pages.append(page)
     if _http(f"{api}/api/state")["phase"] != "idle":
         _http(f"{api}/api/run/reset", {})
-    _http(f"{api}/api/run/start", {"scenario": "payload-change", "mode": "realtime", "duration_s": seconds + 5})
+    raf0 = [p.evaluate("window.__raf") for p in pages]  # before the clock starts: a starved page answers late
+    _http(f"{api}/api/run/start", {"scenario": "payload-change", "mode": "realtime", "duration_s": seconds + 30})
     _wait(lambda: _http(f"{api}/api/state")["phase"] == "running", 10, "run did not start")
     offsets, f0, t_wall0 = [], list(frames), time.time()
-    raf0 = [p.evaluate("window.__raf") for p in pages]
     while time.time() - t_wall0 < seconds:
         s = _http(f"{api}/api/state")
         after = time.time()
         if s["phase"] == "running":
             offsets.append(after - s["t"])  # sample t was taken no later than `after`: t0 <= after - t
         time.sleep(0.1)
-    elapsed = time.time() - t_wall0
     state = _http(f"{api}/api/state")
+    elapsed = time.time() - t_wall0
     t0 = min(offsets) if offsets else float("nan")
     lat: list[float] = []
     fps, raf = [], []
     for i, p in enumerate(pages):
-        obs = p.evaluate("window.__obs")
+        obs = p.evaluate("window.__obs || []")
+        print(f"  browser {i}: {len(obs)} status-line updates seen", file=sys.stderr)
         lat += [w / 1000.0 - (t0 + t) - 0.005 for w, t in obs if t > 0.5]
         fps.append((frames[i] - f0[i]) / elapsed)
         raf.append((p.evaluate("window.__raf") - raf0[i]) / elapsed)
@@ -130,7 +134,7 @@ def main() -> None:
         _wait(lambda: _ok(f"{api}/api/health"), 30, "server did not come up")
         rows = []
         with chromium(width=1280, height=800) as pw:
-            for n in (0, 1, 5):
+            for n in COUNTS:
                 rows.append(_measure(api, dash, n, args.seconds, pw))
     finally:
         server.terminate()
