@@ -131,6 +131,7 @@ class Omega0Estimator:
         value = self.estimate if not math.isnan(self.estimate) else self.last_good
         self.t_frozen = self.t_start + tau
         self.running = False
+        self.estimate = math.nan  # a failed identification shows no value; a frozen one its own
         if self.peak_excitation < self.params.min_excitation:
             self.failure = (
                 f"insufficient excitation: filtered coupling torque peaked at {self.peak_excitation:.3g} N m,"

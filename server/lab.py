@@ -130,6 +130,8 @@ class Lab:
             })
             self._active[serial] = ActiveRun(run_id, writer, mode, [], time.monotonic())
             self.identifications, self.run_config = [], config
+            if scenario:  # every view (REST, each dashboard) names the scenario of the run it shows
+                self.scenario = scenario
         try:
             run_mode: m.Mode = "fast" if mode == "fast" else "realtime"
             self.engine.request(lambda req: m.Start(req, serial, config, run_mode, seed,

@@ -172,7 +172,7 @@ class BatchJudge:
         failed = freeze & (np.isnan(value) | ~excited)
         frozen = freeze & ~failed
         self.frozen_value = np.where(frozen, value, self.frozen_value)
-        self.estimate = np.where(frozen, value, self.estimate)
+        self.estimate = np.where(frozen, value, np.where(failed, np.nan, self.estimate))
         self.status = np.where(frozen, FROZEN, np.where(failed, FAILED, self.status)).astype(np.int8)
         return freeze
 

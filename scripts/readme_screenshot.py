@@ -1,0 +1,88 @@
+"""README picture: the dashboard of a real ``flexarm serve`` mid-run, in headless Chromium.
+
+    python scripts/readme_screenshot.py docs/dashboard.png
+
+Starts the server on free loopback ports, runs the payload-change scenario in real
+time (omega0 identified at ~0.2 s, the tip mass doubled at 2.2 s and re-identified by
+~2.6 s, the third move from 3.0 to 4.0 s) and takes the picture once the browser
+shows t >= 3.1 s, with the arm on its way back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+from web.browser import chromium_context
+from web.screenshot import CONNECTED_JS, shrink_png
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _http(url: str, body: dict[str, Any] | None = None) -> Any:
+    data = json.dumps(body).encode() if body is not None else None
+    req = urllib.request.Request(url, data=data, headers={"content-type": "application/json"})
+    with urllib.request.urlopen(req, timeout=5) as r:
+        return json.loads(r.read())
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--at", type=float, default=3.1, help="run time of the picture, s")
+    args = ap.parse_args()
+    port, dport, data = _free_port(), _free_port(), tempfile.mkdtemp(prefix="flexarm-shot-")
+    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--dashboard-port", str(dport),
+           "--data-dir", data]  # fmt: skip
+    server = subprocess.Popen(cmd, env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    api = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                _http(f"{api}/api/health")
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
+        with chromium_context(width=1600, height=900) as context:
+            page = context.new_page()
+            page.goto(f"http://127.0.0.1:{dport}/")
+            page.wait_for_function(CONNECTED_JS, timeout=60_000)
+            page.get_by_role("button", name="Emergency stop", exact=True).wait_for(timeout=60_000)
+            # payload-change with 40 moves: the picture (taken seconds after it is asked for, on a
+            # software-rendering browser) catches the arm moving two times in three
+            params = {"trajectory": {"moves": 40}}
+            _http(f"{api}/api/run/start", {"scenario": "payload-change", "params": params, "duration_s": 60.0})
+            page.wait_for_function(
+                f"() => {{ const m = document.body.innerText.match(/t = (\\d+\\.\\d\\d) s/); "
+                f"return m && +m[1] >= {args.at}; }}",
+                timeout=30_000,
+            )
+            page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+            page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+            png = shrink_png(page.screenshot(type="png"))
+    finally:
+        server.terminate()
+        server.wait(timeout=20)
+    args.out.write_bytes(png)
+    print(f"wrote {args.out} ({len(png) / 1000:.0f} kB)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
