@@ -18,17 +18,17 @@ The named alternative is the same run with no dashboard open (ratio column).
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
-import urllib.request
+from pathlib import Path
 from typing import Any
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root: tests/ and web/
+
+from tests.server.serverproc import ServerProcess, free_port
 from web.browser import chromium
 
 _OBSERVER = """
@@ -47,19 +47,6 @@ _OBSERVER = """
 COUNTS = (0, 1, 5)  # dashboards open
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _http(url: str, body: dict[str, Any] | None = None) -> Any:
-    data = json.dumps(body).encode() if body is not None else None
-    req = urllib.request.Request(url, data=data, headers={"content-type": "application/json"})
-    with urllib.request.urlopen(req, timeout=5) as r:
-        return json.loads(r.read())
-
-
 def _wait(cond: Any, timeout: float, what: str) -> None:
     deadline = time.monotonic() + timeout
     while not cond():
@@ -68,7 +55,12 @@ def _wait(cond: Any, timeout: float, what: str) -> None:
         time.sleep(0.05)
 
 
-def _measure(api: str, dash: str, n: int, seconds: float, pw: Any) -> dict[str, Any]:
+def _measure(server: ServerProcess, dash: str, n: int, seconds: float, pw: Any) -> dict[str, Any]:
+    def http(path: str, body: dict[str, Any] | None = None) -> Any:
+        r = server.client.get(path) if body is None else server.client.post(path, json=body)
+        r.raise_for_status()
+        return r.json()
+
     pages = []
     frames = [0] * n
     for i in range(n):
@@ -82,19 +74,19 @@ def _measure(api: str, dash: str, n: int, seconds: float, pw: Any) -> dict[str, 
         page.wait_for_function("() => /t = \\d/.test(document.body.innerText)", timeout=60_000)
         page.evaluate(_OBSERVER)
         pages.append(page)
-    if _http(f"{api}/api/state")["phase"] != "idle":
-        _http(f"{api}/api/run/reset", {})
+    if http("/api/state")["phase"] != "idle":
+        http("/api/run/reset", {})
     raf0 = [p.evaluate("window.__raf") for p in pages]  # before the clock starts: a starved page answers late
-    _http(f"{api}/api/run/start", {"scenario": "payload-change", "mode": "realtime", "duration_s": seconds + 30})
-    _wait(lambda: _http(f"{api}/api/state")["phase"] == "running", 10, "run did not start")
+    http("/api/run/start", {"scenario": "payload-change", "mode": "realtime", "duration_s": seconds + 30})
+    _wait(lambda: http("/api/state")["phase"] == "running", 10, "run did not start")
     offsets, f0, t_wall0 = [], list(frames), time.time()
     while time.time() - t_wall0 < seconds:
-        s = _http(f"{api}/api/state")
+        s = http("/api/state")
         after = time.time()
         if s["phase"] == "running":
             offsets.append(after - s["t"])  # sample t was taken no later than `after`: t0 <= after - t
         time.sleep(0.1)
-    state = _http(f"{api}/api/state")
+    state = http("/api/state")
     elapsed = time.time() - t_wall0
     t0 = min(offsets) if offsets else float("nan")
     lat: list[float] = []
@@ -106,8 +98,8 @@ def _measure(api: str, dash: str, n: int, seconds: float, pw: Any) -> dict[str, 
         fps.append((frames[i] - f0[i]) / elapsed)
         raf.append((p.evaluate("window.__raf") - raf0[i]) / elapsed)
         p.context.close()
-    if _http(f"{api}/api/state")["phase"] == "running":
-        _http(f"{api}/api/run/stop", {})
+    if http("/api/state")["phase"] == "running":
+        http("/api/run/stop", {})
     lat.sort()
     return {
         "n": n,
@@ -123,22 +115,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=15.0)
     args = ap.parse_args()
-    port, dport = _free_port(), _free_port()
-    data = tempfile.mkdtemp(prefix="flexarm-bench-")
-    env = {**os.environ, "FLEXARM_DATA_DIR": data}
-    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--dashboard-port", str(dport),
-           "--data-dir", data]  # fmt: skip
-    server = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    api, dash = f"http://127.0.0.1:{port}", f"http://127.0.0.1:{dport}/"
+    dport = free_port()
+    server = ServerProcess(Path(tempfile.mkdtemp(prefix="flexarm-bench-")), FLEXARM_DASHBOARD_PORT=str(dport))
     try:
-        _wait(lambda: _ok(f"{api}/api/health"), 30, "server did not come up")
         rows = []
         with chromium(width=1280, height=800) as pw:
             for n in COUNTS:
-                rows.append(_measure(api, dash, n, args.seconds, pw))
+                rows.append(_measure(server, f"http://127.0.0.1:{dport}/", n, args.seconds, pw))
     finally:
-        server.terminate()
-        server.wait(timeout=20)
+        server.close()
     base = rows[0]["timing"]
     print(f"realtime payload-change run, Ts = 2 ms, {args.seconds:g} s per row, load avg {os.getloadavg()[0]:.2f}")
     print()
@@ -155,14 +140,6 @@ def main() -> None:
         print(f"| {r['n']} | {f(r['ws_fps'])} | {f(r['raf_fps'])} | {f(r['lat_p50_ms'])} | {f(r['lat_p95_ms'])} "
               f"| {t['p50_us']:.0f} | {t['p99_us']:.0f} | {t['p999_us']:.0f} | {t['max_us']:.0f} | {t['missed']} "
               f"| {ratio:.2f}x |")  # fmt: skip
-
-
-def _ok(url: str) -> bool:
-    try:
-        _http(url)
-        return True
-    except OSError:
-        return False
 
 
 if __name__ == "__main__":

@@ -11,32 +11,15 @@ shows t >= 3.1 s, with the arm on its way back.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import socket
-import subprocess
 import sys
 import tempfile
-import time
-import urllib.request
 from pathlib import Path
-from typing import Any
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root: tests/ and web/
+
+from tests.server.serverproc import ServerProcess, free_port
 from web.browser import chromium_context
 from web.screenshot import CONNECTED_JS, shrink_png
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _http(url: str, body: dict[str, Any] | None = None) -> Any:
-    data = json.dumps(body).encode() if body is not None else None
-    req = urllib.request.Request(url, data=data, headers={"content-type": "application/json"})
-    with urllib.request.urlopen(req, timeout=5) as r:
-        return json.loads(r.read())
 
 
 def main() -> int:
@@ -44,21 +27,9 @@ def main() -> int:
     ap.add_argument("out", type=Path)
     ap.add_argument("--at", type=float, default=3.1, help="run time of the picture, s")
     args = ap.parse_args()
-    port, dport, data = _free_port(), _free_port(), tempfile.mkdtemp(prefix="flexarm-shot-")
-    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--dashboard-port", str(dport),
-           "--data-dir", data]  # fmt: skip
-    server = subprocess.Popen(cmd, env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    api = f"http://127.0.0.1:{port}"
+    dport = free_port()
+    server = ServerProcess(Path(tempfile.mkdtemp(prefix="flexarm-shot-")), FLEXARM_DASHBOARD_PORT=str(dport))
     try:
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                _http(f"{api}/api/health")
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.1)
         with chromium_context(width=1600, height=900) as context:
             page = context.new_page()
             page.goto(f"http://127.0.0.1:{dport}/")
@@ -67,7 +38,10 @@ def main() -> int:
             # payload-change with 40 moves: the picture (taken seconds after it is asked for, on a
             # software-rendering browser) catches the arm moving two times in three
             params = {"trajectory": {"moves": 40}}
-            _http(f"{api}/api/run/start", {"scenario": "payload-change", "params": params, "duration_s": 60.0})
+            started = server.client.post(
+                "/api/run/start", json={"scenario": "payload-change", "params": params, "duration_s": 60.0}
+            )
+            started.raise_for_status()
             page.wait_for_function(
                 f"() => {{ const m = document.body.innerText.match(/t = (\\d+\\.\\d\\d) s/); "
                 f"return m && +m[1] >= {args.at}; }}",
@@ -77,8 +51,7 @@ def main() -> int:
             page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
             png = shrink_png(page.screenshot(type="png"))
     finally:
-        server.terminate()
-        server.wait(timeout=20)
+        server.close()
     args.out.write_bytes(png)
     print(f"wrote {args.out} ({len(png) / 1000:.0f} kB)")
     return 0
