@@ -58,6 +58,7 @@ class RunSession:
         self.t = 0.0
         self.steps = 0
         self.last_measurement: Measurement | None = None  # its ``ok`` tells a watchdog of backend faults
+        self.last_truth: tuple[float, float] | None = None  # (theta_t, omega0) at that sample, simulation only
 
     @property
     def done(self) -> bool:
@@ -101,7 +102,7 @@ class RunSession:
             self._payload_due = None
             self._apply_payload(self.config.payload.new_tip_mass, "scheduled")
         meas = self.last_measurement = self.backend.read()
-        truth = self.backend.truth()  # at sample k, like meas
+        truth = self.last_truth = self.backend.truth()  # at sample k, like meas
         u = self.controller.step(meas)
         if self._estopped:
             u = self.controller.out.u = 0.0

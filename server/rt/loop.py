@@ -21,6 +21,7 @@ import numpy as np
 
 from flexarm_core.backend import Backend, SimulatedArm
 from flexarm_core.params import ParamError
+from flexarm_core.record import row as record_row
 from flexarm_core.session import RunSession
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
@@ -108,11 +109,9 @@ class ControlLoop:
             self._fault(backend.trip)
             return
         self.last_voltage = backend.last_voltage
-        truth = backend.truth()
-        tt, wt = truth if truth is not None else (np.nan, np.nan)
+        # the recorder's row (record.COLUMNS), with the true tip of the same sample, then the ring's extras
         self.blocks.push_row((
-            self.serial, s.t, s.theta_m, s.theta_t, s.theta_t_ref, s.theta_m_ref, s.u,
-            s.gamma_coup, s.omega0_estimate, s.omega0_used, tt, wt,
+            self.serial, *record_row(s, session.last_truth),
             ESTIMATOR_CODE.get(s.estimator_status, -1.0), float(s.saturated), tick.lateness_us,
         ))
         ids = session.controller.identifications
