@@ -3,26 +3,13 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
+from server.jsonsafe import json_safe
 from server.textfiles import fsync_dir, write_text_atomic
 
 __all__ = ["fsync_dir", "json_safe", "read_json", "write_json_atomic"]
-
-
-def json_safe(value: Any) -> Any:
-    """``value`` with NaN/inf replaced by None and numpy scalars/arrays made plain, recursively."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    if hasattr(value, "tolist"):  # numpy scalar or array
-        return json_safe(value.tolist())
-    return value
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:

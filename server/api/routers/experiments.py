@@ -14,7 +14,7 @@ from server.api.errors import LabDep, param_error
 from server.api.models import ExperimentSpec
 from server.configs import build_config
 from server.experiments import run_experiment
-from server.records.atomic import json_safe
+from server.jsonsafe import json_safe
 
 router = APIRouter(prefix="/api", tags=["experiments"], dependencies=[OPERATOR])
 MAX_EXPERIMENTS = 200

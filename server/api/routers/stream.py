@@ -16,8 +16,8 @@ import time
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from server.api.abort import abort
+from server.jsonsafe import json_safe
 from server.lab import Lab
-from server.records.atomic import json_safe
 
 router = APIRouter(prefix="/api", tags=["stream"])
 SEND_TIMEOUT_S = 2.0
