@@ -3,10 +3,12 @@
 One call of :meth:`AdaptiveController.step` is one control period:
 
 1. tip from the sensors, ``theta_t = theta_m - (n/c) Gamma_coup`` (30);
-2. the estimator takes the sample; at its freeze the outer loop is retuned
-   with the new omega0 (certainty equivalence);
-3. while frozen, the residual monitor checks the model still fits and
-   restarts the identification when it does not (a payload change);
+2. the estimator takes the sample; when its identification ends accepted
+   (:mod:`flexarm_core.supervisor`) the outer loop is retuned with the new
+   omega0 (certainty equivalence), when it ends failed the omega0 stays;
+3. between identifications, the residual monitor checks the model still fits
+   and restarts the identification at the next sample when it does not (a
+   payload change);
 4. outer GPI (28) gives ``theta_m_r = theta_m* + C_o (theta_t* - theta_t)``;
 5. inner GPI (35) gives ``u_c = u_c* + C_i (theta_m_r - theta_m)``;
 6. compensation (18) ``u = u_c + Gamma_coup/k`` and saturation at the limit.
@@ -24,6 +26,7 @@ from flexarm_core.gpi import InnerGPI, OuterGPI, inner_gains, outer_gains, trans
 from flexarm_core.methods import make_estimator
 from flexarm_core.params import Config
 from flexarm_core.residual import ResidualMonitor
+from flexarm_core.supervisor import Verdict, omega0_band
 from flexarm_core.trajectory import RestToRest
 
 
@@ -54,6 +57,7 @@ class Identification:
     omega0_estimate: float | None = None
     accepted: bool = False
     failure: str | None = None  # why no estimate was accepted (insufficient excitation, ...)
+    verdict: str | None = None  # how it ended: a supervisor.Verdict name in lower case; None while open
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -63,6 +67,7 @@ class Identification:
             "omega0_estimate": self.omega0_estimate,
             "accepted": self.accepted,
             "failure": self.failure,
+            "verdict": self.verdict,
         }
 
 
@@ -86,22 +91,30 @@ class AdaptiveController:
         self.B_over_A = plant.B / plant.A
         self.limit = plant.voltage_limit
         self.reference = RestToRest(config.trajectory)
-        self.estimator = make_estimator(est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h)
-        self.monitor = ResidualMonitor(est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h)
         self.omega0 = ctrl.omega0_initial
+        self.estimator = make_estimator(
+            est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h,
+            band=omega0_band(stiffness=plant.stiffness, length=plant.length),
+        )  # fmt: skip
+        self.estimator.restart(0.0, omega0_in_use=self.omega0)
+        self.monitor = ResidualMonitor(est, sample_time=h)
         self.outer = OuterGPI(outer_gains(self.omega0, ctrl.outer_pole), sample_time=h)
         self.inner = InnerGPI(
             inner_gains(ctrl.inner_pole, plant.A, plant.B), sample_time=h, anti_windup=ctrl.anti_windup
         )
         self._inv_w2 = 1.0 / self.omega0**2
         self.adapt = ctrl.adapt
-        # With adaptation off the omega0 in use is knowingly wrong: the residual would always fire.
-        self.auto_reidentify = est.auto_reidentify and ctrl.adapt
         self.identifications: list[Identification] = [Identification(t_start=0.0, reason="start")]
         self.events: list[dict[str, Any]] = []
         self.controller_initial = self.transfer_functions()
         self.out = StepSignals(omega0_used=self.omega0)
         self._restart_at: str | None = None
+
+    @property
+    def auto_reidentify(self) -> bool:
+        """Whether the residual monitor may restart the identification: derived, so a mid-run change of
+        ``adapt`` takes effect (with adaptation off the omega0 in use is knowingly wrong: it would always fire)."""
+        return self.config.estimator.auto_reidentify and self.adapt
 
     # ---- commands (take effect at the next sample) ----
     def reidentify(self, reason: str = "command") -> None:
@@ -159,26 +172,47 @@ class AdaptiveController:
         o.estimator_status = self.estimator.status.value
         return u
 
+    def finish(self, t: float) -> None:
+        """Close an identification still open at the end of the run (at ``t`` [s]) as failed, with its reason.
+
+        Idempotent. ``out`` then shows the failure, not a running estimate.
+        """
+        est = self.estimator
+        if est.running:
+            est.close(t, Verdict.RUN_ENDED)
+            self._finish_identification(self.identifications[-1], t)
+        self.out.omega0_estimate = est.estimate
+        self.out.estimator_status = est.status.value
+
     def _identify(self, t: float, theta_m: float, gamma: float) -> None:
         est = self.estimator
         if self._restart_at is not None:
             self._start_identification(t, self._restart_at)
             self._restart_at = None
-        judge = self.auto_reidentify and not est.running
-        if self.monitor.update(theta_m, gamma, self.omega0, judge=judge):
-            self.events.append({"t": t, "type": "residual_mismatch", "ratio": self.monitor.ratio})
-            self._start_identification(t, "residual")
-        if est.running and est.update(t, theta_m, gamma):
+        ended = est.update(t, theta_m, gamma)  # every sample: its link filter also feeds the monitor
+        if ended:
             self._finish_identification(self.identifications[-1], t)
+        judge = self.auto_reidentify and not est.running and not ended
+        m = self.monitor
+        if m.update(est.link.accel, est.link.phi, self.omega0, judge=judge):
+            self.events.append(
+                {"t": t, "type": "residual_mismatch", "ratio": m.mismatch, "significance": m.significance}
+            )
+            self._restart_at = "residual"  # the next sample starts the window (this one is taken)
 
     def _start_identification(self, t: float, reason: str) -> None:
-        self.estimator.restart(t)
+        est = self.estimator
+        if est.running:  # a command while identifying: the open one ends, it does not vanish
+            est.close(t, Verdict.RESTARTED)
+            self._finish_identification(self.identifications[-1], t)
+        est.restart(t, omega0_in_use=self.omega0)
         self.identifications.append(Identification(t_start=t, reason=reason))
         self.events.append({"t": t, "type": "identification_start", "reason": reason})
 
     def _finish_identification(self, ident: Identification, t: float) -> None:
         est = self.estimator
         ident.t_update = t
+        ident.verdict = est.verdict.name.lower()
         self.monitor.rearm()
         if est.status is EstimatorStatus.FROZEN:
             ident.omega0_estimate = est.frozen_value

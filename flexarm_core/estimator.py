@@ -1,4 +1,4 @@
-"""On-line estimators of the link's natural frequency: the shared judging, and the algebraic method (eqs 10-16).
+"""On-line estimators of the link's natural frequency: the shared base, and the algebraic method (eqs 10-16).
 
 With ``xi = theta_m - (n/c) Gamma_coup`` (the tip angle, eq 4) and ``t`` the
 time since the estimator was (re)started, (10) reads::
@@ -22,59 +22,80 @@ from enum import StrEnum
 
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
-
-CONDITIONING = 0.1  # |d_f| below this fraction of its running peak: near a zero crossing
+from flexarm_core.residual import LinkFilter
+from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 
 
 class EstimatorStatus(StrEnum):
-    NOT_READY = "not_ready"  # too early, or the quotient is ill-conditioned / implausible
+    NOT_READY = "not_ready"  # too early, or the candidate is ill-conditioned / implausible
     READY = "ready"  # a plausible running estimate exists
-    FROZEN = "frozen"  # identification done; the value is latched
-    FAILED = "failed"  # Delta reached without a plausible estimate; the controller keeps its omega0
+    FROZEN = "frozen"  # identification accepted; the value is latched
+    FAILED = "failed"  # identification refused (see ``failure``); the controller keeps its omega0
 
 
 class Omega0Estimator:
-    """What every omega0 identification method shares: restart, plausibility, settle and freeze-at-Delta.
+    """What every omega0 identification method shares: restart, the link fit, and judging by the supervisor.
 
     A method implements :meth:`_reset` (forget its own state) and
     :meth:`_candidate`, which takes one sample and returns the raw candidate
     omega0^2 [rad^2/s^2] with a flag saying whether the method considers it
     well conditioned. This class turns candidates into ``estimate``,
-    ``status``, ``settled_at`` and the frozen value, the same way for every
-    method.
+    ``status`` and ``settled_at``, and ends the identification with the
+    :func:`flexarm_core.supervisor.verdict` on the candidate, the same way for
+    every method: ``frozen`` (accepted, ``frozen_value``) or ``failed``
+    (``failure`` says why).
 
     Parameters
     ----------
     params : EstimatorParams
-        Delta, settle and plausibility settings (and the method's own).
+        Delta, settle and acceptance settings (and the method's own).
     stiffness, gear_ratio : float
         c [N m] and n, assumed known (Sec. II-A).
     sample_time : float
         Ts [s].
+    band : (float, float)
+        The plausible omega0 [rad/s], :func:`flexarm_core.supervisor.omega0_band` of the plant.
     """
 
-    def __init__(self, params: EstimatorParams, *, stiffness: float, gear_ratio: float, sample_time: float) -> None:
+    def __init__(
+        self,
+        params: EstimatorParams,
+        *,
+        stiffness: float,
+        gear_ratio: float,
+        sample_time: float,
+        band: tuple[float, float],
+    ) -> None:
         self.params = params
         self.c_over_n = stiffness / gear_ratio
         self.n_over_c = gear_ratio / stiffness
         self.h = sample_time
+        self.band = band
         self._window = max(2, round(params.settle_window / sample_time))
-        self._excitation_filter = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
+        # The link equation filtered by F, on every sample (also between identifications): the
+        # acceptance's fit and the excitation come from it, and the residual monitor reads it.
+        self.link = LinkFilter(params, n_over_c=self.n_over_c, sample_time=sample_time)
         self.restart(0.0)
 
-    def restart(self, t: float) -> None:
-        """Start a new identification at time ``t`` [s]; everything before is forgotten."""
+    def restart(self, t: float, *, omega0_in_use: float = math.nan) -> None:
+        """Start a new identification at time ``t`` [s]; everything before is forgotten.
+
+        ``omega0_in_use`` [rad/s] is what a candidate must fit the data at least as well as
+        (NaN: nothing to compare with, see :func:`flexarm_core.supervisor.fits`).
+        """
         self.t_start = t
+        self.omega0_in_use = omega0_in_use
         self.status = EstimatorStatus.NOT_READY
         self.running = True  # identifying (not_ready or ready); False once frozen or failed
         self.estimate = math.nan  # running omega0 estimate (NaN while not ready)
         self.frozen_value = math.nan
         self.t_frozen = math.nan
         self.settled_at = math.nan
-        self.last_good = math.nan
         self._recent: deque[float] = deque(maxlen=self._window)
-        self._excitation = LowPass2(self._excitation_filter)
-        self.peak_excitation = 0.0  # largest |F Gamma_coup| [N m] since the restart
+        self.samples = 0  # samples taken since the restart
+        self.sum_ap = 0.0  # sum of (F xi)'' (n/c) F Gamma over the window [rad^2/s^2]
+        self.sum_pp = 0.0  # sum of ((n/c) F Gamma)^2 over the window [rad^2]
+        self.verdict = Verdict.CONTINUE
         self.failure: str | None = None  # why the last identification failed
         self._reset()
 
@@ -85,80 +106,101 @@ class Omega0Estimator:
         """Take the sample at ``tau`` [s] since the restart; return (omega0^2 candidate, well conditioned)."""
         raise NotImplementedError
 
+    @property
+    def excitation(self) -> float:
+        """RMS [N m] of the coupling torque low-passed by F(s) over the window so far."""
+        return excitation_rms(self.sum_pp, self.samples, c_over_n=self.c_over_n)
+
     def update(self, t: float, theta_m: float, gamma_coup: float) -> bool:
-        """Take the sample at time ``t``; return True on the sample the estimate freezes."""
+        """Take the sample at time ``t`` (every sample, identifying or not); True on the sample it ends."""
+        link = self.link
+        link.step(theta_m, gamma_coup)
         if not self.running:
             return False
         tau = t - self.t_start
-        self._excitation.advance(gamma_coup)
-        excitation = abs(self._excitation.y)
-        if excitation > self.peak_excitation:
-            self.peak_excitation = excitation
+        accel, phi = link.accel, link.phi
+        self.samples += 1
+        self.sum_ap += accel * phi
+        self.sum_pp += phi * phi
         omega0_sq, conditioned = self._candidate(tau, theta_m, gamma_coup)
         return self._judge(tau, omega0_sq, conditioned)
 
     def _judge(self, tau: float, omega0_sq: float, conditioned: bool) -> bool:
         p = self.params
-        value = math.nan
-        if conditioned and omega0_sq > 0.0:
-            value = math.sqrt(omega0_sq)
-        good = tau >= p.min_time and p.omega0_min <= value <= p.omega0_max  # False for NaN
+        value = math.sqrt(omega0_sq) if conditioned and omega0_sq > 0.0 else math.nan
+        lo, hi = self.band
+        good = tau >= p.min_time and bool(plausible(value, lo, hi))
+        r = self._recent
         if good:
             self.estimate = value
-            self.last_good = value
             self.status = EstimatorStatus.READY
-            self._recent.append(value)
+            r.append(value)
         else:
             self.estimate = math.nan
             self.status = EstimatorStatus.NOT_READY
-            self._recent.clear()
-        settled = self._settled() and self.peak_excitation >= p.min_excitation
-        if settled and math.isnan(self.settled_at):
+            r.clear()
+        steady = len(r) == self._window and bool(settled(min(r), max(r), tolerance=p.settle_tolerance))
+        if steady and math.isnan(self.settled_at) and self._excited():
             self.settled_at = tau
-        if (p.early_update and settled) or tau >= p.delta - 1e-9 * self.h:
-            self._freeze(tau)
-            return True
-        return False
-
-    def _settled(self) -> bool:
-        r = self._recent
-        if len(r) < self._window:
+        final = tau >= p.delta - 1e-9 * self.h
+        if not (final or (p.early_update and steady)):
             return False
-        lo, hi = min(r), max(r)
-        return (hi - lo) <= self.params.settle_tolerance * 0.5 * (hi + lo)
+        code = Verdict(int(verdict(
+            final=final, early_update=p.early_update, excited=self._excited(), plausible=good, settled=steady,
+            fits=bool(fits(value, self.omega0_in_use, self.sum_ap, self.sum_pp, tolerance=p.fit_tolerance)),
+        )))  # fmt: skip
+        if code is Verdict.CONTINUE:
+            return False
+        self._end(self.t_start + tau, code, value)
+        return True
 
-    def _freeze(self, tau: float) -> None:
-        value = self.estimate if not math.isnan(self.estimate) else self.last_good
-        self.t_frozen = self.t_start + tau
+    def _excited(self) -> bool:
+        p = self.params
+        return bool(excited(self.sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation))
+
+    def close(self, t: float, code: Verdict) -> None:
+        """End an open identification at ``t`` [s] as failed for ``code`` (RUN_ENDED, RESTARTED); no-op if closed."""
+        if self.running:
+            self._end(t, code, math.nan)
+
+    def _end(self, t: float, code: Verdict, value: float) -> None:
+        self.t_frozen = t
         self.running = False
-        self.estimate = math.nan  # a failed identification shows no value; a frozen one its own
-        if self.peak_excitation < self.params.min_excitation:
-            self.failure = (
-                f"insufficient excitation: filtered coupling torque peaked at {self.peak_excitation:.3g} N m,"
-                f" below estimator.min_excitation = {self.params.min_excitation:g} N m (did the arm move?)"
-            )
-            self.status = EstimatorStatus.FAILED
+        self.verdict = code
+        if code is Verdict.ACCEPT:
+            self.frozen_value = self.estimate = value
+            self.status = EstimatorStatus.FROZEN
             return
-        if math.isnan(value):
-            self.failure = "no plausible estimate by Delta"
-            self.status = EstimatorStatus.FAILED
-            return
-        self.frozen_value = value
-        self.estimate = value
-        self.status = EstimatorStatus.FROZEN
+        p = self.params
+        least_squares = math.sqrt(self.sum_ap / self.sum_pp) if self.sum_pp > 0.0 and self.sum_ap > 0.0 else math.nan
+        self.failure = explain(
+            code, value=value, band=self.band, excitation=self.excitation, min_excitation=p.min_excitation,
+            settle_window=p.settle_window, settle_tolerance=p.settle_tolerance, in_use=self.omega0_in_use,
+            least_squares=least_squares,
+        )  # fmt: skip
+        self.estimate = math.nan  # a failed identification shows no value
+        self.status = EstimatorStatus.FAILED
 
 
 class AlgebraicEstimator(Omega0Estimator):
     """Estimate omega0 [rad/s] from samples of theta_m [rad] and Gamma_coup [N m] by eqs (11)-(16).
 
     The candidate is ``(c/n) n_f / d_f``; it is well conditioned while
-    ``|d_f|`` is at least ``CONDITIONING`` times its running peak (away from
+    ``|d_f|`` is at least ``estimator.conditioning`` times its running peak (away from
     the zero crossings where the quotient spikes, METHOD-NOTES).
     """
 
-    def __init__(self, params: EstimatorParams, *, stiffness: float, gear_ratio: float, sample_time: float) -> None:
+    def __init__(
+        self,
+        params: EstimatorParams,
+        *,
+        stiffness: float,
+        gear_ratio: float,
+        sample_time: float,
+        band: tuple[float, float],
+    ) -> None:
         self._F = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
-        super().__init__(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time)
+        super().__init__(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time, band=band)
 
     def _reset(self) -> None:
         self.n_f = self.d_f = 0.0
@@ -193,4 +235,4 @@ class AlgebraicEstimator(Omega0Estimator):
         self._peak_d = peak
         if self.d_f == 0.0:
             return math.nan, False
-        return self.c_over_n * self.n_f / self.d_f, abs(self.d_f) >= CONDITIONING * peak
+        return self.c_over_n * self.n_f / self.d_f, abs(self.d_f) >= self.params.conditioning * peak

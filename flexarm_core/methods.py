@@ -14,11 +14,11 @@ assert set(ESTIMATORS) == set(PARAM_SPECS["estimator.method"].choices), "params.
 
 
 def make_estimator(
-    params: EstimatorParams, *, stiffness: float, gear_ratio: float, sample_time: float
+    params: EstimatorParams, *, stiffness: float, gear_ratio: float, sample_time: float, band: tuple[float, float]
 ) -> Omega0Estimator:
-    """The estimator of ``params.method``; c [N m], n and Ts [s] as for the estimators."""
+    """The estimator of ``params.method``; c [N m], n, Ts [s] and the plausible band [rad/s] as for the estimators."""
     try:
         cls = ESTIMATORS[params.method]
     except KeyError:
         raise ValueError(f"unknown estimator.method {params.method!r}; known: {', '.join(ESTIMATORS)}") from None
-    return cls(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time)
+    return cls(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time, band=band)

@@ -150,7 +150,8 @@ class SensorParams:
 class EstimatorParams:
     """omega0 estimator: the algebraic method (eqs 11, 15, 16) or the SVF least-squares baseline.
 
-    The freeze/settle/plausibility/residual rules are shared by both methods.
+    The freeze/settle/acceptance/residual rules are shared by both methods (:mod:`flexarm_core.supervisor`);
+    the plausible omega0 band is not a setting: it follows from the plant.tip_mass range.
     """
 
     method: str = _p(
@@ -169,17 +170,45 @@ class EstimatorParams:
     settle_window: float = _p(0.05, "s", 0.004, 1.0, "window over which the estimate must stay put to count as settled")
     settle_tolerance: float = _p(0.002, "", 1e-5, 0.1, "relative spread allowed over the settle window")
     min_time: float = _p(0.1, "s", 0.0, 5.0, "no estimate is reported before this time after a (re)start")
-    omega0_min: float = _p(3.0, "rad/s", 0.1, 1000.0, "smallest plausible omega0; anything below is never used")
-    omega0_max: float = _p(100.0, "rad/s", 0.1, 1000.0, "largest plausible omega0")
+    conditioning: float = _p(
+        0.1, "", 0.0, 1.0,
+        "a candidate counts as well conditioned while its denominator (algebraic: |F d_e|; svf-ls: the"
+        " information 1/P) is at least this fraction of its peak since the restart: away from the zero"
+        " crossings where the quotient spikes (METHOD-NOTES)",
+    )
     min_excitation: float = _p(
         2e-5, "N m", 0.0, 1.0,
-        "an identification whose coupling torque, low-passed by F(s), never reaches this is refused (the arm"
-        " did not move); 2e-5 N m is ~16x the filtered default noise and ~1/12 of the smallest motion peak"
-        " (omega0 = 30 rad/s, default move); 0 = off",
+        "an identification whose coupling torque, low-passed by F(s), has a smaller RMS over the window is"
+        " refused (the arm did not move); 2e-5 N m is ~17x the filtered default noise (1.2e-6 N m RMS),"
+        " 1.7x at 10x noise, and below the smallest motion window measured (2.1e-5 N m: ringing after the"
+        " default move at omega0 = 80 rad/s); 0 = off",
+    )
+    fit_tolerance: float = _p(
+        0.02, "", 0.0, 1.0,
+        "an estimate is accepted only if it fits the window's link equation at least as well as the omega0"
+        " in use, or its omega0^2 is within this fraction of the window's least-squares fit (0.02: 1% in"
+        " omega0, the noise level of a confirming re-identification)",
     )
     auto_reidentify: bool = _p(True, "", None, None, "restart identification when the model residual grows")
-    residual_threshold: float = _p(0.2, "", 0.01, 10.0, "relative residual that says the model no longer fits")
-    residual_time: float = _p(0.04, "s", 0.002, 2.0, "how long the residual must stay above threshold")
+    residual_threshold: float = _p(
+        0.2, "", 0.01, 10.0,
+        "relative mismatch |w_fit^2/omega0^2 - 1| of the running link-equation fit that says the model no"
+        " longer fits (0.2: omega0 about 10% off; a 27.7 -> 55 g payload change gives 0.5)",
+    )
+    residual_time: float = _p(0.04, "s", 0.002, 2.0, "minimum dwell: how long the mismatch must last to fire")
+    residual_window: float = _p(
+        0.05, "s", 0.005, 2.0, "time constant of the residual monitor's running fit (its energy window)"
+    )
+    residual_min_accel: float = _p(
+        2.0, "rad/s^2", 0.0, 1000.0,
+        "RMS predicted tip acceleration over the window below which the monitor makes no judgement (the"
+        " default 1 rad, 1 s move peaks at 9.4 rad/s^2; the arm at rest gives noise only)",
+    )
+    residual_significance: float = _p(
+        5.0, "", 1.0, 100.0,
+        "the mismatch must also exceed this many standard errors of the running fit, the error estimated"
+        " from the fit's unexplained residual (the noise floor measured from the data)",
+    )
     svf_lambda: float = _p(
         30.0, "rad/s", 1.0, 500.0, "svf-ls only: pole of the state-variable filter 1/(s + lambda)^2 (double pole)"
     )
@@ -278,9 +307,6 @@ def register_choice(key: str, choice: str) -> None:
 
 
 def _check_consistency(config: Config) -> None:
-    est = config.estimator
-    if est.omega0_min >= est.omega0_max:
-        raise ParamError("estimator.omega0_min", f"must be below estimator.omega0_max ({est.omega0_max:g} rad/s)")
     if config.controller.inner_pole <= config.controller.outer_pole:
         raise ParamError(
             "controller.inner_pole",

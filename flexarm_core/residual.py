@@ -1,86 +1,140 @@
-"""Model-fit residual of the link equation, for automatic re-identification.
+"""The link equation as a running fit, for acceptance and automatic re-identification.
 
 The link obeys ``xi'' = omega0^2 (n/c) Gamma_coup`` (eq 5 with METHOD-NOTES'
 sign) whatever the motor and its friction do. Both sides are passed through
-the estimator's low-pass F(s), which makes ``F s^2 xi`` computable from the
-filter state without differentiating noise::
+the estimator's low-pass F(s) (:class:`LinkFilter`), which makes
+``a = (F xi)''`` computable from the filter state without differentiating
+noise; with ``phi = (n/c) F Gamma_coup``::
 
-    r = (F xi)'' - omega0^2 (n/c) F Gamma_coup
+    a = omega0^2 phi + noise
 
-``r`` is compared with the predicted filtered tip acceleration in a running
-mean square (time constant ``_TAU``). When the ratio stays above the threshold
-for ``residual_time`` while the arm is excited, the omega0 in use no longer
-fits: the payload has changed.
+is linear in omega0^2. Its least-squares fit over a window is an estimate of
+omega0^2 from measured signals only, independent of the method that
+identified omega0: the supervisor compares a candidate with the omega0 in use
+on the sums of a window (:func:`flexarm_core.supervisor.fits`), and
+:class:`ResidualMonitor` compares the fit over the last ``residual_window``
+with the omega0 in use to detect a payload change.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any, TypeVar
+
+import numpy as np
 
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 
-_TAU = 0.02  # s, averaging time of the mean squares
-MIN_ACCEL = (
-    2.0  # rad/s^2 RMS of the predicted tip acceleration below which no judgement is made (noise alone gives ~0.2)
-)
+F = TypeVar("F", float, np.ndarray)
+
+# Hysteresis: the dwell count restarts only when the mismatch falls below this fraction of
+# estimator.residual_threshold; between the two it holds (noise around the threshold neither
+# fires nor wipes a real mismatch's count).
+RELEASE = 0.5
 
 
-class ResidualMonitor:
-    """Watches ``theta_m`` [rad] and ``Gamma_coup`` [N m] against an omega0 [rad/s]."""
+def filtered_second_derivative(xi_prev: F, xi: F, fx_y: F, fx_dy: F, *, wn_sq: float, two_zeta_wn: float) -> F:
+    """``(F xi)''`` [rad/s^2] at this sample from the state of ``F xi`` before it takes ``xi``.
 
-    def __init__(self, params: EstimatorParams, *, stiffness: float, gear_ratio: float, sample_time: float) -> None:
-        self.params = params
-        self.n_over_c = gear_ratio / stiffness
-        self._F = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
-        self._wn2 = params.filter_wn**2
-        self._2zwn = 2.0 * params.filter_zeta * params.filter_wn
-        self._alpha = 1.0 - math.exp(-sample_time / _TAU)
-        self._hold = max(1, round(params.residual_time / sample_time))
-        self._fx = LowPass2(self._F)
-        self._fg = LowPass2(self._F)
-        self._xi_prev = math.nan  # NaN: start the filters at rest on the first sample
-        self.rearm()
+    ``(F xi)'' = wn^2 (xi - F xi) - 2 zeta wn (F xi)'`` jumps at the sample with the held
+    input; the mean of its values just before and after the sample is second-order
+    accurate in Ts (the one-sided value is only first order: 10-40 % off at 2 ms).
+    Floats or arrays.
+    """
+    return wn_sq * (0.5 * (xi_prev + xi) - fx_y) - two_zeta_wn * fx_dy
 
-    def rearm(self) -> None:
-        """Forget the judgement so far (after an update); the filters keep running."""
-        self._primed = 0
-        self.ms_residual = 0.0
-        self.ms_signal = 0.0
-        self.ratio = 0.0
-        self._above = 0
 
-    def update(self, theta_m: float, gamma_coup: float, omega0: float, *, judge: bool) -> bool:
-        """Take one sample; True when the mismatch has lasted ``residual_time``.
+class LinkFilter:
+    """``a = (F xi)''`` [rad/s^2] and ``phi = (n/c) F Gamma_coup`` [rad] of the latest sample.
 
-        The filters run on every sample so that they are settled when judging
-        starts; ``judge`` False only feeds them.
-        """
+    Runs on every sample from the first (the filters start at rest at the first
+    sample's values), so at a restart of the identification they are settled.
+    Works on floats or on (B,) arrays.
+    """
+
+    def __init__(self, params: EstimatorParams, *, n_over_c: float, sample_time: float) -> None:
+        coefficients = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
+        self.n_over_c = n_over_c
+        self._wn_sq = params.filter_wn**2
+        self._two_zeta_wn = 2.0 * params.filter_zeta * params.filter_wn
+        self._fx = LowPass2(coefficients)
+        self._fg = LowPass2(coefficients)
+        self._first = True
+        # float for a single run, (B,) arrays for a batch: the same operations either way
+        self._xi_prev: Any = 0.0
+        self.accel: Any = 0.0
+        self.phi: Any = 0.0
+
+    def step(self, theta_m: Any, gamma_coup: Any) -> None:
+        """Take the sample ``theta_m`` [rad], ``gamma_coup`` [N m]; sets :attr:`accel` and :attr:`phi`."""
         xi = theta_m - self.n_over_c * gamma_coup
         fx, fg = self._fx, self._fg
-        if math.isnan(self._xi_prev):
+        if self._first:
+            self._first = False
             fx.y, fg.y, self._xi_prev = xi, gamma_coup, xi
-        # (F xi)'' at this sample, averaged over the jump of the held input from the
-        # previous sample to this one: the one-sided value is only first-order
-        # accurate in Ts (a 10-40% error at Ts = 2 ms), the average second-order (0.3%).
-        accel = self._wn2 * (0.5 * (self._xi_prev + xi) - fx.y) - self._2zwn * fx.dy
-        predicted = omega0 * omega0 * self.n_over_c * fg.y
+        self.accel = filtered_second_derivative(
+            self._xi_prev, xi, fx.y, fx.dy, wn_sq=self._wn_sq, two_zeta_wn=self._two_zeta_wn
+        )
+        self.phi = self.n_over_c * fg.y
         fx.advance(xi)
         fg.advance(gamma_coup)
         self._xi_prev = xi
+
+
+class ResidualMonitor:
+    """Says when the omega0 in use no longer fits the link equation (a payload change).
+
+    Exponentially weighted sums (time constant ``residual_window``) of ``a^2``,
+    ``a phi`` and ``phi^2`` give the running fit ``w_fit^2 = S_ap / S_pp`` and
+    its standard error from the unexplained part ``S_aa - S_ap^2 / S_pp``: the
+    noise floor, measured from the data. The sums do not involve omega0, so they
+    stay valid across an update. A mismatch ``m = w_fit^2 / omega0^2 - 1`` counts
+    when the window carried energy (RMS predicted tip acceleration at least
+    ``residual_min_accel``), ``|m|`` exceeds ``residual_threshold`` and the
+    difference is at least ``residual_significance`` standard errors; it fires
+    once that held for ``residual_time`` (the dwell), with :data:`RELEASE`
+    hysteresis.
+    """
+
+    def __init__(self, params: EstimatorParams, *, sample_time: float) -> None:
+        self.params = params
+        self._alpha = 1.0 - math.exp(-sample_time / params.residual_window)
+        # Weights alpha (1 - alpha)^k: sum of squares alpha / (2 - alpha) of their sum, i.e. this many samples.
+        self._n_eff = (2.0 - self._alpha) / self._alpha
+        self._dwell = max(1, round(params.residual_time / sample_time))
+        self._min_accel_sq = params.residual_min_accel**2
+        self.s_aa = self.s_ap = self.s_pp = 0.0
+        self.rearm()
+
+    def rearm(self) -> None:
+        """Forget the dwell so far (after an identification); the sums keep running."""
+        self.mismatch = 0.0  # w_fit^2 / omega0^2 - 1 at the last judged sample
+        self.significance = 0.0  # |w_fit^2 - omega0^2| in standard errors
+        self._count = 0
+
+    def update(self, accel: float, phi: float, omega0: float, *, judge: bool) -> bool:
+        """Take one sample of :class:`LinkFilter`'s outputs; True when the mismatch has lasted the dwell."""
+        a = self._alpha
+        self.s_aa += a * (accel * accel - self.s_aa)
+        self.s_ap += a * (accel * phi - self.s_ap)
+        self.s_pp += a * (phi * phi - self.s_pp)
         if not judge:
             return False
-        if self._primed < self._hold:  # let the mean squares fill before judging
-            self._primed += 1
+        p = self.params
+        w2 = omega0 * omega0
+        spp = self.s_pp
+        if spp <= 0.0 or w2 * w2 * spp < self._min_accel_sq:  # too little motion to judge
+            self._count = 0
+            self.mismatch = self.significance = 0.0
             return False
-        a = self._alpha
-        r = accel - predicted
-        self.ms_residual += a * (r * r - self.ms_residual)
-        self.ms_signal += a * (predicted * predicted - self.ms_signal)
-        if self.ms_signal < MIN_ACCEL**2:
-            self.ratio = 0.0
-            self._above = 0
-            return False
-        self.ratio = math.sqrt(self.ms_residual / self.ms_signal)
-        self._above = self._above + 1 if self.ratio > self.params.residual_threshold else 0
-        return self._above >= self._hold
+        fit = self.s_ap / spp
+        unexplained = max(self.s_aa - self.s_ap * fit, 0.0)
+        se = math.sqrt(unexplained / (self._n_eff * spp))
+        self.mismatch = m = fit / w2 - 1.0
+        self.significance = z = abs(fit - w2) / se if se > 0.0 else math.inf
+        if abs(m) > p.residual_threshold and z >= p.residual_significance:
+            self._count += 1
+        elif abs(m) < RELEASE * p.residual_threshold:
+            self._count = 0
+        return self._count >= self._dwell

@@ -113,6 +113,7 @@ class RunSession:
         return self.controller.out
 
     def result(self) -> RunResult:
+        self.controller.finish(self.t)  # an identification still open ends failed: "the run ended before ..."
         cols = self.recorder.columns()
         summary = summarize(cols, self.controller, voltage_limit=self.config.plant.voltage_limit)
         summary["seed"] = self.seed

@@ -22,7 +22,7 @@ F is discretised exactly for held inputs (:func:`flexarm_core.lowpass.zoh_coeffi
 ``(F xi)''`` jumps at each sample with the held input; the mean of its values
 just before and after the sample is used, which is second-order accurate and
 matches the half-sample lag of the filtered regressor (the same construction
-as :mod:`flexarm_core.residual`).
+as :class:`flexarm_core.residual.LinkFilter`).
 """
 
 from __future__ import annotations
@@ -32,9 +32,10 @@ from typing import TypeVar
 
 import numpy as np
 
-from flexarm_core.estimator import CONDITIONING, Omega0Estimator
+from flexarm_core.estimator import Omega0Estimator
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
+from flexarm_core.residual import filtered_second_derivative
 
 P_DIFFUSE = 1e12  # initial covariance [rad^-2]: phi^2 P0 ~ 1e5 even for noise-only phi ~ 3e-4 rad, i.e. no prior
 
@@ -44,9 +45,10 @@ F = TypeVar("F", float, np.ndarray)
 def svf_target(xi_prev: F, xi: F, fx_y: F, fx_dy: F, *, lam_sq: float, two_lam: float) -> F:
     """``F s^2 xi`` [rad/s^2] at this sample from the filter state of ``F xi`` before it takes ``xi``.
 
-    Works on floats and on arrays (the batch engine calls it with shape (B,)).
+    Works on floats and on arrays (the batch engine calls it with shape (B,)). F has the double
+    pole -lambda: :func:`flexarm_core.residual.filtered_second_derivative` with wn = lambda, zeta = 1.
     """
-    return lam_sq * (0.5 * (xi_prev + xi) - fx_y) - two_lam * fx_dy
+    return filtered_second_derivative(xi_prev, xi, fx_y, fx_dy, wn_sq=lam_sq, two_zeta_wn=two_lam)
 
 
 def rls_update(theta: F, P: F, phi: F, y: F, mu: float) -> tuple[F, F]:
@@ -71,12 +73,20 @@ class SVFLeastSquaresEstimator(Omega0Estimator):
     method. Uses ``params.svf_lambda`` [rad/s] and ``params.forgetting``.
     """
 
-    def __init__(self, params: EstimatorParams, *, stiffness: float, gear_ratio: float, sample_time: float) -> None:
+    def __init__(
+        self,
+        params: EstimatorParams,
+        *,
+        stiffness: float,
+        gear_ratio: float,
+        sample_time: float,
+        band: tuple[float, float],
+    ) -> None:
         self._F = zoh_coefficients(params.svf_lambda, 1.0, sample_time)
         self._lam_sq = params.svf_lambda**2
         self._two_lam = 2.0 * params.svf_lambda
         self._mu = params.forgetting
-        super().__init__(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time)
+        super().__init__(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time, band=band)
 
     def _reset(self) -> None:
         self._fx = LowPass2(self._F)
@@ -99,4 +109,4 @@ class SVFLeastSquaresEstimator(Omega0Estimator):
         self.theta, self.P = rls_update(self.theta, self.P, phi, y, self._mu)
         info = 1.0 / self.P
         self._peak_info = max(self._peak_info, info)
-        return self.theta, info >= CONDITIONING * self._peak_info
+        return self.theta, info >= self.params.conditioning * self._peak_info

@@ -25,8 +25,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from flexarm_core import supervisor
 from flexarm_core.batch import RUN_FIELDS, BatchResult, run_batch
-from flexarm_core.params import PARAM_SPECS, Config, ParamError, apply_overrides, tip_mass_from_omega0
+from flexarm_core.params import Config, ParamError, apply_overrides, tip_mass_from_omega0
 
 DEFAULT_CHUNK = 500  # runs per task: large enough for numpy to pay off, small enough to spread over workers
 
@@ -45,13 +46,12 @@ SWEEP_FIELDS: tuple[str, ...] = ("index", "noise_scale", *RUN_FIELDS)  # the CSV
 
 
 def omega0_range(base: Config | None = None) -> tuple[float, float]:
-    """The omega0 [rad/s] the tip-mass range of PARAM_SPECS allows for ``base``'s stiffness and length."""
+    """The omega0 [rad/s] the tip-mass range of PARAM_SPECS allows for ``base``'s stiffness and length.
+
+    :func:`flexarm_core.supervisor.omega0_range`, the one definition the estimator's plausible band is built on.
+    """
     plant = (base or Config()).plant
-    spec = PARAM_SPECS["plant.tip_mass"]
-    assert spec.low is not None and spec.high is not None
-    lo = math.sqrt(plant.stiffness / (spec.high * plant.length**2))
-    hi = math.sqrt(plant.stiffness / (spec.low * plant.length**2))
-    return lo, hi
+    return supervisor.omega0_range(stiffness=plant.stiffness, length=plant.length)
 
 
 def sweep_config(base: Config, point: SweepPoint) -> Config:

@@ -8,6 +8,7 @@ from flexarm_core import Config, ParamError, apply_overrides, scenario_config, s
 from flexarm_core.controller import AdaptiveController
 from flexarm_core.estimator import AlgebraicEstimator, EstimatorStatus, Omega0Estimator
 from flexarm_core.params import TrajectoryParams
+from flexarm_core.supervisor import omega0_band
 from flexarm_core.svf_ls import SVFLeastSquaresEstimator
 from flexarm_core.trajectory import RestToRest
 
@@ -25,7 +26,8 @@ def _open_loop(
     params = apply_overrides(Config(), {"estimator.forgetting": forgetting, "estimator.delta": delta}).estimator
     c, n = 1.6, 50.0
     ref = RestToRest(TrajectoryParams())
-    est = SVFLeastSquaresEstimator(params, stiffness=c, gear_ratio=n, sample_time=h)
+    band = omega0_band(stiffness=c, length=0.5)
+    est = SVFLeastSquaresEstimator(params, stiffness=c, gear_ratio=n, sample_time=h, band=band)
     for k in range(round(delta / h) + 1):
         t = k * h
         xi, _, xi_dd, _, _ = ref.evaluate(t)
@@ -73,7 +75,7 @@ def test_method_selects_the_class_and_judging_is_shared() -> None:
     assert isinstance(AdaptiveController(Config()).estimator, AlgebraicEstimator)
     for cls in (AlgebraicEstimator, SVFLeastSquaresEstimator):
         assert issubclass(cls, Omega0Estimator)
-        assert not {"_judge", "_settled", "_freeze", "update"} & set(vars(cls)), "judging must stay in the base"
+        assert not {"_judge", "_end", "close", "update"} & set(vars(cls)), "judging must stay in the base"
     with pytest.raises(ParamError, match=r"estimator\.method"):
         apply_overrides(Config(), {"estimator.method": "kalman"})
     with pytest.raises(ParamError, match=r"estimator\.forgetting"):

@@ -3,7 +3,8 @@
 Each class mirrors its scalar counterpart operation for operation
 (:class:`flexarm_core.estimator.AlgebraicEstimator`,
 :class:`flexarm_core.svf_ls.SVFLeastSquaresEstimator`, and
-:class:`flexarm_core.estimator.Omega0Estimator` for the judging), for members
+:class:`flexarm_core.estimator.Omega0Estimator` for the judging, which calls
+the same :mod:`flexarm_core.supervisor` functions on arrays), for members
 that all start identifying at t = 0 and are never restarted (the batch loop
 has no residual monitor). The batch tests check the equality with
 :func:`flexarm_core.simulate` bit for bit.
@@ -13,9 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexarm_core.estimator import CONDITIONING
 from flexarm_core.lowpass import zoh_coefficients
 from flexarm_core.params import EstimatorParams
+from flexarm_core.residual import LinkFilter
+from flexarm_core.supervisor import Verdict, excited, fits, plausible, settled, verdict
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
 
 NOT_READY, READY, FROZEN, FAILED = 0, 1, 2, 3  # EstimatorStatus as small ints
@@ -35,6 +37,7 @@ class BatchAlgebraic:
 
     def __init__(self, params: EstimatorParams, *, size: int, n_over_c: float, c_over_n: float, h: float) -> None:
         self._F = zoh_coefficients(params.filter_wn, params.filter_zeta, h)
+        self._conditioning = params.conditioning
         self.n_over_c, self.c_over_n = n_over_c, c_over_n
         z = np.zeros(size)
         self._first = True
@@ -67,7 +70,7 @@ class BatchAlgebraic:
         nonzero = d_f != 0.0
         with np.errstate(divide="ignore", invalid="ignore"):
             w2 = np.where(nonzero, self.c_over_n * n_f / d_f, np.nan)
-        return w2, nonzero & (np.abs(d_f) >= CONDITIONING * peak)
+        return w2, nonzero & (np.abs(d_f) >= self._conditioning * peak)
 
 
 class BatchSVF:
@@ -78,6 +81,7 @@ class BatchSVF:
         self._lam_sq = params.svf_lambda**2
         self._two_lam = 2.0 * params.svf_lambda
         self._mu = params.forgetting
+        self._conditioning = params.conditioning
         self.n_over_c = n_over_c
         z = np.zeros(size)
         self._first = True
@@ -99,27 +103,42 @@ class BatchSVF:
         self.theta, self.P = rls_update(self.theta, self.P, phi, y, self._mu)
         info = 1.0 / self.P
         self._peak = np.maximum(self._peak, info)
-        return self.theta, info >= CONDITIONING * self._peak
+        return self.theta, info >= self._conditioning * self._peak
 
 
 class BatchJudge:
-    """Omega0Estimator._judge/_settled/_freeze over B members that all started at t = 0.
+    """Omega0Estimator's judging over B members that all started at t = 0, by the same supervisor functions.
 
-    Arrays (B,): ``status`` (NOT_READY..FAILED), ``estimate`` [rad/s], ``last_good``,
-    ``frozen_value``, ``t_frozen`` [s], ``settled_at`` [s] (NaN where not applicable).
+    Arrays (B,): ``status`` (NOT_READY..FAILED), ``verdict`` (:class:`~flexarm_core.supervisor.Verdict`
+    codes), ``estimate`` [rad/s], ``frozen_value``, ``t_frozen`` [s], ``settled_at`` [s] (NaN where
+    not applicable). ``omega0_in_use`` [rad/s] is each member's initial guess (no restarts here).
     """
 
-    def __init__(self, params: EstimatorParams, *, size: int, h: float) -> None:
+    def __init__(
+        self,
+        params: EstimatorParams,
+        *,
+        size: int,
+        h: float,
+        band: tuple[float, float],
+        n_over_c: float,
+        c_over_n: float,
+        omega0_in_use: np.ndarray,
+    ) -> None:
         self.p = params
         self.h = h
+        self.band = band
+        self.c_over_n = c_over_n
+        self.omega0_in_use = omega0_in_use
         self.window = max(2, round(params.settle_window / h))
         nan = np.full(size, np.nan)
         self.status = np.full(size, NOT_READY, dtype=np.int8)
-        self.estimate, self.last_good, self.frozen_value = nan.copy(), nan.copy(), nan.copy()
+        self.verdict = np.full(size, Verdict.CONTINUE, dtype=np.int8)
+        self.estimate, self.frozen_value = nan.copy(), nan.copy()
         self.t_frozen, self.settled_at = nan.copy(), nan.copy()
-        self._exc_c = zoh_coefficients(params.filter_wn, params.filter_zeta, h)
-        self._exc_y, self._exc_dy = np.zeros(size), np.zeros(size)
-        self.peak_excitation = np.zeros(size)
+        self.link = LinkFilter(params, n_over_c=n_over_c, sample_time=h)
+        self.samples = 0  # samples since t = 0: the same for every member still running
+        self.sum_ap, self.sum_pp = np.zeros(size), np.zeros(size)
         self._ring = np.zeros((size, self.window))
         self._count = np.zeros(size, dtype=np.intp)
         self._pos = np.zeros(size, dtype=np.intp)
@@ -129,52 +148,69 @@ class BatchJudge:
         return self.status <= READY
 
     def judge(
-        self, tau: float, omega0_sq: np.ndarray, conditioned: np.ndarray, running: np.ndarray, gamma: np.ndarray
+        self,
+        tau: float,
+        theta_m: np.ndarray,
+        gamma: np.ndarray,
+        omega0_sq: np.ndarray,
+        conditioned: np.ndarray,
+        running: np.ndarray,
     ) -> np.ndarray:
-        """Judge this sample's candidates for the ``running`` members; return the mask of those that froze."""
+        """Judge this sample's candidates for the ``running`` members; return the mask of those that ended."""
         p = self.p
-        y, dy = _lowpass(self._exc_c, self._exc_y, self._exc_dy, gamma)  # Omega0Estimator.update's excitation
-        self._exc_y, self._exc_dy = np.where(running, y, self._exc_y), np.where(running, dy, self._exc_dy)
-        excitation = np.abs(self._exc_y)
-        self.peak_excitation = np.where(running & (excitation > self.peak_excitation), excitation, self.peak_excitation)
-        excited = self.peak_excitation >= p.min_excitation
+        link = self.link
+        link.step(theta_m, gamma)  # Omega0Estimator.update: the link fit's sums
+        self.samples += 1
+        # Members that ended keep accumulating; their sums are never read again.
+        self.sum_ap = self.sum_ap + link.accel * link.phi
+        self.sum_pp = self.sum_pp + link.phi * link.phi
         ok = conditioned & (omega0_sq > 0.0)
         value = np.full(omega0_sq.shape, np.nan)
         value[ok] = np.sqrt(omega0_sq[ok])
+        lo, hi = self.band
         with np.errstate(invalid="ignore"):
-            plausible = (p.omega0_min <= value) & (value <= p.omega0_max)  # False for NaN
-        good = running & plausible if tau >= p.min_time else np.zeros_like(running)
+            in_band = plausible(value, lo, hi)  # False for NaN
+        good = running & in_band if tau >= p.min_time else np.zeros_like(running)
         bad = running & ~good
         self.estimate = np.where(good, value, np.where(bad, np.nan, self.estimate))
-        self.last_good = np.where(good, value, self.last_good)
         self.status = np.where(good, READY, np.where(bad, NOT_READY, self.status)).astype(np.int8)
         g = np.flatnonzero(good)
         self._ring[g, self._pos[g]] = value[g]
         self._pos[g] = (self._pos[g] + 1) % self.window
         self._count[g] = np.minimum(self._count[g] + 1, self.window)
         self._count[bad] = 0
-        settled = np.zeros_like(running)
+        steady = np.zeros_like(running)
         full = np.flatnonzero(running & (self._count >= self.window))
         if full.size:
             r = self._ring[full]
-            lo, hi = r.min(axis=1), r.max(axis=1)
-            settled[full] = (hi - lo) <= p.settle_tolerance * 0.5 * (hi + lo)
-        settled &= excited
-        self.settled_at = np.where(settled & np.isnan(self.settled_at), tau, self.settled_at)
-        if tau >= p.delta - 1e-9 * self.h:
-            freeze = running.copy()
-        elif p.early_update:
-            freeze = settled
-        else:
+            steady[full] = settled(r.min(axis=1), r.max(axis=1), tolerance=p.settle_tolerance)
+        energetic = excited(self.sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation)
+        self.settled_at = np.where(steady & energetic & np.isnan(self.settled_at), tau, self.settled_at)
+        final = tau >= p.delta - 1e-9 * self.h
+        if not (final or (p.early_update and steady.any())):
             return np.zeros_like(running)
-        value = np.where(np.isnan(self.estimate), self.last_good, self.estimate)
-        self.t_frozen = np.where(freeze, 0.0 + tau, self.t_frozen)
-        failed = freeze & (np.isnan(value) | ~excited)
-        frozen = freeze & ~failed
-        self.frozen_value = np.where(frozen, value, self.frozen_value)
-        self.estimate = np.where(frozen, value, np.where(failed, np.nan, self.estimate))
-        self.status = np.where(frozen, FROZEN, np.where(failed, FAILED, self.status)).astype(np.int8)
-        return freeze
+        with np.errstate(invalid="ignore"):
+            fit = fits(value, self.omega0_in_use, self.sum_ap, self.sum_pp, tolerance=p.fit_tolerance)
+        code = verdict(
+            final=final, early_update=p.early_update, excited=energetic, plausible=good, settled=steady, fits=fit
+        )
+        ended = running & (code != Verdict.CONTINUE)
+        accept = ended & (code == Verdict.ACCEPT)
+        self._end(ended, accept, 0.0 + tau, code, value)
+        return ended
+
+    def close(self, t: float, code: Verdict) -> np.ndarray:
+        """Omega0Estimator.close for every member still running (the run ended); returns their mask."""
+        open_ = self.running
+        self._end(open_, np.zeros_like(open_), t, np.full(open_.shape, code, dtype=np.int8), self.estimate)
+        return open_
+
+    def _end(self, ended: np.ndarray, accept: np.ndarray, t: float, code: np.ndarray, value: np.ndarray) -> None:
+        self.t_frozen = np.where(ended, t, self.t_frozen)
+        self.verdict = np.where(ended, code, self.verdict).astype(np.int8)
+        self.frozen_value = np.where(accept, value, self.frozen_value)
+        self.estimate = np.where(accept, value, np.where(ended, np.nan, self.estimate))
+        self.status = np.where(accept, FROZEN, np.where(ended, FAILED, self.status)).astype(np.int8)
 
 
 BATCH_ESTIMATORS: dict[str, type[BatchAlgebraic] | type[BatchSVF]] = {"algebraic": BatchAlgebraic, "svf-ls": BatchSVF}

@@ -31,6 +31,7 @@ from flexarm_core.params import Config
 from flexarm_core.record import COLUMNS
 from flexarm_core.sensors import _NOISE_BLOCK
 from flexarm_core.summary import WITHIN
+from flexarm_core.supervisor import Verdict, omega0_band
 from flexarm_core.trajectory import RestToRest
 
 # Keys that may differ between the members of one batch; everything else must be equal.
@@ -179,9 +180,12 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     estimator = BATCH_ESTIMATORS[est_p.method](
         est_p, size=B, n_over_c=n_over_c, c_over_n=plant.stiffness / plant.gear_ratio, h=h
     )
-    judge = BatchJudge(est_p, size=B, h=h)
     adapt = np.array([c.controller.adapt for c in configs])
     omega0 = np.array([c.controller.omega0_initial for c in configs])
+    judge = BatchJudge(
+        est_p, size=B, h=h, band=omega0_band(stiffness=plant.stiffness, length=plant.length),
+        n_over_c=n_over_c, c_over_n=plant.stiffness / plant.gear_ratio, omega0_in_use=omega0.copy(),
+    )  # fmt: skip
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
     # The discrete GPI coefficients are the core's own objects' (gpi.OuterGPI / InnerGPI.set_gains).
     outers = {w: OuterGPI(outer_gains(w, ctrl.outer_pole), sample_time=h) for w in set(omega0.tolist())}
@@ -215,7 +219,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
         running = judge.running
         if running.any():
             cand, cond = estimator.candidate(t, theta_m, gamma)
-            froze = judge.judge(t, cand, cond, running, gamma)
+            froze = judge.judge(t, theta_m, gamma, cand, cond, running)
             window = running
             with np.errstate(invalid="ignore"):
                 inside = np.abs(judge.estimate - w_true) <= WITHIN * w_true
@@ -266,6 +270,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
             ):  # fmt: skip
                 cols[name][:, k] = v
 
+    judge.close(n * h, Verdict.RUN_ENDED)  # RunSession.result -> AdaptiveController.finish at t = steps * Ts
     accepted = (judge.status == FROZEN) & adapt
     frozen = judge.status == FROZEN
     has_after = cnt_after > 0

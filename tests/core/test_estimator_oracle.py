@@ -33,6 +33,7 @@ from scipy.integrate import cumulative_trapezoid
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config, tip_mass_from_omega0
 from flexarm_core.estimator import AlgebraicEstimator, EstimatorStatus
 from flexarm_core.plant import ArmPlant
+from flexarm_core.supervisor import omega0_band
 
 TS = 2e-3  # s, the paper's sample time
 
@@ -64,7 +65,8 @@ def _open_loop_window(
     arm.x = [theta, rng.uniform(-2.0, 2.0), theta + rng.uniform(-0.05, 0.05), rng.uniform(-2.0, 2.0)]
     arm.stuck = False
     params = dataclasses.replace(base.estimator, filter_wn=wn, filter_zeta=zeta, delta=10.0)
-    est = AlgebraicEstimator(params, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=TS)
+    band = omega0_band(stiffness=plant.stiffness, length=plant.length)
+    est = AlgebraicEstimator(params, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=TS, band=band)
     amp, freq, phase = rng.uniform(-3.0, 3.0, 3), rng.uniform(1.0, 20.0, 3), rng.uniform(0.0, 2 * np.pi, 3)
     k0 = round(restart_time / TS)
     n = round(length / TS)
@@ -200,25 +202,25 @@ def test_closed_loop_frozen_value(omega0: float, coulomb: float, restart_time: f
 @settings(max_examples=30, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
-    omega0_min=st.floats(3.0, 14.0),
-    span=st.floats(0.5, 40.0),
+    stiffness=st.floats(0.5, 8.0),
+    length=st.floats(0.3, 1.0),
     noise=st.sampled_from([0.0, 1e-5, 1e-4, 1e-3]),
     early=st.booleans(),
 )
-def test_never_implausible(seed: int, omega0_min: float, span: float, noise: float, early: bool) -> None:
-    """Whatever the noise and bounds: ready/frozen means a finite omega0 in [omega0_min, omega0_max]."""
+def test_never_implausible(seed: int, stiffness: float, length: float, noise: float, early: bool) -> None:
+    """Whatever the noise and plant: ready/frozen means a finite omega0 in the band the tip-mass range gives."""
     cfg = apply_overrides(
         Config(),
         {
-            "estimator.omega0_min": omega0_min,
-            "estimator.omega0_max": omega0_min + span,
+            "plant.stiffness": stiffness,
+            "plant.length": length,
             "estimator.early_update": early,
             "sensors.torque_noise_std": noise,
             "run.duration": 1.2,
         },
     )
     session = RunSession(cfg, seed=seed)
-    lo, hi = omega0_min, omega0_min + span
+    lo, hi = omega0_band(stiffness=stiffness, length=length)
     while not session.done:
         out = session.step()
         if out.estimator_status in ("ready", "frozen"):

@@ -86,7 +86,7 @@ def test_issue_keys_exist() -> None:
     [
         {"plant.tip_mass": 0.05, "plant.voltage_limit": 1e9},  # good then bad value
         {"plant.tip_mass": 0.05, "no.such": 1},  # good then unknown key
-        {"plant.tip_mass": 0.05, "estimator.omega0_min": 50.0, "estimator.omega0_max": 40.0},  # inconsistent
+        {"plant.tip_mass": 0.05, "controller.outer_pole": 20.0, "controller.inner_pole": 15.0},  # inconsistent
         {"controller.inner_pole": 5.0},  # slower than the outer pole
     ],
 )

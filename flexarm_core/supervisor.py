@@ -1,0 +1,183 @@
+"""Whether an identified omega0 may be handed to the controller: one rule for every method and path.
+
+Estimators produce candidates only; these functions decide, for a single run
+(:class:`flexarm_core.estimator.Omega0Estimator`) and for a batch
+(:class:`flexarm_core.batch.estimators.BatchJudge`) alike. They take floats or
+numpy arrays of shape (B,) (only comparisons, arithmetic, ``&``/``|`` and
+``np.where``), so the batch engine applies the same code to all its members.
+
+An identification is accepted (:func:`verdict`) only if all four hold:
+
+excited
+    the coupling torque low-passed by F(s) carried energy over the whole
+    window: its RMS is at least ``estimator.min_excitation`` (:func:`excited`).
+    A peak would let a window that starts at the end of a move pass.
+plausible
+    the candidate at the freeze lies in :func:`omega0_band`, the omega0 that
+    the ``plant.tip_mass`` range of PARAM_SPECS allows with the plant's
+    stiffness and length (:func:`plausible`);
+settled
+    the settle rule held over the whole last ``settle_window`` before the
+    freeze, from the estimator's own candidates (:func:`settled`); there is
+    no fallback to an older value;
+fits
+    the candidate explains the window's measured data at least as well as
+    the omega0 in use (:func:`fits`), judged on the link equation
+    ``(F xi)'' = omega0^2 (n/c) F Gamma_coup`` (:mod:`flexarm_core.residual`).
+
+Otherwise the identification ends ``failed`` with the first reason that
+failed, in the order above, and the controller keeps its omega0.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import TypeVar
+
+import numpy as np
+
+from flexarm_core.params import PARAM_SPECS, omega0_from_tip_mass
+
+F = TypeVar("F", float, np.ndarray)
+Mask = bool | np.ndarray  # a condition per member: bool for a single run, a (B,) bool array for a batch
+
+# An accepted estimate may be off by the accuracy issue 9 asks of it (2 %); without this margin a true
+# omega0 at an end of the tip-mass range would be refused whenever the estimate fell on the outer side.
+BAND_MARGIN = 0.02
+
+
+class Verdict(IntEnum):
+    """The outcome of judging a candidate (small ints so the batch engine stores them in an array)."""
+
+    CONTINUE = 0  # keep identifying
+    ACCEPT = 1
+    NO_EXCITATION = 2
+    IMPLAUSIBLE = 3
+    NOT_SETTLED = 4
+    WORSE_FIT = 5
+    RUN_ENDED = 6  # closed by the end of the run (never returned by :func:`verdict`)
+    RESTARTED = 7  # closed by a new identification (never returned by :func:`verdict`)
+
+
+def omega0_range(*, stiffness: float, length: float) -> tuple[float, float]:
+    """The omega0 [rad/s] the ``plant.tip_mass`` range allows for stiffness c [N m] and length L [m] (eq 5)."""
+    spec = PARAM_SPECS["plant.tip_mass"]
+    assert spec.low is not None and spec.high is not None
+    lo = omega0_from_tip_mass(spec.high, stiffness=stiffness, length=length)
+    hi = omega0_from_tip_mass(spec.low, stiffness=stiffness, length=length)
+    return lo, hi
+
+
+def omega0_band(*, stiffness: float, length: float) -> tuple[float, float]:
+    """The plausible band [rad/s]: :func:`omega0_range` widened by :data:`BAND_MARGIN` on each side."""
+    lo, hi = omega0_range(stiffness=stiffness, length=length)
+    return lo * (1.0 - BAND_MARGIN), hi * (1.0 + BAND_MARGIN)
+
+
+def plausible(value: F, lo: float, hi: float) -> F:
+    """``lo <= value <= hi`` [rad/s]; False for NaN (an ill-conditioned candidate)."""
+    return (value >= lo) & (value <= hi)
+
+
+def settled(lowest: F, highest: F, *, tolerance: float) -> F:
+    """The settle rule on the extremes [rad/s] of the last window's candidates: spread within ``tolerance`` of the mean.
+
+    The caller checks that the window is full and that every candidate in it was plausible.
+    """
+    return (highest - lowest) <= tolerance * 0.5 * (highest + lowest)
+
+
+def excitation_rms(sum_phi_sq: F, samples: int, *, c_over_n: float) -> F:
+    """RMS [N m] over the window of ``F Gamma_coup`` from the sum of ``phi^2 = ((n/c) F Gamma_coup)^2`` [rad^2]."""
+    return c_over_n * (sum_phi_sq / max(samples, 1)) ** 0.5
+
+
+def excited(sum_phi_sq: F, samples: int, *, c_over_n: float, threshold: float) -> F:
+    """The window carried enough energy: :func:`excitation_rms` at least ``threshold`` [N m] (0 = always).
+
+    Compared in mean squares (no square root), so floats and arrays round alike.
+    """
+    return c_over_n * c_over_n * sum_phi_sq >= threshold * threshold * max(samples, 1)
+
+
+def fits(candidate: F, in_use: F, sum_ap: F, sum_pp: F, *, tolerance: float) -> F:
+    """The candidate omega0 [rad/s] explains the window at least as well as the one in use.
+
+    With ``a = (F xi)''`` [rad/s^2] and ``phi = (n/c) F Gamma_coup`` [rad] over the window,
+    ``sum_ap = sum a phi`` and ``sum_pp = sum phi^2``, the squared residual of the link
+    equation is ``J(w) = J_min + (w^2 sum_pp - sum_ap)^2 / sum_pp``: ``J(candidate) <= J(in_use)``
+    is ``|candidate^2 sum_pp - sum_ap| <= |in_use^2 sum_pp - sum_ap|``. A candidate whose
+    omega0^2 is within ``tolerance`` (relative) of the least-squares fit ``sum_ap / sum_pp``
+    also fits: two estimates that good are equal up to the noise, and a re-identification
+    that confirms the omega0 in use must not fail on a coin toss. An ``in_use`` of NaN (nothing
+    to compare with) leaves only the tolerance. No division, so floats and arrays alike.
+    """
+    miss = abs(candidate * candidate * sum_pp - sum_ap)
+    return (sum_ap > 0.0) & ((miss <= tolerance * sum_ap) | (miss <= abs(in_use * in_use * sum_pp - sum_ap)))
+
+
+def verdict(
+    *, final: bool, early_update: bool, excited: Mask, plausible: Mask, settled: Mask, fits: Mask
+) -> np.ndarray:
+    """:class:`Verdict` codes (int8; 0-d for scalar inputs) for candidates judged now.
+
+    ``final``: Delta is reached, so the identification ends now either way; before it an
+    identification ends only with ``early_update`` and only when accepted. The inputs are the
+    four conditions of the module docstring, as booleans (scalars or arrays of one shape).
+    """
+    ok = excited & plausible & settled & fits
+    if not final:
+        return np.where(ok & early_update, Verdict.ACCEPT, Verdict.CONTINUE).astype(np.int8)
+    why = np.where(
+        excited,
+        np.where(plausible, np.where(settled, Verdict.WORSE_FIT, Verdict.NOT_SETTLED), Verdict.IMPLAUSIBLE),
+        Verdict.NO_EXCITATION,
+    )
+    return np.where(ok, Verdict.ACCEPT, why).astype(np.int8)
+
+
+def explain(
+    code: Verdict,
+    *,
+    value: float,
+    band: tuple[float, float],
+    excitation: float,
+    min_excitation: float,
+    settle_window: float,
+    settle_tolerance: float,
+    in_use: float,
+    least_squares: float,
+) -> str:
+    """The reason of a failed identification in words a user can act on (units: rad/s, N m, s)."""
+    if code is Verdict.NO_EXCITATION:
+        return (
+            f"insufficient excitation: the coupling torque low-passed by F(s) had an RMS of {excitation:.3g} N m"
+            f" over the window, below estimator.min_excitation = {min_excitation:g} N m (did the arm move?)"
+        )
+    if code is Verdict.IMPLAUSIBLE:
+        lo, hi = band
+        if value != value:  # NaN
+            return (
+                "no plausible estimate at the freeze: the estimator's quotient was ill-conditioned or negative"
+                " (a zero crossing of its filtered signals, or data that do not fit the link model)"
+            )
+        return (
+            f"the estimate {value:.4g} rad/s is outside the plausible band [{lo:.3g}, {hi:.3g}] rad/s"
+            " (the omega0 that the plant.tip_mass range allows with this stiffness and length)"
+        )
+    if code is Verdict.NOT_SETTLED:
+        return (
+            f"the estimate did not settle: it must stay within {settle_tolerance:.2%} over the last"
+            f" {settle_window:g} s before the freeze; it was {value:.4g} rad/s at the freeze"
+        )
+    if code is Verdict.WORSE_FIT:
+        return (
+            f"the estimate {value:.4g} rad/s explains the window's data worse than the omega0 in use"
+            f" ({in_use:.4g} rad/s): a least-squares fit of the link equation over the window gives"
+            f" {least_squares:.4g} rad/s"
+        )
+    if code is Verdict.RUN_ENDED:
+        return "the run ended before the identification finished"
+    if code is Verdict.RESTARTED:
+        return "a new identification was started before this one finished"
+    raise ValueError(f"{code!r} is not a failure")
