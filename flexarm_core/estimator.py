@@ -22,7 +22,7 @@ from enum import StrEnum
 
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
-from flexarm_core.residual import LinkFilter
+from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 
 
@@ -75,13 +75,13 @@ class Omega0Estimator:
         # The link equation filtered by F, on every sample (also between identifications): the
         # acceptance's fit and the excitation come from it, and the residual monitor reads it.
         self.link = LinkFilter(params, n_over_c=self.n_over_c, sample_time=sample_time)
+        self.fit = LinkFit(params, sample_time=sample_time)  # its sums over the identification window
         self.restart(0.0)
 
     def restart(self, t: float, *, omega0_in_use: float = math.nan) -> None:
         """Start a new identification at time ``t`` [s]; everything before is forgotten.
 
-        ``omega0_in_use`` [rad/s] is what a candidate must fit the data at least as well as
-        (NaN: nothing to compare with, see :func:`flexarm_core.supervisor.fits`).
+        ``omega0_in_use`` [rad/s] is the controller's, named in a failure's reason (NaN: none).
         """
         self.t_start = t
         self.omega0_in_use = omega0_in_use
@@ -93,8 +93,7 @@ class Omega0Estimator:
         self.settled_at = math.nan
         self._recent: deque[float] = deque(maxlen=self._window)
         self.samples = 0  # samples taken since the restart
-        self.sum_ap = 0.0  # sum of (F xi)'' (n/c) F Gamma over the window [rad^2/s^2]
-        self.sum_pp = 0.0  # sum of ((n/c) F Gamma)^2 over the window [rad^2]
+        self.fit.reset()
         self.verdict = Verdict.CONTINUE
         self.failure: str | None = None  # why the last identification failed
         self._reset()
@@ -108,8 +107,8 @@ class Omega0Estimator:
 
     @property
     def excitation(self) -> float:
-        """RMS [N m] of the coupling torque low-passed by F(s) over the window so far."""
-        return excitation_rms(self.sum_pp, self.samples, c_over_n=self.c_over_n)
+        """RMS [N m] over the window so far of the coupling torque low-passed by F(s), less the filter's memory."""
+        return float(excitation_rms(max(self.fit.projected()[1], 0.0), self.samples, c_over_n=self.c_over_n))
 
     def update(self, t: float, theta_m: float, gamma_coup: float) -> bool:
         """Take the sample at time ``t`` (every sample, identifying or not); True on the sample it ends."""
@@ -118,10 +117,8 @@ class Omega0Estimator:
         if not self.running:
             return False
         tau = t - self.t_start
-        accel, phi = link.accel, link.phi
         self.samples += 1
-        self.sum_ap += accel * phi
-        self.sum_pp += phi * phi
+        self.fit.add(link.accel, link.phi)
         omega0_sq, conditioned = self._candidate(tau, theta_m, gamma_coup)
         return self._judge(tau, omega0_sq, conditioned)
 
@@ -145,9 +142,10 @@ class Omega0Estimator:
         final = tau >= p.delta - 1e-9 * self.h
         if not (final or (p.early_update and steady)):
             return False
+        sum_ap, sum_pp = self.fit.projected()
         code = Verdict(int(verdict(
             final=final, early_update=p.early_update, excited=self._excited(), plausible=good, settled=steady,
-            fits=bool(fits(value, self.omega0_in_use, self.sum_ap, self.sum_pp, tolerance=p.fit_tolerance)),
+            fits=bool(fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)),
         )))  # fmt: skip
         if code is Verdict.CONTINUE:
             return False
@@ -156,7 +154,8 @@ class Omega0Estimator:
 
     def _excited(self) -> bool:
         p = self.params
-        return bool(excited(self.sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation))
+        pp = self.fit.projected()[1]
+        return bool(excited(pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation))
 
     def close(self, t: float, code: Verdict) -> None:
         """End an open identification at ``t`` [s] as failed for ``code`` (RUN_ENDED, RESTARTED); no-op if closed."""
@@ -172,11 +171,12 @@ class Omega0Estimator:
             self.status = EstimatorStatus.FROZEN
             return
         p = self.params
-        least_squares = math.sqrt(self.sum_ap / self.sum_pp) if self.sum_pp > 0.0 and self.sum_ap > 0.0 else math.nan
+        ap, pp = self.fit.projected()
+        least_squares = math.sqrt(ap / pp) if pp > 0.0 and ap > 0.0 else math.nan
         self.failure = explain(
             code, value=value, band=self.band, excitation=self.excitation, min_excitation=p.min_excitation,
             settle_window=p.settle_window, settle_tolerance=p.settle_tolerance, in_use=self.omega0_in_use,
-            least_squares=least_squares,
+            least_squares=least_squares, fit_tolerance=p.fit_tolerance,
         )  # fmt: skip
         self.estimate = math.nan  # a failed identification shows no value
         self.status = EstimatorStatus.FAILED

@@ -82,6 +82,68 @@ class LinkFilter:
         self._xi_prev = xi
 
 
+class LinkFit:
+    """The least-squares fit of ``a = omega0^2 phi`` over one window, immune to what came before it.
+
+    :class:`LinkFilter` runs across windows, so at a window's start its state
+    carries the past (a payload change 0.1 s earlier, a move that just ended):
+    ``a - omega0^2 phi`` there is not noise but the filters' free response
+    from that state, which for ``t >= t_start`` lies in the span of the two
+    modes of F, ``u(k) = e1' P^k`` (P the ZOH transition of F, k samples into
+    the window). Regressing ``a`` on ``[phi, u1, u2]`` and keeping the omega0^2
+    part (the Frisch-Waugh projection) gives the fit the link equation alone
+    implies, whatever the history, as the algebraic formula is free of
+    initial conditions. Works on floats or on (B,) arrays (``u`` is shared).
+    """
+
+    __slots__ = ("_p", "s11", "s12", "s22", "sa1", "sa2", "sap", "sp1", "sp2", "spp", "u1", "u2")
+
+    def __init__(self, params: EstimatorParams, *, sample_time: float) -> None:
+        p00, p01, p10, p11, _, _ = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
+        self._p = (p00, p01, p10, p11)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new window: all sums zero, the modes at k = 0 (u = e1' P^0 = [1, 0])."""
+        self.u1, self.u2 = 1.0, 0.0
+        self.s11 = self.s12 = self.s22 = 0.0
+        self.sap: Any = 0.0
+        self.spp: Any = 0.0
+        self.sp1: Any = 0.0
+        self.sp2: Any = 0.0
+        self.sa1: Any = 0.0
+        self.sa2: Any = 0.0
+
+    def add(self, accel: Any, phi: Any) -> None:
+        """Take one sample of :class:`LinkFilter`'s ``accel`` [rad/s^2] and ``phi`` [rad]."""
+        u1, u2 = self.u1, self.u2
+        self.sap = self.sap + accel * phi
+        self.spp = self.spp + phi * phi
+        self.sp1 = self.sp1 + phi * u1
+        self.sp2 = self.sp2 + phi * u2
+        self.sa1 = self.sa1 + accel * u1
+        self.sa2 = self.sa2 + accel * u2
+        self.s11 += u1 * u1
+        self.s12 += u1 * u2
+        self.s22 += u2 * u2
+        p00, p01, p10, p11 = self._p
+        self.u1, self.u2 = u1 * p00 + u2 * p10, u1 * p01 + u2 * p11
+
+    def projected(self) -> tuple[Any, Any]:
+        """``(sum a phi, sum phi^2)`` with the two modes projected out [rad^2/s^2, rad^2]; fit = first / second.
+
+        Both are zero (no fit) until the window has more samples than the modes can explain.
+        """
+        s11, s12, s22 = self.s11, self.s12, self.s22
+        det = s11 * s22 - s12 * s12
+        if det <= 1e-12 * s11 * s22:  # k < 2: the modes alone explain any data
+            return 0.0 * self.sap, 0.0 * self.spp
+        p1, p2, a1, a2 = self.sp1, self.sp2, self.sa1, self.sa2
+        ap = self.sap - (s22 * a1 * p1 - s12 * (a1 * p2 + a2 * p1) + s11 * a2 * p2) / det
+        pp = self.spp - (s22 * p1 * p1 - 2.0 * s12 * p1 * p2 + s11 * p2 * p2) / det
+        return ap, pp
+
+
 class ResidualMonitor:
     """Says when the omega0 in use no longer fits the link equation (a payload change).
 

@@ -21,9 +21,10 @@ settled
     freeze, from the estimator's own candidates (:func:`settled`); there is
     no fallback to an older value;
 fits
-    the candidate explains the window's measured data at least as well as
-    the omega0 in use (:func:`fits`), judged on the link equation
-    ``(F xi)'' = omega0^2 (n/c) F Gamma_coup`` (:mod:`flexarm_core.residual`).
+    the candidate explains the window's measured data: it agrees with the
+    least-squares fit of the link equation ``(F xi)'' = omega0^2 (n/c) F Gamma_coup``
+    over the window (:func:`fits`, :mod:`flexarm_core.residual`), so it also
+    explains them at least as well as an omega0 in use that is off.
 
 Otherwise the identification ends ``failed`` with the first reason that
 failed, in the order above, and the controller keeps its omega0.
@@ -100,20 +101,21 @@ def excited(sum_phi_sq: F, samples: int, *, c_over_n: float, threshold: float) -
     return c_over_n * c_over_n * sum_phi_sq >= threshold * threshold * max(samples, 1)
 
 
-def fits(candidate: F, in_use: F, sum_ap: F, sum_pp: F, *, tolerance: float) -> F:
-    """The candidate omega0 [rad/s] explains the window at least as well as the one in use.
+def fits(candidate: F, sum_ap: F, sum_pp: F, *, tolerance: float) -> F:
+    """The candidate omega0 [rad/s] explains the window's measured data: omega0^2 within ``tolerance`` of its fit.
 
     With ``a = (F xi)''`` [rad/s^2] and ``phi = (n/c) F Gamma_coup`` [rad] over the window,
     ``sum_ap = sum a phi`` and ``sum_pp = sum phi^2``, the squared residual of the link
-    equation is ``J(w) = J_min + (w^2 sum_pp - sum_ap)^2 / sum_pp``: ``J(candidate) <= J(in_use)``
-    is ``|candidate^2 sum_pp - sum_ap| <= |in_use^2 sum_pp - sum_ap|``. A candidate whose
-    omega0^2 is within ``tolerance`` (relative) of the least-squares fit ``sum_ap / sum_pp``
-    also fits: two estimates that good are equal up to the noise, and a re-identification
-    that confirms the omega0 in use must not fail on a coin toss. An ``in_use`` of NaN (nothing
-    to compare with) leaves only the tolerance. No division, so floats and arrays alike.
+    equation is ``J(w) = J_min + (w^2 sum_pp - sum_ap)^2 / sum_pp``, least at
+    ``w^2 = sum_ap / sum_pp``. The candidate fits when ``|candidate^2 sum_pp - sum_ap| <=
+    tolerance sum_ap``. This is stronger than "at least as well as the omega0 in use", which
+    it implies whenever the omega0 in use is off by more than the tolerance (and when it is
+    not, the two are equal up to the noise): the weaker rule let svf-ls replace a guess of 9
+    by 3.61 rad/s for a true 2.53, because 3.61 fits better than 9. No division, so floats
+    and arrays alike; False where the window has no fit (``sum_ap <= 0``).
     """
     miss = abs(candidate * candidate * sum_pp - sum_ap)
-    return (sum_ap > 0.0) & ((miss <= tolerance * sum_ap) | (miss <= abs(in_use * in_use * sum_pp - sum_ap)))
+    return (sum_ap > 0.0) & (miss <= tolerance * sum_ap)
 
 
 def verdict(
@@ -147,6 +149,7 @@ def explain(
     settle_tolerance: float,
     in_use: float,
     least_squares: float,
+    fit_tolerance: float,
 ) -> str:
     """The reason of a failed identification in words a user can act on (units: rad/s, N m, s)."""
     if code is Verdict.NO_EXCITATION:
@@ -156,6 +159,8 @@ def explain(
         )
     if code is Verdict.IMPLAUSIBLE:
         lo, hi = band
+        if lo <= value <= hi:  # plausible, but too early (estimator.min_time >= Delta)
+            return "no estimate before the freeze: estimator.min_time is not shorter than estimator.delta"
         if value != value:  # NaN
             return (
                 "no plausible estimate at the freeze: the estimator's quotient was ill-conditioned or negative"
@@ -172,9 +177,10 @@ def explain(
         )
     if code is Verdict.WORSE_FIT:
         return (
-            f"the estimate {value:.4g} rad/s explains the window's data worse than the omega0 in use"
-            f" ({in_use:.4g} rad/s): a least-squares fit of the link equation over the window gives"
-            f" {least_squares:.4g} rad/s"
+            f"the estimate {value:.4g} rad/s does not explain the window's data: a least-squares fit of the"
+            f" link equation over the window gives {least_squares:.4g} rad/s (allowed: omega0^2 within"
+            f" estimator.fit_tolerance = {fit_tolerance:g})"
+            + ("" if in_use != in_use else f"; the omega0 in use ({in_use:.4g} rad/s) stays")
         )
     if code is Verdict.RUN_ENDED:
         return "the run ended before the identification finished"

@@ -16,7 +16,7 @@ import numpy as np
 
 from flexarm_core.lowpass import zoh_coefficients
 from flexarm_core.params import EstimatorParams
-from flexarm_core.residual import LinkFilter
+from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.supervisor import Verdict, excited, fits, plausible, settled, verdict
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
 
@@ -111,7 +111,7 @@ class BatchJudge:
 
     Arrays (B,): ``status`` (NOT_READY..FAILED), ``verdict`` (:class:`~flexarm_core.supervisor.Verdict`
     codes), ``estimate`` [rad/s], ``frozen_value``, ``t_frozen`` [s], ``settled_at`` [s] (NaN where
-    not applicable). ``omega0_in_use`` [rad/s] is each member's initial guess (no restarts here).
+    not applicable).
     """
 
     def __init__(
@@ -123,13 +123,11 @@ class BatchJudge:
         band: tuple[float, float],
         n_over_c: float,
         c_over_n: float,
-        omega0_in_use: np.ndarray,
     ) -> None:
         self.p = params
         self.h = h
         self.band = band
         self.c_over_n = c_over_n
-        self.omega0_in_use = omega0_in_use
         self.window = max(2, round(params.settle_window / h))
         nan = np.full(size, np.nan)
         self.status = np.full(size, NOT_READY, dtype=np.int8)
@@ -137,8 +135,8 @@ class BatchJudge:
         self.estimate, self.frozen_value = nan.copy(), nan.copy()
         self.t_frozen, self.settled_at = nan.copy(), nan.copy()
         self.link = LinkFilter(params, n_over_c=n_over_c, sample_time=h)
+        self.fit = LinkFit(params, sample_time=h)
         self.samples = 0  # samples since t = 0: the same for every member still running
-        self.sum_ap, self.sum_pp = np.zeros(size), np.zeros(size)
         self._ring = np.zeros((size, self.window))
         self._count = np.zeros(size, dtype=np.intp)
         self._pos = np.zeros(size, dtype=np.intp)
@@ -161,9 +159,8 @@ class BatchJudge:
         link = self.link
         link.step(theta_m, gamma)  # Omega0Estimator.update: the link fit's sums
         self.samples += 1
-        # Members that ended keep accumulating; their sums are never read again.
-        self.sum_ap = self.sum_ap + link.accel * link.phi
-        self.sum_pp = self.sum_pp + link.phi * link.phi
+        self.fit.add(link.accel, link.phi)  # members that ended keep adding; their sums are never read again
+        sum_ap, sum_pp = self.fit.projected()
         ok = conditioned & (omega0_sq > 0.0)
         value = np.full(omega0_sq.shape, np.nan)
         value[ok] = np.sqrt(omega0_sq[ok])
@@ -184,13 +181,13 @@ class BatchJudge:
         if full.size:
             r = self._ring[full]
             steady[full] = settled(r.min(axis=1), r.max(axis=1), tolerance=p.settle_tolerance)
-        energetic = excited(self.sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation)
+        energetic = excited(sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation)
         self.settled_at = np.where(steady & energetic & np.isnan(self.settled_at), tau, self.settled_at)
         final = tau >= p.delta - 1e-9 * self.h
         if not (final or (p.early_update and steady.any())):
             return np.zeros_like(running)
         with np.errstate(invalid="ignore"):
-            fit = fits(value, self.omega0_in_use, self.sum_ap, self.sum_pp, tolerance=p.fit_tolerance)
+            fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
         code = verdict(
             final=final, early_update=p.early_update, excited=energetic, plausible=good, settled=steady, fits=fit
         )

@@ -184,7 +184,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     omega0 = np.array([c.controller.omega0_initial for c in configs])
     judge = BatchJudge(
         est_p, size=B, h=h, band=omega0_band(stiffness=plant.stiffness, length=plant.length),
-        n_over_c=n_over_c, c_over_n=plant.stiffness / plant.gear_ratio, omega0_in_use=omega0.copy(),
+        n_over_c=n_over_c, c_over_n=plant.stiffness / plant.gear_ratio,
     )  # fmt: skip
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
     # The discrete GPI coefficients are the core's own objects' (gpi.OuterGPI / InnerGPI.set_gains).
