@@ -201,8 +201,8 @@ class EstimatorParams:
     )
     residual_min_accel: float = _p(
         2.0, "rad/s^2", 0.0, 1000.0,
-        "RMS predicted tip acceleration over the window below which the monitor makes no judgement (the"
-        " default 1 rad, 1 s move peaks at 9.4 rad/s^2; the arm at rest gives noise only)",
+        "RMS over the window of the filtered tip acceleration that the link equation explains, below which"
+        " the monitor makes no judgement (the default 1 rad, 1 s move peaks at 9.4 rad/s^2; at rest: noise)",
     )
     residual_significance: float = _p(
         5.0, "", 1.0, 100.0,

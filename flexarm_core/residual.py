@@ -152,7 +152,8 @@ class ResidualMonitor:
     its standard error from the unexplained part ``S_aa - S_ap^2 / S_pp``: the
     noise floor, measured from the data. The sums do not involve omega0, so they
     stay valid across an update. A mismatch ``m = w_fit^2 / omega0^2 - 1`` counts
-    when the window carried energy (RMS predicted tip acceleration at least
+    when the window carried energy (the RMS of the measured tip acceleration
+    that ``phi`` explains, ``sqrt(S_ap^2 / S_pp)``, at least
     ``residual_min_accel``), ``|m|`` exceeds ``residual_threshold`` and the
     difference is at least ``residual_significance`` standard errors; it fires
     once that held for ``residual_time`` (the dwell), with :data:`RELEASE`
@@ -186,7 +187,9 @@ class ResidualMonitor:
         p = self.params
         w2 = omega0 * omega0
         spp = self.s_pp
-        if spp <= 0.0 or w2 * w2 * spp < self._min_accel_sq:  # too little motion to judge
+        # The energy of the measured tip acceleration that phi explains, s_ap^2 / s_pp: what the tip
+        # really did, whatever the omega0 in use (which can be far off: its prediction can be tiny).
+        if spp <= 0.0 or self.s_ap * self.s_ap < self._min_accel_sq * spp:  # too little motion to judge
             self._count = 0
             self.mismatch = self.significance = 0.0
             return False

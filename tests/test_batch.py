@@ -54,6 +54,8 @@ def _assert_same_as_single(configs: list[Config], seeds: list[int]) -> None:
         assert row["t_update"] == s["t_update"]
         assert row["t_within_1pct"] == s["t_within_1pct"]
         assert row["accepted"] == s["identifications"][0]["accepted"]
+        # Every identification has ended by the summary: frozen (an estimate) or failed (the run's end too).
+        assert row["status"] == ("frozen" if s["identifications"][0]["omega0_estimate"] is not None else "failed")
         for key in ("rms_tip_error_after_update", "max_abs_tip_error_after_update"):
             if s[key] is None:
                 assert row[key] is None
@@ -74,6 +76,37 @@ def test_batch_equals_single_runs_with_early_update_and_no_friction() -> None:
     base = apply_overrides(BASE, {"estimator.early_update": True, "plant.coulomb_torque": 0.0})
     configs = _configs(base)[:3]
     _assert_same_as_single(configs, [5, 6, 7])
+
+
+def test_batch_equals_single_runs_off_nominal_and_cut_short() -> None:
+    """The supervisor's refusals (the ends of the tip-mass range: not settled, no fit) and a run that ends
+    at 0.3 s, before Delta (finding 6: failed, "the run ended ..."), judged alike by the batch."""
+    members = [
+        (2.6, 9.0, 1e-5, 7e-5, "algebraic", True),
+        (2.6, 9.0, 1e-5, 7e-5, "svf-ls", True),
+        (78.0, 9.0, 5e-5, 7e-5, "algebraic", True),
+        (78.0, 9.0, 5e-5, 7e-5, "svf-ls", False),
+    ]
+    configs = [
+        apply_overrides(
+            BASE,
+            {
+                "plant.tip_mass": tip_mass_from_omega0(w),
+                "controller.omega0_initial": w0,
+                "sensors.torque_noise_std": std,
+                "sensors.encoder_resolution": q,
+                "estimator.method": m,
+                "controller.adapt": adapt,
+            },
+        )
+        for w, w0, std, q, m, adapt in members
+    ]
+    statuses = {row["status"] for row in run_batch(configs, [0, 1, 2, 3]).rows()}
+    assert statuses == {"frozen", "failed"}  # both outcomes are exercised
+    _assert_same_as_single(configs, [0, 1, 2, 3])
+    short = [apply_overrides(c, {"run.duration": 0.3}) for c in configs[:2]]
+    assert {row["status"] for row in run_batch(short, [5, 6]).rows()} == {"failed"}
+    _assert_same_as_single(short, [5, 6])
 
 
 def test_noise_stream_across_sensor_blocks() -> None:

@@ -80,3 +80,18 @@ def test_method_selects_the_class_and_judging_is_shared() -> None:
         apply_overrides(Config(), {"estimator.method": "kalman"})
     with pytest.raises(ParamError, match=r"estimator\.forgetting"):
         apply_overrides(Config(), {"estimator.forgetting": 1.5})
+
+
+def test_svf_ls_goes_through_the_same_acceptance() -> None:
+    """svf-ls at the heavy end of the tip-mass range (true 2.53 rad/s): today's main accepted 3.10 at Delta and,
+    with the relative rule "fits better than the omega0 in use (9)", 3.61 at the re-identification. The
+    SVF regression does not cancel the initial state of a window; the supervisor's fit projects it out, so it
+    refuses those values by the same rule as for the algebraic method, with the reason."""
+    config = apply_overrides(Config(), {"plant.tip_mass": 1.0, "estimator.method": "svf-ls"})
+    s = simulate(config, seed=0).summary
+    for ident in s["identifications"]:
+        if ident["accepted"]:
+            # 2 %: issue 9's bound on an accepted estimate
+            assert abs(ident["omega0_estimate"] / ident["omega0_true"] - 1.0) <= 0.02, ident
+    refused = [i for i in s["identifications"] if i["verdict"] == "worse_fit"]
+    assert refused and "least-squares fit of the link equation" in refused[0]["failure"], s["identifications"]
