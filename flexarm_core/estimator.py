@@ -74,8 +74,8 @@ class Omega0Estimator:
         self._window = max(2, round(params.settle_window / sample_time))
         # The link equation filtered by F, on every sample (also between identifications): the
         # acceptance's fit and the excitation come from it, and the residual monitor reads it.
-        self.link = LinkFilter(params, n_over_c=self.n_over_c, sample_time=sample_time)
-        self.fit = LinkFit(params, sample_time=sample_time)  # its sums over the identification window
+        self.link = LinkFilter(n_over_c=self.n_over_c, sample_time=sample_time)
+        self.fit = LinkFit(sample_time=sample_time)  # its sums over the identification window
         self.restart(0.0)
 
     def restart(self, t: float, *, omega0_in_use: float = math.nan) -> None:

@@ -2,7 +2,7 @@
 
 The link obeys ``xi'' = omega0^2 (n/c) Gamma_coup`` (eq 5 with METHOD-NOTES'
 sign) whatever the motor and its friction do. Both sides are passed through
-the estimator's low-pass F(s) (:class:`LinkFilter`), which makes
+a low-pass F(s) (:class:`LinkFilter`, :func:`fit_filter_wn`), which makes
 ``a = (F xi)''`` computable from the filter state without differentiating
 noise; with ``phi = (n/c) F Gamma_coup``::
 
@@ -27,6 +27,18 @@ from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 
 F = TypeVar("F", float, np.ndarray)
+
+# The fit's own low-pass, fixed rather than estimator.filter_wn/filter_zeta: the half-sample
+# derivative below is accurate to a few 0.1 % only while wn Ts stays small (at wn = 60 rad/s,
+# 2 ms, it biased the fit by 3 % with zeta 1, 7 % with zeta 2). 30 rad/s, zeta 1 is the default
+# F, measured within 0.5 % noise-free; slower at long sample times to keep wn Ts <= 0.06.
+FIT_ZETA = 1.0
+
+
+def fit_filter_wn(sample_time: float) -> float:
+    """Cut-off [rad/s] of the fit's low-pass at sample time ``sample_time`` [s]."""
+    return min(30.0, 0.06 / sample_time)
+
 
 # Hysteresis: the dwell count restarts only when the mismatch falls below this fraction of
 # estimator.residual_threshold; between the two it holds (noise around the threshold neither
@@ -53,11 +65,12 @@ class LinkFilter:
     Works on floats or on (B,) arrays.
     """
 
-    def __init__(self, params: EstimatorParams, *, n_over_c: float, sample_time: float) -> None:
-        coefficients = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
+    def __init__(self, *, n_over_c: float, sample_time: float) -> None:
+        wn = fit_filter_wn(sample_time)
+        coefficients = zoh_coefficients(wn, FIT_ZETA, sample_time)
         self.n_over_c = n_over_c
-        self._wn_sq = params.filter_wn**2
-        self._two_zeta_wn = 2.0 * params.filter_zeta * params.filter_wn
+        self._wn_sq = wn**2
+        self._two_zeta_wn = 2.0 * FIT_ZETA * wn
         self._fx = LowPass2(coefficients)
         self._fg = LowPass2(coefficients)
         self._first = True
@@ -98,8 +111,8 @@ class LinkFit:
 
     __slots__ = ("_p", "s11", "s12", "s22", "sa1", "sa2", "sap", "sp1", "sp2", "spp", "u1", "u2")
 
-    def __init__(self, params: EstimatorParams, *, sample_time: float) -> None:
-        p00, p01, p10, p11, _, _ = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
+    def __init__(self, *, sample_time: float) -> None:
+        p00, p01, p10, p11, _, _ = zoh_coefficients(fit_filter_wn(sample_time), FIT_ZETA, sample_time)
         self._p = (p00, p01, p10, p11)
         self.reset()
 

@@ -134,8 +134,8 @@ class BatchJudge:
         self.verdict = np.full(size, Verdict.CONTINUE, dtype=np.int8)
         self.estimate, self.frozen_value = nan.copy(), nan.copy()
         self.t_frozen, self.settled_at = nan.copy(), nan.copy()
-        self.link = LinkFilter(params, n_over_c=n_over_c, sample_time=h)
-        self.fit = LinkFit(params, sample_time=h)
+        self.link = LinkFilter(n_over_c=n_over_c, sample_time=h)
+        self.fit = LinkFit(sample_time=h)
         self.samples = 0  # samples since t = 0: the same for every member still running
         self._ring = np.zeros((size, self.window))
         self._count = np.zeros(size, dtype=np.intp)
