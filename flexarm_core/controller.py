@@ -18,9 +18,19 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from flexarm_core import retune as rt
 from flexarm_core.backend import Measurement
+from flexarm_core.discrete import design, poles_report
 from flexarm_core.estimator import EstimatorStatus
-from flexarm_core.gpi import InnerGPI, OuterGPI, inner_gains, outer_gains, transfer_functions
+from flexarm_core.gpi import (
+    InnerDiscrete,
+    InnerGPI,
+    OuterDiscrete,
+    OuterGPI,
+    inner_gains,
+    outer_gains,
+    transfer_functions,
+)
 from flexarm_core.methods import make_estimator
 from flexarm_core.params import Config
 from flexarm_core.residual import ResidualMonitor
@@ -89,11 +99,13 @@ class AdaptiveController:
         self.estimator = make_estimator(est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h)
         self.monitor = ResidualMonitor(est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h)
         self.omega0 = ctrl.omega0_initial
-        self.outer = OuterGPI(outer_gains(self.omega0, ctrl.outer_pole), sample_time=h)
+        self.design: tuple[OuterDiscrete, InnerDiscrete] = design(config, self.omega0)
+        self.outer = OuterGPI(outer_gains(self.omega0, ctrl.outer_pole), self.design[0])
         self.inner = InnerGPI(
-            inner_gains(ctrl.inner_pole, plant.A, plant.B), sample_time=h, anti_windup=ctrl.anti_windup
+            inner_gains(ctrl.inner_pole, plant.A, plant.B), self.design[1], anti_windup=ctrl.anti_windup
         )
         self._inv_w2 = 1.0 / self.omega0**2
+        self._retune: rt.PendingRetune | None = None  # applied inside the next step (retune.py)
         self.adapt = ctrl.adapt
         # With adaptation off the omega0 in use is knowingly wrong: the residual would always fire.
         self.auto_reidentify = est.auto_reidentify and ctrl.adapt
@@ -109,21 +121,82 @@ class AdaptiveController:
         self._restart_at = reason
 
     def set_omega0(self, omega0: float, *, t: float, reason: str) -> None:
-        """Retune the outer loop and the feedforward for ``omega0`` [rad/s] (bumpless, METHOD-NOTES)."""
+        """Retune the outer loop and the feedforward for ``omega0`` [rad/s], from the next sample on.
+
+        Bumpless per ``controller.retune`` (:mod:`flexarm_core.retune`).
+        """
         self.omega0 = omega0
-        self._inv_w2 = 1.0 / (omega0 * omega0)
-        self.outer.set_gains(outer_gains(omega0, self.config.controller.outer_pole))
+        outer, _ = design(self.config, omega0)
+        self._retune_to(outer_gains(omega0, self.config.controller.outer_pole), outer, None, 1.0 / (omega0 * omega0))
         self.events.append({"t": t, "type": "omega0_update", "omega0": omega0, "reason": reason})
 
     def set_poles(self, *, outer_pole: float, inner_pole: float, config: Config) -> None:
-        """Move the closed-loop poles (a config already validated by the caller)."""
+        """Move the closed-loop poles (a config already validated by the caller), bumpless like an omega0 update."""
         self.config = config
         plant = config.plant
-        self.outer.set_gains(outer_gains(self.omega0, outer_pole))
-        self.inner.set_gains(inner_gains(inner_pole, plant.A, plant.B))
+        outer, inner = design(config, self.omega0)
+        self.inner.gains = inner_gains(inner_pole, plant.A, plant.B)
+        self._retune_to(outer_gains(self.omega0, outer_pole), outer, inner, self._retune_iw2())
+
+    def _retune_iw2(self) -> float:
+        return self._retune.iw2 if self._retune is not None else self._inv_w2
+
+    def _retune_to(self, gains: Any, outer: OuterDiscrete, inner: InnerDiscrete | None, iw2: float) -> None:
+        self.design = (outer, inner if inner is not None else self.design[1])
+        self.outer.gains = gains  # the continuous form reported from now on
+        mode = self.config.controller.retune
+        if mode == "none":  # the paper's raw swap, states untouched
+            self.outer.set_gains(gains, outer)
+            self._inv_w2 = iw2
+            if inner is not None:
+                self.inner.set_gains(self.inner.gains, inner)
+            return
+        pending = self._retune
+        if pending is not None and inner is None:
+            inner = pending.inner  # a pole change still pending keeps its inner loop
+        self._retune = rt.PendingRetune(
+            outer=outer, inner=inner, iw2=iw2,
+            old_outer=self.outer.coefs, old_inner=self.inner.coefs, old_iw2=self._inv_w2,
+        )  # fmt: skip
+
+    def _retune_outer(self, pending: rt.PendingRetune, e: float, r2: float) -> None:
+        """Apply the pending retune's outer part at this sample's error ``e`` and reference acceleration ``r2``."""
+        o = self.outer
+        if self.config.controller.retune == "reinit":
+            y = rt.outer_law(self._inv_w2, o._g1, o._c, o.x, e, r2)  # what the old law outputs now
+            o.set_gains(o.gains, pending.outer)
+            self._inv_w2 = pending.iw2
+            o.x = rt.outer_reinit_x(y, pending.iw2, pending.outer.d, pending.outer.c, e, r2)
+            return
+        frac = min(1.0, pending.k / max(1, self.config.controller.ramp_periods))
+        assert pending.old_outer is not None
+        o.set_gains(o.gains, rt.blend_outer(pending.old_outer, pending.outer, frac) if frac < 1.0 else pending.outer)
+        self._inv_w2 = rt.blend(pending.old_iw2, pending.iw2, frac) if frac < 1.0 else pending.iw2
+
+    def _retune_inner(self, pending: rt.PendingRetune, e: float) -> None:
+        i, new = self.inner, pending.inner
+        if self.config.controller.retune == "reinit":
+            if new is not None:
+                u = i.output(e)
+                i.set_gains(i.gains, new)
+                i.w1 = rt.inner_reinit_w1(u, new, e, i.w2)
+            self._retune = None
+            return
+        frac = min(1.0, pending.k / max(1, self.config.controller.ramp_periods))
+        if new is not None:
+            assert pending.old_inner is not None
+            i.set_gains(i.gains, rt.blend_inner(pending.old_inner, new, frac) if frac < 1.0 else new)
+        pending.k += 1
+        if frac >= 1.0:
+            self._retune = None
 
     def transfer_functions(self) -> dict[str, dict[str, list[float]]]:
+        """The continuous design in the paper's form (eqs 39, 41, 43); what runs is :attr:`design`."""
         return transfer_functions(self.outer.gains, self.inner.gains)
+
+    def closed_loop_poles(self) -> dict[str, Any]:
+        """The achieved closed-loop poles of the design in use (:func:`flexarm_core.discrete.poles_report`)."""
+        return poles_report(self.config, self.omega0, *self.design)
 
     def feedforward(self) -> dict[str, float]:
         """Coefficients of (36) and of (23) for the omega0 in use: 1/A, B/A, 1/omega0^2."""
@@ -137,12 +210,17 @@ class AdaptiveController:
         self._identify(t, theta_m, gamma)
 
         r0, r1, r2, r3, r4 = self.reference.evaluate(t)
+        e_outer = r0 - theta_t
+        pending = self._retune
+        if pending is not None:
+            self._retune_outer(pending, e_outer, r2)
         iw2 = self._inv_w2
         theta_m_star = iw2 * r2 + r0  # (23)
-        e_outer = r0 - theta_t
         theta_m_ref = theta_m_star + self.outer.step(e_outer)
         u_ff = self.inv_A * (iw2 * r4 + r2) + self.B_over_A * (iw2 * r3 + r1)  # (36)
         e_inner = theta_m_ref - theta_m
+        if pending is not None:
+            self._retune_inner(pending, e_inner)
         u = u_ff + self.inner.output(e_inner) + gamma * self.inv_k  # (18)
         sat = 0.0
         if u > self.limit:

@@ -13,9 +13,11 @@ Inner loop (35), poles at -p by (37)-(38)::
 Feedforward (23), (36): ``theta_m* = theta_t*''/omega0^2 + theta_t*`` and
 ``u_c* = theta_m*''/A + (B/A) theta_m*'``.
 
-Both controllers are discretised by zero-order hold of their input (the
-error is sampled and held), which is what scipy's ``cont2discrete(..., 'zoh')``
-computes for the same transfer functions.
+The continuous design above is the paper's; its discrete realisation
+(:class:`OuterDiscrete`, :class:`InnerDiscrete`) is either the ZOH emulation
+of these transfer functions (the error sampled and held: what scipy's
+``cont2discrete(..., 'zoh')`` computes) or a direct discrete pole placement
+of the same structure (:mod:`flexarm_core.discrete`).
 """
 
 from __future__ import annotations
@@ -70,30 +72,70 @@ def transfer_functions(outer: OuterGains, inner: InnerGains) -> dict[str, dict[s
     return {"outer": {"num": on, "den": od}, "inner": {"num": inn, "den": ind}}
 
 
-class OuterGPI:
-    """Discrete outer loop: ``y = g1 e + (g0 - g1 g2) x``, ``x' = -g2 x + e``.
+@dataclass(frozen=True)
+class OuterDiscrete:
+    """Discrete outer loop: ``y = d e + c x``, ``x+ = ad x + bd e`` (d [-], c [1/s], ad [-], bd [s])."""
 
-    Written this way the state ``x`` is the error filtered by ``1/(s + g2)``
-    and does not depend on omega0 (g2 = 3a), so swapping the gains when a new
-    omega0 arrives is bumpless but for the gain itself (METHOD-NOTES).
-    Input ``e = theta_t* - theta_t`` [rad]; output ``theta_m - theta_m*`` [rad].
+    d: float
+    c: float
+    ad: float
+    bd: float
+
+    @staticmethod
+    def emulate(gains: OuterGains, h: float) -> OuterDiscrete:
+        """ZOH of (28) over ``h`` [s]: x is the error filtered by ``1/(s + g2)``, which does not depend on omega0."""
+        ad = math.exp(-gains.g2 * h)
+        return OuterDiscrete(d=gains.g1, c=gains.g0 - gains.g1 * gains.g2, ad=ad, bd=(1.0 - ad) / gains.g2)
+
+
+@dataclass(frozen=True)
+class InnerDiscrete:
+    """Discrete inner loop: ``u = d e + r1 w1 + r2 w2``, ``w1+ = w1 + h e``, ``w2+ = ad w2 + bd e``.
+
+    Units: d, r2 [V/rad], r1 [V/(rad s)], h, bd [s], ad [-].
     """
 
-    def __init__(self, gains: OuterGains, *, sample_time: float) -> None:
-        self.sample_time = sample_time
-        self.x = 0.0
-        self.set_gains(gains)
+    d: float
+    r1: float
+    r2: float
+    ad: float
+    bd: float
+    h: float
 
-    def set_gains(self, gains: OuterGains) -> None:
-        """Retune; if g2 changes (a new pole), ``x`` is rescaled so the output does not jump."""
-        old = getattr(self, "gains", None)
-        if old is not None and old.g2 != gains.g2:
-            self.x *= (old.g0 - old.g1 * old.g2) / (gains.g0 - gains.g1 * gains.g2)
-        self.gains = gains
-        self._g1 = gains.g1
-        self._c = gains.g0 - gains.g1 * gains.g2
-        self._ad = math.exp(-gains.g2 * self.sample_time)
-        self._bd = (1.0 - self._ad) / gains.g2
+    @staticmethod
+    def emulate(gains: InnerGains, h: float) -> InnerDiscrete:
+        """ZOH of (35) in partial fractions: ``a2 + r1/s + r2/(s + a3)``, r1 = a0/a3, r2 = a1 - a2 a3 - r1.
+
+        Needs ``a3 > 0`` (:mod:`flexarm_core.feasibility` refuses the rest:
+        ``exp(-a3 h)`` overflows and the controller's own pole is unstable).
+        """
+        r1 = gains.a0 / gains.a3
+        ad = math.exp(-gains.a3 * h)
+        return InnerDiscrete(
+            d=gains.a2, r1=r1, r2=gains.a1 - gains.a2 * gains.a3 - r1, ad=ad, bd=(1.0 - ad) / gains.a3, h=h
+        )
+
+
+class OuterGPI:
+    """The discrete outer loop (28) with its state ``x``.
+
+    Input ``e = theta_t* - theta_t`` [rad]; output ``theta_m - theta_m*`` [rad].
+    ``gains`` is the continuous design (the paper's printed form), ``coefs``
+    what runs. Retuning keeps ``x``; making the output continuous across a
+    retune is the caller's (:mod:`flexarm_core.retune`).
+    """
+
+    def __init__(self, gains: OuterGains, coefs: OuterDiscrete) -> None:
+        self.x = 0.0
+        self.set_gains(gains, coefs)
+
+    def set_gains(self, gains: OuterGains, coefs: OuterDiscrete) -> None:
+        self.gains, self.coefs = gains, coefs
+        self._g1, self._c, self._ad, self._bd = coefs.d, coefs.c, coefs.ad, coefs.bd
+
+    def output(self, e: float) -> float:
+        """Output for the error ``e`` of this sample, without advancing the state."""
+        return self._g1 * e + self._c * self.x
 
     def step(self, e: float) -> float:
         """Output for the error ``e`` of this sample, then advance the state with ``e`` held."""
@@ -103,30 +145,27 @@ class OuterGPI:
 
 
 class InnerGPI:
-    """Discrete inner loop (35) in partial fractions: ``u = a2 e + r1 w1 + r2 w2``.
+    """The discrete inner loop (35): ``u = d e + r1 w1 + r2 w2`` (:class:`InnerDiscrete`).
 
-    ``w1' = e`` (the integral action), ``w2' = -a3 w2 + e``; ``r1 = a0/a3``,
-    ``r2 = a1 - a2 a3 - a0/a3``. Input ``e = theta_m_r - theta_m`` [rad],
-    output ``u_c - u_c*`` [V]. With ``anti_windup`` the integral is held while
-    the amplifier saturates in the direction the error pushes.
+    ``w1`` is the integral action, ``w2`` the error filtered by the second
+    pole. Input ``e = theta_m_r - theta_m`` [rad], output ``u_c - u_c*`` [V].
+    With ``anti_windup`` the integral is held while the amplifier saturates
+    in the direction the error pushes.
     """
 
-    def __init__(self, gains: InnerGains, *, sample_time: float, anti_windup: bool) -> None:
-        self.sample_time = sample_time
+    def __init__(self, gains: InnerGains, coefs: InnerDiscrete, *, anti_windup: bool) -> None:
         self.anti_windup = anti_windup
         self.w1 = 0.0
         self.w2 = 0.0
-        self.set_gains(gains)
+        self.set_gains(gains, coefs)
 
-    def set_gains(self, gains: InnerGains) -> None:
-        self.gains = gains
-        self._r1 = gains.a0 / gains.a3
-        self._r2 = gains.a1 - gains.a2 * gains.a3 - self._r1
-        self._ad = math.exp(-gains.a3 * self.sample_time)
-        self._bd = (1.0 - self._ad) / gains.a3
+    def set_gains(self, gains: InnerGains, coefs: InnerDiscrete) -> None:
+        self.gains, self.coefs = gains, coefs
+        self._d, self._r1, self._r2 = coefs.d, coefs.r1, coefs.r2
+        self._ad, self._bd, self.sample_time = coefs.ad, coefs.bd, coefs.h
 
     def output(self, e: float) -> float:
-        return self.gains.a2 * e + self._r1 * self.w1 + self._r2 * self.w2
+        return self._d * e + self._r1 * self.w1 + self._r2 * self.w2
 
     def update(self, e: float, *, saturation: float = 0.0) -> None:
         """Advance one sample; ``saturation`` is +1/-1 when the amplifier clipped high/low."""

@@ -197,6 +197,21 @@ class ControllerParams:
     outer_pole: float = _p(10.0, "rad/s", 0.1, 200.0, "outer-loop closed-loop poles at -a (Sec. IV: 10)")
     inner_pole: float = _p(95.0, "rad/s", 1.0, 2000.0, "inner-loop closed-loop poles at -p (Sec. IV: 95)")
     anti_windup: bool = _p(True, "", None, None, "hold the inner integrator while the amplifier saturates")
+    discretisation: str = _p(
+        "emulation", "", None, None,
+        "how the continuous design becomes the discrete controller: ZOH emulation of (28), (35) (the paper's;"
+        " at p Ts = 0.19 it moves the inner poles from -95 to -28+-28j, -120+-185j) or direct discrete pole"
+        " placement of the same structure (poles at exp(-p Ts), exp(-a Ts) for the ZOH motor and link models)",
+        choices=("emulation", "pole-placement"),
+    )  # fmt: skip
+    retune: str = _p(
+        "reinit", "", None, None,
+        "bumpless transfer at an omega0 update or pole change: re-initialise the controller states so theta_m_ref"
+        " and the inner output stay continuous; ramp the coefficients over ramp_periods; or none (the paper's raw"
+        " swap, which steps theta_m_ref by ~0.014 rad in paper-exp1)",
+        choices=("reinit", "ramp", "none"),
+    )  # fmt: skip
+    ramp_periods: int = _p(25, "periods", 1, 1000, "length of the coefficient ramp when retune = ramp")
 
 
 @dataclass(frozen=True)
@@ -278,6 +293,8 @@ def register_choice(key: str, choice: str) -> None:
 
 
 def _check_consistency(config: Config) -> None:
+    from flexarm_core.feasibility import check_feasible  # it builds the discrete loops, which need this module
+
     est = config.estimator
     if est.omega0_min >= est.omega0_max:
         raise ParamError("estimator.omega0_min", f"must be below estimator.omega0_max ({est.omega0_max:g} rad/s)")
@@ -286,12 +303,7 @@ def _check_consistency(config: Config) -> None:
             "controller.inner_pole",
             f"must be faster than controller.outer_pole ({config.controller.outer_pole:g} rad/s)",
         )
-    if config.run.sample_time * config.controller.inner_pole > 1.0:
-        raise ParamError(
-            "controller.inner_pole",
-            f"p * Ts must stay below 1 for the discrete loop; allowed up to {1.0 / config.run.sample_time:g} rad/s"
-            f" at Ts = {config.run.sample_time:g} s",
-        )
+    check_feasible(config)
 
 
 def apply_overrides(config: Config, overrides: Mapping[str, object]) -> Config:

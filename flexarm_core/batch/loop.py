@@ -24,9 +24,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexarm_core import retune as rt
 from flexarm_core.batch.estimators import BATCH_ESTIMATORS, FROZEN, STATUS_NAMES, BatchJudge
 from flexarm_core.batch.plant import BatchPlant
-from flexarm_core.gpi import InnerGPI, OuterGPI, inner_gains, outer_gains
+from flexarm_core.discrete import inner_discrete, outer_discrete
+from flexarm_core.gpi import OuterDiscrete
 from flexarm_core.params import Config
 from flexarm_core.record import COLUMNS
 from flexarm_core.sensors import _NOISE_BLOCK
@@ -139,6 +141,45 @@ def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool =
     return BatchResult(runs, columns)
 
 
+def _retune(
+    mode: str,
+    periods: int,
+    pending: dict[int, tuple[OuterDiscrete, float]],
+    ramps: dict[int, rt.PendingRetune],
+    state: tuple[np.ndarray, ...],
+    e_outer: np.ndarray,
+    r2: float,
+) -> None:
+    """Apply the members' pending omega0 updates and running ramps to the outer arrays, in place."""
+    o_g1, o_c, o_ad, o_bd, iw2, ox = state
+
+    def put(b: int, c: OuterDiscrete) -> None:
+        o_g1[b], o_c[b], o_ad[b], o_bd[b] = c.d, c.c, c.ad, c.bd
+
+    for b, (new, iw2_new) in pending.items():
+        if mode == "reinit":
+            e = float(e_outer[b])
+            y = rt.outer_law(float(iw2[b]), float(o_g1[b]), float(o_c[b]), float(ox[b]), e, r2)
+            put(b, new)
+            iw2[b] = iw2_new
+            ox[b] = rt.outer_reinit_x(y, iw2_new, new.d, new.c, e, r2)
+        elif mode == "ramp":
+            old = OuterDiscrete(d=float(o_g1[b]), c=float(o_c[b]), ad=float(o_ad[b]), bd=float(o_bd[b]))
+            ramps[b] = rt.PendingRetune(outer=new, inner=None, iw2=iw2_new, old_outer=old, old_iw2=float(iw2[b]))
+        else:
+            put(b, new)
+            iw2[b] = iw2_new
+    pending.clear()
+    for b, r in list(ramps.items()):
+        assert r.old_outer is not None
+        frac = min(1.0, r.k / max(1, periods))
+        put(b, rt.blend_outer(r.old_outer, r.outer, frac) if frac < 1.0 else r.outer)
+        iw2[b] = rt.blend(r.old_iw2, r.iw2, frac) if frac < 1.0 else r.iw2
+        r.k += 1
+        if frac >= 1.0:
+            del ramps[b]
+
+
 def _noise(seeds: Sequence[int], stds: np.ndarray, n: int) -> np.ndarray:
     """(B, n) standard normals: member b's stream of ``default_rng(seeds[b])`` as Sensors draws it.
 
@@ -183,14 +224,18 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     adapt = np.array([c.controller.adapt for c in configs])
     omega0 = np.array([c.controller.omega0_initial for c in configs])
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
-    # The discrete GPI coefficients are the core's own objects' (gpi.OuterGPI / InnerGPI.set_gains).
-    outers = {w: OuterGPI(outer_gains(w, ctrl.outer_pole), sample_time=h) for w in set(omega0.tolist())}
-    o_g1 = np.array([outers[w]._g1 for w in omega0.tolist()])
-    o_c = np.array([outers[w]._c for w in omega0.tolist()])
-    o_ad, o_bd = next(iter(outers.values()))._ad, next(iter(outers.values()))._bd
-    inner = InnerGPI(inner_gains(ctrl.inner_pole, plant.A, plant.B), sample_time=h, anti_windup=ctrl.anti_windup)
-    i_a2, i_r1, i_r2, i_ad, i_bd = inner.gains.a2, inner._r1, inner._r2, inner._ad, inner._bd
+    # The discrete GPI coefficients are the core's own (flexarm_core.discrete, as AdaptiveController builds them).
+    outers = {w: outer_discrete(w, ctrl.outer_pole, h, ctrl.discretisation) for w in set(omega0.tolist())}
+    o_g1 = np.array([outers[w].d for w in omega0.tolist()])
+    o_c = np.array([outers[w].c for w in omega0.tolist()])
+    o_ad = np.array([outers[w].ad for w in omega0.tolist()])
+    o_bd = np.array([outers[w].bd for w in omega0.tolist()])
+    inner = inner_discrete(ctrl.inner_pole, plant.A, plant.B, h, ctrl.discretisation)
+    i_a2, i_r1, i_r2, i_ad, i_bd = inner.d, inner.r1, inner.r2, inner.ad, inner.bd
     ox, w1, w2 = np.zeros(B), np.zeros(B), np.zeros(B)
+    # Retunes (AdaptiveController._retune_outer, per member with the same float arithmetic: retune.py).
+    pending: dict[int, tuple[OuterDiscrete, float]] = {}
+    ramps: dict[int, rt.PendingRetune] = {}
 
     # Online figures (summary.summarize's definitions).
     w_true = arm.omega0
@@ -225,16 +270,17 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
             settled = window & ~np.isnan(judge.settled_at)
             max_dev = np.where(settled & ~np.isnan(dev), np.fmax(max_dev, dev), max_dev)
             upd = np.flatnonzero(froze & (judge.status == FROZEN) & adapt)
-            if upd.size:  # AdaptiveController.set_omega0 for these members
+            if upd.size:  # AdaptiveController.set_omega0 for these members, applied at this sample's law
                 for b in upd.tolist():
                     w = float(judge.frozen_value[b])
-                    og = outer_gains(w, ctrl.outer_pole)
-                    omega0[b], iw2[b] = w, 1.0 / (w * w)
-                    o_g1[b], o_c[b] = og.g1, og.g0 - og.g1 * og.g2
+                    omega0[b] = w
+                    pending[b] = (outer_discrete(w, ctrl.outer_pole, h, ctrl.discretisation), 1.0 / (w * w))
             k_update[froze] = k
         r0, r1, r2, r3, r4 = reference.evaluate(t)
-        theta_m_star = iw2 * r2 + r0
         e_outer = r0 - theta_t
+        if pending or ramps:
+            _retune(ctrl.retune, ctrl.ramp_periods, pending, ramps, (o_g1, o_c, o_ad, o_bd, iw2, ox), e_outer, r2)
+        theta_m_star = iw2 * r2 + r0
         y_outer = o_g1 * e_outer + o_c * ox
         ox = o_ad * ox + o_bd * e_outer
         theta_m_ref = theta_m_star + y_outer
