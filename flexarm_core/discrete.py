@@ -86,7 +86,8 @@ def inner_discrete(pole: float, A: float, B: float, h: float, method: str) -> In
         return InnerDiscrete.emulate(inner_gains(pole, A, B), h)
     phi, gam = motor_zoh(A, B, h)
     num, den = _tf(phi, gam)  # den = (z - 1)(z - e^(-B h))
-    lam, q = _diophantine(num, den, np.poly([math.exp(-pole * h)] * 4), 3)
+    # the controller's integrator (z - 1) joins the plant's denominator; its other pole lam is solved for
+    lam, q = _diophantine(num, np.polymul(den, [1.0, -1.0]), np.poly([math.exp(-pole * h)] * 4), 3)
     # Q(z)/((z - 1)(z - lam)) = q2 + R1/(z - 1) + R2/(z - lam); w1+ = w1 + h e, w2+ = lam w2 + h e
     r1 = float(np.polyval(q, 1.0)) / (1.0 - lam)
     r2 = float(np.polyval(q, lam)) / (lam - 1.0)

@@ -198,7 +198,7 @@ class ControllerParams:
     inner_pole: float = _p(95.0, "rad/s", 1.0, 2000.0, "inner-loop closed-loop poles at -p (Sec. IV: 95)")
     anti_windup: bool = _p(True, "", None, None, "hold the inner integrator while the amplifier saturates")
     discretisation: str = _p(
-        "emulation", "", None, None,
+        "pole-placement", "", None, None,
         "how the continuous design becomes the discrete controller: ZOH emulation of (28), (35) (the paper's;"
         " at p Ts = 0.19 it moves the inner poles from -95 to -28+-28j, -120+-185j) or direct discrete pole"
         " placement of the same structure (poles at exp(-p Ts), exp(-a Ts) for the ZOH motor and link models)",

@@ -78,6 +78,7 @@ def summarize(cols: dict[str, np.ndarray], controller: AdaptiveController, *, vo
         "controller_initial": controller.controller_initial,
         "controller_updated": controller.transfer_functions() if updated else None,
         "feedforward": controller.feedforward(),
+        "closed_loop_poles": controller.closed_loop_poles(),  # achieved, of the design in use (discrete.py)
         "rms_tip_error": _rms(err),
         "rms_tip_error_after_update": _rms(err[after]) if after.any() else None,
         "max_abs_tip_error_after_update": float(np.max(np.abs(err[after]))) if after.any() else None,

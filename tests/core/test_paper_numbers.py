@@ -88,8 +88,14 @@ def test_voltage_never_exceeds_the_limit(scenario: str, limit: float | None) -> 
         r = simulate(cfg, seed=seed)
         u = r.columns["u"]
         assert np.all(np.abs(u) <= lim)  # exact: the clip returns the limit itself
-        if limit is None and scenario == "paper-exp1":
-            assert r.summary["max_abs_voltage"] == lim  # the paper: saturates before the update
+        if limit is None and scenario in ("paper-exp1", "paper-exp2"):
+            # The paper's Fig. 7 saturates before the update on its hardware; this model does not
+            # (METHOD-NOTES): measured max |u| before 0.5 s 2.2-4.0 V (guess 9), 0.7-0.8 V (guess 20).
+            # The old assertion max |u| == 10 V held only because of the retune's spike at 0.5 s (issue 9,
+            # finding 3); with a bumpless retune no sample of the nominal runs saturates at all.
+            before = r.columns["t"] < r.summary["t_update"]
+            assert np.max(np.abs(u[before])) < 0.5 * lim
+            assert r.summary["saturated_fraction"] == 0.0
         if limit == 0.1:
             assert r.summary["saturated_fraction"] > 0.5  # the tiny limit is really binding
 
