@@ -20,7 +20,7 @@ from typing import Any
 
 from flexarm_core import retune as rt
 from flexarm_core.backend import Measurement
-from flexarm_core.discrete import design, poles_report
+from flexarm_core.discrete import design, outer_discrete, poles_report
 from flexarm_core.estimator import EstimatorStatus
 from flexarm_core.gpi import (
     InnerDiscrete,
@@ -126,7 +126,8 @@ class AdaptiveController:
         Bumpless per ``controller.retune`` (:mod:`flexarm_core.retune`).
         """
         self.omega0 = omega0
-        outer, _ = design(self.config, omega0)
+        ctrl = self.config.controller
+        outer = outer_discrete(omega0, ctrl.outer_pole, self.config.run.sample_time, ctrl.discretisation)
         self._retune_to(outer_gains(omega0, self.config.controller.outer_pole), outer, None, 1.0 / (omega0 * omega0))
         self.events.append({"t": t, "type": "omega0_update", "omega0": omega0, "reason": reason})
 

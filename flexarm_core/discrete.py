@@ -19,6 +19,7 @@ achieved, as continuous equivalents ``ln(z)/Ts`` in rad/s.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -69,6 +70,7 @@ def _diophantine(num: np.ndarray, den: np.ndarray, target: np.ndarray, n_q: int)
     return float(sol[0]), sol[1:]
 
 
+@functools.lru_cache(maxsize=1024)  # pure; sweeps and retunes repeat designs
 def outer_discrete(omega0: float, pole: float, h: float, method: str) -> OuterDiscrete:
     """The outer loop's discrete coefficients for ``omega0`` [rad/s], poles at ``-pole`` [rad/s]."""
     if method == "emulation":
@@ -80,6 +82,7 @@ def outer_discrete(omega0: float, pole: float, h: float, method: str) -> OuterDi
     return OuterDiscrete(d=float(q1), c=float(q0 + q1 * lam) / h, ad=lam, bd=h)
 
 
+@functools.lru_cache(maxsize=1024)
 def inner_discrete(pole: float, A: float, B: float, h: float, method: str) -> InnerDiscrete:
     """The inner loop's discrete coefficients, poles at ``-pole`` [rad/s], motor constants A, B (eq 21)."""
     if method == "emulation":

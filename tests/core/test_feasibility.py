@@ -1,0 +1,109 @@
+"""One validation of a whole configuration (issue 9, finding 4): in-range combinations run or are refused up front.
+
+Every path that builds a config goes through ``params.apply_overrides``
+(``config_from_nested`` too: CLI, REST, dashboard, experiments, sweeps,
+mid-run changes), which calls :func:`flexarm_core.feasibility.check_feasible`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from flexarm_core import Config, RunSession, apply_overrides, config_from_nested, simulate
+from flexarm_core.params import PARAM_SPECS, ParamError, ParamSpec
+
+
+def test_the_issues_configuration_is_refused_naming_a3_and_the_motor() -> None:
+    """``--set plant.motor_inertia=1e-7 --set plant.viscous_friction=0.1``: OverflowError in the GPI on main."""
+    overrides = {"plant.motor_inertia": 1e-7, "plant.viscous_friction": 0.1}
+    with pytest.raises(ParamError) as err:
+        apply_overrides(Config(), overrides)
+    assert err.value.key == "controller.inner_pole"
+    for word in ("a3 = 4p - B", "plant.motor_inertia", "plant.viscous_friction", "B = v/J = 1e+06"):
+        assert word in str(err.value)
+    with pytest.raises(ParamError):  # the REST API's nested form, same check
+        config_from_nested({"plant": {"motor_inertia": 1e-7, "viscous_friction": 0.1}})
+
+
+def test_a3_names_the_smallest_inner_pole_that_works() -> None:
+    # B = 1e-3/1e-5 = 100 1/s: a3 = 4p - B > 0 needs p > 25 rad/s.
+    base = apply_overrides(Config(), {"plant.motor_inertia": 1e-5, "plant.viscous_friction": 1e-3})
+    with pytest.raises(ParamError, match=r"above B/4 = 25 rad/s"):
+        apply_overrides(base, {"controller.inner_pole": 20.0, "controller.outer_pole": 2.0})
+    apply_overrides(base, {"controller.inner_pole": 26.0, "controller.outer_pole": 2.0})  # runs
+
+
+def test_an_unstable_emulated_loop_is_refused_and_pole_placement_runs_it() -> None:
+    # p Ts = 0.9: the ZOH emulation's inner loop leaves the unit circle; the discrete design places it.
+    over = {"controller.inner_pole": 450.0, "controller.discretisation": "emulation"}
+    with pytest.raises(ParamError, match=r"discrete inner loop .* spectral radius"):
+        apply_overrides(Config(), over)
+    cfg = apply_overrides(Config(), {**over, "controller.discretisation": "pole-placement", "run.duration": 0.3})
+    assert np.all(np.isfinite(simulate(cfg, seed=0).columns["u"]))
+
+
+def test_the_plants_friction_substep_is_checked() -> None:
+    # kc = c/(n^2 J) = 100/(1 * 1e-5) = 1e7: a rotor-link mode near 4.5e3 rad/s; at Ts = 10 ms the friction
+    # sub-step Ts/32 = 0.31 ms times 4.5e3 is 1.4, beyond the Taylor step's 0.2.
+    stiff = {"plant.stiffness": 100.0, "plant.gear_ratio": 1.0, "plant.motor_inertia": 1e-5}
+    with pytest.raises(ParamError, match=r"sub-step") as err:
+        apply_overrides(Config(), {**stiff, "run.sample_time": 1e-2, "controller.inner_pole": 95.0})
+    assert err.value.key == "run.sample_time"
+
+
+def test_a_refused_mid_run_change_changes_nothing() -> None:
+    s = RunSession(apply_overrides(Config(), {"run.duration": 0.1}), seed=0)
+    s.step()
+    before = s.config
+    with pytest.raises(ParamError, match="a3"):
+        s.update_params({"plant.motor_inertia": 1e-7, "plant.viscous_friction": 0.1})
+    assert s.config is before
+    s.step()
+
+
+# ---- random configurations over every key ----
+_LONG = {"run.duration", "trajectory.move_time", "trajectory.start_time", "trajectory.dwell_time",
+         "payload.change_time", "estimator.delta", "estimator.min_time"}  # fmt: skip
+
+
+def _value(spec: ParamSpec) -> st.SearchStrategy[object]:
+    if spec.kind == "bool":
+        return st.booleans()
+    if spec.kind == "choice":
+        return st.sampled_from(spec.choices)
+    lo, hi = float(spec.low or 0.0), float(spec.high or 0.0)
+    if spec.key in _LONG:  # keep runs short: the test must stay well under a minute
+        hi = min(hi, 0.12)
+        lo = min(lo, hi)
+    if spec.kind == "int":
+        return st.integers(int(lo), int(min(hi, 3)))
+    edges = st.sampled_from([lo, hi])
+    uniform = st.floats(lo, hi)
+    # log-uniform over ranges spanning decades: J = 1e-7 .. 1e-1 is where the overflow lived
+    if lo > 0.0 and hi / lo > 100.0:
+        logs = st.floats(math.log(lo), math.log(hi)).map(lambda v: min(max(math.exp(v), lo), hi))
+        strategy = st.one_of(edges, uniform, logs)
+    else:
+        strategy = st.one_of(edges, uniform)
+    return st.one_of(st.none(), strategy) if spec.optional else strategy
+
+
+_CONFIGS = st.fixed_dictionaries({}, optional={key: _value(spec) for key, spec in PARAM_SPECS.items()})
+
+
+@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(overrides=_CONFIGS)
+def test_random_in_range_configurations_run_or_are_refused(overrides: dict[str, object]) -> None:
+    overrides = {"run.duration": 0.1, **overrides}
+    try:
+        cfg = apply_overrides(Config(), overrides)
+    except ParamError:
+        return  # refused up front: the one allowed outcome besides running
+    r = simulate(cfg, seed=0)  # any exception here fails the test
+    for name in ("u", "theta_m", "theta_m_ref"):
+        assert np.all(np.isfinite(r.columns[name])), name
