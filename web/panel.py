@@ -7,13 +7,19 @@ viser HTML elements and re-sends them only when the text changes.
 
 from __future__ import annotations
 
+import functools
 import html
+import json
 import math
 import time
+from collections import Counter
 from collections.abc import Sequence
+from typing import Any
 
 import viser
 
+from flexarm_core import ParamError, config_from_nested
+from flexarm_core.discrete import design, poles_report
 from web.source import ControllerView, Snapshot
 
 MINUS = "\u2212"  # the paper prints a real minus sign
@@ -100,6 +106,50 @@ def feedforward_lines(controller: ControllerView) -> tuple[str, str]:
     return inner, outer
 
 
+def format_poles(poles: Sequence[Sequence[float]]) -> str:
+    """``[[-28.0, -28.4], [-28.0, 28.4], [-95, 0], [-95, 0]]`` -> ``"−28.0 ± 28.4j, −95.0 (×2)"`` (rad/s).
+
+    Rounded to 0.1 rad/s; a conjugate pair prints once, repeated poles with their count.
+    """
+    counts: Counter[tuple[float, float]] = Counter()
+    for re, im in poles:
+        if im < -0.05:
+            continue  # the conjugate prints with its pair
+        counts[(round(re, 1) + 0.0, round(abs(im), 1) + 0.0)] += 1
+    parts = []
+    for (re, im), n in sorted(counts.items(), key=lambda kv: -kv[0][0]):
+        sign = MINUS if re < 0 else ""
+        text = f"{sign}{abs(re):.1f}" + (f" ± {im:.1f}j" if im > 0.0 else "")
+        parts.append(text + (f" (×{n})" if n > 1 else ""))
+    return ", ".join(parts)
+
+
+@functools.lru_cache(maxsize=64)
+def _poles(params_json: str, omega0: float) -> dict[str, Any] | None:
+    try:
+        config = config_from_nested(json.loads(params_json))
+    except ParamError:
+        return None
+    return poles_report(config, omega0, *design(config, omega0))
+
+
+def poles_lines(snapshot: Snapshot) -> tuple[str, ...]:
+    """The achieved closed-loop poles of the controller in ``snapshot`` (its params and omega0 in use), as text.
+
+    Computed from the discrete closed-loop matrices (:func:`flexarm_core.discrete.poles_report`), cached.
+    """
+    report = _poles(json.dumps(snapshot["params"], sort_keys=True), float(snapshot["omega0_used"]))
+    if report is None:
+        return ()
+    designed = report["designed"]
+    return (
+        f"closed-loop poles achieved, {report['discretisation']} (designed {MINUS}{abs(designed['inner']):g} ×4,"
+        f" {MINUS}{abs(designed['outer']):g} ×3), rad/s:",
+        f"inner {format_poles(report['inner'])} · outer {format_poles(report['outer'])}",
+        f"both loops {format_poles(report['full'])}",
+    )
+
+
 def _fraction_html(num: str, den: str) -> str:
     return (
         '<span style="display:inline-flex;flex-direction:column;align-items:center;'
@@ -128,7 +178,8 @@ def controller_html(snapshot: Snapshot, *, highlight: bool = False) -> str:
         "<div>(u_c − u_c*)/(θm* − θm) = "
         f"{_fraction_html(format_polynomial(inner['num']), format_polynomial(inner['den']))}</div>"
         f"<div>{html.escape(ff_inner)} <small>(eq 36)</small></div>"
-        "</div>"
+        + "".join(f'<div data-testid="poles"><small>{html.escape(x)}</small></div>' for x in poles_lines(snapshot))
+        + "</div>"
     )
 
 

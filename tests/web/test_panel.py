@@ -89,3 +89,15 @@ def test_status_line_names_phase_estimator_timing_backend_fault() -> None:
     text = status_html(snapshot(phase="fault", fault_reason="emergency stop"))
     for part in ("FAULT", "frozen", "p99 80 µs", "simulated", "emergency stop"):
         assert part in text
+
+
+def test_controller_panel_shows_the_achieved_poles() -> None:
+    """Issue 9, finding 8: the panel reports the closed-loop poles computed from the discrete loop."""
+    from web.panel import format_poles, poles_lines
+
+    assert format_poles([[-28.01, -28.42], [-28.01, 28.42], [-95.0, 0.0], [-95.0, 0.0]]) == "−28.0 ± 28.4j, −95.0 (×2)"
+    placed = poles_lines(snapshot(params={"controller": {"discretisation": "pole-placement"}}))
+    assert "inner −95.0 (×4) · outer −10.0 (×3)" in placed
+    emulated = " ".join(poles_lines(snapshot(params={"controller": {"discretisation": "emulation"}})))
+    assert "−28.0 ± 28.4j" in emulated and "−119.8 ± 184.5j" in emulated  # the issue's figures
+    assert 'data-testid="poles"' in controller_html(snapshot())
