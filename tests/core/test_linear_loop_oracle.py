@@ -15,6 +15,7 @@ import pytest
 from scipy import signal
 
 from flexarm_core import Config, apply_overrides, simulate, tip_mass_from_omega0
+from flexarm_core.controller import AdaptiveController
 from flexarm_core.gpi import inner_gains, outer_gains
 
 J, V, K_T, N, C, L = 6.87e-5, 1.041e-3, 0.21, 50.0, 1.6, 0.5  # Table I and Sec. IV
@@ -32,7 +33,7 @@ def _reference(t: np.ndarray, move_time: float) -> np.ndarray:
     return np.array([out[0], *[np.where(moving, d, 0.0) for d in out[1:]]])
 
 
-def _config(omega0: float, move_time: float, duration: float) -> Config:
+def _config(omega0: float, move_time: float, duration: float, method: str = "emulation") -> Config:
     return apply_overrides(
         Config(),
         {
@@ -47,11 +48,25 @@ def _config(omega0: float, move_time: float, duration: float) -> Config:
             "trajectory.amplitude": AMPLITUDE,
             "trajectory.move_time": move_time,
             "run.duration": duration,
+            "controller.discretisation": method,
         },
     )
 
 
-def _discrete_oracle(omega0: float, move_time: float, n: int) -> dict[str, np.ndarray]:
+def _pole_placed_controllers(omega0: float) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """The pole-placement design's discrete transfer functions as state space (its poles: test_discretisation)."""
+    outer, inner = AdaptiveController(_config(omega0, 1.0, 1.0, "pole-placement")).design
+    # y = d + c bd/(z - ad); u = d + r1 h/(z - 1) + r2 bd/(z - ad), as gpi.OuterGPI / InnerGPI realise them
+    o_num = np.polyadd(outer.d * np.array([1.0, -outer.ad]), [outer.c * outer.bd])
+    i_den = np.polymul([1.0, -1.0], [1.0, -inner.ad])
+    i_num = np.polyadd(
+        np.polyadd(inner.d * i_den, inner.r1 * inner.h * np.array([0.0, 1.0, -inner.ad])),
+        inner.r2 * inner.bd * np.array([0.0, 1.0, -1.0]),
+    )
+    return signal.tf2ss(o_num, [1.0, -outer.ad]), signal.tf2ss(i_num, i_den)
+
+
+def _discrete_oracle(omega0: float, move_time: float, n: int, method: str = "emulation") -> dict[str, np.ndarray]:
     w2 = omega0**2
     kc = C / (N**2 * J)  # (3) reflected through the gear onto the link-side motor angle
     plant_a = np.array([[0, 1, 0, 0], [-kc, -B, kc, 0], [0, 0, 0, 1], [w2, 0, -w2, 0]], dtype=float)
@@ -60,6 +75,8 @@ def _discrete_oracle(omega0: float, move_time: float, n: int) -> dict[str, np.nd
     og, ig = outer_gains(omega0, 10.0), inner_gains(95.0, A, B)
     ao, bo, co, do, _ = signal.cont2discrete(signal.tf2ss([og.g1, og.g0], [1.0, og.g2]), TS, method="zoh")
     ai, bi, ci, di, _ = signal.cont2discrete(signal.tf2ss([ig.a2, ig.a1, ig.a0], [1.0, ig.a3, 0.0]), TS, method="zoh")
+    if method == "pole-placement":
+        (ao, bo, co, do), (ai, bi, ci, di) = _pole_placed_controllers(omega0)
     t = np.arange(n) * TS
     r = _reference(t, move_time)
     theta_m_star = r[2] / w2 + r[0]  # (23)
@@ -83,11 +100,12 @@ def _discrete_oracle(omega0: float, move_time: float, n: int) -> dict[str, np.nd
 CASES = [(15.2, 1.0), (9.0, 0.6), (30.0, 0.8)]
 
 
+@pytest.mark.parametrize("method", ["emulation", "pole-placement"])
 @pytest.mark.parametrize(("omega0", "move_time"), CASES)
-def test_matches_discrete_oracle(omega0: float, move_time: float) -> None:
+def test_matches_discrete_oracle(omega0: float, move_time: float, method: str) -> None:
     duration = move_time + 0.5
-    r = simulate(_config(omega0, move_time, duration), seed=0)
-    oracle = _discrete_oracle(omega0, move_time, r.columns["t"].size)
+    r = simulate(_config(omega0, move_time, duration, method), seed=0)
+    oracle = _discrete_oracle(omega0, move_time, r.columns["t"].size, method)
     assert np.max(np.abs(r.columns["u"])) < 50.0  # far from the 100 V limit: the loop really is linear
     for name in ("theta_t", "theta_m", "u"):
         got, want = r.columns[name], oracle[name]
