@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from flexarm_core import Config, RunSession, apply_overrides, config_from_nested, simulate
@@ -98,6 +98,10 @@ _CONFIGS = st.fixed_dictionaries({}, optional={key: _value(spec) for key, spec i
 
 @settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(overrides=_CONFIGS)
+# the configuration and one of the crashers a random scan of today's main found (OverflowError)
+@example(overrides={"plant.motor_inertia": 1e-7, "plant.viscous_friction": 0.1})
+@example(overrides={"plant.motor_inertia": 7.3e-7, "plant.viscous_friction": 0.42, "plant.coulomb_torque": 0.33,
+                    "estimator.filter_wn": 500.0, "controller.adapt": False, "controller.outer_pole": 0.8})
 def test_random_in_range_configurations_run_or_are_refused(overrides: dict[str, object]) -> None:
     overrides = {"run.duration": 0.1, **overrides}
     try:
