@@ -12,9 +12,13 @@ quantity and its allowed range. Checked, cheapest first:
 
 1. ``p Ts <= 1`` (the inner pole against the sample time);
 2. ``a3 = 4p - B > 0`` (the inner controller's own pole stable, eq 38);
-3. the simulated arm's friction sub-step: ``rho(M) Ts/SUBSTEPS <= SUBSTEP_LIMIT``
+3. the omegas the controller may be tuned with (``omega0_initial`` and the
+   plausible band up to ``estimator.omega0_max``) below the Nyquist frequency
+   pi/Ts (above it the sampled loop cannot see the link mode, and the
+   pole-placement design of the link model is singular at omega0 Ts = 2 pi);
+4. the simulated arm's friction sub-step: ``rho(M) Ts/SUBSTEPS <= SUBSTEP_LIMIT``
    (the sub-step holding a velocity reversal is a Taylor step, plant.py);
-4. the discrete design (``controller.discretisation``) exists and is finite, its
+5. the discrete design (``controller.discretisation``) exists and is finite, its
    controllers' own poles lie inside the unit circle, and the closed loops
    built from it (inner, outer with omega0_initial, both around the arm
    model) have spectral radius below 1.
@@ -32,8 +36,8 @@ import math
 import numpy as np
 
 from flexarm_core.params import Config, ParamError
+from flexarm_core.plant import SUBSTEPS
 
-SUBSTEPS = 32  # = plant.SUBSTEPS (imported lazily there: plant imports params)
 # Largest |lambda| h of the Taylor step to tau^5 (plant.taylor_step) over one friction sub-step h = Ts/32: its
 # truncation (|lambda| h)^6/720 is 9e-8 relative at 0.2, and the crossing time from the 2nd-order series
 # (plant.reversal_time) is off by ~(|lambda| h)^2/6 = 0.7 % of a sub-step. Defaults: 1e-3.
@@ -66,6 +70,14 @@ def check_feasible(config: Config) -> None:
             f"a3 = 4p - B = {4 * p - B:g} 1/s must be positive (the inner controller's own pole, eq 38), with"
             f" B = v/J = {B:g} 1/s from {_MOTOR}; {hint}",
         )
+    est = config.estimator
+    for key, w in (("controller.omega0_initial", ctrl.omega0_initial), ("estimator.omega0_max", est.omega0_max)):
+        if w * h >= math.pi:
+            raise ParamError(
+                key,
+                f"omega0 = {w:g} rad/s is at or above the Nyquist frequency pi/Ts = {math.pi / h:.4g} rad/s of"
+                f" run.sample_time = {h:g} s; allowed below {math.pi / h:.4g} rad/s (or a shorter sample time)",
+            )
     masses = [plant.tip_mass]
     if config.payload.change_time is not None:
         masses.append(config.payload.new_tip_mass)

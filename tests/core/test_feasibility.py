@@ -111,3 +111,11 @@ def test_random_in_range_configurations_run_or_are_refused(overrides: dict[str, 
     r = simulate(cfg, seed=0)  # any exception here fails the test
     for name in ("u", "theta_m", "theta_m_ref"):
         assert np.all(np.isfinite(r.columns[name])), name
+
+
+def test_omegas_above_nyquist_are_refused() -> None:
+    # Ts = 10 ms: pi/Ts = 314 rad/s; the plausible band's top (and so any accepted estimate) must stay below.
+    with pytest.raises(ParamError, match=r"Nyquist") as err:
+        apply_overrides(Config(), {"run.sample_time": 1e-2, "estimator.omega0_max": 400.0})
+    assert err.value.key == "estimator.omega0_max"
+    apply_overrides(Config(), {"run.sample_time": 1e-2, "estimator.omega0_max": 300.0})
