@@ -47,7 +47,7 @@ def link_zoh(omega0: float, h: float) -> tuple[np.ndarray, np.ndarray]:
 
 def _tf(phi: np.ndarray, gam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(num, den) in z, highest power first, of y = theta from a 2-state (Phi, Gamma)."""
-    den = np.poly(phi)
+    den = np.array([1.0, -(phi[0, 0] + phi[1, 1]), phi[0, 0] * phi[1, 1] - phi[0, 1] * phi[1, 0]])
     # C adj(zI - Phi) Gamma with C = (1, 0): gam0 z + (phi01 gam1 - phi11 gam0)
     num = np.array([gam[0], phi[0, 1] * gam[1] - phi[1, 1] * gam[0]])
     return num, den
