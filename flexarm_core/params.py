@@ -227,6 +227,44 @@ class PayloadParams:
 
 
 @dataclass(frozen=True)
+class DivergenceParams:
+    """Loss-of-control detector (:mod:`flexarm_core.divergence`) and what the loop does then.
+
+    Default bounds from measured runs (``bench``-style, 20 seeds each, measured tip error by eq 30,
+    0.2 s windows): the nominal scenarios (paper-exp1/2, fixed-omega0, payload-change) peak at
+    0.10 rad RMS and 2 % saturated samples; the heaviest allowed payload (1 kg, guess 9 rad/s) lags
+    up to 0.64 rad RMS and recovers by itself; the unstable loop of issue 9 finding 5 (1 g,
+    guess 9) reaches 1.5-1.9 rad RMS with 98-100 % saturated samples.
+    """
+
+    enabled: bool = _p(True, "", None, None, "watch for loss of control (divergence) during a run")
+    window: float = _p(
+        0.2, "s", 0.01, 5.0,
+        "sliding window of the detector: two outer-loop time constants (1/a = 0.1 s at a = 10 rad/s), so a"
+        " retune spike or a payload step does not count but a divergence is caught within ~0.3 s",
+    )
+    max_tip_error: float = _p(
+        0.75, "rad", 0.01, 10.0,
+        "loss of control when the RMS tip error (from the sensors, eq 30) over the window exceeds this:"
+        " 7.5x the nominal peak (0.10 rad), above the 1 kg payload's self-recovering lag (0.64 rad), half"
+        " of what a diverging loop reaches (1.5 rad)",
+    )
+    max_saturated_fraction: float = _p(
+        0.9, "", 0.05, 1.0,
+        "loss of control also when at least this share of the window's samples saturated while the tip"
+        " error grew (nominal: at most 0.02; diverging: 0.98-1)",
+    )
+    response: str = _p(
+        "auto", "", None, None,
+        "what the loop does on loss of control: last_good = retune to the omega0 in use the last time control"
+        " held (conservative gains if that is the omega0 in use now); conservative = outer tip feedback off"
+        " (motor-angle control only, stable for any omega0) until the next accepted identification; stop ="
+        " 0 V for the rest of the run; auto = stop on hardware, last_good in simulation",
+        choices=("auto", "last_good", "conservative", "stop"),
+    )
+
+
+@dataclass(frozen=True)
 class Config:
     """A whole run's parameters; immutable, changed only through :func:`apply_overrides`."""
 
@@ -237,6 +275,7 @@ class Config:
     trajectory: TrajectoryParams = field(default_factory=TrajectoryParams)
     run: RunParams = field(default_factory=RunParams)
     payload: PayloadParams = field(default_factory=PayloadParams)
+    divergence: DivergenceParams = field(default_factory=DivergenceParams)
 
 
 def _build_specs() -> dict[str, ParamSpec]:

@@ -17,6 +17,8 @@ import numpy as np
 
 from flexarm_core.backend import Backend, Measurement, SimulatedArm
 from flexarm_core.controller import AdaptiveController, StepSignals
+from flexarm_core.divergence import DivergenceDetector, Verdict
+from flexarm_core.gpi import OuterGains
 from flexarm_core.params import Config, ParamError, apply_overrides
 from flexarm_core.record import Recorder
 from flexarm_core.summary import summarize
@@ -28,7 +30,13 @@ _FIXED_DURING_RUN = {
     "estimator.": "estimator settings take effect at the next run",
     "controller.anti_windup": "fixed for a run",
     "controller.omega0_initial": "the initial guess only matters at the start of a run",
+    "divergence.window": "the detector's window is sized at the start of a run",
 }
+# An omega0 counts as good after this many detector windows in use under control (1 s at the default
+# 0.2 s): a loop made unstable by a retune is caught 0.3-0.35 s after it (issue 9 finding 5; the wrong-
+# retune test in tests/core/test_divergence.py), so a bad omega0 never gets to count as good.
+GOOD_TENURE_WINDOWS = 5
+_REAL_PAYLOAD = "the payload of a real arm changes by hand; mount it, then re-identify (POST /api/run/reidentify)"
 
 
 @dataclass
@@ -49,7 +57,16 @@ class RunSession:
         self.config = config
         self.seed = seed
         self.backend: Backend = backend if backend is not None else SimulatedArm(config, np.random.default_rng(seed))
+        # A backend without a truth is a real arm (Backend.truth): its payload is physical.
+        self.hardware = self.backend.truth() is None
+        if self.hardware and config.payload.change_time is not None:
+            raise ParamError("payload.change_time", f"not on the {self.backend.name} backend: {_REAL_PAYLOAD}")
         self.controller = AdaptiveController(config)
+        self.divergence = DivergenceDetector(config.divergence, sample_time=config.run.sample_time)
+        self.loss_events: list[dict[str, Any]] = []  # one per loss-of-control episode
+        self._good_omega0 = self._omega0_now = self.controller.omega0
+        self._calm_since = 0.0  # s, since when the omega0 in use has run under control
+        self._stopped_by: str | None = None  # 0 V for the rest of the run: "emergency_stop" | "loss_of_control"
         self.recorder = Recorder()
         self.param_log: list[dict[str, Any]] = []
         self._pending: list[Callable[[], None]] = []
@@ -72,8 +89,20 @@ class RunSession:
     def reidentify(self) -> None:
         self._pending.append(lambda: self.controller.reidentify("command"))
 
+    @property
+    def loss_of_control(self) -> dict[str, Any] | None:
+        """The first loss-of-control episode of the run (see :meth:`result`), or None."""
+        return self._loss_summary()
+
+    @property
+    def control_code(self) -> int:
+        """0 control held so far, 1 control lost now, 2 lost earlier and regained (for a status slot)."""
+        return 0 if not self.loss_events else (1 if self.divergence.lost else 2)
+
     def change_payload(self, tip_mass: float, *, reason: str = "command") -> None:
-        """Change the tip mass [kg] at the next sample (simulation; hardware raises)."""
+        """Change the tip mass [kg] at the next sample (simulation only; hardware: ParamError)."""
+        if self.hardware:
+            raise ParamError("plant.tip_mass", f"cannot change on the {self.backend.name} backend: {_REAL_PAYLOAD}")
         spec_check = apply_overrides(self.config, {"plant.tip_mass": tip_mass})  # validates the range
         self._pending.append(lambda: self._apply_payload(spec_check.plant.tip_mass, reason))
 
@@ -88,6 +117,10 @@ class RunSession:
                 if key.startswith(prefix):
                     raise ParamError(key, f"cannot change during a run: {why}")
         new = apply_overrides(self.config, overrides)
+        if self.hardware and new.plant.tip_mass != self.config.plant.tip_mass:
+            raise ParamError(
+                "plant.tip_mass", f"cannot change during a run on the {self.backend.name} backend: {_REAL_PAYLOAD}"
+            )
         self._pending.append(lambda: self._apply_params(new, dict(overrides)))
         return new
 
@@ -104,7 +137,9 @@ class RunSession:
         meas = self.last_measurement = self.backend.read()
         truth = self.last_truth = self.backend.truth()  # at sample k, like meas
         u = self.controller.step(meas)
-        if self._estopped:
+        if self._stopped_by is None:
+            self._watch(self.controller.out)
+        if self._stopped_by is not None:
             u = self.controller.out.u = 0.0
         self.backend.write(u)
         self.recorder.append(self.controller.out, truth)
@@ -119,6 +154,7 @@ class RunSession:
         summary["param_log"] = self.param_log
         summary["backend"] = self.backend.name
         summary["emergency_stopped"] = self._estopped
+        summary["loss_of_control"] = self._loss_summary()
         return RunResult(self.config, cols, summary, self.controller.events, self.param_log)
 
     # ---- applied at a sample boundary ----
@@ -140,6 +176,7 @@ class RunSession:
             self.controller.set_poles(outer_pole=ctrl.outer_pole, inner_pole=ctrl.inner_pole, config=new)
         self.controller.adapt = ctrl.adapt
         self.controller.limit = new.plant.voltage_limit
+        self.divergence.params = new.divergence  # the window stays (_FIXED_DURING_RUN)
         if isinstance(self.backend, SimulatedArm):
             self.backend.plant.set_params(new.plant)
             self.backend.sensors.params = new.sensors
@@ -148,4 +185,62 @@ class RunSession:
 
     def _estop(self) -> None:
         self._estopped = True
+        self._stopped_by = "emergency_stop"
         self.controller.events.append({"t": self.t, "type": "emergency_stop"})
+
+    # ---- loss of control ----
+    def _watch(self, out: StepSignals) -> None:
+        """Feed the detector the measured tip error (eq 30) and act on its verdict."""
+        det = self.divergence
+        was_lost = det.lost
+        verdict = det.update(out.theta_t - out.theta_t_ref, saturated=out.saturated)
+        omega0 = self.controller.omega0
+        if omega0 != self._omega0_now:
+            self._omega0_now, self._calm_since = omega0, self.t
+        if verdict is not None:
+            self._lose_control(verdict)
+        elif was_lost and not det.lost:
+            self._calm_since = self.t
+            self.loss_events[-1]["recovered_t"] = self.t
+            self.controller.events.append({"t": self.t, "type": "control_recovered"})
+        elif not det.lost and self.t - self._calm_since >= GOOD_TENURE_WINDOWS * det.window_s:
+            self._good_omega0 = omega0
+
+    def _lose_control(self, verdict: Verdict) -> None:
+        params = self.config.divergence
+        response = params.response
+        if response == "auto":
+            response = "stop" if self.hardware else "last_good"
+        text = self._respond(response)
+        reason = verdict.reason(params)
+        self.loss_events.append({"t": self.t, "trigger": verdict.trigger, "reason": reason, "response": text,
+                                 "recovered_t": None})  # fmt: skip
+        self.controller.events.append({
+            "t": self.t, "type": "loss_of_control", "trigger": verdict.trigger, "reason": reason,
+            "response": text, "tip_error_rms": verdict.tip_error_rms,
+            "saturated_fraction": verdict.saturated_fraction,
+        })  # fmt: skip
+
+    def _respond(self, response: str) -> str:
+        """Apply ``response`` (last_good | conservative | stop); return what was done, for a user."""
+        ctl = self.controller
+        if response == "stop":
+            self._stopped_by = "loss_of_control"
+            return "stop: 0 V for the rest of the run"
+        if response == "last_good" and self._good_omega0 != ctl.omega0:
+            good = self._good_omega0
+            ctl.set_omega0(good, t=self.t, reason="loss_of_control")
+            return f"last_good: retuned to omega0 = {good:.4g} rad/s, the last one under which control held"
+        # Outer tip feedback off: theta_m_r = theta_m* (23). The inner loop needs only A and B (known), and
+        # the link driven by the motor angle is a passive oscillator, so this holds for any true omega0.
+        # set_omega0 (the next accepted identification) restores the full outer loop.
+        ctl.outer.set_gains(OuterGains(g2=ctl.outer.gains.g2, g1=0.0, g0=0.0))
+        text = "conservative: outer tip feedback off (motor-angle control) until the next accepted identification"
+        if response == "last_good":
+            return f"last_good: omega0 = {ctl.omega0:.4g} rad/s is already in use, so {text}"
+        return text
+
+    def _loss_summary(self) -> dict[str, Any] | None:
+        if not self.loss_events:
+            return None
+        return {**self.loss_events[0], "episodes": len(self.loss_events), "lost_at_end": self.divergence.lost}
