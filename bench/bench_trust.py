@@ -192,8 +192,10 @@ def main() -> None:
     results: dict[Cell, list[dict[str, Any]]] = {cell: [] for cell in cells}
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        for cell, row in pool.map(_task, tasks, chunksize=8):
+        for done, (cell, row) in enumerate(pool.map(_task, tasks, chunksize=8), 1):
             results[cell].append(row)
+            if done % max(1, len(tasks) // 20) == 0:  # progress on stderr: runs take minutes on a shared machine
+                print(f"{done}/{len(tasks)} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     wall = time.perf_counter() - t0
     masses = tip_masses(n)
     w_hi, w_lo = omega0_from_tip_mass(masses[0]), omega0_from_tip_mass(masses[-1])

@@ -197,6 +197,7 @@ class Lab:
             "phase": phase, "run_id": run_id, "mode": live.mode if live else None,
             "fault_reason": reason if phase == "fault" else None, "backend": self.backend_spec.kind,
             "voltage_written": None if st is None else st["last_voltage"],
+            "loss_of_control": None if st is None else ("none", "lost", "regained")[int(st["loss_of_control"])],
             **signals, "timing": timing,
             "input": None if st is None else {  # what the loop refused to act on, since the backend opened
                 "non_finite_reads": int(st["non_finite_reads"]),

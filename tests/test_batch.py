@@ -52,15 +52,16 @@ def _assert_same_as_single(configs: list[Config], seeds: list[int]) -> None:
         s, row = single.summary, rows[i]
         assert row["omega0_estimate"] == s["omega0_estimate"]
         assert row["t_update"] == s["t_update"]
-        assert row["t_within_1pct"] == s["t_within_1pct"]
+        assert row["t_within_1pct"] == s["simulation_only"]["t_within_1pct"]
         assert row["accepted"] == s["identifications"][0]["accepted"]
         for key in ("rms_tip_error_after_update", "max_abs_tip_error_after_update"):
-            if s[key] is None:
+            mine = s["simulation_only"][key.replace("after_update", "update_to_end")]
+            if mine is None:
                 assert row[key] is None
             else:
                 # The batch sums squares sample by sample; summary uses np.mean (pairwise summation):
                 # rounding differs by at most ~n eps = 1000 * 1.1e-16 relative. 1e-12 is that with margin.
-                assert row[key] == pytest.approx(s[key], rel=1e-12, abs=0.0)
+                assert row[key] == pytest.approx(mine, rel=1e-12, abs=0.0)
         assert row["max_abs_voltage"] == s["max_abs_voltage"]
         assert row["saturated_fraction"] == pytest.approx(s["saturated_fraction"], rel=1e-15)
 

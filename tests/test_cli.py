@@ -26,21 +26,22 @@ def test_simulate_json_has_the_documented_summary(capsys: pytest.CaptureFixture[
     assert main(["simulate", "--scenario", "paper-exp1", "--seed", "3", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)  # strict JSON: NaN would not parse as a number here
     for key in (
-        "omega0_true", "omega0_initial", "omega0_estimate", "t_update", "t_within_1pct", "identifications",
-        "controller_initial", "controller_updated", "feedforward", "rms_tip_error_after_update",
-        "max_abs_voltage", "saturated_fraction",
+        "omega0_initial", "omega0_estimate", "t_update", "omega0_final", "identifications", "moves",
+        "controller_initial", "controller_updated", "feedforward", "rms_tip_error",
+        "max_abs_voltage", "saturated_fraction", "loss_of_control", "simulation_only",
     ):  # fmt: skip
         assert key in s, key
     assert s["omega0_initial"] == 9.0
     assert s["t_update"] == pytest.approx(0.5)
     # Within 1% by Delta is the acceptance figure (METHOD-NOTES: ~0.3% is typical).
-    assert abs(s["omega0_estimate"] / s["omega0_true"] - 1.0) < 0.01
+    assert abs(s["omega0_estimate"] / s["simulation_only"]["omega0_true_initial"] - 1.0) < 0.01
     for loop in ("outer", "inner"):
         assert set(s["controller_initial"][loop]) == {"num", "den"}
     assert s["controller_initial"]["outer"]["den"] == [1.0, 30.0]
     assert set(s["feedforward"]) >= {"inv_A", "B_over_A"}
     ident = s["identifications"][0]
-    assert set(ident) >= {"t_start", "t_update", "omega0_estimate", "omega0_true"}
+    assert set(ident) >= {"t_start", "t_update", "omega0_estimate", "after_update", "simulation_only"}
+    assert set(ident["simulation_only"]) >= {"omega0_true", "t_within_1pct"}
 
 
 def test_simulate_csv_has_a_row_per_sample_at_full_precision(tmp_path: Path) -> None:

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from flexarm_core import PARAM_SPECS, SCENARIOS, ParamError, apply_overrides, scenario_config, simulate
 from flexarm_core.record import to_csv
@@ -62,18 +63,30 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_summary(s: dict[str, object]) -> None:
+def _print_summary(s: dict[str, Any]) -> None:
     def fmt(v: object) -> str:
         return f"{v:.4g}" if isinstance(v, float) else str(v)
 
-    for key in (
-        "scenario", "omega0_true", "omega0_initial", "omega0_estimate", "t_update", "t_within_1pct",
-        "rms_tip_error_after_update", "max_abs_voltage", "saturated_fraction",
-    ):  # fmt: skip
-        print(f"{key:<28} {fmt(s.get(key))}")
+    sim = s.get("simulation_only") or {}
+    moves = s.get("moves") or []
+    loss = s.get("loss_of_control")
+    rows = {
+        "scenario": s.get("scenario"), "omega0_initial": s.get("omega0_initial"),
+        "omega0_estimate": s.get("omega0_estimate"), "t_update": s.get("t_update"),
+        "omega0_final": s.get("omega0_final"),
+        "rms_tip_error_move_1": moves[0]["rms_tip_error"] if moves else None,
+        "max_abs_voltage": s.get("max_abs_voltage"), "saturated_fraction": s.get("saturated_fraction"),
+        "loss_of_control": f"at {fmt(loss['t'])} s: {loss['reason']}; {loss['response']}" if loss else None,
+        "omega0_true_initial (sim)": sim.get("omega0_true_initial"),
+        "omega0_true_final (sim)": sim.get("omega0_true_final"),
+        "t_within_1pct (sim)": sim.get("t_within_1pct"),
+    }  # fmt: skip
+    for key, value in rows.items():
+        print(f"{key:<28} {fmt(value)}")
     idents = s.get("identifications")
     if isinstance(idents, list) and len(idents) > 1:
         for i in idents[1:]:
             start = f"start {fmt(i['t_start'])} s ({i['reason']})"
-            result = f"update {fmt(i['t_update'])} s, omega0 {fmt(i['omega0_estimate'])} (true {fmt(i['omega0_true'])})"
+            true = (i.get("simulation_only") or {}).get("omega0_true")
+            result = f"update {fmt(i['t_update'])} s, omega0 {fmt(i['omega0_estimate'])} (true {fmt(true)})"
             print(f"{'re-identification':<28} {start}, {result}")

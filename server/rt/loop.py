@@ -141,6 +141,7 @@ class ControlLoop:
         st[S.HEARTBEAT] = time.monotonic()
         st[S.WATCHDOG_BAD] = self.watchdog.bad
         st[S.SAMPLE_TIME] = pacer.period_ns * 1e-9
+        st[S.LOSS_OF_CONTROL] = self.session.control_code if self.session is not None else st[S.LOSS_OF_CONTROL]
         if with_stats and self.backend is not None:
             counters = getattr(self.backend.inner, "counters", None)
             if counters is not None:

@@ -64,6 +64,7 @@ class S(enum.IntEnum):
     FRAMES_DUPLICATE = 21
     FRAMES_STALE = 22
     NON_FINITE_READS = 23  # measurements with NaN/inf, replaced by the last good one
+    LOSS_OF_CONTROL = 24  # of the current (or last) run: RunSession.control_code (0 held, 1 lost now, 2 regained)
 
 
 N_STATUS = len(S)

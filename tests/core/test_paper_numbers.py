@@ -28,8 +28,9 @@ def test_identified_within_one_percent_by_delta(runs: dict[str, list[RunResult]]
         first = r.summary["identifications"][0]
         assert first["t_update"] is not None and first["t_update"] <= delta + 1e-9
         assert first["accepted"]
-        assert abs(first["omega0_estimate"] / first["omega0_true"] - 1.0) <= WITHIN, (r.summary["seed"], first)
-        assert first["omega0_true"] == pytest.approx(15.2, rel=2e-4)  # 27.7 g gives 15.2 rad/s (METHOD-NOTES)
+        true = first["simulation_only"]["omega0_true"]
+        assert abs(first["omega0_estimate"] / true - 1.0) <= WITHIN, (r.summary["seed"], first)
+        assert true == pytest.approx(15.2, rel=2e-4)  # 27.7 g gives 15.2 rad/s (METHOD-NOTES)
 
 
 def _rms_tip_error(r: RunResult, t_from: float) -> float:
@@ -53,7 +54,7 @@ def test_adaptive_tracks_better_than_fixed_omega0(runs: dict[str, list[RunResult
         assert a < f, (adaptive.summary["seed"], a, f)
         a, f = _rms_tip_error(adaptive, t_update + 0.5), _rms_tip_error(fixed, t_update + 0.5)
         assert a < 0.25 * f, (adaptive.summary["seed"], a, f)
-        assert adaptive.summary["rms_tip_error_after_update"] == pytest.approx(
+        assert adaptive.summary["simulation_only"]["rms_tip_error_update_to_end"] == pytest.approx(
             _rms_tip_error(adaptive, t_update), rel=1e-12
         )
 
@@ -69,8 +70,9 @@ def test_payload_change_reidentified_within_half_a_second(runs: dict[str, list[R
         assert second["t_start"] >= change - 1e-9  # started by the change, not before
         assert second["t_update"] is not None and second["t_update"] - change <= 0.5, second
         # omega0_true of an identification is the truth at its start: after the change, 27.7 g -> 55 g.
-        assert second["omega0_true"] == pytest.approx(np.sqrt(1.6 / (0.055 * 0.25)), rel=1e-12)
-        assert abs(second["omega0_estimate"] / second["omega0_true"] - 1.0) <= WITHIN, (r.summary["seed"], second)
+        true = second["simulation_only"]["omega0_true"]
+        assert true == pytest.approx(np.sqrt(1.6 / (0.055 * 0.25)), rel=1e-12)
+        assert abs(second["omega0_estimate"] / true - 1.0) <= WITHIN, (r.summary["seed"], second)
         assert second["accepted"]
         used_after = r.columns["omega0_used"][r.columns["t"] > second["t_update"] + 1e-9]
         assert np.all(used_after == second["omega0_estimate"])  # the controller really runs with it
