@@ -24,7 +24,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread per worker on 2 shared cores
 
 import argparse
-import math
 import platform
 import sys
 import time
