@@ -47,7 +47,9 @@ def summarise(tip_mass: float, delta: float, results: list[dict[str, Any]]) -> d
     truth = omega0_true(tip_mass)
     estimates = [r["summary"]["omega0_estimate"] for r in results]
     errors = [abs(e - truth) / truth * 100 for e in estimates if e is not None]
-    rms = [r["summary"]["rms_tip_error_after_update"] for r in results]
+    # from the first update to the end of its move's window (run-length independent; summary.py)
+    after = [r["summary"]["identifications"][0]["after_update"] for r in results]
+    rms = [a["rms_tip_error"] if a else None for a in after]
     return {
         "tip_mass_kg": tip_mass,
         "delta_s": delta,
