@@ -4,6 +4,10 @@ Everything here returns at once: ``snapshot`` reads the loop's shared memory and
 lab's bookkeeping, ``telemetry`` reads a buffer the pump fills, and ``send`` only
 enqueues; a worker thread carries commands to the lab (which waits for the loop's
 answer there, never in a GUI callback).
+
+Two things never wait on that worker: the emergency stop goes straight onto the loop's
+command queue from ``send`` (it must not queue behind a start waiting for the loop's
+answer), and the Fig. 6 comparison is simulated on a thread of its own.
 """
 
 from __future__ import annotations
@@ -18,9 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core import COLUMNS, SCENARIOS, ParamError, simulate
+from flexarm_core import COLUMNS, SCENARIOS, ParamError, config_to_nested, simulate
 from flexarm_core.gpi import inner_gains, outer_gains, transfer_functions
 from server.lab import Lab
+from server.lab.supervisor import EstopResult
 from server.rt.engine import EngineError
 from web.source import TELEMETRY_COLUMNS, Command, FloatArray, Snapshot, empty_telemetry
 
@@ -75,8 +80,13 @@ class LabDashboardSource:
         self.last_error: str | None = None
         self._comparison: dict[str, FloatArray] | None = None
         self._commands: queue.SimpleQueue[Command | None] = queue.SimpleQueue()
+        self._compare_jobs: queue.SimpleQueue[tuple[int, Any] | None] = queue.SimpleQueue()
+        self._compare_gen = 0  # a newer start makes an older comparison stale
         self._worker = threading.Thread(target=self._work, name="dashboard-commands", daemon=True)
         self._worker.start()
+        self._comparer = threading.Thread(target=self._compare_forever, name="dashboard-comparison",
+                                          daemon=True)
+        self._comparer.start()
 
     # ---- reads ----
     def snapshot(self) -> Snapshot:
@@ -84,6 +94,8 @@ class LabDashboardSource:
         state = lab.state()
         running = state["phase"] in ("running", "stopped", "fault") and state["run_id"] is not None
         config = lab.run_config if running else lab.config
+        # a change during a run applies to that run only: the sliders show what the run uses
+        shown = config_to_nested(lab.run_config) if state["phase"] == "running" else lab.params()
         omega0_used = state.get("omega0_used") or config.controller.omega0_initial
         plant = config.plant
         tfs = transfer_functions(outer_gains(omega0_used, config.controller.outer_pole),
@@ -114,7 +126,7 @@ class LabDashboardSource:
                        "max_us": _num(timing.get("max_us")), "missed": int(timing.get("missed", 0))},
             "backend": "simulated" if lab.backend_spec.kind == "sim" else "udp-bridge",
             "fault_reason": state["fault_reason"] or self.last_error,
-            "params": lab.params(), "scenario": lab.scenario,
+            "params": shown, "scenario": lab.scenario,
         }
 
     def telemetry(self, since_seq: int) -> tuple[int, dict[str, FloatArray]]:
@@ -128,11 +140,20 @@ class LabDashboardSource:
 
     # ---- commands ----
     def send(self, command: Command) -> None:
+        if command["type"] == "estop":  # its own path: straight to the loop, behind nothing
+            if not self.lab.supervisor.estop_nowait(self._estop_answered):
+                self.last_error = None  # no loop process: nothing is driven; the state says fault
+            return
         self._commands.put(command)
+
+    def _estop_answered(self, result: EstopResult) -> None:
+        self.last_error = None if result.driven else f"estop: {result.message}"
 
     def close(self) -> None:
         self._commands.put(None)
+        self._compare_jobs.put(None)
         self._worker.join(5)
+        self._comparer.join(5)
 
     def _work(self) -> None:
         while (command := self._commands.get()) is not None:
@@ -149,26 +170,38 @@ class LabDashboardSource:
             scenario = command.get("scenario")
             params = command.get("params")
             self._comparison = None
+            self._compare_gen += 1
             lab.start_run(params=params, mode=command.get("mode", "realtime"))  # type: ignore[arg-type]
             lab.scenario = str(scenario) if scenario else lab.scenario
-            self._compare(lab.run_config)
+            self._compare_jobs.put((self._compare_gen, lab.run_config))
         elif kind == "payload":
             lab.command("payload", tip_mass_kg=float(command["tip_mass"]))  # type: ignore[typeddict-item]
         elif kind == "set_params":
             lab.patch_params(command["params"])  # type: ignore[typeddict-item]
         elif kind == "select_scenario":
             lab.select_scenario(str(command["scenario"]))  # type: ignore[typeddict-item]
-        elif kind in ("stop", "reset", "estop", "reidentify"):
+        elif kind in ("stop", "reset", "reidentify"):
             lab.command(kind)
 
-    def _compare(self, config: Any) -> None:
+    def _compare_forever(self) -> None:
+        while (job := self._compare_jobs.get()) is not None:
+            generation, config = job
+            try:
+                comparison = self._compare(config)
+            except Exception as exc:  # a comparison is a nicety: it must not take the thread down
+                log.warning("fixed-omega0 comparison failed: %s", exc)
+                continue
+            if generation == self._compare_gen:  # not overtaken by a newer start
+                self._comparison = comparison
+
+    def _compare(self, config: Any) -> dict[str, FloatArray] | None:
         """The same run with omega0 fixed at the initial guess (Fig. 6), simulated aside."""
         if config.run.duration > COMPARISON_MAX_S or self.lab.backend_spec.kind != "sim":
-            return
+            return None
         fixed = dataclasses.replace(config, controller=dataclasses.replace(config.controller, adapt=False))
         result = simulate(fixed, seed=0)
         tip = result.columns["theta_t_true"]
-        self._comparison = {"t": result.columns["t"], "theta_t": tip}
+        return {"t": result.columns["t"], "theta_t": tip}
 
 
 def _num(x: Any) -> float:

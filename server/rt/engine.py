@@ -14,9 +14,11 @@ import itertools
 import multiprocessing as mp
 import os
 import queue
+import signal
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -31,6 +33,9 @@ ACK_TIMEOUT_S = 5.0
 RowsCallback = Callable[[int, np.ndarray], None]
 EndedCallback = Callable[[m.RunEnded], None]
 InfoCallback = Callable[[m.Identifications], None]
+DiedCallback = Callable[[str], None]
+AckCallback = Callable[[m.Ack], None]
+_Waiter = tuple[threading.Event, list[m.Ack], AckCallback | None]  # set on answer, the Ack, callback
 
 
 class EngineError(RuntimeError):
@@ -42,8 +47,32 @@ class EngineError(RuntimeError):
         self.key = key
 
 
+@dataclass
+class _Link:
+    """One loop process and what belongs to it alone: its queues, its blocks, its pump.
+
+    A pump only ever touches its own link, so the pump of a dead loop can never take an
+    event meant for the next one (the cause of the AssertionError of two concurrent resets).
+    """
+
+    process: Any
+    commands: Any
+    events: Any
+    blocks: SharedBlocks
+    stop: threading.Event = field(default_factory=threading.Event)
+    expected_exit: bool = False  # set before a deliberate shutdown: its exit is no death
+    pump: threading.Thread | None = None
+
+    def died_reason(self) -> str:
+        code = self.process.exitcode
+        if code is not None and code < 0:
+            with contextlib.suppress(ValueError):
+                return f"the loop process was killed by {signal.Signals(-code).name}"
+        return f"the loop process exited (exit code {code})"
+
+
 class Engine:
-    """Owns the loop process.
+    """Owns the loop process: one at a time, started, stopped and restarted under one lock.
 
     Parameters
     ----------
@@ -55,103 +84,165 @@ class Engine:
         Called after the last rows of a run have been handed to ``on_rows``.
     on_info : callable(Identifications), keyword-only
         Called when the live run's identification windows change.
+    on_loop_died : callable(reason), keyword-only
+        Called once, from the pump, within about ``PUMP_PERIOD_S`` of the loop process
+        dying unasked (after every event it sent has been delivered), with a sentence.
     """
 
     def __init__(self, spec: m.LoopSpec, *, on_rows: RowsCallback, on_run_ended: EndedCallback,
-                 on_info: InfoCallback | None = None) -> None:
+                 on_info: InfoCallback | None = None, on_loop_died: DiedCallback | None = None) -> None:
         self.spec = dataclasses.replace(spec, parent_pid=os.getpid())
         self.on_rows = on_rows
         self.on_run_ended = on_run_ended
         self.on_info = on_info
+        self.on_loop_died = on_loop_died
         self.scheduler = "not started"
         self.rows_lost = 0
+        self.died_reason: str | None = None  # why the last loop process died unasked (None: it did not)
+        self.restarts = 0
         self._ctx = mp.get_context("spawn")
         self._req = itertools.count(1)
-        self._waiting: dict[int, tuple[threading.Event, list[m.Ack]]] = {}
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._process: Any = None
-        self._pump: threading.Thread | None = None
+        self._waiting: dict[int, _Waiter] = {}
+        self._lock = threading.Lock()  # guards _waiting only; held for microseconds
+        self._life = threading.Lock()  # one start / stop / restart at a time
+        self._link: _Link | None = None
         self._ring_pos = 0
 
     # ---- lifecycle ----
     def start(self, *, timeout_s: float = 60.0) -> None:
         """Spawn the loop process and wait until it is pacing."""
-        self.blocks = SharedBlocks.create()
-        self._commands = self._ctx.Queue()
-        self._events = self._ctx.Queue()
-        self._ring_pos = 0
-        self._process = self._ctx.Process(
-            target=loop_main, args=(self.spec, self.blocks, self._commands, self._events),
-            name="flexarm-loop", daemon=True,
-        )
-        self._process.start()
-        deadline = time.monotonic() + timeout_s
-        while True:
-            try:
-                ready = self._events.get(timeout=0.2)
-                break
-            except queue.Empty:
-                if not self._process.is_alive():
-                    raise EngineError("the loop process exited while starting (exit code "
-                                      f"{self._process.exitcode}); see its output above") from None
-                if time.monotonic() > deadline:
-                    self._process.kill()
-                    raise EngineError(f"the loop process did not start within {timeout_s:g} s") from None
-        assert isinstance(ready, m.Ready)
-        self.scheduler = ready.scheduler
-        self._stop.clear()
-        self._pump = threading.Thread(target=self._pump_forever, name="flexarm-pump", daemon=True)
-        self._pump.start()
+        with self._life:
+            self._end_link(timeout_s=5.0)
+            self._spawn(timeout_s)
 
     def stop(self, *, timeout_s: float = 5.0) -> None:
         """Stop any run (recorded as stopped), end the loop process and the pump."""
-        if self._process is None:
+        with self._life:
+            self._end_link(timeout_s=timeout_s)
+
+    def restart(self, *, timeout_s: float = 60.0) -> bool:
+        """Replace a dead (or any) loop process by a fresh one; safe to call concurrently.
+
+        Callers that arrive while another restart is under way wait for it and take its
+        result instead of restarting again. The old process is killed and joined before the
+        new one is spawned, so there is never a second loop child. Returns True for the
+        caller that restarted.
+        """
+        generation = self.restarts
+        with self._life:
+            if self.restarts != generation and self.alive:
+                return False
+            self._end_link(timeout_s=5.0)
+            self._spawn(timeout_s)
+            self.restarts += 1
+            return True
+
+    def _spawn(self, timeout_s: float) -> None:
+        blocks = SharedBlocks.create()
+        commands, events = self._ctx.Queue(), self._ctx.Queue()
+        process = self._ctx.Process(target=loop_main, args=(self.spec, blocks, commands, events),
+                                    name="flexarm-loop", daemon=True)
+        process.start()
+        link = _Link(process, commands, events, blocks)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                ready = events.get(timeout=0.2)
+                break
+            except queue.Empty:
+                if not process.is_alive():
+                    process.join()
+                    raise EngineError("the loop process exited while starting (exit code "
+                                      f"{process.exitcode}); see its output above") from None
+                if time.monotonic() > deadline:
+                    process.kill()
+                    process.join()
+                    raise EngineError(f"the loop process did not start within {timeout_s:g} s") from None
+        if not isinstance(ready, m.Ready):
+            process.kill()
+            process.join()
+            raise EngineError(f"the loop process sent {type(ready).__name__} before Ready")
+        self.scheduler = ready.scheduler
+        self.blocks, self._ring_pos, self.died_reason = blocks, 0, None
+        link.pump = threading.Thread(target=self._pump_forever, args=(link,), name="flexarm-pump",
+                                     daemon=True)
+        self._link = link
+        link.pump.start()
+
+    def _end_link(self, *, timeout_s: float) -> None:
+        """Shut the current loop down (kill it if it does not go) and join it and its pump."""
+        link = self._link
+        if link is None:
             return
-        if self._process.is_alive():
+        link.expected_exit = True
+        if link.process.is_alive():
             with contextlib.suppress(EngineError):
                 self.request(lambda req: m.Shutdown(req), timeout_s=timeout_s)
-            self._process.join(timeout_s)
-            if self._process.is_alive():
-                self._process.kill()
-                self._process.join(timeout_s)
-        self._stop.set()
-        if self._pump is not None:
-            self._pump.join(timeout_s)
-        self._process = None
+            link.process.join(timeout_s)
+            if link.process.is_alive():
+                link.process.kill()
+        link.process.join(timeout_s)  # reaps it: no zombie, no stray child
+        link.stop.set()
+        if link.pump is not None and link.pump is not threading.current_thread():
+            link.pump.join(timeout_s)
+        self._link = None
 
     @property
     def alive(self) -> bool:
-        return self._process is not None and self._process.is_alive()
+        link = self._link
+        return link is not None and link.process.is_alive()
 
     @property
     def pid(self) -> int | None:
-        return None if self._process is None else self._process.pid
+        link = self._link
+        return None if link is None else link.process.pid
 
     # ---- commands ----
     def request(self, make: Callable[[int], m.Command], *, timeout_s: float = ACK_TIMEOUT_S) -> m.Ack:
         """Send ``make(req)`` to the loop and wait for its Ack; raise EngineError on refusal."""
-        if not self.alive:
-            raise EngineError("the loop process is not running; POST /api/run/reset restarts it")
-        req = next(self._req)
-        done: tuple[threading.Event, list[m.Ack]] = (threading.Event(), [])
-        with self._lock:
-            self._waiting[req] = done
-        self._commands.put(make(req))
+        link = self._link
+        if link is None or not link.process.is_alive():
+            raise EngineError(self.unavailable_reason())
+        req, done = self._register(None)
+        link.commands.put(make(req))
         deadline = time.monotonic() + timeout_s
         while not done[0].wait(0.1):  # in slices: a loop that exits meanwhile will never answer
-            if time.monotonic() > deadline or not self.alive:
+            if time.monotonic() > deadline or not link.process.is_alive():
                 if done[0].is_set():
                     break
                 with self._lock:
                     self._waiting.pop(req, None)
-                if not self.alive:
+                if not link.process.is_alive():
                     raise EngineError("the loop process exited before answering")
                 raise EngineError(f"the loop did not answer within {timeout_s:g} s")
         ack = done[1][0]
         if not ack.ok:
             raise EngineError(ack.message, ack.kind or "conflict", ack.key)
         return ack
+
+    def send_nowait(self, make: Callable[[int], m.Command], *, on_ack: AckCallback | None = None) -> bool:
+        """Enqueue ``make(req)`` for the loop's next period and return at once (no lock, no wait).
+
+        For the emergency stop: it never queues behind another request's wait. ``on_ack``
+        is called from the pump when the loop answers. False if no loop process is running.
+        """
+        link = self._link
+        if link is None or not link.process.is_alive():
+            return False
+        req, _ = self._register(on_ack)
+        link.commands.put(make(req))
+        return True
+
+    def _register(self, on_ack: AckCallback | None) -> tuple[int, _Waiter]:
+        req = next(self._req)
+        done: _Waiter = (threading.Event(), [], on_ack)
+        with self._lock:
+            self._waiting[req] = done
+        return req, done
+
+    def unavailable_reason(self) -> str:
+        why = self.died_reason or "the loop process is not running"
+        return f"{why}; POST /api/run/reset restarts it"
 
     # ---- what the loop publishes ----
     def status(self) -> dict[str, float]:
@@ -165,30 +256,39 @@ class Engine:
         return None if row is None else {name: float(row[i]) for name, i in RING_INDEX.items()}
 
     # ---- the pump ----
-    def _pump_forever(self) -> None:
-        while not self._stop.is_set():
+    def _pump_forever(self, link: _Link) -> None:
+        while not link.stop.is_set():
             try:
-                event = self._events.get(timeout=PUMP_PERIOD_S)
+                event = link.events.get(timeout=PUMP_PERIOD_S)
             except queue.Empty:
                 event = None
             except (EOFError, OSError):
                 break
-            self._drain_ring()
+            self._drain_ring(link)
             if event is not None:
                 self._dispatch(event)
-        self._drain_ring()
+            elif not link.process.is_alive():
+                break  # the loop is gone (a SIGKILL sends nothing): noticed within PUMP_PERIOD_S
+        self._drain_ring(link)
         # the loop may have ended a run on its own just before it exited (SIGTERM to the process
-        # group): deliver what it sent, so that run is closed with its summary, not "interrupted"
+        # group): deliver what it sent, so that run is closed with its summary, not "failed"
         while True:
             try:
-                self._dispatch(self._events.get_nowait())
+                self._dispatch(link.events.get_nowait())
             except (queue.Empty, EOFError, OSError, ValueError):
                 break
+        if not link.expected_exit:
+            link.process.join(1.0)
+            self.died_reason = link.died_reason()
+            if self.on_loop_died is not None:
+                self.on_loop_died(self.died_reason)
 
-    def _drain_ring(self) -> None:
-        rows, self._ring_pos, lost = self.blocks.rows_since(self._ring_pos)
+    def _drain_ring(self, link: _Link) -> None:
+        if link is not self._link:
+            return
+        rows, self._ring_pos, lost = link.blocks.rows_since(self._ring_pos)
         self.rows_lost += lost
-        self.blocks.status[S.ROWS_CONSUMED] = self._ring_pos
+        link.blocks.status[S.ROWS_CONSUMED] = self._ring_pos
         if rows.shape[0] == 0:
             return
         serials = rows[:, 0]
@@ -202,6 +302,8 @@ class Engine:
             if waiting is not None:
                 waiting[1].append(event)
                 waiting[0].set()
+                if waiting[2] is not None:
+                    waiting[2](event)
         elif isinstance(event, m.RunEnded):
             self.on_run_ended(event)
         elif isinstance(event, m.Identifications) and self.on_info is not None:

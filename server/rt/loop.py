@@ -20,18 +20,23 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.backend import Backend, SimulatedArm
+from flexarm_core.lifecycle import NO_RUN, LifeCommand, Refusal, Step, transition
+from flexarm_core.lifecycle import Phase as LifePhase
 from flexarm_core.params import ParamError
 from flexarm_core.record import row as record_row
 from flexarm_core.session import RunSession
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
-from server.rt.shared import ESTIMATOR_CODE, RING_ROWS, Phase, S, SharedBlocks
+from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, Phase, S, SharedBlocks
 from server.rt.watchdog import Watchdog, WatchedBackend
 
 FAST_POLL_EVERY = 16  # fast mode: commands and status every this many steps
 STATS_EVERY = 50  # periods between percentile updates (0.1 s at 2 ms)
 RING_HEADROOM = 2048  # fast mode pauses when the recorder is this close to being overrun
+#: Without a run the loop blocks on its command queue this long per tick (s), then publishes a
+#: heartbeat: a command still wakes it at once, and idling costs ~20 wake-ups a second, not a core.
+IDLE_TICK_S = 0.05
 
 
 def open_backend(spec: m.BackendSpec, start: m.Start) -> Backend:
@@ -53,7 +58,7 @@ class ControlLoop:
         self.spec = spec
         self.blocks = blocks
         self.events = events
-        self.pacer = Pacer(spec.sample_time_s, spin_s=spec.spin_s)
+        self.pacer = Pacer(spec.sample_time_s, spin_s=spec.spin_s, adaptive=spec.adaptive_spin)
         self.watchdog = Watchdog(spec.watchdog_periods)
         self.session: RunSession | None = None
         self.backend: WatchedBackend | None = None
@@ -71,17 +76,15 @@ class ControlLoop:
         steps = 0
         tick = Tick(0, 0.0, 0)
         while self.running:
-            fast = self.fast and self.session is not None
+            if self.session is None:
+                self._idle_tick(commands)
+                continue
+            fast = self.fast
             if not fast:
                 tick = self.pacer.wait()
             if not fast or steps % FAST_POLL_EVERY == 0:
                 self._poll(commands)
-                if self.exit_reason is not None:
-                    self._end("stopped", self.exit_reason)
-                    self.running = False
-                elif steps % 256 == 0 and os.getppid() != self.spec.parent_pid:
-                    self._end("interrupted", "the server process went away")
-                    self.running = False
+                self._check_exit(steps)
             if self.session is not None:
                 if fast:
                     self._wait_for_recorder()
@@ -89,6 +92,36 @@ class ControlLoop:
             steps += 1
             if not fast or steps % FAST_POLL_EVERY == 0:
                 self._publish(with_stats=steps % STATS_EVERY == 0)
+
+    def _idle_tick(self, commands: Any) -> None:
+        """No run: block on the command queue (at most ``IDLE_TICK_S``) instead of pacing.
+
+        Nothing is driven between runs, so there is no deadline to hold: the loop sleeps in
+        the kernel and wakes at once for a command, publishing a heartbeat every tick.
+        """
+        try:
+            cmd = commands.get(timeout=IDLE_TICK_S)
+        except queue.Empty:
+            cmd = None
+        except (EOFError, OSError):  # the server end of the queue is gone
+            self.exit_reason = self.exit_reason or "the server process went away"
+            cmd = None
+        if cmd is not None:
+            self._answer(cmd)
+            self._poll(commands)
+        self._check_exit(0)
+        if self.session is None:
+            self._publish(with_stats=False)
+        else:
+            self.pacer.reanchor()  # a run starts: its first deadline is one period from now
+
+    def _check_exit(self, steps: int) -> None:
+        if self.exit_reason is not None:
+            self._end("shutdown", self.exit_reason)
+            self.running = False
+        elif steps % 256 == 0 and os.getppid() != self.spec.parent_pid:
+            self._end("shutdown", "the server process went away", closes_as="interrupted")
+            self.running = False
 
     def _wait_for_recorder(self) -> None:
         status = self.blocks.status
@@ -127,7 +160,7 @@ class ControlLoop:
         if reason is not None:
             self._fault(reason)
         elif session.done:
-            self._end("finished", None)
+            self._end("finish", None)
 
     def _publish(self, *, with_stats: bool) -> None:
         st, pacer = self.blocks.status, self.pacer
@@ -155,43 +188,59 @@ class ControlLoop:
                 fig.p50_us, fig.p99_us, fig.p999_us, fig.max_us)
         self.blocks.end_status()
 
-    # ---- run lifecycle ----
+    # ---- run lifecycle (the rules: flexarm_core.lifecycle.transition) ----
+    @property
+    def phase_name(self) -> LifePhase:
+        name: LifePhase = PHASE_NAMES[self.phase]
+        return name
+
     def _fault(self, reason: str) -> None:
-        if self.backend is not None:
-            with contextlib.suppress(Exception):
-                self.backend.write(0.0)
-            self.last_voltage = 0.0
         self._end("fault", reason)
 
-    def _end(self, status: str, reason: str | None) -> None:
+    def _end(self, command: LifeCommand, reason: str | None, *, closes_as: str | None = None) -> Step | None:
+        """Carry out ``transition(phase, command)``: 0 V, close the run, publish the new phase.
+
+        The new phase is published before the RunEnded event is queued, so a reader that
+        sees ``stopped`` may start the next run at once; the server closes the record
+        while that run begins (records are keyed by the run's serial).
+        """
+        step = transition(self.phase_name, command)
+        if isinstance(step, Refusal):
+            return None
         session, backend = self.session, self.backend
-        if session is None or backend is None:
-            return
-        self.session = self.backend = None
-        self.blocks.set_reason(reason or "")  # before the phase, so a reader sees both
-        with contextlib.suppress(Exception):
-            backend.close()  # hardware: 0 V and amplifier disabled
-        self.last_voltage = 0.0
-        timing = None if self.fast else self.pacer.run_stats.figures().as_dict()
-        try:
-            summary = session.result().summary
-        except Exception as exc:  # a summary must never take the loop down
-            summary = {"error": f"summary failed: {exc}"}
-        self.events.put(m.RunEnded(
-            serial=self.serial, status=status, reason=reason, summary=summary,
-            param_log=session.param_log, timing=timing, last_voltage=0.0,
-            extra={"samples": session.steps},
-        ))
-        self.phase = Phase.FAULT if status == "fault" else Phase.STOPPED
-        self._publish(with_stats=True)
-        gc.collect()  # between runs, where a pause costs nothing
-        self.pacer.reanchor()  # finishing the record is not a control period
+        if "zero_volts" in step.effects and backend is not None:
+            with contextlib.suppress(Exception):
+                backend.write(0.0)
+            self.last_voltage = 0.0
+        event: m.RunEnded | None = None
+        if "close_run" in step.effects and session is not None and backend is not None:
+            self.session = self.backend = None
+            with contextlib.suppress(Exception):
+                backend.close()  # hardware: 0 V and amplifier disabled
+            self.last_voltage = 0.0
+            timing = None if self.fast else self.pacer.run_stats.figures().as_dict()
+            try:
+                summary = session.result().summary
+            except Exception as exc:  # a summary must never take the loop down
+                summary = {"error": f"summary failed: {exc}"}
+            event = m.RunEnded(
+                serial=self.serial, status=closes_as or step.closes_as or "stopped", reason=reason,
+                summary=summary, param_log=session.param_log, timing=timing, last_voltage=0.0,
+                extra={"samples": session.steps},
+            )
+        self.blocks.set_reason((reason or "") if step.phase == "fault" else "")  # before the phase
+        self.phase = Phase[step.phase.upper()]
+        self._publish(with_stats=event is not None and not self.fast)
+        if event is not None:
+            self.events.put(event)
+            gc.collect()  # between runs, where a pause costs nothing
+            self.pacer.reanchor()  # finishing the record is not a control period
+        return step
 
     def _start(self, cmd: m.Start) -> m.Ack:
-        if self.session is not None:
-            return m.Ack(cmd.req, False, "a run is already in progress; stop it first", "conflict")
-        if self.phase == Phase.FAULT:
-            return m.Ack(cmd.req, False, "the loop is in fault; POST /api/run/reset first", "conflict")
+        refusal = transition(self.phase_name, "start")
+        if isinstance(refusal, Refusal):
+            return m.Ack(cmd.req, False, refusal.reason, "conflict")
         if cmd.mode == "fast" and cmd.backend.kind != "sim":
             return m.Ack(cmd.req, False, "fast mode needs the simulated arm; hardware runs in realtime",
                          "unsupported")
@@ -202,33 +251,46 @@ class ControlLoop:
         self.backend = WatchedBackend(inner)
         self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed)
         self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", Phase.RUNNING
+        self.blocks.set_reason("")
         self.watchdog.reset()
         self._ids_marker = (0, None)
         self.pacer.set_period(cmd.config.run.sample_time)
         self.pacer.run_stats.reset()
         return m.Ack(cmd.req, True, t=0.0)
 
+    def _estop(self, cmd: m.EmergencyStop) -> m.Ack:
+        driven = self.backend is not None
+        t = self.session.t if self.session is not None else None
+        reason = ("emergency stop by operator" if driven else
+                  "emergency stop by operator (no run: no backend was open, the arm was not driven)")
+        self._end("estop", reason)
+        return m.Ack(cmd.req, True, "0 V written, run recorded as fault" if driven else
+                     "no backend open: the arm is not driven (0 V); the loop latched fault", t=t)
+
     def _handle(self, cmd: m.Command) -> m.Ack:
-        session = self.session
         if isinstance(cmd, m.Start):
             return self._start(cmd)
+        if isinstance(cmd, m.EmergencyStop):
+            return self._estop(cmd)
         if isinstance(cmd, m.Shutdown):
-            self._end("stopped", "server shutdown")
+            self._end("shutdown", "server shutdown")
             self.running = False
             return m.Ack(cmd.req, True)
-        if isinstance(cmd, m.Reset):
-            self._end("stopped", "reset")
-            self.phase, self.last_voltage = Phase.IDLE, 0.0
-            self.blocks.set_reason("")
-            return m.Ack(cmd.req, True)
-        if session is None:
-            return m.Ack(cmd.req, False, "no run in progress", "conflict")
+        kind: LifeCommand = ("reset" if isinstance(cmd, m.Reset) else "stop" if isinstance(cmd, m.Stop)
+                             else "payload" if isinstance(cmd, m.Payload)
+                             else "reidentify" if isinstance(cmd, m.Reidentify) else "params")
+        step = transition(self.phase_name, kind)
+        if isinstance(step, Refusal):
+            return m.Ack(cmd.req, False, step.reason, "conflict")
+        session = self.session
+        if kind in ("reset", "stop"):
+            self._end(kind, "reset" if kind == "reset" else "stopped by operator")
+            return m.Ack(cmd.req, True, t=session.t if session is not None else None)
+        if session is None:  # "params" outside a run: the loop holds no defaults
+            return m.Ack(cmd.req, False, f"{NO_RUN}: the run ended before this change reached it",
+                         "conflict")
         t = session.t
-        if isinstance(cmd, m.Stop):
-            self._end("stopped", "stopped by operator")
-        elif isinstance(cmd, m.EmergencyStop):
-            self._fault("emergency stop by operator")
-        elif isinstance(cmd, m.Reidentify):
+        if isinstance(cmd, m.Reidentify):
             session.reidentify()
         elif isinstance(cmd, m.Payload):
             if self.backend is None or not isinstance(self.backend.inner, SimulatedArm):
@@ -245,13 +307,20 @@ class ControlLoop:
                 return m.Ack(cmd.req, False, exc.message, "param", exc.key)
         return m.Ack(cmd.req, True, t=t)
 
+    def _answer(self, cmd: m.Command) -> None:
+        ack = self._handle(cmd)
+        # publish before acknowledging: whoever gets the Ack and then reads /api/state sees
+        # the phase and serial this command produced
+        self._publish(with_stats=False)
+        self.events.put(ack)
+
     def _poll(self, commands: Any) -> None:
         for _ in range(8):
             try:
                 cmd = commands.get_nowait()
             except queue.Empty:
                 return
-            self.events.put(self._handle(cmd))
+            self._answer(cmd)
 
 
 def _warm_up(steps: int = 300) -> None:
@@ -295,4 +364,4 @@ def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any
     try:
         loop.run(commands)
     finally:
-        loop._end("interrupted", "loop process exiting")
+        loop._end("shutdown", "loop process exiting", closes_as="interrupted")

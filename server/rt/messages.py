@@ -35,7 +35,8 @@ class LoopSpec:
     """How the loop process runs: its default period, priority and watchdog."""
 
     sample_time_s: float = 2e-3
-    spin_s: float = 1e-3  # spin this long before each deadline (capped at half the period); 0 = plain sleep
+    spin_s: float = 1e-3  # spin at most this long before each deadline (capped at half the period); 0 = plain sleep
+    adaptive_spin: bool = True  # size the spin from the measured sleep overshoot (server.rt.pacer)
     rt_priority: int = 50  # SCHED_FIFO priority; 0 = do not ask
     cpu: int | None = None  # pin the loop to this CPU
     watchdog_periods: int = 5  # consecutive bad periods before the loop faults

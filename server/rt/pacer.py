@@ -6,6 +6,10 @@ milliseconds; sleeping until ``spin_s`` before the deadline and then spinning
 holds the wake-up to microseconds. A period woken more than one period late is
 *missed*: the pacer skips ahead to the next deadline still in the future (as
 ros2_control's manager does) instead of running a burst of catch-up periods.
+
+The spin costs CPU (a 1 ms spin in a 2 ms period is half a core), so by default it is
+*adaptive*: the pacer measures how far each sleep overshoots its target and spins only a
+high percentile of the recent overshoot plus a margin, capped at ``spin_s``.
 """
 
 from __future__ import annotations
@@ -16,7 +20,15 @@ import os
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from server.rt.timing import LatenessHistogram
+
+OVERSHOOT_WINDOW = 1000  # sleeps remembered for sizing the spin (2 s at 2 ms)
+RESIZE_EVERY = 250  # periods between spin resizes
+OVERSHOOT_QUANTILE = 99.9  # of the window: the 2nd-largest overshoot of the last 1000
+SPIN_MARGIN_NS = 100_000  # added to the quantile: a sleep may overshoot a little more than seen
+MIN_SPIN_NS = 50_000  # never less: the first wake-up after an idle spell overshoots the most
 
 
 @dataclass(frozen=True)
@@ -41,20 +53,29 @@ class Pacer:
         loop never meets the kernel's real-time throttling). On the VMs this was measured
         on, sleep overshoots by more than 300 us often enough to make the p99 ~700 us with a
         300 us spin; with 1 ms the p99 is ~10 us (bench/bench_loop_latency.py).
+    adaptive : bool, keyword-only
+        Size the spin from the measured sleep overshoot (see the module docstring), at most
+        ``spin_s``; False spins ``spin_s`` every period (the comparison in the bench).
     """
 
-    def __init__(self, period_s: float, *, spin_s: float = 1e-3) -> None:
+    def __init__(self, period_s: float, *, spin_s: float = 1e-3, adaptive: bool = True) -> None:
         self.period_ns = round(period_s * 1e9)
         self._spin_request_ns = round(spin_s * 1e9)
-        self.spin_ns = min(self._spin_request_ns, self.period_ns // 2)
+        self.adaptive = adaptive and spin_s > 0
+        self.spin_ns = self._spin_cap()  # start at the cap until overshoot has been measured
         self.run_stats = LatenessHistogram()
         self.total_stats = LatenessHistogram()
+        self._overshoot_ns = np.zeros(OVERSHOOT_WINDOW, dtype=np.int64)
+        self._sleeps = 0
         self._next_ns = time.perf_counter_ns() + self.period_ns
+
+    def _spin_cap(self) -> int:
+        return min(self._spin_request_ns, self.period_ns // 2)
 
     def set_period(self, period_s: float) -> None:
         """Change the period from the next deadline on (between runs)."""
         self.period_ns = round(period_s * 1e9)
-        self.spin_ns = min(self._spin_request_ns, self.period_ns // 2)
+        self.spin_ns = min(self.spin_ns, self._spin_cap()) if self.adaptive else self._spin_cap()
         self.reanchor()
 
     def reanchor(self) -> None:
@@ -68,7 +89,11 @@ class Pacer:
         sleep_ns = deadline - now - self.spin_ns
         if sleep_ns > 0:
             time.sleep(sleep_ns * 1e-9)
-        now = time.perf_counter_ns()
+            now = time.perf_counter_ns()
+            if self.adaptive:
+                self._account_overshoot(now - (deadline - self.spin_ns))
+        else:
+            now = time.perf_counter_ns()
         while now < deadline:
             now = time.perf_counter_ns()
         late_ns = now - deadline
@@ -78,6 +103,13 @@ class Pacer:
         self.run_stats.add(lateness_us, missed)
         self.total_stats.add(lateness_us, missed)
         return Tick(deadline_ns=deadline, lateness_us=lateness_us, missed=missed)
+
+    def _account_overshoot(self, overshoot_ns: int) -> None:
+        self._overshoot_ns[self._sleeps % OVERSHOOT_WINDOW] = overshoot_ns
+        self._sleeps += 1
+        if self._sleeps % RESIZE_EVERY == 0 and self._sleeps >= OVERSHOOT_WINDOW:
+            high = float(np.percentile(self._overshoot_ns, OVERSHOOT_QUANTILE))
+            self.spin_ns = int(min(max(high + SPIN_MARGIN_NS, MIN_SPIN_NS), self._spin_cap()))
 
 
 def request_realtime(*, priority: int, cpu: int | None) -> str:

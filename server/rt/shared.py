@@ -6,7 +6,7 @@ never waits on a reader):
 - the *ring*: the last ``RING_ROWS`` samples, one row of :data:`RING_FIELDS`
   per period; ``status[ROWS_WRITTEN]`` counts rows ever written. A reader that
   falls more than a ring behind loses the oldest rows and is told how many.
-- the *status*: phase, run serial, timing figures, guarded by a sequence counter
+- the *status*: phase together with the serial of the run it belongs to, timing figures, guarded by a sequence counter
   (odd while the loop writes), read with :meth:`SharedBlocks.read_status`.
 """
 
@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from flexarm_core.lifecycle import Phase as LifePhase
 from flexarm_core.record import COLUMNS
 
 RING_FIELDS: tuple[str, ...] = ("serial", *COLUMNS, "estimator_status", "saturated", "lateness_us")
@@ -31,10 +32,16 @@ ESTIMATOR_CODE = {name: float(i) for i, name in enumerate(ESTIMATOR_STATUS)}
 
 
 class Phase(enum.IntEnum):
+    """The loop's phase as a status-block number (names: :data:`flexarm_core.lifecycle.PHASES`)."""
+
     IDLE = 0
     RUNNING = 1
     STOPPED = 2
     FAULT = 3
+
+
+PHASE_NAMES: dict[Phase, LifePhase] = {Phase.IDLE: "idle", Phase.RUNNING: "running",
+                                       Phase.STOPPED: "stopped", Phase.FAULT: "fault"}
 
 
 class S(enum.IntEnum):

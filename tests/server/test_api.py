@@ -149,7 +149,7 @@ def test_dashboard_source_drives_the_lab(live: LiveServer) -> None:
         later_seq, later = wait_for(lambda: (r := source.telemetry(seq))[1]["t"].size > 0 and r,
                                     what="more telemetry")
         assert later_seq > seq and later["t"][0] > cols["t"][-1]  # only new samples, in order
-        assert source.comparison() is not None
+        wait_for(source.comparison, what="the fixed-omega0 comparison (simulated on its own thread)")
         source.send({"type": "stop"})
         wait_for(lambda: source.snapshot()["phase"] == "stopped", what="stopped")
         source.send({"type": "reset"})

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body
+from fastapi import APIRouter, Body, Query, Response
 
 from flexarm_core import PARAM_SPECS, ParamError
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, engine_error, param_error
+from server.lab import Scope
 from server.rt.engine import EngineError
 
 router = APIRouter(prefix="/api/params", tags=["params"])
@@ -24,12 +25,20 @@ def get_params(lab: LabDep) -> dict[str, Any]:
 def patch_params(
     body: Annotated[dict[str, Any], Body(examples=[{"plant": {"tip_mass": 0.03}}])],
     lab: LabDep,
+    response: Response,
+    scope: Annotated[Scope | None, Query(description=(
+        "run: the live run only (the default during a run); default: what later runs start "
+        "with (the default between runs); both"))] = None,
 ) -> dict[str, Any]:
-    """Change some parameters; during a run they also reach the loop at the next sample and
-    are logged with their run time. A bad key or value is a 422 naming it and its range;
-    nothing changes then."""
+    """Change some parameters. During a run they reach the loop at the next sample, are
+    logged with their run time, and apply to that run only unless ``scope`` is ``default`` or
+    ``both``; between runs they change the defaults. The header ``Flexarm-Applied-To`` says
+    where they landed (``run``, ``default`` or both); the body shows those parameters. A bad key
+    or value is a 422 naming it and its range; nothing changes then."""
     try:
-        return lab.patch_params(body)
+        result = lab.patch(body, scope=scope)
+        response.headers["Flexarm-Applied-To"] = ",".join(result.applied_to)
+        return result.params
     except ParamError as exc:
         raise param_error(exc) from None
     except EngineError as exc:

@@ -46,13 +46,22 @@ def stop(lab: LabDep) -> dict[str, Any]:
 
 @router.post("/estop")
 def estop(lab: LabDep) -> dict[str, Any]:
-    """Emergency stop: 0 V at once, phase fault, run recorded up to here."""
-    return _command(lab, "estop")
+    """Emergency stop, accepted in every phase: 0 V at once and phase ``fault`` (latched until a
+    reset); a live run is recorded as fault up to here. ``backend_driven`` false and
+    ``message`` say when no backend was open (idle, or the loop process is dead): then the
+    arm is not driven at all. Never waits behind another request."""
+    try:
+        result = lab.estop()
+    except EngineError as exc:  # the loop is alive but did not answer within its bound
+        raise engine_error(exc) from None
+    return {"ok": True, "t": result.t, "backend_driven": result.driven, "message": result.message,
+            "state": lab.state()}
 
 
 @router.post("/reset")
 def reset(lab: LabDep) -> dict[str, Any]:
-    """Back to idle, clearing a fault (restarts the loop process if it died)."""
+    """Back to idle, clearing a fault; restarts the loop process if it died (concurrent resets
+    restart it once). 409 during a run: stop it first."""
     return _command(lab, "reset")
 
 

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter
 
 from server.api.errors import LabDep
+from server.lab import LabState
 
 router = APIRouter(prefix="/api", tags=["state"])
 
 
-@router.get("/state")
-def state(lab: LabDep) -> dict[str, Any]:
+@router.get("/state", response_model=LabState)
+def state(lab: LabDep) -> LabState:
     """Phase (idle, running, stopped, fault), the newest sample (s, rad, V, N m, rad/s),
-    estimator status, run id, fault reason, and lateness figures in µs."""
-    return lab.state()
+    estimator status, run id, fault reason, and lateness figures in µs of the live run, or of
+    the last run frozen at its end (``timing.frozen``)."""
+    return lab.state_model()

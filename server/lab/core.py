@@ -1,0 +1,270 @@
+"""The lab as the API sees it: the facade over the parameter store, the recorder and the loop.
+
+:class:`Lab` composes :class:`~server.lab.params.ParamStore` (defaults and the run's copy),
+:class:`~server.lab.recorder.Recorder` (one record per run serial, I/O outside the locks)
+and :class:`~server.lab.supervisor.LoopSupervisor` (the engine and the lifecycle lock), and
+assembles :class:`~server.lab.state.LabState`. The lifecycle rules themselves are
+:func:`flexarm_core.lifecycle.transition`, shared with the loop and the dashboard.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from flexarm_core import COLUMNS, Config, config_to_nested
+from flexarm_core.params import flatten
+from server.configs import build_config
+from server.io.protocol import parse_address
+from server.lab.params import ParamStore
+from server.lab.recorder import Recorder, RowListener
+from server.lab.state import BridgeFrames, InputCounters, LabState, Timing
+from server.lab.supervisor import EstopResult, LoopSupervisor, LoopView
+from server.records.store import RunStore, new_run_id
+from server.rt import messages as m
+from server.rt.engine import EngineError
+from server.rt.shared import ESTIMATOR_STATUS
+from server.settings import Settings
+
+Scope = Literal["run", "default", "both"]
+RUN_ENDED_FIRST = ("the run ended before this change reached it; nothing changed (between runs a "
+                   "PATCH changes the defaults; scope=both would have kept it for the next run)")
+
+
+@dataclass(frozen=True)
+class PatchResult:
+    """Where a PATCH landed (``applied_to`` ⊆ {"run", "default"}) and the parameters it shows."""
+
+    applied_to: tuple[str, ...]
+    params: dict[str, Any]
+
+
+class Lab:
+    """Operator-facing state of one server. Thread-safe; every method may block briefly."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self.store = RunStore(settings.data_dir)
+        self.param_store = ParamStore(sample_time_s=settings.sample_time_s)
+        self.backend_spec = m.BackendSpec(
+            kind=settings.backend, rig_address=parse_address(settings.rig_address),
+            sync_timeout_s=settings.rig_sync_timeout_s, read_timeout_s=settings.rig_read_timeout_s,
+        )
+        self.supervisor = LoopSupervisor(
+            m.LoopSpec(sample_time_s=settings.sample_time_s, spin_s=settings.spin_s,
+                       rt_priority=settings.rt_priority, cpu=settings.loop_cpu,
+                       watchdog_periods=settings.watchdog_periods),
+            on_rows=self._on_rows, on_run_ended=self._on_run_ended, on_info=self._on_info,
+            on_died=self._on_loop_died,
+        )
+        self.engine = self.supervisor.engine
+        self.recorder = Recorder(self.store, closing_facts=lambda: {
+            "scheduler": self.engine.scheduler, "rows_lost": self.engine.rows_lost})
+        #: identification windows of the live (or last) run, as the loop reports them
+        self.identifications: list[dict[str, Any]] = []
+        self._serial = itertools.count(1)
+        self._patch_lock = threading.Lock()  # one PATCH at a time: validate, send, store
+
+    # ---- compatibility views (the dashboard and tests read these) ----
+    @property
+    def row_listeners(self) -> list[RowListener]:
+        return self.recorder.row_listeners
+
+    @property
+    def config(self) -> Config:
+        return self.param_store.config
+
+    @property
+    def run_config(self) -> Config:
+        return self.param_store.run_config
+
+    @property
+    def scenario(self) -> str:
+        return self.param_store.scenario
+
+    @scenario.setter
+    def scenario(self, name: str) -> None:
+        self.param_store.scenario = name
+
+    @property
+    def last_run_id(self) -> str | None:
+        return self.recorder.last_run_id
+
+    # ---- lifecycle of the server ----
+    def start(self) -> None:
+        self.store.mark_interrupted()
+        self.engine.start()
+
+    def stop(self) -> None:
+        self.engine.stop()
+        self.recorder.close_all("interrupted", "the server stopped")
+
+    # ---- parameters ----
+    def params(self) -> dict[str, Any]:
+        return self.param_store.defaults()
+
+    def patch(self, nested: Mapping[str, Any], *, scope: Scope | None = None) -> PatchResult:
+        """Apply nested overrides per ``scope``; ParamError/EngineError change nothing.
+
+        ``scope`` None means ``run`` during a run and ``default`` otherwise; ``run`` outside
+        a run is refused; ``both`` during a run that ends before the change reaches it still
+        changes the defaults (and says so in ``applied_to``).
+        """
+        flat = flatten(nested)
+        # never hold a lock the pump needs while waiting for the loop (it delivers the Ack)
+        with self._patch_lock:
+            view = self.supervisor.view()
+            running = view.alive and view.phase == "running"
+            scope = scope or ("run" if running else "default")
+            if scope == "run" and not running:
+                raise EngineError(f"no run in progress ({view.phase}): scope=run needs a live run; "
+                                  "nothing changed (scope=default changes what the next run starts with)",
+                                  "conflict")
+            defaults = self.param_store.validated_defaults(flat) if scope != "run" else None
+            applied: list[str] = []
+            if running and scope in ("run", "both"):
+                try:
+                    ack = self.engine.request(lambda req: m.UpdateParams(req, dict(flat)))
+                except EngineError as exc:
+                    if exc.kind != "conflict":
+                        raise  # a bad value for a running loop (422) or a dead loop (503)
+                    if scope == "run":
+                        raise EngineError(RUN_ENDED_FIRST, "conflict") from None
+                else:
+                    self.param_store.patch_run(flat)
+                    self.recorder.log_param(view.serial, {"t": ack.t, "changes": flat, "reason": "command"})
+                    applied.append("run")
+            if defaults is not None:
+                self.param_store.set_defaults(defaults)
+                applied.append("default")
+            shown = config_to_nested(self.run_config) if applied == ["run"] else self.params()
+            return PatchResult(tuple(applied), shown)
+
+    def patch_params(self, nested: Mapping[str, Any], *, scope: Scope | None = None) -> dict[str, Any]:
+        """:meth:`patch`, returning only the parameters it shows."""
+        return self.patch(nested, scope=scope).params
+
+    def select_scenario(self, name: str) -> dict[str, Any]:
+        """Make scenario ``name``'s preset the defaults (keeps the sample time); not during a run."""
+        view = self.supervisor.view()
+        if view.alive and view.phase == "running":
+            raise EngineError("a run is in progress; a scenario applies to the next run", "conflict")
+        self.param_store.select_scenario(name)
+        return self.params()
+
+    # ---- runs ----
+    def start_run(self, *, scenario: str | None = None, params: Mapping[str, Any] | None = None,
+                  mode: str = "realtime", duration_s: float | None = None, seed: int = 0) -> str:
+        """Start a run; returns its id. Raises ParamError (bad input) or EngineError (refused)."""
+        config = build_config(self.config, scenario=scenario, params=params, duration_s=duration_s)
+        with self.supervisor.lock:
+            # decided on what the loop published, not on whether the last record has closed yet
+            self.supervisor.admit("start")
+            serial, run_id = next(self._serial), new_run_id()
+            self.recorder.open(serial, run_id, params=config_to_nested(config), mode=mode, metadata={
+                "kind": "live", "status": "running", "scenario": scenario, "mode": mode,
+                "backend": self.backend_spec.kind, "seed": seed, "sample_time": config.run.sample_time,
+                "duration": config.run.duration, "columns": list(COLUMNS),
+            })
+            self.identifications = []
+            self.param_store.begin_run(config, scenario)
+            run_mode: m.Mode = "fast" if mode == "fast" else "realtime"
+            try:
+                self.engine.request(lambda req: m.Start(req, serial, config, run_mode, seed,
+                                                        self.backend_spec), timeout_s=10.0)
+            except EngineError:
+                self.recorder.discard(serial)
+                raise
+            self.recorder.confirm(serial)
+        return run_id
+
+    def command(self, name: str, **kw: Any) -> m.Ack:
+        """stop, estop, reset, payload (tip_mass_kg), reidentify: sent to the loop."""
+        if name == "reset":
+            return self.supervisor.reset()
+        if name == "estop":
+            result = self.estop()
+            return m.Ack(0, True, result.message, t=result.t)
+        makers: dict[str, Callable[[int], m.Command]] = {
+            "stop": lambda req: m.Stop(req), "reidentify": lambda req: m.Reidentify(req),
+            "payload": lambda req: m.Payload(req, float(kw["tip_mass_kg"])),
+        }
+        if not self.engine.alive:
+            raise EngineError(self.engine.unavailable_reason(), "unavailable")
+        return self.engine.request(makers[name])
+
+    def estop(self) -> EstopResult:
+        """Emergency stop: always accepted, 0 V (or: nothing is driven), never queued behind a request."""
+        return self.supervisor.estop()
+
+    def wait_run_ended(self, run_id: str, *, timeout_s: float) -> bool:
+        """Block until ``run_id``'s record is closed (for fast-mode callers and tests)."""
+        return self.recorder.wait_closed(run_id, timeout_s=timeout_s)
+
+    # ---- state ----
+    def state_model(self) -> LabState:
+        view = self.supervisor.view()
+        st = view.status
+        latest = self.engine.latest() if st is not None else None
+        run_id = self.recorder.run_id_of(view.serial)
+        signals: dict[str, Any] = {}
+        if latest is not None:
+            signals = {k: _finite(latest[k]) for k in COLUMNS}
+            code = int(latest["estimator_status"])
+            signals["estimator_status"] = ESTIMATOR_STATUS[code] if 0 <= code < 4 else "unknown"
+            signals["saturated"] = bool(latest["saturated"])
+        return LabState(
+            phase=view.phase, run_id=run_id,
+            mode=self.recorder.mode_of(view.serial) if view.phase == "running" else None,
+            fault_reason=view.reason if view.phase == "fault" else None, backend=self.backend_spec.kind,
+            voltage_written=None if st is None or not view.alive else st["last_voltage"],
+            **signals, timing=self._timing(view, run_id), input=_input(st) if view.alive else None,
+        )
+
+    def state(self) -> dict[str, Any]:
+        """:meth:`state_model` as the JSON of ``GET /api/state``."""
+        return self.state_model().model_dump(mode="json")
+
+    def _timing(self, view: LoopView, run_id: str | None) -> Timing | None:
+        st = view.status
+        if st is None or not view.alive:
+            return None
+        return Timing(
+            periods=int(st["periods"]), missed=int(st["missed"]), p50_us=_finite(st["p50_us"]),
+            p99_us=_finite(st["p99_us"]), p999_us=_finite(st["p999_us"]), max_us=_finite(st["max_us"]),
+            total_periods=int(st["total_periods"]), total_missed=int(st["total_missed"]),
+            sample_time_s=st["sample_time"], scheduler=self.engine.scheduler,
+            of_run=run_id if view.serial else None, frozen=view.phase != "running",
+        )
+
+    # ---- pump callbacks (engine thread) ----
+    def _on_rows(self, serial: int, rows: np.ndarray) -> None:
+        self.recorder.append(serial, rows)
+
+    def _on_info(self, ev: m.Identifications) -> None:
+        if ev.serial in self.recorder.live_serials():
+            self.identifications = ev.windows
+
+    def _on_run_ended(self, ev: m.RunEnded) -> None:
+        self.recorder.close(ev.serial, ev.status, ev.reason, timing=ev.timing, param_log=ev.param_log,
+                            summary=ev.summary, voltage_at_end=ev.last_voltage)
+
+    def _on_loop_died(self, reason: str) -> None:
+        # at once, without a request: the run is over (nothing drives the arm) and says why
+        self.recorder.close_all("failed", reason)
+
+
+def _input(st: dict[str, float] | None) -> InputCounters | None:
+    if st is None:
+        return None
+    return InputCounters(non_finite_reads=int(st["non_finite_reads"]), bridge_frames=BridgeFrames(
+        **{k: int(st[f"frames_{k}"]) for k in ("accepted", "truncated", "malformed", "duplicate", "stale")}))
+
+
+def _finite(x: float) -> float | None:
+    return x if np.isfinite(x) else None

@@ -1,0 +1,76 @@
+"""The typed state model behind ``GET /api/state`` (its JSON keys are the API's, unchanged).
+
+Assembled from one consistent read of the loop's status block, so the phase, the run it
+belongs to and the timing figures always describe the same moment.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, Field
+
+from flexarm_core.lifecycle import Phase
+
+
+class Timing(BaseModel):
+    """Lateness of the loop against its absolute deadlines (µs) in the run ``of_run``.
+
+    While that run goes the figures grow; once it has ended they are frozen at its end
+    (``frozen``): idle time is not a control period and is not counted.
+    """
+
+    periods: int
+    missed: int
+    p50_us: float | None
+    p99_us: float | None
+    p999_us: float | None
+    max_us: float | None
+    total_periods: int = Field(description="periods paced in runs since the loop process started")
+    total_missed: int
+    sample_time_s: float
+    scheduler: str
+    of_run: str | None = Field(description="the run these figures describe")
+    frozen: bool = Field(description="true once that run has ended: the figures are its final ones")
+
+
+class BridgeFrames(BaseModel):
+    accepted: int
+    truncated: int
+    malformed: int
+    duplicate: int
+    stale: int
+
+
+class InputCounters(BaseModel):
+    """What the loop refused to act on, since the backend opened."""
+
+    non_finite_reads: int
+    bridge_frames: BridgeFrames
+
+
+class LabState(BaseModel):
+    """Phase, the newest sample (s, rad, V, N m, rad/s), estimator status, run id, fault reason,
+    loop timing. Signals are null before the first sample."""
+
+    phase: Phase
+    run_id: str | None
+    mode: str | None
+    fault_reason: str | None
+    backend: str
+    voltage_written: float | None
+    t: float | None = None
+    theta_m: float | None = None
+    theta_t: float | None = None
+    theta_t_ref: float | None = None
+    theta_m_ref: float | None = None
+    u: float | None = None
+    gamma_coup: float | None = None
+    omega0_estimate: float | None = None
+    omega0_used: float | None = None
+    theta_t_true: float | None = None
+    omega0_true: float | None = None
+    estimator_status: Literal["not_ready", "ready", "frozen", "failed", "unknown"] | None = None
+    saturated: bool | None = None
+    timing: Timing | None
+    input: InputCounters | None

@@ -1,0 +1,98 @@
+"""Loop supervision: the engine, the lifecycle lock, and the phase every request decides on.
+
+Every decision (may this start? is this reset a restart?) is taken on :meth:`view`: one
+consistent read of what the loop published (phase with the serial of its run), or
+``fault`` with the reason when the loop process is gone. The loop applies the same
+:func:`flexarm_core.lifecycle.transition`, so what a request is told matches what the next
+one will be allowed to do.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from flexarm_core.lifecycle import LifeCommand, Refusal, transition
+from flexarm_core.lifecycle import Phase as LifePhase
+from server.rt import messages as m
+from server.rt.engine import DiedCallback, EndedCallback, Engine, EngineError, InfoCallback, RowsCallback
+from server.rt.shared import PHASE_NAMES, Phase
+
+ESTOP_ACK_TIMEOUT_S = 2.0  # the loop answers at its next period; this only bounds a hung loop
+
+
+@dataclass(frozen=True)
+class LoopView:
+    """One moment of the loop: alive, the phase, the serial of the run it belongs to, a fault reason."""
+
+    alive: bool
+    phase: LifePhase
+    serial: int
+    reason: str
+    status: dict[str, float] | None  # the status block, None before the first loop started
+
+
+@dataclass(frozen=True)
+class EstopResult:
+    """What an emergency stop did: ``driven`` False when no backend was open (nothing to zero)."""
+
+    driven: bool
+    message: str
+    t: float | None
+
+
+class LoopSupervisor:
+    """Owns the :class:`Engine` and serializes the decisions that start or replace things."""
+
+    def __init__(self, spec: m.LoopSpec, *, on_rows: RowsCallback, on_run_ended: EndedCallback,
+                 on_info: InfoCallback, on_died: DiedCallback) -> None:
+        self.engine = Engine(spec, on_rows=on_rows, on_run_ended=on_run_ended, on_info=on_info,
+                             on_loop_died=on_died)
+        #: held by a start from its decision to the loop's answer, and by a reset; never by an
+        #: e-stop, a stop or a PATCH (the loop orders those itself)
+        self.lock = threading.Lock()
+
+    def view(self) -> LoopView:
+        engine = self.engine
+        alive = engine.alive
+        status = engine.status() if hasattr(engine, "blocks") else None
+        serial = int(status["serial"]) if status is not None else 0
+        if not alive:
+            return LoopView(False, "fault", serial, engine.unavailable_reason(), status)
+        assert status is not None
+        phase = PHASE_NAMES[Phase(int(status["phase"]))]
+        return LoopView(True, phase, serial, engine.blocks.reason() if phase == "fault" else "", status)
+
+    def admit(self, command: LifeCommand) -> LoopView:
+        """The current view if ``command`` is allowed in it; else EngineError (503 dead, 409 refused)."""
+        view = self.view()
+        if not view.alive:
+            raise EngineError(view.reason, "unavailable")
+        step = transition(view.phase, command)
+        if isinstance(step, Refusal):
+            raise EngineError(step.reason, "conflict")
+        return view
+
+    def reset(self) -> m.Ack:
+        """Back to idle; a dead loop is restarted first (once, however many resets race)."""
+        with self.lock:
+            if not self.engine.alive:
+                self.engine.restart()
+            return self.engine.request(lambda req: m.Reset(req))
+
+    def estop(self) -> EstopResult:
+        """0 V now, in any phase, without waiting for any other request."""
+        if not self.engine.alive:
+            return EstopResult(False, f"{self.engine.unavailable_reason()}: no backend is open, "
+                               "the arm is not driven (0 V)", None)
+        ack = self.engine.request(lambda req: m.EmergencyStop(req), timeout_s=ESTOP_ACK_TIMEOUT_S)
+        return EstopResult(ack.t is not None, ack.message, ack.t)
+
+    def estop_nowait(self, on_done: Callable[[EstopResult], None] | None = None) -> bool:
+        """Enqueue an e-stop for the loop's next period and return at once (the dashboard's path)."""
+        def answered(ack: m.Ack) -> None:
+            if on_done is not None:
+                on_done(EstopResult(ack.t is not None, ack.message, ack.t))
+
+        return self.engine.send_nowait(lambda req: m.EmergencyStop(req), on_ack=answered)
