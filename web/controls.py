@@ -17,6 +17,7 @@ from typing import Any
 import viser
 
 from flexarm_core import PARAM_SPECS
+from flexarm_core.lifecycle import allowed
 from web.source import MODES, Command, DashboardSource, Mode, Phase, Snapshot
 
 #: After a browser moves a control, snapshot values do not overwrite it for this long (s),
@@ -58,23 +59,18 @@ BUTTONS = ("start", "stop", "reset", "estop", "payload", "reidentify")
 def enabled_controls(phase: Phase, *, operator: bool, backend: str) -> dict[str, bool]:
     """Which controls make sense now. Keys: the :data:`BUTTONS`, ``scenario``, ``mode``,
     ``payload_mass`` and every :data:`PARAM_CONTROLS` key. A viewer gets all False;
-    the emergency stop is always available to an operator."""
-    running = phase == "running"
-    configurable = phase in ("idle", "stopped")
+    the emergency stop is always available to an operator.
+
+    The phase rules are :func:`flexarm_core.lifecycle.transition`'s (the loop and the fake
+    source obey the same table): a control is enabled when its command is accepted and
+    does something in ``phase``; only the backend and the live flag of a slider are added here.
+    """
     simulated = backend == "simulated"
-    state = {
-        "start": phase in ("idle", "stopped"),
-        "stop": running,
-        "reset": phase in ("stopped", "fault"),
-        "estop": True,
-        "payload": running and simulated,
-        "payload_mass": running and simulated,
-        "reidentify": running,
-        "scenario": configurable,
-        "mode": configurable,
-    }
+    state = {name: allowed(phase, name) for name in ("start", "stop", "reset", "estop", "reidentify")}
+    state["payload"] = state["payload_mass"] = allowed(phase, "payload") and simulated
+    state["scenario"] = state["mode"] = allowed(phase, "scenario")  # both choose the next run
     for control in PARAM_CONTROLS:
-        state[control.key] = configurable or (running and control.live)
+        state[control.key] = allowed(phase, "params") and (phase != "running" or control.live)
     return {k: (v and operator) for k, v in state.items()}
 
 

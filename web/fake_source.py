@@ -31,6 +31,7 @@ from flexarm_core import (
     scenario_config,
     simulate,
 )
+from flexarm_core.lifecycle import LifeCommand, Refusal, transition
 from flexarm_core.params import flatten
 from web.source import (
     TELEMETRY_COLUMNS,
@@ -198,43 +199,53 @@ class FakeSource:
 
     def _handle(self, command: Command) -> None:
         kind = command["type"]
+        step = transition(self._phase, _LIFE_COMMAND[kind])  # the loop's rules, not a copy
+        if isinstance(step, Refusal):
+            self._last_error: str | None = step.reason
+            return
         try:
-            if command["type"] == "start" and self._phase in ("idle", "stopped"):
+            if command["type"] == "start":
                 config = apply_overrides(scenario_config(command["scenario"]), flatten(command["params"]))
                 self._scenario, self._mode, self._fault = command["scenario"], command["mode"], None
                 self._session = RunSession(config, seed=self.seed)
                 self._comparison = _fixed_omega0_run(config, self.seed)
                 self._new_run()
-                self._phase, self._start_wall = "running", time.monotonic()
+                self._start_wall = time.monotonic()
                 self._lateness_us.clear()
                 self._missed = 0
-            elif kind == "stop" and self._phase == "running":
-                self._phase = "stopped"
             elif kind == "reset":
-                self._phase, self._fault, self._session, self._comparison = "idle", None, None, None
+                self._fault, self._session, self._comparison = None, None, None
                 self._new_run()
             elif kind == "estop":
-                if self._session is not None:
+                if "close_run" in step.effects and self._session is not None:
                     self._session.emergency_stop()
                     self._session.step()  # 0 V goes out at once, not at the next tick
-                self._phase, self._fault = "fault", "emergency stop"
-            elif command["type"] == "payload" and self._session is not None and self._phase == "running":
+                self._fault = "emergency stop"
+            elif command["type"] == "payload" and self._session is not None:
                 self._session.change_payload(float(command["tip_mass"]))
-            elif kind == "reidentify" and self._session is not None and self._phase == "running":
+            elif kind == "reidentify" and self._session is not None:
                 self._session.reidentify()
             elif command["type"] == "set_params":
                 flat = flatten(command["params"])
-                if self._session is not None and self._phase == "running":
-                    self._session.update_params(flat)
+                if "to_run" in step.effects and self._session is not None:
+                    self._session.update_params(flat)  # that run only, as the server's default scope
                 else:
                     self._pending = apply_overrides(self._pending, flat)
                     self._idle_controller = AdaptiveController(self._pending)
-            elif command["type"] == "select_scenario" and self._phase in ("idle", "stopped"):
+            elif command["type"] == "select_scenario":
                 self._pending = scenario_config(command["scenario"])
                 self._idle_controller = AdaptiveController(self._pending)
                 self._scenario = command["scenario"]
         except (ParamError, KeyError) as exc:  # a rejected command changes nothing
-            self._last_error: str | None = str(exc)
+            self._last_error = str(exc)
+            return
+        self._phase = step.phase
+
+
+_LIFE_COMMAND: dict[str, LifeCommand] = {
+    "start": "start", "stop": "stop", "reset": "reset", "estop": "estop", "payload": "payload",
+    "reidentify": "reidentify", "set_params": "params", "select_scenario": "scenario",
+}
 
 
 def _fixed_omega0_run(config: Config, seed: int) -> dict[str, FloatArray] | None:

@@ -228,7 +228,8 @@ class Lab:
 
     def state(self) -> dict[str, Any]:
         """:meth:`state_model` as the JSON of ``GET /api/state``."""
-        return self.state_model().model_dump(mode="json")
+        # signals stay absent (not null) before the first sample, as clients have always seen
+        return self.state_model().model_dump(mode="json", exclude_unset=True)
 
     def _timing(self, view: LoopView, run_id: str | None) -> Timing | None:
         st = view.status

@@ -51,7 +51,7 @@ class InputCounters(BaseModel):
 
 class LabState(BaseModel):
     """Phase, the newest sample (s, rad, V, N m, rad/s), estimator status, run id, fault reason,
-    loop timing. Signals are null before the first sample."""
+    loop timing. The signal fields are left unset (absent from the JSON) before the first sample."""
 
     phase: Phase
     run_id: str | None

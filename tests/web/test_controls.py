@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from flexarm_core import PARAM_SPECS
+from flexarm_core.lifecycle import Step, transition
 from web.controls import BUTTONS, PARAM_CONTROLS, enabled_controls, nested, nested_value
 from web.source import PHASES
 
@@ -23,7 +24,9 @@ def test_phase_table() -> None:
     assert not running["scenario"] and not running["reset"]
     assert running["controller.outer_pole"] and not running["plant.tip_mass"]
     fault = enabled_controls("fault", operator=True, backend="simulated")
-    assert {k for k, v in fault.items() if v} == {"reset", "estop"}
+    # a latched fault allows a reset, an e-stop and choosing the next run's settings, no run command
+    assert {k for k, v in fault.items() if v} == {"reset", "estop", "scenario", "mode",
+                                                  *(c.key for c in PARAM_CONTROLS)}
     hardware = enabled_controls("running", operator=True, backend="udp-bridge")
     assert not hardware["payload"] and hardware["stop"]
 
@@ -46,3 +49,14 @@ def test_nested_keys_round_trip() -> None:
     params = nested("plant.tip_mass", 0.03)
     assert params == {"plant": {"tip_mass": 0.03}}
     assert nested_value(params, "plant.tip_mass") == 0.03 and nested_value(params, "run.duration") is None
+
+
+@pytest.mark.parametrize("phase", PHASES)
+def test_buttons_follow_the_shared_lifecycle_table(phase: str) -> None:
+    """The controls do not keep rules of their own: a button is enabled exactly when the
+    loop's transition accepts its command in that phase and it does something there."""
+    state = enabled_controls(phase, operator=True, backend="simulated")  # type: ignore[arg-type]
+    for name in ("start", "stop", "reset", "estop", "payload", "reidentify"):
+        step = transition(phase, name)  # type: ignore[arg-type]
+        expected = isinstance(step, Step) and not step.does_nothing(phase)  # type: ignore[arg-type]
+        assert state[name] == expected, (phase, name, step)
