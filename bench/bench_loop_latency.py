@@ -1,11 +1,14 @@
 """Loop lateness of the 2 ms control loop: ours (a SCHED_FIFO child process, sleep + spin)
-against the same loop run as a thread inside the server process.
+against the same loop run as a thread inside the server process, and the CPU each costs.
 
-For each loop it measures lateness against absolute deadlines (p50, p99, p99.9, max in µs)
-and missed periods, idle and while a load generator (a separate process) sends 50 HTTP
+For each loop it measures lateness against absolute deadlines (p50, p99, p99.9, max in µs),
+missed periods and the loop's own CPU time over the window (utime + stime from /proc, as a
+percentage of one core), idle and while a load generator (a separate process) sends 50 HTTP
 requests/s to the API and keeps 5 WS /api/stream clients connected. The API server is a
 real uvicorn on 127.0.0.1 in this process, so the thread alternatives share its
-interpreter lock exactly as they would in production.
+interpreter lock exactly as they would in production. The loop process runs with the
+adaptive spin (sized from its measured sleep overshoot) and, for comparison in the same
+run, with the fixed 1 ms spin; the idle loop's CPU (no run) is printed as the idle floor.
 
     python bench/bench_loop_latency.py --seconds 60
 """
@@ -15,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import multiprocessing as mp
+import os
 import socket
 import sys
 import tempfile
@@ -30,6 +34,8 @@ import uvicorn
 
 from flexarm_core import Config, RunSession, apply_overrides
 from server.api.app import create_app
+from server.rt import messages as m
+from server.rt.engine import Engine
 from server.rt.pacer import Pacer
 from server.settings import Settings
 
@@ -101,6 +107,32 @@ class Load:
             self.proc.kill()
 
 
+# ---- CPU ---------------------------------------------------------------------------------------
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of ``pid`` in s (fields 14 and 15 of /proc/<pid>/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class CpuWindow:
+    """CPU of ``pid`` over a ``with`` block, as a percentage of one core."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+
+    def __enter__(self) -> CpuWindow:
+        self.cpu0, self.wall0 = cpu_seconds(self.pid), time.monotonic()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.percent = 100 * (cpu_seconds(self.pid) - self.cpu0) / (time.monotonic() - self.wall0)
+
+
+def machine_load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"load average {one:.1f} (1 min), {five:.1f} (5 min) on {os.cpu_count()} CPUs"
+
+
 # ---- the loops under test -------------------------------------------------------------------
 def thread_loop(seconds: float, sample_time: float, *, spin_s: float) -> dict[str, Any]:
     """The same RunSession, paced by the same Pacer, as a thread in the server process."""
@@ -109,12 +141,14 @@ def thread_loop(seconds: float, sample_time: float, *, spin_s: float) -> dict[st
 
     def body() -> None:
         session = RunSession(config, seed=0)
-        pacer = Pacer(sample_time, spin_s=spin_s)
+        pacer = Pacer(sample_time, spin_s=spin_s, adaptive=False)
         end = time.monotonic() + seconds
+        cpu0, wall0 = time.thread_time(), time.monotonic()
         while time.monotonic() < end:
             pacer.wait()
             session.step()
         result.update(pacer.run_stats.figures().as_dict())
+        result["cpu_percent"] = 100 * (time.thread_time() - cpu0) / (time.monotonic() - wall0)
 
     worker = threading.Thread(target=body, name="thread-loop")
     worker.start()
@@ -126,15 +160,18 @@ def _floor_main(seconds: float, sample_time: float, spin_s: float, out: Any) -> 
     from server.rt.pacer import request_realtime
 
     request_realtime(priority=50, cpu=None)
-    pacer = Pacer(sample_time, spin_s=spin_s)
+    pacer = Pacer(sample_time, spin_s=spin_s, adaptive=False)
     end = time.monotonic() + seconds
+    cpu0, wall0 = time.process_time(), time.monotonic()
     while time.monotonic() < end:
         pacer.wait()
-    out.put(pacer.run_stats.figures().as_dict())
+    figures = pacer.run_stats.figures().as_dict()
+    figures["cpu_percent"] = 100 * (time.process_time() - cpu0) / (time.monotonic() - wall0)
+    out.put(figures)
 
 
 def floor_loop(seconds: float, sample_time: float, *, spin_s: float) -> dict[str, Any]:
-    """The machine's floor: the bare pacer, no control work, in a SCHED_FIFO process."""
+    """The machine's floor: the bare pacer (fixed spin), no control work, in a SCHED_FIFO process."""
     ctx = mp.get_context("spawn")
     out = ctx.Queue()
     proc = ctx.Process(target=_floor_main, args=(seconds, sample_time, spin_s, out))
@@ -145,13 +182,46 @@ def floor_loop(seconds: float, sample_time: float, *, spin_s: float) -> dict[str
 
 
 def child_loop(client: httpx.Client, seconds: float) -> dict[str, Any]:
-    """Ours: a realtime run in the loop process, timed by the loop itself."""
+    """Ours: a realtime run in the server's loop process (adaptive spin), timed by the loop itself."""
+    pid = client.get("/api/health").json()["loop_pid"]
     run_id = client.post("/api/run/start", json={"duration_s": seconds + 30}).json()["run_id"]
-    time.sleep(seconds)  # measuring for a fixed window, not waiting for a condition
+    with CpuWindow(pid) as cpu:
+        time.sleep(seconds)  # measuring for a fixed window, not waiting for a condition
     client.post("/api/run/stop")
     timing: dict[str, Any] = client.get(f"/api/runs/{run_id}").json()["timing"]
     client.post("/api/run/reset")
-    return timing
+    return {**timing, "cpu_percent": cpu.percent}
+
+
+def engine_loop(seconds: float, sample_time: float, *, spin_s: float, adaptive: bool) -> dict[str, Any]:
+    """The same loop process, spawned on its own with the spin chosen here (fixed or adaptive)."""
+    ended: list[m.RunEnded] = []
+    engine = Engine(m.LoopSpec(sample_time_s=sample_time, spin_s=spin_s, adaptive_spin=adaptive),
+                    on_rows=lambda serial, rows: None, on_run_ended=ended.append)
+    engine.start()
+    try:
+        config = apply_overrides(Config(), {"run.duration": seconds + 30, "run.sample_time": sample_time})
+        engine.request(lambda req: m.Start(req, 1, config, "realtime", 0, m.BackendSpec()), timeout_s=10)
+        assert engine.pid is not None
+        with CpuWindow(engine.pid) as cpu:
+            time.sleep(seconds)  # a measurement window
+        engine.request(lambda req: m.Stop(req))
+        deadline = time.monotonic() + 30
+        while not ended and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        engine.stop()
+    timing = ended[0].timing
+    assert timing is not None
+    return {**timing, "cpu_percent": cpu.percent}
+
+
+def idle_cpu(client: httpx.Client, seconds: float) -> float:
+    """CPU of the server's loop process with no run (the idle floor), % of a core."""
+    pid = client.get("/api/health").json()["loop_pid"]
+    with CpuWindow(pid) as cpu:
+        time.sleep(seconds)  # a measurement window
+    return cpu.percent
 
 
 # ---- main -----------------------------------------------------------------------------------
@@ -175,13 +245,17 @@ def main() -> int:
     scheduler = client.get("/api/health").json()["scheduler"]
 
     cases = {
-        "ours: child process, sleep+spin": lambda: child_loop(client, args.seconds),
+        "ours: child process, adaptive spin": lambda: child_loop(client, args.seconds),
+        "loop process, fixed 1 ms spin": lambda: engine_loop(args.seconds, args.sample_time,
+                                                             spin_s=settings.spin_s, adaptive=False),
         "thread in server, plain sleep": lambda: thread_loop(args.seconds, args.sample_time, spin_s=0.0),
         "thread in server, sleep+spin": lambda: thread_loop(args.seconds, args.sample_time,
                                                             spin_s=settings.spin_s),
         "floor: bare pacer, FIFO process": lambda: floor_loop(args.seconds, args.sample_time,
                                                               spin_s=settings.spin_s),
     }
+    load_before = machine_load()
+    idle_floor = {"idle": idle_cpu(client, min(args.seconds, 10.0))}
     rows = []
     for load in (False, True):
         for name, measure in cases.items():
@@ -193,21 +267,31 @@ def main() -> int:
                 figures, rate = measure(), "-"
             rows.append((name, "loaded" if load else "idle", figures, rate))
             print(f"  done: {name} ({rows[-1][1]})", file=sys.stderr, flush=True)
+        if load:
+            with Load(url, ws_url):
+                idle_floor["loaded"] = idle_cpu(client, min(args.seconds, 10.0))
+    load_after = machine_load()
     client.close()
     server.should_exit = True
 
     ours = {cond: fig for name, cond, fig, _ in rows if name.startswith("ours")}
     print(f"\nloop lateness, {args.seconds:g} s per case at Ts = {args.sample_time * 1e3:g} ms; "
           f"loop process: {scheduler}; load: {REQUESTS_PER_S} req/s + {STREAM_CLIENTS} stream clients\n")
-    header = (f"{'loop':34} {'cond':7} {'periods':>8} {'missed':>6} {'p50 µs':>8} {'p99 µs':>8} "
-              f"{'p99.9 µs':>9} {'max µs':>9} {'p99 ratio':>9}  achieved load")
+    print(f"machine: {load_before} before, {load_after} after (shared machines inflate the tails)\n")
+    header = (f"{'loop':36} {'cond':7} {'periods':>8} {'missed':>6} {'p50 µs':>8} {'p99 µs':>8} "
+              f"{'p99.9 µs':>9} {'max µs':>9} {'p99 ratio':>9} {'CPU %':>6}  achieved load")
     print(header)
     print("-" * len(header))
     for name, cond, fig, rate in rows:
         ratio = fig["p99_us"] / max(ours[cond]["p99_us"], 1.0)
-        print(f"{name:34} {cond:7} {fig['periods']:8d} {fig['missed']:6d} {fig['p50_us']:8.0f} "
-              f"{fig['p99_us']:8.0f} {fig['p999_us']:9.0f} {fig['max_us']:9.0f} {ratio:8.1f}x  {rate}")
-    print("\np99 ratio = p99 of that loop / p99 of ours under the same condition "
+        print(f"{name:36} {cond:7} {fig['periods']:8d} {fig['missed']:6d} {fig['p50_us']:8.0f} "
+              f"{fig['p99_us']:8.0f} {fig['p999_us']:9.0f} {fig['max_us']:9.0f} {ratio:8.1f}x "
+              f"{fig['cpu_percent']:6.1f}  {rate}")
+    for cond, percent in idle_floor.items():
+        print(f"{'idle floor: loop process, no run':36} {cond:7} {'':>8} {'':>6} {'':>8} {'':>8} {'':>9} "
+              f"{'':>9} {'':>9} {percent:6.1f}")
+    print("\nCPU % = the loop's own CPU time over the window / the window, in % of one core.")
+    print("p99 ratio = p99 of that loop / p99 of ours under the same condition "
           "(histogram resolution 1 µs; ours is floored at 1 µs for the ratio).\n"
           "floor = what this machine gives any SCHED_FIFO process with no work at all: lateness\n"
           "at or near it is the kernel's and the hypervisor's, not the loop's.")
