@@ -7,8 +7,8 @@ percentage of one core), idle and while a load generator (a separate process) se
 requests/s to the API and keeps 5 WS /api/stream clients connected. The API server is a
 real uvicorn on 127.0.0.1 in this process, so the thread alternatives share its
 interpreter lock exactly as they would in production. The loop process runs with the
-adaptive spin (sized from its measured sleep overshoot) and, for comparison in the same
-run, with the fixed 1 ms spin; the idle loop's CPU (no run) is printed as the idle floor.
+fixed 1 ms spin (the default) and, for comparison in the same run, with the adaptive spin
+(sized from its measured sleep overshoot); the idle loop's CPU (no run) is the idle floor.
 
     python bench/bench_loop_latency.py --seconds 60
 """
@@ -182,7 +182,7 @@ def floor_loop(seconds: float, sample_time: float, *, spin_s: float) -> dict[str
 
 
 def child_loop(client: httpx.Client, seconds: float) -> dict[str, Any]:
-    """Ours: a realtime run in the server's loop process (adaptive spin), timed by the loop itself."""
+    """Ours: a realtime run in the server's loop process (default spin), timed by the loop itself."""
     pid = client.get("/api/health").json()["loop_pid"]
     run_id = client.post("/api/run/start", json={"duration_s": seconds + 30}).json()["run_id"]
     with CpuWindow(pid) as cpu:
@@ -245,9 +245,9 @@ def main() -> int:
     scheduler = client.get("/api/health").json()["scheduler"]
 
     cases = {
-        "ours: child process, adaptive spin": lambda: child_loop(client, args.seconds),
-        "loop process, fixed 1 ms spin": lambda: engine_loop(args.seconds, args.sample_time,
-                                                             spin_s=settings.spin_s, adaptive=False),
+        "ours: child process, fixed 1 ms spin": lambda: child_loop(client, args.seconds),
+        "loop process, adaptive spin": lambda: engine_loop(args.seconds, args.sample_time,
+                                                           spin_s=settings.spin_s, adaptive=True),
         "thread in server, plain sleep": lambda: thread_loop(args.seconds, args.sample_time, spin_s=0.0),
         "thread in server, sleep+spin": lambda: thread_loop(args.seconds, args.sample_time,
                                                             spin_s=settings.spin_s),

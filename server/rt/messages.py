@@ -36,7 +36,9 @@ class LoopSpec:
 
     sample_time_s: float = 2e-3
     spin_s: float = 1e-3  # spin at most this long before each deadline (capped at half the period); 0 = plain sleep
-    adaptive_spin: bool = True  # size the spin from the measured sleep overshoot (server.rt.pacer)
+    # size the spin from the measured sleep overshoot (server.rt.pacer). Off by default: on the
+    # shared 2-core VM it saved ~10 % of a core but let the loaded p99 reach 279 µs (fixed: 1 µs)
+    adaptive_spin: bool = False
     rt_priority: int = 50  # SCHED_FIFO priority; 0 = do not ask
     cpu: int | None = None  # pin the loop to this CPU
     watchdog_periods: int = 5  # consecutive bad periods before the loop faults

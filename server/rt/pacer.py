@@ -7,9 +7,11 @@ holds the wake-up to microseconds. A period woken more than one period late is
 *missed*: the pacer skips ahead to the next deadline still in the future (as
 ros2_control's manager does) instead of running a burst of catch-up periods.
 
-The spin costs CPU (a 1 ms spin in a 2 ms period is half a core), so by default it is
-*adaptive*: the pacer measures how far each sleep overshoots its target and spins only a
-high percentile of the recent overshoot plus a margin, capped at ``spin_s``.
+The spin costs CPU (a 1 ms spin in a 2 ms period is half a core), so it can be made
+*adaptive* (``adaptive=True``): the pacer measures how far each sleep overshoots its target
+and spins only a high percentile of the recent overshoot plus a margin, capped at ``spin_s``.
+It is off by default: measured on a heavily shared VM it saved little CPU and lost the p99
+under load (bench/bench_loop_latency.py prints both side by side).
 """
 
 from __future__ import annotations
@@ -55,10 +57,10 @@ class Pacer:
         300 us spin; with 1 ms the p99 is ~10 us (bench/bench_loop_latency.py).
     adaptive : bool, keyword-only
         Size the spin from the measured sleep overshoot (see the module docstring), at most
-        ``spin_s``; False spins ``spin_s`` every period (the comparison in the bench).
+        ``spin_s``; False (default) spins ``spin_s`` every period.
     """
 
-    def __init__(self, period_s: float, *, spin_s: float = 1e-3, adaptive: bool = True) -> None:
+    def __init__(self, period_s: float, *, spin_s: float = 1e-3, adaptive: bool = False) -> None:
         self.period_ns = round(period_s * 1e9)
         self._spin_request_ns = round(spin_s * 1e9)
         self.adaptive = adaptive and spin_s > 0

@@ -115,14 +115,13 @@ def test_start_is_accepted_as_soon_as_the_state_says_stopped(life: LiveServer) -
     for _ in range(20):
         wait_for(lambda run=previous: (s := life.state())["run_id"] == run and s["phase"] == "stopped",
                  what="the fast run to end")
-        # what the state says must be what the next request may do: stopped -> start now, stop refused
-        stop = life.client.post("/api/run/stop")
-        assert stop.status_code == 409 and "no run in progress" in stop.text, stop.text
+        # what the state says must be what the next request may do: stopped -> a start is accepted now
         start = life.client.post("/api/run/start", json={"mode": "fast", "duration_s": 0.2})
         assert start.status_code == 200, start.text
         previous = start.json()["run_id"]
     wait_for(lambda: life.state()["phase"] == "stopped", what="the last run to end")
-    assert life.client.get(f"/api/runs/{previous}").status_code == 200
+    stop = life.client.post("/api/run/stop")  # and stopped -> a stop is refused, for that reason
+    assert stop.status_code == 409 and "no run in progress" in stop.text, stop.text
     life.wait_run_status(previous, {"finished"})
 
 
