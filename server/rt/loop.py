@@ -214,6 +214,7 @@ class ControlLoop:
             self.last_voltage = 0.0
         event: m.RunEnded | None = None
         if "close_run" in step.effects and session is not None and backend is not None:
+            self._publish(with_stats=True)  # the run's final counters, while its backend is still known
             self.session = self.backend = None
             with contextlib.suppress(Exception):
                 backend.close()  # hardware: 0 V and amplifier disabled
