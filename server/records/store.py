@@ -99,18 +99,37 @@ class RunStore:
             raise UnknownRunError(run_id)
         return self.runs_dir / run_id
 
-    def create(self, run_id: str, *, metadata: dict[str, Any], params: dict[str, Any]) -> RunWriter:
-        """Make the run's directory; it becomes visible (renamed into place) with all files valid."""
-        staging = self.runs_dir / f".{run_id}.new"
+    def staging_dir(self, run_id: str) -> Path:
+        """Where ``run_id`` is built before it is published (hidden: :meth:`page` skips it)."""
+        return self.runs_dir / f".{run_id}.new"
+
+    def create(self, run_id: str, *, metadata: dict[str, Any], params: dict[str, Any],
+               publish: bool = True) -> RunWriter:
+        """Make the run's directory; it becomes visible (renamed into place) with all files valid.
+
+        With ``publish=False`` the writer writes into the hidden staging directory and the run
+        appears only on :meth:`publish` (a record that must never be seen half-written: a
+        headless experiment, which a cancelled job may leave behind)."""
+        staging = self.staging_dir(run_id)
         staging.mkdir()
         write_json_atomic(staging / "params.json", params)
         write_json_atomic(staging / "param_log.json", [])
         write_json_atomic(staging / "metadata.json", {"id": run_id, "created": utc_now(), **metadata})
         (staging / SAMPLES).touch()
+        if not publish:
+            return RunWriter(staging)
+        return RunWriter(self.publish(run_id))
+
+    def publish(self, run_id: str) -> Path:
+        """Rename the staged ``run_id`` into place (atomic); returns its directory."""
         final = self.runs_dir / run_id
-        os.replace(staging, final)
+        os.replace(self.staging_dir(run_id), final)
         fsync_dir(self.runs_dir)
-        return RunWriter(final)
+        return final
+
+    def discard_staged(self, run_id: str) -> None:
+        """Remove a staged, never published ``run_id`` (nothing if there is none)."""
+        shutil.rmtree(self.staging_dir(run_id), ignore_errors=True)
 
     def delete(self, run_id: str) -> None:
         shutil.rmtree(self._dir(run_id))
@@ -129,19 +148,29 @@ class RunStore:
                 marked.append(meta["id"])
         return marked
 
-    def list(self) -> list[dict[str, Any]]:
-        """Metadata of every run, oldest first."""
-        out = []
-        for directory in sorted(self.runs_dir.iterdir()):
-            if directory.name.startswith(".") or not _RUN_ID.match(directory.name):
-                continue
-            try:
-                meta = read_json(directory / "metadata.json")
-            except (OSError, ValueError):
-                continue
+    def ids(self) -> list[str]:
+        """Ids of every run directory, newest first, from the names alone (no file is opened).
+
+        Ids start with the UTC start time, so name order is time order; a name that is a
+        symlink is left out (it may point anywhere)."""
+        with os.scandir(self.runs_dir) as entries:
+            names = [e.name for e in entries
+                     if _RUN_ID.match(e.name) and not e.is_symlink() and e.is_dir(follow_symlinks=False)]
+        return sorted(names, reverse=True)
+
+    def metadata(self, run_id: str) -> dict[str, Any] | None:
+        """The run's metadata with its current sample count, or None if it cannot be read."""
+        directory = self.runs_dir / run_id
+        try:
+            meta: dict[str, Any] = read_json(directory / "metadata.json")
             meta["samples"] = (directory / SAMPLES).stat().st_size // ROW_BYTES
-            out.append(meta)
-        return out
+        except (OSError, ValueError):
+            return None
+        return meta
+
+    def list(self) -> list[dict[str, Any]]:
+        """Metadata of every run, oldest first (reads every record: for start-up, not per request)."""
+        return [m for m in map(self.metadata, reversed(self.ids())) if m is not None]
 
     def get(self, run_id: str) -> dict[str, Any]:
         """Metadata, summary (None while running), parameters and the parameter-change log."""
@@ -163,6 +192,10 @@ class RunStore:
         data = np.frombuffer(raw[:usable], dtype="<f8").reshape(-1, len(COLUMNS))
         return {name: data[:, i].copy() for i, name in enumerate(COLUMNS)}
 
+    def samples_path(self, run_id: str) -> Path:
+        """The run's ``samples.f64`` (read it with :func:`server.records.reader.iter_rows`)."""
+        return self._dir(run_id) / SAMPLES
+
     def csv(self, run_id: str) -> str:
-        """The data as the CLI writes it (:func:`flexarm_core.record.to_csv`)."""
+        """The data as the CLI writes it (:func:`flexarm_core.record.to_csv`); the API streams instead."""
         return to_csv(self.columns(run_id))

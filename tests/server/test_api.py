@@ -68,7 +68,7 @@ def test_fast_run_is_recorded_like_the_offline_simulation(live: LiveServer) -> N
     assert tuple(rows[0]) == COLUMNS
     data = np.array(rows[1:], dtype=float)
     np.testing.assert_array_equal(data[:, COLUMNS.index("u")], reference.columns["u"])
-    assert run_id in {r["id"] for r in live.client.get("/api/runs").json()}
+    assert run_id in {r["id"] for r in live.client.get("/api/runs").json()["runs"]}
 
 
 def test_realtime_run_streams_takes_params_and_stops(live: LiveServer) -> None:

@@ -73,7 +73,7 @@ def _plant_outside_record(data_dir: Path, tmp_path: Path) -> tuple[str, str]:
 
 def test_api_serves_nothing_outside_the_data_dir(live: LiveServer, tmp_path: Path) -> None:
     linked, leaky = _plant_outside_record(live.settings.data_dir, tmp_path)
-    listed = {r["id"] for r in live.client.get("/api/runs").json()}
+    listed = {r["id"] for r in live.client.get("/api/runs", params={"limit": 1000}).json()["runs"]}
     assert linked not in listed and leaky not in listed
     for run_id in (linked, leaky):
         assert live.client.get(f"/api/runs/{run_id}").status_code == 404

@@ -1,5 +1,10 @@
 """GET /api/runs, /api/runs/{id}, /api/runs/{id}/data.csv: the recorded runs.
 
+The list is paginated, newest first, and a page reads only its own records' metadata
+(order comes from the directory names, which start with the UTC start time). The CSV
+streams from the sample file in fixed-size blocks formatted on a worker thread, so a
+download costs constant memory and never blocks the event loop.
+
 Ids are checked against the store's pattern (a 422 names ``run_id``), then the run's
 directory and the files read are checked to resolve inside the data directory
 (:mod:`server.records.paths`), so neither ``..`` nor a symlink serves anything else.
@@ -9,12 +14,14 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter, HTTPException, Query
 from fastapi import Path as PathParam
-from fastapi.responses import PlainTextResponse
+from fastapi.responses import StreamingResponse
 
+from flexarm_core import COLUMNS
 from server.api.errors import LabDep
 from server.lab import Lab
+from server.records.csvtext import iter_csv
 from server.records.paths import RUN_ID_PATTERN, PathEscapeError, run_path
 from server.records.store import SAMPLES, UnknownRunError
 
@@ -23,6 +30,8 @@ router = APIRouter(prefix="/api/runs", tags=["runs"])
 RunId = Annotated[str, PathParam(pattern=RUN_ID_PATTERN, description="e.g. 20240131T120000-1a2b3c",
                                  examples=["20240131T120000-1a2b3c"])]
 RECORD_FILES = ("metadata.json", "params.json", "param_log.json", "summary.json", SAMPLES)
+DEFAULT_LIMIT = 100
+MAX_LIMIT = 1000  # ~0.6 MB of metadata per page
 
 
 def _not_found(run_id: str) -> HTTPException:
@@ -43,9 +52,17 @@ def _check(lab: Lab, run_id: str, *files: str) -> None:
 
 
 @router.get("")
-def list_runs(lab: LabDep) -> list[dict[str, Any]]:
-    """Metadata of every recorded run, oldest first (also those of earlier server processes)."""
-    return [meta for meta in lab.store.list() if _inside(lab, str(meta.get("id", "")), "metadata.json", SAMPLES)]
+def list_runs(lab: LabDep,
+              limit: Annotated[int, Query(ge=1, le=MAX_LIMIT, description="runs per page")] = DEFAULT_LIMIT,
+              offset: Annotated[int, Query(ge=0, description="runs to skip, newest first")] = 0,
+              ) -> dict[str, Any]:
+    """``{"runs": [metadata, ...], "total", "limit", "offset"}``: newest first, also runs of earlier
+    server processes. The next page is at ``offset + limit`` while that is below ``total``."""
+    ids = lab.store.ids()
+    page = [lab.store.metadata(run_id) for run_id in ids[offset:offset + limit]
+            if _inside(lab, run_id, "metadata.json", SAMPLES)]
+    return {"runs": [meta for meta in page if meta is not None], "total": len(ids),
+            "limit": limit, "offset": offset}
 
 
 @router.get("/{run_id}")
@@ -59,13 +76,16 @@ def get_run(run_id: RunId, lab: LabDep) -> dict[str, Any]:
         raise _not_found(run_id) from None
 
 
-@router.get("/{run_id}/data.csv", response_class=PlainTextResponse)
-def get_data(run_id: RunId, lab: LabDep) -> PlainTextResponse:
-    """The sampled data, columns as the CLI's CSV (flexarm_core.record.COLUMNS)."""
+@router.get("/{run_id}/data.csv", response_class=StreamingResponse,
+            responses={200: {"content": {"text/csv": {}}}})
+def get_data(run_id: RunId, lab: LabDep) -> StreamingResponse:
+    """The sampled data with a header of flexarm_core.record.COLUMNS; values as ``%.17g``, which
+    parses back to the recorded float64 exactly. A live run gives the rows recorded so far."""
     _check(lab, run_id, "metadata.json", SAMPLES)
     try:
-        text = lab.store.csv(run_id)
+        path = lab.store.samples_path(run_id)
     except UnknownRunError:
         raise _not_found(run_id) from None
-    return PlainTextResponse(text, media_type="text/csv",
+    # a sync iterator: Starlette advances it on its thread pool, one block per step
+    return StreamingResponse(iter_csv(path, columns=COLUMNS), media_type="text/csv",
                              headers={"Content-Disposition": f'attachment; filename="{run_id}.csv"'})
