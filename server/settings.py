@@ -45,6 +45,11 @@ class Settings(BaseSettings):
     loop_cpu: int | None = Field(default=None, ge=0, description="pin the loop process to this CPU")
     watchdog_periods: int = Field(default=5, ge=1, le=1000, description="bad periods before the loop faults")
     experiment_workers: int = Field(default=1, ge=1, le=64, description="processes for POST /api/experiments")
+    job_max_samples: int = Field(
+        default=25_000_000, ge=1,
+        description="work budget of one job (POST /api/experiments, /api/sweeps): samples summed over its runs")
+    job_max_disk_bytes: int = Field(
+        default=1 << 30, ge=0, description="disk budget of one experiments job: bytes its run records take")
     stream_rate_hz: float = Field(default=50.0, gt=0, le=500, description="default WS /api/stream rate, Hz")
     operator_token: SecretStr | None = Field(
         default=None, min_length=MIN_TOKEN_CHARS,

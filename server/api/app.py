@@ -13,10 +13,10 @@ from starlette.concurrency import run_in_threadpool
 from server.api.abort import ConnectionAbort
 from server.api.auth import TokenChecker
 from server.api.limits import BodySizeLimit
-from server.api.routers import experiments, health, params, run, runs, scenarios, state, stream, sweeps
+from server.api.routers import experiments, health, jobs, params, run, runs, scenarios, state, stream, sweeps
 from server.api.validation import validation_error
 from server.dashboard import start_dashboard_if_available, stop_dashboard
-from server.experiments import make_pool
+from server.jobs.manager import JobManager
 from server.lab import Lab
 from server.settings import Settings
 
@@ -34,13 +34,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lab = Lab(settings)
         await run_in_threadpool(lab.start)
         app.state.lab = lab
-        app.state.experiment_pool = make_pool(settings.experiment_workers)
+        app.state.jobs = JobManager(settings.data_dir, max_running=settings.experiment_workers)
         app.state.dashboard = start_dashboard_if_available(lab, settings)
         try:
             yield
         finally:
             stop_dashboard(app.state.dashboard)
-            app.state.experiment_pool.shutdown(wait=False, cancel_futures=True)
+            await run_in_threadpool(app.state.jobs.close)
             await run_in_threadpool(lab.stop)
 
     app = FastAPI(
@@ -54,7 +54,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodySizeLimit)
     app.add_middleware(ConnectionAbort)  # outermost: sees the server's own send
     app.add_exception_handler(RequestValidationError, validation_error)
-    for module in (health, state, params, scenarios, run, runs, experiments, sweeps, stream):
+    for module in (health, state, params, scenarios, run, runs, experiments, sweeps, jobs, stream):
         app.include_router(module.router)
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)

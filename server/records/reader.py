@@ -38,7 +38,7 @@ def iter_rows(samples_path: Path, *, columns: int, chunk_rows: int = 65536) -> I
         while rows_left > 0:
             n = min(chunk_rows, rows_left)
             block = np.empty((n, columns), dtype="<f8")
-            got = fh.readinto(memoryview(block).cast("B"))
+            got = fh.readinto(block.data.cast("B"))
             whole = (got or 0) // row_bytes
             if whole < n:  # the file shrank under us (replaced or truncated): stop at what is whole
                 if whole:

@@ -1,31 +1,31 @@
-"""POST /api/experiments: a batch of headless fast runs in worker processes."""
+"""POST /api/experiments: a batch of headless fast runs, as a job (GET /api/jobs/{id})."""
 
 from __future__ import annotations
 
-import asyncio
-import functools
-from typing import Any
-
 from fastapi import APIRouter, Request
+from fastapi.responses import JSONResponse
 
 from flexarm_core import ParamError
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
 from server.api.models import ExperimentSpec
+from server.api.routers.jobs import accepted, budget_refused, jobs_of, queue_full
 from server.configs import build_config
-from server.experiments import run_experiment
-from server.jsonsafe import json_safe
+from server.jobs.budget import BudgetError, check_experiments
+from server.jobs.manager import JobQueueFullError
+from server.records.store import new_run_id
 
 router = APIRouter(prefix="/api", tags=["experiments"], dependencies=[OPERATOR])
 MAX_EXPERIMENTS = 200
 
 
-@router.post("/experiments")
-async def experiments(specs: list[ExperimentSpec], request: Request,
-                      lab: LabDep) -> list[dict[str, Any]]:
-    """Run each {scenario, params, seed, duration_s} headless (fast mode, simulated arm) and
-    return their summaries in order, each with the id of its run record. All are validated
-    before any runs: a bad one is a 422 naming its index and field."""
+@router.post("/experiments", status_code=202, responses={202: {"description": "the job, queued"}})
+def experiments(specs: list[ExperimentSpec], request: Request, lab: LabDep) -> JSONResponse:
+    """Run each {scenario, params, seed, duration_s} headless (fast mode, simulated arm) as one job:
+    202 with the job (``Location: /api/jobs/{id}``); its result is the list of summaries in order,
+    each with the id of its run record. All are validated, and the job checked against the work
+    budget (samples) and the disk budget (bytes recorded), before anything runs: a bad spec is a
+    422 naming its index and field, a job over a budget a 422 naming the budget and its limit."""
     if len(specs) > MAX_EXPERIMENTS:
         raise param_error(ParamError("body", f"at most {MAX_EXPERIMENTS} experiments per request, got {len(specs)}"))
     configs = []
@@ -35,9 +35,22 @@ async def experiments(specs: list[ExperimentSpec], request: Request,
                                         duration_s=spec.duration_s))
         except ParamError as exc:
             raise param_error(exc, where=f"body[{i}]") from None
-    pool = request.app.state.experiment_pool
-    loop = asyncio.get_running_loop()
-    jobs = [loop.run_in_executor(pool, functools.partial(
-        run_experiment, str(lab.store.data_dir), config, scenario=spec.scenario, seed=spec.seed))
-        for spec, config in zip(specs, configs, strict=True)]
-    return [json_safe(r) for r in await asyncio.gather(*jobs)]
+    try:
+        check_experiments(configs, max_samples=lab.settings.job_max_samples,
+                          max_disk_bytes=lab.settings.job_max_disk_bytes)
+    except BudgetError as exc:
+        raise budget_refused(exc) from None
+    run_ids: list[str] = []
+    while len(run_ids) < len(configs):  # 3 random bytes per second: make sure 200 differ
+        run_id = new_run_id()
+        if run_id not in run_ids:
+            run_ids.append(run_id)
+    manager = jobs_of(request)
+    runs = [(run_id, config, spec.scenario, spec.seed)
+            for run_id, config, spec in zip(run_ids, configs, specs, strict=True)]
+    try:
+        job = manager.submit("experiments", {"data_dir": str(lab.store.data_dir), "runs": runs},
+                             total=len(runs), run_ids=run_ids)
+    except JobQueueFullError as exc:
+        raise queue_full(exc) from None
+    return accepted(job)

@@ -1,21 +1,22 @@
-"""POST /api/sweeps: Monte Carlo sweeps on the vectorised batch engine (the engine of ``flexarm sweep``)."""
+"""POST /api/sweeps: Monte Carlo sweeps on the vectorised batch engine (that of ``flexarm sweep``), as jobs."""
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
-import functools
-from typing import Any, Literal
+from typing import Literal
 
 from fastapi import APIRouter, Request
+from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 
-from flexarm_core import PARAM_SPECS, ParamError
+from flexarm_core import PARAM_SPECS, Config, ParamError
 from flexarm_core.params import PayloadParams
-from flexarm_core.sweep import SWEEP_FIELDS, grid_points, random_points, run_sweep, summarize_sweep
+from flexarm_core.sweep import SweepPoint, grid_points, random_points, sweep_config
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
-from server.jsonsafe import json_safe
+from server.api.routers.jobs import accepted, budget_refused, jobs_of, queue_full
+from server.jobs.budget import BudgetError, check_sweep
+from server.jobs.manager import JobQueueFullError
 
 router = APIRouter(prefix="/api", tags=["experiments"], dependencies=[OPERATOR])
 MAX_RUNS = 20_000  # ~20 s on this 2-core machine (bench/RESULTS.md: ~1,000 runs/s)
@@ -34,37 +35,57 @@ class SweepRequest(BaseModel):
     rows: bool = Field(default=True, description="return one row per run (else only the summary)")
 
 
-@router.post("/sweeps")
-async def sweeps(body: SweepRequest, request: Request, lab: LabDep) -> dict[str, Any]:
-    """Run the sweep headless on the worker pool; returns ``{"fields", "rows", "summary"}``.
+def _points(body: SweepRequest, base: Config) -> list[SweepPoint]:
+    """The runs of ``body``, after checking every value they can take (ParamError names it).
+
+    The check runs on the grid of distinct values (for ``random``: the ends of each range,
+    which bound every draw) before anything is drawn, so a range like +-1e308 is a 422, not
+    an overflow in the draw."""
+    if body.random is None:
+        n = len(body.omega0) * len(body.omega0_initial) * len(body.noise_scale) * len(body.methods) * body.seeds
+        if n > MAX_RUNS:
+            raise ParamError("body", f"the grid has {n} runs; at most {MAX_RUNS} per request")
+
+    def ends(values: list[float]) -> list[float]:
+        return values if body.random is None else [min(values), max(values)]
+
+    spec = PARAM_SPECS["controller.omega0_initial"]
+    for p in grid_points(ends(body.omega0), ends(body.omega0_initial), ends(body.noise_scale), body.methods,
+                         range(1)):
+        sweep_config(base, p)  # omega0 and noise: the sweep's own checks
+        spec.parse(p.omega0_initial)  # the guess has the controller's range
+    if body.random is not None:
+        return random_points(
+            body.random, omega0=(min(body.omega0), max(body.omega0)),
+            omega0_initial=(min(body.omega0_initial), max(body.omega0_initial)),
+            noise_scale=(min(body.noise_scale), max(body.noise_scale)), methods=list(body.methods),
+        )  # fmt: skip
+    return grid_points(body.omega0, body.omega0_initial, body.noise_scale, body.methods, range(body.seeds))
+
+
+@router.post("/sweeps", status_code=202, responses={202: {"description": "the job, queued"}})
+def sweeps(body: SweepRequest, request: Request, lab: LabDep) -> JSONResponse:
+    """Run the sweep headless as a job: 202 with the job (``Location: /api/jobs/{id}``); its result
+    is ``{"fields", "rows", "summary"}``. Each run is as long as the current parameters say
+    (run.duration, run.sample_time); the job must fit the work budget (runs x samples per run),
+    else a 422 names the budget and its limit.
 
     Rows have the ``flexarm sweep`` CSV columns. Every run has automatic
     re-identification off (the batch engine has no residual monitor), so a row
     is reproduced exactly by ``flexarm simulate`` with the same settings and seed.
     """
-    if body.random is not None:
-        points = random_points(
-            body.random, omega0=(min(body.omega0), max(body.omega0)),
-            omega0_initial=(min(body.omega0_initial), max(body.omega0_initial)),
-            noise_scale=(min(body.noise_scale), max(body.noise_scale)), methods=list(body.methods),
-        )  # fmt: skip
-    else:
-        n = len(body.omega0) * len(body.omega0_initial) * len(body.noise_scale) * len(body.methods) * body.seeds
-        if n > MAX_RUNS:
-            raise param_error(ParamError("body", f"the grid has {n} runs; at most {MAX_RUNS} per request"))
-        points = grid_points(body.omega0, body.omega0_initial, body.noise_scale, body.methods, range(body.seeds))
-    spec = PARAM_SPECS["controller.omega0_initial"]
-    for p in points:  # the sweep checks omega0 and noise itself; the guess has the controller's range
-        try:
-            spec.parse(p.omega0_initial)
-        except ParamError as exc:
-            raise param_error(exc, where="body.omega0_initial") from None
     base = dataclasses.replace(lab.config, payload=PayloadParams())  # the batch engine has no payload change
-    run = functools.partial(run_sweep, points, base=base, executor=request.app.state.experiment_pool)
     try:
-        result = await asyncio.get_running_loop().run_in_executor(None, run)
+        points = _points(body, base)
     except ParamError as exc:
         raise param_error(exc, where="body") from None
-    return json_safe(
-        {"fields": list(SWEEP_FIELDS), "rows": result.rows() if body.rows else [], "summary": summarize_sweep(result)}
-    )
+    try:
+        check_sweep(len(points), base, max_samples=lab.settings.job_max_samples)
+    except BudgetError as exc:
+        raise budget_refused(exc) from None
+    try:
+        job = jobs_of(request).submit("sweep", {"points": points, "base": base, "rows": body.rows},
+                                      total=len(points))
+    except JobQueueFullError as exc:
+        raise queue_full(exc) from None
+    return accepted(job)

@@ -1,0 +1,73 @@
+"""GET /api/jobs, GET/DELETE /api/jobs/{id}: long work started by POST /api/experiments or /api/sweeps.
+
+A job's body: ``{"id", "kind": "experiments"|"sweep", "state": "queued"|"running"|"done"|
+"failed"|"cancelled", "progress": {"done", "total"}, "created", "started", "ended",
+"result", "error"}``; ``result`` is what the starting request used to return, once done.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi.responses import JSONResponse
+from starlette.concurrency import run_in_threadpool
+
+from server.api.auth import OPERATOR
+from server.jobs.budget import BudgetError
+from server.jobs.manager import Job, JobManager, JobQueueFullError
+
+router = APIRouter(prefix="/api/jobs", tags=["jobs"])
+DEFAULT_LIMIT = 100
+MAX_LIMIT = 1000
+
+
+def jobs_of(request: Request) -> JobManager:
+    manager: JobManager = request.app.state.jobs
+    return manager
+
+
+def budget_refused(exc: BudgetError) -> HTTPException:
+    return HTTPException(422, detail=[exc.detail])
+
+
+def queue_full(exc: JobQueueFullError) -> HTTPException:
+    return HTTPException(429, detail=str(exc), headers={"Retry-After": "10"})
+
+
+def accepted(job: Job) -> JSONResponse:
+    """202 with the job's body and where to follow it."""
+    return JSONResponse(job.body(), status_code=202, headers={"Location": f"/api/jobs/{job.id}"})
+
+
+def _unknown(job_id: str) -> HTTPException:
+    return HTTPException(404, f"no job {job_id!r} (ended jobs are kept for a while); GET /api/jobs lists them")
+
+
+@router.get("")
+def list_jobs(request: Request,
+              limit: Annotated[int, Query(ge=1, le=MAX_LIMIT, description="jobs per page")] = DEFAULT_LIMIT,
+              offset: Annotated[int, Query(ge=0, description="jobs to skip, newest first")] = 0,
+              ) -> dict[str, Any]:
+    """``{"jobs": [job, ...], "total", "limit", "offset"}``, newest first."""
+    total, page = jobs_of(request).page(limit=limit, offset=offset)
+    return {"jobs": page, "total": total, "limit": limit, "offset": offset}
+
+
+@router.get("/{job_id}")
+def get_job(job_id: str, request: Request) -> dict[str, Any]:
+    """The job's state, progress (runs done of total) and, once done, its result."""
+    body = jobs_of(request).get(job_id)
+    if body is None:
+        raise _unknown(job_id)
+    return body
+
+
+@router.delete("/{job_id}", dependencies=[OPERATOR])
+async def cancel_job(job_id: str, request: Request) -> dict[str, Any]:
+    """Cancel: a queued job never starts, a running one's process is killed (its unfinished
+    experiment records are removed; finished ones stay). An ended job is left as it ended."""
+    body = await run_in_threadpool(jobs_of(request).cancel, job_id)
+    if body is None:
+        raise _unknown(job_id)
+    return body
