@@ -122,7 +122,11 @@ def test_slow_stream_client_does_not_stall_others(live: LiveServer) -> None:
 def test_experiments_run_headless_and_are_recorded(live: LiveServer) -> None:
     specs = [{"scenario": "paper-exp1", "seed": 1, "duration_s": 1.0},
              {"params": {"controller": {"omega0_initial": 20.0}}, "seed": 2, "duration_s": 1.0}]
-    results = live.client.post("/api/experiments", json=specs).json()
+    job = live.client.post("/api/experiments", json=specs)
+    assert job.status_code == 202, job.text
+    done = wait_for(lambda: (b := live.client.get(job.headers["location"]).json())["state"] in {"done", "failed"}
+                    and b, timeout_s=120, what="the experiments job")
+    results = done["result"]
     assert [r["seed"] for r in results] == [1, 2]
     for result in results:
         assert math.isclose(result["summary"]["omega0_estimate"], 15.2, rel_tol=0.01)  # paper: 15.2

@@ -9,7 +9,7 @@ import pytest
 
 from flexarm_core import Config, simulate
 from flexarm_core.sweep import SWEEP_FIELDS, SweepPoint, sweep_config
-from tests.server.conftest import LiveServer, settings_for
+from tests.server.conftest import LiveServer, settings_for, wait_for
 
 
 @pytest.fixture(scope="module")
@@ -22,9 +22,12 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
 def test_grid_sweep_rows_match_single_runs(live: LiveServer) -> None:
     body = {"omega0": [10.0, 20.0], "omega0_initial": [9.0], "noise_scale": [1.0], "methods": ["algebraic"],
             "seeds": 3}  # fmt: skip
-    r = live.client.post("/api/sweeps", json=body, timeout=120)
-    assert r.status_code == 200, r.text
-    out = r.json()
+    r = live.client.post("/api/sweeps", json=body)
+    assert r.status_code == 202, r.text
+    job = wait_for(lambda: (b := live.client.get(r.headers["location"]).json())["state"] in {"done", "failed"}
+                   and b, timeout_s=120, what="the sweep job")
+    assert job["state"] == "done", job
+    out = job["result"]
     assert out["fields"] == list(SWEEP_FIELDS)
     assert len(out["rows"]) == 2 * 3
     assert out["summary"]
@@ -45,6 +48,8 @@ def test_grid_sweep_rows_match_single_runs(live: LiveServer) -> None:
         ({"methods": ["magic"]}, ["methods"]),
         ({"seeds": 0}, ["seeds"]),
         ({"omega0": [10.0] * 200, "seeds": 200}, ["at most"]),
+        ({"omega0": [1e308, -1e308], "random": 1}, ["omega0", "allowed range"]),  # was a 500 (OverflowError)
+        ({"noise_scale": [0.0, 1e308], "random": 1}, ["torque_noise_std"]),
     ],
 )
 def test_bad_sweeps_are_422_naming_the_field(live: LiveServer, body: dict[str, object], names: list[str]) -> None:
