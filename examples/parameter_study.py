@@ -2,8 +2,10 @@
 
 How fast and how well does the algebraic estimator find omega0 as the tip mass and the
 estimator's freeze time Delta change? Each combination is run headless on the server
-(POST /api/experiments, fast mode, simulated arm) with a few noise seeds; the script
-prints a table and saves it as CSV. Start a server first:
+(POST /api/experiments, fast mode, simulated arm) with a few noise seeds: the server
+answers with a job, which the script follows (GET /api/jobs/{id}) until its result is
+there; Ctrl-C cancels the job (DELETE). It prints a table and saves it as CSV. Start a
+server first:
 
     flexarm serve &
     python examples/parameter_study.py --url http://127.0.0.1:8000 --out study.csv
@@ -16,6 +18,7 @@ import csv
 import itertools
 import statistics
 import sys
+import time
 from typing import Any
 
 import httpx
@@ -36,11 +39,26 @@ def run_batch(client: httpx.Client, tip_mass: float, delta: float) -> list[dict[
               "params": {"plant": {"tip_mass": tip_mass}, "estimator": {"delta": delta}}}
              for seed in SEEDS]
     response = client.post("/api/experiments", json=specs)
-    if response.status_code == 422:
-        raise SystemExit(f"server refused the parameters: {response.json()['detail']}")
+    if response.status_code == 422:  # a bad parameter, or over the server's work or disk budget
+        raise SystemExit(f"server refused the experiments: {response.json()['detail']}")
     response.raise_for_status()
-    results: list[dict[str, Any]] = response.json()
-    return results
+    return follow(client, response.headers["location"])
+
+
+def follow(client: httpx.Client, job_url: str) -> list[dict[str, Any]]:
+    """Poll the job until it ends; its result is the list of experiment summaries."""
+    try:
+        while True:
+            job = client.get(job_url).json()
+            if job["state"] == "done":
+                results: list[dict[str, Any]] = job["result"]
+                return results
+            if job["state"] in ("failed", "cancelled"):
+                raise SystemExit(f"job {job['id']} {job['state']}: {job['error']}")
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        client.delete(job_url)  # do not leave the work running on the server
+        raise
 
 
 def summarise(tip_mass: float, delta: float, results: list[dict[str, Any]]) -> dict[str, Any]:
@@ -77,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=None, help="write the table as CSV here")
     args = parser.parse_args(argv)
 
-    with httpx.Client(base_url=args.url, timeout=300) as client:
+    with httpx.Client(base_url=args.url, timeout=30) as client:
         health = client.get("/api/health").json()
         print(f"server at {args.url}: {health['status']}, loop {health['scheduler']}")
         rows = []
