@@ -4,12 +4,15 @@ Each job runs in one spawned process (:mod:`server.jobs.worker`), started and
 watched by a runner thread of the server; at most ``max_running`` jobs run at
 once, the rest wait in order. Cancelling kills the job's process; a job's process
 dies with the server. Ended jobs are kept (newest ``keep_ended``) for their result.
+Results are kept as JSON text (made in the job's process), so 50 kept sweep results
+of 20,000 rows each stay within ~300 MB.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import json
 import multiprocessing as mp
 import os
 import pickle
@@ -56,20 +59,27 @@ class Job:
     created: str = field(default_factory=utc_now)
     started: str | None = None
     ended: str | None = None
-    result: Any = None
+    #: the result as JSON text, made in the job's process: a sweep's 20,000 rows are ~6 MB
+    #: as text, but several times that as Python objects kept for every ended job
+    result_json: str | None = None
     error: str | None = None
     process: BaseProcess | None = None
 
-    def body(self) -> dict[str, Any]:
+    def summary(self) -> dict[str, Any]:
+        """Everything but the result."""
         return {"id": self.id, "kind": self.kind, "state": self.state,
                 "progress": {"done": self.done, "total": self.total}, "created": self.created,
-                "started": self.started, "ended": self.ended, "result": self.result, "error": self.error}
+                "started": self.started, "ended": self.ended, "error": self.error}
+
+    def body_json(self) -> str:
+        """The job's body as JSON text, ``result`` included (``null`` until done)."""
+        return json.dumps(self.summary())[:-1] + f', "result": {self.result_json or "null"}}}'
 
 
 class JobManager:
     """Thread-safe queue and runner of jobs for one server (create in the lifespan, then :meth:`close`)."""
 
-    def __init__(self, data_dir: Path, *, max_running: int = 1, max_live: int = 32, keep_ended: int = 100) -> None:
+    def __init__(self, data_dir: Path, *, max_running: int = 1, max_live: int = 32, keep_ended: int = 50) -> None:
         self.store = RunStore(data_dir)
         self.max_running = max_running
         self.max_live = max_live
@@ -95,18 +105,19 @@ class JobManager:
             self._dispatch()
         return job
 
-    def get(self, job_id: str) -> dict[str, Any] | None:
+    def get(self, job_id: str) -> str | None:
+        """The job's body as JSON text, or None for an unknown id."""
         with self._lock:
             job = self._jobs.get(job_id)
-            return job.body() if job else None
+            return job.body_json() if job else None
 
     def page(self, *, limit: int, offset: int) -> tuple[int, list[dict[str, Any]]]:
-        """(number of jobs, the bodies of ``limit`` of them from ``offset``), newest first."""
+        """(number of jobs, :meth:`Job.summary` of ``limit`` of them from ``offset``), newest first."""
         with self._lock:
             jobs = list(reversed(self._jobs.values()))
-            return len(jobs), [j.body() for j in jobs[offset:offset + limit]]
+            return len(jobs), [j.summary() for j in jobs[offset:offset + limit]]
 
-    def cancel(self, job_id: str) -> dict[str, Any] | None:
+    def cancel(self, job_id: str) -> str | None:
         """Cancel a queued or running job (its process is killed and reaped before this returns);
         an ended job is left as it is. None for an unknown id. Blocks briefly: call off the event loop."""
         with self._lock:
@@ -118,7 +129,7 @@ class JobManager:
             _kill(process)
         self._discard_unpublished(job)
         with self._lock:
-            return job.body()
+            return job.body_json()
 
     def close(self) -> None:
         """Cancel every live job and wait for the runner threads (server shutdown)."""
@@ -174,7 +185,7 @@ class JobManager:
                     "failed", f"the job's process ended without a result (exit code {process.exitcode})")
                 self._end(job, state, error=value if state == "failed" else None)
                 if state == "done":
-                    job.result, job.done = value, job.total
+                    job.result_json, job.done = value, job.total
             self._runners.discard(threading.current_thread())
             self._forget_old()
             self._dispatch()

@@ -6,6 +6,7 @@ run, then ``("result", body)`` or ``("error", message)``.
 
 from __future__ import annotations
 
+import json
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ def main(conn: Connection, job_id: str, kind: str, payload: dict[str, Any]) -> N
     except Exception as exc:  # reported to the client as the job's error; the process ends either way
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
     else:
-        conn.send(("result", result))
+        conn.send(("result", json.dumps(result, allow_nan=False)))  # text: cheap for the server to keep
     conn.close()
 
 

@@ -68,7 +68,7 @@ def test_experiments_answer_202_with_a_job_and_the_result(live: LiveServer) -> N
         assert record["kind"] == "experiment" and record["status"] == "finished" and record["job"] == job["id"]
     listed = live.client.get("/api/jobs", params={"limit": 1}).json()
     assert listed["total"] >= 1 and listed["limit"] == 1 and len(listed["jobs"]) == 1
-    assert listed["jobs"][0]["id"] == job["id"]  # newest first
+    assert listed["jobs"][0]["id"] == job["id"] and "result" not in listed["jobs"][0]  # newest first, small
 
 
 def test_bad_specs_are_422_before_any_job(live: LiveServer) -> None:

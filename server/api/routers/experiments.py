@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import Response
 
 from flexarm_core import ParamError
 from server.api.auth import OPERATOR
@@ -20,7 +20,7 @@ MAX_EXPERIMENTS = 200
 
 
 @router.post("/experiments", status_code=202, responses={202: {"description": "the job, queued"}})
-def experiments(specs: list[ExperimentSpec], request: Request, lab: LabDep) -> JSONResponse:
+def experiments(specs: list[ExperimentSpec], request: Request, lab: LabDep) -> Response:
     """Run each {scenario, params, seed, duration_s} headless (fast mode, simulated arm) as one job:
     202 with the job (``Location: /api/jobs/{id}``); its result is the list of summaries in order,
     each with the id of its run record. All are validated, and the job checked against the work

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from server.api.auth import OPERATOR
@@ -35,9 +35,13 @@ def queue_full(exc: JobQueueFullError) -> HTTPException:
     return HTTPException(429, detail=str(exc), headers={"Retry-After": "10"})
 
 
-def accepted(job: Job) -> JSONResponse:
+def accepted(job: Job) -> Response:
     """202 with the job's body and where to follow it."""
-    return JSONResponse(job.body(), status_code=202, headers={"Location": f"/api/jobs/{job.id}"})
+    return _json(job.body_json(), status_code=202, headers={"Location": f"/api/jobs/{job.id}"})
+
+
+def _json(text: str, *, status_code: int = 200, headers: dict[str, str] | None = None) -> Response:
+    return Response(text, status_code=status_code, headers=headers, media_type="application/json")
 
 
 def _unknown(job_id: str) -> HTTPException:
@@ -49,25 +53,27 @@ def list_jobs(request: Request,
               limit: Annotated[int, Query(ge=1, le=MAX_LIMIT, description="jobs per page")] = DEFAULT_LIMIT,
               offset: Annotated[int, Query(ge=0, description="jobs to skip, newest first")] = 0,
               ) -> dict[str, Any]:
-    """``{"jobs": [job, ...], "total", "limit", "offset"}``, newest first."""
+    """``{"jobs": [job, ...], "total", "limit", "offset"}``, newest first; each job without its
+    ``result`` (GET /api/jobs/{id} has it), so that a page stays small."""
     total, page = jobs_of(request).page(limit=limit, offset=offset)
     return {"jobs": page, "total": total, "limit": limit, "offset": offset}
 
 
-@router.get("/{job_id}")
-def get_job(job_id: str, request: Request) -> dict[str, Any]:
+@router.get("/{job_id}", response_class=Response, responses={200: {"content": {"application/json": {}}}})
+def get_job(job_id: str, request: Request) -> Response:
     """The job's state, progress (runs done of total) and, once done, its result."""
     body = jobs_of(request).get(job_id)
     if body is None:
         raise _unknown(job_id)
-    return body
+    return _json(body)
 
 
-@router.delete("/{job_id}", dependencies=[OPERATOR])
-async def cancel_job(job_id: str, request: Request) -> dict[str, Any]:
+@router.delete("/{job_id}", dependencies=[OPERATOR], response_class=Response,
+               responses={200: {"content": {"application/json": {}}}})
+async def cancel_job(job_id: str, request: Request) -> Response:
     """Cancel: a queued job never starts, a running one's process is killed (its unfinished
     experiment records are removed; finished ones stay). An ended job is left as it ended."""
     body = await run_in_threadpool(jobs_of(request).cancel, job_id)
     if body is None:
         raise _unknown(job_id)
-    return body
+    return _json(body)

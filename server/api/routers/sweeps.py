@@ -6,7 +6,7 @@ import dataclasses
 from typing import Literal
 
 from fastapi import APIRouter, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import Response
 from pydantic import BaseModel, Field
 
 from flexarm_core import PARAM_SPECS, Config, ParamError
@@ -64,7 +64,7 @@ def _points(body: SweepRequest, base: Config) -> list[SweepPoint]:
 
 
 @router.post("/sweeps", status_code=202, responses={202: {"description": "the job, queued"}})
-def sweeps(body: SweepRequest, request: Request, lab: LabDep) -> JSONResponse:
+def sweeps(body: SweepRequest, request: Request, lab: LabDep) -> Response:
     """Run the sweep headless as a job: 202 with the job (``Location: /api/jobs/{id}``); its result
     is ``{"fields", "rows", "summary"}``. Each run is as long as the current parameters say
     (run.duration, run.sample_time); the job must fit the work budget (runs x samples per run),
