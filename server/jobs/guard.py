@@ -41,11 +41,15 @@ def die_with_parent(parent_pid: int) -> None:
 
 
 def lower_priority() -> None:
-    """nice 10 and SCHED_IDLE (runs only when a core has nothing else): never slows the API or loop."""
+    """nice 10 (a tenth of a nice-0 task's share) and SCHED_BATCH (never preempts an interactive
+    task on wake-up): the API and the loop (SCHED_FIFO) always come first.
+
+    Not SCHED_IDLE: that runs only on an otherwise idle core, so on a busy machine a job
+    would starve and never end (seen on a shared 2-core box at load 20)."""
     with contextlib.suppress(OSError):
         os.nice(10)
     with contextlib.suppress(OSError, AttributeError):
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
 
 
 def main(conn: Connection, job: bytes, parent_pid: int) -> None:

@@ -125,7 +125,7 @@ def test_experiments_run_headless_and_are_recorded(live: LiveServer) -> None:
     job = live.client.post("/api/experiments", json=specs)
     assert job.status_code == 202, job.text
     done = wait_for(lambda: (b := live.client.get(job.headers["location"]).json())["state"] in {"done", "failed"}
-                    and b, timeout_s=120, what="the experiments job")
+                    and b, timeout_s=600, what="the experiments job")
     results = done["result"]
     assert [r["seed"] for r in results] == [1, 2]
     for result in results:

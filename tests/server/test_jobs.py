@@ -19,6 +19,7 @@ from tests.server.conftest import LiveServer, settings_for, wait_for
 from tests.server.serverproc import ServerProcess, gone
 
 #: small budgets, so that over-budget requests are cheap to make (and quick even where unchecked)
+pytestmark = pytest.mark.timeout(900)  # bounds for a loaded machine: job processes run at nice 10
 MAX_SAMPLES = 200_000
 MAX_DISK = 10_000_000  # bytes: ~113k samples at 88 bytes each
 JOB_KEYS = {"id", "kind", "state", "progress", "created", "started", "ended", "result", "error"}
@@ -34,7 +35,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     server.stop()
 
 
-def wait_job(client: httpx.Client, job_id: str, states: set[str], timeout_s: float = 120) -> dict[str, Any]:
+def wait_job(client: httpx.Client, job_id: str, states: set[str], timeout_s: float = 600) -> dict[str, Any]:
     def probe() -> dict[str, Any] | None:
         body: dict[str, Any] = client.get(f"/api/jobs/{job_id}").json()
         return body if body["state"] in states else None
@@ -46,7 +47,7 @@ def job_process_pid(live: LiveServer, job_id: str) -> int:
     def probe() -> int | None:
         job = live.app.state.jobs._jobs[job_id]
         return job.process.pid if job.process is not None and job.process.pid else None
-    return wait_for(probe, timeout_s=30, what="the job's process to start")
+    return wait_for(probe, timeout_s=120, what="the job's process to start")
 
 
 def test_experiments_answer_202_with_a_job_and_the_result(live: LiveServer) -> None:
@@ -171,7 +172,7 @@ def test_job_processes_die_with_a_killed_server(tmp_path: Path) -> None:
                      if p != server.loop_pid and "resource_tracker" not in _cmdline(p)}
             return found or None
 
-        pids = wait_for(workers, timeout_s=30, what="the job's worker process")
+        pids = wait_for(workers, timeout_s=120, what="the job's worker process")
         time.sleep(0.5)  # let it get into the computation
         os.kill(server.pid, signal.SIGKILL)
         # 2 s: the kernel's death signal acts at once; the parent watch polls every 0.25 s

@@ -25,7 +25,7 @@ def test_grid_sweep_rows_match_single_runs(live: LiveServer) -> None:
     r = live.client.post("/api/sweeps", json=body)
     assert r.status_code == 202, r.text
     job = wait_for(lambda: (b := live.client.get(r.headers["location"]).json())["state"] in {"done", "failed"}
-                   and b, timeout_s=120, what="the sweep job")
+                   and b, timeout_s=600, what="the sweep job")
     assert job["state"] == "done", job
     out = job["result"]
     assert out["fields"] == list(SWEEP_FIELDS)
