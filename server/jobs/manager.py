@@ -21,7 +21,6 @@ import threading
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from multiprocessing.connection import wait
 from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any, Literal
@@ -218,7 +217,9 @@ class JobManager:
 
 
 def _kill(process: BaseProcess) -> None:
-    """SIGKILL ``process`` and wait until it has exited (its runner thread reaps it)."""
-    with contextlib.suppress(OSError, ValueError, AttributeError):
+    """SIGKILL ``process`` and reap it. Its runner thread may be joining it too: whichever
+    waitpid comes second gets ECHILD, which multiprocessing takes as "no status", and the
+    runner ignores the status of a cancelled job."""
+    with contextlib.suppress(OSError, ValueError, AttributeError, AssertionError):
         process.kill()
-        wait([process.sentinel], KILL_WAIT_S)  # readable once the process is gone; no second waitpid
+        process.join(KILL_WAIT_S)
