@@ -10,6 +10,7 @@ holds the GIL a few milliseconds at a time and the event loop keeps answering.
 from __future__ import annotations
 
 import functools
+import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -21,6 +22,9 @@ from server.records.reader import iter_rows
 FORMAT_ROWS = 512
 #: rows read per step of a download: ~0.7 MB of float64 and ~2 MB of text at 11 columns
 CHUNK_ROWS = 8192
+#: one download formats at a time: formatting holds the GIL, so more would add no throughput,
+#: only more threads for the event loop to wait behind (``/api/state`` would slow with each)
+_FORMATTING = threading.Lock()
 
 
 @functools.lru_cache(maxsize=8)
@@ -42,4 +46,6 @@ def iter_csv(samples_path: Path, *, columns: Sequence[str], chunk_rows: int = CH
     """The header line, then the rows of ``samples_path`` in pieces of at most ``chunk_rows`` rows."""
     yield (",".join(columns) + "\n").encode("ascii")
     for block in iter_rows(samples_path, columns=len(columns), chunk_rows=chunk_rows):
-        yield format_rows(block)
+        with _FORMATTING:
+            text = format_rows(block)
+        yield text
