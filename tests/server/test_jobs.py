@@ -108,6 +108,9 @@ def test_cancel_kills_the_job_and_leaves_no_half_written_record(live: LiveServer
     runs_dir = live.settings.data_dir / "runs"
     first = live.client.post("/api/experiments", json=[LONG] * 3).json()
     pid = job_process_pid(live, first["id"])
+    # below the API: nice 10, SCHED_BATCH (set by the process itself, first thing)
+    wait_for(lambda: os.sched_getscheduler(pid) == os.SCHED_BATCH, timeout_s=60, what="SCHED_BATCH")
+    assert os.getpriority(os.PRIO_PROCESS, pid) == os.getpriority(os.PRIO_PROCESS, 0) + 10
     # the API keeps answering, and a second job is accepted at once (queued behind the first)
     second = live.client.post("/api/experiments", json=[LONG], timeout=5)
     assert second.status_code == 202 and second.json()["state"] == "queued"
