@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import ipaddress
+import re
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any, Literal
 
 import platformdirs
-from pydantic import Field, SecretStr, model_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import Field, SecretStr, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 #: Shortest operator token accepted: 16 characters of ``secrets.token_urlsafe`` carry ~96 bits,
 #: far beyond guessing over HTTP; a shorter one is more likely a typo or a placeholder.
 MIN_TOKEN_CHARS = 16
+_ORIGIN = re.compile(r"https?://[^/\s?#@]+/?", re.IGNORECASE)
 
 
 def default_data_dir() -> Path:
@@ -50,6 +52,34 @@ class Settings(BaseSettings):
         default=None, min_length=MIN_TOKEN_CHARS,
         description="bearer token for state-changing requests and the dashboard's controls; "
                     "required unless host is loopback (e.g. secrets.token_urlsafe())")
+    browser_token: SecretStr | None = Field(
+        default=None, min_length=MIN_TOKEN_CHARS,
+        description="the secret in the printed URLs (/?token=...) that opens a browser session; "
+                    "default: a new random one at every start")
+    allowed_hosts: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="host names (besides localhost, IP addresses, the bind host and this machine's name) "
+                    "that may appear in a request's Host header; comma-separated; '*' turns the check off "
+                    "(only behind a proxy that checks Host itself)")
+    allowed_origins: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="origins (scheme://host[:port]) besides the server's own that browsers may send requests "
+                    "from; comma-separated; '*' = any (state changes from a browser still need the session)")
+
+    @field_validator("allowed_hosts", "allowed_origins", mode="before")
+    @classmethod
+    def _comma_separated(cls, value: Any) -> Any:
+        if isinstance(value, str):  # FLEXARM_ALLOWED_HOSTS=a.example,b.example
+            return [part.strip() for part in value.split(",") if part.strip()]
+        return value
+
+    @field_validator("allowed_origins")
+    @classmethod
+    def _origin_shape(cls, value: list[str]) -> list[str]:
+        for origin in value:
+            if origin != "*" and not _ORIGIN.fullmatch(origin):
+                raise ValueError(f"{origin!r} is not an origin: write scheme://host[:port], e.g. https://lab.example")
+        return [o.rstrip("/").lower() for o in value]
 
     @model_validator(mode="after")
     def _token_off_loopback(self) -> Settings:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import viser
 
 from web.controls import ClientControls, assign_value
+from web.gate import HandshakeGate, gated_viser_server
 from web.panel import ControllerPanel
 from web.plots import DEFAULT_WINDOW_S, MAX_RETAINED_S, Plots, TelemetryBuffer
 from web.scene import RigScene
@@ -206,15 +207,20 @@ def start_dashboard(
     frame_rate_hz: float = FRAME_RATE_HZ,
     verbose: bool = False,
     check_token: TokenCheck | None = None,
+    gate: HandshakeGate | None = None,
 ) -> DashboardHandle:
     """Serve the dashboard for ``source`` on ``host:port`` (``port=0``: any free port).
 
     ``operator=False`` starts every browser as a read-only viewer. ``check_token`` (a
     yes/no checker, never the token) makes every browser start as a viewer with an
     "Operator token" field that unlocks its controls. Returns at once; the handle's
-    ``port`` is the port actually bound.
+    ``port`` is the port actually bound (viser takes the next free one if ``port`` is taken).
+    ``gate`` (web/gate.py) checks every HTTP request and websocket handshake first.
     """
-    server = viser.ViserServer(host=host, port=port, verbose=verbose)
+    if gate is not None:
+        server = gated_viser_server(gate, host=host, port=port, verbose=verbose)
+    else:
+        server = viser.ViserServer(host=host, port=port, verbose=verbose)
     if check_token is not None:
         operator = False
     dashboard = Dashboard(server, source, operator=operator, frame_rate_hz=frame_rate_hz,

@@ -4,30 +4,55 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from html import escape
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse
 from starlette.concurrency import run_in_threadpool
 
 from server.api.abort import ConnectionAbort
 from server.api.auth import TokenChecker
+from server.api.docs import add_offline_docs
 from server.api.limits import BodySizeLimit
+from server.api.origin import AccessCheck, AccessPolicy, scope_headers, split_host
 from server.api.routers import experiments, health, params, run, runs, scenarios, state, stream, sweeps
-from server.api.validation import validation_error
+from server.api.validation import TextBodyCheck, validation_error
 from server.dashboard import start_dashboard_if_available, stop_dashboard
 from server.experiments import make_pool
 from server.lab import Lab
 from server.settings import Settings
 
 
-def dashboard_url(settings: Settings) -> str | None:
-    return f"http://{settings.host}:{settings.dashboard_port}/" if settings.dashboard_port else None
+def url_host(host: str) -> str:
+    """How ``host`` is written in a URL a browser can open: a wildcard bind as 127.0.0.1, an
+    IPv6 address in brackets."""
+    name = host.strip("[]")
+    if name in ("", "0.0.0.0", "::"):
+        return "127.0.0.1"
+    return f"[{name}]" if ":" in name else name
+
+
+def dashboard_port(app: FastAPI) -> int | None:
+    """The port the dashboard actually bound (viser moves on to the next free one), or None."""
+    handle = getattr(app.state, "dashboard", None)
+    port = getattr(handle, "port", None)
+    return int(port) if port else None
+
+
+def access_policy(settings: Settings) -> AccessPolicy:
+    token = settings.browser_token.get_secret_value() if settings.browser_token else None
+    return AccessPolicy(bind_host=settings.host, allowed_hosts=settings.allowed_hosts,
+                        allowed_origins=settings.allowed_origins, session_token=token)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
-    """A FastAPI app serving one lab; nothing starts until the lifespan runs."""
+    """A FastAPI app serving one lab; nothing starts until the lifespan runs.
+
+    ``app.state.access`` is the start's :class:`AccessPolicy` (its ``url_with_token`` gives
+    the URLs to print); the dashboard, once started, is ``app.state.dashboard``."""
     settings = settings or Settings()
+    policy = access_policy(settings)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -35,7 +60,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await run_in_threadpool(lab.start)
         app.state.lab = lab
         app.state.experiment_pool = make_pool(settings.experiment_workers)
-        app.state.dashboard = start_dashboard_if_available(lab, settings)
+        app.state.dashboard = start_dashboard_if_available(lab, settings, policy=policy)
         try:
             yield
         finally:
@@ -49,18 +74,32 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     "and adaptive two-stage GPI control. Units are SI (s, rad, V, N m, kg, rad/s).",
         version="0.1.0",
         lifespan=lifespan,
+        docs_url=None, redoc_url=None,  # served from packaged assets: add_offline_docs
     )
+    app.state.access = policy
+    app.state.settings = settings
+    app.state.dashboard = None
     app.state.check_token = TokenChecker(settings.operator_token) if settings.operator_token else None
+    # outermost last: abort, access (before anything reads the body), size, text
+    app.add_middleware(TextBodyCheck)
     app.add_middleware(BodySizeLimit)
+    app.add_middleware(AccessCheck, policy=policy)
     app.add_middleware(ConnectionAbort)  # outermost: sees the server's own send
     app.add_exception_handler(RequestValidationError, validation_error)
     for module in (health, state, params, scenarios, run, runs, experiments, sweeps, stream):
         app.include_router(module.router)
+    add_offline_docs(app)
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
-    def root() -> str:
-        dash = dashboard_url(settings)
-        dash_link = f'<li><a href="{dash}">Dashboard</a> ({dash})</li>' if dash else ""
+    def root(request: Request) -> str:
+        port = dashboard_port(request.app)
+        dash_link = ""
+        if port:
+            host = split_host(request.headers.get("host", ""))[0] or settings.host
+            dash = f"http://{url_host(host)}:{port}/"
+            # only a browser in this start's session gets the dashboard's secret with the link
+            href = policy.url_with_token(dash) if policy.has_session(scope_headers(request.scope)) else dash
+            dash_link = f'<li><a href="{escape(href)}">Dashboard</a> ({escape(dash)})</li>'
         return (
             "<!doctype html><title>flexarm</title><h1>flexarm</h1><ul>"
             '<li><a href="/docs">API docs (OpenAPI)</a></li>'

@@ -6,6 +6,7 @@ import argparse
 import signal
 import sys
 from pathlib import Path
+from typing import Any
 
 GRACEFUL_SHUTDOWN_S = 5  # s: longest wait for open connections after SIGTERM/SIGINT
 
@@ -35,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn
     from pydantic import ValidationError
 
-    from server.api.app import create_app, dashboard_url
+    from server.api.app import create_app
     from server.settings import Settings
 
     given = {k: v for k, v in vars(args).items()
@@ -54,11 +55,7 @@ def run(args: argparse.Namespace) -> int:
     # so no client can hold the arm's shutdown.
     config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning",
                             timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S)
-    server = uvicorn.Server(config)
-    print(f"flexarm: API docs   http://{settings.host}:{settings.port}/docs", flush=True)
-    dash = dashboard_url(settings)
-    print(f"flexarm: dashboard  {dash or 'disabled (--dashboard-port 0)'}", flush=True)
-    print(f"flexarm: backend {settings.backend}, runs recorded in {settings.data_dir}", flush=True)
+    server = _announcing_server(config)
     # uvicorn restores these after its shutdown and re-raises the signal that stopped it, so the
     # exit status still says "terminated by a signal" (128 + signal number) to a supervisor
     for sig in (signal.SIGTERM, signal.SIGINT):
@@ -66,6 +63,41 @@ def run(args: argparse.Namespace) -> int:
     server.run()
     print("flexarm: stopped; loop at 0 V, records closed", flush=True)
     return 0
+
+
+def announce(app: Any, api_port: int) -> list[str]:
+    """The lines printed once the API and the dashboard listen: the ports actually bound, with
+    this start's browser secret in the URLs (opening one starts that browser's session)."""
+    from server.api.app import dashboard_port, url_host
+
+    settings, policy = app.state.settings, app.state.access
+    host = url_host(settings.host)
+    dash = dashboard_port(app)
+    lines = [f"flexarm: open        {policy.url_with_token(f'http://{host}:{api_port}/')}",
+             f"flexarm: API docs    http://{host}:{api_port}/docs  (scripts without a browser need no token)",
+             "flexarm: dashboard   " + (policy.url_with_token(f"http://{host}:{dash}/") if dash
+                                        else "disabled (--dashboard-port 0)" if not settings.dashboard_port
+                                        else "not available (see the log)")]
+    if dash and settings.dashboard_port and dash != settings.dashboard_port:
+        lines.append(f"flexarm: dashboard port {settings.dashboard_port} was taken; it listens on {dash}")
+    lines.append(f"flexarm: backend {settings.backend}, runs recorded in {settings.data_dir}")
+    return lines
+
+
+def _announcing_server(config: Any) -> Any:
+    """A uvicorn.Server that prints :func:`announce` once its sockets are bound."""
+    import uvicorn
+
+    class AnnouncingServer(uvicorn.Server):
+        async def startup(self, sockets: Any = None) -> None:
+            await super().startup(sockets=sockets)
+            if self.should_exit or not self.servers:
+                return
+            port = self.servers[0].sockets[0].getsockname()[1]
+            for line in announce(self.config.app, port):
+                print(line, flush=True)
+
+    return AnnouncingServer(config)
 
 
 def _exit_after_shutdown(signum: int, frame: object) -> None:
