@@ -1,18 +1,50 @@
 """Request bodies. Parameter values are checked against flexarm_core.PARAM_SPECS by the Lab,
-so a range lives in one place; these models only fix the shape."""
+so a range lives in one place; these models only fix the shape. Every request model refuses
+keys it does not know (``{"senario": ...}`` is a 422, not a run with the defaults)."""
 
 from __future__ import annotations
 
-from typing import Any, Literal
+import math
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
+
+from flexarm_core import PARAM_SPECS
 
 NestedParams = dict[str, dict[str, Any]]
 #: 2**63 - 1: the seed is kept in run records and must fit an int64 for tools reading them
 MAX_SEED = 2**63 - 1
 
 
-class StartRequest(BaseModel):
+class RequestModel(BaseModel):
+    """Base of every request body: unknown keys are a 422 naming them."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+def _spec_bounds(key: str) -> tuple[float, float]:
+    spec = PARAM_SPECS[key]
+    assert spec.low is not None and spec.high is not None
+    return spec.low, spec.high
+
+
+# The widest omega0 = sqrt(c / (m L^2)) (eq 5) any configuration allows, from the ranges of
+# plant.stiffness, plant.tip_mass and plant.length; a sweep narrows it to its base
+# configuration's (flexarm_core.sweep.sweep_config says which range). Bounding each value
+# also keeps the width of a random range finite (numpy's uniform overflowed on +-1e308).
+_C, _M, _L = _spec_bounds("plant.stiffness"), _spec_bounds("plant.tip_mass"), _spec_bounds("plant.length")
+OMEGA0_MIN = math.sqrt(_C[0] / (_M[1] * _L[1] ** 2))
+OMEGA0_MAX = math.sqrt(_C[1] / (_M[0] * _L[0] ** 2))
+_GUESS = _spec_bounds("controller.omega0_initial")
+#: a sweep's true omega0 values, rad/s
+SweepOmega0 = Annotated[float, Field(ge=OMEGA0_MIN, le=OMEGA0_MAX, allow_inf_nan=False)]
+#: a sweep's initial guesses, rad/s: the range of controller.omega0_initial
+SweepGuess = Annotated[float, Field(ge=_GUESS[0], le=_GUESS[1], allow_inf_nan=False)]
+#: a sweep's noise factors: >= 0 (the noise itself is checked against sensors.torque_noise_std)
+SweepNoise = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class StartRequest(RequestModel):
     """``POST /api/run/start``; every field optional."""
 
     scenario: str | None = Field(default=None, description="preset from GET /api/scenarios; default: current params")
@@ -22,13 +54,13 @@ class StartRequest(BaseModel):
     seed: int = Field(default=0, ge=0, le=MAX_SEED, description="seed of the simulated arm's sensor noise")
 
 
-class PayloadRequest(BaseModel):
+class PayloadRequest(RequestModel):
     """``POST /api/run/payload``: the new tip mass, now."""
 
     tip_mass_kg: float = Field(..., description="new tip mass in kg (range of plant.tip_mass)")
 
 
-class ExperimentSpec(BaseModel):
+class ExperimentSpec(RequestModel):
     """One headless run of ``POST /api/experiments``."""
 
     scenario: str | None = None

@@ -8,13 +8,14 @@ import functools
 from typing import Any, Literal
 
 from fastapi import APIRouter, Request
-from pydantic import BaseModel, Field
+from pydantic import Field
 
 from flexarm_core import PARAM_SPECS, ParamError
 from flexarm_core.params import PayloadParams
 from flexarm_core.sweep import SWEEP_FIELDS, grid_points, random_points, run_sweep, summarize_sweep
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
+from server.api.models import RequestModel, SweepGuess, SweepNoise, SweepOmega0
 from server.jsonsafe import json_safe
 
 router = APIRouter(prefix="/api", tags=["experiments"], dependencies=[OPERATOR])
@@ -22,12 +23,12 @@ MAX_RUNS = 20_000  # ~20 s on this 2-core machine (bench/RESULTS.md: ~1,000 runs
 Method = Literal["algebraic", "svf-ls"]
 
 
-class SweepRequest(BaseModel):
+class SweepRequest(RequestModel):
     """A grid (lists) or, with ``random``, that many runs sampled uniformly from [min, max] of each list."""
 
-    omega0: list[float] = Field(default=[15.2], min_length=1, description="true omega0 values [rad/s]")
-    omega0_initial: list[float] = Field(default=[9.0], min_length=1, description="initial guesses [rad/s]")
-    noise_scale: list[float] = Field(default=[1.0], min_length=1, description="x the default torque noise")
+    omega0: list[SweepOmega0] = Field(default=[15.2], min_length=1, description="true omega0 values [rad/s]")
+    omega0_initial: list[SweepGuess] = Field(default=[9.0], min_length=1, description="initial guesses [rad/s]")
+    noise_scale: list[SweepNoise] = Field(default=[1.0], min_length=1, description="x the default torque noise")
     methods: list[Method] = Field(default=["algebraic"], min_length=1)
     seeds: int = Field(default=10, ge=1, le=MAX_RUNS, description="seeds per grid point (grid) / first seed offset")
     random: int | None = Field(default=None, ge=1, le=MAX_RUNS, description="sample this many runs at random")
