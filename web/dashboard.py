@@ -1,9 +1,10 @@
 """The dashboard: a viser server that shows a :class:`~web.source.DashboardSource`.
 
 One thread (``flexarm-dashboard``) reads the source about 30 times a second and pushes
-the scene, the plots, the status and the controls' state to every browser; it is the
-only writer of shared scene/plot state. GUI callbacks only enqueue commands. Nothing
-here ever waits on the control loop: the source's methods return at once.
+the status and the controls' state to every browser, and each browser's own plots and
+scene (web/display.py: what a viewer sets for its display is that browser's only); it is
+the only writer of scene/plot state. GUI callbacks only enqueue commands. Nothing here
+ever waits on the control loop: the source's methods return at once.
 
 Run it against the fake source: ``python -m web.dashboard --port 8080``.
 """
@@ -18,11 +19,12 @@ from dataclasses import dataclass, field
 
 import viser
 
-from web.controls import ClientControls, assign_value
+from web.controls import ClientControls
+from web.display import EXAGGERATION, WINDOW_S, ClientView
 from web.gate import HandshakeGate, gated_viser_server
 from web.panel import ControllerPanel
-from web.plots import DEFAULT_WINDOW_S, MAX_RETAINED_S, Plots, TelemetryBuffer
-from web.scene import RigScene
+from web.plots import TelemetryBuffer
+from web.scene import RigScene, set_initial_camera
 from web.source import DashboardSource, FloatArray
 from web.unlock import OperatorUnlock, TokenCheck
 
@@ -33,8 +35,8 @@ PLOT_EVERY = 2  # plots at 15 Hz: each push is ~40 kB per browser, and uPlot scr
 
 @dataclass
 class FrameStats:
-    """Counters of the dashboard thread since start (frames run, plot pushes, scene pushes,
-    and the time the last frame took in s)."""
+    """Counters of the dashboard thread since start (frames run, plot pushes and scene
+    pushes summed over the browsers, and the time the last frame took in s)."""
 
     frames: int = 0
     plot_updates: int = 0
@@ -58,16 +60,24 @@ class DashboardHandle:
 
     @property
     def scene(self) -> RigScene:
-        """The rig's scene objects (for tests and embedding)."""
-        return self._dashboard.scene
+        """The rig's scene objects of the newest browser (for tests and embedding)."""
+        views = self._dashboard.views()
+        if not views:
+            raise LookupError("no browser is connected: every browser has its own scene")
+        return views[-1].scene
+
+    def display_of(self, client_id: int) -> tuple[float, float]:
+        """(deflection exaggeration, plot window in s) that browser ``client_id`` uses now."""
+        view = self._dashboard.view_of(client_id)
+        return view.exaggeration, view.window_s
 
     def set_display(self, *, exaggeration: float | None = None, window_s: float | None = None) -> None:
-        """Set the shared display settings: deflection exaggeration (1 = true scale) and the
-        plots' rolling window in s."""
-        if exaggeration is not None:
-            assign_value(self._dashboard.exaggeration, exaggeration)
-        if window_s is not None:
-            assign_value(self._dashboard.window_s, window_s)
+        """Set the display settings of every browser and the default of new ones: deflection
+        exaggeration (1 = true scale) and the plots' rolling window in s. ValueError names
+        the range of a bad value; the frame thread applies them."""
+        self._dashboard.set_display(
+            exaggeration=None if exaggeration is None else EXAGGERATION.check(exaggeration),
+            window_s=None if window_s is None else WINDOW_S.check(window_s))
 
     def set_operator(self, enabled: bool, *, client_id: int | None = None) -> None:
         """Make one browser (or all, and the default for new ones) operator or viewer."""
@@ -88,32 +98,19 @@ class Dashboard:
         self.stats = FrameStats()
         self.buffer = TelemetryBuffer()
         self._clients: dict[int, ClientControls] = {}
+        self._views: dict[int, ClientView] = {}
         self._clients_lock = threading.Lock()
         self._stop = threading.Event()
+        # display defaults for new browsers, and a set_display() waiting for the frame thread
+        self._display = (EXAGGERATION.default, WINDOW_S.default)
+        self._display_request: tuple[float | None, float | None] | None = None
 
         gui = server.gui
         gui.configure_theme(control_width="medium", show_share_button=False, brand_color=(25, 113, 194))
         gui.set_panel_label("flexarm: flexible arm lab")
         gui.main_panel.dock_left()
         self.panel = ControllerPanel(gui, status_order=0.0, panel_order=5.0)
-        plots_panel = gui.add_panel()
-        with plots_panel.add_tab("Plots", viser.Icon.CHART_LINE):
-            self.plots = Plots(gui)
-            with gui.add_folder("Display"):
-                self.exaggeration = gui.add_slider(
-                    "deflection ×", 1.0, 20.0, 0.5, 5.0,
-                    hint="Multiplies the drawn beam deflection (θt − θm and θt* − θm); 1 = true scale",
-                )
-                self.window_s = gui.add_slider(
-                    "plot window (s)", 1.0, MAX_RETAINED_S, 0.5, DEFAULT_WINDOW_S,
-                    hint="Rolling window of the plots",
-                )
-        plots_panel.dock_right()
-        plots_panel.set_width(560)
-        self.scene = RigScene(server)
-        self._last_comparison: dict[str, FloatArray] | None = None
-        self._last_pose: tuple[float, ...] = ()
-        self._last_plot_key: tuple[object, ...] = ()
+        set_initial_camera(server)
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
         self._thread = threading.Thread(target=self._run, name="flexarm-dashboard", daemon=True)
@@ -123,7 +120,11 @@ class Dashboard:
     def _on_connect(self, client: viser.ClientHandle) -> None:
         controls = ClientControls(client.gui, self.source, operator=self.operator, order=10.0)
         with self._clients_lock:
+            exaggeration, window_s = self._display
+        view = ClientView.build(client, exaggeration=exaggeration, window_s=window_s)
+        with self._clients_lock:  # registered once built: the frame thread never sees half a view
             self._clients[client.client_id] = controls
+            self._views[client.client_id] = view
         if self.check_token is not None and not self.operator:
             client_id = client.client_id
             unlock = OperatorUnlock(client.gui, self.check_token, order=9.0,
@@ -134,7 +135,25 @@ class Dashboard:
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._clients_lock:
             self._clients.pop(client.client_id, None)
+            self._views.pop(client.client_id, None)
             self._unlocks.pop(client.client_id, None)
+
+    def views(self) -> list[ClientView]:
+        """The connected browsers' views, oldest first."""
+        with self._clients_lock:
+            return list(self._views.values())
+
+    def view_of(self, client_id: int) -> ClientView:
+        with self._clients_lock:
+            return self._views[client_id]
+
+    def set_display(self, *, exaggeration: float | None, window_s: float | None) -> None:
+        """Every browser's display settings and the default of new ones (checked values)."""
+        with self._clients_lock:
+            old = self._display
+            self._display = (old[0] if exaggeration is None else exaggeration,
+                             old[1] if window_s is None else window_s)
+            self._display_request = (exaggeration, window_s)
 
     def set_operator(self, enabled: bool, *, client_id: int | None = None) -> None:
         with self._clients_lock:
@@ -171,24 +190,33 @@ class Dashboard:
         last_seq, chunk = self.source.telemetry(self.buffer.last_seq)
         self.buffer.extend(last_seq, chunk)
 
-        pose = (snap["theta_m"], snap["theta_t"], snap["theta_t_ref"], float(self.exaggeration.value))
-        if pose != self._last_pose:
-            self._last_pose = pose
-            self.scene.update(*pose[:3], exaggeration=pose[3])
-            self.stats.scene_updates += 1
-
-        comparison = self.source.comparison()
-        plot_key = (snap["run_id"], self.buffer.last_seq, len(self.buffer), float(self.window_s.value),
-                    id(comparison), len(snap["identifications"]),
-                    tuple(i["t_update"] for i in snap["identifications"]))
-        if plot_key != self._last_plot_key and self.stats.frames % PLOT_EVERY == 0:
-            self._last_plot_key = plot_key
-            self.plots.update(snap, self.buffer.window(float(self.window_s.value)), comparison)
-            self.stats.plot_updates = self.plots.updates_sent
-        self.plots.update_readout(snap)
-        self.panel.update(snap)
         with self._clients_lock:
             clients = list(self._clients.values())
+            views = list(self._views.values())
+            request, self._display_request = self._display_request, None
+        comparison = self.source.comparison()
+        content_key = (snap["run_id"], self.buffer.last_seq, len(self.buffer), id(comparison),
+                       len(snap["identifications"]), tuple(i["t_update"] for i in snap["identifications"]))
+        plot_frame = self.stats.frames % PLOT_EVERY == 0
+        windows: dict[float, dict[str, FloatArray]] = {}  # one cut per distinct window, shared
+        for view in views:
+            if request is not None:
+                view.set(exaggeration=request[0], window_s=request[1])
+            view.read_settings()
+            pose = (snap["theta_m"], snap["theta_t"], snap["theta_t_ref"], view.exaggeration)
+            if pose != view.last_pose:
+                view.last_pose = pose
+                view.scene.update(*pose[:3], exaggeration=pose[3])
+                self.stats.scene_updates += 1
+            plot_key = (*content_key, view.window_s)
+            if plot_key != view.last_plot_key and plot_frame:
+                view.last_plot_key = plot_key
+                if view.window_s not in windows:
+                    windows[view.window_s] = self.buffer.window(view.window_s)
+                view.plots.update(snap, windows[view.window_s], comparison)
+                self.stats.plot_updates += 1
+            view.plots.update_readout(snap)
+        self.panel.update(snap)
         for controls in clients:
             controls.sync(snap)
 

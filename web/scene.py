@@ -48,18 +48,27 @@ def _tick_segments(radius_m: float, *, step_deg: float = 15.0, z_m: float = 0.0)
     return np.asarray(segs, dtype=np.float32)
 
 
-class RigScene:
-    """Scene objects of one rig under ``/rig``; ``exaggeration`` magnifies the drawn deflection."""
+def set_initial_camera(server: viser.ViserServer) -> None:
+    """Look at the half of the table the paper's moves (0 -> 1 rad) sweep."""
+    server.initial_camera.position = (0.22, -0.68, 0.68)
+    server.initial_camera.look_at = (0.2, 0.2, -0.03)
+    server.initial_camera.fov = math.radians(50.0)
 
-    def __init__(self, server: viser.ViserServer, *, length_m: float = LINK_LENGTH_M) -> None:
+
+class RigScene:
+    """Scene objects of one rig under ``/rig``; ``exaggeration`` magnifies the drawn deflection.
+
+    ``target`` is the server (every browser sees one scene) or one browser's
+    :class:`viser.ClientHandle` (that browser's own scene: the dashboard draws each browser
+    at its own exaggeration)."""
+
+    def __init__(self, target: viser.ViserServer | viser.ClientHandle, *, length_m: float = LINK_LENGTH_M) -> None:
         self.length_m = length_m
-        scene = server.scene
-        self._server = server
+        scene = target.scene
+        self._target = target
         scene.set_up_direction("+z")
-        # Looking at the half of the table the paper's moves (0 -> 1 rad) sweep.
-        server.initial_camera.position = (0.22, -0.68, 0.68)
-        server.initial_camera.look_at = (0.2, 0.2, -0.03)
-        server.initial_camera.fov = math.radians(50.0)
+        if isinstance(target, viser.ViserServer):
+            set_initial_camera(target)
         scene.add_grid("/rig/table", width=1.6, height=1.6, cell_size=0.1, position=(0.0, 0.0, -0.03))
         scene.add_line_segments(
             "/rig/protractor", _ring_segments(length_m, z_m=-0.025), (170, 170, 170), thickness=0.002
@@ -98,7 +107,7 @@ class RigScene:
         """Move the rig to hub angle ``theta_m``, tip ``theta_t`` and reference ``theta_t_ref`` (rad)."""
         tip_angle, ref_angle = drawn_angles(theta_m, theta_t, theta_t_ref, exaggeration=exaggeration)
         L = self.length_m
-        with self._server.atomic():
+        with self._target.atomic():
             self.hub.wxyz = yaw_wxyz(theta_m)
             self.beam.points = self._segments(theta_m, tip_angle)
             self.tip.position = (L * math.cos(tip_angle), L * math.sin(tip_angle), 0.0)

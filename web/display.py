@@ -1,0 +1,103 @@
+"""One browser's view: its own plots, its own scene and its own display settings.
+
+What a viewer changes ("deflection ×", "plot window") is that browser's only: each client
+gets a :class:`ClientView` built in its own GUI and scene. A browser can send any number
+for a slider (viser does not clamp what comes in, a forged message sent NaN and 1e308), so
+the frame thread reads every value through :func:`display_value` and writes a corrected
+one back; GUI callbacks write nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import viser
+
+from web.controls import assign_value
+from web.plots import DEFAULT_WINDOW_S, MAX_RETAINED_S, Plots
+from web.scene import RigScene
+
+
+@dataclass(frozen=True)
+class DisplaySetting:
+    """A display slider: label, range, step and default (``low``..``high`` in its unit)."""
+
+    label: str
+    low: float
+    high: float
+    step: float
+    default: float
+    hint: str
+
+    def check(self, value: float) -> float:
+        """``value`` if finite and in range, else ValueError naming the range."""
+        if not (math.isfinite(value) and self.low <= value <= self.high):
+            raise ValueError(f"{self.label}: {value!r} is outside [{self.low:g}, {self.high:g}]")
+        return value
+
+
+EXAGGERATION = DisplaySetting("deflection ×", 1.0, 20.0, 0.5, 5.0,
+                              "Multiplies the drawn beam deflection (θt − θm and θt* − θm); 1 = true scale")
+WINDOW_S = DisplaySetting("plot window (s)", 1.0, MAX_RETAINED_S, 0.5, DEFAULT_WINDOW_S, "Rolling window of the plots")
+
+
+def display_value(raw: Any, setting: DisplaySetting, *, last: float) -> float:
+    """What to use for a slider that says ``raw``: clipped into the range; ``last`` (the value
+    in use) if it is not a finite number."""
+    try:
+        value = float(raw)
+    except (TypeError, ValueError):
+        return last
+    if not math.isfinite(value):
+        return last
+    return min(max(value, setting.low), setting.high)
+
+
+@dataclass
+class ClientView:
+    """The plots panel, the Display folder and the rig scene of one browser. Built in the
+    connect callback; after that only the frame thread touches it."""
+
+    plots: Plots
+    exaggeration_slider: viser.GuiSliderHandle[float]
+    window_slider: viser.GuiSliderHandle[float]
+    scene: RigScene
+    exaggeration: float = EXAGGERATION.default
+    window_s: float = WINDOW_S.default
+    last_pose: tuple[float, ...] = ()
+    last_plot_key: tuple[object, ...] = field(default_factory=tuple)
+
+    @classmethod
+    def build(cls, client: viser.ClientHandle, *, exaggeration: float, window_s: float) -> ClientView:
+        gui = client.gui
+        panel = gui.add_panel()
+        with panel.add_tab("Plots", viser.Icon.CHART_LINE):
+            plots = Plots(gui)
+            with gui.add_folder("Display (this browser)"):
+                sliders = [gui.add_slider(s.label, s.low, s.high, s.step, value, hint=s.hint)
+                           for s, value in ((EXAGGERATION, exaggeration), (WINDOW_S, window_s))]
+        panel.dock_right()
+        panel.set_width(560)
+        return cls(plots=plots, exaggeration_slider=sliders[0], window_slider=sliders[1], scene=RigScene(client),
+                   exaggeration=exaggeration, window_s=window_s)
+
+    def read_settings(self) -> None:
+        """Take the sliders' values (frame thread); a bad one is replaced in the page too."""
+        for name, slider, setting in (("exaggeration", self.exaggeration_slider, EXAGGERATION),
+                                      ("window_s", self.window_slider, WINDOW_S)):
+            raw = slider.value
+            value = display_value(raw, setting, last=getattr(self, name))
+            if not (isinstance(raw, int | float) and raw == value):
+                assign_value(slider, value)
+            setattr(self, name, value)
+
+    def set(self, *, exaggeration: float | None = None, window_s: float | None = None) -> None:
+        """Set this browser's settings (frame thread; values already checked)."""
+        if exaggeration is not None:
+            assign_value(self.exaggeration_slider, exaggeration)
+            self.exaggeration = exaggeration
+        if window_s is not None:
+            assign_value(self.window_slider, window_s)
+            self.window_s = window_s
