@@ -20,7 +20,7 @@ from starlette.routing import Mount, Route
 
 from server.api.origin import AccessPolicy
 from server.settings import Settings
-from tests.server.conftest import LiveServer, wait_for
+from tests.server.conftest import LiveServer
 
 EVIL_ORIGIN = "http://evil.example"
 REBOUND_HOST = "rebind.attacker.example"
