@@ -121,7 +121,7 @@ def main() -> None:
         rows = []
         with chromium(width=1280, height=800) as pw:
             for n in COUNTS:
-                rows.append(_measure(server, f"http://127.0.0.1:{dport}/", n, args.seconds, pw))
+                rows.append(_measure(server, server.browser_url(dport), n, args.seconds, pw))
     finally:
         server.close()
     base = rows[0]["timing"]

@@ -32,7 +32,7 @@ def main() -> int:
     try:
         with chromium_context(width=1600, height=900) as context:
             page = context.new_page()
-            page.goto(f"http://127.0.0.1:{dport}/")
+            page.goto(server.browser_url(dport))
             page.wait_for_function(CONNECTED_JS, timeout=60_000)
             page.get_by_role("button", name="Emergency stop", exact=True).wait_for(timeout=60_000)
             # payload-change with 40 moves: the picture (taken seconds after it is asked for, on a

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import secrets
 import socket
 import subprocess
 import sys
@@ -44,7 +45,9 @@ class ServerProcess:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.ws_url = f"ws://127.0.0.1:{self.port}"
-        full_env = {**os.environ, "FLEXARM_DASHBOARD_PORT": "0", **env}
+        # the secret of the printed URLs, known here so a browser can open the dashboard
+        self.browser_token = env.get("FLEXARM_BROWSER_TOKEN") or secrets.token_urlsafe(24)
+        full_env = {**os.environ, "FLEXARM_DASHBOARD_PORT": "0", "FLEXARM_BROWSER_TOKEN": self.browser_token, **env}
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port), "--data-dir", str(data_dir)],
             env=full_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
@@ -62,6 +65,10 @@ class ServerProcess:
         health = wait_for(healthy, timeout_s=90, what="the server to start")
         self.pid = self.proc.pid
         self.loop_pid: int = health["loop_pid"]
+
+    def browser_url(self, port: int | None = None) -> str:
+        """The URL a browser opens (API or, with ``port``, the dashboard): it starts the session."""
+        return f"http://127.0.0.1:{port or self.port}/?token={self.browser_token}"
 
     def close(self) -> str:
         """Kill what is left; return the server's output."""
