@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from flexarm_core import PARAM_SPECS
 
@@ -36,12 +36,23 @@ _C, _M, _L = _spec_bounds("plant.stiffness"), _spec_bounds("plant.tip_mass"), _s
 OMEGA0_MIN = math.sqrt(_C[0] / (_M[1] * _L[1] ** 2))
 OMEGA0_MAX = math.sqrt(_C[1] / (_M[0] * _L[0] ** 2))
 _GUESS = _spec_bounds("controller.omega0_initial")
+def in_range(low: float, high: float | None, unit: str) -> Any:
+    """A finite float in [low, high] (``high`` None: no upper bound); a 422 names the range."""
+    def check(value: float) -> float:
+        if value < low or (high is not None and value > high):
+            shown = f"[{low:.4g}, {high:.4g}]" if high is not None else f">= {low:.4g}"
+            raise ValueError(f"{value:g} is outside the allowed range {shown} {unit}".rstrip())
+        return value
+
+    return Annotated[float, Field(allow_inf_nan=False), AfterValidator(check)]
+
+
 #: a sweep's true omega0 values, rad/s
-SweepOmega0 = Annotated[float, Field(ge=OMEGA0_MIN, le=OMEGA0_MAX, allow_inf_nan=False)]
+SweepOmega0 = in_range(OMEGA0_MIN, OMEGA0_MAX, "rad/s")
 #: a sweep's initial guesses, rad/s: the range of controller.omega0_initial
-SweepGuess = Annotated[float, Field(ge=_GUESS[0], le=_GUESS[1], allow_inf_nan=False)]
+SweepGuess = in_range(*_GUESS, "rad/s")
 #: a sweep's noise factors: >= 0 (the noise itself is checked against sensors.torque_noise_std)
-SweepNoise = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+SweepNoise = in_range(0.0, None, "")
 
 
 class StartRequest(RequestModel):

@@ -183,10 +183,12 @@ def test_emergency_stop_and_a_dead_loop_process(live: LiveServer) -> None:
 
 def test_the_dashboard_renders_the_lab_without_errors(live: LiveServer) -> None:
     from server.dashboard_source import LabDashboardSource
+    from tests.web.test_display import WireClient
     from web.dashboard import start_dashboard
 
     source = LabDashboardSource(live.app.state.lab)
     handle = start_dashboard(source, host="127.0.0.1", port=0)
+    browser = WireClient(handle.port)  # plots are drawn per browser: one has to be there
     try:
         run_id = live.client.post("/api/run/start", json={"duration_s": 120.0}).json()["run_id"]
         wait_for(lambda: handle.stats.plot_updates > 3, what="the dashboard to plot the run")
@@ -194,5 +196,6 @@ def test_the_dashboard_renders_the_lab_without_errors(live: LiveServer) -> None:
         assert handle.stats.errors == 0
         live.client.post("/api/run/stop")
     finally:
+        browser.close()
         handle.stop()
         source.close()

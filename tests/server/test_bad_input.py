@@ -84,7 +84,7 @@ def test_oversize_bodies_are_413_before_parsing(live: LiveServer) -> None:
     assert response.status_code == 413
     # a declared length far over the limit is refused without the body being sent at all
     with socket.create_connection(("127.0.0.1", live.port), timeout=10) as sock:
-        sock.sendall(b"POST /api/experiments HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+        sock.sendall(b"POST /api/experiments HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                      b"Content-Length: 10000000000\r\n\r\n")
         assert sock.recv(4096).startswith(b"HTTP/1.1 413")
     assert _snapshot(live) == before

@@ -71,7 +71,7 @@ def test_a_sweep_range_that_overflows_is_a_422_naming_the_range(served: LiveServ
         fields = [e["field"] for e in response.json()["detail"]]
         assert field in fields, response.text
     too_fast = served.client.post("/api/sweeps", json={"omega0": [OMEGA0_MAX * 1.01], "seeds": 1})
-    assert too_fast.status_code == 422 and f"{OMEGA0_MAX:.6g}"[:5] in too_fast.text  # names the bound
+    assert too_fast.status_code == 422 and f"allowed range [0.02, {OMEGA0_MAX:.4g}] rad/s" in too_fast.text
 
 
 @pytest.mark.parametrize(("path", "body", "key"), [
