@@ -26,6 +26,8 @@ EVIL_ORIGIN = "http://evil.example"
 REBOUND_HOST = "rebind.attacker.example"
 RUN_ID = "20260101T000000-abcdef"  # the shape run ids must have; no such run exists
 TOKEN = "browser-session-token-for-tests-0123"
+#: the page loads in software WebGL; 145 s were seen on 2 loaded cores (7 test sessions at once)
+BROWSER_MS = 300_000
 
 
 def free_port() -> int:
@@ -251,12 +253,12 @@ def test_printed_dashboard_url_works_in_chromium_and_a_foreign_page_cannot_drive
             assert "?token=" in plain.content()
             page = context.new_page()
             page.goto(served.app.state.access.url_with_token(f"http://127.0.0.1:{dport}/"))
-            page.get_by_role("button", name="Emergency stop", exact=True).wait_for(timeout=90_000)
+            page.get_by_role("button", name="Emergency stop", exact=True).wait_for(timeout=BROWSER_MS)
             assert "token=" not in page.url  # the secret does not stay in the address bar
             bad = context.new_page()  # another site, opened in the same browser (it has the session)
             bad.goto(f"http://localhost:{evil.server_address[1]}/")
             bad.wait_for_function("() => window.results.post && window.results.patch && window.results.ws",
-                                  timeout=60_000)
+                                  timeout=BROWSER_MS)
             results = bad.evaluate("() => window.results")
     finally:
         evil.shutdown()
