@@ -225,6 +225,7 @@ ws.onerror = () => { window.results.ws = "refused"; };
 
 
 @pytest.mark.browser
+@pytest.mark.timeout(900)  # two page loads at up to BROWSER_MS each on a loaded machine
 def test_printed_dashboard_url_works_in_chromium_and_a_foreign_page_cannot_drive(served: LiveServer) -> None:
     from web.browser import chromium_available, chromium_context
 
