@@ -250,14 +250,14 @@ def test_printed_dashboard_url_works_in_chromium_and_a_foreign_page_cannot_drive
     try:
         with chromium_context() as context:
             plain = context.new_page()
-            plain.goto(f"http://127.0.0.1:{dport}/")  # without the secret: a page that says how
+            plain.goto(f"http://127.0.0.1:{dport}/", timeout=BROWSER_MS)  # without the secret: a page that says how
             assert "?token=" in plain.content()
             page = context.new_page()
-            page.goto(served.app.state.access.url_with_token(f"http://127.0.0.1:{dport}/"))
+            page.goto(served.app.state.access.url_with_token(f"http://127.0.0.1:{dport}/"), timeout=BROWSER_MS)
             page.get_by_role("button", name="Emergency stop", exact=True).wait_for(timeout=BROWSER_MS)
             assert "token=" not in page.url  # the secret does not stay in the address bar
             bad = context.new_page()  # another site, opened in the same browser (it has the session)
-            bad.goto(f"http://localhost:{evil.server_address[1]}/")
+            bad.goto(f"http://localhost:{evil.server_address[1]}/", timeout=BROWSER_MS)
             bad.wait_for_function("() => window.results.post && window.results.patch && window.results.ws",
                                   timeout=BROWSER_MS)
             results = bad.evaluate("() => window.results")
