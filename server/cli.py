@@ -13,7 +13,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from collections.abc import Sequence
 
 # Each name is a module in server/commands with a register(subparsers) function.
-COMMANDS = ("scenarios", "simulate", "serve", "rig", "sweep")
+COMMANDS = ("scenarios", "simulate", "serve", "rig", "sweep", "export")
 
 
 def build_parser() -> argparse.ArgumentParser:

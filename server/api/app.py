@@ -14,6 +14,7 @@ from server.api.abort import ConnectionAbort
 from server.api.auth import TokenChecker
 from server.api.limits import BodySizeLimit
 from server.api.routers import experiments, health, params, run, runs, scenarios, state, stream, sweeps
+from server.api.routers.exports import router as exports_router
 from server.api.validation import validation_error
 from server.dashboard import start_dashboard_if_available, stop_dashboard
 from server.experiments import make_pool
@@ -56,6 +57,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(RequestValidationError, validation_error)
     for module in (health, state, params, scenarios, run, runs, experiments, sweeps, stream):
         app.include_router(module.router)
+    app.include_router(exports_router)  # GET /api/runs/{id}/data.mcap, data.mat
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     def root() -> str:

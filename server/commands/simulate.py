@@ -33,6 +33,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--set", dest="overrides", action="append", type=_key_value, default=[], metavar="KEY=VALUE")
     p.add_argument("--csv", type=Path, help="write one row per sample")
+    p.add_argument("--mcap", type=Path, help="write the run as MCAP (Foxglove, PlotJuggler; docs/records.md)")
+    p.add_argument("--mat", type=Path, help="write the run as a MATLAB .mat file (docs/records.md)")
     p.add_argument("--plot", type=Path, help="write the paper's figures (4-7) as a PNG")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.set_defaults(func=run)
@@ -51,6 +53,14 @@ def run(args: argparse.Namespace) -> int:
     summary = {"scenario": args.scenario, **result.summary}
     if args.csv:
         write_text_atomic(args.csv, to_csv(result.columns))
+    if args.mcap:
+        from server.records.export_mcap import result_to_mcap
+
+        result_to_mcap(result, args.mcap, scenario=args.scenario, seed=args.seed, start_config=config)
+    if args.mat:
+        from server.records.export_mat import result_to_mat
+
+        result_to_mat(result, args.mat, scenario=args.scenario, seed=args.seed, start_config=config)
     if args.plot:
         from server.plots import paper_figures  # matplotlib only when asked
 

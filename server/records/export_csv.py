@@ -1,0 +1,38 @@
+"""A run's samples as CSV (the format of ``flexarm simulate --csv``), streamed from the record."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+from flexarm_core.record import COLUMNS
+from server.records.export_source import RecordSource, from_run_dir
+
+CSV_CHUNK_ROWS = 8192  # rows per read: each becomes Python floats and text while written
+
+
+def csv_lines(src: RecordSource) -> Iterator[str]:
+    """The header, then one block of lines per chunk of rows (``repr`` floats, as record.to_csv)."""
+    yield ",".join(COLUMNS) + "\n"
+    for chunk in src.rows(CSV_CHUNK_ROWS):
+        yield "".join(",".join(map(repr, row)) + "\n" for row in chunk.tolist())
+
+
+def write_csv(src: RecordSource, out_path: Path) -> None:
+    """Write ``src``'s samples as CSV at ``out_path`` (atomically)."""
+    out_path = Path(out_path)
+    tmp = out_path.with_name(f".{out_path.name}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            for block in csv_lines(src):
+                fh.write(block)
+        os.replace(tmp, out_path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def export_csv(run_dir: Path, out_path: Path) -> None:
+    """The samples of the record in ``run_dir`` as CSV at ``out_path``."""
+    write_csv(from_run_dir(run_dir), out_path)
