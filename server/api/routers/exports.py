@@ -13,6 +13,7 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse
@@ -27,7 +28,7 @@ from server.records.paths import PathEscapeError, run_path
 from server.records.store import SAMPLES
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
-_NOT_FOUND = {404: {"description": "no such run"}}
+_NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "no such run"}}
 
 
 def _directory(lab: LabDep, run_id: str) -> Path:
