@@ -142,7 +142,7 @@ def test_reader_yields_whole_rows_and_ignores_a_partial_one(tmp_path: Path) -> N
     chunks = list(iter_rows(path, columns=11, chunk_rows=4))
     assert [c.shape for c in chunks] == [(4, 11), (4, 11), (2, 11)]
     assert np.array_equal(np.vstack(chunks), data)
-    assert list(iter_rows(tmp_path / "samples.f64", columns=11, chunk_rows=100))[0].shape == (10, 11)
+    assert [c.shape for c in iter_rows(path, columns=11, chunk_rows=100)] == [(10, 11)]
     with pytest.raises(ValueError, match="chunk_rows"):
         list(iter_rows(path, columns=11, chunk_rows=0))
 
