@@ -91,7 +91,9 @@ def test_params_commands_and_errors_carry_the_servers_message(server: ServerProc
         record = lab.wait(run_id, progress=False, timeout_s=60)
         assert record["status"] == "stopped"
         assert {"plant.tip_mass", "controller.outer_pole"} <= {k for e in record["param_log"] for k in e["changes"]}
-        lab.estop()  # nothing running: still answered
+        with pytest.raises(LabError) as nothing:
+            lab.estop()
+        assert nothing.value.status == 409 and nothing.value.message == "no run in progress"
         lab.reset()
 
 

@@ -165,35 +165,56 @@ def write_synthetic_record(run_dir: Path, rows: int, *, sample_time: float = 5e-
 
 
 _PEAK = """
-import resource, sys
+import sys
 from pathlib import Path
-from server.records import export_mat, export_mcap, export_csv
+import numpy as np
+from server.records import export_csv, export_mat, export_mcap
+def status(key):
+    line = next(l for l in open("/proc/self/status") if l.startswith(key + ":"))
+    return int(line.split()[1])
 fmt, run_dir, out = sys.argv[1:4]
-if fmt != "none":
-    getattr({"mcap": export_mcap, "mat": export_mat, "csv": export_csv}[fmt], "export_" + fmt)(Path(run_dir), Path(out))
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+exporters = {"mcap": export_mcap.export_mcap, "mat": export_mat.export_mat, "csv": export_csv.export_csv,
+             # the control: what holding the record costs (RunStore.columns reads it whole)
+             "whole": lambda d, o: np.save(o, np.fromfile(d / "samples.f64", dtype="<f8"))}
+before = status("VmRSS")
+open("/proc/self/clear_refs", "w").write("5")  # restart the peak (VmHWM) from here
+exporters[fmt](Path(run_dir), Path(out))
+print(status("VmHWM") - before)
 """
 
 
 def _peak_kib(fmt: str, run_dir: Path, out: Path) -> int:
+    """Peak RSS of exporting in a fresh interpreter above its RSS just before, KiB."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     done = subprocess.run([sys.executable, "-c", _PEAK, fmt, str(run_dir), str(out)], env=env, check=True,
                           capture_output=True, text=True, timeout=600)
     return int(done.stdout.split()[-1])
 
 
+SMALL_ROWS, BIG_ROWS = 30_000, 120_000
+
+
+@pytest.fixture(scope="module")
+def records(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("big")
+    small, big = root / "20240131T120000-0a0b0c", root / "20240131T120000-0a0b0d"
+    write_synthetic_record(small, SMALL_ROWS)
+    write_synthetic_record(big, BIG_ROWS)
+    return small, big
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["mcap", "mat", "csv"])
-def test_export_memory_stays_bounded(fmt: str, tmp_path: Path) -> None:
-    """300k rows (26 MB of samples): the export's peak RSS above an interpreter that only imported
-    the exporters stays under half the file, so it cannot have held the record (>= 1x the file)."""
-    rows = 300_000
-    run_dir = tmp_path / "20240131T120000-0a0b0c"
-    write_synthetic_record(run_dir, rows)
-    size_kib = (run_dir / "samples.f64").stat().st_size // 1024
-    base = _peak_kib("none", run_dir, tmp_path / "none")
-    peak = _peak_kib(fmt, run_dir, tmp_path / f"out.{fmt}")
-    # the bound: one .mat column is 2.3 MB here, an MCAP or CSV chunk of rows < 2 MB with its Python floats
-    assert peak - base < size_kib // 2, (fmt, peak - base, size_kib)
+def test_export_memory_stays_bounded(fmt: str, records: tuple[Path, Path], tmp_path: Path) -> None:
+    """Peak RSS of an export does not grow with the record: 4x the rows (30k -> 120k, +7.6 MB of
+    samples) adds less than a quarter of the extra file (a whole-file read, the control, adds all of it)."""
+    small, big = records
+    grown_kib = ((big / "samples.f64").stat().st_size - (small / "samples.f64").stat().st_size) // 1024
+    control = _peak_kib("whole", big, tmp_path / "w.npy") - _peak_kib("whole", small, tmp_path / "w.npy")
+    assert control >= 0.9 * grown_kib  # the measurement sees the file held (freed pages reused: < 10%)
+    growth = _peak_kib(fmt, big, tmp_path / f"big.{fmt}") - _peak_kib(fmt, small, tmp_path / f"small.{fmt}")
+    # bounded: a .mat column grows by 0.7 MB here (the one term that scales), MCAP and CSV not at all;
+    # a quarter of the growth leaves room for allocator noise and still fails any whole-record copy
+    assert growth < grown_kib // 4, (fmt, growth, grown_kib)
     if fmt == "mcap":
-        assert read_mcap(tmp_path / "out.mcap")["counts"]["/flexarm/signals"] == rows
+        assert read_mcap(tmp_path / "big.mcap")["counts"]["/flexarm/signals"] == BIG_ROWS
