@@ -9,7 +9,7 @@ from pathlib import Path
 from flexarm_core.record import COLUMNS
 from server.records.export_source import RecordSource, from_run_dir
 
-CSV_CHUNK_ROWS = 8192  # rows per read: each becomes Python floats and text while written
+CSV_CHUNK_ROWS = 4096  # rows per read: each becomes Python floats and text (~1 MB) while written
 
 
 def csv_lines(src: RecordSource) -> Iterator[str]:

@@ -8,7 +8,8 @@ group), ``metadata`` and ``events`` (a cell array of structs).
 
 Memory: savemat needs each variable in memory, so the file is written one variable at a
 time (savemat on the same open file appends after the header): at most one column,
-8 bytes x rows (58 MB for 1 h at 0.5 ms), plus one chunk of rows read to fill it.
+8 bytes x rows (58 MB for 1 h at 0.5 ms), plus one chunk of rows read to fill it
+(:data:`MAT_CHUNK_ROWS`); the samples are read once per signal.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from server.jsonsafe import json_safe
 from server.records.export_source import RecordSource, from_result, from_run_dir, timeline
 
 _FIELD = re.compile(r"[^A-Za-z0-9_]")
+MAT_CHUNK_ROWS = 8192  # rows per read while a column is filled: 0.7 MB, small next to a column
 
 
 def _field(name: str) -> str:
@@ -85,7 +87,7 @@ def write_mat(src: RecordSource, out_path: Path) -> None:
         with open(tmp, "wb") as fh:
             for index, name in enumerate(COLUMNS):
                 # one column in memory at a time; savemat appends to an open file after its header
-                scipy.io.savemat(fh, {name: src.column(index)}, oned_as="column")
+                scipy.io.savemat(fh, {name: src.column(index, chunk_rows=MAT_CHUNK_ROWS)}, oned_as="column")
             for name, value in structs.items():
                 scipy.io.savemat(fh, {name: value}, long_field_names=True, oned_as="row")
         os.replace(tmp, out_path)
