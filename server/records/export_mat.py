@@ -7,8 +7,9 @@ Variables: ``t``, ``theta_m``, ``theta_t``, ``theta_t_ref``, ``theta_m_ref``, ``
 group), ``metadata`` and ``events`` (a cell array of structs).
 
 Memory: savemat needs each variable in memory, so the file is written one variable at a
-time (savemat on the same open file appends after the header): at most one column,
-8 bytes x rows (58 MB for 1 h at 0.5 ms), plus one chunk of rows read to fill it
+time (savemat on the same open file appends after the header): one column, 8 bytes x rows
+(58 MB for 1 h at 0.5 ms), and savemat's copy of it while writing (so ~2 columns at peak),
+plus one chunk of rows read to fill it
 (:data:`MAT_CHUNK_ROWS`); the samples are read once per signal.
 """
 
