@@ -17,6 +17,7 @@ from server.api.docs import add_offline_docs
 from server.api.limits import BodySizeLimit
 from server.api.origin import AccessCheck, AccessPolicy, scope_headers, split_host
 from server.api.routers import experiments, health, jobs, params, run, runs, scenarios, state, stream, sweeps
+from server.api.routers.exports import router as exports_router
 from server.api.validation import TextBodyCheck, validation_error
 from server.dashboard import start_dashboard_if_available, stop_dashboard
 from server.jobs.manager import JobManager
@@ -88,6 +89,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(RequestValidationError, validation_error)
     for module in (health, state, params, scenarios, run, runs, experiments, sweeps, jobs, stream):
         app.include_router(module.router)
+    app.include_router(exports_router)  # GET /api/runs/{id}/data.mcap, data.mat
     add_offline_docs(app)
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
