@@ -28,6 +28,7 @@ from flexarm_core.gpi import (
     InnerDiscrete,
     InnerGPI,
     OuterDiscrete,
+    OuterGains,
     OuterGPI,
     inner_gains,
     outer_gains,
@@ -104,7 +105,7 @@ class AdaptiveController:
         self.omega0 = ctrl.omega0_initial
         self.estimator = make_estimator(
             est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h,
-            band=omega0_band(stiffness=plant.stiffness, length=plant.length),
+            band=omega0_band(stiffness=plant.stiffness, length=plant.length, sample_time=h),
         )  # fmt: skip
         self.estimator.restart(0.0, omega0_in_use=self.omega0)
         self.monitor = ResidualMonitor(est, sample_time=h)
@@ -143,6 +144,20 @@ class AdaptiveController:
         outer = outer_discrete(omega0, ctrl.outer_pole, self.config.run.sample_time, ctrl.discretisation)
         self._retune_to(outer_gains(omega0, self.config.controller.outer_pole), outer, None, 1.0 / (omega0 * omega0))
         self.events.append({"t": t, "type": "omega0_update", "omega0": omega0, "reason": reason})
+
+    def outer_feedback_off(self) -> None:
+        """Loss-of-control fallback: ``theta_m_ref = theta_m*`` (23), the outer tip feedback off.
+
+        The inner loop needs only A and B (known) and the link driven through the motor angle is a
+        passive oscillator, so this holds whatever the true omega0. It is a deliberate step of
+        theta_m_ref, not a retune: a pending retune is dropped; the next :meth:`set_omega0`
+        restores the outer loop bumplessly (its re-initialisation starts from this law's output).
+        """
+        o = self.outer
+        self._retune = None
+        off = OuterDiscrete(d=0.0, c=0.0, ad=o.coefs.ad, bd=o.coefs.bd)
+        o.set_gains(OuterGains(g2=o.gains.g2, g1=0.0, g0=0.0), off)
+        self.design = (off, self.design[1])
 
     def set_poles(self, *, outer_pole: float, inner_pole: float, config: Config) -> None:
         """Move the closed-loop poles (a config already validated by the caller), bumpless like an omega0 update."""

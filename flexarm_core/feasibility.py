@@ -12,8 +12,9 @@ quantity and its allowed range. Checked, cheapest first:
 
 1. ``p Ts <= 1`` (the inner pole against the sample time);
 2. ``a3 = 4p - B > 0`` (the inner controller's own pole stable, eq 38);
-3. the omegas the controller may be tuned with (``omega0_initial`` and the
-   plausible band up to ``estimator.omega0_max``) below the Nyquist frequency
+3. the omegas the controller is tuned with or the arm has (``omega0_initial``,
+   and the configured tip mass's omega0; accepted estimates are capped by the
+   plausible band, supervisor.omega0_band) below the Nyquist frequency
    pi/Ts (above it the sampled loop cannot see the link mode, and the
    pole-placement design of the link model is singular at omega0 Ts = 2 pi);
 4. the simulated arm's friction sub-step: ``rho(M) Ts/SUBSTEPS <= SUBSTEP_LIMIT``
@@ -70,8 +71,8 @@ def check_feasible(config: Config) -> None:
             f"a3 = 4p - B = {4 * p - B:g} 1/s must be positive (the inner controller's own pole, eq 38), with"
             f" B = v/J = {B:g} 1/s from {_MOTOR}; {hint}",
         )
-    est = config.estimator
-    for key, w in (("controller.omega0_initial", ctrl.omega0_initial), ("estimator.omega0_max", est.omega0_max)):
+    # the guess and the configured arm's own omega0 (the plausible band follows the tip-mass range, supervisor.py)
+    for key, w in (("controller.omega0_initial", ctrl.omega0_initial), ("plant.tip_mass", plant.omega0)):
         if w * h >= math.pi:
             raise ParamError(
                 key,

@@ -18,7 +18,6 @@ import numpy as np
 from flexarm_core.backend import Backend, Measurement, SimulatedArm
 from flexarm_core.controller import AdaptiveController, StepSignals
 from flexarm_core.divergence import DivergenceDetector, Verdict
-from flexarm_core.gpi import OuterGains
 from flexarm_core.params import Config, ParamError, apply_overrides
 from flexarm_core.record import Recorder
 from flexarm_core.summary import summarize
@@ -235,7 +234,7 @@ class RunSession:
         # Outer tip feedback off: theta_m_r = theta_m* (23). The inner loop needs only A and B (known), and
         # the link driven by the motor angle is a passive oscillator, so this holds for any true omega0.
         # set_omega0 (the next accepted identification) restores the full outer loop.
-        ctl.outer.set_gains(OuterGains(g2=ctl.outer.gains.g2, g1=0.0, g0=0.0))
+        ctl.outer_feedback_off()
         text = "conservative: outer tip feedback off (motor-angle control) until the next accepted identification"
         if response == "last_good":
             return f"last_good: omega0 = {ctl.omega0:.4g} rad/s is already in use, so {text}"

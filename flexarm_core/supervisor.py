@@ -32,6 +32,7 @@ failed, in the order above, and the controller keeps its omega0.
 
 from __future__ import annotations
 
+import math
 from enum import IntEnum
 from typing import TypeVar
 
@@ -45,6 +46,8 @@ Mask = bool | np.ndarray  # a condition per member: bool for a single run, a (B,
 # An accepted estimate may be off by the accuracy issue 9 asks of it (2 %); without this margin a true
 # omega0 at an end of the tip-mass range would be refused whenever the estimate fell on the outer side.
 BAND_MARGIN = 0.02
+#: the band's top stays this fraction of the Nyquist frequency pi/Ts below it (omega0_band)
+NYQUIST_FRACTION = 0.9
 
 
 class Verdict(IntEnum):
@@ -69,10 +72,18 @@ def omega0_range(*, stiffness: float, length: float) -> tuple[float, float]:
     return lo, hi
 
 
-def omega0_band(*, stiffness: float, length: float) -> tuple[float, float]:
-    """The plausible band [rad/s]: :func:`omega0_range` widened by :data:`BAND_MARGIN` on each side."""
+def omega0_band(*, stiffness: float, length: float, sample_time: float | None = None) -> tuple[float, float]:
+    """The plausible band [rad/s]: :func:`omega0_range` widened by :data:`BAND_MARGIN` on each side.
+
+    With ``sample_time`` [s] the top is also capped at :data:`NYQUIST_FRACTION` of pi/Ts: a sampled
+    loop cannot see a link mode beyond Nyquist, and the pole-placement design of the link model is
+    singular at omega0 Ts = 2 pi, so no such estimate may ever be accepted (feasibility.py refuses
+    such a guess or arm up front)."""
     lo, hi = omega0_range(stiffness=stiffness, length=length)
-    return lo * (1.0 - BAND_MARGIN), hi * (1.0 + BAND_MARGIN)
+    hi = hi * (1.0 + BAND_MARGIN)
+    if sample_time is not None:
+        hi = min(hi, NYQUIST_FRACTION * math.pi / sample_time)
+    return lo * (1.0 - BAND_MARGIN), hi
 
 
 def plausible(value: F, lo: float, hi: float) -> F:

@@ -224,7 +224,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     adapt = np.array([c.controller.adapt for c in configs])
     omega0 = np.array([c.controller.omega0_initial for c in configs])
     judge = BatchJudge(
-        est_p, size=B, h=h, band=omega0_band(stiffness=plant.stiffness, length=plant.length),
+        est_p, size=B, h=h, band=omega0_band(stiffness=plant.stiffness, length=plant.length, sample_time=h),
         n_over_c=n_over_c, c_over_n=plant.stiffness / plant.gear_ratio,
     )  # fmt: skip
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])

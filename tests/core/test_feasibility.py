@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from flexarm_core import Config, RunSession, apply_overrides, config_from_nested, simulate
 from flexarm_core.params import PARAM_SPECS, ParamError, ParamSpec
+from flexarm_core.supervisor import omega0_band
 
 
 def test_the_issues_configuration_is_refused_naming_a3_and_the_motor() -> None:
@@ -114,8 +115,12 @@ def test_random_in_range_configurations_run_or_are_refused(overrides: dict[str, 
 
 
 def test_omegas_above_nyquist_are_refused() -> None:
-    # Ts = 10 ms: pi/Ts = 314 rad/s; the plausible band's top (and so any accepted estimate) must stay below.
+    # Ts = 10 ms: pi/Ts = 314 rad/s; a guess or an arm (c = 100 N m, m = 1 g: 632 rad/s) above it is refused
     with pytest.raises(ParamError, match=r"Nyquist") as err:
-        apply_overrides(Config(), {"run.sample_time": 1e-2, "estimator.omega0_max": 400.0})
-    assert err.value.key == "estimator.omega0_max"
-    apply_overrides(Config(), {"run.sample_time": 1e-2, "estimator.omega0_max": 300.0})
+        apply_overrides(Config(), {"run.sample_time": 1e-2, "controller.omega0_initial": 400.0})
+    assert err.value.key == "controller.omega0_initial"
+    with pytest.raises(ParamError, match=r"Nyquist") as err:
+        apply_overrides(Config(), {"run.sample_time": 1e-2, "plant.stiffness": 100.0, "plant.tip_mass": 1e-3})
+    assert err.value.key == "plant.tip_mass"
+    # and the plausible band, the cap on every accepted estimate, stays below it (supervisor.omega0_band)
+    assert omega0_band(stiffness=100.0, length=0.5, sample_time=1e-2)[1] < math.pi / 1e-2
