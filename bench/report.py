@@ -144,7 +144,8 @@ def _single(config: Config, seed: int, *, ivp: bool) -> float:
 
 
 def speed(batch_runs: int, repeats: int, workers: int) -> tuple[list[str], dict[str, float]]:
-    config = apply_overrides(scenario_config("paper-exp1"), {"estimator.auto_reidentify": False})
+    config = apply_overrides(scenario_config("paper-exp1"), {"estimator.auto_reidentify": False,
+                                                             "divergence.enabled": False})
     duration = config.run.duration
     _single(config, 0, ivp=False)  # warm-up: imports, first expm
     core = statistics.median(_single(config, s, ivp=False) for s in range(repeats))

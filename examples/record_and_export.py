@@ -41,7 +41,8 @@ def describe(record: dict, data: dict[str, np.ndarray]) -> None:
     print(f"run {record['id']}: {record['status']}, {data['t'].size} samples, "
           f"Ts = {record['sample_time'] * 1e3:g} ms")
     for ident in summary.get("identifications", []):
-        estimate, truth = ident.get("omega0_estimate"), ident.get("omega0_true")
+        estimate = ident.get("omega0_estimate")
+        truth = (ident.get("simulation_only") or {}).get("omega0_true")  # simulated arm only
         found = f"{estimate:.3f} rad/s" if estimate is not None else f"none ({ident.get('failure')})"
         versus = f" (true {truth:.3f})" if truth is not None else ""
         print(f"  identification from {ident['t_start']:.3f} s ({ident['reason']}): omega0 estimate {found}{versus}")

@@ -227,10 +227,14 @@ class ControllerParams:
     inner_pole: float = _p(95.0, "rad/s", 1.0, 2000.0, "inner-loop closed-loop poles at -p (Sec. IV: 95)")
     anti_windup: bool = _p(True, "", None, None, "hold the inner integrator while the amplifier saturates")
     discretisation: str = _p(
-        "pole-placement", "", None, None,
+        "emulation", "", None, None,
         "how the continuous design becomes the discrete controller: ZOH emulation of (28), (35) (the paper's;"
         " at p Ts = 0.19 it moves the inner poles from -95 to -28+-28j, -120+-185j) or direct discrete pole"
-        " placement of the same structure (poles at exp(-p Ts), exp(-a Ts) for the ZOH motor and link models)",
+        " placement of the same structure (poles at exp(-p Ts), exp(-a Ts) for the ZOH motor and link models)."
+        " Emulation is the default: before the first identification the guess is wrong, and emulation stays"
+        " stable with guess 9 up to a true omega0 of 37.5 rad/s against 32.9 for pole placement, and runs"
+        " configurations (c = 8 N m, guess 150 rad/s) whose pole-placement design is unstable; pole placement"
+        " tracks 3x better after the update (bench/bench_retune.py, docs/ARCHITECTURE.md)",
         choices=("emulation", "pole-placement"),
     )  # fmt: skip
     retune: str = _p(

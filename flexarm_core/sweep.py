@@ -7,8 +7,8 @@ any :class:`concurrent.futures.Executor` (a dask.distributed
 ``Client.get_executor()``, say), and returns one row per run. Used by
 ``flexarm sweep`` and ``POST /api/experiments``.
 
-Every run has ``estimator.auto_reidentify`` off (the batch engine has no
-residual monitor), so a row is reproduced exactly by
+Every run has ``estimator.auto_reidentify`` and ``divergence.enabled`` off (the batch engine has no
+residual monitor and no loss-of-control detector), so a row is reproduced exactly by
 ``simulate(sweep_config(base, point), seed=point.seed)``.
 """
 
@@ -71,6 +71,7 @@ def sweep_config(base: Config, point: SweepPoint) -> Config:
             "sensors.torque_noise_std": base.sensors.torque_noise_std * point.noise_scale,
             "estimator.method": point.method,
             "estimator.auto_reidentify": False,
+            "divergence.enabled": False,  # nor a loss-of-control detector
         },
     )
 

@@ -229,7 +229,9 @@ class Lab:
         return self._command("stop")
 
     def estop(self) -> dict[str, Any]:
-        """Emergency stop: 0 V at once, phase fault."""
+        """Emergency stop, accepted in every phase: 0 V at once, phase fault until :meth:`reset`.
+
+        The answer's ``backend_driven`` is False when no backend was open (idle, or a dead loop)."""
         return self._command("estop")
 
     def reset(self) -> dict[str, Any]:

@@ -8,7 +8,8 @@ import pytest
 from flexarm_core import COLUMNS, Config, apply_overrides, scenario_config, simulate, tip_mass_from_omega0
 from flexarm_core.batch import run_batch
 
-BASE = apply_overrides(scenario_config("paper-exp1"), {"estimator.auto_reidentify": False})
+BASE = apply_overrides(scenario_config("paper-exp1"), {"estimator.auto_reidentify": False,
+                                                       "divergence.enabled": False})
 
 # (omega0 true, initial guess, noise std, encoder step, method, adapt): both methods, both guesses of
 # the paper, no noise / default / 5x, the range ends, a fixed-omega0 member.

@@ -92,6 +92,6 @@ def test_svf_ls_goes_through_the_same_acceptance() -> None:
     for ident in s["identifications"]:
         if ident["accepted"]:
             # 2 %: issue 9's bound on an accepted estimate
-            assert abs(ident["omega0_estimate"] / ident["omega0_true"] - 1.0) <= 0.02, ident
+            assert abs(ident["omega0_estimate"] / ident["simulation_only"]["omega0_true"] - 1.0) <= 0.02, ident
     refused = [i for i in s["identifications"] if i["verdict"] == "worse_fit"]
     assert refused and "least-squares fit of the link equation" in refused[0]["failure"], s["identifications"]

@@ -10,7 +10,8 @@ adaptation on/off, sensor noise and encoder step, estimator method (members
 are grouped by method).
 
 Not modelled here, so rejected: the residual monitor and re-identification
-(``estimator.auto_reidentify`` must be off when ``controller.adapt`` is on) and
+(``estimator.auto_reidentify`` must be off when ``controller.adapt`` is on), the
+loss-of-control detector (``divergence.enabled`` must be off) and
 scheduled payload changes. With those off a member's signals equal
 :func:`flexarm_core.simulate` with the same config and seed bit for bit.
 """
@@ -99,6 +100,9 @@ def check_batch(configs: Sequence[Config]) -> None:
             raise ValueError(f"run {i}: payload changes are not modelled by the batch engine (payload.change_time)")
         if c.estimator.auto_reidentify and c.controller.adapt:
             raise ValueError(f"run {i}: the batch engine has no residual monitor; set estimator.auto_reidentify=false")
+        if c.divergence.enabled:
+            raise ValueError(f"run {i}: the batch engine has no loss-of-control detector (flexarm_core.divergence);"
+                             " set divergence.enabled=false")
         for g in groups:
             part = getattr(c, g)
             if part is getattr(base, g):  # apply_overrides keeps untouched groups: the common, cheap case

@@ -7,16 +7,18 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from flexarm_core.record import COLUMNS
+from server.records.csvtext import format_rows
 from server.records.export_source import RecordSource, from_run_dir
 
 CSV_CHUNK_ROWS = 4096  # rows per read: each becomes Python floats and text (~1 MB) while written
 
 
 def csv_lines(src: RecordSource) -> Iterator[str]:
-    """The header, then one block of lines per chunk of rows (``repr`` floats, as record.to_csv)."""
+    """The header, then one block of lines per chunk of rows, in the download's format
+    (:func:`server.records.csvtext.format_rows`: ``%.17g``, which round-trips every float64)."""
     yield ",".join(COLUMNS) + "\n"
     for chunk in src.rows(CSV_CHUNK_ROWS):
-        yield "".join(",".join(map(repr, row)) + "\n" for row in chunk.tolist())
+        yield format_rows(chunk).decode("ascii")
 
 
 def write_csv(src: RecordSource, out_path: Path) -> None:

@@ -45,7 +45,7 @@ def _check_identifications(summary: dict, *, initial: float, used: np.ndarray, t
         if ident["t_update"] is None:
             continue
         if ident["accepted"]:
-            assert abs(ident["omega0_estimate"] / ident["omega0_true"] - 1.0) <= OFF, ident
+            assert abs(ident["omega0_estimate"] / ident["simulation_only"]["omega0_true"] - 1.0) <= OFF, ident
         else:
             assert isinstance(ident["failure"], str) and ident["failure"], ident
     assert np.all((used == initial) | (np.abs(used / truth - 1.0) <= OFF))

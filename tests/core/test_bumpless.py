@@ -125,7 +125,8 @@ def test_pole_change_mid_run_is_bumpless(method: str) -> None:
 def test_batch_engine_retunes_bit_identically(method: str, mode: str) -> None:
     base = apply_overrides(
         scenario_config("paper-exp1"),
-        {"estimator.auto_reidentify": False, "controller.discretisation": method, "controller.retune": mode,
+        {"estimator.auto_reidentify": False, "divergence.enabled": False, "controller.discretisation": method,
+         "controller.retune": mode,
          "run.duration": 0.8},
     )  # fmt: skip
     configs = [base, apply_overrides(base, {"controller.omega0_initial": 20.0, "plant.tip_mass": 0.02})]

@@ -119,7 +119,10 @@ def test_a_wrong_retune_falls_back_to_the_last_good_omega0() -> None:
     r = s.result()
     loss = r.summary["loss_of_control"]
     assert loss is not None and 2.0 < loss["t"] < 2.5, r.summary["events"]
-    good = next(e for e in r.events if e["type"] == "omega0_update" and e["reason"] == "start")["omega0"]
+    # the omega0 that held control: the first identification's if it was accepted (the supervisor may
+    # refuse it at 80 rad/s with this excitation), else the right initial value
+    start = [e for e in r.events if e["type"] == "omega0_update" and e["reason"] == "start"]
+    good = start[0]["omega0"] if start else cfg.controller.omega0_initial
     back = [e for e in r.events if e["type"] == "omega0_update" and e["reason"] == "loss_of_control"]
     assert len(back) == 1 and back[0]["omega0"] == good and back[0]["t"] == loss["t"]
     assert loss["recovered_t"] is not None and not loss["lost_at_end"]

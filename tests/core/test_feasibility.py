@@ -115,10 +115,8 @@ def test_random_in_range_configurations_run_or_are_refused(overrides: dict[str, 
 
 
 def test_omegas_above_nyquist_are_refused() -> None:
-    # Ts = 10 ms: pi/Ts = 314 rad/s; a guess or an arm (c = 100 N m, m = 1 g: 632 rad/s) above it is refused
-    with pytest.raises(ParamError, match=r"Nyquist") as err:
-        apply_overrides(Config(), {"run.sample_time": 1e-2, "controller.omega0_initial": 400.0})
-    assert err.value.key == "controller.omega0_initial"
+    # Ts = 10 ms: pi/Ts = 314 rad/s; an arm above it (c = 100 N m, m = 1 g: 632 rad/s) is refused (a guess
+    # cannot be: controller.omega0_initial stops at 200 rad/s)
     with pytest.raises(ParamError, match=r"Nyquist") as err:
         apply_overrides(Config(), {"run.sample_time": 1e-2, "plant.stiffness": 100.0, "plant.tip_mass": 1e-3})
     assert err.value.key == "plant.tip_mass"

@@ -105,7 +105,8 @@ def test_payload_change_at_5x_noise_ends_on_the_right_omega0() -> None:
         assert abs(s["omega0_final"] / truth_after - 1.0) <= OFF, (seed, s["identifications"])
         for ident in s["identifications"]:
             if ident["accepted"]:
-                assert abs(ident["omega0_estimate"] / ident["omega0_true"] - 1.0) <= OFF, (seed, ident)
+                truth = ident["simulation_only"]["omega0_true"]
+                assert abs(ident["omega0_estimate"] / truth - 1.0) <= OFF, (seed, ident)
 
 
 def test_changed_payload_is_detected_at_the_range_ends() -> None:

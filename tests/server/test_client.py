@@ -91,10 +91,11 @@ def test_params_commands_and_errors_carry_the_servers_message(server: ServerProc
         record = lab.wait(run_id, progress=False, timeout_s=60)
         assert record["status"] == "stopped"
         assert {"plant.tip_mass", "controller.outer_pole"} <= {k for e in record["param_log"] for k in e["changes"]}
-        with pytest.raises(LabError) as nothing:
-            lab.estop()
-        assert nothing.value.status == 409 and nothing.value.message == "no run in progress"
+        answer = lab.estop()  # accepted in every phase (issue 10); with no run no backend was driven
+        assert answer["ok"] and answer["backend_driven"] is False and answer["message"]
+        assert lab.state()["phase"] == "fault"  # latched until a reset
         lab.reset()
+        assert lab.state()["phase"] == "idle"
 
 
 def test_token_is_sent_and_never_shown(guarded: ServerProcess, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
