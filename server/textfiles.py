@@ -5,9 +5,12 @@ The one implementation; :mod:`server.records.atomic` (the run records' JSON) bui
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
+from typing import IO, Any
 
 
 def _umask() -> int:
@@ -31,18 +34,21 @@ def fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Replace ``path`` with ``data``; a crash leaves the old file or the new one, never a mix.
+@contextlib.contextmanager
+def open_atomic(path: Path, mode: str = "wb", **kw: Any) -> Iterator[IO[Any]]:
+    """A file to stream into that replaces ``path`` only when the block ends cleanly.
 
-    The temp file is hidden (``.name.*.tmp``): readers that skip dot files never see it.
+    The temp file is hidden (``.name.*.tmp``) beside ``path``: readers that skip dot files never
+    see it; it is fsynced and renamed onto ``path`` on a clean exit, removed on an error, so a
+    crash leaves the old file or the new one, never a mix. ``mode`` and ``kw`` as for ``open``.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; a plain open() would honour the umask
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
+        with os.fdopen(fd, mode, **kw) as f:
+            yield f
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -50,6 +56,12 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
         Path(tmp).unlink(missing_ok=True)
         raise
     fsync_dir(path.parent)
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Replace ``path`` with ``data``; a crash leaves the old file or the new one, never a mix."""
+    with open_atomic(path, "wb") as f:
+        f.write(data)
 
 
 def write_text_atomic(path: Path, text: str) -> None:

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from pathlib import Path
 
 from flexarm_core.record import COLUMNS
 from server.records.csvtext import format_rows
 from server.records.export_source import RecordSource, from_run_dir
+from server.textfiles import open_atomic
 
 CSV_CHUNK_ROWS = 4096  # rows per read: each becomes Python floats and text (~1 MB) while written
 
@@ -23,16 +23,9 @@ def csv_lines(src: RecordSource) -> Iterator[str]:
 
 def write_csv(src: RecordSource, out_path: Path) -> None:
     """Write ``src``'s samples as CSV at ``out_path`` (atomically)."""
-    out_path = Path(out_path)
-    tmp = out_path.with_name(f".{out_path.name}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8", newline="") as fh:
-            for block in csv_lines(src):
-                fh.write(block)
-        os.replace(tmp, out_path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with open_atomic(out_path, "w", encoding="utf-8", newline="") as fh:
+        for block in csv_lines(src):
+            fh.write(block)
 
 
 def export_csv(run_dir: Path, out_path: Path) -> None:

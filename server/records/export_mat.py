@@ -15,7 +15,6 @@ plus one chunk of rows read to fill it
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from flexarm_core import Config, RunResult
 from flexarm_core.record import COLUMNS
 from server.jsonsafe import json_safe
 from server.records.export_source import RecordSource, from_result, from_run_dir, timeline
+from server.textfiles import open_atomic
 
 _FIELD = re.compile(r"[^A-Za-z0-9_]")
 MAT_CHUNK_ROWS = 8192  # rows per read while a column is filled: 0.7 MB, small next to a column
@@ -68,8 +68,6 @@ def _retunes(events: list[dict[str, Any]]) -> dict[str, Any]:
 
 def write_mat(src: RecordSource, out_path: Path) -> None:
     """Write ``src`` as a .mat file at ``out_path`` (atomically), one variable at a time."""
-    out_path = Path(out_path)
-    tmp = out_path.with_name(f".{out_path.name}.tmp")
     summary = json_safe(src.summary) if src.summary is not None else None
     events = timeline(src)
     structs = {
@@ -84,17 +82,12 @@ def write_mat(src: RecordSource, out_path: Path) -> None:
         "metadata": _mat(json_safe(src.metadata)),
         "events": _mat(json_safe(events)),
     }
-    try:
-        with open(tmp, "wb") as fh:
-            for index, name in enumerate(COLUMNS):
-                # one column in memory at a time; savemat appends to an open file after its header
-                scipy.io.savemat(fh, {name: src.column(index, chunk_rows=MAT_CHUNK_ROWS)}, oned_as="column")
-            for name, value in structs.items():
-                scipy.io.savemat(fh, {name: value}, long_field_names=True, oned_as="row")
-        os.replace(tmp, out_path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with open_atomic(out_path, "wb") as fh:
+        for index, name in enumerate(COLUMNS):
+            # one column in memory at a time; savemat appends to an open file after its header
+            scipy.io.savemat(fh, {name: src.column(index, chunk_rows=MAT_CHUNK_ROWS)}, oned_as="column")
+        for name, value in structs.items():
+            scipy.io.savemat(fh, {name: value}, long_field_names=True, oned_as="row")
 
 
 def export_mat(run_dir: Path, out_path: Path) -> None:

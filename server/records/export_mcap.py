@@ -18,7 +18,6 @@ parser make one series per field (``/flexarm/signals/theta_t``, ...) from a sing
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -37,6 +36,7 @@ from server.records.export_source import (
     identifying_mask,
     timeline,
 )
+from server.textfiles import open_atomic
 
 #: Sampled fields in message order, with (unit, meaning). ``identifying`` and ``estimate_ready``
 #: are derived: the record keeps the estimate, not the estimator's status per sample.
@@ -155,16 +155,8 @@ def _strings(obj: dict[str, Any]) -> dict[str, str]:
 
 def write_mcap(src: RecordSource, out_path: Path) -> int:
     """Write ``src`` as MCAP to ``out_path`` (atomically: a temp file renamed); returns messages written."""
-    out_path = Path(out_path)
-    tmp = out_path.with_name(f".{out_path.name}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            count = _write(src, fh)
-        os.replace(tmp, out_path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return count
+    with open_atomic(out_path, "wb") as fh:
+        return _write(src, fh)
 
 
 def _write(src: RecordSource, fh: Any) -> int:
