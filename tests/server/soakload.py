@@ -31,6 +31,7 @@ class LoadFigures:
     rejected: int = 0  # 4xx
     server_errors: int = 0  # 5xx
     transport_errors: int = 0
+    transport_error_kinds: list[str] = field(default_factory=list)  # repr of the first few
     stream_messages: int = 0
     stream_errors: list[str] = field(default_factory=list)
     rss_start_kib: dict[str, int] = field(default_factory=dict)
@@ -51,8 +52,10 @@ async def _requests(client: httpx.AsyncClient, rate_hz: float, end: float, fig: 
     async def one(method: str, path: str, body: Any) -> None:
         try:
             response = await client.request(method, path, json=body)
-        except httpx.HTTPError:
+        except httpx.HTTPError as exc:
             fig.transport_errors += 1
+            if len(fig.transport_error_kinds) < 5:
+                fig.transport_error_kinds.append(f"{method} {path}: {exc!r}")
             return
         code = response.status_code
         if code >= 500:
@@ -90,7 +93,10 @@ async def _run(url: str, ws_url: str, *, seconds: float, warmup_s: float, stream
     fig = LoadFigures()
     t0 = time.monotonic()
     end = t0 + warmup_s + seconds
-    limits = httpx.Limits(max_connections=64, max_keepalive_connections=32)
+    # Idle connections are dropped by the client before uvicorn's 5 s keep-alive timeout closes
+    # them: with both at 5 s (the two libraries' defaults) a request can be sent on a connection
+    # the server is closing, a client-side race ("server disconnected without a response").
+    limits = httpx.Limits(max_connections=64, max_keepalive_connections=32, keepalive_expiry=2.0)
     async with httpx.AsyncClient(base_url=url, timeout=10, limits=limits) as client:
         tasks = [asyncio.create_task(_stream(ws_url, end, fig)) for _ in range(stream_clients)]
         tasks.append(asyncio.create_task(_requests(client, rate_hz, end, fig)))

@@ -50,25 +50,34 @@ def rig() -> Iterator[tuple[subprocess.Popen[str], str]]:
 FUNCTIONAL_WATCHDOG_PERIODS = 100
 
 
-def udp_server(tmp_path: Path, address: str, *, watchdog_periods: int = WATCHDOG_PERIODS) -> LiveServer:
+def udp_server(tmp_path: Path, address: str, *, watchdog_periods: int = WATCHDOG_PERIODS,
+               read_timeout_s: float = 5e-4) -> LiveServer:
     return LiveServer(settings_for(tmp_path, backend="udp", rig_address=address,
-                                   watchdog_periods=watchdog_periods)).start()
+                                   watchdog_periods=watchdog_periods,
+                                   rig_read_timeout_s=read_timeout_s)).start()
 
 
 def test_run_against_the_rig_emulator(tmp_path: Path, rig: tuple[subprocess.Popen[str], str]) -> None:
-    live = udp_server(tmp_path, rig[1], watchdog_periods=FUNCTIONAL_WATCHDOG_PERIODS)
+    # The emulator answers in lock step from another process. A stall of that process longer
+    # than the read wait (5 ms here, the largest allowed) makes the loop reuse a stale sample;
+    # a stall of ~20 ms put a gap in the estimator's window in CI, the fit check rightly
+    # refused that estimate and the residual monitor re-identified. 2 s leaves room for that
+    # second identification: the data path is right if the run ends on the paper's number.
+    live = udp_server(tmp_path, rig[1], watchdog_periods=FUNCTIONAL_WATCHDOG_PERIODS, read_timeout_s=5e-3)
     try:
-        run_id = live.client.post("/api/run/start", json={"duration_s": 1.0}).json()["run_id"]
+        run_id = live.client.post("/api/run/start", json={"duration_s": 2.0}).json()["run_id"]
         record = live.wait_run_status(run_id, {"finished", "fault"})
         assert record["status"] == "finished", record.get("fault_reason")
         summary = record["summary"]
         assert summary["backend"] == "udp-bridge"
-        assert math.isclose(summary["omega0_estimate"], 15.2, rel_tol=0.01)  # paper: 15.2 rad/s
-        assert record["samples"] == 500
+        final = summary["omega0_final"]
+        assert final is not None, summary["events"]
+        assert math.isclose(final, 15.2, rel_tol=0.01), summary["events"]  # paper: 15.2 rad/s
+        assert record["samples"] == 1000
         frames = live.state()["input"]["bridge_frames"]
         # every period took one frame from the emulator, none garbage; the counters are published
         # with the timing figures every STATS_EVERY = 50 periods, so the last < 50 may not show yet
-        assert frames["accepted"] >= 500 - 50 and frames["truncated"] == frames["malformed"] == 0, frames
+        assert frames["accepted"] >= 1000 - 50 and frames["truncated"] == frames["malformed"] == 0, frames
         # the tip mass of a real arm is changed by hand
         live.client.post("/api/run/start", json={"duration_s": 60.0})
         assert live.client.post("/api/run/payload", json={"tip_mass_kg": 0.04}).status_code == 409
