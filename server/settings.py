@@ -33,6 +33,9 @@ class Settings(BaseSettings):
     host: str = Field(default="127.0.0.1", description="address the API binds to")
     port: int = Field(default=8000, ge=0, le=65535, description="API port")
     dashboard_port: int = Field(default=8080, ge=0, le=65535, description="viser dashboard port; 0 = no dashboard")
+    foxglove_port: int = Field(
+        default=0, ge=0, le=65535,
+        description="live Foxglove WebSocket (foxglove.websocket.v1) port on the API's host; 0 = off")
     data_dir: Path = Field(default_factory=default_data_dir, description="where run records are kept")
     backend: Literal["sim", "udp"] = Field(default="sim", description="sim = embedded simulated arm, udp = rig bridge")
     rig_address: str = Field(default="127.0.0.1:9870", description="host:port of the rig (backend udp)")

@@ -22,6 +22,7 @@ from server.api.validation import TextBodyCheck, validation_error
 from server.dashboard import start_dashboard_if_available, stop_dashboard
 from server.jobs.manager import JobManager
 from server.lab import Lab
+from server.live import start_foxglove_if_enabled, stop_foxglove
 from server.settings import Settings
 
 
@@ -62,9 +63,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.lab = lab
         app.state.jobs = JobManager(settings.data_dir, max_running=settings.experiment_workers)
         app.state.dashboard = start_dashboard_if_available(lab, settings, policy=policy)
+        app.state.foxglove = start_foxglove_if_enabled(lab, settings, policy=policy)  # None unless --foxglove-port
         try:
             yield
         finally:
+            stop_foxglove(app.state.foxglove)
             stop_dashboard(app.state.dashboard)
             await run_in_threadpool(app.state.jobs.close)
             await run_in_threadpool(lab.stop)
@@ -80,6 +83,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.access = policy
     app.state.settings = settings
     app.state.dashboard = None
+    app.state.foxglove = None
     app.state.check_token = TokenChecker(settings.operator_token) if settings.operator_token else None
     # outermost last: abort, access (before anything reads the body), size, text
     app.add_middleware(TextBodyCheck)

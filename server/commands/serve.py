@@ -28,6 +28,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                         help="control period Ts in s, 0.0005-0.01 (default 0.002)")
     parser.add_argument("--dashboard-port", type=int, default=None,
                         help="dashboard port (default 8080; 0 = no dashboard)")
+    parser.add_argument("--foxglove-port", type=int, default=None,
+                        help="live Foxglove WebSocket port on the API's host (default 0 = off)")
     parser.add_argument("--operator-token", default=None, help="needed off loopback; see FLEXARM_OPERATOR_TOKEN")
     parser.set_defaults(func=run)
 
@@ -80,6 +82,11 @@ def announce(app: Any, api_port: int) -> list[str]:
                                         else "not available (see the log)")]
     if dash and settings.dashboard_port and dash != settings.dashboard_port:
         lines.append(f"flexarm: dashboard port {settings.dashboard_port} was taken; it listens on {dash}")
+    if settings.foxglove_port:
+        bridge = getattr(app.state, "foxglove", None)
+        lines.append("flexarm: foxglove    " + (f"ws://{host}:{bridge.port}  (Foxglove or Lichtblick: Open connection, "
+                                                 "Foxglove WebSocket)" if bridge is not None
+                                                 else "not available (see the log)"))
     lines.append(f"flexarm: backend {settings.backend}, runs recorded in {settings.data_dir}")
     return lines
 

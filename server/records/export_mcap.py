@@ -113,11 +113,16 @@ _IDENT_SCHEMA: dict[str, Any] = {
 }
 
 
+def channel_schemas() -> dict[str, dict[str, Any]]:
+    """Each topic's JSON schema: of the MCAP file and of the live Foxglove bridge (server/live)."""
+    return dict(zip(TOPICS, (_signals_schema(), _EVENTS_SCHEMA, _IDENT_SCHEMA), strict=True))
+
+
 def _ns(t: float) -> int:
     return round(t * 1e9)  # half to even, like np.rint for the samples
 
 
-class _SignalEncoder:
+class SignalEncoder:
     """``%``-templates per pattern of present fields: a row's JSON with ``repr`` floats (exact round trip)."""
 
     def __init__(self) -> None:
@@ -163,7 +168,7 @@ def _write(src: RecordSource, fh: Any) -> int:
     writer = Writer(fh, compression=CompressionType.ZSTD)
     writer.start(profile="", library="flexarm")
     channels = {}
-    for topic, schema in zip(TOPICS, (_signals_schema(), _EVENTS_SCHEMA, _IDENT_SCHEMA), strict=True):
+    for topic, schema in channel_schemas().items():
         schema_id = writer.register_schema(name=schema["title"], encoding="jsonschema",
                                            data=json.dumps(schema).encode())
         channels[topic] = writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
@@ -180,7 +185,7 @@ def _write(src: RecordSource, fh: Any) -> int:
         writer.add_message(channels[topic], log_time=ns, publish_time=ns, data=data, sequence=seq[topic])
         seq[topic] += 1
 
-    encoder, at = _SignalEncoder(), 0
+    encoder, at = SignalEncoder(), 0
     for chunk in src.rows(MCAP_CHUNK_ROWS):
         t = chunk[:, 0]
         extra = np.column_stack([identifying_mask(t, windows), np.isfinite(chunk[:, COLUMNS.index("omega0_estimate")])])
