@@ -10,7 +10,10 @@ samples are encoded by the same :class:`SignalEncoder`, so a live message and th
 message of the same sample are the same bytes (docs/records.md). What is live and what is
 only in the record:
 
-- ``/flexarm/signals``: the newest sample at each tick (the stream's rate), not every sample.
+- ``/flexarm/signals``: the newest sample at each tick (the stream's rate), not every sample,
+  published ``HOLD_S`` after it was read: the identification windows reach the server through
+  the pump a little after the samples, and a sample's ``identifying`` needs them (held, it is
+  the record's value unless the pump lags by more than ``HOLD_S``).
 - ``/flexarm/identifications``: a window once it has ended (its update, its failure, the next
   window, the run's end).
 - ``/flexarm/events``: ``identification_start``, ``identification_failed``, ``omega0_update``
@@ -21,8 +24,10 @@ only in the record:
 
 from __future__ import annotations
 
+import collections
 import json
 import math
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,6 +41,9 @@ from server.live.protocol import Channel
 from server.records.export_mcap import SignalEncoder, channel_schemas
 
 SIGNALS, EVENTS, IDENTIFICATIONS = "/flexarm/signals", "/flexarm/events", "/flexarm/identifications"
+#: How long a sample is held before it is published [s]: the pump's period (server/rt/engine.py
+#: PUMP_PERIOD_S), the longest an idle pump takes to look; an event wakes it at once.
+HOLD_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -71,7 +79,8 @@ class LabSampler:
         self._reset()
 
     def _reset(self) -> None:
-        self._last_t: float | None = None
+        self._last_t: float | None = None  # the newest sample read
+        self._held: collections.deque[tuple[float, dict[str, float]]] = collections.deque()  # (read at, sample)
         self._starts_sent = 0  # windows whose identification_start went out
         self._updates_sent: set[int] = set()  # windows whose omega0_update / failure went out
         self._failed_at: dict[int, float] = {}  # live, a failure is seen at a tick (the record has its time)
@@ -87,14 +96,20 @@ class LabSampler:
         if serial != self._serial:
             self._serial = serial
             self._reset()
+        ended = self._run_is_over(serial)
+        if ended is not None and not self._run_ended:  # read again: its last sample is in the ring by now
+            again = self.lab.engine.latest()
+            latest = again if again is not None and int(again["serial"]) == serial else latest
         t = latest["t"]
         out: list[LiveMessage] = []
-        windows = list(self.lab.identifications)  # replaced, never mutated, by the pump
-        ended = self._run_is_over(serial)
-        self._window_events(windows, t, out)
+        now = time.monotonic()
         if t != self._last_t:
-            out.append(self._signal(latest, windows))
+            self._held.append((now, latest))
             self._last_t = t
+        windows = list(self.lab.identifications)  # replaced, never mutated, by the pump
+        self._window_events(windows, t, out)
+        while self._held and (ended is not None or now - self._held[0][0] >= HOLD_S):
+            out.append(self._signal(self._held.popleft()[1], windows))
         out.extend(self._closed_windows(windows, t, run_over=ended is not None))
         if ended is not None and not self._run_ended:
             self._run_ended = True
