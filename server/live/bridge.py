@@ -43,6 +43,7 @@ QUEUE_FRAMES = 256
 SEND_TIMEOUT_S = 2.0  # a client that takes no frame for this long is disconnected (as WS /api/stream)
 MAX_CLIENT_MESSAGE = 1 << 16  # bytes: subscribe/unsubscribe are small
 START_TIMEOUT_S = 10.0
+CLOSE_TIMEOUT_S = 1.0  # at shutdown, a client that does not answer the close is dropped after this
 
 
 @dataclass
@@ -163,7 +164,7 @@ class FoxgloveBridge:
         self._stop = asyncio.Event()
         async with serve(self._handler, self.host, self.port, subprotocols=[Subprotocol(s) for s in p.SUBPROTOCOLS],
                          process_request=self._check, server_header=None, compression=None,
-                         max_size=MAX_CLIENT_MESSAGE) as server:
+                         max_size=MAX_CLIENT_MESSAGE, close_timeout=CLOSE_TIMEOUT_S) as server:
             self.port = _bound_port(server)
             self._ready.set()
             ticker = asyncio.create_task(self._tick_forever())
@@ -231,12 +232,16 @@ class FoxgloveBridge:
     # ---- publishing ----
     async def _tick_forever(self) -> None:
         next_t = time.monotonic()
+        failing = False
         while True:
             started = time.perf_counter()
             try:
                 self._publish(self.poll())
-            except Exception:  # a bad look must not end the live view
-                log.exception("Foxglove bridge: a tick failed")
+                failing = False
+            except Exception:  # a bad look must not end the live view; logged once per spell
+                if not failing:
+                    log.exception("Foxglove bridge: a tick failed (logged once until a tick succeeds)")
+                failing = True
             self.stats.ticks += 1
             self.stats.max_tick_us = max(self.stats.max_tick_us, (time.perf_counter() - started) * 1e6)
             next_t = max(next_t + self.period_s, time.monotonic())  # late: skip, no backlog
