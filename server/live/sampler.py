@@ -72,8 +72,9 @@ def _json(obj: dict[str, Any]) -> bytes:
 class LabSampler:
     """Turns successive looks at a :class:`Lab` into :class:`LiveMessage` s; one caller (the bridge's thread)."""
 
-    def __init__(self, lab: Lab) -> None:
+    def __init__(self, lab: Lab, *, hold_s: float = HOLD_S) -> None:
         self.lab = lab
+        self.hold_s = hold_s
         self.encoder = SignalEncoder()
         self._serial = -1
         self._reset()
@@ -108,7 +109,7 @@ class LabSampler:
             self._last_t = t
         windows = list(self.lab.identifications)  # replaced, never mutated, by the pump
         self._window_events(windows, t, out)
-        while self._held and (ended is not None or now - self._held[0][0] >= HOLD_S):
+        while self._held and (ended is not None or now - self._held[0][0] >= self.hold_s):
             out.append(self._signal(self._held.popleft()[1], windows))
         out.extend(self._closed_windows(windows, t, run_over=ended is not None))
         if ended is not None and not self._run_ended:
