@@ -305,9 +305,10 @@ class DivergenceParams:
     response: str = _p(
         "auto", "", None, None,
         "what the loop does on loss of control: last_good = retune to the omega0 in use the last time control"
-        " held (conservative gains if that is the omega0 in use now); conservative = outer tip feedback off"
-        " (motor-angle control only, stable for any omega0) until the next accepted identification; stop ="
-        " 0 V for the rest of the run; auto = stop on hardware, last_good in simulation",
+        " held (conservative gains if that is the omega0 in use now; nothing if the omega0 in use is the"
+        " estimate of the last accepted identification, since it fits the run's data); conservative = outer"
+        " tip feedback off (motor-angle control only, stable for any omega0) until the next accepted"
+        " identification; stop = 0 V for the rest of the run; auto = stop on hardware, last_good in simulation",
         choices=("auto", "last_good", "conservative", "stop"),
     )
 

@@ -227,6 +227,13 @@ class RunSession:
         if response == "stop":
             self._stopped_by = "loss_of_control"
             return "stop: 0 V for the rest of the run"
+        if response == "last_good" and self._omega0_identified():
+            # The omega0 in use passed the supervisor's fit test on this run's data: the loss is not a wrong
+            # omega0 (a heavy payload saturates the amplifier in a move even under the true omega0, and the
+            # loop that knows it tracks through that), and going back to an omega0 with less evidence, or
+            # dropping the tip feedback, made such runs lose control again and again (bench_trust, 1 kg).
+            return (f"last_good: omega0 = {ctl.omega0:.4g} rad/s in use was identified from this run's data, "
+                    "so the controller is kept")
         if response == "last_good" and self._good_omega0 != ctl.omega0:
             good = self._good_omega0
             ctl.set_omega0(good, t=self.t, reason="loss_of_control")
@@ -239,6 +246,12 @@ class RunSession:
         if response == "last_good":
             return f"last_good: omega0 = {ctl.omega0:.4g} rad/s is already in use, so {text}"
         return text
+
+    def _omega0_identified(self) -> bool:
+        """Whether the omega0 in use is the estimate of the last accepted identification."""
+        ctl = self.controller
+        accepted = [i for i in ctl.identifications if i.accepted]
+        return bool(accepted) and accepted[-1].omega0_estimate == ctl.omega0
 
     def _loss_summary(self) -> dict[str, Any] | None:
         if not self.loss_events:

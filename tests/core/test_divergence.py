@@ -186,3 +186,23 @@ def test_the_detector_bounds_are_parameters_with_units() -> None:
         assert spec.unit == unit and spec.low is not None and spec.high is not None and spec.doc
     with pytest.raises(ValueError, match=r"divergence\.response"):
         apply_overrides(Config(), {"divergence.response": "pray"})
+
+
+HEAVY = {"plant.tip_mass": 0.8, "payload.change_time": None}  # true omega0 2.83 rad/s, guess 9
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_an_identified_omega0_is_kept_when_a_heavy_payload_saturates(seed: int) -> None:
+    """A 0.8 kg tip saturates the amplifier in every move even under the true omega0 (40 % of samples;
+    the loop that knows omega0 tracks through it). Falling back from the identified 2.83 rad/s to the
+    guess 9 made such runs lose control five times over (bench_trust's low end): the fallback must
+    not throw away an omega0 identified from the run's own data."""
+    r = simulate(apply_overrides(scenario_config("payload-change"), HEAVY), seed=seed)
+    s = r.summary
+    assert not any(e["type"] == "omega0_update" and e["reason"] == "loss_of_control" for e in r.events)
+    assert len(s["identifications"]) == 1 and s["identifications"][0]["accepted"]
+    loss = s["loss_of_control"]
+    assert loss is None or "kept" in loss["response"], loss
+    # moves 2-4 run under the identified omega0: the known-omega0 loop tracks them at 0.4-0.6 mrad RMS
+    # (these seeds); 5 mrad is 10x that, far below the 0.26-4.3 rad of the fallback's runs
+    assert all(m["rms_tip_error"] < 5e-3 for m in s["moves"][1:]), s["moves"]
