@@ -151,6 +151,22 @@ class LinkFit:
         det = s11 * s22 - s12 * s12
         if det <= 1e-12 * s11 * s22:  # k < 2: the modes alone explain any data
             return 0.0 * self.sap, 0.0 * self.spp
+        return self._project(det)
+
+    def projected_each(self) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`projected` for (B,) members whose windows started at different samples.
+
+        The batch engine's form (:mod:`flexarm_core.batch.estimators`): ``u1``, ``u2`` and
+        ``s11``.. are (B,) arrays too, and the guard applies per member.
+        """
+        det = self.s11 * self.s22 - self.s12 * self.s12
+        short = det <= 1e-12 * self.s11 * self.s22
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ap, pp = self._project(np.where(short, 1.0, det))
+        return np.where(short, 0.0 * self.sap, ap), np.where(short, 0.0 * self.spp, pp)
+
+    def _project(self, det: Any) -> tuple[Any, Any]:
+        s11, s12, s22 = self.s11, self.s12, self.s22
         p1, p2, a1, a2 = self.sp1, self.sp2, self.sa1, self.sa2
         ap = self.sap - (s22 * a1 * p1 - s12 * (a1 * p2 + a2 * p1) + s11 * a2 * p2) / det
         pp = self.spp - (s22 * p1 * p1 - 2.0 * s12 * p1 * p2 + s11 * p2 * p2) / det
@@ -189,30 +205,66 @@ class ResidualMonitor:
         self.significance = 0.0  # |w_fit^2 - omega0^2| in standard errors
         self._count = 0
 
-    def update(self, accel: float, phi: float, omega0: float, *, judge: bool) -> bool:
-        """Take one sample of :class:`LinkFilter`'s outputs; True when the mismatch has lasted the dwell."""
+    def accumulate(self, accel: Any, phi: Any) -> None:
+        """Take one sample of :class:`LinkFilter`'s outputs into the running sums (floats or (B,) arrays)."""
         a = self._alpha
         self.s_aa += a * (accel * accel - self.s_aa)
         self.s_ap += a * (accel * phi - self.s_ap)
         self.s_pp += a * (phi * phi - self.s_pp)
+
+    def update(self, accel: float, phi: float, omega0: float, *, judge: bool) -> bool:
+        """Take one sample of :class:`LinkFilter`'s outputs; True when the mismatch has lasted the dwell."""
+        self.accumulate(accel, phi)
         if not judge:
             return False
         p = self.params
-        w2 = omega0 * omega0
         spp = self.s_pp
-        # The energy of the measured tip acceleration that phi explains, s_ap^2 / s_pp: what the tip
-        # really did, whatever the omega0 in use (which can be far off: its prediction can be tiny).
-        if spp <= 0.0 or self.s_ap * self.s_ap < self._min_accel_sq * spp:  # too little motion to judge
+        if too_little_motion(self.s_ap, spp, min_accel_sq=self._min_accel_sq):
             self._count = 0
             self.mismatch = self.significance = 0.0
             return False
-        fit = self.s_ap / spp
-        unexplained = max(self.s_aa - self.s_ap * fit, 0.0)
-        se = math.sqrt(unexplained / (self._n_eff * spp))
-        self.mismatch = m = fit / w2 - 1.0
-        self.significance = z = abs(fit - w2) / se if se > 0.0 else math.inf
-        if abs(m) > p.residual_threshold and z >= p.residual_significance:
-            self._count += 1
-        elif abs(m) < RELEASE * p.residual_threshold:
-            self._count = 0
+        self.mismatch, diff, se = mismatch_statistics(
+            self.s_aa, self.s_ap, spp, omega0, n_eff=self._n_eff, sqrt=math.sqrt, maximum=max
+        )
+        self.significance = diff / se if se > 0.0 else math.inf
+        self._count = dwell_count(
+            self._count, self.mismatch, self.significance, threshold=p.residual_threshold,
+            significance=p.residual_significance, where=_pick,
+        )  # fmt: skip
         return self._count >= self._dwell
+
+
+# The monitor's rule in functions of floats or (B,) arrays (arithmetic, comparisons, ``&``/``|`` and the
+# injected sqrt/maximum/where), so that ResidualMonitor and the batch engine's
+# flexarm_core.batch.monitor.BatchResidualMonitor run the same operations.
+
+
+def too_little_motion(s_ap: Any, s_pp: Any, *, min_accel_sq: float) -> Any:
+    """No judgement: the energy of the measured tip acceleration that phi explains, ``s_ap^2 / s_pp``
+    [rad^2/s^4], is below ``min_accel_sq`` (what the tip really did, whatever the omega0 in use, whose
+    own prediction can be tiny when it is far off)."""
+    return (s_pp <= 0.0) | (s_ap * s_ap < min_accel_sq * s_pp)
+
+
+def mismatch_statistics(
+    s_aa: Any, s_ap: Any, s_pp: Any, omega0: Any, *, n_eff: float, sqrt: Any, maximum: Any
+) -> tuple[Any, Any, Any]:
+    """``(m, |w_fit^2 - omega0^2|, se)``: the relative mismatch of the running fit to ``omega0`` [rad/s],
+    the difference [rad^2/s^2] and its standard error from the fit's unexplained part (``s_pp > 0``)."""
+    w2 = omega0 * omega0
+    fit = s_ap / s_pp
+    unexplained = maximum(s_aa - s_ap * fit, 0.0)
+    se = sqrt(unexplained / (n_eff * s_pp))
+    return fit / w2 - 1.0, abs(fit - w2), se
+
+
+def dwell_count(count: Any, mismatch: Any, z: Any, *, threshold: float, significance: float, where: Any) -> Any:
+    """The dwell count after one judged sample: +1 while ``|mismatch| > threshold`` and ``z >= significance``
+    standard errors, back to 0 once ``|mismatch|`` falls below :data:`RELEASE` ``threshold``, else held."""
+    up = (abs(mismatch) > threshold) & (z >= significance)
+    release = abs(mismatch) < RELEASE * threshold
+    return where(up, count + 1, where(release, 0 * count, count))
+
+
+def _pick(cond: bool, a: Any, b: Any) -> Any:
+    return a if cond else b

@@ -99,17 +99,22 @@ def settled(lowest: F, highest: F, *, tolerance: float) -> F:
     return (highest - lowest) <= tolerance * 0.5 * (highest + lowest)
 
 
-def excitation_rms(sum_phi_sq: F, samples: int, *, c_over_n: float) -> F:
+def excitation_rms(sum_phi_sq: F, samples: int | np.ndarray, *, c_over_n: float) -> F:
     """RMS [N m] over the window of ``F Gamma_coup`` from the sum of ``phi^2 = ((n/c) F Gamma_coup)^2`` [rad^2]."""
-    return c_over_n * (sum_phi_sq / max(samples, 1)) ** 0.5
+    return c_over_n * (sum_phi_sq / _at_least_one(samples)) ** 0.5
 
 
-def excited(sum_phi_sq: F, samples: int, *, c_over_n: float, threshold: float) -> F:
+def excited(sum_phi_sq: F, samples: int | np.ndarray, *, c_over_n: float, threshold: float) -> F:
     """The window carried enough energy: :func:`excitation_rms` at least ``threshold`` [N m] (0 = always).
 
     Compared in mean squares (no square root), so floats and arrays round alike.
     """
-    return c_over_n * c_over_n * sum_phi_sq >= threshold * threshold * max(samples, 1)
+    return c_over_n * c_over_n * sum_phi_sq >= threshold * threshold * _at_least_one(samples)
+
+
+def _at_least_one(samples: int | np.ndarray) -> int | np.ndarray:
+    """``max(samples, 1)``; per member for the batch engine's (B,) counts (members restart apart)."""
+    return np.maximum(samples, 1) if isinstance(samples, np.ndarray) else max(samples, 1)
 
 
 def fits(candidate: F, sum_ap: F, sum_pp: F, *, tolerance: float) -> F:

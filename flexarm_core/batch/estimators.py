@@ -4,20 +4,22 @@ Each class mirrors its scalar counterpart operation for operation
 (:class:`flexarm_core.estimator.AlgebraicEstimator`,
 :class:`flexarm_core.svf_ls.SVFLeastSquaresEstimator`, and
 :class:`flexarm_core.estimator.Omega0Estimator` for the judging, which calls
-the same :mod:`flexarm_core.supervisor` functions on arrays), for members
-that all start identifying at t = 0 and are never restarted (the batch loop
-has no residual monitor). The batch tests check the equality with
+the same :mod:`flexarm_core.supervisor` functions on arrays). Members restart
+apart (``restart(mask, t)``: a re-identification), so every state is per
+member, ``tau = t - t_start`` too. The batch tests check the equality with
 :func:`flexarm_core.simulate` bit for bit.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from flexarm_core.lowpass import zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.residual import LinkFilter, LinkFit
-from flexarm_core.supervisor import Verdict, excited, fits, plausible, settled, verdict
+from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
 
 NOT_READY, READY, FROZEN, FAILED = 0, 1, 2, 3  # EstimatorStatus as small ints
@@ -40,26 +42,36 @@ class BatchAlgebraic:
         self._conditioning = params.conditioning
         self.n_over_c, self.c_over_n = n_over_c, c_over_n
         z = np.zeros(size)
-        self._first = True
-        self._tp = 0.0
-        self._xp, self._gp = z.copy(), z.copy()
+        self._tp, self._xp, self._gp = z.copy(), z.copy(), z.copy()
         self._i1, self._ixi, self._i2, self._j1, self._j2 = z.copy(), z.copy(), z.copy(), z.copy(), z.copy()
         self._fn, self._fnd, self._fd, self._fdd = z.copy(), z.copy(), z.copy(), z.copy()
         self._peak = z.copy()
+        self._first = np.ones(size, dtype=bool)
 
-    def candidate(self, tau: float, theta_m: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def restart(self, mask: np.ndarray) -> None:
+        """AlgebraicEstimator._reset for the members in ``mask``."""
+        for a in (self._tp, self._xp, self._gp, self._i1, self._ixi, self._i2, self._j1, self._j2,
+                  self._fn, self._fnd, self._fd, self._fdd, self._peak):  # fmt: skip
+            a[mask] = 0.0
+        self._first |= mask
+
+    def candidate(self, tau: np.ndarray, theta_m: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Take the sample at ``tau`` [s] since each member's restart (B,); (omega0^2, well conditioned)."""
         xi = theta_m - self.n_over_c * gamma
-        if self._first:
-            self._first = False
-        else:
-            tp, xp, gp = self._tp, self._xp, self._gp
-            dt2 = 0.5 * (tau - tp)
-            ixi_prev, j1_prev = self._ixi, self._j1
-            self._i1 = self._i1 + dt2 * (tp * xp + tau * xi)
-            self._ixi = self._ixi + dt2 * (xp + xi)
-            self._i2 = self._i2 + dt2 * (ixi_prev + self._ixi)
-            self._j1 = self._j1 + dt2 * (tp * tp * gp + tau * tau * gamma)
-            self._j2 = self._j2 + dt2 * (j1_prev + self._j1)
+        tp, xp, gp = self._tp, self._xp, self._gp
+        dt2 = 0.5 * (tau - tp)
+        ixi_prev, j1_prev = self._ixi, self._j1
+        i1 = self._i1 + dt2 * (tp * xp + tau * xi)
+        ixi = self._ixi + dt2 * (xp + xi)
+        i2 = self._i2 + dt2 * (ixi_prev + ixi)
+        j1 = self._j1 + dt2 * (tp * tp * gp + tau * tau * gamma)
+        j2 = self._j2 + dt2 * (j1_prev + j1)
+        first = self._first
+        if first.any():  # a member's first sample since its restart: no integration step (the sums stay 0)
+            i1, ixi, i2 = np.where(first, self._i1, i1), np.where(first, self._ixi, ixi), np.where(first, self._i2, i2)
+            j1, j2 = np.where(first, self._j1, j1), np.where(first, self._j2, j2)
+            first[:] = False
+        self._i1, self._ixi, self._i2, self._j1, self._j2 = i1, ixi, i2, j1, j2
         self._tp, self._xp, self._gp = tau, xi, gamma
         n_e = tau * tau * xi - 4.0 * self._i1 + 2.0 * self._i2
         d_e = self._j2
@@ -84,17 +96,26 @@ class BatchSVF:
         self._conditioning = params.conditioning
         self.n_over_c = n_over_c
         z = np.zeros(size)
-        self._first = True
         self._fx, self._fxd, self._fg, self._fgd, self._xi_prev = z.copy(), z.copy(), z.copy(), z.copy(), z.copy()
         self.theta = z.copy()
         self.P = np.full(size, P_DIFFUSE)
         self._peak = z.copy()
+        self._first = np.ones(size, dtype=bool)
 
-    def candidate(self, tau: float, theta_m: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def restart(self, mask: np.ndarray) -> None:
+        """SVFLeastSquaresEstimator._reset for the members in ``mask``."""
+        for a in (self._fx, self._fxd, self._fg, self._fgd, self._xi_prev, self.theta, self._peak):
+            a[mask] = 0.0
+        self.P[mask] = P_DIFFUSE
+        self._first |= mask
+
+    def candidate(self, tau: np.ndarray, theta_m: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         xi = theta_m - self.n_over_c * gamma
-        if self._first:
-            self._first = False
-            self._fx, self._fg, self._xi_prev = xi, gamma, xi
+        first = self._first
+        if first.any():  # start the filters at rest at the first sample since the restart
+            self._fx, self._fg = np.where(first, xi, self._fx), np.where(first, gamma, self._fg)
+            self._xi_prev = np.where(first, xi, self._xi_prev)
+            first[:] = False
         y = svf_target(self._xi_prev, xi, self._fx, self._fxd, lam_sq=self._lam_sq, two_lam=self._two_lam)
         phi = self.n_over_c * self._fg
         self._fx, self._fxd = _lowpass(self._F, self._fx, self._fxd, xi)
@@ -107,11 +128,12 @@ class BatchSVF:
 
 
 class BatchJudge:
-    """Omega0Estimator's judging over B members that all started at t = 0, by the same supervisor functions.
+    """Omega0Estimator's judging over B members, by the same supervisor functions.
 
     Arrays (B,): ``status`` (NOT_READY..FAILED), ``verdict`` (:class:`~flexarm_core.supervisor.Verdict`
-    codes), ``estimate`` [rad/s], ``frozen_value``, ``t_frozen`` [s], ``settled_at`` [s] (NaN where
-    not applicable).
+    codes), ``estimate`` [rad/s], ``frozen_value``, ``t_start``, ``t_frozen`` [s], ``settled_at`` [s since
+    the restart] (NaN where not applicable), ``samples`` since the restart, ``omega0_in_use`` [rad/s].
+    The link filter runs on every sample for everyone (:meth:`link_step`), as Omega0Estimator.update's.
     """
 
     def __init__(
@@ -134,9 +156,16 @@ class BatchJudge:
         self.verdict = np.full(size, Verdict.CONTINUE, dtype=np.int8)
         self.estimate, self.frozen_value = nan.copy(), nan.copy()
         self.t_frozen, self.settled_at = nan.copy(), nan.copy()
+        self.t_start = np.zeros(size)
+        self.omega0_in_use = nan.copy()
         self.link = LinkFilter(n_over_c=n_over_c, sample_time=h)
         self.fit = LinkFit(sample_time=h)
-        self.samples = 0  # samples since t = 0: the same for every member still running
+        z = np.zeros(size)
+        self.fit.u1, self.fit.u2 = z + 1.0, z.copy()  # per member: windows start apart
+        self.fit.s11, self.fit.s12, self.fit.s22 = z.copy(), z.copy(), z.copy()
+        self.fit.sap, self.fit.spp, self.fit.sp1, self.fit.sp2 = z.copy(), z.copy(), z.copy(), z.copy()
+        self.fit.sa1, self.fit.sa2 = z.copy(), z.copy()
+        self.samples = np.zeros(size, dtype=np.int64)
         self._ring = np.zeros((size, self.window))
         self._count = np.zeros(size, dtype=np.intp)
         self._pos = np.zeros(size, dtype=np.intp)
@@ -145,29 +174,40 @@ class BatchJudge:
     def running(self) -> np.ndarray:
         return self.status <= READY
 
-    def judge(
-        self,
-        tau: float,
-        theta_m: np.ndarray,
-        gamma: np.ndarray,
-        omega0_sq: np.ndarray,
-        conditioned: np.ndarray,
-        running: np.ndarray,
-    ) -> np.ndarray:
+    def restart(self, mask: np.ndarray, t: float, omega0_in_use: np.ndarray) -> None:
+        """Omega0Estimator.restart at ``t`` [s] for the members in ``mask``."""
+        self.t_start[mask] = t
+        self.omega0_in_use[mask] = omega0_in_use[mask]
+        self.status[mask] = NOT_READY
+        self.verdict[mask] = Verdict.CONTINUE
+        for a in (self.estimate, self.frozen_value, self.t_frozen, self.settled_at):
+            a[mask] = np.nan
+        self.samples[mask] = 0
+        self._count[mask] = 0
+        f = self.fit
+        f.u1[mask], f.u2[mask] = 1.0, 0.0
+        for a in (f.s11, f.s12, f.s22, f.sap, f.spp, f.sp1, f.sp2, f.sa1, f.sa2):
+            a[mask] = 0.0
+
+    def link_step(self, theta_m: np.ndarray, gamma: np.ndarray) -> None:
+        """The link filter's sample (every member, every sample) and the window sums (stale for members
+        not identifying; a restart zeroes them)."""
+        self.link.step(theta_m, gamma)
+        self.fit.add(self.link.accel, self.link.phi)
+
+    def judge(self, t: float, omega0_sq: np.ndarray, conditioned: np.ndarray, running: np.ndarray) -> np.ndarray:
         """Judge this sample's candidates for the ``running`` members; return the mask of those that ended."""
         p = self.p
-        link = self.link
-        link.step(theta_m, gamma)  # Omega0Estimator.update: the link fit's sums
-        self.samples += 1
-        self.fit.add(link.accel, link.phi)  # members that ended keep adding; their sums are never read again
-        sum_ap, sum_pp = self.fit.projected()
+        tau = t - self.t_start
+        self.samples += running
+        sum_ap, sum_pp = self.fit.projected_each()
         ok = conditioned & (omega0_sq > 0.0)
         value = np.full(omega0_sq.shape, np.nan)
         value[ok] = np.sqrt(omega0_sq[ok])
         lo, hi = self.band
         with np.errstate(invalid="ignore"):
             in_band = plausible(value, lo, hi)  # False for NaN
-        good = running & in_band if tau >= p.min_time else np.zeros_like(running)
+        good = running & in_band & (tau >= p.min_time)
         bad = running & ~good
         self.estimate = np.where(good, value, np.where(bad, np.nan, self.estimate))
         self.status = np.where(good, READY, np.where(bad, NOT_READY, self.status)).astype(np.int8)
@@ -184,28 +224,43 @@ class BatchJudge:
         energetic = excited(sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation)
         self.settled_at = np.where(steady & energetic & np.isnan(self.settled_at), tau, self.settled_at)
         final = tau >= p.delta - 1e-9 * self.h
-        if not (final or (p.early_update and steady.any())):
-            return np.zeros_like(running)
+        due = running & (final | (steady if p.early_update else False))
+        if not due.any():
+            return due
         with np.errstate(invalid="ignore"):
             fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
-        code = verdict(
-            final=final, early_update=p.early_update, excited=energetic, plausible=good, settled=steady, fits=fit
-        )
-        ended = running & (code != Verdict.CONTINUE)
+        cond = {"early_update": p.early_update, "excited": energetic, "plausible": good, "settled": steady,
+                "fits": fit}  # fmt: skip
+        code = np.where(final, verdict(final=True, **cond), verdict(final=False, **cond))
+        ended = due & (code != Verdict.CONTINUE)
         accept = ended & (code == Verdict.ACCEPT)
-        self._end(ended, accept, 0.0 + tau, code, value)
+        self._end(ended, accept, self.t_start + tau, code, value)
         return ended
 
-    def close(self, t: float, code: Verdict) -> np.ndarray:
-        """Omega0Estimator.close for every member still running (the run ended); returns their mask."""
-        open_ = self.running
+    def close(self, t: float, code: Verdict, mask: np.ndarray | None = None) -> np.ndarray:
+        """Omega0Estimator.close for the members still running (of ``mask``, default all); returns their mask."""
+        open_ = self.running if mask is None else self.running & mask
         self._end(open_, np.zeros_like(open_), t, np.full(open_.shape, code, dtype=np.int8), self.estimate)
         return open_
 
-    def _end(self, ended: np.ndarray, accept: np.ndarray, t: float, code: np.ndarray, value: np.ndarray) -> None:
+    def failure(self, b: int) -> str:
+        """Omega0Estimator._end's reason for member ``b``'s failed identification (just ended)."""
+        p = self.p
+        ap, pp = (float(v[b]) for v in self.fit.projected_each())
+        least_squares = math.sqrt(ap / pp) if pp > 0.0 and ap > 0.0 else math.nan
+        excitation = float(excitation_rms(max(pp, 0.0), int(self.samples[b]), c_over_n=self.c_over_n))
+        return explain(
+            Verdict(int(self.verdict[b])), value=float(self._ended_value[b]), band=self.band, excitation=excitation,
+            min_excitation=p.min_excitation, settle_window=p.settle_window, settle_tolerance=p.settle_tolerance,
+            in_use=float(self.omega0_in_use[b]), least_squares=least_squares, fit_tolerance=p.fit_tolerance,
+        )  # fmt: skip
+
+    def _end(self, ended: np.ndarray, accept: np.ndarray, t: float | np.ndarray, code: np.ndarray,
+             value: np.ndarray) -> None:  # fmt: skip
         self.t_frozen = np.where(ended, t, self.t_frozen)
         self.verdict = np.where(ended, code, self.verdict).astype(np.int8)
         self.frozen_value = np.where(accept, value, self.frozen_value)
+        self._ended_value = value  # the candidate judged (for the failure's reason)
         self.estimate = np.where(accept, value, np.where(ended, np.nan, self.estimate))
         self.status = np.where(accept, FROZEN, np.where(ended, FAILED, self.status)).astype(np.int8)
 

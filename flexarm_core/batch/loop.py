@@ -9,32 +9,34 @@ trajectory per batch); per member may differ: tip mass, initial omega0,
 adaptation on/off, sensor noise and encoder step, estimator method (members
 are grouped by method).
 
-Not modelled here, so rejected: the residual monitor and re-identification
-(``estimator.auto_reidentify`` must be off when ``controller.adapt`` is on), the
-loss-of-control detector (``divergence.enabled`` must be off) and
-scheduled payload changes. With those off a member's signals equal
+The identification (estimator, acceptance, residual monitor and automatic
+re-identification) is :mod:`flexarm_core.batch.identify`'s; a scheduled
+payload change (``payload.change_time``) is applied before the sample's read,
+as ``RunSession.step`` does. Not modelled here, so rejected: the
+loss-of-control detector (``divergence.enabled`` must be off) and mid-run
+commands. A member's signals, identifications and events equal
 :func:`flexarm_core.simulate` with the same config and seed bit for bit.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from flexarm_core import retune as rt
-from flexarm_core.batch.estimators import BATCH_ESTIMATORS, FROZEN, STATUS_NAMES, BatchJudge
+from flexarm_core.batch.estimators import FROZEN, STATUS_NAMES
+from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.batch.plant import BatchPlant
+from flexarm_core.batch.result import RUN_FIELDS, BatchResult
 from flexarm_core.discrete import inner_discrete, outer_discrete
 from flexarm_core.gpi import OuterDiscrete
 from flexarm_core.params import Config
 from flexarm_core.record import COLUMNS
 from flexarm_core.sensors import _NOISE_BLOCK
 from flexarm_core.summary import WITHIN
-from flexarm_core.supervisor import Verdict, omega0_band
 from flexarm_core.trajectory import RestToRest
 
 # Keys that may differ between the members of one batch; everything else must be equal.
@@ -45,43 +47,11 @@ VARYING_KEYS = (
     "sensors.torque_noise_std",
     "sensors.encoder_resolution",
     "estimator.method",
+    "payload.new_tip_mass",
 )
 FALSE_SETTLE = 0.02  # "settled, but later more than 2% off" (issue 5)
 
-# Per-run figures (B,) in BatchResult.runs. Times in s, omega0 in rad/s, errors in rad, relative errors unitless.
-RUN_FIELDS = (
-    "seed", "tip_mass", "omega0_true", "omega0_initial", "torque_noise_std", "adapt", "method", "status",
-    "omega0_estimate", "rel_error", "t_update", "accepted", "omega0_final", "t_within_1pct", "settled_at",
-    "false_settle", "max_rel_dev_after_settle", "rms_tip_error", "rms_tip_error_after_update",
-    "max_abs_tip_error_after_update", "rms_tip_error_after_freeze", "max_abs_tip_error_after_freeze",
-    "max_abs_voltage", "saturated_fraction",
-)  # fmt: skip
-
-
-@dataclass
-class BatchResult:
-    """``runs[name]`` (B,) for each of :data:`RUN_FIELDS`; ``columns[name]`` (B, n) per :data:`COLUMNS` if recorded.
-
-    NaN marks a figure that does not apply (no estimate, no update...); ``method``
-    and ``status`` are string arrays.
-    """
-
-    runs: dict[str, np.ndarray]
-    columns: dict[str, np.ndarray] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return int(self.runs["seed"].size)
-
-    def rows(self) -> list[dict[str, object]]:
-        """One dict per run (for CSV/JSON), NaN as None."""
-        out: list[dict[str, object]] = []
-        for i in range(len(self)):
-            row: dict[str, object] = {}
-            for k in RUN_FIELDS:
-                v = self.runs[k][i].item()
-                row[k] = None if isinstance(v, float) and math.isnan(v) else v
-            out.append(row)
-        return out
+__all__ = ["RUN_FIELDS", "VARYING_KEYS", "BatchResult", "check_batch", "run_batch"]
 
 
 def check_batch(configs: Sequence[Config]) -> None:
@@ -96,10 +66,6 @@ def check_batch(configs: Sequence[Config]) -> None:
     base = configs[0]
     base_fields = {g: _fields(getattr(base, g), varying.get(g, set())) for g in groups}
     for i, c in enumerate(configs):
-        if c.payload.change_time is not None:
-            raise ValueError(f"run {i}: payload changes are not modelled by the batch engine (payload.change_time)")
-        if c.estimator.auto_reidentify and c.controller.adapt:
-            raise ValueError(f"run {i}: the batch engine has no residual monitor; set estimator.auto_reidentify=false")
         if c.divergence.enabled:
             raise ValueError(f"run {i}: the batch engine has no loss-of-control detector (flexarm_core.divergence);"
                              " set divergence.enabled=false")
@@ -129,10 +95,14 @@ def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool =
     methods = np.array([c.estimator.method for c in configs])
     runs: dict[str, np.ndarray] = {}
     columns: dict[str, np.ndarray] = {}
+    idents: list[list[dict[str, Any]]] = [[] for _ in range(B)]
+    events: list[list[dict[str, Any]]] = [[] for _ in range(B)]
     for method in dict.fromkeys(methods.tolist()):
         idx = np.flatnonzero(methods == method)
         members = idx.tolist()
         part = _run_group([configs[i] for i in members], [int(seeds[i]) for i in members], record=record)
+        for j, i in enumerate(members):
+            idents[i], events[i] = part.identifications[j], part.events[j]
         for k, v in part.runs.items():
             if k not in runs:
                 runs[k] = np.empty(B, dtype=v.dtype if v.dtype.kind != "U" else object)
@@ -143,7 +113,7 @@ def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool =
             columns[k][idx] = v
     for k in ("method", "status"):
         runs[k] = runs[k].astype(str)
-    return BatchResult(runs, columns)
+    return BatchResult(runs, columns, idents, events)
 
 
 def _retune(
@@ -208,7 +178,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     B = len(configs)
     h = cfg.run.sample_time
     n = round(cfg.run.duration / h)
-    plant, ctrl, est_p = cfg.plant, cfg.controller, cfg.estimator
+    plant, ctrl = cfg.plant, cfg.controller
 
     arm = BatchPlant([c.plant for c in configs], sample_time=h)
     std = np.array([c.sensors.torque_noise_std for c in configs])
@@ -217,20 +187,15 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     has_noise, has_q = std != 0.0, q > 0.0
     q_safe = np.where(has_q, q, 1.0)
     limit = plant.voltage_limit
+    payload_due = cfg.payload.change_time  # RunSession._payload_due: the same for every member
 
     # The controller's constants, computed as AdaptiveController.__init__ does.
     n_over_c = plant.gear_ratio / plant.stiffness
     inv_k, inv_A, B_over_A = 1.0 / plant.torque_constant, 1.0 / plant.A, plant.B / plant.A
     reference = RestToRest(cfg.trajectory)
-    estimator = BATCH_ESTIMATORS[est_p.method](
-        est_p, size=B, n_over_c=n_over_c, c_over_n=plant.stiffness / plant.gear_ratio, h=h
-    )
-    adapt = np.array([c.controller.adapt for c in configs])
     omega0 = np.array([c.controller.omega0_initial for c in configs])
-    judge = BatchJudge(
-        est_p, size=B, h=h, band=omega0_band(stiffness=plant.stiffness, length=plant.length, sample_time=h),
-        n_over_c=n_over_c, c_over_n=plant.stiffness / plant.gear_ratio,
-    )  # fmt: skip
+    ident = BatchIdentification(configs, omega0=omega0)  # updates omega0 in place
+    judge = ident.judge
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
     # The discrete GPI coefficients are the core's own (flexarm_core.discrete, as AdaptiveController builds them).
     outers = {w: outer_discrete(w, ctrl.outer_pole, h, ctrl.discretisation) for w in set(omega0.tolist())}
@@ -245,12 +210,12 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     pending: dict[int, tuple[OuterDiscrete, float]] = {}
     ramps: dict[int, rt.PendingRetune] = {}
 
-    # Online figures (summary.summarize's definitions).
+    # Online figures (summary.summarize's definitions), of the first identification where they concern one.
     w_true = arm.omega0
-    last_out = np.full(B, -1)  # last sample in the identification window with the estimate outside 1%
+    last_out = np.full(B, -1)  # last sample in the first identification's window with the estimate outside 1%
     inside_end = np.zeros(B, dtype=bool)
     max_dev = np.full(B, np.nan)
-    k_update = np.full(B, n)  # the freeze sample: "after the update" for accepted members (n: never)
+    k_update = np.full(B, n)  # the first freeze's sample: "after the update" for accepted members (n: never)
     sq_all, sq_after, max_after = np.zeros(B), np.zeros(B), np.zeros(B)
     cnt_after = np.zeros(B)
     max_u, n_sat = np.zeros(B), np.zeros(B)
@@ -258,6 +223,14 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
 
     for k in range(n):
         t = k * h
+        if payload_due is not None and t >= payload_due - 1e-9:  # RunSession._apply_payload, before the read
+            payload_due = None
+            arm.set_plants([dataclasses.replace(c.plant, tip_mass=c.payload.new_tip_mass) for c in configs])
+            w_true = arm.omega0
+            for b, c in enumerate(configs):
+                ident.events[b].append(
+                    {"t": t, "type": "payload_change", "tip_mass": c.payload.new_tip_mass, "reason": "scheduled"}
+                )
         # --- read (SimulatedArm.read) ---
         x0 = arm.x[0]
         theta_m = np.where(has_q, np.round(x0 / q_safe) * q_safe, x0)
@@ -265,11 +238,10 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
         gamma = np.where(has_noise, g_true + std * noise[:, k], g_true)
         # --- controller.step ---
         theta_t = theta_m - n_over_c * gamma
-        running = judge.running
-        if running.any():
-            cand, cond = estimator.candidate(t, theta_m, gamma)
-            froze = judge.judge(t, theta_m, gamma, cand, cond, running)
-            window = running
+        first = ident.first_open.copy()
+        running, retuned = ident.step(t, theta_m, gamma)
+        window = running & first
+        if window.any():
             with np.errstate(invalid="ignore"):
                 inside = np.abs(judge.estimate - w_true) <= WITHIN * w_true
                 dev = np.abs(judge.estimate - w_true) / w_true
@@ -277,13 +249,10 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
             inside_end = np.where(window, inside, inside_end)
             settled = window & ~np.isnan(judge.settled_at)
             max_dev = np.where(settled & ~np.isnan(dev), np.fmax(max_dev, dev), max_dev)
-            upd = np.flatnonzero(froze & (judge.status == FROZEN) & adapt)
-            if upd.size:  # AdaptiveController.set_omega0 for these members, applied at this sample's law
-                for b in upd.tolist():
-                    w = float(judge.frozen_value[b])
-                    omega0[b] = w
-                    pending[b] = (outer_discrete(w, ctrl.outer_pole, h, ctrl.discretisation), 1.0 / (w * w))
-            k_update[froze] = k
+            k_update[window & ~ident.first_open] = k
+        for b in np.flatnonzero(retuned).tolist():  # AdaptiveController.set_omega0, applied at this sample's law
+            w = float(omega0[b])
+            pending[b] = (outer_discrete(w, ctrl.outer_pole, h, ctrl.discretisation), 1.0 / (w * w))
         r0, r1, r2, r3, r4 = reference.evaluate(t)
         e_outer = r0 - theta_t
         if pending or ramps:
@@ -320,32 +289,34 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
             ):  # fmt: skip
                 cols[name][:, k] = v
 
-    judge.close(n * h, Verdict.RUN_ENDED)  # RunSession.result -> AdaptiveController.finish at t = steps * Ts
-    accepted = (judge.status == FROZEN) & adapt
-    frozen = judge.status == FROZEN
+    ident.close(n * h)  # RunSession.result -> AdaptiveController.finish at t = steps * Ts
+    adapt = ident.adapt
+    accepted = (ident.first_status == FROZEN) & adapt
     has_after = cnt_after > 0
     with np.errstate(invalid="ignore", divide="ignore"):
         rms_after = np.sqrt(sq_after / cnt_after)
     # (last_out + 1) * h is summary.time_within's t[first] - t_start, with t = k h as the backend computes it.
     t_within = np.where(inside_end, (last_out + 1) * h, np.nan)
-    est = np.where(frozen, judge.frozen_value, np.nan)
+    est = ident.first_value
+    idents = [[i.as_dict() for i in member] for member in ident.identifications]
+    w_initial = np.array([c.plant.omega0 for c in configs])
     runs = {
         "seed": np.asarray(seeds, dtype=np.int64),
         "tip_mass": np.array([c.plant.tip_mass for c in configs]),
-        "omega0_true": w_true,
+        "omega0_true": w_initial,
         "omega0_initial": np.array([c.controller.omega0_initial for c in configs]),
         "torque_noise_std": std,
         "adapt": adapt,
         "method": np.array([c.estimator.method for c in configs]),
-        "status": np.array([STATUS_NAMES[s] for s in judge.status.tolist()]),
+        "status": np.array([STATUS_NAMES[s] for s in ident.first_status.tolist()]),
         "omega0_estimate": est,
-        "rel_error": (est - w_true) / w_true,
-        "t_update": judge.t_frozen,
+        "rel_error": (est - w_initial) / w_initial,
+        "t_update": ident.first_t,
         "accepted": accepted,
         "omega0_final": omega0,
         "t_within_1pct": t_within,
-        "settled_at": judge.settled_at,
-        "false_settle": ~np.isnan(judge.settled_at) & (np.nan_to_num(max_dev) > FALSE_SETTLE),
+        "settled_at": ident.first_settled_at,
+        "false_settle": ~np.isnan(ident.first_settled_at) & (np.nan_to_num(max_dev) > FALSE_SETTLE),
         "max_rel_dev_after_settle": max_dev,
         "rms_tip_error": np.sqrt(sq_all / n),
         "rms_tip_error_after_update": np.where(accepted & has_after, rms_after, np.nan),
@@ -354,5 +325,12 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
         "max_abs_tip_error_after_freeze": np.where(has_after, max_after, np.nan),
         "max_abs_voltage": max_u,
         "saturated_fraction": n_sat / n,
+        "identifications": np.array([len(m) for m in idents]),
+        "reidentifications": np.array([sum(i["reason"] == "residual" for i in m) for m in idents]),
+        "accepted_identifications": np.array([sum(bool(i["accepted"]) for i in m) for m in idents]),
+        "failed_identifications": np.array([sum(i["failure"] is not None for i in m) for m in idents]),
+        "omega0_true_final": w_true,
+        "final_rel_error": (omega0 - w_true) / w_true,
     }
-    return BatchResult(runs, cols)
+    assert set(runs) == set(RUN_FIELDS)
+    return BatchResult(runs, cols, idents, ident.events)

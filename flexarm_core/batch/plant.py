@@ -35,11 +35,23 @@ class BatchPlant:
     """
 
     def __init__(self, plants: Sequence[PlantParams], *, sample_time: float) -> None:
+        self.sample_time = sample_time
+        self.size = len(plants)
+        self._configure(plants)
+        self.x = np.zeros((4, self.size))
+        self.stuck = np.ones(self.size, dtype=bool)  # at rest, held by static friction (as ArmPlant)
+
+    def set_plants(self, plants: Sequence[PlantParams]) -> None:
+        """Change the members' constants (a payload change: ``ArmPlant.set_params``); the state carries over."""
+        if len(plants) != self.size:
+            raise ValueError(f"{len(plants)} plants for a batch of {self.size}")
+        self._configure(plants)
+
+    def _configure(self, plants: Sequence[PlantParams]) -> None:
+        sample_time = self.sample_time
         unique: dict[PlantParams, int] = {}
         self.uid = np.array([unique.setdefault(p, len(unique)) for p in plants], dtype=np.intp)
         arms = [ArmPlant(p, sample_time=sample_time) for p in unique]
-        B = len(plants)
-        self.size = B
         self.omega0 = np.array([arms[i].omega0 for i in self.uid])
         self._A = np.array([arms[i]._A for i in self.uid])
         self._kc = np.array([arms[i]._kc for i in self.uid])
@@ -64,8 +76,6 @@ class BatchPlant:
         self._m16_stuck = (
             [np.array([arms[i]._m16_stuck[j] for i in self.uid]) for j in range(16)] if self.friction else []
         )
-        self.x = np.zeros((4, B))
-        self.stuck = np.ones(B, dtype=bool)  # at rest, held by static friction (as ArmPlant)
 
     def coupling_torque(self) -> np.ndarray:
         """True (c/n)(theta_m - theta_t) [N m] (B,), as ``ArmPlant.coupling_torque``."""

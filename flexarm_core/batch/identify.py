@@ -1,0 +1,129 @@
+"""Identification over a batch: :meth:`flexarm_core.controller.AdaptiveController._identify` for B members.
+
+Per sample, in the single run's order: a restart asked for at the previous
+sample (the residual monitor fired) starts a new identification; the
+estimator takes the sample (its link filter on every sample); an
+identification that ended is finished (the monitor rearmed; accepted: the
+omega0 retuned; failed: the reason recorded); then the residual monitor takes
+the sample, judging the members whose identification is over. The records
+(``identifications``, ``events`` per member) are the single run's dicts; they
+are built only when something happens, so the per-sample cost stays numpy's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from flexarm_core.batch.estimators import BATCH_ESTIMATORS, FROZEN, BatchJudge
+from flexarm_core.batch.monitor import BatchResidualMonitor
+from flexarm_core.controller import Identification
+from flexarm_core.params import Config
+from flexarm_core.supervisor import Verdict, omega0_band
+
+
+class BatchIdentification:
+    """Estimator, judging, residual monitor and the records of B members (one estimator method).
+
+    ``omega0`` (B,) is the omega0 in use [rad/s]; :meth:`step` returns the members retuned at this
+    sample (``set_omega0`` in the single run), whose new omega0 is already in ``omega0``.
+    """
+
+    def __init__(self, configs: Sequence[Config], *, omega0: np.ndarray) -> None:
+        cfg = configs[0]
+        plant, est_p = cfg.plant, cfg.estimator
+        h = cfg.run.sample_time
+        B = len(configs)
+        n_over_c, c_over_n = plant.gear_ratio / plant.stiffness, plant.stiffness / plant.gear_ratio
+        self.estimator = BATCH_ESTIMATORS[est_p.method](est_p, size=B, n_over_c=n_over_c, c_over_n=c_over_n, h=h)
+        self.judge = BatchJudge(
+            est_p, size=B, h=h, band=omega0_band(stiffness=plant.stiffness, length=plant.length, sample_time=h),
+            n_over_c=n_over_c, c_over_n=c_over_n,
+        )  # fmt: skip
+        self.monitor = BatchResidualMonitor(est_p, size=B, sample_time=h)
+        self.adapt = np.array([c.controller.adapt for c in configs])
+        # AdaptiveController.auto_reidentify (adapt is fixed for a batch run: no mid-run commands)
+        self.auto = self.adapt & np.array([c.estimator.auto_reidentify for c in configs])
+        self.omega0 = omega0
+        self.judge.omega0_in_use[:] = omega0  # the controller's restart(0.0, omega0_in_use=...)
+        self.identifications: list[list[Identification]] = [[Identification(0.0, "start")] for _ in range(B)]
+        self.events: list[list[dict[str, Any]]] = [[] for _ in range(B)]
+        self.restart = np.zeros(B, dtype=bool)  # the next sample starts an identification (reason "residual")
+        # The first identification (the rows' status, estimate, update time, as the summary's top level).
+        self.first_open = np.ones(B, dtype=bool)
+        self.first_status = np.zeros(B, dtype=np.int8)
+        self.first_value = np.full(B, np.nan)
+        self.first_t = np.full(B, np.nan)
+        self.first_settled_at = np.full(B, np.nan)
+
+    def step(self, t: float, theta_m: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Take sample ``t`` [s]; return (members that were identifying, members retuned now)."""
+        judge = self.judge
+        if self.restart.any():
+            self._start(t, self.restart.copy())
+            self.restart[:] = False
+        judge.link_step(theta_m, gamma)
+        running = judge.running
+        retuned = np.zeros_like(running)
+        ended = retuned
+        if running.any():
+            cand, cond = self.estimator.candidate(t - judge.t_start, theta_m, gamma)
+            ended = judge.judge(t, cand, cond, running)
+            if ended.any():
+                retuned = self._finish(ended, t)
+        fired = self.monitor.update_members(
+            judge.link.accel, judge.link.phi, self.omega0, judge=self.auto & ~judge.running & ~ended
+        )
+        for b in np.flatnonzero(fired).tolist():
+            m = self.monitor
+            self.events[b].append({"t": t, "type": "residual_mismatch", "ratio": float(m.mismatch[b]),
+                                   "significance": float(m.significance[b])})  # fmt: skip
+        self.restart |= fired
+        return running, retuned
+
+    def close(self, t: float) -> None:
+        """AdaptiveController.finish at ``t`` [s]: an identification still open ends failed (run ended)."""
+        open_ = self.judge.close(t, Verdict.RUN_ENDED)
+        if open_.any():
+            self._finish(open_, t)
+
+    def _start(self, t: float, mask: np.ndarray) -> None:
+        judge = self.judge
+        was = mask & judge.running  # a restart while identifying: the open one ends (RESTARTED)
+        if was.any():
+            judge.close(t, Verdict.RESTARTED, was)
+            self._finish(was, t)
+        self.estimator.restart(mask)
+        judge.restart(mask, t, self.omega0)
+        for b in np.flatnonzero(mask).tolist():
+            self.identifications[b].append(Identification(t_start=t, reason="residual"))
+            self.events[b].append({"t": t, "type": "identification_start", "reason": "residual"})
+
+    def _finish(self, ended: np.ndarray, t: float) -> np.ndarray:
+        """AdaptiveController._finish_identification for the members in ``ended``; returns those retuned."""
+        judge = self.judge
+        self.monitor.rearm_members(ended)
+        frozen = ended & (judge.status == FROZEN)
+        first = ended & self.first_open
+        self.first_status[first] = judge.status[first]
+        self.first_value[first] = np.where(frozen[first], judge.frozen_value[first], np.nan)
+        self.first_t[first] = t
+        self.first_settled_at[first] = judge.settled_at[first]
+        self.first_open &= ~ended
+        for b in np.flatnonzero(ended).tolist():
+            ident = self.identifications[b][-1]
+            ident.t_update = t
+            ident.verdict = Verdict(int(judge.verdict[b])).name.lower()
+            if frozen[b]:
+                w = float(judge.frozen_value[b])
+                ident.omega0_estimate = w
+                ident.accepted = bool(self.adapt[b])
+                if ident.accepted:
+                    self.omega0[b] = w
+                    self.events[b].append({"t": t, "type": "omega0_update", "omega0": w, "reason": ident.reason})
+            else:
+                ident.failure = judge.failure(b)
+                self.events[b].append({"t": t, "type": "identification_failed", "reason": ident.failure})
+        return frozen & self.adapt
