@@ -20,6 +20,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
 import platform
+import re
 import statistics
 import sys
 import time
@@ -224,8 +225,21 @@ def main() -> None:
         "## Speed", "", *spd, "",
     ])  # fmt: skip
     print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_report(args.out, text)
+
+
+# Sections other benches own inside the same file (bench_trust.py's table): kept across a rewrite.
+KEPT_SECTION = re.compile(r"<!-- (?P<name>[\w.-]+):begin -->\n.*?<!-- (?P=name):end -->", re.DOTALL)
+
+
+def write_report(path: Path, text: str) -> None:
+    """Write ``text`` to ``path``, keeping each ``<!-- name:begin --> .. <!-- name:end -->`` section of the
+    old file (another bench's, e.g. bench_trust.py's) after it, unless ``text`` has that section itself."""
+    old = path.read_text() if path.exists() else ""
+    own = {m["name"] for m in KEPT_SECTION.finditer(text)}
+    kept = [m[0] for m in KEPT_SECTION.finditer(old) if m["name"] not in own]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n\n".join([text.rstrip("\n"), *kept]) + "\n")
 
 
 if __name__ == "__main__":

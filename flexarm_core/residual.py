@@ -118,8 +118,12 @@ class LinkFit:
 
     def reset(self) -> None:
         """Start a new window: all sums zero, the modes at k = 0 (u = e1' P^0 = [1, 0])."""
-        self.u1, self.u2 = 1.0, 0.0
-        self.s11 = self.s12 = self.s22 = 0.0
+        # Any: floats for a single run, (B,) arrays where the batch engine's members start windows apart
+        self.u1: Any = 1.0
+        self.u2: Any = 0.0
+        self.s11: Any = 0.0
+        self.s12: Any = 0.0
+        self.s22: Any = 0.0
         self.sap: Any = 0.0
         self.spp: Any = 0.0
         self.sp1: Any = 0.0
@@ -196,14 +200,17 @@ class ResidualMonitor:
         self._n_eff = (2.0 - self._alpha) / self._alpha
         self._dwell = max(1, round(params.residual_time / sample_time))
         self._min_accel_sq = params.residual_min_accel**2
-        self.s_aa = self.s_ap = self.s_pp = 0.0
+        # Any: floats here, (B,) arrays in the batch engine's BatchResidualMonitor (the same arithmetic)
+        self.s_aa: Any = 0.0
+        self.s_ap: Any = 0.0
+        self.s_pp: Any = 0.0
         self.rearm()
 
     def rearm(self) -> None:
         """Forget the dwell so far (after an identification); the sums keep running."""
-        self.mismatch = 0.0  # w_fit^2 / omega0^2 - 1 at the last judged sample
-        self.significance = 0.0  # |w_fit^2 - omega0^2| in standard errors
-        self._count = 0
+        self.mismatch: Any = 0.0  # w_fit^2 / omega0^2 - 1 at the last judged sample
+        self.significance: Any = 0.0  # |w_fit^2 - omega0^2| in standard errors
+        self._count: Any = 0
 
     def accumulate(self, accel: Any, phi: Any) -> None:
         """Take one sample of :class:`LinkFilter`'s outputs into the running sums (floats or (B,) arrays)."""

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from enum import IntEnum
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -112,7 +112,7 @@ def excited(sum_phi_sq: F, samples: int | np.ndarray, *, c_over_n: float, thresh
     return c_over_n * c_over_n * sum_phi_sq >= threshold * threshold * _at_least_one(samples)
 
 
-def _at_least_one(samples: int | np.ndarray) -> int | np.ndarray:
+def _at_least_one(samples: Any) -> Any:
     """``max(samples, 1)``; per member for the batch engine's (B,) counts (members restart apart)."""
     return np.maximum(samples, 1) if isinstance(samples, np.ndarray) else max(samples, 1)
 

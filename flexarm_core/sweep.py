@@ -7,9 +7,10 @@ any :class:`concurrent.futures.Executor` (a dask.distributed
 ``Client.get_executor()``, say), and returns one row per run. Used by
 ``flexarm sweep`` and ``POST /api/experiments``.
 
-Every run has ``estimator.auto_reidentify`` and ``divergence.enabled`` off (the batch engine has no
-residual monitor and no loss-of-control detector), so a row is reproduced exactly by
-``simulate(sweep_config(base, point), seed=point.seed)``.
+Every run is the single run's method, the residual monitor and automatic re-identification as
+``base`` sets them (on by default), a payload change if ``base`` schedules one; only
+``divergence.enabled`` is turned off (the batch engine has no loss-of-control detector). A row is
+reproduced exactly by ``simulate(sweep_config(base, point), seed=point.seed)`` (tests/test_batch_parity.py).
 """
 
 from __future__ import annotations
@@ -55,7 +56,10 @@ def omega0_range(base: Config | None = None) -> tuple[float, float]:
 
 
 def sweep_config(base: Config, point: SweepPoint) -> Config:
-    """``base`` with the point's tip mass, initial guess, noise and method; raises ParamError on a bad value."""
+    """``base`` with the point's tip mass, initial guess, noise and method, the loss-of-control detector off.
+
+    Raises ParamError on a bad value.
+    """
     lo, hi = omega0_range(base)
     if not lo <= point.omega0 <= hi:
         raise ParamError("omega0", f"{point.omega0:g} rad/s is outside the allowed range [{lo:.3g}, {hi:.3g}] rad/s"
@@ -70,8 +74,7 @@ def sweep_config(base: Config, point: SweepPoint) -> Config:
             "controller.omega0_initial": point.omega0_initial,
             "sensors.torque_noise_std": base.sensors.torque_noise_std * point.noise_scale,
             "estimator.method": point.method,
-            "estimator.auto_reidentify": False,
-            "divergence.enabled": False,  # nor a loss-of-control detector
+            "divergence.enabled": False,  # the batch engine has no loss-of-control detector
         },
     )
 
@@ -194,15 +197,20 @@ def run_sweep(
 
 def _merge(parts: list[BatchResult], chunks: list[list[int]], n: int) -> BatchResult:
     runs: dict[str, np.ndarray] = {}
+    idents: list[list[dict[str, Any]]] = [[] for _ in range(n)]
+    events: list[list[dict[str, Any]]] = [[] for _ in range(n)]
     for part, chunk in zip(parts, chunks, strict=True):
         for k, v in part.runs.items():
             if k not in runs:
                 runs[k] = np.empty(n, dtype=v.dtype if v.dtype.kind != "U" else object)
             runs[k][chunk] = v
+        for j, i in enumerate(chunk):
+            if part.identifications:
+                idents[i], events[i] = part.identifications[j], part.events[j]
     for k in ("method", "status"):
         if k in runs:
             runs[k] = runs[k].astype(str)
-    return BatchResult(runs)
+    return BatchResult(runs, identifications=idents, events=events)
 
 
 def summarize_sweep(result: SweepResult, *, by: Sequence[str] = ("method", "noise_scale")) -> list[dict[str, Any]]:

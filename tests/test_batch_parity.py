@@ -1,0 +1,132 @@
+"""The batch engine is the single run's method: residual monitor, re-identification and payload change.
+
+Each member of a batch is checked against :func:`flexarm_core.simulate` with the same config and
+seed: every recorded signal bit for bit, every identification and every event (payload change,
+residual mismatch with its ratio and significance, identification start, omega0 update, failure
+and its reason) equal, and the per-run figures equal to the summary's.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from flexarm_core import COLUMNS, Config, apply_overrides, scenario_config, simulate
+from flexarm_core.batch import BatchResult, run_batch
+from flexarm_core.controller import Identification
+
+PAYLOAD = apply_overrides(scenario_config("payload-change"), {"divergence.enabled": False})
+IDENT_KEYS = tuple(Identification(0.0, "start").as_dict())
+
+# (tip mass [kg], new tip mass [kg], method, torque noise std [N m], adapt, seed): the nominal arm at the
+# default noise, a light and a heavy arm, 5x noise (the monitor misfires there: issue 9 finding 2), a
+# lighter new payload, svf-ls, and adaptation off (no automatic re-identification then).
+MEMBERS = [
+    (0.0277, 0.055, "algebraic", 1e-5, True, 1),
+    (0.005, 0.055, "algebraic", 5e-5, True, 2),
+    (0.2, 0.4, "algebraic", 1e-5, True, 3),
+    (0.0277, 0.055, "algebraic", 5e-5, True, 4),
+    (0.06, 0.02, "svf-ls", 1e-5, True, 5),
+    (0.0277, 0.055, "svf-ls", 5e-5, True, 6),
+    (0.0277, 0.055, "algebraic", 1e-5, False, 7),
+]
+
+
+def _configs(base: Config, members: list[tuple[Any, ...]]) -> tuple[list[Config], list[int]]:
+    configs = []
+    for m, m_new, method, std, adapt, _ in members:
+        overrides = {"plant.tip_mass": m, "payload.new_tip_mass": m_new, "estimator.method": method,
+                     "sensors.torque_noise_std": std, "controller.adapt": adapt}  # fmt: skip
+        configs.append(apply_overrides(base, overrides))
+    return configs, [seed for *_, seed in members]
+
+
+def _assert_member_is_single_run(batch: BatchResult, i: int, config: Config, seed: int) -> dict[str, Any]:
+    single = simulate(config, seed=seed)
+    for name in COLUMNS:
+        # Bit-identical: the same IEEE operations in the same order (numpy elementwise ops neither fuse
+        # nor reorder), the same noise stream, the same sample at which every restart and retune happens.
+        np.testing.assert_array_equal(batch.columns[name][i], single.columns[name], err_msg=f"run {i}: {name}")
+    s = single.summary
+    assert batch.identifications[i] == [{k: d[k] for k in IDENT_KEYS} for d in s["identifications"]], f"run {i}"
+    assert batch.events[i] == single.events, f"run {i}"
+    row = batch.rows()[i]
+    sim = s["simulation_only"]
+    assert row["omega0_final"] == s["omega0_final"]
+    assert row["omega0_true_final"] == sim["omega0_true_final"]
+    assert row["final_rel_error"] == (s["omega0_final"] - sim["omega0_true_final"]) / sim["omega0_true_final"]
+    assert row["omega0_estimate"] == s["omega0_estimate"]
+    assert row["t_update"] == s["t_update"]
+    assert row["t_within_1pct"] == sim["t_within_1pct"]
+    assert row["accepted"] == s["identifications"][0]["accepted"]
+    assert row["identifications"] == len(s["identifications"])
+    assert row["reidentifications"] == sum(d["reason"] == "residual" for d in s["identifications"])
+    assert row["accepted_identifications"] == sum(d["accepted"] for d in s["identifications"])
+    assert row["failed_identifications"] == sum(d["failure"] is not None for d in s["identifications"])
+    assert row["max_abs_voltage"] == s["max_abs_voltage"]
+    # The batch sums squares sample by sample, summary uses np.mean (pairwise summation): over n = 3000
+    # samples the two roundings differ by at most ~n eps = 3000 * 1.1e-16 = 3.3e-13 relative; 1e-12 is that
+    # with margin. The signals themselves are bit-identical (above), so nothing else can differ.
+    assert row["rms_tip_error"] == pytest.approx(sim["rms_tip_error"], rel=1e-12, abs=0.0)
+    after = sim["rms_tip_error_update_to_end"]
+    assert (row["rms_tip_error_after_update"] is None) == (after is None)
+    if after is not None:
+        assert row["rms_tip_error_after_update"] == pytest.approx(after, rel=1e-12, abs=0.0)
+        assert row["max_abs_tip_error_after_update"] == sim["max_abs_tip_error_update_to_end"]
+    assert row["saturated_fraction"] == pytest.approx(s["saturated_fraction"], rel=1e-15)  # a count over n
+    return s
+
+
+def test_payload_change_with_auto_reidentify_equals_single_runs() -> None:
+    configs, seeds = _configs(PAYLOAD, MEMBERS)
+    batch = run_batch(configs, seeds, record=True)
+    for i, (config, seed) in enumerate(zip(configs, seeds, strict=True)):
+        _assert_member_is_single_run(batch, i, config, seed)
+    r = batch.runs
+    # The paths were exercised: every adapting member re-identified after the change and ended on an
+    # accepted omega0; at 5x noise the monitor fired more than once (spurious re-identifications,
+    # finding 2); the member without adaptation never re-identified.
+    adapt = r["adapt"]
+    assert (r["reidentifications"][adapt] >= 1).all()
+    assert r["reidentifications"].max() >= 3
+    assert (r["reidentifications"][~adapt] == 0).all()
+    assert (r["failed_identifications"] > 0).any()  # a refusal's reason is compared too
+    assert {e["type"] for ev in batch.events for e in ev} >= {
+        "payload_change",
+        "residual_mismatch",
+        "identification_start",
+        "omega0_update",
+        "identification_failed",
+    }
+
+
+def test_reidentification_with_ramp_retune_and_freeze_at_delta() -> None:
+    """A re-identification that ends at Delta (no early update), retuned by a gain ramp, and one cut
+    short by the end of the run (finding 6), judged alike by the batch."""
+    base = apply_overrides(PAYLOAD, {"estimator.early_update": False, "controller.retune": "ramp",
+                                     "run.duration": 2.6})  # fmt: skip
+    members = [(0.0277, 0.055, "algebraic", 1e-5, True, 11), (0.0277, 0.055, "svf-ls", 1e-5, True, 12),
+               (0.1, 0.3, "algebraic", 2e-5, True, 13)]  # fmt: skip
+    configs, seeds = _configs(base, members)
+    batch = run_batch(configs, seeds, record=True)
+    for i, (config, seed) in enumerate(zip(configs, seeds, strict=True)):
+        _assert_member_is_single_run(batch, i, config, seed)
+    verdicts = {d["verdict"] for member in batch.identifications for d in member}
+    assert "run_ended" in verdicts  # the change at 2.2 s leaves less than Delta = 0.5 s
+
+
+def test_paper_experiment_with_auto_reidentify_on_equals_single_runs() -> None:
+    """paper-exp1 as sweeps now run it (the monitor on, no payload change), noise 1x to 5x."""
+    base = apply_overrides(scenario_config("paper-exp1"), {"divergence.enabled": False})
+    members = [(0.0277, 0.055, "algebraic", std, True, seed) for seed, std in ((0, 1e-5), (1, 5e-5), (2, 5e-5))]
+    configs, seeds = _configs(base, members)
+    batch = run_batch(configs, seeds, record=True)
+    for i, (config, seed) in enumerate(zip(configs, seeds, strict=True)):
+        _assert_member_is_single_run(batch, i, config, seed)
+
+
+def test_batch_refuses_members_with_different_payload_times() -> None:
+    with pytest.raises(ValueError, match=r"payload\.change_time"):
+        run_batch([PAYLOAD, apply_overrides(PAYLOAD, {"payload.change_time": 3.0})], [0, 1])

@@ -1,0 +1,30 @@
+"""Sweeps run the single run's method: automatic re-identification stays on, payload changes run."""
+
+from __future__ import annotations
+
+from flexarm_core import Config, apply_overrides, scenario_config, simulate
+from flexarm_core.sweep import grid_points, run_sweep, sweep_config
+
+
+def test_sweep_keeps_automatic_reidentification() -> None:
+    point = grid_points([15.2], [9.0], [5.0], ["algebraic"], [1])[0]
+    cfg = sweep_config(Config(), point)
+    assert cfg.estimator.auto_reidentify  # today's main forced it off
+    assert not cfg.divergence.enabled  # the batch engine has no loss-of-control detector
+    off = sweep_config(apply_overrides(Config(), {"estimator.auto_reidentify": False}), point)
+    assert not off.estimator.auto_reidentify  # the base's choice is kept either way
+
+
+def test_payload_change_sweep_rows_are_single_runs() -> None:
+    """A sweep over the payload-change scenario at 1x and 5x noise: each row's final omega0, its
+    identifications and re-identifications are those of ``simulate(sweep_config(...))``."""
+    base = apply_overrides(scenario_config("payload-change"), {"run.duration": 3.5})
+    points = grid_points([15.2, 25.0], [9.0], [1.0, 5.0], ["algebraic"], [3])
+    result = run_sweep(points, base=base, workers=1)
+    for point, row, idents in zip(result.points, result.rows(), result.batch.identifications, strict=True):
+        s = simulate(sweep_config(base, point), seed=point.seed).summary
+        assert row["omega0_final"] == s["omega0_final"]  # bit-identical (tests/test_batch_parity.py)
+        assert row["omega0_true_final"] == s["simulation_only"]["omega0_true_final"]
+        assert row["identifications"] == len(s["identifications"]) == len(idents)
+        assert [d["omega0_estimate"] for d in idents] == [d["omega0_estimate"] for d in s["identifications"]]
+        assert row["reidentifications"] >= 1  # the payload change at 2.2 s was caught

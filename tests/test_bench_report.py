@@ -1,0 +1,47 @@
+"""bench/report.py rewrites bench/RESULTS.md whole, but keeps the sections other benches own."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+BENCH = Path(__file__).resolve().parent.parent / "bench"
+
+
+def _module(name: str) -> ModuleType:
+    sys.path.insert(0, str(BENCH))  # report.py imports its sibling ivp_arm
+    try:
+        spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCH / f"{name}.py")
+        assert spec is not None and spec.loader is not None
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = mod  # dataclasses look their module up there
+        spec.loader.exec_module(mod)
+        return mod
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+def test_rewrite_keeps_the_bench_trust_section(tmp_path: Path) -> None:
+    report, trust = _module("report"), _module("bench_trust")
+    out = tmp_path / "RESULTS.md"
+    out.write_text("# Benchmark report\n\nold figures\n")
+    trust.write_section(out, "## Trust\n\n| a | b |\n| 1 | 2 |")  # bench_trust.py's own writer
+    block = out.read_text()[out.read_text().index(trust.BEGIN) :]
+    report.write_report(out, "# Benchmark report\n\nnew figures\n")
+    text = out.read_text()
+    assert "old figures" not in text and "new figures" in text  # rewritten whole...
+    assert block in text  # ...but the trust table is kept, markers included
+    assert text.count(trust.BEGIN) == 1
+    report.write_report(out, "# Benchmark report\n\nnewer figures\n")  # a second rewrite keeps it too
+    assert out.read_text().count(trust.BEGIN) == 1 and block in out.read_text()
+    trust.write_section(out, "## Trust\n\nrerun")  # and bench_trust.py still finds its section to replace
+    assert "rerun" in out.read_text() and "| 1 | 2 |" not in out.read_text()
+
+
+def test_rewrite_of_a_new_file(tmp_path: Path) -> None:
+    report = _module("report")
+    out = tmp_path / "sub" / "RESULTS.md"
+    report.write_report(out, "# Benchmark report\n")
+    assert out.read_text() == "# Benchmark report\n"
