@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from flexarm_core.params import DivergenceParams
 
@@ -138,15 +139,13 @@ class DivergenceDetector:
         return self._n_sat / max(self._count, 1)
 
     def _judge(self) -> Verdict | None:
-        p = self.params
         rms, sat = self.rms, self.saturated_fraction
-        if rms > p.max_tip_error:
+        tracking, saturation = triggers(rms, sat, self._sum_sq, self._sum_sq_new, n=self.n, half=self._half,
+                                        params=self.params)  # fmt: skip
+        if tracking:
             return Verdict("tracking", rms, sat, self.window_s)
-        if sat >= p.max_saturated_fraction and rms > SATURATION_ERROR_FLOOR * p.max_tip_error:
-            new = self._sum_sq_new / self._half
-            old = (self._sum_sq - self._sum_sq_new) / (self.n - self._half)
-            if new > old:
-                return Verdict("saturation", rms, sat, self.window_s)
+        if saturation:
+            return Verdict("saturation", rms, sat, self.window_s)
         return None
 
     def _resync(self) -> None:
@@ -155,3 +154,19 @@ class DivergenceDetector:
         self._sum_sq = math.fsum(self._sq)
         self._sum_sq_new = math.fsum(self._sq[(i - k - 1) % n] for k in range(min(self._half, self._count)))
         self._n_sat = sum(self._sat)
+
+
+def triggers(
+    rms: Any, saturated: Any, sum_sq: Any, sum_sq_new: Any, *, n: int, half: int, params: DivergenceParams
+) -> tuple[Any, Any]:
+    """(tracking, saturation): the module docstring's triggers 1 and 2 on a full window's figures.
+
+    ``rms`` [rad], ``saturated`` (fraction), ``sum_sq`` and ``sum_sq_new`` [rad^2] over the window and
+    its newer ``half`` of ``n`` samples. Floats or (B,) arrays (the batch engine's); where both hold,
+    tracking is the one reported.
+    """
+    p = params
+    tracking = rms > p.max_tip_error
+    grows = sum_sq_new / half > (sum_sq - sum_sq_new) / (n - half)
+    saturation = (saturated >= p.max_saturated_fraction) & (rms > SATURATION_ERROR_FLOOR * p.max_tip_error) & grows
+    return tracking, saturation

@@ -7,10 +7,10 @@ any :class:`concurrent.futures.Executor` (a dask.distributed
 ``Client.get_executor()``, say), and returns one row per run. Used by
 ``flexarm sweep`` and ``POST /api/experiments``.
 
-Every run is the single run's method, the residual monitor and automatic re-identification as
-``base`` sets them (on by default), a payload change if ``base`` schedules one; only
-``divergence.enabled`` is turned off (the batch engine has no loss-of-control detector). A row is
-reproduced exactly by ``simulate(sweep_config(base, point), seed=point.seed)`` (tests/test_batch_parity.py).
+Every run is the single run's method: the residual monitor with automatic re-identification and
+the loss-of-control detector as ``base`` sets them (on by default), a payload change if ``base``
+schedules one. A row is reproduced exactly by ``simulate(sweep_config(base, point), seed=point.seed)``
+(tests/test_batch_parity.py).
 """
 
 from __future__ import annotations
@@ -56,10 +56,7 @@ def omega0_range(base: Config | None = None) -> tuple[float, float]:
 
 
 def sweep_config(base: Config, point: SweepPoint) -> Config:
-    """``base`` with the point's tip mass, initial guess, noise and method, the loss-of-control detector off.
-
-    Raises ParamError on a bad value.
-    """
+    """``base`` with the point's tip mass, initial guess, noise and method; raises ParamError on a bad value."""
     lo, hi = omega0_range(base)
     if not lo <= point.omega0 <= hi:
         raise ParamError("omega0", f"{point.omega0:g} rad/s is outside the allowed range [{lo:.3g}, {hi:.3g}] rad/s"
@@ -74,7 +71,6 @@ def sweep_config(base: Config, point: SweepPoint) -> Config:
             "controller.omega0_initial": point.omega0_initial,
             "sensors.torque_noise_std": base.sensors.torque_noise_std * point.noise_scale,
             "estimator.method": point.method,
-            "divergence.enabled": False,  # the batch engine has no loss-of-control detector
         },
     )
 

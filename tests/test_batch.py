@@ -118,10 +118,8 @@ def test_noise_stream_across_sensor_blocks() -> None:
 
 
 def test_batch_rejects_what_it_does_not_model() -> None:
-    # The residual monitor and the payload change are modelled (tests/test_batch_parity.py); the
-    # loss-of-control detector is not.
-    with pytest.raises(ValueError, match=r"divergence\.enabled"):
-        run_batch([scenario_config("paper-exp1")], [0])
+    # The residual monitor, the payload change and the loss-of-control detector are modelled
+    # (tests/test_batch_parity.py); what must be shared still is checked.
     with pytest.raises(ValueError, match=r"payload\.change_time"):
         run_batch([BASE, apply_overrides(BASE, {"payload.change_time": 1.0})], [0, 1])
     with pytest.raises(ValueError, match=r"trajectory\.amplitude"):

@@ -127,6 +127,31 @@ def test_paper_experiment_with_auto_reidentify_on_equals_single_runs() -> None:
         _assert_member_is_single_run(batch, i, config, seed)
 
 
+@pytest.mark.parametrize("response", ["auto", "stop", "conservative"])
+def test_loss_of_control_equals_single_runs(response: str) -> None:
+    """Issue 9 finding 5's arm (1 g, guess 9 rad/s: unstable until the update) with each response, and
+    arms that keep control: the detector's events, its response (a retune to the last good omega0,
+    outer feedback off, 0 V) and the summary's ``loss_of_control`` are the single run's."""
+    base = apply_overrides(scenario_config("paper-exp1"), {"divergence.enabled": True,
+                                                           "divergence.response": response})  # fmt: skip
+    members = [(0.001, 0.055, "algebraic", 1e-5, True, 1), (0.002, 0.055, "algebraic", 1e-5, True, 2),
+               (0.001, 0.055, "svf-ls", 5e-5, True, 3), (0.0277, 0.055, "algebraic", 1e-5, True, 4)]  # fmt: skip
+    configs, seeds = _configs(base, members)
+    batch = run_batch(configs, seeds, record=True)
+    for i, (config, seed) in enumerate(zip(configs, seeds, strict=True)):
+        s = _assert_member_is_single_run(batch, i, config, seed)
+        assert batch.loss_of_control[i] == s["loss_of_control"], f"run {i}"
+        row = batch.rows()[i]
+        loss = s["loss_of_control"]
+        assert row["loss_episodes"] == (0 if loss is None else loss["episodes"])
+        assert row["lost_at_end"] == (loss is not None and loss["lost_at_end"])
+    lost = [loss for loss in batch.loss_of_control if loss is not None]
+    assert len(lost) >= 2 and batch.loss_of_control[3] is None  # the light arms lose control, the nominal not
+    assert all(loss["response"].startswith("last_good" if response == "auto" else response) for loss in lost)
+    if response != "stop":
+        assert any(e["type"] == "control_recovered" for ev in batch.events for e in ev)
+
+
 def test_batch_refuses_members_with_different_payload_times() -> None:
     with pytest.raises(ValueError, match=r"payload\.change_time"):
         run_batch([PAYLOAD, apply_overrides(PAYLOAD, {"payload.change_time": 3.0})], [0, 1])

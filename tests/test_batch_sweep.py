@@ -1,4 +1,4 @@
-"""Sweeps run the single run's method: automatic re-identification stays on, payload changes run."""
+"""Sweeps run the single run's method: re-identification and the detector stay on, payload changes run."""
 
 from __future__ import annotations
 
@@ -6,13 +6,14 @@ from flexarm_core import Config, apply_overrides, scenario_config, simulate
 from flexarm_core.sweep import grid_points, run_sweep, sweep_config
 
 
-def test_sweep_keeps_automatic_reidentification() -> None:
+def test_sweep_keeps_automatic_reidentification_and_the_detector() -> None:
     point = grid_points([15.2], [9.0], [5.0], ["algebraic"], [1])[0]
     cfg = sweep_config(Config(), point)
     assert cfg.estimator.auto_reidentify  # today's main forced it off
-    assert not cfg.divergence.enabled  # the batch engine has no loss-of-control detector
-    off = sweep_config(apply_overrides(Config(), {"estimator.auto_reidentify": False}), point)
-    assert not off.estimator.auto_reidentify  # the base's choice is kept either way
+    assert cfg.divergence.enabled  # and the loss-of-control detector
+    off = sweep_config(apply_overrides(Config(), {"estimator.auto_reidentify": False,
+                                                  "divergence.enabled": False}), point)  # fmt: skip
+    assert not off.estimator.auto_reidentify and not off.divergence.enabled  # the base's choice is kept
 
 
 def test_payload_change_sweep_rows_are_single_runs() -> None:
@@ -28,3 +29,16 @@ def test_payload_change_sweep_rows_are_single_runs() -> None:
         assert row["identifications"] == len(s["identifications"]) == len(idents)
         assert [d["omega0_estimate"] for d in idents] == [d["omega0_estimate"] for d in s["identifications"]]
         assert row["reidentifications"] >= 1  # the payload change at 2.2 s was caught
+        assert row["loss_episodes"] == (0 if s["loss_of_control"] is None else s["loss_of_control"]["episodes"])
+
+
+def test_light_arm_sweep_rows_report_loss_of_control() -> None:
+    """Issue 9 finding 5 in a sweep (true omega0 80 rad/s, guess 9): the row says control was lost, as
+    the single run's summary does."""
+    base = apply_overrides(Config(), {"run.duration": 1.2})
+    point = grid_points([80.0], [9.0], [1.0], ["algebraic"], [0])[0]
+    row = run_sweep([point], base=base, workers=1).rows()[0]
+    s = simulate(sweep_config(base, point), seed=0).summary
+    assert s["loss_of_control"] is not None
+    assert row["loss_episodes"] == s["loss_of_control"]["episodes"] >= 1
+    assert row["omega0_final"] == s["omega0_final"]

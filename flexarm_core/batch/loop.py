@@ -12,9 +12,10 @@ are grouped by method).
 The identification (estimator, acceptance, residual monitor and automatic
 re-identification) is :mod:`flexarm_core.batch.identify`'s; a scheduled
 payload change (``payload.change_time``) is applied before the sample's read,
-as ``RunSession.step`` does. Not modelled here, so rejected: the
-loss-of-control detector (``divergence.enabled`` must be off) and mid-run
-commands. A member's signals, identifications and events equal
+as ``RunSession.step`` does; the loss-of-control detector and its response
+(:mod:`flexarm_core.batch.divergence`) run after the control law, as
+``RunSession._watch`` does. Not modelled: mid-run commands (a batch run has
+none). A member's signals, identifications and events equal
 :func:`flexarm_core.simulate` with the same config and seed bit for bit.
 """
 
@@ -27,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import retune as rt
+from flexarm_core.batch.divergence import BatchDivergence
 from flexarm_core.batch.estimators import FROZEN, STATUS_NAMES
 from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.batch.plant import BatchPlant
@@ -66,9 +68,6 @@ def check_batch(configs: Sequence[Config]) -> None:
     base = configs[0]
     base_fields = {g: _fields(getattr(base, g), varying.get(g, set())) for g in groups}
     for i, c in enumerate(configs):
-        if c.divergence.enabled:
-            raise ValueError(f"run {i}: the batch engine has no loss-of-control detector (flexarm_core.divergence);"
-                             " set divergence.enabled=false")
         for g in groups:
             part = getattr(c, g)
             if part is getattr(base, g):  # apply_overrides keeps untouched groups: the common, cheap case
@@ -97,12 +96,13 @@ def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool =
     columns: dict[str, np.ndarray] = {}
     idents: list[list[dict[str, Any]]] = [[] for _ in range(B)]
     events: list[list[dict[str, Any]]] = [[] for _ in range(B)]
+    losses: list[dict[str, Any] | None] = [None] * B
     for method in dict.fromkeys(methods.tolist()):
         idx = np.flatnonzero(methods == method)
         members = idx.tolist()
         part = _run_group([configs[i] for i in members], [int(seeds[i]) for i in members], record=record)
         for j, i in enumerate(members):
-            idents[i], events[i] = part.identifications[j], part.events[j]
+            idents[i], events[i], losses[i] = part.identifications[j], part.events[j], part.loss_of_control[j]
         for k, v in part.runs.items():
             if k not in runs:
                 runs[k] = np.empty(B, dtype=v.dtype if v.dtype.kind != "U" else object)
@@ -113,7 +113,7 @@ def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool =
             columns[k][idx] = v
     for k in ("method", "status"):
         runs[k] = runs[k].astype(str)
-    return BatchResult(runs, columns, idents, events)
+    return BatchResult(runs, columns, idents, events, losses)
 
 
 def _retune(
@@ -196,6 +196,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     omega0 = np.array([c.controller.omega0_initial for c in configs])
     ident = BatchIdentification(configs, omega0=omega0)  # updates omega0 in place
     judge = ident.judge
+    div = BatchDivergence(cfg.divergence, size=B, sample_time=h, omega0=omega0)  # RunSession._watch's
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
     # The discrete GPI coefficients are the core's own (flexarm_core.discrete, as AdaptiveController builds them).
     outers = {w: outer_discrete(w, ctrl.outer_pole, h, ctrl.discretisation) for w in set(omega0.tolist())}
@@ -270,6 +271,19 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
         hold = (sat * e_inner > 0.0) if ctrl.anti_windup else np.zeros(B, dtype=bool)
         w1 = np.where(hold, w1, w1 + h * e_inner)
         w2 = i_ad * w2 + i_bd * e_inner
+        # --- RunSession._watch: loss of control, then 0 V for the members stopped ---
+        omega0_used = omega0.copy() if record else omega0  # out.omega0_used was taken before the watch
+        if cfg.divergence.enabled:  # disabled, the detector cannot act: its figures are not reported
+            retune_to, feedback_off = div.watch(t, theta_t - r0, sat != 0.0, omega0, ident.events)
+            for b in retune_to:  # AdaptiveController.set_omega0: applied at the next sample's law
+                w = float(omega0[b])
+                pending[b] = (outer_discrete(w, ctrl.outer_pole, h, ctrl.discretisation), 1.0 / (w * w))
+            for b in feedback_off:  # AdaptiveController.outer_feedback_off: a pending retune is dropped
+                o_g1[b] = o_c[b] = 0.0
+                pending.pop(b, None)
+                ramps.pop(b, None)
+            if div.stopped.any():
+                u = np.where(div.stopped, 0.0, u)
         # --- write (SimulatedArm.write: the voltage is already within the limit) ---
         tip_true = arm.x[2]  # sample k's true tip, before the plant moves on (as RunSession records it)
         arm.step(u)
@@ -285,7 +299,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
             for name, v in (
                 ("t", t), ("theta_m", theta_m), ("theta_t", theta_t), ("theta_t_ref", r0),
                 ("theta_m_ref", theta_m_ref), ("u", u), ("gamma_coup", gamma), ("omega0_estimate", judge.estimate),
-                ("omega0_used", omega0), ("theta_t_true", tip_true), ("omega0_true", w_true),
+                ("omega0_used", omega0_used), ("theta_t_true", tip_true), ("omega0_true", w_true),
             ):  # fmt: skip
                 cols[name][:, k] = v
 
@@ -331,6 +345,8 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
         "failed_identifications": np.array([sum(i["failure"] is not None for i in m) for m in idents]),
         "omega0_true_final": w_true,
         "final_rel_error": (omega0 - w_true) / w_true,
+        "loss_episodes": np.array([len(e) for e in div.episodes]),
+        "lost_at_end": div.lost.copy(),
     }
     assert set(runs) == set(RUN_FIELDS)
-    return BatchResult(runs, cols, idents, ident.events)
+    return BatchResult(runs, cols, idents, ident.events, [div.summary(b) for b in range(B)])

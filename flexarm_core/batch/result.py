@@ -18,11 +18,12 @@ RUN_FIELDS = (
     "max_abs_tip_error_after_update", "rms_tip_error_after_freeze", "max_abs_tip_error_after_freeze",
     "max_abs_voltage", "saturated_fraction",
     "identifications", "reidentifications", "accepted_identifications", "failed_identifications",
-    "omega0_true_final", "final_rel_error",
+    "omega0_true_final", "final_rel_error", "loss_episodes", "lost_at_end",
 )  # fmt: skip
 # identifications: how many started (the first at t = 0 included); reidentifications: how many the residual
 # monitor started; omega0_true_final: the plant's omega0 at the end (after a payload change);
-# final_rel_error: (omega0_final - omega0_true_final) / omega0_true_final, the error the arm ends the run on.
+# final_rel_error: (omega0_final - omega0_true_final) / omega0_true_final, the error the arm ends the run on;
+# loss_episodes, lost_at_end: the loss-of-control detector's (divergence.enabled), as the summary's loss_of_control.
 
 
 @dataclass
@@ -31,13 +32,15 @@ class BatchResult:
 
     NaN marks a figure that does not apply (no estimate, no update...); ``method``
     and ``status`` are string arrays. ``identifications[i]`` and ``events[i]`` are run i's, as
-    :func:`flexarm_core.simulate`'s summary lists them (``Identification.as_dict``, controller events).
+    :func:`flexarm_core.simulate`'s summary lists them (``Identification.as_dict``, controller events), and
+    ``loss_of_control[i]`` its summary's ``loss_of_control``.
     """
 
     runs: dict[str, np.ndarray]
     columns: dict[str, np.ndarray] = field(default_factory=dict)
     identifications: list[list[dict[str, Any]]] = field(default_factory=list)
     events: list[list[dict[str, Any]]] = field(default_factory=list)
+    loss_of_control: list[dict[str, Any] | None] = field(default_factory=list)
 
     def __len__(self) -> int:
         return int(self.runs["seed"].size)
