@@ -145,8 +145,9 @@ def _single(config: Config, seed: int, *, ivp: bool) -> float:
 
 
 def speed(batch_runs: int, repeats: int, workers: int) -> tuple[list[str], dict[str, float]]:
-    config = apply_overrides(scenario_config("paper-exp1"), {"estimator.auto_reidentify": False,
-                                                             "divergence.enabled": False})
+    # The method the sweeps run (residual monitor, re-identification and loss-of-control detector on), so
+    # the batch and the single run are compared on the same work.
+    config = scenario_config("paper-exp1")
     duration = config.run.duration
     _single(config, 0, ivp=False)  # warm-up: imports, first expm
     core = statistics.median(_single(config, s, ivp=False) for s in range(repeats))
