@@ -27,8 +27,9 @@ class BatchDivergence:
         self.n = n = max(2, round(params.window / sample_time))
         self.window_s = n * sample_time
         self._half = n // 2
-        self._sq = np.zeros((size, n))
-        self._sat = np.zeros((size, n), dtype=bool)
+        self._sq = np.zeros((n, size))  # ring slot x member: a slot is one contiguous row
+        self._sat = np.zeros((n, size), dtype=bool)
+        self._lockstep = True  # every member took every sample so far: one ring slot for all
         self._i = np.zeros(size, dtype=np.intp)
         self._count = np.zeros(size, dtype=np.intp)
         self._sum_sq, self._sum_sq_new = np.zeros(size), np.zeros(size)
@@ -46,20 +47,36 @@ class BatchDivergence:
     def update(self, tip_error: np.ndarray, saturated: np.ndarray, watch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """DivergenceDetector.update for the ``watch`` members; returns (newly lost, regained) masks."""
         ok = watch & np.isfinite(tip_error)  # a bad read: the backend's watchdog reports it, not this block
-        rows, i, n = self._rows[ok], self._i[ok], self.n
-        sq = tip_error[ok] * tip_error[ok]
-        count = self._count[ok]
-        old_sq, old_sat = self._sq[rows, i], self._sat[rows, i]
-        mid = (i - self._half) % n
-        self._sum_sq[ok] += sq - old_sq
-        self._sum_sq_new[ok] += sq - np.where(count >= self._half, self._sq[rows, mid], 0.0)
-        sat = saturated[ok]
-        self._n_sat[ok] += sat.astype(np.int64) - old_sat
-        self._sq[rows, i], self._sat[rows, i] = sq, sat
-        self._i[ok] = (i + 1) % n
-        self._count[ok] = np.minimum(count + 1, n)
-        self._since_resync[ok] += 1
-        for b in np.flatnonzero(ok & (self._since_resync >= n)).tolist():
+        n, half = self.n, self._half
+        self._lockstep = self._lockstep and bool(ok.all())
+        if self._lockstep:  # the common case, without fancy indexing: the same operations per member
+            i, count = int(self._i[0]), int(self._count[0])
+            sq = tip_error * tip_error
+            old_sq, old_sat = self._sq[i], self._sat[i]
+            self._sum_sq += sq - old_sq
+            self._sum_sq_new += sq - (self._sq[(i - half) % n] if count >= half else 0.0)
+            self._n_sat += saturated.astype(np.int64) - old_sat
+            self._sq[i], self._sat[i] = sq, saturated
+            self._i.fill((i + 1) % n)
+            self._count.fill(min(count + 1, n))
+            self._since_resync += 1
+            due = self._since_resync >= n if self._since_resync[0] >= n else ()
+        else:
+            rows, i_b = self._rows[ok], self._i[ok]
+            sq = tip_error[ok] * tip_error[ok]
+            count_b = self._count[ok]
+            old_sq, old_sat = self._sq[i_b, rows], self._sat[i_b, rows]
+            mid = (i_b - half) % n
+            self._sum_sq[ok] += sq - old_sq
+            self._sum_sq_new[ok] += sq - np.where(count_b >= half, self._sq[mid, rows], 0.0)
+            sat = saturated[ok]
+            self._n_sat[ok] += sat.astype(np.int64) - old_sat
+            self._sq[i_b, rows], self._sat[i_b, rows] = sq, sat
+            self._i[ok] = (i_b + 1) % n
+            self._count[ok] = np.minimum(count_b + 1, n)
+            self._since_resync[ok] += 1
+            due = ok & (self._since_resync >= n)
+        for b in np.flatnonzero(due).tolist():
             self._resync(b)
         none = np.zeros_like(watch)
         if not self.params.enabled:
@@ -92,10 +109,10 @@ class BatchDivergence:
 
     def _resync(self, b: int) -> None:
         self._since_resync[b] = 0
-        n, i, ring = self.n, int(self._i[b]), self._sq[b].tolist()
+        n, i, ring = self.n, int(self._i[b]), self._sq[:, b].tolist()
         self._sum_sq[b] = math.fsum(ring)
         self._sum_sq_new[b] = math.fsum(ring[(i - k - 1) % n] for k in range(min(self._half, int(self._count[b]))))
-        self._n_sat[b] = int(self._sat[b].sum())
+        self._n_sat[b] = int(self._sat[:, b].sum())
 
     def summary(self, b: int) -> dict[str, Any] | None:
         """``RunSession._loss_summary`` of member ``b``."""
