@@ -170,3 +170,15 @@ def triggers(
     grows = sum_sq_new / half > (sum_sq - sum_sq_new) / (n - half)
     saturation = (saturated >= p.max_saturated_fraction) & (rms > SATURATION_ERROR_FLOOR * p.max_tip_error) & grows
     return tracking, saturation
+
+
+def kept_response(omega0: float) -> str:
+    """The ``last_good`` response when the omega0 in use is the last accepted identification's estimate.
+
+    That omega0 passed the supervisor's fit test on the run's own data, so the loss is not a wrong
+    omega0: a heavy payload saturates the amplifier in a move even under the true omega0 (and the
+    loop that knows it tracks through that). Going back to an omega0 with less evidence, or dropping
+    the tip feedback, made such runs lose control again and again (bench_trust's 1 kg end).
+    """
+    return (f"last_good: omega0 = {omega0:.4g} rad/s in use was identified from this run's data, "
+            "so the controller is kept")

@@ -17,7 +17,7 @@ import numpy as np
 
 from flexarm_core.backend import Backend, Measurement, SimulatedArm
 from flexarm_core.controller import AdaptiveController, StepSignals
-from flexarm_core.divergence import DivergenceDetector, Verdict
+from flexarm_core.divergence import DivergenceDetector, Verdict, kept_response
 from flexarm_core.params import Config, ParamError, apply_overrides
 from flexarm_core.record import Recorder
 from flexarm_core.summary import summarize
@@ -228,12 +228,7 @@ class RunSession:
             self._stopped_by = "loss_of_control"
             return "stop: 0 V for the rest of the run"
         if response == "last_good" and self._omega0_identified():
-            # The omega0 in use passed the supervisor's fit test on this run's data: the loss is not a wrong
-            # omega0 (a heavy payload saturates the amplifier in a move even under the true omega0, and the
-            # loop that knows it tracks through that), and going back to an omega0 with less evidence, or
-            # dropping the tip feedback, made such runs lose control again and again (bench_trust, 1 kg).
-            return (f"last_good: omega0 = {ctl.omega0:.4g} rad/s in use was identified from this run's data, "
-                    "so the controller is kept")
+            return kept_response(ctl.omega0)
         if response == "last_good" and self._good_omega0 != ctl.omega0:
             good = self._good_omega0
             ctl.set_omega0(good, t=self.t, reason="loss_of_control")

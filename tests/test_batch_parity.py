@@ -155,3 +155,17 @@ def test_loss_of_control_equals_single_runs(response: str) -> None:
 def test_batch_refuses_members_with_different_payload_times() -> None:
     with pytest.raises(ValueError, match=r"payload\.change_time"):
         run_batch([PAYLOAD, apply_overrides(PAYLOAD, {"payload.change_time": 3.0})], [0, 1])
+
+
+def test_a_heavy_payloads_kept_omega0_equals_single_runs() -> None:
+    """A 0.8 kg tip saturates under the identified omega0: the single run keeps that omega0 on loss of
+    control (tests/core/test_divergence.py); the batch's response is the same, event for event."""
+    base = apply_overrides(scenario_config("payload-change"), {"payload.change_time": None, "run.duration": 3.0})
+    members = [(0.8, 0.055, "algebraic", 1e-5, True, seed) for seed in (0, 1)]
+    configs, seeds = _configs(base, members)
+    batch = run_batch(configs, seeds, record=True)
+    for i, (config, seed) in enumerate(zip(configs, seeds, strict=True)):
+        s = _assert_member_is_single_run(batch, i, config, seed)
+        assert batch.loss_of_control[i] == s["loss_of_control"], f"run {i}"
+    kept = [loss for loss in batch.loss_of_control if loss is not None and "kept" in loss["response"]]
+    assert kept, batch.loss_of_control  # the branch under test was taken

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.divergence import RECOVERY_FRACTION, Verdict, triggers
+from flexarm_core.controller import Identification
+from flexarm_core.divergence import RECOVERY_FRACTION, Verdict, kept_response, triggers
 from flexarm_core.params import DivergenceParams
 from flexarm_core.session import GOOD_TENURE_WINDOWS
 
@@ -121,7 +122,7 @@ class BatchDivergence:
 
     def watch(
         self, t: float, tip_error: np.ndarray, saturated: np.ndarray, omega0: np.ndarray,
-        events: list[list[dict[str, Any]]],
+        events: list[list[dict[str, Any]]], identifications: list[list[Identification]],
     ) -> tuple[list[int], list[int]]:  # fmt: skip
         """``RunSession._watch`` at sample ``t`` [s] for the members not stopped.
 
@@ -145,7 +146,7 @@ class BatchDivergence:
         retune: list[int] = []
         off: list[int] = []
         for b in np.flatnonzero(newly).tolist():
-            text = self._respond(b, t, omega0, events, retune, off)
+            text = self._respond(b, t, omega0, events, retune, off, identifications)
             v = self.verdict(b)
             reason = v.reason(self.params)
             self.episodes[b].append({"t": t, "trigger": v.trigger, "reason": reason, "response": text,
@@ -158,7 +159,7 @@ class BatchDivergence:
 
     def _respond(
         self, b: int, t: float, omega0: np.ndarray, events: list[list[dict[str, Any]]], retune: list[int],
-        off: list[int],
+        off: list[int], identifications: list[list[Identification]],
     ) -> str:  # fmt: skip
         """RunSession._respond on a simulated arm, for member ``b``."""
         response = self.params.response
@@ -168,6 +169,9 @@ class BatchDivergence:
             self.stopped[b] = True
             return "stop: 0 V for the rest of the run"
         good, now = float(self.good_omega0[b]), float(omega0[b])
+        accepted = [i for i in identifications[b] if i.accepted]
+        if response == "last_good" and accepted and accepted[-1].omega0_estimate == now:
+            return kept_response(now)  # RunSession._omega0_identified
         if response == "last_good" and good != now:
             omega0[b] = good  # AdaptiveController.set_omega0
             events[b].append({"t": t, "type": "omega0_update", "omega0": good, "reason": "loss_of_control"})

@@ -274,7 +274,8 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
         # --- RunSession._watch: loss of control, then 0 V for the members stopped ---
         omega0_used = omega0.copy() if record else omega0  # out.omega0_used was taken before the watch
         if cfg.divergence.enabled:  # disabled, the detector cannot act: its figures are not reported
-            retune_to, feedback_off = div.watch(t, theta_t - r0, sat != 0.0, omega0, ident.events)
+            retune_to, feedback_off = div.watch(t, theta_t - r0, sat != 0.0, omega0, ident.events,
+                                                ident.identifications)
             for b in retune_to:  # AdaptiveController.set_omega0: applied at the next sample's law
                 w = float(omega0[b])
                 pending[b] = (outer_discrete(w, ctrl.outer_pole, h, ctrl.discretisation), 1.0 / (w * w))
