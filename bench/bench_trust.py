@@ -8,8 +8,9 @@ or not) and holds ``--runs`` 10 s runs: run i has seed i and a tip mass on a log
 over the WHOLE allowed range of ``plant.tip_mass`` (omega0 80 down to 2.5 rad/s), with
 the payload-change scenario's four moves, the initial guess 9 rad/s and automatic
 re-identification on. With a payload change the mass doubles at 2.2 s (halves where
-doubling leaves the range). Runs are single-run :func:`flexarm_core.simulate` (the batch
-engine has no residual monitor) in a 2-process pool.
+doubling leaves the range). Runs are single-run :func:`flexarm_core.simulate` in a
+process pool (the batch engine now gives the same runs; single runs keep this bench
+independent of it).
 
 Every figure is read from the run's summary and events (``identifications``,
 ``omega0_update`` events, ``omega0_final``, ``loss_of_control``) and its columns, never

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Literal
 
 from fastapi import APIRouter, Request
@@ -10,7 +9,6 @@ from fastapi.responses import Response
 from pydantic import Field
 
 from flexarm_core import PARAM_SPECS, Config, ParamError
-from flexarm_core.params import PayloadParams
 from flexarm_core.sweep import SweepPoint, grid_points, random_points, sweep_config
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
@@ -71,11 +69,11 @@ def sweeps(body: SweepRequest, request: Request, lab: LabDep) -> Response:
     (run.duration, run.sample_time); the job must fit the work budget (runs x samples per run),
     else a 422 names the budget and its limit.
 
-    Rows have the ``flexarm sweep`` CSV columns. Every run has automatic
-    re-identification off (the batch engine has no residual monitor), so a row
-    is reproduced exactly by ``flexarm simulate`` with the same settings and seed.
+    Rows have the ``flexarm sweep`` CSV columns. The batch engine runs the same residual
+    monitor, payload change and loss-of-control detector as a single run, so a row is
+    reproduced exactly by ``flexarm simulate`` with the same settings and seed.
     """
-    base = dataclasses.replace(lab.config, payload=PayloadParams())  # the batch engine has no payload change
+    base = lab.config
     try:
         points = _points(body, base)
     except ParamError as exc:
