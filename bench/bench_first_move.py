@@ -1,0 +1,213 @@
+"""The price of not knowing omega0: the first move against a loop that knows it (issue 13).
+
+    python bench/bench_first_move.py --out bench/RESULTS.md   # 12 omega0 x 20 seeds x 2 noises (~10 min, 2 workers)
+    python bench/bench_first_move.py --quick                  # 4 seeds, prints only
+
+For 12 true omega0 from 8 to 30 rad/s (set through ``plant.tip_mass``, eq 5) x ``--seeds`` seeds
+at 1x and 2x the default strain-gauge noise, each loop runs the paper's 1 rad, 1 s move with the
+same seed (the same sensor noise) and is judged by the RMS of the TRUE tip minus the reference
+over the move's first 1.5 s (``moves[0].simulation_only.true_rms_tip_error`` of the summary):
+
+known
+    ``controller.omega0_initial`` = truth, ``controller.adapt=false``: the limit of this structure.
+paper
+    ``paper-exp1`` (guess 9 rad/s, freeze at Delta = 0.5 s).
+defaults
+    the defaults (guess 9 rad/s) with whatever the core's defaults are.
+early
+    the defaults with ``estimator.early_update=true``.
+
+The ratio adaptive/known is taken per (omega0, seed, noise), then median and p95 over all of them.
+``pre-update share``: the fraction of the squared error of the 1.5 s that falls before the update
+(where the error comes from). ``oracle``: the known loop's omega0 applied by hand at a fixed time
+(no estimator at all), the bound an identification finishing at that time can reach.
+Payload change: the payload-change scenario's moves (27.7 g -> the mass of the cell's omega0 at
+2.2 s, during move 1) against a loop retuned to the truth at the change; judged on move 2, the
+first move that starts after the change. Every run is :func:`flexarm_core.simulate` (single run:
+the batch engine has no payload change) in a pool of at most 2 processes; divergence detection is
+left at its default.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread per worker on 2 shared cores
+
+import argparse
+import platform
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from flexarm_core import Config, RunSession, apply_overrides, scenario_config
+from flexarm_core.params import tip_mass_from_omega0
+
+OMEGA0 = tuple(float(w) for w in np.round(np.linspace(8.0, 30.0, 12), 3))
+NOISE = (1.0, 2.0)  # x the default torque noise
+WINDOW = 1.5  # s of the move judged
+ORACLE_TIMES = (0.02, 0.05, 0.08, 0.1, 0.14, 0.2)  # s after the move's start
+BEGIN, END = "<!-- bench_first_move:begin -->", "<!-- bench_first_move:end -->"
+LOOPS = ("paper", "defaults", "early")
+
+
+def _cfg(base: Config, w: float, noise: float, extra: dict[str, object]) -> Config:
+    return apply_overrides(base, {
+        "plant.tip_mass": tip_mass_from_omega0(w),
+        "sensors.torque_noise_std": noise * Config().sensors.torque_noise_std,
+        **extra,
+    })  # fmt: skip
+
+
+def _run(cfg: Config, seed: int, *, retune_at: float | None = None, follow_truth: bool = False) -> RunSession:
+    """Step a session; ``retune_at`` [s]: set omega0 to the truth then; ``follow_truth``: at every truth change."""
+    s = RunSession(cfg, seed=seed)
+    n = round(cfg.run.duration / cfg.run.sample_time)
+    w_now = s.controller.omega0
+    for k in range(n):
+        if retune_at is not None and abs(k * cfg.run.sample_time - retune_at) < 1e-9:
+            s.controller.set_omega0(cfg.plant.omega0, t=s.t, reason="oracle")
+        s.step()
+        if follow_truth and s.last_truth is not None and s.last_truth[1] != w_now:
+            w_now = s.last_truth[1]
+            s.controller.set_omega0(w_now, t=s.t, reason="truth")
+    return s
+
+
+def _move_rms(s: RunSession, index: int) -> tuple[float, float]:
+    """(RMS of true tip - reference over [start, start + WINDOW) of move ``index`` [rad], its share before the update)."""
+    r = s.result()
+    c, mv = r.columns, r.summary["moves"][index]
+    t = c["t"]
+    sel = (t >= mv["t_start"] - 1e-9) & (t < mv["t_start"] + WINDOW - 1e-9)
+    e = (c["theta_t_true"] - c["theta_t_ref"])[sel]
+    ups = [ev["t"] for ev in r.summary["events"] if ev["type"] == "omega0_update" and ev["t"] >= mv["t_start"]]
+    tu = ups[0] if ups else np.inf
+    pre = float(np.sum(e[t[sel] < tu] ** 2) / max(np.sum(e * e), 1e-300))
+    return float(np.sqrt(np.mean(e * e))), pre
+
+
+def one(args: tuple[float, float, int]) -> dict[str, Any]:
+    w, noise, seed = args
+    first = {"run.duration": 2.0}
+    out: dict[str, Any] = {"omega0": w, "noise": noise, "seed": seed}
+    known = _run(_cfg(Config(), w, noise, {**first, "controller.omega0_initial": w, "controller.adapt": False}), seed)
+    out["known"] = _move_rms(known, 0)[0]
+    bases = {"paper": scenario_config("paper-exp1"), "defaults": Config()}
+    for name, base, extra in (("paper", bases["paper"], {}), ("defaults", bases["defaults"], {}),
+                              ("early", bases["defaults"], {"estimator.early_update": True})):  # fmt: skip
+        s = _run(_cfg(base, w, noise, {**first, **extra}), seed)
+        out[name], out[name + "_pre"] = _move_rms(s, 0)
+        summ = s.result().summary
+        out[name + "_t_update"] = summ["t_update"] if summ["identifications"][0]["accepted"] else None
+        out[name + "_max_u"] = summ["max_abs_voltage"]
+    if seed == 0 and noise == 1.0:  # the oracle: no estimator, the truth by hand at a fixed time
+        for tu in ORACLE_TIMES:
+            cfg = _cfg(Config(), w, noise, {**first, "controller.adapt": False})
+            out[f"oracle_{tu}"] = _move_rms(_run(cfg, seed, retune_at=tu), 0)[0]
+    # payload change: 27.7 g -> this omega0's mass at 2.2 s; move 2 (3.0-4.0 s) judged
+    pc = scenario_config("payload-change")
+    extra = {"payload.new_tip_mass": tip_mass_from_omega0(w), "sensors.torque_noise_std":
+             noise * Config().sensors.torque_noise_std}  # fmt: skip
+    kn = _run(apply_overrides(pc, {**extra, "controller.omega0_initial": pc.plant.omega0, "controller.adapt": False,
+                                   "estimator.auto_reidentify": False}), seed, follow_truth=True)  # fmt: skip
+    ad = _run(apply_overrides(pc, extra), seed)
+    out["pc_known"], out["pc_adaptive"] = _move_rms(kn, 2)[0], _move_rms(ad, 2)[0]
+    return out
+
+
+def _q(x: list[float], p: float) -> float:
+    return float(np.percentile(np.asarray(x, float), p)) if x else float("nan")
+
+
+def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
+    lines = [
+        f"Issue 13: first move, RMS of the true tip minus the reference over the move's first {WINDOW} s;"
+        f" {len(OMEGA0)} omega0 from 8 to 30 rad/s x {seeds} seeds; ratio = adaptive / known-omega0 loop"
+        " (same seed), median and p95 over omega0 x seeds. Times: median of the accepted first updates.",
+        "",
+        "| noise | loop | known [mrad] median | adaptive [mrad] median | ratio median | ratio p95 |"
+        " update [s] median | pre-update share median | max abs u [V] max |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for noise in NOISE:
+        rs = [r for r in rows if r["noise"] == noise]
+        for name in LOOPS:
+            ratio = [r[name] / r["known"] for r in rs]
+            tus = [r[name + "_t_update"] for r in rs if r[name + "_t_update"] is not None]
+            lines.append(
+                f"| {noise:g}x | {name} | {1e3 * _q([r['known'] for r in rs], 50):.3g} |"
+                f" {1e3 * _q([r[name] for r in rs], 50):.3g} | {_q(ratio, 50):.0f} | {_q(ratio, 95):.0f} |"
+                f" {_q(tus, 50):.3f} ({len(tus)}/{len(rs)}) | {_q([r[name + '_pre'] for r in rs], 50):.2f} |"
+                f" {max(r[name + '_max_u'] for r in rs):.1f} |"
+            )
+        pc = [r["pc_adaptive"] / r["pc_known"] for r in rs]
+        lines.append(
+            f"| {noise:g}x | payload change (move 2, defaults of the scenario) |"
+            f" {1e3 * _q([r['pc_known'] for r in rs], 50):.3g} | {1e3 * _q([r['pc_adaptive'] for r in rs], 50):.3g} |"
+            f" {_q(pc, 50):.1f} | {_q(pc, 95):.1f} | | | |"
+        )
+    lines += ["", "Per omega0 at 1x noise (median over seeds): known [mrad], ratio paper / defaults / early:", "",
+              "| omega0 [rad/s] | known [mrad] | paper | defaults | early | early update [s] |",
+              "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for w in OMEGA0:
+        rs = [r for r in rows if r["noise"] == 1.0 and r["omega0"] == w]
+        tus = [r["early_t_update"] for r in rs if r["early_t_update"] is not None]
+        lines.append(f"| {w:g} | {1e3 * _q([r['known'] for r in rs], 50):.3g} | "
+                     + " | ".join(f"{_q([r[n] / r['known'] for r in rs], 50):.0f}" for n in LOOPS)
+                     + f" | {_q(tus, 50):.3f} |")  # fmt: skip
+    orc = [r for r in rows if "oracle_0.1" in r]
+    lines += ["", "Oracle (seed 0, 1x): the true omega0 applied by hand (bumpless reinit) at time t of the move;"
+              " ratio to the known loop, median over omega0 [min, max]:", "",
+              "| t [s] | " + " | ".join(f"{tu:g}" for tu in ORACLE_TIMES) + " |",
+              "| --- |" + " --- |" * len(ORACLE_TIMES)]  # fmt: skip
+    cells = []
+    for tu in ORACLE_TIMES:
+        ratio = [r[f"oracle_{tu}"] / r["known"] for r in orc]
+        cells.append(f"{_q(ratio, 50):.1f} [{min(ratio):.1f}, {max(ratio):.1f}]")
+    lines.append("| ratio | " + " | ".join(cells) + " |")
+    return lines
+
+
+def write_section(path: Path, section: str) -> None:
+    text = path.read_text() if path.exists() else ""
+    block = f"{BEGIN}\n{section}\n{END}"
+    if BEGIN in text and END in text:
+        head, _, rest = text.partition(BEGIN)
+        _, _, tail = rest.partition(END)
+        text = head + block + tail
+    else:
+        text = text.rstrip("\n") + "\n\n## First move against a known-omega0 loop (bench_first_move.py)\n\n" + block + "\n"
+    path.write_text(text)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--quick", action="store_true", help="4 seeds")
+    ap.add_argument("--workers", type=int, default=2, help="process pool size (at most 2)")
+    ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
+    args = ap.parse_args()
+    seeds = 4 if args.quick else args.seeds
+    tasks = [(w, noise, s) for noise in NOISE for w in OMEGA0 for s in range(seeds)]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=max(1, min(2, args.workers))) as pool:
+        rows = list(pool.map(one, tasks, chunksize=4))
+    wall = time.perf_counter() - t0
+    lines = table(rows, seeds)
+    lines += ["", f"{len(tasks)} cases in {wall:.0f} s on {platform.machine()} ({os.cpu_count()} cores, shared with"
+              " other jobs): `python bench/bench_first_move.py" + (" --quick" if args.quick else "") + "`"]
+    section = "\n".join(lines)
+    print(section)
+    if args.out:
+        write_section(args.out, section)
+
+
+if __name__ == "__main__":
+    main()
