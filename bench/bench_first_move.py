@@ -16,6 +16,9 @@ defaults
     the defaults (guess 9 rad/s) with whatever the core's defaults are.
 early
     the defaults with ``estimator.early_update=true``.
+probe, early+probe
+    the same with the identification probe before the move (:data:`PROBE`, ``trajectory.probe_*``):
+    the move starts 1.5 s later and is judged from its own start.
 
 The ratio adaptive/known is taken per (omega0, seed, noise), then median and p95 over all of them.
 ``pre-update share``: the fraction of the squared error of the 1.5 s that falls before the update
@@ -54,13 +57,17 @@ NOISE = (1.0, 2.0)  # x the default torque noise
 WINDOW = 1.5  # s of the move judged
 ORACLE_TIMES = (0.02, 0.05, 0.08, 0.1, 0.14, 0.2)  # s after the move's start
 BEGIN, END = "<!-- bench_first_move:begin -->", "<!-- bench_first_move:end -->"
-LOOPS = ("paper", "defaults", "early")
+LOOPS = ("paper", "defaults", "early", "probe", "early+probe")
+#: the probe measured best in the exploration (trajectory.probe_*): 0.02 rad out and back over 0.5 s, 1 s rest
+PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0}
+NO_SHADOW = {"run.known_shadow_max": 0.0}  # this bench runs its own known loop
 
 
 def _cfg(base: Config, w: float, noise: float, extra: dict[str, object]) -> Config:
     return apply_overrides(base, {
         "plant.tip_mass": tip_mass_from_omega0(w),
         "sensors.torque_noise_std": noise * Config().sensors.torque_noise_std,
+        **NO_SHADOW,
         **extra,
     })  # fmt: skip
 
@@ -81,14 +88,16 @@ def _run(cfg: Config, seed: int, *, retune_at: float | None = None, follow_truth
 
 
 def _move_rms(s: RunSession, index: int) -> tuple[float, float]:
-    """(RMS of true tip - reference over [start, start + WINDOW) of move ``index`` [rad], its share before the update)."""
+    """RMS [rad] of true tip - reference over [start, start + WINDOW) of move ``index``; the share before the update."""
     r = s.result()
     c, mv = r.columns, r.summary["moves"][index]
     t = c["t"]
     sel = (t >= mv["t_start"] - 1e-9) & (t < mv["t_start"] + WINDOW - 1e-9)
     e = (c["theta_t_true"] - c["theta_t_ref"])[sel]
-    ups = [ev["t"] for ev in r.summary["events"] if ev["type"] == "omega0_update" and ev["t"] >= mv["t_start"]]
-    tu = ups[0] if ups else np.inf
+    ups = [ev["t"] for ev in r.summary["events"] if ev["type"] == "omega0_update"]
+    inside = [u for u in ups if u >= mv["t_start"] - 1e-9]
+    # the first update in the move; an update before the move (the probe's) puts nothing before it
+    tu = inside[0] if inside else (mv["t_start"] if ups else np.inf)
     pre = float(np.sum(e[t[sel] < tu] ** 2) / max(np.sum(e * e), 1e-300))
     return float(np.sqrt(np.mean(e * e))), pre
 
@@ -100,8 +109,11 @@ def one(args: tuple[float, float, int]) -> dict[str, Any]:
     known = _run(_cfg(Config(), w, noise, {**first, "controller.omega0_initial": w, "controller.adapt": False}), seed)
     out["known"] = _move_rms(known, 0)[0]
     bases = {"paper": scenario_config("paper-exp1"), "defaults": Config()}
+    early = {"estimator.early_update": True}
     for name, base, extra in (("paper", bases["paper"], {}), ("defaults", bases["defaults"], {}),
-                              ("early", bases["defaults"], {"estimator.early_update": True})):  # fmt: skip
+                              ("early", bases["defaults"], early),
+                              ("probe", bases["defaults"], {**PROBE, "run.duration": 3.5}),
+                              ("early+probe", bases["defaults"], {**early, **PROBE, "run.duration": 3.5})):  # fmt: skip
         s = _run(_cfg(base, w, noise, {**first, **extra}), seed)
         out[name], out[name + "_pre"] = _move_rms(s, 0)
         summ = s.result().summary
@@ -114,7 +126,7 @@ def one(args: tuple[float, float, int]) -> dict[str, Any]:
     # payload change: 27.7 g -> this omega0's mass at 2.2 s; move 2 (3.0-4.0 s) judged
     pc = scenario_config("payload-change")
     extra = {"payload.new_tip_mass": tip_mass_from_omega0(w), "sensors.torque_noise_std":
-             noise * Config().sensors.torque_noise_std}  # fmt: skip
+             noise * Config().sensors.torque_noise_std, **NO_SHADOW}  # fmt: skip
     kn = _run(apply_overrides(pc, {**extra, "controller.omega0_initial": pc.plant.omega0, "controller.adapt": False,
                                    "estimator.auto_reidentify": False}), seed, follow_truth=True)  # fmt: skip
     ad = _run(apply_overrides(pc, extra), seed)
@@ -133,7 +145,7 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
         " (same seed), median and p95 over omega0 x seeds. Times: median of the accepted first updates.",
         "",
         "| noise | loop | known [mrad] median | adaptive [mrad] median | ratio median | ratio p95 |"
-        " update [s] median | pre-update share median | max abs u [V] max |",
+        " update [s since run start] median (accepted) | pre-update share median | max abs u [V] max |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for noise in NOISE:
@@ -153,9 +165,9 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
             f" {1e3 * _q([r['pc_known'] for r in rs], 50):.3g} | {1e3 * _q([r['pc_adaptive'] for r in rs], 50):.3g} |"
             f" {_q(pc, 50):.1f} | {_q(pc, 95):.1f} | | | |"
         )
-    lines += ["", "Per omega0 at 1x noise (median over seeds): known [mrad], ratio paper / defaults / early:", "",
-              "| omega0 [rad/s] | known [mrad] | paper | defaults | early | early update [s] |",
-              "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    lines += ["", "Per omega0 at 1x noise: known [mrad], ratio of each loop (median over seeds):", "",
+              "| omega0 [rad/s] | known [mrad] | " + " | ".join(LOOPS) + " | early update [s] |",
+              "| --- | --- |" + " --- |" * (len(LOOPS) + 1)]  # fmt: skip
     for w in OMEGA0:
         rs = [r for r in rows if r["noise"] == 1.0 and r["omega0"] == w]
         tus = [r["early_t_update"] for r in rs if r["early_t_update"] is not None]
@@ -183,7 +195,8 @@ def write_section(path: Path, section: str) -> None:
         _, _, tail = rest.partition(END)
         text = head + block + tail
     else:
-        text = text.rstrip("\n") + "\n\n## First move against a known-omega0 loop (bench_first_move.py)\n\n" + block + "\n"
+        title = "## First move against a known-omega0 loop (bench_first_move.py)"
+        text = text.rstrip("\n") + f"\n\n{title}\n\n" + block + "\n"
     path.write_text(text)
 
 

@@ -94,6 +94,7 @@ class AdaptiveController:
 
     def __init__(self, config: Config) -> None:
         self.config = config
+        self.config_initial = config  # what the run started with (a known-omega0 shadow replays it)
         plant, ctrl, est = config.plant, config.controller, config.estimator
         h = config.run.sample_time
         self.n_over_c = plant.gear_ratio / plant.stiffness

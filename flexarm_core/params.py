@@ -256,6 +256,24 @@ class TrajectoryParams:
     start_time: float = _p(0.0, "s", 0.0, 60.0, "time the first move starts")
     moves: int = _p(1, "", 1, 1000, "number of moves; even moves go back to the start")
     dwell_time: float = _p(0.5, "s", 0.0, 60.0, "rest between moves")
+    probe_amplitude: float = _p(
+        0.0, "rad", 0.0, 0.5,
+        "identification probe before the first move (issue 13): the tip reference goes out by this much and"
+        " back over trajectory.probe_time, then rests trajectory.probe_rest, and only then do the moves start,"
+        " so the first move runs with the identified omega0; 0 = no probe (the paper's). 0.02 rad with 0.5 s"
+        " + 1 s measured within 2.4x of the known-omega0 loop's first-move error over 8-30 rad/s"
+        " (bench/bench_first_move.py), against 100-500x without; 0.005 rad is too little excitation at 8 rad/s",
+    )  # fmt: skip
+    probe_time: float = _p(
+        0.5, "s", 0.05, 10.0,
+        "duration of the probe's out-and-back (two degree-9 rest-to-rest halves); the identification must"
+        " end within probe_time + probe_rest (estimator.early_update, or estimator.delta within it)",
+    )
+    probe_rest: float = _p(
+        1.0, "s", 0.0, 10.0,
+        "rest after the probe before the first move: the retune's transient decays in it (triple outer pole at"
+        " -a: to 2% of the probe's error in about 8.5/a, 0.85 s at a = 10 rad/s)",
+    )
 
 
 @dataclass(frozen=True)
@@ -264,6 +282,13 @@ class RunParams:
 
     duration: float = _p(2.0, "s", 0.01, 3600.0, "run length")
     sample_time: float = _p(2e-3, "s", 5e-4, 1e-2, "control period Ts (Sec. IV: 2 ms)")
+    known_shadow_max: float = _p(
+        30.0, "s", 0.0, 3600.0,
+        "simulation only: after the run, replay it with the true omega0 known (controller.adapt=false, same seed,"
+        " retuned to the truth at a payload change) up to the last move whose window ends by this time, and"
+        " report each move's tip error ratio to that loop (flexarm_core/known_shadow.py); costs one more"
+        " simulation of that span (~0.15 s CPU per 2 s at 2 ms); 0 = off",
+    )
 
 
 @dataclass(frozen=True)

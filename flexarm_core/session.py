@@ -55,6 +55,7 @@ class RunSession:
     def __init__(self, config: Config, *, backend: Backend | None = None, seed: int = 0) -> None:
         self.config = config
         self.seed = seed
+        self._shadow_seed = None if backend is not None else seed  # a given backend's noise is not this seed's
         self.backend: Backend = backend if backend is not None else SimulatedArm(config, np.random.default_rng(seed))
         # A backend without a truth is a real arm (Backend.truth): its payload is physical.
         self.hardware = self.backend.truth() is None
@@ -149,7 +150,8 @@ class RunSession:
     def result(self) -> RunResult:
         self.controller.finish(self.t)  # an identification still open ends failed: "the run ended before ..."
         cols = self.recorder.columns()
-        summary = summarize(cols, self.controller, voltage_limit=self.config.plant.voltage_limit)
+        limit = self.config.plant.voltage_limit
+        summary = summarize(cols, self.controller, voltage_limit=limit, seed=self._shadow_seed)
         summary["seed"] = self.seed
         summary["param_log"] = self.param_log
         summary["backend"] = self.backend.name

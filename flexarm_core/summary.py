@@ -21,7 +21,9 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.controller import AdaptiveController, Identification
+from flexarm_core.known_shadow import move_ratios
 from flexarm_core.params import TrajectoryParams
+from flexarm_core.trajectory import first_move_start
 
 WITHIN = 0.01  # "within 1% of the truth"
 #: s after a move's end that still belong to it: a triple closed-loop pole at -a settles to 2 % in
@@ -71,8 +73,9 @@ def moves_of(trajectory: TrajectoryParams, *, t_last: float) -> list[Move]:
     p = trajectory
     period = p.move_time + p.dwell_time
     out: list[Move] = []
+    t0 = first_move_start(p)  # after the identification probe, if any
     for i in range(p.moves):
-        start = p.start_time + i * period
+        start = t0 + i * period
         if start > t_last:
             break
         end = start + p.move_time
@@ -165,8 +168,14 @@ def _identification_dict(
     return d
 
 
-def summarize(cols: dict[str, np.ndarray], controller: AdaptiveController, *, voltage_limit: float) -> dict[str, Any]:
+def summarize(
+    cols: dict[str, np.ndarray], controller: AdaptiveController, *, voltage_limit: float, seed: int | None = None
+) -> dict[str, Any]:
     """Summary of a finished (or stopped) run.
+
+    With the run's sensor ``seed`` (simulation) each move's ``simulation_only`` also holds its ratio to a
+    known-omega0 shadow run (:mod:`flexarm_core.known_shadow`, ``run.known_shadow_max``), and the
+    run's ``simulation_only`` the first move's and the first post-payload-change move's ratios.
 
     ``omega0_estimate`` and ``t_update`` describe the first identification (the
     paper's experiment); ``identifications`` lists all of them; ``omega0_final``
@@ -182,13 +191,18 @@ def summarize(cols: dict[str, np.ndarray], controller: AdaptiveController, *, vo
     first = idents[0]
     u = cols["u"]
     updated = [e for e in controller.events if e["type"] == "omega0_update"]
+    move_list = move_dicts(cols, cfg.trajectory, sample_time=cfg.run.sample_time)
+    sim = _simulation_only(cols, first) if truth else None
+    if sim is not None:
+        known = move_ratios(cols, move_list, controller.config_initial, seed) if seed is not None else None
+        sim["known_omega0"] = known
     return {
         "omega0_initial": cfg.controller.omega0_initial,
         "omega0_estimate": first["omega0_estimate"],
         "t_update": first["t_update"],
         "omega0_final": controller.omega0,
         "identifications": idents,
-        "moves": move_dicts(cols, cfg.trajectory, sample_time=cfg.run.sample_time),
+        "moves": move_list,
         "controller_initial": controller.controller_initial,
         "controller_updated": controller.transfer_functions() if updated else None,
         "feedforward": controller.feedforward(),
@@ -199,7 +213,7 @@ def summarize(cols: dict[str, np.ndarray], controller: AdaptiveController, *, vo
         "samples": int(t.size),
         "duration": t_end,
         "events": controller.events,
-        "simulation_only": _simulation_only(cols, first) if truth else None,
+        "simulation_only": sim,
     }
 
 

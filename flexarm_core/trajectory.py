@@ -5,6 +5,12 @@ reference must have 4 continuous derivatives. The paper's "eighth order
 Bezier" is read as 8 boundary conditions (METHOD-NOTES): the degree-9
 polynomial ``P(tau) = 126 tau^5 - 420 tau^6 + 540 tau^7 - 315 tau^8 + 70 tau^9``
 whose derivatives 1 to 4 vanish at both ends.
+
+An optional identification probe (``trajectory.probe_amplitude`` > 0, issue 13)
+comes before the moves: out by the amplitude and back, each half the same
+polynomial over ``probe_time / 2``, then ``probe_rest`` at rest; the moves
+start after it (:func:`first_move_start`). The estimator identifies omega0 on
+the probe, so the first move runs tuned to it.
 """
 
 from __future__ import annotations
@@ -50,17 +56,30 @@ def _scaled(tau: float, base: float, span: float, T: float) -> tuple[float, floa
     )
 
 
+def probe_end(params: TrajectoryParams) -> float:
+    """Time [s] the probe's out-and-back ends (``start_time`` when there is no probe)."""
+    return params.start_time + (params.probe_time if params.probe_amplitude != 0.0 else 0.0)
+
+
+def first_move_start(params: TrajectoryParams) -> float:
+    """Time [s] the first move starts: ``start_time``, or after the probe and its rest."""
+    return probe_end(params) + (params.probe_rest if params.probe_amplitude != 0.0 else 0.0)
+
+
 class RestToRest:
     """A sequence of rest-to-rest moves of the tip.
 
-    Move ``i`` starts at ``start_time + i (move_time + dwell_time)`` and goes
-    from 0 to ``amplitude`` (even ``i``) or back to 0 (odd ``i``).
+    Move ``i`` starts at ``first_move_start + i (move_time + dwell_time)`` and goes
+    from 0 to ``amplitude`` (even ``i``) or back to 0 (odd ``i``); before it, the
+    probe if any.
     """
 
     def __init__(self, params: TrajectoryParams) -> None:
         self.params = params
         self._period = params.move_time + params.dwell_time
-        self._end = params.start_time + params.moves * self._period - params.dwell_time
+        self._t0 = first_move_start(params)
+        self._probe_end = probe_end(params)
+        self._end = self._t0 + params.moves * self._period - params.dwell_time
 
     @property
     def end_time(self) -> float:
@@ -70,8 +89,13 @@ class RestToRest:
     def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
         """theta_t* and its derivatives 1..4 at time ``t`` [s]: rad, rad/s, ..., rad/s^4."""
         p = self.params
-        since = t - p.start_time
+        since = t - self._t0
         if since <= 0.0:
+            if p.start_time < t < self._probe_end:
+                half = 0.5 * p.probe_time
+                tau = (t - p.start_time) / half
+                a = p.probe_amplitude
+                return _scaled(tau, 0.0, a, half) if tau < 1.0 else _scaled(tau - 1.0, a, -a, half)
             return 0.0, 0.0, 0.0, 0.0, 0.0
         i = min(int(since // self._period), p.moves - 1)
         tau = (since - i * self._period) / p.move_time
