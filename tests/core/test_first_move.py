@@ -58,8 +58,8 @@ def test_probe_keys_are_validated_with_their_range() -> None:
 def test_the_probe_identifies_omega0_before_the_first_move_which_runs_tuned_to_it() -> None:
     w = 22.0
     cfg = apply_overrides(scenario_config("paper-exp1"), {
-        **PROBE, **QUIET, "estimator.early_update": True, "run.duration": 3.0, "plant.tip_mass": tip_mass_from_omega0(w),
-        "run.known_shadow_max": 0.0,
+        **PROBE, **QUIET, "estimator.early_update": True, "run.duration": 3.0,
+        "plant.tip_mass": tip_mass_from_omega0(w), "run.known_shadow_max": 0.0,
     })  # fmt: skip
     r = simulate(cfg, seed=2)
     s, c = r.summary, r.columns
