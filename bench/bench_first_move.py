@@ -187,13 +187,46 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
     return lines
 
 
-def write_section(path: Path, section: str) -> None:
+GUESSES = (9.0, 10.9, 15.0, 20.0, 30.0)  # 10.9: 1/omega0^2 in the middle of the band's (the feedforward's minimax)
+G_BEGIN, G_END = "<!-- bench_first_move_guess:begin -->", "<!-- bench_first_move_guess:end -->"
+
+
+def guess_case(args: tuple[float, float, bool]) -> tuple[float, float, bool, float, float, float]:
+    """(omega0, guess, early, adaptive RMS [rad], known RMS [rad], max |u| [V]) of the first move, seed 0, 1x noise."""
+    w, g, early = args
+    known = _move_rms(_run(_cfg(Config(), w, 1.0, {"controller.omega0_initial": w, "controller.adapt": False}), 0), 0)
+    cfg = _cfg(Config(), w, 1.0, {"controller.omega0_initial": g, "estimator.early_update": early})
+    s = _run(cfg, 0)
+    return w, g, early, _move_rms(s, 0)[0], known[0], s.result().summary["max_abs_voltage"]
+
+
+def guess_table(rows: list[tuple[float, float, bool, float, float, float]]) -> list[str]:
+    lines = [
+        "The first controller's omega0 (``controller.omega0_initial``) across the band, seed 0, 1x noise: ratio"
+        " to the known loop over 8-30 rad/s and the largest |u| (10 V = saturated).",
+        "",
+        "| guess [rad/s] | update | ratio median | ratio max | max abs u [V] |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for early in (False, True):
+        for g in GUESSES:
+            rs = [r for r in rows if r[1] == g and r[2] == early]
+            ratio = [r[3] / r[4] for r in rs]
+            lines.append(f"| {g:g} | {'early' if early else 'Delta = 0.5 s'} | {_q(ratio, 50):.0f} | {max(ratio):.0f} |"
+                         f" {max(r[5] for r in rs):.1f} |")  # fmt: skip
+    return lines
+
+
+def write_section(path: Path, section: str, begin: str = BEGIN, end: str = END) -> None:
     text = path.read_text() if path.exists() else ""
-    block = f"{BEGIN}\n{section}\n{END}"
-    if BEGIN in text and END in text:
-        head, _, rest = text.partition(BEGIN)
-        _, _, tail = rest.partition(END)
+    block = f"{begin}\n{section}\n{end}"
+    if begin in text and end in text:
+        head, _, rest = text.partition(begin)
+        _, _, tail = rest.partition(end)
         text = head + block + tail
+    elif begin != BEGIN and END in text:  # the guess sweep goes right after the main section
+        head, _, tail = text.partition(END)
+        text = head + END + "\n\n" + block + tail
     else:
         title = "## First move against a known-omega0 loop (bench_first_move.py)"
         text = text.rstrip("\n") + f"\n\n{title}\n\n" + block + "\n"
@@ -206,7 +239,17 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="4 seeds")
     ap.add_argument("--workers", type=int, default=2, help="process pool size (at most 2)")
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
+    ap.add_argument("--guess-sweep", action="store_true", help="only the first controller's omega0 across the band")
     args = ap.parse_args()
+    if args.guess_sweep:
+        cases = [(w, g, e) for e in (False, True) for g in GUESSES for w in OMEGA0]
+        with ProcessPoolExecutor(max_workers=max(1, min(2, args.workers))) as pool:
+            text = "\n".join(guess_table(list(pool.map(guess_case, cases, chunksize=4))))
+        text += "\n\n`python bench/bench_first_move.py --guess-sweep`"
+        print(text)
+        if args.out:
+            write_section(args.out, text, G_BEGIN, G_END)
+        return
     seeds = 4 if args.quick else args.seeds
     tasks = [(w, noise, s) for noise in NOISE for w in OMEGA0 for s in range(seeds)]
     t0 = time.perf_counter()
