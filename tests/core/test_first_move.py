@@ -111,7 +111,7 @@ def test_known_shadow_follows_the_true_omega0_at_the_sample_it_changes() -> None
     assert r.summary["simulation_only"]["known_omega0"]["payload_move_ratio_to_known"] is not None
 
 
-def test_known_shadow_off_and_on_hardware() -> None:
+def test_known_shadow_off() -> None:
     s = simulate(apply_overrides(Config(), {"run.known_shadow_max": 0.0}), seed=0).summary
     assert s["simulation_only"]["known_omega0"] is None
     assert "ratio_to_known" not in s["moves"][0]["simulation_only"]
