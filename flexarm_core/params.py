@@ -260,9 +260,12 @@ class TrajectoryParams:
         0.0, "rad", 0.0, 0.5,
         "identification probe before the first move (issue 13): the tip reference goes out by this much and"
         " back over trajectory.probe_time, then rests trajectory.probe_rest, and only then do the moves start,"
-        " so the first move runs with the identified omega0; 0 = no probe (the paper's). 0.02 rad with 0.5 s"
-        " + 1 s measured within 2.4x of the known-omega0 loop's first-move error over 8-30 rad/s"
-        " (bench/bench_first_move.py), against 100-500x without; 0.005 rad is too little excitation at 8 rad/s",
+        " so the first move runs with the identified omega0; 0 = no probe (the paper's). Use it with"
+        " estimator.early_update=true (scenario probe-first-move): without it the freeze at Delta = 0.5 s falls at"
+        " the probe's end and 173 of 240 identifications failed. 0.02 rad with 0.5 s + 1 s: first-move error"
+        " 2x (median) / 9x (p95) the known-omega0 loop's over 8-30 rad/s at the default noise, against 172x /"
+        " 408x with the early update alone (bench/bench_first_move.py); at 2x noise 39 of 240 identifications"
+        " failed on it (p95 251x), 0.05 rad passed 20 of 20 (p95 3x) on a 20-run sample",
     )  # fmt: skip
     probe_time: float = _p(
         0.5, "s", 0.05, 10.0,

@@ -1,4 +1,4 @@
-"""Named experiment presets: the paper's two experiments, Fig. 6's fixed-omega0 arm, a payload change."""
+"""Named experiment presets: the paper's two experiments, Fig. 6's fixed-omega0 arm, a probed move, a payload change."""
 
 from __future__ import annotations
 
@@ -34,6 +34,19 @@ SCENARIOS: dict[str, Scenario] = {
             "fixed-omega0",
             "Fig. 6's comparison: guess 9 rad/s and no adaptation; the tip oscillates",
             {"controller.omega0_initial": 9.0, "controller.adapt": False},
+        ),
+        Scenario(
+            "probe-first-move",
+            "issue 13: guess 9 rad/s, a 0.02 rad out-and-back probe over 0.5 s and 1 s of rest before the 1 rad"
+            " move, the update as soon as the estimate has settled: the move starts with the identified omega0",
+            {
+                "controller.omega0_initial": 9.0,
+                "estimator.early_update": True,
+                "trajectory.probe_amplitude": 0.02,
+                "trajectory.probe_time": 0.5,
+                "trajectory.probe_rest": 1.0,
+                "run.duration": 3.5,
+            },
         ),
         Scenario(
             "payload-change",
