@@ -2,6 +2,8 @@
 
     python bench/bench_first_move.py --out bench/RESULTS.md   # 12 omega0 x 20 seeds x 2 noises (~10 min, 2 workers)
     python bench/bench_first_move.py --quick                  # 4 seeds, prints only
+    python bench/bench_first_move.py --validate               # the issue's 15.2 rad/s row (seed 1)
+    python bench/bench_first_move.py --guess-sweep --out bench/RESULTS.md   # the first controller's omega0
 
 For 12 true omega0 from 8 to 30 rad/s (set through ``plant.tip_mass``, eq 5) x ``--seeds`` seeds
 at 1x and 2x the default strain-gauge noise, each loop runs the paper's 1 rad, 1 s move with the
@@ -233,6 +235,22 @@ def write_section(path: Path, section: str, begin: str = BEGIN, end: str = END) 
     path.write_text(text)
 
 
+def validate() -> None:
+    """The issue's first table at 15.2 rad/s, seed 1 (measured there with the raw swap, ``controller.retune=none``)."""
+    p1 = scenario_config("paper-exp1")
+    cases = {
+        "known (issue: 0.12 mrad)": {"controller.omega0_initial": p1.plant.omega0, "controller.adapt": False},
+        "paper, retune=none (issue: 44.1)": {"controller.retune": "none"},
+        "early update, retune=none (issue: 20.4)": {"controller.retune": "none", "estimator.early_update": True},
+        "fixed omega0 = 9 (issue: 52.1)": {"controller.adapt": False},
+        "paper, today's reinit": {},
+        "early update, today's reinit": {"estimator.early_update": True},
+    }
+    for name, extra in cases.items():
+        rms = _move_rms(_run(apply_overrides(p1, {**NO_SHADOW, **extra}), 1), 0)[0]
+        print(f"{name:<42} {1e3 * rms:.2f} mrad")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=20)
@@ -240,7 +258,11 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2, help="process pool size (at most 2)")
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
     ap.add_argument("--guess-sweep", action="store_true", help="only the first controller's omega0 across the band")
+    ap.add_argument("--validate", action="store_true", help="only the issue's first table at 15.2 rad/s, seed 1")
     args = ap.parse_args()
+    if args.validate:
+        validate()
+        return
     if args.guess_sweep:
         cases = [(w, g, e) for e in (False, True) for g in GUESSES for w in OMEGA0]
         with ProcessPoolExecutor(max_workers=max(1, min(2, args.workers))) as pool:
