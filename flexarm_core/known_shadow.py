@@ -11,7 +11,7 @@ divides each move's RMS of the true tip minus the reference by the shadow's
 over the same window.
 
 Cost: one more simulation of the run up to the last judged move's window
-(about the run's own simulation time: ~0.15 s of CPU per 2 s of run at 2 ms),
+(about the run's own simulation time: ~0.1 s of CPU per 2 s of run at 2 ms, measured),
 at most ``run.known_shadow_max`` seconds of run; 0 turns it off. Mid-run
 parameter changes other than the payload are not replayed: the shadow runs the
 run's initial controller settings.

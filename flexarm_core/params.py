@@ -290,7 +290,7 @@ class RunParams:
         "simulation only: after the run, replay it with the true omega0 known (controller.adapt=false, same seed,"
         " retuned to the truth at a payload change) up to the last move whose window ends by this time, and"
         " report each move's tip error ratio to that loop (flexarm_core/known_shadow.py); costs one more"
-        " simulation of that span (~0.15 s CPU per 2 s at 2 ms); 0 = off",
+        " simulation of that span (measured ~0.1 s CPU per 2 s of run at 2 ms: simulate() about doubles); 0 = off",
     )
 
 
