@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.params import Config, apply_overrides, tip_mass_from_omega0
+from flexarm_core.params import Config, ParamError, apply_overrides, tip_mass_from_omega0
 
 
 def known_config(config: Config) -> Config:
@@ -67,18 +67,24 @@ def move_ratios(
     """Add ``known_true_rms_tip_error`` [rad] and ``ratio_to_known`` to each move's ``simulation_only``.
 
     Returns the run-level figures: ``first_move_ratio_to_known`` and ``payload_move_ratio_to_known``
-    (the first move that starts after the first change of the true omega0), None where not computed.
+    (the first move that starts after the first change of the true omega0), None where not computed,
+    and ``unavailable``: why there is no shadow (no move judged, no valid known-omega0 controller).
     None (and the moves untouched) if the shadow is off or the run has no truth.
     """
     limit = config.run.known_shadow_max
     w = cols["omega0_true"]
     if limit <= 0.0 or not moves or not np.isfinite(w).all():
         return None
+    none: dict[str, Any] = {"first_move_ratio_to_known": None, "payload_move_ratio_to_known": None,
+                            "shadow_until": None, "unavailable": None}  # fmt: skip
     judged = [m for m in moves if m["window_end"] <= limit + 1e-9]
     if not judged:
-        return {"first_move_ratio_to_known": None, "payload_move_ratio_to_known": None, "shadow_until": None}
+        return {**none, "unavailable": f"no move ends by run.known_shadow_max = {limit:g} s"}
     until = min(max(m["window_end"] for m in judged), float(cols["t"][-1]) + config.run.sample_time)
-    shadow = shadow_columns(config, seed, w, until=until)
+    try:
+        shadow = shadow_columns(config, seed, w, until=until)
+    except ParamError as err:  # the true omega0 is no valid controller setting (above its 200 rad/s, say)
+        return {**none, "unavailable": f"no known-omega0 loop for this arm: {err}"}
     t, ts = cols["t"], shadow["t"]
     for m in judged:
         sel = (t >= m["t_start"] - 1e-9) & (t < m["window_end"] - 1e-9)
@@ -99,4 +105,5 @@ def move_ratios(
         "first_move_ratio_to_known": first,
         "payload_move_ratio_to_known": after[0]["simulation_only"].get("ratio_to_known") if after else None,
         "shadow_until": until,
+        "unavailable": None,
     }

@@ -115,3 +115,13 @@ def test_known_shadow_off() -> None:
     s = simulate(apply_overrides(Config(), {"run.known_shadow_max": 0.0}), seed=0).summary
     assert s["simulation_only"]["known_omega0"] is None
     assert "ratio_to_known" not in s["moves"][0]["simulation_only"]
+
+
+def test_known_shadow_says_why_when_the_true_omega0_is_no_valid_controller_setting() -> None:
+    # c = 20 N m, m = 1 g: omega0 = 283 rad/s, a feasible arm whose truth is above controller.omega0_initial's
+    # 200 rad/s; the run's summary must still come out (it raised ParamError from the shadow's config)
+    cfg = apply_overrides(Config(), {"plant.stiffness": 20.0, "plant.tip_mass": 1e-3,
+                                     "controller.omega0_initial": 150.0, "run.duration": 1.2})  # fmt: skip
+    k = simulate(cfg, seed=0).summary["simulation_only"]["known_omega0"]
+    assert k["first_move_ratio_to_known"] is None
+    assert "controller.omega0_initial" in k["unavailable"] and "200" in k["unavailable"]
