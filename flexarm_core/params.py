@@ -256,6 +256,27 @@ class TrajectoryParams:
     start_time: float = _p(0.0, "s", 0.0, 60.0, "time the first move starts")
     moves: int = _p(1, "", 1, 1000, "number of moves; even moves go back to the start")
     dwell_time: float = _p(0.5, "s", 0.0, 60.0, "rest between moves")
+    probe_amplitude: float = _p(
+        0.0, "rad", 0.0, 0.5,
+        "identification probe before the first move (issue 13): the tip reference goes out by this much and"
+        " back over trajectory.probe_time, then rests trajectory.probe_rest, and only then do the moves start,"
+        " so the first move runs with the identified omega0; 0 = no probe (the paper's). Use it with"
+        " estimator.early_update=true (scenario probe-first-move): without it the freeze at Delta = 0.5 s falls at"
+        " the probe's end and 173 of 240 identifications failed. 0.02 rad with 0.5 s + 1 s: first-move error"
+        " 2x (median) / 9x (p95) the known-omega0 loop's over 8-30 rad/s at the default noise, against 172x /"
+        " 408x with the early update alone (bench/bench_first_move.py); at 2x noise 39 of 240 identifications"
+        " failed on it (p95 251x), 0.05 rad passed 20 of 20 (p95 3x) on a 20-run sample",
+    )  # fmt: skip
+    probe_time: float = _p(
+        0.5, "s", 0.05, 10.0,
+        "duration of the probe's out-and-back (two degree-9 rest-to-rest halves); the identification must"
+        " end within probe_time + probe_rest (estimator.early_update, or estimator.delta within it)",
+    )
+    probe_rest: float = _p(
+        1.0, "s", 0.0, 10.0,
+        "rest after the probe before the first move: the retune's transient decays in it (triple outer pole at"
+        " -a: to 2% of the probe's error in about 8.5/a, 0.85 s at a = 10 rad/s)",
+    )
 
 
 @dataclass(frozen=True)
@@ -264,6 +285,13 @@ class RunParams:
 
     duration: float = _p(2.0, "s", 0.01, 3600.0, "run length")
     sample_time: float = _p(2e-3, "s", 5e-4, 1e-2, "control period Ts (Sec. IV: 2 ms)")
+    known_shadow_max: float = _p(
+        30.0, "s", 0.0, 3600.0,
+        "simulation only: after the run, replay it with the true omega0 known (controller.adapt=false, same seed,"
+        " retuned to the truth at a payload change) up to the last move whose window ends by this time, and"
+        " report each move's tip error ratio to that loop (flexarm_core/known_shadow.py); costs one more"
+        " simulation of that span (measured ~0.1 s CPU per 2 s of run at 2 ms: simulate() about doubles); 0 = off",
+    )
 
 
 @dataclass(frozen=True)
