@@ -81,6 +81,7 @@ def config_of(cell: Cell, tip_mass: float) -> Config:
             "run.duration": DURATION,
             "payload.change_time": CHANGE_TIME if cell.payload else None,
             "payload.new_tip_mass": new_mass(tip_mass),
+            "run.known_shadow_max": 0.0,  # the known-omega0 replay adds a figure, not a behaviour: skip its cost
         },
     )
 
