@@ -8,6 +8,7 @@ from fastapi.responses import Response
 from flexarm_core import ParamError
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
+from server.api.links import JOB_ACCEPTED_LINKS
 from server.api.models import ExperimentSpec
 from server.api.routers.jobs import accepted, budget_refused, jobs_of, queue_full
 from server.configs import build_config
@@ -19,7 +20,7 @@ router = APIRouter(prefix="/api", tags=["experiments"], dependencies=[OPERATOR])
 MAX_EXPERIMENTS = 200
 
 
-@router.post("/experiments", status_code=202, responses={202: {"description": "the job, queued"}})
+@router.post("/experiments", status_code=202, responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}})
 def experiments(specs: list[ExperimentSpec], request: Request, lab: LabDep) -> Response:
     """Run each {scenario, params, seed, duration_s} headless (fast mode, simulated arm) as one job:
     202 with the job (``Location: /api/jobs/{id}``); its result is the list of summaries in order,

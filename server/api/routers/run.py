@@ -9,6 +9,7 @@ from fastapi import APIRouter
 from flexarm_core import ParamError, apply_overrides
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, engine_error, param_error
+from server.api.links import RESET_LINKS, RUN_STARTED_LINKS
 from server.api.models import PayloadRequest, RunStarted, StartRequest
 from server.lab import Lab
 from server.rt.engine import EngineError
@@ -16,7 +17,8 @@ from server.rt.engine import EngineError
 router = APIRouter(prefix="/api/run", tags=["run"], dependencies=[OPERATOR])
 
 
-@router.post("/start", response_model=RunStarted)
+@router.post("/start", response_model=RunStarted,
+             responses={200: {"description": "the run started", "links": RUN_STARTED_LINKS}})
 def start(lab: LabDep, body: StartRequest | None = None) -> RunStarted:
     """Start a run (defaults: current params, realtime, seed 0); 409 if one is running."""
     body = body or StartRequest.model_validate({})
@@ -38,13 +40,13 @@ def _command(lab: Lab, name: str, **kw: Any) -> dict[str, Any]:
     return {"ok": True, "t": ack.t, "state": lab.state()}
 
 
-@router.post("/stop")
+@router.post("/stop", responses={200: {"description": "the run ended", "links": RESET_LINKS}})
 def stop(lab: LabDep) -> dict[str, Any]:
     """End the run now; it is recorded as stopped."""
     return _command(lab, "stop")
 
 
-@router.post("/estop")
+@router.post("/estop", responses={200: {"description": "0 V, phase fault", "links": RESET_LINKS}})
 def estop(lab: LabDep) -> dict[str, Any]:
     """Emergency stop, accepted in every phase: 0 V at once and phase ``fault`` (latched until a
     reset); a live run is recorded as fault up to here. ``backend_driven`` false and

@@ -14,6 +14,7 @@ from flexarm_core.params import PayloadParams
 from flexarm_core.sweep import SweepPoint, grid_points, random_points, sweep_config
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
+from server.api.links import JOB_ACCEPTED_LINKS
 from server.api.models import RequestModel, SweepGuess, SweepNoise, SweepOmega0
 from server.api.routers.jobs import accepted, budget_refused, jobs_of, queue_full
 from server.jobs.budget import BudgetError, check_sweep
@@ -64,7 +65,7 @@ def _points(body: SweepRequest, base: Config) -> list[SweepPoint]:
     return grid_points(body.omega0, body.omega0_initial, body.noise_scale, body.methods, range(body.seeds))
 
 
-@router.post("/sweeps", status_code=202, responses={202: {"description": "the job, queued"}})
+@router.post("/sweeps", status_code=202, responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}})
 def sweeps(body: SweepRequest, request: Request, lab: LabDep) -> Response:
     """Run the sweep headless as a job: 202 with the job (``Location: /api/jobs/{id}``); its result
     is ``{"fields", "rows", "summary"}``. Each run is as long as the current parameters say
