@@ -20,7 +20,8 @@ router = APIRouter(prefix="/api", tags=["experiments"], dependencies=[OPERATOR])
 MAX_EXPERIMENTS = 200
 
 
-@router.post("/experiments", status_code=202, responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}})
+@router.post("/experiments", status_code=202,
+              responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}})
 def experiments(specs: list[ExperimentSpec], request: Request, lab: LabDep) -> Response:
     """Run each {scenario, params, seed, duration_s} headless (fast mode, simulated arm) as one job:
     202 with the job (``Location: /api/jobs/{id}``); its result is the list of summaries in order,

@@ -65,7 +65,8 @@ def _points(body: SweepRequest, base: Config) -> list[SweepPoint]:
     return grid_points(body.omega0, body.omega0_initial, body.noise_scale, body.methods, range(body.seeds))
 
 
-@router.post("/sweeps", status_code=202, responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}})
+@router.post("/sweeps", status_code=202,
+             responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}})
 def sweeps(body: SweepRequest, request: Request, lab: LabDep) -> Response:
     """Run the sweep headless as a job: 202 with the job (``Location: /api/jobs/{id}``); its result
     is ``{"fields", "rows", "summary"}``. Each run is as long as the current parameters say
