@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from flexarm_core.params import Config, ParamError
+from flexarm_core.params import PARAM_SPECS, Config, ParamError
 from flexarm_core.plant import SUBSTEPS
 
 # Largest |lambda| h of the Taylor step to tau^5 (plant.taylor_step) over one friction sub-step h = Ts/32: its
@@ -60,11 +60,14 @@ def check_feasible(config: Config) -> None:
         )
     B = plant.B
     if 4.0 * p - B <= 0.0:
+        p_max = min(PARAM_SPECS["controller.inner_pole"].high or math.inf, 1.0 / h)  # its range and p Ts <= 1
         hint = (
             f"allowed: controller.inner_pole above B/4 = {B / 4:g} rad/s"
-            if min(2000.0, 1.0 / h) > B / 4
-            else f"no inner pole can (B/4 = {B / 4:g} rad/s is beyond p Ts <= 1): raise plant.motor_inertia or lower"
-            " plant.viscous_friction"
+            if p_max > B / 4
+            else f"no inner pole can (B/4 = {B / 4:g} rad/s is beyond the fastest allowed inner pole, {p_max:g}"
+            f" rad/s, from its range and p Ts <= 1); allowed: plant.viscous_friction below"
+            f" {4 * p_max * plant.motor_inertia:.4g} N m s at this plant.motor_inertia, or plant.motor_inertia above"
+            f" {plant.viscous_friction / (4 * p_max):.4g} kg m^2 at this plant.viscous_friction"
         )
         raise ParamError(
             "controller.inner_pole",

@@ -367,10 +367,13 @@ def register_choice(key: str, choice: str) -> None:
 def _check_consistency(config: Config) -> None:
     from flexarm_core.feasibility import check_feasible  # it builds the discrete loops, which need this module
 
-    if config.controller.inner_pole <= config.controller.outer_pole:
+    inner, outer = config.controller.inner_pole, config.controller.outer_pole
+    if inner <= outer:
+        spec = PARAM_SPECS["controller.inner_pole"]
         raise ParamError(
             "controller.inner_pole",
-            f"must be faster than controller.outer_pole ({config.controller.outer_pole:g} rad/s)",
+            f"{inner:g} rad/s must be faster than controller.outer_pole ({outer:g} rad/s); allowed above"
+            f" {outer:g} rad/s (up to {spec.high:g}), or a slower controller.outer_pole",
         )
     check_feasible(config)
 
