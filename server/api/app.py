@@ -14,6 +14,7 @@ from starlette.concurrency import run_in_threadpool
 from server.api.abort import ConnectionAbort
 from server.api.auth import TokenChecker
 from server.api.docs import add_offline_docs
+from server.api.openapi_doc import install as install_openapi
 from server.api.limits import BodySizeLimit
 from server.api.origin import AccessCheck, AccessPolicy, scope_headers, split_host
 from server.api.routers import experiments, health, jobs, params, run, runs, scenarios, state, stream, sweeps
@@ -91,6 +92,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(module.router)
     app.include_router(exports_router)  # GET /api/runs/{id}/data.mcap, data.mat
     add_offline_docs(app)
+    install_openapi(app, settings)  # security, status codes and the parameter schema as they are
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     def root(request: Request) -> str:

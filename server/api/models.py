@@ -7,11 +7,17 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, WithJsonSchema
 
 from flexarm_core import PARAM_SPECS
+from server.api.param_schema import PARAMS_REF, spec_schema
 
-NestedParams = dict[str, dict[str, Any]]
+#: checked by flexarm_core (ranges, feasibility); the schema shows every key with its range
+NestedParams = Annotated[dict[str, dict[str, Any]], WithJsonSchema(PARAMS_REF)]
+#: a run length, checked as run.duration; the schema shows that key's range
+Duration = Annotated[float, WithJsonSchema(spec_schema(PARAM_SPECS["run.duration"]))]
+#: a tip mass, checked as plant.tip_mass; the schema shows that key's range
+TipMass = Annotated[float, WithJsonSchema(spec_schema(PARAM_SPECS["plant.tip_mass"]))]
 #: 2**63 - 1: the seed is kept in run records and must fit an int64 for tools reading them
 MAX_SEED = 2**63 - 1
 
@@ -61,14 +67,14 @@ class StartRequest(RequestModel):
     scenario: str | None = Field(default=None, description="preset from GET /api/scenarios; default: current params")
     params: NestedParams | None = Field(default=None, description='overrides, e.g. {"plant": {"tip_mass": 0.03}}')
     mode: Literal["realtime", "fast"] = Field(default="realtime", description="paced to the wall clock, or ASAP")
-    duration_s: float | None = Field(default=None, description="run length in s (run.duration)")
+    duration_s: Duration | None = Field(default=None, description="run length in s (run.duration)")
     seed: int = Field(default=0, ge=0, le=MAX_SEED, description="seed of the simulated arm's sensor noise")
 
 
 class PayloadRequest(RequestModel):
     """``POST /api/run/payload``: the new tip mass, now."""
 
-    tip_mass_kg: float = Field(..., description="new tip mass in kg (range of plant.tip_mass)")
+    tip_mass_kg: TipMass = Field(..., description="new tip mass in kg (range of plant.tip_mass)")
 
 
 class ExperimentSpec(RequestModel):
@@ -77,7 +83,7 @@ class ExperimentSpec(RequestModel):
     scenario: str | None = None
     params: NestedParams | None = None
     seed: int = Field(default=0, ge=0, le=MAX_SEED)
-    duration_s: float | None = None
+    duration_s: Duration | None = None
 
 
 class RunStarted(BaseModel):

@@ -9,6 +9,7 @@ from flexarm_core import ParamError
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
 from server.api.links import JOB_ACCEPTED_LINKS
+from server.api.openapi_doc import QUEUE_FULL
 from server.api.models import ExperimentSpec
 from server.api.routers.jobs import accepted, budget_refused, jobs_of, queue_full
 from server.configs import build_config
@@ -21,7 +22,7 @@ MAX_EXPERIMENTS = 200
 
 
 @router.post("/experiments", status_code=202,
-              responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}})
+              responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}, **QUEUE_FULL})
 def experiments(specs: list[ExperimentSpec], request: Request, lab: LabDep) -> Response:
     """Run each {scenario, params, seed, duration_s} headless (fast mode, simulated arm) as one job:
     202 with the job (``Location: /api/jobs/{id}``); its result is the list of summaries in order,

@@ -14,6 +14,7 @@ from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from server.api.auth import OPERATOR
+from server.api.openapi_doc import NOT_FOUND
 from server.jobs.budget import BudgetError
 from server.jobs.manager import Job, JobManager, JobQueueFullError
 
@@ -59,7 +60,8 @@ def list_jobs(request: Request,
     return {"jobs": page, "total": total, "limit": limit, "offset": offset}
 
 
-@router.get("/{job_id}", response_class=Response, responses={200: {"content": {"application/json": {}}}})
+@router.get("/{job_id}", response_class=Response,
+            responses={200: {"content": {"application/json": {}}}, **NOT_FOUND})
 def get_job(job_id: str, request: Request) -> Response:
     """The job's state, progress (runs done of total) and, once done, its result."""
     body = jobs_of(request).get(job_id)
@@ -69,7 +71,7 @@ def get_job(job_id: str, request: Request) -> Response:
 
 
 @router.delete("/{job_id}", dependencies=[OPERATOR], response_class=Response,
-               responses={200: {"content": {"application/json": {}}}})
+               responses={200: {"content": {"application/json": {}}}, **NOT_FOUND})
 async def cancel_job(job_id: str, request: Request) -> Response:
     """Cancel: a queued job never starts, a running one's process is killed (its unfinished
     experiment records are removed; finished ones stay). An ended job is left as it ended."""

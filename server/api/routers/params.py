@@ -5,10 +5,13 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Query, Response
+from pydantic import WithJsonSchema
 
 from flexarm_core import PARAM_SPECS, ParamError
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, engine_error, param_error
+from server.api.openapi_doc import COMMAND_ERRORS
+from server.api.param_schema import PARAMS_REF
 from server.lab import Scope
 from server.rt.engine import EngineError
 
@@ -21,9 +24,9 @@ def get_params(lab: LabDep) -> dict[str, Any]:
     return lab.params()
 
 
-@router.patch("", dependencies=[OPERATOR])
+@router.patch("", dependencies=[OPERATOR], responses=COMMAND_ERRORS)
 def patch_params(
-    body: Annotated[dict[str, Any], Body(examples=[{"plant": {"tip_mass": 0.03}}])],
+    body: Annotated[dict[str, Any], WithJsonSchema(PARAMS_REF), Body(examples=[{"plant": {"tip_mass": 0.03}}])],
     lab: LabDep,
     response: Response,
     scope: Annotated[Scope | None, Query(description=(

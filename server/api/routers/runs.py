@@ -20,6 +20,7 @@ from fastapi.responses import StreamingResponse
 
 from flexarm_core import COLUMNS
 from server.api.errors import LabDep
+from server.api.openapi_doc import NOT_FOUND
 from server.lab import Lab
 from server.records.csvtext import iter_csv
 from server.records.paths import RUN_ID_PATTERN, PathEscapeError, run_path
@@ -65,7 +66,7 @@ def list_runs(lab: LabDep,
             "limit": limit, "offset": offset}
 
 
-@router.get("/{run_id}")
+@router.get("/{run_id}", responses=NOT_FOUND)
 def get_run(run_id: RunId, lab: LabDep) -> dict[str, Any]:
     """Metadata, the ``flexarm simulate --json`` summary (None while running), timing figures,
     the start parameters and the parameter-change log."""
@@ -77,7 +78,7 @@ def get_run(run_id: RunId, lab: LabDep) -> dict[str, Any]:
 
 
 @router.get("/{run_id}/data.csv", response_class=StreamingResponse,
-            responses={200: {"content": {"text/csv": {}}}})
+            responses={200: {"content": {"text/csv": {}}}, **NOT_FOUND})
 def get_data(run_id: RunId, lab: LabDep) -> StreamingResponse:
     """The sampled data with a header of flexarm_core.record.COLUMNS; values as ``%.17g``, which
     parses back to the recorded float64 exactly. A live run gives the rows recorded so far."""

@@ -15,6 +15,7 @@ from flexarm_core.sweep import SweepPoint, grid_points, random_points, sweep_con
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
 from server.api.links import JOB_ACCEPTED_LINKS
+from server.api.openapi_doc import QUEUE_FULL
 from server.api.models import RequestModel, SweepGuess, SweepNoise, SweepOmega0
 from server.api.routers.jobs import accepted, budget_refused, jobs_of, queue_full
 from server.jobs.budget import BudgetError, check_sweep
@@ -66,7 +67,7 @@ def _points(body: SweepRequest, base: Config) -> list[SweepPoint]:
 
 
 @router.post("/sweeps", status_code=202,
-             responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}})
+             responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}, **QUEUE_FULL})
 def sweeps(body: SweepRequest, request: Request, lab: LabDep) -> Response:
     """Run the sweep headless as a job: 202 with the job (``Location: /api/jobs/{id}``); its result
     is ``{"fields", "rows", "summary"}``. Each run is as long as the current parameters say
