@@ -14,8 +14,8 @@ from starlette.concurrency import run_in_threadpool
 from server.api.abort import ConnectionAbort
 from server.api.auth import TokenChecker
 from server.api.docs import add_offline_docs
-from server.api.openapi_doc import install as install_openapi
 from server.api.limits import BodySizeLimit
+from server.api.openapi_doc import install as install_openapi
 from server.api.origin import AccessCheck, AccessPolicy, scope_headers, split_host
 from server.api.routers import experiments, health, jobs, params, run, runs, scenarios, state, stream, sweeps
 from server.api.routers.exports import router as exports_router

@@ -9,8 +9,8 @@ from flexarm_core import ParamError
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
 from server.api.links import JOB_ACCEPTED_LINKS
-from server.api.openapi_doc import QUEUE_FULL
 from server.api.models import ExperimentSpec
+from server.api.openapi_doc import QUEUE_FULL
 from server.api.routers.jobs import accepted, budget_refused, jobs_of, queue_full
 from server.configs import build_config
 from server.jobs.budget import BudgetError, check_experiments

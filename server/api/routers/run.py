@@ -10,8 +10,8 @@ from flexarm_core import ParamError, apply_overrides
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, engine_error, param_error
 from server.api.links import RESET_LINKS, RUN_STARTED_LINKS
-from server.api.openapi_doc import COMMAND_ERRORS
 from server.api.models import PayloadRequest, RunStarted, StartRequest
+from server.api.openapi_doc import COMMAND_ERRORS
 from server.lab import Lab
 from server.rt.engine import EngineError
 

@@ -15,8 +15,8 @@ from flexarm_core.sweep import SweepPoint, grid_points, random_points, sweep_con
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
 from server.api.links import JOB_ACCEPTED_LINKS
-from server.api.openapi_doc import QUEUE_FULL
 from server.api.models import RequestModel, SweepGuess, SweepNoise, SweepOmega0
+from server.api.openapi_doc import QUEUE_FULL
 from server.api.routers.jobs import accepted, budget_refused, jobs_of, queue_full
 from server.jobs.budget import BudgetError, check_sweep
 from server.jobs.manager import JobQueueFullError
