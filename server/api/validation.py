@@ -67,9 +67,10 @@ def first_bad_text(value: Any, loc: tuple[int | str, ...] = ()) -> tuple[tuple[i
 
 
 class TextBodyCheck:
-    """Pure ASGI middleware: a JSON body with a string that is not Unicode text is a 422 naming
-    where, before any handler sees it (such a key once came back in an error message that
-    could not be encoded: a 500). Only bodies with a ``\\u`` escape are decoded twice."""
+    """Pure ASGI middleware: a body that is not UTF-8, or a JSON body with a string that is not
+    Unicode text, is a 422 naming where, before any handler sees it (such a key once came back
+    in an error message that could not be encoded: a 500; a non-UTF-8 body was FastAPI's
+    undocumented 400). Only bodies with a ``\\u`` escape are decoded as JSON twice."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -88,6 +89,13 @@ class TextBodyCheck:
             body += message.get("body", b"")
             if not message.get("more_body", False):
                 break
+        try:
+            body.decode("utf-8")
+        except UnicodeDecodeError as exc:  # FastAPI's parser would answer an undocumented 400
+            await _refuse(send, [], "body", "body_not_utf8",
+                          f"body: not UTF-8 text (byte {exc.start}: {body[exc.start:exc.start + 1]!r}); "
+                          "a JSON body must be UTF-8 (RFC 8259)")
+            return
         bad = None
         if b"\\u" in body or b"\\U" in body:
             try:
@@ -97,17 +105,22 @@ class TextBodyCheck:
         if bad is not None:
             where, text = bad
             name = field_name(("body", *where)) if where else "body"
-            payload = json.dumps({"detail": [{
-                "loc": ["body", *where], "field": name, "type": "string_unicode",
-                "msg": f"{name}: {text!r} is not Unicode text (a lone UTF-16 surrogate escape); "
-                       "every string must be valid Unicode"}]}, ensure_ascii=True).encode()
-            await send({"type": "http.response.start", "status": 422,
-                        "headers": [(b"content-type", b"application/json"),
-                                    (b"content-length", str(len(payload)).encode())]})
-            await send({"type": "http.response.body", "body": payload})
+            await _refuse(send, list(where), name, "string_unicode",
+                          f"{name}: {text!r} is not Unicode text (a lone UTF-16 surrogate escape); "
+                          "every string must be valid Unicode")
             return
 
         async def replay() -> Message:
             return chunks.pop(0) if chunks else await receive()
 
         await self.app(scope, replay, send)
+
+
+async def _refuse(send: Send, where: list[int | str], name: str, kind: str, msg: str) -> None:
+    """Answer a 422 in the shape of :func:`validation_error` (one item naming ``name``)."""
+    payload = json.dumps({"detail": [{"loc": ["body", *where], "field": name, "type": kind, "msg": msg}]},
+                         ensure_ascii=True).encode()
+    await send({"type": "http.response.start", "status": 422,
+                "headers": [(b"content-type", b"application/json"),
+                            (b"content-length", str(len(payload)).encode())]})
+    await send({"type": "http.response.body", "body": payload})

@@ -12,6 +12,14 @@ from typing import Any
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, Phase, settings
+from schemathesis.checks import (
+    content_type_conformance,
+    ensure_resource_availability,
+    not_a_server_error,
+    response_schema_conformance,
+    status_code_conformance,
+)
+from schemathesis.core.failures import Failure, FailureGroup
 
 from tests.server.conftest import LiveServer, settings_for
 
@@ -32,6 +40,12 @@ MAX_RUN_S = 1.0
 #: one job's work budget (samples): a few short runs, so jobs end within a scenario and their
 #: results are followed; larger ones are a 422 naming the budget, also a path worth walking
 JOB_SAMPLES = 20_000
+
+#: schemathesis' checks of each response against the document: status codes, content types and
+#: bodies as documented, and a resource a link points at exists (use_after_free is left out:
+#: DELETE /api/jobs/{id} cancels a job, which stays readable as cancelled)
+CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance,
+          ensure_resource_availability]
 
 COUNTS: dict[str, int] = {"requests": 0, "5xx": 0, "links_followed": 0}
 
@@ -88,6 +102,7 @@ def test_stateful_fuzz_follows_links_without_5xx_or_loop_death(guarded: LiveServ
     # the sequence to shrink it, against a server whose state (runs, jobs) has moved on
     server_errors: list[str] = []
     loop_deaths: list[str] = []
+    nonconforming: list[str] = []
 
     class Workflow(schema.as_state_machine()):  # type: ignore[misc]
         def get_call_kwargs(self, case: schemathesis.Case) -> dict[str, Any]:
@@ -114,7 +129,11 @@ def test_stateful_fuzz_follows_links_without_5xx_or_loop_death(guarded: LiveServ
 
         def validate_response(self, response: Any, case: schemathesis.Case,
                               additional_checks: Any = None, **kwargs: Any) -> None:
-            pass  # after_call records 5xx (schemathesis' not_a_server_error would raise)
+            try:
+                case.validate_response(response, checks=CHECKS, transport_kwargs=kwargs or None)
+            except (FailureGroup, Failure, AssertionError) as exc:  # the checks that failed: recorded
+                nonconforming.append(f"{case.method} {case.formatted_path} -> {response.status_code}: "
+                                     f"{str(exc)[:400]}")
 
         def teardown(self) -> None:
             # each scenario starts from idle with the same defaults (not counted as fuzz requests)
@@ -135,5 +154,6 @@ def test_stateful_fuzz_follows_links_without_5xx_or_loop_death(guarded: LiveServ
           f"({sorted(seen_links)}), {COUNTS['5xx']} 5xx")
     assert not server_errors, server_errors
     assert not loop_deaths, loop_deaths
+    assert not nonconforming, nonconforming
     assert COUNTS["requests"] >= MIN_REQUESTS
     assert live.client.get("/api/health").json()["loop_pid"] == loop_pid

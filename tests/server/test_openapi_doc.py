@@ -123,6 +123,9 @@ PROVOKED: list[tuple[str, str, str, dict[str, Any], int]] = [
     ("get", "/api/jobs/{job_id}", "/api/jobs/nope", {}, 404),
     ("delete", "/api/jobs/{job_id}", "/api/jobs/nope", {"headers": AUTH}, 404),
     ("post", "/api/sweeps", "/api/sweeps", {"headers": AUTH, "json": {"random": 100}}, 422),
+    # a body that is not UTF-8: was FastAPI's undocumented 400 "There was an error parsing the body"
+    ("post", "/api/sweeps", "/api/sweeps",
+     {"headers": {**AUTH, "Content-Type": "application/json"}, "content": b"\xffNo"}, 422),
 ]
 
 
