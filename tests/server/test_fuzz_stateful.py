@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, Phase, settings
+from hypothesis.errors import FlakyStrategyDefinition
 from schemathesis.checks import (
     content_type_conformance,
     ensure_resource_availability,
@@ -32,7 +33,7 @@ MIN_REQUESTS = 1000
 #: 2-core machine, each call followed by a GET /api/health)
 SCENARIOS = 20
 STEPS = 25
-MAX_ROUNDS = 8
+MAX_ROUNDS = 10
 #: runs the fuzzer starts are cut to this (s of run time): a fast-mode hour at Ts = 0.5 ms would
 #: write 7.2 M rows; the state machine is after sequences, not long runs (the stateless fuzzer
 #: and the budget tests cover long requests)
@@ -47,7 +48,7 @@ JOB_SAMPLES = 20_000
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance,
           ensure_resource_availability]
 
-COUNTS: dict[str, int] = {"requests": 0, "5xx": 0, "links_followed": 0}
+COUNTS: dict[str, int] = {"requests": 0, "5xx": 0, "links_followed": 0, "diverged_rounds": 0}
 
 
 @pytest.fixture(scope="module")
@@ -147,11 +148,19 @@ def test_stateful_fuzz_follows_links_without_5xx_or_loop_death(guarded: LiveServ
     for _ in range(MAX_ROUNDS):
         if COUNTS["requests"] >= MIN_REQUESTS:
             break
-        Workflow.run(settings=settings(max_examples=SCENARIOS, stateful_step_count=STEPS, deadline=None,
-                                       database=None, phases=[Phase.generate],
-                                       suppress_health_check=list(HealthCheck)))
+        try:
+            Workflow.run(settings=settings(max_examples=SCENARIOS, stateful_step_count=STEPS, deadline=None,
+                                           database=None, phases=[Phase.generate],
+                                           suppress_health_check=list(HealthCheck)))
+        except FlakyStrategyDefinition:
+            # hypothesis replayed a prefix of choices and the server answered differently (a run
+            # still going is a 409 once and a 200 the next time, so a bundle stays empty): the
+            # server is not a pure function, which ends the round, not the test; what the round
+            # sent is checked and counted above
+            COUNTS["diverged_rounds"] += 1
     print(f"\nstateful fuzzer: {COUNTS['requests']} requests, {COUNTS['links_followed']} through links "
-          f"({sorted(seen_links)}), {COUNTS['5xx']} 5xx")
+          f"({sorted(seen_links)}), {COUNTS['5xx']} 5xx, {len(nonconforming)} nonconforming, "
+          f"{COUNTS['diverged_rounds']} rounds ended by a server that answered differently on replay")
     assert not server_errors, server_errors
     assert not loop_deaths, loop_deaths
     assert not nonconforming, nonconforming
