@@ -7,7 +7,8 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, WithJsonSchema
+import annotated_types
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, WithJsonSchema
 
 from flexarm_core import PARAM_SPECS
 from server.api.param_schema import PARAMS_REF, spec_schema
@@ -18,8 +19,10 @@ NestedParams = Annotated[dict[str, dict[str, Any]], WithJsonSchema(PARAMS_REF)]
 Duration = Annotated[float, WithJsonSchema(spec_schema(PARAM_SPECS["run.duration"]))]
 #: a tip mass, checked as plant.tip_mass; the schema shows that key's range
 TipMass = Annotated[float, WithJsonSchema(spec_schema(PARAM_SPECS["plant.tip_mass"]))]
-#: 2**63 - 1: the seed is kept in run records and must fit an int64 for tools reading them
-MAX_SEED = 2**63 - 1
+#: 2**53 - 1: a seed is kept in run records and read by tools in int64 and in float64 (JSON in
+#: JavaScript, MATLAB): this is the largest integer both hold exactly (the OpenAPI document's
+#: numbers are floats too, so a larger bound would be shown rounded)
+MAX_SEED = 2**53 - 1
 
 
 class RequestModel(BaseModel):
@@ -50,7 +53,26 @@ def in_range(low: float, high: float | None, unit: str) -> Any:
             raise ValueError(f"{value:g} is outside the allowed range {shown} {unit}".rstrip())
         return value
 
-    return Annotated[float, Field(allow_inf_nan=False), AfterValidator(check)]
+    bounds: dict[str, Any] = {"minimum": low, **({"maximum": high} if high is not None else {})}  # shown; check checks
+    return Annotated[float, Field(allow_inf_nan=False, json_schema_extra=bounds), AfterValidator(check)]
+
+
+def _not_bool(value: Any) -> Any:
+    # pydantic's lax mode reads true as 1; JSON Schema says a boolean is not an integer
+    if isinstance(value, bool):
+        raise ValueError(f"expected a whole number, got {str(value).lower()}")
+    return value
+
+
+def whole(low: int, high: int) -> tuple[Any, ...]:
+    """The ``Annotated`` metadata of an integer in [low, high] that is not a boolean."""
+    return annotated_types.Ge(low), annotated_types.Le(high), BeforeValidator(_not_bool)
+
+
+#: a run's seed
+Seed = Annotated[int, *whole(0, MAX_SEED)]
+#: a boolean that is true or false in the JSON (not 1, "yes")
+Flag = StrictBool
 
 
 #: a sweep's true omega0 values, rad/s
@@ -68,7 +90,7 @@ class StartRequest(RequestModel):
     params: NestedParams | None = Field(default=None, description='overrides, e.g. {"plant": {"tip_mass": 0.03}}')
     mode: Literal["realtime", "fast"] = Field(default="realtime", description="paced to the wall clock, or ASAP")
     duration_s: Duration | None = Field(default=None, description="run length in s (run.duration)")
-    seed: int = Field(default=0, ge=0, le=MAX_SEED, description="seed of the simulated arm's sensor noise")
+    seed: Seed = Field(default=0, description="seed of the simulated arm's sensor noise")
 
 
 class PayloadRequest(RequestModel):
@@ -82,7 +104,7 @@ class ExperimentSpec(RequestModel):
 
     scenario: str | None = None
     params: NestedParams | None = None
-    seed: int = Field(default=0, ge=0, le=MAX_SEED)
+    seed: Seed = Field(default=0)
     duration_s: Duration | None = None
 
 

@@ -97,6 +97,7 @@ def complete(document: dict[str, Any], settings: Settings) -> dict[str, Any]:
     for unused in ("HTTPValidationError", "ValidationError"):
         components["schemas"].pop(unused, None)
     components["securitySchemes"] = security_schemes(settings)
+    _integer_bounds(document)
     token = settings.operator_token is not None
     for operations in document.get("paths", {}).values():
         for operation in operations.values():
@@ -116,6 +117,21 @@ def complete(document: dict[str, Any], settings: Settings) -> dict[str, Any]:
                 responses["422"] = _error("a field or parameter is invalid: each item names it and what is "
                                           "allowed; nothing changed", _FIELDS)
     return document
+
+
+def _integer_bounds(node: Any) -> None:
+    """FastAPI's OpenAPI model holds every bound as a float (``20000.0``): an integer's bounds
+    are written back as integers (exact: the bounds used here are below 2**53)."""
+    if isinstance(node, dict):
+        if node.get("type") == "integer":
+            for bound in ("minimum", "maximum"):
+                if isinstance(node.get(bound), float) and node[bound].is_integer():
+                    node[bound] = int(node[bound])
+        for value in node.values():
+            _integer_bounds(value)
+    elif isinstance(node, list):
+        for value in node:
+            _integer_bounds(value)
 
 
 def install(app: FastAPI, settings: Settings) -> None:

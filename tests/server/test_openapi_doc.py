@@ -123,6 +123,10 @@ PROVOKED: list[tuple[str, str, str, dict[str, Any], int]] = [
     ("get", "/api/jobs/{job_id}", "/api/jobs/nope", {}, 404),
     ("delete", "/api/jobs/{job_id}", "/api/jobs/nope", {"headers": AUTH}, 404),
     ("post", "/api/sweeps", "/api/sweeps", {"headers": AUTH, "json": {"random": 100}}, 422),
+    # booleans where the schema says integer or boolean (pydantic's lax mode read false as 0, 1 as true)
+    ("post", "/api/run/start", "/api/run/start", {"headers": AUTH, "json": {"seed": False}}, 422),
+    ("post", "/api/sweeps", "/api/sweeps", {"headers": AUTH, "json": {"rows": 1}}, 422),
+    ("post", "/api/sweeps", "/api/sweeps", {"headers": AUTH, "json": {"seeds": True}}, 422),
     # a body that is not UTF-8: was FastAPI's undocumented 400 "There was an error parsing the body"
     ("post", "/api/sweeps", "/api/sweeps",
      {"headers": {**AUTH, "Content-Type": "application/json"}, "content": b"\xffNo"}, 422),
@@ -141,3 +145,20 @@ def test_every_status_code_a_route_answers_is_documented(guarded: LiveServer, me
     ref = documented[str(status)]["content"]["application/json"]["schema"]["$ref"]
     schema = {**doc["components"]["schemas"][ref.rsplit("/", 1)[1]], "$defs": doc["components"]["schemas"]}
     jsonschema.validate(response.json(), schema)  # the body has the documented shape
+
+
+def test_request_bounds_are_in_the_schema_exactly(tmp_path: Path) -> None:
+    # what the request models check is what the document shows (schemathesis found valid-looking
+    # bodies refused: sweep omega0 values without bounds, a seed bound rounded to a float)
+    from server.api.models import MAX_SEED, OMEGA0_MAX, OMEGA0_MIN
+
+    schemas = document(tmp_path)["components"]["schemas"]
+    seed = schemas["StartRequest"]["properties"]["seed"]
+    assert (seed["minimum"], seed["maximum"]) == (0, MAX_SEED) and isinstance(seed["maximum"], int)
+    assert float(MAX_SEED) == MAX_SEED  # exact in a float64 (JSON readers, MATLAB)
+    omega0 = schemas["SweepRequest"]["properties"]["omega0"]["items"]
+    assert (omega0["minimum"], omega0["maximum"]) == (OMEGA0_MIN, OMEGA0_MAX)
+    assert schemas["SweepRequest"]["properties"]["seeds"]["maximum"] == 20_000
+    duration = schemas["StartRequest"]["properties"]["duration_s"]["anyOf"][0]
+    assert (duration["minimum"], duration["maximum"]) == (PARAM_SPECS["run.duration"].low,
+                                                          PARAM_SPECS["run.duration"].high)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
@@ -15,7 +15,7 @@ from flexarm_core.sweep import SweepPoint, grid_points, random_points, sweep_con
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, param_error
 from server.api.links import JOB_ACCEPTED_LINKS
-from server.api.models import RequestModel, SweepGuess, SweepNoise, SweepOmega0
+from server.api.models import Flag, RequestModel, SweepGuess, SweepNoise, SweepOmega0, whole
 from server.api.openapi_doc import QUEUE_FULL
 from server.api.routers.jobs import accepted, budget_refused, jobs_of, queue_full
 from server.jobs.budget import BudgetError, check_sweep
@@ -23,6 +23,7 @@ from server.jobs.manager import JobQueueFullError
 
 router = APIRouter(prefix="/api", tags=["experiments"], dependencies=[OPERATOR])
 MAX_RUNS = 20_000  # ~20 s on this 2-core machine (bench/RESULTS.md: ~1,000 runs/s)
+RunCount = Annotated[int, *whole(1, MAX_RUNS)]
 Method = Literal["algebraic", "svf-ls"]
 
 
@@ -33,9 +34,9 @@ class SweepRequest(RequestModel):
     omega0_initial: list[SweepGuess] = Field(default=[9.0], min_length=1, description="initial guesses [rad/s]")
     noise_scale: list[SweepNoise] = Field(default=[1.0], min_length=1, description="x the default torque noise")
     methods: list[Method] = Field(default=["algebraic"], min_length=1)
-    seeds: int = Field(default=10, ge=1, le=MAX_RUNS, description="seeds per grid point (grid) / first seed offset")
-    random: int | None = Field(default=None, ge=1, le=MAX_RUNS, description="sample this many runs at random")
-    rows: bool = Field(default=True, description="return one row per run (else only the summary)")
+    seeds: RunCount = Field(default=10, description="seeds per grid point (grid) / first seed offset")
+    random: RunCount | None = Field(default=None, description="sample this many runs at random")
+    rows: Flag = Field(default=True, description="return one row per run (else only the summary)")
 
 
 def _points(body: SweepRequest, base: Config) -> list[SweepPoint]:
