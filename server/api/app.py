@@ -10,10 +10,12 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse
 from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api.abort import ConnectionAbort
 from server.api.auth import TokenChecker
 from server.api.docs import add_offline_docs
+from server.api.errors import method_not_allowed
 from server.api.limits import BodySizeLimit
 from server.api.openapi_doc import install as install_openapi
 from server.api.origin import AccessCheck, AccessPolicy, scope_headers, split_host
@@ -88,6 +90,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(AccessCheck, policy=policy)
     app.add_middleware(ConnectionAbort)  # outermost: sees the server's own send
     app.add_exception_handler(RequestValidationError, validation_error)
+    app.add_exception_handler(StarletteHTTPException, method_not_allowed)  # Allow: every method at the path
     for module in (health, state, params, scenarios, run, runs, experiments, sweeps, jobs, stream):
         app.include_router(module.router)
     app.include_router(exports_router)  # GET /api/runs/{id}/data.mcap, data.mat

@@ -162,3 +162,15 @@ def test_request_bounds_are_in_the_schema_exactly(tmp_path: Path) -> None:
     duration = schemas["StartRequest"]["properties"]["duration_s"]["anyOf"][0]
     assert (duration["minimum"], duration["maximum"]) == (PARAM_SPECS["run.duration"].low,
                                                           PARAM_SPECS["run.duration"].high)
+
+
+@pytest.mark.parametrize(("url", "allowed"), [("/api/jobs/some-job", "DELETE, GET"), ("/api/params", "GET, PATCH"),
+                                               ("/api/run/stop", "POST")])
+def test_a_405_lists_every_method_of_the_path(guarded: LiveServer, url: str, allowed: str) -> None:
+    # Starlette's Allow named only the first route's methods (GET for /api/jobs/{id}): ST205
+    doc_path = "/api/jobs/{job_id}" if url.startswith("/api/jobs/") else url
+    documented = {m.upper() for m in guarded.client.get("/openapi.json").json()["paths"][doc_path]}
+    response = guarded.client.request("OPTIONS", url)
+    assert response.status_code == 405
+    assert response.headers["allow"] == allowed == ", ".join(sorted(documented))
+    assert allowed in response.json()["detail"]
