@@ -15,10 +15,6 @@ from server.api.param_schema import PARAMS_REF, spec_schema
 
 #: checked by flexarm_core (ranges, feasibility); the schema shows every key with its range
 NestedParams = Annotated[dict[str, dict[str, Any]], WithJsonSchema(PARAMS_REF)]
-#: a run length, checked as run.duration; the schema shows that key's range
-Duration = Annotated[float, WithJsonSchema(spec_schema(PARAM_SPECS["run.duration"]))]
-#: a tip mass, checked as plant.tip_mass; the schema shows that key's range
-TipMass = Annotated[float, WithJsonSchema(spec_schema(PARAM_SPECS["plant.tip_mass"]))]
 #: 2**53 - 1: a seed is kept in run records and read by tools in int64 and in float64 (JSON in
 #: JavaScript, MATLAB): this is the largest integer both hold exactly (the OpenAPI document's
 #: numbers are floats too, so a larger bound would be shown rounded)
@@ -45,6 +41,19 @@ _C, _M, _L = _spec_bounds("plant.stiffness"), _spec_bounds("plant.tip_mass"), _s
 OMEGA0_MIN = math.sqrt(_C[0] / (_M[1] * _L[1] ** 2))
 OMEGA0_MAX = math.sqrt(_C[1] / (_M[0] * _L[0] ** 2))
 _GUESS = _spec_bounds("controller.omega0_initial")
+def _not_bool(value: Any) -> Any:
+    # pydantic's lax mode reads true as 1; in JSON Schema a boolean is no number
+    if isinstance(value, bool):
+        raise ValueError(f"expected a number, got {str(value).lower()}")
+    return value
+
+
+#: a run length, checked as run.duration; the schema shows that key's range
+Duration = Annotated[float, BeforeValidator(_not_bool), WithJsonSchema(spec_schema(PARAM_SPECS["run.duration"]))]
+#: a tip mass, checked as plant.tip_mass; the schema shows that key's range
+TipMass = Annotated[float, BeforeValidator(_not_bool), WithJsonSchema(spec_schema(PARAM_SPECS["plant.tip_mass"]))]
+
+
 def in_range(low: float, high: float | None, unit: str) -> Any:
     """A finite float in [low, high] (``high`` None: no upper bound); a 422 names the range."""
     def check(value: float) -> float:
@@ -54,14 +63,8 @@ def in_range(low: float, high: float | None, unit: str) -> Any:
         return value
 
     bounds: dict[str, Any] = {"minimum": low, **({"maximum": high} if high is not None else {})}  # shown; check checks
-    return Annotated[float, Field(allow_inf_nan=False, json_schema_extra=bounds), AfterValidator(check)]
-
-
-def _not_bool(value: Any) -> Any:
-    # pydantic's lax mode reads true as 1; JSON Schema says a boolean is not an integer
-    if isinstance(value, bool):
-        raise ValueError(f"expected a whole number, got {str(value).lower()}")
-    return value
+    return Annotated[float, Field(allow_inf_nan=False, json_schema_extra=bounds), BeforeValidator(_not_bool),
+                     AfterValidator(check)]
 
 
 def whole(low: int, high: int) -> tuple[Any, ...]:

@@ -127,6 +127,8 @@ PROVOKED: list[tuple[str, str, str, dict[str, Any], int]] = [
     ("post", "/api/run/start", "/api/run/start", {"headers": AUTH, "json": {"seed": False}}, 422),
     ("post", "/api/sweeps", "/api/sweeps", {"headers": AUTH, "json": {"rows": 1}}, 422),
     ("post", "/api/sweeps", "/api/sweeps", {"headers": AUTH, "json": {"seeds": True}}, 422),
+    ("post", "/api/sweeps", "/api/sweeps", {"headers": AUTH, "json": {"noise_scale": [False]}}, 422),
+    ("post", "/api/run/payload", "/api/run/payload", {"headers": AUTH, "json": {"tip_mass_kg": True}}, 422),
     # a body that is not UTF-8: was FastAPI's undocumented 400 "There was an error parsing the body"
     ("post", "/api/sweeps", "/api/sweeps",
      {"headers": {**AUTH, "Content-Type": "application/json"}, "content": b"\xffNo"}, 422),
