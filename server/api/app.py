@@ -10,11 +10,14 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse
 from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api.abort import ConnectionAbort
 from server.api.auth import TokenChecker
 from server.api.docs import add_offline_docs
+from server.api.errors import method_not_allowed
 from server.api.limits import BodySizeLimit
+from server.api.openapi_doc import install as install_openapi
 from server.api.origin import AccessCheck, AccessPolicy, scope_headers, split_host
 from server.api.routers import experiments, health, jobs, params, run, runs, scenarios, state, stream, sweeps
 from server.api.routers.exports import router as exports_router
@@ -91,10 +94,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(AccessCheck, policy=policy)
     app.add_middleware(ConnectionAbort)  # outermost: sees the server's own send
     app.add_exception_handler(RequestValidationError, validation_error)
+    app.add_exception_handler(StarletteHTTPException, method_not_allowed)  # Allow: every method at the path
     for module in (health, state, params, scenarios, run, runs, experiments, sweeps, jobs, stream):
         app.include_router(module.router)
     app.include_router(exports_router)  # GET /api/runs/{id}/data.mcap, data.mat
     add_offline_docs(app)
+    install_openapi(app, settings)  # security, status codes and the parameter schema as they are
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     def root(request: Request) -> str:

@@ -7,13 +7,18 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+import annotated_types
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, WithJsonSchema
 
 from flexarm_core import PARAM_SPECS
+from server.api.param_schema import PARAMS_REF, spec_schema
 
-NestedParams = dict[str, dict[str, Any]]
-#: 2**63 - 1: the seed is kept in run records and must fit an int64 for tools reading them
-MAX_SEED = 2**63 - 1
+#: checked by flexarm_core (ranges, feasibility); the schema shows every key with its range
+NestedParams = Annotated[dict[str, dict[str, Any]], WithJsonSchema(PARAMS_REF)]
+#: 2**53 - 1: a seed is kept in run records and read by tools in int64 and in float64 (JSON in
+#: JavaScript, MATLAB): this is the largest integer both hold exactly (the OpenAPI document's
+#: numbers are floats too, so a larger bound would be shown rounded)
+MAX_SEED = 2**53 - 1
 
 
 class RequestModel(BaseModel):
@@ -36,6 +41,19 @@ _C, _M, _L = _spec_bounds("plant.stiffness"), _spec_bounds("plant.tip_mass"), _s
 OMEGA0_MIN = math.sqrt(_C[0] / (_M[1] * _L[1] ** 2))
 OMEGA0_MAX = math.sqrt(_C[1] / (_M[0] * _L[0] ** 2))
 _GUESS = _spec_bounds("controller.omega0_initial")
+def _not_bool(value: Any) -> Any:
+    # pydantic's lax mode reads true as 1; in JSON Schema a boolean is no number
+    if isinstance(value, bool):
+        raise ValueError(f"expected a number, got {str(value).lower()}")
+    return value
+
+
+#: a run length, checked as run.duration; the schema shows that key's range
+Duration = Annotated[float, BeforeValidator(_not_bool), WithJsonSchema(spec_schema(PARAM_SPECS["run.duration"]))]
+#: a tip mass, checked as plant.tip_mass; the schema shows that key's range
+TipMass = Annotated[float, BeforeValidator(_not_bool), WithJsonSchema(spec_schema(PARAM_SPECS["plant.tip_mass"]))]
+
+
 def in_range(low: float, high: float | None, unit: str) -> Any:
     """A finite float in [low, high] (``high`` None: no upper bound); a 422 names the range."""
     def check(value: float) -> float:
@@ -44,7 +62,20 @@ def in_range(low: float, high: float | None, unit: str) -> Any:
             raise ValueError(f"{value:g} is outside the allowed range {shown} {unit}".rstrip())
         return value
 
-    return Annotated[float, Field(allow_inf_nan=False), AfterValidator(check)]
+    bounds: dict[str, Any] = {"minimum": low, **({"maximum": high} if high is not None else {})}  # shown; check checks
+    return Annotated[float, Field(allow_inf_nan=False, json_schema_extra=bounds), BeforeValidator(_not_bool),
+                     AfterValidator(check)]
+
+
+def whole(low: int, high: int) -> tuple[Any, ...]:
+    """The ``Annotated`` metadata of an integer in [low, high] that is not a boolean."""
+    return annotated_types.Ge(low), annotated_types.Le(high), BeforeValidator(_not_bool)
+
+
+#: a run's seed
+Seed = Annotated[int, *whole(0, MAX_SEED)]
+#: a boolean that is true or false in the JSON (not 1, "yes")
+Flag = StrictBool
 
 
 #: a sweep's true omega0 values, rad/s
@@ -61,14 +92,14 @@ class StartRequest(RequestModel):
     scenario: str | None = Field(default=None, description="preset from GET /api/scenarios; default: current params")
     params: NestedParams | None = Field(default=None, description='overrides, e.g. {"plant": {"tip_mass": 0.03}}')
     mode: Literal["realtime", "fast"] = Field(default="realtime", description="paced to the wall clock, or ASAP")
-    duration_s: float | None = Field(default=None, description="run length in s (run.duration)")
-    seed: int = Field(default=0, ge=0, le=MAX_SEED, description="seed of the simulated arm's sensor noise")
+    duration_s: Duration | None = Field(default=None, description="run length in s (run.duration)")
+    seed: Seed = Field(default=0, description="seed of the simulated arm's sensor noise")
 
 
 class PayloadRequest(RequestModel):
     """``POST /api/run/payload``: the new tip mass, now."""
 
-    tip_mass_kg: float = Field(..., description="new tip mass in kg (range of plant.tip_mass)")
+    tip_mass_kg: TipMass = Field(..., description="new tip mass in kg (range of plant.tip_mass)")
 
 
 class ExperimentSpec(RequestModel):
@@ -76,8 +107,8 @@ class ExperimentSpec(RequestModel):
 
     scenario: str | None = None
     params: NestedParams | None = None
-    seed: int = Field(default=0, ge=0, le=MAX_SEED)
-    duration_s: float | None = None
+    seed: Seed = Field(default=0)
+    duration_s: Duration | None = None
 
 
 class RunStarted(BaseModel):
