@@ -18,6 +18,16 @@ fi
 
 python3 -m pip install --quiet --disable-pip-version-check -e '.[dev]'
 
+# openapi-python-client generates a client from our OpenAPI document in
+# tests/server/test_generated_client.py. It pins an older httpx than ours, so it
+# lives in its own virtualenv, made once per machine.
+OPC_VENV="${XDG_CACHE_HOME:-$HOME/.cache}/flexarm/openapi-python-client-0.29.1"
+if [ ! -x "$OPC_VENV/bin/openapi-python-client" ]; then
+    python3 -m venv "$OPC_VENV"
+    "$OPC_VENV/bin/pip" install --quiet --disable-pip-version-check 'openapi-python-client==0.29.1'
+fi
+export OPENAPI_PYTHON_CLIENT="$OPC_VENV/bin/openapi-python-client"
+
 echo "== ruff"
 python3 -m ruff check .
 echo "== mypy"

@@ -3,8 +3,9 @@ it changes a parameter through the generated ``Params`` models, starts a fast ru
 run's record and its CSV, and gets a 422 as the documented ``FieldErrors`` model.
 
 openapi-python-client 0.29 pins ``httpx<0.29``, older than this project's, so it is not a test
-dependency: install it in its own environment (``pipx install openapi-python-client``) and the
-test finds it on PATH or at ``$OPENAPI_PYTHON_CLIENT``; without it the test is skipped.
+dependency: ``scripts/test.sh`` (the README's test command, and CI) installs it in its own
+virtualenv and sets ``$OPENAPI_PYTHON_CLIENT``; the test also finds it on PATH. Run without
+either, the test is skipped and says so.
 """
 
 from __future__ import annotations
