@@ -27,7 +27,15 @@ from flexarm_core.gpi import inner_gains, outer_gains, transfer_functions
 from server.lab import Lab
 from server.lab.supervisor import EstopResult
 from server.rt.engine import EngineError
-from web.source import TELEMETRY_COLUMNS, Command, FloatArray, Snapshot, empty_telemetry
+from web.source import (
+    TELEMETRY_COLUMNS,
+    Command,
+    FloatArray,
+    RunLabels,
+    Snapshot,
+    empty_telemetry,
+    run_labels,
+)
 
 log = logging.getLogger(__name__)
 RETAIN_S = 120.0  # telemetry kept for the dashboard (the protocol asks for at least 60 s)
@@ -78,6 +86,7 @@ class LabDashboardSource:
         self.buffer = TelemetryBuffer()
         lab.row_listeners.append(self.buffer.add)
         self.last_error: str | None = None
+        self._labels: tuple[str, str | None, str] | None = None  # (run id, scenario, mode)
         self._comparison: dict[str, FloatArray] | None = None
         self._commands: queue.SimpleQueue[Command | None] = queue.SimpleQueue()
         self._compare_jobs: queue.SimpleQueue[tuple[int, Any] | None] = queue.SimpleQueue()
@@ -102,12 +111,16 @@ class LabDashboardSource:
                                  inner_gains(config.controller.inner_pole, plant.A, plant.B))
         timing = state["timing"] or {}
         true_tip = state.get("theta_t_true")
+        # what the amplifier gets: the loop's last written voltage (0 after an e-stop), not the
+        # controller's last output
+        written = state.get("voltage_written")
+        u = written if written is not None else (state.get("u") or 0.0)
         return {
             "phase": state["phase"], "mode": state["mode"] or "realtime",
             "run_id": state["run_id"] or "none",
             "t": state.get("t") or 0.0, "theta_m": state.get("theta_m") or 0.0,
             "theta_t": true_tip if true_tip is not None else (state.get("theta_t") or 0.0),
-            "theta_t_ref": state.get("theta_t_ref") or 0.0, "u": state.get("u") or 0.0,
+            "theta_t_ref": state.get("theta_t_ref") or 0.0, "u": float(u),
             "omega0_estimate": state.get("omega0_estimate"),
             "omega0_used": float(omega0_used),
             "omega0_true": state.get("omega0_true") if lab.backend_spec.kind == "sim" else None,
@@ -127,7 +140,20 @@ class LabDashboardSource:
             "backend": "simulated" if lab.backend_spec.kind == "sim" else "udp-bridge",
             "fault_reason": state["fault_reason"] or self.last_error,
             "params": shown, "scenario": lab.scenario,
+            "run": self._labels_of(state["run_id"]),
         }
+
+    def _labels_of(self, run_id: str | None) -> RunLabels | None:
+        """The shown run's labels from its record (read once per run) and its config."""
+        if run_id is None:
+            return None
+        cached = self._labels
+        if cached is None or cached[0] != run_id:
+            meta = self.lab.store.metadata(run_id)
+            cached = (run_id, (meta or {}).get("scenario"), str((meta or {}).get("mode") or "realtime"))
+            if meta is not None:  # not readable yet: ask again next frame
+                self._labels = cached
+        return run_labels(run_id, self.lab.run_config, scenario=cached[1], mode=cached[2])
 
     def telemetry(self, since_seq: int) -> tuple[int, dict[str, FloatArray]]:
         return self.buffer.since(since_seq)
@@ -171,8 +197,14 @@ class LabDashboardSource:
             params = command.get("params")
             self._comparison = None
             self._compare_gen += 1
-            lab.start_run(params=params, mode=command.get("mode", "realtime"))  # type: ignore[arg-type]
-            lab.scenario = str(scenario) if scenario else lab.scenario
+            # the defaults (which the dropdown's scenario made, and later PATCHes changed) plus the
+            # page's values, recorded under the scenario's name: the same config as before, and
+            # the record says which scenario it came from
+            full = config_to_nested(lab.config)
+            for group, values in (params or {}).items():  # type: ignore[attr-defined]
+                full.setdefault(group, {}).update(values)
+            lab.start_run(scenario=str(scenario) if scenario else None, params=full,
+                          mode=command.get("mode", "realtime"))  # type: ignore[arg-type]
             self._compare_jobs.put((self._compare_gen, lab.run_config))
         elif kind == "payload":
             lab.command("payload", tip_mass_kg=float(command["tip_mass"]))  # type: ignore[typeddict-item]

@@ -103,8 +103,7 @@ class ClientControls:
                 "start": gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY),
                 "stop": gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP),
                 "reset": gui.add_button("Reset", icon=viser.Icon.REFRESH),
-                "estop": gui.add_button("Emergency stop", color="red", icon=viser.Icon.ALERT_OCTAGON),
-            }
+            }  # the e-stop lives in web/safety.py's bar, above everything, never scrolled away
             scenarios = source.scenarios() or [snap["scenario"]]
             initial = snap["scenario"] if snap["scenario"] in scenarios else scenarios[0]
             self.scenario = gui.add_dropdown("Scenario", scenarios, initial_value=initial)
@@ -148,7 +147,6 @@ class ClientControls:
         b["start"].on_click(lambda _: self._send(self._start_command()))
         b["stop"].on_click(lambda _: self._send({"type": "stop"}))
         b["reset"].on_click(lambda _: self._send({"type": "reset"}))
-        b["estop"].on_click(lambda _: self._send({"type": "estop"}))
         b["reidentify"].on_click(lambda _: self._send({"type": "reidentify"}))
         b["payload"].on_click(
             lambda _: self._send({"type": "payload", "tip_mass": float(self.payload_mass.value)})

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ from web.display import EXAGGERATION, WINDOW_S, ClientView
 from web.gate import HandshakeGate, gated_viser_server
 from web.panel import ControllerPanel
 from web.plots import TelemetryBuffer
+from web.safety import Freshness, SafetyBar
 from web.scene import RigScene, set_initial_camera
 from web.source import DashboardSource, FloatArray
 from web.unlock import OperatorUnlock, TokenCheck
@@ -99,7 +101,11 @@ class Dashboard:
         self.buffer = TelemetryBuffer()
         self._clients: dict[int, ClientControls] = {}
         self._views: dict[int, ClientView] = {}
+        self._safety: dict[int, SafetyBar] = {}
+        self._arrivals: queue.SimpleQueue[tuple[str, viser.ClientHandle]] = queue.SimpleQueue()
+        self._gone: set[int] = set()
         self._clients_lock = threading.Lock()
+        self._freshness = Freshness()
         self._stop = threading.Event()
         # display defaults for new browsers, and a set_display() waiting for the frame thread
         self._display = (EXAGGERATION.default, WINDOW_S.default)
@@ -117,26 +123,47 @@ class Dashboard:
         self._thread.start()
 
     # -- clients ------------------------------------------------------------------------
+    # viser runs these callbacks on its own threads: they only queue the client, and the frame
+    # thread builds (or forgets) its GUI and scene, so every viser call has one owner.
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        controls = ClientControls(client.gui, self.source, operator=self.operator, order=10.0)
-        with self._clients_lock:
-            exaggeration, window_s = self._display
-        view = ClientView.build(client, exaggeration=exaggeration, window_s=window_s)
-        with self._clients_lock:  # registered once built: the frame thread never sees half a view
-            self._clients[client.client_id] = controls
-            self._views[client.client_id] = view
-        if self.check_token is not None and not self.operator:
-            client_id = client.client_id
-            unlock = OperatorUnlock(client.gui, self.check_token, order=9.0,
-                                    on_unlock=lambda: self.set_operator(True, client_id=client_id))
-            with self._clients_lock:
-                self._unlocks[client_id] = unlock
+        self._arrivals.put(("connect", client))
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
-        with self._clients_lock:
-            self._clients.pop(client.client_id, None)
-            self._views.pop(client.client_id, None)
-            self._unlocks.pop(client.client_id, None)
+        self._arrivals.put(("disconnect", client))
+
+    def _admit_clients(self) -> None:
+        """Build the views of browsers that connected since the last frame (frame thread)."""
+        while True:
+            try:
+                event, client = self._arrivals.get_nowait()
+            except queue.Empty:
+                return
+            client_id = client.client_id
+            if event == "disconnect":
+                with self._clients_lock:
+                    self._clients.pop(client_id, None)
+                    self._views.pop(client_id, None)
+                    self._unlocks.pop(client_id, None)
+                    self._safety.pop(client_id, None)
+                    self._gone.add(client_id)
+                continue
+            with self._clients_lock:
+                if client_id in self._gone:  # left before its view was built
+                    continue
+                operator = self.operator
+                exaggeration, window_s = self._display
+            safety = SafetyBar(client.gui, self.source, operator=operator)
+            controls = ClientControls(client.gui, self.source, operator=operator, order=10.0)
+            view = ClientView.build(client, exaggeration=exaggeration, window_s=window_s)
+            unlock = None
+            if self.check_token is not None and not operator:
+                unlock = OperatorUnlock(client.gui, self.check_token, order=9.0)
+            with self._clients_lock:
+                self._clients[client_id] = controls
+                self._views[client_id] = view
+                self._safety[client_id] = safety
+                if unlock is not None:
+                    self._unlocks[client_id] = unlock
 
     def views(self) -> list[ClientView]:
         """The connected browsers' views, oldest first."""
@@ -164,6 +191,11 @@ class Dashboard:
                 targets = [self._clients[client_id]] if client_id in self._clients else []
         for controls in targets:
             controls.operator = enabled
+        with self._clients_lock:
+            bars = list(self._safety.values()) if client_id is None else (
+                [self._safety[client_id]] if client_id in self._safety else [])
+        for bar in bars:
+            bar.operator = enabled
 
     # -- the frame thread ---------------------------------------------------------------
     def _run(self) -> None:
@@ -184,16 +216,25 @@ class Dashboard:
             self._stop.wait(deadline - now)
 
     def _frame(self) -> None:
+        self._admit_clients()
         snap = self.source.snapshot()
         if snap["run_id"] != self.buffer.run_id:
             self.buffer.clear(snap["run_id"])
         last_seq, chunk = self.source.telemetry(self.buffer.last_seq)
         self.buffer.extend(last_seq, chunk)
+        banner = self._freshness.banner(snap, last_seq=self.buffer.last_seq, now_s=time.monotonic())
 
         with self._clients_lock:
             clients = list(self._clients.values())
             views = list(self._views.values())
+            bars = list(self._safety.values())
+            unlocks = list(self._unlocks.items())
             request, self._display_request = self._display_request, None
+        for client_id, unlock in unlocks:
+            if unlock.apply():
+                self.set_operator(True, client_id=client_id)
+        for bar in bars:
+            bar.sync(snap, banner=banner, frame=self.stats.frames)
         comparison = self.source.comparison()
         content_key = (snap["run_id"], self.buffer.last_seq, len(self.buffer), id(comparison),
                        len(snap["identifications"]), tuple(i["t_update"] for i in snap["identifications"]))

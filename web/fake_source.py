@@ -40,8 +40,10 @@ from web.source import (
     Identification,
     Mode,
     Phase,
+    RunLabels,
     Snapshot,
     empty_telemetry,
+    run_labels,
 )
 
 DEFAULT_SCENARIO = "paper-exp1"
@@ -72,6 +74,7 @@ class FakeSource:
         self._run_id = "run-0"
         self._fault: str | None = None
         self._comparison: dict[str, FloatArray] | None = None
+        self._run_labels: RunLabels | None = None
         self._seq = 0  # sequence number of the newest sample ever produced
         self._chunks: deque[tuple[int, np.ndarray]] = deque()  # (seq of first row, rows)
         self._lateness_us: deque[float] = deque(maxlen=2000)
@@ -140,6 +143,7 @@ class FakeSource:
                            "max_us": float(lateness.max()), "missed": self._missed},
                 "backend": "simulated", "fault_reason": self._fault,
                 "params": config_to_nested(config), "scenario": self._scenario,
+                "run": None if self._run_labels is None else RunLabels(**self._run_labels),
             }
 
     def close(self) -> None:
@@ -210,11 +214,14 @@ class FakeSource:
                 self._session = RunSession(config, seed=self.seed)
                 self._comparison = _fixed_omega0_run(config, self.seed)
                 self._new_run()
+                self._run_labels = run_labels(self._run_id, config, scenario=command["scenario"],
+                                              mode=command["mode"])
                 self._start_wall = time.monotonic()
                 self._lateness_us.clear()
                 self._missed = 0
             elif kind == "reset":
                 self._fault, self._session, self._comparison = None, None, None
+                self._run_labels = None
                 self._new_run()
             elif kind == "estop":
                 if "close_run" in step.effects and self._session is not None:

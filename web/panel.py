@@ -186,15 +186,26 @@ def controller_html(snapshot: Snapshot, *, highlight: bool = False) -> str:
 _PHASE_COLOURS = {"idle": "#868e96", "running": "#2f9e44", "stopped": "#1971c2", "fault": "#e03131"}
 
 
+def run_label_text(snapshot: Snapshot) -> str:
+    """The shown run's own labels (its record's), or what the next run would start from."""
+    run = snapshot["run"]
+    if run is None:
+        return f"no run yet · next: {snapshot['scenario']}"
+    adapt = "adaptive ω0" if run["adapt"] else f"fixed ω0 = {run['omega0_initial']:g} rad/s"
+    return (f"{run['mode']} · {run['scenario'] or 'no scenario (parameters)'} · {run['method']} · {adapt}"
+            f" · ω0 in use {snapshot['omega0_used']:.2f} rad/s")
+
+
 def status_html(snapshot: Snapshot) -> str:
-    """One status block: phase, run time, estimator status, loop timing, backend, fault."""
+    """One status block: phase, run time, the run's labels, estimator status, loop timing,
+    backend, fault."""
     phase = snapshot["phase"]
     timing = snapshot["timing"]
     fault = snapshot["fault_reason"]
     lines = [
         f'<b style="color:{_PHASE_COLOURS.get(phase, "#868e96")}" data-testid="phase">'
-        f"● {phase.upper()}</b> · {html.escape(snapshot['mode'])} · "
-        f"t = {snapshot['t']:.2f} s · {html.escape(snapshot['scenario'])}",
+        f"● {phase.upper()}</b> · t = {snapshot['t']:.2f} s",
+        f'<span data-testid="run-labels">{html.escape(run_label_text(snapshot))}</span>',
         f"estimator: <b>{html.escape(snapshot['estimator_status'])}</b> · "
         f"backend: {html.escape(snapshot['backend'])}",
         f"loop lateness p50 {timing['p50_us']:.0f} µs · p99 {timing['p99_us']:.0f} µs · "

@@ -4,16 +4,17 @@
 decimated window for display. :class:`Plots` owns the viser uPlot handles and assigns
 their whole ``.data`` tuple once per frame.
 
-uPlot's auto-range turns to NaN if any value is NaN, so no NaN ever reaches a plot: the
-omega0 axis has a fixed range and "no estimate yet" is drawn at 0 (as in Fig. 4, where the
-estimate starts from 0), and the update instants are vertical spikes of a marker series
-inserted at repeated x values.
+A missing value is a gap, never a number: a NaN (no estimate yet, no true omega0 on
+hardware, no comparison run) goes to uPlot as ``null`` (:func:`with_gaps`), which uPlot leaves
+undrawn. The controller-update instants are vertical spikes of a marker series inserted at
+repeated x values, ``null`` everywhere else; a run that does not adapt has no update to mark.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import viser
@@ -97,20 +98,48 @@ def omega0_axis_max(snapshot: Snapshot) -> float:
 def with_markers(
     t: FloatArray, series: Sequence[FloatArray], instants: Sequence[float], *, top: float
 ) -> tuple[FloatArray, list[FloatArray], FloatArray]:
-    """Insert a vertical spike (0 -> ``top`` -> 0) at each instant inside ``t``'s span.
+    """Insert a vertical spike (0 -> ``top``, then a break) at each instant inside ``t``'s span.
 
-    Returns the new x, the other series linearly interpolated onto it, and the marker series
-    (0 elsewhere)."""
+    Returns the new x, the other series linearly interpolated onto it (NaN next to a NaN),
+    and the marker series: NaN (a gap) everywhere but the spikes."""
     inside = sorted(x for x in instants if len(t) and t[0] <= x <= t[-1])
     if not inside:
-        return t, list(series), np.zeros(len(t))
+        return t, list(series), np.full(len(t), np.nan)
     extra = np.repeat(np.asarray(inside, dtype=np.float64), 3)
     x = np.concatenate((t, extra))
-    marker = np.concatenate((np.zeros(len(t)), np.tile([0.0, top, 0.0], len(inside))))
+    marker = np.concatenate((np.full(len(t), np.nan), np.tile([0.0, top, np.nan], len(inside))))
     order = np.argsort(x, kind="stable")
     x = x[order]
-    interpolated = [np.interp(x, t, s) for s in series]
+    interpolated = [_interp_with_gaps(x, t, s) for s in series]
     return x, interpolated, marker[order]
+
+
+def _interp_with_gaps(x: FloatArray, t: FloatArray, y: FloatArray) -> FloatArray:
+    """``np.interp`` that keeps NaN (a gap) where either neighbour is NaN."""
+    finite = np.isfinite(y).astype(np.float64)
+    values = np.interp(x, t, np.where(np.isfinite(y), y, 0.0))
+    return np.where(np.interp(x, t, finite) > 1.0 - 1e-12, values, np.nan)
+
+
+def assign_plot_data(handle: viser.GuiUplotHandle, data: tuple[Any, ...]) -> None:
+    """``handle.data = data``, keeping ``None`` as ``null`` on the wire.
+
+    viser's ``data`` setter casts every series to a float64 array, which turns ``None`` into
+    NaN, and uPlot draws a line across a NaN (and its auto-range breaks on one) where it leaves
+    ``null`` as a gap. So the props and the update message are set here directly (viser 1.1;
+    web/gate.py refuses other versions).
+    """
+    setattr(handle._impl.props, "data", data)  # noqa: B010  (the props protocol does not name it)
+    handle._queue_update("data", data)
+
+
+def with_gaps(values: FloatArray) -> FloatArray | list[float | None]:
+    """``values`` for uPlot: as is when all finite, else a list with ``None`` (a gap) for
+    each NaN/inf. (A NaN in a typed array is not a gap for uPlot: it bridges over it.)"""
+    finite = np.isfinite(values)
+    if finite.all():
+        return values
+    return [float(v) if ok else None for v, ok in zip(values.tolist(), finite.tolist(), strict=True)]
 
 
 def _series(label: str, stroke: str, *, width: float = 1.5, dash: tuple[float, ...] = ()) -> uplot.Series:
@@ -169,19 +198,27 @@ class Plots:
         if top != self._omega_top:
             self._omega_top = top
             self.omega0.scales = {"x": {"time": False}, "y": {"range": (0.0, top)}}
-        estimate = np.clip(np.nan_to_num(data["omega0_estimate"], nan=0.0), 0.0, top)
-        true = data.get("omega0_true", np.full(len(t), np.nan))
-        true = np.clip(np.nan_to_num(true, nan=0.0), 0.0, top)
-        initial = np.full(len(t), snapshot["omega0_initial"])
+        nan = np.full(len(t), np.nan)
+        estimate = np.clip(data["omega0_estimate"], 0.0, top)
+        true = np.clip(data.get("omega0_true", nan), 0.0, top)
+        run = snapshot["run"]
+        omega0_initial = run["omega0_initial"] if run is not None else snapshot["omega0_initial"]
+        initial = np.full(len(t), omega0_initial)
         used = np.clip(data.get("omega0_used", initial), 0.0, top)
-        instants = [i["t_update"] for i in snapshot["identifications"] if i["t_update"] is not None]
+        adapts = run is not None and run["adapt"]  # a fixed-omega0 run never updates its controller
+        instants = [i["t_update"] for i in snapshot["identifications"]
+                    if i["t_update"] is not None and adapts]
         x, (est_i, used_i, true_i, init_i), marker = with_markers(
             t, (estimate, used, true, initial), instants, top=top
         )
-        with_comparison = np.interp(t, comparison["t"], comparison["theta_t"]) if comparison else data["theta_t_ref"]
+        # no comparison run: nothing drawn (not a copy of another curve)
+        fixed = np.interp(t, comparison["t"], comparison["theta_t"], left=np.nan, right=np.nan) if comparison else nan
         limit = np.full(len(t), VOLTAGE_LIMIT_V)
-        self.omega0.data = (x, est_i, used_i, true_i, init_i, marker)
-        self.tip.data = (t, data["theta_t_ref"], data["theta_t"], with_comparison)
+        omega_data: tuple[Any, ...] = (x, with_gaps(est_i), with_gaps(used_i), with_gaps(true_i),
+                                       with_gaps(init_i), with_gaps(marker))
+        assign_plot_data(self.omega0, omega_data)
+        tip_data: tuple[Any, ...] = (t, with_gaps(data["theta_t_ref"]), with_gaps(data["theta_t"]), with_gaps(fixed))
+        assign_plot_data(self.tip, tip_data)
         self.voltage.data = (t, data["u"], limit, -limit)
         self.updates_sent += 1
 

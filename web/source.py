@@ -86,6 +86,19 @@ class Timing(TypedDict):
     missed: int
 
 
+class RunLabels(TypedDict):
+    """What the run being shown was started with (its record, never a control's value):
+    ``scenario`` (None if it was started from bare parameters), ``mode``, the estimator
+    ``method``, whether it adapts omega0 (``adapt``), and its initial guess ``omega0_initial`` rad/s."""
+
+    run_id: str
+    scenario: str | None
+    mode: Mode
+    method: str
+    adapt: bool
+    omega0_initial: float
+
+
 class Snapshot(TypedDict):
     """The state of the source at one instant; cheap to build, returned by value."""
 
@@ -96,7 +109,7 @@ class Snapshot(TypedDict):
     theta_m: float  # rad
     theta_t: float  # rad
     theta_t_ref: float  # rad
-    u: float  # V
+    u: float  # V, what the amplifier gets now (0 after an e-stop or a stop)
     omega0_estimate: float | None  # rad/s, None while the estimator is not ready
     omega0_used: float  # rad/s, the value the controller is tuned with
     omega0_true: float | None  # rad/s, None on hardware
@@ -108,7 +121,8 @@ class Snapshot(TypedDict):
     backend: str  # "simulated" | "udp-bridge"
     fault_reason: str | None
     params: dict[str, dict[str, Any]]  # nested, keys as flexarm_core.PARAM_SPECS dotted keys
-    scenario: str
+    scenario: str  # the scenario the next run's parameters come from (the dropdown's)
+    run: RunLabels | None  # the run whose data is shown; None before the first run
 
 
 class StartCommand(TypedDict):
@@ -192,3 +206,10 @@ class DashboardSource(Protocol):
 def empty_telemetry() -> dict[str, FloatArray]:
     """A telemetry mapping with every column present and no samples."""
     return {name: np.zeros(0) for name in TELEMETRY_COLUMNS}
+
+
+def run_labels(run_id: str, config: Any, *, scenario: str | None, mode: str) -> RunLabels:
+    """The :class:`RunLabels` of a run started with ``config`` (a flexarm_core.Config)."""
+    return {"run_id": run_id, "scenario": scenario, "mode": "fast" if mode == "fast" else "realtime",
+            "method": str(config.estimator.method), "adapt": bool(config.controller.adapt),
+            "omega0_initial": float(config.controller.omega0_initial)}

@@ -74,6 +74,8 @@ def snapshot(**overrides: object) -> Snapshot:
                        "feedforward": {"inv_A": 1 / A, "B_over_A": B / A, "inv_omega0_sq": 1 / 15.2**2}},
         "timing": {"p50_us": 12.0, "p99_us": 80.0, "max_us": 300.0, "missed": 0},
         "backend": "simulated", "fault_reason": None, "params": {}, "scenario": "paper-exp1",
+        "run": {"run_id": "r1", "scenario": "paper-exp1", "mode": "realtime", "method": "algebraic",
+                "adapt": True, "omega0_initial": 9.0},
     }
     snap.update(overrides)  # type: ignore[typeddict-item]
     return snap
@@ -101,3 +103,15 @@ def test_controller_panel_shows_the_achieved_poles() -> None:
     emulated = " ".join(poles_lines(snapshot(params={"controller": {"discretisation": "emulation"}})))
     assert "−28.0 ± 28.4j" in emulated and "−119.8 ± 184.5j" in emulated  # the issue's figures
     assert 'data-testid="poles"' in controller_html(snapshot())
+
+
+def test_status_line_names_the_shown_runs_labels_not_the_next_runs() -> None:
+    """Issue 11, finding 3: a fast REST run of payload-change shows as such, even after the
+    dropdown chose another scenario for the next run."""
+    run = {"run_id": "r1", "scenario": "payload-change", "mode": "fast", "method": "svf-ls",
+           "adapt": False, "omega0_initial": 20.0}
+    text = status_html(snapshot(phase="stopped", mode="realtime", scenario="paper-exp2", run=run))
+    for part in ("fast", "payload-change", "svf-ls", "fixed ω0 = 20 rad/s", "ω0 in use 15.20"):
+        assert part in text, part
+    assert "paper-exp2" not in text and "realtime" not in text
+    assert "next: paper-exp2" in status_html(snapshot(phase="idle", scenario="paper-exp2", run=None))

@@ -59,10 +59,11 @@ def test_markers_are_vertical_spikes_at_the_update() -> None:
     t = np.linspace(0.0, 1.0, 11)
     x, (y,), marker = with_markers(t, (t * 2,), [0.55], top=20.0)
     assert np.all(np.diff(x) >= 0) and len(x) == len(t) + 3
-    assert marker.max() == 20.0 and x[np.argmax(marker)] == 0.55
+    assert np.nanmax(marker) == 20.0 and x[np.nanargmax(marker)] == 0.55
     np.testing.assert_allclose(y, 2 * x)  # other series interpolated onto the new x
+    assert np.isnan(marker).sum() == len(t) + 1  # a gap everywhere but the spike's two points
     x2, _, m2 = with_markers(t, (t,), [5.0], top=20.0)  # outside the window: nothing added
-    assert len(x2) == len(t) and not m2.any()
+    assert len(x2) == len(t) and np.isnan(m2).all()
 
 
 def test_axis_grows_with_the_values() -> None:
@@ -77,13 +78,41 @@ def server() -> viser.ViserServer:
     srv.stop()
 
 
-def test_plot_data_never_holds_nan(server: viser.ViserServer) -> None:
+def _values(series: object) -> list[float | None]:
+    return [None if v is None else float(v) for v in series]  # type: ignore[attr-defined]
+
+
+def test_missing_values_are_gaps_never_zero_or_nan(server: viser.ViserServer) -> None:
+    """Issue 11, finding 2: no estimate (t < min_time), no truth (hardware) and no comparison
+    run are gaps (None for uPlot); the update series is a gap but at its spike."""
     plots = Plots(server.gui)
     buf = TelemetryBuffer()
     buf.extend(499, chunk(0.0, 500))
     buf.columns["omega0_true"][:] = np.nan  # hardware: no truth
-    plots.update(snapshot(omega0_true=None), buf.window(10.0), {"t": np.array([0.0, 1.0]), "theta_t": np.zeros(2)})
+    not_ready = buf.columns["t"] < 0.1
+    buf.columns["omega0_estimate"][not_ready] = np.nan
+    plots.update(snapshot(omega0_true=None), buf.window(10.0), None)
     for handle in (plots.omega0, plots.tip, plots.voltage):
         lengths = {len(a) for a in handle.data}
-        assert len(lengths) == 1 and all(np.isfinite(a).all() for a in handle.data)
+        assert len(lengths) == 1
+        for series in handle.data:
+            assert all(v is None or np.isfinite(v) for v in _values(series))
+    x, estimate, _used, true, _initial, marker = (_values(a) for a in plots.omega0.data)
+    assert all(e is None for xi, e in zip(x, estimate, strict=True) if xi is not None and xi < 0.1 - 1e-9)
+    assert all(e is not None and e > 0 for xi, e in zip(x, estimate, strict=True) if xi is not None and xi > 0.1)
+    assert all(v is None for v in true)
+    drawn = [(xi, m) for xi, m in zip(x, marker, strict=True) if m is not None]
+    assert drawn == [(0.5, 0.0), (0.5, plots._omega_top)]  # the update at 0.5 s, nothing at y=0 elsewhere
+    assert all(v is None for v in _values(plots.tip.data[3]))  # no comparison: no fixed-omega0 curve
     assert plots.updates_sent == 1
+
+
+def test_a_run_that_does_not_adapt_has_no_update_marker(server: viser.ViserServer) -> None:
+    """Issue 11, finding 4: fixed-omega0 closes its identification window but never updates."""
+    plots = Plots(server.gui)
+    buf = TelemetryBuffer()
+    buf.extend(499, chunk(0.0, 500))
+    run = {"run_id": "r1", "scenario": "fixed-omega0", "mode": "realtime", "method": "algebraic",
+           "adapt": False, "omega0_initial": 9.0}
+    plots.update(snapshot(run=run), buf.window(10.0), None)
+    assert all(v is None for v in _values(plots.omega0.data[5]))

@@ -1,0 +1,124 @@
+"""What an operator must see and reach at all times: the e-stop and the FAULT / STALE /
+DISCONNECTED banner, in a panel of their own above the controls (it never scrolls away).
+
+The e-stop goes straight to ``source.send`` (the sources give it a path of its own, behind
+no other command) from the button and from the Esc key (viser's command hotkey). The banner:
+
+- FAULT with its reason, from the snapshot;
+- STALE when a run is "running" but no new sample came for :data:`STALE_S` (the dashboard
+  thread decides it, :class:`Freshness`);
+- the page decides the rest by itself, because a dead server sends nothing: the banner is
+  re-sent every :data:`HEARTBEAT_S` with a CSS animation that reveals "STALE: no update
+  from the server for ... s" unless it is replaced in time, and a "DISCONNECTED" line is
+  shown by CSS while viser's client marks the GUI disconnected (it sets
+  ``pointer-events: none`` on the GUI's wrapper, viser 1.1; web/gate.py pins the version).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from dataclasses import dataclass
+from typing import Final
+
+import viser
+
+from flexarm_core.lifecycle import allowed
+from web.source import Command, DashboardSource, Snapshot
+
+#: A running run with no new sample for this long is shown STALE (s). The loop publishes
+#: every 2 ms and the dashboard reads at 30 Hz, so 1 s without a sample is not jitter.
+STALE_S = 1.0
+#: The page shows STALE by itself when the banner was not re-sent for this long (s).
+PAGE_STALE_S = 3.0
+HEARTBEAT_S = 0.5
+ESTOP_KEY: Final = "escape"
+ESTOP_LABEL = "EMERGENCY STOP (Esc)"
+
+_STYLE = (
+    "<style>"
+    "@keyframes flexarm-stale{to{opacity:1;max-height:4em}}"
+    ".flexarm-page-stale{opacity:0;max-height:0;overflow:hidden;"
+    f"animation:flexarm-stale 0s linear {PAGE_STALE_S:g}s forwards}}"
+    ".flexarm-disconnected{display:none}"
+    'div[style*="pointer-events: none"] .flexarm-disconnected{display:block}'
+    'div[style*="pointer-events: none"] .flexarm-page-stale{display:none}'
+    ".flexarm-banner{color:#fff;font-weight:700;padding:6px 10px;border-radius:4px;margin:2px 0}"
+    "</style>"
+)
+
+
+@dataclass
+class Freshness:
+    """Whether a running run's data still comes: remembers when ``last_seq`` last moved."""
+
+    last_seq: int = -1
+    moved_at_s: float = -math.inf
+    run_id: str | None = None
+
+    def banner(self, snap: Snapshot, *, last_seq: int, now_s: float) -> tuple[str, str] | None:
+        """("FAULT", reason) / ("STALE", text) / None for the frame at ``now_s`` (monotonic s)."""
+        if snap["run_id"] != self.run_id or last_seq != self.last_seq:
+            self.run_id, self.last_seq, self.moved_at_s = snap["run_id"], last_seq, now_s
+        if snap["phase"] == "fault":
+            return "FAULT", snap["fault_reason"] or "fault (no reason given)"
+        age = now_s - self.moved_at_s
+        if snap["phase"] == "running" and age > STALE_S:
+            return "STALE", f"no new data from the loop for {age:.1f} s (limit {STALE_S:g} s): what is shown is old"
+        return None
+
+
+def banner_html(banner: tuple[str, str] | None, *, beat: int) -> str:
+    """The banner block: the server's banner (if any), and the page's own STALE and
+    DISCONNECTED lines. ``beat`` changes at every heartbeat so the page re-creates the
+    block and restarts its stale timer."""
+    parts = [_STYLE, f'<div data-beat="{beat}" style="width:100%">']
+    if banner is not None:
+        kind, text = banner
+        colour = "#c92a2a" if kind == "FAULT" else "#e67700"
+        parts.append(f'<div class="flexarm-banner" style="background:{colour}" data-testid="banner">'
+                     f"{kind}: {html.escape(text)}</div>")
+    parts.append('<div class="flexarm-banner flexarm-disconnected" style="background:#495057" '
+                 'data-testid="banner-disconnected">DISCONNECTED: the dashboard server does not answer; '
+                 "nothing shown here is live</div>")
+    parts.append('<div class="flexarm-banner flexarm-page-stale" style="background:#e67700" '
+                 f'data-testid="banner-page-stale">STALE: no update from the server for {PAGE_STALE_S:g} s</div>')
+    parts.append("</div>")
+    return "".join(parts)
+
+
+class SafetyBar:
+    """One browser's banner and e-stop, in a panel docked above the main panel."""
+
+    def __init__(self, gui: viser.GuiApi, source: DashboardSource, *, operator: bool) -> None:
+        self._source = source
+        self.operator = operator
+        self.panel = gui.add_panel()
+        with self.panel.add_tab("Safety", viser.Icon.ALERT_OCTAGON):
+            self.banner = gui.add_html(banner_html(None, beat=0))
+            self.estop = gui.add_button(ESTOP_LABEL, color="red", icon=viser.Icon.ALERT_OCTAGON,
+                                        hint="0 V at once, in every state; the Esc key does the same")
+        self.panel.dock_above(gui.main_panel)
+        self.hotkey = gui.add_command("Emergency stop", description="0 V at once (also the red button)",
+                                      hotkey=ESTOP_KEY, icon=viser.Icon.ALERT_OCTAGON)
+        self.estop.on_click(lambda _: self._estop())
+        self.hotkey.on_trigger(lambda _: self._estop())
+        self._last_beat = -1
+        self._last_banner: tuple[str, str] | None = None
+
+    def _estop(self) -> None:  # viser's thread pool: only enqueue
+        if self.operator:
+            command: Command = {"type": "estop"}
+            self._source.send(command)
+
+    def sync(self, snap: Snapshot, *, banner: tuple[str, str] | None, frame: int, frame_rate_hz: float = 30.0) -> None:
+        """Enable the e-stop for an operator, refresh the banner (frame thread)."""
+        disabled = not (self.operator and allowed(snap["phase"], "estop"))
+        if self.estop.disabled != disabled:
+            self.estop.disabled = disabled
+        if self.hotkey.disabled != disabled:
+            self.hotkey.disabled = disabled
+        beat = int(frame / (HEARTBEAT_S * frame_rate_hz))
+        if beat != self._last_beat or banner != self._last_banner:
+            self._last_beat, self._last_banner = beat, banner
+            self.banner.content = banner_html(banner, beat=beat)
