@@ -21,6 +21,11 @@ CHROMIUM_ARGS = (
     "--disable-background-networking",
     "--disable-component-update",
     "--disable-sync",
+    # a browser opened after another must not freeze the first one's animation frames (the
+    # tests sample one page while a second browser connects)
+    "--disable-backgrounding-occluded-windows",
+    "--disable-renderer-backgrounding",
+    "--disable-background-timer-throttling",
     # WebGL without a GPU: software rasteriser, so the three.js canvas renders.
     "--use-angle=swiftshader",
     "--enable-unsafe-swiftshader",

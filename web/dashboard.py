@@ -2,9 +2,12 @@
 
 One thread (``flexarm-dashboard``) reads the source about 30 times a second and pushes
 the status and the controls' state to every browser, and each browser's own plots and
-scene (web/display.py: what a viewer sets for its display is that browser's only); it is
-the only writer of scene/plot state. GUI callbacks only enqueue commands. Nothing here
-ever waits on the control loop: the source's methods return at once.
+scene (web/display.py: what a viewer sets for its display is that browser's only). It is
+the only thread that calls viser: it builds the page, builds each browser's views (the
+connect callback only queues the client) and shows an unlock's outcome; GUI callbacks only
+enqueue commands. One owner means no frame is sent half-updated by a second writer (issue
+11: "deque mutated during iteration" from two writers). Nothing here ever waits on the
+control loop: the source's methods return at once.
 
 Run it against the fake source: ``python -m web.dashboard --port 8080``.
 """
@@ -111,16 +114,25 @@ class Dashboard:
         self._display = (EXAGGERATION.default, WINDOW_S.default)
         self._display_request: tuple[float | None, float | None] | None = None
 
-        gui = server.gui
+        self._built = threading.Event()
+        self._build_error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="flexarm-dashboard", daemon=True)
+        self._thread.start()
+        if not self._built.wait(timeout=30.0):
+            raise RuntimeError("the dashboard thread did not build the page within 30 s")
+        if self._build_error is not None:
+            raise self._build_error
+
+    def _build(self) -> None:
+        """The shared GUI (frame thread, before the first frame)."""
+        gui = self.server.gui
         gui.configure_theme(control_width="medium", show_share_button=False, brand_color=(25, 113, 194))
         gui.set_panel_label("flexarm: flexible arm lab")
         gui.main_panel.dock_left()
         self.panel = ControllerPanel(gui, status_order=0.0, panel_order=5.0)
-        set_initial_camera(server)
-        server.on_client_connect(self._on_connect)
-        server.on_client_disconnect(self._on_disconnect)
-        self._thread = threading.Thread(target=self._run, name="flexarm-dashboard", daemon=True)
-        self._thread.start()
+        set_initial_camera(self.server)
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
 
     # -- clients ------------------------------------------------------------------------
     # viser runs these callbacks on its own threads: they only queue the client, and the frame
@@ -199,6 +211,13 @@ class Dashboard:
 
     # -- the frame thread ---------------------------------------------------------------
     def _run(self) -> None:
+        try:
+            self._build()
+        except BaseException as exc:  # handed to the constructor, which raises it
+            self._build_error = exc
+            return
+        finally:
+            self._built.set()
         deadline = time.monotonic()
         while not self._stop.is_set():
             started = time.monotonic()

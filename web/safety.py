@@ -1,5 +1,5 @@
 """What an operator must see and reach at all times: the e-stop and the FAULT / STALE /
-DISCONNECTED banner, in a panel of their own above the controls (it never scrolls away).
+DISCONNECTED banner, in a panel of their own floating over the 3D view (it never scrolls away).
 
 The e-stop goes straight to ``source.send`` (the sources give it a path of its own, behind
 no other command) from the button and from the Esc key (viser's command hotkey). The banner:
@@ -34,6 +34,8 @@ PAGE_STALE_S = 3.0
 HEARTBEAT_S = 0.5
 ESTOP_KEY: Final = "escape"
 ESTOP_LABEL = "EMERGENCY STOP (Esc)"
+SAFETY_WIDTH_PX = 520
+SAFETY_HEIGHT_PX = 150  # the tab strip, one banner line and the button
 
 _STYLE = (
     "<style>"
@@ -98,7 +100,9 @@ class SafetyBar:
             self.banner = gui.add_html(banner_html(None, beat=0))
             self.estop = gui.add_button(ESTOP_LABEL, color="red", icon=viser.Icon.ALERT_OCTAGON,
                                         hint="0 V at once, in every state; the Esc key does the same")
-        self.panel.dock_above(gui.main_panel)
+        # floating over the 3D view's top-left corner, clear of the docked panels: no scrolling
+        # of a panel ever takes it away
+        self.panel.float(x=12, y=12, width=SAFETY_WIDTH_PX, height=SAFETY_HEIGHT_PX)
         self.hotkey = gui.add_command("Emergency stop", description="0 V at once (also the red button)",
                                       hotkey=ESTOP_KEY, icon=viser.Icon.ALERT_OCTAGON)
         self.estop.on_click(lambda _: self._estop())

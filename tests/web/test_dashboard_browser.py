@@ -19,6 +19,7 @@ from web.browser import (
 )
 from web.dashboard import DashboardHandle, start_dashboard
 from web.fake_source import FakeSource
+from web.safety import ESTOP_LABEL
 
 pytestmark = [
     pytest.mark.browser,
@@ -29,7 +30,7 @@ PLOTS_READY_JS = ("() => !!(window.__viserTestpoints && window.__viserTestpoints
                   " && Object.keys(window.__viserTestpoints.uplots).length >= 3)")
 PLOT_X_MAX_JS = ("() => Math.max(...Object.values(window.__viserTestpoints.uplots)"
                  ".map(p => { const x = p.chart.data[0]; return x.length ? x[x.length - 1] : 0; }))")
-BUTTONS = ("Start", "Stop", "Reset", "Emergency stop", "Change payload now", "Re-identify")
+BUTTONS = ("Start", "Stop", "Reset", ESTOP_LABEL, "Change payload now", "Re-identify")
 TIMEOUT_MS = 60_000  # page load in software WebGL on 2 cores takes ~10 s; generous
 
 
@@ -50,7 +51,7 @@ def open_dashboard(context: Any, port: int, *, on_frame: Any = None) -> Any:
         page.on("websocket", lambda ws: ws.on("framereceived", lambda payload: on_frame(len(payload))))
     page.goto(f"http://127.0.0.1:{port}/")
     page.wait_for_function(PLOTS_READY_JS, timeout=TIMEOUT_MS)
-    page.get_by_role("button", name="Emergency stop", exact=True).wait_for(timeout=TIMEOUT_MS)
+    page.get_by_role("button", name=ESTOP_LABEL, exact=True).wait_for(timeout=TIMEOUT_MS)
     return page
 
 

@@ -12,6 +12,7 @@ from tests.web.test_dashboard_browser import BUTTONS, TIMEOUT_MS, open_dashboard
 from web.browser import chromium_available, chromium_context, wait_for
 from web.dashboard import DashboardHandle, start_dashboard
 from web.fake_source import FakeSource
+from web.safety import ESTOP_LABEL
 
 pytestmark = [
     pytest.mark.browser,
@@ -59,5 +60,5 @@ def test_controls_unlock_only_with_the_right_token(guarded: tuple[DashboardHandl
         wait_for(lambda: tried[-1:] == [TOKEN], timeout_s=30, what="the right token to be checked")
         wait_for(lambda: page.get_by_role("button", name="Start", exact=True).is_enabled(),
                  timeout_s=30, what="Start enabled after unlock")
-        assert page.get_by_role("button", name="Emergency stop", exact=True).is_enabled()
+        assert page.get_by_role("button", name=ESTOP_LABEL, exact=True).is_enabled()
         assert not page.evaluate("() => document.body.innerText.includes('Viewer mode')")
