@@ -34,7 +34,7 @@ PAGE_STALE_S = 3.0
 HEARTBEAT_S = 0.5
 ESTOP_KEY: Final = "escape"
 ESTOP_LABEL = "EMERGENCY STOP (Esc)"
-SAFETY_WIDTH_PX = 520
+SAFETY_WIDTH_PX = 400  # fits the 3D view between the docked panels at 1366 px
 SAFETY_HEIGHT_PX = 150  # the tab strip, one banner line and the button
 
 _STYLE = (
@@ -100,9 +100,9 @@ class SafetyBar:
             self.banner = gui.add_html(banner_html(None, beat=0))
             self.estop = gui.add_button(ESTOP_LABEL, color="red", icon=viser.Icon.ALERT_OCTAGON,
                                         hint="0 V at once, in every state; the Esc key does the same")
-        # floating over the 3D view's top-left corner, clear of the docked panels: no scrolling
-        # of a panel ever takes it away
-        self.panel.float(x=12, y=12, width=SAFETY_WIDTH_PX, height=SAFETY_HEIGHT_PX)
+        # floating over the 3D view's bottom edge, clear of the docked panels (no scrolling of a
+        # panel takes it away), of viser's notifications (top-left) and of the axes gizmo
+        self.panel.float(x=72, y=-12, width=SAFETY_WIDTH_PX, height=SAFETY_HEIGHT_PX)
         self.hotkey = gui.add_command("Emergency stop", description="0 V at once (also the red button)",
                                       hotkey=ESTOP_KEY, icon=viser.Icon.ALERT_OCTAGON)
         self.estop.on_click(lambda _: self._estop())
