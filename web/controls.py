@@ -36,6 +36,7 @@ class ParamControl:
     high: float
     step: float
     live: bool
+    folder: str = "Parameters"
 
     def span(self) -> tuple[float, float]:
         """Slider span within the allowed range of ``PARAM_SPECS[key]``."""
@@ -51,7 +52,13 @@ PARAM_CONTROLS: tuple[ParamControl, ...] = (
     ParamControl("controller.inner_pole", "inner pole p (rad/s)", 20.0, 450.0, 1.0, live=True),
     ParamControl("estimator.delta", "Δ freeze (s)", 0.05, 2.0, 0.01, live=False),
     ParamControl("sensors.torque_noise_std", "gauge noise (N m)", 0.0, 1e-4, 1e-6, live=True),
+    # run setup: what a demo needs without a script (issue 11, finding 7)
+    ParamControl("run.duration", "duration (s)", 0.5, 120.0, 0.5, live=False, folder="Run setup"),
+    ParamControl("trajectory.moves", "number of moves", 1, 40, 1, live=False, folder="Run setup"),
+    ParamControl("trajectory.amplitude", "amplitude (rad)", -3.2, 3.2, 0.05, live=False, folder="Run setup"),
 )
+#: Dropdowns of choice parameters, (dotted key, label); the options are PARAM_SPECS[key].choices.
+CHOICE_CONTROLS: tuple[tuple[str, str], ...] = (("estimator.method", "method"),)
 
 BUTTONS = ("start", "stop", "reset", "estop", "payload", "reidentify")
 
@@ -71,7 +78,14 @@ def enabled_controls(phase: Phase, *, operator: bool, backend: str) -> dict[str,
     state["scenario"] = state["mode"] = allowed(phase, "scenario")  # both choose the next run
     for control in PARAM_CONTROLS:
         state[control.key] = allowed(phase, "params") and (phase != "running" or control.live)
+    for key, _label in CHOICE_CONTROLS:
+        state[key] = allowed(phase, "params") and phase != "running"
     return {k: (v and operator) for k, v in state.items()}
+
+
+def slider_value(key: str, raw: Any) -> float | int:
+    """A slider's value typed as its key's PARAM_SPECS kind (an int parameter gets an int)."""
+    return round(float(raw)) if PARAM_SPECS[key].kind == "int" else float(raw)
 
 
 def nested_value(params: dict[str, dict[str, Any]], key: str) -> Any:
@@ -108,15 +122,18 @@ class ClientControls:
             initial = snap["scenario"] if snap["scenario"] in scenarios else scenarios[0]
             self.scenario = gui.add_dropdown("Scenario", scenarios, initial_value=initial)
             self.mode = gui.add_dropdown("Mode", MODES, initial_value=snap["mode"])
+        self.params: dict[str, viser.GuiSliderHandle[float]] = {}
+        self.choices: dict[str, viser.GuiDropdownHandle[str]] = {}
+        with gui.add_folder("Run setup", order=order + 0.05):
+            for key, label in CHOICE_CONTROLS:
+                spec = PARAM_SPECS[key]
+                current = nested_value(snap["params"], key)
+                self.choices[key] = gui.add_dropdown(
+                    label, spec.choices, initial_value=current if current in spec.choices else spec.choices[0],
+                    hint=spec.doc)
+            self._add_sliders(gui, snap, "Run setup")
         with gui.add_folder("Parameters", order=order + 0.1):
-            self.params: dict[str, viser.GuiSliderHandle[float]] = {}
-            for control in PARAM_CONTROLS:
-                low, high = control.span()
-                value = nested_value(snap["params"], control.key)
-                value = low if value is None else min(max(float(value), low), high)
-                self.params[control.key] = gui.add_slider(
-                    control.label, low, high, control.step, value, hint=PARAM_SPECS[control.key].doc
-                )
+            self._add_sliders(gui, snap, "Parameters")
         with gui.add_folder("During the run", order=order + 0.2):
             spec = PARAM_SPECS["payload.new_tip_mass"]
             new_mass = nested_value(snap["params"], "payload.new_tip_mass")
@@ -129,6 +146,17 @@ class ClientControls:
         self._wire()
         self.sync(snap)
 
+    def _add_sliders(self, gui: viser.GuiApi, snap: Snapshot, folder: str) -> None:
+        for control in PARAM_CONTROLS:
+            if control.folder != folder:
+                continue
+            low, high = control.span()
+            value = nested_value(snap["params"], control.key)
+            value = low if value is None else min(max(float(value), low), high)
+            self.params[control.key] = gui.add_slider(
+                control.label, low, high, control.step, value, hint=PARAM_SPECS[control.key].doc
+            )
+
     # -- commands (thread pool) -------------------------------------------------------
     def _send(self, command: Command) -> None:
         if self.operator:  # a viewer's browser could still post events; ignore them
@@ -138,7 +166,10 @@ class ClientControls:
         params: dict[str, dict[str, Any]] = {}
         for key, handle in self.params.items():
             group, name = key.split(".", 1)
-            params.setdefault(group, {})[name] = float(handle.value)
+            params.setdefault(group, {})[name] = slider_value(key, handle.value)
+        for key, choice in self.choices.items():
+            group, name = key.split(".", 1)
+            params.setdefault(group, {})[name] = str(choice.value)
         mode: Mode = "fast" if self.mode.value == "fast" else "realtime"
         return {"type": "start", "scenario": str(self.scenario.value), "params": params, "mode": mode}
 
@@ -160,13 +191,17 @@ class ClientControls:
 
         for key, handle in self.params.items():
             handle.on_update(self._param_callback(key, handle))
+        for key, choice in self.choices.items():
+            choice.on_update(self._param_callback(key, choice))
 
-    def _param_callback(self, key: str, handle: viser.GuiSliderHandle[float]) -> Any:
+    def _param_callback(self, key: str, handle: Any) -> Any:
         def on_update(event: viser.GuiEvent[Any]) -> None:
             if event.client is None:  # our own sync from the snapshot
                 return
             self._touch(key)
-            self._send({"type": "set_params", "params": nested(key, float(handle.value))})
+            value = str(handle.value) if key in self.choices else slider_value(key, handle.value)
+            # the server validates it against PARAM_SPECS (a refused value changes nothing)
+            self._send({"type": "set_params", "params": nested(key, value)})
 
         return on_update
 
@@ -197,6 +232,11 @@ class ClientControls:
                 clipped = min(max(float(value), low), high)
                 if not math.isclose(clipped, handle.value, rel_tol=1e-9, abs_tol=1e-12):
                     assign_value(handle, clipped)
+        for key, choice in self.choices.items():
+            _set_disabled(choice, not state[key])
+            current = nested_value(snap["params"], key)
+            if current in choice.options and current != choice.value and not self._recently_edited(key):
+                assign_value(choice, current)
         if snap["scenario"] in self.scenario.options and not self._recently_edited("scenario"):
             assign_value(self.scenario, snap["scenario"])
 

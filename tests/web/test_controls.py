@@ -6,7 +6,7 @@ import pytest
 
 from flexarm_core import PARAM_SPECS
 from flexarm_core.lifecycle import Step, transition
-from web.controls import BUTTONS, PARAM_CONTROLS, enabled_controls, nested, nested_value
+from web.controls import BUTTONS, CHOICE_CONTROLS, PARAM_CONTROLS, enabled_controls, nested, nested_value
 from web.source import PHASES
 
 
@@ -26,7 +26,8 @@ def test_phase_table() -> None:
     fault = enabled_controls("fault", operator=True, backend="simulated")
     # a latched fault allows a reset, an e-stop and choosing the next run's settings, no run command
     assert {k for k, v in fault.items() if v} == {"reset", "estop", "scenario", "mode",
-                                                  *(c.key for c in PARAM_CONTROLS)}
+                                                  *(c.key for c in PARAM_CONTROLS),
+                                                  *(key for key, _ in CHOICE_CONTROLS)}
     hardware = enabled_controls("running", operator=True, backend="udp-bridge")
     assert not hardware["payload"] and hardware["stop"]
 
