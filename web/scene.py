@@ -25,6 +25,9 @@ BEAM_DIAMETER_M = 0.003  # carbon-fibre rod, Sec. IV-A
 BEAM_SEGMENTS = 32
 DISC_HEIGHT_M = 0.012
 HUB_RADIUS_M = 0.018
+GHOST_RADIUS_SCALE = 1.15
+GHOST_HEIGHT_M = DISC_HEIGHT_M / 2.0
+GHOST_Z_M = -DISC_HEIGHT_M / 2.0  # spans [-3H/4, -H/4]: its top face is inside the disc
 _BEAM_COLOUR = (40, 40, 40)
 
 
@@ -90,9 +93,11 @@ class RigScene:
             "/rig/beam", self._segments(0.0, 0.0), _BEAM_COLOUR, thickness=BEAM_DIAMETER_M
         )
         radius = TIP_DISC_DIAMETER_M / 2.0
+        # the reference ghost is wider and thinner than the disc, its top face inside the disc:
+        # at rest it shows as a blue ring round the disc, no two faces share a plane (no z-fight)
         self.ghost = scene.add_cylinder(
-            "/rig/reference_tip", radius=radius, height=DISC_HEIGHT_M, color=(90, 160, 255),
-            opacity=0.35, position=(length_m, 0.0, 0.0), cast_shadow=False,
+            "/rig/reference_tip", radius=GHOST_RADIUS_SCALE * radius, height=GHOST_HEIGHT_M, color=(90, 160, 255),
+            opacity=0.35, position=(length_m, 0.0, GHOST_Z_M), cast_shadow=False,
         )
         self.tip = scene.add_cylinder(
             "/rig/tip", radius=radius, height=DISC_HEIGHT_M, color=(225, 95, 40), position=(length_m, 0.0, 0.0)
@@ -111,5 +116,5 @@ class RigScene:
             self.hub.wxyz = yaw_wxyz(theta_m)
             self.beam.points = self._segments(theta_m, tip_angle)
             self.tip.position = (L * math.cos(tip_angle), L * math.sin(tip_angle), 0.0)
-            self.ghost.position = (L * math.cos(ref_angle), L * math.sin(ref_angle), 0.0)
+            self.ghost.position = (L * math.cos(ref_angle), L * math.sin(ref_angle), GHOST_Z_M)
         self.updates_sent += 1

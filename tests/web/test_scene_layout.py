@@ -1,0 +1,40 @@
+"""Issue 11, finding 6: the reference ghost and the tip disc never share a face at rest (they
+z-fought into radial stripes), and the ghost still follows the reference."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import pytest
+import viser
+
+from web.scene import DISC_HEIGHT_M, RigScene
+
+
+@pytest.fixture
+def scene() -> Iterator[RigScene]:
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield RigScene(server)
+    server.stop()
+
+
+def _z_span(centre_z: float, height: float) -> tuple[float, float]:
+    return centre_z - height / 2.0, centre_z + height / 2.0
+
+
+def test_ghost_and_disc_share_no_face_at_rest(scene: RigScene) -> None:
+    scene.update(0.7, 0.7, 0.7)  # at rest: tip on its reference
+    tip_low, tip_high = _z_span(scene.tip.position[2], scene.tip.height)
+    ghost_low, ghost_high = _z_span(scene.ghost.position[2], scene.ghost.height)
+    # no coplanar caps, and the ghost's top cap inside the disc (hidden but for the ring)
+    assert min(abs(a - b) for a in (tip_low, tip_high) for b in (ghost_low, ghost_high)) > DISC_HEIGHT_M / 10
+    assert tip_low < ghost_high < tip_high
+    assert scene.ghost.radius > scene.tip.radius * 1.05  # side walls apart: the ring is visible
+    assert scene.ghost.position[:2] == pytest.approx(scene.tip.position[:2])
+
+
+def test_ghost_follows_the_reference(scene: RigScene) -> None:
+    scene.update(0.0, 0.0, 0.5, exaggeration=1.0)
+    x, y, _ = scene.ghost.position
+    assert math.atan2(y, x) == pytest.approx(0.5)
