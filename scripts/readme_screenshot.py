@@ -19,6 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root: t
 
 from tests.server.serverproc import ServerProcess, free_port
 from web.browser import chromium_context
+from web.safety import ESTOP_LABEL
 from web.screenshot import CONNECTED_JS, shrink_png
 
 
@@ -34,7 +35,7 @@ def main() -> int:
             page = context.new_page()
             page.goto(server.browser_url(dport))
             page.wait_for_function(CONNECTED_JS, timeout=60_000)
-            page.get_by_role("button", name="Emergency stop", exact=True).wait_for(timeout=60_000)
+            page.get_by_role("button", name=ESTOP_LABEL, exact=True).wait_for(timeout=60_000)
             # payload-change with 40 moves: the picture (taken seconds after it is asked for, on a
             # software-rendering browser) catches the arm moving two times in three
             params = {"trajectory": {"moves": 40}}
@@ -45,7 +46,7 @@ def main() -> int:
             page.wait_for_function(
                 f"() => {{ const m = document.body.innerText.match(/t = (\\d+\\.\\d\\d) s/); "
                 f"return m && +m[1] >= {args.at}; }}",
-                timeout=30_000,
+                timeout=90_000,
             )
             page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
             page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")

@@ -15,6 +15,7 @@ from pathlib import Path
 from web.browser import chromium_context, wait_for
 from web.dashboard import start_dashboard
 from web.fake_source import FakeSource
+from web.safety import ESTOP_LABEL
 
 CONNECTED_JS = "() => !!(window.__viserTestpoints && window.__viserTestpoints.uplots && " \
     "Object.keys(window.__viserTestpoints.uplots).length >= 3)"
@@ -48,7 +49,7 @@ def take(path: Path, *, at_s: float = 0.72, width: int = 1600, height: int = 900
             page = context.new_page()
             page.goto(f"http://127.0.0.1:{handle.port}/")
             page.wait_for_function(CONNECTED_JS, timeout=60_000)
-            page.get_by_role("button", name="Emergency stop", exact=True).wait_for(timeout=60_000)
+            page.get_by_role("button", name=ESTOP_LABEL, exact=True).wait_for(timeout=60_000)
             handle.set_display(exaggeration=exaggeration)
             page.get_by_role("button", name="Start", exact=True).click()
             wait_for(lambda: source.snapshot()["t"] >= at_s - 0.005, timeout_s=30, what="the run to reach --at")
