@@ -228,6 +228,7 @@ ws.onerror = () => { window.results.ws = "refused"; };
 @pytest.mark.timeout(900)  # two page loads at up to BROWSER_MS each on a loaded machine
 def test_printed_dashboard_url_works_in_chromium_and_a_foreign_page_cannot_drive(served: LiveServer) -> None:
     from web.browser import chromium_available, chromium_context
+    from web.safety import ESTOP_LABEL
 
     if not chromium_available():
         pytest.skip("needs /usr/bin/chromium and playwright")
@@ -254,7 +255,7 @@ def test_printed_dashboard_url_works_in_chromium_and_a_foreign_page_cannot_drive
             assert "?token=" in plain.content()
             page = context.new_page()
             page.goto(served.app.state.access.url_with_token(f"http://127.0.0.1:{dport}/"), timeout=BROWSER_MS)
-            page.get_by_role("button", name="Emergency stop", exact=True).wait_for(timeout=BROWSER_MS)
+            page.get_by_role("button", name=ESTOP_LABEL, exact=True).wait_for(timeout=BROWSER_MS)
             assert "token=" not in page.url  # the secret does not stay in the address bar
             bad = context.new_page()  # another site, opened in the same browser (it has the session)
             bad.goto(f"http://localhost:{evil.server_address[1]}/", timeout=BROWSER_MS)
