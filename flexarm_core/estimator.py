@@ -101,6 +101,9 @@ class Omega0Estimator:
     def _reset(self) -> None:
         raise NotImplementedError
 
+    def _observe(self, theta_m: float, gamma_coup: float) -> None:
+        """Take every sample, identifying or not (a method's filters that must not restart); default none."""
+
     def _candidate(self, tau: float, theta_m: float, gamma_coup: float) -> tuple[float, bool]:
         """Take the sample at ``tau`` [s] since the restart; return (omega0^2 candidate, well conditioned)."""
         raise NotImplementedError
@@ -114,6 +117,7 @@ class Omega0Estimator:
         """Take the sample at time ``t`` (every sample, identifying or not); True on the sample it ends."""
         link = self.link
         link.step(theta_m, gamma_coup)
+        self._observe(theta_m, gamma_coup)
         if not self.running:
             return False
         tau = t - self.t_start

@@ -15,8 +15,9 @@ the issue, scaled to unit DC gain; the scale cancels in the regression)::
 ``mu`` per sample, started from a diffuse prior (so it is the exponentially
 weighted least-squares solution sum(mu^k phi y) / sum(mu^k phi^2)). Unlike the
 algebraic formula, the filter's initial conditions are not cancelled: the
-filters start at rest at the first sample's values and the transient of the
-unknown initial velocity decays like ``t e^(-lambda t)``.
+filters start at rest at the run's first sample and the transient of the
+unknown initial velocity decays like ``t e^(-lambda t)``. So they run on every
+sample and a re-identification restarts only the regression.
 
 F is discretised exactly for held inputs (:func:`flexarm_core.lowpass.zoh_coefficients`).
 ``(F xi)''`` jumps at each sample with the held input; the mean of its values
@@ -86,27 +87,34 @@ class SVFLeastSquaresEstimator(Omega0Estimator):
         self._lam_sq = params.svf_lambda**2
         self._two_lam = 2.0 * params.svf_lambda
         self._mu = params.forgetting
-        super().__init__(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time, band=band)
-
-    def _reset(self) -> None:
+        # The filters run on every sample from the run's first (they start at rest there); a
+        # re-identification restarts only the regression (_reset). Restarted at rest mid-motion, their
+        # transient from the unknown initial velocity biased every re-identification (payload change:
+        # 97 % of bench_trust's svf-ls runs ended failed).
         self._fx = LowPass2(self._F)
         self._fg = LowPass2(self._F)
         self._xi_prev = math.nan  # NaN: start the filters at rest at the first sample
+        self._y = self._phi = 0.0  # this sample's filtered target [rad/s^2] and regressor [rad]
+        super().__init__(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time, band=band)
+
+    def _reset(self) -> None:
         self.theta = 0.0  # omega0^2 estimate [rad^2/s^2]
         self.P = P_DIFFUSE
         self._peak_info = 0.0
 
-    def _candidate(self, tau: float, theta_m: float, gamma_coup: float) -> tuple[float, bool]:
+    def _observe(self, theta_m: float, gamma_coup: float) -> None:
         xi = theta_m - self.n_over_c * gamma_coup
         fx, fg = self._fx, self._fg
         if math.isnan(self._xi_prev):
             fx.y, fg.y, self._xi_prev = xi, gamma_coup, xi
-        y = svf_target(self._xi_prev, xi, fx.y, fx.dy, lam_sq=self._lam_sq, two_lam=self._two_lam)
-        phi = self.n_over_c * fg.y
+        self._y = svf_target(self._xi_prev, xi, fx.y, fx.dy, lam_sq=self._lam_sq, two_lam=self._two_lam)
+        self._phi = self.n_over_c * fg.y
         fx.advance(xi)
         fg.advance(gamma_coup)
         self._xi_prev = xi
-        self.theta, self.P = rls_update(self.theta, self.P, phi, y, self._mu)
+
+    def _candidate(self, tau: float, theta_m: float, gamma_coup: float) -> tuple[float, bool]:
+        self.theta, self.P = rls_update(self.theta, self.P, self._phi, self._y, self._mu)
         info = 1.0 / self.P
         self._peak_info = max(self._peak_info, info)
         return self.theta, info >= self.params.conditioning * self._peak_info

@@ -87,10 +87,11 @@ def test_payload_change_with_auto_reidentify_equals_single_runs() -> None:
     r = batch.runs
     # The paths were exercised: every adapting member re-identified after the change and ended on an
     # accepted omega0; at 5x noise the monitor fired more than once (spurious re-identifications,
-    # finding 2); the member without adaptation never re-identified.
+    # finding 2); the member without adaptation never re-identified. (3 before svf-ls kept its filters
+    # running across restarts: its failed re-identifications after the change had re-fired the monitor.)
     adapt = r["adapt"]
     assert (r["reidentifications"][adapt] >= 1).all()
-    assert r["reidentifications"].max() >= 3
+    assert r["reidentifications"].max() >= 2
     assert (r["reidentifications"][~adapt] == 0).all()
     assert (r["failed_identifications"] > 0).any()  # a refusal's reason is compared too
     assert {e["type"] for ev in batch.events for e in ev} >= {

@@ -83,15 +83,35 @@ def test_method_selects_the_class_and_judging_is_shared() -> None:
 
 
 def test_svf_ls_goes_through_the_same_acceptance() -> None:
-    """svf-ls at the heavy end of the tip-mass range (true 2.53 rad/s): today's main accepted 3.10 at Delta and,
-    with the relative rule "fits better than the omega0 in use (9)", 3.61 at the re-identification. The
-    SVF regression does not cancel the initial state of a window; the supervisor's fit projects it out, so it
-    refuses those values by the same rule as for the algebraic method, with the reason."""
+    """svf-ls at the heavy end of the tip-mass range (true 2.53 rad/s): an older main accepted 3.10 at Delta
+    and, with the relative rule "fits better than the omega0 in use (9)", 3.61 at the re-identification.
+    The first window (from rest) settles too slowly and is refused by the supervisor, with its reason. The
+    re-identification's 3.61 came from the SVF filters restarted at rest mid-motion (their initial-state
+    transient); the filters now run across restarts, so it is accepted, and within 2 %."""
     config = apply_overrides(Config(), {"plant.tip_mass": 1.0, "estimator.method": "svf-ls"})
     s = simulate(config, seed=0).summary
     for ident in s["identifications"]:
         if ident["accepted"]:
             # 2 %: issue 9's bound on an accepted estimate
             assert abs(ident["omega0_estimate"] / ident["simulation_only"]["omega0_true"] - 1.0) <= 0.02, ident
-    refused = [i for i in s["identifications"] if i["verdict"] == "worse_fit"]
-    assert refused and "least-squares fit of the link equation" in refused[0]["failure"], s["identifications"]
+    first, *later = s["identifications"]
+    assert first["verdict"] == "not_settled" and "did not settle" in first["failure"], first
+    assert any(i["accepted"] and i["reason"] == "residual" for i in later), s["identifications"]
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_svf_ls_reidentifies_after_a_payload_change(seed: int) -> None:
+    """bench_trust: with a payload change, 97 % of svf-ls runs ended on a failed identification: each
+    re-identification restarted the SVF filters at rest mid-motion, and their transient biased the
+    regression (refused as ill-conditioned, not settled, or off by 8 %). The filters now run across
+    restarts: the re-identification after the change is accepted, within 2 % of the new truth."""
+    config = apply_overrides(scenario_config("payload-change"), {
+        "estimator.method": "svf-ls", "run.duration": 6.0, "run.known_shadow_max": 0.0})  # fmt: skip
+    s = simulate(config, seed=seed).summary
+    change = config.payload.change_time
+    assert change is not None
+    after = [i for i in s["identifications"] if i["t_start"] >= change and i["accepted"]]
+    assert after, s["identifications"]
+    truth = after[0]["simulation_only"]["omega0_true"]
+    # 2 %: issue 9's bound on an accepted estimate
+    assert abs(after[0]["omega0_estimate"] / truth - 1.0) <= 0.02, after[0]
+    assert abs(s["omega0_final"] / truth - 1.0) <= 0.02

@@ -55,6 +55,9 @@ class BatchAlgebraic:
             a[mask] = 0.0
         self._first |= mask
 
+    def observe(self, theta_m: np.ndarray, gamma: np.ndarray) -> None:
+        """AlgebraicEstimator has no state between identifications (its formula cancels initial conditions)."""
+
     def candidate(self, tau: np.ndarray, theta_m: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Take the sample at ``tau`` [s] since each member's restart (B,); (omega0^2, well conditioned)."""
         xi = theta_m - self.n_over_c * gamma
@@ -101,27 +104,30 @@ class BatchSVF:
         self.P = np.full(size, P_DIFFUSE)
         self._peak = z.copy()
         self._first = np.ones(size, dtype=bool)
+        self._y, self._phi = z.copy(), z.copy()
 
     def restart(self, mask: np.ndarray) -> None:
-        """SVFLeastSquaresEstimator._reset for the members in ``mask``."""
-        for a in (self._fx, self._fxd, self._fg, self._fgd, self._xi_prev, self.theta, self._peak):
+        """SVFLeastSquaresEstimator._reset for the members in ``mask``: the regression only."""
+        for a in (self.theta, self._peak):
             a[mask] = 0.0
         self.P[mask] = P_DIFFUSE
-        self._first |= mask
 
-    def candidate(self, tau: np.ndarray, theta_m: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def observe(self, theta_m: np.ndarray, gamma: np.ndarray) -> None:
+        """SVFLeastSquaresEstimator._observe: the filters take every sample of every member."""
         xi = theta_m - self.n_over_c * gamma
         first = self._first
-        if first.any():  # start the filters at rest at the first sample since the restart
+        if first.any():  # start the filters at rest at the run's first sample
             self._fx, self._fg = np.where(first, xi, self._fx), np.where(first, gamma, self._fg)
             self._xi_prev = np.where(first, xi, self._xi_prev)
             first[:] = False
-        y = svf_target(self._xi_prev, xi, self._fx, self._fxd, lam_sq=self._lam_sq, two_lam=self._two_lam)
-        phi = self.n_over_c * self._fg
+        self._y = svf_target(self._xi_prev, xi, self._fx, self._fxd, lam_sq=self._lam_sq, two_lam=self._two_lam)
+        self._phi = self.n_over_c * self._fg
         self._fx, self._fxd = _lowpass(self._F, self._fx, self._fxd, xi)
         self._fg, self._fgd = _lowpass(self._F, self._fg, self._fgd, gamma)
         self._xi_prev = xi
-        self.theta, self.P = rls_update(self.theta, self.P, phi, y, self._mu)
+
+    def candidate(self, tau: np.ndarray, theta_m: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self.theta, self.P = rls_update(self.theta, self.P, self._phi, self._y, self._mu)
         info = 1.0 / self.P
         self._peak = np.maximum(self._peak, info)
         return self.theta, info >= self._conditioning * self._peak

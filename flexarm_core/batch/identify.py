@@ -65,6 +65,7 @@ class BatchIdentification:
             self._start(t, self.restart.copy())
             self.restart[:] = False
         judge.link_step(theta_m, gamma)
+        self.estimator.observe(theta_m, gamma)
         running = judge.running
         retuned = np.zeros_like(running)
         ended = retuned
