@@ -51,6 +51,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import sections  # bench/, this script's directory
+
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config
 from flexarm_core.params import tip_mass_from_omega0
 
@@ -220,19 +222,9 @@ def guess_table(rows: list[tuple[float, float, bool, float, float, float]]) -> l
 
 
 def write_section(path: Path, section: str, begin: str = BEGIN, end: str = END) -> None:
-    text = path.read_text() if path.exists() else ""
-    block = f"{begin}\n{section}\n{end}"
-    if begin in text and end in text:
-        head, _, rest = text.partition(begin)
-        _, _, tail = rest.partition(end)
-        text = head + block + tail
-    elif begin != BEGIN and END in text:  # the guess sweep goes right after the main section
-        head, _, tail = text.partition(END)
-        text = head + END + "\n\n" + block + tail
-    else:
-        title = "## First move against a known-omega0 loop (bench_first_move.py)"
-        text = text.rstrip("\n") + f"\n\n{title}\n\n" + block + "\n"
-    path.write_text(text)
+    """This bench's sections: the guess sweep goes right after the main section."""
+    sections.write_section(path, section, begin=begin, end=end, after=END if begin != BEGIN else None,
+                           title="## First move against a known-omega0 loop (bench_first_move.py)")
 
 
 def validate() -> None:

@@ -37,6 +37,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import sections  # bench/, this script's directory
+
 from flexarm_core import PARAM_SPECS, Config, apply_overrides, omega0_from_tip_mass, scenario_config, simulate
 
 METHODS = ("algebraic", "svf-ls")
@@ -167,16 +169,8 @@ def table(results: dict[Cell, list[dict[str, Any]]], n: int) -> list[str]:
 
 
 def write_section(path: Path, section: str) -> None:
-    """Replace the text between the markers in ``path`` (append it if absent); other sections stay."""
-    text = path.read_text() if path.exists() else ""
-    block = f"{BEGIN}\n{section}\n{END}"
-    if BEGIN in text and END in text:
-        head, _, rest = text.partition(BEGIN)
-        _, _, tail = rest.partition(END)
-        text = head + block + tail
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    path.write_text(text)
+    """Replace this bench's section of ``path`` (append it if absent); other sections stay."""
+    sections.write_section(path, section, begin=BEGIN, end=END)
 
 
 def main() -> None:

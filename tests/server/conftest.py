@@ -14,6 +14,7 @@ import pytest
 import uvicorn
 
 from server.api.app import create_app
+from server.lab import Lab
 from server.settings import Settings
 
 T = TypeVar("T")
@@ -58,6 +59,12 @@ class LiveServer:
         self.server.should_exit = True
         self.thread.join(30)
         self.sock.close()
+
+    @property
+    def lab(self) -> Lab:
+        """The app's lab, for tests that look behind the API."""
+        lab: Lab = self.app.state.lab
+        return lab
 
     def state(self) -> dict[str, Any]:
         response = self.client.get("/api/state")

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 from flexarm_core.backend import Measurement
-from server.lab import Lab
 from server.rt import messages as m
 from server.rt.faults import FaultPlan
 from server.rt.shared import RING_INDEX
@@ -35,15 +34,10 @@ def faulty(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     server.stop()
 
 
-def lab_of(live: LiveServer) -> Lab:
-    lab: Lab = live.app.state.lab
-    return lab
-
-
 def start_with(live: LiveServer, plan: FaultPlan, **body: Any) -> str:
     """Start a realtime run on the faulty arm (after clearing any earlier fault)."""
     assert live.client.post("/api/run/reset").status_code == 200
-    lab_of(live).backend_spec = m.BackendSpec(kind="faults", faults=plan)
+    live.lab.backend_spec = m.BackendSpec(kind="faults", faults=plan)
     response = live.client.post("/api/run/start", json={"duration_s": 60.0, **body})
     assert response.status_code == 200, response.text
     run_id: str = response.json()["run_id"]
@@ -58,7 +52,7 @@ def csv_columns(live: LiveServer, run_id: str) -> dict[str, np.ndarray]:
 
 def ring_lateness_us(live: LiveServer) -> np.ndarray:
     """Per-sample lateness [µs] of the newest run, from the loop's ring (not part of the record)."""
-    blocks = lab_of(live).engine.blocks
+    blocks = live.lab.engine.blocks
     serial = blocks.latest_row()
     assert serial is not None
     rows = blocks.rows_since(0)[0]

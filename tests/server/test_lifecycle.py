@@ -18,7 +18,6 @@ from typing import Any
 import httpx
 import pytest
 
-from server.lab import Lab
 from tests.server.conftest import LiveServer, settings_for, wait_for
 
 pytestmark = pytest.mark.slow
@@ -29,11 +28,6 @@ def life(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     server = LiveServer(settings_for(tmp_path_factory.mktemp("lifecycle"))).start()
     yield server
     server.stop()
-
-
-def lab_of(live: LiveServer) -> Lab:
-    lab: Lab = live.app.state.lab
-    return lab
 
 
 def back_to_idle(live: LiveServer) -> None:
@@ -51,7 +45,7 @@ def loop_children() -> list[Any]:
 
 
 def kill_loop(live: LiveServer) -> None:
-    pid = lab_of(live).engine.pid
+    pid = live.lab.engine.pid
     assert pid is not None
     os.kill(pid, signal.SIGKILL)
 
@@ -87,7 +81,7 @@ def test_concurrent_resets_after_the_loop_is_killed(life: LiveServer) -> None:
 
 def test_a_dead_loop_closes_its_record_and_start_stop_agree_with_the_state(life: LiveServer) -> None:
     back_to_idle(life)
-    lab = lab_of(life)
+    lab = life.lab
     run_id = life.client.post("/api/run/start", json={"duration_s": 120.0}).json()["run_id"]
     wait_for(lambda: life.state()["phase"] == "running", what="running")
     kill_loop(life)
@@ -201,7 +195,7 @@ def test_estop_is_accepted_in_every_phase_and_leaves_zero_volts(life: LiveServer
 
 def test_timing_describes_the_last_run_frozen_at_its_end(life: LiveServer) -> None:
     back_to_idle(life)
-    lab = lab_of(life)
+    lab = life.lab
     run_id = life.client.post("/api/run/start", json={"duration_s": 0.5}).json()["run_id"]
     life.wait_run_status(run_id, {"finished"})
     frozen = life.state()["timing"]
@@ -232,7 +226,7 @@ def test_dashboard_estop_does_not_queue_behind_a_start(life: LiveServer, monkeyp
         return simulate(config, **kw)
 
     monkeypatch.setattr(dashboard_source, "simulate", slow_simulate)
-    source = dashboard_source.LabDashboardSource(lab_of(life))
+    source = dashboard_source.LabDashboardSource(life.lab)
     try:
         params = source.snapshot()["params"]
         source.send({"type": "start", "scenario": "paper-exp1", "params": params, "mode": "realtime"})
@@ -246,7 +240,7 @@ def test_dashboard_estop_does_not_queue_behind_a_start(life: LiveServer, monkeyp
         order.append("estop acknowledged")
         assert state["voltage_written"] == 0.0 and "emergency stop" in state["fault_reason"]
         # how far the run got after the e-stop was sent, in loop periods (measured, not asserted)
-        ts = lab_of(life).run_config.run.sample_time
+        ts = life.lab.run_config.run.sample_time
         print(f"e-stop took effect {((state.get('t') or t_sent) - t_sent) / ts:.0f} periods after it was sent")
     finally:
         release.set()

@@ -13,7 +13,6 @@ from collections.abc import Iterator
 import pytest
 
 from server.dashboard_source import LabDashboardSource
-from server.lab import Lab
 from tests.server.conftest import LiveServer, settings_for, wait_for
 from web.panel import status_html
 from web.plots import readout_html
@@ -26,13 +25,8 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     server.stop()
 
 
-def _lab(live: LiveServer) -> Lab:
-    lab: Lab = live.app.state.lab
-    return lab
-
-
 def test_rest_fast_run_shows_its_own_labels(live: LiveServer) -> None:
-    source = LabDashboardSource(_lab(live))
+    source = LabDashboardSource(live.lab)
     try:
         response = live.client.post("/api/run/start", json={
             "scenario": "payload-change", "mode": "fast", "duration_s": 0.5,
@@ -57,7 +51,7 @@ def test_rest_fast_run_shows_its_own_labels(live: LiveServer) -> None:
 
 
 def test_dashboard_run_is_recorded_with_its_scenario_and_estop_reads_zero_volts(live: LiveServer) -> None:
-    lab = _lab(live)
+    lab = live.lab
     source = LabDashboardSource(lab)
     try:
         source.send({"type": "select_scenario", "scenario": "payload-change"})
