@@ -17,7 +17,6 @@ and reports the wall time and the peak RSS above the interpreter's RSS just befo
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -25,13 +24,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from flexarm_core import COLUMNS, apply_overrides, scenario_config  # noqa: E402
-from flexarm_core.params import config_to_nested  # noqa: E402
+from flexarm_core import COLUMNS  # noqa: E402
+from tests.server.synthetic_record import write_synthetic_record  # noqa: E402
 
 RUN_ID = "20240131T120000-0b0e0c"
 _CHILD = """
@@ -56,22 +53,6 @@ print(time.perf_counter() - t0, status("VmHWM") - before)
 """
 
 
-def write_record(run_dir: Path, rows: int, sample_time: float, block: int = 200_000) -> None:
-    run_dir.mkdir(parents=True)
-    config = apply_overrides(scenario_config("paper-exp1"), {"run.sample_time": sample_time})
-    meta = {"id": run_dir.name, "kind": "live", "status": "finished", "scenario": "paper-exp1",
-            "sample_time": sample_time, "columns": list(COLUMNS)}
-    for name, obj in (("metadata.json", meta), ("params.json", config_to_nested(config)), ("param_log.json", [])):
-        (run_dir / name).write_text(json.dumps(obj))
-    rng = np.random.default_rng(0)
-    with open(run_dir / "samples.f64", "wb") as fh:
-        for start in range(0, rows, block):
-            n = min(block, rows - start)
-            data = rng.standard_normal((n, len(COLUMNS)))
-            data[:, 0] = (start + np.arange(n)) * sample_time
-            fh.write(data.astype("<f8").tobytes())
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--hours", type=float, default=1.0)
@@ -83,7 +64,7 @@ def main() -> int:
     rows = round(args.hours * 3600 / args.sample_time)
     with tempfile.TemporaryDirectory(dir=args.dir) as scratch:
         run_dir = Path(scratch) / "runs" / RUN_ID
-        write_record(run_dir, rows, args.sample_time)
+        write_synthetic_record(run_dir, rows, sample_time=args.sample_time, block=200_000)
         size = (run_dir / "samples.f64").stat().st_size
         print(f"record: {rows} rows x {len(COLUMNS)} columns, {size / 1e6:.0f} MB of samples "
               f"({args.hours:g} h at Ts = {args.sample_time * 1e3:g} ms); load average {os.getloadavg()[0]:.1f}")

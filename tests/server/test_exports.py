@@ -15,14 +15,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from flexarm_core import COLUMNS, RunSession, apply_overrides, scenario_config, simulate
-from flexarm_core.params import config_to_nested
+from flexarm_core import RunSession, apply_overrides, scenario_config, simulate
 from server.records.export_mat import result_to_mat
 from server.records.export_mcap import result_to_mcap
 from server.records.reader import iter_rows
 from tests.server.conftest import wait_for
 from tests.server.exportcheck import TOPICS, check_mat_matches, check_signals_match, csv_columns, read_mcap
 from tests.server.serverproc import ServerProcess
+from tests.server.synthetic_record import write_synthetic_record
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -145,23 +145,6 @@ def test_reader_yields_whole_rows_and_ignores_a_partial_one(tmp_path: Path) -> N
     assert [c.shape for c in iter_rows(path, columns=11, chunk_rows=100)] == [(10, 11)]
     with pytest.raises(ValueError, match="chunk_rows"):
         list(iter_rows(path, columns=11, chunk_rows=0))
-
-
-def write_synthetic_record(run_dir: Path, rows: int, *, sample_time: float = 5e-4, block: int = 100_000) -> None:
-    """A finished-looking record of ``rows`` samples written straight to samples.f64 (no simulation)."""
-    run_dir.mkdir(parents=True)
-    config = apply_overrides(scenario_config("paper-exp1"), {"run.sample_time": sample_time})
-    meta = {"id": run_dir.name, "kind": "live", "status": "finished", "scenario": "paper-exp1",
-            "sample_time": sample_time, "columns": list(COLUMNS)}
-    for name, obj in (("metadata.json", meta), ("params.json", config_to_nested(config)), ("param_log.json", [])):
-        (run_dir / name).write_text(json.dumps(obj))
-    rng = np.random.default_rng(0)
-    with open(run_dir / "samples.f64", "wb") as fh:
-        for start in range(0, rows, block):
-            n = min(block, rows - start)
-            data = rng.standard_normal((n, len(COLUMNS)))
-            data[:, 0] = (start + np.arange(n)) * sample_time
-            fh.write(data.astype("<f8").tobytes())
 
 
 _PEAK = """
