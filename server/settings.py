@@ -49,7 +49,10 @@ class Settings(BaseSettings):
     rt_priority: int = Field(default=50, ge=0, le=99, description="SCHED_FIFO priority of the loop; 0 = normal")
     loop_cpu: int | None = Field(default=None, ge=0, description="pin the loop process to this CPU")
     watchdog_periods: int = Field(default=5, ge=1, le=1000, description="bad periods before the loop faults")
-    experiment_workers: int = Field(default=1, ge=1, le=64, description="processes for POST /api/experiments")
+    experiment_workers: int = Field(
+        default=1, ge=1, le=64,
+        description="jobs (experiments and sweeps) that run at once, each in its own process; the rest wait in order",
+    )
     job_max_samples: int = Field(
         default=25_000_000, ge=1,
         description="work budget of one job (POST /api/experiments, /api/sweeps): samples summed over its runs")
