@@ -10,7 +10,8 @@ from typing import Annotated, Any, Literal
 import annotated_types
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, WithJsonSchema
 
-from flexarm_core import PARAM_SPECS
+from flexarm_core import PARAM_SPECS, SCENARIOS
+from flexarm_core.supervisor import omega0_range
 from server.api.param_schema import PARAMS_REF, spec_schema
 
 #: checked by flexarm_core (ranges, feasibility); the schema shows every key with its range
@@ -33,14 +34,20 @@ def _spec_bounds(key: str) -> tuple[float, float]:
     return spec.low, spec.high
 
 
-# The widest omega0 = sqrt(c / (m L^2)) (eq 5) any configuration allows, from the ranges of
-# plant.stiffness, plant.tip_mass and plant.length; a sweep narrows it to its base
-# configuration's (flexarm_core.sweep.sweep_config says which range). Bounding each value
-# also keeps the width of a random range finite (numpy's uniform overflowed on +-1e308).
-_C, _M, _L = _spec_bounds("plant.stiffness"), _spec_bounds("plant.tip_mass"), _spec_bounds("plant.length")
-OMEGA0_MIN = math.sqrt(_C[0] / (_M[1] * _L[1] ** 2))
-OMEGA0_MAX = math.sqrt(_C[1] / (_M[0] * _L[0] ** 2))
+# The widest band of a sweep's true omega0 any configuration allows: omega0_range (the omega0 the
+# plant.tip_mass range gives, eq 5: the sweep's own check, flexarm_core.sweep.sweep_config) at the
+# ends of the plant.stiffness and plant.length ranges, its top capped at the Nyquist frequency
+# pi/Ts of the shortest run.sample_time (feasibility refuses an arm with omega0 Ts >= pi). The
+# schema shows this band (no configuration accepts a value outside it); a sweep is checked
+# against its current configuration's band, a 422 of type param_combination naming it.
+# Bounding each value also keeps the width of a random range finite (numpy's uniform overflowed
+# on +-1e308).
+_C, _L = _spec_bounds("plant.stiffness"), _spec_bounds("plant.length")
+OMEGA0_MIN = omega0_range(stiffness=_C[0], length=_L[1])[0]
+OMEGA0_MAX = min(omega0_range(stiffness=_C[1], length=_L[0])[1], math.pi / _spec_bounds("run.sample_time")[0])
 _GUESS = _spec_bounds("controller.omega0_initial")
+
+
 def _not_bool(value: Any) -> Any:
     # pydantic's lax mode reads true as 1; in JSON Schema a boolean is no number
     if isinstance(value, bool):
@@ -72,6 +79,8 @@ def whole(low: int, high: int) -> tuple[Any, ...]:
     return annotated_types.Ge(low), annotated_types.Le(high), BeforeValidator(_not_bool)
 
 
+#: a scenario's name (GET /api/scenarios lists them); checked by server.configs.build_config
+ScenarioName = Annotated[str, WithJsonSchema({"type": "string", "enum": list(SCENARIOS)})]
 #: a run's seed
 Seed = Annotated[int, *whole(0, MAX_SEED)]
 #: a boolean that is true or false in the JSON (not 1, "yes")
@@ -89,7 +98,8 @@ SweepNoise = in_range(0.0, None, "")
 class StartRequest(RequestModel):
     """``POST /api/run/start``; every field optional."""
 
-    scenario: str | None = Field(default=None, description="preset from GET /api/scenarios; default: current params")
+    scenario: ScenarioName | None = Field(default=None,
+                                          description="preset from GET /api/scenarios; default: current params")
     params: NestedParams | None = Field(default=None, description='overrides, e.g. {"plant": {"tip_mass": 0.03}}')
     mode: Literal["realtime", "fast"] = Field(default="realtime", description="paced to the wall clock, or ASAP")
     duration_s: Duration | None = Field(default=None, description="run length in s (run.duration)")
@@ -105,7 +115,8 @@ class PayloadRequest(RequestModel):
 class ExperimentSpec(RequestModel):
     """One headless run of ``POST /api/experiments``."""
 
-    scenario: str | None = None
+    scenario: ScenarioName | None = Field(default=None, description="preset from GET /api/scenarios; default: "
+                                                                    "the current params")
     params: NestedParams | None = None
     seed: Seed = Field(default=0)
     duration_s: Duration | None = None

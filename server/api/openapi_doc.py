@@ -11,6 +11,12 @@ FastAPI's generated document is completed where it cannot know the truth:
   413 where a body is read, 422 in this server's shape (each item names its ``field``), and
   the route's own (404, 409, 429, 503: declared at the route from :data:`ERRORS`).
 - the **parameter object** generated from ``PARAM_SPECS`` (:mod:`server.api.param_schema`).
+- the **refusals no schema can state**: where a body that fits its schema can still be a 422
+  (a whole configuration that cannot run, a budget over a sum of products, a sweep's omega0
+  band that follows the current parameters), the operation's 422 says which rule, with the
+  limits this server was started with, and lists the item ``type`` of those refusals in
+  :data:`REFUSALS` (a client, and the schemathesis run of the tests, can tell them from a
+  value the schema itself forbids).
 """
 
 from __future__ import annotations
@@ -20,8 +26,15 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
+from flexarm_core import Config
+from flexarm_core.supervisor import omega0_range
+from server.api.errors import PARAM_COMBINATION
 from server.api.param_schema import PARAMS_SCHEMA, params_schema
+from server.jobs.budget import BUDGET_EXCEEDED, SAMPLE_BYTES
 from server.settings import Settings
+
+#: the extension of a 422 response listing the item ``type`` s a schema-valid body can still get
+REFUSALS = "x-schema-valid-refusals"
 
 _MESSAGE = {"$ref": "#/components/schemas/ErrorMessage"}
 _FIELDS = {"$ref": "#/components/schemas/FieldErrors"}
@@ -60,7 +73,14 @@ _SCHEMAS: dict[str, dict[str, Any]] = {
                 "loc": {"type": "array", "items": {"anyOf": [{"type": "string"}, {"type": "integer"}]}},
                 "field": {"type": "string", "description": "the field or dotted parameter key"},
                 "msg": {"type": "string", "description": "starts with the field; says what is allowed"},
-                "type": {"type": "string"},
+                "type": {"type": "string", "description": (
+                    f"what kind of refusal: pydantic's (missing, too_long, ...) or param_error for a value its "
+                    f"schema forbids; {PARAM_COMBINATION} for values each allowed by the schema whose "
+                    f"combination is refused; {BUDGET_EXCEEDED} for a job over a budget (with budget, limit, "
+                    f"requested, unit)")},
+                "budget": {"type": "string", "description": "work or disk (type budget_exceeded)"},
+                "limit": {"type": "integer", "description": "the budget's limit, in unit"},
+                "requested": {"type": "integer", "description": "what the request needs, in unit"},
                 "allowed": {"anyOf": [{"type": "string"}, {"type": "null"}], "description": "a parameter's range"},
                 "unit": {"anyOf": [{"type": "string"}, {"type": "null"}]},
             },
@@ -116,7 +136,48 @@ def complete(document: dict[str, Any], settings: Settings) -> dict[str, Any]:
             if "422" in responses:
                 responses["422"] = _error("a field or parameter is invalid: each item names it and what is "
                                           "allowed; nothing changed", _FIELDS)
+    for (path, method), (kinds, rules) in _refusals(settings).items():
+        response = document["paths"][path][method]["responses"]["422"]
+        response["description"] += ". Also for a body its schema allows (no JSON Schema can say these): " + rules
+        response[REFUSALS] = list(kinds)
     return document
+
+
+def _refusals(settings: Settings) -> dict[tuple[str, str], tuple[tuple[str, ...], str]]:
+    """Per operation: the 422 item types a schema-valid body can get, and the rules behind them."""
+    from server.api.routers.sweeps import MAX_RUNS  # the routers import this module
+
+    default = Config().plant
+    low, high = omega0_range(stiffness=default.stiffness, length=default.length)
+
+    feasible = (f"{PARAM_COMBINATION} when parameters, each in its range, cannot run together "
+                "(flexarm_core.feasibility: controller.inner_pole above outer_pole, p Ts <= 1, the inner "
+                "controller's pole 4p - B > 0, the guessed and the arm's omega0 below the Nyquist frequency "
+                "pi/Ts, the simulated arm's friction sub-step, a stable discrete design); the item names the "
+                "parameter to change, the derived quantity and what is allowed")
+    work = (f"{BUDGET_EXCEEDED} (budget work) when the runs need more than {settings.job_max_samples:,} samples "
+            "in all (each run.duration / run.sample_time + 1; FLEXARM_JOB_MAX_SAMPLES)")
+    disk = (f"{BUDGET_EXCEEDED} (budget disk) when they would record more than {settings.job_max_disk_bytes:,} "
+            f"bytes ({SAMPLE_BYTES} per sample; FLEXARM_JOB_MAX_DISK_BYTES)")
+    both = (PARAM_COMBINATION, BUDGET_EXCEEDED)
+    return {
+        ("/api/params", "patch"): ((PARAM_COMBINATION,), feasible + " with the other current parameters; "
+                                   "during a run, also a key fixed for the run (run.*, trajectory.*, estimator.*, "
+                                   "controller.anti_windup, controller.omega0_initial, divergence.window)"),
+        ("/api/run/start", "post"): ((PARAM_COMBINATION,), feasible),
+        ("/api/run/payload", "post"): ((PARAM_COMBINATION,), feasible + ", here the new tip mass with the "
+                                       "current parameters"),
+        ("/api/experiments", "post"): (both, f"{feasible} (loc body[i]); {work}; {disk}"),
+        ("/api/sweeps", "post"): (both, (
+            f"{PARAM_COMBINATION} when a value does not fit the current parameters: each omega0 must lie in the "
+            "band the plant.tip_mass range gives at the current plant.stiffness c and plant.length L, "
+            "sqrt(c / (m L^2)) for m in that range "
+            f"([{low:.3g}, {high:.3g}] rad/s at the defaults; the schema shows the widest "
+            "band, over all c, L and run.sample_time), each noise_scale times sensors.torque_noise_std within that "
+            "key's range, each resulting configuration feasible (as POST /api/run/start), and a grid's "
+            f"product of list lengths and seeds at most {MAX_RUNS:,} runs; " + work.replace("the runs", "the runs "
+            "(each as long as the current parameters say)"))),
+    }
 
 
 def _integer_bounds(node: Any) -> None:

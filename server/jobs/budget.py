@@ -11,6 +11,8 @@ from typing import Any
 
 from flexarm_core import COLUMNS, Config
 
+#: the 422 item ``type`` of a request over a budget
+BUDGET_EXCEEDED = "budget_exceeded"
 #: bytes one recorded sample takes in ``samples.f64`` (a float64 per column)
 SAMPLE_BYTES = 8 * len(COLUMNS)
 
@@ -20,7 +22,7 @@ class BudgetError(ValueError):
 
     def __init__(self, *, budget: str, setting: str, unit: str, limit: int, requested: int, how: str) -> None:
         self.detail: dict[str, Any] = {
-            "loc": ["body"], "field": "body", "type": "budget_exceeded", "budget": budget,
+            "loc": ["body"], "field": "body", "type": BUDGET_EXCEEDED, "budget": budget,
             "limit": limit, "requested": requested, "unit": unit,
             "msg": f"body: over the {budget} budget: the request needs {requested:,} {unit} ({how}); "
                    f"the limit is {limit:,} {unit} (FLEXARM_{setting.upper()})",

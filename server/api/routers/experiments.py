@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
+from pydantic import Field
 
 from flexarm_core import ParamError
 from server.api.auth import OPERATOR
-from server.api.errors import LabDep, param_error
+from server.api.errors import LabDep, refusal, request_values
 from server.api.links import JOB_ACCEPTED_LINKS
 from server.api.models import ExperimentSpec
 from server.api.openapi_doc import QUEUE_FULL
@@ -23,21 +26,24 @@ MAX_EXPERIMENTS = 200
 
 @router.post("/experiments", status_code=202,
               responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}, **QUEUE_FULL})
-def experiments(specs: list[ExperimentSpec], request: Request, lab: LabDep) -> Response:
+def experiments(specs: Annotated[list[ExperimentSpec], Field(max_length=MAX_EXPERIMENTS)], request: Request,
+                lab: LabDep) -> Response:
     """Run each {scenario, params, seed, duration_s} headless (fast mode, simulated arm) as one job:
     202 with the job (``Location: /api/jobs/{id}``); its result is the list of summaries in order,
     each with the id of its run record. All are validated, and the job checked against the work
     budget (samples) and the disk budget (bytes recorded), before anything runs: a bad spec is a
-    422 naming its index and field, a job over a budget a 422 naming the budget and its limit."""
-    if len(specs) > MAX_EXPERIMENTS:
-        raise param_error(ParamError("body", f"at most {MAX_EXPERIMENTS} experiments per request, got {len(specs)}"))
+    422 naming its index and field, a job over a budget a 422 naming the budget and its limit.
+
+    What the schema cannot say (a 422 even for a body it allows): a spec whose parameters, each in
+    range, do not run together (type ``param_combination``, as for POST /api/run/start), and the
+    budgets, which bound a sum of products (type ``budget_exceeded``)."""
     configs = []
     for i, spec in enumerate(specs):
         try:
             configs.append(build_config(lab.config, scenario=spec.scenario, params=spec.params,
                                         duration_s=spec.duration_s))
         except ParamError as exc:
-            raise param_error(exc, where=f"body[{i}]") from None
+            raise refusal(exc, request_values(spec.params, duration_s=spec.duration_s), where=f"body[{i}]") from None
     try:
         check_experiments(configs, max_samples=lab.settings.job_max_samples,
                           max_disk_bytes=lab.settings.job_max_disk_bytes)

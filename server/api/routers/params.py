@@ -8,8 +8,9 @@ from fastapi import APIRouter, Body, Query, Response
 from pydantic import WithJsonSchema
 
 from flexarm_core import PARAM_SPECS, ParamError
+from flexarm_core.params import flatten
 from server.api.auth import OPERATOR
-from server.api.errors import LabDep, engine_error, param_error
+from server.api.errors import LabDep, engine_error, refusal
 from server.api.openapi_doc import COMMAND_ERRORS
 from server.api.param_schema import PARAMS_REF
 from server.lab import Scope
@@ -37,15 +38,21 @@ def patch_params(
     logged with their run time, and apply to that run only unless ``scope`` is ``default`` or
     ``both``; between runs they change the defaults. The header ``Flexarm-Applied-To`` says
     where they landed (``run``, ``default`` or both); the body shows those parameters. A bad key
-    or value is a 422 naming it and its range; nothing changes then."""
+    or value is a 422 naming it and its range; values each in range that cannot be used together
+    with the other parameters (the whole configuration's feasibility) or now (a key fixed during
+    a run) are a 422 of type ``param_combination``. Nothing changes then."""
+    try:
+        values = flatten(body)
+    except ParamError as exc:
+        raise refusal(exc, {}) from None
     try:
         result = lab.patch(body, scope=scope)
         response.headers["Flexarm-Applied-To"] = ",".join(result.applied_to)
         return result.params
     except ParamError as exc:
-        raise param_error(exc) from None
+        raise refusal(exc, values) from None
     except EngineError as exc:
-        raise engine_error(exc) from None
+        raise engine_error(exc, values) from None
 
 
 @router.get("/specs")

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 from fastapi import APIRouter
 
 from flexarm_core import ParamError, apply_overrides
 from server.api.auth import OPERATOR
-from server.api.errors import LabDep, engine_error, param_error
+from server.api.errors import LabDep, engine_error, refusal, request_values
 from server.api.links import RESET_LINKS, RUN_STARTED_LINKS
 from server.api.models import PayloadRequest, RunStarted, StartRequest
 from server.api.openapi_doc import COMMAND_ERRORS
@@ -21,23 +22,28 @@ router = APIRouter(prefix="/api/run", tags=["run"], dependencies=[OPERATOR], res
 @router.post("/start", response_model=RunStarted,
              responses={200: {"description": "the run started", "links": RUN_STARTED_LINKS}})
 def start(lab: LabDep, body: StartRequest | None = None) -> RunStarted:
-    """Start a run (defaults: current params, realtime, seed 0); 409 if one is running."""
+    """Start a run (defaults: current params, realtime, seed 0); 409 if one is running.
+
+    Each parameter has its range in the schema; a combination that cannot run (the controller's
+    discrete design unstable, a pole beyond the sample rate, ...) is a 422 of type
+    ``param_combination`` naming the parameters, the derived quantity and what is allowed."""
     body = body or StartRequest.model_validate({})
+    values = request_values(body.params, duration_s=body.duration_s)
     try:
         run_id = lab.start_run(scenario=body.scenario, params=body.params, mode=body.mode,
                                duration_s=body.duration_s, seed=body.seed)
     except ParamError as exc:
-        raise param_error(exc) from None
+        raise refusal(exc, values) from None
     except EngineError as exc:
-        raise engine_error(exc) from None
+        raise engine_error(exc, values) from None
     return RunStarted(run_id=run_id, mode=body.mode)
 
 
-def _command(lab: Lab, name: str, **kw: Any) -> dict[str, Any]:
+def _command(lab: Lab, name: str, values: Mapping[str, object] | None = None, **kw: Any) -> dict[str, Any]:
     try:
         ack = lab.command(name, **kw)
     except EngineError as exc:
-        raise engine_error(exc) from None
+        raise engine_error(exc, values) from None
     return {"ok": True, "t": ack.t, "state": lab.state()}
 
 
@@ -70,12 +76,15 @@ def reset(lab: LabDep) -> dict[str, Any]:
 
 @router.post("/payload")
 def payload(body: PayloadRequest, lab: LabDep) -> dict[str, Any]:
-    """Change the tip mass (kg) at the next sample; simulated arm only (409 on hardware)."""
+    """Change the tip mass (kg) at the next sample; simulated arm only (409 on hardware). A tip mass
+    in range that the current parameters cannot run with (the arm's omega0 at or above the Nyquist
+    frequency of run.sample_time, ...) is a 422 of type ``param_combination``."""
+    values = {"plant.tip_mass": body.tip_mass_kg}
     try:
-        apply_overrides(lab.config, {"plant.tip_mass": body.tip_mass_kg})
+        apply_overrides(lab.config, values)
     except ParamError as exc:
-        raise param_error(exc) from None
-    return _command(lab, "payload", tip_mass_kg=body.tip_mass_kg)
+        raise refusal(exc, values) from None
+    return _command(lab, "payload", values, tip_mass_kg=body.tip_mass_kg)
 
 
 @router.post("/reidentify")

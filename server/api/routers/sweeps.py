@@ -11,7 +11,7 @@ from pydantic import Field
 from flexarm_core import PARAM_SPECS, Config, ParamError
 from flexarm_core.sweep import SweepPoint, grid_points, random_points, sweep_config
 from server.api.auth import OPERATOR
-from server.api.errors import LabDep, param_error
+from server.api.errors import PARAM_COMBINATION, LabDep, param_error
 from server.api.links import JOB_ACCEPTED_LINKS
 from server.api.models import Flag, RequestModel, SweepGuess, SweepNoise, SweepOmega0, whole
 from server.api.openapi_doc import QUEUE_FULL
@@ -39,6 +39,11 @@ class SweepRequest(RequestModel):
 
 def _points(body: SweepRequest, base: Config) -> list[SweepPoint]:
     """The runs of ``body``, after checking every value they can take (ParamError names it).
+
+    Every field has passed its schema, so what is refused here is a combination: a grid whose
+    product of list lengths and seeds is over :data:`MAX_RUNS`, or a value with the current
+    parameters (the omega0 band of plant.stiffness and plant.length, the noise against the
+    range of sensors.torque_noise_std, the feasibility of each resulting configuration).
 
     The check runs on the grid of distinct values (for ``random``: the ends of each range,
     which bound every draw) before anything is drawn, so a range like +-1e308 is a 422, not
@@ -81,7 +86,7 @@ def sweeps(body: SweepRequest, request: Request, lab: LabDep) -> Response:
     try:
         points = _points(body, base)
     except ParamError as exc:
-        raise param_error(exc, where="body") from None
+        raise param_error(exc, where="body", kind=PARAM_COMBINATION) from None
     try:
         check_sweep(len(points), base, max_samples=lab.settings.job_max_samples)
     except BudgetError as exc:
