@@ -16,10 +16,18 @@ only in the record:
   the record's value unless the pump lags by more than ``HOLD_S``).
 - ``/flexarm/identifications``: a window once it has ended (its update, its failure, the next
   window, the run's end).
-- ``/flexarm/events``: ``identification_start``, ``identification_failed``, ``omega0_update``
-  (with the controller's coefficients) and ``run_end``. Parameter and payload changes, residual
-  mismatches and emergency stops are in the record and its MCAP only (the loop reports them
-  in the run's summary).
+- ``/flexarm/events``, in the MCAP's schema: ``identification_start``, ``identification_failed``,
+  ``omega0_update`` (with the controller's coefficients, after the run's pole changes),
+  ``param_change`` (each entry of the record's param_log.json, which the lab writes when a
+  change reaches the loop, with its run time), ``payload_change`` (simulated arm: seen as a
+  change of the true omega0 between two looks, at the first sample with the new one, so up to
+  one tick late; ``tip_mass`` = c / (omega0_true^2 L^2); ``reason`` ``scheduled`` for the run's
+  payload.change_time, else ``command``; a PATCH of plant.tip_mass is its ``param_change`` only,
+  as in the record) and ``run_end`` (``status`` and
+  ``fault_reason``: a fault or an emergency stop ends the run there). Residual mismatches (the
+  ratio) and the emergency stop's own event are in the record and its MCAP only (the loop
+  reports them in the run's summary); live, a residual re-identification shows as its
+  ``identification_start`` with reason ``residual``.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ from flexarm_core.gpi import inner_gains, outer_gains, transfer_functions
 from server.jsonsafe import json_safe
 from server.lab import Lab
 from server.live.protocol import Channel
+from server.records.atomic import read_json
 from server.records.export_mcap import SignalEncoder, channel_schemas
 
 SIGNALS, EVENTS, IDENTIFICATIONS = "/flexarm/signals", "/flexarm/events", "/flexarm/identifications"
@@ -65,6 +74,11 @@ def _ns(t: float) -> int:
     return round(t * 1e9)  # as the MCAP export: half to even
 
 
+def _same_mass(a: float, b: float) -> bool:
+    # 1e-9 relative: far above the rounding of c / (omega0^2 L^2) (~1e-15), far below any real payload
+    return abs(a - b) <= 1e-9 * abs(b)
+
+
 def _json(obj: dict[str, Any]) -> bytes:
     return json.dumps(json_safe(obj)).encode()
 
@@ -87,6 +101,13 @@ class LabSampler:
         self._failed_at: dict[int, float] = {}  # live, a failure is seen at a tick (the record has its time)
         self._windows_ended = 0  # windows published on the identifications channel
         self._run_ended = False
+        self._params_sent: set[str] = set()  # param_log.json entries published (as JSON text)
+        self._payloads: list[tuple[float, float, float]] = []  # payload changes published: (t before, t, tip mass)
+        self._param_log_stamp: tuple[int, int] | None = None  # (mtime ns, size) of param_log.json last read
+        self._tip_mass: float | None = None  # the simulated arm's tip mass at the last look [kg]
+        self._look_t: float | None = None  # the sample time of the last look [s]
+        self._param_log: list[dict[str, Any]] = []  # the open record's param_log.json as last read
+        self._mass_changes: list[tuple[float, float, float, float]] = []  # (seen at, t before, t, tip mass)
 
     def poll(self) -> list[LiveMessage]:
         """Messages for everything new since the last call (empty before the first run)."""
@@ -107,7 +128,10 @@ class LabSampler:
         if t != self._last_t:
             self._held.append((now, latest))
             self._last_t = t
+            self._observe_payload(latest)
         windows = list(self.lab.identifications)  # replaced, never mutated, by the pump
+        self._payload_events(out, now=now, run_over=ended is not None)
+        self._param_events(serial, out)
         self._window_events(windows, t, out)
         while self._held and (ended is not None or now - self._held[0][0] >= self.hold_s):
             out.append(self._signal(self._held.popleft()[1], windows))
@@ -147,6 +171,80 @@ class LabSampler:
                 self._failed_at[k] = t
                 out.append(LiveMessage(EVENTS, _ns(t), _json(
                     {"t": t, "type": "identification_failed", "reason": w["failure"]})))
+
+    def _observe_payload(self, latest: dict[str, float]) -> None:
+        """Note a change of the simulated arm's tip mass (from its true omega0) since the last look.
+
+        A stiffness or length change alone moves omega0, not the mass: no change. Whether it was
+        a payload change or a PATCH of plant.tip_mass (a ``param_change`` of its own, as in the
+        record) is decided ``hold_s`` later, once the lab has logged such a PATCH."""
+        w, t = latest["omega0_true"], latest["t"]
+        before_t, self._look_t = self._look_t, t
+        if not math.isfinite(w) or w <= 0.0:  # a real arm: no true omega0
+            return
+        plant = self.lab.run_config.plant
+        tip_mass = plant.stiffness / (w * w * plant.length * plant.length)  # eq 5 solved for m
+        before, self._tip_mass = self._tip_mass, tip_mass
+        if before is not None and not _same_mass(tip_mass, before) and before_t is not None:
+            self._mass_changes.append((time.monotonic(), before_t, t, tip_mass))
+
+    def _payload_events(self, out: list[LiveMessage], *, now: float, run_over: bool) -> None:
+        """A ``payload_change`` for each held mass change that no logged PATCH of plant.tip_mass explains."""
+        while self._mass_changes and (run_over or now - self._mass_changes[0][0] >= self.hold_s):
+            _, after, t, tip_mass = self._mass_changes.pop(0)
+            patched = any(after < float(entry["t"]) <= t and _same_mass(float(value), tip_mass)
+                          for entry in self._param_log
+                          for key, value in (entry.get("changes") or {}).items() if key == "plant.tip_mass")
+            if patched:
+                continue
+            self._payloads.append((after, t, tip_mass))
+            payload = self.lab.run_config.payload  # the change the run has scheduled, if any (session.py)
+            due = payload.change_time
+            scheduled = due is not None and after < due - 1e-9 <= t and _same_mass(payload.new_tip_mass, tip_mass)
+            out.append(LiveMessage(EVENTS, _ns(t), _json({"t": t, "type": "payload_change", "tip_mass": tip_mass,
+                                                          "reason": "scheduled" if scheduled else "command"})))
+
+    def _param_events(self, serial: int, out: list[LiveMessage]) -> None:
+        """A ``param_change`` for each new entry of the open record's param_log.json (read when it changed).
+
+        Only while the record is open: the lab logs there each PATCH that reached the loop; at the
+        run's end the loop's own log replaces it, which also lists payload changes (published here
+        as ``payload_change``, as the record's MCAP does)."""
+        run_id = self.lab.recorder.run_id_of(serial)
+        if run_id is None or not self.lab.recorder.is_open(run_id):
+            return
+        path = self.lab.store.runs_dir / run_id / "param_log.json"
+        try:
+            stat = path.stat()
+        except OSError:
+            return
+        stamp = (stat.st_mtime_ns, stat.st_size)
+        if stamp == self._param_log_stamp:
+            return
+        try:
+            entries = read_json(path)
+        except (OSError, ValueError):  # replaced atomically, so only a vanished record; the next tick retries
+            return
+        self._param_log_stamp = stamp
+        self._param_log = entries
+        for entry in entries:
+            key = json.dumps(entry, sort_keys=True)
+            if key in self._params_sent or self._repeats_payload(entry):
+                continue
+            self._params_sent.add(key)
+            out.append(LiveMessage(EVENTS, _ns(float(entry["t"])), _json(
+                {"t": entry["t"], "type": "param_change", "changes": entry.get("changes", {}),
+                 "reason": entry.get("reason")})))
+
+    def _repeats_payload(self, entry: dict[str, Any]) -> bool:
+        """An entry of the loop's own log (it may replace the lab's as the run closes) that only repeats a
+        published ``payload_change`` (the record's MCAP drops those too, export_source.py)."""
+        changes = entry.get("changes") or {}
+        if set(changes) != {"plant.tip_mass"}:
+            return False
+        t = float(entry["t"])
+        return any(after < t <= seen and _same_mass(float(changes["plant.tip_mass"]), m)
+                   for after, seen, m in self._payloads)
 
     def _controller(self, omega0: float) -> dict[str, Any]:
         """The controller after a retune to ``omega0``, for the run's poles (as the MCAP's events)."""

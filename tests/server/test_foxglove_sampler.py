@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
@@ -25,7 +26,8 @@ class ScriptedLab:
         self.engine = SimpleNamespace(latest=lambda: self.sample)
         self.recorder = SimpleNamespace(run_id_of=lambda serial: "run-1" if serial == 1 else None,
                                         is_open=lambda run_id: not self.closed)
-        self.store = SimpleNamespace(metadata=lambda run_id: {"status": "finished", "fault_reason": None})
+        self.store = SimpleNamespace(metadata=lambda run_id: {"status": "finished", "fault_reason": None},
+                                     runs_dir=Path("/nonexistent-flexarm-runs"))  # no param_log.json: no changes
 
     def at(self, t: float, *, estimate: float = math.nan) -> None:
         self.sample = {"serial": 1.0, **{name: 0.25 for name in COLUMNS}, "t": t, "omega0_estimate": estimate}
