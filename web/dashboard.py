@@ -263,13 +263,14 @@ class Dashboard:
             if request is not None:
                 view.set(exaggeration=request[0], window_s=request[1])
             view.read_settings()
+            live = view.tick_scope(snap)  # a paused scope keeps its plots' data as drawn
             pose = (snap["theta_m"], snap["theta_t"], snap["theta_t_ref"], view.exaggeration)
             if pose != view.last_pose:
                 view.last_pose = pose
                 view.scene.update(*pose[:3], exaggeration=pose[3])
                 self.stats.scene_updates += 1
             plot_key = (*content_key, view.window_s)
-            if plot_key != view.last_plot_key and plot_frame:
+            if plot_key != view.last_plot_key and plot_frame and live:
                 view.last_plot_key = plot_key
                 if view.window_s not in windows:
                     windows[view.window_s] = self.buffer.window(view.window_s)

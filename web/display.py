@@ -18,6 +18,8 @@ import viser
 from web.controls import assign_value
 from web.plots import DEFAULT_WINDOW_S, MAX_RETAINED_S, Plots
 from web.scene import RigScene
+from web.scope_panel import ScopePanel
+from web.source import Snapshot
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,7 @@ class ClientView:
     exaggeration_slider: viser.GuiSliderHandle[float]
     window_slider: viser.GuiSliderHandle[float]
     scene: RigScene
+    scope: ScopePanel
     exaggeration: float = EXAGGERATION.default
     window_s: float = WINDOW_S.default
     last_pose: tuple[float, ...] = ()
@@ -74,14 +77,15 @@ class ClientView:
         gui = client.gui
         panel = gui.add_panel()
         with panel.add_tab("Plots", viser.Icon.CHART_LINE):
-            plots = Plots(gui)
+            plots = Plots(gui, sync_key=f"flexarm-plots-{client.client_id}")  # this browser's zoom only
+            scope = ScopePanel(client, plots)
             with gui.add_folder("Display (this browser)"):
                 sliders = [gui.add_slider(s.label, s.low, s.high, s.step, value, hint=s.hint)
                            for s, value in ((EXAGGERATION, exaggeration), (WINDOW_S, window_s))]
         panel.dock_right()
         panel.set_width(560)
         return cls(plots=plots, exaggeration_slider=sliders[0], window_slider=sliders[1], scene=RigScene(client),
-                   exaggeration=exaggeration, window_s=window_s)
+                   scope=scope, exaggeration=exaggeration, window_s=window_s)
 
     def read_settings(self) -> None:
         """Take the sliders' values (frame thread); a bad one is replaced in the page too."""
@@ -92,6 +96,13 @@ class ClientView:
             if not (isinstance(raw, int | float) and raw == value):
                 assign_value(slider, value)
             setattr(self, name, value)
+
+    def tick_scope(self, snap: Snapshot) -> bool:
+        """Run this browser's scope actions (frame thread); True while its plots may take new
+        data (not paused). A resume draws the live window at the next plot frame."""
+        if self.scope.tick(snap):
+            self.last_plot_key = ()
+        return not self.scope.paused
 
     def set(self, *, exaggeration: float | None = None, window_s: float | None = None) -> None:
         """Set this browser's settings (frame thread; values already checked)."""

@@ -20,6 +20,7 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from web.scope import PLOT_UNITS, shown_signals
 from web.source import TELEMETRY_COLUMNS, FloatArray, Snapshot
 
 VOLTAGE_LIMIT_V = 10.0  # Sec. IV-A: the amplifier accepts [-10, 10] V
@@ -154,72 +155,144 @@ _AXES: tuple[uplot.Axis, ...] = ({"label": "t (s)"}, {"size": 52})
 
 
 class Plots:
-    """Three uPlot panels plus a live readout, in the current GUI container."""
+    """Three uPlot panels (a fourth, Γcoup, when picked) plus a live readout, in the current
+    GUI container.
 
-    def __init__(self, gui: viser.GuiApi) -> None:
+    The panels share uPlot's cursor sync under ``sync_key`` (each browser its own): one cursor
+    across them, so every legend reads its values at the same time (the cursor readout), and
+    a drag-zoom in one zooms all. ``picked`` optional signals (:data:`web.scope.PICKABLE`) and
+    fixed ``y_ranges`` are this browser's scope settings; :attr:`columns` is what was last
+    drawn (the samples on screen, for the exports).
+    """
+
+    def __init__(self, gui: viser.GuiApi, *, sync_key: str = "flexarm-plots") -> None:
         self.readout = gui.add_html("")
         def zeros(n: int) -> tuple[FloatArray, ...]:
             return tuple(np.zeros(2) for _ in range(n))
 
         self._omega_top = 25.0
+        self.picked: frozenset[str] = frozenset()
+        self.y_ranges: dict[str, tuple[float, float] | None] = dict.fromkeys(PLOT_UNITS)
+        self.columns: dict[str, FloatArray] = {}
+        self.shown: Snapshot | None = None  # the snapshot the drawn data came with
+        self._last: tuple[Snapshot, Mapping[str, FloatArray], Mapping[str, FloatArray] | None] | None = None
+        cursor: uplot.Cursor = {"sync": {"key": sync_key, "scales": ("x", None)}}
         self.omega0 = gui.add_uplot(
             zeros(6),
             (_X, _series("estimate", "#1971c2", width=2), _series("used", "#e8590c"),
              _series("true", "#2f9e44", dash=(6, 4)), _series("initial", "#868e96", dash=(2, 3)),
              _series("update", "#c2255c", width=1, dash=(4, 4))),
             title="ω0 (rad/s): estimate vs true (Fig. 4)",
-            scales={"x": {"time": False}, "y": {"range": (0.0, self._omega_top)}},
-            axes=_AXES, height=PLOT_HEIGHT_PX,
+            scales=self._scales("omega0"), axes=_AXES, height=PLOT_HEIGHT_PX, cursor=cursor,
         )
         self.tip = gui.add_uplot(
-            zeros(4),
-            (_X, _series("θt* ref", "#495057", dash=(6, 4)), _series("θt tip", "#1971c2", width=2),
-             _series("θt fixed ω0", "#e03131", width=1)),
-            title="tip vs reference (rad) (Figs 5, 6)",
-            scales={"x": {"time": False}}, axes=_AXES, height=PLOT_HEIGHT_PX,
+            zeros(6), self._tip_series(), title="tip vs reference (rad) (Figs 5, 6)",
+            scales=self._scales("tip"), axes=_AXES, height=PLOT_HEIGHT_PX, cursor=cursor,
         )
         self.voltage = gui.add_uplot(
             zeros(4),
             (_X, _series("u", "#7048e8", width=1.5), _series("+10 V", "#e03131", dash=(3, 3)),
              _series("−10 V", "#e03131", dash=(3, 3))),
             title="motor voltage (V) (Fig. 7)",
-            scales={"x": {"time": False}, "y": {"range": (-12.0, 12.0)}}, axes=_AXES, height=PLOT_HEIGHT_PX,
+            scales=self._scales("voltage"), axes=_AXES, height=PLOT_HEIGHT_PX, cursor=cursor,
+        )
+        self.gamma = gui.add_uplot(
+            zeros(2), (_X, _series("Γcoup", "#0c8599", width=1.5)), title="coupling torque Γcoup (N m)",
+            scales=self._scales("gamma"), axes=_AXES, height=PLOT_HEIGHT_PX, cursor=cursor, visible=False,
         )
         self.updates_sent = 0
+
+    def _scales(self, plot: str) -> dict[str, uplot.Scale]:
+        """``plot``'s scales: the x axis is uPlot's (zoomable); y is the fixed range if one is
+        set, else ω0 0..top, the voltage ±12 V, the tip and Γcoup uPlot's auto range."""
+        fixed = self.y_ranges[plot]
+        auto = {"omega0": (0.0, self._omega_top), "voltage": (-12.0, 12.0)}.get(plot)
+        y = fixed if fixed is not None else auto
+        if y is None:
+            return {"x": {"time": False}}
+        return {"x": {"time": False}, "y": {"range": y}}
+
+    def _tip_series(self) -> tuple[uplot.Series, ...]:
+        theta_m = _series("θm motor", "#f08c00", width=1)
+        theta_m_ref = _series("θm* ref", "#f08c00", width=1, dash=(2, 3))
+        theta_m["show"], theta_m_ref["show"] = "theta_m" in self.picked, "theta_m_ref" in self.picked
+        return (_X, _series("θt* ref", "#495057", dash=(6, 4)), _series("θt tip", "#1971c2", width=2),
+                _series("θt fixed ω0", "#e03131", width=1), theta_m, theta_m_ref)
+
+    # -- scope settings (dashboard thread) ----------------------------------------------
+    def set_picked(self, picked: frozenset[str]) -> None:
+        """Show the ``picked`` optional signals (keys of :data:`web.scope.PICKABLE`) and redraw."""
+        shown_signals(picked)  # ValueError for a key that is not pickable
+        if picked == self.picked:
+            return
+        self.picked = picked
+        self.tip.series = self._tip_series()
+        if self.gamma.visible != ("gamma_coup" in picked):
+            self.gamma.visible = "gamma_coup" in picked
+        self.redraw()
+
+    def set_y_ranges(self, ranges: Mapping[str, tuple[float, float] | None]) -> None:
+        """Fixed (min, max) or auto (None) y range per plot key (already checked)."""
+        handles = {"omega0": self.omega0, "tip": self.tip, "voltage": self.voltage, "gamma": self.gamma}
+        for plot, rng in ranges.items():
+            if self.y_ranges[plot] != rng:
+                self.y_ranges[plot] = rng
+                handles[plot].scales = self._scales(plot)
+
+    def redraw(self) -> None:
+        """Draw the last data again (a setting changed; also while the scope is paused)."""
+        if self._last is not None:
+            self._draw(*self._last)
 
     def update(
         self, snapshot: Snapshot, data: Mapping[str, FloatArray], comparison: Mapping[str, FloatArray] | None
     ) -> None:
         """Assign the windowed ``data`` (from :meth:`TelemetryBuffer.window`) to all plots."""
-        t = data["t"]
-        if len(t) < 2:
+        if len(data["t"]) < 2:
             return
+        self._last = (snapshot, data, comparison)
+        self._draw(snapshot, data, comparison)
+
+    def _draw(
+        self, snapshot: Snapshot, data: Mapping[str, FloatArray], comparison: Mapping[str, FloatArray] | None
+    ) -> None:
+        t = data["t"]
         top = omega0_axis_max(snapshot)
         if top != self._omega_top:
             self._omega_top = top
-            self.omega0.scales = {"x": {"time": False}, "y": {"range": (0.0, top)}}
+            if self.y_ranges["omega0"] is None:
+                self.omega0.scales = self._scales("omega0")
         nan = np.full(len(t), np.nan)
-        estimate = np.clip(data["omega0_estimate"], 0.0, top)
-        true = np.clip(data.get("omega0_true", nan), 0.0, top)
         run = snapshot["run"]
         omega0_initial = run["omega0_initial"] if run is not None else snapshot["omega0_initial"]
         initial = np.full(len(t), omega0_initial)
-        used = np.clip(data.get("omega0_used", initial), 0.0, top)
+        # no comparison run: nothing drawn (not a copy of another curve)
+        fixed = np.interp(t, comparison["t"], comparison["theta_t"], left=np.nan, right=np.nan) if comparison else nan
+        columns = {"t": t, "omega0_estimate": data["omega0_estimate"],
+                   "omega0_used": data.get("omega0_used", initial), "omega0_true": data.get("omega0_true", nan),
+                   "omega0_initial": initial, "theta_t_ref": data["theta_t_ref"], "theta_t": data["theta_t"],
+                   "theta_t_fixed": fixed, "theta_m": data.get("theta_m", nan),
+                   "theta_m_ref": data.get("theta_m_ref", nan), "u": data["u"],
+                   "gamma_coup": data.get("gamma_coup", nan)}
+        self.columns, self.shown = columns, snapshot
+        estimate, used, true = (np.clip(columns[k], 0.0, top)
+                                for k in ("omega0_estimate", "omega0_used", "omega0_true"))
         adapts = run is not None and run["adapt"]  # a fixed-omega0 run never updates its controller
         instants = [i["t_update"] for i in snapshot["identifications"]
                     if i["t_update"] is not None and adapts]
         x, (est_i, used_i, true_i, init_i), marker = with_markers(
             t, (estimate, used, true, initial), instants, top=top
         )
-        # no comparison run: nothing drawn (not a copy of another curve)
-        fixed = np.interp(t, comparison["t"], comparison["theta_t"], left=np.nan, right=np.nan) if comparison else nan
         limit = np.full(len(t), VOLTAGE_LIMIT_V)
         omega_data: tuple[Any, ...] = (x, with_gaps(est_i), with_gaps(used_i), with_gaps(true_i),
                                        with_gaps(init_i), with_gaps(marker))
         assign_plot_data(self.omega0, omega_data)
-        tip_data: tuple[Any, ...] = (t, with_gaps(data["theta_t_ref"]), with_gaps(data["theta_t"]), with_gaps(fixed))
+        tip_data: tuple[Any, ...] = (t, *(with_gaps(columns[k]) for k in
+                                          ("theta_t_ref", "theta_t", "theta_t_fixed", "theta_m", "theta_m_ref")))
         assign_plot_data(self.tip, tip_data)
         self.voltage.data = (t, data["u"], limit, -limit)
+        if "gamma_coup" in self.picked:
+            assign_plot_data(self.gamma, (t, with_gaps(columns["gamma_coup"])))
         self.updates_sent += 1
 
     def update_readout(self, snapshot: Snapshot) -> None:

@@ -35,6 +35,8 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
     "omega0_estimate",  # rad/s, estimator output; NaN while not ready
     "omega0_used",  # rad/s, the value the controller is tuned with
     "omega0_true",  # rad/s, the plant's true omega0; NaN on hardware
+    "theta_m_ref",  # rad, motor reference theta_m* (eq 23), link side
+    "gamma_coup",  # N m, coupling torque measured by the strain gauges
 )
 
 
