@@ -96,14 +96,9 @@ def parse_y_range(text: str, *, plot: str) -> tuple[float, float] | None:
     return low, high
 
 
-def format_span(span: tuple[float, float]) -> str:
-    """The shown-time field's text for ``span`` (s): ``"1.2500 – 3.5000"``."""
-    return f"{span[0]:.4f} – {span[1]:.4f}"
-
-
 def parse_span(text: str) -> tuple[float, float] | None:
-    """The shown time span (s) the browser reported in :func:`format_span`'s form; None if the
-    text is not one (nothing reported yet)."""
+    """The shown time span (s) as the browser reports it, ``"min – max"`` (JavaScript's
+    shortest round-trip numbers, so exact); None if the text is not one (nothing reported yet)."""
     parts = text.replace("–", ",").split(",")
     if len(parts) != 2:
         return None
@@ -117,15 +112,12 @@ def parse_span(text: str) -> tuple[float, float] | None:
 
 
 def visible(columns: Mapping[str, FloatArray], span: tuple[float, float] | None) -> dict[str, FloatArray]:
-    """The samples of ``columns`` whose ``t`` lies in ``span`` (closed; all when None).
-
-    The span the browser reports is rounded to 0.1 ms (:func:`format_span`), so an edge sample
-    within half of that counts as inside."""
+    """The samples of ``columns`` whose ``t`` lies in ``span`` (closed; all when None), as
+    uPlot draws them: a sample at the edge of the x scale is on screen."""
     t = columns["t"]
     if span is None:
         return {k: np.asarray(v) for k, v in columns.items()}
-    slack = 0.5e-4  # half the 4-decimal rounding of format_span, s
-    inside = (t >= span[0] - slack) & (t <= span[1] + slack)
+    inside = (t >= span[0]) & (t <= span[1])
     return {k: np.asarray(v)[inside] for k, v in columns.items()}
 
 

@@ -66,7 +66,7 @@ SCOPE_JS = """(() => {
   function report(u) {
     const x = u.scales.x, f = field();
     if (!f || x.min == null || x.max == null || !(x.max > x.min)) return;
-    const text = x.min.toFixed(4) + ' – ' + x.max.toFixed(4);
+    const text = x.min + ' – ' + x.max;  // shortest round-trip form: the server reads it exactly
     if (f.value !== text) { setter.call(f, text); f.dispatchEvent(new Event('input', {bubbles: true})); }
   }
   window.__flexarmScopeReset = () => {
