@@ -16,7 +16,7 @@ from typing import Any
 import viser
 
 from web.controls import assign_value
-from web.plots import DEFAULT_WINDOW_S, MAX_RETAINED_S, Plots
+from web.plots import DEFAULT_WINDOW_S, MAX_WINDOW_S, Plots
 from web.scene import RigScene
 
 
@@ -40,7 +40,7 @@ class DisplaySetting:
 
 EXAGGERATION = DisplaySetting("deflection ×", 1.0, 20.0, 0.5, 5.0,
                               "Multiplies the drawn beam deflection (θt − θm and θt* − θm); 1 = true scale")
-WINDOW_S = DisplaySetting("plot window (s)", 1.0, MAX_RETAINED_S, 0.5, DEFAULT_WINDOW_S, "Rolling window of the plots")
+WINDOW_S = DisplaySetting("plot window (s)", 1.0, MAX_WINDOW_S, 0.5, DEFAULT_WINDOW_S, "Rolling window of the plots")
 
 
 def display_value(raw: Any, setting: DisplaySetting, *, last: float) -> float:

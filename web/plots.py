@@ -1,7 +1,7 @@
 """Rolling telemetry and the three uPlot panels (paper Figs 4, 5/6 and 7).
 
-:class:`TelemetryBuffer` is pure numpy: it accumulates the source's samples and cuts a
-decimated window for display. :class:`Plots` owns the viser uPlot handles and assigns
+:class:`TelemetryBuffer` is pure numpy: it keeps the whole run (web/history.py) and cuts a
+min/max-per-pixel window for display, live or scrolled back. :class:`Plots` owns the viser uPlot handles and assigns
 their whole ``.data`` tuple once per frame.
 
 A missing value is a gap, never a number: a NaN (no estimate yet, no true omega0 on
@@ -20,34 +20,50 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from web.history import MAX_BINS, RAW_SAMPLES, RunHistory, decimate
 from web.source import TELEMETRY_COLUMNS, FloatArray, Snapshot
 
 VOLTAGE_LIMIT_V = 10.0  # Sec. IV-A: the amplifier accepts [-10, 10] V
 DEFAULT_WINDOW_S = 10.0
-MAX_RETAINED_S = 120.0
-MAX_PLOT_POINTS = 400  # per series: 25 ms resolution over the default 10 s window
+MAX_WINDOW_S = 120.0  # the widest plot window; older parts of the run are scrolled back to
+PLOT_WIDTH_PX = 480  # pixel columns of a plot in the 560 px panel (web/display.py): 2 points each at most
 PLOT_HEIGHT_PX = 210  # three plots and the readout fit a 900 px tall window
 
 
 class TelemetryBuffer:
-    """The current run's samples, oldest first, at most ``retain_s`` s of run time."""
+    """The current run's samples, the whole run in bounded memory (web/history.py): the
+    newest at full resolution, older ones as min/max bins."""
 
-    def __init__(self, *, retain_s: float = MAX_RETAINED_S) -> None:
-        self.retain_s = retain_s
+    def __init__(self, *, raw_samples: int = RAW_SAMPLES, max_bins: int = MAX_BINS) -> None:
         self.last_seq = -1
         self.run_id: str | None = None
-        self._dropped = 0  # samples dropped from the front: keeps decimation phase stable
-        self.columns: dict[str, FloatArray] = {name: np.zeros(0) for name in TELEMETRY_COLUMNS}
+        self.history = RunHistory(len(TELEMETRY_COLUMNS), raw_samples=raw_samples, max_bins=max_bins)
 
     def __len__(self) -> int:
-        return len(self.columns["t"])
+        """Samples of the run received so far (also those now folded into bins)."""
+        return self.history.total
+
+    @property
+    def columns(self) -> dict[str, FloatArray]:
+        """The full-resolution part, by column (views: writing into them changes the buffer)."""
+        recent = self.history.recent
+        return {name: recent[:, i] for i, name in enumerate(TELEMETRY_COLUMNS)}
+
+    @property
+    def t_start(self) -> float:
+        """Run time of the oldest sample kept (NaN when empty)."""
+        return self.history.t_start
+
+    @property
+    def t_end(self) -> float:
+        """Run time of the newest sample (NaN when empty)."""
+        return self.history.t_end
 
     def clear(self, run_id: str | None) -> None:
         """Forget everything (a new run); the next fetch asks for all retained samples."""
         self.run_id = run_id
         self.last_seq = -1
-        self._dropped = 0
-        self.columns = {name: np.zeros(0) for name in TELEMETRY_COLUMNS}
+        self.history.clear()
 
     def extend(self, last_seq: int, chunk: Mapping[str, FloatArray]) -> bool:
         """Append a telemetry chunk; returns True if it held new samples."""
@@ -56,35 +72,29 @@ class TelemetryBuffer:
         if n_new == 0:
             return False
         t_new = np.asarray(chunk["t"], dtype=np.float64)
-        if len(self) and t_new[0] < self.columns["t"][-1]:
+        if len(self) and t_new[0] < self.history.t_end:
             # Run time went backwards: the samples belong to a new run.
             self.clear(self.run_id)
             self.last_seq = last_seq
-        for name in TELEMETRY_COLUMNS:
-            values = np.asarray(chunk.get(name, np.full(n_new, np.nan)), dtype=np.float64)
-            self.columns[name] = np.concatenate((self.columns[name], values))
-        t = self.columns["t"]
-        keep_from = int(np.searchsorted(t, t[-1] - self.retain_s, side="left"))
-        if keep_from > 0:
-            self._dropped += keep_from
-            self.columns = {k: v[keep_from:] for k, v in self.columns.items()}
+        rows = np.empty((n_new, len(TELEMETRY_COLUMNS)))
+        for i, name in enumerate(TELEMETRY_COLUMNS):
+            rows[:, i] = np.asarray(chunk.get(name, np.full(n_new, np.nan)), dtype=np.float64)
+        self.history.append(rows)
         return True
 
-    def window(self, window_s: float, *, max_points: int = MAX_PLOT_POINTS) -> dict[str, FloatArray]:
-        """The last ``window_s`` s, decimated by a stride to at most about ``max_points``
-        samples. The stride keeps absolute sample indices (so the plot does not shimmer as
-        the window scrolls) and the newest sample is always included."""
-        t = self.columns["t"]
-        if len(t) == 0:
+    def window(self, window_s: float, *, end_s: float | None = None,
+               width_px: int = PLOT_WIDTH_PX) -> dict[str, FloatArray]:
+        """``window_s`` s ending at run time ``end_s`` (None: the newest sample), min/max
+        decimated to ``width_px`` pixel columns (web/history.py :func:`decimate`): every
+        column's envelope is the raw one, a spike of one sample stays, a gap stays a gap."""
+        if len(self) == 0:
             return {name: np.zeros(0) for name in TELEMETRY_COLUMNS}
-        start = int(np.searchsorted(t, t[-1] - window_s, side="left"))
-        n = len(t) - start
-        stride = max(1, math.ceil(n / max_points))
-        first = start + (-(self._dropped + start)) % stride
-        idx = np.arange(first, len(t), stride)
-        if len(idx) == 0 or idx[-1] != len(t) - 1:
-            idx = np.append(idx, len(t) - 1)
-        return {name: col[idx] for name, col in self.columns.items()}
+        t1 = self.history.t_end if end_s is None else end_s
+        t_first, t_last, lo, hi = self.history.items(t1 - window_s, t1)
+        x, values = decimate(t_first, t_last, lo, hi, column_s=window_s / max(1, width_px))
+        out = {"t": x}
+        out.update({name: values[:, i] for i, name in enumerate(TELEMETRY_COLUMNS[1:])})
+        return out
 
 
 def omega0_axis_max(snapshot: Snapshot) -> float:

@@ -22,24 +22,20 @@ def chunk(t0: float, n: int) -> dict[str, np.ndarray]:
     return cols
 
 
-def test_window_decimates_and_keeps_the_newest_sample() -> None:
+def test_window_decimates_to_two_points_per_pixel_and_keeps_the_newest_sample() -> None:
     buf = TelemetryBuffer()
     assert buf.extend(4999, chunk(0.0, 5000))  # 10 s
-    w = buf.window(4.0, max_points=300)
-    assert len(w["t"]) <= 301 and w["t"][-1] == buf.columns["t"][-1]
+    w = buf.window(4.0, width_px=300)
+    assert len(w["t"]) <= 2 * 301 and w["t"][-1] == buf.columns["t"][-1]  # 4 s may touch 301 columns
     assert w["t"][0] >= buf.columns["t"][-1] - 4.0 - 1e-12
-    strides = np.diff(w["t"][:-1])
-    np.testing.assert_allclose(strides, strides[0])  # one stride
+    assert np.all(np.diff(w["t"]) > 0)
 
 
-def test_decimation_phase_is_stable_as_the_window_scrolls() -> None:
-    buf = TelemetryBuffer(retain_s=5.0)
-    buf.extend(2999, chunk(0.0, 3000))
-    before = set(np.round(buf.window(2.0, max_points=100)["t"][:-1], 9))
-    buf.extend(3099, chunk(3000 * TS, 100))  # also drops samples from the front
-    after = set(np.round(buf.window(2.0, max_points=100)["t"][:-1], 9))
-    overlap = sorted(before & after)
-    assert len(overlap) > 50  # the same samples stay on screen: no shimmer
+def test_window_can_end_anywhere_in_the_run() -> None:
+    buf = TelemetryBuffer()
+    buf.extend(4999, chunk(0.0, 5000))
+    w = buf.window(2.0, end_s=3.0)
+    assert 1.0 <= w["t"][0] <= 1.0 + TS and 3.0 - TS <= w["t"][-1] <= 3.0
 
 
 def test_time_going_backwards_starts_a_new_run() -> None:
@@ -49,10 +45,13 @@ def test_time_going_backwards_starts_a_new_run() -> None:
     assert len(buf) == 10 and buf.columns["t"][0] == 0.0
 
 
-def test_retention_drops_old_samples() -> None:
-    buf = TelemetryBuffer(retain_s=1.0)
-    buf.extend(999, chunk(0.0, 1000))
-    assert buf.columns["t"][0] >= buf.columns["t"][-1] - 1.0 - 1e-12
+def test_the_whole_run_is_retained() -> None:
+    """Issue 11, finding 7: after a 60 s run only the last 10 s could be seen (120 s kept)."""
+    buf = TelemetryBuffer()
+    for i in range(0, 150_000, 1500):  # 300 s at 2 ms in 3 s chunks
+        buf.extend(i + 1499, chunk(i * TS, 1500))
+    assert buf.t_start == 0.0 and len(buf) == 150_000
+    assert buf.window(10.0, end_s=10.0)["t"][0] == 0.0
 
 
 def test_markers_are_vertical_spikes_at_the_update() -> None:
