@@ -258,7 +258,7 @@ class Dashboard:
         content_key = (snap["run_id"], self.buffer.last_seq, len(self.buffer), id(comparison),
                        len(snap["identifications"]), tuple(i["t_update"] for i in snap["identifications"]))
         plot_frame = self.stats.frames % PLOT_EVERY == 0
-        windows: dict[float, dict[str, FloatArray]] = {}  # one cut per distinct window, shared
+        windows: dict[tuple[float, float | None], dict[str, FloatArray]] = {}  # one cut per window, shared
         for view in views:
             if request is not None:
                 view.set(exaggeration=request[0], window_s=request[1])
@@ -268,12 +268,15 @@ class Dashboard:
                 view.last_pose = pose
                 view.scene.update(*pose[:3], exaggeration=pose[3])
                 self.stats.scene_updates += 1
-            plot_key = (*content_key, view.window_s)
+            end = view.window_end(run_id=snap["run_id"], t_end=self.buffer.t_end)  # None: live
+            # scrolled back, the window's data change only while the live edge is inside it
+            seen = content_key if end is None or end >= self.buffer.t_end else content_key[:1] + content_key[3:]
+            plot_key = (*seen, view.window_s, end)
             if plot_key != view.last_plot_key and plot_frame:
                 view.last_plot_key = plot_key
-                if view.window_s not in windows:
-                    windows[view.window_s] = self.buffer.window(view.window_s)
-                view.plots.update(snap, windows[view.window_s], comparison)
+                if (view.window_s, end) not in windows:
+                    windows[view.window_s, end] = self.buffer.window(view.window_s, end_s=end)
+                view.plots.update(snap, windows[view.window_s, end], comparison)
                 self.stats.plot_updates += 1
             view.plots.update_readout(snap)
         self.panel.update(snap)

@@ -18,6 +18,9 @@ import viser
 from web.controls import assign_value
 from web.plots import DEFAULT_WINDOW_S, MAX_WINDOW_S, Plots
 from web.scene import RigScene
+from web.scroll import ScrollBack
+
+PANEL_WIDTH_PX = 560  # the plots' panel; web/plots.py PLOT_WIDTH_PX is what is left of it for a plot
 
 
 @dataclass(frozen=True)
@@ -68,6 +71,7 @@ class ClientView:
     window_s: float = WINDOW_S.default
     last_pose: tuple[float, ...] = ()
     last_plot_key: tuple[object, ...] = field(default_factory=tuple)
+    scroll: ScrollBack | None = None
 
     @classmethod
     def build(cls, client: viser.ClientHandle, *, exaggeration: float, window_s: float) -> ClientView:
@@ -78,10 +82,11 @@ class ClientView:
             with gui.add_folder("Display (this browser)"):
                 sliders = [gui.add_slider(s.label, s.low, s.high, s.step, value, hint=s.hint)
                            for s, value in ((EXAGGERATION, exaggeration), (WINDOW_S, window_s))]
+                scroll = ScrollBack.build(gui)
         panel.dock_right()
-        panel.set_width(560)
+        panel.set_width(PANEL_WIDTH_PX)
         return cls(plots=plots, exaggeration_slider=sliders[0], window_slider=sliders[1], scene=RigScene(client),
-                   exaggeration=exaggeration, window_s=window_s)
+                   exaggeration=exaggeration, window_s=window_s, scroll=scroll)
 
     def read_settings(self) -> None:
         """Take the sliders' values (frame thread); a bad one is replaced in the page too."""
@@ -92,6 +97,12 @@ class ClientView:
             if not (isinstance(raw, int | float) and raw == value):
                 assign_value(slider, value)
             setattr(self, name, value)
+
+    def window_end(self, *, run_id: str | None, t_end: float) -> float | None:
+        """Where this browser's plot window ends (run time in s), None for live (web/scroll.py)."""
+        if self.scroll is None:
+            return None
+        return self.scroll.end(run_id=run_id, t_end=t_end, window_s=self.window_s)
 
     def set(self, *, exaggeration: float | None = None, window_s: float | None = None) -> None:
         """Set this browser's settings (frame thread; values already checked)."""
