@@ -1,6 +1,6 @@
 """Scroll back over the whole run, per browser: a "window end" slider and a "Live" button.
 
-The slider runs from 0 to the run's latest time (rounded up to a whole second, so it is
+The slider runs from the window's width (the run's first window) to the run's latest time (rounded up to a whole second, so it is
 re-sent at most once a second). At its right end the plots follow the run ("live"); drag it
 anywhere else and the plots show the window ending there while the run goes on; "Live" (or
 dragging back to the right end) follows again. A new run starts live.
@@ -32,6 +32,7 @@ class ScrollBack:
     live_button: viser.GuiButtonHandle
     live: bool = True
     end_s: float = 0.0  # the anchored window end while not live
+    low_s: float = 0.0  # the slider's min as last sent (the window's width: the first window)
     top_s: float = 1.0  # the slider's max as last sent
     sent: float = 1.0  # the slider's value as last sent
     run_id: str | None = None
@@ -50,7 +51,8 @@ class ScrollBack:
     def end(self, *, run_id: str | None, t_end: float, window_s: float) -> float | None:
         """Where this browser's window ends (s of run time), None for live. Reads the slider,
         follows the run on it while live, and writes back a value that was out of range."""
-        top = float(max(math.ceil(t_end) if math.isfinite(t_end) else 0.0, window_s, 1.0))
+        low = float(window_s)  # the earliest end: the run's first window
+        top = float(max(math.ceil(t_end) if math.isfinite(t_end) else 0.0, low))
         raw = self.end_slider.value
         try:
             value = float(raw)
@@ -63,9 +65,13 @@ class ScrollBack:
         elif value != self.sent:  # moved in the browser
             if math.isfinite(value):
                 self.live = value >= self.top_s - END_STEP_S / 2
-                self.end_s = min(max(value, 0.0), top)
-            if not (math.isfinite(value) and 0.0 <= value <= self.top_s):
+                self.end_s = min(max(value, low), top)
+            if not (math.isfinite(value) and low <= value <= self.top_s):
                 self._send(self.top_s if self.live else self.end_s)  # a value the slider cannot hold
+        if low != self.low_s:
+            self.end_slider.min = low
+            self.low_s = low
+            self.end_s = max(self.end_s, low)
         if top != self.top_s:
             self.end_slider.max = top
             self.top_s = top
