@@ -35,7 +35,7 @@ from web.unlock import OperatorUnlock, TokenCheck
 
 log = logging.getLogger(__name__)
 FRAME_RATE_HZ = 30.0  # scene, status and controls
-PLOT_EVERY = 2  # plots at 15 Hz: each push is ~40 kB per browser, and uPlot scrolls smoothly at 15 Hz
+PLOT_EVERY = 4  # plots at 7.5 Hz: a push is ~24-30 kB (2 float32 points per pixel): <= 250 kB/s per viewer
 
 
 @dataclass

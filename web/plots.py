@@ -17,6 +17,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import viser
 import viser.uplot as uplot
 
@@ -143,12 +144,15 @@ def assign_plot_data(handle: viser.GuiUplotHandle, data: tuple[Any, ...]) -> Non
     handle._queue_update("data", data)
 
 
-def with_gaps(values: FloatArray) -> FloatArray | list[float | None]:
-    """``values`` for uPlot: as is when all finite, else a list with ``None`` (a gap) for
-    each NaN/inf. (A NaN in a typed array is not a gap for uPlot: it bridges over it.)"""
+def with_gaps(values: FloatArray) -> npt.NDArray[np.float32] | list[float | None]:
+    """``values`` for uPlot, as few bytes as it takes: a float32 array when all finite and
+    varying (sent raw: float32 resolves 0.25 ms at t = 1 h, far below a pixel), else a list
+    with ``None`` (a gap) for each NaN/inf, which viser's zstd packs to a few bytes when it
+    is mostly gaps or repeats (a limit line, omega0 held between updates). (A NaN in a typed
+    array is not a gap for uPlot: it bridges over it.)"""
     finite = np.isfinite(values)
-    if finite.all():
-        return values
+    if finite.all() and (len(values) < 16 or np.count_nonzero(np.diff(values)) > len(values) // 16):
+        return values.astype(np.float32)
     return [float(v) if ok else None for v, ok in zip(values.tolist(), finite.tolist(), strict=True)]
 
 
@@ -224,12 +228,13 @@ class Plots:
         # no comparison run: nothing drawn (not a copy of another curve)
         fixed = np.interp(t, comparison["t"], comparison["theta_t"], left=np.nan, right=np.nan) if comparison else nan
         limit = np.full(len(t), VOLTAGE_LIMIT_V)
-        omega_data: tuple[Any, ...] = (x, with_gaps(est_i), with_gaps(used_i), with_gaps(true_i),
+        omega_data: tuple[Any, ...] = (x.astype(np.float32), with_gaps(est_i), with_gaps(used_i), with_gaps(true_i),
                                        with_gaps(init_i), with_gaps(marker))
         assign_plot_data(self.omega0, omega_data)
-        tip_data: tuple[Any, ...] = (t, with_gaps(data["theta_t_ref"]), with_gaps(data["theta_t"]), with_gaps(fixed))
+        x_t = t.astype(np.float32)
+        tip_data: tuple[Any, ...] = (x_t, with_gaps(data["theta_t_ref"]), with_gaps(data["theta_t"]), with_gaps(fixed))
         assign_plot_data(self.tip, tip_data)
-        self.voltage.data = (t, data["u"], limit, -limit)
+        assign_plot_data(self.voltage, (x_t, with_gaps(data["u"]), with_gaps(limit), with_gaps(-limit)))
         self.updates_sent += 1
 
     def update_readout(self, snapshot: Snapshot) -> None:

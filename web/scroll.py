@@ -1,9 +1,10 @@
 """Scroll back over the whole run, per browser: a "window end" slider and a "Live" button.
 
-The slider runs from the window's width (the run's first window) to the run's latest time (rounded up to a whole second, so it is
-re-sent at most once a second). At its right end the plots follow the run ("live"); drag it
-anywhere else and the plots show the window ending there while the run goes on; "Live" (or
-dragging back to the right end) follows again. A new run starts live.
+The slider runs from the window's width (the run's first window) to the run's latest time
+(rounded up to a whole second, so it is re-sent at most once a second). At its right end
+the plots follow the run ("live"); drag it anywhere else and the plots show the window
+ending there while the run goes on; "Live" (or dragging back to the right end) follows
+again. A new run starts live.
 
 Like the other display settings, the value a browser sends is read by the frame thread and
 checked here (web/display.py: a forged NaN or 1e308 is replaced); the button's callback only
