@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import viser
 
-from web.plots import Plots, TelemetryBuffer, omega0_axis_max, with_markers
+from web.plots import PLOT_WIDTH_PX, Plots, TelemetryBuffer, omega0_axis_max, with_markers
 from web.source import TELEMETRY_COLUMNS
 
 from .test_panel import snapshot
@@ -50,8 +50,21 @@ def test_the_whole_run_is_retained() -> None:
     buf = TelemetryBuffer()
     for i in range(0, 150_000, 1500):  # 300 s at 2 ms in 3 s chunks
         buf.extend(i + 1499, chunk(i * TS, 1500))
-    assert buf.t_start == 0.0 and len(buf) == 150_000
-    assert buf.window(10.0, end_s=10.0)["t"][0] == 0.0
+    assert len(buf) == 150_000
+    assert buf.window(300.0)["t"][0] == 0.0  # main: 180 s (the first 180 s were dropped)
+
+
+def test_a_one_sample_spike_is_on_screen() -> None:
+    """10 s at 2 ms on a ~480 px plot: main's stride (13 samples) dropped 12 of 13 spikes."""
+    rng = np.random.default_rng(5)
+    for i in rng.integers(0, 5000, size=10):
+        buf = TelemetryBuffer()
+        data = chunk(0.0, 5000)
+        data["u"][i] = 9.5
+        buf.extend(4999, data)
+        w = buf.window(10.0)
+        # drawn in the spike's own pixel column (points sit at the column's first/last sample)
+        assert w["u"].max() == 9.5 and abs(w["t"][np.argmax(w["u"])] - data["t"][i]) < 10.0 / PLOT_WIDTH_PX
 
 
 def test_markers_are_vertical_spikes_at_the_update() -> None:
