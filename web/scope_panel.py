@@ -26,7 +26,7 @@ from typing import Any
 import viser
 from viser import _messages
 
-from web.plots import MAX_PLOT_POINTS, Plots
+from web.plots import PLOT_WIDTH_PX, Plots
 from web.scope import (
     PICKABLE,
     PLOT_UNITS,
@@ -203,7 +203,7 @@ class ScopePanel:
         shown = "the whole window" if span is None else f"t {span[0]:.4f} to {span[1]:.4f} s"
         return [
             "flexarm dashboard scope export: the samples the plots show "
-            f"(decimated to at most about {MAX_PLOT_POINTS} per window; an empty cell is a gap)",
+            f"(min and max per pixel column, at most {2 * PLOT_WIDTH_PX} per window; an empty cell is a gap)",
             f"run {run['run_id'] if run else '-'}; scenario {run['scenario'] if run else '-'}; "
             f"mode {run['mode'] if run else '-'}; method {run['method'] if run else '-'}",
             f"{shown}; {'paused' if self.paused else 'live'}; "
