@@ -133,16 +133,18 @@ def test_the_whole_run_is_kept_in_bins_with_its_envelope() -> None:
 
 
 def test_a_one_hour_run_at_half_a_millisecond_stays_bounded() -> None:
-    """The bound stated in web/history.py: ~17 MB, full resolution for the last 32 s, bins of
-    at most 128 samples (64 ms) for the rest of 7.2 M samples."""
+    """The bound stated in web/history.py: ~21 MB for the dashboard's 10 columns, full resolution
+    for the last 32 s, bins of at most 128 samples (64 ms) for the rest of 7.2 M samples."""
     ts = 0.0005
-    h = RunHistory(len(TELEMETRY_COLUMNS))
+    n = len(TELEMETRY_COLUMNS)
+    h = RunHistory(n)
     size = h.nbytes
-    assert size == (2 * RAW_SAMPLES * 8 + MAX_BINS * (2 + 2 * 7)) * 8 < 17.5e6
+    # float64: two raw blocks of n columns, and per bin t's min/max plus min and max of the other n - 1
+    assert size == (2 * RAW_SAMPLES * n + MAX_BINS * (2 + 2 * (n - 1))) * 8 < 21.5e6
     chunk = 400_000
     for i in range(0, 7_200_000, chunk):
         t = ts * np.arange(i, i + chunk)
-        h.append(np.column_stack([t] + [np.sin(t)] * 7))
+        h.append(np.column_stack([t] + [np.sin(t)] * (n - 1)))
     assert h.nbytes == size and h.total == 7_200_000
     assert h.t_start == 0.0 and h.t_end == pytest.approx(3600.0 - ts)
     assert h.bin_samples <= 128 and h.n_bins <= MAX_BINS
