@@ -50,11 +50,12 @@ def start_dashboard_if_available(lab: Lab, settings: Settings, *, policy: Access
         return None
     from server.api.auth import TokenChecker
     from server.dashboard_source import LabDashboardSource
+    from server.records.library import StoreRecordLibrary
 
     check = TokenChecker(settings.operator_token) if settings.operator_token else None
     return dashboard.start_dashboard(LabDashboardSource(lab), host=settings.host,
                                      port=settings.dashboard_port, check_token=check,
-                                     gate=dashboard_gate(policy))
+                                     gate=dashboard_gate(policy), records=StoreRecordLibrary(lab.store))
 
 
 def stop_dashboard(handle: Any) -> None:

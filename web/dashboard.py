@@ -28,6 +28,8 @@ from web.display import EXAGGERATION, WINDOW_S, ClientView
 from web.gate import HandshakeGate, gated_viser_server
 from web.panel import ControllerPanel
 from web.plots import TelemetryBuffer
+from web.records import RecordLibrary
+from web.records_panel import RecordLoader, RecordsPanel
 from web.safety import Freshness, SafetyBar
 from web.scene import RigScene, set_initial_camera
 from web.source import DashboardSource, FloatArray
@@ -94,9 +96,13 @@ class Dashboard:
 
     def __init__(
         self, server: viser.ViserServer, source: DashboardSource, *, operator: bool, frame_rate_hz: float,
-        check_token: TokenCheck | None = None,
+        check_token: TokenCheck | None = None, records: RecordLibrary | None = None,
     ) -> None:
         self.server, self.source, self.operator = server, source, operator
+        # recorded runs (web/records.py): each browser browses, replays and overlays its own
+        self.records = records
+        self._loader = RecordLoader() if records is not None else None
+        self._record_panels: dict[int, RecordsPanel] = {}
         self.check_token = check_token
         self._unlocks: dict[int, OperatorUnlock] = {}
         self.period_s = 1.0 / frame_rate_hz
@@ -157,6 +163,7 @@ class Dashboard:
                     self._views.pop(client_id, None)
                     self._unlocks.pop(client_id, None)
                     self._safety.pop(client_id, None)
+                    self._record_panels.pop(client_id, None)
                     self._gone.add(client_id)
                 continue
             with self._clients_lock:
@@ -167,6 +174,9 @@ class Dashboard:
             safety = SafetyBar(client.gui, self.source, operator=operator)
             controls = ClientControls(client.gui, self.source, operator=operator, order=10.0)
             view = ClientView.build(client, exaggeration=exaggeration, window_s=window_s)
+            records = None
+            if self.records is not None and self._loader is not None:
+                records = RecordsPanel(client, self.records, self._loader, plots=view.plots, order=12.0)
             unlock = None
             if self.check_token is not None and not operator:
                 unlock = OperatorUnlock(client.gui, self.check_token, order=9.0)
@@ -174,6 +184,8 @@ class Dashboard:
                 self._clients[client_id] = controls
                 self._views[client_id] = view
                 self._safety[client_id] = safety
+                if records is not None:
+                    self._record_panels[client_id] = records
                 if unlock is not None:
                     self._unlocks[client_id] = unlock
 
@@ -245,7 +257,8 @@ class Dashboard:
 
         with self._clients_lock:
             clients = list(self._clients.values())
-            views = list(self._views.values())
+            views = list(self._views.items())
+            record_panels = dict(self._record_panels)
             bars = list(self._safety.values())
             unlocks = list(self._unlocks.items())
             request, self._display_request = self._display_request, None
@@ -259,23 +272,35 @@ class Dashboard:
                        len(snap["identifications"]), tuple(i["t_update"] for i in snap["identifications"]))
         plot_frame = self.stats.frames % PLOT_EVERY == 0
         windows: dict[float, dict[str, FloatArray]] = {}  # one cut per distinct window, shared
-        for view in views:
+        now_s = time.monotonic()
+        for client_id, view in views:
             if request is not None:
                 view.set(exaggeration=request[0], window_s=request[1])
             view.read_settings()
-            pose = (snap["theta_m"], snap["theta_t"], snap["theta_t_ref"], view.exaggeration)
+            records = record_panels.get(client_id)
+            # a browser replaying a record shows it through the same plots and scene (web/replay.py)
+            shown = records.frame(snap, now_s=now_s, window_s=view.window_s) if records is not None else None
+            view_snap = snap if shown is None else shown.snapshot
+            pose = (view_snap["theta_m"], view_snap["theta_t"], view_snap["theta_t_ref"], view.exaggeration)
             if pose != view.last_pose:
                 view.last_pose = pose
                 view.scene.update(*pose[:3], exaggeration=pose[3])
                 self.stats.scene_updates += 1
-            plot_key = (*content_key, view.window_s)
+            plot_key = (*(content_key if shown is None else shown.key), view.window_s,
+                        *(records.overlay_key if records is not None else ()))
             if plot_key != view.last_plot_key and plot_frame:
                 view.last_plot_key = plot_key
-                if view.window_s not in windows:
-                    windows[view.window_s] = self.buffer.window(view.window_s)
-                view.plots.update(snap, windows[view.window_s], comparison)
+                if shown is not None:
+                    view.plots.update(view_snap, shown.window, None)  # a record has no comparison run
+                else:
+                    if view.window_s not in windows:
+                        windows[view.window_s] = self.buffer.window(view.window_s)
+                    view.plots.update(snap, windows[view.window_s], comparison)
                 self.stats.plot_updates += 1
-            view.plots.update_readout(snap)
+            if shown is not None and records is not None:
+                records.update_readout(view_snap, live_phase=snap["phase"])
+            else:
+                view.plots.update_readout(snap)
         self.panel.update(snap)
         for controls in clients:
             controls.sync(snap)
@@ -283,6 +308,8 @@ class Dashboard:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5.0)
+        if self._loader is not None:
+            self._loader.stop()
         self.server.stop()
 
 
@@ -296,6 +323,7 @@ def start_dashboard(
     verbose: bool = False,
     check_token: TokenCheck | None = None,
     gate: HandshakeGate | None = None,
+    records: RecordLibrary | None = None,
 ) -> DashboardHandle:
     """Serve the dashboard for ``source`` on ``host:port`` (``port=0``: any free port).
 
@@ -304,6 +332,8 @@ def start_dashboard(
     "Operator token" field that unlocks its controls. Returns at once; the handle's
     ``port`` is the port actually bound (viser takes the next free one if ``port`` is taken).
     ``gate`` (web/gate.py) checks every HTTP request and websocket handshake first.
+    ``records`` (web/records.py) gives every browser a "Recorded runs" folder to replay and
+    overlay recorded runs in its own views.
     """
     if gate is not None:
         server = gated_viser_server(gate, host=host, port=port, verbose=verbose)
@@ -312,7 +342,7 @@ def start_dashboard(
     if check_token is not None:
         operator = False
     dashboard = Dashboard(server, source, operator=operator, frame_rate_hz=frame_rate_hz,
-                          check_token=check_token)
+                          check_token=check_token, records=records)
     return DashboardHandle(server=server, port=server.get_port(), stats=dashboard.stats, _dashboard=dashboard)
 
 

@@ -186,6 +186,14 @@ class Plots:
             scales={"x": {"time": False}, "y": {"range": (-12.0, 12.0)}}, axes=_AXES, height=PLOT_HEIGHT_PX,
         )
         self.updates_sent = 0
+        #: web/overlay.py's PlotLayers: a recorded run drawn over this browser's plots (None: none)
+        self.layers: Any = None
+
+    def _assign(self, plot: str, handle: viser.GuiUplotHandle, data: tuple[Any, ...]) -> None:
+        if self.layers is not None:
+            self.layers.assign(plot, handle, data)
+        else:
+            assign_plot_data(handle, data)
 
     def update(
         self, snapshot: Snapshot, data: Mapping[str, FloatArray], comparison: Mapping[str, FloatArray] | None
@@ -216,10 +224,10 @@ class Plots:
         limit = np.full(len(t), VOLTAGE_LIMIT_V)
         omega_data: tuple[Any, ...] = (x, with_gaps(est_i), with_gaps(used_i), with_gaps(true_i),
                                        with_gaps(init_i), with_gaps(marker))
-        assign_plot_data(self.omega0, omega_data)
+        self._assign("omega0", self.omega0, omega_data)
         tip_data: tuple[Any, ...] = (t, with_gaps(data["theta_t_ref"]), with_gaps(data["theta_t"]), with_gaps(fixed))
-        assign_plot_data(self.tip, tip_data)
-        self.voltage.data = (t, data["u"], limit, -limit)
+        self._assign("tip", self.tip, tip_data)
+        self._assign("voltage", self.voltage, (t, data["u"], limit, -limit))
         self.updates_sent += 1
 
     def update_readout(self, snapshot: Snapshot) -> None:
