@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from flexarm_core import Config, ParamError, config_from_nested
 from flexarm_core.gpi import inner_gains, outer_gains, transfer_functions
 from web.plots import TelemetryBuffer
 from web.records import RecordedRun
@@ -84,16 +85,19 @@ class ReplayClock:
         self._anchor(float(t_s), now_s)
 
 
-def _controller(params: dict[str, Any], omega0: float) -> ControllerView | None:
-    """The GPI's coefficients tuned with ``omega0`` under the record's parameters (None if they
-    are incomplete: a record from another version)."""
+def _config(params: dict[str, Any]) -> Config | None:
+    """The record's start configuration (None if its parameters do not parse: another version)."""
     try:
-        plant, ctl = params["plant"], params["controller"]
-        A, B = float(plant["A"]), float(plant["B"])
-        tfs = transfer_functions(outer_gains(omega0, float(ctl["outer_pole"])),
-                                 inner_gains(float(ctl["inner_pole"]), A, B))
-    except (KeyError, TypeError, ValueError, ZeroDivisionError):
+        return config_from_nested(params)
+    except (ParamError, KeyError, TypeError, ValueError):
         return None
+
+
+def _controller(config: Config, omega0: float) -> ControllerView:
+    """The GPI's coefficients tuned with ``omega0`` (rad/s) under ``config``."""
+    A, B = config.plant.A, config.plant.B
+    tfs = transfer_functions(outer_gains(omega0, config.controller.outer_pole),
+                             inner_gains(config.controller.inner_pole, A, B))
     return {"outer": {"num": tfs["outer"]["num"], "den": tfs["outer"]["den"]},
             "inner": {"num": tfs["inner"]["num"], "den": tfs["inner"]["den"]},
             "feedforward": {"inv_A": 1.0 / A, "B_over_A": B / A, "inv_omega0_sq": 1.0 / (omega0 * omega0)}}
@@ -113,6 +117,7 @@ class Replay:
         self.buffer.clear(self.run_id)
         self._fed = 0  # rows of the record given to the buffer
         self._t = run.columns["t"]
+        self._config = _config(run.params)
 
     @property
     def run_id(self) -> str:
@@ -162,7 +167,8 @@ class Replay:
             omega0_used = labels["omega0_initial"]
         t = at("t") if not empty else 0.0
         estimate = _finite(at("omega0_estimate"))
-        controller = _controller(self.run.params, omega0_used) if math.isfinite(omega0_used) else None
+        controller = (_controller(self._config, omega0_used)
+                      if self._config is not None and math.isfinite(omega0_used) and omega0_used > 0 else None)
         return {
             **live,
             "phase": "running" if self._fed < len(self._t) else "stopped",

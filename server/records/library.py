@@ -55,9 +55,10 @@ def _float_or_none(value: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def outcome_text(meta: dict[str, Any], summary: dict[str, Any] | None) -> str:
+def outcome_text(meta: dict[str, Any], summary: dict[str, Any] | None, *, adapts: bool) -> str:
     """How the run ended, in a few words: its status, the fault's reason, an e-stop, a loss of
-    control, or that its last identification was not accepted."""
+    control, or that the last identification of a run that ``adapts`` was not accepted (a
+    fixed-omega0 run never accepts one: that is no news)."""
     status = str(meta.get("status") or "unknown")
     if status == "fault":
         return f"fault: {meta.get('fault_reason') or 'no reason recorded'}"
@@ -72,7 +73,7 @@ def outcome_text(meta: dict[str, Any], summary: dict[str, Any] | None) -> str:
     if summary.get("loss_of_control"):
         words.append("loss of control")
     idents = summary.get("identifications") or []
-    if idents and not idents[-1].get("accepted", True):
+    if adapts and idents and not idents[-1].get("accepted", True):
         words.append("last identification not accepted")
     return ", ".join(words)
 
@@ -129,7 +130,7 @@ class StoreRecordLibrary:
             "scenario": meta.get("scenario"), "mode": str(meta.get("mode") or "realtime"),
             "method": None if method is None else str(method), "adapt": None if adapt is None else bool(adapt),
             "duration_s": duration, "omega0_final": omega0, "status": str(meta.get("status") or "unknown"),
-            "outcome": outcome_text(meta, summary), "samples": int(meta.get("samples") or 0),
+            "outcome": outcome_text(meta, summary, adapts=adapt is not False), "samples": int(meta.get("samples") or 0),
         }
 
     def _last_value(self, run_id: str, column: str) -> float | None:
