@@ -356,7 +356,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--viewer", action="store_true", help="read-only viewer mode")
     args = parser.parse_args(argv)
     source = FakeSource()
-    handle = start_dashboard(source, host=args.host, port=args.port, operator=not args.viewer)
+    handle = start_dashboard(source, host=args.host, port=args.port, operator=not args.viewer,
+                             records=source.records)
     print(f"flexarm dashboard on http://{args.host}:{handle.port}/  (Ctrl-C to stop)")
     try:
         while True:

@@ -33,6 +33,7 @@ from flexarm_core import (
 )
 from flexarm_core.lifecycle import LifeCommand, Refusal, transition
 from flexarm_core.params import flatten
+from web.fake_records import FakeRecordLibrary
 from web.source import (
     TELEMETRY_COLUMNS,
     Command,
@@ -81,6 +82,8 @@ class FakeSource:
         self._missed = 0
         self._start_wall = 0.0
         self._stop = threading.Event()
+        #: the runs this source ran, as recorded runs for the dashboard (web/records.py)
+        self.records = FakeRecordLibrary()
         self._thread = threading.Thread(target=self._loop, name="fake-source", daemon=True)
         self._thread.start()
 
@@ -196,6 +199,7 @@ class FakeSource:
                     self._chunks.popleft()
             if session.done:
                 self._phase = "stopped"
+                self._archive("finished")
 
     def _new_run(self, run_id: str | None = None) -> None:
         self._run_id = run_id or f"run-{next(self._run_ids)}"
@@ -246,7 +250,24 @@ class FakeSource:
         except (ParamError, KeyError) as exc:  # a rejected command changes nothing
             self._last_error = str(exc)
             return
+        was = self._phase
         self._phase = step.phase
+        if was == "running" and step.phase != "running":
+            self._archive("fault" if step.phase == "fault" else "stopped")
+
+    def _archive(self, status: str) -> None:
+        """Add the run that just ended to :attr:`records` (lock held)."""
+        if self._run_labels is None or self._session is None or not self._chunks:
+            return
+        rows = np.concatenate([r for _first, r in self._chunks])
+        controller = self._session.controller
+        self.records.add(
+            self._run_labels,
+            {name: rows[:, i] for i, name in enumerate(TELEMETRY_COLUMNS)}, status=status,
+            outcome=f"fault: {self._fault}" if status == "fault" else status,
+            identifications=[{"t_start": i.t_start, "t_update": i.t_update, "omega0_estimate": i.omega0_estimate}
+                             for i in controller.identifications],
+            params=config_to_nested(self._session.config))
 
 
 _LIFE_COMMAND: dict[str, LifeCommand] = {

@@ -20,17 +20,19 @@ import pytest
 from server.dashboard_source import LabDashboardSource
 from server.records.library import StoreRecordLibrary
 from tests.server.conftest import LiveServer, settings_for
-from tests.web.test_dashboard_browser import TIMEOUT_MS, open_dashboard
+from tests.web.test_dashboard_browser import PLOTS_READY_JS
 from tests.web.test_truth_browser import SAMPLE_BEAM_AND_DISC_JS
 from web.beam import LINK_LENGTH_M, drawn_angles
 from web.browser import chromium, chromium_available, wait_for
 from web.dashboard import DashboardHandle, start_dashboard
+from web.safety import ESTOP_LABEL
 
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.skipif(not chromium_available(), reason="needs /usr/bin/chromium and playwright"),
 ]
 DURATION_S = 3.0
+TIMEOUT_MS = 180_000  # two software-WebGL pages on 2 cores shared with other work: page loads take minutes
 #: viser sends the plots' float64 arrays as they are: a replayed sample arrives bit for bit.
 #: The overlay is np.interp of the record onto the plot's x, recomputed here the same way.
 INTERP_TOL = 1e-12
@@ -78,6 +80,14 @@ def dashboard(lab: tuple[LiveServer, dict[str, str]]) -> Iterator[tuple[Dashboar
     handle.stop()
     source.close()
     server.client.post("/api/run/reset")
+
+
+def open_dashboard(context: Any, port: int) -> Any:
+    page = context.new_page()
+    page.goto(f"http://127.0.0.1:{port}/", timeout=TIMEOUT_MS)
+    page.wait_for_function(PLOTS_READY_JS, timeout=TIMEOUT_MS)
+    page.get_by_role("button", name=ESTOP_LABEL, exact=True).wait_for(timeout=TIMEOUT_MS)
+    return page
 
 
 def _choose_record(page: Any, scenario: str) -> None:
@@ -132,13 +142,13 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
     # a live run of another scenario goes on meanwhile: the replay's labels must be the record's
     source.send({"type": "select_scenario", "scenario": "payload-change"})
     wait_for(lambda: source.snapshot()["scenario"] == "payload-change", timeout_s=30, what="the next scenario")
-    source.send({"type": "start", "scenario": "payload-change", "mode": "realtime",
-                 "params": {"run": {"duration": 60.0}}})
-    live_id = wait_for(lambda: (s := source.snapshot())["phase"] == "running" and s["run_id"], timeout_s=30,
-                       what="the live run")
     with chromium(width=1000, height=700) as browsers:  # software WebGL on 2 loaded cores: small pages
         page = open_dashboard(browsers.new_context(), handle.port)
         other = open_dashboard(browsers.new_context(), handle.port)
+        source.send({"type": "start", "scenario": "payload-change", "mode": "realtime",
+                     "params": {"run": {"duration": 120.0}}})
+        live_id = wait_for(lambda: (s := source.snapshot())["phase"] == "running" and s["run_id"], timeout_s=30,
+                           what="the live run")
         _choose_record(page, "paper-exp1")
         page.locator("xpath=//*[text()='replay speed']/following::input[1]").click()
         page.get_by_role("option", name="0.5×", exact=True).click()
