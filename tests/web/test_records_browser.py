@@ -29,6 +29,7 @@ from web.safety import ESTOP_LABEL
 
 pytestmark = [
     pytest.mark.browser,
+    pytest.mark.timeout(1200),  # two software-WebGL browsers on 2 cores shared with other work
     pytest.mark.skipif(not chromium_available(), reason="needs /usr/bin/chromium and playwright"),
 ]
 DURATION_S = 3.0
