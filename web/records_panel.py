@@ -298,7 +298,7 @@ class RecordsPanel:
             touched = self._seek_touched
         if now_s - self._seek_sent >= SEEK_UPDATE_S and time.monotonic() - touched > HOLD_OFF_S:
             self._seek_sent = now_s
-            value = round(t, 2)
+            value = min(round(t, 2), float(self.seek.max))  # the slider refuses a value past its end
             if not math.isclose(float(self.seek.value), value, abs_tol=1e-9):
                 assign_value(self.seek, value)
         key = ("replay", replay.run_id, replay.buffer.last_seq, len(replay.buffer))

@@ -91,6 +91,14 @@ def open_dashboard(context: Any, port: int) -> Any:
     return page
 
 
+def _press(page: Any, name: str) -> None:
+    """Click a button of the records folder (as a DOM click: under load a dropdown's closing
+    popover can keep Playwright's pointer click waiting for the button to be "stable")."""
+    button = page.get_by_role("button", name=name, exact=True)
+    button.wait_for(state="attached", timeout=TIMEOUT_MS)
+    button.dispatch_event("click")
+
+
 def _choose_record(page: Any, scenario: str) -> None:
     page.locator("[data-testid=record-row]").first.wait_for(state="attached", timeout=TIMEOUT_MS)
     page.locator("xpath=//*[text()='record']/following::input[1]").click()
@@ -130,6 +138,26 @@ def _wait_text(page: Any, testid: str, needle: str = "") -> str:
     return text
 
 
+def _is_from(record: dict[str, np.ndarray], x: np.ndarray, tip: np.ndarray) -> bool:
+    """Every drawn (t, θt) is a recorded sample of ``record`` (exact: viser sends float64 as is)."""
+    rows = np.searchsorted(record["t"], x)
+    return bool(len(x) > 20 and (rows < len(record["t"])).all() and np.array_equal(record["t"][rows], x)
+                and np.array_equal(record["theta_t_true"][rows], tip))
+
+
+def _drawn_samples_of(page: Any, record: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The tip plot's (t, θt) once it holds ``record``'s samples (the plots follow the label by a
+    frame or two); fails with what was drawn if it never does."""
+    deadline = time.monotonic() + TIMEOUT_MS / 1000
+    while True:
+        x, tip = _series(_chart(page, "θt tip"), "θt tip")
+        if _is_from(record, x, tip):
+            return x, tip
+        if time.monotonic() > deadline:
+            raise AssertionError(f"the tip plot never held the record's samples: x {x[:5]} .. tip {tip[:5]}")
+        time.sleep(0.5)
+
+
 def _label(page: Any) -> str:
     return _wait_text(page, "replay-label")
 
@@ -147,13 +175,13 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
         page = open_dashboard(browsers.new_context(), handle.port)
         other = open_dashboard(browsers.new_context(), handle.port)
         source.send({"type": "start", "scenario": "payload-change", "mode": "realtime",
-                     "params": {"run": {"duration": 120.0}}})
+                     "params": {"run": {"duration": 120.0}, "trajectory": {"amplitude": -1.0}}})  # unlike any record
         live_id = wait_for(lambda: (s := source.snapshot())["phase"] == "running" and s["run_id"], timeout_s=30,
                            what="the live run")
         _choose_record(page, "paper-exp1")
         page.locator("xpath=//*[text()='replay speed']/following::input[1]").click()
         page.get_by_role("option", name="0.5×", exact=True).click()
-        page.get_by_role("button", name="Replay", exact=True).click()
+        _press(page, "Replay")
         label = _label(page)
         assert label.startswith("REPLAY 0.5×")
         assert ids["paper-exp1"] in label
@@ -164,12 +192,8 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
         # time-driven: the replayed span grows, and every drawn sample is a recorded one
         spans = []
         for _ in range(2):
-            page.wait_for_function(f"() => ({CHART_JS})('θt tip').data[0].length > 20", timeout=TIMEOUT_MS)
-            x, tip = _series(_chart(page, "θt tip"), "θt tip")
+            x, _tip = _drawn_samples_of(page, replayed)
             spans.append(x[-1])
-            rows = np.searchsorted(replayed["t"], x)
-            np.testing.assert_array_equal(replayed["t"][rows], x)
-            np.testing.assert_array_equal(replayed["theta_t_true"][rows], tip)
             time.sleep(1.0)
         assert spans[1] > spans[0], spans
         # the readout's values are the record's at the replayed time (printed to 0.01 s and 1 mrad)
@@ -186,7 +210,7 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
         live_x, live_tip = _series(_chart(other, "θt tip"), "θt tip")
 
         # paused, the 3D arm stands where the record's sample puts it
-        page.get_by_role("button", name="Pause / play", exact=True).click()
+        _press(page, "Pause / play")
         panel = next(iter(handle._dashboard._record_panels.values()))
         wait_for(lambda: panel.replay is not None and not panel.replay.clock.playing, timeout_s=30, what="paused")
         assert panel.replay is not None
@@ -207,14 +231,12 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
         wait_for(lambda: source.snapshot()["phase"] == "fault", timeout_s=30, what="the e-stop")
         assert source.snapshot()["u"] == 0.0
         server.wait_run_status(live_id, {"fault"})
-        live = _record(server, live_id)
-        rows = np.searchsorted(live["t"], live_x)
-        np.testing.assert_array_equal(live["t"][rows], live_x)
-        np.testing.assert_array_equal(live["theta_t_true"][rows], live_tip)
+        assert _is_from(_record(server, live_id), live_x, live_tip)  # the live run's samples
+        assert not _is_from(replayed, live_x, live_tip)
         assert "FAULT: emergency stop" in _wait_text(page, "banner", "FAULT")
         assert _text(page, "replay-label") is not None
 
-        page.get_by_role("button", name="Back to live", exact=True).click()
+        _press(page, "Back to live")
         _wait_text(page, "records-showing", "LIVE")
         page.wait_for_function("() => !document.querySelector('[data-testid=replay-label]')", timeout=TIMEOUT_MS)
 
@@ -230,12 +252,14 @@ def test_overlay_of_two_recorded_runs_shows_both_series(
         _choose_record(page, "paper-exp1")
         page.locator("xpath=//*[text()='replay speed']/following::input[1]").click()
         page.get_by_role("option", name="10×", exact=True).click()
-        page.get_by_role("button", name="Replay", exact=True).click()
+        _press(page, "Replay")
         _choose_record(page, "fixed-omega0")
-        page.get_by_role("button", name="Overlay on plots", exact=True).click()
+        _press(page, "Overlay on plots")
         assert ids["fixed-omega0"] in _wait_text(page, "overlay-label", ids["fixed-omega0"])
         _wait_text(page, "replay-label", "ended")
-        time.sleep(1.0)  # the last plot push after the end
+        _drawn_samples_of(page, adaptive)  # run A's samples, to its end (checked below)
+        page.wait_for_function(f"() => ({CHART_JS})('θt tip').labels.some(l => l && l.startsWith('B: '))",
+                               timeout=TIMEOUT_MS)
         overlay_tip = next(lbl for lbl in _chart(page, "θt tip")["labels"]
                            if lbl and lbl.startswith("B: θt tip") and "fixed-omega0" in lbl)
         chart = _chart(page, overlay_tip)
@@ -258,7 +282,7 @@ def test_overlay_of_two_recorded_runs_shows_both_series(
         volts = _chart(page, "u")
         assert any(lbl and lbl.startswith("B: u") for lbl in volts["labels"])
 
-        page.get_by_role("button", name="Clear overlay", exact=True).click()
+        _press(page, "Clear overlay")
         page.wait_for_function(f"() => !({CHART_JS})('θt tip').labels.some(l => l && l.startsWith('B: '))",
                                timeout=TIMEOUT_MS)
         page.wait_for_function("() => !document.querySelector('[data-testid=overlay-label]')", timeout=TIMEOUT_MS)
