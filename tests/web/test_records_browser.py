@@ -197,7 +197,9 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
             time.sleep(1.0)
         assert spans[1] > spans[0], spans
         # the readout's values are the record's at the replayed time (printed to 0.01 s and 1 mrad)
-        text = _wait_text(page, "readout")  # the label and the values come in one html
+        text = page.evaluate(  # the label and the values are one html element: read both at once
+            "() => document.querySelector('[data-testid=replay-label]').innerText + ' ' +"
+            " document.querySelector('[data-testid=readout]').innerText")
         t_shown = float(re.search(r"t = (\d+\.\d\d) /", text).group(1))  # type: ignore[union-attr]
         tip_shown = float(re.search(r"θt ([+-]\d\.\d{3})", text).group(1))  # type: ignore[union-attr]
         near = np.abs(replayed["t"] - t_shown) <= 0.005 + 1e-9
