@@ -215,6 +215,14 @@ class Plots:
             scales=self._scales("gamma"), axes=_AXES, height=PLOT_HEIGHT_PX, cursor=cursor, visible=False,
         )
         self.updates_sent = 0
+        #: web/overlay.py's PlotLayers: a recorded run drawn over this browser's plots (None: none)
+        self.layers: Any = None
+
+    def _assign(self, plot: str, handle: viser.GuiUplotHandle, data: tuple[Any, ...]) -> None:
+        if self.layers is not None:
+            self.layers.assign(plot, handle, data)
+        else:
+            assign_plot_data(handle, data)
 
     def _scales(self, plot: str) -> dict[str, uplot.Scale]:
         """``plot``'s scales: the x axis is uPlot's (zoomable); y is the fixed range if one is
@@ -300,16 +308,16 @@ class Plots:
         limit = np.full(len(t), VOLTAGE_LIMIT_V)
         omega_data: tuple[Any, ...] = (x.astype(np.float32), with_gaps(est_i), with_gaps(used_i), with_gaps(true_i),
                                        with_gaps(init_i), with_gaps(marker))
-        assign_plot_data(self.omega0, omega_data)
+        self._assign("omega0", self.omega0, omega_data)
         x_t = t.astype(np.float32)
         # an optional signal not picked goes as gaps (a few bytes once zstd-packed), not as samples
         tip_data: tuple[Any, ...] = (x_t, *(
             with_gaps(columns[k] if k not in ("theta_m", "theta_m_ref") or k in self.picked else nan)
             for k in ("theta_t_ref", "theta_t", "theta_t_fixed", "theta_m", "theta_m_ref")))
-        assign_plot_data(self.tip, tip_data)
-        assign_plot_data(self.voltage, (x_t, with_gaps(data["u"]), with_gaps(limit), with_gaps(-limit)))
+        self._assign("tip", self.tip, tip_data)
+        self._assign("voltage", self.voltage, (x_t, with_gaps(data["u"]), with_gaps(limit), with_gaps(-limit)))
         if "gamma_coup" in self.picked:
-            assign_plot_data(self.gamma, (x_t, with_gaps(columns["gamma_coup"])))
+            self._assign("gamma", self.gamma, (x_t, with_gaps(columns["gamma_coup"])))
         self.updates_sent += 1
 
     def update_readout(self, snapshot: Snapshot) -> None:

@@ -137,8 +137,9 @@ def test_picker_shows_the_motor_angle_and_the_coupling_torque(server: viser.Vise
     plots.set_picked(frozenset({"theta_m", "gamma_coup"}))
     assert [s.get("show") for s in plots.tip.series[4:]] == [True, False]
     assert plots.gamma.visible
-    np.testing.assert_array_equal(np.asarray(plots.tip.data[4], dtype=float), window["theta_m"])
-    np.testing.assert_array_equal(np.asarray(plots.gamma.data[1], dtype=float), window["gamma_coup"])
+    # finite series go to the browser as float32 (web/plots.py with_gaps): the window's values, rounded once
+    np.testing.assert_array_equal(np.asarray(plots.tip.data[4]), window["theta_m"].astype(np.float32))
+    np.testing.assert_array_equal(np.asarray(plots.gamma.data[1]), window["gamma_coup"].astype(np.float32))
     np.testing.assert_array_equal(plots.columns["theta_m_ref"], window["theta_m_ref"])
     with pytest.raises(ValueError):
         plots.set_picked(frozenset({"u"}))
