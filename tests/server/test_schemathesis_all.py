@@ -62,12 +62,13 @@ def test_the_config_excepts_exactly_the_operations_the_document_marks(server: Se
     assert st_hooks.REFUSALS == REFUSALS
 
 
-def test_schemathesis_all_checks_all_phases_finds_nothing(server: ServerProcess) -> None:
+def test_schemathesis_all_checks_all_phases_finds_nothing(server: ServerProcess, tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "schemathesis.cli", "--config-file", str(CONFIG), "run",
            f"{server.url}/openapi.json", "-c", "all", "--phases", "examples,coverage,fuzzing,stateful",
            "-n", str(EXAMPLES), "--max-time", str(MAX_TIME_S), "--seed", "12", "--no-color"]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    result = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=MAX_TIME_S + 120)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}  # the hooks module, tests.server.st_hooks
+    # run in a temporary directory: schemathesis keeps its example database in .schemathesis/ there
+    result = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=MAX_TIME_S + 120)
     out = result.stdout + result.stderr
     assert "tests/server/schemathesis.toml" in out, out[-3000:]  # the config (and its hooks) was read
     for phase in PHASES:  # each phase ran and passed (not skipped for lack of time)
