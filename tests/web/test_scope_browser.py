@@ -58,7 +58,8 @@ def _wait_drawn(page: Any, t: float) -> None:
 
 
 def _field(page: Any, label: str) -> Any:
-    return page.locator(f"xpath=//*[text()='{label}']/following::input[1]")
+    # force=True where used: under load Playwright's visibility wait timed out on these inputs
+    return page.locator(f"xpath=//*[contains(text(), '{label}')]/following::input[1]")
 
 
 def open_dashboard(context: Any, port: int) -> Any:
@@ -189,8 +190,8 @@ def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
         _wait_drawn(page, 3.99)
         view = handle._dashboard.views()[-1]
         before = charts(page)
-        _field(page, "motor voltage y (V)").fill("-3, 3")
-        _field(page, "tip angle y (rad)").fill("5, 2")
+        _field(page, "motor voltage y (V)").fill("-3, 3", force=True, timeout=TIMEOUT_MS)
+        _field(page, "tip angle y (rad)").fill("5, 2", force=True, timeout=TIMEOUT_MS)
         wait_for(lambda: view.scope.y_fields["tip"].value == "5, 2", timeout_s=30, what="the typed text")
         page.get_by_role("button", name="Apply y ranges", exact=True).click()
         error = page.locator("[data-testid=scope-error]")
@@ -203,7 +204,7 @@ def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
             assert (after[name]["ymin"], after[name]["ymax"]) == (before[name]["ymin"], before[name]["ymax"])
         assert all(r is None for r in view.plots.y_ranges.values())
 
-        _field(page, "tip angle y (rad)").fill("-0.5, 1.5")
+        _field(page, "tip angle y (rad)").fill("-0.5, 1.5", force=True, timeout=TIMEOUT_MS)
         wait_for(lambda: view.scope.y_fields["tip"].value == "-0.5, 1.5", timeout_s=30, what="the typed text")
         page.get_by_role("button", name="Apply y ranges", exact=True).click()
         error.wait_for(state="detached", timeout=TIMEOUT_MS)
@@ -215,8 +216,8 @@ def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
 
         assert [s["show"] for s in before[TIP]["series"] if s["label"] == "θm motor"] == [False]
         assert GAMMA not in before
-        _field(page, "show θm motor (rad)").check()
-        _field(page, "show Γcoup (N m)").check()
+        _field(page, "show θm motor (rad)").check(force=True, timeout=TIMEOUT_MS)
+        _field(page, "show Γcoup (N m)").check(force=True, timeout=TIMEOUT_MS)
         page.wait_for_function(
             "() => { const c = Object.values(window.__viserTestpoints.uplots).map(p => p.chart);"
             " return c.some(c => c.series.some(s => s.label === 'θm motor' && s.show))"
