@@ -63,7 +63,11 @@ SCOPE_JS = """(() => {
     }
     return null;
   }
+  let pending = null;  // at most 4 reports a second: live data moves the span at every push
   function report(u) {
+    if (pending === null) pending = setTimeout(() => { pending = null; write(u); }, 250);
+  }
+  function write(u) {
     const x = u.scales.x, f = field();
     if (!f || x.min == null || x.max == null || !(x.max > x.min)) return;
     const text = x.min + ' – ' + x.max;  // shortest round-trip form: the server reads it exactly
