@@ -103,7 +103,7 @@ def test_pause_freezes_the_plots_while_the_run_goes_on_and_resume_goes_live(
         _run(source, 120.0)  # long: software WebGL on a loaded machine makes the page slow
         _wait_drawn(page, 1.0)
         view = handle._dashboard.views()[-1]
-        page.get_by_role("button", name=PAUSE_LABEL, exact=True).click()
+        page.get_by_role("button", name=PAUSE_LABEL, exact=True).click(timeout=TIMEOUT_MS)
         page.get_by_role("button", name=RESUME_LABEL, exact=True).wait_for(timeout=TIMEOUT_MS)
         page.wait_for_function(
             "() => document.querySelector('[data-testid=scope-status]').innerText.includes('PAUSED')",
@@ -119,7 +119,7 @@ def test_pause_freezes_the_plots_while_the_run_goes_on_and_resume_goes_live(
             assert later[name]["data"] == frozen[name]["data"], name  # not one sample changed
         assert source.snapshot()["t"] > frozen[TIP]["last"] + 2.0  # the run went on
         assert handle.stats.scene_updates > scene_updates  # the 3D arm stays live
-        page.get_by_role("button", name=RESUME_LABEL, exact=True).click()
+        page.get_by_role("button", name=RESUME_LABEL, exact=True).click(timeout=TIMEOUT_MS)
         _wait_drawn(page, frozen[TIP]["last"] + 2.0)  # live again
         assert "LIVE" in page.locator("[data-testid=scope-status]").inner_text()
 
@@ -173,7 +173,7 @@ def test_zoom_is_linked_the_cursor_shows_everywhere_and_the_csv_is_on_screen(
         volt_x, u = zoomed[VOLTAGE]["data"][:2]
         assert exported["u [V]"].tolist() == [u[i] for i, x in enumerate(volt_x) if span[0] <= x <= span[1]]
 
-        page.get_by_role("button", name="Reset zoom", exact=True).click()
+        page.get_by_role("button", name="Reset zoom", exact=True).click(timeout=TIMEOUT_MS)
         page.wait_for_function(
             "() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart).every(c =>"
             " c.scales.x.min === c.data[0][0] && c.scales.x.max === c.data[0][c.data[0].length - 1])",
@@ -193,7 +193,7 @@ def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
         _field(page, "motor voltage y (V)").fill("-3, 3", force=True, timeout=TIMEOUT_MS)
         _field(page, "tip angle y (rad)").fill("5, 2", force=True, timeout=TIMEOUT_MS)
         wait_for(lambda: view.scope.y_fields["tip"].value == "5, 2", timeout_s=30, what="the typed text")
-        page.get_by_role("button", name="Apply y ranges", exact=True).click()
+        page.get_by_role("button", name="Apply y ranges", exact=True).click(timeout=TIMEOUT_MS)
         error = page.locator("[data-testid=scope-error]")
         error.wait_for(timeout=TIMEOUT_MS)
         assert "tip angle y range: min 5 is not below max 2" in error.inner_text()
@@ -206,7 +206,7 @@ def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
 
         _field(page, "tip angle y (rad)").fill("-0.5, 1.5", force=True, timeout=TIMEOUT_MS)
         wait_for(lambda: view.scope.y_fields["tip"].value == "-0.5, 1.5", timeout_s=30, what="the typed text")
-        page.get_by_role("button", name="Apply y ranges", exact=True).click()
+        page.get_by_role("button", name="Apply y ranges", exact=True).click(timeout=TIMEOUT_MS)
         error.wait_for(state="detached", timeout=TIMEOUT_MS)
         page.wait_for_function(
             "() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
