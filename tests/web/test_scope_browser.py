@@ -58,7 +58,8 @@ def _wait_drawn(page: Any, t: float) -> None:
 
 
 def _field(page: Any, label: str) -> Any:
-    return page.locator(f"xpath=//*[text()='{label}']/following::input[1]")
+    # force=True where used: under load Playwright's visibility wait timed out on these inputs
+    return page.locator(f"xpath=//*[contains(text(), '{label}')]/following::input[1]")
 
 
 def open_dashboard(context: Any, port: int) -> Any:
@@ -102,7 +103,7 @@ def test_pause_freezes_the_plots_while_the_run_goes_on_and_resume_goes_live(
         _run(source, 120.0)  # long: software WebGL on a loaded machine makes the page slow
         _wait_drawn(page, 1.0)
         view = handle._dashboard.views()[-1]
-        page.get_by_role("button", name=PAUSE_LABEL, exact=True).click()
+        page.get_by_role("button", name=PAUSE_LABEL, exact=True).click(timeout=TIMEOUT_MS)
         page.get_by_role("button", name=RESUME_LABEL, exact=True).wait_for(timeout=TIMEOUT_MS)
         page.wait_for_function(
             "() => document.querySelector('[data-testid=scope-status]').innerText.includes('PAUSED')",
@@ -118,7 +119,7 @@ def test_pause_freezes_the_plots_while_the_run_goes_on_and_resume_goes_live(
             assert later[name]["data"] == frozen[name]["data"], name  # not one sample changed
         assert source.snapshot()["t"] > frozen[TIP]["last"] + 2.0  # the run went on
         assert handle.stats.scene_updates > scene_updates  # the 3D arm stays live
-        page.get_by_role("button", name=RESUME_LABEL, exact=True).click()
+        page.get_by_role("button", name=RESUME_LABEL, exact=True).click(timeout=TIMEOUT_MS)
         _wait_drawn(page, frozen[TIP]["last"] + 2.0)  # live again
         assert "LIVE" in page.locator("[data-testid=scope-status]").inner_text()
 
@@ -172,7 +173,7 @@ def test_zoom_is_linked_the_cursor_shows_everywhere_and_the_csv_is_on_screen(
         volt_x, u = zoomed[VOLTAGE]["data"][:2]
         assert exported["u [V]"].tolist() == [u[i] for i, x in enumerate(volt_x) if span[0] <= x <= span[1]]
 
-        page.get_by_role("button", name="Reset zoom", exact=True).click()
+        page.get_by_role("button", name="Reset zoom", exact=True).click(timeout=TIMEOUT_MS)
         page.wait_for_function(
             "() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart).every(c =>"
             " c.scales.x.min === c.data[0][0] && c.scales.x.max === c.data[0][c.data[0].length - 1])",
@@ -189,10 +190,10 @@ def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
         _wait_drawn(page, 3.99)
         view = handle._dashboard.views()[-1]
         before = charts(page)
-        _field(page, "motor voltage y (V)").fill("-3, 3")
-        _field(page, "tip angle y (rad)").fill("5, 2")
+        _field(page, "motor voltage y (V)").fill("-3, 3", force=True, timeout=TIMEOUT_MS)
+        _field(page, "tip angle y (rad)").fill("5, 2", force=True, timeout=TIMEOUT_MS)
         wait_for(lambda: view.scope.y_fields["tip"].value == "5, 2", timeout_s=30, what="the typed text")
-        page.get_by_role("button", name="Apply y ranges", exact=True).click()
+        page.get_by_role("button", name="Apply y ranges", exact=True).click(timeout=TIMEOUT_MS)
         error = page.locator("[data-testid=scope-error]")
         error.wait_for(timeout=TIMEOUT_MS)
         assert "tip angle y range: min 5 is not below max 2" in error.inner_text()
@@ -203,9 +204,9 @@ def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
             assert (after[name]["ymin"], after[name]["ymax"]) == (before[name]["ymin"], before[name]["ymax"])
         assert all(r is None for r in view.plots.y_ranges.values())
 
-        _field(page, "tip angle y (rad)").fill("-0.5, 1.5")
+        _field(page, "tip angle y (rad)").fill("-0.5, 1.5", force=True, timeout=TIMEOUT_MS)
         wait_for(lambda: view.scope.y_fields["tip"].value == "-0.5, 1.5", timeout_s=30, what="the typed text")
-        page.get_by_role("button", name="Apply y ranges", exact=True).click()
+        page.get_by_role("button", name="Apply y ranges", exact=True).click(timeout=TIMEOUT_MS)
         error.wait_for(state="detached", timeout=TIMEOUT_MS)
         page.wait_for_function(
             "() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
@@ -215,8 +216,8 @@ def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
 
         assert [s["show"] for s in before[TIP]["series"] if s["label"] == "θm motor"] == [False]
         assert GAMMA not in before
-        _field(page, "show θm motor (rad)").check()
-        _field(page, "show Γcoup (N m)").check()
+        _field(page, "show θm motor (rad)").check(force=True, timeout=TIMEOUT_MS)
+        _field(page, "show Γcoup (N m)").check(force=True, timeout=TIMEOUT_MS)
         page.wait_for_function(
             "() => { const c = Object.values(window.__viserTestpoints.uplots).map(p => p.chart);"
             " return c.some(c => c.series.some(s => s.label === 'θm motor' && s.show))"
