@@ -21,9 +21,10 @@ from flexarm_core import COLUMNS, Config, config_to_nested
 from flexarm_core.params import flatten
 from server.configs import build_config
 from server.io.protocol import parse_address
+from server.lab.known_ratio import KnownRatios
 from server.lab.params import ParamStore
 from server.lab.recorder import Recorder, RowListener
-from server.lab.state import BridgeFrames, InputCounters, LabState, Timing
+from server.lab.state import BridgeFrames, InputCounters, KnownOmega0, LabState, Timing
 from server.lab.supervisor import EstopResult, LoopSupervisor, LoopView
 from server.records.store import RunStore, new_run_id
 from server.rt import messages as m
@@ -65,6 +66,8 @@ class Lab:
         self.engine = self.supervisor.engine
         self.recorder = Recorder(self.store, closing_facts=lambda: {
             "scheduler": self.engine.scheduler, "rows_lost": self.engine.rows_lost})
+        #: simulation only: each closed simulated run replayed with omega0 known, off the loop (issue 13)
+        self.known_ratios = KnownRatios(self.store)
         #: identification windows of the live (or last) run, as the loop reports them
         self.identifications: list[dict[str, Any]] = []
         self._serial = itertools.count(1)
@@ -103,6 +106,7 @@ class Lab:
     def stop(self) -> None:
         self.engine.stop()
         self.recorder.close_all("interrupted", "the server stopped")
+        self.known_ratios.close()
 
     # ---- parameters ----
     def params(self) -> dict[str, Any]:
@@ -218,6 +222,9 @@ class Lab:
             code = int(latest["estimator_status"])
             signals["estimator_status"] = ESTIMATOR_STATUS[code] if 0 <= code < 4 else "unknown"
             signals["saturated"] = bool(latest["saturated"])
+        known = self.known_ratios.latest(run_id) if view.phase != "running" else None
+        if known is not None:  # every field set, so the JSON (exclude_unset) shows them all
+            signals["known_omega0"] = KnownOmega0(**known.model_dump())
         return LabState(
             phase=view.phase, run_id=run_id,
             mode=self.recorder.mode_of(view.serial) if view.phase == "running" else None,
@@ -253,8 +260,11 @@ class Lab:
             self.identifications = ev.windows
 
     def _on_run_ended(self, ev: m.RunEnded) -> None:
+        run_id = self.recorder.run_id_of(ev.serial) if ev.serial else None
         self.recorder.close(ev.serial, ev.status, ev.reason, timing=ev.timing, param_log=ev.param_log,
                             summary=ev.summary, voltage_at_end=ev.last_voltage)
+        if run_id is not None and KnownRatios.wanted(ev.summary, backend=self.backend_spec.kind):
+            self.known_ratios.submit(run_id)  # only enqueues: the pump goes on at once
 
     def _on_loop_died(self, reason: str) -> None:
         # at once, without a request: the run is over (nothing drives the arm) and says why

@@ -49,6 +49,25 @@ class InputCounters(BaseModel):
     bridge_frames: BridgeFrames
 
 
+NOTE = ("simulation only: RMS of the true tip minus the reference over the move's window, this run over the same "
+        "run with the true omega0 known from the start (same seed, same noise); no arm on a bench knows its truth")
+
+
+class KnownOmega0(BaseModel):
+    """The last simulated run's tip-error ratios to a loop that knew the true omega0."""
+
+    run_id: str
+    status: Literal["computing", "done", "unavailable"] = Field(
+        description="computing: the replay runs after the run's end; unavailable: see ``unavailable``")
+    first_move_ratio_to_known: float | None = Field(
+        default=None, description="first move's RMS true tip error over the known-omega0 loop's (1 = no price)")
+    payload_move_ratio_to_known: float | None = Field(
+        default=None, description="the same for the first move after the true omega0 changed (a payload change)")
+    unavailable: str | None = Field(default=None, description="why there is no ratio")
+    simulation_only: bool = Field(default=True, description="always true: the truth is known only in simulation")
+    note: str = NOTE
+
+
 class LabState(BaseModel):
     """Phase, the newest sample (s, rad, V, N m, rad/s), estimator status, run id, fault reason,
     loop timing. The signal fields are left unset (absent from the JSON) before the first sample."""
@@ -76,3 +95,6 @@ class LabState(BaseModel):
     saturated: bool | None = None
     timing: Timing | None
     input: InputCounters | None
+    known_omega0: KnownOmega0 | None = Field(
+        default=None, description="simulation only: the last run's tip-error ratio to a loop that knew the true"
+        " omega0 (absent on hardware and before the first simulated run ends)")

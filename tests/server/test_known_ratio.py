@@ -1,0 +1,143 @@
+"""Issue 13: a simulated server run reports its tip-error ratio to a loop that knew omega0, in
+the record's summary and in /api/state, labelled simulation only; computed after the run, off
+the loop and off the engine's pump; absent on hardware."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from flexarm_core import Config, apply_overrides, scenario_config, simulate
+from server.lab import known_ratio
+from server.lab.known_ratio import KnownRatios
+from tests.server.conftest import LiveServer, settings_for, wait_for
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    server = LiveServer(settings_for(tmp_path_factory.mktemp("known"))).start()
+    yield server
+    server.stop()
+
+
+def _run(live: LiveServer, body: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    response = live.client.post("/api/run/start", json=body)
+    assert response.status_code == 200, response.text
+    run_id = response.json()["run_id"]
+    live.wait_run_status(run_id, {"finished"}, timeout_s=60)
+
+    def done() -> dict[str, Any] | None:
+        known = live.state().get("known_omega0")
+        return known if known and known["run_id"] == run_id and known["status"] != "computing" else None
+
+    return run_id, wait_for(done, timeout_s=60, what="the known-omega0 replay")
+
+
+def test_a_run_that_knows_omega0_costs_nothing(live: LiveServer) -> None:
+    """The known loop against itself: 1.0 exactly only if the replay draws the loop process's noise
+    (the same seed gives the same sensor noise) and compares the same samples."""
+    w = Config().plant.omega0
+    run_id, known = _run(live, {"mode": "realtime", "seed": 5, "duration_s": 2.0, "params": {
+        "controller": {"omega0_initial": w, "adapt": False}}})
+    assert known["status"] == "done" and known["simulation_only"] is True
+    assert known["first_move_ratio_to_known"] == 1.0  # the same loop, the same noise: the same bits
+    assert "simulation only" in known["note"]
+    summary = live.client.get(f"/api/runs/{run_id}").json()["summary"]
+    assert summary["simulation_only"]["known_omega0"]["first_move_ratio_to_known"] == 1.0
+    assert summary["moves"][0]["simulation_only"]["ratio_to_known"] == 1.0
+
+
+def test_an_adaptive_server_run_reports_the_offline_simulations_ratio(live: LiveServer) -> None:
+    """The fast server run is the offline simulation's run (tests/server/test_api.py), so its ratio is
+    the one flexarm_core.simulate computes with its own shadow."""
+    run_id, known = _run(live, {"mode": "fast", "seed": 3, "scenario": "paper-exp1"})
+    offline = simulate(scenario_config("paper-exp1"), seed=3).summary["simulation_only"]["known_omega0"]
+    assert offline["first_move_ratio_to_known"] > 1.0  # the adaptive loop pays for not knowing
+    # rel 1e-12: the same float64 operations on the same samples; only summation order could differ
+    assert known["first_move_ratio_to_known"] == pytest.approx(offline["first_move_ratio_to_known"], rel=1e-12)
+    assert known["payload_move_ratio_to_known"] is None and offline["payload_move_ratio_to_known"] is None
+    record = live.client.get(f"/api/runs/{run_id}").json()
+    assert record["summary"]["simulation_only"]["known_omega0"]["first_move_ratio_to_known"] == pytest.approx(
+        known["first_move_ratio_to_known"], rel=0)
+
+
+def test_shadow_off_says_why_and_gives_no_number(live: LiveServer) -> None:
+    _run_id, known = _run(live, {"mode": "fast", "seed": 1, "params": {"run": {"known_shadow_max": 0.0}}})
+    assert known["status"] == "unavailable" and known["first_move_ratio_to_known"] is None
+    assert "known_shadow_max" in known["unavailable"]
+
+
+def test_the_replay_runs_after_the_run_off_the_pump(live: LiveServer, monkeypatch: pytest.MonkeyPatch) -> None:
+    """While the replay is held, the run is closed, /api/state answers "computing" and the next run
+    starts: nothing waits on it."""
+    release, entered = threading.Event(), threading.Event()
+    original = known_ratio.ratios_of_record
+
+    def held(store: Any, run_id: str) -> Any:
+        entered.set()
+        release.wait(60)
+        return original(store, run_id)
+
+    monkeypatch.setattr(known_ratio, "ratios_of_record", held)
+    try:
+        first = live.client.post("/api/run/start", json={"mode": "fast", "seed": 2}).json()["run_id"]
+        live.wait_run_status(first, {"finished"}, timeout_s=60)
+        assert entered.wait(30)
+        state = live.state()
+        assert state["known_omega0"]["run_id"] == first and state["known_omega0"]["status"] == "computing"
+        assert state["known_omega0"]["first_move_ratio_to_known"] is None  # not yet: no number, not 0
+        second = live.client.post("/api/run/start", json={"mode": "fast", "seed": 2, "duration_s": 0.2})
+        assert second.status_code == 200, second.text
+        live.wait_run_status(second.json()["run_id"], {"finished"}, timeout_s=60)
+    finally:
+        release.set()
+    second_id = second.json()["run_id"]
+    wait_for(lambda: (live.state().get("known_omega0") or {}).get("run_id") == second_id
+             and live.state()["known_omega0"]["status"] != "computing", timeout_s=60, what="the second replay")
+
+
+def test_no_replay_without_the_truth() -> None:
+    """Hardware (and a summary without simulation_only) gets no replay: the field stays absent."""
+    assert KnownRatios.wanted({"simulation_only": {"omega0_true_initial": 15.0}}, backend="sim")
+    assert not KnownRatios.wanted({"simulation_only": {"omega0_true_initial": 15.0}}, backend="udp")
+    assert not KnownRatios.wanted({"simulation_only": None}, backend="sim")
+    assert not KnownRatios.wanted(None, backend="sim")
+
+
+def test_hardware_state_has_no_ratio(tmp_path: Path) -> None:
+    """A udp-bridge server: no simulated run, so /api/state never carries the field (absent, not 0)."""
+    from server.lab import Lab
+
+    lab = Lab(settings_for(tmp_path, backend="udp", rig_address="127.0.0.1:9"))
+    try:
+        assert "known_omega0" not in lab.state()
+        assert lab.known_ratios.latest("any") is None
+    finally:
+        lab.known_ratios.close()
+
+
+def test_config_used_by_the_replay_is_the_records(tmp_path: Path) -> None:
+    """ratios_of_record reads the record's start parameters and seed, not the server's defaults."""
+    from server.records.store import RunStore
+
+    store = RunStore(tmp_path)
+    config = apply_overrides(scenario_config("paper-exp1"), {"run.duration": 2.0})
+    result = simulate(config, seed=7)
+    from flexarm_core import COLUMNS, config_to_nested
+
+    writer = store.create("20260101T000000-abcdef", params=config_to_nested(config), metadata={"seed": 7})
+    import numpy as np
+
+    writer.append(np.column_stack([result.columns[c] for c in COLUMNS]))
+    summary = dict(result.summary)
+    summary["simulation_only"] = {**summary["simulation_only"], "known_omega0": None}
+    writer.write_json("summary.json", summary)
+    writer.close()
+    figures = known_ratio.ratios_of_record(store, "20260101T000000-abcdef")
+    expected = result.summary["simulation_only"]["known_omega0"]["first_move_ratio_to_known"]
+    assert figures.status == "done"
+    assert figures.first_move_ratio_to_known == pytest.approx(expected, rel=1e-12)  # as above
