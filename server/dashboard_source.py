@@ -31,6 +31,7 @@ from web.source import (
     TELEMETRY_COLUMNS,
     Command,
     FloatArray,
+    KnownRatio,
     RunLabels,
     Snapshot,
     empty_telemetry,
@@ -141,6 +142,7 @@ class LabDashboardSource:
             "fault_reason": state["fault_reason"] or self.last_error,
             "params": shown, "scenario": lab.scenario,
             "run": self._labels_of(state["run_id"]),
+            "known_omega0": _known_ratio(state.get("known_omega0")),
         }
 
     def _labels_of(self, run_id: str | None) -> RunLabels | None:
@@ -234,6 +236,14 @@ class LabDashboardSource:
         result = simulate(fixed, seed=0)
         tip = result.columns["theta_t_true"]
         return {"t": result.columns["t"], "theta_t": tip}
+
+
+def _known_ratio(known: dict[str, Any] | None) -> KnownRatio | None:
+    """/api/state's ``known_omega0`` (simulation only) as the panel shows it; None when absent."""
+    if not known:
+        return None
+    return {"status": known["status"], "first_move": known["first_move_ratio_to_known"],
+            "payload_move": known["payload_move_ratio_to_known"], "unavailable": known["unavailable"]}
 
 
 def _num(x: Any) -> float:

@@ -27,8 +27,11 @@ HOLD_OFF_S = 1.0
 
 @dataclass(frozen=True)
 class ParamControl:
-    """A slider for one dotted parameter key; ``low``/``high`` is the slider span (clipped to
-    the key's PARAM_SPECS range); ``live`` means it may change while a run is going."""
+    """A slider for one dotted parameter key; ``low``/``high`` is the slider span in the label's
+    unit (clipped to the key's PARAM_SPECS range); ``live`` means it may change while a run is going.
+    The slider shows the parameter times ``scale`` (the label's unit over the key's SI unit), so
+    its number box shows a few digits of a small quantity (issue 11, finding 6: "0.0000:" for
+    1e-5 N m), and the command carries the SI value the API takes."""
 
     key: str
     label: str
@@ -37,12 +40,13 @@ class ParamControl:
     step: float
     live: bool
     folder: str = "Parameters"
+    scale: float = 1.0
 
     def span(self) -> tuple[float, float]:
-        """Slider span within the allowed range of ``PARAM_SPECS[key]``."""
+        """Slider span (label's unit) within the allowed range of ``PARAM_SPECS[key]``."""
         spec = PARAM_SPECS[self.key]
         assert spec.low is not None and spec.high is not None
-        return max(self.low, spec.low), min(self.high, spec.high)
+        return max(self.low, spec.low * self.scale), min(self.high, spec.high * self.scale)
 
 
 PARAM_CONTROLS: tuple[ParamControl, ...] = (
@@ -51,7 +55,7 @@ PARAM_CONTROLS: tuple[ParamControl, ...] = (
     ParamControl("controller.outer_pole", "outer pole a (rad/s)", 1.0, 60.0, 0.5, live=True),
     ParamControl("controller.inner_pole", "inner pole p (rad/s)", 20.0, 450.0, 1.0, live=True),
     ParamControl("estimator.delta", "Δ freeze (s)", 0.05, 2.0, 0.01, live=False),
-    ParamControl("sensors.torque_noise_std", "gauge noise (N m)", 0.0, 1e-4, 1e-6, live=True),
+    ParamControl("sensors.torque_noise_std", "gauge noise (µN m)", 0.0, 100.0, 0.5, live=True, scale=1e6),
     # run setup: what a demo needs without a script (issue 11, finding 7)
     ParamControl("run.duration", "duration (s)", 0.5, 120.0, 0.5, live=False, folder="Run setup"),
     ParamControl("trajectory.moves", "number of moves", 1, 40, 1, live=False, folder="Run setup"),
@@ -83,9 +87,21 @@ def enabled_controls(phase: Phase, *, operator: bool, backend: str) -> dict[str,
     return {k: (v and operator) for k, v in state.items()}
 
 
+_SCALES = {c.key: c.scale for c in PARAM_CONTROLS}
+
+
 def slider_value(key: str, raw: Any) -> float | int:
-    """A slider's value typed as its key's PARAM_SPECS kind (an int parameter gets an int)."""
-    return round(float(raw)) if PARAM_SPECS[key].kind == "int" else float(raw)
+    """The parameter a slider showing ``raw`` (its label's unit) means, in the key's SI unit and
+    typed as its PARAM_SPECS kind (an int parameter gets an int)."""
+    if PARAM_SPECS[key].kind == "int":
+        return round(float(raw))
+    scale = _SCALES.get(key, 1.0)
+    return float(raw) if scale == 1.0 else float(raw) / scale
+
+
+def shown_value(key: str, value: Any) -> float:
+    """What the slider of ``key`` shows for the parameter ``value`` (SI): ``value`` times its scale."""
+    return float(value) * _SCALES.get(key, 1.0)
 
 
 def nested_value(params: dict[str, dict[str, Any]], key: str) -> Any:
@@ -152,7 +168,7 @@ class ClientControls:
                 continue
             low, high = control.span()
             value = nested_value(snap["params"], control.key)
-            value = low if value is None else min(max(float(value), low), high)
+            value = low if value is None else min(max(shown_value(control.key, value), low), high)
             self.params[control.key] = gui.add_slider(
                 control.label, low, high, control.step, value, hint=PARAM_SPECS[control.key].doc
             )
@@ -229,7 +245,7 @@ class ClientControls:
             value = nested_value(snap["params"], key)
             if value is not None and not self._recently_edited(key):
                 low, high = (handle.min, handle.max)
-                clipped = min(max(float(value), low), high)
+                clipped = min(max(shown_value(key, value), low), high)
                 if not math.isclose(clipped, handle.value, rel_tol=1e-9, abs_tol=1e-12):
                     assign_value(handle, clipped)
         for key, choice in self.choices.items():

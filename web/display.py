@@ -5,6 +5,13 @@ gets a :class:`ClientView` built in its own GUI and scene. A browser can send an
 for a slider (viser does not clamp what comes in, a forged message sent NaN and 1e308), so
 the frame thread reads every value through :func:`display_value` and writes a corrected
 one back; GUI callbacks write nothing.
+
+The browser's layout is its own too: when its 3D canvas changes size (a first camera message,
+a resized window, the projector view) the frame thread re-frames the camera so the whole rig,
+the tip disc at any angle included, sits in the canvas above the floating e-stop panel
+(:func:`web.scene.fit_camera`; issue 11, finding 6: the disc at 0 deg was cut off at 1366 px).
+The "projector view" switch (per browser) widens the plots, makes the ω0 plot tall and the
+readouts and the status large, for a class at the back of a room.
 """
 
 from __future__ import annotations
@@ -16,8 +23,24 @@ from typing import Any
 import viser
 
 from web.controls import assign_value
-from web.plots import DEFAULT_WINDOW_S, MAX_RETAINED_S, Plots
-from web.scene import RigScene
+from web.plots import DEFAULT_WINDOW_S, MAX_RETAINED_S, PLOT_HEIGHT_PX, Plots
+from web.safety import SAFETY_HEIGHT_PX
+from web.scene import RigScene, fit_camera
+
+#: Canvas height covered by the floating e-stop panel (web/safety.py floats it 12 px above the bottom).
+SAFETY_BOTTOM_PX = SAFETY_HEIGHT_PX + 12
+PLOTS_WIDTH_PX = 560  # the plots panel, docked right
+#: The projector view: plots panel width (px), ω0 plot height (px) and the readouts' CSS.
+PROJECTOR_WIDTH_PX = 760
+PROJECTOR_OMEGA0_HEIGHT_PX = 2 * PLOT_HEIGHT_PX
+PROJECTOR_CSS = (
+    "<style>"
+    "[data-testid=readout]{font-size:1.6em !important;line-height:1.35}"
+    "[data-testid=readout] b{font-size:1.25em}"
+    "[data-testid=phase]{font-size:1.5em}"
+    "[data-testid=run-labels]{font-size:1.15em}"
+    "</style>"
+)
 
 
 @dataclass(frozen=True)
@@ -64,10 +87,16 @@ class ClientView:
     exaggeration_slider: viser.GuiSliderHandle[float]
     window_slider: viser.GuiSliderHandle[float]
     scene: RigScene
+    client: viser.ClientHandle
+    panel: Any
+    projector_box: viser.GuiCheckboxHandle
+    projector_css: viser.GuiHtmlHandle
     exaggeration: float = EXAGGERATION.default
     window_s: float = WINDOW_S.default
+    projector: bool = False
     last_pose: tuple[float, ...] = ()
     last_plot_key: tuple[object, ...] = field(default_factory=tuple)
+    framed_for: tuple[int, int] = (0, 0)  # the canvas size (px) the camera was last framed for
 
     @classmethod
     def build(cls, client: viser.ClientHandle, *, exaggeration: float, window_s: float) -> ClientView:
@@ -78,13 +107,20 @@ class ClientView:
             with gui.add_folder("Display (this browser)"):
                 sliders = [gui.add_slider(s.label, s.low, s.high, s.step, value, hint=s.hint)
                            for s, value in ((EXAGGERATION, exaggeration), (WINDOW_S, window_s))]
+                projector = gui.add_checkbox("projector view", False,
+                                             hint="Large readouts and status, a tall ω0 plot (this browser only)")
+                css = gui.add_html("")
         panel.dock_right()
-        panel.set_width(560)
+        panel.set_width(PLOTS_WIDTH_PX)
         return cls(plots=plots, exaggeration_slider=sliders[0], window_slider=sliders[1], scene=RigScene(client),
+                   client=client, panel=panel, projector_box=projector, projector_css=css,
                    exaggeration=exaggeration, window_s=window_s)
 
     def read_settings(self) -> None:
-        """Take the sliders' values (frame thread); a bad one is replaced in the page too."""
+        """Take the sliders' values and the projector switch (frame thread); a bad slider value
+        is replaced in the page too. Then frame the rig if the canvas changed size."""
+        self.set_projector(bool(self.projector_box.value))
+        self.frame_rig()
         for name, slider, setting in (("exaggeration", self.exaggeration_slider, EXAGGERATION),
                                       ("window_s", self.window_slider, WINDOW_S)):
             raw = slider.value
@@ -101,3 +137,33 @@ class ClientView:
         if window_s is not None:
             assign_value(self.window_slider, window_s)
             self.window_s = window_s
+
+    def set_projector(self, on: bool) -> None:
+        """Switch this browser's projector view (frame thread): wider plots, tall ω0 plot, large text."""
+        if on == self.projector:
+            return
+        self.projector = on
+        if bool(self.projector_box.value) != on:
+            assign_value(self.projector_box, on)
+        self.panel.set_width(PROJECTOR_WIDTH_PX if on else PLOTS_WIDTH_PX)
+        self.plots.omega0.height = PROJECTOR_OMEGA0_HEIGHT_PX if on else PLOT_HEIGHT_PX
+        self.projector_css.content = PROJECTOR_CSS if on else ""
+
+    def frame_rig(self) -> None:
+        """Re-frame the camera on the whole rig when the browser's canvas changed size (frame thread).
+
+        The size comes from the browser's camera messages (none yet: nothing to do). A viewer's own
+        orbit and zoom are kept until the canvas changes size again.
+        """
+        camera = self.client.camera
+        try:
+            size = (int(camera.image_width), int(camera.image_height))
+        except AssertionError:  # viser: no camera message from this browser yet
+            return
+        if min(size) <= 0 or size == self.framed_for:
+            return
+        self.framed_for = size
+        position, look_at = fit_camera(*size, bottom_px=SAFETY_BOTTOM_PX)
+        with self.client.atomic():
+            camera.look_at = tuple(look_at)
+            camera.position = tuple(position)

@@ -20,7 +20,7 @@ import viser
 
 from flexarm_core import ParamError, config_from_nested
 from flexarm_core.discrete import design, poles_report
-from web.source import ControllerView, Snapshot
+from web.source import ControllerView, KnownRatio, Snapshot
 
 MINUS = "\u2212"  # the paper prints a real minus sign
 _SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
@@ -179,8 +179,30 @@ def controller_html(snapshot: Snapshot, *, highlight: bool = False) -> str:
         f"{_fraction_html(format_polynomial(inner['num']), format_polynomial(inner['den']))}</div>"
         f"<div>{html.escape(ff_inner)} <small>(eq 36)</small></div>"
         + "".join(f'<div data-testid="poles"><small>{html.escape(x)}</small></div>' for x in poles_lines(snapshot))
+        + known_ratio_html(snapshot.get("known_omega0"))
         + "</div>"
     )
+
+
+def known_ratio_text(known: KnownRatio) -> str:
+    """The price of not knowing ω0 as one line (issue 13): a figure only the simulated arm can give."""
+    if known["status"] == "computing":
+        return "computing the replay with ω0 known…"
+    if known["first_move"] is None:
+        return f"no figure: {known['unavailable'] or 'no move judged'}"
+    text = f"first move's tip error ×{known['first_move']:.3g} that of the same loop knowing ω0"
+    if known["payload_move"] is not None:
+        text += f" · after the payload change ×{known['payload_move']:.3g}"
+    return text
+
+
+def known_ratio_html(known: KnownRatio | None) -> str:
+    """The panel's "simulation only" line, or nothing (hardware: no truth, no line)."""
+    if known is None:
+        return ""
+    return ('<div data-testid="known-ratio" style="border-top:1px dashed #adb5bd;margin-top:4px">'
+            '<small><b>simulation only</b> (the arm\'s true ω0 is known here, never on a bench): '
+            f"{html.escape(known_ratio_text(known))}</small></div>")
 
 
 _PHASE_COLOURS = {"idle": "#868e96", "running": "#2f9e44", "stopped": "#1971c2", "fault": "#e03131"}

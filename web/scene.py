@@ -51,11 +51,80 @@ def _tick_segments(radius_m: float, *, step_deg: float = 15.0, z_m: float = 0.0)
     return np.asarray(segs, dtype=np.float32)
 
 
+CAMERA_FOV_RAD = math.radians(50.0)  # vertical field of view
+#: The view's direction: from the front (-y), 39 degrees down, the paper's 0 -> 1 rad sweep in front.
+VIEW_DIRECTION = np.array([-0.02, 0.88, -0.71]) / np.linalg.norm([-0.02, 0.88, -0.71])
+#: Radius that holds the whole rig, any angle (m): the beam, the tip disc and the 0/90/180/270 labels.
+FIT_RADIUS_M = LINK_LENGTH_M + 0.09
+FIT_MARGIN = 0.04  # of the usable height/width, left free on every side
+
+
 def set_initial_camera(server: viser.ViserServer) -> None:
-    """Look at the half of the table the paper's moves (0 -> 1 rad) sweep."""
+    """Look at the half of the table the paper's moves (0 -> 1 rad) sweep (before a browser's
+    canvas size is known; :func:`fit_camera` then frames the whole rig in it)."""
     server.initial_camera.position = (0.22, -0.68, 0.68)
     server.initial_camera.look_at = (0.2, 0.2, -0.03)
-    server.initial_camera.fov = math.radians(50.0)
+    server.initial_camera.fov = CAMERA_FOV_RAD
+
+
+def rig_outline(*, radius_m: float = FIT_RADIUS_M, n: int = 72) -> np.ndarray:
+    """Points (n * 2 + 1, 3) in m that the view must hold: a circle round the rig at beam height
+    and at the table, and the foot of the base."""
+    phi = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
+    ring = np.column_stack((radius_m * np.cos(phi), radius_m * np.sin(phi)))
+    return np.vstack((np.column_stack((ring, np.full(n, DISC_HEIGHT_M))),
+                      np.column_stack((ring, np.full(n, -0.03))), [[0.0, 0.0, -0.105]]))
+
+
+def project(points: np.ndarray, position: np.ndarray, look_at: np.ndarray, *, width_px: float,
+            height_px: float, fov_rad: float = CAMERA_FOV_RAD) -> np.ndarray:
+    """Pixel coordinates (n, 2), x right and y down from the canvas' top-left, of world ``points``
+    (n, 3) seen by a z-up pinhole camera at ``position`` looking at ``look_at`` (three.js'
+    PerspectiveCamera with vertical field of view ``fov_rad``)."""
+    forward = (look_at - position) / np.linalg.norm(look_at - position)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    q = points - position
+    depth = q @ forward
+    focal = (height_px / 2.0) / math.tan(fov_rad / 2.0)
+    return np.column_stack((width_px / 2.0 + focal * (q @ right) / depth,
+                            height_px / 2.0 - focal * (q @ up) / depth))
+
+
+def fit_camera(width_px: float, height_px: float, *, bottom_px: float = 0.0,
+               fov_rad: float = CAMERA_FOV_RAD) -> tuple[np.ndarray, np.ndarray]:
+    """(position, look_at) in m of the camera that shows all of :func:`rig_outline` in a canvas of
+    ``width_px`` x ``height_px`` whose lowest ``bottom_px`` are covered (the e-stop panel floats
+    there), as large as the margins allow.
+
+    The direction stays :data:`VIEW_DIRECTION`; the rig's centre is put on the ray through the
+    middle of the free part of the canvas, and the distance is the smallest at which every
+    outline point lands inside it (bisection: the projected outline shrinks as the camera backs off).
+    """
+    usable = max(height_px - bottom_px, 0.25 * height_px)
+    mx, my = FIT_MARGIN * width_px, FIT_MARGIN * usable
+    focal = (height_px / 2.0) / math.tan(fov_rad / 2.0)
+    forward = VIEW_DIRECTION
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    ray = forward - ((usable / 2.0 - height_px / 2.0) / focal) * up  # through the free part's middle
+    outline = rig_outline()
+
+    def fits(k: float) -> bool:
+        position = -k * ray
+        px = project(outline, position, position + forward, width_px=width_px, height_px=height_px,
+                     fov_rad=fov_rad)
+        return bool((px[:, 0] >= mx).all() and (px[:, 0] <= width_px - mx).all()
+                    and (px[:, 1] >= my).all() and (px[:, 1] <= usable - my).all())
+
+    near, far = 0.3, 30.0
+    for _ in range(40):  # to 30 m / 2^40: far below a pixel
+        mid = 0.5 * (near + far)
+        near, far = (near, mid) if fits(mid) else (mid, far)
+    position = -far * ray
+    return position, position + far * float(ray @ forward) * forward  # orbit about the rig's depth
 
 
 class RigScene:

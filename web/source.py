@@ -13,7 +13,7 @@ times in s, frequencies in rad/s, voltages in V, masses in kg.
 
 from __future__ import annotations
 
-from typing import Any, Literal, Protocol, TypedDict, runtime_checkable
+from typing import Any, Literal, NotRequired, Protocol, TypedDict, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -99,6 +99,18 @@ class RunLabels(TypedDict):
     omega0_initial: float
 
 
+class KnownRatio(TypedDict):
+    """Simulation only (issue 13): the shown run's RMS true tip error over that of the same run with
+    the true omega0 known from the start, for its first move and the first move after a payload
+    change; ``status`` computing (the replay runs after the run), done or unavailable (``unavailable``
+    says why). Absent on hardware."""
+
+    status: Literal["computing", "done", "unavailable"]
+    first_move: float | None
+    payload_move: float | None
+    unavailable: str | None
+
+
 class Snapshot(TypedDict):
     """The state of the source at one instant; cheap to build, returned by value."""
 
@@ -123,6 +135,7 @@ class Snapshot(TypedDict):
     params: dict[str, dict[str, Any]]  # nested, keys as flexarm_core.PARAM_SPECS dotted keys
     scenario: str  # the scenario the next run's parameters come from (the dropdown's)
     run: RunLabels | None  # the run whose data is shown; None before the first run
+    known_omega0: NotRequired[KnownRatio | None]  # simulation only, after a run; absent on hardware
 
 
 class StartCommand(TypedDict):

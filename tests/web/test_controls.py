@@ -43,7 +43,8 @@ def test_slider_spans_inside_param_specs(control: object) -> None:
     spec = PARAM_SPECS[control.key]  # type: ignore[attr-defined]
     low, high = control.span()  # type: ignore[attr-defined]
     assert spec.low is not None and spec.high is not None
-    assert spec.low <= low < high <= spec.high
+    scale = control.scale  # type: ignore[attr-defined]
+    assert spec.low * scale <= low < high <= spec.high * scale  # the span is in the label's unit
 
 
 def test_nested_keys_round_trip() -> None:

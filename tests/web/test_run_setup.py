@@ -30,7 +30,8 @@ def test_run_setup_controls_come_from_param_specs() -> None:
     for control in PARAM_CONTROLS:
         spec = PARAM_SPECS[control.key]
         low, high = control.span()
-        assert spec.low is not None and spec.high is not None and spec.low <= low < high <= spec.high
+        assert spec.low is not None and spec.high is not None
+        assert spec.low * control.scale <= low < high <= spec.high * control.scale  # the label's unit
     assert slider_value("trajectory.moves", 3.0) == 3 and isinstance(slider_value("trajectory.moves", 3.0), int)
 
 

@@ -1,0 +1,35 @@
+"""Issue 13: the controller panel shows the shown run's ratio to a loop that knew omega0,
+labelled simulation only; on hardware (no figure in the snapshot) it shows no line at all."""
+
+from __future__ import annotations
+
+from tests.web.test_panel import snapshot
+from web.panel import controller_html
+from web.source import KnownRatio
+
+
+def _known(**overrides: object) -> KnownRatio:
+    known: KnownRatio = {"status": "done", "first_move": 123.4, "payload_move": None, "unavailable": None}
+    known.update(overrides)  # type: ignore[typeddict-item]
+    return known
+
+
+def test_the_ratio_is_shown_labelled_simulation_only() -> None:
+    text = controller_html(snapshot(known_omega0=_known()))
+    assert 'data-testid="known-ratio"' in text and "simulation only" in text
+    assert "×123" in text and "payload" not in text
+    with_payload = controller_html(snapshot(known_omega0=_known(payload_move=48.25)))
+    assert "×123" in with_payload and "after the payload change ×48.2" in with_payload
+
+
+def test_no_figure_is_not_drawn_as_zero() -> None:
+    computing = controller_html(snapshot(known_omega0=_known(status="computing", first_move=None)))
+    assert "computing" in computing and "×" not in computing.split('data-testid="known-ratio"')[1]
+    off = controller_html(snapshot(known_omega0=_known(status="unavailable", first_move=None,
+                                                       unavailable="run.known_shadow_max = 0 turns the replay off")))
+    assert "known_shadow_max = 0" in off and "×0" not in off
+
+
+def test_hardware_shows_no_line() -> None:
+    assert "known-ratio" not in controller_html(snapshot())  # the key absent: a hardware source
+    assert "known-ratio" not in controller_html(snapshot(known_omega0=None))
