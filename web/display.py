@@ -164,6 +164,6 @@ class ClientView:
             return
         self.framed_for = size
         position, look_at = fit_camera(*size, bottom_px=SAFETY_BOTTOM_PX)
-        with self.client.atomic():
-            camera.look_at = tuple(look_at)
+        with self.client.atomic():  # viser: position moves look_at along; look_at after it stays put
             camera.position = tuple(position)
+            camera.look_at = tuple(look_at)

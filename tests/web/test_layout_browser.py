@@ -1,0 +1,143 @@
+"""Issue 11, finding 6 and "a layout that fits 1366x768 and 1920x1080", in headless Chromium:
+
+- the rig at any angle (the tip disc at 0 deg included) is drawn where the page shows the 3D
+  canvas, not under a panel: the disc's rim and the beam's circle, projected with the page's own
+  three.js camera, land on the canvas (``document.elementFromPoint`` finds the canvas there);
+- the status line and the e-stop are visible without scrolling, covered by nothing;
+- the gauge-noise box shows its value in a sane format (the number fits its box, and means the
+  parameter in the label's unit);
+- the projector view (per browser) makes the ω0 plot tall and the readout large, in that browser only.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from tests.web.test_dashboard_browser import TIMEOUT_MS, open_dashboard
+from web.beam import LINK_LENGTH_M, TIP_DISC_DIAMETER_M
+from web.browser import chromium, chromium_available, wait_for
+from web.dashboard import DashboardHandle, start_dashboard
+from web.fake_source import FakeSource
+from web.safety import ESTOP_LABEL
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(not chromium_available(), reason="needs /usr/bin/chromium and playwright"),
+]
+SIZES = ((1366, 768), (1920, 1080))
+HIDE_TOAST = ".mantine-Notifications-root { display: none !important; }"  # software-WebGL warning only
+
+#: Screen position (CSS px) of world points with the page's camera, and what the page draws there.
+PROJECT_JS = """(points) => {
+  const cam = window.__viserMutable.camera;
+  const canvas = [...document.querySelectorAll('canvas')].find(c => c.width > 0 && c.closest('[class*=uplot]') === null);
+  const r = canvas.getBoundingClientRect();
+  cam.updateMatrixWorld();
+  return points.map(([x, y, z]) => {
+    const v = cam.position.clone().set(x, y, z).project(cam);
+    const sx = r.x + (v.x + 1) / 2 * r.width, sy = r.y + (1 - v.y) / 2 * r.height;
+    const hit = document.elementFromPoint(sx, sy);
+    return {x: sx, y: sy, in_front: v.z < 1, on_canvas: hit !== null && hit.tagName === 'CANVAS'};
+  });
+}"""
+#: Where an element is and whether it is the topmost thing at its centre (looked up in the same
+#: call: the status line's HTML is re-sent whenever its text changes, a held handle goes stale).
+VISIBLE_JS = """(which) => {
+  const el = which === 'status' ? document.querySelector('[data-testid=phase]')
+    : [...document.querySelectorAll('button')].find(b => b.innerText.includes('EMERGENCY STOP'));
+  if (!el) return null;
+  const r = el.getBoundingClientRect();
+  const hit = document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);
+  return {top: r.top, bottom: r.bottom, left: r.left, right: r.right, width: innerWidth, height: innerHeight,
+          uncovered: hit !== null && (el === hit || el.contains(hit) || hit.contains(el))};
+}"""
+
+
+def rig_points() -> list[list[float]]:
+    """The tip disc's rim at 0 deg, and the disc's centre every 30 deg round the hub (m)."""
+    r, L = TIP_DISC_DIAMETER_M / 2.0, LINK_LENGTH_M
+    rim = [[L + r * math.cos(a), r * math.sin(a), 0.0] for a in (0.0, math.pi / 2, math.pi, 1.5 * math.pi)]
+    circle = [[L * math.cos(math.radians(d)), L * math.sin(math.radians(d)), 0.0] for d in range(0, 360, 30)]
+    return rim + circle + [[0.0, 0.0, 0.0]]
+
+
+@pytest.fixture
+def dashboard() -> Iterator[tuple[DashboardHandle, FakeSource]]:
+    source = FakeSource(speed=1.0)
+    handle = start_dashboard(source, host="127.0.0.1", port=0)
+    yield handle, source
+    handle.stop()
+    source.close()
+
+
+def _rig_on_canvas(page: Any) -> list[dict[str, Any]]:
+    """The projected rig points not drawn on the canvas (empty: all visible); polled, since the
+    camera is framed once the browser has reported its canvas' size."""
+    last: list[dict[str, Any]] = []
+
+    def all_on_canvas() -> bool:
+        nonlocal last
+        last = [p for p in page.evaluate(PROJECT_JS, rig_points()) if not (p["on_canvas"] and p["in_front"])]
+        return not last
+
+    try:
+        wait_for(all_on_canvas, timeout_s=20, what="the rig inside the 3D canvas", poll_s=0.5)
+    except TimeoutError:
+        pass
+    return last
+
+
+@pytest.mark.parametrize(("width", "height"), SIZES, ids=lambda v: str(v))
+def test_the_rig_the_status_and_the_estop_fit(dashboard: tuple[DashboardHandle, FakeSource],
+                                              width: int, height: int) -> None:
+    handle, _source = dashboard
+    with chromium(width=width, height=height) as browsers:
+        page = open_dashboard(browsers.new_context(), handle.port)
+        page.add_style_tag(content=HIDE_TOAST)
+        page.wait_for_function("() => !!window.__viserMutable.nodeRefFromName['/rig/tip']", timeout=TIMEOUT_MS)
+        hidden = _rig_on_canvas(page)
+        assert hidden == [], f"rig points not drawn on the canvas at {width}x{height}: {hidden}"
+        page.get_by_role("button", name=ESTOP_LABEL, exact=True).wait_for(timeout=TIMEOUT_MS)
+        for name in ("status", "e-stop"):
+            box = page.evaluate(VISIBLE_JS, name)
+            assert 0 <= box["top"] and box["bottom"] <= box["height"], (name, box)  # no scrolling needed
+            assert 0 <= box["left"] and box["right"] <= box["width"], (name, box)
+            assert box["uncovered"], (name, box)
+
+
+def test_the_gauge_noise_box_shows_a_sane_number(dashboard: tuple[DashboardHandle, FakeSource]) -> None:
+    handle, source = dashboard
+    noise = source.snapshot()["params"]["sensors"]["torque_noise_std"]
+    with chromium(width=1366, height=768) as browsers:
+        page = open_dashboard(browsers.new_context(), handle.port)
+        label = page.locator("xpath=//*[starts-with(normalize-space(text()), 'gauge noise')]").first
+        box = page.locator("xpath=//*[starts-with(normalize-space(text()), 'gauge noise')]/following::input[1]")
+        box.scroll_into_view_if_needed()
+        text, fits = box.evaluate("(el) => [el.value, el.scrollWidth <= el.clientWidth + 1]")
+        unit = re.search(r"\((.*)\)", label.inner_text().replace("\n", " "))
+        print(f"\ngauge noise box: {text!r} under label {label.inner_text()!r}, fits its box: {fits}")
+        assert re.fullmatch(r"-?\d+(\.\d{1,3})?", text), text  # a short number, no "0.0000:"
+        assert fits, text
+        scale = {"µN m": 1e6, "mN m": 1e3, "N m": 1.0}[unit.group(1) if unit else "N m"]
+        assert float(text) / scale == pytest.approx(noise, rel=1e-6), (text, noise)  # the parameter, exactly
+
+
+def test_the_projector_view_is_per_browser(dashboard: tuple[DashboardHandle, FakeSource]) -> None:
+    handle, _source = dashboard
+    height_js = ("() => { const c = Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
+                 ".find(c => (c.series[1] || {}).label === 'estimate'); return c.height; }")
+    font_js = "() => parseFloat(getComputedStyle(document.querySelector('[data-testid=readout]')).fontSize)"
+    with chromium(width=1920, height=1080) as browsers:
+        page = open_dashboard(browsers.new_context(), handle.port)
+        other = open_dashboard(browsers.new_context(), handle.port)
+        before, font = page.evaluate(height_js), page.evaluate(font_js)
+        page.get_by_text("projector view", exact=True).click()
+        page.wait_for_function(f"() => ({height_js})() > {1.5 * before}", timeout=TIMEOUT_MS)
+        page.wait_for_function(f"() => ({font_js})() > {1.4 * font}", timeout=TIMEOUT_MS)
+        assert other.evaluate(height_js) == before and other.evaluate(font_js) == font  # that browser only
+        assert _rig_on_canvas(page) == []  # the narrower canvas is re-framed
