@@ -18,7 +18,7 @@ import viser
 
 from flexarm_core import PARAM_SPECS
 from flexarm_core.lifecycle import allowed
-from web.source import MODES, Command, DashboardSource, Mode, Phase, Snapshot
+from web.source import MODES, Command, DashboardSource, Mode, Phase, Snapshot, StartCommand
 
 #: After a browser moves a control, snapshot values do not overwrite it for this long (s),
 #: so a slider being dragged does not jump back while the source catches up.
@@ -65,6 +65,52 @@ PARAM_CONTROLS: tuple[ParamControl, ...] = (
 CHOICE_CONTROLS: tuple[tuple[str, str], ...] = (("estimator.method", "method"),)
 
 BUTTONS = ("start", "stop", "reset", "estop", "payload", "reidentify")
+#: "repeat for demos": how a started run repeats (the page's own choice; every repeat is the same
+#: start command, so its parameters go through PARAM_SPECS like any start).
+REPEAT_CHOICES = ("once", "n times", "until stopped")
+REPEAT_MAX = 1000
+
+
+@dataclass
+class RepeatPlan:
+    """Start ``command`` again each time its run finishes, ``left`` more times (None: until stopped).
+
+    Fed every snapshot (:meth:`step`). A run counts as finished when it stopped at its duration
+    (within two samples); stopped earlier (the Stop button, from any browser or the API), a fault
+    or an e-stop ends the plan, as does a run started by someone else.
+    """
+
+    command: StartCommand
+    left: int | None
+    duration_s: float
+    sample_time_s: float
+    previous_run: str | None = None  # the run that was shown when the command was sent
+    run_id: str | None = None  # the run being repeated, once it shows as running
+    over: bool = False
+
+    def step(self, snap: Snapshot) -> StartCommand | None:
+        """The command to send now (once per finished run), or None."""
+        if self.over:
+            return None
+        if self.run_id is None:
+            if snap["phase"] == "running" and snap["run_id"] != self.previous_run:
+                self.run_id = snap["run_id"]
+            elif snap["phase"] == "fault":
+                self.over = True
+            return None
+        if snap["run_id"] != self.run_id or snap["phase"] == "fault":
+            self.over = True
+            return None
+        if snap["phase"] != "stopped":
+            return None
+        finished = snap["t"] >= self.duration_s - 2.0 * self.sample_time_s - 1e-9
+        if not finished or self.left == 0:
+            self.over = True
+            return None
+        if self.left is not None:
+            self.left -= 1
+        self.previous_run, self.run_id = self.run_id, None
+        return self.command
 
 
 def enabled_controls(phase: Phase, *, operator: bool, backend: str) -> dict[str, bool]:
@@ -123,6 +169,7 @@ class ClientControls:
         self._source = source
         self._lock = threading.Lock()
         self._edited_at: dict[str, float] = {}
+        self._plan_next: RepeatPlan | None = None
         self.operator = operator
         snap = source.snapshot()
         with gui.add_folder("Run", order=order):
@@ -148,6 +195,12 @@ class ClientControls:
                     label, spec.choices, initial_value=current if current in spec.choices else spec.choices[0],
                     hint=spec.doc)
             self._add_sliders(gui, snap, "Run setup")
+            self.repeat = gui.add_dropdown("repeat", REPEAT_CHOICES, initial_value="once",
+                                           hint="For demos: run the same setup again when a run finishes; "
+                                           "Stop (or an e-stop) ends the repeats")
+            self.repeats = gui.add_number("repeats", 3, min=1, max=REPEAT_MAX, step=1,
+                                          hint="how many more runs after the first ('n times')")
+        self.plan: RepeatPlan | None = None
         with gui.add_folder("Parameters", order=order + 0.1):
             self._add_sliders(gui, snap, "Parameters")
         with gui.add_folder("During the run", order=order + 0.2):
@@ -189,9 +242,27 @@ class ClientControls:
         mode: Mode = "fast" if self.mode.value == "fast" else "realtime"
         return {"type": "start", "scenario": str(self.scenario.value), "params": params, "mode": mode}
 
+    def _start(self) -> None:
+        command = self._start_command()
+        self._plan_next = self.repeat_plan(command)
+        self._send(command)
+
+    def repeat_plan(self, command: Command) -> RepeatPlan | None:
+        """The plan the page's repeat controls make for ``command`` (None: run once)."""
+        choice = str(self.repeat.value)
+        if choice not in REPEAT_CHOICES[1:] or command["type"] != "start":
+            return None
+        try:
+            times = min(max(int(self.repeats.value), 1), REPEAT_MAX)  # a forged value is clipped
+        except (TypeError, ValueError):
+            times = 1
+        duration = float(command["params"]["run"]["duration"])  # the page's Run setup always sends it
+        # the sample time comes from the snapshot when the plan is taken up (_repeat)
+        return RepeatPlan(command, None if choice == "until stopped" else times, duration, 0.0)
+
     def _wire(self) -> None:
         b = self._buttons
-        b["start"].on_click(lambda _: self._send(self._start_command()))
+        b["start"].on_click(lambda _: self._start())
         b["stop"].on_click(lambda _: self._send({"type": "stop"}))
         b["reset"].on_click(lambda _: self._send({"type": "reset"}))
         b["reidentify"].on_click(lambda _: self._send({"type": "reidentify"}))
@@ -231,7 +302,9 @@ class ClientControls:
 
     # -- sync (dashboard thread) ------------------------------------------------------
     def sync(self, snap: Snapshot) -> None:
-        """Enable/disable for the phase and show the source's values; sends only changes."""
+        """Enable/disable for the phase and show the source's values; sends only changes.
+        Then the repeat plan: starts the next run when the last one finished."""
+        self._repeat(snap)
         state = enabled_controls(snap["phase"], operator=self.operator, backend=snap["backend"])
         for name, button in self._buttons.items():
             _set_disabled(button, not state[name])
@@ -255,6 +328,22 @@ class ClientControls:
                 assign_value(choice, current)
         if snap["scenario"] in self.scenario.options and not self._recently_edited("scenario"):
             assign_value(self.scenario, snap["scenario"])
+
+
+    def _repeat(self, snap: Snapshot) -> None:
+        """Take a plan made by Start (viser's thread) and step it (dashboard thread)."""
+        with self._lock:
+            plan, self._plan_next = self._plan_next, None
+        if plan is not None:
+            plan.previous_run = snap["run_id"]
+            plan.sample_time_s = float(nested_value(snap["params"], "run.sample_time") or 0.0)
+            self.plan = plan
+        if self.plan is not None:
+            command = self.plan.step(snap)
+            if command is not None:
+                self._send(command)
+            if self.plan.over:
+                self.plan = None
 
 
 def _set_disabled(handle: Any, disabled: bool) -> None:
