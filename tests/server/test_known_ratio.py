@@ -141,3 +141,22 @@ def test_config_used_by_the_replay_is_the_records(tmp_path: Path) -> None:
     expected = result.summary["simulation_only"]["known_omega0"]["first_move_ratio_to_known"]
     assert figures.status == "done"
     assert figures.first_move_ratio_to_known == pytest.approx(expected, rel=1e-12)  # as above
+
+
+def test_the_dashboard_snapshot_carries_it(live: LiveServer) -> None:
+    """The server's dashboard source hands the panel the figure of the run it shows (web/panel.py
+    labels it simulation only)."""
+    from server.dashboard_source import LabDashboardSource
+    from web.panel import controller_html
+
+    _run_id, known = _run(live, {"mode": "fast", "seed": 4, "scenario": "paper-exp1"})
+    source = LabDashboardSource(live.lab)
+    try:
+        shown = source.snapshot().get("known_omega0")
+        assert shown is not None and shown["status"] == "done"
+        assert shown["first_move"] == known["first_move_ratio_to_known"]
+        html = controller_html(source.snapshot())
+        assert "simulation only" in html and f"×{shown['first_move']:.3g}" in html
+    finally:
+        source.close()
+        live.lab.row_listeners.remove(source.buffer.add)
