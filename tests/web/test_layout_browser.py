@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 from collections.abc import Iterator
@@ -18,7 +19,7 @@ from typing import Any
 
 import pytest
 
-from tests.web.test_dashboard_browser import TIMEOUT_MS, open_dashboard
+from tests.web.test_dashboard_browser import PLOTS_READY_JS
 from web.beam import LINK_LENGTH_M, TIP_DISC_DIAMETER_M
 from web.browser import chromium, chromium_available, wait_for
 from web.dashboard import DashboardHandle, start_dashboard
@@ -30,12 +31,15 @@ pytestmark = [
     pytest.mark.skipif(not chromium_available(), reason="needs /usr/bin/chromium and playwright"),
 ]
 SIZES = ((1366, 768), (1920, 1080))
+#: Page load in software WebGL with the machine shared by several test runs took over 60 s here.
+TIMEOUT_MS = 180_000
 HIDE_TOAST = ".mantine-Notifications-root { display: none !important; }"  # software-WebGL warning only
 
 #: Screen position (CSS px) of world points with the page's camera, and what the page draws there.
 PROJECT_JS = """(points) => {
   const cam = window.__viserMutable.camera;
-  const canvas = [...document.querySelectorAll('canvas')].find(c => c.width > 0 && c.closest('[class*=uplot]') === null);
+  const canvas = [...document.querySelectorAll('canvas')]
+    .find(c => c.width > 0 && c.closest('[class*=uplot]') === null);
   const r = canvas.getBoundingClientRect();
   cam.updateMatrixWorld();
   return points.map(([x, y, z]) => {
@@ -56,6 +60,15 @@ VISIBLE_JS = """(which) => {
   return {top: r.top, bottom: r.bottom, left: r.left, right: r.right, width: innerWidth, height: innerHeight,
           uncovered: hit !== null && (el === hit || el.contains(hit) || hit.contains(el))};
 }"""
+
+
+def open_dashboard(context: Any, port: int) -> Any:
+    page = context.new_page()
+    page.set_default_timeout(TIMEOUT_MS)
+    page.goto(f"http://127.0.0.1:{port}/", timeout=TIMEOUT_MS)
+    page.wait_for_function(PLOTS_READY_JS, timeout=TIMEOUT_MS)
+    page.get_by_role("button", name=ESTOP_LABEL, exact=True).wait_for(timeout=TIMEOUT_MS)
+    return page
 
 
 def rig_points() -> list[list[float]]:
@@ -85,10 +98,8 @@ def _rig_on_canvas(page: Any) -> list[dict[str, Any]]:
         last = [p for p in page.evaluate(PROJECT_JS, rig_points()) if not (p["on_canvas"] and p["in_front"])]
         return not last
 
-    try:
-        wait_for(all_on_canvas, timeout_s=20, what="the rig inside the 3D canvas", poll_s=0.5)
-    except TimeoutError:
-        pass
+    with contextlib.suppress(TimeoutError):  # then ``last`` says which points are hidden
+        wait_for(all_on_canvas, timeout_s=30, what="the rig inside the 3D canvas", poll_s=0.5)
     return last
 
 
@@ -102,11 +113,10 @@ def test_the_rig_the_status_and_the_estop_fit(dashboard: tuple[DashboardHandle, 
         page.wait_for_function("() => !!window.__viserMutable.nodeRefFromName['/rig/tip']", timeout=TIMEOUT_MS)
         hidden = _rig_on_canvas(page)
         assert hidden == [], f"rig points not drawn on the canvas at {width}x{height}: {hidden}"
-        page.get_by_role("button", name=ESTOP_LABEL, exact=True).wait_for(timeout=TIMEOUT_MS)
         for name in ("status", "e-stop"):
             box = page.evaluate(VISIBLE_JS, name)
-            assert 0 <= box["top"] and box["bottom"] <= box["height"], (name, box)  # no scrolling needed
-            assert 0 <= box["left"] and box["right"] <= box["width"], (name, box)
+            assert box["top"] >= 0 and box["bottom"] <= box["height"], (name, box)  # no scrolling needed
+            assert box["left"] >= 0 and box["right"] <= box["width"], (name, box)
             assert box["uncovered"], (name, box)
 
 
@@ -117,7 +127,6 @@ def test_the_gauge_noise_box_shows_a_sane_number(dashboard: tuple[DashboardHandl
         page = open_dashboard(browsers.new_context(), handle.port)
         label = page.locator("xpath=//*[starts-with(normalize-space(text()), 'gauge noise')]").first
         box = page.locator("xpath=//*[starts-with(normalize-space(text()), 'gauge noise')]/following::input[1]")
-        box.scroll_into_view_if_needed()
         text, fits = box.evaluate("(el) => [el.value, el.scrollWidth <= el.clientWidth + 1]")
         unit = re.search(r"\((.*)\)", label.inner_text().replace("\n", " "))
         print(f"\ngauge noise box: {text!r} under label {label.inner_text()!r}, fits its box: {fits}")
