@@ -42,11 +42,12 @@ PROJECT_JS = """(points) => {
     .find(c => c.width > 0 && c.closest('[class*=uplot]') === null);
   const r = canvas.getBoundingClientRect();
   cam.updateMatrixWorld();
-  return points.map(([x, y, z]) => {
+  return points.map(([name, x, y, z]) => {
     const v = cam.position.clone().set(x, y, z).project(cam);
     const sx = r.x + (v.x + 1) / 2 * r.width, sy = r.y + (1 - v.y) / 2 * r.height;
     const hit = document.elementFromPoint(sx, sy);
-    return {x: sx, y: sy, in_front: v.z < 1, on_canvas: hit !== null && hit.tagName === 'CANVAS'};
+    return {name, x: Math.round(sx), y: Math.round(sy), in_front: v.z < 1,
+            on_canvas: hit !== null && hit.tagName === 'CANVAS'};
   });
 }"""
 #: Where an element is and whether it is the topmost thing at its centre (looked up in the same
@@ -71,12 +72,14 @@ def open_dashboard(context: Any, port: int) -> Any:
     return page
 
 
-def rig_points() -> list[list[float]]:
-    """The tip disc's rim at 0 deg, and the disc's centre every 30 deg round the hub (m)."""
+def rig_points() -> list[list[Any]]:
+    """[name, x, y, z]: the tip disc's rim at 0 deg, and the disc's centre every 30 deg round the hub (m)."""
     r, L = TIP_DISC_DIAMETER_M / 2.0, LINK_LENGTH_M
-    rim = [[L + r * math.cos(a), r * math.sin(a), 0.0] for a in (0.0, math.pi / 2, math.pi, 1.5 * math.pi)]
-    circle = [[L * math.cos(math.radians(d)), L * math.sin(math.radians(d)), 0.0] for d in range(0, 360, 30)]
-    return rim + circle + [[0.0, 0.0, 0.0]]
+    rim = [[f"disc at 0 deg, rim {d} deg", L + r * math.cos(math.radians(d)), r * math.sin(math.radians(d)), 0.0]
+           for d in (0, 90, 180, 270)]
+    circle = [[f"disc at {d} deg", L * math.cos(math.radians(d)), L * math.sin(math.radians(d)), 0.0]
+              for d in range(0, 360, 30)]
+    return [*rim, *circle, ["hub", 0.0, 0.0, 0.0]]
 
 
 @pytest.fixture
