@@ -144,6 +144,7 @@ class FakeSource:
                 "backend": "simulated", "fault_reason": self._fault,
                 "params": config_to_nested(config), "scenario": self._scenario,
                 "run": None if self._run_labels is None else RunLabels(**self._run_labels),
+                "known_omega0": None,  # no known-omega0 replay here (the server's runs have one)
             }
 
     def close(self) -> None:
