@@ -139,17 +139,18 @@ def test_the_gauge_noise_box_shows_a_sane_number(dashboard: tuple[DashboardHandl
         assert float(text) / scale == pytest.approx(noise, rel=1e-6), (text, noise)  # the parameter, exactly
 
 
-def test_the_projector_view_is_per_browser(dashboard: tuple[DashboardHandle, FakeSource]) -> None:
+def test_the_projector_view_makes_the_omega0_plot_and_the_readout_big(
+        dashboard: tuple[DashboardHandle, FakeSource]) -> None:
+    """In the page (that it is per browser: tests/web/test_layout_wire.py, with wire clients)."""
     handle, _source = dashboard
     height_js = ("() => { const c = Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
                  ".find(c => (c.series[1] || {}).label === 'estimate'); return c.height; }")
     font_js = "() => parseFloat(getComputedStyle(document.querySelector('[data-testid=readout]')).fontSize)"
     with chromium(width=1920, height=1080) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
-        other = open_dashboard(browsers.new_context(), handle.port)
+        page.add_style_tag(content=HIDE_TOAST)
         before, font = page.evaluate(height_js), page.evaluate(font_js)
         page.get_by_text("projector view", exact=True).click()
         page.wait_for_function(f"() => ({height_js})() > {1.5 * before}", timeout=TIMEOUT_MS)
         page.wait_for_function(f"() => ({font_js})() > {1.4 * font}", timeout=TIMEOUT_MS)
-        assert other.evaluate(height_js) == before and other.evaluate(font_js) == font  # that browser only
         assert _rig_on_canvas(page) == []  # the narrower canvas is re-framed
