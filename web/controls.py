@@ -18,7 +18,7 @@ import viser
 
 from flexarm_core import PARAM_SPECS
 from flexarm_core.lifecycle import allowed
-from web.source import MODES, Command, DashboardSource, Mode, Phase, Snapshot
+from web.source import MODES, Command, DashboardSource, Mode, Phase, Snapshot, StartCommand
 
 #: After a browser moves a control, snapshot values do not overwrite it for this long (s),
 #: so a slider being dragged does not jump back while the source catches up.
@@ -27,8 +27,11 @@ HOLD_OFF_S = 1.0
 
 @dataclass(frozen=True)
 class ParamControl:
-    """A slider for one dotted parameter key; ``low``/``high`` is the slider span (clipped to
-    the key's PARAM_SPECS range); ``live`` means it may change while a run is going."""
+    """A slider for one dotted parameter key; ``low``/``high`` is the slider span in the label's
+    unit (clipped to the key's PARAM_SPECS range); ``live`` means it may change while a run is going.
+    The slider shows the parameter times ``scale`` (the label's unit over the key's SI unit), so
+    its number box shows a few digits of a small quantity (issue 11, finding 6: "0.0000:" for
+    1e-5 N m), and the command carries the SI value the API takes."""
 
     key: str
     label: str
@@ -37,12 +40,13 @@ class ParamControl:
     step: float
     live: bool
     folder: str = "Parameters"
+    scale: float = 1.0
 
     def span(self) -> tuple[float, float]:
-        """Slider span within the allowed range of ``PARAM_SPECS[key]``."""
+        """Slider span (label's unit) within the allowed range of ``PARAM_SPECS[key]``."""
         spec = PARAM_SPECS[self.key]
         assert spec.low is not None and spec.high is not None
-        return max(self.low, spec.low), min(self.high, spec.high)
+        return max(self.low, spec.low * self.scale), min(self.high, spec.high * self.scale)
 
 
 PARAM_CONTROLS: tuple[ParamControl, ...] = (
@@ -51,7 +55,7 @@ PARAM_CONTROLS: tuple[ParamControl, ...] = (
     ParamControl("controller.outer_pole", "outer pole a (rad/s)", 1.0, 60.0, 0.5, live=True),
     ParamControl("controller.inner_pole", "inner pole p (rad/s)", 20.0, 450.0, 1.0, live=True),
     ParamControl("estimator.delta", "Δ freeze (s)", 0.05, 2.0, 0.01, live=False),
-    ParamControl("sensors.torque_noise_std", "gauge noise (N m)", 0.0, 1e-4, 1e-6, live=True),
+    ParamControl("sensors.torque_noise_std", "gauge noise (µN m)", 0.0, 100.0, 0.5, live=True, scale=1e6),
     # run setup: what a demo needs without a script (issue 11, finding 7)
     ParamControl("run.duration", "duration (s)", 0.5, 120.0, 0.5, live=False, folder="Run setup"),
     ParamControl("trajectory.moves", "number of moves", 1, 40, 1, live=False, folder="Run setup"),
@@ -61,6 +65,52 @@ PARAM_CONTROLS: tuple[ParamControl, ...] = (
 CHOICE_CONTROLS: tuple[tuple[str, str], ...] = (("estimator.method", "method"),)
 
 BUTTONS = ("start", "stop", "reset", "estop", "payload", "reidentify")
+#: "repeat for demos": how a started run repeats (the page's own choice; every repeat is the same
+#: start command, so its parameters go through PARAM_SPECS like any start).
+REPEAT_CHOICES = ("once", "n times", "until stopped")
+REPEAT_MAX = 1000
+
+
+@dataclass
+class RepeatPlan:
+    """Start ``command`` again each time its run finishes, ``left`` more times (None: until stopped).
+
+    Fed every snapshot (:meth:`step`). A run counts as finished when it stopped at its duration
+    (within two samples); stopped earlier (the Stop button, from any browser or the API), a fault
+    or an e-stop ends the plan, as does a run started by someone else.
+    """
+
+    command: StartCommand
+    left: int | None
+    duration_s: float
+    sample_time_s: float
+    previous_run: str | None = None  # the run that was shown when the command was sent
+    run_id: str | None = None  # the run being repeated, once it shows as running
+    over: bool = False
+
+    def step(self, snap: Snapshot) -> StartCommand | None:
+        """The command to send now (once per finished run), or None."""
+        if self.over:
+            return None
+        if self.run_id is None:
+            if snap["phase"] == "running" and snap["run_id"] != self.previous_run:
+                self.run_id = snap["run_id"]
+            elif snap["phase"] == "fault":
+                self.over = True
+            return None
+        if snap["run_id"] != self.run_id or snap["phase"] == "fault":
+            self.over = True
+            return None
+        if snap["phase"] != "stopped":
+            return None
+        finished = snap["t"] >= self.duration_s - 2.0 * self.sample_time_s - 1e-9
+        if not finished or self.left == 0:
+            self.over = True
+            return None
+        if self.left is not None:
+            self.left -= 1
+        self.previous_run, self.run_id = self.run_id, None
+        return self.command
 
 
 def enabled_controls(phase: Phase, *, operator: bool, backend: str) -> dict[str, bool]:
@@ -83,9 +133,21 @@ def enabled_controls(phase: Phase, *, operator: bool, backend: str) -> dict[str,
     return {k: (v and operator) for k, v in state.items()}
 
 
+_SCALES = {c.key: c.scale for c in PARAM_CONTROLS}
+
+
 def slider_value(key: str, raw: Any) -> float | int:
-    """A slider's value typed as its key's PARAM_SPECS kind (an int parameter gets an int)."""
-    return round(float(raw)) if PARAM_SPECS[key].kind == "int" else float(raw)
+    """The parameter a slider showing ``raw`` (its label's unit) means, in the key's SI unit and
+    typed as its PARAM_SPECS kind (an int parameter gets an int)."""
+    if PARAM_SPECS[key].kind == "int":
+        return round(float(raw))
+    scale = _SCALES.get(key, 1.0)
+    return float(raw) if scale == 1.0 else float(raw) / scale
+
+
+def shown_value(key: str, value: Any) -> float:
+    """What the slider of ``key`` shows for the parameter ``value`` (SI): ``value`` times its scale."""
+    return float(value) * _SCALES.get(key, 1.0)
 
 
 def nested_value(params: dict[str, dict[str, Any]], key: str) -> Any:
@@ -107,6 +169,7 @@ class ClientControls:
         self._source = source
         self._lock = threading.Lock()
         self._edited_at: dict[str, float] = {}
+        self._plan_next: RepeatPlan | None = None
         self.operator = operator
         snap = source.snapshot()
         with gui.add_folder("Run", order=order):
@@ -132,6 +195,12 @@ class ClientControls:
                     label, spec.choices, initial_value=current if current in spec.choices else spec.choices[0],
                     hint=spec.doc)
             self._add_sliders(gui, snap, "Run setup")
+            self.repeat = gui.add_dropdown("repeat", REPEAT_CHOICES, initial_value="once",
+                                           hint="For demos: run the same setup again when a run finishes; "
+                                           "Stop (or an e-stop) ends the repeats")
+            self.repeats = gui.add_number("repeats", 3, min=1, max=REPEAT_MAX, step=1,
+                                          hint="how many more runs after the first ('n times')")
+        self.plan: RepeatPlan | None = None
         with gui.add_folder("Parameters", order=order + 0.1):
             self._add_sliders(gui, snap, "Parameters")
         with gui.add_folder("During the run", order=order + 0.2):
@@ -152,7 +221,7 @@ class ClientControls:
                 continue
             low, high = control.span()
             value = nested_value(snap["params"], control.key)
-            value = low if value is None else min(max(float(value), low), high)
+            value = low if value is None else min(max(shown_value(control.key, value), low), high)
             self.params[control.key] = gui.add_slider(
                 control.label, low, high, control.step, value, hint=PARAM_SPECS[control.key].doc
             )
@@ -173,9 +242,27 @@ class ClientControls:
         mode: Mode = "fast" if self.mode.value == "fast" else "realtime"
         return {"type": "start", "scenario": str(self.scenario.value), "params": params, "mode": mode}
 
+    def _start(self) -> None:
+        command = self._start_command()
+        self._plan_next = self.repeat_plan(command)
+        self._send(command)
+
+    def repeat_plan(self, command: Command) -> RepeatPlan | None:
+        """The plan the page's repeat controls make for ``command`` (None: run once)."""
+        choice = str(self.repeat.value)
+        if choice not in REPEAT_CHOICES[1:] or command["type"] != "start":
+            return None
+        try:
+            times = min(max(int(self.repeats.value), 1), REPEAT_MAX)  # a forged value is clipped
+        except (TypeError, ValueError):
+            times = 1
+        duration = float(command["params"]["run"]["duration"])  # the page's Run setup always sends it
+        # the sample time comes from the snapshot when the plan is taken up (_repeat)
+        return RepeatPlan(command, None if choice == "until stopped" else times, duration, 0.0)
+
     def _wire(self) -> None:
         b = self._buttons
-        b["start"].on_click(lambda _: self._send(self._start_command()))
+        b["start"].on_click(lambda _: self._start())
         b["stop"].on_click(lambda _: self._send({"type": "stop"}))
         b["reset"].on_click(lambda _: self._send({"type": "reset"}))
         b["reidentify"].on_click(lambda _: self._send({"type": "reidentify"}))
@@ -215,7 +302,9 @@ class ClientControls:
 
     # -- sync (dashboard thread) ------------------------------------------------------
     def sync(self, snap: Snapshot) -> None:
-        """Enable/disable for the phase and show the source's values; sends only changes."""
+        """Enable/disable for the phase and show the source's values; sends only changes.
+        Then the repeat plan: starts the next run when the last one finished."""
+        self._repeat(snap)
         state = enabled_controls(snap["phase"], operator=self.operator, backend=snap["backend"])
         for name, button in self._buttons.items():
             _set_disabled(button, not state[name])
@@ -229,7 +318,7 @@ class ClientControls:
             value = nested_value(snap["params"], key)
             if value is not None and not self._recently_edited(key):
                 low, high = (handle.min, handle.max)
-                clipped = min(max(float(value), low), high)
+                clipped = min(max(shown_value(key, value), low), high)
                 if not math.isclose(clipped, handle.value, rel_tol=1e-9, abs_tol=1e-12):
                     assign_value(handle, clipped)
         for key, choice in self.choices.items():
@@ -239,6 +328,22 @@ class ClientControls:
                 assign_value(choice, current)
         if snap["scenario"] in self.scenario.options and not self._recently_edited("scenario"):
             assign_value(self.scenario, snap["scenario"])
+
+
+    def _repeat(self, snap: Snapshot) -> None:
+        """Take a plan made by Start (viser's thread) and step it (dashboard thread)."""
+        with self._lock:
+            plan, self._plan_next = self._plan_next, None
+        if plan is not None:
+            plan.previous_run = snap["run_id"]
+            plan.sample_time_s = float(nested_value(snap["params"], "run.sample_time") or 0.0)
+            self.plan = plan
+        if self.plan is not None:
+            command = self.plan.step(snap)
+            if command is not None:
+                self._send(command)
+            if self.plan.over:
+                self.plan = None
 
 
 def _set_disabled(handle: Any, disabled: bool) -> None:
