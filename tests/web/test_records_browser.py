@@ -21,7 +21,6 @@ from server.dashboard_source import LabDashboardSource
 from server.records.library import StoreRecordLibrary
 from tests.server.conftest import LiveServer, settings_for
 from tests.web.test_dashboard_browser import PLOTS_READY_JS
-from tests.web.test_truth_browser import SAMPLE_BEAM_AND_DISC_JS
 from web.beam import LINK_LENGTH_M, drawn_angles
 from web.browser import chromium, chromium_available, wait_for
 from web.dashboard import DashboardHandle, start_dashboard
@@ -211,21 +210,23 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
         other.wait_for_function(f"() => ({CHART_JS})('θt tip').data[0].length > 20", timeout=TIMEOUT_MS)
         live_x, live_tip = _series(_chart(other, "θt tip"), "θt tip")
 
-        # paused, the 3D arm stands where the record's sample puts it
-        _press(page, "Pause / play")
-        panel = next(iter(handle._dashboard._record_panels.values()))
-        wait_for(lambda: panel.replay is not None and not panel.replay.clock.playing, timeout_s=30, what="paused")
+        # at the replay's end the 3D arm stands where the record's last sample puts it
+        _wait_text(page, "replay-label", "ended")
+        client_id, panel = next((c, p) for c, p in handle._dashboard._record_panels.items() if p.replay is not None)
         assert panel.replay is not None
         time.sleep(1.0)  # the frame thread sends the held pose
         k = panel.replay._fed - 1
+        assert k == len(replayed["t"]) - 1
         row = {name: float(replayed[name][k]) for name in ("theta_m", "theta_t_true", "theta_t_ref")}
-        exaggeration = handle.display_of(next(iter(handle._dashboard._record_panels)))[0]
+        exaggeration = handle.display_of(client_id)[0]
         tip_angle, _ref = drawn_angles(row["theta_m"], row["theta_t_true"], row["theta_t_ref"],
                                        exaggeration=exaggeration)
-        samples = page.evaluate(SAMPLE_BEAM_AND_DISC_JS, 3)
-        assert samples and not isinstance(samples, dict), samples
-        disc = samples[-1][3:5]
-        assert math.dist(disc, (LINK_LENGTH_M * math.cos(tip_angle), LINK_LENGTH_M * math.sin(tip_angle))) < DISC_TOL_M
+        # what this browser's scene was sent (the truth test holds the rendered disc to it)
+        disc = handle._dashboard.view_of(client_id).scene.tip.position
+        expected = (LINK_LENGTH_M * math.cos(tip_angle), LINK_LENGTH_M * math.sin(tip_angle))
+        assert math.dist(tuple(disc)[:2], expected) < DISC_TOL_M
+        other_id = next(c for c in handle._dashboard._record_panels if c != client_id)
+        assert math.dist(tuple(handle._dashboard.view_of(other_id).scene.tip.position)[:2], expected) > 0.1
 
         # the e-stop stays reachable and stops the live run while this browser replays
         assert source.snapshot()["phase"] == "running"
