@@ -175,8 +175,8 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
         other = open_dashboard(browsers.new_context(), handle.port)
         source.send({"type": "start", "scenario": "payload-change", "mode": "realtime",
                      "params": {"run": {"duration": 120.0}, "trajectory": {"amplitude": -1.0}}})  # unlike any record
-        live_id = wait_for(lambda: (s := source.snapshot())["phase"] == "running" and s["run_id"], timeout_s=30,
-                           what="the live run")
+        wait_for(lambda: source.snapshot()["phase"] == "running", timeout_s=30, what="the live run")
+        live_id = source.snapshot()["run_id"]  # (web.browser.wait_for returns nothing)
         _choose_record(page, "paper-exp1")
         page.locator("xpath=//*[text()='replay speed']/following::input[1]").click(force=True)
         page.get_by_role("option", name="0.5×", exact=True).click(force=True)
