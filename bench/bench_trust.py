@@ -2,7 +2,6 @@
 
     python bench/bench_trust.py --out bench/RESULTS.md   # 200 runs per cell, 16 cells (~20 min on 2 loaded cores)
     python bench/bench_trust.py --quick                  # 16 runs per cell, prints only
-    python bench/bench_trust.py --cells algebraic:1:no --runs 200 --failures   # one cell, its failing runs listed
 
 Issue 9, "What must be shown", 2nd bullet. Each cell is (method, noise, payload change
 or not) and holds ``--runs`` 10 s runs: run i has seed i and a tip mass on a log grid
@@ -139,52 +138,9 @@ def _task(args: tuple[Cell, int, int]) -> tuple[Cell, dict[str, Any]]:
     return cell, one_run(cell, i, n)
 
 
-def parse_cells(text: str) -> list[Cell]:
-    """``method:noise:yes|no`` items, comma-separated (``algebraic:1:no,svf-ls:2:yes``)."""
-    cells = []
-    for item in text.split(","):
-        try:
-            method, noise, payload = item.split(":")
-            cell = Cell(method, float(noise), {"yes": True, "no": False}[payload])
-        except (ValueError, KeyError):
-            raise SystemExit(f"--cells: {item!r} is not method:noise:yes|no") from None
-        if cell.method not in METHODS or cell.noise not in NOISE:
-            raise SystemExit(f"--cells: {item!r}: method in {METHODS}, noise in {NOISE}")
-        cells.append(cell)
-    return cells
-
-
-def failure_lines(cell: Cell, i: int, n: int) -> list[str]:
-    """Run ``i`` of ``cell`` again, and say what its identifications and loss-of-control events were."""
-    m0 = float(tip_masses(n)[i])
-    cfg = config_of(cell, m0)
-    r = simulate(cfg, seed=i)
-    c = cfg.plant
-    head = (
-        f"{cell.method} {cell.noise:g}x payload={'yes' if cell.payload else 'no'} seed {i}: tip mass {m0:.4g} kg,"
-        f" true omega0 {omega0_from_tip_mass(m0, stiffness=c.stiffness, length=c.length):.2f} rad/s"
-    )
-    lines = [head]
-    for d in r.summary["identifications"]:
-        est = "-" if d["omega0_estimate"] is None else f"{d['omega0_estimate']:.4g}"
-        lines.append(f"    {d['reason']} at {d['t_start']:.3f} s: {d['verdict']} {est} {d['failure'] or ''}")
-    lines += [
-        f"    {e['type']} at {e['t']:.3f} s {e.get('response', '')}"
-        for e in r.events
-        if e["type"] in ("loss_of_control", "control_recovered")
-    ]
-    return lines
-
-
-def failed(row: dict[str, Any]) -> bool:
-    """A run that misses a target of issue 9: an accepted estimate off, a spurious re-identification, a failed
-    end, a wrong final omega0, or a loss of control."""
-    return bool(row["off"] or row["spurious"] or row["ends_failed"] or row["final_off"] or row["loss"])
-
-
 def table(results: dict[Cell, list[dict[str, Any]]], n: int) -> list[str]:
     lines: list[str] = []
-    for method in (m for m in METHODS if any(c.method == m for c in results)):
+    for method in METHODS:
         lines += [
             f"`{method}`:",
             "",
@@ -224,15 +180,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--label", default="", help="a note on the code measured (e.g. the commit), shown in the heading")
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
-    ap.add_argument("--cells", help="only these cells, method:noise:yes|no comma-separated (a diagnostic: no --out)")
-    ap.add_argument("--failures", action="store_true", help="list each run that misses a target, with its story")
     args = ap.parse_args()
     n = 16 if args.quick else args.runs
     cells = [Cell(m, k, p) for m in METHODS for k in NOISE for p in (False, True)]
-    if args.cells:
-        if args.out is not None:
-            raise SystemExit("--cells measures part of the table: it cannot --out the section")
-        cells = parse_cells(args.cells)
     tasks = [(cell, i, n) for cell in cells for i in range(n)]
     results: dict[Cell, list[dict[str, Any]]] = {cell: [] for cell in cells}
     t0 = time.perf_counter()
@@ -242,11 +192,6 @@ def main() -> None:
             if done % max(1, len(tasks) // 20) == 0:  # progress on stderr: runs take minutes on a shared machine
                 print(f"{done}/{len(tasks)} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     wall = time.perf_counter() - t0
-    if args.failures:
-        bad = [(cell, i) for cell in cells for i, row in enumerate(results[cell]) if failed(row)]
-        with ProcessPoolExecutor(max_workers=args.workers) as pool:
-            for lines in pool.map(failure_lines, [c for c, _ in bad], [i for _, i in bad], [n] * len(bad)):
-                print("\n".join(lines), file=sys.stderr)
     masses = tip_masses(n)
     w_hi, w_lo = omega0_from_tip_mass(masses[0]), omega0_from_tip_mass(masses[-1])
     cmd = "python bench/bench_trust.py" + (" --quick" if args.quick else f" --runs {n}")

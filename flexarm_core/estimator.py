@@ -23,19 +23,7 @@ from enum import StrEnum
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.residual import LinkFilter, LinkFit
-from flexarm_core.supervisor import (
-    AVERAGE_MIN_SHARE,
-    AVERAGE_WINDOWS,
-    Verdict,
-    excitation_rms,
-    excited,
-    explain,
-    fits,
-    period_samples,
-    plausible,
-    settled,
-    verdict,
-)
+from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 
 
 class EstimatorStatus(StrEnum):
@@ -84,7 +72,6 @@ class Omega0Estimator:
         self.h = sample_time
         self.band = band
         self._window = max(2, round(params.settle_window / sample_time))
-        self._cap = AVERAGE_WINDOWS * self._window  # the longest average of the settle rule (supervisor.py)
         # The link equation filtered by F, on every sample (also between identifications): the
         # acceptance's fit and the excitation come from it, and the residual monitor reads it.
         self.link = LinkFilter(n_over_c=self.n_over_c, sample_time=sample_time)
@@ -104,10 +91,7 @@ class Omega0Estimator:
         self.frozen_value = math.nan
         self.t_frozen = math.nan
         self.settled_at = math.nan
-        self._history: deque[float] = deque(maxlen=self._cap)  # candidates, NaN where none (newest last)
-        self._recent: deque[float] = deque(maxlen=self._window)  # their period averages, NaN where none
-        self._last = math.nan  # the latest conditioned, plausible candidate [rad/s]
-        self.average = math.nan  # the candidates' average over one period of the link mode [rad/s]
+        self._recent: deque[float] = deque(maxlen=self._window)
         self.samples = 0  # samples taken since the restart
         self.fit.reset()
         self.verdict = Verdict.CONTINUE
@@ -147,21 +131,16 @@ class Omega0Estimator:
         value = math.sqrt(omega0_sq) if conditioned and omega0_sq > 0.0 else math.nan
         lo, hi = self.band
         good = tau >= p.min_time and bool(plausible(value, lo, hi))
+        r = self._recent
         if good:
             self.estimate = value
             self.status = EstimatorStatus.READY
-            self._last = value
+            r.append(value)
         else:
             self.estimate = math.nan
             self.status = EstimatorStatus.NOT_READY
-        self._history.append(value if good else math.nan)
-        mean = self.average = self._period_average()
-        r = self._recent
-        r.append(mean)
-        steady = (
-            len(r) == self._window and not any(m != m for m in r)
-            and bool(settled(min(r), max(r), tolerance=p.settle_tolerance))
-        )  # fmt: skip
+            r.clear()
+        steady = len(r) == self._window and bool(settled(min(r), max(r), tolerance=p.settle_tolerance))
         if steady and math.isnan(self.settled_at) and self._excited():
             self.settled_at = tau
         final = tau >= p.delta - 1e-9 * self.h
@@ -169,33 +148,13 @@ class Omega0Estimator:
             return False
         sum_ap, sum_pp = self.fit.projected()
         code = Verdict(int(verdict(
-            final=final, early_update=p.early_update, excited=self._excited(),
-            plausible=bool(plausible(mean, lo, hi)), settled=steady,
-            fits=bool(fits(mean, sum_ap, sum_pp, tolerance=p.fit_tolerance)),
+            final=final, early_update=p.early_update, excited=self._excited(), plausible=good, settled=steady,
+            fits=bool(fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)),
         )))  # fmt: skip
         if code is Verdict.CONTINUE:
             return False
-        self._end(self.t_start + tau, code, mean)
+        self._end(self.t_start + tau, code, value)
         return True
-
-    def _period_average(self) -> float:
-        """The mean of the good candidates over the last period of the link mode (NaN: too few of them).
-
-        Newest first, so that the batch engine's sum over the same values in the same order is
-        bit-identical (:class:`flexarm_core.batch.estimators.BatchJudge`).
-        """
-        last = self._last
-        if last != last:
-            return math.nan
-        n = period_samples(last, sample_time=self.h, cap=self._cap)
-        h = self._history
-        total, count = 0.0, 0
-        for j in range(1, min(n, len(h)) + 1):
-            v = h[-j]
-            if v == v:
-                total += v
-                count += 1
-        return total / count if count >= AVERAGE_MIN_SHARE * n else math.nan
 
     def _excited(self) -> bool:
         p = self.params

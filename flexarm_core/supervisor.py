@@ -18,9 +18,8 @@ plausible
     stiffness and length (:func:`plausible`);
 settled
     the settle rule held over the whole last ``settle_window`` before the
-    freeze, on the estimator's own candidates averaged over one period of the
-    link mode (:func:`period_samples`, :func:`settled`); there is no fallback
-    to an older value. The accepted value is that average at the freeze;
+    freeze, from the estimator's own candidates (:func:`settled`); there is
+    no fallback to an older value;
 fits
     the candidate explains the window's measured data: it agrees with the
     least-squares fit of the link equation ``(F xi)'' = omega0^2 (n/c) F Gamma_coup``
@@ -85,29 +84,6 @@ def omega0_band(*, stiffness: float, length: float, sample_time: float | None = 
     if sample_time is not None:
         hi = min(hi, NYQUIST_FRACTION * math.pi / sample_time)
     return lo * (1.0 - BAND_MARGIN), hi
-
-
-#: the averaging of the settle rule spans at most this many settle windows (:func:`period_samples`)
-AVERAGE_WINDOWS = 2
-#: an average needs conditioned, plausible candidates in at least this share of its samples, else it is none
-AVERAGE_MIN_SHARE = 0.5
-
-
-def period_samples(last: float, *, sample_time: float, cap: int) -> int:
-    """Samples in one period 2 pi / ``last`` [rad/s] of the candidate's link mode, in [1, ``cap``].
-
-    Why an average over a period: where the link mode is fast (omega0 above ~50 rad/s, a period of
-    less than 2.5 settle windows) the method's candidate ripples at harmonics of omega0 (the
-    coupling torque's own oscillation, divided by a denominator that crosses zero every half
-    period) by more than the settle tolerance, and its ill-conditioned samples near those zero
-    crossings came every 40 ms at 78 rad/s, so 25 consecutive good candidates never happened and
-    every identification failed "not settled" (bench_trust: 38 of 200 runs at 1x noise lost
-    control that way, and re-identified 18 times each). A boxcar of one period nulls that ripple's
-    harmonics; the cap keeps it short where the mode is slow (no ripple, and the estimate must be
-    able to settle within Delta). Python ``round`` and numpy's ``rint`` both round half to even,
-    so a single run and the batch engine get the same length.
-    """
-    return min(cap, max(1, round(2.0 * math.pi / (last * sample_time))))
 
 
 def plausible(value: F, lo: float, hi: float) -> F:

@@ -82,15 +82,11 @@ def test_batch_equals_single_runs_with_early_update_and_no_friction() -> None:
 
 def test_batch_equals_single_runs_off_nominal_and_cut_short() -> None:
     """The supervisor's refusals (the ends of the tip-mass range: not settled, no fit) and a run that ends
-    at 0.3 s, before Delta (finding 6: failed, "the run ended ..."), judged alike by the batch.
-
-    Member 2 runs at 10x the default noise: since the settle rule averages over a period of the link mode
-    (tests/core/test_settle_rule.py) the light tip at 5x (seed 2) is accepted, right within 0.2 %; at 10x
-    it still fails "not settled" (all of seeds 0-3), which is the refusal this test needs."""
+    at 0.3 s, before Delta (finding 6: failed, "the run ended ..."), judged alike by the batch."""
     members = [
         (2.6, 9.0, 1e-5, 7e-5, "algebraic", True),
         (2.6, 9.0, 1e-5, 7e-5, "svf-ls", True),
-        (78.0, 9.0, 1e-4, 7e-5, "algebraic", True),
+        (78.0, 9.0, 5e-5, 7e-5, "algebraic", True),
         (78.0, 9.0, 5e-5, 7e-5, "svf-ls", False),
     ]
     configs = [

@@ -85,22 +85,18 @@ def test_method_selects_the_class_and_judging_is_shared() -> None:
 def test_svf_ls_goes_through_the_same_acceptance() -> None:
     """svf-ls at the heavy end of the tip-mass range (true 2.53 rad/s): an older main accepted 3.10 at Delta
     and, with the relative rule "fits better than the omega0 in use (9)", 3.61 at the re-identification.
-    Main 875b1ac refused the first window (from rest: the raw candidates did not stay within 0.2 % over
-    0.05 s) and accepted the re-identification; the settle rule now judges the candidates averaged over
-    a period of the link mode (capped at 0.1 s), and the first window is accepted, within 0.2 %. The
-    refusal path with its reason: the same arm at 10x the default noise, not settled."""
+    The first window (from rest) settles too slowly and is refused by the supervisor, with its reason. The
+    re-identification's 3.61 came from the SVF filters restarted at rest mid-motion (their initial-state
+    transient); the filters now run across restarts, so it is accepted, and within 2 %."""
     config = apply_overrides(Config(), {"plant.tip_mass": 1.0, "estimator.method": "svf-ls"})
     s = simulate(config, seed=0).summary
     for ident in s["identifications"]:
         if ident["accepted"]:
             # 2 %: issue 9's bound on an accepted estimate
             assert abs(ident["omega0_estimate"] / ident["simulation_only"]["omega0_true"] - 1.0) <= 0.02, ident
-    first = s["identifications"][0]
-    assert first["accepted"], s["identifications"]
-    noisy = simulate(apply_overrides(config, {"sensors.torque_noise_std": 1e-4}), seed=0).summary
-    first = noisy["identifications"][0]
+    first, *later = s["identifications"]
     assert first["verdict"] == "not_settled" and "did not settle" in first["failure"], first
-    assert not any(i["accepted"] for i in noisy["identifications"]), noisy["identifications"]
+    assert any(i["accepted"] and i["reason"] == "residual" for i in later), s["identifications"]
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_svf_ls_reidentifies_after_a_payload_change(seed: int) -> None:

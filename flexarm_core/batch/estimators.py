@@ -13,25 +13,13 @@ member, ``tau = t - t_start`` too. The batch tests check the equality with
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
 from flexarm_core.lowpass import zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.residual import LinkFilter, LinkFit
-from flexarm_core.supervisor import (
-    AVERAGE_MIN_SHARE,
-    AVERAGE_WINDOWS,
-    Verdict,
-    excitation_rms,
-    excited,
-    explain,
-    fits,
-    plausible,
-    settled,
-    verdict,
-)
+from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
 
 NOT_READY, READY, FROZEN, FAILED = 0, 1, 2, 3  # EstimatorStatus as small ints
@@ -184,15 +172,9 @@ class BatchJudge:
         self.fit.sap, self.fit.spp, self.fit.sp1, self.fit.sp2 = z.copy(), z.copy(), z.copy(), z.copy()
         self.fit.sa1, self.fit.sa2 = z.copy(), z.copy()
         self.samples = np.zeros(size, dtype=np.int64)
-        self.cap = AVERAGE_WINDOWS * self.window
-        self._ring = np.full((size, self.window), np.nan)  # period averages, as Omega0Estimator._recent
+        self._ring = np.zeros((size, self.window))
         self._count = np.zeros(size, dtype=np.intp)
         self._pos = np.zeros(size, dtype=np.intp)
-        self._hist = np.full((size, self.cap), np.nan)  # candidates, as Omega0Estimator._history
-        self._hcount = np.zeros(size, dtype=np.intp)
-        self._hpos = np.zeros(size, dtype=np.intp)
-        self._last = nan.copy()
-        self.average = nan.copy()
 
     @property
     def running(self) -> np.ndarray:
@@ -208,9 +190,6 @@ class BatchJudge:
             a[mask] = np.nan
         self.samples[mask] = 0
         self._count[mask] = 0
-        self._hcount[mask] = 0
-        self._last[mask] = np.nan
-        self.average[mask] = np.nan
         f = self.fit
         f.u1[mask], f.u2[mask] = 1.0, 0.0
         for a in (f.s11, f.s12, f.s22, f.sap, f.spp, f.sp1, f.sp2, f.sa1, f.sa2):
@@ -238,23 +217,16 @@ class BatchJudge:
         bad = running & ~good
         self.estimate = np.where(good, value, np.where(bad, np.nan, self.estimate))
         self.status = np.where(good, READY, np.where(bad, NOT_READY, self.status)).astype(np.int8)
-        self._last = np.where(good, value, self._last)
-        run = np.flatnonzero(running)
-        self._hist[run, self._hpos[run]] = np.where(good[run], value[run], np.nan)
-        self._hpos[run] = (self._hpos[run] + 1) % self.cap
-        self._hcount[run] = np.minimum(self._hcount[run] + 1, self.cap)
-        mean = self._period_average(run)
-        self.average = np.where(running, mean, self.average)
-        self._ring[run, self._pos[run]] = mean[run]
-        self._pos[run] = (self._pos[run] + 1) % self.window
-        self._count[run] = np.minimum(self._count[run] + 1, self.window)
+        g = np.flatnonzero(good)
+        self._ring[g, self._pos[g]] = value[g]
+        self._pos[g] = (self._pos[g] + 1) % self.window
+        self._count[g] = np.minimum(self._count[g] + 1, self.window)
+        self._count[bad] = 0
         steady = np.zeros_like(running)
         full = np.flatnonzero(running & (self._count >= self.window))
         if full.size:
             r = self._ring[full]
-            with np.errstate(invalid="ignore"):
-                steady[full] = ~np.isnan(r).any(axis=1) & settled(r.min(axis=1), r.max(axis=1),
-                                                                  tolerance=p.settle_tolerance)  # fmt: skip
+            steady[full] = settled(r.min(axis=1), r.max(axis=1), tolerance=p.settle_tolerance)
         energetic = excited(sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation)
         self.settled_at = np.where(steady & energetic & np.isnan(self.settled_at), tau, self.settled_at)
         final = tau >= p.delta - 1e-9 * self.h
@@ -262,40 +234,14 @@ class BatchJudge:
         if not due.any():
             return due
         with np.errstate(invalid="ignore"):
-            fit = fits(mean, sum_ap, sum_pp, tolerance=p.fit_tolerance)
-            in_band_mean = plausible(mean, lo, hi)
-        cond: dict[str, Any] = {"early_update": p.early_update, "excited": energetic, "plausible": in_band_mean,
-                                "settled": steady, "fits": fit}  # fmt: skip
+            fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
+        cond = {"early_update": p.early_update, "excited": energetic, "plausible": good, "settled": steady,
+                "fits": fit}  # fmt: skip
         code = np.where(final, verdict(final=True, **cond), verdict(final=False, **cond))
         ended = due & (code != Verdict.CONTINUE)
         accept = ended & (code == Verdict.ACCEPT)
-        self._end(ended, accept, self.t_start + tau, code, mean)
+        self._end(ended, accept, self.t_start + tau, code, value)
         return ended
-
-    def _period_average(self, rows: np.ndarray) -> np.ndarray:
-        """Omega0Estimator._period_average for the members ``rows`` ((B,) with NaN elsewhere): the same
-        additions in the same order (newest first; a skipped NaN there adds 0.0 here, which is exact)."""
-        out = np.full(self._last.shape, np.nan)
-        if not rows.size:
-            return out
-        last = self._last[rows]
-        have = ~np.isnan(last)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            n = np.clip(np.rint(2.0 * np.pi / (np.where(have, last, 1.0) * self.h)), 1, self.cap).astype(np.intp)
-        avail = np.minimum(n, self._hcount[rows])
-        total = np.zeros(rows.size)
-        count = np.zeros(rows.size, dtype=np.intp)
-        hist, pos = self._hist[rows], self._hpos[rows]
-        k = np.arange(rows.size)
-        for j in range(1, int(avail.max(initial=0)) + 1):
-            v = hist[k, (pos - j) % self.cap]
-            ok = (j <= avail) & ~np.isnan(v)
-            total = total + np.where(ok, v, 0.0)
-            count += ok
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mean = np.where(have & (count >= AVERAGE_MIN_SHARE * n), total / np.maximum(count, 1), np.nan)
-        out[rows] = mean
-        return out
 
     def close(self, t: float, code: Verdict, mask: np.ndarray | None = None) -> np.ndarray:
         """Omega0Estimator.close for the members still running (of ``mask``, default all); returns their mask."""
