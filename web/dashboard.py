@@ -171,7 +171,7 @@ class Dashboard:
                     continue
                 operator = self.operator
                 exaggeration, window_s = self._display
-            safety = SafetyBar(client.gui, self.source, operator=operator)
+            safety = SafetyBar(client, self.source, operator=operator)
             controls = ClientControls(client.gui, self.source, operator=operator, order=10.0)
             view = ClientView.build(client, exaggeration=exaggeration, window_s=window_s)
             records = None

@@ -17,6 +17,7 @@ no other command) from the button and from the Esc key (viser's command hotkey).
 from __future__ import annotations
 
 import html
+import json
 import math
 from dataclasses import dataclass
 from typing import Final
@@ -24,6 +25,7 @@ from typing import Final
 import viser
 
 from flexarm_core.lifecycle import allowed
+from web.page_script import run_js
 from web.source import Command, DashboardSource, Snapshot
 
 #: A running run with no new sample for this long is shown STALE (s). The loop publishes
@@ -89,10 +91,30 @@ def banner_html(banner: tuple[str, str] | None, *, beat: int) -> str:
     return "".join(parts)
 
 
+#: Esc presses the e-stop button whatever has the focus. viser's command hotkey alone does not fire
+#: while a text box or an open dropdown has the focus (the control takes the key), so a listener
+#: on the window in the capture phase sees the key first, clicks the button (the same path and the
+#: same operator check as a click) and stops the key there, so the hotkey does not send it twice.
+#: A disabled button (a viewer's page) leaves the key to the page.
+ESTOP_KEY_JS = """(() => {
+  if (window.__flexarmEstopKey) return;
+  window.__flexarmEstopKey = true;
+  window.addEventListener('keydown', (event) => {
+    if (event.key !== 'Escape') return;
+    const button = [...document.querySelectorAll('button')].find(b => b.innerText.trim() === __LABEL__);
+    if (!button || button.disabled) return;
+    event.stopImmediatePropagation();
+    event.preventDefault();
+    if (!event.repeat) button.click();
+  }, true);
+})();""".replace("__LABEL__", json.dumps(ESTOP_LABEL))
+
+
 class SafetyBar:
     """One browser's banner and e-stop, in a panel docked above the main panel."""
 
-    def __init__(self, gui: viser.GuiApi, source: DashboardSource, *, operator: bool) -> None:
+    def __init__(self, client: viser.ClientHandle, source: DashboardSource, *, operator: bool) -> None:
+        gui = client.gui
         self._source = source
         self.operator = operator
         self.panel = gui.add_panel()
@@ -107,6 +129,7 @@ class SafetyBar:
                                       hotkey=ESTOP_KEY, icon=viser.Icon.ALERT_OCTAGON)
         self.estop.on_click(lambda _: self._estop())
         self.hotkey.on_trigger(lambda _: self._estop())
+        run_js(client, ESTOP_KEY_JS)
         self._last_beat = -1
         self._last_banner: tuple[str, str] | None = None
 

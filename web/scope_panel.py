@@ -24,8 +24,8 @@ import threading
 from typing import Any
 
 import viser
-from viser import _messages
 
+from web.page_script import run_js
 from web.plots import PLOT_WIDTH_PX, Plots
 from web.scope import (
     PICKABLE,
@@ -90,11 +90,6 @@ SCOPE_JS = """(() => {
 })();""".replace("__LABEL__", json.dumps(SPAN_LABEL))
 
 
-def _run_js(client: viser.ClientHandle, source: str) -> None:
-    # viser 1.1's message for page scripts (it sends plotly.js with it); web/gate.py pins 1.1
-    client._websock_connection.queue_message(_messages.RunJavascriptMessage(source=source))
-
-
 class ScopePanel:
     """The "Scope (this browser)" folder over ``plots``, in ``client``'s GUI."""
 
@@ -123,7 +118,7 @@ class ScopePanel:
                                (self.apply_button, "apply_y"), (self.csv_button, "csv"),
                                (self.png_button, "png")):
             button.on_click(self._enqueue(action))
-        _run_js(client, SCOPE_JS)
+        run_js(client, SCOPE_JS)
         self._status_text = ""
 
     def _enqueue(self, action: str) -> Any:
@@ -150,7 +145,7 @@ class ScopePanel:
                 resumed = not self.paused
                 self.pause_button.label = RESUME_LABEL if self.paused else PAUSE_LABEL
             elif action == "reset_zoom":
-                _run_js(self.client, "window.__flexarmScopeReset && window.__flexarmScopeReset();")
+                run_js(self.client, "window.__flexarmScopeReset && window.__flexarmScopeReset();")
             elif action == "apply_y":
                 self.apply_y_ranges()
             elif action == "csv":

@@ -79,6 +79,48 @@ def test_estop_by_key_while_idle_and_while_running() -> None:
         source.close()
 
 
+FOCUS_TEXT_BOX_JS = """() => {
+  const box = [...document.querySelectorAll('input')].find(i =>
+    i.offsetParent && !i.disabled && !i.readOnly && (i.type === 'text' || i.type === 'number'));
+  if (!box) return false;
+  box.focus();
+  return document.activeElement === box;
+}"""
+OPEN_DROPDOWN_JS = """() => {
+  const select = [...document.querySelectorAll('input')].find(i =>
+    i.offsetParent && !i.disabled && i.getAttribute('aria-haspopup') === 'listbox');
+  if (!select) return false;
+  select.click();
+  select.focus();
+  return document.activeElement === select;
+}"""
+
+
+def test_estop_key_works_while_a_text_box_or_a_dropdown_has_the_focus() -> None:
+    """Found while testing the records folder: with a control focused, viser's command hotkey never
+    fired (the control took the key), so Esc did nothing while the operator was typing a value."""
+    source = FakeSource(speed=1.0)
+    handle = start_dashboard(source, host="127.0.0.1", port=0)
+    try:
+        with chromium(width=1366, height=768) as browsers:
+            page = open_dashboard(browsers.new_context(), handle.port)
+            _phase_is(page, "IDLE")
+            for focus_js in (FOCUS_TEXT_BOX_JS, OPEN_DROPDOWN_JS):
+                source.send({"type": "start", "scenario": "paper-exp1", "mode": "realtime",
+                             "params": {"run": {"duration": 30.0}}})
+                _phase_is(page, "RUNNING")
+                wait_for(lambda: abs(source.snapshot()["u"]) > 1e-3, timeout_s=30, what="the motor driven")
+                assert page.evaluate(focus_js), focus_js
+                page.keyboard.press("Escape")
+                _phase_is(page, "FAULT")
+                assert source.snapshot()["u"] == 0.0
+                source.send({"type": "reset"})
+                _phase_is(page, "IDLE")
+    finally:
+        handle.stop()
+        source.close()
+
+
 def test_disconnected_banner_when_the_server_is_killed() -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     server = subprocess.Popen([sys.executable, "-u", "-m", "web.dashboard", "--port", "0"], cwd=ROOT, env=env,
