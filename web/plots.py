@@ -1,7 +1,7 @@
 """Rolling telemetry and the three uPlot panels (paper Figs 4, 5/6 and 7).
 
-:class:`TelemetryBuffer` is pure numpy: it accumulates the source's samples and cuts a
-decimated window for display. :class:`Plots` owns the viser uPlot handles and assigns
+:class:`TelemetryBuffer` is pure numpy: it keeps the whole run (web/history.py) and cuts a
+min/max-per-pixel window for display, live or scrolled back. :class:`Plots` owns the viser uPlot handles and assigns
 their whole ``.data`` tuple once per frame.
 
 A missing value is a gap, never a number: a NaN (no estimate yet, no true omega0 on
@@ -17,37 +17,55 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import viser
 import viser.uplot as uplot
 
+from web.history import MAX_BINS, RAW_SAMPLES, RunHistory, decimate
+from web.scope import PLOT_UNITS, shown_signals
 from web.source import TELEMETRY_COLUMNS, FloatArray, Snapshot
 
 VOLTAGE_LIMIT_V = 10.0  # Sec. IV-A: the amplifier accepts [-10, 10] V
 DEFAULT_WINDOW_S = 10.0
-MAX_RETAINED_S = 120.0
-MAX_PLOT_POINTS = 400  # per series: 25 ms resolution over the default 10 s window
+MAX_WINDOW_S = 120.0  # the widest plot window; older parts of the run are scrolled back to
+PLOT_WIDTH_PX = 480  # pixel columns of a plot in the 560 px panel (web/display.py): 2 points each at most
 PLOT_HEIGHT_PX = 210  # three plots and the readout fit a 900 px tall window
 
 
 class TelemetryBuffer:
-    """The current run's samples, oldest first, at most ``retain_s`` s of run time."""
+    """The current run's samples, the whole run in bounded memory (web/history.py): the
+    newest at full resolution, older ones as min/max bins."""
 
-    def __init__(self, *, retain_s: float = MAX_RETAINED_S) -> None:
-        self.retain_s = retain_s
+    def __init__(self, *, raw_samples: int = RAW_SAMPLES, max_bins: int = MAX_BINS) -> None:
         self.last_seq = -1
         self.run_id: str | None = None
-        self._dropped = 0  # samples dropped from the front: keeps decimation phase stable
-        self.columns: dict[str, FloatArray] = {name: np.zeros(0) for name in TELEMETRY_COLUMNS}
+        self.history = RunHistory(len(TELEMETRY_COLUMNS), raw_samples=raw_samples, max_bins=max_bins)
 
     def __len__(self) -> int:
-        return len(self.columns["t"])
+        """Samples of the run received so far (also those now folded into bins)."""
+        return self.history.total
+
+    @property
+    def columns(self) -> dict[str, FloatArray]:
+        """The full-resolution part, by column (views: writing into them changes the buffer)."""
+        recent = self.history.recent
+        return {name: recent[:, i] for i, name in enumerate(TELEMETRY_COLUMNS)}
+
+    @property
+    def t_start(self) -> float:
+        """Run time of the oldest sample kept (NaN when empty)."""
+        return self.history.t_start
+
+    @property
+    def t_end(self) -> float:
+        """Run time of the newest sample (NaN when empty)."""
+        return self.history.t_end
 
     def clear(self, run_id: str | None) -> None:
         """Forget everything (a new run); the next fetch asks for all retained samples."""
         self.run_id = run_id
         self.last_seq = -1
-        self._dropped = 0
-        self.columns = {name: np.zeros(0) for name in TELEMETRY_COLUMNS}
+        self.history.clear()
 
     def extend(self, last_seq: int, chunk: Mapping[str, FloatArray]) -> bool:
         """Append a telemetry chunk; returns True if it held new samples."""
@@ -56,35 +74,29 @@ class TelemetryBuffer:
         if n_new == 0:
             return False
         t_new = np.asarray(chunk["t"], dtype=np.float64)
-        if len(self) and t_new[0] < self.columns["t"][-1]:
+        if len(self) and t_new[0] < self.history.t_end:
             # Run time went backwards: the samples belong to a new run.
             self.clear(self.run_id)
             self.last_seq = last_seq
-        for name in TELEMETRY_COLUMNS:
-            values = np.asarray(chunk.get(name, np.full(n_new, np.nan)), dtype=np.float64)
-            self.columns[name] = np.concatenate((self.columns[name], values))
-        t = self.columns["t"]
-        keep_from = int(np.searchsorted(t, t[-1] - self.retain_s, side="left"))
-        if keep_from > 0:
-            self._dropped += keep_from
-            self.columns = {k: v[keep_from:] for k, v in self.columns.items()}
+        rows = np.empty((n_new, len(TELEMETRY_COLUMNS)))
+        for i, name in enumerate(TELEMETRY_COLUMNS):
+            rows[:, i] = np.asarray(chunk.get(name, np.full(n_new, np.nan)), dtype=np.float64)
+        self.history.append(rows)
         return True
 
-    def window(self, window_s: float, *, max_points: int = MAX_PLOT_POINTS) -> dict[str, FloatArray]:
-        """The last ``window_s`` s, decimated by a stride to at most about ``max_points``
-        samples. The stride keeps absolute sample indices (so the plot does not shimmer as
-        the window scrolls) and the newest sample is always included."""
-        t = self.columns["t"]
-        if len(t) == 0:
+    def window(self, window_s: float, *, end_s: float | None = None,
+               width_px: int = PLOT_WIDTH_PX) -> dict[str, FloatArray]:
+        """``window_s`` s ending at run time ``end_s`` (None: the newest sample), min/max
+        decimated to ``width_px`` pixel columns (web/history.py :func:`decimate`): every
+        column's envelope is the raw one, a spike of one sample stays, a gap stays a gap."""
+        if len(self) == 0:
             return {name: np.zeros(0) for name in TELEMETRY_COLUMNS}
-        start = int(np.searchsorted(t, t[-1] - window_s, side="left"))
-        n = len(t) - start
-        stride = max(1, math.ceil(n / max_points))
-        first = start + (-(self._dropped + start)) % stride
-        idx = np.arange(first, len(t), stride)
-        if len(idx) == 0 or idx[-1] != len(t) - 1:
-            idx = np.append(idx, len(t) - 1)
-        return {name: col[idx] for name, col in self.columns.items()}
+        t1 = self.history.t_end if end_s is None else end_s
+        t_first, t_last, lo, hi = self.history.items(t1 - window_s, t1)
+        x, values = decimate(t_first, t_last, lo, hi, column_s=window_s / max(1, width_px))
+        out = {"t": x}
+        out.update({name: values[:, i] for i, name in enumerate(TELEMETRY_COLUMNS[1:])})
+        return out
 
 
 def omega0_axis_max(snapshot: Snapshot) -> float:
@@ -133,12 +145,15 @@ def assign_plot_data(handle: viser.GuiUplotHandle, data: tuple[Any, ...]) -> Non
     handle._queue_update("data", data)
 
 
-def with_gaps(values: FloatArray) -> FloatArray | list[float | None]:
-    """``values`` for uPlot: as is when all finite, else a list with ``None`` (a gap) for
-    each NaN/inf. (A NaN in a typed array is not a gap for uPlot: it bridges over it.)"""
+def with_gaps(values: FloatArray) -> npt.NDArray[np.float32] | list[float | None]:
+    """``values`` for uPlot, as few bytes as it takes: a float32 array when all finite and
+    varying (sent raw: float32 resolves 0.25 ms at t = 1 h, far below a pixel), else a list
+    with ``None`` (a gap) for each NaN/inf, which viser's zstd packs to a few bytes when it
+    is mostly gaps or repeats (a limit line, omega0 held between updates). (A NaN in a typed
+    array is not a gap for uPlot: it bridges over it.)"""
     finite = np.isfinite(values)
-    if finite.all():
-        return values
+    if finite.all() and (len(values) < 16 or np.count_nonzero(np.diff(values)) > len(values) // 16):
+        return values.astype(np.float32)
     return [float(v) if ok else None for v, ok in zip(values.tolist(), finite.tolist(), strict=True)]
 
 
@@ -154,72 +169,155 @@ _AXES: tuple[uplot.Axis, ...] = ({"label": "t (s)"}, {"size": 52})
 
 
 class Plots:
-    """Three uPlot panels plus a live readout, in the current GUI container."""
+    """Three uPlot panels (a fourth, Γcoup, when picked) plus a live readout, in the current
+    GUI container.
 
-    def __init__(self, gui: viser.GuiApi) -> None:
+    The panels share uPlot's cursor sync under ``sync_key`` (each browser its own): one cursor
+    across them, so every legend reads its values at the same time (the cursor readout), and
+    a drag-zoom in one zooms all. ``picked`` optional signals (:data:`web.scope.PICKABLE`) and
+    fixed ``y_ranges`` are this browser's scope settings; :attr:`columns` is what was last
+    drawn (the samples on screen, for the exports).
+    """
+
+    def __init__(self, gui: viser.GuiApi, *, sync_key: str = "flexarm-plots") -> None:
         self.readout = gui.add_html("")
         def zeros(n: int) -> tuple[FloatArray, ...]:
             return tuple(np.zeros(2) for _ in range(n))
 
         self._omega_top = 25.0
+        self.picked: frozenset[str] = frozenset()
+        self.y_ranges: dict[str, tuple[float, float] | None] = dict.fromkeys(PLOT_UNITS)
+        self.columns: dict[str, FloatArray] = {}
+        self.shown: Snapshot | None = None  # the snapshot the drawn data came with
+        self._last: tuple[Snapshot, Mapping[str, FloatArray], Mapping[str, FloatArray] | None] | None = None
+        cursor: uplot.Cursor = {"sync": {"key": sync_key, "scales": ("x", None)}}
         self.omega0 = gui.add_uplot(
             zeros(6),
             (_X, _series("estimate", "#1971c2", width=2), _series("used", "#e8590c"),
              _series("true", "#2f9e44", dash=(6, 4)), _series("initial", "#868e96", dash=(2, 3)),
              _series("update", "#c2255c", width=1, dash=(4, 4))),
             title="ω0 (rad/s): estimate vs true (Fig. 4)",
-            scales={"x": {"time": False}, "y": {"range": (0.0, self._omega_top)}},
-            axes=_AXES, height=PLOT_HEIGHT_PX,
+            scales=self._scales("omega0"), axes=_AXES, height=PLOT_HEIGHT_PX, cursor=cursor,
         )
         self.tip = gui.add_uplot(
-            zeros(4),
-            (_X, _series("θt* ref", "#495057", dash=(6, 4)), _series("θt tip", "#1971c2", width=2),
-             _series("θt fixed ω0", "#e03131", width=1)),
-            title="tip vs reference (rad) (Figs 5, 6)",
-            scales={"x": {"time": False}}, axes=_AXES, height=PLOT_HEIGHT_PX,
+            zeros(6), self._tip_series(), title="tip vs reference (rad) (Figs 5, 6)",
+            scales=self._scales("tip"), axes=_AXES, height=PLOT_HEIGHT_PX, cursor=cursor,
         )
         self.voltage = gui.add_uplot(
             zeros(4),
             (_X, _series("u", "#7048e8", width=1.5), _series("+10 V", "#e03131", dash=(3, 3)),
              _series("−10 V", "#e03131", dash=(3, 3))),
             title="motor voltage (V) (Fig. 7)",
-            scales={"x": {"time": False}, "y": {"range": (-12.0, 12.0)}}, axes=_AXES, height=PLOT_HEIGHT_PX,
+            scales=self._scales("voltage"), axes=_AXES, height=PLOT_HEIGHT_PX, cursor=cursor,
+        )
+        self.gamma = gui.add_uplot(
+            zeros(2), (_X, _series("Γcoup", "#0c8599", width=1.5)), title="coupling torque Γcoup (N m)",
+            scales=self._scales("gamma"), axes=_AXES, height=PLOT_HEIGHT_PX, cursor=cursor, visible=False,
         )
         self.updates_sent = 0
+        #: web/overlay.py's PlotLayers: a recorded run drawn over this browser's plots (None: none)
+        self.layers: Any = None
+
+    def _assign(self, plot: str, handle: viser.GuiUplotHandle, data: tuple[Any, ...]) -> None:
+        if self.layers is not None:
+            self.layers.assign(plot, handle, data)
+        else:
+            assign_plot_data(handle, data)
+
+    def _scales(self, plot: str) -> dict[str, uplot.Scale]:
+        """``plot``'s scales: the x axis is uPlot's (zoomable); y is the fixed range if one is
+        set, else ω0 0..top, the voltage ±12 V, the tip and Γcoup uPlot's auto range."""
+        fixed = self.y_ranges[plot]
+        auto = {"omega0": (0.0, self._omega_top), "voltage": (-12.0, 12.0)}.get(plot)
+        y = fixed if fixed is not None else auto
+        if y is None:
+            return {"x": {"time": False}}
+        return {"x": {"time": False}, "y": {"range": y}}
+
+    def _tip_series(self) -> tuple[uplot.Series, ...]:
+        theta_m = _series("θm motor", "#f08c00", width=1)
+        theta_m_ref = _series("θm* ref", "#f08c00", width=1, dash=(2, 3))
+        theta_m["show"], theta_m_ref["show"] = "theta_m" in self.picked, "theta_m_ref" in self.picked
+        return (_X, _series("θt* ref", "#495057", dash=(6, 4)), _series("θt tip", "#1971c2", width=2),
+                _series("θt fixed ω0", "#e03131", width=1), theta_m, theta_m_ref)
+
+    # -- scope settings (dashboard thread) ----------------------------------------------
+    def set_picked(self, picked: frozenset[str]) -> None:
+        """Show the ``picked`` optional signals (keys of :data:`web.scope.PICKABLE`) and redraw."""
+        shown_signals(picked)  # ValueError for a key that is not pickable
+        if picked == self.picked:
+            return
+        self.picked = picked
+        self.tip.series = self._tip_series()
+        if self.gamma.visible != ("gamma_coup" in picked):
+            self.gamma.visible = "gamma_coup" in picked
+        self.redraw()
+
+    def set_y_ranges(self, ranges: Mapping[str, tuple[float, float] | None]) -> None:
+        """Fixed (min, max) or auto (None) y range per plot key (already checked)."""
+        handles = {"omega0": self.omega0, "tip": self.tip, "voltage": self.voltage, "gamma": self.gamma}
+        for plot, rng in ranges.items():
+            if self.y_ranges[plot] != rng:
+                self.y_ranges[plot] = rng
+                handles[plot].scales = self._scales(plot)
+
+    def redraw(self) -> None:
+        """Draw the last data again (a setting changed; also while the scope is paused)."""
+        if self._last is not None:
+            self._draw(*self._last)
 
     def update(
         self, snapshot: Snapshot, data: Mapping[str, FloatArray], comparison: Mapping[str, FloatArray] | None
     ) -> None:
         """Assign the windowed ``data`` (from :meth:`TelemetryBuffer.window`) to all plots."""
-        t = data["t"]
-        if len(t) < 2:
+        if len(data["t"]) < 2:
             return
+        self._last = (snapshot, data, comparison)
+        self._draw(snapshot, data, comparison)
+
+    def _draw(
+        self, snapshot: Snapshot, data: Mapping[str, FloatArray], comparison: Mapping[str, FloatArray] | None
+    ) -> None:
+        t = data["t"]
         top = omega0_axis_max(snapshot)
         if top != self._omega_top:
             self._omega_top = top
-            self.omega0.scales = {"x": {"time": False}, "y": {"range": (0.0, top)}}
+            if self.y_ranges["omega0"] is None:
+                self.omega0.scales = self._scales("omega0")
         nan = np.full(len(t), np.nan)
-        estimate = np.clip(data["omega0_estimate"], 0.0, top)
-        true = np.clip(data.get("omega0_true", nan), 0.0, top)
         run = snapshot["run"]
         omega0_initial = run["omega0_initial"] if run is not None else snapshot["omega0_initial"]
         initial = np.full(len(t), omega0_initial)
-        used = np.clip(data.get("omega0_used", initial), 0.0, top)
+        # no comparison run: nothing drawn (not a copy of another curve)
+        fixed = np.interp(t, comparison["t"], comparison["theta_t"], left=np.nan, right=np.nan) if comparison else nan
+        columns = {"t": t, "omega0_estimate": data["omega0_estimate"],
+                   "omega0_used": data.get("omega0_used", initial), "omega0_true": data.get("omega0_true", nan),
+                   "omega0_initial": initial, "theta_t_ref": data["theta_t_ref"], "theta_t": data["theta_t"],
+                   "theta_t_fixed": fixed, "theta_m": data.get("theta_m", nan),
+                   "theta_m_ref": data.get("theta_m_ref", nan), "u": data["u"],
+                   "gamma_coup": data.get("gamma_coup", nan)}
+        self.columns, self.shown = columns, snapshot
+        estimate, used, true = (np.clip(columns[k], 0.0, top)
+                                for k in ("omega0_estimate", "omega0_used", "omega0_true"))
         adapts = run is not None and run["adapt"]  # a fixed-omega0 run never updates its controller
         instants = [i["t_update"] for i in snapshot["identifications"]
                     if i["t_update"] is not None and adapts]
         x, (est_i, used_i, true_i, init_i), marker = with_markers(
             t, (estimate, used, true, initial), instants, top=top
         )
-        # no comparison run: nothing drawn (not a copy of another curve)
-        fixed = np.interp(t, comparison["t"], comparison["theta_t"], left=np.nan, right=np.nan) if comparison else nan
         limit = np.full(len(t), VOLTAGE_LIMIT_V)
-        omega_data: tuple[Any, ...] = (x, with_gaps(est_i), with_gaps(used_i), with_gaps(true_i),
+        omega_data: tuple[Any, ...] = (x.astype(np.float32), with_gaps(est_i), with_gaps(used_i), with_gaps(true_i),
                                        with_gaps(init_i), with_gaps(marker))
-        assign_plot_data(self.omega0, omega_data)
-        tip_data: tuple[Any, ...] = (t, with_gaps(data["theta_t_ref"]), with_gaps(data["theta_t"]), with_gaps(fixed))
-        assign_plot_data(self.tip, tip_data)
-        self.voltage.data = (t, data["u"], limit, -limit)
+        self._assign("omega0", self.omega0, omega_data)
+        x_t = t.astype(np.float32)
+        # an optional signal not picked goes as gaps (a few bytes once zstd-packed), not as samples
+        tip_data: tuple[Any, ...] = (x_t, *(
+            with_gaps(columns[k] if k not in ("theta_m", "theta_m_ref") or k in self.picked else nan)
+            for k in ("theta_t_ref", "theta_t", "theta_t_fixed", "theta_m", "theta_m_ref")))
+        self._assign("tip", self.tip, tip_data)
+        self._assign("voltage", self.voltage, (x_t, with_gaps(data["u"]), with_gaps(limit), with_gaps(-limit)))
+        if "gamma_coup" in self.picked:
+            self._assign("gamma", self.gamma, (x_t, with_gaps(columns["gamma_coup"])))
         self.updates_sent += 1
 
     def update_readout(self, snapshot: Snapshot) -> None:
