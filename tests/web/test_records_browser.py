@@ -33,9 +33,12 @@ pytestmark = [
 ]
 DURATION_S = 3.0
 TIMEOUT_MS = 180_000  # two software-WebGL pages on 2 cores shared with other work: page loads take minutes
-#: viser sends the plots' float64 arrays as they are: a replayed sample arrives bit for bit.
-#: The overlay is np.interp of the record onto the plot's x, recomputed here the same way.
-INTERP_TOL = 1e-12
+#: the plots send float32 (web/plots.py with_gaps) and, per pixel column, each series' min and max
+#: on one shared x (web/history.py): a drawn value is a recorded value's float32, bit for bit, but
+#: not necessarily the one recorded at that x. The overlay is np.interp of the record onto the
+#: plot's x: the same x for both series, so that one is recomputed here; ω0 used is held, exact.
+F32 = np.float32
+INTERP_TOL = 1e-6  # float32 rounding of values up to ~1.2 rad: half an ulp is 6e-8, with margin
 #: the rendered disc is placed from float32 positions (viser) on a 0.5 m beam: ~1e-7 m; 1 mm
 #: is 1/90 of the disc (the truth test's bound)
 DISC_TOL_M = 1e-3
@@ -138,10 +141,9 @@ def _wait_text(page: Any, testid: str, needle: str = "") -> str:
 
 
 def _is_from(record: dict[str, np.ndarray], x: np.ndarray, tip: np.ndarray) -> bool:
-    """Every drawn (t, θt) is a recorded sample of ``record`` (exact: viser sends float64 as is)."""
-    rows = np.searchsorted(record["t"], x)
-    return bool(len(x) > 20 and (rows < len(record["t"])).all() and np.array_equal(record["t"][rows], x)
-                and np.array_equal(record["theta_t_true"][rows], tip))
+    """Every drawn t is a recorded time and every drawn θt a recorded value of ``record`` (float32)."""
+    return bool(len(x) > 20 and np.isin(x.astype(F32), record["t"].astype(F32)).all()
+                and np.isin(tip.astype(F32), record["theta_t_true"].astype(F32)).all())
 
 
 def _drawn_samples_of(page: Any, record: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -270,8 +272,7 @@ def test_overlay_of_two_recorded_runs_shows_both_series(
         x, tip_a = _series(chart, "θt tip")
         _, tip_b = _series(chart, overlay_tip)
         assert x[0] < 0.1 and x[-1] == pytest.approx(adaptive["t"][-1])  # the whole 3 s run in the 10 s window
-        rows = np.searchsorted(adaptive["t"], x)
-        np.testing.assert_array_equal(adaptive["theta_t_true"][rows], tip_a)  # run A: its samples
+        assert _is_from(adaptive, x, tip_a)  # run A: its values
         np.testing.assert_allclose(tip_b, np.interp(x, fixed["t"], fixed["theta_t_true"]), rtol=0, atol=INTERP_TOL)
         assert np.isfinite(tip_b).all()
         assert np.max(np.abs(tip_a - tip_b)) > 0.01  # two different runs: adaptive vs fixed omega0 differ
