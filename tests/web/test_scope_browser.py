@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from tests.web.test_dashboard_browser import PLOTS_READY_JS
@@ -167,11 +168,14 @@ def test_zoom_is_linked_the_cursor_shows_everywhere_and_the_csv_is_on_screen(
         exported = read_csv(_download(page, "Export CSV").read_text(encoding="utf-8"))
         tip_x, ref, tip = (zoomed[TIP]["data"][i] for i in range(3))
         on_screen = [i for i, x in enumerate(tip_x) if span[0] <= x <= span[1]]
-        assert exported["t [s]"].tolist() == [tip_x[i] for i in on_screen]
-        assert exported["theta_t [rad]"].tolist() == [tip[i] for i in on_screen]
-        assert exported["theta_t_ref [rad]"].tolist() == [ref[i] for i in on_screen]
+        # the charts hold the float32 the plots send (web/plots.py with_gaps); the CSV the float64 drawn
+        def f32(values: Any) -> list[float]:
+            return np.asarray(values, dtype=np.float32).tolist()
+        assert f32(exported["t [s]"]) == f32([tip_x[i] for i in on_screen])
+        assert f32(exported["theta_t [rad]"]) == f32([tip[i] for i in on_screen])
+        assert f32(exported["theta_t_ref [rad]"]) == f32([ref[i] for i in on_screen])
         volt_x, u = zoomed[VOLTAGE]["data"][:2]
-        assert exported["u [V]"].tolist() == [u[i] for i, x in enumerate(volt_x) if span[0] <= x <= span[1]]
+        assert f32(exported["u [V]"]) == f32([u[i] for i, x in enumerate(volt_x) if span[0] <= x <= span[1]])
 
         page.get_by_role("button", name="Reset zoom", exact=True).click(timeout=TIMEOUT_MS)
         page.wait_for_function(
