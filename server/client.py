@@ -349,9 +349,13 @@ class Lab:
         return result
 
     def cancel(self, job_id: str) -> dict[str, Any]:
-        """``DELETE /api/jobs/{id}``: cancel the job; returns its body."""
-        response = self._request("DELETE", f"/api/jobs/{job_id}")
-        result: dict[str, Any] = response.json() if response.content else {"id": job_id}
+        """``POST /api/jobs/{id}/cancel``: cancel the job (it stays listed); returns its body."""
+        result: dict[str, Any] = self._json("POST", f"/api/jobs/{job_id}/cancel")
+        return result
+
+    def delete_job(self, job_id: str) -> dict[str, Any]:
+        """``DELETE /api/jobs/{id}``: cancel the job if live and forget it; returns its last body."""
+        result: dict[str, Any] = self._json("DELETE", f"/api/jobs/{job_id}")
         return result
 
     def wait_job(self, job: str | Mapping[str, Any], *, timeout_s: float | None = None, poll_s: float = 0.2,

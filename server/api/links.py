@@ -43,7 +43,8 @@ _JOB_ID = "$response.body#/id"
 #: on the 202 of POST /api/experiments and /api/sweeps: follow the job, cancel it
 JOB_ACCEPTED_LINKS: dict[str, Any] = {
     "GetJob": link("/api/jobs/{job_id}", "get", "the job's state, progress and result", job_id=_JOB_ID),
-    "CancelJob": link("/api/jobs/{job_id}", "delete", "cancel the job", job_id=_JOB_ID),
+    "CancelJob": link("/api/jobs/{job_id}/cancel", "post", "cancel the job, which stays listed", job_id=_JOB_ID),
+    "DeleteJob": link("/api/jobs/{job_id}", "delete", "cancel the job if live and forget it", job_id=_JOB_ID),
 }
 
 #: on the 200 of POST /api/run/estop and /stop: a latched fault or an ended run is cleared by a reset

@@ -2,8 +2,9 @@
 
 Each job runs in one spawned process (:mod:`server.jobs.worker`), started and
 watched by a runner thread of the server; at most ``max_running`` jobs run at
-once, the rest wait in order. Cancelling kills the job's process; a job's process
-dies with the server. Ended jobs are kept (newest ``keep_ended``) for their result.
+once, the rest wait in order. Cancelling kills the job's process and keeps the job (state
+``cancelled``); deleting cancels it and forgets it. A job's process dies with the server.
+Ended jobs are kept (newest ``keep_ended``) for their result.
 Results are kept as JSON text (made in the job's process), so 50 kept sweep results
 of 20,000 rows each stay within ~300 MB.
 """
@@ -98,7 +99,7 @@ class JobManager:
             live = sum(1 for j in self._jobs.values() if j.state in LIVE)
             if self._closed or live >= self.max_live:
                 raise JobQueueFullError(f"{live} jobs are queued or running (at most {self.max_live}); "
-                                   "wait for one to end or DELETE /api/jobs/{id} one")
+                                   "wait for one to end or cancel one: POST /api/jobs/{id}/cancel")
             self._jobs[job.id] = job
             self._queue.append(job)
             self._dispatch()
@@ -129,6 +130,15 @@ class JobManager:
         self._discard_unpublished(job)
         with self._lock:
             return job.body_json()
+
+    def delete(self, job_id: str) -> str | None:
+        """Cancel the job if it is live, then forget it (a later GET is a 404); returns its last
+        body, or None for an unknown id. The runs a done experiments job recorded stay: they are
+        records of their own. Blocks briefly: call off the event loop."""
+        body = self.cancel(job_id)
+        with self._lock:
+            self._jobs.pop(job_id, None)
+        return body
 
     def close(self) -> None:
         """Cancel every live job and wait for the runner threads (server shutdown)."""

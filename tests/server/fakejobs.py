@@ -1,5 +1,5 @@
 """A tiny fake of the server's job API (POST /api/experiments and /api/sweeps answer 202 with a
-job, GET/DELETE /api/jobs/{id}) as an httpx.MockTransport, for the client's job methods."""
+job, GET/DELETE /api/jobs/{id}, POST /api/jobs/{id}/cancel) as an httpx.MockTransport, for the client's job methods."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ class FakeJobs:
         self.total, self.fail = total, fail
         self.jobs: dict[str, dict[str, Any]] = {}
         self.deleted: list[str] = []
+        self.cancelled: list[str] = []
         self.submitted: list[tuple[str, Any]] = []
         self.transport = httpx.MockTransport(self.handle)
 
@@ -37,13 +38,16 @@ class FakeJobs:
             body = self._body(kind)
             return httpx.Response(202, json=body, headers={"Location": f"/api/jobs/{body['id']}"})
         if path.startswith("/api/jobs/"):
-            job_id = path.rsplit("/", 1)[1]
+            cancel = request.method == "POST" and path.endswith("/cancel")
+            job_id = path.removesuffix("/cancel").rsplit("/", 1)[1]
             job = self.jobs.get(job_id)
             if job is None:
                 return httpx.Response(404, json={"detail": f"no job {job_id!r}"})
-            if request.method == "DELETE":
-                self.deleted.append(job_id)
+            if cancel or request.method == "DELETE":
+                (self.cancelled if cancel else self.deleted).append(job_id)
                 job["state"] = "cancelled"
+                if not cancel:
+                    del self.jobs[job_id]
                 return httpx.Response(200, json=job)
             if job["state"] in ("queued", "running"):
                 job["state"] = "running"

@@ -26,7 +26,7 @@ STATE_CHANGES = [  # (method, path, json body): every state-changing route
     ("PATCH", "/api/params", {"controller": {"omega0_initial": 11.0}}),
     ("POST", "/api/experiments", [{"duration_s": 0.1}]),
     ("POST", "/api/sweeps", {"seeds": 1}),
-    ("DELETE", "/api/jobs/{job_id}", None),
+    ("POST", "/api/jobs/{job_id}/cancel", None), ("DELETE", "/api/jobs/{job_id}", None),
 ]
 
 

@@ -172,7 +172,7 @@ def test_ctrl_c_cancels_the_job_and_reraises(monkeypatch: pytest.MonkeyPatch) ->
         monkeypatch.setattr(lab, "job", interrupted)
         with pytest.raises(KeyboardInterrupt):
             lab.wait_job(job, progress=False, poll_s=0)
-        assert fake.deleted == [job["id"]] and fake.jobs[job["id"]]["state"] == "cancelled"
+        assert fake.cancelled == [job["id"]] and fake.jobs[job["id"]]["state"] == "cancelled"
 
 
 def test_paginated_run_lists_are_read_whole() -> None:

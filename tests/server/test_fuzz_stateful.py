@@ -19,6 +19,7 @@ from schemathesis.checks import (
     not_a_server_error,
     response_schema_conformance,
     status_code_conformance,
+    use_after_free,
 )
 from schemathesis.core.failures import Failure, FailureGroup
 
@@ -43,10 +44,10 @@ MAX_RUN_S = 1.0
 JOB_SAMPLES = 20_000
 
 #: schemathesis' checks of each response against the document: status codes, content types and
-#: bodies as documented, and a resource a link points at exists (use_after_free is left out:
-#: DELETE /api/jobs/{id} cancels a job, which stays readable as cancelled)
+#: bodies as documented, a resource a link points at exists, and a deleted job is gone
+#: (DELETE /api/jobs/{id} forgets the job; POST /api/jobs/{id}/cancel is the one that keeps it)
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance,
-          ensure_resource_availability]
+          ensure_resource_availability, use_after_free]
 
 COUNTS: dict[str, int] = {"requests": 0, "5xx": 0, "links_followed": 0, "diverged_rounds": 0}
 

@@ -115,9 +115,9 @@ def test_cancel_kills_the_job_and_leaves_no_half_written_record(live: LiveServer
     second = live.client.post("/api/experiments", json=[LONG], timeout=5)
     assert second.status_code == 202 and second.json()["state"] == "queued"
     assert live.client.get("/api/state", timeout=5).status_code == 200
-    queued = live.client.delete(f"/api/jobs/{second.json()['id']}").json()
+    queued = live.client.post(f"/api/jobs/{second.json()['id']}/cancel").json()
     assert queued["state"] == "cancelled" and queued["started"] is None
-    cancelled = live.client.delete(f"/api/jobs/{first['id']}")
+    cancelled = live.client.post(f"/api/jobs/{first['id']}/cancel")
     assert cancelled.status_code == 200 and cancelled.json()["state"] == "cancelled", cancelled.text
     assert cancelled.json()["ended"] and cancelled.json()["result"] is None
     assert gone(pid)  # killed and waited for before the answer
@@ -128,16 +128,36 @@ def test_cancel_kills_the_job_and_leaves_no_half_written_record(live: LiveServer
         if meta.get("job") == first["id"]:  # a run finished before the cancel: complete
             assert meta["status"] == "finished" and meta["samples"] == round(60.0 / 2e-3) + 1
     # an ended job stays as it ended; an unknown one is a 404
-    assert live.client.delete(f"/api/jobs/{first['id']}").json()["state"] == "cancelled"
+    assert live.client.post(f"/api/jobs/{first['id']}/cancel").json()["state"] == "cancelled"
+    assert live.client.post("/api/jobs/no-such-job/cancel").status_code == 404
     assert live.client.delete("/api/jobs/no-such-job").status_code == 404
     assert live.client.get("/api/jobs/no-such-job").status_code == 404
+
+
+def test_delete_cancels_a_live_job_and_forgets_it(live: LiveServer) -> None:
+    # schemathesis' stateful phase (ST301) found DELETE answering 200 and the job still there
+    job = live.client.post("/api/experiments", json=[LONG] * 2).json()
+    pid = job_process_pid(live, job["id"])
+    deleted = live.client.delete(f"/api/jobs/{job['id']}")
+    assert deleted.status_code == 200 and deleted.json()["state"] == "cancelled", deleted.text
+    assert gone(pid)  # cancelled (killed and reaped) before it is forgotten
+    assert live.client.get(f"/api/jobs/{job['id']}").status_code == 404
+    assert live.client.delete(f"/api/jobs/{job['id']}").status_code == 404
+    assert job["id"] not in [j["id"] for j in live.client.get("/api/jobs").json()["jobs"]]
+
+
+def test_an_empty_experiments_list_is_refused(live: LiveServer) -> None:
+    before = live.client.get("/api/jobs").json()["total"]
+    refused = live.client.post("/api/experiments", json=[])
+    assert refused.status_code == 422 and "at least 1" in refused.text, refused.text
+    assert live.client.get("/api/jobs").json()["total"] == before  # nothing queued
 
 
 def test_sweep_job_can_be_cancelled(live: LiveServer) -> None:
     job = live.client.post("/api/sweeps", json={"random": 190}).json()  # within the 200,000-sample budget
     assert job["kind"] == "sweep" and job["progress"]["total"] == 190
     pid = job_process_pid(live, job["id"])
-    assert live.client.delete(f"/api/jobs/{job['id']}").json()["state"] == "cancelled"
+    assert live.client.post(f"/api/jobs/{job['id']}/cancel").json()["state"] == "cancelled"
     assert gone(pid)
 
 

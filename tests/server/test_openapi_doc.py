@@ -122,6 +122,7 @@ PROVOKED: list[tuple[str, str, str, dict[str, Any], int]] = [
     ("get", "/api/runs/{run_id}", "/api/runs/not-a-run-id", {}, 422),
     ("get", "/api/jobs/{job_id}", "/api/jobs/nope", {}, 404),
     ("delete", "/api/jobs/{job_id}", "/api/jobs/nope", {"headers": AUTH}, 404),
+    ("post", "/api/jobs/{job_id}/cancel", "/api/jobs/nope/cancel", {"headers": AUTH}, 404),
     ("post", "/api/sweeps", "/api/sweeps", {"headers": AUTH, "json": {"random": 100}}, 422),
     # booleans where the schema says integer or boolean (pydantic's lax mode read false as 0, 1 as true)
     ("post", "/api/run/start", "/api/run/start", {"headers": AUTH, "json": {"seed": False}}, 422),

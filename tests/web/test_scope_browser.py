@@ -110,7 +110,8 @@ def test_pause_freezes_the_plots_while_the_run_goes_on_and_resume_goes_live(
             "() => document.querySelector('[data-testid=scope-status]').innerText.includes('PAUSED')",
             timeout=TIMEOUT_MS)
         assert view.scope.paused
-        _wait_drawn(page, float(view.plots.columns["t"][-1]))  # every push sent before the pause has landed
+        # every push sent before the pause has landed: the charts hold float32 (web/plots.py)
+        _wait_drawn(page, float(np.float32(view.plots.columns["t"][-1])))
         frozen = charts(page)
         scene_updates = handle.stats.scene_updates
         t_frozen = source.snapshot()["t"]
@@ -228,8 +229,9 @@ def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
             " && c.some(c => c.series[1].label === 'Γcoup'); }", timeout=TIMEOUT_MS)
         picked = charts(page)
         theta_m = picked[TIP]["data"][[s["label"] for s in picked[TIP]["series"]].index("θm motor")]
-        assert theta_m == view.plots.columns["theta_m"].tolist()  # the motor angle, drawn
-        assert picked[GAMMA]["data"][1] == view.plots.columns["gamma_coup"].tolist()
+        # the motor angle and the coupling torque, drawn, in the float32 the plots send
+        assert theta_m == view.plots.columns["theta_m"].astype(np.float32).tolist()
+        assert picked[GAMMA]["data"][1] == view.plots.columns["gamma_coup"].astype(np.float32).tolist()
 
         png = _download(page, "Export PNG").read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n"

@@ -26,8 +26,8 @@ MAX_EXPERIMENTS = 200
 
 @router.post("/experiments", status_code=202,
               responses={202: {"description": "the job, queued", "links": JOB_ACCEPTED_LINKS}, **QUEUE_FULL})
-def experiments(specs: Annotated[list[ExperimentSpec], Field(max_length=MAX_EXPERIMENTS)], request: Request,
-                lab: LabDep) -> Response:
+def experiments(specs: Annotated[list[ExperimentSpec], Field(min_length=1, max_length=MAX_EXPERIMENTS)],
+                request: Request, lab: LabDep) -> Response:
     """Run each {scenario, params, seed, duration_s} headless (fast mode, simulated arm) as one job:
     202 with the job (``Location: /api/jobs/{id}``); its result is the list of summaries in order,
     each with the id of its run record. All are validated, and the job checked against the work

@@ -1,4 +1,5 @@
-"""GET /api/jobs, GET/DELETE /api/jobs/{id}: long work started by POST /api/experiments or /api/sweeps.
+"""GET /api/jobs, GET/DELETE /api/jobs/{id}, POST /api/jobs/{id}/cancel: long work started by
+POST /api/experiments or /api/sweeps.
 
 A job's body: ``{"id", "kind": "experiments"|"sweep", "state": "queued"|"running"|"done"|
 "failed"|"cancelled", "progress": {"done", "total"}, "created", "started", "ended",
@@ -70,12 +71,25 @@ def get_job(job_id: str, request: Request) -> Response:
     return _json(body)
 
 
-@router.delete("/{job_id}", dependencies=[OPERATOR], response_class=Response,
-               responses={200: {"content": {"application/json": {}}}, **NOT_FOUND})
+@router.post("/{job_id}/cancel", dependencies=[OPERATOR], response_class=Response,
+             responses={200: {"content": {"application/json": {}}}, **NOT_FOUND})
 async def cancel_job(job_id: str, request: Request) -> Response:
     """Cancel: a queued job never starts, a running one's process is killed (its unfinished
-    experiment records are removed; finished ones stay). An ended job is left as it ended."""
+    experiment records are removed; finished ones stay). The job stays listed, ``cancelled``;
+    an ended job is left as it ended."""
     body = await run_in_threadpool(jobs_of(request).cancel, job_id)
+    if body is None:
+        raise _unknown(job_id)
+    return _json(body)
+
+
+@router.delete("/{job_id}", dependencies=[OPERATOR], response_class=Response,
+               responses={200: {"content": {"application/json": {}}}, **NOT_FOUND})
+async def delete_job(job_id: str, request: Request) -> Response:
+    """Delete: cancel the job if it is queued or running (as POST /api/jobs/{id}/cancel), then
+    forget it, result and all; answers its last body, and a later GET is a 404. The run records
+    a done experiments job made stay (DELETE is of the job, not of its runs)."""
+    body = await run_in_threadpool(jobs_of(request).delete, job_id)
     if body is None:
         raise _unknown(job_id)
     return _json(body)
