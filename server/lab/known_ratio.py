@@ -7,8 +7,11 @@ not spend a period on a second simulation anyway. After the record is closed,
 :func:`flexarm_core.known_shadow.move_ratios`: the run's start parameters and seed with the
 controller knowing the true omega0 (the simulated arm draws its sensor noise from the seed
 alone, so the shadow sees the same noise), compared move by move with the recorded true
-tip. The figures go into the record's ``summary.json`` and into ``/api/state``'s
-``known_omega0`` while that run is the last one. Hardware runs have no truth: nothing is
+tip. The figures go into the record's own ``known_omega0.json`` (written once, atomically;
+``GET /api/runs/{id}`` shows it as ``known_omega0``) and into ``/api/state``'s
+``known_omega0`` while that run is the last one. ``summary.json`` is never touched: the
+record's data and summary are final the moment its status says so, and a derived,
+simulation-only figure arrives beside them. Hardware runs have no truth: nothing is
 computed and the field stays absent.
 """
 
@@ -27,38 +30,47 @@ from server.records.atomic import write_json_atomic
 from server.records.store import RunStore
 
 log = logging.getLogger(__name__)
+FILE = "known_omega0.json"
+
 
 def ratios_of_record(store: RunStore, run_id: str) -> KnownOmega0:
-    """Replay ``run_id``'s known-omega0 shadow and write its figures into the record's summary.json.
+    """Replay ``run_id``'s known-omega0 shadow and write its figures to the record's :data:`FILE`.
 
     Returns the figures; ``unavailable`` says why there are none (no summary, no truth, shadow off
-    by ``run.known_shadow_max = 0``, no valid known-omega0 controller).
+    by ``run.known_shadow_max = 0``, no valid known-omega0 controller). The file holds the same
+    fields plus ``moves``: per judged move, its ``index``, ``known_true_rms_tip_error`` [rad] and
+    ``ratio_to_known``.
     """
+    result, moves = _replay(store, run_id)
+    path = store.runs_dir / run_id
+    if path.is_dir():  # the record was not deleted meanwhile
+        write_json_atomic(path / FILE, {**result.model_dump(), "moves": moves})
+    return result
+
+
+def _replay(store: RunStore, run_id: str) -> tuple[KnownOmega0, list[dict[str, Any]]]:
     record = store.get(run_id)
     summary = record.get("summary")
     if not isinstance(summary, dict) or summary.get("simulation_only") is None:
         return KnownOmega0(run_id=run_id, status="unavailable",
-                           unavailable="the run has no summary with the truth (not a simulated arm, or it was cut)")
+                           unavailable="the run has no summary with the truth (not a simulated arm, or it was cut)"), []
     seed = summary.get("seed", record.get("seed"))
     try:
         config = config_from_nested(record["params"])
     except ParamError as err:
-        return KnownOmega0(run_id=run_id, status="unavailable", unavailable=f"its parameters do not load: {err}")
-    moves = copy.deepcopy(summary.get("moves") or [])
+        return KnownOmega0(run_id=run_id, status="unavailable", unavailable=f"its parameters do not load: {err}"), []
+    moves = copy.deepcopy(summary.get("moves") or [])  # the summary itself stays as recorded
     figures = move_ratios(store.columns(run_id), moves, config, int(seed)) if seed is not None else None
     if figures is None:
         why = ("run.known_shadow_max = 0 turns the replay off" if config.run.known_shadow_max <= 0.0
                else "no move was judged, or the run has no true omega0")
-        return KnownOmega0(run_id=run_id, status="unavailable", unavailable=why)
-    summary["moves"] = moves  # each judged move's simulation_only gains its ratio
-    summary["simulation_only"]["known_omega0"] = figures
-    path = store.runs_dir / run_id / "summary.json"
-    if path.is_file():  # the record was not deleted meanwhile
-        write_json_atomic(path, summary)
+        return KnownOmega0(run_id=run_id, status="unavailable", unavailable=why), []
+    per_move = [{"index": i, **{k: m["simulation_only"][k] for k in ("known_true_rms_tip_error", "ratio_to_known")}}
+                for i, m in enumerate(moves) if "ratio_to_known" in m.get("simulation_only", {})]
     first, payload = figures["first_move_ratio_to_known"], figures["payload_move_ratio_to_known"]
     return KnownOmega0(run_id=run_id, status="done" if figures["unavailable"] is None else "unavailable",
                        first_move_ratio_to_known=first, payload_move_ratio_to_known=payload,
-                       unavailable=figures["unavailable"])
+                       unavailable=figures["unavailable"]), per_move
 
 
 class KnownRatios:

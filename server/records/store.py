@@ -7,6 +7,8 @@ Layout of ``runs/<run_id>/``:
 - ``params.json``: the nested parameters the run started with;
 - ``param_log.json``: parameter changes with their run time;
 - ``summary.json``: the ``flexarm simulate --json`` summary plus timing, at the end;
+- ``known_omega0.json``: a simulated run's tip-error ratio to a loop that knew omega0,
+  written once by a replay after the run (server/lab/known_ratio.py; simulation only);
 - ``samples.f64``: the sampled data, rows of ``record.COLUMNS`` as little-endian
   float64, appended in whole rows and flushed at least every 0.5 s.
 
@@ -173,14 +175,16 @@ class RunStore:
         return [m for m in map(self.metadata, reversed(self.ids())) if m is not None]
 
     def get(self, run_id: str) -> dict[str, Any]:
-        """Metadata, summary (None while running), parameters and the parameter-change log."""
+        """Metadata, summary (None while running), parameters, the parameter-change log and the
+        known-omega0 figures (None until the replay wrote them, and always on hardware)."""
         directory = self._dir(run_id)
         meta = read_json(directory / "metadata.json")
         meta["samples"] = (directory / SAMPLES).stat().st_size // ROW_BYTES
-        summary_path = directory / "summary.json"
+        summary_path, known_path = directory / "summary.json", directory / "known_omega0.json"
         return {
             **meta,
             "summary": read_json(summary_path) if summary_path.is_file() else None,
+            "known_omega0": read_json(known_path) if known_path.is_file() else None,
             "params": read_json(directory / "params.json"),
             "param_log": read_json(directory / "param_log.json"),
         }

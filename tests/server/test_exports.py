@@ -38,11 +38,8 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[ServerP
         run_id = response.json()["run_id"]
         wait_for(lambda: server.client.get(f"/api/runs/{run_id}").json()["status"] == "finished",
                  timeout_s=120, what="the fast run to finish")
-        # the known-omega0 replay (server/lab/known_ratio.py) adds its figures to summary.json after
-        # the run has finished: the record is complete once that is done
-        wait_for(lambda: ((k := server.client.get("/api/state").json().get("known_omega0")) is not None
-                          and k["run_id"] == run_id and k["status"] != "computing"),
-                 timeout_s=120, what="the known-omega0 replay")
+        # no wait for the known-omega0 replay (server/lab/known_ratio.py): it writes its own file and
+        # never changes the summary, so the record is complete the moment it says finished
         record = server.client.get(f"/api/runs/{run_id}").json()
         yield server, run_id, record
     finally:

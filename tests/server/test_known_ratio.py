@@ -1,6 +1,7 @@
 """Issue 13: a simulated server run reports its tip-error ratio to a loop that knew omega0, in
-the record's summary and in /api/state, labelled simulation only; computed after the run, off
-the loop and off the engine's pump; absent on hardware."""
+the record (known_omega0.json, beside a summary that never changes after the run) and in
+/api/state, labelled simulation only; computed after the run, off the loop and off the engine's
+pump; absent on hardware."""
 
 from __future__ import annotations
 
@@ -46,9 +47,10 @@ def test_a_run_that_knows_omega0_costs_nothing(live: LiveServer) -> None:
     assert known["status"] == "done" and known["simulation_only"] is True
     assert known["first_move_ratio_to_known"] == 1.0  # the same loop, the same noise: the same bits
     assert "simulation only" in known["note"]
-    summary = live.client.get(f"/api/runs/{run_id}").json()["summary"]
-    assert summary["simulation_only"]["known_omega0"]["first_move_ratio_to_known"] == 1.0
-    assert summary["moves"][0]["simulation_only"]["ratio_to_known"] == 1.0
+    recorded = live.client.get(f"/api/runs/{run_id}").json()["known_omega0"]
+    assert recorded["status"] == "done" and recorded["first_move_ratio_to_known"] == 1.0
+    assert recorded["moves"][0] == {"index": 0, "known_true_rms_tip_error": recorded["moves"][0][
+        "known_true_rms_tip_error"], "ratio_to_known": 1.0}
 
 
 def test_an_adaptive_server_run_reports_the_offline_simulations_ratio(live: LiveServer) -> None:
@@ -61,8 +63,8 @@ def test_an_adaptive_server_run_reports_the_offline_simulations_ratio(live: Live
     assert known["first_move_ratio_to_known"] == pytest.approx(offline["first_move_ratio_to_known"], rel=1e-12)
     assert known["payload_move_ratio_to_known"] is None and offline["payload_move_ratio_to_known"] is None
     record = live.client.get(f"/api/runs/{run_id}").json()
-    assert record["summary"]["simulation_only"]["known_omega0"]["first_move_ratio_to_known"] == pytest.approx(
-        known["first_move_ratio_to_known"], rel=0)
+    assert record["known_omega0"]["first_move_ratio_to_known"] == known["first_move_ratio_to_known"]
+    assert record["summary"]["simulation_only"]["known_omega0"] is None  # the loop's summary, as it ended
 
 
 def test_shadow_off_says_why_and_gives_no_number(live: LiveServer) -> None:
@@ -90,6 +92,10 @@ def test_the_replay_runs_after_the_run_off_the_pump(live: LiveServer, monkeypatc
         state = live.state()
         assert state["known_omega0"]["run_id"] == first and state["known_omega0"]["status"] == "computing"
         assert state["known_omega0"]["first_move_ratio_to_known"] is None  # not yet: no number, not 0
+        record = live.client.get(f"/api/runs/{first}").json()
+        assert record["status"] == "finished" and record["known_omega0"]["status"] == "computing"
+        summary_file = live.settings.data_dir / "runs" / first / "summary.json"
+        finished_summary = summary_file.read_bytes()
         second = live.client.post("/api/run/start", json={"mode": "fast", "seed": 2, "duration_s": 0.2})
         assert second.status_code == 200, second.text
         live.wait_run_status(second.json()["run_id"], {"finished"}, timeout_s=60)
@@ -98,6 +104,9 @@ def test_the_replay_runs_after_the_run_off_the_pump(live: LiveServer, monkeypatc
     second_id = second.json()["run_id"]
     wait_for(lambda: (live.state().get("known_omega0") or {}).get("run_id") == second_id
              and live.state()["known_omega0"]["status"] != "computing", timeout_s=60, what="the second replay")
+    # the record said finished before the replay: its summary is the same bytes after it
+    assert live.client.get(f"/api/runs/{first}").json()["known_omega0"]["status"] == "done"
+    assert summary_file.read_bytes() == finished_summary
 
 
 def test_no_replay_without_the_truth() -> None:
@@ -137,10 +146,14 @@ def test_config_used_by_the_replay_is_the_records(tmp_path: Path) -> None:
     summary["simulation_only"] = {**summary["simulation_only"], "known_omega0": None}
     writer.write_json("summary.json", summary)
     writer.close()
+    before = (store.runs_dir / "20260101T000000-abcdef" / "summary.json").read_bytes()
     figures = known_ratio.ratios_of_record(store, "20260101T000000-abcdef")
     expected = result.summary["simulation_only"]["known_omega0"]["first_move_ratio_to_known"]
     assert figures.status == "done"
     assert figures.first_move_ratio_to_known == pytest.approx(expected, rel=1e-12)  # as above
+    record = store.get("20260101T000000-abcdef")
+    assert record["known_omega0"]["first_move_ratio_to_known"] == figures.first_move_ratio_to_known
+    assert (store.runs_dir / "20260101T000000-abcdef" / "summary.json").read_bytes() == before
 
 
 def test_the_dashboard_snapshot_carries_it(live: LiveServer) -> None:

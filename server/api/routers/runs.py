@@ -30,7 +30,7 @@ router = APIRouter(prefix="/api/runs", tags=["runs"])
 
 RunId = Annotated[str, PathParam(pattern=RUN_ID_PATTERN, description="e.g. 20240131T120000-1a2b3c",
                                  examples=["20240131T120000-1a2b3c"])]
-RECORD_FILES = ("metadata.json", "params.json", "param_log.json", "summary.json", SAMPLES)
+RECORD_FILES = ("metadata.json", "params.json", "param_log.json", "summary.json", "known_omega0.json", SAMPLES)
 DEFAULT_LIMIT = 100
 MAX_LIMIT = 1000  # ~0.6 MB of metadata per page
 
@@ -69,12 +69,18 @@ def list_runs(lab: LabDep,
 @router.get("/{run_id}", responses=NOT_FOUND)
 def get_run(run_id: RunId, lab: LabDep) -> dict[str, Any]:
     """Metadata, the ``flexarm simulate --json`` summary (None while running), timing figures,
-    the start parameters and the parameter-change log."""
+    the start parameters, the parameter-change log and ``known_omega0``: a simulated run's
+    tip-error ratio to a loop that knew omega0 (simulation only), computed after the run ends
+    (``{"status": "computing"}`` meanwhile; None on hardware). The summary is final once the
+    status is; ``known_omega0`` arrives beside it and never changes it."""
     _check(lab, run_id, *RECORD_FILES)
     try:
-        return lab.store.get(run_id)
+        record = lab.store.get(run_id)
     except UnknownRunError:
         raise _not_found(run_id) from None
+    if record["known_omega0"] is None and (pending := lab.known_ratios.latest(run_id)) is not None:
+        record["known_omega0"] = pending.model_dump()  # computing (or done, the file being written)
+    return record
 
 
 @router.get("/{run_id}/data.csv", response_class=StreamingResponse,
