@@ -33,4 +33,6 @@ python3 -m ruff check .
 echo "== mypy"
 python3 -m mypy
 echo "== pytest"
-python3 -m pytest -q "$@"
+# Two workers: the browser tests (mostly waiting on real-time runs) on one, the CPU-bound core
+# and server tests beside them; the grouping is in tests/conftest.py.
+python3 -m pytest -q -n 2 --dist loadgroup "$@"
