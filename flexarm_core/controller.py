@@ -56,6 +56,13 @@ class StepSignals:
     omega0_used: float = math.nan
     estimator_status: str = EstimatorStatus.NOT_READY.value
     saturated: bool = False
+    # Diagnostics of the method (NaN: none at this sample). residual_ratio [1]: the residual monitor's
+    # mismatch w_fit^2/omega0^2 - 1 where it judged (ResidualMonitor.ratio); estimator_num [N m s^2] and
+    # estimator_den [N m s^4]: the algebraic quotient omega0^2 = num/den while identifying
+    # (Omega0Estimator.numerator/denominator; svf-ls has none).
+    residual_ratio: float = math.nan
+    estimator_num: float = math.nan
+    estimator_den: float = math.nan
 
 
 @dataclass
@@ -265,6 +272,8 @@ class AdaptiveController:
         o.omega0_estimate = self.estimator.estimate
         o.omega0_used = self.omega0
         o.estimator_status = self.estimator.status.value
+        o.residual_ratio = self.monitor.ratio
+        o.estimator_num, o.estimator_den = self.estimator.numerator, self.estimator.denominator
         return u
 
     def finish(self, t: float) -> None:

@@ -8,6 +8,10 @@ time since the estimator was (re)started, (10) reads::
     omega0^2 = (c/n) F n_e / F d_e                                     (13)-(16)
 
 (METHOD-NOTES: (16) needs the factor c/n of (12); (15)'s last line is z8.)
+The quotient's parts are exposed per sample as :attr:`Omega0Estimator.numerator`
+``(c/n) F n_e`` [N m s^2] (c [N m/rad] times rad s^2) and
+:attr:`Omega0Estimator.denominator` ``F d_e`` [N m s^4], so that
+``omega0^2 = numerator / denominator`` [1/s^2] is the candidate bit for bit.
 The formula cancels all initial conditions, so a restart at any instant
 needs no knowledge of the state. The integrals are trapezoidal on the
 samples; F(s) = wn^2/(s^2 + 2 zeta wn s + wn^2) is applied to both by exact
@@ -35,6 +39,11 @@ class EstimatorStatus(StrEnum):
 
 class Omega0Estimator:
     """What every omega0 identification method shares: restart, the link fit, and judging by the supervisor.
+
+    ``numerator`` and ``denominator`` are the method's quotient ``omega0^2 = numerator / denominator``
+    at the latest sample while it identifies, NaN between identifications and for a method that
+    forms no such quotient (svf-ls: its RLS estimate is the weighted ``sum phi y / sum phi^2``,
+    whose sums it does not keep apart; NaN there rather than a number in other units).
 
     A method implements :meth:`_reset` (forget its own state) and
     :meth:`_candidate`, which takes one sample and returns the raw candidate
@@ -74,6 +83,7 @@ class Omega0Estimator:
         self._window = max(2, round(params.settle_window / sample_time))
         # The link equation filtered by F, on every sample (also between identifications): the
         # acceptance's fit and the excitation come from it, and the residual monitor reads it.
+        self.numerator = self.denominator = math.nan  # this sample's quotient (class docstring)
         self.link = LinkFilter(n_over_c=self.n_over_c, sample_time=sample_time)
         self.fit = LinkFit(sample_time=sample_time)  # its sums over the identification window
         self.restart(0.0)
@@ -118,6 +128,7 @@ class Omega0Estimator:
         link = self.link
         link.step(theta_m, gamma_coup)
         self._observe(theta_m, gamma_coup)
+        self.numerator = self.denominator = math.nan  # a method's _candidate sets them
         if not self.running:
             return False
         tau = t - self.t_start
@@ -237,6 +248,8 @@ class AlgebraicEstimator(Omega0Estimator):
         self._fd.advance(d_e)
         peak = max(self._peak_d, abs(self.d_f))
         self._peak_d = peak
+        # the quotient's parts, in the order the candidate was always computed ((c/n) n_f, then / d_f)
+        self.numerator, self.denominator = self.c_over_n * self.n_f, self.d_f
         if self.d_f == 0.0:
             return math.nan, False
-        return self.c_over_n * self.n_f / self.d_f, abs(self.d_f) >= self.params.conditioning * peak
+        return self.numerator / self.d_f, abs(self.d_f) >= self.params.conditioning * peak

@@ -4,7 +4,11 @@ Columns (units): t [s], theta_m [rad, measured], theta_t [rad, computed from
 the sensors by eq 30], theta_t_ref [rad], theta_m_ref [rad], u [V],
 gamma_coup [N m, measured], omega0_estimate [rad/s, NaN while not ready],
 omega0_used [rad/s, the controller's], theta_t_true [rad, simulation only,
-else NaN], omega0_true [rad/s, simulation only, else NaN].
+else NaN], omega0_true [rad/s, simulation only, else NaN], residual_ratio [1,
+the residual monitor's mismatch w_fit^2/omega0^2 - 1 where it judged, else NaN],
+estimator_num [N m s^2] and estimator_den [N m s^4, the algebraic estimator's
+omega0^2 = num/den: (c/n) F n_e and F d_e of eqs 11-16, while identifying, else
+NaN; NaN throughout for svf-ls].
 """
 
 from __future__ import annotations
@@ -28,6 +32,9 @@ COLUMNS: tuple[str, ...] = (
     "omega0_used",
     "theta_t_true",
     "omega0_true",
+    "residual_ratio",
+    "estimator_num",
+    "estimator_den",
 )
 CHUNK = 4096  # rows per chunk: 8 s at 2 ms
 _NO_TRUTH = (math.nan, math.nan)
@@ -37,7 +44,8 @@ def row(s: StepSignals, truth: tuple[float, float] | None) -> tuple[float, ...]:
     """One sample as a row in :data:`COLUMNS` order; ``truth`` is (theta_t, omega0) or None (hardware)."""
     tt, wt = truth if truth is not None else _NO_TRUTH
     return (s.t, s.theta_m, s.theta_t, s.theta_t_ref, s.theta_m_ref, s.u, s.gamma_coup,
-            s.omega0_estimate, s.omega0_used, tt, wt)  # fmt: skip
+            s.omega0_estimate, s.omega0_used, tt, wt, s.residual_ratio, s.estimator_num,
+            s.estimator_den)  # fmt: skip
 
 
 class Recorder:

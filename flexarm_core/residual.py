@@ -191,6 +191,10 @@ class ResidualMonitor:
     difference is at least ``residual_significance`` standard errors; it fires
     once that held for ``residual_time`` (the dwell), with :data:`RELEASE`
     hysteresis.
+
+    ``ratio`` [1] is the mismatch ``m`` of the latest sample where the monitor judged (with
+    energy in the window), NaN where it did not (identifying, too little motion): what the
+    dwell counts, for the plots and the record.
     """
 
     def __init__(self, params: EstimatorParams, *, sample_time: float) -> None:
@@ -204,6 +208,7 @@ class ResidualMonitor:
         self.s_aa: Any = 0.0
         self.s_ap: Any = 0.0
         self.s_pp: Any = 0.0
+        self.ratio: Any = math.nan  # the latest sample's judged mismatch, NaN where none (class docstring)
         self.rearm()
 
     def rearm(self) -> None:
@@ -222,6 +227,7 @@ class ResidualMonitor:
     def update(self, accel: float, phi: float, omega0: float, *, judge: bool) -> bool:
         """Take one sample of :class:`LinkFilter`'s outputs; True when the mismatch has lasted the dwell."""
         self.accumulate(accel, phi)
+        self.ratio = math.nan
         if not judge:
             return False
         p = self.params
@@ -234,6 +240,7 @@ class ResidualMonitor:
             self.s_aa, self.s_ap, spp, omega0, n_eff=self._n_eff, sqrt=math.sqrt, maximum=max
         )
         self.significance = diff / se if se > 0.0 else math.inf
+        self.ratio = self.mismatch
         self._count = dwell_count(
             self._count, self.mismatch, self.significance, threshold=p.residual_threshold,
             significance=p.residual_significance, where=_pick,

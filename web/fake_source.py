@@ -192,7 +192,8 @@ class FakeSource:
                 truth = session.backend.truth()
                 theta_t, omega0_true = truth if truth else (s.theta_t, math.nan)
                 rows.append((s.t, s.theta_m, theta_t, s.theta_t_ref, s.u, s.omega0_estimate,
-                             s.omega0_used, omega0_true, s.theta_m_ref, s.gamma_coup))
+                             s.omega0_used, omega0_true, s.theta_m_ref, s.gamma_coup, s.residual_ratio,
+                             s.estimator_num, s.estimator_den))
             if rows:
                 self._chunks.append((self._seq + 1, np.asarray(rows, dtype=np.float64)))
                 self._seq += len(rows)

@@ -22,7 +22,7 @@ import viser
 import viser.uplot as uplot
 
 from web.history import MAX_BINS, RAW_SAMPLES, RunHistory, decimate
-from web.scope import PLOT_UNITS, shown_signals
+from web.scope import OPTIONAL_PLOTS, PLOT_UNITS, SIGNAL_BY_KEY, shown_signals
 from web.source import TELEMETRY_COLUMNS, FloatArray, Snapshot
 
 VOLTAGE_LIMIT_V = 10.0  # Sec. IV-A: the amplifier accepts [-10, 10] V
@@ -165,12 +165,14 @@ def _series(label: str, stroke: str, *, width: float = 1.5, dash: tuple[float, .
 
 
 _X: uplot.Series = {"label": "t (s)"}
+_OPTIONAL_STROKE = {"gamma": "#0c8599", "residual": "#9c36b5", "est_num": "#2b8a3e", "est_den": "#5f3dc4"}
 _AXES: tuple[uplot.Axis, ...] = ({"label": "t (s)"}, {"size": 52})
 
 
 class Plots:
-    """Three uPlot panels (a fourth, Γcoup, when picked) plus a live readout, in the current
-    GUI container.
+    """Three uPlot panels (one more each for Γcoup, the residual ratio and the estimator's
+    numerator and denominator, when picked: :data:`web.scope.OPTIONAL_PLOTS`) plus a live
+    readout, in the current GUI container.
 
     The panels share uPlot's cursor sync under ``sync_key`` (each browser its own): one cursor
     across them, so every legend reads its values at the same time (the cursor readout), and
@@ -210,10 +212,16 @@ class Plots:
             title="motor voltage (V) (Fig. 7)",
             scales=self._scales("voltage"), axes=_AXES, height=PLOT_HEIGHT_PX, cursor=cursor,
         )
-        self.gamma = gui.add_uplot(
-            zeros(2), (_X, _series("Γcoup", "#0c8599", width=1.5)), title="coupling torque Γcoup (N m)",
-            scales=self._scales("gamma"), axes=_AXES, height=PLOT_HEIGHT_PX, cursor=cursor, visible=False,
-        )
+        #: plot key -> its handle, for the plots of one optional signal (hidden until it is picked)
+        self.optional: dict[str, viser.GuiUplotHandle] = {}
+        for plot, key in OPTIONAL_PLOTS.items():
+            name, unit = PLOT_UNITS[plot]
+            self.optional[plot] = gui.add_uplot(
+                zeros(2), (_X, _series(SIGNAL_BY_KEY[key].label, _OPTIONAL_STROKE[plot], width=1.5)),
+                title=f"{name} ({unit})", scales=self._scales(plot), axes=_AXES, height=PLOT_HEIGHT_PX,
+                cursor=cursor, visible=False,
+            )
+        self.gamma = self.optional["gamma"]
         self.updates_sent = 0
         #: web/overlay.py's PlotLayers: a recorded run drawn over this browser's plots (None: none)
         self.layers: Any = None
@@ -249,13 +257,14 @@ class Plots:
             return
         self.picked = picked
         self.tip.series = self._tip_series()
-        if self.gamma.visible != ("gamma_coup" in picked):
-            self.gamma.visible = "gamma_coup" in picked
+        for plot, key in OPTIONAL_PLOTS.items():
+            if self.optional[plot].visible != (key in picked):
+                self.optional[plot].visible = key in picked
         self.redraw()
 
     def set_y_ranges(self, ranges: Mapping[str, tuple[float, float] | None]) -> None:
         """Fixed (min, max) or auto (None) y range per plot key (already checked)."""
-        handles = {"omega0": self.omega0, "tip": self.tip, "voltage": self.voltage, "gamma": self.gamma}
+        handles = {"omega0": self.omega0, "tip": self.tip, "voltage": self.voltage, **self.optional}
         for plot, rng in ranges.items():
             if self.y_ranges[plot] != rng:
                 self.y_ranges[plot] = rng
@@ -295,7 +304,7 @@ class Plots:
                    "omega0_initial": initial, "theta_t_ref": data["theta_t_ref"], "theta_t": data["theta_t"],
                    "theta_t_fixed": fixed, "theta_m": data.get("theta_m", nan),
                    "theta_m_ref": data.get("theta_m_ref", nan), "u": data["u"],
-                   "gamma_coup": data.get("gamma_coup", nan)}
+                   **{key: data.get(key, nan) for key in OPTIONAL_PLOTS.values()}}
         self.columns, self.shown = columns, snapshot
         estimate, used, true = (np.clip(columns[k], 0.0, top)
                                 for k in ("omega0_estimate", "omega0_used", "omega0_true"))
@@ -316,8 +325,9 @@ class Plots:
             for k in ("theta_t_ref", "theta_t", "theta_t_fixed", "theta_m", "theta_m_ref")))
         self._assign("tip", self.tip, tip_data)
         self._assign("voltage", self.voltage, (x_t, with_gaps(data["u"]), with_gaps(limit), with_gaps(-limit)))
-        if "gamma_coup" in self.picked:
-            self._assign("gamma", self.gamma, (x_t, with_gaps(columns["gamma_coup"])))
+        for plot, key in OPTIONAL_PLOTS.items():  # a hidden plot gets nothing
+            if key in self.picked:
+                self._assign(plot, self.optional[plot], (x_t, with_gaps(columns[key])))
         self.updates_sent += 1
 
     def update_readout(self, snapshot: Snapshot) -> None:

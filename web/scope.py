@@ -24,6 +24,9 @@ PLOT_UNITS: dict[str, tuple[str, str]] = {
     "tip": ("tip angle", "rad"),
     "voltage": ("motor voltage", "V"),
     "gamma": ("coupling torque Γcoup", "N m"),
+    "residual": ("residual ratio w_fit²/ω0² − 1", "1"),
+    "est_num": ("estimator numerator (c/n) F n_e", "N m s²"),
+    "est_den": ("estimator denominator F d_e", "N m s⁴"),
 }
 
 
@@ -57,7 +60,16 @@ SIGNALS: tuple[Signal, ...] = (
     Signal("theta_m_ref", "θm* ref", "rad", "tip", optional=True),
     Signal("u", "u", "V", "voltage"),
     Signal("gamma_coup", "Γcoup", "N m", "gamma", optional=True),
+    # The method's diagnostics, each in its own plot (their units differ by 10^2 and more); NaN is a
+    # gap: the monitor did not judge, the estimator is idle, or the method (svf-ls) forms no quotient.
+    Signal("residual_ratio", "residual ratio", "1", "residual", optional=True),
+    Signal("estimator_num", "estimator num", "N m s²", "est_num", optional=True),
+    Signal("estimator_den", "estimator den", "N m s⁴", "est_den", optional=True),
 )
+#: The plots that show one optional signal and appear only while it is picked: plot -> signal key.
+OPTIONAL_PLOTS: dict[str, str] = {
+    "gamma": "gamma_coup", "residual": "residual_ratio", "est_num": "estimator_num", "est_den": "estimator_den",
+}
 SIGNAL_BY_KEY = {s.key: s for s in SIGNALS}
 #: What the signal picker offers: the optional signals, in page order.
 PICKABLE: tuple[Signal, ...] = tuple(s for s in SIGNALS if s.optional)

@@ -37,6 +37,11 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
     "omega0_true",  # rad/s, the plant's true omega0; NaN on hardware
     "theta_m_ref",  # rad, motor reference theta_m* (eq 23), link side
     "gamma_coup",  # N m, coupling torque measured by the strain gauges
+    # The method's diagnostics (flexarm_core.record.COLUMNS); NaN where there is none at that sample
+    # (a gap, never 0): no judgement, estimator idle, the svf-ls method, a source without them.
+    "residual_ratio",  # 1, residual monitor's mismatch w_fit^2/omega0^2 - 1 where it judged
+    "estimator_num",  # N m s^2, algebraic estimator's numerator (c/n) F n_e while identifying
+    "estimator_den",  # N m s^4, its denominator F d_e: omega0^2 = estimator_num / estimator_den
 )
 
 

@@ -47,6 +47,8 @@ class BatchAlgebraic:
         self._fn, self._fnd, self._fd, self._fdd = z.copy(), z.copy(), z.copy(), z.copy()
         self._peak = z.copy()
         self._first = np.ones(size, dtype=bool)
+        # Omega0Estimator.numerator/denominator of the last candidate (B,); valid for the members identifying
+        self.numerator, self.denominator = np.full(size, np.nan), np.full(size, np.nan)
 
     def restart(self, mask: np.ndarray) -> None:
         """AlgebraicEstimator._reset for the members in ``mask``."""
@@ -83,8 +85,9 @@ class BatchAlgebraic:
         self._fd, self._fdd = _lowpass(self._F, self._fd, self._fdd, d_e)
         self._peak = peak = np.maximum(self._peak, np.abs(d_f))
         nonzero = d_f != 0.0
+        self.numerator, self.denominator = self.c_over_n * n_f, d_f
         with np.errstate(divide="ignore", invalid="ignore"):
-            w2 = np.where(nonzero, self.c_over_n * n_f / d_f, np.nan)
+            w2 = np.where(nonzero, self.numerator / d_f, np.nan)
         return w2, nonzero & (np.abs(d_f) >= self._conditioning * peak)
 
 
@@ -105,6 +108,7 @@ class BatchSVF:
         self._peak = z.copy()
         self._first = np.ones(size, dtype=bool)
         self._y, self._phi = z.copy(), z.copy()
+        self.numerator = self.denominator = np.full(size, np.nan)  # SVFLeastSquaresEstimator forms no quotient
 
     def restart(self, mask: np.ndarray) -> None:
         """SVFLeastSquaresEstimator._reset for the members in ``mask``: the regression only."""

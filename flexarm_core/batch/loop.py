@@ -85,7 +85,7 @@ def _fields(group: object, skip: set[str]) -> dict[str, object]:
 def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool = False) -> BatchResult:
     """Run ``configs[i]`` with sensor seed ``seeds[i]`` for every i, vectorised; see the module docstring.
 
-    ``record`` keeps every signal, (B, n) per column (8 bytes x 11 columns per sample and run).
+    ``record`` keeps every signal, (B, n) per column (8 bytes x 14 columns per sample and run).
     """
     if len(configs) != len(seeds):
         raise ValueError(f"{len(configs)} configs but {len(seeds)} seeds")
@@ -301,6 +301,9 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
                 ("t", t), ("theta_m", theta_m), ("theta_t", theta_t), ("theta_t_ref", r0),
                 ("theta_m_ref", theta_m_ref), ("u", u), ("gamma_coup", gamma), ("omega0_estimate", judge.estimate),
                 ("omega0_used", omega0_used), ("theta_t_true", tip_true), ("omega0_true", w_true),
+                ("residual_ratio", ident.monitor.ratio),
+                ("estimator_num", np.where(running, ident.estimator.numerator, np.nan)),
+                ("estimator_den", np.where(running, ident.estimator.denominator, np.nan)),
             ):  # fmt: skip
                 cols[name][:, k] = v
 

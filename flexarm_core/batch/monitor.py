@@ -21,6 +21,7 @@ class BatchResidualMonitor(ResidualMonitor):
         z = np.zeros(size)
         self.s_aa, self.s_ap, self.s_pp = z.copy(), z.copy(), z.copy()
         self.mismatch, self.significance = z.copy(), z.copy()
+        self.ratio = np.full(size, np.nan)  # ResidualMonitor.ratio per member
         self._count = np.zeros(size, dtype=np.int64)
 
     def rearm_members(self, mask: np.ndarray) -> None:
@@ -34,6 +35,7 @@ class BatchResidualMonitor(ResidualMonitor):
     ) -> np.ndarray:
         """:meth:`ResidualMonitor.update` for every member (``judge`` (B,)); returns the mask of those that fire."""
         self.accumulate(accel, phi)
+        self.ratio = np.full(judge.shape, np.nan)
         if not judge.any():
             return judge
         p = self.params
@@ -52,6 +54,7 @@ class BatchResidualMonitor(ResidualMonitor):
         with np.errstate(divide="ignore"):
             z = np.where(se > 0.0, diff / np.where(se > 0.0, se, 1.0), np.inf)
         self.mismatch[on], self.significance[on] = m, z
+        self.ratio[on] = m
         self._count[on] = dwell_count(
             self._count[on], m, z, threshold=p.residual_threshold, significance=p.residual_significance,
             where=np.where,
