@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import viser
 
+from web import slider_style
 from web.controls import ClientControls
 from web.display import EXAGGERATION, WINDOW_S, ClientView
 from web.gate import HandshakeGate, gated_viser_server
@@ -171,6 +172,7 @@ class Dashboard:
                     continue
                 operator = self.operator
                 exaggeration, window_s = self._display
+            slider_style.install(client)  # before any slider: a disabled one keeps its handle
             safety = SafetyBar(client, self.source, operator=operator)
             controls = ClientControls(client.gui, self.source, operator=operator, order=10.0)
             view = ClientView.build(client, exaggeration=exaggeration, window_s=window_s)

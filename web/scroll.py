@@ -53,7 +53,9 @@ class ScrollBack:
         """Where this browser's window ends (s of run time), None for live. Reads the slider,
         follows the run on it while live, and writes back a value that was out of range."""
         low = float(window_s)  # the earliest end: the run's first window
-        top = float(max(math.ceil(t_end) if math.isfinite(t_end) else 0.0, low))
+        # At least one step above low: a slider with min == max puts its handle at 0/0 = NaN %, drawn
+        # at the left end (issue 11 finding 6) while the value is the right end (live).
+        top = float(max(math.ceil(t_end) if math.isfinite(t_end) else 0.0, low + END_STEP_S))
         raw = self.end_slider.value
         try:
             value = float(raw)

@@ -52,6 +52,9 @@ SIGNAL_FIELDS: dict[str, tuple[str, str]] = {
     "omega0_used": ("rad/s", "omega0 the controller uses"),
     "theta_t_true": ("rad", "true tip angle; simulation only"),
     "omega0_true": ("rad/s", "true omega0; simulation only"),
+    "residual_ratio": ("1", "residual monitor's mismatch w_fit^2/omega0^2 - 1 where it judged; absent elsewhere"),
+    "estimator_num": ("N m s^2", "algebraic estimator's numerator (c/n) F n_e while identifying; absent elsewhere"),
+    "estimator_den": ("N m s^4", "its denominator F d_e (omega0^2 = num/den); absent elsewhere"),
     "identifying": ("1", "1 inside an identification window (from the summary), else 0"),
     "estimate_ready": ("1", "1 when omega0_estimate is finite, else 0"),
 }

@@ -133,14 +133,15 @@ def test_the_whole_run_is_kept_in_bins_with_its_envelope() -> None:
 
 
 def test_a_one_hour_run_at_half_a_millisecond_stays_bounded() -> None:
-    """The bound stated in web/history.py: ~21 MB for the dashboard's 10 columns, full resolution
+    """The bound stated in web/history.py: ~27 MB for the dashboard's 13 columns, full resolution
     for the last 32 s, bins of at most 128 samples (64 ms) for the rest of 7.2 M samples."""
     ts = 0.0005
     n = len(TELEMETRY_COLUMNS)
     h = RunHistory(n)
     size = h.nbytes
     # float64: two raw blocks of n columns, and per bin t's min/max plus min and max of the other n - 1
-    assert size == (2 * RAW_SAMPLES * n + MAX_BINS * (2 + 2 * (n - 1))) * 8 < 21.5e6
+    assert n == 13  # 10 signals, then the residual ratio and the estimator's numerator/denominator
+    assert size == (2 * RAW_SAMPLES * n + MAX_BINS * (2 + 2 * (n - 1))) * 8 < 27.5e6
     chunk = 400_000
     for i in range(0, 7_200_000, chunk):
         t = ts * np.arange(i, i + chunk)

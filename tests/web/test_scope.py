@@ -39,7 +39,9 @@ def server() -> Iterator[viser.ViserServer]:
 
 def test_telemetry_columns_carry_the_motor_reference_and_the_coupling_torque() -> None:
     assert {"theta_m", "theta_m_ref", "gamma_coup"} <= set(TELEMETRY_COLUMNS)
-    assert {s.key for s in PICKABLE} == {"theta_m", "theta_m_ref", "gamma_coup"}
+    # and the method's diagnostics (issue 11: the residual ratio, the estimator's numerator/denominator)
+    assert {s.key for s in PICKABLE} == {"theta_m", "theta_m_ref", "gamma_coup", "residual_ratio",
+                                         "estimator_num", "estimator_den"}
 
 
 @pytest.mark.parametrize("text", ["auto", "", "  AUTO "])

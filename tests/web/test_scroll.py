@@ -46,7 +46,8 @@ def test_a_new_run_starts_live(scroll: ScrollBack) -> None:
     moved(scroll, 14.0)
     assert scroll.end(run_id="r1", t_end=30.0, window_s=10.0) == 14.0
     assert scroll.end(run_id="r2", t_end=0.5, window_s=10.0) is None
-    assert scroll.end_slider.max == 10.0 and scroll.end_slider.value == 10.0  # at least one window wide
+    # at least one window wide, and one step more: min == max would draw the handle at the left end
+    assert scroll.end_slider.min == 10.0 and scroll.end_slider.max == 10.1 and scroll.end_slider.value == 10.1
 
 
 @pytest.mark.parametrize("forged", [math.nan, 1e308, -5.0, "x"])
