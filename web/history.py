@@ -6,7 +6,8 @@ greatest finite value of the bin, and the times of its first and last sample). B
 one sample wide; when there would be more than ``max_bins`` of them, neighbours are merged
 in pairs and new bins take twice as many samples (the newest bin is topped up first).
 Memory is preallocated and does not grow with the run: :attr:`RunHistory.nbytes` (about
-27 MB for the dashboard's 13 telemetry columns, one buffer for all browsers). A 1 h run at Ts = 0.5 ms (7.2 M samples) keeps its last 32 s at
+27 MB for the dashboard's 13 telemetry columns, one buffer for all browsers). A 1 h run at
+Ts = 0.5 ms (7.2 M samples) keeps its last 32 s at
 full resolution and the rest in bins of at most 128 samples (64 ms); at Ts = 2 ms the last 131 s are full resolution.
 
 :func:`decimate` cuts a time range into pixel columns of width ``(t1 - t0) / width_px``

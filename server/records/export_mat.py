@@ -2,7 +2,8 @@
 
 Variables: ``t``, ``theta_m``, ``theta_t``, ``theta_t_ref``, ``theta_m_ref``, ``u``,
 ``gamma_coup``, ``omega0_estimate``, ``omega0_used``, ``theta_t_true``, ``omega0_true``,
-``residual_ratio``, ``estimator_num``, ``estimator_den`` (column vectors, SI units, NaN where the record has none), and the structs ``summary``,
+``residual_ratio``, ``estimator_num``, ``estimator_den`` (column vectors, SI units, NaN where
+the record has none), and the structs ``summary``,
 ``controller`` (initial, updated and every retune's coefficients), ``params`` (nested by
 group), ``metadata`` and ``events`` (a cell array of structs).
 
