@@ -22,7 +22,7 @@ from flexarm_core.params import config_from_nested, config_to_nested
 from flexarm_core.record import COLUMNS
 from server.jsonsafe import json_safe
 from server.records.atomic import read_json
-from server.records.reader import iter_rows
+from server.records.reader import VALUE_BYTES, iter_rows, record_width
 
 SAMPLES = "samples.f64"
 
@@ -65,7 +65,7 @@ def from_run_dir(run_dir: Path) -> RecordSource:
     run_dir = Path(run_dir)
     meta = read_json(run_dir / "metadata.json")
     samples = run_dir / SAMPLES
-    n_rows = samples.stat().st_size // (8 * len(COLUMNS))
+    n_rows = samples.stat().st_size // (VALUE_BYTES * (record_width(samples) or len(COLUMNS)))  # its own layout
     summary_path, log_path = run_dir / "summary.json", run_dir / "param_log.json"
     params_path = run_dir / "params.json"
 

@@ -20,8 +20,8 @@ import numpy as np
 
 from flexarm_core.record import COLUMNS
 from server.records.atomic import read_json
-from server.records.reader import iter_rows
-from server.records.store import ROW_BYTES, SAMPLES, RunStore
+from server.records.reader import VALUE_BYTES, iter_rows, record_width
+from server.records.store import SAMPLES, RunStore
 from web.records import (
     MAX_REPLAY_ROWS,
     PAGE_SIZE,
@@ -137,15 +137,19 @@ class StoreRecordLibrary:
         """``column`` of the record's last whole row (one read of one row)."""
         path = self.store.runs_dir / run_id / SAMPLES
         try:
+            width = record_width(path) or len(COLUMNS)  # an older record's own layout
+            row_bytes = VALUE_BYTES * width
             with open(path, "rb") as fh:
-                rows = os.fstat(fh.fileno()).st_size // ROW_BYTES
+                rows = os.fstat(fh.fileno()).st_size // row_bytes
                 if rows == 0:
                     return None
-                fh.seek((rows - 1) * ROW_BYTES)
-                row = np.frombuffer(fh.read(ROW_BYTES), dtype="<f8")
-        except OSError:
+                fh.seek((rows - 1) * row_bytes)
+                row = np.frombuffer(fh.read(row_bytes), dtype="<f8")
+        except (OSError, ValueError):
             return None
-        return _float_or_none(row[_COL[column]]) if row.size == len(COLUMNS) else None
+        if row.size != width or _COL[column] >= width:
+            return None
+        return _float_or_none(row[_COL[column]])
 
     # ---- loading ----
     def load(self, run_id: str, *, max_rows: int = MAX_REPLAY_ROWS) -> RecordedRun:

@@ -28,6 +28,7 @@ import numpy as np
 
 from flexarm_core.record import COLUMNS, to_csv
 from server.records.atomic import fsync_dir, read_json, write_json_atomic
+from server.records.reader import VALUE_BYTES, iter_rows, record_width
 
 SAMPLES = "samples.f64"
 ROW_BYTES = 8 * len(COLUMNS)
@@ -140,7 +141,7 @@ class RunStore:
         for meta in self.list():
             if meta.get("status") in LIVE_STATUSES and meta["id"] not in (live or set()):
                 directory = self.runs_dir / meta["id"]
-                rows = (directory / SAMPLES).stat().st_size // ROW_BYTES
+                rows = _rows(directory / SAMPLES)
                 write_json_atomic(directory / "metadata.json", {
                     **meta, "status": "interrupted", "samples": rows,
                     "fault_reason": "the server stopped before the run ended; samples kept up to then",
@@ -163,7 +164,7 @@ class RunStore:
         directory = self.runs_dir / run_id
         try:
             meta: dict[str, Any] = read_json(directory / "metadata.json")
-            meta["samples"] = (directory / SAMPLES).stat().st_size // ROW_BYTES
+            meta["samples"] = _rows(directory / SAMPLES)
         except (OSError, ValueError):
             return None
         return meta
@@ -176,7 +177,7 @@ class RunStore:
         """Metadata, summary (None while running), parameters and the parameter-change log."""
         directory = self._dir(run_id)
         meta = read_json(directory / "metadata.json")
-        meta["samples"] = (directory / SAMPLES).stat().st_size // ROW_BYTES
+        meta["samples"] = _rows(directory / SAMPLES)
         summary_path = directory / "summary.json"
         return {
             **meta,
@@ -187,9 +188,8 @@ class RunStore:
 
     def columns(self, run_id: str) -> dict[str, np.ndarray]:
         """The sampled data as ``record.COLUMNS`` arrays (whole rows only)."""
-        raw = (self._dir(run_id) / SAMPLES).read_bytes()
-        usable = len(raw) - len(raw) % ROW_BYTES
-        data = np.frombuffer(raw[:usable], dtype="<f8").reshape(-1, len(COLUMNS))
+        blocks = list(iter_rows(self._dir(run_id) / SAMPLES, columns=len(COLUMNS)))
+        data = np.concatenate(blocks) if blocks else np.empty((0, len(COLUMNS)))
         return {name: data[:, i].copy() for i, name in enumerate(COLUMNS)}
 
     def samples_path(self, run_id: str) -> Path:
@@ -199,3 +199,8 @@ class RunStore:
     def csv(self, run_id: str) -> str:
         """The data as the CLI writes it (:func:`flexarm_core.record.to_csv`); the API streams instead."""
         return to_csv(self.columns(run_id))
+
+
+def _rows(samples: Path) -> int:
+    """Whole rows in ``samples``, in the layout the record was written with (server.records.reader)."""
+    return samples.stat().st_size // (VALUE_BYTES * (record_width(samples) or len(COLUMNS)))

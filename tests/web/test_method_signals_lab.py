@@ -1,17 +1,22 @@
 """The method's diagnostics from the real loop process to the dashboard (issue 11, signal picker):
 a run on the live server carries the residual ratio and the estimator's numerator/denominator in
 its record, in the telemetry the dashboard draws (server/dashboard_source.py) and in the recorded
-run the dashboard replays (server/records/library.py), the same values with the same gaps."""
+run the dashboard replays (server/records/library.py), the same values with the same gaps; a
+record written before those columns existed still reads right, with them as gaps."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from flexarm_core.record import COLUMNS
 from server.dashboard_source import LabDashboardSource
+from server.records.export_source import from_run_dir
 from server.records.library import StoreRecordLibrary
+from server.records.store import RunStore, new_run_id
 from tests.server.conftest import LiveServer, settings_for, wait_for
 
 KEYS = ("residual_ratio", "estimator_num", "estimator_den")
@@ -51,3 +56,33 @@ def test_the_loops_record_telemetry_and_replay_carry_the_methods_signals(live: L
             np.testing.assert_array_equal(replay.columns[key], record[key], err_msg=key)
     finally:
         source.close()
+
+
+def test_a_record_written_before_the_new_columns_reads_with_them_as_gaps(tmp_path: Path) -> None:
+    """Records on disk from before: 11 values per row (their metadata says which). Every reader
+    takes them in their own layout, the new columns NaN, instead of misaligning the rows."""
+    old = COLUMNS[:11]
+    assert old[-1] == "omega0_true" and COLUMNS[11:] == KEYS
+    store = RunStore(tmp_path)
+    run_id = new_run_id()
+    writer = store.create(run_id, metadata={"status": "finished", "columns": list(old), "scenario": "paper-exp1",
+                                            "mode": "fast", "kind": "live"}, params={})
+    n = 5
+    rows = np.arange(n * len(old), dtype=float).reshape(n, len(old))
+    rows[:, 0] = 0.002 * np.arange(n)  # t
+    writer.append(rows)
+    writer.close()
+    assert store.get(run_id)["samples"] == n
+    columns = store.columns(run_id)
+    for i, name in enumerate(old):
+        np.testing.assert_array_equal(columns[name], rows[:, i], err_msg=name)
+    for key in KEYS:
+        assert np.isnan(columns[key]).all(), key
+    src = from_run_dir(tmp_path / "runs" / run_id)
+    data = np.concatenate(list(src.rows(2)))
+    np.testing.assert_array_equal(data[:, : len(old)], rows)
+    assert np.isnan(data[:, len(old):]).all()
+    replay = StoreRecordLibrary(store).load(run_id)
+    np.testing.assert_array_equal(replay.columns["omega0_used"], rows[:, old.index("omega0_used")])
+    for key in KEYS:
+        assert np.isnan(replay.columns[key]).all(), key
