@@ -3,6 +3,7 @@
     python bench/bench_trust.py --out bench/RESULTS.md   # 200 runs per cell, 16 cells (~20 min on 2 loaded cores)
     python bench/bench_trust.py --quick                  # 16 runs per cell, prints only
     python bench/bench_trust.py --cells algebraic:1:no --runs 200 --failures   # one cell, its failing runs listed
+    python bench/bench_trust.py --cells algebraic:2:yes --engine batch      # the same figures, batch engine (faster)
 
 Issue 9, "What must be shown", 2nd bullet. Each cell is (method, noise, payload change
 or not) and holds ``--runs`` 10 s runs: run i has seed i and a tip mass on a log grid
@@ -41,6 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import sections  # bench/, this script's directory
 
 from flexarm_core import PARAM_SPECS, Config, apply_overrides, omega0_from_tip_mass, scenario_config, simulate
+from flexarm_core.batch import run_batch
 
 METHODS = ("algebraic", "svf-ls")
 NOISE = (1.0, 2.0, 5.0, 10.0)  # x the default torque noise (1e-5 N m)
@@ -91,25 +93,64 @@ def config_of(cell: Cell, tip_mass: float) -> Config:
 
 def one_run(cell: Cell, i: int, n: int) -> dict[str, Any]:
     """The figures of run ``i`` of ``n`` in ``cell`` (plain floats and lists: cheap to pickle)."""
-    m0 = float(tip_masses(n)[i])
-    cfg = config_of(cell, m0)
+    cfg = config_of(cell, float(tip_masses(n)[i]))
     r = simulate(cfg, seed=i)
-    c, s = cfg.plant, r.summary
+    s = r.summary
+    return figures(cell, cfg, idents=s["identifications"], omega0_final=s["omega0_final"],
+                   loss=s.get("loss_of_control") is not None, columns=r.columns, events=r.events)  # fmt: skip
+
+
+def batch_runs(cell: Cell, n: int, *, chunk: int = 200) -> list[dict[str, Any]]:
+    """:func:`one_run` for every run of ``cell`` by the batch engine (bit-identical to single runs,
+    tests/test_batch_parity.py), ``chunk`` members at a time (the recorded columns take ~0.44 MB per run;
+    a batch is the faster the more members it has: 24 runs took 20 s, 200 runs 40 s on a loaded core)."""
+    masses = tip_masses(n)
+    rows: list[dict[str, Any]] = []
+    for lo in range(0, n, chunk):
+        idx = range(lo, min(n, lo + chunk))
+        cfgs = [config_of(cell, float(masses[i])) for i in idx]
+        b = run_batch(cfgs, list(idx), record=True)
+        for j, cfg in enumerate(cfgs):
+            cols = {k: b.columns[k][j] for k in ("t", "theta_m_ref", "u")}
+            rows.append(figures(cell, cfg, idents=b.identifications[j], omega0_final=float(b.runs["omega0_final"][j]),
+                                loss=b.loss_of_control[j] is not None, columns=cols, events=b.events[j]))  # fmt: skip
+    return rows
+
+
+def truth_of(cell: Cell, cfg: Config) -> Any:
+    """The plant's omega0 [rad/s] at time t [s] of a run of ``cell`` with config ``cfg``."""
+    c, m0 = cfg.plant, cfg.plant.tip_mass
 
     def truth(t: float) -> float:
         m = cfg.payload.new_tip_mass if cell.payload and t >= CHANGE_TIME - 1e-9 else m0
         return omega0_from_tip_mass(m, stiffness=c.stiffness, length=c.length)
 
-    accepted = [(d["omega0_estimate"], truth(d["t_update"])) for d in s["identifications"] if d["accepted"]]
-    reids = [d for d in s["identifications"] if d["reason"] != "start"]
+    return truth
+
+
+def figures(
+    cell: Cell,
+    cfg: Config,
+    *,
+    idents: list[dict[str, Any]],
+    omega0_final: float,
+    loss: bool,
+    columns: dict[str, np.ndarray],
+    events: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """A run's figures from its identifications, final omega0, loss of control, columns and events."""
+    c = cfg.plant
+    truth = truth_of(cell, cfg)
+    accepted = [(d["omega0_estimate"], truth(d["t_update"])) for d in idents if d["accepted"]]
+    reids = [d for d in idents if d["reason"] != "start"]
     spurious = [d for d in reids if not (cell.payload and d["t_start"] >= CHANGE_TIME - 1e-9)]
-    t, ref, u = r.columns["t"], r.columns["theta_m_ref"], r.columns["u"]
+    t, ref, u = columns["t"], columns["theta_m_ref"], columns["u"]
     # The retune's step in theta_m_ref: the change of the per-sample increment at the retune sample, so the
     # reference's own motion (up to ~5 mrad per sample in a move) cancels; noise does not.
     d2 = np.abs(np.diff(ref, 2))  # d2[k - 2] belongs to sample k
     du = np.abs(np.diff(u))  # du[k - 1] belongs to sample k
     steps, dvs, sat = [], [], 0
-    for e in r.events:
+    for e in events:
         if e["type"] != "omega0_update":
             continue
         k = int(np.searchsorted(t, e["t"] - 1e-9))
@@ -117,7 +158,7 @@ def one_run(cell: Cell, i: int, n: int) -> dict[str, Any]:
             steps.append(float(d2[k - 2]))
             dvs.append(float(du[k - 1]))
             sat += int(abs(u[k]) >= c.voltage_limit)
-    last = s["identifications"][-1]
+    last = idents[-1]
     final_truth = truth(float(t[-1]))
     return {
         "accepted": len(accepted),
@@ -125,12 +166,12 @@ def one_run(cell: Cell, i: int, n: int) -> dict[str, Any]:
         "spurious": len(spurious),
         "detected": any(d["t_start"] >= CHANGE_TIME - 1e-9 for d in reids) if cell.payload else None,
         "ends_failed": not last["accepted"],
-        "final_off": abs(s["omega0_final"] / final_truth - 1.0) > OFF,
+        "final_off": abs(omega0_final / final_truth - 1.0) > OFF,
         "step": max(steps, default=0.0),
         "dv": max(dvs, default=0.0),
         "sat_at_retune": sat,
         "noise_step": float(np.quantile(d2, 0.99)),  # the same figure at an ordinary sample (p99 of the run)
-        "loss": s.get("loss_of_control") is not None,
+        "loss": loss,
     }
 
 
@@ -165,8 +206,14 @@ def failure_lines(cell: Cell, i: int, n: int) -> list[str]:
         f" true omega0 {omega0_from_tip_mass(m0, stiffness=c.stiffness, length=c.length):.2f} rad/s"
     )
     lines = [head]
+    truth = truth_of(cell, cfg)
     for d in r.summary["identifications"]:
         est = "-" if d["omega0_estimate"] is None else f"{d['omega0_estimate']:.4g}"
+        if d["accepted"]:  # the truth at the update, as the table's 'accepted > 2 % off' counts it
+            tru = truth(d["t_update"])
+            mark = " OFF" if abs(d["omega0_estimate"] / tru - 1.0) > OFF else ""
+            err = 100 * (d["omega0_estimate"] / tru - 1.0)
+            est += f" at {d['t_update']:.3f} s (true {tru:.4g}, {err:+.2f} %{mark})"
         lines.append(f"    {d['reason']} at {d['t_start']:.3f} s: {d['verdict']} {est} {d['failure'] or ''}")
     lines += [
         f"    {e['type']} at {e['t']:.3f} s {e.get('response', '')}"
@@ -226,6 +273,11 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
     ap.add_argument("--cells", help="only these cells, method:noise:yes|no comma-separated (a diagnostic: no --out)")
     ap.add_argument("--failures", action="store_true", help="list each run that misses a target, with its story")
+    ap.add_argument(
+        "--engine", choices=("single", "batch"), default="single",
+        help="single: simulate() per run in --workers processes (the table's default: independent of the batch"
+        " engine); batch: flexarm_core.batch in this process, bit-identical, several times faster (to iterate)",
+    )  # fmt: skip
     args = ap.parse_args()
     n = 16 if args.quick else args.runs
     cells = [Cell(m, k, p) for m in METHODS for k in NOISE for p in (False, True)]
@@ -236,11 +288,16 @@ def main() -> None:
     tasks = [(cell, i, n) for cell in cells for i in range(n)]
     results: dict[Cell, list[dict[str, Any]]] = {cell: [] for cell in cells}
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        for done, (cell, row) in enumerate(pool.map(_task, tasks, chunksize=8), 1):
-            results[cell].append(row)
-            if done % max(1, len(tasks) // 20) == 0:  # progress on stderr: runs take minutes on a shared machine
-                print(f"{done}/{len(tasks)} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    if args.engine == "batch":
+        for cell in cells:
+            results[cell] = batch_runs(cell, n)
+            print(f"{cell}: {n} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    else:
+        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            for done, (cell, row) in enumerate(pool.map(_task, tasks, chunksize=8), 1):
+                results[cell].append(row)
+                if done % max(1, len(tasks) // 20) == 0:  # progress on stderr: runs take minutes on a shared machine
+                    print(f"{done}/{len(tasks)} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     wall = time.perf_counter() - t0
     if args.failures:
         bad = [(cell, i) for cell in cells for i, row in enumerate(results[cell]) if failed(row)]
@@ -251,11 +308,13 @@ def main() -> None:
     w_hi, w_lo = omega0_from_tip_mass(masses[0]), omega0_from_tip_mass(masses[-1])
     cmd = "python bench/bench_trust.py" + (" --quick" if args.quick else f" --runs {n}")
     cmd += f" --cells {args.cells}" if args.cells else ""
+    cmd += " --engine batch" if args.engine == "batch" else ""
+    how = "the batch engine in one process" if args.engine == "batch" else f"{args.workers} worker processes"
     section = "\n".join([
         "## Trust: identification and retune over the whole payload range" + (f" ({args.label})" if args.label else ""),
         "",
-        f"Command: `{cmd}`: {len(tasks)} runs of {DURATION:g} s in {wall:.0f} s wall clock with {args.workers}"
-        f" worker processes ({len(tasks) * DURATION / wall:.0f} simulated s per s; the machine was shared with"
+        f"Command: `{cmd}`: {len(tasks)} runs of {DURATION:g} s in {wall:.0f} s wall clock with {how}"
+        f" ({len(tasks) * DURATION / wall:.0f} simulated s per s; the machine was shared with"
         f" other jobs). {platform.platform()}, Python {platform.python_version()}, numpy {np.__version__}.",
         "",
         f"Per cell {n} runs: seed i, tip mass i of {n} log-spaced over [{masses[0]:g}, {masses[-1]:g}] kg (true"
