@@ -23,17 +23,7 @@ from enum import StrEnum
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.residual import LinkFilter, LinkFit
-from flexarm_core.supervisor import (
-    Verdict,
-    excitation_rms,
-    excited,
-    explain,
-    fits,
-    period_average_fallback,
-    plausible,
-    settled,
-    verdict,
-)
+from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 
 
 class EstimatorStatus(StrEnum):
@@ -82,8 +72,6 @@ class Omega0Estimator:
         self.h = sample_time
         self.band = band
         self._window = max(2, round(params.settle_window / sample_time))
-        # the freeze's fallback looks at the second half of the window (supervisor.period_average_fallback)
-        self._history_len = max(2, round(0.5 * params.delta / sample_time))
         # The link equation filtered by F, on every sample (also between identifications): the
         # acceptance's fit and the excitation come from it, and the residual monitor reads it.
         self.link = LinkFilter(n_over_c=self.n_over_c, sample_time=sample_time)
@@ -104,8 +92,6 @@ class Omega0Estimator:
         self.t_frozen = math.nan
         self.settled_at = math.nan
         self._recent: deque[float] = deque(maxlen=self._window)
-        self._history: deque[float] = deque(maxlen=self._history_len)  # candidates, NaN where none (fallback)
-        self._last = math.nan  # the latest good candidate [rad/s]
         self.samples = 0  # samples taken since the restart
         self.fit.reset()
         self.verdict = Verdict.CONTINUE
@@ -150,7 +136,6 @@ class Omega0Estimator:
             self.estimate = value
             self.status = EstimatorStatus.READY
             r.append(value)
-            self._last = value
         else:
             self.estimate = math.nan
             self.status = EstimatorStatus.NOT_READY
@@ -159,14 +144,8 @@ class Omega0Estimator:
         if steady and math.isnan(self.settled_at) and self._excited():
             self.settled_at = tau
         final = tau >= p.delta - 1e-9 * self.h
-        self._history.append(value if good else math.nan)
         if not (final or (p.early_update and steady)):
             return False
-        if final and not steady:
-            mean = period_average_fallback(list(self._history), self._last, sample_time=self.h,
-                                           tolerance=p.settle_tolerance)  # fmt: skip
-            if mean == mean:
-                value, good, steady = mean, bool(plausible(mean, lo, hi)), True
         sum_ap, sum_pp = self.fit.projected()
         code = Verdict(int(verdict(
             final=final, early_update=p.early_update, excited=self._excited(), plausible=good, settled=steady,

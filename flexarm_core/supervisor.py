@@ -99,39 +99,6 @@ def settled(lowest: F, highest: F, *, tolerance: float) -> F:
     return (highest - lowest) <= tolerance * 0.5 * (highest + lowest)
 
 
-def period_average_fallback(history: list[float], last: float, *, sample_time: float, tolerance: float) -> float:
-    """At the freeze, where the settle rule did not hold: the mean of the candidates [rad/s] over the last
-    period of the link mode, if it agrees within ``tolerance`` with the mean over the period before; else NaN.
-
-    ``history``: the last candidates, oldest first, NaN where none (ill-conditioned or implausible);
-    ``last``: the latest good one, which gives the period ``2 pi / last``. Two periods must fit into
-    ``history``, and each period needs good candidates in at least half its samples. Plain float
-    arithmetic, summed oldest first, so the batch engine calls it per member with the same bits.
-
-    Why: where the link mode is fast (omega0 above ~50 rad/s) the algebraic candidate ripples at
-    harmonics of omega0 by more than the 0.2 % tolerance and its denominator crosses zero every half
-    period, so the plain rule rarely holds; the identification failed "not settled" and the residual
-    monitor re-fired (bench_trust: 0.56 spurious re-identifications per run at 1x noise). A mean over a
-    whole period nulls that ripple; two consecutive ones agreeing is the accuracy check.
-    """
-    if last != last:
-        return math.nan
-    n = max(1, round(2.0 * math.pi / (last * sample_time)))
-    if 2 * n > len(history):
-        return math.nan
-    means = []
-    for part in (history[-2 * n : -n], history[-n:]):
-        good = [v for v in part if v == v]
-        if 2 * len(good) < n:
-            return math.nan
-        total = 0.0
-        for v in good:
-            total += v
-        means.append(total / len(good))
-    older, newer = means
-    return newer if bool(settled(min(older, newer), max(older, newer), tolerance=tolerance)) else math.nan
-
-
 def excitation_rms(sum_phi_sq: F, samples: int | np.ndarray, *, c_over_n: float) -> F:
     """RMS [N m] over the window of ``F Gamma_coup`` from the sum of ``phi^2 = ((n/c) F Gamma_coup)^2`` [rad^2]."""
     return c_over_n * (sum_phi_sq / _at_least_one(samples)) ** 0.5

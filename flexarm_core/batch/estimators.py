@@ -19,17 +19,7 @@ import numpy as np
 from flexarm_core.lowpass import zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.residual import LinkFilter, LinkFit
-from flexarm_core.supervisor import (
-    Verdict,
-    excitation_rms,
-    excited,
-    explain,
-    fits,
-    period_average_fallback,
-    plausible,
-    settled,
-    verdict,
-)
+from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
 
 NOT_READY, READY, FROZEN, FAILED = 0, 1, 2, 3  # EstimatorStatus as small ints
@@ -185,11 +175,6 @@ class BatchJudge:
         self._ring = np.zeros((size, self.window))
         self._count = np.zeros(size, dtype=np.intp)
         self._pos = np.zeros(size, dtype=np.intp)
-        self.history = max(2, round(0.5 * params.delta / h))  # Omega0Estimator._history: candidates, NaN where none
-        self._hist = np.full((size, self.history), np.nan)
-        self._hcount = np.zeros(size, dtype=np.intp)
-        self._hpos = np.zeros(size, dtype=np.intp)
-        self._last = nan.copy()
 
     @property
     def running(self) -> np.ndarray:
@@ -205,8 +190,6 @@ class BatchJudge:
             a[mask] = np.nan
         self.samples[mask] = 0
         self._count[mask] = 0
-        self._hcount[mask] = 0
-        self._last[mask] = np.nan
         f = self.fit
         f.u1[mask], f.u2[mask] = 1.0, 0.0
         for a in (f.s11, f.s12, f.s22, f.sap, f.spp, f.sp1, f.sp2, f.sa1, f.sa2):
@@ -247,24 +230,9 @@ class BatchJudge:
         energetic = excited(sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation)
         self.settled_at = np.where(steady & energetic & np.isnan(self.settled_at), tau, self.settled_at)
         final = tau >= p.delta - 1e-9 * self.h
-        self._last = np.where(good, value, self._last)
-        run = np.flatnonzero(running)
-        self._hist[run, self._hpos[run]] = np.where(good[run], value[run], np.nan)
-        self._hpos[run] = (self._hpos[run] + 1) % self.history
-        self._hcount[run] = np.minimum(self._hcount[run] + 1, self.history)
         due = running & (final | (steady if p.early_update else False))
         if not due.any():
             return due
-        fallback = np.flatnonzero(due & final & ~steady)
-        if fallback.size:  # Omega0Estimator._judge's fallback at the freeze, member by member (rare)
-            value, good, steady = value.copy(), good.copy(), steady.copy()
-            for b in fallback.tolist():
-                k = int(self._hcount[b])
-                order = (int(self._hpos[b]) - k + np.arange(k)) % self.history
-                mean = period_average_fallback([float(v) for v in self._hist[b, order]], float(self._last[b]),
-                                               sample_time=self.h, tolerance=p.settle_tolerance)  # fmt: skip
-                if mean == mean:
-                    value[b], good[b], steady[b] = mean, bool(plausible(mean, lo, hi)), True
         with np.errstate(invalid="ignore"):
             fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
         cond = {"early_update": p.early_update, "excited": energetic, "plausible": good, "settled": steady,
