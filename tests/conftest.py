@@ -6,11 +6,19 @@ WebGL pages at once on two cores slow each other past their timeouts), every oth
 its file's group (a module's server fixture is started once, on one worker). So the browser
 tests, which mostly wait on runs in real time, overlap with the CPU-bound core and server tests
 instead of following them.
+
+Hypothesis runs without its per-example deadline (200 ms by default): on two shared cores an
+example can take longer for reasons that are not the code's, and the suite asserts no
+wall-clock time (the speed targets are benchmarks, in bench/).
 """
 
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
+
+settings.register_profile("flexarm", deadline=None)
+settings.load_profile("flexarm")
 
 BROWSER_GROUP = "browser"
 

@@ -94,6 +94,9 @@ def test_sigkill_keeps_earlier_runs_and_loses_under_a_second(tmp_path: Path) -> 
                                                                 "seed": seed}).json()["run_id"]
             wait_for(lambda rid=run_id: server.client.get(f"/api/runs/{rid}").json()["status"] == "finished",
                      what="a fast run to finish")
+            # and its known-omega0 figures, which the API's replay adds beside the finished record
+            wait_for(lambda rid=run_id: (server.client.get(f"/api/runs/{rid}").json()["known_omega0"] or {})
+                     .get("status") in ("done", "unavailable"), timeout_s=60, what="the known-omega0 replay")
             earlier.append((server.client.get(f"/api/runs/{run_id}").json(),
                             server.client.get(f"/api/runs/{run_id}/data.csv").text))
         server.client.post("/api/run/reset")
