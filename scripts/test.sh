@@ -33,6 +33,7 @@ python3 -m ruff check .
 echo "== mypy"
 python3 -m mypy
 echo "== pytest"
-# Two workers: the browser tests (mostly waiting on real-time runs) on one, the CPU-bound core
-# and server tests beside them; the grouping is in tests/conftest.py.
-python3 -m pytest -q -n 2 --dist loadgroup "$@"
+# One process. `bash scripts/test.sh -n 2 --dist loadgroup` runs two workers instead (the browser
+# tests on one, the rest beside them; the grouping is in tests/conftest.py): 21 min instead of
+# about 28 here, but on two cores the load it adds made two timing-bound tests fail, so CI stays serial.
+python3 -m pytest -q "$@"

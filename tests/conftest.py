@@ -1,6 +1,7 @@
 """Suite-wide test set-up: how pytest-xdist shares the tests between its workers.
 
-``scripts/test.sh`` runs the suite on two workers with ``--dist loadgroup``. Every test is put
+``bash scripts/test.sh -n 2 --dist loadgroup`` runs the suite on two workers (CI runs it in one
+process: see scripts/test.sh). Every test is put
 in a group here: the browser tests all in one (one headless Chromium at a time: two software-
 WebGL pages at once on two cores slow each other past their timeouts), every other test in
 its file's group (a module's server fixture is started once, on one worker). So the browser

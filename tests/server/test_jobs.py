@@ -21,7 +21,7 @@ from tests.server.serverproc import ServerProcess, gone
 #: small budgets, so that over-budget requests are cheap to make (and quick even where unchecked)
 pytestmark = pytest.mark.timeout(900)  # bounds for a loaded machine: job processes run at nice 10
 MAX_SAMPLES = 200_000
-MAX_DISK = 10_000_000  # bytes: ~113k samples at 88 bytes each
+MAX_DISK = 113_000 * SAMPLE_BYTES  # bytes: 113k samples of the record's row (10 MB at 11 columns)
 JOB_KEYS = {"id", "kind", "state", "progress", "created", "started", "ended", "result", "error"}
 LONG = {"duration_s": 60.0}  # ~30k samples: a few seconds of a worker's CPU, so it is caught running
 
@@ -85,7 +85,7 @@ def test_bad_specs_are_422_before_any_job(live: LiveServer) -> None:
     # the request, 200 runs of an hour at 0.5 ms: 1.44e9 samples
     ("/api/experiments", [{"duration_s": 3600.0, "params": {"run": {"sample_time": 5e-4}}}] * 200, "work",
      200 * 7_200_001),
-    # 150,001 samples fit the work budget, but 150,001 x 88 bytes > 10 MB
+    # 150,001 samples fit the work budget, but not the disk budget of 113k samples
     ("/api/experiments", [{"duration_s": 300.0}], "disk", 150_001 * SAMPLE_BYTES),
     # 201 runs of the default 2 s at 2 ms: 201 x 1,001 samples
     ("/api/sweeps", {"random": 201}, "work", 201 * 1001),
