@@ -29,14 +29,19 @@ def record_width(samples_path: Path) -> int | None:
     does not say (then the reader's own width applies). Raises ValueError for a layout that is
     not a prefix of :data:`~flexarm_core.record.COLUMNS` (no column can be put in its place)."""
     try:
-        names = json.loads((samples_path.parent / "metadata.json").read_text(encoding="utf-8")).get("columns")
-    except (OSError, ValueError, AttributeError):
+        meta = json.loads((samples_path.parent / "metadata.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
         return None
+    return layout_width(meta, where=samples_path.parent.name)
+
+
+def layout_width(meta: object, *, where: str) -> int | None:
+    """:func:`record_width` from metadata already read (``meta``, the record's ``metadata.json``)."""
+    names = meta.get("columns") if isinstance(meta, dict) else None
     if not isinstance(names, list) or not names:
         return None
     if tuple(names) != COLUMNS[: len(names)]:
-        raise ValueError(f"{samples_path.parent.name}: the record's columns {names} are not a prefix"
-                         f" of {list(COLUMNS)}")
+        raise ValueError(f"{where}: the record's columns {names} are not a prefix of {list(COLUMNS)}")
     return len(names)
 
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from flexarm_core.record import COLUMNS, to_csv
 from server.records.atomic import fsync_dir, read_json, write_json_atomic
-from server.records.reader import VALUE_BYTES, iter_rows, record_width
+from server.records.reader import VALUE_BYTES, iter_rows, layout_width
 
 SAMPLES = "samples.f64"
 ROW_BYTES = 8 * len(COLUMNS)
@@ -143,7 +143,7 @@ class RunStore:
         for meta in self.list():
             if meta.get("status") in LIVE_STATUSES and meta["id"] not in (live or set()):
                 directory = self.runs_dir / meta["id"]
-                rows = _rows(directory / SAMPLES)
+                rows = _rows(directory / SAMPLES, meta)
                 write_json_atomic(directory / "metadata.json", {
                     **meta, "status": "interrupted", "samples": rows,
                     "fault_reason": "the server stopped before the run ended; samples kept up to then",
@@ -166,7 +166,7 @@ class RunStore:
         directory = self.runs_dir / run_id
         try:
             meta: dict[str, Any] = read_json(directory / "metadata.json")
-            meta["samples"] = _rows(directory / SAMPLES)
+            meta["samples"] = _rows(directory / SAMPLES, meta)
         except (OSError, ValueError):
             return None
         return meta
@@ -180,7 +180,7 @@ class RunStore:
         known-omega0 figures (None until the replay wrote them, and always on hardware)."""
         directory = self._dir(run_id)
         meta = read_json(directory / "metadata.json")
-        meta["samples"] = _rows(directory / SAMPLES)
+        meta["samples"] = _rows(directory / SAMPLES, meta)
         summary_path, known_path = directory / "summary.json", directory / "known_omega0.json"
         return {
             **meta,
@@ -205,6 +205,7 @@ class RunStore:
         return to_csv(self.columns(run_id))
 
 
-def _rows(samples: Path) -> int:
-    """Whole rows in ``samples``, in the layout the record was written with (server.records.reader)."""
-    return samples.stat().st_size // (VALUE_BYTES * (record_width(samples) or len(COLUMNS)))
+def _rows(samples: Path, meta: dict[str, Any]) -> int:
+    """Whole rows in ``samples``, in the layout its record's metadata ``meta`` (already read) says
+    it was written with (server.records.reader)."""
+    return samples.stat().st_size // (VALUE_BYTES * (layout_width(meta, where=samples.parent.name) or len(COLUMNS)))
