@@ -36,6 +36,7 @@ from flexarm_core.gpi import (
 )
 from flexarm_core.methods import make_estimator
 from flexarm_core.params import Config
+from flexarm_core.probe import ProbeSizer, sizes_to_noise
 from flexarm_core.residual import ResidualMonitor
 from flexarm_core.supervisor import Verdict, omega0_band
 from flexarm_core.trajectory import RestToRest
@@ -110,6 +111,8 @@ class AdaptiveController:
         self.B_over_A = plant.B / plant.A
         self.limit = plant.voltage_limit
         self.reference = RestToRest(config.trajectory)
+        # the probe sized to the noise measured at rest before it (probe.py); None: a fixed probe or none
+        self.probe_sizer = ProbeSizer(config.trajectory) if sizes_to_noise(config.trajectory) else None
         self.omega0 = ctrl.omega0_initial
         self.estimator = make_estimator(
             est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h,
@@ -244,6 +247,8 @@ class AdaptiveController:
         """One period: sample ``meas`` in, voltage [V] to hold until the next sample out."""
         t, theta_m, gamma = meas.t, meas.theta_m, meas.gamma_coup
         theta_t = theta_m - self.n_over_c * gamma
+        if self.probe_sizer is not None:
+            self._size_probe(t, gamma)
         self._identify(t, theta_m, gamma)
 
         r0, r1, r2, r3, r4 = self.reference.evaluate(t)
@@ -275,6 +280,26 @@ class AdaptiveController:
         o.residual_ratio = self.monitor.ratio
         o.estimator_num, o.estimator_den = self.estimator.numerator, self.estimator.denominator
         return u
+
+    def _size_probe(self, t: float, gamma: float) -> None:
+        """Listening before the probe (probe.py); at its start, its amplitude and the first identification's start.
+
+        The first identification saw only the rest so far (it cannot end there: feasibility keeps
+        ``probe_listen`` below ``estimator.delta``, and a rest is not excited), so it restarts on the probe's
+        first sample: the freeze at Delta and the settle rule count from the probe, as without listening.
+        """
+        sizer = self.probe_sizer
+        assert sizer is not None
+        amplitude = sizer.step(t, gamma)
+        if amplitude is None:
+            return
+        self.reference.probe_amplitude = amplitude  # the reference is still at rest at this sample
+        self.events.append({"t": t, "type": "probe_sized", "noise_std": sizer.std, "amplitude": amplitude,
+                            "samples": sizer.count})  # fmt: skip
+        first = self.identifications[0]
+        if len(self.identifications) == 1 and self.estimator.running and first.reason == "start":
+            self.estimator.restart(t, omega0_in_use=self.omega0)
+            first.t_start = t
 
     def finish(self, t: float) -> None:
         """Close an identification still open at the end of the run (at ``t`` [s]) as failed, with its reason.

@@ -19,7 +19,12 @@ quantity and its allowed range. Checked, cheapest first:
    pole-placement design of the link model is singular at omega0 Ts = 2 pi);
 4. the simulated arm's friction sub-step: ``rho(M) Ts/SUBSTEPS <= SUBSTEP_LIMIT``
    (the sub-step holding a velocity reversal is a Taylor step, plant.py);
-5. the discrete design (``controller.discretisation``) exists and is finite, its
+5. a probe sized to the noise (``trajectory.probe_per_noise`` > 0, probe.py) has a probe
+   (``probe_amplitude`` > 0, its floor), at least two samples of ``probe_listen`` to
+   measure a standard deviation from, ``probe_listen`` shorter than ``estimator.delta`` (the
+   first identification restarts at the probe, so it must not end in the rest before it),
+   and ``probe_amplitude_max`` not below the floor;
+6. the discrete design (``controller.discretisation``) exists and is finite, its
    controllers' own poles lie inside the unit circle, and the closed loops
    built from it (inner, outer with omega0_initial, both around the arm
    model) have spectral radius below 1.
@@ -82,6 +87,7 @@ def check_feasible(config: Config) -> None:
                 f"omega0 = {w:g} rad/s is at or above the Nyquist frequency pi/Ts = {math.pi / h:.4g} rad/s of"
                 f" run.sample_time = {h:g} s; allowed below {math.pi / h:.4g} rad/s (or a shorter sample time)",
             )
+    _check_probe(config)
     masses = [plant.tip_mass]
     if config.payload.change_time is not None:
         masses.append(config.payload.new_tip_mass)
@@ -96,6 +102,37 @@ def check_feasible(config: Config) -> None:
     if problem is not None:
         key, message = problem
         raise ParamError(key, message)
+
+
+def _check_probe(config: Config) -> None:
+    """The noise-sized probe's derived constraints (module docstring, item 5)."""
+    tr, h = config.trajectory, config.run.sample_time
+    if tr.probe_per_noise <= 0.0:
+        return
+    if tr.probe_amplitude == 0.0:
+        raise ParamError(
+            "trajectory.probe_per_noise",
+            "sizes the identification probe, but there is none (trajectory.probe_amplitude = 0); allowed: 0, or"
+            " a trajectory.probe_amplitude > 0 (the smallest amplitude the sized probe takes)",
+        )
+    if tr.probe_listen < 2.0 * h - 1e-12:
+        raise ParamError(
+            "trajectory.probe_listen",
+            f"{tr.probe_listen:g} s holds fewer than the 2 samples (run.sample_time = {h:g} s) a noise std needs"
+            f" with trajectory.probe_per_noise > 0; allowed: at least {2.0 * h:g} s",
+        )
+    if tr.probe_listen >= config.estimator.delta:
+        raise ParamError(
+            "trajectory.probe_listen",
+            f"{tr.probe_listen:g} s is not shorter than estimator.delta = {config.estimator.delta:g} s: the first"
+            " identification would end at its freeze before the probe starts; allowed below estimator.delta",
+        )
+    if tr.probe_amplitude_max < tr.probe_amplitude:
+        raise ParamError(
+            "trajectory.probe_amplitude_max",
+            f"{tr.probe_amplitude_max:g} rad is below trajectory.probe_amplitude = {tr.probe_amplitude:g} rad (the"
+            " sized probe's floor); allowed: at least the floor",
+        )
 
 
 @functools.lru_cache(maxsize=4096)

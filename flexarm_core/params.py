@@ -277,6 +277,21 @@ class TrajectoryParams:
         "rest after the probe before the first move: the retune's transient decays in it (triple outer pole at"
         " -a: to 2% of the probe's error in about 8.5/a, 0.85 s at a = 10 rad/s)",
     )
+    probe_listen: float = _p(
+        0.0, "s", 0.0, 5.0,
+        "rest at start_time before the probe, over which the coupling torque's noise is measured (its sample"
+        " std; the link at rest carries no torque); the probe starts after it (flexarm_core/probe.py)",
+    )
+    probe_per_noise: float = _p(
+        0.0, "rad/(N m)", 0.0, 1e6,
+        "probe amplitude per measured noise std, so the probe's excitation-to-noise ratio is fixed: amplitude ="
+        " clip(probe_per_noise * std, probe_amplitude, probe_amplitude_max); needs probe_listen; 0 = the fixed"
+        " probe_amplitude. 2500 (scenario probe-first-move): 0.025 rad at the default 1e-5 N m, 0.05 at 2x",
+    )
+    probe_amplitude_max: float = _p(
+        0.1, "rad", 0.0, 0.5,
+        "largest amplitude the noise-sized probe may take (probe_per_noise; 0.1 rad: the noise at 4x the default)",
+    )
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,10 @@ An optional identification probe (``trajectory.probe_amplitude`` > 0, issue 13)
 comes before the moves: out by the amplitude and back, each half the same
 polynomial over ``probe_time / 2``, then ``probe_rest`` at rest; the moves
 start after it (:func:`first_move_start`). The estimator identifies omega0 on
-the probe, so the first move runs tuned to it.
+the probe, so the first move runs tuned to it. With ``trajectory.probe_listen``
+the probe starts that much later; :mod:`flexarm_core.probe` may size its
+amplitude to the noise measured in that rest (:attr:`RestToRest.probe_amplitude`,
+set before the probe starts).
 """
 
 from __future__ import annotations
@@ -56,9 +59,16 @@ def _scaled(tau: float, base: float, span: float, T: float) -> tuple[float, floa
     )
 
 
+def probe_start(params: TrajectoryParams) -> float:
+    """Time [s] the probe's out-and-back starts: after ``start_time`` and the listening rest ``probe_listen``."""
+    return params.start_time + params.probe_listen
+
+
 def probe_end(params: TrajectoryParams) -> float:
     """Time [s] the probe's out-and-back ends (``start_time`` when there is no probe)."""
-    return params.start_time + (params.probe_time if params.probe_amplitude != 0.0 else 0.0)
+    if params.probe_amplitude == 0.0:
+        return params.start_time
+    return probe_start(params) + params.probe_time
 
 
 def first_move_start(params: TrajectoryParams) -> float:
@@ -79,6 +89,9 @@ class RestToRest:
         self._period = params.move_time + params.dwell_time
         self._t0 = first_move_start(params)
         self._probe_end = probe_end(params)
+        self._probe_start = probe_start(params)
+        #: [rad] the probe's amplitude; the controller sets it from the noise before the probe (probe.py)
+        self.probe_amplitude = params.probe_amplitude
         self._end = self._t0 + params.moves * self._period - params.dwell_time
 
     @property
@@ -91,10 +104,10 @@ class RestToRest:
         p = self.params
         since = t - self._t0
         if since <= 0.0:
-            if p.start_time < t < self._probe_end:
+            if self._probe_start < t < self._probe_end:
                 half = 0.5 * p.probe_time
-                tau = (t - p.start_time) / half
-                a = p.probe_amplitude
+                tau = (t - self._probe_start) / half
+                a = self.probe_amplitude
                 return _scaled(tau, 0.0, a, half) if tau < 1.0 else _scaled(tau - 1.0, a, -a, half)
             return 0.0, 0.0, 0.0, 0.0, 0.0
         i = min(int(since // self._period), p.moves - 1)

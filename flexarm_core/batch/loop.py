@@ -60,6 +60,12 @@ def check_batch(configs: Sequence[Config]) -> None:
     """Raise ValueError if ``configs`` cannot share one batch (see :data:`VARYING_KEYS`)."""
     if not configs:
         raise ValueError("a batch needs at least one config")
+    if configs[0].trajectory.probe_per_noise > 0.0:  # one reference per batch; a sized probe is per member
+        raise ValueError(
+            "trajectory.probe_per_noise > 0 (a probe sized to each run's measured noise) is not modelled by the"
+            " batch engine, whose members share one reference; use flexarm_core.simulate, or"
+            " trajectory.probe_per_noise = 0 (a fixed probe_amplitude)"
+        )
     varying: dict[str, set[str]] = {}
     for key in VARYING_KEYS:
         group, name = key.split(".")
