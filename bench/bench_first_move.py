@@ -19,8 +19,15 @@ defaults
 early
     the defaults with ``estimator.early_update=true``.
 probe, early+probe
-    the same with the identification probe before the move (:data:`PROBE`, ``trajectory.probe_*``):
-    the move starts 1.5 s later and is judged from its own start.
+    the same with the identification probe of scenario ``probe-first-move`` before the move
+    (:data:`PROBE`, ``trajectory.probe_*``): 0.2 s at rest measuring the strain gauge's noise, a
+    probe sized to it over 0.5 s (flexarm_core/probe.py), 1 s of rest; the move starts 1.7 s later
+    and is judged from its own start.
+early+fixed probe
+    the early update with the fixed 0.02 rad probe without listening (:data:`FIXED_PROBE`, the
+    scenario before the probe was sized to the noise; the move starts 1.5 s later).
+
+``--loops early+probe,early+fixed probe`` runs only those loops (and the known one) and prints.
 
 The ratio adaptive/known is taken per (omega0, seed, noise), then median and p95 over all of them.
 ``pre-update share``: the fraction of the squared error of the 1.5 s that falls before the update
@@ -61,9 +68,15 @@ NOISE = (1.0, 2.0)  # x the default torque noise
 WINDOW = 1.5  # s of the move judged
 ORACLE_TIMES = (0.02, 0.05, 0.08, 0.1, 0.14, 0.2)  # s after the move's start
 BEGIN, END = "<!-- bench_first_move:begin -->", "<!-- bench_first_move:end -->"
-LOOPS = ("paper", "defaults", "early", "probe", "early+probe")
-#: the probe measured best in the exploration (trajectory.probe_*): 0.02 rad out and back over 0.5 s, 1 s rest
-PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0}
+LOOPS = ("paper", "defaults", "early", "probe", "early+probe", "early+fixed probe")
+#: the probe of scenario probe-first-move (trajectory.probe_*): 0.2 s listening, then out and back over 0.5 s
+#: by 2500 rad/(N m) x the measured noise std (at least 0.02 rad, at most 0.1), 1 s rest
+PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
+         "trajectory.probe_listen": 0.2, "trajectory.probe_per_noise": 2500.0, "trajectory.probe_amplitude_max": 0.1,
+         "run.duration": 3.7}  # fmt: skip
+#: the probe before it was sized to the noise: 0.02 rad out and back over 0.5 s, 1 s rest
+FIXED_PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
+               "run.duration": 3.5}  # fmt: skip
 NO_SHADOW = {"run.known_shadow_max": 0.0}  # this bench runs its own known loop
 
 
@@ -106,8 +119,9 @@ def _move_rms(s: RunSession, index: int) -> tuple[float, float]:
     return float(np.sqrt(np.mean(e * e))), pre
 
 
-def one(args: tuple[float, float, int]) -> dict[str, Any]:
-    w, noise, seed = args
+def one(args: tuple[float, float, int] | tuple[float, float, int, tuple[str, ...]]) -> dict[str, Any]:
+    w, noise, seed = args[:3]
+    loops = args[3] if len(args) > 3 else LOOPS  # type: ignore[misc]
     first = {"run.duration": 2.0}
     out: dict[str, Any] = {"omega0": w, "noise": noise, "seed": seed}
     known = _run(_cfg(Config(), w, noise, {**first, "controller.omega0_initial": w, "controller.adapt": False}), seed)
@@ -116,13 +130,19 @@ def one(args: tuple[float, float, int]) -> dict[str, Any]:
     early = {"estimator.early_update": True}
     for name, base, extra in (("paper", bases["paper"], {}), ("defaults", bases["defaults"], {}),
                               ("early", bases["defaults"], early),
-                              ("probe", bases["defaults"], {**PROBE, "run.duration": 3.5}),
-                              ("early+probe", bases["defaults"], {**early, **PROBE, "run.duration": 3.5})):  # fmt: skip
+                              ("probe", bases["defaults"], PROBE),
+                              ("early+probe", bases["defaults"], {**early, **PROBE}),
+                              ("early+fixed probe", bases["defaults"], {**early, **FIXED_PROBE})):  # fmt: skip
+        if name not in loops:
+            continue
         s = _run(_cfg(base, w, noise, {**first, **extra}), seed)
         out[name], out[name + "_pre"] = _move_rms(s, 0)
         summ = s.result().summary
         out[name + "_t_update"] = summ["t_update"] if summ["identifications"][0]["accepted"] else None
+        out[name + "_verdict"] = summ["identifications"][0]["verdict"]
         out[name + "_max_u"] = summ["max_abs_voltage"]
+    if loops != LOOPS:
+        return out
     if seed == 0 and noise == 1.0:  # the oracle: no estimator, the truth by hand at a fixed time
         for tu in ORACLE_TIMES:
             cfg = _cfg(Config(), w, noise, {**first, "controller.adapt": False})
@@ -152,9 +172,10 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
         " update [s since run start] median (accepted) | pre-update share median | max abs u [V] max |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    loops = [n for n in LOOPS if n in rows[0]]
     for noise in NOISE:
         rs = [r for r in rows if r["noise"] == noise]
-        for name in LOOPS:
+        for name in loops:
             ratio = [r[name] / r["known"] for r in rs]
             tus = [r[name + "_t_update"] for r in rs if r[name + "_t_update"] is not None]
             lines.append(
@@ -163,12 +184,27 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
                 f" {_q(tus, 50):.3f} ({len(tus)}/{len(rs)}) | {_q([r[name + '_pre'] for r in rs], 50):.2f} |"
                 f" {max(r[name + '_max_u'] for r in rs):.1f} |"
             )
+        if "pc_known" not in rows[0]:
+            continue
         pc = [r["pc_adaptive"] / r["pc_known"] for r in rs]
         lines.append(
             f"| {noise:g}x | payload change (move 2, defaults of the scenario) |"
             f" {1e3 * _q([r['pc_known'] for r in rs], 50):.3g} | {1e3 * _q([r['pc_adaptive'] for r in rs], 50):.3g} |"
             f" {_q(pc, 50):.1f} | {_q(pc, 95):.1f} | | | |"
         )
+    lines += ["", "First identification's verdict (supervisor.Verdict) where it was not accepted, count per"
+              " noise over omega0 x seeds:", "", "| noise | loop | not accepted: verdict (omega0 [rad/s] of each) |",
+              "| --- | --- | --- |"]  # fmt: skip
+    for noise in NOISE:
+        for name in loops:
+            bad = [r for r in rows if r["noise"] == noise and r[name + "_verdict"] != "accept"]
+            verdicts = sorted({r[name + "_verdict"] for r in bad})
+            cell = "; ".join(f"{v}: {sum(r[name + '_verdict'] == v for r in bad)} ("
+                             + ", ".join(f"{r['omega0']:g}" for r in bad if r[name + "_verdict"] == v) + ")"
+                             for v in verdicts)  # fmt: skip
+            lines.append(f"| {noise:g}x | {name} | {cell or 'none'} |")
+    if "pc_known" not in rows[0]:
+        return lines
     lines += ["", "Per omega0 at 1x noise: known [mrad], ratio of each loop (median over seeds):", "",
               "| omega0 [rad/s] | known [mrad] | " + " | ".join(LOOPS) + " | early update [s] |",
               "| --- | --- |" + " --- |" * (len(LOOPS) + 1)]  # fmt: skip
@@ -251,6 +287,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
     ap.add_argument("--guess-sweep", action="store_true", help="only the first controller's omega0 across the band")
     ap.add_argument("--validate", action="store_true", help="only the issue's first table at 15.2 rad/s, seed 1")
+    ap.add_argument("--loops", help=f"comma-separated subset of {', '.join(LOOPS)} (and the known loop); prints only")
     args = ap.parse_args()
     if args.validate:
         validate()
@@ -265,14 +302,18 @@ def main() -> None:
             write_section(args.out, text, G_BEGIN, G_END)
         return
     seeds = 4 if args.quick else args.seeds
-    tasks = [(w, noise, s) for noise in NOISE for w in OMEGA0 for s in range(seeds)]
+    loops = tuple(n for n in LOOPS if n in args.loops.split(",")) if args.loops else LOOPS
+    if args.loops and (not loops or args.out):
+        ap.error(f"--loops takes names from {', '.join(LOOPS)} and writes no file (the section needs every loop)")
+    tasks = [(w, noise, s, loops) for noise in NOISE for w in OMEGA0 for s in range(seeds)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(1, min(2, args.workers))) as pool:
         rows = list(pool.map(one, tasks, chunksize=4))
     wall = time.perf_counter() - t0
     lines = table(rows, seeds)
     lines += ["", f"{len(tasks)} cases in {wall:.0f} s on {platform.machine()} ({os.cpu_count()} cores, shared with"
-              " other jobs): `python bench/bench_first_move.py" + (" --quick" if args.quick else "") + "`"]
+              " other jobs): `python bench/bench_first_move.py" + (" --quick" if args.quick else "")
+              + (f" --loops '{args.loops}'" if args.loops else "") + "`"]  # fmt: skip
     section = "\n".join(lines)
     print(section)
     if args.out:

@@ -31,6 +31,7 @@ from typing import Any
 from flexarm_core.params import TrajectoryParams
 from flexarm_core.trajectory import probe_start
 
+
 def sizes_to_noise(params: TrajectoryParams) -> bool:
     """Whether the probe's amplitude follows the noise measured while listening."""
     return params.probe_amplitude != 0.0 and params.probe_per_noise > 0.0
