@@ -70,9 +70,9 @@ ORACLE_TIMES = (0.02, 0.05, 0.08, 0.1, 0.14, 0.2)  # s after the move's start
 BEGIN, END = "<!-- bench_first_move:begin -->", "<!-- bench_first_move:end -->"
 LOOPS = ("paper", "defaults", "early", "probe", "early+probe", "early+fixed probe")
 #: the probe of scenario probe-first-move (trajectory.probe_*): 0.2 s listening, then out and back over 0.5 s
-#: by 2500 rad/(N m) x the measured noise std (at least 0.02 rad, at most 0.1), 1 s rest
-PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
-         "trajectory.probe_listen": 0.2, "trajectory.probe_per_noise": 2500.0, "trajectory.probe_amplitude_max": 0.1,
+#: by 3000 rad/(N m) x the measured noise std (at least 0.03 rad, at most 0.1), 1 s rest
+PROBE = {"trajectory.probe_amplitude": 0.03, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
+         "trajectory.probe_listen": 0.2, "trajectory.probe_per_noise": 3000.0, "trajectory.probe_amplitude_max": 0.1,
          "run.duration": 3.7}  # fmt: skip
 #: the probe before it was sized to the noise: 0.02 rad out and back over 0.5 s, 1 s rest
 FIXED_PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,

@@ -265,7 +265,8 @@ class TrajectoryParams:
         " the probe's end and 173 of 240 identifications failed. 0.02 rad with 0.5 s + 1 s: first-move error"
         " 2x (median) / 9x (p95) the known-omega0 loop's over 8-30 rad/s at the default noise, against 172x /"
         " 408x with the early update alone (bench/bench_first_move.py); at 2x noise 39 of 240 identifications"
-        " failed on it (p95 251x), 0.05 rad passed 20 of 20 (p95 3x) on a 20-run sample",
+        " failed on it (p95 251x: not settled by the freeze, the excitation-to-noise ratio halved). With"
+        " probe_per_noise > 0 this is the smallest amplitude of a probe sized to the measured noise",
     )  # fmt: skip
     probe_time: float = _p(
         0.5, "s", 0.05, 10.0,
@@ -279,18 +280,22 @@ class TrajectoryParams:
     )
     probe_listen: float = _p(
         0.0, "s", 0.0, 5.0,
-        "rest at start_time before the probe, over which the coupling torque's noise is measured (its sample"
-        " std; the link at rest carries no torque); the probe starts after it (flexarm_core/probe.py)",
+        "rest at start_time before the probe, over which the strain gauge's noise std is measured (from successive"
+        " differences: the loop's slow motion at rest is not noise; flexarm_core/probe.py); the probe starts after"
+        " it and the first identification with the probe; 0.2 s: 100 samples, the std within ~9 %",
     )
     probe_per_noise: float = _p(
         0.0, "rad/(N m)", 0.0, 1e6,
         "probe amplitude per measured noise std, so the probe's excitation-to-noise ratio is fixed: amplitude ="
         " clip(probe_per_noise * std, probe_amplitude, probe_amplitude_max); needs probe_listen; 0 = the fixed"
-        " probe_amplitude. 2500 (scenario probe-first-move): 0.025 rad at the default 1e-5 N m, 0.05 at 2x",
+        " probe_amplitude. 3000 with a 0.03 rad floor (scenario probe-first-move: 0.03 rad at the default"
+        " 1e-5 N m, 0.06 at 2x): first identification accepted 240/240 at 1x and 238/240 at 2x (fixed 0.02 rad:"
+        " 240 and 201), first-move ratio to the known loop median 1.5 / p95 6.4 at 2x (fixed: 2 / 251)",
     )
     probe_amplitude_max: float = _p(
         0.1, "rad", 0.0, 0.5,
-        "largest amplitude the noise-sized probe may take (probe_per_noise; 0.1 rad: the noise at 4x the default)",
+        "largest amplitude the noise-sized probe may take (probe_per_noise; 0.1 rad: 3000 x the noise at 3.3x"
+        " the default); at least probe_amplitude",
     )
 
 

@@ -39,17 +39,17 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario(
             "probe-first-move",
             "issue 13: guess 9 rad/s; 0.2 s at rest measuring the strain gauge's noise, then an out-and-back probe"
-            " over 0.5 s sized to it (2500 rad/(N m) x the noise std, at least 0.02 rad: 0.025 rad at the default"
-            " noise) and 1 s of rest before the 1 rad move, the update as soon as the estimate has settled: the"
-            " move starts with the identified omega0",
+            " over 0.5 s sized to it (3000 rad/(N m) x the noise std, at least 0.03 rad: 0.03 rad at the default"
+            " noise, 0.06 at 2x) and 1 s of rest before the 1 rad move, the update as soon as the estimate has"
+            " settled: the move starts with the identified omega0",
             {
                 "controller.omega0_initial": 9.0,
                 "estimator.early_update": True,
-                "trajectory.probe_amplitude": 0.02,
+                "trajectory.probe_amplitude": 0.03,
                 "trajectory.probe_time": 0.5,
                 "trajectory.probe_rest": 1.0,
                 "trajectory.probe_listen": 0.2,
-                "trajectory.probe_per_noise": 2500.0,
+                "trajectory.probe_per_noise": 3000.0,
                 "trajectory.probe_amplitude_max": 0.1,
                 "run.duration": 3.7,
             },

@@ -9,7 +9,6 @@ import pytest
 
 from flexarm_core import Config, ParamError, apply_overrides, scenario_config, simulate, tip_mass_from_omega0
 from flexarm_core.batch import run_batch
-from flexarm_core.probe import noise_std, sized_amplitude
 
 SIZED = {
     "trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
@@ -20,6 +19,8 @@ SIGMA = Config().sensors.torque_noise_std  # 1e-5 N m
 
 
 def _diff_std(x: np.ndarray) -> float:
+    from flexarm_core.probe import noise_std  # here: the other tests fail one by one on a tree without it
+
     d = np.diff(x)
     return float(noise_std(float(np.sum(d * d)), d.size))
 
@@ -38,6 +39,8 @@ def test_noise_std_from_differences_sees_the_white_noise_not_the_slow_motion() -
 
 
 def test_sized_amplitude_is_proportional_to_the_noise_between_its_floor_and_its_cap() -> None:
+    from flexarm_core.probe import sized_amplitude
+
     tr = apply_overrides(Config(), SIZED).trajectory
     assert sized_amplitude(1.0e-5, tr) == pytest.approx(0.025, rel=1e-12)  # 2500 rad/(N m) x 1e-5 N m
     assert sized_amplitude(2.0e-5, tr) == pytest.approx(0.05, rel=1e-12)
@@ -74,12 +77,15 @@ def test_at_2x_noise_a_cell_the_fixed_probe_fails_is_identified_before_the_move_
     w, seed = 8.0, 1
     common = {"plant.tip_mass": tip_mass_from_omega0(w), "sensors.torque_noise_std": 2.0 * SIGMA,
               "run.duration": 1.6, "run.known_shadow_max": 0.0}  # fmt: skip
-    fixed = apply_overrides(scenario_config("probe-first-move"), {**common, "trajectory.probe_per_noise": 0.0,
-                                                                   "trajectory.probe_listen": 0.0})  # fmt: skip
+    fixed = apply_overrides(scenario_config("probe-first-move"), {
+        **common, "trajectory.probe_per_noise": 0.0, "trajectory.probe_listen": 0.0,
+        "trajectory.probe_amplitude": 0.02,
+    })  # fmt: skip
     first = simulate(fixed, seed=seed).summary["identifications"][0]
     assert not first["accepted"] and first["verdict"] == "not_settled"
-    sized = apply_overrides(scenario_config("probe-first-move"), {**common, **SIZED})
-    r = simulate(sized, seed=seed)
+    r = simulate(apply_overrides(scenario_config("probe-first-move"), common), seed=seed)  # the scenario's probe
+    sized = [e for e in r.events if e["type"] == "probe_sized"]
+    assert len(sized) == 1 and sized[0]["amplitude"] > 0.04  # about twice the fixed one at twice the noise
     first = r.summary["identifications"][0]
     assert first["accepted"] and first["t_update"] < 0.2 + 0.5 + 1.0  # before the first move
     assert abs(first["omega0_estimate"] / w - 1.0) < 0.01  # 1 %: issue 9's accuracy of an accepted estimate
