@@ -28,6 +28,10 @@ early+fixed probe
     scenario before the probe was sized to the noise; the move starts 1.5 s later).
 
 ``--loops early+probe,early+fixed probe`` runs only those loops (and the known one) and prints.
+``--payload-breakdown`` prints where the payload change's move-2 error comes from (1x noise, ``--seeds``):
+each (omega0, seed) by when the re-identification's update lands (never detected / before move 2 /
+during move 2 / none), with the detection time, the omega0 in use at move 2's start and the tip error
+there against the known loop's.
 
 The ratio adaptive/known is taken per (omega0, seed, noise), then median and p95 over all of them.
 ``pre-update share``: the fraction of the squared error of the 1.5 s that falls before the update
@@ -156,6 +160,54 @@ def one(args: tuple[float, float, int] | tuple[float, float, int, tuple[str, ...
     ad = _run(apply_overrides(pc, extra), seed)
     out["pc_known"], out["pc_adaptive"] = _move_rms(kn, 2)[0], _move_rms(ad, 2)[0]
     return out
+
+
+def payload_case(args: tuple[float, int]) -> dict[str, Any]:
+    """The payload-change run of (omega0, seed) at 1x noise against the loop retuned to the truth at the change."""
+    w, seed = args
+    pc = scenario_config("payload-change")
+    extra = {"payload.new_tip_mass": tip_mass_from_omega0(w), **NO_SHADOW}
+    kn = _run(apply_overrides(pc, {**extra, "controller.omega0_initial": pc.plant.omega0, "controller.adapt": False,
+                                   "estimator.auto_reidentify": False}), seed, follow_truth=True)  # fmt: skip
+    ad = _run(apply_overrides(pc, extra), seed)
+    r, ck = ad.result(), kn.result().columns
+    c, change = r.columns, pc.payload.change_time
+    assert change is not None
+    t2 = r.summary["moves"][2]["t_start"]
+    k2 = int(np.searchsorted(c["t"], t2 - 1e-9))
+    det = [e["t"] for e in r.events if e["type"] == "residual_mismatch" and e["t"] >= change]
+    ups = [e["t"] for e in r.events if e["type"] == "omega0_update" and e["t"] >= change]
+    rk, (ra, pre) = _move_rms(kn, 2)[0], _move_rms(ad, 2)
+    if not det and not ups:
+        case = "A never detected"
+    elif not ups or ups[0] >= t2 + WINDOW:
+        case = "D no update by the end of move 2's window"
+    else:
+        case = "B updated before move 2" if ups[0] <= t2 else "C updated during move 2"
+    return {"case": case, "omega0": w, "ratio": ra / rk, "pre": pre, "det": det[0] - change if det else None,
+            "up": ups[0] if ups else None, "off": abs(float(c["omega0_used"][k2]) / w - 1.0),
+            "e2": abs(float(c["theta_t_true"][k2] - c["theta_t_ref"][k2])),
+            "e2k": abs(float(ck["theta_t_true"][k2] - ck["theta_t_ref"][k2]))}  # fmt: skip
+
+
+def payload_table(rows: list[dict[str, Any]]) -> list[str]:
+    ratio = [r["ratio"] for r in rows]
+    lines = [f"Payload change, move 2, 1x noise, {len(rows)} runs: ratio median {_q(ratio, 50):.1f}, p95"
+             f" {_q(ratio, 95):.1f}", "",
+             "| case | runs | omega0 [rad/s] | ratio median [min, max] | detected after the change [s] median |"
+             " update [s] median | omega0 in use at move 2 off (median) | tip error at move 2's start: adaptive /"
+             " known [mrad] median | pre-update share median |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for case in sorted({r["case"] for r in rows}):
+        rs = [r for r in rows if r["case"] == case]
+        ra = [r["ratio"] for r in rs]
+        det = [r["det"] for r in rs if r["det"] is not None]
+        ups = [r["up"] for r in rs if r["up"] is not None]
+        ws = ", ".join(f"{w:g}" for w in sorted({r["omega0"] for r in rs}))
+        lines.append(f"| {case} | {len(rs)} | {ws} | {_q(ra, 50):.1f} [{min(ra):.1f}, {max(ra):.1f}] |"
+                     f" {_q(det, 50):.3f} | {_q(ups, 50):.3f} | {100 * _q([r['off'] for r in rs], 50):.2f} % |"
+                     f" {1e3 * _q([r['e2'] for r in rs], 50):.3g} / {1e3 * _q([r['e2k'] for r in rs], 50):.3g} |"
+                     f" {_q([r['pre'] for r in rs], 50):.2f} |")  # fmt: skip
+    return lines
 
 
 def _q(x: list[float], p: float) -> float:
@@ -287,10 +339,16 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
     ap.add_argument("--guess-sweep", action="store_true", help="only the first controller's omega0 across the band")
     ap.add_argument("--validate", action="store_true", help="only the issue's first table at 15.2 rad/s, seed 1")
+    ap.add_argument("--payload-breakdown", action="store_true", help="only the payload change's error sources")
     ap.add_argument("--loops", help=f"comma-separated subset of {', '.join(LOOPS)} (and the known loop); prints only")
     args = ap.parse_args()
     if args.validate:
         validate()
+        return
+    if args.payload_breakdown:
+        cases = [(w, s) for w in OMEGA0 for s in range(4 if args.quick else args.seeds)]
+        with ProcessPoolExecutor(max_workers=max(1, min(2, args.workers))) as pool:
+            print("\n".join(payload_table(list(pool.map(payload_case, cases, chunksize=4)))))
         return
     if args.guess_sweep:
         cases = [(w, g, e) for e in (False, True) for g in GUESSES for w in OMEGA0]
