@@ -28,6 +28,8 @@ early+fixed probe
     scenario before the probe was sized to the noise; the move starts 1.5 s later).
 
 ``--loops early+probe,early+fixed probe`` runs only those loops (and the known one) and prints.
+``--set KEY=VALUE`` (repeatable) overrides the probe loops' settings (an exploration: with ``--loops``),
+``--noise 1,2,4`` the noise factors.
 ``--payload-breakdown`` prints where the payload change's move-2 error comes from (1x noise, ``--seeds``):
 each (omega0, seed) by when the re-identification's update lands (never detected / before move 2 /
 during move 2 / none), with the detection time, the omega0 in use at move 2's start and the tip error
@@ -123,9 +125,11 @@ def _move_rms(s: RunSession, index: int) -> tuple[float, float]:
     return float(np.sqrt(np.mean(e * e))), pre
 
 
-def one(args: tuple[float, float, int] | tuple[float, float, int, tuple[str, ...]]) -> dict[str, Any]:
+def one(args: tuple[Any, ...]) -> dict[str, Any]:
+    """(omega0, noise, seed[, loops, probe overrides]): the row of one case."""
     w, noise, seed = args[:3]
-    loops = args[3] if len(args) > 3 else LOOPS  # type: ignore[misc]
+    loops = args[3] if len(args) > 3 else LOOPS
+    probe = {**PROBE, **(args[4] if len(args) > 4 else {})}
     first = {"run.duration": 2.0}
     out: dict[str, Any] = {"omega0": w, "noise": noise, "seed": seed}
     known = _run(_cfg(Config(), w, noise, {**first, "controller.omega0_initial": w, "controller.adapt": False}), seed)
@@ -134,8 +138,8 @@ def one(args: tuple[float, float, int] | tuple[float, float, int, tuple[str, ...
     early = {"estimator.early_update": True}
     for name, base, extra in (("paper", bases["paper"], {}), ("defaults", bases["defaults"], {}),
                               ("early", bases["defaults"], early),
-                              ("probe", bases["defaults"], PROBE),
-                              ("early+probe", bases["defaults"], {**early, **PROBE}),
+                              ("probe", bases["defaults"], probe),
+                              ("early+probe", bases["defaults"], {**early, **probe}),
                               ("early+fixed probe", bases["defaults"], {**early, **FIXED_PROBE})):  # fmt: skip
         if name not in loops:
             continue
@@ -225,7 +229,8 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     loops = [n for n in LOOPS if n in rows[0]]
-    for noise in NOISE:
+    noises = sorted({r["noise"] for r in rows})
+    for noise in noises:
         rs = [r for r in rows if r["noise"] == noise]
         for name in loops:
             ratio = [r[name] / r["known"] for r in rs]
@@ -247,7 +252,7 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
     lines += ["", "First identification's verdict (supervisor.Verdict) where it was not accepted, count per"
               " noise over omega0 x seeds:", "", "| noise | loop | not accepted: verdict (omega0 [rad/s] of each) |",
               "| --- | --- | --- |"]  # fmt: skip
-    for noise in NOISE:
+    for noise in noises:
         for name in loops:
             bad = [r for r in rows if r["noise"] == noise and r[name + "_verdict"] != "accept"]
             verdicts = sorted({r[name + "_verdict"] for r in bad})
@@ -339,6 +344,9 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
     ap.add_argument("--guess-sweep", action="store_true", help="only the first controller's omega0 across the band")
     ap.add_argument("--validate", action="store_true", help="only the issue's first table at 15.2 rad/s, seed 1")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override the probe loops' settings (with --loops; prints only)")
+    ap.add_argument("--noise", help="comma-separated noise factors (default 1,2; with --loops)")
     ap.add_argument("--payload-breakdown", action="store_true", help="only the payload change's error sources")
     ap.add_argument("--loops", help=f"comma-separated subset of {', '.join(LOOPS)} (and the known loop); prints only")
     args = ap.parse_args()
@@ -363,7 +371,12 @@ def main() -> None:
     loops = tuple(n for n in LOOPS if n in args.loops.split(",")) if args.loops else LOOPS
     if args.loops and (not loops or args.out):
         ap.error(f"--loops takes names from {', '.join(LOOPS)} and writes no file (the section needs every loop)")
-    tasks = [(w, noise, s, loops) for noise in NOISE for w in OMEGA0 for s in range(seeds)]
+    if (args.set or args.noise) and not args.loops:
+        ap.error("--set and --noise explore: give --loops too (the section is written with the scenario's probe)")
+    sets = dict(kv.split("=", 1) for kv in args.set)
+    apply_overrides(Config(), sets)  # a bad key or value: its ParamError now, not in a worker
+    noises = tuple(float(x) for x in args.noise.split(",")) if args.noise else NOISE
+    tasks = [(w, noise, s, loops, sets) for noise in noises for w in OMEGA0 for s in range(seeds)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(1, min(2, args.workers))) as pool:
         rows = list(pool.map(one, tasks, chunksize=4))
@@ -371,7 +384,8 @@ def main() -> None:
     lines = table(rows, seeds)
     lines += ["", f"{len(tasks)} cases in {wall:.0f} s on {platform.machine()} ({os.cpu_count()} cores, shared with"
               " other jobs): `python bench/bench_first_move.py" + (" --quick" if args.quick else "")
-              + (f" --loops '{args.loops}'" if args.loops else "") + "`"]  # fmt: skip
+              + (f" --loops '{args.loops}'" if args.loops else "") + "".join(f" --set {kv}" for kv in args.set)
+              + (f" --noise {args.noise}" if args.noise else "") + "`"]  # fmt: skip
     section = "\n".join(lines)
     print(section)
     if args.out:
