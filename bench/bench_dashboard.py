@@ -1,7 +1,7 @@
 """What a browser watching the dashboard gets, and what watching costs the loop.
 
 Starts ``flexarm serve`` on loopback, then runs a realtime run with no viewer (the idle
-floor), with 1 headless Chromium dashboard (Debian's chromium via Playwright), and with 30
+floor), with 1 headless Chromium dashboard (Debian's chromium via Playwright), and with 1 and 30
 viewers that are websocket clients of the dashboard (viser's protocol spoken from Python:
 the dashboard URL's session cookie, then msgpack over the websocket; not 30 browsers), and
 measures:
@@ -18,6 +18,17 @@ measures:
 - the loop's lateness (p50/p99/p99.9/max, missed periods) over the run, from /api/state.
 
 The named alternative is the same run with no viewer (ratio column).
+
+Two things of the measuring browser itself are kept out of the figures:
+
+- a fresh page renders its first ~30 s at 1-2 animation frames per second while Chromium's
+  software WebGL (SwiftShader: no GPU here) compiles three.js's shaders, then at ~50; every
+  message queues behind those frames, so the browser row waits until the page draws at least
+  :data:`WARM_FPS` frames per second and reports that wait as "warm-up" (a GPU browser has no
+  such wait);
+- Playwright hands a page's websocket frames to Python only while Python is inside a
+  Playwright call, so the measured interval is spent in ``page.wait_for_timeout`` (a
+  ``time.sleep`` there would count the frames of the page load into the interval).
 
     python bench/bench_dashboard.py [--seconds 15] [--viewers 30]
 """
@@ -44,7 +55,7 @@ from websockets.sync.client import ClientConnection, connect
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root: tests/ and web/
 
 from tests.server.serverproc import ServerProcess, free_port
-from web.browser import chromium
+from web.browser import chromium, wait_until_drawing
 
 _OBSERVER = """
 () => {
@@ -58,6 +69,8 @@ _OBSERVER = """
 }
 """
 
+
+WARM_FPS = 20.0  # a page drawing this many frames per second keeps up with the 30 Hz dashboard
 
 _STATUS_T = re.compile(rb"t = (\d+\.\d\d) s")
 
@@ -116,7 +129,9 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-ROWS = (("none", 0), ("browser", 1), ("viewers", 30))  # (kind, count)
+# (kind, count); one websocket viewer is the pipeline loop -> dashboard -> socket without a page
+# to render it (the browser row adds the measuring browser's own drawing, see the docstring)
+ROWS = (("none", 0), ("browser", 1), ("viewers", 1), ("viewers", 30))
 
 
 def _wait(cond: Any, timeout: float, what: str) -> None:
@@ -134,6 +149,7 @@ def _measure(server: ServerProcess, dash: str, kind: str, n: int, seconds: float
         return r.json()
 
     pages: list[Any] = []
+    warm_s: list[float] = []
     viewers: list[WireViewer] = []
     frames = [0] * n
     nbytes = [0] * n
@@ -148,6 +164,7 @@ def _measure(server: ServerProcess, dash: str, kind: str, n: int, seconds: float
         page.goto(dash)
         page.wait_for_function("() => /t = \\d/.test(document.body.innerText)", timeout=240_000)
         page.evaluate(_OBSERVER)
+        warm_s.append(wait_until_drawing(page, fps=WARM_FPS))
         pages.append(page)
     if kind == "viewers":
         viewers = [WireViewer(dash) for _ in range(n)]
@@ -155,9 +172,18 @@ def _measure(server: ServerProcess, dash: str, kind: str, n: int, seconds: float
     if http("/api/state")["phase"] != "idle":
         http("/api/run/reset", {})
     raf0 = [p.evaluate("window.__raf") for p in pages]  # before the clock starts: a starved page answers late
-    http("/api/run/start", {"scenario": "payload-change", "mode": "realtime", "duration_s": seconds + 30})
+    # 40 moves instead of the scenario's 4 (over by 6 s): the arm moves all through the measured interval
+    http("/api/run/start", {"scenario": "payload-change", "mode": "realtime", "duration_s": seconds + 30,
+                            "params": {"trajectory": {"moves": 40}}})
     _wait(lambda: http("/api/state")["phase"] == "running", 10, "run did not start")
-    time.sleep(1.0)  # past the first plot pushes of a new run
+
+    def pause(seconds: float) -> None:  # a page's frames reach Python only inside a Playwright call
+        if pages:
+            pages[0].wait_for_timeout(1000 * seconds)
+        else:
+            time.sleep(seconds)
+
+    pause(1.0)  # past the first plot pushes of a new run
     for v in viewers:
         v.obs.clear()
     f0, b0 = list(frames), list(nbytes)
@@ -169,7 +195,7 @@ def _measure(server: ServerProcess, dash: str, kind: str, n: int, seconds: float
         after = time.time()
         if s["phase"] == "running":
             offsets.append(after - s["t"])  # sample t was taken no later than `after`: t0 <= after - t
-        time.sleep(0.1)
+        pause(0.1)
     state = http("/api/state")
     elapsed = time.time() - t_wall0
     cpu = ((cpu_s(server.pid) - cpu0[0]) / elapsed, (cpu_s(server.loop_pid) - cpu0[1]) / elapsed)
@@ -201,6 +227,7 @@ def _measure(server: ServerProcess, dash: str, kind: str, n: int, seconds: float
         "kB_s": statistics.mean(bps) / 1e3 if bps else None,
         "kB_s_max": max(bps) / 1e3 if bps else None,
         "raf_fps": statistics.mean(raf) if raf else None,
+        "warm_s": max(warm_s) if warm_s else None,
         "lat_p50_ms": 1e3 * lat[len(lat) // 2] if lat else None,
         "lat_p95_ms": 1e3 * lat[int(0.95 * (len(lat) - 1))] if lat else None,
         "server_cpu": 100 * cpu[0], "loop_cpu": 100 * cpu[1],
@@ -219,7 +246,7 @@ def main() -> None:
         rows = []
         with chromium(width=1280, height=800) as pw:
             for kind, n in ROWS:
-                n = args.viewers if kind == "viewers" else n
+                n = args.viewers if kind == "viewers" and n > 1 else n
                 rows.append(_measure(server, server.browser_url(dport), kind, n, args.seconds, pw))
                 print(f"  {kind} x{n} done", file=sys.stderr)
     finally:
@@ -228,10 +255,11 @@ def main() -> None:
     print(f"realtime payload-change run, Ts = 2 ms, {args.seconds:g} s per row, load avg {os.getloadavg()[0]:.2f} "
           f"on {os.cpu_count()} cores")
     print()
-    print("| viewers | kB/s per viewer (max) | ws frames/s | animation frames/s | latency p50 [ms] | p95 [ms] "
+    print("| viewers | kB/s per viewer (max) | ws frames/s | animation frames/s | page warm-up [s] "
+          "| latency p50 [ms] | p95 [ms] "
           "| server CPU [%] | loop CPU [%] | loop p50 [us] | p99 [us] | p99.9 [us] | max [us] | missed "
           "| p99 vs none |")  # fmt: skip
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         t = r["timing"]
 
@@ -241,6 +269,7 @@ def main() -> None:
         ratio = t["p99_us"] / base["p99_us"] if base["p99_us"] else float("nan")
         label = "none (idle floor)" if r["kind"] == "none" else f"{r['n']} {r['kind'].rstrip('s')}{'s' * (r['n'] > 1)}"
         print(f"| {label} | {f(r['kB_s'])} ({f(r['kB_s_max'])}) | {f(r['ws_fps'])} | {f(r['raf_fps'])} "
+              f"| {f(r['warm_s'])} "
               f"| {f(r['lat_p50_ms'])} | {f(r['lat_p95_ms'])} | {r['server_cpu']:.0f} | {r['loop_cpu']:.0f} "
               f"| {t['p50_us']:.0f} | {t['p99_us']:.0f} | {t['p999_us']:.0f} | {t['max_us']:.0f} | {t['missed']} "
               f"| {ratio:.2f}x |")  # fmt: skip

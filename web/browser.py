@@ -100,6 +100,25 @@ def wait_for(predicate: Callable[[], object], *, timeout_s: float, what: str, po
             raise TimeoutError(f"timed out after {timeout_s:.0f} s waiting for {what}")
         time.sleep(poll_s)
 
+def wait_until_drawing(page: Any, *, fps: float = 20.0, timeout_s: float = 240.0) -> float:
+    """Wait until ``page`` draws ``fps`` animation frames per second over 2 s; the wait in s.
+
+    A fresh page in this headless Chromium (SwiftShader: WebGL without a GPU) first renders at
+    1-2 frames per second for 5-30 s while it compiles three.js's shaders, and every message
+    queues behind those frames: a measurement or a picture taken meanwhile shows a page that is
+    behind the run, not the dashboard (bench/bench_dashboard.py measures the wait)."""
+    page.evaluate("() => { if (window.__flexarmRaf !== undefined) return; window.__flexarmRaf = 0;"
+                  " const tick = () => { window.__flexarmRaf += 1; requestAnimationFrame(tick); };"
+                  " requestAnimationFrame(tick); }")
+    start = time.monotonic()
+    while time.monotonic() - start < timeout_s:
+        n0 = page.evaluate("window.__flexarmRaf")
+        page.wait_for_timeout(2000)
+        if (page.evaluate("window.__flexarmRaf") - n0) / 2.0 >= fps:
+            return time.monotonic() - start
+    raise TimeoutError(f"the page did not draw {fps:g} frames/s within {timeout_s:g} s")
+
+
 #: Counts, per animation frame, how often the first uPlot's data array was replaced.
 COUNT_PLOT_UPDATES_JS = """(seconds) => new Promise((resolve) => {
   const plots = Object.values(window.__viserTestpoints.uplots);

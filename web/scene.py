@@ -139,6 +139,8 @@ class RigScene:
         scene = target.scene
         self._target = target
         scene.set_up_direction("+z")
+        scene.configure_environment_map(None)
+        scene.configure_default_lights(True, cast_shadow=False)
         if isinstance(target, viser.ViserServer):
             set_initial_camera(target)
         scene.add_grid("/rig/table", width=1.6, height=1.6, cell_size=0.1, position=(0.0, 0.0, -0.03))

@@ -26,6 +26,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from flexarm_core import Config, RunResult
+from flexarm_core.events import EVENT_TYPES
 from flexarm_core.record import COLUMNS
 from server.jsonsafe import json_safe
 from server.records.export_source import (
@@ -81,9 +82,7 @@ _EVENTS_SCHEMA: dict[str, Any] = {
     "description": "Something that happened in the run at time t; fields depend on type (docs/records.md).",
     "properties": {
         "t": {"type": "number", "description": "run time [s]"},
-        "type": {"type": "string", "enum": ["identification_start", "identification_failed", "omega0_update",
-                                            "residual_mismatch", "payload_change", "emergency_stop",
-                                            "param_change", "run_end"]},
+        "type": {"type": "string", "enum": list(EVENT_TYPES)},
         "reason": {"type": ["string", "null"]},
         "omega0": {"type": "number", "description": "new omega0 in use [rad/s] (omega0_update)"},
         "ratio": {"type": "number", "description": "residual ratio that triggered (residual_mismatch) [1]"},
@@ -91,6 +90,13 @@ _EVENTS_SCHEMA: dict[str, Any] = {
         "changes": {"type": "object", "description": "dotted parameter keys and new values (param_change)"},
         "controller": {"type": "object", "description": "outer and inner transfer functions {num, den} "
                                                         "after the retune, descending powers of s"},
+        "trigger": {"type": "string", "description": "what the divergence detector saw (loss_of_control)"},
+        "response": {"type": "string", "description": "what the loop did about it (loss_of_control)"},
+        "tip_error_rms": {"type": "number", "description": "over the detector's window [rad] (loss_of_control)"},
+        "saturated_fraction": {"type": "number", "description": "over the detector's window [1] (loss_of_control)"},
+        "noise_std": {"type": "number", "description": "noise measured at rest [N m] (probe_sized)"},
+        "amplitude": {"type": "number", "description": "the probe's amplitude [rad] (probe_sized)"},
+        "samples": {"type": "integer", "description": "samples the noise was measured over (probe_sized)"},
         "status": {"type": "string", "description": "how the run ended (run_end)"},
         "fault_reason": {"type": ["string", "null"]},
     },

@@ -38,3 +38,23 @@ def test_ghost_follows_the_reference(scene: RigScene) -> None:
     scene.update(0.0, 0.0, 0.5, exaggeration=1.0)
     x, y, _ = scene.ghost.position
     assert math.atan2(y, x) == pytest.approx(0.5)
+
+
+def test_the_rig_scene_asks_for_no_environment_map_and_no_shadows() -> None:
+    """A browser without a GPU (SwiftShader) spent its first ~30 s compiling viser's default
+    environment map (a gain-map HDRI filtered to a PMREM cube) and drew a running dashboard at
+    2-3 frames/s with it and the default lights' shadow pass; without both, ~5 s and 5-8 frames/s
+    (bench/bench_dashboard.py "page warm-up"). The scene's own lights stay on."""
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        sent: list[object] = []
+        interface = server.scene._websock_interface
+        queue = interface.queue_message
+        interface.queue_message = lambda message: (sent.append(message), queue(message))[1]  # type: ignore[method-assign]
+        RigScene(server)
+        by_type = {type(m).__name__: m for m in sent}
+        assert by_type["EnvironmentMapMessage"].hdri_data is None  # type: ignore[attr-defined]
+        lights = by_type["EnableLightsMessage"]
+        assert lights.enabled and not lights.cast_shadow  # type: ignore[attr-defined]
+    finally:
+        server.stop()
