@@ -8,8 +8,8 @@ Starts the server on free loopback ports, runs the payload-change scenario in re
 time (omega0 identified at ~0.2 s, the tip mass doubled at 2.2 s and re-identified by
 ~2.6 s, the third move from 3.0 to 4.0 s) and takes the picture once the browser
 shows t >= 3.1 s, with the arm on its way back. ``--sequence DIR`` also writes an image
-sequence of a run whose payload changes at 10 s (``DIR/01-t1.84s.png`` ..., asked for at 0.1,
-5, 10 and 15 s: after the first identification, before and after the change) and
+sequence of a run whose payload changes at 12 s (``DIR/01-t1.34s.png`` ..., asked for at 0.1,
+4, 12.5 and 17 s: after the first identification, before and after the change) and
 ``DIR/README.md`` captioning each frame with what the page's status line said around it.
 """
 
@@ -85,8 +85,8 @@ def main() -> int:
 #: software-rendering browser draws a running dashboard at ~5 frames/s and a picture takes it
 #: seconds, so a frame shows a later time than asked: each caption is what the page's own status
 #: line said just before and just after it.
-PAYLOAD_CHANGE_S = 10.0
-SEQUENCE_AT = (0.1, 5.0, PAYLOAD_CHANGE_S, PAYLOAD_CHANGE_S + 5.0)
+PAYLOAD_CHANGE_S = 12.0
+SEQUENCE_AT = (0.1, 4.0, PAYLOAD_CHANGE_S + 0.5, PAYLOAD_CHANGE_S + 5.0)
 T_SHOWN_JS = "() => { const m = document.body.innerText.match(/t = (\\d+\\.\\d\\d) s/); return m ? +m[1] : null; }"
 STATUS_JS = """() => {
   const text = document.body.innerText;

@@ -148,13 +148,17 @@ def assign_plot_data(handle: viser.GuiUplotHandle, data: tuple[Any, ...]) -> Non
 def with_gaps(values: FloatArray) -> npt.NDArray[np.float32] | list[float | None]:
     """``values`` for uPlot, as few bytes as it takes: a float32 array when all finite and
     varying (sent raw: float32 resolves 0.25 ms at t = 1 h, far below a pixel), else a list
-    with ``None`` (a gap) for each NaN/inf, which viser's zstd packs to a few bytes when it
-    is mostly gaps or repeats (a limit line, omega0 held between updates). (A NaN in a typed
-    array is not a gap for uPlot: it bridges over it.)"""
+    with ``None`` (a gap) for each NaN/inf up to the last finite value, which viser's zstd packs
+    to a few bytes when it is mostly gaps or repeats (a limit line, omega0 held between updates).
+    (A NaN in a typed array is not a gap for uPlot: it bridges over it.)"""
     finite = np.isfinite(values)
     if finite.all() and (len(values) < 16 or np.count_nonzero(np.diff(values)) > len(values) // 16):
         return values.astype(np.float32)
-    return [float(v) if ok else None for v, ok in zip(values.tolist(), finite.tolist(), strict=True)]
+    # trailing gaps are left off: uPlot reads past the end of a series as undefined, a gap like
+    # null, and viser walks a list element by element once per browser (a hidden or absent
+    # series was 960 Nones per push per viewer: a third of the server's time with 30 viewers)
+    end = int(np.flatnonzero(finite)[-1]) + 1 if finite.any() else 0
+    return [float(v) if ok else None for v, ok in zip(values[:end].tolist(), finite[:end].tolist(), strict=True)]
 
 
 def _series(label: str, stroke: str, *, width: float = 1.5, dash: tuple[float, ...] = ()) -> uplot.Series:

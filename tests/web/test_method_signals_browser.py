@@ -98,6 +98,7 @@ def test_the_picker_draws_the_methods_signals_and_disabled_sliders_keep_their_ha
         for key, label in labels.items():
             drawn = view.plots.columns[key]
             x, values = picked[label]["data"][:2]
+            values = values + [None] * (len(x) - len(values))  # uPlot reads past a series' end as a gap
             assert values == _as_sent(drawn), key  # what the plots drew, as they send it
             assert x == np.asarray(view.plots.columns["t"], dtype=np.float32).tolist(), key
             finite = np.isfinite(drawn)

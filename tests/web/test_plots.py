@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import viser
 
-from web.plots import PLOT_WIDTH_PX, Plots, TelemetryBuffer, omega0_axis_max, with_markers
+from web.plots import PLOT_WIDTH_PX, Plots, TelemetryBuffer, omega0_axis_max, with_gaps, with_markers
 from web.source import TELEMETRY_COLUMNS
 
 from .test_panel import snapshot
@@ -90,8 +92,10 @@ def server() -> viser.ViserServer:
     srv.stop()
 
 
-def _values(series: object) -> list[float | None]:
-    return [None if v is None else float(v) for v in series]  # type: ignore[attr-defined]
+def _values(series: object, n: int | None = None) -> list[float | None]:
+    """A series as uPlot reads it over ``n`` x values: past its end, a gap (undefined, like null)."""
+    values = [None if v is None else float(v) for v in series]  # type: ignore[attr-defined]
+    return values + [None] * ((n if n is not None else len(values)) - len(values))
 
 
 def test_missing_values_are_gaps_never_zero_or_nan(server: viser.ViserServer) -> None:
@@ -105,11 +109,12 @@ def test_missing_values_are_gaps_never_zero_or_nan(server: viser.ViserServer) ->
     buf.columns["omega0_estimate"][not_ready] = np.nan
     plots.update(snapshot(omega0_true=None), buf.window(10.0), None)
     for handle in (plots.omega0, plots.tip, plots.voltage):
-        lengths = {len(a) for a in handle.data}
-        assert len(lengths) == 1
+        # no series runs past x; one that stops short is a gap from there (with_gaps leaves trailing gaps off)
+        assert all(len(a) <= len(handle.data[0]) for a in handle.data)
         for series in handle.data:
             assert all(v is None or np.isfinite(v) for v in _values(series))
-    x, estimate, _used, true, _initial, marker = (_values(a) for a in plots.omega0.data)
+    n = len(plots.omega0.data[0])
+    x, estimate, _used, true, _initial, marker = (_values(a, n) for a in plots.omega0.data)
     assert all(e is None for xi, e in zip(x, estimate, strict=True) if xi is not None and xi < 0.1 - 1e-9)
     assert all(e is not None and e > 0 for xi, e in zip(x, estimate, strict=True) if xi is not None and xi > 0.1)
     assert all(v is None for v in true)
@@ -128,3 +133,15 @@ def test_a_run_that_does_not_adapt_has_no_update_marker(server: viser.ViserServe
            "adapt": False, "omega0_initial": 9.0}
     plots.update(snapshot(run=run), buf.window(10.0), None)
     assert all(v is None for v in _values(plots.omega0.data[5]))
+
+
+def test_trailing_gaps_are_left_off_and_the_rest_is_unchanged() -> None:
+    """A list series stops at its last finite value (uPlot reads past the end as a gap), so
+    viser does not walk hundreds of Nones per browser per push; gaps before it stay."""
+    nan = math.nan
+    assert with_gaps(np.array([nan, 1.0, nan, 2.0, nan, nan])) == [None, 1.0, None, 2.0]
+    assert with_gaps(np.full(960, nan)) == []  # a hidden or absent series: nothing to walk
+    assert with_gaps(np.full(960, 10.0)) == [10.0] * 960  # a held value stays a list (zstd packs it)
+    varying = np.linspace(0.0, 1.0, 32)
+    out = with_gaps(varying)
+    assert isinstance(out, np.ndarray) and out.dtype == np.float32  # all finite and varying: raw float32

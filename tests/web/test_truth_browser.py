@@ -79,8 +79,10 @@ SAMPLE_BEAM_AND_DISC_JS = """(frames) => new Promise((resolve) => {
 OMEGA0_DATA_JS = """() => {
   const plots = Object.values(window.__viserTestpoints.uplots).map(p => p.chart);
   const chart = plots.find(c => (c.series[1] || {}).label === 'estimate');
-  return chart.data.map(s => Array.from(s, v => (v === null || v === undefined) ? null
-                                                 : (Number.isNaN(v) ? 'NaN' : v)));
+  // each series as uPlot reads it over the x values: past a series' end, undefined (a gap)
+  const n = chart.data[0].length;
+  return chart.data.map(s => Array.from({length: n}, (_, i) => (s[i] === null || s[i] === undefined) ? null
+                                                 : (Number.isNaN(s[i]) ? 'NaN' : s[i])));
 }"""
 
 
@@ -179,10 +181,13 @@ def test_no_estimate_is_a_gap_in_the_browser() -> None:
                 source.send({"type": "start", "scenario": scenario, "params": {}, "mode": "realtime"})
                 wait_for(lambda: source.snapshot()["t"] >= 0.795, timeout_s=60, what=f"{scenario} at 0.8 s")
                 snap = source.snapshot()
+                # the run's own data, not the last run's (which also ends at 0.8 s): a run that never
+                # adapts keeps "used" on the initial guess, the paper-exp1 run before it had moved it
                 page.wait_for_function(
-                    "() => { const c = Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
-                    ".find(c => (c.series[1] || {}).label === 'estimate'); const x = c.data[0];"
-                    " return x.length > 10 && x[x.length - 1] > 0.79; }", timeout=TIMEOUT_MS)
+                    "(adapts) => { const c = Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
+                    ".find(c => (c.series[1] || {}).label === 'estimate'); const x = c.data[0], n = x.length;"
+                    " return n > 10 && x[n - 1] > 0.79 && (adapts || c.data[2][n - 1] === c.data[4][n - 1]); }",
+                    arg=marks, timeout=TIMEOUT_MS)
                 x, estimate, _used, _true, _initial, update = page.evaluate(OMEGA0_DATA_JS)
                 min_time = snap["params"]["estimator"]["min_time"]
                 assert "NaN" not in estimate and "NaN" not in update
