@@ -21,11 +21,12 @@ The named alternative is the same run with no viewer (ratio column).
 
 Two things of the measuring browser itself are kept out of the figures:
 
-- a fresh page renders its first ~30 s at 1-2 animation frames per second while Chromium's
-  software WebGL (SwiftShader: no GPU here) compiles three.js's shaders, then at ~50; every
-  message queues behind those frames, so the browser row waits until the page draws at least
-  :data:`WARM_FPS` frames per second and reports that wait as "warm-up" (a GPU browser has no
-  such wait);
+- a fresh page renders its first seconds at 1-2 animation frames per second while Chromium's
+  software WebGL (SwiftShader: no GPU here) compiles three.js's shaders (28 s with viser's
+  default environment map, 5 s without), then at ~50 when idle; every message queues behind
+  those frames, so the browser row waits until the page draws at least :data:`WARM_FPS` frames
+  per second and reports that wait as "warm-up" (a browser drawing on a GPU should wait far
+  less; not measured here);
 - Playwright hands a page's websocket frames to Python only while Python is inside a
   Playwright call, so the measured interval is spent in ``page.wait_for_timeout`` (a
   ``time.sleep`` there would count the frames of the page load into the interval).

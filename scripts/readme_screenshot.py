@@ -47,8 +47,8 @@ def main() -> int:
             wait_until_drawing(page)  # the picture shows the run, not a page still compiling shaders
             # payload-change with 40 moves: the picture (taken seconds after it is asked for, on a
             # software-rendering browser) catches the arm moving two times in three
-            # with --sequence the payload changes at 10 s instead of 2.2 s, so that the frames (seconds
-            # apart on this browser) fall before and after it
+            # with --sequence the payload changes at PAYLOAD_CHANGE_S instead of 2.2 s, so that the
+            # frames (seconds apart on this browser) fall before and after it
             params: dict[str, Any] = {"trajectory": {"moves": 40}}
             if args.sequence:
                 params["payload"] = {"change_time": PAYLOAD_CHANGE_S}

@@ -100,6 +100,7 @@ def wait_for(predicate: Callable[[], object], *, timeout_s: float, what: str, po
             raise TimeoutError(f"timed out after {timeout_s:.0f} s waiting for {what}")
         time.sleep(poll_s)
 
+
 def wait_until_drawing(page: Any, *, fps: float = 20.0, timeout_s: float = 240.0) -> float:
     """Wait until ``page`` draws ``fps`` animation frames per second over 2 s; the wait in s.
 

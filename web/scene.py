@@ -139,6 +139,9 @@ class RigScene:
         scene = target.scene
         self._target = target
         scene.set_up_direction("+z")
+        # no environment map and no shadow pass: a browser without a GPU (SwiftShader) spent its
+        # first 28 s filtering viser's default HDRI and compiling for it, and drew a running page
+        # at 2.5 frames/s with both (5 s and 5-8 frames/s without; bench/bench_dashboard.py)
         scene.configure_environment_map(None)
         scene.configure_default_lights(True, cast_shadow=False)
         if isinstance(target, viser.ViserServer):
