@@ -16,11 +16,12 @@ motion the closed loop makes at rest (its response to the noise through the tip
 estimate (30) and to the encoder's steps) hardly changes over one period. The
 plain std of the samples is not the noise: over 0.1 s of rest at 1e-5 N m it
 measured 1.1e-5 to 2.0e-5 N m from seed to seed (the loop's slow motion, a few
-independent values in the window).
+independent values in the window). The probe's excitation-to-noise ratio is
+then the same whatever the noise.
 
-so its excitation-to-noise ratio is the same whatever the noise. The sums are
-plain float arithmetic (no numpy reductions) so that the batch engine, which
-keeps them per member in arrays, gets the same amplitude bit for bit.
+:func:`noise_std` and :func:`sized_amplitude` take floats or per-run arrays alike,
+but only single runs use them: the batch engine refuses a sized probe
+(:func:`flexarm_core.batch.loop.check_batch`), its members share one reference.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ def sizes_to_noise(params: TrajectoryParams) -> bool:
 def noise_std(sum_d2: Any, differences: int) -> Any:
     """The noise std [N m] from the sum ``sum_d2`` [N^2 m^2] of ``differences`` squared successive differences.
 
-    Floats or (B,) arrays alike (the batch engine); an offset of the strain gauge cancels in the differences.
+    Floats or (B,) arrays alike; an offset of the strain gauge cancels in the differences.
     """
     return (sum_d2 / (2 * differences)) ** 0.5
 

@@ -5,12 +5,13 @@
 
 
 Starts the server on free loopback ports, runs the payload-change scenario in real
-time (omega0 identified at ~0.2 s, the tip mass doubled at 2.2 s and re-identified by
-~2.6 s, the third move from 3.0 to 4.0 s) and takes the picture once the browser
-shows t >= 3.1 s, with the arm on its way back. ``--sequence DIR`` also writes an image
-sequence of a run whose payload changes at 12 s (``DIR/01-t1.34s.png`` ..., asked for at 0.1,
-4, 12.5 and 17 s: after the first identification, before and after the change) and
-``DIR/README.md`` captioning each frame with what the page's status line said around it.
+time with 40 moves (omega0 identified at ~0.2 s, the tip mass doubled at 2.2 s and
+re-identified by ~2.6 s; at PAYLOAD_CHANGE_S with ``--sequence``) and takes the picture
+once the browser shows t >= ``--at`` (after the sequence's frames, with ``--sequence``).
+``--sequence DIR`` also writes an image sequence of a run whose payload changes at 12 s
+(``DIR/01-t1.34s.png`` ..., asked for at 0.1, 4, 12.5 and 17 s: after the first
+identification, before and after the change) and ``DIR/README.md`` captioning each frame
+with what the page's status line said around it.
 """
 
 from __future__ import annotations
