@@ -127,14 +127,36 @@ def test_overrun_storm_is_counted_skipped_and_survived(faulty: LiveServer) -> No
     assert faulty.client.get("/api/health").json()["loop_alive"]
 
 
+def host_tripped(lateness_us: np.ndarray) -> bool:
+    """Whether the run's own lateness, counted by the watchdog's rule, reaches the limit at its end.
+
+    Recomputed from the ring, independently of :class:`server.rt.watchdog.Watchdog`: each late
+    sample counts itself plus the whole periods it skipped; one on-time sample clears the count.
+    """
+    bad = 0
+    for late in lateness_us:
+        missed = int(late // (TS * 1e6))
+        bad = 0 if missed == 0 else bad + 1 + missed
+    return bad >= WATCHDOG_PERIODS
+
+
 def test_overrun_storm_on_the_wall_clock_trips_the_watchdog_per_its_rule(faulty: LiveServer) -> None:
     # one 3-period stall at sample 300 (3 bad periods < 10: survived), then consecutive stalls
     # from 600 (3 bad periods each: the 4th reaches the limit of 10)
     plan = FaultPlan(stall_at=(300, *range(600, 640)), stall_s=3 * TS, wall_clock=True)
-    run_id = start_with(faulty, plan)
-    record = faulty.wait_run_status(run_id, {"fault"})
-    assert "missed its deadline" in record["fault_reason"]
-    assert record["voltage_at_end"] == 0.0
+    # The rule holds for any lateness, the host's own too: a shared VM can stall the loop 20 ms
+    # (CI did, at sample 33), and the watchdog rightly trips there. A trip before sample 300
+    # (nothing injected yet) is repeated only if the ring's lateness shows the host's stall
+    # reaching the limit by the rule; a trip without one is a defect and fails at once.
+    for _attempt in range(3):
+        run_id = start_with(faulty, plan)
+        record = faulty.wait_run_status(run_id, {"fault"})
+        assert "missed its deadline" in record["fault_reason"]
+        assert record["voltage_at_end"] == 0.0
+        if record["samples"] >= 300:
+            break
+        lateness = ring_lateness_us(faulty)
+        assert host_tripped(lateness), (record["samples"], lateness.max())
     # tripped in the storm, not at the single stall: sample 604 by the rule; up to 10 more if
     # the shared machine adds its own late periods or the sleeps overshoot by more than a period
     assert 600 < record["samples"] <= 615, record["samples"]
