@@ -62,6 +62,23 @@ def beam_points(
     return np.column_stack((c * x_local - sn * y_local, sn * x_local + c * y_local))
 
 
+def chord_frame_points(
+    delta: float, *, length_m: float = LINK_LENGTH_M, n_points: int = 33
+) -> npt.NDArray[np.float64]:
+    """:func:`beam_points` of deflection ``delta = theta_t - theta_m`` (rad) in the *chord frame*:
+    x from the hub to the tip, shape ``(n_points, 2)`` in m.
+
+    The last point is ``(length_m, 0)`` for every ``delta`` (exactly: the tip lies at radius L in
+    :func:`beam_points`); the tangent at the hub points at ``-delta``. Turned by ``theta_t`` about
+    the hub, these are :func:`beam_points` ``(theta_t - delta, theta_t)``.
+    """
+    points = beam_points(0.0, delta, length_m=length_m, n_points=n_points)
+    c, sn = np.cos(delta), np.sin(delta)
+    chord = np.column_stack((c * points[:, 0] + sn * points[:, 1], -sn * points[:, 0] + c * points[:, 1]))
+    chord[-1] = (length_m, 0.0)  # the rotation's rounding (~1e-17 m) off, so the end is one constant
+    return chord
+
+
 def polyline_segments(points_xy: npt.NDArray[np.float64], *, z_m: float) -> npt.NDArray[np.float32]:
     """Consecutive points as line segments at height ``z_m``: shape ``(n - 1, 2, 3)`` float32,
     the layout of viser's ``add_line_segments``."""

@@ -3,7 +3,16 @@
 z is up; the beam turns in the plane z = 0 about the motor's vertical axis (Fig. 1, 3).
 Lengths are the rig's (Sec. IV-A): L = 0.5 m beam of 3 mm diameter, 90 mm tip disc.
 Only the beam, the hub angle and the two discs change per frame; :meth:`RigScene.update`
-sends them inside one ``atomic()`` block so a browser never sees a half-updated arm.
+sends them inside one ``atomic()`` block.
+
+That alone does not keep the beam on its disc. viser's client applies a node's pose (position,
+orientation) on its next animation frame but a line's points on React's next commit, which a
+busy page puts off for many frames (the README sequence showed the disc a whole move away from
+the beam's end: client/src/MessageHandler.tsx, ``SetPositionMessage`` vs
+``SceneNodeUpdateMessage``). So the beam and the disc hang from one frame, ``/rig/arm``, turned
+to the tip's angle by a pose: the beam is drawn in that chord frame, where its end is
+``(L, 0, 0)`` whatever the deflection, and the disc sits there for good. Whichever of its
+points a browser is still drawing, the beam ends on the disc.
 """
 
 from __future__ import annotations
@@ -16,7 +25,7 @@ import viser
 from web.beam import (
     LINK_LENGTH_M,
     TIP_DISC_DIAMETER_M,
-    beam_points,
+    chord_frame_points,
     drawn_angles,
     polyline_segments,
 )
@@ -163,8 +172,10 @@ class RigScene:
         scene.add_cylinder("/rig/hub/shaft", radius=HUB_RADIUS_M, height=0.03, color=(150, 156, 164))
         scene.add_box("/rig/hub/pointer", color=(230, 120, 30), dimensions=(0.03, 0.006, 0.031),
                       position=(0.012, 0.0, 0.0))
+        # the beam and the disc: children of one frame turned to the tip's angle (module docstring)
+        self.arm = scene.add_frame("/rig/arm", show_axes=False)
         self.beam = scene.add_line_segments(
-            "/rig/beam", self._segments(0.0, 0.0), _BEAM_COLOUR, thickness=BEAM_DIAMETER_M
+            "/rig/arm/beam", self._segments(0.0), _BEAM_COLOUR, thickness=BEAM_DIAMETER_M
         )
         radius = TIP_DISC_DIAMETER_M / 2.0
         # the reference ghost is wider and thinner than the disc, its top face inside the disc:
@@ -174,12 +185,12 @@ class RigScene:
             opacity=0.35, position=(length_m, 0.0, GHOST_Z_M), cast_shadow=False,
         )
         self.tip = scene.add_cylinder(
-            "/rig/tip", radius=radius, height=DISC_HEIGHT_M, color=(225, 95, 40), position=(length_m, 0.0, 0.0)
+            "/rig/arm/tip", radius=radius, height=DISC_HEIGHT_M, color=(225, 95, 40), position=(length_m, 0.0, 0.0)
         )
         self.updates_sent = 0
 
-    def _segments(self, theta_m: float, theta_tip: float) -> np.ndarray:
-        points = beam_points(theta_m, theta_tip, length_m=self.length_m, n_points=BEAM_SEGMENTS + 1)
+    def _segments(self, delta: float) -> np.ndarray:
+        points = chord_frame_points(delta, length_m=self.length_m, n_points=BEAM_SEGMENTS + 1)
         return polyline_segments(points, z_m=0.0)
 
     def update(self, theta_m: float, theta_t: float, theta_t_ref: float, *, exaggeration: float = 1.0) -> None:
@@ -188,7 +199,15 @@ class RigScene:
         L = self.length_m
         with self._target.atomic():
             self.hub.wxyz = yaw_wxyz(theta_m)
-            self.beam.points = self._segments(theta_m, tip_angle)
-            self.tip.position = (L * math.cos(tip_angle), L * math.sin(tip_angle), 0.0)
+            self.arm.wxyz = yaw_wxyz(tip_angle)
+            self.beam.points = self._segments(tip_angle - theta_m)
             self.ghost.position = (L * math.cos(ref_angle), L * math.sin(ref_angle), GHOST_Z_M)
         self.updates_sent += 1
+
+    def disc_centre(self) -> tuple[float, float, float]:
+        """Where the tip disc's centre was last sent, in the rig's frame (m): its fixed place in
+        ``/rig/arm`` turned by that frame's angle."""
+        w, _x, _y, z = self.arm.wxyz
+        angle = 2.0 * math.atan2(z, w)
+        x, y, height = self.tip.position
+        return (x * math.cos(angle) - y * math.sin(angle), x * math.sin(angle) + y * math.cos(angle), height)

@@ -14,6 +14,7 @@ from web.beam import (
     MAX_DRAWN_DEFLECTION_RAD,
     beam_points,
     cantilever_profile,
+    chord_frame_points,
     drawn_angles,
     polyline_segments,
 )
@@ -74,3 +75,15 @@ def test_segments_layout_for_viser() -> None:
     assert segs.shape == (4, 2, 3) and segs.dtype == np.float32
     np.testing.assert_array_equal(segs[1:, 0], segs[:-1, 1])  # consecutive: a connected polyline
     assert np.all(segs[..., 2] == np.float32(0.01))
+
+
+@given(theta_t=angles, delta=deflections)
+def test_chord_frame_ends_at_L_and_turns_into_the_beam(theta_t: float, delta: float) -> None:
+    """The scene hangs the disc at (L, 0) of the chord frame: the beam must end exactly there for
+    every deflection, and turned by theta_t be the beam from hub angle theta_t - delta."""
+    chord = chord_frame_points(delta, n_points=N)
+    assert tuple(chord[-1]) == (LINK_LENGTH_M, 0.0)  # exact: one constant, whatever update is drawn
+    c, s = math.cos(theta_t), math.sin(theta_t)
+    turned = np.column_stack((c * chord[:, 0] - s * chord[:, 1], s * chord[:, 0] + c * chord[:, 1]))
+    # a rotation and back in float64: ~1e-16 m per coordinate on a 0.5 m beam
+    np.testing.assert_allclose(turned, beam_points(theta_t - delta, theta_t, n_points=N), rtol=0, atol=1e-12)

@@ -71,7 +71,7 @@ def test_dashboard_in_two_browsers(dashboard: tuple[DashboardHandle, FakeSource]
         # The scene: the rig's objects exist on the server and the 3D canvas in the page.
         scene = handle.scene
         assert {scene.beam.name, scene.tip.name, scene.ghost.name, scene.hub.name} == {
-            "/rig/beam", "/rig/tip", "/rig/reference_tip", "/rig/hub"}
+            "/rig/arm/beam", "/rig/arm/tip", "/rig/reference_tip", "/rig/hub"}
         assert page.locator("canvas").count() >= 1
         assert page.locator(".uplot-container").count() >= 3  # Figs 4, 5/6, 7
         for label in BUTTONS:

@@ -113,7 +113,7 @@ def test_the_rig_the_status_and_the_estop_fit(dashboard: tuple[DashboardHandle, 
     with chromium(width=width, height=height) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         page.add_style_tag(content=HIDE_TOAST)
-        page.wait_for_function("() => !!window.__viserMutable.nodeRefFromName['/rig/tip']", timeout=TIMEOUT_MS)
+        page.wait_for_function("() => !!window.__viserMutable.nodeRefFromName['/rig/arm/tip']", timeout=TIMEOUT_MS)
         hidden = _rig_on_canvas(page)
         assert hidden == [], f"rig points not drawn on the canvas at {width}x{height}: {hidden}"
         for name in ("status", "e-stop"):

@@ -224,11 +224,11 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
         tip_angle, _ref = drawn_angles(row["theta_m"], row["theta_t_true"], row["theta_t_ref"],
                                        exaggeration=exaggeration)
         # what this browser's scene was sent (the truth test holds the rendered disc to it)
-        disc = handle._dashboard.view_of(client_id).scene.tip.position
+        disc = handle._dashboard.view_of(client_id).scene.disc_centre()
         expected = (LINK_LENGTH_M * math.cos(tip_angle), LINK_LENGTH_M * math.sin(tip_angle))
         assert math.dist(tuple(disc)[:2], expected) < DISC_TOL_M
         other_id = next(c for c in handle._dashboard._record_panels if c != client_id)
-        assert math.dist(tuple(handle._dashboard.view_of(other_id).scene.tip.position)[:2], expected) > 0.1
+        assert math.dist(tuple(handle._dashboard.view_of(other_id).scene.disc_centre())[:2], expected) > 0.1
 
         # the e-stop stays reachable and stops the live run while this browser replays
         assert source.snapshot()["phase"] == "running"

@@ -31,7 +31,7 @@ def test_ghost_and_disc_share_no_face_at_rest(scene: RigScene) -> None:
     assert min(abs(a - b) for a in (tip_low, tip_high) for b in (ghost_low, ghost_high)) > DISC_HEIGHT_M / 10
     assert tip_low < ghost_high < tip_high
     assert scene.ghost.radius > scene.tip.radius * 1.05  # side walls apart: the ring is visible
-    assert scene.ghost.position[:2] == pytest.approx(scene.tip.position[:2])
+    assert scene.ghost.position[:2] == pytest.approx(scene.disc_centre()[:2])
 
 
 def test_ghost_follows_the_reference(scene: RigScene) -> None:

@@ -48,14 +48,14 @@ SAMPLE_BEAM_AND_DISC_JS = """(frames) => new Promise((resolve) => {
     return null;
   }
   function beamEnd() {
-    const root = window.__viserMutable.nodeRefFromName['/rig/beam']; if (!root) return null;
+    const root = window.__viserMutable.nodeRefFromName['/rig/arm/beam']; if (!root) return null;
     const line = find(root, (o) => o.geometry && o.geometry.attributes && o.geometry.attributes.instanceEnd);
     if (!line) return null;
     const a = line.geometry.attributes.instanceEnd, n = a.count - 1;
     return world(line, [a.getX(n), a.getY(n), a.getZ(n)]);
   }
   function discCentre() {
-    const root = window.__viserMutable.nodeRefFromName['/rig/tip']; if (!root) return null;
+    const root = window.__viserMutable.nodeRefFromName['/rig/arm/tip']; if (!root) return null;
     const mesh = find(root, (o) => o.isMesh && o.geometry && o.geometry.attributes.position);
     if (!mesh) return null;
     mesh.geometry.computeBoundingBox();
@@ -144,7 +144,7 @@ def test_one_thread_calls_viser_and_the_beam_meets_the_disc(
     handle, source, log = logged
     with chromium(width=1000, height=700) as browsers:  # software WebGL: ~1 frame/s at 1600x900 here
         page = open_dashboard(browsers.new_context(), handle.port)
-        page.wait_for_function("() => !!window.__viserMutable.nodeRefFromName['/rig/tip']", timeout=TIMEOUT_MS)
+        page.wait_for_function("() => !!window.__viserMutable.nodeRefFromName['/rig/arm/tip']", timeout=TIMEOUT_MS)
         # back and forth for 30 s: the arm moves during the whole test
         source.send({"type": "start", "scenario": "paper-exp1", "mode": "realtime",
                      "params": {"run": {"duration": 30.0}, "trajectory": {"moves": 30, "dwell_time": 0.0}}})
