@@ -171,6 +171,10 @@ def _series(label: str, stroke: str, *, width: float = 1.5, dash: tuple[float, .
 _X: uplot.Series = {"label": "t (s)"}
 _OPTIONAL_STROKE = {"gamma": "#0c8599", "residual": "#9c36b5", "est_num": "#2b8a3e", "est_den": "#5f3dc4"}
 _AXES: tuple[uplot.Axis, ...] = ({"label": "t (s)"}, {"size": 52})
+#: the residual monitor's firing threshold on the residual-ratio plot: |ratio| beyond it (for the
+#: dwell, at the significance) starts a re-identification (flexarm_core.residual.dwell_count)
+_THRESHOLD_SERIES = (_series("+threshold", "#9c36b5", width=1, dash=(3, 3)),
+                     _series("−threshold", "#9c36b5", width=1, dash=(3, 3)))
 
 
 class Plots:
@@ -220,8 +224,10 @@ class Plots:
         self.optional: dict[str, viser.GuiUplotHandle] = {}
         for plot, key in OPTIONAL_PLOTS.items():
             name, unit = PLOT_UNITS[plot]
+            series = (_X, _series(SIGNAL_BY_KEY[key].label, _OPTIONAL_STROKE[plot], width=1.5),
+                      *(_THRESHOLD_SERIES if plot == "residual" else ()))
             self.optional[plot] = gui.add_uplot(
-                zeros(2), (_X, _series(SIGNAL_BY_KEY[key].label, _OPTIONAL_STROKE[plot], width=1.5)),
+                zeros(len(series)), series,
                 title=f"{name} ({unit})", scales=self._scales(plot), axes=_AXES, height=PLOT_HEIGHT_PX,
                 cursor=cursor, visible=False,
             )
@@ -329,9 +335,13 @@ class Plots:
             for k in ("theta_t_ref", "theta_t", "theta_t_fixed", "theta_m", "theta_m_ref")))
         self._assign("tip", self.tip, tip_data)
         self._assign("voltage", self.voltage, (x_t, with_gaps(data["u"]), with_gaps(limit), with_gaps(-limit)))
+        threshold = run.get("residual_threshold") if run is not None else None
+        # the shown run's threshold; none drawn for a run whose monitor did not judge
+        bound = np.full(len(t), np.nan if threshold is None else threshold)
         for plot, key in OPTIONAL_PLOTS.items():  # a hidden plot gets nothing
             if key in self.picked:
-                self._assign(plot, self.optional[plot], (x_t, with_gaps(columns[key])))
+                lines = (with_gaps(bound), with_gaps(-bound)) if plot == "residual" else ()
+                self._assign(plot, self.optional[plot], (x_t, with_gaps(columns[key]), *lines))
         self.updates_sent += 1
 
     def update_readout(self, snapshot: Snapshot) -> None:

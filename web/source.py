@@ -96,7 +96,9 @@ class Timing(TypedDict):
 class RunLabels(TypedDict):
     """What the run being shown was started with (its record, never a control's value):
     ``scenario`` (None if it was started from bare parameters), ``mode``, the estimator
-    ``method``, whether it adapts omega0 (``adapt``), and its initial guess ``omega0_initial`` rad/s."""
+    ``method``, whether it adapts omega0 (``adapt``), its initial guess ``omega0_initial`` rad/s,
+    and the residual monitor's ``residual_threshold`` (the |mismatch| past which it fires; None
+    when the run did not re-identify on its own, absent in labels from elsewhere)."""
 
     run_id: str
     scenario: str | None
@@ -104,6 +106,7 @@ class RunLabels(TypedDict):
     method: str
     adapt: bool
     omega0_initial: float
+    residual_threshold: NotRequired[float | None]
 
 
 class KnownRatio(TypedDict):
@@ -232,4 +235,13 @@ def run_labels(run_id: str, config: Any, *, scenario: str | None, mode: str) -> 
     """The :class:`RunLabels` of a run started with ``config`` (a flexarm_core.Config)."""
     return {"run_id": run_id, "scenario": scenario, "mode": "fast" if mode == "fast" else "realtime",
             "method": str(config.estimator.method), "adapt": bool(config.controller.adapt),
-            "omega0_initial": float(config.controller.omega0_initial)}
+            "omega0_initial": float(config.controller.omega0_initial),
+            "residual_threshold": monitor_threshold(bool(config.controller.adapt),
+                                                    bool(config.estimator.auto_reidentify),
+                                                    float(config.estimator.residual_threshold))}
+
+
+def monitor_threshold(adapt: bool, auto_reidentify: bool, threshold: float) -> float | None:
+    """The residual monitor's firing threshold of a run, or None: it judges only a run that adapts
+    and re-identifies automatically (flexarm_core.controller ``auto_reidentify``)."""
+    return threshold if adapt and auto_reidentify else None

@@ -35,7 +35,7 @@ from web.records import (
     final_omega0,
     stride_for,
 )
-from web.source import TELEMETRY_COLUMNS, FloatArray, Identification, RunLabels
+from web.source import TELEMETRY_COLUMNS, FloatArray, Identification, RunLabels, monitor_threshold
 
 _COL = {name: i for i, name in enumerate(COLUMNS)}
 CACHED_RECORDS = 4  # 4 x 24 000 rows x 8 columns x 8 B = 6 MB at most
@@ -203,11 +203,15 @@ class StoreRecordLibrary:
     @staticmethod
     def _labels(run_id: str, meta: dict[str, Any], params: dict[str, Any]) -> RunLabels:
         omega0_initial = _float_or_none(_nested(params, "controller", "omega0_initial"))
+        threshold = _float_or_none(_nested(params, "estimator", "residual_threshold"))
+        adapt = bool(_nested(params, "controller", "adapt"))
         return {"run_id": run_id, "scenario": meta.get("scenario"),
                 "mode": "fast" if meta.get("mode") == "fast" else "realtime",
                 "method": str(_nested(params, "estimator", "method") or "?"),
-                "adapt": bool(_nested(params, "controller", "adapt")),
-                "omega0_initial": omega0_initial if omega0_initial is not None else math.nan}
+                "adapt": adapt,
+                "omega0_initial": omega0_initial if omega0_initial is not None else math.nan,
+                "residual_threshold": None if threshold is None else monitor_threshold(
+                    adapt, bool(_nested(params, "estimator", "auto_reidentify")), threshold)}
 
 
 def _identifications(summary: dict[str, Any] | None) -> list[Identification]:

@@ -100,8 +100,10 @@ def test_load_is_decimated_to_max_rows_and_keeps_the_recorded_values(recorded: t
     np.testing.assert_array_equal(t, full["t"][expected])
     np.testing.assert_array_equal(run.columns["theta_t"], full["theta_t_true"][expected])  # simulation: the true tip
     np.testing.assert_array_equal(run.columns["u"], full["u"][expected])
+    rest_params = server.client.get(f"/api/runs/{ids[2]}").json()["params"]
     assert run.labels == {"run_id": ids[2], "scenario": "payload-change", "mode": "fast", "method": "svf-ls",
-                          "adapt": True, "omega0_initial": pytest.approx(full["omega0_used"][0])}
+                          "adapt": True, "omega0_initial": pytest.approx(full["omega0_used"][0]),
+                          "residual_threshold": rest_params["estimator"]["residual_threshold"]}
     rest = server.client.get(f"/api/runs/{ids[2]}").json()
     assert [i["t_update"] for i in run.identifications] == [i["t_update"] for i in rest["summary"]["identifications"]]
     everything = library.load(ids[2], max_rows=n + 10)

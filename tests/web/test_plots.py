@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import viser
 
+from flexarm_core.params import Config, apply_overrides
 from web.plots import PLOT_WIDTH_PX, Plots, TelemetryBuffer, omega0_axis_max, with_gaps, with_markers
-from web.source import TELEMETRY_COLUMNS
+from web.source import TELEMETRY_COLUMNS, run_labels
 
 from .test_panel import snapshot
 
@@ -145,3 +146,41 @@ def test_trailing_gaps_are_left_off_and_the_rest_is_unchanged() -> None:
     varying = np.linspace(0.0, 1.0, 32)
     out = with_gaps(varying)
     assert isinstance(out, np.ndarray) and out.dtype == np.float32  # all finite and varying: raw float32
+
+
+@pytest.mark.parametrize(("labels", "drawn"), [
+    ({"adapt": True, "residual_threshold": 0.2}, 0.2),
+    ({"adapt": False, "residual_threshold": None}, None),  # its monitor never judged: no line
+    ({"adapt": True}, None),  # labels from elsewhere, without a threshold: none made up
+], ids=["judged", "not-judged", "unknown"])
+def test_the_residual_plot_draws_the_shown_runs_threshold(
+    server: viser.ViserServer, labels: dict[str, object], drawn: float | None,
+) -> None:
+    """The residual ratio beside the ±threshold past which the shown run's monitor fires (its
+    labels, never the next run's parameters)."""
+    plots = Plots(server.gui)
+    plots.set_picked(frozenset({"residual_ratio"}))
+    buf = TelemetryBuffer()
+    buf.extend(499, chunk(0.0, 500))
+    run = {"run_id": "r1", "scenario": "paper-exp1", "mode": "realtime", "method": "algebraic",
+           "omega0_initial": 9.0, **labels}
+    plots.update(snapshot(run=run), buf.window(10.0), None)
+    handle = plots.optional["residual"]
+    assert [s["label"] for s in handle.series][2:] == ["+threshold", "−threshold"]
+    n = len(handle.data[0])
+    upper, lower = _values(handle.data[2], n), _values(handle.data[3], n)
+    if drawn is None:
+        assert all(v is None for v in upper + lower)
+    else:
+        assert upper == pytest.approx([drawn] * n) and lower == pytest.approx([-drawn] * n)
+    sent = buf.window(10.0)["residual_ratio"]
+    # the ratio itself: all finite here, so sent as float32 (6e-8 relative rounding)
+    np.testing.assert_allclose(_values(handle.data[1], n), sent, rtol=1e-7, atol=0)
+
+
+def test_run_labels_carry_the_monitors_threshold_only_where_it_judges() -> None:
+    judged = run_labels("r", Config(), scenario=None, mode="fast")
+    assert judged["residual_threshold"] == Config().estimator.residual_threshold
+    for overrides in ({"controller.adapt": False}, {"estimator.auto_reidentify": False}):
+        config = apply_overrides(Config(), overrides)
+        assert run_labels("r", config, scenario=None, mode="fast")["residual_threshold"] is None
