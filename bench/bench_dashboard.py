@@ -132,7 +132,8 @@ def cpu_s(pid: int) -> float:
 
 # (kind, count); one websocket viewer is the pipeline loop -> dashboard -> socket without a page
 # to render it (the browser row adds the measuring browser's own drawing, see the docstring)
-ROWS = (("none", 0), ("browser", 1), ("viewers", 1), ("viewers", 30))
+#: (kind, viewers); a browser's kind names its software WebGL (web.browser.RENDERER_ARGS)
+ROWS = (("none", 0), ("browser:swiftshader", 1), ("browser:llvmpipe", 1), ("viewers", 1), ("viewers", 30))
 
 
 def _wait(cond: Any, timeout: float, what: str) -> None:
@@ -154,8 +155,8 @@ def _measure(server: ServerProcess, dash: str, kind: str, n: int, seconds: float
     viewers: list[WireViewer] = []
     frames = [0] * n
     nbytes = [0] * n
-    for i in range(n if kind == "browser" else 0):
-        page = pw.new_context().new_page()
+    for i in range(n if kind.startswith("browser") else 0):
+        page = pw.new_context(renderer=kind.split(":")[1]).new_page()
 
         def on_frame(payload: Any, i: int = i) -> None:
             frames[i] += 1
@@ -268,7 +269,12 @@ def main() -> None:
             return "-" if v is None else format(v, fmt)
 
         ratio = t["p99_us"] / base["p99_us"] if base["p99_us"] else float("nan")
-        label = "none (idle floor)" if r["kind"] == "none" else f"{r['n']} {r['kind'].rstrip('s')}{'s' * (r['n'] > 1)}"
+        if r["kind"] == "none":
+            label = "none (idle floor)"
+        elif r["kind"].startswith("browser"):
+            label = f"1 browser ({r['kind'].split(':')[1]} WebGL)"
+        else:
+            label = f"{r['n']} {r['kind'].rstrip('s')}{'s' * (r['n'] > 1)}"
         print(f"| {label} | {f(r['kB_s'])} ({f(r['kB_s_max'])}) | {f(r['ws_fps'])} | {f(r['raf_fps'])} "
               f"| {f(r['warm_s'])} "
               f"| {f(r['lat_p50_ms'])} | {f(r['lat_p95_ms'])} | {r['server_cpu']:.0f} | {r['loop_cpu']:.0f} "

@@ -12,10 +12,9 @@ from contextlib import contextmanager
 from typing import Any
 
 CHROMIUM_PATH = os.environ.get("FLEXARM_CHROMIUM", "/usr/bin/chromium")
-CHROMIUM_ARGS = (
+_COMMON_ARGS = (
     "--headless",
     "--no-sandbox",
-    "--disable-gpu",
     "--disable-quic",
     "--no-first-run",
     "--disable-background-networking",
@@ -26,10 +25,15 @@ CHROMIUM_ARGS = (
     "--disable-backgrounding-occluded-windows",
     "--disable-renderer-backgrounding",
     "--disable-background-timer-throttling",
-    # WebGL without a GPU: software rasteriser, so the three.js canvas renders.
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
 )
+#: WebGL without a GPU, by software rasteriser (so the three.js canvas renders):
+#: ``swiftshader``, Chromium's own (the tests' default), or ``llvmpipe``, Mesa's (Debian's
+#: libgl1-mesa-dri, through ANGLE on EGL; bench/bench_dashboard.py measures both).
+RENDERER_ARGS: dict[str, tuple[str, ...]] = {
+    "swiftshader": ("--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"),
+    "llvmpipe": ("--use-gl=angle", "--use-angle=gl-egl", "--ignore-gpu-blocklist"),
+}
+CHROMIUM_ARGS = _COMMON_ARGS + RENDERER_ARGS["swiftshader"]
 
 
 def chromium_available() -> bool:
@@ -45,16 +49,21 @@ class Chromium:
     """Launches browsers from one Playwright instance; each :meth:`new_context` is a separate
     Chromium process with its own fresh profile (a "second browser", not a second tab)."""
 
-    def __init__(self, playwright: Any, *, width: int, height: int) -> None:
+    def __init__(self, playwright: Any, *, width: int, height: int, renderer: str = "swiftshader") -> None:
+        self._renderer = renderer
         self._playwright = playwright
         self._viewport = {"width": width, "height": height}
         self._opened: list[tuple[Any, str]] = []
 
-    def new_context(self) -> Any:
-        """A fresh persistent browser context; call ``.new_page()`` on it."""
+    def new_context(self, *, renderer: str | None = None) -> Any:
+        """A fresh persistent browser context; call ``.new_page()`` on it. ``renderer``
+        (:data:`RENDERER_ARGS`) overrides the launcher's for this browser."""
+        renderer = renderer or self._renderer
+        if renderer not in RENDERER_ARGS:
+            raise ValueError(f"renderer {renderer!r} is not one of {sorted(RENDERER_ARGS)}")
         profile = tempfile.mkdtemp(prefix="flexarm-chromium-")
         context = self._playwright.chromium.launch_persistent_context(
-            profile, executable_path=CHROMIUM_PATH, headless=True, args=list(CHROMIUM_ARGS),
+            profile, executable_path=CHROMIUM_PATH, headless=True, args=[*_COMMON_ARGS, *RENDERER_ARGS[renderer]],
             viewport=self._viewport,
         )
         self._opened.append((context, profile))
@@ -71,12 +80,13 @@ class Chromium:
 
 
 @contextmanager
-def chromium(*, width: int = 1600, height: int = 900) -> Iterator[Chromium]:
-    """Playwright with Debian's Chromium; browsers get a ``width`` x ``height`` px viewport."""
+def chromium(*, width: int = 1600, height: int = 900, renderer: str = "swiftshader") -> Iterator[Chromium]:
+    """Playwright with Debian's Chromium; browsers get a ``width`` x ``height`` px viewport and
+    WebGL from ``renderer`` (:data:`RENDERER_ARGS`)."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw:
-        launcher = Chromium(pw, width=width, height=height)
+        launcher = Chromium(pw, width=width, height=height, renderer=renderer)
         try:
             yield launcher
         finally:
