@@ -162,12 +162,12 @@ class ClientView:
         """Switch this browser's projector view (frame thread): wider plots, tall ω0 plot, large text."""
         if on == self.projector:
             return
-        self.projector = on
         if bool(self.projector_box.value) != on:
             assign_value(self.projector_box, on)
         self.panel.set_width(PROJECTOR_WIDTH_PX if on else PANEL_WIDTH_PX)
         self.plots.omega0.height = PROJECTOR_OMEGA0_HEIGHT_PX if on else PLOT_HEIGHT_PX
         self.projector_css.content = PROJECTOR_CSS if on else ""
+        self.projector = on  # last: a reader on another thread that sees the flag sees the view switched
 
     def frame_rig(self) -> None:
         """Re-frame the camera on the whole rig when the browser's canvas changed size (frame thread).
