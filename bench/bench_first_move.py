@@ -26,6 +26,9 @@ probe, early+probe
 early+fixed probe
     the early update with the fixed 0.02 rad probe without listening (:data:`FIXED_PROBE`, the
     scenario before the probe was sized to the noise; the move starts 1.5 s later).
+safe, safe+early
+    the defaults (and the early update) with ``controller.first_tuning=safe``: the first controller
+    tuned at the lowest omega0 whose loop is stable on the whole tip-mass range (14.1 rad/s).
 
 ``--loops early+probe,early+fixed probe`` runs only those loops (and the known one) and prints.
 ``--set KEY=VALUE`` (repeatable) overrides the probe loops' settings (an exploration: with ``--loops``),
@@ -74,7 +77,7 @@ NOISE = (1.0, 2.0)  # x the default torque noise
 WINDOW = 1.5  # s of the move judged
 ORACLE_TIMES = (0.02, 0.05, 0.08, 0.1, 0.14, 0.2)  # s after the move's start
 BEGIN, END = "<!-- bench_first_move:begin -->", "<!-- bench_first_move:end -->"
-LOOPS = ("paper", "defaults", "early", "probe", "early+probe", "early+fixed probe")
+LOOPS = ("paper", "defaults", "early", "probe", "early+probe", "early+fixed probe", "safe", "safe+early")
 #: the probe of scenario probe-first-move (trajectory.probe_*): 0.2 s listening, then out and back over 0.5 s
 #: by 3000 rad/(N m) x the measured noise std (at least 0.03 rad, at most 0.1), 1 s rest
 PROBE = {"trajectory.probe_amplitude": 0.03, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
@@ -84,6 +87,8 @@ PROBE = {"trajectory.probe_amplitude": 0.03, "trajectory.probe_time": 0.5, "traj
 FIXED_PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
                "run.duration": 3.5}  # fmt: skip
 NO_SHADOW = {"run.known_shadow_max": 0.0}  # this bench runs its own known loop
+#: the first controller tuned safe over the whole tip-mass range (flexarm_core/first_tuning.py)
+SAFE = {"controller.first_tuning": "safe"}
 
 
 def _cfg(base: Config, w: float, noise: float, extra: dict[str, object]) -> Config:
@@ -140,7 +145,9 @@ def one(args: tuple[Any, ...]) -> dict[str, Any]:
                               ("early", bases["defaults"], early),
                               ("probe", bases["defaults"], probe),
                               ("early+probe", bases["defaults"], {**early, **probe}),
-                              ("early+fixed probe", bases["defaults"], {**early, **FIXED_PROBE})):  # fmt: skip
+                              ("early+fixed probe", bases["defaults"], {**early, **FIXED_PROBE}),
+                              ("safe", bases["defaults"], SAFE),
+                              ("safe+early", bases["defaults"], {**SAFE, **early})):  # fmt: skip
         if name not in loops:
             continue
         s = _run(_cfg(base, w, noise, {**first, **extra}), seed)

@@ -27,6 +27,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread per worker on 2 shared cores
 
 import argparse
+import dataclasses
 import platform
 import sys
 import time
@@ -57,6 +58,8 @@ class Cell:
     method: str
     noise: float
     payload: bool
+    #: ``--set`` overrides on top of the cell's (dotted key, value) pairs: a named alternative to measure
+    extra: tuple[tuple[str, Any], ...] = ()
 
 
 def tip_masses(n: int) -> np.ndarray:
@@ -87,6 +90,7 @@ def config_of(cell: Cell, tip_mass: float) -> Config:
             "payload.change_time": CHANGE_TIME if cell.payload else None,
             "payload.new_tip_mass": new_mass(tip_mass),
             "run.known_shadow_max": 0.0,  # the known-omega0 replay adds a figure, not a behaviour: skip its cost
+            **dict(cell.extra),
         },
     )
 
@@ -178,6 +182,16 @@ def figures(
 def _task(args: tuple[Cell, int, int]) -> tuple[Cell, dict[str, Any]]:
     cell, i, n = args
     return cell, one_run(cell, i, n)
+
+
+def parse_sets(items: list[str]) -> dict[str, str]:
+    """``--set KEY=VALUE`` items as overrides, checked now (a bad key or value: its error here, not per run)."""
+    try:
+        sets = dict(item.split("=", 1) for item in items)
+        apply_overrides(Config(), sets)
+    except ValueError as exc:
+        raise SystemExit(f"--set: {exc}") from None
+    return sets
 
 
 def parse_cells(text: str) -> list[Cell]:
@@ -278,13 +292,16 @@ def main() -> None:
         help="single: simulate() per run in --workers processes (the table's default: independent of the batch"
         " engine); batch: flexarm_core.batch in this process, bit-identical, several times faster (to iterate)",
     )  # fmt: skip
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a parameter for every run on top of the cell's (e.g. controller.first_tuning=safe)")
     args = ap.parse_args()
     n = 16 if args.quick else args.runs
-    cells = [Cell(m, k, p) for m in METHODS for k in NOISE for p in (False, True)]
+    extra = tuple(parse_sets(args.set).items())
+    cells = [Cell(m, k, p, extra) for m in METHODS for k in NOISE for p in (False, True)]
     if args.cells:
         if args.out is not None:
             raise SystemExit("--cells measures part of the table: it cannot --out the section")
-        cells = parse_cells(args.cells)
+        cells = [dataclasses.replace(c, extra=extra) for c in parse_cells(args.cells)]
     tasks = [(cell, i, n) for cell in cells for i in range(n)]
     results: dict[Cell, list[dict[str, Any]]] = {cell: [] for cell in cells}
     t0 = time.perf_counter()
@@ -309,6 +326,7 @@ def main() -> None:
     cmd = "python bench/bench_trust.py" + (" --quick" if args.quick else f" --runs {n}")
     cmd += f" --cells {args.cells}" if args.cells else ""
     cmd += " --engine batch" if args.engine == "batch" else ""
+    cmd += "".join(f" --set {item}" for item in args.set)
     how = "the batch engine in one process" if args.engine == "batch" else f"{args.workers} worker processes"
     section = "\n".join([
         "## Trust: identification and retune over the whole payload range" + (f" ({args.label})" if args.label else ""),

@@ -24,6 +24,7 @@ from flexarm_core import retune as rt
 from flexarm_core.backend import Measurement
 from flexarm_core.discrete import design, outer_discrete, poles_report
 from flexarm_core.estimator import EstimatorStatus
+from flexarm_core.first_tuning import first_tuning
 from flexarm_core.gpi import (
     InnerDiscrete,
     InnerGPI,
@@ -113,7 +114,8 @@ class AdaptiveController:
         self.reference = RestToRest(config.trajectory)
         # the probe sized to the noise measured at rest before it (probe.py); None: a fixed probe or none
         self.probe_sizer = ProbeSizer(config.trajectory) if sizes_to_noise(config.trajectory) else None
-        self.omega0 = ctrl.omega0_initial
+        self.omega0 = first_tuning(config)  # the guess, or raised to a safe tuning (first_tuning.py)
+        self.omega0_first = self.omega0  # what the first controller was tuned with (the run summary)
         self.estimator = make_estimator(
             est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h,
             band=omega0_band(stiffness=plant.stiffness, length=plant.length, sample_time=h),

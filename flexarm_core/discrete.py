@@ -127,18 +127,26 @@ def outer_loop_matrix(ctl: OuterDiscrete, omega0: float, h: float) -> np.ndarray
     return M
 
 
+def arm_zoh(*, omega0: float, A: float, B: float, kc: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """ZOH model (phi (4, 4), gamma (4,)) of the 4-state arm (eqs 1-3, no friction), state
+    (theta_m, omega_m, theta_t, omega_t), input u [V]; ``kc = c/(n^2 J)``."""
+    w2 = omega0 * omega0
+    M = np.array([[0, 1, 0, 0, 0], [-kc, -B, kc, 0, A], [0, 0, 0, 1, 0], [w2, 0, -w2, 0, 0], [0, 0, 0, 0, 0.0]])
+    E = expm(M * h)
+    return E[:4, :4], E[:4, 4]
+
+
 def full_loop_matrix(
-    outer: OuterDiscrete, inner: InnerDiscrete, *, omega0: float, A: float, B: float, kc: float, h: float
+    outer: OuterDiscrete, inner: InnerDiscrete, *, omega0: float, A: float, B: float, kc: float, h: float,
+    arm: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Both loops around the 4-state arm (eqs 1-3, 19-21, no friction) with the compensation (18), (7, 7).
 
     State (theta_m, omega_m, theta_t, omega_t, x, w1, w2). With (18) the
-    coupling torque is cancelled at the sample instants; ``kc = c/(n^2 J)``.
+    coupling torque is cancelled at the sample instants; ``kc = c/(n^2 J)``. ``arm``: the
+    :func:`arm_zoh` of these arguments, if already computed (a scan over tunings reuses it).
     """
-    w2 = omega0 * omega0
-    M = np.array([[0, 1, 0, 0, 0], [-kc, -B, kc, 0, A], [0, 0, 0, 1, 0], [w2, 0, -w2, 0, 0], [0, 0, 0, 0, 0.0]])
-    E = expm(M * h)
-    phi, gam = E[:4, :4], E[:4, 4]
+    phi, gam = arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h) if arm is None else arm
     # e_o = -theta_t; theta_m_ref = d_o e_o + c_o x; e_i = theta_m_ref - theta_m
     e_o = np.array([0, 0, -1.0, 0, 0, 0, 0])
     e_i = outer.d * e_o + np.array([-1.0, 0, 0, 0, outer.c, 0, 0])

@@ -41,6 +41,7 @@ import math
 
 import numpy as np
 
+from flexarm_core.first_tuning import arm_range, safe_tuning
 from flexarm_core.params import PARAM_SPECS, Config, ParamError
 from flexarm_core.plant import SUBSTEPS
 
@@ -102,6 +103,13 @@ def check_feasible(config: Config) -> None:
     if problem is not None:
         key, message = problem
         raise ParamError(key, message)
+    if ctrl.first_tuning == "safe" and ctrl.adapt and safe_tuning(config) is None:
+        lo, hi = arm_range(config)
+        raise ParamError(
+            "controller.first_tuning",
+            f"safe: no omega0 in the arms' range [{lo:.4g}, {hi:.4g}] rad/s (from plant.tip_mass's range) tunes a"
+            f" loop ({_DESIGN}) that is stable on all of it; allowed: guess, or poles for which one does",
+        )
 
 
 def _check_probe(config: Config) -> None:

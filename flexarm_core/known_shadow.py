@@ -32,6 +32,7 @@ def known_config(config: Config) -> Config:
     return apply_overrides(config, {
         "controller.omega0_initial": config.plant.omega0,
         "controller.adapt": False,
+        "controller.first_tuning": "guess",  # tuned with the truth itself
         "estimator.auto_reidentify": False,
         "divergence.enabled": False,
         "payload.change_time": None,

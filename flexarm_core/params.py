@@ -223,6 +223,14 @@ class ControllerParams:
 
     omega0_initial: float = _p(9.0, "rad/s", 0.5, 200.0, "initial guess of omega0 (paper: 9 or 20 rad/s)")
     adapt: bool = _p(True, "", None, None, "update the controller with the identified omega0")
+    first_tuning: str = _p(
+        "guess", "", None, None,
+        "what the controller is tuned with before its first identification: the guess omega0_initial (the"
+        " paper's), or safe: the guess raised, where it is lower, to the lowest omega0 whose loop is stable on"
+        " every arm the tip-mass range allows (about 15 rad/s with the default poles; guess 9 diverges on arms"
+        " stiffer than about 40 rad/s). A run that does not adapt keeps its guess",
+        choices=("guess", "safe"),
+    )  # fmt: skip
     outer_pole: float = _p(10.0, "rad/s", 0.1, 200.0, "outer-loop closed-loop poles at -a (Sec. IV: 10)")
     inner_pole: float = _p(95.0, "rad/s", 1.0, 2000.0, "inner-loop closed-loop poles at -p (Sec. IV: 95)")
     anti_windup: bool = _p(True, "", None, None, "hold the inner integrator while the amplifier saturates")

@@ -198,6 +198,8 @@ def summarize(
         sim["known_omega0"] = known
     return {
         "omega0_initial": cfg.controller.omega0_initial,
+        # the guess, or the safe tuning it was raised to (controller.first_tuning)
+        "omega0_first_tuning": controller.omega0_first,
         "omega0_estimate": first["omega0_estimate"],
         "t_update": first["t_update"],
         "omega0_final": controller.omega0,

@@ -34,6 +34,7 @@ from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.batch.plant import BatchPlant
 from flexarm_core.batch.result import RUN_FIELDS, BatchResult
 from flexarm_core.discrete import inner_discrete, outer_discrete
+from flexarm_core.first_tuning import first_tuning
 from flexarm_core.gpi import OuterDiscrete
 from flexarm_core.params import Config
 from flexarm_core.record import COLUMNS
@@ -199,7 +200,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     n_over_c = plant.gear_ratio / plant.stiffness
     inv_k, inv_A, B_over_A = 1.0 / plant.torque_constant, 1.0 / plant.A, plant.B / plant.A
     reference = RestToRest(cfg.trajectory)
-    omega0 = np.array([c.controller.omega0_initial for c in configs])
+    omega0 = np.array([first_tuning(c) for c in configs])  # AdaptiveController's first tuning
     ident = BatchIdentification(configs, omega0=omega0)  # updates omega0 in place
     judge = ident.judge
     div = BatchDivergence(cfg.divergence, size=B, sample_time=h, omega0=omega0)  # RunSession._watch's

@@ -1,0 +1,132 @@
+"""The omega0 the controller is tuned with before its first identification.
+
+With ``controller.first_tuning = "guess"`` (the paper's) it is the guess
+``controller.omega0_initial``. A guess far below the truth makes the first loop unstable:
+with the default poles the loop tuned at 9 rad/s diverges on any link stiffer than about
+40 rad/s, a fifth of the tip-mass range (bench/RESULTS.md, "loss of control").
+
+``"safe"`` tunes the first controller at :func:`safe_tuning` when the guess lies below it:
+the lowest omega0 whose discrete loop (both GPI stages around the 4-state arm,
+:func:`flexarm_core.discrete.full_loop_matrix`) is stable for every omega0 the
+``plant.tip_mass`` range allows. A loop tuned higher than the link just moves the tip more
+gently (the outer loop's gain falls with omega0), so the guess is kept where it is already
+safe. A run that does not adapt keeps its guess either way: it asked for that controller.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+
+from flexarm_core.discrete import arm_zoh, design, full_loop_matrix
+from flexarm_core.params import Config, PlantParams
+from flexarm_core.supervisor import omega0_band, omega0_range
+
+#: omega0 of the arm checked, log-spaced over the tip-mass range's omega0 (ends included): the
+#: loop's spectral radius varies smoothly with it (tests/core/test_first_tuning.py checks 8x finer)
+PLANT_GRID = 48
+#: stable = every closed-loop pole decays at least this fast [1/s]: |z| < exp(-MIN_DECAY Ts). A loop
+#: tuned far above a soft link is stable but barely damped (tuned at 80 rad/s on a 2.5 rad/s link its
+#: slowest pole decays at 0.003/s), so the safe tuning is the lowest one, not merely any stable one
+MIN_DECAY = 0.05
+#: the scan up from the range's bottom steps by this factor, then bisects the last step
+SCAN_STEP = 1.05
+#: the bisection stops when the bracket is this narrow, relative (far below any identification's error)
+RELATIVE_RESOLUTION = 1e-3
+
+
+def spectral_radii(config: Config, tuning: float, omega0s: np.ndarray) -> np.ndarray:
+    """Largest |z| of the closed loop tuned at ``tuning`` [rad/s] around arms of ``omega0s`` [rad/s],
+    stopping at the first that is not stable (the rest are then NaN); inf where no design exists."""
+    plant, h = config.plant, config.run.sample_time
+    kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
+    arms = [_arm(float(w), plant.A, plant.B, kc, h) for w in omega0s]
+    limit = math.exp(-MIN_DECAY * h)
+    out = np.full(len(omega0s), np.nan)
+    try:
+        outer, inner = design(config, tuning)
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError):  # no such design: no stability to claim
+        out[:] = math.inf
+        return out
+    for k, w in enumerate(omega0s):
+        matrix = full_loop_matrix(outer, inner, omega0=float(w), A=plant.A, B=plant.B, kc=kc, h=h, arm=arms[k])
+        radius = float(np.abs(np.linalg.eigvals(matrix)).max())
+        out[k] = radius if math.isfinite(radius) else math.inf
+        if not out[k] < limit:
+            break
+    return out
+
+
+@functools.lru_cache(maxsize=4096)
+def _arm(omega0: float, A: float, B: float, kc: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    return arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h)  # the same grid for every tuning scanned
+
+
+def arm_range(config: Config) -> tuple[float, float]:
+    """The omega0 [rad/s] of the arms a run can meet: the tip-mass range's (eq 5), below the
+    plausible band's Nyquist cap (check_feasible refuses an arm beyond it)."""
+    lo, hi = omega0_range(stiffness=config.plant.stiffness, length=config.plant.length)
+    cap = omega0_band(stiffness=config.plant.stiffness, length=config.plant.length,
+                      sample_time=config.run.sample_time)[1]
+    return lo, min(hi, cap)
+
+
+def stable_over_range(config: Config, tuning: float, *, points: int = PLANT_GRID) -> bool:
+    """Whether the loop tuned at ``tuning`` has every pole decaying at :data:`MIN_DECAY` or faster on
+    every arm of :func:`arm_range`'s omega0 grid (checked stiffest first: a low tuning fails there)."""
+    lo, hi = arm_range(config)
+    radii = spectral_radii(config, tuning, np.geomspace(hi, lo, points))
+    return bool((radii < math.exp(-MIN_DECAY * config.run.sample_time)).all())
+
+
+def safe_tuning(config: Config) -> float | None:
+    """The lowest tuning [rad/s] in :func:`arm_range` that is stable on all of it, or None.
+
+    Scans up from the range's bottom by :data:`SCAN_STEP` to the first tuning stable on the whole
+    grid, then bisects the last step (the loop tuned lower diverged on the stiff arms). None if no
+    tuning in the range is.
+    """
+    return _safe_tuning(*_design_key(config))
+
+
+def first_tuning(config: Config) -> float:
+    """The omega0 [rad/s] the first controller of a run of ``config`` is tuned with (module docstring)."""
+    ctrl = config.controller
+    if ctrl.first_tuning == "guess" or not ctrl.adapt:
+        return float(ctrl.omega0_initial)
+    safe = safe_tuning(config)
+    if safe is None:  # check_feasible refuses this configuration before any run
+        raise ValueError("controller.first_tuning=safe: no tuning keeps the loop stable over the tip-mass range")
+    return max(float(ctrl.omega0_initial), safe)
+
+
+def _design_key(config: Config) -> tuple[object, ...]:
+    c = config.controller
+    return (config.plant, c.outer_pole, c.inner_pole, c.discretisation, config.run.sample_time)
+
+
+@functools.lru_cache(maxsize=64)
+def _safe_tuning(plant: PlantParams, outer_pole: float, inner_pole: float, discretisation: str,
+                 sample_time: float) -> float | None:
+    # a Config that carries exactly the loop matrix's inputs (the rest of a Config does not enter it)
+    base = Config()
+    config = dataclasses.replace(
+        base, plant=plant, run=dataclasses.replace(base.run, sample_time=sample_time),
+        controller=dataclasses.replace(base.controller, outer_pole=outer_pole, inner_pole=inner_pole,
+                                       discretisation=discretisation),
+    )
+    lo, hi = arm_range(config)
+    below, tuning = None, lo
+    while not stable_over_range(config, tuning):
+        if tuning >= hi:
+            return None
+        below, tuning = tuning, min(tuning * SCAN_STEP, hi)
+    if below is None:
+        return tuning
+    while tuning - below > RELATIVE_RESOLUTION * tuning:
+        mid = float(np.sqrt(below * tuning))
+        below, tuning = (below, mid) if stable_over_range(config, mid) else (mid, tuning)
+    return tuning
