@@ -70,6 +70,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import sections  # bench/, this script's directory
 
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config
+from flexarm_core.overrides import parse_sets
 from flexarm_core.params import tip_mass_from_omega0
 
 OMEGA0 = tuple(float(w) for w in np.round(np.linspace(8.0, 30.0, 12), 3))
@@ -380,7 +381,7 @@ def main() -> None:
         ap.error(f"--loops takes names from {', '.join(LOOPS)} and writes no file (the section needs every loop)")
     if (args.set or args.noise) and not args.loops:
         ap.error("--set and --noise explore: give --loops too (the section is written with the scenario's probe)")
-    sets = dict(kv.split("=", 1) for kv in args.set)
+    sets = parse_sets(args.set)
     apply_overrides(Config(), sets)  # a bad key or value: its ParamError now, not in a worker
     noises = tuple(float(x) for x in args.noise.split(",")) if args.noise else NOISE
     tasks = [(w, noise, s, loops, sets) for noise in noises for w in OMEGA0 for s in range(seeds)]

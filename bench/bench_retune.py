@@ -22,6 +22,7 @@ import argparse
 import numpy as np
 
 from flexarm_core import apply_overrides, scenario_config, simulate
+from flexarm_core.overrides import parse_sets
 
 
 def measure(scenario: str, overrides: dict[str, object], seeds: int, window: int) -> dict[str, float]:
@@ -59,7 +60,7 @@ def main() -> None:
     ap.add_argument("--window", type=int, default=50)
     ap.add_argument("--set", action="append", default=[], help="extra KEY=VALUE overrides")
     args = ap.parse_args()
-    extra = dict(kv.split("=", 1) for kv in args.set)
+    extra = parse_sets(args.set)
     modes = [("none", {}), ("reinit", {}), ("ramp 5", {"controller.ramp_periods": 5}),
              ("ramp 25", {"controller.ramp_periods": 25}), ("ramp 100", {"controller.ramp_periods": 100})]  # fmt: skip
     print(f"max over {args.seeds} seeds; window W = {args.window} periods after the update; extra {extra}")

@@ -44,6 +44,7 @@ import sections  # bench/, this script's directory
 
 from flexarm_core import PARAM_SPECS, Config, apply_overrides, omega0_from_tip_mass, scenario_config, simulate
 from flexarm_core.batch import run_batch
+from flexarm_core.overrides import parse_sets
 
 METHODS = ("algebraic", "svf-ls")
 NOISE = (1.0, 2.0, 5.0, 10.0)  # x the default torque noise (1e-5 N m)
@@ -184,10 +185,10 @@ def _task(args: tuple[Cell, int, int]) -> tuple[Cell, dict[str, Any]]:
     return cell, one_run(cell, i, n)
 
 
-def parse_sets(items: list[str]) -> dict[str, str]:
+def checked_sets(items: list[str]) -> dict[str, str]:
     """``--set KEY=VALUE`` items as overrides, checked now (a bad key or value: its error here, not per run)."""
     try:
-        sets = dict(item.split("=", 1) for item in items)
+        sets = parse_sets(items)
         apply_overrides(Config(), sets)
     except ValueError as exc:
         raise SystemExit(f"--set: {exc}") from None
@@ -296,7 +297,7 @@ def main() -> None:
                     help="a parameter for every run on top of the cell's (e.g. controller.first_tuning=safe)")
     args = ap.parse_args()
     n = 16 if args.quick else args.runs
-    extra = tuple(parse_sets(args.set).items())
+    extra = tuple(checked_sets(args.set).items())
     cells = [Cell(m, k, p, extra) for m in METHODS for k in NOISE for p in (False, True)]
     if args.cells:
         if args.out is not None:

@@ -32,12 +32,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def run(args: argparse.Namespace) -> int:
     from flexarm_core import Config, ParamError, apply_overrides, scenario_config
+    from flexarm_core.overrides import parse_sets
     from server.io.rig import RigEmulator
     from server.rt.pacer import request_realtime
 
     try:
         config = scenario_config(args.scenario) if args.scenario else Config()
-        pairs = dict(item.split("=", 1) for item in args.overrides)
+        pairs = parse_sets(args.overrides)
         config = apply_overrides(config, pairs)
     except (ParamError, KeyError, ValueError) as exc:
         print(f"flexarm rig: {exc}", file=sys.stderr)

@@ -9,16 +9,17 @@ from pathlib import Path
 from typing import Any
 
 from flexarm_core import PARAM_SPECS, SCENARIOS, ParamError, apply_overrides, scenario_config, simulate
+from flexarm_core.overrides import parse_set
 from flexarm_core.record import to_csv
 from server.jsonsafe import json_safe
 from server.textfiles import write_text_atomic
 
 
 def _key_value(text: str) -> tuple[str, str]:
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    return key.strip(), value.strip()
+    try:
+        return parse_set(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

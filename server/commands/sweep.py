@@ -19,6 +19,8 @@ from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
+from flexarm_core.overrides import parse_set
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
     parser = subparsers.add_parser(
@@ -179,10 +181,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _pair(item: str) -> tuple[str, str]:
-    if "=" not in item:
-        raise UsageError(f"--set: expected KEY=VALUE, got {item!r}")
-    key, value = item.split("=", 1)
-    return key, value
+    try:
+        return parse_set(item)
+    except ValueError as exc:
+        raise UsageError(f"--set: {exc}") from None
 
 
 def format_summary(groups: list[dict[str, Any]]) -> str:
