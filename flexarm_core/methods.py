@@ -10,7 +10,7 @@ ESTIMATORS: dict[str, type[Omega0Estimator]] = {
     "algebraic": AlgebraicEstimator,
     "svf-ls": SVFLeastSquaresEstimator,
 }
-assert set(ESTIMATORS) == set(PARAM_SPECS["estimator.method"].choices), "params.py and ESTIMATORS disagree"
+assert set(ESTIMATORS) == set(PARAM_SPECS["estimator.method"].choices), "param_groups.py and ESTIMATORS disagree"
 
 
 def make_estimator(

@@ -1,373 +1,57 @@
 """Every tunable of a run, with its unit and valid range, in one place.
 
 The CLI's ``--set KEY=VALUE``, the REST API's nested JSON and the dashboard's
-sliders all read :data:`PARAM_SPECS`, so a range is written once. Defaults are
-the paper's Table I and Sec. IV values where the paper gives one; the others
-are documented at the field.
+sliders all read :data:`PARAM_SPECS`, so a range is written once. The groups'
+fields are declared in :mod:`flexarm_core.param_groups` (defaults: the paper's
+Table I and Sec. IV where it gives one), what a parameter is in
+:mod:`flexarm_core.param_spec`; this module holds the whole :class:`Config` and
+how it changes.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
-ParamKind = Literal["float", "int", "bool", "choice"]
+from flexarm_core.param_groups import (
+    ControllerParams,
+    DivergenceParams,
+    EstimatorParams,
+    PayloadParams,
+    PlantParams,
+    RunParams,
+    SensorParams,
+    TrajectoryParams,
+    omega0_from_tip_mass,
+    tip_mass_from_omega0,
+)
+from flexarm_core.param_spec import ParamError, ParamKind, ParamSpec
 
-
-class ParamError(ValueError):
-    """A parameter key or value was rejected; ``key`` names it."""
-
-    def __init__(self, key: str, message: str) -> None:
-        super().__init__(f"{key}: {message}")
-        self.key = key
-        self.message = message
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """Unit, range and meaning of one dotted parameter key."""
-
-    key: str
-    kind: ParamKind
-    unit: str
-    low: float | None
-    high: float | None
-    doc: str
-    choices: tuple[str, ...] = ()
-    optional: bool = False  # accepts "none" (feature off)
-
-    def describe_range(self) -> str:
-        if self.kind == "bool":
-            return "true or false"
-        if self.kind == "choice":
-            return "one of " + ", ".join(self.choices)
-        text = f"[{self.low:g}, {self.high:g}] {self.unit}".rstrip()
-        return text + (" or none" if self.optional else "")
-
-    def parse(self, value: object) -> Any:
-        """Check ``value`` (a string from the CLI or a JSON value) and return it typed."""
-        if self.optional and (value is None or (isinstance(value, str) and value.lower() in {"none", "null", ""})):
-            return None
-        if self.kind == "bool":
-            if isinstance(value, bool):
-                return value
-            if isinstance(value, str) and value.lower() in {"true", "1", "yes", "on", "false", "0", "no", "off"}:
-                return value.lower() in {"true", "1", "yes", "on"}
-            raise ParamError(self.key, f"expected true or false, got {value!r}")
-        if self.kind == "choice":
-            if isinstance(value, str) and value in self.choices:
-                return value
-            raise ParamError(self.key, f"expected {self.describe_range()}, got {value!r}")
-        if isinstance(value, bool):
-            raise ParamError(self.key, f"expected a number in {self.describe_range()}, got {value!r}")
-        try:
-            number = float(value) if isinstance(value, (int, float, str)) else math.nan
-        except ValueError:
-            raise ParamError(self.key, f"expected a number in {self.describe_range()}, got {value!r}") from None
-        except OverflowError:  # an int beyond float range (JSON allows 10**400)
-            raise ParamError(self.key, f"too large: expected a number in {self.describe_range()}") from None
-        if not math.isfinite(number):
-            raise ParamError(self.key, f"must be a finite number in {self.describe_range()}, got {value!r}")
-        assert self.low is not None and self.high is not None
-        if not self.low <= number <= self.high:
-            raise ParamError(self.key, f"{number:g} is outside the allowed range {self.describe_range()}")
-        if self.kind == "int":
-            if number != int(number):
-                raise ParamError(self.key, f"expected a whole number in {self.describe_range()}, got {value!r}")
-            return int(number)
-        return number
-
-
-def _p(default: Any, unit: str, low: float | None, high: float | None, doc: str, **kw: Any) -> Any:
-    return field(default=default, metadata={"unit": unit, "low": low, "high": high, "doc": doc, **kw})
-
-
-@dataclass(frozen=True)
-class PlantParams:
-    """DC motor + gear + flexible link with tip mass (eqs 1-3, 19-21; Table I)."""
-
-    motor_inertia: float = _p(6.87e-5, "kg m^2", 1e-7, 1e-1, "motor rotor inertia J (Table I)")
-    viscous_friction: float = _p(1.041e-3, "N m s", 0.0, 1.0, "motor viscous friction v (Table I)")
-    torque_constant: float = _p(0.21, "N m/V", 1e-3, 10.0, "electromechanical constant k (Table I)")
-    gear_ratio: float = _p(50.0, "", 1.0, 1000.0, "reduction ratio n (Table I)")
-    coulomb_torque: float = _p(
-        5e-3,
-        "N m",
-        0.0,
-        1.0,
-        "Coulomb friction magnitude on the motor side; the paper calls it unknown, 5e-3 N m is our assumption",
-    )
-    stiffness: float = _p(1.6, "N m", 1e-2, 100.0, "link stiffness c (Sec. IV)")
-    length: float = _p(0.5, "m", 0.05, 5.0, "link length L (Sec. IV)")
-    tip_mass: float = _p(0.0277, "kg", 1e-3, 1.0, "tip mass m; 27.7 g gives omega0 = 15.2 rad/s")
-    voltage_limit: float = _p(10.0, "V", 0.1, 100.0, "amplifier saturation (Sec. IV: +-10 V)")
-
-    @property
-    def A(self) -> float:
-        """k/(n J) in rad/(V s^2), link side (eq 21)."""
-        return self.torque_constant / (self.gear_ratio * self.motor_inertia)
-
-    @property
-    def B(self) -> float:
-        """v/J in 1/s (eq 21)."""
-        return self.viscous_friction / self.motor_inertia
-
-    @property
-    def omega0(self) -> float:
-        """True natural frequency sqrt(c/(m L^2)) in rad/s (eq 5)."""
-        return omega0_from_tip_mass(self.tip_mass, stiffness=self.stiffness, length=self.length)
-
-
-def omega0_from_tip_mass(tip_mass: float, *, stiffness: float = 1.6, length: float = 0.5) -> float:
-    """omega0 = sqrt(c / (m L^2)) in rad/s for a tip mass in kg."""
-    return math.sqrt(stiffness / (tip_mass * length**2))
-
-
-def tip_mass_from_omega0(omega0: float, *, stiffness: float = 1.6, length: float = 0.5) -> float:
-    """Inverse of :func:`omega0_from_tip_mass`: m = c / (L^2 omega0^2) in kg."""
-    return stiffness / (length**2 * omega0**2)
-
-
-@dataclass(frozen=True)
-class SensorParams:
-    """Motor encoder and strain gauge (Sec. IV-A)."""
-
-    encoder_resolution: float = _p(7e-5, "rad", 0.0, 1e-2, "encoder step, link side; 0 = exact")
-    torque_noise_std: float = _p(
-        1e-5,
-        "N m",
-        0.0,
-        1e-2,
-        "std of additive Gaussian noise on the coupling torque; 1e-5 N m is about 1% of the peak"
-        " coupling torque of the default 1 rad move (about 1.2e-3 N m)",
-    )
-
-
-@dataclass(frozen=True)
-class EstimatorParams:
-    """omega0 estimator: the algebraic method (eqs 11, 15, 16) or the SVF least-squares baseline.
-
-    The freeze/settle/acceptance/residual rules are shared by both methods (:mod:`flexarm_core.supervisor`);
-    the plausible omega0 band is not a setting: it follows from the plant.tip_mass range.
-    """
-
-    method: str = _p(
-        "algebraic",
-        "",
-        None,
-        None,
-        "identification method: the paper's algebraic estimator, or least squares on state-variable-filtered"
-        " signals (the textbook baseline)",
-        choices=("algebraic", "svf-ls"),
-    )
-    delta: float = _p(0.5, "s", 0.01, 10.0, "freeze time Delta after a (re)start (paper: 0.5 s)")
-    filter_wn: float = _p(30.0, "rad/s", 1.0, 500.0, "cut-off of the invariant low-pass filter F(s) (eq 14)")
-    filter_zeta: float = _p(1.0, "", 0.1, 5.0, "damping of F(s)")
-    early_update: bool = _p(False, "", None, None, "update the controller as soon as the estimate has settled")
-    settle_window: float = _p(0.05, "s", 0.004, 1.0, "window over which the estimate must stay put to count as settled")
-    settle_tolerance: float = _p(0.002, "", 1e-5, 0.1, "relative spread allowed over the settle window")
-    min_time: float = _p(0.1, "s", 0.0, 5.0, "no estimate is reported before this time after a (re)start")
-    conditioning: float = _p(
-        0.1, "", 0.0, 1.0,
-        "a candidate counts as well conditioned while its denominator (algebraic: |F d_e|; svf-ls: the"
-        " information 1/P) is at least this fraction of its peak since the restart: away from the zero"
-        " crossings where the quotient spikes (METHOD-NOTES)",
-    )
-    min_excitation: float = _p(
-        2e-5, "N m", 0.0, 1.0,
-        "an identification whose coupling torque, low-passed by F(s), has a smaller RMS over the window is"
-        " refused (the arm did not move); 2e-5 N m is ~17x the filtered default noise (1.2e-6 N m RMS),"
-        " 1.7x at 10x noise, and below the smallest motion window measured (2.1e-5 N m: ringing after the"
-        " default move at omega0 = 80 rad/s); 0 = off",
-    )
-    fit_tolerance: float = _p(
-        0.02, "", 0.0, 1.0,
-        "an estimate is accepted only if its omega0^2 is within this fraction of the least-squares fit of the"
-        " link equation over the identification window (0.02: 1% in omega0; correct estimates measured"
-        " within 0.009 at the default noise, 0.016 at 5x; those more than 2% off at 0.03 or more)",
-    )
-    auto_reidentify: bool = _p(True, "", None, None, "restart identification when the model residual grows")
-    residual_threshold: float = _p(
-        0.2, "", 0.01, 10.0,
-        "relative mismatch |w_fit^2/omega0^2 - 1| of the running link-equation fit that says the model no"
-        " longer fits (0.2: omega0 about 10% off; a 27.7 -> 55 g payload change gives 0.5)",
-    )
-    residual_time: float = _p(0.04, "s", 0.002, 2.0, "minimum dwell: how long the mismatch must last to fire")
-    residual_window: float = _p(
-        0.05, "s", 0.005, 2.0, "time constant of the residual monitor's running fit (its energy window)"
-    )
-    residual_min_accel: float = _p(
-        2.0, "rad/s^2", 0.0, 1000.0,
-        "RMS over the window of the filtered tip acceleration that the link equation explains, below which"
-        " the monitor makes no judgement (the default 1 rad, 1 s move peaks at 9.4 rad/s^2; at rest: noise)",
-    )
-    residual_significance: float = _p(
-        5.0, "", 1.0, 100.0,
-        "the mismatch must also exceed this many standard errors of the running fit, the error estimated"
-        " from the fit's unexplained residual (the noise floor measured from the data)",
-    )
-    svf_lambda: float = _p(
-        30.0, "rad/s", 1.0, 500.0, "svf-ls only: pole of the state-variable filter 1/(s + lambda)^2 (double pole)"
-    )
-    forgetting: float = _p(
-        1.0, "", 0.9, 1.0, "svf-ls only: RLS forgetting factor per sample (1 = none; 0.999 forgets in ~2 s at 2 ms)"
-    )
-
-
-@dataclass(frozen=True)
-class ControllerParams:
-    """Two-stage GPI (eqs 28, 31-32, 35, 37-38) and its adaptation."""
-
-    omega0_initial: float = _p(9.0, "rad/s", 0.5, 200.0, "initial guess of omega0 (paper: 9 or 20 rad/s)")
-    adapt: bool = _p(True, "", None, None, "update the controller with the identified omega0")
-    first_tuning: str = _p(
-        "guess", "", None, None,
-        "what the controller is tuned with before its first identification: the guess omega0_initial (the"
-        " paper's), or safe: the guess raised, where it is lower, to the lowest omega0 whose loop is stable on"
-        " every arm the tip-mass range allows (about 15 rad/s with the default poles; guess 9 diverges on arms"
-        " stiffer than about 40 rad/s). A run that does not adapt keeps its guess",
-        choices=("guess", "safe"),
-    )  # fmt: skip
-    outer_pole: float = _p(10.0, "rad/s", 0.1, 200.0, "outer-loop closed-loop poles at -a (Sec. IV: 10)")
-    inner_pole: float = _p(95.0, "rad/s", 1.0, 2000.0, "inner-loop closed-loop poles at -p (Sec. IV: 95)")
-    anti_windup: bool = _p(True, "", None, None, "hold the inner integrator while the amplifier saturates")
-    discretisation: str = _p(
-        "emulation", "", None, None,
-        "how the continuous design becomes the discrete controller: ZOH emulation of (28), (35) (the paper's;"
-        " at p Ts = 0.19 it moves the inner poles from -95 to -28+-28j, -120+-185j) or direct discrete pole"
-        " placement of the same structure (poles at exp(-p Ts), exp(-a Ts) for the ZOH motor and link models)."
-        " Emulation is the default: before the first identification the guess is wrong, and emulation stays"
-        " stable with guess 9 up to a true omega0 of 37.5 rad/s against 32.9 for pole placement, and runs"
-        " configurations (c = 8 N m, guess 150 rad/s) whose pole-placement design is unstable; pole placement"
-        " tracks 3x better after the update (bench/bench_retune.py, docs/ARCHITECTURE.md)",
-        choices=("emulation", "pole-placement"),
-    )  # fmt: skip
-    retune: str = _p(
-        "reinit", "", None, None,
-        "bumpless transfer at an omega0 update or pole change: re-initialise the controller states so theta_m_ref"
-        " and the inner output stay continuous; ramp the coefficients over ramp_periods; or none (the paper's raw"
-        " swap, which steps theta_m_ref by ~0.014 rad in paper-exp1)",
-        choices=("reinit", "ramp", "none"),
-    )  # fmt: skip
-    ramp_periods: int = _p(25, "periods", 1, 1000, "length of the coefficient ramp when retune = ramp")
-
-
-@dataclass(frozen=True)
-class TrajectoryParams:
-    """Rest-to-rest tip reference (degree-9 polynomial, 4 continuous derivatives)."""
-
-    amplitude: float = _p(1.0, "rad", -3.2, 3.2, "tip travel of one move")
-    move_time: float = _p(1.0, "s", 0.05, 60.0, "duration of one move")
-    start_time: float = _p(0.0, "s", 0.0, 60.0, "time the first move starts")
-    moves: int = _p(1, "", 1, 1000, "number of moves; even moves go back to the start")
-    dwell_time: float = _p(0.5, "s", 0.0, 60.0, "rest between moves")
-    probe_amplitude: float = _p(
-        0.0, "rad", 0.0, 0.5,
-        "identification probe before the first move (issue 13): the tip reference goes out by this much and"
-        " back over trajectory.probe_time, then rests trajectory.probe_rest, and only then do the moves start,"
-        " so the first move runs with the identified omega0; 0 = no probe (the paper's). Use it with"
-        " estimator.early_update=true (scenario probe-first-move): without it the freeze at Delta = 0.5 s falls at"
-        " the probe's end and 173 of 240 identifications failed. 0.02 rad with 0.5 s + 1 s: first-move error"
-        " 2x (median) / 9x (p95) the known-omega0 loop's over 8-30 rad/s at the default noise, against 172x /"
-        " 408x with the early update alone (bench/bench_first_move.py); at 2x noise 39 of 240 identifications"
-        " failed on it (p95 251x: not settled by the freeze, the excitation-to-noise ratio halved). With"
-        " probe_per_noise > 0 this is the smallest amplitude of a probe sized to the measured noise",
-    )  # fmt: skip
-    probe_time: float = _p(
-        0.5, "s", 0.05, 10.0,
-        "duration of the probe's out-and-back (two degree-9 rest-to-rest halves); the identification must"
-        " end within probe_time + probe_rest (estimator.early_update, or estimator.delta within it)",
-    )
-    probe_rest: float = _p(
-        1.0, "s", 0.0, 10.0,
-        "rest after the probe before the first move: the retune's transient decays in it (triple outer pole at"
-        " -a: to 2% of the probe's error in about 8.5/a, 0.85 s at a = 10 rad/s)",
-    )
-    probe_listen: float = _p(
-        0.0, "s", 0.0, 5.0,
-        "rest at start_time before the probe, over which the strain gauge's noise std is measured (from successive"
-        " differences: the loop's slow motion at rest is not noise; flexarm_core/probe.py); the probe starts after"
-        " it and the first identification with the probe; 0.2 s: 100 samples, the std within ~9 %",
-    )
-    probe_per_noise: float = _p(
-        0.0, "rad/(N m)", 0.0, 1e6,
-        "probe amplitude per measured noise std, so the probe's excitation-to-noise ratio is fixed: amplitude ="
-        " clip(probe_per_noise * std, probe_amplitude, probe_amplitude_max); needs probe_listen; 0 = the fixed"
-        " probe_amplitude. 3000 with a 0.03 rad floor (scenario probe-first-move: 0.03 rad at the default"
-        " 1e-5 N m, 0.06 at 2x): first identification accepted 240/240 at 1x and 238/240 at 2x (fixed 0.02 rad:"
-        " 240 and 201), first-move ratio to the known loop median 1.5 / p95 6.4 at 2x (fixed: 2 / 251)",
-    )
-    probe_amplitude_max: float = _p(
-        0.1, "rad", 0.0, 0.5,
-        "largest amplitude the noise-sized probe may take (probe_per_noise; 0.1 rad: 3000 x the noise at 3.3x"
-        " the default); at least probe_amplitude",
-    )
-
-
-@dataclass(frozen=True)
-class RunParams:
-    """Length and sampling of a run."""
-
-    duration: float = _p(2.0, "s", 0.01, 3600.0, "run length")
-    sample_time: float = _p(2e-3, "s", 5e-4, 1e-2, "control period Ts (Sec. IV: 2 ms)")
-    known_shadow_max: float = _p(
-        30.0, "s", 0.0, 3600.0,
-        "simulation only: after the run, replay it with the true omega0 known (controller.adapt=false, same seed,"
-        " retuned to the truth at a payload change) up to the last move whose window ends by this time, and"
-        " report each move's tip error ratio to that loop (flexarm_core/known_shadow.py); costs one more"
-        " simulation of that span (measured ~0.1 s CPU per 2 s of run at 2 ms: simulate() about doubles); 0 = off",
-    )
-
-
-@dataclass(frozen=True)
-class PayloadParams:
-    """A tip-mass change during the run (payload-change scenario)."""
-
-    change_time: float | None = _p(None, "s", 0.0, 3600.0, "time of the tip-mass change", optional=True)
-    new_tip_mass: float = _p(0.055, "kg", 1e-3, 1.0, "tip mass after the change")
-
-
-@dataclass(frozen=True)
-class DivergenceParams:
-    """Loss-of-control detector (:mod:`flexarm_core.divergence`) and what the loop does then.
-
-    Default bounds from measured runs (``bench``-style, 20 seeds each, measured tip error by eq 30,
-    0.2 s windows): the nominal scenarios (paper-exp1/2, fixed-omega0, payload-change) peak at
-    0.10 rad RMS and 2 % saturated samples; the heaviest allowed payload (1 kg, guess 9 rad/s) lags
-    up to 0.64 rad RMS and recovers by itself; the unstable loop of issue 9 finding 5 (1 g,
-    guess 9) reaches 1.5-1.9 rad RMS with 98-100 % saturated samples.
-    """
-
-    enabled: bool = _p(True, "", None, None, "watch for loss of control (divergence) during a run")
-    window: float = _p(
-        0.2, "s", 0.01, 5.0,
-        "sliding window of the detector: two outer-loop time constants (1/a = 0.1 s at a = 10 rad/s), so a"
-        " retune spike or a payload step does not count but a divergence is caught within ~0.3 s",
-    )
-    max_tip_error: float = _p(
-        0.75, "rad", 0.01, 10.0,
-        "loss of control when the RMS tip error (from the sensors, eq 30) over the window exceeds this:"
-        " 7.5x the nominal peak (0.10 rad), above the 1 kg payload's self-recovering lag (0.64 rad), half"
-        " of what a diverging loop reaches (1.5 rad)",
-    )
-    max_saturated_fraction: float = _p(
-        0.9, "", 0.05, 1.0,
-        "loss of control also when at least this share of the window's samples saturated while the tip"
-        " error grew (nominal: at most 0.02; diverging: 0.98-1)",
-    )
-    response: str = _p(
-        "auto", "", None, None,
-        "what the loop does on loss of control: last_good = retune to the omega0 in use the last time control"
-        " held (conservative gains if that is the omega0 in use now; nothing if the omega0 in use is the"
-        " estimate of the last accepted identification, since it fits the run's data); conservative = outer"
-        " tip feedback off (motor-angle control only, stable for any omega0) until the next accepted"
-        " identification; stop = 0 V for the rest of the run; auto = stop on hardware, last_good in simulation",
-        choices=("auto", "last_good", "conservative", "stop"),
-    )
-
+__all__ = [
+    "PARAM_SPECS",
+    "Config",
+    "ControllerParams",
+    "DivergenceParams",
+    "EstimatorParams",
+    "ParamError",
+    "ParamKind",
+    "ParamSpec",
+    "PayloadParams",
+    "PlantParams",
+    "RunParams",
+    "SensorParams",
+    "TrajectoryParams",
+    "apply_overrides",
+    "config_from_nested",
+    "config_to_flat",
+    "config_to_nested",
+    "flatten",
+    "omega0_from_tip_mass",
+    "register_choice",
+    "tip_mass_from_omega0",
+]
 
 @dataclass(frozen=True)
 class Config:
