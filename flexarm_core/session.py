@@ -32,6 +32,14 @@ _FIXED_DURING_RUN = {
     "controller.first_tuning": "the first controller's tuning only matters at the start of a run",
     "divergence.window": "the detector's window is sized at the start of a run",
 }
+
+
+def fixed_during_run(key: str) -> str | None:
+    """Why the dotted parameter ``key`` cannot change while a run goes on, or None if it can (on a
+    hardware backend the tip mass cannot either: it is the arm's physical payload)."""
+    return next((why for prefix, why in _FIXED_DURING_RUN.items() if key.startswith(prefix)), None)
+
+
 # An omega0 counts as good after this many detector windows in use under control (1 s at the default
 # 0.2 s): a loop made unstable by a retune is caught 0.3-0.35 s after it (issue 9 finding 5; the wrong-
 # retune test in tests/core/test_divergence.py), so a bad omega0 never gets to count as good.
@@ -114,9 +122,9 @@ class RunSession:
     def update_params(self, overrides: Mapping[str, object]) -> Config:
         """Validate and queue a mid-run parameter change; returns the new config. Raises ParamError."""
         for key in overrides:
-            for prefix, why in _FIXED_DURING_RUN.items():
-                if key.startswith(prefix):
-                    raise ParamError(key, f"cannot change during a run: {why}")
+            why = fixed_during_run(key)
+            if why is not None:
+                raise ParamError(key, f"cannot change during a run: {why}")
         new = apply_overrides(self.config, overrides)
         if self.hardware and new.plant.tip_mass != self.config.plant.tip_mass:
             raise ParamError(

@@ -18,6 +18,7 @@ import viser
 
 from flexarm_core import PARAM_SPECS
 from flexarm_core.lifecycle import allowed
+from flexarm_core.session import fixed_during_run
 from web.source import MODES, Command, DashboardSource, Mode, Phase, Snapshot, StartCommand
 
 #: After a browser moves a control, snapshot values do not overwrite it for this long (s),
@@ -28,7 +29,7 @@ HOLD_OFF_S = 1.0
 @dataclass(frozen=True)
 class ParamControl:
     """A slider for one dotted parameter key; ``low``/``high`` is the slider span in the label's
-    unit (clipped to the key's PARAM_SPECS range); ``live`` means it may change while a run is going.
+    unit (clipped to the key's PARAM_SPECS range); :attr:`live`: it may change while a run is going.
     The slider shows the parameter times ``scale`` (the label's unit over the key's SI unit), so
     its number box shows a few digits of a small quantity (issue 11, finding 6: "0.0000:" for
     1e-5 N m), and the command carries the SI value the API takes."""
@@ -38,9 +39,14 @@ class ParamControl:
     low: float
     high: float
     step: float
-    live: bool
     folder: str = "Parameters"
     scale: float = 1.0
+
+    @property
+    def live(self) -> bool:
+        """The core's rule (:func:`flexarm_core.session.fixed_during_run`), but for the tip mass,
+        whose mid-run change is the payload control's ("Change payload now", simulated arm only)."""
+        return fixed_during_run(self.key) is None and self.key not in NEXT_RUN_ONLY
 
     def span(self) -> tuple[float, float]:
         """Slider span (label's unit) within the allowed range of ``PARAM_SPECS[key]``."""
@@ -49,17 +55,20 @@ class ParamControl:
         return max(self.low, spec.low * self.scale), min(self.high, spec.high * self.scale)
 
 
+#: sliders that set the next run's value only, though the core would take a change mid-run
+NEXT_RUN_ONLY = frozenset({"plant.tip_mass"})
+
 PARAM_CONTROLS: tuple[ParamControl, ...] = (
-    ParamControl("plant.tip_mass", "tip mass (kg)", 0.005, 0.2, 0.0005, live=False),
-    ParamControl("controller.omega0_initial", "ω0 guess (rad/s)", 2.0, 40.0, 0.1, live=False),
-    ParamControl("controller.outer_pole", "outer pole a (rad/s)", 1.0, 60.0, 0.5, live=True),
-    ParamControl("controller.inner_pole", "inner pole p (rad/s)", 20.0, 450.0, 1.0, live=True),
-    ParamControl("estimator.delta", "Δ freeze (s)", 0.05, 2.0, 0.01, live=False),
-    ParamControl("sensors.torque_noise_std", "gauge noise (µN m)", 0.0, 100.0, 0.5, live=True, scale=1e6),
+    ParamControl("plant.tip_mass", "tip mass (kg)", 0.005, 0.2, 0.0005),
+    ParamControl("controller.omega0_initial", "ω0 guess (rad/s)", 2.0, 40.0, 0.1),
+    ParamControl("controller.outer_pole", "outer pole a (rad/s)", 1.0, 60.0, 0.5),
+    ParamControl("controller.inner_pole", "inner pole p (rad/s)", 20.0, 450.0, 1.0),
+    ParamControl("estimator.delta", "Δ freeze (s)", 0.05, 2.0, 0.01),
+    ParamControl("sensors.torque_noise_std", "gauge noise (µN m)", 0.0, 100.0, 0.5, scale=1e6),
     # run setup: what a demo needs without a script (issue 11, finding 7)
-    ParamControl("run.duration", "duration (s)", 0.5, 120.0, 0.5, live=False, folder="Run setup"),
-    ParamControl("trajectory.moves", "number of moves", 1, 40, 1, live=False, folder="Run setup"),
-    ParamControl("trajectory.amplitude", "amplitude (rad)", -3.2, 3.2, 0.05, live=False, folder="Run setup"),
+    ParamControl("run.duration", "duration (s)", 0.5, 120.0, 0.5, folder="Run setup"),
+    ParamControl("trajectory.moves", "number of moves", 1, 40, 1, folder="Run setup"),
+    ParamControl("trajectory.amplitude", "amplitude (rad)", -3.2, 3.2, 0.05, folder="Run setup"),
 )
 #: Dropdowns of choice parameters, (dotted key, label); the options are PARAM_SPECS[key].choices.
 CHOICE_CONTROLS: tuple[tuple[str, str], ...] = (("estimator.method", "method"),)

@@ -4,9 +4,18 @@ from __future__ import annotations
 
 import pytest
 
-from flexarm_core import PARAM_SPECS
+from flexarm_core import PARAM_SPECS, Config, ParamError, RunSession
 from flexarm_core.lifecycle import Step, transition
-from web.controls import BUTTONS, CHOICE_CONTROLS, PARAM_CONTROLS, enabled_controls, nested, nested_value
+from web.controls import (
+    BUTTONS,
+    CHOICE_CONTROLS,
+    NEXT_RUN_ONLY,
+    PARAM_CONTROLS,
+    enabled_controls,
+    nested,
+    nested_value,
+    slider_value,
+)
 from web.source import PHASES
 
 
@@ -62,3 +71,21 @@ def test_buttons_follow_the_shared_lifecycle_table(phase: str) -> None:
         step = transition(phase, name)  # type: ignore[arg-type]
         expected = isinstance(step, Step) and not step.does_nothing(phase)  # type: ignore[arg-type]
         assert state[name] == expected, (phase, name, step)
+
+
+def test_a_slider_is_live_exactly_where_a_running_session_takes_the_change() -> None:
+    """Which parameters may change mid-run is one fact, the core's: each slider, moved while a run
+    goes on, is enabled iff RunSession.update_params accepts that change (the tip mass aside: its
+    mid-run change is the payload control's)."""
+    running = enabled_controls("running", operator=True, backend="simulated")
+    for control in PARAM_CONTROLS:
+        session = RunSession(Config())
+        low, high = control.span()
+        value = slider_value(control.key, (low + high) / 2)
+        try:
+            session.update_params({control.key: value})
+            accepted = True
+        except ParamError:
+            accepted = False
+        expected = accepted and control.key not in NEXT_RUN_ONLY
+        assert running[control.key] == expected == control.live, control.key
