@@ -154,12 +154,15 @@ class Omega0Estimator:
         steady = len(r) == self._window and bool(settled(min(r), max(r), tolerance=p.settle_tolerance))
         if steady and math.isnan(self.settled_at) and self._excited():
             self.settled_at = tau
-        final = tau >= p.delta - 1e-9 * self.h
-        if not (final or (p.early_update and steady)):
+        # before Delta only an early update ends it (accepted); from Delta to Delta + settle_extension
+        # any sample that passes ends it; at the end of that the verdict is final either way
+        may_accept = p.early_update or tau >= p.delta - 1e-9 * self.h
+        final = tau >= p.delta + p.settle_extension - 1e-9 * self.h
+        if not (final or (may_accept and steady)):
             return False
         sum_ap, sum_pp = self.fit.projected()
         code = Verdict(int(verdict(
-            final=final, early_update=p.early_update, excited=self._excited(), plausible=good, settled=steady,
+            final=final, early_update=may_accept, excited=self._excited(), plausible=good, settled=steady,
             fits=bool(fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)),
         )))  # fmt: skip
         if code is Verdict.CONTINUE:

@@ -91,6 +91,11 @@ class EstimatorParams:
         choices=("algebraic", "svf-ls"),
     )
     delta: float = _p(0.5, "s", 0.01, 10.0, "freeze time Delta after a (re)start (paper: 0.5 s)")
+    settle_extension: float = _p(
+        0.0, "s", 0.0, 5.0,
+        "how long after Delta an identification whose estimate has not settled may go on, ending (accepted) as"
+        " soon as it settles; 0: it ends at Delta either way (the paper's freeze)",
+    )
     filter_wn: float = _p(30.0, "rad/s", 1.0, 500.0, "cut-off of the invariant low-pass filter F(s) (eq 14)")
     filter_zeta: float = _p(1.0, "", 0.1, 5.0, "damping of F(s)")
     early_update: bool = _p(False, "", None, None, "update the controller as soon as the estimate has settled")

@@ -135,12 +135,13 @@ def fits(candidate: F, sum_ap: F, sum_pp: F, *, tolerance: float) -> F:
 
 
 def verdict(
-    *, final: bool, early_update: bool, excited: Mask, plausible: Mask, settled: Mask, fits: Mask
+    *, final: bool, early_update: Mask, excited: Mask, plausible: Mask, settled: Mask, fits: Mask
 ) -> np.ndarray:
     """:class:`Verdict` codes (int8; 0-d for scalar inputs) for candidates judged now.
 
-    ``final``: Delta is reached, so the identification ends now either way; before it an
-    identification ends only with ``early_update`` and only when accepted. The inputs are the
+    ``final``: Delta (and its settle extension) is over, so the identification ends now either way;
+    before it an identification ends only when ``early_update`` (an early update, or past Delta in
+    the extension) and only when accepted. The inputs are the
     four conditions of the module docstring, as booleans (scalars or arrays of one shape).
     """
     ok = excited & plausible & settled & fits

@@ -233,13 +233,15 @@ class BatchJudge:
             steady[full] = settled(r.min(axis=1), r.max(axis=1), tolerance=p.settle_tolerance)
         energetic = excited(sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation)
         self.settled_at = np.where(steady & energetic & np.isnan(self.settled_at), tau, self.settled_at)
-        final = tau >= p.delta - 1e-9 * self.h
-        due = running & (final | (steady if p.early_update else False))
+        # Omega0Estimator._judge's gates: an early update, or past Delta within its settle extension
+        may_accept = (tau >= p.delta - 1e-9 * self.h) | p.early_update
+        final = tau >= p.delta + p.settle_extension - 1e-9 * self.h
+        due = running & (final | (steady & may_accept))
         if not due.any():
             return due
         with np.errstate(invalid="ignore"):
             fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
-        cond = {"early_update": p.early_update, "excited": energetic, "plausible": good, "settled": steady,
+        cond = {"early_update": may_accept, "excited": energetic, "plausible": good, "settled": steady,
                 "fits": fit}  # fmt: skip
         code = np.where(final, verdict(final=True, **cond), verdict(final=False, **cond))
         ended = due & (code != Verdict.CONTINUE)
