@@ -8,9 +8,10 @@ with the default poles the loop tuned at 9 rad/s diverges on any link stiffer th
 ``"safe"`` tunes the first controller at :func:`safe_tuning` when the guess lies below it:
 the lowest omega0 whose discrete loop (both GPI stages around the 4-state arm,
 :func:`flexarm_core.discrete.full_loop_matrix`) is stable for every omega0 the
-``plant.tip_mass`` range allows. A loop tuned higher than the link just moves the tip more
-gently (the outer loop's gain falls with omega0), so the guess is kept where it is already
-safe. A run that does not adapt keeps its guess either way: it asked for that controller.
+``plant.tip_mass`` range allows. A guess above it is kept: the loops tuned higher are stable on
+the whole range too, if barely damped on its softest arms (tuned at 80 rad/s, a 2.5 rad/s arm's
+slowest pole decays at 0.005/s), and the operator chose it. A run that does not adapt keeps its
+guess either way: it asked for that controller.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from flexarm_core.supervisor import omega0_band, omega0_range
 PLANT_GRID = 48
 #: stable = every closed-loop pole decays at least this fast [1/s]: |z| < exp(-MIN_DECAY Ts). A loop
 #: tuned far above a soft link is stable but barely damped (tuned at 80 rad/s on a 2.5 rad/s link its
-#: slowest pole decays at 0.003/s), so the safe tuning is the lowest one, not merely any stable one
+#: slowest pole decays at 0.005/s), so the safe tuning is the lowest one, not merely any stable one
 MIN_DECAY = 0.05
 #: the scan up from the range's bottom steps by this factor, then bisects the last step
 SCAN_STEP = 1.05
@@ -104,8 +105,10 @@ def first_tuning(config: Config) -> float:
 
 
 def _design_key(config: Config) -> tuple[object, ...]:
-    c = config.controller
-    return (config.plant, c.outer_pole, c.inner_pole, c.discretisation, config.run.sample_time)
+    # the tip mass is not an input of the loop matrix over the range (every arm of it is checked):
+    # one search per motor, link and design, not one per payload (a sweep over 200 masses)
+    c, plant = config.controller, dataclasses.replace(config.plant, tip_mass=PlantParams().tip_mass)
+    return (plant, c.outer_pole, c.inner_pole, c.discretisation, config.run.sample_time)
 
 
 @functools.lru_cache(maxsize=64)
