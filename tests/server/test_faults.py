@@ -145,15 +145,16 @@ def test_overrun_storm_on_the_wall_clock_trips_the_watchdog_per_its_rule(faulty:
     # from 600 (3 bad periods each: the 4th reaches the limit of 10)
     plan = FaultPlan(stall_at=(300, *range(600, 640)), stall_s=3 * TS, wall_clock=True)
     # The rule holds for any lateness, the host's own too: a shared VM can stall the loop 20 ms
-    # (CI did, at sample 33), and the watchdog rightly trips there. A trip before sample 300
-    # (nothing injected yet) is repeated only if the ring's lateness shows the host's stall
-    # reaching the limit by the rule; a trip without one is a defect and fails at once.
+    # (CI did, at sample 33), and the watchdog rightly trips there. A trip before the storm is
+    # repeated only if the ring's lateness shows the run's late periods reaching the limit by the
+    # rule (the single stall's 3 cannot: the host added the rest); a trip without that is a
+    # defect and fails at once.
     for _attempt in range(3):
         run_id = start_with(faulty, plan)
         record = faulty.wait_run_status(run_id, {"fault"})
         assert "missed its deadline" in record["fault_reason"]
         assert record["voltage_at_end"] == 0.0
-        if record["samples"] >= 300:
+        if record["samples"] > 600:
             break
         lateness = ring_lateness_us(faulty)
         assert host_tripped(lateness), (record["samples"], lateness.max())
