@@ -44,7 +44,6 @@ def spectral_radii(config: Config, tuning: float, omega0s: np.ndarray) -> np.nda
     stopping at the first that is not stable (the rest are then NaN); inf where no design exists."""
     plant, h = config.plant, config.run.sample_time
     kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
-    arms = [_arm(float(w), plant.A, plant.B, kc, h) for w in omega0s]
     limit = math.exp(-MIN_DECAY * h)
     out = np.full(len(omega0s), np.nan)
     try:
@@ -53,7 +52,8 @@ def spectral_radii(config: Config, tuning: float, omega0s: np.ndarray) -> np.nda
         out[:] = math.inf
         return out
     for k, w in enumerate(omega0s):
-        matrix = full_loop_matrix(outer, inner, omega0=float(w), A=plant.A, B=plant.B, kc=kc, h=h, arm=arms[k])
+        arm = _arm(float(w), plant.A, plant.B, kc, h)  # only the arms checked before the first failure
+        matrix = full_loop_matrix(outer, inner, omega0=float(w), A=plant.A, B=plant.B, kc=kc, h=h, arm=arm)
         radius = float(np.abs(np.linalg.eigvals(matrix)).max())
         out[k] = radius if math.isfinite(radius) else math.inf
         if not out[k] < limit:
