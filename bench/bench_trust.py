@@ -149,6 +149,14 @@ def figures(
     accepted = [(d["omega0_estimate"], truth(d["t_update"])) for d in idents if d["accepted"]]
     reids = [d for d in idents if d["reason"] != "start"]
     spurious = [d for d in reids if not (cell.payload and d["t_start"] >= CHANGE_TIME - 1e-9)]
+    # misfires: spurious re-identifications while the omega0 in use was identified in this run and right
+    # (within 2 % of the truth): the monitor firing on noise. The rest re-identify an arm whose omega0 in
+    # use is still the first tuning or was never right, where firing is the monitor's job.
+    misfires = 0
+    for d in spurious:
+        before = [a for a in idents if a["accepted"] and a["t_update"] is not None and a["t_update"] <= d["t_start"]]
+        if before and abs(before[-1]["omega0_estimate"] / truth(before[-1]["t_update"]) - 1.0) <= OFF:
+            misfires += 1
     t, ref, u = columns["t"], columns["theta_m_ref"], columns["u"]
     # The retune's step in theta_m_ref: the change of the per-sample increment at the retune sample, so the
     # reference's own motion (up to ~5 mrad per sample in a move) cancels; noise does not.
@@ -169,6 +177,7 @@ def figures(
         "accepted": len(accepted),
         "off": sum(abs(est / tru - 1.0) > OFF for est, tru in accepted),
         "spurious": len(spurious),
+        "misfires": misfires,
         "detected": any(d["t_start"] >= CHANGE_TIME - 1e-9 for d in reids) if cell.payload else None,
         "ends_failed": not last["accepted"],
         "final_off": abs(omega0_final / final_truth - 1.0) > OFF,
@@ -250,7 +259,8 @@ def table(results: dict[Cell, list[dict[str, Any]]], n: int) -> list[str]:
         lines += [
             f"`{method}`:",
             "",
-            "| noise | payload change | accepted ids | accepted > 2 % off | spurious re-ids / run | ends failed"
+            "| noise | payload change | accepted ids | accepted > 2 % off | spurious re-ids / run (against a right"
+            " identified omega0) | ends failed"
             " | final omega0 > 2 % off | change detected | max theta_m_ref step at a retune [mrad] (p99 at any"
             " sample) | max voltage step at a retune [V] | retunes into saturation | loss of control |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -263,7 +273,7 @@ def table(results: dict[Cell, list[dict[str, Any]]], n: int) -> list[str]:
             det = f"{100 * np.mean([r['detected'] for r in rows]):.0f} %" if cell.payload else "-"
             lines.append(
                 f"| {cell.noise:g}x | {'yes' if cell.payload else 'no'} | {acc} | {rate}"
-                f" | {np.mean([r['spurious'] for r in rows]):.2f}"
+                f" | {np.mean([r['spurious'] for r in rows]):.2f} ({np.mean([r['misfires'] for r in rows]):.2f})"
                 f" | {100 * np.mean([r['ends_failed'] for r in rows]):.1f} %"
                 f" | {100 * np.mean([r['final_off'] for r in rows]):.1f} % | {det}"
                 f" | {1e3 * max(r['step'] for r in rows):.1f} ({1e3 * np.median([r['noise_step'] for r in rows]):.2f})"
@@ -341,7 +351,10 @@ def main() -> None:
         f" automatic re-identification on; with a payload change the mass doubles at {CHANGE_TIME:g} s (halves"
         " where doubling leaves the range). Truth = the plant's omega0 at the identification's update.",
         "'accepted > 2 % off': share of accepted identifications; 'spurious': re-identifications without a payload"
-        " change (before it, in the payload cells); 'ends failed': the last identification was not accepted;"
+        " change (before it, in the payload cells), in brackets those that fired while the omega0 in use had been"
+        " identified in the run and was within 2 % of the truth (the monitor misfiring on noise; the others"
+        " re-identify an arm still on its first tuning or a wrong omega0); 'ends failed': the last"
+        " identification was not accepted;"
         " 'final omega0 > 2 % off': the omega0 the controller ended on; the theta_m_ref step is the change of the"
         " per-sample increment at the retune sample (in brackets: its p99 over all samples, the noise level);"
         " 'retunes into saturation': retune samples where the amplifier clipped.",

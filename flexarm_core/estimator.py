@@ -26,6 +26,7 @@ from enum import StrEnum
 
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
+from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
 from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 
@@ -86,6 +87,7 @@ class Omega0Estimator:
         self.numerator = self.denominator = math.nan  # this sample's quotient (class docstring)
         self.link = LinkFilter(n_over_c=self.n_over_c, sample_time=sample_time)
         self.fit = LinkFit(sample_time=sample_time)  # its sums over the identification window
+        self.noise = FitNoise(sample_time=sample_time)  # the fit's spread from the measured noise (precision.py)
         self.restart(0.0)
 
     def restart(self, t: float, *, omega0_in_use: float = math.nan) -> None:
@@ -104,6 +106,7 @@ class Omega0Estimator:
         self._recent: deque[float] = deque(maxlen=self._window)
         self.samples = 0  # samples taken since the restart
         self.fit.reset()
+        self.noise.reset()
         self.verdict = Verdict.CONTINUE
         self.failure: str | None = None  # why the last identification failed
         self._reset()
@@ -130,10 +133,12 @@ class Omega0Estimator:
         self._observe(theta_m, gamma_coup)
         self.numerator = self.denominator = math.nan  # a method's _candidate sets them
         if not self.running:
+            self.noise.skip(gamma_coup)
             return False
         tau = t - self.t_start
         self.samples += 1
         self.fit.add(link.accel, link.phi)
+        self.noise.take(link.phi, gamma_coup)
         omega0_sq, conditioned = self._candidate(tau, theta_m, gamma_coup)
         return self._judge(tau, omega0_sq, conditioned)
 
@@ -161,14 +166,30 @@ class Omega0Estimator:
         if not (final or (may_accept and steady)):
             return False
         sum_ap, sum_pp = self.fit.projected()
+        variance, w_sq = self._fit_spread()
         code = Verdict(int(verdict(
             final=final, early_update=may_accept, excited=self._excited(), plausible=good, settled=steady,
+            precise=bool(precise(variance, w_sq, limit=p.max_sd)),
             fits=bool(fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)),
         )))  # fmt: skip
         if code is Verdict.CONTINUE:
             return False
         self._end(self.t_start + tau, code, value)
         return True
+
+    def _fit_spread(self) -> tuple[float, float]:
+        """``(var(w^2), w^2)`` [rad^4/s^4, rad^2/s^2] of the window's link fit (precision.py); (NaN, 0) without one."""
+        ap, pp = self.fit.projected()
+        if pp <= 0.0 or ap <= 0.0:
+            return math.nan, 0.0
+        w_sq = ap / pp
+        return fit_variance(self.noise, samples=self.samples, w_sq=w_sq, s_pp=pp, n_over_c=self.n_over_c), w_sq
+
+    @property
+    def fit_sd(self) -> float:
+        """Relative standard deviation of omega0 the window's data allow so far (precision.py); NaN without a fit."""
+        variance, w_sq = self._fit_spread()
+        return float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
 
     def _excited(self) -> bool:
         p = self.params
@@ -194,7 +215,7 @@ class Omega0Estimator:
         self.failure = explain(
             code, value=value, band=self.band, excitation=self.excitation, min_excitation=p.min_excitation,
             settle_window=p.settle_window, settle_tolerance=p.settle_tolerance, in_use=self.omega0_in_use,
-            least_squares=least_squares, fit_tolerance=p.fit_tolerance,
+            least_squares=least_squares, fit_tolerance=p.fit_tolerance, sd=self.fit_sd, max_sd=p.max_sd,
         )  # fmt: skip
         self.estimate = math.nan  # a failed identification shows no value
         self.status = EstimatorStatus.FAILED

@@ -92,9 +92,11 @@ class EstimatorParams:
     )
     delta: float = _p(0.5, "s", 0.01, 10.0, "freeze time Delta after a (re)start (paper: 0.5 s)")
     settle_extension: float = _p(
-        0.0, "s", 0.0, 5.0,
-        "how long after Delta an identification whose estimate has not settled may go on, ending (accepted) as"
-        " soon as it settles; 0: it ends at Delta either way (the paper's freeze)",
+        0.5, "s", 0.0, 5.0,
+        "how long after Delta an identification whose estimate is not yet accepted (not settled, or not"
+        " precise) may go on, ending (accepted) as soon as it passes; 0: it ends at Delta either way (the"
+        " paper's freeze, its presets' setting). 0.5 s halves the spurious re-identifications and the failures"
+        " at every noise level (bench/RESULTS.md, Trust)",
     )
     filter_wn: float = _p(30.0, "rad/s", 1.0, 500.0, "cut-off of the invariant low-pass filter F(s) (eq 14)")
     filter_zeta: float = _p(1.0, "", 0.1, 5.0, "damping of F(s)")
@@ -120,6 +122,15 @@ class EstimatorParams:
         "an estimate is accepted only if its omega0^2 is within this fraction of the least-squares fit of the"
         " link equation over the identification window (0.02: 1% in omega0; correct estimates measured"
         " within 0.009 at the default noise, 0.016 at 5x; those more than 2% off at 0.03 or more)",
+    )
+    max_sd: float = _p(
+        0.005, "", 0.0, 0.5,
+        "an estimate is accepted only if the window's data determine omega0 to this relative standard deviation"
+        " or better: the link fit's spread from the strain gauge's noise measured over the window"
+        " (flexarm_core/precision.py). 0.005 (an estimate 2 % off is a 4-sigma event at the limit) with the"
+        " settle extension: no identification of either method accepted more than 2 % off from 1x to 10x"
+        " noise; 0.007 let one svf-ls estimate 2.05 % off through, 0.01 an algebraic one 2.26 % off"
+        " (bench/RESULTS.md, Trust); 0 = off",
     )
     auto_reidentify: bool = _p(True, "", None, None, "restart identification when the model residual grows")
     residual_threshold: float = _p(

@@ -6,7 +6,7 @@ Estimators produce candidates only; these functions decide, for a single run
 numpy arrays of shape (B,) (only comparisons, arithmetic, ``&``/``|`` and
 ``np.where``), so the batch engine applies the same code to all its members.
 
-An identification is accepted (:func:`verdict`) only if all four hold:
+An identification is accepted (:func:`verdict`) only if all five hold:
 
 excited
     the coupling torque low-passed by F(s) carried energy over the whole
@@ -20,6 +20,11 @@ settled
     the settle rule held over the whole last ``settle_window`` before the
     freeze, from the estimator's own candidates (:func:`settled`); there is
     no fallback to an older value;
+precise
+    the window's data determine omega0 to ``estimator.max_sd`` (relative
+    standard deviation) or better: the link fit's spread from the strain
+    gauge's noise measured over the window (:mod:`flexarm_core.precision`);
+    a settled estimate can still be off by its data's noise;
 fits
     the candidate explains the window's measured data: it agrees with the
     least-squares fit of the link equation ``(F xi)'' = omega0^2 (n/c) F Gamma_coup``
@@ -61,6 +66,7 @@ class Verdict(IntEnum):
     WORSE_FIT = 5
     RUN_ENDED = 6  # closed by the end of the run (never returned by :func:`verdict`)
     RESTARTED = 7  # closed by a new identification (never returned by :func:`verdict`)
+    IMPRECISE = 8
 
 
 def omega0_range(*, stiffness: float, length: float) -> tuple[float, float]:
@@ -135,21 +141,36 @@ def fits(candidate: F, sum_ap: F, sum_pp: F, *, tolerance: float) -> F:
 
 
 def verdict(
-    *, final: bool, early_update: Mask, excited: Mask, plausible: Mask, settled: Mask, fits: Mask
+    *,
+    final: bool,
+    early_update: Mask,
+    excited: Mask,
+    plausible: Mask,
+    settled: Mask,
+    precise: Mask,
+    fits: Mask,
 ) -> np.ndarray:
     """:class:`Verdict` codes (int8; 0-d for scalar inputs) for candidates judged now.
 
     ``final``: Delta (and its settle extension) is over, so the identification ends now either way;
     before it an identification ends only when ``early_update`` (an early update, or past Delta in
     the extension) and only when accepted. The inputs are the
-    four conditions of the module docstring, as booleans (scalars or arrays of one shape).
+    five conditions of the module docstring, as booleans (scalars or arrays of one shape).
     """
-    ok = excited & plausible & settled & fits
+    ok = excited & plausible & settled & precise & fits
     if not final:
         return np.where(ok & early_update, Verdict.ACCEPT, Verdict.CONTINUE).astype(np.int8)
     why = np.where(
         excited,
-        np.where(plausible, np.where(settled, Verdict.WORSE_FIT, Verdict.NOT_SETTLED), Verdict.IMPLAUSIBLE),
+        np.where(
+            plausible,
+            np.where(
+                settled,
+                np.where(precise, Verdict.WORSE_FIT, Verdict.IMPRECISE),
+                Verdict.NOT_SETTLED,
+            ),
+            Verdict.IMPLAUSIBLE,
+        ),
         Verdict.NO_EXCITATION,
     )
     return np.where(ok, Verdict.ACCEPT, why).astype(np.int8)
@@ -167,6 +188,8 @@ def explain(
     in_use: float,
     least_squares: float,
     fit_tolerance: float,
+    sd: float = math.nan,
+    max_sd: float = 0.0,
 ) -> str:
     """The reason of a failed identification in words a user can act on (units: rad/s, N m, s)."""
     if code is Verdict.NO_EXCITATION:
@@ -191,6 +214,13 @@ def explain(
         return (
             f"the estimate did not settle: it must stay within {settle_tolerance:.2%} over the last"
             f" {settle_window:g} s before the freeze; it was {value:.4g} rad/s at the freeze"
+        )
+    if code is Verdict.IMPRECISE:
+        return (
+            f"the data do not determine omega0 well enough: the window's fit of the link equation is uncertain"
+            f" by {sd:.2%} (one standard deviation, from the strain gauge's noise measured over the window),"
+            f" more than estimator.max_sd = {max_sd:.2%}; the estimate was {value:.4g} rad/s (more motion or"
+            " less noise gives a more precise window)"
         )
     if code is Verdict.WORSE_FIT:
         return (

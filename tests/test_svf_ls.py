@@ -85,18 +85,26 @@ def test_method_selects_the_class_and_judging_is_shared() -> None:
 def test_svf_ls_goes_through_the_same_acceptance() -> None:
     """svf-ls at the heavy end of the tip-mass range (true 2.53 rad/s): an older main accepted 3.10 at Delta
     and, with the relative rule "fits better than the omega0 in use (9)", 3.61 at the re-identification.
-    The first window (from rest) settles too slowly and is refused by the supervisor, with its reason. The
-    re-identification's 3.61 came from the SVF filters restarted at rest mid-motion (their initial-state
-    transient); the filters now run across restarts, so it is accepted, and within 2 %."""
-    config = apply_overrides(Config(), {"plant.tip_mass": 1.0, "estimator.method": "svf-ls"})
-    s = simulate(config, seed=0).summary
-    for ident in s["identifications"]:
-        if ident["accepted"]:
-            # 2 %: issue 9's bound on an accepted estimate
-            assert abs(ident["omega0_estimate"] / ident["simulation_only"]["omega0_true"] - 1.0) <= 0.02, ident
-    first, *later = s["identifications"]
-    assert first["verdict"] == "not_settled" and "did not settle" in first["failure"], first
-    assert any(i["accepted"] and i["reason"] == "residual" for i in later), s["identifications"]
+    At the paper's freeze (no settle extension) the first window (from rest) settles too slowly and is
+    refused by the supervisor, with its reason. The re-identification's 3.61 came from the SVF filters
+    restarted at rest mid-motion (their initial-state transient); the filters now run across restarts, so
+    it is accepted, and within 2 %. With the default settle extension the first window is accepted once
+    it settles, within 2 % too."""
+    for extension in (0.0, Config().estimator.settle_extension):
+        config = apply_overrides(Config(), {
+            "plant.tip_mass": 1.0, "estimator.method": "svf-ls", "estimator.settle_extension": extension})  # fmt: skip
+        s = simulate(config, seed=0).summary
+        for ident in s["identifications"]:
+            if ident["accepted"]:
+                # 2 %: issue 9's bound on an accepted estimate
+                assert abs(ident["omega0_estimate"] / ident["simulation_only"]["omega0_true"] - 1.0) <= 0.02, ident
+        first, *later = s["identifications"]
+        if extension == 0.0:
+            assert first["verdict"] == "not_settled" and "did not settle" in first["failure"], first
+            assert any(i["accepted"] and i["reason"] == "residual" for i in later), s["identifications"]
+        else:
+            assert first["accepted"] and first["t_update"] > config.estimator.delta, first
+
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_svf_ls_reidentifies_after_a_payload_change(seed: int) -> None:

@@ -18,6 +18,7 @@ import numpy as np
 
 from flexarm_core.lowpass import zoh_coefficients
 from flexarm_core.params import EstimatorParams
+from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
 from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
@@ -175,6 +176,9 @@ class BatchJudge:
         self.fit.s11, self.fit.s12, self.fit.s22 = z.copy(), z.copy(), z.copy()
         self.fit.sap, self.fit.spp, self.fit.sp1, self.fit.sp2 = z.copy(), z.copy(), z.copy(), z.copy()
         self.fit.sa1, self.fit.sa2 = z.copy(), z.copy()
+        self.noise = FitNoise(sample_time=h)
+        self.noise.s_dd, self.noise.s_d0, self.noise.s_00, self.noise.s_g2 = z.copy(), z.copy(), z.copy(), z.copy()
+        self.n_over_c = n_over_c
         self.samples = np.zeros(size, dtype=np.int64)
         self._ring = np.zeros((size, self.window))
         self._count = np.zeros(size, dtype=np.intp)
@@ -198,12 +202,14 @@ class BatchJudge:
         f.u1[mask], f.u2[mask] = 1.0, 0.0
         for a in (f.s11, f.s12, f.s22, f.sap, f.spp, f.sp1, f.sp2, f.sa1, f.sa2):
             a[mask] = 0.0
+        self.noise.reset_members(mask)
 
     def link_step(self, theta_m: np.ndarray, gamma: np.ndarray) -> None:
         """The link filter's sample (every member, every sample) and the window sums (stale for members
         not identifying; a restart zeroes them)."""
         self.link.step(theta_m, gamma)
         self.fit.add(self.link.accel, self.link.phi)
+        self.noise.take(self.link.phi, gamma)
 
     def judge(self, t: float, omega0_sq: np.ndarray, conditioned: np.ndarray, running: np.ndarray) -> np.ndarray:
         """Judge this sample's candidates for the ``running`` members; return the mask of those that ended."""
@@ -239,15 +245,25 @@ class BatchJudge:
         due = running & (final | (steady & may_accept))
         if not due.any():
             return due
+        variance, w_sq = self.fit_spread(sum_ap, sum_pp)
         with np.errstate(invalid="ignore"):
             fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
+            precision = precise(variance, w_sq, limit=p.max_sd)
         cond = {"early_update": may_accept, "excited": energetic, "plausible": good, "settled": steady,
-                "fits": fit}  # fmt: skip
+                "precise": precision, "fits": fit}  # fmt: skip
         code = np.where(final, verdict(final=True, **cond), verdict(final=False, **cond))
         ended = due & (code != Verdict.CONTINUE)
         accept = ended & (code == Verdict.ACCEPT)
         self._end(ended, accept, self.t_start + tau, code, value)
         return ended
+
+    def fit_spread(self, sum_ap: np.ndarray, sum_pp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Omega0Estimator._fit_spread per member from the projected sums: (NaN, 0) where there is no fit."""
+        has = (sum_pp > 0.0) & (sum_ap > 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w_sq = np.where(has, sum_ap / sum_pp, 0.0)
+            variance = fit_variance(self.noise, samples=self.samples, w_sq=w_sq, s_pp=sum_pp, n_over_c=self.n_over_c)
+        return np.where(has, variance, np.nan), w_sq
 
     def close(self, t: float, code: Verdict, mask: np.ndarray | None = None) -> np.ndarray:
         """Omega0Estimator.close for the members still running (of ``mask``, default all); returns their mask."""
@@ -261,10 +277,13 @@ class BatchJudge:
         ap, pp = (float(v[b]) for v in self.fit.projected_each())
         least_squares = math.sqrt(ap / pp) if pp > 0.0 and ap > 0.0 else math.nan
         excitation = float(excitation_rms(max(pp, 0.0), int(self.samples[b]), c_over_n=self.c_over_n))
+        variance, w_sq = (float(v[b]) for v in self.fit_spread(*self.fit.projected_each()))
+        sd = float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
         return explain(
             Verdict(int(self.verdict[b])), value=float(self._ended_value[b]), band=self.band, excitation=excitation,
             min_excitation=p.min_excitation, settle_window=p.settle_window, settle_tolerance=p.settle_tolerance,
             in_use=float(self.omega0_in_use[b]), least_squares=least_squares, fit_tolerance=p.fit_tolerance,
+            sd=sd, max_sd=p.max_sd,
         )  # fmt: skip
 
     def _end(self, ended: np.ndarray, accept: np.ndarray, t: float | np.ndarray, code: np.ndarray,

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config, simulate
 from flexarm_core.params import PARAM_SPECS
+from flexarm_core.precision import precise
 from flexarm_core.supervisor import (
     BAND_MARGIN,
     Verdict,
@@ -138,7 +139,7 @@ _floats = st.one_of(st.floats(-1e6, 1e6), st.just(math.nan))
 @settings(max_examples=200, deadline=None)
 @given(
     values=st.lists(st.tuples(_floats, _floats, _floats, _floats), min_size=1, max_size=8),
-    flags=st.lists(st.tuples(st.booleans(), st.booleans(), st.booleans(), st.booleans()), min_size=8, max_size=8),
+    flags=st.lists(st.tuples(*[st.booleans()] * 5), min_size=8, max_size=8),
     lo=st.floats(0.1, 50.0),
     span=st.floats(0.0, 100.0),
     tolerance=st.floats(0.0, 0.5),
@@ -148,7 +149,7 @@ _floats = st.one_of(st.floats(-1e6, 1e6), st.just(math.nan))
 )
 def test_supervisor_gives_the_same_answer_on_floats_and_arrays(
     values: list[tuple[float, float, float, float]],
-    flags: list[tuple[bool, bool, bool, bool]],
+    flags: list[tuple[bool, bool, bool, bool, bool]],
     lo: float,
     span: float,
     tolerance: float,
@@ -165,18 +166,22 @@ def test_supervisor_gives_the_same_answer_on_floats_and_arrays(
             "settled": settled(a, b, tolerance=tolerance),
             "excited": excited(c, samples, c_over_n=0.032, threshold=tolerance),
             "fits": fits(a, c, d, tolerance=tolerance),
+            "precise": precise(c, d, limit=tolerance),
         }
     for i, (x, y, z, w) in enumerate(values):
         assert bool(plausible(x, lo, hi)) == arrays["plausible"][i]
         assert bool(settled(x, y, tolerance=tolerance)) == arrays["settled"][i]
         assert bool(excited(z, samples, c_over_n=0.032, threshold=tolerance)) == arrays["excited"][i]
         assert bool(fits(x, z, w, tolerance=tolerance)) == arrays["fits"][i]
-    e, p, s, f = (np.array(col) for col in zip(*flags, strict=True))
-    codes = verdict(final=final, early_update=early, excited=e, plausible=p, settled=s, fits=f)
-    for i, (ei, pi, si, fi) in enumerate(flags):
-        code = Verdict(int(verdict(final=final, early_update=early, excited=ei, plausible=pi, settled=si, fits=fi)))
+        assert bool(precise(z, w, limit=tolerance)) == arrays["precise"][i]
+    e, p, s, q, f = (np.array(col) for col in zip(*flags, strict=True))
+    codes = verdict(final=final, early_update=early, excited=e, plausible=p, settled=s, precise=q, fits=f)
+    for i, (ei, pi, si, qi, fi) in enumerate(flags):
+        code = Verdict(int(verdict(
+            final=final, early_update=early, excited=ei, plausible=pi, settled=si, precise=qi, fits=fi
+        )))  # fmt: skip
         assert code == codes[i]
-        if ei and pi and si and fi and (final or early):
+        if ei and pi and si and qi and fi and (final or early):
             assert code is Verdict.ACCEPT
         elif not final:
             assert code is Verdict.CONTINUE

@@ -79,7 +79,7 @@ def test_at_2x_noise_a_cell_the_fixed_probe_fails_is_identified_before_the_move_
               "run.duration": 1.6, "run.known_shadow_max": 0.0}  # fmt: skip
     fixed = apply_overrides(scenario_config("probe-first-move"), {
         **common, "trajectory.probe_per_noise": 0.0, "trajectory.probe_listen": 0.0,
-        "trajectory.probe_amplitude": 0.02,
+        "trajectory.probe_amplitude": 0.02, "estimator.settle_extension": 0.0,  # the freeze at Delta, as measured
     })  # fmt: skip
     first = simulate(fixed, seed=seed).summary["identifications"][0]
     assert not first["accepted"] and first["verdict"] == "not_settled"
