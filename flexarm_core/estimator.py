@@ -166,7 +166,7 @@ class Omega0Estimator:
         if not (final or (may_accept and steady)):
             return False
         sum_ap, sum_pp = self.fit.projected()
-        variance, w_sq = self._fit_spread()
+        variance, w_sq = self._fit_spread(sum_ap, sum_pp)
         code = Verdict(int(verdict(
             final=final, early_update=may_accept, excited=self._excited(), plausible=good, settled=steady,
             precise=bool(precise(variance, w_sq, limit=p.max_sd)),
@@ -177,19 +177,13 @@ class Omega0Estimator:
         self._end(self.t_start + tau, code, value)
         return True
 
-    def _fit_spread(self) -> tuple[float, float]:
-        """``(var(w^2), w^2)`` [rad^4/s^4, rad^2/s^2] of the window's link fit (precision.py); (NaN, 0) without one."""
-        ap, pp = self.fit.projected()
+    def _fit_spread(self, ap: float, pp: float) -> tuple[float, float]:
+        """``(var(w^2), w^2)`` [rad^4/s^4, rad^2/s^2] of the window's link fit from its projected sums
+        ``ap``, ``pp`` (LinkFit.projected; precision.py); (NaN, 0) without a fit."""
         if pp <= 0.0 or ap <= 0.0:
             return math.nan, 0.0
         w_sq = ap / pp
         return fit_variance(self.noise, samples=self.samples, w_sq=w_sq, s_pp=pp, n_over_c=self.n_over_c), w_sq
-
-    @property
-    def fit_sd(self) -> float:
-        """Relative standard deviation of omega0 the window's data allow so far (precision.py); NaN without a fit."""
-        variance, w_sq = self._fit_spread()
-        return float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
 
     def _excited(self) -> bool:
         p = self.params
@@ -212,10 +206,12 @@ class Omega0Estimator:
         p = self.params
         ap, pp = self.fit.projected()
         least_squares = math.sqrt(ap / pp) if pp > 0.0 and ap > 0.0 else math.nan
+        variance, w_sq = self._fit_spread(ap, pp)
+        sd = float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
         self.failure = explain(
             code, value=value, band=self.band, excitation=self.excitation, min_excitation=p.min_excitation,
             settle_window=p.settle_window, settle_tolerance=p.settle_tolerance, in_use=self.omega0_in_use,
-            least_squares=least_squares, fit_tolerance=p.fit_tolerance, sd=self.fit_sd, max_sd=p.max_sd,
+            least_squares=least_squares, fit_tolerance=p.fit_tolerance, sd=sd, max_sd=p.max_sd,
         )  # fmt: skip
         self.estimate = math.nan  # a failed identification shows no value
         self.status = EstimatorStatus.FAILED

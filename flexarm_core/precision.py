@@ -66,7 +66,7 @@ class FitNoise:
         self._two_zeta_wn = 2.0 * FIT_ZETA * wn
         coefficients = zoh_coefficients(wn, FIT_ZETA, sample_time)
         self._c = coefficients
-        q_dd, q_d0, q_00 = self._ring_out_matrices(coefficients, sample_time)
+        q_dd, q_d0, q_00 = _ring_out(coefficients, wn, sample_time)
         #: (i, j, Q_dd, Q_d0 + Q_d0', Q_00) per element: energy()'s tail as plain floats (floats or arrays alike)
         self._tail_terms = [
             (i, j, float(q_dd[i, j]), float(q_d0[i, j] + q_d0[j, i]), float(q_00[i, j]))
@@ -125,13 +125,6 @@ class FitNoise:
         self._dy = p10 * y + p11 * dy + g1 * phi
         self._phi_prev = phi
         self._g2, self._g1 = self._g1, gamma
-
-    @staticmethod
-    def _ring_out_matrices(
-        coefficients: tuple[float, float, float, float, float, float], sample_time: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(Q_dd, Q_d0, Q_00)`` (3x3): the ring-out's sums as quadratic forms of the state ``(y, dy, phi_prev)``."""
-        return _ring_out(coefficients, fit_filter_wn(sample_time), sample_time)
 
     def energy(self, w_sq: Any) -> Any:
         """``S_dd + 2 w^2 S_d0 + w^4 S_00`` of the module docstring: the window's sums and its ring-out."""

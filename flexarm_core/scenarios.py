@@ -17,24 +17,27 @@ class Scenario:
         return apply_overrides(base or Config(), self.overrides)
 
 
+# The paper's freeze at Delta: an identification ends there, accepted or not (no settle extension).
+PAPER_FREEZE: dict[str, object] = {"estimator.settle_extension": 0.0}
+
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (
         Scenario(
             "paper-exp1",
             "Sec. IV first experiment: true omega0 15.2 rad/s, initial guess 9, update at Delta = 0.5 s",
-            {"controller.omega0_initial": 9.0, "estimator.settle_extension": 0.0},
+            {"controller.omega0_initial": 9.0, **PAPER_FREEZE},
         ),
         Scenario(
             "paper-exp2",
             "Sec. IV second experiment (Fig. 8): initial guess 20 rad/s",
-            {"controller.omega0_initial": 20.0, "estimator.settle_extension": 0.0},
+            {"controller.omega0_initial": 20.0, **PAPER_FREEZE},
         ),
         Scenario(
             "fixed-omega0",
             "Fig. 6's comparison: guess 9 rad/s and no adaptation; the tip lags the move by up to 0.1 rad,"
             " then leads it by up to 0.08 rad, and creeps back over the second after it (no oscillation)",
-            {"controller.omega0_initial": 9.0, "controller.adapt": False, "estimator.settle_extension": 0.0},
+            {"controller.omega0_initial": 9.0, "controller.adapt": False, **PAPER_FREEZE},
         ),
         Scenario(
             "probe-first-move",

@@ -274,10 +274,11 @@ class BatchJudge:
     def failure(self, b: int) -> str:
         """Omega0Estimator._end's reason for member ``b``'s failed identification (just ended)."""
         p = self.p
-        ap, pp = (float(v[b]) for v in self.fit.projected_each())
+        sums = self.fit.projected_each()
+        ap, pp = (float(v[b]) for v in sums)
         least_squares = math.sqrt(ap / pp) if pp > 0.0 and ap > 0.0 else math.nan
         excitation = float(excitation_rms(max(pp, 0.0), int(self.samples[b]), c_over_n=self.c_over_n))
-        variance, w_sq = (float(v[b]) for v in self.fit_spread(*self.fit.projected_each()))
+        variance, w_sq = (float(v[b]) for v in self.fit_spread(*sums))
         sd = float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
         return explain(
             Verdict(int(self.verdict[b])), value=float(self._ended_value[b]), band=self.band, excitation=excitation,
