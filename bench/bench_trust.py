@@ -163,8 +163,12 @@ def figures(
     d2 = np.abs(np.diff(ref, 2))  # d2[k - 2] belongs to sample k
     du = np.abs(np.diff(u))  # du[k - 1] belongs to sample k
     steps, dvs, sat = [], [], 0
+    # The loss-of-control fallback steps theta_m_ref on purpose (the outer feedback off: controller.py's
+    # outer_feedback_off); a retune within 2 samples after it would be charged with that step.
+    h = float(t[1] - t[0]) if t.size > 1 else 0.0
+    fallbacks = [e["t"] for e in events if e["type"] == "loss_of_control"]
     for e in events:
-        if e["type"] != "omega0_update":
+        if e["type"] != "omega0_update" or any(0.0 <= e["t"] - f <= 2.5 * h for f in fallbacks):
             continue
         k = int(np.searchsorted(t, e["t"] - 1e-9))
         if 2 <= k < t.size:
@@ -356,7 +360,8 @@ def main() -> None:
         " re-identify an arm still on its first tuning or a wrong omega0); 'ends failed': the last"
         " identification was not accepted;"
         " 'final omega0 > 2 % off': the omega0 the controller ended on; the theta_m_ref step is the change of the"
-        " per-sample increment at the retune sample (in brackets: its p99 over all samples, the noise level);"
+        " per-sample increment at the retune sample (in brackets: its p99 over all samples, the noise level),"
+        " retunes within 2 samples after a loss of control excluded (its fallback steps theta_m_ref on purpose);"
         " 'retunes into saturation': retune samples where the amplifier clipped.",
         "",
         *table(results, n),

@@ -22,7 +22,6 @@ from typing import Any
 
 from flexarm_core import retune as rt
 from flexarm_core.backend import Measurement
-from flexarm_core.discrete import design, outer_discrete, poles_report
 from flexarm_core.estimator import EstimatorStatus
 from flexarm_core.first_tuning import first_tuning
 from flexarm_core.gpi import (
@@ -41,6 +40,7 @@ from flexarm_core.probe import ProbeSizer, sizes_to_noise
 from flexarm_core.residual import ResidualMonitor
 from flexarm_core.supervisor import Verdict, omega0_band
 from flexarm_core.trajectory import RestToRest
+from flexarm_core.tuning import design, outer_design, poles_report, tuned_outer_pole
 
 
 @dataclass(slots=True)
@@ -123,7 +123,7 @@ class AdaptiveController:
         self.estimator.restart(0.0, omega0_in_use=self.omega0)
         self.monitor = ResidualMonitor(est, sample_time=h)
         self.design: tuple[OuterDiscrete, InnerDiscrete] = design(config, self.omega0)
-        self.outer = OuterGPI(outer_gains(self.omega0, ctrl.outer_pole), self.design[0])
+        self.outer = OuterGPI(outer_gains(self.omega0, tuned_outer_pole(config, self.omega0)), self.design[0])
         self.inner = InnerGPI(
             inner_gains(ctrl.inner_pole, plant.A, plant.B), self.design[1], anti_windup=ctrl.anti_windup
         )
@@ -153,9 +153,8 @@ class AdaptiveController:
         Bumpless per ``controller.retune`` (:mod:`flexarm_core.retune`).
         """
         self.omega0 = omega0
-        ctrl = self.config.controller
-        outer = outer_discrete(omega0, ctrl.outer_pole, self.config.run.sample_time, ctrl.discretisation)
-        self._retune_to(outer_gains(omega0, self.config.controller.outer_pole), outer, None, 1.0 / (omega0 * omega0))
+        pole = tuned_outer_pole(self.config, omega0)  # the set pole, or lower where the noise voltage needs it
+        self._retune_to(outer_gains(omega0, pole), outer_design(self.config, omega0), None, 1.0 / (omega0 * omega0))
         self.events.append({"t": t, "type": "omega0_update", "omega0": omega0, "reason": reason})
 
     def outer_feedback_off(self) -> None:
@@ -178,7 +177,8 @@ class AdaptiveController:
         plant = config.plant
         outer, inner = design(config, self.omega0)
         self.inner.gains = inner_gains(inner_pole, plant.A, plant.B)
-        self._retune_to(outer_gains(self.omega0, outer_pole), outer, inner, self._retune_iw2())
+        gains = outer_gains(self.omega0, tuned_outer_pole(config, self.omega0))
+        self._retune_to(gains, outer, inner, self._retune_iw2())
 
     def _retune_iw2(self) -> float:
         return self._retune.iw2 if self._retune is not None else self._inv_w2
@@ -237,7 +237,7 @@ class AdaptiveController:
         return transfer_functions(self.outer.gains, self.inner.gains)
 
     def closed_loop_poles(self) -> dict[str, Any]:
-        """The achieved closed-loop poles of the design in use (:func:`flexarm_core.discrete.poles_report`)."""
+        """The achieved closed-loop poles of the design in use (:func:`flexarm_core.tuning.poles_report`)."""
         return poles_report(self.config, self.omega0, *self.design)
 
     def feedforward(self) -> dict[str, float]:

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
@@ -136,6 +135,18 @@ def arm_zoh(*, omega0: float, A: float, B: float, kc: float, h: float) -> tuple[
     return E[:4, :4], E[:4, 4]
 
 
+def loop_rows(outer: OuterDiscrete, inner: InnerDiscrete, *, kc: float, A: float) -> tuple[np.ndarray, ...]:
+    """The rows (7,) of the outer error, the inner error and the voltage on :func:`full_loop_matrix`'s state.
+
+    ``e_o = -theta_t``; ``theta_m_ref = d_o e_o + c_o x``; ``e_i = theta_m_ref - theta_m``; ``u = u_c + Gamma/k``
+    with ``A Gamma/k = kc (theta_m - theta_t)`` (the drive cancels the coupling, eq 18).
+    """
+    e_o = np.array([0, 0, -1.0, 0, 0, 0, 0])
+    e_i = outer.d * e_o + np.array([-1.0, 0, 0, 0, outer.c, 0, 0])
+    u = inner.d * e_i + np.array([0, 0, 0, 0, 0, inner.r1, inner.r2]) + (kc / A) * np.array([1.0, 0, -1.0, 0, 0, 0, 0])
+    return e_o, e_i, u
+
+
 def full_loop_matrix(
     outer: OuterDiscrete, inner: InnerDiscrete, *, omega0: float, A: float, B: float, kc: float, h: float,
     arm: tuple[np.ndarray, np.ndarray] | None = None,
@@ -147,11 +158,7 @@ def full_loop_matrix(
     :func:`arm_zoh` of these arguments, if already computed (a scan over tunings reuses it).
     """
     phi, gam = arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h) if arm is None else arm
-    # e_o = -theta_t; theta_m_ref = d_o e_o + c_o x; e_i = theta_m_ref - theta_m
-    e_o = np.array([0, 0, -1.0, 0, 0, 0, 0])
-    e_i = outer.d * e_o + np.array([-1.0, 0, 0, 0, outer.c, 0, 0])
-    # u = u_c + Gamma/k, and A Gamma/k = kc (theta_m - theta_t) (the drive cancels the coupling)
-    u = inner.d * e_i + np.array([0, 0, 0, 0, 0, inner.r1, inner.r2]) + (kc / A) * np.array([1.0, 0, -1.0, 0, 0, 0, 0])
+    e_o, e_i, u = loop_rows(outer, inner, kc=kc, A=A)
     F = np.zeros((7, 7))
     F[:4, :4] = phi
     F[:4] += np.outer(gam, u)
@@ -179,35 +186,11 @@ def closed_loop_poles(
     }
 
 
-def poles_report(config: Any, omega0: float, outer: OuterDiscrete, inner: InnerDiscrete) -> dict[str, Any]:
-    """The ``closed_loop_poles`` summary entry for ``config`` (a :class:`~flexarm_core.params.Config`)."""
-    plant, ctrl = config.plant, config.controller
-    kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
-    h = config.run.sample_time
-    return {
-        "discretisation": ctrl.discretisation,
-        "omega0": omega0,
-        "designed": {"outer": -ctrl.outer_pole, "inner": -ctrl.inner_pole},
-        **closed_loop_poles(outer, inner, omega0=omega0, A=plant.A, B=plant.B, kc=kc, h=h),
-    }
-
-
-def design(config: Any, omega0: float) -> tuple[OuterDiscrete, InnerDiscrete]:
-    """Both discrete controllers for ``config`` tuned with ``omega0`` [rad/s]."""
-    ctrl, plant, h = config.controller, config.plant, config.run.sample_time
-    return (
-        outer_discrete(omega0, ctrl.outer_pole, h, ctrl.discretisation),
-        inner_discrete(ctrl.inner_pole, plant.A, plant.B, h, ctrl.discretisation),
-    )
-
-
 __all__ = [
     "DISCRETISATIONS",
     "InnerGains",
     "OuterGains",
     "closed_loop_poles",
-    "design",
     "inner_discrete",
     "outer_discrete",
-    "poles_report",
 ]

@@ -22,9 +22,10 @@ import math
 
 import numpy as np
 
-from flexarm_core.discrete import arm_zoh, design, full_loop_matrix
-from flexarm_core.params import Config, PlantParams
+from flexarm_core.discrete import arm_zoh, full_loop_matrix
+from flexarm_core.params import Config, PlantParams, SensorParams
 from flexarm_core.supervisor import omega0_band, omega0_range
+from flexarm_core.tuning import design
 
 #: omega0 of the arm checked, log-spaced over the tip-mass range's omega0 (ends included): the
 #: loop's spectral radius varies smoothly with it (tests/core/test_first_tuning.py checks 8x finer)
@@ -108,18 +109,20 @@ def _design_key(config: Config) -> tuple[object, ...]:
     # the tip mass is not an input of the loop matrix over the range (every arm of it is checked):
     # one search per motor, link and design, not one per payload (a sweep over 200 masses)
     c, plant = config.controller, dataclasses.replace(config.plant, tip_mass=PlantParams().tip_mass)
-    return (plant, c.outer_pole, c.inner_pole, c.discretisation, config.run.sample_time)
+    return (plant, c.outer_pole, c.inner_pole, c.discretisation, config.run.sample_time, c.max_noise_voltage,
+            config.sensors)  # fmt: skip
 
 
 @functools.lru_cache(maxsize=64)
 def _safe_tuning(plant: PlantParams, outer_pole: float, inner_pole: float, discretisation: str,
-                 sample_time: float) -> float | None:
-    # a Config that carries exactly the loop matrix's inputs (the rest of a Config does not enter it)
+                 sample_time: float, max_noise_voltage: float, sensors: SensorParams) -> float | None:
+    # a Config that carries exactly the loop matrix's inputs (the rest of a Config does not enter it;
+    # the sensors' noise and its voltage bound choose the outer pole, tuning.py)
     base = Config()
     config = dataclasses.replace(
-        base, plant=plant, run=dataclasses.replace(base.run, sample_time=sample_time),
+        base, plant=plant, sensors=sensors, run=dataclasses.replace(base.run, sample_time=sample_time),
         controller=dataclasses.replace(base.controller, outer_pole=outer_pole, inner_pole=inner_pole,
-                                       discretisation=discretisation),
+                                       discretisation=discretisation, max_noise_voltage=max_noise_voltage),
     )
     lo, hi = arm_range(config)
     below, tuning = None, lo

@@ -176,6 +176,18 @@ class ControllerParams:
     )  # fmt: skip
     outer_pole: float = _p(10.0, "rad/s", 0.1, 200.0, "outer-loop closed-loop poles at -a (Sec. IV: 10)")
     inner_pole: float = _p(95.0, "rad/s", 1.0, 2000.0, "inner-loop closed-loop poles at -p (Sec. IV: 95)")
+    max_noise_voltage: float = _p(
+        2.5, "V", 0.0, 100.0,
+        "largest RMS voltage the sensors' noise (sensors.torque_noise_std, the encoder's step) may drive through"
+        " the loop: where the loop tuned at an omega0 would exceed it, its outer pole is lowered below"
+        " outer_pole until it does not (flexarm_core/tuning.py). The tip is computed from the strain gauge,"
+        " whose noise the outer gain g1 = 3 a^2/omega0^2 - 1 amplifies: with a = 10 rad/s at the default noise"
+        " the amplifier chattered at +-10 V in half the samples on the softest arm (2.53 rad/s, 14 V RMS"
+        " predicted). 2.5 V: a quarter of the +-10 V limit, so noise alone reaches it less than once in 10^4"
+        " samples; the amplifier clipped in 1 % of the samples at 2.5-3.8 rad/s instead of 12-52 %, but the slower"
+        " loop recovers more slowly from the guess's error (second move at 2.53 rad/s: 51 mrad RMS against 2.2;"
+        " 4 V: 3 % and 18.5 mrad; bench/bench_noise_voltage.py); 0 = no limit (the paper's presets)",
+    )  # fmt: skip
     anti_windup: bool = _p(True, "", None, None, "hold the inner integrator while the amplifier saturates")
     discretisation: str = _p(
         "emulation", "", None, None,

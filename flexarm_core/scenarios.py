@@ -17,8 +17,9 @@ class Scenario:
         return apply_overrides(base or Config(), self.overrides)
 
 
-# The paper's freeze at Delta: an identification ends there, accepted or not (no settle extension).
-PAPER_FREEZE: dict[str, object] = {"estimator.settle_extension": 0.0}
+# The paper's rules: an identification ends at the freeze at Delta, accepted or not (no settle
+# extension), and the outer pole is the one set whatever the noise voltage (no limit).
+PAPER_RULES: dict[str, object] = {"estimator.settle_extension": 0.0, "controller.max_noise_voltage": 0.0}
 
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
@@ -26,18 +27,18 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario(
             "paper-exp1",
             "Sec. IV first experiment: true omega0 15.2 rad/s, initial guess 9, update at Delta = 0.5 s",
-            {"controller.omega0_initial": 9.0, **PAPER_FREEZE},
+            {"controller.omega0_initial": 9.0, **PAPER_RULES},
         ),
         Scenario(
             "paper-exp2",
             "Sec. IV second experiment (Fig. 8): initial guess 20 rad/s",
-            {"controller.omega0_initial": 20.0, **PAPER_FREEZE},
+            {"controller.omega0_initial": 20.0, **PAPER_RULES},
         ),
         Scenario(
             "fixed-omega0",
             "Fig. 6's comparison: guess 9 rad/s and no adaptation; the tip lags the move by up to 0.1 rad,"
             " then leads it by up to 0.08 rad, and creeps back over the second after it (no oscillation)",
-            {"controller.omega0_initial": 9.0, "controller.adapt": False, **PAPER_FREEZE},
+            {"controller.omega0_initial": 9.0, "controller.adapt": False, **PAPER_RULES},
         ),
         Scenario(
             "probe-first-move",

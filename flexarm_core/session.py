@@ -21,6 +21,7 @@ from flexarm_core.divergence import DivergenceDetector, Verdict, kept_response
 from flexarm_core.params import Config, ParamError, apply_overrides
 from flexarm_core.record import Recorder
 from flexarm_core.summary import summarize
+from flexarm_core.tuning import tuning_inputs
 
 # Keys that cannot change while the loop runs, and why.
 _FIXED_DURING_RUN = {
@@ -183,7 +184,7 @@ class RunSession:
         if new.plant.tip_mass != old.plant.tip_mass:
             self.backend.set_tip_mass(new.plant.tip_mass)
         ctrl = new.controller
-        if (ctrl.outer_pole, ctrl.inner_pole) != (old.controller.outer_pole, old.controller.inner_pole):
+        if tuning_inputs(new) != tuning_inputs(old):  # the poles, or what chooses the outer one (tuning.py)
             self.controller.set_poles(outer_pole=ctrl.outer_pole, inner_pole=ctrl.inner_pole, config=new)
         self.controller.adapt = ctrl.adapt
         self.controller.limit = new.plant.voltage_limit

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import COLUMNS, SCENARIOS, ParamError, config_to_nested, simulate
-from flexarm_core.gpi import inner_gains, outer_gains, transfer_functions
+from flexarm_core.tuning import transfer_functions_at
 from server.lab import Lab
 from server.lab.supervisor import EstopResult
 from server.rt.engine import EngineError
@@ -108,8 +108,7 @@ class LabDashboardSource:
         shown = config_to_nested(lab.run_config) if state["phase"] == "running" else lab.params()
         omega0_used = state.get("omega0_used") or config.controller.omega0_initial
         plant = config.plant
-        tfs = transfer_functions(outer_gains(omega0_used, config.controller.outer_pole),
-                                 inner_gains(config.controller.inner_pole, plant.A, plant.B))
+        tfs = transfer_functions_at(config, omega0_used)
         timing = state["timing"] or {}
         true_tip = state.get("theta_t_true")
         # what the amplifier gets: the loop's last written voltage (0 after an e-stop), not the

@@ -22,7 +22,7 @@ IDENT_KEYS = tuple(Identification(0.0, "start").as_dict())
 
 # (tip mass [kg], new tip mass [kg], method, torque noise std [N m], adapt, seed): the nominal arm at the
 # default noise, a light and a heavy arm, 5x noise (the monitor misfires there: issue 9 finding 2), a
-# lighter new payload, svf-ls, and adaptation off (no automatic re-identification then).
+# lighter new payload, svf-ls, adaptation off (no automatic re-identification then), and the softest arm.
 MEMBERS = [
     (0.0277, 0.055, "algebraic", 1e-5, True, 1),
     (0.005, 0.055, "algebraic", 5e-5, True, 2),
@@ -31,6 +31,8 @@ MEMBERS = [
     (0.06, 0.02, "svf-ls", 1e-5, True, 5),
     (0.0277, 0.055, "svf-ls", 5e-5, True, 6),
     (0.0277, 0.055, "algebraic", 1e-5, False, 7),
+    # the softest arm at 2x noise: each retune lowers the outer pole for the voltage (tuning.py), per member
+    (1.0, 0.5, "algebraic", 2e-5, True, 8),
 ]
 
 
@@ -161,7 +163,10 @@ def test_batch_refuses_members_with_different_payload_times() -> None:
 def test_a_heavy_payloads_kept_omega0_equals_single_runs() -> None:
     """A 0.8 kg tip saturates under the identified omega0: the single run keeps that omega0 on loss of
     control (tests/core/test_divergence.py); the batch's response is the same, event for event."""
-    base = apply_overrides(scenario_config("payload-change"), {"payload.change_time": None, "run.duration": 3.0})
+    # the outer pole kept at 10 rad/s whatever the noise voltage, as in test_divergence.py: lowered (the
+    # default, tuning.py), this arm no longer saturates into a loss of control
+    base = apply_overrides(scenario_config("payload-change"), {"payload.change_time": None, "run.duration": 3.0,
+                                                               "controller.max_noise_voltage": 0.0})  # fmt: skip
     members = [(0.8, 0.055, "algebraic", 1e-5, True, seed) for seed in (0, 1)]
     configs, seeds = _configs(base, members)
     batch = run_batch(configs, seeds, record=True)

@@ -19,7 +19,7 @@ from typing import Any
 import viser
 
 from flexarm_core import ParamError, config_from_nested
-from flexarm_core.discrete import design, poles_report
+from flexarm_core.tuning import design, poles_report
 from web.source import ControllerView, KnownRatio, Snapshot
 
 MINUS = "\u2212"  # the paper prints a real minus sign
@@ -144,10 +144,26 @@ def poles_lines(snapshot: Snapshot) -> tuple[str, ...]:
     designed = report["designed"]
     return (
         f"closed-loop poles achieved, {report['discretisation']} (designed {MINUS}{abs(designed['inner']):g} ×4,"
-        f" {MINUS}{abs(designed['outer']):g} ×3), rad/s:",
+        f" {MINUS}{abs(designed['outer']):.3g} ×3), rad/s:",
         f"inner {format_poles(report['inner'])} · outer {format_poles(report['outer'])}",
         f"both loops {format_poles(report['full'])}",
+        noise_line(report),
     )
+
+
+def noise_line(report: dict[str, Any]) -> str:
+    """What the sensors' noise drives into the amplifier, and whether it lowered the outer pole (tuning.py)."""
+    rms, bound, set_pole = report["noise_voltage_rms"], report["max_noise_voltage"], report["outer_pole_set"]
+    limit = f"limit {bound:g} V" if bound > 0 else "no limit"
+    if report["noise_limited"] and report["noise_bound_met"]:
+        return (f"sensor noise: {rms:.2f} V RMS at the outer pole lowered from {set_pole:g} to"
+                f" {abs(report['designed']['outer']):.3g} rad/s ({report['noise_voltage_rms_at_set_pole']:.3g} V at"
+                f" {set_pole:g}; {limit})")
+    if not report["noise_bound_met"]:
+        where = (f"the lowest within 10 % at {abs(report['designed']['outer']):.3g} rad/s" if report["noise_limited"]
+                 else "a slower outer pole does not lower it")  # fmt: skip
+        return f"sensor noise: {rms:.2f} V RMS, above the {limit} ({where}): the amplifier will clip on noise"
+    return f"sensor noise: {rms:.2f} V RMS predicted ({limit})"
 
 
 def _fraction_html(num: str, den: str) -> str:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import Config, ParamError, config_from_nested
-from flexarm_core.gpi import inner_gains, outer_gains, transfer_functions
+from flexarm_core.tuning import transfer_functions_at
 from web.plots import TelemetryBuffer
 from web.records import RecordedRun
 from web.source import TELEMETRY_COLUMNS, ControllerView, FloatArray, Identification, Snapshot
@@ -96,8 +96,7 @@ def _config(params: dict[str, Any]) -> Config | None:
 def _controller(config: Config, omega0: float) -> ControllerView:
     """The GPI's coefficients tuned with ``omega0`` (rad/s) under ``config``."""
     A, B = config.plant.A, config.plant.B
-    tfs = transfer_functions(outer_gains(omega0, config.controller.outer_pole),
-                             inner_gains(config.controller.inner_pole, A, B))
+    tfs = transfer_functions_at(config, omega0)
     return {"outer": {"num": tfs["outer"]["num"], "den": tfs["outer"]["den"]},
             "inner": {"num": tfs["inner"]["num"], "den": tfs["inner"]["den"]},
             "feedforward": {"inv_A": 1.0 / A, "B_over_A": B / A, "inv_omega0_sq": 1.0 / (omega0 * omega0)}}

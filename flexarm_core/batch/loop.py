@@ -33,7 +33,7 @@ from flexarm_core.batch.estimators import FROZEN, STATUS_NAMES
 from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.batch.plant import BatchPlant
 from flexarm_core.batch.result import RUN_FIELDS, BatchResult
-from flexarm_core.discrete import inner_discrete, outer_discrete
+from flexarm_core.discrete import inner_discrete
 from flexarm_core.first_tuning import first_tuning
 from flexarm_core.gpi import OuterDiscrete
 from flexarm_core.params import Config
@@ -41,6 +41,7 @@ from flexarm_core.record import COLUMNS
 from flexarm_core.sensors import _NOISE_BLOCK
 from flexarm_core.summary import WITHIN
 from flexarm_core.trajectory import RestToRest
+from flexarm_core.tuning import outer_design
 
 # Keys that may differ between the members of one batch; everything else must be equal.
 VARYING_KEYS = (
@@ -206,11 +207,12 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     div = BatchDivergence(cfg.divergence, size=B, sample_time=h, omega0=omega0)  # RunSession._watch's
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
     # The discrete GPI coefficients are the core's own (flexarm_core.discrete, as AdaptiveController builds them).
-    outers = {w: outer_discrete(w, ctrl.outer_pole, h, ctrl.discretisation) for w in set(omega0.tolist())}
-    o_g1 = np.array([outers[w].d for w in omega0.tolist()])
-    o_c = np.array([outers[w].c for w in omega0.tolist()])
-    o_ad = np.array([outers[w].ad for w in omega0.tolist()])
-    o_bd = np.array([outers[w].bd for w in omega0.tolist()])
+    # Each member's outer pole is its own config's (tuning.py: its sensors' noise may lower it).
+    outers = [outer_design(c, w) for c, w in zip(configs, omega0.tolist(), strict=True)]
+    o_g1 = np.array([o.d for o in outers])
+    o_c = np.array([o.c for o in outers])
+    o_ad = np.array([o.ad for o in outers])
+    o_bd = np.array([o.bd for o in outers])
     inner = inner_discrete(ctrl.inner_pole, plant.A, plant.B, h, ctrl.discretisation)
     i_a2, i_r1, i_r2, i_ad, i_bd = inner.d, inner.r1, inner.r2, inner.ad, inner.bd
     ox, w1, w2 = np.zeros(B), np.zeros(B), np.zeros(B)
@@ -260,7 +262,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
             k_update[window & ~ident.first_open] = k
         for b in np.flatnonzero(retuned).tolist():  # AdaptiveController.set_omega0, applied at this sample's law
             w = float(omega0[b])
-            pending[b] = (outer_discrete(w, ctrl.outer_pole, h, ctrl.discretisation), 1.0 / (w * w))
+            pending[b] = (outer_design(configs[b], w), 1.0 / (w * w))
         r0, r1, r2, r3, r4 = reference.evaluate(t)
         e_outer = r0 - theta_t
         if pending or ramps:
@@ -285,7 +287,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
                                                 ident.identifications)
             for b in retune_to:  # AdaptiveController.set_omega0: applied at the next sample's law
                 w = float(omega0[b])
-                pending[b] = (outer_discrete(w, ctrl.outer_pole, h, ctrl.discretisation), 1.0 / (w * w))
+                pending[b] = (outer_design(configs[b], w), 1.0 / (w * w))
             for b in feedback_off:  # AdaptiveController.outer_feedback_off: a pending retune is dropped
                 o_g1[b] = o_c[b] = 0.0
                 pending.pop(b, None)

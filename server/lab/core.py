@@ -18,7 +18,8 @@ from typing import Any, Literal
 import numpy as np
 
 from flexarm_core import COLUMNS, Config, config_to_nested
-from flexarm_core.params import flatten
+from flexarm_core.params import ParamError, apply_overrides, flatten
+from flexarm_core.tuning import PoleTable, prepared_pole_table, tuning_inputs
 from server.configs import build_config
 from server.io.protocol import parse_address
 from server.lab.known_ratio import KnownRatios
@@ -112,6 +113,14 @@ class Lab:
     def params(self) -> dict[str, Any]:
         return self.param_store.defaults()
 
+    def _pole_table_for(self, flat: Mapping[str, Any]) -> PoleTable | None:
+        """The outer-pole table a mid-run change needs, built here (a request thread), not in the loop."""
+        try:
+            new = apply_overrides(self.run_config, flat)
+        except ParamError:
+            return None  # the loop refuses the change with the same message
+        return prepared_pole_table(new) if tuning_inputs(new) != tuning_inputs(self.run_config) else None
+
     def patch(self, nested: Mapping[str, Any], *, scope: Scope | None = None) -> PatchResult:
         """Apply nested overrides per ``scope``; ParamError/EngineError change nothing.
 
@@ -132,8 +141,9 @@ class Lab:
             defaults = self.param_store.validated_defaults(flat) if scope != "run" else None
             applied: list[str] = []
             if running and scope in ("run", "both"):
+                table = self._pole_table_for(flat)
                 try:
-                    ack = self.engine.request(lambda req: m.UpdateParams(req, dict(flat)))
+                    ack = self.engine.request(lambda req: m.UpdateParams(req, dict(flat), table))
                 except EngineError as exc:
                     if exc.kind != "conflict":
                         raise  # a bad value for a running loop (422) or a dead loop (503)

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import COLUMNS
-from flexarm_core.gpi import inner_gains, outer_gains, transfer_functions
+from flexarm_core.tuning import transfer_functions_at
 from server.jsonsafe import json_safe
 from server.lab import Lab
 from server.live.protocol import Channel
@@ -248,10 +248,7 @@ class LabSampler:
 
     def _controller(self, omega0: float) -> dict[str, Any]:
         """The controller after a retune to ``omega0``, for the run's poles (as the MCAP's events)."""
-        config = self.lab.run_config
-        ctrl = config.controller
-        return transfer_functions(outer_gains(omega0, ctrl.outer_pole),
-                                  inner_gains(ctrl.inner_pole, config.plant.A, config.plant.B))
+        return transfer_functions_at(self.lab.run_config, omega0)
 
     def _closed_windows(self, windows: list[dict[str, Any]], t: float, *, run_over: bool) -> list[LiveMessage]:
         out = []

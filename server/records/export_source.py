@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import Config, ParamError, RunResult, apply_overrides
-from flexarm_core.gpi import inner_gains, outer_gains, transfer_functions
 from flexarm_core.params import config_from_nested, config_to_nested
 from flexarm_core.record import COLUMNS
+from flexarm_core.tuning import transfer_functions_at
 from server.jsonsafe import json_safe
 from server.records.atomic import read_json
 from server.records.reader import VALUE_BYTES, iter_rows, record_width
@@ -161,23 +161,17 @@ def timeline(src: RecordSource) -> list[dict[str, Any]]:
 
 
 def _add_coefficients(events: list[dict[str, Any]], config: Config | None) -> None:
-    """Give each ``omega0_update`` the controller after it (replaying pole changes like the session)."""
+    """Give each ``omega0_update`` the controller after it (replaying parameter changes like the session)."""
     if config is None:
         return
-    ctrl = config.controller
-    inner = inner_gains(ctrl.inner_pole, config.plant.A, config.plant.B)
     for e in events:
         if e["type"] == "param_change":
             try:
-                new = apply_overrides(config, e.get("changes") or {})
+                config = apply_overrides(config, e.get("changes") or {})
             except ParamError:
                 continue
-            if (new.controller.outer_pole, new.controller.inner_pole) != (config.controller.outer_pole,
-                                                                        config.controller.inner_pole):
-                inner = inner_gains(new.controller.inner_pole, new.plant.A, new.plant.B)
-            config = new
         elif e["type"] == "omega0_update":
-            e["controller"] = transfer_functions(outer_gains(float(e["omega0"]), config.controller.outer_pole), inner)
+            e["controller"] = transfer_functions_at(config, float(e["omega0"]))
 
 
 def identifications(src: RecordSource, events: list[dict[str, Any]]) -> list[dict[str, Any]]:

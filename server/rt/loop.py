@@ -25,6 +25,7 @@ from flexarm_core.lifecycle import Phase as LifePhase
 from flexarm_core.params import ParamError
 from flexarm_core.record import row as record_row
 from flexarm_core.session import RunSession
+from flexarm_core.tuning import install_pole_table
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
@@ -303,6 +304,8 @@ class ControlLoop:
             except ParamError as exc:
                 return m.Ack(cmd.req, False, exc.message, "param", exc.key)
         elif isinstance(cmd, m.UpdateParams):
+            if cmd.pole_table is not None:  # built by the sender, so this period does not build it
+                install_pole_table(cmd.pole_table)
             try:
                 session.update_params(cmd.overrides)
             except ParamError as exc:

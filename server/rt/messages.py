@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from flexarm_core.params import Config
+from flexarm_core.tuning import PoleTable
 from server.rt.faults import FaultPlan
 
 Mode = Literal["realtime", "fast"]
@@ -85,6 +86,9 @@ class Reidentify:
 class UpdateParams:
     req: int
     overrides: dict[str, Any]
+    #: the outer-pole table the change needs (flexarm_core.tuning.PoleTable), built by the sender: a
+    #: loop process that had to build it would stall 60-140 ms, 30-70 periods (the watchdog trips at 5)
+    pole_table: PoleTable | None = None
 
 
 @dataclass(frozen=True)

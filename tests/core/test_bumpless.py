@@ -27,7 +27,7 @@ import pytest
 
 from flexarm_core import Config, RunResult, RunSession, apply_overrides, scenario_config, simulate
 from flexarm_core.batch import run_batch
-from flexarm_core.discrete import design
+from flexarm_core.tuning import design
 
 SEEDS = range(20)
 W = 50  # periods after the update in which a saturation counts as caused by it (module docstring)

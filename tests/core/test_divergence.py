@@ -188,7 +188,10 @@ def test_the_detector_bounds_are_parameters_with_units() -> None:
         apply_overrides(Config(), {"divergence.response": "pray"})
 
 
-HEAVY = {"plant.tip_mass": 0.8, "payload.change_time": None}  # true omega0 2.83 rad/s, guess 9
+# true omega0 2.83 rad/s, guess 9; with the outer pole the set 10 rad/s whatever the noise voltage: the
+# default limit (controller.max_noise_voltage, tuning.py) lowers it to 4.9 rad/s here, and the amplifier
+# then clips in 0.7 % of the samples instead of 40 %, with no loss of control to fall back from
+HEAVY = {"plant.tip_mass": 0.8, "payload.change_time": None, "controller.max_noise_voltage": 0.0}
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

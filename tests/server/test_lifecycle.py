@@ -143,6 +143,37 @@ def test_a_patch_during_a_run_applies_to_that_run_only(life: LiveServer) -> None
     assert life.client.patch("/api/params?scope=sideways", json={}).status_code == 422
 
 
+def test_a_patch_that_moves_the_outer_pole_ships_its_table_to_the_loop(life: LiveServer,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """The outer pole's table for the changed config (flexarm_core/tuning.py) takes the loop process
+    60-140 ms to build, 30-70 periods (its watchdog trips at 5): the API side builds it and sends it
+    with the change, and the loop only installs it."""
+    from flexarm_core.tuning import tuning_inputs
+
+    back_to_idle(life)
+    sent: list[Any] = []
+    engine = life.lab.engine
+    request = engine.request
+
+    def spy(make: Any, **kwargs: Any) -> Any:
+        return request(lambda req: sent.append(make(req)) or sent[-1], **kwargs)
+
+    monkeypatch.setattr(engine, "request", spy)
+    run_id = life.client.post("/api/run/start", json={"duration_s": 120.0}).json()["run_id"]
+    before = life.lab.run_config
+    patched = life.client.patch("/api/params", json={"controller": {"max_noise_voltage": 3.0}})
+    assert patched.status_code == 200, patched.text
+    update = next(c for c in sent if type(c).__name__ == "UpdateParams")
+    assert update.pole_table is not None and tuning_inputs(life.lab.run_config) != tuning_inputs(before)
+    # a change that leaves the design alone ships nothing
+    sent.clear()
+    assert life.client.patch("/api/params", json={"divergence": {"max_tip_error": 0.7}}).status_code == 200
+    assert next(c for c in sent if type(c).__name__ == "UpdateParams").pole_table is None
+    assert life.state()["phase"] == "running"
+    assert life.client.post("/api/run/stop").status_code == 200
+    life.wait_run_status(run_id, {"stopped"})  # stopped by the operator, not faulted by the watchdog
+
+
 def test_a_patch_racing_the_end_is_kept_or_refused_never_dropped(life: LiveServer) -> None:
     back_to_idle(life)
     for _ in range(5):  # each run gives one end to race

@@ -105,6 +105,18 @@ def test_controller_panel_shows_the_achieved_poles() -> None:
     assert 'data-testid="poles"' in controller_html(snapshot())
 
 
+def test_controller_panel_says_what_the_sensor_noise_drives_into_the_amplifier() -> None:
+    """The outer pole the noise allows (flexarm_core/tuning.py) is shown with the voltage it bounds."""
+    from web.panel import poles_lines
+
+    soft = " ".join(poles_lines(snapshot(omega0_used=2.53)))
+    assert "lowered from 10 to 4.39 rad/s" in soft and "2.50 V RMS" in soft and "limit 2.5 V" in soft
+    nominal = " ".join(poles_lines(snapshot(omega0_used=9.0)))
+    assert "sensor noise: 0.86 V RMS predicted (limit 2.5 V)" in nominal  # the set pole: 10 rad/s
+    loud = " ".join(poles_lines(snapshot(omega0_used=80.0, params={"sensors": {"torque_noise_std": 1e-4}})))
+    assert "above the limit 2.5 V" in loud and "the amplifier will clip on noise" in loud
+
+
 def test_status_line_names_the_shown_runs_labels_not_the_next_runs() -> None:
     """Issue 11, finding 3: a fast REST run of payload-change shows as such, even after the
     dropdown chose another scenario for the next run."""
