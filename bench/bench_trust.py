@@ -152,11 +152,15 @@ def figures(
     # misfires: spurious re-identifications while the omega0 in use was identified in this run and right
     # (within 2 % of the truth): the monitor firing on noise. The rest re-identify an arm whose omega0 in
     # use is still the first tuning or was never right, where firing is the monitor's job.
-    misfires = 0
+    # retries: those that fired while the identification before them had failed (the omega0 in use is
+    # then the first tuning or an older one the run's data no longer confirmed): a second attempt.
+    misfires, retries = 0, 0
     for d in spurious:
         before = [a for a in idents if a["accepted"] and a["t_update"] is not None and a["t_update"] <= d["t_start"]]
         if before and abs(before[-1]["omega0_estimate"] / truth(before[-1]["t_update"]) - 1.0) <= OFF:
             misfires += 1
+        previous = [a for a in idents if a["t_start"] < d["t_start"]]
+        retries += bool(previous) and not previous[-1]["accepted"]
     t, ref, u = columns["t"], columns["theta_m_ref"], columns["u"]
     # The retune's step in theta_m_ref: the change of the per-sample increment at the retune sample, so the
     # reference's own motion (up to ~5 mrad per sample in a move) cancels; noise does not.
@@ -182,6 +186,7 @@ def figures(
         "off": sum(abs(est / tru - 1.0) > OFF for est, tru in accepted),
         "spurious": len(spurious),
         "misfires": misfires,
+        "retries": retries,
         "detected": any(d["t_start"] >= CHANGE_TIME - 1e-9 for d in reids) if cell.payload else None,
         "ends_failed": not last["accepted"],
         "final_off": abs(omega0_final / final_truth - 1.0) > OFF,
@@ -263,8 +268,8 @@ def table(results: dict[Cell, list[dict[str, Any]]], n: int) -> list[str]:
         lines += [
             f"`{method}`:",
             "",
-            "| noise | payload change | accepted ids | accepted > 2 % off | spurious re-ids / run (against a right"
-            " identified omega0) | ends failed"
+            "| noise | payload change | accepted ids | accepted > 2 % off | re-ids / run without a change (against a"
+            " right identified omega0: misfires; after a failed identification: retries) | ends failed"
             " | final omega0 > 2 % off | change detected | max theta_m_ref step at a retune [mrad] (p99 at any"
             " sample) | max voltage step at a retune [V] | retunes into saturation | loss of control |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -277,7 +282,8 @@ def table(results: dict[Cell, list[dict[str, Any]]], n: int) -> list[str]:
             det = f"{100 * np.mean([r['detected'] for r in rows]):.0f} %" if cell.payload else "-"
             lines.append(
                 f"| {cell.noise:g}x | {'yes' if cell.payload else 'no'} | {acc} | {rate}"
-                f" | {np.mean([r['spurious'] for r in rows]):.2f} ({np.mean([r['misfires'] for r in rows]):.2f})"
+                f" | {np.mean([r['spurious'] for r in rows]):.2f} ({np.mean([r['misfires'] for r in rows]):.2f};"
+                f" {np.mean([r['retries'] for r in rows]):.2f})"
                 f" | {100 * np.mean([r['ends_failed'] for r in rows]):.1f} %"
                 f" | {100 * np.mean([r['final_off'] for r in rows]):.1f} % | {det}"
                 f" | {1e3 * max(r['step'] for r in rows):.1f} ({1e3 * np.median([r['noise_step'] for r in rows]):.2f})"
@@ -354,10 +360,11 @@ def main() -> None:
         f" omega0 {w_hi:.1f} to {w_lo:.2f} rad/s), initial guess 9 rad/s, the payload-change scenario's moves,"
         f" automatic re-identification on; with a payload change the mass doubles at {CHANGE_TIME:g} s (halves"
         " where doubling leaves the range). Truth = the plant's omega0 at the identification's update.",
-        "'accepted > 2 % off': share of accepted identifications; 'spurious': re-identifications without a payload"
-        " change (before it, in the payload cells), in brackets those that fired while the omega0 in use had been"
-        " identified in the run and was within 2 % of the truth (the monitor misfiring on noise; the others"
-        " re-identify an arm still on its first tuning or a wrong omega0); 'ends failed': the last"
+        "'accepted > 2 % off': share of accepted identifications; 're-ids': re-identifications without a payload"
+        " change (before it, in the payload cells); in brackets, first those that fired while the omega0 in use had"
+        " been identified in the run and was within 2 % of the truth (misfires: the monitor firing on noise, the"
+        " issue's 'spurious'), then those that fired while the identification before them had failed (retries:"
+        " the omega0 in use was the first tuning or one the data no longer confirmed); 'ends failed': the last"
         " identification was not accepted;"
         " 'final omega0 > 2 % off': the omega0 the controller ended on; the theta_m_ref step is the change of the"
         " per-sample increment at the retune sample (in brackets: its p99 over all samples, the noise level),"

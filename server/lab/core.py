@@ -188,9 +188,10 @@ class Lab:
             self.identifications = []
             self.param_store.begin_run(config, scenario)
             run_mode: m.Mode = "fast" if mode == "fast" else "realtime"
+            table = prepared_pole_table(config)  # built here, not in the loop process (messages.Start)
             try:
                 self.engine.request(lambda req: m.Start(req, serial, config, run_mode, seed,
-                                                        self.backend_spec), timeout_s=10.0)
+                                                        self.backend_spec, table), timeout_s=10.0)
             except EngineError:
                 self.recorder.discard(serial)
                 raise

@@ -22,7 +22,7 @@ import numpy as np
 from flexarm_core.backend import Backend, SimulatedArm
 from flexarm_core.lifecycle import NO_RUN, LifeCommand, Refusal, Step, transition
 from flexarm_core.lifecycle import Phase as LifePhase
-from flexarm_core.params import ParamError
+from flexarm_core.params import ParamError, apply_overrides
 from flexarm_core.record import row as record_row
 from flexarm_core.session import RunSession
 from flexarm_core.tuning import install_pole_table
@@ -252,6 +252,8 @@ class ControlLoop:
         except (RigUnavailableError, OSError) as exc:
             return m.Ack(cmd.req, False, str(exc), "unavailable")
         self.backend = WatchedBackend(inner)
+        if cmd.pole_table is not None:  # built by the sender: this process never evaluates the noise model
+            install_pole_table(cmd.pole_table)
         self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed)
         self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", Phase.RUNNING
         self.blocks.set_reason("")
@@ -332,7 +334,9 @@ def _warm_up(steps: int = 300) -> None:
     """Step a throwaway run so first-call costs (imports, caches) are not paid in a real period."""
     from flexarm_core.params import Config
 
-    session = RunSession(Config(), seed=0)
+    # without the noise-voltage limit: with it this run would build the outer-pole table here, and this
+    # process never builds one (a Start or a change brings it: messages.Start.pole_table)
+    session = RunSession(apply_overrides(Config(), {"controller.max_noise_voltage": 0.0}), seed=0)
     # every command path once: their first calls (scipy's expm set-up and the like) cost
     # 10-20 ms, their later ones 0.2 ms
     actions = {

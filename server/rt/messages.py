@@ -54,6 +54,9 @@ class Start:
     mode: Mode
     seed: int
     backend: BackendSpec
+    #: the run's outer-pole table (flexarm_core.tuning), built by the sender: the loop process never
+    #: evaluates the noise model (UpdateParams.pole_table)
+    pole_table: PoleTable | None = None
 
 
 @dataclass(frozen=True)
@@ -87,7 +90,8 @@ class UpdateParams:
     req: int
     overrides: dict[str, Any]
     #: the outer-pole table the change needs (flexarm_core.tuning.PoleTable), built by the sender: a
-    #: loop process that had to build it would stall 60-140 ms, 30-70 periods (the watchdog trips at 5)
+    #: loop process that had to build it mid-run would stall 60-140 ms, 30-70 periods (its watchdog
+    #: trips at 5); and its temporaries grew the loop's heap (1 MiB more RSS over the soak's 15 s)
     pole_table: PoleTable | None = None
 
 

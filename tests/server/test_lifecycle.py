@@ -145,9 +145,10 @@ def test_a_patch_during_a_run_applies_to_that_run_only(life: LiveServer) -> None
 
 def test_a_patch_that_moves_the_outer_pole_ships_its_table_to_the_loop(life: LiveServer,
                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    """The outer pole's table for the changed config (flexarm_core/tuning.py) takes the loop process
-    60-140 ms to build, 30-70 periods (its watchdog trips at 5): the API side builds it and sends it
-    with the change, and the loop only installs it."""
+    """The outer pole's table for the changed config (flexarm_core/tuning.py) takes 60-140 ms to build,
+    30-70 periods of the loop (its watchdog trips at 5), and building it in the loop process grew that
+    process's heap (test_soak's RSS bound failed): the API side builds it and sends it with the Start
+    and with each change that needs another, and the loop only installs it."""
     from flexarm_core.tuning import tuning_inputs
 
     back_to_idle(life)
@@ -160,6 +161,8 @@ def test_a_patch_that_moves_the_outer_pole_ships_its_table_to_the_loop(life: Liv
 
     monkeypatch.setattr(engine, "request", spy)
     run_id = life.client.post("/api/run/start", json={"duration_s": 120.0}).json()["run_id"]
+    start = next(c for c in sent if type(c).__name__ == "Start")
+    assert start.pole_table is not None  # the run's own table comes with its Start
     before = life.lab.run_config
     patched = life.client.patch("/api/params", json={"controller": {"max_noise_voltage": 3.0}})
     assert patched.status_code == 200, patched.text
