@@ -2,7 +2,7 @@
 
 Every design goes through :func:`design` (the first controller, each retune, a pole change, the
 batch engine's members, the reports), so the outer pole in use is one fact:
-:func:`outer_choice` keeps ``controller.outer_pole`` unless the voltage the sensors' noise drives
+:func:`solve_outer_pole` keeps ``controller.outer_pole`` unless the voltage the sensors' noise drives
 through the loop (:func:`flexarm_core.noise_voltage.noise_voltage_rms`) would exceed
 ``controller.max_noise_voltage``; then it takes the fastest slower pole that keeps it at most
 that (the noise voltage grows with the pole on every arm soft enough to need it). Where no pole
@@ -12,10 +12,11 @@ the fastest within :data:`NEAR_FLOOR` of the lowest voltage reachable, or the se
 slower pole does not lower it (a stiff arm, ``g1`` about -1 already); the report then says the
 bound is not met. 0 turns the limit off (the paper's presets).
 
-That search takes up to ~13 evaluations of the noise model (6 ms on a loaded core), too slow for the
-control period a retune happens in, so :func:`tuned_outer_pole` interpolates a table of it over the
-plausible band (:func:`pole_table`, built with the run's first design); :func:`solve_outer_pole`
-is the search itself, :func:`outer_choice` the choice with its predicted voltages, for reports.
+That search takes up to ~13 evaluations of the noise model (up to 9 ms on a loaded core), too slow
+for the control period a retune happens in, so :func:`tuned_outer_pole` interpolates a table of it
+over the plausible band (:func:`pole_table`, built with the run's first design; on the server the
+API process builds it and ships it to the loop process, :class:`PoleTable`, :func:`install_pole_table`);
+:func:`outer_choice` is the choice with its predicted voltages, for reports.
 """
 
 from __future__ import annotations
@@ -133,7 +134,8 @@ def tuned_outer_pole(config: Config, omega0: float) -> float:
 @dataclass(frozen=True)
 class PoleTable:
     """A :func:`pole_table` with its key: what a process that built it hands to the one that will use it
-    (the server builds a mid-run change's table outside the loop process, :func:`install_pole_table`)."""
+    (the server builds a run's table, and a mid-run change's, outside the loop process, which only
+    installs it: :func:`install_pole_table`)."""
 
     key: tuple[object, ...]
     log_omega0: np.ndarray
@@ -159,7 +161,8 @@ def pole_table(config: Config) -> tuple[np.ndarray, np.ndarray]:
     """(log omega0, log pole) over the plausible band, :data:`TABLE_STEP` apart, solved at each point.
 
     The limited pole is nearly proportional to omega0 (4.39/2.53, 5.20/3.00, 6.92/4.00, 8.63/5.00 rad/s
-    at the default noise), so it interpolates in log-log to 0.1 % there (tests/core/test_noise_voltage.py).
+    at the default noise), so it interpolates in log-log: within 0.1 % of the search at the default
+    noise, 1 % at 2x, where the limit starts to act (tests/core/test_noise_voltage.py).
     ~40 points, 60-140 ms on a loaded core, paid by a run's first design (the controller's construction,
     before the loop's first period) or a pole change, not by a retune. One table per motor, link, design
     and noise (kept in :data:`_TABLES`), not per payload."""
