@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from flexarm_core import Config, apply_overrides, tuning
 from flexarm_core import noise_voltage as nv
-from flexarm_core.discrete import outer_discrete
+from flexarm_core.discrete import arm_zoh, outer_discrete
 
 CASES = (  # (label, omega0 [rad/s], noise x the default)
     ("nominal arm, set pole kept", 15.2, 1.0),
@@ -35,7 +35,7 @@ CASES = (  # (label, omega0 [rad/s], noise x the default)
 
 
 def _clear_models() -> None:
-    for f in (nv._rms, nv._arm, tuning._solved, outer_discrete):
+    for f in (nv._rms, arm_zoh, tuning._solved, outer_discrete):
         f.cache_clear()
 
 

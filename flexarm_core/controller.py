@@ -31,7 +31,6 @@ from flexarm_core.gpi import (
     OuterGains,
     OuterGPI,
     inner_gains,
-    outer_gains,
     transfer_functions,
 )
 from flexarm_core.methods import make_estimator
@@ -40,7 +39,7 @@ from flexarm_core.probe import ProbeSizer, sizes_to_noise
 from flexarm_core.residual import ResidualMonitor
 from flexarm_core.supervisor import Verdict, omega0_band
 from flexarm_core.trajectory import RestToRest
-from flexarm_core.tuning import design, outer_design, poles_report, tuned_outer_pole
+from flexarm_core.tuning import design, outer_tuning, poles_report
 
 
 @dataclass(slots=True)
@@ -123,7 +122,7 @@ class AdaptiveController:
         self.estimator.restart(0.0, omega0_in_use=self.omega0)
         self.monitor = ResidualMonitor(est, sample_time=h)
         self.design: tuple[OuterDiscrete, InnerDiscrete] = design(config, self.omega0)
-        self.outer = OuterGPI(outer_gains(self.omega0, tuned_outer_pole(config, self.omega0)), self.design[0])
+        self.outer = OuterGPI(outer_tuning(config, self.omega0)[0], self.design[0])
         self.inner = InnerGPI(
             inner_gains(ctrl.inner_pole, plant.A, plant.B), self.design[1], anti_windup=ctrl.anti_windup
         )
@@ -153,8 +152,8 @@ class AdaptiveController:
         Bumpless per ``controller.retune`` (:mod:`flexarm_core.retune`).
         """
         self.omega0 = omega0
-        pole = tuned_outer_pole(self.config, omega0)  # the set pole, or lower where the noise voltage needs it
-        self._retune_to(outer_gains(omega0, pole), outer_design(self.config, omega0), None, 1.0 / (omega0 * omega0))
+        gains, outer = outer_tuning(self.config, omega0)  # the set pole, or lower where the noise voltage needs it
+        self._retune_to(gains, outer, None, 1.0 / (omega0 * omega0))
         self.events.append({"t": t, "type": "omega0_update", "omega0": omega0, "reason": reason})
 
     def outer_feedback_off(self) -> None:
@@ -175,9 +174,9 @@ class AdaptiveController:
         """Move the closed-loop poles (a config already validated by the caller), bumpless like an omega0 update."""
         self.config = config
         plant = config.plant
-        outer, inner = design(config, self.omega0)
+        _, inner = design(config, self.omega0)
+        gains, outer = outer_tuning(config, self.omega0)
         self.inner.gains = inner_gains(inner_pole, plant.A, plant.B)
-        gains = outer_gains(self.omega0, tuned_outer_pole(config, self.omega0))
         self._retune_to(gains, outer, inner, self._retune_iw2())
 
     def _retune_iw2(self) -> float:

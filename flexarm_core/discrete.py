@@ -126,6 +126,7 @@ def outer_loop_matrix(ctl: OuterDiscrete, omega0: float, h: float) -> np.ndarray
     return M
 
 
+@functools.lru_cache(maxsize=4096)  # pure; scans over tunings and the noise model's search reuse one arm
 def arm_zoh(*, omega0: float, A: float, B: float, kc: float, h: float) -> tuple[np.ndarray, np.ndarray]:
     """ZOH model (phi (4, 4), gamma (4,)) of the 4-state arm (eqs 1-3, no friction), state
     (theta_m, omega_m, theta_t, omega_t), input u [V]; ``kc = c/(n^2 J)``."""
@@ -149,15 +150,13 @@ def loop_rows(outer: OuterDiscrete, inner: InnerDiscrete, *, kc: float, A: float
 
 def full_loop_matrix(
     outer: OuterDiscrete, inner: InnerDiscrete, *, omega0: float, A: float, B: float, kc: float, h: float,
-    arm: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Both loops around the 4-state arm (eqs 1-3, 19-21, no friction) with the compensation (18), (7, 7).
 
     State (theta_m, omega_m, theta_t, omega_t, x, w1, w2). With (18) the
-    coupling torque is cancelled at the sample instants; ``kc = c/(n^2 J)``. ``arm``: the
-    :func:`arm_zoh` of these arguments, if already computed (a scan over tunings reuses it).
+    coupling torque is cancelled at the sample instants; ``kc = c/(n^2 J)``.
     """
-    phi, gam = arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h) if arm is None else arm
+    phi, gam = arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h)  # cached: a scan over tunings reuses it
     e_o, e_i, u = loop_rows(outer, inner, kc=kc, A=A)
     F = np.zeros((7, 7))
     F[:4, :4] = phi

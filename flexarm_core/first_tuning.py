@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from flexarm_core.discrete import arm_zoh, full_loop_matrix
+from flexarm_core.discrete import full_loop_matrix
 from flexarm_core.params import Config, PlantParams, SensorParams
 from flexarm_core.supervisor import omega0_band, omega0_range
 from flexarm_core.tuning import design
@@ -53,18 +53,13 @@ def spectral_radii(config: Config, tuning: float, omega0s: np.ndarray) -> np.nda
         out[:] = math.inf
         return out
     for k, w in enumerate(omega0s):
-        arm = _arm(float(w), plant.A, plant.B, kc, h)  # only the arms checked before the first failure
-        matrix = full_loop_matrix(outer, inner, omega0=float(w), A=plant.A, B=plant.B, kc=kc, h=h, arm=arm)
+        # the arm's ZOH model is computed (and cached) only for the arms checked before the first failure
+        matrix = full_loop_matrix(outer, inner, omega0=float(w), A=plant.A, B=plant.B, kc=kc, h=h)
         radius = float(np.abs(np.linalg.eigvals(matrix)).max())
         out[k] = radius if math.isfinite(radius) else math.inf
         if not out[k] < limit:
             break
     return out
-
-
-@functools.lru_cache(maxsize=4096)
-def _arm(omega0: float, A: float, B: float, kc: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-    return arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h)  # the same grid for every tuning scanned
 
 
 def arm_range(config: Config) -> tuple[float, float]:

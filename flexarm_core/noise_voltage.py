@@ -18,7 +18,8 @@ white while the motor moves more than a step between samples), by the discrete L
     s+ = F s + G v,  u = U s + D v,  P = F P F' + G S G',  var u = U P U' + D S D'
 
 with ``v = (v_q, v_g)``, ``S = diag(q^2/12, sigma^2)``. Linear: it holds while the amplifier does
-not clip (tests/core/test_noise_voltage.py checks it against the simulated arm, 0.5 % at 6-30 rad/s).
+not clip: within 4 % of the simulated arm at 4.5-80 rad/s (bench/bench_noise_voltage.py; the test,
+tests/core/test_noise_voltage.py, bounds it at 6 % at 6-30 rad/s).
 """
 
 from __future__ import annotations
@@ -59,15 +60,14 @@ def _rms(omega0: float, a: float, p: float, method: str, h: float, arm: tuple[fl
     gauge_std, q = noise
     outer, inner = outer_discrete(omega0, a, h, method), inner_discrete(p, A, B, h, method)
     kc = stiffness / (gear * gear * inertia)
-    zoh = _arm(omega0, A, B, kc, h)
-    F = full_loop_matrix(outer, inner, omega0=omega0, A=A, B=B, kc=kc, h=h, arm=zoh)
+    F = full_loop_matrix(outer, inner, omega0=omega0, A=A, B=B, kc=kc, h=h)
     U = loop_rows(outer, inner, kc=kc, A=A)[2]
     # The noise inputs v = (v_q [rad], v_g [N m]): the measured tip is theta_t + v_q - (n/c) v_g.
     e_o = np.array([-1.0, gear / stiffness])  # in e_o = -(measured tip)
     e_i = outer.d * e_o + np.array([-1.0, 0.0])  # in e_i = theta_m_ref - (measured theta_m)
     D = inner.d * e_i + np.array([0.0, 1.0 / torque_constant])  # the compensation (18) adds Gamma_measured/k
     G = np.zeros((7, 2))
-    G[:4] = np.outer(zoh[1], D)
+    G[:4] = np.outer(arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h)[1], D)  # cached: full_loop_matrix's
     G[4] = outer.bd * e_o
     G[5] = inner.h * e_i
     G[6] = inner.bd * e_i
@@ -76,11 +76,6 @@ def _rms(omega0: float, a: float, p: float, method: str, h: float, arm: tuple[fl
     if not np.isfinite(P).all():  # an unstable loop: no stationary voltage (and inf * 0 would hide it)
         return math.inf
     return math.sqrt(max(0.0, float(U @ P @ U + D @ S @ D)))
-
-
-@functools.lru_cache(maxsize=4096)
-def _arm(omega0: float, A: float, B: float, kc: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-    return arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h)  # one per omega0, whatever outer pole is tried
 
 
 def lyapunov_sum(F: np.ndarray, Q: np.ndarray) -> np.ndarray:

@@ -21,7 +21,6 @@ API process builds it and ships it to the loop process, :class:`PoleTable`, :fun
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -30,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.discrete import closed_loop_poles, inner_discrete, outer_discrete
-from flexarm_core.gpi import InnerDiscrete, OuterDiscrete, inner_gains, outer_gains, transfer_functions
+from flexarm_core.gpi import InnerDiscrete, OuterDiscrete, OuterGains, inner_gains, outer_gains, transfer_functions
 from flexarm_core.noise_voltage import noise_voltage_rms
 from flexarm_core.params import Config
 from flexarm_core.supervisor import omega0_band
@@ -70,7 +69,7 @@ class OuterChoice:
 
 def solve_outer_pole(config: Config, omega0: float) -> OuterChoice:
     """The outer pole for the loop of ``config`` tuned at ``omega0`` [rad/s], solved for (module docstring):
-    1 to ~13 evaluations of the noise model, 0.5-6 ms on a loaded core (bench/bench_tuning.py)."""
+    1 to ~13 evaluations of the noise model, 0.6-8.9 ms on a loaded core (bench/bench_tuning.py)."""
     ctrl = config.controller
     a, bound = float(ctrl.outer_pole), float(ctrl.max_noise_voltage)
     rms = noise_voltage_rms(config, omega0, a)
@@ -124,7 +123,7 @@ def tuned_outer_pole(config: Config, omega0: float) -> float:
     log_w, log_a = pole_table(config)
     x = math.log(omega0)
     if not log_w[0] <= x <= log_w[-1]:
-        return _solved(_canonical(config), float(omega0)).pole
+        return _solved(config, float(omega0)).pole
     pole = math.exp(float(np.interp(x, log_w, log_a)))
     # exp(log(a)) may come back an ulp off: where the table keeps the set pole, it is that float exactly
     # (the same coefficients, bit for bit, as a run with the limit off)
@@ -147,14 +146,12 @@ def prepared_pole_table(config: Config) -> PoleTable | None:
     if config.controller.max_noise_voltage <= 0.0:
         return None
     log_w, log_a = pole_table(config)
-    return PoleTable(key=_key(config), log_omega0=log_w, log_pole=log_a)
+    return PoleTable(key=pole_table_key(config), log_omega0=log_w, log_pole=log_a)
 
 
 def install_pole_table(table: PoleTable) -> None:
     """Make ``table`` this process's table for its key, so no design of that config has to build it."""
-    if len(_TABLES) >= _TABLES_KEPT:
-        _TABLES.clear()
-    _TABLES[table.key] = (table.log_omega0, table.log_pole)
+    _keep(table.key, (table.log_omega0, table.log_pole))
 
 
 def pole_table(config: Config) -> tuple[np.ndarray, np.ndarray]:
@@ -166,27 +163,34 @@ def pole_table(config: Config) -> tuple[np.ndarray, np.ndarray]:
     ~40 points, 60-140 ms on a loaded core, paid by a run's first design (the controller's construction,
     before the loop's first period) or a pole change, not by a retune. One table per motor, link, design
     and noise (kept in :data:`_TABLES`), not per payload."""
-    key = _key(config)
+    key = pole_table_key(config)
     table = _TABLES.get(key)
     if table is None:
-        canonical = _canonical(config)
         lo, hi = omega0_band(stiffness=config.plant.stiffness, length=config.plant.length,
                              sample_time=config.run.sample_time)  # fmt: skip
         count = max(2, math.ceil(math.log(hi / lo) / math.log(TABLE_STEP)) + 1)
         log_w = np.linspace(math.log(lo), math.log(hi), count)
-        log_a = np.array([math.log(_solved(canonical, math.exp(float(x))).pole) for x in log_w])
-        if len(_TABLES) >= _TABLES_KEPT:
-            _TABLES.clear()
-        table = _TABLES[key] = (log_w, log_a)
+        log_a = np.array([math.log(_solved(config, math.exp(float(x))).pole) for x in log_w])
+        table = _keep(key, (log_w, log_a))
     return table
 
 
-#: the tables built, by :func:`_key`; cleared when this many are kept (a sweep over noise levels)
+#: the tables built or installed, by :func:`pole_table_key`; cleared when this many are kept (a sweep
+#: over noise levels)
 _TABLES: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray]] = {}
 _TABLES_KEPT = 256
 
 
-def _key(config: Config) -> tuple[object, ...]:
+def _keep(key: tuple[object, ...], table: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    if len(_TABLES) >= _TABLES_KEPT:
+        _TABLES.clear()
+    _TABLES[key] = table
+    return table
+
+
+def pole_table_key(config: Config) -> tuple[object, ...]:
+    """Everything :func:`pole_table` depends on (not the tip mass: one table serves every payload). A
+    change that alters it needs another table (server/lab/core.py ships one with such a change)."""
     p, c, s = config.plant, config.controller, config.sensors
     return (p.motor_inertia, p.viscous_friction, p.torque_constant, p.gear_ratio, p.stiffness, p.length,
             c.outer_pole, c.inner_pole, c.discretisation, c.max_noise_voltage, s.torque_noise_std,
@@ -204,28 +208,22 @@ def outer_choice(config: Config, omega0: float) -> OuterChoice:
                        bound_met=met)  # fmt: skip
 
 
-def _canonical(config: Config) -> Config:
-    """``config`` with only what the outer pole's choice depends on kept (the rest at defaults): the
-    table's key, so runs that differ in payload, moves or estimator share one table."""
-    base, c = Config(), config.controller
-    return dataclasses.replace(
-        base, sensors=config.sensors,
-        plant=dataclasses.replace(config.plant, tip_mass=base.plant.tip_mass),
-        controller=dataclasses.replace(base.controller, outer_pole=c.outer_pole, inner_pole=c.inner_pole,
-                                       discretisation=c.discretisation, max_noise_voltage=c.max_noise_voltage),
-        run=dataclasses.replace(base.run, sample_time=config.run.sample_time),
-    )  # fmt: skip
-
-
-@functools.lru_cache(maxsize=8192)
+@functools.lru_cache(maxsize=8192)  # a table's points, and a run's out-of-band retunes (the same Config)
 def _solved(config: Config, omega0: float) -> OuterChoice:
     return solve_outer_pole(config, omega0)
 
 
 def outer_design(config: Config, omega0: float) -> OuterDiscrete:
-    """The outer discrete controller for ``config`` tuned with ``omega0`` [rad/s], its pole by :func:`outer_choice`."""
+    """The outer discrete controller for ``config`` tuned with ``omega0`` [rad/s] (:func:`outer_tuning`)."""
+    return outer_tuning(config, omega0)[1]
+
+
+def outer_tuning(config: Config, omega0: float) -> tuple[OuterGains, OuterDiscrete]:
+    """The outer loop tuned with ``omega0`` [rad/s]: its continuous design (the paper's form, reported)
+    and the discrete coefficients that run, from one :func:`tuned_outer_pole` (a retune's only lookup)."""
+    pole = tuned_outer_pole(config, omega0)
     ctrl = config.controller
-    return outer_discrete(omega0, tuned_outer_pole(config, omega0), config.run.sample_time, ctrl.discretisation)
+    return outer_gains(omega0, pole), outer_discrete(omega0, pole, config.run.sample_time, ctrl.discretisation)
 
 
 def design(config: Config, omega0: float) -> tuple[OuterDiscrete, InnerDiscrete]:

@@ -19,7 +19,7 @@ import numpy as np
 
 from flexarm_core import COLUMNS, Config, config_to_nested
 from flexarm_core.params import ParamError, apply_overrides, flatten
-from flexarm_core.tuning import PoleTable, prepared_pole_table, tuning_inputs
+from flexarm_core.tuning import PoleTable, pole_table_key, prepared_pole_table
 from server.configs import build_config
 from server.io.protocol import parse_address
 from server.lab.known_ratio import KnownRatios
@@ -119,7 +119,8 @@ class Lab:
             new = apply_overrides(self.run_config, flat)
         except ParamError:
             return None  # the loop refuses the change with the same message
-        return prepared_pole_table(new) if tuning_inputs(new) != tuning_inputs(self.run_config) else None
+        # a table depends on more than the poles (the motor, the link, the discretisation): its own key says
+        return prepared_pole_table(new) if pole_table_key(new) != pole_table_key(self.run_config) else None
 
     def patch(self, nested: Mapping[str, Any], *, scope: Scope | None = None) -> PatchResult:
         """Apply nested overrides per ``scope``; ParamError/EngineError change nothing.
