@@ -34,19 +34,22 @@ safe, safe+early
 ``--set KEY=VALUE`` (repeatable) overrides the probe loops' settings (an exploration: with ``--loops``),
 ``--noise 1,2,4`` the noise factors.
 ``--payload-breakdown`` prints where the payload change's move-2 error comes from (1x noise, ``--seeds``):
-each (omega0, seed) by when the re-identification's update lands (never detected / before move 2 /
-during move 2 / none), with the detection time, the omega0 in use at move 2's start and the tip error
+each (omega0, seed) by when the re-identification's update lands (never detected / before the first move
+after the change / during it / none), with the detection time, the omega0 in use at that move's start and the tip error
 there against the known loop's.
 
 The ratio adaptive/known is taken per (omega0, seed, noise), then median and p95 over all of them.
 ``pre-update share``: the fraction of the squared error of the 1.5 s that falls before the update
 (where the error comes from). ``oracle``: the known loop's omega0 applied by hand at a fixed time
 (no estimator at all), the bound an identification finishing at that time can reach.
-Payload change: the payload-change scenario's moves (27.7 g -> the mass of the cell's omega0 at
-2.2 s, during move 1) against a loop retuned to the truth at the change; judged on move 2, the
-first move that starts after the change. Every run is :func:`flexarm_core.simulate` (single run:
-the batch engine has no payload change) in a pool of at most 2 processes; divergence detection is
-left at its default.
+Payload change: the payload-change scenario (27.7 g -> the mass of the cell's omega0 at 3.7 s, near
+the end of move 1; the moves held while omega0 is not identified, ``trajectory.hold_probe`` 0.05 rad),
+and the same without its holds (moves at 0, 1.5, 3, 4.5 s: the change falls in move 2), each judged on
+the first move that starts after the change against its known-omega0 shadow
+(:func:`flexarm_core.known_shadow.shadow_columns`: the truth from the start, retuned to it at the
+change's sample, the same sensor noise, the run's holds replayed). Every run is
+:func:`flexarm_core.simulate` (single run: the batch engine has neither payload changes nor holds) in a
+pool of at most 2 processes; divergence detection is left at its default.
 """
 
 from __future__ import annotations
@@ -70,6 +73,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import sections  # bench/, this script's directory
 
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config
+from flexarm_core.known_shadow import shadow_columns
 from flexarm_core.overrides import parse_sets
 from flexarm_core.params import tip_mass_from_omega0
 
@@ -78,7 +82,8 @@ NOISE = (1.0, 2.0)  # x the default torque noise
 WINDOW = 1.5  # s of the move judged
 ORACLE_TIMES = (0.02, 0.05, 0.08, 0.1, 0.14, 0.2)  # s after the move's start
 BEGIN, END = "<!-- bench_first_move:begin -->", "<!-- bench_first_move:end -->"
-LOOPS = ("paper", "defaults", "early", "probe", "early+probe", "early+fixed probe", "safe", "safe+early")
+LOOPS = ("paper", "defaults", "early", "probe", "early+probe", "early+fixed probe", "safe", "safe+early", "hold",
+         "early+hold")
 #: the probe of scenario probe-first-move (trajectory.probe_*): 0.2 s listening, then out and back over 0.5 s
 #: by 3000 rad/(N m) x the measured noise std (at least 0.03 rad, at most 0.1), 1 s rest
 PROBE = {"trajectory.probe_amplitude": 0.03, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
@@ -87,6 +92,9 @@ PROBE = {"trajectory.probe_amplitude": 0.03, "trajectory.probe_time": 0.5, "traj
 #: the probe before it was sized to the noise: 0.02 rad out and back over 0.5 s, 1 s rest
 FIXED_PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
                "run.duration": 3.5}  # fmt: skip
+#: the hold of scenario payload-change (trajectory.hold_probe): the first move, due while the first identification is
+#: open, waits for a 0.05 rad out-and-back probe over 0.5 s and 1 s of rest (and longer if it is still open then)
+HOLD = {"trajectory.hold_probe": 0.05, "run.duration": 3.5}
 NO_SHADOW = {"run.known_shadow_max": 0.0}  # this bench runs its own known loop
 #: the first controller tuned safe over the whole tip-mass range (flexarm_core/first_tuning.py)
 SAFE = {"controller.first_tuning": "safe"}
@@ -135,7 +143,8 @@ def one(args: tuple[Any, ...]) -> dict[str, Any]:
     """(omega0, noise, seed[, loops, probe overrides]): the row of one case."""
     w, noise, seed = args[:3]
     loops = args[3] if len(args) > 3 else LOOPS
-    probe = {**PROBE, **(args[4] if len(args) > 4 else {})}
+    sets = args[4] if len(args) > 4 else {}
+    probe, hold = {**PROBE, **sets}, {**HOLD, **sets}
     first = {"run.duration": 2.0}
     out: dict[str, Any] = {"omega0": w, "noise": noise, "seed": seed}
     known = _run(_cfg(Config(), w, noise, {**first, "controller.omega0_initial": w, "controller.adapt": False}), seed)
@@ -148,7 +157,9 @@ def one(args: tuple[Any, ...]) -> dict[str, Any]:
                               ("early+probe", bases["defaults"], {**early, **probe}),
                               ("early+fixed probe", bases["defaults"], {**early, **FIXED_PROBE}),
                               ("safe", bases["defaults"], SAFE),
-                              ("safe+early", bases["defaults"], {**SAFE, **early})):  # fmt: skip
+                              ("safe+early", bases["defaults"], {**SAFE, **early}),
+                              ("hold", bases["defaults"], hold),
+                              ("early+hold", bases["defaults"], {**early, **hold})):  # fmt: skip
         if name not in loops:
             continue
         s = _run(_cfg(base, w, noise, {**first, **extra}), seed)
@@ -163,39 +174,63 @@ def one(args: tuple[Any, ...]) -> dict[str, Any]:
         for tu in ORACLE_TIMES:
             cfg = _cfg(Config(), w, noise, {**first, "controller.adapt": False})
             out[f"oracle_{tu}"] = _move_rms(_run(cfg, seed, retune_at=tu), 0)[0]
-    # payload change: 27.7 g -> this omega0's mass at 2.2 s; move 2 (3.0-4.0 s) judged
-    pc = scenario_config("payload-change")
+    # payload change: 27.7 g -> this omega0's mass during move 1; the first move that starts after it judged,
+    # with the scenario's holds and without them
     extra = {"payload.new_tip_mass": tip_mass_from_omega0(w), "sensors.torque_noise_std":
-             noise * Config().sensors.torque_noise_std, **NO_SHADOW}  # fmt: skip
-    kn = _run(apply_overrides(pc, {**extra, "controller.omega0_initial": pc.plant.omega0, "controller.adapt": False,
-                                   "estimator.auto_reidentify": False}), seed, follow_truth=True)  # fmt: skip
-    ad = _run(apply_overrides(pc, extra), seed)
-    out["pc_known"], out["pc_adaptive"] = _move_rms(kn, 2)[0], _move_rms(ad, 2)[0]
+             noise * Config().sensors.torque_noise_std}  # fmt: skip
+    for key, more in (("pc", {}), ("pc_nohold", NOHOLD)):
+        ad, known, index = _payload_run(apply_overrides(scenario_config("payload-change"), {**extra, **more}), seed)
+        out[key + "_adaptive"] = _move_rms(ad, index)[0]
+        out[key + "_known"] = _window_rms(known, ad.result().summary["moves"][index]["t_start"])
     return out
 
 
+#: the payload-change scenario without its holds: its moves at 0, 1.5, 3 and 4.5 s, the change at 3.7 s in move 2
+NOHOLD = {"trajectory.hold_probe": 0.0, "run.duration": 6.0}
+
+
+def _payload_run(cfg: Config, seed: int) -> tuple[RunSession, dict[str, np.ndarray], int]:
+    """The payload-change run of ``cfg``, its known-omega0 shadow and the index of the first move starting after
+    the change. The shadow (known_shadow.shadow_columns) knows the truth from the start, is retuned to it at the
+    change's sample, has the same sensor noise and holds its moves where the run did."""
+    s = _run(apply_overrides(cfg, NO_SHADOW), seed)
+    r = s.result()
+    c = r.columns
+    known = shadow_columns(cfg, seed, c["omega0_true"], until=float(c["t"][-1]) + cfg.run.sample_time,
+                           holds=s.controller.reference.holds)  # fmt: skip
+    change = cfg.payload.change_time
+    assert change is not None
+    index = next(m["move"] for m in r.summary["moves"] if m["t_start"] >= change - 1e-9)
+    return s, known, index
+
+
+def _window_rms(cols: dict[str, np.ndarray], t_start: float) -> float:
+    """RMS [rad] of true tip - reference over [t_start, t_start + WINDOW) of ``cols``."""
+    t = cols["t"]
+    sel = (t >= t_start - 1e-9) & (t < t_start + WINDOW - 1e-9)
+    e = (cols["theta_t_true"] - cols["theta_t_ref"])[sel]
+    return float(np.sqrt(np.mean(e * e)))
+
+
 def payload_case(args: tuple[float, int]) -> dict[str, Any]:
-    """The payload-change run of (omega0, seed) at 1x noise against the loop retuned to the truth at the change."""
+    """The payload-change run of (omega0, seed) at 1x noise against its known-omega0 shadow."""
     w, seed = args
-    pc = scenario_config("payload-change")
-    extra = {"payload.new_tip_mass": tip_mass_from_omega0(w), **NO_SHADOW}
-    kn = _run(apply_overrides(pc, {**extra, "controller.omega0_initial": pc.plant.omega0, "controller.adapt": False,
-                                   "estimator.auto_reidentify": False}), seed, follow_truth=True)  # fmt: skip
-    ad = _run(apply_overrides(pc, extra), seed)
-    r, ck = ad.result(), kn.result().columns
+    pc = apply_overrides(scenario_config("payload-change"), {"payload.new_tip_mass": tip_mass_from_omega0(w)})
+    ad, ck, index = _payload_run(pc, seed)
+    r = ad.result()
     c, change = r.columns, pc.payload.change_time
     assert change is not None
-    t2 = r.summary["moves"][2]["t_start"]
+    t2 = r.summary["moves"][index]["t_start"]
     k2 = int(np.searchsorted(c["t"], t2 - 1e-9))
     det = [e["t"] for e in r.events if e["type"] == "residual_mismatch" and e["t"] >= change]
     ups = [e["t"] for e in r.events if e["type"] == "omega0_update" and e["t"] >= change]
-    rk, (ra, pre) = _move_rms(kn, 2)[0], _move_rms(ad, 2)
+    rk, (ra, pre) = _window_rms(ck, t2), _move_rms(ad, index)
     if not det and not ups:
         case = "A never detected"
     elif not ups or ups[0] >= t2 + WINDOW:
-        case = "D no update by the end of move 2's window"
+        case = "D no update by the end of the move's window"
     else:
-        case = "B updated before move 2" if ups[0] <= t2 else "C updated during move 2"
+        case = "B updated before the move" if ups[0] <= t2 else "C updated during the move"
     return {"case": case, "omega0": w, "ratio": ra / rk, "pre": pre, "det": det[0] - change if det else None,
             "up": ups[0] if ups else None, "off": abs(float(c["omega0_used"][k2]) / w - 1.0),
             "e2": abs(float(c["theta_t_true"][k2] - c["theta_t_ref"][k2])),
@@ -204,10 +239,11 @@ def payload_case(args: tuple[float, int]) -> dict[str, Any]:
 
 def payload_table(rows: list[dict[str, Any]]) -> list[str]:
     ratio = [r["ratio"] for r in rows]
-    lines = [f"Payload change, move 2, 1x noise, {len(rows)} runs: ratio median {_q(ratio, 50):.1f}, p95"
+    lines = [f"Payload change, the first move after it, 1x noise, {len(rows)} runs: ratio median"
+             f" {_q(ratio, 50):.1f}, p95"
              f" {_q(ratio, 95):.1f}", "",
              "| case | runs | omega0 [rad/s] | ratio median [min, max] | detected after the change [s] median |"
-             " update [s] median | omega0 in use at move 2 off (median) | tip error at move 2's start: adaptive /"
+             " update [s] median | omega0 in use at the move's start off (median) | tip error at its start: adaptive /"
              " known [mrad] median | pre-update share median |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for case in sorted({r["case"] for r in rows}):
         rs = [r for r in rows if r["case"] == case]
@@ -251,12 +287,13 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
             )
         if "pc_known" not in rows[0]:
             continue
-        pc = [r["pc_adaptive"] / r["pc_known"] for r in rs]
-        lines.append(
-            f"| {noise:g}x | payload change (move 2, defaults of the scenario) |"
-            f" {1e3 * _q([r['pc_known'] for r in rs], 50):.3g} | {1e3 * _q([r['pc_adaptive'] for r in rs], 50):.3g} |"
-            f" {_q(pc, 50):.1f} | {_q(pc, 95):.1f} | | | |"
-        )
+        for key, label in (("pc", "scenario's holds"), ("pc_nohold", "no hold")):
+            pc = [r[key + "_adaptive"] / r[key + "_known"] for r in rs]
+            lines.append(
+                f"| {noise:g}x | payload change (first move after it, {label}) |"
+                f" {1e3 * _q([r[key + '_known'] for r in rs], 50):.3g} |"
+                f" {1e3 * _q([r[key + '_adaptive'] for r in rs], 50):.3g} | {_q(pc, 50):.1f} | {_q(pc, 95):.1f} | | | |"
+            )
     lines += ["", "First identification's verdict (supervisor.Verdict) where it was not accepted, count per"
               " noise over omega0 x seeds:", "", "| noise | loop | not accepted: verdict (omega0 [rad/s] of each) |",
               "| --- | --- | --- |"]  # fmt: skip
@@ -353,7 +390,7 @@ def main() -> None:
     ap.add_argument("--guess-sweep", action="store_true", help="only the first controller's omega0 across the band")
     ap.add_argument("--validate", action="store_true", help="only the issue's first table at 15.2 rad/s, seed 1")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override the probe loops' settings (with --loops; prints only)")
+                    help="override the probe and hold loops' settings (with --loops; prints only)")
     ap.add_argument("--noise", help="comma-separated noise factors (default 1,2; with --loops)")
     ap.add_argument("--payload-breakdown", action="store_true", help="only the payload change's error sources")
     ap.add_argument("--loops", help=f"comma-separated subset of {', '.join(LOOPS)} (and the known loop); prints only")

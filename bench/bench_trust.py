@@ -9,7 +9,7 @@ Issue 9, "What must be shown", 2nd bullet. Each cell is (method, noise, payload 
 or not) and holds ``--runs`` 10 s runs: run i has seed i and a tip mass on a log grid
 over the WHOLE allowed range of ``plant.tip_mass`` (omega0 80 down to 2.5 rad/s), with
 the payload-change scenario's four moves, the initial guess 9 rad/s and automatic
-re-identification on. With a payload change the mass doubles at 2.2 s (halves where
+re-identification on. With a payload change the mass doubles at the scenario's 3.7 s (halves where
 doubling leaves the range). Runs are single-run :func:`flexarm_core.simulate` in a
 process pool (the batch engine now gives the same runs; single runs keep this bench
 independent of it).
@@ -49,7 +49,9 @@ from flexarm_core.overrides import parse_sets
 METHODS = ("algebraic", "svf-ls")
 NOISE = (1.0, 2.0, 5.0, 10.0)  # x the default torque noise (1e-5 N m)
 OFF = 0.02  # "more than 2 % off the truth" (issue 9)
-CHANGE_TIME = 2.2  # s, as in the payload-change scenario
+_CHANGE = scenario_config("payload-change").payload.change_time
+assert _CHANGE is not None
+CHANGE_TIME: float = _CHANGE  # s, as in the payload-change scenario (3.7 s, near the end of its second move)
 DURATION = 10.0  # s
 BEGIN, END = "<!-- bench_trust:begin -->", "<!-- bench_trust:end -->"
 
@@ -147,6 +149,15 @@ def figures(
     c = cfg.plant
     truth = truth_of(cell, cfg)
     accepted = [(d["omega0_estimate"], truth(d["t_update"])) for d in idents if d["accepted"]]
+    # stale: more than 2 % off the arm at the update, within 2 % of the arm at the window's start, and the
+    # payload changed in between: an estimate of the arm before the change, accepted before the monitor
+    # (which does not judge while identifying) could see it; the next identification corrects it
+    stale = sum(
+        cell.payload and d["t_start"] < CHANGE_TIME - 1e-9 <= d["t_update"]
+        and abs(d["omega0_estimate"] / truth(d["t_update"]) - 1.0) > OFF
+        and abs(d["omega0_estimate"] / truth(d["t_start"]) - 1.0) <= OFF
+        for d in idents if d["accepted"]
+    )  # fmt: skip
     reids = [d for d in idents if d["reason"] != "start"]
     spurious = [d for d in reids if not (cell.payload and d["t_start"] >= CHANGE_TIME - 1e-9)]
     # misfires: spurious re-identifications while the omega0 in use was identified in this run and right
@@ -157,7 +168,8 @@ def figures(
     misfires, retries = 0, 0
     for d in spurious:
         before = [a for a in idents if a["accepted"] and a["t_update"] is not None and a["t_update"] <= d["t_start"]]
-        if before and abs(before[-1]["omega0_estimate"] / truth(before[-1]["t_update"]) - 1.0) <= OFF:
+        right = before and abs(before[-1]["omega0_estimate"] / truth(before[-1]["t_update"]) - 1.0) <= OFF
+        if right and d["reason"] == "residual":  # a held move's restart (reason "hold") is not the monitor's
             misfires += 1
         previous = [a for a in idents if a["t_start"] < d["t_start"]]
         retries += bool(previous) and not previous[-1]["accepted"]
@@ -184,6 +196,7 @@ def figures(
     return {
         "accepted": len(accepted),
         "off": sum(abs(est / tru - 1.0) > OFF for est, tru in accepted),
+        "stale": stale,
         "spurious": len(spurious),
         "misfires": misfires,
         "retries": retries,
@@ -268,7 +281,8 @@ def table(results: dict[Cell, list[dict[str, Any]]], n: int) -> list[str]:
         lines += [
             f"`{method}`:",
             "",
-            "| noise | payload change | accepted ids | accepted > 2 % off | re-ids / run without a change (against a"
+            "| noise | payload change | accepted ids | accepted > 2 % off (of them stale: the arm before a change"
+            " inside the window) | re-ids / run without a change (against a"
             " right identified omega0: misfires; after a failed identification: retries) | ends failed"
             " | final omega0 > 2 % off | change detected | max theta_m_ref step at a retune [mrad] (p99 at any"
             " sample) | max voltage step at a retune [V] | retunes into saturation | loss of control |",
@@ -278,7 +292,8 @@ def table(results: dict[Cell, list[dict[str, Any]]], n: int) -> list[str]:
             rows = results[cell]
             acc = sum(r["accepted"] for r in rows)
             off = sum(r["off"] for r in rows)
-            rate = f"{100 * off / acc:.1f} % ({off}/{acc})" if acc else "-"
+            stale = sum(r["stale"] for r in rows)
+            rate = f"{100 * off / acc:.1f} % ({off}/{acc}{f'; stale {stale}' if stale else ''})" if acc else "-"
             det = f"{100 * np.mean([r['detected'] for r in rows]):.0f} %" if cell.payload else "-"
             lines.append(
                 f"| {cell.noise:g}x | {'yes' if cell.payload else 'no'} | {acc} | {rate}"
@@ -360,7 +375,10 @@ def main() -> None:
         f" omega0 {w_hi:.1f} to {w_lo:.2f} rad/s), initial guess 9 rad/s, the payload-change scenario's moves,"
         f" automatic re-identification on; with a payload change the mass doubles at {CHANGE_TIME:g} s (halves"
         " where doubling leaves the range). Truth = the plant's omega0 at the identification's update.",
-        "'accepted > 2 % off': share of accepted identifications; 're-ids': re-identifications without a payload"
+        "'accepted > 2 % off': share of accepted identifications, of them 'stale': within 2 % of the arm at the"
+        " window's start, the payload changed inside the window (an estimate of the arm before it, accepted before"
+        " the monitor, which does not judge while identifying, could see the change); 're-ids' (reason residual,"
+        " command or hold: a held move's probe, trajectory.hold_probe): re-identifications without a payload"
         " change (before it, in the payload cells); in brackets, first those that fired while the omega0 in use had"
         " been identified in the run and was within 2 % of the truth (misfires: the monitor firing on noise, the"
         " issue's 'spurious'), then those that fired while the identification before them had failed (retries:"

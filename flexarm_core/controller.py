@@ -8,7 +8,9 @@ One call of :meth:`AdaptiveController.step` is one control period:
    omega0 (certainty equivalence), when it ends failed the omega0 stays;
 3. between identifications, the residual monitor checks the model still fits
    and restarts the identification at the next sample when it does not (a
-   payload change);
+   payload change); with ``trajectory.hold_probe`` > 0 a move due while omega0
+   is not identified is held, and the identification restarts on the hold's
+   probe (:meth:`AdaptiveController._gate_move`);
 4. outer GPI (28) gives ``theta_m_r = theta_m* + C_o (theta_t* - theta_t)``;
 5. inner GPI (35) gives ``u_c = u_c* + C_i (theta_m_r - theta_m)``;
 6. compensation (18) ``u = u_c + Gamma_coup/k`` and saturation at the limit.
@@ -20,6 +22,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from flexarm_core import move_gate
 from flexarm_core import retune as rt
 from flexarm_core.backend import Measurement
 from flexarm_core.estimator import EstimatorStatus
@@ -134,6 +137,8 @@ class AdaptiveController:
         self.controller_initial = self.transfer_functions()
         self.out = StepSignals(omega0_used=self.omega0)
         self._restart_at: str | None = None
+        self._probes = 0  # holds for a probe since the last accepted identification (move_gate.py)
+        self._t_retuned = -math.inf  # [s] of the last omega0 update
 
     @property
     def auto_reidentify(self) -> bool:
@@ -152,6 +157,7 @@ class AdaptiveController:
         Bumpless per ``controller.retune`` (:mod:`flexarm_core.retune`).
         """
         self.omega0 = omega0
+        self._t_retuned = t
         gains, outer = outer_tuning(self.config, omega0)  # the set pole, or lower where the noise voltage needs it
         self._retune_to(gains, outer, None, 1.0 / (omega0 * omega0))
         self.events.append({"t": t, "type": "omega0_update", "omega0": omega0, "reason": reason})
@@ -250,6 +256,8 @@ class AdaptiveController:
         theta_t = theta_m - self.n_over_c * gamma
         if self.probe_sizer is not None:
             self._size_probe(t, gamma)
+        if self.config.trajectory.hold_probe > 0.0:
+            self._gate_move(t)
         self._identify(t, theta_m, gamma)
 
         r0, r1, r2, r3, r4 = self.reference.evaluate(t)
@@ -281,6 +289,39 @@ class AdaptiveController:
         o.residual_ratio = self.monitor.ratio
         o.estimator_num, o.estimator_den = self.estimator.numerator, self.estimator.denominator
         return u
+
+    def unidentified(self) -> str | None:
+        """Why the omega0 in use is not the estimate of a finished, accepted identification (None: it is)."""
+        last = self.identifications[-1]
+        open_ = self._restart_at is not None or self.estimator.running
+        return move_gate.unidentified(open_=open_, last_accepted=last.accepted, last_verdict=last.verdict)
+
+    def _gate_move(self, t: float) -> None:
+        """A move due at ``t`` [s] starts, waits for a probe or rests (:mod:`flexarm_core.move_gate`'s rule).
+
+        A probe hold restarts the identification on the probe's first sample (one open since this very
+        sample, the run's first, is kept), so its window sees the probe from the start. Without adaptation
+        an estimate is never used: no hold.
+        """
+        ref = self.reference
+        if ref.due(t) is None:
+            return
+        if not self.adapt:
+            ref.go()
+            return
+        tr = self.config.trajectory
+        why = self.unidentified()
+        action, rest = move_gate.decide(why=why, t=t, t_retuned=self._t_retuned, probe_rest=tr.probe_rest,
+                                        probes=self._probes, hold_max=tr.hold_max)  # fmt: skip
+        self._probes += action == "probe"
+        event = move_gate.act(ref, t, action, why=why, rest=rest, probes=self._probes, hold_probe=tr.hold_probe)
+        if event is not None:
+            self.events.append(event)
+        if action != "probe":
+            return
+        started_now = self.estimator.running and self.identifications[-1].t_start >= t - 1e-9
+        if self._restart_at is None and not started_now:  # one due at this sample (residual) starts anyway
+            self._restart_at = "hold"
 
     def _size_probe(self, t: float, gamma: float) -> None:
         """Listening before the probe (probe.py); at its start, its amplitude and the first identification's start.
@@ -348,6 +389,7 @@ class AdaptiveController:
             ident.omega0_estimate = est.frozen_value
             ident.accepted = self.adapt
             if self.adapt:
+                self._probes = 0
                 self.set_omega0(est.frozen_value, t=t, reason=ident.reason)
         else:
             ident.failure = est.failure

@@ -6,7 +6,9 @@ replays the run's initial config with ``controller.omega0_initial`` = the true
 omega0, ``controller.adapt=false`` and the same seed (so the same sensor
 noise), and retunes it (bumpless, ``controller.retune``) to the truth at the
 very sample the run's true omega0 changed (a scheduled or commanded payload
-change, read from the run's ``omega0_true`` column). :func:`move_ratios` then
+change, read from the run's ``omega0_true`` column). The run's held moves
+(``trajectory.hold_probe``) are held in the shadow at the same samples with the
+same probe, so both loops run the same reference. :func:`move_ratios` then
 divides each move's RMS of the true tip minus the reference by the shadow's
 over the same window.
 
@@ -20,15 +22,18 @@ run's initial controller settings.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from flexarm_core.params import Config, ParamError, apply_overrides, tip_mass_from_omega0
+from flexarm_core.trajectory import Hold
 
 
 def known_config(config: Config) -> Config:
-    """``config`` with the controller knowing the true omega0 and not adapting (no detector, no payload schedule)."""
+    """``config`` with the controller knowing the true omega0 and not adapting (no detector, no payload schedule,
+    no holds of its own: :func:`shadow_columns` replays the run's)."""
     return apply_overrides(config, {
         "controller.omega0_initial": config.plant.omega0,
         "controller.adapt": False,
@@ -36,14 +41,17 @@ def known_config(config: Config) -> Config:
         "estimator.auto_reidentify": False,
         "divergence.enabled": False,
         "payload.change_time": None,
+        "trajectory.hold_probe": 0.0,
     })  # fmt: skip
 
 
-def shadow_columns(config: Config, seed: int, omega0_true: np.ndarray, *, until: float) -> dict[str, np.ndarray]:
+def shadow_columns(
+    config: Config, seed: int, omega0_true: np.ndarray, *, until: float, holds: Sequence[Hold] = ()
+) -> dict[str, np.ndarray]:
     """Run the known-omega0 loop of ``config`` with ``seed`` for ``until`` [s] and return its columns.
 
     ``omega0_true`` [rad/s] (n,): the run's true omega0 per sample; where it changes the shadow's tip
-    mass and controller change at the same sample.
+    mass and controller change at the same sample. ``holds``: the run's held moves, held at the same samples.
     """
     from flexarm_core.session import RunSession  # session imports summary, which imports this module
 
@@ -52,7 +60,10 @@ def shadow_columns(config: Config, seed: int, omega0_true: np.ndarray, *, until:
     plant = cfg.plant
     n = min(round(until / cfg.run.sample_time), omega0_true.size)
     w_now = float(omega0_true[0]) if omega0_true.size else math.nan
+    pending = sorted(holds, key=lambda h: h.t)
     for k in range(n):
+        while pending and pending[0].t <= s.t + 1e-9:
+            s.controller.reference.insert(pending.pop(0))
         w = float(omega0_true[k])
         if w != w_now and math.isfinite(w):
             w_now = w
@@ -63,7 +74,7 @@ def shadow_columns(config: Config, seed: int, omega0_true: np.ndarray, *, until:
 
 
 def move_ratios(
-    cols: dict[str, np.ndarray], moves: list[dict[str, Any]], config: Config, seed: int
+    cols: dict[str, np.ndarray], moves: list[dict[str, Any]], config: Config, seed: int, *, holds: Sequence[Hold] = ()
 ) -> dict[str, Any] | None:
     """Add ``known_true_rms_tip_error`` [rad] and ``ratio_to_known`` to each move's ``simulation_only``.
 
@@ -83,7 +94,7 @@ def move_ratios(
         return {**none, "unavailable": f"no move ends by run.known_shadow_max = {limit:g} s"}
     until = min(max(m["window_end"] for m in judged), float(cols["t"][-1]) + config.run.sample_time)
     try:
-        shadow = shadow_columns(config, seed, w, until=until)
+        shadow = shadow_columns(config, seed, w, until=until, holds=holds)
     except ParamError as err:  # the true omega0 is no valid controller setting (above its 200 rad/s, say)
         return {**none, "unavailable": f"no known-omega0 loop for this arm: {err}"}
     t, ts = cols["t"], shadow["t"]

@@ -260,6 +260,22 @@ class TrajectoryParams:
         "largest amplitude the noise-sized probe may take (probe_per_noise; 0.1 rad: 3000 x the noise at 3.3x"
         " the default); at least probe_amplitude",
     )
+    hold_probe: float = _p(
+        0.0, "rad", 0.0, 0.5,
+        "hold a move that is due while omega0 is not identified (an identification still open, e.g. after a"
+        " payload change, or the last one failed): the reference stays at rest and probes out by this much"
+        " toward the move and back over trajectory.probe_time, rests trajectory.probe_rest, and the"
+        " identification restarts on the probe; the move and all later ones start that much later"
+        " (trajectory.py, issue 13); a move due less than probe_rest after a retune rests until then. 0 = never"
+        " hold (the paper's). Needs controller.adapt; see hold_max. 0.05 rad with estimator.early_update (scenario"
+        " payload-change): first move 1x / 11x (median / p95) the known-omega0 loop's over 8-30 rad/s, the move"
+        " after a payload change 2x / 129x (no hold: 253x / 624x and 61x / 131x; bench/bench_first_move.py)",
+    )  # fmt: skip
+    hold_max: int = _p(
+        2, "", 1, 100,
+        "probe holds in a row without an accepted identification (trajectory.hold_probe), after which moves start"
+        " with the omega0 in use until one is accepted (flexarm_core/move_gate.py)",
+    )
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""Named experiment presets: the paper's two experiments, Fig. 6's fixed-omega0 arm, a probed move, a payload change."""
+"""Named experiment presets: the paper's two experiments, Fig. 6's fixed-omega0 arm, a probed move, a payload change
+(with the moves held while omega0 is not identified)."""
 
 from __future__ import annotations
 
@@ -60,17 +61,20 @@ SCENARIOS: dict[str, Scenario] = {
         ),
         Scenario(
             "payload-change",
-            "back-and-forth moves; the tip mass goes from 27.7 g to 55 g at t = 2.2 s and the arm re-identifies",
+            "back-and-forth moves; the tip mass goes from 27.7 g to 55 g at t = 3.7 s, near the second move's end, and"
+            " the arm re-identifies; a move due while omega0 is not identified (the first, and the one after the"
+            " change) is held 1.5 s for a 0.05 rad probe the estimator identifies on",
             {
                 "controller.omega0_initial": 9.0,
                 "trajectory.moves": 4,
                 "trajectory.move_time": 1.0,
                 "trajectory.dwell_time": 0.5,
-                "run.duration": 6.0,
-                "payload.change_time": 2.2,
+                "trajectory.hold_probe": 0.05,
+                "run.duration": 9.0,
+                "payload.change_time": 3.7,
                 "payload.new_tip_mass": 0.055,
-                # Update as soon as the estimate has settled, so the new omega0 lands
-                # within 0.5 s of the change (detection takes ~0.1 s of it).
+                # Update as soon as the estimate has settled and is precise, on the hold's probe
+                # or, without a hold, within 0.5 s of the change (detection takes ~0.1 s of it).
                 "estimator.early_update": True,
             },
         ),

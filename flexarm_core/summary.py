@@ -15,6 +15,7 @@ update to the end of the window it falls in (``after_update``).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,7 +24,7 @@ import numpy as np
 from flexarm_core.controller import AdaptiveController, Identification
 from flexarm_core.known_shadow import move_ratios
 from flexarm_core.params import TrajectoryParams
-from flexarm_core.trajectory import first_move_start
+from flexarm_core.trajectory import Hold, first_move_start, held_start
 
 WITHIN = 0.01  # "within 1% of the truth"
 #: s after a move's end that still belong to it: a triple closed-loop pole at -a settles to 2 % in
@@ -68,20 +69,21 @@ class Move:
     target: float
 
 
-def moves_of(trajectory: TrajectoryParams, *, t_last: float) -> list[Move]:
-    """The moves of a rest-to-rest reference that started by ``t_last`` [s] (see trajectory.RestToRest)."""
+def moves_of(trajectory: TrajectoryParams, *, t_last: float, holds: Sequence[Hold] = ()) -> list[Move]:
+    """The moves of a rest-to-rest reference that started by ``t_last`` [s], later by the run's ``holds`` (see
+    trajectory.RestToRest); a move's window ends at the next one's start, which counts a hold of it."""
     p = trajectory
     period = p.move_time + p.dwell_time
     out: list[Move] = []
     t0 = first_move_start(p)  # after the identification probe, if any
     for i in range(p.moves):
-        start = t0 + i * period
+        start = held_start(t0 + i * period, i, holds)
         if start > t_last:
             break
         end = start + p.move_time
         window_end = end + SETTLE_WINDOW_S
         if i + 1 < p.moves:
-            window_end = min(window_end, start + period)
+            window_end = min(window_end, held_start(t0 + (i + 1) * period, i + 1, holds))
         base = p.amplitude if i % 2 else 0.0
         out.append(Move(i, start, end, window_end, base, p.amplitude - base))
     return out
@@ -121,7 +123,7 @@ def tip_figures(
 
 
 def move_dicts(
-    cols: dict[str, np.ndarray], trajectory: TrajectoryParams, *, sample_time: float
+    cols: dict[str, np.ndarray], trajectory: TrajectoryParams, *, sample_time: float, holds: Sequence[Hold] = ()
 ) -> list[dict[str, Any]]:
     """Per-move figures from the measured tip, with the true tip's under ``simulation_only`` where known."""
     t = cols["t"]
@@ -130,7 +132,7 @@ def move_dicts(
     t_last = float(t[-1])
     true_tip = cols["theta_t_true"] if np.isfinite(cols["theta_t_true"]).all() else None
     out = []
-    for mv in moves_of(trajectory, t_last=t_last):
+    for mv in moves_of(trajectory, t_last=t_last, holds=holds):
         d: dict[str, Any] = {
             "move": mv.index, "t_start": mv.t_start, "t_end": mv.t_end, "window_end": mv.window_end,
             "amplitude": mv.target - mv.base, "complete": t_last + sample_time >= mv.window_end - 1e-9,
@@ -186,15 +188,16 @@ def summarize(
     cfg = controller.config
     t_end = float(t[-1]) if t.size else 0.0
     truth = bool(t.size) and bool(np.isfinite(cols["theta_t_true"]).all())
-    moves = moves_of(cfg.trajectory, t_last=t_end) if t.size else []
+    holds = controller.reference.holds
+    moves = moves_of(cfg.trajectory, t_last=t_end, holds=holds) if t.size else []
     idents = [_identification_dict(i, cols, moves, t_end=t_end, truth=truth) for i in controller.identifications]
     first = idents[0]
     u = cols["u"]
     updated = [e for e in controller.events if e["type"] == "omega0_update"]
-    move_list = move_dicts(cols, cfg.trajectory, sample_time=cfg.run.sample_time)
+    move_list = move_dicts(cols, cfg.trajectory, sample_time=cfg.run.sample_time, holds=holds)
     sim = _simulation_only(cols, first) if truth else None
     if sim is not None:
-        known = move_ratios(cols, move_list, controller.config_initial, seed) if seed is not None else None
+        known = move_ratios(cols, move_list, controller.config_initial, seed, holds=holds) if seed is not None else None
         sim["known_omega0"] = known
     return {
         "omega0_initial": cfg.controller.omega0_initial,
@@ -215,6 +218,7 @@ def summarize(
         "samples": int(t.size),
         "duration": t_end,
         "events": controller.events,
+        "holds": [h.as_dict() for h in holds],  # moves held for an identification (trajectory.hold_probe)
         "simulation_only": sim,
     }
 

@@ -14,9 +14,24 @@ the probe, so the first move runs tuned to it. With ``trajectory.probe_listen``
 the probe starts that much later; :mod:`flexarm_core.probe` may size its
 amplitude to the noise measured in that rest (:attr:`RestToRest.probe_amplitude`,
 set before the probe starts).
+
+A move may also be *held* (``trajectory.hold_probe`` > 0, :meth:`RestToRest.hold`):
+when the controller reaches a move's start with omega0 not identified (an
+identification still open, say after a payload change), the reference stays at
+its rest level and makes an out-and-back probe of ``hold_probe`` toward the move
+over ``probe_time``, rests ``probe_rest``, and only then starts the move; a move
+due less than ``probe_rest`` after a retune waits at rest for the rest of it
+(the retune's transient decays first). Every later move shifts by the same
+:attr:`Hold.length`. The holds so far are
+:attr:`RestToRest.holds`: the run summary's move windows
+(:func:`flexarm_core.summary.moves_of`) and the known-omega0 shadow
+(:mod:`flexarm_core.known_shadow`) follow them.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -76,12 +91,31 @@ def first_move_start(params: TrajectoryParams) -> float:
     return probe_end(params) + (params.probe_rest if params.probe_amplitude != 0.0 else 0.0)
 
 
+@dataclass(frozen=True)
+class Hold:
+    """Move ``move`` held at ``t`` [s] for ``length`` [s]: a probe of ``amplitude`` [rad] (signed) from ``base``."""
+
+    move: int
+    t: float
+    length: float
+    base: float
+    amplitude: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {"move": self.move, "t": self.t, "length": self.length, "base": self.base, "amplitude": self.amplitude}
+
+
+def held_start(nominal: float, move: int, holds: Sequence[Hold]) -> float:
+    """Start [s] of move ``move`` whose unheld start is ``nominal``, after the ``holds`` of it and earlier moves."""
+    return nominal + sum(h.length for h in holds if h.move <= move)
+
+
 class RestToRest:
     """A sequence of rest-to-rest moves of the tip.
 
-    Move ``i`` starts at ``first_move_start + i (move_time + dwell_time)`` and goes
-    from 0 to ``amplitude`` (even ``i``) or back to 0 (odd ``i``); before it, the
-    probe if any.
+    Move ``i`` starts at ``first_move_start + i (move_time + dwell_time)``, later by
+    the lengths of the holds of it and of earlier moves, and goes from 0 to
+    ``amplitude`` (even ``i``) or back to 0 (odd ``i``); before it, the probe if any.
     """
 
     def __init__(self, params: TrajectoryParams) -> None:
@@ -93,14 +127,58 @@ class RestToRest:
         #: [rad] the probe's amplitude; the controller sets it from the noise before the probe (probe.py)
         self.probe_amplitude = params.probe_amplitude
         self._end = self._t0 + params.moves * self._period - params.dwell_time
+        self.holds: list[Hold] = []
+        #: the first move whose start :meth:`due` has not yet reported passed (:meth:`go`)
+        self.next_move = 0
 
     @property
     def end_time(self) -> float:
         """Time [s] the last move ends."""
-        return self._end
+        return self._end + sum(h.length for h in self.holds)
+
+    def move_start(self, i: int) -> float:
+        """Start [s] of move ``i`` with the holds so far."""
+        return held_start(self._t0 + i * self._period, i, self.holds)
+
+    def due(self, t: float) -> int | None:
+        """The move that starts at ``t`` [s] (its first sample) and was neither started (:meth:`go`) nor held since."""
+        i = self.next_move
+        if i < self.params.moves and t >= self.move_start(i) - 1e-9:
+            return i
+        return None
+
+    def go(self) -> None:
+        """The due move starts as scheduled."""
+        self.next_move += 1
+
+    def hold(self, t: float, amplitude: float, length: float | None = None) -> Hold:
+        """Hold the due move at ``t`` [s] (its start, at rest): a probe of ``amplitude`` [rad] toward the move over
+        ``probe_time``, ``probe_rest`` at rest, then the move; later moves shift by as much. With ``amplitude`` 0,
+        a rest of ``length`` [s] (default ``probe_time + probe_rest``)."""
+        p = self.params
+        i = self.next_move
+        toward = p.amplitude if i % 2 == 0 else -p.amplitude
+        base = p.amplitude if i % 2 else 0.0
+        length = p.probe_time + p.probe_rest if length is None else length
+        h = Hold(i, t, length, base, float(np.copysign(amplitude, toward)) if amplitude else 0.0)
+        self.insert(h)
+        return h
+
+    def hold_at(self, t: float) -> Hold | None:
+        """The hold in progress at ``t`` [s] (probe or rest), or None."""
+        return next((h for h in self.holds if h.t <= t < h.t + h.length), None)
+
+    def insert(self, hold: Hold) -> None:
+        """Add ``hold`` as made by :meth:`hold` (a replay of a run's hold, the known-omega0 shadow)."""
+        self.holds.append(hold)
 
     def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
         """theta_t* and its derivatives 1..4 at time ``t`` [s]: rad, rad/s, ..., rad/s^4."""
+        if self.holds:
+            h = self.hold_at(t)
+            if h is not None:
+                return self._held(h, t - h.t)
+            t -= sum(h.length for h in self.holds if h.t + h.length <= t)
         p = self.params
         since = t - self._t0
         if since <= 0.0:
@@ -117,6 +195,14 @@ class RestToRest:
         if tau >= 1.0:
             return base + span, 0.0, 0.0, 0.0, 0.0
         return _scaled(tau, base, span, p.move_time)
+
+    def _held(self, h: Hold, since: float) -> tuple[float, float, float, float, float]:
+        half = 0.5 * self.params.probe_time
+        if since >= 2.0 * half or h.amplitude == 0.0:
+            return h.base, 0.0, 0.0, 0.0, 0.0
+        tau = since / half
+        a = h.amplitude
+        return _scaled(tau, h.base, a, half) if tau < 1.0 else _scaled(tau - 1.0, h.base + a, -a, half)
 
     def sample(self, times: np.ndarray) -> np.ndarray:
         """Vectorised :meth:`evaluate`: (5, n) for ``times`` (n,)."""

@@ -5,8 +5,9 @@
 
 
 Starts the server on free loopback ports, runs the payload-change scenario in real
-time with 40 moves (omega0 identified at ~0.2 s, the tip mass doubled at 2.2 s and
-re-identified by ~2.6 s; at PAYLOAD_CHANGE_S with ``--sequence``) and takes the picture
+time with 40 moves (the first move held for a probe, omega0 identified on it at ~0.2 s, the
+tip mass doubled at 3.7 s and re-identified by ~4.1 s, the next move held until that retune has
+settled; at PAYLOAD_CHANGE_S with ``--sequence``) and takes the picture
 once the browser shows t >= ``--at`` (after the sequence's frames, with ``--sequence``).
 ``--sequence DIR`` also writes an image sequence of a run whose payload changes at 12 s
 (``DIR/01-t1.34s.png`` ..., asked for at 0.1, 4, 12.5 and 17 s: after the first
@@ -33,7 +34,7 @@ from web.screenshot import CONNECTED_JS, shrink_png
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("out", type=Path)
-    ap.add_argument("--at", type=float, default=3.1, help="run time of the picture, s")
+    ap.add_argument("--at", type=float, default=5.4, help="run time of the picture, s (in the move after the change)")
     ap.add_argument("--sequence", type=Path, help="also write an image sequence of the run into this directory")
     args = ap.parse_args()
     frames: list[tuple[float, str, bytes]] = []
@@ -48,7 +49,7 @@ def main() -> int:
             wait_until_drawing(page)  # the picture shows the run, not a page still compiling shaders
             # payload-change with 40 moves: the picture (taken seconds after it is asked for, on a
             # software-rendering browser) catches the arm moving two times in three
-            # with --sequence the payload changes at PAYLOAD_CHANGE_S instead of 2.2 s, so that the
+            # with --sequence the payload changes at PAYLOAD_CHANGE_S instead of 3.7 s, so that the
             # frames (seconds apart on this browser) fall before and after it
             params: dict[str, Any] = {"trajectory": {"moves": 40}}
             if args.sequence:

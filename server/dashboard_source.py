@@ -138,6 +138,7 @@ class LabDashboardSource:
             "timing": {"p50_us": _num(timing.get("p50_us")), "p99_us": _num(timing.get("p99_us")),
                        "max_us": _num(timing.get("max_us")), "missed": int(timing.get("missed", 0))},
             "backend": "simulated" if lab.backend_spec.kind == "sim" else "udp-bridge",
+            "move_held_until": state.get("move_held_until"),
             "fault_reason": state["fault_reason"] or self.last_error,
             "params": shown, "scenario": lab.scenario,
             "run": self._labels_of(state["run_id"]),

@@ -16,8 +16,9 @@ import pytest
 from flexarm_core import COLUMNS, Config, apply_overrides, scenario_config, simulate
 from flexarm_core.batch import BatchResult, run_batch
 from flexarm_core.controller import Identification
+from tests.unheld import payload_unheld
 
-PAYLOAD = apply_overrides(scenario_config("payload-change"), {"divergence.enabled": False})
+PAYLOAD = payload_unheld({"divergence.enabled": False})  # the batch engine refuses holds
 IDENT_KEYS = tuple(Identification(0.0, "start").as_dict())
 
 # (tip mass [kg], new tip mass [kg], method, torque noise std [N m], adapt, seed): the nominal arm at the
@@ -165,8 +166,8 @@ def test_a_heavy_payloads_kept_omega0_equals_single_runs() -> None:
     control (tests/core/test_divergence.py); the batch's response is the same, event for event."""
     # the outer pole kept at 10 rad/s whatever the noise voltage, as in test_divergence.py: lowered (the
     # default, tuning.py), this arm no longer saturates into a loss of control
-    base = apply_overrides(scenario_config("payload-change"), {"payload.change_time": None, "run.duration": 3.0,
-                                                               "controller.max_noise_voltage": 0.0})  # fmt: skip
+    base = apply_overrides(PAYLOAD, {"payload.change_time": None, "run.duration": 3.0,
+                                     "controller.max_noise_voltage": 0.0, "divergence.enabled": True})  # fmt: skip
     members = [(0.8, 0.055, "algebraic", 1e-5, True, seed) for seed in (0, 1)]
     configs, seeds = _configs(base, members)
     batch = run_batch(configs, seeds, record=True)
@@ -175,3 +176,27 @@ def test_a_heavy_payloads_kept_omega0_equals_single_runs() -> None:
         assert batch.loss_of_control[i] == s["loss_of_control"], f"run {i}"
     kept = [loss for loss in batch.loss_of_control if loss is not None and "kept" in loss["response"]]
     assert kept, batch.loss_of_control  # the branch under test was taken
+
+
+def test_held_moves_equal_single_runs() -> None:
+    """The payload-change scenario with its holds (trajectory.hold_probe): each member's reference is held
+    at its own samples (a probe, a rest after a retune, the probes cut by hold_max on a stiff arm) and the
+    batch runs it bit for bit as the single run, the loss-of-control detector on."""
+    base = apply_overrides(scenario_config("payload-change"), {"run.duration": 7.5})
+    members = [(0.0277, 0.0132, "algebraic", 1e-5, True, 21),  # 15.2 -> 22 rad/s: the move after it probed
+               (0.0277, 0.1, "algebraic", 1e-5, True, 2),  # -> 8 rad/s: identified in the rest, the move rests
+               (0.0277, 0.055, "svf-ls", 2e-5, True, 23),
+               (0.0277, 0.055, "algebraic", 1e-5, False, 24),  # no adaptation: no hold
+               (0.0019, 0.0038, "algebraic", 2e-5, True, 18),  # 58 rad/s: guess 9 loses control, probes fail
+               (0.5, 0.25, "algebraic", 1e-5, True, 26)]  # fmt: skip
+    configs, seeds = _configs(base, members)
+    batch = run_batch(configs, seeds, record=True)
+    for i, (config, seed) in enumerate(zip(configs, seeds, strict=True)):
+        _assert_member_is_single_run(batch, i, config, seed)
+    kinds = [{(e["type"], e.get("reason")) for e in ev} for ev in batch.events]
+    assert all(("move_held", "an identification is open") in k for i, k in enumerate(kinds) if i != 3)
+    assert not any(e["type"] == "move_held" for e in batch.events[3])  # adaptation off
+    assert any(("move_held", "the last retune settles") in k for k in kinds)
+    assert any(any(e["type"] == "loss_of_control" for e in ev) for ev in batch.events)
+    starts = {d["reason"] for member in batch.identifications for d in member}
+    assert "hold" in starts

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from flexarm_core import Config, apply_overrides, scenario_config, simulate
+from flexarm_core import Config, apply_overrides, simulate
 from flexarm_core.sweep import grid_points, run_sweep, sweep_config
+from tests.unheld import payload_unheld
 
 
 def test_sweep_keeps_automatic_reidentification_and_the_detector() -> None:
@@ -19,7 +20,7 @@ def test_sweep_keeps_automatic_reidentification_and_the_detector() -> None:
 def test_payload_change_sweep_rows_are_single_runs() -> None:
     """A sweep over the payload-change scenario at 1x and 5x noise: each row's final omega0, its
     identifications and re-identifications are those of ``simulate(sweep_config(...))``."""
-    base = apply_overrides(scenario_config("payload-change"), {"run.duration": 3.5})
+    base = payload_unheld({"run.duration": 3.5})
     points = grid_points([15.2, 25.0], [9.0], [1.0, 5.0], ["algebraic"], [3])
     result = run_sweep(points, base=base, workers=1)
     for point, row, idents in zip(result.points, result.rows(), result.batch.identifications, strict=True):

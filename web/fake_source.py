@@ -148,6 +148,7 @@ class FakeSource:
                 "params": config_to_nested(config), "scenario": self._scenario,
                 "run": None if self._run_labels is None else RunLabels(**self._run_labels),
                 "known_omega0": None,  # no known-omega0 replay here (the server's runs have one)
+                "move_held_until": _held_until(session),
             }
 
     def close(self) -> None:
@@ -286,3 +287,9 @@ def _fixed_omega0_run(config: Config, seed: int) -> dict[str, FloatArray] | None
     columns: dict[str, Any] = simulate(fixed, seed=seed).columns
     tip = columns["theta_t_true"] if np.isfinite(columns["theta_t_true"]).all() else columns["theta_t"]
     return {"t": np.asarray(columns["t"], dtype=np.float64), "theta_t": np.asarray(tip, dtype=np.float64)}
+
+
+def _held_until(session: RunSession | None) -> float | None:
+    """Run time [s] the held move starts (trajectory.hold_probe), None when none is held."""
+    hold = session.controller.reference.hold_at(session.t) if session is not None else None
+    return hold.t + hold.length if hold is not None else None

@@ -249,6 +249,11 @@ def status_html(snapshot: Snapshot) -> str:
         f"loop lateness p50 {timing['p50_us']:.0f} µs · p99 {timing['p99_us']:.0f} µs · "
         f"max {timing['max_us']:.0f} µs · missed {timing['missed']}",
     ]
+    held = snapshot.get("move_held_until")
+    if held is not None and phase == "running":
+        # not "t = ... s": the run time's own pattern, which readers of the page match
+        lines.append(f'<span data-testid="move-held">next move held until {held:.2f} s run time: identifying ω0'
+                     " on a probe, or letting a retune settle (trajectory.hold_probe)</span>")
     if fault:
         lines.append(f'<b style="color:#e03131">fault: {html.escape(fault)}</b>')
     return '<div style="font-size:0.85em;line-height:1.6">' + "<br>".join(lines) + "</div>"

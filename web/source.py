@@ -146,6 +146,7 @@ class Snapshot(TypedDict):
     scenario: str  # the scenario the next run's parameters come from (the dropdown's)
     run: RunLabels | None  # the run whose data is shown; None before the first run
     known_omega0: NotRequired[KnownRatio | None]  # simulation only, after a run; absent on hardware
+    move_held_until: NotRequired[float | None]  # s, run time a held move starts (trajectory.hold_probe); None: none
 
 
 class StartCommand(TypedDict):

@@ -1,7 +1,8 @@
 """Identification over a batch: :meth:`flexarm_core.controller.AdaptiveController._identify` for B members.
 
 Per sample, in the single run's order: a restart asked for at the previous
-sample (the residual monitor fired) starts a new identification; the
+sample (the residual monitor fired) or at this one (a held move's probe,
+:mod:`flexarm_core.batch.holds`) starts a new identification; the
 estimator takes the sample (its link filter on every sample); an
 identification that ended is finished (the monitor rearmed; accepted: the
 omega0 retuned; failed: the reason recorded); then the residual monitor takes
@@ -51,6 +52,7 @@ class BatchIdentification:
         self.identifications: list[list[Identification]] = [[Identification(0.0, "start")] for _ in range(B)]
         self.events: list[list[dict[str, Any]]] = [[] for _ in range(B)]
         self.restart = np.zeros(B, dtype=bool)  # the next sample starts an identification (reason "residual")
+        self.hold_restart: set[int] = set()  # members whose restart is a held move's probe's (reason "hold")
         # The first identification (the rows' status, estimate, update time, as the summary's top level).
         self.first_open = np.ones(B, dtype=bool)
         self.first_status = np.zeros(B, dtype=np.int8)
@@ -99,8 +101,10 @@ class BatchIdentification:
         self.estimator.restart(mask)
         judge.restart(mask, t, self.omega0)
         for b in np.flatnonzero(mask).tolist():
-            self.identifications[b].append(Identification(t_start=t, reason="residual"))
-            self.events[b].append({"t": t, "type": "identification_start", "reason": "residual"})
+            reason = "hold" if b in self.hold_restart else "residual"
+            self.identifications[b].append(Identification(t_start=t, reason=reason))
+            self.events[b].append({"t": t, "type": "identification_start", "reason": reason})
+        self.hold_restart.clear()
 
     def _finish(self, ended: np.ndarray, t: float) -> np.ndarray:
         """AdaptiveController._finish_identification for the members in ``ended``; returns those retuned."""

@@ -5,7 +5,8 @@ sensors (encoder rounding, strain-gauge noise from the member's own
 ``default_rng(seed)`` in blocks of 4096 as :class:`flexarm_core.sensors.Sensors`
 draws it), estimator and freeze/update, outer and inner GPI with the
 compensation (18) and saturation, plant. The reference is shared (one
-trajectory per batch); per member may differ: tip mass, initial omega0,
+trajectory per batch) until a member's move is held (``trajectory.hold_probe``,
+:mod:`flexarm_core.batch.holds`); per member may differ: tip mass, initial omega0,
 adaptation on/off, sensor noise and encoder step, estimator method (members
 are grouped by method).
 
@@ -30,6 +31,7 @@ import numpy as np
 from flexarm_core import retune as rt
 from flexarm_core.batch.divergence import BatchDivergence
 from flexarm_core.batch.estimators import FROZEN, STATUS_NAMES
+from flexarm_core.batch.holds import BatchHolds
 from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.batch.plant import BatchPlant
 from flexarm_core.batch.result import RUN_FIELDS, BatchResult
@@ -131,9 +133,12 @@ def _retune(
     ramps: dict[int, rt.PendingRetune],
     state: tuple[np.ndarray, ...],
     e_outer: np.ndarray,
-    r2: float,
+    r2: float | np.ndarray,
 ) -> None:
-    """Apply the members' pending omega0 updates and running ramps to the outer arrays, in place."""
+    """Apply the members' pending omega0 updates and running ramps to the outer arrays, in place.
+
+    ``r2`` [rad/s^2]: the reference's acceleration, one for all or (B,) once a member's move is held.
+    """
     o_g1, o_c, o_ad, o_bd, iw2, ox = state
 
     def put(b: int, c: OuterDiscrete) -> None:
@@ -141,11 +146,11 @@ def _retune(
 
     for b, (new, iw2_new) in pending.items():
         if mode == "reinit":
-            e = float(e_outer[b])
-            y = rt.outer_law(float(iw2[b]), float(o_g1[b]), float(o_c[b]), float(ox[b]), e, r2)
+            e, a = float(e_outer[b]), float(r2[b]) if isinstance(r2, np.ndarray) else r2
+            y = rt.outer_law(float(iw2[b]), float(o_g1[b]), float(o_c[b]), float(ox[b]), e, a)
             put(b, new)
             iw2[b] = iw2_new
-            ox[b] = rt.outer_reinit_x(y, iw2_new, new.d, new.c, e, r2)
+            ox[b] = rt.outer_reinit_x(y, iw2_new, new.d, new.c, e, a)
         elif mode == "ramp":
             old = OuterDiscrete(d=float(o_g1[b]), c=float(o_c[b]), ad=float(o_ad[b]), bd=float(o_bd[b]))
             ramps[b] = rt.PendingRetune(outer=new, inner=None, iw2=iw2_new, old_outer=old, old_iw2=float(iw2[b]))
@@ -203,6 +208,8 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     reference = RestToRest(cfg.trajectory)
     omega0 = np.array([first_tuning(c) for c in configs])  # AdaptiveController's first tuning
     ident = BatchIdentification(configs, omega0=omega0)  # updates omega0 in place
+    # held moves (trajectory.hold_probe): each member's own reference from its first hold on
+    holds = BatchHolds(cfg.trajectory, ident.adapt) if cfg.trajectory.hold_probe > 0.0 else None
     judge = ident.judge
     div = BatchDivergence(cfg.divergence, size=B, sample_time=h, omega0=omega0)  # RunSession._watch's
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
@@ -249,7 +256,11 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
         # --- controller.step ---
         theta_t = theta_m - n_over_c * gamma
         first = ident.first_open.copy()
+        if holds is not None:
+            holds.gate(t, ident)  # AdaptiveController._gate_move, before the identification takes the sample
         running, retuned = ident.step(t, theta_m, gamma)
+        if holds is not None and retuned.any():
+            holds.retuned(t, retuned, accepted=True)
         window = running & first
         if window.any():
             with np.errstate(invalid="ignore"):
@@ -263,7 +274,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
         for b in np.flatnonzero(retuned).tolist():  # AdaptiveController.set_omega0, applied at this sample's law
             w = float(omega0[b])
             pending[b] = (outer_design(configs[b], w), 1.0 / (w * w))
-        r0, r1, r2, r3, r4 = reference.evaluate(t)
+        r0, r1, r2, r3, r4 = reference.evaluate(t) if holds is None else holds.evaluate(t)
         e_outer = r0 - theta_t
         if pending or ramps:
             _retune(ctrl.retune, ctrl.ramp_periods, pending, ramps, (o_g1, o_c, o_ad, o_bd, iw2, ox), e_outer, r2)
@@ -288,6 +299,8 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
             for b in retune_to:  # AdaptiveController.set_omega0: applied at the next sample's law
                 w = float(omega0[b])
                 pending[b] = (outer_design(configs[b], w), 1.0 / (w * w))
+                if holds is not None:
+                    holds.t_retuned[b] = t
             for b in feedback_off:  # AdaptiveController.outer_feedback_off: a pending retune is dropped
                 o_g1[b] = o_c[b] = 0.0
                 pending.pop(b, None)

@@ -243,6 +243,7 @@ class Lab:
             fault_reason=view.reason if view.phase == "fault" else None, backend=self.backend_spec.kind,
             voltage_written=None if st is None or not view.alive else st["last_voltage"],
             loss_of_control=None if st is None or not view.alive else _LOSS_OF_CONTROL[int(st["loss_of_control"])],
+            move_held_until=_finite(st["move_held_until"]) if st is not None and view.phase == "running" else None,
             **signals, timing=self._timing(view, run_id), input=_input(st) if view.alive else None,
         )
 

@@ -80,6 +80,9 @@ class LabState(BaseModel):
     voltage_written: float | None
     loss_of_control: Literal["none", "lost", "regained"] | None = Field(
         default=None, description="the run's control: never lost, lost now, or lost and regained (divergence.py)")
+    move_held_until: float | None = Field(
+        default=None, description="run time [s] the next move starts at while it is held for a probe the estimator"
+        " identifies omega0 on, or for a retune to settle (trajectory.hold_probe); null when no move is held")
     t: float | None = None
     theta_m: float | None = None
     theta_t: float | None = None

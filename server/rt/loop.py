@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import math
 import os
 import queue
 import signal
@@ -176,6 +177,8 @@ class ControlLoop:
         st[S.WATCHDOG_BAD] = self.watchdog.bad
         st[S.SAMPLE_TIME] = pacer.period_ns * 1e-9
         st[S.LOSS_OF_CONTROL] = self.session.control_code if self.session is not None else st[S.LOSS_OF_CONTROL]
+        hold = self.session.controller.reference.hold_at(self.session.t) if self.session is not None else None
+        st[S.MOVE_HELD_UNTIL] = hold.t + hold.length if hold is not None else math.nan
         if with_stats and self.backend is not None:
             counters = getattr(self.backend.inner, "counters", None)
             if counters is not None:

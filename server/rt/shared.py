@@ -72,6 +72,7 @@ class S(enum.IntEnum):
     FRAMES_STALE = 22
     NON_FINITE_READS = 23  # measurements with NaN/inf, replaced by the last good one
     LOSS_OF_CONTROL = 24  # of the current (or last) run: RunSession.control_code (0 held, 1 lost now, 2 regained)
+    MOVE_HELD_UNTIL = 25  # run time [s] the move in hold starts (trajectory.hold_probe), NaN when none is held
 
 
 N_STATUS = len(S)

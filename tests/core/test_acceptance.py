@@ -27,6 +27,7 @@ from flexarm_core.supervisor import (
     verdict,
 )
 from flexarm_core.sweep import omega0_range as sweep_omega0_range
+from tests.unheld import payload_unheld
 
 OFF = 0.02  # "more than 2 % off the truth": the error issue 9 forbids in an accepted estimate
 RUN_ENDED = "the run ended before the identification finished"
@@ -102,7 +103,7 @@ def test_reidentification_at_the_end_of_a_move_is_right_or_fails(method: str) ->
 
 def test_run_ending_mid_reidentification_reports_failed() -> None:
     """Finding 6: the payload change at 2.2 s starts a re-identification (~2.32 s) that the end at 2.4 s cuts."""
-    config = apply_overrides(scenario_config("payload-change"), {"run.duration": 2.4})
+    config = payload_unheld({"run.duration": 2.4})
     session = RunSession(config, seed=3)
     while not session.done:
         session.step()

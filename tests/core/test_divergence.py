@@ -12,6 +12,7 @@ from flexarm_core.backend import SimulatedArm
 from flexarm_core.divergence import DivergenceDetector
 from flexarm_core.params import DivergenceParams
 from flexarm_core.session import RunSession
+from tests.unheld import payload_unheld
 
 TS = 2e-3  # s, the default sample time
 FINDING_5 = {"plant.tip_mass": 0.001}  # true omega0 80 rad/s, guess 9: unstable until the update at 0.5 s
@@ -200,7 +201,7 @@ def test_an_identified_omega0_is_kept_when_a_heavy_payload_saturates(seed: int) 
     the loop that knows omega0 tracks through it). Falling back from the identified 2.83 rad/s to the
     guess 9 made such runs lose control five times over (bench_trust's low end): the fallback must
     not throw away an omega0 identified from the run's own data."""
-    r = simulate(apply_overrides(scenario_config("payload-change"), HEAVY), seed=seed)
+    r = simulate(payload_unheld(HEAVY), seed=seed)
     s = r.summary
     assert not any(e["type"] == "omega0_update" and e["reason"] == "loss_of_control" for e in r.events)
     assert len(s["identifications"]) == 1 and s["identifications"][0]["accepted"]

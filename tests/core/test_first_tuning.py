@@ -19,6 +19,7 @@ from flexarm_core.batch import run_batch
 from flexarm_core.first_tuning import arm_range, first_tuning, safe_tuning, spectral_radii
 from flexarm_core.params import Config, ParamError, tip_mass_from_omega0
 from tests.test_batch_parity import _assert_member_is_single_run
+from tests.unheld import payload_unheld
 
 SAFE = apply_overrides(Config(), {"controller.first_tuning": "safe"})
 
@@ -77,8 +78,7 @@ def test_the_stiffest_arm_in_the_nonlinear_simulator(tuning: str) -> None:
 
 
 def test_the_run_starts_on_the_safe_tuning_and_the_batch_does_the_same() -> None:
-    config = apply_overrides(scenario_config("payload-change"), {"controller.first_tuning": "safe",
-                                                                  "run.duration": 1.0})  # fmt: skip
+    config = payload_unheld({"controller.first_tuning": "safe", "run.duration": 1.0})
     single = simulate(config, seed=3)
     assert single.columns["omega0_used"][0] == safe_tuning(config) == single.summary["omega0_first_tuning"]
     assert single.summary["omega0_initial"] == 9.0  # the guess stays the guess in the record

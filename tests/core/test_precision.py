@@ -16,6 +16,7 @@ from flexarm_core import apply_overrides, omega0_from_tip_mass, scenario_config,
 from flexarm_core.precision import FitNoise, fit_variance, noise_variance, precise, relative_sd
 from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.supervisor import Verdict, explain
+from tests.unheld import payload_unheld
 
 H = 2e-3  # s, the default sample time
 N_OVER_C = 50.0 / 1.6  # rad/(N m): the default gear ratio over the stiffness
@@ -113,7 +114,7 @@ def _trust_run(max_sd: float) -> tuple[float, float, list[dict[str, object]]]:
     log grid: true omega0 58.5 rad/s), the first tuning safe and the freeze at Delta with a 0.5 s settle
     extension: main accepted 59.72 rad/s there, +2.0 % off, settled and agreeing with the fit within 1 %."""
     masses = np.geomspace(0.001, 1.0, 200)
-    cfg = apply_overrides(scenario_config("payload-change"), {
+    cfg = payload_unheld({
         "plant.tip_mass": float(masses[18]), "sensors.torque_noise_std": 2e-5, "run.duration": 10.0,
         "payload.change_time": None, "controller.first_tuning": "safe", "estimator.early_update": False,
         "estimator.settle_extension": 0.5, "estimator.max_sd": max_sd, "run.known_shadow_max": 0.0,

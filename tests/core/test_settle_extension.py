@@ -9,6 +9,7 @@ import pytest
 from flexarm_core import apply_overrides, scenario_config, simulate
 from flexarm_core.batch import run_batch
 from tests.test_batch_parity import _assert_member_is_single_run
+from tests.unheld import payload_unheld
 
 # Delta = 0.12 s: the estimate is reported from min_time = 0.1 s and needs settle_window = 0.05 s
 # of steady values, so at Delta it cannot have settled (the freeze fails, whatever the noise)
@@ -39,7 +40,7 @@ def test_the_extension_accepts_at_the_first_settled_sample_after_delta(seed: int
 
 
 def test_the_batch_engine_extends_alike() -> None:
-    payload = apply_overrides(scenario_config("payload-change"), {
+    payload = payload_unheld({
         "estimator.early_update": False, "estimator.settle_extension": 0.5, "divergence.enabled": False,
         "run.duration": 4.0})  # fmt: skip
     configs = [apply_overrides(SHORT, {"estimator.settle_extension": 0.5, "divergence.enabled": False,

@@ -33,7 +33,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[ServerP
     server = ServerProcess(tmp_path_factory.mktemp("data"))
     try:
         response = server.client.post("/api/run/start", json={
-            "scenario": "payload-change", "mode": "fast", "duration_s": 3.0, "seed": 2})
+            "scenario": "payload-change", "mode": "fast", "duration_s": 5.0, "seed": 2})  # the change at 3.7 s
         assert response.status_code == 200, response.text
         run_id = response.json()["run_id"]
         wait_for(lambda: server.client.get(f"/api/runs/{run_id}").json()["status"] == "finished",
@@ -119,7 +119,7 @@ def test_retune_coefficients_follow_pole_changes() -> None:
     """Poles moved mid-run, before the payload change's re-identification: the exported
     coefficients of each retune are the controller's own at that moment (read from the live
     controller, not recomputed)."""
-    config = apply_overrides(scenario_config("payload-change"), {"run.duration": 3.0})
+    config = apply_overrides(scenario_config("payload-change"), {"run.duration": 5.0})  # the change at 3.7 s
     session = RunSession(config, seed=0)
     seen: list[dict[str, Any]] = []
     while not session.done:

@@ -67,6 +67,20 @@ def test_an_adaptive_server_run_reports_the_offline_simulations_ratio(live: Live
     assert record["summary"]["simulation_only"]["known_omega0"] is None  # the loop's summary, as it ended
 
 
+def test_a_server_run_with_held_moves_replays_them(live: LiveServer) -> None:
+    """payload-change holds its first move and the one after the change (trajectory.hold_probe): the
+    server's replay holds the shadow's moves at the record's samples, so its ratios are the offline run's."""
+    body = {"mode": "fast", "seed": 3, "scenario": "payload-change", "duration_s": 7.5}
+    run_id, known = _run(live, body)
+    config = apply_overrides(scenario_config("payload-change"), {"run.duration": 7.5})
+    offline = simulate(config, seed=3).summary
+    assert offline["holds"] and live.client.get(f"/api/runs/{run_id}").json()["summary"]["holds"] == offline["holds"]
+    figures = offline["simulation_only"]["known_omega0"]
+    assert figures["payload_move_ratio_to_known"] is not None
+    for key in ("first_move_ratio_to_known", "payload_move_ratio_to_known"):  # rel 1e-12: summation order only
+        assert known[key] == pytest.approx(figures[key], rel=1e-12), key
+
+
 def test_shadow_off_says_why_and_gives_no_number(live: LiveServer) -> None:
     _run_id, known = _run(live, {"mode": "fast", "seed": 1, "params": {"run": {"known_shadow_max": 0.0}}})
     assert known["status"] == "unavailable" and known["first_move_ratio_to_known"] is None

@@ -8,6 +8,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from flexarm_core import scenario_config
 from web.browser import wait_for
 from web.fake_source import FakeSource
 from web.source import TELEMETRY_COLUMNS, DashboardSource, Snapshot
@@ -69,4 +70,4 @@ def test_set_params_when_idle_and_rejected_values(source: FakeSource) -> None:
     wait_for(lambda: source.snapshot()["scenario"] == "payload-change", timeout_s=10, what="scenario")
     snap = source.snapshot()
     assert snap["params"]["plant"]["tip_mass"] == pytest.approx(0.0277)
-    assert snap["params"]["payload"]["change_time"] == pytest.approx(2.2)
+    assert snap["params"]["payload"]["change_time"] == scenario_config("payload-change").payload.change_time

@@ -1,0 +1,82 @@
+"""Held moves over a batch (``trajectory.hold_probe`` > 0): each member's own reference and gate.
+
+:meth:`flexarm_core.controller.AdaptiveController._gate_move` for B members, with the same rule
+(:mod:`flexarm_core.move_gate`) and the same records. A member's reference is shared with the
+others until its first hold; from then on it is evaluated on its own (a few microseconds per held
+member and sample), so a batch where nobody is held costs what it did.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from flexarm_core import move_gate
+from flexarm_core.batch.identify import BatchIdentification
+from flexarm_core.params import TrajectoryParams
+from flexarm_core.trajectory import RestToRest
+
+
+class BatchHolds:
+    """The gate and the references of B members sharing ``trajectory``; ``adapt`` (B,) per member."""
+
+    def __init__(self, trajectory: TrajectoryParams, adapt: np.ndarray) -> None:
+        self.params = trajectory
+        self.shared = RestToRest(trajectory)
+        self.refs = [RestToRest(trajectory) for _ in range(adapt.size)]
+        self.adapt = adapt
+        self.next_start = np.full(adapt.size, self.shared.move_start(0))
+        self.probes = np.zeros(adapt.size, dtype=np.int64)  # probe holds since the last accepted identification
+        self.t_retuned = np.full(adapt.size, -math.inf)  # [s] of each member's last omega0 update
+        self._held: list[int] = []  # members with a hold: evaluated on their own
+
+    def gate(self, t: float, ident: BatchIdentification) -> None:
+        """The members whose move is due at ``t`` [s] start it, or hold it (a probe restarts their identification)."""
+        for b in np.flatnonzero(t >= self.next_start - 1e-9).tolist():
+            ref = self.refs[b]
+            if not self.adapt[b]:
+                ref.go()
+                self._advance(b)
+                continue
+            last = ident.identifications[b][-1]
+            running = bool(ident.judge.running[b])
+            why = move_gate.unidentified(open_=bool(ident.restart[b]) or running, last_accepted=last.accepted,
+                                         last_verdict=last.verdict)  # fmt: skip
+            action, rest = move_gate.decide(why=why, t=t, t_retuned=float(self.t_retuned[b]),
+                                            probe_rest=self.params.probe_rest, probes=int(self.probes[b]),
+                                            hold_max=self.params.hold_max)  # fmt: skip
+            self.probes[b] += action == "probe"
+            event = move_gate.act(ref, t, action, why=why, rest=rest, probes=int(self.probes[b]),
+                                  hold_probe=self.params.hold_probe)  # fmt: skip
+            if event is not None:
+                ident.events[b].append(event)
+            if action == "probe":
+                started_now = running and last.t_start >= t - 1e-9
+                if not ident.restart[b] and not started_now:
+                    ident.restart[b] = True
+                    ident.hold_restart.add(b)
+            if ref.holds and b not in self._held:
+                self._held.append(b)
+            self._advance(b)
+
+    def retuned(self, t: float, members: np.ndarray, *, accepted: bool) -> None:
+        """``members`` (bool (B,)) were retuned at ``t`` [s]; ``accepted``: by an accepted identification."""
+        self.t_retuned[members] = t
+        if accepted:
+            self.probes[members] = 0
+
+    def evaluate(self, t: float) -> tuple[Any, Any, Any, Any, Any]:
+        """theta_t* and its derivatives at ``t`` [s]: floats while nobody is held, else (B,) arrays."""
+        shared = self.shared.evaluate(t)
+        if not self._held:
+            return shared
+        r = np.repeat(np.array(shared)[:, None], self.adapt.size, axis=1)
+        for b in self._held:
+            r[:, b] = self.refs[b].evaluate(t)
+        return r[0], r[1], r[2], r[3], r[4]
+
+    def _advance(self, b: int) -> None:
+        ref = self.refs[b]
+        self.next_start[b] = ref.move_start(ref.next_move) if ref.next_move < self.params.moves else math.inf

@@ -1,0 +1,66 @@
+"""Whether a due move starts, waits for a probe or rests (``trajectory.hold_probe`` > 0, issue 13).
+
+The one rule, for :class:`flexarm_core.controller.AdaptiveController` and the batch engine alike.
+When a move is due (its first sample, :meth:`flexarm_core.trajectory.RestToRest.due`):
+
+- omega0 not identified (an identification open or about to start, or the last one not accepted):
+  hold the move for a probe (the identification restarts on it), unless ``hold_max`` probes since
+  the last accepted identification have not given one (a probe too small for this arm: a stiff
+  link deflects little); then the move starts with the omega0 in use, and so do the later ones
+  until an identification is accepted, so a run is never delayed by more than ``hold_max`` holds
+  in a row;
+- identified, but retuned less than ``probe_rest`` ago: rest until then (the retune's transient
+  decays first: triple outer pole at -a, 0.85 s to 2 % at a = 10 rad/s);
+- else the move starts.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from flexarm_core.trajectory import RestToRest
+
+OPEN = "an identification is open"
+SETTLES = "the last retune settles"
+
+Action = Literal["go", "probe", "rest"]
+
+
+def unidentified(*, open_: bool, last_accepted: bool, last_verdict: str | None) -> str | None:
+    """Why the omega0 in use is not an accepted identification's (None: it is); ``open_``: one runs or is due."""
+    if open_:
+        return OPEN
+    return None if last_accepted else f"the last identification ended {last_verdict}"
+
+
+def decide(
+    *, why: str | None, t: float, t_retuned: float, probe_rest: float, probes: int, hold_max: int
+) -> tuple[Action, float]:
+    """(what the due move does at ``t`` [s], the rest's length [s] for "rest", else 0).
+
+    ``why``: :func:`unidentified`'s answer; ``t_retuned`` [s]: the last omega0 update; ``probes``: holds for a
+    probe since the last accepted identification.
+    """
+    if why is not None:
+        return ("probe", 0.0) if probes < hold_max else ("go", 0.0)
+    settling = t_retuned + probe_rest - t
+    return ("rest", settling) if settling > 1e-9 else ("go", 0.0)
+
+
+def act(
+    reference: RestToRest, t: float, action: Action, *, why: str | None, rest: float, probes: int, hold_probe: float
+) -> dict[str, Any] | None:
+    """Carry out :func:`decide`'s ``action`` for the due move of ``reference`` at ``t`` [s]; the event to log.
+
+    ``probes``: the probe holds so far (counting this one, for a probe). None: the move starts identified.
+    """
+    i = reference.next_move
+    if action == "go":
+        reference.go()
+        return None if why is None else {"t": t, "type": "move_unidentified", "move": i, "reason": why,
+                                         "holds": probes}  # fmt: skip
+    if action == "rest":
+        hold = reference.hold(t, 0.0, length=rest)
+        return {"t": t, "type": "move_held", **hold.as_dict(), "reason": SETTLES}
+    hold = reference.hold(t, hold_probe)
+    return {"t": t, "type": "move_held", **hold.as_dict(), "reason": why}
