@@ -46,6 +46,8 @@ def test_a_held_move_is_the_unheld_move_later_and_the_probe_is_the_polynomial_ou
     length = tr.probe_time + tr.probe_rest
     assert (h.move, h.length, h.base, h.amplitude) == (1, length, tr.amplitude, -0.05)  # toward move 1: down
     assert held.due(t1 + 0.1) is None and held.move_start(1) == pytest.approx(t1 + length)
+    # Tolerances: 1e-12 is float64 rounding of a degree-9 polynomial of O(1) values (~1e-15 each term); the
+    # sample times (approx's default 1e-6 relative) are sums of 2 ms steps, exact only to rounding.
     # the probe: out by the amplitude at half its time, back at its end; P(1/2) = 1/2 for each half's
     # polynomial, so a quarter of the probe time in it is at half the amplitude
     half = 0.5 * tr.probe_time
@@ -69,6 +71,7 @@ def test_the_first_move_waits_for_the_first_identification_on_the_probe() -> Non
     first = s.controller.identifications[0]
     assert first.reason == "start" and first.t_start == 0.0  # kept, not restarted: it opened at this sample
     assert first.accepted and first.t_update is not None and first.t_update < 0.5  # on the probe (0 to 0.5 s)
+    # within 1 %: the "right" (a probe's estimate is within 0.1-0.5 % at the default noise)
     assert abs(first.omega0_estimate / Config().plant.omega0 - 1.0) < 0.01  # type: ignore[operator]
     summary = s.result().summary
     assert summary["moves"][0]["t_start"] == pytest.approx(1.5)  # 0.5 s probe + 1 s rest
@@ -133,7 +136,7 @@ def test_after_a_payload_change_the_next_move_waits_for_the_re_identification_on
     hold_ids = [i for i in s.controller.identifications if i.reason == "hold"]
     (ident,) = hold_ids
     assert ident.t_start == after[0]["t"] and ident.accepted
-    assert abs(ident.omega0_estimate / w_new - 1.0) < 0.01  # type: ignore[operator]
+    assert abs(ident.omega0_estimate / w_new - 1.0) < 0.01  # type: ignore[operator]  # within 1 %, as above
     summary = s.result().summary
     moved = next(m for m in summary["moves"] if m["t_start"] >= change)
     assert moved["t_start"] == pytest.approx(float(after[0]["t"]) + 1.5)  # type: ignore[arg-type]
