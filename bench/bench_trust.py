@@ -4,6 +4,7 @@
     python bench/bench_trust.py --quick                  # 16 runs per cell, prints only
     python bench/bench_trust.py --cells algebraic:1:no --runs 200 --failures   # one cell, its failing runs listed
     python bench/bench_trust.py --cells algebraic:2:yes --engine batch      # the same figures, batch engine (faster)
+    python bench/bench_trust.py --second-probe   # does a second hold probe help where the first failed? (~2 min)
 
 Issue 9, "What must be shown", 2nd bullet. Each cell is (method, noise, payload change
 or not) and holds ``--runs`` 10 s runs: run i has seed i and a tip mass on a log grid
@@ -314,6 +315,22 @@ def write_section(path: Path, section: str) -> None:
     sections.write_section(path, section, begin=BEGIN, end=END)
 
 
+def second_probes(noise: float, n: int) -> tuple[int, int]:
+    """(runs whose first identification, on the first move's probe, failed; of them, runs whose second probe
+    was accepted), algebraic at ``noise`` without a payload change, with ``trajectory.hold_max`` = 2 (the
+    measurement behind its default of 1)."""
+    cell = Cell("algebraic", noise, False, (("trajectory.hold_max", 2),))
+    cfgs = [config_of(cell, float(m)) for m in tip_masses(n)]
+    failed = second = 0
+    for idents in run_batch(cfgs, list(range(n))).identifications:
+        if idents[0]["accepted"]:
+            continue
+        failed += 1
+        hold = [d for d in idents[1:2] if d["reason"] == "hold"]
+        second += bool(hold) and bool(hold[0]["accepted"])
+    return failed, second
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=200, help="runs per cell (default 200, the issue's minimum)")
@@ -323,6 +340,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
     ap.add_argument("--cells", help="only these cells, method:noise:yes|no comma-separated (a diagnostic: no --out)")
     ap.add_argument("--failures", action="store_true", help="list each run that misses a target, with its story")
+    ap.add_argument("--second-probe", action="store_true",
+                    help="only: how often a second hold probe is accepted where the first failed (hold_max = 2)")
     ap.add_argument(
         "--engine", choices=("single", "batch"), default="single",
         help="single: simulate() per run in --workers processes (the table's default: independent of the batch"
@@ -332,6 +351,12 @@ def main() -> None:
                     help="a parameter for every run on top of the cell's (e.g. controller.first_tuning=safe)")
     args = ap.parse_args()
     n = 16 if args.quick else args.runs
+    if args.second_probe:
+        for noise in (1.0, 2.0):
+            failed, second = second_probes(noise, n)
+            print(f"algebraic {noise:g}x, no payload change, {n} runs, hold_max = 2: the first probe's identification"
+                  f" failed in {failed}; the second probe's was accepted in {second} of them")
+        return
     extra = tuple(checked_sets(args.set).items())
     cells = [Cell(m, k, p, extra) for m in METHODS for k in NOISE for p in (False, True)]
     if args.cells:

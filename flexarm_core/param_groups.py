@@ -276,7 +276,7 @@ class TrajectoryParams:
         "probe holds in a row without an accepted identification (trajectory.hold_probe), after which moves start"
         " with the omega0 in use until one is accepted (flexarm_core/move_gate.py). 1: where a first 0.05 rad"
         " probe failed (soft arms: not settled; the stiffest at 2x noise: no excitation), a second one was"
-        " accepted in 1 of 44 runs at 1x and 2 of 64 at 2x (bench_trust's grid with hold_max = 2)",
+        " accepted in 1 of 44 runs at 1x and 2 of 64 at 2x (python bench/bench_trust.py --second-probe)",
     )
 
 
