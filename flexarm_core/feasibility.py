@@ -27,7 +27,9 @@ quantity and its allowed range. Checked, cheapest first:
 6. the discrete design (``controller.discretisation``) exists and is finite, its
    controllers' own poles lie inside the unit circle, and the closed loops
    built from it (inner, outer with omega0_initial, both around the arm
-   model) have spectral radius below 1.
+   model) have spectral radius below 1;
+7. the encoder's step is 0 (exact) or at least :data:`MIN_ENCODER_STEP`: a float
+   range's subnormal steps (5e-324 rad) overflowed the rounding theta_m / step.
 
 What is not checked here: how well a wrong omega0 guess does against the
 true arm (that is the loss-of-control detection's), and physical sense
@@ -50,6 +52,9 @@ from flexarm_core.plant import SUBSTEPS
 # (plant.reversal_time) is off by ~(|lambda| h)^2/6 = 0.7 % of a sub-step. Defaults: 1e-3.
 SUBSTEP_LIMIT = 0.2
 RADIUS_MARGIN = 1e-9  # spectral radius must be below 1 - this (a pole on the unit circle is not stable)
+#: [rad] the smallest non-zero encoder step: theta_m / step then stays below 1e12 rad / 1e-12 rad = 1e24, far
+#: from float overflow (1.8e308), and a step that small is an exact encoder for any arm (0 says so directly)
+MIN_ENCODER_STEP = 1e-12
 
 _MOTOR = "plant.motor_inertia, plant.viscous_friction"
 _DESIGN = "controller.inner_pole, controller.outer_pole, controller.omega0_initial, run.sample_time"
@@ -59,6 +64,13 @@ def check_feasible(config: Config) -> None:
     """Raise :class:`ParamError` if ``config`` cannot run (see the module docstring); return None if it can."""
     plant, ctrl, h = config.plant, config.controller, config.run.sample_time
     p = ctrl.inner_pole
+    q = config.sensors.encoder_resolution
+    if 0.0 < q < MIN_ENCODER_STEP:
+        raise ParamError(
+            "sensors.encoder_resolution",
+            f"{q:g} rad is neither 0 (an exact encoder) nor at least {MIN_ENCODER_STEP:g} rad; allowed: 0, or"
+            f" {MIN_ENCODER_STEP:g} to {PARAM_SPECS['sensors.encoder_resolution'].high:g} rad",
+        )
     if h * p > 1.0:
         raise ParamError(
             "controller.inner_pole",

@@ -101,6 +101,8 @@ _CONFIGS = st.fixed_dictionaries({}, optional={key: _value(spec) for key, spec i
 @given(overrides=_CONFIGS)
 # the configuration and one of the crashers a random scan of today's main found (OverflowError)
 @example(overrides={"plant.motor_inertia": 1e-7, "plant.viscous_friction": 0.1})
+# a subnormal encoder step (this test found it: theta_m / 5e-324 overflowed the encoder's rounding)
+@example(overrides={"sensors.encoder_resolution": 5e-324})
 @example(overrides={"plant.motor_inertia": 7.3e-7, "plant.viscous_friction": 0.42, "plant.coulomb_torque": 0.33,
                     "estimator.filter_wn": 500.0, "controller.adapt": False, "controller.outer_pole": 0.8})
 def test_random_in_range_configurations_run_or_are_refused(overrides: dict[str, object]) -> None:
@@ -112,6 +114,12 @@ def test_random_in_range_configurations_run_or_are_refused(overrides: dict[str, 
     r = simulate(cfg, seed=0)  # any exception here fails the test
     for name in ("u", "theta_m", "theta_m_ref"):
         assert np.all(np.isfinite(r.columns[name])), name
+
+
+def test_a_subnormal_encoder_step_is_refused_with_the_allowed_values() -> None:
+    with pytest.raises(ParamError, match=r"sensors\.encoder_resolution.*neither 0.*allowed: 0, or 1e-12 to 0\.01 rad"):
+        apply_overrides(Config(), {"sensors.encoder_resolution": 5e-324})
+    assert apply_overrides(Config(), {"sensors.encoder_resolution": 0.0}).sensors.encoder_resolution == 0.0
 
 
 def test_omegas_above_nyquist_are_refused() -> None:
