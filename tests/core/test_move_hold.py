@@ -156,9 +156,10 @@ def test_the_known_omega0_shadow_runs_the_runs_reference_sample_for_sample() -> 
     assert not np.array_equal(unheld["theta_t_ref"], cols["theta_t_ref"])  # the replay is what makes it equal
 
 
-@pytest.mark.parametrize("key,bad", [("trajectory.hold_probe", -0.1), ("trajectory.hold_max", 0)])
-def test_bad_hold_settings_are_refused_with_the_range(key: str, bad: float) -> None:
+@pytest.mark.parametrize(("key", "bad", "allowed"), [("trajectory.hold_probe", -0.1, r"\[0, 0\.5\] rad"),
+                                                     ("trajectory.hold_max", 0, r"\[1, 100\]")])
+def test_bad_hold_settings_are_refused_with_the_range(key: str, bad: float, allowed: str) -> None:
     from flexarm_core.params import ParamError
 
-    with pytest.raises(ParamError, match=key.replace(".", r"\.")):
+    with pytest.raises(ParamError, match=key.replace(".", r"\.") + f".*outside the allowed range {allowed}"):
         apply_overrides(Config(), {key: bad})
