@@ -24,7 +24,7 @@ import numpy as np
 from flexarm_core.controller import AdaptiveController, Identification
 from flexarm_core.known_shadow import move_ratios
 from flexarm_core.params import TrajectoryParams
-from flexarm_core.trajectory import Hold, first_move_start, held_start
+from flexarm_core.trajectory import Hold, RestToRest
 
 WITHIN = 0.01  # "within 1% of the truth"
 #: s after a move's end that still belong to it: a triple closed-loop pole at -a settles to 2 % in
@@ -73,17 +73,18 @@ def moves_of(trajectory: TrajectoryParams, *, t_last: float, holds: Sequence[Hol
     """The moves of a rest-to-rest reference that started by ``t_last`` [s], later by the run's ``holds`` (see
     trajectory.RestToRest); a move's window ends at the next one's start, which counts a hold of it."""
     p = trajectory
-    period = p.move_time + p.dwell_time
     out: list[Move] = []
-    t0 = first_move_start(p)  # after the identification probe, if any
+    reference = RestToRest(p)  # its schedule: after the identification probe, if any, and the holds
+    for h in holds:
+        reference.insert(h)
     for i in range(p.moves):
-        start = held_start(t0 + i * period, i, holds)
+        start = reference.move_start(i)
         if start > t_last:
             break
         end = start + p.move_time
         window_end = end + SETTLE_WINDOW_S
         if i + 1 < p.moves:
-            window_end = min(window_end, held_start(t0 + (i + 1) * period, i + 1, holds))
+            window_end = min(window_end, reference.move_start(i + 1))
         base = p.amplitude if i % 2 else 0.0
         out.append(Move(i, start, end, window_end, base, p.amplitude - base))
     return out

@@ -30,7 +30,7 @@ due less than ``probe_rest`` after a retune waits at rest for the rest of it
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,11 +105,6 @@ class Hold:
         return {"move": self.move, "t": self.t, "length": self.length, "base": self.base, "amplitude": self.amplitude}
 
 
-def held_start(nominal: float, move: int, holds: Sequence[Hold]) -> float:
-    """Start [s] of move ``move`` whose unheld start is ``nominal``, after the ``holds`` of it and earlier moves."""
-    return nominal + sum(h.length for h in holds if h.move <= move)
-
-
 class RestToRest:
     """A sequence of rest-to-rest moves of the tip.
 
@@ -127,18 +122,23 @@ class RestToRest:
         #: [rad] the probe's amplitude; the controller sets it from the noise before the probe (probe.py)
         self.probe_amplitude = params.probe_amplitude
         self._end = self._t0 + params.moves * self._period - params.dwell_time
-        self.holds: list[Hold] = []
+        self.holds: list[Hold] = []  # in time order, none overlapping (insert)
+        # for the per-sample lookups, O(log holds): the holds' starts and moves, and their lengths' running sums
+        # (_cum[k] = the first k lengths, added in order: the same float as summing them in a loop)
+        self._starts: list[float] = []
+        self._moves: list[int] = []
+        self._cum: list[float] = [0.0]
         #: the first move whose start :meth:`due` has not yet reported passed (:meth:`go`)
         self.next_move = 0
 
     @property
     def end_time(self) -> float:
         """Time [s] the last move ends."""
-        return self._end + sum(h.length for h in self.holds)
+        return self._end + self._cum[-1]
 
     def move_start(self, i: int) -> float:
         """Start [s] of move ``i`` with the holds so far."""
-        return held_start(self._t0 + i * self._period, i, self.holds)
+        return self._t0 + i * self._period + self._cum[bisect.bisect_right(self._moves, i)]
 
     def due(self, t: float) -> int | None:
         """The move that starts at ``t`` [s] (its first sample) and was neither started (:meth:`go`) nor held since."""
@@ -166,19 +166,28 @@ class RestToRest:
 
     def hold_at(self, t: float) -> Hold | None:
         """The hold in progress at ``t`` [s] (probe or rest), or None."""
-        return next((h for h in self.holds if h.t <= t < h.t + h.length), None)
+        k = bisect.bisect_right(self._starts, t) - 1
+        return self.holds[k] if k >= 0 and t < self._starts[k] + self.holds[k].length else None
 
     def insert(self, hold: Hold) -> None:
-        """Add ``hold`` as made by :meth:`hold` (a replay of a run's hold, the known-omega0 shadow)."""
+        """Add ``hold`` as made by :meth:`hold` (a replay of a run's hold, the known-omega0 shadow); holds come in
+        time order, each after the last one's end (a move is held at its start, after any earlier hold)."""
+        if self.holds and (hold.t < self._starts[-1] + self.holds[-1].length - 1e-9 or hold.move < self._moves[-1]):
+            raise ValueError(f"hold {hold} starts before the end of the last one, {self.holds[-1]}")
         self.holds.append(hold)
+        self._starts.append(hold.t)
+        self._moves.append(hold.move)
+        self._cum.append(self._cum[-1] + hold.length)
 
     def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
         """theta_t* and its derivatives 1..4 at time ``t`` [s]: rad, rad/s, ..., rad/s^4."""
         if self.holds:
-            h = self.hold_at(t)
-            if h is not None:
-                return self._held(h, t - h.t)
-            t -= sum(h.length for h in self.holds if h.t + h.length <= t)
+            k = bisect.bisect_right(self._starts, t) - 1  # the last hold started by t (hold_at)
+            if k >= 0:
+                h = self.holds[k]
+                if t < h.t + h.length:
+                    return self._held(h, t - h.t)
+                t -= self._cum[k + 1]  # holds 0..k have all ended
         p = self.params
         since = t - self._t0
         if since <= 0.0:
