@@ -353,9 +353,9 @@ def main() -> None:
     n = 16 if args.quick else args.runs
     if args.second_probe:
         for noise in (1.0, 2.0):
-            failed, second = second_probes(noise, n)
+            first_failed, second = second_probes(noise, n)
             print(f"algebraic {noise:g}x, no payload change, {n} runs, hold_max = 2: the first probe's identification"
-                  f" failed in {failed}; the second probe's was accepted in {second} of them")
+                  f" failed in {first_failed}; the second probe's was accepted in {second} of them")
         return
     extra = tuple(checked_sets(args.set).items())
     cells = [Cell(m, k, p, extra) for m in METHODS for k in NOISE for p in (False, True)]

@@ -37,9 +37,9 @@ from flexarm_core.gpi import (
     transfer_functions,
 )
 from flexarm_core.methods import make_estimator
+from flexarm_core.monitor import ResidualMonitor
 from flexarm_core.params import Config
 from flexarm_core.probe import ProbeSizer, sizes_to_noise
-from flexarm_core.residual import ResidualMonitor
 from flexarm_core.supervisor import Verdict, omega0_band
 from flexarm_core.trajectory import RestToRest
 from flexarm_core.tuning import design, outer_tuning, poles_report
@@ -123,7 +123,7 @@ class AdaptiveController:
             band=omega0_band(stiffness=plant.stiffness, length=plant.length, sample_time=h),
         )  # fmt: skip
         self.estimator.restart(0.0, omega0_in_use=self.omega0)
-        self.monitor = ResidualMonitor(est, sample_time=h)
+        self.monitor = ResidualMonitor(est, sample_time=h, fit=self.estimator.recent)
         self.design: tuple[OuterDiscrete, InnerDiscrete] = design(config, self.omega0)
         self.outer = OuterGPI(outer_tuning(config, self.omega0)[0], self.design[0])
         self.inner = InnerGPI(
@@ -365,7 +365,7 @@ class AdaptiveController:
             self._finish_identification(self.identifications[-1], t)
         judge = self.auto_reidentify and not est.running and not ended
         m = self.monitor
-        if m.update(est.link.accel, est.link.phi, self.omega0, judge=judge):
+        if m.update(self.omega0, judge=judge):  # est.recent took this sample in est.update
             self.events.append(
                 {"t": t, "type": "residual_mismatch", "ratio": m.mismatch, "significance": m.significance}
             )

@@ -28,6 +28,7 @@ from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
 from flexarm_core.residual import LinkFilter, LinkFit
+from flexarm_core.running_fit import RunningFit
 from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 
 
@@ -88,6 +89,8 @@ class Omega0Estimator:
         self.link = LinkFilter(n_over_c=self.n_over_c, sample_time=sample_time)
         self.fit = LinkFit(sample_time=sample_time)  # its sums over the identification window
         self.noise = FitNoise(sample_time=sample_time)  # the fit's spread from the measured noise (precision.py)
+        # the link fit over the last residual_window, every sample: what the residual monitor judges
+        self.recent = RunningFit(window=params.residual_window, sample_time=sample_time, n_over_c=self.n_over_c)
         self.restart(0.0)
 
     def restart(self, t: float, *, omega0_in_use: float = math.nan) -> None:
@@ -130,6 +133,7 @@ class Omega0Estimator:
         """Take the sample at time ``t`` (every sample, identifying or not); True on the sample it ends."""
         link = self.link
         link.step(theta_m, gamma_coup)
+        self.recent.accumulate(link.accel, link.phi, gamma_coup)
         self._observe(theta_m, gamma_coup)
         self.numerator = self.denominator = math.nan  # a method's _candidate sets them
         if not self.running:

@@ -134,9 +134,13 @@ class EstimatorParams:
     )
     auto_reidentify: bool = _p(True, "", None, None, "restart identification when the model residual grows")
     residual_threshold: float = _p(
-        0.2, "", 0.01, 10.0,
+        0.05, "", 0.01, 10.0,
         "relative mismatch |w_fit^2/omega0^2 - 1| of the running link-equation fit that says the model no"
-        " longer fits (0.2: omega0 about 10% off; a 27.7 -> 55 g payload change gives 0.5)",
+        " longer fits (0.05: omega0 about 2.5% off; a 27.7 -> 55 g payload change gives 0.5). The"
+        " significance test (residual_significance, on the gauge noise model's standard error) is what keeps"
+        " noise from firing: 0.05 detected every payload change of bench_first_move's grid (15.2 -> 8-30 rad/s)"
+        " before the next move, where 0.2 missed 14-16 rad/s (p95 129x the known loop's error), with no"
+        " misfire at 1x-5x noise in bench_trust's no-change cells at either value (bench/RESULTS.md)",
     )
     residual_time: float = _p(0.04, "s", 0.002, 2.0, "minimum dwell: how long the mismatch must last to fire")
     residual_window: float = _p(

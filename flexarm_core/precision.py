@@ -60,7 +60,10 @@ class FitNoise:
     for every member (those not identifying add to stale sums that their next restart zeroes).
     """
 
-    def __init__(self, *, sample_time: float) -> None:
+    def __init__(self, *, sample_time: float, decay: float = 1.0) -> None:
+        #: weight of the past per sample: 1 sums a window (the estimator's), 1 - alpha weighs it as the
+        #: residual monitor's running sums do (alpha (1 - alpha)^k): state and sums shrink before each take
+        self.decay = decay
         wn = fit_filter_wn(sample_time)
         self._wn_sq = wn * wn
         self._two_zeta_wn = 2.0 * FIT_ZETA * wn
@@ -108,10 +111,18 @@ class FitNoise:
 
     def take(self, phi: Any, gamma: Any) -> None:
         """A sample of the window: ``phi`` [rad] (LinkFilter's) and the measured torque ``gamma`` [N m]."""
-        gamma = 1.0 * gamma  # its own copy: a batch's caller may reuse its array for the next sample
+        # their own copies: a batch's caller may reuse its arrays, and reset_members zeroes _phi_prev in place
+        # (the estimator's and the residual monitor's FitNoise take the same phi array)
+        gamma, phi = 1.0 * gamma, 1.0 * phi
         if self._first:
             self._first = False
             self._g1 = self._g2 = gamma
+        lam = self.decay
+        if lam != 1.0:  # the weighted window: phi_k weighed lam^(K-k), so F's state and the sums shrink
+            self._y, self._dy, self._phi_prev = lam * self._y, lam * self._dy, lam * self._phi_prev
+            lam_sq = lam * lam
+            self.s_dd, self.s_d0, self.s_00 = lam_sq * self.s_dd, lam_sq * self.s_d0, lam_sq * self.s_00
+            self.s_g2 = lam * self.s_g2
         y, dy = self._y, self._dy
         # residual.filtered_second_derivative, inlined (the single run's per-sample cost)
         dd = self._wn_sq * (0.5 * (self._phi_prev + phi) - y) - self._two_zeta_wn * dy

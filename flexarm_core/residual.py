@@ -13,18 +13,17 @@ omega0^2 from measured signals only, independent of the method that
 identified omega0: the supervisor compares a candidate with the omega0 in use
 on the sums of a window (:func:`flexarm_core.supervisor.fits`), and
 :class:`ResidualMonitor` compares the fit over the last ``residual_window``
-with the omega0 in use to detect a payload change.
+with the omega0 in use to detect a payload change
+(:class:`flexarm_core.monitor.ResidualMonitor`).
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any, TypeVar
 
 import numpy as np
 
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
-from flexarm_core.params import EstimatorParams
 
 F = TypeVar("F", float, np.ndarray)
 
@@ -38,12 +37,6 @@ FIT_ZETA = 1.0
 def fit_filter_wn(sample_time: float) -> float:
     """Cut-off [rad/s] of the fit's low-pass at sample time ``sample_time`` [s]."""
     return min(30.0, 0.06 / sample_time)
-
-
-# Hysteresis: the dwell count restarts only when the mismatch falls below this fraction of
-# estimator.residual_threshold; between the two it holds (noise around the threshold neither
-# fires nor wipes a real mismatch's count).
-RELEASE = 0.5
 
 
 def filtered_second_derivative(xi_prev: F, xi: F, fx_y: F, fx_dy: F, *, wn_sq: float, two_zeta_wn: float) -> F:
@@ -175,110 +168,3 @@ class LinkFit:
         ap = self.sap - (s22 * a1 * p1 - s12 * (a1 * p2 + a2 * p1) + s11 * a2 * p2) / det
         pp = self.spp - (s22 * p1 * p1 - 2.0 * s12 * p1 * p2 + s11 * p2 * p2) / det
         return ap, pp
-
-
-class ResidualMonitor:
-    """Says when the omega0 in use no longer fits the link equation (a payload change).
-
-    Exponentially weighted sums (time constant ``residual_window``) of ``a^2``,
-    ``a phi`` and ``phi^2`` give the running fit ``w_fit^2 = S_ap / S_pp`` and
-    its standard error from the unexplained part ``S_aa - S_ap^2 / S_pp``: the
-    noise floor, measured from the data. The sums do not involve omega0, so they
-    stay valid across an update. A mismatch ``m = w_fit^2 / omega0^2 - 1`` counts
-    when the window carried energy (the RMS of the measured tip acceleration
-    that ``phi`` explains, ``sqrt(S_ap^2 / S_pp)``, at least
-    ``residual_min_accel``), ``|m|`` exceeds ``residual_threshold`` and the
-    difference is at least ``residual_significance`` standard errors; it fires
-    once that held for ``residual_time`` (the dwell), with :data:`RELEASE`
-    hysteresis.
-
-    ``ratio`` [1] is the mismatch ``m`` of the latest sample where the monitor judged (with
-    energy in the window), NaN where it did not (identifying, too little motion): what the
-    dwell counts, for the plots and the record.
-    """
-
-    def __init__(self, params: EstimatorParams, *, sample_time: float) -> None:
-        self.params = params
-        self._alpha = 1.0 - math.exp(-sample_time / params.residual_window)
-        # Weights alpha (1 - alpha)^k: sum of squares alpha / (2 - alpha) of their sum, i.e. this many samples.
-        self._n_eff = (2.0 - self._alpha) / self._alpha
-        self._dwell = max(1, round(params.residual_time / sample_time))
-        self._min_accel_sq = params.residual_min_accel**2
-        # Any: floats here, (B,) arrays in the batch engine's BatchResidualMonitor (the same arithmetic)
-        self.s_aa: Any = 0.0
-        self.s_ap: Any = 0.0
-        self.s_pp: Any = 0.0
-        self.ratio: Any = math.nan  # the latest sample's judged mismatch, NaN where none (class docstring)
-        self.rearm()
-
-    def rearm(self) -> None:
-        """Forget the dwell so far (after an identification); the sums keep running."""
-        self.mismatch: Any = 0.0  # w_fit^2 / omega0^2 - 1 at the last judged sample
-        self.significance: Any = 0.0  # |w_fit^2 - omega0^2| in standard errors
-        self._count: Any = 0
-
-    def accumulate(self, accel: Any, phi: Any) -> None:
-        """Take one sample of :class:`LinkFilter`'s outputs into the running sums (floats or (B,) arrays)."""
-        a = self._alpha
-        self.s_aa += a * (accel * accel - self.s_aa)
-        self.s_ap += a * (accel * phi - self.s_ap)
-        self.s_pp += a * (phi * phi - self.s_pp)
-
-    def update(self, accel: float, phi: float, omega0: float, *, judge: bool) -> bool:
-        """Take one sample of :class:`LinkFilter`'s outputs; True when the mismatch has lasted the dwell."""
-        self.accumulate(accel, phi)
-        self.ratio = math.nan
-        if not judge:
-            return False
-        p = self.params
-        spp = self.s_pp
-        if too_little_motion(self.s_ap, spp, min_accel_sq=self._min_accel_sq):
-            self._count = 0
-            self.mismatch = self.significance = 0.0
-            return False
-        self.mismatch, diff, se = mismatch_statistics(
-            self.s_aa, self.s_ap, spp, omega0, n_eff=self._n_eff, sqrt=math.sqrt, maximum=max
-        )
-        self.significance = diff / se if se > 0.0 else math.inf
-        self.ratio = self.mismatch
-        self._count = dwell_count(
-            self._count, self.mismatch, self.significance, threshold=p.residual_threshold,
-            significance=p.residual_significance, where=_pick,
-        )  # fmt: skip
-        return self._count >= self._dwell
-
-
-# The monitor's rule in functions of floats or (B,) arrays (arithmetic, comparisons, ``&``/``|`` and the
-# injected sqrt/maximum/where), so that ResidualMonitor and the batch engine's
-# flexarm_core.batch.monitor.BatchResidualMonitor run the same operations.
-
-
-def too_little_motion(s_ap: Any, s_pp: Any, *, min_accel_sq: float) -> Any:
-    """No judgement: the energy of the measured tip acceleration that phi explains, ``s_ap^2 / s_pp``
-    [rad^2/s^4], is below ``min_accel_sq`` (what the tip really did, whatever the omega0 in use, whose
-    own prediction can be tiny when it is far off)."""
-    return (s_pp <= 0.0) | (s_ap * s_ap < min_accel_sq * s_pp)
-
-
-def mismatch_statistics(
-    s_aa: Any, s_ap: Any, s_pp: Any, omega0: Any, *, n_eff: float, sqrt: Any, maximum: Any
-) -> tuple[Any, Any, Any]:
-    """``(m, |w_fit^2 - omega0^2|, se)``: the relative mismatch of the running fit to ``omega0`` [rad/s],
-    the difference [rad^2/s^2] and its standard error from the fit's unexplained part (``s_pp > 0``)."""
-    w2 = omega0 * omega0
-    fit = s_ap / s_pp
-    unexplained = maximum(s_aa - s_ap * fit, 0.0)
-    se = sqrt(unexplained / (n_eff * s_pp))
-    return fit / w2 - 1.0, abs(fit - w2), se
-
-
-def dwell_count(count: Any, mismatch: Any, z: Any, *, threshold: float, significance: float, where: Any) -> Any:
-    """The dwell count after one judged sample: +1 while ``|mismatch| > threshold`` and ``z >= significance``
-    standard errors, back to 0 once ``|mismatch|`` falls below :data:`RELEASE` ``threshold``, else held."""
-    up = (abs(mismatch) > threshold) & (z >= significance)
-    release = abs(mismatch) < RELEASE * threshold
-    return where(up, count + 1, where(release, 0 * count, count))
-
-
-def _pick(cond: bool, a: Any, b: Any) -> Any:
-    return a if cond else b

@@ -20,6 +20,7 @@ from flexarm_core.lowpass import zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
 from flexarm_core.residual import LinkFilter, LinkFit
+from flexarm_core.running_fit import RunningFit
 from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
 
@@ -179,6 +180,9 @@ class BatchJudge:
         self.noise = FitNoise(sample_time=h)
         self.noise.s_dd, self.noise.s_d0, self.noise.s_00, self.noise.s_g2 = z.copy(), z.copy(), z.copy(), z.copy()
         self.n_over_c = n_over_c
+        # Omega0Estimator.recent: the link fit over the last residual_window, every sample (the monitor's)
+        self.recent = RunningFit(window=params.residual_window, sample_time=h, n_over_c=n_over_c)
+        self.recent.members(size)
         self.samples = np.zeros(size, dtype=np.int64)
         self._ring = np.zeros((size, self.window))
         self._count = np.zeros(size, dtype=np.intp)
@@ -208,6 +212,7 @@ class BatchJudge:
         """The link filter's sample (every member, every sample) and the window sums (stale for members
         not identifying; a restart zeroes them)."""
         self.link.step(theta_m, gamma)
+        self.recent.accumulate(self.link.accel, self.link.phi, gamma)
         self.fit.add(self.link.accel, self.link.phi)
         self.noise.take(self.link.phi, gamma)
 

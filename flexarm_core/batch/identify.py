@@ -43,7 +43,7 @@ class BatchIdentification:
             est_p, size=B, h=h, band=omega0_band(stiffness=plant.stiffness, length=plant.length, sample_time=h),
             n_over_c=n_over_c, c_over_n=c_over_n,
         )  # fmt: skip
-        self.monitor = BatchResidualMonitor(est_p, size=B, sample_time=h)
+        self.monitor = BatchResidualMonitor(est_p, size=B, sample_time=h, fit=self.judge.recent)
         self.adapt = np.array([c.controller.adapt for c in configs])
         # AdaptiveController.auto_reidentify (adapt is fixed for a batch run: no mid-run commands)
         self.auto = self.adapt & np.array([c.estimator.auto_reidentify for c in configs])
@@ -76,9 +76,7 @@ class BatchIdentification:
             ended = judge.judge(t, cand, cond, running)
             if ended.any():
                 retuned = self._finish(ended, t)
-        fired = self.monitor.update_members(
-            judge.link.accel, judge.link.phi, self.omega0, judge=self.auto & ~judge.running & ~ended
-        )
+        fired = self.monitor.update_members(self.omega0, judge=self.auto & ~judge.running & ~ended)
         for b in np.flatnonzero(fired).tolist():
             m = self.monitor
             self.events[b].append({"t": t, "type": "residual_mismatch", "ratio": float(m.mismatch[b]),

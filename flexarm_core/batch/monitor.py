@@ -1,25 +1,25 @@
-"""The residual monitor over a batch: :class:`flexarm_core.residual.ResidualMonitor` with (B,) state.
+"""The residual monitor over a batch: :class:`flexarm_core.monitor.ResidualMonitor` with (B,) state.
 
-The sums, their constants and the rule (:func:`~flexarm_core.residual.too_little_motion`,
-:func:`~flexarm_core.residual.mismatch_statistics`, :func:`~flexarm_core.residual.dwell_count`)
-are the single run's own, called on arrays; only the per-member guards become masks.
+It judges the batch judge's running fit (:class:`flexarm_core.running_fit.RunningFit` with (B,)
+arrays) by the single run's own rule (:meth:`~flexarm_core.running_fit.RunningFit.statistics`,
+:func:`~flexarm_core.monitor.dwell_count`), called on arrays; only the per-member guards become masks.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from flexarm_core.monitor import ResidualMonitor, dwell_count
 from flexarm_core.params import EstimatorParams
-from flexarm_core.residual import ResidualMonitor, dwell_count, mismatch_statistics, too_little_motion
+from flexarm_core.running_fit import RunningFit
 
 
 class BatchResidualMonitor(ResidualMonitor):
     """``mismatch``, ``significance`` (B,) of the last judged sample; ``fired`` per :meth:`update` call."""
 
-    def __init__(self, params: EstimatorParams, *, size: int, sample_time: float) -> None:
-        super().__init__(params, sample_time=sample_time)
+    def __init__(self, params: EstimatorParams, *, size: int, sample_time: float, fit: RunningFit) -> None:
+        super().__init__(params, sample_time=sample_time, fit=fit)
         z = np.zeros(size)
-        self.s_aa, self.s_ap, self.s_pp = z.copy(), z.copy(), z.copy()
         self.mismatch, self.significance = z.copy(), z.copy()
         self.ratio = np.full(size, np.nan)  # ResidualMonitor.ratio per member
         self._count = np.zeros(size, dtype=np.int64)
@@ -30,16 +30,13 @@ class BatchResidualMonitor(ResidualMonitor):
         self.significance[mask] = 0.0
         self._count[mask] = 0
 
-    def update_members(
-        self, accel: np.ndarray, phi: np.ndarray, omega0: np.ndarray, *, judge: np.ndarray
-    ) -> np.ndarray:
+    def update_members(self, omega0: np.ndarray, *, judge: np.ndarray) -> np.ndarray:
         """:meth:`ResidualMonitor.update` for every member (``judge`` (B,)); returns the mask of those that fire."""
-        self.accumulate(accel, phi)
         self.ratio = np.full(judge.shape, np.nan)
         if not judge.any():
             return judge
-        p = self.params
-        idle = too_little_motion(self.s_ap, self.s_pp, min_accel_sq=self._min_accel_sq)
+        p, fit = self.params, self.fit
+        idle = fit.quiet(p.residual_min_accel)
         quiet = judge & idle
         self._count[quiet] = 0
         self.mismatch[quiet] = 0.0
@@ -47,10 +44,9 @@ class BatchResidualMonitor(ResidualMonitor):
         on = np.flatnonzero(judge & ~idle)
         if not on.size:
             return np.zeros_like(judge)
-        m, diff, se = mismatch_statistics(
-            self.s_aa[on], self.s_ap[on], self.s_pp[on], omega0[on], n_eff=self._n_eff, sqrt=np.sqrt,
-            maximum=np.maximum,
-        )  # fmt: skip
+        with np.errstate(divide="ignore", invalid="ignore"):  # members without motion (s_pp 0) are not used
+            m_all, diff_all, se_all = fit.statistics(omega0, sqrt=np.sqrt, maximum=np.maximum)
+        m, diff, se = m_all[on], diff_all[on], se_all[on]
         with np.errstate(divide="ignore"):
             z = np.where(se > 0.0, diff / np.where(se > 0.0, se, 1.0), np.inf)
         self.mismatch[on], self.significance[on] = m, z

@@ -17,7 +17,7 @@ from scipy.integrate import cumulative_trapezoid
 
 from flexarm_core import COLUMNS, RunSession, apply_overrides, scenario_config, simulate
 from flexarm_core.estimator import EstimatorStatus
-from flexarm_core.residual import too_little_motion
+from flexarm_core.running_fit import too_little_motion
 
 
 def _first_window(columns: dict[str, np.ndarray]) -> slice:
@@ -78,7 +78,7 @@ def test_the_residual_ratio_is_the_monitors_mismatch_where_it_judged_else_nan() 
     judged = 0
     for _ in range(n):
         out = session.step()
-        m, est = c.monitor, c.estimator
+        m, est = c.monitor.fit, c.estimator  # the running fit the monitor judges
         # the monitor judges only once the identification is over, from the sample after it ended
         ended_now = not est.running and math.isclose(est.t_frozen, out.t, rel_tol=0.0, abs_tol=1e-9)
         quiet = bool(too_little_motion(m.s_ap, m.s_pp, min_accel_sq=config.estimator.residual_min_accel**2))

@@ -12,14 +12,40 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config, apply_overrides, scenario_config, simulate, tip_mass_from_omega0
-from flexarm_core.residual import RELEASE, ResidualMonitor
+from flexarm_core.monitor import RELEASE, ResidualMonitor
+from flexarm_core.running_fit import RunningFit
 
 NOISE_5X = 5e-5  # N m: 5x sensors.torque_noise_std, the level of finding 2
 OFF = 0.02  # "more than 2 % off the truth" (issue 9)
 
 
-def _monitor(sample_time: float = 2e-3, **overrides: object) -> ResidualMonitor:
-    return ResidualMonitor(apply_overrides(Config(), dict(overrides)).estimator, sample_time=sample_time)
+class _Fed:
+    """A residual monitor and the running fit it judges, fed the link equation's two sides directly."""
+
+    def __init__(self, sample_time: float, overrides: dict[str, object]) -> None:
+        cfg = apply_overrides(Config(), overrides)
+        est = cfg.estimator
+        n_over_c = cfg.plant.gear_ratio / cfg.plant.stiffness
+        self.fit = RunningFit(window=est.residual_window, sample_time=sample_time, n_over_c=n_over_c)
+        self.monitor = ResidualMonitor(est, sample_time=sample_time, fit=self.fit)
+
+    def update(self, accel: float, phi: float, omega0: float, *, judge: bool) -> bool:
+        # No measured torque (gamma = 0): the gauge noise model's variance is then 0, and the standard error
+        # is the unexplained residual's alone (running_fit.py's docstring).
+        self.fit.accumulate(accel, phi, 0.0)
+        return self.monitor.update(omega0, judge=judge)
+
+    @property
+    def mismatch(self) -> float:
+        return float(self.monitor.mismatch)
+
+    @property
+    def significance(self) -> float:
+        return float(self.monitor.significance)
+
+
+def _monitor(sample_time: float = 2e-3, **overrides: object) -> _Fed:
+    return _Fed(sample_time, dict(overrides))
 
 
 def test_exact_mismatch_fires_after_the_dwell() -> None:
@@ -47,7 +73,8 @@ def test_hysteresis_holds_between_the_thresholds_and_restarts_below() -> None:
         ([0.3, 0.3, 0.3, 0.5 * RELEASE * threshold, 0.3, 0.3, 0.3], None),  # below the release: starts again
     ]
     for mismatches, fires_at in cases:
-        m = _monitor(0.5, **{"estimator.residual_window": 0.005, "estimator.residual_time": 2.0})
+        m = _monitor(0.5, **{"estimator.residual_window": 0.005, "estimator.residual_time": 2.0,
+                             "estimator.residual_threshold": threshold})
         w, phi = 10.0, 0.1
         fired = [m.update((1.0 + x) * w * w * phi, phi, w, judge=True) for x in mismatches]
         assert (fired.index(True) if True in fired else None) == fires_at, fired
