@@ -15,9 +15,11 @@ known
 paper
     ``paper-exp1`` (guess 9 rad/s, freeze at Delta = 0.5 s).
 defaults
-    the defaults (guess 9 rad/s) with whatever the core's defaults are.
+    ``Config()``, whatever the core's defaults are (since 2026-12-21: the early update and the held first
+    move, i.e. the early+hold loop, in a 3 s run).
 early
-    the defaults with ``estimator.early_update=true``.
+    the defaults on the paper's schedule (:data:`UNHELD`: no hold, the freeze at Delta; the base of every
+    loop below) with ``estimator.early_update=true``.
 probe, early+probe
     the same with the identification probe of scenario ``probe-first-move`` before the move
     (:data:`PROBE`, ``trajectory.probe_*``): 0.2 s at rest measuring the strain gauge's noise, a
@@ -76,6 +78,7 @@ from flexarm_core import Config, RunSession, apply_overrides, scenario_config
 from flexarm_core.known_shadow import shadow_columns
 from flexarm_core.overrides import parse_sets
 from flexarm_core.params import tip_mass_from_omega0
+from flexarm_core.scenarios import PAPER_SCHEDULE
 
 OMEGA0 = tuple(float(w) for w in np.round(np.linspace(8.0, 30.0, 12), 3))
 NOISE = (1.0, 2.0)  # x the default torque noise
@@ -95,6 +98,9 @@ FIXED_PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5,
 #: the hold of scenario payload-change (trajectory.hold_probe): the first move, due while the first identification is
 #: open, waits for a 0.05 rad out-and-back probe over 0.5 s and 1 s of rest (and longer if it is still open then)
 HOLD = {"trajectory.hold_probe": 0.05, "run.duration": 3.5}
+#: the paper's schedule on the defaults: no hold, the update at the freeze at Delta, a 2 s run (the base of
+#: every loop but "paper" and "defaults", so the loops keep their meaning whatever the defaults are)
+UNHELD = PAPER_SCHEDULE
 NO_SHADOW = {"run.known_shadow_max": 0.0}  # this bench runs its own known loop
 #: the first controller tuned safe over the whole tip-mass range (flexarm_core/first_tuning.py)
 SAFE = {"controller.first_tuning": "safe"}
@@ -149,20 +155,22 @@ def one(args: tuple[Any, ...]) -> dict[str, Any]:
     out: dict[str, Any] = {"omega0": w, "noise": noise, "seed": seed}
     known = _run(_cfg(Config(), w, noise, {**first, "controller.omega0_initial": w, "controller.adapt": False}), seed)
     out["known"] = _move_rms(known, 0)[0]
-    bases = {"paper": scenario_config("paper-exp1"), "defaults": Config()}
+    # the other loops start from the defaults on the paper's schedule (no hold, the freeze at Delta), so
+    # each names what it adds; "defaults" is Config() itself (its held first move: the early+hold loop)
+    bases = {"paper": scenario_config("paper-exp1"), "defaults": Config(), "unheld": apply_overrides(Config(), UNHELD)}
     early = {"estimator.early_update": True}
     for name, base, extra in (("paper", bases["paper"], {}), ("defaults", bases["defaults"], {}),
-                              ("early", bases["defaults"], early),
-                              ("probe", bases["defaults"], probe),
-                              ("early+probe", bases["defaults"], {**early, **probe}),
-                              ("early+fixed probe", bases["defaults"], {**early, **FIXED_PROBE}),
-                              ("safe", bases["defaults"], SAFE),
-                              ("safe+early", bases["defaults"], {**SAFE, **early}),
-                              ("hold", bases["defaults"], hold),
-                              ("early+hold", bases["defaults"], {**early, **hold})):  # fmt: skip
+                              ("early", bases["unheld"], early),
+                              ("probe", bases["unheld"], probe),
+                              ("early+probe", bases["unheld"], {**early, **probe}),
+                              ("early+fixed probe", bases["unheld"], {**early, **FIXED_PROBE}),
+                              ("safe", bases["unheld"], SAFE),
+                              ("safe+early", bases["unheld"], {**SAFE, **early}),
+                              ("hold", bases["unheld"], hold),
+                              ("early+hold", bases["unheld"], {**early, **hold})):  # fmt: skip
         if name not in loops:
             continue
-        s = _run(_cfg(base, w, noise, {**first, **extra}), seed)
+        s = _run(_cfg(base, w, noise, {**extra} if name == "defaults" else {**first, **extra}), seed)  # its 3 s
         out[name], out[name + "_pre"] = _move_rms(s, 0)
         summ = s.result().summary
         out[name + "_t_update"] = summ["t_update"] if summ["identifications"][0]["accepted"] else None
@@ -212,10 +220,11 @@ def _window_rms(cols: dict[str, np.ndarray], t_start: float) -> float:
     return float(np.sqrt(np.mean(e * e)))
 
 
-def payload_case(args: tuple[float, int]) -> dict[str, Any]:
-    """The payload-change run of (omega0, seed) at 1x noise against its known-omega0 shadow."""
-    w, seed = args
-    pc = apply_overrides(scenario_config("payload-change"), {"payload.new_tip_mass": tip_mass_from_omega0(w)})
+def payload_case(args: tuple[float, int, tuple[tuple[str, Any], ...]]) -> dict[str, Any]:
+    """The payload-change run of (omega0, seed, --set overrides) at 1x noise against its known-omega0 shadow."""
+    w, seed, extra = args
+    pc = apply_overrides(scenario_config("payload-change"),
+                         {"payload.new_tip_mass": tip_mass_from_omega0(w), **dict(extra)})  # fmt: skip
     ad, ck, index = _payload_run(pc, seed)
     r = ad.result()
     c, change = r.columns, pc.payload.change_time
@@ -399,7 +408,8 @@ def main() -> None:
         validate()
         return
     if args.payload_breakdown:
-        cases = [(w, s) for w in OMEGA0 for s in range(4 if args.quick else args.seeds)]
+        extra = tuple(parse_sets(args.set).items())
+        cases = [(w, s, extra) for w in OMEGA0 for s in range(4 if args.quick else args.seeds)]
         with ProcessPoolExecutor(max_workers=max(1, min(2, args.workers))) as pool:
             print("\n".join(payload_table(list(pool.map(payload_case, cases, chunksize=4)))))
         return

@@ -100,7 +100,12 @@ class EstimatorParams:
     )
     filter_wn: float = _p(30.0, "rad/s", 1.0, 500.0, "cut-off of the invariant low-pass filter F(s) (eq 14)")
     filter_zeta: float = _p(1.0, "", 0.1, 5.0, "damping of F(s)")
-    early_update: bool = _p(False, "", None, None, "update the controller as soon as the estimate has settled")
+    early_update: bool = _p(
+        True, "", None, None,
+        "update the controller as soon as the estimate has settled (and passes every acceptance test), rather"
+        " than at the freeze at Delta (false: the paper's, its presets' setting). Needed by the held moves"
+        " (trajectory.hold_probe): the probe's identification must end before the move",
+    )
     settle_window: float = _p(0.05, "s", 0.004, 1.0, "window over which the estimate must stay put to count as settled")
     settle_tolerance: float = _p(0.002, "", 1e-5, 0.1, "relative spread allowed over the settle window")
     min_time: float = _p(0.1, "s", 0.0, 5.0, "no estimate is reported before this time after a (re)start")
@@ -265,15 +270,16 @@ class TrajectoryParams:
         " the default); at least probe_amplitude",
     )
     hold_probe: float = _p(
-        0.0, "rad", 0.0, 0.5,
+        0.05, "rad", 0.0, 0.5,
         "hold a move that is due while omega0 is not identified (an identification still open, e.g. after a"
         " payload change, or the last one failed): the reference stays at rest and probes out by this much"
         " toward the move and back over trajectory.probe_time, rests trajectory.probe_rest, and the"
         " identification restarts on the probe; the move and all later ones start that much later"
         " (trajectory.py, issue 13); a move due less than probe_rest after a retune rests until then. 0 = never"
-        " hold (the paper's). Needs controller.adapt; see hold_max. 0.05 rad with estimator.early_update (scenario"
-        " payload-change): first move 1x / 11x (median / p95) the known-omega0 loop's over 8-30 rad/s, the move"
-        " after a payload change 2x / 129x (no hold: 253x / 624x and 61x / 131x; bench/bench_first_move.py)",
+        " hold (the paper's, its presets' setting). Needs controller.adapt; see hold_max. 0.05 rad (the default,"
+        " with estimator.early_update): first move 1x / 11x (median / p95) the known-omega0 loop's over 8-30"
+        " rad/s, against 253x / 624x on the paper's schedule (bench/bench_first_move.py); 0.1 rad gave 1x / 6x"
+        " but drove the amplifier to its 10 V limit",
     )  # fmt: skip
     hold_max: int = _p(
         1, "", 1, 100,
@@ -288,7 +294,11 @@ class TrajectoryParams:
 class RunParams:
     """Length and sampling of a run."""
 
-    duration: float = _p(2.0, "s", 0.01, 3600.0, "run length")
+    duration: float = _p(
+        3.0, "s", 0.01, 3600.0,
+        "run length; 3 s: the default first move is held 1.5 s for its probe (trajectory.hold_probe) and judged"
+        " over the 1.5 s from its start (the paper's presets: 2 s)",
+    )
     sample_time: float = _p(2e-3, "s", 5e-4, 1e-2, "control period Ts (Sec. IV: 2 ms)")
     known_shadow_max: float = _p(
         30.0, "s", 0.0, 3600.0,

@@ -18,9 +18,22 @@ class Scenario:
         return apply_overrides(base or Config(), self.overrides)
 
 
-# The paper's rules: an identification ends at the freeze at Delta, accepted or not (no settle
+#: The paper's schedule: the first move at t = 0, unheld, the update at the freeze at Delta, a 2 s run (the
+#: defaults hold a move due while omega0 is not identified for a probe, update as soon as the estimate passes,
+#: and run 3 s: trajectory.hold_probe, estimator.early_update)
+PAPER_SCHEDULE: dict[str, object] = {
+    "estimator.early_update": False,
+    "trajectory.hold_probe": 0.0,
+    "run.duration": 2.0,
+}
+
+# The paper's rules: its schedule, an identification ends at the freeze at Delta, accepted or not (no settle
 # extension), and the outer pole is the one set whatever the noise voltage (no limit).
-PAPER_RULES: dict[str, object] = {"estimator.settle_extension": 0.0, "controller.max_noise_voltage": 0.0}
+PAPER_RULES: dict[str, object] = {
+    "estimator.settle_extension": 0.0,
+    "controller.max_noise_voltage": 0.0,
+    **PAPER_SCHEDULE,
+}
 
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
@@ -56,6 +69,7 @@ SCENARIOS: dict[str, Scenario] = {
                 "trajectory.probe_listen": 0.2,
                 "trajectory.probe_per_noise": 3000.0,
                 "trajectory.probe_amplitude_max": 0.1,
+                "trajectory.hold_probe": 0.0,  # its own probe before the first move, not a hold
                 "run.duration": 3.7,
             },
         ),

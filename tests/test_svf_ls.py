@@ -8,6 +8,7 @@ from flexarm_core import Config, ParamError, apply_overrides, scenario_config, s
 from flexarm_core.controller import AdaptiveController
 from flexarm_core.estimator import AlgebraicEstimator, EstimatorStatus, Omega0Estimator
 from flexarm_core.params import TrajectoryParams
+from flexarm_core.scenarios import PAPER_SCHEDULE
 from flexarm_core.supervisor import omega0_band
 from flexarm_core.svf_ls import SVFLeastSquaresEstimator
 from flexarm_core.trajectory import RestToRest
@@ -91,7 +92,8 @@ def test_svf_ls_goes_through_the_same_acceptance() -> None:
     it is accepted, and within 2 %. With the default settle extension the first window is accepted once
     it settles, within 2 % too."""
     for extension in (0.0, Config().estimator.settle_extension):
-        config = apply_overrides(Config(), {
+        # on the paper's schedule (the move at t = 0, the freeze at Delta), the case this was found in
+        config = apply_overrides(Config(), {**PAPER_SCHEDULE,
             "plant.tip_mass": 1.0, "estimator.method": "svf-ls", "estimator.settle_extension": extension})  # fmt: skip
         s = simulate(config, seed=0).summary
         for ident in s["identifications"]:

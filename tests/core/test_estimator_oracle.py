@@ -33,6 +33,7 @@ from scipy.integrate import cumulative_trapezoid
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config, tip_mass_from_omega0
 from flexarm_core.estimator import AlgebraicEstimator, EstimatorStatus
 from flexarm_core.plant import ArmPlant
+from flexarm_core.scenarios import PAPER_SCHEDULE
 from flexarm_core.supervisor import omega0_band
 
 TS = 2e-3  # s, the paper's sample time
@@ -64,7 +65,8 @@ def _open_loop_window(
     theta = rng.uniform(-1.0, 1.0)
     arm.x = [theta, rng.uniform(-2.0, 2.0), theta + rng.uniform(-0.05, 0.05), rng.uniform(-2.0, 2.0)]
     arm.stuck = False
-    params = dataclasses.replace(base.estimator, filter_wn=wn, filter_zeta=zeta, delta=10.0)
+    # Delta 10 s and no early update: the estimator runs the whole window (its math, not its acceptance, is tested)
+    params = dataclasses.replace(base.estimator, filter_wn=wn, filter_zeta=zeta, delta=10.0, early_update=False)
     band = omega0_band(stiffness=plant.stiffness, length=plant.length)
     est = AlgebraicEstimator(params, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=TS, band=band)
     amp, freq, phase = rng.uniform(-3.0, 3.0, 3), rng.uniform(1.0, 20.0, 3), rng.uniform(0.0, 2 * np.pi, 3)
@@ -149,7 +151,9 @@ def test_invariant_to_the_filter(omega0: float, wn: float, zeta: float, seed: in
 def _noise_free(overrides: dict[str, object]) -> Config:
     return apply_overrides(
         Config(),
-        {"sensors.torque_noise_std": 0.0, "sensors.encoder_resolution": 0.0, "controller.adapt": False, **overrides},
+        # the paper's schedule: the value frozen at Delta, the moment the tolerances below were set for
+        {**PAPER_SCHEDULE, "sensors.torque_noise_std": 0.0, "sensors.encoder_resolution": 0.0,
+         "controller.adapt": False, **overrides},
     )
 
 

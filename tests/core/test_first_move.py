@@ -7,6 +7,7 @@ import pytest
 
 from flexarm_core import COLUMNS, Config, ParamError, apply_overrides, scenario_config, simulate, tip_mass_from_omega0
 from flexarm_core.batch import run_batch
+from flexarm_core.scenarios import PAPER_SCHEDULE
 from flexarm_core.trajectory import RestToRest
 
 PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0}
@@ -120,7 +121,8 @@ def test_known_shadow_off() -> None:
 def test_known_shadow_says_why_when_the_true_omega0_is_no_valid_controller_setting() -> None:
     # c = 20 N m, m = 1 g: omega0 = 283 rad/s, a feasible arm whose truth is above controller.omega0_initial's
     # 200 rad/s; the run's summary must still come out (it raised ParamError from the shadow's config)
-    cfg = apply_overrides(Config(), {"plant.stiffness": 20.0, "plant.tip_mass": 1e-3,
+    # the paper's schedule, the move at t = 0, so that a 1.2 s run holds it (the defaults hold it until 1.5 s)
+    cfg = apply_overrides(Config(), {**PAPER_SCHEDULE, "plant.stiffness": 20.0, "plant.tip_mass": 1e-3,
                                      "controller.omega0_initial": 150.0, "run.duration": 1.2})  # fmt: skip
     k = simulate(cfg, seed=0).summary["simulation_only"]["known_omega0"]
     assert k["first_move_ratio_to_known"] is None

@@ -85,8 +85,10 @@ def test_without_adaptation_no_move_is_held() -> None:
 
 def test_after_hold_max_probes_without_an_identification_the_move_starts_and_says_so() -> None:
     # a probe of 1 microradian excites nothing: every identification on it fails
+    # the update at Delta (the paper's): move 0's re-identification then retunes late enough in it that
+    # move 1 rests for it (with the early update it retunes early in move 0, and move 1 starts on time)
     cfg = apply_overrides(Config(), {"trajectory.hold_probe": 1e-6, "trajectory.hold_max": 2, "trajectory.moves": 2,
-                                     "run.duration": 5.0})  # fmt: skip
+                                     "estimator.early_update": False, "run.duration": 5.0})  # fmt: skip
     s = _run(cfg)
     held = _events(s, "move_held")
     assert [h["move"] for h in held[:2]] == [0, 0] and held[1]["reason"].startswith("the last identification ended")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
-from flexarm_core import COLUMNS, Config, apply_overrides, simulate
+from flexarm_core import COLUMNS, apply_overrides, scenario_config, simulate
 from tests.server.conftest import LiveServer, wait_for
 
 
@@ -58,8 +58,7 @@ def test_fast_run_is_recorded_like_the_offline_simulation(live: LiveServer) -> N
     assert response.status_code == 200, response.text
     run_id = response.json()["run_id"]
     record = live.wait_run_status(run_id, {"finished"})
-    reference = simulate(apply_overrides(Config(), {"controller.omega0_initial": 9.0,
-                                                    "run.duration": 1.0}), seed=3)
+    reference = simulate(apply_overrides(scenario_config("paper-exp1"), {"run.duration": 1.0}), seed=3)
     assert record["samples"] == reference.columns["t"].size
     # same code path, same seed: the estimate is the same number, not merely close
     assert record["summary"]["omega0_estimate"] == reference.summary["omega0_estimate"]

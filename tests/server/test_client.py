@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from flexarm_core import COLUMNS, Config, apply_overrides, simulate
+from flexarm_core import COLUMNS, apply_overrides, scenario_config, simulate
 from server.client import Lab, LabError
 from tests.server.exportcheck import check_mat_matches, check_signals_match, read_mcap, same_bits
 from tests.server.fakejobs import FakeJobs
@@ -42,8 +42,7 @@ def test_fast_run_waits_and_reads_back_like_the_offline_simulation(server: Serve
         record = lab.run("paper-exp1", mode="fast", duration_s=1.0, seed=3, progress=False, timeout_s=120)
         assert record["status"] == "finished" and record["summary"] is not None
         data = lab.data(record["id"])
-        reference = simulate(apply_overrides(Config(), {"controller.omega0_initial": 9.0, "run.duration": 1.0}),
-                             seed=3)
+        reference = simulate(apply_overrides(scenario_config("paper-exp1"), {"run.duration": 1.0}), seed=3)
         assert list(data) == list(COLUMNS)
         for name in COLUMNS:  # same code, same seed: the same numbers, bit for bit
             assert same_bits(data[name], reference.columns[name]), name

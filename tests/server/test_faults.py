@@ -98,8 +98,9 @@ def test_implausible_identification_keeps_the_last_good_omega0(faulty: LiveServe
     record = faulty.wait_run_status(run_id, {"finished"})
     summary = record["summary"]
     failed = [e for e in summary["events"] if e["type"] == "identification_failed"]
-    # zero torque: the estimator's excitation guard is what refuses it (flexarm_core.estimator)
-    assert failed and "insufficient excitation" in failed[0]["reason"]
+    # zero torque: the estimator's excitation guard is what refuses it (flexarm_core.estimator); the last
+    # one, as the held first move (due at 1.5 s while it was open) restarts it on its probe
+    assert failed and "insufficient excitation" in failed[-1]["reason"]
     assert summary["omega0_final"] == omega0_good
     cols = csv_columns(faulty, run_id)
     assert (cols["omega0_used"][cols["t"] > 0.6] == omega0_good).all()

@@ -14,6 +14,7 @@ from typing import Any
 import httpx
 import pytest
 
+from flexarm_core import Config
 from server.jobs.budget import SAMPLE_BYTES
 from tests.server.conftest import LiveServer, settings_for, wait_for
 from tests.server.serverproc import ServerProcess, gone
@@ -21,6 +22,10 @@ from tests.server.serverproc import ServerProcess, gone
 #: small budgets, so that over-budget requests are cheap to make (and quick even where unchecked)
 pytestmark = pytest.mark.timeout(900)  # bounds for a loaded machine: job processes run at nice 10
 MAX_SAMPLES = 200_000
+# samples of one run of the default length at the default 2 ms (a sweep's runs), and the most such runs the
+# work budget takes
+RUN_SAMPLES = round(Config().run.duration / Config().run.sample_time) + 1
+SWEEP_FITS = MAX_SAMPLES // RUN_SAMPLES
 MAX_DISK = 113_000 * SAMPLE_BYTES  # bytes: 113k samples of the record's row (10 MB at 11 columns)
 JOB_KEYS = {"id", "kind", "state", "progress", "created", "started", "ended", "result", "error"}
 LONG = {"duration_s": 60.0}  # ~30k samples: a few seconds of a worker's CPU, so it is caught running
@@ -87,8 +92,8 @@ def test_bad_specs_are_422_before_any_job(live: LiveServer) -> None:
      200 * 7_200_001),
     # 150,001 samples fit the work budget, but not the disk budget of 113k samples
     ("/api/experiments", [{"duration_s": 300.0}], "disk", 150_001 * SAMPLE_BYTES),
-    # 201 runs of the default 2 s at 2 ms: 201 x 1,001 samples
-    ("/api/sweeps", {"random": 201}, "work", 201 * 1001),
+    # one run more than fit: (SWEEP_FITS + 1) x RUN_SAMPLES samples
+    ("/api/sweeps", {"random": SWEEP_FITS + 1}, "work", (SWEEP_FITS + 1) * RUN_SAMPLES),
 ])
 def test_over_budget_is_422_naming_the_budget(live: LiveServer, path: str, body: object, budget: str,
                                               requested: int) -> None:
@@ -154,8 +159,8 @@ def test_an_empty_experiments_list_is_refused(live: LiveServer) -> None:
 
 
 def test_sweep_job_can_be_cancelled(live: LiveServer) -> None:
-    job = live.client.post("/api/sweeps", json={"random": 190}).json()  # within the 200,000-sample budget
-    assert job["kind"] == "sweep" and job["progress"]["total"] == 190
+    job = live.client.post("/api/sweeps", json={"random": SWEEP_FITS}).json()  # within the 200,000-sample budget
+    assert job["kind"] == "sweep" and job["progress"]["total"] == SWEEP_FITS
     pid = job_process_pid(live, job["id"])
     assert live.client.post(f"/api/jobs/{job['id']}/cancel").json()["state"] == "cancelled"
     assert gone(pid)
