@@ -64,6 +64,8 @@ class Cell:
     payload: bool
     #: ``--set`` overrides on top of the cell's (dotted key, value) pairs: a named alternative to measure
     extra: tuple[tuple[str, Any], ...] = ()
+    #: when the payload changes [s] (with ``payload``): the scenario's, or another phase of its moves (--change-phases)
+    change_time: float = CHANGE_TIME
 
 
 def tip_masses(n: int) -> np.ndarray:
@@ -91,7 +93,7 @@ def config_of(cell: Cell, tip_mass: float) -> Config:
             "estimator.auto_reidentify": True,
             "sensors.torque_noise_std": cell.noise * default_noise,
             "run.duration": DURATION,
-            "payload.change_time": CHANGE_TIME if cell.payload else None,
+            "payload.change_time": cell.change_time if cell.payload else None,
             "payload.new_tip_mass": new_mass(tip_mass),
             "run.known_shadow_max": 0.0,  # the known-omega0 replay adds a figure, not a behaviour: skip its cost
             **dict(cell.extra),
@@ -130,7 +132,7 @@ def truth_of(cell: Cell, cfg: Config) -> Any:
     c, m0 = cfg.plant, cfg.plant.tip_mass
 
     def truth(t: float) -> float:
-        m = cfg.payload.new_tip_mass if cell.payload and t >= CHANGE_TIME - 1e-9 else m0
+        m = cfg.payload.new_tip_mass if cell.payload and t >= cell.change_time - 1e-9 else m0
         return omega0_from_tip_mass(m, stiffness=c.stiffness, length=c.length)
 
     return truth
@@ -154,13 +156,13 @@ def figures(
     # payload changed in between: an estimate of the arm before the change, accepted before the monitor
     # (which does not judge while identifying) could see it; the next identification corrects it
     stale = sum(
-        cell.payload and d["t_start"] < CHANGE_TIME - 1e-9 <= d["t_update"]
+        cell.payload and d["t_start"] < cell.change_time - 1e-9 <= d["t_update"]
         and abs(d["omega0_estimate"] / truth(d["t_update"]) - 1.0) > OFF
         and abs(d["omega0_estimate"] / truth(d["t_start"]) - 1.0) <= OFF
         for d in idents if d["accepted"]
     )  # fmt: skip
     reids = [d for d in idents if d["reason"] != "start"]
-    spurious = [d for d in reids if not (cell.payload and d["t_start"] >= CHANGE_TIME - 1e-9)]
+    spurious = [d for d in reids if not (cell.payload and d["t_start"] >= cell.change_time - 1e-9)]
     # misfires: spurious re-identifications while the omega0 in use was identified in this run and right
     # (within 2 % of the truth): the monitor firing on noise. The rest re-identify an arm whose omega0 in
     # use is still the first tuning or was never right, where firing is the monitor's job.
@@ -201,7 +203,7 @@ def figures(
         "spurious": len(spurious),
         "misfires": misfires,
         "retries": retries,
-        "detected": any(d["t_start"] >= CHANGE_TIME - 1e-9 for d in reids) if cell.payload else None,
+        "detected": any(d["t_start"] >= cell.change_time - 1e-9 for d in reids) if cell.payload else None,
         "ends_failed": not last["accepted"],
         "final_off": abs(omega0_final / final_truth - 1.0) > OFF,
         "step": max(steps, default=0.0),
@@ -331,6 +333,27 @@ def second_probes(noise: float, n: int) -> tuple[int, int]:
     return failed, second
 
 
+def change_phases(noise: float, n: int, phases: int, extra: tuple[tuple[str, Any], ...]) -> list[str]:
+    """Accepted identifications more than 2 % off (and the stale ones) with the payload change at ``phases``
+    times spread over one move period (1.5 s) from the scenario's, with and without the holds, both methods:
+    does a share of stale acceptances come from where the change falls in the schedule?"""
+    lines = [f"Payload change at {phases} phases of the moves, {noise:g}x noise, {n} runs each (batch engine):", "",
+             "| method | holds | change at [s] | accepted | > 2 % off (stale) |", "|---|---|---|---|---|"]
+    for method in METHODS:
+        for held in (True, False):
+            more = extra if held else (*extra, ("trajectory.hold_probe", 0.0))
+            tot = off = stale = 0
+            for j in range(phases):
+                cell = Cell(method, noise, True, more, CHANGE_TIME + 1.5 * j / phases)
+                rows = batch_runs(cell, n)
+                a, o, st = (sum(r[k] for r in rows) for k in ("accepted", "off", "stale"))
+                tot, off, stale = tot + a, off + o, stale + st
+                lines.append(f"| {method} | {'yes' if held else 'no'} | {cell.change_time:.2f} | {a} | {o} ({st}) |")
+            lines.append(f"| {method} | {'yes' if held else 'no'} | all | {tot} | {off} ({stale}):"
+                         f" {100 * off / max(tot, 1):.2f} % |")
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=200, help="runs per cell (default 200, the issue's minimum)")
@@ -340,6 +363,10 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
     ap.add_argument("--cells", help="only these cells, method:noise:yes|no comma-separated (a diagnostic: no --out)")
     ap.add_argument("--failures", action="store_true", help="list each run that misses a target, with its story")
+    ap.add_argument("--change-phases", type=int, metavar="K",
+                    help="only: the payload cells at --noise-of-phases with the change at K phases of one move period,"
+                    " with and without holds (where the change falls against the schedule)")
+    ap.add_argument("--noise-of-phases", type=float, default=5.0, help="noise factor of --change-phases (5)")
     ap.add_argument("--second-probe", action="store_true",
                     help="only: how often a second hold probe is accepted where the first failed (hold_max = 2)")
     ap.add_argument(
@@ -358,6 +385,9 @@ def main() -> None:
                   f" failed in {first_failed}; the second probe's was accepted in {second} of them")
         return
     extra = tuple(checked_sets(args.set).items())
+    if args.change_phases:
+        print("\n".join(change_phases(args.noise_of_phases, n, args.change_phases, extra)))
+        return
     cells = [Cell(m, k, p, extra) for m in METHODS for k in NOISE for p in (False, True)]
     if args.cells:
         if args.out is not None:

@@ -28,7 +28,7 @@ from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
 from flexarm_core.residual import LinkFilter, LinkFit
-from flexarm_core.running_fit import RunningFit
+from flexarm_core.running_fit import RunningFit, contradicts, recent_words
 from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 
 
@@ -89,7 +89,8 @@ class Omega0Estimator:
         self.link = LinkFilter(n_over_c=self.n_over_c, sample_time=sample_time)
         self.fit = LinkFit(sample_time=sample_time)  # its sums over the identification window
         self.noise = FitNoise(sample_time=sample_time)  # the fit's spread from the measured noise (precision.py)
-        # the link fit over the last residual_window, every sample: what the residual monitor judges
+        # the link fit over the last residual_window, every sample: what the residual monitor judges, and
+        # the acceptance's check that the latest data do not contradict a candidate (running_fit.py)
         self.recent = RunningFit(window=params.residual_window, sample_time=sample_time, n_over_c=self.n_over_c)
         self.restart(0.0)
 
@@ -173,7 +174,7 @@ class Omega0Estimator:
         variance, w_sq = self._fit_spread(sum_ap, sum_pp)
         code = Verdict(int(verdict(
             final=final, early_update=may_accept, excited=self._excited(), plausible=good, settled=steady,
-            precise=bool(precise(variance, w_sq, limit=p.max_sd)),
+            precise=bool(precise(variance, w_sq, limit=p.max_sd)), recent=not self._contradicted(value),
             fits=bool(fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)),
         )))  # fmt: skip
         if code is Verdict.CONTINUE:
@@ -188,6 +189,12 @@ class Omega0Estimator:
             return math.nan, 0.0
         w_sq = ap / pp
         return fit_variance(self.noise, samples=self.samples, w_sq=w_sq, s_pp=pp, n_over_c=self.n_over_c), w_sq
+
+    def _contradicted(self, value: float) -> bool:
+        """The last residual_window's data contradict the candidate ``value`` [rad/s] (running_fit.contradicts)."""
+        p = self.params
+        return bool(contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
+                                significance=p.residual_significance))  # fmt: skip
 
     def _excited(self) -> bool:
         p = self.params
@@ -216,6 +223,7 @@ class Omega0Estimator:
             code, value=value, band=self.band, excitation=self.excitation, min_excitation=p.min_excitation,
             settle_window=p.settle_window, settle_tolerance=p.settle_tolerance, in_use=self.omega0_in_use,
             least_squares=least_squares, fit_tolerance=p.fit_tolerance, sd=sd, max_sd=p.max_sd,
+            recent=recent_words(self.recent, value, window=p.residual_window),
         )  # fmt: skip
         self.estimate = math.nan  # a failed identification shows no value
         self.status = EstimatorStatus.FAILED

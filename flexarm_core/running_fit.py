@@ -3,8 +3,11 @@
 Exponentially weighted sums (time constant ``estimator.residual_window``) of the link
 equation's two sides (:class:`flexarm_core.residual.LinkFilter`: ``a = omega0^2 phi``)
 give the running fit ``w_fit^2 = S_ap / S_pp``. The estimator keeps one on every sample
-(:attr:`flexarm_core.estimator.Omega0Estimator.recent`, next to its link filter), and the
-residual monitor (:mod:`flexarm_core.monitor`) judges it against the omega0 in use.
+(:attr:`flexarm_core.estimator.Omega0Estimator.recent`, next to its link filter) and two rules read it:
+
+- the residual monitor (:mod:`flexarm_core.monitor`): the omega0 in use no longer fits;
+- the acceptance (:func:`contradicts`): a candidate that the last window's data contradict (the
+  arm changed during the identification window) is not accepted.
 
 Its standard error is the larger of two estimates of the running fit's spread:
 
@@ -28,6 +31,7 @@ the same operations.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -59,6 +63,17 @@ class RunningFit:
         n = self.noise
         n.s_dd, n.s_d0, n.s_00, n.s_g2 = z.copy(), z.copy(), z.copy(), z.copy()
         n._y, n._dy, n._phi_prev = z.copy(), z.copy(), z.copy()
+
+    def member(self, b: int) -> RunningFit:
+        """Member ``b``'s fit of a batch's, as floats (for its failure's words)."""
+        one = copy.copy(self)
+        sums = (self.samples, self.s_aa, self.s_ap, self.s_pp)
+        one.samples, one.s_aa, one.s_ap, one.s_pp = (float(x[b]) for x in sums)
+        one.noise = n = copy.copy(self.noise)
+        for name in ("s_dd", "s_d0", "s_00", "s_g2", "_y", "_dy", "_phi_prev", "_g1", "_g2"):
+            value = getattr(self.noise, name)
+            setattr(n, name, float(value[b]) if isinstance(value, np.ndarray) else value)
+        return one
 
     def accumulate(self, accel: Any, phi: Any, gamma: Any) -> None:
         """Take one sample of :class:`~flexarm_core.residual.LinkFilter`'s ``accel`` [rad/s^2], ``phi`` [rad]
@@ -114,3 +129,35 @@ def mismatch_statistics(
     unexplained = maximum(s_aa - s_ap * fit, 0.0)
     se = sqrt(maximum(unexplained / (n_eff * s_pp), model_variance))
     return fit / w2 - 1.0, abs(fit - w2), se
+
+
+def off(mismatch: Any, diff: Any, se: Any, *, threshold: float, significance: float) -> Any:
+    """The fit is off ``omega0``: ``|mismatch| > threshold`` and ``diff`` at least ``significance`` ``se``
+    (without a division, so floats and arrays round alike; ``se`` 0 with ``diff`` > 0 is off)."""
+    return (abs(mismatch) > threshold) & (diff >= significance * se)
+
+
+def contradicts(fit: RunningFit, omega0: Any, *, min_accel: float, threshold: float, significance: float) -> Any:
+    """The recent data contradict ``omega0`` [rad/s], a candidate: there was motion to judge, and the running
+    fit is :func:`off` it by the residual monitor's own threshold and significance. False where ``omega0`` is
+    NaN or not positive (no candidate: other rules refuse it). Floats or (B,) arrays.
+
+    The fit sees a change of the arm ~0.15 s after it (F's memory and the window): an estimate accepted
+    sooner after a payload change is the arm's before it, and only the monitor, after the acceptance, sees it.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m, diff, se = fit.statistics(omega0, sqrt=np.sqrt, maximum=np.maximum)
+        bad = off(m, diff, se, threshold=threshold, significance=significance)
+    return np.logical_not(fit.quiet(min_accel)) & bad & (omega0 > 0.0)
+
+
+def recent_words(fit: RunningFit, omega0: float, *, window: float) -> str:
+    """What the last ``window`` [s] of data say against ``omega0`` [rad/s] (floats), for a failure's reason."""
+    if fit.s_pp <= 0.0 or fit.s_ap <= 0.0 or not omega0 > 0.0:
+        return f"the last {window:g} s of data do not fit it"
+    m, diff, se = fit.statistics(omega0, sqrt=math.sqrt, maximum=max)
+    z = diff / se if se > 0.0 else math.inf
+    return (
+        f"a fit of the link equation over the last {window:g} s gives {math.sqrt(fit.s_ap / fit.s_pp):.4g} rad/s"
+        f" ({m:+.1%} in omega0^2, {z:.3g} standard errors)"
+    )

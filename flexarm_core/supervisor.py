@@ -6,7 +6,7 @@ Estimators produce candidates only; these functions decide, for a single run
 numpy arrays of shape (B,) (only comparisons, arithmetic, ``&``/``|`` and
 ``np.where``), so the batch engine applies the same code to all its members.
 
-An identification is accepted (:func:`verdict`) only if all five hold:
+An identification is accepted (:func:`verdict`) only if all six hold:
 
 excited
     the coupling torque low-passed by F(s) carried energy over the whole
@@ -25,6 +25,13 @@ precise
     standard deviation) or better: the link fit's spread from the strain
     gauge's noise measured over the window (:mod:`flexarm_core.precision`);
     a settled estimate can still be off by its data's noise;
+recent
+    the data of the last ``estimator.residual_window`` do not contradict the
+    candidate (:func:`flexarm_core.running_fit.contradicts`, the residual
+    monitor's own test: its threshold and significance): a window whose arm
+    changed before its end (a payload change) fits the arm before the change;
+    on the heaviest arms at 5x noise such estimates, 26 % off, were accepted
+    0.2 s after the change (bench/RESULTS.md, Trust);
 fits
     the candidate explains the window's measured data: it agrees with the
     least-squares fit of the link equation ``(F xi)'' = omega0^2 (n/c) F Gamma_coup``
@@ -67,6 +74,7 @@ class Verdict(IntEnum):
     RUN_ENDED = 6  # closed by the end of the run (never returned by :func:`verdict`)
     RESTARTED = 7  # closed by a new identification (never returned by :func:`verdict`)
     IMPRECISE = 8
+    CHANGED = 9  # the latest data contradict the candidate (the arm changed during the window)
 
 
 def omega0_range(*, stiffness: float, length: float) -> tuple[float, float]:
@@ -148,25 +156,31 @@ def verdict(
     plausible: Mask,
     settled: Mask,
     precise: Mask,
+    recent: Mask,
     fits: Mask,
 ) -> np.ndarray:
     """:class:`Verdict` codes (int8; 0-d for scalar inputs) for candidates judged now.
 
     ``final``: Delta (and its settle extension) is over, so the identification ends now either way;
     before it an identification ends only when ``early_update`` (an early update, or past Delta in
-    the extension) and only when accepted. The inputs are the
-    five conditions of the module docstring, as booleans (scalars or arrays of one shape).
+    the extension), and only when accepted or when the latest data contradict a candidate that passes
+    the rest (``CHANGED``: the window is spoiled, whatever comes after). The inputs are the
+    six conditions of the module docstring, as booleans (scalars or arrays of one shape).
     """
-    ok = excited & plausible & settled & precise & fits
+    ok = excited & plausible & settled & precise & recent & fits
     if not final:
-        return np.where(ok & early_update, Verdict.ACCEPT, Verdict.CONTINUE).astype(np.int8)
+        # a candidate that passes all but the latest data ends the window at once: the arm changed in it,
+        # and waiting would only let the data fall quiet (the running fit then judges nothing) and pass
+        changed = excited & plausible & settled & precise & ~np.asarray(recent, dtype=bool)
+        code = np.where(ok, Verdict.ACCEPT, np.where(changed, Verdict.CHANGED, Verdict.CONTINUE))
+        return np.where(early_update, code, Verdict.CONTINUE).astype(np.int8)
     why = np.where(
         excited,
         np.where(
             plausible,
             np.where(
                 settled,
-                np.where(precise, Verdict.WORSE_FIT, Verdict.IMPRECISE),
+                np.where(precise, np.where(recent, Verdict.WORSE_FIT, Verdict.CHANGED), Verdict.IMPRECISE),
                 Verdict.NOT_SETTLED,
             ),
             Verdict.IMPLAUSIBLE,
@@ -190,6 +204,7 @@ def explain(
     fit_tolerance: float,
     sd: float = math.nan,
     max_sd: float = 0.0,
+    recent: str = "",
 ) -> str:
     """The reason of a failed identification in words a user can act on (units: rad/s, N m, s)."""
     if code is Verdict.NO_EXCITATION:
@@ -221,6 +236,12 @@ def explain(
             f" by {sd:.2%} (one standard deviation, from the strain gauge's noise measured over the window),"
             f" more than estimator.max_sd = {max_sd:.2%}; the estimate was {value:.4g} rad/s (more motion or"
             " less noise gives a more precise window)"
+        )
+    if code is Verdict.CHANGED:
+        return (
+            f"the latest data contradict the estimate {value:.4g} rad/s: {recent}; the arm changed during the"
+            " window (a payload change?), so the window's estimate is not the arm's now"
+            + ("" if in_use != in_use else f"; the omega0 in use ({in_use:.4g} rad/s) stays")
         )
     if code is Verdict.WORSE_FIT:
         return (

@@ -20,7 +20,7 @@ from flexarm_core.lowpass import zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
 from flexarm_core.residual import LinkFilter, LinkFit
-from flexarm_core.running_fit import RunningFit
+from flexarm_core.running_fit import RunningFit, contradicts, recent_words
 from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
 
@@ -180,7 +180,7 @@ class BatchJudge:
         self.noise = FitNoise(sample_time=h)
         self.noise.s_dd, self.noise.s_d0, self.noise.s_00, self.noise.s_g2 = z.copy(), z.copy(), z.copy(), z.copy()
         self.n_over_c = n_over_c
-        # Omega0Estimator.recent: the link fit over the last residual_window, every sample (the monitor's)
+        # Omega0Estimator.recent: the link fit over the last residual_window, every sample (monitor, acceptance)
         self.recent = RunningFit(window=params.residual_window, sample_time=h, n_over_c=n_over_c)
         self.recent.members(size)
         self.samples = np.zeros(size, dtype=np.int64)
@@ -254,8 +254,10 @@ class BatchJudge:
         with np.errstate(invalid="ignore"):
             fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
             precision = precise(variance, w_sq, limit=p.max_sd)
+        recent = ~contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
+                              significance=p.residual_significance)  # fmt: skip
         cond = {"early_update": may_accept, "excited": energetic, "plausible": good, "settled": steady,
-                "precise": precision, "fits": fit}  # fmt: skip
+                "precise": precision, "recent": recent, "fits": fit}  # fmt: skip
         code = np.where(final, verdict(final=True, **cond), verdict(final=False, **cond))
         ended = due & (code != Verdict.CONTINUE)
         accept = ended & (code == Verdict.ACCEPT)
@@ -290,6 +292,7 @@ class BatchJudge:
             min_excitation=p.min_excitation, settle_window=p.settle_window, settle_tolerance=p.settle_tolerance,
             in_use=float(self.omega0_in_use[b]), least_squares=least_squares, fit_tolerance=p.fit_tolerance,
             sd=sd, max_sd=p.max_sd,
+            recent=recent_words(self.recent.member(b), float(self._ended_value[b]), window=p.residual_window),
         )  # fmt: skip
 
     def _end(self, ended: np.ndarray, accept: np.ndarray, t: float | np.ndarray, code: np.ndarray,
