@@ -299,9 +299,9 @@ class AdaptiveController:
     def _gate_move(self, t: float) -> None:
         """A move due at ``t`` [s] starts, waits for a probe or rests (:mod:`flexarm_core.move_gate`'s rule).
 
-        A probe hold restarts the identification on the probe's first sample (one open since this very
-        sample, the run's first, is kept), so its window sees the probe from the start. Without adaptation
-        an estimate is never used: no hold.
+        A probe hold restarts the identification on the probe's first sample, and a move that starts
+        unidentified on its own (one open since this very sample, the run's first, is kept), so the window
+        sees the excitation from its start. Without adaptation an estimate is never used: no hold.
         """
         ref = self.reference
         if ref.due(t) is None:
@@ -317,11 +317,12 @@ class AdaptiveController:
         event = move_gate.act(ref, t, action, why=why, rest=rest, probes=self._probes, hold_probe=tr.hold_probe)
         if event is not None:
             self.events.append(event)
-        if action != "probe":
+        reason = move_gate.restarts(action, why)
+        if reason is None:
             return
         started_now = self.estimator.running and self.identifications[-1].t_start >= t - 1e-9
         if self._restart_at is None and not started_now:  # one due at this sample (residual) starts anyway
-            self._restart_at = "hold"
+            self._restart_at = reason
 
     def _size_probe(self, t: float, gamma: float) -> None:
         """Listening before the probe (probe.py); at its start, its amplitude and the first identification's start.

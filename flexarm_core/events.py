@@ -8,7 +8,7 @@ from __future__ import annotations
 
 #: type -> what it means (the fields of each: docs/records.md "Events")
 EVENT_TYPES: dict[str, str] = {
-    "identification_start": "an identification window opened (reason: start, residual, command, hold)",
+    "identification_start": "an identification window opened (reason: start, residual, command, hold, move)",
     "identification_failed": "a window ended without an accepted estimate (reason)",
     "omega0_update": "the controller was retuned to a new omega0",
     "residual_mismatch": "the residual monitor fired (ratio)",

@@ -6,9 +6,12 @@ When a move is due (its first sample, :meth:`flexarm_core.trajectory.RestToRest.
 - omega0 not identified (an identification open or about to start, or the last one not accepted):
   hold the move for a probe (the identification restarts on it), unless ``hold_max`` probes since
   the last accepted identification have not given one (a probe too small for this arm: a stiff
-  link deflects little); then the move starts with the omega0 in use, and so do the later ones
-  until an identification is accepted, so a run is never delayed by more than ``hold_max`` holds
-  in a row;
+  link deflects little, a soft one's estimate does not settle on it); then the move starts with
+  the omega0 in use, and so do the later ones until an identification is accepted, so a run is
+  never delayed by more than ``hold_max`` holds in a row. Such a move restarts the identification
+  on its first sample (reason ``move``, the paper's schedule: the move is the excitation), so the
+  window has all of it: restarted by the monitor halfway through, the softest arms' windows did
+  not settle, and at 5x noise their moves lost control (:func:`restarts`);
 - identified, but retuned less than ``probe_rest`` ago: rest until then (the retune's transient
   decays first: triple outer pole at -a, 0.85 s to 2 % at a = 10 rad/s);
 - else the move starts.
@@ -45,6 +48,14 @@ def decide(
         return ("probe", 0.0) if probes < hold_max else ("go", 0.0)
     settling = t_retuned + probe_rest - t
     return ("rest", settling) if settling > 1e-9 else ("go", 0.0)
+
+
+def restarts(action: Action, why: str | None) -> str | None:
+    """The reason an identification restarts on the due move's first sample: ``hold`` for a probe, ``move``
+    for a move that starts while omega0 is not identified; None: none restarts."""
+    if action == "probe":
+        return "hold"
+    return "move" if action == "go" and why is not None else None
 
 
 def act(

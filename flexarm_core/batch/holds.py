@@ -33,7 +33,7 @@ class BatchHolds:
         self._held: list[int] = []  # members with a hold: evaluated on their own
 
     def gate(self, t: float, ident: BatchIdentification) -> None:
-        """The members whose move is due at ``t`` [s] start it, or hold it (a probe restarts their identification)."""
+        """The members whose move is due at ``t`` [s] start it, or hold it (move_gate.restarts: the identification)."""
         for b in np.flatnonzero(t >= self.next_start - 1e-9).tolist():
             ref = self.refs[b]
             if not self.adapt[b]:
@@ -52,11 +52,12 @@ class BatchHolds:
                                   hold_probe=self.params.hold_probe)  # fmt: skip
             if event is not None:
                 ident.events[b].append(event)
-            if action == "probe":
+            reason = move_gate.restarts(action, why)
+            if reason is not None:
                 started_now = running and last.t_start >= t - 1e-9
                 if not ident.restart[b] and not started_now:
                     ident.restart[b] = True
-                    ident.hold_restart.add(b)
+                    ident.restart_reason[b] = reason
             if ref.holds and b not in self._held:
                 self._held.append(b)
             self._advance(b)

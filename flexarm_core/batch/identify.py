@@ -52,7 +52,8 @@ class BatchIdentification:
         self.identifications: list[list[Identification]] = [[Identification(0.0, "start")] for _ in range(B)]
         self.events: list[list[dict[str, Any]]] = [[] for _ in range(B)]
         self.restart = np.zeros(B, dtype=bool)  # the next sample starts an identification (reason "residual")
-        self.hold_restart: set[int] = set()  # members whose restart is a held move's probe's (reason "hold")
+        # members whose restart is the move gate's (move_gate.restarts: "hold", "move"); others' are "residual"
+        self.restart_reason: dict[int, str] = {}
         # The first identification (the rows' status, estimate, update time, as the summary's top level).
         self.first_open = np.ones(B, dtype=bool)
         self.first_status = np.zeros(B, dtype=np.int8)
@@ -99,10 +100,10 @@ class BatchIdentification:
         self.estimator.restart(mask)
         judge.restart(mask, t, self.omega0)
         for b in np.flatnonzero(mask).tolist():
-            reason = "hold" if b in self.hold_restart else "residual"
+            reason = self.restart_reason.get(b, "residual")
             self.identifications[b].append(Identification(t_start=t, reason=reason))
             self.events[b].append({"t": t, "type": "identification_start", "reason": reason})
-        self.hold_restart.clear()
+        self.restart_reason.clear()
 
     def _finish(self, ended: np.ndarray, t: float) -> np.ndarray:
         """AdaptiveController._finish_identification for the members in ``ended``; returns those retuned."""

@@ -115,7 +115,7 @@ _IDENT_SCHEMA: dict[str, Any] = {
         "t_start": {"type": "number", "description": "window start [s]"},
         "t_end": {"type": "number", "description": "window end [s]"},
         "ended_by": {"type": "string", "enum": ["update", "failure", "next", "run_end"]},
-        "reason": {"type": "string", "description": "start, residual, command or hold"},
+        "reason": {"type": "string", "description": "start, residual, command, hold or move"},
         "t_update": {"type": ["number", "null"], "description": "time the estimate was applied [s]"},
         "omega0_estimate": {"type": ["number", "null"], "description": "[rad/s]"},
         "accepted": {"type": "boolean"},

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexarm_core import Config, RunSession, apply_overrides, scenario_config
+from flexarm_core import Config, RunSession, apply_overrides, omega0_from_tip_mass, scenario_config
 from flexarm_core.known_shadow import shadow_columns
 from flexarm_core.params import tip_mass_from_omega0
 from flexarm_core.trajectory import RestToRest
@@ -85,34 +85,58 @@ def test_without_adaptation_no_move_is_held() -> None:
 
 def test_after_hold_max_probes_without_an_identification_the_move_starts_and_says_so() -> None:
     # a probe of 1 microradian excites nothing: every identification on it fails
-    # the update at Delta (the paper's): move 0's re-identification then retunes late enough in it that
-    # move 1 rests for it (with the early update it retunes early in move 0, and move 1 starts on time)
     cfg = apply_overrides(Config(), {"trajectory.hold_probe": 1e-6, "trajectory.hold_max": 2, "trajectory.moves": 2,
-                                     "estimator.early_update": False, "run.duration": 5.0})  # fmt: skip
+                                     "run.duration": 5.0})  # fmt: skip
     s = _run(cfg)
     held = _events(s, "move_held")
     assert [h["move"] for h in held[:2]] == [0, 0] and held[1]["reason"].startswith("the last identification ended")
     (went,) = _events(s, "move_unidentified")
     assert (went["move"], went["holds"], went["t"]) == (0, 2, pytest.approx(3.0))
-    # move 0 itself then identifies the arm (the residual monitor fires on the guess, 9 rad/s): move 1 is
-    # not probed, only rests until probe_rest after that retune
-    (update,) = _events(s, "omega0_update")
-    assert held[2]["move"] == 1 and held[2]["reason"] == "the last retune settles" and held[2]["amplitude"] == 0.0
-    assert held[2]["t"] + held[2]["length"] == pytest.approx(update["t"] + cfg.trajectory.probe_rest)
-    reasons = [i.reason for i in s.controller.identifications]
-    assert reasons[:2] == ["start", "hold"]  # the second hold retries the identification on its probe
-    moves = s.result().summary["moves"]
-    assert [m["t_start"] for m in moves] == pytest.approx([3.0, update["t"] + cfg.trajectory.probe_rest])
+    # the move restarts the identification on its first sample (the paper's schedule: the move is the
+    # excitation), and that window identifies the arm
+    idents = s.controller.identifications
+    assert [i.reason for i in idents] == ["start", "hold", "move"]  # the second hold retried on its probe
+    assert idents[2].t_start == pytest.approx(3.0) and idents[2].accepted
+    assert abs(idents[2].omega0_estimate / cfg.plant.omega0 - 1.0) < 0.01  # type: ignore[operator]
+    assert s.result().summary["moves"][0]["t_start"] == pytest.approx(3.0)
 
 
 def test_after_hold_max_failed_probes_later_moves_are_not_held_until_an_identification_is_accepted() -> None:
+    # estimator.min_excitation 1 N m: no window is ever excited enough, the moves' own included
     cfg = apply_overrides(Config(), {"trajectory.hold_probe": 1e-6, "trajectory.hold_max": 2, "trajectory.moves": 3,
-                                     "estimator.auto_reidentify": False, "run.duration": 6.5})  # fmt: skip
+                                     "estimator.min_excitation": 1.0, "estimator.auto_reidentify": False,
+                                     "run.duration": 6.5})  # fmt: skip
     s = _run(cfg)
     assert [h["move"] for h in _events(s, "move_held")] == [0, 0]
     went = _events(s, "move_unidentified")
     assert [(e["move"], e["holds"]) for e in went] == [(0, 2), (1, 2), (2, 2)]  # each says so; none waits
     assert [e["t"] for e in went] == pytest.approx([3.0, 4.5, 6.0])
+    # each restarts the identification (each fails: no excitation)
+    assert [i.reason for i in s.controller.identifications] == ["start", "hold", "move", "move", "move"]
+    assert not any(i.accepted for i in s.controller.identifications)
+
+
+def test_a_move_that_starts_unidentified_restarts_the_identification_on_it() -> None:
+    """bench_trust's soft arms at 5x noise: the 0.05 rad probe's window did not settle (2.5-3.7 rad/s), the move
+    went with the guess, the monitor fired only halfway through it, that window did not settle either, and
+    the next move lost control (22 of 200 runs more than without the holds). Restarted on the move's first
+    sample, the window has all of the move, as on the paper's schedule, and identifies the arm."""
+    from flexarm_core.batch import run_batch
+
+    mass = float(np.geomspace(0.001, 1.0, 200)[190])  # 2.96 rad/s
+    cfg = apply_overrides(scenario_config("payload-change"), {
+        "plant.tip_mass": mass, "sensors.torque_noise_std": 5.0 * Config().sensors.torque_noise_std,
+        "run.duration": 10.0, "payload.change_time": None, "run.known_shadow_max": 0.0,
+    })  # fmt: skip
+    s = _run(cfg, seed=190)
+    assert _events(s, "move_unidentified")[0]["move"] == 0  # the premise: the probe did not identify it
+    move = [i for i in s.controller.identifications if i.reason == "move"]
+    assert move and move[0].accepted, s.controller.identifications
+    assert abs(move[0].omega0_estimate / omega0_from_tip_mass(mass) - 1.0) <= 0.02  # type: ignore[operator]
+    assert s.result().summary.get("loss_of_control") is None
+    # the batch engine runs the same rule
+    b = run_batch([cfg], [190])
+    assert [d["reason"] for d in b.identifications[0]] == [i.reason for i in s.controller.identifications]
 
 
 def test_a_move_due_right_after_a_retune_rests_until_the_retune_has_settled() -> None:

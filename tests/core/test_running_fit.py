@@ -131,28 +131,23 @@ def test_a_right_omega0_is_not_reidentified_on_noise(run: int) -> None:
     assert not after, after
 
 
-# bench_trust's heaviest arms (runs 195, 198, 199 of 200: 2.5-2.7 rad/s) at 5x noise, svf-ls, the payload halving at
-# 4.0 s: a re-identification whose window began 0.6 s before the change was accepted 0.2-0.24 s after it, 26-28 %
-# off (the arm before the change). The window's latest data contradicted it (their running fit 0.5-0.6 off in
-# omega0^2, 7-9 standard errors); the acceptance now refuses it (verdict changed) and the next one is right.
-HEAVY = (195, 198, 199)
-
-
-@pytest.mark.parametrize("run", HEAVY)
-def test_an_estimate_the_latest_data_contradict_is_not_accepted(run: int) -> None:
-    mass = float(np.geomspace(0.001, 1.0, 200)[run])
-    config = apply_overrides(scenario_config("payload-change"), {
-        "plant.tip_mass": mass, "estimator.method": "svf-ls", "estimator.auto_reidentify": True,
-        "sensors.torque_noise_std": 5.0 * Config().sensors.torque_noise_std, "run.duration": 10.0,
-        "payload.change_time": 4.0, "payload.new_tip_mass": 0.5 * mass, "run.known_shadow_max": 0.0,
+# The paper's first experiment with its settle extension (0.5 s) and the tip mass doubled at 0.2 s, inside the first
+# window: that window's estimate settled on the arm before the change (15.2 rad/s) and was accepted at 0.7 s,
+# 0.5 s after the change, 2x off the 7.6 rad/s arm, though the latest data fitted the new arm. The acceptance
+# now refuses it (verdict changed) and the monitor's re-identification finds the new arm.
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_an_estimate_the_latest_data_contradict_is_not_accepted(seed: int) -> None:
+    config = apply_overrides(scenario_config("paper-exp1"), {
+        "estimator.settle_extension": 0.5, "run.duration": 3.0, "payload.change_time": 0.2,
+        "payload.new_tip_mass": 0.11, "run.known_shadow_max": 0.0,
     })  # fmt: skip
-    s = simulate(config, seed=run).summary
+    s = simulate(config, seed=seed).summary
     for ident in s["identifications"]:
         if ident["accepted"]:  # 2 %: issue 9's bound on an accepted estimate
             truth = ident["simulation_only"]["omega0_true"]
             assert abs(ident["omega0_estimate"] / truth - 1.0) <= 0.02, s["identifications"]
-    changed = [i for i in s["identifications"] if i["verdict"] == "changed"]
-    assert changed and "the latest data contradict" in changed[0]["failure"], s["identifications"]
-    assert changed[0]["t_update"] > 4.0  # refused after the change, not before
-    truth_after = omega0_from_tip_mass(0.5 * mass)
-    assert abs(s["omega0_final"] / truth_after - 1.0) <= 0.02
+    first = s["identifications"][0]
+    assert first["verdict"] == "changed" and "the latest data contradict" in first["failure"], first
+    assert first["t_update"] > 0.2 + 0.15  # the running fit sees the change ~0.15 s after it
+    truth_after = omega0_from_tip_mass(0.11)
+    assert abs(s["omega0_final"] / truth_after - 1.0) <= 0.02, s["identifications"]
