@@ -73,16 +73,16 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import sections  # bench/, this script's directory
+from first_move_payload import NOHOLD, payload_case, payload_run, payload_table
+from first_move_runs import NO_SHADOW, WINDOW, cfg_for, move_rms, q, run_session, window_rms
 
-from flexarm_core import Config, RunSession, apply_overrides, scenario_config
-from flexarm_core.known_shadow import shadow_columns
+from flexarm_core import Config, apply_overrides, scenario_config
 from flexarm_core.overrides import parse_sets
 from flexarm_core.params import tip_mass_from_omega0
 from flexarm_core.scenarios import PAPER_SCHEDULE
 
 OMEGA0 = tuple(float(w) for w in np.round(np.linspace(8.0, 30.0, 12), 3))
 NOISE = (1.0, 2.0)  # x the default torque noise
-WINDOW = 1.5  # s of the move judged
 ORACLE_TIMES = (0.02, 0.05, 0.08, 0.1, 0.14, 0.2)  # s after the move's start
 BEGIN, END = "<!-- bench_first_move:begin -->", "<!-- bench_first_move:end -->"
 LOOPS = ("paper", "defaults", "early", "probe", "early+probe", "early+fixed probe", "safe", "safe+early", "hold",
@@ -101,48 +101,8 @@ HOLD = {"trajectory.hold_probe": 0.05, "run.duration": 3.5}
 #: the paper's schedule on the defaults: no hold, the update at the freeze at Delta, a 2 s run (the base of
 #: every loop but "paper" and "defaults", so the loops keep their meaning whatever the defaults are)
 UNHELD = PAPER_SCHEDULE
-NO_SHADOW = {"run.known_shadow_max": 0.0}  # this bench runs its own known loop
 #: the first controller tuned safe over the whole tip-mass range (flexarm_core/first_tuning.py)
 SAFE = {"controller.first_tuning": "safe"}
-
-
-def _cfg(base: Config, w: float, noise: float, extra: dict[str, object]) -> Config:
-    return apply_overrides(base, {
-        "plant.tip_mass": tip_mass_from_omega0(w),
-        "sensors.torque_noise_std": noise * Config().sensors.torque_noise_std,
-        **NO_SHADOW,
-        **extra,
-    })  # fmt: skip
-
-
-def _run(cfg: Config, seed: int, *, retune_at: float | None = None, follow_truth: bool = False) -> RunSession:
-    """Step a session; ``retune_at`` [s]: set omega0 to the truth then; ``follow_truth``: at every truth change."""
-    s = RunSession(cfg, seed=seed)
-    n = round(cfg.run.duration / cfg.run.sample_time)
-    w_now = s.controller.omega0
-    for k in range(n):
-        if retune_at is not None and abs(k * cfg.run.sample_time - retune_at) < 1e-9:
-            s.controller.set_omega0(cfg.plant.omega0, t=s.t, reason="oracle")
-        s.step()
-        if follow_truth and s.last_truth is not None and s.last_truth[1] != w_now:
-            w_now = s.last_truth[1]
-            s.controller.set_omega0(w_now, t=s.t, reason="truth")
-    return s
-
-
-def _move_rms(s: RunSession, index: int) -> tuple[float, float]:
-    """RMS [rad] of true tip - reference over [start, start + WINDOW) of move ``index``; the share before the update."""
-    r = s.result()
-    c, mv = r.columns, r.summary["moves"][index]
-    t = c["t"]
-    sel = (t >= mv["t_start"] - 1e-9) & (t < mv["t_start"] + WINDOW - 1e-9)
-    e = (c["theta_t_true"] - c["theta_t_ref"])[sel]
-    ups = [ev["t"] for ev in r.summary["events"] if ev["type"] == "omega0_update"]
-    inside = [u for u in ups if u >= mv["t_start"] - 1e-9]
-    # the first update in the move; an update before the move (the probe's) puts nothing before it
-    tu = inside[0] if inside else (mv["t_start"] if ups else np.inf)
-    pre = float(np.sum(e[t[sel] < tu] ** 2) / max(np.sum(e * e), 1e-300))
-    return float(np.sqrt(np.mean(e * e))), pre
 
 
 def one(args: tuple[Any, ...]) -> dict[str, Any]:
@@ -153,8 +113,9 @@ def one(args: tuple[Any, ...]) -> dict[str, Any]:
     probe, hold = {**PROBE, **sets}, {**HOLD, **sets}
     first = {"run.duration": 2.0}
     out: dict[str, Any] = {"omega0": w, "noise": noise, "seed": seed}
-    known = _run(_cfg(Config(), w, noise, {**first, "controller.omega0_initial": w, "controller.adapt": False}), seed)
-    out["known"] = _move_rms(known, 0)[0]
+    known_cfg = cfg_for(Config(), w, noise, {**first, "controller.omega0_initial": w, "controller.adapt": False})
+    known = run_session(known_cfg, seed)
+    out["known"] = move_rms(known, 0)[0]
     # the other loops start from the defaults on the paper's schedule (no hold, the freeze at Delta), so
     # each names what it adds; "defaults" is Config() itself (its held first move: the early+hold loop)
     bases = {"paper": scenario_config("paper-exp1"), "defaults": Config(), "unheld": apply_overrides(Config(), UNHELD)}
@@ -170,8 +131,9 @@ def one(args: tuple[Any, ...]) -> dict[str, Any]:
                               ("early+hold", bases["unheld"], {**early, **hold})):  # fmt: skip
         if name not in loops:
             continue
-        s = _run(_cfg(base, w, noise, {**extra} if name == "defaults" else {**first, **extra}), seed)  # its 3 s
-        out[name], out[name + "_pre"] = _move_rms(s, 0)
+        # "defaults" keeps its own 3 s run
+        s = run_session(cfg_for(base, w, noise, {**extra} if name == "defaults" else {**first, **extra}), seed)
+        out[name], out[name + "_pre"] = move_rms(s, 0)
         summ = s.result().summary
         out[name + "_t_update"] = summ["t_update"] if summ["identifications"][0]["accepted"] else None
         out[name + "_verdict"] = summ["identifications"][0]["verdict"]
@@ -180,95 +142,17 @@ def one(args: tuple[Any, ...]) -> dict[str, Any]:
         return out
     if seed == 0 and noise == 1.0:  # the oracle: no estimator, the truth by hand at a fixed time
         for tu in ORACLE_TIMES:
-            cfg = _cfg(Config(), w, noise, {**first, "controller.adapt": False})
-            out[f"oracle_{tu}"] = _move_rms(_run(cfg, seed, retune_at=tu), 0)[0]
+            cfg = cfg_for(Config(), w, noise, {**first, "controller.adapt": False})
+            out[f"oracle_{tu}"] = move_rms(run_session(cfg, seed, retune_at=tu), 0)[0]
     # payload change: 27.7 g -> this omega0's mass during move 1; the first move that starts after it judged,
     # with the scenario's holds and without them
     extra = {"payload.new_tip_mass": tip_mass_from_omega0(w), "sensors.torque_noise_std":
              noise * Config().sensors.torque_noise_std}  # fmt: skip
     for key, more in (("pc", {}), ("pc_nohold", NOHOLD)):
-        ad, known, index = _payload_run(apply_overrides(scenario_config("payload-change"), {**extra, **more}), seed)
-        out[key + "_adaptive"] = _move_rms(ad, index)[0]
-        out[key + "_known"] = _window_rms(known, ad.result().summary["moves"][index]["t_start"])
+        ad, known, index = payload_run(apply_overrides(scenario_config("payload-change"), {**extra, **more}), seed)
+        out[key + "_adaptive"] = move_rms(ad, index)[0]
+        out[key + "_known"] = window_rms(known, ad.result().summary["moves"][index]["t_start"])
     return out
-
-
-#: the payload-change scenario without its holds: its moves at 0, 1.5, 3 and 4.5 s, the change at 3.7 s in move 2
-NOHOLD = {"trajectory.hold_probe": 0.0, "run.duration": 6.0}
-
-
-def _payload_run(cfg: Config, seed: int) -> tuple[RunSession, dict[str, np.ndarray], int]:
-    """The payload-change run of ``cfg``, its known-omega0 shadow and the index of the first move starting after
-    the change. The shadow (known_shadow.shadow_columns) knows the truth from the start, is retuned to it at the
-    change's sample, has the same sensor noise and holds its moves where the run did."""
-    s = _run(apply_overrides(cfg, NO_SHADOW), seed)
-    r = s.result()
-    c = r.columns
-    known = shadow_columns(cfg, seed, c["omega0_true"], until=float(c["t"][-1]) + cfg.run.sample_time,
-                           holds=s.controller.reference.holds)  # fmt: skip
-    change = cfg.payload.change_time
-    assert change is not None
-    index = next(m["move"] for m in r.summary["moves"] if m["t_start"] >= change - 1e-9)
-    return s, known, index
-
-
-def _window_rms(cols: dict[str, np.ndarray], t_start: float) -> float:
-    """RMS [rad] of true tip - reference over [t_start, t_start + WINDOW) of ``cols``."""
-    t = cols["t"]
-    sel = (t >= t_start - 1e-9) & (t < t_start + WINDOW - 1e-9)
-    e = (cols["theta_t_true"] - cols["theta_t_ref"])[sel]
-    return float(np.sqrt(np.mean(e * e)))
-
-
-def payload_case(args: tuple[float, int, tuple[tuple[str, Any], ...]]) -> dict[str, Any]:
-    """The payload-change run of (omega0, seed, --set overrides) at 1x noise against its known-omega0 shadow."""
-    w, seed, extra = args
-    pc = apply_overrides(scenario_config("payload-change"),
-                         {"payload.new_tip_mass": tip_mass_from_omega0(w), **dict(extra)})  # fmt: skip
-    ad, ck, index = _payload_run(pc, seed)
-    r = ad.result()
-    c, change = r.columns, pc.payload.change_time
-    assert change is not None
-    t2 = r.summary["moves"][index]["t_start"]
-    k2 = int(np.searchsorted(c["t"], t2 - 1e-9))
-    det = [e["t"] for e in r.events if e["type"] == "residual_mismatch" and e["t"] >= change]
-    ups = [e["t"] for e in r.events if e["type"] == "omega0_update" and e["t"] >= change]
-    rk, (ra, pre) = _window_rms(ck, t2), _move_rms(ad, index)
-    if not det and not ups:
-        case = "A never detected"
-    elif not ups or ups[0] >= t2 + WINDOW:
-        case = "D no update by the end of the move's window"
-    else:
-        case = "B updated before the move" if ups[0] <= t2 else "C updated during the move"
-    return {"case": case, "omega0": w, "ratio": ra / rk, "pre": pre, "det": det[0] - change if det else None,
-            "up": ups[0] if ups else None, "off": abs(float(c["omega0_used"][k2]) / w - 1.0),
-            "e2": abs(float(c["theta_t_true"][k2] - c["theta_t_ref"][k2])),
-            "e2k": abs(float(ck["theta_t_true"][k2] - ck["theta_t_ref"][k2]))}  # fmt: skip
-
-
-def payload_table(rows: list[dict[str, Any]]) -> list[str]:
-    ratio = [r["ratio"] for r in rows]
-    lines = [f"Payload change, the first move after it, 1x noise, {len(rows)} runs: ratio median"
-             f" {_q(ratio, 50):.1f}, p95"
-             f" {_q(ratio, 95):.1f}", "",
-             "| case | runs | omega0 [rad/s] | ratio median [min, max] | detected after the change [s] median |"
-             " update [s] median | omega0 in use at the move's start off (median) | tip error at its start: adaptive /"
-             " known [mrad] median | pre-update share median |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    for case in sorted({r["case"] for r in rows}):
-        rs = [r for r in rows if r["case"] == case]
-        ra = [r["ratio"] for r in rs]
-        det = [r["det"] for r in rs if r["det"] is not None]
-        ups = [r["up"] for r in rs if r["up"] is not None]
-        ws = ", ".join(f"{w:g}" for w in sorted({r["omega0"] for r in rs}))
-        lines.append(f"| {case} | {len(rs)} | {ws} | {_q(ra, 50):.1f} [{min(ra):.1f}, {max(ra):.1f}] |"
-                     f" {_q(det, 50):.3f} | {_q(ups, 50):.3f} | {100 * _q([r['off'] for r in rs], 50):.2f} % |"
-                     f" {1e3 * _q([r['e2'] for r in rs], 50):.3g} / {1e3 * _q([r['e2k'] for r in rs], 50):.3g} |"
-                     f" {_q([r['pre'] for r in rs], 50):.2f} |")  # fmt: skip
-    return lines
-
-
-def _q(x: list[float], p: float) -> float:
-    return float(np.percentile(np.asarray(x, float), p)) if x else float("nan")
 
 
 def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
@@ -289,9 +173,9 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
             ratio = [r[name] / r["known"] for r in rs]
             tus = [r[name + "_t_update"] for r in rs if r[name + "_t_update"] is not None]
             lines.append(
-                f"| {noise:g}x | {name} | {1e3 * _q([r['known'] for r in rs], 50):.3g} |"
-                f" {1e3 * _q([r[name] for r in rs], 50):.3g} | {_q(ratio, 50):.0f} | {_q(ratio, 95):.0f} |"
-                f" {_q(tus, 50):.3f} ({len(tus)}/{len(rs)}) | {_q([r[name + '_pre'] for r in rs], 50):.2f} |"
+                f"| {noise:g}x | {name} | {1e3 * q([r['known'] for r in rs], 50):.3g} |"
+                f" {1e3 * q([r[name] for r in rs], 50):.3g} | {q(ratio, 50):.0f} | {q(ratio, 95):.0f} |"
+                f" {q(tus, 50):.3f} ({len(tus)}/{len(rs)}) | {q([r[name + '_pre'] for r in rs], 50):.2f} |"
                 f" {max(r[name + '_max_u'] for r in rs):.1f} |"
             )
         if "pc_known" not in rows[0]:
@@ -300,8 +184,8 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
             pc = [r[key + "_adaptive"] / r[key + "_known"] for r in rs]
             lines.append(
                 f"| {noise:g}x | payload change (first move after it, {label}) |"
-                f" {1e3 * _q([r[key + '_known'] for r in rs], 50):.3g} |"
-                f" {1e3 * _q([r[key + '_adaptive'] for r in rs], 50):.3g} | {_q(pc, 50):.1f} | {_q(pc, 95):.1f} | | | |"
+                f" {1e3 * q([r[key + '_known'] for r in rs], 50):.3g} |"
+                f" {1e3 * q([r[key + '_adaptive'] for r in rs], 50):.3g} | {q(pc, 50):.1f} | {q(pc, 95):.1f} | | | |"
             )
     lines += ["", "First identification's verdict (supervisor.Verdict) where it was not accepted, count per"
               " noise over omega0 x seeds:", "", "| noise | loop | not accepted: verdict (omega0 [rad/s] of each) |",
@@ -322,9 +206,9 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
     for w in OMEGA0:
         rs = [r for r in rows if r["noise"] == 1.0 and r["omega0"] == w]
         tus = [r["early_t_update"] for r in rs if r["early_t_update"] is not None]
-        lines.append(f"| {w:g} | {1e3 * _q([r['known'] for r in rs], 50):.3g} | "
-                     + " | ".join(f"{_q([r[n] / r['known'] for r in rs], 50):.0f}" for n in LOOPS)
-                     + f" | {_q(tus, 50):.3f} |")  # fmt: skip
+        lines.append(f"| {w:g} | {1e3 * q([r['known'] for r in rs], 50):.3g} | "
+                     + " | ".join(f"{q([r[n] / r['known'] for r in rs], 50):.0f}" for n in LOOPS)
+                     + f" | {q(tus, 50):.3f} |")  # fmt: skip
     orc = [r for r in rows if "oracle_0.1" in r]
     lines += ["", "Oracle (seed 0, 1x): the true omega0 applied by hand (bumpless reinit) at time t of the move;"
               " ratio to the known loop, median over omega0 [min, max]:", "",
@@ -333,7 +217,7 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
     cells = []
     for tu in ORACLE_TIMES:
         ratio = [r[f"oracle_{tu}"] / r["known"] for r in orc]
-        cells.append(f"{_q(ratio, 50):.1f} [{min(ratio):.1f}, {max(ratio):.1f}]")
+        cells.append(f"{q(ratio, 50):.1f} [{min(ratio):.1f}, {max(ratio):.1f}]")
     lines.append("| ratio | " + " | ".join(cells) + " |")
     return lines
 
@@ -345,10 +229,11 @@ G_BEGIN, G_END = "<!-- bench_first_move_guess:begin -->", "<!-- bench_first_move
 def guess_case(args: tuple[float, float, bool]) -> tuple[float, float, bool, float, float, float]:
     """(omega0, guess, early, adaptive RMS [rad], known RMS [rad], max |u| [V]) of the first move, seed 0, 1x noise."""
     w, g, early = args
-    known = _move_rms(_run(_cfg(Config(), w, 1.0, {"controller.omega0_initial": w, "controller.adapt": False}), 0), 0)
-    cfg = _cfg(Config(), w, 1.0, {"controller.omega0_initial": g, "estimator.early_update": early})
-    s = _run(cfg, 0)
-    return w, g, early, _move_rms(s, 0)[0], known[0], s.result().summary["max_abs_voltage"]
+    known_cfg = cfg_for(Config(), w, 1.0, {"controller.omega0_initial": w, "controller.adapt": False})
+    known = move_rms(run_session(known_cfg, 0), 0)
+    cfg = cfg_for(Config(), w, 1.0, {"controller.omega0_initial": g, "estimator.early_update": early})
+    s = run_session(cfg, 0)
+    return w, g, early, move_rms(s, 0)[0], known[0], s.result().summary["max_abs_voltage"]
 
 
 def guess_table(rows: list[tuple[float, float, bool, float, float, float]]) -> list[str]:
@@ -363,7 +248,7 @@ def guess_table(rows: list[tuple[float, float, bool, float, float, float]]) -> l
         for g in GUESSES:
             rs = [r for r in rows if r[1] == g and r[2] == early]
             ratio = [r[3] / r[4] for r in rs]
-            lines.append(f"| {g:g} | {'early' if early else 'Delta = 0.5 s'} | {_q(ratio, 50):.0f} | {max(ratio):.0f} |"
+            lines.append(f"| {g:g} | {'early' if early else 'Delta = 0.5 s'} | {q(ratio, 50):.0f} | {max(ratio):.0f} |"
                          f" {max(r[5] for r in rs):.1f} |")  # fmt: skip
     return lines
 
@@ -386,7 +271,7 @@ def validate() -> None:
         "early update, today's reinit": {"estimator.early_update": True},
     }
     for name, extra in cases.items():
-        rms = _move_rms(_run(apply_overrides(p1, {**NO_SHADOW, **extra}), 1), 0)[0]
+        rms = move_rms(run_session(apply_overrides(p1, {**NO_SHADOW, **extra}), 1), 0)[0]
         print(f"{name:<42} {1e3 * rms:.2f} mrad")
 
 

@@ -193,8 +193,10 @@ class Omega0Estimator:
     def _contradicted(self, value: float) -> bool:
         """The last residual_window's data contradict the candidate ``value`` [rad/s] (running_fit.contradicts)."""
         p = self.params
+        if self.recent.quiet(p.residual_min_accel):  # nothing to judge (and floats must not divide by 0)
+            return False
         return bool(contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
-                                significance=p.residual_significance))  # fmt: skip
+                                significance=p.residual_significance, sqrt=math.sqrt, maximum=max))  # fmt: skip
 
     def _excited(self) -> bool:
         p = self.params

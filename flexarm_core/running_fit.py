@@ -137,17 +137,20 @@ def off(mismatch: Any, diff: Any, se: Any, *, threshold: float, significance: fl
     return (abs(mismatch) > threshold) & (diff >= significance * se)
 
 
-def contradicts(fit: RunningFit, omega0: Any, *, min_accel: float, threshold: float, significance: float) -> Any:
+def contradicts(
+    fit: RunningFit, omega0: Any, *, min_accel: float, threshold: float, significance: float, sqrt: Any, maximum: Any
+) -> Any:
     """The recent data contradict ``omega0`` [rad/s], a candidate: there was motion to judge, and the running
     fit is :func:`off` it by the residual monitor's own threshold and significance. False where ``omega0`` is
-    NaN or not positive (no candidate: other rules refuse it). Floats or (B,) arrays.
+    NaN or not positive (no candidate: other rules refuse it). (B,) arrays (under ``np.errstate``: members
+    without motion divide by 0), or floats where the fit is not :meth:`RunningFit.quiet` (the single run's
+    :meth:`~flexarm_core.estimator.Omega0Estimator._contradicted` asks that first, with math's functions).
 
     The fit sees a change of the arm ~0.15 s after it (F's memory and the window): an estimate accepted
     sooner after a payload change is the arm's before it, and only the monitor, after the acceptance, sees it.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        m, diff, se = fit.statistics(omega0, sqrt=np.sqrt, maximum=np.maximum)
-        bad = off(m, diff, se, threshold=threshold, significance=significance)
+    m, diff, se = fit.statistics(omega0, sqrt=sqrt, maximum=maximum)
+    bad = off(m, diff, se, threshold=threshold, significance=significance)
     return np.logical_not(fit.quiet(min_accel)) & bad & (omega0 > 0.0)
 
 

@@ -254,8 +254,9 @@ class BatchJudge:
         with np.errstate(invalid="ignore"):
             fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
             precision = precise(variance, w_sq, limit=p.max_sd)
-        recent = ~contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
-                              significance=p.residual_significance)  # fmt: skip
+        with np.errstate(divide="ignore", invalid="ignore"):  # members without motion or candidate: not judged
+            recent = ~contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
+                                  significance=p.residual_significance, sqrt=np.sqrt, maximum=np.maximum)  # fmt: skip
         cond = {"early_update": may_accept, "excited": energetic, "plausible": good, "settled": steady,
                 "precise": precision, "recent": recent, "fits": fit}  # fmt: skip
         code = np.where(final, verdict(final=True, **cond), verdict(final=False, **cond))
