@@ -226,7 +226,8 @@ class Lab:
     def state_model(self) -> LabState:
         view = self.supervisor.view()
         st = view.status
-        latest = self.engine.latest() if st is not None else None
+        # the signals of the run the state names: none while it has not read its first sample
+        latest = self.engine.latest(view.serial) if st is not None else None
         run_id = self.recorder.run_id_of(view.serial)
         signals: dict[str, Any] = {}
         if latest is not None:

@@ -250,10 +250,13 @@ class Engine:
         values = self.blocks.read_status()
         return {slot.name.lower(): float(values[slot]) for slot in S}
 
-    def latest(self) -> dict[str, float] | None:
-        """The newest sample, by ring field name, or None before the first run."""
+    def latest(self, serial: int | None = None) -> dict[str, float] | None:
+        """The newest sample, by ring field name; None before the first run, or when ``serial``
+        is given and the newest sample is another run's (a run that has not read its first yet)."""
         row = self.blocks.latest_row()
-        return None if row is None else {name: float(row[i]) for name, i in RING_INDEX.items()}
+        if row is None or (serial is not None and int(row[RING_INDEX["serial"]]) != serial):
+            return None
+        return {name: float(row[i]) for name, i in RING_INDEX.items()}
 
     # ---- the pump ----
     def _pump_forever(self, link: _Link) -> None:

@@ -72,6 +72,13 @@ class LiveServer:
         result: dict[str, Any] = response.json()
         return result
 
+    def settle(self) -> None:
+        """Stop a run still going and reset to idle: a test that failed mid-run leaves no run to
+        refuse the next test's start (one failure in CI had failed four tests after it)."""
+        if self.state()["phase"] == "running":
+            self.client.post("/api/run/stop")
+        self.client.post("/api/run/reset")
+
     def wait_run_status(self, run_id: str, statuses: set[str], timeout_s: float = 30) -> dict[str, Any]:
         def probe() -> dict[str, Any] | None:
             record: dict[str, Any] = self.client.get(f"/api/runs/{run_id}").json()

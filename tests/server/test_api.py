@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -13,6 +14,12 @@ from websockets.sync.client import connect
 
 from flexarm_core import COLUMNS, apply_overrides, scenario_config, simulate
 from tests.server.conftest import LiveServer, wait_for
+
+
+@pytest.fixture(autouse=True)
+def _settled(live: LiveServer) -> Iterator[None]:
+    yield
+    live.settle()  # these tests share one server: a failure mid-run must not fail the ones after it
 
 
 def test_health_root_and_scenarios(live: LiveServer) -> None:
@@ -75,7 +82,8 @@ def test_realtime_run_streams_takes_params_and_stops(live: LiveServer) -> None:
     with connect(f"{live.ws_url}/api/stream?rate_hz=25", open_timeout=10) as ws:
         messages = [json.loads(ws.recv(timeout=10)) for _ in range(10)]
     assert all(m["type"] == "telemetry" for m in messages)
-    running = [m for m in messages if m["phase"] == "running" and m["run_id"] == run_id]
+    # signals appear with the run's first sample (none of the last run's before it)
+    running = [m for m in messages if m["phase"] == "running" and m["run_id"] == run_id and "t" in m]
     assert len(running) >= 5
     assert running[-1]["t"] > running[0]["t"]  # time advances in the loop
     assert running[-1]["timing"]["periods"] > 0
@@ -166,7 +174,7 @@ def test_emergency_stop_and_a_dead_loop_process(live: LiveServer) -> None:
     import signal
 
     run_id = live.client.post("/api/run/start", json={"duration_s": 120.0}).json()["run_id"]
-    wait_for(lambda: live.state()["t"] > 0.1, what="the run to advance")
+    wait_for(lambda: live.state().get("t", 0.0) > 0.1, what="the run to advance")
     assert live.client.post("/api/run/estop").status_code == 200
     state = live.state()
     assert state["phase"] == "fault" and "emergency stop" in state["fault_reason"]

@@ -86,7 +86,7 @@ def test_bad_backend_gets_zero_volts_and_a_fault(faulty: LiveServer, plan: Fault
 def test_implausible_identification_keeps_the_last_good_omega0(faulty: LiveServer) -> None:
     # from 1.0 s the arm reads frozen theta_m and zero torque: nothing to identify from
     run_id = start_with(faulty, FaultPlan(flat_from=500), duration_s=3.0)
-    wait_for(lambda: (s := faulty.state())["t"] is not None and s["t"] > 1.05 and s["run_id"] == run_id,
+    wait_for(lambda: (s := faulty.state()).get("t", 0.0) > 1.05 and s["run_id"] == run_id,
              what="the run to reach the uninformative data")
     omega0_good = faulty.state()["omega0_used"]
     # paper: 15.2 rad/s from the first identification (tolerance as in test_hardware)
@@ -106,6 +106,22 @@ def test_implausible_identification_keeps_the_last_good_omega0(faulty: LiveServe
     assert (cols["omega0_used"][cols["t"] > 0.6] == omega0_good).all()
     commanded = [i for i in summary["identifications"] if i["reason"] == "command"]
     assert commanded and commanded[0]["omega0_estimate"] is None and not commanded[0]["accepted"]
+
+
+def test_a_new_run_shows_no_signals_of_the_last_one_before_its_first_sample(faulty: LiveServer) -> None:
+    # CI caught it: the stream said run B at t = 0.998 s (run A's last sample), then t = 0.36 s.
+    # The state paired the new run's id with the ring's newest row, whichever run wrote it.
+    first = start_with(faulty, FaultPlan(), duration_s=0.2)
+    faulty.wait_run_status(first, {"finished"})
+    assert faulty.state()["t"] > 0.19  # the finished run's signals, under its own id
+    # the second run's first read sleeps 1 s: for that second it is running and has no sample
+    second = start_with(faulty, FaultPlan(stall_at=(0,), stall_s=1.0), duration_s=2.0)
+    state = faulty.state()
+    assert state["run_id"] == second and state["phase"] == "running"
+    assert "t" not in state and "omega0_used" not in state, state  # absent before the first sample
+    later = wait_for(lambda: "t" in (s := faulty.state()) and s, what="the second run's first sample")
+    assert later["run_id"] == second and later["t"] < 0.5
+    assert faulty.client.post("/api/run/stop").status_code == 200
 
 
 def test_overrun_storm_is_counted_skipped_and_survived(faulty: LiveServer) -> None:
