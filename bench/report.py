@@ -32,14 +32,22 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from ivp_arm import IvpArm
+from sections import replace_section, write_text_whole
 
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config, simulate
+from flexarm_core.scenarios import PAPER_SCHEDULE
 from flexarm_core.sweep import SweepResult, grid_points, random_points, run_sweep
 
 METHODS = ("algebraic", "svf-ls")
 NOISE = (1.0, 2.0, 5.0)
 BANDS = ((8.0, 15.0), (15.0, 22.0), (22.0, 30.0))  # rad/s, the omega0 range in three bands
 LONG_DELTA = 0.5  # s: Delta, the paper's freeze time (the default)
+
+
+def paper_schedule() -> Config:
+    """The defaults on the paper's schedule: the identification runs on the first move, from rest at t = 0,
+    in a 2 s run (the defaults hold that move for a probe; bench_first_move measures what that buys)."""
+    return apply_overrides(Config(), PAPER_SCHEDULE)
 
 
 def _q(x: np.ndarray, p: float) -> float:
@@ -52,7 +60,7 @@ def _t(x: float) -> str:
 
 
 def identification(seeds: int, omega0: list[float], workers: int) -> tuple[list[str], dict[str, float]]:
-    base = Config()
+    base = paper_schedule()
     at_delta = run_sweep(grid_points(omega0, [9.0], NOISE, METHODS, range(seeds)), base=base, workers=workers)
     # Measured within the identification as configured (Delta = 0.5 s): left running longer, the algebraic
     # quotient spikes where d_f crosses zero late in the window (METHOD-NOTES), which the freeze exists to avoid.
@@ -61,12 +69,15 @@ def identification(seeds: int, omega0: list[float], workers: int) -> tuple[list[
         f"Initial guess 9 rad/s, true omega0 on {len(omega0)} points from {omega0[0]:g} to {omega0[-1]:g} rad/s,"
         f" {seeds} seeds each ({len(omega0) * seeds} runs per row). Time to 1%: from the start until the running"
         f" estimate stays within 1% up to the freeze at Delta = {LONG_DELTA:g} s ('> {LONG_DELTA:g}' = not within"
-        f" 1% at Delta). Error at Delta: the estimate frozen at Delta = 0.5 s. False settled: the settle rule"
-        f" (spread < 0.2% over 50 ms) fired, but the estimate later left 2% before the freeze"
-        " (or froze more than 2% off).",
+        f" 1% at Delta). The defaults on the paper's schedule (identification on the first move, from rest at"
+        f" t = 0; flexarm_core.scenarios.PAPER_SCHEDULE), so with the acceptance's checks and its settle"
+        f" extension past Delta. Error: of the estimate the acceptance passed (frozen), over the runs it passed."
+        f" False settled: the settle rule (spread < 0.2% over 50 ms) fired, but the estimate later left 2% before"
+        f" the window ended. Refused: the first identification ended failed (not settled, or the window's"
+        f" least-squares fit disagreed by more than estimator.fit_tolerance), so the omega0 in use stayed.",
         "",
-        "| method | noise | omega0 band [rad/s] | runs | time to 1%: median [s] | p95 [s] | |error| at Delta: median"
-        " | p95 | false settled | no estimate by Delta |",
+        "| method | noise | omega0 band [rad/s] | runs | time to 1%: median [s] | p95 [s] | |error| accepted: median"
+        " | p95 | false settled | refused |",
         "|" + " --- |" * 10,
     ]
     figures: dict[str, float] = {}
@@ -78,7 +89,7 @@ def identification(seeds: int, omega0: list[float], workers: int) -> tuple[list[
                 t1 = long.batch.runs["t_within_1pct"][sel_l]
                 t1 = np.where(np.isnan(t1), np.inf, t1)
                 err = np.abs(at_delta.batch.runs["rel_error"][sel_d])
-                err = np.where(np.isnan(err), np.inf, err)
+                err = err[~np.isnan(err)]  # the accepted ones: a refused run has no estimate (its own column)
                 false = float(np.mean(long.batch.runs["false_settle"][sel_l]))
                 failed = float(np.mean(at_delta.batch.runs["status"][sel_d] == "failed"))
                 name = "all" if band is None else f"{band[0]:g}-{band[1]:g}"
@@ -102,7 +113,7 @@ def _select(result: SweepResult, method: str, noise: float, band: tuple[float, f
 
 
 def tracking(seeds: int, omega0: list[float], workers: int) -> list[str]:
-    base = Config()
+    base = paper_schedule()
     adaptive = run_sweep(grid_points(omega0, [9.0], [1.0], METHODS, range(seeds)), base=base, workers=workers)
     fixed_base = apply_overrides(base, {"controller.adapt": False})
     fixed = run_sweep(grid_points(omega0, [9.0], [1.0], ["algebraic"], range(seeds)), base=fixed_base,
@@ -155,19 +166,21 @@ def speed(batch_runs: int, repeats: int, workers: int) -> tuple[list[str], dict[
     w = list(np.linspace(8.0, 30.0, 12))
     grid = grid_points(w, [9.0], [1.0], ["algebraic"], range(-(-batch_runs // len(w))))[:batch_runs]
     t0 = time.perf_counter()
-    run_sweep(grid[: min(1000, batch_runs)], workers=1)
+    run_sweep(grid[: min(1000, batch_runs)], base=paper_schedule(), workers=1)
     one_proc = min(1000, batch_runs) / (time.perf_counter() - t0)
     t0 = time.perf_counter()
-    run_sweep(grid, workers=workers)
+    run_sweep(grid, base=paper_schedule(), workers=workers)
     t_grid = time.perf_counter() - t0
     rand = random_points(batch_runs, omega0=(8.0, 30.0), omega0_initial=(9.0, 9.0), noise_scale=(1.0, 1.0),
                          methods=["algebraic"])  # fmt: skip
     t0 = time.perf_counter()
-    run_sweep(rand, workers=workers)
+    run_sweep(rand, base=paper_schedule(), workers=workers)
     t_rand = time.perf_counter() - t0
     lines = [
         f"paper-exp1 ({duration:g} s at Ts = 2 ms). solve_ivp: the same RunSession with the plant integrated by"
-        " scipy's solve_ivp (RK45, rtol 1e-9, friction events; bench/ivp_arm.py), controller as a ZOH per sample.",
+        " scipy's solve_ivp (RK45, rtol 1e-9, friction events; bench/ivp_arm.py), controller as a ZOH per sample."
+        " A single run's wall time includes its result: the summary and the known-omega0 shadow run"
+        " (run.known_shadow_max), about as long again as the loop.",
         "",
         "| figure | value | against solve_ivp (ratio) |",
         "| --- | --- | --- |",
@@ -229,18 +242,25 @@ def main() -> None:
     write_report(args.out, text)
 
 
-# Sections other benches own inside the same file (bench_trust.py's table): kept across a rewrite.
-KEPT_SECTION = re.compile(r"<!-- (?P<name>[\w.-]+):begin -->\n.*?<!-- (?P=name):end -->", re.DOTALL)
+# The report's own block of bench/RESULTS.md; the rest of the file (other benches' marked sections and the
+# prose and tables written by hand around them) is theirs and stays as it is.
+BEGIN, END = "<!-- report:begin -->", "<!-- report:end -->"
+# Any bench's block marker: a file from before the report had its own markers ends its part at the first one.
+MARKER = re.compile(r"^<!-- [\w.-]+:begin -->$", re.MULTILINE)
 
 
 def write_report(path: Path, text: str) -> None:
-    """Write ``text`` to ``path``, keeping each ``<!-- name:begin --> .. <!-- name:end -->`` section of the
-    old file (another bench's, e.g. bench_trust.py's) after it, unless ``text`` has that section itself."""
+    """Replace the report's block of ``path`` with ``text``; everything else in the file stays.
+
+    A file written before the block had markers starts with the report, unmarked, up to the first
+    other marker: that part is replaced and the rest kept."""
     old = path.read_text() if path.exists() else ""
-    own = {m["name"] for m in KEPT_SECTION.finditer(text)}
-    kept = [m[0] for m in KEPT_SECTION.finditer(old) if m["name"] not in own]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n\n".join([text.rstrip("\n"), *kept]) + "\n")
+    if BEGIN not in old and old.startswith("# Benchmark report"):
+        first = MARKER.search(old)
+        old = old[first.start():] if first else ""
+    if BEGIN not in old:
+        old = f"{BEGIN}\n{END}\n" + ("\n" + old if old else "")
+    write_text_whole(path, replace_section(old, text.strip("\n"), begin=BEGIN, end=END))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""bench/report.py rewrites bench/RESULTS.md whole, but keeps the sections other benches own."""
+"""bench/report.py replaces its own block of bench/RESULTS.md and keeps everything else in it."""
 
 from __future__ import annotations
 
@@ -44,4 +44,23 @@ def test_rewrite_of_a_new_file(tmp_path: Path) -> None:
     report = _module("report")
     out = tmp_path / "sub" / "RESULTS.md"
     report.write_report(out, "# Benchmark report\n")
-    assert out.read_text() == "# Benchmark report\n"
+    assert out.read_text() == f"{report.BEGIN}\n# Benchmark report\n{report.END}\n"
+
+
+def test_rewrite_keeps_the_text_around_the_marked_sections(tmp_path: Path) -> None:
+    # bench/RESULTS.md as it is: the report unmarked at the top, then marked blocks with headings and
+    # tables written around them. Main's rewrite kept only the marked blocks: 300 lines of figures lost.
+    report, trust = _module("report"), _module("bench_trust")
+    out = tmp_path / "RESULTS.md"
+    prose = "## First controller\n\n| guess | ratio |\n| 9 | 1.5 |\n"
+    out.write_text(f"# Benchmark report\n\nold figures\n\n{trust.BEGIN}\n## Trust\n{trust.END}\n\n{prose}")
+    report.write_report(out, "# Benchmark report\n\nnew figures\n")
+    text = out.read_text()
+    assert "old figures" not in text and "new figures" in text
+    assert prose in text and f"{trust.BEGIN}\n## Trust\n{trust.END}" in text
+    assert text.index("new figures") < text.index(trust.BEGIN)  # the report stays at the top
+    report.write_report(out, "# Benchmark report\n\nnewer figures\n")  # now in its own block
+    again = out.read_text()
+    assert "new figures" not in again and "newer figures" in again and prose in again
+    assert again.count(report.BEGIN) == 1 and again.count(trust.BEGIN) == 1
+    assert list(tmp_path.iterdir()) == [out]  # written whole: no temporary file left beside it
