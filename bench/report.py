@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from ivp_arm import IvpArm
 from sections import replace_section, write_text_whole
 
-from flexarm_core import Config, RunSession, apply_overrides, scenario_config, simulate
+from flexarm_core import Config, RunSession, apply_overrides, scenario_config
 from flexarm_core.scenarios import PAPER_SCHEDULE
 from flexarm_core.sweep import SweepResult, grid_points, random_points, run_sweep
 
@@ -142,17 +142,17 @@ def tracking(seeds: int, omega0: list[float], workers: int) -> list[str]:
     return lines
 
 
-def _single(config: Config, seed: int, *, ivp: bool) -> float:
+def _single(config: Config, seed: int, *, ivp: bool) -> tuple[float, float]:
+    """Wall time of one run's closed loop, and of its result (summary; the core's run adds the known-omega0
+    shadow run, which a run on another backend skips: so the loops are what is compared)."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
-    session = RunSession(config, backend=IvpArm(config, rng), seed=seed) if ivp else None
-    if session is None:
-        simulate(config, seed=seed)
-    else:
-        for _ in range(round(config.run.duration / config.run.sample_time)):
-            session.step()
-        session.result()
-    return time.perf_counter() - t0
+    session = RunSession(config, backend=IvpArm(config, rng), seed=seed) if ivp else RunSession(config, seed=seed)
+    for _ in range(round(config.run.duration / config.run.sample_time)):
+        session.step()
+    t1 = time.perf_counter()
+    session.result()
+    return t1 - t0, time.perf_counter() - t1
 
 
 def speed(batch_runs: int, repeats: int, workers: int) -> tuple[list[str], dict[str, float]]:
@@ -161,8 +161,9 @@ def speed(batch_runs: int, repeats: int, workers: int) -> tuple[list[str], dict[
     config = scenario_config("paper-exp1")
     duration = config.run.duration
     _single(config, 0, ivp=False)  # warm-up: imports, first expm
-    core = statistics.median(_single(config, s, ivp=False) for s in range(repeats))
-    ivp = statistics.median(_single(config, s, ivp=True) for s in range(max(2, repeats // 5)))
+    cores = [_single(config, s, ivp=False) for s in range(repeats)]
+    core, result = statistics.median(c[0] for c in cores), statistics.median(c[1] for c in cores)
+    ivp = statistics.median(_single(config, s, ivp=True)[0] for s in range(max(2, repeats // 5)))
     w = list(np.linspace(8.0, 30.0, 12))
     grid = grid_points(w, [9.0], [1.0], ["algebraic"], range(-(-batch_runs // len(w))))[:batch_runs]
     t0 = time.perf_counter()
@@ -179,14 +180,15 @@ def speed(batch_runs: int, repeats: int, workers: int) -> tuple[list[str], dict[
     lines = [
         f"paper-exp1 ({duration:g} s at Ts = 2 ms). solve_ivp: the same RunSession with the plant integrated by"
         " scipy's solve_ivp (RK45, rtol 1e-9, friction events; bench/ivp_arm.py), controller as a ZOH per sample."
-        " A single run's wall time includes its result: the summary and the known-omega0 shadow run"
-        " (run.known_shadow_max), about as long again as the loop.",
+        " A single run's wall time is its closed loop; its result (the summary, with the known-omega0 shadow"
+        " run of run.known_shadow_max) is timed apart. The batch computes its per-run figures itself (no shadow run).",
         "",
         "| figure | value | against solve_ivp (ratio) |",
         "| --- | --- | --- |",
         f"| single run, core: wall time (median of {repeats}) | {core * 1e3:.1f} ms | {ivp / core:.0f}x faster |",
         f"| single run, core: real-time factor | {duration / core:.0f}x | {duration / ivp:.2f}x for solve_ivp |",
         f"| single run, solve_ivp: wall time | {ivp * 1e3:.0f} ms | 1 |",
+        f"| single run, core: its result (summary and known-omega0 shadow) | {result * 1e3:.1f} ms | |",
         f"| batch, 1 process: runs per second | {one_proc:.0f} | {one_proc * ivp:.0f}x |",
         f"| batch, {workers} processes, {batch_runs} runs, 12 distinct omega0: wall time | {t_grid:.2f} s"
         f" ({batch_runs / t_grid:.0f} runs/s) | {batch_runs / t_grid * ivp:.0f}x |",
