@@ -71,6 +71,8 @@ class Lab:
         self.known_ratios = KnownRatios(self.store)
         #: identification windows of the live (or last) run, as the loop reports them
         self.identifications: list[dict[str, Any]] = []
+        self._windows_of = 0  # the serial of the run they belong to: a late report of an earlier run is dropped
+        self._windows_lock = threading.Lock()  # the pump's check-and-set against a start's reset
         self._serial = itertools.count(1)
         self._patch_lock = threading.Lock()  # one PATCH at a time: validate, send, store
 
@@ -186,7 +188,8 @@ class Lab:
                 "backend": self.backend_spec.kind, "seed": seed, "sample_time": config.run.sample_time,
                 "duration": config.run.duration, "columns": list(COLUMNS),
             })
-            self.identifications = []
+            with self._windows_lock:
+                self.identifications, self._windows_of = [], serial
             self.param_store.begin_run(config, scenario)
             run_mode: m.Mode = "fast" if mode == "fast" else "realtime"
             table = prepared_pole_table(config)  # built here, not in the loop process (messages.Start)
@@ -270,8 +273,9 @@ class Lab:
         self.recorder.append(serial, rows)
 
     def _on_info(self, ev: m.Identifications) -> None:
-        if ev.serial in self.recorder.live_serials():
-            self.identifications = ev.windows
+        with self._windows_lock:
+            if ev.serial == self._windows_of:  # the run started last, not one whose report came late
+                self.identifications = ev.windows
 
     def _on_run_ended(self, ev: m.RunEnded) -> None:
         run_id = self.recorder.run_id_of(ev.serial) if ev.serial else None

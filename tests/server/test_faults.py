@@ -124,6 +124,24 @@ def test_a_new_run_shows_no_signals_of_the_last_one_before_its_first_sample(faul
     assert faulty.client.post("/api/run/stop").status_code == 200
 
 
+def test_a_late_report_of_the_last_run_does_not_become_the_new_runs_windows(
+        faulty: LiveServer, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The loop reports run A's windows, then its end; a client that sees A finished may start B before
+    # the pump has passed either on. A's record is then still open, and main took A's windows as B's
+    # (the live stream then skipped B's first identification_start: it counts the windows it sent).
+    lab = faulty.lab
+    first = start_with(faulty, FaultPlan(), duration_s=0.2)
+    faulty.wait_run_status(first, {"finished"})
+    serial_a = int(lab.engine.status()["serial"])
+    start_with(faulty, FaultPlan(stall_at=(0,), stall_s=1.0), duration_s=2.0)  # B has no window yet
+    monkeypatch.setattr(lab.recorder, "live_serials", lambda: [serial_a, serial_a + 1])  # A not closed yet
+    lab._on_info(m.Identifications(serial_a, [{"t_start": 0.0, "reason": "start"}]))
+    assert lab.identifications == []
+    windows = wait_for(lambda: lab.identifications, what="the second run's own first window")
+    assert windows[0]["t_start"] == 0.0 and windows[0]["reason"] == "start"
+    assert faulty.client.post("/api/run/stop").status_code == 200
+
+
 def test_overrun_storm_is_counted_skipped_and_survived(faulty: LiveServer) -> None:
     stall_periods = 3  # each stalled read sleeps 3 periods (6 ms)
     storm = tuple(range(300, 340))
