@@ -136,7 +136,8 @@ def table(results: dict[Cell, list[dict[str, Any]]], n: int) -> list[str]:
             " inside the window) | re-ids / run without a change (against a"
             " right identified omega0: misfires; after a failed identification: retries) | ends failed"
             " | final omega0 > 2 % off | change detected | max theta_m_ref step at a retune [mrad] (p99 at any"
-            " sample) | max voltage step at a retune [V] | retunes into saturation | loss of control |",
+            " sample) | max voltage step at a retune [V] | retunes into saturation (of them onto an amplifier"
+            " clipping already) | loss of control |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for cell in (c for c in results if c.method == method):
@@ -154,6 +155,7 @@ def table(results: dict[Cell, list[dict[str, Any]]], n: int) -> list[str]:
                 f" | {100 * np.mean([r['final_off'] for r in rows]):.1f} % | {det}"
                 f" | {1e3 * max(r['step'] for r in rows):.1f} ({1e3 * np.median([r['noise_step'] for r in rows]):.2f})"
                 f" | {max(r['dv'] for r in rows):.2f} | {sum(r['sat_at_retune'] for r in rows)}"
+                f" ({sum(r['sat_onto_clipping'] for r in rows)})"
                 f" | {100 * np.mean([r['loss'] for r in rows]):.1f} % |"
             )
         lines.append("")
@@ -211,6 +213,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
     ap.add_argument("--cells", help="only these cells, method:noise:yes|no comma-separated (a diagnostic: no --out)")
     ap.add_argument("--failures", action="store_true", help="list each run that misses a target, with its story")
+    ap.add_argument("--saturated-retunes", action="store_true",
+                    help="list each retune into saturation: the 5 voltages before it, its own, the run's chatter")
     ap.add_argument("--change-phases", type=int, metavar="K",
                     help="only: the payload cells at --noise-of-phases with the change at K phases of one move period,"
                     " with and without holds (where the change falls against the schedule)")
@@ -260,6 +264,15 @@ def main() -> None:
         with ProcessPoolExecutor(max_workers=args.workers) as pool:
             for lines in pool.map(failure_lines, [c for c, _ in bad], [i for _, i in bad], [n] * len(bad)):
                 print("\n".join(lines), file=sys.stderr)
+    if args.saturated_retunes:
+        for cell in cells:
+            for i, row in enumerate(results[cell]):
+                for r in row["clipped_retunes"]:
+                    u = " ".join(f"{v:+.2f}" for v in r["u"])
+                    print(f"{cell.method} {cell.noise:g}x {'change' if cell.payload else 'no change'} run {i}:"
+                          f" retune at {r['t']:.3f} s, omega0 {r['omega0']:.2f} rad/s, u [V] {u} (the last at the"
+                          f" retune), theta_m_ref step {1e3 * r['ref_step']:+.1f} mrad; the run's median |u step|"
+                          f" {row['median_u_step']:.2f} V", file=sys.stderr)
     masses = tip_masses(n)
     w_hi, w_lo = omega0_from_tip_mass(masses[0]), omega0_from_tip_mass(masses[-1])
     cmd = "python bench/bench_trust.py" + (" --quick" if args.quick else f" --runs {n}")
@@ -290,7 +303,8 @@ def main() -> None:
         " 'final omega0 > 2 % off': the omega0 the controller ended on; the theta_m_ref step is the change of the"
         " per-sample increment at the retune sample (in brackets: its p99 over all samples, the noise level),"
         " retunes within 2 samples after a loss of control excluded (its fallback steps theta_m_ref on purpose);"
-        " 'retunes into saturation': retune samples where the amplifier clipped.",
+        " 'retunes into saturation': retune samples where the amplifier clipped (in brackets: of them, those"
+        " where it had clipped at the sample before as well, the retune did not drive it there).",
         "",
         *table(results, n),
     ])  # fmt: skip

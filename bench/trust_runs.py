@@ -149,7 +149,8 @@ def figures(
     # reference's own motion (up to ~5 mrad per sample in a move) cancels; noise does not.
     d2 = np.abs(np.diff(ref, 2))  # d2[k - 2] belongs to sample k
     du = np.abs(np.diff(u))  # du[k - 1] belongs to sample k
-    steps, dvs, sat = [], [], 0
+    steps, dvs, sat, sat_onto = [], [], 0, 0
+    clipped_at: list[dict[str, Any]] = []  # the retunes into saturation, for --saturated-retunes
     # The loss-of-control fallback steps theta_m_ref on purpose (the outer feedback off: controller.py's
     # outer_feedback_off); a retune within 2 samples after it would be charged with that step.
     h = float(t[1] - t[0]) if t.size > 1 else 0.0
@@ -161,7 +162,12 @@ def figures(
         if 2 <= k < t.size:
             steps.append(float(d2[k - 2]))
             dvs.append(float(du[k - 1]))
-            sat += int(abs(u[k]) >= c.voltage_limit)
+            clipped = abs(u[k]) >= c.voltage_limit
+            sat += int(clipped)
+            sat_onto += int(clipped and abs(u[k - 1]) >= c.voltage_limit)  # it was clipping already
+            if clipped:
+                clipped_at.append({"t": float(t[k]), "omega0": truth(float(t[k])), "u": u[max(0, k - 5):k + 1].tolist(),
+                                   "ref_step": float(ref[k] - ref[k - 1])})
     last = idents[-1]
     final_truth = truth(float(t[-1]))
     return {
@@ -177,6 +183,9 @@ def figures(
         "step": max(steps, default=0.0),
         "dv": max(dvs, default=0.0),
         "sat_at_retune": sat,
+        "sat_onto_clipping": sat_onto,
+        "clipped_retunes": clipped_at,
+        "median_u_step": float(np.median(du)) if du.size else 0.0,  # the run's chatter [V per sample]
         "noise_step": float(np.quantile(d2, 0.99)),  # the same figure at an ordinary sample (p99 of the run)
         "loss": loss,
     }
