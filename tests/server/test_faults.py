@@ -17,9 +17,9 @@ import pytest
 from flexarm_core.backend import Measurement
 from server.rt import messages as m
 from server.rt.faults import FaultPlan
-from server.rt.shared import RING_INDEX
 from server.rt.watchdog import WatchedBackend
 from tests.server.conftest import LiveServer, settings_for, wait_for
+from tests.server.lateness import host_tripped, ring_lateness_us
 
 TS = 2e-3  # s, the default sample time
 # 10 periods (20 ms): the rule under test, with room for a scheduling hiccup of a shared VM
@@ -48,17 +48,6 @@ def csv_columns(live: LiveServer, run_id: str) -> dict[str, np.ndarray]:
     lines = live.client.get(f"/api/runs/{run_id}/data.csv").text.splitlines()
     data = np.array([line.split(",") for line in lines[1:]], dtype=float).reshape(-1, len(lines[0].split(",")))
     return {name: data[:, i] for i, name in enumerate(lines[0].split(","))}
-
-
-def ring_lateness_us(live: LiveServer) -> np.ndarray:
-    """Per-sample lateness [µs] of the newest run, from the loop's ring (not part of the record)."""
-    blocks = live.lab.engine.blocks
-    serial = blocks.latest_row()
-    assert serial is not None
-    rows = blocks.rows_since(0)[0]
-    rows = rows[rows[:, RING_INDEX["serial"]] == serial[RING_INDEX["serial"]]]
-    lateness: np.ndarray = rows[:, RING_INDEX["lateness_us"]]
-    return lateness
 
 
 @pytest.mark.parametrize(("plan", "reason"), [
@@ -153,26 +142,13 @@ def test_overrun_storm_is_counted_skipped_and_survived(faulty: LiveServer) -> No
     timing = record["timing"]
     # skip-ahead: a 3-period stall skips at least 2 deadlines (the sleep can only overshoot)
     assert timing["missed"] >= len(storm) * (stall_periods - 1)
-    lateness = ring_lateness_us(faulty)
+    lateness = ring_lateness_us(faulty.lab)
     after = lateness[storm[-1] + 2: storm[-1] + 52]
     # with skip-ahead the loop is back on the grid one period after the last stall; catching up
     # the ~80 skipped deadlines back to back would leave these 50 periods each > 1 period late.
     # The median tolerates a few noisy wake-ups on a shared machine.
     assert float(np.median(after)) < TS * 1e6
     assert faulty.client.get("/api/health").json()["loop_alive"]
-
-
-def host_tripped(lateness_us: np.ndarray) -> bool:
-    """Whether the run's own lateness, counted by the watchdog's rule, reaches the limit at its end.
-
-    Recomputed from the ring, independently of :class:`server.rt.watchdog.Watchdog`: each late
-    sample counts itself plus the whole periods it skipped; one on-time sample clears the count.
-    """
-    bad = 0
-    for late in lateness_us:
-        missed = int(late // (TS * 1e6))
-        bad = 0 if missed == 0 else bad + 1 + missed
-    return bad >= WATCHDOG_PERIODS
 
 
 def test_overrun_storm_on_the_wall_clock_trips_the_watchdog_per_its_rule(faulty: LiveServer) -> None:
@@ -191,8 +167,8 @@ def test_overrun_storm_on_the_wall_clock_trips_the_watchdog_per_its_rule(faulty:
         assert record["voltage_at_end"] == 0.0
         if record["samples"] > 600:
             break
-        lateness = ring_lateness_us(faulty)
-        assert host_tripped(lateness), (record["samples"], lateness.max())
+        lateness = ring_lateness_us(faulty.lab)
+        assert host_tripped(lateness, sample_time_s=TS, limit=WATCHDOG_PERIODS), (record["samples"], lateness.max())
     # tripped in the storm, not at the single stall: sample 604 by the rule; up to 10 more if
     # the shared machine adds its own late periods or the sleeps overshoot by more than a period
     assert 600 < record["samples"] <= 615, record["samples"]

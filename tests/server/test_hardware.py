@@ -11,6 +11,7 @@ import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -18,9 +19,12 @@ from server.io.protocol import (
     CommandFlags,
 )
 from tests.server.conftest import LiveServer, settings_for, wait_for
+from tests.server.lateness import host_tripped, ring_lateness_us
 
 # 10 periods (20 ms): the rule under test, with room for a VM scheduling hiccup of the rig
 WATCHDOG_PERIODS = 10
+TS = 2e-3  # s, the default sample time
+ATTEMPTS = 3  # a fault test's attempts, each repeated only on a host stall the ring confirms
 
 
 def start_rig(*extra: str) -> tuple[subprocess.Popen[str], str]:
@@ -87,44 +91,76 @@ def test_run_against_the_rig_emulator(tmp_path: Path, rig: tuple[subprocess.Pope
         live.stop()
 
 
-def test_killing_the_rig_faults_within_a_few_periods(
-        tmp_path: Path, rig: tuple[subprocess.Popen[str], str]) -> None:
-    live = udp_server(tmp_path, rig[1])
-    try:
-        run_id = live.client.post("/api/run/start", json={"duration_s": 60.0}).json()["run_id"]
-        wait_for(lambda: live.client.get(f"/api/runs/{run_id}").json()["samples"] > 100,
-                 what="samples from the rig")
-        rig[0].kill()
-        state = wait_for(lambda: (s := live.state())["phase"] == "fault" and s, what="fault")
-        assert "backend fault" in state["fault_reason"]
-        assert state["voltage_written"] == 0.0
-        record = live.wait_run_status(run_id, {"fault"})
-        assert record["samples"] > 100 and record["summary"] is not None
-        assert live.client.post("/api/run/start").status_code == 409  # reset first
-        assert live.client.post("/api/run/reset").status_code == 200
-    finally:
-        live.stop()
+def host_stalled(live: LiveServer, reason: str) -> bool:
+    """A trip on the loop's own missed deadlines that the ring's lateness confirms by the watchdog's rule:
+    the shared machine stalled (this loop has woken 10-20 ms late at a UDP run's start under heavy steal)."""
+    lateness = ring_lateness_us(live.lab)
+    return "missed its deadline" in reason and host_tripped(lateness, sample_time_s=TS, limit=WATCHDOG_PERIODS)
+
+
+def moving_or_ended(live: LiveServer, run_id: str) -> dict[str, Any] | None:
+    """The run's record once it has 100 samples or has ended, whichever comes first."""
+    record: dict[str, Any] = live.client.get(f"/api/runs/{run_id}").json()
+    return record if record["samples"] > 100 or record["status"] != "running" else None
+
+
+def test_killing_the_rig_faults_within_a_few_periods(tmp_path: Path) -> None:
+    # The rule under test is the rig's: a trip on the host's stall (confirmed from the ring) is
+    # attempted again, at most 3 times; any other outcome is decided at once.
+    for attempt in range(ATTEMPTS):
+        proc, address = start_rig()
+        live = udp_server(tmp_path / f"attempt{attempt}", address)
+        try:
+            run_id = live.client.post("/api/run/start", json={"duration_s": 60.0}).json()["run_id"]
+            record = wait_for(lambda: moving_or_ended(live, run_id), what="samples from the rig")  # noqa: B023
+            if record["status"] != "running":  # before the kill only the host may have stopped it
+                assert host_stalled(live, record.get("fault_reason") or ""), record
+                continue
+            proc.kill()
+            state = wait_for(lambda: (s := live.state())["phase"] == "fault" and s, what="fault")  # noqa: B023
+            if host_stalled(live, state["fault_reason"]):
+                continue
+            assert "backend fault" in state["fault_reason"]
+            assert state["voltage_written"] == 0.0
+            record = live.wait_run_status(run_id, {"fault"})
+            assert record["samples"] > 100 and record["summary"] is not None
+            assert live.client.post("/api/run/start").status_code == 409  # reset first
+            assert live.client.post("/api/run/reset").status_code == 200
+            return
+        finally:
+            live.stop()
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(10)
+    pytest.fail(f"the host stalled the loop past the watchdog in {ATTEMPTS} attempts")
 
 
 def test_silent_rig_gets_zero_volts_within_a_few_periods(tmp_path: Path) -> None:
-    proc, address = start_rig("--mute-after", "200")
-    live = udp_server(tmp_path, address)
-    try:
-        run_id = live.client.post("/api/run/start", json={"duration_s": 60.0}).json()["run_id"]
-        state = wait_for(lambda: (s := live.state())["phase"] == "fault" and s, what="fault")
-        assert "no new measurement frame" in state["fault_reason"]
-        assert state["voltage_written"] == 0.0
-        record = live.wait_run_status(run_id, {"fault"})
-        assert 190 <= record["samples"] <= 200 + WATCHDOG_PERIODS
-    finally:
-        live.stop()
-        proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=10)
-    match = re.search(r"(\d+) commands while mute; last voltage (\S+) V, flags (\d+)", out)
-    assert match, out
-    # counted in periods, not seconds: the watchdog limit, then 0 V and the amplifier disabled
-    assert int(match.group(1)) <= WATCHDOG_PERIODS + 3
-    assert float(match.group(2)) == 0.0 and int(match.group(3)) == int(CommandFlags.NONE)
+    for attempt in range(ATTEMPTS):
+        proc, address = start_rig("--mute-after", "200")
+        live = udp_server(tmp_path / f"attempt{attempt}", address)
+        try:
+            run_id = live.client.post("/api/run/start", json={"duration_s": 60.0}).json()["run_id"]
+            state = wait_for(lambda: (s := live.state())["phase"] == "fault" and s, what="fault")  # noqa: B023
+            stalled = host_stalled(live, state["fault_reason"])
+            if not stalled:
+                assert "no new measurement frame" in state["fault_reason"]
+                assert state["voltage_written"] == 0.0
+                record = live.wait_run_status(run_id, {"fault"})
+                assert 190 <= record["samples"] <= 200 + WATCHDOG_PERIODS
+        finally:
+            live.stop()
+            proc.send_signal(signal.SIGTERM)
+            out, _ = proc.communicate(timeout=10)
+        if stalled:
+            continue
+        match = re.search(r"(\d+) commands while mute; last voltage (\S+) V, flags (\d+)", out)
+        assert match, out
+        # counted in periods, not seconds: the watchdog limit, then 0 V and the amplifier disabled
+        assert int(match.group(1)) <= WATCHDOG_PERIODS + 3
+        assert float(match.group(2)) == 0.0 and int(match.group(3)) == int(CommandFlags.NONE)
+        return
+    pytest.fail(f"the host stalled the loop past the watchdog in {ATTEMPTS} attempts")
 
 
 def test_killed_server_leaves_a_valid_record(tmp_path: Path) -> None:
