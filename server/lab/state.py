@@ -70,7 +70,8 @@ class KnownOmega0(BaseModel):
 
 class LabState(BaseModel):
     """Phase, the newest sample (s, rad, V, N m, rad/s), estimator status, run id, fault reason,
-    loop timing. The signal fields are left unset (absent from the JSON) before the first sample."""
+    loop timing. The signal fields are the run's that ``run_id`` names: left unset (absent from the JSON)
+    before its first sample, never another run's."""
 
     phase: Phase
     run_id: str | None
