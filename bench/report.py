@@ -164,18 +164,19 @@ def speed(batch_runs: int, repeats: int, workers: int) -> tuple[list[str], dict[
     cores = [_single(config, s, ivp=False) for s in range(repeats)]
     core, result = statistics.median(c[0] for c in cores), statistics.median(c[1] for c in cores)
     ivp = statistics.median(_single(config, s, ivp=True)[0] for s in range(max(2, repeats // 5)))
+    base = paper_schedule()
     w = list(np.linspace(8.0, 30.0, 12))
     grid = grid_points(w, [9.0], [1.0], ["algebraic"], range(-(-batch_runs // len(w))))[:batch_runs]
     t0 = time.perf_counter()
-    run_sweep(grid[: min(1000, batch_runs)], base=paper_schedule(), workers=1)
+    run_sweep(grid[: min(1000, batch_runs)], base=base, workers=1)
     one_proc = min(1000, batch_runs) / (time.perf_counter() - t0)
     t0 = time.perf_counter()
-    run_sweep(grid, base=paper_schedule(), workers=workers)
+    run_sweep(grid, base=base, workers=workers)
     t_grid = time.perf_counter() - t0
     rand = random_points(batch_runs, omega0=(8.0, 30.0), omega0_initial=(9.0, 9.0), noise_scale=(1.0, 1.0),
                          methods=["algebraic"])  # fmt: skip
     t0 = time.perf_counter()
-    run_sweep(rand, base=paper_schedule(), workers=workers)
+    run_sweep(rand, base=base, workers=workers)
     t_rand = time.perf_counter() - t0
     lines = [
         f"paper-exp1 ({duration:g} s at Ts = 2 ms). solve_ivp: the same RunSession with the plant integrated by"

@@ -149,7 +149,7 @@ def figures(
     # reference's own motion (up to ~5 mrad per sample in a move) cancels; noise does not.
     d2 = np.abs(np.diff(ref, 2))  # d2[k - 2] belongs to sample k
     du = np.abs(np.diff(u))  # du[k - 1] belongs to sample k
-    steps, dvs, sat, sat_onto = [], [], 0, 0
+    steps, dvs = [], []
     clipped_at: list[dict[str, Any]] = []  # the retunes into saturation, for --saturated-retunes
     # The loss-of-control fallback steps theta_m_ref on purpose (the outer feedback off: controller.py's
     # outer_feedback_off); a retune within 2 samples after it would be charged with that step.
@@ -162,12 +162,10 @@ def figures(
         if 2 <= k < t.size:
             steps.append(float(d2[k - 2]))
             dvs.append(float(du[k - 1]))
-            clipped = abs(u[k]) >= c.voltage_limit
-            sat += int(clipped)
-            sat_onto += int(clipped and abs(u[k - 1]) >= c.voltage_limit)  # it was clipping already
-            if clipped:
+            if abs(u[k]) >= c.voltage_limit:
                 clipped_at.append({"t": float(t[k]), "omega0": truth(float(t[k])), "u": u[max(0, k - 5):k + 1].tolist(),
-                                   "ref_step": float(ref[k] - ref[k - 1])})
+                                   "ref_step": float(ref[k] - ref[k - 1]),
+                                   "onto": bool(abs(u[k - 1]) >= c.voltage_limit)})  # it was clipping already
     last = idents[-1]
     final_truth = truth(float(t[-1]))
     return {
@@ -182,8 +180,8 @@ def figures(
         "final_off": abs(omega0_final / final_truth - 1.0) > OFF,
         "step": max(steps, default=0.0),
         "dv": max(dvs, default=0.0),
-        "sat_at_retune": sat,
-        "sat_onto_clipping": sat_onto,
+        "sat_at_retune": len(clipped_at),
+        "sat_onto_clipping": sum(r["onto"] for r in clipped_at),
         "clipped_retunes": clipped_at,
         "median_u_step": float(np.median(du)) if du.size else 0.0,  # the run's chatter [V per sample]
         "noise_step": float(np.quantile(d2, 0.99)),  # the same figure at an ordinary sample (p99 of the run)
