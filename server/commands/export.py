@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 FORMATS = ("mcap", "mat", "csv")
+DATA_DIR_ENV = "FLEXARM_DATA_DIR"  # the server's setting (server/settings.py: env prefix FLEXARM_)
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -35,17 +36,26 @@ def _run_dir(run: str, data_dir: Path | None) -> Path:
         if not (given / "metadata.json").is_file() or not (given / SAMPLES).is_file():
             raise ValueError(f"{run}: not a run directory (needs metadata.json and {SAMPLES})")
         return given
+    given_dir = data_dir is not None
     if data_dir is None:
         from server.settings import default_data_dir
 
-        data_dir = Path(os.environ["FLEXARM_DATA_DIR"]) if os.environ.get("FLEXARM_DATA_DIR") else default_data_dir()
+        data_dir = Path(os.environ[DATA_DIR_ENV]) if os.environ.get(DATA_DIR_ENV) else default_data_dir()
     try:
         directory = run_path(data_dir / "runs", run, "metadata.json", SAMPLES)
     except PathEscapeError as exc:
         raise ValueError(f"{run}: neither a directory nor a run id ({exc})") from None
     if not (directory / "metadata.json").is_file():
-        raise ValueError(f"no run {run} in {data_dir / 'runs'}")
+        raise ValueError(f"no run {run} in {data_dir / 'runs'}" + ("" if given_dir else _where_hint()))
     return directory
+
+
+def _where_hint() -> str:
+    """Where else the run may be: the server records under its own data directory."""
+    source = f"from {DATA_DIR_ENV}" if os.environ.get(DATA_DIR_ENV) else "the default user data directory"
+    return (f" ({source}). The server records under its own data directory, which may"
+            f" differ: `flexarm serve` prints it at start (\"runs recorded in DIR\"), set by its --data-dir or"
+            f" {DATA_DIR_ENV}; pass the same one: flexarm export RUN_ID --format FMT --data-dir DIR")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -76,7 +76,7 @@ def announce(app: Any, api_port: int) -> list[str]:
     host = url_host(settings.host)
     dash = dashboard_port(app)
     lines = [f"flexarm: open        {policy.url_with_token(f'http://{host}:{api_port}/')}",
-             f"flexarm: API docs    http://{host}:{api_port}/docs  (scripts without a browser need no token)",
+             f"flexarm: API docs    http://{host}:{api_port}/docs  ({_script_access(settings)})",
              "flexarm: dashboard   " + (policy.url_with_token(f"http://{host}:{dash}/") if dash
                                         else "disabled (--dashboard-port 0)" if not settings.dashboard_port
                                         else "not available (see the log)")]
@@ -89,6 +89,14 @@ def announce(app: Any, api_port: int) -> list[str]:
                                                  else "not available (see the log)"))
     lines.append(f"flexarm: backend {settings.backend}, runs recorded in {settings.data_dir}")
     return lines
+
+
+def _script_access(settings: Any) -> str:
+    """What a script (no browser, no Origin header) needs, as the start-up lines say it."""
+    if settings.operator_token is None:
+        return "scripts without a browser need no token"
+    return ("operator token set: a script's state-changing requests need 'Authorization: Bearer <token>'"
+            " (the --operator-token / FLEXARM_OPERATOR_TOKEN value), else 401; reading needs none")
 
 
 def _announcing_server(config: Any) -> Any:

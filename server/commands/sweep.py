@@ -62,6 +62,18 @@ class UsageError(ValueError):
     pass
 
 
+def require_dask() -> None:
+    """UsageError naming the extra to install when dask.distributed cannot be imported."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError as exc:
+        raise UsageError(
+            f"--engine dask needs dask.distributed, which is not installed ({exc}): install the dask extra,"
+            " pip install -e '.[dask]' in the source tree (or pip install 'dask[distributed]'),"
+            " or use --engine local"
+        ) from None
+
+
 def parse_values(text: str, *, name: str, sample: bool) -> list[float] | tuple[float, float]:
     """'a,b,c' -> [a, b, c]; 'lo:hi:n' -> n points; with ``sample``, 'lo:hi' -> (lo, hi) and 'a' -> (a, a)."""
     try:
@@ -150,6 +162,8 @@ def run(args: argparse.Namespace) -> int:
             kwargs["chunk_size"] = args.chunk_size
         for p in points:  # validate every point before anything runs
             sweep_config(base, p)
+        if args.engine == "dask":
+            require_dask()
     except (ParamError, UsageError, KeyError) as exc:
         print(f"flexarm sweep: {exc}", file=sys.stderr)
         return 2
