@@ -34,6 +34,12 @@ JOB_ENDED = {"done", "failed", "cancelled"}
 DOWNLOADS = {".mcap": "data.mcap", ".mat": "data.mat", ".csv": "data.csv"}
 
 
+
+def _bar_off(progress: bool | None) -> bool | None:
+    """tqdm's ``disable``: ``progress=None`` (the default) draws a bar only on a terminal, so a
+    script's redirected stderr or a log gets no carriage-return flood."""
+    return None if progress is None else not progress
+
 class LabError(Exception):
     """A request the server refused (or could not be reached for).
 
@@ -193,10 +199,11 @@ class Lab:
         return run_id
 
     def wait(self, run_id: str | None = None, *, timeout_s: float | None = None, poll_s: float = 0.2,
-             progress: bool = True) -> dict[str, Any]:
+             progress: bool | None = None) -> dict[str, Any]:
         """Wait until ``run_id`` (default: the current run) has ended; returns its record.
 
-        A tqdm bar shows the run time [s] against the duration. Raises LabError (status None)
+        A tqdm bar shows the run time [s] against the duration (``progress``: None draws it only on a
+        terminal). Raises LabError (status None)
         after ``timeout_s`` without an end.
         """
         run_id = run_id or self.state().get("run_id")
@@ -204,7 +211,7 @@ class Lab:
             raise LabError(None, "no run to wait for: start one first")
         record = self.record(run_id)
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        with tqdm(total=float(record.get("duration") or 0.0), unit="s", desc=run_id, disable=not progress,
+        with tqdm(total=float(record.get("duration") or 0.0), unit="s", desc=run_id, disable=_bar_off(progress),
                   bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s") as bar:
             while record.get("status") not in RUN_ENDED:
                 if deadline is not None and time.monotonic() > deadline:
@@ -359,8 +366,9 @@ class Lab:
         return result
 
     def wait_job(self, job: str | Mapping[str, Any], *, timeout_s: float | None = None, poll_s: float = 0.2,
-                 progress: bool = True) -> dict[str, Any]:
-        """Follow a job until it is done, failed or cancelled, with a tqdm bar of its progress.
+                 progress: bool | None = None) -> dict[str, Any]:
+        """Follow a job until it is done, failed or cancelled, with a tqdm bar of its progress
+        (``progress``: None draws it only on a terminal).
 
         Ctrl-C (KeyboardInterrupt) cancels the job on the server, then re-raises. Returns the
         final job body; see :meth:`result` to get the result or an error.
@@ -369,7 +377,8 @@ class Lab:
         job_id = str(body["id"])
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         try:
-            with tqdm(total=None, unit="run", desc=f"{body.get('kind', 'job')} {job_id}", disable=not progress) as bar:
+            with tqdm(total=None, unit="run", desc=f"{body.get('kind', 'job')} {job_id}",
+                      disable=_bar_off(progress)) as bar:
                 while True:
                     done = (body.get("progress") or {}).get("done")
                     total = (body.get("progress") or {}).get("total")
@@ -400,6 +409,6 @@ class Lab:
         """Submit experiments, follow them, return the job's result (one summary per spec)."""
         return self.result(self.wait_job(self.submit_experiments(specs), **wait_kw))
 
-    def sweep(self, *, progress: bool = True, timeout_s: float | None = None, **request: Any) -> Any:
+    def sweep(self, *, progress: bool | None = None, timeout_s: float | None = None, **request: Any) -> Any:
         """Submit a sweep, follow it, return the job's result (``{"fields", "rows", "summary"}``)."""
         return self.result(self.wait_job(self.submit_sweep(**request), progress=progress, timeout_s=timeout_s))
