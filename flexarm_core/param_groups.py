@@ -25,7 +25,11 @@ class PlantParams:
         "N m",
         0.0,
         1.0,
-        "Coulomb friction magnitude on the motor side; the paper calls it unknown, 5e-3 N m is our assumption",
+        "Coulomb friction on the motor side (assumed: the paper gives none)",
+        detail=(
+            "Coulomb friction magnitude on the motor side; the paper calls it unknown, 5e-3 N m is our "
+            "assumption"
+        ),
     )
     stiffness: float = _p(1.6, "N m", 1e-2, 100.0, "link stiffness c (Sec. IV)")
     length: float = _p(0.5, "m", 0.05, 5.0, "link length L (Sec. IV)")
@@ -68,8 +72,11 @@ class SensorParams:
         "N m",
         0.0,
         1e-2,
-        "std of additive Gaussian noise on the coupling torque; 1e-5 N m is about 1% of the peak"
-        " coupling torque of the default 1 rad move (about 1.2e-3 N m)",
+        "std of the Gaussian noise on the measured coupling torque",
+        detail=(
+            "std of additive Gaussian noise on the coupling torque; 1e-5 N m is about 1% of the peak coupling "
+            "torque of the default 1 rad move (about 1.2e-3 N m)"
+        ),
     )
 
 
@@ -86,66 +93,91 @@ class EstimatorParams:
         "",
         None,
         None,
-        "identification method: the paper's algebraic estimator, or least squares on state-variable-filtered"
-        " signals (the textbook baseline)",
+        "identification method: the paper's algebraic estimator or the svf-ls baseline",
+        detail=(
+            "identification method: the paper's algebraic estimator, or least squares on "
+            "state-variable-filtered signals (the textbook baseline)"
+        ),
         choices=("algebraic", "svf-ls"),
     )
     delta: float = _p(0.5, "s", 0.01, 10.0, "freeze time Delta after a (re)start (paper: 0.5 s)")
     settle_extension: float = _p(
         0.5, "s", 0.0, 5.0,
-        "how long after Delta an identification whose estimate is not yet accepted (not settled, or not"
-        " precise) may go on, ending (accepted) as soon as it passes; 0: it ends at Delta either way (the"
-        " paper's freeze, its presets' setting). 0.5 s halves the spurious re-identifications and the failures"
-        " at every noise level (bench/RESULTS.md, Trust)",
+        "how long after Delta an unaccepted identification may go on; 0 = none",
+        detail=(
+            "how long after Delta an identification whose estimate is not yet accepted (not settled, or not "
+            "precise) may go on, ending (accepted) as soon as it passes; 0: it ends at Delta either way (the "
+            "paper's freeze, its presets' setting). 0.5 s halves the spurious re-identifications and the "
+            "failures at every noise level (bench/RESULTS.md, Trust)"
+        ),
     )
     filter_wn: float = _p(30.0, "rad/s", 1.0, 500.0, "cut-off of the invariant low-pass filter F(s) (eq 14)")
     filter_zeta: float = _p(1.0, "", 0.1, 5.0, "damping of F(s)")
     early_update: bool = _p(
         True, "", None, None,
-        "update the controller as soon as the estimate has settled (and passes every acceptance test), rather"
-        " than at the freeze at Delta (false: the paper's, its presets' setting). Needed by the held moves"
-        " (trajectory.hold_probe): the probe's identification must end before the move",
+        "update the controller once the estimate settles, not at the freeze at Delta",
+        detail=(
+            "update the controller as soon as the estimate has settled (and passes every acceptance test), "
+            "rather than at the freeze at Delta (false: the paper's, its presets' setting). Needed by the "
+            "held moves (trajectory.hold_probe): the probe's identification must end before the move"
+        ),
     )
     settle_window: float = _p(0.05, "s", 0.004, 1.0, "window over which the estimate must stay put to count as settled")
     settle_tolerance: float = _p(0.002, "", 1e-5, 0.1, "relative spread allowed over the settle window")
     min_time: float = _p(0.1, "s", 0.0, 5.0, "no estimate is reported before this time after a (re)start")
     conditioning: float = _p(
         0.1, "", 0.0, 1.0,
-        "a candidate counts as well conditioned while its denominator (algebraic: |F d_e|; svf-ls: the"
-        " information 1/P) is at least this fraction of its peak since the restart: away from the zero"
-        " crossings where the quotient spikes (METHOD-NOTES)",
+        "share of its peak the estimate's denominator must keep (well conditioned)",
+        detail=(
+            "a candidate counts as well conditioned while its denominator (algebraic: |F d_e|; svf-ls: the "
+            "information 1/P) is at least this fraction of its peak since the restart: away from the zero "
+            "crossings where the quotient spikes (METHOD-NOTES)"
+        ),
     )
     min_excitation: float = _p(
         2e-5, "N m", 0.0, 1.0,
-        "an identification whose coupling torque, low-passed by F(s), has a smaller RMS over the window is"
-        " refused (the arm did not move); 2e-5 N m is ~17x the filtered default noise (1.2e-6 N m RMS),"
-        " 1.7x at 10x noise, and below the smallest motion window measured (2.1e-5 N m: ringing after the"
-        " default move at omega0 = 80 rad/s); 0 = off",
+        "refuse an identification whose filtered coupling torque RMS is lower; 0 = off",
+        detail=(
+            "an identification whose coupling torque, low-passed by F(s), has a smaller RMS over the window "
+            "is refused (the arm did not move); 2e-5 N m is ~17x the filtered default noise (1.2e-6 N m RMS), "
+            "1.7x at 10x noise, and below the smallest motion window measured (2.1e-5 N m: ringing after the "
+            "default move at omega0 = 80 rad/s); 0 = off"
+        ),
     )
     fit_tolerance: float = _p(
         0.02, "", 0.0, 1.0,
-        "an estimate is accepted only if its omega0^2 is within this fraction of the least-squares fit of the"
-        " link equation over the identification window (0.02: 1% in omega0; correct estimates measured"
-        " within 0.009 at the default noise, 0.016 at 5x; those more than 2% off at 0.03 or more)",
+        "accept an omega0^2 only within this fraction of the window's link fit",
+        detail=(
+            "an estimate is accepted only if its omega0^2 is within this fraction of the least-squares fit of "
+            "the link equation over the identification window (0.02: 1% in omega0; correct estimates measured "
+            "within 0.009 at the default noise, 0.016 at 5x; those more than 2% off at 0.03 or more)"
+        ),
     )
     max_sd: float = _p(
         0.005, "", 0.0, 0.5,
-        "an estimate is accepted only if the window's data determine omega0 to this relative standard deviation"
-        " or better: the link fit's spread from the strain gauge's noise measured over the window"
-        " (flexarm_core/precision.py). 0.005 (an estimate 2 % off is a 4-sigma event at the limit) with the"
-        " settle extension: no identification of either method accepted more than 2 % off from 1x to 10x"
-        " noise; 0.007 let one svf-ls estimate 2.05 % off through, 0.01 an algebraic one 2.26 % off"
-        " (bench/RESULTS.md, Trust); 0 = off",
+        "accept an omega0 only if the window determines it to this relative std; 0 = off",
+        detail=(
+            "an estimate is accepted only if the window's data determine omega0 to this relative standard "
+            "deviation or better: the link fit's spread from the strain gauge's noise measured over the "
+            "window (flexarm_core/precision.py). 0.005 (an estimate 2 % off is a 4-sigma event at the limit) "
+            "with the settle extension: no identification of either method accepted more than 2 % off from 1x "
+            "to 10x noise; 0.007 let one svf-ls estimate 2.05 % off through, 0.01 an algebraic one 2.26 % off "
+            "(bench/RESULTS.md, Trust); 0 = off"
+        ),
     )
     auto_reidentify: bool = _p(True, "", None, None, "restart identification when the model residual grows")
     residual_threshold: float = _p(
         0.05, "", 0.01, 10.0,
-        "relative mismatch |w_fit^2/omega0^2 - 1| of the running link-equation fit that says the model no"
-        " longer fits (0.05: omega0 about 2.5% off; a 27.7 -> 55 g payload change gives 0.5). The"
-        " significance test (residual_significance, on the gauge noise model's standard error) is what keeps"
-        " noise from firing: 0.05 detected every payload change of bench_first_move's grid (15.2 -> 8-30 rad/s)"
-        " before the next move, where 0.2 missed 14-16 rad/s (p95 129x the known loop's error), with no"
-        " misfire at 1x-5x noise in bench_trust's no-change cells at either value (bench/RESULTS.md)",
+        "model mismatch |w_fit^2/omega0^2 - 1| at which the monitor re-identifies",
+        detail=(
+            "relative mismatch |w_fit^2/omega0^2 - 1| of the running link-equation fit that says the model no "
+            "longer fits (0.05: omega0 about 2.5% off; a 27.7 -> 55 g payload change gives 0.5). The "
+            "significance test (residual_significance, on the gauge noise model's standard error) is what "
+            "keeps noise from firing: 0.05 detected every payload change of bench_first_move's grid (15.2 -> "
+            "8-30 rad/s) before the next move, where 0.2 missed 14-16 rad/s (p95 129x the known loop's "
+            "error), with no misfire at 1x-5x noise in bench_trust's no-change cells at either value "
+            "(bench/RESULTS.md)"
+        ),
     )
     residual_time: float = _p(0.04, "s", 0.002, 2.0, "minimum dwell: how long the mismatch must last to fire")
     residual_window: float = _p(
@@ -153,19 +185,32 @@ class EstimatorParams:
     )
     residual_min_accel: float = _p(
         2.0, "rad/s^2", 0.0, 1000.0,
-        "RMS over the window of the filtered tip acceleration that the link equation explains, below which"
-        " the monitor makes no judgement (the default 1 rad, 1 s move peaks at 9.4 rad/s^2; at rest: noise)",
+        "least RMS tip acceleration over the window for the monitor to judge",
+        detail=(
+            "RMS over the window of the filtered tip acceleration that the link equation explains, below "
+            "which the monitor makes no judgement (the default 1 rad, 1 s move peaks at 9.4 rad/s^2; at rest: "
+            "noise)"
+        ),
     )
     residual_significance: float = _p(
         5.0, "", 1.0, 100.0,
-        "the mismatch must also exceed this many standard errors of the running fit, the error estimated"
-        " from the fit's unexplained residual (the noise floor measured from the data)",
+        "standard errors of the running fit the mismatch must also exceed",
+        detail=(
+            "the mismatch must also exceed this many standard errors of the running fit, the error estimated "
+            "from the fit's unexplained residual (the noise floor measured from the data)"
+        ),
     )
     svf_lambda: float = _p(
-        30.0, "rad/s", 1.0, 500.0, "svf-ls only: pole of the state-variable filter 1/(s + lambda)^2 (double pole)"
+        30.0, "rad/s", 1.0, 500.0, "svf-ls only: double pole of the state-variable filter 1/(s + lambda)^2",
+                                   detail=(
+                                       "svf-ls only: pole of the state-variable filter 1/(s + lambda)^2 (double pole)"
+                                   )
     )
     forgetting: float = _p(
-        1.0, "", 0.9, 1.0, "svf-ls only: RLS forgetting factor per sample (1 = none; 0.999 forgets in ~2 s at 2 ms)"
+        1.0, "", 0.9, 1.0, "svf-ls only: RLS forgetting factor per sample (1 = none)",
+                           detail=(
+                               "svf-ls only: RLS forgetting factor per sample (1 = none; 0.999 forgets in ~2 s at 2 ms)"
+                           )
     )
 
 
@@ -177,43 +222,57 @@ class ControllerParams:
     adapt: bool = _p(True, "", None, None, "update the controller with the identified omega0")
     first_tuning: str = _p(
         "guess", "", None, None,
-        "what the controller is tuned with before its first identification: the guess omega0_initial (the"
-        " paper's), or safe: the guess raised, where it is lower, to the lowest omega0 whose loop is stable on"
-        " every arm the tip-mass range allows (about 15 rad/s with the default poles; guess 9 diverges on arms"
-        " stiffer than about 40 rad/s). A run that does not adapt keeps its guess",
+        "tuning before the first identification: the guess, or safe (stable on every arm)",
+        detail=(
+            "what the controller is tuned with before its first identification: the guess omega0_initial (the "
+            "paper's), or safe: the guess raised, where it is lower, to the lowest omega0 whose loop is "
+            "stable on every arm the tip-mass range allows (about 15 rad/s with the default poles; guess 9 "
+            "diverges on arms stiffer than about 40 rad/s). A run that does not adapt keeps its guess"
+        ),
         choices=("guess", "safe"),
     )  # fmt: skip
     outer_pole: float = _p(10.0, "rad/s", 0.1, 200.0, "outer-loop closed-loop poles at -a (Sec. IV: 10)")
     inner_pole: float = _p(95.0, "rad/s", 1.0, 2000.0, "inner-loop closed-loop poles at -p (Sec. IV: 95)")
     max_noise_voltage: float = _p(
         2.5, "V", 0.0, 100.0,
-        "largest RMS voltage the sensors' noise (sensors.torque_noise_std, the encoder's step) may drive through"
-        " the loop: where the loop tuned at an omega0 would exceed it, its outer pole is lowered below"
-        " outer_pole until it does not (flexarm_core/tuning.py). The tip is computed from the strain gauge,"
-        " whose noise the outer gain g1 = 3 a^2/omega0^2 - 1 amplifies: with a = 10 rad/s at the default noise"
-        " the amplifier chattered at +-10 V in half the samples on the softest arm (2.53 rad/s, 14 V RMS"
-        " predicted). 2.5 V: a quarter of the +-10 V limit, so noise alone reaches it less than once in 10^4"
-        " samples; the amplifier clipped in 1 % of the samples at 2.5-3.8 rad/s instead of 12-52 %, but the slower"
-        " loop recovers more slowly from the guess's error (second move at 2.53 rad/s: 51 mrad RMS against 2.2;"
-        " 4 V: 3 % and 18.5 mrad; bench/bench_noise_voltage.py); 0 = no limit (the paper's presets)",
+        "largest RMS noise voltage; the outer pole is lowered to meet it; 0 = no limit",
+        detail=(
+            "largest RMS voltage the sensors' noise (sensors.torque_noise_std, the encoder's step) may drive "
+            "through the loop: where the loop tuned at an omega0 would exceed it, its outer pole is lowered "
+            "below outer_pole until it does not (flexarm_core/tuning.py). The tip is computed from the strain "
+            "gauge, whose noise the outer gain g1 = 3 a^2/omega0^2 - 1 amplifies: with a = 10 rad/s at the "
+            "default noise the amplifier chattered at +-10 V in half the samples on the softest arm (2.53 "
+            "rad/s, 14 V RMS predicted). 2.5 V: a quarter of the +-10 V limit, so noise alone reaches it less "
+            "than once in 10^4 samples; the amplifier clipped in 1 % of the samples at 2.5-3.8 rad/s instead "
+            "of 12-52 %, but the slower loop recovers more slowly from the guess's error (second move at 2.53 "
+            "rad/s: 51 mrad RMS against 2.2; 4 V: 3 % and 18.5 mrad; bench/bench_noise_voltage.py); 0 = no "
+            "limit (the paper's presets)"
+        ),
     )  # fmt: skip
     anti_windup: bool = _p(True, "", None, None, "hold the inner integrator while the amplifier saturates")
     discretisation: str = _p(
         "emulation", "", None, None,
-        "how the continuous design becomes the discrete controller: ZOH emulation of (28), (35) (the paper's;"
-        " at p Ts = 0.19 it moves the inner poles from -95 to -28+-28j, -120+-185j) or direct discrete pole"
-        " placement of the same structure (poles at exp(-p Ts), exp(-a Ts) for the ZOH motor and link models)."
-        " Emulation is the default: before the first identification the guess is wrong, and emulation stays"
-        " stable with guess 9 up to a true omega0 of 37.5 rad/s against 32.9 for pole placement, and runs"
-        " configurations (c = 8 N m, guess 150 rad/s) whose pole-placement design is unstable; pole placement"
-        " tracks 3x better after the update (bench/bench_retune.py, docs/ARCHITECTURE.md)",
+        "continuous design to discrete: ZOH emulation (the paper's) or pole placement",
+        detail=(
+            "how the continuous design becomes the discrete controller: ZOH emulation of (28), (35) (the "
+            "paper's; at p Ts = 0.19 it moves the inner poles from -95 to -28+-28j, -120+-185j) or direct "
+            "discrete pole placement of the same structure (poles at exp(-p Ts), exp(-a Ts) for the ZOH motor "
+            "and link models). Emulation is the default: before the first identification the guess is wrong, "
+            "and emulation stays stable with guess 9 up to a true omega0 of 37.5 rad/s against 32.9 for pole "
+            "placement, and runs configurations (c = 8 N m, guess 150 rad/s) whose pole-placement design is "
+            "unstable; pole placement tracks 3x better after the update (bench/bench_retune.py, "
+            "docs/ARCHITECTURE.md)"
+        ),
         choices=("emulation", "pole-placement"),
     )  # fmt: skip
     retune: str = _p(
         "reinit", "", None, None,
-        "bumpless transfer at an omega0 update or pole change: re-initialise the controller states so theta_m_ref"
-        " and the inner output stay continuous; ramp the coefficients over ramp_periods; or none (the paper's raw"
-        " swap, which steps theta_m_ref by ~0.014 rad in paper-exp1)",
+        "at a retune: reinit the states (bumpless), ramp the gains, or none (the paper's)",
+        detail=(
+            "bumpless transfer at an omega0 update or pole change: re-initialise the controller states so "
+            "theta_m_ref and the inner output stay continuous; ramp the coefficients over ramp_periods; or "
+            "none (the paper's raw swap, which steps theta_m_ref by ~0.014 rad in paper-exp1)"
+        ),
         choices=("reinit", "ramp", "none"),
     )  # fmt: skip
     ramp_periods: int = _p(25, "periods", 1, 1000, "length of the coefficient ramp when retune = ramp")
@@ -230,63 +289,91 @@ class TrajectoryParams:
     dwell_time: float = _p(0.5, "s", 0.0, 60.0, "rest between moves")
     probe_amplitude: float = _p(
         0.0, "rad", 0.0, 0.5,
-        "identification probe before the first move (issue 13): the tip reference goes out by this much and"
-        " back over trajectory.probe_time, then rests trajectory.probe_rest, and only then do the moves start,"
-        " so the first move runs with the identified omega0; 0 = no probe (the paper's). Use it with"
-        " estimator.early_update=true (scenario probe-first-move): without it the freeze at Delta = 0.5 s falls at"
-        " the probe's end and 173 of 240 identifications failed. 0.02 rad with 0.5 s + 1 s: first-move error"
-        " 2x (median) / 9x (p95) the known-omega0 loop's over 8-30 rad/s at the default noise, against 172x /"
-        " 408x with the early update alone (bench/bench_first_move.py); at 2x noise 39 of 240 identifications"
-        " failed on it (p95 251x: not settled by the freeze, the excitation-to-noise ratio halved). With"
-        " probe_per_noise > 0 this is the smallest amplitude of a probe sized to the measured noise",
+        "probe before the first move: tip travel out and back; 0 = none (the paper's)",
+        detail=(
+            "identification probe before the first move: the tip reference goes out by this much and back "
+            "over trajectory.probe_time, then rests trajectory.probe_rest, and only then do the moves start, "
+            "so the first move runs with the identified omega0; 0 = no probe (the paper's). Use it with "
+            "estimator.early_update=true (scenario probe-first-move): without it the freeze at Delta = 0.5 s "
+            "falls at the probe's end and 173 of 240 identifications failed. 0.02 rad with 0.5 s + 1 s: "
+            "first-move error 2x (median) / 9x (p95) the known-omega0 loop's over 8-30 rad/s at the default "
+            "noise, against 172x / 408x with the early update alone (bench/bench_first_move.py); at 2x noise "
+            "39 of 240 identifications failed on it (p95 251x: not settled by the freeze, the "
+            "excitation-to-noise ratio halved). With probe_per_noise > 0 this is the smallest amplitude of a "
+            "probe sized to the measured noise"
+        ),
     )  # fmt: skip
     probe_time: float = _p(
         0.5, "s", 0.05, 10.0,
-        "duration of the probe's out-and-back (two degree-9 rest-to-rest halves); the identification must"
-        " end within probe_time + probe_rest (estimator.early_update, or estimator.delta within it)",
+        "duration of a probe's out-and-back",
+        detail=(
+            "duration of the probe's out-and-back (two degree-9 rest-to-rest halves); the identification must "
+            "end within probe_time + probe_rest (estimator.early_update, or estimator.delta within it)"
+        ),
     )
     probe_rest: float = _p(
         1.0, "s", 0.0, 10.0,
-        "rest after the probe before the first move: the retune's transient decays in it (triple outer pole at"
-        " -a: to 2% of the probe's error in about 8.5/a, 0.85 s at a = 10 rad/s)",
+        "rest after a probe before the move starts",
+        detail=(
+            "rest after the probe before the first move: the retune's transient decays in it (triple outer "
+            "pole at -a: to 2% of the probe's error in about 8.5/a, 0.85 s at a = 10 rad/s)"
+        ),
     )
     probe_listen: float = _p(
         0.0, "s", 0.0, 5.0,
-        "rest at start_time before the probe, over which the strain gauge's noise std is measured (from successive"
-        " differences: the loop's slow motion at rest is not noise; flexarm_core/probe.py); the probe starts after"
-        " it and the first identification with the probe; 0.2 s: 100 samples, the std within ~9 %",
+        "rest before the probe over which the strain gauge's noise std is measured",
+        detail=(
+            "rest at start_time before the probe, over which the strain gauge's noise std is measured (from "
+            "successive differences: the loop's slow motion at rest is not noise; flexarm_core/probe.py); the "
+            "probe starts after it and the first identification with the probe; 0.2 s: 100 samples, the std "
+            "within ~9 %"
+        ),
     )
     probe_per_noise: float = _p(
         0.0, "rad/(N m)", 0.0, 1e6,
-        "probe amplitude per measured noise std, so the probe's excitation-to-noise ratio is fixed: amplitude ="
-        " clip(probe_per_noise * std, probe_amplitude, probe_amplitude_max); needs probe_listen; 0 = the fixed"
-        " probe_amplitude. 3000 with a 0.03 rad floor (scenario probe-first-move: 0.03 rad at the default"
-        " 1e-5 N m, 0.06 at 2x): first identification accepted 240/240 at 1x and 238/240 at 2x (fixed 0.02 rad:"
-        " 240 and 201), first-move ratio to the known loop median 1.5 / p95 6.4 at 2x (fixed: 2 / 251)",
+        "probe amplitude per measured noise std; 0 = the fixed probe_amplitude",
+        detail=(
+            "probe amplitude per measured noise std, so the probe's excitation-to-noise ratio is fixed: "
+            "amplitude = clip(probe_per_noise * std, probe_amplitude, probe_amplitude_max); needs "
+            "probe_listen; 0 = the fixed probe_amplitude. 3000 with a 0.03 rad floor (scenario "
+            "probe-first-move: 0.03 rad at the default 1e-5 N m, 0.06 at 2x): first identification accepted "
+            "240/240 at 1x and 238/240 at 2x (fixed 0.02 rad: 240 and 201), first-move ratio to the known "
+            "loop median 1.5 / p95 6.4 at 2x (fixed: 2 / 251)"
+        ),
     )
     probe_amplitude_max: float = _p(
         0.1, "rad", 0.0, 0.5,
-        "largest amplitude the noise-sized probe may take (probe_per_noise; 0.1 rad: 3000 x the noise at 3.3x"
-        " the default); at least probe_amplitude",
+        "largest amplitude of the noise-sized probe",
+        detail=(
+            "largest amplitude the noise-sized probe may take (probe_per_noise; 0.1 rad: 3000 x the noise at "
+            "3.3x the default); at least probe_amplitude"
+        ),
     )
     hold_probe: float = _p(
         0.05, "rad", 0.0, 0.5,
-        "hold a move that is due while omega0 is not identified (an identification still open, e.g. after a"
-        " payload change, or the last one failed): the reference stays at rest and probes out by this much"
-        " toward the move and back over trajectory.probe_time, rests trajectory.probe_rest, and the"
-        " identification restarts on the probe; the move and all later ones start that much later"
-        " (trajectory.py, issue 13); a move due less than probe_rest after a retune rests until then. 0 = never"
-        " hold (the paper's, its presets' setting). Needs controller.adapt; see hold_max. 0.05 rad (the default,"
-        " with estimator.early_update): first move 1x / 11x (median / p95) the known-omega0 loop's over 8-30"
-        " rad/s, against 253x / 624x on the paper's schedule (bench/bench_first_move.py); 0.1 rad gave 1x / 6x"
-        " but drove the amplifier to its 10 V limit",
+        "probe before a move due while omega0 is not identified; 0 = never (the paper's)",
+        detail=(
+            "hold a move that is due while omega0 is not identified (an identification still open, e.g. after "
+            "a payload change, or the last one failed): the reference stays at rest and probes out by this "
+            "much toward the move and back over trajectory.probe_time, rests trajectory.probe_rest, and the "
+            "identification restarts on the probe; the move and all later ones start that much later "
+            "(trajectory.py); a move due less than probe_rest after a retune rests until then. 0 = never hold "
+            "(the paper's, its presets' setting). Needs controller.adapt; see hold_max. 0.05 rad (the "
+            "default, with estimator.early_update): first move 1x / 11x (median / p95) the known-omega0 "
+            "loop's over 8-30 rad/s, against 253x / 624x on the paper's schedule (bench/bench_first_move.py); "
+            "0.1 rad gave 1x / 6x but drove the amplifier to its 10 V limit"
+        ),
     )  # fmt: skip
     hold_max: int = _p(
         1, "", 1, 100,
-        "probe holds in a row without an accepted identification (trajectory.hold_probe), after which moves start"
-        " with the omega0 in use until one is accepted (flexarm_core/move_gate.py). 1: where a first 0.05 rad"
-        " probe failed (soft arms: not settled; the stiffest at 2x noise: no excitation), a second one was"
-        " accepted in 1 of 44 runs at 1x and 2 of 64 at 2x (python bench/bench_trust.py --second-probe)",
+        "probe holds in a row without an accepted identification before moves go on",
+        detail=(
+            "probe holds in a row without an accepted identification (trajectory.hold_probe), after which "
+            "moves start with the omega0 in use until one is accepted (flexarm_core/move_gate.py). 1: where a "
+            "first 0.05 rad probe failed (soft arms: not settled; the stiffest at 2x noise: no excitation), a "
+            "second one was accepted in 1 of 44 runs at 1x and 2 of 64 at 2x (python bench/bench_trust.py "
+            "--second-probe)"
+        ),
     )
 
 
@@ -296,16 +383,23 @@ class RunParams:
 
     duration: float = _p(
         3.0, "s", 0.01, 3600.0,
-        "run length; 3 s: the default first move is held 1.5 s for its probe (trajectory.hold_probe) and judged"
-        " over the 1.5 s from its start (the paper's presets: 2 s)",
+        "run length",
+        detail=(
+            "run length; 3 s: the default first move is held 1.5 s for its probe (trajectory.hold_probe) and "
+            "judged over the 1.5 s from its start (the paper's presets: 2 s)"
+        ),
     )
     sample_time: float = _p(2e-3, "s", 5e-4, 1e-2, "control period Ts (Sec. IV: 2 ms)")
     known_shadow_max: float = _p(
         30.0, "s", 0.0, 3600.0,
-        "simulation only: after the run, replay it with the true omega0 known (controller.adapt=false, same seed,"
-        " retuned to the truth at a payload change) up to the last move whose window ends by this time, and"
-        " report each move's tip error ratio to that loop (flexarm_core/known_shadow.py); costs one more"
-        " simulation of that span (measured ~0.1 s CPU per 2 s of run at 2 ms: simulate() about doubles); 0 = off",
+        "simulation only: replay the run with omega0 known up to this time; 0 = off",
+        detail=(
+            "simulation only: after the run, replay it with the true omega0 known (controller.adapt=false, "
+            "same seed, retuned to the truth at a payload change) up to the last move whose window ends by "
+            "this time, and report each move's tip error ratio to that loop (flexarm_core/known_shadow.py); "
+            "costs one more simulation of that span (measured ~0.1 s CPU per 2 s of run at 2 ms: simulate() "
+            "about doubles); 0 = off"
+        ),
     )
 
 
@@ -324,33 +418,46 @@ class DivergenceParams:
     Default bounds from measured runs (``bench``-style, 20 seeds each, measured tip error by eq 30,
     0.2 s windows): the nominal scenarios (paper-exp1/2, fixed-omega0, payload-change) peak at
     0.10 rad RMS and 2 % saturated samples; the heaviest allowed payload (1 kg, guess 9 rad/s) lags
-    up to 0.64 rad RMS and recovers by itself; the unstable loop of issue 9 finding 5 (1 g,
+    up to 0.64 rad RMS and recovers by itself; the unstable loop of the lightest tip (1 g,
     guess 9) reaches 1.5-1.9 rad RMS with 98-100 % saturated samples.
     """
 
     enabled: bool = _p(True, "", None, None, "watch for loss of control (divergence) during a run")
     window: float = _p(
         0.2, "s", 0.01, 5.0,
-        "sliding window of the detector: two outer-loop time constants (1/a = 0.1 s at a = 10 rad/s), so a"
-        " retune spike or a payload step does not count but a divergence is caught within ~0.3 s",
+        "sliding window of the loss-of-control detector",
+        detail=(
+            "sliding window of the detector: two outer-loop time constants (1/a = 0.1 s at a = 10 rad/s), so "
+            "a retune spike or a payload step does not count but a divergence is caught within ~0.3 s"
+        ),
     )
     max_tip_error: float = _p(
         0.75, "rad", 0.01, 10.0,
-        "loss of control when the RMS tip error (from the sensors, eq 30) over the window exceeds this:"
-        " 7.5x the nominal peak (0.10 rad), above the 1 kg payload's self-recovering lag (0.64 rad), half"
-        " of what a diverging loop reaches (1.5 rad)",
+        "loss of control when the window's RMS tip error exceeds this",
+        detail=(
+            "loss of control when the RMS tip error (from the sensors, eq 30) over the window exceeds this: "
+            "7.5x the nominal peak (0.10 rad), above the 1 kg payload's self-recovering lag (0.64 rad), half "
+            "of what a diverging loop reaches (1.5 rad)"
+        ),
     )
     max_saturated_fraction: float = _p(
         0.9, "", 0.05, 1.0,
-        "loss of control also when at least this share of the window's samples saturated while the tip"
-        " error grew (nominal: at most 0.02; diverging: 0.98-1)",
+        "loss of control also when this share of the window saturated",
+        detail=(
+            "loss of control also when at least this share of the window's samples saturated while the tip "
+            "error grew (nominal: at most 0.02; diverging: 0.98-1)"
+        ),
     )
     response: str = _p(
         "auto", "", None, None,
-        "what the loop does on loss of control: last_good = retune to the omega0 in use the last time control"
-        " held (conservative gains if that is the omega0 in use now; nothing if the omega0 in use is the"
-        " estimate of the last accepted identification, since it fits the run's data); conservative = outer"
-        " tip feedback off (motor-angle control only, stable for any omega0) until the next accepted"
-        " identification; stop = 0 V for the rest of the run; auto = stop on hardware, last_good in simulation",
+        "on loss of control: auto, last_good, conservative (motor angle only) or stop",
+        detail=(
+            "what the loop does on loss of control: last_good = retune to the omega0 in use the last time "
+            "control held (conservative gains if that is the omega0 in use now; nothing if the omega0 in use "
+            "is the estimate of the last accepted identification, since it fits the run's data); conservative "
+            "= outer tip feedback off (motor-angle control only, stable for any omega0) until the next "
+            "accepted identification; stop = 0 V for the rest of the run; auto = stop on hardware, last_good "
+            "in simulation"
+        ),
         choices=("auto", "last_good", "conservative", "stop"),
     )

@@ -78,5 +78,7 @@ class ParamSpec:
 
 def param(default: Any, unit: str, low: float | None, high: float | None, doc: str, **kw: Any) -> Any:
     """A dataclass field with its unit, range [low, high] (None: open) and text; ``choices=(...)``
-    makes it a choice, ``optional=True`` allows None."""
+    makes it a choice, ``optional=True`` allows None. ``doc`` is one line (``--set``'s help, the
+    dashboard's hint); ``detail=...``, why the default and what was measured, goes only to
+    docs/parameters.md (``scripts/parameters_doc.py``)."""
     return field(default=default, metadata={"unit": unit, "low": low, "high": high, "doc": doc, **kw})

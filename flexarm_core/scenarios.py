@@ -56,10 +56,10 @@ SCENARIOS: dict[str, Scenario] = {
         ),
         Scenario(
             "probe-first-move",
-            "issue 13: guess 9 rad/s; 0.2 s at rest measuring the strain gauge's noise, then an out-and-back probe"
-            " over 0.5 s sized to it (3000 rad/(N m) x the noise std, at least 0.03 rad: 0.03 rad at the default"
-            " noise, 0.06 at 2x) and 1 s of rest before the 1 rad move, the update as soon as the estimate has"
-            " settled: the move starts with the identified omega0",
+            "identify before the first move: guess 9 rad/s; 0.2 s at rest measuring the strain gauge's noise,"
+            " then an out-and-back probe over 0.5 s sized to it (3000 rad/(N m) x the noise std, at least"
+            " 0.03 rad: 0.03 rad at the default noise, 0.06 at 2x) and 1 s of rest before the 1 rad move, the"
+            " update as soon as the estimate has settled: the move starts with the identified omega0",
             {
                 "controller.omega0_initial": 9.0,
                 "estimator.early_update": True,

@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "simulate",
         help="run a scenario offline, as fast as possible",
         description="Run a scenario on the simulated arm as fast as possible.",
-        epilog="parameters for --set:\n" + keys,
+        epilog="parameters for --set (each default and why it is that: docs/parameters.md):\n" + keys,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--scenario", default="paper-exp1", help=f"one of {', '.join(SCENARIOS)} (default paper-exp1)")
