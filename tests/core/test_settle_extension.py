@@ -32,7 +32,7 @@ def test_the_extension_accepts_at_the_first_settled_sample_after_delta(seed: int
     assert first["accepted"] and first["verdict"] == "accept"
     # settled needs min_time + settle_window = 0.15 s at the least; accepted inside the extension
     assert 0.15 - 1e-9 <= first["t_update"] < 0.12 + 0.5
-    # paper-exp1's arm is 15.2 rad/s; within 1 % at ~0.15 s (README: within 1 % from 0.13 s)
+    # paper-exp1's arm is 15.2 rad/s; within 1 % at ~0.15 s (docs/results.md: within 1 % from 0.13 s)
     assert first["omega0_estimate"] == pytest.approx(15.2, rel=0.01)
     used = result.columns["omega0_used"]
     t = result.columns["t"]
