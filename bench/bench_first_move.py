@@ -1,4 +1,4 @@
-"""The price of not knowing omega0: the first move against a loop that knows it (issue 13).
+"""The price of not knowing omega0: the first move against a loop that knows it.
 
     python bench/bench_first_move.py --out bench/RESULTS.md   # 12 omega0 x 20 seeds x 2 noises (~10 min, 2 workers)
     python bench/bench_first_move.py --quick                  # 4 seeds, prints only
@@ -157,7 +157,7 @@ def one(args: tuple[Any, ...]) -> dict[str, Any]:
 
 def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
     lines = [
-        f"Issue 13: first move, RMS of the true tip minus the reference over the move's first {WINDOW} s;"
+        f"First move, RMS of the true tip minus the reference over the move's first {WINDOW} s;"
         f" {len(OMEGA0)} omega0 from 8 to 30 rad/s x {seeds} seeds; ratio = adaptive / known-omega0 loop"
         " (same seed), median and p95 over omega0 x seeds. Times: median of the accepted first updates.",
         "",

@@ -1,4 +1,4 @@
-"""The loop's lateness with 0 and with N live Foxglove clients, in the same server (issue 12).
+"""The loop's lateness with 0 and with N live Foxglove clients, in the same server.
 
 One real ``flexarm serve`` (child process, 127.0.0.1) with ``--foxglove-port``; realtime runs
 of ``--seconds`` s alternate: no Foxglove client (the named alternative, the floor of the same

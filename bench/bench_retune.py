@@ -1,4 +1,4 @@
-"""What a retune does to theta_m_ref and the voltage: reinit vs ramp vs the paper's raw swap (issue 9, finding 3).
+"""What a retune does to theta_m_ref and the voltage: reinit vs ramp vs the paper's raw swap.
 
 For each seed the adaptive run is paired with the same seed's run without
 adaptation: both are identical up to the update sample k, so at k the

@@ -6,7 +6,7 @@
     python bench/bench_trust.py --cells algebraic:2:yes --engine batch      # the same figures, batch engine (faster)
     python bench/bench_trust.py --second-probe   # does a second hold probe help where the first failed? (~2 min)
 
-Issue 9, "What must be shown", 2nd bullet. Each cell is (method, noise, payload change
+Each cell is (method, noise, payload change
 or not) and holds ``--runs`` 10 s runs: run i has seed i and a tip mass on a log grid
 over the WHOLE allowed range of ``plant.tip_mass`` (omega0 80 down to 2.5 rad/s), with
 the payload-change scenario's four moves, the initial guess 9 rad/s and automatic

@@ -1,8 +1,11 @@
-"""Text a user reads: no project issue numbers in it, one line of help per ``--set`` key, the
-generated docs/parameters.md up to date, and the README short enough to read in two minutes."""
+"""Text a user reads: no project issue numbers in it (README, docs, bench/RESULTS.md, the scripts'
+docstrings, scenario and parameter texts, the CLI's help, the OpenAPI document), one line of help
+per ``--set`` key, the generated docs/parameters.md up to date, and the README short enough to
+read in two minutes."""
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import dataclasses
 import io
@@ -44,6 +47,10 @@ def user_texts(data_dir: Path) -> dict[str, str]:
     """Every text a user reads, by where it is read."""
     texts = {"README.md": (ROOT / "README.md").read_text(encoding="utf-8")}
     texts |= {f"docs/{p.name}": p.read_text(encoding="utf-8") for p in sorted((ROOT / "docs").rglob("*.md"))}
+    texts["bench/RESULTS.md"] = (ROOT / "bench" / "RESULTS.md").read_text(encoding="utf-8")  # the README links it
+    # the scripts' module docstrings: their --help (argparse description) and what a reader opens first
+    for script in sorted([*ROOT.glob("bench/*.py"), *ROOT.glob("examples/*.py"), *ROOT.glob("scripts/*.py")]):
+        texts[str(script.relative_to(ROOT))] = ast.get_docstring(ast.parse(script.read_text(encoding="utf-8"))) or ""
     texts |= {f"scenario {name}": s.description for name, s in SCENARIOS.items()}
     texts |= {f"param {key} doc": spec.doc for key, spec in PARAM_SPECS.items()}
     texts |= {f"param {key} detail": detail for key, detail in _field_details().items()}
