@@ -35,6 +35,7 @@ from ivp_arm import IvpArm
 from sections import replace_section, write_text_whole
 
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config
+from flexarm_core.known_shadow import result_with_shadow
 from flexarm_core.scenarios import PAPER_SCHEDULE
 from flexarm_core.sweep import SweepResult, grid_points, random_points, run_sweep
 
@@ -151,7 +152,7 @@ def _single(config: Config, seed: int, *, ivp: bool) -> tuple[float, float]:
     for _ in range(round(config.run.duration / config.run.sample_time)):
         session.step()
     t1 = time.perf_counter()
-    session.result()
+    result_with_shadow(session)  # as session.result() on the solve_ivp backend
     return t1 - t0, time.perf_counter() - t1
 
 

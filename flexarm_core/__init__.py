@@ -5,14 +5,13 @@ dashboard use it.
 """
 
 from flexarm_core.backend import Backend, Measurement, SimulatedArm
+from flexarm_core.configure import apply_overrides, config_from_nested
 from flexarm_core.controller import AdaptiveController, StepSignals
 from flexarm_core.params import (
     PARAM_SPECS,
     Config,
     ParamError,
     ParamSpec,
-    apply_overrides,
-    config_from_nested,
     config_to_flat,
     config_to_nested,
     omega0_from_tip_mass,

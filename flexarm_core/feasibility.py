@@ -3,7 +3,7 @@
 Every key has its own range (:data:`flexarm_core.params.PARAM_SPECS`), but
 some combinations inside the ranges cannot run: ``B = v/J = 1e6 1/s`` makes
 the inner controller's own pole ``a3 = 4p - B`` negative and ``exp(-a3 Ts)``
-overflows. :func:`check_feasible` is called by ``params._check_consistency``,
+overflows. :func:`check_feasible` is called by ``configure.apply_overrides``,
 so every path that builds a config (``apply_overrides``,
 ``config_from_nested``: the CLI, the REST API, the dashboard, experiments,
 sweeps, mid-run changes) refuses such a combination up front with a

@@ -1,7 +1,8 @@
 """The price of not knowing omega0, per run: a shadow run of the loop that knows it (issue 13, simulation only).
 
 The limit of this control structure is the same two-stage GPI tuned with the
-true omega0 from the start. After a simulated run, :func:`shadow_columns`
+true omega0 from the start. After a simulated run (:func:`result_with_shadow`, which
+:func:`flexarm_core.simulator.simulate` returns), :func:`shadow_columns`
 replays the run's initial config with ``controller.omega0_initial`` = the true
 omega0, ``controller.adapt=false`` and the same seed (so the same sensor
 noise), and retunes it (bumpless, ``controller.retune``) to the truth at the
@@ -27,7 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.params import Config, ParamError, apply_overrides, tip_mass_from_omega0
+from flexarm_core.configure import apply_overrides
+from flexarm_core.params import Config, ParamError, tip_mass_from_omega0
+from flexarm_core.session import RunResult, RunSession
 from flexarm_core.trajectory import Hold
 
 
@@ -53,8 +56,6 @@ def shadow_columns(
     ``omega0_true`` [rad/s] (n,): the run's true omega0 per sample; where it changes the shadow's tip
     mass and controller change at the same sample. ``holds``: the run's held moves, held at the same samples.
     """
-    from flexarm_core.session import RunSession  # session imports summary, which imports this module
-
     cfg = known_config(config)
     s = RunSession(cfg, seed=seed)
     plant = cfg.plant
@@ -119,3 +120,16 @@ def move_ratios(
         "shadow_until": until,
         "unavailable": None,
     }
+
+
+def result_with_shadow(session: RunSession) -> RunResult:
+    """``session.result()`` with the known-omega0 ratios of :func:`move_ratios` in its summary: each move's
+    ``simulation_only`` and the run's ``simulation_only.known_omega0``. As ``session.result()`` where the run has
+    no truth or was given its backend (whose noise is not the session's seed's: ``known_omega0`` stays None)."""
+    result = session.result()
+    sim, seed = result.summary["simulation_only"], session.shadow_seed
+    if sim is not None and seed is not None:
+        controller = session.controller
+        sim["known_omega0"] = move_ratios(result.columns, result.summary["moves"], controller.config_initial, seed,
+                                          holds=controller.reference.holds)  # fmt: skip
+    return result

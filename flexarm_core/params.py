@@ -43,12 +43,11 @@ __all__ = [
     "RunParams",
     "SensorParams",
     "TrajectoryParams",
-    "apply_overrides",
-    "config_from_nested",
     "config_to_flat",
     "config_to_nested",
     "flatten",
     "omega0_from_tip_mass",
+    "override_values",
     "register_choice",
     "tip_mass_from_omega0",
 ]
@@ -105,9 +104,7 @@ def register_choice(key: str, choice: str) -> None:
         PARAM_SPECS[key] = dataclasses.replace(spec, choices=(*spec.choices, choice))
 
 
-def _check_consistency(config: Config) -> None:
-    from flexarm_core.feasibility import check_feasible  # it builds the discrete loops, which need this module
-
+def _check_pole_order(config: Config) -> None:
     inner, outer = config.controller.inner_pole, config.controller.outer_pole
     if inner <= outer:
         spec = PARAM_SPECS["controller.inner_pole"]
@@ -116,11 +113,11 @@ def _check_consistency(config: Config) -> None:
             f"{inner:g} rad/s must be faster than controller.outer_pole ({outer:g} rad/s); allowed above"
             f" {outer:g} rad/s (up to {spec.high:g}), or a slower controller.outer_pole",
         )
-    check_feasible(config)
 
 
-def apply_overrides(config: Config, overrides: Mapping[str, object]) -> Config:
-    """Return ``config`` with dotted-key overrides applied, all or nothing.
+def override_values(config: Config, overrides: Mapping[str, object]) -> Config:
+    """Return ``config`` with dotted-key overrides applied, all or nothing: each key's range and the pole
+    order checked, not whether the loop can run (:func:`flexarm_core.configure.apply_overrides` checks both).
 
     Raises :class:`ParamError` naming the first bad key and its allowed range.
     """
@@ -135,7 +132,7 @@ def apply_overrides(config: Config, overrides: Mapping[str, object]) -> Config:
         config,
         **{g: dataclasses.replace(getattr(config, g), **kv) for g, kv in changes.items()},
     )
-    _check_consistency(updated)
+    _check_pole_order(updated)
     return updated
 
 
@@ -148,11 +145,6 @@ def flatten(nested: Mapping[str, object]) -> dict[str, object]:
         for name, value in values.items():
             flat[f"{group}.{name}"] = value
     return flat
-
-
-def config_from_nested(nested: Mapping[str, object], base: Config | None = None) -> Config:
-    """Apply a nested-JSON parameter object to ``base`` (default: the defaults)."""
-    return apply_overrides(base or Config(), flatten(nested))
 
 
 def config_to_nested(config: Config) -> dict[str, dict[str, Any]]:

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from flexarm_core.params import Config, apply_overrides
+from flexarm_core.configure import apply_overrides
+from flexarm_core.params import Config
 
 
 @dataclass(frozen=True)

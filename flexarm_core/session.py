@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.backend import Backend, Measurement, SimulatedArm
+from flexarm_core.configure import apply_overrides
 from flexarm_core.controller import AdaptiveController, StepSignals
 from flexarm_core.divergence import DivergenceDetector, Verdict, kept_response
-from flexarm_core.params import Config, ParamError, apply_overrides
+from flexarm_core.params import Config, ParamError
 from flexarm_core.record import Recorder
 from flexarm_core.summary import summarize
 from flexarm_core.tuning import tuning_inputs
@@ -65,7 +66,8 @@ class RunSession:
     def __init__(self, config: Config, *, backend: Backend | None = None, seed: int = 0) -> None:
         self.config = config
         self.seed = seed
-        self._shadow_seed = None if backend is not None else seed  # a given backend's noise is not this seed's
+        # the seed a known-omega0 shadow replays (known_shadow.result_with_shadow); a given backend's noise is not it
+        self.shadow_seed = None if backend is not None else seed
         self.backend: Backend = backend if backend is not None else SimulatedArm(config, np.random.default_rng(seed))
         # A backend without a truth is a real arm (Backend.truth): its payload is physical.
         self.hardware = self.backend.truth() is None
@@ -158,10 +160,12 @@ class RunSession:
         return self.controller.out
 
     def result(self) -> RunResult:
+        """The run's columns and summary; the known-omega0 ratios are the caller's to add (they run a second
+        simulation: :func:`flexarm_core.known_shadow.result_with_shadow`)."""
         self.controller.finish(self.t)  # an identification still open ends failed: "the run ended before ..."
         cols = self.recorder.columns()
         limit = self.config.plant.voltage_limit
-        summary = summarize(cols, self.controller, voltage_limit=limit, seed=self._shadow_seed)
+        summary = summarize(cols, self.controller, voltage_limit=limit)
         summary["seed"] = self.seed
         summary["param_log"] = self.param_log
         summary["backend"] = self.backend.name

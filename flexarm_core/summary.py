@@ -22,7 +22,6 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.controller import AdaptiveController, Identification
-from flexarm_core.known_shadow import move_ratios
 from flexarm_core.params import TrajectoryParams
 from flexarm_core.trajectory import Hold, RestToRest
 
@@ -171,14 +170,11 @@ def _identification_dict(
     return d
 
 
-def summarize(
-    cols: dict[str, np.ndarray], controller: AdaptiveController, *, voltage_limit: float, seed: int | None = None
-) -> dict[str, Any]:
+def summarize(cols: dict[str, np.ndarray], controller: AdaptiveController, *, voltage_limit: float) -> dict[str, Any]:
     """Summary of a finished (or stopped) run.
 
-    With the run's sensor ``seed`` (simulation) each move's ``simulation_only`` also holds its ratio to a
-    known-omega0 shadow run (:mod:`flexarm_core.known_shadow`, ``run.known_shadow_max``), and the
-    run's ``simulation_only`` the first move's and the first post-payload-change move's ratios.
+    ``simulation_only.known_omega0`` is None here: the ratios to a known-omega0 shadow run need a second
+    simulation, which its caller runs (:func:`flexarm_core.known_shadow.result_with_shadow`).
 
     ``omega0_estimate`` and ``t_update`` describe the first identification (the
     paper's experiment); ``identifications`` lists all of them; ``omega0_final``
@@ -198,8 +194,7 @@ def summarize(
     move_list = move_dicts(cols, cfg.trajectory, sample_time=cfg.run.sample_time, holds=holds)
     sim = _simulation_only(cols, first) if truth else None
     if sim is not None:
-        known = move_ratios(cols, move_list, controller.config_initial, seed, holds=holds) if seed is not None else None
-        sim["known_omega0"] = known
+        sim["known_omega0"] = None  # filled in by the caller that runs the shadow (known_shadow.add_known_ratios)
     return {
         "omega0_initial": cfg.controller.omega0_initial,
         # the guess, or the safe tuning it was raised to (controller.first_tuning)

@@ -28,7 +28,8 @@ import numpy as np
 
 from flexarm_core import supervisor
 from flexarm_core.batch import RUN_FIELDS, BatchResult, run_batch
-from flexarm_core.params import Config, ParamError, apply_overrides, tip_mass_from_omega0
+from flexarm_core.configure import apply_overrides
+from flexarm_core.params import Config, ParamError, tip_mass_from_omega0
 
 DEFAULT_CHUNK = 500  # runs per task: large enough for numpy to pay off, small enough to spread over workers
 

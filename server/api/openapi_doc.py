@@ -30,7 +30,7 @@ from flexarm_core import Config
 from flexarm_core.supervisor import omega0_range
 from server.api.errors import PARAM_COMBINATION
 from server.api.param_schema import PARAMS_SCHEMA, params_schema
-from server.jobs.budget import BUDGET_EXCEEDED, SAMPLE_BYTES
+from server.jobs.budget import BUDGET_EXCEEDED, MAX_RUNS, SAMPLE_BYTES
 from server.settings import Settings
 
 #: the extension of a 422 response listing the item ``type`` s a schema-valid body can still get
@@ -145,8 +145,6 @@ def complete(document: dict[str, Any], settings: Settings) -> dict[str, Any]:
 
 def _refusals(settings: Settings) -> dict[tuple[str, str], tuple[tuple[str, ...], str]]:
     """Per operation: the 422 item types a schema-valid body can get, and the rules behind them."""
-    from server.api.routers.sweeps import MAX_RUNS  # the routers import this module
-
     default = Config().plant
     low, high = omega0_range(stiffness=default.stiffness, length=default.length)
 

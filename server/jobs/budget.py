@@ -15,6 +15,8 @@ from flexarm_core import COLUMNS, Config
 BUDGET_EXCEEDED = "budget_exceeded"
 #: bytes one recorded sample takes in ``samples.f64`` (a float64 per column)
 SAMPLE_BYTES = 8 * len(COLUMNS)
+#: runs one sweep request may ask for (POST /api/sweeps), whatever the budgets allow
+MAX_RUNS = 20_000  # ~20 s on this 2-core machine (bench/RESULTS.md: ~1,000 runs/s)
 
 
 class BudgetError(ValueError):

@@ -18,7 +18,8 @@ from typing import Any, Literal
 import numpy as np
 
 from flexarm_core import COLUMNS, Config, config_to_nested
-from flexarm_core.params import ParamError, apply_overrides, flatten
+from flexarm_core.configure import apply_overrides
+from flexarm_core.params import ParamError, flatten
 from flexarm_core.tuning import PoleTable, pole_table_key, prepared_pole_table
 from server.configs import build_config
 from server.io.protocol import parse_address

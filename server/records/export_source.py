@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import Config, ParamError, RunResult, apply_overrides
-from flexarm_core.params import config_from_nested, config_to_nested
+from flexarm_core.configure import config_from_nested
+from flexarm_core.params import config_to_nested
 from flexarm_core.record import COLUMNS
 from flexarm_core.tuning import transfer_functions_at
 from server.jsonsafe import json_safe

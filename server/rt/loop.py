@@ -21,9 +21,10 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.backend import Backend, SimulatedArm
+from flexarm_core.configure import apply_overrides
 from flexarm_core.lifecycle import NO_RUN, LifeCommand, Refusal, Step, transition
 from flexarm_core.lifecycle import Phase as LifePhase
-from flexarm_core.params import ParamError, apply_overrides
+from flexarm_core.params import ParamError
 from flexarm_core.record import row as record_row
 from flexarm_core.session import RunSession
 from flexarm_core.tuning import install_pole_table

@@ -1,6 +1,6 @@
 """One validation of a whole configuration (issue 9, finding 4): in-range combinations run or are refused up front.
 
-Every path that builds a config goes through ``params.apply_overrides``
+Every path that builds a config goes through ``configure.apply_overrides``
 (``config_from_nested`` too: CLI, REST, dashboard, experiments, sweeps,
 mid-run changes), which calls :func:`flexarm_core.feasibility.check_feasible`.
 """

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config, RunSession, apply_overrides, omega0_from_tip_mass, scenario_config
-from flexarm_core.known_shadow import shadow_columns
+from flexarm_core.known_shadow import result_with_shadow, shadow_columns
 from flexarm_core.params import tip_mass_from_omega0
 from flexarm_core.trajectory import RestToRest
 
@@ -163,7 +163,7 @@ def test_after_a_payload_change_the_next_move_waits_for_the_re_identification_on
     (ident,) = hold_ids
     assert ident.t_start == after[0]["t"] and ident.accepted
     assert abs(ident.omega0_estimate / w_new - 1.0) < 0.01  # type: ignore[operator]  # within 1 %, as above
-    summary = s.result().summary
+    summary = result_with_shadow(s).summary
     moved = next(m for m in summary["moves"] if m["t_start"] >= change)
     assert moved["t_start"] == pytest.approx(float(after[0]["t"]) + 1.5)  # type: ignore[arg-type]
     known = summary["simulation_only"]["known_omega0"]

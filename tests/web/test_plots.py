@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import viser
 
-from flexarm_core.params import Config, apply_overrides
+from flexarm_core.configure import apply_overrides
+from flexarm_core.params import Config
 from web.plots import PLOT_WIDTH_PX, Plots, TelemetryBuffer, omega0_axis_max, with_gaps, with_markers
 from web.source import TELEMETRY_COLUMNS, run_labels
 

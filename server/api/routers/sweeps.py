@@ -16,11 +16,10 @@ from server.api.links import JOB_ACCEPTED_LINKS
 from server.api.models import Flag, RequestModel, SweepGuess, SweepNoise, SweepOmega0, whole
 from server.api.openapi_doc import QUEUE_FULL
 from server.api.routers.jobs import accepted, budget_refused, jobs_of, queue_full
-from server.jobs.budget import BudgetError, check_sweep
+from server.jobs.budget import MAX_RUNS, BudgetError, check_sweep
 from server.jobs.manager import JobQueueFullError
 
 router = APIRouter(prefix="/api", tags=["experiments"], dependencies=[OPERATOR])
-MAX_RUNS = 20_000  # ~20 s on this 2-core machine (bench/RESULTS.md: ~1,000 runs/s)
 RunCount = Annotated[int, *whole(1, MAX_RUNS)]
 Method = Literal["algebraic", "svf-ls"]
 

@@ -1,0 +1,31 @@
+"""A configuration changed by dotted keys and checked whole: each key's range, then whether the loop can run.
+
+:func:`flexarm_core.params.override_values` parses the keys and checks their ranges and the
+pole order; :func:`apply_overrides` adds :func:`flexarm_core.feasibility.check_feasible`, which
+builds the discrete loops. It lives above :mod:`flexarm_core.params` because those loops' modules
+import params. Every path that builds a config (the CLI, the REST API, the dashboard,
+experiments, sweeps, mid-run changes) goes through :func:`apply_overrides`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from flexarm_core.feasibility import check_feasible
+from flexarm_core.params import Config, flatten, override_values
+
+
+def apply_overrides(config: Config, overrides: Mapping[str, object]) -> Config:
+    """Return ``config`` with dotted-key overrides applied, all or nothing.
+
+    Raises :class:`~flexarm_core.params.ParamError` naming the first bad key and its allowed range,
+    or the parameters of a combination that cannot run (:mod:`flexarm_core.feasibility`).
+    """
+    updated = override_values(config, overrides)
+    check_feasible(updated)
+    return updated
+
+
+def config_from_nested(nested: Mapping[str, object], base: Config | None = None) -> Config:
+    """Apply a nested-JSON parameter object to ``base`` (default: the defaults)."""
+    return apply_overrides(base or Config(), flatten(nested))
