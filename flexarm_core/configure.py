@@ -4,7 +4,8 @@
 pole order; :func:`apply_overrides` adds :func:`flexarm_core.feasibility.check_feasible`, which
 builds the discrete loops. It lives above :mod:`flexarm_core.params` because those loops' modules
 import params. Every path that builds a config (the CLI, the REST API, the dashboard,
-experiments, sweeps, mid-run changes) goes through :func:`apply_overrides`.
+experiments, sweeps, mid-run changes) goes through :func:`apply_overrides`; a named scenario's
+through :func:`scenario_config`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from collections.abc import Mapping
 
 from flexarm_core.feasibility import check_feasible
 from flexarm_core.params import Config, flatten, override_values
+from flexarm_core.scenarios import SCENARIOS
 
 
 def apply_overrides(config: Config, overrides: Mapping[str, object]) -> Config:
@@ -29,3 +31,12 @@ def apply_overrides(config: Config, overrides: Mapping[str, object]) -> Config:
 def config_from_nested(nested: Mapping[str, object], base: Config | None = None) -> Config:
     """Apply a nested-JSON parameter object to ``base`` (default: the defaults)."""
     return apply_overrides(base or Config(), flatten(nested))
+
+
+def scenario_config(name: str, base: Config | None = None) -> Config:
+    """The config of scenario ``name`` (:data:`flexarm_core.scenarios.SCENARIOS`): its overrides applied to
+    ``base`` (default: the defaults); KeyError lists the known names."""
+    try:
+        return apply_overrides(base or Config(), SCENARIOS[name].overrides)
+    except KeyError:
+        raise KeyError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None

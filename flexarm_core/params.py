@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 from flexarm_core.param_groups import (
@@ -48,7 +49,6 @@ __all__ = [
     "flatten",
     "omega0_from_tip_mass",
     "override_values",
-    "register_choice",
     "tip_mass_from_omega0",
 ]
 
@@ -94,14 +94,8 @@ def _build_specs() -> dict[str, ParamSpec]:
     return specs
 
 
-PARAM_SPECS: dict[str, ParamSpec] = _build_specs()
-
-
-def register_choice(key: str, choice: str) -> None:
-    """Add an allowed value to a choice parameter (a new estimator method, say)."""
-    spec = PARAM_SPECS[key]
-    if choice not in spec.choices:
-        PARAM_SPECS[key] = dataclasses.replace(spec, choices=(*spec.choices, choice))
+#: read-only: a parameter, its range and its choices are its definition's in param_groups.py, nothing else's
+PARAM_SPECS: Mapping[str, ParamSpec] = MappingProxyType(_build_specs())
 
 
 def _check_pole_order(config: Config) -> None:

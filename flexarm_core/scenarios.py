@@ -5,18 +5,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from flexarm_core.configure import apply_overrides
-from flexarm_core.params import Config
-
 
 @dataclass(frozen=True)
 class Scenario:
+    """A named preset: ``overrides`` of the defaults (its config: :func:`flexarm_core.configure.scenario_config`)."""
+
     name: str
     description: str
     overrides: dict[str, object] = field(default_factory=dict)
-
-    def config(self, base: Config | None = None) -> Config:
-        return apply_overrides(base or Config(), self.overrides)
 
 
 #: The paper's schedule: the first move at t = 0, unheld, the update at the freeze at Delta, a 2 s run (the
@@ -96,10 +92,3 @@ SCENARIOS: dict[str, Scenario] = {
     )
 }
 
-
-def scenario_config(name: str, base: Config | None = None) -> Config:
-    """The config of scenario ``name``; KeyError lists the known names."""
-    try:
-        return SCENARIOS[name].config(base)
-    except KeyError:
-        raise KeyError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None

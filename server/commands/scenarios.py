@@ -5,9 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 
-from flexarm_core import SCENARIOS, config_to_flat, scenario_config
-from flexarm_core.params import Config
-
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("scenarios", help="list the scenario presets", description="List the scenario presets.")
@@ -16,6 +13,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from flexarm_core import SCENARIOS, config_to_flat, scenario_config
+    from flexarm_core.params import Config
+
     if args.json:
         defaults = config_to_flat(Config())
         out = []

@@ -8,11 +8,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from flexarm_core import PARAM_SPECS, SCENARIOS, ParamError, apply_overrides, scenario_config, simulate
+# The parameter definitions and scenario names only: the run (numpy, scipy) is imported by run().
 from flexarm_core.overrides import parse_set
-from flexarm_core.record import to_csv
-from server.jsonsafe import json_safe
-from server.textfiles import write_text_atomic
+from flexarm_core.params import PARAM_SPECS
+from flexarm_core.scenarios import SCENARIOS
 
 
 def _key_value(text: str) -> tuple[str, str]:
@@ -43,6 +42,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from flexarm_core import ParamError, apply_overrides, scenario_config, simulate
+    from flexarm_core.record import to_csv
+    from server.jsonsafe import json_safe
+    from server.textfiles import write_text_atomic
+
     try:
         config = apply_overrides(scenario_config(args.scenario), dict(args.overrides))
     except KeyError as exc:

@@ -15,11 +15,13 @@ import math
 import os
 import sys
 from collections.abc import Iterator
-from concurrent.futures import Executor
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flexarm_core.overrides import parse_set
+
+if TYPE_CHECKING:
+    from concurrent.futures import Executor
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
