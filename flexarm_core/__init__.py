@@ -73,12 +73,13 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    home = _HOME.get(name)
-    if home is None:
-        raise AttributeError(f"module 'flexarm_core' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"flexarm_core.{home}"), name)
+if not TYPE_CHECKING:  # type checkers read the imports above (and flag a name not among them)
 
+    def __getattr__(name: str) -> Any:
+        home = _HOME.get(name)
+        if home is None:
+            raise AttributeError(f"module 'flexarm_core' has no attribute {name!r}")
+        return getattr(importlib.import_module(f"flexarm_core.{home}"), name)
 
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_HOME})
+    def __dir__() -> list[str]:
+        return sorted({*globals(), *_HOME})

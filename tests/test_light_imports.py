@@ -70,4 +70,4 @@ def test_every_public_name_of_flexarm_core_is_its_home_modules_object() -> None:
     for name, home in homes.items():
         assert getattr(flexarm_core, name) is getattr(importlib.import_module(f"flexarm_core.{home}"), name), name
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
-        flexarm_core.nope  # noqa: B018
+        flexarm_core.nope  # type: ignore[attr-defined]  # noqa: B018
