@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -30,10 +31,15 @@ def flexarm_command() -> tuple[list[str], str]:
     return [sys.executable, "-m", "server.cli", "--help"], "python -m server.cli --help"
 
 
-def wall_s(command: list[str], env: dict[str, str]) -> float:
+def run_s(command: list[str], env: dict[str, str]) -> tuple[float, float]:
+    """(wall, CPU: user + system) seconds of one run of ``command``; the CPU time barely depends on the
+    other work on the machine, the wall time does."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(command, env=env, check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def main() -> None:
@@ -46,21 +52,23 @@ def main() -> None:
     env.pop("PYTHONDONTWRITEBYTECODE", None)
     cli, cli_name = flexarm_command()
     bare = [sys.executable, "-c", "pass"]
-    wall_s(cli, env)  # warm the file cache and the bytecode
-    times: dict[str, list[float]] = {cli_name: [], "python -c pass": []}
+    run_s(cli, env)  # warm the file cache and the bytecode
+    times: dict[str, list[tuple[float, float]]] = {cli_name: [], "python -c pass": []}
     for _ in range(args.repeats):
-        times[cli_name].append(wall_s(cli, env))
-        times["python -c pass"].append(wall_s(bare, env))
-    best = {k: min(v) for k, v in times.items()}
+        times[cli_name].append(run_s(cli, env))
+        times["python -c pass"].append(run_s(bare, env))
+    best = {k: min(w for w, _ in v) for k, v in times.items()}
+    cpu = {k: min(c for _, c in v) for k, v in times.items()}
     print(f"python {sys.version.split()[0]}, {args.repeats} runs each, interleaved, bytecode cached; "
           f"load average {os.getloadavg()[0]:.1f} (other work on the machine slows both)")  # fmt: skip
     print()
-    print("| command | best | median |")
-    print("| --- | --- | --- |")
+    print("| command | wall, best | wall, median | CPU, best |")
+    print("| --- | --- | --- | --- |")
     for name, values in times.items():
-        print(f"| `{name}` | {best[name] * 1e3:.0f} ms | {statistics.median(values) * 1e3:.0f} ms |")
-    extra = best[cli_name] - best["python -c pass"]
-    print(f"| the CLI's own cost (best minus best) | {extra * 1e3:.0f} ms | |")
+        median = statistics.median(w for w, _ in values)
+        print(f"| `{name}` | {best[name] * 1e3:.0f} ms | {median * 1e3:.0f} ms | {cpu[name] * 1e3:.0f} ms |")
+    extra, extra_cpu = best[cli_name] - best["python -c pass"], cpu[cli_name] - cpu["python -c pass"]
+    print(f"| the CLI's own cost (best minus best) | {extra * 1e3:.0f} ms | | {extra_cpu * 1e3:.0f} ms |")
 
 
 if __name__ == "__main__":
