@@ -59,6 +59,24 @@ class Settings(BaseSettings):
     job_max_disk_bytes: int = Field(
         default=1 << 30, ge=0, description="disk budget of one experiments job: bytes its run records take")
     stream_rate_hz: float = Field(default=50.0, gt=0, le=500, description="default WS /api/stream rate, Hz")
+    # Telemetry caps (WS /api/stream, the dashboard's viser clients, the Foxglove bridge; each
+    # counts its own). The defaults admit a class of 30 seats with a viewer each at the default
+    # 50 Hz (1,500 msg/s) with room to spare; a client over a cap is refused at once, with the cap
+    # named, never accepted and starved.
+    stream_max_per_credential: int = Field(
+        default=8, ge=1, le=10_000,
+        description="telemetry streams one credential may hold open at once (a valid token is one "
+                    "credential; token-less readers count as one per client address)")
+    stream_max_total: int = Field(default=64, ge=1, le=10_000,
+                                  description="telemetry streams open at once, all credentials together")
+    stream_max_total_rate_hz: float = Field(
+        default=10_000.0, ge=1, le=1_000_000,
+        description="messages per second all telemetry streams together may ask for (the sum of their "
+                    "rates); a stream that would exceed it is refused")
+    api_silence_s: float = Field(
+        default=1.0, ge=0, le=60,
+        description="a realtime run faults (0 V) when the API's event loop has not beaten for this long, s: "
+                    "a server too busy to answer could not pass on an e-stop either; 0 = no such rule")
     operator_token: SecretStr | None = Field(
         default=None, min_length=MIN_TOKEN_CHARS,
         description="bearer token for state-changing requests and the dashboard's controls; "

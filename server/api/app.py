@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from html import escape
@@ -16,11 +17,13 @@ from server.api.abort import ConnectionAbort
 from server.api.auth import TokenChecker
 from server.api.docs import add_offline_docs
 from server.api.errors import method_not_allowed
+from server.api.heartbeat import beat_forever
 from server.api.limits import BodySizeLimit
 from server.api.openapi_doc import install as install_openapi
 from server.api.origin import AccessCheck, AccessPolicy, scope_headers, split_host
 from server.api.routers import experiments, health, jobs, params, run, runs, scenarios, state, stream, sweeps
 from server.api.routers.exports import router as exports_router
+from server.api.stream_hub import TelemetryHub, stream_caps
 from server.api.validation import TextBodyCheck, validation_error
 from server.dashboard import start_dashboard_if_available, stop_dashboard
 from server.jobs.manager import JobManager
@@ -67,9 +70,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.jobs = JobManager(settings.data_dir, max_running=settings.experiment_workers)
         app.state.dashboard = start_dashboard_if_available(lab, settings, policy=policy)
         app.state.foxglove = start_foxglove_if_enabled(lab, settings, policy=policy)  # None unless --foxglove-port
+        app.state.telemetry = TelemetryHub(lab, stream_caps(settings))
+        heartbeat = asyncio.get_running_loop().create_task(beat_forever(lab), name="api-heartbeat")
         try:
             yield
         finally:
+            heartbeat.cancel()
+            await app.state.telemetry.close()
             stop_foxglove(app.state.foxglove)
             stop_dashboard(app.state.dashboard)
             await run_in_threadpool(app.state.jobs.close)

@@ -40,11 +40,14 @@ def checker_of(request: Request) -> TokenChecker | None:
     return checker
 
 
-def require_operator(
+async def require_operator(
     request: Request,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:
-    """FastAPI dependency: 401 unless no token is configured or the bearer token matches."""
+    """FastAPI dependency: 401 unless no token is configured or the bearer token matches.
+
+    ``async`` though it never awaits: FastAPI runs a plain function in its thread pool, and the
+    e-stop route must not wait for a thread."""
     checker = checker_of(request)
     if checker is None:
         return

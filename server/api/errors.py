@@ -26,8 +26,9 @@ PARAM_ERROR = "param_error"
 PARAM_COMBINATION = "param_combination"
 
 
-def lab_of(request: Request) -> Lab:
-    """FastAPI dependency: the server's :class:`~server.lab.Lab` (set by the lifespan)."""
+async def lab_of(request: Request) -> Lab:
+    """FastAPI dependency: the server's :class:`~server.lab.Lab` (set by the lifespan); ``async``
+    so that resolving it takes no thread from the pool (the e-stop route waits for none)."""
     lab: Lab = request.app.state.lab
     return lab
 

@@ -9,8 +9,10 @@ assembles :class:`~server.lab.state.LabState`. The lifecycle rules themselves ar
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 import threading
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -34,6 +36,8 @@ from server.rt.shared import ESTIMATOR_STATUS
 from server.settings import Settings
 
 Scope = Literal["run", "default", "both"]
+#: an e-stop's answer waits at most this long [s] for the record of the run it ended to close
+RECORD_CLOSE_WAIT_S = 1.0
 RUN_ENDED_FIRST = ("the run ended before this change reached it; nothing changed (between runs a "
                    "PATCH changes the defaults; scope=both would have kept it for the next run)")
 
@@ -60,7 +64,7 @@ class Lab:
         self.supervisor = LoopSupervisor(
             m.LoopSpec(sample_time_s=settings.sample_time_s, spin_s=settings.spin_s,
                        rt_priority=settings.rt_priority, cpu=settings.loop_cpu,
-                       watchdog_periods=settings.watchdog_periods),
+                       watchdog_periods=settings.watchdog_periods, api_silence_s=settings.api_silence_s),
             on_rows=self._on_rows, on_run_ended=self._on_run_ended, on_info=self._on_info,
             on_died=self._on_loop_died,
         )
@@ -220,6 +224,21 @@ class Lab:
     def estop(self) -> EstopResult:
         """Emergency stop: always accepted, 0 V (or: nothing is driven), never queued behind a request."""
         return self.supervisor.estop()
+
+    async def estop_async(self) -> EstopResult:
+        """:meth:`estop` for the API's event loop: the request is written to the loop's control block
+        before the first ``await``, then the answer is awaited (no thread pool, no lock, no queue)."""
+        live = self.recorder.run_id_of(self.supervisor.view().serial)
+        ticket = self.supervisor.estop_request()
+        if ticket is None:
+            return self.supervisor.estop()  # no loop process: says so without waiting
+        result = await self.supervisor.estop_answered(ticket)
+        # the 0 V is written; the record closes as fault a few ms later (the pump): an answer that
+        # says "recorded as fault" waits for it, a bounded while (the time to 0 V is in the result)
+        deadline = time.monotonic() + RECORD_CLOSE_WAIT_S
+        while live is not None and self.recorder.is_open(live) and time.monotonic() < deadline:
+            await asyncio.sleep(2e-3)
+        return result
 
     def wait_run_ended(self, run_id: str, *, timeout_s: float) -> bool:
         """Block until ``run_id``'s record is closed (for fast-mode callers and tests)."""

@@ -9,17 +9,32 @@ one will be allowed to do.
 
 from __future__ import annotations
 
+import asyncio
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from flexarm_core.lifecycle import LifeCommand, Refusal, transition
 from flexarm_core.lifecycle import Phase as LifePhase
 from server.rt import messages as m
-from server.rt.engine import DiedCallback, EndedCallback, Engine, EngineError, InfoCallback, RowsCallback
+from server.rt.engine import (
+    DiedCallback,
+    EndedCallback,
+    Engine,
+    EngineError,
+    EstopAnswer,
+    EstopTicket,
+    InfoCallback,
+    RowsCallback,
+)
 from server.rt.shared import PHASE_NAMES, Phase
 
 ESTOP_ACK_TIMEOUT_S = 2.0  # the loop answers at its next period; this only bounds a hung loop
+#: how often a waiting e-stop looks at the loop's answer [s]: a tenth of the shortest period
+ESTOP_POLL_S = 2e-4
+DRIVEN_MESSAGE = "0 V written, run recorded as fault"
+UNDRIVEN_MESSAGE = "no backend open: the arm is not driven (0 V); the loop latched fault"
 
 
 @dataclass(frozen=True)
@@ -40,6 +55,15 @@ class EstopResult:
     driven: bool
     message: str
     t: float | None
+    #: seconds from the request being written to the loop writing 0 V (None: no loop to ask)
+    time_to_zero_s: float | None = None
+    #: the loop's monotonic clock [s] when it wrote the 0 V (one clock for every process here)
+    zero_at: float | None = None
+
+
+def _result(answer: EstopAnswer) -> EstopResult:
+    return EstopResult(answer.driven, DRIVEN_MESSAGE if answer.driven else UNDRIVEN_MESSAGE, answer.t,
+                       time_to_zero_s=max(0.0, answer.zero_at - answer.requested_at), zero_at=answer.zero_at)
 
 
 class LoopSupervisor:
@@ -81,18 +105,45 @@ class LoopSupervisor:
                 self.engine.restart()
             return self.engine.request(lambda req: m.Reset(req))
 
+    def _no_loop(self) -> EstopResult:
+        return EstopResult(False, f"{self.engine.unavailable_reason()}: no backend is open, "
+                           "the arm is not driven (0 V)", None)
+
+    def _late(self) -> EngineError:
+        return EngineError(f"the loop did not answer the e-stop within {ESTOP_ACK_TIMEOUT_S:g} s", "unavailable")
+
     def estop(self) -> EstopResult:
-        """0 V now, in any phase, without waiting for any other request."""
-        if not self.engine.alive:
-            return EstopResult(False, f"{self.engine.unavailable_reason()}: no backend is open, "
-                               "the arm is not driven (0 V)", None)
-        ack = self.engine.request(lambda req: m.EmergencyStop(req), timeout_s=ESTOP_ACK_TIMEOUT_S)
-        return EstopResult(ack.t is not None, ack.message, ack.t)
+        """0 V now, in any phase, without waiting for any other request; returns once the loop
+        has written it (the control block: :meth:`Engine.estop_request`)."""
+        ticket = self.engine.estop_request()
+        if ticket is None:
+            return self._no_loop()
+        deadline = time.monotonic() + ESTOP_ACK_TIMEOUT_S
+        while (answer := self.engine.estop_answer(ticket)) is None:
+            if time.monotonic() > deadline:
+                raise self._late()
+            time.sleep(ESTOP_POLL_S)
+        return _result(answer)
+
+    def estop_request(self) -> EstopTicket | None:
+        """Write the e-stop request now (None: no loop process); await :meth:`estop_answered`."""
+        return self.engine.estop_request()
+
+    async def estop_answered(self, ticket: EstopTicket) -> EstopResult:
+        """:meth:`estop` for an event loop: the request is already written, this only waits for the
+        loop's answer in short sleeps (no thread, no lock)."""
+        deadline = time.monotonic() + ESTOP_ACK_TIMEOUT_S
+        while (answer := self.engine.estop_answer(ticket)) is None:
+            if time.monotonic() > deadline:
+                raise self._late()
+            await asyncio.sleep(ESTOP_POLL_S)
+        return _result(answer)
 
     def estop_nowait(self, on_done: Callable[[EstopResult], None] | None = None) -> bool:
-        """Enqueue an e-stop for the loop's next period and return at once (the dashboard's path)."""
-        def answered(ack: m.Ack) -> None:
+        """Write an e-stop request for the loop's next period and return at once (the dashboard's
+        path); ``on_done`` is called from the pump with the loop's answer."""
+        def answered(answer: EstopAnswer) -> None:
             if on_done is not None:
-                on_done(EstopResult(ack.t is not None, ack.message, ack.t))
+                on_done(_result(answer))
 
-        return self.engine.send_nowait(lambda req: m.EmergencyStop(req), on_ack=answered)
+        return self.engine.estop_request(answered) is not None

@@ -4,6 +4,11 @@ One *pump* thread in the server drains the loop's events and its sample ring
 (every ``PUMP_PERIOD_S``) and hands them to the owner's callbacks; request
 threads send a command and wait for its :class:`~server.rt.messages.Ack`.
 The waiting is all on this side: the loop itself never waits for the server.
+
+The emergency stop takes none of these paths: :meth:`Engine.estop_request` increments a counter
+in the control block (shared memory, no lock the loop sees) and the loop carries it out at its
+next period; :meth:`Engine.estop_answer` reads the loop's answer from the status block. No
+queue, pickle, feeder thread or pump stands between a request and the 0 V.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ import numpy as np
 
 from server.rt import messages as m
 from server.rt.loop import loop_main
-from server.rt.shared import DATA_SLICE, RING_INDEX, S, SharedBlocks
+from server.rt.shared import DATA_SLICE, RING_INDEX, C, S, SharedBlocks
 
 PUMP_PERIOD_S = 0.1
 ACK_TIMEOUT_S = 5.0
@@ -36,6 +41,27 @@ InfoCallback = Callable[[m.Identifications], None]
 DiedCallback = Callable[[str], None]
 AckCallback = Callable[[m.Ack], None]
 _Waiter = tuple[threading.Event, list[m.Ack], AckCallback | None]  # set on answer, the Ack, callback
+
+
+@dataclass(frozen=True)
+class EstopTicket:
+    """One e-stop request: the loop process it went to and the counter value that answers it."""
+
+    link: Any  # the _Link it was written to: an answer from a later loop process is no answer
+    number: float
+    requested_at: float  # this process's monotonic clock [s] when the request was written
+
+
+@dataclass(frozen=True)
+class EstopAnswer:
+    """The loop's answer to an e-stop: ``driven`` False when no backend was open; ``t`` the run time
+    [s] (None without a run); ``zero_at`` the loop's monotonic clock [s] when it wrote 0 V (one clock
+    for every process on the machine, so ``zero_at - requested_at`` is the time to 0 V)."""
+
+    driven: bool
+    t: float | None
+    zero_at: float
+    requested_at: float
 
 
 class EngineError(RuntimeError):
@@ -107,6 +133,8 @@ class Engine:
         self._life = threading.Lock()  # one start / stop / restart at a time
         self._link: _Link | None = None
         self._ring_pos = 0
+        self._estop_lock = threading.Lock()  # one increment of the e-stop counter at a time; microseconds
+        self._estop_callbacks: list[tuple[EstopTicket, Callable[[EstopAnswer], None]]] = []
 
     # ---- lifecycle ----
     def start(self, *, timeout_s: float = 60.0) -> None:
@@ -174,7 +202,9 @@ class Engine:
         link = self._link
         if link is None:
             return
-        link.expected_exit = True
+        # a process already dead when it is ended died unasked (a reset that came before the pump
+        # noticed): its pump still reports the death, so the run it drove closes as failed
+        link.expected_exit = link.process.is_alive()
         if link.process.is_alive():
             with contextlib.suppress(EngineError):
                 self.request(lambda req: m.Shutdown(req), timeout_s=timeout_s)
@@ -233,6 +263,64 @@ class Engine:
         link.commands.put(make(req))
         return True
 
+    # ---- the emergency stop: through shared memory, past every queue ----
+    def estop_request(self, on_answer: Callable[[EstopAnswer], None] | None = None) -> EstopTicket | None:
+        """Ask the loop for 0 V at its next period; None if no loop process is running.
+
+        Only a counter in shared memory is written (under a lock no other path takes), so this
+        returns at once whatever the rest of the server is doing. ``on_answer`` is called from
+        the pump once the loop has answered.
+        """
+        link = self._link
+        if link is None or not link.process.is_alive():
+            return None
+        with self._estop_lock:
+            control = link.blocks.control
+            control[C.ESTOPS_REQUESTED] += 1
+            ticket = EstopTicket(link, float(control[C.ESTOPS_REQUESTED]), time.monotonic())
+            if on_answer is not None:
+                self._estop_callbacks.append((ticket, on_answer))
+        return ticket
+
+    def estop_answer(self, ticket: EstopTicket) -> EstopAnswer | None:
+        """The loop's answer to ``ticket`` once it has written 0 V, else None (not yet).
+
+        EngineError if the loop process it went to is gone (a later one never saw it)."""
+        values = ticket.link.blocks.read_status()
+        if values[S.ESTOPS_DONE] >= ticket.number:
+            t = float(values[S.ESTOP_T])
+            return EstopAnswer(bool(values[S.ESTOP_DRIVEN]), t if np.isfinite(t) else None,
+                               float(values[S.ESTOP_AT]), ticket.requested_at)
+        link: _Link = ticket.link
+        if link is not self._link or not link.process.is_alive():
+            raise EngineError("the loop process exited before answering the e-stop")
+        return None
+
+    def beat(self) -> None:
+        """The API's heartbeat (its event loop calls this every few tens of ms); see LoopSpec.api_silence_s."""
+        link = self._link
+        if link is not None:
+            link.blocks.control[C.API_HEARTBEAT] = time.monotonic()
+
+    def _answer_estops(self) -> None:
+        if not self._estop_callbacks:
+            return
+        with self._estop_lock:
+            pending, self._estop_callbacks = self._estop_callbacks, []
+        waiting = []
+        for ticket, callback in pending:
+            try:
+                answer = self.estop_answer(ticket)
+            except EngineError:
+                continue  # that loop is gone: the death callback tells the owner
+            if answer is None:
+                waiting.append((ticket, callback))
+            else:
+                callback(answer)
+        if waiting:
+            with self._estop_lock:
+                self._estop_callbacks.extend(waiting)
+
     def _register(self, on_ack: AckCallback | None) -> tuple[int, _Waiter]:
         req = next(self._req)
         done: _Waiter = (threading.Event(), [], on_ack)
@@ -268,6 +356,7 @@ class Engine:
             except (EOFError, OSError):
                 break
             self._drain_ring(link)
+            self._answer_estops()
             if event is not None:
                 self._dispatch(event)
             elif not link.process.is_alive():

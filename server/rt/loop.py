@@ -1,9 +1,11 @@
 """The control loop process: owns the backend, the run session and the pacer.
 
-Per period: wait for the deadline, take the commands queued since the last
-period (never blocking), step the session, check the watchdog, publish the
-sample to shared memory. Nothing here waits on the server: events go out on a
-queue whose ``put`` never blocks, samples go to a ring the server reads.
+Per period: wait for the deadline, look at the control block (an e-stop request, the API's
+heartbeat), take the commands queued since the last period (never blocking), step the
+session, check the watchdog, publish the sample to shared memory. Nothing here waits on the
+server: events go out on a queue whose ``put`` never blocks, samples go to a ring the server
+reads, and the e-stop comes in through shared memory (:class:`server.rt.shared.C`), not the
+command queue, so nothing the server is busy with can delay it.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import queue
 import signal
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -30,7 +33,7 @@ from flexarm_core.tuning import install_pole_table
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
-from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, Phase, S, SharedBlocks
+from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, Phase, S, SharedBlocks
 from server.rt.watchdog import Watchdog, WatchedBackend
 
 FAST_POLL_EVERY = 16  # fast mode: commands and status every this many steps
@@ -71,6 +74,7 @@ class ControlLoop:
         self.exit_reason: str | None = None  # set by a signal handler; acted on at the next period
         self.last_voltage = 0.0
         self._ids_marker: tuple[int, float | None] = (0, None)
+        self._estops_seen = 0.0  # the control block's e-stop counter this loop has carried out
         self.blocks.status[S.SAMPLE_TIME] = spec.sample_time_s
 
     # ---- the loop ----
@@ -84,6 +88,9 @@ class ControlLoop:
             fast = self.fast
             if not fast:
                 tick = self.pacer.wait()
+            self._check_control()
+            if self.session is None:
+                continue  # an e-stop or the API's silence ended the run at this boundary
             if not fast or steps % FAST_POLL_EVERY == 0:
                 self._poll(commands)
                 self._check_exit(steps)
@@ -108,6 +115,7 @@ class ControlLoop:
         except (EOFError, OSError):  # the server end of the queue is gone
             self.exit_reason = self.exit_reason or "the server process went away"
             cmd = None
+        self._check_control()  # an e-stop between runs: seen within IDLE_TICK_S
         if cmd is not None:
             self._answer(cmd)
             self._poll(commands)
@@ -116,6 +124,43 @@ class ControlLoop:
             self._publish(with_stats=False)
         else:
             self.pacer.reanchor()  # a run starts: its first deadline is one period from now
+
+    def _check_control(self) -> None:
+        """Act on the control block: a new e-stop request, or an API silent for too long.
+
+        Two reads of shared memory per period; the server writes them without any lock the
+        loop could wait on.
+        """
+        control = self.blocks.control
+        requested = float(control[C.ESTOPS_REQUESTED])
+        if requested != self._estops_seen:
+            self._estops_seen = requested
+            self._carry_out_estop(requested)
+            return
+        limit = self.spec.api_silence_s
+        if self.session is None or self.fast or limit <= 0:
+            return
+        beat = float(control[C.API_HEARTBEAT])
+        silent_s = time.monotonic() - beat
+        if beat > 0 and silent_s > limit:
+            self._fault(f"the API did not answer for {silent_s:.1f} s (its heartbeat stopped; limit "
+                        f"{limit:g} s): 0 V, so the arm does not move while nobody can stop it")
+
+    def _carry_out_estop(self, requested: float) -> None:
+        """The e-stop of the control block: 0 V, fault latched, then the answer in the status block."""
+        driven = self.backend is not None
+        t = self.session.t if self.session is not None else math.nan
+        reason = ("emergency stop by operator" if driven else
+                  "emergency stop by operator (no run: no backend was open, the arm was not driven)")
+        zero_at: list[float] = []
+        self._end("estop", reason, on_zero=lambda: zero_at.append(time.monotonic()))
+        st = self.blocks.status
+        self.blocks.begin_status()
+        st[S.ESTOP_AT] = zero_at[0] if zero_at else time.monotonic()
+        st[S.ESTOP_T] = t
+        st[S.ESTOP_DRIVEN] = float(driven)
+        st[S.ESTOPS_DONE] = requested
+        self.blocks.end_status()
 
     def _check_exit(self, steps: int) -> None:
         if self.exit_reason is not None:
@@ -202,12 +247,14 @@ class ControlLoop:
     def _fault(self, reason: str) -> None:
         self._end("fault", reason)
 
-    def _end(self, command: LifeCommand, reason: str | None, *, closes_as: str | None = None) -> Step | None:
+    def _end(self, command: LifeCommand, reason: str | None, *, closes_as: str | None = None,
+             on_zero: Callable[[], None] | None = None) -> Step | None:
         """Carry out ``transition(phase, command)``: 0 V, close the run, publish the new phase.
 
         The new phase is published before the RunEnded event is queued, so a reader that
         sees ``stopped`` may start the next run at once; the server closes the record
-        while that run begins (records are keyed by the run's serial).
+        while that run begins (records are keyed by the run's serial). ``on_zero`` is called
+        right after the 0 V is written (the e-stop's time stamp).
         """
         step = transition(self.phase_name, command)
         if isinstance(step, Refusal):
@@ -217,6 +264,8 @@ class ControlLoop:
             with contextlib.suppress(Exception):
                 backend.write(0.0)
             self.last_voltage = 0.0
+        if on_zero is not None:
+            on_zero()
         event: m.RunEnded | None = None
         if "close_run" in step.effects and session is not None and backend is not None:
             self._publish(with_stats=True)  # the run's final counters, while its backend is still known

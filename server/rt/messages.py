@@ -43,6 +43,9 @@ class LoopSpec:
     rt_priority: int = 50  # SCHED_FIFO priority; 0 = do not ask
     cpu: int | None = None  # pin the loop to this CPU
     watchdog_periods: int = 5  # consecutive bad periods before the loop faults
+    #: a realtime run faults (0 V) once the API's heartbeat (shared.C.API_HEARTBEAT) is this
+    #: old [s]: a server too busy to answer could not pass on an e-stop either. 0 = no rule
+    api_silence_s: float = 0.0
     parent_pid: int = 0
 
 

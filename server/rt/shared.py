@@ -8,6 +8,9 @@ never waits on a reader):
   falls more than a ring behind loses the oldest rows and is told how many.
 - the *status*: phase together with the serial of the run it belongs to, timing figures, guarded by a sequence counter
   (odd while the loop writes), read with :meth:`SharedBlocks.read_status`.
+- the *control* block, the one the server writes and the loop only reads (:class:`C`): the
+  e-stop request counter and the API's heartbeat. The loop looks at it every period, so an
+  e-stop reaches it without a queue, a pickle or a feeder thread of the server.
 """
 
 from __future__ import annotations
@@ -73,9 +76,21 @@ class S(enum.IntEnum):
     NON_FINITE_READS = 23  # measurements with NaN/inf, replaced by the last good one
     LOSS_OF_CONTROL = 24  # of the current (or last) run: RunSession.control_code (0 held, 1 lost now, 2 regained)
     MOVE_HELD_UNTIL = 25  # run time [s] the move in hold starts (trajectory.hold_probe), NaN when none is held
+    ESTOPS_DONE = 26  # the control block's C.ESTOPS_REQUESTED the loop has carried out (0 V written)
+    ESTOP_AT = 27  # loop's monotonic clock [s] when it wrote the 0 V of the latest e-stop
+    ESTOP_T = 28  # run time [s] of the latest e-stop, NaN when no run was live
+    ESTOP_DRIVEN = 29  # 1 when the latest e-stop zeroed an open backend, 0 when nothing was driven
+
+
+class C(enum.IntEnum):
+    """Slots of the control block (server writes, loop reads)."""
+
+    ESTOPS_REQUESTED = 0  # incremented by each e-stop request (server.rt.engine.Engine.estop_request)
+    API_HEARTBEAT = 1  # the API's event loop's monotonic clock [s]; 0 = no API beats (no rule applies)
 
 
 N_STATUS = len(S)
+N_CONTROL = len(C)
 REASON_BYTES = 512
 
 
@@ -86,25 +101,28 @@ class SharedBlocks:
     ring_raw: Any
     status_raw: Any
     reason_raw: Any  # the fault reason, UTF-8, written before the phase changes to fault
+    control_raw: Any  # the control block (C): written by the server only
 
     @classmethod
     def create(cls) -> SharedBlocks:
         ctx = mp.get_context("spawn")
         return cls(ctx.RawArray("d", RING_ROWS * len(RING_FIELDS)), ctx.RawArray("d", N_STATUS),
-                   ctx.RawArray("c", REASON_BYTES))
+                   ctx.RawArray("c", REASON_BYTES), ctx.RawArray("d", N_CONTROL))
 
     def __post_init__(self) -> None:
         self.ring = np.frombuffer(self.ring_raw, dtype=np.float64).reshape(RING_ROWS, len(RING_FIELDS))
         self.status = np.frombuffer(self.status_raw, dtype=np.float64)
+        self.control = np.frombuffer(self.control_raw, dtype=np.float64)
 
     def __getstate__(self) -> dict[str, Any]:
         return {"ring_raw": self.ring_raw, "status_raw": self.status_raw,
-                "reason_raw": self.reason_raw}
+                "reason_raw": self.reason_raw, "control_raw": self.control_raw}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.ring_raw = state["ring_raw"]
         self.status_raw = state["status_raw"]
         self.reason_raw = state["reason_raw"]
+        self.control_raw = state["control_raw"]
         self.__post_init__()
 
     # writer side (loop) -------------------------------------------------------------

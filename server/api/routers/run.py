@@ -54,17 +54,20 @@ def stop(lab: LabDep) -> dict[str, Any]:
 
 
 @router.post("/estop", responses={200: {"description": "0 V, phase fault", "links": RESET_LINKS}})
-def estop(lab: LabDep) -> dict[str, Any]:
+async def estop(lab: LabDep) -> dict[str, Any]:
     """Emergency stop, accepted in every phase: 0 V at once and phase ``fault`` (latched until a
     reset); a live run is recorded as fault up to here. ``backend_driven`` false and
     ``message`` say when no backend was open (idle, or the loop process is dead): then the
-    arm is not driven at all. Never waits behind another request."""
+    arm is not driven at all. Never waits behind another request: the request goes to the
+    loop through shared memory (no thread pool, no command queue) and the answer comes once
+    the loop has written 0 V; ``time_to_zero_s`` is the time from the request to that write,
+    ``zero_at`` the loop's monotonic clock [s] at it."""
     try:
-        result = lab.estop()
+        result = await lab.estop_async()
     except EngineError as exc:  # the loop is alive but did not answer within its bound
         raise engine_error(exc) from None
     return {"ok": True, "t": result.t, "backend_driven": result.driven, "message": result.message,
-            "state": lab.state()}
+            "time_to_zero_s": result.time_to_zero_s, "zero_at": result.zero_at, "state": lab.state()}
 
 
 @router.post("/reset")

@@ -1,9 +1,11 @@
 """WS /api/stream: live telemetry as JSON, decimated to ``rate_hz`` (default 50 Hz).
 
-Each connection samples the loop's shared memory on its own schedule, so a
-client only ever costs its own messages. A client that does not take a message
-within ``SEND_TIMEOUT_S`` is disconnected; one that is merely slow gets fewer
-messages (always the newest sample, never a backlog).
+Streams are admitted under caps (per credential, in total, and on their summed rate:
+:class:`~server.api.stream_hub.TelemetryHub`); one over a cap is closed at once with code 1013
+and a reason naming the cap and its value. The hub encodes each frame once for every stream; a
+handler only adds its ``seq`` and sends. A client that does not take a message within
+``SEND_TIMEOUT_S`` is disconnected; one that is merely slow gets fewer messages (always the
+newest sample, never a backlog: a stream holds one frame).
 
 A second task per connection waits for the client's close: the sender waits on
 it instead of sleeping, so a client that goes away ends its handler at once
@@ -15,14 +17,13 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import math
-import time
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from server.api.abort import abort
-from server.jsonsafe import json_safe
+from server.api.origin import AccessPolicy, scope_headers
+from server.api.stream_hub import Subscription, TelemetryHub, message
 from server.lab import Lab
 
 router = APIRouter(prefix="/api", tags=["stream"])
@@ -33,6 +34,22 @@ MIN_RATE_HZ = 1.0
 #: 500 Hz: one message per loop period at the shortest sample time (0.5 ms ... 2 ms: every 1-4 samples)
 MAX_RATE_HZ = 500.0
 POLICY_VIOLATION = 1008  # RFC 6455 close code for a request the server will not serve
+TRY_AGAIN_LATER = 1013  # RFC 6455 close code: the server is at a cap; a later try may be served
+
+
+def credential_of(websocket: WebSocket) -> str:
+    """Whom a stream counts against: the operator token or the browser session when the request
+    carries a valid one, else the client's address (token-less readers on this machine: one)."""
+    checker = websocket.app.state.check_token
+    auth = websocket.headers.get("authorization", "")
+    scheme, _, token = auth.partition(" ")
+    if checker is not None and scheme.lower() == "bearer" and token and checker(token.strip()):
+        return "operator"
+    policy: AccessPolicy = websocket.app.state.access
+    if policy.has_session(scope_headers(websocket.scope)):
+        return "browser-session"
+    client = websocket.client
+    return f"address:{client.host if client is not None else '?'}"
 
 
 def parse_rate(raw: str | None, default: float) -> float | str:
@@ -56,30 +73,47 @@ async def _until_disconnect(websocket: WebSocket) -> None:
         pass
 
 
+async def _refuse(websocket: WebSocket, code: int, reason: str) -> None:
+    await websocket.accept()  # before refusing: a close reason reaches the client only once open
+    with contextlib.suppress(RuntimeError, TimeoutError, OSError):
+        await asyncio.wait_for(websocket.close(code=code, reason=reason), CLOSE_TIMEOUT_S)
+
+
 @router.websocket("/stream")
 async def stream(websocket: WebSocket, rate_hz: str | None = None) -> None:
     """Messages ``{"type": "telemetry", "seq", "phase", "run_id", "t", "theta_m", ...,
     "timing": {...}}`` at ``rate_hz`` (1 <= rate <= 500 Hz). A rate out of range is
-    accepted and closed at once with code 1008 and a reason naming the range."""
+    accepted and closed at once with code 1008 and a reason naming the range; a stream over
+    a cap (``stream_max_per_credential``, ``stream_max_total``, ``stream_max_total_rate_hz``)
+    with code 1013 and a reason naming the cap and its value."""
     lab: Lab = websocket.app.state.lab
+    hub: TelemetryHub = websocket.app.state.telemetry
     rate = parse_rate(rate_hz, lab.settings.stream_rate_hz)
-    await websocket.accept()  # before refusing: a close reason reaches the client only once open
     if isinstance(rate, str):
-        with contextlib.suppress(RuntimeError, TimeoutError, OSError):
-            await asyncio.wait_for(websocket.close(code=POLICY_VIOLATION, reason=rate), CLOSE_TIMEOUT_S)
+        await _refuse(websocket, POLICY_VIOLATION, rate)
         return
-    period = 1.0 / rate
+    sub = hub.admit(credential_of(websocket), rate)
+    if isinstance(sub, str):
+        await _refuse(websocket, TRY_AGAIN_LATER, sub)
+        return
+    try:
+        await websocket.accept()
+        await _serve(websocket, sub)
+    finally:
+        hub.release(sub)
+
+
+async def _serve(websocket: WebSocket, sub: Subscription) -> None:
     seq = 0
-    next_t = time.monotonic()
     closed = asyncio.ensure_future(_until_disconnect(websocket))
+    closed.add_done_callback(lambda _: sub.wake())  # a client that goes away ends the wait for a frame
     try:
         while not closed.done():
-            state = lab.state()
+            body = await sub.take()
+            if body is None or closed.done():
+                continue
             seq += 1
-            text = json.dumps({"type": "telemetry", "seq": seq, **json_safe(state)})
-            await asyncio.wait_for(websocket.send_text(text), SEND_TIMEOUT_S)
-            next_t = max(next_t + period, time.monotonic())  # slow client: skip, no backlog
-            await asyncio.wait({closed}, timeout=max(0.0, next_t - time.monotonic()))
+            await asyncio.wait_for(websocket.send_text(message(seq, body)), SEND_TIMEOUT_S)
     except TimeoutError:  # a client that stopped reading (before OSError: TimeoutError is one)
         abort(websocket.scope)  # else the server closes it when the handler returns
         return
