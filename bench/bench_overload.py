@@ -1,0 +1,271 @@
+"""The e-stop and the API under overload, against one real ``flexarm serve`` in one run.
+
+A ``flexarm serve`` child (127.0.0.1, FLEXARM_OPERATOR_TOKEN set) drives a realtime run. The
+windows, in order: no load (the floor of this run), a flood of streams from a separate process
+(300 WS /api/stream connections asking for 500 Hz, an asyncio websockets client), the same
+flood again (memory: RSS after each), and a storm of sweep jobs each cancelled and deleted
+through the API. In each window: the e-stop's time to 0 V (the loop's time stamp of the write
+against the request's, from the route's answer) and its round trip, GET /api/health p95, the
+loop's missed periods (timing.total_missed over the window), and for floods the streams served
+(their message rates) and refused (their close code and time to refusal).
+
+    python bench/bench_overload.py            # ~2 minutes
+    python bench/bench_overload.py --streams 300 --rate 500 --seconds 12
+
+Goals (the issue's): e-stop within 100 ms and health p95 within 250 ms in every window; every
+stream served at its rate or refused within 2 s; missed periods within the no-load window's
+plus 10; RSS after the second flood within 10 % of the first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import secrets
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import httpx
+
+from tests.server.serverproc import ServerProcess, rss_kib
+
+RUN_S = 3600.0  # a run outlasts the bench; each e-stop ends one and the next trial starts another
+
+
+# ---- the flood: a separate process ----
+async def _one_stream(url: str, rate: float, seconds: float, out: dict[str, Any]) -> None:
+    import websockets
+
+    t0 = time.monotonic()
+    try:
+        async with websockets.connect(f"{url}/api/stream?rate_hz={rate:g}", open_timeout=30,
+                                      max_queue=4) as ws:
+            end = time.monotonic() + seconds
+            first: float | None = None
+            count = 0
+            while (left := end - time.monotonic()) > 0:
+                try:
+                    await asyncio.wait_for(ws.recv(), left)
+                except TimeoutError:
+                    break
+                count += 1
+                first = first or time.monotonic()
+            out.update(served=True, messages=count, span_s=time.monotonic() - (first or t0))
+    except websockets.ConnectionClosed as exc:
+        rcvd = exc.rcvd
+        out.update(served=out.get("messages", 0) > 0, refused=rcvd is not None and not out.get("messages"),
+                   code=rcvd.code if rcvd else None, reason=rcvd.reason if rcvd else "",
+                   refused_after_s=time.monotonic() - t0)
+    except (OSError, TimeoutError) as exc:
+        out.update(error=f"{type(exc).__name__}: {exc}", refused_after_s=time.monotonic() - t0)
+
+
+async def _flood(url: str, n: int, rate: float, seconds: float) -> list[dict[str, Any]]:
+    results: list[dict[str, Any]] = [{} for _ in range(n)]
+    await asyncio.gather(*(_one_stream(url, rate, seconds, r) for r in results))
+    return results
+
+
+def flood_main(url: str, n: int, rate: float, seconds: float) -> None:
+    print(json.dumps(asyncio.run(_flood(url, n, rate, seconds))))
+
+
+# ---- the measuring side ----
+@dataclass
+class Window:
+    name: str
+    health_ms: list[float] = field(default_factory=list)
+    estop_zero_ms: list[float] = field(default_factory=list)
+    estop_round_ms: list[float] = field(default_factory=list)
+    missed: int = 0
+    periods: int = 0
+    streams: list[dict[str, Any]] = field(default_factory=list)
+    rss_mib: float | None = None
+
+
+class Bench:
+    def __init__(self, data_dir: Path) -> None:
+        self.token = secrets.token_urlsafe(24)
+        self.server = ServerProcess(data_dir, FLEXARM_OPERATOR_TOKEN=self.token)
+        self.auth = {"Authorization": f"Bearer {self.token}"}
+        self.client = httpx.Client(base_url=self.server.url, timeout=30, headers=self.auth)
+
+    def start_run(self) -> None:
+        if self.client.get("/api/state").json()["phase"] == "running":
+            self.client.post("/api/run/stop")
+        self.client.post("/api/run/reset")
+        r = self.client.post("/api/run/start", json={"duration_s": RUN_S})
+        r.raise_for_status()
+        deadline = time.monotonic() + 10
+        while (self.client.get("/api/state").json().get("t") or 0.0) < 0.1:
+            if time.monotonic() > deadline:
+                raise RuntimeError("the run did not advance")
+            time.sleep(0.02)
+
+    def timing(self) -> tuple[int, int]:
+        t = self.client.get("/api/state").json()["timing"]
+        return int(t["total_missed"]), int(t["total_periods"])
+
+    def estop(self, w: Window) -> None:
+        t0 = time.monotonic()
+        r = self.client.post("/api/run/estop")
+        w.estop_round_ms.append((time.monotonic() - t0) * 1e3)
+        body = r.json()
+        assert r.status_code == 200 and body["state"]["voltage_written"] == 0.0, r.text
+        # the loop's time stamp of the 0 V against this process's send: one monotonic clock here
+        w.estop_zero_ms.append((body["zero_at"] - t0) * 1e3)
+
+    def window(self, name: str, seconds: float, *, estops: int, flood: subprocess.Popen[str] | None = None,
+               storm: bool = False) -> Window:
+        w = Window(name)
+        stop = threading.Event()
+
+        def poll_health() -> None:
+            with httpx.Client(base_url=self.server.url, timeout=60) as c:
+                while not stop.wait(0.02):
+                    t0 = time.perf_counter()
+                    c.get("/api/health")
+                    w.health_ms.append((time.perf_counter() - t0) * 1e3)
+
+        def cancel_storm() -> None:
+            with httpx.Client(base_url=self.server.url, timeout=60, headers=self.auth) as c:
+                while not stop.is_set():
+                    ids = []
+                    for _ in range(8):
+                        r = c.post("/api/sweeps", json={"seeds": 50})
+                        if r.status_code == 202:
+                            ids.append(r.headers["location"].rsplit("/", 1)[-1])
+                    for job in ids:
+                        for _ in range(3):
+                            c.post(f"/api/jobs/{job}/cancel")
+                        c.delete(f"/api/jobs/{job}")
+
+        self.start_run()
+        missed0, periods0 = self.timing()
+        threads = [threading.Thread(target=poll_health, daemon=True)]
+        if storm:
+            threads.append(threading.Thread(target=cancel_storm, daemon=True))
+        for t in threads:
+            t.start()
+        gap = seconds / (estops + 1)
+        for _ in range(estops):
+            time.sleep(gap)
+            missed1, periods1 = self.timing()
+            w.missed += missed1 - missed0
+            w.periods += periods1 - periods0
+            self.estop(w)
+            self.start_run()
+            missed0, periods0 = self.timing()
+        time.sleep(gap)
+        missed1, periods1 = self.timing()
+        w.missed += missed1 - missed0
+        w.periods += periods1 - periods0
+        stop.set()
+        for t in threads:
+            t.join(60)
+        if flood is not None:
+            out, _ = flood.communicate(timeout=120)
+            w.streams = json.loads(out.strip().splitlines()[-1])
+            time.sleep(1.0)  # the server releases the last handlers
+        w.rss_mib = rss_kib(self.server.pid) / 1024
+        return w
+
+    def flood(self, n: int, rate: float, seconds: float) -> subprocess.Popen[str]:
+        proc = subprocess.Popen([sys.executable, __file__, "--flood-client", self.server.ws_url, str(n),
+                                 str(rate), str(seconds)], stdout=subprocess.PIPE, text=True)
+        time.sleep(2.0)  # the connections are made (or refused) before the window opens
+        return proc
+
+    def close(self) -> None:
+        self.client.close()
+        self.server.close()
+
+
+def p95(values: list[float]) -> float:
+    return statistics.quantiles(values, n=20)[-1] if len(values) >= 2 else float("nan")
+
+
+def stream_summary(streams: list[dict[str, Any]], seconds: float, rate: float) -> str:
+    if not streams:
+        return "-"
+    served = [s for s in streams if s.get("served")]
+    refused = [s for s in streams if s.get("refused")]
+    other = len(streams) - len(served) - len(refused)
+    rates = [s["messages"] / max(s["span_s"], 1e-9) for s in served if s.get("messages")]
+    codes = sorted({s.get("code") for s in refused})
+    worst_refusal = max((s["refused_after_s"] for s in refused), default=float("nan"))
+    text = (f"{len(served)} served at {min(rates, default=0):.0f}-{max(rates, default=0):.0f} msg/s "
+            f"(asked {rate:g}); {len(refused)} refused (codes {codes}, slowest {worst_refusal:.2f} s)")
+    if other:
+        text += f"; {other} neither"
+    if refused:
+        text += f'\n      reason: "{refused[0].get("reason", "")}"'
+    return text
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--streams", type=int, default=300)
+    ap.add_argument("--rate", type=float, default=500.0)
+    ap.add_argument("--seconds", type=float, default=12.0, help="length of each window")
+    ap.add_argument("--estops", type=int, default=4, help="e-stops per window")
+    ap.add_argument("--flood-client", nargs=4, metavar=("URL", "N", "RATE", "SECONDS"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.flood_client:
+        url, n, rate, seconds = args.flood_client
+        flood_main(url, int(n), float(rate), float(seconds))
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        bench = Bench(Path(tmp))
+        try:
+            flood_s = args.seconds + 2.0
+            windows = [bench.window("no load", args.seconds, estops=args.estops)]
+            for i in (1, 2):
+                flood = bench.flood(args.streams, args.rate, flood_s)
+                windows.append(bench.window(f"flood {i}: {args.streams} x {args.rate:g} Hz", args.seconds,
+                                            estops=args.estops, flood=flood))
+            windows.append(bench.window("sweep + cancel storm", args.seconds, estops=args.estops, storm=True))
+        finally:
+            bench.close()
+    floor = windows[0]
+    print("\nflexarm serve under overload (shared 2-core machine; figures vary with its load)")
+    print(f"{'window':<28} {'e-stop to 0 V ms':>18} {'round trip ms':>14} {'health p95 ms':>14} "
+          f"{'x idle':>7} {'missed/periods':>15} {'RSS MiB':>8}")
+    for w in windows:
+        print(f"{w.name:<28} {max(w.estop_zero_ms):>9.1f} (max) {max(w.estop_round_ms):>8.1f} (max) "
+              f"{p95(w.health_ms):>14.1f} {p95(w.health_ms) / p95(floor.health_ms):>7.1f} "
+              f"{f'{w.missed}/{w.periods}':>15} {w.rss_mib:>8.1f}")
+    for w in windows:
+        if w.streams:
+            print(f"  {w.name}: {stream_summary(w.streams, args.seconds, args.rate)}")
+    floods = [w for w in windows if w.streams]
+    worst_zero = max(max(w.estop_zero_ms) for w in windows)
+    worst_health = max(p95(w.health_ms) for w in windows)
+    worst_missed = max(w.missed for w in windows[1:])
+    growth = (floods[1].rss_mib or 0) / (floods[0].rss_mib or 1) - 1
+    unserved = sum(1 for w in floods for s in w.streams if not s.get("served") and not s.get("refused"))
+    slow_refusal = max((s["refused_after_s"] for w in floods for s in w.streams if s.get("refused")), default=0.0)
+    print("\ngoals:")
+    print(f"  e-stop to 0 V <= 100 ms in every window: worst {worst_zero:.1f} ms "
+          f"{'ok' if worst_zero <= 100 else 'MISSED'}")
+    print(f"  health p95 <= 250 ms in every window: worst {worst_health:.1f} ms "
+          f"{'ok' if worst_health <= 250 else 'MISSED'}")
+    print(f"  every stream served or refused within 2 s: {unserved} neither, slowest refusal {slow_refusal:.2f} s "
+          f"{'ok' if unserved == 0 and slow_refusal <= 2 else 'MISSED'}")
+    print(f"  missed periods <= no-load + 10: worst {worst_missed} vs {floor.missed} "
+          f"{'ok' if worst_missed <= floor.missed + 10 else 'MISSED'}")
+    print(f"  RSS after flood 2 within 10 % of flood 1: {growth * 100:+.1f} % {'ok' if abs(growth) <= 0.1 else 'MISSED'}")
+
+
+if __name__ == "__main__":
+    main()
