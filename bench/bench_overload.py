@@ -264,7 +264,8 @@ def main() -> None:
           f"{'ok' if unserved == 0 and slow_refusal <= 2 else 'MISSED'}")
     print(f"  missed periods <= no-load + 10: worst {worst_missed} vs {floor.missed} "
           f"{'ok' if worst_missed <= floor.missed + 10 else 'MISSED'}")
-    print(f"  RSS after flood 2 within 10 % of flood 1: {growth * 100:+.1f} % {'ok' if abs(growth) <= 0.1 else 'MISSED'}")
+    verdict = "ok" if abs(growth) <= 0.1 else "MISSED"
+    print(f"  RSS after flood 2 within 10 % of flood 1: {growth * 100:+.1f} % {verdict}")
 
 
 if __name__ == "__main__":
