@@ -25,7 +25,9 @@ def start_foxglove_if_enabled(lab: Lab, settings: Settings, *, policy: AccessPol
     sampler = LabSampler(lab)
     bridge = FoxgloveBridge(sampler.poll, channels=live_channels(), host=settings.host,
                             port=settings.foxglove_port, policy=policy, rate_hz=settings.stream_rate_hz,
-                            metadata={"backend": settings.backend, "sample_time_s": repr(settings.sample_time_s)})
+                            metadata={"backend": settings.backend, "sample_time_s": repr(settings.sample_time_s)},
+                            max_per_address=settings.stream_max_per_credential, max_clients=settings.stream_max_total,
+                            max_total_rate_hz=settings.stream_max_total_rate_hz)
     try:
         bridge.start()
     except OSError as exc:

@@ -31,6 +31,7 @@ from typing import Any
 from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
+from websockets.protocol import State
 from websockets.typing import Subprotocol
 
 from server.api.origin import AccessPolicy
@@ -114,7 +115,8 @@ class FoxgloveBridge:
 
     def __init__(self, poll: Callable[[], list[LiveMessage]], *, channels: list[p.Channel], host: str, port: int,
                  policy: AccessPolicy, rate_hz: float, name: str = "flexarm",
-                 metadata: dict[str, str] | None = None) -> None:
+                 metadata: dict[str, str] | None = None, max_per_address: int = 8, max_clients: int = 64,
+                 max_total_rate_hz: float = 10_000.0) -> None:
         self.poll = poll
         self.channels = channels
         self._by_topic = {c.topic: c.id for c in channels}
@@ -126,6 +128,16 @@ class FoxgloveBridge:
         self.session_id = uuid.uuid4().hex
         self.stats = BridgeStats()
         self._sessions: set[_Session] = set()
+        #: the telemetry caps (Settings.stream_max_*): every client gets every tick, so the summed
+        #: rate caps the number of clients at max_total_rate_hz / rate_hz
+        self.max_per_address = max_per_address
+        by_rate = max(1, int(max_total_rate_hz / rate_hz))
+        self.max_clients = min(max_clients, by_rate)
+        self._cap_name = (f"stream_max_total={max_clients}" if max_clients <= by_rate else
+                          f"stream_max_total_rate_hz={max_total_rate_hz:g} at {rate_hz:g} Hz each")
+        #: connections let through the handshake and not yet ended (a burst of handshakes all pass
+        #: the check before any handler runs: counting sessions alone would admit them all)
+        self._admitted: dict[ServerConnection, str] = {}
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
         self._ready = threading.Event()
@@ -183,10 +195,26 @@ class FoxgloveBridge:
         refusal = self.policy.check(method="GET", path=path, query=query, headers=headers, websocket=True,
                                     needs_session=False)
         if refusal is None:
-            return None
+            return self._admit(connection)
         self.stats.refused += 1
         log.warning("Foxglove bridge refused a connection: %s", refusal.message)
         return connection.respond(403, refusal.message + "\n")
+
+    def _admit(self, connection: ServerConnection) -> Response | None:
+        """Let ``connection`` through unless a cap is reached (429 naming the cap and its value)."""
+        self._admitted = {c: a for c, a in self._admitted.items() if c.state is not State.CLOSED}
+        address = str(connection.remote_address[0]) if connection.remote_address else "?"
+        mine = sum(1 for a in self._admitted.values() if a == address)
+        if mine >= self.max_per_address:
+            reason = (f"stream cap reached: {mine} Foxglove clients from this address "
+                      f"(stream_max_per_credential={self.max_per_address})")
+        elif len(self._admitted) >= self.max_clients:
+            reason = f"stream cap reached: {len(self._admitted)} Foxglove clients open ({self._cap_name})"
+        else:
+            self._admitted[connection] = address
+            return None
+        self.stats.refused += 1
+        return connection.respond(429, reason + "\n")
 
     async def _handler(self, ws: ServerConnection) -> None:
         session = _Session(ws, self.stats)
@@ -201,6 +229,7 @@ class FoxgloveBridge:
         except ConnectionClosed:
             pass
         finally:
+            self._admitted.pop(ws, None)
             self._sessions.discard(session)
             self.stats.clients = len(self._sessions)
             sender.cancel()
