@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import itertools
+import math
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -319,4 +320,4 @@ _LOSS_OF_CONTROL: tuple[Literal["none", "lost", "regained"], ...] = ("none", "lo
 
 
 def _finite(x: float) -> float | None:
-    return x if np.isfinite(x) else None
+    return x if math.isfinite(x) else None  # math, not numpy: 20 of these per state, each 5x slower in numpy

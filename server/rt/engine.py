@@ -35,6 +35,9 @@ from server.rt.shared import DATA_SLICE, RING_INDEX, C, S, SharedBlocks
 PUMP_PERIOD_S = 0.1
 ACK_TIMEOUT_S = 5.0
 
+#: the status block's slot names in slot order (S), for :meth:`Engine.status`: building them per
+#: call from the enum took 0.4 ms, half of what a GET /api/state or a telemetry frame cost
+_STATUS_NAMES = tuple(slot.name.lower() for slot in sorted(S))
 RowsCallback = Callable[[int, np.ndarray], None]
 EndedCallback = Callable[[m.RunEnded], None]
 InfoCallback = Callable[[m.Identifications], None]
@@ -335,8 +338,7 @@ class Engine:
     # ---- what the loop publishes ----
     def status(self) -> dict[str, float]:
         """A consistent copy of the status block, by slot name (lower case)."""
-        values = self.blocks.read_status()
-        return {slot.name.lower(): float(values[slot]) for slot in S}
+        return dict(zip(_STATUS_NAMES, self.blocks.read_status().tolist(), strict=True))
 
     def latest(self, serial: int | None = None) -> dict[str, float] | None:
         """The newest sample, by ring field name; None before the first run, or when ``serial``
@@ -344,7 +346,7 @@ class Engine:
         row = self.blocks.latest_row()
         if row is None or (serial is not None and int(row[RING_INDEX["serial"]]) != serial):
             return None
-        return {name: float(row[i]) for name, i in RING_INDEX.items()}
+        return dict(zip(RING_INDEX, row.tolist(), strict=True))
 
     # ---- the pump ----
     def _pump_forever(self, link: _Link) -> None:
