@@ -66,6 +66,9 @@ async def _one_stream(url: str, rate: float, seconds: float, out: dict[str, Any]
         out.update(served=out.get("messages", 0) > 0, refused=rcvd is not None and not out.get("messages"),
                    code=rcvd.code if rcvd else None, reason=rcvd.reason if rcvd else "",
                    refused_after_s=time.monotonic() - t0)
+    except websockets.InvalidStatus as exc:  # refused before the upgrade (429 and the cap's name)
+        out.update(refused=True, code=exc.response.status_code, reason=exc.response.body.decode().strip(),
+                   refused_after_s=time.monotonic() - t0)
     except (OSError, TimeoutError) as exc:
         out.update(error=f"{type(exc).__name__}: {exc}", refused_after_s=time.monotonic() - t0)
 

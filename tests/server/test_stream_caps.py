@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from websockets.exceptions import ConnectionClosed
+from websockets.exceptions import InvalidStatus
 from websockets.sync.client import ClientConnection, connect
 
 from tests.server.conftest import LiveServer, settings_for, wait_for
@@ -36,11 +36,13 @@ def served(ws: ClientConnection) -> bool:
     return bool(json.loads(ws.recv(timeout=10))["type"] == "telemetry")
 
 
-def refusal(ws: ClientConnection) -> tuple[int, str]:
-    with pytest.raises(ConnectionClosed) as closed:
-        ws.recv(timeout=5)  # a refused stream is closed at once; a served one would send within 20 ms
-    assert closed.value.rcvd is not None, "the server closed without a close frame"
-    return closed.value.rcvd.code, closed.value.rcvd.reason
+def refusal(server: LiveServer, rate_hz: float, *, token: str | None = None) -> tuple[int, str]:
+    """The HTTP status and body of a stream refused before the upgrade."""
+    with pytest.raises(InvalidStatus) as refused:
+        open_stream(server, rate_hz, token=token).close()
+    response = refused.value.response
+    assert response.headers.get("Retry-After") == "1"
+    return response.status_code, response.body.decode()
 
 
 def hub_streams(server: LiveServer) -> int:
@@ -51,9 +53,8 @@ def test_a_stream_over_the_per_credential_cap_is_refused_naming_it(capped: LiveS
     with contextlib.ExitStack() as open_:
         for _ in range(PER_CREDENTIAL):
             assert served(open_.enter_context(open_stream(capped, 1)))
-        with open_stream(capped, 1) as extra:
-            code, reason = refusal(extra)
-        assert code == 1013
+        code, reason = refusal(capped, 1)
+        assert code == 429
         assert f"stream_max_per_credential={PER_CREDENTIAL}" in reason and f"{PER_CREDENTIAL} streams open" in reason
     wait_for(lambda: hub_streams(capped) == 0, timeout_s=5, what="the streams to be released")
     with open_stream(capped, 1) as again:  # a closed stream frees its place
@@ -65,9 +66,8 @@ def test_the_total_cap_counts_every_credential(capped: LiveServer) -> None:
         for _ in range(PER_CREDENTIAL):  # token-less, from this machine: one credential
             assert served(open_.enter_context(open_stream(capped, 1)))
         assert served(open_.enter_context(open_stream(capped, 1, token=TOKEN)))  # the operator: another
-        with open_stream(capped, 1, token=TOKEN) as extra:
-            code, reason = refusal(extra)
-        assert code == 1013 and f"stream_max_total={TOTAL}" in reason
+        code, reason = refusal(capped, 1, token=TOKEN)
+        assert code == 429 and f"stream_max_total={TOTAL}" in reason
     wait_for(lambda: hub_streams(capped) == 0, timeout_s=5, what="the streams to be released")
 
 
@@ -75,18 +75,17 @@ def test_a_wrong_token_is_no_credential_of_its_own(capped: LiveServer) -> None:
     with contextlib.ExitStack() as open_:
         for _ in range(PER_CREDENTIAL):
             assert served(open_.enter_context(open_stream(capped, 1)))
-        with open_stream(capped, 1, token="x" * 24) as forged:  # counts as this machine's token-less reads
-            code, reason = refusal(forged)
-        assert code == 1013 and "stream_max_per_credential" in reason
+        # a wrong token counts as this machine's token-less reads
+        code, reason = refusal(capped, 1, token="x" * 24)
+        assert code == 429 and "stream_max_per_credential" in reason
     wait_for(lambda: hub_streams(capped) == 0, timeout_s=5, what="the streams to be released")
 
 
 def test_the_summed_rate_cap_refuses_the_stream_that_would_exceed_it(capped: LiveServer) -> None:
     with open_stream(capped, 500) as fast:
         assert served(fast)
-        with open_stream(capped, 200) as more:
-            code, reason = refusal(more)
-        assert code == 1013
+        code, reason = refusal(capped, 200)
+        assert code == 429
         assert "500 msg/s taken" in reason and f"stream_max_total_rate_hz={TOTAL_RATE_HZ:g}" in reason
         with open_stream(capped, 100) as fits:  # 600 of 600: still within the cap
             assert served(fits)
@@ -112,7 +111,13 @@ def test_an_estop_during_a_stream_flood_writes_zero_volts(capped: LiveServer) ->
     assert started.status_code == 200, started.text
     run_id = started.json()["run_id"]
     with contextlib.ExitStack() as open_:
-        flood = [open_.enter_context(open_stream(capped, 500 if i == 0 else 50)) for i in range(12)]
+        flood, refused = [], 0
+        for i in range(12):  # 500 + 50 Hz served (the credential's two), the other ten refused
+            try:
+                flood.append(open_.enter_context(open_stream(capped, 500 if i == 0 else 50)))
+            except InvalidStatus:
+                refused += 1
+        assert len(flood) == PER_CREDENTIAL and refused == 12 - PER_CREDENTIAL
         wait_for(lambda: (capped.state().get("t") or 0.0) > 0.2, what="the run to advance")
         assert capped.state()["voltage_written"] != 0.0  # the controller drives the arm before the stop
         answer = capped.client.post("/api/run/estop", headers=auth)

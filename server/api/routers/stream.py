@@ -1,8 +1,9 @@
 """WS /api/stream: live telemetry as JSON, decimated to ``rate_hz`` (default 50 Hz).
 
 Streams are admitted under caps (per credential, in total, and on their summed rate:
-:class:`~server.api.stream_hub.TelemetryHub`); one over a cap is closed at once with code 1013
-and a reason naming the cap and its value. The hub encodes each frame once for every stream; a
+:class:`~server.api.stream_hub.TelemetryHub`); one over a cap is refused before the upgrade with
+HTTP 429 and a body naming the cap and its value (a server without the denial extension accepts
+and closes it with code 1013 and that reason). The hub encodes each frame once for every stream; a
 handler only adds its ``seq`` and sends. A client that does not take a message within
 ``SEND_TIMEOUT_S`` is disconnected; one that is merely slow gets fewer messages (always the
 newest sample, never a backlog: a stream holds one frame).
@@ -20,6 +21,7 @@ import contextlib
 import math
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from fastapi.responses import PlainTextResponse
 
 from server.api.abort import abort
 from server.api.origin import AccessPolicy, scope_headers
@@ -73,6 +75,16 @@ async def _until_disconnect(websocket: WebSocket) -> None:
         pass
 
 
+async def _deny(websocket: WebSocket, reason: str) -> None:
+    """429 before the upgrade: no handshake, no close frame to wait for (a flood costs the least)."""
+    if "websocket.http.response" not in websocket.scope.get("extensions", {}):
+        await _refuse(websocket, TRY_AGAIN_LATER, reason)
+        return
+    with contextlib.suppress(RuntimeError, OSError):
+        await websocket.send_denial_response(PlainTextResponse(reason + "\n", status_code=429,
+                                                               headers={"Retry-After": "1"}))
+
+
 async def _refuse(websocket: WebSocket, code: int, reason: str) -> None:
     await websocket.accept()  # before refusing: a close reason reaches the client only once open
     with contextlib.suppress(RuntimeError, TimeoutError, OSError):
@@ -85,7 +97,7 @@ async def stream(websocket: WebSocket, rate_hz: str | None = None) -> None:
     "timing": {...}}`` at ``rate_hz`` (1 <= rate <= 500 Hz). A rate out of range is
     accepted and closed at once with code 1008 and a reason naming the range; a stream over
     a cap (``stream_max_per_credential``, ``stream_max_total``, ``stream_max_total_rate_hz``)
-    with code 1013 and a reason naming the cap and its value."""
+    is answered 429 before the upgrade, the body naming the cap and its value."""
     lab: Lab = websocket.app.state.lab
     hub: TelemetryHub = websocket.app.state.telemetry
     rate = parse_rate(rate_hz, lab.settings.stream_rate_hz)
@@ -94,7 +106,7 @@ async def stream(websocket: WebSocket, rate_hz: str | None = None) -> None:
         return
     sub = hub.admit(credential_of(websocket), rate)
     if isinstance(sub, str):
-        await _refuse(websocket, TRY_AGAIN_LATER, sub)
+        await _deny(websocket, sub)
         return
     try:
         await websocket.accept()
