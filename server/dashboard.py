@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import collections
 import importlib
 import logging
+import time
+from collections.abc import Callable
 from html import escape
 from typing import Any
 
@@ -18,10 +21,38 @@ log = logging.getLogger(__name__)
 PAGE_PATHS = ("/", "/index.html")
 
 
-def dashboard_gate(policy: AccessPolicy) -> Any:
+#: a websocket let through the gate counts against the cap for this long [s] before viser lists
+#: it as a client: a burst of handshakes all pass the gate before the first registers
+PENDING_S = 1.0
+
+
+class ClientCap:
+    """At most ``limit`` viser clients (``Settings.stream_max_total``): those viser lists plus those
+    let through in the last ``PENDING_S`` (counted twice for that second at most: a refusal near
+    the cap during a burst says to try again, it never admits past it)."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self.clients: Callable[[], int] = lambda: 0  # set once the viser server exists
+        self._admitted: collections.deque[float] = collections.deque()
+
+    def refusal(self) -> str | None:
+        now = time.monotonic()
+        while self._admitted and self._admitted[0] < now - PENDING_S:
+            self._admitted.popleft()
+        count = self.clients() + len(self._admitted)
+        if count >= self.limit:
+            return f"stream cap reached: {count} dashboard clients open (stream_max_total={self.limit})"
+        self._admitted.append(now)
+        return None
+
+
+def dashboard_gate(policy: AccessPolicy, cap: ClientCap | None = None) -> Any:
     """The web.gate check for the dashboard's port: the API's Host and Origin checks on every
     request; the page and the websocket (which carries every button and slider) need the
-    browser session of the printed dashboard URL."""
+    browser session of the printed dashboard URL; a websocket past ``cap`` gets a 429 naming it.
+    (Every viewer of a class shares the printed URL's session: one credential, so only the total
+    applies here.)"""
     from web.gate import GateAnswer, HandshakeRequest
 
     def gate(request: HandshakeRequest) -> GateAnswer | None:
@@ -29,7 +60,11 @@ def dashboard_gate(policy: AccessPolicy) -> Any:
                                websocket=request.websocket,
                                needs_session=request.websocket or request.path in PAGE_PATHS)
         if refusal is None:
-            return None
+            over = cap.refusal() if cap is not None and request.websocket else None
+            if over is None:
+                return None
+            return GateAnswer(status=429, body=over.encode(), content_type="text/plain; charset=utf-8",
+                              headers=(("Retry-After", "1"),))
         body = (f"<!doctype html><title>flexarm dashboard</title><h1>flexarm dashboard: {refusal.status}</h1>"
                 f"<p>{escape(refusal.message)}</p>").encode()
         return GateAnswer(status=refusal.status, body=body, headers=refusal.headers)
@@ -53,9 +88,12 @@ def start_dashboard_if_available(lab: Lab, settings: Settings, *, policy: Access
     from server.records.library import StoreRecordLibrary
 
     check = TokenChecker(settings.operator_token) if settings.operator_token else None
-    return dashboard.start_dashboard(LabDashboardSource(lab), host=settings.host,
-                                     port=settings.dashboard_port, check_token=check,
-                                     gate=dashboard_gate(policy), records=StoreRecordLibrary(lab.store))
+    cap = ClientCap(settings.stream_max_total)
+    handle = dashboard.start_dashboard(LabDashboardSource(lab), host=settings.host,
+                                       port=settings.dashboard_port, check_token=check,
+                                       gate=dashboard_gate(policy, cap), records=StoreRecordLibrary(lab.store))
+    cap.clients = lambda: len(handle.server.get_clients())
+    return handle
 
 
 def stop_dashboard(handle: Any) -> None:
