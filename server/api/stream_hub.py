@@ -160,5 +160,11 @@ class TelemetryHub:
                 else:
                     for sub in due:
                         sub.offer(body)
-            next_tick = max(next_tick + tick_s, time.monotonic())  # late: skip ahead, no backlog
-            await asyncio.sleep(max(0.0, next_tick - time.monotonic()))
+            # on a fixed grid: the event loop's timers round up to the millisecond, so a tick that
+            # waited from "now" would run every 2.3-4 ms at 500 Hz (250 msg/s measured); a tick a
+            # whole tick behind skips ahead instead (no burst)
+            next_tick += tick_s
+            now = time.monotonic()
+            if next_tick < now - tick_s:
+                next_tick = now
+            await asyncio.sleep(max(0.0, next_tick - now))
