@@ -52,7 +52,9 @@ def main() -> None:
     results: dict[str, list[dict[str, Any]]] = {"none": [], "clients": []}
     with tempfile.TemporaryDirectory() as tmp:
         server = ServerProcess(Path(tmp), FLEXARM_FOXGLOVE_PORT=str(port), FLEXARM_SAMPLE_TIME_S=str(args.sample_time),
-                               FLEXARM_STREAM_RATE_HZ=str(args.rate))
+                               FLEXARM_STREAM_RATE_HZ=str(args.rate),
+                               # all its clients come from this one address: admit them (the caps' defaults: 8)
+                               FLEXARM_STREAM_MAX_PER_CREDENTIAL=str(max(8, args.readers + args.stalled)))
         try:
             uri = f"ws://127.0.0.1:{port}"
             for _ in range(args.repeat):

@@ -55,7 +55,9 @@ def main() -> int:
     parser.add_argument("--clients", type=int, default=20, help="stream clients (default 20)")
     parser.add_argument("--rate", type=float, default=100.0, help="requests per second (default 100)")
     args = parser.parse_args()
-    server = ServerProcess(Path(tempfile.mkdtemp(prefix="flexarm-soak-")))
+    # its stream clients are one credential (token-less, this machine): admit them all (default 8)
+    server = ServerProcess(Path(tempfile.mkdtemp(prefix="flexarm-soak-")),
+                           FLEXARM_STREAM_MAX_PER_CREDENTIAL=str(max(8, args.clients)))
     try:
         scheduler = server.client.get("/api/health").json()["scheduler"]
         cases = {name: measure(server, args.seconds, load=load, clients=args.clients, rate=args.rate)

@@ -90,7 +90,9 @@ def main() -> None:
     port = free_port()
     with tempfile.TemporaryDirectory() as tmp:
         server = ServerProcess(Path(tmp), FLEXARM_FOXGLOVE_PORT=str(port), FLEXARM_SAMPLE_TIME_S=str(args.sample_time),
-                               FLEXARM_STREAM_RATE_HZ=str(args.rate))
+                               FLEXARM_STREAM_RATE_HZ=str(args.rate),
+                               # all its clients come from this one address: admit them (the caps' defaults: 8)
+                               FLEXARM_STREAM_MAX_PER_CREDENTIAL=str(max(8, args.readers + args.stalled)))
         try:
             uri = f"ws://127.0.0.1:{port}"
             for readers, stalled in ((0, 0), (args.readers, args.stalled)) * args.repeat:

@@ -26,7 +26,8 @@ TS = 2e-3  # s
 
 
 def test_soak_20_streams_100_requests_per_s(tmp_path: Path) -> None:
-    server = ServerProcess(tmp_path)
+    # its 20 stream clients are one credential (token-less, this machine): admit them all (default 8)
+    server = ServerProcess(tmp_path, FLEXARM_STREAM_MAX_PER_CREDENTIAL="20")
     try:
         run_id = server.client.post("/api/run/start", json={"duration_s": SOAK_S + 120}).json()["run_id"]
         fig = run_load(server.url, server.ws_url, seconds=SOAK_S,
