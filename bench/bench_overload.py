@@ -263,8 +263,13 @@ def main() -> None:
           f"{'ok' if worst_zero <= 100 else 'MISSED'}")
     print(f"  health p95 <= 250 ms in every window: worst {worst_health:.1f} ms "
           f"{'ok' if worst_health <= 250 else 'MISSED'}")
-    print(f"  every stream served or refused within 2 s: {unserved} neither, slowest refusal {slow_refusal:.2f} s "
-          f"{'ok' if unserved == 0 and slow_refusal <= 2 else 'MISSED'}")
+    served_rates = [s["messages"] / max(s["span_s"], 1e-9) for w in floods for s in w.streams if s.get("messages")]
+    slowest_served = min(served_rates, default=0.0)
+    # 90 %: a stream's first message comes at a random phase of its period and the span counts from it
+    at_rate = slowest_served >= 0.9 * args.rate
+    print(f"  every stream served at its rate (>= 90 %) or refused within 2 s: {unserved} neither, slowest "
+          f"served {slowest_served:.0f} of {args.rate:g} msg/s, slowest refusal {slow_refusal:.2f} s "
+          f"{'ok' if unserved == 0 and slow_refusal <= 2 and at_rate else 'MISSED'}")
     print(f"  missed periods <= no-load + 10: worst {worst_missed} vs {floor.missed} "
           f"{'ok' if worst_missed <= floor.missed + 10 else 'MISSED'}")
     verdict = "ok" if abs(growth) <= 0.1 else "MISSED"
