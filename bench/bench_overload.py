@@ -2,7 +2,8 @@
 
 A ``flexarm serve`` child (127.0.0.1, FLEXARM_OPERATOR_TOKEN set) drives a realtime run. The
 windows, in order: no load (the floor of this run), a flood of streams from a separate process
-(300 WS /api/stream connections asking for 500 Hz, an asyncio websockets client), the same
+(300 WS /api/stream connections asking for 500 Hz and 50 Foxglove clients, an asyncio websockets
+client), the same
 flood again (memory: RSS after each), and a storm of sweep jobs each cancelled and deleted
 through the API. In each window: the e-stop's time to 0 V (the loop's time stamp of the write
 against the request's, from the route's answer) and its round trip, GET /api/health p95, the
@@ -37,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import httpx
 
-from tests.server.serverproc import ServerProcess, rss_kib
+from tests.server.serverproc import ServerProcess, free_port, rss_kib
 
 RUN_S = 3600.0  # a run outlasts the bench; each e-stop ends one and the next trial starts another
 
@@ -73,14 +74,47 @@ async def _one_stream(url: str, rate: float, seconds: float, out: dict[str, Any]
         out.update(error=f"{type(exc).__name__}: {exc}", refused_after_s=time.monotonic() - t0)
 
 
-async def _flood(url: str, n: int, rate: float, seconds: float) -> list[dict[str, Any]]:
-    results: list[dict[str, Any]] = [{} for _ in range(n)]
-    await asyncio.gather(*(_one_stream(url, rate, seconds, r) for r in results))
+async def _one_foxglove(uri: str, seconds: float, out: dict[str, Any]) -> None:
+    """A Foxglove client subscribed to every channel, counting its binary messages."""
+    import websockets
+
+    t0 = time.monotonic()
+    out["foxglove"] = True
+    try:
+        async with websockets.connect(uri, subprotocols=["foxglove.websocket.v1"],  # type: ignore[list-item]
+                                      open_timeout=30, max_queue=4) as ws:
+            await ws.recv()
+            adv = json.loads(await ws.recv())
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                {"id": c["id"], "channelId": c["id"]} for c in adv["channels"]]}))
+            end = time.monotonic() + seconds
+            first: float | None = None
+            count = 0
+            while (left := end - time.monotonic()) > 0:
+                try:
+                    frame = await asyncio.wait_for(ws.recv(), left)
+                except TimeoutError:
+                    break
+                if isinstance(frame, bytes):
+                    count += 1
+                    first = first or time.monotonic()
+            out.update(served=True, messages=count, span_s=time.monotonic() - (first or t0))
+    except websockets.InvalidStatus as exc:
+        out.update(refused=True, code=exc.response.status_code, reason=exc.response.body.decode().strip(),
+                   refused_after_s=time.monotonic() - t0)
+    except (OSError, TimeoutError, websockets.ConnectionClosed) as exc:
+        out.update(error=f"{type(exc).__name__}: {exc}", refused_after_s=time.monotonic() - t0)
+
+
+async def _flood(url: str, n: int, rate: float, seconds: float, fox_uri: str, fox_n: int) -> list[dict[str, Any]]:
+    results: list[dict[str, Any]] = [{} for _ in range(n + fox_n)]
+    await asyncio.gather(*(_one_stream(url, rate, seconds, r) for r in results[:n]),
+                         *(_one_foxglove(fox_uri, seconds, r) for r in results[n:]))
     return results
 
 
-def flood_main(url: str, n: int, rate: float, seconds: float) -> None:
-    print(json.dumps(asyncio.run(_flood(url, n, rate, seconds))))
+def flood_main(url: str, n: int, rate: float, seconds: float, fox_uri: str, fox_n: int) -> None:
+    print(json.dumps(asyncio.run(_flood(url, n, rate, seconds, fox_uri, fox_n))))
 
 
 # ---- the measuring side ----
@@ -99,7 +133,9 @@ class Window:
 class Bench:
     def __init__(self, data_dir: Path) -> None:
         self.token = secrets.token_urlsafe(24)
-        self.server = ServerProcess(data_dir, FLEXARM_OPERATOR_TOKEN=self.token)
+        self.foxglove_port = free_port()
+        self.server = ServerProcess(data_dir, FLEXARM_OPERATOR_TOKEN=self.token,
+                                    FLEXARM_FOXGLOVE_PORT=str(self.foxglove_port))
         self.auth = {"Authorization": f"Bearer {self.token}"}
         self.client = httpx.Client(base_url=self.server.url, timeout=30, headers=self.auth)
 
@@ -183,9 +219,10 @@ class Bench:
         w.rss_mib = rss_kib(self.server.pid) / 1024
         return w
 
-    def flood(self, n: int, rate: float, seconds: float) -> subprocess.Popen[str]:
+    def flood(self, n: int, rate: float, seconds: float, foxglove: int) -> subprocess.Popen[str]:
         proc = subprocess.Popen([sys.executable, __file__, "--flood-client", self.server.ws_url, str(n),
-                                 str(rate), str(seconds)], stdout=subprocess.PIPE, text=True)
+                                 str(rate), str(seconds), f"ws://127.0.0.1:{self.foxglove_port}", str(foxglove)],
+                                stdout=subprocess.PIPE, text=True)
         time.sleep(2.0)  # the connections are made (or refused) before the window opens
         return proc
 
@@ -207,8 +244,9 @@ def stream_summary(streams: list[dict[str, Any]], seconds: float, rate: float) -
     rates = [s["messages"] / max(s["span_s"], 1e-9) for s in served if s.get("messages")]
     codes = sorted({s.get("code") for s in refused})
     worst_refusal = max((s["refused_after_s"] for s in refused), default=float("nan"))
+    asked = f"asked {rate:g}" if rate else "every bridge tick"
     text = (f"{len(served)} served at {min(rates, default=0):.0f}-{max(rates, default=0):.0f} msg/s "
-            f"(asked {rate:g}); {len(refused)} refused (codes {codes}, slowest {worst_refusal:.2f} s)")
+            f"({asked}); {len(refused)} refused (codes {codes}, slowest {worst_refusal:.2f} s)")
     if other:
         text += f"; {other} neither"
     if refused:
@@ -221,12 +259,13 @@ def main() -> None:
     ap.add_argument("--streams", type=int, default=300)
     ap.add_argument("--rate", type=float, default=500.0)
     ap.add_argument("--seconds", type=float, default=12.0, help="length of each window")
+    ap.add_argument("--foxglove", type=int, default=50, help="Foxglove clients beside the streams")
     ap.add_argument("--estops", type=int, default=4, help="e-stops per window")
-    ap.add_argument("--flood-client", nargs=4, metavar=("URL", "N", "RATE", "SECONDS"), help=argparse.SUPPRESS)
+    ap.add_argument("--flood-client", nargs=6, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.flood_client:
-        url, n, rate, seconds = args.flood_client
-        flood_main(url, int(n), float(rate), float(seconds))
+        url, n, rate, seconds, fox_uri, fox_n = args.flood_client
+        flood_main(url, int(n), float(rate), float(seconds), fox_uri, int(fox_n))
         return
     with tempfile.TemporaryDirectory() as tmp:
         bench = Bench(Path(tmp))
@@ -234,8 +273,8 @@ def main() -> None:
             flood_s = args.seconds + 2.0
             windows = [bench.window("no load", args.seconds, estops=args.estops)]
             for i in (1, 2):
-                flood = bench.flood(args.streams, args.rate, flood_s)
-                windows.append(bench.window(f"flood {i}: {args.streams} x {args.rate:g} Hz", args.seconds,
+                flood = bench.flood(args.streams, args.rate, flood_s, args.foxglove)
+                windows.append(bench.window(f"flood {i}: {args.streams}+{args.foxglove} fox", args.seconds,
                                             estops=args.estops, flood=flood))
             windows.append(bench.window("sweep + cancel storm", args.seconds, estops=args.estops, storm=True))
         finally:
@@ -250,7 +289,11 @@ def main() -> None:
               f"{f'{w.missed}/{w.periods}':>15} {w.rss_mib:>8.1f}")
     for w in windows:
         if w.streams:
-            print(f"  {w.name}: {stream_summary(w.streams, args.seconds, args.rate)}")
+            ws_ = [s for s in w.streams if not s.get("foxglove")]
+            fox = [s for s in w.streams if s.get("foxglove")]
+            print(f"  {w.name}, WS /api/stream: {stream_summary(ws_, args.seconds, args.rate)}")
+            if fox:
+                print(f"  {w.name}, Foxglove (50 Hz x channels): {stream_summary(fox, args.seconds, 0)}")
     floods = [w for w in windows if w.streams]
     worst_zero = max(max(w.estop_zero_ms) for w in windows)
     worst_health = max(p95(w.health_ms) for w in windows)
@@ -263,7 +306,8 @@ def main() -> None:
           f"{'ok' if worst_zero <= 100 else 'MISSED'}")
     print(f"  health p95 <= 250 ms in every window: worst {worst_health:.1f} ms "
           f"{'ok' if worst_health <= 250 else 'MISSED'}")
-    served_rates = [s["messages"] / max(s["span_s"], 1e-9) for w in floods for s in w.streams if s.get("messages")]
+    served_rates = [s["messages"] / max(s["span_s"], 1e-9) for w in floods for s in w.streams
+                    if s.get("messages") and not s.get("foxglove")]
     slowest_served = min(served_rates, default=0.0)
     # 90 %: a stream's first message comes at a random phase of its period and the span counts from it
     at_rate = slowest_served >= 0.9 * args.rate
