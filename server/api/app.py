@@ -75,12 +75,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
-            heartbeat.cancel()
             await app.state.telemetry.close()
             stop_foxglove(app.state.foxglove)
             stop_dashboard(app.state.dashboard)
             await run_in_threadpool(app.state.jobs.close)
-            await run_in_threadpool(lab.stop)
+            await run_in_threadpool(lab.stop)  # a live run ends as the shutdown's, not as the API's silence
+            heartbeat.cancel()
 
     app = FastAPI(
         title="flexarm",
