@@ -24,6 +24,7 @@ from server.api.routers.exports import router as exports_router
 from server.api.validation import TextBodyCheck, validation_error
 from server.dashboard import start_dashboard_if_available, stop_dashboard
 from server.jobs.manager import JobManager
+from server.jobs.placement import loop_cpus
 from server.lab import Lab
 from server.live import start_foxglove_if_enabled, stop_foxglove
 from server.settings import Settings
@@ -64,7 +65,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lab = Lab(settings)
         await run_in_threadpool(lab.start)
         app.state.lab = lab
-        app.state.jobs = JobManager(settings.data_dir, max_running=settings.experiment_workers)
+        app.state.jobs = JobManager(settings.data_dir, max_running=settings.experiment_workers,
+                                    avoid_cpus=lambda: loop_cpus(lab.engine.pid))
         app.state.dashboard = start_dashboard_if_available(lab, settings, policy=policy)
         app.state.foxglove = start_foxglove_if_enabled(lab, settings, policy=policy)  # None unless --foxglove-port
         try:

@@ -40,22 +40,42 @@ def die_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
-def lower_priority() -> None:
+WORKER_NICE = 10  # added to the server's nice: a tenth of a nice-0 task's share
+
+
+def lower_priority(cpus: set[int] | None = None) -> None:
     """nice 10 (a tenth of a nice-0 task's share) and SCHED_BATCH (never preempts an interactive
-    task on wake-up): the API and the loop (SCHED_FIFO) always come first.
+    task on wake-up): the API and the loop (SCHED_FIFO) always come first. ``cpus``: the CPUs to
+    keep to (off the loop's, where the machine has one to spare; None = wherever).
 
     Not SCHED_IDLE: that runs only on an otherwise idle core, so on a busy machine a job
     would starve and never end (seen on a shared 2-core box at load 20)."""
+    if cpus:
+        with contextlib.suppress(OSError, AttributeError):
+            os.sched_setaffinity(0, cpus)
     with contextlib.suppress(OSError):
-        os.nice(10)
+        os.nice(WORKER_NICE)
     with contextlib.suppress(OSError, AttributeError):
         os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
 
 
-def main(conn: Connection, job: bytes, parent_pid: int) -> None:
-    """Spawn target: guard, then run the job (``pickle`` of the arguments of :func:`worker.main`)."""
+def main(conn: Connection, go: Connection, job: bytes, parent_pid: int, cpus: set[int] | None) -> None:
+    """Spawn target: guard, wait for the server's go-ahead, then run the job (``pickle`` of the
+    arguments of :func:`worker.main`).
+
+    The go-ahead (``True`` on ``go``) comes once the server has seen the job still wanted after the
+    spawn; ``False`` or a closed pipe (the job was cancelled while queued) ends the process before
+    any of the job's work."""
     die_with_parent(parent_pid)
-    lower_priority()
+    lower_priority(cpus)
+    try:
+        wanted = bool(go.recv())
+    except (EOFError, OSError):
+        wanted = False
+    go.close()
+    if not wanted:
+        conn.close()
+        return
     from server.jobs import worker  # only now: numpy, scipy and the core load here
 
     worker.main(conn, *pickle.loads(job))

@@ -4,6 +4,14 @@ Each job runs in one spawned process (:mod:`server.jobs.worker`), started and
 watched by a runner thread of the server; at most ``max_running`` jobs run at
 once, the rest wait in order. Cancelling kills the job's process and keeps the job (state
 ``cancelled``); deleting cancels it and forgets it. A job's process dies with the server.
+
+Cancel and delete take the lock for dictionary operations only, so they answer in the same
+time whatever the queue holds: a spawn (tens to hundreds of milliseconds on a loaded machine,
+more when the job's arguments overflow the pipe to the child) happens outside the lock. A job
+stays ``queued`` until its process has been spawned *and* the manager, under the lock, has seen
+it still wanted; only then does the process get its go-ahead (:func:`server.jobs.guard.main`
+waits for it) and the job its ``started`` time. A job cancelled while queued therefore never
+runs a line of its work, even when the cancel lands while its process is being spawned.
 Ended jobs are kept (newest ``keep_ended``) for their result.
 Results are kept as JSON text (made in the job's process), so 50 kept sweep results
 of 20,000 rows each stay within ~300 MB.
@@ -19,8 +27,7 @@ import os
 import pickle
 import secrets
 import threading
-from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from multiprocessing.process import BaseProcess
 from pathlib import Path
@@ -79,15 +86,19 @@ class Job:
 class JobManager:
     """Thread-safe queue and runner of jobs for one server (create in the lifespan, then :meth:`close`)."""
 
-    def __init__(self, data_dir: Path, *, max_running: int = 1, max_live: int = 32, keep_ended: int = 50) -> None:
+    def __init__(self, data_dir: Path, *, max_running: int = 1, max_live: int = 32, keep_ended: int = 50,
+                 avoid_cpus: Callable[[], set[int]] = set) -> None:
         self.store = RunStore(data_dir)
         self.max_running = max_running
         self.max_live = max_live
         self.keep_ended = keep_ended
+        #: the CPUs the job processes keep off (the loop's), asked at each spawn: the loop may restart
+        self.avoid_cpus = avoid_cpus
         self._ctx = mp.get_context("spawn")
         self._lock = threading.Lock()
         self._jobs: dict[str, Job] = {}  # insertion order = creation order
-        self._queue: deque[Job] = deque()
+        #: the queued jobs in order, by id: removing one is O(1) (a deque's remove was a scan)
+        self._queue: dict[str, Job] = {}
         self._runners: set[threading.Thread] = set()
         self._closed = False
 
@@ -101,7 +112,7 @@ class JobManager:
                 raise JobQueueFullError(f"{live} jobs are queued or running (at most {self.max_live}); "
                                    "wait for one to end or cancel one: POST /api/jobs/{id}/cancel")
             self._jobs[job.id] = job
-            self._queue.append(job)
+            self._queue[job.id] = job
             self._dispatch()
         return job
 
@@ -117,9 +128,15 @@ class JobManager:
             jobs = list(reversed(self._jobs.values()))
             return len(jobs), [j.summary() for j in jobs[offset:offset + limit]]
 
+    def running_pids(self) -> list[int]:
+        """The pids of the job processes running now."""
+        with self._lock:
+            return [j.process.pid for j in self._jobs.values() if j.process is not None and j.process.pid]
+
     def cancel(self, job_id: str) -> str | None:
-        """Cancel a queued or running job (its process is killed and reaped before this returns);
-        an ended job is left as it is. None for an unknown id. Blocks briefly: call off the event loop."""
+        """Cancel a queued or running job (a running one's process is killed and reaped before this
+        returns; a queued one never starts); an ended job is left as it is. None for an unknown id.
+        Blocks briefly (the reaping of a killed process): call off the event loop."""
         with self._lock:
             job = self._jobs.get(job_id)
             if job is None:
@@ -156,42 +173,63 @@ class JobManager:
     # ---- internals ----
     def _end(self, job: Job, state: State, *, error: str | None = None) -> BaseProcess | None:
         """Mark ``job`` ended (lock held); returns its process to kill, if it has one."""
-        if job in self._queue:
-            self._queue.remove(job)
+        self._queue.pop(job.id, None)
         job.state, job.ended, job.error = state, utc_now(), error or job.error
         process, job.process = job.process, None
         return process
 
     def _dispatch(self) -> None:
-        """Start queued jobs while slots are free (lock held)."""
+        """Hand queued jobs to runner threads while slots are free (lock held).
+
+        The job stays ``queued`` (cancellable as such) until its runner has spawned its process."""
         while self._queue and len(self._runners) < self.max_running and not self._closed:
-            job = self._queue.popleft()
+            job = self._queue.pop(next(iter(self._queue)))
             runner = threading.Thread(target=self._run, args=(job,), name=f"job-{job.id}", daemon=True)
             self._runners.add(runner)
-            job.state, job.started = "running", utc_now()
             # the process is started by its runner thread, which outlives it: PR_SET_PDEATHSIG
             # fires when the *thread* that forked the child ends, so it must not be a short-lived one
             runner.start()
 
     def _run(self, job: Job) -> None:
-        receiver, sender = self._ctx.Pipe(duplex=False)
-        blob = pickle.dumps((job.id, job.kind, job.payload))
-        process = self._ctx.Process(target=guard.main, args=(sender, blob, os.getpid()),
-                                    name=f"flexarm-job-{job.id}", daemon=True)
-        with self._lock:
-            if job.state == "running":
-                job.process = process
-                process.start()
-        sender.close()
         outcome: tuple[State, Any] | None = None
-        if process.pid is not None:
-            outcome = self._follow(job, receiver)
-            process.join()
-        receiver.close()
+        process: BaseProcess | None = None
+        started = False
+        if job.state == "queued":  # not cancelled since it was dispatched (a stale read only costs a spawn)
+            receiver, sender = self._ctx.Pipe(duplex=False)
+            go_receiver, go_sender = self._ctx.Pipe(duplex=False)
+            blob = pickle.dumps((job.id, job.kind, job.payload))
+            cpus = worker_cpus(self.avoid_cpus())
+            process = self._ctx.Process(target=guard.main, args=(sender, go_receiver, blob, os.getpid(), cpus),
+                                        name=f"flexarm-job-{job.id}", daemon=True)
+            spawn_error: str | None = None
+            try:
+                self._start_process(process)  # outside the lock: the API answers while a process spawns
+            except Exception as exc:  # e.g. no more processes: the job fails, the runner goes on
+                spawn_error = f"the job's process could not be started: {type(exc).__name__}: {exc}"
+                process = None
+            sender.close()
+            go_receiver.close()
+            with self._lock:
+                if job.state == "queued" and process is not None:  # still wanted: a cancel now kills it
+                    job.state, job.started, job.process = "running", utc_now(), process
+                    started = True
+                elif job.state == "queued":
+                    self._end(job, "failed", error=spawn_error)
+            with contextlib.suppress(OSError):
+                go_sender.send(started)  # False, or no answer at all: the process exits without working
+            go_sender.close()
+            if started and process is not None:
+                outcome = self._follow(job, receiver)
+                process.join()
+            elif process is not None:  # it ends by itself on the refusal (the guard is the standard library only)
+                process.join(KILL_WAIT_S)
+                _kill(process)
+            receiver.close()
         with self._lock:
             if job.state == "running":  # not cancelled meanwhile
+                exitcode = process.exitcode if process is not None else None
                 state, value = outcome or (
-                    "failed", f"the job's process ended without a result (exit code {process.exitcode})")
+                    "failed", f"the job's process ended without a result (exit code {exitcode})")
                 self._end(job, state, error=value if state == "failed" else None)
                 if state == "done":
                     job.result_json, job.done = value, job.total
@@ -200,6 +238,10 @@ class JobManager:
             self._dispatch()
         if job.state != "done":
             self._discard_unpublished(job)
+
+    def _start_process(self, process: BaseProcess) -> None:
+        """Spawn a job's process (a seam: a test delays it to land a cancel in the middle)."""
+        process.start()
 
     def _follow(self, job: Job, receiver: Any) -> tuple[State, Any] | None:
         """Read the process's reports until its result, its error or its end (EOF)."""
@@ -224,6 +266,16 @@ class JobManager:
         ended = [j.id for j in self._jobs.values() if j.state not in LIVE]
         for job_id in ended[: max(0, len(ended) - self.keep_ended)]:
             del self._jobs[job_id]
+
+
+def worker_cpus(avoid: set[int]) -> set[int] | None:
+    """The CPUs a job process may use: this process's, but ``avoid`` (the loop's) when one is left
+    over; None where the OS has no affinity (the job then runs where the scheduler puts it)."""
+    if not hasattr(os, "sched_getaffinity"):
+        return None
+    allowed = os.sched_getaffinity(0)
+    spare = allowed - avoid
+    return spare or allowed
 
 
 def _kill(process: BaseProcess) -> None:

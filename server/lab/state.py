@@ -68,6 +68,37 @@ class KnownOmega0(BaseModel):
     note: str = NOTE
 
 
+class LoopPlacement(BaseModel):
+    """Where the loop process runs, as the kernel reports it."""
+
+    pid: int | None
+    cpus: list[int] = Field(description="the CPUs it may run on")
+    policy: str = Field(description="its scheduling policy, e.g. SCHED_FIFO priority 50")
+
+
+class WorkerProcess(BaseModel):
+    pid: int
+    cpus: list[int]
+    nice: int
+    policy: str
+
+
+class WorkerPlacement(BaseModel):
+    """Where a job (sweep, experiments) process runs: what one gets at its spawn, and the running ones."""
+
+    cpus: list[int] = Field(description="the CPUs a job process keeps to: off the loop's where one is spare")
+    nice: int
+    policy: str
+    running: list[WorkerProcess]
+
+
+class Placement(BaseModel):
+    """The loop's CPU set and policy against the job processes' (sweep workers run below the loop)."""
+
+    loop: LoopPlacement
+    workers: WorkerPlacement
+
+
 class LabState(BaseModel):
     """Phase, the newest sample (s, rad, V, N m, rad/s), estimator status, run id, fault reason,
     loop timing. The signal fields are the run's that ``run_id`` names: left unset (absent from the JSON)
@@ -99,6 +130,8 @@ class LabState(BaseModel):
     saturated: bool | None = None
     timing: Timing | None
     input: InputCounters | None
+    placement: Placement | None = Field(
+        default=None, description="CPU sets and scheduling of the loop and of the job processes")
     known_omega0: KnownOmega0 | None = Field(
         default=None, description="simulation only: the last run's tip-error ratio to a loop that knew the true"
         " omega0 (absent on hardware and before the first simulated run ends)")

@@ -356,7 +356,9 @@ def _warm_up(steps: int = 300) -> None:
 
 def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any) -> None:
     """Entry point of the loop process (spawned by :class:`server.rt.engine.Engine`)."""
-    scheduler = request_realtime(priority=spec.rt_priority, cpu=spec.cpu)
+    # unpinned by the settings, a SCHED_FIFO loop keeps a CPU of its own where there are two or more:
+    # job processes keep off it (server.jobs.placement)
+    scheduler = request_realtime(priority=spec.rt_priority, cpu=spec.cpu, auto_pin=True)
     # the queue's feeder thread must give the interpreter back within 0.1 ms, not 5 ms
     sys.setswitchinterval(1e-4)
     loop = ControlLoop(spec, blocks, events)

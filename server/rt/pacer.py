@@ -114,29 +114,48 @@ class Pacer:
             self.spin_ns = int(min(max(high + SPIN_MARGIN_NS, MIN_SPIN_NS), self._spin_cap()))
 
 
-def request_realtime(*, priority: int, cpu: int | None) -> str:
+def default_loop_cpu() -> int | None:
+    """The CPU the loop keeps when none is configured: the highest-numbered one this process may use,
+    on a machine with two or more (job processes then keep off it: server.jobs.manager.worker_cpus);
+    None (not pinned) on one CPU or without an affinity API."""
+    if not hasattr(os, "sched_getaffinity"):
+        return None
+    allowed = os.sched_getaffinity(0)
+    return max(allowed) if len(allowed) >= 2 else None
+
+
+def request_realtime(*, priority: int, cpu: int | None, auto_pin: bool = False) -> str:
     """Ask for SCHED_FIFO at ``priority`` (and pin to ``cpu``); return what was granted.
 
     Falls back to the normal scheduler when the OS refuses (no CAP_SYS_NICE,
     containers, non-Linux); the caller records the returned text with its figures.
+    ``auto_pin``: with no ``cpu`` and SCHED_FIFO granted, pin to :func:`default_loop_cpu`
+    (a SCHED_OTHER process is better left free to move to whichever CPU is idle).
     """
     granted = []
     if priority > 0 and _lock_memory():
         granted.append("memory locked")
+    scheduler = _set_fifo(priority)
+    if cpu is None and auto_pin and scheduler.startswith("SCHED_FIFO"):
+        cpu = default_loop_cpu()
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         try:
             os.sched_setaffinity(0, {cpu})
             granted.append(f"cpu {cpu}")
         except OSError as exc:
             granted.append(f"cpu pin refused ({exc.strerror})")
+    return ", ".join([scheduler, *granted])
+
+
+def _set_fifo(priority: int) -> str:
     if priority <= 0:
-        return ", ".join(["SCHED_OTHER (not requested)", *granted])
+        return "SCHED_OTHER (not requested)"
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        return ", ".join([f"SCHED_FIFO priority {priority}", *granted])
+        return f"SCHED_FIFO priority {priority}"
     except (OSError, AttributeError) as exc:
         reason = getattr(exc, "strerror", None) or type(exc).__name__
-        return ", ".join([f"SCHED_OTHER (SCHED_FIFO refused: {reason})", *granted])
+        return f"SCHED_OTHER (SCHED_FIFO refused: {reason})"
 
 
 def _lock_memory() -> bool:
