@@ -58,6 +58,8 @@ class Settings(BaseSettings):
         description="work budget of one job (POST /api/experiments, /api/sweeps): samples summed over its runs")
     job_max_disk_bytes: int = Field(
         default=1 << 30, ge=0, description="disk budget of one experiments job: bytes its run records take")
+    job_max_live: int = Field(
+        default=32, ge=1, le=10_000, description="jobs that may be queued or running at once; past that, a 429")
     stream_rate_hz: float = Field(default=50.0, gt=0, le=500, description="default WS /api/stream rate, Hz")
     operator_token: SecretStr | None = Field(
         default=None, min_length=MIN_TOKEN_CHARS,

@@ -66,7 +66,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await run_in_threadpool(lab.start)
         app.state.lab = lab
         app.state.jobs = JobManager(settings.data_dir, max_running=settings.experiment_workers,
-                                    avoid_cpus=lambda: loop_cpus(lab.engine.pid))
+                                    max_live=settings.job_max_live, avoid_cpus=lambda: loop_cpus(lab.engine.pid))
         app.state.dashboard = start_dashboard_if_available(lab, settings, policy=policy)
         app.state.foxglove = start_foxglove_if_enabled(lab, settings, policy=policy)  # None unless --foxglove-port
         try:

@@ -39,7 +39,7 @@ class GatedSpawns:
 
 @pytest.fixture
 def live(tmp_path: Path) -> Iterator[tuple[LiveServer, GatedSpawns]]:
-    server = LiveServer(settings_for(tmp_path, experiment_workers=1)).start()
+    server = LiveServer(settings_for(tmp_path, experiment_workers=1, job_max_live=QUEUED + 1)).start()
     manager: JobManager = server.app.state.jobs
     gate = GatedSpawns(manager)
     manager._start_process = gate  # type: ignore[method-assign]
@@ -79,7 +79,6 @@ def test_a_job_cancelled_while_its_process_spawns_never_starts(live: tuple[LiveS
 def test_cancel_and_delete_of_100_queued_jobs(live: tuple[LiveServer, GatedSpawns]) -> None:
     server, gate = live
     manager: JobManager = server.app.state.jobs
-    manager.max_live = QUEUED + 1  # white box: the 32 a server takes is not a setting
     running = server.client.post("/api/experiments", json=[LONG] * 3).json()
     wait_for(lambda: server.client.get(f"/api/jobs/{running['id']}").json()["state"] == "running",
              timeout_s=120, what="the first job to run")
