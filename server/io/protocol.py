@@ -20,6 +20,10 @@ VERSION = 1
 KIND_MEASUREMENT = 1
 KIND_COMMAND = 2
 
+#: a rig must drop to 0 V (amplifier off) when no command frame has come for this long, in s
+#: (docs/hardware-protocol.md); the controller faults before that (server.rt.watchdog.HoldLimit)
+RIG_WATCHDOG_TIMEOUT_S = 0.05
+
 HEADER = struct.Struct("<2sBBI")
 MEASUREMENT = struct.Struct("<2sBBIdddI")
 COMMAND = struct.Struct("<2sBBIdI")

@@ -28,6 +28,8 @@ class FaultPlan:
         From this sample on, ``ok=False`` with the last values held (a silent backend).
     stall_at : tuple of int
         Samples whose read first sleeps ``stall_s`` [s] (a CPU stall inside the loop process).
+    stall_s_at : tuple of (int, float)
+        (sample, s) pairs: the stall of those samples of ``stall_at`` is this long instead.
     flat_from, flat_to : int or None
         Samples in ``[flat_from, flat_to)`` read theta_m frozen and gamma_coup = 0: data with no
         information, on which an identification can only fail.
@@ -39,6 +41,7 @@ class FaultPlan:
     silent_from: int | None = None
     stall_at: tuple[int, ...] = ()
     stall_s: float = 0.0
+    stall_s_at: tuple[tuple[int, float], ...] = ()
     flat_from: int | None = None
     flat_to: int | None = None
     wall_clock: bool = False
@@ -60,13 +63,14 @@ class FaultyArm:
         self.fault_reason: str | None = None
         self.k = 0
         self._stalls = frozenset(plan.stall_at)
+        self._stall_s = dict(plan.stall_s_at)
         self._last: Measurement | None = None
 
     def read(self) -> Measurement:
         k, plan = self.k, self.plan
         self.k += 1
         if k in self._stalls:
-            time.sleep(plan.stall_s)
+            time.sleep(self._stall_s.get(k, plan.stall_s))
         meas = self.arm.read()
         if plan.nan_from is not None and k >= plan.nan_from:
             return Measurement(meas.t, math.nan, math.nan, True)

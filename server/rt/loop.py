@@ -31,7 +31,7 @@ from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, Phase, S, SharedBlocks
-from server.rt.watchdog import Watchdog, WatchedBackend
+from server.rt.watchdog import HoldLimit, Watchdog, WatchedBackend
 
 FAST_POLL_EVERY = 16  # fast mode: commands and status every this many steps
 STATS_EVERY = 50  # periods between percentile updates (0.1 s at 2 ms)
@@ -154,10 +154,10 @@ class ControlLoop:
         if marker != self._ids_marker:  # a few times per run: cheap enough to send
             self._ids_marker = marker
             self.events.put(m.Identifications(self.serial, [i.as_dict() for i in ids]))
-        wall_clock = not self.fast and backend.wall_clock  # late periods matter only there
+        wall_clock = not self.fast and backend.wall_clock  # a held voltage matters only there
         reason = self.watchdog.check(
-            sample_ok=backend.last_ok, missed=tick.missed if wall_clock else 0,
-            backend_reason=backend.fault_reason,
+            sample_ok=backend.last_ok, hold_s=backend.last_hold_s if wall_clock else None,
+            sample_time_s=self.pacer.period_ns * 1e-9, backend_reason=backend.fault_reason,
         )
         if reason is not None:
             self._fault(reason)
@@ -224,7 +224,7 @@ class ControlLoop:
             with contextlib.suppress(Exception):
                 backend.close()  # hardware: 0 V and amplifier disabled
             self.last_voltage = 0.0
-            timing = None if self.fast else self.pacer.run_stats.figures().as_dict()
+            timing = None if self.fast else {**self.pacer.run_stats.figures().as_dict(), **self.watchdog.figures()}
             try:
                 summary = session.result().summary
             except Exception as exc:  # a summary must never take the loop down
@@ -260,7 +260,7 @@ class ControlLoop:
         self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed)
         self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", Phase.RUNNING
         self.blocks.set_reason("")
-        self.watchdog.reset()
+        self.watchdog.reset(HoldLimit.for_plant(cmd.config.plant))  # ~1 ms, before the run's first deadline
         self._ids_marker = (0, None)
         self.pacer.set_period(cmd.config.run.sample_time)
         self.pacer.run_stats.reset()
@@ -352,6 +352,7 @@ def _warm_up(steps: int = 300) -> None:
             actions[k]()
         session.step()
     session.result()
+    HoldLimit.for_plant(Config().plant)  # a start computes its run's (scipy's brentq and expm, first call)
 
 
 def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any) -> None:

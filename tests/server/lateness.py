@@ -1,8 +1,8 @@
-"""The loop's own lateness, read from its ring, and the watchdog's rule applied to it independently.
+"""The loop's own lateness, read from its ring, and whether a host stall could explain a held-voltage trip.
 
-A shared VM can stall the whole machine for 20 ms and more; by its rule the watchdog then rightly
-trips on the loop's missed deadlines. Tests about another fault (an injected storm, a killed or
-silent rig) repeat an attempt only when the ring shows that the host's stall reached the limit.
+A shared VM can stall the whole machine for 20 ms and more; the watchdog then rightly faults on the
+held voltage (server.rt.watchdog). Tests about another fault (an injected storm, a killed or silent
+rig) repeat an attempt only when the ring shows a stall long enough to have reached the limit.
 """
 
 from __future__ import annotations
@@ -24,16 +24,13 @@ def ring_lateness_us(lab: Lab) -> np.ndarray:
     return lateness
 
 
-def host_tripped(lateness_us: np.ndarray, *, sample_time_s: float, limit: int) -> bool:
-    """Whether the run's own lateness, counted by the watchdog's rule, reached ``limit`` at some sample.
+def host_could_trip(lateness_us: np.ndarray, *, sample_time_s: float, hold_limit_s: float) -> bool:
+    """Whether the run's own wake-up lateness could have held a voltage past ``hold_limit_s``.
 
-    Recomputed from the ring, independently of :class:`server.rt.watchdog.Watchdog`: each late
-    sample counts itself plus the whole periods it skipped; one on-time sample clears the count.
+    Recomputed from the ring, independently of :class:`server.rt.watchdog.Watchdog` (which times the
+    writes themselves). A stall before a wake-up holds the last voltage one period plus that wake-up's
+    lateness; a stall inside a step (between its wake-up and its write) shows only as the next
+    wake-up's lateness, up to one period less than the stall: so the hold is at most the largest
+    lateness plus two periods.
     """
-    bad = 0
-    for late in lateness_us:
-        missed = int(late // (sample_time_s * 1e6))
-        bad = 0 if missed == 0 else bad + 1 + missed
-        if bad >= limit:
-            return True
-    return False
+    return bool(lateness_us.size) and float(lateness_us.max()) * 1e-6 + 2 * sample_time_s > hold_limit_s

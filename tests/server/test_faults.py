@@ -15,11 +15,12 @@ import numpy as np
 import pytest
 
 from flexarm_core.backend import Measurement
+from flexarm_core.params import Config
 from server.rt import messages as m
 from server.rt.faults import FaultPlan
-from server.rt.watchdog import WatchedBackend
+from server.rt.watchdog import HoldLimit, WatchedBackend
 from tests.server.conftest import LiveServer, settings_for, wait_for
-from tests.server.lateness import host_tripped, ring_lateness_us
+from tests.server.lateness import host_could_trip, ring_lateness_us
 
 TS = 2e-3  # s, the default sample time
 # 10 periods (20 ms): the rule under test, with room for a scheduling hiccup of a shared VM
@@ -151,27 +152,31 @@ def test_overrun_storm_is_counted_skipped_and_survived(faulty: LiveServer) -> No
     assert faulty.client.get("/api/health").json()["loop_alive"]
 
 
-def test_overrun_storm_on_the_wall_clock_trips_the_watchdog_per_its_rule(faulty: LiveServer) -> None:
-    # one 3-period stall at sample 300 (3 bad periods < 10: survived), then consecutive stalls
-    # from 600 (3 bad periods each: the 4th reaches the limit of 10)
-    plan = FaultPlan(stall_at=(300, *range(600, 640)), stall_s=3 * TS, wall_clock=True)
-    # The rule holds for any lateness, the host's own too: a shared VM can stall the loop 20 ms
-    # (CI did, at sample 33), and the watchdog rightly trips there. A trip before the storm is
-    # repeated only if the ring's lateness shows the run's late periods reaching the limit by the
-    # rule (the single stall's 3 cannot: the host added the rest); a trip without that is a
-    # defect and fails at once.
+def test_a_stall_on_the_wall_clock_faults_when_the_held_voltage_could_harm_the_arm(faulty: LiveServer) -> None:
+    # the limit of the default arm: 9.2 ms of the last voltage held (server.rt.watchdog.HoldLimit)
+    limit = HoldLimit.for_plant(Config().plant).limit_s
+    # a storm of 5 ms stalls (each holds the voltage ~7 ms: late, counted, under the limit), then one of
+    # 12 ms at sample 600 (a hold of ~14 ms: over it). The old rule (5 periods a whole period late) faulted
+    # in the storm at its 2nd stall.
+    storm = tuple(range(300, 340))
+    # The rule holds for any stall, the host's own too: a shared VM can stall the loop 20 ms and more.
+    # A trip before sample 600 is repeated only if the ring's lateness shows a stall that could have
+    # reached the limit (tests/server/lateness.py); a trip without that is a defect and fails at once.
     for _attempt in range(3):
+        plan = FaultPlan(stall_at=(*storm, 600), stall_s=5e-3, stall_s_at=((600, 12e-3),), wall_clock=True)
         run_id = start_with(faulty, plan)
         record = faulty.wait_run_status(run_id, {"fault"})
-        assert "missed its deadline" in record["fault_reason"]
+        assert "the last voltage was held" in record["fault_reason"]
         assert record["voltage_at_end"] == 0.0
         if record["samples"] > 600:
             break
         lateness = ring_lateness_us(faulty.lab)
-        assert host_tripped(lateness, sample_time_s=TS, limit=WATCHDOG_PERIODS), (record["samples"], lateness.max())
-    # tripped in the storm, not at the single stall: sample 604 by the rule; up to 10 more if
-    # the shared machine adds its own late periods or the sleeps overshoot by more than a period
-    assert 600 < record["samples"] <= 615, record["samples"]
+        assert host_could_trip(lateness, sample_time_s=TS, hold_limit_s=limit), (record["samples"], lateness.max())
+    # tripped at the long stall: its read is sample 600's, the hold ends at that sample's write
+    assert record["samples"] == 601, record["samples"]
+    timing = record["timing"]
+    assert timing["late_periods"] >= len(storm) and timing["worst_hold_ms"] > 12.0
+    assert timing["hold_limit_ms"] == pytest.approx(limit * 1e3)
     assert faulty.client.post("/api/run/reset").status_code == 200
 
 

@@ -15,14 +15,18 @@ from typing import Any
 
 import pytest
 
+from flexarm_core.params import Config
 from server.io.protocol import (
     CommandFlags,
 )
+from server.rt.watchdog import HoldLimit
 from tests.server.conftest import LiveServer, settings_for, wait_for
-from tests.server.lateness import host_tripped, ring_lateness_us
+from tests.server.lateness import host_could_trip, ring_lateness_us
 
-# 10 periods (20 ms): the rule under test, with room for a VM scheduling hiccup of the rig
+# 10 periods (20 ms) of no frame from the rig: the backend rule under test, with room for a VM
+# scheduling hiccup of the rig
 WATCHDOG_PERIODS = 10
+HOLD_LIMIT_S = HoldLimit.for_plant(Config().plant).limit_s  # the held-voltage rule: 9.2 ms for the default arm
 TS = 2e-3  # s, the default sample time
 ATTEMPTS = 3  # a fault test's attempts, each repeated only on a host stall the ring confirms
 
@@ -49,8 +53,8 @@ def rig() -> Iterator[tuple[subprocess.Popen[str], str]]:
 
 # The functional run below checks the data path, not the watchdog: on these shared VMs the
 # whole machine stalls for up to ~100 ms now and then (tests/server/test_soak.py measured a
-# 99 ms max lateness), which a 20 ms watchdog rightly treats as a fault. 100 periods (200 ms)
-# keeps the functional test about the data; the fault tests keep the 10-period rule.
+# 99 ms max lateness), which the held-voltage rule rightly treats as a fault (it is attempted
+# again only then). 100 periods (200 ms) of no frame keeps a stalled emulator from ending it.
 FUNCTIONAL_WATCHDOG_PERIODS = 100
 
 
@@ -69,8 +73,13 @@ def test_run_against_the_rig_emulator(tmp_path: Path, rig: tuple[subprocess.Pope
     # second identification: the data path is right if the run ends on the paper's number.
     live = udp_server(tmp_path, rig[1], watchdog_periods=FUNCTIONAL_WATCHDOG_PERIODS, read_timeout_s=5e-3)
     try:
-        run_id = live.client.post("/api/run/start", json={"duration_s": 2.0}).json()["run_id"]
-        record = live.wait_run_status(run_id, {"finished", "fault"})
+        for _attempt in range(ATTEMPTS):
+            run_id = live.client.post("/api/run/start", json={"duration_s": 2.0}).json()["run_id"]
+            record = live.wait_run_status(run_id, {"finished", "fault"})
+            if record["status"] == "fault" and host_stalled(live, record.get("fault_reason") or ""):
+                assert live.client.post("/api/run/reset").status_code == 200
+                continue
+            break
         assert record["status"] == "finished", record.get("fault_reason")
         summary = record["summary"]
         assert summary["backend"] == "udp-bridge"
@@ -92,10 +101,10 @@ def test_run_against_the_rig_emulator(tmp_path: Path, rig: tuple[subprocess.Pope
 
 
 def host_stalled(live: LiveServer, reason: str) -> bool:
-    """A trip on the loop's own missed deadlines that the ring's lateness confirms by the watchdog's rule:
-    the shared machine stalled (this loop has woken 10-20 ms late at a UDP run's start under heavy steal)."""
+    """A trip on the held voltage that the ring's lateness can explain: the shared machine stalled the loop."""
     lateness = ring_lateness_us(live.lab)
-    return "missed its deadline" in reason and host_tripped(lateness, sample_time_s=TS, limit=WATCHDOG_PERIODS)
+    return "the last voltage was held" in reason and host_could_trip(lateness, sample_time_s=TS,
+                                                                       hold_limit_s=HOLD_LIMIT_S)
 
 
 def moving_or_ended(live: LiveServer, run_id: str) -> dict[str, Any] | None:

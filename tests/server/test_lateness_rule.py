@@ -1,34 +1,98 @@
-"""The tests' own count of the watchdog's rule (tests/server/lateness.py) against the watchdog itself."""
+"""The held-voltage rule (server.rt.watchdog) against the plant's physics in closed form."""
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
-from server.rt.watchdog import Watchdog
-from tests.server.lateness import host_tripped
+from flexarm_core.params import Config, PlantParams
+from server.io.protocol import RIG_WATCHDOG_TIMEOUT_S
+from server.rt.watchdog import LATE_HOLD_PERIODS, SAFE_MOTOR_DEVIATION_RAD, HoldLimit, Watchdog, safe_hold_s
+from tests.server.lateness import host_could_trip
 
 TS = 2e-3  # s
+PLANT = Config().plant
 
 
-def watchdog_trips(lateness_us: np.ndarray, limit: int) -> bool:
-    dog = Watchdog(limit)
-    return any(dog.check(sample_ok=True, missed=int(late // (TS * 1e6)), backend_reason=None) is not None
-               for late in lateness_us)
+def free_motor_hold_s(plant: PlantParams, deviation_rad: float) -> float:
+    """The closed form without the link: d/B (t - (1 - e^(-B t))/B) = deviation, d = 2 (A U + f_c)."""
+    coulomb = plant.coulomb_torque / (plant.gear_ratio * plant.motor_inertia)
+    d, B = 2.0 * (plant.A * plant.voltage_limit + coulomb), plant.B
+    return float(brentq(lambda t: d / B * (t - (1.0 - math.exp(-B * t)) / B) - deviation_rad, 0.0, 10.0,
+                        xtol=1e-12))
 
 
-@pytest.mark.parametrize("lateness_ms", [
-    [0, 0, 25.0, 0],  # one 25 ms stall: 12 periods skipped, 13 bad
-    [0, 6.0, 0, 6.0],  # two 3-period stalls, an on-time sample between: never more than 4
-    [4.1, 4.1, 4.1, 0],  # 3 bad each, consecutive: 9, one short of 10
-    [4.1, 4.1, 4.1, 2.0],  # ... and one more late sample: 11
-    [1.9] * 50,  # late, but never a whole period: nothing counts
-])
-def test_the_count_agrees_with_the_watchdog(lateness_ms: list[float]) -> None:
-    lateness = np.array(lateness_ms) * 1e3
-    assert host_tripped(lateness, sample_time_s=TS, limit=10) == watchdog_trips(lateness, 10)
+@pytest.mark.parametrize("voltage_limit", [10.0, 5.0, 1.0, 0.1])
+@pytest.mark.parametrize("deviation_rad", [0.01, SAFE_MOTOR_DEVIATION_RAD, 0.2])
+def test_the_safe_hold_is_the_free_motors_closed_form_up_to_the_coupling(voltage_limit: float,
+                                                                        deviation_rad: float) -> None:
+    plant = dataclasses.replace(PLANT, voltage_limit=voltage_limit)
+    got, closed = safe_hold_s(plant, deviation_rad=deviation_rad), free_motor_hold_s(plant, deviation_rad)
+    # The link's spring pulls the motor back by k_c (theta_m - theta_t) <= k_c * deviation: to first
+    # order it changes the deviation by a fraction k_c t^2 / 12 (the double integral of k_c times a
+    # deviation growing as t^2), so the time by at most that fraction (t ~ sqrt(deviation)). It can
+    # only slow the motor: the exact time is never below the free motor's.
+    kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
+    assert closed <= got <= closed * (1.0 + kc * closed**2 / 12.0) + 1e-9  # 1e-9 s: brentq's xtol
 
 
-def test_a_stall_of_20_ms_trips_and_one_of_6_ms_does_not() -> None:
-    assert host_tripped(np.array([0.0, 24e3, 0.0]), sample_time_s=TS, limit=10)
-    assert not host_tripped(np.array([0.0, 6e3, 0.0]), sample_time_s=TS, limit=10)
+def test_the_default_arm_may_hold_9_ms_and_the_rig_bounds_a_slow_arm() -> None:
+    limit = HoldLimit.for_plant(PLANT)
+    # 10 V at A = 61.1 rad/(V s^2): ~1226 rad/s^2 of worst-case drive error; 0.05 rad in sqrt(2 * 0.05 / 1226)
+    # = 9.03 ms without viscous friction, a little longer with it
+    assert math.sqrt(2 * SAFE_MOTOR_DEVIATION_RAD / (2 * PLANT.A * PLANT.voltage_limit)) < limit.arm_s < 0.0095
+    assert limit.limit_s == limit.arm_s and limit.rig_s == RIG_WATCHDOG_TIMEOUT_S
+    slow = HoldLimit.for_plant(dataclasses.replace(PLANT, voltage_limit=0.1))
+    assert slow.arm_s > RIG_WATCHDOG_TIMEOUT_S and slow.limit_s == RIG_WATCHDOG_TIMEOUT_S
+    assert "rig's watchdog" in slow.reason(0.06) and "voltage limit" in limit.reason(0.02)
+
+
+@pytest.mark.parametrize("hold_ms", [2.0, 3.5, 9.0, 9.3, 20.0, 100.0])
+def test_the_watchdog_faults_exactly_on_a_hold_past_the_limit_and_counts_every_late_one(hold_ms: float) -> None:
+    limit = HoldLimit.for_plant(PLANT)
+    dog = Watchdog(5, limit)
+    for _ in range(10):  # on time
+        assert dog.check(sample_ok=True, hold_s=TS, sample_time_s=TS, backend_reason=None) is None
+    reason = dog.check(sample_ok=True, hold_s=hold_ms * 1e-3, sample_time_s=TS, backend_reason=None)
+    assert (reason is not None) == (hold_ms * 1e-3 > limit.limit_s)
+    assert dog.late_periods == (hold_ms * 1e-3 > LATE_HOLD_PERIODS * TS)
+    assert math.isclose(dog.figures()["worst_hold_ms"] or 0.0, max(hold_ms, 2.0))
+    if reason is not None:
+        assert f"held {hold_ms:.1f} ms" in reason and f"{limit.limit_s * 1e3:.1f} ms" in reason
+
+
+def test_a_storm_of_late_periods_under_the_limit_is_counted_not_faulted() -> None:
+    # the old rule (5 consecutive periods a whole period late) faulted on the 2nd of these
+    dog = Watchdog(5, HoldLimit.for_plant(PLANT))
+    for _ in range(200):
+        assert dog.check(sample_ok=True, hold_s=6e-3, sample_time_s=TS, backend_reason=None) is None
+    assert dog.late_periods == 200 and dog.bad == 0
+
+
+def test_off_the_wall_clock_no_hold_counts() -> None:
+    dog = Watchdog(5, HoldLimit.for_plant(PLANT))
+    assert dog.check(sample_ok=True, hold_s=None, sample_time_s=TS, backend_reason=None) is None
+    assert dog.late_periods == 0
+
+
+def test_backend_faults_keep_their_count() -> None:
+    dog = Watchdog(3, HoldLimit.for_plant(PLANT))
+    for _ in range(2):
+        assert dog.check(sample_ok=False, hold_s=TS, sample_time_s=TS, backend_reason="x") is None
+    assert dog.check(sample_ok=True, hold_s=TS, sample_time_s=TS, backend_reason=None) is None  # one good clears
+    for _ in range(2):
+        assert dog.check(sample_ok=False, hold_s=TS, sample_time_s=TS, backend_reason="x") is None
+    reason = dog.check(sample_ok=False, hold_s=TS, sample_time_s=TS, backend_reason="rig gone")
+    assert reason is not None and "rig gone" in reason and "for 3 periods" in reason
+
+
+def test_the_tests_stall_bound_covers_a_stall_inside_a_step() -> None:
+    limit = HoldLimit.for_plant(PLANT).limit_s
+    # a stall S inside a step: the next wake-up is S - TS late, the hold TS + S
+    stall = limit  # just at the limit
+    assert host_could_trip(np.array([0.0, (stall - TS) * 1e6, 0.0]), sample_time_s=TS, hold_limit_s=limit)
+    assert not host_could_trip(np.array([0.0, 3e3, 0.0]), sample_time_s=TS, hold_limit_s=limit)

@@ -21,7 +21,7 @@ from server.io.protocol import (
 )
 from server.records.store import ROW_BYTES, SAMPLES, RunStore, new_run_id
 from server.rt.timing import LatenessHistogram
-from server.rt.watchdog import Watchdog
+from server.rt.watchdog import HoldLimit, Watchdog
 
 
 def test_histogram_percentiles_match_numpy_to_the_bin_width() -> None:
@@ -71,11 +71,12 @@ def test_store_keeps_whole_rows_only(tmp_path: Path) -> None:
 
 def test_watchdog_trips_after_limit_consecutive_bad_periods() -> None:
     dog = Watchdog(3)
-    assert dog.check(sample_ok=False, missed=0, backend_reason="x") is None
-    assert dog.check(sample_ok=True, missed=0, backend_reason=None) is None  # one good clears
-    assert dog.check(sample_ok=False, missed=0, backend_reason="x") is None
-    assert dog.check(sample_ok=False, missed=0, backend_reason="x") is None
-    reason = dog.check(sample_ok=False, missed=0, backend_reason="rig gone")
+    ts = 2e-3
+    assert dog.check(sample_ok=False, hold_s=ts, sample_time_s=ts, backend_reason="x") is None
+    assert dog.check(sample_ok=True, hold_s=ts, sample_time_s=ts, backend_reason=None) is None  # one good clears
+    assert dog.check(sample_ok=False, hold_s=ts, sample_time_s=ts, backend_reason="x") is None
+    assert dog.check(sample_ok=False, hold_s=ts, sample_time_s=ts, backend_reason="x") is None
+    reason = dog.check(sample_ok=False, hold_s=ts, sample_time_s=ts, backend_reason="rig gone")
     assert reason is not None and "rig gone" in reason
-    dog.reset()
-    assert dog.check(sample_ok=True, missed=5, backend_reason=None) is not None  # one long stall
+    dog.reset(HoldLimit(arm_s=9e-3, rig_s=50e-3))
+    assert dog.check(sample_ok=True, hold_s=12e-3, sample_time_s=ts, backend_reason=None) is not None  # one long stall
