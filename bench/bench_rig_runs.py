@@ -89,7 +89,7 @@ def one_run(live: LiveServer, *, seconds: float, stall_ms: float | None, sample_
 
 def report(groups: dict[str, list[Run]], limit: HoldLimit, sample_time_s: float) -> None:
     print("| runs | n | faults (of them: rig silent, backend rule) | old rule would fault | worst lateness ms |"
-          " worst in first 100 periods ms | worst hold ms | late periods (max) | loop stopped ms |")
+          " worst in a run's first 100 periods ms | worst hold ms | late periods (max) | loop stopped ms |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, runs in groups.items():
         backend = [r.status == "fault" and (r.reason or "").startswith("backend fault") for r in runs]
@@ -97,18 +97,20 @@ def report(groups: dict[str, list[Run]], limit: HoldLimit, sample_time_s: float)
         # the old rule: its lateness count, or the same backend faults (that rule is unchanged)
         old = sum(r.old_trip is not None or b for r, b in zip(runs, backend, strict=True))
         worst = max(float(r.lateness_us.max()) for r in runs) / 1e3
-        first = max(float(r.lateness_us[:100].max()) for r in runs) / 1e3
         hold = max(float(r.timing.get("worst_hold_ms") or 0.0) for r in runs)
         late = max(int(r.timing.get("late_periods") or 0) for r in runs)
+        first_each = sorted(float(r.lateness_us[:100].max()) / 1e3 for r in runs)
+        first = f"{first_each[-1]:.2f} (median {first_each[len(first_each) // 2]:.2f})"
         stops = [r.stopped_ms for r in runs if r.stopped_ms is not None]
         stopped = f"{min(stops):.1f}-{max(stops):.1f}" if stops else "-"
-        print(f"| {name} | {len(runs)} | {faults} | {old} | {worst:.2f} | {first:.2f} | {hold:.2f} | {late} |"
+        print(f"| {name} | {len(runs)} | {faults} | {old} | {worst:.2f} | {first} | {hold:.2f} | {late} |"
               f" {stopped} |")
     print(f"\nThe rule (docs/watchdog.md): fault iff the last voltage was held longer than {limit.limit_s * 1e3:.2f} ms"
           f" (the arm's safe hold {limit.arm_s * 1e3:.2f} ms, the rig's watchdog {limit.rig_s * 1e3:.0f} ms).")
-    print("A loop stopped S ms (by SIGSTOP, or by the host: the ring's worst lateness) holds the voltage between S"
-          " and S + one period: the rule says fault if S is over the limit, survive if S + one period is not,"
-          " either in between. Runs that went through as it says are left out below.\n")
+    print("A loop stopped S ms by SIGSTOP holds the voltage S to S + one period; a host stall seen as a wake-up"
+          " S ms late (the ring's worst lateness), S to S + two periods: the rule says fault if the least hold is"
+          " over the limit, survive if the most is not, either in between. Runs that went through as it says are"
+          " left out below.\n")
     print("| run | stopped ms / worst lateness ms (at sample) | worst hold ms | rule says | did | agrees | old rule |"
           " reason |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -121,9 +123,11 @@ def report(groups: dict[str, list[Run]], limit: HoldLimit, sample_time_s: float)
             # S + one period (where in the period it lands); the host's own worst stall (the ring's
             # largest lateness) counts the same way
             host_ms = float(r.lateness_us.max()) / 1e3
-            stall = max(r.stopped_ms or 0.0, host_ms)
             limit_ms, ts_ms = limit.limit_s * 1e3, sample_time_s * 1e3
-            expected = "fault" if stall > limit_ms else "survive" if stall + ts_ms <= limit_ms else "either"
+            # a stop of S ms holds S to S + 1 period; a host stall seen as a wake-up S ms late holds S to
+            # S + 2 periods (inside a step it shows up to a period short: tests/server/lateness.py)
+            low, high = max(r.stopped_ms or 0.0, host_ms), max((r.stopped_ms or 0.0) + ts_ms, host_ms + 2 * ts_ms)
+            expected = "fault" if low > limit_ms else "survive" if high <= limit_ms else "either"
             backend = bool(r.reason and r.reason.startswith("backend fault"))
             if backend:  # the rig went silent: the backend rule, the same in both (not a stall of the loop)
                 expected = "backend fault"
