@@ -74,11 +74,12 @@ def one_run(live: LiveServer, *, seconds: float, stall_ms: float | None, sample_
                  or live.state()["phase"] != "running", timeout_s=30, what="1 s of the run")
         pid = live.lab.engine.pid
         assert pid is not None
-        t0 = time.perf_counter()
-        os.kill(pid, signal.SIGSTOP)
-        time.sleep(stall_ms * 1e-3)
-        os.kill(pid, signal.SIGCONT)
-        stopped_ms = (time.perf_counter() - t0) * 1e3
+        if live.state()["phase"] == "running":  # else it ended (the host stalled it) before the stop
+            t0 = time.perf_counter()
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(stall_ms * 1e-3)
+            os.kill(pid, signal.SIGCONT)
+            stopped_ms = (time.perf_counter() - t0) * 1e3
     record = live.wait_run_status(run_id, {"finished", "fault", "stopped", "failed"}, timeout_s=60)
     lateness = ring_lateness_us(live.lab)
     run = Run(stall_ms, stopped_ms, record["status"], record.get("fault_reason"), record["samples"],
@@ -134,7 +135,8 @@ def report(groups: dict[str, list[Run]], limit: HoldLimit, sample_time_s: float)
             agrees = expected in ("either", did) or backend
             if r.stall_ms is None and did == "survive" and agrees:
                 continue  # idle runs that went through: the summary row has them
-            stopped = (f"{r.stopped_ms:.1f}" if r.stopped_ms is not None else "-") + f" / {host_ms:.1f}"
+            stopped = (f"{r.stopped_ms:.1f}" if r.stopped_ms is not None else
+                       "- (ended before the stop)" if r.stall_ms is not None else "-") + f" / {host_ms:.1f}"
             worst_at = int(np.argmax(r.lateness_us))
             print(f"| {name} #{k} | {stopped} (sample {worst_at}) | {hold:.2f} | {expected} | {did} | {agrees} |"
                   f" {old} | {r.reason or ''} |")
