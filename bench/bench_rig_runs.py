@@ -106,12 +106,13 @@ def report(groups: dict[str, list[Run]], limit: HoldLimit, sample_time_s: float)
         stopped = f"{min(stops):.1f}-{max(stops):.1f}" if stops else "-"
         print(f"| {name} | {len(runs)} | {faults} | {old} | {worst:.2f} | {first} | {hold:.2f} | {late} |"
               f" {stopped} |")
-    print(f"\nThe rule (docs/watchdog.md): fault iff the last voltage was held longer than {limit.limit_s * 1e3:.2f} ms"
-          f" (the arm's safe hold {limit.arm_s * 1e3:.2f} ms, the rig's watchdog {limit.rig_s * 1e3:.0f} ms).")
+    print(f"\nThe rule (docs/watchdog.md): fault iff the last voltage was held longer than the arm's safe hold for"
+          f" that voltage ({limit.limit_s * 1e3:.2f} ms with the {limit.voltage_limit:g} V limit held,"
+          f" {limit.limit_for(0.0) * 1e3:.2f} ms with 0 V) or the rig's watchdog ({limit.rig_s * 1e3:.0f} ms).")
     print("A loop stopped S ms by SIGSTOP holds the voltage S to S + one period; a host stall seen as a wake-up"
           " S ms late (the ring's worst lateness), S to S + two periods: the rule says fault if the least hold is"
-          " over the limit, survive if the most is not, either in between. Runs that went through as it says are"
-          " left out below.\n")
+          " over the longest limit, survive if the most is under the shortest, either in between (by the"
+          " voltage). Runs that went through as it says are left out below.\n")
     print("| run | stopped ms / worst lateness ms (at sample) | worst hold ms | rule says | did | agrees | old rule |"
           " reason |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -124,11 +125,12 @@ def report(groups: dict[str, list[Run]], limit: HoldLimit, sample_time_s: float)
             # S + one period (where in the period it lands); the host's own worst stall (the ring's
             # largest lateness) counts the same way
             host_ms = float(r.lateness_us.max()) / 1e3
-            limit_ms, ts_ms = limit.limit_s * 1e3, sample_time_s * 1e3
+            # the limit depends on the voltage held: from limit_s (the limit held) to limit_for(0 V)
+            limit_ms, longest_ms, ts_ms = limit.limit_s * 1e3, limit.limit_for(0.0) * 1e3, sample_time_s * 1e3
             # a stop of S ms holds S to S + 1 period; a host stall seen as a wake-up S ms late holds S to
             # S + 2 periods (inside a step it shows up to a period short: tests/server/lateness.py)
             low, high = max(r.stopped_ms or 0.0, host_ms), max((r.stopped_ms or 0.0) + ts_ms, host_ms + 2 * ts_ms)
-            expected = "fault" if low > limit_ms else "survive" if high <= limit_ms else "either"
+            expected = "fault" if low > longest_ms else "survive" if high <= limit_ms else "either"
             backend = bool(r.reason and r.reason.startswith("backend fault"))
             if backend:  # the rig went silent: the backend rule, the same in both (not a stall of the loop)
                 expected = "backend fault"

@@ -157,7 +157,8 @@ class ControlLoop:
         wall_clock = not self.fast and backend.wall_clock  # a held voltage matters only there
         reason = self.watchdog.check(
             sample_ok=backend.last_ok, hold_s=backend.last_hold_s if wall_clock else None,
-            sample_time_s=self.pacer.period_ns * 1e-9, backend_reason=backend.fault_reason,
+            held_voltage=backend.held_voltage, sample_time_s=self.pacer.period_ns * 1e-9,
+            backend_reason=backend.fault_reason,
         )
         if reason is not None:
             self._fault(reason)
@@ -260,7 +261,7 @@ class ControlLoop:
         self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed)
         self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", Phase.RUNNING
         self.blocks.set_reason("")
-        self.watchdog.reset(HoldLimit.for_plant(cmd.config.plant))  # ~1 ms, before the run's first deadline
+        self.watchdog.reset(HoldLimit.for_plant(cmd.config.plant))  # ~10 ms, before the run's first deadline
         self._ids_marker = (0, None)
         self.pacer.set_period(cmd.config.run.sample_time)
         self.pacer.run_stats.reset()

@@ -153,17 +153,18 @@ def test_overrun_storm_is_counted_skipped_and_survived(faulty: LiveServer) -> No
 
 
 def test_a_stall_on_the_wall_clock_faults_when_the_held_voltage_could_harm_the_arm(faulty: LiveServer) -> None:
-    # the limit of the default arm: 9.2 ms of the last voltage held (server.rt.watchdog.HoldLimit)
+    # the limit of the default arm: 9.2 ms of the last voltage held at the 10 V limit, 13.2 ms at 0 V
+    # (server.rt.watchdog.HoldLimit)
     limit = HoldLimit.for_plant(Config().plant).limit_s
     # a storm of 5 ms stalls (each holds the voltage ~7 ms: late, counted, under the limit), then one of
-    # 12 ms at sample 600 (a hold of ~14 ms: over it). The old rule (5 periods a whole period late) faulted
-    # in the storm at its 2nd stall.
+    # 20 ms at sample 600 (a hold of ~22 ms: over it at any voltage). The old rule (5 periods a whole period
+    # late) faulted in the storm at its 2nd stall.
     storm = tuple(range(300, 340))
     # The rule holds for any stall, the host's own too: a shared VM can stall the loop 20 ms and more.
     # A trip before sample 600 is repeated only if the ring's lateness shows a stall that could have
     # reached the limit (tests/server/lateness.py); a trip without that is a defect and fails at once.
     for _attempt in range(3):
-        plan = FaultPlan(stall_at=(*storm, 600), stall_s=5e-3, stall_s_at=((600, 12e-3),), wall_clock=True)
+        plan = FaultPlan(stall_at=(*storm, 600), stall_s=5e-3, stall_s_at=((600, 20e-3),), wall_clock=True)
         run_id = start_with(faulty, plan)
         record = faulty.wait_run_status(run_id, {"fault"})
         assert "the last voltage was held" in record["fault_reason"]
@@ -175,7 +176,7 @@ def test_a_stall_on_the_wall_clock_faults_when_the_held_voltage_could_harm_the_a
     # tripped at the long stall: its read is sample 600's, the hold ends at that sample's write
     assert record["samples"] == 601, record["samples"]
     timing = record["timing"]
-    assert timing["late_periods"] >= len(storm) and timing["worst_hold_ms"] > 12.0
+    assert timing["late_periods"] >= len(storm) and timing["worst_hold_ms"] > 20.0
     assert timing["hold_limit_ms"] == pytest.approx(limit * 1e3)
     assert faulty.client.post("/api/run/reset").status_code == 200
 

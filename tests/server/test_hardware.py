@@ -26,7 +26,7 @@ from tests.server.lateness import host_could_trip, ring_lateness_us
 # 10 periods (20 ms) of no frame from the rig: the backend rule under test, with room for a VM
 # scheduling hiccup of the rig
 WATCHDOG_PERIODS = 10
-HOLD_LIMIT_S = HoldLimit.for_plant(Config().plant).limit_s  # the held-voltage rule: 9.2 ms for the default arm
+HOLD_LIMIT_S = HoldLimit.for_plant(Config().plant).limit_s  # the held-voltage rule's shortest: 9.2 ms (10 V held)
 TS = 2e-3  # s, the default sample time
 ATTEMPTS = 3  # a fault test's attempts, each repeated only on a host stall the ring confirms
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -10,34 +11,61 @@ import pytest
 from scipy.optimize import brentq
 
 from flexarm_core.params import Config, PlantParams
+from flexarm_core.plant import discretize, system_matrix
 from server.io.protocol import RIG_WATCHDOG_TIMEOUT_S
-from server.rt.watchdog import LATE_HOLD_PERIODS, SAFE_MOTOR_DEVIATION_RAD, HoldLimit, Watchdog, safe_hold_s
+from server.rt.watchdog import (
+    LATE_HOLD_PERIODS,
+    SAFE_MOTOR_DEVIATION_RAD,
+    HoldLimit,
+    Watchdog,
+    safe_hold_s,
+    unit_drive_response,
+)
 from tests.server.lateness import host_could_trip
 
 TS = 2e-3  # s
 PLANT = Config().plant
 
 
-def free_motor_hold_s(plant: PlantParams, deviation_rad: float) -> float:
-    """The closed form without the link: d/B (t - (1 - e^(-B t))/B) = deviation, d = 2 (A U + f_c)."""
+def free_motor_hold_s(plant: PlantParams, deviation_rad: float, held_voltage: float) -> float:
+    """The closed form without the link: d/B (t - (1 - e^(-B t))/B) = deviation, d = A (|u| + U) + 2 f_c."""
     coulomb = plant.coulomb_torque / (plant.gear_ratio * plant.motor_inertia)
-    d, B = 2.0 * (plant.A * plant.voltage_limit + coulomb), plant.B
+    d, B = plant.A * (abs(held_voltage) + plant.voltage_limit) + 2.0 * coulomb, plant.B
     return float(brentq(lambda t: d / B * (t - (1.0 - math.exp(-B * t)) / B) - deviation_rad, 0.0, 10.0,
                         xtol=1e-12))
 
 
 @pytest.mark.parametrize("voltage_limit", [10.0, 5.0, 1.0, 0.1])
 @pytest.mark.parametrize("deviation_rad", [0.01, SAFE_MOTOR_DEVIATION_RAD, 0.2])
-def test_the_safe_hold_is_the_free_motors_closed_form_up_to_the_coupling(voltage_limit: float,
-                                                                        deviation_rad: float) -> None:
+@pytest.mark.parametrize("held_fraction", [0.0, 0.5, 1.0])
+def test_the_safe_hold_is_the_free_motors_closed_form_up_to_the_coupling(voltage_limit: float, deviation_rad: float,
+                                                                        held_fraction: float) -> None:
     plant = dataclasses.replace(PLANT, voltage_limit=voltage_limit)
-    got, closed = safe_hold_s(plant, deviation_rad=deviation_rad), free_motor_hold_s(plant, deviation_rad)
+    held = held_fraction * voltage_limit
+    got = safe_hold_s(plant, held_voltage=held, deviation_rad=deviation_rad)
+    closed = free_motor_hold_s(plant, deviation_rad, held)
     # The link's spring pulls the motor back by k_c (theta_m - theta_t) <= k_c * deviation: to first
     # order it changes the deviation by a fraction k_c t^2 / 12 (the double integral of k_c times a
     # deviation growing as t^2), so the time by at most that fraction (t ~ sqrt(deviation)). It can
     # only slow the motor: the exact time is never below the free motor's.
     kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
     assert closed <= got <= closed * (1.0 + kc * closed**2 / 12.0) + 1e-9  # 1e-9 s: brentq's xtol
+
+
+@pytest.mark.parametrize("t", [1e-4, 2e-3, 9.2e-3, 50e-3, 0.3])
+def test_the_response_by_eigenvalues_is_the_matrix_exponentials(t: float) -> None:
+    exact = float(discretize(system_matrix(PLANT, PLANT.omega0), t)[1][0])
+    # rounding only: both are exact; the eigenvector basis of M costs a few digits (cond(V) ~ 1e3)
+    assert unit_drive_response(PLANT)(t) == pytest.approx(exact, rel=1e-10)
+
+
+def test_the_table_is_conservative_between_its_points() -> None:
+    limit = HoldLimit.for_plant(PLANT)
+    table = limit.arm_s_table
+    assert all(a > b for a, b in itertools.pairwise(table))  # more voltage held, less time
+    for held in np.linspace(-PLANT.voltage_limit, PLANT.voltage_limit, 41):
+        assert limit.arm_s_for(held) <= safe_hold_s(PLANT, held_voltage=held) + 1e-9
+    assert limit.arm_s_for(0.0) == table[0] and limit.arm_s_for(25.0) == table[-1]  # past U: saturated
 
 
 def test_the_default_arm_may_hold_9_ms_and_the_rig_bounds_a_slow_arm() -> None:
@@ -48,21 +76,26 @@ def test_the_default_arm_may_hold_9_ms_and_the_rig_bounds_a_slow_arm() -> None:
     assert limit.limit_s == limit.arm_s and limit.rig_s == RIG_WATCHDOG_TIMEOUT_S
     slow = HoldLimit.for_plant(dataclasses.replace(PLANT, voltage_limit=0.1))
     assert slow.arm_s > RIG_WATCHDOG_TIMEOUT_S and slow.limit_s == RIG_WATCHDOG_TIMEOUT_S
-    assert "rig's watchdog" in slow.reason(0.06) and "voltage limit" in limit.reason(0.02)
+    assert "rig's watchdog" in slow.reason(0.06, 0.1) and "+10.00 V held" in limit.reason(0.02, 10.0)
+    # with 0 V held the worst drive error is half: sqrt(2) longer, about
+    assert limit.limit_for(0.0) == pytest.approx(limit.arm_s * math.sqrt(2), rel=0.02)
 
 
-@pytest.mark.parametrize("hold_ms", [2.0, 3.5, 9.0, 9.3, 20.0, 100.0])
-def test_the_watchdog_faults_exactly_on_a_hold_past_the_limit_and_counts_every_late_one(hold_ms: float) -> None:
+@pytest.mark.parametrize("held_voltage", [10.0, -10.0, 0.0, 3.0])
+@pytest.mark.parametrize("hold_ms", [2.0, 3.5, 9.0, 9.3, 12.0, 13.5, 20.0, 100.0])
+def test_the_watchdog_faults_exactly_on_a_hold_past_the_limit_and_counts_every_late_one(hold_ms: float,
+                                                                                       held_voltage: float) -> None:
     limit = HoldLimit.for_plant(PLANT)
     dog = Watchdog(5, limit)
     for _ in range(10):  # on time
         assert dog.check(sample_ok=True, hold_s=TS, sample_time_s=TS, backend_reason=None) is None
-    reason = dog.check(sample_ok=True, hold_s=hold_ms * 1e-3, sample_time_s=TS, backend_reason=None)
-    assert (reason is not None) == (hold_ms * 1e-3 > limit.limit_s)
+    reason = dog.check(sample_ok=True, hold_s=hold_ms * 1e-3, sample_time_s=TS, backend_reason=None,
+                       held_voltage=held_voltage)
+    assert (reason is not None) == (hold_ms * 1e-3 > limit.limit_for(held_voltage))
     assert dog.late_periods == (hold_ms * 1e-3 > LATE_HOLD_PERIODS * TS)
     assert math.isclose(dog.figures()["worst_hold_ms"] or 0.0, max(hold_ms, 2.0))
     if reason is not None:
-        assert f"held {hold_ms:.1f} ms" in reason and f"{limit.limit_s * 1e3:.1f} ms" in reason
+        assert f"held {hold_ms:.1f} ms" in reason and f"{limit.limit_for(held_voltage) * 1e3:.1f} ms" in reason
 
 
 def test_a_storm_of_late_periods_under_the_limit_is_counted_not_faulted() -> None:

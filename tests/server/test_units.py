@@ -78,5 +78,5 @@ def test_watchdog_trips_after_limit_consecutive_bad_periods() -> None:
     assert dog.check(sample_ok=False, hold_s=ts, sample_time_s=ts, backend_reason="x") is None
     reason = dog.check(sample_ok=False, hold_s=ts, sample_time_s=ts, backend_reason="rig gone")
     assert reason is not None and "rig gone" in reason
-    dog.reset(HoldLimit(arm_s=9e-3, rig_s=50e-3))
+    dog.reset(HoldLimit(voltage_limit=10.0, arm_s_table=(9e-3,) * 11, rig_s=50e-3))
     assert dog.check(sample_ok=True, hold_s=12e-3, sample_time_s=ts, backend_reason=None) is not None  # one long stall
