@@ -35,7 +35,7 @@ from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, Phase, S, SharedBlocks
-from server.rt.watchdog import Watchdog, WatchedBackend
+from server.rt.watchdog import HoldLimit, Watchdog, WatchedBackend
 
 FAST_POLL_EVERY = 16  # fast mode: commands and status every this many steps
 STATS_EVERY = 50  # periods between percentile updates (0.1 s at 2 ms)
@@ -200,9 +200,10 @@ class ControlLoop:
         if marker != self._ids_marker:  # a few times per run: cheap enough to send
             self._ids_marker = marker
             self.events.put(m.Identifications(self.serial, [i.as_dict() for i in ids]))
-        wall_clock = not self.fast and backend.wall_clock  # late periods matter only there
+        wall_clock = not self.fast and backend.wall_clock  # a held voltage matters only there
         reason = self.watchdog.check(
-            sample_ok=backend.last_ok, missed=tick.missed if wall_clock else 0,
+            sample_ok=backend.last_ok, hold_s=backend.last_hold_s if wall_clock else None,
+            held_voltage=backend.held_voltage, sample_time_s=self.pacer.period_ns * 1e-9,
             backend_reason=backend.fault_reason,
         )
         if reason is not None:
@@ -274,7 +275,7 @@ class ControlLoop:
             with contextlib.suppress(Exception):
                 backend.close()  # hardware: 0 V and amplifier disabled
             self.last_voltage = 0.0
-            timing = None if self.fast else self.pacer.run_stats.figures().as_dict()
+            timing = None if self.fast else {**self.pacer.run_stats.figures().as_dict(), **self.watchdog.figures()}
             try:
                 summary = session.result().summary
             except Exception as exc:  # a summary must never take the loop down
@@ -310,7 +311,7 @@ class ControlLoop:
         self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed)
         self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", Phase.RUNNING
         self.blocks.set_reason("")
-        self.watchdog.reset()
+        self.watchdog.reset(HoldLimit.for_plant(cmd.config.plant))  # ~10 ms, before the run's first deadline
         self._ids_marker = (0, None)
         self.pacer.set_period(cmd.config.run.sample_time)
         self.pacer.run_stats.reset()
@@ -402,11 +403,14 @@ def _warm_up(steps: int = 300) -> None:
             actions[k]()
         session.step()
     session.result()
+    HoldLimit.for_plant(Config().plant)  # a start computes its run's (scipy's brentq and expm, first call)
 
 
 def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any) -> None:
     """Entry point of the loop process (spawned by :class:`server.rt.engine.Engine`)."""
-    scheduler = request_realtime(priority=spec.rt_priority, cpu=spec.cpu)
+    # unpinned by the settings, a SCHED_FIFO loop keeps a CPU of its own where there are two or more:
+    # job processes keep off it (server.jobs.placement)
+    scheduler = request_realtime(priority=spec.rt_priority, cpu=spec.cpu, auto_pin=True)
     # the queue's feeder thread must give the interpreter back within 0.1 ms, not 5 ms
     sys.setswitchinterval(1e-4)
     loop = ControlLoop(spec, blocks, events)
