@@ -74,63 +74,42 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import sections  # bench/, this script's directory
 from first_move_payload import NOHOLD, payload_case, payload_run, payload_table
-from first_move_runs import NO_SHADOW, WINDOW, cfg_for, move_rms, q, run_session, window_rms
+from first_move_request import request_rows, request_table
+from first_move_runs import (
+    LOOPS,
+    NO_SHADOW,
+    WINDOW,
+    cfg_for,
+    known_overrides,
+    loop_spec,
+    move_rms,
+    q,
+    run_session,
+    window_rms,
+)
 
 from flexarm_core import Config, apply_overrides, scenario_config
 from flexarm_core.overrides import parse_sets
 from flexarm_core.params import tip_mass_from_omega0
-from flexarm_core.scenarios import PAPER_SCHEDULE
 
 OMEGA0 = tuple(float(w) for w in np.round(np.linspace(8.0, 30.0, 12), 3))
 NOISE = (1.0, 2.0)  # x the default torque noise
 ORACLE_TIMES = (0.02, 0.05, 0.08, 0.1, 0.14, 0.2)  # s after the move's start
 BEGIN, END = "<!-- bench_first_move:begin -->", "<!-- bench_first_move:end -->"
-LOOPS = ("paper", "defaults", "early", "probe", "early+probe", "early+fixed probe", "safe", "safe+early", "hold",
-         "early+hold")
-#: the probe of scenario probe-first-move (trajectory.probe_*): 0.2 s listening, then out and back over 0.5 s
-#: by 3000 rad/(N m) x the measured noise std (at least 0.03 rad, at most 0.1), 1 s rest
-PROBE = {"trajectory.probe_amplitude": 0.03, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
-         "trajectory.probe_listen": 0.2, "trajectory.probe_per_noise": 3000.0, "trajectory.probe_amplitude_max": 0.1,
-         "run.duration": 3.7}  # fmt: skip
-#: the probe before it was sized to the noise: 0.02 rad out and back over 0.5 s, 1 s rest
-FIXED_PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
-               "run.duration": 3.5}  # fmt: skip
-#: the hold of scenario payload-change (trajectory.hold_probe): the first move, due while the first identification is
-#: open, waits for a 0.05 rad out-and-back probe over 0.5 s and 1 s of rest (and longer if it is still open then)
-HOLD = {"trajectory.hold_probe": 0.05, "run.duration": 3.5}
-#: the paper's schedule on the defaults: no hold, the update at the freeze at Delta, a 2 s run (the base of
-#: every loop but "paper" and "defaults", so the loops keep their meaning whatever the defaults are)
-UNHELD = PAPER_SCHEDULE
-#: the first controller tuned safe over the whole tip-mass range (flexarm_core/first_tuning.py)
-SAFE = {"controller.first_tuning": "safe"}
-
-
 def one(args: tuple[Any, ...]) -> dict[str, Any]:
     """(omega0, noise, seed[, loops, probe overrides]): the row of one case."""
     w, noise, seed = args[:3]
     loops = args[3] if len(args) > 3 else LOOPS
     sets = args[4] if len(args) > 4 else {}
-    probe, hold = {**PROBE, **sets}, {**HOLD, **sets}
     first = {"run.duration": 2.0}
     out: dict[str, Any] = {"omega0": w, "noise": noise, "seed": seed}
-    known_cfg = cfg_for(Config(), w, noise, {**first, "controller.omega0_initial": w, "controller.adapt": False})
+    known_cfg = cfg_for(Config(), w, noise, {**first, **known_overrides(w)})
     known = run_session(known_cfg, seed)
     out["known"] = move_rms(known, 0)[0]
-    # the other loops start from the defaults on the paper's schedule (no hold, the freeze at Delta), so
-    # each names what it adds; "defaults" is Config() itself (its held first move: the early+hold loop)
-    bases = {"paper": scenario_config("paper-exp1"), "defaults": Config(), "unheld": apply_overrides(Config(), UNHELD)}
-    early = {"estimator.early_update": True}
-    for name, base, extra in (("paper", bases["paper"], {}), ("defaults", bases["defaults"], {}),
-                              ("early", bases["unheld"], early),
-                              ("probe", bases["unheld"], probe),
-                              ("early+probe", bases["unheld"], {**early, **probe}),
-                              ("early+fixed probe", bases["unheld"], {**early, **FIXED_PROBE}),
-                              ("safe", bases["unheld"], SAFE),
-                              ("safe+early", bases["unheld"], {**SAFE, **early}),
-                              ("hold", bases["unheld"], hold),
-                              ("early+hold", bases["unheld"], {**early, **hold})):  # fmt: skip
+    for name in LOOPS:
         if name not in loops:
             continue
+        base, extra = loop_spec(name, sets)
         # "defaults" keeps its own 3 s run
         s = run_session(cfg_for(base, w, noise, {**extra} if name == "defaults" else {**first, **extra}), seed)
         out[name], out[name + "_pre"] = move_rms(s, 0)
@@ -224,6 +203,7 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
 
 GUESSES = (9.0, 10.9, 15.0, 20.0, 30.0)  # 10.9: 1/omega0^2 in the middle of the band's (the feedforward's minimax)
 G_BEGIN, G_END = "<!-- bench_first_move_guess:begin -->", "<!-- bench_first_move_guess:end -->"
+R_BEGIN, R_END = "<!-- bench_first_move_request:begin -->", "<!-- bench_first_move_request:end -->"
 
 
 def guess_case(args: tuple[float, float, bool]) -> tuple[float, float, bool, float, float, float]:
@@ -275,9 +255,33 @@ def validate() -> None:
         print(f"{name:<42} {1e3 * rms:.2f} mrad")
 
 
+def from_request(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
+    """``--from-request``: every loop's (or ``--loops``') first move from the request, its own section."""
+    seeds = 4 if args.quick else (5 if args.seeds is None else args.seeds)
+    loops = tuple(n for n in LOOPS if n in args.loops.split(",")) if args.loops else LOOPS
+    if args.loops and not loops:
+        ap.error(f"--loops takes names from {', '.join(LOOPS)}")
+    if args.set:
+        ap.error("--from-request runs the loops as defined (no --set)")
+    noises = tuple(float(x) for x in args.noise.split(",")) if args.noise else NOISE
+    t0 = time.perf_counter()
+    rows = request_rows(loops, OMEGA0, seeds, noises, args.workers)
+    lines = request_table(rows, seeds)
+    lines += ["", f"{len(rows)} runs in {time.perf_counter() - t0:.0f} s on {platform.machine()} ({os.cpu_count()}"
+              " cores, shared with other jobs): `python bench/bench_first_move.py --from-request"
+              + (" --quick" if args.quick else f" --seeds {seeds}") + (f" --loops '{args.loops}'" if args.loops else "")
+              + (f" --noise {args.noise}" if args.noise else "") + "`"]  # fmt: skip
+    section = "\n".join(lines)
+    print(section)
+    if args.out:
+        write_section(args.out, section, R_BEGIN, R_END)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--seeds", type=int, help="seeds per omega0 (default 20; 5 with --from-request)")
+    ap.add_argument("--from-request", action="store_true",
+                    help="only the figures counted from the request (every loop, 4 s runs; its own section)")
     ap.add_argument("--quick", action="store_true", help="4 seeds")
     ap.add_argument("--workers", type=int, default=2, help="process pool size (at most 2)")
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
@@ -292,6 +296,10 @@ def main() -> None:
     if args.validate:
         validate()
         return
+    if args.from_request:
+        from_request(args, ap)
+        return
+    args.seeds = 20 if args.seeds is None else args.seeds
     if args.payload_breakdown:
         extra = tuple(parse_sets(args.set).items())
         cases = [(w, s, extra) for w in OMEGA0 for s in range(4 if args.quick else args.seeds)]

@@ -4,11 +4,58 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexarm_core import Config, RunSession, apply_overrides
+from flexarm_core import Config, RunSession, apply_overrides, scenario_config
 from flexarm_core.params import tip_mass_from_omega0
+from flexarm_core.scenarios import PAPER_SCHEDULE
 
 WINDOW = 1.5  # s of the move judged
 NO_SHADOW = {"run.known_shadow_max": 0.0}  # the bench runs its own known loop
+LOOPS = ("paper", "defaults", "early", "probe", "early+probe", "early+fixed probe", "safe", "safe+early", "hold",
+         "early+hold")
+#: the probe of scenario probe-first-move (trajectory.probe_*): 0.2 s listening, then out and back over 0.5 s
+#: by 3000 rad/(N m) x the measured noise std (at least 0.03 rad, at most 0.1), 1 s rest
+PROBE = {"trajectory.probe_amplitude": 0.03, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
+         "trajectory.probe_listen": 0.2, "trajectory.probe_per_noise": 3000.0, "trajectory.probe_amplitude_max": 0.1,
+         "run.duration": 3.7}  # fmt: skip
+#: the probe before it was sized to the noise: 0.02 rad out and back over 0.5 s, 1 s rest
+FIXED_PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
+               "run.duration": 3.5}  # fmt: skip
+#: the hold of scenario payload-change (trajectory.hold_probe): the first move, due while the first identification is
+#: open, waits for a 0.05 rad out-and-back probe over 0.5 s and 1 s of rest (and longer if it is still open then)
+HOLD = {"trajectory.hold_probe": 0.05, "run.duration": 3.5}
+#: the paper's schedule on the defaults: no hold, the update at the freeze at Delta, a 2 s run (the base of
+#: every loop but "paper" and "defaults", so the loops keep their meaning whatever the defaults are)
+UNHELD = PAPER_SCHEDULE
+#: the first controller tuned safe over the whole tip-mass range (flexarm_core/first_tuning.py)
+SAFE: dict[str, object] = {"controller.first_tuning": "safe"}
+
+
+
+
+def known_overrides(w: float) -> dict[str, object]:
+    """The known-omega0 loop on the defaults: the true omega0 ``w`` [rad/s] from the start, no adaptation (so no
+    identification and no hold: it moves at once)."""
+    return {"controller.omega0_initial": w, "controller.adapt": False}
+
+
+def loop_spec(name: str, sets: dict[str, object] | None = None) -> tuple[Config, dict[str, object]]:
+    """Loop ``name`` of :data:`LOOPS`: its base config and the overrides it adds (``sets`` on the probe and hold
+    loops'). Every loop but "paper" and "defaults" starts from the defaults on the paper's schedule (no hold,
+    the freeze at Delta), so each names what it adds; "defaults" is Config() itself (its held first move)."""
+    sets = sets or {}
+    probe: dict[str, object] = {**PROBE, **sets}
+    hold: dict[str, object] = {**HOLD, **sets}
+    early: dict[str, object] = {"estimator.early_update": True}
+    unheld = apply_overrides(Config(), UNHELD)
+    specs: dict[str, tuple[Config, dict[str, object]]] = {
+        "paper": (scenario_config("paper-exp1"), {}), "defaults": (Config(), {}), "early": (unheld, early),
+        "probe": (unheld, probe), "early+probe": (unheld, {**early, **probe}),
+        "early+fixed probe": (unheld, {**early, **FIXED_PROBE}), "safe": (unheld, SAFE),
+        "safe+early": (unheld, {**SAFE, **early}), "hold": (unheld, hold), "early+hold": (unheld, {**early, **hold}),
+    }  # fmt: skip
+    if name not in specs:
+        raise ValueError(f"unknown loop {name!r}; known: {', '.join(LOOPS)}")
+    return specs[name]
 
 
 def cfg_for(base: Config, w: float, noise: float, extra: dict[str, object]) -> Config:
