@@ -50,8 +50,9 @@ SCENARIOS: dict[str, Scenario] = {
         ),
         Scenario(
             "fixed-omega0",
-            "Fig. 6's comparison: guess 9 rad/s and no adaptation; the tip lags the move by up to 0.1 rad,"
-            " then leads it by up to 0.08 rad, and creeps back over the second after it (no oscillation)",
+            "Fig. 6's comparison: guess 9 rad/s and no adaptation; the tip leads the move by up to 0.105 rad"
+            " at 0.44 s, then lags it by up to 0.076 rad at 0.85 s, and creeps back over the second after it"
+            " (no oscillation)",
             {"controller.omega0_initial": 9.0, "controller.adapt": False, **PAPER_RULES},
         ),
         Scenario(
