@@ -12,9 +12,15 @@ same probe, so both loops run the same reference. :func:`move_ratios` then
 divides each move's RMS of the true tip minus the reference by the shadow's
 over the same window.
 
+That ratio cannot see a move's delay: its known loop waits where the run did.
+:func:`first_move_from_request` counts the first move from its request instead,
+against a second known loop that moves at once (no probe, no hold), and gives
+the first move's hold time.
+
 Cost: one more simulation of the run up to the last judged move's window
 (about the run's own simulation time: ~0.1 s of CPU per 2 s of run at 2 ms, measured),
-at most ``run.known_shadow_max`` seconds of run; 0 turns it off. Mid-run
+at most ``run.known_shadow_max`` seconds of run, and one of the first move's window
+for the figures from the request; 0 turns both off. Mid-run
 parameter changes other than the payload are not replayed: the shadow runs the
 run's initial controller settings.
 """
@@ -27,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from flexarm_core.from_request import abs_error_integral, band_entry_time, requested_reference
 from flexarm_core.params import Config, ParamError, apply_overrides, tip_mass_from_omega0
 from flexarm_core.trajectory import Hold
 
@@ -80,6 +87,8 @@ def move_ratios(
 
     Returns the run-level figures: ``first_move_ratio_to_known`` and ``payload_move_ratio_to_known``
     (the first move that starts after the first change of the true omega0), None where not computed,
+    ``first_move_from_request`` (:func:`first_move_from_request`: the first move counted from its request
+    against a known loop moving at once, where ``first_move_ratio_to_known`` replays the run's holds),
     and ``unavailable``: why there is no shadow (no move judged, no valid known-omega0 controller).
     None (and the moves untouched) if the shadow is off or the run has no truth.
     """
@@ -88,7 +97,7 @@ def move_ratios(
     if limit <= 0.0 or not moves or not np.isfinite(w).all():
         return None
     none: dict[str, Any] = {"first_move_ratio_to_known": None, "payload_move_ratio_to_known": None,
-                            "shadow_until": None, "unavailable": None}  # fmt: skip
+                            "shadow_until": None, "unavailable": None, "first_move_from_request": None}  # fmt: skip
     judged = [m for m in moves if m["window_end"] <= limit + 1e-9]
     if not judged:
         return {**none, "unavailable": f"no move ends by run.known_shadow_max = {limit:g} s"}
@@ -109,6 +118,7 @@ def move_ratios(
         so = m.setdefault("simulation_only", {})
         so["known_true_rms_tip_error"] = known
         so["ratio_to_known"] = rms / known if known > 0.0 else None
+    request = first_move_from_request(cols, moves, config, seed, holds=holds)
     changed = np.flatnonzero(w != w[0])
     t_change = float(t[changed[0]]) if changed.size else None
     after = [m for m in judged if t_change is not None and m["t_start"] >= t_change - 1e-9]
@@ -118,4 +128,47 @@ def move_ratios(
         "payload_move_ratio_to_known": after[0]["simulation_only"].get("ratio_to_known") if after else None,
         "shadow_until": until,
         "unavailable": None,
+        "first_move_from_request": request,
     }
+
+
+def first_move_from_request(
+    cols: dict[str, np.ndarray], moves: list[dict[str, Any]], config: Config, seed: int, *, holds: Sequence[Hold] = ()
+) -> dict[str, Any] | None:
+    """The first move counted from its request (``trajectory.start_time``) against the known loop moving at once.
+
+    The span judged is [request, the run's first-move window end): the run's own window, after its probe and
+    holds. The known loop (:func:`known_config`, no probe, only the first move, no holds) runs over the same
+    span with the same seed; both are judged against the move as requested
+    (:func:`flexarm_core.from_request.requested_reference` of that one move). Returns ``hold_s`` [s] (the first
+    move's holds, ``trajectory.hold_probe``), ``t_start`` [s] (its start: after the probe and holds),
+    ``band_time`` / ``known_band_time`` [s] (from the request until the true tip stays within 1 % of the target
+    to the span's end; None: not by then), ``abs_error_integral`` / ``known_abs_error_integral`` [rad s]
+    (:func:`flexarm_core.from_request.abs_error_integral` over the span) and their ``ratio_to_known``,
+    ``t_to`` [s] the span's end (the run's end if that comes first). None if the first move's window ends after
+    ``run.known_shadow_max`` or the move has no amplitude.
+    """
+    first = moves[0] if moves else None
+    p = config.trajectory
+    if first is None or first["window_end"] > config.run.known_shadow_max + 1e-9 or p.amplitude == 0.0:
+        return None
+    one_move = apply_overrides(config, {"trajectory.moves": 1, "trajectory.probe_amplitude": 0.0,
+                                        "trajectory.probe_per_noise": 0.0})  # fmt: skip
+    # a run that ends inside the window (the defaults' 3 s run: the held move's window ends at 3.5 s) is judged
+    # to its end, as the move's own figures are
+    t_to = min(float(first["window_end"]), float(cols["t"][-1]) + config.run.sample_time)
+    known = shadow_columns(one_move, seed, cols["omega0_true"], until=t_to)
+    out: dict[str, Any] = {"hold_s": float(sum(h.length for h in holds if h.move == 0)),
+                           "t_start": float(first["t_start"]), "t_to": t_to}  # fmt: skip
+    for prefix, c in (("", cols), ("known_", known)):
+        t = c["t"]
+        sel = t < t_to - 1e-9
+        t, tip = t[sel], c["theta_t_true"][sel]
+        requested = requested_reference(one_move.trajectory, t)
+        out[prefix + "band_time"] = band_entry_time(t, tip, target=p.amplitude, amplitude=p.amplitude,
+                                                    t_request=p.start_time)  # fmt: skip
+        out[prefix + "abs_error_integral"] = abs_error_integral(
+            t, tip, requested, t_request=p.start_time, sample_time=config.run.sample_time, t_end=t_to)
+    k = out["known_abs_error_integral"]
+    out["ratio_to_known"] = out["abs_error_integral"] / k if k > 0.0 else None
+    return out
