@@ -4,6 +4,10 @@
     python bench/bench_first_move.py --quick                  # 4 seeds, prints only
     python bench/bench_first_move.py --validate               # the 15.2 rad/s row (seed 1)
     python bench/bench_first_move.py --guess-sweep --out bench/RESULTS.md   # the first controller's omega0
+    python bench/bench_first_move.py --from-request --out bench/RESULTS.md  # counted from the request (5 seeds)
+
+``--from-request`` (bench/first_move_request.py): every loop's first move counted from its request at t = 0
+against the known-omega0 loop moving at once, 4 s runs, and the payload change's move from its request.
 
 For 12 true omega0 from 8 to 30 rad/s (set through ``plant.tip_mass``, eq 5) x ``--seeds`` seeds
 at 1x and 2x the default strain-gauge noise, each loop runs the paper's 1 rad, 1 s move with the
@@ -74,7 +78,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import sections  # bench/, this script's directory
 from first_move_payload import NOHOLD, payload_case, payload_run, payload_table
-from first_move_request import request_rows, request_table
+from first_move_request import payload_request_table, payload_rows, request_rows, request_table
 from first_move_runs import (
     LOOPS,
     NO_SHADOW,
@@ -267,7 +271,11 @@ def from_request(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
     t0 = time.perf_counter()
     rows = request_rows(loops, OMEGA0, seeds, noises, args.workers)
     lines = request_table(rows, seeds)
-    lines += ["", f"{len(rows)} runs in {time.perf_counter() - t0:.0f} s on {platform.machine()} ({os.cpu_count()}"
+    if not args.loops:
+        pc = payload_rows(OMEGA0, seeds, noises, args.workers)
+        lines += ["", *payload_request_table(pc, seeds)]
+        rows += pc
+    lines += ["", f"{len(rows)} cases in {time.perf_counter() - t0:.0f} s on {platform.machine()} ({os.cpu_count()}"
               " cores, shared with other jobs): `python bench/bench_first_move.py --from-request"
               + (" --quick" if args.quick else f" --seeds {seeds}") + (f" --loops '{args.loops}'" if args.loops else "")
               + (f" --noise {args.noise}" if args.noise else "") + "`"]  # fmt: skip
@@ -281,7 +289,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, help="seeds per omega0 (default 20; 5 with --from-request)")
     ap.add_argument("--from-request", action="store_true",
-                    help="only the figures counted from the request (every loop, 4 s runs; its own section)")
+                    help="only the figures counted from the request (every loop and the payload change's move,"
+                    " 4 s from the request; its own section)")
     ap.add_argument("--quick", action="store_true", help="4 seeds")
     ap.add_argument("--workers", type=int, default=2, help="process pool size (at most 2)")
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")

@@ -17,13 +17,16 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
-from first_move_runs import LOOPS, WINDOW, cfg_for, known_overrides, loop_spec, q, run_session  # bench/
+from first_move_payload import NOHOLD  # bench/
+from first_move_runs import NO_SHADOW, WINDOW, cfg_for, known_overrides, loop_spec, q, run_session
 
-from flexarm_core import Config
+from flexarm_core import Config, apply_overrides, scenario_config
 from flexarm_core.batch import run_batch
 from flexarm_core.from_request import abs_error_integral, band_entry_time, requested_reference
+from flexarm_core.known_shadow import shadow_columns
+from flexarm_core.params import TrajectoryParams, tip_mass_from_omega0
 from flexarm_core.summary import moves_of
-from flexarm_core.trajectory import Hold
+from flexarm_core.trajectory import Hold, RestToRest
 
 RUN_S = 4.0  # s: the move (1 s) and its settling, for the slowest loop's start (1.7 s after a sized probe)
 KNOWN = "known"
@@ -138,11 +141,147 @@ def request_table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
                 f"| {noise:g}x | {name} | {q(starts, 50):.2f} ({max(starts):.2f}) |"
                 f" {q(band, 50):.3f} / {q(band, 95):.3f}{f' ({never} never)' if never else ''} |"
                 f" {q(b_ratio, 50):.2f} / {q(b_ratio, 95):.2f} |"
-                f" {1e3 * q([r['integral'] for r in rs], 50):.3g} / {1e3 * q([r['integral'] for r in rs], 95):.3g} |"
-                f" {q(i_ratio, 50):.3g} / {q(i_ratio, 95):.3g} | {q(o_ratio, 50):.3g} / {q(o_ratio, 95):.3g} |"
+                f" {_pair([r['integral'] for r in rs], 1e3)} | {_pair(i_ratio)} | {_pair(o_ratio)} |"
                 f" {max(r['max_u'] for r in rs):.1f} |"
             )
     return lines
 
 
-__all__ = ["KNOWN", "LOOPS", "RUN_S", "TABLE_LOOPS", "figures", "loop_config", "request_rows", "request_table"]
+
+# --- the move after a payload change -------------------------------------------------------------------------
+
+#: the payload-change scenario (its moves held while omega0 is not identified) and the same without holds
+PAYLOAD_LOOPS = ("payload-change", "payload-change, no hold")
+
+
+def payload_config(name: str, w: float, noise: float, extra: dict[str, object] | None = None) -> Config:
+    """The payload-change scenario, the tip mass changed at 3.7 s to the mass of omega0 ``w`` [rad/s] (the main
+    table's payload cases), ``noise`` x the default gauge noise; ``name`` one of :data:`PAYLOAD_LOOPS`."""
+    more = NOHOLD if name == PAYLOAD_LOOPS[1] else {}
+    return apply_overrides(scenario_config("payload-change"), {
+        "payload.new_tip_mass": tip_mass_from_omega0(w),
+        "sensors.torque_noise_std": noise * Config().sensors.torque_noise_std, **NO_SHADOW, **more, **(extra or {}),
+    })  # fmt: skip
+
+
+def judged_move(p: TrajectoryParams, holds: list[Hold], change: float) -> tuple[int, float]:
+    """The first move requested at or after ``change`` [s] and its request [s]: its start on the run's schedule
+    with the holds of the moves before it (not its own)."""
+    for i in range(p.moves):
+        ref = RestToRest(p)
+        for h in holds:
+            if h.move < i:
+                ref.insert(h)
+        if ref.move_start(i) >= change - 1e-9:
+            return i, ref.move_start(i)
+    raise ValueError(f"no move is requested after the change at {change:g} s")
+
+
+def payload_known(args: tuple[Config, int, np.ndarray, float, list[Hold]]) -> dict[str, np.ndarray]:
+    """The yardstick of one payload case: the known-omega0 loop (the truth from the start, retuned to it at the
+    change's sample) with the run's holds before the judged move, moving at once from its request."""
+    cfg, seed, omega0_true, until, holds = args
+    return shadow_columns(cfg, seed, omega0_true, until=until, holds=holds)
+
+
+def payload_rows(omega0: tuple[float, ...], seeds: int, noises: tuple[float, ...],
+                 workers: int) -> list[dict[str, Any]]:  # fmt: skip
+    """Per loop of :data:`PAYLOAD_LOOPS` and case: the judged move's figures from its request, the known loop's."""
+    cases = [(noise, w, s) for noise in noises for w in omega0 for s in range(seeds)]
+    rows: list[dict[str, Any]] = []
+    with ProcessPoolExecutor(max_workers=max(1, min(2, workers))) as pool:
+        for name in PAYLOAD_LOOPS:
+            cfgs = [payload_config(name, w, noise) for noise, w, _ in cases]
+            first = run_batch(cfgs, [s for *_, s in cases])  # the schedule up to the judged move
+            change = cfgs[0].payload.change_time
+            assert change is not None
+            judged = [judged_move(cfgs[0].trajectory, _holds(ev), change) for ev in first.events]
+            # the judged move the last one, the run RUN_S past its request: the tip stays at its target
+            groups: dict[tuple[int, float], list[int]] = {}
+            for j, key in enumerate(judged):
+                groups.setdefault(key, []).append(j)
+            for (i, request), members in groups.items():
+                extra: dict[str, object] = {"trajectory.moves": i + 1, "run.duration": round(request + RUN_S, 6)}
+                cfg_j = [payload_config(name, cases[j][1], cases[j][0], extra) for j in members]
+                b = run_batch(cfg_j, [cases[j][2] for j in members], record=True)
+                tasks = []
+                for k, j in enumerate(members):
+                    before = [h for h in _holds(b.events[k]) if h.move < i]
+                    tasks.append((cfg_j[k], cases[j][2], b.columns["omega0_true"][k], cfg_j[k].run.duration, before))
+                knowns = list(pool.map(payload_known, tasks))
+                for k, j in enumerate(members):
+                    cols = {c: b.columns[c][k] for c in ("t", "theta_t_true", "theta_t_ref", "u")}
+                    holds = _holds(b.events[k])
+                    out = {"loop": name, "noise": cases[j][0], "omega0": cases[j][1], "seed": cases[j][2], "move": i,
+                           "request": request}  # fmt: skip
+                    run = move_figures(cols, cfg_j[k], holds, i, request, tasks[k][4])
+                    known = move_figures(knowns[k], cfg_j[k], tasks[k][4], i, request, tasks[k][4])
+                    rows.append({**out, **run, **{"known_" + key: v for key, v in known.items()}})
+    return rows
+
+
+def move_figures(cols: dict[str, np.ndarray], cfg: Config, holds: list[Hold], i: int, request: float,
+                 before: list[Hold]) -> dict[str, Any]:  # fmt: skip
+    """Move ``i``'s figures from its ``request`` [s]: its start, band entry, the integral against the move as
+    requested (the holds ``before`` it kept), the largest |u| from the request on."""
+    t, tip, p = cols["t"], cols["theta_t_true"], cfg.trajectory
+    start = moves_of(p, t_last=float(t[-1]), holds=holds)[i].t_start
+    target = 0.0 if i % 2 else p.amplitude
+    requested = requested_reference(p, t, holds=before)
+    return {
+        "start": start,
+        "band": band_entry_time(t, tip, target=target, amplitude=p.amplitude, t_request=request),
+        "integral": abs_error_integral(t, tip, requested, t_request=request, sample_time=cfg.run.sample_time),
+        "max_u": float(np.max(np.abs(cols["u"][t >= request - 1e-9]))),
+    }
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.0f}" if abs(x) >= 100.0 else f"{x:.3g}"
+
+
+def _pair(xs: list[float], scale: float = 1.0) -> str:
+    """'median / p95' of ``xs`` x ``scale``."""
+    return f"{_fmt(scale * q(xs, 50))} / {_fmt(scale * q(xs, 95))}"
+
+
+def payload_request_table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
+    """The payload-change move's figures from its request, against the known loop of the same case."""
+    n_w = len({r["omega0"] for r in rows})
+    lines = [
+        "The move after the payload change (the payload-change scenario: the tip mass goes from 27.7 g to that of"
+        f" each omega0 at 3.7 s; {n_w} omega0 from 8 to 30 rad/s x {seeds} seeds): the first move requested after"
+        " the change, made the run's last one, judged from its request (its start on the run's schedule with"
+        f" the holds of the moves before it) to {RUN_S:g} s later. Yardstick: the known-omega0 loop (the truth"
+        " from the start, retuned to it at the change's sample, the same seed, the run's earlier holds) moving"
+        " at once at the request. Move starts: after the request; max |u| from the request on.",
+        "",
+        "| noise | loop | judged move | move starts after the request [s] median (max) | band from [s] median / p95 |"
+        " band / known median / p95 | integral [mrad s] median / p95 | integral / known median / p95 |"
+        " max abs u [V] max (known) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for noise in sorted({r["noise"] for r in rows}):
+        for name in PAYLOAD_LOOPS:
+            rs = [r for r in rows if r["loop"] == name and r["noise"] == noise]
+            if not rs:
+                continue
+            band = [RUN_S if r["band"] is None else r["band"] for r in rs]
+            never = sum(r["band"] is None for r in rs)
+            kband = [RUN_S if r["known_band"] is None else r["known_band"] for r in rs]
+            b_ratio = [b / kb for b, kb in zip(band, kband, strict=True)]
+            i_ratio = [r["integral"] / r["known_integral"] for r in rs]
+            wait = [r["start"] - r["request"] for r in rs]
+            moves = ", ".join(str(m) for m in sorted({r["move"] for r in rs}))
+            lines.append(
+                f"| {noise:g}x | {name} | {moves} | {q(wait, 50):.2f} ({max(wait):.2f}) |"
+                f" {q(band, 50):.3f} / {q(band, 95):.3f}{f' ({never} never)' if never else ''} |"
+                f" {q(b_ratio, 50):.2f} / {q(b_ratio, 95):.2f} |"
+                f" {_pair([r['integral'] for r in rs], 1e3)} | {_pair(i_ratio)} |"
+                f" {max(r['max_u'] for r in rs):.1f} ({max(r['known_max_u'] for r in rs):.1f}) |"
+            )
+            lines.append(
+                f"| {noise:g}x | known ({name}) | | 0.00 | {q(kband, 50):.3f} / {q(kband, 95):.3f} | 1 |"
+                f" {_pair([r['known_integral'] for r in rs], 1e3)} | 1 | |"
+            )
+    return lines
