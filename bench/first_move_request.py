@@ -30,8 +30,6 @@ from flexarm_core.trajectory import Hold, RestToRest
 
 RUN_S = 4.0  # s: the move (1 s) and its settling, for the slowest loop's start (1.7 s after a sized probe)
 KNOWN = "known"
-#: the loops of the issue's table, in its order (``--from-request`` without ``--loops``: every loop)
-TABLE_LOOPS = (KNOWN, "defaults", "paper", "early")
 
 
 def loop_config(name: str, w: float, noise: float) -> Config:
