@@ -29,7 +29,17 @@ from flexarm_core.params import EstimatorParams
 from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
 from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.running_fit import RunningFit, contradicts, recent_words
-from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
+from flexarm_core.supervisor import (
+    Verdict,
+    acceptance_off_band,
+    excitation_rms,
+    excited,
+    explain,
+    fits,
+    plausible,
+    settled,
+    verdict,
+)
 
 
 class EstimatorStatus(StrEnum):
@@ -149,8 +159,9 @@ class Omega0Estimator:
 
     def _judge(self, tau: float, omega0_sq: float, conditioned: bool) -> bool:
         p = self.params
-        value = math.sqrt(omega0_sq) if conditioned and omega0_sq > 0.0 else math.nan
-        lo, hi = self.band
+        checks = p.acceptance  # false: the paper's quotient at Delta as it is (acceptance_off)
+        value = math.sqrt(omega0_sq) if (conditioned or not checks) and omega0_sq > 0.0 else math.nan
+        lo, hi = self.band if checks else acceptance_off_band(self.h)
         good = tau >= p.min_time and bool(plausible(value, lo, hi))
         r = self._recent
         if good:
@@ -162,6 +173,7 @@ class Omega0Estimator:
             self.status = EstimatorStatus.NOT_READY
             r.clear()
         steady = len(r) == self._window and bool(settled(min(r), max(r), tolerance=p.settle_tolerance))
+        steady = steady if checks else good
         if steady and math.isnan(self.settled_at) and self._excited():
             self.settled_at = tau
         # before Delta only an early update ends it (accepted); from Delta to Delta + settle_extension
@@ -173,9 +185,10 @@ class Omega0Estimator:
         sum_ap, sum_pp = self.fit.projected()
         variance, w_sq = self._fit_spread(sum_ap, sum_pp)
         code = Verdict(int(verdict(
-            final=final, early_update=may_accept, excited=self._excited(), plausible=good, settled=steady,
-            precise=bool(precise(variance, w_sq, limit=p.max_sd)), recent=not self._contradicted(value),
-            fits=bool(fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)),
+            final=final, early_update=may_accept, excited=not checks or self._excited(), plausible=good,
+            settled=steady, precise=not checks or bool(precise(variance, w_sq, limit=p.max_sd)),
+            recent=not checks or not self._contradicted(value),
+            fits=not checks or bool(fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)),
         )))  # fmt: skip
         if code is Verdict.CONTINUE:
             return False

@@ -127,11 +127,11 @@ class EstimatorParams:
     min_time: float = _p(0.1, "s", 0.0, 5.0, "no estimate is reported before this time after a (re)start")
     conditioning: float = _p(
         0.1, "", 0.0, 1.0,
-        "share of its peak the estimate's denominator must keep (well conditioned)",
+        "share of its peak the estimate's denominator must keep (well conditioned); 0 = off",
         detail=(
             "a candidate counts as well conditioned while its denominator (algebraic: |F d_e|; svf-ls: the "
             "information 1/P) is at least this fraction of its peak since the restart: away from the zero "
-            "crossings where the quotient spikes (METHOD-NOTES)"
+            "crossings where the quotient spikes (METHOD-NOTES); 0 = off"
         ),
     )
     min_excitation: float = _p(
@@ -146,11 +146,11 @@ class EstimatorParams:
     )
     fit_tolerance: float = _p(
         0.02, "", 0.0, 1.0,
-        "accept an omega0^2 only within this fraction of the window's link fit",
+        "accept an omega0^2 only within this fraction of the window's link fit; 0 = off",
         detail=(
             "an estimate is accepted only if its omega0^2 is within this fraction of the least-squares fit of "
             "the link equation over the identification window (0.02: 1% in omega0; correct estimates measured "
-            "within 0.009 at the default noise, 0.016 at 5x; those more than 2% off at 0.03 or more)"
+            "within 0.009 at the default noise, 0.016 at 5x; those more than 2% off at 0.03 or more); 0 = off"
         ),
     )
     max_sd: float = _p(
@@ -163,6 +163,16 @@ class EstimatorParams:
             "with the settle extension: no identification of either method accepted more than 2 % off from 1x "
             "to 10x noise; 0.007 let one svf-ls estimate 2.05 % off through, 0.01 an algebraic one 2.26 % off "
             "(bench/RESULTS.md, Trust); 0 = off"
+        ),
+    )
+    acceptance: bool = _p(
+        True, "", None, None,
+        "judge an identification by the acceptance tests; false: take the quotient at Delta as is (the paper's)",
+        detail=(
+            "judge each identification by the acceptance tests (conditioning, plausible, excited, settled, "
+            "precise, recent, fits: flexarm_core/supervisor.py) before the controller may use it; false: the "
+            "candidate at the freeze is taken as it is, the paper's rule (its presets' setting); a quotient "
+            "that is not a positive number, or lies beyond 0.9 of the Nyquist frequency, still cannot be used"
         ),
     )
     auto_reidentify: bool = _p(True, "", None, None, "restart identification when the model residual grows")

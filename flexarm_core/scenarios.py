@@ -24,11 +24,22 @@ PAPER_SCHEDULE: dict[str, object] = {
     "run.duration": 2.0,
 }
 
-# The paper's rules: its schedule, an identification ends at the freeze at Delta, accepted or not (no settle
-# extension), and the outer pole is the one set whatever the noise voltage (no limit).
+#: The paper's method exactly (Sec. II-IV), on its schedule: every mechanism beyond the paper off. The
+#: identification ends at the freeze at Delta and its quotient is taken as it is (no acceptance tests, no
+#: settle extension); the outer gain is swapped as the paper swaps it (no bumpless transfer); no residual
+#: monitor, no loss-of-control response, no anti-windup, no noise-voltage limit on the outer pole, the
+#: guess as the first tuning, no probe. tests/core/test_paper_exact.py checks a run against the paper's
+#: equations written out independently, sample for sample.
 PAPER_RULES: dict[str, object] = {
+    "estimator.acceptance": False,
     "estimator.settle_extension": 0.0,
+    "estimator.auto_reidentify": False,
+    "controller.retune": "none",
+    "controller.anti_windup": False,
     "controller.max_noise_voltage": 0.0,
+    "controller.first_tuning": "guess",
+    "divergence.enabled": False,
+    "trajectory.probe_amplitude": 0.0,
     **PAPER_SCHEDULE,
 }
 

@@ -40,6 +40,11 @@ fits
 
 Otherwise the identification ends ``failed`` with the first reason that
 failed, in the order above, and the controller keeps its omega0.
+
+With ``estimator.acceptance`` false (the paper's rule) none of these is
+judged, nor the estimator's conditioning: the candidate at the freeze is
+taken as it is, unless it is no positive number or lies beyond
+:func:`acceptance_off_band` (a sampled loop cannot use it).
 """
 
 from __future__ import annotations
@@ -100,6 +105,12 @@ def omega0_band(*, stiffness: float, length: float, sample_time: float | None = 
     return lo * (1.0 - BAND_MARGIN), hi
 
 
+def acceptance_off_band(sample_time: float) -> tuple[float, float]:
+    """The band [rad/s] with ``estimator.acceptance`` false (the paper's rule: the quotient at Delta as it is):
+    any positive omega0 up to :data:`NYQUIST_FRACTION` of pi/Ts, the most a sampled loop can use."""
+    return 0.0, NYQUIST_FRACTION * math.pi / sample_time
+
+
 def plausible(value: F, lo: float, hi: float) -> F:
     """``lo <= value <= hi`` [rad/s]; False for NaN (an ill-conditioned candidate)."""
     return (value >= lo) & (value <= hi)
@@ -142,10 +153,11 @@ def fits(candidate: F, sum_ap: F, sum_pp: F, *, tolerance: float) -> F:
     it implies whenever the omega0 in use is off by more than the tolerance (and when it is
     not, the two are equal up to the noise): the weaker rule let svf-ls replace a guess of 9
     by 3.61 rad/s for a true 2.53, because 3.61 fits better than 9. No division, so floats
-    and arrays alike; False where the window has no fit (``sum_ap <= 0``).
+    and arrays alike; False where the window has no fit (``sum_ap <= 0``). ``tolerance`` 0
+    turns the check off (True everywhere), as 0 does for min_excitation and max_sd.
     """
     miss = abs(candidate * candidate * sum_pp - sum_ap)
-    return (sum_ap > 0.0) & (miss <= tolerance * sum_ap)
+    return (tolerance <= 0.0) | ((sum_ap > 0.0) & (miss <= tolerance * sum_ap))
 
 
 def verdict(

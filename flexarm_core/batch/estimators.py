@@ -21,7 +21,17 @@ from flexarm_core.params import EstimatorParams
 from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
 from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.running_fit import RunningFit, contradicts, recent_words
-from flexarm_core.supervisor import Verdict, excitation_rms, excited, explain, fits, plausible, settled, verdict
+from flexarm_core.supervisor import (
+    Verdict,
+    acceptance_off_band,
+    excitation_rms,
+    excited,
+    explain,
+    fits,
+    plausible,
+    settled,
+    verdict,
+)
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
 
 NOT_READY, READY, FROZEN, FAILED = 0, 1, 2, 3  # EstimatorStatus as small ints
@@ -222,10 +232,11 @@ class BatchJudge:
         tau = t - self.t_start
         self.samples += running
         sum_ap, sum_pp = self.fit.projected_each()
-        ok = conditioned & (omega0_sq > 0.0)
+        checks = p.acceptance  # false: the paper's quotient at Delta as it is (supervisor.acceptance_off_band)
+        ok = (conditioned | (not checks)) & (omega0_sq > 0.0)
         value = np.full(omega0_sq.shape, np.nan)
         value[ok] = np.sqrt(omega0_sq[ok])
-        lo, hi = self.band
+        lo, hi = self.band if checks else acceptance_off_band(self.h)
         with np.errstate(invalid="ignore"):
             in_band = plausible(value, lo, hi)  # False for NaN
         good = running & in_band & (tau >= p.min_time)
@@ -242,6 +253,8 @@ class BatchJudge:
         if full.size:
             r = self._ring[full]
             steady[full] = settled(r.min(axis=1), r.max(axis=1), tolerance=p.settle_tolerance)
+        if not checks:
+            steady = good.copy()
         energetic = excited(sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation)
         self.settled_at = np.where(steady & energetic & np.isnan(self.settled_at), tau, self.settled_at)
         # Omega0Estimator._judge's gates: an early update, or past Delta within its settle extension
@@ -257,6 +270,8 @@ class BatchJudge:
         with np.errstate(divide="ignore", invalid="ignore"):  # members without motion or candidate: not judged
             recent = ~contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
                                   significance=p.residual_significance, sqrt=np.sqrt, maximum=np.maximum)  # fmt: skip
+        if not checks:
+            energetic = precision = recent = fit = np.ones_like(running)
         cond = {"early_update": may_accept, "excited": energetic, "plausible": good, "settled": steady,
                 "precise": precision, "recent": recent, "fits": fit}  # fmt: skip
         code = np.where(final, verdict(final=True, **cond), verdict(final=False, **cond))
