@@ -127,7 +127,7 @@ class EstimatorParams:
     min_time: float = _p(0.1, "s", 0.0, 5.0, "no estimate is reported before this time after a (re)start")
     conditioning: float = _p(
         0.1, "", 0.0, 1.0,
-        "share of its peak the estimate's denominator must keep (well conditioned); 0 = off",
+        "share of its peak the estimate's denominator must keep; 0 = off",
         detail=(
             "a candidate counts as well conditioned while its denominator (algebraic: |F d_e|; svf-ls: the "
             "information 1/P) is at least this fraction of its peak since the restart: away from the zero "
@@ -167,7 +167,7 @@ class EstimatorParams:
     )
     acceptance: bool = _p(
         True, "", None, None,
-        "judge an identification by the acceptance tests; false: take the quotient at Delta as is (the paper's)",
+        "judge each identification by the acceptance tests; false: the paper's (none)",
         detail=(
             "judge each identification by the acceptance tests (conditioning, plausible, excited, settled, "
             "precise, recent, fits: flexarm_core/supervisor.py) before the controller may use it; false: the "

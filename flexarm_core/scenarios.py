@@ -24,22 +24,28 @@ PAPER_SCHEDULE: dict[str, object] = {
     "run.duration": 2.0,
 }
 
-#: The paper's method exactly (Sec. II-IV), on its schedule: every mechanism beyond the paper off. The
-#: identification ends at the freeze at Delta and its quotient is taken as it is (no acceptance tests, no
-#: settle extension); the outer gain is swapped as the paper swaps it (no bumpless transfer); no residual
-#: monitor, no loss-of-control response, no anti-windup, no noise-voltage limit on the outer pole, the
-#: guess as the first tuning, no probe. tests/core/test_paper_exact.py checks a run against the paper's
-#: equations written out independently, sample for sample.
-PAPER_RULES: dict[str, object] = {
+#: Every mechanism beyond the paper, off (each key's default turns it on): the acceptance tests, the residual
+#: monitor, the loss-of-control response, anti-windup, the bumpless retune (the paper swaps the gains raw),
+#: a first tuning other than the guess, a probe.
+PAPER_MECHANISMS_OFF: dict[str, object] = {
     "estimator.acceptance": False,
-    "estimator.settle_extension": 0.0,
     "estimator.auto_reidentify": False,
     "controller.retune": "none",
     "controller.anti_windup": False,
-    "controller.max_noise_voltage": 0.0,
     "controller.first_tuning": "guess",
     "divergence.enabled": False,
     "trajectory.probe_amplitude": 0.0,
+}
+
+#: The paper's method exactly (Sec. II-IV), on its schedule: the identification ends at the freeze at Delta
+#: and its quotient is taken as it is (no acceptance tests, no settle extension), the outer pole is the one
+#: set whatever the noise voltage (no limit), and every other mechanism beyond the paper is off
+#: (PAPER_MECHANISMS_OFF). tests/core/test_paper_exact.py checks a run against the paper's equations
+#: written out independently, sample for sample.
+PAPER_RULES: dict[str, object] = {
+    "estimator.settle_extension": 0.0,
+    "controller.max_noise_voltage": 0.0,
+    **PAPER_MECHANISMS_OFF,
     **PAPER_SCHEDULE,
 }
 
@@ -102,4 +108,3 @@ SCENARIOS: dict[str, Scenario] = {
         ),
     )
 }
-

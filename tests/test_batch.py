@@ -99,6 +99,7 @@ def test_batch_equals_single_runs_off_nominal_and_cut_short() -> None:
                 "sensors.encoder_resolution": q,
                 "estimator.method": m,
                 "controller.adapt": adapt,
+                "estimator.acceptance": True,  # the paper's preset takes every quotient: no "failed" to compare
             },
         )
         for w, w0, std, q, m, adapt in members

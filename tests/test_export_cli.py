@@ -82,7 +82,8 @@ def test_simulate_writes_mcap_and_mat(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("scenario", "sets"), [
     ("probe-first-move", ()),  # its sized probe logs probe_sized
-    ("paper-exp1", ("--set", "plant.tip_mass=0.001")),  # a light tip on the 9 rad/s guess: loss_of_control
+    ("paper-exp1", ("--set", "plant.tip_mass=0.001", "--set", "divergence.enabled=true")),  # a light tip on the
+        # 9 rad/s guess: loss_of_control (the paper's preset turns the detector off)
 ])
 def test_every_event_of_a_run_validates_against_the_mcap_schema(tmp_path: Path, scenario: str,
                                                                 sets: tuple[str, ...]) -> None:

@@ -27,6 +27,7 @@ from flexarm_core.supervisor import (
     verdict,
 )
 from flexarm_core.sweep import omega0_range as sweep_omega0_range
+from tests.mechanisms_on import with_mechanisms
 from tests.unheld import payload_unheld
 
 OFF = 0.02  # "more than 2 % off the truth": the error issue 9 forbids in an accepted estimate
@@ -87,7 +88,7 @@ def test_off_nominal_identification_is_right_or_fails(overrides: dict[str, objec
 def test_reidentification_at_the_end_of_a_move_is_right_or_fails(method: str) -> None:
     """Commanded 0.1 and 0.05 s before the move ends (1 s): today's main accepted 15.58-16.00 for 15.2
     (algebraic) and 9.3-9.7 (svf-ls); the window's energy is in its first tenth (finding 2's peak rule)."""
-    config = apply_overrides(scenario_config("paper-exp1"), {"estimator.method": method})
+    config = apply_overrides(with_mechanisms("paper-exp1"), {"estimator.method": method})
     for t_command in (0.9, 0.95):
         for seed in (0, 1):
             session = RunSession(config, seed=seed)

@@ -28,6 +28,7 @@ import pytest
 from flexarm_core import Config, RunResult, RunSession, apply_overrides, scenario_config, simulate
 from flexarm_core.batch import run_batch
 from flexarm_core.tuning import design
+from tests.mechanisms_on import with_mechanisms
 
 SEEDS = range(20)
 W = 50  # periods after the update in which a saturation counts as caused by it (module docstring)
@@ -57,7 +58,7 @@ def _caused_saturation(a: dict[str, np.ndarray], f: dict[str, np.ndarray], k: in
 @pytest.mark.parametrize("scenario", ["paper-exp1", "paper-exp2"])
 def test_no_step_and_no_saturation_at_the_update(scenario: str) -> None:
     # Signals are causal: up to 0.1 s past the update (0.5 s + W) a 0.65 s run is the 2 s run.
-    cfg = apply_overrides(scenario_config(scenario), {"run.duration": 0.65})
+    cfg = apply_overrides(with_mechanisms(scenario), {"run.duration": 0.65})
     for seed in SEEDS:
         a, f, k, noise = _paired(cfg, seed)
         step = abs(a["theta_m_ref"][k] - f["theta_m_ref"][k])
@@ -105,7 +106,7 @@ def test_ramp_ends_on_the_new_design() -> None:
 @pytest.mark.parametrize("method", ["emulation", "pole-placement"])
 def test_pole_change_mid_run_is_bumpless(method: str) -> None:
     """``set_poles`` (PATCH /api/params): theta_m_ref and the voltage are continuous at the change."""
-    cfg = apply_overrides(scenario_config("paper-exp1"), {"controller.discretisation": method})
+    cfg = apply_overrides(with_mechanisms("paper-exp1"), {"controller.discretisation": method})
     runs = []
     for change in (False, True):
         s = RunSession(cfg, seed=4)

@@ -7,11 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from flexarm_core import Config, apply_overrides, scenario_config, simulate
+from flexarm_core import Config, apply_overrides, simulate
 from flexarm_core.backend import SimulatedArm
 from flexarm_core.divergence import DivergenceDetector
 from flexarm_core.params import DivergenceParams
 from flexarm_core.session import RunSession
+from tests.mechanisms_on import with_mechanisms
 from tests.unheld import payload_unheld
 
 TS = 2e-3  # s, the default sample time
@@ -78,7 +79,7 @@ def test_recovery_needs_a_window_below_half_the_bound() -> None:
 # ---- in the closed loop ----
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_finding_5_is_reported_and_contained(seed: int) -> None:
-    cfg = apply_overrides(scenario_config("paper-exp1"), FINDING_5)
+    cfg = apply_overrides(with_mechanisms("paper-exp1"), FINDING_5)
     r = simulate(cfg, seed=seed)
     loss = r.summary["loss_of_control"]
     assert loss is not None, r.summary["events"]
@@ -100,7 +101,7 @@ def test_finding_5_is_reported_and_contained(seed: int) -> None:
 @pytest.mark.parametrize("name", ["paper-exp1", "paper-exp2", "payload-change", "fixed-omega0"])
 def test_nominal_runs_never_lose_control(name: str) -> None:
     for seed in range(20):
-        r = simulate(scenario_config(name), seed=seed)
+        r = simulate(with_mechanisms(name), seed=seed)  # the detector on (the paper presets turn it off)
         assert r.summary["loss_of_control"] is None, (name, seed, r.summary["loss_of_control"])
         assert not any(e["type"] == "loss_of_control" for e in r.events)
 
@@ -108,7 +109,7 @@ def test_nominal_runs_never_lose_control(name: str) -> None:
 def test_a_wrong_retune_falls_back_to_the_last_good_omega0() -> None:
     """omega0 80 (right) for 1.5 s, then a forced retune to 9: the loop diverges; last_good restores 80."""
     cfg = apply_overrides(
-        scenario_config("paper-exp1"),
+        with_mechanisms("paper-exp1"),
         {**FINDING_5, "controller.omega0_initial": 80.0, "trajectory.moves": 3, "run.duration": 4.0,
          "estimator.auto_reidentify": False},
     )  # fmt: skip
@@ -147,7 +148,7 @@ def _run(s: RunSession) -> None:
 
 
 def test_hardware_default_stops_at_zero_volts() -> None:
-    cfg = apply_overrides(scenario_config("paper-exp1"), FINDING_5)
+    cfg = apply_overrides(with_mechanisms("paper-exp1"), FINDING_5)
     s = RunSession(cfg, backend=_Rig(cfg, np.random.default_rng(0)))
     _run(s)
     r = s.result()
@@ -160,7 +161,7 @@ def test_hardware_default_stops_at_zero_volts() -> None:
 
 @pytest.mark.parametrize("response", ["stop", "conservative", "last_good"])
 def test_the_response_is_configurable(response: str) -> None:
-    cfg = apply_overrides(scenario_config("paper-exp1"), {**FINDING_5, "divergence.response": response})
+    cfg = apply_overrides(with_mechanisms("paper-exp1"), {**FINDING_5, "divergence.response": response})
     loss = simulate(cfg, seed=0).summary["loss_of_control"]
     assert loss is not None and loss["response"].startswith(response)
 
@@ -172,7 +173,7 @@ def test_the_detector_never_reads_the_truth() -> None:
         def truth(self) -> tuple[float, float]:
             return 100.0, 1.0
 
-    cfg = apply_overrides(scenario_config("paper-exp1"), FINDING_5)
+    cfg = apply_overrides(with_mechanisms("paper-exp1"), FINDING_5)
     honest = simulate(cfg, seed=0).summary["loss_of_control"]
     s = RunSession(cfg, backend=Liar(cfg, np.random.default_rng(0)))
     _run(s)

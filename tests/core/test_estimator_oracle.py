@@ -30,11 +30,12 @@ from hypothesis import strategies as st
 from scipy import signal
 from scipy.integrate import cumulative_trapezoid
 
-from flexarm_core import Config, RunSession, apply_overrides, scenario_config, tip_mass_from_omega0
+from flexarm_core import Config, RunSession, apply_overrides, tip_mass_from_omega0
 from flexarm_core.estimator import AlgebraicEstimator, EstimatorStatus
 from flexarm_core.plant import ArmPlant
 from flexarm_core.scenarios import PAPER_SCHEDULE
 from flexarm_core.supervisor import omega0_band
+from tests.mechanisms_on import with_mechanisms
 
 TS = 2e-3  # s, the paper's sample time
 
@@ -236,7 +237,7 @@ def test_never_implausible(seed: int, stiffness: float, length: float, noise: fl
 def test_identification_at_rest_is_refused_and_the_last_omega0_kept() -> None:
     """A re-identification commanded while the arm rests (default noise) must not hand the
     controller a noise-driven omega0 (without the guard it accepted ~24 rad/s for a true 15.2)."""
-    cfg = apply_overrides(scenario_config("paper-exp1"), {"run.duration": 2.5})
+    cfg = apply_overrides(with_mechanisms("paper-exp1"), {"run.duration": 2.5})
     session = RunSession(cfg, seed=4)
     while session.t < 1.6:  # the move ends at 1 s; the first identification froze at 0.5 s
         session.step()

@@ -93,11 +93,16 @@ def test_voltage_never_exceeds_the_limit(scenario: str, limit: float | None) -> 
         if limit is None and scenario in ("paper-exp1", "paper-exp2"):
             # The paper's Fig. 7 saturates before the update on its hardware; this model does not
             # (METHOD-NOTES): measured max |u| before 0.5 s 2.2-4.0 V (guess 9), 0.7-0.8 V (guess 20).
-            # The old assertion max |u| == 10 V held only because of the retune's spike at 0.5 s (issue 9,
-            # finding 3); with a bumpless retune no sample of the nominal runs saturates at all.
-            before = r.columns["t"] < r.summary["t_update"]
+            # The presets swap the gains raw, as the paper does: with guess 9 theta_m_ref steps by ~0.014 rad
+            # at the update and the inner loop's ~795 V/rad turn that into a ~11 V demand (METHOD-NOTES), the
+            # one clipped sample of the run; with guess 20 the step is smaller and nothing clips. (With the
+            # product's bumpless retune no sample of these runs saturates: tests/core/test_bumpless.py.)
+            t = r.columns["t"]
+            before = t < r.summary["t_update"]
             assert np.max(np.abs(u[before])) < 0.5 * lim
-            assert r.summary["saturated_fraction"] == 0.0
+            clipped = t[np.abs(u) == lim]
+            expected = [r.summary["t_update"]] if scenario == "paper-exp1" else []
+            assert clipped.tolist() == pytest.approx(expected, abs=1e-12), clipped
         if limit == 0.1:
             assert r.summary["saturated_fraction"] > 0.5  # the tiny limit is really binding
 

@@ -18,6 +18,7 @@ from flexarm_core import Config, apply_overrides, omega0_from_tip_mass, scenario
 from flexarm_core.precision import FitNoise, noise_variance
 from flexarm_core.residual import LinkFilter
 from flexarm_core.running_fit import RunningFit
+from tests.mechanisms_on import with_mechanisms
 
 H = 2e-3  # s: the default sample time
 NOISE = 2.0 * Config().sensors.torque_noise_std  # N m: 2x, where the misfires were found
@@ -137,7 +138,7 @@ def test_a_right_omega0_is_not_reidentified_on_noise(run: int) -> None:
 # now refuses it (verdict changed) and the monitor's re-identification finds the new arm.
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_an_estimate_the_latest_data_contradict_is_not_accepted(seed: int) -> None:
-    config = apply_overrides(scenario_config("paper-exp1"), {
+    config = apply_overrides(with_mechanisms("paper-exp1"), {
         "estimator.settle_extension": 0.5, "run.duration": 3.0, "payload.change_time": 0.2,
         "payload.new_tip_mass": 0.11, "run.known_shadow_max": 0.0,
     })  # fmt: skip

@@ -6,14 +6,15 @@ from __future__ import annotations
 
 import pytest
 
-from flexarm_core import apply_overrides, scenario_config, simulate
+from flexarm_core import apply_overrides, simulate
 from flexarm_core.batch import run_batch
+from tests.mechanisms_on import with_mechanisms
 from tests.test_batch_parity import _assert_member_is_single_run
 from tests.unheld import payload_unheld
 
 # Delta = 0.12 s: the estimate is reported from min_time = 0.1 s and needs settle_window = 0.05 s
 # of steady values, so at Delta it cannot have settled (the freeze fails, whatever the noise)
-SHORT = apply_overrides(scenario_config("paper-exp1"), {"estimator.delta": 0.12, "run.duration": 1.0})
+SHORT = apply_overrides(with_mechanisms("paper-exp1"), {"estimator.delta": 0.12, "run.duration": 1.0})
 
 
 def test_without_extension_the_freeze_at_delta_fails_unsettled() -> None:
