@@ -34,10 +34,12 @@ JOB_MAX = 200  # experiments in one job (the server's limit, POST /api/experimen
 
 def study_specs(tip_masses: tuple[float, ...], deltas: tuple[float, ...], *, seeds: tuple[int, ...],
                 duration_s: float) -> list[dict[str, Any]]:
-    """One experiment per (tip mass, Delta, seed). The study reads no known-omega0 ratio, so its
-    replay (run.known_shadow_max) is off: it would double the cost of every run."""
+    """One experiment per (tip mass, Delta, seed), the paper's schedule with the product's acceptance tests on
+    (paper-exp1 alone takes every quotient at Delta: nothing would be refused). The study reads no known-omega0
+    ratio, so its replay (run.known_shadow_max) is off: it would double the cost of every run."""
     return [{"scenario": "paper-exp1", "seed": seed, "duration_s": duration_s,
-             "params": {"plant.tip_mass": m, "estimator.delta": d, "run.known_shadow_max": 0}}
+             "params": {"plant.tip_mass": m, "estimator.delta": d, "estimator.acceptance": True,
+                        "run.known_shadow_max": 0}}
             for m, d, seed in itertools.product(tip_masses, deltas, seeds)]
 
 
