@@ -32,8 +32,10 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
 def test_the_loops_record_telemetry_and_replay_carry_the_methods_signals(live: LiveServer) -> None:
     source = LabDashboardSource(live.lab)
     try:
+        # the residual monitor on (the paper's preset turns it off): its ratio is one of the signals
         response = live.client.post("/api/run/start", json={"scenario": "paper-exp1", "mode": "fast",
-                                                            "duration_s": 3.0})
+                                                            "duration_s": 3.0,
+                                                            "params": {"estimator": {"auto_reidentify": True}}})
         assert response.status_code == 200, response.text
         run_id = response.json()["run_id"]
         live.wait_run_status(run_id, {"finished"})
