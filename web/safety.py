@@ -2,7 +2,7 @@
 DISCONNECTED banner, in a panel of their own floating over the 3D view (it never scrolls away).
 
 The e-stop goes straight to ``source.send`` (the sources give it a path of its own, behind
-no other command) from the button and from the Esc key (viser's command hotkey). The banner:
+no other command) from the button and from the Esc and Space keys (:data:`ESTOP_KEY_JS`). The banner:
 
 - FAULT with its reason, from the snapshot;
 - STALE when a run is "running" but no new sample came for :data:`STALE_S` (the dashboard
@@ -20,7 +20,6 @@ import html
 import json
 import math
 from dataclasses import dataclass
-from typing import Final
 
 import viser
 
@@ -34,8 +33,7 @@ STALE_S = 1.0
 #: The page shows STALE by itself when the banner was not re-sent for this long (s).
 PAGE_STALE_S = 3.0
 HEARTBEAT_S = 0.5
-ESTOP_KEY: Final = "escape"
-ESTOP_LABEL = "EMERGENCY STOP (Esc)"
+ESTOP_LABEL = "EMERGENCY STOP (Esc / Space)"
 SAFETY_WIDTH_PX = 400  # fits the 3D view between the docked panels at 1366 px
 SAFETY_HEIGHT_PX = 150  # the tab strip, one banner line and the button
 
@@ -91,23 +89,54 @@ def banner_html(banner: tuple[str, str] | None, *, beat: int) -> str:
     return "".join(parts)
 
 
-#: Esc presses the e-stop button whatever has the focus. viser's command hotkey alone does not fire
-#: while a text box or an open dropdown has the focus (the control takes the key), so a listener
-#: on the window in the capture phase sees the key first, clicks the button (the same path and the
-#: same operator check as a click) and stops the key there, so the hotkey does not send it twice.
-#: A disabled button (a viewer's page) leaves the key to the page.
+#: The e-stop keys, one listener on the window in the capture phase (it sees a key before any
+#: control does) that clicks the e-stop button (the same path and operator check as a click):
+#:
+#: - Esc stops, except while a dropdown is open (that Esc only closes it) or a text box is being
+#:   typed in (that Esc only leaves the box): closing a widget must never fault the arm, and a
+#:   second Esc then stops;
+#: - Space stops whatever has the focus except a text box or an open dropdown (where it types or
+#:   picks): a focused button never gets the Space, so Space can never start or change anything.
+#:
+#: It is the only key path: viser's command hotkey would fire on the Esc that closes a dropdown.
+#: A disabled button leaves the key to the page.
 ESTOP_KEY_JS = """(() => {
   if (window.__flexarmEstopKey) return;
   window.__flexarmEstopKey = true;
+  const TEXT_TYPES = ['text', 'number', 'search', 'email', 'password', 'tel', 'url', ''];
+  const typing = (el) => !!el && (el.isContentEditable || el.tagName === 'TEXTAREA' ||
+    (el.tagName === 'INPUT' && !el.readOnly && TEXT_TYPES.includes(el.type) &&
+     el.getAttribute('aria-haspopup') !== 'listbox'));  // a closed dropdown's input is not typed in
+  const dropdownOpen = () => !!document.querySelector('[aria-haspopup="listbox"][aria-expanded="true"]') ||
+    [...document.querySelectorAll('[role="listbox"]')].some(l => l.offsetParent !== null);
+  let swallowSpaceUp = false;
   window.addEventListener('keydown', (event) => {
-    if (event.key !== 'Escape') return;
+    const esc = event.key === 'Escape', space = event.key === ' ';
+    if (!(esc || space) || event.ctrlKey || event.metaKey || event.altKey) return;
     const button = [...document.querySelectorAll('button')].find(b => b.innerText.trim() === __LABEL__);
     if (!button || button.disabled) return;
+    const active = document.activeElement;
+    if (dropdownOpen()) return;  // the dropdown takes the key: Esc closes it, Space picks
+    if (typing(active)) {
+      if (esc) { active.blur(); event.preventDefault(); event.stopImmediatePropagation(); }
+      return;  // Space types
+    }
     event.stopImmediatePropagation();
     event.preventDefault();
+    if (space) swallowSpaceUp = true;  // a focused button clicks on Space's keyup
     if (!event.repeat) button.click();
   }, true);
+  window.addEventListener('keyup', (event) => {
+    if (event.key !== ' ' || !swallowSpaceUp) return;
+    swallowSpaceUp = false;
+    event.stopImmediatePropagation();
+    event.preventDefault();
+  }, true);
 })();""".replace("__LABEL__", json.dumps(ESTOP_LABEL))
+
+#: What the Safety panel says about the keys (the page's help for them).
+KEYS_HELP = ("Keys: Esc or Space = emergency stop. With a dropdown open or a text box in use, "
+             "the first Esc only closes it (press Esc again to stop) and Space types or picks.")
 
 
 class SafetyBar:
@@ -121,12 +150,14 @@ class SafetyBar:
         with self.panel.add_tab("Safety", viser.Icon.ALERT_OCTAGON):
             self.banner = gui.add_html(banner_html(None, beat=0))
             self.estop = gui.add_button(ESTOP_LABEL, color="red", icon=viser.Icon.ALERT_OCTAGON,
-                                        hint="0 V at once, in every state; the Esc key does the same")
+                                        hint=f"0 V at once, in every state. {KEYS_HELP}")
+            self.keys_help = gui.add_html(f'<small data-testid="keys-help">{html.escape(KEYS_HELP)}</small>')
         # floating over the 3D view's bottom edge, clear of the docked panels (no scrolling of a
         # panel takes it away), of viser's notifications (top-left) and of the axes gizmo
         self.panel.float(x=72, y=-12, width=SAFETY_WIDTH_PX, height=SAFETY_HEIGHT_PX)
-        self.hotkey = gui.add_command("Emergency stop", description="0 V at once (also the red button)",
-                                      hotkey=ESTOP_KEY, icon=viser.Icon.ALERT_OCTAGON)
+        # in the command palette, with no hotkey of its own (ESTOP_KEY_JS is the key path)
+        self.hotkey = gui.add_command("Emergency stop", description="0 V at once (also the red button, Esc, Space)",
+                                      icon=viser.Icon.ALERT_OCTAGON)
         self.estop.on_click(lambda _: self._estop())
         self.hotkey.on_trigger(lambda _: self._estop())
         run_js(client, ESTOP_KEY_JS)

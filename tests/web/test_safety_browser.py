@@ -1,4 +1,4 @@
-"""Issue 11 (b), safety you can see, in headless Chromium: the e-stop by its key (Esc) while
+"""Safety you can see, in headless Chromium: the e-stop by its keys (Esc, Space) while
 idle and while running, the FAULT banner with its reason, 0 V in the readout, the e-stop
 visible without scrolling, and the DISCONNECTED banner when the server process is killed."""
 
@@ -17,7 +17,7 @@ from tests.web.test_dashboard_browser import TIMEOUT_MS, open_dashboard
 from web.browser import chromium, chromium_available, wait_for
 from web.dashboard import start_dashboard
 from web.fake_source import FakeSource
-from web.safety import ESTOP_LABEL
+from web.safety import ESTOP_LABEL, KEYS_HELP
 
 pytestmark = [
     pytest.mark.browser,
@@ -81,7 +81,8 @@ def test_estop_by_key_while_idle_and_while_running() -> None:
 
 FOCUS_TEXT_BOX_JS = """() => {
   const box = [...document.querySelectorAll('input')].find(i =>
-    i.offsetParent && !i.disabled && !i.readOnly && (i.type === 'text' || i.type === 'number'));
+    i.offsetParent && !i.disabled && !i.readOnly && (i.type === 'text' || i.type === 'number') &&
+    !i.hasAttribute('aria-haspopup'));
   if (!box) return false;
   box.focus();
   return document.activeElement === box;
@@ -90,32 +91,85 @@ OPEN_DROPDOWN_JS = """() => {
   const select = [...document.querySelectorAll('input')].find(i =>
     i.offsetParent && !i.disabled && i.getAttribute('aria-haspopup') === 'listbox');
   if (!select) return false;
-  select.click();
   select.focus();
+  select.click();
   return document.activeElement === select;
 }"""
+DROPDOWN_OPEN_JS = """() => [...document.querySelectorAll('[role="listbox"]')].some(l => l.offsetParent !== null)"""
+TEXT_BOX_FOCUSED_JS = """() => { const a = document.activeElement;
+  return !!a && a.tagName === 'INPUT' && !a.readOnly && (a.type === 'text' || a.type === 'number') &&
+    !a.hasAttribute('aria-haspopup'); }"""
+FOCUS_START_JS = """() => {
+  const b = [...document.querySelectorAll('button')].find(b => b.innerText.trim() === 'Start');
+  if (!b || b.disabled) return false; b.focus(); return document.activeElement === b; }"""
 
 
-def test_estop_key_works_while_a_text_box_or_a_dropdown_has_the_focus() -> None:
-    """Found while testing the records folder: with a control focused, viser's command hotkey never
-    fired (the control took the key), so Esc did nothing while the operator was typing a value."""
-    source = FakeSource(speed=1.0)
+class CountingSource(FakeSource):
+    """A fake source that also lists the type of every command the page sent."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.sent: list[str] = []
+
+    def send(self, command: Any) -> None:
+        self.sent.append(command["type"])
+        super().send(command)
+
+
+def _fault_then_reset(page: Any, source: CountingSource) -> None:
+    _phase_is(page, "FAULT")
+    assert source.snapshot()["u"] == 0.0
+    source.send({"type": "reset"})
+    _phase_is(page, "IDLE")
+
+
+def test_esc_that_closes_a_dropdown_or_leaves_a_text_box_does_not_stop_and_the_next_does() -> None:
+    """Closing a dropdown with Esc used to fault the arm too (the key listener clicked the e-stop
+    whatever had the focus). Now the Esc that closes a widget only closes it: the page's commands
+    (in order, one websocket) show no e-stop before the second Esc's."""
+    source = CountingSource(speed=1.0)
     handle = start_dashboard(source, host="127.0.0.1", port=0)
     try:
         with chromium(width=1366, height=768) as browsers:
             page = open_dashboard(browsers.new_context(), handle.port)
             _phase_is(page, "IDLE")
-            for focus_js in (FOCUS_TEXT_BOX_JS, OPEN_DROPDOWN_JS):
-                source.send({"type": "start", "scenario": "paper-exp1", "mode": "realtime",
-                             "params": {"run": {"duration": 30.0}}})
-                _phase_is(page, "RUNNING")
-                wait_for(lambda: abs(source.snapshot()["u"]) > 1e-3, timeout_s=30, what="the motor driven")
-                assert page.evaluate(focus_js), focus_js
-                page.keyboard.press("Escape")
-                _phase_is(page, "FAULT")
-                assert source.snapshot()["u"] == 0.0
-                source.send({"type": "reset"})
-                _phase_is(page, "IDLE")
+            assert KEYS_HELP in page.locator("[data-testid=keys-help]").inner_text()
+            assert page.evaluate(OPEN_DROPDOWN_JS)
+            page.wait_for_function(DROPDOWN_OPEN_JS, timeout=TIMEOUT_MS)
+            page.keyboard.press("Escape")  # closes the dropdown, nothing else
+            page.wait_for_function(f"() => !({DROPDOWN_OPEN_JS})()", timeout=TIMEOUT_MS)
+            page.keyboard.press("Escape")  # now it stops
+            _fault_then_reset(page, source)
+            assert source.sent.count("estop") == 1, source.sent
+
+            assert page.evaluate(FOCUS_TEXT_BOX_JS)
+            page.keyboard.press("Escape")  # leaves the text box, nothing else
+            page.wait_for_function(f"() => !({TEXT_BOX_FOCUSED_JS})()", timeout=TIMEOUT_MS)
+            page.keyboard.press("Escape")
+            _fault_then_reset(page, source)
+            assert source.sent.count("estop") == 2, source.sent
+    finally:
+        handle.stop()
+        source.close()
+
+
+def test_space_stops_and_never_clicks_the_focused_button() -> None:
+    source = CountingSource(speed=1.0)
+    handle = start_dashboard(source, host="127.0.0.1", port=0)
+    try:
+        with chromium(width=1366, height=768) as browsers:
+            page = open_dashboard(browsers.new_context(), handle.port)
+            _phase_is(page, "IDLE")
+            assert page.evaluate(FOCUS_START_JS)
+            page.keyboard.press(" ")
+            _fault_then_reset(page, source)
+            source.send({"type": "start", "scenario": "paper-exp1", "mode": "realtime",
+                         "params": {"run": {"duration": 30.0}}})
+            _phase_is(page, "RUNNING")
+            page.keyboard.press(" ")  # while running, the focus on the page's body
+            _fault_then_reset(page, source)
+            assert source.sent.count("estop") == 2, source.sent
+            assert [c for c in source.sent if c == "start"] == ["start"], source.sent  # only the test's own
     finally:
         handle.stop()
         source.close()
