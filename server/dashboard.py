@@ -16,6 +16,11 @@ log = logging.getLogger(__name__)
 
 #: the dashboard's page: a browser must be in the session to open it (else a page that says how)
 PAGE_PATHS = ("/", "/index.html")
+#: what a refused browser reads on how to get in
+WHERE_THE_URL_IS = ("<p>The dashboard opens through the URL <code>flexarm serve</code> printed when it started: "
+                    "the line <code>flexarm: dashboard   http://&lt;host&gt;:&lt;port&gt;/?token=...</code> in "
+                    "the terminal it runs in (the token changes at every start). A browser already in the "
+                    "session also finds it as the Dashboard link on the API's root page.</p>")
 
 
 def dashboard_gate(policy: AccessPolicy) -> Any:
@@ -31,7 +36,7 @@ def dashboard_gate(policy: AccessPolicy) -> Any:
         if refusal is None:
             return None
         body = (f"<!doctype html><title>flexarm dashboard</title><h1>flexarm dashboard: {refusal.status}</h1>"
-                f"<p>{escape(refusal.message)}</p>").encode()
+                f"<p>{escape(refusal.message)}</p>{WHERE_THE_URL_IS if refusal.status == 403 else ''}").encode()
         return GateAnswer(status=refusal.status, body=body, headers=refusal.headers)
 
     return gate

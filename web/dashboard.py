@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import viser
 
 from web import slider_style
+from web.banner import no_viser_banner
 from web.controls import ClientControls
 from web.display import EXAGGERATION, WINDOW_S, ClientView
 from web.gate import HandshakeGate, gated_viser_server
@@ -342,10 +343,11 @@ def start_dashboard(
     ``records`` (web/records.py) gives every browser a "Recorded runs" folder to replay and
     overlay recorded runs in its own views.
     """
-    if gate is not None:
-        server = gated_viser_server(gate, host=host, port=port, verbose=verbose)
-    else:
-        server = viser.ViserServer(host=host, port=port, verbose=verbose)
+    with no_viser_banner():  # its URL lacks the gate's secret: the caller prints the right one
+        if gate is not None:
+            server = gated_viser_server(gate, host=host, port=port, verbose=verbose)
+        else:
+            server = viser.ViserServer(host=host, port=port, verbose=verbose)
     if check_token is not None:
         operator = False
     dashboard = Dashboard(server, source, operator=operator, frame_rate_hz=frame_rate_hz,

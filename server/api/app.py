@@ -38,6 +38,13 @@ def url_host(host: str) -> str:
     return f"[{name}]" if ":" in name else name
 
 
+def _is_operator(request: Request) -> bool:
+    """The request carries the operator token (``Authorization: Bearer``) and one is configured."""
+    checker: TokenChecker | None = request.app.state.check_token
+    scheme, _, credentials = request.headers.get("authorization", "").partition(" ")
+    return checker is not None and scheme.lower() == "bearer" and checker(credentials.strip())
+
+
 def dashboard_port(app: FastAPI) -> int | None:
     """The port the dashboard actually bound (viser moves on to the next free one), or None."""
     handle = getattr(app.state, "dashboard", None)
@@ -108,9 +115,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if port:
             host = split_host(request.headers.get("host", ""))[0] or settings.host
             dash = f"http://{url_host(host)}:{port}/"
-            # only a browser in this start's session gets the dashboard's secret with the link
-            href = policy.url_with_token(dash) if policy.has_session(scope_headers(request.scope)) else dash
-            dash_link = f'<li><a href="{escape(href)}">Dashboard</a> ({escape(dash)})</li>'
+            # only a browser in this start's session (or the operator) gets the dashboard's secret with
+            # the link; without the secret the link would only lead to the dashboard's 403 page
+            if policy.has_session(scope_headers(request.scope)) or _is_operator(request):
+                href = policy.url_with_token(dash)
+                dash_link = f'<li><a href="{escape(href)}">Dashboard</a> ({escape(dash)})</li>'
+            else:
+                dash_link = (f"<li>Dashboard at {escape(dash)}: open the URL <code>flexarm serve</code> printed "
+                             f"(<code>flexarm: dashboard   {escape(dash)}?token=...</code>); opened through its "
+                             "printed <code>flexarm: open</code> URL, this page links it</li>")
         return (
             "<!doctype html><title>flexarm</title><h1>flexarm</h1><ul>"
             '<li><a href="/docs">API docs (OpenAPI)</a></li>'
