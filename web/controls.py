@@ -191,9 +191,11 @@ class ClientControls:
                 "stop": gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP),
                 "reset": gui.add_button("Reset", icon=viser.Icon.REFRESH),
             }  # the e-stop lives in web/safety.py's bar, above everything, never scrolled away
-            scenarios = source.scenarios() or [snap["scenario"]]
-            initial = snap["scenario"] if snap["scenario"] in scenarios else scenarios[0]
-            self.scenario = gui.add_dropdown("Scenario", scenarios, initial_value=initial)
+            # the presets, and the lab's own defaults under the name the status gives them ("custom")
+            # while they are no preset's: the dropdown shows what the status calls the next run
+            self._presets = tuple(source.scenarios() or [snap["scenario"]])
+            self.scenario = gui.add_dropdown("Scenario", self._scenario_options(snap["scenario"]),
+                                             initial_value=snap["scenario"])
             self.mode = gui.add_dropdown("Mode", MODES, initial_value=snap["mode"])
         self.params: dict[str, viser.GuiSliderHandle[float]] = {}
         self.choices: dict[str, viser.GuiDropdownHandle[str]] = {}
@@ -237,6 +239,9 @@ class ClientControls:
             )
 
     # -- commands (thread pool) -------------------------------------------------------
+    def _scenario_options(self, current: str) -> tuple[str, ...]:
+        return self._presets if current in self._presets else (*self._presets, current)
+
     def _send(self, command: Command) -> None:
         if self.operator:  # a viewer's browser could still post events; ignore them
             self._source.send(command)
@@ -250,7 +255,9 @@ class ClientControls:
             group, name = key.split(".", 1)
             params.setdefault(group, {})[name] = str(choice.value)
         mode: Mode = "fast" if self.mode.value == "fast" else "realtime"
-        return {"type": "start", "scenario": str(self.scenario.value), "params": params, "mode": mode}
+        # not a preset (the lab's own defaults): "" starts from them as they are, under no scenario's name
+        scenario = str(self.scenario.value) if self.scenario.value in self._presets else ""
+        return {"type": "start", "scenario": scenario, "params": params, "mode": mode}
 
     def _start(self) -> None:
         command = self._start_command()
@@ -284,7 +291,8 @@ class ClientControls:
         def _(event: viser.GuiEvent[Any]) -> None:
             if event.client is not None:
                 self._touch("scenario")
-                self._send({"type": "select_scenario", "scenario": str(self.scenario.value)})
+                if self.scenario.value in self._presets:  # the defaults' own name loads nothing
+                    self._send({"type": "select_scenario", "scenario": str(self.scenario.value)})
 
         for key, handle in self.params.items():
             handle.on_update(self._param_callback(key, handle))
@@ -336,8 +344,12 @@ class ClientControls:
             current = nested_value(snap["params"], key)
             if current in choice.options and current != choice.value and not self._recently_edited(key):
                 assign_value(choice, current)
-        if snap["scenario"] in self.scenario.options and not self._recently_edited("scenario"):
-            assign_value(self.scenario, snap["scenario"])
+        if not self._recently_edited("scenario"):
+            options = self._scenario_options(snap["scenario"])
+            if tuple(self.scenario.options) != options:
+                self.scenario.options = options
+            if self.scenario.value != snap["scenario"]:
+                assign_value(self.scenario, snap["scenario"])
 
 
     def _repeat(self, snap: Snapshot) -> None:

@@ -99,6 +99,30 @@ class TelemetryBuffer:
         return out
 
 
+#: The tip plot's automatic y range spans at least this (rad) and snaps to this grid (rad).
+#: uPlot's default tick labels keep at most 3 decimals (Intl.NumberFormat), so ticks closer than
+#: 1 mrad all read the same ("1", "1", "1" around a settled 1 rad step): with >= 0.1 rad on
+#: the axis uPlot picks ticks >= 0.02 rad apart, which 3 decimals tell apart.
+TIP_MIN_SPAN_RAD = 0.1
+TIP_GRID_RAD = 0.05
+
+
+def tip_axis_range(columns: Sequence[FloatArray]) -> tuple[float, float]:
+    """The tip plot's y range (rad) for the drawn ``columns``: their finite extent padded by 5 %,
+    at least :data:`TIP_MIN_SPAN_RAD` wide, its ends on the :data:`TIP_GRID_RAD` grid (so the
+    range moves in steps, not at every push)."""
+    finite = [c[np.isfinite(c)] for c in columns]
+    values = np.concatenate(finite) if finite else np.zeros(0)
+    lo, hi = (float(values.min()), float(values.max())) if len(values) else (0.0, 0.0)
+    pad = 0.05 * (hi - lo)
+    lo, hi = lo - pad, hi + pad
+    if hi - lo < TIP_MIN_SPAN_RAD:
+        mid = 0.5 * (lo + hi)
+        lo, hi = mid - TIP_MIN_SPAN_RAD / 2, mid + TIP_MIN_SPAN_RAD / 2
+    # 1e-9: a value on the grid stays there (floating-point division)
+    return (TIP_GRID_RAD * math.floor(lo / TIP_GRID_RAD + 1e-9), TIP_GRID_RAD * math.ceil(hi / TIP_GRID_RAD - 1e-9))
+
+
 def omega0_axis_max(snapshot: Snapshot) -> float:
     """Top of the omega0 axis (rad/s): 25 or 1.3x the largest known value, in steps of 5."""
     known = [snapshot["omega0_initial"], snapshot["omega0_used"]]
@@ -195,6 +219,7 @@ class Plots:
             return tuple(np.zeros(2) for _ in range(n))
 
         self._omega_top = 25.0
+        self._tip_range = tip_axis_range(())
         self.picked: frozenset[str] = frozenset()
         self.y_ranges: dict[str, tuple[float, float] | None] = dict.fromkeys(PLOT_UNITS)
         self.columns: dict[str, FloatArray] = {}
@@ -232,6 +257,10 @@ class Plots:
                 cursor=cursor, visible=False,
             )
         self.gamma = self.optional["gamma"]
+        # no run yet: an empty window of the default width, 0..10 s (on zeros uPlot spans 0..100 s)
+        for handle in (self.omega0, self.tip, self.voltage, *self.optional.values()):
+            assign_plot_data(handle, (np.array([0.0, DEFAULT_WINDOW_S], dtype=np.float32),
+                                      *([None, None] for _ in handle.series[1:])))
         self.updates_sent = 0
         #: web/overlay.py's PlotLayers: a recorded run drawn over this browser's plots (None: none)
         self.layers: Any = None
@@ -244,9 +273,9 @@ class Plots:
 
     def _scales(self, plot: str) -> dict[str, uplot.Scale]:
         """``plot``'s scales: the x axis is uPlot's (zoomable); y is the fixed range if one is
-        set, else ω0 0..top, the voltage ±12 V, the tip and Γcoup uPlot's auto range."""
+        set, else ω0 0..top, the voltage ±12 V, the tip :func:`tip_axis_range`, the others uPlot's auto range."""
         fixed = self.y_ranges[plot]
-        auto = {"omega0": (0.0, self._omega_top), "voltage": (-12.0, 12.0)}.get(plot)
+        auto = {"omega0": (0.0, self._omega_top), "voltage": (-12.0, 12.0), "tip": self._tip_range}.get(plot)
         y = fixed if fixed is not None else auto
         if y is None:
             return {"x": {"time": False}}
@@ -330,9 +359,14 @@ class Plots:
         self._assign("omega0", self.omega0, omega_data)
         x_t = t.astype(np.float32)
         # an optional signal not picked goes as gaps (a few bytes once zstd-packed), not as samples
-        tip_data: tuple[Any, ...] = (x_t, *(
-            with_gaps(columns[k] if k not in ("theta_m", "theta_m_ref") or k in self.picked else nan)
-            for k in ("theta_t_ref", "theta_t", "theta_t_fixed", "theta_m", "theta_m_ref")))
+        tip_columns = [columns[k] if k not in ("theta_m", "theta_m_ref") or k in self.picked else nan
+                       for k in ("theta_t_ref", "theta_t", "theta_t_fixed", "theta_m", "theta_m_ref")]
+        tip_range = tip_axis_range(tip_columns)
+        if tip_range != self._tip_range:
+            self._tip_range = tip_range
+            if self.y_ranges["tip"] is None:
+                self.tip.scales = self._scales("tip")
+        tip_data: tuple[Any, ...] = (x_t, *(with_gaps(c) for c in tip_columns))
         self._assign("tip", self.tip, tip_data)
         self._assign("voltage", self.voltage, (x_t, with_gaps(data["u"]), with_gaps(limit), with_gaps(-limit)))
         threshold = run.get("residual_threshold") if run is not None else None

@@ -1,7 +1,9 @@
 """Scroll back over the whole run, per browser: a "window end" slider and a "Live" button.
 
-The slider runs from the window's width (the run's first window) to the run's latest time
-(rounded up to a whole second, so it is re-sent at most once a second). At its right end
+The slider runs from 0 to the run's latest time (rounded up to a whole second, so it is re-sent
+at most once a second) or the window's width, whichever is later; an end before the window's
+width shows the run's first window (the value is written back), and while the whole run fits
+the window there is nothing to scroll back to: the slider is disabled. At its right end
 the plots follow the run ("live"); drag it anywhere else and the plots show the window
 ending there while the run goes on; "Live" (or dragging back to the right end) follows
 again. A new run starts live.
@@ -33,7 +35,7 @@ class ScrollBack:
     live_button: viser.GuiButtonHandle
     live: bool = True
     end_s: float = 0.0  # the anchored window end while not live
-    low_s: float = 0.0  # the slider's min as last sent (the window's width: the first window)
+    first_s: float = 0.0  # the earliest window end: the window's width (the run's first window)
     top_s: float = 1.0  # the slider's max as last sent
     sent: float = 1.0  # the slider's value as last sent
     run_id: str | None = None
@@ -41,7 +43,7 @@ class ScrollBack:
 
     @classmethod
     def build(cls, gui: viser.GuiApi) -> ScrollBack:
-        slider = gui.add_slider(END_LABEL, 0.0, 1.0, END_STEP_S, 1.0,
+        slider = gui.add_slider(END_LABEL, 0.0, 1.0, END_STEP_S, 1.0, disabled=True,
                                 hint="Scroll back over the whole run; at the right end the plots follow the run")
         button = gui.add_button(LIVE_LABEL, icon=viser.Icon.PLAYER_TRACK_NEXT,
                                 hint="Follow the run again (the window ends at the newest sample)")
@@ -53,9 +55,9 @@ class ScrollBack:
         """Where this browser's window ends (s of run time), None for live. Reads the slider,
         follows the run on it while live, and writes back a value that was out of range."""
         low = float(window_s)  # the earliest end: the run's first window
-        # At least one step above low: a slider with min == max puts its handle at 0/0 = NaN %, drawn
-        # at the left end (issue 11 finding 6) while the value is the right end (live).
-        top = float(max(math.ceil(t_end) if math.isfinite(t_end) else 0.0, low + END_STEP_S))
+        # the slider's min is 0 and the window is >= 1 s: min < max, so its handle is drawn where
+        # its value is (a slider with min == max draws it at 0/0 = NaN %, the left end)
+        top = float(max(math.ceil(t_end) if math.isfinite(t_end) else 0.0, low))
         raw = self.end_slider.value
         try:
             value = float(raw)
@@ -71,13 +73,14 @@ class ScrollBack:
                 self.end_s = min(max(value, low), top)
             if not (math.isfinite(value) and low <= value <= self.top_s):
                 self._send(self.top_s if self.live else self.end_s)  # a value the slider cannot hold
-        if low != self.low_s:
-            self.end_slider.min = low
-            self.low_s = low
+        if low != self.first_s:
+            self.first_s = low
             self.end_s = max(self.end_s, low)
         if top != self.top_s:
             self.end_slider.max = top
             self.top_s = top
+        if self.end_slider.disabled != (top <= low):  # the run fits the window: nothing to scroll to
+            self.end_slider.disabled = top <= low
         want = top if self.live else self.end_s
         if want != self.sent:
             self._send(want)

@@ -150,7 +150,8 @@ class Snapshot(TypedDict):
 
 
 class StartCommand(TypedDict):
-    """Start a new run of ``scenario`` with the full nested ``params`` in ``mode``."""
+    """Start a new run of ``scenario`` with the full nested ``params`` in ``mode`` (``scenario``
+    ``""``: from the next run's defaults as they are, under no scenario's name)."""
 
     type: Literal["start"]
     scenario: str

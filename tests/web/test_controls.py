@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
+import viser
 
 from flexarm_core import PARAM_SPECS, Config, ParamError, RunSession
 from flexarm_core.lifecycle import Step, transition
@@ -11,11 +14,14 @@ from web.controls import (
     CHOICE_CONTROLS,
     NEXT_RUN_ONLY,
     PARAM_CONTROLS,
+    ClientControls,
     enabled_controls,
     nested,
     nested_value,
     slider_value,
 )
+from web.fake_source import FakeSource
+from web.panel import run_label_text
 from web.source import PHASES
 
 
@@ -89,3 +95,29 @@ def test_a_slider_is_live_exactly_where_a_running_session_takes_the_change() -> 
             accepted = False
         expected = accepted and control.key not in NEXT_RUN_ONLY
         assert running[control.key] == expected == control.live, control.key
+
+
+class _CustomDefaultsSource(FakeSource):
+    """A lab whose next-run defaults are no preset's (the server calls them "custom")."""
+
+    def snapshot(self) -> Any:
+        return {**super().snapshot(), "scenario": "custom"}
+
+
+def test_the_dropdown_names_the_next_run_as_the_status_does() -> None:
+    """Idle on defaults that were no preset's, the status said "next: custom" while the dropdown
+    showed paper-exp1, and Start then recorded those defaults as a paper-exp1 run."""
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    source = _CustomDefaultsSource()
+    try:
+        controls = ClientControls(server.gui, source, operator=True, order=0.0)
+        snap = source.snapshot()
+        assert run_label_text(snap) == "no run yet · next: custom"
+        assert controls.scenario.value == "custom" and "paper-exp1" in controls.scenario.options
+        start: Any = controls._start_command()
+        assert start["scenario"] == ""  # the defaults as they are, no preset's name
+        controls.sync(snap)
+        assert controls.scenario.value == "custom"
+    finally:
+        server.stop()
+        source.close()

@@ -3,13 +3,23 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 import viser
 
 from flexarm_core.params import Config, apply_overrides
-from web.plots import PLOT_WIDTH_PX, Plots, TelemetryBuffer, omega0_axis_max, with_gaps, with_markers
+from web.plots import (
+    DEFAULT_WINDOW_S,
+    PLOT_WIDTH_PX,
+    Plots,
+    TelemetryBuffer,
+    omega0_axis_max,
+    tip_axis_range,
+    with_gaps,
+    with_markers,
+)
 from web.source import TELEMETRY_COLUMNS, run_labels
 
 from .test_panel import snapshot
@@ -184,3 +194,29 @@ def test_run_labels_carry_the_monitors_threshold_only_where_it_judges() -> None:
     for overrides in ({"controller.adapt": False}, {"estimator.auto_reidentify": False}):
         config = apply_overrides(Config(), overrides)
         assert run_labels("r", config, scenario=None, mode="fast")["residual_threshold"] is None
+
+
+def test_the_tip_axis_spans_enough_for_its_tick_labels_to_differ(server: viser.ViserServer) -> None:
+    """A tip settled at 1 rad (0.1 mrad of ripple) was drawn on uPlot's auto range, 1 mrad wide,
+    whose tick labels (3 decimals at most) all read "1". The range now spans >= 0.1 rad."""
+    plots = Plots(server.gui)
+    buf = TelemetryBuffer()
+    buf.extend(499, chunk(0.0, 500))
+    for name in ("theta_t", "theta_t_ref", "theta_m", "theta_m_ref"):
+        buf.columns[name][:] = 1.0 + 1e-4 * np.sin(buf.columns["t"])
+    plots.update(snapshot(), buf.window(10.0), None)
+    scales: Any = plots.tip.scales  # what the browser gets
+    low, high = scales["y"]["range"]
+    assert high - low >= 0.1 and low <= 1.0 - 1e-4 and high >= 1.0 + 1e-4
+    # five ticks across it are >= 0.02 rad apart: distinct at 3 decimals
+    assert len({f"{v:.3f}" for v in np.linspace(low, high, 5)}) == 5
+    wide = tip_axis_range([np.array([-0.3, 1.2])])
+    assert wide[0] <= -0.3 - 0.05 * 1.5 + 1e-12 and wide[1] >= 1.2 + 0.05 * 1.5 - 1e-12  # 5 % padding kept
+
+
+def test_idle_plots_span_one_default_window_not_uplots_0_to_100_s(server: viser.ViserServer) -> None:
+    plots = Plots(server.gui)
+    for handle in (plots.omega0, plots.tip, plots.voltage):
+        x = handle.data[0]
+        assert (float(x[0]), float(x[-1])) == (0.0, DEFAULT_WINDOW_S)
+        assert all(v is None for series in handle.data[1:] for v in series)  # nothing drawn: gaps

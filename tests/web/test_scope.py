@@ -149,13 +149,14 @@ def test_picker_shows_the_motor_angle_and_the_coupling_torque(server: viser.Vise
 
 def test_fixed_and_auto_y_ranges(server: viser.ViserServer) -> None:
     plots, _ = _drawn(server)
-    assert "y" not in plots.tip.scales and plots.voltage.scales["y"]["range"] == (-12.0, 12.0)
+    auto_tip = plots.tip.scales["y"]["range"]  # auto: the drawn data's (web.plots.tip_axis_range)
+    assert auto_tip == plots._tip_range and plots.voltage.scales["y"]["range"] == (-12.0, 12.0)
     plots.set_y_ranges({"tip": (-0.2, 1.4), "voltage": (-3.0, 3.0)})
     assert plots.tip.scales["y"]["range"] == (-0.2, 1.4)
     assert plots.voltage.scales["y"]["range"] == (-3.0, 3.0)
     assert plots.omega0.scales["y"]["range"] == (0.0, 25.0)  # still auto
     plots.set_y_ranges({"tip": None, "voltage": None})
-    assert "y" not in plots.tip.scales and plots.voltage.scales["y"]["range"] == (-12.0, 12.0)
+    assert plots.tip.scales["y"]["range"] == auto_tip and plots.voltage.scales["y"]["range"] == (-12.0, 12.0)
 
 
 def test_png_renders_the_shown_plots() -> None:

@@ -27,12 +27,12 @@ def moved(scroll: ScrollBack, value: float) -> None:
 def test_live_follows_the_run_and_a_drag_anchors_the_window(scroll: ScrollBack) -> None:
     assert scroll.end(run_id="r1", t_end=12.3, window_s=10.0) is None
     assert scroll.end_slider.max == 13.0 and scroll.end_slider.value == 13.0
-    assert scroll.end_slider.min == 10.0  # the earliest end: the run's first window
+    assert scroll.end_slider.min == 0.0 and not scroll.end_slider.disabled
     moved(scroll, 11.0)
     assert scroll.end(run_id="r1", t_end=12.5, window_s=10.0) == 11.0
     assert scroll.end(run_id="r1", t_end=20.5, window_s=10.0) == 11.0  # the run goes on, the view stays
     assert scroll.end_slider.max == 21.0 and scroll.end_slider.value == 11.0
-    assert scroll.end(run_id="r1", t_end=20.5, window_s=5.0) == 11.0 and scroll.end_slider.min == 5.0
+    assert scroll.end(run_id="r1", t_end=20.5, window_s=5.0) == 11.0
     moved(scroll, 21.0)  # dragged back to the right end: live
     assert scroll.end(run_id="r1", t_end=20.6, window_s=10.0) is None
     moved(scroll, 2.0)  # before the first window's end: the first window
@@ -46,8 +46,10 @@ def test_a_new_run_starts_live(scroll: ScrollBack) -> None:
     moved(scroll, 14.0)
     assert scroll.end(run_id="r1", t_end=30.0, window_s=10.0) == 14.0
     assert scroll.end(run_id="r2", t_end=0.5, window_s=10.0) is None
-    # at least one window wide, and one step more: min == max would draw the handle at the left end
-    assert scroll.end_slider.min == 10.0 and scroll.end_slider.max == 10.1 and scroll.end_slider.value == 10.1
+    # 0 to one window (not the window's end to one step more: "10 - 10.1"), and nothing to scroll to yet
+    assert scroll.end_slider.min == 0.0 and scroll.end_slider.max == 10.0 and scroll.end_slider.value == 10.0
+    assert scroll.end_slider.disabled
+    assert scroll.end(run_id="r2", t_end=10.5, window_s=10.0) is None and not scroll.end_slider.disabled
 
 
 @pytest.mark.parametrize("forged", [math.nan, 1e308, -5.0, "x"])
