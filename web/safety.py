@@ -35,7 +35,7 @@ PAGE_STALE_S = 3.0
 HEARTBEAT_S = 0.5
 ESTOP_LABEL = "EMERGENCY STOP (Esc / Space)"
 SAFETY_WIDTH_PX = 400  # fits the 3D view between the docked panels at 1366 px
-SAFETY_HEIGHT_PX = 150  # the tab strip, one banner line and the button
+SAFETY_HEIGHT_PX = 170  # the tab strip, one banner line, the button and two lines on its keys
 
 _STYLE = (
     "<style>"
@@ -135,8 +135,8 @@ ESTOP_KEY_JS = """(() => {
 })();""".replace("__LABEL__", json.dumps(ESTOP_LABEL))
 
 #: What the Safety panel says about the keys (the page's help for them).
-KEYS_HELP = ("Keys: Esc or Space = emergency stop. With a dropdown open or a text box in use, "
-             "the first Esc only closes it (press Esc again to stop) and Space types or picks.")
+KEYS_HELP = ("Esc or Space: emergency stop. An Esc that closes a dropdown or leaves a text box "
+             "only does that; Space in them types or picks.")
 
 
 class SafetyBar:
@@ -151,7 +151,8 @@ class SafetyBar:
             self.banner = gui.add_html(banner_html(None, beat=0))
             self.estop = gui.add_button(ESTOP_LABEL, color="red", icon=viser.Icon.ALERT_OCTAGON,
                                         hint=f"0 V at once, in every state. {KEYS_HELP}")
-            self.keys_help = gui.add_html(f'<small data-testid="keys-help">{html.escape(KEYS_HELP)}</small>')
+            self.keys_help = gui.add_html('<div style="font-size:0.75em;line-height:1.2" data-testid="keys-help">'
+                                          f"{html.escape(KEYS_HELP)}</div>")
         # floating over the 3D view's bottom edge, clear of the docked panels (no scrolling of a
         # panel takes it away), of viser's notifications (top-left) and of the axes gizmo
         self.panel.float(x=72, y=-12, width=SAFETY_WIDTH_PX, height=SAFETY_HEIGHT_PX)
