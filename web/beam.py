@@ -28,17 +28,14 @@ def cantilever_profile(s: npt.ArrayLike) -> npt.NDArray[np.float64]:
 
 def drawn_angles(
     theta_m: float, theta_t: float, theta_t_ref: float, *, exaggeration: float = 1.0
-) -> tuple[float, float]:
-    """Tip and reference-tip angles to draw (rad): the deflection from the hub,
-    ``theta - theta_m``, is multiplied by ``exaggeration`` (1 = true scale) and clipped
-    to ±:data:`MAX_DRAWN_DEFLECTION_RAD`, so a magnified tip and its magnified reference
-    keep their relation."""
-
-    def magnify(theta: float) -> float:
-        delta = exaggeration * (theta - theta_m)
-        return theta_m + float(np.clip(delta, -MAX_DRAWN_DEFLECTION_RAD, MAX_DRAWN_DEFLECTION_RAD))
-
-    return magnify(theta_t), magnify(theta_t_ref)
+) -> tuple[float, float, float]:
+    """Hub, tip and reference-tip angles to draw (rad). The tip and the reference are drawn at
+    their true angles, so the angle ring under them reads the truth; the deflection
+    ``theta_t - theta_m`` is multiplied by ``exaggeration`` (1 = true scale), clipped to
+    ±:data:`MAX_DRAWN_DEFLECTION_RAD`, in the beam's bend: the hub is drawn turned back from the
+    tip by the magnified deflection, so the beam still leaves it clamped."""
+    delta = float(np.clip(exaggeration * (theta_t - theta_m), -MAX_DRAWN_DEFLECTION_RAD, MAX_DRAWN_DEFLECTION_RAD))
+    return theta_t - delta, theta_t, theta_t_ref
 
 
 def beam_points(

@@ -65,7 +65,8 @@ class DisplaySetting:
 
 
 EXAGGERATION = DisplaySetting("deflection ×", 1.0, 20.0, 0.5, 5.0,
-                              "Multiplies the drawn beam deflection (θt − θm and θt* − θm); 1 = true scale")
+                              "Multiplies the beam's drawn bend (θt − θm); the tip disc and the reference stay at "
+                              "their true angles on the ring; 1 = true scale")
 WINDOW_S = DisplaySetting("plot window (s)", 1.0, MAX_WINDOW_S, 0.5, DEFAULT_WINDOW_S, "Rolling window of the plots")
 
 

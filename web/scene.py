@@ -137,7 +137,8 @@ def fit_camera(width_px: float, height_px: float, *, bottom_px: float = 0.0,
 
 
 class RigScene:
-    """Scene objects of one rig under ``/rig``; ``exaggeration`` magnifies the drawn deflection.
+    """Scene objects of one rig under ``/rig``; ``exaggeration`` magnifies the drawn deflection
+    (the beam's bend; the tip disc and the reference stay at their true angles on the ring).
 
     ``target`` is the server (every browser sees one scene) or one browser's
     :class:`viser.ClientHandle` (that browser's own scene: the dashboard draws each browser
@@ -195,12 +196,13 @@ class RigScene:
 
     def update(self, theta_m: float, theta_t: float, theta_t_ref: float, *, exaggeration: float = 1.0) -> None:
         """Move the rig to hub angle ``theta_m``, tip ``theta_t`` and reference ``theta_t_ref`` (rad)."""
-        tip_angle, ref_angle = drawn_angles(theta_m, theta_t, theta_t_ref, exaggeration=exaggeration)
+        # the disc and the ghost where the angle ring says; the magnified bend goes into the hub
+        hub_angle, tip_angle, ref_angle = drawn_angles(theta_m, theta_t, theta_t_ref, exaggeration=exaggeration)
         L = self.length_m
         with self._target.atomic():
-            self.hub.wxyz = yaw_wxyz(theta_m)
+            self.hub.wxyz = yaw_wxyz(hub_angle)
             self.arm.wxyz = yaw_wxyz(tip_angle)
-            self.beam.points = self._segments(tip_angle - theta_m)
+            self.beam.points = self._segments(tip_angle - hub_angle)
             self.ghost.position = (L * math.cos(ref_angle), L * math.sin(ref_angle), GHOST_Z_M)
         self.updates_sent += 1
 

@@ -62,12 +62,15 @@ def test_undeflected_beam_is_straight() -> None:
     np.testing.assert_allclose(np.arctan2(p[1:, 1], p[1:, 0]), 0.3, atol=1e-12)
 
 
-def test_drawn_angles_magnify_the_deflection_only() -> None:
-    assert drawn_angles(0.5, 0.52, 0.51) == pytest.approx((0.52, 0.51), abs=1e-15)
-    tip, ref = drawn_angles(0.5, 0.52, 0.51, exaggeration=10.0)
-    assert tip == pytest.approx(0.7) and ref == pytest.approx(0.6)
-    tip, _ = drawn_angles(0.0, 0.5, 0.0, exaggeration=20.0)
-    assert tip == pytest.approx(MAX_DRAWN_DEFLECTION_RAD)
+def test_drawn_angles_magnify_the_bend_and_keep_the_tip_where_it_is() -> None:
+    """The disc used to be drawn at theta_m + k (theta_t - theta_m): at the default k = 5 the angle
+    ring under it read 0.6 rad for a tip at 0.52. Now the tip and the reference are drawn at their
+    true angles and the hub is turned back by the magnified deflection."""
+    assert drawn_angles(0.5, 0.52, 0.51) == pytest.approx((0.5, 0.52, 0.51), abs=1e-15)
+    hub, tip, ref = drawn_angles(0.5, 0.52, 0.51, exaggeration=10.0)
+    assert (tip, ref) == (0.52, 0.51) and hub == pytest.approx(0.52 - 10.0 * 0.02, abs=1e-12)
+    hub, tip, _ = drawn_angles(0.0, 0.5, 0.0, exaggeration=20.0)
+    assert tip == 0.5 and tip - hub == pytest.approx(MAX_DRAWN_DEFLECTION_RAD)
 
 
 def test_segments_layout_for_viser() -> None:

@@ -221,8 +221,8 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
         assert k == len(replayed["t"]) - 1
         row = {name: float(replayed[name][k]) for name in ("theta_m", "theta_t_true", "theta_t_ref")}
         exaggeration = handle.display_of(client_id)[0]
-        tip_angle, _ref = drawn_angles(row["theta_m"], row["theta_t_true"], row["theta_t_ref"],
-                                       exaggeration=exaggeration)
+        _hub, tip_angle, _ref = drawn_angles(row["theta_m"], row["theta_t_true"], row["theta_t_ref"],
+                                             exaggeration=exaggeration)
         # what this browser's scene was sent (the truth test holds the rendered disc to it)
         disc = handle._dashboard.view_of(client_id).scene.disc_centre()
         expected = (LINK_LENGTH_M * math.cos(tip_angle), LINK_LENGTH_M * math.sin(tip_angle))

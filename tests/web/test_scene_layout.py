@@ -6,9 +6,11 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 import viser
 
+from web.beam import LINK_LENGTH_M
 from web.scene import DISC_HEIGHT_M, RigScene
 
 
@@ -58,3 +60,26 @@ def test_the_rig_scene_asks_for_no_environment_map_and_no_shadows() -> None:
         assert lights.enabled and not lights.cast_shadow  # type: ignore[attr-defined]
     finally:
         server.stop()
+
+
+def test_the_disc_and_the_ghost_are_drawn_where_the_ring_reads_the_tip(scene: RigScene) -> None:
+    """At the default deflection × 5 the disc stood at theta_m + 5 (theta_t - theta_m): a tip at
+    0.25 rad sat on the ring's 0.45 rad. Now the disc and the ghost are at the true angles, at
+    radius L, and the beam (magnified bend) still ends on the disc and leaves the hub clamped."""
+    theta_m, theta_t, theta_ref = 0.21, 0.25, 0.3
+    scene.update(theta_m, theta_t, theta_ref, exaggeration=5.0)
+    x, y, _ = scene.disc_centre()
+    # float32 on the wire and a quaternion's half-angle: ~1e-7 rad, far below a pixel (1 mrad at 0.5 m)
+    assert math.atan2(y, x) == pytest.approx(theta_t, abs=1e-6)
+    assert math.hypot(x, y) == pytest.approx(LINK_LENGTH_M, abs=1e-9)
+    gx, gy, _ = scene.ghost.position
+    assert math.atan2(gy, gx) == pytest.approx(theta_ref, abs=1e-6)
+    # the beam in the arm's frame ends at the disc; its first segment points along the drawn hub
+    segments = np.asarray(scene.beam.points)
+    assert tuple(segments[-1, 1, :2]) == pytest.approx((LINK_LENGTH_M, 0.0), abs=1e-6)
+    w, _x, _y, z = scene.hub.wxyz
+    hub_angle = 2.0 * math.atan2(z, w)
+    first = segments[0, 1, :2] - segments[0, 0, :2]
+    # the first of 32 segments turns by ~1/32 of the bend's hub slope: within 0.05 rad of the hub
+    assert math.atan2(first[1], first[0]) + theta_t == pytest.approx(hub_angle, abs=0.05)
+    assert hub_angle == pytest.approx(theta_t - 5.0 * (theta_t - theta_m), abs=1e-6)

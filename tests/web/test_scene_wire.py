@@ -123,10 +123,11 @@ def test_the_up_to_date_picture_is_the_bent_beam_at_the_drawn_angles(wired: tupl
     for message in sent:
         client.receive(message)
     theta_m, theta_t, ref = list(_a_move(30))[-1]
-    tip_angle, _ = drawn_angles(theta_m, theta_t, ref, exaggeration=3.0)
+    hub_angle, tip_angle, _ = drawn_angles(theta_m, theta_t, ref, exaggeration=3.0)
+    assert tip_angle == theta_t  # the disc where the ring reads the tip
     segments = client.drawn_points(scene.beam.name)
     drawn = np.array([client.to_world(scene.beam.name, p) for p in [*segments[:, 0], segments[-1, 1]]])
-    expected = beam_points(theta_m, tip_angle, n_points=len(drawn))
+    expected = beam_points(hub_angle, tip_angle, n_points=len(drawn))
     # float32 points turned by a float32-rounded quaternion: ~1e-7 m; 1e-6 m is far below a pixel
     np.testing.assert_allclose(drawn[:, :2], expected, atol=1e-6)
     centre = client.to_world(scene.tip.name, np.zeros(3))
