@@ -169,6 +169,7 @@ class LabDashboardSource:
     # ---- commands ----
     def send(self, command: Command) -> None:
         if command["type"] == "estop":  # its own path: straight to the loop, behind nothing
+            log.warning("emergency stop from the dashboard by %s", command.get("by", "an unnamed session"))
             if not self.lab.supervisor.estop_nowait(self._estop_answered):
                 self.last_error = None  # no loop process: nothing is driven; the state says fault
             return

@@ -30,9 +30,10 @@ from web.display import EXAGGERATION, WINDOW_S, ClientView
 from web.gate import HandshakeGate, gated_viser_server
 from web.panel import ControllerPanel
 from web.plots import TelemetryBuffer
+from web.presence import Roster, presence_html
 from web.records import RecordLibrary
 from web.records_panel import RecordLoader, RecordsPanel
-from web.safety import Freshness, SafetyBar
+from web.safety import EstopPress, Freshness, SafetyBar
 from web.scene import RigScene, set_initial_camera
 from web.source import DashboardSource, FloatArray
 from web.unlock import OperatorUnlock, TokenCheck
@@ -113,6 +114,11 @@ class Dashboard:
         self._clients: dict[int, ClientControls] = {}
         self._views: dict[int, ClientView] = {}
         self._safety: dict[int, SafetyBar] = {}
+        self._presence: dict[int, viser.GuiHtmlHandle] = {}
+        self._roster: Roster = ()
+        #: every e-stop pressed on the dashboard, whose and when (SafetyBar appends from viser's pool)
+        self.estops: list[EstopPress] = []
+        self._unfaulted_at_s = 0.0  # Unix time of the last frame not in fault
         self._arrivals: queue.SimpleQueue[tuple[str, viser.ClientHandle]] = queue.SimpleQueue()
         self._gone: set[int] = set()
         self._clients_lock = threading.Lock()
@@ -165,6 +171,7 @@ class Dashboard:
                     self._views.pop(client_id, None)
                     self._unlocks.pop(client_id, None)
                     self._safety.pop(client_id, None)
+                    self._presence.pop(client_id, None)
                     self._record_panels.pop(client_id, None)
                     self._gone.add(client_id)
                 continue
@@ -174,7 +181,8 @@ class Dashboard:
                 operator = self.operator
                 exaggeration, window_s = self._display
             slider_style.install(client)  # before any slider: a disabled one keeps its handle
-            safety = SafetyBar(client, self.source, operator=operator)
+            safety = SafetyBar(client, self.source, operator=operator, on_estop=self.estops.append)
+            presence = client.gui.add_html("", order=9.5)
             controls = ClientControls(client.gui, self.source, operator=operator, order=10.0)
             view = ClientView.build(client, exaggeration=exaggeration, window_s=window_s)
             records = None
@@ -187,10 +195,22 @@ class Dashboard:
                 self._clients[client_id] = controls
                 self._views[client_id] = view
                 self._safety[client_id] = safety
+                self._presence[client_id] = presence
                 if records is not None:
                     self._record_panels[client_id] = records
                 if unlock is not None:
                     self._unlocks[client_id] = unlock
+
+    def _show_presence(self) -> None:
+        """Each browser's "who is connected" line, re-sent when the roster changes (frame thread)."""
+        with self._clients_lock:
+            roster: Roster = tuple((cid, controls.operator) for cid, controls in self._clients.items())
+            presence = dict(self._presence)
+        if roster == self._roster:
+            return
+        self._roster = roster
+        for client_id, handle in presence.items():
+            handle.content = presence_html(roster, you=client_id)
 
     def views(self) -> list[ClientView]:
         """The connected browsers' views, oldest first."""
@@ -268,8 +288,16 @@ class Dashboard:
         for client_id, unlock in unlocks:
             if unlock.apply():
                 self.set_operator(True, client_id=client_id)
+        if snap["phase"] != "fault":
+            self._unfaulted_at_s = time.time()
+        # a dashboard press names whose it was, if it came just before this fault (not an older one,
+        # nor a REST e-stop: the loop faults within a period; 1 s covers a busy frame thread)
+        elif (banner is not None and (snap["fault_reason"] or "").startswith("emergency stop") and self.estops
+              and self.estops[-1].at_s >= self._unfaulted_at_s - 1.0):
+            banner = ("FAULT", f"{banner[1]} (pressed on the dashboard by {self.estops[-1].who})")
         for bar in bars:
             bar.sync(snap, banner=banner, frame=self.stats.frames)
+        self._show_presence()
         comparison = self.source.comparison()
         content_key = (snap["run_id"], self.buffer.last_seq, len(self.buffer), id(comparison),
                        len(snap["identifications"]), tuple(i["t_update"] for i in snap["identifications"]))

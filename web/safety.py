@@ -18,14 +18,19 @@ from __future__ import annotations
 
 import html
 import json
+import logging
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import viser
 
 from flexarm_core.lifecycle import allowed
 from web.page_script import run_js
-from web.source import Command, DashboardSource, Snapshot
+from web.source import DashboardSource, EstopCommand, Snapshot
+
+log = logging.getLogger(__name__)
 
 #: A running run with no new sample for this long is shown STALE (s). The loop publishes
 #: every 2 ms and the dashboard reads at 30 Hz, so 1 s without a sample is not jitter.
@@ -48,6 +53,20 @@ _STYLE = (
     ".flexarm-banner{color:#fff;font-weight:700;padding:6px 10px;border-radius:4px;margin:2px 0}"
     "</style>"
 )
+
+
+@dataclass(frozen=True)
+class EstopPress:
+    """Who pressed a dashboard e-stop: the browser's viser client id and its role then, and
+    when (Unix time, s)."""
+
+    client_id: int
+    role: str
+    at_s: float
+
+    @property
+    def who(self) -> str:
+        return f"browser {self.client_id} ({self.role})"
 
 
 @dataclass
@@ -142,10 +161,13 @@ KEYS_HELP = ("Esc or Space: emergency stop. An Esc that closes a dropdown or lea
 class SafetyBar:
     """One browser's banner and e-stop, in a panel docked above the main panel."""
 
-    def __init__(self, client: viser.ClientHandle, source: DashboardSource, *, operator: bool) -> None:
+    def __init__(self, client: viser.ClientHandle, source: DashboardSource, *, operator: bool,
+                 on_estop: Callable[[EstopPress], None] | None = None) -> None:
         gui = client.gui
         self._source = source
-        self.operator = operator
+        self.client_id = client.client_id
+        self.operator = operator  # the role shown and recorded; every session may press the e-stop
+        self._on_estop = on_estop
         self.panel = gui.add_panel()
         with self.panel.add_tab("Safety", viser.Icon.ALERT_OCTAGON):
             self.banner = gui.add_html(banner_html(None, beat=0))
@@ -166,13 +188,18 @@ class SafetyBar:
         self._last_banner: tuple[str, str] | None = None
 
     def _estop(self) -> None:  # viser's thread pool: only enqueue
-        if self.operator:
-            command: Command = {"type": "estop"}
-            self._source.send(command)
+        # any session's: a viewer who sees the arm go wrong must be able to stop it
+        press = EstopPress(client_id=self.client_id, role="operator" if self.operator else "viewer",
+                           at_s=time.time())
+        command: EstopCommand = {"type": "estop", "by": press.who}
+        self._source.send(command)
+        log.warning("emergency stop pressed on the dashboard by %s", press.who)
+        if self._on_estop is not None:
+            self._on_estop(press)
 
     def sync(self, snap: Snapshot, *, banner: tuple[str, str] | None, frame: int, frame_rate_hz: float = 30.0) -> None:
-        """Enable the e-stop for an operator, refresh the banner (frame thread)."""
-        disabled = not (self.operator and allowed(snap["phase"], "estop"))
+        """Enable the e-stop (every session's), refresh the banner (frame thread)."""
+        disabled = not allowed(snap["phase"], "estop")
         if self.estop.disabled != disabled:
             self.estop.disabled = disabled
         if self.hotkey.disabled != disabled:

@@ -187,7 +187,16 @@ class SimpleCommand(TypedDict):
     type: Literal["stop", "reset", "estop", "reidentify"]
 
 
-Command = StartCommand | PayloadCommand | SetParamsCommand | SelectScenarioCommand | SimpleCommand
+class EstopCommand(TypedDict):
+    """An e-stop from a dashboard session (any session, a viewer's too): ``by`` says whose
+    (``"browser 3 (viewer)"``), for the log."""
+
+    type: Literal["estop"]
+    by: str
+
+
+Command = (StartCommand | PayloadCommand | SetParamsCommand | SelectScenarioCommand | SimpleCommand
+           | EstopCommand)
 
 FloatArray = npt.NDArray[np.float64]
 
