@@ -9,6 +9,8 @@ from __future__ import annotations
 import datetime as dt
 import secrets
 import threading
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -23,6 +25,7 @@ from web.records import (
     check_max_rows,
     check_page,
     final_omega0,
+    run_facts,
     stride_for,
 )
 from web.source import TELEMETRY_COLUMNS, FloatArray, Identification, RunLabels
@@ -38,7 +41,8 @@ class FakeRecordLibrary:
         self._runs: list[RecordedRun] = []  # oldest first
 
     def add(self, labels: RunLabels, columns: dict[str, FloatArray], *, status: str, outcome: str,
-            identifications: list[Identification], params: dict[str, dict[str, object]]) -> str:
+            identifications: list[Identification], params: dict[str, dict[str, object]],
+            payload_events: Sequence[Mapping[str, Any]] = ()) -> str:
         """Record a run that ended; returns its record id (a store-like ``YYYYmmddTHHMMSS-xxxxxx``)."""
         now = dt.datetime.now(dt.UTC)
         run_id = f"{now:%Y%m%dT%H%M%S}-{secrets.token_hex(3)}"
@@ -48,7 +52,9 @@ class FakeRecordLibrary:
             "scenario": labels["scenario"], "mode": labels["mode"], "method": labels["method"],
             "adapt": labels["adapt"], "duration_s": float(t[-1]) if len(t) else 0.0,
             "omega0_final": final_omega0(columns["omega0_used"]), "status": status, "outcome": outcome,
-            "samples": len(t)}
+            "samples": len(t),
+            **run_facts(params, identifications=[dict(i) for i in identifications],  # type: ignore[typeddict-item]
+                        payload_events=payload_events)}  # (a fake's windows carry no verdict)
         run = RecordedRun(summary=summary, labels={**labels, "run_id": run_id},
                           columns={name: np.asarray(columns[name], dtype=np.float64) for name in TELEMETRY_COLUMNS},
                           identifications=list(identifications), params=params)

@@ -270,7 +270,8 @@ class FakeSource:
             outcome=f"fault: {self._fault}" if status == "fault" else status,
             identifications=[{"t_start": i.t_start, "t_update": i.t_update, "omega0_estimate": i.omega0_estimate}
                              for i in controller.identifications],
-            params=config_to_nested(self._session.config))
+            params=config_to_nested(self._session.config),
+            payload_events=[e for e in controller.events if e["type"] == "payload_change"])
 
 
 _LIFE_COMMAND: dict[str, LifeCommand] = {

@@ -15,8 +15,9 @@ Units as in :mod:`web.source`: s, rad, rad/s, V.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, TypedDict, runtime_checkable
+from typing import Any, Protocol, TypedDict, runtime_checkable
 
 import numpy as np
 
@@ -48,6 +49,37 @@ class RecordSummary(TypedDict):
     status: str
     outcome: str
     samples: int
+    tip_mass_kg: float | None
+    payload_change: str | None
+    delta_s: float | None
+    identified: str
+
+
+def run_facts(params: Mapping[str, Any], *, identifications: Sequence[Mapping[str, Any]],
+              payload_events: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """What tells one record from another in the list: its tip mass (kg), its payload change
+    ("0.055 kg at 5.00 s", the events' if any, else the scheduled one), its estimator's Δ (s)
+    and its last identification's result ("15.20 rad/s accepted" / "... not accepted" / "none")."""
+
+    def number(group: str, name: str) -> float | None:
+        value = (params.get(group) or {}).get(name)
+        return float(value) if isinstance(value, int | float) and math.isfinite(value) else None
+
+    changes = [f"{float(e['tip_mass']):.3f} kg at {float(e['t']):.2f} s" for e in payload_events
+               if isinstance(e.get("tip_mass"), int | float) and isinstance(e.get("t"), int | float)]
+    scheduled, new_mass = number("payload", "change_time"), number("payload", "new_tip_mass")
+    if not changes and scheduled is not None and new_mass is not None:
+        changes = [f"{new_mass:.3f} kg at {scheduled:.2f} s"]
+    done = [i for i in identifications if isinstance(i.get("omega0_estimate"), int | float)]
+    if done:
+        last = done[-1]
+        accepted = last.get("accepted")
+        verdict = "accepted" if accepted is True else "not accepted" if accepted is False else ""
+        identified = f"{float(last['omega0_estimate']):.2f} rad/s {verdict}".rstrip()
+    else:
+        identified = "none"
+    return {"tip_mass_kg": number("plant", "tip_mass"), "payload_change": ", ".join(changes) or None,
+            "delta_s": number("estimator", "delta"), "identified": identified}
 
 
 class RecordPage(TypedDict):

@@ -27,7 +27,7 @@ from web.controls import assign_value
 from web.overlay import Overlay, PlotLayers
 from web.panel import run_label_text
 from web.plots import Plots, readout_html
-from web.records import PAGE_SIZE, RecordLibrary, RecordPage, record_name
+from web.records import PAGE_SIZE, RecordLibrary, RecordPage, RecordSummary, record_name
 from web.replay import SPEEDS, Replay
 from web.source import FloatArray, Snapshot
 
@@ -77,9 +77,17 @@ def speed_label(speed: float) -> str:
     return f"{speed:g}×"
 
 
+def record_facts_text(r: RecordSummary) -> str:
+    """A record's second line in the list: tip mass, payload change, Δ and identified omega0."""
+    mass = "—" if r["tip_mass_kg"] is None else f"{r['tip_mass_kg']:.3f} kg"
+    delta = "—" if r["delta_s"] is None else f"{r['delta_s']:g} s"
+    return (f"tip {mass} · payload change: {r['payload_change'] or 'none'} · Δ {delta}"
+            f" · identified ω0: {r['identified']}")
+
+
 def records_html(page: RecordPage | None, *, error: str | None = None) -> str:
-    """The list: one row per record, newest first (start time UTC, scenario, mode, method,
-    adaptation, final omega0 and outcome)."""
+    """The list: two rows per record, newest first (start time UTC, scenario, mode, method,
+    adaptation, final omega0 and outcome; then :func:`record_facts_text`)."""
     if error:
         return f'<div style="color:#c92a2a;font-size:0.85em" data-testid="records-error">{html.escape(error)}</div>'
     if page is None:
@@ -95,7 +103,10 @@ def records_html(page: RecordPage | None, *, error: str | None = None) -> str:
             f'<tr data-testid="record-row" data-run-id="{html.escape(r["run_id"])}">'
             f"<td>{k}</td><td>{html.escape(when)}</td><td>{html.escape(r['scenario'] or 'params')}</td>"
             f"<td>{html.escape(r['mode'])} · {html.escape(r['method'] or '?')} · {adapt}</td>"
-            f"<td>{omega0}</td><td>{html.escape(r['outcome'])}</td></tr>")
+            f"<td>{omega0}</td><td>{html.escape(r['outcome'])}</td></tr>"
+            # what tells runs of one scenario apart: the payload, the estimator's Δ, the result
+            f'<tr data-testid="record-facts" style="border-bottom:1px solid #dee2e6"><td></td>'
+            f'<td colspan="5" style="color:#495057">{html.escape(record_facts_text(r))}</td></tr>')
     first, last = page["offset"] + 1, page["offset"] + len(page["records"])
     return ('<div style="font-size:0.75em;line-height:1.4" data-testid="records-list">'
             f"records {first}–{last} of {page['total']}, newest first (UTC)"

@@ -33,6 +33,7 @@ from web.records import (
     check_max_rows,
     check_page,
     final_omega0,
+    run_facts,
     stride_for,
 )
 from web.source import TELEMETRY_COLUMNS, FloatArray, Identification, RunLabels, monitor_threshold
@@ -131,6 +132,9 @@ class StoreRecordLibrary:
             "method": None if method is None else str(method), "adapt": None if adapt is None else bool(adapt),
             "duration_s": duration, "omega0_final": omega0, "status": str(meta.get("status") or "unknown"),
             "outcome": outcome_text(meta, summary, adapts=adapt is not False), "samples": int(meta.get("samples") or 0),
+            **run_facts(params, identifications=(summary or {}).get("identifications") or [],  # type: ignore[typeddict-item]
+                        payload_events=[e for e in (summary or {}).get("events") or []
+                                        if e.get("type") == "payload_change"]),
         }
 
     def _last_value(self, run_id: str, column: str) -> float | None:

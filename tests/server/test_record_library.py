@@ -67,11 +67,19 @@ def test_listing_is_newest_first_paged_with_the_records_fields(recorded: tuple[L
         assert record["status"] == "finished" and record["outcome"].startswith("finished")
         assert record["samples"] == rest["samples"] > 0
         assert record["duration_s"] == pytest.approx(rest["summary"]["duration"])
+        # what tells runs of one scenario apart (web/records.py run_facts)
+        assert record["tip_mass_kg"] == rest["params"]["plant"]["tip_mass"]
+        assert record["delta_s"] == rest["params"]["estimator"]["delta"]
+        last = [i for i in rest["summary"]["identifications"] if i["omega0_estimate"] is not None][-1]
+        assert record["identified"].startswith(f"{last['omega0_estimate']:.2f} rad/s")
+        assert record["identified"].endswith("not accepted" if last["accepted"] is False else "accepted")
     by_scenario = {r["scenario"]: r for r in first["records"] + second["records"]}
     assert by_scenario["fixed-omega0"]["adapt"] is False
     assert by_scenario["fixed-omega0"]["omega0_final"] == pytest.approx(
         server.client.get(f"/api/runs/{ids[1]}").json()["params"]["controller"]["omega0_initial"])
     assert by_scenario["payload-change"]["method"] == "svf-ls"
+    assert by_scenario["payload-change"]["payload_change"] is not None  # its scheduled change
+    assert by_scenario["paper-exp1"]["payload_change"] is None
 
 
 @pytest.mark.parametrize(("offset", "limit", "words"), [

@@ -11,7 +11,7 @@ import pytest
 
 from flexarm_core import config_to_nested, scenario_config, simulate
 from web.overlay import OVERLAY_TAG, Overlay, PlotLayers, resample
-from web.records import Decimator, RecordedRun, RecordSummary, stride_for
+from web.records import Decimator, RecordedRun, RecordSummary, run_facts, stride_for
 from web.replay import MAX_SPEED, MIN_SPEED, Replay, ReplayClock, check_speed
 from web.source import TELEMETRY_COLUMNS, Snapshot
 
@@ -68,7 +68,9 @@ def _recorded(scenario: str) -> RecordedRun:
         "run_id": "20260101T120000-abcdef", "created": "2026-01-01T12:00:00.000+00:00", "kind": "live",
         "scenario": scenario, "mode": "fast", "method": config.estimator.method, "adapt": config.controller.adapt,
         "duration_s": float(columns["t"][-1]), "omega0_final": float(columns["omega0_used"][-1]),
-        "status": "finished", "outcome": "finished", "samples": len(columns["t"])}
+        "status": "finished", "outcome": "finished", "samples": len(columns["t"]),
+        **run_facts(config_to_nested(config), identifications=result.summary["identifications"],  # type: ignore[typeddict-item]
+                    payload_events=[])}
     idents: list[Any] = [{"t_start": i["t_start"], "t_update": i["t_update"], "omega0_estimate": i["omega0_estimate"]}
                          for i in result.summary["identifications"]]
     return RecordedRun(summary=summary, columns=columns, identifications=idents, params=config_to_nested(config),
