@@ -49,13 +49,13 @@ def test_controls_unlock_only_with_the_right_token(guarded: tuple[DashboardHandl
     with chromium_context() as context:
         page = open_dashboard(context, handle.port)
         page.wait_for_function("() => document.body.innerText.includes('Viewer mode')", timeout=TIMEOUT_MS)
-        for label in BUTTONS:
-            assert page.get_by_role("button", name=label, exact=True).is_disabled(), label
+        for label in BUTTONS:  # a viewer's e-stop stays enabled: any session may stop the arm
+            assert page.get_by_role("button", name=label, exact=True).is_disabled() == (label != ESTOP_LABEL), label
         _enter(page, "not-the-token")
         wait_for(lambda: tried == ["not-the-token"], timeout_s=30, what="the wrong token to be checked")
         page.wait_for_function("() => document.body.innerText.includes('Wrong token')", timeout=TIMEOUT_MS)
         for label in BUTTONS:
-            assert page.get_by_role("button", name=label, exact=True).is_disabled(), label
+            assert page.get_by_role("button", name=label, exact=True).is_disabled() == (label != ESTOP_LABEL), label
         _enter(page, TOKEN)
         wait_for(lambda: tried[-1:] == [TOKEN], timeout_s=30, what="the right token to be checked")
         wait_for(lambda: page.get_by_role("button", name="Start", exact=True).is_enabled(),
