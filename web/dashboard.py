@@ -282,7 +282,8 @@ class Dashboard:
             clients = list(self._clients.values())
             views = list(self._views.items())
             record_panels = dict(self._record_panels)
-            bars = list(self._safety.values())
+            bars_by_id = dict(self._safety)
+            bars = list(bars_by_id.values())
             unlocks = list(self._unlocks.items())
             request, self._display_request = self._display_request, None
         for client_id, unlock in unlocks:
@@ -308,6 +309,9 @@ class Dashboard:
             if request is not None:
                 view.set(exaggeration=request[0], window_s=request[1])
             view.read_settings()
+            safety = bars_by_id.get(client_id)
+            if safety is not None and view.framed_for[0] > 0:  # the 3D view's width is known
+                safety.fit(view.framed_for[0])
             live = view.tick_scope(snap)  # a paused scope keeps its plots' data as drawn
             records = record_panels.get(client_id)
             # a browser replaying a record shows it through the same plots and scene (web/replay.py)

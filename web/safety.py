@@ -40,6 +40,8 @@ PAGE_STALE_S = 3.0
 HEARTBEAT_S = 0.5
 ESTOP_LABEL = "EMERGENCY STOP (Esc / Space)"
 SAFETY_WIDTH_PX = 400  # fits the 3D view between the docked panels at 1366 px
+SAFETY_X_PX = 72  # from the 3D view's left edge: clear of the axes gizmo
+SAFETY_MIN_WIDTH_PX = 240  # the button's label on one line
 SAFETY_HEIGHT_PX = 170  # the tab strip, one banner line, the button and two lines on its keys
 
 _STYLE = (
@@ -177,7 +179,8 @@ class SafetyBar:
                                           f"{html.escape(KEYS_HELP)}</div>")
         # floating over the 3D view's bottom edge, clear of the docked panels (no scrolling of a
         # panel takes it away), of viser's notifications (top-left) and of the axes gizmo
-        self.panel.float(x=72, y=-12, width=SAFETY_WIDTH_PX, height=SAFETY_HEIGHT_PX)
+        self.panel.float(x=SAFETY_X_PX, y=-12, width=SAFETY_WIDTH_PX, height=SAFETY_HEIGHT_PX)
+        self._floated_for: tuple[float, float] = (SAFETY_X_PX, SAFETY_WIDTH_PX)
         # in the command palette, with no hotkey of its own (ESTOP_KEY_JS is the key path)
         self.hotkey = gui.add_command("Emergency stop", description="0 V at once (also the red button, Esc, Space)",
                                       icon=viser.Icon.ALERT_OCTAGON)
@@ -196,6 +199,16 @@ class SafetyBar:
         log.warning("emergency stop pressed on the dashboard by %s", press.who)
         if self._on_estop is not None:
             self._on_estop(press)
+
+    def fit(self, canvas_width_px: int) -> None:
+        """Keep the panel inside the 3D view ``canvas_width_px`` wide (frame thread): the docked
+        panels' labels stay uncovered when they widen (the projector view at 1366 px leaves the
+        view 282 px, where a 400 px panel at 72 px covered the plots panel's Display folder)."""
+        width = float(max(SAFETY_MIN_WIDTH_PX, min(SAFETY_WIDTH_PX, canvas_width_px - 16)))
+        x = float(max(8, min(SAFETY_X_PX, canvas_width_px - width - 8)))
+        if (x, width) != self._floated_for:
+            self._floated_for = (x, width)
+            self.panel.float(x=x, y=-12, width=width, height=SAFETY_HEIGHT_PX)
 
     def sync(self, snap: Snapshot, *, banner: tuple[str, str] | None, frame: int, frame_rate_hz: float = 30.0) -> None:
         """Enable the e-stop (every session's), refresh the banner (frame thread)."""

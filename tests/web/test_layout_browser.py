@@ -154,3 +154,48 @@ def test_the_projector_view_makes_the_omega0_plot_and_the_readout_big(
         page.wait_for_function(f"() => ({height_js})() > {1.5 * before}", timeout=TIMEOUT_MS)
         page.wait_for_function(f"() => ({font_js})() > {1.4 * font}", timeout=TIMEOUT_MS)
         assert _rig_on_canvas(page) == []  # the narrower canvas is re-framed
+
+
+#: The Safety panel's box and the boxes of the plots panel's Display folder labels (CSS px).
+SAFETY_AND_DISPLAY_JS = """() => {
+  const button = [...document.querySelectorAll('button')].find(b => b.innerText.includes('EMERGENCY STOP'));
+  let panel = button;
+  while (panel && !['absolute', 'fixed'].includes(getComputedStyle(panel).position)) panel = panel.parentElement;
+  const box = (e) => { const r = e.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; };
+  const names = ['deflection ×', 'plot window (s)', 'window end (s)', 'projector view'];
+  const labels = [...document.querySelectorAll('*')]
+    .filter(e => e.children.length === 0 && names.includes((e.innerText || '').trim()))
+    .map(e => [e.innerText.trim(), ...box(e)]);
+  return {safety: panel ? box(panel) : null, labels};
+}"""
+
+
+def _overlaps(a: list[float], b: list[float]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+@pytest.mark.parametrize("projector", [False, True], ids=["normal", "projector"])
+def test_the_safety_panel_covers_no_display_label_at_1366(dashboard: tuple[DashboardHandle, FakeSource],
+                                                           projector: bool) -> None:
+    """At 1366x768 (a projector) the 400 px Safety panel, floated 72 px into the 3D view, covered
+    the Display folder's labels once the plots panel widened (the projector view leaves the 3D
+    view 282 px). It now fits inside the view."""
+    handle, _source = dashboard
+    with chromium(width=1366, height=768) as browsers:
+        page = open_dashboard(browsers.new_context(), handle.port)
+        page.add_style_tag(content=HIDE_TOAST)
+        if projector:
+            page.get_by_text("projector view", exact=True).click()
+        page.mouse.move(1300, 500)
+        page.mouse.wheel(0, 4000)  # the plots panel scrolled to its Display folder, at the bottom
+
+        def clear() -> bool:
+            boxes = page.evaluate(SAFETY_AND_DISPLAY_JS)
+            clear.last = boxes  # type: ignore[attr-defined]
+            return bool(boxes["safety"]) and len(boxes["labels"]) == 4 and not any(
+                _overlaps(boxes["safety"], label[1:]) for label in boxes["labels"])
+
+        with contextlib.suppress(TimeoutError):  # the panel is re-floated once the page reports its size
+            wait_for(clear, timeout_s=30, what="the Safety panel clear of the Display labels", poll_s=0.5)
+        assert clear(), clear.last  # type: ignore[attr-defined]
+        assert _rig_on_canvas(page) == [] or projector  # (the projector's narrow view: test above, 1920)
