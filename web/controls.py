@@ -19,6 +19,7 @@ import viser
 from flexarm_core import PARAM_SPECS
 from flexarm_core.lifecycle import allowed
 from flexarm_core.session import fixed_during_run
+from web.payload_note import PayloadAtRest
 from web.source import MODES, Command, DashboardSource, Mode, Phase, Snapshot, StartCommand
 
 #: After a browser moves a control, snapshot values do not overwrite it for this long (s),
@@ -224,6 +225,8 @@ class ClientControls:
             )
             self._buttons["payload"] = gui.add_button("Change payload now", icon=viser.Icon.WEIGHT)
             self._buttons["reidentify"] = gui.add_button("Re-identify", icon=viser.Icon.ZOOM_QUESTION)
+            self.payload_note = gui.add_html("")
+            self._payload_at_rest = PayloadAtRest()
         self._wire()
         self.sync(snap)
 
@@ -239,6 +242,11 @@ class ClientControls:
             )
 
     # -- commands (thread pool) -------------------------------------------------------
+    def _payload(self) -> None:  # viser's thread pool: only enqueue
+        if self.operator:
+            self._payload_at_rest.pressed()
+        self._send({"type": "payload", "tip_mass": float(self.payload_mass.value)})
+
     def _scenario_options(self, current: str) -> tuple[str, ...]:
         return self._presets if current in self._presets else (*self._presets, current)
 
@@ -284,7 +292,7 @@ class ClientControls:
         b["reset"].on_click(lambda _: self._send({"type": "reset"}))
         b["reidentify"].on_click(lambda _: self._send({"type": "reidentify"}))
         b["payload"].on_click(
-            lambda _: self._send({"type": "payload", "tip_mass": float(self.payload_mass.value)})
+            lambda _: self._payload()
         )
 
         @self.scenario.on_update
@@ -331,6 +339,9 @@ class ClientControls:
         _set_disabled(self.payload_mass, not state["payload_mass"])
         if self._viewer_note.visible == self.operator:
             self._viewer_note.visible = not self.operator
+        note = self._payload_at_rest.text(snap)
+        if self.payload_note.content != note:
+            self.payload_note.content = note
         for key, handle in self.params.items():
             _set_disabled(handle, not state[key])
             value = nested_value(snap["params"], key)

@@ -121,3 +121,31 @@ def test_the_dropdown_names_the_next_run_as_the_status_does() -> None:
     finally:
         server.stop()
         source.close()
+
+
+def test_a_payload_changed_at_rest_says_it_waits_for_a_move() -> None:
+    """A tip mass changed from the page with the arm at rest was never re-identified (nothing
+    excites the arm) and nothing said why; the page now says so until the arm moves."""
+    from tests.web.test_panel import snapshot
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    source = FakeSource()
+    try:
+        controls = ClientControls(server.gui, source, operator=True, order=0.0)
+        rest = {"run_id": "r1", "phase": "running", "theta_t_ref": 1.0, "identifications": []}
+        controls.sync(snapshot(**rest, t=5.0))
+        controls.sync(snapshot(**rest, t=5.3))  # the reference still for 0.3 s >= REST_S: at rest
+        controls._payload()  # what the button's callback does
+        controls.sync(snapshot(**rest, t=5.35))
+        assert "Payload changed at t = 5.35 s with the arm at rest" in controls.payload_note.content
+        assert "not re-identified yet" in controls.payload_note.content
+        controls.sync(snapshot(**rest, t=6.0))
+        assert "with the arm at rest" in controls.payload_note.content  # still waiting
+        controls.sync(snapshot(**{**rest, "theta_t_ref": 1.001}, t=6.1))  # the next move starts
+        assert controls.payload_note.content == ""
+        controls._payload()  # during a move: the move itself excites the arm, no note
+        controls.sync(snapshot(**{**rest, "theta_t_ref": 1.002}, t=6.12))
+        assert controls.payload_note.content == ""
+    finally:
+        server.stop()
+        source.close()
