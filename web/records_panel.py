@@ -23,6 +23,7 @@ from typing import Any
 
 import viser
 
+from web.beam import LINK_LENGTH_M, TIP_DISC_DIAMETER_M
 from web.controls import assign_value
 from web.overlay import Overlay, PlotLayers
 from web.panel import run_label_text
@@ -36,6 +37,9 @@ NO_RECORD = "(no record)"
 SEEK_UPDATE_S = 0.25  # the seek slider follows the replay at 4 Hz: enough to see it move
 HOLD_OFF_S = 1.0  # after a browser moves the seek slider, the replay does not move it back for 1 s
 REPLAY_COLOUR = "#e8590c"
+#: The 3D REPLAY label's place (m): at 135 degrees, past the disc's reach (L + its radius)
+_REPLAY_LABEL_R_M = LINK_LENGTH_M + TIP_DISC_DIAMETER_M / 2 + 0.015
+REPLAY_LABEL_POSITION_M = (-_REPLAY_LABEL_R_M * math.sqrt(0.5), _REPLAY_LABEL_R_M * math.sqrt(0.5), 0.0)
 
 
 class RecordLoader:
@@ -165,8 +169,10 @@ class RecordsPanel:
             self.speed = gui.add_dropdown("replay speed", tuple(speed_label(s) for s in SPEEDS),
                                           initial_value=speed_label(1.0))
             self.seek = gui.add_slider("replay time (s)", 0.0, 1.0, 0.01, 0.0, disabled=True)
-        self.scene_label = client.scene.add_label("/replay_label", "REPLAY", position=(0.0, 0.0, 0.12),
-                                                  visible=False)
+        # outside the ring the tip disc runs on, between its 90 and 180 degree marks, growing away
+        # from the ring: the beam and the disc never pass under it (above the hub it hid the beam)
+        self.scene_label = client.scene.add_label("/replay_label", "REPLAY", position=REPLAY_LABEL_POSITION_M,
+                                                  anchor="bottom-right", visible=False)
         self._wire()
         self._request("page", 0)
 

@@ -83,3 +83,14 @@ def test_the_disc_and_the_ghost_are_drawn_where_the_ring_reads_the_tip(scene: Ri
     # the first of 32 segments turns by ~1/32 of the bend's hub slope: within 0.05 rad of the hub
     assert math.atan2(first[1], first[0]) + theta_t == pytest.approx(hub_angle, abs=0.05)
     assert hub_angle == pytest.approx(theta_t - 5.0 * (theta_t - theta_m), abs=1e-6)
+
+
+def test_the_replay_label_is_outside_the_discs_reach() -> None:
+    """The 3D REPLAY label stood 0.12 m above the hub, over the beam in the page's view. It is
+    now outside the circle the tip disc sweeps, anchored to grow away from it."""
+    from web.beam import TIP_DISC_DIAMETER_M
+    from web.records_panel import REPLAY_LABEL_POSITION_M
+
+    x, y, _z = REPLAY_LABEL_POSITION_M
+    assert math.hypot(x, y) > LINK_LENGTH_M + TIP_DISC_DIAMETER_M / 2
+    assert x < 0 < y  # up-left of the hub, with a bottom-right anchor: the label extends away from the rig
