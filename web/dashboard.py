@@ -41,6 +41,7 @@ from web.unlock import OperatorUnlock, TokenCheck
 log = logging.getLogger(__name__)
 FRAME_RATE_HZ = 30.0  # scene, status and controls
 PLOT_EVERY = 4  # plots at 7.5 Hz: a push is ~24-30 kB (2 float32 points per pixel): <= 250 kB/s per viewer
+TEXT_EVERY = 3  # status, readouts at 10 Hz: read by eye, 30 re-rendered HTML blocks a second cost the page
 
 
 @dataclass
@@ -53,6 +54,7 @@ class FrameStats:
     scene_updates: int = 0
     last_frame_s: float = 0.0
     errors: int = 0
+    text_frames: int = 0  # frames that refreshed the status and the readouts (TEXT_EVERY)
 
 
 @dataclass
@@ -119,6 +121,7 @@ class Dashboard:
         #: every e-stop pressed on the dashboard, whose and when (SafetyBar appends from viser's pool)
         self.estops: list[EstopPress] = []
         self._unfaulted_at_s = 0.0  # Unix time of the last frame not in fault
+        self._text_phase = ""  # the phase the status text last showed
         self._arrivals: queue.SimpleQueue[tuple[str, viser.ClientHandle]] = queue.SimpleQueue()
         self._gone: set[int] = set()
         self._clients_lock = threading.Lock()
@@ -303,6 +306,10 @@ class Dashboard:
         content_key = (snap["run_id"], self.buffer.last_seq, len(self.buffer), id(comparison),
                        len(snap["identifications"]), tuple(i["t_update"] for i in snap["identifications"]))
         plot_frame = self.stats.frames % PLOT_EVERY == 0
+        # numbers that change every sample are re-drawn at TEXT_EVERY's rate (a page re-renders a
+        # whole HTML block per update); a new phase is shown at once
+        text_frame = self.stats.frames % TEXT_EVERY == 0 or snap["phase"] != self._text_phase
+        self._text_phase = snap["phase"] if text_frame else self._text_phase
         windows: dict[tuple[float, float | None], dict[str, FloatArray]] = {}  # one cut per window, shared
         now_s = time.monotonic()
         for client_id, view in views:
@@ -337,11 +344,15 @@ class Dashboard:
                         windows[view.window_s, end] = self.buffer.window(view.window_s, end_s=end)
                     view.plots.update(snap, windows[view.window_s, end], comparison)
                 self.stats.plot_updates += 1
+            if not text_frame:
+                continue
             if shown is not None and records is not None:
                 records.update_readout(view_snap, live_phase=snap["phase"])
             else:
                 view.plots.update_readout(snap)
-        self.panel.update(snap)
+        if text_frame:
+            self.panel.update(snap)
+            self.stats.text_frames += 1
         for controls in clients:
             controls.sync(snap)
 
