@@ -28,8 +28,9 @@ pytestmark = [
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
 PLOTS_READY_JS = ("() => !!(window.__viserTestpoints && window.__viserTestpoints.uplots"
                   " && Object.keys(window.__viserTestpoints.uplots).length >= 3)")
+#: the newest drawn sample's time over the plots; 0 for the idle plots' empty window (its 2 ends only)
 PLOT_X_MAX_JS = ("() => Math.max(...Object.values(window.__viserTestpoints.uplots)"
-                 ".map(p => { const x = p.chart.data[0]; return x.length ? x[x.length - 1] : 0; }))")
+                 ".map(p => { const x = p.chart.data[0]; return x.length > 2 ? x[x.length - 1] : 0; }))")
 BUTTONS = ("Start", "Stop", "Reset", ESTOP_LABEL, "Change payload now", "Re-identify")
 TIMEOUT_MS = 60_000  # page load in software WebGL on 2 cores takes ~10 s; generous
 
@@ -125,8 +126,8 @@ def test_viewer_mode_disables_controls_and_frame_rate(dashboard: tuple[Dashboard
         received: list[int] = []
         page = open_dashboard(context, handle.port, on_frame=received.append)
         page.wait_for_function("() => document.body.innerText.includes('Viewer mode')", timeout=TIMEOUT_MS)
-        for label in BUTTONS:
-            assert page.get_by_role("button", name=label, exact=True).is_disabled(), label
+        for label in BUTTONS:  # a viewer's e-stop stays enabled: any session may stop the arm
+            assert page.get_by_role("button", name=label, exact=True).is_disabled() == (label != ESTOP_LABEL), label
         source.pause_at = None  # the 6 s payload-change run plays through while we count
         source.send({"type": "start", "scenario": "payload-change", "params": {}, "mode": "realtime"})
         page.wait_for_function(f"() => ({PLOT_X_MAX_JS})() > 0.3", timeout=TIMEOUT_MS)
