@@ -24,14 +24,16 @@ from dataclasses import dataclass, field
 import viser
 
 from web import slider_style
+from web.banner import no_viser_banner
 from web.controls import ClientControls
 from web.display import EXAGGERATION, WINDOW_S, ClientView
 from web.gate import HandshakeGate, gated_viser_server
 from web.panel import ControllerPanel
 from web.plots import TelemetryBuffer
+from web.presence import Roster, presence_html
 from web.records import RecordLibrary
 from web.records_panel import RecordLoader, RecordsPanel
-from web.safety import Freshness, SafetyBar
+from web.safety import EstopPress, Freshness, SafetyBar
 from web.scene import RigScene, set_initial_camera
 from web.source import DashboardSource, FloatArray
 from web.unlock import OperatorUnlock, TokenCheck
@@ -39,6 +41,7 @@ from web.unlock import OperatorUnlock, TokenCheck
 log = logging.getLogger(__name__)
 FRAME_RATE_HZ = 30.0  # scene, status and controls
 PLOT_EVERY = 4  # plots at 7.5 Hz: a push is ~24-30 kB (2 float32 points per pixel): <= 250 kB/s per viewer
+TEXT_EVERY = 3  # status, readouts at 10 Hz: read by eye, 30 re-rendered HTML blocks a second cost the page
 
 
 @dataclass
@@ -51,6 +54,7 @@ class FrameStats:
     scene_updates: int = 0
     last_frame_s: float = 0.0
     errors: int = 0
+    text_frames: int = 0  # frames that refreshed the status and the readouts (TEXT_EVERY)
 
 
 @dataclass
@@ -112,6 +116,12 @@ class Dashboard:
         self._clients: dict[int, ClientControls] = {}
         self._views: dict[int, ClientView] = {}
         self._safety: dict[int, SafetyBar] = {}
+        self._presence: dict[int, viser.GuiHtmlHandle] = {}
+        self._roster: Roster = ()
+        #: every e-stop pressed on the dashboard, whose and when (SafetyBar appends from viser's pool)
+        self.estops: list[EstopPress] = []
+        self._unfaulted_at_s = 0.0  # Unix time of the last frame not in fault
+        self._text_phase = ""  # the phase the status text last showed
         self._arrivals: queue.SimpleQueue[tuple[str, viser.ClientHandle]] = queue.SimpleQueue()
         self._gone: set[int] = set()
         self._clients_lock = threading.Lock()
@@ -164,6 +174,7 @@ class Dashboard:
                     self._views.pop(client_id, None)
                     self._unlocks.pop(client_id, None)
                     self._safety.pop(client_id, None)
+                    self._presence.pop(client_id, None)
                     self._record_panels.pop(client_id, None)
                     self._gone.add(client_id)
                 continue
@@ -173,7 +184,8 @@ class Dashboard:
                 operator = self.operator
                 exaggeration, window_s = self._display
             slider_style.install(client)  # before any slider: a disabled one keeps its handle
-            safety = SafetyBar(client, self.source, operator=operator)
+            safety = SafetyBar(client, self.source, operator=operator, on_estop=self.estops.append)
+            presence = client.gui.add_html("", order=9.5)
             controls = ClientControls(client.gui, self.source, operator=operator, order=10.0)
             view = ClientView.build(client, exaggeration=exaggeration, window_s=window_s)
             records = None
@@ -186,10 +198,22 @@ class Dashboard:
                 self._clients[client_id] = controls
                 self._views[client_id] = view
                 self._safety[client_id] = safety
+                self._presence[client_id] = presence
                 if records is not None:
                     self._record_panels[client_id] = records
                 if unlock is not None:
                     self._unlocks[client_id] = unlock
+
+    def _show_presence(self) -> None:
+        """Each browser's "who is connected" line, re-sent when the roster changes (frame thread)."""
+        with self._clients_lock:
+            roster: Roster = tuple((cid, controls.operator) for cid, controls in self._clients.items())
+            presence = dict(self._presence)
+        if roster == self._roster:
+            return
+        self._roster = roster
+        for client_id, handle in presence.items():
+            handle.content = presence_html(roster, you=client_id)
 
     def views(self) -> list[ClientView]:
         """The connected browsers' views, oldest first."""
@@ -261,24 +285,40 @@ class Dashboard:
             clients = list(self._clients.values())
             views = list(self._views.items())
             record_panels = dict(self._record_panels)
-            bars = list(self._safety.values())
+            bars_by_id = dict(self._safety)
+            bars = list(bars_by_id.values())
             unlocks = list(self._unlocks.items())
             request, self._display_request = self._display_request, None
         for client_id, unlock in unlocks:
             if unlock.apply():
                 self.set_operator(True, client_id=client_id)
+        if snap["phase"] != "fault":
+            self._unfaulted_at_s = time.time()
+        # a dashboard press names whose it was, if it came just before this fault (not an older one,
+        # nor a REST e-stop: the loop faults within a period; 1 s covers a busy frame thread)
+        elif (banner is not None and (snap["fault_reason"] or "").startswith("emergency stop") and self.estops
+              and self.estops[-1].at_s >= self._unfaulted_at_s - 1.0):
+            banner = ("FAULT", f"{banner[1]} (pressed on the dashboard by {self.estops[-1].who})")
         for bar in bars:
             bar.sync(snap, banner=banner, frame=self.stats.frames)
+        self._show_presence()
         comparison = self.source.comparison()
         content_key = (snap["run_id"], self.buffer.last_seq, len(self.buffer), id(comparison),
                        len(snap["identifications"]), tuple(i["t_update"] for i in snap["identifications"]))
         plot_frame = self.stats.frames % PLOT_EVERY == 0
+        # numbers that change every sample are re-drawn at TEXT_EVERY's rate (a page re-renders a
+        # whole HTML block per update); a new phase is shown at once
+        text_frame = self.stats.frames % TEXT_EVERY == 0 or snap["phase"] != self._text_phase
+        self._text_phase = snap["phase"] if text_frame else self._text_phase
         windows: dict[tuple[float, float | None], dict[str, FloatArray]] = {}  # one cut per window, shared
         now_s = time.monotonic()
         for client_id, view in views:
             if request is not None:
                 view.set(exaggeration=request[0], window_s=request[1])
             view.read_settings()
+            safety = bars_by_id.get(client_id)
+            if safety is not None and view.framed_for[0] > 0:  # the 3D view's width is known
+                safety.fit(view.framed_for[0])
             live = view.tick_scope(snap)  # a paused scope keeps its plots' data as drawn
             records = record_panels.get(client_id)
             # a browser replaying a record shows it through the same plots and scene (web/replay.py)
@@ -304,11 +344,15 @@ class Dashboard:
                         windows[view.window_s, end] = self.buffer.window(view.window_s, end_s=end)
                     view.plots.update(snap, windows[view.window_s, end], comparison)
                 self.stats.plot_updates += 1
+            if not text_frame:
+                continue
             if shown is not None and records is not None:
                 records.update_readout(view_snap, live_phase=snap["phase"])
             else:
                 view.plots.update_readout(snap)
-        self.panel.update(snap)
+        if text_frame:
+            self.panel.update(snap)
+            self.stats.text_frames += 1
         for controls in clients:
             controls.sync(snap)
 
@@ -342,10 +386,11 @@ def start_dashboard(
     ``records`` (web/records.py) gives every browser a "Recorded runs" folder to replay and
     overlay recorded runs in its own views.
     """
-    if gate is not None:
-        server = gated_viser_server(gate, host=host, port=port, verbose=verbose)
-    else:
-        server = viser.ViserServer(host=host, port=port, verbose=verbose)
+    with no_viser_banner():  # its URL lacks the gate's secret: the caller prints the right one
+        if gate is not None:
+            server = gated_viser_server(gate, host=host, port=port, verbose=verbose)
+        else:
+            server = viser.ViserServer(host=host, port=port, verbose=verbose)
     if check_token is not None:
         operator = False
     dashboard = Dashboard(server, source, operator=operator, frame_rate_hz=frame_rate_hz,

@@ -23,11 +23,12 @@ from typing import Any
 
 import viser
 
+from web.beam import LINK_LENGTH_M, TIP_DISC_DIAMETER_M
 from web.controls import assign_value
 from web.overlay import Overlay, PlotLayers
 from web.panel import run_label_text
 from web.plots import Plots, readout_html
-from web.records import PAGE_SIZE, RecordLibrary, RecordPage, record_name
+from web.records import PAGE_SIZE, RecordLibrary, RecordPage, RecordSummary, record_name
 from web.replay import SPEEDS, Replay
 from web.source import FloatArray, Snapshot
 
@@ -36,6 +37,9 @@ NO_RECORD = "(no record)"
 SEEK_UPDATE_S = 0.25  # the seek slider follows the replay at 4 Hz: enough to see it move
 HOLD_OFF_S = 1.0  # after a browser moves the seek slider, the replay does not move it back for 1 s
 REPLAY_COLOUR = "#e8590c"
+#: The 3D REPLAY label's place (m): at 135 degrees, past the disc's reach (L + its radius)
+_REPLAY_LABEL_R_M = LINK_LENGTH_M + TIP_DISC_DIAMETER_M / 2 + 0.015
+REPLAY_LABEL_POSITION_M = (-_REPLAY_LABEL_R_M * math.sqrt(0.5), _REPLAY_LABEL_R_M * math.sqrt(0.5), 0.0)
 
 
 class RecordLoader:
@@ -77,9 +81,17 @@ def speed_label(speed: float) -> str:
     return f"{speed:g}×"
 
 
+def record_facts_text(r: RecordSummary) -> str:
+    """A record's second line in the list: tip mass, payload change, Δ and identified omega0."""
+    mass = "—" if r["tip_mass_kg"] is None else f"{r['tip_mass_kg']:.3f} kg"
+    delta = "—" if r["delta_s"] is None else f"{r['delta_s']:g} s"
+    return (f"tip {mass} · payload change: {r['payload_change'] or 'none'} · Δ {delta}"
+            f" · identified ω0: {r['identified']}")
+
+
 def records_html(page: RecordPage | None, *, error: str | None = None) -> str:
-    """The list: one row per record, newest first (start time UTC, scenario, mode, method,
-    adaptation, final omega0 and outcome)."""
+    """The list: two rows per record, newest first (start time UTC, scenario, mode, method,
+    adaptation, final omega0 and outcome; then :func:`record_facts_text`)."""
     if error:
         return f'<div style="color:#c92a2a;font-size:0.85em" data-testid="records-error">{html.escape(error)}</div>'
     if page is None:
@@ -95,7 +107,10 @@ def records_html(page: RecordPage | None, *, error: str | None = None) -> str:
             f'<tr data-testid="record-row" data-run-id="{html.escape(r["run_id"])}">'
             f"<td>{k}</td><td>{html.escape(when)}</td><td>{html.escape(r['scenario'] or 'params')}</td>"
             f"<td>{html.escape(r['mode'])} · {html.escape(r['method'] or '?')} · {adapt}</td>"
-            f"<td>{omega0}</td><td>{html.escape(r['outcome'])}</td></tr>")
+            f"<td>{omega0}</td><td>{html.escape(r['outcome'])}</td></tr>"
+            # what tells runs of one scenario apart: the payload, the estimator's Δ, the result
+            f'<tr data-testid="record-facts" style="border-bottom:1px solid #dee2e6"><td></td>'
+            f'<td colspan="5" style="color:#495057">{html.escape(record_facts_text(r))}</td></tr>')
     first, last = page["offset"] + 1, page["offset"] + len(page["records"])
     return ('<div style="font-size:0.75em;line-height:1.4" data-testid="records-list">'
             f"records {first}–{last} of {page['total']}, newest first (UTC)"
@@ -154,8 +169,10 @@ class RecordsPanel:
             self.speed = gui.add_dropdown("replay speed", tuple(speed_label(s) for s in SPEEDS),
                                           initial_value=speed_label(1.0))
             self.seek = gui.add_slider("replay time (s)", 0.0, 1.0, 0.01, 0.0, disabled=True)
-        self.scene_label = client.scene.add_label("/replay_label", "REPLAY", position=(0.0, 0.0, 0.12),
-                                                  visible=False)
+        # outside the ring the tip disc runs on, between its 90 and 180 degree marks, growing away
+        # from the ring: the beam and the disc never pass under it (above the hub it hid the beam)
+        self.scene_label = client.scene.add_label("/replay_label", "REPLAY", position=REPLAY_LABEL_POSITION_M,
+                                                  anchor="bottom-right", visible=False)
         self._wire()
         self._request("page", 0)
 

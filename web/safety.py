@@ -2,7 +2,7 @@
 DISCONNECTED banner, in a panel of their own floating over the 3D view (it never scrolls away).
 
 The e-stop goes straight to ``source.send`` (the sources give it a path of its own, behind
-no other command) from the button and from the Esc key (viser's command hotkey). The banner:
+no other command) from the button and from the Esc and Space keys (:data:`ESTOP_KEY_JS`). The banner:
 
 - FAULT with its reason, from the snapshot;
 - STALE when a run is "running" but no new sample came for :data:`STALE_S` (the dashboard
@@ -18,15 +18,19 @@ from __future__ import annotations
 
 import html
 import json
+import logging
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Final
 
 import viser
 
 from flexarm_core.lifecycle import allowed
 from web.page_script import run_js
-from web.source import Command, DashboardSource, Snapshot
+from web.source import DashboardSource, EstopCommand, Snapshot
+
+log = logging.getLogger(__name__)
 
 #: A running run with no new sample for this long is shown STALE (s). The loop publishes
 #: every 2 ms and the dashboard reads at 30 Hz, so 1 s without a sample is not jitter.
@@ -34,10 +38,11 @@ STALE_S = 1.0
 #: The page shows STALE by itself when the banner was not re-sent for this long (s).
 PAGE_STALE_S = 3.0
 HEARTBEAT_S = 0.5
-ESTOP_KEY: Final = "escape"
-ESTOP_LABEL = "EMERGENCY STOP (Esc)"
+ESTOP_LABEL = "EMERGENCY STOP (Esc / Space)"
 SAFETY_WIDTH_PX = 400  # fits the 3D view between the docked panels at 1366 px
-SAFETY_HEIGHT_PX = 150  # the tab strip, one banner line and the button
+SAFETY_X_PX = 72  # from the 3D view's left edge: clear of the axes gizmo
+SAFETY_MIN_WIDTH_PX = 240  # the button's label on one line
+SAFETY_HEIGHT_PX = 170  # the tab strip, one banner line, the button and two lines on its keys
 
 _STYLE = (
     "<style>"
@@ -50,6 +55,20 @@ _STYLE = (
     ".flexarm-banner{color:#fff;font-weight:700;padding:6px 10px;border-radius:4px;margin:2px 0}"
     "</style>"
 )
+
+
+@dataclass(frozen=True)
+class EstopPress:
+    """Who pressed a dashboard e-stop: the browser's viser client id and its role then, and
+    when (Unix time, s)."""
+
+    client_id: int
+    role: str
+    at_s: float
+
+    @property
+    def who(self) -> str:
+        return f"browser {self.client_id} ({self.role})"
 
 
 @dataclass
@@ -91,42 +110,80 @@ def banner_html(banner: tuple[str, str] | None, *, beat: int) -> str:
     return "".join(parts)
 
 
-#: Esc presses the e-stop button whatever has the focus. viser's command hotkey alone does not fire
-#: while a text box or an open dropdown has the focus (the control takes the key), so a listener
-#: on the window in the capture phase sees the key first, clicks the button (the same path and the
-#: same operator check as a click) and stops the key there, so the hotkey does not send it twice.
-#: A disabled button (a viewer's page) leaves the key to the page.
+#: The e-stop keys, one listener on the window in the capture phase (it sees a key before any
+#: control does) that clicks the e-stop button (the same path and operator check as a click):
+#:
+#: - Esc stops, except while a dropdown is open (that Esc only closes it) or a text box is being
+#:   typed in (that Esc only leaves the box): closing a widget must never fault the arm, and a
+#:   second Esc then stops;
+#: - Space stops whatever has the focus except a text box or an open dropdown (where it types or
+#:   picks): a focused button never gets the Space, so Space can never start or change anything.
+#:
+#: It is the only key path: viser's command hotkey would fire on the Esc that closes a dropdown.
+#: A disabled button leaves the key to the page.
 ESTOP_KEY_JS = """(() => {
   if (window.__flexarmEstopKey) return;
   window.__flexarmEstopKey = true;
+  const TEXT_TYPES = ['text', 'number', 'search', 'email', 'password', 'tel', 'url', ''];
+  const typing = (el) => !!el && (el.isContentEditable || el.tagName === 'TEXTAREA' ||
+    (el.tagName === 'INPUT' && !el.readOnly && TEXT_TYPES.includes(el.type) &&
+     el.getAttribute('aria-haspopup') !== 'listbox'));  // a closed dropdown's input is not typed in
+  const dropdownOpen = () => !!document.querySelector('[aria-haspopup="listbox"][aria-expanded="true"]') ||
+    [...document.querySelectorAll('[role="listbox"]')].some(l => l.offsetParent !== null);
+  let swallowSpaceUp = false;
   window.addEventListener('keydown', (event) => {
-    if (event.key !== 'Escape') return;
+    const esc = event.key === 'Escape', space = event.key === ' ';
+    if (!(esc || space) || event.ctrlKey || event.metaKey || event.altKey) return;
     const button = [...document.querySelectorAll('button')].find(b => b.innerText.trim() === __LABEL__);
     if (!button || button.disabled) return;
+    const active = document.activeElement;
+    if (dropdownOpen()) return;  // the dropdown takes the key: Esc closes it, Space picks
+    if (typing(active)) {
+      if (esc) { active.blur(); event.preventDefault(); event.stopImmediatePropagation(); }
+      return;  // Space types
+    }
     event.stopImmediatePropagation();
     event.preventDefault();
+    if (space) swallowSpaceUp = true;  // a focused button clicks on Space's keyup
     if (!event.repeat) button.click();
   }, true);
+  window.addEventListener('keyup', (event) => {
+    if (event.key !== ' ' || !swallowSpaceUp) return;
+    swallowSpaceUp = false;
+    event.stopImmediatePropagation();
+    event.preventDefault();
+  }, true);
 })();""".replace("__LABEL__", json.dumps(ESTOP_LABEL))
+
+#: What the Safety panel says about the keys (the page's help for them).
+KEYS_HELP = ("Esc or Space: emergency stop. An Esc that closes a dropdown or leaves a text box "
+             "only does that; Space in them types or picks.")
 
 
 class SafetyBar:
     """One browser's banner and e-stop, in a panel docked above the main panel."""
 
-    def __init__(self, client: viser.ClientHandle, source: DashboardSource, *, operator: bool) -> None:
+    def __init__(self, client: viser.ClientHandle, source: DashboardSource, *, operator: bool,
+                 on_estop: Callable[[EstopPress], None] | None = None) -> None:
         gui = client.gui
         self._source = source
-        self.operator = operator
+        self.client_id = client.client_id
+        self.operator = operator  # the role shown and recorded; every session may press the e-stop
+        self._on_estop = on_estop
         self.panel = gui.add_panel()
         with self.panel.add_tab("Safety", viser.Icon.ALERT_OCTAGON):
             self.banner = gui.add_html(banner_html(None, beat=0))
             self.estop = gui.add_button(ESTOP_LABEL, color="red", icon=viser.Icon.ALERT_OCTAGON,
-                                        hint="0 V at once, in every state; the Esc key does the same")
+                                        hint=f"0 V at once, in every state. {KEYS_HELP}")
+            self.keys_help = gui.add_html('<div style="font-size:0.75em;line-height:1.2" data-testid="keys-help">'
+                                          f"{html.escape(KEYS_HELP)}</div>")
         # floating over the 3D view's bottom edge, clear of the docked panels (no scrolling of a
         # panel takes it away), of viser's notifications (top-left) and of the axes gizmo
-        self.panel.float(x=72, y=-12, width=SAFETY_WIDTH_PX, height=SAFETY_HEIGHT_PX)
-        self.hotkey = gui.add_command("Emergency stop", description="0 V at once (also the red button)",
-                                      hotkey=ESTOP_KEY, icon=viser.Icon.ALERT_OCTAGON)
+        self.panel.float(x=SAFETY_X_PX, y=-12, width=SAFETY_WIDTH_PX, height=SAFETY_HEIGHT_PX)
+        self._floated_for: tuple[float, float] = (SAFETY_X_PX, SAFETY_WIDTH_PX)
+        # in the command palette, with no hotkey of its own (ESTOP_KEY_JS is the key path)
+        self.hotkey = gui.add_command("Emergency stop", description="0 V at once (also the red button, Esc, Space)",
+                                      icon=viser.Icon.ALERT_OCTAGON)
         self.estop.on_click(lambda _: self._estop())
         self.hotkey.on_trigger(lambda _: self._estop())
         run_js(client, ESTOP_KEY_JS)
@@ -134,13 +191,28 @@ class SafetyBar:
         self._last_banner: tuple[str, str] | None = None
 
     def _estop(self) -> None:  # viser's thread pool: only enqueue
-        if self.operator:
-            command: Command = {"type": "estop"}
-            self._source.send(command)
+        # any session's: a viewer who sees the arm go wrong must be able to stop it
+        press = EstopPress(client_id=self.client_id, role="operator" if self.operator else "viewer",
+                           at_s=time.time())
+        command: EstopCommand = {"type": "estop", "by": press.who}
+        self._source.send(command)
+        log.warning("emergency stop pressed on the dashboard by %s", press.who)
+        if self._on_estop is not None:
+            self._on_estop(press)
+
+    def fit(self, canvas_width_px: int) -> None:
+        """Keep the panel inside the 3D view ``canvas_width_px`` wide (frame thread): the docked
+        panels' labels stay uncovered when they widen (the projector view at 1366 px leaves the
+        view 282 px, where a 400 px panel at 72 px covered the plots panel's Display folder)."""
+        width = float(max(SAFETY_MIN_WIDTH_PX, min(SAFETY_WIDTH_PX, canvas_width_px - 16)))
+        x = float(max(8, min(SAFETY_X_PX, canvas_width_px - width - 8)))
+        if (x, width) != self._floated_for:
+            self._floated_for = (x, width)
+            self.panel.float(x=x, y=-12, width=width, height=SAFETY_HEIGHT_PX)
 
     def sync(self, snap: Snapshot, *, banner: tuple[str, str] | None, frame: int, frame_rate_hz: float = 30.0) -> None:
-        """Enable the e-stop for an operator, refresh the banner (frame thread)."""
-        disabled = not (self.operator and allowed(snap["phase"], "estop"))
+        """Enable the e-stop (every session's), refresh the banner (frame thread)."""
+        disabled = not allowed(snap["phase"], "estop")
         if self.estop.disabled != disabled:
             self.estop.disabled = disabled
         if self.hotkey.disabled != disabled:
