@@ -32,8 +32,20 @@ echo "== ruff"
 python3 -m ruff check .
 echo "== mypy"
 python3 -m mypy
-echo "== pytest"
-# One process. `bash scripts/test.sh -n 2 --dist loadgroup` runs two workers instead (the browser
-# tests on one, the rest beside them; the grouping is in tests/conftest.py): 21 min instead of
-# about 28 here, but on two cores the load it adds made two timing-bound tests fail, so CI stays serial.
-python3 -m pytest -q "$@"
+# Two pytest runs, both always (the script fails if either does):
+# 1. every test but the timing-bound ones, on two workers (tests/conftest.py groups them: the
+#    browser tests on one worker at a time, each other file on one worker, so a module's server
+#    starts once). The tests' loops sleep to each deadline instead of spinning its last 1 ms:
+#    a spinning loop takes half a core at SCHED_FIFO priority, which two workers and a headless
+#    Chromium need; nothing in this run asserts the loop's lateness.
+# 2. the tests marked `timing` (they assert lateness, missed periods, a watchdog's trip or the
+#    idle loop's CPU), in one process afterwards, with the loop's default spin: they keep the
+#    machine to themselves, as they did when the whole suite ran serially.
+# Arguments go to both runs (a selection that leaves one of them empty is not a failure).
+status=0
+echo "== pytest: two workers"
+FLEXARM_SPIN_S="${FLEXARM_SPIN_S:-0}" python3 -m pytest -q -n 2 --dist loadgroup -m "not timing" \
+    --durations=10 "$@" || { rc=$?; [ "$rc" = 5 ] || status=$rc; }
+echo "== pytest: timing-bound tests, one process"
+python3 -m pytest -q -m timing --durations=10 "$@" || { rc=$?; [ "$rc" = 5 ] || status=$rc; }
+exit "$status"

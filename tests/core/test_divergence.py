@@ -99,7 +99,10 @@ def test_finding_5_is_reported_and_contained(seed: int) -> None:
 
 @pytest.mark.parametrize("name", ["paper-exp1", "paper-exp2", "payload-change", "fixed-omega0"])
 def test_nominal_runs_never_lose_control(name: str) -> None:
-    for seed in range(20):
+    # 5 seeds (was 20): the bounds sit 7.5x above these scenarios' peak tip error, measured over 20
+    # seeds each (DivergenceParams), so a false trigger here is a defect of the detector or the loop,
+    # which shows on any seed, not a tail of the sensor noise that more seeds would reach
+    for seed in range(5):
         r = simulate(scenario_config(name), seed=seed)
         assert r.summary["loss_of_control"] is None, (name, seed, r.summary["loss_of_control"])
         assert not any(e["type"] == "loss_of_control" for e in r.events)

@@ -131,6 +131,7 @@ def test_a_late_report_of_the_last_run_does_not_become_the_new_runs_windows(
     assert faulty.client.post("/api/run/stop").status_code == 200
 
 
+@pytest.mark.timing  # the lateness after the storm, and the missed periods, of the loop
 def test_overrun_storm_is_counted_skipped_and_survived(faulty: LiveServer) -> None:
     stall_periods = 3  # each stalled read sleeps 3 periods (6 ms)
     storm = tuple(range(300, 340))
@@ -151,6 +152,7 @@ def test_overrun_storm_is_counted_skipped_and_survived(faulty: LiveServer) -> No
     assert faulty.client.get("/api/health").json()["loop_alive"]
 
 
+@pytest.mark.timing  # the sample the watchdog trips at, counted in the loop's late periods
 def test_overrun_storm_on_the_wall_clock_trips_the_watchdog_per_its_rule(faulty: LiveServer) -> None:
     # one 3-period stall at sample 300 (3 bad periods < 10: survived), then consecutive stalls
     # from 600 (3 bad periods each: the 4th reaches the limit of 10)

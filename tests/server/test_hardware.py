@@ -25,6 +25,9 @@ from tests.server.lateness import host_tripped, ring_lateness_us
 WATCHDOG_PERIODS = 10
 TS = 2e-3  # s, the default sample time
 ATTEMPTS = 3  # a fault test's attempts, each repeated only on a host stall the ring confirms
+# the rig emulator answers in lock step from another process, and the fault tests count periods
+# against a 20 ms watchdog: they run alone (scripts/test.sh), not beside another worker
+pytestmark = pytest.mark.timing
 
 
 def start_rig(*extra: str) -> tuple[subprocess.Popen[str], str]:

@@ -22,6 +22,8 @@ WINDOW_S = 3.0
 # ~0.1-0.5 % here. 5 % leaves room for a loaded 2-core machine (a wake-up costs more when the
 # caches are cold) and is still ten times below today's spinning idle loop (~54 % of a core).
 IDLE_CPU_BOUND = 0.05
+# the bound is for a loaded machine, not for one that also runs another worker's tests
+pytestmark = pytest.mark.timing
 
 
 def cpu_seconds(pid: int) -> float:

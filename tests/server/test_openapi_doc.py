@@ -106,6 +106,15 @@ def guarded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     server.stop()
 
 
+@pytest.fixture(scope="module")
+def checked_schemas(guarded: LiveServer) -> None:
+    """The document's schemas checked against the JSON Schema metaschema, once for the module: the
+    tests below validate bodies against them without jsonschema.validate's own check of the whole
+    document per call (seconds each on this machine)."""
+    doc = guarded.client.get("/openapi.json").json()
+    jsonschema.Draft202012Validator.check_schema({"$defs": doc["components"]["schemas"]})
+
+
 #: (method, path in the document, URL, request kwargs, expected status): each error a route answers
 PROVOKED: list[tuple[str, str, str, dict[str, Any], int]] = [
     ("get", "/api/state", "/api/state", {"headers": {"Origin": "http://evil.example"}}, 403),
@@ -138,6 +147,7 @@ PROVOKED: list[tuple[str, str, str, dict[str, Any], int]] = [
 
 @pytest.mark.parametrize(("method", "path", "url", "kwargs", "status"), PROVOKED,
                          ids=[f"{m}-{u}-{s}" for m, _, u, _, s in PROVOKED])
+@pytest.mark.usefixtures("checked_schemas")
 def test_every_status_code_a_route_answers_is_documented(guarded: LiveServer, method: str, path: str,
                                                          url: str, kwargs: dict[str, Any], status: int) -> None:
     doc = guarded.client.get("/openapi.json").json()
@@ -147,7 +157,7 @@ def test_every_status_code_a_route_answers_is_documented(guarded: LiveServer, me
     assert str(status) in documented, (method, path, sorted(documented))
     ref = documented[str(status)]["content"]["application/json"]["schema"]["$ref"]
     schema = {**doc["components"]["schemas"][ref.rsplit("/", 1)[1]], "$defs": doc["components"]["schemas"]}
-    jsonschema.validate(response.json(), schema)  # the body has the documented shape
+    jsonschema.Draft202012Validator(schema).validate(response.json())  # the body has the documented shape
 
 
 def test_request_bounds_are_in_the_schema_exactly(tmp_path: Path) -> None:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import pytest
+
 from tests.server.serverproc import ServerProcess
 from tests.server.soakload import run_load
 
@@ -23,6 +25,8 @@ SERVER_GROWTH_KIB = 16 * 1024
 LOOP_GROWTH_PER_SAMPLE_KIB = 88 / 1024
 LOOP_SLACK_KIB = 2 * 1024
 TS = 2e-3  # s
+# the load generator must keep its 100/s on this machine: not beside another worker
+pytestmark = pytest.mark.timing
 
 
 def test_soak_20_streams_100_requests_per_s(tmp_path: Path) -> None:
