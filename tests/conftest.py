@@ -1,12 +1,12 @@
 """Suite-wide test set-up: how pytest-xdist shares the tests between its workers.
 
-``bash scripts/test.sh -n 2 --dist loadgroup`` runs the suite on two workers (CI runs it in one
-process: see scripts/test.sh). Every test is put
-in a group here: the browser tests all in one (one headless Chromium at a time: two software-
-WebGL pages at once on two cores slow each other past their timeouts), every other test in
-its file's group (a module's server fixture is started once, on one worker). So the browser
-tests, which mostly wait on runs in real time, overlap with the CPU-bound core and server tests
-instead of following them.
+``bash scripts/test.sh`` runs the suite on two workers (``-n 2 --dist loadgroup``), all but the
+tests marked ``timing`` (they assert the loop's lateness, missed periods, its CPU or a wall-clock
+bound), which it runs afterwards in one process, alone. Every test is put in a group here: the
+browser tests all in one (one headless Chromium at a time: two software-WebGL pages at once on
+two cores slow each other past their timeouts), every other test in its file's group (a
+module's server fixture is started once, on one worker). So the browser tests, which mostly wait
+on runs in real time, overlap with the CPU-bound core and server tests instead of following them.
 
 Hypothesis runs without its per-example deadline (200 ms by default): on two shared cores an
 example can take longer for reasons that are not the code's, and the suite asserts no

@@ -187,6 +187,7 @@ def _cmdline(pid: int) -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.timing  # a bound on the wall clock (2 s): not beside another worker's load
 def test_job_processes_die_with_a_killed_server(tmp_path: Path) -> None:
     server = ServerProcess(tmp_path)
     pids: set[int] = set()

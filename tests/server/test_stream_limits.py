@@ -44,6 +44,7 @@ def test_rates_out_of_range_are_refused_naming_the_range(live: LiveServer, raw: 
     wait_for(lambda: live_handlers() == 0, timeout_s=5, what="the refused handler to end")
 
 
+@pytest.mark.timing  # a bound on the wall clock (1 s): not beside another worker's load
 @pytest.mark.parametrize("rate", ["1", "500"])
 def test_disconnect_is_noticed_within_a_second(live: LiveServer, rate: str) -> None:
     assert live_handlers() == 0
