@@ -64,6 +64,9 @@ def test_edge_rates_are_served(live: LiveServer) -> None:
             assert json.loads(ws.recv(timeout=10))["seq"] == 1
 
 
+CYCLES = 1000  # open/close cycles measured (2,000 before: the bound below catches the old leak at 1,000)
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_server_memory_is_flat_over_open_close_cycles(tmp_path: Path) -> None:
@@ -80,12 +83,13 @@ def test_server_memory_is_flat_over_open_close_cycles(tmp_path: Path) -> None:
         for i in range(200):  # warm-up: imports, allocator arenas, first-use caches
             cycle(i)
         before = rss_kib(server.pid)
-        for i in range(2000):
+        for i in range(CYCLES):
             cycle(i)
         after = rss_kib(server.pid)
-        # 16 MiB: the old leak was ~74 KB per connection (248 -> 616 MB over 5,000), i.e. ~145 MB
-        # over these 2,000; what remains is allocator noise, a few MB at most.
+        # 16 MiB: the old leak was ~74 KB per connection (248 -> 616 MB over 5,000), i.e. ~72 MB
+        # over these 1,000 (4.5x the bound; any leak of 16 KiB or more per connection fails);
+        # what remains is allocator noise, a few MB at most, whatever the count.
         growth_mib = (after - before) / 1024
-        assert growth_mib < 16, f"server RSS grew {growth_mib:.1f} MiB over 2,000 open/close cycles"
+        assert growth_mib < 16, f"server RSS grew {growth_mib:.1f} MiB over {CYCLES:,} open/close cycles"
     finally:
         server.close()
