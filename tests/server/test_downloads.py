@@ -83,10 +83,12 @@ def _hour_at_half_ms(rows_total: int) -> Iterator[np.ndarray]:
 
 @pytest.mark.slow
 @pytest.mark.timeout(1200)
-def test_download_of_an_hour_at_half_a_ms_keeps_server_memory_flat(tmp_path: Path) -> None:
-    # 1 h at Ts = 0.5 ms; the env var lets the same test run smaller (e.g. on the old code,
-    # which builds the whole text in memory: 7.2M rows there would need several GB)
-    total = int(os.environ.get("FLEXARM_TEST_DOWNLOAD_ROWS", 3600 * 2000))
+def test_download_of_a_long_run_at_half_a_ms_keeps_server_memory_flat(tmp_path: Path) -> None:
+    # 1M rows (500 s at Ts = 0.5 ms, 122 blocks; the hour of 7.2M rows took ~2 min of the suite):
+    # the old code, which built the whole text in memory (~240 B a row) and the rows as Python
+    # floats, grows by > 240 MB here, 5x the bound, while a streamed download holds one block
+    # whatever the length. FLEXARM_TEST_DOWNLOAD_ROWS=7200000 runs the hour.
+    total = int(os.environ.get("FLEXARM_TEST_DOWNLOAD_ROWS", 1_000_000))
     run_id = _write_record(tmp_path, _hour_at_half_ms(total), sample_time=5e-4, duration=total * 5e-4)
     server = ServerProcess(tmp_path)
     try:
@@ -116,7 +118,7 @@ def test_download_of_an_hour_at_half_a_ms_keeps_server_memory_flat(tmp_path: Pat
         np.testing.assert_array_equal(last, next(iter(_last_block(tmp_path, run_id)))[-1])
         # 50 MB: the bound. A download holds one block (8,192 rows: 0.7 MB of float64,
         # ~3 MB as text) plus Python's transient lists; the old code held the whole text
-        # (1.7 GB here) and the rows as Python floats.
+        # (1.7 GB for the hour, ~240 MB for these 1M rows) and the rows as Python floats.
         growth_mb = (peak - baseline) / 1024
         assert growth_mb < 50, f"server RSS grew {growth_mb:.0f} MB during the download"
     finally:
