@@ -68,6 +68,7 @@ def test_the_dashboards_estop_is_answered_by_the_loop(server: LiveServer) -> Non
     server.client.post("/api/run/reset")
 
 
+@pytest.mark.timing  # the loop faults within the silence limit's window of a frozen server (wall clock)
 def test_a_run_stops_when_the_server_stops_answering(tmp_path: Path) -> None:
     proc = ServerProcess(tmp_path, FLEXARM_API_SILENCE_S="0.5")
     try:

@@ -132,6 +132,7 @@ def test_a_late_report_of_the_last_run_does_not_become_the_new_runs_windows(
     assert faulty.client.post("/api/run/stop").status_code == 200
 
 
+@pytest.mark.timing  # the lateness after the storm, and the missed periods, of the loop
 def test_overrun_storm_is_counted_skipped_and_survived(faulty: LiveServer) -> None:
     stall_periods = 3  # each stalled read sleeps 3 periods (6 ms)
     storm = tuple(range(300, 340))
@@ -152,6 +153,7 @@ def test_overrun_storm_is_counted_skipped_and_survived(faulty: LiveServer) -> No
     assert faulty.client.get("/api/health").json()["loop_alive"]
 
 
+@pytest.mark.timing  # the sample the watchdog trips at, against the held voltage's wall-clock limit
 def test_a_stall_on_the_wall_clock_faults_when_the_held_voltage_could_harm_the_arm(faulty: LiveServer) -> None:
     # the limit of the default arm: 9.2 ms of the last voltage held at the 10 V limit, 13.2 ms at 0 V
     # (server.rt.watchdog.HoldLimit)
