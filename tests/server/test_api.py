@@ -202,7 +202,12 @@ def test_the_dashboard_renders_the_lab_without_errors(live: LiveServer) -> None:
     browser = WireClient(handle.port)  # plots are drawn per browser: one has to be there
     try:
         run_id = live.client.post("/api/run/start", json={"duration_s": 120.0}).json()["run_id"]
-        wait_for(lambda: handle.stats.plot_updates > 3, what="the dashboard to plot the run")
+        try:
+            wait_for(lambda: handle.stats.plot_updates > 3, what="the dashboard to plot the run")
+        except AssertionError as e:  # say what the run did meanwhile (CI once timed out here under load)
+            state = live.state()
+            raise AssertionError(f"{e}; plot updates {handle.stats.plot_updates}, phase {state.get('phase')}, "
+                                 f"t {state.get('t')}, fault {state.get('fault_reason')}") from e
         assert source.snapshot()["run_id"] == run_id
         assert handle.stats.errors == 0
         live.client.post("/api/run/stop")

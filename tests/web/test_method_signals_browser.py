@@ -15,7 +15,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tests.web.test_scope_browser import TIMEOUT_MS, _field, _run, _wait_drawn, charts, open_dashboard
+from tests.mechanisms_on import MECHANISMS_ON
+from tests.server.conftest import wait_for
+from tests.web.test_scope_browser import TIMEOUT_MS, _field, _wait_drawn, charts, open_dashboard
 from web.browser import chromium, chromium_available
 from web.dashboard import DashboardHandle, start_dashboard
 from web.fake_source import FakeSource
@@ -47,6 +49,17 @@ def held() -> Iterator[tuple[DashboardHandle, FakeSource]]:
     source.close()
 
 
+def _run_with_mechanisms(source: FakeSource, duration: float) -> None:
+    """The scope tests' paper-exp1 run with the product's mechanisms on: the paper presets run the paper's
+    method, which has no residual monitor whose ratio this test draws."""
+    params: dict[str, dict[str, Any]] = {"run": {"duration": duration}, "trajectory": {"moves": 20, "dwell_time": 0.5}}
+    for key, value in MECHANISMS_ON.items():
+        group, name = key.split(".")
+        params.setdefault(group, {})[name] = value
+    source.send({"type": "start", "scenario": "paper-exp1", "mode": "realtime", "params": params})
+    wait_for(lambda: source.snapshot()["phase"] == "running", timeout_s=30, what="the run to start")
+
+
 def _as_sent(values: np.ndarray) -> list[float | None]:
     """What a series with gaps holds in the browser: null for NaN, else the float64 value (web/plots.py
     sends a list when there is a gap; all finite and varying goes as float32, not the case here)."""
@@ -59,7 +72,7 @@ def test_the_picker_draws_the_methods_signals_and_disabled_sliders_keep_their_ha
     handle, source = held
     with chromium() as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
-        _run(source, 30.0)
+        _run_with_mechanisms(source, 30.0)
         _wait_drawn(page, 2.99)
         view = handle._dashboard.views()[-1]
 
