@@ -22,7 +22,8 @@ import flexarm_core
 ROOT = Path(__file__).resolve().parents[1]
 #: what the help texts read: the parameter definitions, the ``--set`` parser and the scenario names
 HELP_MODULES = {
-    "flexarm_core", "flexarm_core.params", "flexarm_core.param_groups", "flexarm_core.param_spec",
+    "flexarm_core", "flexarm_core.params", "flexarm_core.param_groups", "flexarm_core.estimator_params",
+    "flexarm_core.param_spec",
     "flexarm_core.overrides", "flexarm_core.scenarios",
 }  # fmt: skip
 HEAVY = ("numpy", "scipy", "fastapi", "pydantic", "matplotlib")
