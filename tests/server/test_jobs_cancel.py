@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import threading
 from collections.abc import Iterator
 from multiprocessing.process import BaseProcess
@@ -11,6 +12,7 @@ from typing import Any
 
 import pytest
 
+from server.jobs import placement as jobs_placement
 from server.jobs.manager import JobManager, worker_cpus
 from tests.server.conftest import LiveServer, settings_for, wait_for
 
@@ -111,6 +113,7 @@ def test_state_reports_the_placement_of_the_loop_and_the_workers(live: tuple[Liv
     placement = wait_for(running_worker, timeout_s=120, what="a running job process in the placement")
     loop, workers = placement["loop"], placement["workers"]
     assert loop["pid"] == server.lab.engine.pid and loop["cpus"] == sorted(os.sched_getaffinity(loop["pid"]))
+    assert loop["policy"] == kernel_policy(loop["pid"])  # what the kernel granted the loop, read back
     (worker,) = workers["running"]
     assert worker["cpus"] == workers["cpus"] and worker["nice"] == workers["nice"] == os.nice(0) + 10
     assert worker["policy"] == workers["policy"] == "SCHED_BATCH"
@@ -130,3 +133,34 @@ def test_worker_cpus_keep_off_the_loop_when_one_is_spare() -> None:
     if len(allowed) >= 2:
         last = max(allowed)
         assert worker_cpus({last}) == allowed - {last}
+
+
+def kernel_policy(pid: int) -> str:
+    """The scheduling policy of ``pid`` as the kernel reports it, in the placement's words."""
+    policy = os.sched_getscheduler(pid)
+    if policy == os.SCHED_FIFO:
+        return f"SCHED_FIFO priority {os.sched_getparam(pid).sched_priority}"
+    return {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_BATCH: "SCHED_BATCH"}.get(policy, str(policy))
+
+
+def test_placement_reads_the_loop_back_from_the_kernel(tmp_path: Path) -> None:
+    """The loop's policy, priority and CPU set are what the kernel says of its pid now, not what was asked."""
+    allowed = os.sched_getaffinity(0)
+    child = subprocess.Popen(["sleep", "60"])
+    try:
+        try:
+            os.sched_setscheduler(child.pid, os.SCHED_FIFO, os.sched_param(7))
+        except PermissionError:
+            pytest.skip("SCHED_FIFO needs CAP_SYS_NICE")
+        os.sched_setaffinity(child.pid, {max(allowed)})
+        jobs = JobManager(tmp_path, avoid_cpus=lambda: {max(allowed)})
+        loop = jobs_placement.describe(child.pid, jobs)["loop"]
+        assert loop == {"pid": child.pid, "cpus": [max(allowed)], "policy": "SCHED_FIFO priority 7"}
+        # changed behind its back: the next report follows the kernel
+        os.sched_setscheduler(child.pid, os.SCHED_OTHER, os.sched_param(0))
+        os.sched_setaffinity(child.pid, allowed)
+        loop = jobs_placement.describe(child.pid, jobs)["loop"]
+        assert loop == {"pid": child.pid, "cpus": sorted(allowed), "policy": "SCHED_OTHER"}
+    finally:
+        child.kill()
+        child.wait()
