@@ -28,8 +28,6 @@ log = logging.getLogger(__name__)
 #: the producer ticks at least this often while a stream is open [Hz], so a new stream waits at
 #: most 20 ms for its first frame whatever the others' rates
 MIN_TICK_HZ = 50.0
-#: at most this many frames owed to a stream: after a stall it gets one, not a burst
-MAX_CREDIT = 1.5
 #: what every telemetry message starts with; the stream's own ``seq`` follows, then the state
 _HEAD = '{"type": "telemetry", "seq": '
 
@@ -54,7 +52,7 @@ class Subscription:
 
     credential: str
     rate_hz: float
-    credit: float = 1.0  # frames it is owed; a new stream gets one at the next tick
+    slot: int = -1  # the last frame slot (of its rate's grid) it was offered; a new stream gets one at the next tick
     frame: str | None = None  # the encoded state waiting to be sent (without the head and seq)
     dropped: int = 0  # frames replaced before the reader took them (it is slower than its rate)
     ready: asyncio.Event = field(default_factory=asyncio.Event)
@@ -92,6 +90,7 @@ class TelemetryHub:
         self.frames_encoded = 0
         self.refused: Counter[str] = Counter()  # by cap name
         self._producer: asyncio.Task[None] | None = None
+        self._epoch = time.monotonic()  # of every stream's frame grid: slots never restart
 
     # ---- admission (on the event loop, so no two admissions interleave) ----
     def admit(self, credential: str, rate_hz: float) -> Subscription | str:
@@ -135,22 +134,24 @@ class TelemetryHub:
         return self.lab.state_model().model_dump_json(exclude_unset=True)
 
     async def _produce(self) -> None:
-        """Tick at the fastest stream's rate (at least ``MIN_TICK_HZ``), encode a frame once when
+        """Tick at twice the fastest stream's rate (at least ``MIN_TICK_HZ``), encode a frame once when
         any stream is due and offer it to those; end when no stream is open.
 
-        Each stream earns ``rate * elapsed`` of credit per tick and takes a frame per whole unit,
-        so its average rate holds when ticks come late (capped: a late tick is never a burst).
+        A stream of rate r is due once per slot of the grid k / r s from the hub's epoch, so streams of
+        one rate are due at the same ticks and share their frames; ticking at twice the rate catches
+        every slot although the event loop's timers round up to the millisecond (one tick per slot
+        served a 500 Hz stream 366-393 msg/s on an idle machine). A tick late by whole slots gives one
+        frame, not a burst.
         """
-        last = next_tick = time.monotonic()
+        next_tick = time.monotonic()
         while self.subscriptions:
-            tick_s = 1.0 / max(MIN_TICK_HZ, max(s.rate_hz for s in self.subscriptions))
-            now = time.monotonic()
-            elapsed, last = now - last, now
+            tick_s = 0.5 / max(MIN_TICK_HZ, max(s.rate_hz for s in self.subscriptions))
+            since = time.monotonic() - self._epoch
             due = []
             for sub in self.subscriptions:
-                sub.credit = min(sub.credit + sub.rate_hz * elapsed, MAX_CREDIT)
-                if sub.credit >= 1.0:
-                    sub.credit -= 1.0
+                slot = int(since * sub.rate_hz)
+                if slot > sub.slot:
+                    sub.slot = slot
                     due.append(sub)
             if due:
                 try:
