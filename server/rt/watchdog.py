@@ -31,6 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import expm
 from scipy.optimize import brentq
 
 from flexarm_core.backend import Backend, Measurement, SimulatedArm
@@ -44,6 +45,14 @@ from server.io.protocol import RIG_WATCHDOG_TIMEOUT_S
 SAFE_MOTOR_DEVIATION_RAD = 0.05
 #: a hold longer than this many periods is a late period (counted, reported), below the limit no fault
 LATE_HOLD_PERIODS = 1.5
+
+
+#: the longest safe hold searched for, in s: far past the rig's watchdog, which bounds every limit; an
+#: arm that a held voltage cannot move the deviation by then is safe for this long
+LONGEST_HOLD_S = 1.0
+#: eigenvectors worse conditioned than this (a repeated eigenvalue: no viscous friction puts the motor's
+#: pole on the rigid mode's 0) make the eigen form inexact: the response is then the matrix exponential's
+EIGEN_CONDITION_MAX = 1e8
 
 
 #: held voltages the safe hold is tabulated at, as fractions of the voltage limit (0, 0.1, ..., 1)
@@ -76,7 +85,12 @@ def unit_drive_response(plant: PlantParams) -> Callable[[float], float]:
 
     By the eigenvalues of M (distinct: the rigid mode at 0, the motor's pole, the link's pair), so an
     evaluation costs microseconds, not a matrix exponential; the tests check it against ``discretize``."""
-    lam, V = np.linalg.eig(system_matrix(plant, plant.omega0))
+    M = system_matrix(plant, plant.omega0)
+    lam, V = np.linalg.eig(M)
+    if not np.isfinite(V).all() or np.linalg.cond(V) > EIGEN_CONDITION_MAX:
+        augmented = np.zeros((5, 5))  # [[M, e2], [0, 0]]: expm(t .)[0, 4] is the integral's row 0
+        augmented[:4, :4], augmented[1, 4] = M, 1.0
+        return lambda t: float(expm(augmented * t)[0, 4])
     weights = V[0, :] * np.linalg.solve(V, np.array([0.0, 1.0, 0.0, 0.0]))  # row 0 of V diag(.) V^-1 e2
 
     def response(t: float) -> float:
@@ -89,9 +103,12 @@ def unit_drive_response(plant: PlantParams) -> Callable[[float], float]:
 
 
 def _first_time(response: Callable[[float], float], level: float) -> float:
+    """The first t at which ``response`` reaches ``level``, in s; :data:`LONGEST_HOLD_S` if not by then."""
     upper = 1e-3
     while response(upper) < level:  # at least as fast as the free motor: a few doublings
-        upper *= 2.0
+        if upper >= LONGEST_HOLD_S:
+            return LONGEST_HOLD_S
+        upper = min(2.0 * upper, LONGEST_HOLD_S)
     return float(brentq(lambda t: response(t) - level, 0.0, upper, xtol=1e-9))
 
 

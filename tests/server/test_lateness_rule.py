@@ -15,6 +15,7 @@ from flexarm_core.plant import discretize, system_matrix
 from server.io.protocol import RIG_WATCHDOG_TIMEOUT_S
 from server.rt.watchdog import (
     LATE_HOLD_PERIODS,
+    LONGEST_HOLD_S,
     SAFE_MOTOR_DEVIATION_RAD,
     HoldLimit,
     Watchdog,
@@ -129,3 +130,22 @@ def test_the_tests_stall_bound_covers_a_stall_inside_a_step() -> None:
     stall = limit  # just at the limit
     assert host_could_trip(np.array([0.0, (stall - TS) * 1e6, 0.0]), sample_time_s=TS, hold_limit_s=limit)
     assert not host_could_trip(np.array([0.0, 3e3, 0.0]), sample_time_s=TS, hold_limit_s=limit)
+
+
+def test_an_arm_without_viscous_friction_gets_its_safe_hold_not_a_dead_loop() -> None:
+    # No viscous friction puts the motor's pole on the rigid mode's 0: a repeated eigenvalue whose
+    # eigenvectors are degenerate, and the eigen form's response was NaN, so the root find raised in
+    # the loop's start and killed the loop process (found by the random in-range configurations test).
+    # The matrix exponential's response is continuous in the friction: 1e-9 (eigen form) and 0 (expm)
+    # agree to the root find's xtol of 1e-9 s plus the eigen form's rounding at that conditioning.
+    base = Config().plant
+    frictionless = dataclasses.replace(base, viscous_friction=0.0)
+    nearly = dataclasses.replace(base, viscous_friction=1e-9)
+    for a, b in zip(HoldLimit.for_plant(frictionless).arm_s_table, HoldLimit.for_plant(nearly).arm_s_table,
+                    strict=True):
+        assert math.isclose(a, b, rel_tol=1e-6), (a, b)
+    # an arm the held voltage cannot move 0.05 rad within the search: safe for the whole search
+    # (LONGEST_HOLD_S), so the rig's watchdog is its limit
+    heavy = dataclasses.replace(base, motor_inertia=0.1, viscous_friction=0.0, stiffness=100.0, voltage_limit=0.1)
+    limit = HoldLimit.for_plant(heavy)
+    assert limit.arm_s == LONGEST_HOLD_S and limit.limit_s == RIG_WATCHDOG_TIMEOUT_S
