@@ -146,10 +146,18 @@ def test_zoom_is_linked_the_cursor_shows_everywhere_and_the_csv_is_on_screen(
             timeout=TIMEOUT_MS)
         zoomed = charts(page)
         span = (zoomed[TIP]["min"], zoomed[TIP]["max"])
-        for name in (OMEGA0, VOLTAGE):  # zoomed in the tip plot: the others show the same span
-            assert (zoomed[name]["min"], zoomed[name]["max"]) == span, name
+        # zoomed in the tip plot: the others show the same span. uPlot's sync hands each chart the
+        # drag as pixels and each converts it with its own width, so the ends agree to float64
+        # rounding (one ulp seen, 2.2399815929317435 against ...743): 1e-12 of the span allows a
+        # few thousand ulps and is still a million times finer than one 2 ms sample.
+        def same_span(other: tuple[float, float]) -> bool:
+            width = span[1] - span[0]
+            return all(abs(a - b) <= 1e-12 * width for a, b in zip(other, span, strict=True))
+        for name in (OMEGA0, VOLTAGE):
+            assert same_span((zoomed[name]["min"], zoomed[name]["max"])), name
         view = handle._dashboard.views()[-1]
-        wait_for(lambda: view.scope.span() == span, timeout_s=30, what="the browser to report its span")
+        wait_for(lambda: (s := view.scope.span()) is not None and same_span(s), timeout_s=30,
+                 what="the browser to report its span")
 
         # the cursor over the voltage plot shows in all three, at the same time
         vbox = zoomed[VOLTAGE]["box"]
