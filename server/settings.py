@@ -75,6 +75,10 @@ class Settings(BaseSettings):
         default=10_000.0, ge=1, le=1_000_000,
         description="messages per second all telemetry streams together may ask for (the sum of their "
                     "rates); a stream that would exceed it is refused")
+    seats: int = Field(default=0, ge=0, le=64,
+                       description="sandbox seats of a class beside the ordinary arm (simulated arms); 0 = none")
+    class_seed: int = Field(default=0, ge=0, le=2**32 - 1,
+                            description="seed of the seats' hidden tip masses: the same seed re-creates the class")
     api_silence_s: float = Field(
         default=1.0, ge=0, le=60,
         description="a realtime run faults (0 V) when the API's event loop has not beaten for this long, s: "

@@ -6,6 +6,7 @@ import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from html import escape
+from typing import cast
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -21,15 +22,16 @@ from server.api.heartbeat import beat_forever
 from server.api.limits import BodySizeLimit
 from server.api.openapi_doc import install as install_openapi
 from server.api.origin import AccessCheck, AccessPolicy, scope_headers, split_host
-from server.api.routers import experiments, health, jobs, params, run, runs, scenarios, state, stream, sweeps
+from server.api.routers import classroom, experiments, health, jobs, params, run, runs, scenarios, state, stream, sweeps
 from server.api.routers.exports import router as exports_router
-from server.api.stream_hub import TelemetryHub, stream_caps
+from server.api.stream_hub import StreamCaps, TelemetryHub, stream_caps
 from server.api.validation import TextBodyCheck, validation_error
 from server.dashboard import start_dashboard_if_available, stop_dashboard
 from server.jobs.manager import JobManager
 from server.jobs.placement import loop_cpus
 from server.lab import Lab
 from server.live import start_foxglove_if_enabled, stop_foxglove
+from server.seats import Classroom
 from server.settings import Settings
 
 
@@ -62,6 +64,17 @@ def access_policy(settings: Settings) -> AccessPolicy:
                         allowed_origins=settings.allowed_origins, session_token=token)
 
 
+def _seat_hubs(classroom: Classroom | None, settings: Settings) -> dict[str, TelemetryHub]:
+    """One telemetry hub per seat: each frame is encoded once per seat, whatever its viewers. A seat's
+    streams are capped per credential (its secret is one) and at its share of the summed rate."""
+    if classroom is None:
+        return {}
+    caps = stream_caps(settings)
+    mine = StreamCaps(caps.per_credential, caps.per_credential, caps.total_rate_hz / len(classroom.seats))
+    # a hub reads only state_model() of what it is given, which a seat answers as a lab does
+    return {seat.id: TelemetryHub(cast(Lab, seat), mine) for seat in classroom.seats}
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A FastAPI app serving one lab; nothing starts until the lifespan runs.
 
@@ -73,6 +86,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         lab = Lab(settings)
+        # the class's seats hook into the engine before its loop process starts
+        app.state.classroom = Classroom(settings, lab.engine) if settings.seats else None
         await run_in_threadpool(lab.start)
         app.state.lab = lab
         app.state.jobs = JobManager(settings.data_dir, max_running=settings.experiment_workers,
@@ -80,11 +95,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.dashboard = start_dashboard_if_available(lab, settings, policy=policy)
         app.state.foxglove = start_foxglove_if_enabled(lab, settings, policy=policy)  # None unless --foxglove-port
         app.state.telemetry = TelemetryHub(lab, stream_caps(settings))
+        app.state.seat_hubs = _seat_hubs(app.state.classroom, settings)
         heartbeat = asyncio.get_running_loop().create_task(beat_forever(lab), name="api-heartbeat")
         try:
             yield
         finally:
             await app.state.telemetry.close()
+            for hub in app.state.seat_hubs.values():
+                await hub.close()
             stop_foxglove(app.state.foxglove)
             stop_dashboard(app.state.dashboard)
             await run_in_threadpool(app.state.jobs.close)
@@ -103,6 +121,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.dashboard = None
     app.state.foxglove = None
+    app.state.classroom = None
+    app.state.seat_hubs = {}
     app.state.check_token = TokenChecker(settings.operator_token) if settings.operator_token else None
     # outermost last: abort, access (before anything reads the body), size, text
     app.add_middleware(TextBodyCheck)
@@ -114,6 +134,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for module in (health, state, params, scenarios, run, runs, experiments, sweeps, jobs, stream):
         app.include_router(module.router)
     app.include_router(exports_router)  # GET /api/runs/{id}/data.mcap, data.mat
+    app.include_router(classroom.router)  # /api/class: the instructor's
+    app.include_router(classroom.page)  # /seat/{id}: a seat's URL
     add_offline_docs(app)
     install_openapi(app, settings)  # security, status codes and the parameter schema as they are
 

@@ -30,6 +30,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                         help="dashboard port (default 8080; 0 = no dashboard)")
     parser.add_argument("--foxglove-port", type=int, default=None,
                         help="live Foxglove WebSocket port on the API's host (default 0 = off)")
+    parser.add_argument("--seats", type=int, default=None,
+                        help="a class of this many sandbox seats (simulated arms), 0-64 (default 0 = none)")
+    parser.add_argument("--class-seed", type=int, default=None,
+                        help="seed of the seats' hidden tip masses, 0-4294967295 (default 0): same seed, same class")
     parser.add_argument("--operator-token", default=None, help="needed off loopback; see FLEXARM_OPERATOR_TOKEN")
     parser.set_defaults(func=run)
 
@@ -87,6 +91,9 @@ def announce(app: Any, api_port: int) -> list[str]:
         lines.append("flexarm: foxglove    " + (f"ws://{host}:{bridge.port}  (Foxglove or Lichtblick: Open connection, "
                                                  "Foxglove WebSocket)" if bridge is not None
                                                  else "not available (see the log)"))
+    if settings.seats:
+        lines.append(f"flexarm: class       {settings.seats} seats (class seed {settings.class_seed}): GET "
+                     f"http://{host}:{api_port}/api/class with the operator token lists each seat's URL")
     lines.append(f"flexarm: backend {settings.backend}, runs recorded in {settings.data_dir}")
     return lines
 

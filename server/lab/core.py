@@ -66,7 +66,8 @@ class Lab:
         self.supervisor = LoopSupervisor(
             m.LoopSpec(sample_time_s=settings.sample_time_s, spin_s=settings.spin_s,
                        rt_priority=settings.rt_priority, cpu=settings.loop_cpu,
-                       watchdog_periods=settings.watchdog_periods, api_silence_s=settings.api_silence_s),
+                       watchdog_periods=settings.watchdog_periods, api_silence_s=settings.api_silence_s,
+                       seats=settings.seats),
             on_rows=self._on_rows, on_run_ended=self._on_run_ended, on_info=self._on_info,
             on_died=self._on_loop_died,
         )

@@ -24,12 +24,13 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from server.rt import messages as m
 from server.rt.loop import loop_main
+from server.rt.seat_shared import SeatBlocks
 from server.rt.shared import DATA_SLICE, RING_INDEX, C, S, SharedBlocks
 
 PUMP_PERIOD_S = 0.1
@@ -44,6 +45,14 @@ InfoCallback = Callable[[m.Identifications], None]
 DiedCallback = Callable[[str], None]
 AckCallback = Callable[[m.Ack], None]
 _Waiter = tuple[threading.Event, list[m.Ack], AckCallback | None]  # set on answer, the Ack, callback
+
+
+class SeatHooks(Protocol):
+    """What the pump hands a class's owner (server.seats): the seats' rows before their events."""
+
+    def drain(self, blocks: SeatBlocks) -> None: ...
+    def on_event(self, event: m.SeatEvent) -> None: ...
+    def on_loop_died(self, reason: str) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -88,6 +97,7 @@ class _Link:
     commands: Any
     events: Any
     blocks: SharedBlocks
+    seat_blocks: SeatBlocks | None = None  # the class's seats (LoopSpec.seats > 0)
     stop: threading.Event = field(default_factory=threading.Event)
     expected_exit: bool = False  # set before a deliberate shutdown: its exit is no death
     pump: threading.Thread | None = None
@@ -138,6 +148,7 @@ class Engine:
         self._ring_pos = 0
         self._estop_lock = threading.Lock()  # one increment of the e-stop counter at a time; microseconds
         self._estop_callbacks: list[tuple[EstopTicket, Callable[[EstopAnswer], None]]] = []
+        self.seat_hooks: SeatHooks | None = None  # set by the class's owner before start()
 
     # ---- lifecycle ----
     def start(self, *, timeout_s: float = 60.0) -> None:
@@ -170,11 +181,12 @@ class Engine:
 
     def _spawn(self, timeout_s: float) -> None:
         blocks = SharedBlocks.create()
+        seat_blocks = SeatBlocks.create(self.spec.seats) if self.spec.seats > 0 else None
         commands, events = self._ctx.Queue(), self._ctx.Queue()
-        process = self._ctx.Process(target=loop_main, args=(self.spec, blocks, commands, events),
+        process = self._ctx.Process(target=loop_main, args=(self.spec, blocks, commands, events, seat_blocks),
                                     name="flexarm-loop", daemon=True)
         process.start()
-        link = _Link(process, commands, events, blocks)
+        link = _Link(process, commands, events, blocks, seat_blocks)
         deadline = time.monotonic() + timeout_s
         while True:
             try:
@@ -224,6 +236,12 @@ class Engine:
     def alive(self) -> bool:
         link = self._link
         return link is not None and link.process.is_alive()
+
+    @property
+    def seat_blocks(self) -> SeatBlocks | None:
+        """The seats' shared blocks of the running loop process (None without a class or a loop)."""
+        link = self._link
+        return None if link is None else link.seat_blocks
 
     @property
     def pid(self) -> int | None:
@@ -358,12 +376,14 @@ class Engine:
             except (EOFError, OSError):
                 break
             self._drain_ring(link)
+            self._drain_seats(link)
             self._answer_estops()
             if event is not None:
                 self._dispatch(event)
             elif not link.process.is_alive():
                 break  # the loop is gone (a SIGKILL sends nothing): noticed within PUMP_PERIOD_S
         self._drain_ring(link)
+        self._drain_seats(link)
         # the loop may have ended a run on its own just before it exited (SIGTERM to the process
         # group): deliver what it sent, so that run is closed with its summary, not "failed"
         while True:
@@ -376,6 +396,12 @@ class Engine:
             self.died_reason = link.died_reason()
             if self.on_loop_died is not None:
                 self.on_loop_died(self.died_reason)
+            if self.seat_hooks is not None:
+                self.seat_hooks.on_loop_died(self.died_reason)
+
+    def _drain_seats(self, link: _Link) -> None:
+        if link is self._link and link.seat_blocks is not None and self.seat_hooks is not None:
+            self.seat_hooks.drain(link.seat_blocks)
 
     def _drain_ring(self, link: _Link) -> None:
         if link is not self._link:
@@ -402,3 +428,5 @@ class Engine:
             self.on_run_ended(event)
         elif isinstance(event, m.Identifications) and self.on_info is not None:
             self.on_info(event)
+        elif isinstance(event, m.SeatEvent) and self.seat_hooks is not None:
+            self.seat_hooks.on_event(event)

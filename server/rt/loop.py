@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.backend import Backend, SimulatedArm
-from flexarm_core.configure import apply_overrides
 from flexarm_core.lifecycle import NO_RUN, LifeCommand, Refusal, Step, transition
 from flexarm_core.lifecycle import Phase as LifePhase
 from flexarm_core.params import ParamError
@@ -34,7 +33,10 @@ from flexarm_core.tuning import install_pole_table
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
+from server.rt.seat_bank import SeatBank
+from server.rt.seat_shared import SeatBlocks
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, Phase, S, SharedBlocks
+from server.rt.warmup import warm_up
 from server.rt.watchdog import HoldLimit, Watchdog, WatchedBackend
 
 FAST_POLL_EVERY = 16  # fast mode: commands and status every this many steps
@@ -60,7 +62,8 @@ def open_backend(spec: m.BackendSpec, start: m.Start) -> Backend:
 class ControlLoop:
     """State of the loop process between periods."""
 
-    def __init__(self, spec: m.LoopSpec, blocks: SharedBlocks, events: Any) -> None:
+    def __init__(self, spec: m.LoopSpec, blocks: SharedBlocks, events: Any,
+                 seat_blocks: SeatBlocks | None = None) -> None:
         self.spec = spec
         self.blocks = blocks
         self.events = events
@@ -77,6 +80,8 @@ class ControlLoop:
         self._ids_marker: tuple[int, float | None] = (0, None)
         self._estops_seen = 0.0  # the control block's e-stop counter this loop has carried out
         self.blocks.status[S.SAMPLE_TIME] = spec.sample_time_s
+        #: the class's seats (None without one): stepped after the arm, in the period's spare time
+        self.seats = SeatBank(seat_blocks, events, sample_time_s=spec.sample_time_s) if seat_blocks else None
 
     # ---- the loop ----
     def run(self, commands: Any) -> None:
@@ -84,7 +89,11 @@ class ControlLoop:
         tick = Tick(0, 0.0, 0)
         while self.running:
             if self.session is None:
-                self._idle_tick(commands)
+                if self.seats is not None and self.seats.running:
+                    steps += 1
+                    self._seats_tick(commands, steps)
+                else:
+                    self._idle_tick(commands)
                 continue
             fast = self.fast
             if not fast:
@@ -102,6 +111,20 @@ class ControlLoop:
             steps += 1
             if not fast or steps % FAST_POLL_EVERY == 0:
                 self._publish(with_stats=steps % STATS_EVERY == 0)
+            if not fast and self.seats is not None:  # the arm first; the seats in what is left
+                self.seats.step_due(until_ns=self.seats.budget_end(tick.deadline_ns + self.pacer.period_ns))
+
+    def _seats_tick(self, commands: Any, steps: int) -> None:
+        """No run of the arm, seats running: the seats' own pacer (it never spins), commands, heartbeat."""
+        assert self.seats is not None
+        tick = self.seats.pacer.wait()
+        self._check_control()
+        self._poll(commands)
+        self._check_exit(steps)
+        if self.session is None:
+            self.seats.step_due(until_ns=self.seats.budget_end(tick.deadline_ns + self.seats.pacer.period_ns))
+            if steps % 25 == 0:
+                self._publish(with_stats=False)
 
     def _idle_tick(self, commands: Any) -> None:
         """No run: block on the command queue (at most ``IDLE_TICK_S``) instead of pacing.
@@ -123,6 +146,8 @@ class ControlLoop:
         self._check_exit(0)
         if self.session is None:
             self._publish(with_stats=False)
+            if self.seats is not None and self.seats.running:
+                self.seats.pacer.reanchor()  # a seat starts: its first period one period from now
         else:
             self.pacer.reanchor()  # a run starts: its first deadline is one period from now
 
@@ -327,11 +352,17 @@ class ControlLoop:
                      "no backend open: the arm is not driven (0 V); the loop latched fault", t=t)
 
     def _handle(self, cmd: m.Command) -> m.Ack:
+        if isinstance(cmd, m.SeatCommand):
+            if self.seats is None:
+                return m.Ack(cmd.req, False, "this server runs no class (flexarm serve --seats N)", "unsupported")
+            return self.seats.handle(cmd)
         if isinstance(cmd, m.Start):
             return self._start(cmd)
         if isinstance(cmd, m.EmergencyStop):
             return self._estop(cmd)
         if isinstance(cmd, m.Shutdown):
+            if self.seats is not None:
+                self.seats.end_all("shutdown", "server shutdown")
             self._end("shutdown", "server shutdown")
             self.running = False
             return m.Ack(cmd.req, True)
@@ -384,42 +415,21 @@ class ControlLoop:
             self._answer(cmd)
 
 
-def _warm_up(steps: int = 300) -> None:
-    """Step a throwaway run so first-call costs (imports, caches) are not paid in a real period."""
-    from flexarm_core.params import Config
-
-    # without the noise-voltage limit: with it this run would build the outer-pole table here, and this
-    # process never builds one (a Start or a change brings it: messages.Start.pole_table)
-    session = RunSession(apply_overrides(Config(), {"controller.max_noise_voltage": 0.0}), seed=0)
-    # every command path once: their first calls (scipy's expm set-up and the like) cost
-    # 10-20 ms, their later ones 0.2 ms
-    actions = {
-        steps // 4: session.reidentify,
-        steps // 2: lambda: session.update_params({"controller.outer_pole": 11.0}),
-        3 * steps // 4: lambda: session.change_payload(0.04),
-    }
-    for k in range(steps):
-        if k in actions:
-            actions[k]()
-        session.step()
-    session.result()
-    HoldLimit.for_plant(Config().plant)  # a start computes its run's (scipy's brentq and expm, first call)
-
-
-def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any) -> None:
+def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any,
+              seat_blocks: SeatBlocks | None = None) -> None:
     """Entry point of the loop process (spawned by :class:`server.rt.engine.Engine`)."""
     # unpinned by the settings, a SCHED_FIFO loop keeps a CPU of its own where there are two or more:
     # job processes keep off it (server.jobs.placement)
     scheduler = request_realtime(priority=spec.rt_priority, cpu=spec.cpu, auto_pin=True)
     # the queue's feeder thread must give the interpreter back within 0.1 ms, not 5 ms
     sys.setswitchinterval(1e-4)
-    loop = ControlLoop(spec, blocks, events)
+    loop = ControlLoop(spec, blocks, events, seat_blocks)
     # Ctrl-C reaches the whole process group: the server stops this loop through a command.
     # SIGTERM (a service manager stopping the group, or someone killing this process) ends the
     # run at the next period: 0 V, record closed as stopped, then exit.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda *_: setattr(loop, "exit_reason", "loop process terminated (SIGTERM)"))
-    _warm_up()
+    warm_up()
     # A full collection walks every object (milliseconds with numpy loaded): move what exists
     # now out of the collector's sight and collect only between runs. A period allocates no
     # reference cycles, so nothing piles up.
@@ -430,4 +440,6 @@ def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any
     try:
         loop.run(commands)
     finally:
+        if loop.seats is not None:
+            loop.seats.end_all("shutdown", "loop process exiting", closes_as="interrupted")
         loop._end("shutdown", "loop process exiting", closes_as="interrupted")

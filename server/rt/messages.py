@@ -47,6 +47,7 @@ class LoopSpec:
     #: old [s]: a server too busy to answer could not pass on an e-stop either. 0 = no rule
     api_silence_s: float = 0.0
     parent_pid: int = 0
+    seats: int = 0  # sandbox seats stepped beside the arm (server.rt.seat_bank); 0 = no class
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,7 @@ class Reset:
 class Payload:
     req: int
     tip_mass_kg: float
+    reason: str = "command"  # the parameter log's reason (a seat's instructor: "instructor")
 
 
 @dataclass(frozen=True)
@@ -103,7 +105,16 @@ class Shutdown:
     req: int
 
 
-Command = Start | Stop | EmergencyStop | Reset | Payload | Reidentify | UpdateParams | Shutdown
+@dataclass(frozen=True)
+class SeatCommand:
+    """``command`` for seat ``seat`` alone (its own ``req`` is unused: this one is answered)."""
+
+    req: int
+    seat: int
+    command: Start | Stop | EmergencyStop | Reset | Payload | Reidentify | UpdateParams
+
+
+Command = Start | Stop | EmergencyStop | Reset | Payload | Reidentify | UpdateParams | Shutdown | SeatCommand
 
 ErrorKind = Literal["param", "conflict", "unavailable", "unsupported"]
 
@@ -147,4 +158,12 @@ class Identifications:
     windows: list[dict[str, Any]]
 
 
-Event = Ack | Ready | RunEnded | Identifications
+@dataclass(frozen=True)
+class SeatEvent:
+    """A seat's run ended or its identification windows changed."""
+
+    seat: int
+    event: RunEnded | Identifications
+
+
+Event = Ack | Ready | RunEnded | Identifications | SeatEvent

@@ -20,8 +20,8 @@ from fastapi.responses import FileResponse
 from starlette.background import BackgroundTask
 from starlette.concurrency import run_in_threadpool
 
-from server.api.errors import LabDep
 from server.api.routers.runs import RunId
+from server.api.seat_scope import ArmDep
 from server.records.export_mat import export_mat
 from server.records.export_mcap import export_mcap
 from server.records.paths import PathEscapeError, run_path
@@ -31,7 +31,7 @@ router = APIRouter(prefix="/api/runs", tags=["runs"])
 _NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "no such run"}}
 
 
-def _directory(lab: LabDep, run_id: str) -> Path:
+def _directory(lab: ArmDep, run_id: str) -> Path:
     try:
         directory = run_path(lab.store.runs_dir, run_id, "metadata.json", SAMPLES)
     except PathEscapeError:
@@ -57,7 +57,7 @@ async def _export(directory: Path, run_id: str, suffix: str, media_type: str,
 
 
 @router.get("/{run_id}/data.mcap", response_class=FileResponse, responses=_NOT_FOUND)
-async def get_mcap(run_id: RunId, lab: LabDep) -> FileResponse:
+async def get_mcap(run_id: RunId, lab: ArmDep) -> FileResponse:
     """The run as MCAP: /flexarm/signals (one JSON message per sample), /flexarm/events,
     /flexarm/identifications, with JSON schemas and the run's metadata (docs/records.md)."""
     directory = _directory(lab, run_id)
@@ -65,7 +65,7 @@ async def get_mcap(run_id: RunId, lab: LabDep) -> FileResponse:
 
 
 @router.get("/{run_id}/data.mat", response_class=FileResponse, responses=_NOT_FOUND)
-async def get_mat(run_id: RunId, lab: LabDep) -> FileResponse:
+async def get_mat(run_id: RunId, lab: ArmDep) -> FileResponse:
     """The run as a MATLAB v5 .mat file: one variable per signal, and the structs summary,
     controller, params, metadata and events (docs/records.md)."""
     directory = _directory(lab, run_id)

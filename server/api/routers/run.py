@@ -8,20 +8,21 @@ from typing import Any
 from fastapi import APIRouter
 
 from flexarm_core import ParamError, apply_overrides
-from server.api.auth import OPERATOR
-from server.api.errors import LabDep, engine_error, refusal, request_values
+from server.api.errors import engine_error, refusal, request_values
 from server.api.links import RESET_LINKS, RUN_STARTED_LINKS
 from server.api.models import PayloadRequest, RunStarted, StartRequest
 from server.api.openapi_doc import COMMAND_ERRORS
+from server.api.seat_scope import OPERATOR_OR_SEAT, ArmDep
 from server.lab import Lab
 from server.rt.engine import EngineError
+from server.seats import SeatLab
 
-router = APIRouter(prefix="/api/run", tags=["run"], dependencies=[OPERATOR], responses=COMMAND_ERRORS)
+router = APIRouter(prefix="/api/run", tags=["run"], dependencies=[OPERATOR_OR_SEAT], responses=COMMAND_ERRORS)
 
 
 @router.post("/start", response_model=RunStarted,
              responses={200: {"description": "the run started", "links": RUN_STARTED_LINKS}})
-def start(lab: LabDep, body: StartRequest | None = None) -> RunStarted:
+def start(lab: ArmDep, body: StartRequest | None = None) -> RunStarted:
     """Start a run (defaults: current params, realtime, seed 0); 409 if one is running.
 
     Each parameter has its range in the schema; a combination that cannot run (the controller's
@@ -39,7 +40,7 @@ def start(lab: LabDep, body: StartRequest | None = None) -> RunStarted:
     return RunStarted(run_id=run_id, mode=body.mode)
 
 
-def _command(lab: Lab, name: str, values: Mapping[str, object] | None = None, **kw: Any) -> dict[str, Any]:
+def _command(lab: Lab | SeatLab, name: str, values: Mapping[str, object] | None = None, **kw: Any) -> dict[str, Any]:
     try:
         ack = lab.command(name, **kw)
     except EngineError as exc:
@@ -48,13 +49,13 @@ def _command(lab: Lab, name: str, values: Mapping[str, object] | None = None, **
 
 
 @router.post("/stop", responses={200: {"description": "the run ended", "links": RESET_LINKS}})
-def stop(lab: LabDep) -> dict[str, Any]:
+def stop(lab: ArmDep) -> dict[str, Any]:
     """End the run now; it is recorded as stopped."""
     return _command(lab, "stop")
 
 
 @router.post("/estop", responses={200: {"description": "0 V, phase fault", "links": RESET_LINKS}})
-async def estop(lab: LabDep) -> dict[str, Any]:
+async def estop(lab: ArmDep) -> dict[str, Any]:
     """Emergency stop, accepted in every phase: 0 V at once and phase ``fault`` (latched until a
     reset); a live run is recorded as fault up to here. ``backend_driven`` false and
     ``message`` say when no backend was open (idle, or the loop process is dead): then the
@@ -71,14 +72,14 @@ async def estop(lab: LabDep) -> dict[str, Any]:
 
 
 @router.post("/reset")
-def reset(lab: LabDep) -> dict[str, Any]:
+def reset(lab: ArmDep) -> dict[str, Any]:
     """Back to idle, clearing a fault; restarts the loop process if it died (concurrent resets
     restart it once). 409 during a run: stop it first."""
     return _command(lab, "reset")
 
 
 @router.post("/payload")
-def payload(body: PayloadRequest, lab: LabDep) -> dict[str, Any]:
+def payload(body: PayloadRequest, lab: ArmDep) -> dict[str, Any]:
     """Change the tip mass (kg) at the next sample; simulated arm only (409 on hardware). A tip mass
     in range that the current parameters cannot run with (the arm's omega0 at or above the Nyquist
     frequency of run.sample_time, ...) is a 422 of type ``param_combination``."""
@@ -91,6 +92,6 @@ def payload(body: PayloadRequest, lab: LabDep) -> dict[str, Any]:
 
 
 @router.post("/reidentify")
-def reidentify(lab: LabDep) -> dict[str, Any]:
+def reidentify(lab: ArmDep) -> dict[str, Any]:
     """Restart the omega0 identification at the next sample."""
     return _command(lab, "reidentify")

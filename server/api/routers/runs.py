@@ -19,12 +19,13 @@ from fastapi import Path as PathParam
 from fastapi.responses import StreamingResponse
 
 from flexarm_core import COLUMNS
-from server.api.errors import LabDep
 from server.api.openapi_doc import NOT_FOUND
+from server.api.seat_scope import ArmDep
 from server.lab import Lab
 from server.records.csvtext import iter_csv
 from server.records.paths import RUN_ID_PATTERN, PathEscapeError, run_path
 from server.records.store import SAMPLES, UnknownRunError
+from server.seats import SeatLab
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
@@ -39,7 +40,7 @@ def _not_found(run_id: str) -> HTTPException:
     return HTTPException(404, f"no run {run_id!r}; GET /api/runs lists them")
 
 
-def _inside(lab: Lab, run_id: str, *files: str) -> bool:
+def _inside(lab: Lab | SeatLab, run_id: str, *files: str) -> bool:
     try:
         run_path(lab.store.runs_dir, run_id, *files)
     except PathEscapeError:
@@ -47,13 +48,13 @@ def _inside(lab: Lab, run_id: str, *files: str) -> bool:
     return True
 
 
-def _check(lab: Lab, run_id: str, *files: str) -> None:
+def _check(lab: Lab | SeatLab, run_id: str, *files: str) -> None:
     if not _inside(lab, run_id, *files):  # same answer as a missing run: do not tell what is out there
         raise _not_found(run_id)
 
 
 @router.get("")
-def list_runs(lab: LabDep,
+def list_runs(lab: ArmDep,
               limit: Annotated[int, Query(ge=1, le=MAX_LIMIT, description="runs per page")] = DEFAULT_LIMIT,
               offset: Annotated[int, Query(ge=0, description="runs to skip, newest first")] = 0,
               ) -> dict[str, Any]:
@@ -67,7 +68,7 @@ def list_runs(lab: LabDep,
 
 
 @router.get("/{run_id}", responses=NOT_FOUND)
-def get_run(run_id: RunId, lab: LabDep) -> dict[str, Any]:
+def get_run(run_id: RunId, lab: ArmDep) -> dict[str, Any]:
     """Metadata, the ``flexarm simulate --json`` summary (None while running), timing figures,
     the start parameters, the parameter-change log and ``known_omega0``: a simulated run's
     tip-error ratio to a loop that knew omega0 (simulation only), computed after the run ends
@@ -85,7 +86,7 @@ def get_run(run_id: RunId, lab: LabDep) -> dict[str, Any]:
 
 @router.get("/{run_id}/data.csv", response_class=StreamingResponse,
             responses={200: {"content": {"text/csv": {}}}, **NOT_FOUND})
-def get_data(run_id: RunId, lab: LabDep) -> StreamingResponse:
+def get_data(run_id: RunId, lab: ArmDep) -> StreamingResponse:
     """The sampled data with a header of flexarm_core.record.COLUMNS; values as ``%.17g``, which
     parses back to the recorded float64 exactly. A live run gives the rows recorded so far."""
     _check(lab, run_id, "metadata.json", SAMPLES)

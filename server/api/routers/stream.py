@@ -25,6 +25,7 @@ from fastapi.responses import PlainTextResponse
 
 from server.api.abort import abort
 from server.api.origin import AccessPolicy, scope_headers
+from server.api.seat_scope import seat_of
 from server.api.stream_hub import Subscription, TelemetryHub, message
 from server.lab import Lab
 
@@ -42,6 +43,9 @@ TRY_AGAIN_LATER = 1013  # RFC 6455 close code: the server is at a cap; a later t
 def credential_of(websocket: WebSocket) -> str:
     """Whom a stream counts against: the operator token or the browser session when the request
     carries a valid one, else the client's address (token-less readers on this machine: one)."""
+    seat = seat_of(websocket)
+    if seat is not None:
+        return f"seat:{seat.id}"
     checker = websocket.app.state.check_token
     auth = websocket.headers.get("authorization", "")
     scheme, _, token = auth.partition(" ")
@@ -99,7 +103,8 @@ async def stream(websocket: WebSocket, rate_hz: str | None = None) -> None:
     a cap (``stream_max_per_credential``, ``stream_max_total``, ``stream_max_total_rate_hz``)
     is answered 429 before the upgrade, the body naming the cap and its value."""
     lab: Lab = websocket.app.state.lab
-    hub: TelemetryHub = websocket.app.state.telemetry
+    seat = seat_of(websocket)  # a seat's secret: that seat's own stream, nothing of the arm's
+    hub: TelemetryHub = websocket.app.state.seat_hubs[seat.id] if seat is not None else websocket.app.state.telemetry
     rate = parse_rate(rate_hz, lab.settings.stream_rate_hz)
     if isinstance(rate, str):
         await _refuse(websocket, POLICY_VIOLATION, rate)

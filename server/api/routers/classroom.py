@@ -1,0 +1,153 @@
+"""The instructor's routes of a class (``/api/class``, operator token only) and a seat's page.
+
+``GET /api/class`` lists every seat with its secret, its state and its truth; the instructor
+names a seat, sets its hidden tip mass, resets it, stops every seat at once and downloads every
+seat's records in one zip. A seat's secret is refused here (403), as is a server without an
+operator token (the listing holds every seat's secret). ``GET /seat/{id}?token=`` is the page a
+seat's URL opens: which seat it is and how to drive it with that secret.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from html import escape
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi.responses import FileResponse, HTMLResponse
+from fastapi.security import HTTPAuthorizationCredentials
+from pydantic import BaseModel, Field
+from starlette.background import BackgroundTask
+from starlette.concurrency import run_in_threadpool
+
+from flexarm_core import PARAM_SPECS
+from server.api.auth import _bearer, require_operator
+from server.api.errors import engine_error
+from server.api.seat_scope import refuse_seat
+from server.rt.engine import EngineError
+from server.seats import Classroom, SeatLab
+from server.seats.archive import write_archive
+
+_MASS = PARAM_SPECS["plant.tip_mass"]
+
+
+def classroom_of(request: Request) -> Classroom:
+    classroom: Classroom | None = getattr(request.app.state, "classroom", None)
+    if classroom is None:
+        raise HTTPException(404, "this server runs no class: start it with flexarm serve --seats N")
+    return classroom
+
+
+async def require_instructor(
+    request: Request,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> None:
+    """403 for a seat's secret or a server without an operator token; 401 without the operator's."""
+    refuse_seat(request)
+    if request.app.state.check_token is None:
+        raise HTTPException(403, "the class's listing holds every seat's secret: it needs the operator "
+                                 "token (flexarm serve --operator-token, or FLEXARM_OPERATOR_TOKEN)")
+    await require_operator(request, credentials)
+
+
+router = APIRouter(prefix="/api/class", tags=["class"], dependencies=[Depends(require_instructor)])
+ClassDep = Annotated[Classroom, Depends(classroom_of)]
+
+
+class SeatChange(BaseModel):
+    """What the instructor changes of a seat: its student's name and its hidden tip mass."""
+
+    student: str | None = Field(default=None, max_length=80, description="the student's name ('' clears it)")
+    tip_mass_kg: float | None = Field(default=None, ge=_MASS.low, le=_MASS.high,
+                                      description="the seat's hidden tip mass [kg]: the next run starts with it, "
+                                                  "a live run changes at the next sample")
+
+
+def _seat(classroom: Classroom, seat_id: str) -> SeatLab:
+    try:
+        return classroom.seat(seat_id)
+    except KeyError as exc:
+        raise HTTPException(404, str(exc.args[0])) from None
+
+
+@router.get("")
+def listing(request: Request, classroom: ClassDep) -> dict[str, Any]:
+    """``{"seats": [{id, token, url, student, state, run_id, omega0_estimate, true_omega0 [rad/s],
+    tip_mass [kg], tracking_error [rad], missed_periods}], "class_seed", "loop"}``; ``loop`` is what
+    the seats cost the loop process (mean seat step in µs, periods that ran out of time, missed)."""
+    return classroom.listing(str(request.base_url))
+
+
+@router.patch("/seats/{seat_id}")
+def change_seat(seat_id: str, body: SeatChange, request: Request, classroom: ClassDep) -> dict[str, Any]:
+    """Name the seat's student and/or set its hidden tip mass."""
+    seat = _seat(classroom, seat_id)
+    if body.student is not None:
+        seat.student = body.student.strip() or None
+    if body.tip_mass_kg is not None:
+        try:
+            seat.set_tip_mass(body.tip_mass_kg)
+        except EngineError as exc:
+            raise engine_error(exc) from None
+    return _one(classroom, request, seat_id)
+
+
+@router.post("/seats/{seat_id}/reset")
+def reset_seat(seat_id: str, request: Request, classroom: ClassDep) -> dict[str, Any]:
+    """Stop the seat's run if one is going (recorded as stopped), then back to idle."""
+    try:
+        classroom.reset_seat(_seat(classroom, seat_id))
+    except EngineError as exc:
+        raise engine_error(exc) from None
+    return _one(classroom, request, seat_id)
+
+
+@router.post("/stop")
+def stop_all(classroom: ClassDep) -> dict[str, Any]:
+    """Stop every running seat at once; ``stopped`` names them."""
+    try:
+        return {"stopped": classroom.stop_all()}
+    except EngineError as exc:
+        raise engine_error(exc) from None
+
+
+@router.get("/records.zip", response_class=FileResponse)
+async def records(classroom: ClassDep) -> FileResponse:
+    """Every seat's records, one .mat per seat (``<seat>_<student>.mat``: its newest run; earlier runs
+    under ``earlier/``), each with the seat's truth in ``metadata.truth``; ``index.json`` lists them."""
+    fd, name = tempfile.mkstemp(prefix="flexarm-class-", suffix=".zip")
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        await run_in_threadpool(write_archive, classroom, tmp)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return FileResponse(tmp, media_type="application/zip", filename="class-records.zip",
+                        background=BackgroundTask(tmp.unlink, missing_ok=True))
+
+
+def _one(classroom: Classroom, request: Request, seat_id: str) -> dict[str, Any]:
+    seats: list[dict[str, Any]] = classroom.listing(str(request.base_url))["seats"]
+    return next(s for s in seats if s["id"] == seat_id)
+
+
+page = APIRouter(tags=["class"])
+
+
+@page.get("/seat/{seat_id}", response_class=HTMLResponse, include_in_schema=False)
+def seat_page(seat_id: str, request: Request, classroom: ClassDep,
+              token: Annotated[str, Query(max_length=200)] = "") -> str:
+    """The page of a seat's URL; 404 for a wrong secret (whether the seat exists is not told)."""
+    seat = classroom.seat_of_token(token)
+    if seat is None or seat.id != seat_id:
+        raise HTTPException(404, "no seat with that secret here; open the URL your instructor gave you")
+    base = str(request.base_url).rstrip("/")
+    return (f"<!doctype html><title>flexarm {escape(seat.id)}</title><h1>flexarm: {escape(seat.id)}</h1>"
+            f"<p>{escape(seat.student or 'no student named yet')}: this seat is your own simulated arm; "
+            "its tip mass is hidden, identify its omega0.</p>"
+            f"<pre>from server.client import Lab\nlab = Lab({escape(base)!r}, token={escape(seat.token)!r})\n"
+            "run_id = lab.start()\nlab.wait(run_id)\nprint(lab.record(run_id)['summary'])</pre>"
+            f"<p>State: <code>curl -H 'Authorization: Bearer {escape(seat.token)}' {escape(base)}/api/state</code></p>")

@@ -1,0 +1,255 @@
+"""A class's sandbox seats inside the loop process: simulated arms stepped after the ordinary arm.
+
+Each seat is a :class:`~flexarm_core.session.RunSession` on its own
+:class:`~flexarm_core.backend.SimulatedArm` (the tip mass it was started with is the seat's,
+chosen by the server), with its own phase, run serial and parameter changes; the lifecycle rules
+are the ordinary arm's (:func:`flexarm_core.lifecycle.transition`).
+
+Soft real time, on the ordinary arm's spare time: every period, once the arm has been stepped and
+published, :meth:`SeatBank.step_due` steps each running seat whose next sample is due, in turn
+(the first seat rotates, so none is always last), and stops when the period's budget is spent
+(``until_ns``, a margin before the arm's next deadline). A seat left behind is stepped first in
+the next period, up to :data:`CATCH_UP` steps at once; a seat more than :data:`MAX_LAG` periods
+behind skips them: its run time falls behind the wall clock, and the skipped periods are counted
+(:attr:`SeatSlot.MISSED`), never hidden. No sample is ever dropped: a seat's record is every
+period it was stepped.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from flexarm_core.backend import SimulatedArm
+from flexarm_core.lifecycle import LifeCommand, Refusal, transition
+from flexarm_core.params import ParamError
+from flexarm_core.record import row as record_row
+from flexarm_core.session import RunSession
+from flexarm_core.tuning import install_pole_table
+from server.rt import messages as m
+from server.rt.pacer import Pacer
+from server.rt.seat_shared import BankSlot, SeatBlocks, SeatSlot
+from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, Phase
+
+CATCH_UP = 2  # most steps one seat takes in one loop period (1 due + 1 caught up)
+MAX_LAG = 25  # periods (50 ms at 2 ms) a seat may fall behind before it skips them, counted
+#: seats are stepped until this long [ns] before the arm's next deadline: more than one seat step
+#: costs (26 µs measured alone, ~100 µs under contention), so the arm's wake-up never waits on a seat
+GUARD_NS = 300_000
+
+
+@dataclass
+class SeatRun:
+    """One seat between periods: its phase, its run (if any) and where it is on its time grid."""
+
+    index: int
+    phase: Phase = Phase.IDLE
+    serial: int = 0
+    session: RunSession | None = None
+    t0_ns: int = 0  # perf_counter_ns of the run's first sample
+    steps: int = 0
+    missed: int = 0
+    late: int = 0
+    last_voltage: float = 0.0
+    ids_marker: tuple[int, float | None] = (0, None)
+
+    @property
+    def phase_name(self) -> Any:
+        return PHASE_NAMES[self.phase]
+
+
+class SeatBank:
+    """Every seat of the class, stepped by :meth:`step_due`; commands through :meth:`handle`."""
+
+    def __init__(self, blocks: SeatBlocks, events: Any, *, sample_time_s: float) -> None:
+        self.blocks = blocks
+        self.events = events
+        self.period_ns = round(sample_time_s * 1e9)
+        self.seats = [SeatRun(i) for i in range(blocks.seats)]
+        self._running: list[SeatRun] = []
+        self._first = 0  # the seat stepped first next period (rotates)
+        #: paces the seats while the arm is idle; it sleeps (no spin), and the arm's lateness stays the arm's
+        self.pacer = Pacer(sample_time_s, spin_s=0.0)
+        for seat in self.seats:
+            self._publish(seat)
+
+    @property
+    def running(self) -> bool:
+        return bool(self._running)
+
+    # ---- stepping ----
+    @staticmethod
+    def budget_end(next_deadline_ns: int) -> int:
+        """The ``until_ns`` of a period whose next deadline is ``next_deadline_ns``."""
+        return next_deadline_ns - GUARD_NS
+
+    def step_due(self, *, until_ns: int) -> None:
+        """Step every running seat whose sample is due, until ``until_ns`` (perf_counter_ns)."""
+        running = self._running
+        n = len(running)
+        if n == 0:
+            return
+        bank, blocks = self.blocks.bank, self.blocks
+        start_ns = now = time.perf_counter_ns()
+        stepped, out_of_time = 0, False
+        first = self._first % n
+        self._first = first + 1
+        for j in range(n):
+            seat = running[(first + j) % n]
+            due = (now - seat.t0_ns) // self.period_ns + 1  # samples due by now
+            behind = due - seat.steps
+            if behind > MAX_LAG:  # skip, counted: the seat's run time falls behind the clock
+                skipped = behind - 1
+                seat.missed += skipped
+                bank[BankSlot.MISSED] += skipped
+                seat.t0_ns += skipped * self.period_ns
+                behind = 1
+            if behind > 1:
+                seat.late += 1
+            for _ in range(min(behind, CATCH_UP)):
+                if now >= until_ns:
+                    out_of_time = True
+                    break
+                self._step(seat)
+                stepped += 1
+                now = time.perf_counter_ns()
+                if seat.session is None:
+                    break
+            if out_of_time:
+                break
+        if out_of_time:
+            bank[BankSlot.SHORT_PERIODS] += 1
+        bank[BankSlot.SEAT_STEPS] += stepped
+        bank[BankSlot.SEAT_STEP_NS] += now - start_ns
+        blocks.begin()  # after the steps: a seat whose run ended in one published itself already
+        for seat in running:
+            self._write(seat)
+        blocks.end()
+        self._running = [s for s in self.seats if s.session is not None]
+
+    def _step(self, seat: SeatRun) -> None:
+        session = seat.session
+        assert session is not None
+        try:
+            s = session.step()
+        except Exception as exc:  # a seat's error ends that seat's run, never the loop
+            self._end(seat, "fault", f"{type(exc).__name__} in the seat's control step: {exc}")
+            return
+        seat.steps += 1
+        seat.last_voltage = s.u
+        self.blocks.push_row((seat.index, seat.serial, *record_row(s, session.last_truth),
+                              ESTIMATOR_CODE.get(s.estimator_status, -1.0), float(s.saturated)))
+        ids = session.controller.identifications
+        marker = (len(ids), ids[-1].t_update if ids else None)
+        if marker != seat.ids_marker:
+            seat.ids_marker = marker
+            self.events.put(m.SeatEvent(seat.index, m.Identifications(seat.serial, [i.as_dict() for i in ids])))
+        if session.done:
+            self._end(seat, "finish", None)
+
+    # ---- commands ----
+    def handle(self, cmd: m.SeatCommand) -> m.Ack:
+        if not 0 <= cmd.seat < len(self.seats):
+            return m.Ack(cmd.req, False, f"no seat {cmd.seat}: seats are 0 to {len(self.seats) - 1}", "conflict")
+        seat, inner = self.seats[cmd.seat], cmd.command
+        if isinstance(inner, m.Start):
+            return self._start(cmd.req, seat, inner)
+        if isinstance(inner, m.EmergencyStop):
+            driven = seat.session is not None
+            t = seat.session.t if seat.session is not None else None
+            self._end(seat, "estop", "emergency stop by the seat" if driven else
+                      "emergency stop by the seat (no run: the arm was not driven)")
+            return m.Ack(cmd.req, True, "0 V written, run recorded as fault" if driven
+                         else "no run: the seat's arm is not driven (0 V); the seat latched fault", t=t)
+        kind: LifeCommand = ("reset" if isinstance(inner, m.Reset) else "stop" if isinstance(inner, m.Stop)
+                             else "payload" if isinstance(inner, m.Payload)
+                             else "reidentify" if isinstance(inner, m.Reidentify) else "params")
+        step = transition(seat.phase_name, kind)
+        if isinstance(step, Refusal):
+            return m.Ack(cmd.req, False, step.reason, "conflict")
+        session = seat.session
+        if kind in ("reset", "stop"):
+            self._end(seat, kind, "reset" if kind == "reset" else "stopped by the seat")
+            return m.Ack(cmd.req, True, t=session.t if session is not None else None)
+        if session is None:
+            return m.Ack(cmd.req, False, "no run: the seat's run ended before this change reached it", "conflict")
+        t = session.t
+        try:
+            if isinstance(inner, m.Reidentify):
+                session.reidentify()
+            elif isinstance(inner, m.Payload):
+                session.change_payload(inner.tip_mass_kg, reason=inner.reason)
+            elif isinstance(inner, m.UpdateParams):
+                if inner.pole_table is not None:
+                    install_pole_table(inner.pole_table)
+                session.update_params(inner.overrides)
+        except ParamError as exc:
+            return m.Ack(cmd.req, False, exc.message, "param", exc.key)
+        return m.Ack(cmd.req, True, t=t)
+
+    def _start(self, req: int, seat: SeatRun, cmd: m.Start) -> m.Ack:
+        refusal = transition(seat.phase_name, "start")
+        if isinstance(refusal, Refusal):
+            return m.Ack(req, False, refusal.reason, "conflict")
+        if cmd.mode != "realtime" or cmd.backend.kind != "sim":
+            return m.Ack(req, False, "a seat runs its simulated arm in real time only", "unsupported")
+        if round(cmd.config.run.sample_time * 1e9) != self.period_ns:
+            return m.Ack(req, False, f"a seat's run.sample_time is the class's, {self.period_ns * 1e-9:g} s",
+                         "param", "run.sample_time")
+        if cmd.pole_table is not None:
+            install_pole_table(cmd.pole_table)
+        arm = SimulatedArm(cmd.config, np.random.default_rng(cmd.seed))
+        seat.session = RunSession(cmd.config, backend=arm, seed=cmd.seed)
+        seat.serial, seat.phase = cmd.serial, Phase.RUNNING
+        seat.steps = seat.missed = seat.late = 0
+        seat.ids_marker = (0, None)
+        seat.t0_ns = time.perf_counter_ns() + self.period_ns  # its first sample one period from now
+        self._running = [s for s in self.seats if s.session is not None]
+        self._publish(seat)
+        return m.Ack(req, True, t=0.0)
+
+    def _end(self, seat: SeatRun, command: LifeCommand, reason: str | None, *, closes_as: str | None = None) -> None:
+        step = transition(seat.phase_name, command)
+        if isinstance(step, Refusal):
+            return
+        session = seat.session
+        event: m.RunEnded | None = None
+        if "close_run" in step.effects and session is not None:
+            seat.session = None
+            with contextlib.suppress(Exception):
+                session.backend.write(0.0)
+            try:
+                summary = session.result().summary
+            except Exception as exc:  # a summary must never take the loop down
+                summary = {"error": f"summary failed: {exc}"}
+            timing = {"periods": seat.steps, "missed": seat.missed, "late": seat.late}
+            event = m.RunEnded(serial=seat.serial, status=closes_as or step.closes_as or "stopped",
+                               reason=reason, summary=summary, param_log=session.param_log, timing=timing,
+                               last_voltage=0.0, extra={"samples": session.steps})
+        seat.last_voltage = 0.0
+        seat.phase = Phase[step.phase.upper()]
+        self._running = [s for s in self.seats if s.session is not None]
+        self._publish(seat)  # before the event: a reader that sees the new phase may start again
+        if event is not None:
+            self.events.put(m.SeatEvent(seat.index, event))
+
+    def end_all(self, command: LifeCommand, reason: str, *, closes_as: str | None = None) -> None:
+        for seat in self.seats:
+            self._end(seat, command, reason, closes_as=closes_as)
+
+    # ---- status ----
+    def _write(self, seat: SeatRun) -> None:
+        row = self.blocks.seat_rows[seat.index]
+        row[SeatSlot.PHASE], row[SeatSlot.SERIAL] = seat.phase, seat.serial
+        row[SeatSlot.LAST_VOLTAGE] = seat.last_voltage if math.isfinite(seat.last_voltage) else 0.0
+        row[SeatSlot.STEPS], row[SeatSlot.MISSED], row[SeatSlot.LATE] = seat.steps, seat.missed, seat.late
+
+    def _publish(self, seat: SeatRun) -> None:
+        self.blocks.begin()
+        self._write(seat)
+        self.blocks.end()

@@ -1,0 +1,121 @@
+"""Shared memory of a class's seats: one sample ring for all of them, one status row per seat.
+
+The loop process is the only writer, as for the ordinary arm (:mod:`server.rt.shared`):
+
+- the *ring*: rows of :data:`SEAT_RING_FIELDS` (the seat's index first), every seat's samples
+  interleaved in the order they were stepped; ``bank[ROWS_WRITTEN]`` counts rows ever written.
+  At 30 seats and 2 ms that is 15,000 rows a second, so :data:`SEAT_RING_ROWS` holds 8.7 s: the
+  server drains it every 0.1 s.
+- the *status*: one row of :class:`SeatSlot` per seat, and one *bank* row (:class:`BankSlot`) with
+  what the seats cost the loop; guarded by one sequence counter (odd while the loop writes).
+"""
+
+from __future__ import annotations
+
+import enum
+import multiprocessing as mp
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from flexarm_core.record import COLUMNS
+
+SEAT_RING_FIELDS: tuple[str, ...] = ("seat", "serial", *COLUMNS, "estimator_status", "saturated")
+SEAT_RING_INDEX = {name: i for i, name in enumerate(SEAT_RING_FIELDS)}
+SEAT_DATA_SLICE = slice(2, 2 + len(COLUMNS))  # the record.COLUMNS part of a seat ring row
+SEAT_RING_ROWS = 1 << 17
+
+
+class SeatSlot(enum.IntEnum):
+    """Columns of a seat's status row."""
+
+    PHASE = 0  # server.rt.shared.Phase
+    SERIAL = 1  # the seat's run serial (server-chosen, unique per seat)
+    LAST_VOLTAGE = 2
+    STEPS = 3  # periods stepped in the current (or last) run
+    MISSED = 4  # seat periods skipped in that run because the loop could not keep up (counted, not hidden)
+    LATE = 5  # periods in that run stepped one period or more after their time
+
+
+class BankSlot(enum.IntEnum):
+    """Slots of the bank row: the seats together."""
+
+    SEQ = 0
+    ROWS_WRITTEN = 1
+    ROWS_CONSUMED = 2  # written by the server's drain
+    SEAT_STEPS = 3  # seat steps ever taken
+    SEAT_STEP_NS = 4  # their summed cost [ns] (the step and its ring row)
+    SHORT_PERIODS = 5  # loop periods whose budget ran out before every due seat was stepped
+    MISSED = 6  # seat periods skipped, all seats, since the loop process started
+
+
+N_SEAT_SLOTS = len(SeatSlot)
+N_BANK_SLOTS = len(BankSlot)
+
+
+@dataclass
+class SeatBlocks:
+    """The seats' ring and status; picklable at process start (spawn)."""
+
+    seats: int
+    ring_raw: Any
+    status_raw: Any
+
+    @classmethod
+    def create(cls, seats: int) -> SeatBlocks:
+        ctx = mp.get_context("spawn")
+        return cls(seats, ctx.RawArray("d", SEAT_RING_ROWS * len(SEAT_RING_FIELDS)),
+                   ctx.RawArray("d", (seats + 1) * max(N_SEAT_SLOTS, N_BANK_SLOTS)))
+
+    def __post_init__(self) -> None:
+        width = max(N_SEAT_SLOTS, N_BANK_SLOTS)
+        self.ring = np.frombuffer(self.ring_raw, dtype=np.float64).reshape(SEAT_RING_ROWS, len(SEAT_RING_FIELDS))
+        table = np.frombuffer(self.status_raw, dtype=np.float64).reshape(self.seats + 1, width)
+        self.table = table
+        self.seat_rows = table[: self.seats]
+        self.bank = table[self.seats]
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"seats": self.seats, "ring_raw": self.ring_raw, "status_raw": self.status_raw}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.seats, self.ring_raw, self.status_raw = state["seats"], state["ring_raw"], state["status_raw"]
+        self.__post_init__()
+
+    # writer side (loop) -------------------------------------------------------------
+    def push_row(self, row: tuple[float, ...]) -> None:
+        written = int(self.bank[BankSlot.ROWS_WRITTEN])
+        self.ring[written % SEAT_RING_ROWS] = row
+        self.bank[BankSlot.ROWS_WRITTEN] = written + 1
+
+    def begin(self) -> None:
+        self.bank[BankSlot.SEQ] += 1
+
+    def end(self) -> None:
+        self.bank[BankSlot.SEQ] += 1
+
+    # reader side (server) -----------------------------------------------------------
+    def read_status(self) -> np.ndarray:
+        """A consistent copy of every seat's row and the bank row, shape (seats + 1, slots)."""
+        for _ in range(1000):
+            seq = self.bank[BankSlot.SEQ]
+            copy = self.table.copy()
+            if int(seq) % 2 == 0 and self.bank[BankSlot.SEQ] == seq:
+                return copy
+        return self.table.copy()
+
+    def rows_since(self, start: int) -> tuple[np.ndarray, int, int]:
+        """Rows written from index ``start`` on: (rows, next start, rows lost to overwrite)."""
+        end = int(self.bank[BankSlot.ROWS_WRITTEN])
+        first = max(start, end - SEAT_RING_ROWS + 1)  # the slot being written next may be torn
+        lost = max(first - start, 0)
+        if end <= first:
+            return np.empty((0, len(SEAT_RING_FIELDS))), end, lost
+        rows = self.ring[np.arange(first, end) % SEAT_RING_ROWS].copy()
+        overwritten = int(self.bank[BankSlot.ROWS_WRITTEN]) - SEAT_RING_ROWS - first + 1
+        if overwritten > 0:  # overwritten while copied: dropped, never returned torn
+            rows = rows[overwritten:]
+            lost += overwritten
+        self.bank[BankSlot.ROWS_CONSUMED] = end
+        return rows, end, lost
