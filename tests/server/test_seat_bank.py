@@ -1,0 +1,87 @@
+"""The loop's seat bank in-process: seats behind their time are counted, never silently slowed."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import pytest
+
+from flexarm_core import Config
+from flexarm_core.tuning import prepared_pole_table
+from server.rt import messages as m
+from server.rt.seat_bank import CATCH_UP, MAX_LAG, SeatBank
+from server.rt.seat_shared import SEAT_RING_INDEX, BankSlot, SeatBlocks, SeatSlot
+from server.rt.shared import Phase
+
+H = 2e-3
+PERIOD_NS = round(H * 1e9)
+
+
+class Events:
+    def __init__(self) -> None:
+        self.items: list[Any] = []
+
+    def put(self, item: Any) -> None:
+        self.items.append(item)
+
+
+@pytest.fixture
+def bank() -> SeatBank:
+    bank = SeatBank(SeatBlocks.create(2), Events(), sample_time_s=H)
+    config = Config()
+    config = dataclasses.replace(config, run=dataclasses.replace(config.run, sample_time=H, duration=5.0))
+    start = m.Start(0, 7, config, "realtime", 0, m.BackendSpec(), prepared_pole_table(config))
+    assert bank.handle(m.SeatCommand(1, 0, start)).ok
+    return bank
+
+
+def behind_by(bank: SeatBank, periods: int) -> None:
+    """Put seat 0's time grid ``periods`` periods behind the clock (its due samples since its start)."""
+    bank.seats[0].t0_ns = time.perf_counter_ns() - (periods - 1) * PERIOD_NS - PERIOD_NS // 2
+
+
+def rows_of(bank: SeatBank) -> list[tuple[int, int]]:
+    rows, _, lost = bank.blocks.rows_since(0)
+    assert lost == 0
+    return [(int(r[SEAT_RING_INDEX["seat"]]), int(r[SEAT_RING_INDEX["serial"]])) for r in rows]
+
+
+def test_a_seat_behind_catches_up_a_bounded_step_per_period_and_is_counted_late(bank: SeatBank) -> None:
+    behind_by(bank, 5)
+    bank.step_due(until_ns=time.perf_counter_ns() + 10**9)
+    seat = bank.seats[0]
+    assert seat.steps == CATCH_UP and seat.late == 1 and seat.missed == 0
+    assert rows_of(bank) == [(0, 7)] * CATCH_UP  # seat 1 has no run: no row of it
+    status = bank.blocks.read_status()
+    assert status[0, SeatSlot.STEPS] == CATCH_UP and status[1, SeatSlot.PHASE] == Phase.IDLE
+
+
+def test_a_period_without_time_left_steps_no_seat_and_says_so(bank: SeatBank) -> None:
+    behind_by(bank, 1)
+    bank.step_due(until_ns=0)  # the arm's next deadline is already too close
+    assert bank.seats[0].steps == 0 and rows_of(bank) == []
+    assert bank.blocks.bank[BankSlot.SHORT_PERIODS] == 1
+
+
+def test_a_seat_too_far_behind_skips_the_periods_and_counts_every_one(bank: SeatBank) -> None:
+    behind = MAX_LAG + 40
+    behind_by(bank, behind)
+    bank.step_due(until_ns=time.perf_counter_ns() + 10**9)
+    seat = bank.seats[0]
+    assert seat.missed == behind - 1 and seat.steps == 1  # skipped ahead to the newest sample, stepped it
+    assert bank.blocks.bank[BankSlot.MISSED] == behind - 1
+    assert bank.blocks.read_status()[0, SeatSlot.MISSED] == behind - 1
+
+
+def test_a_seat_command_acts_on_that_seat_alone(bank: SeatBank) -> None:
+    assert not bank.handle(m.SeatCommand(2, 1, m.Stop(0))).ok  # seat 1 has no run
+    assert bank.seats[0].phase == Phase.RUNNING
+    assert bank.handle(m.SeatCommand(3, 1, m.EmergencyStop(0))).ok
+    assert bank.seats[1].phase == Phase.FAULT and bank.seats[0].phase == Phase.RUNNING
+    refused = bank.handle(m.SeatCommand(4, 5, m.Stop(0)))
+    assert not refused.ok and "seats are 0 to 1" in refused.message
+    assert bank.handle(m.SeatCommand(5, 0, m.Stop(0))).ok
+    ended = [e for e in bank.events.items if isinstance(e, m.SeatEvent) and isinstance(e.event, m.RunEnded)]
+    assert [(e.seat, e.event.serial, e.event.status) for e in ended] == [(0, 7, "stopped")]
