@@ -33,7 +33,7 @@ from flexarm_core.tuning import install_pole_table
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
-from server.rt.seat_bank import SeatBank
+from server.rt.seat_bank import GUARD_NS, SeatBank
 from server.rt.seat_shared import SeatBlocks
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, Phase, S, SharedBlocks
 from server.rt.warmup import warm_up
@@ -81,7 +81,8 @@ class ControlLoop:
         self._estops_seen = 0.0  # the control block's e-stop counter this loop has carried out
         self.blocks.status[S.SAMPLE_TIME] = spec.sample_time_s
         #: the class's seats (None without one): stepped after the arm, in the period's spare time
-        self.seats = SeatBank(seat_blocks, events, sample_time_s=spec.sample_time_s) if seat_blocks else None
+        self.seats = SeatBank(seat_blocks, events, sample_time_s=spec.sample_time_s,
+                              spin_s=spec.spin_s) if seat_blocks else None
 
     # ---- the loop ----
     def run(self, commands: Any) -> None:
@@ -97,6 +98,8 @@ class ControlLoop:
                 continue
             fast = self.fast
             if not fast:
+                if self.seats is not None:  # seats keep the core awake: the arm spins less (seat_bank.SPIN_NS)
+                    self.pacer.spin_ns = self.seats.arm_spin_ns(self.pacer.period_ns)
                 tick = self.pacer.wait()
             self._check_control()
             if self.session is None:
@@ -112,7 +115,7 @@ class ControlLoop:
             if not fast or steps % FAST_POLL_EVERY == 0:
                 self._publish(with_stats=steps % STATS_EVERY == 0)
             if not fast and self.seats is not None:  # the arm first; the seats in what is left
-                self.seats.step_due(until_ns=self.seats.budget_end(tick.deadline_ns + self.pacer.period_ns))
+                self.seats.step_due(until_ns=tick.deadline_ns + self.pacer.period_ns - self.pacer.spin_ns - GUARD_NS)
 
     def _seats_tick(self, commands: Any, steps: int) -> None:
         """No run of the arm, seats running: the seats' own pacer (it never spins), commands, heartbeat."""
@@ -122,7 +125,7 @@ class ControlLoop:
         self._poll(commands)
         self._check_exit(steps)
         if self.session is None:
-            self.seats.step_due(until_ns=self.seats.budget_end(tick.deadline_ns + self.seats.pacer.period_ns))
+            self.seats.step_due(until_ns=tick.deadline_ns + self.seats.pacer.period_ns - GUARD_NS)
             if steps % 25 == 0:
                 self._publish(with_stats=False)
 

@@ -13,6 +13,9 @@ the next period, up to :data:`CATCH_UP` steps at once; a seat more than :data:`M
 behind skips them: its run time falls behind the wall clock, and the skipped periods are counted
 (:attr:`SeatSlot.MISSED`), never hidden. No sample is ever dropped: a seat's record is every
 period it was stepped.
+
+A seat's run leaves no reference cycles (a collection after thirty runs of 500 steps found none), so
+the loop's collector may stay off (server.rt.loop.loop_main) while seats come and go; a test checks it.
 """
 
 from __future__ import annotations
@@ -38,9 +41,13 @@ from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, Phase
 
 CATCH_UP = 2  # most steps one seat takes in one loop period (1 due + 1 caught up)
 MAX_LAG = 25  # periods (50 ms at 2 ms) a seat may fall behind before it skips them, counted
-#: seats are stepped until this long [ns] before the arm's next deadline: more than one seat step
-#: costs (26 µs measured alone, ~100 µs under contention), so the arm's wake-up never waits on a seat
+#: seats are stepped until this long [ns] before the arm's spin begins: more than one seat step costs
+#: (26 µs measured alone, ~100 µs under contention), and the loop sleeps at least the rest of it
 GUARD_NS = 300_000
+#: the arm's spin [ns] while seats run (else the settings' spin_s, 1 ms). A SCHED_FIFO loop busy for more
+#: than 95 % of a second is throttled by the kernel (sched_rt_runtime_us) for the rest of it: thirty seats
+#: (0.8-1.3 ms a period) and a 1 ms spin would keep it busy all the time, and cost the arm 50 ms stalls
+SPIN_NS = 200_000
 
 
 @dataclass
@@ -66,10 +73,11 @@ class SeatRun:
 class SeatBank:
     """Every seat of the class, stepped by :meth:`step_due`; commands through :meth:`handle`."""
 
-    def __init__(self, blocks: SeatBlocks, events: Any, *, sample_time_s: float) -> None:
+    def __init__(self, blocks: SeatBlocks, events: Any, *, sample_time_s: float, spin_s: float = 1e-3) -> None:
         self.blocks = blocks
         self.events = events
         self.period_ns = round(sample_time_s * 1e9)
+        self._spin_ns = round(spin_s * 1e9)
         self.seats = [SeatRun(i) for i in range(blocks.seats)]
         self._running: list[SeatRun] = []
         self._first = 0  # the seat stepped first next period (rotates)
@@ -83,10 +91,11 @@ class SeatBank:
         return bool(self._running)
 
     # ---- stepping ----
-    @staticmethod
-    def budget_end(next_deadline_ns: int) -> int:
-        """The ``until_ns`` of a period whose next deadline is ``next_deadline_ns``."""
-        return next_deadline_ns - GUARD_NS
+    def arm_spin_ns(self, arm_period_ns: int) -> int:
+        """The arm's spin before its next deadline: the settings' (at most half the period), at most
+        :data:`SPIN_NS` while seats run."""
+        spin = min(self._spin_ns, arm_period_ns // 2)
+        return min(spin, SPIN_NS) if self._running else spin
 
     def step_due(self, *, until_ns: int) -> None:
         """Step every running seat whose sample is due, until ``until_ns`` (perf_counter_ns)."""
@@ -124,6 +133,7 @@ class SeatBank:
                 break
         if out_of_time:
             bank[BankSlot.SHORT_PERIODS] += 1
+        blocks.publish_rows()
         bank[BankSlot.SEAT_STEPS] += stepped
         bank[BankSlot.SEAT_STEP_NS] += now - start_ns
         blocks.begin()  # after the steps: a seat whose run ended in one published itself already

@@ -75,6 +75,7 @@ class SeatBlocks:
         self.table = table
         self.seat_rows = table[: self.seats]
         self.bank = table[self.seats]
+        self._written = int(self.bank[BankSlot.ROWS_WRITTEN])  # the writer's count (push_row)
 
     def __getstate__(self) -> dict[str, Any]:
         return {"seats": self.seats, "ring_raw": self.ring_raw, "status_raw": self.status_raw}
@@ -85,9 +86,12 @@ class SeatBlocks:
 
     # writer side (loop) -------------------------------------------------------------
     def push_row(self, row: tuple[float, ...]) -> None:
-        written = int(self.bank[BankSlot.ROWS_WRITTEN])
-        self.ring[written % SEAT_RING_ROWS] = row
-        self.bank[BankSlot.ROWS_WRITTEN] = written + 1
+        """Write one row; readers see it from the next :meth:`publish_rows` (one shared write a period)."""
+        self.ring[self._written % SEAT_RING_ROWS] = row
+        self._written += 1
+
+    def publish_rows(self) -> None:
+        self.bank[BankSlot.ROWS_WRITTEN] = self._written
 
     def begin(self) -> None:
         self.bank[BankSlot.SEQ] += 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import gc
 import time
 from typing import Any
 
@@ -85,3 +86,18 @@ def test_a_seat_command_acts_on_that_seat_alone(bank: SeatBank) -> None:
     assert bank.handle(m.SeatCommand(5, 0, m.Stop(0))).ok
     ended = [e for e in bank.events.items if isinstance(e, m.SeatEvent) and isinstance(e.event, m.RunEnded)]
     assert [(e.seat, e.event.serial, e.event.status) for e in ended] == [(0, 7, "stopped")]
+
+
+def test_a_seat_run_leaves_no_garbage_for_the_disabled_collector(bank: SeatBank) -> None:
+    # the loop process runs with the collector off: a seat's run that left reference cycles would grow it
+    gc.collect()
+    gc.disable()
+    try:
+        for _ in range(50):  # seat 0's run (the fixture's), stepped and stopped
+            behind_by(bank, bank.seats[0].steps + 2)
+            bank.step_due(until_ns=time.perf_counter_ns() + 10**9)
+        assert bank.seats[0].steps == 100
+        assert bank.handle(m.SeatCommand(9, 0, m.Stop(0))).ok and bank.seats[0].session is None
+        assert gc.collect() == 0
+    finally:
+        gc.enable()

@@ -1,0 +1,201 @@
+"""A class of 30 seats on one machine, against the same loop with one seat, in the same bench run.
+
+For each case a real ``flexarm serve --seats N`` (its own process group, dashboard off) runs the
+ordinary arm in real time for ``--seconds`` while every seat runs its own arm for the same time,
+one headless WebSocket viewer per seat streams that seat (``/api/stream`` with the seat's secret),
+and an instructor's overview polls ``GET /api/class`` at ``--overview-hz``. Printed per case:
+
+- the ordinary arm's period lateness p99 and missed periods (its run record's timing);
+- the seats' cost in the loop process: mean seat step [µs], periods whose budget ran out, seat
+  periods skipped (counted by the loop), rows lost between the loop and the records;
+- per viewer: bandwidth [kB/s] and frame rate [frames/s] (the worst viewer and the median);
+- the overview's refresh rate [Hz] (answers per second) and its median answer time;
+- the server's CPU (API process and loop process, % of one core);
+- every seat's record complete: samples recorded against periods stepped (no lost sample).
+
+    python bench/bench_classroom.py --seconds 60
+
+The viewers and the overview run in this (the bench's) process, on the same 2 cores as the server.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import secrets
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import httpx
+import websockets
+from loop_measure import cpu_seconds, machine_load
+
+TOKEN = secrets.token_urlsafe(24)
+OPERATOR = {"Authorization": f"Bearer {TOKEN}"}
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port: int = probe.getsockname()[1]
+        return port
+
+
+def start_server(seats: int, data_dir: Path) -> tuple[subprocess.Popen[str], str]:
+    port = free_port()
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--data-dir", str(data_dir),
+         "--dashboard-port", "0", "--seats", str(seats), "--class-seed", "1", "--operator-token", TOKEN],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"{url}/api/health", timeout=2).json().get("loop_alive"):
+                return proc, url
+        except (httpx.TransportError, ValueError):
+            time.sleep(0.2)
+    proc.kill()
+    raise RuntimeError("the server did not start within 120 s")
+
+
+async def viewer(ws_url: str, token: str, until: float, out: dict[str, float]) -> None:
+    frames = size = 0
+    async with websockets.connect(f"{ws_url}/api/stream", additional_headers={"Authorization": f"Bearer {token}"},
+                                  open_timeout=20, max_queue=4) as ws:
+        t0 = time.monotonic()
+        while (left := until - time.monotonic()) > 0:
+            try:
+                message = await asyncio.wait_for(ws.recv(), left)
+            except TimeoutError:
+                break
+            frames += 1
+            size += len(message)
+        span = time.monotonic() - t0
+    out.update(frames_per_s=frames / span, kB_per_s=size / span / 1e3)
+
+
+async def overview(url: str, hz: float, until: float, out: dict[str, float]) -> None:
+    times: list[float] = []
+    async with httpx.AsyncClient(base_url=url, headers=OPERATOR, timeout=10) as client:
+        t0 = next_at = time.monotonic()
+        while time.monotonic() < until:
+            sent = time.monotonic()
+            if (await client.get("/api/class")).status_code == 200:
+                times.append(time.monotonic() - sent)
+            next_at += 1 / hz
+            await asyncio.sleep(max(0.0, next_at - time.monotonic()))
+        span = time.monotonic() - t0
+    out.update(refresh_hz=len(times) / span, answer_ms=statistics.median(times) * 1e3 if times else float("nan"))
+
+
+async def drive(url: str, seats: list[dict[str, Any]], seconds: float, overview_hz: float) -> dict[str, Any]:
+    ws_url = url.replace("http://", "ws://")
+    until = time.monotonic() + seconds
+    views: list[dict[str, float]] = [{} for _ in seats]
+    over: dict[str, float] = {}
+    await asyncio.gather(*(viewer(ws_url, s["token"], until, v) for s, v in zip(seats, views, strict=True)),
+                         overview(url, overview_hz, until, over))
+    return {"views": views, "overview": over}
+
+
+def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory(prefix="flexarm-class-bench-") as tmp:
+        proc, url = start_server(seats_n, Path(tmp))
+        try:
+            client = httpx.Client(base_url=url, timeout=30)
+            loop_pid = client.get("/api/health").json()["loop_pid"]
+            seats = client.get("/api/class", headers=OPERATOR).json()["seats"]
+            arm = client.post("/api/run/start", json={"duration_s": seconds}, headers=OPERATOR).json()["run_id"]
+            runs = {}
+            for seat in seats:
+                response = client.post("/api/run/start", json={"duration_s": seconds},
+                                       headers={"Authorization": f"Bearer {seat['token']}"})
+                response.raise_for_status()
+                runs[seat["id"]] = response.json()["run_id"]
+            cpu0 = cpu_seconds(proc.pid) + cpu_seconds(loop_pid)
+            wall0 = time.monotonic()
+            measured = asyncio.run(drive(url, seats, seconds, overview_hz))
+            cpu = 100 * (cpu_seconds(proc.pid) + cpu_seconds(loop_pid) - cpu0) / (time.monotonic() - wall0)
+
+            def all_ended() -> bool:
+                listing = client.get("/api/class", headers=OPERATOR).json()["seats"]
+                return client.get(f"/api/runs/{arm}").json()["status"] != "running" and all(
+                    s["state"] != "running" for s in listing)
+
+            deadline = time.monotonic() + seconds + 60
+            while not all_ended() and time.monotonic() < deadline:
+                time.sleep(0.5)
+            arm_timing = client.get(f"/api/runs/{arm}").json()["timing"]
+            complete = 0
+            for seat in seats:
+                record = client.get(f"/api/runs/{runs[seat['id']]}",
+                                    headers={"Authorization": f"Bearer {seat['token']}"}).json()
+                complete += record["status"] == "finished" and record["samples"] == record["timing"]["periods"]
+            loop = client.get("/api/class", headers=OPERATOR).json()["loop"]
+        finally:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(30)
+    views = measured["views"]
+    return {"seats": seats_n, "arm_p99_us": arm_timing["p99_us"], "arm_missed": arm_timing["missed"],
+            "arm_periods": arm_timing["periods"], "seat_step_us": loop["seat_step_us"],
+            "short_periods": loop["short_periods"], "seat_missed": loop["missed_periods"], "rows_lost": loop["rows_lost"],
+            "kB_s_max": max(v["kB_per_s"] for v in views), "kB_s_median": statistics.median(v["kB_per_s"] for v in views),
+            "fps_min": min(v["frames_per_s"] for v in views),
+            "fps_median": statistics.median(v["frames_per_s"] for v in views),
+            "overview_hz": measured["overview"]["refresh_hz"], "overview_ms": measured["overview"]["answer_ms"],
+            "cpu_percent": cpu, "complete": f"{complete}/{seats_n}"}
+
+
+ROWS = (("arm lateness p99 [µs]", "arm_p99_us", "{:.0f}"), ("arm missed periods", "arm_missed", "{}"),
+        ("arm periods", "arm_periods", "{}"), ("mean seat step [µs]", "seat_step_us", "{:.1f}"),
+        ("periods out of seat time", "short_periods", "{}"), ("seat periods skipped", "seat_missed", "{}"),
+        ("rows lost", "rows_lost", "{}"), ("viewer kB/s, worst", "kB_s_max", "{:.1f}"),
+        ("viewer kB/s, median", "kB_s_median", "{:.1f}"), ("viewer frames/s, worst", "fps_min", "{:.1f}"),
+        ("viewer frames/s, median", "fps_median", "{:.1f}"), ("overview refresh [Hz]", "overview_hz", "{:.2f}"),
+        ("overview answer, median [ms]", "overview_ms", "{:.1f}"), ("server CPU [% of a core]", "cpu_percent", "{:.0f}"),
+        ("seat records complete", "complete", "{}"))
+
+
+def table(cases: list[dict[str, Any]]) -> list[str]:
+    head = f"| {'':30} |" + "".join(f" {c['seats']:>3} seat{'s' if c['seats'] > 1 else ''} |" for c in cases)
+    lines = [head, "|" + "-" * 32 + "|" + "----------:|" * len(cases)]
+    for label, key, fmt in ROWS:
+        cells = "".join(f" {fmt.format(c[key]) if c[key] is not None else '-':>10} |" for c in cases)
+        lines.append(f"| {label:30} |{cells}")
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=60.0, help="length of each case, s (default 60)")
+    parser.add_argument("--seats", type=int, default=30, help="seats of the class case (default 30)")
+    parser.add_argument("--overview-hz", type=float, default=2.0, help="instructor overview polls per s (default 2)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    args = parser.parse_args()
+    print(machine_load())
+    cases = [run_case(1, args.seconds, args.overview_hz), run_case(args.seats, args.seconds, args.overview_hz)]
+    for line in table(cases):
+        print(line)
+    one, many = cases
+    if one["arm_p99_us"]:
+        print(f"arm p99 with {many['seats']} seats over with 1: {many['arm_p99_us'] / one['arm_p99_us']:.2f}x")
+    print(machine_load())
+    if args.json is not None:
+        args.json.write_text(json.dumps(cases, indent=1))
+
+
+if __name__ == "__main__":
+    main()
