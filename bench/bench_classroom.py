@@ -151,8 +151,9 @@ def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]
     views = measured["views"]
     return {"seats": seats_n, "arm_p99_us": arm_timing["p99_us"], "arm_missed": arm_timing["missed"],
             "arm_periods": arm_timing["periods"], "seat_step_us": loop["seat_step_us"],
-            "short_periods": loop["short_periods"], "seat_missed": loop["missed_periods"], "rows_lost": loop["rows_lost"],
-            "kB_s_max": max(v["kB_per_s"] for v in views), "kB_s_median": statistics.median(v["kB_per_s"] for v in views),
+            "short_periods": loop["short_periods"], "seat_missed": loop["missed_periods"],
+            "rows_lost": loop["rows_lost"], "kB_s_max": max(v["kB_per_s"] for v in views),
+            "kB_s_median": statistics.median(v["kB_per_s"] for v in views),
             "fps_min": min(v["frames_per_s"] for v in views),
             "fps_median": statistics.median(v["frames_per_s"] for v in views),
             "overview_hz": measured["overview"]["refresh_hz"], "overview_ms": measured["overview"]["answer_ms"],
@@ -165,7 +166,8 @@ ROWS = (("arm lateness p99 [µs]", "arm_p99_us", "{:.0f}"), ("arm missed periods
         ("rows lost", "rows_lost", "{}"), ("viewer kB/s, worst", "kB_s_max", "{:.1f}"),
         ("viewer kB/s, median", "kB_s_median", "{:.1f}"), ("viewer frames/s, worst", "fps_min", "{:.1f}"),
         ("viewer frames/s, median", "fps_median", "{:.1f}"), ("overview refresh [Hz]", "overview_hz", "{:.2f}"),
-        ("overview answer, median [ms]", "overview_ms", "{:.1f}"), ("server CPU [% of a core]", "cpu_percent", "{:.0f}"),
+        ("overview answer, median [ms]", "overview_ms", "{:.1f}"),
+        ("server CPU [% of a core]", "cpu_percent", "{:.0f}"),
         ("seat records complete", "complete", "{}"))
 
 

@@ -107,6 +107,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             stop_dashboard(app.state.dashboard)
             await run_in_threadpool(app.state.jobs.close)
             await run_in_threadpool(lab.stop)  # a live run ends as the shutdown's, not as the API's silence
+            if app.state.classroom is not None:
+                app.state.classroom.close()
             heartbeat.cancel()
 
     app = FastAPI(

@@ -213,8 +213,13 @@ class SeatBank:
                          "param", "run.sample_time")
         if cmd.pole_table is not None:
             install_pole_table(cmd.pole_table)
-        arm = SimulatedArm(cmd.config, np.random.default_rng(cmd.seed))
-        seat.session = RunSession(cmd.config, backend=arm, seed=cmd.seed)
+        try:
+            arm = SimulatedArm(cmd.config, np.random.default_rng(cmd.seed))
+            seat.session = RunSession(cmd.config, backend=arm, seed=cmd.seed)
+        except ParamError as exc:  # the server checks first; a seat's bad start must never end the loop
+            return m.Ack(req, False, exc.message, "param", exc.key)
+        except Exception as exc:
+            return m.Ack(req, False, f"the seat's run could not start: {type(exc).__name__}: {exc}", "conflict")
         seat.serial, seat.phase = cmd.serial, Phase.RUNNING
         seat.steps = seat.missed = seat.late = 0
         seat.ids_marker = (0, None)

@@ -55,6 +55,8 @@ class Classroom:
                               tip_mass_kg=mass, settings=settings, engine=engine)
                       for i, mass in enumerate(seat_masses(settings.class_seed, settings.seats))]
         self._by_id = {seat.id: seat for seat in self.seats}
+        for seat in self.seats:
+            seat.store.mark_interrupted()  # runs a server that died left "running"
         self.rows_lost = 0
         self._blocks: SeatBlocks | None = None
         self._ring_pos = 0
@@ -96,6 +98,11 @@ class Classroom:
     def on_loop_died(self, reason: str) -> None:
         for seat in self.seats:
             seat.on_loop_died(reason)
+
+    def close(self) -> None:
+        """The server stops: any seat record still open closes as interrupted."""
+        for seat in self.seats:
+            seat.recorder.close_all("interrupted", "the server stopped")
 
     # ---- the instructor ----
     def listing(self, base_url: str) -> dict[str, Any]:

@@ -25,6 +25,7 @@ from typing import Any, Literal
 import numpy as np
 
 from flexarm_core import COLUMNS, Config, config_to_nested
+from flexarm_core.configure import apply_overrides
 from flexarm_core.lifecycle import Phase as LifePhase
 from flexarm_core.lifecycle import Refusal, transition
 from flexarm_core.params import ParamError, flatten, omega0_from_tip_mass
@@ -129,8 +130,11 @@ class SeatLab:
         config = build_config(self.config, scenario=scenario, params=params, duration_s=duration_s)
         with self._lock:
             mass = self.tip_mass_kg
-            config = dataclasses.replace(config, plant=dataclasses.replace(config.plant, tip_mass=mass),
-                                         run=dataclasses.replace(config.run, sample_time=self.settings.sample_time_s))
+            try:  # the hidden mass with these parameters (run.sample_time is the class's: checked above)
+                config = apply_overrides(config, {"plant.tip_mass": mass})
+            except ParamError as exc:  # its message would name figures of the hidden mass
+                raise ParamError(exc.key, "these parameters cannot run on this seat's arm (its tip mass is "
+                                 f"hidden); change {exc.key}") from None
             self._admit("start")
             serial, run_id = next(self._serial), new_run_id()
             self.recorder.open(serial, run_id, params=_hidden_params(config), mode=mode, metadata={
