@@ -32,7 +32,7 @@ from flexarm_core.params import ParamError, flatten, omega0_from_tip_mass
 from flexarm_core.tuning import prepared_pole_table
 from server.configs import build_config
 from server.lab.params import ParamStore
-from server.lab.recorder import Recorder
+from server.lab.recorder import Recorder, RowListener
 from server.lab.state import KnownOmega0, LabState, Timing
 from server.lab.supervisor import EstopResult
 from server.records.atomic import read_json, write_json_atomic
@@ -94,9 +94,30 @@ class SeatLab:
         self._data_lock = threading.Lock()  # the pump's latest row and windows against readers
         self._fault_reason: str | None = None  # why the seat's last run faulted (its RunEnded)
 
+    # ---- what a dashboard source reads of a lab (server.dashboard_source), the seat's own ----
     @property
     def config(self) -> Config:
         return self.param_store.config
+
+    @property
+    def run_config(self) -> Config:
+        """The seat's live (or last) run's parameters; its ``plant.tip_mass`` is the hidden one."""
+        return self.param_store.run_config
+
+    @property
+    def row_listeners(self) -> list[RowListener]:
+        """Consumers of each batch of the seat's samples (masked: no truth), as ``Lab.row_listeners``."""
+        return self.recorder.row_listeners
+
+    @property
+    def scenario(self) -> str:
+        return self.param_store.scenario
+
+    backend_spec = m.BackendSpec()  # a seat's arm is always the simulated one
+
+    def params(self) -> dict[str, Any]:
+        """The parameters the seat's next run starts with (its hidden tip mass left out)."""
+        return _hidden_params(self.config)
 
     # ---- what the loop published ----
     def view(self) -> SeatView:
@@ -166,10 +187,10 @@ class SeatLab:
             inner = _COMMANDS[name](0)
         else:
             raise ValueError(f"no seat command {name!r}: {', '.join([*_COMMANDS, 'payload'])}")
-        if not self.engine.alive:
-            if name == "reset":  # a dead loop is restarted by the ordinary reset, for every seat at once
-                raise EngineError(self.engine.unavailable_reason() + " (the instructor's reset)", "unavailable")
-            raise EngineError(self.engine.unavailable_reason(), "unavailable")
+        if not self.engine.alive:  # one loop process for every seat: the operator's reset restarts it
+            why = self.engine.died_reason or "the loop process is not running"
+            raise EngineError(f"{why}; the instructor restarts it (POST /api/run/reset with the operator token)",
+                              "unavailable")
         return self.engine.request(lambda req: m.SeatCommand(req, self.index, inner))
 
     def estop(self) -> EstopResult:
@@ -246,7 +267,7 @@ class SeatLab:
         run_id = self.recorder.run_id_of(event.serial)
         truth = event.summary.get("simulation_only")
         summary = strip_truth(event.summary)
-        log = [e for e in event.param_log if e.get("reason") != "instructor"]
+        log = strip_truth(event.param_log)
         self._fault_reason = event.reason if event.status == "fault" else None
         if run_id is not None and truth is not None:
             _merge_json(self.store.runs_dir / run_id / TRUTH_FILE, {"simulation_only": truth})
@@ -259,12 +280,17 @@ class SeatLab:
 
 
 def strip_truth(value: Any) -> Any:
-    """``value`` without its ``simulation_only`` parts, at any depth (a summary, identification windows)."""
+    """``value`` without its ``simulation_only`` parts and the instructor's changes (entries whose
+    ``reason`` is ``instructor``: the hidden mass), at any depth (a summary, a log, windows)."""
     if isinstance(value, dict):
         return {k: strip_truth(v) for k, v in value.items() if k != "simulation_only"}
     if isinstance(value, list):
-        return [strip_truth(v) for v in value]
+        return [strip_truth(v) for v in value if not _by_instructor(v)]
     return value
+
+
+def _by_instructor(entry: Any) -> bool:
+    return isinstance(entry, dict) and entry.get("reason") == "instructor"
 
 
 def _hidden_params(config: Config) -> dict[str, Any]:

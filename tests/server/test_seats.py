@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import re
 import zipfile
 from collections.abc import Iterator
 from typing import Any
@@ -191,3 +192,30 @@ def test_the_instructor_stops_every_seat(classroom: LiveServer, seats: list[dict
     listing = classroom.client.get("/api/class", headers=OPERATOR).json()
     assert [s["state"] for s in listing["seats"]] == ["stopped"] * len(seats)
     assert listing["loop"]["rows_lost"] == 0
+
+
+def test_the_instructors_payload_change_reaches_the_arm_not_the_seats_record(classroom: LiveServer,
+                                                                            seats: list[dict[str, Any]]) -> None:
+    seat = seats[1]
+    token = bearer(seat["token"])
+    run_id = classroom.client.post("/api/run/start", json={"duration_s": 30.0}, headers=token).json()["run_id"]
+    wait_for(lambda: (seat_state(classroom, seat["token"]).get("t") or 0) > 0.5, what="half a second of the run")
+    changed = classroom.client.patch(f"/api/class/seats/{seat['id']}", json={"tip_mass_kg": 0.03}, headers=OPERATOR)
+    assert changed.status_code == 200
+    # the arm's truth follows at once (the instructor's listing), the seat's state shows none of it
+    wait_for(lambda: math.isclose(classroom.client.get("/api/class", headers=OPERATOR).json()["seats"][1]
+                                  ["true_omega0"], math.sqrt(1.6 / (0.03 * 0.5**2)), rel_tol=1e-9),
+             what="the new true omega0 in the listing")  # default link: c = 1.6 N m/rad, L = 0.5 m
+    assert seat_state(classroom, seat["token"])["omega0_true"] is None
+    assert classroom.client.post("/api/run/stop", headers=token).status_code == 200
+    record = classroom.client.get(f"/api/runs/{run_id}", headers=token).json()
+    assert record["param_log"] == []
+    assert not [e for e in record["summary"]["events"] if e["type"] == "payload_change"]
+    text = json.dumps(record)
+    assert '"instructor"' not in text and not re.search(r'tip_mass"?: 0\.03(?![0-9])', text)
+    archive = classroom.client.get("/api/class/records.zip", headers=OPERATOR)
+    with zipfile.ZipFile(io.BytesIO(archive.content)) as zf:
+        mat = scipy.io.loadmat(io.BytesIO(zf.read(f"{seat['id']}.mat")), simplify_cells=True)
+    change = mat["metadata"]["truth"]["payload_changes"]
+    assert change["tip_mass_kg"] == 0.03 and change["t"] > 0.5  # one change: savemat makes it a struct
+    classroom.client.patch(f"/api/class/seats/{seat['id']}", json={"tip_mass_kg": seat["tip_mass"]}, headers=OPERATOR)
