@@ -13,6 +13,10 @@ and an instructor's overview polls ``GET /api/class`` at ``--overview-hz``. Prin
 - the server's CPU (API process and loop process, % of one core);
 - every seat's record complete: samples recorded against periods stepped (no lost sample).
 
+Before the two cases it measures, in this process, what one seat step costs in the loop's seat bank
+(the session's step, its ring row and its bookkeeping) against the bare ``RunSession.step`` of the
+same runs (``--step-periods`` periods of ``--seats`` seats each).
+
     python bench/bench_classroom.py --seconds 60
 
 The viewers and the overview run in this (the bench's) process, on the same 2 cores as the server.
@@ -171,6 +175,43 @@ ROWS = (("arm lateness p99 [µs]", "arm_p99_us", "{:.0f}"), ("arm missed periods
         ("seat records complete", "complete", "{}"))
 
 
+def step_cost(seats: int, periods: int) -> tuple[float, float]:
+    """µs per seat step through the seat bank, and per bare RunSession.step, interleaved in blocks."""
+    import dataclasses
+
+    from flexarm_core import Config, RunSession
+    from flexarm_core.tuning import prepared_pole_table
+    from server.rt import messages as m
+    from server.rt.seat_bank import SeatBank
+    from server.rt.seat_shared import BankSlot, SeatBlocks
+
+    class Events:
+        def put(self, item: object) -> None:
+            pass
+
+    config = Config()
+    config = dataclasses.replace(config, run=dataclasses.replace(config.run, sample_time=2e-3, duration=3600.0))
+    bank = SeatBank(SeatBlocks.create(seats), Events(), sample_time_s=2e-3)
+    table = prepared_pole_table(config)
+    for i in range(seats):
+        assert bank.handle(m.SeatCommand(i, i, m.Start(0, 1, config, "realtime", i, m.BackendSpec(), table))).ok
+    bare = [RunSession(config, seed=i) for i in range(seats)]
+    bank_ns = bare_ns = 0
+    for _ in range(periods // 50):
+        t0 = time.perf_counter_ns()
+        for _ in range(50):
+            for seat in bank.seats:  # exactly one step due for every seat
+                seat.t0_ns = time.perf_counter_ns() - seat.steps * bank.period_ns - bank.period_ns // 2
+            bank.step_due(until_ns=time.perf_counter_ns() + 10**9)
+        t1 = time.perf_counter_ns()
+        for _ in range(50):
+            for session in bare:
+                session.step()
+        bank_ns, bare_ns = bank_ns + t1 - t0, bare_ns + time.perf_counter_ns() - t1
+    steps = bank.blocks.bank[BankSlot.SEAT_STEPS]
+    return bank_ns / steps * 1e-3, bare_ns / (seats * (periods // 50) * 50) * 1e-3
+
+
 def table(cases: list[dict[str, Any]]) -> list[str]:
     head = f"| {'':30} |" + "".join(f" {c['seats']:>3} seat{'s' if c['seats'] > 1 else ''} |" for c in cases)
     lines = [head, "|" + "-" * 32 + "|" + "----------:|" * len(cases)]
@@ -186,8 +227,12 @@ def main() -> None:
     parser.add_argument("--seats", type=int, default=30, help="seats of the class case (default 30)")
     parser.add_argument("--overview-hz", type=float, default=2.0, help="instructor overview polls per s (default 2)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    parser.add_argument("--step-periods", type=int, default=1000, help="periods of the step-cost measure")
     args = parser.parse_args()
     print(machine_load())
+    bank_us, bare_us = step_cost(args.seats, args.step_periods)
+    print(f"one seat step: {bank_us:.1f} µs in the seat bank, {bare_us:.1f} µs as a bare RunSession.step "
+          f"({bank_us / bare_us:.2f}x), {args.seats} seats x {args.step_periods} periods in this process")
     cases = [run_case(1, args.seconds, args.overview_hz), run_case(args.seats, args.seconds, args.overview_hz)]
     for line in table(cases):
         print(line)

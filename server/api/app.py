@@ -8,7 +8,7 @@ from contextlib import asynccontextmanager
 from html import escape
 from typing import cast
 
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse
 from starlette.concurrency import run_in_threadpool
@@ -24,6 +24,7 @@ from server.api.openapi_doc import install as install_openapi
 from server.api.origin import AccessCheck, AccessPolicy, scope_headers, split_host
 from server.api.routers import classroom, experiments, health, jobs, params, run, runs, scenarios, state, stream, sweeps
 from server.api.routers.exports import router as exports_router
+from server.api.seat_scope import seats_stay_in_scope
 from server.api.stream_hub import StreamCaps, TelemetryHub, stream_caps
 from server.api.validation import TextBodyCheck, validation_error
 from server.dashboard import start_dashboard_if_available, stop_dashboard
@@ -118,6 +119,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version="0.1.0",
         lifespan=lifespan,
         docs_url=None, redoc_url=None,  # served from packaged assets: add_offline_docs
+        dependencies=[Depends(seats_stay_in_scope)],  # a seat's secret reaches its seat's routes alone
     )
     app.state.access = policy
     app.state.settings = settings

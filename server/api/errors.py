@@ -13,7 +13,6 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from flexarm_core import PARAM_SPECS, ParamError
 from flexarm_core.params import flatten
-from server.api.seat_scope import refuse_seat
 from server.lab import Lab
 from server.rt.engine import EngineError
 
@@ -30,7 +29,6 @@ PARAM_COMBINATION = "param_combination"
 async def lab_of(request: Request) -> Lab:
     """FastAPI dependency: the server's :class:`~server.lab.Lab` (set by the lifespan); ``async``
     so that resolving it takes no thread from the pool (the e-stop route waits for none)."""
-    refuse_seat(request)  # a seat's secret reaches only the seat-aware routes (seat_scope.ArmDep)
     lab: Lab = request.app.state.lab
     return lab
 

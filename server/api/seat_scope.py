@@ -1,10 +1,11 @@
 """Which arm a request is for: a seat's secret as the Bearer token scopes it to that seat alone.
 
 The seat-aware routes (``/api/run/*``, ``/api/state``, ``/api/runs`` and a run's files,
-``/api/stream``) take :data:`ArmDep`: the seat's :class:`~server.seats.SeatLab` when the request
-carries a seat's secret, else the ordinary :class:`~server.lab.Lab`. Every other route refuses a
-seat's secret with 403 (:func:`refuse_seat`), so a seat can neither list the class nor change the
-ordinary arm; a request without a seat's secret never reaches a seat.
+``/api/params``, ``/api/stream``) take :data:`ArmDep`: the seat's :class:`~server.seats.SeatLab`
+when the request carries a seat's secret, else the ordinary :class:`~server.lab.Lab`. Every other
+path refuses a seat's secret with 403 (:func:`seats_stay_in_scope`, a dependency of the whole app),
+so a seat can neither list the class, nor read the ordinary arm's jobs, nor change the ordinary
+arm; a request without a seat's secret never reaches a seat.
 """
 
 from __future__ import annotations
@@ -19,7 +20,10 @@ from server.api.auth import _bearer, require_operator
 from server.lab import Lab
 from server.seats import SeatLab
 
-SEAT_ROUTES = "/api/run/*, /api/state, /api/runs, /api/stream"
+SEAT_ROUTES = "/api/run/*, /api/state, /api/runs, /api/params, /api/stream"
+#: where a seat's secret may go, as the path's segment after /api/: its seat's routes, and the server's
+#: answers that name no arm (health, scenarios)
+SEAT_PATHS = frozenset({"run", "state", "runs", "params", "stream", "health", "scenarios"})
 
 
 def seat_of(connection: HTTPConnection) -> SeatLab | None:
@@ -35,8 +39,16 @@ def seat_of(connection: HTTPConnection) -> SeatLab | None:
 
 
 def refuse_seat(connection: HTTPConnection) -> None:
-    """403 for a seat's secret on a route that is not a seat's."""
+    """403 for a seat's secret (on a route that is not a seat's)."""
     if seat_of(connection) is not None:
+        raise HTTPException(403, f"a seat's token reaches only its own seat ({SEAT_ROUTES}); this endpoint "
+                                 "is not a seat's")
+
+
+async def seats_stay_in_scope(connection: HTTPConnection) -> None:
+    """App-wide dependency: 403 for a seat's secret outside :data:`SEAT_PATHS`."""
+    parts = connection.url.path.split("/")
+    if not (len(parts) > 2 and parts[1] == "api" and parts[2] in SEAT_PATHS) and seat_of(connection) is not None:
         raise HTTPException(403, f"a seat's token reaches only its own seat ({SEAT_ROUTES}); this endpoint "
                                  "is not a seat's")
 

@@ -98,7 +98,7 @@ class ControlLoop:
                 continue
             fast = self.fast
             if not fast:
-                if self.seats is not None:  # seats keep the core awake: the arm spins less (seat_bank.SPIN_NS)
+                if self.seats is not None and not self.pacer.adaptive:  # seats keep the core awake: less spin
                     self.pacer.spin_ns = self.seats.arm_spin_ns(self.pacer.period_ns)
                 tick = self.pacer.wait()
             self._check_control()

@@ -36,7 +36,7 @@ from flexarm_core.session import RunSession
 from flexarm_core.tuning import install_pole_table
 from server.rt import messages as m
 from server.rt.pacer import Pacer
-from server.rt.seat_shared import BankSlot, SeatBlocks, SeatSlot
+from server.rt.seat_shared import N_SEAT_SLOTS, BankSlot, SeatBlocks
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, Phase
 
 CATCH_UP = 2  # most steps one seat takes in one loop period (1 due + 1 caught up)
@@ -81,6 +81,7 @@ class SeatBank:
         self.seats = [SeatRun(i) for i in range(blocks.seats)]
         self._running: list[SeatRun] = []
         self._first = 0  # the seat stepped first next period (rotates)
+        self._rows: list[tuple[float, ...]] = []  # this period's seat rows, written at its end
         #: paces the seats while the arm is idle; it sleeps (no spin), and the arm's lateness stays the arm's
         self.pacer = Pacer(sample_time_s, spin_s=0.0)
         for seat in self.seats:
@@ -133,7 +134,7 @@ class SeatBank:
                 break
         if out_of_time:
             bank[BankSlot.SHORT_PERIODS] += 1
-        blocks.publish_rows()
+        self._flush_rows()
         bank[BankSlot.SEAT_STEPS] += stepped
         bank[BankSlot.SEAT_STEP_NS] += now - start_ns
         blocks.begin()  # after the steps: a seat whose run ended in one published itself already
@@ -152,8 +153,8 @@ class SeatBank:
             return
         seat.steps += 1
         seat.last_voltage = s.u
-        self.blocks.push_row((seat.index, seat.serial, *record_row(s, session.last_truth),
-                              ESTIMATOR_CODE.get(s.estimator_status, -1.0), float(s.saturated)))
+        self._rows.append((seat.index, seat.serial, *record_row(s, session.last_truth),
+                           ESTIMATOR_CODE.get(s.estimator_status, -1.0), float(s.saturated)))
         ids = session.controller.identifications
         marker = (len(ids), ids[-1].t_update if ids else None)
         if marker != seat.ids_marker:
@@ -251,7 +252,12 @@ class SeatBank:
         self._running = [s for s in self.seats if s.session is not None]
         self._publish(seat)  # before the event: a reader that sees the new phase may start again
         if event is not None:
+            self._flush_rows()  # the run's last rows are in the ring before the event that closes its record
             self.events.put(m.SeatEvent(seat.index, event))
+
+    def _flush_rows(self) -> None:
+        self.blocks.push_rows(self._rows)
+        self._rows.clear()
 
     def end_all(self, command: LifeCommand, reason: str, *, closes_as: str | None = None) -> None:
         for seat in self.seats:
@@ -259,10 +265,10 @@ class SeatBank:
 
     # ---- status ----
     def _write(self, seat: SeatRun) -> None:
-        row = self.blocks.seat_rows[seat.index]
-        row[SeatSlot.PHASE], row[SeatSlot.SERIAL] = seat.phase, seat.serial
-        row[SeatSlot.LAST_VOLTAGE] = seat.last_voltage if math.isfinite(seat.last_voltage) else 0.0
-        row[SeatSlot.STEPS], row[SeatSlot.MISSED], row[SeatSlot.LATE] = seat.steps, seat.missed, seat.late
+        # one slice write in SeatSlot order: six writes indexed by the enum cost 7 µs a seat, this 1 µs
+        voltage = seat.last_voltage if math.isfinite(seat.last_voltage) else 0.0
+        self.blocks.seat_rows[seat.index, :N_SEAT_SLOTS] = (
+            int(seat.phase), seat.serial, voltage, seat.steps, seat.missed, seat.late)
 
     def _publish(self, seat: SeatRun) -> None:
         self.blocks.begin()

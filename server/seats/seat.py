@@ -29,8 +29,9 @@ from flexarm_core.configure import apply_overrides
 from flexarm_core.lifecycle import Phase as LifePhase
 from flexarm_core.lifecycle import Refusal, transition
 from flexarm_core.params import ParamError, flatten, omega0_from_tip_mass
-from flexarm_core.tuning import prepared_pole_table
+from flexarm_core.tuning import PoleTable, pole_table_key, prepared_pole_table
 from server.configs import build_config
+from server.lab.core import RUN_ENDED_FIRST, PatchResult, Scope
 from server.lab.params import ParamStore
 from server.lab.recorder import Recorder, RowListener
 from server.lab.state import KnownOmega0, LabState, Timing
@@ -91,6 +92,7 @@ class SeatLab:
         self._latest: tuple[int, np.ndarray] | None = None  # (serial, masked row + estimator, saturated)
         self._serial = itertools.count(1)
         self._lock = threading.Lock()  # one start or reset of this seat at a time
+        self._patch_lock = threading.Lock()  # one PATCH of this seat at a time
         self._data_lock = threading.Lock()  # the pump's latest row and windows against readers
         self._fault_reason: str | None = None  # why the seat's last run faulted (its RunEnded)
 
@@ -177,6 +179,52 @@ class SeatLab:
                 raise
             self.recorder.confirm(serial)
         return run_id
+
+    def patch(self, nested: Mapping[str, Any], *, scope: Scope | None = None) -> PatchResult:
+        """``PATCH /api/params`` for this seat, with :meth:`server.lab.Lab.patch`'s rules; its tip mass
+        and sample time are not the seat's to change."""
+        flat = flatten(nested)
+        if "plant.tip_mass" in flat:
+            raise ParamError("plant.tip_mass", HIDDEN_MASS)
+        if "run.sample_time" in flat:
+            raise ParamError("run.sample_time", f"a seat runs at the class's sample time, "
+                             f"{self.settings.sample_time_s:g} s")
+        with self._patch_lock:
+            view = self.view()
+            running = view.alive and view.phase == "running"
+            scope = scope or ("run" if running else "default")
+            if scope == "run" and not running:
+                raise EngineError(f"no run in progress ({view.phase}): scope=run needs a live run; nothing "
+                                  "changed (scope=default changes what the next run starts with)", "conflict")
+            defaults = self.param_store.validated_defaults(flat) if scope != "run" else None
+            applied: list[str] = []
+            if running and scope in ("run", "both"):
+                change = m.UpdateParams(0, dict(flat), self._pole_table_for(flat))
+                try:
+                    ack = self.engine.request(lambda req: m.SeatCommand(req, self.index, change))
+                except EngineError as exc:
+                    if exc.kind == "param":  # its message may name figures of the hidden mass
+                        raise ParamError(exc.key or "", "these parameters cannot run on this seat's arm (its "
+                                         f"tip mass is hidden); change {exc.key}") from None
+                    if exc.kind != "conflict":
+                        raise
+                    if scope == "run":
+                        raise EngineError(RUN_ENDED_FIRST, "conflict") from None
+                else:
+                    self.param_store.patch_run(flat)
+                    self.recorder.log_param(view.serial, {"t": ack.t, "changes": flat, "reason": "command"})
+                    applied.append("run")
+            if defaults is not None:
+                self.param_store.set_defaults(defaults)
+                applied.append("default")
+            return PatchResult(tuple(applied), _hidden_params(self.run_config) if applied == ["run"] else self.params())
+
+    def _pole_table_for(self, flat: Mapping[str, Any]) -> PoleTable | None:
+        try:
+            new = apply_overrides(self.run_config, flat)
+        except ParamError:
+            return None  # the loop refuses the change
+        return prepared_pole_table(new) if pole_table_key(new) != pole_table_key(self.run_config) else None
 
     def command(self, name: str, **kw: Any) -> m.Ack:
         """stop, estop, reset, payload (tip_mass_kg), reidentify: for this seat alone."""

@@ -101,3 +101,25 @@ def test_a_seat_run_leaves_no_garbage_for_the_disabled_collector(bank: SeatBank)
         assert gc.collect() == 0
     finally:
         gc.enable()
+
+
+def test_a_finished_runs_last_rows_are_published_before_its_end_event() -> None:
+    # the server closes a seat's record on its RunEnded: a row published after it would be lost
+    blocks = SeatBlocks.create(1)
+    published_at_end: list[float] = []
+
+    class Watching(Events):
+        def put(self, item: Any) -> None:
+            if isinstance(item, m.SeatEvent) and isinstance(item.event, m.RunEnded):
+                published_at_end.append(blocks.bank[BankSlot.ROWS_WRITTEN])
+            super().put(item)
+
+    bank = SeatBank(blocks, Watching(), sample_time_s=H)
+    config = dataclasses.replace(Config(), run=dataclasses.replace(Config().run, sample_time=H, duration=0.1))
+    assert bank.handle(m.SeatCommand(1, 0, m.Start(0, 3, config, "realtime", 0, m.BackendSpec(), None))).ok
+    while bank.seats[0].session is not None:
+        behind_by(bank, bank.seats[0].steps + 1)
+        bank.step_due(until_ns=time.perf_counter_ns() + 10**9)
+    ended = [e.event for e in bank.events.items if isinstance(e, m.SeatEvent) and isinstance(e.event, m.RunEnded)]
+    assert [e.status for e in ended] == ["finished"]
+    assert published_at_end == [ended[0].extra["samples"]] == [bank.seats[0].steps]

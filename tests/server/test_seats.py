@@ -107,14 +107,32 @@ def test_a_request_without_a_seat_secret_never_reaches_a_seat(classroom: LiveSer
     wrong = bearer(a + "x")
     assert classroom.client.post("/api/run/start", json={"duration_s": 1.0}, headers=wrong).status_code == 401
     assert seat_state(classroom, a)["phase"] == "idle"
-    # a seat's secret reaches nothing but its seat: refused where a route reads the lab (403), and where
-    # it changes the ordinary arm it is no operator token (401)
-    params = classroom.client.get("/api/params").json()
-    for method, path, status in (("GET", "/api/params", 403),
-                                 ("PATCH", "/api/params", 401), ("POST", "/api/experiments", 401)):
-        response = classroom.client.request(method, path, headers=bearer(a), json={"run": {"duration": 2.0}})
-        assert response.status_code == status, (method, path, response.text)
-    assert classroom.client.get("/api/params").json() == params
+    # a seat's secret reaches nothing but its seat: every other path refuses it
+    for method, path in (("GET", "/api/jobs"), ("POST", "/api/experiments"), ("POST", "/api/sweeps"),
+                         ("GET", "/api/class"), ("GET", "/")):
+        response = classroom.client.request(method, path, headers=bearer(a), json={"seeds": 1})
+        assert response.status_code == 403 and "seat" in response.json()["detail"], (method, path, response.text)
+
+
+def test_a_seats_parameters_are_its_own(classroom: LiveServer, seats: list[dict[str, Any]]) -> None:
+    a, b = bearer(seats[0]["token"]), bearer(seats[1]["token"])
+    ordinary = classroom.client.get("/api/params").json()
+    changed = classroom.client.patch("/api/params", json={"controller": {"omega0_initial": 12.5}}, headers=a)
+    assert changed.status_code == 200 and changed.headers["flexarm-applied-to"] == "default"
+    assert classroom.client.get("/api/params", headers=a).json()["controller"]["omega0_initial"] == 12.5
+    assert classroom.client.get("/api/params", headers=b).json()["controller"]["omega0_initial"] != 12.5
+    assert classroom.client.get("/api/params").json() == ordinary
+    assert "tip_mass" not in classroom.client.get("/api/params", headers=a).json()["plant"]
+    hidden = classroom.client.patch("/api/params", json={"plant": {"tip_mass": 0.03}}, headers=a)
+    assert hidden.status_code == 422 and "hidden" in hidden.text
+    # during a run a change reaches that seat's run and its record's parameter log
+    run_id = classroom.client.post("/api/run/start", json={"duration_s": 30.0}, headers=a).json()["run_id"]
+    mid = classroom.client.patch("/api/params", json={"controller": {"outer_pole": 11.0}}, headers=a)
+    assert mid.status_code == 200 and mid.headers["flexarm-applied-to"] == "run", mid.text
+    assert classroom.client.post("/api/run/stop", headers=a).status_code == 200
+    log = classroom.client.get(f"/api/runs/{run_id}", headers=a).json()["param_log"]
+    assert [e["changes"] for e in log] == [{"controller.outer_pole": 11.0}]
+    assert classroom.client.patch("/api/params", json={"controller": {"omega0_initial": 9.0}}, headers=a).is_success
 
 
 def test_a_seat_token_gets_403_on_the_class(classroom: LiveServer, seats: list[dict[str, Any]]) -> None:

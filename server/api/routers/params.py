@@ -9,10 +9,10 @@ from pydantic import WithJsonSchema
 
 from flexarm_core import PARAM_SPECS, ParamError
 from flexarm_core.params import flatten
-from server.api.auth import OPERATOR
-from server.api.errors import LabDep, engine_error, refusal
+from server.api.errors import engine_error, refusal
 from server.api.openapi_doc import COMMAND_ERRORS
 from server.api.param_schema import PARAMS_REF
+from server.api.seat_scope import OPERATOR_OR_SEAT, ArmDep
 from server.lab import Scope
 from server.rt.engine import EngineError
 
@@ -20,15 +20,15 @@ router = APIRouter(prefix="/api/params", tags=["params"])
 
 
 @router.get("")
-def get_params(lab: LabDep) -> dict[str, Any]:
+def get_params(lab: ArmDep) -> dict[str, Any]:
     """The parameters the next run starts with (and the live run uses), nested by group."""
     return lab.params()
 
 
-@router.patch("", dependencies=[OPERATOR], responses=COMMAND_ERRORS)
+@router.patch("", dependencies=[OPERATOR_OR_SEAT], responses=COMMAND_ERRORS)
 def patch_params(
     body: Annotated[dict[str, Any], WithJsonSchema(PARAMS_REF), Body(examples=[{"plant": {"tip_mass": 0.03}}])],
-    lab: LabDep,
+    lab: ArmDep,
     response: Response,
     scope: Annotated[Scope | None, Query(description=(
         "run: the live run only (the default during a run); default: what later runs start "
