@@ -15,10 +15,13 @@ import pytest
 import scipy.io
 from websockets.sync.client import connect
 
+from server.cli import build_parser
 from server.client import Lab as Client
 from server.client import LabError
 from server.seats import seat_masses
+from server.settings import Settings
 from tests.server.conftest import LiveServer, settings_for, wait_for
+from tests.server.serverproc import ServerProcess
 
 TOKEN = "operator-token-for-seat-tests-0123456789"
 OPERATOR = {"Authorization": f"Bearer {TOKEN}"}
@@ -237,3 +240,17 @@ def test_the_instructors_payload_change_reaches_the_arm_not_the_seats_record(cla
     change = mat["metadata"]["truth"]["payload_changes"]
     assert change["tip_mass_kg"] == 0.03 and change["t"] > 0.5  # one change: savemat makes it a struct
     classroom.client.patch(f"/api/class/seats/{seat['id']}", json={"tip_mass_kg": seat["tip_mass"]}, headers=OPERATOR)
+
+
+def test_serve_starts_a_class_from_its_options(tmp_path_factory: pytest.TempPathFactory) -> None:
+    args = vars(build_parser().parse_args(["serve", "--seats", "2", "--class-seed", "77"]))
+    assert {k: args[k] for k in ("seats", "class_seed")} == {"seats": 2, "class_seed": 77}
+    assert {"seats", "class_seed"} <= set(Settings.model_fields)  # serve passes options named as fields
+    server = ServerProcess(tmp_path_factory.mktemp("served"), FLEXARM_SEATS="2", FLEXARM_CLASS_SEED="77",
+                           FLEXARM_OPERATOR_TOKEN=TOKEN)
+    try:
+        listing = server.client.get("/api/class", headers=OPERATOR).json()
+        assert [s["tip_mass"] for s in listing["seats"]] == seat_masses(77, 2)
+    finally:
+        out = server.close()
+    assert "flexarm: class       2 seats (class seed 77)" in out
