@@ -44,6 +44,10 @@ MAX_LAG = 25  # periods (50 ms at 2 ms) a seat may fall behind before it skips t
 #: seats are stepped until this long [ns] before the arm's spin begins: more than one seat step costs
 #: (26 µs measured alone, ~100 µs under contention), and the loop sleeps at least the rest of it
 GUARD_NS = 300_000
+#: the key of a start refused because another seat started less than a period ago: building a seat's
+#: arm and session costs 0.5-0.8 ms of CPU, so thirty at once would take the arm's periods; the server
+#: sends it again a period later (server.seats.seat.SeatLab.start_run)
+START_BUSY = "seat_start_busy"
 #: the arm's spin [ns] while seats run (else the settings' spin_s, 1 ms). A SCHED_FIFO loop busy for more
 #: than 95 % of a second is throttled by the kernel (sched_rt_runtime_us) for the rest of it: thirty seats
 #: (0.8-1.3 ms a period) and a 1 ms spin would keep it busy all the time, and cost the arm 50 ms stalls
@@ -82,6 +86,7 @@ class SeatBank:
         self._running: list[SeatRun] = []
         self._first = 0  # the seat stepped first next period (rotates)
         self._rows: list[tuple[float, ...]] = []  # this period's seat rows, written at its end
+        self._last_start_ns = 0  # perf_counter_ns of the last seat start (one a period: START_BUSY)
         #: paces the seats while the arm is idle; it sleeps (no spin), and the arm's lateness stays the arm's
         self.pacer = Pacer(sample_time_s, spin_s=0.0)
         for seat in self.seats:
@@ -212,6 +217,11 @@ class SeatBank:
         if round(cmd.config.run.sample_time * 1e9) != self.period_ns:
             return m.Ack(req, False, f"a seat's run.sample_time is the class's, {self.period_ns * 1e-9:g} s",
                          "param", "run.sample_time")
+        now = time.perf_counter_ns()
+        if now - self._last_start_ns < self.period_ns:
+            return m.Ack(req, False, "another seat started in this period; send it again", "unavailable",
+                         START_BUSY)
+        self._last_start_ns = now
         if cmd.pole_table is not None:
             install_pole_table(cmd.pole_table)
         try:

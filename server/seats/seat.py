@@ -18,6 +18,7 @@ import dataclasses
 import itertools
 import math
 import threading
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
@@ -40,11 +41,13 @@ from server.records.atomic import read_json, write_json_atomic
 from server.records.store import RunStore, new_run_id
 from server.rt import messages as m
 from server.rt.engine import Engine, EngineError
+from server.rt.seat_bank import START_BUSY
 from server.rt.seat_shared import SeatSlot
 from server.rt.shared import ESTIMATOR_STATUS, PHASE_NAMES, Phase
 from server.settings import Settings
 
 TRUTH_FILE = "truth.json"
+START_TRIES = 500  # periods a seat's start waits for its turn (1 s at 2 ms: thirty seats take 30)
 #: the record columns a seat never shows: they would give its hidden tip mass away
 HIDDEN_COLUMNS = ("theta_t_true", "omega0_true")
 _HIDDEN_INDEX = [COLUMNS.index(name) for name in HIDDEN_COLUMNS]
@@ -173,12 +176,26 @@ class SeatLab:
             table = prepared_pole_table(config)
             start = m.Start(0, serial, config, "realtime", seed, m.BackendSpec(), table)
             try:
-                self.engine.request(lambda req: m.SeatCommand(req, self.index, start), timeout_s=10.0)
+                self._send_start(start)
             except EngineError:
                 self.recorder.discard(serial)
                 raise
             self.recorder.confirm(serial)
         return run_id
+
+    def _send_start(self, start: m.Start) -> None:
+        """Send ``start``; the loop builds one seat's run a period (START_BUSY), so a refusal for that
+        is sent again a period later, for at most :data:`START_TRIES` periods."""
+        for _ in range(START_TRIES):
+            try:
+                self.engine.request(lambda req: m.SeatCommand(req, self.index, start), timeout_s=10.0)
+                return
+            except EngineError as exc:
+                if exc.key != START_BUSY:
+                    raise
+            time.sleep(self.settings.sample_time_s)
+        raise EngineError(f"the loop was busy starting other seats for {START_TRIES} periods; try again",
+                          "unavailable")
 
     def patch(self, nested: Mapping[str, Any], *, scope: Scope | None = None) -> PatchResult:
         """``PATCH /api/params`` for this seat, with :meth:`server.lab.Lab.patch`'s rules; its tip mass

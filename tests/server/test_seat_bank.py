@@ -12,7 +12,7 @@ import pytest
 from flexarm_core import Config
 from flexarm_core.tuning import prepared_pole_table
 from server.rt import messages as m
-from server.rt.seat_bank import CATCH_UP, MAX_LAG, SeatBank
+from server.rt.seat_bank import CATCH_UP, MAX_LAG, START_BUSY, SeatBank
 from server.rt.seat_shared import SEAT_RING_INDEX, BankSlot, SeatBlocks, SeatSlot
 from server.rt.shared import Phase
 
@@ -123,3 +123,14 @@ def test_a_finished_runs_last_rows_are_published_before_its_end_event() -> None:
     ended = [e.event for e in bank.events.items if isinstance(e, m.SeatEvent) and isinstance(e.event, m.RunEnded)]
     assert [e.status for e in ended] == ["finished"]
     assert published_at_end == [ended[0].extra["samples"]] == [bank.seats[0].steps]
+
+
+def test_one_seat_starts_a_period_and_the_next_is_told_to_send_again(bank: SeatBank) -> None:
+    # building a seat's run costs 0.5-0.8 ms: thirty in one period would take the arm's deadline
+    config = bank.seats[0].session.config if bank.seats[0].session is not None else Config()
+    start = m.Start(0, 4, config, "realtime", 1, m.BackendSpec(), None)
+    bank._last_start_ns = time.perf_counter_ns()  # a seat has just started (as the fixture's did)
+    busy = bank.handle(m.SeatCommand(2, 1, start))
+    assert not busy.ok and busy.key == START_BUSY and bank.seats[1].phase == Phase.IDLE
+    bank._last_start_ns -= PERIOD_NS  # a period later
+    assert bank.handle(m.SeatCommand(3, 1, start)).ok and bank.seats[1].phase == Phase.RUNNING
