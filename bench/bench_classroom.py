@@ -194,6 +194,7 @@ def step_cost(seats: int, periods: int) -> tuple[float, float]:
     bank = SeatBank(SeatBlocks.create(seats), Events(), sample_time_s=2e-3)
     table = prepared_pole_table(config)
     for i in range(seats):
+        time.sleep(2e-3)  # the bank builds one seat's run a period (seat_bank.START_BUSY)
         assert bank.handle(m.SeatCommand(i, i, m.Start(0, 1, config, "realtime", i, m.BackendSpec(), table))).ok
     bare = [RunSession(config, seed=i) for i in range(seats)]
     bank_ns = bare_ns = 0
