@@ -1,5 +1,6 @@
-"""Named experiment presets: the paper's two experiments, Fig. 6's fixed-omega0 arm, a probed move, a payload change
-(with the moves held while omega0 is not identified)."""
+"""Named experiment presets: the product's method on the paper's first experiment (the default), the paper's two
+experiments run as the paper runs them, Fig. 6's fixed-omega0 arm, a probed move, a payload change (with the moves
+held while omega0 is not identified)."""
 
 from __future__ import annotations
 
@@ -49,13 +50,29 @@ PAPER_RULES: dict[str, object] = {
     **PAPER_SCHEDULE,
 }
 
+#: The scenario the CLI's ``simulate``, the server's first run and its API's default start run.
+DEFAULT_SCENARIO = "flexarm-exp1"
+
+#: Sec. IV's first experiment: the arm's true omega0 is 15.2 rad/s (the default tip mass, 27.7 g), the controller
+#: starts at the guess of 9 rad/s, one 1 rad move over 1 s (the default trajectory).
+PAPER_EXP1_ARM: dict[str, object] = {"controller.omega0_initial": 9.0}
+
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (
         Scenario(
+            DEFAULT_SCENARIO,
+            "the product's method (every mechanism on: the defaults) on Sec. IV's first experiment: true omega0"
+            " 15.2 rad/s, guess 9; the first move held 1.5 s for a 0.05 rad probe the estimator identifies on,"
+            " the update as soon as the estimate passes its tests, a 3 s run. The paper's method on the same"
+            " arm: paper-exp1",
+            PAPER_EXP1_ARM,
+        ),
+        Scenario(
             "paper-exp1",
-            "Sec. IV first experiment: true omega0 15.2 rad/s, initial guess 9, update at Delta = 0.5 s",
-            {"controller.omega0_initial": 9.0, **PAPER_RULES},
+            "Sec. IV first experiment, the paper's method exactly: true omega0 15.2 rad/s, initial guess 9,"
+            " update at Delta = 0.5 s, every mechanism beyond the paper off",
+            {**PAPER_EXP1_ARM, **PAPER_RULES},
         ),
         Scenario(
             "paper-exp2",

@@ -44,6 +44,19 @@ def test_simulate_json_has_the_documented_summary(capsys: pytest.CaptureFixture[
     assert set(ident["simulation_only"]) >= {"omega0_true", "t_within_1pct"}
 
 
+def test_simulate_without_a_scenario_runs_the_products_method(capsys: pytest.CaptureFixture[str]) -> None:
+    """No --scenario: flexarm-exp1 (the defaults, every mechanism on), not the paper's mechanisms-off preset."""
+    assert main(["simulate", "--json", "--set", "run.known_shadow_max=0"]) == 0
+    default = json.loads(capsys.readouterr().out)
+    assert main(["simulate", "--scenario", "flexarm-exp1", "--json", "--set", "run.known_shadow_max=0"]) == 0
+    named = json.loads(capsys.readouterr().out)
+    assert default["scenario"] == "flexarm-exp1" and default == named
+    assert default["holds"] and default["moves"][0]["t_start"] == 1.5  # its first move held for a probe
+    assert main(["simulate", "--scenario", "paper-exp1", "--json", "--set", "run.known_shadow_max=0"]) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert paper["holds"] == [] and paper["t_update"] == pytest.approx(0.5)  # the paper's: at Delta
+
+
 def test_simulate_csv_has_a_row_per_sample_at_full_precision(tmp_path: Path) -> None:
     out = tmp_path / "run.csv"
     assert main(["simulate", "--scenario", "fixed-omega0", "--csv", str(out), "--set", "run.duration=0.2"]) == 0

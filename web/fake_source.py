@@ -33,6 +33,7 @@ from flexarm_core import (
 )
 from flexarm_core.lifecycle import LifeCommand, Refusal, transition
 from flexarm_core.params import flatten
+from flexarm_core.scenarios import DEFAULT_SCENARIO
 from web.fake_records import FakeRecordLibrary
 from web.source import (
     TELEMETRY_COLUMNS,
@@ -46,8 +47,6 @@ from web.source import (
     empty_telemetry,
     run_labels,
 )
-
-DEFAULT_SCENARIO = "paper-exp1"
 
 
 class FakeSource:

@@ -11,6 +11,7 @@ import annotated_types
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, WithJsonSchema
 
 from flexarm_core import PARAM_SPECS, SCENARIOS
+from flexarm_core.scenarios import DEFAULT_SCENARIO
 from flexarm_core.supervisor import omega0_range
 from server.api.param_schema import PARAMS_REF, spec_schema
 
@@ -99,7 +100,8 @@ class StartRequest(RequestModel):
     """``POST /api/run/start``; every field optional."""
 
     scenario: ScenarioName | None = Field(default=None,
-                                          description="preset from GET /api/scenarios; default: current params")
+                                          description="preset from GET /api/scenarios; default: current params"
+                                                      f" (at the server's start, {DEFAULT_SCENARIO}'s)")
     params: NestedParams | None = Field(default=None, description='overrides, e.g. {"plant": {"tip_mass": 0.03}}')
     mode: Literal["realtime", "fast"] = Field(default="realtime", description="paced to the wall clock, or ASAP")
     duration_s: Duration | None = Field(default=None, description="run length in s (run.duration)")

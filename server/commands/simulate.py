@@ -11,7 +11,7 @@ from typing import Any
 # The parameter definitions and scenario names only: the run (numpy, scipy) is imported by run().
 from flexarm_core.overrides import parse_set
 from flexarm_core.params import PARAM_SPECS
-from flexarm_core.scenarios import SCENARIOS
+from flexarm_core.scenarios import DEFAULT_SCENARIO, SCENARIOS
 
 
 def _key_value(text: str) -> tuple[str, str]:
@@ -30,7 +30,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         epilog="parameters for --set (each default and why it is that: docs/parameters.md):\n" + keys,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--scenario", default="paper-exp1", help=f"one of {', '.join(SCENARIOS)} (default paper-exp1)")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                   help=f"one of {', '.join(SCENARIOS)} (default {DEFAULT_SCENARIO}: the product's method on the"
+                   " paper's first experiment; paper-exp1: the paper's method on it)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--set", dest="overrides", action="append", type=_key_value, default=[], metavar="KEY=VALUE")
     p.add_argument("--csv", type=Path, help="write one row per sample")

@@ -185,6 +185,7 @@ class Lab:
                   mode: str = "realtime", duration_s: float | None = None, seed: int = 0) -> str:
         """Start a run; returns its id. Raises ParamError (bad input) or EngineError (refused)."""
         config = build_config(self.config, scenario=scenario, params=params, duration_s=duration_s)
+        scenario = scenario or self.param_store.preset_of(config)  # the defaults as they are: their scenario's
         with self.supervisor.lock:
             # decided on what the loop published, not on whether the last record has closed yet
             self.supervisor.admit("start")

@@ -12,7 +12,8 @@ import threading
 from collections.abc import Mapping
 from typing import Any
 
-from flexarm_core import Config, apply_overrides, config_to_nested, scenario_config
+from flexarm_core import Config, ParamError, apply_overrides, config_to_nested, scenario_config
+from flexarm_core.scenarios import DEFAULT_SCENARIO
 from server.configs import build_config
 
 
@@ -24,7 +25,9 @@ class ParamStore:
         self._lock = threading.Lock()
         self._config = dataclasses.replace(base, run=dataclasses.replace(base.run, sample_time=sample_time_s))
         self._run_config = self._config
-        self._scenario = "paper-exp1" if scenario_config("paper-exp1") == base else "custom"
+        # the defaults are the default scenario's preset (tests/core/test_default_scenario.py): a run started
+        # from them, on the dashboard or by the API with no scenario, is recorded under its name
+        self._scenario = DEFAULT_SCENARIO if scenario_config(DEFAULT_SCENARIO) == base else "custom"
 
     @property
     def config(self) -> Config:
@@ -64,6 +67,16 @@ class ParamStore:
         config = build_config(self.config, scenario=name)
         with self._lock:
             self._config, self._scenario = config, name
+
+    def preset_of(self, config: Config) -> str | None:
+        """The name of the scenario the defaults came from if ``config`` is exactly its preset (at the server's
+        sample time), else None: a run started from the untouched defaults is recorded under that name."""
+        name = self.scenario
+        try:
+            preset = build_config(self.config, scenario=name)
+        except ParamError:  # "custom": no preset's
+            return None
+        return name if preset == config else None
 
     def begin_run(self, config: Config, scenario: str | None) -> None:
         with self._lock:
