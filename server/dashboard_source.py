@@ -243,8 +243,12 @@ def _known_ratio(known: dict[str, Any] | None) -> KnownRatio | None:
     """/api/state's ``known_omega0`` (simulation only) as the panel shows it; None when absent."""
     if not known:
         return None
+    request = known.get("first_move_from_request")
     return {"status": known["status"], "first_move": known["first_move_ratio_to_known"],
-            "payload_move": known["payload_move_ratio_to_known"], "unavailable": known["unavailable"]}
+            "payload_move": known["payload_move_ratio_to_known"], "unavailable": known["unavailable"],
+            "from_request": None if request is None else {
+                "ratio": request["ratio_to_known"], "hold_s": request["hold_s"],
+                "band_time_s": request["band_time"], "known_band_time_s": request["known_band_time"]}}
 
 
 def _num(x: Any) -> float:

@@ -20,7 +20,7 @@ import viser
 
 from flexarm_core import ParamError, config_from_nested
 from flexarm_core.tuning import design, poles_report
-from web.source import ControllerView, KnownRatio, Snapshot
+from web.source import ControllerView, FromRequestFigures, KnownRatio, Snapshot
 
 MINUS = "\u2212"  # the paper prints a real minus sign
 _SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
@@ -207,9 +207,26 @@ def known_ratio_text(known: KnownRatio) -> str:
     if known["first_move"] is None:
         return f"no figure: {known['unavailable'] or 'no move judged'}"
     text = f"first move's tip error ×{known['first_move']:.3g} that of the same loop knowing ω0"
+    request = known.get("from_request")
+    if request is not None:
+        text += " · " + from_request_text(request)
     if known["payload_move"] is not None:
         text += f" · after the payload change ×{known['payload_move']:.3g}"
     return text
+
+
+def from_request_text(request: FromRequestFigures) -> str:
+    """The first move counted from its request against a known loop moving at once: the hold, the error
+    integral's ratio and when the tip arrived (within 1 % of the target to the span's end)."""
+    held = f"held {request['hold_s']:.2f} s, then" if request["hold_s"] > 0.0 else "not held;"
+    r = request["ratio"]
+    ratio = "no ratio" if r is None else f"×{r:.3g}" if r < 1000.0 else f"×{r:,.0f}"  # ×4,930, not ×4.93e+03
+
+    def arrived(t: float | None) -> str:
+        return "not in the window" if t is None else f"at {t:.2f} s"
+
+    return (f"from the request: {held} ∫|error| {ratio} that of the known loop moving at once; within 1 %"
+            f" {arrived(request['band_time_s'])} (known loop {arrived(request['known_band_time_s'])})")
 
 
 def known_ratio_html(known: KnownRatio | None) -> str:

@@ -119,6 +119,20 @@ class KnownRatio(TypedDict):
     first_move: float | None
     payload_move: float | None
     unavailable: str | None
+    #: the first move counted from its request against a known loop that moves at once: the ratio of the
+    #: integrals of |true tip - the move as requested|, the run's hold [s] (0: none), and the times [s] from the
+    #: request until the tip stays within 1 % of the target, this run's and the known loop's (None: not by the
+    #: span's end); absent or None where the replay gave none
+    from_request: NotRequired[FromRequestFigures | None]
+
+
+class FromRequestFigures(TypedDict):
+    """:attr:`KnownRatio.from_request`: ``ratio``, ``hold_s`` [s], ``band_time_s`` / ``known_band_time_s`` [s]."""
+
+    ratio: float | None
+    hold_s: float
+    band_time_s: float | None
+    known_band_time_s: float | None
 
 
 class Snapshot(TypedDict):

@@ -26,7 +26,7 @@ from typing import Any
 from flexarm_core import ParamError, config_from_nested
 from flexarm_core.known_shadow import move_ratios
 from flexarm_core.trajectory import Hold
-from server.lab.state import KnownOmega0
+from server.lab.state import FromRequest, KnownOmega0
 from server.records.atomic import write_json_atomic
 from server.records.store import RunStore
 
@@ -70,8 +70,10 @@ def _replay(store: RunStore, run_id: str) -> tuple[KnownOmega0, list[dict[str, A
     per_move = [{"index": i, **{k: m["simulation_only"][k] for k in ("known_true_rms_tip_error", "ratio_to_known")}}
                 for i, m in enumerate(moves) if "ratio_to_known" in m.get("simulation_only", {})]
     first, payload = figures["first_move_ratio_to_known"], figures["payload_move_ratio_to_known"]
+    request = figures["first_move_from_request"]
     return KnownOmega0(run_id=run_id, status="done" if figures["unavailable"] is None else "unavailable",
                        first_move_ratio_to_known=first, payload_move_ratio_to_known=payload,
+                       first_move_from_request=FromRequest(**request) if request is not None else None,
                        unavailable=figures["unavailable"]), per_move
 
 

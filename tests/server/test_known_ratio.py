@@ -81,6 +81,23 @@ def test_a_server_run_with_held_moves_replays_them(live: LiveServer) -> None:
         assert known[key] == pytest.approx(figures[key], rel=1e-12), key
 
 
+def test_the_first_move_from_its_request_with_its_hold(live: LiveServer) -> None:
+    """The default scenario holds its first move 1.5 s for a probe: /api/state and the record carry the figure
+    from the request (against a known loop moving at once) and the hold, as the offline summary does."""
+    run_id, known = _run(live, {"mode": "fast", "seed": 3})
+    offline = simulate(scenario_config("flexarm-exp1"), seed=3).summary["simulation_only"]["known_omega0"]
+    expected = offline["first_move_from_request"]
+    got = known["first_move_from_request"]
+    assert got is not None and got["hold_s"] == expected["hold_s"] == 1.5 and got["t_start"] == 1.5
+    assert set(got) == set(expected)
+    for key, value in expected.items():  # rel 1e-12: the same float64 operations, summation order only
+        assert got[key] == (None if value is None else pytest.approx(value, rel=1e-12)), key
+    assert got["ratio_to_known"] > 100.0  # waiting 1.5 s costs what the own-window ratio cannot see
+    assert known["first_move_ratio_to_known"] < 10.0
+    recorded = live.client.get(f"/api/runs/{run_id}").json()["known_omega0"]
+    assert recorded["first_move_from_request"] == got
+
+
 def test_shadow_off_says_why_and_gives_no_number(live: LiveServer) -> None:
     _run_id, known = _run(live, {"mode": "fast", "seed": 1, "params": {"run": {"known_shadow_max": 0.0}}})
     assert known["status"] == "unavailable" and known["first_move_ratio_to_known"] is None
