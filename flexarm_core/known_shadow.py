@@ -70,13 +70,40 @@ def shadow_columns(
     w_now = float(omega0_true[0]) if omega0_true.size else math.nan
     pending = sorted(holds, key=lambda h: h.t)
     for k in range(n):
-        while pending and pending[0].t <= s.t + 1e-9:
-            s.controller.reference.insert(pending.pop(0))
+        _insert_due(s, pending)
         w = float(omega0_true[k])
         if w != w_now and math.isfinite(w):
             w_now = w
             s.backend.set_tip_mass(tip_mass_from_omega0(w, stiffness=plant.stiffness, length=plant.length))
             s.controller.set_omega0(w, t=s.t, reason="known_shadow")
+        s.step()
+    return s.recorder.columns()
+
+
+def _insert_due(session: RunSession, pending: list[Hold]) -> None:
+    """Hold the moves of the ``pending`` holds (in time order) that are due at the session's next sample."""
+    while pending and pending[0].t <= session.t + 1e-9:
+        session.controller.reference.insert(pending.pop(0))
+
+
+def fixed_omega0_columns(
+    config: Config, seed: int, *, holds: Sequence[Hold] = (), until: float | None = None
+) -> dict[str, np.ndarray]:
+    """Fig. 6's comparison on the run's reference timeline: ``config`` with omega0 fixed at its guess.
+
+    ``config`` with ``controller.adapt`` off (a loop that never identifies holds nothing of its own), run
+    with ``seed`` for ``until`` [s] (default ``run.duration``) with the run's ``holds`` held at the same
+    samples and the same probes: its moves start when the run's do, and its ``theta_t_ref`` is the run's
+    (a loop that did not adapt would otherwise move 1.5 s ahead of a held run, on a reference of its own).
+    The payload schedule (``payload.change_time``) is the config's; a commanded change is not replayed.
+    Returns the recorder's columns (:data:`flexarm_core.record.COLUMNS`), arrays (n,).
+    """
+    cfg = apply_overrides(config, {"controller.adapt": False, "trajectory.hold_probe": 0.0})
+    s = RunSession(cfg, seed=seed)
+    n = round((cfg.run.duration if until is None else until) / cfg.run.sample_time)
+    pending = sorted(holds, key=lambda h: h.t)
+    for _ in range(n):
+        _insert_due(s, pending)
         s.step()
     return s.recorder.columns()
 

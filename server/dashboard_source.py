@@ -12,7 +12,6 @@ answer), and the Fig. 6 comparison is simulated on a thread of its own.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import queue
@@ -22,7 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core import COLUMNS, SCENARIOS, ParamError, config_to_nested, simulate
+from flexarm_core import COLUMNS, SCENARIOS, ParamError, config_to_nested
+from flexarm_core.known_shadow import fixed_omega0_columns
+from flexarm_core.trajectory import Hold
 from flexarm_core.tuning import transfer_functions_at
 from server.lab import Lab
 from server.lab.supervisor import EstopResult
@@ -88,10 +89,16 @@ class LabDashboardSource:
         lab.row_listeners.append(self.buffer.add)
         self.last_error: str | None = None
         self._labels: tuple[str, str | None, str] | None = None  # (run id, scenario, mode)
-        self._comparison: dict[str, FloatArray] | None = None
+        # the fixed-omega0 comparison of the run started last and how many of its holds it replays, and the same
+        # cut where the run held a move it does not replay yet (:meth:`comparison`)
+        self._compared: tuple[dict[str, FloatArray], int] | None = None
+        self._cut: tuple[int, int, dict[str, FloatArray]] | None = None
         self._commands: queue.SimpleQueue[Command | None] = queue.SimpleQueue()
-        self._compare_jobs: queue.SimpleQueue[tuple[int, Any] | None] = queue.SimpleQueue()
+        # a wake-up for the comparer: it simulates the newest run's comparison with the holds reported so far
+        self._compare_jobs: queue.SimpleQueue[bool | None] = queue.SimpleQueue()
         self._compare_gen = 0  # a newer start makes an older comparison stale
+        self._compare_run: tuple[int, str, Any] | None = None  # (generation, run id, config) to compare with
+        self._compare_asked = 0  # the holds a comparison was last asked for
         self._worker = threading.Thread(target=self._work, name="dashboard-commands", daemon=True)
         self._worker.start()
         self._comparer = threading.Thread(target=self._compare_forever, name="dashboard-comparison",
@@ -161,7 +168,28 @@ class LabDashboardSource:
         return self.buffer.since(since_seq)
 
     def comparison(self) -> dict[str, FloatArray] | None:
-        return self._comparison
+        """The fixed-omega0 comparison on the run's reference timeline (its holds replayed), cut before the first
+        hold the run reported after it was simulated (there the two timelines part) until the comparer, woken
+        here, has replayed that hold too; its ``theta_t_ref`` is its own. Never waits."""
+        compared = self._compared
+        if compared is None:
+            return None
+        columns, replayed = compared
+        run = self._compare_run
+        holds = self.lab.holds_of(run[1]) if run is not None else None
+        if holds is None:  # another run (started by the API) is the one shown: this comparison is not its
+            return None
+        if len(holds) <= replayed:
+            return columns
+        if len(holds) > self._compare_asked:
+            self._compare_asked = len(holds)
+            self._compare_jobs.put(True)
+        cut = self._cut
+        if cut is None or cut[:2] != (id(columns), len(holds)):
+            keep = columns["t"] < float(holds[replayed]["t"]) - 1e-9
+            cut = (id(columns), len(holds), {k: v[keep] for k, v in columns.items()})
+            self._cut = cut  # the same object each frame: the plots redraw when it changes, not every frame
+        return cut[2]
 
     def scenarios(self) -> list[str]:
         return list(SCENARIOS)
@@ -198,7 +226,7 @@ class LabDashboardSource:
         if kind == "start":
             scenario = command.get("scenario")
             params = command.get("params")
-            self._comparison = None
+            self._compared, self._compare_run = None, None
             self._compare_gen += 1
             # the defaults (which the dropdown's scenario made, and later PATCHes changed) plus the
             # page's values, recorded under the scenario's name: the same config as before, and
@@ -206,9 +234,10 @@ class LabDashboardSource:
             full = config_to_nested(lab.config)
             for group, values in (params or {}).items():  # type: ignore[attr-defined]
                 full.setdefault(group, {}).update(values)
-            lab.start_run(scenario=str(scenario) if scenario else None, params=full,
-                          mode=command.get("mode", "realtime"))  # type: ignore[arg-type]
-            self._compare_jobs.put((self._compare_gen, lab.run_config))
+            run_id = lab.start_run(scenario=str(scenario) if scenario else None, params=full,
+                                   mode=command.get("mode", "realtime"))  # type: ignore[arg-type]
+            self._compare_run, self._compare_asked = (self._compare_gen, run_id, lab.run_config), 0
+            self._compare_jobs.put(True)
         elif kind == "payload":
             lab.command("payload", tip_mass_kg=float(command["tip_mass"]))  # type: ignore[typeddict-item]
         elif kind == "set_params":
@@ -219,24 +248,29 @@ class LabDashboardSource:
             lab.command(kind)
 
     def _compare_forever(self) -> None:
-        while (job := self._compare_jobs.get()) is not None:
-            generation, config = job
+        while self._compare_jobs.get() is not None:
+            run = self._compare_run
+            if run is None:
+                continue
+            generation, run_id, config = run
+            holds = list(self.lab.holds_of(run_id) or [])  # the run's so far: a later one wakes this thread again
             try:
-                comparison = self._compare(config)
+                comparison = self._compare(config, holds)
             except Exception as exc:  # a comparison is a nicety: it must not take the thread down
                 log.warning("fixed-omega0 comparison failed: %s", exc)
                 continue
-            if generation == self._compare_gen:  # not overtaken by a newer start
-                self._comparison = comparison
+            if generation == self._compare_gen and comparison is not None:  # not overtaken by a newer start
+                compared = self._compared
+                if compared is None or compared[1] <= len(holds):
+                    self._compared = (comparison, len(holds))
 
-    def _compare(self, config: Any) -> dict[str, FloatArray] | None:
-        """The same run with omega0 fixed at the initial guess (Fig. 6), simulated aside."""
+    def _compare(self, config: Any, holds: list[dict[str, float]]) -> dict[str, FloatArray] | None:
+        """The same run with omega0 fixed at the initial guess (Fig. 6), simulated aside on the run's reference
+        timeline: its ``holds`` replayed (:func:`flexarm_core.known_shadow.fixed_omega0_columns`)."""
         if config.run.duration > COMPARISON_MAX_S or self.lab.backend_spec.kind != "sim":
             return None
-        fixed = dataclasses.replace(config, controller=dataclasses.replace(config.controller, adapt=False))
-        result = simulate(fixed, seed=0)
-        tip = result.columns["theta_t_true"]
-        return {"t": result.columns["t"], "theta_t": tip}
+        columns = fixed_omega0_columns(config, 0, holds=[Hold(**h) for h in holds])  # type: ignore[arg-type]
+        return {"t": columns["t"], "theta_t": columns["theta_t_true"], "theta_t_ref": columns["theta_t_ref"]}
 
 
 def _known_ratio(known: dict[str, Any] | None) -> KnownRatio | None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import io
 from pathlib import Path
 
@@ -12,16 +11,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from flexarm_core import RunResult, apply_overrides, simulate
+from flexarm_core import RunResult
+from flexarm_core.known_shadow import fixed_omega0_columns
+from flexarm_core.trajectory import Hold
 from server.textfiles import write_bytes_atomic
 
 
-def fixed_omega0_twin(result: RunResult, *, seed: int) -> RunResult:
-    """The same run (same seed, same noise) with adaptation off: Fig. 6's comparison."""
-    config = apply_overrides(result.config, {"controller.adapt": False})
-    if result.config.payload.change_time is not None:
-        config = dataclasses.replace(config, payload=result.config.payload)
-    return simulate(config, seed=seed)
+def fixed_omega0_twin(result: RunResult, *, seed: int) -> dict[str, np.ndarray]:
+    """The same run (same seed, same noise) with adaptation off, its moves held where the run held them (the
+    run's reference timeline): Fig. 6's comparison, the recorder's columns."""
+    holds = [Hold(**h) for h in result.summary.get("holds") or []]
+    return fixed_omega0_columns(result.config, seed, holds=holds)
 
 
 def figure_titles(result: RunResult, *, comparison: bool) -> dict[str, str]:
@@ -47,7 +47,7 @@ def update_instants(result: RunResult) -> list[float]:
     return [i["t_update"] for i in result.summary["identifications"] if i["t_update"] is not None]
 
 
-def paper_figures(result: RunResult, path: Path, *, seed: int, comparison: RunResult | None = None) -> None:
+def paper_figures(result: RunResult, path: Path, *, seed: int, comparison: dict[str, np.ndarray] | None = None) -> None:
     """Write a 2x2 PNG of Figs. 4-7 for ``result`` to ``path``."""
     if comparison is None and result.config.controller.adapt:
         comparison = fixed_omega0_twin(result, seed=seed)
@@ -90,9 +90,12 @@ def paper_figures(result: RunResult, path: Path, *, seed: int, comparison: RunRe
     a.plot(t, c["theta_t_ref"], color="k", lw=1, label="reference")
     a.plot(t, tip, color="C0", label="adaptive" if adapt else "fixed omega0")
     if comparison is not None:
-        ct = comparison.columns
-        label = f"fixed omega0 = {comparison.config.controller.omega0_initial:g}"
+        ct = comparison
+        label = f"fixed omega0 = {result.config.controller.omega0_initial:g}"
         a.plot(ct["t"], ct["theta_t_true"], color="C3", label=label)
+        n = min(ct["t"].size, t.size)
+        if not np.array_equal(ct["theta_t_ref"][:n], c["theta_t_ref"][:n]):  # drawn against its own reference
+            a.plot(ct["t"], ct["theta_t_ref"], color="C3", lw=0.8, ls="--", label="its reference")
     a.set_xlabel("t [s]")
     a.set_ylabel("tip angle [rad]")
     a.set_title(titles["fig6"])

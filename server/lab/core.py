@@ -77,7 +77,10 @@ class Lab:
         self.known_ratios = KnownRatios(self.store)
         #: identification windows of the live (or last) run, as the loop reports them
         self.identifications: list[dict[str, Any]] = []
-        self._windows_of = 0  # the serial of the run they belong to: a late report of an earlier run is dropped
+        #: the live (or last) run's held moves (flexarm_core.trajectory.Hold.as_dict), as the loop reports them
+        self.holds: list[dict[str, float]] = []
+        # the serial and id of the run they belong to: a late report of an earlier run is dropped
+        self._windows_of, self._windows_run_id = 0, ""
         self._windows_lock = threading.Lock()  # the pump's check-and-set against a start's reset
         self._serial = itertools.count(1)
         self._patch_lock = threading.Lock()  # one PATCH at a time: validate, send, store
@@ -196,7 +199,7 @@ class Lab:
                 "duration": config.run.duration, "columns": list(COLUMNS),
             })
             with self._windows_lock:
-                self.identifications, self._windows_of = [], serial
+                self.identifications, self.holds, self._windows_of, self._windows_run_id = [], [], serial, run_id
             self.param_store.begin_run(config, scenario)
             run_mode: m.Mode = "fast" if mode == "fast" else "realtime"
             table = prepared_pole_table(config)  # built here, not in the loop process (messages.Start)
@@ -290,6 +293,11 @@ class Lab:
             of_run=run_id if view.serial else None, frozen=view.phase != "running",
         )
 
+    def holds_of(self, run_id: str) -> list[dict[str, float]] | None:
+        """The held moves of run ``run_id`` so far if it is the run started last, else None."""
+        with self._windows_lock:
+            return self.holds if run_id == self._windows_run_id else None
+
     # ---- pump callbacks (engine thread) ----
     def _on_rows(self, serial: int, rows: np.ndarray) -> None:
         self.recorder.append(serial, rows)
@@ -297,7 +305,7 @@ class Lab:
     def _on_info(self, ev: m.Identifications) -> None:
         with self._windows_lock:
             if ev.serial == self._windows_of:  # the run started last, not one whose report came late
-                self.identifications = ev.windows
+                self.identifications, self.holds = ev.windows, ev.holds
 
     def _on_run_ended(self, ev: m.RunEnded) -> None:
         run_id = self.recorder.run_id_of(ev.serial) if ev.serial else None
