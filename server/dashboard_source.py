@@ -92,7 +92,7 @@ class LabDashboardSource:
         # the fixed-omega0 comparison of the run started last and how many of its holds it replays, and the same
         # cut where the run held a move it does not replay yet (:meth:`comparison`)
         self._compared: tuple[dict[str, FloatArray], int] | None = None
-        self._cut: tuple[int, int, dict[str, FloatArray]] | None = None
+        self._cut: tuple[dict[str, FloatArray], tuple[int, int], dict[str, FloatArray] | None] | None = None
         self._commands: queue.SimpleQueue[Command | None] = queue.SimpleQueue()
         # a wake-up for the comparer: it simulates the newest run's comparison with the holds reported so far
         self._compare_jobs: queue.SimpleQueue[bool | None] = queue.SimpleQueue()
@@ -185,9 +185,9 @@ class LabDashboardSource:
             self._compare_asked = len(holds)
             self._compare_jobs.put(True)
         cut = self._cut
-        if cut is None or cut[:2] != (id(columns), len(holds)):
+        if cut is None or cut[0] is not columns or cut[1] != (replayed, len(holds)):
             keep = columns["t"] < float(holds[replayed]["t"]) - 1e-9
-            cut = (id(columns), len(holds), {k: v[keep] for k, v in columns.items()})
+            cut = (columns, (replayed, len(holds)), {k: v[keep] for k, v in columns.items()} if keep.any() else None)
             self._cut = cut  # the same object each frame: the plots redraw when it changes, not every frame
         return cut[2]
 

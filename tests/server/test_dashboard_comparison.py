@@ -83,6 +83,8 @@ def test_a_hold_not_replayed_yet_cuts_the_comparison_and_wakes_the_comparer() ->
         assert cut is not None and cut["t"][-1] < 4.5 and cut["t"].size == 2250  # up to the new hold
         assert source.comparison() is cut  # the same object each frame: no redraw per frame
         assert source._compare_asked == 2  # the comparer woken once for the comparison with both holds
+        source._compared = (columns, 0)  # simulated before the loop reported the first move's hold, at t = 0
+        assert source.comparison() is None  # nothing of it is on the run's timeline: nothing drawn (not empty)
         lab.holds = []
         source._compare_run = (source._compare_gen, "run-2", Config())
         assert source.comparison() is None  # another run is shown: not this one's comparison

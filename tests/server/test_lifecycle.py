@@ -247,19 +247,19 @@ def test_dashboard_estop_does_not_queue_behind_a_start(life: LiveServer, monkeyp
     """DESIGN-NOTES defect 1: the dashboard's e-stop reaches the loop while the start before it
     is still busy (here: a Fig. 6 comparison made deliberately slow)."""
     import server.dashboard_source as dashboard_source
-    from flexarm_core import simulate
+    from flexarm_core.known_shadow import fixed_omega0_columns
 
     back_to_idle(life)
     entered, release = threading.Event(), threading.Event()
     order: list[str] = []
 
-    def slow_simulate(config: Any, **kw: Any) -> Any:
+    def slow_simulate(config: Any, seed: int, **kw: Any) -> Any:
         entered.set()
         release.wait(60)  # a bound: the test releases it itself
         order.append("comparison done")
-        return simulate(config, **kw)
+        return fixed_omega0_columns(config, seed, **kw)
 
-    monkeypatch.setattr(dashboard_source, "simulate", slow_simulate)
+    monkeypatch.setattr(dashboard_source, "fixed_omega0_columns", slow_simulate)
     source = dashboard_source.LabDashboardSource(life.lab)
     try:
         params = source.snapshot()["params"]
