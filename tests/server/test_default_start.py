@@ -11,7 +11,7 @@ import pytest
 from flexarm_core import config_to_nested, scenario_config, simulate
 from flexarm_core.scenarios import DEFAULT_SCENARIO
 from server.dashboard_source import LabDashboardSource
-from tests.server.conftest import LiveServer, settings_for
+from tests.server.conftest import LiveServer, settings_for, wait_for
 
 
 @pytest.fixture(scope="module")
@@ -39,6 +39,15 @@ def test_the_default_start_runs_the_default_scenario(fresh: LiveServer) -> None:
     # the same code path and seed as `flexarm simulate`: the same samples, bit for bit
     np.testing.assert_array_equal(data["u"], offline.columns["u"])
     assert record["summary"]["holds"] == offline.summary["holds"] != []
+
+
+def test_an_experiment_with_no_scenario_runs_the_default_one(fresh: LiveServer) -> None:
+    job = fresh.client.post("/api/experiments", json=[{"seed": 1}])
+    assert job.status_code == 202, job.text
+    done = wait_for(lambda: (b := fresh.client.get(job.headers["location"]).json())["state"] in {"done", "failed"}
+                    and b, timeout_s=600, what="the experiments job")
+    run_id = done["result"][0]["run_id"]
+    assert fresh.client.get(f"/api/runs/{run_id}").json()["scenario"] == DEFAULT_SCENARIO
 
 
 def test_changed_defaults_are_recorded_as_no_scenario(fresh: LiveServer) -> None:

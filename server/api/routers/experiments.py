@@ -55,7 +55,8 @@ def experiments(specs: Annotated[list[ExperimentSpec], Field(min_length=1, max_l
         if run_id not in run_ids:
             run_ids.append(run_id)
     manager = jobs_of(request)
-    runs = [(run_id, config, spec.scenario, spec.seed)
+    # a spec with no scenario that runs the defaults as they are is recorded under their scenario's name
+    runs = [(run_id, config, spec.scenario or lab.param_store.preset_of(config), spec.seed)
             for run_id, config, spec in zip(run_ids, configs, specs, strict=True)]
     try:
         job = manager.submit("experiments", {"data_dir": str(lab.store.data_dir), "runs": runs},
