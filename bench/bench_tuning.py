@@ -4,8 +4,9 @@ A retune computes its design inside the control period that applies it. This tim
 design with the noise-voltage limit (:func:`flexarm_core.tuning.outer_design`: the pole from the
 run's table, then the discrete coefficients) against two named alternatives: the design without
 the limit (:func:`flexarm_core.discrete.outer_discrete` alone, main's retune) and the search the
-table replaces (:func:`flexarm_core.tuning.solve_outer_pole`, caches cleared); and the table's
-build, paid once by the run's first design. Shares are of the 2 ms control period.
+table replaces (:func:`flexarm_core.tuning.solve_outer_pole`); and the table's build, paid once
+where the run's plan is prepared (:func:`flexarm_core.plan.prepare_run`). Shares are of the 2 ms
+control period.
 
     python bench/bench_tuning.py [--repeats 30]
 """
@@ -24,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from flexarm_core import Config, apply_overrides, tuning
 from flexarm_core import noise_voltage as nv
-from flexarm_core.discrete import arm_zoh, outer_discrete
+from flexarm_core.discrete import outer_discrete
 
 CASES = (  # (label, omega0 [rad/s], noise x the default)
     ("nominal arm, set pole kept", 15.2, 1.0),
@@ -32,11 +33,6 @@ CASES = (  # (label, omega0 [rad/s], noise x the default)
     ("softest arm, pole lowered", 2.53, 1.0),
     ("softest arm at 10x noise, bound out of reach", 2.53, 10.0),
 )
-
-
-def _clear_models() -> None:
-    for f in (nv._rms, arm_zoh, tuning._solved, outer_discrete):
-        f.cache_clear()
 
 
 def _time(fn: Callable[[], object], repeats: int, *, before: Callable[[], None] = lambda: None) -> float:
@@ -61,24 +57,35 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     for label, w, noise in CASES:
         cfg = apply_overrides(base, {"sensors.torque_noise_std": noise * base.sensors.torque_noise_std})
-        tuning.pole_table(cfg)  # the run's first design built it
+        poles = tuning.pole_table(cfg)  # the run's plan holds it
 
-        def fresh_coefficients() -> None:
-            outer_discrete.cache_clear()  # a retune's omega0 is new: its coefficients are computed
-
-        table = _time(lambda: tuning.outer_design(cfg, w), args.repeats, before=fresh_coefficients)  # noqa: B023
-        main = _time(lambda: outer_discrete(w, 10.0, h, "emulation"), args.repeats, before=fresh_coefficients)  # noqa: B023
-        search = _time(lambda: tuning.solve_outer_pole(cfg, w), args.repeats, before=_clear_models)  # noqa: B023
-        _clear_models()
-        tuning.solve_outer_pole(cfg, w)
-        evaluations = nv._rms.cache_info().misses
-        print(f"| {label} | {tuning.tuned_outer_pole(cfg, w):.3g} | {1e6 * table:.0f} | {1e6 * main:.0f} |"
+        table = _time(lambda: tuning.outer_design(cfg, w, poles), args.repeats)  # noqa: B023
+        main = _time(lambda: outer_discrete(w, 10.0, h, "emulation"), args.repeats)  # noqa: B023
+        search = _time(lambda: tuning.solve_outer_pole(cfg, w), args.repeats)  # noqa: B023
+        evaluations = _evaluations(lambda: tuning.solve_outer_pole(cfg, w))  # noqa: B023
+        print(f"| {label} | {tuning.tuned_outer_pole(cfg, w, poles):.3g} | {1e6 * table:.0f} | {1e6 * main:.0f} |"
               f" {1e3 * search:.2f} ({evaluations}) | {search / table:.0f}x | {100 * search / h:.0f} % |")
-    tuning._TABLES.clear()
-    _clear_models()
-    build = _time(lambda: tuning.pole_table(base), 5, before=lambda: (tuning._TABLES.clear(), _clear_models()))
-    print(f"\nThe table (default config, {len(tuning.pole_table(base)[0])} omega0): built in {1e3 * build:.0f} ms,"
-          " once per run (its first design), before the loop's first period.")
+    build = _time(lambda: tuning.pole_table(base), 5)
+    built = tuning.pole_table(base)
+    assert built is not None
+    print(f"\nThe table (default config, {len(built.log_omega0)} omega0): built in {1e3 * build:.0f} ms,"
+          " once per run where its plan is prepared, off the real-time loop.")
+
+
+def _evaluations(fn: Callable[[], object]) -> int:
+    """How many times ``fn`` evaluates the noise model."""
+    model, count = nv._rms, [0]
+
+    def counted(*args: object) -> float:
+        count[0] += 1
+        return model(*args)  # type: ignore[arg-type]
+
+    nv._rms = counted  # type: ignore[assignment]
+    try:
+        fn()
+    finally:
+        nv._rms = model  # type: ignore[assignment]
+    return count[0]
 
 
 if __name__ == "__main__":

@@ -21,10 +21,12 @@ def apply_overrides(config: Config, overrides: Mapping[str, object]) -> Config:
     """Return ``config`` with dotted-key overrides applied, all or nothing.
 
     Raises :class:`~flexarm_core.params.ParamError` naming the first bad key and its allowed range,
-    or the parameters of a combination that cannot run (:mod:`flexarm_core.feasibility`).
+    or the parameters of a combination that cannot run (:mod:`flexarm_core.feasibility`). ``config`` is
+    taken as checked (the defaults, or a config this built): the costly checks run where the overrides
+    change their inputs.
     """
     updated = override_values(config, overrides)
-    check_feasible(updated)
+    check_feasible(updated, checked=config)  # what the overrides leave as in ``config`` is not checked again
     return updated
 
 

@@ -26,7 +26,6 @@ from flexarm_core import move_gate
 from flexarm_core import retune as rt
 from flexarm_core.backend import Measurement
 from flexarm_core.estimator import EstimatorStatus
-from flexarm_core.first_tuning import first_tuning
 from flexarm_core.gpi import (
     InnerDiscrete,
     InnerGPI,
@@ -39,10 +38,11 @@ from flexarm_core.gpi import (
 from flexarm_core.methods import make_estimator
 from flexarm_core.monitor import ResidualMonitor
 from flexarm_core.params import Config
+from flexarm_core.plan import RunPlan, plan_change, prepare_run
 from flexarm_core.probe import ProbeSizer, sizes_to_noise
-from flexarm_core.supervisor import Verdict, omega0_band
+from flexarm_core.supervisor import Verdict
 from flexarm_core.trajectory import RestToRest
-from flexarm_core.tuning import design, outer_tuning, poles_report
+from flexarm_core.tuning import poles_report
 
 
 @dataclass(slots=True)
@@ -101,9 +101,17 @@ class AdaptiveController:
     config : Config
         Plant constants assumed known (A, B, c, n, k: Table I), controller,
         estimator and trajectory settings.
+    plan : RunPlan, optional
+        What the run reads and never recomputes (:func:`flexarm_core.plan.prepare_run`: the outer-pole
+        table, the first tuning, the discrete controllers); prepared here if not given.
     """
 
-    def __init__(self, config: Config) -> None:
+    def __init__(self, config: Config, plan: RunPlan | None = None) -> None:
+        if plan is None:
+            plan = prepare_run(config)
+        elif not plan.serves(config):
+            raise ValueError("the run plan was prepared for another configuration (flexarm_core.plan.prepare_run)")
+        self.plan = plan
         self.config = config
         self.config_initial = config  # what the run started with (a known-omega0 shadow replays it)
         plant, ctrl, est = config.plant, config.controller, config.estimator
@@ -116,19 +124,17 @@ class AdaptiveController:
         self.reference = RestToRest(config.trajectory)
         # the probe sized to the noise measured at rest before it (probe.py); None: a fixed probe or none
         self.probe_sizer = ProbeSizer(config.trajectory) if sizes_to_noise(config.trajectory) else None
-        self.omega0 = first_tuning(config)  # the guess, or raised to a safe tuning (first_tuning.py)
+        self.omega0 = plan.first_tuning  # the guess, or raised to a safe tuning (first_tuning.py)
         self.omega0_first = self.omega0  # what the first controller was tuned with (the run summary)
         self.estimator = make_estimator(
             est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h,
-            band=omega0_band(stiffness=plant.stiffness, length=plant.length, sample_time=h),
+            band=plan.band,
         )  # fmt: skip
         self.estimator.restart(0.0, omega0_in_use=self.omega0)
         self.monitor = ResidualMonitor(est, sample_time=h, fit=self.estimator.recent)
-        self.design: tuple[OuterDiscrete, InnerDiscrete] = design(config, self.omega0)
-        self.outer = OuterGPI(outer_tuning(config, self.omega0)[0], self.design[0])
-        self.inner = InnerGPI(
-            inner_gains(ctrl.inner_pole, plant.A, plant.B), self.design[1], anti_windup=ctrl.anti_windup
-        )
+        self.design: tuple[OuterDiscrete, InnerDiscrete] = (plan.outer, plan.inner)
+        self.outer = OuterGPI(plan.outer_gains, plan.outer)
+        self.inner = InnerGPI(plan.inner_gains, plan.inner, anti_windup=ctrl.anti_windup)
         self._inv_w2 = 1.0 / self.omega0**2
         self._retune: rt.PendingRetune | None = None  # applied inside the next step (retune.py)
         self.adapt = ctrl.adapt
@@ -158,7 +164,8 @@ class AdaptiveController:
         """
         self.omega0 = omega0
         self._t_retuned = t
-        gains, outer = outer_tuning(self.config, omega0)  # the set pole, or lower where the noise voltage needs it
+        # the set pole, or lower where the noise voltage needs it (the plan's table)
+        gains, outer = self.plan.outer_tuning(self.config, omega0)
         self._retune_to(gains, outer, None, 1.0 / (omega0 * omega0))
         self.events.append({"t": t, "type": "omega0_update", "omega0": omega0, "reason": reason})
 
@@ -176,12 +183,17 @@ class AdaptiveController:
         o.set_gains(OuterGains(g2=o.gains.g2, g1=0.0, g0=0.0), off)
         self.design = (off, self.design[1])
 
-    def set_poles(self, *, outer_pole: float, inner_pole: float, config: Config) -> None:
-        """Move the closed-loop poles (a config already validated by the caller), bumpless like an omega0 update."""
-        self.config = config
+    def set_poles(self, *, outer_pole: float, inner_pole: float, config: Config, plan: RunPlan | None = None) -> None:
+        """Move the closed-loop poles (a config already validated by the caller), bumpless like an omega0 update.
+
+        ``plan``: the run's plan for ``config`` (:func:`flexarm_core.plan.plan_change`), built here if None."""
+        plan = plan if plan is not None else plan_change(self.plan, config)
+        if not plan.serves_change(config):
+            raise ValueError("the run plan was prepared for another configuration (flexarm_core.plan.plan_change)")
+        self.plan, self.config = plan, config
         plant = config.plant
-        _, inner = design(config, self.omega0)
-        gains, outer = outer_tuning(config, self.omega0)
+        inner = plan.inner
+        gains, outer = plan.outer_tuning(config, self.omega0)
         self.inner.gains = inner_gains(inner_pole, plant.A, plant.B)
         self._retune_to(gains, outer, inner, self._retune_iw2())
 
@@ -243,7 +255,7 @@ class AdaptiveController:
 
     def closed_loop_poles(self) -> dict[str, Any]:
         """The achieved closed-loop poles of the design in use (:func:`flexarm_core.tuning.poles_report`)."""
-        return poles_report(self.config, self.omega0, *self.design)
+        return poles_report(self.config, self.omega0, *self.design, table=self.plan.pole_table)
 
     def feedforward(self) -> dict[str, float]:
         """Coefficients of (36) and of (23) for the omega0 in use: 1/A, B/A, 1/omega0^2."""

@@ -19,7 +19,6 @@ achieved, as continuous equivalents ``ln(z)/Ts`` in rad/s.
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -69,7 +68,6 @@ def _diophantine(num: np.ndarray, den: np.ndarray, target: np.ndarray, n_q: int)
     return float(sol[0]), sol[1:]
 
 
-@functools.lru_cache(maxsize=1024)  # pure; sweeps and retunes repeat designs
 def outer_discrete(omega0: float, pole: float, h: float, method: str) -> OuterDiscrete:
     """The outer loop's discrete coefficients for ``omega0`` [rad/s], poles at ``-pole`` [rad/s]."""
     if method == "emulation":
@@ -81,7 +79,6 @@ def outer_discrete(omega0: float, pole: float, h: float, method: str) -> OuterDi
     return OuterDiscrete(d=float(q1), c=float(q0 + q1 * lam) / h, ad=lam, bd=h)
 
 
-@functools.lru_cache(maxsize=1024)
 def inner_discrete(pole: float, A: float, B: float, h: float, method: str) -> InnerDiscrete:
     """The inner loop's discrete coefficients, poles at ``-pole`` [rad/s], motor constants A, B (eq 21)."""
     if method == "emulation":
@@ -126,7 +123,6 @@ def outer_loop_matrix(ctl: OuterDiscrete, omega0: float, h: float) -> np.ndarray
     return M
 
 
-@functools.lru_cache(maxsize=4096)  # pure; scans over tunings and the noise model's search reuse one arm
 def arm_zoh(*, omega0: float, A: float, B: float, kc: float, h: float) -> tuple[np.ndarray, np.ndarray]:
     """ZOH model (phi (4, 4), gamma (4,)) of the 4-state arm (eqs 1-3, no friction), state
     (theta_m, omega_m, theta_t, omega_t), input u [V]; ``kc = c/(n^2 J)``."""
@@ -150,13 +146,15 @@ def loop_rows(outer: OuterDiscrete, inner: InnerDiscrete, *, kc: float, A: float
 
 def full_loop_matrix(
     outer: OuterDiscrete, inner: InnerDiscrete, *, omega0: float, A: float, B: float, kc: float, h: float,
+    zoh: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Both loops around the 4-state arm (eqs 1-3, 19-21, no friction) with the compensation (18), (7, 7).
 
     State (theta_m, omega_m, theta_t, omega_t, x, w1, w2). With (18) the
-    coupling torque is cancelled at the sample instants; ``kc = c/(n^2 J)``.
+    coupling torque is cancelled at the sample instants; ``kc = c/(n^2 J)``. ``zoh``: the arm's
+    :func:`arm_zoh` at ``omega0`` where the caller has it (a scan over tunings reuses one per arm).
     """
-    phi, gam = arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h)  # cached: a scan over tunings reuses it
+    phi, gam = zoh if zoh is not None else arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h)
     e_o, e_i, u = loop_rows(outer, inner, kc=kc, A=A)
     F = np.zeros((7, 7))
     F[:4, :4] = phi

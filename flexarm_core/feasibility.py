@@ -38,7 +38,6 @@ beyond "runs and is stable as designed".
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -46,6 +45,7 @@ import numpy as np
 from flexarm_core.first_tuning import arm_range, safe_tuning
 from flexarm_core.params import PARAM_SPECS, Config, ParamError
 from flexarm_core.plant import SUBSTEPS
+from flexarm_core.tuning import pole_table_key
 
 # Largest |lambda| h of the Taylor step to tau^5 (plant.taylor_step) over one friction sub-step h = Ts/32: its
 # truncation (|lambda| h)^6/720 is 9e-8 relative at 0.2, and the crossing time from the 2nd-order series
@@ -60,8 +60,13 @@ _MOTOR = "plant.motor_inertia, plant.viscous_friction"
 _DESIGN = "controller.inner_pole, controller.outer_pole, controller.omega0_initial, run.sample_time"
 
 
-def check_feasible(config: Config) -> None:
-    """Raise :class:`ParamError` if ``config`` cannot run (see the module docstring); return None if it can."""
+def check_feasible(config: Config, *, checked: Config | None = None) -> None:
+    """Raise :class:`ParamError` if ``config`` cannot run (see the module docstring); return None if it can.
+
+    ``checked``: a config already found feasible (the one ``apply_overrides`` changed): the two costly
+    checks whose inputs are all as they were there are not repeated (the discrete design, 1-30 ms; the
+    safe tuning's search, up to a second), so a change of the payload or of a detector setting, or a
+    sweep's point, is checked in microseconds without a cache."""
     plant, ctrl, h = config.plant, config.controller, config.run.sample_time
     p = ctrl.inner_pole
     q = config.sensors.encoder_resolution
@@ -108,14 +113,13 @@ def check_feasible(config: Config) -> None:
         for m in masses:
             _check_substep(plant.motor_inertia, plant.viscous_friction, plant.stiffness, plant.gear_ratio,
                            plant.length, m, h)  # fmt: skip
-    problem = _design_problem(
-        plant.A, B, plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia), p, ctrl.outer_pole,
-        ctrl.omega0_initial, h, ctrl.discretisation,
-    )  # fmt: skip
+    design = _design_inputs(config)
+    problem = _design_problem(*design) if checked is None or _design_inputs(checked) != design else None
     if problem is not None:
         key, message = problem
         raise ParamError(key, message)
-    if ctrl.first_tuning == "safe" and ctrl.adapt and safe_tuning(config) is None:
+    safe = ctrl.first_tuning == "safe" and ctrl.adapt
+    if safe and (checked is None or _safe_inputs(checked) != _safe_inputs(config)) and safe_tuning(config) is None:
         lo, hi = arm_range(config)
         raise ParamError(
             "controller.first_tuning",
@@ -155,7 +159,19 @@ def _check_probe(config: Config) -> None:
         )
 
 
-@functools.lru_cache(maxsize=4096)
+def _design_inputs(config: Config) -> tuple[float, float, float, float, float, float, float, str]:
+    """What :func:`_design_problem` depends on: A, B, kc, p, a, omega0_initial, Ts, the discretisation."""
+    plant, ctrl = config.plant, config.controller
+    kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
+    return (plant.A, plant.B, kc, ctrl.inner_pole, ctrl.outer_pole, ctrl.omega0_initial, config.run.sample_time,
+            ctrl.discretisation)  # fmt: skip
+
+
+def _safe_inputs(config: Config) -> tuple[object, ...]:
+    """What the safe tuning's existence depends on (flexarm_core.first_tuning.safe_tuning)."""
+    return (pole_table_key(config), config.controller.first_tuning, config.controller.adapt)
+
+
 def _check_substep(J: float, v: float, c: float, n: float, L: float, m: float, h: float) -> None:
     kc, B, w2 = c / (n * n * J), v / J, c / (m * L * L)
     M = np.array([[0.0, 1.0, 0.0, 0.0], [-kc, -B, kc, 0.0], [0.0, 0.0, 0.0, 1.0], [w2, 0.0, -w2, 0.0]])
@@ -171,11 +187,10 @@ def _check_substep(J: float, v: float, c: float, n: float, L: float, m: float, h
         )
 
 
-@functools.lru_cache(maxsize=4096)
 def _design_problem(
     A: float, B: float, kc: float, p: float, a: float, omega0: float, h: float, method: str
 ) -> tuple[str, str] | None:
-    """(key, message) of the first problem of the discrete design, or None. Cached: sweeps repeat designs."""
+    """(key, message) of the first problem of the discrete design, or None."""
     from flexarm_core.discrete import (
         full_loop_matrix,
         inner_discrete,

@@ -16,16 +16,15 @@ guess either way: it asked for that controller.
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
-from flexarm_core.discrete import full_loop_matrix
-from flexarm_core.params import Config, PlantParams, SensorParams
+from flexarm_core.discrete import arm_zoh, full_loop_matrix
+from flexarm_core.params import Config
 from flexarm_core.supervisor import omega0_band, omega0_range
-from flexarm_core.tuning import design
+from flexarm_core.tuning import PoleTable, design, table_for
 
 #: omega0 of the arm checked, log-spaced over the tip-mass range's omega0 (ends included): the
 #: loop's spectral radius varies smoothly with it (tests/core/test_first_tuning.py checks 8x finer)
@@ -40,21 +39,25 @@ SCAN_STEP = 1.05
 RELATIVE_RESOLUTION = 1e-3
 
 
-def spectral_radii(config: Config, tuning: float, omega0s: np.ndarray) -> np.ndarray:
+def spectral_radii(config: Config, tuning: float, omega0s: np.ndarray, *, table: PoleTable | None = None,
+                   arms: Sequence[tuple[np.ndarray, np.ndarray]] | None = None) -> np.ndarray:
     """Largest |z| of the closed loop tuned at ``tuning`` [rad/s] around arms of ``omega0s`` [rad/s],
-    stopping at the first that is not stable (the rest are then NaN); inf where no design exists."""
+    stopping at the first that is not stable (the rest are then NaN); inf where no design exists.
+
+    ``table``: the outer-pole table of ``config`` (:func:`flexarm_core.tuning.table_for`); ``arms``: the
+    arms' :func:`flexarm_core.discrete.arm_zoh`, one per ``omega0s``, where a scan over tunings has them."""
     plant, h = config.plant, config.run.sample_time
     kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
     limit = math.exp(-MIN_DECAY * h)
     out = np.full(len(omega0s), np.nan)
     try:
-        outer, inner = design(config, tuning)
+        outer, inner = design(config, tuning, table)
     except (ArithmeticError, ValueError, np.linalg.LinAlgError):  # no such design: no stability to claim
         out[:] = math.inf
         return out
     for k, w in enumerate(omega0s):
-        # the arm's ZOH model is computed (and cached) only for the arms checked before the first failure
-        matrix = full_loop_matrix(outer, inner, omega0=float(w), A=plant.A, B=plant.B, kc=kc, h=h)
+        zoh = arms[k] if arms is not None else None
+        matrix = full_loop_matrix(outer, inner, omega0=float(w), A=plant.A, B=plant.B, kc=kc, h=h, zoh=zoh)
         radius = float(np.abs(np.linalg.eigvals(matrix)).max())
         out[k] = radius if math.isfinite(radius) else math.inf
         if not out[k] < limit:
@@ -71,57 +74,47 @@ def arm_range(config: Config) -> tuple[float, float]:
     return lo, min(hi, cap)
 
 
-def stable_over_range(config: Config, tuning: float, *, points: int = PLANT_GRID) -> bool:
+class _Grid:
+    """:func:`arm_range`'s omega0 grid (stiffest first: a low tuning fails there) and its arms' ZOH models,
+    computed once for a scan over tunings (each arm's as the scan first reaches it)."""
+
+    def __init__(self, config: Config, points: int) -> None:
+        lo, hi = arm_range(config)
+        self.omega0s = np.geomspace(hi, lo, points)
+        self._plant, self._h = config.plant, config.run.sample_time
+        self._arms: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def arms(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        p = self._plant
+        kc = p.stiffness / (p.gear_ratio**2 * p.motor_inertia)
+        if not self._arms:
+            self._arms = [arm_zoh(omega0=float(w), A=p.A, B=p.B, kc=kc, h=self._h) for w in self.omega0s]
+        return self._arms
+
+
+def stable_over_range(config: Config, tuning: float, *, points: int = PLANT_GRID, table: PoleTable | None = None,
+                      grid: _Grid | None = None) -> bool:
     """Whether the loop tuned at ``tuning`` has every pole decaying at :data:`MIN_DECAY` or faster on
     every arm of :func:`arm_range`'s omega0 grid (checked stiffest first: a low tuning fails there)."""
-    lo, hi = arm_range(config)
-    radii = spectral_radii(config, tuning, np.geomspace(hi, lo, points))
+    grid = grid if grid is not None else _Grid(config, points)
+    radii = spectral_radii(config, tuning, grid.omega0s, table=table_for(config, table), arms=grid.arms())
     return bool((radii < math.exp(-MIN_DECAY * config.run.sample_time)).all())
 
 
-def safe_tuning(config: Config) -> float | None:
+def safe_tuning(config: Config, table: PoleTable | None = None) -> float | None:
     """The lowest tuning [rad/s] in :func:`arm_range` that is stable on all of it, or None.
 
     Scans up from the range's bottom by :data:`SCAN_STEP` to the first tuning stable on the whole
     grid, then bisects the last step (the loop tuned lower diverged on the stiff arms). None if no
-    tuning in the range is.
+    tuning in the range is. ``table``: the outer-pole table of ``config``, built here if None (the
+    designs tried take their outer pole from it). Tens to hundreds of milliseconds: a run's plan
+    (:func:`flexarm_core.plan.prepare_run`) holds the result.
     """
-    return _safe_tuning(*_design_key(config))
-
-
-def first_tuning(config: Config) -> float:
-    """The omega0 [rad/s] the first controller of a run of ``config`` is tuned with (module docstring)."""
-    ctrl = config.controller
-    if ctrl.first_tuning == "guess" or not ctrl.adapt:
-        return float(ctrl.omega0_initial)
-    safe = safe_tuning(config)
-    if safe is None:  # check_feasible refuses this configuration before any run
-        raise ValueError("controller.first_tuning=safe: no tuning keeps the loop stable over the tip-mass range")
-    return max(float(ctrl.omega0_initial), safe)
-
-
-def _design_key(config: Config) -> tuple[object, ...]:
-    # the tip mass is not an input of the loop matrix over the range (every arm of it is checked):
-    # one search per motor, link and design, not one per payload (a sweep over 200 masses)
-    c, plant = config.controller, dataclasses.replace(config.plant, tip_mass=PlantParams().tip_mass)
-    return (plant, c.outer_pole, c.inner_pole, c.discretisation, config.run.sample_time, c.max_noise_voltage,
-            config.sensors)  # fmt: skip
-
-
-@functools.lru_cache(maxsize=64)
-def _safe_tuning(plant: PlantParams, outer_pole: float, inner_pole: float, discretisation: str,
-                 sample_time: float, max_noise_voltage: float, sensors: SensorParams) -> float | None:
-    # a Config that carries exactly the loop matrix's inputs (the rest of a Config does not enter it;
-    # the sensors' noise and its voltage bound choose the outer pole, tuning.py)
-    base = Config()
-    config = dataclasses.replace(
-        base, plant=plant, sensors=sensors, run=dataclasses.replace(base.run, sample_time=sample_time),
-        controller=dataclasses.replace(base.controller, outer_pole=outer_pole, inner_pole=inner_pole,
-                                       discretisation=discretisation, max_noise_voltage=max_noise_voltage),
-    )
+    table = table_for(config, table)
+    grid = _Grid(config, PLANT_GRID)
     lo, hi = arm_range(config)
     below, tuning = None, lo
-    while not stable_over_range(config, tuning):
+    while not stable_over_range(config, tuning, table=table, grid=grid):
         if tuning >= hi:
             return None
         below, tuning = tuning, min(tuning * SCAN_STEP, hi)
@@ -129,5 +122,20 @@ def _safe_tuning(plant: PlantParams, outer_pole: float, inner_pole: float, discr
         return tuning
     while tuning - below > RELATIVE_RESOLUTION * tuning:
         mid = float(np.sqrt(below * tuning))
-        below, tuning = (below, mid) if stable_over_range(config, mid) else (mid, tuning)
+        below, tuning = (below, mid) if stable_over_range(config, mid, table=table, grid=grid) else (mid, tuning)
     return tuning
+
+
+def first_tuning(config: Config, *, safe: float | None = None, table: PoleTable | None = None) -> float:
+    """The omega0 [rad/s] the first controller of a run of ``config`` is tuned with (module docstring).
+
+    ``safe``: :func:`safe_tuning` of ``config`` where the caller has it (else it is searched for, with
+    ``table``)."""
+    ctrl = config.controller
+    if ctrl.first_tuning == "guess" or not ctrl.adapt:
+        return float(ctrl.omega0_initial)
+    if safe is None:
+        safe = safe_tuning(config, table)
+    if safe is None:  # check_feasible refuses this configuration before any run
+        raise ValueError("controller.first_tuning=safe: no tuning keeps the loop stable over the tip-mass range")
+    return max(float(ctrl.omega0_initial), safe)

@@ -37,6 +37,7 @@ import numpy as np
 from flexarm_core.configure import apply_overrides
 from flexarm_core.from_request import abs_error_integral, band_entry_time, requested_reference
 from flexarm_core.params import Config, ParamError, tip_mass_from_omega0
+from flexarm_core.plan import RunPlan, prepare_run
 from flexarm_core.session import RunResult, RunSession
 from flexarm_core.trajectory import Hold
 
@@ -56,15 +57,17 @@ def known_config(config: Config) -> Config:
 
 
 def shadow_columns(
-    config: Config, seed: int, omega0_true: np.ndarray, *, until: float, holds: Sequence[Hold] = ()
+    config: Config, seed: int, omega0_true: np.ndarray, *, until: float, holds: Sequence[Hold] = (),
+    plan: RunPlan | None = None,
 ) -> dict[str, np.ndarray]:
     """Run the known-omega0 loop of ``config`` with ``seed`` for ``until`` [s] and return its columns.
 
     ``omega0_true`` [rad/s] (n,): the run's true omega0 per sample; where it changes the shadow's tip
     mass and controller change at the same sample. ``holds``: the run's held moves, held at the same samples.
+    ``plan``: the run's plan, whose outer-pole table the shadow shares where it serves (the same arm and loop).
     """
     cfg = known_config(config)
-    s = RunSession(cfg, seed=seed)
+    s = RunSession(cfg, seed=seed, plan=prepare_run(cfg, reuse=plan))
     plant = cfg.plant
     n = min(round(until / cfg.run.sample_time), omega0_true.size)
     w_now = float(omega0_true[0]) if omega0_true.size else math.nan
@@ -82,7 +85,8 @@ def shadow_columns(
 
 
 def move_ratios(
-    cols: dict[str, np.ndarray], moves: list[dict[str, Any]], config: Config, seed: int, *, holds: Sequence[Hold] = ()
+    cols: dict[str, np.ndarray], moves: list[dict[str, Any]], config: Config, seed: int, *, holds: Sequence[Hold] = (),
+    plan: RunPlan | None = None,
 ) -> dict[str, Any] | None:
     """Add ``known_true_rms_tip_error`` [rad] and ``ratio_to_known`` to each move's ``simulation_only``.
 
@@ -104,7 +108,8 @@ def move_ratios(
         return {**none, "unavailable": f"no move ends by run.known_shadow_max = {limit:g} s"}
     until = min(max(m["window_end"] for m in judged), float(cols["t"][-1]) + config.run.sample_time)
     try:
-        shadow = shadow_columns(config, seed, w, until=until, holds=holds)
+        plan = prepare_run(known_config(config), reuse=plan)  # one for both shadows: its table is 60-140 ms
+        shadow = shadow_columns(config, seed, w, until=until, holds=holds, plan=plan)
     except ParamError as err:  # the true omega0 is no valid controller setting (above its 200 rad/s, say)
         return {**none, "unavailable": f"no known-omega0 loop for this arm: {err}"}
     t, ts = cols["t"], shadow["t"]
@@ -119,7 +124,7 @@ def move_ratios(
         so = m.setdefault("simulation_only", {})
         so["known_true_rms_tip_error"] = known
         so["ratio_to_known"] = rms / known if known > 0.0 else None
-    request = first_move_from_request(cols, moves, config, seed, holds=holds)
+    request = first_move_from_request(cols, moves, config, seed, holds=holds, plan=plan)
     changed = np.flatnonzero(w != w[0])
     t_change = float(t[changed[0]]) if changed.size else None
     after = [m for m in judged if t_change is not None and m["t_start"] >= t_change - 1e-9]
@@ -142,12 +147,13 @@ def result_with_shadow(session: RunSession) -> RunResult:
     if sim is not None and seed is not None:
         controller = session.controller
         sim["known_omega0"] = move_ratios(result.columns, result.summary["moves"], controller.config_initial, seed,
-                                          holds=controller.reference.holds)  # fmt: skip
+                                          holds=controller.reference.holds, plan=controller.plan)  # fmt: skip
     return result
 
 
 def first_move_from_request(
-    cols: dict[str, np.ndarray], moves: list[dict[str, Any]], config: Config, seed: int, *, holds: Sequence[Hold] = ()
+    cols: dict[str, np.ndarray], moves: list[dict[str, Any]], config: Config, seed: int, *, holds: Sequence[Hold] = (),
+    plan: RunPlan | None = None,
 ) -> dict[str, Any] | None:
     """The first move counted from its request (``trajectory.start_time``) against the known loop moving at once.
 
@@ -171,7 +177,7 @@ def first_move_from_request(
     # a run that ends inside the window (the defaults' 3 s run: the held move's window ends at 3.5 s) is judged
     # to its end, as the move's own figures are
     t_to = min(float(first["window_end"]), float(cols["t"][-1]) + config.run.sample_time)
-    known = shadow_columns(one_move, seed, cols["omega0_true"], until=t_to)
+    known = shadow_columns(one_move, seed, cols["omega0_true"], until=t_to, plan=plan)
     out: dict[str, Any] = {"hold_s": float(sum(h.length for h in holds if h.move == 0)),
                            "t_start": float(first["t_start"]), "t_to": t_to}  # fmt: skip
     for prefix, c in (("", cols), ("known_", known)):

@@ -7,18 +7,14 @@ the estimator's quotient relies on.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from scipy.linalg import expm
 
 
-@functools.lru_cache(maxsize=256)
 def zoh_coefficients(wn: float, zeta: float, h: float) -> tuple[float, float, float, float, float, float]:
     """(p00, p01, p10, p11, g0, g1) of ``[y, y'] <- P [y, y'] + g u`` over ``h`` seconds.
 
-    Cached: every run builds several filters of the same few (wn, zeta, h), and ``expm`` costs
-    milliseconds on a loaded machine (it was a third of a 2 s run's set-up).
+    One ``expm`` of a 3 x 3 (about 0.1 ms): a run computes it for its few filters when it builds them.
     """
     M = np.array([[0.0, 1.0, 0.0], [-(wn**2), -2.0 * zeta * wn, wn**2], [0.0, 0.0, 0.0]])
     E = expm(M * h)

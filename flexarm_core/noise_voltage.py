@@ -24,7 +24,6 @@ tests/core/test_noise_voltage.py, bounds it at 6 % at 6-30 rad/s).
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -53,21 +52,21 @@ def noise_voltage_rms(config: Config, omega0: float, outer_pole: float) -> float
     )  # fmt: skip
 
 
-@functools.lru_cache(maxsize=8192)  # pure; a run's retunes and a sweep's members repeat it
 def _rms(omega0: float, a: float, p: float, method: str, h: float, arm: tuple[float, ...],
          noise: tuple[float, float]) -> float:
     A, B, stiffness, gear, inertia, torque_constant = arm
     gauge_std, q = noise
     outer, inner = outer_discrete(omega0, a, h, method), inner_discrete(p, A, B, h, method)
     kc = stiffness / (gear * gear * inertia)
-    F = full_loop_matrix(outer, inner, omega0=omega0, A=A, B=B, kc=kc, h=h)
+    zoh = arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h)
+    F = full_loop_matrix(outer, inner, omega0=omega0, A=A, B=B, kc=kc, h=h, zoh=zoh)
     U = loop_rows(outer, inner, kc=kc, A=A)[2]
     # The noise inputs v = (v_q [rad], v_g [N m]): the measured tip is theta_t + v_q - (n/c) v_g.
     e_o = np.array([-1.0, gear / stiffness])  # in e_o = -(measured tip)
     e_i = outer.d * e_o + np.array([-1.0, 0.0])  # in e_i = theta_m_ref - (measured theta_m)
     D = inner.d * e_i + np.array([0.0, 1.0 / torque_constant])  # the compensation (18) adds Gamma_measured/k
     G = np.zeros((7, 2))
-    G[:4] = np.outer(arm_zoh(omega0=omega0, A=A, B=B, kc=kc, h=h)[1], D)  # cached: full_loop_matrix's
+    G[:4] = np.outer(zoh[1], D)
     G[4] = outer.bd * e_o
     G[5] = inner.h * e_i
     G[6] = inner.bd * e_i

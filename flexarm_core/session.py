@@ -20,6 +20,7 @@ from flexarm_core.configure import apply_overrides
 from flexarm_core.controller import AdaptiveController, StepSignals
 from flexarm_core.divergence import DivergenceDetector, Verdict, kept_response
 from flexarm_core.params import Config, ParamError
+from flexarm_core.plan import RunPlan
 from flexarm_core.record import Recorder
 from flexarm_core.summary import summarize
 from flexarm_core.tuning import tuning_inputs
@@ -61,9 +62,11 @@ class RunResult:
 
 
 class RunSession:
-    """A run of ``config`` against ``backend`` (default: the simulated arm seeded with ``seed``)."""
+    """A run of ``config`` against ``backend`` (default: the simulated arm seeded with ``seed``), on ``plan``
+    (:func:`flexarm_core.plan.prepare_run`; prepared here if not given: the server prepares it off the loop)."""
 
-    def __init__(self, config: Config, *, backend: Backend | None = None, seed: int = 0) -> None:
+    def __init__(self, config: Config, *, backend: Backend | None = None, seed: int = 0,
+                 plan: RunPlan | None = None) -> None:
         self.config = config
         self.seed = seed
         # the seed a known-omega0 shadow replays (known_shadow.result_with_shadow); a given backend's noise is not it
@@ -73,7 +76,7 @@ class RunSession:
         self.hardware = self.backend.truth() is None
         if self.hardware and config.payload.change_time is not None:
             raise ParamError("payload.change_time", f"not on the {self.backend.name} backend: {_REAL_PAYLOAD}")
-        self.controller = AdaptiveController(config)
+        self.controller = AdaptiveController(config, plan)
         self.divergence = DivergenceDetector(config.divergence, sample_time=config.run.sample_time)
         self.loss_events: list[dict[str, Any]] = []  # one per loss-of-control episode
         self._good_omega0 = self._omega0_now = self.controller.omega0
@@ -92,6 +95,11 @@ class RunSession:
     @property
     def done(self) -> bool:
         return self.t >= self.config.run.duration - 0.5 * self.config.run.sample_time
+
+    @property
+    def plan(self) -> RunPlan:
+        """The run's plan as it stands (a mid-run change of the poles, the noise or the arm brings another)."""
+        return self.controller.plan
 
     @property
     def out(self) -> StepSignals:
@@ -122,8 +130,11 @@ class RunSession:
         """0 V from the next sample on, for the rest of the run."""
         self._pending.append(self._estop)
 
-    def update_params(self, overrides: Mapping[str, object]) -> Config:
-        """Validate and queue a mid-run parameter change; returns the new config. Raises ParamError."""
+    def update_params(self, overrides: Mapping[str, object], *, plan: RunPlan | None = None) -> Config:
+        """Validate and queue a mid-run parameter change; returns the new config. Raises ParamError.
+
+        ``plan``: the run's plan after the change (:func:`flexarm_core.plan.plan_change`, prepared off the
+        loop), where the change needs another (a new pole table); built at the change if None."""
         for key in overrides:
             why = fixed_during_run(key)
             if why is not None:
@@ -133,7 +144,9 @@ class RunSession:
             raise ParamError(
                 "plant.tip_mass", f"cannot change during a run on the {self.backend.name} backend: {_REAL_PAYLOAD}"
             )
-        self._pending.append(lambda: self._apply_params(new, dict(overrides)))
+        if plan is not None and not plan.serves_change(new):
+            raise ValueError("the plan given with the change was prepared for another configuration")
+        self._pending.append(lambda: self._apply_params(new, dict(overrides), plan))
         return new
 
     # ---- the period ----
@@ -183,13 +196,13 @@ class RunSession:
         self.controller.events.append({"t": self.t, "type": "payload_change", "tip_mass": tip_mass, "reason": reason})
         self._log({"plant.tip_mass": tip_mass}, reason)
 
-    def _apply_params(self, new: Config, changes: dict[str, Any]) -> None:
+    def _apply_params(self, new: Config, changes: dict[str, Any], plan: RunPlan | None) -> None:
         old, self.config = self.config, new
         if new.plant.tip_mass != old.plant.tip_mass:
             self.backend.set_tip_mass(new.plant.tip_mass)
         ctrl = new.controller
         if tuning_inputs(new) != tuning_inputs(old):  # the poles, or what chooses the outer one (tuning.py)
-            self.controller.set_poles(outer_pole=ctrl.outer_pole, inner_pole=ctrl.inner_pole, config=new)
+            self.controller.set_poles(outer_pole=ctrl.outer_pole, inner_pole=ctrl.inner_pole, config=new, plan=plan)
         self.controller.adapt = ctrl.adapt
         self.controller.limit = new.plant.voltage_limit
         self.divergence.params = new.divergence  # the window stays (_FIXED_DURING_RUN)

@@ -30,6 +30,7 @@ from flexarm_core import supervisor
 from flexarm_core.batch import RUN_FIELDS, BatchResult, run_batch
 from flexarm_core.configure import apply_overrides
 from flexarm_core.params import Config, ParamError, tip_mass_from_omega0
+from flexarm_core.plan import PlanCache, RunPlan
 
 DEFAULT_CHUNK = 500  # runs per task: large enough for numpy to pay off, small enough to spread over workers
 
@@ -129,8 +130,8 @@ class SweepResult:
         ]
 
 
-def _run_chunk(configs: list[Config], seeds: list[int]) -> BatchResult:
-    return run_batch(configs, seeds)
+def _run_chunk(configs: list[Config], seeds: list[int], plans: list[RunPlan]) -> BatchResult:
+    return run_batch(configs, seeds, plans=plans)
 
 
 def run_sweep(
@@ -157,6 +158,10 @@ def run_sweep(
     """
     base = base or Config()
     configs = [sweep_config(base, p) for p in points]
+    # each distinct configuration's plan (its outer-pole table: 60-140 ms), prepared here once and shipped
+    # with the chunks, not rebuilt by every chunk in every worker
+    cache = PlanCache()
+    plans = [cache.plan(c) for c in configs]
     # Chunks of one method and neighbouring omega0 share plant tables; results go back to the caller's order.
     order = sorted(range(len(points)), key=lambda i: (points[i].method, points[i].omega0))
     chunks = [order[i : i + chunk_size] for i in range(0, len(order), chunk_size)]
@@ -170,8 +175,8 @@ def run_sweep(
         if progress is not None:
             progress(done)
 
-    def args(chunk: list[int]) -> tuple[list[Config], list[int]]:
-        return [configs[i] for i in chunk], [points[i].seed for i in chunk]
+    def args(chunk: list[int]) -> tuple[list[Config], list[int], list[RunPlan]]:
+        return [configs[i] for i in chunk], [points[i].seed for i in chunk], [plans[i] for i in chunk]
 
     n_workers = workers or os.cpu_count() or 1
     if executor is None and (n_workers == 1 or len(chunks) <= 1):

@@ -14,14 +14,14 @@ bound is not met. 0 turns the limit off (the paper's presets).
 
 That search takes up to ~13 evaluations of the noise model (up to 9 ms on a loaded core), too slow
 for the control period a retune happens in, so :func:`tuned_outer_pole` interpolates a table of it
-over the plausible band (:func:`pole_table`, built with the run's first design; on the server the
-API process builds it and ships it to the loop process, :class:`PoleTable`, :func:`install_pole_table`);
-:func:`outer_choice` is the choice with its predicted voltages, for reports.
+over the plausible band (:class:`PoleTable`, :func:`pole_table`). The table is a value the caller
+holds and passes in (the run's :class:`flexarm_core.plan.RunPlan` carries it; on the server the API
+process builds the plan and ships it to the loop process); a design given no table builds one, at
+its full cost. :func:`outer_choice` is the choice with its predicted voltages, for reports.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -114,78 +114,71 @@ def tuning_inputs(config: Config) -> tuple[float, ...]:
             sensors.encoder_resolution)  # fmt: skip
 
 
-def tuned_outer_pole(config: Config, omega0: float) -> float:
-    """The outer pole [rad/s] the loop of ``config`` uses at ``omega0`` [rad/s], from :func:`pole_table`
-    inside the plausible band (tens of microseconds: retunes happen inside a control period), else solved."""
+@dataclass(frozen=True, eq=False)
+class PoleTable:
+    """The outer pole over the plausible band (:func:`pole_table`): ``log_omega0`` and ``log_pole`` (n,),
+    natural logs of rad/s, and ``key``, the :func:`pole_table_key` of the configs it serves. Built once per
+    run (or per change of what it depends on) and read by every design of that run."""
+
+    key: tuple[object, ...]
+    log_omega0: np.ndarray
+    log_pole: np.ndarray
+
+    def serves(self, config: Config) -> bool:
+        """Whether this table is the one of ``config`` (its :func:`pole_table_key`)."""
+        return self.key == pole_table_key(config)
+
+
+def table_for(config: Config, table: PoleTable | None) -> PoleTable | None:
+    """``table`` if it serves ``config``, built here if None (60-140 ms); None with the limit off.
+
+    Raises ValueError for a table of another configuration: a design must not read the wrong one."""
+    if config.controller.max_noise_voltage <= 0.0:
+        return None
+    if table is None:
+        return pole_table(config)
+    if not table.serves(config):
+        raise ValueError("the outer-pole table was built for another configuration (tuning.pole_table_key);"
+                         " build the plan of this one (flexarm_core.plan.prepare_run)")
+    return table
+
+
+def tuned_outer_pole(config: Config, omega0: float, table: PoleTable | None = None) -> float:
+    """The outer pole [rad/s] the loop of ``config`` uses at ``omega0`` [rad/s], from ``table``
+    (:func:`table_for`) inside the plausible band (tens of microseconds: retunes happen inside a
+    control period), else solved (milliseconds: only an omega0 outside the band the estimates keep to)."""
     ctrl = config.controller
-    if ctrl.max_noise_voltage <= 0.0:
+    table = table_for(config, table)
+    if table is None:
         return float(ctrl.outer_pole)
-    log_w, log_a = pole_table(config)
+    log_w, log_a = table.log_omega0, table.log_pole
     x = math.log(omega0)
     if not log_w[0] <= x <= log_w[-1]:
-        return _solved(config, float(omega0)).pole
+        return solve_outer_pole(config, float(omega0)).pole
     pole = math.exp(float(np.interp(x, log_w, log_a)))
     # exp(log(a)) may come back an ulp off: where the table keeps the set pole, it is that float exactly
     # (the same coefficients, bit for bit, as a run with the limit off)
     return float(ctrl.outer_pole) if pole >= ctrl.outer_pole * (1.0 - 1e-12) else pole
 
 
-@dataclass(frozen=True)
-class PoleTable:
-    """A :func:`pole_table` with its key: what a process that built it hands to the one that will use it
-    (the server builds a run's table, and a mid-run change's, outside the loop process, which only
-    installs it: :func:`install_pole_table`)."""
-
-    key: tuple[object, ...]
-    log_omega0: np.ndarray
-    log_pole: np.ndarray
-
-
-def prepared_pole_table(config: Config) -> PoleTable | None:
-    """The table of ``config``, built here if need be, to ship to another process; None with the limit off."""
-    if config.controller.max_noise_voltage <= 0.0:
-        return None
-    log_w, log_a = pole_table(config)
-    return PoleTable(key=pole_table_key(config), log_omega0=log_w, log_pole=log_a)
-
-
-def install_pole_table(table: PoleTable) -> None:
-    """Make ``table`` this process's table for its key, so no design of that config has to build it."""
-    _keep(table.key, (table.log_omega0, table.log_pole))
-
-
-def pole_table(config: Config) -> tuple[np.ndarray, np.ndarray]:
-    """(log omega0, log pole) over the plausible band, :data:`TABLE_STEP` apart, solved at each point.
+def pole_table(config: Config) -> PoleTable | None:
+    """The :class:`PoleTable` of ``config`` over the plausible band, :data:`TABLE_STEP` apart, solved at
+    each point; None with the limit off.
 
     The limited pole is nearly proportional to omega0 (4.39/2.53, 5.20/3.00, 6.92/4.00, 8.63/5.00 rad/s
     at the default noise), so it interpolates in log-log: within 0.1 % of the search at the default
     noise, 1 % at 2x, where the limit starts to act (tests/core/test_noise_voltage.py).
-    ~40 points, 60-140 ms on a loaded core, paid by a run's first design (the controller's construction,
-    before the loop's first period) or a pole change, not by a retune. One table per motor, link, design
-    and noise (kept in :data:`_TABLES`), not per payload."""
-    key = pole_table_key(config)
-    table = _TABLES.get(key)
-    if table is None:
-        lo, hi = omega0_band(stiffness=config.plant.stiffness, length=config.plant.length,
-                             sample_time=config.run.sample_time)  # fmt: skip
-        count = max(2, math.ceil(math.log(hi / lo) / math.log(TABLE_STEP)) + 1)
-        log_w = np.linspace(math.log(lo), math.log(hi), count)
-        log_a = np.array([math.log(_solved(config, math.exp(float(x))).pole) for x in log_w])
-        table = _keep(key, (log_w, log_a))
-    return table
-
-
-#: the tables built or installed, by :func:`pole_table_key`; cleared when this many are kept (a sweep
-#: over noise levels)
-_TABLES: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray]] = {}
-_TABLES_KEPT = 256
-
-
-def _keep(key: tuple[object, ...], table: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    if len(_TABLES) >= _TABLES_KEPT:
-        _TABLES.clear()
-    _TABLES[key] = table
-    return table
+    ~40 points, 60-140 ms on a loaded core, paid where a run's plan is prepared (off the real-time loop),
+    not by a retune. One table serves every payload (the tip mass is not in its key)."""
+    if config.controller.max_noise_voltage <= 0.0:
+        return None
+    lo, hi = omega0_band(stiffness=config.plant.stiffness, length=config.plant.length,
+                         sample_time=config.run.sample_time)  # fmt: skip
+    count = max(2, math.ceil(math.log(hi / lo) / math.log(TABLE_STEP)) + 1)
+    log_w = np.linspace(math.log(lo), math.log(hi), count)
+    log_a = np.array([math.log(solve_outer_pole(config, math.exp(float(x))).pole) for x in log_w])
+    log_w.flags.writeable = log_a.flags.writeable = False  # a value: every design of the run reads it
+    return PoleTable(key=pole_table_key(config), log_omega0=log_w, log_pole=log_a)
 
 
 def pole_table_key(config: Config) -> tuple[object, ...]:
@@ -197,55 +190,53 @@ def pole_table_key(config: Config) -> tuple[object, ...]:
             s.encoder_resolution, config.run.sample_time)  # fmt: skip
 
 
-def outer_choice(config: Config, omega0: float) -> OuterChoice:
+def outer_choice(config: Config, omega0: float, table: PoleTable | None = None) -> OuterChoice:
     """The outer pole :func:`tuned_outer_pole` gives the loop of ``config`` at ``omega0`` [rad/s], with the
     noise voltage predicted there and at the set pole (for reports: up to two model evaluations)."""
     ctrl = config.controller
-    pole, bound = tuned_outer_pole(config, omega0), float(ctrl.max_noise_voltage)
+    pole, bound = tuned_outer_pole(config, omega0, table), float(ctrl.max_noise_voltage)
     rms, rms_set = noise_voltage_rms(config, omega0, pole), noise_voltage_rms(config, omega0, ctrl.outer_pole)
     met = bound <= 0.0 or rms <= bound * (1.0 + TABLE_TOLERANCE)
     return OuterChoice(pole=pole, noise_voltage=rms, noise_voltage_set=rms_set, limited=pole < ctrl.outer_pole,
                        bound_met=met)  # fmt: skip
 
 
-@functools.lru_cache(maxsize=8192)  # a table's points, and a run's out-of-band retunes (the same Config)
-def _solved(config: Config, omega0: float) -> OuterChoice:
-    return solve_outer_pole(config, omega0)
-
-
-def outer_design(config: Config, omega0: float) -> OuterDiscrete:
+def outer_design(config: Config, omega0: float, table: PoleTable | None = None) -> OuterDiscrete:
     """The outer discrete controller for ``config`` tuned with ``omega0`` [rad/s] (:func:`outer_tuning`)."""
-    return outer_tuning(config, omega0)[1]
+    return outer_tuning(config, omega0, table)[1]
 
 
-def outer_tuning(config: Config, omega0: float) -> tuple[OuterGains, OuterDiscrete]:
+def outer_tuning(config: Config, omega0: float, table: PoleTable | None = None) -> tuple[OuterGains, OuterDiscrete]:
     """The outer loop tuned with ``omega0`` [rad/s]: its continuous design (the paper's form, reported)
     and the discrete coefficients that run, from one :func:`tuned_outer_pole` (a retune's only lookup)."""
-    pole = tuned_outer_pole(config, omega0)
+    pole = tuned_outer_pole(config, omega0, table)
     ctrl = config.controller
     return outer_gains(omega0, pole), outer_discrete(omega0, pole, config.run.sample_time, ctrl.discretisation)
 
 
-def design(config: Config, omega0: float) -> tuple[OuterDiscrete, InnerDiscrete]:
+def design(config: Config, omega0: float, table: PoleTable | None = None) -> tuple[OuterDiscrete, InnerDiscrete]:
     """Both discrete controllers for ``config`` tuned with ``omega0`` [rad/s] (:func:`outer_design`)."""
     ctrl, plant, h = config.controller, config.plant, config.run.sample_time
-    return outer_design(config, omega0), inner_discrete(ctrl.inner_pole, plant.A, plant.B, h, ctrl.discretisation)
+    inner = inner_discrete(ctrl.inner_pole, plant.A, plant.B, h, ctrl.discretisation)
+    return outer_design(config, omega0, table), inner
 
 
-def transfer_functions_at(config: Config, omega0: float) -> dict[str, dict[str, list[float]]]:
+def transfer_functions_at(config: Config, omega0: float,
+                          table: PoleTable | None = None) -> dict[str, dict[str, list[float]]]:
     """The continuous design in the paper's form (eqs 39, 41, 43) of the loop of ``config`` tuned at
     ``omega0`` [rad/s], with the outer pole it uses there (what the run records and the dashboard show)."""
     plant, ctrl = config.plant, config.controller
-    return transfer_functions(outer_gains(omega0, tuned_outer_pole(config, omega0)),
+    return transfer_functions(outer_gains(omega0, tuned_outer_pole(config, omega0, table)),
                               inner_gains(ctrl.inner_pole, plant.A, plant.B))  # fmt: skip
 
 
-def poles_report(config: Config, omega0: float, outer: OuterDiscrete, inner: InnerDiscrete) -> dict[str, Any]:
+def poles_report(config: Config, omega0: float, outer: OuterDiscrete, inner: InnerDiscrete,
+                 table: PoleTable | None = None) -> dict[str, Any]:
     """The ``closed_loop_poles`` summary entry: the poles achieved by the design in use at ``omega0``, the
     poles it was designed for, and the outer pole's choice (the noise voltage, :func:`outer_choice`)."""
     plant, ctrl = config.plant, config.controller
     kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
-    choice = outer_choice(config, float(omega0))
+    choice = outer_choice(config, float(omega0), table)
     return {
         "discretisation": ctrl.discretisation,
         "omega0": omega0,

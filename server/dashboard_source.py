@@ -108,7 +108,7 @@ class LabDashboardSource:
         shown = config_to_nested(lab.run_config) if state["phase"] == "running" else lab.params()
         omega0_used = state.get("omega0_used") or config.controller.omega0_initial
         plant = config.plant
-        tfs = transfer_functions_at(config, omega0_used)
+        tfs = transfer_functions_at(config, omega0_used, lab.plans.table(config))  # the lab's: built once
         timing = state["timing"] or {}
         true_tip = state.get("theta_t_true")
         # what the amplifier gets: the loop's last written voltage (0 after an e-stop), not the

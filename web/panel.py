@@ -18,8 +18,8 @@ from typing import Any
 
 import viser
 
-from flexarm_core import ParamError, config_from_nested
-from flexarm_core.tuning import design, poles_report
+from flexarm_core import Config, ParamError, config_from_nested
+from flexarm_core.tuning import PoleTable, design, pole_table, poles_report
 from web.source import ControllerView, KnownRatio, Snapshot
 
 MINUS = "\u2212"  # the paper prints a real minus sign
@@ -126,11 +126,20 @@ def format_poles(poles: Sequence[Sequence[float]]) -> str:
 
 @functools.lru_cache(maxsize=64)
 def _poles(params_json: str, omega0: float) -> dict[str, Any] | None:
+    found = _table(params_json)
+    if found is None:
+        return None
+    config, table = found
+    return poles_report(config, omega0, *design(config, omega0, table), table=table)
+
+
+@functools.lru_cache(maxsize=4)  # the dashboard's: a run's retunes reuse its outer-pole table (60-140 ms to build)
+def _table(params_json: str) -> tuple[Config, PoleTable | None] | None:
     try:
         config = config_from_nested(json.loads(params_json))
     except ParamError:
         return None
-    return poles_report(config, omega0, *design(config, omega0))
+    return config, pole_table(config)
 
 
 def poles_lines(snapshot: Snapshot) -> tuple[str, ...]:

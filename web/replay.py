@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import Config, ParamError, config_from_nested
-from flexarm_core.tuning import transfer_functions_at
+from flexarm_core.tuning import PoleTable, pole_table, transfer_functions_at
 from web.plots import TelemetryBuffer
 from web.records import RecordedRun
 from web.source import TELEMETRY_COLUMNS, ControllerView, FloatArray, Identification, Snapshot
@@ -93,10 +93,10 @@ def _config(params: dict[str, Any]) -> Config | None:
         return None
 
 
-def _controller(config: Config, omega0: float) -> ControllerView:
-    """The GPI's coefficients tuned with ``omega0`` (rad/s) under ``config``."""
+def _controller(config: Config, omega0: float, table: PoleTable | None) -> ControllerView:
+    """The GPI's coefficients tuned with ``omega0`` (rad/s) under ``config`` (its outer-pole ``table``)."""
     A, B = config.plant.A, config.plant.B
-    tfs = transfer_functions_at(config, omega0)
+    tfs = transfer_functions_at(config, omega0, table)
     return {"outer": {"num": tfs["outer"]["num"], "den": tfs["outer"]["den"]},
             "inner": {"num": tfs["inner"]["num"], "den": tfs["inner"]["den"]},
             "feedforward": {"inv_A": 1.0 / A, "B_over_A": B / A, "inv_omega0_sq": 1.0 / (omega0 * omega0)}}
@@ -119,6 +119,8 @@ class Replay:
         self._fed = 0  # rows of the record given to the buffer
         self._t = run.columns["t"]
         self._config = _config(run.params)
+        #: the record's outer-pole table, built once for the replay (None: no limit, or no config)
+        self._table = pole_table(self._config) if self._config is not None else None
 
     @property
     def run_id(self) -> str:
@@ -168,7 +170,7 @@ class Replay:
             omega0_used = labels["omega0_initial"]
         t = at("t") if not empty else 0.0
         estimate = _finite(at("omega0_estimate"))
-        controller = (_controller(self._config, omega0_used)
+        controller = (_controller(self._config, omega0_used, self._table)
                       if self._config is not None and math.isfinite(omega0_used) and omega0_used > 0 else None)
         return {
             **live,

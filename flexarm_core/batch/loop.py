@@ -35,15 +35,13 @@ from flexarm_core.batch.holds import BatchHolds
 from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.batch.plant import BatchPlant
 from flexarm_core.batch.result import RUN_FIELDS, BatchResult
-from flexarm_core.discrete import inner_discrete
-from flexarm_core.first_tuning import first_tuning
 from flexarm_core.gpi import OuterDiscrete
 from flexarm_core.params import Config
+from flexarm_core.plan import PlanCache, RunPlan
 from flexarm_core.record import COLUMNS
 from flexarm_core.sensors import _NOISE_BLOCK
 from flexarm_core.summary import WITHIN
 from flexarm_core.trajectory import RestToRest
-from flexarm_core.tuning import outer_design
 
 # Keys that may differ between the members of one batch; everything else must be equal.
 VARYING_KEYS = (
@@ -92,14 +90,22 @@ def _fields(group: object, skip: set[str]) -> dict[str, object]:
     return {k: v for k, v in vars(group).items() if k not in skip}
 
 
-def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool = False) -> BatchResult:
+def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool = False,
+              plans: Sequence[RunPlan] | None = None) -> BatchResult:
     """Run ``configs[i]`` with sensor seed ``seeds[i]`` for every i, vectorised; see the module docstring.
 
-    ``record`` keeps every signal, (B, n) per column (8 bytes x 14 columns per sample and run).
+    ``record`` keeps every signal, (B, n) per column (8 bytes x 14 columns per sample and run). ``plans``:
+    each run's plan (:func:`flexarm_core.plan.prepare_run`; a sweep prepares them once for all its
+    chunks), prepared here if None, once per distinct configuration.
     """
     if len(configs) != len(seeds):
         raise ValueError(f"{len(configs)} configs but {len(seeds)} seeds")
     check_batch(configs)
+    if plans is None:
+        cache = PlanCache()
+        plans = [cache.plan(c) for c in configs]
+    elif len(plans) != len(configs) or not all(p.serves(c) for p, c in zip(plans, configs, strict=True)):
+        raise ValueError("plans must be one per config, each prepared for its config (flexarm_core.plan)")
     B = len(configs)
     methods = np.array([c.estimator.method for c in configs])
     runs: dict[str, np.ndarray] = {}
@@ -110,7 +116,8 @@ def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool =
     for method in dict.fromkeys(methods.tolist()):
         idx = np.flatnonzero(methods == method)
         members = idx.tolist()
-        part = _run_group([configs[i] for i in members], [int(seeds[i]) for i in members], record=record)
+        part = _run_group([configs[i] for i in members], [int(seeds[i]) for i in members],
+                          [plans[i] for i in members], record=record)
         for j, i in enumerate(members):
             idents[i], events[i], losses[i] = part.identifications[j], part.events[j], part.loss_of_control[j]
         for k, v in part.runs.items():
@@ -186,7 +193,8 @@ def _noise(seeds: Sequence[int], stds: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool) -> BatchResult:
+def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[RunPlan], *,
+               record: bool) -> BatchResult:
     cfg = configs[0]
     B = len(configs)
     h = cfg.run.sample_time
@@ -206,7 +214,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     n_over_c = plant.gear_ratio / plant.stiffness
     inv_k, inv_A, B_over_A = 1.0 / plant.torque_constant, 1.0 / plant.A, plant.B / plant.A
     reference = RestToRest(cfg.trajectory)
-    omega0 = np.array([first_tuning(c) for c in configs])  # AdaptiveController's first tuning
+    omega0 = np.array([p.first_tuning for p in plans])  # AdaptiveController's first tuning
     ident = BatchIdentification(configs, omega0=omega0)  # updates omega0 in place
     # held moves (trajectory.hold_probe): each member's own reference from its first hold on
     holds = BatchHolds(cfg.trajectory, ident.adapt) if cfg.trajectory.hold_probe > 0.0 else None
@@ -215,12 +223,12 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
     # The discrete GPI coefficients are the core's own (flexarm_core.discrete, as AdaptiveController builds them).
     # Each member's outer pole is its own config's (tuning.py: its sensors' noise may lower it).
-    outers = [outer_design(c, w) for c, w in zip(configs, omega0.tolist(), strict=True)]
+    outers = [p.outer for p in plans]
     o_g1 = np.array([o.d for o in outers])
     o_c = np.array([o.c for o in outers])
     o_ad = np.array([o.ad for o in outers])
     o_bd = np.array([o.bd for o in outers])
-    inner = inner_discrete(ctrl.inner_pole, plant.A, plant.B, h, ctrl.discretisation)
+    inner = plans[0].inner  # one inner loop for all (VARYING_KEYS)
     i_a2, i_r1, i_r2, i_ad, i_bd = inner.d, inner.r1, inner.r2, inner.ad, inner.bd
     ox, w1, w2 = np.zeros(B), np.zeros(B), np.zeros(B)
     # Retunes (AdaptiveController._retune_outer, per member with the same float arithmetic: retune.py).
@@ -273,7 +281,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
             k_update[window & ~ident.first_open] = k
         for b in np.flatnonzero(retuned).tolist():  # AdaptiveController.set_omega0, applied at this sample's law
             w = float(omega0[b])
-            pending[b] = (outer_design(configs[b], w), 1.0 / (w * w))
+            pending[b] = (plans[b].outer_tuning(configs[b], w)[1], 1.0 / (w * w))
         r0, r1, r2, r3, r4 = reference.evaluate(t) if holds is None else holds.evaluate(t)
         e_outer = r0 - theta_t
         if pending or ramps:
@@ -298,7 +306,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], *, record: bool)
                                                 ident.identifications)
             for b in retune_to:  # AdaptiveController.set_omega0: applied at the next sample's law
                 w = float(omega0[b])
-                pending[b] = (outer_design(configs[b], w), 1.0 / (w * w))
+                pending[b] = (plans[b].outer_tuning(configs[b], w)[1], 1.0 / (w * w))
                 if holds is not None:
                     holds.t_retuned[b] = t
             for b in feedback_off:  # AdaptiveController.outer_feedback_off: a pending retune is dropped

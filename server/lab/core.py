@@ -23,7 +23,8 @@ import numpy as np
 from flexarm_core import COLUMNS, Config, config_to_nested
 from flexarm_core.configure import apply_overrides
 from flexarm_core.params import ParamError, flatten
-from flexarm_core.tuning import PoleTable, pole_table_key, prepared_pole_table
+from flexarm_core.plan import PlanCache, RunPlan, plan_change
+from flexarm_core.tuning import pole_table_key
 from server.configs import build_config
 from server.io.protocol import parse_address
 from server.lab.known_ratio import KnownRatios
@@ -81,6 +82,9 @@ class Lab:
         self._windows_lock = threading.Lock()  # the pump's check-and-set against a start's reset
         self._serial = itertools.count(1)
         self._patch_lock = threading.Lock()  # one PATCH at a time: validate, send, store
+        #: run plans and outer-pole tables, prepared here (request threads), never in the loop process
+        self.plans = PlanCache()
+        self._run_plan: RunPlan | None = None  # the live (or last) run's plan as its changes left it
 
     # ---- compatibility views (the dashboard and tests read these) ----
     @property
@@ -121,14 +125,18 @@ class Lab:
     def params(self) -> dict[str, Any]:
         return self.param_store.defaults()
 
-    def _pole_table_for(self, flat: Mapping[str, Any]) -> PoleTable | None:
-        """The outer-pole table a mid-run change needs, built here (a request thread), not in the loop."""
+    def _plan_for(self, flat: Mapping[str, Any]) -> RunPlan | None:
+        """The run's plan after a mid-run change that needs another (a new outer-pole table), prepared here
+        (a request thread), not in the loop; None where the run's plan still serves."""
         try:
             new = apply_overrides(self.run_config, flat)
         except ParamError:
             return None  # the loop refuses the change with the same message
         # a table depends on more than the poles (the motor, the link, the discretisation): its own key says
-        return prepared_pole_table(new) if pole_table_key(new) != pole_table_key(self.run_config) else None
+        if pole_table_key(new) == pole_table_key(self.run_config):
+            return None
+        plan = self._run_plan
+        return plan_change(plan, new, table=self.plans.table(new)) if plan is not None else self.plans.plan(new)
 
     def patch(self, nested: Mapping[str, Any], *, scope: Scope | None = None) -> PatchResult:
         """Apply nested overrides per ``scope``; ParamError/EngineError change nothing.
@@ -150,9 +158,9 @@ class Lab:
             defaults = self.param_store.validated_defaults(flat) if scope != "run" else None
             applied: list[str] = []
             if running and scope in ("run", "both"):
-                table = self._pole_table_for(flat)
+                plan = self._plan_for(flat)
                 try:
-                    ack = self.engine.request(lambda req: m.UpdateParams(req, dict(flat), table))
+                    ack = self.engine.request(lambda req: m.UpdateParams(req, dict(flat), plan))
                 except EngineError as exc:
                     if exc.kind != "conflict":
                         raise  # a bad value for a running loop (422) or a dead loop (503)
@@ -160,6 +168,7 @@ class Lab:
                         raise EngineError(RUN_ENDED_FIRST, "conflict") from None
                 else:
                     self.param_store.patch_run(flat)
+                    self._run_plan = plan or self._run_plan
                     self.recorder.log_param(view.serial, {"t": ack.t, "changes": flat, "reason": "command"})
                     applied.append("run")
             if defaults is not None:
@@ -198,13 +207,14 @@ class Lab:
                 self.identifications, self._windows_of = [], serial
             self.param_store.begin_run(config, scenario)
             run_mode: m.Mode = "fast" if mode == "fast" else "realtime"
-            table = prepared_pole_table(config)  # built here, not in the loop process (messages.Start)
+            plan = self.plans.plan(config)  # prepared here, not in the loop process (messages.Start)
             try:
                 self.engine.request(lambda req: m.Start(req, serial, config, run_mode, seed,
-                                                        self.backend_spec, table), timeout_s=10.0)
+                                                        self.backend_spec, plan), timeout_s=10.0)
             except EngineError:
                 self.recorder.discard(serial)
                 raise
+            self._run_plan = plan
             self.recorder.confirm(serial)
         return run_id
 

@@ -248,7 +248,8 @@ class LabSampler:
 
     def _controller(self, omega0: float) -> dict[str, Any]:
         """The controller after a retune to ``omega0``, for the run's poles (as the MCAP's events)."""
-        return transfer_functions_at(self.lab.run_config, omega0)
+        config = self.lab.run_config
+        return transfer_functions_at(config, omega0, self.lab.plans.table(config))
 
     def _closed_windows(self, windows: list[dict[str, Any]], t: float, *, run_over: bool) -> list[LiveMessage]:
         out = []

@@ -19,6 +19,7 @@ import numpy as np
 from flexarm_core import Config, ParamError, RunResult, apply_overrides
 from flexarm_core.configure import config_from_nested
 from flexarm_core.params import config_to_nested
+from flexarm_core.plan import PlanCache
 from flexarm_core.record import COLUMNS
 from flexarm_core.tuning import transfer_functions_at
 from server.jsonsafe import json_safe
@@ -165,6 +166,7 @@ def _add_coefficients(events: list[dict[str, Any]], config: Config | None) -> No
     """Give each ``omega0_update`` the controller after it (replaying parameter changes like the session)."""
     if config is None:
         return
+    plans = PlanCache()  # one outer-pole table per configuration the record went through
     for e in events:
         if e["type"] == "param_change":
             try:
@@ -172,7 +174,7 @@ def _add_coefficients(events: list[dict[str, Any]], config: Config | None) -> No
             except ParamError:
                 continue
         elif e["type"] == "omega0_update":
-            e["controller"] = transfer_functions_at(config, float(e["omega0"]))
+            e["controller"] = transfer_functions_at(config, float(e["omega0"]), plans.table(config))
 
 
 def identifications(src: RecordSource, events: list[dict[str, Any]]) -> list[dict[str, Any]]:

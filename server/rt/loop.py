@@ -28,9 +28,9 @@ from flexarm_core.configure import apply_overrides
 from flexarm_core.lifecycle import NO_RUN, LifeCommand, Refusal, Step, transition
 from flexarm_core.lifecycle import Phase as LifePhase
 from flexarm_core.params import ParamError
+from flexarm_core.plan import plan_change, prepare_run
 from flexarm_core.record import row as record_row
 from flexarm_core.session import RunSession
-from flexarm_core.tuning import install_pole_table
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
@@ -301,14 +301,15 @@ class ControlLoop:
         if cmd.mode == "fast" and cmd.backend.kind != "sim":
             return m.Ack(cmd.req, False, "fast mode needs the simulated arm; hardware runs in realtime",
                          "unsupported")
+        if cmd.plan is not None and not cmd.plan.serves(cmd.config):
+            return m.Ack(cmd.req, False, "the run's plan was prepared for another configuration", "conflict")
         try:
             inner = open_backend(cmd.backend, cmd)
         except (RigUnavailableError, OSError) as exc:
             return m.Ack(cmd.req, False, str(exc), "unavailable")
         self.backend = WatchedBackend(inner)
-        if cmd.pole_table is not None:  # built by the sender: this process never evaluates the noise model
-            install_pole_table(cmd.pole_table)
-        self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed)
+        # the plan comes prepared by the sender: this process never evaluates the noise model
+        self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed, plan=cmd.plan)
         self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", Phase.RUNNING
         self.blocks.set_reason("")
         self.watchdog.reset(HoldLimit.for_plant(cmd.config.plant))  # ~10 ms, before the run's first deadline
@@ -360,12 +361,12 @@ class ControlLoop:
             except ParamError as exc:
                 return m.Ack(cmd.req, False, exc.message, "param", exc.key)
         elif isinstance(cmd, m.UpdateParams):
-            if cmd.pole_table is not None:  # built by the sender, so this period does not build it
-                install_pole_table(cmd.pole_table)
-            try:
-                session.update_params(cmd.overrides)
+            try:  # a change that needs another plan brings it (prepared by the sender, not in this period)
+                session.update_params(cmd.overrides, plan=cmd.plan)
             except ParamError as exc:
                 return m.Ack(cmd.req, False, exc.message, "param", exc.key)
+            except ValueError as exc:  # a plan for another configuration: refused, the run goes on unchanged
+                return m.Ack(cmd.req, False, str(exc), "conflict")
         return m.Ack(cmd.req, True, t=t)
 
     def _answer(self, cmd: m.Command) -> None:
@@ -388,14 +389,17 @@ def _warm_up(steps: int = 300) -> None:
     """Step a throwaway run so first-call costs (imports, caches) are not paid in a real period."""
     from flexarm_core.params import Config
 
-    # without the noise-voltage limit: with it this run would build the outer-pole table here, and this
-    # process never builds one (a Start or a change brings it: messages.Start.pole_table)
-    session = RunSession(apply_overrides(Config(), {"controller.max_noise_voltage": 0.0}), seed=0)
+    # the defaults' run, on plans prepared here at start-up (before the loop paces: no period pays them;
+    # a real run's come with its Start or change, messages.Start.plan)
+    config = Config()
+    session = RunSession(config, seed=0, plan=prepare_run(config))
+    change = {"controller.outer_pole": 11.0}
+    changed = plan_change(session.plan, apply_overrides(config, change))
     # every command path once: their first calls (scipy's expm set-up and the like) cost
     # 10-20 ms, their later ones 0.2 ms
     actions = {
         steps // 4: session.reidentify,
-        steps // 2: lambda: session.update_params({"controller.outer_pole": 11.0}),
+        steps // 2: lambda: session.update_params(change, plan=changed),
         3 * steps // 4: lambda: session.change_payload(0.04),
     }
     for k in range(steps):

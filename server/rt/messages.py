@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from flexarm_core.params import Config
-from flexarm_core.tuning import PoleTable
+from flexarm_core.plan import RunPlan
 from server.rt.faults import FaultPlan
 
 Mode = Literal["realtime", "fast"]
@@ -57,9 +57,9 @@ class Start:
     mode: Mode
     seed: int
     backend: BackendSpec
-    #: the run's outer-pole table (flexarm_core.tuning), built by the sender: the loop process never
-    #: evaluates the noise model (UpdateParams.pole_table)
-    pole_table: PoleTable | None = None
+    #: the run's plan (flexarm_core.plan.prepare_run: its outer-pole table, first tuning, controllers),
+    #: prepared by the sender: the loop process never evaluates the noise model (UpdateParams.plan)
+    plan: RunPlan | None = None
 
 
 @dataclass(frozen=True)
@@ -92,10 +92,11 @@ class Reidentify:
 class UpdateParams:
     req: int
     overrides: dict[str, Any]
-    #: the outer-pole table the change needs (flexarm_core.tuning.PoleTable), built by the sender: a
-    #: loop process that had to build it mid-run would stall 60-140 ms, 30-70 periods (its watchdog
-    #: trips at 5); and its temporaries grew the loop's heap (1 MiB more RSS over the soak's 15 s)
-    pole_table: PoleTable | None = None
+    #: the run's plan after the change where it needs another (flexarm_core.plan.plan_change: a new
+    #: outer-pole table), prepared by the sender: a loop process that had to build it mid-run would stall
+    #: 60-140 ms, 30-70 periods (its watchdog trips at 5); and its temporaries grew the loop's heap (1 MiB
+    #: more RSS over the soak's 15 s)
+    plan: RunPlan | None = None
 
 
 @dataclass(frozen=True)

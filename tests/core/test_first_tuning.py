@@ -18,20 +18,23 @@ from flexarm_core import first_tuning as ft
 from flexarm_core.batch import run_batch
 from flexarm_core.first_tuning import arm_range, first_tuning, safe_tuning, spectral_radii
 from flexarm_core.params import Config, ParamError, tip_mass_from_omega0
+from flexarm_core.tuning import pole_table
 from tests.test_batch_parity import _assert_member_is_single_run
 from tests.unheld import payload_unheld
 
 SAFE = apply_overrides(Config(), {"controller.first_tuning": "safe"})
+TABLE = pole_table(SAFE)  # the defaults' outer-pole table, built once for the tests here (flexarm_core.plan)
 
 
 def _radii(config: Config, tuning: float, n: int) -> np.ndarray:
     lo, hi = arm_range(config)
     grid = np.geomspace(lo, hi, n)
-    return np.array([spectral_radii(config, tuning, np.array([w]))[0] for w in grid])
+    table = TABLE if config is SAFE else pole_table(config)
+    return np.array([spectral_radii(config, tuning, np.array([w]), table=table)[0] for w in grid])
 
 
 def test_the_safe_tuning_is_stable_on_a_finer_grid_and_the_lowest_that_is() -> None:
-    safe = safe_tuning(SAFE)
+    safe = safe_tuning(SAFE, TABLE)
     assert safe is not None
     # 8x the grid the search used (48): stable everywhere, not just at its points
     assert (_radii(SAFE, safe, 384) < 1.0).all()
@@ -44,10 +47,10 @@ def test_the_safe_tuning_is_stable_on_a_finer_grid_and_the_lowest_that_is() -> N
 
 
 def test_a_guess_below_the_safe_tuning_is_raised_and_one_above_is_kept() -> None:
-    safe = safe_tuning(SAFE)
+    safe = safe_tuning(SAFE, TABLE)
     assert safe is not None and 9.0 < safe < 20.0  # with the default poles (about 14 rad/s)
-    assert first_tuning(SAFE) == safe
-    assert first_tuning(apply_overrides(SAFE, {"controller.omega0_initial": 20.0})) == 20.0
+    assert first_tuning(SAFE, table=TABLE) == safe
+    assert first_tuning(apply_overrides(SAFE, {"controller.omega0_initial": 20.0}), table=TABLE) == 20.0
     assert first_tuning(Config()) == 9.0  # the paper's: the guess
     # a run that does not adapt asked for its guess's controller (fixed-omega0, the known-omega0 replay)
     assert first_tuning(apply_overrides(SAFE, {"controller.adapt": False})) == 9.0
@@ -92,12 +95,8 @@ def test_no_safe_tuning_is_refused_up_front(monkeypatch: pytest.MonkeyPatch) -> 
     """Where no tuning is stable over the whole range the one validation refuses "safe" up front,
     naming the parameter and the range. (No in-range poles and sample time found here lack a safe
     tuning: outer poles 1-85 rad/s give 2.5-73 rad/s. So the margin is raised past reach instead.)"""
-    ft._safe_tuning.cache_clear()
     monkeypatch.setattr(ft, "MIN_DECAY", 1e4)  # every pole must decay within 0.1 ms: none does
-    try:
-        refused = r"controller.first_tuning: safe: no omega0 in the arms' range \[2.53, 80\]"
-        with pytest.raises(ParamError, match=refused):
-            apply_overrides(Config(), {"controller.first_tuning": "safe"})
-        apply_overrides(Config(), {"controller.adapt": False, "controller.first_tuning": "safe"})  # keeps its guess
-    finally:
-        ft._safe_tuning.cache_clear()
+    refused = r"controller.first_tuning: safe: no omega0 in the arms' range \[2.53, 80\]"
+    with pytest.raises(ParamError, match=refused):
+        apply_overrides(Config(), {"controller.first_tuning": "safe"})
+    apply_overrides(Config(), {"controller.adapt": False, "controller.first_tuning": "safe"})  # keeps its guess

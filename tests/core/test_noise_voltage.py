@@ -155,23 +155,33 @@ def test_the_tables_pole_is_the_searched_one(noise: float) -> None:
         assert pole == pytest.approx(exact.pole, rel=0.01), w
 
 
-def test_a_shipped_table_spares_the_loop_building_one() -> None:
-    """A mid-run change of what chooses the pole needs the new config's table; the server builds it
-    outside the loop process and ships it (server/lab/core.py). Installed, the change evaluates no model."""
+def test_a_shipped_plan_spares_the_loop_building_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A run and a mid-run change of what chooses the pole each need a plan with the config's table; the
+    server prepares them outside the loop process and ships them (server/lab/core.py). Given them, neither
+    the start nor the change evaluates the noise model."""
     from flexarm_core import noise_voltage, tuning
+    from flexarm_core.plan import plan_change, prepare_run
 
     cfg = apply_overrides(BASE, {"plant.tip_mass": 1.0, "controller.omega0_initial": 2.53, "controller.adapt": False})
-    session = RunSession(cfg, seed=0)
-    session.step()
     new = apply_overrides(cfg, {"controller.outer_pole": 9.0})
-    shipped = tuning.prepared_pole_table(new)  # "the other process"
-    assert shipped is not None
-    tuning._TABLES.clear()
-    noise_voltage._rms.cache_clear()
-    tuning.install_pole_table(shipped)
-    session.update_params({"controller.outer_pole": 9.0})
+    plan = prepare_run(cfg)  # "the other process"
+    changed = plan_change(plan, new)
+    assert plan.pole_table is not None and changed.pole_table is not None and changed.pole_table.serves(new)
+    evaluations: list[float] = []
+    model = noise_voltage._rms
+
+    def counted(omega0: float, *args: object) -> float:
+        evaluations.append(omega0)
+        return model(omega0, *args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(noise_voltage, "_rms", counted)
+    session = RunSession(cfg, seed=0, plan=plan)
+    session.step()
+    session.update_params({"controller.outer_pole": 9.0}, plan=changed)
     for _ in range(3):
         session.step()
-    assert noise_voltage._rms.cache_info().misses == 0  # no evaluation of the noise model in the loop
-    assert session.controller.design[0] == tuning.outer_design(new, 2.53)
-    assert tuning.tuned_outer_pole(new, 2.53) < 9.0  # the table's pole: still limited on this arm
+    assert evaluations == []  # no evaluation of the noise model in the loop
+    assert session.controller.design[0] == tuning.outer_design(new, 2.53, changed.pole_table)
+    assert tuning.tuned_outer_pole(new, 2.53, changed.pole_table) < 9.0  # the table's pole: still limited here
+    with pytest.raises(ValueError, match="another configuration"):  # the old plan does not serve the change
+        session.update_params({"controller.outer_pole": 9.5}, plan=changed)

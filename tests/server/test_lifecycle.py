@@ -143,12 +143,12 @@ def test_a_patch_during_a_run_applies_to_that_run_only(life: LiveServer) -> None
     assert life.client.patch("/api/params?scope=sideways", json={}).status_code == 422
 
 
-def test_a_patch_that_moves_the_outer_pole_ships_its_table_to_the_loop(life: LiveServer,
+def test_a_patch_that_moves_the_outer_pole_ships_its_plan_to_the_loop(life: LiveServer,
                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     """The outer pole's table for the changed config (flexarm_core/tuning.py) takes 60-140 ms to build,
     30-70 periods of the loop (its watchdog trips at 5), and building it in the loop process grew that
-    process's heap (test_soak's RSS bound failed): the API side builds it and sends it with the Start
-    and with each change that needs another, and the loop only installs it."""
+    process's heap (test_soak's RSS bound failed): the API side prepares the run's plan (with its table)
+    and sends it with the Start and with each change that needs another; the loop passes it to the run."""
     from flexarm_core.tuning import tuning_inputs
 
     back_to_idle(life)
@@ -162,16 +162,18 @@ def test_a_patch_that_moves_the_outer_pole_ships_its_table_to_the_loop(life: Liv
     monkeypatch.setattr(engine, "request", spy)
     run_id = life.client.post("/api/run/start", json={"duration_s": 120.0}).json()["run_id"]
     start = next(c for c in sent if type(c).__name__ == "Start")
-    assert start.pole_table is not None  # the run's own table comes with its Start
+    assert start.plan is not None and start.plan.pole_table is not None  # the run's own plan comes with its Start
+    assert start.plan.serves(start.config)
     before = life.lab.run_config
     patched = life.client.patch("/api/params", json={"controller": {"max_noise_voltage": 3.0}})
     assert patched.status_code == 200, patched.text
     update = next(c for c in sent if type(c).__name__ == "UpdateParams")
-    assert update.pole_table is not None and tuning_inputs(life.lab.run_config) != tuning_inputs(before)
+    assert update.plan is not None and tuning_inputs(life.lab.run_config) != tuning_inputs(before)
+    assert update.plan.serves_change(life.lab.run_config) and not update.plan.serves_change(before)
     # a change that leaves the design alone ships nothing
     sent.clear()
     assert life.client.patch("/api/params", json={"divergence": {"max_tip_error": 0.7}}).status_code == 200
-    assert next(c for c in sent if type(c).__name__ == "UpdateParams").pole_table is None
+    assert next(c for c in sent if type(c).__name__ == "UpdateParams").plan is None
     assert life.state()["phase"] == "running"
     assert life.client.post("/api/run/stop").status_code == 200
     life.wait_run_status(run_id, {"stopped"})  # stopped by the operator, not faulted by the watchdog
