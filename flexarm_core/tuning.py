@@ -183,7 +183,8 @@ def pole_table(config: Config) -> PoleTable | None:
 
 def pole_table_key(config: Config) -> tuple[object, ...]:
     """Everything :func:`pole_table` depends on (not the tip mass: one table serves every payload). A
-    change that alters it needs another table (server/lab/core.py ships one with such a change)."""
+    change that alters it needs another table (:func:`flexarm_core.plan.plan_change`; the server prepares it
+    and ships it with such a change)."""
     p, c, s = config.plant, config.controller, config.sensors
     return (p.motor_inertia, p.viscous_friction, p.torque_constant, p.gear_ratio, p.stiffness, p.length,
             c.outer_pole, c.inner_pole, c.discretisation, c.max_noise_voltage, s.torque_noise_std,
