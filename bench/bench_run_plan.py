@@ -6,7 +6,8 @@ in module state (for example ``git archive 5d92fe4 | tar -x -C /tmp/before``). E
 measures, on the product's defaults (every default mechanism on, the noise-voltage limit too):
 the median cost of one period (``RunSession.step``, recording included, t = 0.3-0.7 s); the set-up
 of a run (``RunSession(...)``) the first time in the process and again (the old tree's caches are
-then warm; the plan is prepared anew: nothing is kept); and a whole paper-exp1 run (its steps and
+then warm; the plan is prepared anew: nothing is kept), and on a plan prepared beforehand (what the
+loop process pays at a Start; the old tree: on its warm caches); and a whole paper-exp1 run (its steps and
 ``result()``), first and second in the process; one BLAS thread, as the CLI runs. Prints a markdown
 table with the ratio new / before.
 
@@ -45,6 +46,13 @@ def paper():
 out = {}
 out["setup_first_ms"], s = setup()
 out["setup_again_ms"], _ = setup()
+try:  # the loop process's Start: the run on a plan prepared elsewhere (before: on the caches, warm)
+    from flexarm_core.plan import prepare_run
+    plan = prepare_run(Config())
+    t0 = time.perf_counter(); RunSession(Config(), seed=0, plan=plan); out["setup_given_ms"] = time.perf_counter() - t0
+except ImportError:
+    t0 = time.perf_counter(); RunSession(Config(), seed=0); out["setup_given_ms"] = time.perf_counter() - t0
+out["setup_given_ms"] *= 1e3
 for _ in range(150):
     s.step()
 costs = []
@@ -62,6 +70,7 @@ print(json.dumps(out))
 ROWS = (("period_us", "one period, defaults (RunSession.step, median) [us]"),
         ("setup_first_ms", "run set-up, first in the process [ms]"),
         ("setup_again_ms", "run set-up, again in the process [ms]"),
+        ("setup_given_ms", "run set-up on a prepared plan (before: on warm caches), the loop's Start [ms]"),
         ("paper_first_s", "paper-exp1 run, first in the process [s]"),
         ("paper_again_s", "paper-exp1 run, again in the process [s]"))
 

@@ -150,6 +150,14 @@ class PlanCache:
             self._plans.move_to_end(key)
             return found
 
+    def keep(self, plan: RunPlan) -> None:
+        """Hold ``plan``, prepared elsewhere, for the configurations it serves (and its table)."""
+        with self._lock:
+            self._plans[(plan.key, plan.start)] = plan
+            self._tables[plan.key] = plan.pole_table
+            _trim(self._plans, self._size)
+            _trim(self._tables, self._size)
+
     def table(self, config: Config) -> PoleTable | None:
         """The outer-pole table of ``config`` (:func:`flexarm_core.tuning.pole_table`), built once per key."""
         with self._lock:

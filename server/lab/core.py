@@ -10,6 +10,7 @@ assembles :class:`~server.lab.state.LabState`. The lifecycle rules themselves ar
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import itertools
 import math
 import threading
@@ -35,6 +36,7 @@ from server.lab.supervisor import EstopResult, LoopSupervisor, LoopView
 from server.records.store import RunStore, new_run_id
 from server.rt import messages as m
 from server.rt.engine import EngineError
+from server.rt.loop import warm_up_plans
 from server.rt.shared import ESTIMATOR_STATUS
 from server.settings import Settings
 
@@ -64,6 +66,9 @@ class Lab:
             kind=settings.backend, rig_address=parse_address(settings.rig_address),
             sync_timeout_s=settings.rig_sync_timeout_s, read_timeout_s=settings.rig_read_timeout_s,
         )
+        #: run plans and outer-pole tables, prepared here (request threads), never in the loop process
+        self.plans = PlanCache()
+        self._run_plan: RunPlan | None = None  # the live (or last) run's plan as its changes left it
         self.supervisor = LoopSupervisor(
             m.LoopSpec(sample_time_s=settings.sample_time_s, spin_s=settings.spin_s,
                        rt_priority=settings.rt_priority, cpu=settings.loop_cpu,
@@ -82,9 +87,6 @@ class Lab:
         self._windows_lock = threading.Lock()  # the pump's check-and-set against a start's reset
         self._serial = itertools.count(1)
         self._patch_lock = threading.Lock()  # one PATCH at a time: validate, send, store
-        #: run plans and outer-pole tables, prepared here (request threads), never in the loop process
-        self.plans = PlanCache()
-        self._run_plan: RunPlan | None = None  # the live (or last) run's plan as its changes left it
 
     # ---- compatibility views (the dashboard and tests read these) ----
     @property
@@ -114,6 +116,10 @@ class Lab:
     # ---- lifecycle of the server ----
     def start(self) -> None:
         self.store.mark_interrupted()
+        if self.engine.spec.warm_up_plans is None:  # prepared once here, for every loop process this lab starts
+            warm = warm_up_plans()
+            self.plans.keep(warm[0])
+            self.engine.spec = dataclasses.replace(self.engine.spec, warm_up_plans=warm)
         self.engine.start()
 
     def stop(self) -> None:

@@ -27,8 +27,8 @@ from flexarm_core.backend import Backend, SimulatedArm
 from flexarm_core.configure import apply_overrides
 from flexarm_core.lifecycle import NO_RUN, LifeCommand, Refusal, Step, transition
 from flexarm_core.lifecycle import Phase as LifePhase
-from flexarm_core.params import ParamError
-from flexarm_core.plan import plan_change, prepare_run
+from flexarm_core.params import Config, ParamError
+from flexarm_core.plan import RunPlan, plan_change, prepare_run
 from flexarm_core.record import row as record_row
 from flexarm_core.session import RunSession
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
@@ -385,16 +385,26 @@ class ControlLoop:
             self._answer(cmd)
 
 
-def _warm_up(steps: int = 300) -> None:
-    """Step a throwaway run so first-call costs (imports, caches) are not paid in a real period."""
-    from flexarm_core.params import Config
+#: the warm-up run's mid-run change: a pole change (it retunes both loops and needs another plan)
+WARM_UP_CHANGE = {"controller.outer_pole": 11.0}
 
-    # the defaults' run, on plans prepared here at start-up (before the loop paces: no period pays them;
-    # a real run's come with its Start or change, messages.Start.plan)
+
+def warm_up_plans() -> tuple[RunPlan, RunPlan]:
+    """The plans of the warm-up run (the defaults) and of its pole change: 0.1-1 s, so the server prepares
+    them once (messages.LoopSpec.warm_up_plans) rather than each loop process it starts."""
     config = Config()
-    session = RunSession(config, seed=0, plan=prepare_run(config))
-    change = {"controller.outer_pole": 11.0}
-    changed = plan_change(session.plan, apply_overrides(config, change))
+    plan = prepare_run(config)
+    return plan, plan_change(plan, apply_overrides(config, WARM_UP_CHANGE))
+
+
+def _warm_up(plans: tuple[RunPlan, RunPlan] | None, steps: int = 300) -> None:
+    """Step a throwaway run so first-call costs (imports, scipy's set-ups) are not paid in a real period."""
+    # the defaults' run on its plans: given by the parent, or prepared here at start-up (before the loop
+    # paces: no period pays them); a real run's come with its Start or change (messages.Start.plan)
+    plan, changed = plans if plans is not None else warm_up_plans()
+    config = Config()
+    session = RunSession(config, seed=0, plan=plan)
+    change = WARM_UP_CHANGE
     # every command path once: their first calls (scipy's expm set-up and the like) cost
     # 10-20 ms, their later ones 0.2 ms
     actions = {
@@ -423,7 +433,7 @@ def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any
     # run at the next period: 0 V, record closed as stopped, then exit.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda *_: setattr(loop, "exit_reason", "loop process terminated (SIGTERM)"))
-    _warm_up()
+    _warm_up(spec.warm_up_plans)
     # A full collection walks every object (milliseconds with numpy loaded): move what exists
     # now out of the collector's sight and collect only between runs. A period allocates no
     # reference cycles, so nothing piles up.

@@ -47,6 +47,9 @@ class LoopSpec:
     #: old [s]: a server too busy to answer could not pass on an e-stop either. 0 = no rule
     api_silence_s: float = 0.0
     parent_pid: int = 0
+    #: the warm-up run's plans (server.rt.loop.warm_up_plans: the defaults' and a pole change's), prepared
+    #: by the parent once for every loop process it starts; None: the loop prepares them at start-up
+    warm_up_plans: tuple[RunPlan, RunPlan] | None = None
 
 
 @dataclass(frozen=True)
