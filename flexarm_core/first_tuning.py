@@ -50,6 +50,7 @@ def spectral_radii(config: Config, tuning: float, omega0s: np.ndarray, *, table:
     kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
     limit = math.exp(-MIN_DECAY * h)
     out = np.full(len(omega0s), np.nan)
+    table = table_for(config, table)  # outside the try: a table of another config is an error, not "unstable"
     try:
         outer, inner = design(config, tuning, table)
     except (ArithmeticError, ValueError, np.linalg.LinAlgError):  # no such design: no stability to claim

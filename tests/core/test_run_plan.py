@@ -80,3 +80,22 @@ def test_a_plan_cache_builds_each_table_once(monkeypatch: pytest.MonkeyPatch) ->
     assert again is not first and again.pole_table is first.pole_table
     assert cache.table(CONFIG) is first.pole_table
     assert len(built) == 1
+
+
+def test_apply_overrides_checks_the_design_again_only_where_its_inputs_change(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without a cache, a payload change (the loop's command) must not rebuild the discrete design's
+    check (1-30 ms in a 2 ms period); a change of what the design depends on is checked in full."""
+    from flexarm_core import feasibility
+
+    checked: list[tuple[object, ...]] = []
+    real = feasibility._design_problem
+
+    def counted(*args: object) -> object:
+        checked.append(args)
+        return real(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(feasibility, "_design_problem", counted)
+    apply_overrides(CONFIG, {"plant.tip_mass": 0.05, "divergence.max_tip_error": 0.7})
+    assert checked == []
+    apply_overrides(CONFIG, {"controller.outer_pole": 8.0})
+    assert len(checked) == 1
