@@ -29,7 +29,6 @@ from flexarm_core.lifecycle import Phase as LifePhase
 from flexarm_core.params import ParamError
 from flexarm_core.record import row as record_row
 from flexarm_core.session import RunSession
-from flexarm_core.tuning import install_pole_table
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
@@ -330,14 +329,15 @@ class ControlLoop:
         if cmd.mode == "fast" and cmd.backend.kind != "sim":
             return m.Ack(cmd.req, False, "fast mode needs the simulated arm; hardware runs in realtime",
                          "unsupported")
+        if cmd.plan is not None and not cmd.plan.serves(cmd.config):
+            return m.Ack(cmd.req, False, "the run's plan was prepared for another configuration", "conflict")
         try:
             inner = open_backend(cmd.backend, cmd)
         except (RigUnavailableError, OSError) as exc:
             return m.Ack(cmd.req, False, str(exc), "unavailable")
         self.backend = WatchedBackend(inner)
-        if cmd.pole_table is not None:  # built by the sender: this process never evaluates the noise model
-            install_pole_table(cmd.pole_table)
-        self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed)
+        # the plan comes prepared by the sender: this process never evaluates the noise model
+        self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed, plan=cmd.plan)
         self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", Phase.RUNNING
         self.blocks.set_reason("")
         self.watchdog.reset(HoldLimit.for_plant(cmd.config.plant))  # ~10 ms, before the run's first deadline
@@ -395,12 +395,12 @@ class ControlLoop:
             except ParamError as exc:
                 return m.Ack(cmd.req, False, exc.message, "param", exc.key)
         elif isinstance(cmd, m.UpdateParams):
-            if cmd.pole_table is not None:  # built by the sender, so this period does not build it
-                install_pole_table(cmd.pole_table)
-            try:
-                session.update_params(cmd.overrides)
+            try:  # a change that needs another plan brings it (prepared by the sender, not in this period)
+                session.update_params(cmd.overrides, plan=cmd.plan)
             except ParamError as exc:
                 return m.Ack(cmd.req, False, exc.message, "param", exc.key)
+            except ValueError as exc:  # a plan for another configuration: refused, the run goes on unchanged
+                return m.Ack(cmd.req, False, str(exc), "conflict")
         return m.Ack(cmd.req, True, t=t)
 
     def _answer(self, cmd: m.Command) -> None:
@@ -433,7 +433,7 @@ def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any
     # run at the next period: 0 V, record closed as stopped, then exit.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda *_: setattr(loop, "exit_reason", "loop process terminated (SIGTERM)"))
-    warm_up()
+    warm_up(spec.warm_up_plans)
     # A full collection walks every object (milliseconds with numpy loaded): move what exists
     # now out of the collector's sight and collect only between runs. A period allocates no
     # reference cycles, so nothing piles up.

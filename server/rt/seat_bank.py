@@ -33,7 +33,6 @@ from flexarm_core.lifecycle import LifeCommand, Refusal, transition
 from flexarm_core.params import ParamError
 from flexarm_core.record import row as record_row
 from flexarm_core.session import RunSession
-from flexarm_core.tuning import install_pole_table
 from server.rt import messages as m
 from server.rt.pacer import Pacer
 from server.rt.seat_shared import N_SEAT_SLOTS, BankSlot, SeatBlocks
@@ -201,11 +200,11 @@ class SeatBank:
             elif isinstance(inner, m.Payload):
                 session.change_payload(inner.tip_mass_kg, reason=inner.reason)
             elif isinstance(inner, m.UpdateParams):
-                if inner.pole_table is not None:
-                    install_pole_table(inner.pole_table)
-                session.update_params(inner.overrides)
+                session.update_params(inner.overrides, plan=inner.plan)
         except ParamError as exc:
             return m.Ack(cmd.req, False, exc.message, "param", exc.key)
+        except ValueError as exc:  # a plan for another configuration: refused, the run goes on unchanged
+            return m.Ack(cmd.req, False, str(exc), "conflict")
         return m.Ack(cmd.req, True, t=t)
 
     def _start(self, req: int, seat: SeatRun, cmd: m.Start) -> m.Ack:
@@ -222,11 +221,11 @@ class SeatBank:
             return m.Ack(req, False, "another seat started in this period; send it again", "unavailable",
                          START_BUSY)
         self._last_start_ns = now
-        if cmd.pole_table is not None:
-            install_pole_table(cmd.pole_table)
+        if cmd.plan is not None and not cmd.plan.serves(cmd.config):
+            return m.Ack(req, False, "the run's plan was prepared for another configuration", "conflict")
         try:
             arm = SimulatedArm(cmd.config, np.random.default_rng(cmd.seed))
-            seat.session = RunSession(cmd.config, backend=arm, seed=cmd.seed)
+            seat.session = RunSession(cmd.config, backend=arm, seed=cmd.seed, plan=cmd.plan)
         except ParamError as exc:  # the server checks first; a seat's bad start must never end the loop
             return m.Ack(req, False, exc.message, "param", exc.key)
         except Exception as exc:

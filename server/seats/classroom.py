@@ -19,6 +19,7 @@ import numpy as np
 
 from flexarm_core import PARAM_SPECS
 from flexarm_core.params import omega0_from_tip_mass
+from flexarm_core.plan import PlanCache
 from server.rt.engine import Engine, EngineError
 from server.rt.seat_shared import BankSlot, SeatBlocks, SeatSlot
 from server.seats.seat import SeatLab
@@ -51,8 +52,9 @@ class Classroom:
     def __init__(self, settings: Settings, engine: Engine) -> None:
         self.settings = settings
         self.engine = engine
+        plans = PlanCache()  # one for the class: the seats share their arm's design, bar the hidden mass
         self.seats = [SeatLab(index=i, seat_id=seat_id(i), token=secrets.token_urlsafe(TOKEN_BYTES),
-                              tip_mass_kg=mass, settings=settings, engine=engine)
+                              tip_mass_kg=mass, settings=settings, engine=engine, plans=plans)
                       for i, mass in enumerate(seat_masses(settings.class_seed, settings.seats))]
         self._by_id = {seat.id: seat for seat in self.seats}
         for seat in self.seats:

@@ -30,7 +30,8 @@ from flexarm_core.configure import apply_overrides
 from flexarm_core.lifecycle import Phase as LifePhase
 from flexarm_core.lifecycle import Refusal, transition
 from flexarm_core.params import ParamError, flatten, omega0_from_tip_mass
-from flexarm_core.tuning import PoleTable, pole_table_key, prepared_pole_table
+from flexarm_core.plan import PlanCache, RunPlan, plan_change
+from flexarm_core.tuning import pole_table_key
 from server.configs import build_config
 from server.lab.core import RUN_ENDED_FIRST, PatchResult, Scope
 from server.lab.params import ParamStore
@@ -80,8 +81,10 @@ class SeatLab:
     """The lab of one seat: index ``index`` of the loop's seat bank, reached by ``token`` alone."""
 
     def __init__(self, *, index: int, seat_id: str, token: str, tip_mass_kg: float, settings: Settings,
-                 engine: Engine) -> None:
+                 engine: Engine, plans: PlanCache) -> None:
         self.index, self.id, self.token = index, seat_id, token
+        self.plans = plans  # the class's run plans, prepared here (request threads), never in the loop process
+        self._run_plan: RunPlan | None = None  # the live (or last) run's plan as its changes left it
         self.settings = settings
         self.engine = engine  # the loop process every seat shares (the state's placement)
         self.tip_mass_kg = tip_mass_kg  # hidden from the seat; the instructor may change it
@@ -173,14 +176,15 @@ class SeatLab:
             with self._data_lock:
                 self.identifications = []
             self.param_store.begin_run(config, scenario)
-            table = prepared_pole_table(config)
-            start = m.Start(0, serial, config, "realtime", seed, m.BackendSpec(), table)
+            plan = self.plans.plan(config)
+            start = m.Start(0, serial, config, "realtime", seed, m.BackendSpec(), plan)
             try:
                 self._send_start(start)
             except EngineError:
                 self.recorder.discard(serial)
                 raise
             self.recorder.confirm(serial)
+            self._run_plan = plan
         return run_id
 
     def _send_start(self, start: m.Start) -> None:
@@ -216,7 +220,8 @@ class SeatLab:
             defaults = self.param_store.validated_defaults(flat) if scope != "run" else None
             applied: list[str] = []
             if running and scope in ("run", "both"):
-                change = m.UpdateParams(0, dict(flat), self._pole_table_for(flat))
+                plan = self._plan_for(flat)
+                change = m.UpdateParams(0, dict(flat), plan)
                 try:
                     ack = self.engine.request(lambda req: m.SeatCommand(req, self.index, change))
                 except EngineError as exc:
@@ -229,6 +234,7 @@ class SeatLab:
                         raise EngineError(RUN_ENDED_FIRST, "conflict") from None
                 else:
                     self.param_store.patch_run(flat)
+                    self._run_plan = plan or self._run_plan
                     self.recorder.log_param(view.serial, {"t": ack.t, "changes": flat, "reason": "command"})
                     applied.append("run")
             if defaults is not None:
@@ -236,12 +242,17 @@ class SeatLab:
                 applied.append("default")
             return PatchResult(tuple(applied), _hidden_params(self.run_config) if applied == ["run"] else self.params())
 
-    def _pole_table_for(self, flat: Mapping[str, Any]) -> PoleTable | None:
+    def _plan_for(self, flat: Mapping[str, Any]) -> RunPlan | None:
+        """The run's plan after a change that needs another (a new outer-pole table), as
+        :meth:`server.lab.Lab._plan_for`; None where the run's plan still serves."""
         try:
             new = apply_overrides(self.run_config, flat)
         except ParamError:
             return None  # the loop refuses the change
-        return prepared_pole_table(new) if pole_table_key(new) != pole_table_key(self.run_config) else None
+        if pole_table_key(new) == pole_table_key(self.run_config):
+            return None
+        plan = self._run_plan
+        return plan_change(plan, new, table=self.plans.table(new)) if plan is not None else self.plans.plan(new)
 
     def command(self, name: str, **kw: Any) -> m.Ack:
         """stop, estop, reset, payload (tip_mass_kg), reidentify: for this seat alone."""
