@@ -180,7 +180,7 @@ def step_cost(seats: int, periods: int) -> tuple[float, float]:
     import dataclasses
 
     from flexarm_core import Config, RunSession
-    from flexarm_core.tuning import prepared_pole_table
+    from flexarm_core.plan import prepare_run
     from server.rt import messages as m
     from server.rt.seat_bank import SeatBank
     from server.rt.seat_shared import BankSlot, SeatBlocks
@@ -192,11 +192,11 @@ def step_cost(seats: int, periods: int) -> tuple[float, float]:
     config = Config()
     config = dataclasses.replace(config, run=dataclasses.replace(config.run, sample_time=2e-3, duration=3600.0))
     bank = SeatBank(SeatBlocks.create(seats), Events(), sample_time_s=2e-3)
-    table = prepared_pole_table(config)
+    plan = prepare_run(config)
     for i in range(seats):
         time.sleep(2e-3)  # the bank builds one seat's run a period (seat_bank.START_BUSY)
-        assert bank.handle(m.SeatCommand(i, i, m.Start(0, 1, config, "realtime", i, m.BackendSpec(), table))).ok
-    bare = [RunSession(config, seed=i) for i in range(seats)]
+        assert bank.handle(m.SeatCommand(i, i, m.Start(0, 1, config, "realtime", i, m.BackendSpec(), plan))).ok
+    bare = [RunSession(config, seed=i, plan=plan) for i in range(seats)]
     bank_ns = bare_ns = 0
     for _ in range(periods // 50):
         t0 = time.perf_counter_ns()

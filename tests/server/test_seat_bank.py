@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 
 from flexarm_core import Config
-from flexarm_core.tuning import prepared_pole_table
+from flexarm_core.plan import prepare_run
 from server.rt import messages as m
 from server.rt.seat_bank import CATCH_UP, MAX_LAG, START_BUSY, SeatBank
 from server.rt.seat_shared import SEAT_RING_INDEX, BankSlot, SeatBlocks, SeatSlot
@@ -33,7 +33,7 @@ def bank() -> SeatBank:
     bank = SeatBank(SeatBlocks.create(2), Events(), sample_time_s=H)
     config = Config()
     config = dataclasses.replace(config, run=dataclasses.replace(config.run, sample_time=H, duration=5.0))
-    start = m.Start(0, 7, config, "realtime", 0, m.BackendSpec(), prepared_pole_table(config))
+    start = m.Start(0, 7, config, "realtime", 0, m.BackendSpec(), prepare_run(config))
     assert bank.handle(m.SeatCommand(1, 0, start)).ok
     return bank
 
