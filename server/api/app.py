@@ -24,6 +24,7 @@ from server.api.openapi_doc import install as install_openapi
 from server.api.origin import AccessCheck, AccessPolicy, scope_headers, split_host
 from server.api.routers import classroom, experiments, health, jobs, params, run, runs, scenarios, state, stream, sweeps
 from server.api.routers.exports import router as exports_router
+from server.api.routers.lab import router as lab_router
 from server.api.seat_scope import seats_stay_in_scope
 from server.api.stream_hub import StreamCaps, TelemetryHub, stream_caps
 from server.api.validation import TextBodyCheck, validation_error
@@ -140,6 +141,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(exports_router)  # GET /api/runs/{id}/data.mcap, data.mat
     app.include_router(classroom.router)  # /api/class: the instructor's
     app.include_router(classroom.page)  # /seat/{id}: a seat's URL
+    app.include_router(lab_router)  # /api/lab: the lab's questions and a seat's answers
     add_offline_docs(app)
     install_openapi(app, settings)  # security, status codes and the parameter schema as they are
 

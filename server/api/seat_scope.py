@@ -20,10 +20,10 @@ from server.api.auth import _bearer, require_operator
 from server.lab import Lab
 from server.seats import SeatLab
 
-SEAT_ROUTES = "/api/run/*, /api/state, /api/runs, /api/params, /api/stream"
-#: where a seat's secret may go, as the path's segment after /api/: its seat's routes, and the server's
+SEAT_ROUTES = "/api/run/*, /api/state, /api/runs, /api/params, /api/stream, /api/lab/*"
+#: where a seat's secret may go, as the path's segment after /api/: its seat's routes (and the lab's), the server's
 #: answers that name no arm (health, scenarios)
-SEAT_PATHS = frozenset({"run", "state", "runs", "params", "stream", "health", "scenarios"})
+SEAT_PATHS = frozenset({"run", "state", "runs", "params", "stream", "lab", "health", "scenarios"})
 
 
 def seat_of(connection: HTTPConnection) -> SeatLab | None:

@@ -22,6 +22,7 @@ from flexarm_core.params import omega0_from_tip_mass
 from flexarm_core.plan import PlanCache
 from server.rt.engine import Engine, EngineError
 from server.rt.seat_shared import BankSlot, SeatBlocks, SeatSlot
+from server.seats.lab import LabBook
 from server.seats.seat import SeatLab
 from server.settings import Settings
 
@@ -57,6 +58,7 @@ class Classroom:
                               tip_mass_kg=mass, settings=settings, engine=engine, plans=plans)
                       for i, mass in enumerate(seat_masses(settings.class_seed, settings.seats))]
         self._by_id = {seat.id: seat for seat in self.seats}
+        self.lab = LabBook(settings.data_dir)  # the seats' answers to the lab (server.seats.lab)
         for seat in self.seats:
             seat.store.mark_interrupted()  # runs a server that died left "running"
         self.rows_lost = 0
@@ -125,6 +127,7 @@ class Classroom:
                 "true_omega0": true_omega0, "tip_mass": seat.tip_mass_kg,
                 "tracking_error": _error(state.theta_t, state.theta_t_ref),
                 "missed_periods": int(row[SeatSlot.MISSED]) if row is not None else None,
+                "lab": self.lab.summary(seat),
             })
         return {"seats": out, "class_seed": self.settings.class_seed, "loop": self.bank_figures(table)}
 

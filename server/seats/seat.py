@@ -88,6 +88,7 @@ class SeatLab:
         self.settings = settings
         self.engine = engine  # the loop process every seat shares (the state's placement)
         self.tip_mass_kg = tip_mass_kg  # hidden from the seat; the instructor may change it
+        self.initial_tip_mass_kg = tip_mass_kg  # the class seed's: what the lab's first questions are graded on
         self.student: str | None = None
         self.store = RunStore(Path(settings.data_dir) / "seats" / seat_id)
         self.recorder = Recorder(self.store, closing_facts=lambda: {"seat": self.id, "student": self.student})

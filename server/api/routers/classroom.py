@@ -9,6 +9,8 @@ seat's URL opens: which seat it is and how to drive it with that secret.
 
 from __future__ import annotations
 
+import csv
+import io
 import os
 import tempfile
 from html import escape
@@ -16,7 +18,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
-from fastapi.responses import FileResponse, HTMLResponse
+from fastapi.responses import FileResponse, HTMLResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials
 from pydantic import BaseModel, Field
 from starlette.background import BackgroundTask
@@ -75,8 +77,9 @@ def _seat(classroom: Classroom, seat_id: str) -> SeatLab:
 @router.get("")
 def listing(request: Request, classroom: ClassDep) -> dict[str, Any]:
     """``{"seats": [{id, token, url, student, state, run_id, omega0_estimate, true_omega0 [rad/s],
-    tip_mass [kg], tracking_error [rad], missed_periods}], "class_seed", "loop"}``; ``loop`` is what
-    the seats cost the loop process (mean seat step in µs, periods that ran out of time, missed)."""
+    tip_mass [kg], tracking_error [rad], missed_periods, lab: {answered, correct, questions}}], "class_seed",
+    "loop"}``; ``loop`` is what the seats cost the loop process (mean seat step in µs, periods that ran out
+    of time, missed); ``lab`` the seat's answers to the lab (its latest answer to each question)."""
     return classroom.listing(str(request.base_url))
 
 
@@ -127,6 +130,25 @@ async def records(classroom: ClassDep) -> FileResponse:
         raise
     return FileResponse(tmp, media_type="application/zip", filename="class-records.zip",
                         background=BackgroundTask(tmp.unlink, missing_ok=True))
+
+
+GRADE_COLUMNS = ("seat", "student", "question", "answer", "truth", "verdict", "time")
+
+
+@router.get("/grades.csv", response_class=Response)
+async def grades(classroom: ClassDep) -> Response:
+    """Every answer every seat gave, one row each, oldest first per seat: the truth it was graded
+    against (at the time it was given), its verdict and its time (UTC, ISO 8601)."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(GRADE_COLUMNS)
+    for seat in classroom.seats:
+        for attempt in await run_in_threadpool(classroom.lab.attempts, seat):
+            truth = attempt["truth"]
+            writer.writerow([seat.id, seat.student or "", attempt["question"], repr(attempt["answer"]),
+                             "" if truth is None else repr(truth), attempt["verdict"], attempt["time"]])
+    return Response(out.getvalue(), media_type="text/csv",
+                    headers={"content-disposition": 'attachment; filename="class-grades.csv"'})
 
 
 def _one(classroom: Classroom, request: Request, seat_id: str) -> dict[str, Any]:
