@@ -40,6 +40,13 @@ SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 #: Headers only browsers send (fetch metadata: Chrome 76+, Firefox 90+, Safari 16.4+).
 BROWSER_HEADERS = ("origin", "sec-fetch-site", "sec-fetch-mode", "sec-fetch-dest")
 TOKEN_PARAM = "token"
+#: a seat's page (``/seat/{id}?token=``): its ``token`` is the seat's secret, which the page checks, not the
+#: server's session token
+SEAT_PAGE_PREFIX = "/seat/"
+#: the routes a seat's page posts to with the seat's secret as its Bearer credential, which the route checks
+#: (a seat's alone): they need no session, as a page of another site can send them no Authorization header
+#: (its Origin is refused, and a cross-origin request with that header needs a preflight never granted)
+SEAT_PAGE_POSTS = frozenset({"/api/lab/answers"})
 _WILDCARD_BINDS = {"0.0.0.0", "::", ""}
 
 
@@ -190,7 +197,7 @@ class AccessPolicy:
             return Refusal(403, f"Origin {origins[0]!r} is not this server's (http://{host}): pages of other "
                                 "sites may not use it; to allow that origin, add it to FLEXARM_ALLOWED_ORIGINS")
         params = parse_qsl(query, keep_blank_values=True)
-        tokens = [v for k, v in params if k == TOKEN_PARAM]
+        tokens = [v for k, v in params if k == TOKEN_PARAM] if not path.startswith(SEAT_PAGE_PREFIX) else []
         if tokens:
             if len(tokens) != 1 or not self.token_matches(tokens[0]):
                 return Refusal(403, "the token in the URL is not this server's: it changes at every start; "
@@ -202,7 +209,9 @@ class AccessPolicy:
                                                         ("set-cookie", cookie), ("cache-control", "no-store")))
             return None
         browser = any(headers.get(name) for name in BROWSER_HEADERS)
-        if needs_session and browser and not self.has_session(headers):
+        seat_post = path in SEAT_PAGE_POSTS and any(v.lower().startswith("bearer ") for v in headers.get(
+            "authorization", []))
+        if needs_session and browser and not seat_post and not self.has_session(headers):
             return Refusal(403, "a browser may change the lab's state only in a session opened through the "
                                 "URL flexarm serve printed at start (http://<host>:<port>/?token=...)")
         return None

@@ -28,7 +28,7 @@ STATE_CHANGES = [  # (method, path, json body): every state-changing route
     ("POST", "/api/sweeps", {"seeds": 1}),
     ("POST", "/api/jobs/{job_id}/cancel", None), ("DELETE", "/api/jobs/{job_id}", None),
     ("PATCH", "/api/class/seats/{seat_id}", {"student": "Ada"}), ("POST", "/api/class/seats/{seat_id}/reset", None),
-    ("POST", "/api/class/stop", None),
+    ("POST", "/api/class/stop", None), ("POST", "/api/lab/answers", {"answers": {"omega0": 15.0}}),
 ]
 
 
@@ -80,7 +80,7 @@ def test_every_state_changing_route_declares_the_operator_token(guarded: LiveSer
     assert reads and not any(op.get("security") for op in reads)
     # the class's listing and archive hold every seat's secret and record: the instructor's reads
     instructor = [op for path, ops in paths.items() for op in ops.values() if path.startswith("/api/class")]
-    assert len(instructor) == 5 and all(op.get("security") == [{"HTTPBearer": []}] for op in instructor)
+    assert len(instructor) == 6 and all(op.get("security") == [{"HTTPBearer": []}] for op in instructor)
 
 
 @pytest.mark.parametrize(("method", "path", "body"), STATE_CHANGES)

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from server.api.origin import AccessPolicy
 from server.client import Lab as Client
 from server.seats.lab import ANSWERS_FILE, QUESTIONS
 from tests.server.conftest import LiveServer, settings_for
@@ -23,6 +24,7 @@ SEED = 2024
 #: the default link (plant.stiffness 1.6 N m/rad, plant.length 0.5 m) and move (1 rad in 1 s): the truth
 #: computed here independently of server.seats.lab
 STIFFNESS, LENGTH, AMPLITUDE, MOVE_TIME = 1.6, 0.5, 1.0, 1.0
+BROWSER_MS = 300_000  # a page load and a reply on a loaded machine: a bound, not a wait
 
 
 def bearer(token: str) -> dict[str, str]:
@@ -153,12 +155,12 @@ def test_the_grades_are_the_instructors_and_a_seat_sees_only_its_own(server: Liv
     # the operator is no seat: it answers nothing
     assert server.client.post("/api/lab/answers", json={"answers": {"omega0": 1.0}},
                               headers=OPERATOR).status_code == 403
-    # the questions: every seat and the operator read them, a token-less request does not
-    for headers in (bearer(a["token"]), OPERATOR):
+    # the questions name no seat: every seat, the operator and a token-less reader read them
+    for headers in (bearer(a["token"]), OPERATOR, {}):
         questions = server.client.get("/api/lab/questions", headers=headers)
         assert questions.status_code == 200
         assert [q["id"] for q in questions.json()["questions"]] == [q.id for q in QUESTIONS]
-    assert server.client.get("/api/lab/questions").status_code == 401
+    assert server.client.post("/api/lab/answers", json={"answers": {"omega0": 1.0}}).status_code == 401
 
 
 def test_a_seat_that_follows_the_handout_answers_within_tolerance(server: LiveServer) -> None:
@@ -184,3 +186,58 @@ def test_a_seat_that_follows_the_handout_answers_within_tolerance(server: LiveSe
     assert {r["question"]: r["verdict"] for r in reply.json()["results"]} == dict.fromkeys(
         ("omega0", "tip_mass", "deflection_predicted", "deflection_measured"), "within tolerance"), (
         omega0, seat["true_omega0"], measured, json.dumps(move))
+
+
+@pytest.mark.browser
+@pytest.mark.timeout(900)  # page loads at up to BROWSER_MS each on a loaded machine
+def test_the_seats_page_has_the_questions_and_hands_them_in(server: LiveServer) -> None:
+    from web.browser import chromium_available, chromium_context
+
+    seat = listing(server)[1]
+    page = server.client.get(f"/seat/{seat['id']}", params={"token": seat["token"]})
+    assert page.status_code == 200 and all(f"name='{q.id}'" in page.text for q in QUESTIONS)
+    assert "within 2 %" in page.text and "graded only when the class has a rig configured" in page.text
+    if not chromium_available():
+        pytest.skip("the form's submission needs /usr/bin/chromium and playwright")
+    omega0 = math.sqrt(STIFFNESS / (seat["tip_mass"] * LENGTH**2))
+    before = len([r for r in grades(server) if r["seat"] == seat["id"]])
+    with chromium_context() as context:
+        browser = context.new_page()
+        browser.goto(seat["url"], timeout=BROWSER_MS)
+        browser.fill("#answer-omega0", repr(omega0 * 0.99))
+        browser.fill("#answer-tip_mass", repr(seat["tip_mass"] * 2))
+        browser.get_by_role("button", name="Hand in").click()
+        browser.wait_for_function("() => document.getElementById('verdicts').textContent !== ''",
+                                  timeout=BROWSER_MS)
+        shown = browser.text_content("#verdicts")
+        browser.fill("#answer-omega0", "fifteen")
+        browser.get_by_role("button", name="Hand in").click()
+        browser.wait_for_function("() => document.getElementById('verdicts').textContent.startsWith('refused')",
+                                  timeout=BROWSER_MS)
+        refused = browser.text_content("#verdicts")
+    assert shown is not None and "omega0: within tolerance" in shown and "tip_mass: outside tolerance" in shown
+    assert refused is not None and "omega0" in refused
+    rows = [r for r in grades(server) if r["seat"] == seat["id"]][before:]  # the CSV is in seat order
+    assert [(r["seat"], r["question"], r["verdict"]) for r in rows] == [
+        (seat["id"], "omega0", "within tolerance"), (seat["id"], "tip_mass", "outside tolerance")]
+
+
+def test_a_seats_page_and_its_answers_pass_the_browser_checks_nothing_else_does() -> None:
+    policy = AccessPolicy(bind_host="127.0.0.1", allowed_hosts=[], allowed_origins=[], session_token="s" * 32)
+    own = {"host": ["127.0.0.1:8000"], "origin": ["http://127.0.0.1:8000"], "sec-fetch-site": ["same-origin"]}
+    seat = {"authorization": ["Bearer a-seat-secret"]}
+
+    def check(method: str, path: str, headers: dict[str, list[str]], query: str = "") -> int | None:
+        refusal = policy.check(method=method, path=path, query=query, headers=headers, websocket=False,
+                               needs_session=method != "GET")
+        return None if refusal is None else refusal.status
+
+    # the seat's page opens with the seat's secret in its URL (the page checks it); elsewhere that is refused
+    assert check("GET", "/seat/seat-01", {"host": own["host"]}, "token=a-seat-secret") is None
+    assert check("GET", "/", {"host": own["host"]}, "token=a-seat-secret") == 403
+    # its form's post with a Bearer credential needs no session; without one, or on another route, it does
+    assert check("POST", "/api/lab/answers", {**own, **seat}) is None
+    assert check("POST", "/api/lab/answers", own) == 403
+    assert check("POST", "/api/run/start", {**own, **seat}) == 403
+    # a page of another site is refused with it all the same
+    assert check("POST", "/api/lab/answers", {**own, **seat, "origin": ["http://evil.example"]}) == 403

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 import tempfile
 from html import escape
@@ -31,6 +32,7 @@ from server.api.seat_scope import refuse_seat
 from server.rt.engine import EngineError
 from server.seats import Classroom, SeatLab
 from server.seats.archive import write_archive
+from server.seats.lab import QUESTIONS
 
 _MASS = PARAM_SPECS["plant.tip_mass"]
 
@@ -172,4 +174,40 @@ def seat_page(seat_id: str, request: Request, classroom: ClassDep,
             "its tip mass is hidden, identify its omega0.</p>"
             f"<pre>from server.client import Lab\nlab = Lab({escape(base)!r}, token={escape(seat.token)!r})\n"
             "run_id = lab.start()\nlab.wait(run_id)\nprint(lab.record(run_id)['summary'])</pre>"
-            f"<p>State: <code>curl -H 'Authorization: Bearer {escape(seat.token)}' {escape(base)}/api/state</code></p>")
+            f"<p>State: <code>curl -H 'Authorization: Bearer {escape(seat.token)}' {escape(base)}/api/state</code></p>"
+            + lab_form(base, seat.token))
+
+
+#: the form's script: posts the filled-in answers with the seat's secret, shows each verdict
+_LAB_SCRIPT = """<script>
+document.getElementById("lab").addEventListener("submit", async (event) => {
+  event.preventDefault();
+  const answers = {};
+  for (const el of event.target.elements) if (el.name && el.value.trim() !== "") answers[el.name] = Number(el.value);
+  const out = document.getElementById("verdicts");
+  const reply = await fetch(ANSWERS_URL, {method: "POST", body: JSON.stringify({answers}),
+    headers: {"Authorization": "Bearer " + SECRET, "content-type": "application/json"}});
+  const body = await reply.json();
+  out.textContent = reply.ok
+    ? body.results.map((r) => `${r.question}: ${r.verdict} (attempt ${r.attempt})`).join("\\n")
+    : "refused: " + (Array.isArray(body.detail) ? body.detail.map((d) => d.msg).join("; ") : body.detail);
+});
+</script>"""
+
+
+def _js(value: str) -> str:
+    """``value`` as a JavaScript string literal that cannot end the script element."""
+    return json.dumps(value).replace("<", "\\u003c")
+
+
+def lab_form(base: str, token: str) -> str:
+    """The lab's questions (server.seats.lab) as a form that posts them to ``POST /api/lab/answers``."""
+    fields = "".join(
+        f"<p><label>{escape(q.text)} [{escape(q.unit)}; within {q.rel_tolerance * 100:g} %"
+        f"{'' if q.graded == 'always' else '; graded ' + escape(q.graded)}]<br>"
+        f"<input name='{escape(q.id)}' id='answer-{escape(q.id)}' type='text' inputmode='decimal' size='16'>"
+        f" <code>{escape(q.id)}</code></label></p>" for q in QUESTIONS)
+    script = _LAB_SCRIPT.replace("ANSWERS_URL", _js(f"{base}/api/lab/answers")).replace("SECRET", _js(token))
+    return (f"<h2>The lab</h2><p>The handout is docs/lab/README.md; leave a question empty to skip it.</p>"
+            f"<form id='lab'>{fields}<button type='submit'>Hand in</button></form>"
+            f"<pre id='verdicts' aria-live='polite'></pre>{script}")

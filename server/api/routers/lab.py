@@ -1,6 +1,6 @@
 """The lab's routes (``docs/lab/README.md``): its questions, and a seat's answers graded against its truth.
 
-``GET /api/lab/questions`` (a seat's secret or the operator's token) lists the questions with their
+``GET /api/lab/questions`` lists the questions with their
 units and tolerances; ``POST /api/lab/answers`` (a seat's secret) grades that seat's answers and
 stores them (:class:`server.seats.lab.LabBook`). The instructor's table is ``GET /api/class/grades.csv``
 (:mod:`server.api.routers.classroom`).
@@ -29,14 +29,15 @@ class Answers(BaseModel):
     answers: dict[str, Any]
 
 
-@router.get("/questions", dependencies=[OPERATOR_OR_SEAT])
+@router.get("/questions")
 def questions(request: Request) -> dict[str, Any]:
-    """``{"questions": [{id, text, unit, tolerance_pct, graded}]}``: the lab's questions, in order."""
+    """``{"questions": [{id, text, unit, tolerance_pct, graded}]}``: the lab's questions, in order (a read
+    that names no seat: open, as the other reads are, and to a seat's secret)."""
     classroom_of(request)
     return {"questions": [q.as_dict() for q in QUESTIONS]}
 
 
-@router.post("/answers")
+@router.post("/answers", dependencies=[OPERATOR_OR_SEAT])
 async def answers(body: Answers, request: Request) -> dict[str, Any]:
     """Grade the seat's answers against its hidden truth (now: the payload question against the mass its
     instructor set last) and store them, every attempt kept. ``results``: for each answer whether it is
@@ -44,7 +45,7 @@ async def answers(body: Answers, request: Request) -> dict[str, Any]:
     each unknown id or non-numeric value, and nothing is stored."""
     classroom = classroom_of(request)
     seat = seat_of(request)
-    if seat is None:
+    if seat is None:  # the operator (or a server without a token) has no seat to answer for
         raise HTTPException(403, "answers are a seat's: send the seat's secret as 'Authorization: Bearer <secret>'")
     try:
         results = await run_in_threadpool(classroom.lab.submit, seat, body.answers)
