@@ -124,19 +124,27 @@ def grade(question: Question, answer: float, truth: float | None) -> Verdict:
 
 
 class LabBook:
-    """Every seat's answers, one file per seat beside its runs; one writer at a time."""
+    """Every seat's answers, one file per seat beside its runs (read once, then kept: the overview asks
+    for them at every refresh); one writer at a time."""
 
     def __init__(self, data_dir: str | Path) -> None:
         self.data_dir = Path(data_dir)
         self._lock = threading.Lock()
+        self._attempts: dict[str, list[dict[str, Any]]] = {}  # seat id -> its answers, as in its file
 
     def path(self, seat: SeatLab) -> Path:
         return self.data_dir / "seats" / seat.id / ANSWERS_FILE
 
     def attempts(self, seat: SeatLab) -> list[dict[str, Any]]:
         """The seat's answers, oldest first: ``{time, question, answer, truth, verdict}`` each."""
-        path = self.path(seat)
-        return list(read_json(path)["attempts"]) if path.is_file() else []
+        with self._lock:
+            return list(self._load(seat))
+
+    def _load(self, seat: SeatLab) -> list[dict[str, Any]]:
+        if seat.id not in self._attempts:  # an earlier server's answers, if it had the same data dir
+            path = self.path(seat)
+            self._attempts[seat.id] = list(read_json(path)["attempts"]) if path.is_file() else []
+        return self._attempts[seat.id]
 
     def submit(self, seat: SeatLab, answers: Any) -> list[dict[str, Any]]:
         """Grade and store ``answers`` (AnswerError before anything is stored); the seat's reply, no truth."""
@@ -149,8 +157,9 @@ class LabBook:
             graded.append({"time": now, "question": qid, "answer": value, "truth": truth,
                            "verdict": grade(question, value, truth)})
         with self._lock:
-            attempts = self.attempts(seat) + graded
+            attempts = self._load(seat) + graded
             write_json_atomic(self.path(seat), {"seat": seat.id, "attempts": attempts})
+            self._attempts[seat.id] = attempts  # only once the file holds them
         tries = {qid: sum(a["question"] == qid for a in attempts) for qid in parsed}
         return [{"question": g["question"], "answer": g["answer"], "verdict": g["verdict"],
                  "within_tolerance": g["verdict"] == "within tolerance" if g["truth"] is not None else None,

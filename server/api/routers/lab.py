@@ -15,11 +15,15 @@ from pydantic import BaseModel, ConfigDict
 from starlette.concurrency import run_in_threadpool
 
 from server.api.errors import PARAM_ERROR
+from server.api.openapi_doc import ERRORS
 from server.api.routers.classroom import classroom_of
 from server.api.seat_scope import OPERATOR_OR_SEAT, seat_of
 from server.seats.lab import BY_ID, QUESTIONS, AnswerError
 
 router = APIRouter(prefix="/api/lab", tags=["lab"])
+#: ``responses=`` of the lab's routes on a server without seats
+NO_CLASS: dict[int | str, dict[str, Any]] = {
+    404: {**ERRORS[404], "description": "this server runs no class (flexarm serve --seats N)"}}
 
 
 class Answers(BaseModel):
@@ -29,7 +33,7 @@ class Answers(BaseModel):
     answers: dict[str, Any]
 
 
-@router.get("/questions")
+@router.get("/questions", responses=NO_CLASS)
 def questions(request: Request) -> dict[str, Any]:
     """``{"questions": [{id, text, unit, tolerance_pct, graded}]}``: the lab's questions, in order (a read
     that names no seat: open, as the other reads are, and to a seat's secret)."""
@@ -37,7 +41,7 @@ def questions(request: Request) -> dict[str, Any]:
     return {"questions": [q.as_dict() for q in QUESTIONS]}
 
 
-@router.post("/answers", dependencies=[OPERATOR_OR_SEAT])
+@router.post("/answers", dependencies=[OPERATOR_OR_SEAT], responses=NO_CLASS)
 async def answers(body: Answers, request: Request) -> dict[str, Any]:
     """Grade the seat's answers against its hidden truth (now: the payload question against the mass its
     instructor set last) and store them, every attempt kept. ``results``: for each answer whether it is
