@@ -8,14 +8,18 @@ import io
 import json
 import math
 from collections.abc import Iterator
+from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import pytest
 
+import server.seats.lab as lab_module
+from flexarm_core import Config
 from server.api.origin import AccessPolicy
 from server.client import Lab as Client
-from server.seats.lab import ANSWERS_FILE, QUESTIONS
+from server.seats.lab import ANSWERS_FILE, QUESTIONS, LabBook
 from tests.server.conftest import LiveServer, settings_for
 
 TOKEN = "operator-token-for-lab-tests-0123456789"
@@ -241,3 +245,21 @@ def test_a_seats_page_and_its_answers_pass_the_browser_checks_nothing_else_does(
     assert check("POST", "/api/run/start", {**own, **seat}) == 403
     # a page of another site is refused with it all the same
     assert check("POST", "/api/lab/answers", {**own, **seat, "origin": ["http://evil.example"]}) == 403
+
+
+def test_an_answer_whose_file_cannot_be_written_is_not_kept(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    seat: Any = SimpleNamespace(id="seat-01", config=Config(), initial_tip_mass_kg=0.03, tip_mass_kg=0.03)
+    book = LabBook(tmp_path)
+    book.submit(seat, {"omega0": 14.6})
+    before = book.path(seat).read_bytes()
+
+    def disk_full(path: Path, obj: Any) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(lab_module, "write_json_atomic", disk_full)
+    with pytest.raises(OSError):
+        book.submit(seat, {"tip_mass": 0.03})
+    # the file and what the overview is told are both the first answer alone
+    assert book.path(seat).read_bytes() == before
+    assert [a["question"] for a in book.attempts(seat)] == ["omega0"]
+    assert [a["question"] for a in LabBook(tmp_path).attempts(seat)] == ["omega0"]  # a new server reads the same
