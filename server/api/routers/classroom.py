@@ -9,6 +9,9 @@ seat's URL opens: which seat it is and how to drive it with that secret.
 
 from __future__ import annotations
 
+import csv
+import io
+import json
 import os
 import tempfile
 from html import escape
@@ -16,7 +19,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
-from fastapi.responses import FileResponse, HTMLResponse
+from fastapi.responses import FileResponse, HTMLResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials
 from pydantic import BaseModel, Field
 from starlette.background import BackgroundTask
@@ -29,6 +32,7 @@ from server.api.seat_scope import refuse_seat
 from server.rt.engine import EngineError
 from server.seats import Classroom, SeatLab
 from server.seats.archive import write_archive
+from server.seats.lab import QUESTIONS
 
 _MASS = PARAM_SPECS["plant.tip_mass"]
 
@@ -75,8 +79,9 @@ def _seat(classroom: Classroom, seat_id: str) -> SeatLab:
 @router.get("")
 def listing(request: Request, classroom: ClassDep) -> dict[str, Any]:
     """``{"seats": [{id, token, url, student, state, run_id, omega0_estimate, true_omega0 [rad/s],
-    tip_mass [kg], tracking_error [rad], missed_periods}], "class_seed", "loop"}``; ``loop`` is what
-    the seats cost the loop process (mean seat step in µs, periods that ran out of time, missed)."""
+    tip_mass [kg], tracking_error [rad], missed_periods, lab: {answered, correct, questions}}], "class_seed",
+    "loop"}``; ``loop`` is what the seats cost the loop process (mean seat step in µs, periods that ran out
+    of time, missed); ``lab`` the seat's answers to the lab (its latest answer to each question)."""
     return classroom.listing(str(request.base_url))
 
 
@@ -129,6 +134,25 @@ async def records(classroom: ClassDep) -> FileResponse:
                         background=BackgroundTask(tmp.unlink, missing_ok=True))
 
 
+GRADE_COLUMNS = ("seat", "student", "question", "answer", "truth", "verdict", "time")
+
+
+@router.get("/grades.csv", response_class=Response)
+async def grades(classroom: ClassDep) -> Response:
+    """Every answer every seat gave, one row each, oldest first per seat: the truth it was graded
+    against (at the time it was given), its verdict and its time (UTC, ISO 8601)."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(GRADE_COLUMNS)
+    for seat in classroom.seats:
+        for attempt in await run_in_threadpool(classroom.lab.attempts, seat):
+            truth = attempt["truth"]
+            writer.writerow([seat.id, seat.student or "", attempt["question"], repr(attempt["answer"]),
+                             "" if truth is None else repr(truth), attempt["verdict"], attempt["time"]])
+    return Response(out.getvalue(), media_type="text/csv",
+                    headers={"content-disposition": 'attachment; filename="class-grades.csv"'})
+
+
 def _one(classroom: Classroom, request: Request, seat_id: str) -> dict[str, Any]:
     seats: list[dict[str, Any]] = classroom.listing(str(request.base_url))["seats"]
     return next(s for s in seats if s["id"] == seat_id)
@@ -150,4 +174,40 @@ def seat_page(seat_id: str, request: Request, classroom: ClassDep,
             "its tip mass is hidden, identify its omega0.</p>"
             f"<pre>from server.client import Lab\nlab = Lab({escape(base)!r}, token={escape(seat.token)!r})\n"
             "run_id = lab.start()\nlab.wait(run_id)\nprint(lab.record(run_id)['summary'])</pre>"
-            f"<p>State: <code>curl -H 'Authorization: Bearer {escape(seat.token)}' {escape(base)}/api/state</code></p>")
+            f"<p>State: <code>curl -H 'Authorization: Bearer {escape(seat.token)}' {escape(base)}/api/state</code></p>"
+            + lab_form(base, seat.token))
+
+
+#: the form's script: posts the filled-in answers with the seat's secret, shows each verdict
+_LAB_SCRIPT = """<script>
+document.getElementById("lab").addEventListener("submit", async (event) => {
+  event.preventDefault();
+  const answers = {};
+  for (const el of event.target.elements) if (el.name && el.value.trim() !== "") answers[el.name] = Number(el.value);
+  const out = document.getElementById("verdicts");
+  const reply = await fetch(ANSWERS_URL, {method: "POST", body: JSON.stringify({answers}),
+    headers: {"Authorization": "Bearer " + SECRET, "content-type": "application/json"}});
+  const body = await reply.json();
+  out.textContent = reply.ok
+    ? body.results.map((r) => `${r.question}: ${r.verdict} (attempt ${r.attempt})`).join("\\n")
+    : "refused: " + (Array.isArray(body.detail) ? body.detail.map((d) => d.msg).join("; ") : body.detail);
+});
+</script>"""
+
+
+def _js(value: str) -> str:
+    """``value`` as a JavaScript string literal that cannot end the script element."""
+    return json.dumps(value).replace("<", "\\u003c")
+
+
+def lab_form(base: str, token: str) -> str:
+    """The lab's questions (server.seats.lab) as a form that posts them to ``POST /api/lab/answers``."""
+    fields = "".join(
+        f"<p><label>{escape(q.text)} [{escape(q.unit)}; within {q.rel_tolerance * 100:g} %"
+        f"{'' if q.graded == 'always' else '; graded ' + escape(q.graded)}]<br>"
+        f"<input name='{escape(q.id)}' id='answer-{escape(q.id)}' type='text' inputmode='decimal' size='16'>"
+        f" <code>{escape(q.id)}</code></label></p>" for q in QUESTIONS)
+    script = _LAB_SCRIPT.replace("ANSWERS_URL", _js(f"{base}/api/lab/answers")).replace("SECRET", _js(token))
+    return (f"<h2>The lab</h2><p>The handout is docs/lab/README.md; leave a question empty to skip it.</p>"
+            f"<form id='lab'>{fields}<button type='submit'>Hand in</button></form>"
+            f"<pre id='verdicts' aria-live='polite'></pre>{script}")
