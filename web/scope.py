@@ -109,8 +109,9 @@ def parse_y_range(text: str, *, plot: str) -> tuple[float, float] | None:
 
 
 def parse_span(text: str) -> tuple[float, float] | None:
-    """The shown time span (s) as the browser reports it, ``"min – max"`` (JavaScript's
-    shortest round-trip numbers, so exact); None if the text is not one (nothing reported yet)."""
+    """The shown time span (s) as the browser reports it on its hidden channel, ``"min – max"``
+    (JavaScript's shortest round-trip numbers, so exact); None if the text is not one (nothing
+    reported yet)."""
     parts = text.replace("–", ",").split(",")
     if len(parts) != 2:
         return None
@@ -121,6 +122,17 @@ def parse_span(text: str) -> tuple[float, float] | None:
     if not (math.isfinite(low) and math.isfinite(high) and low < high):
         return None
     return low, high
+
+
+def format_span(span: tuple[float, float] | None) -> str:
+    """The span as a reader wants it: both ends to three significant digits of the width
+    (``(0.0, 8.998000144958496)`` -> ``"0.00 – 9.00 s"``; a 0.05 s zoom shows 4 decimals), ""
+    for None. Display only: the exact ends travel apart from it (:func:`parse_span`)."""
+    if span is None:
+        return ""
+    low, high = span
+    decimals = max(0, 2 - math.floor(math.log10(high - low)))
+    return f"{low:.{decimals}f} – {high:.{decimals}f} s"
 
 
 def visible(columns: Mapping[str, FloatArray], span: tuple[float, float] | None) -> dict[str, FloatArray]:

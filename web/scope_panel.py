@@ -8,9 +8,10 @@ the run goes on); the 3D arm, the status and the safety bar stay live: they show
 
 Zoom is uPlot's own: the plots share a cursor-sync key, so a drag in one zooms all three and
 the cursor shows in all (each legend then reads its values at that time). The server cannot
-see a zoom by itself, so a small script (:data:`SCOPE_JS`, sent once to the browser) writes
-the x span the plots show into the read-only "shown t (s)" field whenever it changes; the
-exports cut that span out of the samples the plots last received.
+see a zoom by itself, so a small script (:func:`scope_js`, sent once to the browser) reports
+the exact x span the plots show, whenever it changes, to a GUI value that is never drawn; the
+exports cut that span out of the samples the plots last received, and the read-only
+"shown t (s)" field shows it rounded for a reader (:func:`web.scope.format_span`).
 """
 
 from __future__ import annotations
@@ -25,12 +26,14 @@ from typing import Any
 
 import viser
 
+from web.controls import assign_value
 from web.page_script import run_js
 from web.plots import PLOT_WIDTH_PX, Plots
 from web.scope import (
     PICKABLE,
     PLOT_UNITS,
     csv_text,
+    format_span,
     parse_span,
     parse_y_range,
     shown_signals,
@@ -44,34 +47,28 @@ SPAN_LABEL = "shown t (s)"
 PAUSE_LABEL, RESUME_LABEL = "Pause plots", "Resume live"
 
 #: Installed once per browser. Hooks every uPlot chart's setScale (charts are re-created when
-#: their options change, so it looks for new ones every 200 ms) and writes the x span into the
-#: SPAN_LABEL text field through React's value setter, which makes viser send it to the server
-#: like a typed value. ``__flexarmScopeReset`` shows each chart's whole data span again.
-SCOPE_JS = """(() => {
+#: their options change, so it looks for new ones every 200 ms) and sends the exact x span to
+#: the hidden GUI value ``__SPAN_UUID__`` as the message viser's own inputs send when a value is
+#: typed (its client's ``sendMessage``). A hidden value is not in the page at all, so nothing a
+#: reader sees carries the 17-digit numbers. ``__flexarmScopeReset`` shows each chart's whole
+#: data span again.
+_SCOPE_JS = """(() => {
   if (window.__flexarmScope) return;
   window.__flexarmScope = true;
-  const LABEL = __LABEL__;
-  const setter = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, 'value').set;
+  const SPAN_UUID = __SPAN_UUID__;
   const charts = () => Object.values((window.__viserTestpoints || {}).uplots || {}).map(p => p.chart);
-  function field() {
-    for (const input of document.querySelectorAll('input')) {
-      let e = input.parentElement;
-      while (e && e.querySelectorAll('input').length === 1) {
-        if ((e.innerText || '').includes(LABEL)) return input;
-        e = e.parentElement;
-      }
-    }
-    return null;
-  }
+  let sent = null;
   let pending = null;  // at most 4 reports a second: live data moves the span at every push
   function report(u) {
     if (pending === null) pending = setTimeout(() => { pending = null; write(u); }, 250);
   }
   function write(u) {
-    const x = u.scales.x, f = field();
-    if (!f || x.min == null || x.max == null || !(x.max > x.min)) return;
+    const x = u.scales.x, viewer = window.__viserMutable;
+    if (!viewer || x.min == null || x.max == null || !(x.max > x.min)) return;
     const text = x.min + ' – ' + x.max;  // shortest round-trip form: the server reads it exactly
-    if (f.value !== text) { setter.call(f, text); f.dispatchEvent(new Event('input', {bubbles: true})); }
+    if (text === sent) return;
+    sent = text;
+    viewer.sendMessage({type: 'GuiUpdateMessage', uuid: SPAN_UUID, updates: {value: text}});
   }
   window.__flexarmScopeReset = () => {
     for (const u of charts()) {
@@ -87,7 +84,12 @@ SCOPE_JS = """(() => {
       report(u);
     }
   }, 200);
-})();""".replace("__LABEL__", json.dumps(SPAN_LABEL))
+})();"""
+
+
+def scope_js(span_uuid: str) -> str:
+    """:data:`_SCOPE_JS` reporting to the hidden GUI value whose uuid is ``span_uuid``."""
+    return _SCOPE_JS.replace("__SPAN_UUID__", json.dumps(span_uuid))
 
 
 class ScopePanel:
@@ -106,6 +108,8 @@ class ScopePanel:
             self.span_field = gui.add_text(
                 SPAN_LABEL, "", disabled=True,
                 hint="The time span the plots show: drag in a plot to zoom all of them, Reset zoom for all")
+            # the exact span the browser reports (never drawn); span_field shows it rounded
+            self._span_exact = gui.add_text("shown t exact (s)", "", visible=False)
             self.picks = {s.key: gui.add_checkbox(f"show {s.label} ({s.unit})", False) for s in PICKABLE}
             self.y_fields = {
                 plot: gui.add_text(f"{name} y ({unit})", "auto", hint=f"'auto' or 'min, max' in {unit}")
@@ -118,7 +122,7 @@ class ScopePanel:
                                (self.apply_button, "apply_y"), (self.csv_button, "csv"),
                                (self.png_button, "png")):
             button.on_click(self._enqueue(action))
-        run_js(client, SCOPE_JS)
+        run_js(client, scope_js(self._span_exact._impl.uuid))  # viser has no public uuid
         self._status_text = ""
 
     def _enqueue(self, action: str) -> Any:
@@ -162,6 +166,9 @@ class ScopePanel:
             else:
                 self.client.send_file_download(name, content, save_immediately=True)
         self._sync_status(snap)
+        readout = format_span(self.span())
+        if self.span_field.value != readout:
+            assign_value(self.span_field, readout)
         return resumed
 
     def apply_y_ranges(self) -> bool:
@@ -189,7 +196,7 @@ class ScopePanel:
 
     def span(self) -> tuple[float, float] | None:
         """The time span the browser reported showing (s), None before it reported one."""
-        return parse_span(str(self.span_field.value))
+        return parse_span(str(self._span_exact.value))
 
     def on_screen(self) -> tuple[dict[str, Any], tuple[float, float] | None]:
         """The shown signals' samples inside the shown span, and that span."""

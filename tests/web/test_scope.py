@@ -17,6 +17,7 @@ from web.scope import (
     PICKABLE,
     SIGNALS,
     csv_text,
+    format_span,
     parse_span,
     parse_y_range,
     read_csv,
@@ -78,6 +79,15 @@ def test_span_round_trips_javascripts_shortest_numbers() -> None:
     assert parse_span("1e-7 – 2.5") == (1e-7, 2.5)  # JavaScript's exponent form
     for bad in ("", "–", "2 – 1", "1 – 1", "a – b", "1 – inf"):
         assert parse_span(bad) is None
+
+
+def test_span_readout_has_three_significant_digits_of_the_width() -> None:
+    assert format_span((0.0, 8.998000144958496)) == "0.00 – 9.00 s"  # the idle window's float32 end
+    assert format_span((2.2399815929317435, 3.4412)) == "2.24 – 3.44 s"
+    assert format_span((2.24, 2.29)) == "2.2400 – 2.2900 s"  # a 0.05 s zoom still tells its ends apart
+    assert format_span((0.0, 10.0)) == "0.0 – 10.0 s"
+    assert format_span((3.0, 123.4)) == "3 – 123 s"
+    assert format_span(None) == ""
 
 
 def test_visible_cut_is_closed_and_keeps_every_column() -> None:

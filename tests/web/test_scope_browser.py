@@ -6,6 +6,7 @@ PNG export is a PNG."""
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,7 +19,7 @@ from tests.web.test_dashboard_browser import PLOTS_READY_JS
 from web.browser import chromium, chromium_available, wait_for
 from web.dashboard import DashboardHandle, start_dashboard
 from web.fake_source import FakeSource
-from web.scope import read_csv
+from web.scope import format_span, read_csv
 from web.scope_panel import PAUSE_LABEL, RESUME_LABEL
 
 pytestmark = [
@@ -158,6 +159,17 @@ def test_zoom_is_linked_the_cursor_shows_everywhere_and_the_csv_is_on_screen(
         view = handle._dashboard.views()[-1]
         wait_for(lambda: (s := view.scope.span()) is not None and same_span(s), timeout_s=30,
                  what="the browser to report its span")
+        exact = view.scope.span()
+        assert exact is not None
+        # a reader sees the span rounded: a ~1.2 s zoom to 0.01 s, not JavaScript's 17 digits;
+        # the exact ends are nowhere in the page's text or inputs
+        readout = format_span(exact)
+        assert re.fullmatch(r"\d+\.\d{2} – \d+\.\d{2} s", readout), readout
+        page.wait_for_function("(text) => [...document.querySelectorAll('input')].some(i => i.value === text)",
+                               arg=readout, timeout=TIMEOUT_MS)
+        shown = page.evaluate("() => document.body.innerText + ' '"
+                              " + [...document.querySelectorAll('input')].map(i => i.value).join(' ')")
+        assert repr(exact[0]) not in shown and repr(exact[1]) not in shown
 
         # the cursor over the voltage plot shows in all three, at the same time
         vbox = zoomed[VOLTAGE]["box"]
@@ -173,8 +185,9 @@ def test_zoom_is_linked_the_cursor_shows_everywhere_and_the_csv_is_on_screen(
                                 " [...p.chart.root.querySelectorAll('.u-legend .u-value')].map(e => e.innerText))")
         assert all(values and values[0] not in ("", "--") for values in legends)  # the time at the cursor
 
-        # the CSV is the visible window's samples
+        # the CSV is the visible window's samples, cut by the exact span (not the rounded readout)
         exported = read_csv(_download(page, "Export CSV").read_text(encoding="utf-8"))
+        assert view.scope.span() == exact
         tip_x, ref, tip = (zoomed[TIP]["data"][i] for i in range(3))
         on_screen = [i for i, x in enumerate(tip_x) if span[0] <= x <= span[1]]
         # the charts hold the float32 the plots send (web/plots.py with_gaps); the CSV the float64 drawn
