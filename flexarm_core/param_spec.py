@@ -33,6 +33,7 @@ class ParamSpec:
     doc: str
     choices: tuple[str, ...] = ()
     optional: bool = False  # accepts "none" (feature off)
+    detail: str = ""  # why the default, what was measured ("" when the one-line doc says it all)
 
     def describe_range(self) -> str:
         if self.kind == "bool":

@@ -90,6 +90,7 @@ def _build_specs() -> dict[str, ParamSpec]:
                 doc=md["doc"],
                 choices=tuple(md.get("choices", ())),
                 optional=bool(md.get("optional", False)),
+                detail=str(md.get("detail", "")),
             )
     return specs
 

@@ -68,8 +68,8 @@ def render() -> str:
             spec = PARAM_SPECS[key]
             out.append(f"| `{key}` | {_cell(_default(defaults[key], spec.unit))} | {_cell(spec.describe_range())}"
                        f" | {_cell(spec.doc)} |")
-            if f.metadata.get("detail"):
-                details.append(f"- `{key}`: {f.metadata['detail']}")
+            if spec.detail:
+                details.append(f"- `{key}`: {spec.detail}")
         if details:
             out += ["", *details]
     return "\n".join(out) + "\n"

@@ -5,9 +5,10 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Query, Response
-from pydantic import WithJsonSchema
+from pydantic import BaseModel, Field, WithJsonSchema
 
 from flexarm_core import PARAM_SPECS, ParamError
+from flexarm_core.param_spec import ParamKind
 from flexarm_core.params import flatten
 from server.api.auth import OPERATOR
 from server.api.errors import LabDep, engine_error, refusal
@@ -55,9 +56,23 @@ def patch_params(
         raise engine_error(exc, values) from None
 
 
+class ParamSpecOut(BaseModel):
+    """One dotted key as GET /api/params/specs gives it (flexarm_core.param_spec.ParamSpec)."""
+
+    unit: str
+    low: int | float | None = Field(description="lowest value allowed (null: not a number)")
+    high: int | float | None = Field(description="highest value allowed (null: not a number)")
+    kind: ParamKind
+    doc: str = Field(description="one line: what the key means (the CLI's --set help)")
+    detail: str = Field(description="why the default and what was measured (docs/parameters.md); '' if none")
+    choices: list[str]
+    optional: bool = Field(description="'none' turns the feature off")
+    range: str = Field(description="the allowed values as an error message names them")
+
+
 @router.get("/specs")
-def specs() -> dict[str, Any]:
-    """Unit, range, kind and meaning of every dotted key."""
-    return {key: {"unit": s.unit, "low": s.low, "high": s.high, "kind": s.kind, "doc": s.doc,
-                  "choices": list(s.choices), "optional": s.optional, "range": s.describe_range()}
+def specs() -> dict[str, ParamSpecOut]:
+    """Unit, range, kind, meaning and rationale of every dotted key."""
+    return {key: ParamSpecOut(unit=s.unit, low=s.low, high=s.high, kind=s.kind, doc=s.doc, detail=s.detail,
+                              choices=list(s.choices), optional=s.optional, range=s.describe_range())
             for key, s in PARAM_SPECS.items()}
