@@ -47,11 +47,19 @@ SPAN_LABEL = "shown t (s)"
 PAUSE_LABEL, RESUME_LABEL = "Pause plots", "Resume live"
 
 #: Installed once per browser. Hooks every uPlot chart's setScale (charts are re-created when
-#: their options change, so it looks for new ones every 200 ms) and sends the exact x span to
+#: their options change, so it looks for new ones every 50 ms) and sends the exact x span to
 #: the hidden GUI value ``__SPAN_UUID__`` as the message viser's own inputs send when a value is
 #: typed (its client's ``sendMessage``). A hidden value is not in the page at all, so nothing a
 #: reader sees carries the 17-digit numbers. ``__flexarmScopeReset`` shows each chart's whole
 #: data span again.
+#:
+#: A re-created chart (new y range, series picked) is put back on the span the others show:
+#: viser's client keeps each chart's zoom as a fraction of its data span and, on re-creation,
+#: took that fraction from the new chart's not yet settled scale, so the plot kept showing a
+#: wrong slice of its window (1.1 s of 10 s, or nothing) for the rest of the run. For its first
+#: second a chart's x changes are re-aligned (after viser's own, in a microtask) to the oldest
+#: settled chart's span, or to its whole data span when every chart is new; viser then reads the
+#: right fraction back from it.
 _SCOPE_JS = """(() => {
   if (window.__flexarmScope) return;
   window.__flexarmScope = true;
@@ -76,14 +84,31 @@ _SCOPE_JS = """(() => {
       if (x && x.length > 1) u.setScale('x', {min: x[0], max: x[x.length - 1]});
     }
   };
+  const SETTLE_MS = 1000;
+  const born = new WeakMap();  // chart -> when this script first saw it (ms)
+  const settled = (u) => performance.now() - born.get(u) > SETTLE_MS;
+  function align(u) {
+    const x = u.data[0];
+    if (!x || x.length < 2 || settled(u)) return;
+    const leader = charts().filter(c => c !== u && born.has(c) && settled(c) && c.scales.x.min != null)
+      .sort((a, b) => born.get(a) - born.get(b))[0];
+    const min = leader ? leader.scales.x.min : x[0], max = leader ? leader.scales.x.max : x[x.length - 1];
+    if (u.scales.x.min !== min || u.scales.x.max !== max) u.setScale('x', {min, max});
+  }
   setInterval(() => {
     for (const u of charts()) {
       if (u.__flexarmScope) continue;
       u.__flexarmScope = true;
-      (u.hooks.setScale = u.hooks.setScale || []).push((chart, key) => { if (key === 'x') report(chart); });
+      born.set(u, performance.now());
+      (u.hooks.setScale = u.hooks.setScale || []).push((chart, key) => {
+        if (key !== 'x') return;
+        if (!settled(chart)) queueMicrotask(() => align(chart));
+        report(chart);
+      });
+      align(u);
       report(u);
     }
-  }, 200);
+  }, 50);
 })();"""
 
 

@@ -256,3 +256,41 @@ def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
 
         png = _download(page, "Export PNG").read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+#: True when every drawn chart shows its whole data span (no zoom): uPlot's x scale on the first
+#: and last x sample. The ends are compared to 1e-9 of the span: viser's client sets them as
+#: first + 1.0 * (last - first), a few ulps from last, and a wrong slice is off by whole samples.
+WHOLE_SPAN_JS = """() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)
+  .filter(c => c.root.offsetParent !== null).every(c => {
+    const x = c.data[0], s = c.scales.x, w = x[x.length - 1] - x[0];
+    return x.length > 10 && s.min != null && s.max != null
+      && Math.abs(s.min - x[0]) <= 1e-9 * w && Math.abs(s.max - x[x.length - 1]) <= 1e-9 * w;
+  })"""
+
+
+def test_a_plot_redrawn_with_a_new_y_range_keeps_showing_the_whole_window() -> None:
+    """A new y range re-creates the chart in the browser; viser's client then took the zoom it
+    keeps (a fraction of the data span) from the new chart's unsettled scale, and the plot showed
+    a wrong slice of the window (1.1 s of 10, or nothing) for the rest of the run."""
+    source = FakeSource(speed=1.0, pause_at=10.0)  # live while the ranges change, then held
+    handle = start_dashboard(source, host="127.0.0.1", port=0)
+    try:
+        with chromium() as browsers:
+            page = open_dashboard(browsers.new_context(), handle.port)
+            _run(source, 30.0)
+            _wait_drawn(page, 1.0)
+            field = handle._dashboard.views()[-1].scope.y_fields["voltage"]
+            for text, low in (("-3, 3", -3), ("auto", -12), ("-4, 4", -4)):  # auto: the ±12 V default
+                _field(page, "motor voltage y (V)").fill(text, force=True, timeout=TIMEOUT_MS)
+                wait_for(lambda t=text: field.value == t, timeout_s=30, what="the typed text")
+                page.get_by_role("button", name="Apply y ranges", exact=True).click(timeout=TIMEOUT_MS)
+                page.wait_for_function(
+                    "(low) => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
+                    ".some(c => c.series[1].label === 'u' && c.scales.y.min === low)", arg=low, timeout=TIMEOUT_MS)
+            wait_for(lambda: source.snapshot()["t"] >= 9.99, timeout_s=60, what="the run to hold at 10 s")
+            _wait_drawn(page, float(np.float32(source.snapshot()["t"])) - 0.01)
+            page.wait_for_function(WHOLE_SPAN_JS, timeout=60_000)  # a wrong slice stays wrong: no wait fixes it
+    finally:
+        handle.stop()
+        source.close()
