@@ -199,3 +199,64 @@ def test_the_safety_panel_covers_no_display_label_at_1366(dashboard: tuple[Dashb
             wait_for(clear, timeout_s=30, what="the Safety panel clear of the Display labels", poll_s=0.5)
         assert clear(), clear.last  # type: ignore[attr-defined]
         assert _rig_on_canvas(page) == [] or projector  # (the projector's narrow view: test above, 1920)
+
+
+#: Every plot's drawing area (uPlot's ``over``, where the traces are) and its legend's box (CSS px).
+LEGEND_AND_PLOT_JS = """() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)
+  .filter(c => c.root.offsetParent !== null).map(c => {
+    const box = (e) => { const r = e.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; };
+    const legend = c.root.querySelector('.u-legend');
+    return {plot: c.series[1].label, over: box(c.over), legend: legend ? box(legend) : null,
+            rows: legend ? legend.querySelectorAll('.u-series').length : 0};
+  })"""
+TIP_INTO_VIEW_JS = """() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)
+  .find(c => c.series[1].label === 'θt* ref').over.scrollIntoView({block: 'center'})"""
+
+
+@pytest.mark.parametrize(("width", "height"), ((1600, 900), (1366, 768)), ids=lambda v: str(v))
+def test_no_legend_covers_a_plots_traces(dashboard: tuple[DashboardHandle, FakeSource],
+                                         width: int, height: int) -> None:
+    """The legends (with the cursor's values in them, the widest they get) sit outside every
+    plot's drawing area: with the optional signals picked (the tip plot's legend then has six
+    entries and wraps), and in the projector view (wider plots, a tall ω0 plot)."""
+    handle, source = dashboard
+    with chromium(width=width, height=height) as browsers:
+        page = open_dashboard(browsers.new_context(), handle.port)
+        page.add_style_tag(content=HIDE_TOAST)
+        source.send({"type": "start", "scenario": "paper-exp1", "mode": "realtime",
+                     "params": {"run": {"duration": 60.0}}})
+        page.wait_for_function("() => Object.values(window.__viserTestpoints.uplots)"
+                               ".every(p => p.chart.data[0].length > 10)", timeout=TIMEOUT_MS)
+        for label in ("show θm motor (rad)", "show θm* ref (rad)", "show residual ratio (1)"):
+            page.locator(f"xpath=//*[contains(text(), '{label}')]/following::input[1]").check(
+                force=True, timeout=TIMEOUT_MS)
+        page.wait_for_function("() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
+                               ".some(c => c.series[1].label === 'residual ratio' && c.root.offsetParent !== null)",
+                               timeout=TIMEOUT_MS)
+        for view in ("normal", "projector"):
+            if view == "projector":
+                page.get_by_text("projector view", exact=True).click()
+                page.wait_for_function("() => { const c = Object.values(window.__viserTestpoints.uplots)"
+                                       ".map(p => p.chart).find(c => c.series[1].label === 'estimate');"
+                                       " return c.height > 300; }", timeout=TIMEOUT_MS)
+            page.evaluate(TIP_INTO_VIEW_JS)
+            tip = next(p for p in page.evaluate(LEGEND_AND_PLOT_JS) if p["plot"] == "θt* ref")
+            x0, y0, x1, y1 = tip["over"]
+            page.mouse.move((x0 + x1) / 2, (y0 + y1) / 2)  # the cursor: every legend shows its values
+            page.wait_for_function("() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
+                                   ".filter(c => c.root.offsetParent !== null).every(c => c.cursor.idx != null)",
+                                   timeout=TIMEOUT_MS)
+
+            def settled_clear() -> bool:  # a chart re-created this instant (the tip's range steps) lays out again
+                plots = page.evaluate(LEGEND_AND_PLOT_JS)
+                settled_clear.last = plots  # type: ignore[attr-defined]
+                return all(p["legend"] is not None and not _overlaps(p["legend"], p["over"]) for p in plots)
+
+            with contextlib.suppress(TimeoutError):
+                wait_for(settled_clear, timeout_s=20, what="every legend clear of its plot", poll_s=0.5)
+            plots = settled_clear.last  # type: ignore[attr-defined]
+            assert {"estimate", "θt* ref", "u", "residual ratio"} <= {p["plot"] for p in plots}, plots
+            for p in plots:
+                assert p["legend"] is not None and p["rows"] >= 2, (view, p)
+                assert not _overlaps(p["legend"], p["over"]), (f"{width}x{height} {view}: the legend of "
+                                                               f"{p['plot']!r} covers its plot", p)
