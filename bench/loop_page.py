@@ -121,6 +121,21 @@ def steal_ticks(cpu: int) -> int:
     return 0
 
 
+def device_irqs(cpu: int) -> int:
+    """Device interrupts ``cpu`` has taken (/proc/interrupts' numbered lines: disks, network; not the
+    timer or inter-processor ones). On this VM the virtio disk's queue is routed to the last CPU, the
+    loop's default, and its affinity cannot be changed from inside."""
+    lines = Path("/proc/interrupts").read_text().splitlines()
+    column = lines[0].split().index(f"CPU{cpu}")
+    total = 0
+    for line in lines[1:]:
+        name, _, rest = line.partition(":")
+        if name.strip().isdigit():
+            counts = rest.split()
+            total += int(counts[column]) if len(counts) > column and counts[column].isdigit() else 0
+    return total
+
+
 def preemptions(pid: int) -> int:
     """Times ``pid``'s threads were taken off the CPU against their will (nonvoluntary_ctxt_switches)."""
     total = 0
@@ -141,12 +156,14 @@ def _page_window(serve: ServeProcess, seconds: float, page: Any) -> dict[str, An
     loop_cpu = placement["cpus"][0] if len(placement["cpus"]) == 1 else None
     steal0 = steal_ticks(loop_cpu) if loop_cpu is not None else 0
     preempt0 = preemptions(loop_pid)
+    irqs0 = device_irqs(loop_cpu) if loop_cpu is not None else 0
     browser0, wall0 = _browser_cpu(), time.monotonic()
     with CpuWindow(loop_pid) as cpu:
         time.sleep(seconds)  # measuring for a fixed window, not waiting for a condition
     browser1, wall = _browser_cpu(), time.monotonic() - wall0
     steal = (steal_ticks(loop_cpu) - steal0) / os.sysconf("SC_CLK_TCK") if loop_cpu is not None else None
     preempted = preemptions(loop_pid) - preempt0
+    irq_rate = (device_irqs(loop_cpu) - irqs0) / wall if loop_cpu is not None else None
     client.post("/api/run/stop")
     frames = (page.evaluate("() => window.__benchFrames") - frames0) if page is not None else 0
     time.sleep(1.0)  # the run's record closes after its stop
@@ -156,7 +173,8 @@ def _page_window(serve: ServeProcess, seconds: float, page: Any) -> dict[str, An
     return {**timing, "cpu_percent": cpu.percent, "policy": placement["policy"], "cpus": placement["cpus"],
             "browser_percent": 100 * browser / wall if page is not None else None,
             "fps": frames / wall if page is not None else None, "loop_cpu": loop_cpu,
-            "steal_percent": None if steal is None else 100 * steal / wall, "preempted": preempted}
+            "steal_percent": None if steal is None else 100 * steal / wall, "preempted": preempted,
+            "irq_per_s": irq_rate}
 
 
 def _conditions(serve: ServeProcess, seconds: float, sample_time: float, page: Any,
@@ -168,7 +186,7 @@ def _conditions(serve: ServeProcess, seconds: float, sample_time: float, page: A
     floor = floor_loop(seconds, sample_time, spin_s=1e-3, cpu=served["loop_cpu"])
     rows.append((f"{name}: floor", {**floor, "policy": "SCHED_FIFO priority 50 (bare pacer)",
                                     "cpus": [served["loop_cpu"]], "browser_percent": None, "fps": None,
-                                    "steal_percent": None, "preempted": None}))
+                                    "steal_percent": None, "preempted": None, "irq_per_s": None}))
     print(f"  done: {name}, floor", file=sys.stderr, flush=True)
 
 
@@ -203,7 +221,8 @@ def page_bench(seconds: float, sample_time: float) -> int:
           f"Ts = {sample_time * 1e3:g} ms")
     print(f"machine: {load_before} before, {load_after} after (shared machines inflate the tails)\n")
     header = (f"{'window':28} {'periods':>8} {'missed':>6} {'p50 µs':>7} {'p99 µs':>7} {'max µs':>8} "
-              f"{'CPU %':>6} {'steal %':>7} {'preempt':>7} {'browser %':>9} {'fps':>5}  scheduling, CPU set")
+              f"{'CPU %':>6} {'steal %':>7} {'preempt':>7} {'irq/s':>6} {'browser %':>9} {'fps':>5}"
+              "  scheduling, CPU set")
     print(header)
     print("-" * len(header))
 
@@ -213,13 +232,15 @@ def page_bench(seconds: float, sample_time: float) -> int:
     for name, fig in rows:
         print(f"{name:28} {fig['periods']:8d} {fig['missed']:6d} {fig['p50_us']:7.0f} {fig['p99_us']:7.0f} "
               f"{fig['max_us']:8.0f} {fig['cpu_percent']:6.1f} {cell(fig['steal_percent'], '.1f'):>7} "
-              f"{cell(fig['preempted'], 'd'):>7} {cell(fig['browser_percent'], '.0f'):>9} "
+              f"{cell(fig['preempted'], 'd'):>7} {cell(fig['irq_per_s'], '.0f'):>6} "
+              f"{cell(fig['browser_percent'], '.0f'):>9} "
               f"{cell(fig['fps'], '.1f'):>5}  {fig['policy']}, cpus {fig['cpus']}")
     print("\nserved loop = a realtime run in flexarm serve's loop process; its scheduling and CPU set are what"
           "\nGET /api/state reports (read from the kernel). floor = the bare pacer (no control work) in a"
           "\nSCHED_FIFO process pinned to the same CPU, right after: what this machine gives any such process."
           "\nCPU % = the loop's own CPU over the window, % of one core; steal % = time the hypervisor took from"
-          "\nthe loop's CPU; preempt = the loop's involuntary context switches; browser % = CPU of all Chromium"
+          "\nthe loop's CPU; preempt = the loop's involuntary context switches; irq/s = device interrupts"
+          "\non the loop's CPU (disk, network; not the timer); browser % = CPU of all Chromium"
           "\nprocesses, % of one core; fps = requestAnimationFrame callbacks in the page per s.")
     by_name = dict(rows)
     for name in ("no browser", "page open"):
