@@ -6,6 +6,7 @@ PNG export is a PNG."""
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,7 +19,7 @@ from tests.web.test_dashboard_browser import PLOTS_READY_JS
 from web.browser import chromium, chromium_available, wait_for
 from web.dashboard import DashboardHandle, start_dashboard
 from web.fake_source import FakeSource
-from web.scope import read_csv
+from web.scope import format_span, read_csv
 from web.scope_panel import PAUSE_LABEL, RESUME_LABEL
 
 pytestmark = [
@@ -158,6 +159,17 @@ def test_zoom_is_linked_the_cursor_shows_everywhere_and_the_csv_is_on_screen(
         view = handle._dashboard.views()[-1]
         wait_for(lambda: (s := view.scope.span()) is not None and same_span(s), timeout_s=30,
                  what="the browser to report its span")
+        exact = view.scope.span()
+        assert exact is not None
+        # a reader sees the span rounded: a ~1.2 s zoom to 0.01 s, not JavaScript's 17 digits;
+        # the exact ends are nowhere in the page's text or inputs
+        readout = format_span(exact)
+        assert re.fullmatch(r"\d+\.\d{2} – \d+\.\d{2} s", readout), readout
+        page.wait_for_function("(text) => [...document.querySelectorAll('input')].some(i => i.value === text)",
+                               arg=readout, timeout=TIMEOUT_MS)
+        shown = page.evaluate("() => document.body.innerText + ' '"
+                              " + [...document.querySelectorAll('input')].map(i => i.value).join(' ')")
+        assert repr(exact[0]) not in shown and repr(exact[1]) not in shown
 
         # the cursor over the voltage plot shows in all three, at the same time
         vbox = zoomed[VOLTAGE]["box"]
@@ -173,8 +185,9 @@ def test_zoom_is_linked_the_cursor_shows_everywhere_and_the_csv_is_on_screen(
                                 " [...p.chart.root.querySelectorAll('.u-legend .u-value')].map(e => e.innerText))")
         assert all(values and values[0] not in ("", "--") for values in legends)  # the time at the cursor
 
-        # the CSV is the visible window's samples
+        # the CSV is the visible window's samples, cut by the exact span (not the rounded readout)
         exported = read_csv(_download(page, "Export CSV").read_text(encoding="utf-8"))
+        assert view.scope.span() == exact
         tip_x, ref, tip = (zoomed[TIP]["data"][i] for i in range(3))
         on_screen = [i for i, x in enumerate(tip_x) if span[0] <= x <= span[1]]
         # the charts hold the float32 the plots send (web/plots.py with_gaps); the CSV the float64 drawn
@@ -243,3 +256,41 @@ def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
 
         png = _download(page, "Export PNG").read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+#: True when every drawn chart shows its whole data span (no zoom): uPlot's x scale on the first
+#: and last x sample. The ends are compared to 1e-9 of the span: viser's client sets them as
+#: first + 1.0 * (last - first), a few ulps from last, and a wrong slice is off by whole samples.
+WHOLE_SPAN_JS = """() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)
+  .filter(c => c.root.offsetParent !== null).every(c => {
+    const x = c.data[0], s = c.scales.x, w = x[x.length - 1] - x[0];
+    return x.length > 10 && s.min != null && s.max != null
+      && Math.abs(s.min - x[0]) <= 1e-9 * w && Math.abs(s.max - x[x.length - 1]) <= 1e-9 * w;
+  })"""
+
+
+def test_a_plot_redrawn_with_a_new_y_range_keeps_showing_the_whole_window() -> None:
+    """A new y range re-creates the chart in the browser; viser's client then took the zoom it
+    keeps (a fraction of the data span) from the new chart's unsettled scale, and the plot showed
+    a wrong slice of the window (1.1 s of 10, or nothing) for the rest of the run."""
+    source = FakeSource(speed=1.0, pause_at=10.0)  # live while the ranges change, then held
+    handle = start_dashboard(source, host="127.0.0.1", port=0)
+    try:
+        with chromium() as browsers:
+            page = open_dashboard(browsers.new_context(), handle.port)
+            _run(source, 30.0)
+            _wait_drawn(page, 1.0)
+            field = handle._dashboard.views()[-1].scope.y_fields["voltage"]
+            for text, low in (("-3, 3", -3), ("auto", -12), ("-4, 4", -4)):  # auto: the ±12 V default
+                _field(page, "motor voltage y (V)").fill(text, force=True, timeout=TIMEOUT_MS)
+                wait_for(lambda t=text: field.value == t, timeout_s=30, what="the typed text")
+                page.get_by_role("button", name="Apply y ranges", exact=True).click(timeout=TIMEOUT_MS)
+                page.wait_for_function(
+                    "(low) => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
+                    ".some(c => c.series[1].label === 'u' && c.scales.y.min === low)", arg=low, timeout=TIMEOUT_MS)
+            wait_for(lambda: source.snapshot()["t"] >= 9.99, timeout_s=60, what="the run to hold at 10 s")
+            _wait_drawn(page, float(np.float32(source.snapshot()["t"])) - 0.01)
+            page.wait_for_function(WHOLE_SPAN_JS, timeout=60_000)  # a wrong slice stays wrong: no wait fixes it
+    finally:
+        handle.stop()
+        source.close()
