@@ -18,7 +18,16 @@ import numpy as np
 from flexarm_core.backend import Backend, Measurement, SimulatedArm
 from flexarm_core.configure import apply_overrides
 from flexarm_core.controller import AdaptiveController, StepSignals
-from flexarm_core.divergence import DivergenceDetector, Verdict, kept_response
+from flexarm_core.divergence import (
+    DivergenceDetector,
+    Response,
+    Verdict,
+    loss_records,
+    loss_summary,
+    omega0_identified,
+    respond,
+)
+from flexarm_core.divergence import step as divergence_step
 from flexarm_core.params import Config, ParamError
 from flexarm_core.record import Recorder
 from flexarm_core.summary import summarize
@@ -42,10 +51,6 @@ def fixed_during_run(key: str) -> str | None:
     return next((why for prefix, why in _FIXED_DURING_RUN.items() if key.startswith(prefix)), None)
 
 
-# An omega0 counts as good after this many detector windows in use under control (1 s at the default
-# 0.2 s): a loop made unstable by a retune is caught 0.3-0.35 s after it (issue 9 finding 5; the wrong-
-# retune test in tests/core/test_divergence.py), so a bad omega0 never gets to count as good.
-GOOD_TENURE_WINDOWS = 5
 _REAL_PAYLOAD = "the payload of a real arm changes by hand; mount it, then re-identify (POST /api/run/reidentify)"
 
 
@@ -74,10 +79,9 @@ class RunSession:
         if self.hardware and config.payload.change_time is not None:
             raise ParamError("payload.change_time", f"not on the {self.backend.name} backend: {_REAL_PAYLOAD}")
         self.controller = AdaptiveController(config)
-        self.divergence = DivergenceDetector(config.divergence, sample_time=config.run.sample_time)
+        self.divergence = DivergenceDetector(config.divergence, sample_time=config.run.sample_time,
+                                             omega0=self.controller.omega0)  # fmt: skip
         self.loss_events: list[dict[str, Any]] = []  # one per loss-of-control episode
-        self._good_omega0 = self._omega0_now = self.controller.omega0
-        self._calm_since = 0.0  # s, since when the omega0 in use has run under control
         self._stopped_by: str | None = None  # 0 V for the rest of the run: "emergency_stop" | "loss_of_control"
         self.recorder = Recorder()
         self.param_log: list[dict[str, Any]] = []
@@ -208,63 +212,29 @@ class RunSession:
     def _watch(self, out: StepSignals) -> None:
         """Feed the detector the measured tip error (eq 30) and act on its verdict."""
         det = self.divergence
-        was_lost = det.lost
-        verdict = det.update(out.theta_t - out.theta_t_ref, saturated=out.saturated)
-        omega0 = self.controller.omega0
-        if omega0 != self._omega0_now:
-            self._omega0_now, self._calm_since = omega0, self.t
-        if verdict is not None:
-            self._lose_control(verdict)
-        elif was_lost and not det.lost:
-            self._calm_since = self.t
+        newly, recovered = divergence_step(det.plan, det.state, t=self.t, tip_error=out.theta_t - out.theta_t_ref,
+                                            saturated=out.saturated, omega0=self.controller.omega0)  # fmt: skip
+        if newly:
+            self._lose_control(det.state.verdict(det.plan))
+        elif recovered:
             self.loss_events[-1]["recovered_t"] = self.t
             self.controller.events.append({"t": self.t, "type": "control_recovered"})
-        elif not det.lost and self.t - self._calm_since >= GOOD_TENURE_WINDOWS * det.window_s:
-            self._good_omega0 = omega0
 
     def _lose_control(self, verdict: Verdict) -> None:
-        params = self.config.divergence
-        response = params.response
-        if response == "auto":
-            response = "stop" if self.hardware else "last_good"
-        text = self._respond(response)
-        reason = verdict.reason(params)
-        self.loss_events.append({"t": self.t, "trigger": verdict.trigger, "reason": reason, "response": text,
-                                 "recovered_t": None})  # fmt: skip
-        self.controller.events.append({
-            "t": self.t, "type": "loss_of_control", "trigger": verdict.trigger, "reason": reason,
-            "response": text, "tip_error_rms": verdict.tip_error_rms,
-            "saturated_fraction": verdict.saturated_fraction,
-        })  # fmt: skip
-
-    def _respond(self, response: str) -> str:
-        """Apply ``response`` (last_good | conservative | stop); return what was done, for a user."""
-        ctl = self.controller
-        if response == "stop":
+        """Apply :func:`flexarm_core.divergence.respond`'s response to the controller and log the loss."""
+        ctl, params = self.controller, self.config.divergence
+        good = self.divergence.state.good_omega0
+        code, text = respond(params, hardware=self.hardware, identified=omega0_identified(ctl.identifications,
+                             ctl.omega0), good=good, now=ctl.omega0)  # fmt: skip
+        if code is Response.STOP:
             self._stopped_by = "loss_of_control"
-            return "stop: 0 V for the rest of the run"
-        if response == "last_good" and self._omega0_identified():
-            return kept_response(ctl.omega0)
-        if response == "last_good" and self._good_omega0 != ctl.omega0:
-            good = self._good_omega0
+        elif code is Response.RETUNE:
             ctl.set_omega0(good, t=self.t, reason="loss_of_control")
-            return f"last_good: retuned to omega0 = {good:.4g} rad/s, the last one under which control held"
-        # Outer tip feedback off: theta_m_r = theta_m* (23). The inner loop needs only A and B (known), and
-        # the link driven by the motor angle is a passive oscillator, so this holds for any true omega0.
-        # set_omega0 (the next accepted identification) restores the full outer loop.
-        ctl.outer_feedback_off()
-        text = "conservative: outer tip feedback off (motor-angle control) until the next accepted identification"
-        if response == "last_good":
-            return f"last_good: omega0 = {ctl.omega0:.4g} rad/s is already in use, so {text}"
-        return text
-
-    def _omega0_identified(self) -> bool:
-        """Whether the omega0 in use is the estimate of the last accepted identification."""
-        ctl = self.controller
-        accepted = [i for i in ctl.identifications if i.accepted]
-        return bool(accepted) and accepted[-1].omega0_estimate == ctl.omega0
+        elif code is Response.FEEDBACK_OFF:
+            ctl.outer_feedback_off()  # set_omega0 (the next accepted identification) restores it
+        episode, event = loss_records(self.t, verdict, params, text)
+        self.loss_events.append(episode)
+        self.controller.events.append(event)
 
     def _loss_summary(self) -> dict[str, Any] | None:
-        if not self.loss_events:
-            return None
-        return {**self.loss_events[0], "episodes": len(self.loss_events), "lost_at_end": self.divergence.lost}
+        return loss_summary(self.loss_events, lost_at_end=self.divergence.lost)

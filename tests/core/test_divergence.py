@@ -214,3 +214,37 @@ def test_an_identified_omega0_is_kept_when_a_heavy_payload_saturates(seed: int) 
     # moves 2-4 run under the identified omega0: the known-omega0 loop tracks them at 0.4-0.6 mrad RMS
     # (these seeds); 5 mrad is 10x that, far below the 0.26-4.3 rad of the fallback's runs
     assert all(m["rms_tip_error"] < 5e-3 for m in s["moves"][1:]), s["moves"]
+
+
+def test_a_batch_of_the_block_is_its_runs_one_by_one() -> None:
+    """The one definition on (B,) arrays equals it on floats per member, also where members skip samples
+    (a bad read, a stopped member): the slots then differ per member and the masked path runs."""
+    from flexarm_core import divergence as dv
+
+    params = DivergenceParams(window=0.02, max_tip_error=0.3)  # 10 samples: many resyncs, losses, recoveries
+    plan = dv.DivergencePlan.of(params, sample_time=TS)
+    rng = np.random.default_rng(7)
+    size, steps = 5, 400
+    e = rng.normal(0.0, 0.25, (steps, size)) * (1.0 + np.sin(np.arange(steps) / 15.0))[:, None]
+    e[rng.random((steps, size)) < 0.05] = np.nan  # bad reads
+    sat = rng.random((steps, size)) < 0.6
+    active = np.ones((steps, size), dtype=bool)
+    active[250:, 3] = False  # member 3 stopped from sample 250 on
+    w = np.linspace(5.0, 9.0, steps)[:, None] * np.ones(size)
+    batch = dv.LossState.new(plan, np.full(size, 9.0))
+    singles = [dv.LossState.new(plan, 9.0) for _ in range(size)]
+    for k in range(steps):
+        t = k * TS
+        newly, recovered = dv.step(plan, batch, t=t, tip_error=e[k], saturated=sat[k], omega0=w[k], active=active[k])
+        for b, s in enumerate(singles):
+            if not active[k, b]:
+                continue
+            one = dv.step(plan, s, t=t, tip_error=float(e[k, b]), saturated=bool(sat[k, b]), omega0=float(w[k, b]))
+            assert (bool(np.asarray(newly)[b] if np.ndim(newly) else newly), bool(np.asarray(recovered)[b]
+                    if np.ndim(recovered) else recovered)) == one, (k, b)  # fmt: skip
+    assert batch.cols is not None  # the masked path ran
+    for b, s in enumerate(singles):
+        # the same float operations in the same order, so equal to the last bit
+        assert (batch.sum_sq[b], batch.sum_sq_new[b], batch.n_sat[b]) == (s.sum_sq, s.sum_sq_new, s.n_sat)
+        assert (batch.lost[b], batch.episodes[b], batch.good_omega0[b]) == (s.lost, s.episodes, s.good_omega0)
+    assert batch.episodes.sum() >= size  # the signals did lose control, in every member
