@@ -37,7 +37,7 @@ from flexarm_core.gpi import (
     transfer_functions,
 )
 from flexarm_core.methods import make_estimator
-from flexarm_core.monitor import ResidualMonitor
+from flexarm_core.monitor import ResidualMonitor, mismatch_event
 from flexarm_core.params import Config
 from flexarm_core.probe import ProbeSizer, sizes_to_noise
 from flexarm_core.supervisor import Verdict, omega0_band
@@ -367,9 +367,7 @@ class AdaptiveController:
         judge = self.auto_reidentify and not est.running and not ended
         m = self.monitor
         if m.update(self.omega0, judge=judge):  # est.recent took this sample in est.update
-            self.events.append(
-                {"t": t, "type": "residual_mismatch", "ratio": m.mismatch, "significance": m.significance}
-            )
+            self.events.append(mismatch_event(t, m.mismatch, m.significance))
             self._restart_at = "residual"  # the next sample starts the window (this one is taken)
 
     def _start_identification(self, t: float, reason: str) -> None:

@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from flexarm_core.lanes import select
 from flexarm_core.params import DivergenceParams
 
 #: trigger 2's error floor as a fraction of ``max_tip_error``: below it a growing error is noise or chatter
@@ -173,15 +174,15 @@ def step(
     newly, recovered = _judge(plan, s, tip_error, saturated, active)
     changed = active & (omega0 != s.omega0_now)
     if changed is not False:
-        s.omega0_now = _select(changed, omega0, s.omega0_now)
+        s.omega0_now = select(changed, omega0, s.omega0_now)
     restart = recovered | changed  # the omega0 in use starts its tenure now
     if restart is not False:
-        s.calm_since = _select(restart, t, s.calm_since)
+        s.calm_since = select(restart, t, s.calm_since)
     tenure = active & (t - s.calm_since >= plan.tenure_s) & ((newly | recovered | s.lost) ^ True)
     if tenure is True:  # one run, under control: no call
         s.good_omega0 = omega0
     elif tenure is not False:
-        s.good_omega0 = _select(tenure, omega0, s.good_omega0)
+        s.good_omega0 = select(tenure, omega0, s.good_omega0)
     return newly, recovered
 
 
@@ -394,8 +395,3 @@ def _exact_sums(sq: list[float], sat: list[bool], i: int, count: int, *, n: int,
     """(sum e^2, sum e^2 over the newer half, saturated samples) of one member's ring, next slot ``i``."""
     newer = math.fsum(sq[(i - k - 1) % n] for k in range(min(half, count)))
     return math.fsum(sq), newer, sum(sat)
-
-
-def _select(cond: Any, a: Any, b: Any) -> Any:
-    """``a`` where ``cond``, else ``b``: a float (one run) or a (B,) array (a batch)."""
-    return np.where(cond, a, b) if isinstance(cond, np.ndarray) else (a if cond else b)

@@ -12,6 +12,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
+from flexarm_core.lanes import any_of, select
 from flexarm_core.params import EstimatorParams
 from flexarm_core.running_fit import RunningFit
 
@@ -35,41 +38,64 @@ class ResidualMonitor:
     ``ratio`` [1] is the mismatch ``m`` of the latest sample where the monitor judged (with
     energy in the window), NaN where it did not (identifying, too little motion): what the
     dwell counts, for the plots and the record.
+
+    The state is floats for one run and (B,) arrays for a batch (``size``): the same rule, written
+    once over both (:mod:`flexarm_core.lanes`), judges one run or every member of a batch.
     """
 
-    def __init__(self, params: EstimatorParams, *, sample_time: float, fit: RunningFit) -> None:
+    def __init__(
+        self, params: EstimatorParams, *, sample_time: float, fit: RunningFit, size: int | None = None
+    ) -> None:
         self.params = params
         self.fit = fit
         self._dwell = max(1, round(params.residual_time / sample_time))
-        # Any: floats here, (B,) arrays in the batch engine's BatchResidualMonitor (the same arithmetic)
-        self.ratio: Any = math.nan  # the latest sample's judged mismatch, NaN where none (class docstring)
-        self.rearm()
+        self._nan: Any = math.nan if size is None else np.full(size, math.nan)
+        self.ratio: Any = self._nan  # the latest sample's judged mismatch, NaN where none (class docstring)
+        self.mismatch: Any = 0.0 if size is None else np.zeros(size)  # w_fit^2 / omega0^2 - 1, last judged
+        self.significance: Any = 0.0 if size is None else np.zeros(size)  # |w_fit^2 - omega0^2| in std errors
+        self._count: Any = 0 if size is None else np.zeros(size, dtype=np.int64)
 
-    def rearm(self) -> None:
-        """Forget the dwell so far (after an identification); the sums keep running."""
-        self.mismatch: Any = 0.0  # w_fit^2 / omega0^2 - 1 at the last judged sample
-        self.significance: Any = 0.0  # |w_fit^2 - omega0^2| in standard errors
-        self._count: Any = 0
+    def rearm(self, members: Any = True) -> None:
+        """Forget the dwell so far (after an identification) of ``members`` (all, or a (B,) mask); the sums keep
+        running."""
+        self.mismatch = select(members, 0.0, self.mismatch)
+        self.significance = select(members, 0.0, self.significance)
+        self._count = select(members, 0, self._count)
 
-    def update(self, omega0: float, *, judge: bool) -> bool:
-        """Judge this sample's running fit (already taken) against ``omega0`` [rad/s] where ``judge``;
-        True when the mismatch has lasted the dwell."""
-        self.ratio = math.nan
-        if not judge:
-            return False
+    def update(self, omega0: Any, *, judge: Any) -> Any:
+        """Judge this sample's running fit (already taken) against ``omega0`` [rad/s] where ``judge`` (a bool, or
+        a (B,) mask); True (per member) when the mismatch has lasted the dwell."""
+        self.ratio = self._nan
+        if not any_of(judge):
+            return judge
         p, fit = self.params, self.fit
-        if fit.quiet(p.residual_min_accel):
-            self._count = 0
-            self.mismatch = self.significance = 0.0
-            return False
-        self.mismatch, diff, se = fit.statistics(omega0, sqrt=math.sqrt, maximum=max)
-        self.significance = diff / se if se > 0.0 else math.inf
-        self.ratio = self.mismatch
-        self._count = dwell_count(
-            self._count, self.mismatch, self.significance, threshold=p.residual_threshold,
-            significance=p.residual_significance, where=_pick,
+        idle = fit.quiet(p.residual_min_accel)
+        quiet, on = judge & idle, judge & (idle ^ True)
+        if quiet is not False:
+            self.rearm(quiet)
+        if not any_of(on):
+            return on
+        if on.__class__ is bool:
+            m, diff, se = fit.statistics(omega0, sqrt=math.sqrt, maximum=max)
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):  # members without motion (s_pp 0) are not used
+                m, diff, se = fit.statistics(omega0, sqrt=np.sqrt, maximum=np.maximum)
+        positive = se > 0.0
+        z = select(positive, diff / select(positive, se, 1.0), math.inf)
+        count = dwell_count(
+            self._count, m, z, threshold=p.residual_threshold, significance=p.residual_significance, where=select,
         )  # fmt: skip
-        return self._count >= self._dwell
+        if on is True:  # every member judged (one run: no call)
+            self.mismatch, self.significance, self.ratio, self._count = m, z, m, count
+        else:
+            self.mismatch, self.significance = select(on, m, self.mismatch), select(on, z, self.significance)
+            self.ratio, self._count = select(on, m, self._nan), select(on, count, self._count)
+        return on & (self._count >= self._dwell)
+
+
+def mismatch_event(t: float, mismatch: float, significance: float) -> dict[str, Any]:
+    """The ``residual_mismatch`` event of the monitor firing at ``t`` [s]."""
+    return {"t": t, "type": "residual_mismatch", "ratio": mismatch, "significance": significance}
 
 
 def dwell_count(count: Any, mismatch: Any, z: Any, *, threshold: float, significance: float, where: Any) -> Any:
@@ -78,7 +104,3 @@ def dwell_count(count: Any, mismatch: Any, z: Any, *, threshold: float, signific
     up = (abs(mismatch) > threshold) & (z >= significance)
     release = abs(mismatch) < RELEASE * threshold
     return where(up, count + 1, where(release, 0 * count, count))
-
-
-def _pick(cond: bool, a: Any, b: Any) -> Any:
-    return a if cond else b

@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.batch.estimators import BATCH_ESTIMATORS, FROZEN, BatchJudge
-from flexarm_core.batch.monitor import BatchResidualMonitor
 from flexarm_core.controller import Identification
+from flexarm_core.monitor import ResidualMonitor, mismatch_event
 from flexarm_core.params import Config
 from flexarm_core.supervisor import Verdict, omega0_band
 
@@ -43,7 +43,7 @@ class BatchIdentification:
             est_p, size=B, h=h, band=omega0_band(stiffness=plant.stiffness, length=plant.length, sample_time=h),
             n_over_c=n_over_c, c_over_n=c_over_n,
         )  # fmt: skip
-        self.monitor = BatchResidualMonitor(est_p, size=B, sample_time=h, fit=self.judge.recent)
+        self.monitor = ResidualMonitor(est_p, size=B, sample_time=h, fit=self.judge.recent)
         self.adapt = np.array([c.controller.adapt for c in configs])
         # AdaptiveController.auto_reidentify (adapt is fixed for a batch run: no mid-run commands)
         self.auto = self.adapt & np.array([c.estimator.auto_reidentify for c in configs])
@@ -77,11 +77,10 @@ class BatchIdentification:
             ended = judge.judge(t, cand, cond, running)
             if ended.any():
                 retuned = self._finish(ended, t)
-        fired = self.monitor.update_members(self.omega0, judge=self.auto & ~judge.running & ~ended)
+        m = self.monitor
+        fired = m.update(self.omega0, judge=self.auto & ~judge.running & ~ended)
         for b in np.flatnonzero(fired).tolist():
-            m = self.monitor
-            self.events[b].append({"t": t, "type": "residual_mismatch", "ratio": float(m.mismatch[b]),
-                                   "significance": float(m.significance[b])})  # fmt: skip
+            self.events[b].append(mismatch_event(t, float(m.mismatch[b]), float(m.significance[b])))
         self.restart |= fired
         return running, retuned
 
@@ -108,7 +107,7 @@ class BatchIdentification:
     def _finish(self, ended: np.ndarray, t: float) -> np.ndarray:
         """AdaptiveController._finish_identification for the members in ``ended``; returns those retuned."""
         judge = self.judge
-        self.monitor.rearm_members(ended)
+        self.monitor.rearm(ended)
         frozen = ended & (judge.status == FROZEN)
         first = ended & self.first_open
         self.first_status[first] = judge.status[first]
