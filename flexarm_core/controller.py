@@ -309,19 +309,15 @@ class AdaptiveController:
         if not self.adapt:
             ref.go()
             return
-        tr = self.config.trajectory
-        why = self.unidentified()
-        action, rest = move_gate.decide(why=why, t=t, t_retuned=self._t_retuned, probe_rest=tr.probe_rest,
-                                        probes=self._probes, hold_max=tr.hold_max)  # fmt: skip
-        self._probes += action == "probe"
-        event = move_gate.act(ref, t, action, why=why, rest=rest, probes=self._probes, hold_probe=tr.hold_probe)
+        opened = self.identifications[-1].t_start if self.identifications else -math.inf
+        started_now = self.estimator.running and opened >= t - 1e-9
+        self._probes, event, reason = move_gate.gate(
+            ref, t, why=self.unidentified(), t_retuned=self._t_retuned, probes=self._probes,
+            params=self.config.trajectory, restart_pending=self._restart_at is not None, started_now=started_now,
+        )  # fmt: skip
         if event is not None:
             self.events.append(event)
-        reason = move_gate.restarts(action, why)
-        if reason is None:
-            return
-        started_now = self.estimator.running and self.identifications[-1].t_start >= t - 1e-9
-        if self._restart_at is None and not started_now:  # one due at this sample (residual) starts anyway
+        if reason is not None:  # one due at this sample (residual) starts anyway
             self._restart_at = reason
 
     def _size_probe(self, t: float, gamma: float) -> None:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
+from flexarm_core.params import TrajectoryParams
 from flexarm_core.trajectory import RestToRest
 
 OPEN = "an identification is open"
@@ -56,6 +57,26 @@ def restarts(action: Action, why: str | None) -> str | None:
     if action == "probe":
         return "hold"
     return "move" if action == "go" and why is not None else None
+
+
+def gate(
+    reference: RestToRest, t: float, *, why: str | None, t_retuned: float, probes: int, params: TrajectoryParams,
+    restart_pending: bool, started_now: bool,
+) -> tuple[int, dict[str, Any] | None, str | None]:  # fmt: skip
+    """The due move of ``reference`` at ``t`` [s], for the controller and for each member of a batch alike.
+
+    ``why``: :func:`unidentified`'s answer; ``t_retuned`` [s]: the last omega0 update; ``probes``: holds
+    for a probe since the last accepted identification; ``restart_pending``: an identification is due
+    to start at this sample anyway; ``started_now``: the open one started at this very sample (the
+    run's first: it is kept). Returns (the probes counting this one, the event to log or None, the
+    reason an identification restarts now or None).
+    """
+    action, rest = decide(why=why, t=t, t_retuned=t_retuned, probe_rest=params.probe_rest, probes=probes,
+                          hold_max=params.hold_max)  # fmt: skip
+    probes += action == "probe"
+    event = act(reference, t, action, why=why, rest=rest, probes=probes, hold_probe=params.hold_probe)
+    reason = restarts(action, why)
+    return probes, event, (None if restart_pending or started_now else reason)
 
 
 def act(

@@ -44,20 +44,17 @@ class BatchHolds:
             running = bool(ident.judge.running[b])
             why = move_gate.unidentified(open_=bool(ident.restart[b]) or running, last_accepted=last.accepted,
                                          last_verdict=last.verdict)  # fmt: skip
-            action, rest = move_gate.decide(why=why, t=t, t_retuned=float(self.t_retuned[b]),
-                                            probe_rest=self.params.probe_rest, probes=int(self.probes[b]),
-                                            hold_max=self.params.hold_max)  # fmt: skip
-            self.probes[b] += action == "probe"
-            event = move_gate.act(ref, t, action, why=why, rest=rest, probes=int(self.probes[b]),
-                                  hold_probe=self.params.hold_probe)  # fmt: skip
+            started_now = running and last.t_start >= t - 1e-9
+            probes, event, reason = move_gate.gate(
+                ref, t, why=why, t_retuned=float(self.t_retuned[b]), probes=int(self.probes[b]), params=self.params,
+                restart_pending=bool(ident.restart[b]), started_now=started_now,
+            )  # fmt: skip
+            self.probes[b] = probes
             if event is not None:
                 ident.events[b].append(event)
-            reason = move_gate.restarts(action, why)
             if reason is not None:
-                started_now = running and last.t_start >= t - 1e-9
-                if not ident.restart[b] and not started_now:
-                    ident.restart[b] = True
-                    ident.restart_reason[b] = reason
+                ident.restart[b] = True
+                ident.restart_reason[b] = reason
             if ref.holds and b not in self._held:
                 self._held.append(b)
             self._advance(b)
