@@ -24,21 +24,18 @@ import math
 from collections import deque
 from enum import StrEnum
 
+from flexarm_core import judge
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
-from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
+from flexarm_core.precision import FitNoise, fit_variance, relative_sd
 from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.running_fit import RunningFit, contradicts, recent_words
 from flexarm_core.supervisor import (
     Verdict,
-    acceptance_off_band,
     excitation_rms,
     excited,
     explain,
-    fits,
-    plausible,
     settled,
-    verdict,
 )
 
 
@@ -158,11 +155,11 @@ class Omega0Estimator:
         return self._judge(tau, omega0_sq, conditioned)
 
     def _judge(self, tau: float, omega0_sq: float, conditioned: bool) -> bool:
-        p = self.params
+        """:mod:`flexarm_core.judge`'s steps on this sample's candidate; True when the identification ends."""
+        p, h = self.params, self.h
         checks = p.acceptance  # false: the paper's quotient at Delta as it is (acceptance_off)
-        value = math.sqrt(omega0_sq) if (conditioned or not checks) and omega0_sq > 0.0 else math.nan
-        lo, hi = self.band if checks else acceptance_off_band(self.h)
-        good = tau >= p.min_time and bool(plausible(value, lo, hi))
+        value = judge.candidate(omega0_sq, conditioned, checks=checks)
+        good = bool(judge.admitted(value, tau, params=p, band=self.band, sample_time=h))
         r = self._recent
         if good:
             self.estimate = value
@@ -176,19 +173,15 @@ class Omega0Estimator:
         steady = steady if checks else good
         if steady and math.isnan(self.settled_at) and self._excited():
             self.settled_at = tau
-        # before Delta only an early update ends it (accepted); from Delta to Delta + settle_extension
-        # any sample that passes ends it; at the end of that the verdict is final either way
-        may_accept = p.early_update or tau >= p.delta - 1e-9 * self.h
-        final = tau >= p.delta + p.settle_extension - 1e-9 * self.h
+        may_accept, final = judge.gates(tau, params=p, sample_time=h)
         if not (final or (may_accept and steady)):
             return False
         sum_ap, sum_pp = self.fit.projected()
         variance, w_sq = self._fit_spread(sum_ap, sum_pp)
-        code = Verdict(int(verdict(
-            final=final, early_update=may_accept, excited=not checks or self._excited(), plausible=good,
-            settled=steady, precise=not checks or bool(precise(variance, w_sq, limit=p.max_sd)),
-            recent=not checks or not self._contradicted(value),
-            fits=not checks or bool(fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)),
+        code = Verdict(int(judge.decide(
+            params=p, final=final, may_accept=may_accept, good=good, steady=steady, value=value, sum_ap=sum_ap,
+            sum_pp=sum_pp, variance=variance, w_sq=w_sq, excited=checks and self._excited(),
+            contradicted=checks and self._contradicted(value),
         )))  # fmt: skip
         if code is Verdict.CONTINUE:
             return False

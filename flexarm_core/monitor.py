@@ -66,14 +66,14 @@ class ResidualMonitor:
         """Judge this sample's running fit (already taken) against ``omega0`` [rad/s] where ``judge`` (a bool, or
         a (B,) mask); True (per member) when the mismatch has lasted the dwell."""
         self.ratio = self._nan
-        if not any_of(judge):
+        if judge is not True and not any_of(judge):  # (``is True``: one run judging, no call)
             return judge
         p, fit = self.params, self.fit
         idle = fit.quiet(p.residual_min_accel)
         quiet, on = judge & idle, judge & (idle ^ True)
         if quiet is not False:
             self.rearm(quiet)
-        if not any_of(on):
+        if on is not True and not any_of(on):
             return on
         if on.__class__ is bool:
             m, diff, se = fit.statistics(omega0, sqrt=math.sqrt, maximum=max)
@@ -81,7 +81,7 @@ class ResidualMonitor:
             with np.errstate(divide="ignore", invalid="ignore"):  # members without motion (s_pp 0) are not used
                 m, diff, se = fit.statistics(omega0, sqrt=np.sqrt, maximum=np.maximum)
         positive = se > 0.0
-        z = select(positive, diff / select(positive, se, 1.0), math.inf)
+        z = diff / se if positive is True else select(positive, diff / select(positive, se, 1.0), math.inf)
         count = dwell_count(
             self._count, m, z, threshold=p.residual_threshold, significance=p.residual_significance, where=select,
         )  # fmt: skip

@@ -16,21 +16,18 @@ import math
 
 import numpy as np
 
+from flexarm_core import judge
 from flexarm_core.lowpass import zoh_coefficients
 from flexarm_core.params import EstimatorParams
-from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
+from flexarm_core.precision import FitNoise, fit_variance, relative_sd
 from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.running_fit import RunningFit, contradicts, recent_words
 from flexarm_core.supervisor import (
     Verdict,
-    acceptance_off_band,
     excitation_rms,
     excited,
     explain,
-    fits,
-    plausible,
     settled,
-    verdict,
 )
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
 
@@ -233,13 +230,8 @@ class BatchJudge:
         self.samples += running
         sum_ap, sum_pp = self.fit.projected_each()
         checks = p.acceptance  # false: the paper's quotient at Delta as it is (supervisor.acceptance_off_band)
-        ok = (conditioned | (not checks)) & (omega0_sq > 0.0)
-        value = np.full(omega0_sq.shape, np.nan)
-        value[ok] = np.sqrt(omega0_sq[ok])
-        lo, hi = self.band if checks else acceptance_off_band(self.h)
-        with np.errstate(invalid="ignore"):
-            in_band = plausible(value, lo, hi)  # False for NaN
-        good = running & in_band & (tau >= p.min_time)
+        value = judge.candidate(omega0_sq, conditioned, checks=checks)
+        good = running & judge.admitted(value, tau, params=p, band=self.band, sample_time=self.h)
         bad = running & ~good
         self.estimate = np.where(good, value, np.where(bad, np.nan, self.estimate))
         self.status = np.where(good, READY, np.where(bad, NOT_READY, self.status)).astype(np.int8)
@@ -257,24 +249,18 @@ class BatchJudge:
             steady = good.copy()
         energetic = excited(sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation)
         self.settled_at = np.where(steady & energetic & np.isnan(self.settled_at), tau, self.settled_at)
-        # Omega0Estimator._judge's gates: an early update, or past Delta within its settle extension
-        may_accept = (tau >= p.delta - 1e-9 * self.h) | p.early_update
-        final = tau >= p.delta + p.settle_extension - 1e-9 * self.h
+        may_accept, final = judge.gates(tau, params=p, sample_time=self.h)
         due = running & (final | (steady & may_accept))
         if not due.any():
             return due
         variance, w_sq = self.fit_spread(sum_ap, sum_pp)
-        with np.errstate(invalid="ignore"):
-            fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
-            precision = precise(variance, w_sq, limit=p.max_sd)
         with np.errstate(divide="ignore", invalid="ignore"):  # members without motion or candidate: not judged
-            recent = ~contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
-                                  significance=p.residual_significance, sqrt=np.sqrt, maximum=np.maximum)  # fmt: skip
-        if not checks:
-            energetic = precision = recent = fit = np.ones_like(running)
-        cond = {"early_update": may_accept, "excited": energetic, "plausible": good, "settled": steady,
-                "precise": precision, "recent": recent, "fits": fit}  # fmt: skip
-        code = np.where(final, verdict(final=True, **cond), verdict(final=False, **cond))
+            contradicted = checks and contradicts(self.recent, value, min_accel=p.residual_min_accel,
+                                                  threshold=p.residual_threshold, significance=p.residual_significance,
+                                                  sqrt=np.sqrt, maximum=np.maximum)  # fmt: skip
+            code = judge.decide(params=p, final=final, may_accept=may_accept, good=good, steady=steady, value=value,
+                                sum_ap=sum_ap, sum_pp=sum_pp, variance=variance, w_sq=w_sq, excited=energetic,
+                                contradicted=contradicted)  # fmt: skip
         ended = due & (code != Verdict.CONTINUE)
         accept = ended & (code == Verdict.ACCEPT)
         self._end(ended, accept, self.t_start + tau, code, value)

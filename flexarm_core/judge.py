@@ -1,0 +1,77 @@
+"""One sample of an identification's judging: the one definition for the single run and the batch engine.
+
+:class:`flexarm_core.estimator.Omega0Estimator` (floats) and
+:class:`flexarm_core.batch.estimators.BatchJudge` ((B,) arrays) call these steps, in this
+order, on every sample of an open identification; they keep only their own storage (the
+settle ring of the last ``settle_window``'s candidates, and the sums of the window's fit).
+
+1. :func:`candidate`: the method's omega0^2 as an omega0 [rad/s], NaN where none;
+2. :func:`admitted`: the ``estimator.min_time`` gate and the plausible band (the settle ring
+   takes the candidates admitted and restarts on any other);
+3. :func:`gates`: whether an identification may end now (``may_accept``: an early update, or
+   Delta reached) and whether it must (``final``: Delta and its settle extension over);
+4. :func:`decide`: the verdict (:func:`flexarm_core.supervisor.verdict`) on the six conditions,
+   from the window's fit and its spread; with ``estimator.acceptance`` false (the paper's rule)
+   only the band of :func:`flexarm_core.supervisor.acceptance_off_band` and the gates apply.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from flexarm_core.lanes import select, sqrt
+from flexarm_core.params import EstimatorParams
+from flexarm_core.precision import precise
+from flexarm_core.supervisor import acceptance_off_band, fits, plausible, verdict
+
+
+def candidate(omega0_sq: Any, conditioned: Any, *, checks: bool) -> Any:
+    """omega0 [rad/s] of the method's ``omega0_sq`` [rad^2/s^2] where it is positive and, with ``checks``
+    (``estimator.acceptance``), well ``conditioned``; else NaN."""
+    ok = (conditioned | (not checks)) & (omega0_sq > 0.0)
+    return select(ok, sqrt(select(ok, omega0_sq, 1.0)), math.nan)
+
+
+def admitted(value: Any, tau: Any, *, params: EstimatorParams, band: tuple[float, float], sample_time: float) -> Any:
+    """The candidate ``value`` [rad/s] at ``tau`` [s] since the restart counts: past ``min_time`` and in the band
+    (the plant's with ``acceptance``, else :func:`~flexarm_core.supervisor.acceptance_off_band`); False for NaN."""
+    lo, hi = band if params.acceptance else acceptance_off_band(sample_time)
+    return (tau >= params.min_time) & plausible(value, lo, hi)
+
+
+def gates(tau: Any, *, params: EstimatorParams, sample_time: float) -> tuple[Any, Any]:
+    """(``may_accept``, ``final``) at ``tau`` [s] since the restart: before Delta only an early update may end
+    it (accepted); from Delta to Delta + ``settle_extension`` any sample that passes ends it; at the end of
+    that the verdict is final either way. The 1e-9 Ts margin absorbs the rounding of ``t - t_start``."""
+    p = params
+    may_accept = (tau >= p.delta - 1e-9 * sample_time) | p.early_update
+    final = tau >= p.delta + p.settle_extension - 1e-9 * sample_time
+    return may_accept, final
+
+
+def decide(
+    *, params: EstimatorParams, final: Any, may_accept: Any, good: Any, steady: Any, value: Any, sum_ap: Any,
+    sum_pp: Any, variance: Any, w_sq: Any, excited: Any, contradicted: Any,
+) -> np.ndarray:  # fmt: skip
+    """The :class:`~flexarm_core.supervisor.Verdict` codes (int8; 0-d for one run) of the candidates judged now.
+
+    ``good``: :func:`admitted`; ``steady``: settled over the last ``settle_window``; ``sum_ap``, ``sum_pp``:
+    the window's projected fit sums; ``variance``, ``w_sq``: its spread (:mod:`flexarm_core.precision`);
+    ``excited``: the window's energy; ``contradicted``: the latest data contradict ``value``. With
+    ``acceptance`` false the last four are not judged (pass anything).
+    """
+    p = params
+    if p.acceptance:
+        precision = precise(variance, w_sq, limit=p.max_sd)
+        fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
+        recent = contradicted ^ True
+    else:
+        excited = precision = fit = recent = True
+    cond = {"early_update": may_accept, "excited": excited, "plausible": good, "settled": steady,
+            "precise": precision, "recent": recent, "fits": fit}  # fmt: skip
+    if final.__class__ is not np.ndarray:
+        return verdict(final=bool(final), **cond)
+    return np.where(final, verdict(final=True, **cond), verdict(final=False, **cond)).astype(np.int8)
