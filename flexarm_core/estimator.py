@@ -27,14 +27,13 @@ from enum import StrEnum
 from flexarm_core import judge
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
-from flexarm_core.precision import FitNoise, fit_variance, relative_sd
+from flexarm_core.precision import FitNoise
 from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.running_fit import RunningFit, contradicts, recent_words
 from flexarm_core.supervisor import (
     Verdict,
     excitation_rms,
     excited,
-    explain,
     settled,
 )
 
@@ -189,12 +188,8 @@ class Omega0Estimator:
         return True
 
     def _fit_spread(self, ap: float, pp: float) -> tuple[float, float]:
-        """``(var(w^2), w^2)`` [rad^4/s^4, rad^2/s^2] of the window's link fit from its projected sums
-        ``ap``, ``pp`` (LinkFit.projected; precision.py); (NaN, 0) without a fit."""
-        if pp <= 0.0 or ap <= 0.0:
-            return math.nan, 0.0
-        w_sq = ap / pp
-        return fit_variance(self.noise, samples=self.samples, w_sq=w_sq, s_pp=pp, n_over_c=self.n_over_c), w_sq
+        """:func:`flexarm_core.judge.fit_spread` of the window so far from its projected sums ``ap``, ``pp``."""
+        return judge.fit_spread(self.noise, samples=self.samples, sum_ap=ap, sum_pp=pp, n_over_c=self.n_over_c)
 
     def _contradicted(self, value: float) -> bool:
         """The last residual_window's data contradict the candidate ``value`` [rad/s] (running_fit.contradicts)."""
@@ -224,13 +219,10 @@ class Omega0Estimator:
             return
         p = self.params
         ap, pp = self.fit.projected()
-        least_squares = math.sqrt(ap / pp) if pp > 0.0 and ap > 0.0 else math.nan
         variance, w_sq = self._fit_spread(ap, pp)
-        sd = float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
-        self.failure = explain(
-            code, value=value, band=self.band, excitation=self.excitation, min_excitation=p.min_excitation,
-            settle_window=p.settle_window, settle_tolerance=p.settle_tolerance, in_use=self.omega0_in_use,
-            least_squares=least_squares, fit_tolerance=p.fit_tolerance, sd=sd, max_sd=p.max_sd,
+        self.failure = judge.failure_reason(
+            code, params=p, value=value, band=self.band, sum_ap=ap, sum_pp=pp, samples=self.samples,
+            c_over_n=self.c_over_n, variance=variance, w_sq=w_sq, in_use=self.omega0_in_use,
             recent=recent_words(self.recent, value, window=p.residual_window),
         )  # fmt: skip
         self.estimate = math.nan  # a failed identification shows no value

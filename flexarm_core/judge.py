@@ -10,9 +10,10 @@ settle ring of the last ``settle_window``'s candidates, and the sums of the wind
    takes the candidates admitted and restarts on any other);
 3. :func:`gates`: whether an identification may end now (``may_accept``: an early update, or
    Delta reached) and whether it must (``final``: Delta and its settle extension over);
-4. :func:`decide`: the verdict (:func:`flexarm_core.supervisor.verdict`) on the six conditions,
+4. :func:`fit_spread` and :func:`decide`: the verdict (:func:`flexarm_core.supervisor.verdict`) on the six conditions,
    from the window's fit and its spread; with ``estimator.acceptance`` false (the paper's rule)
-   only the band of :func:`flexarm_core.supervisor.acceptance_off_band` and the gates apply.
+   only the band of :func:`flexarm_core.supervisor.acceptance_off_band` and the gates apply;
+5. :func:`failure_reason`: a failed identification's reason in words.
 """
 
 from __future__ import annotations
@@ -24,8 +25,8 @@ import numpy as np
 
 from flexarm_core.lanes import select, sqrt
 from flexarm_core.params import EstimatorParams
-from flexarm_core.precision import precise
-from flexarm_core.supervisor import acceptance_off_band, fits, plausible, verdict
+from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
+from flexarm_core.supervisor import Verdict, acceptance_off_band, excitation_rms, explain, fits, plausible, verdict
 
 
 def candidate(omega0_sq: Any, conditioned: Any, *, checks: bool) -> Any:
@@ -75,3 +76,36 @@ def decide(
     if final.__class__ is not np.ndarray:
         return verdict(final=bool(final), **cond)
     return np.where(final, verdict(final=True, **cond), verdict(final=False, **cond)).astype(np.int8)
+
+
+def fit_spread(noise: FitNoise, *, samples: Any, sum_ap: Any, sum_pp: Any, n_over_c: float) -> tuple[Any, Any]:
+    """``(var(w^2), w^2)`` [rad^4/s^4, rad^2/s^2] of the window's link fit from its projected sums ``sum_ap``,
+    ``sum_pp`` (LinkFit.projected) and the noise measured over it (``samples`` since the restart,
+    :mod:`flexarm_core.precision`); (NaN, 0) where there is no fit."""
+    has = (sum_pp > 0.0) & (sum_ap > 0.0)
+    if has is False:
+        return math.nan, 0.0
+    if has is True:
+        w_sq = sum_ap / sum_pp
+        return fit_variance(noise, samples=samples, w_sq=w_sq, s_pp=sum_pp, n_over_c=n_over_c), w_sq
+    with np.errstate(divide="ignore", invalid="ignore"):  # members without a fit: NaN, as for one run
+        w_sq = np.where(has, sum_ap / sum_pp, 0.0)
+        variance = fit_variance(noise, samples=samples, w_sq=w_sq, s_pp=sum_pp, n_over_c=n_over_c)
+    return np.where(has, variance, np.nan), w_sq
+
+
+def failure_reason(
+    code: Verdict, *, params: EstimatorParams, value: float, band: tuple[float, float], sum_ap: float,
+    sum_pp: float, samples: int, c_over_n: float, variance: float, w_sq: float, in_use: float, recent: str,
+) -> str:  # fmt: skip
+    """The reason of one identification that ended with ``code`` on the candidate ``value`` [rad/s], from its
+    window's fit sums and spread (:func:`fit_spread`), ``in_use`` [rad/s] and the latest data's words."""
+    p = params
+    least_squares = math.sqrt(sum_ap / sum_pp) if sum_pp > 0.0 and sum_ap > 0.0 else math.nan
+    excitation = float(excitation_rms(max(sum_pp, 0.0), samples, c_over_n=c_over_n))
+    sd = float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
+    return explain(
+        code, value=value, band=band, excitation=excitation, min_excitation=p.min_excitation,
+        settle_window=p.settle_window, settle_tolerance=p.settle_tolerance, in_use=in_use,
+        least_squares=least_squares, fit_tolerance=p.fit_tolerance, sd=sd, max_sd=p.max_sd, recent=recent,
+    )  # fmt: skip

@@ -12,21 +12,17 @@ member, ``tau = t - t_start`` too. The batch tests check the equality with
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from flexarm_core import judge
 from flexarm_core.lowpass import zoh_coefficients
 from flexarm_core.params import EstimatorParams
-from flexarm_core.precision import FitNoise, fit_variance, relative_sd
+from flexarm_core.precision import FitNoise
 from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.running_fit import RunningFit, contradicts, recent_words
 from flexarm_core.supervisor import (
     Verdict,
-    excitation_rms,
     excited,
-    explain,
     settled,
 )
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
@@ -267,12 +263,9 @@ class BatchJudge:
         return ended
 
     def fit_spread(self, sum_ap: np.ndarray, sum_pp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Omega0Estimator._fit_spread per member from the projected sums: (NaN, 0) where there is no fit."""
-        has = (sum_pp > 0.0) & (sum_ap > 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            w_sq = np.where(has, sum_ap / sum_pp, 0.0)
-            variance = fit_variance(self.noise, samples=self.samples, w_sq=w_sq, s_pp=sum_pp, n_over_c=self.n_over_c)
-        return np.where(has, variance, np.nan), w_sq
+        """:func:`flexarm_core.judge.fit_spread` per member: (NaN, 0) where there is no fit."""
+        return judge.fit_spread(self.noise, samples=self.samples, sum_ap=sum_ap, sum_pp=sum_pp,
+                                n_over_c=self.n_over_c)  # fmt: skip
 
     def close(self, t: float, code: Verdict, mask: np.ndarray | None = None) -> np.ndarray:
         """Omega0Estimator.close for the members still running (of ``mask``, default all); returns their mask."""
@@ -285,16 +278,13 @@ class BatchJudge:
         p = self.p
         sums = self.fit.projected_each()
         ap, pp = (float(v[b]) for v in sums)
-        least_squares = math.sqrt(ap / pp) if pp > 0.0 and ap > 0.0 else math.nan
-        excitation = float(excitation_rms(max(pp, 0.0), int(self.samples[b]), c_over_n=self.c_over_n))
         variance, w_sq = (float(v[b]) for v in self.fit_spread(*sums))
-        sd = float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
-        return explain(
-            Verdict(int(self.verdict[b])), value=float(self._ended_value[b]), band=self.band, excitation=excitation,
-            min_excitation=p.min_excitation, settle_window=p.settle_window, settle_tolerance=p.settle_tolerance,
-            in_use=float(self.omega0_in_use[b]), least_squares=least_squares, fit_tolerance=p.fit_tolerance,
-            sd=sd, max_sd=p.max_sd,
-            recent=recent_words(self.recent.member(b), float(self._ended_value[b]), window=p.residual_window),
+        value = float(self._ended_value[b])
+        return judge.failure_reason(
+            Verdict(int(self.verdict[b])), params=p, value=value, band=self.band, sum_ap=ap, sum_pp=pp,
+            samples=int(self.samples[b]), c_over_n=self.c_over_n, variance=variance, w_sq=w_sq,
+            in_use=float(self.omega0_in_use[b]),
+            recent=recent_words(self.recent.member(b), value, window=p.residual_window),
         )  # fmt: skip
 
     def _end(self, ended: np.ndarray, accept: np.ndarray, t: float | np.ndarray, code: np.ndarray,

@@ -1,0 +1,100 @@
+"""The blocks written once over floats or (B,) arrays: a batch of B is its B runs one by one.
+
+The single run takes each block's float path and the batch engine its array path (masks where
+members differ); these tests drive both with the same random inputs and demand the same result to
+the last bit (the same float operations in the same order), so a change that makes the two paths
+disagree fails here, next to the block, and not only in a whole-run comparison.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flexarm_core import judge
+from flexarm_core.monitor import ResidualMonitor
+from flexarm_core.params import EstimatorParams
+from flexarm_core.precision import FitNoise
+from flexarm_core.running_fit import RunningFit
+from flexarm_core.supervisor import omega0_band
+
+TS = 2e-3  # s, the default sample time
+SIZE = 6
+
+
+def test_the_residual_monitor_on_a_batch_is_its_runs_one_by_one() -> None:
+    p = EstimatorParams(residual_time=0.02, residual_window=0.2)  # a short dwell: many firings in 1,500 samples
+    rng = np.random.default_rng(11)
+    t = np.arange(1500) * TS
+    w_true = np.array([6.0, 9.0, 12.0, 9.0, 20.0, 9.0])  # the monitor judges against 9: most members are off
+    phi = np.sin(np.outer(t, np.full(SIZE, 5.0))) * 0.02 + rng.normal(0.0, 2e-4, (t.size, SIZE))
+    phi[:, 5] = 0.0  # a member without motion: quiet, never judged
+    accel = phi * w_true**2 + rng.normal(0.0, 0.05, phi.shape)
+    gamma = rng.normal(0.0, 1e-3, phi.shape)
+    judged = rng.random(phi.shape) < 0.8  # members identifying are not judged
+    batch_fit = RunningFit(window=p.residual_window, sample_time=TS, n_over_c=0.1)
+    batch_fit.members(SIZE)
+    batch = ResidualMonitor(p, sample_time=TS, fit=batch_fit, size=SIZE)
+    fits = [RunningFit(window=p.residual_window, sample_time=TS, n_over_c=0.1) for _ in range(SIZE)]
+    singles = [ResidualMonitor(p, sample_time=TS, fit=f) for f in fits]
+    omega0 = np.full(SIZE, 9.0)
+    fired_total = 0
+    for k in range(t.size):
+        batch_fit.accumulate(accel[k], phi[k], gamma[k])
+        fired = batch.update(omega0, judge=judged[k])
+        rearm = rng.random(SIZE) < 0.01  # an identification ended
+        batch.rearm(rearm)
+        for b, (f, m) in enumerate(zip(fits, singles, strict=True)):
+            f.accumulate(float(accel[k, b]), float(phi[k, b]), float(gamma[k, b]))
+            assert bool(m.update(9.0, judge=bool(judged[k, b]))) == bool(fired[b]), (k, b)
+            if rearm[b]:
+                m.rearm()
+            assert (m.mismatch, m.significance, m._count) == (batch.mismatch[b], batch.significance[b],
+                                                               batch._count[b]), (k, b)  # fmt: skip
+            assert m.ratio == batch.ratio[b] or (math.isnan(m.ratio) and math.isnan(batch.ratio[b]))
+        fired_total += int(np.count_nonzero(fired))
+    assert fired_total > 10  # the off members did fire, again and again
+
+
+def test_the_judges_steps_on_a_batch_are_its_runs_one_by_one() -> None:
+    band = omega0_band(stiffness=1.0, length=0.5, sample_time=TS)
+    rng = np.random.default_rng(5)
+    n = 4000
+    w2 = rng.uniform(-20.0, 900.0, n)
+    w2[rng.random(n) < 0.05] = math.nan
+    conditioned = rng.random(n) < 0.9
+    tau = rng.uniform(0.0, 1.0, n)
+    ap, pp = rng.normal(1.0, 1.0, n), rng.normal(0.01, 0.01, n)
+    steady, excited, contradicted = (rng.random(n) < q for q in (0.5, 0.9, 0.1))
+    noise, many = FitNoise(sample_time=TS), FitNoise(sample_time=TS)
+    many.s_dd, many.s_d0, many.s_00, many.s_g2 = (np.zeros(n) for _ in range(4))  # as BatchJudge's
+    for _ in range(50):  # the noise of a window of 50 samples, on floats and as arrays
+        phi, gamma = float(rng.normal(0.0, 1e-3)), float(rng.normal(0.0, 1e-3))
+        noise.take(phi, gamma)
+        many.take(np.full(n, phi), np.full(n, gamma))
+    codes = set()
+    for p in (EstimatorParams(min_time=0.1, delta=0.5, settle_extension=0.2, early_update=True),
+              EstimatorParams(min_time=0.1, delta=0.5, acceptance=False)):  # fmt: skip
+        value = judge.candidate(w2, conditioned, checks=p.acceptance)
+        good = judge.admitted(value, tau, params=p, band=band, sample_time=TS)
+        may_accept, final = judge.gates(tau, params=p, sample_time=TS)
+        with np.errstate(invalid="ignore"):
+            variance, wsq = judge.fit_spread(many, samples=50, sum_ap=ap, sum_pp=pp, n_over_c=0.1)
+            code = judge.decide(params=p, final=final, may_accept=may_accept, good=good, steady=steady, value=value,
+                                sum_ap=ap, sum_pp=pp, variance=variance, w_sq=wsq, excited=excited,
+                                contradicted=contradicted)  # fmt: skip
+        for i in range(n):
+            v = judge.candidate(float(w2[i]), bool(conditioned[i]), checks=p.acceptance)
+            assert v == value[i] or (math.isnan(v) and math.isnan(value[i]))
+            g = judge.admitted(v, float(tau[i]), params=p, band=band, sample_time=TS)
+            ma, fi = judge.gates(float(tau[i]), params=p, sample_time=TS)
+            assert (g, ma, fi) == (good[i], may_accept[i], final[i])
+            var, w = judge.fit_spread(noise, samples=50, sum_ap=float(ap[i]), sum_pp=float(pp[i]), n_over_c=0.1)
+            assert w == wsq[i] and (var == variance[i] or (math.isnan(var) and math.isnan(variance[i])))
+            one = judge.decide(params=p, final=fi, may_accept=ma, good=g, steady=bool(steady[i]), value=v,
+                               sum_ap=float(ap[i]), sum_pp=float(pp[i]), variance=var, w_sq=w,
+                               excited=bool(excited[i]), contradicted=bool(contradicted[i]))  # fmt: skip
+            assert int(one) == int(code[i]), (p.acceptance, i)
+        codes |= set(code.tolist())
+    assert len(codes) >= 6  # accept, continue and several failures: the inputs reach every branch
