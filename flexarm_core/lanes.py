@@ -26,8 +26,3 @@ def any_of(mask: Any) -> bool:
 
 def sqrt(x: Any) -> Any:
     return np.sqrt(x) if x.__class__ is np.ndarray else math.sqrt(x)
-
-
-def maximum(a: Any, b: Any) -> Any:
-    """Elementwise max (the first argument decides the path)."""
-    return np.maximum(a, b) if a.__class__ is np.ndarray else max(a, b)
