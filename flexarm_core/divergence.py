@@ -241,7 +241,6 @@ def _judge(plan: DivergencePlan, s: LossState, tip_error: Any, saturated: Any, a
     return newly, regained
 
 
-
 class Response(IntEnum):
     """What the loop does on a loss of control (:func:`respond`)."""
 
