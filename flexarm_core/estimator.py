@@ -21,7 +21,6 @@ zero-order-hold discretisation, so the quotient's invariance to F is exact.
 from __future__ import annotations
 
 import math
-from collections import deque
 from enum import StrEnum
 
 from flexarm_core import judge
@@ -34,7 +33,6 @@ from flexarm_core.supervisor import (
     Verdict,
     excitation_rms,
     excited,
-    settled,
 )
 
 
@@ -88,7 +86,7 @@ class Omega0Estimator:
         self.n_over_c = gear_ratio / stiffness
         self.h = sample_time
         self.band = band
-        self._window = max(2, round(params.settle_window / sample_time))
+        self._settle = judge.SettleRing(max(2, round(params.settle_window / sample_time)))
         # The link equation filtered by F, on every sample (also between identifications): the
         # acceptance's fit and the excitation come from it, and the residual monitor reads it.
         self.numerator = self.denominator = math.nan  # this sample's quotient (class docstring)
@@ -113,7 +111,7 @@ class Omega0Estimator:
         self.frozen_value = math.nan
         self.t_frozen = math.nan
         self.settled_at = math.nan
-        self._recent: deque[float] = deque(maxlen=self._window)
+        self._settle.restart()
         self.samples = 0  # samples taken since the restart
         self.fit.reset()
         self.noise.reset()
@@ -159,17 +157,14 @@ class Omega0Estimator:
         checks = p.acceptance  # false: the paper's quotient at Delta as it is (acceptance_off)
         value = judge.candidate(omega0_sq, conditioned, checks=checks)
         good = bool(judge.admitted(value, tau, params=p, band=self.band, sample_time=h))
-        r = self._recent
         if good:
             self.estimate = value
             self.status = EstimatorStatus.READY
-            r.append(value)
         else:
             self.estimate = math.nan
             self.status = EstimatorStatus.NOT_READY
-            r.clear()
-        steady = len(r) == self._window and bool(settled(min(r), max(r), tolerance=p.settle_tolerance))
-        steady = steady if checks else good
+        self._settle.push(value, good, not good)
+        steady = self._settle.steady(True, tolerance=p.settle_tolerance) if checks else good
         if steady and math.isnan(self.settled_at) and self._excited():
             self.settled_at = tau
         may_accept, final = judge.gates(tau, params=p, sample_time=h)

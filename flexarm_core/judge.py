@@ -2,12 +2,12 @@
 
 :class:`flexarm_core.estimator.Omega0Estimator` (floats) and
 :class:`flexarm_core.batch.estimators.BatchJudge` ((B,) arrays) call these steps, in this
-order, on every sample of an open identification; they keep only their own storage (the
-settle ring of the last ``settle_window``'s candidates, and the sums of the window's fit).
+order, on every sample of an open identification; they keep only the sums of the window's fit.
 
 1. :func:`candidate`: the method's omega0^2 as an omega0 [rad/s], NaN where none;
-2. :func:`admitted`: the ``estimator.min_time`` gate and the plausible band (the settle ring
-   takes the candidates admitted and restarts on any other);
+2. :func:`admitted`: the ``estimator.min_time`` gate and the plausible band; the
+   :class:`SettleRing` takes the candidates admitted, restarts on any other, and says whether the
+   last ``settle_window``'s have settled;
 3. :func:`gates`: whether an identification may end now (``may_accept``: an early update, or
    Delta reached) and whether it must (``final``: Delta and its settle extension over);
 4. :func:`fit_spread` and :func:`decide`: the verdict (:func:`flexarm_core.supervisor.verdict`) on the six conditions,
@@ -26,7 +26,16 @@ import numpy as np
 from flexarm_core.lanes import select, sqrt
 from flexarm_core.params import EstimatorParams
 from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
-from flexarm_core.supervisor import Verdict, acceptance_off_band, excitation_rms, explain, fits, plausible, verdict
+from flexarm_core.supervisor import (
+    Verdict,
+    acceptance_off_band,
+    excitation_rms,
+    explain,
+    fits,
+    plausible,
+    settled,
+    verdict,
+)
 
 
 def candidate(omega0_sq: Any, conditioned: Any, *, checks: bool) -> Any:
@@ -41,6 +50,59 @@ def admitted(value: Any, tau: Any, *, params: EstimatorParams, band: tuple[float
     (the plant's with ``acceptance``, else :func:`~flexarm_core.supervisor.acceptance_off_band`); False for NaN."""
     lo, hi = band if params.acceptance else acceptance_off_band(sample_time)
     return (tau >= params.min_time) & plausible(value, lo, hi)
+
+
+class SettleRing:
+    """The admitted candidates [rad/s] of the last ``n`` samples (``settle_window``): one run's, or B members'.
+
+    One run keeps a list of n floats, a batch a (B, n) array with a slot per member (members restart
+    apart); the rule is the same: a candidate not admitted empties the ring, and the window has
+    settled once it is full and its extremes pass :func:`flexarm_core.supervisor.settled`.
+    """
+
+    def __init__(self, n: int, size: int | None = None) -> None:
+        self.n = n
+        self.values: Any = [0.0] * n if size is None else np.zeros((size, n))
+        self.pos: Any = 0 if size is None else np.zeros(size, dtype=np.intp)
+        self.count: Any = 0 if size is None else np.zeros(size, dtype=np.intp)
+
+    def restart(self, members: Any = True) -> None:
+        """Empty the ring (of ``members``, a (B,) mask, for a batch)."""
+        if self.values.__class__ is list:
+            self.count = 0
+        else:
+            self.count[members] = 0
+
+    def push(self, value: Any, good: Any, bad: Any) -> None:
+        """Take the candidates ``value`` where ``good`` (:func:`admitted`); empty the ring where ``bad`` (identifying,
+        not admitted); members neither (not identifying) keep theirs."""
+        n = self.n
+        if self.values.__class__ is list:
+            if good:
+                self.values[self.pos] = value
+                self.pos, self.count = (self.pos + 1) % n, min(self.count + 1, n)
+            elif bad:
+                self.count = 0
+            return
+        g = np.flatnonzero(good)
+        pos = self.pos[g]
+        self.values[g, pos] = value[g]
+        self.pos[g] = (pos + 1) % n
+        self.count[g] = np.minimum(self.count[g] + 1, n)
+        self.count[bad] = 0
+
+    def steady(self, running: Any, *, tolerance: float) -> Any:
+        """Whether the last ``n`` candidates of the members ``running`` settled within ``tolerance`` (a bool or a
+        (B,) mask)."""
+        if self.values.__class__ is list:
+            v = self.values
+            return bool(running) and self.count >= self.n and bool(settled(min(v), max(v), tolerance=tolerance))
+        steady = np.zeros_like(running)
+        full = np.flatnonzero(running & (self.count >= self.n))
+        if full.size:
+            r = self.values[full]
+            steady[full] = settled(r.min(axis=1), r.max(axis=1), tolerance=tolerance)
+        return steady
 
 
 def gates(tau: Any, *, params: EstimatorParams, sample_time: float) -> tuple[Any, Any]:

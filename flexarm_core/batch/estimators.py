@@ -23,7 +23,6 @@ from flexarm_core.running_fit import RunningFit, contradicts, recent_words
 from flexarm_core.supervisor import (
     Verdict,
     excited,
-    settled,
 )
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
 
@@ -187,9 +186,7 @@ class BatchJudge:
         self.recent = RunningFit(window=params.residual_window, sample_time=h, n_over_c=n_over_c)
         self.recent.members(size)
         self.samples = np.zeros(size, dtype=np.int64)
-        self._ring = np.zeros((size, self.window))
-        self._count = np.zeros(size, dtype=np.intp)
-        self._pos = np.zeros(size, dtype=np.intp)
+        self._settle = judge.SettleRing(self.window, size)
 
     @property
     def running(self) -> np.ndarray:
@@ -204,7 +201,7 @@ class BatchJudge:
         for a in (self.estimate, self.frozen_value, self.t_frozen, self.settled_at):
             a[mask] = np.nan
         self.samples[mask] = 0
-        self._count[mask] = 0
+        self._settle.restart(mask)
         f = self.fit
         f.u1[mask], f.u2[mask] = 1.0, 0.0
         for a in (f.s11, f.s12, f.s22, f.sap, f.spp, f.sp1, f.sp2, f.sa1, f.sa2):
@@ -231,18 +228,8 @@ class BatchJudge:
         bad = running & ~good
         self.estimate = np.where(good, value, np.where(bad, np.nan, self.estimate))
         self.status = np.where(good, READY, np.where(bad, NOT_READY, self.status)).astype(np.int8)
-        g = np.flatnonzero(good)
-        self._ring[g, self._pos[g]] = value[g]
-        self._pos[g] = (self._pos[g] + 1) % self.window
-        self._count[g] = np.minimum(self._count[g] + 1, self.window)
-        self._count[bad] = 0
-        steady = np.zeros_like(running)
-        full = np.flatnonzero(running & (self._count >= self.window))
-        if full.size:
-            r = self._ring[full]
-            steady[full] = settled(r.min(axis=1), r.max(axis=1), tolerance=p.settle_tolerance)
-        if not checks:
-            steady = good.copy()
+        self._settle.push(value, good, bad)
+        steady = self._settle.steady(running, tolerance=p.settle_tolerance) if checks else good.copy()
         energetic = excited(sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation)
         self.settled_at = np.where(steady & energetic & np.isnan(self.settled_at), tau, self.settled_at)
         may_accept, final = judge.gates(tau, params=p, sample_time=self.h)

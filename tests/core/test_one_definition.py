@@ -98,3 +98,27 @@ def test_the_judges_steps_on_a_batch_are_its_runs_one_by_one() -> None:
             assert int(one) == int(code[i]), (p.acceptance, i)
         codes |= set(code.tolist())
     assert len(codes) >= 6  # accept, continue and several failures: the inputs reach every branch
+
+
+def test_the_settle_ring_on_a_batch_is_its_runs_one_by_one() -> None:
+    rng = np.random.default_rng(3)
+    n, steps = 5, 3000
+    batch = judge.SettleRing(n, SIZE)
+    singles = [judge.SettleRing(n) for _ in range(SIZE)]
+    settled_count = 0
+    for _ in range(steps):
+        value = 9.0 + rng.normal(0.0, 0.02, SIZE)  # within the 1 % tolerance most of the time
+        running = rng.random(SIZE) < 0.9
+        good = running & (rng.random(SIZE) < 0.95)
+        bad = running & ~good
+        restart = rng.random(SIZE) < 0.01
+        batch.push(value, good, bad)
+        steady = batch.steady(running, tolerance=0.01)
+        batch.restart(restart)
+        for b, ring in enumerate(singles):
+            ring.push(float(value[b]), bool(good[b]), bool(bad[b]))
+            assert ring.steady(bool(running[b]), tolerance=0.01) == steady[b]
+            if restart[b]:
+                ring.restart()
+        settled_count += int(np.count_nonzero(steady))
+    assert 0 < settled_count < SIZE * steps  # both outcomes occur
