@@ -42,6 +42,8 @@ def candidate(omega0_sq: Any, conditioned: Any, *, checks: bool) -> Any:
     """omega0 [rad/s] of the method's ``omega0_sq`` [rad^2/s^2] where it is positive and, with ``checks``
     (``estimator.acceptance``), well ``conditioned``; else NaN."""
     ok = (conditioned | (not checks)) & (omega0_sq > 0.0)
+    if ok.__class__ is bool:  # one run: no call
+        return math.sqrt(omega0_sq) if ok else math.nan
     return select(ok, sqrt(select(ok, omega0_sq, 1.0)), math.nan)
 
 
