@@ -7,9 +7,10 @@ Each round runs, for the base tree and then this one (each in its own subprocess
 PYTHONPATH set to the tree): one period of the default run (``RunSession.step`` on
 ``Config()``, recording included; median over 15 chunks of 100 periods, thread CPU time, so
 other processes' load counts less than in wall time), a whole paper-exp1 run (``RunSession``
-steps and ``result()``, thread CPU time) and ``flexarm sweep --omega0 8:30:12 --seeds 84
---method algebraic --set run.duration=2 --workers 2`` (1,008 runs of 2 s, wall time). It prints
-each figure per round with the load average, and the median ratio this/base.
+steps and ``result()``, thread CPU time, the median of seeds 2-11 after two warm-up runs) and
+``flexarm sweep --omega0 8:30:12 --seeds 84 --method algebraic --set run.duration=2 --workers 2``
+(1,008 runs of 2 s, wall time). It prints each figure per round with the load average, and the
+median ratio this/base.
 """
 
 from __future__ import annotations
@@ -42,12 +43,15 @@ if sys.argv[1] == "period":
     print(statistics.median(per))
 else:
     cfg = scenario_config("paper-exp1")
-    t0 = time.thread_time()
-    s = RunSession(cfg, seed=1)
-    for _ in range(round(cfg.run.duration / cfg.run.sample_time)):
-        s.step()
-    s.result()
-    print(time.thread_time() - t0)
+    runs = []
+    for seed in range(12):
+        s = RunSession(cfg, seed=seed)
+        t0 = time.thread_time()
+        for _ in range(round(cfg.run.duration / cfg.run.sample_time)):
+            s.step()
+        s.result()
+        runs.append(time.thread_time() - t0)
+    print(statistics.median(runs[2:]))
 """
 SWEEP = ["-m", "server.cli", "sweep", "--omega0", "8:30:12", "--seeds", "84", "--method", "algebraic",
          "--set", "run.duration=2", "--workers", "2"]  # fmt: skip
@@ -77,7 +81,7 @@ def main() -> None:
     args = ap.parse_args()
     trees = {"base": args.base.resolve(), "this": HERE}
     figures: dict[str, dict[str, list[float]]] = {k: {"period_us": [], "paper_s": [], "sweep_s": []} for k in trees}
-    print("| round | tree | period [us] | paper-exp1 [s CPU] | sweep [s] | load |")
+    print("| round | tree | period [us] | paper-exp1 [ms CPU] | sweep [s] | load |")
     print("| --- | --- | --- | --- | --- | --- |")
     for r in range(1, args.rounds + 1):
         for name, tree in trees.items():
@@ -86,7 +90,7 @@ def main() -> None:
             f["paper_s"].append(_probe(tree, "paper"))
             f["sweep_s"].append(math.nan if args.no_sweep else _sweep(tree))
             load = os.getloadavg()[0]
-            print(f"| {r} | {name} | {f['period_us'][-1]:.1f} | {f['paper_s'][-1]:.3f} | {f['sweep_s'][-1]:.1f} "
+            print(f"| {r} | {name} | {f['period_us'][-1]:.1f} | {1e3 * f['paper_s'][-1]:.1f} | {f['sweep_s'][-1]:.1f} "
                   f"| {load:.1f} |")  # fmt: skip
     print()
     for key in ("period_us", "paper_s", "sweep_s"):
