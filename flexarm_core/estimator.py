@@ -21,24 +21,18 @@ zero-order-hold discretisation, so the quotient's invariance to F is exact.
 from __future__ import annotations
 
 import math
-from collections import deque
 from enum import StrEnum
 
+from flexarm_core import judge
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
-from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
+from flexarm_core.precision import FitNoise
 from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.running_fit import RunningFit, contradicts, recent_words
 from flexarm_core.supervisor import (
     Verdict,
-    acceptance_off_band,
     excitation_rms,
     excited,
-    explain,
-    fits,
-    plausible,
-    settled,
-    verdict,
 )
 
 
@@ -92,7 +86,7 @@ class Omega0Estimator:
         self.n_over_c = gear_ratio / stiffness
         self.h = sample_time
         self.band = band
-        self._window = max(2, round(params.settle_window / sample_time))
+        self._settle = judge.SettleRing(max(2, round(params.settle_window / sample_time)))
         # The link equation filtered by F, on every sample (also between identifications): the
         # acceptance's fit and the excitation come from it, and the residual monitor reads it.
         self.numerator = self.denominator = math.nan  # this sample's quotient (class docstring)
@@ -117,7 +111,7 @@ class Omega0Estimator:
         self.frozen_value = math.nan
         self.t_frozen = math.nan
         self.settled_at = math.nan
-        self._recent: deque[float] = deque(maxlen=self._window)
+        self._settle.restart()
         self.samples = 0  # samples taken since the restart
         self.fit.reset()
         self.noise.reset()
@@ -158,37 +152,30 @@ class Omega0Estimator:
         return self._judge(tau, omega0_sq, conditioned)
 
     def _judge(self, tau: float, omega0_sq: float, conditioned: bool) -> bool:
-        p = self.params
+        """:mod:`flexarm_core.judge`'s steps on this sample's candidate; True when the identification ends."""
+        p, h = self.params, self.h
         checks = p.acceptance  # false: the paper's quotient at Delta as it is (acceptance_off)
-        value = math.sqrt(omega0_sq) if (conditioned or not checks) and omega0_sq > 0.0 else math.nan
-        lo, hi = self.band if checks else acceptance_off_band(self.h)
-        good = tau >= p.min_time and bool(plausible(value, lo, hi))
-        r = self._recent
+        value = judge.candidate(omega0_sq, conditioned, checks=checks)
+        good = bool(judge.admitted(value, tau, params=p, band=self.band, sample_time=h))
         if good:
             self.estimate = value
             self.status = EstimatorStatus.READY
-            r.append(value)
         else:
             self.estimate = math.nan
             self.status = EstimatorStatus.NOT_READY
-            r.clear()
-        steady = len(r) == self._window and bool(settled(min(r), max(r), tolerance=p.settle_tolerance))
-        steady = steady if checks else good
+        self._settle.push(value, good, not good)
+        steady = self._settle.steady(True, tolerance=p.settle_tolerance) if checks else good
         if steady and math.isnan(self.settled_at) and self._excited():
             self.settled_at = tau
-        # before Delta only an early update ends it (accepted); from Delta to Delta + settle_extension
-        # any sample that passes ends it; at the end of that the verdict is final either way
-        may_accept = p.early_update or tau >= p.delta - 1e-9 * self.h
-        final = tau >= p.delta + p.settle_extension - 1e-9 * self.h
+        may_accept, final = judge.gates(tau, params=p, sample_time=h)
         if not (final or (may_accept and steady)):
             return False
         sum_ap, sum_pp = self.fit.projected()
         variance, w_sq = self._fit_spread(sum_ap, sum_pp)
-        code = Verdict(int(verdict(
-            final=final, early_update=may_accept, excited=not checks or self._excited(), plausible=good,
-            settled=steady, precise=not checks or bool(precise(variance, w_sq, limit=p.max_sd)),
-            recent=not checks or not self._contradicted(value),
-            fits=not checks or bool(fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)),
+        code = Verdict(int(judge.decide(
+            params=p, final=final, may_accept=may_accept, good=good, steady=steady, value=value, sum_ap=sum_ap,
+            sum_pp=sum_pp, variance=variance, w_sq=w_sq, excited=checks and self._excited(),
+            contradicted=checks and self._contradicted(value),
         )))  # fmt: skip
         if code is Verdict.CONTINUE:
             return False
@@ -196,12 +183,8 @@ class Omega0Estimator:
         return True
 
     def _fit_spread(self, ap: float, pp: float) -> tuple[float, float]:
-        """``(var(w^2), w^2)`` [rad^4/s^4, rad^2/s^2] of the window's link fit from its projected sums
-        ``ap``, ``pp`` (LinkFit.projected; precision.py); (NaN, 0) without a fit."""
-        if pp <= 0.0 or ap <= 0.0:
-            return math.nan, 0.0
-        w_sq = ap / pp
-        return fit_variance(self.noise, samples=self.samples, w_sq=w_sq, s_pp=pp, n_over_c=self.n_over_c), w_sq
+        """:func:`flexarm_core.judge.fit_spread` of the window so far from its projected sums ``ap``, ``pp``."""
+        return judge.fit_spread(self.noise, samples=self.samples, sum_ap=ap, sum_pp=pp, n_over_c=self.n_over_c)
 
     def _contradicted(self, value: float) -> bool:
         """The last residual_window's data contradict the candidate ``value`` [rad/s] (running_fit.contradicts)."""
@@ -231,13 +214,10 @@ class Omega0Estimator:
             return
         p = self.params
         ap, pp = self.fit.projected()
-        least_squares = math.sqrt(ap / pp) if pp > 0.0 and ap > 0.0 else math.nan
         variance, w_sq = self._fit_spread(ap, pp)
-        sd = float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
-        self.failure = explain(
-            code, value=value, band=self.band, excitation=self.excitation, min_excitation=p.min_excitation,
-            settle_window=p.settle_window, settle_tolerance=p.settle_tolerance, in_use=self.omega0_in_use,
-            least_squares=least_squares, fit_tolerance=p.fit_tolerance, sd=sd, max_sd=p.max_sd,
+        self.failure = judge.failure_reason(
+            code, params=p, value=value, band=self.band, sum_ap=ap, sum_pp=pp, samples=self.samples,
+            c_over_n=self.c_over_n, variance=variance, w_sq=w_sq, in_use=self.omega0_in_use,
             recent=recent_words(self.recent, value, window=p.residual_window),
         )  # fmt: skip
         self.estimate = math.nan  # a failed identification shows no value

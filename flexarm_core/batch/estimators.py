@@ -12,25 +12,17 @@ member, ``tau = t - t_start`` too. The batch tests check the equality with
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from flexarm_core import judge
 from flexarm_core.lowpass import zoh_coefficients
 from flexarm_core.params import EstimatorParams
-from flexarm_core.precision import FitNoise, fit_variance, precise, relative_sd
+from flexarm_core.precision import FitNoise
 from flexarm_core.residual import LinkFilter, LinkFit
 from flexarm_core.running_fit import RunningFit, contradicts, recent_words
 from flexarm_core.supervisor import (
     Verdict,
-    acceptance_off_band,
-    excitation_rms,
     excited,
-    explain,
-    fits,
-    plausible,
-    settled,
-    verdict,
 )
 from flexarm_core.svf_ls import P_DIFFUSE, rls_update, svf_target
 
@@ -194,9 +186,7 @@ class BatchJudge:
         self.recent = RunningFit(window=params.residual_window, sample_time=h, n_over_c=n_over_c)
         self.recent.members(size)
         self.samples = np.zeros(size, dtype=np.int64)
-        self._ring = np.zeros((size, self.window))
-        self._count = np.zeros(size, dtype=np.intp)
-        self._pos = np.zeros(size, dtype=np.intp)
+        self._settle = judge.SettleRing(self.window, size)
 
     @property
     def running(self) -> np.ndarray:
@@ -211,7 +201,7 @@ class BatchJudge:
         for a in (self.estimate, self.frozen_value, self.t_frozen, self.settled_at):
             a[mask] = np.nan
         self.samples[mask] = 0
-        self._count[mask] = 0
+        self._settle.restart(mask)
         f = self.fit
         f.u1[mask], f.u2[mask] = 1.0, 0.0
         for a in (f.s11, f.s12, f.s22, f.sap, f.spp, f.sp1, f.sp2, f.sa1, f.sa2):
@@ -233,60 +223,36 @@ class BatchJudge:
         self.samples += running
         sum_ap, sum_pp = self.fit.projected_each()
         checks = p.acceptance  # false: the paper's quotient at Delta as it is (supervisor.acceptance_off_band)
-        ok = (conditioned | (not checks)) & (omega0_sq > 0.0)
-        value = np.full(omega0_sq.shape, np.nan)
-        value[ok] = np.sqrt(omega0_sq[ok])
-        lo, hi = self.band if checks else acceptance_off_band(self.h)
-        with np.errstate(invalid="ignore"):
-            in_band = plausible(value, lo, hi)  # False for NaN
-        good = running & in_band & (tau >= p.min_time)
+        value = judge.candidate(omega0_sq, conditioned, checks=checks)
+        good = running & judge.admitted(value, tau, params=p, band=self.band, sample_time=self.h)
         bad = running & ~good
         self.estimate = np.where(good, value, np.where(bad, np.nan, self.estimate))
         self.status = np.where(good, READY, np.where(bad, NOT_READY, self.status)).astype(np.int8)
-        g = np.flatnonzero(good)
-        self._ring[g, self._pos[g]] = value[g]
-        self._pos[g] = (self._pos[g] + 1) % self.window
-        self._count[g] = np.minimum(self._count[g] + 1, self.window)
-        self._count[bad] = 0
-        steady = np.zeros_like(running)
-        full = np.flatnonzero(running & (self._count >= self.window))
-        if full.size:
-            r = self._ring[full]
-            steady[full] = settled(r.min(axis=1), r.max(axis=1), tolerance=p.settle_tolerance)
-        if not checks:
-            steady = good.copy()
+        self._settle.push(value, good, bad)
+        steady = self._settle.steady(running, tolerance=p.settle_tolerance) if checks else good.copy()
         energetic = excited(sum_pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation)
         self.settled_at = np.where(steady & energetic & np.isnan(self.settled_at), tau, self.settled_at)
-        # Omega0Estimator._judge's gates: an early update, or past Delta within its settle extension
-        may_accept = (tau >= p.delta - 1e-9 * self.h) | p.early_update
-        final = tau >= p.delta + p.settle_extension - 1e-9 * self.h
+        may_accept, final = judge.gates(tau, params=p, sample_time=self.h)
         due = running & (final | (steady & may_accept))
         if not due.any():
             return due
         variance, w_sq = self.fit_spread(sum_ap, sum_pp)
-        with np.errstate(invalid="ignore"):
-            fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
-            precision = precise(variance, w_sq, limit=p.max_sd)
         with np.errstate(divide="ignore", invalid="ignore"):  # members without motion or candidate: not judged
-            recent = ~contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
-                                  significance=p.residual_significance, sqrt=np.sqrt, maximum=np.maximum)  # fmt: skip
-        if not checks:
-            energetic = precision = recent = fit = np.ones_like(running)
-        cond = {"early_update": may_accept, "excited": energetic, "plausible": good, "settled": steady,
-                "precise": precision, "recent": recent, "fits": fit}  # fmt: skip
-        code = np.where(final, verdict(final=True, **cond), verdict(final=False, **cond))
+            contradicted = checks and contradicts(self.recent, value, min_accel=p.residual_min_accel,
+                                                  threshold=p.residual_threshold, significance=p.residual_significance,
+                                                  sqrt=np.sqrt, maximum=np.maximum)  # fmt: skip
+            code = judge.decide(params=p, final=final, may_accept=may_accept, good=good, steady=steady, value=value,
+                                sum_ap=sum_ap, sum_pp=sum_pp, variance=variance, w_sq=w_sq, excited=energetic,
+                                contradicted=contradicted)  # fmt: skip
         ended = due & (code != Verdict.CONTINUE)
         accept = ended & (code == Verdict.ACCEPT)
         self._end(ended, accept, self.t_start + tau, code, value)
         return ended
 
     def fit_spread(self, sum_ap: np.ndarray, sum_pp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Omega0Estimator._fit_spread per member from the projected sums: (NaN, 0) where there is no fit."""
-        has = (sum_pp > 0.0) & (sum_ap > 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            w_sq = np.where(has, sum_ap / sum_pp, 0.0)
-            variance = fit_variance(self.noise, samples=self.samples, w_sq=w_sq, s_pp=sum_pp, n_over_c=self.n_over_c)
-        return np.where(has, variance, np.nan), w_sq
+        """:func:`flexarm_core.judge.fit_spread` per member: (NaN, 0) where there is no fit."""
+        return judge.fit_spread(self.noise, samples=self.samples, sum_ap=sum_ap, sum_pp=sum_pp,
+                                n_over_c=self.n_over_c)  # fmt: skip
 
     def close(self, t: float, code: Verdict, mask: np.ndarray | None = None) -> np.ndarray:
         """Omega0Estimator.close for the members still running (of ``mask``, default all); returns their mask."""
@@ -299,16 +265,13 @@ class BatchJudge:
         p = self.p
         sums = self.fit.projected_each()
         ap, pp = (float(v[b]) for v in sums)
-        least_squares = math.sqrt(ap / pp) if pp > 0.0 and ap > 0.0 else math.nan
-        excitation = float(excitation_rms(max(pp, 0.0), int(self.samples[b]), c_over_n=self.c_over_n))
         variance, w_sq = (float(v[b]) for v in self.fit_spread(*sums))
-        sd = float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
-        return explain(
-            Verdict(int(self.verdict[b])), value=float(self._ended_value[b]), band=self.band, excitation=excitation,
-            min_excitation=p.min_excitation, settle_window=p.settle_window, settle_tolerance=p.settle_tolerance,
-            in_use=float(self.omega0_in_use[b]), least_squares=least_squares, fit_tolerance=p.fit_tolerance,
-            sd=sd, max_sd=p.max_sd,
-            recent=recent_words(self.recent.member(b), float(self._ended_value[b]), window=p.residual_window),
+        value = float(self._ended_value[b])
+        return judge.failure_reason(
+            Verdict(int(self.verdict[b])), params=p, value=value, band=self.band, sum_ap=ap, sum_pp=pp,
+            samples=int(self.samples[b]), c_over_n=self.c_over_n, variance=variance, w_sq=w_sq,
+            in_use=float(self.omega0_in_use[b]),
+            recent=recent_words(self.recent.member(b), value, window=p.residual_window),
         )  # fmt: skip
 
     def _end(self, ended: np.ndarray, accept: np.ndarray, t: float | np.ndarray, code: np.ndarray,
