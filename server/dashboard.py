@@ -12,6 +12,7 @@ from typing import Any
 
 from server.api.origin import AccessPolicy
 from server.lab import Lab
+from server.seats import Classroom
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -25,6 +26,9 @@ WHERE_THE_URL_IS = ("<p>The dashboard opens through the URL <code>flexarm serve<
                     "the terminal it runs in (the token changes at every start). A browser already in the "
                     "session also finds it as the Dashboard link on the API's root page.</p>")
 
+
+NO_SEAT = (b"<!doctype html><title>flexarm seat</title><h1>flexarm: no seat with that secret here</h1>"
+           b"<p>Open the URL your instructor gave you (the secrets are new at every start of the server).</p>")
 
 #: a websocket let through the gate counts against the cap for this long [s] before viser lists
 #: it as a client: a burst of handshakes all pass the gate before the first registers
@@ -52,18 +56,27 @@ class ClientCap:
         return None
 
 
-def dashboard_gate(policy: AccessPolicy, cap: ClientCap | None = None) -> Any:
+def dashboard_gate(policy: AccessPolicy, cap: ClientCap | None = None, *,
+                   is_seat_secret: Callable[[str], bool] | None = None) -> Any:
     """The web.gate check for the dashboard's port: the API's Host and Origin checks on every
     request; the page and the websocket (which carries every button and slider) need the
     browser session of the printed dashboard URL; a websocket past ``cap`` gets a 429 naming it.
     (Every viewer of a class shares the printed URL's session: one credential, so only the total
-    applies here.)"""
+    applies here.) A seat's view, ``/seat/<secret>`` (web/seats.py), needs that seat's secret
+    (``is_seat_secret``) instead of the session: its page is viser's, its websocket the seat's alone."""
     from web.gate import GateAnswer, HandshakeRequest
+    from web.seats import seat_secret, viser_page
 
     def gate(request: HandshakeRequest) -> GateAnswer | None:
+        secret = seat_secret(request.path)
+        seat = secret is not None and is_seat_secret is not None and is_seat_secret(secret)
+        if request.path.startswith("/seat/") and not seat:
+            return GateAnswer(status=404, body=NO_SEAT)
         refusal = policy.check(method="GET", path=request.path, query=request.query, headers=request.headers,
                                websocket=request.websocket,
-                               needs_session=request.websocket or request.path in PAGE_PATHS)
+                               needs_session=not seat and (request.websocket or request.path in PAGE_PATHS))
+        if refusal is None and seat and not request.websocket:
+            return GateAnswer(status=200, body=viser_page(), headers=(("Cache-Control", "no-store"),))
         if refusal is None:
             over = cap.refusal() if cap is not None and request.websocket else None
             if over is None:
@@ -77,10 +90,12 @@ def dashboard_gate(policy: AccessPolicy, cap: ClientCap | None = None) -> Any:
     return gate
 
 
-def start_dashboard_if_available(lab: Lab, settings: Settings, *, policy: AccessPolicy) -> Any:
+def start_dashboard_if_available(lab: Lab, settings: Settings, *, policy: AccessPolicy,
+                                 classroom: Classroom | None = None) -> Any:
     """Start ``web.dashboard.start_dashboard`` on a :class:`LabDashboardSource`; None if off/absent.
 
-    ``policy`` (the API's) guards the dashboard's port too (:func:`dashboard_gate`)."""
+    ``policy`` (the API's) guards the dashboard's port too (:func:`dashboard_gate`). With a
+    ``classroom`` each seat has its view at ``/seat/<secret>`` and operators get the overview."""
     if not settings.dashboard_port:
         return None
     try:
@@ -94,9 +109,15 @@ def start_dashboard_if_available(lab: Lab, settings: Settings, *, policy: Access
 
     check = TokenChecker(settings.operator_token) if settings.operator_token else None
     cap = ClientCap(settings.stream_max_total)
-    handle = dashboard.start_dashboard(LabDashboardSource(lab), host=settings.host,
-                                       port=settings.dashboard_port, check_token=check,
-                                       gate=dashboard_gate(policy, cap), records=StoreRecordLibrary(lab.store))
+    seats = None
+    if classroom is not None:
+        from server.seats.dashboard import ClassDirectory
+        seats = ClassDirectory(classroom)
+    handle = dashboard.start_dashboard(
+        LabDashboardSource(lab), host=settings.host, port=settings.dashboard_port, check_token=check,
+        gate=dashboard_gate(policy, cap, is_seat_secret=None if classroom is None else (
+            lambda secret: classroom.seat_of_token(secret) is not None)),
+        records=StoreRecordLibrary(lab.store), seats=seats)
     cap.clients = lambda: len(handle.server.get_clients())
     return handle
 

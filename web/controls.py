@@ -176,8 +176,10 @@ def nested(key: str, value: Any) -> dict[str, dict[str, Any]]:
 class ClientControls:
     """The control folder of one browser (built in ``gui``, that client's GUI API)."""
 
-    def __init__(self, gui: viser.GuiApi, source: DashboardSource, *, operator: bool, order: float) -> None:
+    def __init__(self, gui: viser.GuiApi, source: DashboardSource, *, operator: bool, order: float,
+                 hidden: tuple[str, ...] = ()) -> None:
         self._source = source
+        self._hidden = hidden  # parameter keys with no slider (a seat's hidden tip mass)
         self._lock = threading.Lock()
         self._edited_at: dict[str, float] = {}
         self._plan_next: RepeatPlan | None = None
@@ -232,7 +234,7 @@ class ClientControls:
 
     def _add_sliders(self, gui: viser.GuiApi, snap: Snapshot, folder: str) -> None:
         for control in PARAM_CONTROLS:
-            if control.folder != folder:
+            if control.folder != folder or control.key in self._hidden:
                 continue
             low, high = control.span()
             value = nested_value(snap["params"], control.key)

@@ -35,6 +35,7 @@ from web.records import RecordLibrary
 from web.records_panel import RecordLoader, RecordsPanel
 from web.safety import EstopPress, Freshness, SafetyBar
 from web.scene import RigScene, set_initial_camera
+from web.seats import ClassViews, SeatDirectory
 from web.source import DashboardSource, FloatArray
 from web.unlock import OperatorUnlock, TokenCheck
 
@@ -102,8 +103,11 @@ class Dashboard:
     def __init__(
         self, server: viser.ViserServer, source: DashboardSource, *, operator: bool, frame_rate_hz: float,
         check_token: TokenCheck | None = None, records: RecordLibrary | None = None,
+        seats: SeatDirectory | None = None,
     ) -> None:
         self.server, self.source, self.operator = server, source, operator
+        # a class (web/seats.py): each seat's browsers see that seat alone, operators the overview
+        self.classroom = ClassViews(server, seats) if seats is not None else None
         # recorded runs (web/records.py): each browser browses, replays and overlays its own
         self.records = records
         self._loader = RecordLoader() if records is not None else None
@@ -146,7 +150,8 @@ class Dashboard:
         gui.configure_theme(control_width="medium", show_share_button=False, brand_color=(25, 113, 194))
         gui.set_panel_label("flexarm: flexible arm lab")
         gui.main_panel.dock_left()
-        self.panel = ControllerPanel(gui, status_order=0.0, panel_order=5.0)
+        # in a class each ordinary browser has its own panel: the shared GUI reaches the seats' browsers too
+        self.panel = ControllerPanel(gui, status_order=0.0, panel_order=5.0) if self.classroom is None else None
         set_initial_camera(self.server)
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
@@ -177,17 +182,24 @@ class Dashboard:
                     self._presence.pop(client_id, None)
                     self._record_panels.pop(client_id, None)
                     self._gone.add(client_id)
+                if self.classroom is not None:
+                    self.classroom.forget(client_id)
                 continue
             with self._clients_lock:
                 if client_id in self._gone:  # left before its view was built
                     continue
                 operator = self.operator
                 exaggeration, window_s = self._display
+            if self.classroom is not None and self.classroom.admit_seat(client, exaggeration=exaggeration,
+                                                                        window_s=window_s):
+                continue  # a seat's browser: its own seat's views alone
             slider_style.install(client)  # before any slider: a disabled one keeps its handle
             safety = SafetyBar(client, self.source, operator=operator, on_estop=self.estops.append)
             presence = client.gui.add_html("", order=9.5)
             controls = ClientControls(client.gui, self.source, operator=operator, order=10.0)
             view = ClientView.build(client, exaggeration=exaggeration, window_s=window_s)
+            if self.classroom is not None:
+                self.classroom.add_ordinary(client, operator=operator)
             records = None
             if self.records is not None and self._loader is not None:
                 records = RecordsPanel(client, self.records, self._loader, plots=view.plots, order=12.0)
@@ -351,10 +363,16 @@ class Dashboard:
             else:
                 view.plots.update_readout(snap)
         if text_frame:
-            self.panel.update(snap)
+            if self.panel is not None:
+                self.panel.update(snap)
             self.stats.text_frames += 1
         for controls in clients:
             controls.sync(snap)
+        if self.classroom is not None:
+            with self._clients_lock:
+                operators = {cid: controls.operator for cid, controls in self._clients.items()}
+            self.classroom.frame(snap, operators=operators, frame=self.stats.frames, plot_frame=plot_frame,
+                                 text_frame=text_frame, now_s=now_s)
 
     def stop(self) -> None:
         self._stop.set()
@@ -375,6 +393,7 @@ def start_dashboard(
     check_token: TokenCheck | None = None,
     gate: HandshakeGate | None = None,
     records: RecordLibrary | None = None,
+    seats: SeatDirectory | None = None,
 ) -> DashboardHandle:
     """Serve the dashboard for ``source`` on ``host:port`` (``port=0``: any free port).
 
@@ -384,7 +403,8 @@ def start_dashboard(
     ``port`` is the port actually bound (viser takes the next free one if ``port`` is taken).
     ``gate`` (web/gate.py) checks every HTTP request and websocket handshake first.
     ``records`` (web/records.py) gives every browser a "Recorded runs" folder to replay and
-    overlay recorded runs in its own views.
+    overlay recorded runs in its own views. ``seats`` (web/seats.py) serves a class: a browser on
+    a seat's path sees that seat alone, an operator's browser the overview of every seat.
     """
     with no_viser_banner():  # its URL lacks the gate's secret: the caller prints the right one
         if gate is not None:
@@ -394,7 +414,7 @@ def start_dashboard(
     if check_token is not None:
         operator = False
     dashboard = Dashboard(server, source, operator=operator, frame_rate_hz=frame_rate_hz,
-                          check_token=check_token, records=records)
+                          check_token=check_token, records=records, seats=seats)
     return DashboardHandle(server=server, port=server.get_port(), stats=dashboard.stats, _dashboard=dashboard)
 
 

@@ -93,7 +93,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.lab = lab
         app.state.jobs = JobManager(settings.data_dir, max_running=settings.experiment_workers,
                                     max_live=settings.job_max_live, avoid_cpus=lambda: loop_cpus(lab.engine.pid))
-        app.state.dashboard = start_dashboard_if_available(lab, settings, policy=policy)
+        app.state.dashboard = start_dashboard_if_available(lab, settings, policy=policy,
+                                                           classroom=app.state.classroom)
         app.state.foxglove = start_foxglove_if_enabled(lab, settings, policy=policy)  # None unless --foxglove-port
         app.state.telemetry = TelemetryHub(lab, stream_caps(settings))
         app.state.seat_hubs = _seat_hubs(app.state.classroom, settings)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hmac
 import secrets
 from typing import Any
+from urllib.parse import quote
 
 import numpy as np
 
@@ -107,8 +108,10 @@ class Classroom:
             seat.recorder.close_all("interrupted", "the server stopped")
 
     # ---- the instructor ----
-    def listing(self, base_url: str) -> dict[str, Any]:
-        """``GET /api/class``: every seat with its secret, its state, and its truth (instructor only)."""
+    def listing(self, base_url: str, *, dashboard_url: str | None = None) -> dict[str, Any]:
+        """``GET /api/class``: every seat with its secret, its state, and its truth (instructor only).
+        A seat's ``url`` is its live view on the dashboard at ``dashboard_url`` (``http://host:port/``;
+        None: no dashboard runs), else its plain page, which ``page_url`` always names."""
         blocks = self.engine.seat_blocks
         table = blocks.read_status() if blocks is not None and self.engine.alive else None
         out = []
@@ -120,7 +123,9 @@ class Classroom:
                 seat.tip_mass_kg, stiffness=plant.stiffness, length=plant.length)
             row = table[seat.index] if table is not None else None
             out.append({
-                "id": seat.id, "token": seat.token, "url": seat_url(base_url, seat), "student": seat.student,
+                "id": seat.id, "token": seat.token, "student": seat.student,
+                "url": seat_url(base_url, seat) if dashboard_url is None else seat_view_url(dashboard_url, seat),
+                "page_url": seat_url(base_url, seat),
                 "state": state.phase, "run_id": state.run_id, "omega0_estimate": state.omega0_estimate,
                 "true_omega0": true_omega0, "tip_mass": seat.tip_mass_kg,
                 "tracking_error": _error(state.theta_t, state.theta_t_ref),
@@ -169,6 +174,11 @@ class Classroom:
 def seat_url(base_url: str, seat: SeatLab) -> str:
     """Where a student opens the seat: its page on this server, the secret in the query."""
     return f"{base_url.rstrip('/')}/seat/{seat.id}?token={seat.token}"
+
+
+def seat_view_url(dashboard_url: str, seat: SeatLab) -> str:
+    """The seat's live view on the dashboard (web/seats.py): its secret in the path."""
+    return f"{dashboard_url.rstrip('/')}/seat/{quote(seat.token, safe='')}"
 
 
 def _error(theta_t: float | None, ref: float | None) -> float | None:

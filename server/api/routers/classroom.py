@@ -3,8 +3,9 @@
 ``GET /api/class`` lists every seat with its secret, its state and its truth; the instructor
 names a seat, sets its hidden tip mass, resets it, stops every seat at once and downloads every
 seat's records in one zip. A seat's secret is refused here (403), as is a server without an
-operator token (the listing holds every seat's secret). ``GET /seat/{id}?token=`` is the page a
-seat's URL opens: which seat it is and how to drive it with that secret.
+operator token (the listing holds every seat's secret). A seat's ``url`` opens its live view on
+the dashboard; ``GET /seat/{id}?token=`` (its ``page_url``) is a plain page: which seat it is and
+how to drive it with that secret.
 """
 
 from __future__ import annotations
@@ -77,7 +78,16 @@ def listing(request: Request, classroom: ClassDep) -> dict[str, Any]:
     """``{"seats": [{id, token, url, student, state, run_id, omega0_estimate, true_omega0 [rad/s],
     tip_mass [kg], tracking_error [rad], missed_periods}], "class_seed", "loop"}``; ``loop`` is what
     the seats cost the loop process (mean seat step in µs, periods that ran out of time, missed)."""
-    return classroom.listing(str(request.base_url))
+    return classroom.listing(str(request.base_url), dashboard_url=_dashboard_url(request))
+
+
+def _dashboard_url(request: Request) -> str | None:
+    """``http://<the host asked>:<dashboard port>/``, or None when no dashboard runs."""
+    port = getattr(getattr(request.app.state, "dashboard", None), "port", None)
+    if not port:
+        return None
+    host = request.url.hostname or "127.0.0.1"
+    return f"{request.url.scheme}://{f'[{host}]' if ':' in host else host}:{int(port)}/"
 
 
 @router.patch("/seats/{seat_id}")
@@ -130,7 +140,8 @@ async def records(classroom: ClassDep) -> FileResponse:
 
 
 def _one(classroom: Classroom, request: Request, seat_id: str) -> dict[str, Any]:
-    seats: list[dict[str, Any]] = classroom.listing(str(request.base_url))["seats"]
+    seats: list[dict[str, Any]] = classroom.listing(str(request.base_url),
+                                                    dashboard_url=_dashboard_url(request))["seats"]
     return next(s for s in seats if s["id"] == seat_id)
 
 

@@ -1,0 +1,108 @@
+"""A class on the viser dashboard: each seat's dashboard source, and the class as web/seats.py reads it.
+
+:class:`SeatDashboardSource` is :class:`~server.dashboard_source.LabDashboardSource` on a
+:class:`~server.seats.SeatLab`: what it shows leaves the hidden tip mass out (no ``plant.tip_mass``
+in the parameters, no true omega0, no fixed-omega0 comparison, which would be simulated with the
+hidden mass), a start never sends a tip mass, and the e-stop goes to the seat's own arm on a thread
+of its own (a seat's e-stop waits for the loop's answer: ``send`` must not).
+:class:`ClassDirectory` is the :class:`web.seats.SeatDirectory` the dashboard is given.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Any, cast
+
+from flexarm_core import config_to_nested
+from server.dashboard_source import LabDashboardSource
+from server.lab import Lab
+from server.seats.classroom import Classroom
+from server.seats.seat import SeatLab
+from server.seats.seat import _hidden_params as hidden_params
+from web.seats import SeatRow
+from web.source import Command, FloatArray, Snapshot
+
+log = logging.getLogger(__name__)
+
+
+class SeatDashboardSource(LabDashboardSource):
+    """:class:`web.source.DashboardSource` for one seat: the seat's arm, nothing of its truth."""
+
+    def __init__(self, seat: SeatLab) -> None:
+        self.seat = seat
+        super().__init__(cast(Lab, seat))  # it reads of a seat only what a SeatLab answers as a lab does
+
+    def snapshot(self) -> Snapshot:
+        snap = super().snapshot()
+        running = snap["phase"] == "running"
+        snap["params"] = hidden_params(self.seat.run_config) if running else self.seat.params()
+        snap["omega0_true"] = None  # the seat's record has none either (a real arm's has none)
+        snap["known_omega0"] = None  # seats are not replayed with omega0 known
+        return snap
+
+    def comparison(self) -> dict[str, FloatArray] | None:
+        return None  # it would be simulated with the seat's hidden tip mass
+
+    def send(self, command: Command) -> None:
+        if command["type"] == "estop":
+            log.warning("emergency stop of %s from its dashboard by %s", self.seat.id,
+                        command.get("by", "an unnamed session"))
+            threading.Thread(target=self._estop, name=f"estop-{self.seat.id}", daemon=True).start()
+            return
+        super().send(command)
+
+    def _estop(self) -> None:
+        result = self.seat.estop()
+        self.last_error = None if result.driven else f"estop: {result.message}"
+
+    def _apply(self, command: Command) -> None:
+        seat, kind = self.seat, command["type"]
+        if kind == "start":
+            full = config_to_nested(seat.config)
+            for group, values in (command.get("params") or {}).items():  # type: ignore[attr-defined]
+                full.setdefault(group, {}).update(values)
+            full.get("plant", {}).pop("tip_mass", None)  # the seat's hidden one is used
+            full.get("run", {}).pop("sample_time", None)  # the class's
+            scenario = command.get("scenario")
+            seat.start_run(scenario=str(scenario) if scenario else None, params=full,
+                           mode=str(command.get("mode", "realtime")))
+        elif kind == "payload":
+            seat.command("payload", tip_mass_kg=float(command["tip_mass"]))  # type: ignore[typeddict-item]
+        elif kind == "set_params":
+            seat.patch(command["params"])  # type: ignore[typeddict-item]
+        elif kind == "select_scenario":
+            seat.param_store.select_scenario(str(command["scenario"]))  # type: ignore[typeddict-item]
+        elif kind in ("stop", "reset", "reidentify"):
+            seat.command(kind)
+
+
+class ClassDirectory:
+    """:class:`web.seats.SeatDirectory` of a :class:`Classroom`; a seat's source is made when a
+    browser first opens the seat (and kept: its buffer carries the run's samples from then on)."""
+
+    def __init__(self, classroom: Classroom) -> None:
+        self.classroom = classroom
+        self._sources: dict[str, SeatDashboardSource] = {}
+        self._lock = threading.Lock()
+
+    def seat_of(self, secret: str) -> tuple[str, Any] | None:
+        seat = self.classroom.seat_of_token(secret)
+        if seat is None:
+            return None
+        with self._lock:
+            if seat.id not in self._sources:
+                self._sources[seat.id] = SeatDashboardSource(seat)
+            return seat.id, self._sources[seat.id]
+
+    def rows(self) -> list[SeatRow]:
+        listing = self.classroom.listing("http://overview")["seats"]  # no URL of it is shown
+        return [{"id": s["id"], "student": s["student"], "state": s["state"],
+                 "omega0_estimate": s["omega0_estimate"], "true_omega0": s["true_omega0"],
+                 "tracking_error": s["tracking_error"], "secret": s["token"]} for s in listing]
+
+    def close(self) -> None:
+        with self._lock:
+            sources, self._sources = list(self._sources.values()), {}
+        for source in sources:
+            source.close()
