@@ -76,8 +76,8 @@ def seat_secret(path: str) -> str | None:
     """The secret in a seat view's path (``/seat/<secret>``, a trailing ``/`` allowed), else None."""
     if not path.startswith(SEAT_PATH):
         return None
-    secret = unquote(path[len(SEAT_PATH):].rstrip("/"))
-    return secret if secret and "/" not in secret else None
+    quoted = path[len(SEAT_PATH):].rstrip("/")
+    return unquote(quoted) if quoted and "/" not in quoted else None
 
 
 def client_path(server: viser.ViserServer, client_id: int) -> str:

@@ -82,7 +82,13 @@ def test_each_seat_shows_its_own_arm_and_the_instructor_lists_them(classroom: Li
             assert other["token"] not in page.content() and "Class overview" not in text
             _wait_phase(page, "idle")
 
-        # a run started on seat one's page runs seat one's arm, and only seat one's page shows it
+        # a run started on seat one's page runs seat one's arm, and only seat one's page shows it; 60 s
+        # long (the seat's default, which its page's Run setup shows), so it is still running when looked at
+        patched = classroom.client.patch("/api/params", json={"run": {"duration": 60.0}},
+                                         headers={"Authorization": f"Bearer {one['token']}"})
+        assert patched.status_code == 200, patched.text
+        duration = page_one.locator("xpath=//*[text()='duration (s)']/following::input[1]")
+        wait_for(lambda: duration.input_value() == "60", timeout_s=30, what="seat one's page to show its duration")
         page_one.get_by_role("button", name="Start", exact=True).click()
         wait_for(lambda: _seat_state(classroom, one["token"]) == "running", timeout_s=30,
                  what="seat one's run to start from its page")
@@ -90,6 +96,12 @@ def test_each_seat_shows_its_own_arm_and_the_instructor_lists_them(classroom: Li
         assert _seat_state(classroom, two["token"]) == "idle"
         assert "idle" in phase_text(page_two).lower()
         assert classroom.client.get("/api/state").json()["phase"] == "idle"  # nor the ordinary arm
+        # what the seat's views are fed has no hidden mass and no truth while it runs
+        found = classroom.app.state.dashboard._dashboard.classroom.directory.seat_of(one["token"])
+        assert found is not None and found[0] == one["id"]
+        snap = found[1].snapshot()
+        assert snap["phase"] == "running" and "tip_mass" not in snap["params"]["plant"], snap["params"]["plant"]
+        assert snap["omega0_true"] is None and found[1].comparison() is None
 
         # the instructor: the printed URL's session, then the operator token unlocks the overview
         instructor = _open(browsers.new_context(), classroom.app.state.access.url_with_token(f"{dashboard}/"))
@@ -100,9 +112,8 @@ def test_each_seat_shows_its_own_arm_and_the_instructor_lists_them(classroom: Li
         instructor.get_by_role("button", name="Unlock controls", exact=True).click()
         rows = {seat["id"]: instructor.locator(f"[data-testid=overview-{seat['id']}]") for seat in (one, two)}
         rows[one["id"]].wait_for(timeout=TIMEOUT_MS)
-        # seat one ran (its run may have ended by now: then stopped), seat two never did
         instructor.wait_for_function(
-            f"() => /running|stopped/.test(document.querySelector('[data-testid=overview-{one['id']}]')?.innerText)",
+            f"() => document.querySelector('[data-testid=overview-{one['id']}]')?.innerText.includes('running')",
             timeout=TIMEOUT_MS)
         assert "idle" in rows[two["id"]].inner_text()
         # each row's link opens that seat's live view
@@ -113,5 +124,5 @@ def test_each_seat_shows_its_own_arm_and_the_instructor_lists_them(classroom: Li
         page_two.get_by_role("button", name=ESTOP_LABEL, exact=True).click()
         wait_for(lambda: _seat_state(classroom, two["token"]) == "fault", timeout_s=30,
                  what="seat two's e-stop from its page")
-        assert _seat_state(classroom, one["token"]) in {before, "stopped"}  # its run may end on its own
+        assert _seat_state(classroom, one["token"]) == before == "running"
         _wait_phase(page_two, "fault")
