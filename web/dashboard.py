@@ -107,7 +107,7 @@ class Dashboard:
     ) -> None:
         self.server, self.source, self.operator = server, source, operator
         # a class (web/seats.py): each seat's browsers see that seat alone, operators the overview
-        self.classroom = ClassViews(server, seats) if seats is not None else None
+        self.classroom = ClassViews(server, seats, overview=check_token is not None) if seats is not None else None
         # recorded runs (web/records.py): each browser browses, replays and overlays its own
         self.records = records
         self._loader = RecordLoader() if records is not None else None
@@ -160,6 +160,8 @@ class Dashboard:
     # viser runs these callbacks on its own threads: they only queue the client, and the frame
     # thread builds (or forgets) its GUI and scene, so every viser call has one owner.
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        if self.classroom is not None:
+            self.classroom.note_connect(client)  # which seat's path, while the connection is live
         self._arrivals.put(("connect", client))
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:

@@ -80,12 +80,12 @@ def seat_secret(path: str) -> str | None:
     return unquote(quoted) if quoted and "/" not in quoted else None
 
 
-def client_path(server: viser.ViserServer, client_id: int) -> str:
-    """The path (query left off) ``client_id``'s websocket was opened on; "" if unknown. viser 1.1's
-    page opens its websocket on the page's own path (web/gate.py pins 1.1)."""
+def client_path(server: viser.ViserServer, client_id: int) -> str | None:
+    """The path (query left off) ``client_id``'s websocket was opened on; None if it is not connected.
+    viser 1.1's page opens its websocket on the page's own path (web/gate.py pins 1.1)."""
     connection = server._websock_server._live_connections.get(client_id)  # viser 1.1: no public API
-    request = getattr(connection, "request", None)
-    return str(getattr(request, "path", "")).partition("?")[0]
+    path = getattr(getattr(connection, "request", None), "path", None)
+    return None if path is None else str(path).partition("?")[0]
 
 
 def viser_page() -> bytes:
@@ -246,19 +246,33 @@ class ClassViews:
     ordinary arm's browsers each get their own status and controller panel (in a class the shared
     GUI would reach the seats' browsers too) and, an operator's, the :class:`Overview`."""
 
-    def __init__(self, server: viser.ViserServer, directory: SeatDirectory) -> None:
+    def __init__(self, server: viser.ViserServer, directory: SeatDirectory, *, overview: bool) -> None:
         self.server, self.directory = server, directory
+        self.overview = overview  # only with an operator token (the overview links every seat's secret)
         self.seats = SeatViews()
+        self._paths: dict[int, str | None] = {}  # each browser's websocket path, noted as it connects
+        self._paths_lock = threading.Lock()
         self._panels: dict[int, ControllerPanel] = {}
         self._overviews: dict[int, Overview] = {}
         self._rows: list[SeatRow] = []
 
+    def note_connect(self, client: viser.ClientHandle) -> None:
+        """Note the path ``client`` connected on (viser's connect callback: the connection is live)."""
+        path = client_path(self.server, client.client_id)
+        with self._paths_lock:
+            self._paths[client.client_id] = path
+
     def admit_seat(self, client: viser.ClientHandle, *, exaggeration: float, window_s: float) -> bool:
-        """Build ``client``'s seat views if it opened a seat's path; False if it is no seat's. A seat
-        path with a secret no seat has (the gate refuses those) gets nothing: True."""
-        secret = seat_secret(client_path(self.server, client.client_id))
+        """Build ``client``'s seat views if it opened a seat's path; False if it opened another. It
+        fails closed: a browser whose path is unknown, or a seat path with a secret no seat has (the
+        gate refuses those), gets nothing (True)."""
+        with self._paths_lock:
+            path = self._paths.pop(client.client_id, None)
+        if path is None:
+            return True
+        secret = seat_secret(path)
         if secret is None:
-            return False
+            return path.startswith(SEAT_PATH)  # a seat path without a secret gets nothing
         found = self.directory.seat_of(secret)
         if found is not None:
             self.seats.add(client, found[0], found[1], exaggeration=exaggeration, window_s=window_s)
@@ -266,10 +280,13 @@ class ClassViews:
 
     def add_ordinary(self, client: viser.ClientHandle, *, operator: bool) -> None:
         self._panels[client.client_id] = ControllerPanel(client.gui, status_order=0.0, panel_order=5.0)
-        self._overviews[client.client_id] = Overview(client.gui, order=4.0, visible=operator)
+        if self.overview:
+            self._overviews[client.client_id] = Overview(client.gui, order=4.0, visible=operator)
 
     def forget(self, client_id: int) -> None:
         self.seats.remove(client_id)
+        with self._paths_lock:
+            self._paths.pop(client_id, None)
         self._panels.pop(client_id, None)
         self._overviews.pop(client_id, None)
 
