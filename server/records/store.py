@@ -23,6 +23,7 @@ import os
 import re
 import secrets
 import shutil
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -42,9 +43,28 @@ class UnknownRunError(KeyError):
     """No run with that id in the store."""
 
 
+class _IdClock:
+    """Run ids in start order: the UTC time to the microsecond, never the same twice in this process."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._last = dt.datetime.min.replace(tzinfo=dt.UTC)
+
+    def next(self) -> dt.datetime:
+        with self._lock:
+            self._last = max(dt.datetime.now(dt.UTC), self._last + dt.timedelta(microseconds=1))
+            return self._last
+
+
+_ID_CLOCK = _IdClock()
+
+
 def new_run_id() -> str:
-    """``20240131T120000-1a2b3c``: UTC start time plus a random suffix (sortable, unique)."""
-    return f"{dt.datetime.now(dt.UTC):%Y%m%dT%H%M%S}-{secrets.token_hex(3)}"
+    """``20240131T120000-0f4a3c``: the UTC start time to the second, then its microsecond in five hex
+    digits and one random digit, so name order is start order within a second too (a random suffix
+    used to sort two runs started in one second at random, and "newest" could be the older)."""
+    now = _ID_CLOCK.next()
+    return f"{now:%Y%m%dT%H%M%S}-{now.microsecond:05x}{secrets.randbelow(16):x}"
 
 
 def utc_now() -> str:
