@@ -247,12 +247,14 @@ class Lab:
         return self.recorder.wait_closed(run_id, timeout_s=timeout_s)
 
     # ---- state ----
-    def state_model(self) -> LabState:
+    def state_model(self, *, sample: Mapping[str, float] | None = None) -> LabState:
+        """The state now; with ``sample`` (a ring row by field name) its signals and run are that
+        sample's instead of the newest (the telemetry streams send each sample they are due)."""
         view = self.supervisor.view()
         st = view.status
         # the signals of the run the state names: none while it has not read its first sample
-        latest = self.engine.latest(view.serial) if st is not None else None
-        run_id = self.recorder.run_id_of(view.serial)
+        latest = sample if sample is not None else self.engine.latest(view.serial) if st is not None else None
+        run_id = self.recorder.run_id_of(int(sample["serial"]) if sample is not None else view.serial)
         signals: dict[str, Any] = {}
         if latest is not None:
             signals = {k: _finite(latest[k]) for k in COLUMNS}

@@ -4,9 +4,10 @@ Streams are admitted under caps (per credential, in total, and on their summed r
 :class:`~server.api.stream_hub.TelemetryHub`); one over a cap is refused before the upgrade with
 HTTP 429 and a body naming the cap and its value (a server without the denial extension accepts
 and closes it with code 1013 and that reason). The hub encodes each frame once for every stream; a
-handler only adds its ``seq`` and sends. A client that does not take a message within
-``SEND_TIMEOUT_S`` is disconnected; one that is merely slow gets fewer messages (always the
-newest sample, never a backlog: a stream holds one frame).
+handler only adds its ``seq`` and sends. During a realtime run a stream is sent the loop's own
+samples (each one due at its rate, none skipped). A client that does not take a message within
+``SEND_TIMEOUT_S`` is disconnected; one that is merely slow gets fewer messages (a stream holds
+the frames of at most ``stream_hub.HOLD_S``, the oldest go first: never a backlog beyond it).
 
 A second task per connection waits for the client's close: the sender waits on
 it instead of sleeping, so a client that goes away ends its handler at once
@@ -125,7 +126,8 @@ async def _serve(websocket: WebSocket, sub: Subscription) -> None:
             if body is None or closed.done():
                 continue
             seq += 1
-            await asyncio.wait_for(websocket.send_text(message(seq, body)), SEND_TIMEOUT_S)
+            async with asyncio.timeout(SEND_TIMEOUT_S):  # a timer, not a task per message (wait_for)
+                await websocket.send_text(message(seq, body))
     except TimeoutError:  # a client that stopped reading (before OSError: TimeoutError is one)
         abort(websocket.scope)  # else the server closes it when the handler returns
         return
