@@ -9,6 +9,10 @@ from pathlib import Path
 from typing import Any
 
 GRACEFUL_SHUTDOWN_S = 5  # s: longest wait for open connections after SIGTERM/SIGINT
+#: WS /api/stream without permessage-deflate: compressing each message for each stream took 95 %
+#: of the event loop's busy time (a 500 Hz stream: about 50 us a message), on the host the
+#: real-time loop shares; uncompressed, a 500 Hz stream is 0.75 MB/s, a class of 30 at 50 Hz 2.3 MB/s
+WS_PER_MESSAGE_DEFLATE = False
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -56,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
     # record with its summary. Open stream clients get this long before they are cut off,
     # so no client can hold the arm's shutdown.
     config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning",
-                            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S)
+                            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
+                            ws_per_message_deflate=WS_PER_MESSAGE_DEFLATE)
     server = _announcing_server(config)
     # uvicorn restores these after its shutdown and re-raises the signal that stopped it, so the
     # exit status still says "terminated by a signal" (128 + signal number) to a supervisor
