@@ -23,6 +23,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
+import re
 import secrets
 import statistics
 import subprocess
@@ -44,10 +46,42 @@ RUN_S = 3600.0  # a run outlasts the bench; each e-stop ends one and the next tr
 
 
 # ---- the flood: a separate process ----
+_PHASE = re.compile(r'"phase":"(\w+)"')
+_RUN_ID = re.compile(r'"run_id":"([^"]*)"')
+_T = re.compile(r'"t":(-?[0-9.eE+-]+)')
+
+
+class SampleCount:
+    """A stream's messages of running realtime runs against the loop's samples it was due: each
+    run's span of run time holds floor(t * rate) slots, one sample due per slot (the server's rule)."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.rate_hz = rate_hz
+        self.received = 0
+        self.repeated = 0  # a slot sent twice
+        self.spans: dict[str, tuple[int, int]] = {}  # run id: (first slot, last slot)
+
+    def add(self, text: str) -> None:
+        phase, run_id, t = _PHASE.search(text), _RUN_ID.search(text), _T.search(text)
+        if not (phase and run_id and t) or phase.group(1) != "running":
+            return
+        slot = math.floor(float(t.group(1)) * self.rate_hz + 1e-6)
+        first, last = self.spans.get(run_id.group(1), (slot, slot - 1))
+        if slot <= last:
+            self.repeated += 1
+            return
+        self.received += 1
+        self.spans[run_id.group(1)] = (first, slot)
+
+    def due(self) -> int:
+        return sum(last - first + 1 for first, last in self.spans.values())
+
+
 async def _one_stream(url: str, rate: float, seconds: float, out: dict[str, Any]) -> None:
     import websockets
 
     t0 = time.monotonic()
+    samples = SampleCount(rate)
     try:
         async with websockets.connect(f"{url}/api/stream?rate_hz={rate:g}", open_timeout=30,
                                       max_queue=4) as ws:
@@ -56,12 +90,15 @@ async def _one_stream(url: str, rate: float, seconds: float, out: dict[str, Any]
             count = 0
             while (left := end - time.monotonic()) > 0:
                 try:
-                    await asyncio.wait_for(ws.recv(), left)
+                    text = await asyncio.wait_for(ws.recv(), left)
                 except TimeoutError:
                     break
                 count += 1
                 first = first or time.monotonic()
-            out.update(served=True, messages=count, span_s=time.monotonic() - (first or t0))
+                samples.add(str(text))
+            out.update(served=True, messages=count, span_s=time.monotonic() - (first or t0),
+                       samples_received=samples.received, samples_due=samples.due(),
+                       samples_repeated=samples.repeated)
     except websockets.ConnectionClosed as exc:
         rcvd = exc.rcvd
         out.update(served=out.get("messages", 0) > 0, refused=rcvd is not None and not out.get("messages"),
@@ -126,6 +163,7 @@ class Window:
     estop_round_ms: list[float] = field(default_factory=list)
     missed: int = 0
     periods: int = 0
+    periods_s: float = 0.0  # the wall time the periods were counted over
     streams: list[dict[str, Any]] = field(default_factory=list)
     rss_mib: float | None = None
 
@@ -151,9 +189,11 @@ class Bench:
                 raise RuntimeError("the run did not advance")
             time.sleep(0.02)
 
-    def timing(self) -> tuple[int, int]:
+    def timing(self) -> tuple[int, int, float]:
+        """The loop's missed and run periods, and when they were read (the request's midpoint)."""
+        sent = time.monotonic()
         t = self.client.get("/api/state").json()["timing"]
-        return int(t["total_missed"]), int(t["total_periods"])
+        return int(t["total_missed"]), int(t["total_periods"]), (sent + time.monotonic()) / 2
 
     def estop(self, w: Window) -> None:
         t0 = time.monotonic()
@@ -190,7 +230,7 @@ class Bench:
                         c.delete(f"/api/jobs/{job}")
 
         self.start_run()
-        missed0, periods0 = self.timing()
+        missed0, periods0, since = self.timing()
         threads = [threading.Thread(target=poll_health, daemon=True)]
         if storm:
             threads.append(threading.Thread(target=cancel_storm, daemon=True))
@@ -199,16 +239,18 @@ class Bench:
         gap = seconds / (estops + 1)
         for _ in range(estops):
             time.sleep(gap)
-            missed1, periods1 = self.timing()
+            missed1, periods1, until = self.timing()
             w.missed += missed1 - missed0
             w.periods += periods1 - periods0
+            w.periods_s += until - since
             self.estop(w)
             self.start_run()
-            missed0, periods0 = self.timing()
+            missed0, periods0, since = self.timing()
         time.sleep(gap)
-        missed1, periods1 = self.timing()
+        missed1, periods1, until = self.timing()
         w.missed += missed1 - missed0
         w.periods += periods1 - periods0
+        w.periods_s += until - since
         stop.set()
         for t in threads:
             t.join(60)
@@ -254,6 +296,19 @@ def stream_summary(streams: list[dict[str, Any]], seconds: float, rate: float) -
     return text
 
 
+def served_table(streams: list[dict[str, Any]], rate: float, loop_hz: float) -> str:
+    """Per served stream: its msg/s against the rate it asked and the loop's samples/s in the same
+    window, and the loop's samples it received against those it was due (one per slot of its rate)."""
+    lines = [f"      {'stream':>6} {'msg/s':>7} {'of asked':>9} {'loop samples/s':>15} "
+             f"{'samples received/due':>21} {'missing':>8} {'repeated':>9}"]
+    for i, s in enumerate(st for st in streams if st.get("messages")):
+        msg_s = s["messages"] / max(s["span_s"], 1e-9)
+        lines.append(f"      {i:>6} {msg_s:>7.1f} {msg_s / rate * 100:>8.1f}% {loop_hz:>15.1f} "
+                     f"{s['samples_received']:>10}/{s['samples_due']:<10} "
+                     f"{s['samples_due'] - s['samples_received']:>8} {s['samples_repeated']:>9}")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--streams", type=int, default=300)
@@ -292,6 +347,7 @@ def main() -> None:
             ws_ = [s for s in w.streams if not s.get("foxglove")]
             fox = [s for s in w.streams if s.get("foxglove")]
             print(f"  {w.name}, WS /api/stream: {stream_summary(ws_, args.seconds, args.rate)}")
+            print(served_table(ws_, args.rate, w.periods / max(w.periods_s, 1e-9)))
             if fox:
                 print(f"  {w.name}, Foxglove (50 Hz x channels): {stream_summary(fox, args.seconds, 0)}")
     floods = [w for w in windows if w.streams]
@@ -306,13 +362,17 @@ def main() -> None:
           f"{'ok' if worst_zero <= 100 else 'MISSED'}")
     print(f"  health p95 <= 250 ms in every window: worst {worst_health:.1f} ms "
           f"{'ok' if worst_health <= 250 else 'MISSED'}")
-    served_rates = [s["messages"] / max(s["span_s"], 1e-9) for w in floods for s in w.streams
-                    if s.get("messages") and not s.get("foxglove")]
-    slowest_served = min(served_rates, default=0.0)
-    # 90 %: a stream's first message comes at a random phase of its period and the span counts from it
-    at_rate = slowest_served >= 0.9 * args.rate
-    print(f"  every stream served at its rate (>= 90 %) or refused within 2 s: {unserved} neither, slowest "
-          f"served {slowest_served:.0f} of {args.rate:g} msg/s, slowest refusal {slow_refusal:.2f} s "
+    served = [s for w in floods for s in w.streams if s.get("messages") and not s.get("foxglove")]
+    slowest_served = min((s["messages"] / max(s["span_s"], 1e-9) for s in served), default=0.0)
+    missing = sum(s["samples_due"] - s["samples_received"] for s in served)
+    repeated = sum(s["samples_repeated"] for s in served)
+    # 97 %: in a run a stream is sent the loop's samples, so the loop's own missed periods (under 1 %
+    # in these floods) come off its rate; a stream still lagging at the end of the client's 14 s span
+    # counts short by its lag (0.2 s: 1.4 %); a lost sample is caught by the count, not by the rate
+    at_rate = slowest_served >= 0.97 * args.rate and missing == repeated == 0
+    print(f"  every stream served at its rate (>= 97 %, no loop sample missing) or refused within 2 s: "
+          f"{unserved} neither, slowest served {slowest_served:.0f} of {args.rate:g} msg/s, {missing} samples "
+          f"missing and {repeated} repeated, slowest refusal {slow_refusal:.2f} s "
           f"{'ok' if unserved == 0 and slow_refusal <= 2 and at_rate else 'MISSED'}")
     print(f"  missed periods <= no-load + 10: worst {worst_missed} vs {floor.missed} "
           f"{'ok' if worst_missed <= floor.missed + 10 else 'MISSED'}")
