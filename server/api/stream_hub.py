@@ -43,7 +43,9 @@ MIN_TICK_HZ = 50.0
 #: flood on the loaded 2-core machine; at the summed-rate cap (10,000 msg/s, about 1.6 kB a
 #: frame) all streams together hold at most 16 MB, and a reader never lags more than this
 HOLD_S = 1.0
-#: the producer sleeps to this long before a deadline, then spins (releasing the GIL) [s]
+#: the producer sleeps to this long before a deadline, then spins (releasing the GIL) [s]; none:
+#: bench/bench_stream_producer.py on the loaded machine, a 0.5 ms spin took p50 lateness from
+#: 0.077 to 0.052 ms but p99 from 2.7 to 3.8 ms, at more CPU (a late tick loses no sample anyway)
 SPIN_S = 0.0
 #: a sample at run time t opens slot floor(t * rate + SLOT_EPS): t = steps * Ts is exact to
 #: rounding (1e-12 s), so 1e-6 of a slot keeps a sample on a slot's edge in that slot
