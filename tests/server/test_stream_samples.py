@@ -37,8 +37,10 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
         # its GIL) with the readers on a loaded machine, and a reader that lags is decimated by
         # design; here only the producer may lose a sample, so a lag must not
         patch.setattr(stream_hub, "HOLD_S", 30.0)
+        # api_silence_s=0: a loaded machine may stall this process's event loop past the 1 s rule,
+        # which would end the run the streams are counted on (the rule has tests of its own)
         server = LiveServer(settings_for(Path(tmp_path_factory.mktemp("samples")),
-                                         sample_time_s=SAMPLE_TIME_S)).start()
+                                         sample_time_s=SAMPLE_TIME_S, api_silence_s=0.0)).start()
         yield server
         server.stop()
 
@@ -49,8 +51,10 @@ def read_run(url: str, rate_hz: float, run_id: str, out: list[dict[str, Any]]) -
         first_t: float | None = None
         while True:
             msg = json.loads(ws.recv(timeout=10))
-            if msg.get("run_id") != run_id or msg.get("phase") != "running" or "t" not in msg:
+            if msg.get("run_id") != run_id or "t" not in msg:
                 continue
+            if msg.get("phase") != "running":
+                return  # the run ended: what was read is checked
             out.append(msg)
             first_t = msg["t"] if first_t is None else first_t
             if msg["t"] - first_t >= RUN_SECONDS_READ:
@@ -64,7 +68,7 @@ def test_a_stream_gets_each_sample_it_is_due_none_skipped_none_twice(live: LiveS
     try:
         wait_for(lambda: (live.state().get("t") or 0.0) > 0.05, what="the run to advance")
         got: dict[float, list[dict[str, Any]]] = {rate: [] for rate in RATES_HZ}
-        readers = [threading.Thread(target=read_run, args=(live.ws_url, rate, run_id, got[rate]))
+        readers = [threading.Thread(target=read_run, args=(live.ws_url, rate, run_id, got[rate]), daemon=True)
                    for rate in RATES_HZ]  # at once: a reader that waits its turn would fall behind
         for reader in readers:
             reader.start()
@@ -75,7 +79,7 @@ def test_a_stream_gets_each_sample_it_is_due_none_skipped_none_twice(live: LiveS
         live.client.post("/api/run/stop")
     for rate, messages in got.items():
         times = [m["t"] for m in messages]
-        assert times[-1] - times[0] >= RUN_SECONDS_READ, f"{rate:g} Hz: the reader ended early"
+        assert times and times[-1] - times[0] >= RUN_SECONDS_READ, f"{rate:g} Hz: the reader ended early"
         # the slot each message's sample opened (the hub's own rule, SLOT_EPS of a slot for t's rounding)
         slots = [math.floor(t * rate + SLOT_EPS) for t in times]
         steps = [b - a for a, b in itertools.pairwise(slots)]
