@@ -40,8 +40,8 @@ log = logging.getLogger(__name__)
 MIN_TICK_HZ = 50.0
 #: a stream holds the frames of this much of its rate [s] (at least one), so a handler the event
 #: loop runs this late loses none: with 0.25 s a served 500 Hz stream lost 0.75 s of samples in a
-#: flood on the loaded 2-core machine; at the summed-rate cap (10,000 msg/s, about 1.6 kB a
-#: frame) all streams together hold at most 16 MB, and a reader never lags more than this
+#: flood on the loaded 2-core machine; at the summed-rate cap (10,000 msg/s, about 1 kB a
+#: frame during a run) all streams together hold about 10 MB, and a reader never lags more than this
 HOLD_S = 1.0
 #: the producer sleeps to this long before a deadline, then spins (releasing the GIL) [s]; none:
 #: bench/bench_stream_producer.py on the loaded machine, a 0.5 ms spin took p50 lateness from
@@ -104,7 +104,11 @@ class Subscription:
 
     async def take(self) -> str | None:
         """The oldest waiting frame, waiting for one if none is there; None when woken by :meth:`wake`."""
-        if not self.frames:
+        if self.frames:
+            # a backlog (the loop ran this handler late): a send that does not block never yields, so
+            # without this one stream's catch-up would hold health, the e-stop and the heartbeat back
+            await asyncio.sleep(0)
+        else:
             self.ready.clear()
             await self.ready.wait()
         return self.frames.popleft() if self.frames else None

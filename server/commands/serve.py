@@ -11,7 +11,7 @@ from typing import Any
 GRACEFUL_SHUTDOWN_S = 5  # s: longest wait for open connections after SIGTERM/SIGINT
 #: WS /api/stream without permessage-deflate: compressing each message for each stream took 95 %
 #: of the event loop's busy time (a 500 Hz stream: about 50 us a message), on the host the
-#: real-time loop shares; uncompressed, a 500 Hz stream is 0.75 MB/s, a class of 30 at 50 Hz 2.3 MB/s
+#: real-time loop shares; uncompressed (about 1 kB a message), a 500 Hz stream is 0.5 MB/s, 30 at 50 Hz 1.5 MB/s
 WS_PER_MESSAGE_DEFLATE = False
 
 
