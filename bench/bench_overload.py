@@ -85,17 +85,16 @@ async def _one_stream(url: str, rate: float, seconds: float, out: dict[str, Any]
     try:
         async with websockets.connect(f"{url}/api/stream?rate_hz={rate:g}", open_timeout=30,
                                       max_queue=4) as ws:
-            end = time.monotonic() + seconds
             first: float | None = None
             count = 0
-            while (left := end - time.monotonic()) > 0:
-                try:
-                    text = await asyncio.wait_for(ws.recv(), left)
-                except TimeoutError:
-                    break
-                count += 1
-                first = first or time.monotonic()
-                samples.add(str(text))
+            try:  # one deadline for the whole read, not a wait_for (a task) per message
+                async with asyncio.timeout(seconds):
+                    async for text in ws:
+                        count += 1
+                        first = first or time.monotonic()
+                        samples.add(str(text))
+            except TimeoutError:
+                pass
             out.update(served=True, messages=count, span_s=time.monotonic() - (first or t0),
                        samples_received=samples.received, samples_due=samples.due(),
                        samples_repeated=samples.repeated)
