@@ -39,10 +39,12 @@ log = logging.getLogger(__name__)
 #: most 20 ms for its first frame whatever the others' rates
 MIN_TICK_HZ = 50.0
 #: a stream holds the frames of this much of its rate [s] (at least one), so a handler the event
-#: loop runs this late loses none: with 0.25 s a served 500 Hz stream lost 0.75 s of samples in a
-#: flood on the loaded 2-core machine; at the summed-rate cap (10,000 msg/s, about 1 kB a
-#: frame during a run) all streams together hold about 10 MB, and a reader never lags more than this
-HOLD_S = 1.0
+#: loop runs this late loses none: the server's own lag is given the 2 s a reader is given before
+#: it is dropped (stream.SEND_TIMEOUT_S); with 1 s, 8 served 500 Hz streams each lost the same
+#: 106 samples in a flood's connect storm on the loaded 2-core machine, with 0.25 s 0.75 s of
+#: them. At the summed-rate cap (10,000 msg/s, about 1 kB a frame during a run) all streams
+#: together hold about 20 MB, and a reader never lags more than this
+HOLD_S = 2.0
 #: the producer sleeps to this long before a deadline, then spins (releasing the GIL) [s]; none:
 #: bench/bench_stream_producer.py on the loaded machine, a 0.5 ms spin took p50 lateness from
 #: 0.077 to 0.052 ms but p99 from 2.7 to 3.8 ms, at more CPU (a late tick loses no sample anyway)
