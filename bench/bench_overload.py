@@ -1,9 +1,9 @@
 """The e-stop and the API under overload, against one real ``flexarm serve`` in one run.
 
 A ``flexarm serve`` child (127.0.0.1, FLEXARM_OPERATOR_TOKEN set) drives a realtime run. The
-windows, in order: no load (the floor of this run), a flood of streams from a separate process
-(300 WS /api/stream connections asking for 500 Hz and 50 Foxglove clients, an asyncio websockets
-client), the same
+windows, in order: no load (the floor of this run), a flood of streams from separate processes
+(300 WS /api/stream connections asking for 500 Hz and 50 Foxglove clients, asyncio websockets
+clients split among --flood-procs processes), the same
 flood again (memory: RSS after each), and a storm of sweep jobs each cancelled and deleted
 through the API. In each window: the e-stop's time to 0 V (the loop's time stamp of the write
 against the request's, from the route's answer) and its round trip, GET /api/health p95, the
@@ -203,7 +203,7 @@ class Bench:
         # the loop's time stamp of the 0 V against this process's send: one monotonic clock here
         w.estop_zero_ms.append((body["zero_at"] - t0) * 1e3)
 
-    def window(self, name: str, seconds: float, *, estops: int, flood: subprocess.Popen[str] | None = None,
+    def window(self, name: str, seconds: float, *, estops: int, flood: list[subprocess.Popen[str]] | None = None,
                storm: bool = False) -> Window:
         w = Window(name)
         stop = threading.Event()
@@ -253,19 +253,26 @@ class Bench:
         stop.set()
         for t in threads:
             t.join(60)
-        if flood is not None:
-            out, _ = flood.communicate(timeout=120)
-            w.streams = json.loads(out.strip().splitlines()[-1])
+        for proc in flood or []:
+            out, _ = proc.communicate(timeout=120)
+            w.streams += json.loads(out.strip().splitlines()[-1])
+        if flood:
             time.sleep(1.0)  # the server releases the last handlers
         w.rss_mib = rss_kib(self.server.pid) / 1024
         return w
 
-    def flood(self, n: int, rate: float, seconds: float, foxglove: int) -> subprocess.Popen[str]:
-        proc = subprocess.Popen([sys.executable, __file__, "--flood-client", self.server.ws_url, str(n),
-                                 str(rate), str(seconds), f"ws://127.0.0.1:{self.foxglove_port}", str(foxglove)],
-                                stdout=subprocess.PIPE, text=True)
+    def flood(self, n: int, rate: float, seconds: float, foxglove: int, procs: int) -> list[subprocess.Popen[str]]:
+        """The flood from ``procs`` client processes, the streams and Foxglove clients split among them
+        (one process reading 8 served streams at 500 Hz fell behind on the loaded machine and its
+        lag, not the server's, was counted as samples missing)."""
+        started = []
+        for i in range(procs):
+            mine, fox = n // procs + (i < n % procs), foxglove // procs + (i < foxglove % procs)
+            started.append(subprocess.Popen(
+                [sys.executable, __file__, "--flood-client", self.server.ws_url, str(mine), str(rate),
+                 str(seconds), f"ws://127.0.0.1:{self.foxglove_port}", str(fox)], stdout=subprocess.PIPE, text=True))
         time.sleep(2.0)  # the connections are made (or refused) before the window opens
-        return proc
+        return started
 
     def close(self) -> None:
         self.client.close()
@@ -315,8 +322,11 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=12.0, help="length of each window")
     ap.add_argument("--foxglove", type=int, default=50, help="Foxglove clients beside the streams")
     ap.add_argument("--estops", type=int, default=4, help="e-stops per window")
+    ap.add_argument("--flood-procs", type=int, default=4, help="client processes the flood is split among")
     ap.add_argument("--flood-client", nargs=6, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.flood_procs < 1:
+        ap.error(f"--flood-procs must be at least 1, got {args.flood_procs}")
     if args.flood_client:
         url, n, rate, seconds, fox_uri, fox_n = args.flood_client
         flood_main(url, int(n), float(rate), float(seconds), fox_uri, int(fox_n))
@@ -327,7 +337,7 @@ def main() -> None:
             flood_s = args.seconds + 2.0
             windows = [bench.window("no load", args.seconds, estops=args.estops)]
             for i in (1, 2):
-                flood = bench.flood(args.streams, args.rate, flood_s, args.foxglove)
+                flood = bench.flood(args.streams, args.rate, flood_s, args.foxglove, args.flood_procs)
                 windows.append(bench.window(f"flood {i}: {args.streams}+{args.foxglove} fox", args.seconds,
                                             estops=args.estops, flood=flood))
             windows.append(bench.window("sweep + cancel storm", args.seconds, estops=args.estops, storm=True))
