@@ -6,7 +6,6 @@ import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from html import escape
-from typing import cast
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -73,8 +72,7 @@ def _seat_hubs(classroom: Classroom | None, settings: Settings) -> dict[str, Tel
         return {}
     caps = stream_caps(settings)
     mine = StreamCaps(caps.per_credential, caps.per_credential, caps.total_rate_hz / len(classroom.seats))
-    # a hub reads only state_model() of what it is given, which a seat answers as a lab does
-    return {seat.id: TelemetryHub(cast(Lab, seat), mine) for seat in classroom.seats}
+    return {seat.id: TelemetryHub(seat, mine) for seat in classroom.seats}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:

@@ -26,11 +26,12 @@ import threading
 import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
+from pydantic import BaseModel
 
-from server.lab import Lab
-from server.rt.shared import RING_INDEX, S
+from server.rt.shared import RING_INDEX, S, SharedBlocks
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -138,10 +139,28 @@ def sleep_until(deadline: float, *, spin_s: float = SPIN_S) -> None:
 Batch = list[tuple[str, list[Subscription]]]
 
 
+class TelemetrySource(Protocol):
+    """What a hub streams: the ordinary arm's lab (:class:`server.lab.Lab`) or a seat's."""
+
+    def telemetry_mode(self) -> tuple[bool, bool]:
+        """(a realtime run is live whose ring rows the hub streams, that run is in fast mode)."""
+        ...
+
+    def telemetry_ring(self) -> SharedBlocks | None:
+        """The ring of the run's samples, None where the hub streams the state per wall-clock slot."""
+        ...
+
+    def state_model(self) -> BaseModel: ...
+
+    def sample_model(self, sample: dict[str, float]) -> BaseModel:
+        """The state with one ring row's signals (only called on a source with a ring)."""
+        ...
+
+
 class TelemetryHub:
     """Admits streams under :class:`StreamCaps` and feeds them from one producer thread."""
 
-    def __init__(self, lab: Lab, caps: StreamCaps) -> None:
+    def __init__(self, lab: TelemetrySource, caps: StreamCaps) -> None:
         self.lab = lab
         self.caps = caps
         self.subscriptions: list[Subscription] = []
@@ -225,8 +244,7 @@ class TelemetryHub:
     def _collect(self, subs: list[Subscription], now: float) -> Batch:
         """The frames due at ``now``: the loop's samples since the last tick during a realtime run,
         else the state once per wall-clock slot each stream has not been served."""
-        view = self.lab.supervisor.view()
-        fast = view.status is not None and bool(view.status["fast"])
+        live, fast = self.lab.telemetry_mode()
         rows = self._new_rows(skip=fast)
         wall_slots = [math.floor((now - self._epoch) * sub.rate_hz) for sub in subs]
         batch: Batch = []
@@ -236,7 +254,7 @@ class TelemetryHub:
                 if due:
                     batch.append((self._encode(sample=dict(zip(RING_INDEX, row.tolist(), strict=True))), due))
                     self.samples_sent += 1
-        elif not (view.alive and view.phase == "running" and not fast):
+        elif not (live and not fast):
             # slots a late tick missed are made up (the state is the same), at most a hold's worth
             made_up = [(sub, min(slot - sub.wall_slot if sub.wall_slot >= 0 else 1, sub.frames.maxlen or 1))
                        for sub, slot in zip(subs, wall_slots, strict=True)]
@@ -250,7 +268,7 @@ class TelemetryHub:
 
     def _new_rows(self, *, skip: bool) -> np.ndarray:
         """The ring rows written since the last tick (none on the first tick, or when ``skip``)."""
-        blocks = getattr(self.lab.engine, "blocks", None)
+        blocks = self.lab.telemetry_ring()
         if blocks is None:
             return np.empty((0, len(RING_INDEX)))
         written = int(blocks.status[S.ROWS_WRITTEN])
@@ -264,4 +282,5 @@ class TelemetryHub:
         """The state as ``GET /api/state`` shows it (NaN as null), by pydantic's own serializer: a
         tenth of the cost of ``json.dumps(json_safe(state))`` (0.1 ms against 0.7 ms here)."""
         self.frames_encoded += 1
-        return self.lab.state_model(sample=sample).model_dump_json(exclude_unset=True)
+        state = self.lab.state_model() if sample is None else self.lab.sample_model(sample)
+        return state.model_dump_json(exclude_unset=True)

@@ -36,7 +36,7 @@ from server.lab.supervisor import EstopResult, LoopSupervisor, LoopView
 from server.records.store import RunStore, new_run_id
 from server.rt import messages as m
 from server.rt.engine import EngineError
-from server.rt.shared import ESTIMATOR_STATUS
+from server.rt.shared import ESTIMATOR_STATUS, SharedBlocks
 from server.rt.warmup import warm_up_plans
 from server.settings import Settings
 
@@ -268,6 +268,18 @@ class Lab:
         return self.recorder.wait_closed(run_id, timeout_s=timeout_s)
 
     # ---- state ----
+    # ---- what the telemetry hub reads (server.api.stream_hub.TelemetrySource) ----
+    def telemetry_mode(self) -> tuple[bool, bool]:
+        view = self.supervisor.view()
+        fast = view.status is not None and bool(view.status["fast"])
+        return view.alive and view.phase == "running", fast
+
+    def telemetry_ring(self) -> SharedBlocks | None:
+        return getattr(self.engine, "blocks", None)
+
+    def sample_model(self, sample: Mapping[str, float]) -> LabState:
+        return self.state_model(sample=sample)
+
     def state_model(self, *, sample: Mapping[str, float] | None = None) -> LabState:
         """The state now; with ``sample`` (a ring row by field name) its signals and run are that
         sample's instead of the newest (the telemetry streams send each sample they are due)."""

@@ -295,6 +295,16 @@ class SeatLab:
                                    omega0_from_tip_mass(tip_mass_kg, stiffness=plant.stiffness, length=plant.length))
 
     # ---- state ----
+    # ---- what the telemetry hub reads (server.api.stream_hub.TelemetrySource) ----
+    def telemetry_mode(self) -> tuple[bool, bool]:
+        return False, False  # the seat's rows are in the seat ring: its hub streams the state per slot
+
+    def telemetry_ring(self) -> None:
+        return None
+
+    def sample_model(self, sample: Mapping[str, float]) -> LabState:
+        raise NotImplementedError("a seat's hub streams its state, not ring rows (telemetry_ring is None)")
+
     def state_model(self) -> LabState:
         view = self.view()
         run_id = self.recorder.run_id_of(view.serial)

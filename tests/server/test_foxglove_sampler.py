@@ -12,6 +12,7 @@ import jsonschema
 import pytest
 
 from flexarm_core import COLUMNS, Config
+from flexarm_core.plan import PlanCache
 from server.live.sampler import EVENTS, IDENTIFICATIONS, SIGNALS, LabSampler, live_channels
 
 
@@ -23,6 +24,7 @@ class ScriptedLab:
         self.identifications: list[dict[str, Any]] = []
         self.closed = False
         self.run_config = Config()
+        self.plans = PlanCache()  # the lab's run plans (the sampler's retuned controllers read its tables)
         self.engine = SimpleNamespace(latest=lambda: self.sample)
         self.recorder = SimpleNamespace(run_id_of=lambda serial: "run-1" if serial == 1 else None,
                                         is_open=lambda run_id: not self.closed)
