@@ -28,6 +28,10 @@ if [ ! -x "$OPC_VENV/bin/openapi-python-client" ]; then
 fi
 export OPENAPI_PYTHON_CLIENT="$OPC_VENV/bin/openapi-python-client"
 
+# One BLAS thread per process, as the CLI sets it: two workers each spinning a BLAS pool for a 6x6
+# matrix exponential oversubscribe two cores (expm took 25-55 ms against 0.16 ms under that load).
+export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+
 echo "== ruff"
 python3 -m ruff check .
 echo "== mypy"
