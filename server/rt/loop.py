@@ -370,9 +370,7 @@ class ControlLoop:
             self._end("shutdown", "server shutdown")
             self.running = False
             return m.Ack(cmd.req, True)
-        kind: LifeCommand = ("reset" if isinstance(cmd, m.Reset) else "stop" if isinstance(cmd, m.Stop)
-                             else "payload" if isinstance(cmd, m.Payload)
-                             else "reidentify" if isinstance(cmd, m.Reidentify) else "params")
+        kind = m.life_command(cmd)
         step = transition(self.phase_name, kind)
         if isinstance(step, Refusal):
             return m.Ack(cmd.req, False, step.reason, "conflict")

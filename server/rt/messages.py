@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from flexarm_core.lifecycle import LifeCommand
 from flexarm_core.params import Config
 from flexarm_core.plan import RunPlan
 from server.rt.faults import FaultPlan
@@ -173,3 +174,10 @@ class SeatEvent:
 
 
 Event = Ack | Ready | RunEnded | Identifications | SeatEvent
+
+
+def life_command(cmd: Stop | Reset | Payload | Reidentify | UpdateParams) -> LifeCommand:
+    """The lifecycle's name for a run command (flexarm_core.lifecycle.transition), for the arm and a seat."""
+    return ("reset" if isinstance(cmd, Reset) else "stop" if isinstance(cmd, Stop)
+            else "payload" if isinstance(cmd, Payload) else "reidentify" if isinstance(cmd, Reidentify)
+            else "params")

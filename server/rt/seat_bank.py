@@ -181,9 +181,7 @@ class SeatBank:
                       "emergency stop by the seat (no run: the arm was not driven)")
             return m.Ack(cmd.req, True, "0 V written, run recorded as fault" if driven
                          else "no run: the seat's arm is not driven (0 V); the seat latched fault", t=t)
-        kind: LifeCommand = ("reset" if isinstance(inner, m.Reset) else "stop" if isinstance(inner, m.Stop)
-                             else "payload" if isinstance(inner, m.Payload)
-                             else "reidentify" if isinstance(inner, m.Reidentify) else "params")
+        kind = m.life_command(inner)
         step = transition(seat.phase_name, kind)
         if isinstance(step, Refusal):
             return m.Ack(cmd.req, False, step.reason, "conflict")
