@@ -13,21 +13,18 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
-import tempfile
 from html import escape
-from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import FileResponse, HTMLResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials
 from pydantic import BaseModel, Field
-from starlette.background import BackgroundTask
 from starlette.concurrency import run_in_threadpool
 
 from flexarm_core import PARAM_SPECS
 from server.api.auth import _bearer, require_operator
+from server.api.download import written_file
 from server.api.errors import engine_error
 from server.api.seat_scope import refuse_seat
 from server.rt.engine import EngineError
@@ -133,16 +130,8 @@ def stop_all(classroom: ClassDep) -> dict[str, Any]:
 async def records(classroom: ClassDep) -> FileResponse:
     """Every seat's records, one .mat per seat (``<seat>_<student>.mat``: its newest run; earlier runs
     under ``earlier/``), each with the seat's truth in ``metadata.truth``; ``index.json`` lists them."""
-    fd, name = tempfile.mkstemp(prefix="flexarm-class-", suffix=".zip")
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        await run_in_threadpool(write_archive, classroom, tmp)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return FileResponse(tmp, media_type="application/zip", filename="class-records.zip",
-                        background=BackgroundTask(tmp.unlink, missing_ok=True))
+    return await written_file(lambda tmp: write_archive(classroom, tmp), prefix="flexarm-class-",
+                              filename="class-records.zip", media_type="application/zip")
 
 
 GRADE_COLUMNS = ("seat", "student", "question", "answer", "truth", "verdict", "time")

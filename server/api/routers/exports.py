@@ -9,17 +9,14 @@ A live run is exported as far as it was recorded when the request came.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse
-from starlette.background import BackgroundTask
-from starlette.concurrency import run_in_threadpool
 
+from server.api.download import written_file
 from server.api.routers.runs import RunId
 from server.api.seat_scope import ArmDep
 from server.records.export_mat import export_mat
@@ -44,16 +41,8 @@ def _directory(lab: ArmDep, run_id: str) -> Path:
 
 async def _export(directory: Path, run_id: str, suffix: str, media_type: str,
                   write: Callable[[Path, Path], object]) -> FileResponse:
-    fd, name = tempfile.mkstemp(prefix=f"flexarm-{run_id}-", suffix=suffix)
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        await run_in_threadpool(write, directory, tmp)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return FileResponse(tmp, media_type=media_type, filename=f"{run_id}{suffix}",
-                        background=BackgroundTask(tmp.unlink, missing_ok=True))
+    return await written_file(lambda tmp: write(directory, tmp), prefix=f"flexarm-{run_id}-",
+                              filename=f"{run_id}{suffix}", media_type=media_type)
 
 
 @router.get("/{run_id}/data.mcap", response_class=FileResponse, responses=_NOT_FOUND)
