@@ -32,6 +32,7 @@ from flexarm_core.session import RunSession
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
+from server.rt.recording import PeriodRecorder
 from server.rt.seat_bank import GUARD_NS, SeatBank
 from server.rt.seat_shared import SeatBlocks
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, Phase, S, SharedBlocks
@@ -338,6 +339,7 @@ class ControlLoop:
         self.backend = WatchedBackend(inner)
         # the plan comes prepared by the sender: this process never evaluates the noise model
         self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed, plan=cmd.plan)
+        self.session.recorder = PeriodRecorder()  # the core's turns 4096 rows into an array in one period
         self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", Phase.RUNNING
         self.blocks.set_reason("")
         self.watchdog.reset(HoldLimit.for_plant(cmd.config.plant))  # ~10 ms, before the run's first deadline
