@@ -70,6 +70,7 @@ class Pacer:
         self._overshoot_ns = np.zeros(OVERSHOOT_WINDOW, dtype=np.int64)
         self._sleeps = 0
         self._next_ns = time.perf_counter_ns() + self.period_ns
+        self._woke_ns = 0  # the last wake-up (ns); 0 after a re-anchor: no period's work to measure yet
 
     def _spin_cap(self) -> int:
         return min(self._spin_request_ns, self.period_ns // 2)
@@ -83,11 +84,18 @@ class Pacer:
     def reanchor(self) -> None:
         """Restart the deadline grid one period from now, e.g. after a deliberate pause."""
         self._next_ns = time.perf_counter_ns() + self.period_ns
+        self._woke_ns = 0
 
     def wait(self) -> Tick:
-        """Block until the next deadline, then return how late the wake-up was."""
+        """Block until the next deadline, then return how late the wake-up was.
+
+        Called right after a period's work, so its entry time ends that work: periods the work ran past
+        are counted as the loop's own misses (``TimingFigures.own_missed``), the rest as the wait's.
+        """
         deadline = self._next_ns
         now = time.perf_counter_ns()
+        work_us = (now - self._woke_ns) * 1e-3 if self._woke_ns else 0.0
+        own_missed = max(now - deadline, 0) // self.period_ns
         sleep_ns = deadline - now - self.spin_ns
         if sleep_ns > 0:
             time.sleep(sleep_ns * 1e-9)
@@ -102,8 +110,9 @@ class Pacer:
         missed = late_ns // self.period_ns
         self._next_ns = deadline + (missed + 1) * self.period_ns
         lateness_us = late_ns * 1e-3
-        self.run_stats.add(lateness_us, missed)
-        self.total_stats.add(lateness_us, missed)
+        self.run_stats.add(lateness_us, missed, own_missed=own_missed, work_us=work_us)
+        self.total_stats.add(lateness_us, missed, own_missed=own_missed, work_us=work_us)
+        self._woke_ns = now
         return Tick(deadline_ns=deadline, lateness_us=lateness_us, missed=missed)
 
     def _account_overshoot(self, overshoot_ns: int) -> None:

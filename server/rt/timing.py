@@ -16,7 +16,13 @@ N_BINS = 20_000  # 0 .. 20 ms; later samples go to the last bin (the maximum sta
 
 @dataclass(frozen=True)
 class TimingFigures:
-    """Lateness of the loop against its absolute deadlines, all in µs, plus counts."""
+    """Lateness of the loop against its absolute deadlines, all in µs, plus counts.
+
+    ``own_missed``: the missed periods the loop's own work skipped (the work of the period before
+    ended a whole period past the deadline; a stall of the CPU during that work counts here too); the
+    rest of ``missed`` the wake-up lost while the loop waited: the machine's. ``work_max_us``: the
+    longest work of a period (wake-up to the next wait), wall clock.
+    """
 
     periods: int
     missed: int
@@ -24,6 +30,8 @@ class TimingFigures:
     p99_us: float
     p999_us: float
     max_us: float
+    own_missed: int = 0
+    work_max_us: float = 0.0
 
     def as_dict(self) -> dict[str, float | int]:
         return asdict(self)
@@ -37,21 +45,29 @@ class LatenessHistogram:
         self.periods = 0
         self.missed = 0
         self.max_us = 0.0
+        self.own_missed = 0
+        self.work_max_us = 0.0
 
     def reset(self) -> None:
         self._counts[:] = 0
         self.periods = 0
         self.missed = 0
         self.max_us = 0.0
+        self.own_missed = 0
+        self.work_max_us = 0.0
 
-    def add(self, lateness_us: float, missed: int = 0) -> None:
-        """Record one period woken ``lateness_us`` late, which skipped ``missed`` periods."""
+    def add(self, lateness_us: float, missed: int = 0, *, own_missed: int = 0, work_us: float = 0.0) -> None:
+        """Record one period woken ``lateness_us`` late, which skipped ``missed`` periods, ``own_missed`` of
+        them to the work of the period before, which took ``work_us``."""
         index = int(lateness_us / BIN_US)
         self._counts[min(max(index, 0), N_BINS - 1)] += 1
         self.periods += 1
         self.missed += missed
+        self.own_missed += own_missed
         if lateness_us > self.max_us:
             self.max_us = lateness_us
+        if work_us > self.work_max_us:
+            self.work_max_us = work_us
 
     def percentile_us(self, q: float, cumulative: np.ndarray | None = None) -> float:
         """The ``q``-th percentile (0-100) in µs, the upper edge of the bin holding it."""
@@ -71,4 +87,6 @@ class LatenessHistogram:
             p99_us=self.percentile_us(99.0, cum),
             p999_us=self.percentile_us(99.9, cum),
             max_us=self.max_us,
+            own_missed=self.own_missed,
+            work_max_us=self.work_max_us,
         )
