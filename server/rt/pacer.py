@@ -21,6 +21,7 @@ import ctypes.util
 import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -123,14 +124,48 @@ class Pacer:
             self.spin_ns = int(min(max(high + SPIN_MARGIN_NS, MIN_SPIN_NS), self._spin_cap()))
 
 
-def default_loop_cpu() -> int | None:
-    """The CPU the loop keeps when none is configured: the highest-numbered one this process may use,
-    on a machine with two or more (job processes then keep off it: server.jobs.manager.worker_cpus);
-    None (not pinned) on one CPU or without an affinity API."""
+def default_loop_cpu(*, priority: int = 0, rivals: dict[int, set[int]] | None = None) -> int | None:
+    """The CPU the loop keeps when none is configured, on a machine with two or more (job processes then keep
+    off it: server.jobs.manager.worker_cpus); None (not pinned) on one CPU or without an affinity API.
+
+    Of the CPUs this process may use, the one with the fewest real-time rivals (``rivals``, default
+    :func:`rt_rivals_per_cpu` at ``priority``), the highest-numbered of those: another SCHED_FIFO loop
+    pinned to a CPU delays every wake-up of ours there by its own work and spin (two flexarm servers on
+    one machine, or tests beside each other), while a CPU without one gives the bare pacer's floor.
+    """
     if not hasattr(os, "sched_getaffinity"):
         return None
     allowed = os.sched_getaffinity(0)
-    return max(allowed) if len(allowed) >= 2 else None
+    if len(allowed) < 2:
+        return None
+    census = rt_rivals_per_cpu(priority) if rivals is None else rivals
+    return min(sorted(allowed, reverse=True), key=lambda cpu: len(census.get(cpu, ())))
+
+
+def rt_rivals_per_cpu(priority: int) -> dict[int, set[int]]:
+    """Per CPU, the threads of other user processes under SCHED_FIFO or SCHED_RR at ``priority`` or above
+    that are pinned to it alone (read from /proc and the kernel: empty where that cannot be read). A thread
+    free to run on several CPUs goes where there is room, so it is nobody's rival."""
+    census: dict[int, set[int]] = {}
+    proc = Path("/proc")
+    if not proc.is_dir():
+        return census
+    me = os.getpid()
+    for entry in proc.iterdir():
+        if not entry.name.isdigit() or int(entry.name) == me:
+            continue
+        try:
+            if not (entry / "cmdline").read_bytes():  # a kernel thread (per-CPU ones sit on every CPU alike)
+                continue
+            for task in (entry / "task").iterdir():
+                tid = int(task.name)
+                if (os.sched_getscheduler(tid) in (os.SCHED_FIFO, os.SCHED_RR)
+                        and os.sched_getparam(tid).sched_priority >= priority
+                        and len(cpus := os.sched_getaffinity(tid)) == 1):
+                    census.setdefault(next(iter(cpus)), set()).add(tid)
+        except (OSError, ValueError):  # gone meanwhile, or not ours to read
+            continue
+    return census
 
 
 def request_realtime(*, priority: int, cpu: int | None, auto_pin: bool = False) -> str:
@@ -146,7 +181,7 @@ def request_realtime(*, priority: int, cpu: int | None, auto_pin: bool = False) 
         granted.append("memory locked")
     scheduler = _set_fifo(priority)
     if cpu is None and auto_pin and scheduler.startswith("SCHED_FIFO"):
-        cpu = default_loop_cpu()
+        cpu = default_loop_cpu(priority=priority)
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         try:
             os.sched_setaffinity(0, {cpu})
