@@ -24,6 +24,7 @@ import argparse
 import asyncio
 import json
 import math
+import os
 import re
 import secrets
 import statistics
@@ -41,6 +42,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import httpx
 
 from tests.server.serverproc import ServerProcess, free_port, rss_kib
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from loop_measure import rt_rivals
+from loop_page import steal_ticks
 
 RUN_S = 3600.0  # a run outlasts the bench; each e-stop ends one and the next trial starts another
 
@@ -165,6 +170,9 @@ class Window:
     periods_s: float = 0.0  # the wall time the periods were counted over
     streams: list[dict[str, Any]] = field(default_factory=list)
     rss_mib: float | None = None
+    worst_stall_ms: float = 0.0  # the longest single wake-up lateness of the loop in the window's runs
+    steal_ms: float = 0.0  # time the hypervisor took from the loop's CPU over the window
+    rivals: int = 0  # other processes' SCHED_FIFO/RR threads allowed on the loop's CPU (at most, sampled)
 
 
 class Bench:
@@ -188,11 +196,21 @@ class Bench:
                 raise RuntimeError("the run did not advance")
             time.sleep(0.02)
 
-    def timing(self) -> tuple[int, int, float]:
-        """The loop's missed and run periods, and when they were read (the request's midpoint)."""
+    def timing(self, w: Window | None = None) -> tuple[int, int, float]:
+        """The loop's missed and run periods, and when they were read (the request's midpoint); with ``w``,
+        its worst single stall so far (this run's largest lateness) and the FIFO rivals on the loop's CPU."""
         sent = time.monotonic()
-        t = self.client.get("/api/state").json()["timing"]
+        state = self.client.get("/api/state").json()
+        t = state["timing"]
+        if w is not None:
+            w.worst_stall_ms = max(w.worst_stall_ms, (t["max_us"] or 0.0) * 1e-3)
+            cpus = state["placement"]["loop"]["cpus"]
+            w.rivals = max(w.rivals, rt_rivals(cpus[0], exclude={self.server.loop_pid}) if len(cpus) == 1 else 0)
         return int(t["total_missed"]), int(t["total_periods"]), (sent + time.monotonic()) / 2
+
+    def loop_cpu(self) -> int | None:
+        cpus = self.client.get("/api/state").json()["placement"]["loop"]["cpus"]
+        return cpus[0] if len(cpus) == 1 else None
 
     def estop(self, w: Window) -> None:
         t0 = time.monotonic()
@@ -230,6 +248,8 @@ class Bench:
 
         self.start_run()
         missed0, periods0, since = self.timing()
+        cpu = self.loop_cpu()
+        steal0 = steal_ticks(cpu) if cpu is not None else 0
         threads = [threading.Thread(target=poll_health, daemon=True)]
         if storm:
             threads.append(threading.Thread(target=cancel_storm, daemon=True))
@@ -238,7 +258,7 @@ class Bench:
         gap = seconds / (estops + 1)
         for _ in range(estops):
             time.sleep(gap)
-            missed1, periods1, until = self.timing()
+            missed1, periods1, until = self.timing(w)
             w.missed += missed1 - missed0
             w.periods += periods1 - periods0
             w.periods_s += until - since
@@ -246,10 +266,12 @@ class Bench:
             self.start_run()
             missed0, periods0, since = self.timing()
         time.sleep(gap)
-        missed1, periods1, until = self.timing()
+        missed1, periods1, until = self.timing(w)
         w.missed += missed1 - missed0
         w.periods += periods1 - periods0
         w.periods_s += until - since
+        if cpu is not None:
+            w.steal_ms = (steal_ticks(cpu) - steal0) * 1e3 / os.sysconf("SC_CLK_TCK")
         stop.set()
         for t in threads:
             t.join(60)
@@ -346,11 +368,12 @@ def main() -> None:
     floor = windows[0]
     print("\nflexarm serve under overload (shared 2-core machine; figures vary with its load)")
     print(f"{'window':<28} {'e-stop to 0 V ms':>18} {'round trip ms':>14} {'health p95 ms':>14} "
-          f"{'x idle':>7} {'missed/periods':>15} {'RSS MiB':>8}")
+          f"{'x idle':>7} {'missed/periods':>15} {'worst stall ms':>15} {'steal ms':>9} {'rivals':>6} {'RSS MiB':>8}")
     for w in windows:
         print(f"{w.name:<28} {max(w.estop_zero_ms):>9.1f} (max) {max(w.estop_round_ms):>8.1f} (max) "
               f"{p95(w.health_ms):>14.1f} {p95(w.health_ms) / p95(floor.health_ms):>7.1f} "
-              f"{f'{w.missed}/{w.periods}':>15} {w.rss_mib:>8.1f}")
+              f"{f'{w.missed}/{w.periods}':>15} {w.worst_stall_ms:>15.1f} {w.steal_ms:>9.0f} {w.rivals:>6} "
+              f"{w.rss_mib:>8.1f}")
     for w in windows:
         if w.streams:
             ws_ = [s for s in w.streams if not s.get("foxglove")]

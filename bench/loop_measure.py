@@ -3,13 +3,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import time
 from pathlib import Path
 from typing import Any
 
-from server.rt.pacer import Pacer
+from server.rt.pacer import Pacer, rt_rivals_per_cpu
 
 
 # ---- CPU ---------------------------------------------------------------------------------------
@@ -63,3 +64,16 @@ def floor_loop(seconds: float, sample_time: float, *, spin_s: float, cpu: int | 
     figures: dict[str, Any] = out.get(timeout=seconds + 60)
     proc.join(10)
     return figures
+
+
+# ---- what else may run on the loop's CPU ------------------------------------------------------
+def rt_rivals(cpu: int, *, exclude: set[int], priority: int = 50) -> int:
+    """Threads of other user processes under SCHED_FIFO/RR at ``priority`` or above pinned to ``cpu``
+    (:func:`server.rt.pacer.rt_rivals_per_cpu`), the processes ``exclude`` left out: none of them waits for
+    a loop at that priority, so each one's work delays its wake-ups. On the shared machine these are
+    other sessions' loops."""
+    mine: set[int] = set()
+    for pid in exclude:
+        with contextlib.suppress(OSError):
+            mine |= {int(task.name) for task in Path(f"/proc/{pid}/task").iterdir()}
+    return len(rt_rivals_per_cpu(priority).get(cpu, set()) - mine)

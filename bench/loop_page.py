@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
-from loop_measure import CpuWindow, cpu_seconds, floor_loop, machine_load
+from loop_measure import CpuWindow, cpu_seconds, floor_loop, machine_load, rt_rivals
 
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
@@ -158,9 +158,12 @@ def _page_window(serve: ServeProcess, seconds: float, page: Any) -> dict[str, An
     preempt0 = preemptions(loop_pid)
     irqs0 = device_irqs(loop_cpu) if loop_cpu is not None else 0
     browser0, wall0 = _browser_cpu(), time.monotonic()
+    rivals = rt_rivals(loop_cpu, exclude={loop_pid}) if loop_cpu is not None else None
     with CpuWindow(loop_pid) as cpu:
         time.sleep(seconds)  # measuring for a fixed window, not waiting for a condition
     browser1, wall = _browser_cpu(), time.monotonic() - wall0
+    if loop_cpu is not None:
+        rivals = max(rivals or 0, rt_rivals(loop_cpu, exclude={loop_pid}))
     steal = (steal_ticks(loop_cpu) - steal0) / os.sysconf("SC_CLK_TCK") if loop_cpu is not None else None
     preempted = preemptions(loop_pid) - preempt0
     irq_rate = (device_irqs(loop_cpu) - irqs0) / wall if loop_cpu is not None else None
@@ -174,7 +177,7 @@ def _page_window(serve: ServeProcess, seconds: float, page: Any) -> dict[str, An
             "browser_percent": 100 * browser / wall if page is not None else None,
             "fps": frames / wall if page is not None else None, "loop_cpu": loop_cpu,
             "steal_percent": None if steal is None else 100 * steal / wall, "preempted": preempted,
-            "irq_per_s": irq_rate}
+            "irq_per_s": irq_rate, "rivals": rivals}
 
 
 def _conditions(serve: ServeProcess, seconds: float, sample_time: float, page: Any,
@@ -183,9 +186,13 @@ def _conditions(serve: ServeProcess, seconds: float, sample_time: float, page: A
     served = _page_window(serve, seconds, page)
     rows.append((f"{name}: served loop", served))
     print(f"  done: {name}, served loop", file=sys.stderr, flush=True)
-    floor = floor_loop(seconds, sample_time, spin_s=1e-3, cpu=served["loop_cpu"])
+    cpu, loop_pid = served["loop_cpu"], serve.client.get("/api/health").json()["loop_pid"]
+    rivals = rt_rivals(cpu, exclude={loop_pid}) if cpu is not None else None
+    floor = floor_loop(seconds, sample_time, spin_s=1e-3, cpu=cpu)
+    if cpu is not None:
+        rivals = max(rivals or 0, rt_rivals(cpu, exclude={loop_pid}))
     rows.append((f"{name}: floor", {**floor, "policy": "SCHED_FIFO priority 50 (bare pacer)",
-                                    "cpus": [served["loop_cpu"]], "browser_percent": None, "fps": None,
+                                    "cpus": [cpu], "browser_percent": None, "fps": None, "rivals": rivals,
                                     "steal_percent": None, "preempted": None, "irq_per_s": None}))
     print(f"  done: {name}, floor", file=sys.stderr, flush=True)
 
@@ -220,9 +227,9 @@ def page_bench(seconds: float, sample_time: float) -> int:
     print(f"\nloop of flexarm serve (its own process), {seconds:g} s realtime run per window at "
           f"Ts = {sample_time * 1e3:g} ms")
     print(f"machine: {load_before} before, {load_after} after (shared machines inflate the tails)\n")
-    header = (f"{'window':28} {'periods':>8} {'missed':>6} {'p50 µs':>7} {'p99 µs':>7} {'max µs':>8} "
-              f"{'CPU %':>6} {'steal %':>7} {'preempt':>7} {'irq/s':>6} {'browser %':>9} {'fps':>5}"
-              "  scheduling, CPU set")
+    header = (f"{'window':28} {'periods':>8} {'missed':>6} {'own':>4} {'p50 µs':>7} {'p99 µs':>7} {'max µs':>8} "
+              f"{'work µs':>8} {'CPU %':>6} {'steal %':>7} {'preempt':>7} {'irq/s':>6} {'rivals':>6} "
+              f"{'browser %':>9} {'fps':>5}  scheduling, CPU set")
     print(header)
     print("-" * len(header))
 
@@ -230,14 +237,20 @@ def page_bench(seconds: float, sample_time: float) -> int:
         return "-" if value is None else format(value, fmt)
 
     for name, fig in rows:
-        print(f"{name:28} {fig['periods']:8d} {fig['missed']:6d} {fig['p50_us']:7.0f} {fig['p99_us']:7.0f} "
-              f"{fig['max_us']:8.0f} {fig['cpu_percent']:6.1f} {cell(fig['steal_percent'], '.1f'):>7} "
-              f"{cell(fig['preempted'], 'd'):>7} {cell(fig['irq_per_s'], '.0f'):>6} "
+        print(f"{name:28} {fig['periods']:8d} {fig['missed']:6d} {fig['own_missed']:4d} {fig['p50_us']:7.0f} "
+              f"{fig['p99_us']:7.0f} {fig['max_us']:8.0f} {fig['work_max_us']:8.0f} {fig['cpu_percent']:6.1f} "
+              f"{cell(fig['steal_percent'], '.1f'):>7} {cell(fig['preempted'], 'd'):>7} "
+              f"{cell(fig['irq_per_s'], '.0f'):>6} {cell(fig['rivals'], 'd'):>6} "
               f"{cell(fig['browser_percent'], '.0f'):>9} "
               f"{cell(fig['fps'], '.1f'):>5}  {fig['policy']}, cpus {fig['cpus']}")
     print("\nserved loop = a realtime run in flexarm serve's loop process; its scheduling and CPU set are what"
           "\nGET /api/state reports (read from the kernel). floor = the bare pacer (no control work) in a"
           "\nSCHED_FIFO process pinned to the same CPU, right after: what this machine gives any such process."
+          "\nown = missed periods the loop's own work skipped (a period's work ran a whole period past the next"
+          "\ndeadline; a stall of the CPU during the work counts too); the rest were lost while it waited, as"
+          "\nthe floor's are; work µs = the longest period of work (wake-up to the next wait)."
+          "\nrivals = other processes' SCHED_FIFO/RR threads at priority 50 or above pinned to that CPU (other"
+          "\nsessions' loops): none waits for the loop, so their work is part of the machine's floor here."
           "\nCPU % = the loop's own CPU over the window, % of one core; steal % = time the hypervisor took from"
           "\nthe loop's CPU; preempt = the loop's involuntary context switches; irq/s = device interrupts"
           "\non the loop's CPU (disk, network; not the timer); browser % = CPU of all Chromium"
@@ -245,7 +258,8 @@ def page_bench(seconds: float, sample_time: float) -> int:
     by_name = dict(rows)
     for name in ("no browser", "page open"):
         served, floor = by_name[f"{name}: served loop"], by_name[f"{name}: floor"]
-        print(f"{name}: served loop missed {served['missed']} periods, the floor {floor['missed']}")
+        print(f"{name}: served loop missed {served['missed']} periods ({served['own_missed']} to its own work), "
+              f"the floor {floor['missed']}")
     extra = by_name["page open: served loop"]["missed"] - by_name["no browser: served loop"]["missed"]
     print(f"missed periods with the page beyond those without: {max(extra, 0)}")
     return 0
