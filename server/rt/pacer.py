@@ -72,6 +72,7 @@ class Pacer:
         self._sleeps = 0
         self._next_ns = time.perf_counter_ns() + self.period_ns
         self._woke_ns = 0  # the last wake-up (ns); 0 after a re-anchor: no period's work to measure yet
+        self._woke_cpu_ns = 0  # this thread's CPU time at that wake-up (ns)
 
     def _spin_cap(self) -> int:
         return min(self._spin_request_ns, self.period_ns // 2)
@@ -90,13 +91,17 @@ class Pacer:
     def wait(self) -> Tick:
         """Block until the next deadline, then return how late the wake-up was.
 
-        Called right after a period's work, so its entry time ends that work: periods the work ran past
-        are counted as the loop's own misses (``TimingFigures.own_missed``), the rest as the wait's.
+        Called right after a period's work, so its entry time ends that work. The periods that work's
+        CPU time alone runs past are the loop's own misses (``TimingFigures.own_missed``); the rest, a
+        pause of the CPU during the work included, are the wait's: the machine's.
         """
         deadline = self._next_ns
         now = time.perf_counter_ns()
-        work_us = (now - self._woke_ns) * 1e-3 if self._woke_ns else 0.0
-        own_missed = max(now - deadline, 0) // self.period_ns
+        work_us, own_missed = 0.0, 0
+        if self._woke_ns:
+            work_us = (now - self._woke_ns) * 1e-3
+            own_end_ns = self._woke_ns + time.thread_time_ns() - self._woke_cpu_ns
+            own_missed = max(own_end_ns - deadline, 0) // self.period_ns
         sleep_ns = deadline - now - self.spin_ns
         if sleep_ns > 0:
             time.sleep(sleep_ns * 1e-9)
@@ -113,7 +118,7 @@ class Pacer:
         lateness_us = late_ns * 1e-3
         self.run_stats.add(lateness_us, missed, own_missed=own_missed, work_us=work_us)
         self.total_stats.add(lateness_us, missed, own_missed=own_missed, work_us=work_us)
-        self._woke_ns = now
+        self._woke_ns, self._woke_cpu_ns = now, time.thread_time_ns()
         return Tick(deadline_ns=deadline, lateness_us=lateness_us, missed=missed)
 
     def _account_overshoot(self, overshoot_ns: int) -> None:

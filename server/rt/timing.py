@@ -18,10 +18,10 @@ N_BINS = 20_000  # 0 .. 20 ms; later samples go to the last bin (the maximum sta
 class TimingFigures:
     """Lateness of the loop against its absolute deadlines, all in µs, plus counts.
 
-    ``own_missed``: the missed periods the loop's own work skipped (the work of the period before
-    ended a whole period past the deadline; a stall of the CPU during that work counts here too); the
-    rest of ``missed`` the wake-up lost while the loop waited: the machine's. ``work_max_us``: the
-    longest work of a period (wake-up to the next wait), wall clock.
+    ``own_missed``: the missed periods the loop's own work skipped (the CPU time of the period before's
+    work ran a whole period past the deadline); the rest of ``missed`` were lost to the machine: while
+    the loop waited, or while the CPU was taken from it mid-work. ``work_max_us``: the longest work of a
+    period (wake-up to the next wait), wall clock, pauses included.
     """
 
     periods: int

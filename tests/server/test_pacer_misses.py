@@ -16,16 +16,33 @@ def _busy_until(t_ns: int) -> None:
         pass
 
 
+def _compute_for(cpu_ns: int) -> None:
+    """Work that takes ``cpu_ns`` of this thread's CPU time (longer on the wall clock when preempted)."""
+    end = time.thread_time_ns() + cpu_ns
+    while time.thread_time_ns() < end:
+        pass
+
+
 def test_a_period_whose_work_runs_past_the_deadlines_misses_them_as_its_own() -> None:
     pacer = Pacer(PERIOD_S, spin_s=0.0)
-    tick = pacer.wait()
-    # the period's work ends 2.5 periods past the next deadline (tick.deadline + 1 period): two whole ones
-    _busy_until(tick.deadline_ns + round(3.5 * pacer.period_ns))
+    pacer.wait()
+    # 3.5 periods of CPU from the wake-up: past the next deadline (one period on) by 2.5 periods
+    _compute_for(round(3.5 * pacer.period_ns))
     pacer.wait()
     fig = pacer.run_stats.figures()
-    # a stall of the CPU during that work may make it longer, never shorter: 2 or more, never more than missed
+    # the wall clock runs at least as far as the CPU time: 2 or more, never more than missed
     assert 2 <= fig.own_missed <= fig.missed
-    assert fig.work_max_us >= 3.5 * PERIOD_S * 1e6 - fig.max_us  # the work ran from the wake-up to the next wait
+    assert fig.work_max_us >= 3.5 * PERIOD_S * 1e6  # the work ran from the wake-up to the next wait
+
+
+def test_a_period_stalled_mid_work_misses_its_periods_to_the_machine() -> None:
+    pacer = Pacer(PERIOD_S, spin_s=0.0)
+    pacer.wait()
+    time.sleep(3.5 * PERIOD_S)  # the CPU taken from the loop for 3.5 periods mid-work: no CPU time of its own
+    pacer.wait()
+    fig = pacer.run_stats.figures()
+    assert fig.missed >= 2
+    assert fig.own_missed == 0
 
 
 def test_periods_lost_while_waiting_are_not_the_loops_own(monkeypatch: pytest.MonkeyPatch) -> None:
