@@ -114,6 +114,7 @@ class Pacer:
             now = time.perf_counter_ns()
         late_ns = now - deadline
         missed = late_ns // self.period_ns
+        own_missed = min(own_missed, missed)  # the CPU clock and this one may differ by a tick at a boundary
         self._next_ns = deadline + (missed + 1) * self.period_ns
         lateness_us = late_ns * 1e-3
         self.run_stats.add(lateness_us, missed, own_missed=own_missed, work_us=work_us)

@@ -1,9 +1,9 @@
 """The loop process's run recorder: each period's row written into a preallocated chunk.
 
 :class:`flexarm_core.record.Recorder` keeps the open chunk as a list of row tuples and turns it
-into an array when it is full: 4096 rows (57,344 Python floats) at once, 4-10 ms of one period on
-the shared 2-core VM, every 8.2 s at 2 ms. That period overran its deadline by 1.5-3 ms (a missed
-period the bare pacer never has). Here the row goes straight into the chunk's array (about 2 µs a
+into an array when it is full: 4096 rows (57,344 Python floats) at once, 3.6-5.1 ms of one period
+in the loop on the shared 2-core VM, every 8.2 s at 2 ms. That period overran its deadline by
+1.5-3 ms (a missed period the bare pacer never has). Here the row goes straight into the chunk's array (about 2 µs a
 period), so no period pays for another's rows, and no Python object is kept per row (the loop's
 memory does not grow with the run's length in small objects the allocator maps page by page).
 """
