@@ -21,6 +21,7 @@ import ctypes.util
 import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -70,6 +71,8 @@ class Pacer:
         self._overshoot_ns = np.zeros(OVERSHOOT_WINDOW, dtype=np.int64)
         self._sleeps = 0
         self._next_ns = time.perf_counter_ns() + self.period_ns
+        self._woke_ns = 0  # the last wake-up (ns); 0 after a re-anchor: no period's work to measure yet
+        self._woke_cpu_ns = 0  # this thread's CPU time at that wake-up (ns)
 
     def _spin_cap(self) -> int:
         return min(self._spin_request_ns, self.period_ns // 2)
@@ -83,11 +86,22 @@ class Pacer:
     def reanchor(self) -> None:
         """Restart the deadline grid one period from now, e.g. after a deliberate pause."""
         self._next_ns = time.perf_counter_ns() + self.period_ns
+        self._woke_ns = 0
 
     def wait(self) -> Tick:
-        """Block until the next deadline, then return how late the wake-up was."""
+        """Block until the next deadline, then return how late the wake-up was.
+
+        Called right after a period's work, so its entry time ends that work. The periods that work's
+        CPU time alone runs past are the loop's own misses (``TimingFigures.own_missed``); the rest, a
+        pause of the CPU during the work included, are the wait's: the machine's.
+        """
         deadline = self._next_ns
         now = time.perf_counter_ns()
+        work_us, own_missed = 0.0, 0
+        if self._woke_ns:
+            work_us = (now - self._woke_ns) * 1e-3
+            own_end_ns = self._woke_ns + time.thread_time_ns() - self._woke_cpu_ns
+            own_missed = max(own_end_ns - deadline, 0) // self.period_ns
         sleep_ns = deadline - now - self.spin_ns
         if sleep_ns > 0:
             time.sleep(sleep_ns * 1e-9)
@@ -100,10 +114,12 @@ class Pacer:
             now = time.perf_counter_ns()
         late_ns = now - deadline
         missed = late_ns // self.period_ns
+        own_missed = min(own_missed, missed)  # the CPU clock and this one may differ by a tick at a boundary
         self._next_ns = deadline + (missed + 1) * self.period_ns
         lateness_us = late_ns * 1e-3
-        self.run_stats.add(lateness_us, missed)
-        self.total_stats.add(lateness_us, missed)
+        self.run_stats.add(lateness_us, missed, own_missed=own_missed, work_us=work_us)
+        self.total_stats.add(lateness_us, missed, own_missed=own_missed, work_us=work_us)
+        self._woke_ns, self._woke_cpu_ns = now, time.thread_time_ns()
         return Tick(deadline_ns=deadline, lateness_us=lateness_us, missed=missed)
 
     def _account_overshoot(self, overshoot_ns: int) -> None:
@@ -114,14 +130,48 @@ class Pacer:
             self.spin_ns = int(min(max(high + SPIN_MARGIN_NS, MIN_SPIN_NS), self._spin_cap()))
 
 
-def default_loop_cpu() -> int | None:
-    """The CPU the loop keeps when none is configured: the highest-numbered one this process may use,
-    on a machine with two or more (job processes then keep off it: server.jobs.manager.worker_cpus);
-    None (not pinned) on one CPU or without an affinity API."""
+def default_loop_cpu(*, priority: int = 0, rivals: dict[int, set[int]] | None = None) -> int | None:
+    """The CPU the loop keeps when none is configured, on a machine with two or more (job processes then keep
+    off it: server.jobs.manager.worker_cpus); None (not pinned) on one CPU or without an affinity API.
+
+    Of the CPUs this process may use, the one with the fewest real-time rivals (``rivals``, default
+    :func:`rt_rivals_per_cpu` at ``priority``), the highest-numbered of those: another SCHED_FIFO loop
+    pinned to a CPU delays every wake-up of ours there by its own work and spin (two flexarm servers on
+    one machine, or tests beside each other), while a CPU without one gives the bare pacer's floor.
+    """
     if not hasattr(os, "sched_getaffinity"):
         return None
     allowed = os.sched_getaffinity(0)
-    return max(allowed) if len(allowed) >= 2 else None
+    if len(allowed) < 2:
+        return None
+    census = rt_rivals_per_cpu(priority) if rivals is None else rivals
+    return min(sorted(allowed, reverse=True), key=lambda cpu: len(census.get(cpu, ())))
+
+
+def rt_rivals_per_cpu(priority: int) -> dict[int, set[int]]:
+    """Per CPU, the threads of other user processes under SCHED_FIFO or SCHED_RR at ``priority`` or above
+    that are pinned to it alone (read from /proc and the kernel: empty where that cannot be read). A thread
+    free to run on several CPUs goes where there is room, so it is nobody's rival."""
+    census: dict[int, set[int]] = {}
+    proc = Path("/proc")
+    if not proc.is_dir():
+        return census
+    me = os.getpid()
+    for entry in proc.iterdir():
+        if not entry.name.isdigit() or int(entry.name) == me:
+            continue
+        try:
+            if not (entry / "cmdline").read_bytes():  # a kernel thread (per-CPU ones sit on every CPU alike)
+                continue
+            for task in (entry / "task").iterdir():
+                tid = int(task.name)
+                if (os.sched_getscheduler(tid) in (os.SCHED_FIFO, os.SCHED_RR)
+                        and os.sched_getparam(tid).sched_priority >= priority
+                        and len(cpus := os.sched_getaffinity(tid)) == 1):
+                    census.setdefault(next(iter(cpus)), set()).add(tid)
+        except (OSError, ValueError):  # gone meanwhile, or not ours to read
+            continue
+    return census
 
 
 def request_realtime(*, priority: int, cpu: int | None, auto_pin: bool = False) -> str:
@@ -137,7 +187,7 @@ def request_realtime(*, priority: int, cpu: int | None, auto_pin: bool = False) 
         granted.append("memory locked")
     scheduler = _set_fifo(priority)
     if cpu is None and auto_pin and scheduler.startswith("SCHED_FIFO"):
-        cpu = default_loop_cpu()
+        cpu = default_loop_cpu(priority=priority)
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         try:
             os.sched_setaffinity(0, {cpu})
