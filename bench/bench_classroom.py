@@ -6,16 +6,19 @@ one headless WebSocket viewer per seat streams that seat (``/api/stream`` with t
 and an instructor's overview polls ``GET /api/class`` at ``--overview-hz``. Printed per case:
 
 - the ordinary arm's period lateness p99 and missed periods (its run record's timing);
-- the seats' cost in the loop process: mean seat step [µs], periods whose budget ran out, seat
-  periods skipped (counted by the loop), rows lost between the loop and the records;
-- per viewer: bandwidth [kB/s] and frame rate [frames/s] (the worst viewer and the median);
+- the seats' cost in the seat process: mean seat step [µs], periods whose budget ran out, seat
+  periods skipped (counted, never hidden), rows lost between the seat process and the records;
+- per viewer: bandwidth [kB/s] and frame rate [frames/s] (the worst viewer and the median), and the
+  seat samples its stream carried (each one a sample of its seat's ring);
 - the overview's refresh rate [Hz] (answers per second) and its median answer time;
-- the server's CPU (API process and loop process, % of one core);
+- the server's CPU (the API process and every process under it: loop, seats; % of one core);
 - every seat's record complete: samples recorded against periods stepped (no lost sample).
 
-Before the two cases it measures, in this process, what one seat step costs in the loop's seat bank
-(the session's step, its ring row and its bookkeeping) against the bare ``RunSession.step`` of the
-same runs (``--step-periods`` periods of ``--seats`` seats each).
+Then the goals, each ok or MISSED. Before the two cases it measures, in this process, what one seat
+step costs in the seat bank (the session's step, its ring row and its bookkeeping) against the bare
+``RunSession.step`` of the same runs, and a period of the batch engine (``flexarm_core.batch``, the same
+runs as lanes of one batch) against the same runs' scalar steps (``--step-periods`` periods of
+``--seats`` seats each).
 
     python bench/bench_classroom.py --seconds 60
 
@@ -26,8 +29,10 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
+import re
 import secrets
 import signal
 import socket
@@ -46,6 +51,7 @@ import websockets
 from loop_measure import cpu_seconds, machine_load
 
 TOKEN = secrets.token_urlsafe(24)
+RUN_TIME = re.compile(r'"t": ?([-0-9.e]+)')
 OPERATOR = {"Authorization": f"Bearer {TOKEN}"}
 
 
@@ -77,6 +83,7 @@ def start_server(seats: int, data_dir: Path) -> tuple[subprocess.Popen[str], str
 
 async def viewer(ws_url: str, token: str, until: float, out: dict[str, float]) -> None:
     frames = size = 0
+    times: set[str] = set()  # the run times of the seat's samples it carried, as sent
     async with websockets.connect(f"{ws_url}/api/stream", additional_headers={"Authorization": f"Bearer {token}"},
                                   open_timeout=20, max_queue=4) as ws:
         t0 = time.monotonic()
@@ -87,8 +94,11 @@ async def viewer(ws_url: str, token: str, until: float, out: dict[str, float]) -
                 break
             frames += 1
             size += len(message)
+            found = RUN_TIME.search(message)
+            if found is not None:
+                times.add(found.group(1))
         span = time.monotonic() - t0
-    out.update(frames_per_s=frames / span, kB_per_s=size / span / 1e3)
+    out.update(frames_per_s=frames / span, kB_per_s=size / span / 1e3, samples_per_s=len(times) / span)
 
 
 async def overview(url: str, hz: float, until: float, out: dict[str, float]) -> None:
@@ -97,8 +107,9 @@ async def overview(url: str, hz: float, until: float, out: dict[str, float]) -> 
         t0 = next_at = time.monotonic()
         while time.monotonic() < until:
             sent = time.monotonic()
-            if (await client.get("/api/class")).status_code == 200:
-                times.append(time.monotonic() - sent)
+            with contextlib.suppress(httpx.TimeoutException):  # no answer in 10 s: no refresh
+                if (await client.get("/api/class")).status_code == 200 and time.monotonic() < until:
+                    times.append(time.monotonic() - sent)
             next_at += 1 / hz
             await asyncio.sleep(max(0.0, next_at - time.monotonic()))
         span = time.monotonic() - t0
@@ -129,10 +140,11 @@ def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]
                                        headers={"Authorization": f"Bearer {seat['token']}"})
                 response.raise_for_status()
                 runs[seat["id"]] = response.json()["run_id"]
-            cpu0 = cpu_seconds(proc.pid) + cpu_seconds(loop_pid)
+            assert loop_pid in descendants(proc.pid)
+            cpu0 = tree_cpu_seconds(proc.pid)
             wall0 = time.monotonic()
             measured = asyncio.run(drive(url, seats, seconds, overview_hz))
-            cpu = 100 * (cpu_seconds(proc.pid) + cpu_seconds(loop_pid) - cpu0) / (time.monotonic() - wall0)
+            cpu = 100 * (tree_cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
 
             def all_ended() -> bool:
                 listing = client.get("/api/class", headers=OPERATOR).json()["seats"]
@@ -147,7 +159,11 @@ def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]
             for seat in seats:
                 record = client.get(f"/api/runs/{runs[seat['id']]}",
                                     headers={"Authorization": f"Bearer {seat['token']}"}).json()
-                complete += record["status"] == "finished" and record["samples"] == record["timing"]["periods"]
+                whole = record["status"] == "finished" and record["samples"] == record["timing"]["periods"]
+                complete += whole
+                if not whole:
+                    print(f"  {seat['id']}: record {record['status']}, {record.get('samples')} samples, "
+                          f"timing {record.get('timing')}")
             loop = client.get("/api/class", headers=OPERATOR).json()["loop"]
         finally:
             os.killpg(proc.pid, signal.SIGTERM)
@@ -160,6 +176,7 @@ def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]
             "kB_s_median": statistics.median(v["kB_per_s"] for v in views),
             "fps_min": min(v["frames_per_s"] for v in views),
             "fps_median": statistics.median(v["frames_per_s"] for v in views),
+            "samples_s_min": min(v["samples_per_s"] for v in views),
             "overview_hz": measured["overview"]["refresh_hz"], "overview_ms": measured["overview"]["answer_ms"],
             "cpu_percent": cpu, "complete": f"{complete}/{seats_n}"}
 
@@ -169,10 +186,64 @@ ROWS = (("arm lateness p99 [µs]", "arm_p99_us", "{:.0f}"), ("arm missed periods
         ("periods out of seat time", "short_periods", "{}"), ("seat periods skipped", "seat_missed", "{}"),
         ("rows lost", "rows_lost", "{}"), ("viewer kB/s, worst", "kB_s_max", "{:.1f}"),
         ("viewer kB/s, median", "kB_s_median", "{:.1f}"), ("viewer frames/s, worst", "fps_min", "{:.1f}"),
-        ("viewer frames/s, median", "fps_median", "{:.1f}"), ("overview refresh [Hz]", "overview_hz", "{:.2f}"),
+        ("viewer frames/s, median", "fps_median", "{:.1f}"),
+        ("viewer distinct samples/s, worst", "samples_s_min", "{:.1f}"),
+        ("overview refresh [Hz]", "overview_hz", "{:.2f}"),
         ("overview answer, median [ms]", "overview_ms", "{:.1f}"),
         ("server CPU [% of a core]", "cpu_percent", "{:.0f}"),
         ("seat records complete", "complete", "{}"))
+
+
+def descendants(pid: int) -> set[int]:
+    """``pid`` and every process under it (its loop and seat processes)."""
+    parents = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    found, frontier = {pid}, [pid]
+    while frontier:
+        parent = frontier.pop()
+        children = [p for p, pp in parents.items() if pp == parent and p not in found]
+        found.update(children)
+        frontier.extend(children)
+    return found
+
+
+def tree_cpu_seconds(pid: int) -> float:
+    total = 0.0
+    for member in descendants(pid):
+        with contextlib.suppress(OSError, IndexError):  # ended meanwhile
+            total += cpu_seconds(member)
+    return total
+
+
+def batch_cost(seats: int, periods: int) -> tuple[float, float]:
+    """µs per period of ``seats`` runs as one batch (flexarm_core.batch) and as ``seats`` scalar steps."""
+    import dataclasses
+
+    from flexarm_core import Config, RunSession
+    from flexarm_core.batch import run_batch
+    from flexarm_core.configure import apply_overrides
+    from flexarm_core.plan import PlanCache
+
+    config = Config()
+    config = dataclasses.replace(config, run=dataclasses.replace(config.run, sample_time=2e-3,
+                                                                 duration=periods * 2e-3))
+    configs = [apply_overrides(config, {"plant.tip_mass": 0.015 + 0.045 * i / seats}) for i in range(seats)]
+    cache = PlanCache()
+    plans = [cache.plan(c) for c in configs]
+    t0 = time.perf_counter_ns()
+    run_batch(configs, list(range(seats)), plans=plans, record=True)
+    batch_ns = time.perf_counter_ns() - t0
+    sessions = [RunSession(c, seed=i, plan=p) for i, (c, p) in enumerate(zip(configs, plans, strict=True))]
+    t0 = time.perf_counter_ns()
+    for _ in range(periods):
+        for session in sessions:
+            session.step()
+    return batch_ns / periods * 1e-3, (time.perf_counter_ns() - t0) / periods * 1e-3
 
 
 def step_cost(seats: int, periods: int) -> tuple[float, float]:
@@ -213,6 +284,31 @@ def step_cost(seats: int, periods: int) -> tuple[float, float]:
     return bank_ns / steps * 1e-3, bare_ns / (seats * (periods // 50) * 50) * 1e-3
 
 
+#: the arm with the class may be this much later than with one seat [µs of p99] and miss this many more
+#: periods [fraction of its periods]: the two cases run one after the other, not together, and on the
+#: shared machine the one-seat case alone varies by this much from one run to the next (docs/classroom.md)
+ARM_P99_MARGIN_US = 100.0
+ARM_MISSED_MARGIN = 0.002
+
+
+def goals(one: dict[str, Any], many: dict[str, Any]) -> list[str]:
+    """Each goal of the class with its figure: ok or MISSED."""
+    periods = many["arm_periods"] or 1
+    checks = [
+        (f"arm lateness p99 with {many['seats']} seats <= with 1 + {ARM_P99_MARGIN_US:g} µs",
+         f"{many['arm_p99_us']:.0f} against {one['arm_p99_us']:.0f} µs",
+         many["arm_p99_us"] <= one["arm_p99_us"] + ARM_P99_MARGIN_US),
+        (f"arm missed periods with {many['seats']} seats <= with 1 + {ARM_MISSED_MARGIN:.1%} of its periods",
+         f"{many['arm_missed']} against {one['arm_missed']}",
+         many["arm_missed"] <= one["arm_missed"] + ARM_MISSED_MARGIN * periods),
+        ("every viewer at most 250 kB/s", f"worst {many['kB_s_max']:.1f} kB/s", many["kB_s_max"] <= 250.0),
+        ("every viewer at least 10 frames/s", f"worst {many['fps_min']:.1f}", many["fps_min"] >= 10.0),
+        ("the overview refreshed at least 2 Hz", f"{many['overview_hz']:.2f} Hz", many["overview_hz"] >= 2.0),
+        ("every seat's record complete", many["complete"], many["complete"] == f"{many['seats']}/{many['seats']}"),
+    ]
+    return [f"{'ok' if passed else 'MISSED':6} {goal}: {figure}" for goal, figure, passed in checks]
+
+
 def table(cases: list[dict[str, Any]]) -> list[str]:
     head = f"| {'':30} |" + "".join(f" {c['seats']:>3} seat{'s' if c['seats'] > 1 else ''} |" for c in cases)
     lines = [head, "|" + "-" * 32 + "|" + "----------:|" * len(cases)]
@@ -226,7 +322,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="length of each case, s (default 60)")
     parser.add_argument("--seats", type=int, default=30, help="seats of the class case (default 30)")
-    parser.add_argument("--overview-hz", type=float, default=2.0, help="instructor overview polls per s (default 2)")
+    parser.add_argument("--overview-hz", type=float, default=4.0,
+                        help="instructor overview polls per s (default 4: twice the 2 Hz it must reach)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     parser.add_argument("--step-periods", type=int, default=1000, help="periods of the step-cost measure")
     args = parser.parse_args()
@@ -234,12 +331,17 @@ def main() -> None:
     bank_us, bare_us = step_cost(args.seats, args.step_periods)
     print(f"one seat step: {bank_us:.1f} µs in the seat bank, {bare_us:.1f} µs as a bare RunSession.step "
           f"({bank_us / bare_us:.2f}x), {args.seats} seats x {args.step_periods} periods in this process")
+    batch_us, scalar_us = batch_cost(args.seats, args.step_periods)
+    print(f"a period of {args.seats} runs: {batch_us:.0f} µs as one batch (flexarm_core.batch), {scalar_us:.0f} µs "
+          f"as {args.seats} RunSession.step ({batch_us / scalar_us:.2f}x), {args.step_periods} periods")
     cases = [run_case(1, args.seconds, args.overview_hz), run_case(args.seats, args.seconds, args.overview_hz)]
     for line in table(cases):
         print(line)
     one, many = cases
     if one["arm_p99_us"]:
         print(f"arm p99 with {many['seats']} seats over with 1: {many['arm_p99_us'] / one['arm_p99_us']:.2f}x")
+    for line in goals(one, many):
+        print(line)
     print(machine_load())
     if args.json is not None:
         args.json.write_text(json.dumps(cases, indent=1))

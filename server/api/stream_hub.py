@@ -31,7 +31,7 @@ from typing import Protocol
 import numpy as np
 from pydantic import BaseModel
 
-from server.rt.shared import RING_INDEX, S, SharedBlocks
+from server.rt.shared import RING_INDEX
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -139,6 +139,15 @@ def sleep_until(deadline: float, *, spin_s: float = SPIN_S) -> None:
 Batch = list[tuple[str, list[Subscription]]]
 
 
+class SampleRing(Protocol):
+    """Rows of :data:`server.rt.shared.RING_FIELDS`: the arm's ring (:class:`server.rt.shared.SharedBlocks`)
+    or one seat's rows of the seat ring (:class:`server.rt.seat_shared.SeatRing`)."""
+
+    def rows_written(self) -> int: ...
+
+    def rows_since(self, start: int) -> tuple[np.ndarray, int, int]: ...
+
+
 class TelemetrySource(Protocol):
     """What a hub streams: the ordinary arm's lab (:class:`server.lab.Lab`) or a seat's."""
 
@@ -146,7 +155,7 @@ class TelemetrySource(Protocol):
         """(a realtime run is live whose ring rows the hub streams, that run is in fast mode)."""
         ...
 
-    def telemetry_ring(self) -> SharedBlocks | None:
+    def telemetry_ring(self) -> SampleRing | None:
         """The ring of the run's samples, None where the hub streams the state per wall-clock slot."""
         ...
 
@@ -271,7 +280,7 @@ class TelemetryHub:
         blocks = self.lab.telemetry_ring()
         if blocks is None:
             return np.empty((0, len(RING_INDEX)))
-        written = int(blocks.status[S.ROWS_WRITTEN])
+        written = blocks.rows_written()
         if skip or self._cursor is None or self._cursor > written:  # (> : a new loop process)
             self._cursor = written
             return np.empty((0, len(RING_INDEX)))

@@ -30,6 +30,7 @@ import numpy as np
 
 from server.rt import messages as m
 from server.rt.loop import loop_main
+from server.rt.seat_process import SeatLink
 from server.rt.seat_shared import SeatBlocks
 from server.rt.shared import DATA_SLICE, RING_INDEX, C, S, SharedBlocks
 
@@ -98,6 +99,7 @@ class _Link:
     events: Any
     blocks: SharedBlocks
     seat_blocks: SeatBlocks | None = None  # the class's seats (LoopSpec.seats > 0)
+    seats: SeatLink | None = None  # their process: every SeatCommand goes to its queue
     stop: threading.Event = field(default_factory=threading.Event)
     expected_exit: bool = False  # set before a deliberate shutdown: its exit is no death
     pump: threading.Thread | None = None
@@ -108,6 +110,12 @@ class _Link:
             with contextlib.suppress(ValueError):
                 return f"the loop process was killed by {signal.Signals(-code).name}"
         return f"the loop process exited (exit code {code})"
+
+    def route(self, cmd: m.Command) -> tuple[Any, Any]:
+        """The queue ``cmd`` goes to and the process that answers it."""
+        if isinstance(cmd, m.SeatCommand) and self.seats is not None:
+            return self.seats.commands, self.seats.process
+        return self.commands, self.process
 
 
 class Engine:
@@ -183,28 +191,28 @@ class Engine:
         blocks = SharedBlocks.create()
         seat_blocks = SeatBlocks.create(self.spec.seats) if self.spec.seats > 0 else None
         commands, events = self._ctx.Queue(), self._ctx.Queue()
-        process = self._ctx.Process(target=loop_main, args=(self.spec, blocks, commands, events, seat_blocks),
+        process = self._ctx.Process(target=loop_main, args=(self.spec, blocks, commands, events),
                                     name="flexarm-loop", daemon=True)
         process.start()
-        link = _Link(process, commands, events, blocks, seat_blocks)
+        seats = SeatLink.spawn(self._ctx, self.spec, seat_blocks, events) if seat_blocks is not None else None
+        link = _Link(process, commands, events, blocks, seat_blocks, seats)
         deadline = time.monotonic() + timeout_s
-        while True:
-            try:
+        ready: Any = None
+        while ready is None:
+            with contextlib.suppress(queue.Empty):
                 ready = events.get(timeout=0.2)
+            if ready is None and (not process.is_alive() or time.monotonic() > deadline):
                 break
-            except queue.Empty:
-                if not process.is_alive():
-                    process.join()
-                    raise EngineError("the loop process exited while starting (exit code "
-                                      f"{process.exitcode}); see its output above") from None
-                if time.monotonic() > deadline:
-                    process.kill()
-                    process.join()
-                    raise EngineError(f"the loop process did not start within {timeout_s:g} s") from None
-        if not isinstance(ready, m.Ready):
-            process.kill()
-            process.join()
-            raise EngineError(f"the loop process sent {type(ready).__name__} before Ready")
+        why = (f"the loop process exited while starting (exit code {process.exitcode}); see its output above"
+               if not process.is_alive() else f"the loop process did not start within {timeout_s:g} s"
+               if ready is None else f"the loop process sent {type(ready).__name__} before Ready"
+               if not isinstance(ready, m.Ready) else
+               seats.wait_ready(max(deadline - time.monotonic(), 1.0)) if seats is not None else None)
+        if why is not None:
+            for child in (process, *([seats.process] if seats is not None else [])):
+                child.kill()
+                child.join()
+            raise EngineError(why)
         self.scheduler = ready.scheduler
         self.blocks, self._ring_pos, self.died_reason = blocks, 0, None
         link.pump = threading.Thread(target=self._pump_forever, args=(link,), name="flexarm-pump",
@@ -220,6 +228,8 @@ class Engine:
         # a process already dead when it is ended died unasked (a reset that came before the pump
         # noticed): its pump still reports the death, so the run it drove closes as failed
         link.expected_exit = link.process.is_alive()
+        if link.seats is not None:  # first: the seats' records close while the pump still delivers
+            link.seats.stop(timeout_s)
         if link.process.is_alive():
             with contextlib.suppress(EngineError):
                 self.request(lambda req: m.Shutdown(req), timeout_s=timeout_s)
@@ -241,7 +251,8 @@ class Engine:
     def seat_blocks(self) -> SeatBlocks | None:
         """The seats' shared blocks of the running loop process (None without a class or a loop)."""
         link = self._link
-        return None if link is None else link.seat_blocks
+        alive = link is not None and (link.seats is None or link.seats.process.is_alive())
+        return link.seat_blocks if link is not None and alive else None
 
     @property
     def pid(self) -> int | None:
@@ -255,15 +266,17 @@ class Engine:
         if link is None or not link.process.is_alive():
             raise EngineError(self.unavailable_reason())
         req, done = self._register(None)
-        link.commands.put(make(req))
+        cmd = make(req)
+        commands, process = link.route(cmd)
+        commands.put(cmd)
         deadline = time.monotonic() + timeout_s
         while not done[0].wait(0.1):  # in slices: a loop that exits meanwhile will never answer
-            if time.monotonic() > deadline or not link.process.is_alive():
+            if time.monotonic() > deadline or not process.is_alive():
                 if done[0].is_set():
                     break
                 with self._lock:
                     self._waiting.pop(req, None)
-                if not link.process.is_alive():
+                if not process.is_alive():
                     raise EngineError("the loop process exited before answering")
                 raise EngineError(f"the loop did not answer within {timeout_s:g} s")
         ack = done[1][0]
@@ -281,7 +294,8 @@ class Engine:
         if link is None or not link.process.is_alive():
             return False
         req, _ = self._register(on_ack)
-        link.commands.put(make(req))
+        cmd = make(req)
+        link.route(cmd)[0].put(cmd)
         return True
 
     # ---- the emergency stop: through shared memory, past every queue ----
@@ -392,6 +406,8 @@ class Engine:
             except (queue.Empty, EOFError, OSError, ValueError):
                 break
         if not link.expected_exit:
+            if link.seats is not None:  # the seats go with the loop: a restart starts both again
+                link.seats.stop(1.0)
             link.process.join(1.0)
             self.died_reason = link.died_reason()
             if self.on_loop_died is not None:
@@ -402,6 +418,9 @@ class Engine:
     def _drain_seats(self, link: _Link) -> None:
         if link is self._link and link.seat_blocks is not None and self.seat_hooks is not None:
             self.seat_hooks.drain(link.seat_blocks)
+            why = link.seats.died_unasked() if link.seats is not None else None
+            if why is not None:  # the arm's loop goes on; the seats' records close as failed
+                self.seat_hooks.on_loop_died(why)
 
     def _drain_ring(self, link: _Link) -> None:
         if link is not self._link:

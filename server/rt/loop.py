@@ -32,8 +32,6 @@ from flexarm_core.session import RunSession
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
-from server.rt.seat_bank import GUARD_NS, SeatBank
-from server.rt.seat_shared import SeatBlocks
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, Phase, S, SharedBlocks
 from server.rt.warmup import warm_up
 from server.rt.watchdog import HoldLimit, Watchdog, WatchedBackend
@@ -61,8 +59,7 @@ def open_backend(spec: m.BackendSpec, start: m.Start) -> Backend:
 class ControlLoop:
     """State of the loop process between periods."""
 
-    def __init__(self, spec: m.LoopSpec, blocks: SharedBlocks, events: Any,
-                 seat_blocks: SeatBlocks | None = None) -> None:
+    def __init__(self, spec: m.LoopSpec, blocks: SharedBlocks, events: Any) -> None:
         self.spec = spec
         self.blocks = blocks
         self.events = events
@@ -79,9 +76,6 @@ class ControlLoop:
         self._ids_marker: tuple[int, float | None, int] = (0, None, 0)
         self._estops_seen = 0.0  # the control block's e-stop counter this loop has carried out
         self.blocks.status[S.SAMPLE_TIME] = spec.sample_time_s
-        #: the class's seats (None without one): stepped after the arm, in the period's spare time
-        self.seats = SeatBank(seat_blocks, events, sample_time_s=spec.sample_time_s,
-                              spin_s=spec.spin_s) if seat_blocks else None
 
     # ---- the loop ----
     def run(self, commands: Any) -> None:
@@ -89,16 +83,10 @@ class ControlLoop:
         tick = Tick(0, 0.0, 0)
         while self.running:
             if self.session is None:
-                if self.seats is not None and self.seats.running:
-                    steps += 1
-                    self._seats_tick(commands, steps)
-                else:
-                    self._idle_tick(commands)
+                self._idle_tick(commands)
                 continue
             fast = self.fast
             if not fast:
-                if self.seats is not None and not self.pacer.adaptive:  # seats keep the core awake: less spin
-                    self.pacer.spin_ns = self.seats.arm_spin_ns(self.pacer.period_ns)
                 tick = self.pacer.wait()
             self._check_control()
             if self.session is None:
@@ -113,20 +101,6 @@ class ControlLoop:
             steps += 1
             if not fast or steps % FAST_POLL_EVERY == 0:
                 self._publish(with_stats=steps % STATS_EVERY == 0)
-            if not fast and self.seats is not None:  # the arm first; the seats in what is left
-                self.seats.step_due(until_ns=tick.deadline_ns + self.pacer.period_ns - self.pacer.spin_ns - GUARD_NS)
-
-    def _seats_tick(self, commands: Any, steps: int) -> None:
-        """No run of the arm, seats running: the seats' own pacer (it never spins), commands, heartbeat."""
-        assert self.seats is not None
-        tick = self.seats.pacer.wait()
-        self._check_control()
-        self._poll(commands)
-        self._check_exit(steps)
-        if self.session is None:
-            self.seats.step_due(until_ns=tick.deadline_ns + self.seats.pacer.period_ns - GUARD_NS)
-            if steps % 25 == 0:
-                self._publish(with_stats=False)
 
     def _idle_tick(self, commands: Any) -> None:
         """No run: block on the command queue (at most ``IDLE_TICK_S``) instead of pacing.
@@ -148,8 +122,6 @@ class ControlLoop:
         self._check_exit(0)
         if self.session is None:
             self._publish(with_stats=False)
-            if self.seats is not None and self.seats.running:
-                self.seats.pacer.reanchor()  # a seat starts: its first period one period from now
         else:
             self.pacer.reanchor()  # a run starts: its first deadline is one period from now
 
@@ -356,17 +328,13 @@ class ControlLoop:
                      "no backend open: the arm is not driven (0 V); the loop latched fault", t=t)
 
     def _handle(self, cmd: m.Command) -> m.Ack:
-        if isinstance(cmd, m.SeatCommand):
-            if self.seats is None:
-                return m.Ack(cmd.req, False, "this server runs no class (flexarm serve --seats N)", "unsupported")
-            return self.seats.handle(cmd)
+        if isinstance(cmd, m.SeatCommand):  # the engine sends these to the seat process (server.rt.seat_process)
+            return m.Ack(cmd.req, False, "this server runs no class (flexarm serve --seats N)", "unsupported")
         if isinstance(cmd, m.Start):
             return self._start(cmd)
         if isinstance(cmd, m.EmergencyStop):
             return self._estop(cmd)
         if isinstance(cmd, m.Shutdown):
-            if self.seats is not None:
-                self.seats.end_all("shutdown", "server shutdown")
             self._end("shutdown", "server shutdown")
             self.running = False
             return m.Ack(cmd.req, True)
@@ -417,15 +385,14 @@ class ControlLoop:
             self._answer(cmd)
 
 
-def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any,
-              seat_blocks: SeatBlocks | None = None) -> None:
+def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any) -> None:
     """Entry point of the loop process (spawned by :class:`server.rt.engine.Engine`)."""
     # unpinned by the settings, a SCHED_FIFO loop keeps a CPU of its own where there are two or more:
     # job processes keep off it (server.jobs.placement)
     scheduler = request_realtime(priority=spec.rt_priority, cpu=spec.cpu, auto_pin=True)
     # the queue's feeder thread must give the interpreter back within 0.1 ms, not 5 ms
     sys.setswitchinterval(1e-4)
-    loop = ControlLoop(spec, blocks, events, seat_blocks)
+    loop = ControlLoop(spec, blocks, events)
     # Ctrl-C reaches the whole process group: the server stops this loop through a command.
     # SIGTERM (a service manager stopping the group, or someone killing this process) ends the
     # run at the next period: 0 V, record closed as stopped, then exit.
@@ -442,6 +409,4 @@ def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any
     try:
         loop.run(commands)
     finally:
-        if loop.seats is not None:
-            loop.seats.end_all("shutdown", "loop process exiting", closes_as="interrupted")
         loop._end("shutdown", "loop process exiting", closes_as="interrupted")

@@ -48,7 +48,7 @@ class LoopSpec:
     #: old [s]: a server too busy to answer could not pass on an e-stop either. 0 = no rule
     api_silence_s: float = 0.0
     parent_pid: int = 0
-    seats: int = 0  # sandbox seats stepped beside the arm (server.rt.seat_bank); 0 = no class
+    seats: int = 0  # sandbox seats, stepped in a process of their own (server.rt.seat_process); 0 = no class
     #: the warm-up run's plans (server.rt.warmup.warm_up_plans: the defaults' and a pole change's), prepared
     #: by the parent once for every loop process it starts; None: the loop prepares them at start-up
     warm_up_plans: tuple[RunPlan, RunPlan] | None = None

@@ -1,21 +1,21 @@
-"""A class's sandbox seats inside the loop process: simulated arms stepped after the ordinary arm.
+"""A class's sandbox seats: simulated arms stepped in the seat process, beside the ordinary arm's loop.
 
 Each seat is a :class:`~flexarm_core.session.RunSession` on its own
 :class:`~flexarm_core.backend.SimulatedArm` (the tip mass it was started with is the seat's,
 chosen by the server), with its own phase, run serial and parameter changes; the lifecycle rules
 are the ordinary arm's (:func:`flexarm_core.lifecycle.transition`).
 
-Soft real time, on the ordinary arm's spare time: every period, once the arm has been stepped and
-published, :meth:`SeatBank.step_due` steps each running seat whose next sample is due, in turn
-(the first seat rotates, so none is always last), and stops when the period's budget is spent
-(``until_ns``, a margin before the arm's next deadline). A seat left behind is stepped first in
-the next period, up to :data:`CATCH_UP` steps at once; a seat more than :data:`MAX_LAG` periods
-behind skips them: its run time falls behind the wall clock, and the skipped periods are counted
-(:attr:`SeatSlot.MISSED`), never hidden. No sample is ever dropped: a seat's record is every
-period it was stepped.
+Soft real time, in a process of its own (:mod:`server.rt.seat_process`): every period
+:meth:`SeatBank.step_due` steps each running seat whose next sample is due, in turn (the first
+seat rotates, so none is always last), and stops when the period's budget is spent (``until_ns``).
+A seat left behind is stepped first in the next period, up to ``catch_up`` steps at once; a seat
+more than :data:`MAX_LAG` periods behind skips them: its run time falls behind the wall clock, and
+the skipped periods are counted (:attr:`SeatSlot.MISSED`), never hidden. No sample is ever dropped:
+a seat's record is every period it was stepped.
 
 A seat's run leaves no reference cycles (a collection after thirty runs of 500 steps found none), so
-the loop's collector may stay off (server.rt.loop.loop_main) while seats come and go; a test checks it.
+the seat process's collector may stay off (server.rt.seat_process.seat_main) while seats come and go;
+a test checks it.
 """
 
 from __future__ import annotations
@@ -38,19 +38,12 @@ from server.rt.pacer import Pacer
 from server.rt.seat_shared import N_SEAT_SLOTS, BankSlot, SeatBlocks
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, Phase
 
-CATCH_UP = 2  # most steps one seat takes in one loop period (1 due + 1 caught up)
+CATCH_UP = 2  # most steps one seat takes in one period by default (1 due + 1 caught up)
 MAX_LAG = 25  # periods (50 ms at 2 ms) a seat may fall behind before it skips them, counted
-#: seats are stepped until this long [ns] before the arm's spin begins: more than one seat step costs
-#: (26 µs measured alone, ~100 µs under contention), and the loop sleeps at least the rest of it
-GUARD_NS = 300_000
 #: the key of a start refused because another seat started less than a period ago: building a seat's
 #: arm and session costs 0.5-0.8 ms of CPU, so thirty at once would take the arm's periods; the server
 #: sends it again a period later (server.seats.seat.SeatLab.start_run)
 START_BUSY = "seat_start_busy"
-#: the arm's spin [ns] while seats run (else the settings' spin_s, 1 ms). A SCHED_FIFO loop busy for more
-#: than 95 % of a second is throttled by the kernel (sched_rt_runtime_us) for the rest of it: thirty seats
-#: (0.8-1.3 ms a period) and a 1 ms spin would keep it busy all the time, and cost the arm 50 ms stalls
-SPIN_NS = 200_000
 
 
 @dataclass
@@ -76,17 +69,17 @@ class SeatRun:
 class SeatBank:
     """Every seat of the class, stepped by :meth:`step_due`; commands through :meth:`handle`."""
 
-    def __init__(self, blocks: SeatBlocks, events: Any, *, sample_time_s: float, spin_s: float = 1e-3) -> None:
+    def __init__(self, blocks: SeatBlocks, events: Any, *, sample_time_s: float, catch_up: int = CATCH_UP) -> None:
         self.blocks = blocks
         self.events = events
         self.period_ns = round(sample_time_s * 1e9)
-        self._spin_ns = round(spin_s * 1e9)
+        self.catch_up = catch_up
         self.seats = [SeatRun(i) for i in range(blocks.seats)]
         self._running: list[SeatRun] = []
         self._first = 0  # the seat stepped first next period (rotates)
         self._rows: list[tuple[float, ...]] = []  # this period's seat rows, written at its end
         self._last_start_ns = 0  # perf_counter_ns of the last seat start (one a period: START_BUSY)
-        #: paces the seats while the arm is idle; it sleeps (no spin), and the arm's lateness stays the arm's
+        #: paces the seat process; it sleeps (no spin): a late wake-up is caught up, or skipped and counted
         self.pacer = Pacer(sample_time_s, spin_s=0.0)
         for seat in self.seats:
             self._publish(seat)
@@ -96,12 +89,6 @@ class SeatBank:
         return bool(self._running)
 
     # ---- stepping ----
-    def arm_spin_ns(self, arm_period_ns: int) -> int:
-        """The arm's spin before its next deadline: the settings' (at most half the period), at most
-        :data:`SPIN_NS` while seats run."""
-        spin = min(self._spin_ns, arm_period_ns // 2)
-        return min(spin, SPIN_NS) if self._running else spin
-
     def step_due(self, *, until_ns: int) -> None:
         """Step every running seat whose sample is due, until ``until_ns`` (perf_counter_ns)."""
         running = self._running
@@ -125,7 +112,7 @@ class SeatBank:
                 behind = 1
             if behind > 1:
                 seat.late += 1
-            for _ in range(min(behind, CATCH_UP)):
+            for _ in range(min(behind, self.catch_up)):
                 if now >= until_ns:
                     out_of_time = True
                     break

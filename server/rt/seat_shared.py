@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import enum
 import multiprocessing as mp
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from flexarm_core.record import COLUMNS
+from server.rt.shared import RING_FIELDS, RING_INDEX
 
 SEAT_RING_FIELDS: tuple[str, ...] = ("seat", "serial", *COLUMNS, "estimator_status", "saturated")
 SEAT_RING_INDEX = {name: i for i, name in enumerate(SEAT_RING_FIELDS)}
@@ -114,8 +116,12 @@ class SeatBlocks:
                 return copy
         return self.table.copy()
 
-    def rows_since(self, start: int) -> tuple[np.ndarray, int, int]:
-        """Rows written from index ``start`` on: (rows, next start, rows lost to overwrite)."""
+    def rows_written(self) -> int:
+        return int(self.bank[BankSlot.ROWS_WRITTEN])
+
+    def rows_since(self, start: int, *, consume: bool = True) -> tuple[np.ndarray, int, int]:
+        """Rows written from index ``start`` on: (rows, next start, rows lost to overwrite). ``consume``:
+        the records' drain (it says how far it has read); a stream's reading says nothing."""
         end = int(self.bank[BankSlot.ROWS_WRITTEN])
         first = max(start, end - SEAT_RING_ROWS + 1)  # the slot being written next may be torn
         lost = max(first - start, 0)
@@ -126,5 +132,29 @@ class SeatBlocks:
         if overwritten > 0:  # overwritten while copied: dropped, never returned torn
             rows = rows[overwritten:]
             lost += overwritten
-        self.bank[BankSlot.ROWS_CONSUMED] = end
+        if consume:
+            self.bank[BankSlot.ROWS_CONSUMED] = end
         return rows, end, lost
+
+
+class SeatRing:
+    """One seat's rows of the seat ring in the ordinary arm's ring layout (:data:`RING_FIELDS`, its
+    ``lateness_us`` NaN), ``hidden`` columns NaN: what a telemetry hub streams of that seat alone.
+    Positions are the seat ring's (every seat's rows), so a reader's cursor moves with the ring."""
+
+    def __init__(self, blocks: SeatBlocks, index: int, *, hidden: Sequence[str] = ()) -> None:
+        self.blocks = blocks
+        self.index = index
+        self._hidden = [RING_INDEX[name] for name in hidden]
+
+    def rows_written(self) -> int:
+        return self.blocks.rows_written()
+
+    def rows_since(self, start: int) -> tuple[np.ndarray, int, int]:
+        """This seat's rows written from index ``start`` on: (rows, next start, rows of any seat lost)."""
+        rows, end, lost = self.blocks.rows_since(start, consume=False)
+        mine = rows[rows[:, 0] == self.index]
+        out = np.full((mine.shape[0], len(RING_FIELDS)), np.nan)
+        out[:, :-1] = mine[:, 1:]  # serial, record.COLUMNS, estimator status, saturated: the same order
+        out[:, self._hidden] = np.nan
+        return out, end, lost

@@ -153,6 +153,9 @@ class SharedBlocks:
                 return copy
         return self.status.copy()
 
+    def rows_written(self) -> int:
+        return int(self.status[S.ROWS_WRITTEN])
+
     def rows_since(self, start: int) -> tuple[np.ndarray, int, int]:
         """Rows written from index ``start`` on: (rows, next start, rows lost to overwrite)."""
         end = int(self.status[S.ROWS_WRITTEN])

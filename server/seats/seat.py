@@ -43,7 +43,7 @@ from server.records.store import RunStore, new_run_id
 from server.rt import messages as m
 from server.rt.engine import Engine, EngineError
 from server.rt.seat_bank import START_BUSY
-from server.rt.seat_shared import SeatSlot
+from server.rt.seat_shared import SeatRing, SeatSlot
 from server.rt.shared import ESTIMATOR_STATUS, PHASE_NAMES, Phase
 from server.settings import Settings
 
@@ -102,6 +102,7 @@ class SeatLab:
         self._patch_lock = threading.Lock()  # one PATCH of this seat at a time
         self._data_lock = threading.Lock()  # the pump's latest row and windows against readers
         self._fault_reason: str | None = None  # why the seat's last run faulted (its RunEnded)
+        self._ring: SeatRing | None = None  # its rows of the seat ring, for its telemetry hub
 
     # ---- what a dashboard source reads of a lab (server.dashboard_source), the seat's own ----
     @property
@@ -297,33 +298,45 @@ class SeatLab:
     # ---- state ----
     # ---- what the telemetry hub reads (server.api.stream_hub.TelemetrySource) ----
     def telemetry_mode(self) -> tuple[bool, bool]:
-        return False, False  # the seat's rows are in the seat ring: its hub streams the state per slot
+        view = self.view()
+        return view.alive and view.phase == "running", False  # a seat runs in real time only
 
-    def telemetry_ring(self) -> None:
-        return None
+    def telemetry_ring(self) -> SeatRing | None:
+        """The seat's rows of the seat ring, its truth masked: its hub streams every due sample once."""
+        blocks = self.engine.seat_blocks
+        if blocks is None:
+            return None
+        if self._ring is None or self._ring.blocks is not blocks:  # (a new loop: new blocks)
+            self._ring = SeatRing(blocks, self.index, hidden=HIDDEN_COLUMNS)
+        return self._ring
 
     def sample_model(self, sample: Mapping[str, float]) -> LabState:
-        raise NotImplementedError("a seat's hub streams its state, not ring rows (telemetry_ring is None)")
+        return self.state_model(sample=sample)
 
-    def state_model(self) -> LabState:
+    def state_model(self, *, sample: Mapping[str, float] | None = None) -> LabState:
+        """The seat's state now; with ``sample`` (a :class:`SeatRing` row by field name, truth masked)
+        its signals and run are that sample's instead of the newest."""
         view = self.view()
-        run_id = self.recorder.run_id_of(view.serial)
-        with self._data_lock:
-            latest = self._latest
+        serial = int(sample["serial"]) if sample is not None else view.serial
+        run_id = self.recorder.run_id_of(serial)
         signals: dict[str, Any] = {}
-        if latest is not None and latest[0] == view.serial and view.serial:
-            sample = latest[1]
-            signals = {k: _finite(float(sample[i])) for i, k in enumerate(COLUMNS)}
-            code = int(sample[len(COLUMNS)])
+        if sample is None:
+            with self._data_lock:
+                latest = self._latest
+            if latest is not None and latest[0] == view.serial and view.serial:
+                sample = dict(zip((*COLUMNS, "estimator_status", "saturated"), latest[1].tolist(), strict=True))
+        if sample is not None:
+            signals = {k: _finite(float(sample[k])) for k in COLUMNS}
+            code = int(sample["estimator_status"])
             signals["estimator_status"] = ESTIMATOR_STATUS[code] if 0 <= code < 4 else "unknown"
-            signals["saturated"] = bool(sample[len(COLUMNS) + 1])
+            signals["saturated"] = bool(sample["saturated"])
         row = view.row
         timing = None
         if row is not None:
             timing = Timing(periods=int(row[SeatSlot.STEPS]), missed=int(row[SeatSlot.MISSED]), p50_us=None,
                             p99_us=None, p999_us=None, max_us=None, total_periods=int(row[SeatSlot.STEPS]),
                             total_missed=int(row[SeatSlot.MISSED]), sample_time_s=self.settings.sample_time_s,
-                            scheduler="a seat: stepped after the arm in each period", of_run=run_id,
+                            scheduler="a seat: stepped in the class's seat process", of_run=run_id,
                             frozen=view.phase != "running")
         return LabState(
             phase=view.phase, run_id=run_id, mode="realtime" if view.phase == "running" else None,

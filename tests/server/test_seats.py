@@ -95,6 +95,24 @@ def test_two_seats_cannot_see_or_change_each_other(classroom: LiveServer, seats:
     assert classroom.client.get("/api/runs", headers=bearer(b)).json()["total"] == 0
 
 
+def test_a_seats_stream_carries_each_of_its_samples_once_its_truth_hidden(classroom: LiveServer,
+                                                                         seats: list[dict[str, Any]]) -> None:
+    a, b = seats[0]["token"], seats[1]["token"]
+    run_a = classroom.client.post("/api/run/start", json={"duration_s": 30.0}, headers=bearer(a)).json()["run_id"]
+    run_b = classroom.client.post("/api/run/start", json={"duration_s": 30.0}, headers=bearer(b)).json()["run_id"]
+    wait_for(lambda: seat_state(classroom, a).get("t"), what="seat A's first sample")
+    rate_hz = 50.0
+    with connect(f"{classroom.ws_url}/api/stream?rate_hz={rate_hz:g}", additional_headers=bearer(a),
+                 open_timeout=10) as ws:
+        frames = [json.loads(ws.recv(timeout=10)) for _ in range(40)]
+    assert {f["run_id"] for f in frames} == {run_a} and run_b != run_a  # B's rows share the ring, not A's stream
+    # each frame one sample of A's ring, on the stream's slots of run time: none sent twice, none skipped
+    # (the seat's state, sent per wall-clock slot, repeats the sample the server drained last, 10 a second)
+    slots = np.round(np.array([f["t"] for f in frames]) * rate_hz)
+    assert (np.diff(slots) == 1).all(), slots
+    assert all(f["theta_t_true"] is None and f["omega0_true"] is None for f in frames)
+
+
 def test_a_request_without_a_seat_secret_never_reaches_a_seat(classroom: LiveServer,
                                                               seats: list[dict[str, Any]]) -> None:
     a = seats[0]["token"]

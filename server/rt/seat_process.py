@@ -1,0 +1,198 @@
+"""A class's seats in a process of their own, beside the loop process: the arm's periods stay the arm's.
+
+The loop process (SCHED_FIFO, pinned to a CPU of its own where it may) steps the ordinary arm alone;
+the seat process steps every seat (:class:`~server.rt.seat_bank.SeatBank`) at a SCHED_FIFO priority
+below the arm's, on the other CPUs (:func:`place`). It has its own GIL and its own core: thirty seat
+steps (1-2 ms of CPU a period) no longer stand between the arm and its deadline, and the arm's spin is
+the settings' again. Real-time priority, not the ordinary scheduler: on the shared 2-core machine
+(load 15-18) a SCHED_OTHER seat process got a tenth of a core and its seats skipped five periods in
+six. It sleeps at least :data:`IDLE_SHARE` of every period, so it never meets the kernel's real-time
+throttling (a CPU busy with SCHED_FIFO for 95 % of a second), which would take the arm's time too.
+
+The server sends a seat's commands to this process's queue (:meth:`server.rt.engine.Engine.request`
+routes every :class:`~server.rt.messages.SeatCommand` here); its answers, the seats' events and the
+seat ring go to the server as before (the loop's event queue and :class:`SeatBlocks`). Nothing here
+waits on the server or on the loop process.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import os
+import queue
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from server.rt import messages as m
+from server.rt.pacer import default_loop_cpu
+from server.rt.seat_bank import SeatBank
+from server.rt.seat_shared import SeatBlocks
+from server.rt.warmup import warm_up
+
+#: without a running seat the process blocks on its queue this long [s], then checks its parent
+IDLE_TICK_S = 0.05
+#: the seats' SCHED_FIFO priority is the arm's less this (the arm preempts them wherever they meet)
+PRIORITY_BELOW_ARM = 10
+#: the share of every period the seat process sleeps at least, whatever is due: it is busy at most 75 %
+#: of its CPU (under the kernel's 95 % real-time limit), and the API process keeps the rest
+IDLE_SHARE = 0.25
+#: steps one seat may take in one pass (1 due + the rest caught up): with a core of its own to come back
+#: to, a seat the kernel held back 10 ms catches up in one pass instead of five
+SEAT_CATCH_UP = 5
+#: commands taken between two passes: thirty seats started (or stopped) at once take a few periods
+COMMANDS_PER_PASS = 32
+
+
+def place(spec: m.LoopSpec) -> str:
+    """SCHED_FIFO :data:`PRIORITY_BELOW_ARM` under the arm's, on every CPU but the loop's; what was granted.
+
+    Without real-time priority for the loop (``rt_priority`` 0) or where the OS refuses it, the ordinary
+    scheduler on every CPU (the loop is not pinned then either)."""
+    priority = max(1, spec.rt_priority - PRIORITY_BELOW_ARM) if spec.rt_priority > 0 else 0
+    if priority == 0:
+        return "SCHED_OTHER (not requested)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return f"SCHED_OTHER (SCHED_FIFO refused: {getattr(exc, 'strerror', None) or type(exc).__name__})"
+    granted = f"SCHED_FIFO priority {priority}"
+    loop_cpu = spec.cpu if spec.cpu is not None else default_loop_cpu()  # the loop's (server.rt.pacer)
+    if loop_cpu is not None and hasattr(os, "sched_setaffinity"):
+        others = os.sched_getaffinity(0) - {loop_cpu}
+        with contextlib.suppress(OSError):
+            if others:
+                os.sched_setaffinity(0, others)
+                granted += f", cpus {sorted(others)}"
+    return granted
+
+
+class SeatWorker:
+    """The seat process's state: its bank, its commands and why it should end (if it should)."""
+
+    def __init__(self, spec: m.LoopSpec, blocks: SeatBlocks, commands: Any, events: Any) -> None:
+        self.spec = spec
+        self.commands = commands
+        self.events = events
+        self.bank = SeatBank(blocks, events, sample_time_s=spec.sample_time_s, catch_up=SEAT_CATCH_UP)
+        self.exit_reason: str | None = None  # set by SIGTERM; acted on at the next pass
+        self.running = True
+        self._passes = 0
+
+    def run(self) -> None:
+        bank = self.bank
+        while self.running:
+            if not bank.running:
+                self._take(block=True)
+                if bank.running:
+                    bank.pacer.reanchor()  # a seat started: its first period one period from now
+                self._check_exit()
+                continue
+            tick = bank.pacer.wait()
+            self._take(block=False)
+            self._check_exit()
+            if self.running:
+                period = bank.pacer.period_ns
+                bank.step_due(until_ns=tick.deadline_ns + period - round(IDLE_SHARE * period))
+
+    def _take(self, *, block: bool) -> None:
+        for n in range(COMMANDS_PER_PASS):
+            try:
+                cmd = self.commands.get(timeout=IDLE_TICK_S) if block and n == 0 else self.commands.get_nowait()
+            except queue.Empty:
+                return
+            except (EOFError, OSError):  # the server end of the queue is gone
+                self.exit_reason = self.exit_reason or "the server process went away"
+                return
+            self._answer(cmd)
+            if not self.running:
+                return
+
+    def _answer(self, cmd: Any) -> None:
+        if isinstance(cmd, m.Shutdown):
+            self.bank.end_all("shutdown", "server shutdown")
+            self.running = False
+            self.events.put(m.Ack(cmd.req, True))
+        elif isinstance(cmd, m.SeatCommand):
+            self.events.put(self.bank.handle(cmd))
+        else:
+            self.events.put(m.Ack(cmd.req, False, f"the seat process takes seat commands, not {type(cmd).__name__}",
+                                  "unsupported"))
+
+    def _check_exit(self) -> None:
+        self._passes += 1
+        if self.exit_reason is None and self._passes % 256 == 0 and os.getppid() != self.spec.parent_pid:
+            self.exit_reason = "the server process went away"
+        if self.exit_reason is not None and self.running:
+            self.bank.end_all("shutdown", self.exit_reason, closes_as="interrupted")
+            self.running = False
+
+
+def seat_main(spec: m.LoopSpec, blocks: SeatBlocks, commands: Any, events: Any, ready: Any) -> None:
+    """Entry point of the seat process (spawned by the engine beside the loop process)."""
+    place(spec)
+    sys.setswitchinterval(1e-4)  # the queue's feeder thread gives the interpreter back within 0.1 ms
+    worker = SeatWorker(spec, blocks, commands, events)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the server stops this process through a command
+    signal.signal(signal.SIGTERM, lambda *_: setattr(worker, "exit_reason", "seat process terminated (SIGTERM)"))
+    warm_up(spec.warm_up_plans)
+    # as in the loop process: a seat's run leaves no reference cycles (tests/server/test_seat_bank.py),
+    # so the collector stays off and never pauses a pass for milliseconds
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    ready.set()
+    try:
+        worker.run()
+    finally:
+        worker.bank.end_all("shutdown", "seat process exiting", closes_as="interrupted")
+
+
+@dataclass
+class SeatLink:
+    """The server's handle on one seat process: the process, its command queue, its readiness."""
+
+    process: Any
+    commands: Any
+    ready: Any
+    told: bool = False  # its death has been reported (died_unasked)
+
+    @classmethod
+    def spawn(cls, ctx: Any, spec: m.LoopSpec, blocks: SeatBlocks, events: Any) -> SeatLink:
+        commands, ready = ctx.Queue(), ctx.Event()
+        process = ctx.Process(target=seat_main, args=(spec, blocks, commands, events, ready),
+                              name="flexarm-seats", daemon=True)
+        process.start()
+        return cls(process, commands, ready)
+
+    def wait_ready(self, timeout_s: float) -> str | None:
+        """None once the process is stepping, else why not (it exited, or took longer than ``timeout_s``)."""
+        deadline = time.monotonic() + timeout_s
+        while not self.ready.wait(0.2):
+            if not self.process.is_alive():
+                return f"the seat process exited while starting (exit code {self.process.exitcode})"
+            if time.monotonic() > deadline:
+                return f"the seat process did not start within {timeout_s:g} s"
+        return None
+
+    def died_unasked(self) -> str | None:
+        """Why the process is gone, the first time this is asked after it died; else None."""
+        if self.told or self.process.is_alive():
+            return None
+        self.told = True
+        code = self.process.exitcode
+        return f"the seat process exited (exit code {code})" if code is None or code >= 0 else (
+            f"the seat process was killed by signal {-code}")
+
+    def stop(self, timeout_s: float) -> None:
+        """Close every seat's run (through its queue, after what was sent before), then end the process."""
+        self.told = True  # an exit asked for is no death
+        if self.process.is_alive():
+            self.commands.put(m.Shutdown(0))
+            self.process.join(timeout_s)
+        if self.process.is_alive():
+            self.process.kill()
+        self.process.join(timeout_s)
