@@ -146,20 +146,24 @@ def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]
             measured = asyncio.run(drive(url, seats, seconds, overview_hz))
             cpu = 100 * (tree_cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
 
-            def all_ended() -> bool:
-                listing = client.get("/api/class", headers=OPERATOR).json()["seats"]
-                return client.get(f"/api/runs/{arm}").json()["status"] != "running" and all(
-                    s["state"] != "running" for s in listing)
+            def seat_records() -> list[dict[str, Any]]:
+                return [client.get(f"/api/runs/{runs[seat['id']]}",
+                                   headers={"Authorization": f"Bearer {seat['token']}"}).json() for seat in seats]
 
-            deadline = time.monotonic() + seconds + 60
-            while not all_ended() and time.monotonic() < deadline:
-                time.sleep(0.5)
+            def closed() -> bool:
+                return client.get(f"/api/runs/{arm}").json()["status"] != "running" and all(
+                    r["status"] != "running" for r in seat_records())
+
+            wait_until(closed, 10.0)  # the runs end on their own (those the clock kept up with)
+            on_time = sum(r["status"] == "finished" for r in seat_records())
+            # a seat that skipped periods is behind the clock (counted): it is stopped, and its record must
+            # still hold every period it ran
+            client.post("/api/class/stop", headers=OPERATOR)
+            wait_until(closed, 120.0)
             arm_timing = client.get(f"/api/runs/{arm}").json()["timing"]
             complete = 0
-            for seat in seats:
-                record = client.get(f"/api/runs/{runs[seat['id']]}",
-                                    headers={"Authorization": f"Bearer {seat['token']}"}).json()
-                whole = record["status"] == "finished" and record["samples"] == record["timing"]["periods"]
+            for seat, record in zip(seats, seat_records(), strict=True):
+                whole = record["status"] in ("finished", "stopped") and record["samples"] == record["timing"]["periods"]
                 complete += whole
                 if not whole:
                     print(f"  {seat['id']}: record {record['status']}, {record.get('samples')} samples, "
@@ -178,7 +182,7 @@ def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]
             "fps_median": statistics.median(v["frames_per_s"] for v in views),
             "samples_s_min": min(v["samples_per_s"] for v in views),
             "overview_hz": measured["overview"]["refresh_hz"], "overview_ms": measured["overview"]["answer_ms"],
-            "cpu_percent": cpu, "complete": f"{complete}/{seats_n}"}
+            "cpu_percent": cpu, "complete": f"{complete}/{seats_n}", "on_time": f"{on_time}/{seats_n}"}
 
 
 ROWS = (("arm lateness p99 [µs]", "arm_p99_us", "{:.0f}"), ("arm missed periods", "arm_missed", "{}"),
@@ -191,7 +195,13 @@ ROWS = (("arm lateness p99 [µs]", "arm_p99_us", "{:.0f}"), ("arm missed periods
         ("overview refresh [Hz]", "overview_hz", "{:.2f}"),
         ("overview answer, median [ms]", "overview_ms", "{:.1f}"),
         ("server CPU [% of a core]", "cpu_percent", "{:.0f}"),
-        ("seat records complete", "complete", "{}"))
+        ("seat runs ended on time", "on_time", "{}"), ("seat records complete", "complete", "{}"))
+
+
+def wait_until(condition: Any, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.5)
 
 
 def descendants(pid: int) -> set[int]:

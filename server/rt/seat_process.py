@@ -1,13 +1,13 @@
 """A class's seats in a process of their own, beside the loop process: the arm's periods stay the arm's.
 
 The loop process (SCHED_FIFO, pinned to a CPU of its own where it may) steps the ordinary arm alone;
-the seat process steps every seat (:class:`~server.rt.seat_bank.SeatBank`) at a SCHED_FIFO priority
-below the arm's, on the other CPUs (:func:`place`). It has its own GIL and its own core: thirty seat
-steps (1-2 ms of CPU a period) no longer stand between the arm and its deadline, and the arm's spin is
-the settings' again. Real-time priority, not the ordinary scheduler: on the shared 2-core machine
-(load 15-18) a SCHED_OTHER seat process got a tenth of a core and its seats skipped five periods in
-six. It sleeps at least :data:`IDLE_SHARE` of every period, so it never meets the kernel's real-time
-throttling (a CPU busy with SCHED_FIFO for 95 % of a second), which would take the arm's time too.
+the seat process steps every seat (:class:`~server.rt.seat_bank.SeatBank`) on the ordinary scheduler
+at nice :data:`SEAT_NICE` (:func:`place`): the arm preempts it at once wherever they meet, and it has a
+GIL of its own, so thirty seat steps (1-2 ms of CPU a period) no longer stand between the arm and its
+deadline, and the arm's spin is the settings' again. Not SCHED_FIFO: measured on the shared 2-core
+machine, seats at a real-time priority below the arm's, on the other CPU, took the API process's time
+(the overview answered in 2.9 s, not 0.06 s) and the arm's lateness p99 went from 1 to 291 µs with the
+network work pushed onto its CPU; docs/classroom.md has the figures.
 
 The server sends a seat's commands to this process's queue (:meth:`server.rt.engine.Engine.request`
 routes every :class:`~server.rt.messages.SeatCommand` here); its answers, the seats' events and the
@@ -28,18 +28,15 @@ from dataclasses import dataclass
 from typing import Any
 
 from server.rt import messages as m
-from server.rt.pacer import default_loop_cpu
 from server.rt.seat_bank import SeatBank
 from server.rt.seat_shared import SeatBlocks
 from server.rt.warmup import warm_up
 
 #: without a running seat the process blocks on its queue this long [s], then checks its parent
 IDLE_TICK_S = 0.05
-#: the seats' SCHED_FIFO priority is the arm's less this (the arm preempts them wherever they meet)
-PRIORITY_BELOW_ARM = 10
-#: the share of every period the seat process sleeps at least, whatever is due: it is busy at most 75 %
-#: of its CPU (under the kernel's 95 % real-time limit), and the API process keeps the rest
-IDLE_SHARE = 0.25
+#: the seat process's nice where the OS allows it (the loop's privileges): three times the CPU share of an
+#: ordinary process when the machine is busy (CFS weights 3121 against 1024), still below the arm
+SEAT_NICE = -5
 #: steps one seat may take in one pass (1 due + the rest caught up): with a core of its own to come back
 #: to, a seat the kernel held back 10 ms catches up in one pass instead of five
 SEAT_CATCH_UP = 5
@@ -48,26 +45,24 @@ COMMANDS_PER_PASS = 32
 
 
 def place(spec: m.LoopSpec) -> str:
-    """SCHED_FIFO :data:`PRIORITY_BELOW_ARM` under the arm's, on every CPU but the loop's; what was granted.
-
-    Without real-time priority for the loop (``rt_priority`` 0) or where the OS refuses it, the ordinary
-    scheduler on every CPU (the loop is not pinned then either)."""
-    priority = max(1, spec.rt_priority - PRIORITY_BELOW_ARM) if spec.rt_priority > 0 else 0
-    if priority == 0:
-        return "SCHED_OTHER (not requested)"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError) as exc:
-        return f"SCHED_OTHER (SCHED_FIFO refused: {getattr(exc, 'strerror', None) or type(exc).__name__})"
-    granted = f"SCHED_FIFO priority {priority}"
-    loop_cpu = spec.cpu if spec.cpu is not None else default_loop_cpu()  # the loop's (server.rt.pacer)
-    if loop_cpu is not None and hasattr(os, "sched_setaffinity"):
-        others = os.sched_getaffinity(0) - {loop_cpu}
+    """The ordinary scheduler on every CPU, at nice :data:`SEAT_NICE` when the loop asks for real time
+    (``rt_priority`` > 0) and the OS allows it; what was granted. (A process spawned by a SCHED_FIFO
+    one would inherit its policy and CPU: both are set here, not inherited.)"""
+    granted = []
+    with contextlib.suppress(OSError, AttributeError):
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        granted.append("SCHED_OTHER")
+    if hasattr(os, "sched_setaffinity"):
         with contextlib.suppress(OSError):
-            if others:
-                os.sched_setaffinity(0, others)
-                granted += f", cpus {sorted(others)}"
-    return granted
+            os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    if spec.rt_priority > 0:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, SEAT_NICE)
+        except OSError as exc:
+            granted.append(f"nice unchanged ({exc.strerror})")
+    granted.append(f"nice {os.getpriority(os.PRIO_PROCESS, 0)}")
+    return ", ".join(granted)
 
 
 class SeatWorker:
@@ -95,8 +90,7 @@ class SeatWorker:
             self._take(block=False)
             self._check_exit()
             if self.running:
-                period = bank.pacer.period_ns
-                bank.step_due(until_ns=tick.deadline_ns + period - round(IDLE_SHARE * period))
+                bank.step_due(until_ns=tick.deadline_ns + bank.pacer.period_ns)
 
     def _take(self, *, block: bool) -> None:
         for n in range(COMMANDS_PER_PASS):

@@ -16,7 +16,7 @@ from flexarm_core.plan import prepare_run
 from server.rt import messages as m
 from server.rt.engine import Engine
 from server.rt.seat_bank import START_BUSY
-from server.rt.seat_process import SeatWorker
+from server.rt.seat_process import SEAT_NICE, SeatWorker
 from server.rt.seat_shared import SEAT_RING_INDEX, BankSlot, SeatBlocks, SeatRing, SeatSlot
 from server.rt.shared import RING_FIELDS, RING_INDEX, Phase
 
@@ -113,7 +113,7 @@ def test_a_seats_ring_gives_its_own_rows_in_the_arms_layout_with_its_truth_hidde
     assert ring.rows_since(end)[0].shape[0] == 0
 
 
-def test_seat_commands_go_to_the_seat_process_below_the_arm_off_its_cpu() -> None:
+def test_seat_commands_go_to_the_seat_process_below_the_arm() -> None:
     engine = Engine(m.LoopSpec(sample_time_s=H, seats=2), on_rows=lambda serial, rows: None,
                     on_run_ended=lambda event: None)
     engine.start()
@@ -122,15 +122,10 @@ def test_seat_commands_go_to_the_seat_process_below_the_arm_off_its_cpu() -> Non
         assert link is not None and link.seats is not None
         seat_pid = link.seats.process.pid
         assert seat_pid != engine.pid
-        loop_pid = engine.pid
-        assert loop_pid is not None
-        if engine.scheduler.startswith("SCHED_FIFO"):  # below the arm, off its CPU
-            assert os.sched_getscheduler(seat_pid) == os.SCHED_FIFO
-            assert 0 < os.sched_getparam(seat_pid).sched_priority < os.sched_getparam(loop_pid).sched_priority
-            if len(os.sched_getaffinity(0)) > 1:
-                assert not os.sched_getaffinity(seat_pid) & os.sched_getaffinity(loop_pid)
-        else:  # no real-time priority for the loop: none for the seats either
-            assert os.sched_getscheduler(seat_pid) == os.SCHED_OTHER
+        # the ordinary scheduler, below the arm wherever they meet; at nice -5 where the loop got real time
+        assert os.sched_getscheduler(seat_pid) == os.SCHED_OTHER
+        if engine.scheduler.startswith("SCHED_FIFO"):
+            assert os.getpriority(os.PRIO_PROCESS, seat_pid) == SEAT_NICE
         config = seat_config(5000)
         start = m.Start(0, 1, config, "realtime", 0, m.BackendSpec(), prepare_run(config))
         assert engine.request(lambda req: m.SeatCommand(req, 1, start), timeout_s=30).ok
