@@ -160,7 +160,10 @@ def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]
             # still hold every period it ran
             client.post("/api/class/stop", headers=OPERATOR)
             wait_until(closed, 120.0)
-            arm_timing = client.get(f"/api/runs/{arm}").json()["timing"]
+            arm_record = client.get(f"/api/runs/{arm}").json()
+            arm_timing = arm_record["timing"]
+            if arm_record["status"] != "finished":
+                print(f"  the arm's run: {arm_record['status']} ({arm_record.get('fault_reason')})")
             complete = 0
             for seat, record in zip(seats, seat_records(), strict=True):
                 whole = record["status"] in ("finished", "stopped") and record["samples"] == record["timing"]["periods"]
@@ -173,7 +176,8 @@ def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]
             os.killpg(proc.pid, signal.SIGTERM)
             proc.wait(30)
     views = measured["views"]
-    return {"seats": seats_n, "arm_p99_us": arm_timing["p99_us"], "arm_missed": arm_timing["missed"],
+    return {"seats": seats_n, "arm_status": arm_record["status"], "arm_p99_us": arm_timing["p99_us"],
+            "arm_missed": arm_timing["missed"],
             "arm_periods": arm_timing["periods"], "seat_step_us": loop["seat_step_us"],
             "short_periods": loop["short_periods"], "seat_missed": loop["missed_periods"],
             "rows_lost": loop["rows_lost"], "kB_s_max": max(v["kB_per_s"] for v in views),
@@ -185,7 +189,8 @@ def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]
             "cpu_percent": cpu, "complete": f"{complete}/{seats_n}", "on_time": f"{on_time}/{seats_n}"}
 
 
-ROWS = (("arm lateness p99 [µs]", "arm_p99_us", "{:.0f}"), ("arm missed periods", "arm_missed", "{}"),
+ROWS = (("arm run", "arm_status", "{}"), ("arm lateness p99 [µs]", "arm_p99_us", "{:.0f}"),
+        ("arm missed periods", "arm_missed", "{}"),
         ("arm periods", "arm_periods", "{}"), ("mean seat step [µs]", "seat_step_us", "{:.1f}"),
         ("periods out of seat time", "short_periods", "{}"), ("seat periods skipped", "seat_missed", "{}"),
         ("rows lost", "rows_lost", "{}"), ("viewer kB/s, worst", "kB_s_max", "{:.1f}"),
@@ -305,6 +310,7 @@ def goals(one: dict[str, Any], many: dict[str, Any]) -> list[str]:
     """Each goal of the class with its figure: ok or MISSED."""
     periods = many["arm_periods"] or 1
     checks = [
+        (f"the arm's run finished with {many['seats']} seats", many["arm_status"], many["arm_status"] == "finished"),
         (f"arm lateness p99 with {many['seats']} seats <= with 1 + {ARM_P99_MARGIN_US:g} µs",
          f"{many['arm_p99_us']:.0f} against {one['arm_p99_us']:.0f} µs",
          many["arm_p99_us"] <= one["arm_p99_us"] + ARM_P99_MARGIN_US),

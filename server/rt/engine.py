@@ -249,10 +249,9 @@ class Engine:
 
     @property
     def seat_blocks(self) -> SeatBlocks | None:
-        """The seats' shared blocks of the running loop process (None without a class or a loop)."""
+        """The seats' shared blocks (None without a class, a loop process or a seat process)."""
         link = self._link
-        alive = link is not None and (link.seats is None or link.seats.process.is_alive())
-        return link.seat_blocks if link is not None and alive else None
+        return link.seat_blocks if link is not None and (link.seats is None or link.seats.process.is_alive()) else None
 
     @property
     def pid(self) -> int | None:

@@ -1,13 +1,13 @@
 """A class's seats in a process of their own, beside the loop process: the arm's periods stay the arm's.
 
 The loop process (SCHED_FIFO, pinned to a CPU of its own where it may) steps the ordinary arm alone;
-the seat process steps every seat (:class:`~server.rt.seat_bank.SeatBank`) on the ordinary scheduler
-at nice :data:`SEAT_NICE` (:func:`place`): the arm preempts it at once wherever they meet, and it has a
-GIL of its own, so thirty seat steps (1-2 ms of CPU a period) no longer stand between the arm and its
-deadline, and the arm's spin is the settings' again. Not SCHED_FIFO: measured on the shared 2-core
-machine, seats at a real-time priority below the arm's, on the other CPU, took the API process's time
-(the overview answered in 2.9 s, not 0.06 s) and the arm's lateness p99 went from 1 to 291 µs with the
-network work pushed onto its CPU; docs/classroom.md has the figures.
+the seat process steps every seat (:class:`~server.rt.seat_bank.SeatBank`) on the ordinary scheduler,
+in a session of its own at nice :data:`SEAT_NICE` (:func:`place`): the arm preempts it at once wherever
+they meet, and it has a GIL of its own, so thirty seat steps (1-2 ms of CPU a period) no longer stand
+between the arm and its deadline, and the arm's spin is the settings' again. Not SCHED_FIFO: measured
+on the shared 2-core machine, seats at a real-time priority below the arm's, on the other CPU, took the
+API process's time (the overview answered in 2.9 s, not 0.06 s) and the arm's lateness p99 went from 1
+to 291 µs with the network work pushed onto its CPU; docs/classroom.md has the figures.
 
 The server sends a seat's commands to this process's queue (:meth:`server.rt.engine.Engine.request`
 routes every :class:`~server.rt.messages.SeatCommand` here); its answers, the seats' events and the
@@ -34,20 +34,25 @@ from server.rt.warmup import warm_up
 
 #: without a running seat the process blocks on its queue this long [s], then checks its parent
 IDLE_TICK_S = 0.05
-#: the seat process's nice where the OS allows it (the loop's privileges): three times the CPU share of an
-#: ordinary process when the machine is busy (CFS weights 3121 against 1024), still below the arm
-SEAT_NICE = -5
-#: steps one seat may take in one pass (1 due + the rest caught up): with a core of its own to come back
-#: to, a seat the kernel held back 10 ms catches up in one pass instead of five
+#: the seat process's nice: below the API process (a third of its CPU share where both want more than
+#: there is: CFS weights 335 against 1024). A starved API starves the arm too: its run faults once the
+#: API's heartbeat is Settings.api_silence_s old (measured: seats at nice -5 and the arm's run faulted)
+SEAT_NICE = 5
+#: steps one seat may take in one pass (1 due + the rest caught up): no arm waits on this process, so a
+#: seat the kernel held back 10 ms catches up in one pass instead of five
 SEAT_CATCH_UP = 5
 #: commands taken between two passes: thirty seats started (or stopped) at once take a few periods
 COMMANDS_PER_PASS = 32
 
 
-def place(spec: m.LoopSpec) -> str:
-    """The ordinary scheduler on every CPU, at nice :data:`SEAT_NICE` when the loop asks for real time
-    (``rt_priority`` > 0) and the OS allows it; what was granted. (A process spawned by a SCHED_FIFO
-    one would inherit its policy and CPU: both are set here, not inherited.)"""
+def place() -> str:
+    """The ordinary scheduler on every CPU, in a session of its own at nice :data:`SEAT_NICE`; what was
+    granted. (A process spawned by a SCHED_FIFO one would inherit its policy and CPU: both are set here.)
+
+    With autogroup scheduling (Linux's default on many distributions) every session shares the CPU
+    equally, whatever the nice values inside it: in the server's session the seats would halve the API's
+    share. Measured on the shared machine, 30 seats got 14 % of a core in the server's session, 32 % in
+    their own."""
     granted = []
     with contextlib.suppress(OSError, AttributeError):
         if os.sched_getscheduler(0) != os.SCHED_OTHER:
@@ -56,11 +61,11 @@ def place(spec: m.LoopSpec) -> str:
     if hasattr(os, "sched_setaffinity"):
         with contextlib.suppress(OSError):
             os.sched_setaffinity(0, range(os.cpu_count() or 1))
-    if spec.rt_priority > 0:
-        try:
-            os.setpriority(os.PRIO_PROCESS, 0, SEAT_NICE)
-        except OSError as exc:
-            granted.append(f"nice unchanged ({exc.strerror})")
+    with contextlib.suppress(OSError):
+        os.setsid()  # the server ends it through its queue, or it sees its parent gone (SeatWorker._check_exit)
+        granted.append("own session")
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, SEAT_NICE)
     granted.append(f"nice {os.getpriority(os.PRIO_PROCESS, 0)}")
     return ", ".join(granted)
 
@@ -75,7 +80,6 @@ class SeatWorker:
         self.bank = SeatBank(blocks, events, sample_time_s=spec.sample_time_s, catch_up=SEAT_CATCH_UP)
         self.exit_reason: str | None = None  # set by SIGTERM; acted on at the next pass
         self.running = True
-        self._passes = 0
 
     def run(self) -> None:
         bank = self.bank
@@ -117,8 +121,7 @@ class SeatWorker:
                                   "unsupported"))
 
     def _check_exit(self) -> None:
-        self._passes += 1
-        if self.exit_reason is None and self._passes % 256 == 0 and os.getppid() != self.spec.parent_pid:
+        if self.exit_reason is None and os.getppid() != self.spec.parent_pid:  # (a syscall: 1 µs)
             self.exit_reason = "the server process went away"
         if self.exit_reason is not None and self.running:
             self.bank.end_all("shutdown", self.exit_reason, closes_as="interrupted")
@@ -127,7 +130,7 @@ class SeatWorker:
 
 def seat_main(spec: m.LoopSpec, blocks: SeatBlocks, commands: Any, events: Any, ready: Any) -> None:
     """Entry point of the seat process (spawned by the engine beside the loop process)."""
-    place(spec)
+    place()
     sys.setswitchinterval(1e-4)  # the queue's feeder thread gives the interpreter back within 0.1 ms
     worker = SeatWorker(spec, blocks, commands, events)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the server stops this process through a command

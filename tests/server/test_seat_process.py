@@ -122,10 +122,11 @@ def test_seat_commands_go_to_the_seat_process_below_the_arm() -> None:
         assert link is not None and link.seats is not None
         seat_pid = link.seats.process.pid
         assert seat_pid != engine.pid
-        # the ordinary scheduler, below the arm wherever they meet; at nice -5 where the loop got real time
+        # the ordinary scheduler (below the arm wherever they meet), below the API, in a session of its own
         assert os.sched_getscheduler(seat_pid) == os.SCHED_OTHER
-        if engine.scheduler.startswith("SCHED_FIFO"):
+        if os.getpriority(os.PRIO_PROCESS, 0) <= SEAT_NICE:  # (raising one's nice needs no privilege)
             assert os.getpriority(os.PRIO_PROCESS, seat_pid) == SEAT_NICE
+        assert os.getsid(seat_pid) == seat_pid != os.getsid(0)
         config = seat_config(5000)
         start = m.Start(0, 1, config, "realtime", 0, m.BackendSpec(), prepare_run(config))
         assert engine.request(lambda req: m.SeatCommand(req, 1, start), timeout_s=30).ok
