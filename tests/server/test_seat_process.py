@@ -6,19 +6,22 @@ from __future__ import annotations
 import dataclasses
 import os
 import queue
+import signal
 import threading
 from typing import Any
 
 import numpy as np
+import pytest
 
 from flexarm_core import COLUMNS, Config
 from flexarm_core.plan import prepare_run
 from server.rt import messages as m
-from server.rt.engine import Engine
+from server.rt.engine import Engine, EngineError
 from server.rt.seat_bank import START_BUSY
 from server.rt.seat_process import SEAT_NICE, SeatWorker
 from server.rt.seat_shared import SEAT_RING_INDEX, BankSlot, SeatBlocks, SeatRing, SeatSlot
 from server.rt.shared import RING_FIELDS, RING_INDEX, Phase
+from tests.server.conftest import wait_for
 
 H = 2e-3
 SEATS = 30
@@ -140,3 +143,35 @@ def test_seat_commands_go_to_the_seat_process_below_the_arm() -> None:
         assert blocks.read_status()[1, SeatSlot.PHASE] == Phase.STOPPED
     finally:
         engine.stop()
+
+
+def test_a_seat_process_that_dies_closes_the_seats_and_leaves_the_arms_loop_running() -> None:
+    died: list[str] = []
+
+    class Hooks:
+        def drain(self, blocks: SeatBlocks) -> None:
+            pass
+
+        def on_event(self, event: m.SeatEvent) -> None:
+            pass
+
+        def on_loop_died(self, reason: str) -> None:
+            died.append(reason)
+
+    engine = Engine(m.LoopSpec(sample_time_s=H, seats=1), on_rows=lambda serial, rows: None,
+                    on_run_ended=lambda event: None)
+    engine.seat_hooks = Hooks()
+    engine.start()
+    try:
+        link = engine._link
+        assert link is not None and link.seats is not None
+        os.kill(link.seats.process.pid, signal.SIGKILL)
+        link.seats.process.join(10)
+        wait_for(lambda: died, what="the pump to report the seat process gone")  # it looks every 0.1 s
+        assert died == [f"the seat process was killed by signal {signal.SIGKILL.value}"]
+        assert engine.alive and engine.seat_blocks is None  # the arm's loop goes on; the seats are gone
+        with pytest.raises(EngineError, match="exited before answering"):  # a seat command finds no seat process
+            engine.request(lambda req: m.SeatCommand(req, 0, m.Stop(0)))
+    finally:
+        engine.stop()
+    assert died == [f"the seat process was killed by signal {signal.SIGKILL.value}"]  # the stop is no death
