@@ -300,8 +300,10 @@ def step_cost(seats: int, periods: int) -> tuple[float, float]:
 
 
 #: the arm with the class may be this much later than with one seat [µs of p99] and miss this many more
-#: periods [fraction of its periods]: the two cases run one after the other, not together, and on the
-#: shared machine the one-seat case alone varies by this much from one run to the next (docs/classroom.md)
+#: periods [fraction of its periods]. The loop process does the same work in both cases (the seats are
+#: in their own process), so the margin is for the machine's load between the two cases, run one after
+#: the other: over eight runs on the shared machine the one-seat p99 was 1 to 17 µs, and its missed
+#: periods (bursts when the host held the VM back) 0.8 to 6.6 %, more than the class has ever added
 ARM_P99_MARGIN_US = 100.0
 ARM_MISSED_MARGIN = 0.002
 
@@ -309,14 +311,17 @@ ARM_MISSED_MARGIN = 0.002
 def goals(one: dict[str, Any], many: dict[str, Any]) -> list[str]:
     """Each goal of the class with its figure: ok or MISSED."""
     periods = many["arm_periods"] or 1
+    # the arm's figures compare only over whole runs: a run that faulted early has fewer periods to be late in
+    whole = all(case["arm_status"] == "finished" for case in (one, many))
+    span = "" if whole else f" (runs {one['arm_status']} and {many['arm_status']}: not comparable)"
     checks = [
         (f"the arm's run finished with {many['seats']} seats", many["arm_status"], many["arm_status"] == "finished"),
         (f"arm lateness p99 with {many['seats']} seats <= with 1 + {ARM_P99_MARGIN_US:g} µs",
-         f"{many['arm_p99_us']:.0f} against {one['arm_p99_us']:.0f} µs",
-         many["arm_p99_us"] <= one["arm_p99_us"] + ARM_P99_MARGIN_US),
+         f"{many['arm_p99_us']:.0f} against {one['arm_p99_us']:.0f} µs{span}",
+         whole and many["arm_p99_us"] <= one["arm_p99_us"] + ARM_P99_MARGIN_US),
         (f"arm missed periods with {many['seats']} seats <= with 1 + {ARM_MISSED_MARGIN:.1%} of its periods",
-         f"{many['arm_missed']} against {one['arm_missed']}",
-         many["arm_missed"] <= one["arm_missed"] + ARM_MISSED_MARGIN * periods),
+         f"{many['arm_missed']} against {one['arm_missed']}{span}",
+         whole and many["arm_missed"] <= one["arm_missed"] + ARM_MISSED_MARGIN * periods),
         ("every viewer at most 250 kB/s", f"worst {many['kB_s_max']:.1f} kB/s", many["kB_s_max"] <= 250.0),
         ("every viewer at least 10 frames/s", f"worst {many['fps_min']:.1f}", many["fps_min"] >= 10.0),
         ("the overview refreshed at least 2 Hz", f"{many['overview_hz']:.2f} Hz", many["overview_hz"] >= 2.0),

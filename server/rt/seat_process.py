@@ -36,7 +36,7 @@ from server.rt.warmup import warm_up
 IDLE_TICK_S = 0.05
 #: the seat process's nice: below the API process (a third of its CPU share where both want more than
 #: there is: CFS weights 335 against 1024). A starved API starves the arm too: its run faults once the
-#: API's heartbeat is Settings.api_silence_s old (measured: seats at nice -5 and the arm's run faulted)
+#: API's heartbeat is Settings.api_silence_s old
 SEAT_NICE = 5
 #: steps one seat may take in one pass (1 due + the rest caught up): no arm waits on this process, so a
 #: seat the kernel held back 10 ms catches up in one pass instead of five
