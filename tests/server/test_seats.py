@@ -15,6 +15,7 @@ import pytest
 import scipy.io
 from websockets.sync.client import connect
 
+from server.api.stream_hub import SLOT_EPS
 from server.cli import build_parser
 from server.client import Lab as Client
 from server.client import LabError
@@ -107,8 +108,9 @@ def test_a_seats_stream_carries_each_of_its_samples_once_its_truth_hidden(classr
         frames = [json.loads(ws.recv(timeout=10)) for _ in range(40)]
     assert {f["run_id"] for f in frames} == {run_a} and run_b != run_a  # B's rows share the ring, not A's stream
     # each frame one sample of A's ring, on the stream's slots of run time: none sent twice, none skipped
-    # (the seat's state, sent per wall-clock slot, repeats the sample the server drained last, 10 a second)
-    slots = np.round(np.array([f["t"] for f in frames]) * rate_hz)
+    # (the seat's state, sent per wall-clock slot, repeats the sample the server drained last, 10 a second);
+    # the first is whichever sample came first after the stream opened, on its slot or not
+    slots = np.floor(np.array([f["t"] for f in frames]) * rate_hz + SLOT_EPS)  # the hub's own slot rule
     assert (np.diff(slots) == 1).all(), slots
     assert all(f["theta_t_true"] is None and f["omega0_true"] is None for f in frames)
 
