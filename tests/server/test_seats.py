@@ -15,6 +15,7 @@ import pytest
 import scipy.io
 from websockets.sync.client import connect
 
+from server.api.stream_hub import SLOT_EPS
 from server.cli import build_parser
 from server.client import Lab as Client
 from server.client import LabError
@@ -93,6 +94,25 @@ def test_two_seats_cannot_see_or_change_each_other(classroom: LiveServer, seats:
     assert record["status"] == "stopped" and record["seat"] == seats[0]["id"]
     assert [e["changes"] for e in record["param_log"]] == [{"plant.tip_mass": 0.05}]
     assert classroom.client.get("/api/runs", headers=bearer(b)).json()["total"] == 0
+
+
+def test_a_seats_stream_carries_each_of_its_samples_once_its_truth_hidden(classroom: LiveServer,
+                                                                         seats: list[dict[str, Any]]) -> None:
+    a, b = seats[0]["token"], seats[1]["token"]
+    run_a = classroom.client.post("/api/run/start", json={"duration_s": 30.0}, headers=bearer(a)).json()["run_id"]
+    run_b = classroom.client.post("/api/run/start", json={"duration_s": 30.0}, headers=bearer(b)).json()["run_id"]
+    wait_for(lambda: seat_state(classroom, a).get("t"), what="seat A's first sample")
+    rate_hz = 50.0
+    with connect(f"{classroom.ws_url}/api/stream?rate_hz={rate_hz:g}", additional_headers=bearer(a),
+                 open_timeout=10) as ws:
+        frames = [json.loads(ws.recv(timeout=10)) for _ in range(40)]
+    assert {f["run_id"] for f in frames} == {run_a} and run_b != run_a  # B's rows share the ring, not A's stream
+    # each frame one sample of A's ring, on the stream's slots of run time: none sent twice, none skipped
+    # (the seat's state, sent per wall-clock slot, repeats the sample the server drained last, 10 a second);
+    # the first is whichever sample came first after the stream opened, on its slot or not
+    slots = np.floor(np.array([f["t"] for f in frames]) * rate_hz + SLOT_EPS)  # the hub's own slot rule
+    assert (np.diff(slots) == 1).all(), slots
+    assert all(f["theta_t_true"] is None and f["omega0_true"] is None for f in frames)
 
 
 def test_a_request_without_a_seat_secret_never_reaches_a_seat(classroom: LiveServer,
