@@ -1,103 +1,148 @@
-"""How cheap is one control period, and how much faster than real time is a run?
+"""How cheap is one control period, and how much faster than real time is a run: three cores, interleaved.
 
-Compares flexarm_core's closed loop (exact-exponential plant) with the same
-closed loop whose plant is integrated by scipy's solve_ivp (bench/ivp_arm.py),
-in the same process and run. Prints a markdown table.
+Runs, in rounds, each core in its own subprocess (PYTHONPATH set to its tree, one BLAS thread as the
+CLI runs): ``--base`` (default 140ba3e, the core before the trust work), ``--main`` (default the
+``main`` branch) and this checkout. The two commits are extracted with ``git archive`` into
+``--trees`` (once). Per round and core:
 
-    python bench/bench_core_speed.py [--repeats 15]
+- one period of the default run (``RunSession(Config())``, every default mechanism on, recording
+  included): thread CPU time of ``RunSession.step`` over a whole run, in chunks of 100 periods; the
+  median chunk and the mean over the run;
+- a paper-exp1 run (``RunSession`` built, stepped for 2 s, ``result()``), thread CPU time, the median of
+  seeds 2-11 after two warm-up runs;
+
+and, for this checkout only, the same paper-exp1 loop with the plant integrated by scipy's solve_ivp
+(bench/ivp_arm.py). It prints each figure per round with the load average, then the medians over the
+rounds against the goals (ok / MISSED): this core's period no slower than the base's, its paper-exp1
+at least as fast as the base's and at least 20x the solve_ivp plant's. The machine may be shared:
+only figures of the same run compare.
+
+    python bench/bench_core_speed.py [--rounds 5] [--base 140ba3e] [--main main]
 """
 
 from __future__ import annotations
 
 import argparse
-import platform
+import json
+import os
 import statistics
+import subprocess
 import sys
-import time
 from pathlib import Path
 
+HERE = Path(__file__).resolve().parent.parent
+
+PROBE = r"""
+import json, statistics, sys, time
+sys.path.insert(0, sys.argv[2])
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from ivp_arm import IvpArm
-
 from flexarm_core import RunSession, scenario_config
-from flexarm_core.backend import SimulatedArm
-
-
-def _run(scenario: str, seed: int, *, ivp: bool) -> tuple[float, RunSession]:
-    config = scenario_config(scenario)
-    t0 = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    backend = IvpArm(config, rng) if ivp else SimulatedArm(config, rng)
-    session = RunSession(config, backend=backend, seed=seed)
-    n = round(config.run.duration / config.run.sample_time)
-    for _ in range(n):
-        session.step()
-    session.result()
-    return time.perf_counter() - t0, session
-
-
-def _per_step_us(repeats: int) -> dict[str, float]:
-    """Median cost of the parts of one period, mid-motion (t = 0.3 .. 0.7 s of paper-exp1)."""
-    config = scenario_config("paper-exp1")
-    parts: dict[str, list[float]] = {"controller": [], "plant+sensors": [], "whole period": []}
-    for seed in range(repeats):
-        s = RunSession(config, seed=seed)
-        for _ in range(150):
+from flexarm_core.params import Config
+out = {}
+cfg = Config()
+n = round(cfg.run.duration / cfg.run.sample_time)
+chunks, means = [], []
+for seed in range(4):
+    s = RunSession(cfg, seed=seed)
+    total = 0.0
+    for _ in range(n // 100):
+        t0 = time.thread_time()
+        for _ in range(100):
             s.step()
-        arm, ctrl = s.backend, s.controller
-        assert isinstance(arm, SimulatedArm)
-        n = 200
-        t0 = time.perf_counter()
-        for _ in range(n):
+        dt = time.thread_time() - t0
+        total += dt
+        chunks.append(dt / 100 * 1e6)
+    if seed:  # the first run warms up
+        means.append(total / (n // 100 * 100) * 1e6)
+out["period_median_us"] = statistics.median(chunks[n // 100:])
+out["period_mean_us"] = statistics.median(means)
+paper = scenario_config("paper-exp1")
+m = round(paper.run.duration / paper.run.sample_time)
+runs = []
+for seed in range(12):
+    t0 = time.thread_time()
+    s = RunSession(paper, seed=seed)
+    for _ in range(m):
+        s.step()
+    s.result()
+    runs.append(time.thread_time() - t0)
+out["paper_ms"] = statistics.median(runs[2:]) * 1e3
+if sys.argv[1] == "ivp":
+    from ivp_arm import IvpArm
+    ivp = []
+    for seed in range(3):
+        t0 = time.thread_time()
+        s = RunSession(paper, seed=seed, backend=IvpArm(paper, np.random.default_rng(seed)))
+        for _ in range(m):
             s.step()
-        parts["whole period"].append((time.perf_counter() - t0) / n * 1e6)
-        meas = arm.read()
-        t0 = time.perf_counter()
-        for _ in range(n):
-            ctrl.step(meas)
-        parts["controller"].append((time.perf_counter() - t0) / n * 1e6)
-        t0 = time.perf_counter()
-        for _ in range(n):
-            arm.read()
-            arm.write(0.5)
-        parts["plant+sensors"].append((time.perf_counter() - t0) / n * 1e6)
-    return {k: statistics.median(v) for k, v in parts.items()}
+        s.result()
+        ivp.append(time.thread_time() - t0)
+    out["ivp_ms"] = statistics.median(ivp) * 1e3
+print(json.dumps(out))
+"""
+
+
+def _tree(commit: str, trees: Path) -> Path:
+    """The tree of ``commit`` (its flexarm_core and bench/ivp_arm.py), extracted once."""
+    sha = subprocess.run(["git", "rev-parse", "--short=12", commit], cwd=HERE, check=True, capture_output=True,
+                         text=True).stdout.strip()  # fmt: skip
+    target = trees / sha
+    if not (target / "flexarm_core").is_dir():
+        target.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(["git", "archive", sha, "flexarm_core"], cwd=HERE, check=True, capture_output=True)
+        subprocess.run(["tar", "-x", "-C", str(target)], input=archive.stdout, check=True)
+    return target
+
+
+def _probe(tree: Path, *, ivp: bool) -> dict[str, float]:
+    env = {**os.environ, "PYTHONPATH": str(tree), "OPENBLAS_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, "-c", PROBE, "ivp" if ivp else "core", str(HERE / "bench")], cwd=tree,
+                         env=env, check=True, capture_output=True, text=True)  # fmt: skip
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--base", default="140ba3e", help="the core to be no slower than (default 140ba3e)")
+    ap.add_argument("--main", default="main", help="today's core (default the main branch)")
+    ap.add_argument("--trees", type=Path, default=Path("/tmp/flexarm-bench-trees"), help="where commits go")
     args = ap.parse_args()
-
-    _run("paper-exp1", 0, ivp=False)  # warm-up (imports, first expm)
-    duration = scenario_config("paper-exp1").run.duration
-    core = [_run("paper-exp1", seed, ivp=False)[0] for seed in range(args.repeats)]
-    ivp_runs = [_run("paper-exp1", seed, ivp=True) for seed in range(max(3, args.repeats // 5))]
-    ivp = [t for t, _ in ivp_runs]
-    _, core_session = _run("paper-exp1", 0, ivp=False)
-    agree = np.max(
-        np.abs(core_session.result().columns["theta_t_true"] - ivp_runs[0][1].result().columns["theta_t_true"])
-    )
-    steps = _per_step_us(args.repeats)
-    budget_us = scenario_config("paper-exp1").run.sample_time * 1e6
-
-    print(f"machine: {platform.machine()} {platform.processor() or ''} python {platform.python_version()}")
+    trees = {"base": _tree(args.base, args.trees), "main": _tree(args.main, args.trees), "this": HERE}
+    keys = ("period_median_us", "period_mean_us", "paper_ms", "ivp_ms")
+    figures: dict[str, dict[str, list[float]]] = {name: {k: [] for k in keys} for name in trees}
+    print(f"base = {args.base}, main = {args.main}, this = {HERE}; python {sys.version.split()[0]}, thread CPU time")
     print()
-    print("| figure | flexarm_core | solve_ivp plant | ratio |")
-    print("| --- | --- | --- | --- |")
-    t_core, t_ivp = statistics.median(core), statistics.median(ivp)
-    print(f"| paper-exp1 ({duration:g} s) wall time, median | {t_core * 1e3:.1f} ms | {t_ivp * 1e3:.0f} ms | "
-          f"{t_ivp / t_core:.0f}x |")  # fmt: skip
-    print(f"| real-time factor | {duration / t_core:.0f}x | {duration / t_ivp:.1f}x | |")
-    print(f"| max tip difference between the two | {agree:.2e} rad | | |")
+    print("| round | core | period, median chunk [us] | period, mean over a run [us] | paper-exp1 [ms] | load |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for r in range(1, args.rounds + 1):
+        for name, tree in trees.items():
+            got = _probe(tree, ivp=name == "this")
+            for k in keys:
+                figures[name][k].append(got.get(k, float("nan")))
+            print(f"| {r} | {name} | {got['period_median_us']:.1f} | {got['period_mean_us']:.1f} | "
+                  f"{got['paper_ms']:.1f} | {os.getloadavg()[0]:.1f} |", flush=True)  # fmt: skip
+    med = {name: {k: statistics.median(v) for k, v in f.items()} for name, f in figures.items()}
     print()
-    print(f"| one period (Ts = {budget_us:.0f} us), median | us | share of Ts |")
-    print("| --- | --- | --- |")
-    for name, us in steps.items():
-        print(f"| {name} | {us:.1f} | {us / budget_us:.2%} |")
+    print(f"Medians over {args.rounds} rounds:")
+    print()
+    print("| figure | base | main | this | this/base | this/main |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for k in keys[:3]:
+        b, m, t = med["base"][k], med["main"][k], med["this"][k]
+        print(f"| {k} | {b:.2f} | {m:.2f} | {t:.2f} | {t / b:.2f} | {t / m:.2f} |")
+    this = med["this"]
+    print(f"| solve_ivp plant, paper-exp1 [ms] | | | {this['ivp_ms']:.0f} | | |")
+    print()
+    goals = [
+        ("one period (median chunk) no slower than base", this["period_median_us"] <= med["base"]["period_median_us"]),
+        ("one period (mean over a run) no slower than base", this["period_mean_us"] <= med["base"]["period_mean_us"]),
+        ("paper-exp1 at least as fast as base", this["paper_ms"] <= med["base"]["paper_ms"]),
+        (f"paper-exp1 at least 20x the solve_ivp plant ({this['ivp_ms'] / this['paper_ms']:.0f}x)",
+         this["ivp_ms"] >= 20.0 * this["paper_ms"]),
+    ]  # fmt: skip
+    for text, ok in goals:
+        print(f"- {'ok' if ok else 'MISSED'}: {text}")
 
 
 if __name__ == "__main__":
