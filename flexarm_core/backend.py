@@ -31,6 +31,9 @@ class Measurement(NamedTuple):
     ok: bool = True
 
 
+_new_tuple = tuple.__new__
+
+
 @runtime_checkable
 class Backend(Protocol):
     """An arm the loop can drive, one sample at a time."""
@@ -73,8 +76,11 @@ class SimulatedArm:
         return self._k * self.plant.sample_time
 
     def read(self) -> Measurement:
-        x = self.plant.x
-        return Measurement(self.t, self.sensors.encoder(x[0]), self.sensors.strain_gauge(self.plant.coupling_torque))
+        plant, sensors = self.plant, self.sensors
+        x = plant.x
+        # tuple.__new__ with every field: the NamedTuple's own __new__ is a Python call, 3x the cost
+        return _new_tuple(Measurement, (self._k * plant.sample_time, sensors.encoder(x[0]),
+                                        sensors.strain_gauge(plant.coupling_torque), True))  # fmt: skip
 
     def write(self, voltage: float) -> None:
         u = min(max(voltage, -self.voltage_limit), self.voltage_limit)

@@ -138,6 +138,9 @@ class AdaptiveController:
         self._inv_w2 = 1.0 / self.omega0**2
         self._retune: rt.PendingRetune | None = None  # applied inside the next step (retune.py)
         self.adapt = ctrl.adapt
+        # fixed for a run (estimator.* and trajectory.*: session._FIXED_DURING_RUN); read every period
+        self._auto_reidentify = est.auto_reidentify
+        self._holds = config.trajectory.hold_probe > 0.0
         self.identifications: list[Identification] = [Identification(t_start=0.0, reason="start")]
         self.events: list[dict[str, Any]] = []
         self.controller_initial = self.transfer_functions()
@@ -150,7 +153,7 @@ class AdaptiveController:
     def auto_reidentify(self) -> bool:
         """Whether the residual monitor may restart the identification: derived, so a mid-run change of
         ``adapt`` takes effect (with adaptation off the omega0 in use is knowingly wrong: it would always fire)."""
-        return self.config.estimator.auto_reidentify and self.adapt
+        return self._auto_reidentify and self.adapt
 
     # ---- commands (take effect at the next sample) ----
     def reidentify(self, reason: str = "command") -> None:
@@ -264,11 +267,11 @@ class AdaptiveController:
     # ---- the control period ----
     def step(self, meas: Measurement) -> float:
         """One period: sample ``meas`` in, voltage [V] to hold until the next sample out."""
-        t, theta_m, gamma = meas.t, meas.theta_m, meas.gamma_coup
+        t, theta_m, gamma, _ = meas
         theta_t = theta_m - self.n_over_c * gamma
         if self.probe_sizer is not None:
             self._size_probe(t, gamma)
-        if self.config.trajectory.hold_probe > 0.0:
+        if self._holds:
             self._gate_move(t)
         self._identify(t, theta_m, gamma)
 
@@ -284,22 +287,23 @@ class AdaptiveController:
         e_inner = theta_m_ref - theta_m
         if pending is not None:
             self._retune_inner(pending, e_inner)
-        u = u_ff + self.inner.output(e_inner) + gamma * self.inv_k  # (18)
+        inner, limit = self.inner, self.limit
+        u = u_ff + inner.output(e_inner) + gamma * self.inv_k  # (18)
         sat = 0.0
-        if u > self.limit:
-            u, sat = self.limit, 1.0
-        elif u < -self.limit:
-            u, sat = -self.limit, -1.0
-        self.inner.update(e_inner, saturation=sat)
+        if u > limit:
+            u, sat = limit, 1.0
+        elif u < -limit:
+            u, sat = -limit, -1.0
+        inner.update(e_inner, sat)
 
-        o = self.out
+        o, est = self.out, self.estimator
         o.t, o.theta_m, o.theta_t, o.theta_t_ref, o.theta_m_ref = t, theta_m, theta_t, r0, theta_m_ref
         o.u, o.gamma_coup, o.saturated = u, gamma, sat != 0.0
-        o.omega0_estimate = self.estimator.estimate
+        o.omega0_estimate = est.estimate
         o.omega0_used = self.omega0
-        o.estimator_status = self.estimator.status.value
+        o.estimator_status = est.status._value_  # the str (``.value`` is a property: 5x the cost)
         o.residual_ratio = self.monitor.ratio
-        o.estimator_num, o.estimator_den = self.estimator.numerator, self.estimator.denominator
+        o.estimator_num, o.estimator_den = est.numerator, est.denominator
         return u
 
     def unidentified(self) -> str | None:
@@ -372,7 +376,7 @@ class AdaptiveController:
         ended = est.update(t, theta_m, gamma)  # every sample: its link filter also feeds the monitor
         if ended:
             self._finish_identification(self.identifications[-1], t)
-        judge = self.auto_reidentify and not est.running and not ended
+        judge = self._auto_reidentify and self.adapt and not est.running and not ended  # (auto_reidentify)
         m = self.monitor
         if m.update(self.omega0, judge=judge):  # est.recent took this sample in est.update
             self.events.append(mismatch_event(t, m.mismatch, m.significance))

@@ -146,12 +146,14 @@ class LossState:
 
     def rms(self) -> Any:
         """RMS tip error over the window [rad] (over the samples seen, before the window is full)."""
-        if self.sum_sq.__class__ is float:
-            return math.sqrt(max(self.sum_sq, 0.0) / max(self.count, 1))
-        return np.sqrt(np.maximum(self.sum_sq, 0.0) / np.maximum(self.count, 1))
+        sum_sq, count = self.sum_sq, self.count
+        if sum_sq.__class__ is float:  # max(sum_sq, 0.0) / max(count, 1), without the builtin's call
+            return math.sqrt((0.0 if sum_sq < 0.0 else sum_sq) / (1 if count < 1 else count))
+        return np.sqrt(np.maximum(sum_sq, 0.0) / np.maximum(count, 1))
 
     def saturated_fraction(self) -> Any:
-        return self.n_sat / (max(self.count, 1) if self.count.__class__ is int else np.maximum(self.count, 1))
+        count = self.count
+        return self.n_sat / ((1 if count < 1 else count) if count.__class__ is int else np.maximum(count, 1))
 
     def verdict(self, plan: DivergencePlan, b: int | None = None) -> Verdict:
         """The :class:`Verdict` at this sample (of member ``b`` of a batch)."""
@@ -162,9 +164,11 @@ class LossState:
 
 
 def step(
-    plan: DivergencePlan, s: LossState, *, t: float, tip_error: Any, saturated: Any, omega0: Any, active: Any = True
+    plan: DivergencePlan, s: LossState, t: float, tip_error: Any, saturated: Any, omega0: Any, active: Any = True
 ) -> tuple[Any, Any]:
     """Take the sample at ``t`` [s]; returns (newly lost, recovered), bools or (B,) masks.
+
+    Positional arguments allowed (the single run calls it every period: a keyword call costs more).
 
     ``tip_error`` [rad] and ``saturated`` of this sample, ``omega0`` [rad/s] in use (its tenure);
     ``active``: the members that take it (a non-finite tip error is a bad read, which the backend's
@@ -230,7 +234,7 @@ def _judge(plan: DivergencePlan, s: LossState, tip_error: Any, saturated: Any, a
     if not (full if full.__class__ is bool else full.any()):
         return False, False
     rms = s.rms()
-    tracking, saturation = triggers(rms, s.saturated_fraction(), s.sum_sq, s.sum_sq_new, n=n, half=half, params=p)
+    tracking, saturation = triggers(rms, s.saturated_fraction(), s.sum_sq, s.sum_sq_new, n, half, p)
     verdict = full & (tracking | saturation)
     lost = s.lost
     newly = verdict & (lost ^ True)
@@ -346,7 +350,7 @@ class DivergenceDetector:
 
 
 def triggers(
-    rms: Any, saturated: Any, sum_sq: Any, sum_sq_new: Any, *, n: int, half: int, params: DivergenceParams
+    rms: Any, saturated: Any, sum_sq: Any, sum_sq_new: Any, n: int, half: int, params: DivergenceParams
 ) -> tuple[Any, Any]:
     """(tracking, saturation): the module docstring's triggers 1 and 2 on a full window's figures.
 

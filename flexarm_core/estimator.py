@@ -96,6 +96,10 @@ class Omega0Estimator:
         # the link fit over the last residual_window, every sample: what the residual monitor judges, and
         # the acceptance's check that the latest data do not contradict a candidate (running_fit.py)
         self.recent = RunningFit(window=params.residual_window, sample_time=sample_time, n_over_c=self.n_over_c)
+        # only the monitor (auto_reidentify) and the acceptance (acceptance) read it; estimator.* is fixed for a run
+        self._recent_read = params.auto_reidentify or params.acceptance
+        # a method without its own _observe skips the call (the single run's per-sample cost)
+        self._observes = type(self)._observe is not Omega0Estimator._observe
         self.restart(0.0)
 
     def restart(self, t: float, *, omega0_in_use: float = math.nan) -> None:
@@ -138,8 +142,10 @@ class Omega0Estimator:
         """Take the sample at time ``t`` (every sample, identifying or not); True on the sample it ends."""
         link = self.link
         link.step(theta_m, gamma_coup)
-        self.recent.accumulate(link.accel, link.phi, gamma_coup)
-        self._observe(theta_m, gamma_coup)
+        if self._recent_read:
+            self.recent.accumulate(link.accel, link.phi, gamma_coup)
+        if self._observes:
+            self._observe(theta_m, gamma_coup)
         self.numerator = self.denominator = math.nan  # a method's _candidate sets them
         if not self.running:
             self.noise.skip(gamma_coup)

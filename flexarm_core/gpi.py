@@ -167,8 +167,9 @@ class InnerGPI:
     def output(self, e: float) -> float:
         return self._d * e + self._r1 * self.w1 + self._r2 * self.w2
 
-    def update(self, e: float, *, saturation: float = 0.0) -> None:
-        """Advance one sample; ``saturation`` is +1/-1 when the amplifier clipped high/low."""
+    def update(self, e: float, saturation: float = 0.0) -> None:
+        """Advance one sample; ``saturation`` is +1/-1 when the amplifier clipped high/low (positional: every
+        period calls it)."""
         if not (self.anti_windup and saturation * e > 0.0):
             self.w1 += self.sample_time * e
         self.w2 = self._ad * self.w2 + self._bd * e

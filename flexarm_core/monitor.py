@@ -58,6 +58,10 @@ class ResidualMonitor:
     def rearm(self, members: Any = True) -> None:
         """Forget the dwell so far (after an identification) of ``members`` (all, or a (B,) mask); the sums keep
         running."""
+        if members is True:  # all: what select(True, ...) gives, without its calls
+            self.mismatch = self.significance = 0.0
+            self._count = 0
+            return
         self.mismatch = select(members, 0.0, self.mismatch)
         self.significance = select(members, 0.0, self.significance)
         self._count = select(members, 0, self._count)
@@ -66,7 +70,7 @@ class ResidualMonitor:
         """Judge this sample's running fit (already taken) against ``omega0`` [rad/s] where ``judge`` (a bool, or
         a (B,) mask); True (per member) when the mismatch has lasted the dwell."""
         self.ratio = self._nan
-        if judge is not True and not any_of(judge):  # (``is True``: one run judging, no call)
+        if judge is False or (judge is not True and not any_of(judge)):  # (one run: no call)
             return judge
         p, fit = self.params, self.fit
         idle = fit.quiet(p.residual_min_accel)

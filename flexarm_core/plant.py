@@ -24,7 +24,7 @@ events the angles agree to 1e-12 rad (tests/core/test_plant_integration.py).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -159,12 +159,17 @@ class ArmPlant:
             if trial[1] * sign > 0.0:
                 self.x = trial
                 return
-        left = SUBSTEPS
+            left = SUBSTEPS - self._segment(drive, SUBSTEPS, trial)  # the trial is its first try
+        else:
+            left = SUBSTEPS
         while left:
             left -= self._segment(drive, left)
 
-    def _segment(self, drive: float, left: int) -> int:
+    def _segment(self, drive: float, left: int, tried: list[float] | None = None) -> int:
         """Advance as far as the current friction mode holds, at most ``left`` sub-steps; return how far.
+
+        ``tried``: the state after all ``left`` sub-steps slipping as the velocity's sign says, where the
+        caller has it (ArmPlant.step's trial).
 
         The mode (stuck, or slipping with a fixed sign) is tried over all that
         is left; if it breaks, bisection finds the sub-step where it first
@@ -176,7 +181,7 @@ class ArmPlant:
         if self.stuck or x[1] == 0.0:
             if abs(drive - kc * (x[0] - x[2])) <= fc:
                 self.stuck = True
-                m = self._bisect(lambda y: abs(drive - kc * (y[0] - y[2])) <= fc, None, left)
+                m = self._stuck_until(drive, left)
                 if m == left:
                     return left
                 self.x = _advance_stuck(self._seg[m], x) if m else x
@@ -188,7 +193,7 @@ class ArmPlant:
         else:
             sign = 1.0 if x[1] > 0.0 else -1.0
         d = drive - fc * sign
-        m = self._bisect(lambda y: y[1] * sign > 0.0, d, left)
+        m = self._slips_until(d, sign, left, tried)
         if m == left:
             return left
         y = _advance(self._seg[m], x, d) if m else x
@@ -214,21 +219,44 @@ class ArmPlant:
             return list(taylor_step(self._m16_stuck, at, 0.0, h - tau))
         return list(taylor_step(m, at, drive - self._fc * (1.0 if net > 0.0 else -1.0), h - tau))
 
-    def _bisect(self, holds: Callable[[list[float]], bool], drive: float | None, left: int) -> int:
-        """Largest m <= ``left`` such that the mode still holds after m sub-steps (0 if not after 1)."""
-        x = self.x
+    # The two bisections below find the largest m <= ``left`` such that the mode still holds after m
+    # sub-steps (0 if not after 1): all that is left is tried first, and there the state is kept. The
+    # bisection itself computes only what the mode's test reads, by _advance's and _advance_stuck's
+    # expressions (the same floats), not the whole state.
 
-        def after(m: int) -> list[float]:
-            return _advance_stuck(self._seg[m], x) if drive is None else _advance(self._seg[m], x, drive)
-
-        end = after(left)
-        if holds(end):
+    def _stuck_until(self, drive: float, left: int) -> int:
+        """Sub-steps the motor stays stuck under ``drive``: while the net drive is within the friction."""
+        x, kc, fc = self.x, self._kc, self._fc
+        end = _advance_stuck(self._seg[left], x)
+        if abs(drive - kc * (end[0] - end[2])) <= fc:
             self.x = end
             return left
-        lo, hi = 0, left  # holds at lo, fails at hi
+        x0, rel, wt = x[0], x[2] - x[0], x[3]
+        seg, lo, hi = self._seg, 0, left  # holds at lo, fails at hi
         while hi - lo > 1:
             mid = (lo + hi) // 2
-            if holds(after(mid)):
+            c, s_over_w, _, _ = seg[mid].link_phi
+            if abs(drive - kc * (x0 - (x0 + c * rel + s_over_w * wt))) <= fc:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    def _slips_until(self, d: float, sign: float, left: int, tried: list[float] | None) -> int:
+        """Sub-steps the velocity keeps ``sign`` under the drive ``d`` (friction included); ``tried``: the state
+        after ``left`` of them, where known."""
+        x = self.x
+        end = tried if tried is not None else _advance(self._seg[left], x, d)
+        if end[1] * sign > 0.0:
+            self.x = end
+            return left
+        x0, x1, x2, x3 = x
+        seg, lo, hi = self._seg, 0, left
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            step = seg[mid]
+            p, g = step.phi, step.gamma
+            if (p[4] * x0 + p[5] * x1 + p[6] * x2 + p[7] * x3 + g[1] * d) * sign > 0.0:
                 lo = mid
             else:
                 hi = mid

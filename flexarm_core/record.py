@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import io
 import math
+from itertools import chain
 
 import numpy as np
 
@@ -59,19 +60,25 @@ class Recorder:
         return len(self.chunks) * CHUNK + len(self._open)
 
     def append(self, s: StepSignals, truth: tuple[float, float] | None) -> None:
-        self._open.append(row(s, truth))
-        if len(self._open) == CHUNK:
-            self.chunks.append(np.array(self._open))
+        rows = self._open
+        rows.append(row(s, truth))
+        if len(rows) == CHUNK:
+            self.chunks.append(_block(rows))
             self._open = []
 
     def rows(self, start: int = 0) -> np.ndarray:
         """All rows from ``start`` on, shape (n, len(COLUMNS))."""
-        parts = [*self.chunks, np.array(self._open, dtype=float).reshape(-1, len(COLUMNS))]
-        return np.concatenate(parts)[start:]
+        return np.concatenate([*self.chunks, _block(self._open)])[start:]
 
     def columns(self) -> dict[str, np.ndarray]:
         data = self.rows()
         return {name: data[:, i].copy() for i, name in enumerate(COLUMNS)}
+
+
+def _block(rows: list[tuple[float, ...]]) -> np.ndarray:
+    """``rows`` as an array (len(rows), len(COLUMNS)); np.fromiter over the flat values: half np.array's cost."""
+    width = len(COLUMNS)
+    return np.fromiter(chain.from_iterable(rows), float, len(rows) * width).reshape(len(rows), width)
 
 
 def to_csv(columns: dict[str, np.ndarray]) -> str:

@@ -93,6 +93,7 @@ class RunSession:
         self._estopped = False
         self.t = 0.0
         self.steps = 0
+        self._sample_time = config.run.sample_time
         self.last_measurement: Measurement | None = None  # its ``ok`` tells a watchdog of backend faults
         self.last_truth: tuple[float, float] | None = None  # (theta_t, omega0) at that sample, simulation only
 
@@ -163,18 +164,25 @@ class RunSession:
         if self._payload_due is not None and self.t >= self._payload_due - 1e-9:
             self._payload_due = None
             self._apply_payload(self.config.payload.new_tip_mass, "scheduled")
-        meas = self.last_measurement = self.backend.read()
-        truth = self.last_truth = self.backend.truth()  # at sample k, like meas
-        u = self.controller.step(meas)
+        backend, ctrl = self.backend, self.controller
+        meas = self.last_measurement = backend.read()
+        truth = self.last_truth = backend.truth()  # at sample k, like meas
+        u = ctrl.step(meas)
+        out = ctrl.out
         if self._stopped_by is None:
-            self._watch(self.controller.out)
+            # the detector takes the measured tip error (eq 30); its verdict acts at this sample
+            det = self.divergence
+            newly, recovered = divergence_step(det.plan, det.state, self.t, out.theta_t - out.theta_t_ref,
+                                                out.saturated, ctrl.omega0)  # fmt: skip
+            if newly or recovered:
+                self._watched(newly)
         if self._stopped_by is not None:
-            u = self.controller.out.u = 0.0
-        self.backend.write(u)
-        self.recorder.append(self.controller.out, truth)
+            u = out.u = 0.0
+        backend.write(u)
+        self.recorder.append(out, truth)
         self.steps += 1
-        self.t = self.steps * self.config.run.sample_time
-        return self.controller.out
+        self.t = self.steps * self._sample_time  # run.* is fixed for a run (_FIXED_DURING_RUN)
+        return out
 
     def result(self) -> RunResult:
         """The run's columns and summary; the known-omega0 ratios are the caller's to add (they run a second
@@ -222,14 +230,12 @@ class RunSession:
         self.controller.events.append({"t": self.t, "type": "emergency_stop"})
 
     # ---- loss of control ----
-    def _watch(self, out: StepSignals) -> None:
-        """Feed the detector the measured tip error (eq 30) and act on its verdict."""
-        det = self.divergence
-        newly, recovered = divergence_step(det.plan, det.state, t=self.t, tip_error=out.theta_t - out.theta_t_ref,
-                                            saturated=out.saturated, omega0=self.controller.omega0)  # fmt: skip
+    def _watched(self, newly: bool) -> None:
+        """Act on the detector's verdict at this sample: control ``newly`` lost, else regained."""
         if newly:
+            det = self.divergence
             self._lose_control(det.state.verdict(det.plan))
-        elif recovered:
+        else:
             self.loss_events[-1]["recovered_t"] = self.t
             self.controller.events.append({"t": self.t, "type": "control_recovered"})
 

@@ -31,6 +31,7 @@ due less than ``probe_rest`` after a retune waits at rest for the rest of it
 from __future__ import annotations
 
 import bisect
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,6 +131,7 @@ class RestToRest:
         self._cum: list[float] = [0.0]
         #: the first move whose start :meth:`due` has not yet reported passed (:meth:`go`)
         self.next_move = 0
+        self._due_at: float | None = None  # next_move's start less 1e-9 [s] (inf: none left); None: to compute
 
     @property
     def end_time(self) -> float:
@@ -142,14 +144,16 @@ class RestToRest:
 
     def due(self, t: float) -> int | None:
         """The move that starts at ``t`` [s] (its first sample) and was neither started (:meth:`go`) nor held since."""
-        i = self.next_move
-        if i < self.params.moves and t >= self.move_start(i) - 1e-9:
-            return i
-        return None
+        start = self._due_at  # every period asks: the start is kept until a move starts or is held
+        if start is None:
+            i = self.next_move
+            start = self._due_at = self.move_start(i) - 1e-9 if i < self.params.moves else math.inf
+        return self.next_move if t >= start else None
 
     def go(self) -> None:
         """The due move starts as scheduled."""
         self.next_move += 1
+        self._due_at = None
 
     def hold(self, t: float, amplitude: float, length: float | None = None) -> Hold:
         """Hold the due move at ``t`` [s] (its start, at rest): a probe of ``amplitude`` [rad] toward the move over
@@ -178,6 +182,7 @@ class RestToRest:
         self._starts.append(hold.t)
         self._moves.append(hold.move)
         self._cum.append(self._cum[-1] + hold.length)
+        self._due_at = None
 
     def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
         """theta_t* and its derivatives 1..4 at time ``t`` [s]: rad, rad/s, ..., rad/s^4."""
@@ -197,7 +202,9 @@ class RestToRest:
                 a = self.probe_amplitude
                 return _scaled(tau, 0.0, a, half) if tau < 1.0 else _scaled(tau - 1.0, a, -a, half)
             return 0.0, 0.0, 0.0, 0.0, 0.0
-        i = min(int(since // self._period), p.moves - 1)
+        i = int(since // self._period)
+        if i > p.moves - 1:  # min(i, moves - 1), without the builtin's call
+            i = p.moves - 1
         tau = (since - i * self._period) / p.move_time
         base = p.amplitude if i % 2 else 0.0
         span = -p.amplitude if i % 2 else p.amplitude
