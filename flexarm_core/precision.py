@@ -75,6 +75,8 @@ class FitNoise:
             for i in range(3)
             for j in range(3)
         ]
+        self._coef_w_sq = math.nan  # the w^2 of _coefs (energy(), floats)
+        self._coefs: list[tuple[int, int, float]] = []
         self._first = True
         # Any: floats for a single run, (B,) arrays for a batch
         self._y: Any = 0.0  # F phi_w and its rate: the filter's state after the latest sample taken
@@ -140,8 +142,15 @@ class FitNoise:
         """``S_dd + 2 w^2 S_d0 + w^4 S_00`` of the module docstring: the window's sums and its ring-out."""
         z = (self._y, self._dy, self._phi_prev)
         tail = 0.0 * w_sq
-        for i, j, qdd, qd0, q00 in self._tail_terms:
-            tail = tail + (qdd + w_sq * qd0 + w_sq * w_sq * q00) * z[i] * z[j]
+        if w_sq.__class__ is float:  # one run: the coefficients kept per w^2 (the omega0 in use, mostly)
+            if w_sq != self._coef_w_sq:
+                self._coef_w_sq = w_sq
+                self._coefs = [(i, j, qdd + w_sq * qd0 + w_sq * w_sq * q00) for i, j, qdd, qd0, q00 in self._tail_terms]
+            for i, j, k in self._coefs:
+                tail = tail + k * z[i] * z[j]
+        else:
+            for i, j, qdd, qd0, q00 in self._tail_terms:
+                tail = tail + (qdd + w_sq * qd0 + w_sq * w_sq * q00) * z[i] * z[j]
         return self.s_dd + 2.0 * w_sq * self.s_d0 + w_sq * w_sq * self.s_00 + tail
 
 

@@ -64,6 +64,7 @@ class LinkFilter:
         self.n_over_c = n_over_c
         self._wn_sq = wn**2
         self._two_zeta_wn = 2.0 * FIT_ZETA * wn
+        self._c = coefficients
         self._fx = LowPass2(coefficients)
         self._fg = LowPass2(coefficients)
         self._first = True
@@ -79,12 +80,14 @@ class LinkFilter:
         if self._first:
             self._first = False
             fx.y, fg.y, self._xi_prev = xi, gamma_coup, xi
-        self.accel = filtered_second_derivative(
-            self._xi_prev, xi, fx.y, fx.dy, wn_sq=self._wn_sq, two_zeta_wn=self._two_zeta_wn
-        )
+        # filtered_second_derivative and LowPass2.advance, inlined (every sample of the single run pays them)
+        y, dy = fx.y, fx.dy
+        self.accel = self._wn_sq * (0.5 * (self._xi_prev + xi) - y) - self._two_zeta_wn * dy
         self.phi = self.n_over_c * fg.y
-        fx.advance(xi)
-        fg.advance(gamma_coup)
+        p00, p01, p10, p11, g0, g1 = self._c
+        fx.y, fx.dy = p00 * y + p01 * dy + g0 * xi, p10 * y + p11 * dy + g1 * xi
+        y, dy = fg.y, fg.dy
+        fg.y, fg.dy = p00 * y + p01 * dy + g0 * gamma_coup, p10 * y + p11 * dy + g1 * gamma_coup
         self._xi_prev = xi
 
 

@@ -196,7 +196,9 @@ def outer_choice(config: Config, omega0: float, table: PoleTable | None = None) 
     noise voltage predicted there and at the set pole (for reports: up to two model evaluations)."""
     ctrl = config.controller
     pole, bound = tuned_outer_pole(config, omega0, table), float(ctrl.max_noise_voltage)
-    rms, rms_set = noise_voltage_rms(config, omega0, pole), noise_voltage_rms(config, omega0, ctrl.outer_pole)
+    rms = noise_voltage_rms(config, omega0, pole)
+    # at the set pole (no limit, or none needed) the two are one evaluation: a run's result asks for both
+    rms_set = rms if pole == ctrl.outer_pole else noise_voltage_rms(config, omega0, ctrl.outer_pole)
     met = bound <= 0.0 or rms <= bound * (1.0 + TABLE_TOLERANCE)
     return OuterChoice(pole=pole, noise_voltage=rms, noise_voltage_set=rms_set, limited=pole < ctrl.outer_pole,
                        bound_met=met)  # fmt: skip
