@@ -76,7 +76,7 @@ class FitNoise:
             for j in range(3)
         ]
         self._coef_w_sq = math.nan  # the w^2 of _coefs (energy(), floats)
-        self._coefs: list[tuple[int, int, float]] = []
+        self._coefs: tuple[float, ...] = ()
         self._first = True
         # Any: floats for a single run, (B,) arrays for a batch
         self._y: Any = 0.0  # F phi_w and its rate: the filter's state after the latest sample taken
@@ -119,19 +119,21 @@ class FitNoise:
             self._first = False
             self._g1 = self._g2 = gamma
         lam = self.decay
+        # the state and the sums in locals, each stored once (the single run's per-sample cost)
+        y, dy, phi_prev = self._y, self._dy, self._phi_prev
+        s_dd, s_d0, s_00, s_g2 = self.s_dd, self.s_d0, self.s_00, self.s_g2
         if lam != 1.0:  # the weighted window: phi_k weighed lam^(K-k), so F's state and the sums shrink
-            self._y, self._dy, self._phi_prev = lam * self._y, lam * self._dy, lam * self._phi_prev
+            y, dy, phi_prev = lam * y, lam * dy, lam * phi_prev
             lam_sq = lam * lam
-            self.s_dd, self.s_d0, self.s_00 = lam_sq * self.s_dd, lam_sq * self.s_d0, lam_sq * self.s_00
-            self.s_g2 = lam * self.s_g2
-        y, dy = self._y, self._dy
-        # residual.filtered_second_derivative, inlined (the single run's per-sample cost)
-        dd = self._wn_sq * (0.5 * (self._phi_prev + phi) - y) - self._two_zeta_wn * dy
+            s_dd, s_d0, s_00 = lam_sq * s_dd, lam_sq * s_d0, lam_sq * s_00
+            s_g2 = lam * s_g2
+        # residual.filtered_second_derivative, inlined
+        dd = self._wn_sq * (0.5 * (phi_prev + phi) - y) - self._two_zeta_wn * dy
         d2 = gamma - 2.0 * self._g1 + self._g2
-        self.s_dd = self.s_dd + dd * dd
-        self.s_d0 = self.s_d0 + dd * y
-        self.s_00 = self.s_00 + y * y
-        self.s_g2 = self.s_g2 + d2 * d2
+        self.s_dd = s_dd + dd * dd
+        self.s_d0 = s_d0 + dd * y
+        self.s_00 = s_00 + y * y
+        self.s_g2 = s_g2 + d2 * d2
         p00, p01, p10, p11, g0, g1 = self._c  # lowpass.LowPass2.advance, inlined
         self._y = p00 * y + p01 * dy + g0 * phi
         self._dy = p10 * y + p11 * dy + g1 * phi
@@ -145,9 +147,12 @@ class FitNoise:
         if w_sq.__class__ is float:  # one run: the coefficients kept per w^2 (the omega0 in use, mostly)
             if w_sq != self._coef_w_sq:
                 self._coef_w_sq = w_sq
-                self._coefs = [(i, j, qdd + w_sq * qd0 + w_sq * w_sq * q00) for i, j, qdd, qd0, q00 in self._tail_terms]
-            for i, j, k in self._coefs:
-                tail = tail + k * z[i] * z[j]
+                self._coefs = tuple(qdd + w_sq * qd0 + w_sq * w_sq * q00 for _, _, qdd, qd0, q00 in self._tail_terms)
+            # the loop below written out, term by term in its order (i, j over 0..2): the same floats
+            k0, k1, k2, k3, k4, k5, k6, k7, k8 = self._coefs
+            y, dy, pp = z
+            tail = (tail + k0 * y * y + k1 * y * dy + k2 * y * pp + k3 * dy * y + k4 * dy * dy + k5 * dy * pp
+                    + k6 * pp * y + k7 * pp * dy + k8 * pp * pp)  # fmt: skip
         else:
             for i, j, qdd, qd0, q00 in self._tail_terms:
                 tail = tail + (qdd + w_sq * qd0 + w_sq * w_sq * q00) * z[i] * z[j]

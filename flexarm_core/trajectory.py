@@ -52,26 +52,34 @@ def _horner(coeffs: tuple[float, ...], x: float) -> float:
     return acc
 
 
-def _scaled(tau: float, base: float, span: float, T: float) -> tuple[float, float, float, float, float]:
+def _scales(span: float, T: float) -> tuple[float, float, float, float]:
+    """``span / T^k`` for k = 1..4, each from the one before (the chain :func:`_scaled` reads)."""
+    s1 = span / T
+    s2 = s1 / T
+    s3 = s2 / T
+    return s1, s2, s3, s3 / T
+
+
+def _scaled(tau: float, base: float, span: float, T: float,
+            scales: tuple[float, float, float, float] | None = None) -> tuple[float, float, float, float, float]:
     """P and its derivatives in closed form with u = tau (1 - tau), q = 1 - 2 tau.
 
     P' = 630 u^4, P'' = 2520 u^3 q, P(3) = 2520 u^2 (3 q^2 - 2 u),
     P(4) = 15120 u q (q^2 - 3 u); about 4x faster than Horner on the
-    coefficients (_DERIVS, which the tests check these against).
+    coefficients (_DERIVS, which the tests check these against). ``scales``: :func:`_scales` of
+    ``span``, ``T`` where the caller keeps them (a move's, every period of it).
     """
     u = tau * (1.0 - tau)
     q = 1.0 - 2.0 * tau
     u2 = u * u
     p0 = tau**5 * (126.0 + tau * (-420.0 + tau * (540.0 + tau * (-315.0 + 70.0 * tau))))
-    s1 = span / T
-    s2 = s1 / T
-    s3 = s2 / T
+    s1, s2, s3, s4 = scales if scales is not None else _scales(span, T)
     return (
         base + span * p0,
         s1 * 630.0 * u2 * u2,
         s2 * 2520.0 * u2 * u * q,
         s3 * 2520.0 * u2 * (3.0 * q * q - 2.0 * u),
-        s3 / T * 15120.0 * u * q * (q * q - 3.0 * u),
+        s4 * 15120.0 * u * q * (q * q - 3.0 * u),
     )
 
 
@@ -117,6 +125,8 @@ class RestToRest:
     def __init__(self, params: TrajectoryParams) -> None:
         self.params = params
         self._period = params.move_time + params.dwell_time
+        # _scales of a move out (even) and back (odd)
+        self._move_scales = (_scales(params.amplitude, params.move_time), _scales(-params.amplitude, params.move_time))
         self._t0 = first_move_start(params)
         self._probe_end = probe_end(params)
         self._probe_start = probe_start(params)
@@ -210,7 +220,7 @@ class RestToRest:
         span = -p.amplitude if i % 2 else p.amplitude
         if tau >= 1.0:
             return base + span, 0.0, 0.0, 0.0, 0.0
-        return _scaled(tau, base, span, p.move_time)
+        return _scaled(tau, base, span, p.move_time, self._move_scales[i % 2])
 
     def _held(self, h: Hold, since: float) -> tuple[float, float, float, float, float]:
         half = 0.5 * self.params.probe_time
