@@ -83,7 +83,9 @@ class SimulatedArm:
                                         sensors.strain_gauge(plant.coupling_torque), True))  # fmt: skip
 
     def write(self, voltage: float) -> None:
-        u = min(max(voltage, -self.voltage_limit), self.voltage_limit)
+        limit = self.voltage_limit  # min(max(voltage, -limit), limit), without the builtins' calls
+        u = -limit if -limit > voltage else voltage
+        u = limit if limit < u else u
         self.plant.step(u)
         self._k += 1
 

@@ -95,7 +95,8 @@ class Omega0Estimator:
         self.noise = FitNoise(sample_time=sample_time)  # the fit's spread from the measured noise (precision.py)
         # the link fit over the last residual_window, every sample: what the residual monitor judges, and
         # the acceptance's check that the latest data do not contradict a candidate (running_fit.py)
-        self.recent = RunningFit(window=params.residual_window, sample_time=sample_time, n_over_c=self.n_over_c)
+        self.recent = RunningFit(window=params.residual_window, sample_time=sample_time, n_over_c=self.n_over_c,
+                                 noise_like=self.noise)  # fmt: skip
         # only the monitor (auto_reidentify) and the acceptance (acceptance) read it; estimator.* is fixed for a run
         self._recent_read = params.auto_reidentify or params.acceptance
         # a method without its own _observe skips the call (the single run's per-sample cost)
@@ -279,7 +280,8 @@ class AlgebraicEstimator(Omega0Estimator):
         self.n_f, self.d_f = self._fn.y, self._fd.y
         self._fn.advance(n_e)
         self._fd.advance(d_e)
-        peak = max(self._peak_d, abs(self.d_f))
+        size = abs(self.d_f)
+        peak = size if size > self._peak_d else self._peak_d  # max(self._peak_d, size), without the call
         self._peak_d = peak
         # the quotient's parts, in the order the candidate was always computed ((c/n) n_f, then / d_f)
         self.numerator, self.denominator = self.c_over_n * self.n_f, self.d_f

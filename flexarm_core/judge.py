@@ -82,7 +82,8 @@ class SettleRing:
         if self.values.__class__ is list:
             if good:
                 self.values[self.pos] = value
-                self.pos, self.count = (self.pos + 1) % n, min(self.count + 1, n)
+                count = self.count + 1
+                self.pos, self.count = (self.pos + 1) % n, n if n < count else count  # min(count, n)
             elif bad:
                 self.count = 0
             return

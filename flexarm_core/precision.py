@@ -59,22 +59,31 @@ class FitNoise:
     for every member (those not identifying add to stale sums that their next restart zeroes).
     """
 
-    def __init__(self, *, sample_time: float, decay: float = 1.0) -> None:
+    def __init__(self, *, sample_time: float, decay: float = 1.0, like: FitNoise | None = None) -> None:
         #: weight of the past per sample: 1 sums a window (the estimator's), 1 - alpha weighs it as the
         #: residual monitor's running sums do (alpha (1 - alpha)^k): state and sums shrink before each take
         self.decay = decay
-        wn = fit_filter_wn(sample_time)
-        self._wn_sq = wn * wn
-        self._two_zeta_wn = 2.0 * FIT_ZETA * wn
-        coefficients = zoh_coefficients(wn, FIT_ZETA, sample_time)
-        self._c = coefficients
-        q_dd, q_d0, q_00 = _ring_out(coefficients, wn, sample_time)
-        #: (i, j, Q_dd, Q_d0 + Q_d0', Q_00) per element: energy()'s tail as plain floats (floats or arrays alike)
-        self._tail_terms = [
-            (i, j, float(q_dd[i, j]), float(q_d0[i, j] + q_d0[j, i]), float(q_00[i, j]))
-            for i in range(3)
-            for j in range(3)
-        ]
+        self._sample_time = sample_time
+        self._wn_sq: float
+        self._two_zeta_wn: float
+        self._c: tuple[float, float, float, float, float, float]
+        self._tail_terms: list[tuple[int, int, float, float, float]]
+        if like is not None and like._sample_time == sample_time:  # the same filter: its tables are values
+            self._wn_sq, self._two_zeta_wn, self._c = like._wn_sq, like._two_zeta_wn, like._c
+            self._tail_terms = like._tail_terms
+        else:
+            wn = fit_filter_wn(sample_time)
+            self._wn_sq = wn * wn
+            self._two_zeta_wn = 2.0 * FIT_ZETA * wn
+            coefficients = zoh_coefficients(wn, FIT_ZETA, sample_time)
+            self._c = coefficients
+            q_dd, q_d0, q_00 = _ring_out(coefficients, wn, sample_time)
+            #: (i, j, Q_dd, Q_d0 + Q_d0', Q_00) per element: energy()'s tail as plain floats (floats or arrays)
+            self._tail_terms = [
+                (i, j, float(q_dd[i, j]), float(q_d0[i, j] + q_d0[j, i]), float(q_00[i, j]))
+                for i in range(3)
+                for j in range(3)
+            ]
         self._coef_w_sq = math.nan  # the w^2 of _coefs (energy(), floats)
         self._coefs: tuple[float, ...] = ()
         self._first = True

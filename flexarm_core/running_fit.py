@@ -43,13 +43,16 @@ from flexarm_core.precision import FitNoise, fit_variance
 class RunningFit:
     """The running sums ``S_aa``, ``S_ap``, ``S_pp`` (weights ``alpha (1 - alpha)^k``) and the gauge noise's."""
 
-    def __init__(self, *, window: float, sample_time: float, n_over_c: float) -> None:
+    def __init__(
+        self, *, window: float, sample_time: float, n_over_c: float, noise_like: FitNoise | None = None
+    ) -> None:
         self.alpha = 1.0 - math.exp(-sample_time / window)
         # Weights alpha (1 - alpha)^k: sum of squares alpha / (2 - alpha) of their sum, i.e. this many samples.
         self.n_eff = (2.0 - self.alpha) / self.alpha
         self.n_over_c = n_over_c
         #: the gauge noise model's sums on the same weights (phi_k weighed (1 - alpha)^(K-k))
-        self.noise = FitNoise(sample_time=sample_time, decay=1.0 - self.alpha)
+        # (``noise_like``: a FitNoise of this sample time whose filter tables it shares, :class:`FitNoise`)
+        self.noise = FitNoise(sample_time=sample_time, decay=1.0 - self.alpha, like=noise_like)
         # Any: floats for a single run, (B,) arrays for a batch
         self.samples: Any = 0.0  # sum of (1 - alpha)^k over the samples taken: the noise's sample count
         self.s_aa: Any = 0.0
