@@ -222,7 +222,8 @@ def _judge(plan: DivergencePlan, s: LossState, tip_error: Any, saturated: Any, a
         s.sum_sq, s.sum_sq_new = np.where(ok, sum_sq, s.sum_sq), np.where(ok, sum_sq_new, s.sum_sq_new)
         s.n_sat = np.where(ok, n_sat, s.n_sat)
         ring_sq[i, cols], ring_sat[i, cols] = np.where(ok, sq, old_sq), np.where(ok, saturated, old_sat)
-    s.i, s.count = (i + ok) % n, count + (ok & (count < n))
+    count = count + (ok & (count < n))
+    s.i, s.count = (i + ok) % n, count
     s.since_resync = since = s.since_resync + ok
     due = since >= n  # running sums drift by rounding; recompute once per window
     if due is not False:
@@ -230,7 +231,7 @@ def _judge(plan: DivergencePlan, s: LossState, tip_error: Any, saturated: Any, a
     p = plan.params
     if not p.enabled:
         return False, False
-    full = ok & (s.count >= n)
+    full = ok & (count >= n)
     if not (full if full.__class__ is bool else full.any()):
         return False, False
     rms = s.rms()
@@ -239,8 +240,9 @@ def _judge(plan: DivergencePlan, s: LossState, tip_error: Any, saturated: Any, a
     lost = s.lost
     newly = verdict & (lost ^ True)
     regained = full & lost & (verdict ^ True) & (rms < RECOVERY_FRACTION * p.max_tip_error)
-    s.lost = (lost | newly) & (regained ^ True)
-    s.episodes = s.episodes + newly
+    if newly is not False or regained is not False:  # (one run under control: nothing changes)
+        s.lost = (lost | newly) & (regained ^ True)
+        s.episodes = s.episodes + newly
     s.tracking = tracking
     return newly, regained
 
