@@ -57,6 +57,9 @@ from flexarm_core.params import DivergenceParams
 SATURATION_ERROR_FLOOR = 0.1
 #: control is regained when the window RMS falls below this fraction of ``max_tip_error``
 RECOVERY_FRACTION = 0.5
+# A full window whose sum of e^2 is below this fraction of n max_tip_error^2 has an RMS below half the
+# bound: trigger 1 cannot hold, whatever the rounding of the root (_judge's shortcut for one run)
+_CALM = 0.25
 # An omega0 counts as good after this many detector windows in use under control (1 s at the default
 # 0.2 s): a loop made unstable by a retune is caught 0.3-0.35 s after it (issue 9 finding 5; the wrong-
 # retune test in tests/core/test_divergence.py), so a bad omega0 never gets to count as good.
@@ -233,6 +236,12 @@ def _judge(plan: DivergencePlan, s: LossState, tip_error: Any, saturated: Any, a
         return False, False
     full = ok & (count >= n)
     if not (full if full.__class__ is bool else full.any()):
+        return False, False
+    if s.lost is False and s.sum_sq < _CALM * p.max_tip_error * p.max_tip_error * count \
+            and s.n_sat / count < p.max_saturated_fraction:  # fmt: skip
+        # one run under control, its window far from both triggers: the RMS is below half the bound
+        # (the margin dwarfs the rounding) and the saturated fraction below its bound, so neither fires
+        s.tracking = False
         return False, False
     rms = s.rms()
     tracking, saturation = triggers(rms, s.saturated_fraction(), s.sum_sq, s.sum_sq_new, n, half, p)

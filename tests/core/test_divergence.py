@@ -248,3 +248,30 @@ def test_a_batch_of_the_block_is_its_runs_one_by_one() -> None:
         assert (batch.sum_sq[b], batch.sum_sq_new[b], batch.n_sat[b]) == (s.sum_sq, s.sum_sq_new, s.n_sat)
         assert (batch.lost[b], batch.episodes[b], batch.good_omega0[b]) == (s.lost, s.episodes, s.good_omega0)
     assert batch.episodes.sum() >= size  # the signals did lose control, in every member
+
+
+def test_the_single_runs_calm_shortcut_decides_as_the_triggers() -> None:
+    """One run skips the triggers where its window is far below both bounds (divergence._judge); a batch
+    never does. The tip error's RMS here sweeps slowly up through the bound and back down, with the
+    amplifier saturating for a while in between, so a shortcut that reached too far would lose control
+    later (or recover earlier) than the batch member that computes every trigger."""
+    from flexarm_core import divergence as dv
+
+    params = DivergenceParams(window=0.02, max_tip_error=0.3)
+    plan = dv.DivergencePlan.of(params, sample_time=TS)
+    rng = np.random.default_rng(3)
+    steps = 1200
+    envelope = 0.45 * np.sin(np.linspace(0.0, 2.0 * np.pi, steps)) ** 2  # RMS 0 .. 0.45 rad .. 0, twice
+    e = envelope * rng.choice([-1.0, 1.0], steps)
+    sat = np.zeros(steps, dtype=bool)
+    sat[700:800] = rng.random(100) < 0.9  # saturated with a growing error: trigger 2's ground
+    batch, one = dv.LossState.new(plan, np.full(1, 9.0)), dv.LossState.new(plan, 9.0)
+    shortcuts = 0
+    for k in range(steps):
+        t = k * TS
+        got = dv.step(plan, one, t, float(e[k]), bool(sat[k]), 9.0)
+        want = dv.step(plan, batch, t, e[k : k + 1], sat[k : k + 1], np.full(1, 9.0))
+        assert got == tuple(bool(np.asarray(w).reshape(-1)[0]) for w in want), k
+        assert one.tracking == bool(batch.tracking[0]), k
+        shortcuts += one.count >= plan.n and not one.lost and one.sum_sq < dv._CALM * 0.09 * plan.n
+    assert one.episodes >= 2 and shortcuts > 100  # lost and regained, and the shortcut did decide
