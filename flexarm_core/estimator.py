@@ -99,6 +99,7 @@ class Omega0Estimator:
                                  noise_like=self.noise)  # fmt: skip
         # only the monitor (auto_reidentify) and the acceptance (acceptance) read it; estimator.* is fixed for a run
         self._recent_read = params.auto_reidentify or params.acceptance
+        self._noise_read = params.acceptance  # the precision gate and its failure's words: the acceptance's
         # a method without its own _observe skips the call (the single run's per-sample cost)
         self._observes = type(self)._observe is not Omega0Estimator._observe
         self.restart(0.0)
@@ -149,12 +150,14 @@ class Omega0Estimator:
             self._observe(theta_m, gamma_coup)
         self.numerator = self.denominator = math.nan  # a method's _candidate sets them
         if not self.running:
-            self.noise.skip(gamma_coup)
+            if self._noise_read:
+                self.noise.skip(gamma_coup)
             return False
         tau = t - self.t_start
         self.samples += 1
         self.fit.add(link.accel, link.phi)
-        self.noise.take(link.phi, gamma_coup)
+        if self._noise_read:
+            self.noise.take(link.phi, gamma_coup)
         omega0_sq, conditioned = self._candidate(tau, theta_m, gamma_coup)
         return self._judge(tau, omega0_sq, conditioned)
 
