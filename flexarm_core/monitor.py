@@ -77,7 +77,7 @@ class ResidualMonitor:
         quiet, on = judge & idle, judge & (idle ^ True)
         if quiet is not False:
             self.rearm(quiet)
-        if on is not True and not any_of(on):
+        if on is False or (on is not True and not any_of(on)):
             return on
         if on.__class__ is bool:
             m, diff, se = fit.statistics(omega0, sqrt=math.sqrt, maximum=max)
@@ -86,9 +86,7 @@ class ResidualMonitor:
                 m, diff, se = fit.statistics(omega0, sqrt=np.sqrt, maximum=np.maximum)
         positive = se > 0.0
         z = diff / se if positive is True else select(positive, diff / select(positive, se, 1.0), math.inf)
-        count = dwell_count(
-            self._count, m, z, threshold=p.residual_threshold, significance=p.residual_significance, where=select,
-        )  # fmt: skip
+        count = dwell_count(self._count, m, z, p.residual_threshold, p.residual_significance, select)
         if on is True:  # every member judged (one run: no call)
             self.mismatch, self.significance, self.ratio, self._count = m, z, m, count
         else:
@@ -102,9 +100,10 @@ def mismatch_event(t: float, mismatch: float, significance: float) -> dict[str, 
     return {"t": t, "type": "residual_mismatch", "ratio": mismatch, "significance": significance}
 
 
-def dwell_count(count: Any, mismatch: Any, z: Any, *, threshold: float, significance: float, where: Any) -> Any:
+def dwell_count(count: Any, mismatch: Any, z: Any, threshold: float, significance: float, where: Any) -> Any:
     """The dwell count after one judged sample: +1 while ``|mismatch| > threshold`` and ``z >= significance``
-    standard errors, back to 0 once ``|mismatch|`` falls below :data:`RELEASE` ``threshold``, else held."""
+    standard errors, back to 0 once ``|mismatch|`` falls below :data:`RELEASE` ``threshold``, else held
+    (positional: every judged sample calls it)."""
     up = (abs(mismatch) > threshold) & (z >= significance)
     release = abs(mismatch) < RELEASE * threshold
     return where(up, count + 1, where(release, 0 * count, count))
