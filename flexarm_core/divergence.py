@@ -57,6 +57,9 @@ from flexarm_core.params import DivergenceParams
 SATURATION_ERROR_FLOOR = 0.1
 #: control is regained when the window RMS falls below this fraction of ``max_tip_error``
 RECOVERY_FRACTION = 0.5
+# A full window whose sum of e^2 is below this fraction of n max_tip_error^2 has an RMS below half the
+# bound: trigger 1 cannot hold, whatever the rounding of the root (_judge's shortcut for one run)
+_CALM = 0.25
 # An omega0 counts as good after this many detector windows in use under control (1 s at the default
 # 0.2 s): a loop made unstable by a retune is caught 0.3-0.35 s after it (issue 9 finding 5; the wrong-
 # retune test in tests/core/test_divergence.py), so a bad omega0 never gets to count as good.
@@ -146,12 +149,14 @@ class LossState:
 
     def rms(self) -> Any:
         """RMS tip error over the window [rad] (over the samples seen, before the window is full)."""
-        if self.sum_sq.__class__ is float:
-            return math.sqrt(max(self.sum_sq, 0.0) / max(self.count, 1))
-        return np.sqrt(np.maximum(self.sum_sq, 0.0) / np.maximum(self.count, 1))
+        sum_sq, count = self.sum_sq, self.count
+        if sum_sq.__class__ is float:  # max(sum_sq, 0.0) / max(count, 1), without the builtin's call
+            return math.sqrt((0.0 if sum_sq < 0.0 else sum_sq) / (1 if count < 1 else count))
+        return np.sqrt(np.maximum(sum_sq, 0.0) / np.maximum(count, 1))
 
     def saturated_fraction(self) -> Any:
-        return self.n_sat / (max(self.count, 1) if self.count.__class__ is int else np.maximum(self.count, 1))
+        count = self.count
+        return self.n_sat / ((1 if count < 1 else count) if count.__class__ is int else np.maximum(count, 1))
 
     def verdict(self, plan: DivergencePlan, b: int | None = None) -> Verdict:
         """The :class:`Verdict` at this sample (of member ``b`` of a batch)."""
@@ -162,9 +167,11 @@ class LossState:
 
 
 def step(
-    plan: DivergencePlan, s: LossState, *, t: float, tip_error: Any, saturated: Any, omega0: Any, active: Any = True
+    plan: DivergencePlan, s: LossState, t: float, tip_error: Any, saturated: Any, omega0: Any, active: Any = True
 ) -> tuple[Any, Any]:
     """Take the sample at ``t`` [s]; returns (newly lost, recovered), bools or (B,) masks.
+
+    Positional arguments allowed (the single run calls it every period: a keyword call costs more).
 
     ``tip_error`` [rad] and ``saturated`` of this sample, ``omega0`` [rad/s] in use (its tenure);
     ``active``: the members that take it (a non-finite tip error is a bad read, which the backend's
@@ -218,7 +225,8 @@ def _judge(plan: DivergencePlan, s: LossState, tip_error: Any, saturated: Any, a
         s.sum_sq, s.sum_sq_new = np.where(ok, sum_sq, s.sum_sq), np.where(ok, sum_sq_new, s.sum_sq_new)
         s.n_sat = np.where(ok, n_sat, s.n_sat)
         ring_sq[i, cols], ring_sat[i, cols] = np.where(ok, sq, old_sq), np.where(ok, saturated, old_sat)
-    s.i, s.count = (i + ok) % n, count + (ok & (count < n))
+    count = count + (ok & (count < n))
+    s.i, s.count = (i + ok) % n, count
     s.since_resync = since = s.since_resync + ok
     due = since >= n  # running sums drift by rounding; recompute once per window
     if due is not False:
@@ -226,17 +234,24 @@ def _judge(plan: DivergencePlan, s: LossState, tip_error: Any, saturated: Any, a
     p = plan.params
     if not p.enabled:
         return False, False
-    full = ok & (s.count >= n)
+    full = ok & (count >= n)
     if not (full if full.__class__ is bool else full.any()):
         return False, False
+    if s.lost is False and s.sum_sq < _CALM * p.max_tip_error * p.max_tip_error * count \
+            and s.n_sat / count < p.max_saturated_fraction:  # fmt: skip
+        # one run under control, its window far from both triggers: the RMS is below half the bound
+        # (the margin dwarfs the rounding) and the saturated fraction below its bound, so neither fires
+        s.tracking = False
+        return False, False
     rms = s.rms()
-    tracking, saturation = triggers(rms, s.saturated_fraction(), s.sum_sq, s.sum_sq_new, n=n, half=half, params=p)
+    tracking, saturation = triggers(rms, s.saturated_fraction(), s.sum_sq, s.sum_sq_new, n, half, p)
     verdict = full & (tracking | saturation)
     lost = s.lost
     newly = verdict & (lost ^ True)
     regained = full & lost & (verdict ^ True) & (rms < RECOVERY_FRACTION * p.max_tip_error)
-    s.lost = (lost | newly) & (regained ^ True)
-    s.episodes = s.episodes + newly
+    if newly is not False or regained is not False:  # (one run under control: nothing changes)
+        s.lost = (lost | newly) & (regained ^ True)
+        s.episodes = s.episodes + newly
     s.tracking = tracking
     return newly, regained
 
@@ -346,7 +361,7 @@ class DivergenceDetector:
 
 
 def triggers(
-    rms: Any, saturated: Any, sum_sq: Any, sum_sq_new: Any, *, n: int, half: int, params: DivergenceParams
+    rms: Any, saturated: Any, sum_sq: Any, sum_sq_new: Any, n: int, half: int, params: DivergenceParams
 ) -> tuple[Any, Any]:
     """(tracking, saturation): the module docstring's triggers 1 and 2 on a full window's figures.
 

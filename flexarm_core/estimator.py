@@ -95,7 +95,13 @@ class Omega0Estimator:
         self.noise = FitNoise(sample_time=sample_time)  # the fit's spread from the measured noise (precision.py)
         # the link fit over the last residual_window, every sample: what the residual monitor judges, and
         # the acceptance's check that the latest data do not contradict a candidate (running_fit.py)
-        self.recent = RunningFit(window=params.residual_window, sample_time=sample_time, n_over_c=self.n_over_c)
+        self.recent = RunningFit(window=params.residual_window, sample_time=sample_time, n_over_c=self.n_over_c,
+                                 noise_like=self.noise)  # fmt: skip
+        # only the monitor (auto_reidentify) and the acceptance (acceptance) read it; estimator.* is fixed for a run
+        self._recent_read = params.auto_reidentify or params.acceptance
+        self._noise_read = params.acceptance  # the precision gate and its failure's words: the acceptance's
+        # a method without its own _observe skips the call (the single run's per-sample cost)
+        self._observes = type(self)._observe is not Omega0Estimator._observe
         self.restart(0.0)
 
     def restart(self, t: float, *, omega0_in_use: float = math.nan) -> None:
@@ -138,16 +144,20 @@ class Omega0Estimator:
         """Take the sample at time ``t`` (every sample, identifying or not); True on the sample it ends."""
         link = self.link
         link.step(theta_m, gamma_coup)
-        self.recent.accumulate(link.accel, link.phi, gamma_coup)
-        self._observe(theta_m, gamma_coup)
+        if self._recent_read:
+            self.recent.accumulate(link.accel, link.phi, gamma_coup)
+        if self._observes:
+            self._observe(theta_m, gamma_coup)
         self.numerator = self.denominator = math.nan  # a method's _candidate sets them
         if not self.running:
-            self.noise.skip(gamma_coup)
+            if self._noise_read:
+                self.noise.skip(gamma_coup)
             return False
         tau = t - self.t_start
         self.samples += 1
         self.fit.add(link.accel, link.phi)
-        self.noise.take(link.phi, gamma_coup)
+        if self._noise_read:
+            self.noise.take(link.phi, gamma_coup)
         omega0_sq, conditioned = self._candidate(tau, theta_m, gamma_coup)
         return self._judge(tau, omega0_sq, conditioned)
 
@@ -273,7 +283,8 @@ class AlgebraicEstimator(Omega0Estimator):
         self.n_f, self.d_f = self._fn.y, self._fd.y
         self._fn.advance(n_e)
         self._fd.advance(d_e)
-        peak = max(self._peak_d, abs(self.d_f))
+        size = abs(self.d_f)
+        peak = size if size > self._peak_d else self._peak_d  # max(self._peak_d, size), without the call
         self._peak_d = peak
         # the quotient's parts, in the order the candidate was always computed ((c/n) n_f, then / d_f)
         self.numerator, self.denominator = self.c_over_n * self.n_f, self.d_f

@@ -58,6 +58,10 @@ class ResidualMonitor:
     def rearm(self, members: Any = True) -> None:
         """Forget the dwell so far (after an identification) of ``members`` (all, or a (B,) mask); the sums keep
         running."""
+        if members is True:  # all: what select(True, ...) gives, without its calls
+            self.mismatch = self.significance = 0.0
+            self._count = 0
+            return
         self.mismatch = select(members, 0.0, self.mismatch)
         self.significance = select(members, 0.0, self.significance)
         self._count = select(members, 0, self._count)
@@ -66,14 +70,14 @@ class ResidualMonitor:
         """Judge this sample's running fit (already taken) against ``omega0`` [rad/s] where ``judge`` (a bool, or
         a (B,) mask); True (per member) when the mismatch has lasted the dwell."""
         self.ratio = self._nan
-        if judge is not True and not any_of(judge):  # (``is True``: one run judging, no call)
+        if judge is False or (judge is not True and not any_of(judge)):  # (one run: no call)
             return judge
         p, fit = self.params, self.fit
         idle = fit.quiet(p.residual_min_accel)
         quiet, on = judge & idle, judge & (idle ^ True)
         if quiet is not False:
             self.rearm(quiet)
-        if on is not True and not any_of(on):
+        if on is False or (on is not True and not any_of(on)):
             return on
         if on.__class__ is bool:
             m, diff, se = fit.statistics(omega0, sqrt=math.sqrt, maximum=max)
@@ -82,9 +86,7 @@ class ResidualMonitor:
                 m, diff, se = fit.statistics(omega0, sqrt=np.sqrt, maximum=np.maximum)
         positive = se > 0.0
         z = diff / se if positive is True else select(positive, diff / select(positive, se, 1.0), math.inf)
-        count = dwell_count(
-            self._count, m, z, threshold=p.residual_threshold, significance=p.residual_significance, where=select,
-        )  # fmt: skip
+        count = dwell_count(self._count, m, z, p.residual_threshold, p.residual_significance, select)
         if on is True:  # every member judged (one run: no call)
             self.mismatch, self.significance, self.ratio, self._count = m, z, m, count
         else:
@@ -98,9 +100,10 @@ def mismatch_event(t: float, mismatch: float, significance: float) -> dict[str, 
     return {"t": t, "type": "residual_mismatch", "ratio": mismatch, "significance": significance}
 
 
-def dwell_count(count: Any, mismatch: Any, z: Any, *, threshold: float, significance: float, where: Any) -> Any:
+def dwell_count(count: Any, mismatch: Any, z: Any, threshold: float, significance: float, where: Any) -> Any:
     """The dwell count after one judged sample: +1 while ``|mismatch| > threshold`` and ``z >= significance``
-    standard errors, back to 0 once ``|mismatch|`` falls below :data:`RELEASE` ``threshold``, else held."""
+    standard errors, back to 0 once ``|mismatch|`` falls below :data:`RELEASE` ``threshold``, else held
+    (positional: every judged sample calls it)."""
     up = (abs(mismatch) > threshold) & (z >= significance)
     release = abs(mismatch) < RELEASE * threshold
     return where(up, count + 1, where(release, 0 * count, count))
