@@ -37,7 +37,10 @@ COLUMNS: tuple[str, ...] = (
     "estimator_num",
     "estimator_den",
 )
-CHUNK = 4096  # rows per chunk: 8 s at 2 ms
+#: rows per chunk (0.5 s at 2 ms). The period that fills a chunk turns its rows into an array: 256 rows
+#: cost 0.15 ms on the loaded 2-core VM (4096 rows, the earlier size, cost 2.5-5 ms: a missed period of
+#: the real-time loop every 8 s), while keeping rows as tuples until then keeps the per-period append cheap
+CHUNK = 256
 _NO_TRUTH = (math.nan, math.nan)
 
 

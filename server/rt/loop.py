@@ -32,7 +32,6 @@ from flexarm_core.session import RunSession
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
-from server.rt.recording import PeriodRecorder
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, Phase, S, SharedBlocks
 from server.rt.warmup import warm_up
 from server.rt.watchdog import HoldLimit, Watchdog, WatchedBackend
@@ -311,7 +310,6 @@ class ControlLoop:
         self.backend = WatchedBackend(inner)
         # the plan comes prepared by the sender: this process never evaluates the noise model
         self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed, plan=cmd.plan)
-        self.session.recorder = PeriodRecorder()  # the core's turns 4096 rows into an array in one period
         self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", Phase.RUNNING
         self.blocks.set_reason("")
         self.watchdog.reset(HoldLimit.for_plant(cmd.config.plant))  # ~10 ms, before the run's first deadline
