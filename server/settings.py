@@ -79,6 +79,20 @@ class Settings(BaseSettings):
                        description="sandbox seats of a class beside the ordinary arm (simulated arms); 0 = none")
     class_seed: int = Field(default=0, ge=0, le=2**32 - 1,
                             description="seed of the seats' hidden tip masses: the same seed re-creates the class")
+    # The class's rig (server.seats.rig_desk): its slots, the grace a dropped seat keeps its place for,
+    # and each seat's cap of rig time; the ranges are the queue's (server.seats.rig_queue)
+    rig_slot_s: float | None = Field(
+        default=None, ge=3, le=3600,
+        description="a class's rig shared by a queue: each seat's slot on it, s (3-3600; needs --seats and the "
+                    "UDP bridge); default: no queue")
+    rig_grace_s: float = Field(default=30.0, ge=2, le=600,
+                               description="a seat whose page goes away keeps its place this long, s (2-600)")
+    rig_cap_s: float = Field(default=0.0, ge=0, le=36000,
+                             description="each seat's rig time over the class, s (0-36000; 0 = no cap)")
+    rig_omega0: float | None = Field(
+        default=None, gt=0, le=1000,
+        description="the rig's reference omega0 the lab's rig question is graded against, rad/s (0-1000]: the "
+                    "omega0 of the emulator's configuration, or the operator's measured value for a real rig")
     api_silence_s: float = Field(
         default=1.0, ge=0, le=60,
         description="a realtime run faults (0 V) when the API's event loop has not beaten for this long, s: "
@@ -116,10 +130,49 @@ class Settings(BaseSettings):
                 raise ValueError(f"{origin!r} is not an origin: write scheme://host[:port], e.g. https://lab.example")
         return [o.rstrip("/").lower() for o in value]
 
+    @model_validator(mode="before")
+    @classmethod
+    def _rig_through_the_bridge(cls, data: Any) -> Any:
+        """A class's rig (``rig_slot_s``) is driven through the UDP bridge: the backend is udp unless told."""
+        if isinstance(data, dict):
+            for key, option, (low, high) in RIG_RANGES:
+                _check_range(data.get(key), option, low, high)
+        if isinstance(data, dict) and data.get("rig_slot_s") is not None:
+            if data.get("backend", "udp") != "udp":
+                raise ValueError("a class's rig (--rig-slot) is driven through the UDP bridge: leave --backend "
+                                 "out or give --backend udp")
+            data = {**data, "backend": "udp"}
+        return data
+
+    @model_validator(mode="after")
+    def _rig_needs_seats(self) -> Settings:
+        if self.rig_slot_s is not None and self.seats < 1:
+            raise ValueError("--rig-slot shares the rig among a class's seats: give --seats N (1-64) too")
+        if self.rig_cap_s and self.rig_slot_s is not None and self.rig_cap_s < self.rig_slot_s:
+            raise ValueError(f"--rig-cap {self.rig_cap_s:g} s is shorter than one slot ({self.rig_slot_s:g} s): "
+                             "give 0 (no cap) or at least the slot")
+        return self
+
     @model_validator(mode="after")
     def _token_off_loopback(self) -> Settings:
         check_exposure(self.host, self.operator_token)
         return self
+
+
+#: the rig's options and their ranges [s], checked with a message that names the option and the range
+RIG_RANGES = (("rig_slot_s", "--rig-slot", (3.0, 3600.0)), ("rig_grace_s", "--rig-grace", (2.0, 600.0)),
+              ("rig_cap_s", "--rig-cap", (0.0, 36000.0)))
+
+
+def _check_range(value: Any, option: str, low: float, high: float) -> None:
+    if value is None:
+        return
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{option} must be a number of seconds from {low:g} to {high:g}, got {value!r}") from None
+    if not low <= number <= high:  # NaN fails too
+        raise ValueError(f"{option} must be from {low:g} to {high:g} s, got {value!r}")
 
 
 def is_loopback(host: str) -> bool:

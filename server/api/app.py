@@ -22,6 +22,7 @@ from server.api.limits import BodySizeLimit
 from server.api.openapi_doc import install as install_openapi
 from server.api.origin import AccessCheck, AccessPolicy, scope_headers, split_host
 from server.api.routers import classroom, experiments, health, jobs, params, run, runs, scenarios, state, stream, sweeps
+from server.api.routers import rig as rig_routes
 from server.api.routers.exports import router as exports_router
 from server.api.routers.lab import router as lab_router
 from server.api.seat_scope import seats_stay_in_scope
@@ -33,6 +34,7 @@ from server.jobs.placement import loop_cpus
 from server.lab import Lab
 from server.live import start_foxglove_if_enabled, stop_foxglove
 from server.seats import Classroom
+from server.seats.rig_desk import RigDesk
 from server.settings import Settings
 
 
@@ -75,6 +77,15 @@ def _seat_hubs(classroom: Classroom | None, settings: Settings) -> dict[str, Tel
     return {seat.id: TelemetryHub(seat, mine) for seat in classroom.seats}
 
 
+def _rig_desk(settings: Settings, lab: Lab, classroom: Classroom | None) -> RigDesk | None:
+    """The class's rig queue and its handovers (``--rig-slot``), started; None without one."""
+    if settings.rig_slot_s is None or classroom is None:
+        return None
+    desk = RigDesk(settings, lab, {seat.id: seat for seat in classroom.seats})
+    desk.start()
+    return desk
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A FastAPI app serving one lab; nothing starts until the lifespan runs.
 
@@ -97,10 +108,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.foxglove = start_foxglove_if_enabled(lab, settings, policy=policy)  # None unless --foxglove-port
         app.state.telemetry = TelemetryHub(lab, stream_caps(settings))
         app.state.seat_hubs = _seat_hubs(app.state.classroom, settings)
+        app.state.rig_desk = _rig_desk(settings, lab, app.state.classroom)  # None without --rig-slot
         heartbeat = asyncio.get_running_loop().create_task(beat_forever(lab), name="api-heartbeat")
         try:
             yield
         finally:
+            if app.state.rig_desk is not None:
+                await run_in_threadpool(app.state.rig_desk.close)
             await app.state.telemetry.close()
             for hub in app.state.seat_hubs.values():
                 await hub.close()
@@ -127,6 +141,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.foxglove = None
     app.state.classroom = None
     app.state.seat_hubs = {}
+    app.state.rig_desk = None
     app.state.check_token = TokenChecker(settings.operator_token) if settings.operator_token else None
     # outermost last: abort, access (before anything reads the body), size, text
     app.add_middleware(TextBodyCheck)
@@ -141,6 +156,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(classroom.router)  # /api/class: the instructor's
     app.include_router(classroom.page)  # /seat/{id}: a seat's URL
     app.include_router(lab_router)  # /api/lab: the lab's questions and a seat's answers
+    app.include_router(rig_routes.router)  # /api/rig: the class's rig queue
     add_offline_docs(app)
     install_openapi(app, settings)  # security, status codes and the parameter schema as they are
 

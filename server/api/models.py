@@ -106,6 +106,9 @@ class StartRequest(RequestModel):
     mode: Literal["realtime", "fast"] = Field(default="realtime", description="paced to the wall clock, or ASAP")
     duration_s: Duration | None = Field(default=None, description="run length in s (run.duration)")
     seed: Seed = Field(default=0, description="seed of the simulated arm's sensor noise")
+    target: Literal["rig"] | None = Field(
+        default=None, description="rig: a seat's run on its class's rig, in its slot of the rig's queue "
+                                  "(POST /api/rig/queue); default: the arm the token names")
 
 
 class PayloadRequest(RequestModel):

@@ -46,7 +46,7 @@ SEAT_PAGE_PREFIX = "/seat/"
 #: the routes a seat's page posts to with the seat's secret as its Bearer credential, which the route checks
 #: (a seat's alone): they need no session, as a page of another site can send them no Authorization header
 #: (its Origin is refused, and a cross-origin request with that header needs a preflight never granted)
-SEAT_PAGE_POSTS = frozenset({"/api/lab/answers"})
+SEAT_PAGE_POSTS = frozenset({"/api/lab/answers", "/api/rig/queue", "/api/rig/run", "/api/rig/estop"})
 _WILDCARD_BINDS = {"0.0.0.0", "::", ""}
 
 

@@ -20,10 +20,12 @@ from server.api.auth import _bearer, require_operator
 from server.lab import Lab
 from server.seats import SeatLab
 
-SEAT_ROUTES = "/api/run/*, /api/state, /api/runs, /api/params, /api/stream, /api/lab/*"
+SEAT_ROUTES = "/api/run/*, /api/state, /api/runs, /api/params, /api/stream, /api/lab/*, /api/rig/*"
 #: where a seat's secret may go, as the path's segment after /api/: its seat's routes (and the lab's), the server's
 #: answers that name no arm (health, scenarios)
-SEAT_PATHS = frozenset({"run", "state", "runs", "params", "stream", "lab", "health", "scenarios"})
+SEAT_PATHS = frozenset({"run", "state", "runs", "params", "stream", "lab", "health", "scenarios", "rig"})
+#: requests with a seat's secret on these paths keep the seat in contact with the class's rig queue
+CONTACT_PATHS = frozenset({"run", "state", "runs", "rig"})
 
 
 def seat_of(connection: HTTPConnection) -> SeatLab | None:
@@ -51,6 +53,9 @@ async def seats_stay_in_scope(connection: HTTPConnection) -> None:
     if not (len(parts) > 2 and parts[1] == "api" and parts[2] in SEAT_PATHS) and seat_of(connection) is not None:
         raise HTTPException(403, f"a seat's token reaches only its own seat ({SEAT_ROUTES}); this endpoint "
                                  "is not a seat's")
+    desk = getattr(connection.app.state, "rig_desk", None)
+    if desk is not None and len(parts) > 2 and parts[2] in CONTACT_PATHS and (seat := seat_of(connection)):
+        desk.queue.seen(seat.id)
 
 
 async def require_operator_or_seat(

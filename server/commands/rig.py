@@ -51,6 +51,9 @@ def run(args: argparse.Namespace) -> int:
     gc.freeze()  # no collector pauses between a command and its reply
     print(f"flexarm rig: listening on {host}:{port} (UDP), sample time {config.run.sample_time:g} s,"
           f" {scheduler}", flush=True)
+    # the truth a class's rig question is graded against: flexarm serve --rig-omega0 (docs/classroom.md)
+    print(f"flexarm rig: the arm's omega0 is {config.plant.omega0:.4f} rad/s (tip mass {config.plant.tip_mass:g} kg)",
+          flush=True)
     signal.signal(signal.SIGTERM, lambda *_: rig.stop())
     worker = threading.Thread(target=rig.serve_forever, name="rig", daemon=True)
     worker.start()

@@ -38,6 +38,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                         help="a class of this many sandbox seats (simulated arms), 0-64 (default 0 = none)")
     parser.add_argument("--class-seed", type=int, default=None,
                         help="seed of the seats' hidden tip masses, 0-4294967295 (default 0): same seed, same class")
+    parser.add_argument("--rig-slot", type=float, default=None, dest="rig_slot_s",
+                        help="share the rig (--rig-address) among the seats by a queue: each slot, 3-3600 s")
+    parser.add_argument("--rig-grace", type=float, default=None, dest="rig_grace_s",
+                        help="a seat whose page goes away keeps its rig slot or place this long, 2-600 s (default 30)")
+    parser.add_argument("--rig-cap", type=float, default=None, dest="rig_cap_s",
+                        help="each seat's rig time over the class, 0-36000 s (default 0 = no cap)")
+    parser.add_argument("--rig-omega0", type=float, default=None, dest="rig_omega0",
+                        help="the rig's reference omega0 for the lab's rig question, rad/s (the emulator's: "
+                             "`flexarm rig` prints it)")
     parser.add_argument("--operator-token", default=None, help="needed off loopback; see FLEXARM_OPERATOR_TOKEN")
     parser.set_defaults(func=run)
 
@@ -56,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
     except ValidationError as exc:
         for error in exc.errors():
             field = ".".join(str(part) for part in error["loc"])
-            print(f"flexarm serve: {field}: {error['msg']}", file=sys.stderr)
+            message = error["msg"].removeprefix("Value error, ")
+            print(f"flexarm serve: {field}: {message}" if field else f"flexarm serve: {message}", file=sys.stderr)
         return 2
     app = create_app(settings)
     # SIGTERM and SIGINT: uvicorn stops accepting, then runs the lifespan's shutdown, which
@@ -99,6 +109,9 @@ def announce(app: Any, api_port: int) -> list[str]:
     if settings.seats:
         lines.append(f"flexarm: class       {settings.seats} seats (class seed {settings.class_seed}): GET "
                      f"http://{host}:{api_port}/api/class with the operator token lists each seat's URL")
+    if settings.rig_slot_s is not None:
+        lines.append(f"flexarm: rig queue   {settings.rig_address}, slots of {settings.rig_slot_s:g} s, grace "
+                     f"{settings.rig_grace_s:g} s: GET http://{host}:{api_port}/api/rig/queue")
     lines.append(f"flexarm: backend {settings.backend}, runs recorded in {settings.data_dir}")
     return lines
 

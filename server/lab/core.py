@@ -201,9 +201,15 @@ class Lab:
 
     # ---- runs ----
     def start_run(self, *, scenario: str | None = None, params: Mapping[str, Any] | None = None,
-                  mode: str = "realtime", duration_s: float | None = None, seed: int = 0) -> str:
-        """Start a run; returns its id. Raises ParamError (bad input) or EngineError (refused)."""
-        config = build_config(self.config, scenario=scenario, params=params, duration_s=duration_s)
+                  mode: str = "realtime", duration_s: float | None = None, seed: int = 0,
+                  defaults: Config | None = None, store: RunStore | None = None,
+                  metadata: Mapping[str, Any] | None = None) -> str:
+        """Start a run; returns its id. Raises ParamError (bad input) or EngineError (refused).
+
+        ``defaults`` (default: this lab's), ``store`` (where its record goes, default this lab's) and
+        ``metadata`` (added to the record's) are a class's rig run's: a seat's configuration, recorded
+        in the seat's store (server.seats.rig_desk)."""
+        config = build_config(defaults or self.config, scenario=scenario, params=params, duration_s=duration_s)
         scenario = scenario or self.param_store.preset_of(config)  # the defaults as they are: their scenario's
         with self.supervisor.lock:
             # decided on what the loop published, not on whether the last record has closed yet
@@ -212,8 +218,8 @@ class Lab:
             self.recorder.open(serial, run_id, params=config_to_nested(config), mode=mode, metadata={
                 "kind": "live", "status": "running", "scenario": scenario, "mode": mode,
                 "backend": self.backend_spec.kind, "seed": seed, "sample_time": config.run.sample_time,
-                "duration": config.run.duration, "columns": list(COLUMNS),
-            })
+                "duration": config.run.duration, "columns": list(COLUMNS), **(metadata or {}),
+            }, store=store)
             with self._windows_lock:
                 self.identifications, self.holds, self._windows_of, self._windows_run_id = [], [], serial, run_id
             self.param_store.begin_run(config, scenario)

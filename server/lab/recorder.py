@@ -30,6 +30,7 @@ class ActiveRun:
     mode: str
     param_log: list[dict[str, Any]]
     last_sync: float = 0.0
+    store: RunStore | None = None  # where the record is, when not the recorder's own store (a seat's rig run)
     io: threading.Lock = field(default_factory=threading.Lock)
 
 
@@ -70,10 +71,11 @@ class Recorder:
 
     # ---- a run's life ----
     def open(self, serial: int, run_id: str, *, params: dict[str, Any], metadata: dict[str, Any],
-             mode: str) -> None:
-        writer = self.store.create(run_id, params=params, metadata=metadata)  # I/O before the lock
+             mode: str, store: RunStore | None = None) -> None:
+        """Open run ``serial``'s record, in ``store`` (default: the recorder's own)."""
+        writer = (store or self.store).create(run_id, params=params, metadata=metadata)  # I/O before the lock
         with self._lock:
-            self._active[serial] = ActiveRun(run_id, writer, mode, [], time.monotonic())
+            self._active[serial] = ActiveRun(run_id, writer, mode, [], time.monotonic(), store=store)
             self._run_ids[serial], self._modes[serial] = run_id, mode
 
     def confirm(self, serial: int) -> None:
@@ -89,7 +91,7 @@ class Recorder:
             self._modes.pop(serial, None)
         if active is not None:
             active.writer.close()
-            self.store.delete(active.run_id)
+            (active.store or self.store).delete(active.run_id)
 
     def append(self, serial: int, rows: np.ndarray) -> None:
         with self._lock:

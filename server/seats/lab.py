@@ -90,7 +90,9 @@ def truth_of(seat: SeatLab, question: Question) -> float | None:
                                amplitude_rad=trajectory.amplitude, move_time_s=trajectory.move_time)
     if question.truth == "payload_omega0":
         return omega0_from_tip_mass(seat.tip_mass_kg, stiffness=plant.stiffness, length=plant.length)
-    return None  # the rig's omega0: no rig in the class yet, so nothing to grade it against
+    # the rig's omega0: the reference the instructor set (--rig-omega0: the emulator's configuration, or the
+    # operator's measured value for a real rig); None (not graded) without one
+    return seat.settings.rig_omega0
 
 
 def peak_deflection(omega0_rad_s: float, *, amplitude_rad: float, move_time_s: float) -> float:

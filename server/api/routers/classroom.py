@@ -26,6 +26,7 @@ from flexarm_core import PARAM_SPECS
 from server.api.auth import _bearer, require_operator
 from server.api.download import written_file
 from server.api.errors import engine_error
+from server.api.rig_page import rig_panel
 from server.api.seat_scope import refuse_seat
 from server.rt.engine import EngineError
 from server.seats import Classroom, SeatLab
@@ -176,7 +177,8 @@ def seat_page(seat_id: str, request: Request, classroom: ClassDep,
             f"<pre>from server.client import Lab\nlab = Lab({escape(base)!r}, token={escape(seat.token)!r})\n"
             "run_id = lab.start()\nlab.wait(run_id)\nprint(lab.record(run_id)['summary'])</pre>"
             f"<p>State: <code>curl -H 'Authorization: Bearer {escape(seat.token)}' {escape(base)}/api/state</code></p>"
-            + lab_form(base, seat.token))
+            + lab_form(base, seat.token)
+            + (rig_panel(base, seat.token) if getattr(request.app.state, "rig_desk", None) is not None else ""))
 
 
 #: the form's script: posts the filled-in answers with the seat's secret, shows each verdict

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from flexarm_core import ParamError, apply_overrides
 from server.api.errors import engine_error, refusal, request_values
@@ -22,17 +22,28 @@ router = APIRouter(prefix="/api/run", tags=["run"], dependencies=[OPERATOR_OR_SE
 
 @router.post("/start", response_model=RunStarted,
              responses={200: {"description": "the run started", "links": RUN_STARTED_LINKS}})
-def start(lab: ArmDep, body: StartRequest | None = None) -> RunStarted:
-    """Start a run (defaults: current params, realtime, seed 0); 409 if one is running.
+def start(lab: ArmDep, request: Request, body: StartRequest | None = None) -> RunStarted:
+    """Start a run (defaults: current params, realtime, seed 0); 409 if one is running. With a seat's
+    secret and ``"target": "rig"``: the seat's configuration on the class's rig, in its slot only (else a
+    409 that says who holds the rig and when the seat's turn comes), its duration cut to the slot's end.
 
     Each parameter has its range in the schema; a combination that cannot run (the controller's
     discrete design unstable, a pole beyond the sample rate, ...) is a 422 of type
     ``param_combination`` naming the parameters, the derived quantity and what is allowed."""
     body = body or StartRequest.model_validate({})
     values = request_values(body.params, duration_s=body.duration_s)
+    desk = getattr(request.app.state, "rig_desk", None)  # the class's rig queue (server.seats.rig_desk)
     try:
-        run_id = lab.start_run(scenario=body.scenario, params=body.params, mode=body.mode,
-                               duration_s=body.duration_s, seed=body.seed)
+        if body.target == "rig" and isinstance(lab, SeatLab):
+            if desk is None:
+                raise EngineError("this server's class has no rig (flexarm serve --rig-slot)", "unsupported")
+            run_id = desk.start_for(lab, scenario=body.scenario, params=body.params, mode=body.mode,
+                                    duration_s=body.duration_s, seed=body.seed)
+        else:
+            if desk is not None and not isinstance(lab, SeatLab):
+                desk.refuse_ordinary_start()  # the ordinary arm is the rig: its queue's seats first
+            run_id = lab.start_run(scenario=body.scenario, params=body.params, mode=body.mode,
+                                   duration_s=body.duration_s, seed=body.seed)
     except ParamError as exc:
         raise refusal(exc, values) from None
     except EngineError as exc:
