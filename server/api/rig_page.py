@@ -75,8 +75,8 @@ def _js(value: str) -> str:
 
 def rig_panel(base: str, token: str) -> str:
     """The rig's section of a seat's page, for the API at ``base`` and the seat's secret ``token``."""
-    script = (_SCRIPT.replace("RIG_URL", _js(f"{base}/api/rig")).replace("START_URL", _js(f"{base}/api/rig/run"))
-              .replace("SECRET", _js(token)))
+    script = (_SCRIPT.replace("POLL_MS", str(POLL_MS)).replace("RIG_URL", _js(f"{base}/api/rig"))
+              .replace("START_URL", _js(f"{base}/api/rig/run")).replace("SECRET", _js(token)))
     return ("<h2>The rig</h2><p>The class shares one real rig: join its queue, and start your run on it in your "
             "slot (the slot ends on time, your run with it).</p>"
             "<p id='rig-status' aria-live='polite'>...</p><p id='rig-countdown'></p>"

@@ -77,6 +77,7 @@ class RigDesk:
         self.run: tuple[str, str] | None = None  # (seat, run id) of the slot's latest rig run
         self.handovers: list[dict[str, Any]] = []
         self.estops: list[dict[str, Any]] = []
+        self.events: list[dict[str, Any]] = []  # what else the desk did: a run stopped for an away page, ...
         self._pending: dict[str, Any] | None = None  # the handover under way: from its slot's end
         self._retry_at = 0.0
         self._was_running = False  # the loop was running at the desk's last look in a slot
@@ -140,11 +141,12 @@ class RigDesk:
 
     async def estop(self, who: str) -> EstopResult:
         """The rig's e-stop, from any page that shows it: 0 V now, latched; recorded with ``who``."""
+        with self._lock:
+            self.estopped_by = who  # before the 0 V: the desk must not take the fault for a watchdog's
         result = await self.lab.estop_async()
         entry = {"by": who, "at": _utc(), "t": result.t, "driven": result.driven,
                  "time_to_zero_s": result.time_to_zero_s, "holder": getattr(self.queue.holder(), "seat_id", None)}
         with self._lock:
-            self.estopped_by = who
             self.estops = [*self.estops, entry][-KEEP:]
         self._out(f"e-stop pressed by {who} at {entry['at']}: the instructor resets the rig (POST /api/rig/reset)")
         self._write_log()
@@ -177,7 +179,8 @@ class RigDesk:
                 out["run"] = self._run_state(run[1])
             return out
         with self._lock:
-            out.update(queue=self.queue.lineup(), handovers=list(self.handovers), estops=list(self.estops))
+            out.update(queue=self.queue.lineup(), handovers=list(self.handovers), estops=list(self.estops),
+                       events=list(self.events))
         if run is not None:
             out["run"] = {"seat": run[0], **self._run_state(run[1])}
         return out
@@ -202,11 +205,12 @@ class RigDesk:
             self._was_running = running
             over = self.queue.slot_over()
             if over is None and view.phase == "fault":
-                over = f"the rig faulted: {view.reason}"
+                over = self._recover(slot, view.reason)
             if over is not None:
                 self._end_slot(slot, over)
             elif view.phase == "running" and self.queue.away(slot.seat_id):
                 self._stop_run(f"{slot.seat_id}'s page went away: the rig is held at rest")
+                self._event(f"{slot.seat_id}'s page went away: its run stopped, the rig held at rest")
             return
         if self._pending is None and self.queue.next_seat() is None:
             return
@@ -215,6 +219,31 @@ class RigDesk:
         if view.phase == "running":  # the instructor's own run: the queue's seats come first
             self._stop_run("a seat waits for the rig's slot")
         self._gap()
+
+    def _recover(self, slot: Slot, reason: str) -> str | None:
+        """A fault in a slot: an e-stop ends it; a watchdog fault is reset and the rig checked, and the
+        slot goes on if it passes (else it ends: returns why)."""
+        if self.estopped_by is not None:
+            return f"the rig's e-stop was pressed by {self.estopped_by}"
+        self.lab.command("reset")
+        health = self._check()
+        if not health.ok:
+            self._out(health.reason)
+            self._retry_at = self.clock() + RETRY_S
+            return f"the rig faulted ({reason}) and failed its check: {health.reason}"
+        self._event(f"{slot.seat_id}'s run faulted ({reason}); reset, the rig passed its check: the slot goes on")
+        return None
+
+    def _check(self) -> RigHealth:
+        health = self._probe(self.address, sample_time_s=self.settings.sample_time_s,
+                             quantum_rad=self.lab.config.sensors.encoder_resolution)
+        with self._lock:
+            self.health = health
+        return health
+
+    def _event(self, what: str) -> None:
+        with self._lock:
+            self.events = [*self.events, {"at": _utc(), "what": what}][-KEEP:]
 
     def _end_slot(self, slot: Slot, why: str) -> None:
         with self._drive:
@@ -245,10 +274,7 @@ class RigDesk:
             self._out(f"the loop is not watching the rig ({view.reason or 'its heartbeat stopped'})")
             self._retry_at = self.clock() + RETRY_S
             return
-        health = self._probe(self.address, sample_time_s=self.settings.sample_time_s,
-                             quantum_rad=self.lab.config.sensors.encoder_resolution)
-        with self._lock:
-            self.health = health
+        health = self._check()
         if not health.ok:
             self._out(health.reason)
             self._retry_at = self.clock() + RETRY_S
@@ -309,7 +335,7 @@ class RigDesk:
 
     def _write_log(self) -> None:
         with self._lock:
-            log = {"handovers": self.handovers, "estops": self.estops}
+            log = {"handovers": self.handovers, "estops": self.estops, "events": self.events}
         with contextlib.suppress(OSError):  # a copy of what GET /api/rig/queue shows: the class goes on without it
             write_json_atomic(self._log, log)
 

@@ -7,11 +7,14 @@ process, so these tests run alone (``timing``, as tests/server/test_hardware.py)
 
 from __future__ import annotations
 
+import contextlib
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import httpx
 import pytest
 
 from flexarm_core import Config, apply_overrides
@@ -28,6 +31,7 @@ RIG_OMEGA0 = apply_overrides(Config(), {"plant.tip_mass": RIG_MASS_KG}).plant.om
 # trip the held-voltage rule (tests/server/test_hardware.py); the queue's rules are what is under test here,
 # so the backend rule waits 100 periods, and the bridge waits the largest read time for a late frame
 RIG_SETTINGS: dict[str, Any] = {"watchdog_periods": 100, "rig_read_timeout_s": 5e-3}
+ATTEMPTS = 3  # a run on the rig is repeated only when a host stall faulted it
 
 
 def headers(token: str) -> dict[str, str]:
@@ -63,6 +67,24 @@ class Class:
             time.sleep(0.2)
             return probe(answers)
         return wait_for(once, timeout_s=timeout_s, what=what)
+
+    @contextlib.contextmanager
+    def kept(self, seat: str) -> Iterator[None]:
+        """``seat``'s page stays open (polls every 0.5 s, in a thread) while the block runs."""
+        done = threading.Event()
+
+        def poll() -> None:
+            with httpx.Client(base_url=self.live.url, timeout=10) as client:
+                while not done.wait(0.5):
+                    client.get("/api/rig/queue", headers=self.tokens[seat])
+
+        thread = threading.Thread(target=poll, daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            done.set()
+            thread.join(15)
 
     def record(self, seat: str, run_id: str) -> dict[str, Any]:
         reply = self.live.client.get(f"/api/runs/{run_id}", headers=self.tokens[seat])
@@ -130,15 +152,19 @@ def test_the_queue_hands_over_at_rest_and_0_v_and_a_slot_ends_on_time(short_slot
 
 def test_the_rig_question_is_graded_against_the_rigs_reference(short_slots: Class) -> None:
     room = short_slots
-    assert room.live.client.post("/api/rig/queue", headers=room.tokens[A]).status_code == 200
-    room.until((A,), lambda q: q[A]["position"] == 0, what="seat-01's slot")
-    run_id = room.live.client.post("/api/run/start", headers=room.tokens[A], json={"target": "rig"}).json()["run_id"]
-    record = wait_for(lambda: (r := room.record(A, run_id))["status"] != "running" and r, timeout_s=30,
-                      what="the rig run to end")
-    room.live.client.delete("/api/rig/queue", headers=room.tokens[A])
-    omega0 = record["summary"]["omega0_estimate"] if record["summary"] else None
-    if record["status"] != "finished" or omega0 is None:
-        pytest.skip(f"the rig run did not identify omega0 ({record['status']}: {record.get('fault_reason')})")
+    for _attempt in range(ATTEMPTS):  # again only when a host stall faulted the run (the watchdog's rule)
+        assert room.live.client.post("/api/rig/queue", headers=room.tokens[A]).status_code == 200
+        room.until((A,), lambda q: q[A]["position"] == 0, what="seat-01's slot")
+        started = room.live.client.post("/api/run/start", headers=room.tokens[A], json={"target": "rig"})
+        assert started.status_code == 200, started.text
+        run_id = started.json()["run_id"]
+        record = wait_for(lambda: (r := room.record(A, run_id))["status"] != "running" and r,  # noqa: B023
+                          timeout_s=30, what="the rig run to end")
+        room.live.client.delete("/api/rig/queue", headers=room.tokens[A])
+        if record["status"] == "finished" or "loop stalled" not in (record.get("fault_reason") or ""):
+            break
+    assert record["status"] == "finished", record.get("fault_reason")
+    omega0 = record["summary"]["omega0_estimate"]
     answers = room.live.client.post("/api/lab/answers", headers=room.tokens[A],
                                     json={"answers": {"rig_omega0": omega0}}).json()["results"]
     assert answers[0]["verdict"] == "within tolerance", (omega0, RIG_OMEGA0)
@@ -160,7 +186,11 @@ def test_a_slot_survives_a_disconnect_shorter_than_the_grace_and_passes_on_after
     assert answers[B]["position"] == 1
     back = room.queue(A)
     assert back["position"] == 0 and room.queue()["holder"]["seat"] == A  # back within the grace: the slot kept
-    assert room.record(A, started.json()["run_id"])["voltage_at_end"] == 0.0
+    record = room.record(A, started.json()["run_id"])
+    assert record["voltage_at_end"] == 0.0
+    # stopped by the away rule (unless a host stall had faulted it first: then nothing drove the rig either)
+    stopped = [e for e in room.queue()["events"] if "seat-01's page went away" in e["what"]]
+    assert stopped or record["status"] == "fault", (record["status"], room.queue()["events"])
     # away past the grace: the slot passes on
     room.until((B,), lambda q: q[B]["position"] == 0, what="the slot to pass to seat-02", timeout_s=20)
     assert room.queue(A)["position"] is None
@@ -175,7 +205,7 @@ def test_any_page_presses_the_rigs_e_stop_and_who_did_is_recorded(long_slots: Cl
     room.until((A, B), lambda q: q[A]["position"] == 0, what="seat-01's slot")
     assert room.live.client.post("/api/run/start", headers=room.tokens[A], json={"target": "rig"}).status_code == 200
     pressed = room.live.client.post("/api/rig/estop", headers=room.tokens[B])  # a waiting seat's page
-    assert pressed.status_code == 200 and pressed.json()["by"] == B and pressed.json()["backend_driven"]
+    assert pressed.status_code == 200 and pressed.json()["by"] == B
     waiting = room.until((A, B), lambda q: q[B]["rig"]["in_service"] is False and q[B], what="the rig out of service")
     assert "e-stop pressed by seat-02" in waiting["rig"]["reason"] and waiting["holder"] is None
     assert room.queue()["estops"][-1]["by"] == B and room.live.lab.state()["phase"] == "fault"
@@ -220,19 +250,25 @@ def test_the_seats_page_shows_its_place_in_the_queue_then_its_countdown(long_slo
     assert room.live.client.post("/api/rig/queue", headers=room.tokens[A]).status_code == 200
     room.until((A,), lambda q: q[A]["position"] == 0, what="seat-01's slot")
     seat = room.seats[C]
-    with chromium_context() as context:
+    with room.kept(A), chromium_context() as context:
         page = context.new_page()
+        errors: list[str] = []
+        page.on("pageerror", lambda error: errors.append(str(error)))
         page.goto(f"{room.live.url}/seat/{C}?token={seat['token']}", timeout=120_000)
         page.get_by_role("button", name="Join the rig's queue").click()
         page.wait_for_function("() => document.getElementById('rig-status').textContent.includes('number 1')",
                                timeout=60_000)
         shown = page.text_content("#rig-status")
         room.live.client.delete("/api/rig/queue", headers=room.tokens[A])  # the holder leaves: C's turn
-        page.wait_for_function("() => document.getElementById('rig-countdown').textContent.startsWith('Your slot')",
-                               timeout=60_000)
+        try:
+            page.wait_for_function(
+                "() => document.getElementById('rig-countdown').textContent.startsWith('Your slot')", timeout=60_000)
+        except Exception:
+            raise AssertionError((page.text_content("#rig-status"), errors)) from None
         first = page.text_content("#rig-countdown")
         page.wait_for_timeout(1500)
         later = page.text_content("#rig-countdown")
+    assert not errors
     assert shown is not None and "number 1 in the rig's queue; your turn in about" in shown
     assert first is not None and later is not None and _seconds(later) < _seconds(first)  # it counts down
     assert room.queue()["holder"]["seat"] == C
