@@ -106,7 +106,7 @@ class RigDesk:
         if status["position"] is None:
             return f"{held}; {seat_id} is not in the rig's queue: POST /api/rig/queue joins it"
         return (f"{held}; {seat_id} is number {status['position']} in the queue, its turn in about "
-                f"{float(status['wait_s'] or 0):.0f} s")
+                f"{status['wait_s'] or 0:.0f} s")
 
     def start_for(self, seat: SeatLab, *, scenario: str | None, params: Mapping[str, Any] | None,
                   mode: str, duration_s: float | None, seed: int) -> str:

@@ -173,8 +173,8 @@ class RigQueue:
                 index = self._waiting.index(seat_id)
                 wait = (max(0.0, slot.ends_at - now) + gap_s) if slot is not None else gap_s
                 for ahead in self._waiting[:index]:
-                    left = self._left_locked(ahead, now)
-                    wait += (self.slot_s if left is None else min(self.slot_s, left)) + gap_s
+                    theirs = self._left_locked(ahead, now)
+                    wait += (self.slot_s if theirs is None else min(self.slot_s, theirs)) + gap_s
                 out.update(position=index + 1, wait_s=wait)
             return out
 

@@ -134,8 +134,7 @@ def test_the_queue_hands_over_at_rest_and_0_v_and_a_slot_ends_on_time(short_slot
     # the run was cut to what was left of the slot at its start: it ended by the slot's end, in its own
     # sample time (one period: the cut rounds the time left down to whole periods)
     assert record["duration"] <= record["slot_left_s"] <= 3.0 and record["duration_requested"] == 60
-    if record["status"] == "finished":
-        assert record["samples"] * TS <= record["slot_left_s"] + TS
+    assert record["samples"] * TS <= record["slot_left_s"] + TS
     handover = room.queue()["handovers"][-1]
     assert (handover["from"], handover["to"]) == (A, B), handover
     # the next slot began only after the run had left running (0 V written) and the rig passed its check at rest
@@ -161,9 +160,10 @@ def test_the_rig_question_is_graded_against_the_rigs_reference(short_slots: Clas
         record = wait_for(lambda: (r := room.record(A, run_id))["status"] != "running" and r,  # noqa: B023
                           timeout_s=30, what="the rig run to end")
         room.live.client.delete("/api/rig/queue", headers=room.tokens[A])
-        if record["status"] == "finished" or "loop stalled" not in (record.get("fault_reason") or ""):
+        if record["status"] != "fault" or "loop stalled" not in (record.get("fault_reason") or ""):
             break
-    assert record["status"] == "finished", record.get("fault_reason")
+    # finished, or stopped by the desk at the slot's end (a loaded host's missed periods: docs/classroom.md)
+    assert record["status"] in ("finished", "stopped"), record.get("fault_reason")
     omega0 = record["summary"]["omega0_estimate"]
     answers = room.live.client.post("/api/lab/answers", headers=room.tokens[A],
                                     json={"answers": {"rig_omega0": omega0}}).json()["results"]
@@ -218,8 +218,8 @@ def test_any_page_presses_the_rigs_e_stop_and_who_did_is_recorded(long_slots: Cl
 
 
 def test_a_rig_that_stops_answering_is_taken_out_of_the_queue(tmp_path: Path) -> None:
-    # mute after 1500 commands: the first health check (~100-500 frames) passes, the run's 3 s do not
-    room = Class(tmp_path, "--mute-after", "1500", rig_slot_s=20.0)
+    # mute after 400 commands: the first health check (100-200 frames) passes, the run's first second does not
+    room = Class(tmp_path, "--mute-after", "400", rig_slot_s=20.0)
     try:
         for seat in (A, B):
             assert room.live.client.post("/api/rig/queue", headers=room.tokens[seat]).status_code == 200
