@@ -29,6 +29,8 @@ STATE_CHANGES = [  # (method, path, json body): every state-changing route
     ("POST", "/api/jobs/{job_id}/cancel", None), ("DELETE", "/api/jobs/{job_id}", None),
     ("PATCH", "/api/class/seats/{seat_id}", {"student": "Ada"}), ("POST", "/api/class/seats/{seat_id}/reset", None),
     ("POST", "/api/class/stop", None), ("POST", "/api/lab/answers", {"answers": {"omega0": 15.0}}),
+    ("POST", "/api/rig/queue", None), ("DELETE", "/api/rig/queue", None), ("POST", "/api/rig/run", {}),
+    ("POST", "/api/rig/estop", None), ("POST", "/api/rig/reset", None),
 ]
 
 
@@ -76,7 +78,7 @@ def test_every_state_changing_route_declares_the_operator_token(guarded: LiveSer
     for key, op in changing.items():
         assert op.get("security") == [{"HTTPBearer": []}], key
     reads = [op for path, ops in paths.items() for method, op in ops.items()
-             if method == "get" and not path.startswith("/api/class")]
+             if method == "get" and not path.startswith(("/api/class", "/api/rig/queue"))]
     assert reads and not any(op.get("security") for op in reads)
     # the class's listing and archive hold every seat's secret and record: the instructor's reads
     instructor = [op for path, ops in paths.items() for op in ops.values() if path.startswith("/api/class")]
