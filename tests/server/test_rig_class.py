@@ -241,6 +241,8 @@ def test_a_rig_that_stops_answering_is_taken_out_of_the_queue(tmp_path: Path) ->
         room.close()
 
 
+@pytest.mark.browser
+@pytest.mark.timeout(600)  # a page load on a loaded machine, and a slot's handover
 def test_the_seats_page_shows_its_place_in_the_queue_then_its_countdown(long_slots: Class) -> None:
     from web.browser import chromium_available, chromium_context
 
