@@ -48,6 +48,9 @@ MIN_RUN_S = 0.5  # s: a start with less of the slot left is refused (the run cou
 STOP_WAIT_S = 3.0  # s: the longest a handover waits for the loop to leave running after its stop
 BEAT_MAX_S = 1.0  # s: the loop's status heartbeat is younger than this when it is alive and watching
 LOG_FILE = "rig-log.json"
+#: how the loop words the fault of an e-stop (server.rt.loop): one the desk did not send is latched all the same
+ESTOP_REASON = "emergency stop"
+ORDINARY_ESTOP = "the ordinary arm's e-stop (the dashboard or POST /api/run/estop)"
 KEEP = 200  # handovers and e-stops kept in the log
 
 
@@ -187,12 +190,17 @@ class RigDesk:
 
     # ---- the desk's thread ----
     def _serve(self) -> None:
-        while not self._stop.wait(TICK_S):
+        while not self._stop.wait(self._next_look()):
             try:
                 self._tick()
             except Exception as exc:  # the loop died or refused, or worse: out of service, never a dead desk
                 self._out(f"the rig's desk: {type(exc).__name__}: {exc}")
                 self._retry_at = self.clock() + RETRY_S
+
+    def _next_look(self) -> float:
+        """Seconds to the desk's next look: a tick, or the holder's slot's end if that comes first."""
+        slot = self.queue.holder()
+        return TICK_S if slot is None else min(TICK_S, max(0.0, slot.ends_at - self.clock()))
 
     def _tick(self) -> None:
         self.queue.expire()
@@ -223,6 +231,8 @@ class RigDesk:
     def _recover(self, slot: Slot, reason: str) -> str | None:
         """A fault in a slot: an e-stop ends it; a watchdog fault is reset and the rig checked, and the
         slot goes on if it passes (else it ends: returns why)."""
+        if self.estopped_by is None and reason.startswith(ESTOP_REASON):  # not through POST /api/rig/estop
+            self._latch_estop(ORDINARY_ESTOP)
         if self.estopped_by is not None:
             return f"the rig's e-stop was pressed by {self.estopped_by}"
         self.lab.command("reset")
@@ -233,6 +243,15 @@ class RigDesk:
             return f"the rig faulted ({reason}) and failed its check: {health.reason}"
         self._event(f"{slot.seat_id}'s run faulted ({reason}); reset, the rig passed its check: the slot goes on")
         return None
+
+    def _latch_estop(self, who: str) -> None:
+        """An e-stop the desk did not send (the dashboard's, ``POST /api/run/estop``): latched as its own."""
+        with self._lock:
+            self.estopped_by = who
+            self.estops = [*self.estops, {"by": who, "at": _utc(), "holder": getattr(
+                self.queue.holder(), "seat_id", None)}][-KEEP:]
+        self._out(f"e-stop pressed by {who}: the instructor resets the rig (POST /api/rig/reset)")
+        self._write_log()
 
     def _check(self) -> RigHealth:
         health = self._probe(self.address, sample_time_s=self.settings.sample_time_s,
@@ -266,6 +285,9 @@ class RigDesk:
     def _gap(self) -> None:
         """The reset gap, then the next slot: fault reset, the loop beating, the rig's health check."""
         view = self.lab.supervisor.view()
+        if view.phase == "fault" and view.reason.startswith(ESTOP_REASON):
+            self._latch_estop(ORDINARY_ESTOP)  # pressed between slots: it waits for the instructor too
+            return
         if view.phase == "fault":
             self.lab.command("reset")  # a watchdog fault (an e-stop waits for the instructor: _tick)
             view = self.lab.supervisor.view()

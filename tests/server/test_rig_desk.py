@@ -170,3 +170,15 @@ def test_an_away_holders_run_is_stopped_and_its_slot_kept_within_the_grace(tmp_p
     desk.queue.seen("seat-01")  # back: it starts again
     start(desk, seats, "seat-01")
     assert loop.phase == "running"
+
+
+def test_an_e_stop_of_the_ordinary_arm_in_a_slot_is_latched_never_reset_by_the_desk(tmp_path: Path) -> None:
+    desk, loop, _clock, seats = make_desk(tmp_path, [HEALTHY])
+    for s in ("seat-01", "seat-02"):
+        desk.queue.join(s)
+    desk._tick()
+    start(desk, seats, "seat-01")
+    loop.phase, loop.reason = "fault", "emergency stop by operator"  # the dashboard's: not through the desk
+    desk._tick()
+    assert "reset" not in loop.commands and desk.queue.holder() is None and not desk.in_service
+    assert desk.estops[-1]["by"].startswith("the ordinary arm's e-stop") and desk.estops[-1]["holder"] == "seat-01"
