@@ -233,6 +233,8 @@ def test_a_rig_that_stops_answering_is_taken_out_of_the_queue(tmp_path: Path) ->
         assert room.record(A, started.json()["run_id"])["status"] == "fault"
         instructor = room.queue()
         assert instructor["rig"]["in_service"] is False and instructor["holder"] is None
+        listing = room.live.client.get("/api/class", headers=room.op).json()["rig"]  # the instructor's overview
+        assert listing["in_service"] is False and "no frames from the rig" in listing["reason"]
         # checked again every 2 s, failing each time: no slot begins on it
         first = instructor["rig"]["health"]
         room.until((A, B), lambda q: room.queue()["rig"]["health"] != first, what="a second check", timeout_s=15)

@@ -81,8 +81,14 @@ def listing(request: Request, classroom: ClassDep) -> dict[str, Any]:
     tip_mass [kg], tracking_error [rad], missed_periods, lab: {answered, correct, questions}}], "class_seed",
     "loop"}``; ``loop`` is what the seats cost the loop process (mean seat step in µs, periods that ran out
     of time, missed); ``lab`` the seat's answers to the lab (its latest answer to each question); ``url``
-    the seat's live view on the dashboard, ``page_url`` its plain page (with the lab's form)."""
-    return classroom.listing(str(request.base_url), dashboard_url=_dashboard_url(request))
+    the seat's live view on the dashboard, ``page_url`` its plain page (with the lab's form); ``rig`` (with
+    ``--rig-slot``) the class's rig: in service or why not, who holds it, how many wait."""
+    out = classroom.listing(str(request.base_url), dashboard_url=_dashboard_url(request))
+    desk = getattr(request.app.state, "rig_desk", None)
+    if desk is not None:  # the class's rig: in service or why not, who holds it (GET /api/rig/queue has it all)
+        rig = desk.status(None)
+        out["rig"] = {**rig["rig"], "holder": rig["holder"], "waiting": len(rig["queue"]) - bool(rig["holder"])}
+    return out
 
 
 def _dashboard_url(request: Request) -> str | None:
