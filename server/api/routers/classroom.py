@@ -26,6 +26,7 @@ from flexarm_core import PARAM_SPECS
 from server.api.auth import _bearer, require_operator
 from server.api.download import written_file
 from server.api.errors import engine_error
+from server.api.rig_page import rig_panel
 from server.api.seat_scope import refuse_seat
 from server.rt.engine import EngineError
 from server.seats import Classroom, SeatLab
@@ -80,8 +81,14 @@ def listing(request: Request, classroom: ClassDep) -> dict[str, Any]:
     tip_mass [kg], tracking_error [rad], missed_periods, lab: {answered, correct, questions}}], "class_seed",
     "loop"}``; ``loop`` is what the seats cost the loop process (mean seat step in µs, periods that ran out
     of time, missed); ``lab`` the seat's answers to the lab (its latest answer to each question); ``url``
-    the seat's live view on the dashboard, ``page_url`` its plain page (with the lab's form)."""
-    return classroom.listing(str(request.base_url), dashboard_url=_dashboard_url(request))
+    the seat's live view on the dashboard, ``page_url`` its plain page (with the lab's form); ``rig`` (with
+    ``--rig-slot``) the class's rig: in service or why not, who holds it, how many wait."""
+    out = classroom.listing(str(request.base_url), dashboard_url=_dashboard_url(request))
+    desk = getattr(request.app.state, "rig_desk", None)
+    if desk is not None:  # the class's rig: in service or why not, who holds it (GET /api/rig/queue has it all)
+        rig = desk.status(None)
+        out["rig"] = {**rig["rig"], "holder": rig["holder"], "waiting": len(rig["queue"]) - bool(rig["holder"])}
+    return out
 
 
 def _dashboard_url(request: Request) -> str | None:
@@ -176,7 +183,8 @@ def seat_page(seat_id: str, request: Request, classroom: ClassDep,
             f"<pre>from server.client import Lab\nlab = Lab({escape(base)!r}, token={escape(seat.token)!r})\n"
             "run_id = lab.start()\nlab.wait(run_id)\nprint(lab.record(run_id)['summary'])</pre>"
             f"<p>State: <code>curl -H 'Authorization: Bearer {escape(seat.token)}' {escape(base)}/api/state</code></p>"
-            + lab_form(base, seat.token))
+            + lab_form(base, seat.token)
+            + (rig_panel(base, seat.token) if getattr(request.app.state, "rig_desk", None) is not None else ""))
 
 
 #: the form's script: posts the filled-in answers with the seat's secret, shows each verdict
