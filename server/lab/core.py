@@ -203,12 +203,13 @@ class Lab:
     def start_run(self, *, scenario: str | None = None, params: Mapping[str, Any] | None = None,
                   mode: str = "realtime", duration_s: float | None = None, seed: int = 0,
                   defaults: Config | None = None, store: RunStore | None = None,
-                  metadata: Mapping[str, Any] | None = None) -> str:
+                  metadata: Mapping[str, Any] | None = None, end_by: float | None = None) -> str:
         """Start a run; returns its id. Raises ParamError (bad input) or EngineError (refused).
 
         ``defaults`` (default: this lab's), ``store`` (where its record goes, default this lab's) and
         ``metadata`` (added to the record's) are a class's rig run's: a seat's configuration, recorded
-        in the seat's store (server.seats.rig_desk)."""
+        in the seat's store (server.seats.rig_desk), with ``end_by`` (time.monotonic() s) its slot's end, at
+        which the loop stops it whatever its samples (messages.Start.end_by)."""
         config = build_config(defaults or self.config, scenario=scenario, params=params, duration_s=duration_s)
         scenario = scenario or self.param_store.preset_of(config)  # the defaults as they are: their scenario's
         with self.supervisor.lock:
@@ -227,7 +228,7 @@ class Lab:
             plan = self.plans.plan(config)  # prepared here, not in the loop process (messages.Start)
             try:
                 self.engine.request(lambda req: m.Start(req, serial, config, run_mode, seed,
-                                                        self.backend_spec, plan), timeout_s=10.0)
+                                                        self.backend_spec, plan, end_by), timeout_s=10.0)
             except EngineError:
                 self.recorder.discard(serial)
                 raise

@@ -74,6 +74,7 @@ class ControlLoop:
         self.exit_reason: str | None = None  # set by a signal handler; acted on at the next period
         self.last_voltage = 0.0
         self._ids_marker: tuple[int, float | None, int] = (0, None, 0)
+        self._end_by: float | None = None  # the run's wall-clock end (messages.Start.end_by)
         self._estops_seen = 0.0  # the control block's e-stop counter this loop has carried out
         self.blocks.status[S.SAMPLE_TIME] = spec.sample_time_s
 
@@ -210,6 +211,8 @@ class ControlLoop:
             self._fault(reason)
         elif session.done:
             self._end("finish", None)
+        elif self._end_by is not None and time.monotonic() >= self._end_by:
+            self._end("stop", None)  # its slot is over (messages.Start.end_by)
 
     def _publish(self, *, with_stats: bool) -> None:
         st, pacer = self.blocks.status, self.pacer
@@ -314,6 +317,7 @@ class ControlLoop:
         self.blocks.set_reason("")
         self.watchdog.reset(HoldLimit.for_plant(cmd.config.plant))  # ~10 ms, before the run's first deadline
         self._ids_marker = (0, None, 0)
+        self._end_by = cmd.end_by
         self.pacer.set_period(cmd.config.run.sample_time)
         self.pacer.run_stats.reset()
         return m.Ack(cmd.req, True, t=0.0)

@@ -65,6 +65,9 @@ class Start:
     #: the run's plan (flexarm_core.plan.prepare_run: its outer-pole table, first tuning, controllers),
     #: prepared by the sender: the loop process never evaluates the noise model (UpdateParams.plan)
     plan: RunPlan | None = None
+    #: time.monotonic() [s] at which the loop stops the run itself, wherever its samples are (a class's rig
+    #: slot: periods missed under load must not carry the run past the slot's end); None: run.duration only
+    end_by: float | None = None
 
 
 @dataclass(frozen=True)

@@ -129,7 +129,8 @@ class RigDesk:
                 scenario=scenario, params=params, mode=mode, duration_s=duration, seed=seed,
                 defaults=seat.config, store=seat.store,
                 metadata={"kind": "rig", "seat": seat.id, "student": seat.student, "duration_requested": wanted,
-                          "slot_left_s": left})
+                          "slot_left_s": left},
+                end_by=time.monotonic() + left)  # the loop's own slot end, in case it misses periods
             with self._lock:
                 self.run = (seat.id, run_id)
             return run_id
