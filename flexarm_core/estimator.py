@@ -22,8 +22,12 @@ from __future__ import annotations
 
 import math
 from enum import StrEnum
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
 
 from flexarm_core import judge
+from flexarm_core.lanes import any_of, fmax, isnan, maximum, quotient, reset, select, sqrt
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.precision import FitNoise
@@ -43,22 +47,51 @@ class EstimatorStatus(StrEnum):
     FAILED = "failed"  # identification refused (see ``failure``); the controller keeps its omega0
 
 
+class CandidateMethod(Protocol):
+    """An identification method's candidate: one definition over floats (one run) or (B,) arrays (a batch).
+
+    ``numerator`` and ``denominator``: the quotient ``omega0^2 = numerator / denominator`` of the latest
+    candidate (NaN for a method that forms none, :class:`Omega0Estimator`).
+    """
+
+    numerator: Any
+    denominator: Any
+
+    def __init__(self, params: EstimatorParams, *, n_over_c: float, c_over_n: float, sample_time: float,
+                 size: int | None = None) -> None: ...  # fmt: skip
+
+    def restart(self, members: Any = True) -> None:
+        """Forget the window's state (of the ``members``, a (B,) mask)."""
+
+    def observe(self, theta_m: Any, gamma: Any) -> None:
+        """Take every sample [rad, N m], identifying or not (filters that must not restart)."""
+
+    def candidate(self, tau: Any, theta_m: Any, gamma: Any) -> tuple[Any, Any]:
+        """Take the sample at ``tau`` [s] since the restart; (omega0^2 [rad^2/s^2], well conditioned)."""
+        ...
+
+
 class Omega0Estimator:
     """What every omega0 identification method shares: restart, the link fit, and judging by the supervisor.
+
+    One definition for one run (``size`` None: floats, ``status`` an :class:`EstimatorStatus`, ``verdict``
+    a :class:`~flexarm_core.supervisor.Verdict`, ``running`` a bool) and for the batch engine's B members
+    (``size`` B: (B,) arrays, ``status`` the index of the member's status in :data:`STATUSES`, ``verdict``
+    the Verdict's int; members restart apart, ``restart(..., members=mask)``).
 
     ``numerator`` and ``denominator`` are the method's quotient ``omega0^2 = numerator / denominator``
     at the latest sample while it identifies, NaN between identifications and for a method that
     forms no such quotient (svf-ls: its RLS estimate is the weighted ``sum phi y / sum phi^2``,
     whose sums it does not keep apart; NaN there rather than a number in other units).
 
-    A method implements :meth:`_reset` (forget its own state) and
-    :meth:`_candidate`, which takes one sample and returns the raw candidate
-    omega0^2 [rad^2/s^2] with a flag saying whether the method considers it
-    well conditioned. This class turns candidates into ``estimate``,
+    A method is a :class:`CandidateMethod` (``candidate_method``, written once for one run and a
+    batch): ``restart`` forgets its own state, ``observe`` takes every sample, and ``candidate``
+    takes one sample of the window and returns the raw candidate omega0^2 [rad^2/s^2] with a flag
+    saying whether the method considers it well conditioned. This class turns candidates into ``estimate``,
     ``status`` and ``settled_at``, and ends the identification with the
-    :func:`flexarm_core.supervisor.verdict` on the candidate, the same way for
-    every method: ``frozen`` (accepted, ``frozen_value``) or ``failed``
-    (``failure`` says why).
+    :func:`flexarm_core.supervisor.verdict` on the candidate (:mod:`flexarm_core.judge`'s steps), the
+    same way for every method: ``frozen`` (accepted, ``frozen_value``) or ``failed`` (``failure``, or
+    :meth:`reason` of a member, says why).
 
     Parameters
     ----------
@@ -70,7 +103,11 @@ class Omega0Estimator:
         Ts [s].
     band : (float, float)
         The plausible omega0 [rad/s], :func:`flexarm_core.supervisor.omega0_band` of the plant.
+    size : int or None
+        B members of a batch, or None for one run.
     """
+
+    candidate_method: ClassVar[type[CandidateMethod]]
 
     def __init__(
         self,
@@ -80,203 +117,272 @@ class Omega0Estimator:
         gear_ratio: float,
         sample_time: float,
         band: tuple[float, float],
+        size: int | None = None,
     ) -> None:
         self.params = params
         self.c_over_n = stiffness / gear_ratio
         self.n_over_c = gear_ratio / stiffness
         self.h = sample_time
         self.band = band
-        self._settle = judge.SettleRing(max(2, round(params.settle_window / sample_time)))
+        self.size = size
+        self.method = self.candidate_method(params, n_over_c=self.n_over_c, c_over_n=self.c_over_n,
+                                            sample_time=sample_time, size=size)  # fmt: skip
+        self._settle = judge.SettleRing(max(2, round(params.settle_window / sample_time)), size)
         # The link equation filtered by F, on every sample (also between identifications): the
         # acceptance's fit and the excitation come from it, and the residual monitor reads it.
-        self.numerator = self.denominator = math.nan  # this sample's quotient (class docstring)
         self.link = LinkFilter(n_over_c=self.n_over_c, sample_time=sample_time)
         self.fit = LinkFit(sample_time=sample_time)  # its sums over the identification window
         self.noise = FitNoise(sample_time=sample_time)  # the fit's spread from the measured noise (precision.py)
         # the link fit over the last residual_window, every sample: what the residual monitor judges, and
         # the acceptance's check that the latest data do not contradict a candidate (running_fit.py)
         self.recent = RunningFit(window=params.residual_window, sample_time=sample_time, n_over_c=self.n_over_c)
+        self._nan: Any = math.nan
+        self._status: Any = STATUSES  # the status values of this lane type (floats: the enum; arrays: indices)
+        self._verdict: Any = _one_verdict  # decide's code as a Verdict (one run) or the codes as they are
+        if size is not None:
+            self._nan, self._status, self._verdict = np.full(size, math.nan), range(len(STATUSES)), _codes
+            self.fit.members(size)
+            self.recent.members(size)
+            z = np.zeros(size)
+            self.noise.s_dd, self.noise.s_d0, self.noise.s_00, self.noise.s_g2 = z.copy(), z.copy(), z.copy(), z
+        nan = self._nan
+        # the state of every member, restarted below (Any: floats for one run, (B,) arrays for a batch)
+        self.t_start: Any = 0.0 if size is None else np.zeros(size)
+        self.omega0_in_use: Any = nan
+        self.status: Any = self._status[0] if size is None else np.zeros(size, dtype=np.int8)
+        self.running: Any = True if size is None else np.ones(size, dtype=bool)  # not_ready or ready
+        self.estimate: Any = nan  # running omega0 estimate (NaN while not ready)
+        self.frozen_value: Any = nan
+        self.t_frozen: Any = nan
+        self.settled_at: Any = nan  # [s since the restart]
+        self.samples: Any = 0 if size is None else np.zeros(size, dtype=np.int64)  # samples since the restart
+        self.verdict: Any = Verdict.CONTINUE if size is None else np.zeros(size, dtype=np.int8)
+        self.numerator: Any = nan  # this sample's quotient (class docstring)
+        self.denominator: Any = nan
+        self._ended_value: Any = nan  # the candidate judged at the latest end (for its reason)
         self.restart(0.0)
 
-    def restart(self, t: float, *, omega0_in_use: float = math.nan) -> None:
-        """Start a new identification at time ``t`` [s]; everything before is forgotten.
-
-        ``omega0_in_use`` [rad/s] is the controller's, named in a failure's reason (NaN: none).
-        """
-        self.t_start = t
-        self.omega0_in_use = omega0_in_use
-        self.status = EstimatorStatus.NOT_READY
-        self.running = True  # identifying (not_ready or ready); False once frozen or failed
-        self.estimate = math.nan  # running omega0 estimate (NaN while not ready)
-        self.frozen_value = math.nan
-        self.t_frozen = math.nan
-        self.settled_at = math.nan
-        self._settle.restart()
-        self.samples = 0  # samples taken since the restart
-        self.fit.reset()
-        self.noise.reset()
-        self.verdict = Verdict.CONTINUE
-        self.failure: str | None = None  # why the last identification failed
-        self._reset()
-
-    def _reset(self) -> None:
-        raise NotImplementedError
-
-    def _observe(self, theta_m: float, gamma_coup: float) -> None:
-        """Take every sample, identifying or not (a method's filters that must not restart); default none."""
-
-    def _candidate(self, tau: float, theta_m: float, gamma_coup: float) -> tuple[float, bool]:
-        """Take the sample at ``tau`` [s] since the restart; return (omega0^2 candidate, well conditioned)."""
-        raise NotImplementedError
+    def restart(self, t: float, *, omega0_in_use: Any = math.nan, members: Any = True) -> None:
+        """Start a new identification at time ``t`` [s] (of the ``members``, a (B,) mask); everything before
+        is forgotten. ``omega0_in_use`` [rad/s] is the controller's, named in a failure's reason (NaN: none)."""
+        self.t_start = reset(self.t_start, members, t)
+        self.omega0_in_use = reset(self.omega0_in_use, members, omega0_in_use)
+        self.status = reset(self.status, members, self._status[0])
+        self.running = reset(self.running, members, True)
+        for name in ("estimate", "frozen_value", "t_frozen", "settled_at"):
+            setattr(self, name, reset(getattr(self, name), members, math.nan))
+        self._settle.restart(members)
+        self.samples = reset(self.samples, members, 0)
+        self.fit.restart(members)
+        if members is True:
+            self.noise.reset()
+        else:
+            self.noise.reset_members(members)
+        self.verdict = reset(self.verdict, members, self._verdict(Verdict.CONTINUE))
+        self.failure: str | None = None  # why the last identification failed (one run; a member's: reason)
+        self.method.restart(members)
 
     @property
     def excitation(self) -> float:
         """RMS [N m] over the window so far of the coupling torque low-passed by F(s), less the filter's memory."""
         return float(excitation_rms(max(self.fit.projected()[1], 0.0), self.samples, c_over_n=self.c_over_n))
 
-    def update(self, t: float, theta_m: float, gamma_coup: float) -> bool:
-        """Take the sample at time ``t`` (every sample, identifying or not); True on the sample it ends."""
+    def update(self, t: float, theta_m: Any, gamma_coup: Any) -> Any:
+        """Take the sample at time ``t`` (every sample, identifying or not); True (the members' mask) on the
+        sample it ends."""
         link = self.link
         link.step(theta_m, gamma_coup)
         self.recent.accumulate(link.accel, link.phi, gamma_coup)
-        self._observe(theta_m, gamma_coup)
-        self.numerator = self.denominator = math.nan  # a method's _candidate sets them
-        if not self.running:
+        method = self.method
+        method.observe(theta_m, gamma_coup)
+        running = self.running
+        if not any_of(running):
+            self.numerator = self.denominator = self._nan
             self.noise.skip(gamma_coup)
-            return False
+            return running
         tau = t - self.t_start
-        self.samples += 1
+        self.samples = self.samples + running  # members not identifying add to stale sums a restart zeroes
         self.fit.add(link.accel, link.phi)
         self.noise.take(link.phi, gamma_coup)
-        omega0_sq, conditioned = self._candidate(tau, theta_m, gamma_coup)
-        return self._judge(tau, omega0_sq, conditioned)
+        omega0_sq, conditioned = method.candidate(tau, theta_m, gamma_coup)
+        self.numerator, self.denominator = method.numerator, method.denominator
+        return self._judge(tau, omega0_sq, conditioned, running)
 
-    def _judge(self, tau: float, omega0_sq: float, conditioned: bool) -> bool:
-        """:mod:`flexarm_core.judge`'s steps on this sample's candidate; True when the identification ends."""
+    def _judge(self, tau: Any, omega0_sq: Any, conditioned: Any, running: Any) -> Any:
+        """:mod:`flexarm_core.judge`'s steps on this sample's candidates; True (a mask) where it ends."""
         p, h = self.params, self.h
         checks = p.acceptance  # false: the paper's quotient at Delta as it is (acceptance_off)
         value = judge.candidate(omega0_sq, conditioned, checks=checks)
-        good = bool(judge.admitted(value, tau, params=p, band=self.band, sample_time=h))
-        if good:
-            self.estimate = value
-            self.status = EstimatorStatus.READY
-        else:
-            self.estimate = math.nan
-            self.status = EstimatorStatus.NOT_READY
-        self._settle.push(value, good, not good)
-        steady = self._settle.steady(True, tolerance=p.settle_tolerance) if checks else good
-        if steady and math.isnan(self.settled_at) and self._excited():
-            self.settled_at = tau
+        good = running & judge.admitted(value, tau, params=p, band=self.band, sample_time=h)
+        self.estimate = select(good, value, select(running, math.nan, self.estimate))
+        self.status = select(good, self._status[1], select(running, self._status[0], self.status))
+        bad = running ^ good  # identifying, not admitted
+        self._settle.push(value, good, bad)
+        steady = self._settle.steady(running, tolerance=p.settle_tolerance) if checks else good
+        fresh = steady & isnan(self.settled_at)
+        if any_of(fresh):
+            self.settled_at = select(fresh & self._excited(self.fit.projected()[1]), tau, self.settled_at)
         may_accept, final = judge.gates(tau, params=p, sample_time=h)
-        if not (final or (may_accept and steady)):
-            return False
+        due = running & (final | (may_accept & steady))
+        if not any_of(due):
+            return due
         sum_ap, sum_pp = self.fit.projected()
         variance, w_sq = self._fit_spread(sum_ap, sum_pp)
-        code = Verdict(int(judge.decide(
+        code = self._verdict(judge.decide(
             params=p, final=final, may_accept=may_accept, good=good, steady=steady, value=value, sum_ap=sum_ap,
-            sum_pp=sum_pp, variance=variance, w_sq=w_sq, excited=checks and self._excited(),
+            sum_pp=sum_pp, variance=variance, w_sq=w_sq, excited=checks and self._excited(sum_pp),
             contradicted=checks and self._contradicted(value),
-        )))  # fmt: skip
-        if code is Verdict.CONTINUE:
-            return False
-        self._end(self.t_start + tau, code, value)
-        return True
+        ))  # fmt: skip
+        ended = due & (code != Verdict.CONTINUE)
+        if any_of(ended):
+            self._end(ended, self.t_start + tau, code, value)
+        return ended
 
-    def _fit_spread(self, ap: float, pp: float) -> tuple[float, float]:
+    def _fit_spread(self, ap: Any, pp: Any) -> tuple[Any, Any]:
         """:func:`flexarm_core.judge.fit_spread` of the window so far from its projected sums ``ap``, ``pp``."""
         return judge.fit_spread(self.noise, samples=self.samples, sum_ap=ap, sum_pp=pp, n_over_c=self.n_over_c)
 
-    def _contradicted(self, value: float) -> bool:
+    def _contradicted(self, value: Any) -> Any:
         """The last residual_window's data contradict the candidate ``value`` [rad/s] (running_fit.contradicts)."""
         p = self.params
-        if self.recent.quiet(p.residual_min_accel):  # nothing to judge (and floats must not divide by 0)
-            return False
-        return bool(contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
-                                significance=p.residual_significance, sqrt=math.sqrt, maximum=max))  # fmt: skip
+        judged = self.recent.quiet(p.residual_min_accel) ^ True
+        if not any_of(judged):  # nothing to judge (and floats must not divide by 0)
+            return judged
+        with np.errstate(divide="ignore", invalid="ignore"):  # members without motion: not judged
+            return contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
+                               significance=p.residual_significance, sqrt=sqrt, maximum=maximum)  # fmt: skip
 
-    def _excited(self) -> bool:
+    def _excited(self, sum_pp: Any) -> Any:
+        """The window's projected ``sum phi^2`` [rad^2] shows the excitation ``min_excitation`` asks for."""
+        return excited(sum_pp, self.samples, c_over_n=self.c_over_n, threshold=self.params.min_excitation)
+
+    def close(self, t: float, code: Verdict, members: Any = True) -> Any:
+        """End an open identification (of the ``members``) at ``t`` [s] as failed for ``code`` (RUN_ENDED,
+        RESTARTED); no-op where closed. Returns where it ended (a bool or a mask)."""
+        open_ = self.running & members
+        if any_of(open_):
+            self._end(open_, t, self._verdict(code), self._nan)
+        return open_
+
+    def _end(self, ended: Any, t: Any, code: Any, value: Any) -> None:
+        """The identification of the ``ended`` members ends at ``t`` [s] with ``code`` on the candidate ``value``."""
+        accept = ended & (code == Verdict.ACCEPT)
+        s = self._status
+        self.t_frozen = select(ended, t, self.t_frozen)
+        self.running = select(ended, False, self.running)
+        self.verdict = select(ended, code, self.verdict)
+        self.frozen_value = select(accept, value, self.frozen_value)
+        self.estimate = select(accept, value, select(ended, math.nan, self.estimate))  # a failure shows no value
+        self.status = select(accept, s[2], select(ended, s[3], self.status))
+        self._ended_value = select(ended, value, self._ended_value)
+        if self.size is None and not accept:
+            self.failure = self.reason()
+
+    def reason(self, member: int | None = None) -> str:
+        """The reason of the failed identification that just ended (of ``member``, for a batch), in words."""
         p = self.params
-        pp = self.fit.projected()[1]
-        return bool(excited(pp, self.samples, c_over_n=self.c_over_n, threshold=p.min_excitation))
+        sums = self.fit.projected()
+        spread = self._fit_spread(*sums)
 
-    def close(self, t: float, code: Verdict) -> None:
-        """End an open identification at ``t`` [s] as failed for ``code`` (RUN_ENDED, RESTARTED); no-op if closed."""
-        if self.running:
-            self._end(t, code, math.nan)
+        def one(x: Any) -> Any:
+            return x if member is None else x[member].item()
 
-    def _end(self, t: float, code: Verdict, value: float) -> None:
-        self.t_frozen = t
-        self.running = False
-        self.verdict = code
-        if code is Verdict.ACCEPT:
-            self.frozen_value = self.estimate = value
-            self.status = EstimatorStatus.FROZEN
-            return
-        p = self.params
-        ap, pp = self.fit.projected()
-        variance, w_sq = self._fit_spread(ap, pp)
-        self.failure = judge.failure_reason(
-            code, params=p, value=value, band=self.band, sum_ap=ap, sum_pp=pp, samples=self.samples,
-            c_over_n=self.c_over_n, variance=variance, w_sq=w_sq, in_use=self.omega0_in_use,
-            recent=recent_words(self.recent, value, window=p.residual_window),
+        (ap, pp), (variance, w_sq) = (one(x) for x in sums), (one(x) for x in spread)
+        value = one(self._ended_value)
+        recent = self.recent if member is None else self.recent.member(member)
+        return judge.failure_reason(
+            Verdict(int(one(self.verdict))), params=p, value=value, band=self.band, sum_ap=ap, sum_pp=pp,
+            samples=one(self.samples), c_over_n=self.c_over_n, variance=variance, w_sq=w_sq,
+            in_use=one(self.omega0_in_use), recent=recent_words(recent, value, window=p.residual_window),
         )  # fmt: skip
-        self.estimate = math.nan  # a failed identification shows no value
-        self.status = EstimatorStatus.FAILED
 
 
-class AlgebraicEstimator(Omega0Estimator):
-    """Estimate omega0 [rad/s] from samples of theta_m [rad] and Gamma_coup [N m] by eqs (11)-(16).
+STATUSES = tuple(EstimatorStatus)  # a batch's ``status`` is the index into this
 
-    The candidate is ``(c/n) n_f / d_f``; it is well conditioned while
-    ``|d_f|`` is at least ``estimator.conditioning`` times its running peak (away from
-    the zero crossings where the quotient spikes, METHOD-NOTES).
+
+def _one_verdict(code: Any) -> Verdict:
+    return Verdict(int(code))
+
+
+def _codes(code: Any) -> Any:
+    return code
+
+
+class AlgebraicCandidate:
+    """The algebraic method's candidate omega0^2 of eqs (11)-(16): one run's (floats) or B members' ((B,) arrays).
+
+    One definition for the single run (:class:`AlgebraicEstimator`) and the batch engine
+    (:mod:`flexarm_core.batch.identify`). Ports, per sample of an open identification:
+    :meth:`candidate` takes ``tau`` [s] since the restart, ``theta_m`` [rad] and ``gamma`` [N m]
+    and returns (omega0^2 [rad^2/s^2], well conditioned): ``(c/n) n_f / d_f``, NaN where
+    ``d_f`` is 0, well conditioned while ``|d_f|`` is at least ``estimator.conditioning`` times its
+    running peak (away from the zero crossings where the quotient spikes, METHOD-NOTES).
+    :attr:`numerator` [N m s^2] and :attr:`denominator` [N m s^4] are that quotient's parts.
+    :meth:`restart` forgets the integrals and filters (of a (B,) mask of members); :meth:`observe`
+    does nothing: the formula cancels all initial conditions, so nothing runs between identifications.
     """
 
     def __init__(
         self,
         params: EstimatorParams,
         *,
-        stiffness: float,
-        gear_ratio: float,
+        n_over_c: float,
+        c_over_n: float,
         sample_time: float,
-        band: tuple[float, float],
+        size: int | None = None,
     ) -> None:
         self._F = zoh_coefficients(params.filter_wn, params.filter_zeta, sample_time)
-        super().__init__(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time, band=band)
+        self._conditioning = params.conditioning
+        self.n_over_c, self.c_over_n = n_over_c, c_over_n
+        zero: Any = 0.0 if size is None else np.zeros(size)
+        self._fn, self._fd = LowPass2(self._F, y=zero), LowPass2(self._F, y=zero)
+        self._tp = self._xp = self._gp = self._i1 = self._ixi = self._i2 = self._j1 = self._j2 = zero
+        self._peak: Any = zero
+        self._live: Any = zero  # 0 at the first sample since a restart (no integration step), then 1
+        self.numerator: Any = math.nan + zero
+        self.denominator: Any = math.nan + zero
+        self.restart()
 
-    def _reset(self) -> None:
-        self.n_f = self.d_f = 0.0
-        self._first = True
-        self._prev: tuple[float, float, float] = (0.0, 0.0, 0.0)  # tau, xi, gamma
-        self._i1 = self._ixi = self._i2 = self._j1 = self._j2 = 0.0
-        self._fn = LowPass2(self._F)
-        self._fd = LowPass2(self._F)
-        self._peak_d = 0.0
+    def restart(self, members: Any = True) -> None:
+        """Forget everything (of the ``members``, a (B,) mask): the next sample is the first of a window."""
+        for name in ("_tp", "_xp", "_gp", "_i1", "_ixi", "_i2", "_j1", "_j2", "_peak", "_live"):
+            setattr(self, name, reset(getattr(self, name), members, 0.0))
+        for f in (self._fn, self._fd):
+            f.y, f.dy = reset(f.y, members, 0.0), reset(f.dy, members, 0.0)
 
-    def _candidate(self, tau: float, theta_m: float, gamma_coup: float) -> tuple[float, bool]:
-        xi = theta_m - self.n_over_c * gamma_coup
-        if self._first:
-            self._first = False
-        else:
-            tp, xp, gp = self._prev
-            dt2 = 0.5 * (tau - tp)
-            ixi_prev, j1_prev = self._ixi, self._j1
-            self._i1 += dt2 * (tp * xp + tau * xi)
-            self._ixi += dt2 * (xp + xi)
-            self._i2 += dt2 * (ixi_prev + self._ixi)
-            self._j1 += dt2 * (tp * tp * gp + tau * tau * gamma_coup)
-            self._j2 += dt2 * (j1_prev + self._j1)
-        self._prev = (tau, xi, gamma_coup)
-        n_e = tau * tau * xi - 4.0 * self._i1 + 2.0 * self._i2
-        d_e = self._j2
+    def observe(self, theta_m: Any, gamma: Any) -> None:
+        """Nothing runs between identifications (the formula cancels initial conditions)."""
+
+    def candidate(self, tau: Any, theta_m: Any, gamma: Any) -> tuple[Any, Any]:
+        """Take the sample at ``tau`` [s] since the restart; return (omega0^2 candidate, well conditioned)."""
+        xi = theta_m - self.n_over_c * gamma
+        tp, xp = self._tp, self._xp
+        dt2 = 0.5 * (tau - tp) * self._live  # trapezoids; 0 at a window's first sample (the sums stay 0)
+        ixi_prev, j1_prev = self._ixi, self._j1
+        self._i1 = i1 = self._i1 + dt2 * (tp * xp + tau * xi)
+        self._ixi = ixi = ixi_prev + dt2 * (xp + xi)
+        self._i2 = i2 = self._i2 + dt2 * (ixi_prev + ixi)
+        self._j1 = j1 = j1_prev + dt2 * (tp * tp * self._gp + tau * tau * gamma)
+        self._j2 = d_e = self._j2 + dt2 * (j1_prev + j1)
+        self._tp, self._xp, self._gp, self._live = tau, xi, gamma, 1.0
+        n_e = tau * tau * xi - 4.0 * i1 + 2.0 * i2
         # Filter outputs at this sample, then advance the filters with this sample held.
-        self.n_f, self.d_f = self._fn.y, self._fd.y
-        self._fn.advance(n_e)
-        self._fd.advance(d_e)
-        peak = max(self._peak_d, abs(self.d_f))
-        self._peak_d = peak
+        fn, fd = self._fn, self._fd
+        n_f, d_f = fn.y, fd.y
+        fn.advance(n_e)
+        fd.advance(d_e)
+        size = abs(d_f)
+        self._peak = peak = fmax(self._peak, size)
         # the quotient's parts, in the order the candidate was always computed ((c/n) n_f, then / d_f)
-        self.numerator, self.denominator = self.c_over_n * self.n_f, self.d_f
-        if self.d_f == 0.0:
-            return math.nan, False
-        return self.numerator / self.d_f, abs(self.d_f) >= self.params.conditioning * peak
+        num = self.numerator = self.c_over_n * n_f
+        self.denominator = d_f
+        return quotient(num, d_f), (d_f != 0.0) & (size >= self._conditioning * peak)
+
+
+class AlgebraicEstimator(Omega0Estimator):
+    """Estimate omega0 [rad/s] from samples of theta_m [rad] and Gamma_coup [N m] by eqs (11)-(16).
+
+    The candidate is :class:`AlgebraicCandidate`'s; the judging :class:`Omega0Estimator`'s.
+    """
+
+    candidate_method = AlgebraicCandidate

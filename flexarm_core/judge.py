@@ -1,8 +1,8 @@
 """One sample of an identification's judging: the one definition for the single run and the batch engine.
 
-:class:`flexarm_core.estimator.Omega0Estimator` (floats) and
-:class:`flexarm_core.batch.estimators.BatchJudge` ((B,) arrays) call these steps, in this
-order, on every sample of an open identification; they keep only the sums of the window's fit.
+:class:`flexarm_core.estimator.Omega0Estimator` (floats for one run, (B,) arrays for a batch) calls
+these steps, in this order, on every sample of an open identification; it keeps only the sums of
+the window's fit.
 
 1. :func:`candidate`: the method's omega0^2 as an omega0 [rad/s], NaN where none;
 2. :func:`admitted`: the ``estimator.min_time`` gate and the plausible band; the

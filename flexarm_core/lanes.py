@@ -26,3 +26,35 @@ def any_of(mask: Any) -> bool:
 
 def sqrt(x: Any) -> Any:
     return np.sqrt(x) if x.__class__ is np.ndarray else math.sqrt(x)
+
+
+def fmax(a: Any, b: Any) -> Any:
+    """The larger of ``a`` and ``b``; ``a`` where ``b`` is NaN (Python's ``max(a, b)``, numpy's ``fmax``)."""
+    return np.fmax(a, b) if (a.__class__ is np.ndarray or b.__class__ is np.ndarray) else (b if b > a else a)
+
+
+def quotient(num: Any, den: Any) -> Any:
+    """``num / den``, NaN where ``den`` is 0."""
+    if den.__class__ is not np.ndarray:
+        return num / den if den != 0.0 else math.nan
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den != 0.0, num / den, math.nan)
+
+
+def reset(a: Any, members: Any, value: Any) -> Any:
+    """``a`` with ``value`` for the ``members`` (a (B,) mask; True: one run's, or every member)."""
+    if members.__class__ is np.ndarray:
+        return np.where(members, value, a).astype(a.dtype) if a.__class__ is np.ndarray else np.where(members, value, a)
+    if not members:
+        return a
+    return np.full_like(a, value) if a.__class__ is np.ndarray else value
+
+
+def isnan(x: Any) -> Any:
+    """Whether ``x`` is NaN."""
+    return np.isnan(x) if x.__class__ is np.ndarray else x != x
+
+
+def maximum(a: Any, b: Any) -> Any:
+    """The larger of ``a`` and ``b``: numpy's ``maximum`` (NaN propagates) on arrays, Python's ``max`` on floats."""
+    return np.maximum(a, b) if (a.__class__ is np.ndarray or b.__class__ is np.ndarray) else max(a, b)

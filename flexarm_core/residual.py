@@ -124,6 +124,20 @@ class LinkFit:
         self.sa1: Any = 0.0
         self.sa2: Any = 0.0
 
+    def members(self, size: int) -> None:
+        """Make the sums (B,) arrays, for a batch of ``size`` members whose windows start apart."""
+        for name in self.__slots__[1:]:
+            setattr(self, name, np.full(size, getattr(self, name)))
+
+    def restart(self, members: Any = True) -> None:
+        """:meth:`reset` of the ``members`` (a (B,) mask; True: all)."""
+        if members is True:
+            if self.u1.__class__ is not np.ndarray:
+                return self.reset()
+            members = np.ones(self.u1.shape, dtype=bool)
+        for name in self.__slots__[1:]:
+            getattr(self, name)[members] = 1.0 if name == "u1" else 0.0
+
     def add(self, accel: Any, phi: Any) -> None:
         """Take one sample of :class:`LinkFilter`'s ``accel`` [rad/s^2] and ``phi`` [rad]."""
         u1, u2 = self.u1, self.u2
@@ -145,6 +159,8 @@ class LinkFit:
         Both are zero (no fit) until the window has more samples than the modes can explain.
         """
         s11, s12, s22 = self.s11, self.s12, self.s22
+        if s11.__class__ is np.ndarray:
+            return self.projected_each()
         det = s11 * s22 - s12 * s12
         if det <= 1e-12 * s11 * s22:  # k < 2: the modes alone explain any data
             return 0.0 * self.sap, 0.0 * self.spp

@@ -144,7 +144,7 @@ def contradicts(
     fit is :func:`off` it by the residual monitor's own threshold and significance. False where ``omega0`` is
     NaN or not positive (no candidate: other rules refuse it). (B,) arrays (under ``np.errstate``: members
     without motion divide by 0), or floats where the fit is not :meth:`RunningFit.quiet` (the single run's
-    :meth:`~flexarm_core.estimator.Omega0Estimator._contradicted` asks that first, with math's functions).
+    :meth:`~flexarm_core.estimator.Omega0Estimator._contradicted` asks that first).
 
     The fit sees a change of the arm ~0.15 s after it (F's memory and the window): an estimate accepted
     sooner after a payload change is the arm's before it, and only the monitor, after the acceptance, sees it.

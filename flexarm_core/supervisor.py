@@ -2,7 +2,7 @@
 
 Estimators produce candidates only; these functions decide, for a single run
 (:class:`flexarm_core.estimator.Omega0Estimator`) and for a batch
-(:class:`flexarm_core.batch.estimators.BatchJudge`) alike. They take floats or
+(the same class with ``size=B``) alike. They take floats or
 numpy arrays of shape (B,) (only comparisons, arithmetic, ``&``/``|`` and
 ``np.where``), so the batch engine applies the same code to all its members.
 

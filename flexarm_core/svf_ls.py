@@ -29,11 +29,12 @@ as :class:`flexarm_core.residual.LinkFilter`).
 from __future__ import annotations
 
 import math
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
 from flexarm_core.estimator import Omega0Estimator
+from flexarm_core.lanes import fmax, reset
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.residual import filtered_second_derivative
@@ -63,58 +64,81 @@ def rls_update(theta: F, P: F, phi: F, y: F, mu: float) -> tuple[F, F]:
     return theta, P / den
 
 
-class SVFLeastSquaresEstimator(Omega0Estimator):
-    """omega0 [rad/s] by RLS on SVF-filtered ``theta_m`` [rad] and ``Gamma_coup`` [N m].
+class SVFCandidate:
+    """The SVF least-squares candidate omega0^2: one run's (floats) or B members' ((B,) arrays).
 
-    The candidate omega0^2 is the RLS estimate ``theta``; it counts as well
-    conditioned while the information ``1/P`` is at least ``CONDITIONING``
-    times its running peak (with forgetting it drops when excitation stops;
-    without, it only grows). Freeze, settle and plausibility are
-    :class:`~flexarm_core.estimator.Omega0Estimator`'s, as for the algebraic
-    method. Uses ``params.svf_lambda`` [rad/s] and ``params.forgetting``.
+    One definition for the single run (:class:`SVFLeastSquaresEstimator`) and the batch engine.
+    :meth:`observe` runs the state-variable filters on every sample from the run's first (they start
+    at rest there); :meth:`restart` (of a (B,) mask of members) restarts only the regression.
+    :meth:`candidate` returns the RLS estimate ``theta`` [rad^2/s^2] with whether it is well
+    conditioned: the information ``1/P`` at least ``estimator.conditioning`` times its running peak
+    (with forgetting it drops when excitation stops; without, it only grows). Uses
+    ``params.svf_lambda`` [rad/s] and ``params.forgetting``.
     """
 
     def __init__(
         self,
         params: EstimatorParams,
         *,
-        stiffness: float,
-        gear_ratio: float,
+        n_over_c: float,
+        c_over_n: float,
         sample_time: float,
-        band: tuple[float, float],
+        size: int | None = None,
     ) -> None:
-        self._F = zoh_coefficients(params.svf_lambda, 1.0, sample_time)
+        F = zoh_coefficients(params.svf_lambda, 1.0, sample_time)
         self._lam_sq = params.svf_lambda**2
         self._two_lam = 2.0 * params.svf_lambda
         self._mu = params.forgetting
+        self._conditioning = params.conditioning
+        self.n_over_c = n_over_c
+        zero: Any = 0.0 if size is None else np.zeros(size)
         # The filters run on every sample from the run's first (they start at rest there); a
-        # re-identification restarts only the regression (_reset). Restarted at rest mid-motion, their
+        # re-identification restarts only the regression. Restarted at rest mid-motion, their
         # transient from the unknown initial velocity biased every re-identification (payload change:
         # 97 % of bench_trust's svf-ls runs ended failed).
-        self._fx = LowPass2(self._F)
-        self._fg = LowPass2(self._F)
-        self._xi_prev = math.nan  # NaN: start the filters at rest at the first sample
-        self._y = self._phi = 0.0  # this sample's filtered target [rad/s^2] and regressor [rad]
-        super().__init__(params, stiffness=stiffness, gear_ratio=gear_ratio, sample_time=sample_time, band=band)
+        self._fx, self._fg = LowPass2(F, y=zero), LowPass2(F, y=zero)
+        self._first = True  # the run's first sample starts the filters at rest (every member's: the same sample)
+        self._xi_prev: Any = zero
+        self._y: Any = zero  # this sample's filtered target [rad/s^2] and regressor [rad]
+        self._phi: Any = zero
+        self.theta: Any = zero  # omega0^2 estimate [rad^2/s^2]
+        self.P: Any = zero + P_DIFFUSE
+        self._peak: Any = zero
+        self.numerator: Any = math.nan + zero  # it forms no quotient (Omega0Estimator's docstring)
+        self.denominator: Any = self.numerator
 
-    def _reset(self) -> None:
-        self.theta = 0.0  # omega0^2 estimate [rad^2/s^2]
-        self.P = P_DIFFUSE
-        self._peak_info = 0.0
+    def restart(self, members: Any = True) -> None:
+        """Restart the regression (of the ``members``, a (B,) mask); the filters run on."""
+        self.theta = reset(self.theta, members, 0.0)
+        self.P = reset(self.P, members, P_DIFFUSE)
+        self._peak = reset(self._peak, members, 0.0)
 
-    def _observe(self, theta_m: float, gamma_coup: float) -> None:
-        xi = theta_m - self.n_over_c * gamma_coup
+    def observe(self, theta_m: Any, gamma: Any) -> None:
+        """Take every sample: the filtered target and regressor of this sample, then the filters advance."""
+        xi = theta_m - self.n_over_c * gamma
         fx, fg = self._fx, self._fg
-        if math.isnan(self._xi_prev):
-            fx.y, fg.y, self._xi_prev = xi, gamma_coup, xi
+        if self._first:
+            self._first = False
+            fx.y, fg.y, self._xi_prev = xi, gamma, xi
         self._y = svf_target(self._xi_prev, xi, fx.y, fx.dy, lam_sq=self._lam_sq, two_lam=self._two_lam)
         self._phi = self.n_over_c * fg.y
         fx.advance(xi)
-        fg.advance(gamma_coup)
+        fg.advance(gamma)
         self._xi_prev = xi
 
-    def _candidate(self, tau: float, theta_m: float, gamma_coup: float) -> tuple[float, bool]:
+    def candidate(self, tau: Any, theta_m: Any, gamma: Any) -> tuple[Any, Any]:
+        """One RLS step on this sample's target and regressor; (omega0^2 candidate, well conditioned)."""
         self.theta, self.P = rls_update(self.theta, self.P, self._phi, self._y, self._mu)
         info = 1.0 / self.P
-        self._peak_info = max(self._peak_info, info)
-        return self.theta, info >= self.params.conditioning * self._peak_info
+        self._peak = peak = fmax(self._peak, info)
+        return self.theta, info >= self._conditioning * peak
+
+
+class SVFLeastSquaresEstimator(Omega0Estimator):
+    """omega0 [rad/s] by RLS on SVF-filtered ``theta_m`` [rad] and ``Gamma_coup`` [N m].
+
+    The candidate is :class:`SVFCandidate`'s; freeze, settle and plausibility are
+    :class:`~flexarm_core.estimator.Omega0Estimator`'s, as for the algebraic method.
+    """
+
+    candidate_method = SVFCandidate

@@ -41,7 +41,7 @@ class BatchHolds:
                 self._advance(b)
                 continue
             last = ident.identifications[b][-1]
-            running = bool(ident.judge.running[b])
+            running = bool(ident.estimator.running[b])
             why = move_gate.unidentified(open_=bool(ident.restart[b]) or running, last_accepted=last.accepted,
                                          last_verdict=last.verdict)  # fmt: skip
             started_now = running and last.t_start >= t - 1e-9

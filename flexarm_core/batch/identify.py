@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.batch.estimators import BATCH_ESTIMATORS, FROZEN, BatchJudge
+from flexarm_core.batch.estimators import FROZEN, batch_estimator
 from flexarm_core.controller import Identification
 from flexarm_core.monitor import ResidualMonitor, mismatch_event
 from flexarm_core.params import Config
-from flexarm_core.supervisor import Verdict, omega0_band
+from flexarm_core.supervisor import Verdict
 
 
 class BatchIdentification:
@@ -34,21 +34,15 @@ class BatchIdentification:
 
     def __init__(self, configs: Sequence[Config], *, omega0: np.ndarray) -> None:
         cfg = configs[0]
-        plant, est_p = cfg.plant, cfg.estimator
-        h = cfg.run.sample_time
         B = len(configs)
-        n_over_c, c_over_n = plant.gear_ratio / plant.stiffness, plant.stiffness / plant.gear_ratio
-        self.estimator = BATCH_ESTIMATORS[est_p.method](est_p, size=B, n_over_c=n_over_c, c_over_n=c_over_n, h=h)
-        self.judge = BatchJudge(
-            est_p, size=B, h=h, band=omega0_band(stiffness=plant.stiffness, length=plant.length, sample_time=h),
-            n_over_c=n_over_c, c_over_n=c_over_n,
-        )  # fmt: skip
-        self.monitor = ResidualMonitor(est_p, size=B, sample_time=h, fit=self.judge.recent)
+        #: the single run's estimator for B members: its method's candidate and the judging
+        self.estimator = est = batch_estimator(cfg, B)
+        self.monitor = ResidualMonitor(cfg.estimator, size=B, sample_time=cfg.run.sample_time, fit=est.recent)
         self.adapt = np.array([c.controller.adapt for c in configs])
         # AdaptiveController.auto_reidentify (adapt is fixed for a batch run: no mid-run commands)
         self.auto = self.adapt & np.array([c.estimator.auto_reidentify for c in configs])
         self.omega0 = omega0
-        self.judge.omega0_in_use[:] = omega0  # the controller's restart(0.0, omega0_in_use=...)
+        est.omega0_in_use = omega0.copy()  # the controller's restart(0.0, omega0_in_use=...)
         self.identifications: list[list[Identification]] = [[Identification(0.0, "start")] for _ in range(B)]
         self.events: list[list[dict[str, Any]]] = [[] for _ in range(B)]
         self.restart = np.zeros(B, dtype=bool)  # the next sample starts an identification (reason "residual")
@@ -63,22 +57,15 @@ class BatchIdentification:
 
     def step(self, t: float, theta_m: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Take sample ``t`` [s]; return (members that were identifying, members retuned now)."""
-        judge = self.judge
+        est = self.estimator
         if self.restart.any():
             self._start(t, self.restart.copy())
             self.restart[:] = False
-        judge.link_step(theta_m, gamma)
-        self.estimator.observe(theta_m, gamma)
-        running = judge.running
-        retuned = np.zeros_like(running)
-        ended = retuned
-        if running.any():
-            cand, cond = self.estimator.candidate(t - judge.t_start, theta_m, gamma)
-            ended = judge.judge(t, cand, cond, running)
-            if ended.any():
-                retuned = self._finish(ended, t)
+        running = est.running
+        ended = est.update(t, theta_m, gamma)
+        retuned = self._finish(ended, t) if ended.any() else np.zeros_like(running)
         m = self.monitor
-        fired = m.update(self.omega0, judge=self.auto & ~judge.running & ~ended)
+        fired = m.update(self.omega0, judge=self.auto & ~est.running & ~ended)
         for b in np.flatnonzero(fired).tolist():
             self.events[b].append(mismatch_event(t, float(m.mismatch[b]), float(m.significance[b])))
         self.restart |= fired
@@ -86,18 +73,16 @@ class BatchIdentification:
 
     def close(self, t: float) -> None:
         """AdaptiveController.finish at ``t`` [s]: an identification still open ends failed (run ended)."""
-        open_ = self.judge.close(t, Verdict.RUN_ENDED)
+        open_ = self.estimator.close(t, Verdict.RUN_ENDED)
         if open_.any():
             self._finish(open_, t)
 
     def _start(self, t: float, mask: np.ndarray) -> None:
-        judge = self.judge
-        was = mask & judge.running  # a restart while identifying: the open one ends (RESTARTED)
+        est = self.estimator
+        was = est.close(t, Verdict.RESTARTED, mask)  # a restart while identifying: the open one ends
         if was.any():
-            judge.close(t, Verdict.RESTARTED, was)
             self._finish(was, t)
-        self.estimator.restart(mask)
-        judge.restart(mask, t, self.omega0)
+        est.restart(t, omega0_in_use=self.omega0, members=mask)
         for b in np.flatnonzero(mask).tolist():
             reason = self.restart_reason.get(b, "residual")
             self.identifications[b].append(Identification(t_start=t, reason=reason))
@@ -106,7 +91,7 @@ class BatchIdentification:
 
     def _finish(self, ended: np.ndarray, t: float) -> np.ndarray:
         """AdaptiveController._finish_identification for the members in ``ended``; returns those retuned."""
-        judge = self.judge
+        judge = self.estimator
         self.monitor.rearm(ended)
         frozen = ended & (judge.status == FROZEN)
         first = ended & self.first_open
@@ -127,6 +112,6 @@ class BatchIdentification:
                     self.omega0[b] = w
                     self.events[b].append({"t": t, "type": "omega0_update", "omega0": w, "reason": ident.reason})
             else:
-                ident.failure = judge.failure(b)
+                ident.failure = judge.reason(b)
                 self.events[b].append({"t": t, "type": "identification_failed", "reason": ident.failure})
         return frozen & self.adapt

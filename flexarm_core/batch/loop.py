@@ -218,7 +218,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
     ident = BatchIdentification(configs, omega0=omega0)  # updates omega0 in place
     # held moves (trajectory.hold_probe): each member's own reference from its first hold on
     holds = BatchHolds(cfg.trajectory, ident.adapt) if cfg.trajectory.hold_probe > 0.0 else None
-    judge = ident.judge
+    judge = ident.estimator
     div = BatchDivergence(cfg.divergence, size=B, sample_time=h, omega0=omega0)  # RunSession._watch's
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
     # The discrete GPI coefficients are the core's own (flexarm_core.discrete, as AdaptiveController builds them).
@@ -332,8 +332,8 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
                 ("theta_m_ref", theta_m_ref), ("u", u), ("gamma_coup", gamma), ("omega0_estimate", judge.estimate),
                 ("omega0_used", omega0_used), ("theta_t_true", tip_true), ("omega0_true", w_true),
                 ("residual_ratio", ident.monitor.ratio),
-                ("estimator_num", np.where(running, ident.estimator.numerator, np.nan)),
-                ("estimator_den", np.where(running, ident.estimator.denominator, np.nan)),
+                ("estimator_num", np.where(running, judge.numerator, np.nan)),
+                ("estimator_den", np.where(running, judge.denominator, np.nan)),
             ):  # fmt: skip
                 cols[name][:, k] = v
 
