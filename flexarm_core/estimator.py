@@ -27,7 +27,7 @@ from typing import Any, ClassVar, Protocol
 import numpy as np
 
 from flexarm_core import judge
-from flexarm_core.lanes import any_of, fmax, isnan, maximum, quotient, reset, select, sqrt
+from flexarm_core.lanes import any_of, fmax, maximum, quotient, reset, select, sqrt
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.precision import FitNoise
@@ -196,7 +196,7 @@ class Omega0Estimator:
         method = self.method
         method.observe(theta_m, gamma_coup)
         running = self.running
-        if not any_of(running):
+        if not (running if running.__class__ is bool else running.any()):  # (no call on one run's bool)
             self.numerator = self.denominator = self._nan
             self.noise.skip(gamma_coup)
             return running
@@ -214,17 +214,20 @@ class Omega0Estimator:
         checks = p.acceptance  # false: the paper's quotient at Delta as it is (acceptance_off)
         value = judge.candidate(omega0_sq, conditioned, checks=checks)
         good = running & judge.admitted(value, tau, params=p, band=self.band, sample_time=h)
-        self.estimate = select(good, value, select(running, math.nan, self.estimate))
-        self.status = select(good, self._status[1], select(running, self._status[0], self.status))
+        if good.__class__ is bool:  # one run, identifying: no mask
+            self.estimate, self.status = (value, self._status[1]) if good else (math.nan, self._status[0])
+        else:
+            self.estimate = select(good, value, select(running, math.nan, self.estimate))
+            self.status = select(good, self._status[1], select(running, self._status[0], self.status))
         bad = running ^ good  # identifying, not admitted
         self._settle.push(value, good, bad)
         steady = self._settle.steady(running, tolerance=p.settle_tolerance) if checks else good
-        fresh = steady & isnan(self.settled_at)
-        if any_of(fresh):
+        fresh = steady & (self.settled_at != self.settled_at)  # steady, not settled before (NaN)
+        if fresh if fresh.__class__ is bool else fresh.any():
             self.settled_at = select(fresh & self._excited(self.fit.projected()[1]), tau, self.settled_at)
         may_accept, final = judge.gates(tau, params=p, sample_time=h)
         due = running & (final | (may_accept & steady))
-        if not any_of(due):
+        if not (due if due.__class__ is bool else due.any()):
             return due
         sum_ap, sum_pp = self.fit.projected()
         variance, w_sq = self._fit_spread(sum_ap, sum_pp)
@@ -376,7 +379,8 @@ class AlgebraicCandidate:
         # the quotient's parts, in the order the candidate was always computed ((c/n) n_f, then / d_f)
         num = self.numerator = self.c_over_n * n_f
         self.denominator = d_f
-        return quotient(num, d_f), (d_f != 0.0) & (size >= self._conditioning * peak)
+        w2 = num / d_f if d_f.__class__ is float and d_f != 0.0 else quotient(num, d_f)  # no call on one run's
+        return w2, (d_f != 0.0) & (size >= self._conditioning * peak)
 
 
 class AlgebraicEstimator(Omega0Estimator):

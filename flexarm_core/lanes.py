@@ -50,11 +50,6 @@ def reset(a: Any, members: Any, value: Any) -> Any:
     return np.full_like(a, value) if a.__class__ is np.ndarray else value
 
 
-def isnan(x: Any) -> Any:
-    """Whether ``x`` is NaN."""
-    return np.isnan(x) if x.__class__ is np.ndarray else x != x
-
-
 def maximum(a: Any, b: Any) -> Any:
     """The larger of ``a`` and ``b``: numpy's ``maximum`` (NaN propagates) on arrays, Python's ``max`` on floats."""
     return np.maximum(a, b) if (a.__class__ is np.ndarray or b.__class__ is np.ndarray) else max(a, b)
