@@ -11,13 +11,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from flexarm_core import judge
+from flexarm_core.estimator import STATUSES
+from flexarm_core.methods import ESTIMATORS
 from flexarm_core.monitor import ResidualMonitor
 from flexarm_core.params import EstimatorParams
 from flexarm_core.precision import FitNoise
 from flexarm_core.running_fit import RunningFit
-from flexarm_core.supervisor import omega0_band
+from flexarm_core.supervisor import Verdict, omega0_band
 
 TS = 2e-3  # s, the default sample time
 SIZE = 6
@@ -122,3 +125,65 @@ def test_the_settle_ring_on_a_batch_is_its_runs_one_by_one() -> None:
                 ring.restart()
         settled_count += int(np.count_nonzero(steady))
     assert 0 < settled_count < SIZE * steps  # both outcomes occur
+
+
+def _same(x: float, y: float) -> bool:
+    return x == y or (math.isnan(x) and math.isnan(y))
+
+
+def _link_signals(rng: np.random.Generator, n: int, *, c: float, gear: float) -> tuple[np.ndarray, ...]:
+    """(t, theta_m, gamma) (n,), (n, SIZE), (n, SIZE) of arms that obey the link equation: a periodic move of the
+    tip at six omega0 [rad/s], one arm at rest from 2 s, the gauge's noise 1x to 10x the default."""
+    t = np.arange(n) * TS
+    w = np.array([6.0, 9.0, 15.2, 30.0, 15.2, 60.0])
+    k = 2.0 * math.pi / 1.5
+    tip = np.outer(0.5 * (1.0 - np.cos(k * t)), np.ones(SIZE))
+    acc = np.outer(0.5 * k * k * np.cos(k * t), np.ones(SIZE))
+    rest = t > 2.0
+    acc[rest, 4], tip[rest, 4] = 0.0, tip[~rest, 4][-1]
+    gamma = (c / gear) * acc / w**2  # xi'' = omega0^2 (n/c) Gamma_coup, xi the tip
+    theta_m = tip + (gear / c) * gamma
+    return t, theta_m, gamma + rng.normal(0.0, 1e-5, gamma.shape) * np.array([1, 1, 1, 5, 1, 10])
+
+
+@pytest.mark.parametrize("method", ["algebraic", "svf-ls"])
+def test_the_estimator_on_a_batch_is_its_runs_one_by_one(method: str) -> None:
+    """The estimator (its method's candidate and the judging) with size=B, as the batch engine builds it, against
+    B single runs' estimators on the same samples, each member restarted at its own random samples: every
+    status, estimate, settle time, quotient, verdict and failure's reason the same to the bit."""
+    c, gear = 1.2, 50.0
+    p = EstimatorParams(method=method)
+    band = omega0_band(stiffness=c, length=0.5, sample_time=TS)
+    rng = np.random.default_rng(7)
+    t, theta_m, gamma = _link_signals(rng, 3000, c=c, gear=gear)
+    cls = ESTIMATORS[method]
+    batch = cls(p, stiffness=c, gear_ratio=gear, sample_time=TS, band=band, size=SIZE)
+    batch.omega0_in_use = np.full(SIZE, 9.0)
+    singles = [cls(p, stiffness=c, gear_ratio=gear, sample_time=TS, band=band) for _ in range(SIZE)]
+    for one in singles:
+        one.restart(0.0, omega0_in_use=9.0)
+    verdicts = set()
+    for k in range(t.size):
+        restart = rng.random(SIZE) < 0.004  # a re-identification: the open one ends (RESTARTED)
+        closed = batch.close(float(t[k]), Verdict.RESTARTED, restart)
+        reasons = {b: batch.reason(b) for b in np.flatnonzero(closed).tolist()}
+        batch.restart(float(t[k]), omega0_in_use=np.full(SIZE, 9.0), members=restart)
+        ended = batch.update(float(t[k]), theta_m[k], gamma[k])
+        for b, one in enumerate(singles):
+            if restart[b]:
+                assert bool(one.close(float(t[k]), Verdict.RESTARTED)) == closed[b], (k, b)
+                if closed[b]:
+                    assert one.failure == reasons[b], (k, b)
+                    verdicts.add(Verdict.RESTARTED)
+                one.restart(float(t[k]), omega0_in_use=9.0)
+            assert bool(one.update(float(t[k]), float(theta_m[k, b]), float(gamma[k, b]))) == ended[b], (k, b)
+            assert STATUSES[batch.status[b]] is one.status and one.running == batch.running[b], (k, b)
+            for name in ("estimate", "settled_at", "frozen_value", "t_frozen"):
+                assert _same(getattr(one, name), getattr(batch, name)[b]), (k, b, name)
+            assert not one.running or _same(one.numerator, batch.numerator[b]), (k, b)
+            if ended[b]:
+                assert one.verdict == batch.verdict[b], (k, b)
+                verdicts.add(one.verdict)
+                assert one.failure == (None if one.verdict is Verdict.ACCEPT else batch.reason(b)), (k, b)
+    # accepted, refused for want of excitation (the arm at rest), for the latest data, unsettled, restarted
+    assert {Verdict.ACCEPT, Verdict.NO_EXCITATION, Verdict.CHANGED, Verdict.RESTARTED} <= verdicts, verdicts
