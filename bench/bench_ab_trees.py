@@ -9,8 +9,9 @@ PYTHONPATH set to the tree): one period of the default run (``RunSession.step`` 
 other processes' load counts less than in wall time), a whole paper-exp1 run (``RunSession``
 steps and ``result()``, thread CPU time, the median of seeds 2-11 after two warm-up runs) and
 ``flexarm sweep --omega0 8:30:12 --seeds 84 --method algebraic --set run.duration=2 --workers 2``
-(1,008 runs of 2 s, wall time). It prints each figure per round with the load average, and the
-median ratio this/base.
+(1,008 runs of 2 s, wall time), and the batch engine on 64 members of paper-exp1 (2 s, tip masses
+5-257 g, half of them svf-ls; thread CPU, the median of 3). It prints each figure per round with
+the load average, and the median ratio this/base.
 """
 
 from __future__ import annotations
@@ -41,6 +42,18 @@ if sys.argv[1] == "period":
             s.step()
         per.append((time.thread_time() - t0) / 100 * 1e6)
     print(statistics.median(per))
+elif sys.argv[1] == "batch":
+    from flexarm_core import apply_overrides
+    from flexarm_core.batch import run_batch
+    base = apply_overrides(scenario_config("paper-exp1"), {"run.duration": 2.0})
+    configs = [apply_overrides(base, {"plant.tip_mass": 0.005 + 0.004 * i,
+                                      "estimator.method": "algebraic" if i % 2 else "svf-ls"}) for i in range(64)]
+    runs = []
+    for _ in range(3):
+        t0 = time.thread_time()
+        run_batch(configs, list(range(64)))
+        runs.append(time.thread_time() - t0)
+    print(statistics.median(runs))
 else:
     cfg = scenario_config("paper-exp1")
     runs = []
@@ -80,20 +93,22 @@ def main() -> None:
     ap.add_argument("--no-sweep", action="store_true", help="only the single run's figures")
     args = ap.parse_args()
     trees = {"base": args.base.resolve(), "this": HERE}
-    figures: dict[str, dict[str, list[float]]] = {k: {"period_us": [], "paper_s": [], "sweep_s": []} for k in trees}
-    print("| round | tree | period [us] | paper-exp1 [ms CPU] | sweep [s] | load |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    keys = ("period_us", "paper_s", "batch_s", "sweep_s")
+    figures: dict[str, dict[str, list[float]]] = {k: {key: [] for key in keys} for k in trees}
+    print("| round | tree | period [us] | paper-exp1 [ms CPU] | batch of 64 [s CPU] | sweep [s] | load |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in range(1, args.rounds + 1):
         for name, tree in trees.items():
             f = figures[name]
             f["period_us"].append(_probe(tree, "period"))
             f["paper_s"].append(_probe(tree, "paper"))
+            f["batch_s"].append(_probe(tree, "batch"))
             f["sweep_s"].append(math.nan if args.no_sweep else _sweep(tree))
             load = os.getloadavg()[0]
-            print(f"| {r} | {name} | {f['period_us'][-1]:.1f} | {1e3 * f['paper_s'][-1]:.1f} | {f['sweep_s'][-1]:.1f} "
-                  f"| {load:.1f} |")  # fmt: skip
+            print(f"| {r} | {name} | {f['period_us'][-1]:.1f} | {1e3 * f['paper_s'][-1]:.1f} | {f['batch_s'][-1]:.2f} "
+                  f"| {f['sweep_s'][-1]:.1f} | {load:.1f} |")  # fmt: skip
     print()
-    for key in ("period_us", "paper_s", "sweep_s"):
+    for key in keys:
         a, b = statistics.median(figures["base"][key]), statistics.median(figures["this"][key])
         print(f"{key}: base {a:.4g}, this {b:.4g}, this/base {b / a:.2f} (medians over {args.rounds} rounds)")
 
