@@ -318,14 +318,11 @@ class AdaptiveController:
         ref = self.reference
         if ref.due(t) is None:
             return
-        if not self.adapt:
-            ref.go()
-            return
-        opened = self.identifications[-1].t_start if self.identifications else -math.inf
-        started_now = self.estimator.running and opened >= t - 1e-9
-        self._probes, event, reason = move_gate.gate(
-            ref, t, why=self.unidentified(), t_retuned=self._t_retuned, probes=self._probes,
-            params=self.config.trajectory, restart_pending=self._restart_at is not None, started_now=started_now,
+        last = self.identifications[-1]
+        self._probes, event, reason = move_gate.due_move(
+            ref, t, adapt=self.adapt, running=self.estimator.running, restart_pending=self._restart_at is not None,
+            opened=last.t_start, last_accepted=last.accepted, last_verdict=last.verdict, t_retuned=self._t_retuned,
+            probes=self._probes, params=self.config.trajectory,
         )  # fmt: skip
         if event is not None:
             self.events.append(event)

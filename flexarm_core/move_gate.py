@@ -59,6 +59,25 @@ def restarts(action: Action, why: str | None) -> str | None:
     return "move" if action == "go" and why is not None else None
 
 
+def due_move(
+    reference: RestToRest, t: float, *, adapt: bool, running: bool, restart_pending: bool, opened: float,
+    last_accepted: bool, last_verdict: str | None, t_retuned: float, probes: int, params: TrajectoryParams,
+) -> tuple[int, dict[str, Any] | None, str | None]:  # fmt: skip
+    """The move of ``reference`` due at ``t`` [s]: the controller's and each batch member's, from what it knows.
+
+    ``adapt``: without adaptation an estimate is never used, so the move starts (no hold); ``running``: an
+    identification is open; ``restart_pending``: one is due to start at this sample anyway; ``opened`` [s]:
+    the start of the latest identification, accepted (``last_accepted``) or not (``last_verdict``). Returns
+    :func:`gate`'s (probes, event or None, the reason an identification restarts now or None).
+    """
+    if not adapt:
+        reference.go()
+        return probes, None, None
+    why = unidentified(open_=restart_pending or running, last_accepted=last_accepted, last_verdict=last_verdict)
+    return gate(reference, t, why=why, t_retuned=t_retuned, probes=probes, params=params,
+                restart_pending=restart_pending, started_now=running and opened >= t - 1e-9)  # fmt: skip
+
+
 def gate(
     reference: RestToRest, t: float, *, why: str | None, t_retuned: float, probes: int, params: TrajectoryParams,
     restart_pending: bool, started_now: bool,

@@ -1,7 +1,7 @@
 """Held moves over a batch (``trajectory.hold_probe`` > 0): each member's own reference and gate.
 
-:meth:`flexarm_core.controller.AdaptiveController._gate_move` for B members, with the same rule
-(:mod:`flexarm_core.move_gate`) and the same records. A member's reference is shared with the
+:meth:`flexarm_core.controller.AdaptiveController._gate_move` for B members: the same
+:func:`flexarm_core.move_gate.due_move` per member due, and the same records. A member's reference is shared with the
 others until its first hold; from then on it is evaluated on its own (a few microseconds per held
 member and sample), so a batch where nobody is held costs what it did.
 """
@@ -36,18 +36,12 @@ class BatchHolds:
         """The members whose move is due at ``t`` [s] start it, or hold it (move_gate.restarts: the identification)."""
         for b in np.flatnonzero(t >= self.next_start - 1e-9).tolist():
             ref = self.refs[b]
-            if not self.adapt[b]:
-                ref.go()
-                self._advance(b)
-                continue
             last = ident.identifications[b][-1]
-            running = bool(ident.estimator.running[b])
-            why = move_gate.unidentified(open_=bool(ident.restart[b]) or running, last_accepted=last.accepted,
-                                         last_verdict=last.verdict)  # fmt: skip
-            started_now = running and last.t_start >= t - 1e-9
-            probes, event, reason = move_gate.gate(
-                ref, t, why=why, t_retuned=float(self.t_retuned[b]), probes=int(self.probes[b]), params=self.params,
-                restart_pending=bool(ident.restart[b]), started_now=started_now,
+            probes, event, reason = move_gate.due_move(
+                ref, t, adapt=bool(self.adapt[b]), running=bool(ident.estimator.running[b]),
+                restart_pending=bool(ident.restart[b]), opened=last.t_start, last_accepted=last.accepted,
+                last_verdict=last.verdict, t_retuned=float(self.t_retuned[b]), probes=int(self.probes[b]),
+                params=self.params,
             )  # fmt: skip
             self.probes[b] = probes
             if event is not None:
