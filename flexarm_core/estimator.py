@@ -142,9 +142,7 @@ class Omega0Estimator:
         if size is not None:
             self._nan, self._status, self._verdict = np.full(size, math.nan), range(len(STATUSES)), _codes
             self.fit.members(size)
-            self.recent.members(size)
-            z = np.zeros(size)
-            self.noise.s_dd, self.noise.s_d0, self.noise.s_00, self.noise.s_g2 = z.copy(), z.copy(), z.copy(), z
+            self.recent.members(size)  # (self.noise's sums become (B,) at its first sample)
         nan = self._nan
         # the state of every member, restarted below (Any: floats for one run, (B,) arrays for a batch)
         self.t_start: Any = 0.0 if size is None else np.zeros(size)
