@@ -131,11 +131,10 @@ class LinkFit:
 
     def restart(self, members: Any = True) -> None:
         """:meth:`reset` of the ``members`` (a (B,) mask; True: all)."""
-        if members is True:
-            if self.u1.__class__ is not np.ndarray:
-                return self.reset()
-            members = np.ones(self.u1.shape, dtype=bool)
-        for name in self.__slots__[1:]:
+        if self.u1.__class__ is not np.ndarray:  # one run
+            self.reset()
+            return
+        for name in self.__slots__[1:]:  # in place: nothing else holds these arrays
             getattr(self, name)[members] = 1.0 if name == "u1" else 0.0
 
     def add(self, accel: Any, phi: Any) -> None:
