@@ -40,6 +40,7 @@ from flexarm_core.monitor import ResidualMonitor, mismatch_event
 from flexarm_core.params import Config
 from flexarm_core.plan import RunPlan, plan_change, prepare_run
 from flexarm_core.probe import ProbeSizer, sizes_to_noise
+from flexarm_core.replan import Replanner
 from flexarm_core.supervisor import Verdict
 from flexarm_core.trajectory import RestToRest
 from flexarm_core.tuning import poles_report
@@ -145,6 +146,8 @@ class AdaptiveController:
         self._restart_at: str | None = None
         self._probes = 0  # holds for a probe since the last accepted identification (move_gate.py)
         self._t_retuned = -math.inf  # [s] of the last omega0 update
+        # re-planning at an update during a move, provisional retunes (replan.py); None: neither
+        self.replanner = Replanner(config, band=plan.band) if ctrl.replan or ctrl.provisional_start > 0.0 else None
 
     @property
     def auto_reidentify(self) -> bool:
@@ -272,7 +275,10 @@ class AdaptiveController:
             self._gate_move(t)
         self._identify(t, theta_m, gamma)
 
-        r0, r1, r2, r3, r4 = self.reference.evaluate(t)
+        if self.replanner is None:
+            r0, r1, r2, r3, r4 = self.reference.evaluate(t)
+        else:
+            r0, r1, r2, r3, r4 = self.replanner.reference(self, t, theta_m, gamma)
         e_outer = r0 - theta_t
         pending = self._retune
         if pending is not None:

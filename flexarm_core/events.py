@@ -11,6 +11,7 @@ EVENT_TYPES: dict[str, str] = {
     "identification_start": "an identification window opened (reason: start, residual, command, hold, move)",
     "identification_failed": "a window ended without an accepted estimate (reason)",
     "omega0_update": "the controller was retuned to a new omega0",
+    "omega0_provisional": "the controller was retuned to the running estimate, not yet accepted (omega0)",
     "residual_mismatch": "the residual monitor fired (ratio)",
     "payload_change": "the tip mass changed (simulated arm)",
     "emergency_stop": "the amplifier was set to 0 V by an emergency stop",

@@ -68,6 +68,13 @@ def check_batch(configs: Sequence[Config]) -> None:
             " batch engine, whose members share one reference; use flexarm_core.simulate, or"
             " trajectory.probe_per_noise = 0 (a fixed probe_amplitude)"
         )
+    ctrl = configs[0].controller
+    if ctrl.replan or ctrl.provisional_start > 0.0:  # flexarm_core/replan.py is the session's alone
+        raise ValueError(
+            "controller.replan and controller.provisional_start > 0 (re-planning a move at an omega0 update)"
+            " are not modelled by the batch engine; use flexarm_core.simulate, or controller.replan = false and"
+            " controller.provisional_start = 0"
+        )
     varying: dict[str, set[str]] = {}
     for key in VARYING_KEYS:
         group, name = key.split(".")

@@ -182,6 +182,17 @@ def _encoder_resolution() -> None:
     assert np.mean(np.abs(off / q - np.round(off / q)) > 1e-3) > 0.9
 
 
+def _provisional_start() -> None:
+    # the move at once (no hold): from 0.12 s into its identification the running estimate retunes; 0: never
+    base = apply_overrides(Config(), {"trajectory.hold_probe": 0.0, "run.duration": 0.4,
+                                      "controller.provisional_start": 0.12})  # fmt: skip
+    assert _events(simulate(base, seed=0), "omega0_provisional")
+    off = apply_overrides(base, {"controller.provisional_start": 0.0})
+    r = simulate(off, seed=0)
+    assert not _events(r, "omega0_provisional")
+    _same_signals(r, simulate(apply_overrides(off, {"controller.provisional_period": 0.05}), seed=0))
+
+
 CASES: dict[str, Callable[[], None]] = {
     "estimator.fit_tolerance": _fit_tolerance,
     "estimator.max_sd": _max_sd,
@@ -189,6 +200,7 @@ CASES: dict[str, Callable[[], None]] = {
     "estimator.conditioning": _conditioning,
     "estimator.settle_extension": _settle_extension,
     "controller.max_noise_voltage": _max_noise_voltage,
+    "controller.provisional_start": _provisional_start,
     "trajectory.hold_probe": _hold_probe,
     "trajectory.probe_amplitude": _probe_amplitude,
     "trajectory.probe_per_noise": _probe_per_noise,

@@ -1,0 +1,226 @@
+"""Re-planning the rest of a move at an omega0 update, and provisional updates from the move's own start.
+
+Before the first identification the controller runs on a guess: its feedforward (23), (36) and outer gains
+(32) are wrong, and the tip leaves the reference while the move starts. A retune alone (bumpless or not) leaves
+the error built so far to the outer loop's poles (-10 rad/s): most of the cost of not knowing omega0
+counted from the request (bench/RESULTS.md). With ``controller.replan`` the rest of the move is re-planned at
+each omega0 update that lands while the reference moves, from the arm's state, so that the loop with the new
+omega0 has no error to recover and the tip rejoins the nominal reference within a join time ``T``:
+
+    theta_t*(t) = nominal(t) + delta(t),   delta the degree-9 polynomial on [t_u, t_u + T] whose
+    derivatives 0..4 at t_u are the arm's (below) minus the nominal's and vanish at t_u + T.
+
+The tip is the link's flat output: with omega0 the arm's state is, in tip derivatives (the link (1),
+``theta_t'' = omega0^2 (theta_m - theta_t) = omega0^2 (n/c) Gamma_coup``, from rest at the move's start):
+
+    theta_t = base + omega0^2 (n/c) double integral of Gamma_coup,  theta_t' = omega0^2 (n/c) integral of it,
+    theta_t'' = omega0^2 (n/c) Gamma_coup,  theta_t''' = omega0^2 (theta_m' - theta_t'),
+    theta_t'''' = omega0^2 (theta_m'' - theta_t''),  theta_m'' = A u_c - B theta_m' (motor (19)-(21), (18)).
+
+The integrals average the strain gauge's noise and scale with the new omega0^2 (no velocity estimate of
+the tip from differences); theta_m' is the encoder's difference over :data:`SPEED_SAMPLES` samples. With
+these, (23) gives ``theta_m* = theta_m`` at the switch: the outer error is zero, its state ``x`` is set to
+zero and theta_m_ref continues from the motor itself (bumpless with the right internal state, not only a
+continuous output). ``T`` is the shortest of :data:`JOIN_TIMES` whose feedforward voltage (36) along the
+re-planned reference stays within ``controller.replan_voltage``.
+
+``controller.provisional_start`` > 0: from that long after an identification that opened at a move's start
+(the move's own first milliseconds as the excitation), every ``controller.provisional_period`` until it ends,
+the running estimate, where it lies in the plausible band, retunes the controller provisionally (event
+``omega0_provisional``, not an accepted identification) and re-plans; the accepted update re-plans once more.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+#: join times tried, shortest first [s]
+JOIN_TIMES = (0.04, 0.05, 0.06, 0.07, 0.08, 0.1, 0.12, 0.14, 0.17, 0.2, 0.25, 0.3, 0.4, 0.5)
+#: points per join at which the feedforward voltage is checked
+CHECK_POINTS = 40
+#: a provisional estimate retunes, and an update re-plans, only where it moves omega0 by more than this fraction:
+#: a smaller change leaves less error than the re-plan's own (its derivative estimates carry the noise)
+STEP = 0.005
+#: the motor speed from the encoder's difference over this many samples (10 ms at 2 ms: quantisation 7e-5 rad
+#: gives 7 mrad/s, which moves theta_m*' by as much and the feedforward (36) by B/A x that, 2 mV)
+SPEED_SAMPLES = 5
+
+
+def _hermite_inverse() -> np.ndarray:
+    """(10, 10): coefficients (ascending powers of s) of the polynomial on [0, 1] from its derivatives 0..4 at
+    s = 0 then at s = 1."""
+    m = np.zeros((10, 10))
+    for k in range(5):
+        for j in range(k, 10):
+            m[5 + k, j] = math.factorial(j) / math.factorial(j - k)
+        m[k, k] = math.factorial(k)
+    return np.linalg.inv(m)
+
+
+_HINV = _hermite_inverse()
+
+
+class Join:
+    """The offset ``delta`` [rad] and its derivatives 1..4 from ``t0`` [s] over ``length`` [s], zero after it.
+
+    ``offsets``: delta's derivatives 0..4 at ``t0`` (rad, rad/s, ..., rad/s^4).
+    """
+
+    def __init__(self, t0: float, length: float, offsets: tuple[float, ...]) -> None:
+        self.t0, self.length = t0, length
+        scaled = np.array([offsets[k] * length**k for k in range(5)] + [0.0] * 5)
+        coefs = (_HINV @ scaled)[::-1]  # descending powers of s
+        self._polys = [coefs] + [np.polyder(coefs, k) for k in range(1, 5)]
+
+    def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
+        s = (t - self.t0) / self.length
+        if s >= 1.0:
+            return 0.0, 0.0, 0.0, 0.0, 0.0
+        d = [float(np.polyval(p, s)) / self.length**k for k, p in enumerate(self._polys)]
+        return d[0], d[1], d[2], d[3], d[4]
+
+
+def feedforward_voltage(r: tuple[float, ...], *, iw2: float, A: float, B: float) -> float:
+    """u_c* [V] of (36) with (23) for the tip reference ``r`` (derivatives 0..4) and 1/omega0^2 ``iw2`` [s^2]."""
+    return (iw2 * r[4] + r[2]) / A + B / A * (iw2 * r[3] + r[1])
+
+
+class Replanner:
+    """What :class:`flexarm_core.controller.AdaptiveController` needs to re-plan: the integrals of the coupling
+    torque since the last rest, the encoder's recent samples, and the join in progress.
+
+    Parameters
+    ----------
+    config : Config
+        The run's (plant constants A, B, c, n, k; ``controller.replan_voltage``, ``provisional_*``).
+    band : (float, float)
+        The plausible omega0 [rad/s] a provisional estimate must lie in (the run plan's).
+    """
+
+    def __init__(self, config: Any, *, band: tuple[float, float]) -> None:
+        plant, ctrl = config.plant, config.controller
+        self.h = config.run.sample_time
+        self.n_over_c = plant.gear_ratio / plant.stiffness
+        self.A, self.B, self.inv_k = plant.A, plant.B, 1.0 / plant.torque_constant
+        self.enabled, self.voltage = ctrl.replan, ctrl.replan_voltage
+        self.provisional_start, self.provisional_period = ctrl.provisional_start, ctrl.provisional_period
+        self.band = band
+        self.i1 = 0.0  # [N m s] integral of Gamma_coup since the last rest
+        self.i2 = 0.0  # [N m s^2] its integral
+        self._g_last = 0.0
+        self._base = 0.0  # [rad] the reference's rest level when the motion began
+        self._at_rest = True
+        self._theta_m: deque[float] = deque(maxlen=SPEED_SAMPLES + 1)
+        self._omega0_last = math.nan
+        self._next_provisional = math.inf
+        self._ident_seen = -1
+        self.join: Join | None = None
+        self.joins: list[dict[str, float]] = []  # every re-plan: t, T, omega0, offset (the run summary's)
+
+    def reference(self, ctl: Any, t: float, theta_m: float, gamma: float) -> tuple[float, float, float, float, float]:
+        """The tip reference at ``t`` [s] and its derivatives 1..4, re-planned where ``ctl``'s omega0 changed.
+
+        ``ctl``: the :class:`flexarm_core.controller.AdaptiveController` after this sample's identification
+        step (its omega0 is the one to use from this sample on; ``ctl.out.u`` still the last sample's voltage).
+        """
+        nominal = ctl.reference.evaluate(t)
+        self._integrate(theta_m, gamma, nominal)
+        self._provisional(ctl, t)
+        w, last = ctl.omega0, self._omega0_last
+        changed = not math.isnan(last) and abs(w - last) > STEP * last
+        if changed or math.isnan(last):
+            self._omega0_last = w  # the omega0 the last re-plan (or the start) was made with
+        pending = ctl._retune
+        if self.enabled and changed and not self._at_rest and (pending is None or pending.inner is None):
+            self._replan(ctl, t, theta_m, gamma, nominal)
+        if self.join is None:
+            return nominal
+        d = self.join.evaluate(t)
+        if t >= self.join.t0 + self.join.length:
+            self.join = None
+        return (nominal[0] + d[0], nominal[1] + d[1], nominal[2] + d[2], nominal[3] + d[3], nominal[4] + d[4])
+
+    def _integrate(self, theta_m: float, gamma: float, nominal: tuple[float, ...]) -> None:
+        """Trapezoidal integrals of Gamma_coup from the last sample at rest (exact for a linear Gamma_coup)."""
+        self._theta_m.append(theta_m)
+        rest = nominal[1] == 0.0 and nominal[2] == 0.0 and nominal[3] == 0.0 and nominal[4] == 0.0
+        if rest and self.join is None:
+            self._at_rest, self._base, self.i1, self.i2 = True, nominal[0], 0.0, 0.0
+        else:
+            h, g0 = self.h, self._g_last
+            self.i2 += h * self.i1 + h * h * (2.0 * g0 + gamma) / 6.0
+            self.i1 += h * (g0 + gamma) / 2.0
+            self._at_rest = False
+        self._g_last = gamma
+
+    def _provisional(self, ctl: Any, t: float) -> None:
+        """The running estimate as a provisional retune, on the schedule of an identification opened at a move."""
+        if self.provisional_start <= 0.0:
+            return
+        k = len(ctl.identifications) - 1
+        ident = ctl.identifications[k]
+        est = ctl.estimator
+        if k != self._ident_seen:
+            self._ident_seen = k
+            # a move's own excitation: the identification opened at this sample, a move's first
+            ref = ctl.reference
+            at_move = any(abs(ref.move_start(i) - t) < 0.5 * self.h for i in range(max(0, ref.next_move - 1),
+                                                                             ref.params.moves))
+            opened_at_move = est.running and abs(ident.t_start - t) < 0.5 * self.h and at_move
+            self._next_provisional = ident.t_start + self.provisional_start if opened_at_move else math.inf
+        if not est.running:
+            self._next_provisional = math.inf
+            return
+        if t < self._next_provisional - 1e-9:
+            return
+        self._next_provisional += self.provisional_period
+        w = est.estimate
+        if not (math.isfinite(w) and self.band[0] <= w <= self.band[1]) or not ctl.adapt:
+            return
+        if abs(w - ctl.omega0) <= STEP * ctl.omega0:
+            return
+        ctl.set_omega0(w, t=t, reason="provisional")
+        ctl.events[-1]["type"] = "omega0_provisional"
+
+    def _replan(self, ctl: Any, t: float, theta_m: float, gamma: float, nominal: tuple[float, ...]) -> None:
+        """Join from the arm's state (module docstring) with the new omega0; the outer loop retuned at once."""
+        w2 = ctl.omega0 * ctl.omega0
+        iw2 = 1.0 / w2
+        k = w2 * self.n_over_c
+        samples = self._theta_m
+        speed = (samples[-1] - samples[0]) / ((len(samples) - 1) * self.h) if len(samples) > 1 else 0.0
+        tip = (self._base + k * self.i2, k * self.i1, k * gamma)
+        tip3 = w2 * (speed - tip[1])
+        # the fourth derivative kept as the reference's (a join's in progress): u_c* (36) then changes only by
+        # the new 1/omega0^2, not by the noise an estimate of theta_m'' from the voltage would carry
+        d4 = self.join.evaluate(t)[4] if self.join is not None else 0.0
+        arm = (*tip, tip3)
+        offsets = (*(a - n for a, n in zip(arm, nominal[:4], strict=True)), d4)
+        length, join = JOIN_TIMES[-1], None
+        for length in JOIN_TIMES:
+            join = Join(t, length, offsets)
+            if self._peak_voltage(ctl, join, iw2) <= self.voltage:
+                break
+        assert join is not None
+        self.join = join
+        self.joins.append({"t": t, "T": length, "omega0": ctl.omega0, "offset": offsets[0]})
+        pending = ctl._retune
+        if pending is not None:  # the omega0 update's retune, applied now: the error is zero, x with it
+            o = ctl.outer
+            o.set_gains(o.gains, pending.outer)
+            ctl._inv_w2 = pending.iw2
+            ctl._retune = None
+        ctl.outer.x = 0.0
+
+    def _peak_voltage(self, ctl: Any, join: Join, iw2: float) -> float:
+        peak = 0.0
+        for tt in np.linspace(join.t0, join.t0 + join.length, CHECK_POINTS):
+            n = ctl.reference.evaluate(float(tt))
+            d = join.evaluate(float(tt))
+            r = tuple(a + b for a, b in zip(n, d, strict=True))
+            peak = max(peak, abs(feedforward_voltage(r, iw2=iw2, A=self.A, B=self.B)))
+        return peak
