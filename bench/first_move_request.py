@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 from first_move_payload import NOHOLD  # bench/
-from first_move_runs import NO_SHADOW, WINDOW, cfg_for, known_overrides, loop_spec, q, run_session
+from first_move_runs import NO_SHADOW, REPLAN, WINDOW, cfg_for, known_overrides, loop_spec, q, run_session
 
 from flexarm_core import Config, apply_overrides, scenario_config
 from flexarm_core.batch import run_batch
@@ -88,13 +88,39 @@ def _job(task: tuple[Any, ...]) -> list[dict[str, Any]]:
     return batch_job(task[1:]) if task[0] == "batch" else single_job(task[1:])
 
 
+def batchable(cfg: Config) -> bool:
+    """Whether the batch engine models ``cfg`` (no probe sized per run, no re-plan: flexarm_core.batch.check_batch)."""
+    c = cfg.controller
+    return cfg.trajectory.probe_per_noise == 0.0 and not c.replan and c.provisional_start == 0.0
+
+
+class SingleRuns:
+    """The :class:`flexarm_core.batch.BatchResult` fields the payload rows read, from single sessions."""
+
+    def __init__(self, runs: list[tuple[list[dict[str, Any]], dict[str, np.ndarray]]]) -> None:
+        self.events = [ev for ev, _ in runs]
+        self.columns = {k: [cols[k] for _, cols in runs] for k in runs[0][1]}
+
+
+def _single(args: tuple[Config, int]) -> tuple[list[dict[str, Any]], dict[str, np.ndarray]]:
+    s = run_session(*args)
+    return s.result().events, s.result().columns
+
+
+def run_all(cfgs: list[Config], seeds: list[int], pool: ProcessPoolExecutor) -> Any:
+    """``run_batch(cfgs, seeds, record=True)``, or single sessions in ``pool`` where the batch does not model it."""
+    if batchable(cfgs[0]):
+        return run_batch(cfgs, seeds, record=True)
+    return SingleRuns(list(pool.map(_single, zip(cfgs, seeds, strict=True))))
+
+
 def request_rows(loops: tuple[str, ...], omega0: tuple[float, ...], seeds: int, noises: tuple[float, ...],
                  workers: int) -> list[dict[str, Any]]:  # fmt: skip
     """One row per (loop, noise, omega0, seed), the known loop's included."""
     cases = tuple((noise, w, s) for noise in noises for w in omega0 for s in range(seeds))
     tasks: list[tuple[Any, ...]] = []
     for name in (KNOWN, *[n for n in loops if n != KNOWN]):
-        if loop_config(name, omega0[0], noises[0]).trajectory.probe_per_noise > 0.0:
+        if not batchable(loop_config(name, omega0[0], noises[0])):
             tasks += [("single", name, *c) for c in cases]
         else:
             tasks.append(("batch", name, cases))
@@ -148,14 +174,15 @@ def request_table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
 
 # --- the move after a payload change -------------------------------------------------------------------------
 
-#: the payload-change scenario (its moves held while omega0 is not identified) and the same without holds
-PAYLOAD_LOOPS = ("payload-change", "payload-change, no hold")
+#: the payload-change scenario (its moves held while omega0 is not identified), the same without holds, and
+#: that with the re-plan and provisional retunes (first_move_runs.REPLAN)
+PAYLOAD_LOOPS = ("payload-change", "payload-change, no hold", "payload-change, no hold, replan")
 
 
 def payload_config(name: str, w: float, noise: float, extra: dict[str, object] | None = None) -> Config:
     """The payload-change scenario, the tip mass changed at 3.7 s to the mass of omega0 ``w`` [rad/s] (the main
     table's payload cases), ``noise`` x the default gauge noise; ``name`` one of :data:`PAYLOAD_LOOPS`."""
-    more = NOHOLD if name == PAYLOAD_LOOPS[1] else {}
+    more = {**NOHOLD, **(REPLAN if name == PAYLOAD_LOOPS[2] else {})} if name != PAYLOAD_LOOPS[0] else {}
     return apply_overrides(scenario_config("payload-change"), {
         "payload.new_tip_mass": tip_mass_from_omega0(w),
         "sensors.torque_noise_std": noise * Config().sensors.torque_noise_std, **NO_SHADOW, **more, **(extra or {}),
@@ -190,7 +217,7 @@ def payload_rows(omega0: tuple[float, ...], seeds: int, noises: tuple[float, ...
     with ProcessPoolExecutor(max_workers=max(1, min(2, workers))) as pool:
         for name in PAYLOAD_LOOPS:
             cfgs = [payload_config(name, w, noise) for noise, w, _ in cases]
-            first = run_batch(cfgs, [s for *_, s in cases])  # the schedule up to the judged move
+            first = run_all(cfgs, [s for *_, s in cases], pool)  # the schedule up to the judged move
             change = cfgs[0].payload.change_time
             assert change is not None
             judged = [judged_move(cfgs[0].trajectory, _holds(ev), change) for ev in first.events]
@@ -201,7 +228,7 @@ def payload_rows(omega0: tuple[float, ...], seeds: int, noises: tuple[float, ...
             for (i, request), members in groups.items():
                 extra: dict[str, object] = {"trajectory.moves": i + 1, "run.duration": round(request + RUN_S, 6)}
                 cfg_j = [payload_config(name, cases[j][1], cases[j][0], extra) for j in members]
-                b = run_batch(cfg_j, [cases[j][2] for j in members], record=True)
+                b = run_all(cfg_j, [cases[j][2] for j in members], pool)
                 tasks = []
                 for k, j in enumerate(members):
                     before = [h for h in _holds(b.events[k]) if h.move < i]

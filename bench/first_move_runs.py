@@ -11,7 +11,7 @@ from flexarm_core.scenarios import PAPER_SCHEDULE
 WINDOW = 1.5  # s of the move judged
 NO_SHADOW = {"run.known_shadow_max": 0.0}  # the bench runs its own known loop
 LOOPS = ("paper", "defaults", "early", "probe", "early+probe", "early+fixed probe", "safe", "safe+early", "hold",
-         "early+hold")
+         "early+hold", "early+replan")
 #: the probe of scenario probe-first-move (trajectory.probe_*): 0.2 s listening, then out and back over 0.5 s
 #: by 3000 rad/(N m) x the measured noise std (at least 0.03 rad, at most 0.1), 1 s rest
 PROBE = {"trajectory.probe_amplitude": 0.03, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
@@ -28,6 +28,9 @@ HOLD = {"trajectory.hold_probe": 0.05, "run.duration": 3.5}
 UNHELD = PAPER_SCHEDULE
 #: the first controller tuned safe over the whole tip-mass range (flexarm_core/first_tuning.py)
 SAFE: dict[str, object] = {"controller.first_tuning": "safe"}
+#: the move re-planned from the arm's state at each omega0 update, provisional retunes from 0.12 s into the move
+#: (flexarm_core/replan.py; the session's engine only)
+REPLAN: dict[str, object] = {"controller.replan": True, "controller.provisional_start": 0.12}
 
 
 
@@ -52,6 +55,7 @@ def loop_spec(name: str, sets: dict[str, object] | None = None) -> tuple[Config,
         "probe": (unheld, probe), "early+probe": (unheld, {**early, **probe}),
         "early+fixed probe": (unheld, {**early, **FIXED_PROBE}), "safe": (unheld, SAFE),
         "safe+early": (unheld, {**SAFE, **early}), "hold": (unheld, hold), "early+hold": (unheld, {**early, **hold}),
+        "early+replan": (unheld, {**early, **REPLAN}),
     }  # fmt: skip
     if name not in specs:
         raise ValueError(f"unknown loop {name!r}; known: {', '.join(LOOPS)}")

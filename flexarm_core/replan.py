@@ -24,8 +24,9 @@ zero and theta_m_ref continues from the motor itself (bumpless with the right in
 continuous output). ``T`` is the shortest of :data:`JOIN_TIMES` whose feedforward voltage (36) along the
 re-planned reference stays within ``controller.replan_voltage``.
 
-``controller.provisional_start`` > 0: from that long after an identification that opened at a move's start
-(the move's own first milliseconds as the excitation), every ``controller.provisional_period`` until it ends,
+``controller.provisional_start`` > 0: from that long after a motion began (its last sample at rest), for an
+identification open since then (the motion's own first milliseconds as its excitation), every
+``controller.provisional_period`` until it ends,
 the running estimate, where it lies in the plausible band, retunes the controller provisionally (event
 ``omega0_provisional``, not an accepted identification) and re-plans; the accepted update re-plans once more.
 """
@@ -45,6 +46,8 @@ CHECK_POINTS = 40
 #: a provisional estimate retunes, and an update re-plans, only where it moves omega0 by more than this fraction:
 #: a smaller change leaves less error than the re-plan's own (its derivative estimates carry the noise)
 STEP = 0.005
+#: the shortest window [s] the line fit of the tip's initial state is made over (25 samples at 2 ms)
+MIN_WINDOW = 0.05
 #: the motor speed from the encoder's difference over this many samples (10 ms at 2 ms: quantisation 7e-5 rad
 #: gives 7 mrad/s, which moves theta_m*' by as much and the feedforward (36) by B/A x that, 2 mV)
 SPEED_SAMPLES = 5
@@ -109,15 +112,19 @@ class Replanner:
         self.enabled, self.voltage = ctrl.replan, ctrl.replan_voltage
         self.provisional_start, self.provisional_period = ctrl.provisional_start, ctrl.provisional_period
         self.band = band
-        self.i1 = 0.0  # [N m s] integral of Gamma_coup since the last rest
+        self.i1 = 0.0  # [N m s] integral of Gamma_coup since the identification's start
         self.i2 = 0.0  # [N m s^2] its integral
         self._g_last = 0.0
-        self._base = 0.0  # [rad] the reference's rest level when the motion began
+        self._window: tuple[int, float] = (-1, math.nan)  # the identification the integrals belong to
+        self._t_start = 0.0  # [s] its start
+        # sums of the line fit of the measured tip minus k i2 on (1, tau) over the window (_initial_state)
+        self._sums = np.zeros(8)
         self._at_rest = True
+        self._rest_end = 0.0  # [s] the last sample at rest (the motion's start)
         self._theta_m: deque[float] = deque(maxlen=SPEED_SAMPLES + 1)
         self._omega0_last = math.nan
-        self._next_provisional = math.inf
-        self._ident_seen = -1
+        self._next_provisional = math.nan  # [s] the next provisional retune; NaN: armed for the next motion
+        self._n = 0  # samples in the window
         self.join: Join | None = None
         self.joins: list[dict[str, float]] = []  # every re-plan: t, T, omega0, offset (the run summary's)
 
@@ -128,14 +135,14 @@ class Replanner:
         step (its omega0 is the one to use from this sample on; ``ctl.out.u`` still the last sample's voltage).
         """
         nominal = ctl.reference.evaluate(t)
-        self._integrate(theta_m, gamma, nominal)
+        self._integrate(ctl, t, theta_m, gamma, nominal)
         self._provisional(ctl, t)
         w, last = ctl.omega0, self._omega0_last
         changed = not math.isnan(last) and abs(w - last) > STEP * last
         if changed or math.isnan(last):
             self._omega0_last = w  # the omega0 the last re-plan (or the start) was made with
         pending = ctl._retune
-        if self.enabled and changed and not self._at_rest and (pending is None or pending.inner is None):
+        if (self.enabled and changed and self._covered(ctl) and (pending is None or pending.inner is None)):
             self._replan(ctl, t, theta_m, gamma, nominal)
         if self.join is None:
             return nominal
@@ -144,42 +151,62 @@ class Replanner:
             self.join = None
         return (nominal[0] + d[0], nominal[1] + d[1], nominal[2] + d[2], nominal[3] + d[3], nominal[4] + d[4])
 
-    def _integrate(self, theta_m: float, gamma: float, nominal: tuple[float, ...]) -> None:
-        """Trapezoidal integrals of Gamma_coup from the last sample at rest (exact for a linear Gamma_coup)."""
+    def _covered(self, ctl: Any) -> bool:
+        """Whether a re-plan may start from the integrals: the omega0 in use identified (or running) over their
+        window, which is at least :data:`MIN_WINDOW` long (the line fit of :meth:`_initial_state`); a loop that
+        does not adapt (the known-omega0 shadow retuned by hand) keeps its reference."""
+        return ctl.adapt and self._window[0] == len(ctl.identifications) - 1 and self._n >= MIN_WINDOW / self.h
+
+    def _integrate(self, ctl: Any, t: float, theta_m: float, gamma: float, nominal: tuple[float, ...]) -> None:
+        """The integrals of Gamma_coup since the identification's start (trapezoidal: exact for a linear
+        Gamma_coup), the sums of the line fit, and whether the reference rests."""
         self._theta_m.append(theta_m)
         rest = nominal[1] == 0.0 and nominal[2] == 0.0 and nominal[3] == 0.0 and nominal[4] == 0.0
-        if rest and self.join is None:
-            self._at_rest, self._base, self.i1, self.i2 = True, nominal[0], 0.0, 0.0
+        self._at_rest = rest and self.join is None
+        if self._at_rest:
+            self._rest_end = t
+        ident = ctl.identifications[-1]
+        key = (len(ctl.identifications) - 1, ident.t_start)
+        if key != self._window:  # a new window (or the first one restarted on a probe): from this sample on
+            self._window, self._t_start, self.i1, self.i2, self._n = key, ident.t_start, 0.0, 0.0, 0
+            self._sums[:] = 0.0
         else:
             h, g0 = self.h, self._g_last
             self.i2 += h * self.i1 + h * h * (2.0 * g0 + gamma) / 6.0
             self.i1 += h * (g0 + gamma) / 2.0
-            self._at_rest = False
         self._g_last = gamma
+        tau, tip = t - self._t_start, theta_m - self.n_over_c * gamma
+        self._sums += (1.0, tau, tau * tau, tip, tip * tau, self.i2, self.i2 * tau, 0.0)
+        self._n += 1
+
+    def _initial_state(self, k: float) -> tuple[float, float]:
+        """The tip's angle [rad] and speed [rad/s] at the window's start for ``k = omega0^2 n/c``: the least-squares
+        line through the measured tip minus ``k i2`` (the link (1) from that state), over the window's samples."""
+        n, st, stt, sa, sat, sj, sjt, _ = self._sums
+        sy, syt = sa - k * sj, sat - k * sjt
+        det = n * stt - st * st
+        return (stt * sy - st * syt) / det, (n * syt - st * sy) / det
 
     def _provisional(self, ctl: Any, t: float) -> None:
-        """The running estimate as a provisional retune, on the schedule of an identification opened at a move."""
+        """The running estimate as a provisional retune, from ``provisional_start`` after the motion began (its
+        last sample at rest) for an identification open since then (the motion's own excitation)."""
         if self.provisional_start <= 0.0:
             return
-        k = len(ctl.identifications) - 1
-        ident = ctl.identifications[k]
         est = ctl.estimator
-        if k != self._ident_seen:
-            self._ident_seen = k
-            # a move's own excitation: the identification opened at this sample, a move's first
-            ref = ctl.reference
-            at_move = any(abs(ref.move_start(i) - t) < 0.5 * self.h for i in range(max(0, ref.next_move - 1),
-                                                                             ref.params.moves))
-            opened_at_move = est.running and abs(ident.t_start - t) < 0.5 * self.h and at_move
-            self._next_provisional = ident.t_start + self.provisional_start if opened_at_move else math.inf
-        if not est.running:
+        if not est.running or not ctl.adapt:
             self._next_provisional = math.inf
             return
+        if self._at_rest:
+            self._next_provisional = math.nan  # armed: the schedule starts with the next motion
+            return
+        if math.isnan(self._next_provisional):
+            covered = ctl.identifications[-1].t_start <= self._rest_end + 0.5 * self.h
+            self._next_provisional = self._rest_end + self.provisional_start if covered else math.inf
         if t < self._next_provisional - 1e-9:
             return
         self._next_provisional += self.provisional_period
         w = est.estimate
-        if not (math.isfinite(w) and self.band[0] <= w <= self.band[1]) or not ctl.adapt:
+        if not (math.isfinite(w) and self.band[0] <= w <= self.band[1]):
             return
         if abs(w - ctl.omega0) <= STEP * ctl.omega0:
             return
@@ -193,7 +220,9 @@ class Replanner:
         k = w2 * self.n_over_c
         samples = self._theta_m
         speed = (samples[-1] - samples[0]) / ((len(samples) - 1) * self.h) if len(samples) > 1 else 0.0
-        tip = (self._base + k * self.i2, k * self.i1, k * gamma)
+        angle0, speed0 = self._initial_state(k)
+        tau = t - self._t_start
+        tip = (angle0 + speed0 * tau + k * self.i2, speed0 + k * self.i1, k * gamma)
         tip3 = w2 * (speed - tip[1])
         # the fourth derivative kept as the reference's (a join's in progress): u_c* (36) then changes only by
         # the new 1/omega0^2, not by the noise an estimate of theta_m'' from the voltage would carry
