@@ -4,21 +4,25 @@ Before the first identification the controller runs on a guess: its feedforward 
 (32) are wrong, and the tip leaves the reference while the move starts. A retune alone (bumpless or not) leaves
 the error built so far to the outer loop's poles (-10 rad/s): most of the cost of not knowing omega0
 counted from the request (bench/RESULTS.md). With ``controller.replan`` the rest of the move is re-planned at
-each omega0 update that lands while the reference moves, from the arm's state, so that the loop with the new
+each omega0 update of an adapting loop, from the arm's state, so that the loop with the new
 omega0 has no error to recover and the tip rejoins the nominal reference within a join time ``T``:
 
     theta_t*(t) = nominal(t) + delta(t),   delta the degree-9 polynomial on [t_u, t_u + T] whose
     derivatives 0..4 at t_u are the arm's (below) minus the nominal's and vanish at t_u + T.
 
-The tip is the link's flat output: with omega0 the arm's state is, in tip derivatives (the link (1),
-``theta_t'' = omega0^2 (theta_m - theta_t) = omega0^2 (n/c) Gamma_coup``, from rest at the move's start):
+The tip is the link's flat output: with omega0 the arm's state is, in tip derivatives, the link (1)
+``theta_t'' = omega0^2 (theta_m - theta_t) = omega0^2 (n/c) Gamma_coup`` integrated over the identification's
+window from its start t_s, whose tip angle a and speed v are the least-squares line through the measured
+tip ``theta_m - (n/c) Gamma_coup`` minus ``omega0^2 (n/c) I2`` over the window:
 
-    theta_t = base + omega0^2 (n/c) double integral of Gamma_coup,  theta_t' = omega0^2 (n/c) integral of it,
-    theta_t'' = omega0^2 (n/c) Gamma_coup,  theta_t''' = omega0^2 (theta_m' - theta_t'),
-    theta_t'''' = omega0^2 (theta_m'' - theta_t''),  theta_m'' = A u_c - B theta_m' (motor (19)-(21), (18)).
+    theta_t = a + v (t - t_s) + omega0^2 (n/c) I2,   theta_t' = v + omega0^2 (n/c) I1,
+    theta_t'' = omega0^2 (n/c) Gamma_coup,   theta_t''' = omega0^2 (theta_m' - theta_t'),
+    I1, I2 the single and double integrals of Gamma_coup from t_s;
 
-The integrals average the strain gauge's noise and scale with the new omega0^2 (no velocity estimate of
-the tip from differences); theta_m' is the encoder's difference over :data:`SPEED_SAMPLES` samples. With
+the fourth derivative is kept as the reference's (a join's in progress), so that u_c* (36) changes only by
+the new 1/omega0^2. The integrals average the strain gauge's noise and scale with the new omega0^2 (no
+speed of the tip from differences); one omega0 holds over the window (the identification's own assumption:
+a payload change restarts it); theta_m' is the encoder's difference over :data:`SPEED_SAMPLES` samples. With
 these, (23) gives ``theta_m* = theta_m`` at the switch: the outer error is zero, its state ``x`` is set to
 zero and theta_m_ref continues from the motor itself (bumpless with the right internal state, not only a
 continuous output). ``T`` is the shortest of :data:`JOIN_TIMES` whose feedforward voltage (36) along the
@@ -26,9 +30,10 @@ re-planned reference stays within ``controller.replan_voltage``.
 
 ``controller.provisional_start`` > 0: from that long after a motion began (its last sample at rest), for an
 identification open since then (the motion's own first milliseconds as its excitation), every
-``controller.provisional_period`` until it ends,
-the running estimate, where it lies in the plausible band, retunes the controller provisionally (event
-``omega0_provisional``, not an accepted identification) and re-plans; the accepted update re-plans once more.
+``controller.provisional_period`` until it ends, the running estimate, where it lies in the plausible band and
+moves omega0 by more than :data:`STEP`, retunes the controller provisionally (event ``omega0_provisional``, not
+an accepted identification) and re-plans; the accepted update re-plans once more. An update during a rest
+re-plans too (the join then ends at the rest level: the ringing the retune would leave to the outer loop).
 """
 
 from __future__ import annotations

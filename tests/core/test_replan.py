@@ -112,5 +112,5 @@ def test_replanned_move_arrives_within_5x_the_known_loop() -> None:
 
 def test_batch_engine_refuses_replan() -> None:
     cfg = apply_overrides(Config(), {**BASE, "controller.replan": True, "run.duration": 0.1})
-    with pytest.raises(ValueError, match="controller.replan"):
+    with pytest.raises(ValueError, match=r"controller\.replan"):
         run_batch([cfg], [0])
