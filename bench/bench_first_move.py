@@ -271,14 +271,15 @@ def from_request(args: argparse.Namespace, ap: argparse.ArgumentParser) -> None:
     t0 = time.perf_counter()
     rows = request_rows(loops, OMEGA0, seeds, noises, args.workers)
     lines = request_table(rows, seeds)
-    if not args.loops:
+    if not args.loops or args.payload:
         pc = payload_rows(OMEGA0, seeds, noises, args.workers)
         lines += ["", *payload_request_table(pc, seeds)]
         rows += pc
     lines += ["", f"{len(rows)} cases in {time.perf_counter() - t0:.0f} s on {platform.machine()} ({os.cpu_count()}"
               " cores, shared with other jobs): `python bench/bench_first_move.py --from-request"
               + (" --quick" if args.quick else f" --seeds {seeds}") + (f" --loops '{args.loops}'" if args.loops else "")
-              + (f" --noise {args.noise}" if args.noise else "") + "`"]  # fmt: skip
+              + (f" --noise {args.noise}" if args.noise else "")
+              + (" --payload" if args.payload else "") + "`"]  # fmt: skip
     section = "\n".join(lines)
     print(section)
     if args.out:
@@ -292,6 +293,7 @@ def main() -> None:
                     help="only the figures counted from the request (every loop and the payload change's move,"
                     " 4 s from the request; its own section)")
     ap.add_argument("--quick", action="store_true", help="4 seeds")
+    ap.add_argument("--payload", action="store_true", help="with --from-request --loops: the payload change's move too")
     ap.add_argument("--workers", type=int, default=2, help="process pool size (at most 2)")
     ap.add_argument("--out", type=Path, help="write the section into this markdown file (bench/RESULTS.md)")
     ap.add_argument("--guess-sweep", action="store_true", help="only the first controller's omega0 across the band")

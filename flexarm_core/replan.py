@@ -26,7 +26,7 @@ a payload change restarts it); theta_m' is the encoder's difference over :data:`
 these, (23) gives ``theta_m* = theta_m`` at the switch: the outer error is zero, its state ``x`` is set to
 zero and theta_m_ref continues from the motor itself (bumpless with the right internal state, not only a
 continuous output). ``T`` is the shortest of :data:`JOIN_TIMES` whose feedforward voltage (36) along the
-re-planned reference stays within ``controller.replan_voltage``.
+re-planned reference stays within ``controller.replan_voltage`` (by bisection: the voltage falls as it lengthens).
 
 ``controller.provisional_start`` > 0: from that long after a motion began (its last sample at rest), for an
 identification open since then (the motion's own first milliseconds as its excitation), every
@@ -46,8 +46,9 @@ import numpy as np
 
 #: join times tried, shortest first [s]
 JOIN_TIMES = (0.04, 0.05, 0.06, 0.07, 0.08, 0.1, 0.12, 0.14, 0.17, 0.2, 0.25, 0.3, 0.4, 0.5)
-#: points per join at which the feedforward voltage is checked
-CHECK_POINTS = 40
+#: the feedforward voltage of a candidate join is checked every this many samples (8 ms at 2 ms: the join's
+#: voltage varies over its length, 40 ms at the shortest)
+CHECK_EVERY = 4
 #: a provisional estimate retunes, and an update re-plans, only where it moves omega0 by more than this fraction:
 #: a smaller change leaves less error than the re-plan's own (its derivative estimates carry the noise)
 STEP = 0.005
@@ -72,6 +73,10 @@ def _hermite_inverse() -> np.ndarray:
 _HINV = _hermite_inverse()
 
 
+#: (5, 10): FALLING[k, j] = (j + k)! / j!, the factor of s^j in the k-th derivative of s^(j + k)
+FALLING = np.array([[math.factorial(j + k) / math.factorial(j) for j in range(10)] for k in range(5)])
+
+
 class Join:
     """The offset ``delta`` [rad] and its derivatives 1..4 from ``t0`` [s] over ``length`` [s], zero after it.
 
@@ -81,19 +86,33 @@ class Join:
     def __init__(self, t0: float, length: float, offsets: tuple[float, ...]) -> None:
         self.t0, self.length = t0, length
         scaled = np.array([offsets[k] * length**k for k in range(5)] + [0.0] * 5)
-        coefs = (_HINV @ scaled)[::-1]  # descending powers of s
-        self._polys = [coefs] + [np.polyder(coefs, k) for k in range(1, 5)]
+        coefs = _HINV @ scaled  # ascending powers of s = (t - t0) / length
+        # derivative k in t, ascending powers of s: coefs[j + k] (j + k)!/j! / length^k for j = 0..9-k
+        self._coefs = [
+            [float(c) for c in coefs[k:] * FALLING[k, : 10 - k] / length**k] for k in range(5)
+        ]  # fmt: skip
+
+    def _horner(self, k: int, s: Any) -> Any:
+        acc = 0.0 * s
+        for c in reversed(self._coefs[k]):
+            acc = acc * s + c
+        return acc
+
+    def on(self, times: np.ndarray) -> np.ndarray:
+        """(5, n): delta and its derivatives 1..4 at ``times`` (n,) [s] within the join."""
+        s = (times - self.t0) / self.length
+        return np.array([self._horner(k, s) for k in range(5)])
 
     def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
         s = (t - self.t0) / self.length
         if s >= 1.0:
             return 0.0, 0.0, 0.0, 0.0, 0.0
-        d = [float(np.polyval(p, s)) / self.length**k for k, p in enumerate(self._polys)]
-        return d[0], d[1], d[2], d[3], d[4]
+        return self._horner(0, s), self._horner(1, s), self._horner(2, s), self._horner(3, s), self._horner(4, s)
 
 
-def feedforward_voltage(r: tuple[float, ...], *, iw2: float, A: float, B: float) -> float:
-    """u_c* [V] of (36) with (23) for the tip reference ``r`` (derivatives 0..4) and 1/omega0^2 ``iw2`` [s^2]."""
+def feedforward_voltage(r: Any, *, iw2: float, A: float, B: float) -> Any:
+    """u_c* [V] of (36) with (23) for the tip reference ``r`` (derivatives 0..4, floats or (5, n) arrays) and
+    1/omega0^2 ``iw2`` [s^2]."""
     return (iw2 * r[4] + r[2]) / A + B / A * (iw2 * r[3] + r[1])
 
 
@@ -234,11 +253,27 @@ class Replanner:
         d4 = self.join.evaluate(t)[4] if self.join is not None else 0.0
         arm = (*tip, tip3)
         offsets = (*(a - n for a, n in zip(arm, nominal[:4], strict=True)), d4)
-        length, join = JOIN_TIMES[-1], None
-        for length in JOIN_TIMES:
+        # the nominal reference once on the longest join's check grid; each candidate on its part of it
+        grid = t + self.h * CHECK_EVERY * np.arange(round(JOIN_TIMES[-1] / (self.h * CHECK_EVERY)) + 1)
+        nominal_on = ctl.reference.sample(grid)
+        def fits(length: float) -> Join | None:
             join = Join(t, length, offsets)
-            if self._peak_voltage(ctl, join, iw2) <= self.voltage:
-                break
+            inside = grid <= t + length + 1e-12
+            r = nominal_on[:, inside] + join.on(grid[inside])
+            peak = np.max(np.abs(feedforward_voltage(r, iw2=iw2, A=self.A, B=self.B)))
+            return join if peak <= self.voltage else None
+
+        # bisection for the shortest that fits (the voltage falls as the join lengthens); the longest if none
+        lo, hi = 0, len(JOIN_TIMES) - 1
+        join = fits(JOIN_TIMES[hi]) or Join(t, JOIN_TIMES[hi], offsets)
+        while lo < hi:
+            mid = (lo + hi) // 2
+            trial = fits(JOIN_TIMES[mid])
+            if trial is not None:
+                hi, join = mid, trial
+            else:
+                lo = mid + 1
+        length = JOIN_TIMES[hi]
         assert join is not None
         self.join = join
         self.joins.append({"t": t, "T": length, "omega0": ctl.omega0, "offset": offsets[0]})
@@ -249,12 +284,3 @@ class Replanner:
             ctl._inv_w2 = pending.iw2
             ctl._retune = None
         ctl.outer.x = 0.0
-
-    def _peak_voltage(self, ctl: Any, join: Join, iw2: float) -> float:
-        peak = 0.0
-        for tt in np.linspace(join.t0, join.t0 + join.length, CHECK_POINTS):
-            n = ctl.reference.evaluate(float(tt))
-            d = join.evaluate(float(tt))
-            r = tuple(a + b for a, b in zip(n, d, strict=True))
-            peak = max(peak, abs(feedforward_voltage(r, iw2=iw2, A=self.A, B=self.B)))
-        return peak
