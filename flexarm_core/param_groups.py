@@ -150,22 +150,24 @@ class ControllerParams:
     ramp_periods: int = _p(25, "periods", 1, 1000, "length of the coefficient ramp when retune = ramp")
     replan: bool = _p(
         False, "", None, None,
-        "at an omega0 update during a move, re-plan the rest of it from the arm's state",
+        "at an omega0 update, re-plan the reference from the arm's state to rejoin the nominal one",
         detail=(
-            "at an omega0 update (or provisional retune) while the reference moves, the rest of the move is "
-            "re-planned from the arm's state with the new omega0 (flexarm_core/replan.py): the tip rejoins "
-            "the nominal reference within the shortest join whose feedforward stays within replan_voltage, "
-            "instead of the outer loop recovering the error built under the guess"
+            "at an omega0 update (or provisional retune) of an adapting loop, the reference is re-planned from "
+            "the arm's state with the new omega0 (flexarm_core/replan.py): the tip rejoins the nominal "
+            "reference within the shortest join whose feedforward stays within replan_voltage, instead of the "
+            "outer loop recovering the error built under the old omega0 at its poles. Not modelled by the "
+            "batch engine"
         ),
     )  # fmt: skip
     replan_voltage: float = _p(4.0, "V", 0.5, 10.0, "largest feedforward voltage of a re-planned join (replan)")
     provisional_start: float = _p(
         0.0, "s", 0.0, 10.0,
-        "use the running estimate from this long after a move's identification started; 0 = off",
+        "use the running estimate from this long into a motion the identification saw begin; 0 = off",
         detail=(
-            "from this long after an identification that opened at a move's start, every provisional_period "
-            "until it ends, the running estimate (where it lies in the plausible band) retunes the controller "
-            "provisionally (event omega0_provisional; with replan, the move is re-planned each time); 0 = off"
+            "from this long after a motion began, for an identification open since then, every "
+            "provisional_period until it ends, the running estimate (where it lies in the plausible band and "
+            "moves omega0 by more than 0.5 %) retunes the controller provisionally (event omega0_provisional, "
+            "not an accepted identification; with replan, the reference is re-planned each time); 0 = off"
         ),
     )  # fmt: skip
     provisional_period: float = _p(0.02, "s", 0.002, 1.0, "time between provisional retunes (provisional_start)")
