@@ -150,7 +150,7 @@ class ControllerParams:
     ramp_periods: int = _p(25, "periods", 1, 1000, "length of the coefficient ramp when retune = ramp")
     replan: bool = _p(
         False, "", None, None,
-        "at an omega0 update, re-plan the reference from the arm's state to rejoin the nominal one",
+        "at an omega0 update, re-plan the reference from the arm's state back to nominal",
         detail=(
             "at an omega0 update (or provisional retune) of an adapting loop, the reference is re-planned from "
             "the arm's state with the new omega0 (flexarm_core/replan.py): the tip rejoins the nominal "
@@ -162,7 +162,7 @@ class ControllerParams:
     replan_voltage: float = _p(4.0, "V", 0.5, 10.0, "largest feedforward voltage of a re-planned join (replan)")
     provisional_start: float = _p(
         0.0, "s", 0.0, 10.0,
-        "use the running estimate from this long into a motion the identification saw begin; 0 = off",
+        "retune to the running estimate from this long into a motion; 0 = off",
         detail=(
             "from this long after a motion began, for an identification open since then, every "
             "provisional_period until it ends, the running estimate (where it lies in the plausible band and "
