@@ -26,7 +26,10 @@ a payload change restarts it); theta_m' is the encoder's difference over :data:`
 these, (23) gives ``theta_m* = theta_m`` at the switch: the outer error is zero, its state ``x`` is set to
 zero and theta_m_ref continues from the motor itself (bumpless with the right internal state, not only a
 continuous output). ``T`` is the shortest of :data:`JOIN_TIMES` whose feedforward voltage (36) along the
-re-planned reference stays within ``controller.replan_voltage`` (by bisection: the voltage falls as it lengthens).
+re-planned reference stays within ``controller.replan_voltage`` (by bisection: the voltage falls as it
+lengthens). No re-plan (the retune alone, as without ``controller.replan``) where even the longest join
+does not, or where the window's line fit leaves more than ``fit_rms`` (3x the tip's noise from the gauge
+plus 0.5 mrad): the window does not fit the link with the new omega0 (a payload change inside it).
 
 ``controller.provisional_start`` > 0: from that long after a motion began (its last sample at rest), for an
 identification open since then (the motion's own first milliseconds as its excitation), every
@@ -134,6 +137,9 @@ class Replanner:
         self.n_over_c = plant.gear_ratio / plant.stiffness
         self.A, self.B, self.inv_k = plant.A, plant.B, 1.0 / plant.torque_constant
         self.enabled, self.voltage = ctrl.replan, ctrl.replan_voltage
+        # the largest RMS [rad] the window's line fit may leave: 3x the tip's noise from the gauge, (n/c) x its
+        # std, and 0.5 mrad for what the model leaves out (friction, the encoder's step)
+        self.fit_rms = 3.0 * self.n_over_c * config.sensors.torque_noise_std + 5e-4
         self.provisional_start, self.provisional_period = ctrl.provisional_start, ctrl.provisional_period
         self.band = band
         self.i1 = 0.0  # [N m s] integral of Gamma_coup since the identification's start
@@ -142,7 +148,7 @@ class Replanner:
         self._window: tuple[int, float] = (-1, math.nan)  # the identification the integrals belong to
         self._t_start = 0.0  # [s] its start
         # sums of the line fit of the measured tip minus k i2 on (1, tau) over the window (_initial_state)
-        self._sums = np.zeros(8)
+        self._sums = np.zeros(10)
         self._at_rest = True
         self._rest_end = 0.0  # [s] the last sample at rest (the motion's start)
         self._theta_m: deque[float] = deque(maxlen=SPEED_SAMPLES + 1)
@@ -200,16 +206,20 @@ class Replanner:
             self.i1 += h * (g0 + gamma) / 2.0
         self._g_last = gamma
         tau, tip = t - self._t_start, theta_m - self.n_over_c * gamma
-        self._sums += (1.0, tau, tau * tau, tip, tip * tau, self.i2, self.i2 * tau, 0.0)
+        i2 = self.i2
+        self._sums += (1.0, tau, tau * tau, tip, tip * tau, i2, i2 * tau, tip * tip, tip * i2, i2 * i2)
         self._n += 1
 
-    def _initial_state(self, k: float) -> tuple[float, float]:
+    def _initial_state(self, k: float) -> tuple[float, float, float]:
         """The tip's angle [rad] and speed [rad/s] at the window's start for ``k = omega0^2 n/c``: the least-squares
-        line through the measured tip minus ``k i2`` (the link (1) from that state), over the window's samples."""
-        n, st, stt, sa, sat, sj, sjt, _ = self._sums
+        line through the measured tip minus ``k i2`` (the link (1) from that state), over the window's samples;
+        and the RMS [rad] of what the line leaves (the strain gauge's noise where the model with k holds)."""
+        n, st, stt, sa, sat, sj, sjt, saa, saj, sjj = self._sums
         sy, syt = sa - k * sj, sat - k * sjt
+        syy = saa - 2.0 * k * saj + k * k * sjj
         det = n * stt - st * st
-        return (stt * sy - st * syt) / det, (n * syt - st * sy) / det
+        a, v = (stt * sy - st * syt) / det, (n * syt - st * sy) / det
+        return a, v, math.sqrt(max(0.0, syy - a * sy - v * syt) / n)
 
     def _provisional(self, ctl: Any, t: float) -> None:
         """The running estimate as a provisional retune, from ``provisional_start`` after the motion began (its
@@ -244,7 +254,9 @@ class Replanner:
         k = w2 * self.n_over_c
         samples = self._theta_m
         speed = (samples[-1] - samples[0]) / ((len(samples) - 1) * self.h) if len(samples) > 1 else 0.0
-        angle0, speed0 = self._initial_state(k)
+        angle0, speed0, rms = self._initial_state(k)
+        if rms > self.fit_rms:  # the window does not fit the link with this omega0 (a change inside it)
+            return
         tau = t - self._t_start
         tip = (angle0 + speed0 * tau + k * self.i2, speed0 + k * self.i1, k * gamma)
         tip3 = w2 * (speed - tip[1])
@@ -263,9 +275,12 @@ class Replanner:
             peak = np.max(np.abs(feedforward_voltage(r, iw2=iw2, A=self.A, B=self.B)))
             return join if peak <= self.voltage else None
 
-        # bisection for the shortest that fits (the voltage falls as the join lengthens); the longest if none
+        # bisection for the shortest that fits (the voltage falls as the join lengthens)
         lo, hi = 0, len(JOIN_TIMES) - 1
-        join = fits(JOIN_TIMES[hi]) or Join(t, JOIN_TIMES[hi], offsets)
+        longest = fits(JOIN_TIMES[hi])
+        if longest is None:  # no join within the voltage (an arm far off its reference): the retune alone
+            return
+        join = longest
         while lo < hi:
             mid = (lo + hi) // 2
             trial = fits(JOIN_TIMES[mid])

@@ -72,7 +72,8 @@ def test_replan_starts_from_the_arm_and_keeps_theta_m_ref_on_the_motor() -> None
     rp, plant = s.controller.replanner, s.config.plant
     assert rp is not None
     k = truth**2 * plant.gear_ratio / plant.stiffness
-    angle0, speed0 = rp._initial_state(k)
+    angle0, speed0, rms = rp._initial_state(k)
+    assert rms < 1e-6  # noise-free: the line fits to the trapezoid's error
     tau = out.t - rp._t_start
     assert angle0 + speed0 * tau + k * rp.i2 == pytest.approx(x[2], abs=5e-7)
     assert speed0 + k * rp.i1 == pytest.approx(x[3], abs=1e-5)
