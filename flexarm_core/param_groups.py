@@ -159,7 +159,7 @@ class ControllerParams:
             "batch engine"
         ),
     )  # fmt: skip
-    replan_voltage: float = _p(4.0, "V", 0.5, 10.0, "largest feedforward voltage of a re-planned join (replan)")
+    replan_voltage: float = _p(3.0, "V", 0.5, 10.0, "largest feedforward voltage of a re-planned join (replan)")
     provisional_start: float = _p(
         0.0, "s", 0.0, 10.0,
         "retune to the running estimate from this long into a motion; 0 = off",
