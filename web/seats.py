@@ -66,6 +66,10 @@ class SeatDirectory(Protocol):
         """Every seat, in order, as the instructor's overview shows it."""
         ...
 
+    def rig_line(self) -> str | None:
+        """The class's shared rig in one line (in service or why not, who holds it, who waits); None: no rig."""
+        ...
+
 
 def seat_path(secret: str) -> str:
     """The path of the seat view of ``secret`` (URL-quoted)."""
@@ -97,8 +101,9 @@ def _fmt(value: float | None, spec: str) -> str:
     return "–" if value is None or not math.isfinite(value) else format(value, spec)
 
 
-def overview_html(rows: list[SeatRow]) -> str:
-    """The instructor's table: large type for a projector, one row per seat, a link to its view."""
+def overview_html(rows: list[SeatRow], rig: str | None = None) -> str:
+    """The instructor's table: large type for a projector, one row per seat, a link to its view; above it
+    the shared rig's line (``rig``), if the class has one."""
     head = ("<tr><th>seat</th><th>student</th><th>state</th><th>ω0 identified</th><th>ω0 true</th>"
             "<th>error</th><th>tip error</th><th></th></tr>")
     body = []
@@ -113,7 +118,8 @@ def overview_html(rows: list[SeatRow]) -> str:
             f"<td>{_fmt(None if err is None else 1e3 * err, '+.1f')} mrad</td>"
             f'<td><a href="{html.escape(seat_path(row["secret"]))}" target="_blank" rel="noopener">open</a></td></tr>')
     return ('<div style="font-size:1.05em;line-height:1.35" data-testid="overview">'
-            f"<div>{len(rows)} seats; ω0 in rad/s; open shows the seat's live view</div>"
+            + (f'<div data-testid="overview-rig"><b>Rig:</b> {html.escape(rig)}</div>' if rig else "")
+            + f"<div>{len(rows)} seats; ω0 in rad/s; open shows the seat's live view</div>"
             '<table style="border-collapse:collapse;width:100%" cellpadding="3">'
             f"{head}{''.join(body)}</table></div>")
 
@@ -127,11 +133,11 @@ class Overview:
             self._table = gui.add_html("")
         self.visible = visible
 
-    def update(self, rows: list[SeatRow], *, operator: bool) -> None:
-        """Show ``rows`` if the browser is an operator's, else nothing (frame thread)."""
+    def update(self, rows: list[SeatRow], *, operator: bool, rig: str | None = None) -> None:
+        """Show ``rows`` (and the ``rig`` line) if the browser is an operator's, else nothing (frame thread)."""
         if operator != self.visible:
             self.visible = self._folder.visible = operator
-        content = overview_html(rows) if operator else ""  # a viewer's page never gets the secrets
+        content = overview_html(rows, rig) if operator else ""  # a viewer's page never gets the secrets
         if self._table.content != content:
             self._table.content = content
 
@@ -255,6 +261,7 @@ class ClassViews:
         self._panels: dict[int, ControllerPanel] = {}
         self._overviews: dict[int, Overview] = {}
         self._rows: list[SeatRow] = []
+        self._rig: str | None = None  # the shared rig's line (SeatDirectory.rig_line)
 
     def note_connect(self, client: viser.ClientHandle) -> None:
         """Note the path ``client`` connected on (viser's connect callback: the connection is live)."""
@@ -302,6 +309,6 @@ class ClassViews:
             return
         overviews = [(cid, o) for cid, o in list(self._overviews.items()) if cid in operators]
         if any(operators[cid] for cid, _ in overviews):
-            self._rows = self.directory.rows()
+            self._rows, self._rig = self.directory.rows(), self.directory.rig_line()
         for client_id, overview in overviews:
-            overview.update(self._rows, operator=operators[client_id])
+            overview.update(self._rows, operator=operators[client_id], rig=self._rig)

@@ -103,12 +103,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.lab = lab
         app.state.jobs = JobManager(settings.data_dir, max_running=settings.experiment_workers,
                                     max_live=settings.job_max_live, avoid_cpus=lambda: loop_cpus(lab.engine.pid))
-        app.state.dashboard = start_dashboard_if_available(lab, settings, policy=policy,
-                                                           classroom=app.state.classroom)
+        app.state.rig_desk = _rig_desk(settings, lab, app.state.classroom)  # None without --rig-slot
+        desk = app.state.rig_desk
+        app.state.dashboard = start_dashboard_if_available(
+            lab, settings, policy=policy, classroom=app.state.classroom,
+            rig_status=None if desk is None else lambda: desk.status(None))
         app.state.foxglove = start_foxglove_if_enabled(lab, settings, policy=policy)  # None unless --foxglove-port
         app.state.telemetry = TelemetryHub(lab, stream_caps(settings))
         app.state.seat_hubs = _seat_hubs(app.state.classroom, settings)
-        app.state.rig_desk = _rig_desk(settings, lab, app.state.classroom)  # None without --rig-slot
         heartbeat = asyncio.get_running_loop().create_task(beat_forever(lab), name="api-heartbeat")
         try:
             yield

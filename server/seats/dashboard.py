@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from typing import Any, cast
 
 from flexarm_core import config_to_nested
@@ -81,8 +82,9 @@ class ClassDirectory:
     """:class:`web.seats.SeatDirectory` of a :class:`Classroom`; a seat's source is made when a
     browser first opens the seat (and kept: its buffer carries the run's samples from then on)."""
 
-    def __init__(self, classroom: Classroom) -> None:
+    def __init__(self, classroom: Classroom, rig_status: Callable[[], dict[str, Any]] | None = None) -> None:
         self.classroom = classroom
+        self.rig_status = rig_status  # the rig desk's whole-queue status (RigDesk.status(None)); None: no rig
         self._sources: dict[str, SeatDashboardSource] = {}
         self._lock = threading.Lock()
 
@@ -101,8 +103,27 @@ class ClassDirectory:
                  "omega0_estimate": s["omega0_estimate"], "true_omega0": s["true_omega0"],
                  "tracking_error": s["tracking_error"], "secret": s["token"]} for s in listing]
 
+    def rig_line(self) -> str | None:
+        return None if self.rig_status is None else rig_line(self.rig_status())
+
     def close(self) -> None:
         with self._lock:
             sources, self._sources = list(self._sources.values()), {}
         for source in sources:
             source.close()
+
+
+def rig_line(status: dict[str, Any]) -> str:
+    """The instructor's line for the rig desk's ``status`` (``GET /api/rig/queue``): out of service and why,
+    or who holds it for how long, and how many seats wait."""
+    rig, holder = status["rig"], status.get("holder")
+    waiting = sum(1 for entry in status.get("queue", []) if not entry.get("holds"))
+    if not rig["in_service"]:
+        return f"OUT OF SERVICE: {rig['reason'] or 'checking'}; {waiting} waiting, no slot starts until it passes"
+    if rig.get("handover"):
+        return f"handing over (arm to rest, health check); {waiting} waiting"
+    if holder is None:
+        return f"in service, free; {waiting} waiting"
+    who = holder["seat"] + (f" ({holder['student']})" if holder.get("student") else "")
+    left = holder["ends_in_s"]
+    return f"in service, held by {who} for {int(left // 60)}:{int(left % 60):02d} more; {waiting} waiting"

@@ -13,6 +13,7 @@ from flexarm_core import Config
 from server.io.rig_probe import RigHealth
 from server.lab.supervisor import LoopView
 from server.rt.engine import EngineError
+from server.seats.dashboard import rig_line
 from server.seats.rig_desk import RETRY_S, RigDesk
 from server.settings import Settings
 
@@ -127,6 +128,24 @@ def test_a_rig_that_fails_its_check_starts_no_slot_until_it_passes_again(tmp_pat
     desk.queue.seen("seat-01")
     desk._tick()
     assert desk.in_service and desk.queue.holder().seat_id == "seat-01"  # type: ignore[union-attr]
+
+
+def test_the_instructors_overview_says_when_the_rig_is_out_of_service_and_who_holds_it(tmp_path: Path) -> None:
+    health = [SILENT]
+    desk, _loop, clock, _seats = make_desk(tmp_path, health)
+    for s in ("seat-01", "seat-02"):
+        desk.queue.join(s)
+    desk._tick()
+    line = rig_line(desk.status(None))
+    assert line.startswith("OUT OF SERVICE: ") and "no frames" in line and "2 waiting" in line
+    health[0] = HEALTHY
+    clock.now += RETRY_S
+    for s in ("seat-01", "seat-02"):
+        desk.queue.seen(s)
+    desk._tick()
+    clock.now += 1.0
+    # the 10 s slot (make_desk) began at the check, 1 s ago: 0:09 left; seat-02 waits
+    assert rig_line(desk.status(None)) == "in service, held by seat-01 for 0:09 more; 1 waiting"
 
 
 def test_an_e_stop_ends_the_slot_and_no_slot_begins_until_the_instructor_resets(tmp_path: Path) -> None:

@@ -36,6 +36,14 @@ def test_the_overview_lists_every_seat_with_its_figures_and_link() -> None:
     assert "&lt;Ada&gt;" in one and "<Ada>" not in table  # a student's name is text, never markup
     assert 'href="/seat/secret-seat-01"' in one and 'href="/seat/secret-seat-02"' in two
     assert "idle" in two and "–" in two  # no estimate yet: a dash, not a number
+    assert 'data-testid="overview-rig"' not in table  # a class without a shared rig: no rig line
+
+
+def test_the_overview_shows_the_rig_line_as_text_above_the_seats() -> None:
+    table = overview_html([_row("seat-01")], rig="OUT OF SERVICE: no frames <from the bridge>; 1 waiting")
+    rig = table.split('data-testid="overview-rig"')[1].split("</div>")[0]
+    assert "OUT OF SERVICE: no frames &lt;from the bridge&gt;; 1 waiting" in rig  # escaped, never markup
+    assert table.index("overview-rig") < table.index("overview-seat-01")
 
 
 def _request(path: str, *, websocket: bool, cookie: str | None = None) -> HandshakeRequest:
