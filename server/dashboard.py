@@ -92,12 +92,14 @@ def dashboard_gate(policy: AccessPolicy, cap: ClientCap | None = None, *,
 
 def start_dashboard_if_available(lab: Lab, settings: Settings, *, policy: AccessPolicy,
                                  classroom: Classroom | None = None,
-                                 rig_status: Callable[[], dict[str, Any]] | None = None) -> Any:
+                                 rig_status: Callable[[], dict[str, Any]] | None = None,
+                                 seat_rig: Callable[[str], dict[str, Any]] | None = None) -> Any:
     """Start ``web.dashboard.start_dashboard`` on a :class:`LabDashboardSource`; None if off/absent.
 
     ``policy`` (the API's) guards the dashboard's port too (:func:`dashboard_gate`). With a
     ``classroom`` each seat has its view at ``/seat/<secret>`` and operators get the overview (with the
-    class's shared rig's line from ``rig_status``, the rig desk's whole-queue status)."""
+    class's shared rig's line from ``rig_status``, the rig desk's whole-queue status; each seat's view its
+    place from ``seat_rig``)."""
     if not settings.dashboard_port:
         return None
     try:
@@ -114,7 +116,7 @@ def start_dashboard_if_available(lab: Lab, settings: Settings, *, policy: Access
     seats = None
     if classroom is not None:
         from server.seats.dashboard import ClassDirectory
-        seats = ClassDirectory(classroom, rig_status)
+        seats = ClassDirectory(classroom, rig_status, seat_rig)
     handle = dashboard.start_dashboard(
         LabDashboardSource(lab), host=settings.host, port=settings.dashboard_port, check_token=check,
         gate=dashboard_gate(policy, cap, is_seat_secret=None if classroom is None else (

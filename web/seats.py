@@ -18,6 +18,7 @@ from __future__ import annotations
 import html
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol, TypedDict
@@ -68,6 +69,11 @@ class SeatDirectory(Protocol):
 
     def rig_line(self) -> str | None:
         """The class's shared rig in one line (in service or why not, who holds it, who waits); None: no rig."""
+        ...
+
+    def rig_of(self, seat_id: str) -> str | None:
+        """Seat ``seat_id``'s place at the shared rig in one line (its countdown in its slot); None: no rig.
+        Asked while a browser shows the seat: that browser is the seat in contact."""
         ...
 
 
@@ -142,6 +148,13 @@ class Overview:
             self._table.content = content
 
 
+def rig_html(line: str | None) -> str:
+    """A seat's rig line as the seat's view shows it (nothing without a shared rig)."""
+    if not line:
+        return ""
+    return f'<div style="font-size:1.2em" data-testid="seat-rig"><b>Rig:</b> {html.escape(line)}</div>'
+
+
 def seat_label_html(seat_id: str) -> str:
     return (f'<div style="font-size:1.4em;font-weight:600" data-testid="seat-label">{html.escape(seat_id)}: '
             "your own arm (its tip mass is hidden: identify its ω0)</div>")
@@ -153,6 +166,7 @@ class SeatClient:
 
     seat_id: str
     label: viser.GuiHtmlHandle
+    rig: viser.GuiHtmlHandle  # its place at the shared rig (SeatDirectory.rig_of), empty without one
     safety: SafetyBar
     panel: ControllerPanel
     controls: ClientControls
@@ -171,7 +185,8 @@ class SeatFeed:
 class SeatViews:
     """The seat browsers of one dashboard: built, updated and forgotten on its frame thread."""
 
-    def __init__(self) -> None:
+    def __init__(self, rig_of: Callable[[str], str | None] = lambda seat_id: None) -> None:
+        self._rig_of = rig_of
         self._clients: dict[int, SeatClient] = {}
         self._feeds: dict[str, SeatFeed] = {}
         self._lock = threading.Lock()
@@ -184,11 +199,12 @@ class SeatViews:
         feed = self._feeds.setdefault(seat_id, SeatFeed(source))
         safety = SafetyBar(client, feed.source, operator=True)
         label = client.gui.add_html(seat_label_html(seat_id), order=-1.0)
+        rig = client.gui.add_html("", order=-0.5)
         panel = ControllerPanel(client.gui, status_order=0.0, panel_order=5.0)
         controls = ClientControls(client.gui, feed.source, operator=True, order=10.0, hidden=HIDDEN_KEYS)
         view = ClientView.build(client, exaggeration=exaggeration, window_s=window_s)
         with self._lock:
-            self._clients[client.client_id] = SeatClient(seat_id, label, safety, panel, controls, view)
+            self._clients[client.client_id] = SeatClient(seat_id, label, rig, safety, panel, controls, view)
 
     def remove(self, client_id: int) -> None:
         with self._lock:
@@ -210,6 +226,11 @@ class SeatViews:
             mine = [c for c in clients if c.seat_id == seat_id]
             if mine:
                 self._frame_seat(feed, mine, frame=frame, plot_frame=plot_frame, text_frame=text_frame, now_s=now_s)
+                if text_frame:
+                    content = rig_html(self._rig_of(seat_id))
+                    for client in mine:
+                        if client.rig.content != content:
+                            client.rig.content = content
 
     def _frame_seat(self, feed: SeatFeed, clients: list[SeatClient], *, frame: int, plot_frame: bool,
                     text_frame: bool, now_s: float) -> None:
@@ -255,7 +276,7 @@ class ClassViews:
     def __init__(self, server: viser.ViserServer, directory: SeatDirectory, *, overview: bool) -> None:
         self.server, self.directory = server, directory
         self.overview = overview  # only with an operator token (the overview links every seat's secret)
-        self.seats = SeatViews()
+        self.seats = SeatViews(directory.rig_of)
         self._paths: dict[int, str | None] = {}  # each browser's websocket path, noted as it connects
         self._paths_lock = threading.Lock()
         self._panels: dict[int, ControllerPanel] = {}

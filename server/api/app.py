@@ -6,6 +6,7 @@ import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from html import escape
+from typing import Any
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -77,6 +78,12 @@ def _seat_hubs(classroom: Classroom | None, settings: Settings) -> dict[str, Tel
     return {seat.id: TelemetryHub(seat, mine) for seat in classroom.seats}
 
 
+def _seat_rig(desk: RigDesk, seat_id: str) -> dict[str, Any]:
+    """A seat's place at the rig as its dashboard view shows it; the browser showing it is the seat in contact."""
+    desk.queue.seen(seat_id)
+    return desk.status(seat_id)
+
+
 def _rig_desk(settings: Settings, lab: Lab, classroom: Classroom | None) -> RigDesk | None:
     """The class's rig queue and its handovers (``--rig-slot``), started; None without one."""
     if settings.rig_slot_s is None or classroom is None:
@@ -107,7 +114,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         desk = app.state.rig_desk
         app.state.dashboard = start_dashboard_if_available(
             lab, settings, policy=policy, classroom=app.state.classroom,
-            rig_status=None if desk is None else lambda: desk.status(None))
+            rig_status=None if desk is None else lambda: desk.status(None),
+            seat_rig=None if desk is None else lambda seat_id: _seat_rig(desk, seat_id))
         app.state.foxglove = start_foxglove_if_enabled(lab, settings, policy=policy)  # None unless --foxglove-port
         app.state.telemetry = TelemetryHub(lab, stream_caps(settings))
         app.state.seat_hubs = _seat_hubs(app.state.classroom, settings)

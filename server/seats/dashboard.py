@@ -82,9 +82,11 @@ class ClassDirectory:
     """:class:`web.seats.SeatDirectory` of a :class:`Classroom`; a seat's source is made when a
     browser first opens the seat (and kept: its buffer carries the run's samples from then on)."""
 
-    def __init__(self, classroom: Classroom, rig_status: Callable[[], dict[str, Any]] | None = None) -> None:
+    def __init__(self, classroom: Classroom, rig_status: Callable[[], dict[str, Any]] | None = None,
+                 seat_rig: Callable[[str], dict[str, Any]] | None = None) -> None:
         self.classroom = classroom
         self.rig_status = rig_status  # the rig desk's whole-queue status (RigDesk.status(None)); None: no rig
+        self.seat_rig = seat_rig  # a seat's place (RigDesk.status(seat), the seat noted in contact)
         self._sources: dict[str, SeatDashboardSource] = {}
         self._lock = threading.Lock()
 
@@ -105,6 +107,9 @@ class ClassDirectory:
 
     def rig_line(self) -> str | None:
         return None if self.rig_status is None else rig_line(self.rig_status())
+
+    def rig_of(self, seat_id: str) -> str | None:
+        return None if self.seat_rig is None else seat_rig_line(self.seat_rig(seat_id))
 
     def close(self) -> None:
         with self._lock:
@@ -127,3 +132,20 @@ def rig_line(status: dict[str, Any]) -> str:
     who = holder["seat"] + (f" ({holder['student']})" if holder.get("student") else "")
     left = holder["ends_in_s"]
     return f"in service, held by {who} for {int(left // 60)}:{int(left % 60):02d} more; {waiting} waiting"
+
+
+def _clock(seconds: float) -> str:
+    return f"{int(seconds // 60)}:{int(seconds % 60):02d}"
+
+
+def seat_rig_line(status: dict[str, Any]) -> str:
+    """A seat's line for the rig desk's ``status(seat)``: its slot's countdown with the warnings, its place
+    in line and estimated wait, or why the rig is out of service."""
+    rig, slot, position = status["rig"], status.get("slot"), status.get("position")
+    if slot is not None:
+        warning = {"first": "  (ending soon)", "last": "  (LAST MINUTE: save your run)"}.get(slot.get("warning"), "")
+        return f"your slot: {_clock(slot['ends_in_s'])} left{warning}"
+    out = "" if rig["in_service"] else f"out of service ({rig['reason'] or 'checking'}); "
+    if position is None:
+        return out + "not in line (join from your seat's page or POST /api/rig/queue)"
+    return out + f"number {position} in line, about {_clock(status['wait_s'] or 0.0)} to wait"

@@ -13,7 +13,7 @@ from flexarm_core import Config
 from server.io.rig_probe import RigHealth
 from server.lab.supervisor import LoopView
 from server.rt.engine import EngineError
-from server.seats.dashboard import rig_line
+from server.seats.dashboard import rig_line, seat_rig_line
 from server.seats.rig_desk import RETRY_S, RigDesk
 from server.settings import Settings
 
@@ -201,3 +201,23 @@ def test_an_e_stop_of_the_ordinary_arm_in_a_slot_is_latched_never_reset_by_the_d
     desk._tick()
     assert "reset" not in loop.commands and desk.queue.holder() is None and not desk.in_service
     assert desk.estops[-1]["by"].startswith("the ordinary arm's e-stop") and desk.estops[-1]["holder"] == "seat-01"
+
+
+def test_a_seats_view_shows_its_place_then_its_countdown_with_the_warnings(tmp_path: Path) -> None:
+    desk, _loop, clock, _seats = make_desk(tmp_path, [HEALTHY])
+    assert seat_rig_line(desk.status("seat-02")).startswith("not in line")
+    for s in ("seat-01", "seat-02"):
+        desk.queue.join(s)
+    desk._tick()
+    # seat-01 holds the 10 s slot; seat-02 waits for it and the gap's estimate after it
+    wait = desk.status("seat-02")["wait_s"]
+    assert seat_rig_line(desk.status("seat-02")) == f"number 1 in line, about 0:{int(wait):02d} to wait"
+    assert seat_rig_line(desk.status("seat-01")) == "your slot: 0:10 left"
+    first, last = desk.status("seat-01")["slot"]["warnings_s"]  # a short slot's warnings are scaled (rig_queue)
+    for s in ("seat-01", "seat-02"):
+        desk.queue.seen(s)
+    clock.now += 10.0 - first + 0.01
+    assert seat_rig_line(desk.status("seat-01")).endswith("left  (ending soon)")
+    clock.now += first - last
+    assert seat_rig_line(desk.status("seat-01")).endswith("left  (LAST MINUTE: save your run)")
+

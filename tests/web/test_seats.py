@@ -6,7 +6,7 @@ from __future__ import annotations
 from server.api.origin import AccessPolicy
 from server.dashboard import dashboard_gate
 from web.gate import HandshakeRequest
-from web.seats import SeatRow, overview_html, seat_path, seat_secret, viser_page
+from web.seats import SeatRow, overview_html, rig_html, seat_path, seat_secret, viser_page
 
 SECRET = "s3cret-of_seat-01"
 
@@ -44,6 +44,8 @@ def test_the_overview_shows_the_rig_line_as_text_above_the_seats() -> None:
     rig = table.split('data-testid="overview-rig"')[1].split("</div>")[0]
     assert "OUT OF SERVICE: no frames &lt;from the bridge&gt;; 1 waiting" in rig  # escaped, never markup
     assert table.index("overview-rig") < table.index("overview-seat-01")
+    assert rig_html(None) == "" and rig_html("") == ""  # a seat's view without a shared rig: nothing
+    assert "your slot: 4:12 left &lt;b&gt;" in rig_html("your slot: 4:12 left <b>")
 
 
 def _request(path: str, *, websocket: bool, cookie: str | None = None) -> HandshakeRequest:
