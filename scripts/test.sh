@@ -16,7 +16,12 @@ if ! command -v chromium >/dev/null 2>&1; then
     fi
 fi
 
-python3 -m pip install --quiet --disable-pip-version-check -e '.[dev]'
+# The install only when it would change something (scripts/installed_current.py says what): when
+# this checkout is already installed and every requirement met, pip spent 20-40 s (150 s loaded)
+# fetching setuptools into a build environment and rebuilding the editable wheel for nothing.
+if ! python3 scripts/installed_current.py; then
+    python3 -m pip install --quiet --disable-pip-version-check -e '.[dev]'
+fi
 
 # openapi-python-client generates a client from our OpenAPI document in
 # tests/server/test_generated_client.py. It pins an older httpx than ours, so it
