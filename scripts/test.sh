@@ -40,7 +40,10 @@ export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 echo "== ruff"
 python3 -m ruff check .
 echo "== mypy"
-python3 -m mypy
+# Its incremental cache outside the checkout, one per checkout path: a fresh clone has no
+# .mypy_cache, and a cold check took 23 s of CPU against 1 s warm (mypy re-checks every file
+# whose content changed, so a cache never hides an error).
+python3 -m mypy --cache-dir "${XDG_CACHE_HOME:-$HOME/.cache}/flexarm/mypy/$(pwd -P | sha256sum | cut -c1-16)"
 # Two pytest runs, both always (the script fails if either does):
 # 1. every test but the timing-bound ones, on two workers (tests/conftest.py groups them: the
 #    browser tests on one worker at a time, each other file on one worker, so a module's server
