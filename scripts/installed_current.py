@@ -43,8 +43,22 @@ def _installed_from_here(project: dict) -> str | None:
         scripts = {ep.name: ep.value for ep in dist.entry_points if ep.group == "console_scripts"}
         if scripts != project.get("scripts", {}):
             return f"installed console scripts {scripts} differ from pyproject.toml's {project.get('scripts')}"
+        # the editable finder maps the top-level packages found at install time (subpackages follow)
+        installed = set((dist.read_text("top_level.txt") or "").split())
+        if installed != (wanted := _top_level_packages()):
+            return f"the installed top-level packages {sorted(installed)} are not pyproject.toml's {sorted(wanted)}"
         return None
     return f"{project['name']} is not installed"
+
+
+def _top_level_packages() -> set[str]:
+    """The top-level packages ``[tool.setuptools.packages.find]`` finds in this checkout now."""
+    from setuptools import find_packages
+
+    find = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]
+    found = find_packages(where=str(ROOT / find.get("where", ["."])[0]), include=find.get("include", ["*"]),
+                          exclude=find.get("exclude", []))
+    return {name for name in found if "." not in name}
 
 
 def _unmet(requirements: list[str], extras: set[str], name: str, seen: set[tuple[str, str]]) -> str | None:
