@@ -32,13 +32,8 @@ CONFIG = Path(__file__).with_name("schemathesis.toml")
 #: seconds schemathesis may spend (all four phases share it): with the server's start (~20 s
 #: on the loaded 2-core machine) the test stays under 3 minutes
 MAX_TIME_S = 100
-#: examples per operation in the fuzzing phase (the coverage phase's cases, ~3,000, follow from the
-#: schema whatever this is): 3 run every check on every operation, as this test needs. At 10 the
-#: fuzzing and stateful phases took 135 s on the shared machine (load 24 on 2 cores), against 38 s
-#: at 3, and failed hypothesis' too_slow health check on POST /api/experiments. The depth is
-#: test_fuzz_api.py's (10 examples per operation in each of the positive and negative modes, with
-#: its own assertions on every answer) and test_fuzz_stateful.py's (>= 1,000 linked calls)
-EXAMPLES = 3
+#: examples per operation in the fuzzing phase (the coverage phase's cases follow from the schema)
+EXAMPLES = 10
 PHASES = ("Examples", "Coverage", "Fuzzing", "Stateful")
 
 
