@@ -12,7 +12,7 @@ Inputs, one call per control period (:func:`step`):
   hardware;
 - ``saturated``: the amplifier clipped this sample.
 
-Output: a :class:`Verdict` when control is lost (once per episode) and the
+Output: a :class:`LossOfControl` when control is lost (once per episode) and the
 detector's ``lost`` state. Control is *lost* over the last ``window`` seconds
 when either
 
@@ -67,7 +67,7 @@ GOOD_TENURE_WINDOWS = 5
 
 
 @dataclass(frozen=True)
-class Verdict:
+class LossOfControl:
     """Why control was declared lost: ``trigger`` (tracking | saturation), the window's figures."""
 
     trigger: str
@@ -158,12 +158,12 @@ class LossState:
         count = self.count
         return self.n_sat / ((1 if count < 1 else count) if count.__class__ is int else np.maximum(count, 1))
 
-    def verdict(self, plan: DivergencePlan, b: int | None = None) -> Verdict:
-        """The :class:`Verdict` at this sample (of member ``b`` of a batch)."""
+    def verdict(self, plan: DivergencePlan, b: int | None = None) -> LossOfControl:
+        """The :class:`LossOfControl` at this sample (of member ``b`` of a batch)."""
         rms, frac, tracking = self.rms(), self.saturated_fraction(), self.tracking
         if b is not None:
             rms, frac, tracking = float(rms[b]), float(frac[b]), bool(tracking[b])
-        return Verdict("tracking" if tracking else "saturation", rms, frac, plan.window_s)
+        return LossOfControl("tracking" if tracking else "saturation", rms, frac, plan.window_s)
 
 
 def step(
@@ -293,7 +293,7 @@ def respond(
 
 
 def loss_records(
-    t: float, verdict: Verdict, params: DivergenceParams, text: str
+    t: float, verdict: LossOfControl, params: DivergenceParams, text: str
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """(the episode for the summary's ``loss_of_control``, the ``loss_of_control`` event) of a loss at ``t`` [s]."""
     reason = verdict.reason(params)
@@ -354,8 +354,8 @@ class DivergenceDetector:
     def full(self) -> bool:
         return bool(self.state.count >= self.n)
 
-    def update(self, tip_error: float, *, saturated: bool) -> Verdict | None:
-        """Take one sample; return a Verdict when control is newly lost, else None."""
+    def update(self, tip_error: float, *, saturated: bool) -> LossOfControl | None:
+        """Take one sample; return a LossOfControl when control is newly lost, else None."""
         newly, _ = _judge(self.plan, self.state, tip_error, saturated, True)
         return self.state.verdict(self.plan) if newly else None
 

@@ -20,8 +20,8 @@ from flexarm_core.configure import apply_overrides
 from flexarm_core.controller import AdaptiveController, StepSignals
 from flexarm_core.divergence import (
     DivergenceDetector,
+    LossOfControl,
     Response,
-    Verdict,
     loss_records,
     loss_summary,
     omega0_identified,
@@ -239,7 +239,7 @@ class RunSession:
             self.loss_events[-1]["recovered_t"] = self.t
             self.controller.events.append({"t": self.t, "type": "control_recovered"})
 
-    def _lose_control(self, verdict: Verdict) -> None:
+    def _lose_control(self, verdict: LossOfControl) -> None:
         """Apply :func:`flexarm_core.divergence.respond`'s response to the controller and log the loss."""
         ctl, params = self.controller, self.config.divergence
         good = self.divergence.state.good_omega0

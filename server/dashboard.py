@@ -11,7 +11,7 @@ from html import escape
 from typing import Any
 
 from server.api.origin import AccessPolicy
-from server.lab import Lab
+from server.lab import LabService
 from server.seats import Classroom
 from server.settings import Settings
 
@@ -90,7 +90,7 @@ def dashboard_gate(policy: AccessPolicy, cap: ClientCap | None = None, *,
     return gate
 
 
-def start_dashboard_if_available(lab: Lab, settings: Settings, *, policy: AccessPolicy,
+def start_dashboard_if_available(lab: LabService, settings: Settings, *, policy: AccessPolicy,
                                  classroom: Classroom | None = None,
                                  rig_status: Callable[[], dict[str, Any]] | None = None,
                                  seat_rig: Callable[[str], dict[str, Any]] | None = None) -> Any:

@@ -1,4 +1,4 @@
-"""The dashboard's view of the lab: :class:`web.source.DashboardSource` on top of :class:`Lab`.
+"""The dashboard's view of the lab: :class:`web.source.DashboardSource` on top of :class:`LabService`.
 
 Everything here returns at once: ``snapshot`` reads the loop's shared memory and the
 lab's bookkeeping, ``telemetry`` reads a buffer the pump fills, and ``send`` only
@@ -25,8 +25,8 @@ from flexarm_core import COLUMNS, SCENARIOS, ParamError, config_to_nested
 from flexarm_core.known_shadow import fixed_omega0_columns
 from flexarm_core.trajectory import Hold
 from flexarm_core.tuning import transfer_functions_at
-from server.lab import Lab
-from server.lab.supervisor import EstopResult
+from server.lab import LabService
+from server.lab.loop_supervisor import EstopResult
 from server.rt.engine import EngineError
 from web.source import (
     TELEMETRY_COLUMNS,
@@ -81,9 +81,9 @@ class TelemetryBuffer:
 
 
 class LabDashboardSource:
-    """:class:`web.source.DashboardSource` for a running :class:`Lab`."""
+    """:class:`web.source.DashboardSource` for a running :class:`LabService`."""
 
-    def __init__(self, lab: Lab) -> None:
+    def __init__(self, lab: LabService) -> None:
         self.lab = lab
         self.buffer = TelemetryBuffer()
         lab.row_listeners.append(self.buffer.add)

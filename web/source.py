@@ -18,7 +18,8 @@ from typing import Any, Literal, NotRequired, Protocol, TypedDict, runtime_check
 import numpy as np
 import numpy.typing as npt
 
-Phase = Literal["idle", "running", "stopped", "fault"]
+from flexarm_core.lifecycle import Phase
+
 Mode = Literal["realtime", "fast"]
 EstimatorStatus = Literal["not_ready", "ready", "frozen", "failed"]
 

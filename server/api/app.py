@@ -32,7 +32,7 @@ from server.api.validation import TextBodyCheck, validation_error
 from server.dashboard import start_dashboard_if_available, stop_dashboard
 from server.jobs.manager import JobManager
 from server.jobs.placement import loop_cpus
-from server.lab import Lab
+from server.lab import LabService
 from server.live import start_foxglove_if_enabled, stop_foxglove
 from server.seats import Classroom
 from server.seats.rig_desk import RigDesk
@@ -84,7 +84,7 @@ def _seat_rig(desk: RigDesk, seat_id: str) -> dict[str, Any]:
     return desk.status(seat_id)
 
 
-def _rig_desk(settings: Settings, lab: Lab, classroom: Classroom | None) -> RigDesk | None:
+def _rig_desk(settings: Settings, lab: LabService, classroom: Classroom | None) -> RigDesk | None:
     """The class's rig queue and its handovers (``--rig-slot``), started; None without one."""
     if settings.rig_slot_s is None or classroom is None:
         return None
@@ -103,7 +103,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        lab = Lab(settings)
+        lab = LabService(settings)
         # the class's seats hook into the engine before its loop process starts
         app.state.classroom = Classroom(settings, lab.engine) if settings.seats else None
         await run_in_threadpool(lab.start)

@@ -13,7 +13,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from flexarm_core import PARAM_SPECS, ParamError
 from flexarm_core.params import flatten
-from server.lab import Lab
+from server.lab import LabService
 from server.rt.engine import EngineError
 
 STATUS_OF_KIND = {"param": 422, "conflict": 409, "unsupported": 409, "unavailable": 503}
@@ -26,14 +26,14 @@ PARAM_ERROR = "param_error"
 PARAM_COMBINATION = "param_combination"
 
 
-async def lab_of(request: Request) -> Lab:
-    """FastAPI dependency: the server's :class:`~server.lab.Lab` (set by the lifespan); ``async``
+async def lab_of(request: Request) -> LabService:
+    """FastAPI dependency: the server's :class:`~server.lab.LabService` (set by the lifespan); ``async``
     so that resolving it takes no thread from the pool (the e-stop route waits for none)."""
-    lab: Lab = request.app.state.lab
+    lab: LabService = request.app.state.lab
     return lab
 
 
-LabDep = Annotated[Lab, Depends(lab_of)]
+LabDep = Annotated[LabService, Depends(lab_of)]
 
 
 def alone_in_range(values: Mapping[str, object]) -> bool:

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import asyncio
 
-from server.lab import Lab
+from server.lab import LabService
 
 #: 50 ms between beats: twenty times within the default 1 s limit, so only a real stall trips it
 BEAT_PERIOD_S = 0.05
 
 
-async def beat_forever(lab: Lab) -> None:
+async def beat_forever(lab: LabService) -> None:
     """Beat every ``BEAT_PERIOD_S`` until cancelled (by the lifespan's end)."""
     while True:
         lab.engine.beat()

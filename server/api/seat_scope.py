@@ -2,7 +2,7 @@
 
 The seat-aware routes (``/api/run/*``, ``/api/state``, ``/api/runs`` and a run's files,
 ``/api/params``, ``/api/stream``) take :data:`ArmDep`: the seat's :class:`~server.seats.SeatLab`
-when the request carries a seat's secret, else the ordinary :class:`~server.lab.Lab`. Every other
+when the request carries a seat's secret, else the ordinary :class:`~server.lab.LabService`. Every other
 path refuses a seat's secret with 403 (:func:`seats_stay_in_scope`, a dependency of the whole app),
 so a seat can neither list the class, nor read the ordinary arm's jobs, nor change the ordinary
 arm; a request without a seat's secret never reaches a seat.
@@ -17,7 +17,7 @@ from fastapi.security import HTTPAuthorizationCredentials
 from starlette.requests import HTTPConnection
 
 from server.api.auth import _bearer, require_operator
-from server.lab import Lab
+from server.lab import LabService
 from server.seats import SeatLab
 
 SEAT_ROUTES = "/api/run/*, /api/state, /api/runs, /api/params, /api/stream, /api/lab/*, /api/rig/*"
@@ -68,14 +68,14 @@ async def require_operator_or_seat(
         await require_operator(request, credentials)
 
 
-async def arm_of(request: Request) -> Lab | SeatLab:
+async def arm_of(request: Request) -> LabService | SeatLab:
     """The seat the request's secret names, else the server's ordinary lab."""
     seat = seat_of(request)
     if seat is not None:
         return seat
-    lab: Lab = request.app.state.lab
+    lab: LabService = request.app.state.lab
     return lab
 
 
 OPERATOR_OR_SEAT = Depends(require_operator_or_seat)
-ArmDep = Annotated[Lab | SeatLab, Depends(arm_of)]
+ArmDep = Annotated[LabService | SeatLab, Depends(arm_of)]

@@ -149,7 +149,7 @@ class SampleRing(Protocol):
 
 
 class TelemetrySource(Protocol):
-    """What a hub streams: the ordinary arm's lab (:class:`server.lab.Lab`) or a seat's."""
+    """What a hub streams: the ordinary arm's lab (:class:`server.lab.LabService`) or a seat's."""
 
     def telemetry_mode(self) -> tuple[bool, bool]:
         """(a realtime run is live whose ring rows the hub streams, that run is in fast mode)."""

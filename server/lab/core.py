@@ -1,8 +1,8 @@
 """The lab as the API sees it: the facade over the parameter store, the recorder and the loop.
 
-:class:`Lab` composes :class:`~server.lab.params.ParamStore` (defaults and the run's copy),
-:class:`~server.lab.recorder.Recorder` (one record per run serial, I/O outside the locks)
-and :class:`~server.lab.supervisor.LoopSupervisor` (the engine and the lifecycle lock), and
+:class:`LabService` composes :class:`~server.lab.params.ParamStore` (defaults and the run's copy),
+:class:`~server.lab.recorder.RunRecords` (one record per run serial, I/O outside the locks)
+and :class:`~server.lab.loop_supervisor.LoopSupervisor` (the engine and the lifecycle lock), and
 assembles :class:`~server.lab.state.LabState`. The lifecycle rules themselves are
 :func:`flexarm_core.lifecycle.transition`, shared with the loop and the dashboard.
 """
@@ -29,10 +29,10 @@ from flexarm_core.tuning import pole_table_key
 from server.configs import build_config
 from server.io.protocol import parse_address
 from server.lab.known_ratio import KnownRatios
+from server.lab.loop_supervisor import EstopResult, LoopSupervisor, LoopView
 from server.lab.params import ParamStore
-from server.lab.recorder import Recorder, RowListener
+from server.lab.recorder import RowListener, RunRecords
 from server.lab.state import BridgeFrames, InputCounters, KnownOmega0, LabState, Timing
-from server.lab.supervisor import EstopResult, LoopSupervisor, LoopView
 from server.records.store import RunStore, new_run_id
 from server.rt import messages as m
 from server.rt.engine import EngineError
@@ -55,7 +55,7 @@ class PatchResult:
     params: dict[str, Any]
 
 
-class Lab:
+class LabService:
     """Operator-facing state of one server. Thread-safe; every method may block briefly."""
 
     def __init__(self, settings: Settings) -> None:
@@ -78,7 +78,7 @@ class Lab:
             on_died=self._on_loop_died,
         )
         self.engine = self.supervisor.engine
-        self.recorder = Recorder(self.store, closing_facts=lambda: {
+        self.recorder = RunRecords(self.store, closing_facts=lambda: {
             "scheduler": self.engine.scheduler, "rows_lost": self.engine.rows_lost})
         #: simulation only: each closed simulated run replayed with omega0 known, off the loop (issue 13)
         self.known_ratios = KnownRatios(self.store)

@@ -34,7 +34,7 @@ class ActiveRun:
     io: threading.Lock = field(default_factory=threading.Lock)
 
 
-class Recorder:
+class RunRecords:
     """Records of the runs of one server, keyed by the run serial the loop publishes.
 
     ``closing_facts`` returns metadata added to every closed record (scheduler, rows lost).

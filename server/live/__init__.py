@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 
 from server.api.origin import AccessPolicy
-from server.lab import Lab
+from server.lab import LabService
 from server.live.bridge import FoxgloveBridge
 from server.live.sampler import LabSampler, live_channels
 from server.settings import Settings
@@ -18,7 +18,7 @@ from server.settings import Settings
 log = logging.getLogger(__name__)
 
 
-def start_foxglove_if_enabled(lab: Lab, settings: Settings, *, policy: AccessPolicy) -> FoxgloveBridge | None:
+def start_foxglove_if_enabled(lab: LabService, settings: Settings, *, policy: AccessPolicy) -> FoxgloveBridge | None:
     """The bridge, listening, if ``settings.foxglove_port`` is set; None if off or it cannot bind (logged)."""
     if not settings.foxglove_port:
         return None

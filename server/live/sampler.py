@@ -2,7 +2,7 @@
 
 :class:`LabSampler` reads what ``GET /api/state`` and the dashboard read (the loop's shared
 memory through :meth:`Engine.latest`, the identification windows the pump keeps in
-``Lab.identifications``, the recorder's bookkeeping), never the pump's batches: the loop and
+``LabService.identifications``, the recorder's bookkeeping), never the pump's batches: the loop and
 the pump never wait on it, whatever the clients do (server/live/bridge.py).
 
 The channels and their JSON schemas are the MCAP export's (``channel_schemas``), and the
@@ -44,7 +44,7 @@ import numpy as np
 from flexarm_core import COLUMNS
 from flexarm_core.tuning import transfer_functions_at
 from server.jsonsafe import json_safe
-from server.lab import Lab
+from server.lab import LabService
 from server.live.protocol import Channel
 from server.records.atomic import read_json
 from server.records.export_mcap import SignalEncoder, channel_schemas
@@ -84,9 +84,9 @@ def _json(obj: dict[str, Any]) -> bytes:
 
 
 class LabSampler:
-    """Turns successive looks at a :class:`Lab` into :class:`LiveMessage` s; one caller (the bridge's thread)."""
+    """Turns successive looks at a :class:`LabService` into :class:`LiveMessage` s; one caller (the bridge's thread)."""
 
-    def __init__(self, lab: Lab, *, hold_s: float = HOLD_S) -> None:
+    def __init__(self, lab: LabService, *, hold_s: float = HOLD_S) -> None:
         self.lab = lab
         self.hold_s = hold_s
         self.encoder = SignalEncoder()

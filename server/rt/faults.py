@@ -2,7 +2,7 @@
 
 Reachable only through ``BackendSpec(kind="faults", faults=FaultPlan(...))``, which
 :class:`server.settings.Settings` cannot produce (its ``backend`` is ``sim`` or ``udp``):
-tests set it on a live :class:`server.lab.Lab`. Nothing in the production command path
+tests set it on a live :class:`server.lab.LabService`. Nothing in the production command path
 constructs it. Sample indices ``k`` count reads from 0 within a run.
 """
 

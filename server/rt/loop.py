@@ -32,7 +32,7 @@ from flexarm_core.session import RunSession
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, Tick, request_realtime
-from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, Phase, S, SharedBlocks
+from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, PhaseCode, S, SharedBlocks
 from server.rt.warmup import warm_up
 from server.rt.watchdog import HoldLimit, Watchdog, WatchedBackend
 
@@ -69,7 +69,7 @@ class ControlLoop:
         self.backend: WatchedBackend | None = None
         self.serial = 0
         self.fast = False
-        self.phase = Phase.IDLE
+        self.phase = PhaseCode.IDLE
         self.running = True
         self.exit_reason: str | None = None  # set by a signal handler; acted on at the next period
         self.last_voltage = 0.0
@@ -289,7 +289,7 @@ class ControlLoop:
                 extra={"samples": session.steps},
             )
         self.blocks.set_reason((reason or "") if step.phase == "fault" else "")  # before the phase
-        self.phase = Phase[step.phase.upper()]
+        self.phase = PhaseCode[step.phase.upper()]
         self._publish(with_stats=event is not None and not self.fast)
         if event is not None:
             self.events.put(event)
@@ -313,7 +313,7 @@ class ControlLoop:
         self.backend = WatchedBackend(inner)
         # the plan comes prepared by the sender: this process never evaluates the noise model
         self.session = RunSession(cmd.config, backend=self.backend, seed=cmd.seed, plan=cmd.plan)
-        self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", Phase.RUNNING
+        self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", PhaseCode.RUNNING
         self.blocks.set_reason("")
         self.watchdog.reset(HoldLimit.for_plant(cmd.config.plant))  # ~10 ms, before the run's first deadline
         self._ids_marker = (0, None, 0)

@@ -36,7 +36,7 @@ from flexarm_core.session import RunSession
 from server.rt import messages as m
 from server.rt.pacer import Pacer
 from server.rt.seat_shared import N_SEAT_SLOTS, BankSlot, SeatBlocks
-from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, Phase
+from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, PhaseCode
 
 CATCH_UP = 2  # most steps one seat takes in one period by default (1 due + 1 caught up)
 MAX_LAG = 25  # periods (50 ms at 2 ms) a seat may fall behind before it skips them, counted
@@ -51,7 +51,7 @@ class SeatRun:
     """One seat between periods: its phase, its run (if any) and where it is on its time grid."""
 
     index: int
-    phase: Phase = Phase.IDLE
+    phase: PhaseCode = PhaseCode.IDLE
     serial: int = 0
     session: RunSession | None = None
     t0_ns: int = 0  # perf_counter_ns of the run's first sample
@@ -215,7 +215,7 @@ class SeatBank:
             return m.Ack(req, False, exc.message, "param", exc.key)
         except Exception as exc:
             return m.Ack(req, False, f"the seat's run could not start: {type(exc).__name__}: {exc}", "conflict")
-        seat.serial, seat.phase = cmd.serial, Phase.RUNNING
+        seat.serial, seat.phase = cmd.serial, PhaseCode.RUNNING
         seat.steps = seat.missed = seat.late = 0
         seat.ids_marker = (0, None)
         seat.t0_ns = time.perf_counter_ns() + self.period_ns  # its first sample one period from now
@@ -242,7 +242,7 @@ class SeatBank:
                                reason=reason, summary=summary, param_log=session.param_log, timing=timing,
                                last_voltage=0.0, extra={"samples": session.steps})
         seat.last_voltage = 0.0
-        seat.phase = Phase[step.phase.upper()]
+        seat.phase = PhaseCode[step.phase.upper()]
         self._running = [s for s in self.seats if s.session is not None]
         self._publish(seat)  # before the event: a reader that sees the new phase may start again
         if event is not None:

@@ -34,7 +34,7 @@ ESTIMATOR_STATUS = ("not_ready", "ready", "frozen", "failed")
 ESTIMATOR_CODE = {name: float(i) for i, name in enumerate(ESTIMATOR_STATUS)}
 
 
-class Phase(enum.IntEnum):
+class PhaseCode(enum.IntEnum):
     """The loop's phase as a status-block number (names: :data:`flexarm_core.lifecycle.PHASES`)."""
 
     IDLE = 0
@@ -43,8 +43,8 @@ class Phase(enum.IntEnum):
     FAULT = 3
 
 
-PHASE_NAMES: dict[Phase, LifePhase] = {Phase.IDLE: "idle", Phase.RUNNING: "running",
-                                       Phase.STOPPED: "stopped", Phase.FAULT: "fault"}
+PHASE_NAMES: dict[PhaseCode, LifePhase] = {PhaseCode.IDLE: "idle", PhaseCode.RUNNING: "running",
+                                       PhaseCode.STOPPED: "stopped", PhaseCode.FAULT: "fault"}
 
 
 class S(enum.IntEnum):

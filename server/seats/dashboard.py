@@ -17,7 +17,7 @@ from typing import Any, cast
 
 from flexarm_core import config_to_nested
 from server.dashboard_source import LabDashboardSource
-from server.lab import Lab
+from server.lab import LabService
 from server.seats.classroom import Classroom
 from server.seats.seat import SeatLab
 from server.seats.seat import _hidden_params as hidden_params
@@ -32,7 +32,7 @@ class SeatDashboardSource(LabDashboardSource):
 
     def __init__(self, seat: SeatLab) -> None:
         self.seat = seat
-        super().__init__(cast(Lab, seat))  # it reads of a seat only what a SeatLab answers as a lab does
+        super().__init__(cast(LabService, seat))  # it reads of a seat only what a SeatLab answers as a lab does
 
     def snapshot(self) -> Snapshot:
         snap = super().snapshot()

@@ -29,7 +29,7 @@ ANSWERS_FILE = "lab-answers.json"
 PEAK_ACCELERATION_FACTOR = 2520.0 * (3.0 / 14.0) ** 3 / math.sqrt(7.0)
 
 Truth = Literal["omega0", "tip_mass", "deflection", "payload_omega0", "rig"]
-Verdict = Literal["within tolerance", "outside tolerance", "not graded"]
+Mark = Literal["within tolerance", "outside tolerance", "not graded"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,7 +119,7 @@ def parse_answers(answers: Any) -> dict[str, float]:
     return out
 
 
-def grade(question: Question, answer: float, truth: float | None) -> Verdict:
+def grade(question: Question, answer: float, truth: float | None) -> Mark:
     if truth is None:
         return "not graded"
     return "within tolerance" if abs(answer - truth) <= question.rel_tolerance * abs(truth) else "outside tolerance"

@@ -34,8 +34,8 @@ from typing import Any
 from server.configs import build_config
 from server.io.protocol import parse_address
 from server.io.rig_probe import RigHealth, probe_rest
-from server.lab import Lab
-from server.lab.supervisor import EstopResult
+from server.lab import LabService
+from server.lab.loop_supervisor import EstopResult
 from server.records.atomic import write_json_atomic
 from server.rt.engine import EngineError
 from server.seats.rig_queue import QueueRefusedError, RigQueue, Slot
@@ -61,7 +61,7 @@ def _utc() -> str:
 class RigDesk:
     """The rig's queue and its handovers, for one server's class; thread-safe."""
 
-    def __init__(self, settings: Settings, lab: Lab, seats: Mapping[str, SeatLab], *,
+    def __init__(self, settings: Settings, lab: LabService, seats: Mapping[str, SeatLab], *,
                  clock: Callable[[], float] = time.monotonic,
                  probe: Callable[..., RigHealth] = probe_rest) -> None:
         assert settings.rig_slot_s is not None

@@ -1,7 +1,7 @@
 """One seat of a class as the API sees it: the ordinary endpoints' lab, scoped to one sandbox arm.
 
 A :class:`SeatLab` answers the calls the seat-aware routes make of a
-:class:`~server.lab.Lab` (start, stop, e-stop, reset, payload, reidentify, state, the run
+:class:`~server.lab.LabService` (start, stop, e-stop, reset, payload, reidentify, state, the run
 store), for its seat alone: its runs are recorded in a store of their own
 (``<data_dir>/seats/<seat id>/runs``), so listing them can never show another seat's.
 
@@ -34,17 +34,17 @@ from flexarm_core.plan import PlanCache, RunPlan, plan_change
 from flexarm_core.tuning import pole_table_key
 from server.configs import build_config
 from server.lab.core import RUN_ENDED_FIRST, PatchResult, Scope
+from server.lab.loop_supervisor import EstopResult
 from server.lab.params import ParamStore
-from server.lab.recorder import Recorder, RowListener
+from server.lab.recorder import RowListener, RunRecords
 from server.lab.state import KnownOmega0, LabState, Timing
-from server.lab.supervisor import EstopResult
 from server.records.atomic import read_json, write_json_atomic
 from server.records.store import RunStore, new_run_id
 from server.rt import messages as m
 from server.rt.engine import Engine, EngineError
 from server.rt.seat_bank import START_BUSY
 from server.rt.seat_shared import SeatRing, SeatSlot
-from server.rt.shared import ESTIMATOR_STATUS, PHASE_NAMES, Phase
+from server.rt.shared import ESTIMATOR_STATUS, PHASE_NAMES, PhaseCode
 from server.settings import Settings
 
 TRUTH_FILE = "truth.json"
@@ -91,7 +91,7 @@ class SeatLab:
         self.initial_tip_mass_kg = tip_mass_kg  # the class seed's: what the lab's first questions are graded on
         self.student: str | None = None
         self.store = RunStore(Path(settings.data_dir) / "seats" / seat_id)
-        self.recorder = Recorder(self.store, closing_facts=lambda: {"seat": self.id, "student": self.student})
+        self.recorder = RunRecords(self.store, closing_facts=lambda: {"seat": self.id, "student": self.student})
         self.param_store = ParamStore(sample_time_s=settings.sample_time_s)
         self.known_ratios = NoReplays()
         self.identifications: list[dict[str, Any]] = []
@@ -135,7 +135,7 @@ class SeatLab:
         if blocks is None or not self.engine.alive:
             return SeatView(False, "fault", 0, None)
         row = blocks.read_status()[self.index]
-        return SeatView(True, PHASE_NAMES[Phase(int(row[SeatSlot.PHASE]))], int(row[SeatSlot.SERIAL]), row)
+        return SeatView(True, PHASE_NAMES[PhaseCode(int(row[SeatSlot.PHASE]))], int(row[SeatSlot.SERIAL]), row)
 
     def _admit(self, command: Literal["start", "reset"]) -> SeatView:
         view = self.view()
@@ -204,7 +204,7 @@ class SeatLab:
                           "unavailable")
 
     def patch(self, nested: Mapping[str, Any], *, scope: Scope | None = None) -> PatchResult:
-        """``PATCH /api/params`` for this seat, with :meth:`server.lab.Lab.patch`'s rules; its tip mass
+        """``PATCH /api/params`` for this seat, with :meth:`server.lab.LabService.patch`'s rules; its tip mass
         and sample time are not the seat's to change."""
         flat = flatten(nested)
         if "plant.tip_mass" in flat:
@@ -246,7 +246,7 @@ class SeatLab:
 
     def _plan_for(self, flat: Mapping[str, Any]) -> RunPlan | None:
         """The run's plan after a change that needs another (a new outer-pole table), as
-        :meth:`server.lab.Lab._plan_for`; None where the run's plan still serves."""
+        :meth:`server.lab.LabService._plan_for`; None where the run's plan still serves."""
         try:
             new = apply_overrides(self.run_config, flat)
         except ParamError:

@@ -14,7 +14,7 @@ import pytest
 import uvicorn
 
 from server.api.app import create_app
-from server.lab import Lab
+from server.lab import LabService
 from server.settings import Settings
 
 T = TypeVar("T")
@@ -61,9 +61,9 @@ class LiveServer:
         self.sock.close()
 
     @property
-    def lab(self) -> Lab:
+    def lab(self) -> LabService:
         """The app's lab, for tests that look behind the API."""
-        lab: Lab = self.app.state.lab
+        lab: LabService = self.app.state.lab
         return lab
 
     def state(self) -> dict[str, Any]:

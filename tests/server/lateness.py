@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from server.lab import Lab
+from server.lab import LabService
 from server.rt.shared import RING_INDEX
 
 
-def ring_lateness_us(lab: Lab) -> np.ndarray:
+def ring_lateness_us(lab: LabService) -> np.ndarray:
     """Per-sample lateness [µs] of the newest run, from the loop's ring (not part of the record)."""
     blocks = lab.engine.blocks
     newest = blocks.latest_row()

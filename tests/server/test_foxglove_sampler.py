@@ -17,7 +17,7 @@ from server.live.sampler import EVENTS, IDENTIFICATIONS, SIGNALS, LabSampler, li
 
 
 class ScriptedLab:
-    """The parts of server.lab.Lab the sampler reads, set by the test between polls."""
+    """The parts of server.lab.LabService the sampler reads, set by the test between polls."""
 
     def __init__(self) -> None:
         self.sample: dict[str, float] | None = None

@@ -150,9 +150,9 @@ def test_no_replay_without_the_truth() -> None:
 
 def test_hardware_state_has_no_ratio(tmp_path: Path) -> None:
     """A udp-bridge server: no simulated run, so /api/state never carries the field (absent, not 0)."""
-    from server.lab import Lab
+    from server.lab import LabService
 
-    lab = Lab(settings_for(tmp_path, backend="udp", rig_address="127.0.0.1:9"))
+    lab = LabService(settings_for(tmp_path, backend="udp", rig_address="127.0.0.1:9"))
     try:
         assert "known_omega0" not in lab.state()
         assert lab.known_ratios.latest("any") is None

@@ -11,7 +11,7 @@ import pytest
 
 from flexarm_core import Config
 from server.io.rig_probe import RigHealth
-from server.lab.supervisor import LoopView
+from server.lab.loop_supervisor import LoopView
 from server.rt.engine import EngineError
 from server.seats.dashboard import rig_line, seat_rig_line
 from server.seats.rig_desk import RETRY_S, RigDesk

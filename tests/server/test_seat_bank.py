@@ -14,7 +14,7 @@ from flexarm_core.plan import prepare_run
 from server.rt import messages as m
 from server.rt.seat_bank import CATCH_UP, MAX_LAG, START_BUSY, SeatBank
 from server.rt.seat_shared import SEAT_RING_INDEX, BankSlot, SeatBlocks, SeatSlot
-from server.rt.shared import Phase
+from server.rt.shared import PhaseCode
 
 H = 2e-3
 PERIOD_NS = round(H * 1e9)
@@ -56,7 +56,7 @@ def test_a_seat_behind_catches_up_a_bounded_step_per_period_and_is_counted_late(
     assert seat.steps == CATCH_UP and seat.late == 1 and seat.missed == 0
     assert rows_of(bank) == [(0, 7)] * CATCH_UP  # seat 1 has no run: no row of it
     status = bank.blocks.read_status()
-    assert status[0, SeatSlot.STEPS] == CATCH_UP and status[1, SeatSlot.PHASE] == Phase.IDLE
+    assert status[0, SeatSlot.STEPS] == CATCH_UP and status[1, SeatSlot.PHASE] == PhaseCode.IDLE
 
 
 def test_a_period_without_time_left_steps_no_seat_and_says_so(bank: SeatBank) -> None:
@@ -78,9 +78,9 @@ def test_a_seat_too_far_behind_skips_the_periods_and_counts_every_one(bank: Seat
 
 def test_a_seat_command_acts_on_that_seat_alone(bank: SeatBank) -> None:
     assert not bank.handle(m.SeatCommand(2, 1, m.Stop(0))).ok  # seat 1 has no run
-    assert bank.seats[0].phase == Phase.RUNNING
+    assert bank.seats[0].phase == PhaseCode.RUNNING
     assert bank.handle(m.SeatCommand(3, 1, m.EmergencyStop(0))).ok
-    assert bank.seats[1].phase == Phase.FAULT and bank.seats[0].phase == Phase.RUNNING
+    assert bank.seats[1].phase == PhaseCode.FAULT and bank.seats[0].phase == PhaseCode.RUNNING
     refused = bank.handle(m.SeatCommand(4, 5, m.Stop(0)))
     assert not refused.ok and "seats are 0 to 1" in refused.message
     assert bank.handle(m.SeatCommand(5, 0, m.Stop(0))).ok
@@ -131,6 +131,6 @@ def test_one_seat_starts_a_period_and_the_next_is_told_to_send_again(bank: SeatB
     start = m.Start(0, 4, config, "realtime", 1, m.BackendSpec(), None)
     bank._last_start_ns = time.perf_counter_ns()  # a seat has just started (as the fixture's did)
     busy = bank.handle(m.SeatCommand(2, 1, start))
-    assert not busy.ok and busy.key == START_BUSY and bank.seats[1].phase == Phase.IDLE
+    assert not busy.ok and busy.key == START_BUSY and bank.seats[1].phase == PhaseCode.IDLE
     bank._last_start_ns -= PERIOD_NS  # a period later
-    assert bank.handle(m.SeatCommand(3, 1, start)).ok and bank.seats[1].phase == Phase.RUNNING
+    assert bank.handle(m.SeatCommand(3, 1, start)).ok and bank.seats[1].phase == PhaseCode.RUNNING

@@ -20,7 +20,7 @@ from server.rt.engine import Engine, EngineError
 from server.rt.seat_bank import START_BUSY
 from server.rt.seat_process import SEAT_NICE, SeatWorker
 from server.rt.seat_shared import SEAT_RING_INDEX, BankSlot, SeatBlocks, SeatRing, SeatSlot
-from server.rt.shared import RING_FIELDS, RING_INDEX, Phase
+from server.rt.shared import RING_FIELDS, RING_INDEX, PhaseCode
 from tests.server.conftest import wait_for
 
 H = 2e-3
@@ -134,13 +134,13 @@ def test_seat_commands_go_to_the_seat_process_below_the_arm() -> None:
         start = m.Start(0, 1, config, "realtime", 0, m.BackendSpec(), prepare_run(config))
         assert engine.request(lambda req: m.SeatCommand(req, 1, start), timeout_s=30).ok
         blocks = engine.seat_blocks
-        assert blocks is not None and blocks.read_status()[1, SeatSlot.PHASE] == Phase.RUNNING
+        assert blocks is not None and blocks.read_status()[1, SeatSlot.PHASE] == PhaseCode.RUNNING
         # the loop process steps no seat: a seat command sent to it straight is refused
         req, (answered, acks, _) = engine._register(None)
         link.commands.put(m.SeatCommand(req, 1, m.Stop(0)))
         assert answered.wait(10) and not acks[0].ok and "runs no class" in acks[0].message
         assert engine.request(lambda req: m.SeatCommand(req, 1, m.Stop(0))).ok
-        assert blocks.read_status()[1, SeatSlot.PHASE] == Phase.STOPPED
+        assert blocks.read_status()[1, SeatSlot.PHASE] == PhaseCode.STOPPED
     finally:
         engine.stop()
 

@@ -13,7 +13,7 @@ from server.api.links import RESET_LINKS, RUN_STARTED_LINKS
 from server.api.models import PayloadRequest, RunStarted, StartRequest
 from server.api.openapi_doc import COMMAND_ERRORS
 from server.api.seat_scope import OPERATOR_OR_SEAT, ArmDep
-from server.lab import Lab
+from server.lab import LabService
 from server.rt.engine import EngineError
 from server.seats import SeatLab
 
@@ -51,7 +51,9 @@ def start(lab: ArmDep, request: Request, body: StartRequest | None = None) -> Ru
     return RunStarted(run_id=run_id, mode=body.mode)
 
 
-def _command(lab: Lab | SeatLab, name: str, values: Mapping[str, object] | None = None, **kw: Any) -> dict[str, Any]:
+def _command(
+    lab: LabService | SeatLab, name: str, values: Mapping[str, object] | None = None, **kw: Any
+) -> dict[str, Any]:
     try:
         ack = lab.command(name, **kw)
     except EngineError as exc:

@@ -21,7 +21,7 @@ from fastapi.responses import StreamingResponse
 from flexarm_core import COLUMNS
 from server.api.openapi_doc import NOT_FOUND
 from server.api.seat_scope import ArmDep
-from server.lab import Lab
+from server.lab import LabService
 from server.records.csvtext import iter_csv
 from server.records.paths import RUN_ID_PATTERN, PathEscapeError, run_path
 from server.records.store import SAMPLES, UnknownRunError
@@ -40,7 +40,7 @@ def _not_found(run_id: str) -> HTTPException:
     return HTTPException(404, f"no run {run_id!r}; GET /api/runs lists them")
 
 
-def _inside(lab: Lab | SeatLab, run_id: str, *files: str) -> bool:
+def _inside(lab: LabService | SeatLab, run_id: str, *files: str) -> bool:
     try:
         run_path(lab.store.runs_dir, run_id, *files)
     except PathEscapeError:
@@ -48,7 +48,7 @@ def _inside(lab: Lab | SeatLab, run_id: str, *files: str) -> bool:
     return True
 
 
-def _check(lab: Lab | SeatLab, run_id: str, *files: str) -> None:
+def _check(lab: LabService | SeatLab, run_id: str, *files: str) -> None:
     if not _inside(lab, run_id, *files):  # same answer as a missing run: do not tell what is out there
         raise _not_found(run_id)
 

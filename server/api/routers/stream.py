@@ -28,7 +28,7 @@ from server.api.abort import abort
 from server.api.origin import AccessPolicy, scope_headers
 from server.api.seat_scope import seat_of
 from server.api.stream_hub import Subscription, TelemetryHub, message
-from server.lab import Lab
+from server.lab import LabService
 
 router = APIRouter(prefix="/api", tags=["stream"])
 SEND_TIMEOUT_S = 2.0
@@ -103,7 +103,7 @@ async def stream(websocket: WebSocket, rate_hz: str | None = None) -> None:
     accepted and closed at once with code 1008 and a reason naming the range; a stream over
     a cap (``stream_max_per_credential``, ``stream_max_total``, ``stream_max_total_rate_hz``)
     is answered 429 before the upgrade, the body naming the cap and its value."""
-    lab: Lab = websocket.app.state.lab
+    lab: LabService = websocket.app.state.lab
     seat = seat_of(websocket)  # a seat's secret: that seat's own stream, nothing of the arm's
     hub: TelemetryHub = websocket.app.state.seat_hubs[seat.id] if seat is not None else websocket.app.state.telemetry
     rate = parse_rate(rate_hz, lab.settings.stream_rate_hz)

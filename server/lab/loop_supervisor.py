@@ -28,7 +28,7 @@ from server.rt.engine import (
     InfoCallback,
     RowsCallback,
 )
-from server.rt.shared import PHASE_NAMES, Phase
+from server.rt.shared import PHASE_NAMES, PhaseCode
 
 ESTOP_ACK_TIMEOUT_S = 2.0  # the loop answers at its next period; this only bounds a hung loop
 #: how often a waiting e-stop looks at the loop's answer [s]: a tenth of the shortest period
@@ -85,7 +85,7 @@ class LoopSupervisor:
         if not alive:
             return LoopView(False, "fault", serial, engine.unavailable_reason(), status)
         assert status is not None
-        phase = PHASE_NAMES[Phase(int(status["phase"]))]
+        phase = PHASE_NAMES[PhaseCode(int(status["phase"]))]
         return LoopView(True, phase, serial, engine.blocks.reason() if phase == "fault" else "", status)
 
     def admit(self, command: LifeCommand) -> LoopView:
