@@ -45,9 +45,8 @@ echo "== mypy"
 # whose content changed, so a cache never hides an error).
 python3 -m mypy --cache-dir "${XDG_CACHE_HOME:-$HOME/.cache}/flexarm/mypy/$(pwd -P | sha256sum | cut -c1-16)"
 # Two pytest runs, both always (the script fails if either does):
-# 1. every test but the timing-bound ones, on three workers for two cores (FLEXARM_TEST_WORKERS: a
-#    two-worker run kept the two cores ~60 % busy, the rest of the time its tests wait on real-time
-#    runs and browsers; tests/conftest.py groups them: the
+# 1. every test but the timing-bound ones, on two workers (FLEXARM_TEST_WORKERS; three took as long
+#    on two cores: 8:49 for 1,768 tests, and the fuzzers ran 2x slower); tests/conftest.py groups them: the
 #    browser tests on one worker at a time, each other file on one worker, so a module's server
 #    starts once). The tests' loops sleep to each deadline instead of spinning its last 1 ms:
 #    a spinning loop takes half a core at SCHED_FIFO priority, which two workers and a headless
@@ -57,8 +56,8 @@ python3 -m mypy --cache-dir "${XDG_CACHE_HOME:-$HOME/.cache}/flexarm/mypy/$(pwd 
 #    machine to themselves, as they did when the whole suite ran serially.
 # Arguments go to both runs (a selection that leaves one of them empty is not a failure).
 status=0
-echo "== pytest: ${FLEXARM_TEST_WORKERS:-3} workers"
-FLEXARM_SPIN_S="${FLEXARM_SPIN_S:-0}" python3 -m pytest -q -n "${FLEXARM_TEST_WORKERS:-3}" --dist loadgroup -m "not timing" \
+echo "== pytest: ${FLEXARM_TEST_WORKERS:-2} workers"
+FLEXARM_SPIN_S="${FLEXARM_SPIN_S:-0}" python3 -m pytest -q -n "${FLEXARM_TEST_WORKERS:-2}" --dist loadgroup -m "not timing" \
     --durations=10 "$@" || { rc=$?; [ "$rc" = 5 ] || status=$rc; }
 echo "== pytest: timing-bound tests, one process"
 # Only the files that hold timing tests are collected (collecting the whole suite for them cost ~15 s

@@ -21,15 +21,17 @@ from flexarm_core import ParamError
 from server.api.auth import _bearer
 from server.api.errors import engine_error, refusal, request_values
 from server.api.models import RunStarted, StartRequest
+from server.api.openapi_doc import COMMAND_ERRORS, ERRORS
 from server.api.routers.classroom import require_instructor
 from server.api.seat_scope import OPERATOR_OR_SEAT, seat_of
 from server.rt.engine import EngineError
 from server.seats.rig_desk import RigDesk
 from server.seats.rig_queue import QueueRefusedError
 
-router = APIRouter(prefix="/api/rig", tags=["rig"])
 NO_RIG = ("this server's class has no rig queue: flexarm serve --seats N --rig-address HOST:PORT "
           "--rig-slot SECONDS")
+#: every rig route answers 404 on a server without the queue; the commands as the loop's (409, 503)
+router = APIRouter(prefix="/api/rig", tags=["rig"], responses={404: {**ERRORS[404], "description": NO_RIG}})
 
 
 def desk_of(request: Request) -> RigDesk:
@@ -64,7 +66,7 @@ async def queue(request: Request, desk: DeskDep,
     return await run_in_threadpool(desk.status, seat.id if seat is not None else None)
 
 
-@router.post("/queue", dependencies=[OPERATOR_OR_SEAT])
+@router.post("/queue", dependencies=[OPERATOR_OR_SEAT], responses={409: ERRORS[409]})
 def join(request: Request, desk: DeskDep) -> dict[str, Any]:
     """Join the rig's queue (a seat's secret); joining again keeps the place. 409 once the seat has used
     its rig time for the class (``--rig-cap``)."""
@@ -85,7 +87,7 @@ def leave(request: Request, desk: DeskDep) -> dict[str, Any]:
     return desk.status(seat_id)
 
 
-@router.post("/run", dependencies=[OPERATOR_OR_SEAT], response_model=RunStarted)
+@router.post("/run", dependencies=[OPERATOR_OR_SEAT], response_model=RunStarted, responses=COMMAND_ERRORS)
 def run_on_rig(request: Request, desk: DeskDep, body: StartRequest | None = None) -> RunStarted:
     """``POST /api/run/start`` with ``"target": "rig"``, for the seat's page: the seat's configuration on the
     rig in its slot (409 outside it, saying who holds the rig and when the seat's turn comes)."""
@@ -103,7 +105,7 @@ def run_on_rig(request: Request, desk: DeskDep, body: StartRequest | None = None
     return RunStarted(run_id=run_id, mode=body.mode)
 
 
-@router.post("/estop", dependencies=[OPERATOR_OR_SEAT])
+@router.post("/estop", dependencies=[OPERATOR_OR_SEAT], responses=COMMAND_ERRORS)
 async def estop(request: Request, desk: DeskDep) -> dict[str, Any]:
     """The rig's emergency stop, from any seat's page or the instructor's: 0 V at once, phase ``fault``
     latched, the slot ended, the rig out of service until the instructor resets it; recorded with who
@@ -118,7 +120,7 @@ async def estop(request: Request, desk: DeskDep) -> dict[str, Any]:
             "time_to_zero_s": result.time_to_zero_s}
 
 
-@router.post("/reset", dependencies=[Depends(require_instructor)])
+@router.post("/reset", dependencies=[Depends(require_instructor)], responses=COMMAND_ERRORS)
 def reset(desk: DeskDep) -> dict[str, Any]:
     """The instructor clears the rig's e-stop (or fault): its health is checked before the next slot."""
     try:
