@@ -130,22 +130,20 @@ class Pacer:
             self.spin_ns = int(min(max(high + SPIN_MARGIN_NS, MIN_SPIN_NS), self._spin_cap()))
 
 
-def default_loop_cpu(*, priority: int = 0, rivals: dict[int, set[int]] | None = None) -> int | None:
+def default_loop_cpu() -> int | None:
     """The CPU the loop keeps when none is configured, on a machine with two or more (job processes then keep
-    off it: server.jobs.manager.worker_cpus); None (not pinned) on one CPU or without an affinity API.
+    off it: server.jobs.manager.worker_cpus): the highest-numbered this process may use; None (not pinned) on
+    one CPU or without an affinity API.
 
-    Of the CPUs this process may use, the one with the fewest real-time rivals (``rivals``, default
-    :func:`rt_rivals_per_cpu` at ``priority``), the highest-numbered of those: another SCHED_FIFO loop
-    pinned to a CPU delays every wake-up of ours there by its own work and spin (two flexarm servers on
-    one machine, or tests beside each other), while a CPU without one gives the bare pacer's floor.
+    Always the same one, even when another server's SCHED_FIFO loop is pinned there
+    (:func:`rt_rivals_per_cpu` counts them for the benches): choosing a free CPU instead put two servers' loops
+    on both CPUs of a 2-core machine, and a fast-mode run on each left nothing for the API processes and
+    the browsers (in the test suite, a loop command unanswered for 5 s and browser waits timing out).
     """
     if not hasattr(os, "sched_getaffinity"):
         return None
     allowed = os.sched_getaffinity(0)
-    if len(allowed) < 2:
-        return None
-    census = rt_rivals_per_cpu(priority) if rivals is None else rivals
-    return min(sorted(allowed, reverse=True), key=lambda cpu: len(census.get(cpu, ())))
+    return max(allowed) if len(allowed) >= 2 else None
 
 
 def rt_rivals_per_cpu(priority: int) -> dict[int, set[int]]:
@@ -187,7 +185,7 @@ def request_realtime(*, priority: int, cpu: int | None, auto_pin: bool = False) 
         granted.append("memory locked")
     scheduler = _set_fifo(priority)
     if cpu is None and auto_pin and scheduler.startswith("SCHED_FIFO"):
-        cpu = default_loop_cpu(priority=priority)
+        cpu = default_loop_cpu()
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         try:
             os.sched_setaffinity(0, {cpu})

@@ -1,4 +1,4 @@
-"""The loop's CPU: the one with the fewest real-time rivals pinned to it, the highest of those."""
+"""The loop's CPU: always the highest it may use; other servers' real-time loops are counted, not avoided."""
 
 from __future__ import annotations
 
@@ -16,20 +16,8 @@ linux_affinity = pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(
 
 
 @linux_affinity
-def test_without_rivals_the_loop_keeps_the_highest_cpu() -> None:
-    allowed = os.sched_getaffinity(0)
-    assert default_loop_cpu(priority=50, rivals={}) == max(allowed)
-
-
-@linux_affinity
-def test_the_loop_keeps_off_a_cpu_another_loop_is_pinned_to() -> None:
-    allowed = sorted(os.sched_getaffinity(0))
-    high, low = allowed[-1], allowed[0]
-    assert default_loop_cpu(priority=50, rivals={high: {101}}) == low
-    # two rivals on the low one, one on the high one: the high one
-    assert default_loop_cpu(priority=50, rivals={high: {101}, low: {102, 103}}) == high
-    # rivals on CPUs this process may not use change nothing
-    assert default_loop_cpu(priority=50, rivals={max(allowed) + 1: {104}}) == high
+def test_the_loop_keeps_the_highest_cpu() -> None:
+    assert default_loop_cpu() == max(os.sched_getaffinity(0))
 
 
 @linux_affinity
