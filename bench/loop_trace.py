@@ -71,14 +71,14 @@ class TracedLoop(rt_loop.ControlLoop):
                     k += 1
 
 
-def traced_loop_main(spec: Any, blocks: Any, commands: Any, events: Any, seat_blocks: Any = None) -> None:
+def traced_loop_main(spec: Any, blocks: Any, commands: Any, events: Any) -> None:
     """:func:`server.rt.loop.loop_main` with the traced loop, its trace in the file ``FLEXARM_TRACE``."""
     from server.rt import messages as m
     from server.rt.warmup import warm_up
 
     scheduler = request_realtime(priority=spec.rt_priority, cpu=spec.cpu, auto_pin=True)
     sys.setswitchinterval(1e-4)
-    loop = TracedLoop(spec, blocks, events, seat_blocks)
+    loop = TracedLoop(spec, blocks, events)
     loop.trace = np.memmap(os.environ["FLEXARM_TRACE"], dtype=np.float64, mode="w+",
                            shape=(MAX_PERIODS, len(COLUMNS)))
     signal.signal(signal.SIGINT, signal.SIG_IGN)
