@@ -14,10 +14,8 @@ the CPU; one with neither is the host pausing the vCPU.
 from __future__ import annotations
 
 import argparse
-import gc
 import os
 import resource
-import signal
 import sys
 import tempfile
 import time
@@ -29,7 +27,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np
 
 from server.rt import loop as rt_loop
-from server.rt.pacer import request_realtime
 
 COLUMNS = ("deadline_s", "late_us", "control_us", "poll_us", "step_us", "publish_us", "faults", "run_delay_us")
 MAX_PERIODS = 200_000
@@ -38,9 +35,18 @@ MAX_PERIODS = 200_000
 class TracedLoop(rt_loop.ControlLoop):
     """The loop's realtime path (no seats, no fast mode), each part timed into ``trace``."""
 
-    trace: np.ndarray
+    def __init__(self, *args: Any) -> None:
+        super().__init__(*args)
+        self.trace = np.memmap(os.environ["FLEXARM_TRACE"], dtype=np.float64, mode="w+",
+                               shape=(MAX_PERIODS, len(COLUMNS)))
 
     def run(self, commands: Any) -> None:
+        try:
+            self._traced_run(commands)
+        finally:
+            self.trace.flush()
+
+    def _traced_run(self, commands: Any) -> None:
         clock, steps, k = time.perf_counter_ns, 0, 0
         with open("/proc/thread-self/schedstat", "rb", buffering=0) as schedstat:
             while self.running:
@@ -73,25 +79,7 @@ class TracedLoop(rt_loop.ControlLoop):
 
 def traced_loop_main(spec: Any, blocks: Any, commands: Any, events: Any) -> None:
     """:func:`server.rt.loop.loop_main` with the traced loop, its trace in the file ``FLEXARM_TRACE``."""
-    from server.rt import messages as m
-    from server.rt.warmup import warm_up
-
-    scheduler = request_realtime(priority=spec.rt_priority, cpu=spec.cpu, auto_pin=True)
-    sys.setswitchinterval(1e-4)
-    loop = TracedLoop(spec, blocks, events)
-    loop.trace = np.memmap(os.environ["FLEXARM_TRACE"], dtype=np.float64, mode="w+",
-                           shape=(MAX_PERIODS, len(COLUMNS)))
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    warm_up(spec.warm_up_plans)
-    gc.collect()
-    gc.freeze()
-    gc.disable()
-    events.put(m.Ready(scheduler))
-    try:
-        loop.run(commands)
-    finally:
-        loop._end("shutdown", "loop process exiting", closes_as="interrupted")
-        loop.trace.flush()
+    rt_loop.loop_main(spec, blocks, commands, events, loop_class=TracedLoop)
 
 
 def main() -> int:

@@ -389,14 +389,16 @@ class ControlLoop:
             self._answer(cmd)
 
 
-def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any) -> None:
-    """Entry point of the loop process (spawned by :class:`server.rt.engine.Engine`)."""
+def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any, *,
+              loop_class: type[ControlLoop] = ControlLoop) -> None:
+    """Entry point of the loop process (spawned by :class:`server.rt.engine.Engine`); ``loop_class`` a
+    subclass that times the loop's parts (bench/loop_trace.py)."""
     # unpinned by the settings, a SCHED_FIFO loop keeps a CPU of its own where there are two or more:
     # job processes keep off it (server.jobs.placement)
     scheduler = request_realtime(priority=spec.rt_priority, cpu=spec.cpu, auto_pin=True)
     # the queue's feeder thread must give the interpreter back within 0.1 ms, not 5 ms
     sys.setswitchinterval(1e-4)
-    loop = ControlLoop(spec, blocks, events)
+    loop = loop_class(spec, blocks, events)
     # Ctrl-C reaches the whole process group: the server stops this loop through a command.
     # SIGTERM (a service manager stopping the group, or someone killing this process) ends the
     # run at the next period: 0 V, record closed as stopped, then exit.
