@@ -31,7 +31,7 @@ from flexarm_core.record import row as record_row
 from flexarm_core.session import RunSession
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
-from server.rt.pacer import Pacer, Tick, request_realtime
+from server.rt.pacer import Pacer, RealtimeClass, Tick, request_realtime
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, PhaseCode, S, SharedBlocks
 from server.rt.warmup import warm_up
 from server.rt.watchdog import HoldLimit, Watchdog, WatchedBackend
@@ -65,6 +65,7 @@ class ControlLoop:
         self.events = events
         self.pacer = Pacer(spec.sample_time_s, spin_s=spec.spin_s, adaptive=spec.adaptive_spin)
         self.watchdog = Watchdog(spec.watchdog_periods)
+        self.realtime = RealtimeClass()  # set aside during a fast run
         self.session: RunSession | None = None
         self.backend: WatchedBackend | None = None
         self.serial = 0
@@ -275,6 +276,7 @@ class ControlLoop:
         if "close_run" in step.effects and session is not None and backend is not None:
             self._publish(with_stats=True)  # the run's final counters, while its backend is still known
             self.session = self.backend = None
+            self.realtime.take_back()
             with contextlib.suppress(Exception):
                 backend.close()  # hardware: 0 V and amplifier disabled
             self.last_voltage = 0.0
@@ -320,6 +322,8 @@ class ControlLoop:
         self._end_by = cmd.end_by
         self.pacer.set_period(cmd.config.run.sample_time)
         self.pacer.run_stats.reset()
+        if self.fast:
+            self.realtime.set_aside()
         return m.Ack(cmd.req, True, t=0.0)
 
     def _estop(self, cmd: m.EmergencyStop) -> m.Ack:

@@ -216,3 +216,32 @@ def _lock_memory() -> bool:
         return int(libc.mlockall(1 | 2)) == 0
     except (OSError, AttributeError):
         return False
+
+
+class RealtimeClass:
+    """The loop's real-time class, set aside for a fast-mode run and taken back when it ends.
+
+    A fast run has no deadline and never sleeps: under SCHED_FIFO it would hold its CPU for the whole
+    run, and another server's loop pinned there (same priority: no time slices) would not get a
+    period in until it ended. At the ordinary class it takes what the CPU has to spare.
+    """
+
+    def __init__(self) -> None:
+        self._held: tuple[int, os.sched_param] | None = None
+
+    def set_aside(self) -> None:
+        if not hasattr(os, "sched_getscheduler") or self._held is not None:
+            return
+        policy = os.sched_getscheduler(0)
+        if policy in (os.SCHED_FIFO, os.SCHED_RR):
+            param = os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            self._held = (policy, param)
+
+    def take_back(self) -> None:
+        if self._held is None:
+            return
+        policy, param = self._held
+        self._held = None
+        # granted at start under the same limits: dropping it is always allowed, so is taking it back
+        os.sched_setscheduler(0, policy, param)
