@@ -82,13 +82,14 @@ def test_each_seat_shows_its_own_arm_and_the_instructor_lists_them(classroom: Li
             assert other["token"] not in page.content() and "Class overview" not in text
             _wait_phase(page, "idle")
 
-        # a run started on seat one's page runs seat one's arm, and only seat one's page shows it; 60 s
-        # long (the seat's default, which its page's Run setup shows), so it is still running when looked at
-        patched = classroom.client.patch("/api/params", json={"run": {"duration": 60.0}},
+        # a run started on seat one's page runs seat one's arm, and only seat one's page shows it; 120 s
+        # long (its page's Run setup slider's maximum, which the page shows), so it is still running when the
+        # e-stop below is checked on a loaded machine (60 s ran out at load 20); the server's stop ends it
+        patched = classroom.client.patch("/api/params", json={"run": {"duration": 120.0}},
                                          headers={"Authorization": f"Bearer {one['token']}"})
         assert patched.status_code == 200, patched.text
         duration = page_one.locator("xpath=//*[text()='duration (s)']/following::input[1]")
-        wait_for(lambda: duration.input_value() == "60", timeout_s=30, what="seat one's page to show its duration")
+        wait_for(lambda: duration.input_value() == "120", timeout_s=30, what="seat one's page to show its duration")
         page_one.get_by_role("button", name="Start", exact=True).click()
         wait_for(lambda: _seat_state(classroom, one["token"]) == "running", timeout_s=30,
                  what="seat one's run to start from its page")
