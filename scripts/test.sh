@@ -48,8 +48,9 @@ python3 -m mypy --cache-dir "${XDG_CACHE_HOME:-$HOME/.cache}/flexarm/mypy/$(pwd 
 # 1. every test but the timing-bound ones, on two workers (FLEXARM_TEST_WORKERS; three took as long
 #    on two cores: 8:49 for 1,768 tests, and the fuzzers ran 2x slower); tests/conftest.py groups them: the
 #    browser tests on one worker at a time, each other file on one worker, so a module's server
-#    starts once). The tests' loops sleep to each deadline instead of spinning its last 1 ms:
-#    a spinning loop takes half a core at SCHED_FIFO priority, which two workers and a headless
+#    starts once), and hands the longest groups out first (--no-loadscope-reorder keeps that
+#    order). The tests' loops sleep to each deadline instead of spinning its last 1 ms: a
+#    spinning loop takes half a core at SCHED_FIFO priority, which two workers and a headless
 #    Chromium need; nothing in this run asserts the loop's lateness.
 # 2. the tests marked `timing` (they assert lateness, missed periods, a watchdog's trip or the
 #    idle loop's CPU), in one process afterwards, with the loop's default spin: they keep the
@@ -57,8 +58,8 @@ python3 -m mypy --cache-dir "${XDG_CACHE_HOME:-$HOME/.cache}/flexarm/mypy/$(pwd 
 # Arguments go to both runs (a selection that leaves one of them empty is not a failure).
 status=0
 echo "== pytest: ${FLEXARM_TEST_WORKERS:-2} workers"
-FLEXARM_SPIN_S="${FLEXARM_SPIN_S:-0}" python3 -m pytest -q -n "${FLEXARM_TEST_WORKERS:-2}" --dist loadgroup -m "not timing" \
-    --durations=10 "$@" || { rc=$?; [ "$rc" = 5 ] || status=$rc; }
+FLEXARM_SPIN_S="${FLEXARM_SPIN_S:-0}" python3 -m pytest -q -n "${FLEXARM_TEST_WORKERS:-2}" --dist loadgroup \
+    --no-loadscope-reorder -m "not timing" --durations=10 "$@" || { rc=$?; [ "$rc" = 5 ] || status=$rc; }
 echo "== pytest: timing-bound tests, one process"
 # Only the files that hold timing tests are collected (collecting the whole suite for them cost ~15 s
 # of CPU); with arguments, they select as given.

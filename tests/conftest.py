@@ -8,6 +8,12 @@ two cores slow each other past their timeouts), every other test in its file's g
 module's server fixture is started once, on one worker). So the browser tests, which mostly wait
 on runs in real time, overlap with the CPU-bound core and server tests instead of following them.
 
+The groups are handed out in the order of the items (scripts/test.sh passes
+``--no-loadscope-reorder``; xdist's default order is by test count, which put the three fuzzers,
+files of 1-3 tests and 1.5-2 minutes each, last, so one of them ran alone at the end while the
+other worker idled). The longest groups are put first here (LONGEST_FIRST), the rest follow in
+collection order: small groups come last and even out the two workers' finish.
+
 Hypothesis runs without its per-example deadline (200 ms by default): on two shared cores an
 example can take longer for reasons that are not the code's, and the suite asserts no
 wall-clock time (the speed targets are benchmarks, in bench/).
@@ -22,6 +28,16 @@ settings.register_profile("flexarm", deadline=None)
 settings.load_profile("flexarm")
 
 BROWSER_GROUP = "browser"
+#: the groups that take longest, longest first (the last CI run on the 2-core machine: the browser
+#: tests ~5 min together, then the schemathesis run, the stateful and the stateless fuzzer)
+LONGEST_FIRST = (BROWSER_GROUP, "tests/server/test_schemathesis_all.py", "tests/server/test_fuzz_stateful.py",
+                 "tests/server/test_fuzz_api.py")
+
+
+def _group(item: pytest.Item) -> str:
+    marker = item.get_closest_marker("xdist_group")
+    assert marker is not None
+    return str(marker.args[0] if marker.args else marker.kwargs["name"])
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -29,3 +45,5 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         if item.get_closest_marker("xdist_group") is None:
             group = BROWSER_GROUP if item.get_closest_marker("browser") else item.nodeid.split("::", 1)[0]
             item.add_marker(pytest.mark.xdist_group(group))
+    rank = {group: i for i, group in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(_group(item), len(rank)))  # stable: the rest keep their order
