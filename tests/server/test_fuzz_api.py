@@ -5,13 +5,14 @@ and a rejected request leaves GET /api/state and GET /api/params as they were.""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, assume, given, settings
-from hypothesis import strategies as st
+from hypothesis.errors import Unsatisfiable
 from schemathesis import GenerationMode
 
 from flexarm_core import Config, ParamError
@@ -20,8 +21,11 @@ from tests.server.conftest import LiveServer, settings_for
 
 TOKEN = "fuzz-operator-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
-#: examples per operation and mode: ~14 operations x 2 modes x 10 = ~280 requests, about 15 s on
-#: the 2-core CI machine (each example also reads state and params twice); the bound keeps it < 60 s
+#: cases per operation and generation mode, drawn for each (operation, mode) on its own: every
+#: operation gets EXAMPLES schema-valid and EXAMPLES schema-invalid cases, or all there are (an
+#: operation without parameters has one valid case and no invalid one). This replaces one draw
+#: of 10 x (operations x 2) examples from all of them at once, which gave each 10 on average but
+#: none for certain, and spent draws on the modes that have no case at all.
 EXAMPLES = 10
 #: a valid experiments batch longer than this (simulated seconds, all runs) is not sent: the
 #: fuzzer is after bad input, and a real batch of 200 x 3600 s would run for an hour
@@ -94,20 +98,27 @@ def _check_4xx(response: Any) -> None:
             assert item.get("field") and item["msg"].startswith(item["field"]), item
 
 
+def _fuzz_one(strategy: Any, check: Any) -> None:
+    """``check(case)`` on EXAMPLES cases drawn from ``strategy`` (one operation in one mode)."""
+    @settings(max_examples=EXAMPLES, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+    @given(case=strategy)
+    def run(case: schemathesis.Case) -> None:
+        check(case)
+
+    run()
+
+
 def test_fuzz_the_api_from_its_openapi_schema(guarded: LiveServer) -> None:
     schema = schemathesis.openapi.from_url(f"{guarded.url}/openapi.json")
     operations = [result.ok() for result in schema.get_all_operations()]
     assert len(operations) >= 12, [op.label for op in operations]  # every route is in the schema
-    strategies = [op.as_strategy(mode, headers=AUTH) for op in operations
-                  for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE)]
     baseline_params = guarded.client.get("/api/params").json()
+    cases: dict[tuple[str, str], int] = {}
 
-    @settings(max_examples=EXAMPLES * len(strategies), deadline=None, database=None,
-              suppress_health_check=list(HealthCheck))
-    @given(case=st.one_of(*strategies))
-    def check(case: schemathesis.Case) -> None:
+    def check(case: schemathesis.Case, mode: GenerationMode) -> None:
         assume(not _too_long(case.body) or case.path != "/api/experiments")
         assume(not _too_many_runs(case.body) or case.path != "/api/sweeps")
+        cases[case.operation.label, mode.value] = cases.get((case.operation.label, mode.value), 0) + 1
         before_state = _comparable(guarded.state())
         before_params = guarded.client.get("/api/params").json()
         response = case.call(base_url=guarded.url, headers=AUTH, timeout=30)
@@ -123,9 +134,21 @@ def test_fuzz_the_api_from_its_openapi_schema(guarded: LiveServer) -> None:
         elif case.method != "GET":
             _restore(guarded, baseline_params)
 
-    check()
+    no_invalid_case: list[str] = []
+    for operation in operations:
+        for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
+            try:
+                _fuzz_one(operation.as_strategy(mode, headers=AUTH), functools.partial(check, mode=mode))
+            except Unsatisfiable:
+                # nothing in the request can be made schema-invalid (no parameters, or only a
+                # free-form path segment); a schema-valid case always exists
+                assert mode is GenerationMode.NEGATIVE, operation.label
+                no_invalid_case.append(operation.label)
     print(f"\nfuzzer: {COUNTS['tried']} requests tried, {COUNTS['rejected']} rejected (4xx), "
-          f"{COUNTS['5xx']} 5xx")
+          f"{COUNTS['5xx']} 5xx; no schema-invalid case for {no_invalid_case}")
     assert COUNTS["5xx"] == 0
     assert COUNTS["rejected"] > 0  # the negative mode did reach validation
-
+    # every operation was called with a valid case, and all that take input with invalid ones too
+    assert {label for label, mode in cases if mode == "positive"} == {op.label for op in operations}
+    assert {label for label, mode in cases if mode == "negative"} | set(no_invalid_case) == {
+        op.label for op in operations}
