@@ -213,6 +213,33 @@ TIP_INTO_VIEW_JS = """() => Object.values(window.__viserTestpoints.uplots).map(p
   .find(c => c.series[1].label === 'θt* ref').over.scrollIntoView({block: 'center'})"""
 
 
+CURSOR_ON_EVERY_PLOT_JS = ("() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
+                           ".filter(c => c.root.offsetParent !== null).every(c => c.cursor.idx != null)")
+
+
+def _cursor_on_every_plot(page: Any) -> None:
+    """Put the mouse on the tip plot until every shown plot has a cursor (every legend its values).
+
+    A chart is re-created when its options change (the tip's y range steps as the run goes on),
+    and a new chart has no cursor until the mouse moves again: one move followed by a wait for
+    every cursor waited for ever when a chart was re-created just after it (a 180 s timeout on a
+    loaded run). Each poll moves the mouse to the tip plot's centre where it is now, 1 px to
+    one side or the other (a move to where the mouse already is sends no event)."""
+    moves = 0
+
+    def cursor_everywhere() -> bool:
+        nonlocal moves
+        if page.evaluate(CURSOR_ON_EVERY_PLOT_JS):
+            return True
+        tip = next(p for p in page.evaluate(LEGEND_AND_PLOT_JS) if p["plot"] == "θt* ref")
+        x0, y0, x1, y1 = tip["over"]
+        moves += 1
+        page.mouse.move((x0 + x1) / 2 + moves % 2, (y0 + y1) / 2)
+        return bool(page.evaluate(CURSOR_ON_EVERY_PLOT_JS))
+
+    wait_for(cursor_everywhere, timeout_s=TIMEOUT_MS / 1000, what="a cursor on every plot", poll_s=0.5)
+
+
 @pytest.mark.parametrize(("width", "height"), ((1600, 900), (1366, 768)), ids=lambda v: str(v))
 def test_no_legend_covers_a_plots_traces(dashboard: tuple[DashboardHandle, FakeSource],
                                          width: int, height: int) -> None:
@@ -240,12 +267,7 @@ def test_no_legend_covers_a_plots_traces(dashboard: tuple[DashboardHandle, FakeS
                                        ".map(p => p.chart).find(c => c.series[1].label === 'estimate');"
                                        " return c.height > 300; }", timeout=TIMEOUT_MS)
             page.evaluate(TIP_INTO_VIEW_JS)
-            tip = next(p for p in page.evaluate(LEGEND_AND_PLOT_JS) if p["plot"] == "θt* ref")
-            x0, y0, x1, y1 = tip["over"]
-            page.mouse.move((x0 + x1) / 2, (y0 + y1) / 2)  # the cursor: every legend shows its values
-            page.wait_for_function("() => Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
-                                   ".filter(c => c.root.offsetParent !== null).every(c => c.cursor.idx != null)",
-                                   timeout=TIMEOUT_MS)
+            _cursor_on_every_plot(page)
 
             def settled_clear() -> bool:  # a chart re-created this instant (the tip's range steps) lays out again
                 plots = page.evaluate(LEGEND_AND_PLOT_JS)
