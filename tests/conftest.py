@@ -21,6 +21,8 @@ wall-clock time (the speed targets are benchmarks, in bench/).
 
 from __future__ import annotations
 
+import os
+
 import pytest
 from hypothesis import settings
 
@@ -28,8 +30,9 @@ settings.register_profile("flexarm", deadline=None)
 settings.load_profile("flexarm")
 
 BROWSER_GROUP = "browser"
-#: the groups that take longest, longest first (the last CI run on the 2-core machine: the browser
-#: tests ~5 min together, then the schemathesis run, the stateful and the stateless fuzzer)
+#: the groups that take longest, longest first (the last CI runs on the 2-core machine: the 30
+#: browser tests, then the schemathesis run, 100 s, the stateful fuzzer, 36-46 s, and the stateless
+#: one, 25-72 s)
 LONGEST_FIRST = (BROWSER_GROUP, "tests/server/test_schemathesis_all.py", "tests/server/test_fuzz_stateful.py",
                  "tests/server/test_fuzz_api.py")
 
@@ -45,5 +48,6 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         if item.get_closest_marker("xdist_group") is None:
             group = BROWSER_GROUP if item.get_closest_marker("browser") else item.nodeid.split("::", 1)[0]
             item.add_marker(pytest.mark.xdist_group(group))
-    rank = {group: i for i, group in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(_group(item), len(rank)))  # stable: the rest keep their order
+    if os.environ.get("PYTEST_XDIST_WORKER"):  # one process keeps the files' order (and each module's fixtures)
+        rank = {group: i for i, group in enumerate(LONGEST_FIRST)}
+        items.sort(key=lambda item: rank.get(_group(item), len(rank)))  # stable: the rest keep their order
