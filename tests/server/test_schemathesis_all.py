@@ -4,8 +4,11 @@ The run is the issue's: ``st run <url>/openapi.json -c all`` with the examples, 
 fuzzing and stateful phases, through tests/server/schemathesis.toml, whose one exception
 (a 422 to a schema-valid body on the five operations that document such refusals) is narrowed
 back by the hook check of tests/server/st_hooks.py to exactly the documented refusal types.
-``--max-time`` bounds the run (schemathesis shares the time among the phases, all four run);
-the server's work budget is small so that the jobs the fuzzer gets accepted finish at once.
+The run is a fixed amount of work, not a time: the examples and the coverage phase's cases (they
+follow from the document), EXAMPLES fuzzed cases per operation and one stateful pass, from a
+fixed seed. It replaces ``--max-time 100``, under which fuzzing and stateful testing repeat until
+the time is spent: 100 s on any machine, and less of the document covered on a loaded one.
+The server's work budget is small so that the jobs the fuzzer gets accepted finish at once.
 """
 
 from __future__ import annotations
@@ -29,11 +32,13 @@ from tests.server.serverproc import ServerProcess
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = Path(__file__).with_name("schemathesis.toml")
-#: seconds schemathesis may spend (all four phases share it): with the server's start (~20 s
-#: on the loaded 2-core machine) the test stays under 3 minutes
-MAX_TIME_S = 100
 #: examples per operation in the fuzzing phase (the coverage phase's cases follow from the schema)
 EXAMPLES = 10
+#: cases the run must have sent: ~4,300 with this document and seed (3,700 of them the coverage
+#: phase's); far fewer means a phase was cut short or found nothing to send
+MIN_CASES = 3000
+#: a bound for a hung run only: the run took 5 min with the 2-core machine at load average 21
+HUNG_S = 840
 PHASES = ("Examples", "Coverage", "Fuzzing", "Stateful")
 
 
@@ -62,20 +67,20 @@ def test_the_config_excepts_exactly_the_operations_the_document_marks(server: Se
     assert st_hooks.REFUSALS == REFUSALS
 
 
+@pytest.mark.timeout(HUNG_S + 60)
 def test_schemathesis_all_checks_all_phases_finds_nothing(server: ServerProcess, tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "schemathesis.cli", "--config-file", str(CONFIG), "run",
            f"{server.url}/openapi.json", "-c", "all", "--phases", "examples,coverage,fuzzing,stateful",
-           "-n", str(EXAMPLES), "--max-time", str(MAX_TIME_S), "--seed", "12", "--no-color"]
+           "-n", str(EXAMPLES), "--seed", "12", "--no-color"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}  # the hooks module, tests.server.st_hooks
     # run in a temporary directory: schemathesis keeps its example database in .schemathesis/ there
-    result = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=MAX_TIME_S + 120)
+    result = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=HUNG_S)
     out = result.stdout + result.stderr
     assert "tests/server/schemathesis.toml" in out, out[-3000:]  # the config (and its hooks) was read
-    for phase in PHASES:  # each phase ran and passed (not skipped for lack of time)
+    for phase in PHASES:  # each phase ran and passed
         assert re.search(rf"✅\s+{phase} \(in ", out), f"{phase} did not run and pass:\n{out[-6000:]}"
     counts = re.search(r"(\d+) generated, (\d+) passed", out)
-    # every case passed; at least a few hundred ran (~2,700 unbounded; fewer when the machine is loaded)
-    assert counts and counts[1] == counts[2] and int(counts[1]) > 250, out[-6000:]
+    assert counts and counts[1] == counts[2] and int(counts[1]) >= MIN_CASES, out[-6000:]  # every case passed
     assert result.returncode == 0, out[-6000:]
 
 
