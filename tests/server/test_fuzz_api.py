@@ -98,6 +98,19 @@ def _check_4xx(response: Any) -> None:
             assert item.get("field") and item["msg"].startswith(item["field"]), item
 
 
+#: what a path parameter's schema may hold and still constrain nothing but its being a string
+_FREE_STRING_KEYS = {"type", "title", "description", "examples"}
+
+
+def _has_invalid_requests(definition: dict[str, Any]) -> bool:
+    """False when no request to the operation is schema-invalid: no body, and each parameter a
+    path segment that may be any string (a URL path carries only strings)."""
+    if "requestBody" in definition:
+        return True
+    return not all(param.get("in") == "path" and param.get("schema", {}).get("type") == "string"
+                   and set(param["schema"]) <= _FREE_STRING_KEYS for param in definition.get("parameters", []))
+
+
 def _fuzz_one(strategy: Any, check: Any) -> None:
     """``check(case)`` on EXAMPLES cases drawn from ``strategy`` (one operation in one mode)."""
     @settings(max_examples=EXAMPLES, deadline=None, database=None, suppress_health_check=list(HealthCheck))
@@ -134,16 +147,15 @@ def test_fuzz_the_api_from_its_openapi_schema(guarded: LiveServer) -> None:
         elif case.method != "GET":
             _restore(guarded, baseline_params)
 
-    no_invalid_case: list[str] = []
+    no_invalid_case = [op.label for op in operations if not _has_invalid_requests(op.definition.raw)]
     for operation in operations:
         for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
+            if mode is GenerationMode.NEGATIVE and operation.label in no_invalid_case:
+                continue  # hypothesis would spend ~1,000 draws (6-12 s) to say Unsatisfiable
             try:
                 _fuzz_one(operation.as_strategy(mode, headers=AUTH), functools.partial(check, mode=mode))
-            except Unsatisfiable:
-                # nothing in the request can be made schema-invalid (no parameters, or only a
-                # free-form path segment); a schema-valid case always exists
-                assert mode is GenerationMode.NEGATIVE, operation.label
-                no_invalid_case.append(operation.label)
+            except Unsatisfiable as exc:  # _has_invalid_requests is wrong about this operation
+                raise AssertionError(f"no {mode.value} case for {operation.label}") from exc
     print(f"\nfuzzer: {COUNTS['tried']} requests tried, {COUNTS['rejected']} rejected (4xx), "
           f"{COUNTS['5xx']} 5xx; no schema-invalid case for {no_invalid_case}")
     assert COUNTS["5xx"] == 0
