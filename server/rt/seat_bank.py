@@ -5,13 +5,18 @@ Each seat is a :class:`~flexarm_core.session.RunSession` on its own
 chosen by the server), with its own phase, run serial and parameter changes; the lifecycle rules
 are the ordinary arm's (:func:`flexarm_core.lifecycle.transition`).
 
-Soft real time, in a process of its own (:mod:`server.rt.seat_process`): every period
-:meth:`SeatBank.step_due` steps each running seat whose next sample is due, in turn (the first
-seat rotates, so none is always last), and stops when the period's budget is spent (``until_ns``).
-A seat left behind is stepped first in the next period, up to ``catch_up`` steps at once; a seat
-more than :data:`MAX_LAG` periods behind skips them: its run time falls behind the wall clock, and
-the skipped periods are counted (:attr:`SeatSlot.MISSED`), never hidden. No sample is ever dropped:
-a seat's record is every period it was stepped.
+Soft real time, in a process of its own (:mod:`server.rt.seat_process`): a seat is a simulation and
+has no physical deadline, so it is stepped in *passes*, one every :data:`PASS_PERIODS` periods: each
+pass :meth:`SeatBank.step_due` steps every running seat through the samples due by then, oldest first,
+a seat's samples one after the other (its state stays in the CPU's caches: 8 consecutive steps cost
+about 8 % less than 8 interleaved with 29 other seats'), the first seat rotating so none is always
+last, until the pass's budget (``until_ns``) is spent. A late wake-up (the kernel held the process
+back) is caught up: a seat owed more samples steps up to :data:`BURST` of them a pass, and passes
+follow each other without sleeping until it is back on the clock; each sample stepped more than a
+pass and a period after its time is counted late, and the most a seat fell behind is kept (its
+``lag``). Only a seat more than :data:`MAX_LAG_S` behind skips periods (down to that lag): its run
+time falls behind the wall clock and every skipped period is counted (:attr:`SeatSlot.MISSED`), never
+hidden. No sample is ever dropped: a seat's record is every period it was stepped.
 
 A seat's run leaves no reference cycles (a collection after thirty runs of 500 steps found none), so
 the seat process's collector may stay off (server.rt.seat_process.seat_main) while seats come and go;
@@ -38,8 +43,16 @@ from server.rt.pacer import Pacer
 from server.rt.seat_shared import N_SEAT_SLOTS, BankSlot, SeatBlocks
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, PhaseCode
 
-CATCH_UP = 2  # most steps one seat takes in one period by default (1 due + 1 caught up)
-MAX_LAG = 25  # periods (50 ms at 2 ms) a seat may fall behind before it skips them, counted
+#: periods a pass serves (8 ms at 2 ms): its fixed cost (ring and status writes, the wake-up) is shared by
+#: four steps of each seat, and a viewer's frame (20 ms at 50 Hz) still takes samples of two passes
+PASS_PERIODS = 4
+#: most steps one seat takes in one pass: four passes' worth, so a seat behind catches up at up to
+#: four times the clock's pace while the process has the CPU for it
+BURST = 4 * PASS_PERIODS
+#: how far a seat may fall behind the clock [s] before it skips periods (counted): a second of a
+#: simulated arm's time, a hundred times more than a regular pass is late, and a viewer sees its seat
+#: at most that far behind
+MAX_LAG_S = 1.0
 #: the key of a start refused because another seat started less than a period ago: building a seat's
 #: arm and session costs 0.5-0.8 ms of CPU, so thirty at once would take the arm's periods; the server
 #: sends it again a period later (server.seats.seat.SeatLab.start_run)
@@ -58,6 +71,7 @@ class SeatRun:
     steps: int = 0
     missed: int = 0
     late: int = 0
+    lag_max_ns: int = 0  # the most a sample of the run was stepped after its time
     last_voltage: float = 0.0
     ids_marker: tuple[int, float | None] = (0, None)
 
@@ -69,18 +83,21 @@ class SeatRun:
 class SeatBank:
     """Every seat of the class, stepped by :meth:`step_due`; commands through :meth:`handle`."""
 
-    def __init__(self, blocks: SeatBlocks, events: Any, *, sample_time_s: float, catch_up: int = CATCH_UP) -> None:
+    def __init__(self, blocks: SeatBlocks, events: Any, *, sample_time_s: float, pass_periods: int = PASS_PERIODS,
+                 burst: int = BURST, max_lag_s: float = MAX_LAG_S) -> None:
         self.blocks = blocks
         self.events = events
         self.period_ns = round(sample_time_s * 1e9)
-        self.catch_up = catch_up
+        self.burst = burst
+        self.max_lag = max(round(max_lag_s / sample_time_s), 1)  # periods
+        self.late_ns = (pass_periods + 1) * self.period_ns  # a sample stepped later than this is late
         self.seats = [SeatRun(i) for i in range(blocks.seats)]
         self._running: list[SeatRun] = []
-        self._first = 0  # the seat stepped first next period (rotates)
-        self._rows: list[tuple[float, ...]] = []  # this period's seat rows, written at its end
+        self._first = 0  # the seat stepped first next pass (rotates)
+        self._rows: list[tuple[float, ...]] = []  # this pass's seat rows, written at its end
         self._last_start_ns = 0  # perf_counter_ns of the last seat start (one a period: START_BUSY)
-        #: paces the seat process; it sleeps (no spin): a late wake-up is caught up, or skipped and counted
-        self.pacer = Pacer(sample_time_s, spin_s=0.0)
+        #: paces the seat process's passes; it sleeps (no spin): a late wake-up is caught up
+        self.pacer = Pacer(sample_time_s * pass_periods, spin_s=0.0)
         for seat in self.seats:
             self._publish(seat)
 
@@ -89,50 +106,64 @@ class SeatBank:
         return bool(self._running)
 
     # ---- stepping ----
-    def step_due(self, *, until_ns: int) -> None:
-        """Step every running seat whose sample is due, until ``until_ns`` (perf_counter_ns)."""
+    def step_due(self, *, until_ns: int) -> bool:
+        """Step every running seat through its samples due by now (at most :attr:`burst` each), until
+        ``until_ns`` (perf_counter_ns). True if a seat is still owed samples: pass again without sleeping."""
         running = self._running
         n = len(running)
         if n == 0:
-            return
-        bank, blocks = self.blocks.bank, self.blocks
+            return False
+        bank, period, burst = self.blocks.bank, self.period_ns, self.burst
         start_ns = now = time.perf_counter_ns()
-        stepped, out_of_time = 0, False
+        stepped, late, owing = 0, 0, False
         first = self._first % n
         self._first = first + 1
         for j in range(n):
             seat = running[(first + j) % n]
-            due = (now - seat.t0_ns) // self.period_ns + 1  # samples due by now
-            behind = due - seat.steps
-            if behind > MAX_LAG:  # skip, counted: the seat's run time falls behind the clock
-                skipped = behind - 1
+            behind_ns = now - seat.t0_ns - seat.steps * period  # how late its oldest due sample is
+            owed = behind_ns // period + 1
+            if owed <= 0:
+                continue
+            if now >= until_ns:  # out of time: this seat goes first next pass
+                self._first, owing = first + j, True
+                bank[BankSlot.SHORT_PERIODS] += 1
+                break
+            if owed > self.max_lag:  # skip down to the lag allowed, counted: its run time falls behind
+                skipped = owed - self.max_lag
                 seat.missed += skipped
                 bank[BankSlot.MISSED] += skipped
-                seat.t0_ns += skipped * self.period_ns
-                behind = 1
-            if behind > 1:
-                seat.late += 1
-            for _ in range(min(behind, self.catch_up)):
-                if now >= until_ns:
-                    out_of_time = True
-                    break
+                seat.t0_ns += skipped * period
+                behind_ns -= skipped * period
+                owed = self.max_lag
+            seat.lag_max_ns = max(seat.lag_max_ns, behind_ns)
+            take = min(owed, burst)
+            owing = owing or owed > take
+            # samples of this burst more than late_ns after their time (the oldest are the latest)
+            late_here = min(max((behind_ns - self.late_ns) // period + 1, 0), take)
+            steps_before = seat.steps
+            for _ in range(take):
                 self._step(seat)
-                stepped += 1
-                now = time.perf_counter_ns()
                 if seat.session is None:
                     break
-            if out_of_time:
-                break
-        if out_of_time:
-            bank[BankSlot.SHORT_PERIODS] += 1
+            done = seat.steps - steps_before
+            stepped += done
+            late_here = min(late_here, done)
+            seat.late += late_here
+            late += late_here
+            now = time.perf_counter_ns()
         self._flush_rows()
         bank[BankSlot.SEAT_STEPS] += stepped
         bank[BankSlot.SEAT_STEP_NS] += now - start_ns
-        blocks.begin()  # after the steps: a seat whose run ended in one published itself already
+        bank[BankSlot.LATE_STEPS] += late
+        lag_us = max((s.lag_max_ns for s in running), default=0) * 1e-3
+        if lag_us > bank[BankSlot.LAG_MAX_US]:
+            bank[BankSlot.LAG_MAX_US] = lag_us
+        self.blocks.begin()  # after the steps: a seat whose run ended in one published itself already
         for seat in running:
-            self._write(seat)
-        blocks.end()
-        self._running = [s for s in self.seats if s.session is not None]
+            if seat.session is not None:
+                self._write(seat)
+        self.blocks.end()
+        return owing
 
     def _step(self, seat: SeatRun) -> None:
         session = seat.session
@@ -216,7 +247,7 @@ class SeatBank:
         except Exception as exc:
             return m.Ack(req, False, f"the seat's run could not start: {type(exc).__name__}: {exc}", "conflict")
         seat.serial, seat.phase = cmd.serial, PhaseCode.RUNNING
-        seat.steps = seat.missed = seat.late = 0
+        seat.steps = seat.missed = seat.late = seat.lag_max_ns = 0
         seat.ids_marker = (0, None)
         seat.t0_ns = time.perf_counter_ns() + self.period_ns  # its first sample one period from now
         self._running = [s for s in self.seats if s.session is not None]
@@ -237,7 +268,8 @@ class SeatBank:
                 summary = session.result().summary
             except Exception as exc:  # a summary must never take the loop down
                 summary = {"error": f"summary failed: {exc}"}
-            timing = {"periods": seat.steps, "missed": seat.missed, "late": seat.late}
+            timing = {"periods": seat.steps, "missed": seat.missed, "late": seat.late,
+                      "lag_max_ms": round(seat.lag_max_ns * 1e-6, 3)}
             event = m.RunEnded(serial=seat.serial, status=closes_as or step.closes_as or "stopped",
                                reason=reason, summary=summary, param_log=session.param_log, timing=timing,
                                last_voltage=0.0, extra={"samples": session.steps})
@@ -262,7 +294,7 @@ class SeatBank:
         # one slice write in SeatSlot order: six writes indexed by the enum cost 7 µs a seat, this 1 µs
         voltage = seat.last_voltage if math.isfinite(seat.last_voltage) else 0.0
         self.blocks.seat_rows[seat.index, :N_SEAT_SLOTS] = (
-            int(seat.phase), seat.serial, voltage, seat.steps, seat.missed, seat.late)
+            int(seat.phase), seat.serial, voltage, seat.steps, seat.missed, seat.late, seat.lag_max_ns * 1e-3)
 
     def _publish(self, seat: SeatRun) -> None:
         self.blocks.begin()

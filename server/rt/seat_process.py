@@ -38,9 +38,6 @@ IDLE_TICK_S = 0.05
 #: there is: CFS weights 335 against 1024). A starved API starves the arm too: its run faults once the
 #: API's heartbeat is Settings.api_silence_s old
 SEAT_NICE = 5
-#: steps one seat may take in one pass (1 due + the rest caught up): no arm waits on this process, so a
-#: seat the kernel held back 10 ms catches up in one pass instead of five
-SEAT_CATCH_UP = 5
 #: commands taken between two passes: thirty seats started (or stopped) at once take a few periods
 COMMANDS_PER_PASS = 32
 
@@ -77,24 +74,30 @@ class SeatWorker:
         self.spec = spec
         self.commands = commands
         self.events = events
-        self.bank = SeatBank(blocks, events, sample_time_s=spec.sample_time_s, catch_up=SEAT_CATCH_UP)
+        self.bank = SeatBank(blocks, events, sample_time_s=spec.sample_time_s)
         self.exit_reason: str | None = None  # set by SIGTERM; acted on at the next pass
         self.running = True
 
     def run(self) -> None:
+        """Pass after pass: sleep to the next pass's time, take commands, step the seats due. A pass that
+        left a seat owed samples (a late wake-up's catch-up: seat_bank.BURST a pass) is followed by the
+        next at once, without sleeping, until every seat is back on the clock."""
         bank = self.bank
+        owing = False
         while self.running:
             if not bank.running:
+                owing = False
                 self._take(block=True)
                 if bank.running:
-                    bank.pacer.reanchor()  # a seat started: its first period one period from now
+                    bank.pacer.reanchor()  # a seat started: the first pass one pass from now
                 self._check_exit()
                 continue
-            tick = bank.pacer.wait()
+            if not owing:
+                bank.pacer.wait()
             self._take(block=False)
             self._check_exit()
             if self.running:
-                bank.step_due(until_ns=tick.deadline_ns + bank.pacer.period_ns)
+                owing = bank.step_due(until_ns=time.perf_counter_ns() + bank.pacer.period_ns)
 
     def _take(self, *, block: bool) -> None:
         for n in range(COMMANDS_PER_PASS):

@@ -1,6 +1,6 @@
 """Shared memory of a class's seats: one sample ring for all of them, one status row per seat.
 
-The loop process is the only writer, as for the ordinary arm (:mod:`server.rt.shared`):
+The seat process is the only writer, as the loop process is for the ordinary arm (:mod:`server.rt.shared`):
 
 - the *ring*: rows of :data:`SEAT_RING_FIELDS` (the seat's index first), every seat's samples
   interleaved in the order they were stepped; ``bank[ROWS_WRITTEN]`` counts rows ever written.
@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import enum
 import multiprocessing as mp
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import chain
 from typing import Any
 
 import numpy as np
@@ -36,8 +38,9 @@ class SeatSlot(enum.IntEnum):
     SERIAL = 1  # the seat's run serial (server-chosen, unique per seat)
     LAST_VOLTAGE = 2
     STEPS = 3  # periods stepped in the current (or last) run
-    MISSED = 4  # seat periods skipped in that run because the loop could not keep up (counted, not hidden)
-    LATE = 5  # periods in that run stepped one period or more after their time
+    MISSED = 4  # seat periods skipped in that run: it fell more than seat_bank.MAX_LAG_S behind (counted)
+    LATE = 5  # samples in that run stepped in a catch-up burst (more than a pass and a period after their time)
+    LAG_MAX_US = 6  # the most a sample of that run was stepped after its time [µs]
 
 
 class BankSlot(enum.IntEnum):
@@ -48,8 +51,10 @@ class BankSlot(enum.IntEnum):
     ROWS_CONSUMED = 2  # written by the server's drain
     SEAT_STEPS = 3  # seat steps ever taken
     SEAT_STEP_NS = 4  # their summed cost [ns] (the step and its ring row)
-    SHORT_PERIODS = 5  # loop periods whose budget ran out before every due seat was stepped
-    MISSED = 6  # seat periods skipped, all seats, since the loop process started
+    SHORT_PERIODS = 5  # passes whose budget ran out before every due seat was stepped
+    MISSED = 6  # seat periods skipped, all seats, since the seat process started
+    LATE_STEPS = 7  # samples stepped in a catch-up burst, all seats (SeatSlot.LATE)
+    LAG_MAX_US = 8  # the most a seat's sample was stepped after its time, all seats [µs]
 
 
 N_SEAT_SLOTS = len(SeatSlot)
@@ -88,15 +93,17 @@ class SeatBlocks:
 
     # writer side (loop) -------------------------------------------------------------
     def push_rows(self, rows: list[tuple[float, ...]]) -> None:
-        """Write ``rows`` (one per seat stepped) and publish them: one conversion and one shared counter
-        write per period (a row at a time cost 4.6 µs a row), before any event that follows them."""
+        """Write ``rows`` (one per seat step, :data:`SEAT_RING_FIELDS` each) and publish them: one packing of
+        their values into the ring's memory and one shared counter write per pass, before any event that
+        follows them. Measured with 30 rows on the shared machine: a row at a time cost 4.6 µs a row,
+        numpy's conversion of the pass's tuples 0.6 µs, this packing 0.3 µs."""
         if not rows:
             return
-        block = np.asarray(rows, dtype=np.float64)
         start = self._written % SEAT_RING_ROWS
         first = min(len(rows), SEAT_RING_ROWS - start)
-        self.ring[start:start + first] = block[:first]
-        self.ring[: len(rows) - first] = block[first:]
+        _pack(self.ring_raw, start, rows[:first] if first < len(rows) else rows)
+        if first < len(rows):
+            _pack(self.ring_raw, 0, rows[first:])
         self._written += len(rows)
         self.bank[BankSlot.ROWS_WRITTEN] = self._written
 
@@ -135,6 +142,12 @@ class SeatBlocks:
         if consume:
             self.bank[BankSlot.ROWS_CONSUMED] = end
         return rows, end, lost
+
+
+def _pack(ring_raw: Any, row: int, rows: list[tuple[float, ...]]) -> None:
+    """``rows`` into the ring's memory from row ``row`` on (in bounds: the caller splits at the ring's end)."""
+    width = len(SEAT_RING_FIELDS)
+    struct.pack_into(f"{len(rows) * width}d", ring_raw, row * width * 8, *chain.from_iterable(rows))
 
 
 class SeatRing:

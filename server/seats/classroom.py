@@ -137,7 +137,8 @@ class Classroom:
         return {"seats": out, "class_seed": self.settings.class_seed, "loop": self.bank_figures(table)}
 
     def bank_figures(self, table: np.ndarray | None = None) -> dict[str, Any] | None:
-        """What the seats cost the loop since it started: steps, mean step [µs], short periods, missed."""
+        """What the seats cost the seat process since it started: steps, mean step [µs], short passes, periods
+        skipped, samples caught up late, and the most a seat fell behind the clock [ms]."""
         if table is None:
             blocks = self.engine.seat_blocks
             if blocks is None:
@@ -147,6 +148,7 @@ class Classroom:
         steps = int(bank[BankSlot.SEAT_STEPS])
         return {"seat_steps": steps, "seat_step_us": bank[BankSlot.SEAT_STEP_NS] / steps * 1e-3 if steps else None,
                 "short_periods": int(bank[BankSlot.SHORT_PERIODS]), "missed_periods": int(bank[BankSlot.MISSED]),
+                "late_steps": int(bank[BankSlot.LATE_STEPS]), "lag_max_ms": bank[BankSlot.LAG_MAX_US] * 1e-3,
                 "rows_lost": self.rows_lost}
 
     def stop_all(self) -> list[str]:
