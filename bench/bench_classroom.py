@@ -6,17 +6,19 @@ one headless WebSocket viewer per seat streams that seat (``/api/stream`` with t
 and an instructor's overview polls ``GET /api/class`` at ``--overview-hz``. Printed per case:
 
 - the ordinary arm's period lateness p99 and missed periods (its run record's timing);
-- the seats' cost in the seat process: mean seat step [µs], periods whose budget ran out, seat
-  periods skipped (counted, never hidden), rows lost between the seat process and the records;
+- the seats in the seat process: mean seat step [µs, wall], passes whose budget ran out, seat periods
+  stepped, skipped (only past seat_bank.MAX_LAG_S behind; counted, never hidden) and caught up late,
+  the most a seat fell behind the clock [ms], rows lost between the seat process and the records;
 - per viewer: bandwidth [kB/s] and frame rate [frames/s] (the worst viewer and the median), and the
   seat samples its stream carried (each one a sample of its seat's ring);
 - the overview's refresh rate [Hz] (answers per second) and its median answer time;
 - the server's CPU (the API process and every process under it: loop, seats; % of one core);
 - every seat's record complete: samples recorded against periods stepped (no lost sample).
 
-Then the goals, each ok or MISSED. Before the two cases it measures, in this process, what one seat
-step costs in the seat bank (the session's step, its ring row and its bookkeeping) against the bare
-``RunSession.step`` of the same runs, and a period of the batch engine (``flexarm_core.batch``, the same
+Then the goals, each ok or MISSED. Before the two cases it measures, in this process, the CPU one seat
+step costs in the seat bank (the session's step, its ring row and its bookkeeping), in the seat
+process's passes and in passes of one sample a seat, against the bare ``RunSession.step`` of the same
+runs, and a period of the batch engine (``flexarm_core.batch``, the same
 runs as lanes of one batch) against the same runs' scalar steps (``--step-periods`` periods of
 ``--seats`` seats each).
 
@@ -49,6 +51,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import httpx
 import websockets
 from loop_measure import cpu_seconds, machine_load
+
+from server.rt.seat_bank import MAX_LAG_S, PASS_PERIODS
 
 TOKEN = secrets.token_urlsafe(24)
 RUN_TIME = re.compile(r'"t": ?([-0-9.e]+)')
@@ -180,6 +184,7 @@ def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]
             "arm_missed": arm_timing["missed"],
             "arm_periods": arm_timing["periods"], "seat_step_us": loop["seat_step_us"],
             "short_periods": loop["short_periods"], "seat_missed": loop["missed_periods"],
+            "seat_steps": loop["seat_steps"], "seat_late": loop["late_steps"], "seat_lag_ms": loop["lag_max_ms"],
             "rows_lost": loop["rows_lost"], "kB_s_max": max(v["kB_per_s"] for v in views),
             "kB_s_median": statistics.median(v["kB_per_s"] for v in views),
             "fps_min": min(v["frames_per_s"] for v in views),
@@ -192,7 +197,9 @@ def run_case(seats_n: int, seconds: float, overview_hz: float) -> dict[str, Any]
 ROWS = (("arm run", "arm_status", "{}"), ("arm lateness p99 [µs]", "arm_p99_us", "{:.0f}"),
         ("arm missed periods", "arm_missed", "{}"),
         ("arm periods", "arm_periods", "{}"), ("mean seat step [µs]", "seat_step_us", "{:.1f}"),
-        ("periods out of seat time", "short_periods", "{}"), ("seat periods skipped", "seat_missed", "{}"),
+        ("passes out of time", "short_periods", "{}"), ("seat periods stepped", "seat_steps", "{}"),
+        ("seat periods skipped", "seat_missed", "{}"), ("seat samples caught up late", "seat_late", "{}"),
+        ("seat lag, most [ms]", "seat_lag_ms", "{:.1f}"),
         ("rows lost", "rows_lost", "{}"), ("viewer kB/s, worst", "kB_s_max", "{:.1f}"),
         ("viewer kB/s, median", "kB_s_median", "{:.1f}"), ("viewer frames/s, worst", "fps_min", "{:.1f}"),
         ("viewer frames/s, median", "fps_median", "{:.1f}"),
@@ -261,8 +268,11 @@ def batch_cost(seats: int, periods: int) -> tuple[float, float]:
     return batch_ns / periods * 1e-3, (time.perf_counter_ns() - t0) / periods * 1e-3
 
 
-def step_cost(seats: int, periods: int) -> tuple[float, float]:
-    """µs per seat step through the seat bank, and per bare RunSession.step, interleaved in blocks."""
+def step_cost(seats: int, periods: int) -> tuple[float, float, float]:
+    """CPU µs per seat step through the seat bank in the seat process's passes (seat_bank.PASS_PERIODS
+    samples of each seat due at each), in passes of one sample a seat (as the seat process stepped before),
+    and per bare RunSession.step of as many runs stepped in turn; interleaved in blocks. CPU time
+    (thread_time), not wall: on the shared machine the wall clock also counts other processes' turns."""
     import dataclasses
 
     from flexarm_core import Config, RunSession
@@ -277,26 +287,40 @@ def step_cost(seats: int, periods: int) -> tuple[float, float]:
 
     config = Config()
     config = dataclasses.replace(config, run=dataclasses.replace(config.run, sample_time=2e-3, duration=3600.0))
-    bank = SeatBank(SeatBlocks.create(seats), Events(), sample_time_s=2e-3)
     plan = prepare_run(config)
-    for i in range(seats):
-        time.sleep(2e-3)  # the bank builds one seat's run a period (seat_bank.START_BUSY)
-        assert bank.handle(m.SeatCommand(i, i, m.Start(0, 1, config, "realtime", i, m.BackendSpec(), plan))).ok
-    bare = [RunSession(config, seed=i, plan=plan) for i in range(seats)]
-    bank_ns = bare_ns = 0
-    for _ in range(periods // 50):
-        t0 = time.perf_counter_ns()
-        for _ in range(50):
-            for seat in bank.seats:  # exactly one step due for every seat
-                seat.t0_ns = time.perf_counter_ns() - seat.steps * bank.period_ns - bank.period_ns // 2
+
+    def bank_of_seats() -> SeatBank:
+        bank = SeatBank(SeatBlocks.create(seats), Events(), sample_time_s=2e-3)
+        for i in range(seats):
+            time.sleep(2e-3)  # the bank builds one seat's run a period (seat_bank.START_BUSY)
+            assert bank.handle(m.SeatCommand(i, i, m.Start(0, 1, config, "realtime", i, m.BackendSpec(), plan))).ok
+        return bank
+
+    def passes(bank: SeatBank, due: int, count: int) -> tuple[int, int]:
+        """CPU ns and steps of ``count`` passes with ``due`` samples due for every seat (more if one is slow)."""
+        before, t0 = int(bank.blocks.bank[BankSlot.SEAT_STEPS]), time.thread_time_ns()
+        for _ in range(count):
+            for seat in bank.seats:
+                seat.t0_ns = time.perf_counter_ns() - (seat.steps + due - 1) * bank.period_ns - bank.period_ns // 2
             bank.step_due(until_ns=time.perf_counter_ns() + 10**9)
-        t1 = time.perf_counter_ns()
-        for _ in range(50):
+        return time.thread_time_ns() - t0, int(bank.blocks.bank[BankSlot.SEAT_STEPS]) - before
+
+    in_passes, one_a_pass = bank_of_seats(), bank_of_seats()
+    bare = [RunSession(config, seed=i, plan=plan) for i in range(seats)]
+    totals = [0, 0, 0, 0, 0, 0]  # ns and steps: passes, one a pass, bare
+    for _ in range(max(periods // 200, 1)):
+        for k, (bank, due) in enumerate(((in_passes, PASS_PERIODS), (one_a_pass, 1))):
+            ns, steps = passes(bank, due, 200 // due)
+            totals[2 * k] += ns
+            totals[2 * k + 1] += steps
+        rounds, t0 = -(-totals[1] // seats) - totals[5] // seats, time.thread_time_ns()  # as many steps, in turn
+        for _ in range(rounds):
             for session in bare:
                 session.step()
-        bank_ns, bare_ns = bank_ns + t1 - t0, bare_ns + time.perf_counter_ns() - t1
-    steps = bank.blocks.bank[BankSlot.SEAT_STEPS]
-    return bank_ns / steps * 1e-3, bare_ns / (seats * (periods // 50) * 50) * 1e-3
+        totals[4] += time.thread_time_ns() - t0
+        totals[5] += rounds * seats
+    pass_us, single_us, bare_us = (totals[2 * k] / totals[2 * k + 1] * 1e-3 for k in range(3))
+    return pass_us, single_us, bare_us
 
 
 #: the arm with the class may be this much later than with one seat [µs of p99] and miss this many more
@@ -326,6 +350,9 @@ def goals(one: dict[str, Any], many: dict[str, Any]) -> list[str]:
         ("every viewer at least 10 frames/s", f"worst {many['fps_min']:.1f}", many["fps_min"] >= 10.0),
         ("the overview refreshed at least 2 Hz", f"{many['overview_hz']:.2f} Hz", many["overview_hz"] >= 2.0),
         ("every seat's record complete", many["complete"], many["complete"] == f"{many['seats']}/{many['seats']}"),
+        (f"no seat period skipped with {many['seats']} seats (caught up while less than {MAX_LAG_S:g} s behind)",
+         f"{many['seat_missed']} of {many['seat_steps'] + many['seat_missed']} (1 seat: {one['seat_missed']}), most "
+         f"lag {many['seat_lag_ms']:.0f} ms (1 seat: {one['seat_lag_ms']:.0f} ms)", many["seat_missed"] == 0),
     ]
     return [f"{'ok' if passed else 'MISSED':6} {goal}: {figure}" for goal, figure, passed in checks]
 
@@ -349,9 +376,10 @@ def main() -> None:
     parser.add_argument("--step-periods", type=int, default=1000, help="periods of the step-cost measure")
     args = parser.parse_args()
     print(machine_load())
-    bank_us, bare_us = step_cost(args.seats, args.step_periods)
-    print(f"one seat step: {bank_us:.1f} µs in the seat bank, {bare_us:.1f} µs as a bare RunSession.step "
-          f"({bank_us / bare_us:.2f}x), {args.seats} seats x {args.step_periods} periods in this process")
+    pass_us, single_us, bare_us = step_cost(args.seats, args.step_periods)
+    print(f"one seat step: {pass_us:.1f} µs of CPU in the seat bank's passes of {PASS_PERIODS} samples a seat, "
+          f"{single_us:.1f} µs in passes of one ({pass_us / single_us:.2f}x), {bare_us:.1f} µs as a bare "
+          f"RunSession.step ({pass_us / bare_us:.2f}x), {args.seats} seats x {args.step_periods} periods")
     batch_us, scalar_us = batch_cost(args.seats, args.step_periods)
     print(f"a period of {args.seats} runs: {batch_us:.0f} µs as one batch (flexarm_core.batch), {scalar_us:.0f} µs "
           f"as {args.seats} RunSession.step ({batch_us / scalar_us:.2f}x), {args.step_periods} periods")

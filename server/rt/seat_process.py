@@ -25,6 +25,7 @@ import signal
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from server.rt import messages as m
@@ -49,7 +50,10 @@ def place() -> str:
     With autogroup scheduling (Linux's default on many distributions) every session shares the CPU
     equally, whatever the nice values inside it: in the server's session the seats would halve the API's
     share. Measured on the shared machine, 30 seats got 14 % of a core in the server's session, 32 % in
-    their own."""
+    their own. The session's group gets nice :data:`SEAT_NICE` too: a seat process catching up does not
+    sleep while a seat is owed samples (seat_bank), and at the group's default weight it would weigh as
+    much as the whole server session (in one bench run at load 15-33 the overview answered in 1.1 s); at
+    nice 5 the API's group weighs three times the seats' where both want the CPU."""
     granted = []
     with contextlib.suppress(OSError, AttributeError):
         if os.sched_getscheduler(0) != os.SCHED_OTHER:
@@ -64,6 +68,9 @@ def place() -> str:
     with contextlib.suppress(OSError):
         os.setpriority(os.PRIO_PROCESS, 0, SEAT_NICE)
     granted.append(f"nice {os.getpriority(os.PRIO_PROCESS, 0)}")
+    with contextlib.suppress(OSError):  # (raising one's own nice needs no privilege)
+        Path("/proc/self/autogroup").write_text(str(SEAT_NICE))
+        granted.append(f"autogroup nice {SEAT_NICE}")
     return ", ".join(granted)
 
 

@@ -8,6 +8,7 @@ import os
 import queue
 import signal
 import threading
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -130,6 +131,9 @@ def test_seat_commands_go_to_the_seat_process_below_the_arm() -> None:
         if os.getpriority(os.PRIO_PROCESS, 0) <= SEAT_NICE:  # (raising one's nice needs no privilege)
             assert os.getpriority(os.PRIO_PROCESS, seat_pid) == SEAT_NICE
         assert os.getsid(seat_pid) == seat_pid != os.getsid(0)
+        autogroup = Path(f"/proc/{seat_pid}/autogroup")
+        if autogroup.exists():  # its session's group below the server's too (Linux autogroup scheduling)
+            assert autogroup.read_text().split()[-1] == str(SEAT_NICE)
         config = seat_config(5000)
         start = m.Start(0, 1, config, "realtime", 0, m.BackendSpec(), prepare_run(config))
         assert engine.request(lambda req: m.SeatCommand(req, 1, start), timeout_s=30).ok
