@@ -51,9 +51,12 @@ def place() -> str:
     equally, whatever the nice values inside it: in the server's session the seats would halve the API's
     share. Measured on the shared machine, 30 seats got 14 % of a core in the server's session, 32 % in
     their own. The session's group gets nice :data:`SEAT_NICE` too: a seat process catching up does not
-    sleep while a seat is owed samples (seat_bank), and at the group's default weight it would weigh as
-    much as the whole server session (in one bench run at load 15-33 the overview answered in 1.1 s); at
-    nice 5 the API's group weighs three times the seats' where both want the CPU."""
+    sleep while a seat is owed samples (seat_bank), and at the group's default weight it weighs as much
+    as the whole server session: in a bench run at load 15-33 the overview answered in 1.1 s and the
+    arm's run faulted (the API's heartbeat stopped 1 s). At nice 5 the API's group weighs three times
+    the seats' where both want the CPU: in two runs at load 17-26 the arm's runs finished and the
+    overview answered in 0.22-0.33 s, but on that shared machine the seats got a third of the steps
+    (75,000-99,000 in 40 s against 270,000): the seats, which catch up, give way, not the arm."""
     granted = []
     with contextlib.suppress(OSError, AttributeError):
         if os.sched_getscheduler(0) != os.SCHED_OTHER:
