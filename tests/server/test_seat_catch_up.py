@@ -18,7 +18,7 @@ TOKEN = "operator-token-for-catch-up-tests-0123456789"
 OPERATOR = {"Authorization": f"Bearer {TOKEN}"}
 H = 2e-3  # Settings' default sample time [s]
 RUN_S = 3.0  # each seat's run
-#: how long the seat process is stopped: the brief's 50 ms (25 periods), then 400 ms (200 periods: the
+#: how long the seat process is stopped: 50 ms (25 periods), then 400 ms (200 periods: the
 #: catch-up of a pause eight times longer than the lag a seat used to be allowed, 50 ms, before skipping)
 PAUSES_S = (0.05, 0.4)
 
