@@ -25,6 +25,7 @@ import signal
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from server.rt import messages as m
@@ -38,9 +39,6 @@ IDLE_TICK_S = 0.05
 #: there is: CFS weights 335 against 1024). A starved API starves the arm too: its run faults once the
 #: API's heartbeat is Settings.api_silence_s old
 SEAT_NICE = 5
-#: steps one seat may take in one pass (1 due + the rest caught up): no arm waits on this process, so a
-#: seat the kernel held back 10 ms catches up in one pass instead of five
-SEAT_CATCH_UP = 5
 #: commands taken between two passes: thirty seats started (or stopped) at once take a few periods
 COMMANDS_PER_PASS = 32
 
@@ -52,7 +50,13 @@ def place() -> str:
     With autogroup scheduling (Linux's default on many distributions) every session shares the CPU
     equally, whatever the nice values inside it: in the server's session the seats would halve the API's
     share. Measured on the shared machine, 30 seats got 14 % of a core in the server's session, 32 % in
-    their own."""
+    their own. The session's group gets nice :data:`SEAT_NICE` too: a seat process catching up does not
+    sleep while a seat is owed samples (seat_bank), and at the group's default weight it weighs as much
+    as the whole server session: in a bench run at load 15-33 the overview answered in 1.1 s and the
+    arm's run faulted (the API's heartbeat stopped 1 s). At nice 5 the API's group weighs three times
+    the seats' where both want the CPU: in two runs at load 17-26 the arm's runs finished and the
+    overview answered in 0.22-0.33 s, but on that shared machine the seats got a third of the steps
+    (75,000-99,000 in 40 s against 270,000): the seats, which catch up, give way, not the arm."""
     granted = []
     with contextlib.suppress(OSError, AttributeError):
         if os.sched_getscheduler(0) != os.SCHED_OTHER:
@@ -67,6 +71,9 @@ def place() -> str:
     with contextlib.suppress(OSError):
         os.setpriority(os.PRIO_PROCESS, 0, SEAT_NICE)
     granted.append(f"nice {os.getpriority(os.PRIO_PROCESS, 0)}")
+    with contextlib.suppress(OSError):  # (raising one's own nice needs no privilege)
+        Path("/proc/self/autogroup").write_text(str(SEAT_NICE))
+        granted.append(f"autogroup nice {SEAT_NICE}")
     return ", ".join(granted)
 
 
@@ -77,24 +84,30 @@ class SeatWorker:
         self.spec = spec
         self.commands = commands
         self.events = events
-        self.bank = SeatBank(blocks, events, sample_time_s=spec.sample_time_s, catch_up=SEAT_CATCH_UP)
+        self.bank = SeatBank(blocks, events, sample_time_s=spec.sample_time_s)
         self.exit_reason: str | None = None  # set by SIGTERM; acted on at the next pass
         self.running = True
 
     def run(self) -> None:
+        """Pass after pass: sleep to the next pass's time, take commands, step the seats due. A pass that
+        left a seat owed samples (a late wake-up's catch-up: seat_bank.BURST a pass) is followed by the
+        next at once, without sleeping, until every seat is back on the clock."""
         bank = self.bank
+        owing = False
         while self.running:
             if not bank.running:
+                owing = False
                 self._take(block=True)
                 if bank.running:
-                    bank.pacer.reanchor()  # a seat started: its first period one period from now
+                    bank.pacer.reanchor()  # a seat started: the first pass one pass from now
                 self._check_exit()
                 continue
-            tick = bank.pacer.wait()
+            if not owing:
+                bank.pacer.wait()
             self._take(block=False)
             self._check_exit()
             if self.running:
-                bank.step_due(until_ns=tick.deadline_ns + bank.pacer.period_ns)
+                owing = bank.step_due(until_ns=time.perf_counter_ns() + bank.pacer.period_ns)
 
     def _take(self, *, block: bool) -> None:
         for n in range(COMMANDS_PER_PASS):
