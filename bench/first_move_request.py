@@ -89,9 +89,8 @@ def _job(task: tuple[Any, ...]) -> list[dict[str, Any]]:
 
 
 def batchable(cfg: Config) -> bool:
-    """Whether the batch engine models ``cfg`` (no probe sized per run, no re-plan: flexarm_core.batch.check_batch)."""
-    c = cfg.controller
-    return cfg.trajectory.probe_per_noise == 0.0 and not c.replan and c.provisional_start == 0.0
+    """Whether the batch engine models ``cfg`` (no probe sized per run: flexarm_core.batch.check_batch)."""
+    return cfg.trajectory.probe_per_noise == 0.0
 
 
 class SingleRuns:

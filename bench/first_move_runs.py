@@ -29,7 +29,7 @@ UNHELD = PAPER_SCHEDULE
 #: the first controller tuned safe over the whole tip-mass range (flexarm_core/first_tuning.py)
 SAFE: dict[str, object] = {"controller.first_tuning": "safe"}
 #: the move re-planned from the arm's state at each omega0 update, provisional retunes from 0.12 s into the move
-#: (flexarm_core/replan.py; the session's engine only)
+#: (flexarm_core/replan.py; the batch engine models it too)
 REPLAN: dict[str, object] = {"controller.replan": True, "controller.provisional_start": 0.12}
 
 

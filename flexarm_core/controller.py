@@ -408,3 +408,7 @@ class AdaptiveController:
         else:
             ident.failure = est.failure
             self.events.append({"t": t, "type": "identification_failed", "reason": est.failure})
+            if self.replanner is not None and self.replanner.provisional_in_window:
+                # the omega0 in use is this window's own, not vetted; close to the truth, the monitor would not
+                # fire: the identification restarts at once (replan.py)
+                self._restart_at = "provisional"

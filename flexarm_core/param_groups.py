@@ -155,8 +155,7 @@ class ControllerParams:
             "at an omega0 update (or provisional retune) of an adapting loop, the reference is re-planned from "
             "the arm's state with the new omega0 (flexarm_core/replan.py): the tip rejoins the nominal "
             "reference within the shortest join whose feedforward stays within replan_voltage, instead of the "
-            "outer loop recovering the error built under the old omega0 at its poles. Not modelled by the "
-            "batch engine"
+            "outer loop recovering the error built under the old omega0 at its poles"
         ),
     )  # fmt: skip
     replan_voltage: float = _p(3.0, "V", 0.5, 10.0, "largest feedforward voltage of a re-planned join (replan)")
@@ -165,9 +164,11 @@ class ControllerParams:
         "retune to the running estimate from this long into a motion; 0 = off",
         detail=(
             "from this long after a motion began, for an identification open since then, every "
-            "provisional_period until it ends, the running estimate (where it lies in the plausible band and "
-            "moves omega0 by more than 0.5 %) retunes the controller provisionally (event omega0_provisional, "
-            "not an accepted identification; with replan, the reference is re-planned each time); 0 = off"
+            "provisional_period until it ends, the running estimate (where it lies in the plausible band, "
+            "moves omega0 by more than 0.5 % and by more than 2 standard deviations of the window's fit, "
+            "towards that fit) retunes the controller provisionally (event omega0_provisional, not an "
+            "accepted identification; with replan, the reference is re-planned each time). An identification "
+            "that ends failed after such retunes restarts at once (reason provisional); 0 = off"
         ),
     )  # fmt: skip
     provisional_period: float = _p(0.02, "s", 0.002, 1.0, "time between provisional retunes (provisional_start)")

@@ -37,6 +37,19 @@ identification open since then (the motion's own first milliseconds as its excit
 moves omega0 by more than :data:`STEP`, retunes the controller provisionally (event ``omega0_provisional``, not
 an accepted identification) and re-plans; the accepted update re-plans once more. An update during a rest
 re-plans too (the join then ends at the rest level: the ringing the retune would leave to the outer loop).
+
+A provisional retune is not vetted by the acceptance, so two guards (:func:`provisional_ok`): the step must
+exceed :data:`SIGNIFICANCE` standard deviations of the window's link fit (its noise measured over the window,
+:mod:`flexarm_core.precision`), and the estimate must lie closer to that fit than the omega0 in use (it never
+moves the controller away from what the window's data say). At 5x noise, without them, the retunes put the
+controller 3-8 % off (up to 80 % on the stiffest arms). And an identification that ends failed after
+provisional retunes restarts at once (reason ``provisional``): the omega0 in use is its own unvetted estimate,
+often close enough that the residual monitor does not fire, so without the restart the run ended on an omega0
+nobody accepted (16 of 16 runs of the trust cell algebraic, 5x, payload change).
+
+The per-sample state is :class:`ReplanWindow`, written once over ``float | ndarray`` (the batch engine's
+:mod:`flexarm_core.batch.replan` runs B members' lanes); the join at an update is :func:`plan_join`, one
+member's floats, called by both.
 """
 
 from __future__ import annotations
@@ -47,6 +60,9 @@ from typing import Any
 
 import numpy as np
 
+from flexarm_core.lanes import any_of, select
+from flexarm_core.precision import precise
+
 #: join times tried, shortest first [s]
 JOIN_TIMES = (0.04, 0.05, 0.06, 0.07, 0.08, 0.1, 0.12, 0.14, 0.17, 0.2, 0.25, 0.3, 0.4, 0.5)
 #: the feedforward voltage of a candidate join is checked every this many samples (8 ms at 2 ms: the join's
@@ -55,6 +71,9 @@ CHECK_EVERY = 4
 #: a provisional estimate retunes, and an update re-plans, only where it moves omega0 by more than this fraction:
 #: a smaller change leaves less error than the re-plan's own (its derivative estimates carry the noise)
 STEP = 0.005
+#: a provisional retune moves omega0 by at least this many standard deviations of the window's fit (at 5x
+#: noise, retunes on every estimate put the controller 3-8 % off; at 1x the first move's step is tens of them)
+SIGNIFICANCE = 2.0
 #: the shortest window [s] the line fit of the tip's initial state is made over (25 samples at 2 ms)
 MIN_WINDOW = 0.05
 #: the motor speed from the encoder's difference over this many samples (10 ms at 2 ms: quantisation 7e-5 rad
@@ -80,6 +99,14 @@ _HINV = _hermite_inverse()
 FALLING = np.array([[math.factorial(j + k) / math.factorial(j) for j in range(10)] for k in range(5)])
 
 
+def horner(coefs: Any, s: Any) -> Any:
+    """The polynomial with ``coefs`` (ascending powers; floats, or (B,) arrays one per member) at ``s``."""
+    acc = 0.0 * s
+    for c in reversed(coefs):
+        acc = acc * s + c
+    return acc
+
+
 class Join:
     """The offset ``delta`` [rad] and its derivatives 1..4 from ``t0`` [s] over ``length`` [s], zero after it.
 
@@ -87,30 +114,25 @@ class Join:
     """
 
     def __init__(self, t0: float, length: float, offsets: tuple[float, ...]) -> None:
-        self.t0, self.length = t0, length
+        self.t0, self.length, self.offsets = t0, length, offsets
         scaled = np.array([offsets[k] * length**k for k in range(5)] + [0.0] * 5)
         coefs = _HINV @ scaled  # ascending powers of s = (t - t0) / length
         # derivative k in t, ascending powers of s: coefs[j + k] (j + k)!/j! / length^k for j = 0..9-k
-        self._coefs = [
+        self.coefs = [
             [float(c) for c in coefs[k:] * FALLING[k, : 10 - k] / length**k] for k in range(5)
         ]  # fmt: skip
-
-    def _horner(self, k: int, s: Any) -> Any:
-        acc = 0.0 * s
-        for c in reversed(self._coefs[k]):
-            acc = acc * s + c
-        return acc
 
     def on(self, times: np.ndarray) -> np.ndarray:
         """(5, n): delta and its derivatives 1..4 at ``times`` (n,) [s] within the join."""
         s = (times - self.t0) / self.length
-        return np.array([self._horner(k, s) for k in range(5)])
+        return np.array([horner(self.coefs[k], s) for k in range(5)])
 
     def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
         s = (t - self.t0) / self.length
         if s >= 1.0:
             return 0.0, 0.0, 0.0, 0.0, 0.0
-        return self._horner(0, s), self._horner(1, s), self._horner(2, s), self._horner(3, s), self._horner(4, s)
+        c = self.coefs
+        return horner(c[0], s), horner(c[1], s), horner(c[2], s), horner(c[3], s), horner(c[4], s)
 
 
 def feedforward_voltage(r: Any, *, iw2: float, A: float, B: float) -> Any:
@@ -119,9 +141,176 @@ def feedforward_voltage(r: Any, *, iw2: float, A: float, B: float) -> Any:
     return (iw2 * r[4] + r[2]) / A + B / A * (iw2 * r[3] + r[1])
 
 
+def provisional_ok(est: Any, in_use: Any, band: tuple[Any, Any]) -> Any:
+    """Where the running estimate of ``est`` may replace ``in_use`` [rad/s] provisionally: in the plausible
+    ``band``, by more than :data:`STEP`, and by more than :data:`SIGNIFICANCE` standard deviations of the window's
+    fit (:mod:`flexarm_core.precision`, the measure of the acceptance's ``estimator.max_sd``; without the
+    acceptance no noise is measured: the step alone). Floats, or (B,) arrays for a batch's estimator."""
+    w = est.estimate
+    with np.errstate(invalid="ignore"):
+        ok = (w >= band[0]) & (w <= band[1]) & (abs(w - in_use) > STEP * in_use)  # False where NaN
+    if not any_of(ok) or not est.params.acceptance:
+        return ok
+    sum_ap, sum_pp = est.fit.projected()
+    variance, w_sq = est._fit_spread(sum_ap, sum_pp)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = ok & precise(variance, w_sq, limit=select(ok, abs(w - in_use) / (SIGNIFICANCE * w), 1.0))
+    # and closer to the window's link fit w^2 = sum_ap / sum_pp than the omega0 in use (supervisor.fits's form)
+    return ok & (abs(w * w * sum_pp - sum_ap) < abs(in_use * in_use * sum_pp - sum_ap))
+
+
+class ReplanWindow:
+    """What a re-plan starts from, per sample, for one run (floats) or B members ((B,) arrays, ``size``).
+
+    The integrals of the coupling torque over the identification's window and the sums of the line fit
+    (:meth:`initial_state`), the encoder's recent samples, the last sample at rest, the provisional schedule
+    and the omega0 the last re-plan was made with. Written once over ``float | ndarray``: a batch member's
+    lanes take the same float operations as its single run.
+    """
+
+    def __init__(self, config: Any, *, size: int | None = None) -> None:
+        plant, ctrl = config.plant, config.controller
+        self.h = config.run.sample_time
+        self.n_over_c = plant.gear_ratio / plant.stiffness
+        self.provisional_start, self.provisional_period = ctrl.provisional_start, ctrl.provisional_period
+        zero: Any = 0.0 if size is None else np.zeros(size)
+        nan: Any = math.nan if size is None else np.full(size, math.nan)
+        self.i1: Any = zero  # [N m s] integral of Gamma_coup since the window's start
+        self.i2: Any = zero  # [N m s^2] its integral
+        self.g_last: Any = zero
+        self.t_start: Any = zero  # [s] the window's start
+        self.n: Any = 0 if size is None else np.zeros(size, dtype=np.int64)  # samples in the window
+        # sums of the line fit of the measured tip minus k i2 on (1, tau) over the window (initial_state)
+        self.sums: list[Any] = [zero] * 10
+        self.rest_end: Any = zero  # [s] the last sample at rest (the motion's start)
+        self.theta_m: deque[Any] = deque(maxlen=SPEED_SAMPLES + 1)
+        self.omega0_last: Any = nan
+        self.next_provisional: Any = nan  # [s] the next provisional retune; NaN: armed for the next motion
+        #: provisional retunes from the open identification's running estimate (the omega0 in use not vetted)
+        self.provisional_in_window: Any = 0 if size is None else np.zeros(size, dtype=np.int64)
+
+    def take(self, t: float, theta_m: Any, gamma: Any, *, new: Any, t_start: Any, at_rest: Any) -> None:
+        """Sample ``t`` [s]: the integrals (trapezoidal: exact for a linear Gamma_coup) and sums; ``new``: a window
+        starts at this sample (at ``t_start`` [s]; the integrals from it, its counts zero); ``at_rest``."""
+        self.theta_m.append(1.0 * theta_m)  # a copy: a batch's caller may reuse its array
+        self.rest_end = select(at_rest, t, self.rest_end)
+        h, g0 = self.h, self.g_last
+        i2 = self.i2 + (h * self.i1 + h * h * (2.0 * g0 + gamma) / 6.0)
+        i1 = self.i1 + h * (g0 + gamma) / 2.0
+        self.i2, self.i1 = select(new, 0.0, i2), select(new, 0.0, i1)
+        self.t_start = select(new, t_start, self.t_start)
+        self.n = select(new, 0, self.n) + 1
+        self.provisional_in_window = select(new, 0, self.provisional_in_window)
+        self.g_last = gamma
+        tau, tip = t - self.t_start, theta_m - self.n_over_c * gamma
+        i2 = self.i2
+        terms = (1.0, tau, tau * tau, tip, tip * tau, i2, i2 * tau, tip * tip, tip * i2, i2 * i2)
+        self.sums = [select(new, 0.0, s) + x for s, x in zip(self.sums, terms, strict=True)]
+
+    def provisional_due(self, t: float, *, open_: Any, at_rest: Any, opened: Any) -> Any:
+        """Whether a provisional retune is due at ``t`` [s]: ``open_`` (an adapting loop identifying), in motion,
+        ``provisional_start`` after the motion began for an identification ``opened`` [s] since then (the motion's
+        own excitation), then every ``provisional_period``."""
+        nxt = select(open_, self.next_provisional, math.inf)
+        nxt = select(open_ & at_rest, math.nan, nxt)  # armed: the schedule starts with the next motion
+        moving = open_ & (at_rest ^ True)
+        fresh = moving & (nxt != nxt)
+        covered = opened <= self.rest_end + 0.5 * self.h
+        nxt = select(fresh, select(covered, self.rest_end + self.provisional_start, math.inf), nxt)
+        due = moving & (t >= nxt - 1e-9)
+        self.next_provisional = select(due, nxt + self.provisional_period, nxt)
+        return due
+
+    def changed(self, omega0: Any) -> Any:
+        """Where ``omega0`` [rad/s] moved by more than :data:`STEP` since the last re-plan (or the start)."""
+        last = self.omega0_last
+        with np.errstate(invalid="ignore"):
+            moved = (last == last) & (abs(omega0 - last) > STEP * last)
+        self.omega0_last = select(moved | (last != last), omega0, last)
+        return moved
+
+    def covered(self) -> Any:
+        """The window is at least :data:`MIN_WINDOW` long (the line fit of :meth:`initial_state`)."""
+        return self.n >= MIN_WINDOW / self.h
+
+    def initial_state(self, k: float, member: int | None = None) -> tuple[float, float, float]:
+        """The tip's angle [rad] and speed [rad/s] at the window's start for ``k = omega0^2 n/c``: the least-squares
+        line through the measured tip minus ``k i2`` (the link (1) from that state), over the window's samples;
+        and the RMS [rad] of what the line leaves (the strain gauge's noise where the model with k holds)."""
+        n, st, stt, sa, sat, sj, sjt, saa, saj, sjj = (_at(s, member) for s in self.sums)
+        sy, syt = sa - k * sj, sat - k * sjt
+        syy = saa - 2.0 * k * saj + k * k * sjj
+        det = n * stt - st * st
+        a, v = (stt * sy - st * syt) / det, (n * syt - st * sy) / det
+        return a, v, math.sqrt(max(0.0, syy - a * sy - v * syt) / n)
+
+    def speed(self, member: int | None = None) -> float:
+        """theta_m' [rad/s]: the encoder's difference over the last :data:`SPEED_SAMPLES` samples."""
+        samples = self.theta_m
+        if len(samples) < 2:
+            return 0.0
+        return (_at(samples[-1], member) - _at(samples[0], member)) / ((len(samples) - 1) * self.h)
+
+
+def _at(x: Any, member: int | None) -> float:
+    return x if member is None else float(x[member])
+
+
+def plan_join(window: ReplanWindow, member: int | None, *, reference: Any, t: float, omega0: float, gamma: float,
+              nominal: tuple[float, ...], d4: float, config: Any) -> Join | None:  # fmt: skip
+    """The join from the arm's state (module docstring) with ``omega0`` [rad/s] at ``t`` [s], or None (the retune
+    alone): one member's floats (``member`` of a batch's ``window``, None for one run). ``reference``: the
+    member's nominal (:class:`flexarm_core.trajectory.RestToRest`), ``nominal`` its derivatives 0..4 at ``t``,
+    ``d4`` the fourth derivative of a join in progress (0 without)."""
+    plant = config.plant
+    h, n_over_c, A, B = window.h, window.n_over_c, plant.A, plant.B
+    w2 = omega0 * omega0
+    iw2 = 1.0 / w2
+    k = w2 * n_over_c
+    speed = window.speed(member)
+    angle0, speed0, rms = window.initial_state(k, member)
+    # the largest RMS [rad] the window's line fit may leave: 3x the tip's noise from the gauge, (n/c) x its
+    # std, and 0.5 mrad for what the model leaves out (friction, the encoder's step)
+    if rms > 3.0 * n_over_c * config.sensors.torque_noise_std + 5e-4:  # the window does not fit this omega0
+        return None
+    tau = t - _at(window.t_start, member)
+    i1, i2 = _at(window.i1, member), _at(window.i2, member)
+    tip = (angle0 + speed0 * tau + k * i2, speed0 + k * i1, k * gamma)
+    tip3 = w2 * (speed - tip[1])
+    # the fourth derivative kept as the reference's (a join's in progress): u_c* (36) then changes only by
+    # the new 1/omega0^2, not by the noise an estimate of theta_m'' from the voltage would carry
+    arm = (*tip, tip3)
+    offsets = (*(a - n for a, n in zip(arm, nominal[:4], strict=True)), d4)
+    # the nominal reference once on the longest join's check grid; each candidate on its part of it
+    grid = t + h * CHECK_EVERY * np.arange(round(JOIN_TIMES[-1] / (h * CHECK_EVERY)) + 1)
+    nominal_on = reference.sample(grid)
+    limit = config.controller.replan_voltage
+
+    def fits(length: float) -> Join | None:
+        join = Join(t, length, offsets)
+        inside = grid <= t + length + 1e-12
+        r = nominal_on[:, inside] + join.on(grid[inside])
+        peak = np.max(np.abs(feedforward_voltage(r, iw2=iw2, A=A, B=B)))
+        return join if peak <= limit else None
+
+    # bisection for the shortest that fits (the voltage falls as the join lengthens)
+    lo, hi = 0, len(JOIN_TIMES) - 1
+    join = fits(JOIN_TIMES[hi])
+    if join is None:  # no join within the voltage (an arm far off its reference): the retune alone
+        return None
+    while lo < hi:
+        mid = (lo + hi) // 2
+        trial = fits(JOIN_TIMES[mid])
+        if trial is not None:
+            hi, join = mid, trial
+        else:
+            lo = mid + 1
+    return join
+
+
 class Replanner:
-    """What :class:`flexarm_core.controller.AdaptiveController` needs to re-plan: the integrals of the coupling
-    torque since the last rest, the encoder's recent samples, and the join in progress.
+    """What :class:`flexarm_core.controller.AdaptiveController` needs to re-plan: its :class:`ReplanWindow` and
+    the join in progress.
 
     Parameters
     ----------
@@ -132,31 +321,17 @@ class Replanner:
     """
 
     def __init__(self, config: Any, *, band: tuple[float, float]) -> None:
-        plant, ctrl = config.plant, config.controller
-        self.h = config.run.sample_time
-        self.n_over_c = plant.gear_ratio / plant.stiffness
-        self.A, self.B, self.inv_k = plant.A, plant.B, 1.0 / plant.torque_constant
-        self.enabled, self.voltage = ctrl.replan, ctrl.replan_voltage
-        # the largest RMS [rad] the window's line fit may leave: 3x the tip's noise from the gauge, (n/c) x its
-        # std, and 0.5 mrad for what the model leaves out (friction, the encoder's step)
-        self.fit_rms = 3.0 * self.n_over_c * config.sensors.torque_noise_std + 5e-4
-        self.provisional_start, self.provisional_period = ctrl.provisional_start, ctrl.provisional_period
+        self.config = config
+        self.enabled = config.controller.replan
         self.band = band
-        self.i1 = 0.0  # [N m s] integral of Gamma_coup since the identification's start
-        self.i2 = 0.0  # [N m s^2] its integral
-        self._g_last = 0.0
-        self._window: tuple[int, float] = (-1, math.nan)  # the identification the integrals belong to
-        self._t_start = 0.0  # [s] its start
-        # sums of the line fit of the measured tip minus k i2 on (1, tau) over the window (_initial_state)
-        self._sums = np.zeros(10)
-        self._at_rest = True
-        self._rest_end = 0.0  # [s] the last sample at rest (the motion's start)
-        self._theta_m: deque[float] = deque(maxlen=SPEED_SAMPLES + 1)
-        self._omega0_last = math.nan
-        self._next_provisional = math.nan  # [s] the next provisional retune; NaN: armed for the next motion
-        self._n = 0  # samples in the window
+        self.window = ReplanWindow(config)
+        self._key: tuple[int, float] = (-1, math.nan)  # the identification the window belongs to
         self.join: Join | None = None
-        self.joins: list[dict[str, float]] = []  # every re-plan: t, T, omega0, offset (the run summary's)
+        self.joins: list[dict[str, float]] = []  # every re-plan: t, T, omega0, offset
+
+    @property
+    def provisional_in_window(self) -> int:
+        return int(self.window.provisional_in_window)
 
     def reference(self, ctl: Any, t: float, theta_m: float, gamma: float) -> tuple[float, float, float, float, float]:
         """The tip reference at ``t`` [s] and its derivatives 1..4, re-planned where ``ctl``'s omega0 changed.
@@ -165,15 +340,29 @@ class Replanner:
         step (its omega0 is the one to use from this sample on; ``ctl.out.u`` still the last sample's voltage).
         """
         nominal = ctl.reference.evaluate(t)
-        self._integrate(ctl, t, theta_m, gamma, nominal)
-        self._provisional(ctl, t)
-        w, last = ctl.omega0, self._omega0_last
-        changed = not math.isnan(last) and abs(w - last) > STEP * last
-        if changed or math.isnan(last):
-            self._omega0_last = w  # the omega0 the last re-plan (or the start) was made with
+        win = self.window
+        at_rest = nominal[1] == 0.0 and nominal[2] == 0.0 and nominal[3] == 0.0 and nominal[4] == 0.0
+        at_rest = at_rest and self.join is None
+        ident = ctl.identifications[-1]
+        key = (len(ctl.identifications) - 1, ident.t_start)
+        new = key != self._key  # a new window (or the first one restarted on a probe): from this sample on
+        self._key = key
+        win.take(t, theta_m, gamma, new=new, t_start=ident.t_start, at_rest=at_rest)
+        est = ctl.estimator
+        if win.provisional_start > 0.0:
+            due = win.provisional_due(t, open_=est.running and ctl.adapt, at_rest=at_rest, opened=ident.t_start)
+            if due and provisional_ok(est, ctl.omega0, self.band):
+                ctl.set_omega0(est.estimate, t=t, reason="provisional")
+                ctl.events[-1]["type"] = "omega0_provisional"
+                win.provisional_in_window += 1
+        changed = win.changed(ctl.omega0)
         pending = ctl._retune
-        if (self.enabled and changed and self._covered(ctl) and (pending is None or pending.inner is None)):
-            self._replan(ctl, t, theta_m, gamma, nominal)
+        if self.enabled and changed and ctl.adapt and win.covered() and (pending is None or pending.inner is None):
+            d4 = self.join.evaluate(t)[4] if self.join is not None else 0.0
+            join = plan_join(win, None, reference=ctl.reference, t=t, omega0=ctl.omega0, gamma=gamma,
+                             nominal=nominal, d4=d4, config=self.config)  # fmt: skip
+            if join is not None:
+                self._start(ctl, join, t, nominal)
         if self.join is None:
             return nominal
         d = self.join.evaluate(t)
@@ -181,119 +370,12 @@ class Replanner:
             self.join = None
         return (nominal[0] + d[0], nominal[1] + d[1], nominal[2] + d[2], nominal[3] + d[3], nominal[4] + d[4])
 
-    def _covered(self, ctl: Any) -> bool:
-        """Whether a re-plan may start from the integrals: the omega0 in use identified (or running) over their
-        window, which is at least :data:`MIN_WINDOW` long (the line fit of :meth:`_initial_state`); a loop that
-        does not adapt (the known-omega0 shadow retuned by hand) keeps its reference."""
-        return ctl.adapt and self._window[0] == len(ctl.identifications) - 1 and self._n >= MIN_WINDOW / self.h
-
-    def _integrate(self, ctl: Any, t: float, theta_m: float, gamma: float, nominal: tuple[float, ...]) -> None:
-        """The integrals of Gamma_coup since the identification's start (trapezoidal: exact for a linear
-        Gamma_coup), the sums of the line fit, and whether the reference rests."""
-        self._theta_m.append(theta_m)
-        rest = nominal[1] == 0.0 and nominal[2] == 0.0 and nominal[3] == 0.0 and nominal[4] == 0.0
-        self._at_rest = rest and self.join is None
-        if self._at_rest:
-            self._rest_end = t
-        ident = ctl.identifications[-1]
-        key = (len(ctl.identifications) - 1, ident.t_start)
-        if key != self._window:  # a new window (or the first one restarted on a probe): from this sample on
-            self._window, self._t_start, self.i1, self.i2, self._n = key, ident.t_start, 0.0, 0.0, 0
-            self._sums[:] = 0.0
-        else:
-            h, g0 = self.h, self._g_last
-            self.i2 += h * self.i1 + h * h * (2.0 * g0 + gamma) / 6.0
-            self.i1 += h * (g0 + gamma) / 2.0
-        self._g_last = gamma
-        tau, tip = t - self._t_start, theta_m - self.n_over_c * gamma
-        i2 = self.i2
-        self._sums += (1.0, tau, tau * tau, tip, tip * tau, i2, i2 * tau, tip * tip, tip * i2, i2 * i2)
-        self._n += 1
-
-    def _initial_state(self, k: float) -> tuple[float, float, float]:
-        """The tip's angle [rad] and speed [rad/s] at the window's start for ``k = omega0^2 n/c``: the least-squares
-        line through the measured tip minus ``k i2`` (the link (1) from that state), over the window's samples;
-        and the RMS [rad] of what the line leaves (the strain gauge's noise where the model with k holds)."""
-        n, st, stt, sa, sat, sj, sjt, saa, saj, sjj = self._sums
-        sy, syt = sa - k * sj, sat - k * sjt
-        syy = saa - 2.0 * k * saj + k * k * sjj
-        det = n * stt - st * st
-        a, v = (stt * sy - st * syt) / det, (n * syt - st * sy) / det
-        return a, v, math.sqrt(max(0.0, syy - a * sy - v * syt) / n)
-
-    def _provisional(self, ctl: Any, t: float) -> None:
-        """The running estimate as a provisional retune, from ``provisional_start`` after the motion began (its
-        last sample at rest) for an identification open since then (the motion's own excitation)."""
-        if self.provisional_start <= 0.0:
-            return
-        est = ctl.estimator
-        if not est.running or not ctl.adapt:
-            self._next_provisional = math.inf
-            return
-        if self._at_rest:
-            self._next_provisional = math.nan  # armed: the schedule starts with the next motion
-            return
-        if math.isnan(self._next_provisional):
-            covered = ctl.identifications[-1].t_start <= self._rest_end + 0.5 * self.h
-            self._next_provisional = self._rest_end + self.provisional_start if covered else math.inf
-        if t < self._next_provisional - 1e-9:
-            return
-        self._next_provisional += self.provisional_period
-        w = est.estimate
-        if not (math.isfinite(w) and self.band[0] <= w <= self.band[1]):
-            return
-        if abs(w - ctl.omega0) <= STEP * ctl.omega0:
-            return
-        ctl.set_omega0(w, t=t, reason="provisional")
-        ctl.events[-1]["type"] = "omega0_provisional"
-
-    def _replan(self, ctl: Any, t: float, theta_m: float, gamma: float, nominal: tuple[float, ...]) -> None:
-        """Join from the arm's state (module docstring) with the new omega0; the outer loop retuned at once."""
-        w2 = ctl.omega0 * ctl.omega0
-        iw2 = 1.0 / w2
-        k = w2 * self.n_over_c
-        samples = self._theta_m
-        speed = (samples[-1] - samples[0]) / ((len(samples) - 1) * self.h) if len(samples) > 1 else 0.0
-        angle0, speed0, rms = self._initial_state(k)
-        if rms > self.fit_rms:  # the window does not fit the link with this omega0 (a change inside it)
-            return
-        tau = t - self._t_start
-        tip = (angle0 + speed0 * tau + k * self.i2, speed0 + k * self.i1, k * gamma)
-        tip3 = w2 * (speed - tip[1])
-        # the fourth derivative kept as the reference's (a join's in progress): u_c* (36) then changes only by
-        # the new 1/omega0^2, not by the noise an estimate of theta_m'' from the voltage would carry
-        d4 = self.join.evaluate(t)[4] if self.join is not None else 0.0
-        arm = (*tip, tip3)
-        offsets = (*(a - n for a, n in zip(arm, nominal[:4], strict=True)), d4)
-        # the nominal reference once on the longest join's check grid; each candidate on its part of it
-        grid = t + self.h * CHECK_EVERY * np.arange(round(JOIN_TIMES[-1] / (self.h * CHECK_EVERY)) + 1)
-        nominal_on = ctl.reference.sample(grid)
-        def fits(length: float) -> Join | None:
-            join = Join(t, length, offsets)
-            inside = grid <= t + length + 1e-12
-            r = nominal_on[:, inside] + join.on(grid[inside])
-            peak = np.max(np.abs(feedforward_voltage(r, iw2=iw2, A=self.A, B=self.B)))
-            return join if peak <= self.voltage else None
-
-        # bisection for the shortest that fits (the voltage falls as the join lengthens)
-        lo, hi = 0, len(JOIN_TIMES) - 1
-        longest = fits(JOIN_TIMES[hi])
-        if longest is None:  # no join within the voltage (an arm far off its reference): the retune alone
-            return
-        join = longest
-        while lo < hi:
-            mid = (lo + hi) // 2
-            trial = fits(JOIN_TIMES[mid])
-            if trial is not None:
-                hi, join = mid, trial
-            else:
-                lo = mid + 1
-        length = JOIN_TIMES[hi]
-        assert join is not None
+    def _start(self, ctl: Any, join: Join, t: float, nominal: tuple[float, ...]) -> None:
+        """The join from now; the omega0 update's retune applied at once (the error is zero, ``x`` with it)."""
         self.join = join
-        self.joins.append({"t": t, "T": length, "omega0": ctl.omega0, "offset": offsets[0]})
+        self.joins.append({"t": t, "T": join.length, "omega0": ctl.omega0, "offset": join.offsets[0]})
         pending = ctl._retune
-        if pending is not None:  # the omega0 update's retune, applied now: the error is zero, x with it
+        if pending is not None:
             o = ctl.outer
             o.set_gains(o.gains, pending.outer)
             ctl._inv_w2 = pending.iw2

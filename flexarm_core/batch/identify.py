@@ -48,6 +48,8 @@ class BatchIdentification:
         self.restart = np.zeros(B, dtype=bool)  # the next sample starts an identification (reason "residual")
         # members whose restart is the move gate's (move_gate.restarts: "hold", "move"); others' are "residual"
         self.restart_reason: dict[int, str] = {}
+        self.started = np.zeros(B, dtype=bool)  # the members whose identification started at this sample
+        self.failed = np.zeros(B, dtype=bool)  # the members whose identification ended failed at this sample
         # The first identification (the rows' status, estimate, update time, as the summary's top level).
         self.first_open = np.ones(B, dtype=bool)
         self.first_status = np.zeros(B, dtype=np.int8)
@@ -58,12 +60,14 @@ class BatchIdentification:
     def step(self, t: float, theta_m: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Take sample ``t`` [s]; return (members that were identifying, members retuned now)."""
         est = self.estimator
-        if self.restart.any():
-            self._start(t, self.restart.copy())
+        self.started = self.restart.copy()
+        if self.started.any():
+            self._start(t, self.started)
             self.restart[:] = False
         running = est.running
         ended = est.update(t, theta_m, gamma)
         retuned = self._finish(ended, t) if ended.any() else np.zeros_like(running)
+        self.failed = ended & (est.status != FROZEN)
         m = self.monitor
         fired = m.update(self.omega0, judge=self.auto & ~est.running & ~ended)
         for b in np.flatnonzero(fired).tolist():

@@ -34,6 +34,7 @@ from flexarm_core.batch.estimators import FROZEN, STATUS_NAMES
 from flexarm_core.batch.holds import BatchHolds
 from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.batch.plant import BatchPlant
+from flexarm_core.batch.replan import BatchReplan
 from flexarm_core.batch.result import RUN_FIELDS, BatchResult
 from flexarm_core.gpi import OuterDiscrete
 from flexarm_core.params import Config
@@ -67,13 +68,6 @@ def check_batch(configs: Sequence[Config]) -> None:
             "trajectory.probe_per_noise > 0 (a probe sized to each run's measured noise) is not modelled by the"
             " batch engine, whose members share one reference; use flexarm_core.simulate, or"
             " trajectory.probe_per_noise = 0 (a fixed probe_amplitude)"
-        )
-    ctrl = configs[0].controller
-    if ctrl.replan or ctrl.provisional_start > 0.0:  # flexarm_core/replan.py is the session's alone
-        raise ValueError(
-            "controller.replan and controller.provisional_start > 0 (re-planning a move at an omega0 update)"
-            " are not modelled by the batch engine; use flexarm_core.simulate, or controller.replan = false and"
-            " controller.provisional_start = 0"
         )
     varying: dict[str, set[str]] = {}
     for key in VARYING_KEYS:
@@ -241,6 +235,12 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
     # Retunes (AdaptiveController._retune_outer, per member with the same float arithmetic: retune.py).
     pending: dict[int, tuple[OuterDiscrete, float]] = {}
     ramps: dict[int, rt.PendingRetune] = {}
+    # re-planning at omega0 updates and provisional retunes (controller.replan, provisional_start): replan.py's
+    rp = None
+    if ctrl.replan or ctrl.provisional_start > 0.0:
+        rp = BatchReplan(configs, plans, reference=reference, refs=holds.refs if holds is not None else None,
+                         pending=pending, ramps=ramps, events=ident.events,
+                         t_retuned=holds.t_retuned if holds is not None else None)  # fmt: skip
 
     # Online figures (summary.summarize's definitions), of the first identification where they concern one.
     w_true = arm.omega0
@@ -274,6 +274,8 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
         if holds is not None:
             holds.gate(t, ident)  # AdaptiveController._gate_move, before the identification takes the sample
         running, retuned = ident.step(t, theta_m, gamma)
+        if rp is not None and ident.failed.any():
+            rp.restart_failed(ident)  # AdaptiveController._finish_identification after provisional retunes
         if holds is not None and retuned.any():
             holds.retuned(t, retuned, accepted=True)
         window = running & first
@@ -290,6 +292,9 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
             w = float(omega0[b])
             pending[b] = (plans[b].outer_tuning(configs[b], w)[1], 1.0 / (w * w))
         r0, r1, r2, r3, r4 = reference.evaluate(t) if holds is None else holds.evaluate(t)
+        if rp is not None:  # AdaptiveController.step: Replanner.reference after the identification
+            r0, r1, r2, r3, r4 = rp.reference_at(t, theta_m, gamma, (r0, r1, r2, r3, r4), ident=ident,
+                                                 omega0=omega0, state=(o_g1, o_c, o_ad, o_bd, iw2, ox))
         e_outer = r0 - theta_t
         if pending or ramps:
             _retune(ctrl.retune, ctrl.ramp_periods, pending, ramps, (o_g1, o_c, o_ad, o_bd, iw2, ox), e_outer, r2)

@@ -1,0 +1,145 @@
+"""Re-planning and provisional retunes over a batch: :mod:`flexarm_core.replan` for B members.
+
+Per sample, as :meth:`flexarm_core.replan.Replanner.reference` does for one run: the members'
+:class:`~flexarm_core.replan.ReplanWindow` (the same lanes-generic definition) takes the sample; the members
+whose provisional retune is due and passes :func:`~flexarm_core.replan.provisional_ok` are retuned; those whose
+omega0 moved get a join from :func:`~flexarm_core.replan.plan_join` (one member's floats, a Python loop at an
+update only), which applies their pending retune at once; the joins in progress are evaluated by
+:func:`~flexarm_core.replan.horner` over (B,) coefficient arrays, zero where a member has none. A member whose
+identification ended failed after provisional retunes restarts it (``AdaptiveController._finish_identification``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from flexarm_core.batch.identify import BatchIdentification
+from flexarm_core.gpi import OuterDiscrete
+from flexarm_core.params import Config
+from flexarm_core.plan import RunPlan
+from flexarm_core.replan import Join, ReplanWindow, horner, plan_join, provisional_ok
+from flexarm_core.retune import PendingRetune
+
+
+class JoinBank:
+    """The joins in progress of B members: each member's :class:`~flexarm_core.replan.Join` coefficients as lanes."""
+
+    def __init__(self, size: int) -> None:
+        self.active = np.zeros(size, dtype=bool)
+        self.t0 = np.zeros(size)  # [s]
+        self.length = np.ones(size)  # [s]
+        self.coefs = [[np.zeros(size) for _ in range(10 - k)] for k in range(5)]
+        self.joins: dict[int, Join] = {}
+
+    def put(self, b: int, join: Join) -> None:
+        self.active[b] = True
+        self.t0[b], self.length[b] = join.t0, join.length
+        for k, row in enumerate(join.coefs):
+            for j, c in enumerate(row):
+                self.coefs[k][j][b] = c
+        self.joins[b] = join
+
+    def offsets(self, t: float) -> list[np.ndarray]:
+        """delta and its derivatives 1..4 at ``t`` [s]: (B,) each, 0 past a join's end (Join.evaluate)."""
+        s = (t - self.t0) / self.length
+        ended = s >= 1.0
+        return [np.where(ended, 0.0, horner(self.coefs[k], s)) for k in range(5)]
+
+    def expire(self, t: float) -> None:
+        """The joins over at ``t`` [s] end (after this sample's evaluation, as the single run's)."""
+        self.active &= (t >= self.t0 + self.length) ^ True
+
+
+class BatchReplan:
+    """The re-plan of B members sharing ``configs[0]``'s controller keys (VARYING_KEYS: replan keys are common).
+
+    ``pending``, ``ramps``: the batch loop's retunes (member -> new outer, 1/omega0^2; member -> ramp), which a
+    provisional retune adds to and a join applies at once; ``reference`` the shared nominal, ``refs`` each
+    member's (a held move's) or None.
+    """
+
+    def __init__(self, configs: Sequence[Config], plans: Sequence[RunPlan], *, reference: Any, refs: Any,
+                 pending: dict[int, tuple[OuterDiscrete, float]], ramps: dict[int, PendingRetune],
+                 events: list[list[dict[str, Any]]], t_retuned: np.ndarray | None) -> None:  # fmt: skip
+        B = len(configs)
+        self.configs, self.plans = configs, plans
+        self.enabled = configs[0].controller.replan
+        self.window = ReplanWindow(configs[0], size=B)
+        self.band = (np.array([p.band[0] for p in plans]), np.array([p.band[1] for p in plans]))
+        self.bank = JoinBank(B)
+        self.reference, self.refs = reference, refs
+        self.pending, self.ramps, self.events, self.t_retuned = pending, ramps, events, t_retuned
+        self.joins: list[list[dict[str, float]]] = [[] for _ in range(B)]  # every re-plan, as Replanner.joins
+        self._first = True
+
+    def restart_failed(self, ident: BatchIdentification) -> None:
+        """Members whose identification ended failed at this sample after provisional retunes restart it."""
+        for b in np.flatnonzero(ident.failed & (self.window.provisional_in_window > 0)).tolist():
+            ident.restart[b] = True
+            ident.restart_reason[b] = "provisional"
+
+    def reference_at(self, t: float, theta_m: np.ndarray, gamma: np.ndarray, nominal: tuple[Any, ...], *,
+                     ident: BatchIdentification, omega0: np.ndarray,
+                     state: tuple[np.ndarray, ...]) -> tuple[Any, ...]:  # fmt: skip
+        """The members' tip references at ``t`` [s] (floats while no join is in progress, else (B,) arrays).
+
+        ``nominal``: the members' nominal references and derivatives (floats or (B,)); ``omega0`` (B,) the omega0
+        in use, retuned in place; ``state``: the outer loop's arrays (g1, c, ad, bd, 1/omega0^2, x), set in place.
+        """
+        win, bank, est = self.window, self.bank, ident.estimator
+        _, r1, r2, r3, r4 = nominal
+        at_rest = (r1 == 0.0) & (r2 == 0.0) & (r3 == 0.0) & (r4 == 0.0) & (bank.active ^ True)
+        new = ident.started | self._first
+        self._first = False
+        win.take(t, theta_m, gamma, new=new, t_start=t, at_rest=at_rest)
+        if win.provisional_start > 0.0:
+            due = win.provisional_due(t, open_=est.running & ident.adapt, at_rest=at_rest, opened=win.t_start)
+            if due.any():
+                for b in np.flatnonzero(due & provisional_ok(est, omega0, self.band)).tolist():
+                    self._provisional(b, t, float(est.estimate[b]), omega0)
+        changed = win.changed(omega0)
+        if self.enabled and changed.any():
+            for b in np.flatnonzero(changed & ident.adapt & win.covered()).tolist():
+                self._replan(b, t, float(gamma[b]), nominal, omega0, state)
+        if not bank.active.any():
+            return nominal
+        active = bank.active.copy()
+        d = bank.offsets(t)
+        bank.expire(t)
+        return tuple(np.where(active, n + dk, n) for n, dk in zip(nominal, d, strict=True))
+
+    def _provisional(self, b: int, t: float, w: float, omega0: np.ndarray) -> None:
+        """AdaptiveController.set_omega0 with the running estimate ``w`` [rad/s] (event omega0_provisional)."""
+        omega0[b] = w
+        self.pending[b] = (self.plans[b].outer_tuning(self.configs[b], w)[1], 1.0 / (w * w))
+        if self.t_retuned is not None:
+            self.t_retuned[b] = t
+        self.events[b].append({"t": t, "type": "omega0_provisional", "omega0": w, "reason": "provisional"})
+        self.window.provisional_in_window[b] += 1
+
+    def _replan(self, b: int, t: float, gamma: float, nominal: tuple[Any, ...], omega0: np.ndarray,
+                state: tuple[np.ndarray, ...]) -> None:  # fmt: skip
+        bank = self.bank
+        mine = tuple(float(x[b]) if isinstance(x, np.ndarray) else x for x in nominal)
+        d4 = bank.joins[b].evaluate(t)[4] if bank.active[b] else 0.0
+        ref = self.refs[b] if self.refs is not None else self.reference
+        w = float(omega0[b])
+        join = plan_join(self.window, b, reference=ref, t=t, omega0=w, gamma=gamma, nominal=mine, d4=d4,
+                         config=self.configs[b])  # fmt: skip
+        if join is None:
+            return
+        bank.put(b, join)
+        self.joins[b].append({"t": t, "T": join.length, "omega0": w, "offset": join.offsets[0]})
+        o_g1, o_c, o_ad, o_bd, iw2, ox = state
+        ramp = self.ramps.pop(b, None)
+        new = self.pending.pop(b, None)
+        if new is None and ramp is not None:  # a ramp in progress: its end, at once
+            new = (ramp.outer, ramp.iw2)
+        if new is not None:
+            c = new[0]
+            o_g1[b], o_c[b], o_ad[b], o_bd[b] = c.d, c.c, c.ad, c.bd
+            iw2[b] = new[1]
+        ox[b] = 0.0
