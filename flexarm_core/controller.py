@@ -381,7 +381,7 @@ class AdaptiveController:
             self._finish_identification(self.identifications[-1], t)
         judge = self._auto_reidentify and self.adapt and not est.running and not ended  # (auto_reidentify)
         m = self.monitor
-        if m.update(self.omega0, judge=judge):  # est.recent took this sample in est.update
+        if m.update(self.omega0, judge):  # est.recent took this sample in est.update
             self.events.append(mismatch_event(t, m.mismatch, m.significance))
             self._restart_at = "residual"  # the next sample starts the window (this one is taken)
 

@@ -98,6 +98,13 @@ class DivergencePlan:
     half: int  # the newer half holds the last ``half`` samples
     window_s: float
     tenure_s: float  # s under control before the omega0 in use counts as good (GOOD_TENURE_WINDOWS windows)
+    #: _CALM max_tip_error^2 [rad^2]: a full window's sum of e^2 below this times its samples is calm (_judge);
+    #: derived from ``params``, so a mid-run change of them (dataclasses.replace) derives it anew
+    calm_sq: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        bound = self.params.max_tip_error
+        object.__setattr__(self, "calm_sq", _CALM * bound * bound)  # frozen: set once, as the constructor would
 
     @classmethod
     def of(cls, params: DivergenceParams, *, sample_time: float) -> DivergencePlan:
@@ -237,7 +244,7 @@ def _judge(plan: DivergencePlan, s: LossState, tip_error: Any, saturated: Any, a
     full = ok & (count >= n)
     if not (full if full.__class__ is bool else full.any()):
         return False, False
-    if s.lost is False and s.sum_sq < _CALM * p.max_tip_error * p.max_tip_error * count \
+    if s.lost is False and s.sum_sq < plan.calm_sq * count \
             and s.n_sat / count < p.max_saturated_fraction:  # fmt: skip
         # one run under control, its window far from both triggers: the RMS is below half the bound
         # (the margin dwarfs the rounding) and the saturated fraction below its bound, so neither fires

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.lanes import any_of, select
+from flexarm_core.lanes import any_of, larger, select
 from flexarm_core.params import EstimatorParams
 from flexarm_core.running_fit import RunningFit
 
@@ -66,9 +66,10 @@ class ResidualMonitor:
         self.significance = select(members, 0.0, self.significance)
         self._count = select(members, 0, self._count)
 
-    def update(self, omega0: Any, *, judge: Any) -> Any:
+    def update(self, omega0: Any, judge: Any) -> Any:
         """Judge this sample's running fit (already taken) against ``omega0`` [rad/s] where ``judge`` (a bool, or
-        a (B,) mask); True (per member) when the mismatch has lasted the dwell."""
+        a (B,) mask); True (per member) when the mismatch has lasted the dwell. Positional arguments allowed
+        (every period of a run calls it: a keyword call costs 2-3x a positional one)."""
         self.ratio = self._nan
         if judge is False or (judge is not True and not any_of(judge)):  # (one run: no call)
             return judge
@@ -80,10 +81,10 @@ class ResidualMonitor:
         if on is False or (on is not True and not any_of(on)):
             return on
         if on.__class__ is bool:
-            m, diff, se = fit.statistics(omega0, sqrt=math.sqrt, maximum=max)
+            m, diff, se = fit.statistics(omega0, math.sqrt, larger)
         else:
             with np.errstate(divide="ignore", invalid="ignore"):  # members without motion (s_pp 0) are not used
-                m, diff, se = fit.statistics(omega0, sqrt=np.sqrt, maximum=np.maximum)
+                m, diff, se = fit.statistics(omega0, np.sqrt, np.maximum)
         positive = se > 0.0
         z = diff / se if positive is True else select(positive, diff / select(positive, se, 1.0), math.inf)
         count = dwell_count(self._count, m, z, p.residual_threshold, p.residual_significance, select)

@@ -123,7 +123,8 @@ class FitNoise:
         """A sample of the window: ``phi`` [rad] (LinkFilter's) and the measured torque ``gamma`` [N m]."""
         # their own copies: a batch's caller may reuse its arrays, and reset_members zeroes _phi_prev in place
         # (the estimator's and the residual monitor's FitNoise take the same phi array)
-        gamma, phi = 1.0 * gamma, 1.0 * phi
+        if gamma.__class__ is not float or phi.__class__ is not float:  # (a float is a value: no copy)
+            gamma, phi = 1.0 * gamma, 1.0 * phi
         if self._first:
             self._first = False
             self._g1 = self._g2 = gamma
@@ -201,8 +202,10 @@ def noise_variance(s_g2: Any, samples: Any) -> Any:
     return s_g2 / (6.0 * samples)
 
 
-def fit_variance(noise: FitNoise, *, samples: Any, w_sq: Any, s_pp: Any, n_over_c: float) -> Any:
-    """``var(w^2)`` [rad^4/s^4] of the module docstring, for the fit ``w_sq`` [rad^2/s^2] (``s_pp > 0``)."""
+def fit_variance(noise: FitNoise, samples: Any, w_sq: Any, s_pp: Any, n_over_c: float) -> Any:
+    """``var(w^2)`` [rad^4/s^4] of the module docstring, for the fit ``w_sq`` [rad^2/s^2] (``s_pp > 0``).
+
+    Positional arguments allowed: the residual monitor's running fit calls it on most samples of a run."""
     energy = noise.energy(w_sq)
     return noise_variance(noise.s_g2, samples) * n_over_c * n_over_c * energy / (s_pp * s_pp)
 

@@ -92,28 +92,26 @@ class RunningFit:
         """``var(w_fit^2)`` [rad^4/s^4] that the gauge's measured noise gives the fit if ``omega0`` [rad/s] is
         right (``S_pp > 0``): precision.fit_variance on these weights, whose fit is
         ``sum alpha (1 - alpha)^(K-k) a_k phi_k / S_pp``, so its ``S_pp`` is this one over alpha."""
-        return fit_variance(
-            self.noise, samples=self.samples, w_sq=omega0 * omega0, s_pp=self.s_pp / self.alpha,
-            n_over_c=self.n_over_c,
-        )  # fmt: skip
+        # positional: the monitor's judged samples pay it (a keyword call costs 2-3x a positional one)
+        return fit_variance(self.noise, self.samples, omega0 * omega0, self.s_pp / self.alpha, self.n_over_c)
 
     def quiet(self, min_accel: float) -> Any:
         """No judgement possible: too little motion in the window (:func:`too_little_motion`)."""
-        return too_little_motion(self.s_ap, self.s_pp, min_accel_sq=min_accel * min_accel)
+        return too_little_motion(self.s_ap, self.s_pp, min_accel * min_accel)
 
-    def statistics(self, omega0: Any, *, sqrt: Any, maximum: Any) -> tuple[Any, Any, Any]:
-        """:func:`mismatch_statistics` of the fit against ``omega0`` [rad/s] (where not :meth:`quiet`)."""
-        return mismatch_statistics(
-            self.s_aa, self.s_ap, self.s_pp, omega0, n_eff=self.n_eff, model_variance=self.model_variance(omega0),
-            sqrt=sqrt, maximum=maximum,
-        )  # fmt: skip
+    def statistics(self, omega0: Any, sqrt: Any, maximum: Any) -> tuple[Any, Any, Any]:
+        """:func:`mismatch_statistics` of the fit against ``omega0`` [rad/s] (where not :meth:`quiet`).
+
+        Positional arguments allowed: the residual monitor calls it on most samples of a run."""
+        return mismatch_statistics(self.s_aa, self.s_ap, self.s_pp, omega0, self.n_eff, self.model_variance(omega0),
+                                   sqrt, maximum)  # fmt: skip
 
 
 # The rules in functions of floats or (B,) arrays (arithmetic, comparisons, ``&``/``|`` and the injected
 # sqrt/maximum), so that the single run and the batch engine run the same operations.
 
 
-def too_little_motion(s_ap: Any, s_pp: Any, *, min_accel_sq: float) -> Any:
+def too_little_motion(s_ap: Any, s_pp: Any, min_accel_sq: float) -> Any:
     """No judgement: the energy of the measured tip acceleration that phi explains, ``s_ap^2 / s_pp``
     [rad^2/s^4], is below ``min_accel_sq`` (what the tip really did, whatever the omega0 in use, whose
     own prediction can be tiny when it is far off)."""
@@ -121,12 +119,12 @@ def too_little_motion(s_ap: Any, s_pp: Any, *, min_accel_sq: float) -> Any:
 
 
 def mismatch_statistics(
-    s_aa: Any, s_ap: Any, s_pp: Any, omega0: Any, *, n_eff: float, model_variance: Any, sqrt: Any, maximum: Any
+    s_aa: Any, s_ap: Any, s_pp: Any, omega0: Any, n_eff: float, model_variance: Any, sqrt: Any, maximum: Any
 ) -> tuple[Any, Any, Any]:
     """``(m, |w_fit^2 - omega0^2|, se)``: the relative mismatch of the running fit to ``omega0`` [rad/s],
     the difference [rad^2/s^2] and its standard error (``s_pp > 0``): the larger of the fit's unexplained
     part over ``n_eff`` independent samples and ``model_variance`` (the gauge noise model's, the module
-    docstring)."""
+    docstring). Positional arguments allowed (the monitor's judged samples call it)."""
     w2 = omega0 * omega0
     fit = s_ap / s_pp
     unexplained = maximum(s_aa - s_ap * fit, 0.0)
