@@ -10,6 +10,9 @@ CLI runs): ``--base`` (default 140ba3e, the core before the trust work), ``--mai
   median chunk and the mean over the run;
 - a paper-exp1 run (``RunSession`` built, stepped for 2 s, ``result()``), thread CPU time, the median of
   seeds 2-11 after two warm-up runs;
+- the period without the plant's share: the default run again on the simulated arm's recorded samples
+  (read back by a backend that only indexes a list, so the controller, the detector and the recorder
+  see the same samples and run the same branches), median chunk;
 
 and, for this checkout only, the same paper-exp1 loop with the plant integrated by scipy's solve_ivp
 (bench/ivp_arm.py). It prints each figure per round with the load average, then the medians over the
@@ -56,6 +59,53 @@ for seed in range(4):
         means.append(total / (n // 100 * 100) * 1e6)
 out["period_median_us"] = statistics.median(chunks[n // 100:])
 out["period_mean_us"] = statistics.median(means)
+
+
+class Recorded:  # the simulated arm's samples of a run, recorded, then read back (no plant)
+
+    name = "recorded"
+
+    def __init__(self, arm=None, samples=None):
+        self.arm, self.samples, self.k = arm, samples if samples is not None else [], 0
+
+    def read(self):
+        if self.arm is None:
+            return self.samples[self.k][0]
+        self.samples.append((self.arm.read(), self.arm.truth()))
+        return self.samples[-1][0]
+
+    def truth(self):
+        if self.arm is None:
+            return self.samples[self.k][1]
+        return self.samples[-1][1] if self.samples else self.arm.truth()
+
+    def write(self, u):
+        if self.arm is None:
+            self.k += 1
+        else:
+            self.arm.write(u)
+
+    def close(self):
+        pass
+
+    def set_tip_mass(self, tip_mass):
+        pass
+
+
+from flexarm_core.backend import SimulatedArm
+replay = []
+for seed in range(4):
+    rec = Recorded(SimulatedArm(cfg, np.random.default_rng(seed)))
+    s = RunSession(cfg, seed=seed, backend=rec)
+    for _ in range(n):
+        s.step()
+    s = RunSession(cfg, seed=seed, backend=Recorded(samples=rec.samples))
+    for _ in range(n // 100):
+        t0 = time.thread_time()
+        for _ in range(100):
+            s.step()
+        replay.append((time.thread_time() - t0) / 100 * 1e6)
+out["no_plant_median_us"] = statistics.median(replay[n // 100:])
 paper = scenario_config("paper-exp1")
 m = round(paper.run.duration / paper.run.sample_time)
 runs = []
@@ -109,26 +159,28 @@ def main() -> None:
     ap.add_argument("--trees", type=Path, default=Path("/tmp/flexarm-bench-trees"), help="where commits go")
     args = ap.parse_args()
     trees = {"base": _tree(args.base, args.trees), "main": _tree(args.main, args.trees), "this": HERE}
-    keys = ("period_median_us", "period_mean_us", "paper_ms", "ivp_ms")
+    keys = ("period_median_us", "period_mean_us", "paper_ms", "no_plant_median_us", "ivp_ms")
     figures: dict[str, dict[str, list[float]]] = {name: {k: [] for k in keys} for name in trees}
     print(f"base = {args.base}, main = {args.main}, this = {HERE}; python {sys.version.split()[0]}, thread CPU time")
     print()
-    print("| round | core | period, median chunk [us] | period, mean over a run [us] | paper-exp1 [ms] | load |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| round | core | period, median chunk [us] | period, mean over a run [us] | paper-exp1 [ms] "
+          "| period without the plant [us] | load |")  # fmt: skip
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in range(1, args.rounds + 1):
         for name, tree in trees.items():
             got = _probe(tree, ivp=name == "this")
             for k in keys:
                 figures[name][k].append(got.get(k, float("nan")))
             print(f"| {r} | {name} | {got['period_median_us']:.1f} | {got['period_mean_us']:.1f} | "
-                  f"{got['paper_ms']:.1f} | {os.getloadavg()[0]:.1f} |", flush=True)  # fmt: skip
+                  f"{got['paper_ms']:.1f} | {got['no_plant_median_us']:.1f} | {os.getloadavg()[0]:.1f} |",
+                  flush=True)  # fmt: skip
     med = {name: {k: statistics.median(v) for k, v in f.items()} for name, f in figures.items()}
     print()
     print(f"Medians over {args.rounds} rounds:")
     print()
     print("| figure | base | main | this | this/base | this/main |")
     print("| --- | --- | --- | --- | --- | --- |")
-    for k in keys[:3]:
+    for k in keys[:4]:
         b, m, t = med["base"][k], med["main"][k], med["this"][k]
         print(f"| {k} | {b:.2f} | {m:.2f} | {t:.2f} | {t / b:.2f} | {t / m:.2f} |")
     this = med["this"]
