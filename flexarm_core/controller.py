@@ -274,7 +274,7 @@ class AdaptiveController:
         theta_t = theta_m - self.n_over_c * gamma
         if self.probe_sizer is not None:
             self._size_probe(t, gamma)
-        if self._holds:
+        if self._holds and self.reference.due(t) is not None:  # (asked here: a call fewer on most periods)
             self._gate_move(t)
         self._identify(t, theta_m, gamma)
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from flexarm_core.lanes import any_of, larger, select
 from flexarm_core.params import EstimatorParams
-from flexarm_core.running_fit import RunningFit
+from flexarm_core.running_fit import RunningFit, too_little_motion
 
 # Hysteresis: the dwell count restarts only when the mismatch falls below this fraction of
 # estimator.residual_threshold; between the two it holds (noise around the threshold neither
@@ -74,7 +74,8 @@ class ResidualMonitor:
         if judge is False or (judge is not True and not any_of(judge)):  # (one run: no call)
             return judge
         p, fit = self.params, self.fit
-        idle = fit.quiet(p.residual_min_accel)
+        accel = p.residual_min_accel
+        idle = too_little_motion(fit.s_ap, fit.s_pp, accel * accel)  # fit.quiet(accel), a call fewer
         quiet, on = judge & idle, judge & (idle ^ True)
         if quiet is not False:
             self.rearm(quiet)
@@ -87,13 +88,20 @@ class ResidualMonitor:
                 m, diff, se = fit.statistics(omega0, np.sqrt, np.maximum)
         positive = se > 0.0
         z = diff / se if positive is True else select(positive, diff / select(positive, se, 1.0), math.inf)
-        count = dwell_count(self._count, m, z, p.residual_threshold, p.residual_significance, select)
+        # one run: the float branch of select without its type test (a judged sample of a run calls it twice)
+        count = dwell_count(self._count, m, z, p.residual_threshold, p.residual_significance,
+                            _pick if on is True and z.__class__ is float else select)  # fmt: skip
         if on is True:  # every member judged (one run: no call)
             self.mismatch, self.significance, self.ratio, self._count = m, z, m, count
         else:
             self.mismatch, self.significance = select(on, m, self.mismatch), select(on, z, self.significance)
             self.ratio, self._count = select(on, m, self._nan), select(on, count, self._count)
         return on & (self._count >= self._dwell)
+
+
+def _pick(cond: bool, a: Any, b: Any) -> Any:
+    """:func:`flexarm_core.lanes.select` on a bool ``cond``: ``a`` if it holds, else ``b``."""
+    return a if cond else b
 
 
 def mismatch_event(t: float, mismatch: float, significance: float) -> dict[str, Any]:
@@ -105,6 +113,7 @@ def dwell_count(count: Any, mismatch: Any, z: Any, threshold: float, significanc
     """The dwell count after one judged sample: +1 while ``|mismatch| > threshold`` and ``z >= significance``
     standard errors, back to 0 once ``|mismatch|`` falls below :data:`RELEASE` ``threshold``, else held
     (positional: every judged sample calls it)."""
-    up = (abs(mismatch) > threshold) & (z >= significance)
-    release = abs(mismatch) < RELEASE * threshold
+    size = abs(mismatch)
+    up = (size > threshold) & (z >= significance)
+    release = size < RELEASE * threshold
     return where(up, count + 1, where(release, 0 * count, count))
