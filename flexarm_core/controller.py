@@ -274,7 +274,7 @@ class AdaptiveController:
         theta_t = theta_m - self.n_over_c * gamma
         if self.probe_sizer is not None:
             self._size_probe(t, gamma)
-        if self._holds:
+        if self._holds and self.reference.due(t) is not None:  # (asked here: a call fewer on most periods)
             self._gate_move(t)
         self._identify(t, theta_m, gamma)
 
@@ -381,7 +381,7 @@ class AdaptiveController:
             self._finish_identification(self.identifications[-1], t)
         judge = self._auto_reidentify and self.adapt and not est.running and not ended  # (auto_reidentify)
         m = self.monitor
-        if m.update(self.omega0, judge=judge):  # est.recent took this sample in est.update
+        if m.update(self.omega0, judge):  # est.recent took this sample in est.update
             self.events.append(mismatch_event(t, m.mismatch, m.significance))
             self._restart_at = "residual"  # the next sample starts the window (this one is taken)
 
