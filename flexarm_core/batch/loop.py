@@ -33,11 +33,11 @@ from flexarm_core.batch.divergence import BatchDivergence
 from flexarm_core.batch.estimators import FROZEN, STATUS_NAMES
 from flexarm_core.batch.holds import BatchHolds
 from flexarm_core.batch.identify import BatchIdentification
-from flexarm_core.batch.plant import BatchPlant
 from flexarm_core.batch.result import RUN_FIELDS, BatchResult
 from flexarm_core.gpi import OuterDiscrete
 from flexarm_core.params import Config
 from flexarm_core.plan import PlanCache, RunPlan
+from flexarm_core.plant import ArmBatch
 from flexarm_core.record import COLUMNS
 from flexarm_core.sensors import _NOISE_BLOCK
 from flexarm_core.summary import WITHIN
@@ -208,7 +208,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
     n = round(cfg.run.duration / h)
     plant, ctrl = cfg.plant, cfg.controller
 
-    arm = BatchPlant([c.plant for c in configs], sample_time=h)
+    arm = ArmBatch([c.plant for c in configs], sample_time=h)
     std = np.array([c.sensors.torque_noise_std for c in configs])
     q = np.array([c.sensors.encoder_resolution for c in configs])
     noise = _noise(seeds, std, n)
