@@ -26,7 +26,7 @@ HELP_MODULES = {
     "flexarm_core.param_spec",
     "flexarm_core.overrides", "flexarm_core.scenarios",
 }  # fmt: skip
-HEAVY = ("numpy", "scipy", "fastapi", "pydantic", "matplotlib")
+HEAVY = ("numpy", "scipy", "fastapi", "pydantic", "matplotlib", "numba")
 
 
 def _loaded_after(code: str) -> list[str]:
