@@ -47,9 +47,9 @@ from flexarm_core.params import PARAM_SPECS, Config, ParamError
 from flexarm_core.plant import SUBSTEPS
 from flexarm_core.tuning import pole_table_key
 
-# Largest |lambda| h of the Taylor step to tau^5 (plant.taylor_step) over one friction sub-step h = Ts/32: its
+# Largest |lambda| h of the Taylor step to tau^5 (plant_kernel._taylor_step) over one friction sub-step h = Ts/32: its
 # truncation (|lambda| h)^6/720 is 9e-8 relative at 0.2, and the crossing time from the 2nd-order series
-# (plant.reversal_time) is off by ~(|lambda| h)^2/6 = 0.7 % of a sub-step. Defaults: 1e-3.
+# (plant_kernel._reversal_time) is off by ~(|lambda| h)^2/6 = 0.7 % of a sub-step. Defaults: 1e-3.
 SUBSTEP_LIMIT = 0.2
 RADIUS_MARGIN = 1e-9  # spectral radius must be below 1 - this (a pole on the unit circle is not stable)
 #: [rad] the smallest non-zero encoder step: theta_m / step then stays below 1e12 rad / 1e-12 rad = 1e24, far

@@ -128,7 +128,7 @@ class ArmPlant:
         self.sample_time = sample_time
         self.x: Sequence[float] = (0.0, 0.0, 0.0, 0.0)
         self.stuck = True  # the motor starts at rest, held by static friction
-        self._step: Callable[..., tuple[tuple[float, float, float, float], bool]] = _kernel().step
+        self._step: Callable[..., tuple[tuple[float, float, float, float], bool]] = _kernel().step_compiled
         self._configure(plant)
 
     def _configure(self, plant: PlantParams) -> None:

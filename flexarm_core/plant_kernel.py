@@ -189,3 +189,9 @@ def step_batch(tabs, uid, x, stuck, voltage):
         y, s = step(tabs[uid[i]], x[0, i], x[1, i], x[2, i], x[3, i], stuck[i], voltage[i])
         x[0, i], x[1, i], x[2, i], x[3, i] = y
         stuck[i] = s
+
+
+#: :func:`step`'s compiled code called without the dispatcher's type resolution (its one signature:
+#: the arguments are converted to it), 0.37 against 0.64 us a call on a loaded 2-core machine; with
+#: NUMBA_DISABLE_JIT set, ``step`` is the Python function itself
+step_compiled = step.overloads[step.signatures[0]].entry_point if hasattr(step, "overloads") else step
