@@ -194,4 +194,4 @@ def step_batch(tabs, uid, x, stuck, voltage):
 #: :func:`step`'s compiled code called without the dispatcher's type resolution (its one signature:
 #: the arguments are converted to it), 0.37 against 0.64 us a call on a loaded 2-core machine; with
 #: NUMBA_DISABLE_JIT set, ``step`` is the Python function itself
-step_compiled = step.overloads[step.signatures[0]].entry_point if hasattr(step, "overloads") else step
+step_compiled = step.overloads[step.signatures[0]].entry_point if hasattr(step, "overloads") else step  # type: ignore[attr-defined]
