@@ -16,7 +16,7 @@ import numpy as np
 from flexarm_core import move_gate
 from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.params import TrajectoryParams
-from flexarm_core.trajectory import RestToRest
+from flexarm_core.trajectory import Hold, RestToRest
 
 
 class BatchHolds:
@@ -30,7 +30,10 @@ class BatchHolds:
         self.next_start = np.full(adapt.size, self.shared.move_start(0))
         self.probes = np.zeros(adapt.size, dtype=np.int64)  # probe holds since the last accepted identification
         self.t_retuned = np.full(adapt.size, -math.inf)  # [s] of each member's last omega0 update
-        self._held: list[int] = []  # members with a hold: evaluated on their own
+        # members with a hold, by their holds: members whose holds are equal have the same reference (the
+        # probe amplitude is fixed in a batch), so each distinct set is evaluated once for all its members
+        self._holds_of: dict[int, tuple[Hold, ...]] = {}
+        self._groups: list[tuple[RestToRest, np.ndarray]] | None = []
 
     def gate(self, t: float, ident: BatchIdentification) -> None:
         """The members whose move is due at ``t`` [s] start it, or hold it (move_gate.restarts: the identification)."""
@@ -49,8 +52,9 @@ class BatchHolds:
             if reason is not None:
                 ident.restart[b] = True
                 ident.restart_reason[b] = reason
-            if ref.holds and b not in self._held:
-                self._held.append(b)
+            if ref.holds and self._holds_of.get(b) != (held := tuple(ref.holds)):
+                self._holds_of[b] = held
+                self._groups = None
             self._advance(b)
 
     def retuned(self, t: float, members: np.ndarray, *, accepted: bool) -> None:
@@ -62,12 +66,20 @@ class BatchHolds:
     def evaluate(self, t: float) -> tuple[Any, Any, Any, Any, Any]:
         """theta_t* and its derivatives at ``t`` [s]: floats while nobody is held, else (B,) arrays."""
         shared = self.shared.evaluate(t)
-        if not self._held:
+        if not self._holds_of:
             return shared
+        if self._groups is None:
+            self._groups = self._group()
         r = np.repeat(np.array(shared)[:, None], self.adapt.size, axis=1)
-        for b in self._held:
-            r[:, b] = self.refs[b].evaluate(t)
+        for ref, members in self._groups:
+            r[:, members] = np.array(ref.evaluate(t))[:, None]
         return r[0], r[1], r[2], r[3], r[4]
+
+    def _group(self) -> list[tuple[RestToRest, np.ndarray]]:
+        by_holds: dict[tuple[Hold, ...], list[int]] = {}
+        for b, held in self._holds_of.items():
+            by_holds.setdefault(held, []).append(b)
+        return [(self.refs[members[0]], np.array(members)) for members in by_holds.values()]
 
     def _advance(self, b: int) -> None:
         ref = self.refs[b]
