@@ -32,7 +32,9 @@ from flexarm_core.configure import apply_overrides
 from flexarm_core.params import Config, ParamError, tip_mass_from_omega0
 from flexarm_core.plan import PlanCache, RunPlan
 
-DEFAULT_CHUNK = 500  # runs per task: large enough for numpy to pay off, small enough to spread over workers
+#: at most this many runs per task: the batch engine's per-sample cost is mostly per call, not per member
+#: (10,000 runs on one worker: 7.2 s in chunks of 500, 3.9 s in chunks of 2,500); more only adds memory
+MAX_CHUNK = 2500
 
 
 class SweepPoint(NamedTuple):
@@ -140,7 +142,7 @@ def run_sweep(
     base: Config | None = None,
     executor: Executor | None = None,
     workers: int | None = None,
-    chunk_size: int = DEFAULT_CHUNK,
+    chunk_size: int | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> SweepResult:
     """Run every point (see the module docstring) and return the rows in the order of ``points``.
@@ -151,7 +153,7 @@ def run_sweep(
     base : the config the points modify (default ``Config()``: the paper's arm, 2 s run).
     executor : where chunks run; default a spawn process pool of ``workers`` (default: CPU count);
         ``workers=1`` without an executor runs in this process.
-    chunk_size : runs per task.
+    chunk_size : runs per task; default an equal share of the runs per worker, at most MAX_CHUNK.
     progress : called with the number of runs finished so far after each chunk.
 
     Raises ParamError (before anything runs) if a point is out of range.
@@ -164,7 +166,9 @@ def run_sweep(
     plans = [cache.plan(c) for c in configs]
     # Chunks of one method and neighbouring omega0 share plant tables; results go back to the caller's order.
     order = sorted(range(len(points)), key=lambda i: (points[i].method, points[i].omega0))
-    chunks = [order[i : i + chunk_size] for i in range(0, len(order), chunk_size)]
+    n_workers = workers or os.cpu_count() or 1
+    size = chunk_size or max(1, min(MAX_CHUNK, math.ceil(len(order) / n_workers)))
+    chunks = [order[i : i + size] for i in range(0, len(order), size)]
     parts: dict[int, BatchResult] = {}
     done = 0
 
@@ -178,7 +182,6 @@ def run_sweep(
     def args(chunk: list[int]) -> tuple[list[Config], list[int], list[RunPlan]]:
         return [configs[i] for i in chunk], [points[i].seed for i in chunk], [plans[i] for i in chunk]
 
-    n_workers = workers or os.cpu_count() or 1
     if executor is None and (n_workers == 1 or len(chunks) <= 1):
         for ci, chunk in enumerate(chunks):
             finished(ci, _run_chunk(*args(chunk)))
