@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import itertools
-import multiprocessing as mp
 import os
 import queue
 import signal
@@ -30,6 +29,7 @@ import numpy as np
 
 from server.rt import messages as m
 from server.rt.loop import loop_main
+from server.rt.parentage import loop_context
 from server.rt.seat_process import SeatLink
 from server.rt.seat_shared import SeatBlocks
 from server.rt.shared import DATA_SLICE, RING_INDEX, C, S, SharedBlocks
@@ -147,7 +147,7 @@ class Engine:
         self.rows_lost = 0
         self.died_reason: str | None = None  # why the last loop process died unasked (None: it did not)
         self.restarts = 0
-        self._ctx = mp.get_context("spawn")
+        self._ctx = loop_context(self.spec.start_method)
         self._req = itertools.count(1)
         self._waiting: dict[int, _Waiter] = {}
         self._lock = threading.Lock()  # guards _waiting only; held for microseconds

@@ -48,6 +48,9 @@ class LoopSpec:
     #: old [s]: a server too busy to answer could not pass on an e-stop either. 0 = no rule
     api_silence_s: float = 0.0
     parent_pid: int = 0
+    #: how the loop and seat processes start (server.rt.parentage.START_METHODS): "forkserver" forks each
+    #: from an interpreter that has the loop's modules imported; "spawn" starts a fresh one (2-4 s)
+    start_method: str = "forkserver"
     seats: int = 0  # sandbox seats, stepped in a process of their own (server.rt.seat_process); 0 = no class
     #: the warm-up run's plans (server.rt.warmup.warm_up_plans: the defaults' and a pole change's), prepared
     #: by the parent once for every loop process it starts; None: the loop prepares them at start-up

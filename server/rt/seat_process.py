@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from server.rt import messages as m
+from server.rt.parentage import watched_parent
 from server.rt.seat_bank import SeatBank
 from server.rt.seat_shared import SeatBlocks
 from server.rt.warmup import warm_up
@@ -75,6 +76,7 @@ class SeatWorker:
 
     def __init__(self, spec: m.LoopSpec, blocks: SeatBlocks, commands: Any, events: Any) -> None:
         self.spec = spec
+        self.parent_pid = watched_parent(spec.parent_pid)  # the server's, or the fork server's
         self.commands = commands
         self.events = events
         self.bank = SeatBank(blocks, events, sample_time_s=spec.sample_time_s, catch_up=SEAT_CATCH_UP)
@@ -121,7 +123,7 @@ class SeatWorker:
                                   "unsupported"))
 
     def _check_exit(self) -> None:
-        if self.exit_reason is None and os.getppid() != self.spec.parent_pid:  # (a syscall: 1 µs)
+        if self.exit_reason is None and os.getppid() != self.parent_pid:  # (a syscall: 1 µs)
             self.exit_reason = "the server process went away"
         if self.exit_reason is not None and self.running:
             self.bank.end_all("shutdown", self.exit_reason, closes_as="interrupted")

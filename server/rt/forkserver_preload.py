@@ -1,0 +1,14 @@
+"""What the fork server imports once (server.rt.parentage.LOOP_PRELOAD): the loop's and the seats' modules.
+
+OpenBLAS's thread pool does not survive a fork: a forked child that multiplies matrices waits forever
+for pool threads it does not have (a hang in ``exec_blas_async_wait``, found on the first forkserver
+start). So the fork server loads BLAS with one thread, whatever the environment says: the loop's
+matrices are 5x5 and server/cli.py sets the same for the whole server, for the same core's sake.
+"""
+
+import os
+
+os.environ["OPENBLAS_NUM_THREADS"] = "1"  # before numpy and scipy load their BLAS
+
+import server.rt.loop
+import server.rt.seat_process  # noqa: F401

@@ -1,0 +1,52 @@
+"""How the server starts its loop and seat processes, and how they tell that the server went away.
+
+Under ``"forkserver"`` (the default) each process forks from one server-side interpreter that has
+already imported what the loop needs (``LOOP_PRELOAD``), instead of a fresh interpreter importing
+numpy, scipy and flexarm_core for every start (``"spawn"``). The forked child's parent is then the
+fork server, not the server: the fork server exits when the server dies, so "my parent changed"
+still means "the server went away" once the child has noted whom it started under.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from typing import Any
+
+START_METHODS = ("forkserver", "spawn")
+#: imported once by the fork server: everything a loop or seat process imports (numpy, scipy.linalg,
+#: scipy.optimize, flexarm_core), with a BLAS that a fork does not hang
+LOOP_PRELOAD = ("server.rt.forkserver_preload",)
+
+
+def loop_context(start_method: str = "forkserver") -> Any:
+    """The multiprocessing context the loop and seat processes are started with."""
+    if start_method not in START_METHODS:
+        raise ValueError(f"start_method must be one of {', '.join(START_METHODS)}, not {start_method!r}")
+    ctx = mp.get_context(start_method)
+    if start_method == "forkserver":
+        # takes effect when this process's fork server starts (its first start); a no-op later
+        ctx.set_forkserver_preload(list(LOOP_PRELOAD))
+    return ctx
+
+
+def _exists(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def watched_parent(server_pid: int) -> int:
+    """The pid this process's parent must keep for the server ``server_pid`` to be there.
+
+    Under spawn that is the server itself; under forkserver it is the fork server (which exits with the
+    server). Asked first, then the server checked: a server that died before this call gets -1, a
+    parent no process has, so the first check ends the process."""
+    parent = os.getppid()
+    if parent != server_pid and not _exists(server_pid):
+        return -1
+    return parent
