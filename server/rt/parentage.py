@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+from multiprocessing import forkserver
 from typing import Any
 
 START_METHODS = ("forkserver", "spawn")
@@ -40,12 +41,30 @@ def _exists(pid: int) -> bool:
     return True
 
 
+def _let_fork_server_go() -> None:
+    """Close this child's copy of the fork server's "alive" pipe, if it was started by one.
+
+    multiprocessing hands each forked child that pipe's write end (so it could start children of its
+    own through the fork server), and the fork server exits only once every copy is closed: kept, the
+    fork server outlives a killed server for as long as this child lives, and this child, watching the
+    fork server, never learns that the server went away. Loop and seat processes start no processes.
+    """
+    server = forkserver._forkserver  # multiprocessing's one per process; no public handle on the pipe
+    if server.get_inherited_fds() is None:  # spawned, or this is the server itself: nothing to let go
+        return
+    fd = getattr(server, "_forkserver_alive_fd", None)
+    if fd is not None:
+        os.close(fd)
+        setattr(server, "_forkserver_alive_fd", None)  # noqa: B010 (typeshed does not know it)
+
+
 def watched_parent(server_pid: int) -> int:
     """The pid this process's parent must keep for the server ``server_pid`` to be there.
 
     Under spawn that is the server itself; under forkserver it is the fork server (which exits with the
-    server). Asked first, then the server checked: a server that died before this call gets -1, a
-    parent no process has, so the first check ends the process."""
+    server once this child has let it go). Asked first, then the server checked: a server that died
+    before this call gets -1, a parent no process has, so the first check ends the process."""
+    _let_fork_server_go()
     parent = os.getppid()
     if parent != server_pid and not _exists(server_pid):
         return -1
