@@ -179,6 +179,9 @@ def _children(pid: int) -> set[int]:
     return out
 
 
+_NOT_JOBS = ("multiprocessing.resource_tracker", "multiprocessing.forkserver")
+
+
 def _cmdline(pid: int) -> str:
     try:
         return (Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")).decode()
@@ -196,9 +199,9 @@ def test_job_processes_die_with_a_killed_server(tmp_path: Path) -> None:
         with contextlib.suppress(httpx.ReadTimeout):
             server.client.post("/api/experiments", json=[{"duration_s": 120.0}] * 2, timeout=3)
 
-        def workers() -> set[int] | None:  # the server's children but its loop and multiprocessing's tracker
-            found = {p for p in _children(server.pid)
-                     if p != server.loop_pid and "resource_tracker" not in _cmdline(p)}
+        def workers() -> set[int] | None:  # the server's children but its loop, multiprocessing's tracker
+            found = {p for p in _children(server.pid)  # and the fork server the loop is forked from
+                     if p != server.loop_pid and not any(name in _cmdline(p) for name in _NOT_JOBS)}
             return found or None
 
         pids = wait_for(workers, timeout_s=120, what="the job's worker process")
