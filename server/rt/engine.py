@@ -29,7 +29,7 @@ import numpy as np
 
 from server.rt import messages as m
 from server.rt.loop import loop_main
-from server.rt.parentage import loop_context
+from server.rt.parentage import child_spec, loop_context
 from server.rt.seat_process import SeatLink
 from server.rt.seat_shared import SeatBlocks
 from server.rt.shared import DATA_SLICE, RING_INDEX, C, S, SharedBlocks
@@ -191,7 +191,7 @@ class Engine:
         blocks = SharedBlocks.create()
         seat_blocks = SeatBlocks.create(self.spec.seats) if self.spec.seats > 0 else None
         commands, events = self._ctx.Queue(), self._ctx.Queue()
-        process = self._ctx.Process(target=loop_main, args=(self.spec, blocks, commands, events),
+        process = self._ctx.Process(target=loop_main, args=(child_spec(self._ctx, self.spec), blocks, commands, events),
                                     name="flexarm-loop", daemon=True)
         process.start()
         seats = SeatLink.spawn(self._ctx, self.spec, seat_blocks, events) if seat_blocks is not None else None

@@ -32,7 +32,7 @@ from flexarm_core.session import RunSession
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, RealtimeClass, Tick, request_realtime
-from server.rt.parentage import watched_parent
+from server.rt.parentage import let_fork_server_go
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, PhaseCode, S, SharedBlocks
 from server.rt.warmup import warm_up
 from server.rt.watchdog import HoldLimit, Watchdog, WatchedBackend
@@ -62,7 +62,6 @@ class ControlLoop:
 
     def __init__(self, spec: m.LoopSpec, blocks: SharedBlocks, events: Any) -> None:
         self.spec = spec
-        self.parent_pid = watched_parent(spec.parent_pid)  # the server's, or the fork server's
         self.blocks = blocks
         self.events = events
         self.pacer = Pacer(spec.sample_time_s, spin_s=spec.spin_s, adaptive=spec.adaptive_spin)
@@ -170,14 +169,14 @@ class ControlLoop:
         if self.exit_reason is not None:
             self._end("shutdown", self.exit_reason)
             self.running = False
-        elif steps % 256 == 0 and os.getppid() != self.parent_pid:
+        elif steps % 256 == 0 and os.getppid() != self.spec.parent_pid:
             self._end("shutdown", "the server process went away", closes_as="interrupted")
             self.running = False
 
     def _wait_for_recorder(self) -> None:
         status = self.blocks.status
         while status[S.ROWS_WRITTEN] - status[S.ROWS_CONSUMED] > RING_ROWS - RING_HEADROOM:
-            if os.getppid() != self.parent_pid:
+            if os.getppid() != self.spec.parent_pid:
                 return  # nobody will ever read; the main loop notices and ends
             time.sleep(1e-3)
 
@@ -399,6 +398,7 @@ def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any
               loop_class: type[ControlLoop] = ControlLoop) -> None:
     """Entry point of the loop process (spawned by :class:`server.rt.engine.Engine`); ``loop_class`` a
     subclass that times the loop's parts (bench/loop_trace.py)."""
+    let_fork_server_go()  # first: the fork server must be free to exit with the server from now on
     # unpinned by the settings, a SCHED_FIFO loop keeps a CPU of its own where there are two or more:
     # job processes keep off it (server.jobs.placement)
     scheduler = request_realtime(priority=spec.rt_priority, cpu=spec.cpu, auto_pin=True)

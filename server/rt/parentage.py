@@ -4,15 +4,18 @@ Under ``"forkserver"`` (the default) each process forks from one server-side int
 already imported what the loop needs (``LOOP_PRELOAD``), instead of a fresh interpreter importing
 numpy, scipy and flexarm_core for every start (``"spawn"``). The forked child's parent is then the
 fork server, not the server: the fork server exits when the server dies, so "my parent changed"
-still means "the server went away" once the child has noted whom it started under.
+still means "the server went away", with the fork server's pid as the parent to watch.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing as mp
 import os
 from multiprocessing import forkserver
 from typing import Any
+
+from server.rt import messages as m
 
 START_METHODS = ("forkserver", "spawn")
 #: imported once by the fork server: everything a loop or seat process imports (numpy, scipy.linalg,
@@ -41,7 +44,22 @@ def _exists(pid: int) -> bool:
     return True
 
 
-def _let_fork_server_go() -> None:
+def child_spec(ctx: Any, spec: m.LoopSpec) -> m.LoopSpec:
+    """``spec`` for a child started through ``ctx``: its ``parent_pid`` the pid its parent has.
+
+    Under spawn that is the server (``spec`` as it is); under forkserver the fork server, which exits
+    with the server (once its children have let it go: :func:`let_fork_server_go`). A child that
+    started after the fork server exited sees another parent at its first check and ends."""
+    if ctx.get_start_method() != "forkserver":
+        return spec
+    forkserver.ensure_running()  # (re)starts it if it is not running: its pid is then known
+    pid = getattr(forkserver._forkserver, "_forkserver_pid", None)  # no public handle on it
+    if pid is None:
+        raise RuntimeError("the fork server did not start: no pid to watch")
+    return dataclasses.replace(spec, parent_pid=pid)
+
+
+def let_fork_server_go() -> None:
     """Close this child's copy of the fork server's "alive" pipe, if it was started by one.
 
     multiprocessing hands each forked child that pipe's write end (so it could start children of its
@@ -56,16 +74,3 @@ def _let_fork_server_go() -> None:
     if fd is not None:
         os.close(fd)
         setattr(server, "_forkserver_alive_fd", None)  # noqa: B010 (typeshed does not know it)
-
-
-def watched_parent(server_pid: int) -> int:
-    """The pid this process's parent must keep for the server ``server_pid`` to be there.
-
-    Under spawn that is the server itself; under forkserver it is the fork server (which exits with the
-    server once this child has let it go). Asked first, then the server checked: a server that died
-    before this call gets -1, a parent no process has, so the first check ends the process."""
-    _let_fork_server_go()
-    parent = os.getppid()
-    if parent != server_pid and not _exists(server_pid):
-        return -1
-    return parent

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from server.rt import messages as m
-from server.rt.parentage import watched_parent
+from server.rt.parentage import child_spec, let_fork_server_go
 from server.rt.seat_bank import SeatBank
 from server.rt.seat_shared import SeatBlocks
 from server.rt.warmup import warm_up
@@ -76,7 +76,6 @@ class SeatWorker:
 
     def __init__(self, spec: m.LoopSpec, blocks: SeatBlocks, commands: Any, events: Any) -> None:
         self.spec = spec
-        self.parent_pid = watched_parent(spec.parent_pid)  # the server's, or the fork server's
         self.commands = commands
         self.events = events
         self.bank = SeatBank(blocks, events, sample_time_s=spec.sample_time_s, catch_up=SEAT_CATCH_UP)
@@ -123,7 +122,7 @@ class SeatWorker:
                                   "unsupported"))
 
     def _check_exit(self) -> None:
-        if self.exit_reason is None and os.getppid() != self.parent_pid:  # (a syscall: 1 µs)
+        if self.exit_reason is None and os.getppid() != self.spec.parent_pid:  # (a syscall: 1 µs)
             self.exit_reason = "the server process went away"
         if self.exit_reason is not None and self.running:
             self.bank.end_all("shutdown", self.exit_reason, closes_as="interrupted")
@@ -131,7 +130,8 @@ class SeatWorker:
 
 
 def seat_main(spec: m.LoopSpec, blocks: SeatBlocks, commands: Any, events: Any, ready: Any) -> None:
-    """Entry point of the seat process (spawned by the engine beside the loop process)."""
+    """Entry point of the seat process (started by the engine beside the loop process)."""
+    let_fork_server_go()  # as the loop process does
     place()
     sys.setswitchinterval(1e-4)  # the queue's feeder thread gives the interpreter back within 0.1 ms
     worker = SeatWorker(spec, blocks, commands, events)
@@ -162,7 +162,7 @@ class SeatLink:
     @classmethod
     def spawn(cls, ctx: Any, spec: m.LoopSpec, blocks: SeatBlocks, events: Any) -> SeatLink:
         commands, ready = ctx.Queue(), ctx.Event()
-        process = ctx.Process(target=seat_main, args=(spec, blocks, commands, events, ready),
+        process = ctx.Process(target=seat_main, args=(child_spec(ctx, spec), blocks, commands, events, ready),
                               name="flexarm-seats", daemon=True)
         process.start()
         return cls(process, commands, ready)

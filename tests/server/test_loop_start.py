@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from server.rt import messages as m
 from server.rt.engine import Engine
-from server.rt.parentage import watched_parent
+from server.rt.parentage import child_spec, loop_context
 from tests.server.conftest import wait_for
 from tests.server.serverproc import ServerProcess, gone
 
@@ -58,11 +56,17 @@ def test_a_forked_loop_is_granted_its_scheduler_in_the_child() -> None:
         engine.stop()
 
 
-def test_watched_parent_is_the_parent_or_none_once_the_server_is_gone() -> None:
-    assert watched_parent(os.getppid()) == os.getppid()  # spawned by the server: the server itself
-    dead = subprocess.Popen([sys.executable, "-c", "pass"])
-    dead.wait()  # reaped: its pid is free (reused within this test only by a wrap-around of pid_max)
-    assert watched_parent(dead.pid) == -1  # a server gone before the child looked: no parent matches
+def test_a_child_watches_the_pid_its_parent_has() -> None:
+    spec = m.LoopSpec(parent_pid=os.getpid())
+    assert child_spec(loop_context("spawn"), spec) is spec  # spawned by the server: the server itself
+    engine = Engine(spec, on_rows=lambda serial, rows: None, on_run_ended=lambda ended: None)
+    engine.start()
+    try:
+        assert engine.pid is not None
+        watched = child_spec(loop_context("forkserver"), spec).parent_pid
+        assert watched != os.getpid() and _parent_of(engine.pid) == watched  # the fork server
+    finally:
+        engine.stop()
 
 
 def test_an_unknown_start_method_is_refused_with_the_allowed_ones() -> None:
