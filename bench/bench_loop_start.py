@@ -5,7 +5,8 @@ under forkserver also starts the fork server: shown apart), runs two realtime ru
 periods on each method's first loop process and prints the longest period's work and the missed
 periods of each (warm-up must leave the first run no first-call cost the second does not pay),
 then times a whole server start (the app's lifespan through TestClient, as tests/server/conftest.py's
-LiveServer starts it) and its teardown, with each method.
+LiveServer starts it) and its teardown, with each method (the fork server already running, as in a
+test worker after its first server; a fresh server process pays the "1st start" once).
 
     python bench/bench_loop_start.py --starts 3
 """
