@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import itertools
-import multiprocessing as mp
 import os
 import queue
 import signal
@@ -30,6 +29,7 @@ import numpy as np
 
 from server.rt import messages as m
 from server.rt.loop import loop_main
+from server.rt.parentage import child_spec, loop_context
 from server.rt.seat_process import SeatLink
 from server.rt.seat_shared import SeatBlocks
 from server.rt.shared import DATA_SLICE, RING_INDEX, C, S, SharedBlocks
@@ -147,7 +147,7 @@ class Engine:
         self.rows_lost = 0
         self.died_reason: str | None = None  # why the last loop process died unasked (None: it did not)
         self.restarts = 0
-        self._ctx = mp.get_context("spawn")
+        self._ctx = loop_context(self.spec.start_method)
         self._req = itertools.count(1)
         self._waiting: dict[int, _Waiter] = {}
         self._lock = threading.Lock()  # guards _waiting only; held for microseconds
@@ -191,7 +191,7 @@ class Engine:
         blocks = SharedBlocks.create()
         seat_blocks = SeatBlocks.create(self.spec.seats) if self.spec.seats > 0 else None
         commands, events = self._ctx.Queue(), self._ctx.Queue()
-        process = self._ctx.Process(target=loop_main, args=(self.spec, blocks, commands, events),
+        process = self._ctx.Process(target=loop_main, args=(child_spec(self._ctx, self.spec), blocks, commands, events),
                                     name="flexarm-loop", daemon=True)
         process.start()
         seats = SeatLink.spawn(self._ctx, self.spec, seat_blocks, events) if seat_blocks is not None else None

@@ -32,6 +32,7 @@ from flexarm_core.session import RunSession
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, RealtimeClass, Tick, request_realtime
+from server.rt.parentage import let_fork_server_go
 from server.rt.shared import ESTIMATOR_CODE, PHASE_NAMES, RING_ROWS, C, PhaseCode, S, SharedBlocks
 from server.rt.warmup import warm_up
 from server.rt.watchdog import HoldLimit, Watchdog, WatchedBackend
@@ -397,6 +398,7 @@ def loop_main(spec: m.LoopSpec, blocks: SharedBlocks, commands: Any, events: Any
               loop_class: type[ControlLoop] = ControlLoop) -> None:
     """Entry point of the loop process (spawned by :class:`server.rt.engine.Engine`); ``loop_class`` a
     subclass that times the loop's parts (bench/loop_trace.py)."""
+    let_fork_server_go()  # first: the fork server must be free to exit with the server from now on
     # unpinned by the settings, a SCHED_FIFO loop keeps a CPU of its own where there are two or more:
     # job processes keep off it (server.jobs.placement)
     scheduler = request_realtime(priority=spec.rt_priority, cpu=spec.cpu, auto_pin=True)

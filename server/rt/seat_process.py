@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from server.rt import messages as m
+from server.rt.parentage import child_spec, let_fork_server_go
 from server.rt.seat_bank import SeatBank
 from server.rt.seat_shared import SeatBlocks
 from server.rt.warmup import warm_up
@@ -142,7 +143,8 @@ class SeatWorker:
 
 
 def seat_main(spec: m.LoopSpec, blocks: SeatBlocks, commands: Any, events: Any, ready: Any) -> None:
-    """Entry point of the seat process (spawned by the engine beside the loop process)."""
+    """Entry point of the seat process (started by the engine beside the loop process)."""
+    let_fork_server_go()  # as the loop process does
     place()
     sys.setswitchinterval(1e-4)  # the queue's feeder thread gives the interpreter back within 0.1 ms
     worker = SeatWorker(spec, blocks, commands, events)
@@ -173,7 +175,7 @@ class SeatLink:
     @classmethod
     def spawn(cls, ctx: Any, spec: m.LoopSpec, blocks: SeatBlocks, events: Any) -> SeatLink:
         commands, ready = ctx.Queue(), ctx.Event()
-        process = ctx.Process(target=seat_main, args=(spec, blocks, commands, events, ready),
+        process = ctx.Process(target=seat_main, args=(child_spec(ctx, spec), blocks, commands, events, ready),
                               name="flexarm-seats", daemon=True)
         process.start()
         return cls(process, commands, ready)
