@@ -17,6 +17,7 @@ readouts and the status large, for a class at the back of a room.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,6 +34,10 @@ from web.source import Snapshot
 #: Canvas height covered by the floating e-stop panel (web/safety.py floats it 12 px above the bottom).
 SAFETY_BOTTOM_PX = SAFETY_HEIGHT_PX + 12
 PANEL_WIDTH_PX = 560  # the plots' panel, docked right; web/plots.py PLOT_WIDTH_PX is what is left of it for a plot
+#: After the plots panel changes width: when (s) to ask the browser for its canvas size again
+#: (ClientView._ask_size), and the relative field-of-view change that asks it (invisible: 0.008 deg)
+SIZE_ASK_AFTER_S = (0.3, 1.0, 3.0)
+FOV_NUDGE = 1e-4
 #: The projector view: plots panel width (px), ω0 plot height (px) and the readouts' CSS.
 PROJECTOR_WIDTH_PX = 760
 PROJECTOR_OMEGA0_HEIGHT_PX = 2 * PLOT_HEIGHT_PX
@@ -103,6 +108,8 @@ class ClientView:
     last_plot_key: tuple[object, ...] = field(default_factory=tuple)
     scroll: ScrollBack | None = None
     framed_for: tuple[int, int] = (0, 0)  # the canvas size (px) the camera was last framed for
+    size_asks: list[float] = field(default_factory=list)  # monotonic s at which to ask for the canvas size again
+    fov_nudge: float = FOV_NUDGE
 
     @classmethod
     def build(cls, client: viser.ClientHandle, *, exaggeration: float, window_s: float) -> ClientView:
@@ -169,6 +176,19 @@ class ClientView:
         self.plots.omega0.height = PROJECTOR_OMEGA0_HEIGHT_PX if on else PLOT_HEIGHT_PX
         self.projector_css.content = PROJECTOR_CSS if on else ""
         self.projector = on  # last: a reader on another thread that sees the flag sees the view switched
+        now = time.monotonic()
+        self.size_asks = [now + after for after in SIZE_ASK_AFTER_S]
+
+    def _ask_size(self, camera: Any) -> None:
+        """Have the browser send its camera (and canvas size) again: a field of view changed by 0.01 %,
+        back the next time (viser's client answers a field-of-view message with its camera message).
+
+        The panel's width changes the canvas, but the browser reports that from a resize observer that
+        runs before the 3D canvas takes its new size, so the size it sends can be the old one, and
+        nothing sends it again until the camera moves (seen: the Safety panel left over the Display
+        labels at 1366 px after the projector view was switched on)."""
+        camera.fov = camera.fov * (1.0 + self.fov_nudge)
+        self.fov_nudge = -self.fov_nudge / (1.0 + self.fov_nudge)  # the next nudge returns it exactly enough
 
     def frame_rig(self) -> None:
         """Re-frame the camera on the whole rig when the browser's canvas changed size (frame thread).
@@ -179,6 +199,9 @@ class ClientView:
         camera = self.client.camera
         try:
             size = (int(camera.image_width), int(camera.image_height))
+            if self.size_asks and time.monotonic() >= self.size_asks[0]:
+                self.size_asks.pop(0)
+                self._ask_size(camera)
         except AssertionError:  # viser: no camera message from this browser yet
             return
         if min(size) <= 0 or size == self.framed_for:
