@@ -34,16 +34,6 @@ def loop_context(start_method: str = "forkserver") -> Any:
     return ctx
 
 
-def _exists(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def child_spec(ctx: Any, spec: m.LoopSpec) -> m.LoopSpec:
     """``spec`` for a child started through ``ctx``: its ``parent_pid`` the pid its parent has.
 
