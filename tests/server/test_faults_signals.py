@@ -26,6 +26,10 @@ from tests.server.conftest import LiveServer, settings_for, wait_for
 from tests.server.serverproc import ServerProcess, gone
 
 TS = 2e-3  # s, the default sample time
+#: timing-bound: the rig is a thread of the test process that must answer every 2 ms frame within the
+#: watchdog's bound; beside the parallel part's fuzzers it did not, and the run faulted or never
+#: produced its samples (seen on this commit and on the one before the fork server alike)
+pytestmark = pytest.mark.timing
 
 
 class RecordingRig(RigEmulator):
