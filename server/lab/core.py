@@ -36,6 +36,7 @@ from server.lab.state import BridgeFrames, InputCounters, KnownOmega0, LabState,
 from server.records.store import RunStore, new_run_id
 from server.rt import messages as m
 from server.rt.engine import EngineError
+from server.rt.pacer import run_scheduler
 from server.rt.shared import ESTIMATOR_STATUS, SharedBlocks
 from server.rt.warmup import warm_up_plans
 from server.settings import Settings
@@ -78,8 +79,9 @@ class LabService:
             on_died=self._on_loop_died,
         )
         self.engine = self.supervisor.engine
-        self.recorder = RunRecords(self.store, closing_facts=lambda: {
-            "scheduler": self.engine.scheduler, "rows_lost": self.engine.rows_lost})
+        self.recorder = RunRecords(self.store, closing_facts=lambda mode: {
+            "scheduler": run_scheduler(self.engine.scheduler, fast=mode == "fast"),
+            "rows_lost": self.engine.rows_lost})
         #: simulation only: each closed simulated run replayed with omega0 known, off the loop (issue 13)
         self.known_ratios = KnownRatios(self.store)
         #: identification windows of the live (or last) run, as the loop reports them
@@ -327,7 +329,7 @@ class LabService:
             periods=int(st["periods"]), missed=int(st["missed"]), p50_us=_finite(st["p50_us"]),
             p99_us=_finite(st["p99_us"]), p999_us=_finite(st["p999_us"]), max_us=_finite(st["max_us"]),
             total_periods=int(st["total_periods"]), total_missed=int(st["total_missed"]),
-            sample_time_s=st["sample_time"], scheduler=self.engine.scheduler,
+            sample_time_s=st["sample_time"], scheduler=run_scheduler(self.engine.scheduler, fast=bool(st["fast"])),
             of_run=run_id if view.serial else None, frozen=view.phase != "running",
         )
 

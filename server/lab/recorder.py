@@ -37,10 +37,10 @@ class ActiveRun:
 class RunRecords:
     """Records of the runs of one server, keyed by the run serial the loop publishes.
 
-    ``closing_facts`` returns metadata added to every closed record (scheduler, rows lost).
+    ``closing_facts(mode)`` returns metadata added to every closed record (scheduler, rows lost).
     """
 
-    def __init__(self, store: RunStore, *, closing_facts: Callable[[], dict[str, Any]]) -> None:
+    def __init__(self, store: RunStore, *, closing_facts: Callable[[str], dict[str, Any]]) -> None:
         self.store = store
         self.closing_facts = closing_facts
         #: extra consumers of each batch of samples (the dashboard's telemetry buffer)
@@ -131,7 +131,7 @@ class RunRecords:
                 writer.write_json("summary.json", summary)
             writer.update_metadata(status=status, ended=utc_now(), fault_reason=reason, timing=timing,
                                    voltage_at_end=voltage_at_end,  # None: the loop did not report it
-                                   **self.closing_facts())
+                                   **self.closing_facts(active.mode))
             writer.close()
         with self._lock:
             self._active.pop(serial, None)

@@ -218,6 +218,13 @@ def _lock_memory() -> bool:
         return False
 
 
+def run_scheduler(granted: str, *, fast: bool) -> str:
+    """What a run ran under: the loop's ``granted`` class, or the ordinary one for a fast run (RealtimeClass)."""
+    if fast and granted.startswith(("SCHED_FIFO", "SCHED_RR")):
+        return f"SCHED_OTHER (a fast run; the loop's own between runs: {granted})"
+    return granted
+
+
 class RealtimeClass:
     """The loop's real-time class, set aside for a fast-mode run and taken back when it ends.
 

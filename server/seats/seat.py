@@ -91,7 +91,7 @@ class SeatLab:
         self.initial_tip_mass_kg = tip_mass_kg  # the class seed's: what the lab's first questions are graded on
         self.student: str | None = None
         self.store = RunStore(Path(settings.data_dir) / "seats" / seat_id)
-        self.recorder = RunRecords(self.store, closing_facts=lambda: {"seat": self.id, "student": self.student})
+        self.recorder = RunRecords(self.store, closing_facts=lambda mode: {"seat": self.id, "student": self.student})
         self.param_store = ParamStore(sample_time_s=settings.sample_time_s)
         self.known_ratios = NoReplays()
         self.identifications: list[dict[str, Any]] = []

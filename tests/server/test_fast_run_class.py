@@ -13,7 +13,7 @@ from flexarm_core import Config
 from flexarm_core.plan import prepare_run
 from server.rt import messages as m
 from server.rt.engine import Engine
-from tests.server.conftest import wait_for
+from tests.server.conftest import LiveServer, wait_for
 
 
 def test_a_fast_run_leaves_sched_fifo_for_its_length_and_the_loop_takes_it_back() -> None:
@@ -43,3 +43,17 @@ def test_a_fast_run_leaves_sched_fifo_for_its_length_and_the_loop_takes_it_back(
         wait_for(ended.is_set, timeout_s=30, what="the run's end")
     finally:
         engine.stop()
+
+
+def test_a_records_scheduler_says_what_its_run_ran_under(live: LiveServer) -> None:
+    granted = live.client.get("/api/health").json()["scheduler"]
+    if not granted.startswith("SCHED_FIFO"):
+        pytest.skip(f"no real-time scheduling here ({granted})")
+    ran: dict[str, str] = {}
+    for mode in ("fast", "realtime"):
+        started = live.client.post("/api/run/start", json={"mode": mode, "duration_s": 0.2})
+        assert started.status_code == 200, started.text
+        record = live.wait_run_status(started.json()["run_id"], {"finished"})
+        ran[mode] = record["scheduler"]
+    assert ran["realtime"] == granted
+    assert ran["fast"] == f"SCHED_OTHER (a fast run; the loop's own between runs: {granted})"
