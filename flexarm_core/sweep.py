@@ -35,6 +35,7 @@ from flexarm_core.plan import PlanCache, RunPlan
 #: at most this many runs per task: the batch engine's per-sample cost is mostly per call, not per member
 #: (10,000 runs on one worker: 7.2 s in chunks of 500, 3.9 s in chunks of 2,500); more only adds memory
 MAX_CHUNK = 2500
+EXECUTOR_CHUNK = 500  # runs per task on a caller's executor, whose size is not known here
 
 
 class SweepPoint(NamedTuple):
@@ -153,7 +154,8 @@ def run_sweep(
     base : the config the points modify (default ``Config()``: the paper's arm, 2 s run).
     executor : where chunks run; default a spawn process pool of ``workers`` (default: CPU count);
         ``workers=1`` without an executor runs in this process.
-    chunk_size : runs per task; default an equal share of the runs per worker, at most MAX_CHUNK.
+    chunk_size : runs per task; default an equal share of the runs per worker, at most MAX_CHUNK
+        (EXECUTOR_CHUNK on a caller's executor).
     progress : called with the number of runs finished so far after each chunk.
 
     Raises ParamError (before anything runs) if a point is out of range.
@@ -167,7 +169,9 @@ def run_sweep(
     # Chunks of one method and neighbouring omega0 share plant tables; results go back to the caller's order.
     order = sorted(range(len(points)), key=lambda i: (points[i].method, points[i].omega0))
     n_workers = workers or os.cpu_count() or 1
-    size = chunk_size or max(1, min(MAX_CHUNK, math.ceil(len(order) / n_workers)))
+    # a caller's executor (a dask cluster) may have any number of workers: many tasks, as before
+    share = EXECUTOR_CHUNK if executor is not None else math.ceil(len(order) / n_workers)
+    size = chunk_size or max(1, min(MAX_CHUNK, share))
     chunks = [order[i : i + size] for i in range(0, len(order), size)]
     parts: dict[int, BatchResult] = {}
     done = 0

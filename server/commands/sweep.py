@@ -50,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--plot", type=Path, default=None, metavar="PNG", help="also draw the figures to PNG")
     parser.add_argument("--workers", type=int, default=None, help="processes / dask workers (default: CPUs)")
     parser.add_argument("--chunk-size", type=int, default=None,
-                        help="runs per task (default: a worker's share, at most 2500)")
+                        help="runs per task (default: a worker's share, at most 2500; 500 on dask)")
     parser.add_argument("--engine", choices=("local", "dask"), default="local",
                         help="local process pool (default) or a dask.distributed cluster")
     parser.add_argument("--dask-address", default=None,
