@@ -29,8 +29,7 @@ HERE = Path(__file__).resolve().parent.parent
 
 PROBE = r"""
 import statistics, sys, time
-from flexarm_core import RunSession, scenario_config
-from flexarm_core.params import Config
+from flexarm_core import Config, RunSession, scenario_config  # the public names: every tree's layout has them
 if sys.argv[1] == "period":
     s = RunSession(Config(), seed=1)
     for _ in range(300):

@@ -248,8 +248,8 @@ def batch_cost(seats: int, periods: int) -> tuple[float, float]:
 
     from flexarm_core import Config, RunSession
     from flexarm_core.batch import run_batch
-    from flexarm_core.configure import apply_overrides
-    from flexarm_core.plan import PlanCache
+    from flexarm_core.control.plan import PlanCache
+    from flexarm_core.run.configure import apply_overrides
 
     config = Config()
     config = dataclasses.replace(config, run=dataclasses.replace(config.run, sample_time=2e-3,
@@ -276,7 +276,7 @@ def step_cost(seats: int, periods: int) -> tuple[float, float, float]:
     import dataclasses
 
     from flexarm_core import Config, RunSession
-    from flexarm_core.plan import prepare_run
+    from flexarm_core.control.plan import prepare_run
     from server.rt import messages as m
     from server.rt.seat_bank import SeatBank
     from server.rt.seat_shared import BankSlot, SeatBlocks

@@ -39,8 +39,7 @@ PROBE = r"""
 import json, statistics, sys, time
 sys.path.insert(0, sys.argv[2])
 import numpy as np
-from flexarm_core import RunSession, scenario_config
-from flexarm_core.params import Config
+from flexarm_core import Config, RunSession, scenario_config  # the public names: every tree's layout has them
 out = {}
 cfg = Config()
 n = round(cfg.run.duration / cfg.run.sample_time)
@@ -92,7 +91,7 @@ class Recorded:  # the simulated arm's samples of a run, recorded, then read bac
         pass
 
 
-from flexarm_core.backend import SimulatedArm
+from flexarm_core import SimulatedArm
 replay = []
 for seed in range(4):
     rec = Recorded(SimulatedArm(cfg, np.random.default_rng(seed)))

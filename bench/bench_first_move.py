@@ -27,7 +27,7 @@ early
 probe, early+probe
     the same with the identification probe of scenario ``probe-first-move`` before the move
     (:data:`PROBE`, ``trajectory.probe_*``): 0.2 s at rest measuring the strain gauge's noise, a
-    probe sized to it over 0.5 s (flexarm_core/probe.py), 1 s of rest; the move starts 1.7 s later
+    probe sized to it over 0.5 s (flexarm_core/control/probe.py), 1 s of rest; the move starts 1.7 s later
     and is judged from its own start.
 early+fixed probe
     the early update with the fixed 0.02 rad probe without listening (:data:`FIXED_PROBE`, the
@@ -52,7 +52,7 @@ Payload change: the payload-change scenario (27.7 g -> the mass of the cell's om
 the end of move 1; the moves held while omega0 is not identified, ``trajectory.hold_probe`` 0.05 rad),
 and the same without its holds (moves at 0, 1.5, 3, 4.5 s: the change falls in move 2), each judged on
 the first move that starts after the change against its known-omega0 shadow
-(:func:`flexarm_core.known_shadow.shadow_columns`: the truth from the start, retuned to it at the
+(:func:`flexarm_core.run.known_shadow.shadow_columns`: the truth from the start, retuned to it at the
 change's sample, the same sensor noise, the run's holds replayed). Every run is
 :func:`flexarm_core.simulate` (single run: the batch engine has neither payload changes nor holds) in a
 pool of at most 2 processes; divergence detection is left at its default.
@@ -93,8 +93,8 @@ from first_move_runs import (
 )
 
 from flexarm_core import Config, apply_overrides, scenario_config
-from flexarm_core.overrides import parse_sets
-from flexarm_core.params import tip_mass_from_omega0
+from flexarm_core.config.overrides import parse_sets
+from flexarm_core.config.params import tip_mass_from_omega0
 
 OMEGA0 = tuple(float(w) for w in np.round(np.linspace(8.0, 30.0, 12), 3))
 NOISE = (1.0, 2.0)  # x the default torque noise

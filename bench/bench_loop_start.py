@@ -25,8 +25,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from flexarm_core.params import Config
-from flexarm_core.plan import prepare_run
+from flexarm_core.config.params import Config
+from flexarm_core.control.plan import prepare_run
 from server.rt import engine as rt_engine
 from server.rt import messages as m
 from server.rt.parentage import START_METHODS, loop_context

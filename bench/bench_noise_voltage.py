@@ -1,7 +1,7 @@
-"""The voltage the sensors' noise drives through the loop, and what bounding it costs (flexarm_core/tuning.py).
+"""The voltage the sensors' noise drives through the loop, and what bounding it costs (flexarm_core/control/tuning.py).
 
 1. The model against the simulated arm: the loop tuned at the truth, no adaptation, at rest
-   (8 s, seed 3), the noise-voltage limit off: predicted RMS (flexarm_core/noise_voltage.py) and
+   (8 s, seed 3), the noise-voltage limit off: predicted RMS (flexarm_core/control/noise_voltage.py) and
    the measured RMS of u after the first second, with the saturated share.
 2. The named alternatives for ``controller.max_noise_voltage`` (0 = off: main's loop, and 2.5, 4,
    6 V) on the heavy end of the tip-mass range (omega0 6.5 down to 2.53 rad/s), the
@@ -29,11 +29,11 @@ import sections  # bench/, this script's directory
 
 from flexarm_core import Config, apply_overrides, scenario_config, simulate
 from flexarm_core.batch import run_batch
-from flexarm_core.noise_voltage import noise_voltage_rms
-from flexarm_core.params import tip_mass_from_omega0
-from flexarm_core.summary import moves_of
-from flexarm_core.trajectory import Hold
-from flexarm_core.tuning import outer_choice
+from flexarm_core.config.params import tip_mass_from_omega0
+from flexarm_core.control.noise_voltage import noise_voltage_rms
+from flexarm_core.control.trajectory import Hold
+from flexarm_core.control.tuning import outer_choice
+from flexarm_core.run.summary import moves_of
 
 MODEL_OMEGA0 = (4.5, 6.0, 9.0, 15.0, 30.0, 80.0)
 HEAVY_MASSES = tuple(float(m) for m in np.geomspace(0.15, 1.0, 8))  # omega0 6.5 .. 2.53 rad/s

@@ -4,13 +4,13 @@ Replays the voltages of the default run (``simulate(Config(), seed=0)``, 3000 sa
 move, stick/slip at the reversals) through
 
 - ``python``: the step in CPython floats (bench/python_plant.py, the step before it was compiled);
-- ``ArmPlant``: the compiled step as the single run calls it (flexarm_core.plant);
+- ``ArmPlant``: the compiled step as the single run calls it (flexarm_core.arm.plant);
 - ``ArmBatch``: ``--batch`` members (the default arm and tip masses around it) stepped by the compiled
   loop over members, per member-sample;
 
 as thread CPU time per sample, the median of ``--rounds`` rounds, with the ratio to ``python``, and
 checks that the three give the same bits. Then the first-call cost of the kernel in fresh processes
-(wall clock): importing flexarm_core.plant (numpy, scipy), ``import numba``, the first ``ArmPlant``
+(wall clock): importing flexarm_core.arm.plant (numpy, scipy), ``import numba``, the first ``ArmPlant``
 (the kernel's import: its compiled code loaded, or compiled and cached) and its first step, with the
 cache cold (an empty NUMBA_CACHE_DIR: compiled there) and warm (the cache just written). The machine
 may be shared: only figures of the same run compare.
@@ -39,13 +39,13 @@ import numpy as np  # noqa: E402
 
 from bench.python_plant import PythonArmPlant  # noqa: E402
 from flexarm_core import Config, simulate  # noqa: E402
-from flexarm_core.plant import ArmBatch, ArmPlant  # noqa: E402
+from flexarm_core.arm.plant import ArmBatch, ArmPlant  # noqa: E402
 
 FIRST_CALL = r"""
 import json, sys, time
 t0 = time.perf_counter()
-from flexarm_core.params import PlantParams
-from flexarm_core.plant import ArmPlant
+from flexarm_core.config.params import PlantParams
+from flexarm_core.arm.plant import ArmPlant
 t1 = time.perf_counter()
 import numba
 t2 = time.perf_counter()

@@ -14,7 +14,7 @@ import tracemalloc
 import numpy as np
 
 from flexarm_core import config_to_nested, scenario_config
-from flexarm_core.record import COLUMNS
+from flexarm_core.run.record import COLUMNS
 from server.records.library import StoreRecordLibrary
 from server.records.store import RunStore, new_run_id
 

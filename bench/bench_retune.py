@@ -22,7 +22,7 @@ import argparse
 import numpy as np
 
 from flexarm_core import apply_overrides, scenario_config, simulate
-from flexarm_core.overrides import parse_sets
+from flexarm_core.config.overrides import parse_sets
 
 
 def measure(scenario: str, overrides: dict[str, object], seeds: int, window: int) -> dict[str, float]:

@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
-from flexarm_core.params import Config
+from flexarm_core.config.params import Config
 from server.rt.watchdog import HoldLimit
 from tests.server.conftest import LiveServer, settings_for, wait_for
 from tests.server.lateness import ring_lateness_us

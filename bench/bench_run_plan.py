@@ -47,7 +47,7 @@ out = {}
 out["setup_first_ms"], s = setup()
 out["setup_again_ms"], _ = setup()
 try:  # the loop process's Start: the run on a plan prepared elsewhere (before: on the caches, warm)
-    from flexarm_core.plan import prepare_run
+    from flexarm_core.control.plan import prepare_run
     plan = prepare_run(Config())
     t0 = time.perf_counter(); RunSession(Config(), seed=0, plan=plan); out["setup_given_ms"] = time.perf_counter() - t0
 except ImportError:

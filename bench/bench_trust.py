@@ -57,7 +57,7 @@ from trust_runs import (  # bench/, this script's directory
 
 from flexarm_core import Config, apply_overrides, omega0_from_tip_mass, simulate
 from flexarm_core.batch import run_batch
-from flexarm_core.overrides import parse_sets
+from flexarm_core.config.overrides import parse_sets
 
 BEGIN, END = "<!-- bench_trust:begin -->", "<!-- bench_trust:end -->"
 

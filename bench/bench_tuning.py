@@ -1,11 +1,11 @@
-"""What choosing the outer pole for the noise voltage costs a retune (flexarm_core/tuning.py).
+"""What choosing the outer pole for the noise voltage costs a retune (flexarm_core/control/tuning.py).
 
 A retune computes its design inside the control period that applies it. This times the retune's
-design with the noise-voltage limit (:func:`flexarm_core.tuning.outer_design`: the pole from the
+design with the noise-voltage limit (:func:`flexarm_core.control.tuning.outer_design`: the pole from the
 run's table, then the discrete coefficients) against two named alternatives: the design without
-the limit (:func:`flexarm_core.discrete.outer_discrete` alone, main's retune) and the search the
-table replaces (:func:`flexarm_core.tuning.solve_outer_pole`); and the table's build, paid once
-where the run's plan is prepared (:func:`flexarm_core.plan.prepare_run`). Shares are of the 2 ms
+the limit (:func:`flexarm_core.control.discrete.outer_discrete` alone, main's retune) and the search the
+table replaces (:func:`flexarm_core.control.tuning.solve_outer_pole`); and the table's build, paid once
+where the run's plan is prepared (:func:`flexarm_core.control.plan.prepare_run`). Shares are of the 2 ms
 control period.
 
     python bench/bench_tuning.py [--repeats 30]
@@ -23,9 +23,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from flexarm_core import Config, apply_overrides, tuning
-from flexarm_core import noise_voltage as nv
-from flexarm_core.discrete import outer_discrete
+from flexarm_core import Config, apply_overrides
+from flexarm_core.control import noise_voltage as nv
+from flexarm_core.control import tuning
+from flexarm_core.control.discrete import outer_discrete
 
 CASES = (  # (label, omega0 [rad/s], noise x the default)
     ("nominal arm, set pole kept", 15.2, 1.0),

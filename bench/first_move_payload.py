@@ -9,8 +9,8 @@ import numpy as np
 from first_move_runs import NO_SHADOW, WINDOW, move_rms, q, run_session, window_rms  # bench/
 
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config
-from flexarm_core.known_shadow import shadow_columns
-from flexarm_core.params import tip_mass_from_omega0
+from flexarm_core.config.params import tip_mass_from_omega0
+from flexarm_core.run.known_shadow import shadow_columns
 
 #: the payload-change scenario without its holds: its moves at 0, 1.5, 3 and 4.5 s, the change at 3.7 s in move 2
 NOHOLD = {"trajectory.hold_probe": 0.0, "run.duration": 6.0}

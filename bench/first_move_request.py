@@ -3,7 +3,7 @@
 The 1 rad move is requested at t = 0 (``trajectory.start_time``); a loop may start it later (a probe before it,
 a hold). Per loop, 4 s runs on the grid of omega0 x seeds x noise: when the move starts, the time from the
 request until the true tip stays within 1 % of the target to the run's end, and the integral of |true tip -
-requested reference| over the run (flexarm_core/from_request.py), both against the known-omega0 loop moving
+requested reference| over the run (flexarm_core/run/from_request.py), both against the known-omega0 loop moving
 at once (true omega0 from the start, adapt off: no identification, no hold), with the same seed; beside
 them the own-window figure of the main table (RMS of the true tip minus the loop's own reference over its
 move's first 1.5 s) and the largest |u|. Loops whose members can share a batch run on the batch engine
@@ -22,11 +22,11 @@ from first_move_runs import NO_SHADOW, REPLAN, WINDOW, cfg_for, known_overrides,
 
 from flexarm_core import Config, apply_overrides, scenario_config
 from flexarm_core.batch import run_batch
-from flexarm_core.from_request import abs_error_integral, band_entry_time, requested_reference
-from flexarm_core.known_shadow import shadow_columns
-from flexarm_core.params import TrajectoryParams, tip_mass_from_omega0
-from flexarm_core.summary import moves_of
-from flexarm_core.trajectory import Hold, RestToRest
+from flexarm_core.config.params import TrajectoryParams, tip_mass_from_omega0
+from flexarm_core.control.trajectory import Hold, RestToRest
+from flexarm_core.run.from_request import abs_error_integral, band_entry_time, requested_reference
+from flexarm_core.run.known_shadow import shadow_columns
+from flexarm_core.run.summary import moves_of
 
 RUN_S = 4.0  # s: the move (1 s) and its settling, for the slowest loop's start (1.7 s after a sized probe)
 KNOWN = "known"

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config
-from flexarm_core.params import tip_mass_from_omega0
-from flexarm_core.scenarios import PAPER_SCHEDULE
+from flexarm_core.config.params import tip_mass_from_omega0
+from flexarm_core.config.scenarios import PAPER_SCHEDULE
 
 WINDOW = 1.5  # s of the move judged
 NO_SHADOW = {"run.known_shadow_max": 0.0}  # the bench runs its own known loop
@@ -26,10 +26,10 @@ HOLD = {"trajectory.hold_probe": 0.05, "run.duration": 3.5}
 #: the paper's schedule on the defaults: no hold, the update at the freeze at Delta, a 2 s run (the base of
 #: every loop but "paper" and "defaults", so the loops keep their meaning whatever the defaults are)
 UNHELD = PAPER_SCHEDULE
-#: the first controller tuned safe over the whole tip-mass range (flexarm_core/first_tuning.py)
+#: the first controller tuned safe over the whole tip-mass range (flexarm_core/control/first_tuning.py)
 SAFE: dict[str, object] = {"controller.first_tuning": "safe"}
 #: the move re-planned from the arm's state at each omega0 update, provisional retunes from 0.12 s into the move
-#: (flexarm_core/replan.py; the batch engine models it too)
+#: (flexarm_core/control/replan.py; the batch engine models it too)
 REPLAN: dict[str, object] = {"controller.replan": True, "controller.provisional_start": 0.12}
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from flexarm_core import Config, Measurement
-from flexarm_core.sensors import Sensors
+from flexarm_core.arm.sensors import Sensors
 
 
 class IvpArm:

@@ -1,9 +1,9 @@
-"""The arm's sample step in plain Python floats: ``flexarm_core.plant.ArmPlant`` as it was before the
-step was compiled (flexarm_core/plant_kernel.py), kept as the named alternative of bench/bench_plant_kernel.py
+"""The arm's sample step in plain Python floats: ``flexarm_core.arm.plant.ArmPlant`` as it was before the
+step was compiled (flexarm_core/arm/plant_kernel.py), kept as the named alternative of bench/bench_plant_kernel.py
 and as an independent reference of the compiled step's bits (tests/core/test_plant_kernel.py).
 
 The same operations in the same order as the kernel: a float per state component, tuples of table
-entries, bisection over the sub-steps of a sample (see flexarm_core.plant for the method).
+entries, bisection over the sub-steps of a sample (see flexarm_core.arm.plant for the method).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from flexarm_core.params import PlantParams
-from flexarm_core.plant import SUBSTEPS, system_matrix
+from flexarm_core.arm.plant import SUBSTEPS, system_matrix
+from flexarm_core.config.params import PlantParams
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@
     python bench/report.py --quick --out /tmp/RESULTS.md   # a fast, smaller version
 
 Identification and tracking are Monte Carlo with the batch engine
-(flexarm_core.sweep.run_sweep); speed compares the core's single run and the
+(flexarm_core.batch.sweep.run_sweep); speed compares the core's single run and the
 batch engine with the same closed loop whose plant is integrated by scipy's
 solve_ivp (bench/ivp_arm.py), measured in the same run. Prints the markdown and
 writes it to --out with the command and the machine.
@@ -35,9 +35,9 @@ from ivp_arm import IvpArm
 from sections import replace_section, write_text_whole
 
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config
-from flexarm_core.known_shadow import result_with_shadow
-from flexarm_core.scenarios import PAPER_SCHEDULE
-from flexarm_core.sweep import SweepResult, grid_points, random_points, run_sweep
+from flexarm_core.batch.sweep import SweepResult, grid_points, random_points, run_sweep
+from flexarm_core.config.scenarios import PAPER_SCHEDULE
+from flexarm_core.run.known_shadow import result_with_shadow
 
 METHODS = ("algebraic", "svf-ls")
 NOISE = (1.0, 2.0, 5.0)
@@ -71,7 +71,7 @@ def identification(seeds: int, omega0: list[float], workers: int) -> tuple[list[
         f" {seeds} seeds each ({len(omega0) * seeds} runs per row). Time to 1%: from the start until the running"
         f" estimate stays within 1% up to the freeze at Delta = {LONG_DELTA:g} s ('> {LONG_DELTA:g}' = not within"
         f" 1% at Delta). The defaults on the paper's schedule (identification on the first move, from rest at"
-        f" t = 0; flexarm_core.scenarios.PAPER_SCHEDULE), so with the acceptance's checks and its settle"
+        f" t = 0; flexarm_core.config.scenarios.PAPER_SCHEDULE), so with the acceptance's checks and its settle"
         f" extension past Delta. Error: of the estimate the acceptance passed (frozen), over the runs it passed."
         f" False settled: the settle rule (spread < 0.2% over 50 ms) fired, but the estimate later left 2% before"
         f" the window ended. Refused: the first identification ended failed (not settled, or the window's"

@@ -63,7 +63,7 @@ def summarise(tip_mass: float, delta: float, results: list[dict[str, Any]]) -> d
         (f or {}).get("verdict") or "no identification"
         for r, f in zip(results, firsts, strict=True) if r["summary"]["omega0_estimate"] is None)
     # from the first update (or refusal, at the freeze) to the end of its move's window
-    # (run-length independent; flexarm_core/summary.py)
+    # (run-length independent; flexarm_core/run/summary.py)
     rms = [f["after_update"]["rms_tip_error"] for f in firsts if f and f.get("after_update")]
     return {
         "tip_mass_kg": tip_mass,

@@ -4,7 +4,7 @@ numpy/scipy only. See docs/ARCHITECTURE.md for how the server and the
 dashboard use it.
 
 The names below are imported from their modules when first used (``from flexarm_core import
-simulate`` imports the run and everything it needs; ``from flexarm_core.params import PARAM_SPECS``
+simulate`` imports the run and everything it needs; ``from flexarm_core.config.params import PARAM_SPECS``
 only the parameter definitions): so ``flexarm --help`` lists the parameters without importing
 numpy and scipy.
 """
@@ -15,10 +15,8 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from flexarm_core.backend import Backend, Measurement, SimulatedArm
-    from flexarm_core.configure import apply_overrides, config_from_nested, scenario_config
-    from flexarm_core.controller import AdaptiveController, StepSignals
-    from flexarm_core.params import (
+    from flexarm_core.arm.backend import Backend, Measurement, SimulatedArm
+    from flexarm_core.config.params import (
         PARAM_SPECS,
         Config,
         ParamError,
@@ -28,23 +26,27 @@ if TYPE_CHECKING:
         omega0_from_tip_mass,
         tip_mass_from_omega0,
     )
-    from flexarm_core.record import COLUMNS
-    from flexarm_core.scenarios import SCENARIOS, Scenario
-    from flexarm_core.session import RunResult, RunSession
-    from flexarm_core.simulator import simulate
+    from flexarm_core.config.scenarios import SCENARIOS, Scenario
+    from flexarm_core.run.configure import apply_overrides, config_from_nested, scenario_config
+    from flexarm_core.run.controller import AdaptiveController, StepSignals
+    from flexarm_core.run.record import COLUMNS
+    from flexarm_core.run.session import RunResult, RunSession
+    from flexarm_core.run.simulator import simulate
 
 #: each public name and the module that defines it (the imports above, for type checkers)
 _HOME = {
-    "Backend": "backend", "Measurement": "backend", "SimulatedArm": "backend",
-    "apply_overrides": "configure", "config_from_nested": "configure", "scenario_config": "configure",
-    "AdaptiveController": "controller", "StepSignals": "controller",
-    "PARAM_SPECS": "params", "Config": "params", "ParamError": "params", "ParamSpec": "params",
-    "config_to_flat": "params", "config_to_nested": "params", "omega0_from_tip_mass": "params",
-    "tip_mass_from_omega0": "params",
-    "COLUMNS": "record",
-    "SCENARIOS": "scenarios", "Scenario": "scenarios",
-    "RunResult": "session", "RunSession": "session",
-    "simulate": "simulator",
+    "Backend": "arm.backend", "Measurement": "arm.backend", "SimulatedArm": "arm.backend",
+    "apply_overrides": "run.configure", "config_from_nested": "run.configure",
+    "scenario_config": "run.configure",
+    "AdaptiveController": "run.controller", "StepSignals": "run.controller",
+    "PARAM_SPECS": "config.params", "Config": "config.params", "ParamError": "config.params",
+    "ParamSpec": "config.params",
+    "config_to_flat": "config.params", "config_to_nested": "config.params", "omega0_from_tip_mass": "config.params",
+    "tip_mass_from_omega0": "config.params",
+    "COLUMNS": "run.record",
+    "SCENARIOS": "config.scenarios", "Scenario": "config.scenarios",
+    "RunResult": "run.session", "RunSession": "run.session",
+    "simulate": "run.simulator",
 }  # fmt: skip
 
 __all__ = [

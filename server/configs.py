@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from flexarm_core import PARAM_SPECS, Config, ParamError, apply_overrides, scenario_config
-from flexarm_core.params import flatten
+from flexarm_core.config.params import flatten
 
 
 def build_config(

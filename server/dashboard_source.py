@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import COLUMNS, SCENARIOS, ParamError, config_to_nested
-from flexarm_core.known_shadow import fixed_omega0_columns
-from flexarm_core.trajectory import Hold
-from flexarm_core.tuning import transfer_functions_at
+from flexarm_core.control.trajectory import Hold
+from flexarm_core.control.tuning import transfer_functions_at
+from flexarm_core.run.known_shadow import fixed_omega0_columns
 from server.lab import LabService
 from server.lab.loop_supervisor import EstopResult
 from server.rt.engine import EngineError
@@ -266,7 +266,7 @@ class LabDashboardSource:
 
     def _compare(self, config: Any, holds: list[dict[str, float]]) -> dict[str, FloatArray] | None:
         """The same run with omega0 fixed at the initial guess (Fig. 6), simulated aside on the run's reference
-        timeline: its ``holds`` replayed (:func:`flexarm_core.known_shadow.fixed_omega0_columns`)."""
+        timeline: its ``holds`` replayed (:func:`flexarm_core.run.known_shadow.fixed_omega0_columns`)."""
         if config.run.duration > COMPARISON_MAX_S or self.lab.backend_spec.kind != "sim":
             return None
         columns = fixed_omega0_columns(config, 0, holds=[Hold(**h) for h in holds])  # type: ignore[arg-type]

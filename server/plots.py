@@ -12,8 +12,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from flexarm_core import RunResult
-from flexarm_core.known_shadow import fixed_omega0_columns
-from flexarm_core.trajectory import Hold
+from flexarm_core.control.trajectory import Hold
+from flexarm_core.run.known_shadow import fixed_omega0_columns
 from server.textfiles import write_bytes_atomic
 
 

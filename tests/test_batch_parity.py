@@ -15,7 +15,7 @@ import pytest
 
 from flexarm_core import COLUMNS, Config, apply_overrides, scenario_config, simulate
 from flexarm_core.batch import BatchResult, run_batch
-from flexarm_core.controller import Identification
+from flexarm_core.run.controller import Identification
 from tests.unheld import payload_unheld
 
 PAYLOAD = payload_unheld({"divergence.enabled": False})  # the batch engine refuses holds

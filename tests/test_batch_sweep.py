@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from flexarm_core import Config, apply_overrides, simulate
-from flexarm_core.sweep import grid_points, run_sweep, sweep_config
+from flexarm_core.batch.sweep import grid_points, run_sweep, sweep_config
 from tests.unheld import payload_unheld
 
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config
-from flexarm_core.configure import apply_overrides
-from flexarm_core.params import omega0_from_tip_mass
-from flexarm_core.simulator import simulate
-from flexarm_core.trajectory import RestToRest
+from flexarm_core.config.params import omega0_from_tip_mass
+from flexarm_core.control.trajectory import RestToRest
+from flexarm_core.run.configure import apply_overrides
+from flexarm_core.run.simulator import simulate
 from server.seats.lab import PEAK_ACCELERATION_FACTOR, QUESTIONS, peak_deflection
 
 HANDOUT = Path(__file__).resolve().parents[1] / "docs" / "lab" / "README.md"

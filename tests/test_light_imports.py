@@ -20,11 +20,12 @@ import pytest
 import flexarm_core
 
 ROOT = Path(__file__).resolve().parents[1]
-#: what the help texts read: the parameter definitions, the ``--set`` parser and the scenario names
+#: what the help texts read: the parameter definitions, the ``--set`` parser and the scenario names, i.e.
+#: flexarm_core/config/ and nothing else of the core
 HELP_MODULES = {
-    "flexarm_core", "flexarm_core.params", "flexarm_core.param_groups", "flexarm_core.estimator_params",
-    "flexarm_core.param_spec",
-    "flexarm_core.overrides", "flexarm_core.scenarios",
+    "flexarm_core", "flexarm_core.config", "flexarm_core.config.params", "flexarm_core.config.param_groups",
+    "flexarm_core.config.estimator_params", "flexarm_core.config.param_spec", "flexarm_core.config.overrides",
+    "flexarm_core.config.scenarios",
 }  # fmt: skip
 HEAVY = ("numpy", "scipy", "fastapi", "pydantic", "matplotlib", "numba")
 

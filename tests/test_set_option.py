@@ -1,11 +1,11 @@
-"""One ``KEY=VALUE`` parser behind every ``--set`` (flexarm_core/overrides.py): the CLI's simulate,
+"""One ``KEY=VALUE`` parser behind every ``--set`` (flexarm_core/config/overrides.py): the CLI's simulate,
 sweep and rig name the malformed item and the form they expect, and start nothing."""
 
 from __future__ import annotations
 
 import pytest
 
-from flexarm_core.overrides import parse_set, parse_sets
+from flexarm_core.config.overrides import parse_set, parse_sets
 from server.cli import main
 
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 import pytest
 
 from flexarm_core import Config, ParamError, apply_overrides, scenario_config, simulate, tip_mass_from_omega0
-from flexarm_core.controller import AdaptiveController
-from flexarm_core.estimator import AlgebraicEstimator, EstimatorStatus, Omega0Estimator
-from flexarm_core.params import TrajectoryParams
-from flexarm_core.scenarios import PAPER_SCHEDULE
-from flexarm_core.supervisor import omega0_band
-from flexarm_core.svf_ls import SVFLeastSquaresEstimator
-from flexarm_core.trajectory import RestToRest
+from flexarm_core.config.params import TrajectoryParams
+from flexarm_core.config.scenarios import PAPER_SCHEDULE
+from flexarm_core.control.trajectory import RestToRest
+from flexarm_core.identify.estimator import AlgebraicEstimator, EstimatorStatus, Omega0Estimator
+from flexarm_core.identify.supervisor import omega0_band
+from flexarm_core.identify.svf_ls import SVFLeastSquaresEstimator
+from flexarm_core.run.controller import AdaptiveController
 
 H = 2e-3  # s, the paper's sample time
 

@@ -1,4 +1,4 @@
-"""``flexarm sweep`` and flexarm_core.sweep: CSV, bad ranges, process pool and dask paths."""
+"""``flexarm sweep`` and flexarm_core.batch.sweep: CSV, bad ranges, process pool and dask paths."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from flexarm_core import apply_overrides, simulate
-from flexarm_core.params import Config
-from flexarm_core.sweep import SWEEP_FIELDS, grid_points, run_sweep, sweep_config
+from flexarm_core.batch.sweep import SWEEP_FIELDS, grid_points, run_sweep, sweep_config
+from flexarm_core.config.params import Config
 from server.cli import main
 
 SHORT = apply_overrides(Config(), {"run.duration": 0.6})  # past Delta = 0.5 s: every figure is defined

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from flexarm_core.params import PARAM_SPECS, Config
-from flexarm_core.scenarios import SCENARIOS
+from flexarm_core.config.params import PARAM_SPECS, Config
+from flexarm_core.config.scenarios import SCENARIOS
 from server.api.app import create_app
 from server.cli import COMMANDS, build_parser
 from server.settings import Settings

@@ -17,8 +17,8 @@ from typing import Any
 import viser
 
 from flexarm_core import PARAM_SPECS
-from flexarm_core.lifecycle import allowed
-from flexarm_core.session import fixed_during_run
+from flexarm_core.run.lifecycle import allowed
+from flexarm_core.run.session import fixed_during_run
 from web.payload_note import PayloadAtRest
 from web.source import MODES, Command, DashboardSource, Mode, Phase, Snapshot, StartCommand
 
@@ -45,7 +45,7 @@ class ParamControl:
 
     @property
     def live(self) -> bool:
-        """The core's rule (:func:`flexarm_core.session.fixed_during_run`), but for the tip mass,
+        """The core's rule (:func:`flexarm_core.run.session.fixed_during_run`), but for the tip mass,
         whose mid-run change is the payload control's ("Change payload now", simulated arm only)."""
         return fixed_during_run(self.key) is None and self.key not in NEXT_RUN_ONLY
 
@@ -129,7 +129,7 @@ def enabled_controls(phase: Phase, *, operator: bool, backend: str) -> dict[str,
     ``payload_mass`` and every :data:`PARAM_CONTROLS` key. A viewer gets all False;
     the emergency stop is always available to an operator.
 
-    The phase rules are :func:`flexarm_core.lifecycle.transition`'s (the loop and the fake
+    The phase rules are :func:`flexarm_core.run.lifecycle.transition`'s (the loop and the fake
     source obey the same table): a control is enabled when its command is accepted and
     does something in ``phase``; only the backend and the live flag of a slider are added here.
     """

@@ -29,11 +29,11 @@ from flexarm_core import (
     config_to_nested,
     scenario_config,
 )
-from flexarm_core.known_shadow import fixed_omega0_columns
-from flexarm_core.lifecycle import LifeCommand, Refusal, transition
-from flexarm_core.params import flatten
-from flexarm_core.scenarios import DEFAULT_SCENARIO
-from flexarm_core.trajectory import Hold
+from flexarm_core.config.params import flatten
+from flexarm_core.config.scenarios import DEFAULT_SCENARIO
+from flexarm_core.control.trajectory import Hold
+from flexarm_core.run.known_shadow import fixed_omega0_columns
+from flexarm_core.run.lifecycle import LifeCommand, Refusal, transition
 from web.fake_records import FakeRecordLibrary
 from web.source import (
     TELEMETRY_COLUMNS,
@@ -295,7 +295,7 @@ _LIFE_COMMAND: dict[str, LifeCommand] = {
 
 def _fixed_omega0_run(config: Config, seed: int, holds: Sequence[Hold] = ()) -> dict[str, FloatArray] | None:
     """Fig. 6's comparison: the same run with adaptation off, its ``holds`` replayed (the run's reference
-    timeline, :func:`flexarm_core.known_shadow.fixed_omega0_columns`); None if the run does not adapt."""
+    timeline, :func:`flexarm_core.run.known_shadow.fixed_omega0_columns`); None if the run does not adapt."""
     if not config.controller.adapt:
         return None
     columns = fixed_omega0_columns(config, seed, holds=holds)

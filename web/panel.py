@@ -19,7 +19,7 @@ from typing import Any
 import viser
 
 from flexarm_core import Config, ParamError, config_from_nested
-from flexarm_core.tuning import PoleTable, design, pole_table, poles_report
+from flexarm_core.control.tuning import PoleTable, design, pole_table, poles_report
 from web.source import ControllerView, FromRequestFigures, KnownRatio, Snapshot
 
 MINUS = "\u2212"  # the paper prints a real minus sign
@@ -145,7 +145,7 @@ def _table(params_json: str) -> tuple[Config, PoleTable | None] | None:
 def poles_lines(snapshot: Snapshot) -> tuple[str, ...]:
     """The achieved closed-loop poles of the controller in ``snapshot`` (its params and omega0 in use), as text.
 
-    Computed from the discrete closed-loop matrices (:func:`flexarm_core.discrete.poles_report`), cached.
+    Computed from the discrete closed-loop matrices (:func:`flexarm_core.control.discrete.poles_report`), cached.
     """
     report = _poles(json.dumps(snapshot["params"], sort_keys=True), float(snapshot["omega0_used"]))
     if report is None:

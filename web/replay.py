@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import Config, ParamError, config_from_nested
-from flexarm_core.tuning import PoleTable, pole_table, transfer_functions_at
+from flexarm_core.control.tuning import PoleTable, pole_table, transfer_functions_at
 from web.plots import TelemetryBuffer
 from web.records import RecordedRun
 from web.source import TELEMETRY_COLUMNS, ControllerView, FloatArray, Identification, Snapshot

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import viser
 
-from flexarm_core.lifecycle import allowed
+from flexarm_core.run.lifecycle import allowed
 from web.page_script import run_js
 from web.source import DashboardSource, EstopCommand, Snapshot
 

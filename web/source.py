@@ -18,7 +18,7 @@ from typing import Any, Literal, NotRequired, Protocol, TypedDict, runtime_check
 import numpy as np
 import numpy.typing as npt
 
-from flexarm_core.lifecycle import Phase
+from flexarm_core.run.lifecycle import Phase
 
 Mode = Literal["realtime", "fast"]
 EstimatorStatus = Literal["not_ready", "ready", "frozen", "failed"]
@@ -38,7 +38,7 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
     "omega0_true",  # rad/s, the plant's true omega0; NaN on hardware
     "theta_m_ref",  # rad, motor reference theta_m* (eq 23), link side
     "gamma_coup",  # N m, coupling torque measured by the strain gauges
-    # The method's diagnostics (flexarm_core.record.COLUMNS); NaN where there is none at that sample
+    # The method's diagnostics (flexarm_core.run.record.COLUMNS); NaN where there is none at that sample
     # (a gap, never 0): no judgement, estimator idle, the svf-ls method, a source without them.
     "residual_ratio",  # 1, residual monitor's mismatch w_fit^2/omega0^2 - 1 where it judged
     "estimator_num",  # N m s^2, algebraic estimator's numerator (c/n) F n_e while identifying
@@ -269,5 +269,5 @@ def run_labels(run_id: str, config: Any, *, scenario: str | None, mode: str) -> 
 
 def monitor_threshold(adapt: bool, auto_reidentify: bool, threshold: float) -> float | None:
     """The residual monitor's firing threshold of a run, or None: it judges only a run that adapts
-    and re-identifies automatically (flexarm_core.controller ``auto_reidentify``)."""
+    and re-identifies automatically (flexarm_core.run.controller ``auto_reidentify``)."""
     return threshold if adapt and auto_reidentify else None

@@ -1,7 +1,7 @@
-"""Loss of control over a batch: the one detector (:mod:`flexarm_core.divergence`) on (B,) arrays.
+"""Loss of control over a batch: the one detector (:mod:`flexarm_core.supervise.divergence`) on (B,) arrays.
 
 The ring, the triggers, the tenure of the omega0 in use and the choice of a response are the
-block's own (:func:`~flexarm_core.divergence.watch`, :func:`~flexarm_core.divergence.respond`);
+block's own (:func:`~flexarm_core.supervise.divergence.watch`, :func:`~flexarm_core.supervise.divergence.respond`);
 this adapter applies the response to the batch's arrays as ``RunSession._lose_control`` applies
 it to its controller, on a simulated arm (``auto`` = ``last_good``).
 """
@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core import divergence as dv
-from flexarm_core.controller import Identification
-from flexarm_core.params import DivergenceParams
+from flexarm_core.config.params import DivergenceParams
+from flexarm_core.run.controller import Identification
+from flexarm_core.supervise import divergence as dv
 
 
 class BatchDivergence:

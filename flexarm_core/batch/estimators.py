@@ -1,24 +1,25 @@
 """The omega0 estimators over a batch: the single run's own, with ``size=B``.
 
-:class:`flexarm_core.estimator.Omega0Estimator` and each method's candidate
-(:class:`flexarm_core.estimator.AlgebraicCandidate`, :class:`flexarm_core.svf_ls.SVFCandidate`)
+:class:`flexarm_core.identify.estimator.Omega0Estimator` and each method's candidate
+(:class:`flexarm_core.identify.estimator.AlgebraicCandidate`, :class:`flexarm_core.identify.svf_ls.SVFCandidate`)
 are written once over floats (one run) or (B,) arrays (B members). Members restart apart
 (``restart(t, omega0_in_use=..., members=mask)``: a re-identification), so every state is per
 member, ``tau = t - t_start`` too; a member's ``status`` is an index into
-:data:`flexarm_core.estimator.STATUSES`.
+:data:`flexarm_core.identify.estimator.STATUSES`.
 """
 
 from __future__ import annotations
 
-from flexarm_core.estimator import STATUSES, CandidateMethod, EstimatorStatus, Omega0Estimator
-from flexarm_core.methods import ESTIMATORS
-from flexarm_core.params import Config
-from flexarm_core.supervisor import omega0_band
+from flexarm_core.config.params import Config
+from flexarm_core.identify.estimator import STATUSES, CandidateMethod, EstimatorStatus, Omega0Estimator
+from flexarm_core.identify.methods import ESTIMATORS
+from flexarm_core.identify.supervisor import omega0_band
 
 NOT_READY, READY, FROZEN, FAILED = (STATUSES.index(s) for s in EstimatorStatus)  # a member's status codes
 STATUS_NAMES = tuple(s.value for s in STATUSES)
 
-#: each method's candidate, the single run's own (:attr:`flexarm_core.estimator.Omega0Estimator.candidate_method`)
+#: each method's candidate, the single run's own
+#: (:attr:`flexarm_core.identify.estimator.Omega0Estimator.candidate_method`)
 BATCH_ESTIMATORS: dict[str, type[CandidateMethod]] = {m: e.candidate_method for m, e in ESTIMATORS.items()}
 
 

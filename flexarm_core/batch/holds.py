@@ -1,7 +1,8 @@
 """Held moves over a batch (``trajectory.hold_probe`` > 0): each member's own reference and gate.
 
-:meth:`flexarm_core.controller.AdaptiveController._gate_move` for B members: the same
-:func:`flexarm_core.move_gate.due_move` per member due, and the same records. A member's reference is shared with the
+:meth:`flexarm_core.run.controller.AdaptiveController._gate_move` for B members: the same
+:func:`flexarm_core.supervise.move_gate.due_move` per member due,
+and the same records. A member's reference is shared with the
 others until its first hold; from then on it is evaluated on its own (a few microseconds per held
 member and sample), so a batch where nobody is held costs what it did.
 """
@@ -13,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core import move_gate
 from flexarm_core.batch.identify import BatchIdentification
-from flexarm_core.params import TrajectoryParams
-from flexarm_core.trajectory import Hold, RestToRest
+from flexarm_core.config.params import TrajectoryParams
+from flexarm_core.control.trajectory import Hold, RestToRest
+from flexarm_core.supervise import move_gate
 
 
 class BatchHolds:

@@ -1,4 +1,4 @@
-"""Identification over a batch: :meth:`flexarm_core.controller.AdaptiveController._identify` for B members.
+"""Identification over a batch: :meth:`flexarm_core.run.controller.AdaptiveController._identify` for B members.
 
 Per sample, in the single run's order: a restart asked for at the previous
 sample (the residual monitor fired) or at this one (a held move's probe,
@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.batch.estimators import FROZEN, batch_estimator
-from flexarm_core.controller import Identification
-from flexarm_core.monitor import ResidualMonitor, mismatch_event
-from flexarm_core.params import Config
-from flexarm_core.supervisor import Verdict
+from flexarm_core.config.params import Config
+from flexarm_core.identify.monitor import ResidualMonitor, mismatch_event
+from flexarm_core.identify.supervisor import Verdict
+from flexarm_core.run.controller import Identification
 
 
 class BatchIdentification:

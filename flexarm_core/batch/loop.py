@@ -2,7 +2,7 @@
 
 One period, for every member together (the same order as ``RunSession.step``):
 sensors (encoder rounding, strain-gauge noise from the member's own
-``default_rng(seed)`` in blocks of 4096 as :class:`flexarm_core.sensors.Sensors`
+``default_rng(seed)`` in blocks of 4096 as :class:`flexarm_core.arm.sensors.Sensors`
 draws it), estimator and freeze/update, outer and inner GPI with the
 compensation (18) and saturation, plant. The reference is shared (one
 trajectory per batch) until a member's move is held (``trajectory.hold_probe``,
@@ -28,21 +28,21 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core import retune as rt
+from flexarm_core.arm.plant import ArmBatch
+from flexarm_core.arm.sensors import _NOISE_BLOCK
 from flexarm_core.batch.divergence import BatchDivergence
 from flexarm_core.batch.estimators import FROZEN, STATUS_NAMES
 from flexarm_core.batch.holds import BatchHolds
 from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.batch.replan import BatchReplan
 from flexarm_core.batch.result import RUN_FIELDS, BatchResult
-from flexarm_core.gpi import OuterDiscrete
-from flexarm_core.params import Config
-from flexarm_core.plan import PlanCache, RunPlan
-from flexarm_core.plant import ArmBatch
-from flexarm_core.record import COLUMNS
-from flexarm_core.sensors import _NOISE_BLOCK
-from flexarm_core.summary import WITHIN
-from flexarm_core.trajectory import RestToRest
+from flexarm_core.config.params import Config
+from flexarm_core.control import retune as rt
+from flexarm_core.control.gpi import OuterDiscrete
+from flexarm_core.control.plan import PlanCache, RunPlan
+from flexarm_core.control.trajectory import RestToRest
+from flexarm_core.run.record import COLUMNS
+from flexarm_core.run.summary import WITHIN
 
 # Keys that may differ between the members of one batch; everything else must be equal.
 VARYING_KEYS = (
@@ -96,7 +96,7 @@ def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool =
     """Run ``configs[i]`` with sensor seed ``seeds[i]`` for every i, vectorised; see the module docstring.
 
     ``record`` keeps every signal, (B, n) per column (8 bytes x 14 columns per sample and run). ``plans``:
-    each run's plan (:func:`flexarm_core.plan.prepare_run`; a sweep prepares them once for all its
+    each run's plan (:func:`flexarm_core.control.plan.prepare_run`; a sweep prepares them once for all its
     chunks), prepared here if None, once per distinct configuration.
     """
     if len(configs) != len(seeds):
@@ -106,7 +106,7 @@ def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool =
         cache = PlanCache()
         plans = [cache.plan(c) for c in configs]
     elif len(plans) != len(configs) or not all(p.serves(c) for p, c in zip(plans, configs, strict=True)):
-        raise ValueError("plans must be one per config, each prepared for its config (flexarm_core.plan)")
+        raise ValueError("plans must be one per config, each prepared for its config (flexarm_core.control.plan)")
     B = len(configs)
     methods = np.array([c.estimator.method for c in configs])
     runs: dict[str, np.ndarray] = {}
@@ -222,7 +222,8 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
     judge = ident.estimator
     div = BatchDivergence(cfg.divergence, size=B, sample_time=h, omega0=omega0)  # RunSession._watch's
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
-    # The discrete GPI coefficients are the core's own (flexarm_core.discrete, as AdaptiveController builds them).
+    # The discrete GPI coefficients are the core's own (flexarm_core.control.discrete, as
+    # AdaptiveController builds them).
     # Each member's outer pole is its own config's (tuning.py: its sensors' noise may lower it).
     outers = [p.outer for p in plans]
     o_g1 = np.array([o.d for o in outers])

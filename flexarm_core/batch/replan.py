@@ -1,11 +1,11 @@
-"""Re-planning and provisional retunes over a batch: :mod:`flexarm_core.replan` for B members.
+"""Re-planning and provisional retunes over a batch: :mod:`flexarm_core.control.replan` for B members.
 
-Per sample, as :meth:`flexarm_core.replan.Replanner.reference` does for one run: the members'
-:class:`~flexarm_core.replan.ReplanWindow` (the same lanes-generic definition) takes the sample; the members
-whose provisional retune is due and passes :func:`~flexarm_core.replan.provisional_ok` are retuned; those whose
-omega0 moved get a join from :func:`~flexarm_core.replan.plan_join` (one member's floats, a Python loop at an
+Per sample, as :meth:`flexarm_core.control.replan.Replanner.reference` does for one run: the members'
+:class:`~flexarm_core.control.replan.ReplanWindow` (the same lanes-generic definition) takes the sample; the members
+whose provisional retune is due and passes :func:`~flexarm_core.control.replan.provisional_ok` are retuned; those whose
+omega0 moved get a join from :func:`~flexarm_core.control.replan.plan_join` (one member's floats, a Python loop at an
 update only), which applies their pending retune at once; the joins in progress are evaluated by
-:func:`~flexarm_core.replan.horner` over (B,) coefficient arrays, zero where a member has none. A member whose
+:func:`~flexarm_core.control.replan.horner` over (B,) coefficient arrays, zero where a member has none. A member whose
 identification ended failed after provisional retunes restarts it (``AdaptiveController._finish_identification``).
 """
 
@@ -17,15 +17,16 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.batch.identify import BatchIdentification
-from flexarm_core.gpi import OuterDiscrete
-from flexarm_core.params import Config
-from flexarm_core.plan import RunPlan
-from flexarm_core.replan import Join, ReplanWindow, horner, plan_join, provisional_ok
-from flexarm_core.retune import PendingRetune
+from flexarm_core.config.params import Config
+from flexarm_core.control.gpi import OuterDiscrete
+from flexarm_core.control.plan import RunPlan
+from flexarm_core.control.replan import Join, ReplanWindow, horner, plan_join, provisional_ok
+from flexarm_core.control.retune import PendingRetune
 
 
 class JoinBank:
-    """The joins in progress of B members: each member's :class:`~flexarm_core.replan.Join` coefficients as lanes."""
+    """The joins in progress of B members: each member's
+    :class:`~flexarm_core.control.replan.Join` coefficients as lanes."""
 
     def __init__(self, size: int) -> None:
         self.active = np.zeros(size, dtype=bool)

@@ -12,7 +12,7 @@ from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from flexarm_core import PARAM_SPECS, ParamError
-from flexarm_core.params import flatten
+from flexarm_core.config.params import flatten
 from server.lab import LabService
 from server.rt.engine import EngineError
 
@@ -20,7 +20,7 @@ STATUS_OF_KIND = {"param": 422, "conflict": 409, "unsupported": 409, "unavailabl
 #: the 422 item ``type`` of a value outside what its own schema allows (a key, a range, a name)
 PARAM_ERROR = "param_error"
 #: the 422 item ``type`` of values each inside its own schema whose combination is refused: with
-#: each other (feasibility of a whole configuration: flexarm_core.feasibility), with the current
+#: each other (feasibility of a whole configuration: flexarm_core.run.feasibility), with the current
 #: parameters (a sweep's omega0 band, a key fixed during a run) or a product of fields (a sweep's
 #: grid). JSON Schema cannot say these; the OpenAPI document describes them at each operation.
 PARAM_COMBINATION = "param_combination"

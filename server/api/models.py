@@ -11,8 +11,8 @@ import annotated_types
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, WithJsonSchema
 
 from flexarm_core import PARAM_SPECS, SCENARIOS
-from flexarm_core.scenarios import DEFAULT_SCENARIO
-from flexarm_core.supervisor import omega0_range
+from flexarm_core.config.scenarios import DEFAULT_SCENARIO
+from flexarm_core.identify.supervisor import omega0_range
 from server.api.param_schema import PARAMS_REF, spec_schema
 
 #: checked by flexarm_core (ranges, feasibility); the schema shows every key with its range
@@ -36,7 +36,7 @@ def _spec_bounds(key: str) -> tuple[float, float]:
 
 
 # The widest band of a sweep's true omega0 any configuration allows: omega0_range (the omega0 the
-# plant.tip_mass range gives, eq 5: the sweep's own check, flexarm_core.sweep.sweep_config) at the
+# plant.tip_mass range gives, eq 5: the sweep's own check, flexarm_core.batch.sweep.sweep_config) at the
 # ends of the plant.stiffness and plant.length ranges, its top capped at the Nyquist frequency
 # pi/Ts of the shortest run.sample_time (feasibility refuses an arm with omega0 Ts >= pi). The
 # schema shows this band (no configuration accepts a value outside it); a sweep is checked

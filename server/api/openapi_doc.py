@@ -27,7 +27,7 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
 from flexarm_core import Config
-from flexarm_core.supervisor import omega0_range
+from flexarm_core.identify.supervisor import omega0_range
 from server.api.errors import PARAM_COMBINATION
 from server.api.param_schema import PARAMS_SCHEMA, params_schema
 from server.jobs.budget import BUDGET_EXCEEDED, MAX_RUNS, SAMPLE_BYTES
@@ -149,7 +149,7 @@ def _refusals(settings: Settings) -> dict[tuple[str, str], tuple[tuple[str, ...]
     low, high = omega0_range(stiffness=default.stiffness, length=default.length)
 
     feasible = (f"{PARAM_COMBINATION} when parameters, each in its range, cannot run together "
-                "(flexarm_core.feasibility: controller.inner_pole above outer_pole, p Ts <= 1, the inner "
+                "(flexarm_core.run.feasibility: controller.inner_pole above outer_pole, p Ts <= 1, the inner "
                 "controller's pole 4p - B > 0, the guessed and the arm's omega0 below the Nyquist frequency "
                 "pi/Ts, the simulated arm's friction sub-step, a stable discrete design); the item names the "
                 "parameter to change, the derived quantity and what is allowed")

@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from flexarm_core import PARAM_SPECS
-from flexarm_core.params import ParamSpec
+from flexarm_core.config.params import ParamSpec
 
 #: where the schemas are kept in the OpenAPI document (``components.schemas``)
 PARAMS_SCHEMA = "Params"

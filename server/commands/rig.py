@@ -32,7 +32,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def run(args: argparse.Namespace) -> int:
     from flexarm_core import Config, ParamError, apply_overrides, scenario_config
-    from flexarm_core.overrides import parse_sets
+    from flexarm_core.config.overrides import parse_sets
     from server.io.rig import RigEmulator
     from server.rt.pacer import request_realtime
 

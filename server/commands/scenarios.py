@@ -14,7 +14,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from flexarm_core import SCENARIOS, config_to_flat, scenario_config
-    from flexarm_core.params import Config
+    from flexarm_core.config.params import Config
 
     if args.json:
         defaults = config_to_flat(Config())

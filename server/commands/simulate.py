@@ -9,9 +9,9 @@ from pathlib import Path
 from typing import Any
 
 # The parameter definitions and scenario names only: the run (numpy, scipy) is imported by run().
-from flexarm_core.overrides import parse_set
-from flexarm_core.params import PARAM_SPECS
-from flexarm_core.scenarios import DEFAULT_SCENARIO, SCENARIOS
+from flexarm_core.config.overrides import parse_set
+from flexarm_core.config.params import PARAM_SPECS
+from flexarm_core.config.scenarios import DEFAULT_SCENARIO, SCENARIOS
 
 
 def _key_value(text: str) -> tuple[str, str]:
@@ -45,7 +45,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from flexarm_core import ParamError, apply_overrides, scenario_config, simulate
-    from flexarm_core.record import to_csv
+    from flexarm_core.run.record import to_csv
     from server.jsonsafe import json_safe
     from server.textfiles import write_text_atomic
 

@@ -1,6 +1,6 @@
 """``flexarm sweep``: Monte Carlo over true omega0, initial guess, noise, estimator method and seed.
 
-Runs the batch engine (flexarm_core.sweep.run_sweep) on a local process pool,
+Runs the batch engine (flexarm_core.batch.sweep.run_sweep) on a local process pool,
 or with ``--engine dask`` on a dask.distributed cluster (an existing scheduler
 with ``--dask-address``, else a LocalCluster on 127.0.0.1). Writes one CSV row
 per run, prints a summary table, and with ``--plot`` draws the figures (Agg).
@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from flexarm_core.overrides import parse_set
+from flexarm_core.config.overrides import parse_set
 
 if TYPE_CHECKING:
     from concurrent.futures import Executor
@@ -130,8 +130,15 @@ def run(args: argparse.Namespace) -> int:
     # threads fighting over 2 shared cores. Inherited by the spawned workers; the user's value wins.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from flexarm_core import Config, ParamError, apply_overrides, scenario_config
-    from flexarm_core.params import PARAM_SPECS
-    from flexarm_core.sweep import SWEEP_FIELDS, grid_points, random_points, run_sweep, summarize_sweep, sweep_config
+    from flexarm_core.batch.sweep import (
+        SWEEP_FIELDS,
+        grid_points,
+        random_points,
+        run_sweep,
+        summarize_sweep,
+        sweep_config,
+    )
+    from flexarm_core.config.params import PARAM_SPECS
 
     try:
         base = scenario_config(args.scenario) if args.scenario else Config()

@@ -16,8 +16,8 @@ import threading
 
 import numpy as np
 
-from flexarm_core.backend import SimulatedArm
-from flexarm_core.params import Config
+from flexarm_core.arm.backend import SimulatedArm
+from flexarm_core.config.params import Config
 from server.io.protocol import (
     CommandFlags,
     FrameError,

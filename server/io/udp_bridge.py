@@ -1,4 +1,4 @@
-"""The hardware bridge: a :class:`flexarm_core.backend.Backend` that talks UDP to a rig.
+"""The hardware bridge: a :class:`flexarm_core.arm.backend.Backend` that talks UDP to a rig.
 
 Each period the loop calls :meth:`UdpBridge.read`, which drains the socket
 without blocking and keeps the newest measurement frame, then
@@ -18,7 +18,7 @@ import select
 import socket
 import time
 
-from flexarm_core.backend import Measurement
+from flexarm_core.arm.backend import Measurement
 from server.io.frame_filter import FrameCounters, screen
 from server.io.protocol import (
     CommandFlags,

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import COLUMNS, Config, config_to_nested, simulate
-from flexarm_core.sweep import SWEEP_FIELDS, SweepPoint, run_sweep, summarize_sweep
+from flexarm_core.batch.sweep import SWEEP_FIELDS, SweepPoint, run_sweep, summarize_sweep
 from server.jsonsafe import json_safe
 from server.records.store import RunStore, utc_now
 

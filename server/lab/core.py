@@ -4,7 +4,7 @@
 :class:`~server.lab.recorder.RunRecords` (one record per run serial, I/O outside the locks)
 and :class:`~server.lab.loop_supervisor.LoopSupervisor` (the engine and the lifecycle lock), and
 assembles :class:`~server.lab.state.LabState`. The lifecycle rules themselves are
-:func:`flexarm_core.lifecycle.transition`, shared with the loop and the dashboard.
+:func:`flexarm_core.run.lifecycle.transition`, shared with the loop and the dashboard.
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ from typing import Any, Literal
 import numpy as np
 
 from flexarm_core import COLUMNS, Config, config_to_nested
-from flexarm_core.configure import apply_overrides
-from flexarm_core.params import ParamError, flatten
-from flexarm_core.plan import PlanCache, RunPlan, plan_change
-from flexarm_core.tuning import pole_table_key
+from flexarm_core.config.params import ParamError, flatten
+from flexarm_core.control.plan import PlanCache, RunPlan, plan_change
+from flexarm_core.control.tuning import pole_table_key
+from flexarm_core.run.configure import apply_overrides
 from server.configs import build_config
 from server.io.protocol import parse_address
 from server.lab.known_ratio import KnownRatios
@@ -86,7 +86,7 @@ class LabService:
         self.known_ratios = KnownRatios(self.store)
         #: identification windows of the live (or last) run, as the loop reports them
         self.identifications: list[dict[str, Any]] = []
-        #: the live (or last) run's held moves (flexarm_core.trajectory.Hold.as_dict), as the loop reports them
+        #: the live (or last) run's held moves (flexarm_core.control.trajectory.Hold.as_dict), as the loop reports them
         self.holds: list[dict[str, float]] = []
         # the serial and id of the run they belong to: a late report of an earlier run is dropped
         self._windows_of, self._windows_run_id = 0, ""

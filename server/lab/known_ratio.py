@@ -4,7 +4,7 @@ The loop process computes the run's summary with a backend it was handed, so it 
 replay the run's noise and leaves ``simulation_only.known_omega0`` empty; the loop must
 not spend a period on a second simulation anyway. After the record is closed,
 :class:`KnownRatios` replays the run on a thread of this (the API's) process with
-:func:`flexarm_core.known_shadow.move_ratios`: the run's start parameters and seed with the
+:func:`flexarm_core.run.known_shadow.move_ratios`: the run's start parameters and seed with the
 controller knowing the true omega0 (the simulated arm draws its sensor noise from the seed
 alone, so the shadow sees the same noise), compared move by move with the recorded true
 tip. The figures go into the record's own ``known_omega0.json`` (written once, atomically;
@@ -24,8 +24,8 @@ import threading
 from typing import Any
 
 from flexarm_core import ParamError, config_from_nested
-from flexarm_core.known_shadow import move_ratios
-from flexarm_core.trajectory import Hold
+from flexarm_core.control.trajectory import Hold
+from flexarm_core.run.known_shadow import move_ratios
 from server.lab.state import FromRequest, KnownOmega0
 from server.records.atomic import write_json_atomic
 from server.records.store import RunStore

@@ -3,7 +3,7 @@
 Every decision (may this start? is this reset a restart?) is taken on :meth:`view`: one
 consistent read of what the loop published (phase with the serial of its run), or
 ``fault`` with the reason when the loop process is gone. The loop applies the same
-:func:`flexarm_core.lifecycle.transition`, so what a request is told matches what the next
+:func:`flexarm_core.run.lifecycle.transition`, so what a request is told matches what the next
 one will be allowed to do.
 """
 
@@ -15,8 +15,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from flexarm_core.lifecycle import LifeCommand, Refusal, transition
-from flexarm_core.lifecycle import Phase as LifePhase
+from flexarm_core.run.lifecycle import LifeCommand, Refusal, transition
+from flexarm_core.run.lifecycle import Phase as LifePhase
 from server.rt import messages as m
 from server.rt.engine import (
     DiedCallback,

@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from flexarm_core import Config, ParamError, apply_overrides, config_to_nested, scenario_config
-from flexarm_core.scenarios import DEFAULT_SCENARIO
+from flexarm_core.config.scenarios import DEFAULT_SCENARIO
 from server.configs import build_config
 
 

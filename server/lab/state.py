@@ -10,7 +10,7 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
-from flexarm_core.lifecycle import Phase
+from flexarm_core.run.lifecycle import Phase
 
 
 class Timing(BaseModel):
@@ -56,7 +56,7 @@ NOTE = ("simulation only: RMS of the true tip minus the reference over the move'
 
 class FromRequest(BaseModel):
     """The first move counted from its request (``trajectory.start_time``) against a loop that knows the true omega0
-    and moves at once (:func:`flexarm_core.known_shadow.first_move_from_request`), simulation only."""
+    and moves at once (:func:`flexarm_core.run.known_shadow.first_move_from_request`), simulation only."""
 
     hold_s: float = Field(description="s the run held its first move for a probe (trajectory.hold_probe); 0: none")
     t_start: float = Field(description="s, when the run's first move started (after its probe and holds)")

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import COLUMNS
-from flexarm_core.tuning import transfer_functions_at
+from flexarm_core.control.tuning import transfer_functions_at
 from server.jsonsafe import json_safe
 from server.lab import LabService
 from server.live.protocol import Channel

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
-from flexarm_core.record import COLUMNS
+from flexarm_core.run.record import COLUMNS
 from server.records.csvtext import format_rows
 from server.records.export_source import RecordSource, from_run_dir
 from server.textfiles import open_atomic

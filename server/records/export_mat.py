@@ -24,7 +24,7 @@ import numpy as np
 import scipy.io
 
 from flexarm_core import Config, RunResult
-from flexarm_core.record import COLUMNS
+from flexarm_core.run.record import COLUMNS
 from server.jsonsafe import json_safe
 from server.records.export_source import RecordSource, from_result, from_run_dir, timeline
 from server.textfiles import open_atomic

@@ -17,11 +17,11 @@ from typing import Any
 import numpy as np
 
 from flexarm_core import Config, ParamError, RunResult, apply_overrides
-from flexarm_core.configure import config_from_nested
-from flexarm_core.params import config_to_nested
-from flexarm_core.plan import PlanCache
-from flexarm_core.record import COLUMNS
-from flexarm_core.tuning import transfer_functions_at
+from flexarm_core.config.params import config_to_nested
+from flexarm_core.control.plan import PlanCache
+from flexarm_core.control.tuning import transfer_functions_at
+from flexarm_core.run.configure import config_from_nested
+from flexarm_core.run.record import COLUMNS
 from server.jsonsafe import json_safe
 from server.records.atomic import read_json
 from server.records.reader import VALUE_BYTES, iter_rows, record_width

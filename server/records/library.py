@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.record import COLUMNS
+from flexarm_core.run.record import COLUMNS
 from server.records.atomic import read_json
 from server.records.reader import VALUE_BYTES, iter_rows, record_width
 from server.records.store import SAMPLES, RunStore

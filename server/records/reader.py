@@ -5,7 +5,7 @@ The CSV download and the record exports read the sample file through
 however long the run.
 
 A record keeps the row layout it was written with (``metadata.json`` ``"columns"``): one
-written before columns were added to :data:`flexarm_core.record.COLUMNS` (they are only ever
+written before columns were added to :data:`flexarm_core.run.record.COLUMNS` (they are only ever
 appended) is read with the newer columns NaN (:func:`record_width`), never misaligned.
 """
 
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flexarm_core.record import COLUMNS
+from flexarm_core.run.record import COLUMNS
 
 #: 8 bytes per value: the store writes little-endian float64 (:mod:`server.records.store`)
 VALUE_BYTES = 8
@@ -27,7 +27,7 @@ VALUE_BYTES = 8
 def record_width(samples_path: Path) -> int | None:
     """Values per row ``samples_path`` was written with, from its ``metadata.json``; None if that
     does not say (then the reader's own width applies). Raises ValueError for a layout that is
-    not a prefix of :data:`~flexarm_core.record.COLUMNS` (no column can be put in its place)."""
+    not a prefix of :data:`~flexarm_core.run.record.COLUMNS` (no column can be put in its place)."""
     try:
         meta = json.loads((samples_path.parent / "metadata.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):

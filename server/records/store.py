@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.record import COLUMNS, to_csv
+from flexarm_core.run.record import COLUMNS, to_csv
 from server.records.atomic import fsync_dir, read_json, write_json_atomic
 from server.records.reader import VALUE_BYTES, iter_rows, layout_width
 
@@ -221,7 +221,7 @@ class RunStore:
         return self._dir(run_id) / SAMPLES
 
     def csv(self, run_id: str) -> str:
-        """The data as the CLI writes it (:func:`flexarm_core.record.to_csv`); the API streams instead."""
+        """The data as the CLI writes it (:func:`flexarm_core.run.record.to_csv`); the API streams instead."""
         return to_csv(self.columns(run_id))
 
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexarm_core.backend import Measurement, SimulatedArm
-from flexarm_core.params import Config
+from flexarm_core.arm.backend import Measurement, SimulatedArm
+from flexarm_core.config.params import Config
 
 
 @dataclass(frozen=True)

@@ -23,12 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.backend import Backend, SimulatedArm
-from flexarm_core.lifecycle import NO_RUN, LifeCommand, Refusal, Step, transition
-from flexarm_core.lifecycle import Phase as LifePhase
-from flexarm_core.params import ParamError
-from flexarm_core.record import row as record_row
-from flexarm_core.session import RunSession
+from flexarm_core.arm.backend import Backend, SimulatedArm
+from flexarm_core.config.params import ParamError
+from flexarm_core.run.lifecycle import NO_RUN, LifeCommand, Refusal, Step, transition
+from flexarm_core.run.lifecycle import Phase as LifePhase
+from flexarm_core.run.record import row as record_row
+from flexarm_core.run.session import RunSession
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 from server.rt import messages as m
 from server.rt.pacer import Pacer, RealtimeClass, Tick, request_realtime
@@ -245,7 +245,7 @@ class ControlLoop:
                 fig.p50_us, fig.p99_us, fig.p999_us, fig.max_us)
         self.blocks.end_status()
 
-    # ---- run lifecycle (the rules: flexarm_core.lifecycle.transition) ----
+    # ---- run lifecycle (the rules: flexarm_core.run.lifecycle.transition) ----
     @property
     def phase_name(self) -> LifePhase:
         name: LifePhase = PHASE_NAMES[self.phase]

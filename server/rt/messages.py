@@ -11,9 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from flexarm_core.lifecycle import LifeCommand
-from flexarm_core.params import Config
-from flexarm_core.plan import RunPlan
+from flexarm_core.config.params import Config
+from flexarm_core.control.plan import RunPlan
+from flexarm_core.run.lifecycle import LifeCommand
 from server.rt.faults import FaultPlan
 
 Mode = Literal["realtime", "fast"]
@@ -65,7 +65,7 @@ class Start:
     mode: Mode
     seed: int
     backend: BackendSpec
-    #: the run's plan (flexarm_core.plan.prepare_run: its outer-pole table, first tuning, controllers),
+    #: the run's plan (flexarm_core.control.plan.prepare_run: its outer-pole table, first tuning, controllers),
     #: prepared by the sender: the loop process never evaluates the noise model (UpdateParams.plan)
     plan: RunPlan | None = None
     #: time.monotonic() [s] at which the loop stops the run itself, wherever its samples are (a class's rig
@@ -104,7 +104,7 @@ class Reidentify:
 class UpdateParams:
     req: int
     overrides: dict[str, Any]
-    #: the run's plan after the change where it needs another (flexarm_core.plan.plan_change: a new
+    #: the run's plan after the change where it needs another (flexarm_core.control.plan.plan_change: a new
     #: outer-pole table), prepared by the sender: a loop process that had to build it mid-run would stall
     #: 60-140 ms, 30-70 periods (its watchdog trips at 5); and its temporaries grew the loop's heap (1 MiB
     #: more RSS over the soak's 15 s)
@@ -164,7 +164,7 @@ class RunEnded:
 @dataclass(frozen=True)
 class Identifications:
     """The live run's identification windows or its held moves changed (a start, an update, a hold): all of
-    them, as dicts (``holds``: :meth:`flexarm_core.trajectory.Hold.as_dict`, in time order)."""
+    them, as dicts (``holds``: :meth:`flexarm_core.control.trajectory.Hold.as_dict`, in time order)."""
 
     serial: int
     windows: list[dict[str, Any]]
@@ -183,7 +183,7 @@ Event = Ack | Ready | RunEnded | Identifications | SeatEvent
 
 
 def life_command(cmd: Stop | Reset | Payload | Reidentify | UpdateParams) -> LifeCommand:
-    """The lifecycle's name for a run command (flexarm_core.lifecycle.transition), for the arm and a seat."""
+    """The lifecycle's name for a run command (flexarm_core.run.lifecycle.transition), for the arm and a seat."""
     return ("reset" if isinstance(cmd, Reset) else "stop" if isinstance(cmd, Stop)
             else "payload" if isinstance(cmd, Payload) else "reidentify" if isinstance(cmd, Reidentify)
             else "params")

@@ -1,9 +1,9 @@
 """A class's sandbox seats: simulated arms stepped in the seat process, beside the ordinary arm's loop.
 
-Each seat is a :class:`~flexarm_core.session.RunSession` on its own
-:class:`~flexarm_core.backend.SimulatedArm` (the tip mass it was started with is the seat's,
+Each seat is a :class:`~flexarm_core.run.session.RunSession` on its own
+:class:`~flexarm_core.arm.backend.SimulatedArm` (the tip mass it was started with is the seat's,
 chosen by the server), with its own phase, run serial and parameter changes; the lifecycle rules
-are the ordinary arm's (:func:`flexarm_core.lifecycle.transition`).
+are the ordinary arm's (:func:`flexarm_core.run.lifecycle.transition`).
 
 Soft real time, in a process of its own (:mod:`server.rt.seat_process`): a seat is a simulation and
 has no physical deadline, so it is stepped in *passes*, one every :data:`PASS_PERIODS` periods: each
@@ -33,11 +33,11 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.backend import SimulatedArm
-from flexarm_core.lifecycle import LifeCommand, Refusal, transition
-from flexarm_core.params import ParamError
-from flexarm_core.record import row as record_row
-from flexarm_core.session import RunSession
+from flexarm_core.arm.backend import SimulatedArm
+from flexarm_core.config.params import ParamError
+from flexarm_core.run.lifecycle import LifeCommand, Refusal, transition
+from flexarm_core.run.record import row as record_row
+from flexarm_core.run.session import RunSession
 from server.rt import messages as m
 from server.rt.pacer import Pacer
 from server.rt.seat_shared import N_SEAT_SLOTS, BankSlot, SeatBlocks

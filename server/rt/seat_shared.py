@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.record import COLUMNS
+from flexarm_core.run.record import COLUMNS
 from server.rt.shared import RING_FIELDS, RING_INDEX
 
 SEAT_RING_FIELDS: tuple[str, ...] = ("seat", "serial", *COLUMNS, "estimator_status", "saturated")

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.lifecycle import Phase as LifePhase
-from flexarm_core.record import COLUMNS
+from flexarm_core.run.lifecycle import Phase as LifePhase
+from flexarm_core.run.record import COLUMNS
 
 RING_FIELDS: tuple[str, ...] = ("serial", *COLUMNS, "estimator_status", "saturated", "lateness_us")
 RING_INDEX = {name: i for i, name in enumerate(RING_FIELDS)}
@@ -35,7 +35,7 @@ ESTIMATOR_CODE = {name: float(i) for i, name in enumerate(ESTIMATOR_STATUS)}
 
 
 class PhaseCode(enum.IntEnum):
-    """The loop's phase as a status-block number (names: :data:`flexarm_core.lifecycle.PHASES`)."""
+    """The loop's phase as a status-block number (names: :data:`flexarm_core.run.lifecycle.PHASES`)."""
 
     IDLE = 0
     RUNNING = 1

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from flexarm_core.configure import apply_overrides
-from flexarm_core.params import Config
-from flexarm_core.plan import RunPlan, plan_change, prepare_run
-from flexarm_core.session import RunSession
+from flexarm_core.config.params import Config
+from flexarm_core.control.plan import RunPlan, plan_change, prepare_run
+from flexarm_core.run.configure import apply_overrides
+from flexarm_core.run.session import RunSession
 from server.rt.watchdog import HoldLimit
 
 #: the warm-up run's mid-run change: a pole change (it retunes both loops and needs another plan)

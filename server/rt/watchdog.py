@@ -34,9 +34,9 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import brentq
 
-from flexarm_core.backend import Backend, Measurement, SimulatedArm
-from flexarm_core.params import PlantParams
-from flexarm_core.plant import system_matrix
+from flexarm_core.arm.backend import Backend, Measurement, SimulatedArm
+from flexarm_core.arm.plant import system_matrix
+from flexarm_core.config.params import PlantParams
 from server.io.protocol import RIG_WATCHDOG_TIMEOUT_S
 
 #: how far the motor angle (link side) may move off the controller's path while a voltage is held
@@ -81,7 +81,7 @@ def safe_hold_s(plant: PlantParams, *, held_voltage: float | None = None,
 
 def unit_drive_response(plant: PlantParams) -> Callable[[float], float]:
     """``t -> (int_0^t e^(M s) ds e2)[0]``: the motor angle's response to a unit drive step (rad per
-    rad/s^2, increasing from 0 at t = 0), M the plant's (:func:`flexarm_core.plant.system_matrix`).
+    rad/s^2, increasing from 0 at t = 0), M the plant's (:func:`flexarm_core.arm.plant.system_matrix`).
 
     By the eigenvalues of M (distinct: the rigid mode at 0, the motor's pole, the link's pair), so an
     evaluation costs microseconds, not a matrix exponential; the tests check it against ``discretize``."""

@@ -19,8 +19,8 @@ from urllib.parse import quote
 import numpy as np
 
 from flexarm_core import PARAM_SPECS
-from flexarm_core.params import omega0_from_tip_mass
-from flexarm_core.plan import PlanCache
+from flexarm_core.config.params import omega0_from_tip_mass
+from flexarm_core.control.plan import PlanCache
 from server.rt.engine import Engine, EngineError
 from server.rt.seat_shared import BankSlot, SeatBlocks, SeatSlot
 from server.seats.lab import LabBook

@@ -19,12 +19,12 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-from flexarm_core.params import omega0_from_tip_mass
+from flexarm_core.config.params import omega0_from_tip_mass
 from server.records.atomic import read_json, write_json_atomic
 from server.seats.seat import SeatLab
 
 ANSWERS_FILE = "lab-answers.json"
-#: max |P''(tau)| of the degree-9 rest-to-rest polynomial (flexarm_core.trajectory): P'' = 2520 u^3 q with
+#: max |P''(tau)| of the degree-9 rest-to-rest polynomial (flexarm_core.control.trajectory): P'' = 2520 u^3 q with
 #: u = tau (1 - tau), q = 1 - 2 tau, largest where 3 q^2 = 2 u, i.e. u = 3/14, q = 1/sqrt(7)
 PEAK_ACCELERATION_FACTOR = 2520.0 * (3.0 / 14.0) ** 3 / math.sqrt(7.0)
 

@@ -26,12 +26,12 @@ from typing import Any, Literal
 import numpy as np
 
 from flexarm_core import COLUMNS, Config, config_to_nested
-from flexarm_core.configure import apply_overrides
-from flexarm_core.lifecycle import Phase as LifePhase
-from flexarm_core.lifecycle import Refusal, transition
-from flexarm_core.params import ParamError, flatten, omega0_from_tip_mass
-from flexarm_core.plan import PlanCache, RunPlan, plan_change
-from flexarm_core.tuning import pole_table_key
+from flexarm_core.config.params import ParamError, flatten, omega0_from_tip_mass
+from flexarm_core.control.plan import PlanCache, RunPlan, plan_change
+from flexarm_core.control.tuning import pole_table_key
+from flexarm_core.run.configure import apply_overrides
+from flexarm_core.run.lifecycle import Phase as LifePhase
+from flexarm_core.run.lifecycle import Refusal, transition
 from server.configs import build_config
 from server.lab.core import RUN_ENDED_FIRST, PatchResult, Scope
 from server.lab.loop_supervisor import EstopResult

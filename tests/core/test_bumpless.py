@@ -27,7 +27,7 @@ import pytest
 
 from flexarm_core import Config, RunResult, RunSession, apply_overrides, scenario_config, simulate
 from flexarm_core.batch import run_batch
-from flexarm_core.tuning import design
+from flexarm_core.control.tuning import design
 from tests.mechanisms_on import with_mechanisms
 
 SEEDS = range(20)

@@ -10,7 +10,7 @@ import dataclasses
 import pytest
 
 from flexarm_core import Config, apply_overrides, scenario_config, simulate
-from flexarm_core.scenarios import DEFAULT_SCENARIO, PAPER_MECHANISMS_OFF, PAPER_RULES, SCENARIOS
+from flexarm_core.config.scenarios import DEFAULT_SCENARIO, PAPER_MECHANISMS_OFF, PAPER_RULES, SCENARIOS
 
 
 def test_the_default_scenario_is_the_defaults() -> None:

@@ -20,8 +20,8 @@ from hypothesis import strategies as st
 from scipy import signal
 
 from flexarm_core import Config, apply_overrides, scenario_config, simulate
-from flexarm_core.controller import AdaptiveController
-from flexarm_core.gpi import InnerDiscrete, OuterDiscrete, inner_gains, outer_gains
+from flexarm_core.control.gpi import InnerDiscrete, OuterDiscrete, inner_gains, outer_gains
+from flexarm_core.run.controller import AdaptiveController
 
 J, V, K_T, N, C = 6.87e-5, 1.041e-3, 0.21, 50.0, 1.6  # Table I and Sec. IV
 A, B = K_T / (N * J), V / J

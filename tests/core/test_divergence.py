@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config, apply_overrides, simulate
-from flexarm_core.backend import SimulatedArm
-from flexarm_core.divergence import DivergenceDetector
-from flexarm_core.params import DivergenceParams
-from flexarm_core.session import RunSession
+from flexarm_core.arm.backend import SimulatedArm
+from flexarm_core.config.params import DivergenceParams
+from flexarm_core.run.session import RunSession
+from flexarm_core.supervise.divergence import DivergenceDetector
 from tests.mechanisms_on import with_mechanisms
 from tests.unheld import payload_unheld
 
@@ -219,7 +219,7 @@ def test_an_identified_omega0_is_kept_when_a_heavy_payload_saturates(seed: int) 
 def test_a_batch_of_the_block_is_its_runs_one_by_one() -> None:
     """The one definition on (B,) arrays equals it on floats per member, also where members skip samples
     (a bad read, a stopped member): the slots then differ per member and the masked path runs."""
-    from flexarm_core import divergence as dv
+    from flexarm_core.supervise import divergence as dv
 
     params = DivergenceParams(window=0.02, max_tip_error=0.3)  # 10 samples: many resyncs, losses, recoveries
     plan = dv.DivergencePlan.of(params, sample_time=TS)
@@ -255,7 +255,7 @@ def test_the_single_runs_calm_shortcut_decides_as_the_triggers() -> None:
     never does. The tip error's RMS here sweeps slowly up through the bound and back down, with the
     amplifier saturating for a while in between, so a shortcut that reached too far would lose control
     later (or recover earlier) than the batch member that computes every trigger."""
-    from flexarm_core import divergence as dv
+    from flexarm_core.supervise import divergence as dv
 
     params = DivergenceParams(window=0.02, max_tip_error=0.3)
     plan = dv.DivergencePlan.of(params, sample_time=TS)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from flexarm_core.divergence import _CALM, DivergenceDetector
-from flexarm_core.params import Config
+from flexarm_core.config.params import Config
+from flexarm_core.supervise.divergence import _CALM, DivergenceDetector
 
 
 def test_calm_bound_follows_a_mid_run_change_of_the_bound() -> None:

@@ -2,7 +2,7 @@
 
 Every path that builds a config goes through ``configure.apply_overrides``
 (``config_from_nested`` too: CLI, REST, dashboard, experiments, sweeps,
-mid-run changes), which calls :func:`flexarm_core.feasibility.check_feasible`.
+mid-run changes), which calls :func:`flexarm_core.run.feasibility.check_feasible`.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from flexarm_core import Config, RunSession, apply_overrides, config_from_nested, simulate
-from flexarm_core.params import PARAM_SPECS, ParamError, ParamSpec
-from flexarm_core.supervisor import omega0_band
+from flexarm_core.config.params import PARAM_SPECS, ParamError, ParamSpec
+from flexarm_core.identify.supervisor import omega0_band
 
 
 def test_the_issues_configuration_is_refused_naming_a3_and_the_motor() -> None:

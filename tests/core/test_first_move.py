@@ -7,8 +7,8 @@ import pytest
 
 from flexarm_core import COLUMNS, Config, ParamError, apply_overrides, scenario_config, simulate, tip_mass_from_omega0
 from flexarm_core.batch import run_batch
-from flexarm_core.scenarios import PAPER_SCHEDULE
-from flexarm_core.trajectory import RestToRest
+from flexarm_core.config.scenarios import PAPER_SCHEDULE
+from flexarm_core.control.trajectory import RestToRest
 
 PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0}
 QUIET = {"divergence.enabled": False, "estimator.auto_reidentify": False}
@@ -100,7 +100,9 @@ def test_known_shadow_ratio_is_one_for_the_known_loop_and_matches_a_separate_kno
 
 
 def test_known_shadow_follows_the_true_omega0_at_the_sample_it_changes() -> None:
-    from flexarm_core.known_shadow import shadow_columns  # here: the other tests fail one by one on a tree without it
+    from flexarm_core.run.known_shadow import (
+        shadow_columns,  # here: the other tests fail one by one on a tree without it
+    )
 
     cfg = scenario_config("payload-change")
     r = simulate(cfg, seed=0)

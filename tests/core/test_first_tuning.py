@@ -2,7 +2,7 @@
 range allows (issue 9's loss of control at the top of the range, issue 13's "first controller safe
 across the band").
 
-The safe tuning comes from the linear loop matrix (flexarm_core.discrete.full_loop_matrix, itself
+The safe tuning comes from the linear loop matrix (flexarm_core.control.discrete.full_loop_matrix, itself
 checked against python-control in test_discretisation.py). Independently of it, the nonlinear
 simulator (Coulomb friction, quantised and noisy sensors) shows the guess-9 loop diverging on the
 stiffest arm and the safe loop holding it.
@@ -14,16 +14,16 @@ import numpy as np
 import pytest
 
 from flexarm_core import apply_overrides, scenario_config, simulate
-from flexarm_core import first_tuning as ft
 from flexarm_core.batch import run_batch
-from flexarm_core.first_tuning import arm_range, first_tuning, safe_tuning, spectral_radii
-from flexarm_core.params import Config, ParamError, tip_mass_from_omega0
-from flexarm_core.tuning import pole_table
+from flexarm_core.config.params import Config, ParamError, tip_mass_from_omega0
+from flexarm_core.control import first_tuning as ft
+from flexarm_core.control.first_tuning import arm_range, first_tuning, safe_tuning, spectral_radii
+from flexarm_core.control.tuning import pole_table
 from tests.test_batch_parity import _assert_member_is_single_run
 from tests.unheld import payload_unheld
 
 SAFE = apply_overrides(Config(), {"controller.first_tuning": "safe"})
-TABLE = pole_table(SAFE)  # the defaults' outer-pole table, built once for the tests here (flexarm_core.plan)
+TABLE = pole_table(SAFE)  # the defaults' outer-pole table, built once for the tests here (flexarm_core.control.plan)
 
 
 def _radii(config: Config, tuning: float, n: int) -> np.ndarray:

@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from flexarm_core import apply_overrides, scenario_config, simulate
-from flexarm_core.known_shadow import fixed_omega0_columns
-from flexarm_core.params import Config
-from flexarm_core.trajectory import Hold
+from flexarm_core.config.params import Config
+from flexarm_core.control.trajectory import Hold
+from flexarm_core.run.known_shadow import fixed_omega0_columns
 
 
 def move_starts(t: np.ndarray, ref: np.ndarray, config: Config, *, moves: int | None = None) -> list[float]:

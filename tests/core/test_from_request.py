@@ -1,4 +1,4 @@
-"""The figures counted from a move's request (flexarm_core/from_request.py) against closed forms."""
+"""The figures counted from a move's request (flexarm_core/run/from_request.py) against closed forms."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from flexarm_core.from_request import abs_error_integral, band_entry_time, requested_reference
-from flexarm_core.params import TrajectoryParams
-from flexarm_core.trajectory import Hold, RestToRest
+from flexarm_core.config.params import TrajectoryParams
+from flexarm_core.control.trajectory import Hold, RestToRest
+from flexarm_core.run.from_request import abs_error_integral, band_entry_time, requested_reference
 
 DT = 0.002  # s, the loop's sample time
 T = np.arange(0.0, 4.0, DT)  # 4 s of samples, as bench_first_move's runs

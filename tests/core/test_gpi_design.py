@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexarm_core import Config, scenario_config, simulate
-from flexarm_core.gpi import inner_gains, outer_gains
+from flexarm_core.control.gpi import inner_gains, outer_gains
 
 # Table I, re-derived here instead of read from PlantParams.
 J, V, K_TORQUE, N_GEAR = 6.87e-5, 1.041e-3, 0.21, 50.0

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config, apply_overrides, scenario_config, simulate
-from flexarm_core.from_request import abs_error_integral, requested_reference
+from flexarm_core.run.from_request import abs_error_integral, requested_reference
 
 SEEDS = [0, 3]
 

@@ -1,4 +1,4 @@
-"""The lifecycle table's invariants (flexarm_core.lifecycle), over every phase and command."""
+"""The lifecycle table's invariants (flexarm_core.run.lifecycle), over every phase and command."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import itertools
 
 import pytest
 
-from flexarm_core.lifecycle import PHASES, LifeCommand, Refusal, Step, transition
+from flexarm_core.run.lifecycle import PHASES, LifeCommand, Refusal, Step, transition
 
 COMMANDS: tuple[LifeCommand, ...] = ("start", "stop", "estop", "reset", "payload", "reidentify", "params",
                                      "scenario", "finish", "fault", "died", "shutdown")

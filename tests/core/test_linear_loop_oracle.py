@@ -15,8 +15,8 @@ import pytest
 from scipy import signal
 
 from flexarm_core import Config, apply_overrides, simulate, tip_mass_from_omega0
-from flexarm_core.controller import AdaptiveController
-from flexarm_core.gpi import inner_gains, outer_gains
+from flexarm_core.control.gpi import inner_gains, outer_gains
+from flexarm_core.run.controller import AdaptiveController
 
 J, V, K_T, N, C, L = 6.87e-5, 1.041e-3, 0.21, 50.0, 1.6, 0.5  # Table I and Sec. IV
 A, B = K_T / (N * J), V / J

@@ -3,7 +3,7 @@ algebraic estimator's numerator and denominator, per sample, NaN where there are
 
 The numerator and denominator are recomputed from the recorded theta_m and Gamma_coup by eqs
 (11)-(16) with scipy (trapezoid integrals, F(s) by scipy's ZOH discretisation), independently of
-flexarm_core.estimator; the estimate must be their quotient. The residual ratio is checked
+flexarm_core.identify.estimator; the estimate must be their quotient. The residual ratio is checked
 against the monitor's own sums and the residual_mismatch events it reports.
 """
 
@@ -16,8 +16,8 @@ from scipy import signal
 from scipy.integrate import cumulative_trapezoid
 
 from flexarm_core import COLUMNS, RunSession, apply_overrides, scenario_config, simulate
-from flexarm_core.estimator import EstimatorStatus
-from flexarm_core.running_fit import too_little_motion
+from flexarm_core.identify.estimator import EstimatorStatus
+from flexarm_core.identify.running_fit import too_little_motion
 
 
 def _first_window(columns: dict[str, np.ndarray]) -> slice:

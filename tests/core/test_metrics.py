@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from flexarm_core import apply_overrides, scenario_config, simulate
-from flexarm_core.params import TrajectoryParams
-from flexarm_core.summary import SETTLE_BAND, SETTLE_WINDOW_S, move_dicts, moves_of, tip_figures
+from flexarm_core.config.params import TrajectoryParams
+from flexarm_core.run.summary import SETTLE_BAND, SETTLE_WINDOW_S, move_dicts, moves_of, tip_figures
 
 TS = 2e-3  # s
 

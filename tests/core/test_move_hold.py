@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config, RunSession, apply_overrides, omega0_from_tip_mass, scenario_config
-from flexarm_core.known_shadow import result_with_shadow, shadow_columns
-from flexarm_core.params import tip_mass_from_omega0
-from flexarm_core.trajectory import RestToRest
+from flexarm_core.config.params import tip_mass_from_omega0
+from flexarm_core.control.trajectory import RestToRest
+from flexarm_core.run.known_shadow import result_with_shadow, shadow_columns
 
 HOLD = {"trajectory.hold_probe": 0.05}
 
@@ -185,7 +185,7 @@ def test_the_known_omega0_shadow_runs_the_runs_reference_sample_for_sample() -> 
 @pytest.mark.parametrize(("key", "bad", "allowed"), [("trajectory.hold_probe", -0.1, r"\[0, 0\.5\] rad"),
                                                      ("trajectory.hold_max", 0, r"\[1, 100\]")])
 def test_bad_hold_settings_are_refused_with_the_range(key: str, bad: float, allowed: str) -> None:
-    from flexarm_core.params import ParamError
+    from flexarm_core.config.params import ParamError
 
     with pytest.raises(ParamError, match=key.replace(".", r"\.") + f".*outside the allowed range {allowed}"):
         apply_overrides(Config(), {key: bad})

@@ -1,4 +1,4 @@
-"""No module-level mutable state in flexarm_core: what a run needs is in its plan (flexarm_core.plan).
+"""No module-level mutable state in flexarm_core: what a run needs is in its plan (flexarm_core.control.plan).
 
 A cache at module level (``functools.lru_cache``, a dict filled as a side effect, a ``global``)
 makes a run's speed and, where it is filled by another process, its correctness depend on what

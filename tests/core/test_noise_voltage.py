@@ -12,10 +12,16 @@ import pytest
 from scipy.linalg import solve_discrete_lyapunov
 
 from flexarm_core import Config, RunSession, apply_overrides, simulate
-from flexarm_core.discrete import full_loop_matrix, inner_discrete, outer_discrete
-from flexarm_core.noise_voltage import lyapunov_sum, noise_voltage_rms
-from flexarm_core.params import tip_mass_from_omega0
-from flexarm_core.tuning import POLE_RESOLUTION, TABLE_TOLERANCE, outer_choice, solve_outer_pole, tuned_outer_pole
+from flexarm_core.config.params import tip_mass_from_omega0
+from flexarm_core.control.discrete import full_loop_matrix, inner_discrete, outer_discrete
+from flexarm_core.control.noise_voltage import lyapunov_sum, noise_voltage_rms
+from flexarm_core.control.tuning import (
+    POLE_RESOLUTION,
+    TABLE_TOLERANCE,
+    outer_choice,
+    solve_outer_pole,
+    tuned_outer_pole,
+)
 
 BASE = Config()
 
@@ -159,8 +165,8 @@ def test_a_shipped_plan_spares_the_loop_building_one(monkeypatch: pytest.MonkeyP
     """A run and a mid-run change of what chooses the pole each need a plan with the config's table; the
     server prepares them outside the loop process and ships them (server/lab/core.py). Given them, neither
     the start nor the change evaluates the noise model."""
-    from flexarm_core import noise_voltage, tuning
-    from flexarm_core.plan import plan_change, prepare_run
+    from flexarm_core.control import noise_voltage, tuning
+    from flexarm_core.control.plan import plan_change, prepare_run
 
     cfg = apply_overrides(BASE, {"plant.tip_mass": 1.0, "controller.omega0_initial": 2.53, "controller.adapt": False})
     new = apply_overrides(cfg, {"controller.outer_pole": 9.0})

@@ -13,14 +13,14 @@ import math
 import numpy as np
 import pytest
 
-from flexarm_core import judge
-from flexarm_core.estimator import STATUSES
-from flexarm_core.methods import ESTIMATORS
-from flexarm_core.monitor import ResidualMonitor
-from flexarm_core.params import EstimatorParams
-from flexarm_core.precision import FitNoise
-from flexarm_core.running_fit import RunningFit
-from flexarm_core.supervisor import Verdict, omega0_band
+from flexarm_core.config.params import EstimatorParams
+from flexarm_core.identify import judge
+from flexarm_core.identify.estimator import STATUSES
+from flexarm_core.identify.methods import ESTIMATORS
+from flexarm_core.identify.monitor import ResidualMonitor
+from flexarm_core.identify.precision import FitNoise
+from flexarm_core.identify.running_fit import RunningFit
+from flexarm_core.identify.supervisor import Verdict, omega0_band
 
 TS = 2e-3  # s, the default sample time
 SIZE = 6

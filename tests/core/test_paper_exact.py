@@ -8,7 +8,7 @@ the paper's equations and the corrections of METHOD-NOTES:
 - the estimator (10)-(16): ``xi = theta_m - (n/c) Gamma_coup``, ``n_e = t^2 xi - 4 int s xi +
   2 int int xi``, ``d_e = int int s^2 Gamma_coup``, both through F(s) = wn^2/(s^2 + 2 zeta wn s
   + wn^2), ``omega0^2 = (c/n) F n_e / F d_e`` (the factor c/n that (16) drops). The integrals
-  are the trapezoidal rule on the samples, as the product documents (flexarm_core/estimator.py:
+  are the trapezoidal rule on the samples, as the product documents (flexarm_core/identify/estimator.py:
   "the integrals are trapezoidal on the samples"; scipy's ``cumulative_trapezoid`` here), and F
   is its zero-order-hold discretisation (the input held over each sample, its output at a sample
   the state before that sample's input: a strictly proper sampled system, scipy's ``dlsim``);

@@ -7,8 +7,9 @@ import dataclasses
 
 import pytest
 
-from flexarm_core import PARAM_SPECS, params
-from flexarm_core.methods import ESTIMATORS
+from flexarm_core import PARAM_SPECS
+from flexarm_core.config import params
+from flexarm_core.identify.methods import ESTIMATORS
 
 
 def test_param_specs_cannot_be_changed_after_import() -> None:

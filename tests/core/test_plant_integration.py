@@ -14,7 +14,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from flexarm_core import Config, tip_mass_from_omega0
-from flexarm_core.plant import ArmPlant
+from flexarm_core.arm.plant import ArmPlant
 
 TS = 2e-3
 ENCODER_STEP = 7e-5  # rad, Sec. IV-A

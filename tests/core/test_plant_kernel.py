@@ -1,4 +1,4 @@
-"""The compiled sample step (flexarm_core.plant_kernel): the same bits as interpreted, one definition for all.
+"""The compiled sample step (flexarm_core.arm.plant_kernel): the same bits as interpreted, one definition for all.
 
 The physics is checked elsewhere against closed forms and solve_ivp (test_plant_integration.py); here:
 the compiled code gives the bits of the same source interpreted by CPython (numba without fastmath
@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from bench.python_plant import PythonArmPlant
-from flexarm_core.params import PlantParams
-from flexarm_core.plant import ArmBatch, ArmPlant
+from flexarm_core.arm.plant import ArmBatch, ArmPlant
+from flexarm_core.config.params import PlantParams
 
 ROOT = Path(__file__).resolve().parents[2]
 TS = 0.002
@@ -58,8 +58,8 @@ def test_compiled_step_gives_the_python_float_steps_bits(plant: PlantParams) -> 
 
 INTERPRETED = r"""
 import json, sys
-from flexarm_core.params import PlantParams
-from flexarm_core.plant import ArmPlant
+from flexarm_core.config.params import PlantParams
+from flexarm_core.arm.plant import ArmPlant
 from tests.core.test_plant_kernel import PLANTS, TS, _run, _voltages
 print(json.dumps([[[v.hex() for v in row] for row in _run(ArmPlant(p, sample_time=TS), _voltages(2, 600))]
                   for p in PLANTS]))

@@ -1,4 +1,4 @@
-"""The link fit's spread from the measured noise (flexarm_core/precision.py) and the gate built on it.
+"""The link fit's spread from the measured noise (flexarm_core/identify/precision.py) and the gate built on it.
 
 The formula is checked against a Monte Carlo over noise draws on an exact synthetic link
 (independent of it: it only needs the least-squares fit each draw gives); the gate on a
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from flexarm_core import apply_overrides, omega0_from_tip_mass, scenario_config, simulate
-from flexarm_core.precision import FitNoise, fit_variance, noise_variance, precise, relative_sd
-from flexarm_core.residual import LinkFilter, LinkFit
-from flexarm_core.supervisor import Verdict, explain
+from flexarm_core.identify.precision import FitNoise, fit_variance, noise_variance, precise, relative_sd
+from flexarm_core.identify.residual import LinkFilter, LinkFit
+from flexarm_core.identify.supervisor import Verdict, explain
 from tests.unheld import payload_unheld
 
 H = 2e-3  # s, the default sample time

@@ -19,7 +19,7 @@ SIGMA = Config().sensors.torque_noise_std  # 1e-5 N m
 
 
 def _diff_std(x: np.ndarray) -> float:
-    from flexarm_core.probe import noise_std  # here: the other tests fail one by one on a tree without it
+    from flexarm_core.control.probe import noise_std  # here: the other tests fail one by one on a tree without it
 
     d = np.diff(x)
     return float(noise_std(float(np.sum(d * d)), d.size))
@@ -39,7 +39,7 @@ def test_noise_std_from_differences_sees_the_white_noise_not_the_slow_motion() -
 
 
 def test_sized_amplitude_is_proportional_to_the_noise_between_its_floor_and_its_cap() -> None:
-    from flexarm_core.probe import sized_amplitude
+    from flexarm_core.control.probe import sized_amplitude
 
     tr = apply_overrides(Config(), SIZED).trajectory
     assert sized_amplitude(1.0e-5, tr) == pytest.approx(0.025, rel=1e-12)  # 2500 rad/(N m) x 1e-5 N m
@@ -126,7 +126,7 @@ def test_listening_without_sizing_only_delays_the_probe() -> None:
     """probe_listen with probe_per_noise = 0: the fixed probe, later by the listening rest."""
     base = apply_overrides(Config(), {"trajectory.probe_amplitude": 0.02, "run.duration": 0.1})
     later = apply_overrides(base, {"trajectory.probe_listen": 0.3})
-    from flexarm_core.trajectory import RestToRest, first_move_start
+    from flexarm_core.control.trajectory import RestToRest, first_move_start
 
     a, b = RestToRest(base.trajectory), RestToRest(later.trajectory)
     assert first_move_start(later.trajectory) == pytest.approx(first_move_start(base.trajectory) + 0.3)

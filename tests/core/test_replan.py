@@ -1,4 +1,4 @@
-"""Re-planning a move at an omega0 update (flexarm_core/replan.py): the join, the state it starts from, the cost."""
+"""Re-planning a move at an omega0 update (flexarm_core/control/replan.py): the join, its start, the cost."""
 
 from __future__ import annotations
 
@@ -22,10 +22,10 @@ from flexarm_core import (
 )
 from flexarm_core import tip_mass_from_omega0 as tip_mass
 from flexarm_core.batch import run_batch
-from flexarm_core.controller import Identification
-from flexarm_core.from_request import abs_error_integral, requested_reference
-from flexarm_core.params import EstimatorParams
-from flexarm_core.replan import Join, provisional_ok
+from flexarm_core.config.params import EstimatorParams
+from flexarm_core.control.replan import Join, provisional_ok
+from flexarm_core.run.controller import Identification
+from flexarm_core.run.from_request import abs_error_integral, requested_reference
 
 IDENT_KEYS = tuple(Identification(0.0, "start").as_dict())
 

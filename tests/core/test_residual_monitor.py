@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config, apply_overrides, scenario_config, simulate, tip_mass_from_omega0
-from flexarm_core.monitor import RELEASE, ResidualMonitor
-from flexarm_core.running_fit import RunningFit
+from flexarm_core.identify.monitor import RELEASE, ResidualMonitor
+from flexarm_core.identify.running_fit import RunningFit
 
 NOISE_5X = 5e-5  # N m: 5x sensors.torque_noise_std, the level of finding 2
 OFF = 0.02  # "more than 2 % off the truth" (issue 9)

@@ -1,4 +1,4 @@
-"""The run plan (flexarm_core.plan): prepared once, passed in, the same run wherever it is prepared."""
+"""The run plan (flexarm_core.control.plan): prepared once, passed in, the same run wherever it is prepared."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config, RunSession, apply_overrides
-from flexarm_core.plan import PlanCache, plan_change, prepare_run
-from flexarm_core.tuning import pole_table
+from flexarm_core.control.plan import PlanCache, plan_change, prepare_run
+from flexarm_core.control.tuning import pole_table
 
 # the defaults (noise-voltage limit on: the plan has a table), a short run with a retune in it
 CONFIG = apply_overrides(Config(), {"run.duration": 1.2})
@@ -63,7 +63,7 @@ def test_one_table_serves_every_payload_and_a_change_gets_its_own() -> None:
 
 
 def test_a_plan_cache_builds_each_table_once(monkeypatch: pytest.MonkeyPatch) -> None:
-    from flexarm_core import plan as plan_module
+    from flexarm_core.control import plan as plan_module
 
     built: list[object] = []
     real = plan_module.pole_table
@@ -85,7 +85,7 @@ def test_a_plan_cache_builds_each_table_once(monkeypatch: pytest.MonkeyPatch) ->
 def test_apply_overrides_checks_the_design_again_only_where_its_inputs_change(monkeypatch: pytest.MonkeyPatch) -> None:
     """Without a cache, a payload change (the loop's command) must not rebuild the discrete design's
     check (1-30 ms in a 2 ms period); a change of what the design depends on is checked in full."""
-    from flexarm_core import feasibility
+    from flexarm_core.run import feasibility
 
     checked: list[tuple[object, ...]] = []
     real = feasibility._design_problem

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config, apply_overrides, omega0_from_tip_mass, scenario_config, simulate, tip_mass_from_omega0
-from flexarm_core.precision import FitNoise, noise_variance
-from flexarm_core.residual import LinkFilter
-from flexarm_core.running_fit import RunningFit
+from flexarm_core.identify.precision import FitNoise, noise_variance
+from flexarm_core.identify.residual import LinkFilter
+from flexarm_core.identify.running_fit import RunningFit
 from tests.mechanisms_on import with_mechanisms
 
 H = 2e-3  # s: the default sample time

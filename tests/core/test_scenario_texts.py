@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flexarm_core import scenario_config, simulate
-from flexarm_core.scenarios import SCENARIOS
+from flexarm_core.config.scenarios import SCENARIOS
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config, ParamError, apply_overrides, scenario_config
-from flexarm_core.backend import SimulatedArm
-from flexarm_core.session import RunSession
+from flexarm_core.arm.backend import SimulatedArm
+from flexarm_core.run.session import RunSession
 
 
 class BridgeLike(SimulatedArm):

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexarm_core import Config
-from flexarm_core.trajectory import RestToRest
+from flexarm_core.control.trajectory import RestToRest
 
 P9 = np.array([70.0, -315.0, 540.0, -420.0, 126.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # METHOD-NOTES, highest power first
 # max over [0, 1] of |P^(k)|, k = 0..7, from numpy on a fine grid

@@ -1,6 +1,6 @@
 """Every parameter whose definition says 0 turns its mechanism off really turns it off.
 
-The keys are found in the definitions themselves (flexarm_core/param_groups.py: the one-line help or
+The keys are found in the definitions themselves (flexarm_core/config/param_groups.py: the one-line help or
 the detail says "0 = off", "0 = none", "0 = never", "0 = no limit", "0 = exact", "0 = the fixed ...");
 :data:`CASES` must name a run for each, so a new "0 = off" key without a test fails here. Each case is
 a short run (fixed seed) where the mechanism acts at a value that makes it act (its default where
@@ -20,8 +20,8 @@ import pytest
 
 from flexarm_core import PARAM_SPECS, Config, RunResult, RunSession, apply_overrides, scenario_config, simulate
 from flexarm_core import tip_mass_from_omega0 as tip_mass
-from flexarm_core.params import config_to_flat
-from flexarm_core.supervisor import omega0_band
+from flexarm_core.config.params import config_to_flat
+from flexarm_core.identify.supervisor import omega0_band
 from tests.mechanisms_on import with_mechanisms
 
 DEFAULTS = config_to_flat(Config())

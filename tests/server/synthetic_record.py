@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from flexarm_core import COLUMNS, apply_overrides, scenario_config
-from flexarm_core.params import config_to_nested
+from flexarm_core.config.params import config_to_nested
 
 
 def write_synthetic_record(run_dir: Path, rows: int, *, sample_time: float = 5e-4, block: int = 100_000) -> None:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config
-from flexarm_core.backend import Backend, SimulatedArm
+from flexarm_core.arm.backend import Backend, SimulatedArm
 from server.io.rig import RigEmulator
 from server.io.udp_bridge import RigUnavailableError, UdpBridge
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config
-from flexarm_core.backend import Measurement
+from flexarm_core.arm.backend import Measurement
 from server.io.frame_filter import FrameCounters, is_newer, screen
 from server.io.protocol import (
     MEASUREMENT,

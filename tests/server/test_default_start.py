@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flexarm_core import config_to_nested, scenario_config, simulate
-from flexarm_core.scenarios import DEFAULT_SCENARIO
+from flexarm_core.config.scenarios import DEFAULT_SCENARIO
 from server.dashboard_source import LabDashboardSource
 from tests.server.conftest import LiveServer, settings_for, wait_for
 

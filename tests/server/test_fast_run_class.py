@@ -10,7 +10,7 @@ import threading
 import pytest
 
 from flexarm_core import Config
-from flexarm_core.plan import prepare_run
+from flexarm_core.control.plan import prepare_run
 from server.rt import messages as m
 from server.rt.engine import Engine
 from tests.server.conftest import LiveServer, wait_for

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from flexarm_core.backend import Measurement
-from flexarm_core.params import Config
+from flexarm_core.arm.backend import Measurement
+from flexarm_core.config.params import Config
 from server.rt import messages as m
 from server.rt.faults import FaultPlan
 from server.rt.watchdog import HoldLimit, WatchedBackend
@@ -88,7 +88,7 @@ def test_implausible_identification_keeps_the_last_good_omega0(faulty: LiveServe
     record = faulty.wait_run_status(run_id, {"finished"})
     summary = record["summary"]
     failed = [e for e in summary["events"] if e["type"] == "identification_failed"]
-    # zero torque: the estimator's excitation guard is what refuses it (flexarm_core.estimator); the last
+    # zero torque: the estimator's excitation guard is what refuses it (flexarm_core.identify.estimator); the last
     # one, as the held first move (due at 1.5 s while it was open) restarts it on its probe
     assert failed and "insufficient excitation" in failed[-1]["reason"]
     assert summary["omega0_final"] == omega0_good

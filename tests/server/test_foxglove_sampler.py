@@ -12,7 +12,7 @@ import jsonschema
 import pytest
 
 from flexarm_core import COLUMNS, Config
-from flexarm_core.plan import PlanCache
+from flexarm_core.control.plan import PlanCache
 from server.live.sampler import EVENTS, IDENTIFICATIONS, SIGNALS, LabSampler, live_channels
 
 

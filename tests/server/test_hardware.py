@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from flexarm_core.params import Config
+from flexarm_core.config.params import Config
 from server.io.protocol import (
     CommandFlags,
 )

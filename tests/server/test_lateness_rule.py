@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from flexarm_core.params import Config, PlantParams
-from flexarm_core.plant import discretize, system_matrix
+from flexarm_core.arm.plant import discretize, system_matrix
+from flexarm_core.config.params import Config, PlantParams
 from server.io.protocol import RIG_WATCHDOG_TIMEOUT_S
 from server.rt.watchdog import (
     LATE_HOLD_PERIODS,

@@ -145,11 +145,11 @@ def test_a_patch_during_a_run_applies_to_that_run_only(life: LiveServer) -> None
 
 def test_a_patch_that_moves_the_outer_pole_ships_its_plan_to_the_loop(life: LiveServer,
                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    """The outer pole's table for the changed config (flexarm_core/tuning.py) takes 60-140 ms to build,
+    """The outer pole's table for the changed config (flexarm_core/control/tuning.py) takes 60-140 ms to build,
     30-70 periods of the loop (its watchdog trips at 5), and building it in the loop process grew that
     process's heap (test_soak's RSS bound failed): the API side prepares the run's plan (with its table)
     and sends it with the Start and with each change that needs another; the loop passes it to the run."""
-    from flexarm_core.tuning import tuning_inputs
+    from flexarm_core.control.tuning import tuning_inputs
 
     back_to_idle(life)
     sent: list[Any] = []
@@ -249,7 +249,7 @@ def test_dashboard_estop_does_not_queue_behind_a_start(life: LiveServer, monkeyp
     """DESIGN-NOTES defect 1: the dashboard's e-stop reaches the loop while the start before it
     is still busy (here: a Fig. 6 comparison made deliberately slow)."""
     import server.dashboard_source as dashboard_source
-    from flexarm_core.known_shadow import fixed_omega0_columns
+    from flexarm_core.run.known_shadow import fixed_omega0_columns
 
     back_to_idle(life)
     entered, release = threading.Event(), threading.Event()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from fastapi.testclient import TestClient
 
-from flexarm_core.params import Config
+from flexarm_core.config.params import Config
 from server.api.app import create_app
 from server.settings import Settings
 

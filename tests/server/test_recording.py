@@ -1,4 +1,4 @@
-"""The run recorder (flexarm_core.record) as the real-time loop uses it: exact rows, a bounded open chunk."""
+"""The run recorder (flexarm_core.run.record) as the real-time loop uses it: exact rows, a bounded open chunk."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import tracemalloc
 import numpy as np
 
 from flexarm_core import Config, apply_overrides
-from flexarm_core.controller import StepSignals
-from flexarm_core.record import CHUNK, COLUMNS, Recorder, row
+from flexarm_core.run.controller import StepSignals
+from flexarm_core.run.record import CHUNK, COLUMNS, Recorder, row
 from server.rt import messages as m
 from server.rt.loop import ControlLoop
 from server.rt.shared import SharedBlocks

@@ -10,7 +10,7 @@ from server.api.openapi_doc import REFUSALS
 from tests.server.conftest import LiveServer
 
 #: each key in its range, together not runnable: B = v/J = 1e4 1/s makes the inner controller's
-#: own pole 4p - B negative at the default inner pole (flexarm_core.feasibility, check 2)
+#: own pole 4p - B negative at the default inner pole (flexarm_core.run.feasibility, check 2)
 INFEASIBLE = {"plant": {"motor_inertia": 1e-4, "viscous_friction": 1.0}}
 
 

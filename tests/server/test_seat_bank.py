@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 
 from flexarm_core import Config
-from flexarm_core.plan import prepare_run
+from flexarm_core.control.plan import prepare_run
 from server.rt import messages as m
 from server.rt import seat_bank
 from server.rt.seat_bank import BURST, PASS_PERIODS, START_BUSY, SeatBank

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from flexarm_core import COLUMNS, Config
-from flexarm_core.plan import prepare_run
+from flexarm_core.control.plan import prepare_run
 from server.rt import messages as m
 from server.rt.engine import Engine, EngineError
 from server.rt.seat_bank import START_BUSY

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from flexarm_core import Config, simulate
-from flexarm_core.sweep import SWEEP_FIELDS, SweepPoint, sweep_config
+from flexarm_core.batch.sweep import SWEEP_FIELDS, SweepPoint, sweep_config
 from tests.server.conftest import LiveServer, settings_for, wait_for
 
 

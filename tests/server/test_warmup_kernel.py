@@ -13,7 +13,7 @@ import sys
 from server.rt.warmup import warm_up
 before = "numba" in sys.modules
 warm_up(None, steps=8)
-print(before, "flexarm_core.plant_kernel" in sys.modules)
+print(before, "flexarm_core.arm.plant_kernel" in sys.modules)
 """
 
 

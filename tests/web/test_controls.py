@@ -8,7 +8,7 @@ import pytest
 import viser
 
 from flexarm_core import PARAM_SPECS, Config, ParamError, RunSession
-from flexarm_core.lifecycle import Step, transition
+from flexarm_core.run.lifecycle import Step, transition
 from web.controls import (
     BUTTONS,
     CHOICE_CONTROLS,

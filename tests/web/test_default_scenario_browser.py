@@ -8,7 +8,7 @@ from collections.abc import Iterator
 import pytest
 
 from flexarm_core import config_to_nested, scenario_config
-from flexarm_core.scenarios import DEFAULT_SCENARIO
+from flexarm_core.config.scenarios import DEFAULT_SCENARIO
 from server.dashboard_source import LabDashboardSource
 from tests.server.conftest import LiveServer, settings_for, wait_for
 from tests.web.test_records_browser import TIMEOUT_MS, open_dashboard

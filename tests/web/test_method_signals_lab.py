@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexarm_core.record import COLUMNS
+from flexarm_core.run.record import COLUMNS
 from server.dashboard_source import LabDashboardSource
 from server.records.export_source import from_run_dir
 from server.records.library import StoreRecordLibrary

@@ -106,7 +106,7 @@ def test_controller_panel_shows_the_achieved_poles() -> None:
 
 
 def test_controller_panel_says_what_the_sensor_noise_drives_into_the_amplifier() -> None:
-    """The outer pole the noise allows (flexarm_core/tuning.py) is shown with the voltage it bounds."""
+    """The outer pole the noise allows (flexarm_core/control/tuning.py) is shown with the voltage it bounds."""
     from web.panel import poles_lines
 
     soft = " ".join(poles_lines(snapshot(omega0_used=2.53)))

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import viser
 
-from flexarm_core.configure import apply_overrides
-from flexarm_core.params import Config
+from flexarm_core.config.params import Config
+from flexarm_core.run.configure import apply_overrides
 from web.plots import (
     DEFAULT_WINDOW_S,
     PLOT_WIDTH_PX,

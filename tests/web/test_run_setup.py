@@ -9,7 +9,7 @@ import pytest
 import viser
 
 from flexarm_core import PARAM_SPECS, config_from_nested
-from flexarm_core.first_tuning import safe_tuning
+from flexarm_core.control.first_tuning import safe_tuning
 from web.browser import wait_for
 from web.controls import CHOICE_CONTROLS, PARAM_CONTROLS, ClientControls, assign_value, slider_value
 from web.fake_source import FakeSource

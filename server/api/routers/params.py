@@ -8,8 +8,8 @@ from fastapi import APIRouter, Body, Query, Response
 from pydantic import BaseModel, Field, WithJsonSchema
 
 from flexarm_core import PARAM_SPECS, ParamError
-from flexarm_core.param_spec import ParamKind
-from flexarm_core.params import flatten
+from flexarm_core.config.param_spec import ParamKind
+from flexarm_core.config.params import flatten
 from server.api.errors import engine_error, refusal
 from server.api.openapi_doc import COMMAND_ERRORS
 from server.api.param_schema import PARAMS_REF
@@ -57,7 +57,7 @@ def patch_params(
 
 
 class ParamSpecOut(BaseModel):
-    """One dotted key as GET /api/params/specs gives it (flexarm_core.param_spec.ParamSpec)."""
+    """One dotted key as GET /api/params/specs gives it (flexarm_core.config.param_spec.ParamSpec)."""
 
     unit: str
     low: int | float | None = Field(description="lowest value allowed (null: not a number)")

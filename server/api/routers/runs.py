@@ -87,7 +87,7 @@ def get_run(run_id: RunId, lab: ArmDep) -> dict[str, Any]:
 @router.get("/{run_id}/data.csv", response_class=StreamingResponse,
             responses={200: {"content": {"text/csv": {}}}, **NOT_FOUND})
 def get_data(run_id: RunId, lab: ArmDep) -> StreamingResponse:
-    """The sampled data with a header of flexarm_core.record.COLUMNS; values as ``%.17g``, which
+    """The sampled data with a header of flexarm_core.run.record.COLUMNS; values as ``%.17g``, which
     parses back to the recorded float64 exactly. A live run gives the rows recorded so far."""
     _check(lab, run_id, "metadata.json", SAMPLES)
     try:

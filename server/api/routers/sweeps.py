@@ -9,7 +9,7 @@ from fastapi.responses import Response
 from pydantic import Field
 
 from flexarm_core import PARAM_SPECS, Config, ParamError
-from flexarm_core.sweep import SweepPoint, grid_points, random_points, sweep_config
+from flexarm_core.batch.sweep import SweepPoint, grid_points, random_points, sweep_config
 from server.api.auth import OPERATOR
 from server.api.errors import PARAM_COMBINATION, LabDep, param_error
 from server.api.links import JOB_ACCEPTED_LINKS

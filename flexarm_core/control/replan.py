@@ -1,0 +1,383 @@
+"""Re-planning the rest of a move at an omega0 update, and provisional updates from the move's own start.
+
+Before the first identification the controller runs on a guess: its feedforward (23), (36) and outer gains
+(32) are wrong, and the tip leaves the reference while the move starts. A retune alone (bumpless or not) leaves
+the error built so far to the outer loop's poles (-10 rad/s): most of the cost of not knowing omega0
+counted from the request (bench/RESULTS.md). With ``controller.replan`` the rest of the move is re-planned at
+each omega0 update of an adapting loop, from the arm's state, so that the loop with the new
+omega0 has no error to recover and the tip rejoins the nominal reference within a join time ``T``:
+
+    theta_t*(t) = nominal(t) + delta(t),   delta the degree-9 polynomial on [t_u, t_u + T] whose
+    derivatives 0..4 at t_u are the arm's (below) minus the nominal's and vanish at t_u + T.
+
+The tip is the link's flat output: with omega0 the arm's state is, in tip derivatives, the link (1)
+``theta_t'' = omega0^2 (theta_m - theta_t) = omega0^2 (n/c) Gamma_coup`` integrated over the identification's
+window from its start t_s, whose tip angle a and speed v are the least-squares line through the measured
+tip ``theta_m - (n/c) Gamma_coup`` minus ``omega0^2 (n/c) I2`` over the window:
+
+    theta_t = a + v (t - t_s) + omega0^2 (n/c) I2,   theta_t' = v + omega0^2 (n/c) I1,
+    theta_t'' = omega0^2 (n/c) Gamma_coup,   theta_t''' = omega0^2 (theta_m' - theta_t'),
+    I1, I2 the single and double integrals of Gamma_coup from t_s;
+
+the fourth derivative is kept as the reference's (a join's in progress), so that u_c* (36) changes only by
+the new 1/omega0^2. The integrals average the strain gauge's noise and scale with the new omega0^2 (no
+speed of the tip from differences); one omega0 holds over the window (the identification's own assumption:
+a payload change restarts it); theta_m' is the encoder's difference over :data:`SPEED_SAMPLES` samples. With
+these, (23) gives ``theta_m* = theta_m`` at the switch: the outer error is zero, its state ``x`` is set to
+zero and theta_m_ref continues from the motor itself (bumpless with the right internal state, not only a
+continuous output). ``T`` is the shortest of :data:`JOIN_TIMES` whose feedforward voltage (36) along the
+re-planned reference stays within ``controller.replan_voltage`` (by bisection: the voltage falls as it
+lengthens). No re-plan (the retune alone, as without ``controller.replan``) where even the longest join
+does not, or where the window's line fit leaves more than ``fit_rms`` (3x the tip's noise from the gauge
+plus 0.5 mrad): the window does not fit the link with the new omega0 (a payload change inside it).
+
+``controller.provisional_start`` > 0: from that long after a motion began (its last sample at rest), for an
+identification open since then (the motion's own first milliseconds as its excitation), every
+``controller.provisional_period`` until it ends, the running estimate, where it lies in the plausible band and
+moves omega0 by more than :data:`STEP`, retunes the controller provisionally (event ``omega0_provisional``, not
+an accepted identification) and re-plans; the accepted update re-plans once more. An update during a rest
+re-plans too (the join then ends at the rest level: the ringing the retune would leave to the outer loop).
+
+A provisional retune is not vetted by the acceptance, so two guards (:func:`provisional_ok`): the step must
+exceed :data:`SIGNIFICANCE` standard deviations of the window's link fit (its noise measured over the window,
+:mod:`flexarm_core.identify.precision`), and the estimate must lie closer to that fit than the omega0 in use (it never
+moves the controller away from what the window's data say). At 5x noise, without them, the retunes put the
+controller 3-8 % off (up to 80 % on the stiffest arms). And an identification that ends failed after
+provisional retunes restarts at once (reason ``provisional``): the omega0 in use is its own unvetted estimate,
+often close enough that the residual monitor does not fire, so without the restart the run ended on an omega0
+nobody accepted (16 of 16 runs of the trust cell algebraic, 5x, payload change).
+
+The per-sample state is :class:`ReplanWindow`, written once over ``float | ndarray`` (the batch engine's
+:mod:`flexarm_core.batch.replan` runs B members' lanes); the join at an update is :func:`plan_join`, one
+member's floats, called by both.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from flexarm_core.identify.precision import precise
+from flexarm_core.lanes import any_of, select
+
+#: join times tried, shortest first [s]
+JOIN_TIMES = (0.04, 0.05, 0.06, 0.07, 0.08, 0.1, 0.12, 0.14, 0.17, 0.2, 0.25, 0.3, 0.4, 0.5)
+#: the feedforward voltage of a candidate join is checked every this many samples (8 ms at 2 ms: the join's
+#: voltage varies over its length, 40 ms at the shortest)
+CHECK_EVERY = 4
+#: a provisional estimate retunes, and an update re-plans, only where it moves omega0 by more than this fraction:
+#: a smaller change leaves less error than the re-plan's own (its derivative estimates carry the noise)
+STEP = 0.005
+#: a provisional retune moves omega0 by at least this many standard deviations of the window's fit (at 5x
+#: noise, retunes on every estimate put the controller 3-8 % off; at 1x the first move's step is tens of them)
+SIGNIFICANCE = 2.0
+#: the shortest window [s] the line fit of the tip's initial state is made over (25 samples at 2 ms)
+MIN_WINDOW = 0.05
+#: the motor speed from the encoder's difference over this many samples (10 ms at 2 ms: quantisation 7e-5 rad
+#: gives 7 mrad/s, which moves theta_m*' by as much and the feedforward (36) by B/A x that, 2 mV)
+SPEED_SAMPLES = 5
+
+
+def _hermite_inverse() -> np.ndarray:
+    """(10, 10): coefficients (ascending powers of s) of the polynomial on [0, 1] from its derivatives 0..4 at
+    s = 0 then at s = 1."""
+    m = np.zeros((10, 10))
+    for k in range(5):
+        for j in range(k, 10):
+            m[5 + k, j] = math.factorial(j) / math.factorial(j - k)
+        m[k, k] = math.factorial(k)
+    return np.linalg.inv(m)
+
+
+_HINV = _hermite_inverse()
+
+
+#: (5, 10): FALLING[k, j] = (j + k)! / j!, the factor of s^j in the k-th derivative of s^(j + k)
+FALLING = np.array([[math.factorial(j + k) / math.factorial(j) for j in range(10)] for k in range(5)])
+
+
+def horner(coefs: Any, s: Any) -> Any:
+    """The polynomial with ``coefs`` (ascending powers; floats, or (B,) arrays one per member) at ``s``."""
+    acc = 0.0 * s
+    for c in reversed(coefs):
+        acc = acc * s + c
+    return acc
+
+
+class Join:
+    """The offset ``delta`` [rad] and its derivatives 1..4 from ``t0`` [s] over ``length`` [s], zero after it.
+
+    ``offsets``: delta's derivatives 0..4 at ``t0`` (rad, rad/s, ..., rad/s^4).
+    """
+
+    def __init__(self, t0: float, length: float, offsets: tuple[float, ...]) -> None:
+        self.t0, self.length, self.offsets = t0, length, offsets
+        scaled = np.array([offsets[k] * length**k for k in range(5)] + [0.0] * 5)
+        coefs = _HINV @ scaled  # ascending powers of s = (t - t0) / length
+        # derivative k in t, ascending powers of s: coefs[j + k] (j + k)!/j! / length^k for j = 0..9-k
+        self.coefs = [
+            [float(c) for c in coefs[k:] * FALLING[k, : 10 - k] / length**k] for k in range(5)
+        ]  # fmt: skip
+
+    def on(self, times: np.ndarray) -> np.ndarray:
+        """(5, n): delta and its derivatives 1..4 at ``times`` (n,) [s] within the join."""
+        s = (times - self.t0) / self.length
+        return np.array([horner(self.coefs[k], s) for k in range(5)])
+
+    def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
+        s = (t - self.t0) / self.length
+        if s >= 1.0:
+            return 0.0, 0.0, 0.0, 0.0, 0.0
+        c = self.coefs
+        return horner(c[0], s), horner(c[1], s), horner(c[2], s), horner(c[3], s), horner(c[4], s)
+
+
+def feedforward_voltage(r: Any, *, iw2: float, A: float, B: float) -> Any:
+    """u_c* [V] of (36) with (23) for the tip reference ``r`` (derivatives 0..4, floats or (5, n) arrays) and
+    1/omega0^2 ``iw2`` [s^2]."""
+    return (iw2 * r[4] + r[2]) / A + B / A * (iw2 * r[3] + r[1])
+
+
+def provisional_ok(est: Any, in_use: Any, band: tuple[Any, Any]) -> Any:
+    """Where the running estimate of ``est`` may replace ``in_use`` [rad/s] provisionally: in the plausible
+    ``band``, by more than :data:`STEP`, and by more than :data:`SIGNIFICANCE` standard deviations of the window's
+    fit (:mod:`flexarm_core.identify.precision`, the measure of the acceptance's ``estimator.max_sd``; without the
+    acceptance no noise is measured: the step alone). Floats, or (B,) arrays for a batch's estimator."""
+    w = est.estimate
+    with np.errstate(invalid="ignore"):
+        ok = (w >= band[0]) & (w <= band[1]) & (abs(w - in_use) > STEP * in_use)  # False where NaN
+    if not any_of(ok) or not est.params.acceptance:
+        return ok
+    sum_ap, sum_pp = est.fit.projected()
+    variance, w_sq = est._fit_spread(sum_ap, sum_pp)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = ok & precise(variance, w_sq, limit=select(ok, abs(w - in_use) / (SIGNIFICANCE * w), 1.0))
+    # and closer to the window's link fit w^2 = sum_ap / sum_pp than the omega0 in use (supervisor.fits's form)
+    return ok & (abs(w * w * sum_pp - sum_ap) < abs(in_use * in_use * sum_pp - sum_ap))
+
+
+class ReplanWindow:
+    """What a re-plan starts from, per sample, for one run (floats) or B members ((B,) arrays, ``size``).
+
+    The integrals of the coupling torque over the identification's window and the sums of the line fit
+    (:meth:`initial_state`), the encoder's recent samples, the last sample at rest, the provisional schedule
+    and the omega0 the last re-plan was made with. Written once over ``float | ndarray``: a batch member's
+    lanes take the same float operations as its single run.
+    """
+
+    def __init__(self, config: Any, *, size: int | None = None) -> None:
+        plant, ctrl = config.plant, config.controller
+        self.h = config.run.sample_time
+        self.n_over_c = plant.gear_ratio / plant.stiffness
+        self.provisional_start, self.provisional_period = ctrl.provisional_start, ctrl.provisional_period
+        zero: Any = 0.0 if size is None else np.zeros(size)
+        nan: Any = math.nan if size is None else np.full(size, math.nan)
+        self.i1: Any = zero  # [N m s] integral of Gamma_coup since the window's start
+        self.i2: Any = zero  # [N m s^2] its integral
+        self.g_last: Any = zero
+        self.t_start: Any = zero  # [s] the window's start
+        self.n: Any = 0 if size is None else np.zeros(size, dtype=np.int64)  # samples in the window
+        # sums of the line fit of the measured tip minus k i2 on (1, tau) over the window (initial_state)
+        self.sums: list[Any] = [zero] * 10
+        self.rest_end: Any = zero  # [s] the last sample at rest (the motion's start)
+        self.theta_m: deque[Any] = deque(maxlen=SPEED_SAMPLES + 1)
+        self.omega0_last: Any = nan
+        self.next_provisional: Any = nan  # [s] the next provisional retune; NaN: armed for the next motion
+        #: provisional retunes from the open identification's running estimate (the omega0 in use not vetted)
+        self.provisional_in_window: Any = 0 if size is None else np.zeros(size, dtype=np.int64)
+
+    def take(self, t: float, theta_m: Any, gamma: Any, *, new: Any, t_start: Any, at_rest: Any) -> None:
+        """Sample ``t`` [s]: the integrals (trapezoidal: exact for a linear Gamma_coup) and sums; ``new``: a window
+        starts at this sample (at ``t_start`` [s]; the integrals from it, its counts zero); ``at_rest``."""
+        self.theta_m.append(1.0 * theta_m)  # a copy: a batch's caller may reuse its array
+        self.rest_end = select(at_rest, t, self.rest_end)
+        h, g0 = self.h, self.g_last
+        i2 = self.i2 + (h * self.i1 + h * h * (2.0 * g0 + gamma) / 6.0)
+        i1 = self.i1 + h * (g0 + gamma) / 2.0
+        self.i2, self.i1 = select(new, 0.0, i2), select(new, 0.0, i1)
+        self.t_start = select(new, t_start, self.t_start)
+        self.n = select(new, 0, self.n) + 1
+        self.provisional_in_window = select(new, 0, self.provisional_in_window)
+        self.g_last = gamma
+        tau, tip = t - self.t_start, theta_m - self.n_over_c * gamma
+        i2 = self.i2
+        terms = (1.0, tau, tau * tau, tip, tip * tau, i2, i2 * tau, tip * tip, tip * i2, i2 * i2)
+        self.sums = [select(new, 0.0, s) + x for s, x in zip(self.sums, terms, strict=True)]
+
+    def provisional_due(self, t: float, *, open_: Any, at_rest: Any, opened: Any) -> Any:
+        """Whether a provisional retune is due at ``t`` [s]: ``open_`` (an adapting loop identifying), in motion,
+        ``provisional_start`` after the motion began for an identification ``opened`` [s] since then (the motion's
+        own excitation), then every ``provisional_period``."""
+        nxt = select(open_, self.next_provisional, math.inf)
+        nxt = select(open_ & at_rest, math.nan, nxt)  # armed: the schedule starts with the next motion
+        moving = open_ & (at_rest ^ True)
+        fresh = moving & (nxt != nxt)
+        covered = opened <= self.rest_end + 0.5 * self.h
+        nxt = select(fresh, select(covered, self.rest_end + self.provisional_start, math.inf), nxt)
+        due = moving & (t >= nxt - 1e-9)
+        self.next_provisional = select(due, nxt + self.provisional_period, nxt)
+        return due
+
+    def changed(self, omega0: Any) -> Any:
+        """Where ``omega0`` [rad/s] moved by more than :data:`STEP` since the last re-plan (or the start)."""
+        last = self.omega0_last
+        with np.errstate(invalid="ignore"):
+            moved = (last == last) & (abs(omega0 - last) > STEP * last)
+        self.omega0_last = select(moved | (last != last), omega0, last)
+        return moved
+
+    def covered(self) -> Any:
+        """The window is at least :data:`MIN_WINDOW` long (the line fit of :meth:`initial_state`)."""
+        return self.n >= MIN_WINDOW / self.h
+
+    def initial_state(self, k: float, member: int | None = None) -> tuple[float, float, float]:
+        """The tip's angle [rad] and speed [rad/s] at the window's start for ``k = omega0^2 n/c``: the least-squares
+        line through the measured tip minus ``k i2`` (the link (1) from that state), over the window's samples;
+        and the RMS [rad] of what the line leaves (the strain gauge's noise where the model with k holds)."""
+        n, st, stt, sa, sat, sj, sjt, saa, saj, sjj = (_at(s, member) for s in self.sums)
+        sy, syt = sa - k * sj, sat - k * sjt
+        syy = saa - 2.0 * k * saj + k * k * sjj
+        det = n * stt - st * st
+        a, v = (stt * sy - st * syt) / det, (n * syt - st * sy) / det
+        return a, v, math.sqrt(max(0.0, syy - a * sy - v * syt) / n)
+
+    def speed(self, member: int | None = None) -> float:
+        """theta_m' [rad/s]: the encoder's difference over the last :data:`SPEED_SAMPLES` samples."""
+        samples = self.theta_m
+        if len(samples) < 2:
+            return 0.0
+        return (_at(samples[-1], member) - _at(samples[0], member)) / ((len(samples) - 1) * self.h)
+
+
+def _at(x: Any, member: int | None) -> float:
+    return x if member is None else float(x[member])
+
+
+def plan_join(window: ReplanWindow, member: int | None, *, reference: Any, t: float, omega0: float, gamma: float,
+              nominal: tuple[float, ...], d4: float, config: Any) -> Join | None:  # fmt: skip
+    """The join from the arm's state (module docstring) with ``omega0`` [rad/s] at ``t`` [s], or None (the retune
+    alone): one member's floats (``member`` of a batch's ``window``, None for one run). ``reference``: the
+    member's nominal (:class:`flexarm_core.control.trajectory.RestToRest`), ``nominal`` its derivatives 0..4 at ``t``,
+    ``d4`` the fourth derivative of a join in progress (0 without)."""
+    plant = config.plant
+    h, n_over_c, A, B = window.h, window.n_over_c, plant.A, plant.B
+    w2 = omega0 * omega0
+    iw2 = 1.0 / w2
+    k = w2 * n_over_c
+    speed = window.speed(member)
+    angle0, speed0, rms = window.initial_state(k, member)
+    # the largest RMS [rad] the window's line fit may leave: 3x the tip's noise from the gauge, (n/c) x its
+    # std, and 0.5 mrad for what the model leaves out (friction, the encoder's step)
+    if rms > 3.0 * n_over_c * config.sensors.torque_noise_std + 5e-4:  # the window does not fit this omega0
+        return None
+    tau = t - _at(window.t_start, member)
+    i1, i2 = _at(window.i1, member), _at(window.i2, member)
+    tip = (angle0 + speed0 * tau + k * i2, speed0 + k * i1, k * gamma)
+    tip3 = w2 * (speed - tip[1])
+    # the fourth derivative kept as the reference's (a join's in progress): u_c* (36) then changes only by
+    # the new 1/omega0^2, not by the noise an estimate of theta_m'' from the voltage would carry
+    arm = (*tip, tip3)
+    offsets = (*(a - n for a, n in zip(arm, nominal[:4], strict=True)), d4)
+    # the nominal reference once on the longest join's check grid; each candidate on its part of it
+    grid = t + h * CHECK_EVERY * np.arange(round(JOIN_TIMES[-1] / (h * CHECK_EVERY)) + 1)
+    nominal_on = reference.sample(grid)
+    limit = config.controller.replan_voltage
+
+    def fits(length: float) -> Join | None:
+        join = Join(t, length, offsets)
+        inside = grid <= t + length + 1e-12
+        r = nominal_on[:, inside] + join.on(grid[inside])
+        peak = np.max(np.abs(feedforward_voltage(r, iw2=iw2, A=A, B=B)))
+        return join if peak <= limit else None
+
+    # bisection for the shortest that fits (the voltage falls as the join lengthens)
+    lo, hi = 0, len(JOIN_TIMES) - 1
+    join = fits(JOIN_TIMES[hi])
+    if join is None:  # no join within the voltage (an arm far off its reference): the retune alone
+        return None
+    while lo < hi:
+        mid = (lo + hi) // 2
+        trial = fits(JOIN_TIMES[mid])
+        if trial is not None:
+            hi, join = mid, trial
+        else:
+            lo = mid + 1
+    return join
+
+
+class Replanner:
+    """What :class:`flexarm_core.run.controller.AdaptiveController` needs to re-plan: its :class:`ReplanWindow` and
+    the join in progress.
+
+    Parameters
+    ----------
+    config : Config
+        The run's (plant constants A, B, c, n, k; ``controller.replan_voltage``, ``provisional_*``).
+    band : (float, float)
+        The plausible omega0 [rad/s] a provisional estimate must lie in (the run plan's).
+    """
+
+    def __init__(self, config: Any, *, band: tuple[float, float]) -> None:
+        self.config = config
+        self.enabled = config.controller.replan
+        self.band = band
+        self.window = ReplanWindow(config)
+        self._key: tuple[int, float] = (-1, math.nan)  # the identification the window belongs to
+        self.join: Join | None = None
+        self.joins: list[dict[str, float]] = []  # every re-plan: t, T, omega0, offset
+
+    @property
+    def provisional_in_window(self) -> int:
+        return int(self.window.provisional_in_window)
+
+    def reference(self, ctl: Any, t: float, theta_m: float, gamma: float) -> tuple[float, float, float, float, float]:
+        """The tip reference at ``t`` [s] and its derivatives 1..4, re-planned where ``ctl``'s omega0 changed.
+
+        ``ctl``: the :class:`flexarm_core.run.controller.AdaptiveController` after this sample's identification
+        step (its omega0 is the one to use from this sample on; ``ctl.out.u`` still the last sample's voltage).
+        """
+        nominal = ctl.reference.evaluate(t)
+        win = self.window
+        at_rest = nominal[1] == 0.0 and nominal[2] == 0.0 and nominal[3] == 0.0 and nominal[4] == 0.0
+        at_rest = at_rest and self.join is None
+        ident = ctl.identifications[-1]
+        key = (len(ctl.identifications) - 1, ident.t_start)
+        new = key != self._key  # a new window (or the first one restarted on a probe): from this sample on
+        self._key = key
+        win.take(t, theta_m, gamma, new=new, t_start=ident.t_start, at_rest=at_rest)
+        est = ctl.estimator
+        if win.provisional_start > 0.0:
+            due = win.provisional_due(t, open_=est.running and ctl.adapt, at_rest=at_rest, opened=ident.t_start)
+            if due and provisional_ok(est, ctl.omega0, self.band):
+                ctl.set_omega0(est.estimate, t=t, reason="provisional")
+                ctl.events[-1]["type"] = "omega0_provisional"
+                win.provisional_in_window += 1
+        changed = win.changed(ctl.omega0)
+        pending = ctl._retune
+        if self.enabled and changed and ctl.adapt and win.covered() and (pending is None or pending.inner is None):
+            d4 = self.join.evaluate(t)[4] if self.join is not None else 0.0
+            join = plan_join(win, None, reference=ctl.reference, t=t, omega0=ctl.omega0, gamma=gamma,
+                             nominal=nominal, d4=d4, config=self.config)  # fmt: skip
+            if join is not None:
+                self._start(ctl, join, t, nominal)
+        if self.join is None:
+            return nominal
+        d = self.join.evaluate(t)
+        if t >= self.join.t0 + self.join.length:
+            self.join = None
+        return (nominal[0] + d[0], nominal[1] + d[1], nominal[2] + d[2], nominal[3] + d[3], nominal[4] + d[4])
+
+    def _start(self, ctl: Any, join: Join, t: float, nominal: tuple[float, ...]) -> None:
+        """The join from now; the omega0 update's retune applied at once (the error is zero, ``x`` with it)."""
+        self.join = join
+        self.joins.append({"t": t, "T": join.length, "omega0": ctl.omega0, "offset": join.offsets[0]})
+        pending = ctl._retune
+        if pending is not None:
+            o = ctl.outer
+            o.set_gains(o.gains, pending.outer)
+            ctl._inv_w2 = pending.iw2
+            ctl._retune = None
+        ctl.outer.x = 0.0

@@ -1,0 +1,179 @@
+"""One sample of an identification's judging: the one definition for the single run and the batch engine.
+
+:class:`flexarm_core.identify.estimator.Omega0Estimator` (floats for one run, (B,) arrays for a batch) calls
+these steps, in this order, on every sample of an open identification; it keeps only the sums of
+the window's fit.
+
+1. :func:`candidate`: the method's omega0^2 as an omega0 [rad/s], NaN where none;
+2. :func:`admitted`: the ``estimator.min_time`` gate and the plausible band; the
+   :class:`SettleRing` takes the candidates admitted, restarts on any other, and says whether the
+   last ``settle_window``'s have settled;
+3. :func:`gates`: whether an identification may end now (``may_accept``: an early update, or
+   Delta reached) and whether it must (``final``: Delta and its settle extension over);
+4. :func:`fit_spread` and :func:`decide`: the verdict (:func:`flexarm_core.identify.supervisor.verdict`)
+   on the six conditions,
+   from the window's fit and its spread; with ``estimator.acceptance`` false (the paper's rule)
+   only the band of :func:`flexarm_core.identify.supervisor.acceptance_off_band` and the gates apply;
+5. :func:`failure_reason`: a failed identification's reason in words.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from flexarm_core.config.params import EstimatorParams
+from flexarm_core.identify.precision import FitNoise, fit_variance, precise, relative_sd
+from flexarm_core.identify.supervisor import (
+    Verdict,
+    acceptance_off_band,
+    excitation_rms,
+    explain,
+    fits,
+    plausible,
+    settled,
+    verdict,
+)
+from flexarm_core.lanes import select, sqrt
+
+
+def candidate(omega0_sq: Any, conditioned: Any, *, checks: bool) -> Any:
+    """omega0 [rad/s] of the method's ``omega0_sq`` [rad^2/s^2] where it is positive and, with ``checks``
+    (``estimator.acceptance``), well ``conditioned``; else NaN."""
+    ok = (conditioned | (not checks)) & (omega0_sq > 0.0)
+    if ok.__class__ is bool:  # one run: no call
+        return math.sqrt(omega0_sq) if ok else math.nan
+    return select(ok, sqrt(select(ok, omega0_sq, 1.0)), math.nan)
+
+
+def admitted(value: Any, tau: Any, *, params: EstimatorParams, band: tuple[float, float], sample_time: float) -> Any:
+    """The candidate ``value`` [rad/s] at ``tau`` [s] since the restart counts: past ``min_time`` and in the band
+    (the plant's with ``acceptance``, else
+     :func:`~flexarm_core.identify.supervisor.acceptance_off_band`); False for NaN."""
+    lo, hi = band if params.acceptance else acceptance_off_band(sample_time)
+    return (tau >= params.min_time) & plausible(value, lo, hi)
+
+
+class SettleRing:
+    """The admitted candidates [rad/s] of the last ``n`` samples (``settle_window``): one run's, or B members'.
+
+    One run keeps a list of n floats, a batch a (B, n) array with a slot per member (members restart
+    apart); the rule is the same: a candidate not admitted empties the ring, and the window has
+    settled once it is full and its extremes pass :func:`flexarm_core.identify.supervisor.settled`.
+    """
+
+    def __init__(self, n: int, size: int | None = None) -> None:
+        self.n = n
+        self.values: Any = [0.0] * n if size is None else np.zeros((size, n))
+        self.pos: Any = 0 if size is None else np.zeros(size, dtype=np.intp)
+        self.count: Any = 0 if size is None else np.zeros(size, dtype=np.intp)
+
+    def restart(self, members: Any = True) -> None:
+        """Empty the ring (of ``members``, a (B,) mask, for a batch)."""
+        if self.values.__class__ is list:
+            self.count = 0
+        else:
+            self.count[members] = 0
+
+    def push(self, value: Any, good: Any, bad: Any) -> None:
+        """Take the candidates ``value`` where ``good`` (:func:`admitted`); empty the ring where ``bad`` (identifying,
+        not admitted); members neither (not identifying) keep theirs."""
+        n = self.n
+        if self.values.__class__ is list:
+            if good:
+                self.values[self.pos] = value
+                count = self.count + 1
+                self.pos, self.count = (self.pos + 1) % n, n if n < count else count  # min(count, n)
+            elif bad:
+                self.count = 0
+            return
+        g = np.flatnonzero(good)
+        pos = self.pos[g]
+        self.values[g, pos] = value[g]
+        self.pos[g] = (pos + 1) % n
+        self.count[g] = np.minimum(self.count[g] + 1, n)
+        self.count[bad] = 0
+
+    def steady(self, running: Any, *, tolerance: float) -> Any:
+        """Whether the last ``n`` candidates of the members ``running`` settled within ``tolerance`` (a bool or a
+        (B,) mask)."""
+        if self.values.__class__ is list:
+            v = self.values
+            return bool(running) and self.count >= self.n and bool(settled(min(v), max(v), tolerance=tolerance))
+        steady = np.zeros_like(running)
+        full = np.flatnonzero(running & (self.count >= self.n))
+        if full.size:
+            r = self.values[full]
+            steady[full] = settled(r.min(axis=1), r.max(axis=1), tolerance=tolerance)
+        return steady
+
+
+def gates(tau: Any, *, params: EstimatorParams, sample_time: float) -> tuple[Any, Any]:
+    """(``may_accept``, ``final``) at ``tau`` [s] since the restart: before Delta only an early update may end
+    it (accepted); from Delta to Delta + ``settle_extension`` any sample that passes ends it; at the end of
+    that the verdict is final either way. The 1e-9 Ts margin absorbs the rounding of ``t - t_start``."""
+    p = params
+    may_accept = (tau >= p.delta - 1e-9 * sample_time) | p.early_update
+    final = tau >= p.delta + p.settle_extension - 1e-9 * sample_time
+    return may_accept, final
+
+
+def decide(
+    *, params: EstimatorParams, final: Any, may_accept: Any, good: Any, steady: Any, value: Any, sum_ap: Any,
+    sum_pp: Any, variance: Any, w_sq: Any, excited: Any, contradicted: Any,
+) -> np.ndarray:  # fmt: skip
+    """The :class:`~flexarm_core.identify.supervisor.Verdict` codes (int8; 0-d for one run)
+    of the candidates judged now.
+
+    ``good``: :func:`admitted`; ``steady``: settled over the last ``settle_window``; ``sum_ap``, ``sum_pp``:
+    the window's projected fit sums; ``variance``, ``w_sq``: its spread (:mod:`flexarm_core.identify.precision`);
+    ``excited``: the window's energy; ``contradicted``: the latest data contradict ``value``. With
+    ``acceptance`` false the last four are not judged (pass anything).
+    """
+    p = params
+    if p.acceptance:
+        precision = precise(variance, w_sq, limit=p.max_sd)
+        fit = fits(value, sum_ap, sum_pp, tolerance=p.fit_tolerance)
+        recent = contradicted ^ True
+    else:
+        excited = precision = fit = recent = True
+    cond = {"early_update": may_accept, "excited": excited, "plausible": good, "settled": steady,
+            "precise": precision, "recent": recent, "fits": fit}  # fmt: skip
+    if final.__class__ is not np.ndarray:
+        return verdict(final=bool(final), **cond)
+    return np.where(final, verdict(final=True, **cond), verdict(final=False, **cond)).astype(np.int8)
+
+
+def fit_spread(noise: FitNoise, *, samples: Any, sum_ap: Any, sum_pp: Any, n_over_c: float) -> tuple[Any, Any]:
+    """``(var(w^2), w^2)`` [rad^4/s^4, rad^2/s^2] of the window's link fit from its projected sums ``sum_ap``,
+    ``sum_pp`` (LinkFit.projected) and the noise measured over it (``samples`` since the restart,
+    :mod:`flexarm_core.identify.precision`); (NaN, 0) where there is no fit."""
+    has = (sum_pp > 0.0) & (sum_ap > 0.0)
+    if has is False:
+        return math.nan, 0.0
+    if has is True:
+        w_sq = sum_ap / sum_pp
+        return fit_variance(noise, samples=samples, w_sq=w_sq, s_pp=sum_pp, n_over_c=n_over_c), w_sq
+    with np.errstate(divide="ignore", invalid="ignore"):  # members without a fit: NaN, as for one run
+        w_sq = np.where(has, sum_ap / sum_pp, 0.0)
+        variance = fit_variance(noise, samples=samples, w_sq=w_sq, s_pp=sum_pp, n_over_c=n_over_c)
+    return np.where(has, variance, np.nan), w_sq
+
+
+def failure_reason(
+    code: Verdict, *, params: EstimatorParams, value: float, band: tuple[float, float], sum_ap: float,
+    sum_pp: float, samples: int, c_over_n: float, variance: float, w_sq: float, in_use: float, recent: str,
+) -> str:  # fmt: skip
+    """The reason of one identification that ended with ``code`` on the candidate ``value`` [rad/s], from its
+    window's fit sums and spread (:func:`fit_spread`), ``in_use`` [rad/s] and the latest data's words."""
+    p = params
+    least_squares = math.sqrt(sum_ap / sum_pp) if sum_pp > 0.0 and sum_ap > 0.0 else math.nan
+    excitation = float(excitation_rms(max(sum_pp, 0.0), samples, c_over_n=c_over_n))
+    sd = float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
+    return explain(
+        code, value=value, band=band, excitation=excitation, min_excitation=p.min_excitation,
+        settle_window=p.settle_window, settle_tolerance=p.settle_tolerance, in_use=in_use,
+        least_squares=least_squares, fit_tolerance=p.fit_tolerance, sd=sd, max_sd=p.max_sd, recent=recent,
+    )  # fmt: skip
