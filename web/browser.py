@@ -45,24 +45,43 @@ def chromium_available() -> bool:
     return os.path.exists(CHROMIUM_PATH) or shutil.which(CHROMIUM_PATH) is not None
 
 
+def launch_browser(playwright: Any) -> Any:
+    """One Chromium process (SwiftShader WebGL, :data:`CHROMIUM_ARGS`) from ``playwright``, to
+    open many contexts in, one after another: each has its own cookies, storage and renderer
+    process. At load 34, a context in it took 1.9-2.5 s to a blank page, a Chromium of its own
+    5.5-6.6 s (and 1.1-1.4 s to close), a Playwright driver of its own 6-7 s to start."""
+    return playwright.chromium.launch(executable_path=CHROMIUM_PATH, headless=True, args=list(CHROMIUM_ARGS))
+
+
 class Chromium:
     """Launches browsers from one Playwright instance; each :meth:`new_context` is a separate
-    Chromium process with its own fresh profile (a "second browser", not a second tab)."""
+    Chromium process with its own fresh profile (a "second browser", not a second tab). Given a
+    ``browser`` (:func:`launch_browser`), the first context of the default renderer is opened in
+    it instead, a fresh one too (cookies, storage, renderer process); the ones after it still get
+    a Chromium each, from that browser's Playwright: in one browser, the pages would draw their
+    software WebGL in one GPU process, each page's frames queued behind the others'."""
 
-    def __init__(self, playwright: Any, *, width: int, height: int, renderer: str = "swiftshader") -> None:
+    def __init__(self, playwright: Any, *, width: int, height: int, renderer: str = "swiftshader",
+                 browser: Any = None) -> None:
         self._renderer = renderer
         self._playwright = playwright
+        self._browser = browser
         self._viewport = {"width": width, "height": height}
-        self._opened: list[tuple[Any, str]] = []
+        self._opened: list[tuple[Any, str | None]] = []
 
     def new_context(self, *, renderer: str | None = None) -> Any:
-        """A fresh persistent browser context; call ``.new_page()`` on it. ``renderer``
+        """A fresh browser context; call ``.new_page()`` on it. ``renderer``
         (:data:`RENDERER_ARGS`) overrides the launcher's for this browser."""
         renderer = renderer or self._renderer
         if renderer not in RENDERER_ARGS:
             raise ValueError(f"renderer {renderer!r} is not one of {sorted(RENDERER_ARGS)}")
+        if self._browser is not None and renderer == "swiftshader" and not self._opened:  # its renderer
+            context = self._browser.new_context(viewport=self._viewport)
+            self._opened.append((context, None))
+            return context
         profile = tempfile.mkdtemp(prefix="flexarm-chromium-")
-        context = self._playwright.chromium.launch_persistent_context(
+        browser_type = self._browser.browser_type if self._browser is not None else self._playwright.chromium
+        context = browser_type.launch_persistent_context(
             profile, executable_path=CHROMIUM_PATH, headless=True, args=[*_COMMON_ARGS, *RENDERER_ARGS[renderer]],
             viewport=self._viewport,
         )
@@ -75,14 +94,24 @@ class Chromium:
             try:
                 context.close()
             finally:
-                shutil.rmtree(profile, ignore_errors=True)
+                if profile is not None:
+                    shutil.rmtree(profile, ignore_errors=True)
         self._opened.clear()
 
 
 @contextmanager
-def chromium(*, width: int = 1600, height: int = 900, renderer: str = "swiftshader") -> Iterator[Chromium]:
+def chromium(*, width: int = 1600, height: int = 900, renderer: str = "swiftshader",
+             browser: Any = None) -> Iterator[Chromium]:
     """Playwright with Debian's Chromium; browsers get a ``width`` x ``height`` px viewport and
-    WebGL from ``renderer`` (:data:`RENDERER_ARGS`)."""
+    WebGL from ``renderer`` (:data:`RENDERER_ARGS`). With ``browser`` (:func:`launch_browser`),
+    its contexts open in that browser (see :class:`Chromium`); on exit they close, it stays."""
+    if browser is not None:
+        launcher = Chromium(None, width=width, height=height, renderer=renderer, browser=browser)
+        try:
+            yield launcher
+        finally:
+            launcher.close()
+        return
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw:
@@ -94,9 +123,9 @@ def chromium(*, width: int = 1600, height: int = 900, renderer: str = "swiftshad
 
 
 @contextmanager
-def chromium_context(*, width: int = 1600, height: int = 900) -> Iterator[Any]:
+def chromium_context(*, width: int = 1600, height: int = 900, browser: Any = None) -> Iterator[Any]:
     """One fresh browser context (see :class:`Chromium`), closed on exit."""
-    with chromium(width=width, height=height) as launcher:
+    with chromium(width=width, height=height, browser=browser) as launcher:
         yield launcher.new_context()
 
 

@@ -194,7 +194,7 @@ def test_a_seat_that_follows_the_handout_answers_within_tolerance(server: LiveSe
 
 @pytest.mark.browser
 @pytest.mark.timeout(900)  # page loads at up to BROWSER_MS each on a loaded machine
-def test_the_seats_page_has_the_questions_and_hands_them_in(server: LiveServer) -> None:
+def test_the_seats_page_has_the_questions_and_hands_them_in(server: LiveServer, shared_chromium: Any) -> None:
     from web.browser import chromium_available, chromium_context
 
     seat = listing(server)[1]
@@ -205,7 +205,7 @@ def test_the_seats_page_has_the_questions_and_hands_them_in(server: LiveServer) 
         pytest.skip("the form's submission needs /usr/bin/chromium and playwright")
     omega0 = math.sqrt(STIFFNESS / (seat["tip_mass"] * LENGTH**2))
     before = len([r for r in grades(server) if r["seat"] == seat["id"]])
-    with chromium_context() as context:
+    with chromium_context(browser=shared_chromium) as context:
         browser = context.new_page()
         browser.goto(seat["url"], timeout=BROWSER_MS)
         browser.fill("#answer-omega0", repr(omega0 * 0.99))

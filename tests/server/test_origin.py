@@ -226,7 +226,8 @@ ws.onerror = () => { window.results.ws = "refused"; };
 
 @pytest.mark.browser
 @pytest.mark.timeout(900)  # two page loads at up to BROWSER_MS each on a loaded machine
-def test_printed_dashboard_url_works_in_chromium_and_a_foreign_page_cannot_drive(served: LiveServer) -> None:
+def test_printed_dashboard_url_works_in_chromium_and_a_foreign_page_cannot_drive(
+        served: LiveServer, shared_chromium: Any) -> None:
     from web.browser import chromium_available, chromium_context
     from web.safety import ESTOP_LABEL
 
@@ -249,7 +250,7 @@ def test_printed_dashboard_url_works_in_chromium_and_a_foreign_page_cannot_drive
     threading.Thread(target=evil.serve_forever, daemon=True).start()
     before = served.client.get("/api/params").json(), run_count(served)
     try:
-        with chromium_context() as context:
+        with chromium_context(browser=shared_chromium) as context:
             plain = context.new_page()
             plain.goto(f"http://127.0.0.1:{dport}/", timeout=BROWSER_MS)  # without the secret: a page that says how
             assert "?token=" in plain.content()

@@ -245,7 +245,8 @@ def test_a_rig_that_stops_answering_is_taken_out_of_the_queue(tmp_path: Path) ->
 
 @pytest.mark.browser
 @pytest.mark.timeout(600)  # a page load on a loaded machine, and a slot's handover
-def test_the_seats_page_shows_its_place_in_the_queue_then_its_countdown(long_slots: Class) -> None:
+def test_the_seats_page_shows_its_place_in_the_queue_then_its_countdown(long_slots: Class,
+                                                                        shared_chromium: Any) -> None:
     from web.browser import chromium_available, chromium_context
 
     if not chromium_available():
@@ -254,7 +255,7 @@ def test_the_seats_page_shows_its_place_in_the_queue_then_its_countdown(long_slo
     assert room.live.client.post("/api/rig/queue", headers=room.tokens[A]).status_code == 200
     room.until((A,), lambda q: q[A]["position"] == 0, what="seat-01's slot")
     seat = room.seats[C]
-    with room.kept(A), chromium_context() as context:
+    with room.kept(A), chromium_context(browser=shared_chromium) as context:
         page = context.new_page()
         errors: list[str] = []
         page.on("pageerror", lambda error: errors.append(str(error)))

@@ -4,6 +4,7 @@ when the run does (the run's holds replayed), against the reference drawn beside
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -40,7 +41,8 @@ def _crossing(x: np.ndarray, y: np.ndarray, level: float, after: float) -> float
     return float(x[k[0]])
 
 
-def test_the_fixed_trace_moves_with_the_run(lab: tuple[LiveServer, LabDashboardSource, DashboardHandle]) -> None:
+def test_the_fixed_trace_moves_with_the_run(lab: tuple[LiveServer, LabDashboardSource, DashboardHandle],
+                                            shared_chromium: Any) -> None:
     server, source, handle = lab
     source.send({"type": "select_scenario", "scenario": "payload-change"})
     wait_for(lambda: server.lab.scenario == "payload-change", timeout_s=30, what="the scenario to load")
@@ -49,7 +51,7 @@ def test_the_fixed_trace_moves_with_the_run(lab: tuple[LiveServer, LabDashboardS
     record = server.wait_run_status(run_id, {"finished"}, timeout_s=120)
     starts = [m["t_start"] for m in record["summary"]["moves"]]
     assert starts[0] == 1.5 and starts[2] > 4.5  # the first move held for a probe, the third until a retune
-    with chromium() as browsers:
+    with chromium(browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
 
         def drawn() -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

@@ -64,9 +64,9 @@ def omega0_text(page: Any) -> str:
     return str(page.locator("[data-testid=omega0-estimate]").inner_text())
 
 
-def test_dashboard_in_two_browsers(dashboard: tuple[DashboardHandle, FakeSource]) -> None:
+def test_dashboard_in_two_browsers(dashboard: tuple[DashboardHandle, FakeSource], shared_chromium: Any) -> None:
     handle, source = dashboard
-    with chromium() as browsers:
+    with chromium(browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         wait_for(lambda: len(handle.server.get_clients()) == 1, timeout_s=30, what="one viser client")
         # The scene: the rig's objects exist on the server and the 3D canvas in the page.
@@ -91,7 +91,7 @@ def test_dashboard_in_two_browsers(dashboard: tuple[DashboardHandle, FakeSource]
         assert page.get_by_role("button", name="Start", exact=True).is_disabled()
         assert page.get_by_role("button", name="Stop", exact=True).is_enabled()
 
-        if True:  # the second browser: another Chromium process with its own profile
+        if True:  # the second browser: another context, its own cookies, storage and renderer process
             other = open_dashboard(browsers.new_context(), handle.port)
             wait_for(lambda: len(handle.server.get_clients()) == 2, timeout_s=30, what="two viser clients")
             wait_for(lambda: source.snapshot()["t"] >= 1.195, timeout_s=30, what="the run to reach 1.2 s")
@@ -119,10 +119,11 @@ def test_dashboard_in_two_browsers(dashboard: tuple[DashboardHandle, FakeSource]
         assert (ARTIFACTS / "dashboard-test.png").stat().st_size > 10_000
 
 
-def test_viewer_mode_disables_controls_and_frame_rate(dashboard: tuple[DashboardHandle, FakeSource]) -> None:
+def test_viewer_mode_disables_controls_and_frame_rate(dashboard: tuple[DashboardHandle, FakeSource],
+                                                      shared_chromium: Any) -> None:
     handle, source = dashboard
     handle.set_operator(False)
-    with chromium_context() as context:
+    with chromium_context(browser=shared_chromium) as context:
         received: list[int] = []
         page = open_dashboard(context, handle.port, on_frame=received.append)
         page.wait_for_function("() => document.body.innerText.includes('Viewer mode')", timeout=TIMEOUT_MS)

@@ -4,6 +4,7 @@ Scenario dropdown does (the named default scenario, not "custom"), and Start run
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
@@ -35,9 +36,10 @@ def fresh(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[LiveServer
 
 def test_idle_status_and_dropdown_name_the_default_scenario_and_start_runs_it(
     fresh: tuple[LiveServer, DashboardHandle],
+    shared_chromium: Any,
 ) -> None:
     server, handle = fresh
-    with chromium() as browsers:
+    with chromium(browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         labels = page.locator("[data-testid=run-labels]")
         labels.wait_for(timeout=TIMEOUT_MS)

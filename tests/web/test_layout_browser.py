@@ -108,9 +108,9 @@ def _rig_on_canvas(page: Any) -> list[dict[str, Any]]:
 
 @pytest.mark.parametrize(("width", "height"), SIZES, ids=lambda v: str(v))
 def test_the_rig_the_status_and_the_estop_fit(dashboard: tuple[DashboardHandle, FakeSource],
-                                              width: int, height: int) -> None:
+                                              width: int, height: int, shared_chromium: Any) -> None:
     handle, _source = dashboard
-    with chromium(width=width, height=height) as browsers:
+    with chromium(width=width, height=height, browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         page.add_style_tag(content=HIDE_TOAST)
         page.wait_for_function("() => !!window.__viserMutable.nodeRefFromName['/rig/arm/tip']", timeout=TIMEOUT_MS)
@@ -123,10 +123,11 @@ def test_the_rig_the_status_and_the_estop_fit(dashboard: tuple[DashboardHandle, 
             assert box["uncovered"], (name, box)
 
 
-def test_the_gauge_noise_box_shows_a_sane_number(dashboard: tuple[DashboardHandle, FakeSource]) -> None:
+def test_the_gauge_noise_box_shows_a_sane_number(dashboard: tuple[DashboardHandle, FakeSource],
+                                                 shared_chromium: Any) -> None:
     handle, source = dashboard
     noise = source.snapshot()["params"]["sensors"]["torque_noise_std"]
-    with chromium(width=1366, height=768) as browsers:
+    with chromium(width=1366, height=768, browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         label = page.locator("xpath=//*[starts-with(normalize-space(text()), 'gauge noise')]").first
         box = page.locator("xpath=//*[starts-with(normalize-space(text()), 'gauge noise')]/following::input[1]")
@@ -140,13 +141,13 @@ def test_the_gauge_noise_box_shows_a_sane_number(dashboard: tuple[DashboardHandl
 
 
 def test_the_projector_view_makes_the_omega0_plot_and_the_readout_big(
-        dashboard: tuple[DashboardHandle, FakeSource]) -> None:
+        dashboard: tuple[DashboardHandle, FakeSource], shared_chromium: Any) -> None:
     """In the page (that it is per browser: tests/web/test_layout_wire.py, with wire clients)."""
     handle, _source = dashboard
     height_js = ("() => { const c = Object.values(window.__viserTestpoints.uplots).map(p => p.chart)"
                  ".find(c => (c.series[1] || {}).label === 'estimate'); return c.height; }")
     font_js = "() => parseFloat(getComputedStyle(document.querySelector('[data-testid=readout]')).fontSize)"
-    with chromium(width=1920, height=1080) as browsers:
+    with chromium(width=1920, height=1080, browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         page.add_style_tag(content=HIDE_TOAST)
         before, font = page.evaluate(height_js), page.evaluate(font_js)
@@ -176,12 +177,12 @@ def _overlaps(a: list[float], b: list[float]) -> bool:
 
 @pytest.mark.parametrize("projector", [False, True], ids=["normal", "projector"])
 def test_the_safety_panel_covers_no_display_label_at_1366(dashboard: tuple[DashboardHandle, FakeSource],
-                                                           projector: bool) -> None:
+                                                           projector: bool, shared_chromium: Any) -> None:
     """At 1366x768 (a projector) the 400 px Safety panel, floated 72 px into the 3D view, covered
     the Display folder's labels once the plots panel widened (the projector view leaves the 3D
     view 282 px). It now fits inside the view."""
     handle, _source = dashboard
-    with chromium(width=1366, height=768) as browsers:
+    with chromium(width=1366, height=768, browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         page.add_style_tag(content=HIDE_TOAST)
         if projector:
@@ -242,12 +243,12 @@ def _cursor_on_every_plot(page: Any) -> None:
 
 @pytest.mark.parametrize(("width", "height"), ((1600, 900), (1366, 768)), ids=lambda v: str(v))
 def test_no_legend_covers_a_plots_traces(dashboard: tuple[DashboardHandle, FakeSource],
-                                         width: int, height: int) -> None:
+                                         width: int, height: int, shared_chromium: Any) -> None:
     """The legends (with the cursor's values in them, the widest they get) sit outside every
     plot's drawing area: with the optional signals picked (the tip plot's legend then has six
     entries and wraps), and in the projector view (wider plots, a tall ω0 plot)."""
     handle, source = dashboard
-    with chromium(width=width, height=height) as browsers:
+    with chromium(width=width, height=height, browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         page.add_style_tag(content=HIDE_TOAST)
         source.send({"type": "start", "scenario": "paper-exp1", "mode": "realtime",

@@ -68,9 +68,10 @@ def _as_sent(values: np.ndarray) -> list[float | None]:
 
 def test_the_picker_draws_the_methods_signals_and_disabled_sliders_keep_their_handle(
     held: tuple[DashboardHandle, FakeSource],
+    shared_chromium: Any,
 ) -> None:
     handle, source = held
-    with chromium() as browsers:
+    with chromium(browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         _run_with_mechanisms(source, 30.0)
         _wait_drawn(page, 2.99)

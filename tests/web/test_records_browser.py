@@ -165,6 +165,7 @@ def _label(page: Any) -> str:
 
 def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
     lab: tuple[LiveServer, dict[str, str]], dashboard: tuple[DashboardHandle, LabDashboardSource],
+    shared_chromium: Any,
 ) -> None:
     server, ids = lab
     handle, source = dashboard
@@ -172,7 +173,8 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
     # a live run of another scenario goes on meanwhile: the replay's labels must be the record's
     source.send({"type": "select_scenario", "scenario": "payload-change"})
     wait_for(lambda: source.snapshot()["scenario"] == "payload-change", timeout_s=30, what="the next scenario")
-    with chromium(width=1000, height=700) as browsers:  # software WebGL on 2 loaded cores: small pages
+    # software WebGL on 2 loaded cores: small pages
+    with chromium(width=1000, height=700, browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         other = open_dashboard(browsers.new_context(), handle.port)
         source.send({"type": "start", "scenario": "payload-change", "mode": "realtime",
@@ -249,11 +251,12 @@ def test_replay_shows_the_records_samples_and_labels_in_one_browser_only(
 
 def test_overlay_of_two_recorded_runs_shows_both_series(
     lab: tuple[LiveServer, dict[str, str]], dashboard: tuple[DashboardHandle, LabDashboardSource],
+    shared_chromium: Any,
 ) -> None:
     server, ids = lab
     handle, _source = dashboard
     adaptive, fixed = _record(server, ids["paper-exp1"]), _record(server, ids["fixed-omega0"])
-    with chromium(width=1000, height=700) as browsers:
+    with chromium(width=1000, height=700, browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         _choose_record(page, "paper-exp1")
         page.locator("xpath=//*[text()='replay speed']/following::input[1]").click(force=True)

@@ -43,11 +43,11 @@ def _estop_in_view(page: Any) -> bool:
     return bool(page.evaluate(ESTOP_IN_VIEW_JS))
 
 
-def test_estop_by_key_while_idle_and_while_running() -> None:
+def test_estop_by_key_while_idle_and_while_running(shared_chromium: Any) -> None:
     source = FakeSource(speed=1.0)
     handle = start_dashboard(source, host="127.0.0.1", port=0)
     try:
-        with chromium(width=1366, height=768) as browsers:
+        with chromium(width=1366, height=768, browser=shared_chromium) as browsers:
             page = open_dashboard(browsers.new_context(), handle.port)
             _phase_is(page, "IDLE")
             assert _estop_in_view(page)
@@ -123,14 +123,14 @@ def _fault_then_reset(page: Any, source: CountingSource) -> None:
     _phase_is(page, "IDLE")
 
 
-def test_esc_that_closes_a_dropdown_or_leaves_a_text_box_does_not_stop_and_the_next_does() -> None:
+def test_esc_that_closes_a_dropdown_or_leaves_a_text_box_does_not_stop_and_the_next_does(shared_chromium: Any) -> None:
     """Closing a dropdown with Esc used to fault the arm too (the key listener clicked the e-stop
     whatever had the focus). Now the Esc that closes a widget only closes it: the page's commands
     (in order, one websocket) show no e-stop before the second Esc's."""
     source = CountingSource(speed=1.0)
     handle = start_dashboard(source, host="127.0.0.1", port=0)
     try:
-        with chromium(width=1366, height=768) as browsers:
+        with chromium(width=1366, height=768, browser=shared_chromium) as browsers:
             page = open_dashboard(browsers.new_context(), handle.port)
             _phase_is(page, "IDLE")
             assert KEYS_HELP in page.locator("[data-testid=keys-help]").inner_text()
@@ -153,11 +153,11 @@ def test_esc_that_closes_a_dropdown_or_leaves_a_text_box_does_not_stop_and_the_n
         source.close()
 
 
-def test_space_stops_and_never_clicks_the_focused_button() -> None:
+def test_space_stops_and_never_clicks_the_focused_button(shared_chromium: Any) -> None:
     source = CountingSource(speed=1.0)
     handle = start_dashboard(source, host="127.0.0.1", port=0)
     try:
-        with chromium(width=1366, height=768) as browsers:
+        with chromium(width=1366, height=768, browser=shared_chromium) as browsers:
             page = open_dashboard(browsers.new_context(), handle.port)
             _phase_is(page, "IDLE")
             assert page.evaluate(FOCUS_START_JS)
@@ -175,7 +175,7 @@ def test_space_stops_and_never_clicks_the_focused_button() -> None:
         source.close()
 
 
-def test_disconnected_banner_when_the_server_is_killed() -> None:
+def test_disconnected_banner_when_the_server_is_killed(shared_chromium: Any) -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     server = subprocess.Popen([sys.executable, "-u", "-m", "web.dashboard", "--port", "0"], cwd=ROOT, env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -188,7 +188,7 @@ def test_disconnected_banner_when_the_server_is_killed() -> None:
                 port = int(match.group(1))
                 break
         assert port is not None, "the dashboard did not say its port"
-        with chromium(width=1366, height=768) as browsers:
+        with chromium(width=1366, height=768, browser=shared_chromium) as browsers:
             page = open_dashboard(browsers.new_context(), port)
             disconnected = page.locator("[data-testid=banner-disconnected]")
             assert not disconnected.is_visible()

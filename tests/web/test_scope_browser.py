@@ -98,9 +98,10 @@ def held() -> Iterator[tuple[DashboardHandle, FakeSource]]:
 
 def test_pause_freezes_the_plots_while_the_run_goes_on_and_resume_goes_live(
     live: tuple[DashboardHandle, FakeSource],
+    shared_chromium: Any,
 ) -> None:
     handle, source = live
-    with chromium() as browsers:
+    with chromium(browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         _run(source, 120.0)  # long: software WebGL on a loaded machine makes the page slow
         _wait_drawn(page, 1.0)
@@ -129,9 +130,10 @@ def test_pause_freezes_the_plots_while_the_run_goes_on_and_resume_goes_live(
 
 def test_zoom_is_linked_the_cursor_shows_everywhere_and_the_csv_is_on_screen(
     held: tuple[DashboardHandle, FakeSource],
+    shared_chromium: Any,
 ) -> None:
     handle, source = held
-    with chromium() as browsers:
+    with chromium(browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         _run(source, 30.0)
         _wait_drawn(page, 3.99)
@@ -208,9 +210,10 @@ def test_zoom_is_linked_the_cursor_shows_everywhere_and_the_csv_is_on_screen(
 
 def test_bad_y_range_is_refused_the_picker_adds_series_and_png_exports(
     held: tuple[DashboardHandle, FakeSource],
+    shared_chromium: Any,
 ) -> None:
     handle, source = held
-    with chromium() as browsers:
+    with chromium(browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         _run(source, 30.0)
         _wait_drawn(page, 3.99)
@@ -269,14 +272,14 @@ WHOLE_SPAN_JS = """() => Object.values(window.__viserTestpoints.uplots).map(p =>
   })"""
 
 
-def test_a_plot_redrawn_with_a_new_y_range_keeps_showing_the_whole_window() -> None:
+def test_a_plot_redrawn_with_a_new_y_range_keeps_showing_the_whole_window(shared_chromium: Any) -> None:
     """A new y range re-creates the chart in the browser; viser's client then took the zoom it
     keeps (a fraction of the data span) from the new chart's unsettled scale, and the plot showed
     a wrong slice of the window (1.1 s of 10, or nothing) for the rest of the run."""
     source = FakeSource(speed=1.0, pause_at=10.0)  # live while the ranges change, then held
     handle = start_dashboard(source, host="127.0.0.1", port=0)
     try:
-        with chromium() as browsers:
+        with chromium(browser=shared_chromium) as browsers:
             page = open_dashboard(browsers.new_context(), handle.port)
             _run(source, 30.0)
             _wait_drawn(page, 1.0)

@@ -4,6 +4,8 @@ Chromium over the fake source: a 40 s fast run can be scrolled back to its start
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from tests.web.test_dashboard_browser import PLOTS_READY_JS
@@ -29,11 +31,11 @@ TIP_SPAN_JS = """() => {
 }"""
 
 
-def test_a_fast_run_can_be_scrolled_back_to_its_start() -> None:
+def test_a_fast_run_can_be_scrolled_back_to_its_start(shared_chromium: Any) -> None:
     source = FakeSource(speed=1.0)
     handle = start_dashboard(source, host="127.0.0.1", port=0)
     try:
-        with chromium() as browsers:
+        with chromium(browser=shared_chromium) as browsers:
             page = browsers.new_context().new_page()
             page.goto(f"http://127.0.0.1:{handle.port}/")
             page.wait_for_function(PLOTS_READY_JS, timeout=TIMEOUT_MS)

@@ -63,7 +63,7 @@ def _seat_state(server: LiveServer, token: str) -> str:
     return state
 
 
-def test_each_seat_shows_its_own_arm_and_the_instructor_lists_them(classroom: LiveServer) -> None:
+def test_each_seat_shows_its_own_arm_and_the_instructor_lists_them(classroom: LiveServer, shared_chromium: Any) -> None:
     one, two = _listing(classroom)
     dashboard = f"http://127.0.0.1:{classroom.app.state.dashboard.port}"
     for seat in (one, two):  # the class's URL is the seat's live view, the plain page beside it
@@ -71,7 +71,7 @@ def test_each_seat_shows_its_own_arm_and_the_instructor_lists_them(classroom: Li
         assert seat["page_url"].startswith(f"{classroom.url}/seat/{seat['id']}?token="), seat["page_url"]
     assert httpx.get(f"{dashboard}/seat/not-a-seat-secret", timeout=10).status_code == 404  # a wrong secret
 
-    with chromium(width=1600, height=900) as browsers:
+    with chromium(width=1600, height=900, browser=shared_chromium) as browsers:
         page_one = _open(browsers.new_context(), one["url"])
         page_two = _open(browsers.new_context(), two["url"])
         for page, mine, other in ((page_one, one, two), (page_two, two, one)):

@@ -140,9 +140,11 @@ def logged(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[DashboardHandle, F
 
 def test_one_thread_calls_viser_and_the_beam_meets_the_disc(
     logged: tuple[DashboardHandle, FakeSource, ViserCallLog],
+    shared_chromium: Any,
 ) -> None:
     handle, source, log = logged
-    with chromium(width=1000, height=700) as browsers:  # software WebGL: ~1 frame/s at 1600x900 here
+    # software WebGL: ~1 frame/s at 1600x900 here
+    with chromium(width=1000, height=700, browser=shared_chromium) as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
         page.wait_for_function("() => !!window.__viserMutable.nodeRefFromName['/rig/arm/tip']", timeout=TIMEOUT_MS)
         # back and forth for 30 s: the arm moves during the whole test
@@ -171,11 +173,11 @@ def test_one_thread_calls_viser_and_the_beam_meets_the_disc(
     assert log.foreign == [], log.foreign[:5]
 
 
-def test_no_estimate_is_a_gap_in_the_browser() -> None:
+def test_no_estimate_is_a_gap_in_the_browser(shared_chromium: Any) -> None:
     source = FakeSource(speed=1.0, pause_at=0.8)  # holds at 0.8 s: the update at 0.5 s is in view
     handle = start_dashboard(source, host="127.0.0.1", port=0)
     try:
-        with chromium() as browsers:
+        with chromium(browser=shared_chromium) as browsers:
             page = open_dashboard(browsers.new_context(), handle.port)
             for scenario, marks in (("paper-exp1", True), ("fixed-omega0", False)):
                 source.send({"type": "start", "scenario": scenario, "params": {}, "mode": "realtime"})

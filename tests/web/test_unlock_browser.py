@@ -44,9 +44,10 @@ def _enter(page: Any, token: str) -> None:
     page.get_by_role("button", name="Unlock controls", exact=True).click()
 
 
-def test_controls_unlock_only_with_the_right_token(guarded: tuple[DashboardHandle, list[str]]) -> None:
+def test_controls_unlock_only_with_the_right_token(guarded: tuple[DashboardHandle, list[str]],
+                                                   shared_chromium: Any) -> None:
     handle, tried = guarded
-    with chromium_context() as context:
+    with chromium_context(browser=shared_chromium) as context:
         page = open_dashboard(context, handle.port)
         page.wait_for_function("() => document.body.innerText.includes('Viewer mode')", timeout=TIMEOUT_MS)
         for label in BUTTONS:  # a viewer's e-stop stays enabled: any session may stop the arm
