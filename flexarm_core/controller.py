@@ -3,7 +3,7 @@
 One call of :meth:`AdaptiveController.step` is one control period:
 
 1. tip from the sensors, ``theta_t = theta_m - (n/c) Gamma_coup`` (30);
-2. the estimator takes the sample; when its identification ends accepted
+2. the estimator takes the sample (:mod:`flexarm_core.identification`); when its identification ends accepted
    (:mod:`flexarm_core.supervisor`) the outer loop is retuned with the new
    omega0 (certainty equivalence), when it ends failed the omega0 stays;
 3. between identifications, the residual monitor checks the model still fits
@@ -33,15 +33,17 @@ from flexarm_core.gpi import (
     OuterGains,
     OuterGPI,
     inner_gains,
+    inner_stage,
+    outer_stage,
     transfer_functions,
 )
+from flexarm_core.identification import Identification, IdentificationSequence
 from flexarm_core.methods import make_estimator
-from flexarm_core.monitor import ResidualMonitor, mismatch_event
+from flexarm_core.monitor import ResidualMonitor
 from flexarm_core.params import Config
 from flexarm_core.plan import RunPlan, plan_change, prepare_run
 from flexarm_core.probe import ProbeSizer, sizes_to_noise
 from flexarm_core.replan import Replanner
-from flexarm_core.supervisor import Verdict
 from flexarm_core.trajectory import RestToRest
 from flexarm_core.tuning import poles_report
 
@@ -68,30 +70,6 @@ class StepSignals:
     residual_ratio: float = math.nan
     estimator_num: float = math.nan
     estimator_den: float = math.nan
-
-
-@dataclass
-class Identification:
-    """One identification: started at ``t_start`` [s] because of ``reason``."""
-
-    t_start: float
-    reason: str
-    t_update: float | None = None
-    omega0_estimate: float | None = None
-    accepted: bool = False
-    failure: str | None = None  # why no estimate was accepted (insufficient excitation, ...)
-    verdict: str | None = None  # how it ended: a supervisor.Verdict name in lower case; None while open
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "t_start": self.t_start,
-            "reason": self.reason,
-            "t_update": self.t_update,
-            "omega0_estimate": self.omega0_estimate,
-            "accepted": self.accepted,
-            "failure": self.failure,
-            "verdict": self.verdict,
-        }
 
 
 class AdaptiveController:
@@ -142,15 +120,17 @@ class AdaptiveController:
         # fixed for a run (estimator.* and trajectory.*: session._FIXED_DURING_RUN); read every period
         self._auto_reidentify = est.auto_reidentify
         self._holds = config.trajectory.hold_probe > 0.0
-        self.identifications: list[Identification] = [Identification(t_start=0.0, reason="start")]
-        self.events: list[dict[str, Any]] = []
         self.controller_initial = self.transfer_functions()
         self.out = StepSignals(omega0_used=self.omega0)
-        self._restart_at: str | None = None
         self._probes = 0  # holds for a probe since the last accepted identification (move_gate.py)
         self._t_retuned = -math.inf  # [s] of the last omega0 update
         # re-planning at an update during a move, provisional retunes (replan.py); None: neither
         self.replanner = Replanner(config, band=plan.band) if ctrl.replan or ctrl.provisional_start > 0.0 else None
+        # start, finish, restart of the identifications (identification.py), the batch engine's too
+        self.ident = IdentificationSequence(self.estimator, self.monitor, size=None,
+                                            replan_window=self.replanner.window if self.replanner else None)
+        self.identifications: list[Identification] = self.ident.identifications[0]
+        self.events: list[dict[str, Any]] = self.ident.events[0]
 
     @property
     def auto_reidentify(self) -> bool:
@@ -161,19 +141,22 @@ class AdaptiveController:
     # ---- commands (take effect at the next sample) ----
     def reidentify(self, reason: str = "command") -> None:
         """Restart the identification at the next sample."""
-        self._restart_at = reason
+        self.ident.ask(0, reason)
 
     def set_omega0(self, omega0: float, *, t: float, reason: str) -> None:
         """Retune the outer loop and the feedforward for ``omega0`` [rad/s], from the next sample on.
 
         Bumpless per ``controller.retune`` (:mod:`flexarm_core.retune`).
         """
+        self._retune_omega0(omega0, t)
+        self.events.append({"t": t, "type": "omega0_update", "omega0": omega0, "reason": reason})
+
+    def _retune_omega0(self, omega0: float, t: float) -> None:
         self.omega0 = omega0
         self._t_retuned = t
         # the set pole, or lower where the noise voltage needs it (the plan's table)
         gains, outer = self.plan.outer_tuning(self.config, omega0)
         self._retune_to(gains, outer, None, 1.0 / (omega0 * omega0))
-        self.events.append({"t": t, "type": "omega0_update", "omega0": omega0, "reason": reason})
 
     def outer_feedback_off(self) -> None:
         """Loss-of-control fallback: ``theta_m_ref = theta_m*`` (23), the outer tip feedback off.
@@ -185,7 +168,7 @@ class AdaptiveController:
         """
         o = self.outer
         self._retune = None
-        off = OuterDiscrete(d=0.0, c=0.0, ad=o.coefs.ad, bd=o.coefs.bd)
+        off = o.coefs.without_feedback()
         o.set_gains(OuterGains(g2=o.gains.g2, g1=0.0, g0=0.0), off)
         self.design = (off, self.design[1])
 
@@ -209,50 +192,26 @@ class AdaptiveController:
     def _retune_to(self, gains: Any, outer: OuterDiscrete, inner: InnerDiscrete | None, iw2: float) -> None:
         self.design = (outer, inner if inner is not None else self.design[1])
         self.outer.gains = gains  # the continuous form reported from now on
-        mode = self.config.controller.retune
-        if mode == "none":  # the paper's raw swap, states untouched
+        pending = rt.request(self.config.controller.retune, self._retune, outer=outer, inner=inner, iw2=iw2,
+                             old_outer=self.outer.coefs, old_inner=self.inner.coefs, old_iw2=self._inv_w2)  # fmt: skip
+        if pending is None:  # "none": the paper's raw swap, states untouched
             self.outer.set_gains(gains, outer)
             self._inv_w2 = iw2
             if inner is not None:
                 self.inner.set_gains(self.inner.gains, inner)
             return
-        pending = self._retune
-        if pending is not None and inner is None:
-            inner = pending.inner  # a pole change still pending keeps its inner loop
-        self._retune = rt.PendingRetune(
-            outer=outer, inner=inner, iw2=iw2,
-            old_outer=self.outer.coefs, old_inner=self.inner.coefs, old_iw2=self._inv_w2,
-        )  # fmt: skip
+        self._retune = pending
 
     def _retune_outer(self, pending: rt.PendingRetune, e: float, r2: float) -> None:
         """Apply the pending retune's outer part at this sample's error ``e`` and reference acceleration ``r2``."""
-        o = self.outer
-        if self.config.controller.retune == "reinit":
-            y = rt.outer_law(self._inv_w2, o._g1, o._c, o.x, e, r2)  # what the old law outputs now
-            o.set_gains(o.gains, pending.outer)
-            self._inv_w2 = pending.iw2
-            o.x = rt.outer_reinit_x(y, pending.iw2, pending.outer.d, pending.outer.c, e, r2)
-            return
-        frac = min(1.0, pending.k / max(1, self.config.controller.ramp_periods))
-        assert pending.old_outer is not None
-        o.set_gains(o.gains, rt.blend_outer(pending.old_outer, pending.outer, frac) if frac < 1.0 else pending.outer)
-        self._inv_w2 = rt.blend(pending.old_iw2, pending.iw2, frac) if frac < 1.0 else pending.iw2
+        o, ctrl = self.outer, self.config.controller
+        coefs, self._inv_w2, o.x = rt.outer_step(pending, ctrl.retune, ctrl.ramp_periods, o.coefs, self._inv_w2,
+                                                 o.x, e, r2)  # fmt: skip
+        o.set_gains(o.gains, coefs)
 
     def _retune_inner(self, pending: rt.PendingRetune, e: float) -> None:
-        i, new = self.inner, pending.inner
-        if self.config.controller.retune == "reinit":
-            if new is not None:
-                u = i.output(e)
-                i.set_gains(i.gains, new)
-                i.w1 = rt.inner_reinit_w1(u, new, e, i.w2)
-            self._retune = None
-            return
-        frac = min(1.0, pending.k / max(1, self.config.controller.ramp_periods))
-        if new is not None:
-            assert pending.old_inner is not None
-            i.set_gains(i.gains, rt.blend_inner(pending.old_inner, new, frac) if frac < 1.0 else new)
-        pending.k += 1
-        if frac >= 1.0:
+        ctrl = self.config.controller
+        if rt.inner_step(pending, ctrl.retune, ctrl.ramp_periods, self.inner, e):
             self._retune = None
 
     def transfer_functions(self) -> dict[str, dict[str, list[float]]]:
@@ -276,7 +235,11 @@ class AdaptiveController:
             self._size_probe(t, gamma)
         if self._holds and self.reference.due(t) is not None:  # (asked here: a call fewer on most periods)
             self._gate_move(t)
-        self._identify(t, theta_m, gamma)
+        _, accepted, omega0 = self.ident.step(t, theta_m, gamma, self.omega0, self.adapt,
+                                              self._auto_reidentify and self.adapt)  # fmt: skip
+        if accepted:
+            self._probes = 0
+            self._retune_omega0(omega0, t)  # (the event is the identification's)
 
         if self.replanner is None:
             r0, r1, r2, r3, r4 = self.reference.evaluate(t)
@@ -286,21 +249,12 @@ class AdaptiveController:
         pending = self._retune
         if pending is not None:
             self._retune_outer(pending, e_outer, r2)
-        iw2 = self._inv_w2
-        theta_m_star = iw2 * r2 + r0  # (23)
-        theta_m_ref = theta_m_star + self.outer.step(e_outer)
-        u_ff = self.inv_A * (iw2 * r4 + r2) + self.B_over_A * (iw2 * r3 + r1)  # (36)
+        theta_m_ref, u_ff = outer_stage(self.outer, self._inv_w2, e_outer, r0, r1, r2, r3, r4, self.inv_A,
+                                        self.B_over_A)  # (23), (28), (36)  # fmt: skip
         e_inner = theta_m_ref - theta_m
         if pending is not None:
             self._retune_inner(pending, e_inner)
-        inner, limit = self.inner, self.limit
-        u = u_ff + inner.output(e_inner) + gamma * self.inv_k  # (18)
-        sat = 0.0
-        if u > limit:
-            u, sat = limit, 1.0
-        elif u < -limit:
-            u, sat = -limit, -1.0
-        inner.update(e_inner, sat)
+        u, sat = inner_stage(self.inner, e_inner, u_ff, gamma, self.inv_k, self.limit)  # (35), (18)
 
         o, est = self.out, self.estimator
         o.t, o.theta_m, o.theta_t, o.theta_t_ref, o.theta_m_ref = t, theta_m, theta_t, r0, theta_m_ref
@@ -315,7 +269,7 @@ class AdaptiveController:
     def unidentified(self) -> str | None:
         """Why the omega0 in use is not the estimate of a finished, accepted identification (None: it is)."""
         last = self.identifications[-1]
-        open_ = self._restart_at is not None or self.estimator.running
+        open_ = self.ident.restart or self.estimator.running
         return move_gate.unidentified(open_=open_, last_accepted=last.accepted, last_verdict=last.verdict)
 
     def _gate_move(self, t: float) -> None:
@@ -330,14 +284,14 @@ class AdaptiveController:
             return
         last = self.identifications[-1]
         self._probes, event, reason = move_gate.due_move(
-            ref, t, adapt=self.adapt, running=self.estimator.running, restart_pending=self._restart_at is not None,
+            ref, t, adapt=self.adapt, running=self.estimator.running, restart_pending=self.ident.restart,
             opened=last.t_start, last_accepted=last.accepted, last_verdict=last.verdict, t_retuned=self._t_retuned,
             probes=self._probes, params=self.config.trajectory,
         )  # fmt: skip
         if event is not None:
             self.events.append(event)
         if reason is not None:  # one due at this sample (residual) starts anyway
-            self._restart_at = reason
+            self.ident.ask(0, reason)
 
     def _size_probe(self, t: float, gamma: float) -> None:
         """Listening before the probe (probe.py); at its start, its amplitude and the first identification's start.
@@ -365,50 +319,6 @@ class AdaptiveController:
         Idempotent. ``out`` then shows the failure, not a running estimate.
         """
         est = self.estimator
-        if est.running:
-            est.close(t, Verdict.RUN_ENDED)
-            self._finish_identification(self.identifications[-1], t)
+        self.ident.close(t, self.omega0, self.adapt)
         self.out.omega0_estimate = est.estimate
         self.out.estimator_status = est.status.value
-
-    def _identify(self, t: float, theta_m: float, gamma: float) -> None:
-        est = self.estimator
-        if self._restart_at is not None:
-            self._start_identification(t, self._restart_at)
-            self._restart_at = None
-        ended = est.update(t, theta_m, gamma)  # every sample: its link filter also feeds the monitor
-        if ended:
-            self._finish_identification(self.identifications[-1], t)
-        judge = self._auto_reidentify and self.adapt and not est.running and not ended  # (auto_reidentify)
-        m = self.monitor
-        if m.update(self.omega0, judge):  # est.recent took this sample in est.update
-            self.events.append(mismatch_event(t, m.mismatch, m.significance))
-            self._restart_at = "residual"  # the next sample starts the window (this one is taken)
-
-    def _start_identification(self, t: float, reason: str) -> None:
-        est = self.estimator
-        if est.running:  # a command while identifying: the open one ends, it does not vanish
-            est.close(t, Verdict.RESTARTED)
-            self._finish_identification(self.identifications[-1], t)
-        est.restart(t, omega0_in_use=self.omega0)
-        self.identifications.append(Identification(t_start=t, reason=reason))
-        self.events.append({"t": t, "type": "identification_start", "reason": reason})
-
-    def _finish_identification(self, ident: Identification, t: float) -> None:
-        est = self.estimator
-        ident.t_update = t
-        ident.verdict = est.verdict.name.lower()
-        self.monitor.rearm()
-        if est.status is EstimatorStatus.FROZEN:
-            ident.omega0_estimate = est.frozen_value
-            ident.accepted = self.adapt
-            if self.adapt:
-                self._probes = 0
-                self.set_omega0(est.frozen_value, t=t, reason=ident.reason)
-        else:
-            ident.failure = est.failure
-            self.events.append({"t": t, "type": "identification_failed", "reason": est.failure})
-            if self.replanner is not None and self.replanner.provisional_in_window:
-                # the omega0 in use is this window's own, not vetted; close to the truth, the monitor would not
-                # fire: the identification restarts at once (replan.py)
-                self._restart_at = "provisional"

@@ -186,6 +186,11 @@ class Omega0Estimator:
         self.method.restart(members)
 
     @property
+    def accepted(self) -> Any:
+        """Where the latest identification ended accepted (status frozen): a bool, or a (B,) mask."""
+        return self.status == self._status[2]
+
+    @property
     def excitation(self) -> float:
         """RMS [N m] over the window so far of the coupling torque low-passed by F(s), less the filter's memory."""
         return float(excitation_rms(max(self.fit.projected()[1], 0.0), self.samples, c_over_n=self.c_over_n))

@@ -23,7 +23,13 @@ of the same structure (:mod:`flexarm_core.discrete`).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from flexarm_core.lanes import saturate
 
 
 @dataclass(frozen=True)
@@ -87,6 +93,10 @@ class OuterDiscrete:
         ad = math.exp(-gains.g2 * h)
         return OuterDiscrete(d=gains.g1, c=gains.g0 - gains.g1 * gains.g2, ad=ad, bd=(1.0 - ad) / gains.g2)
 
+    def without_feedback(self) -> OuterDiscrete:
+        """The loss-of-control fallback's law (23) alone: no output, the state's filter kept."""
+        return OuterDiscrete(d=0.0, c=0.0, ad=self.ad, bd=self.bd)
+
 
 @dataclass(frozen=True)
 class InnerDiscrete:
@@ -117,46 +127,56 @@ class InnerDiscrete:
 
 
 class OuterGPI:
-    """The discrete outer loop (28) with its state ``x``.
+    """The discrete outer loop (28) with its state ``x``, for one run (floats) or B members ((B,) arrays).
 
     Input ``e = theta_t* - theta_t`` [rad]; output ``theta_m - theta_m*`` [rad].
     ``gains`` is the continuous design (the paper's printed form), ``coefs``
-    what runs. Retuning keeps ``x``; making the output continuous across a
-    retune is the caller's (:mod:`flexarm_core.retune`).
+    what runs (one run's; a batch's members' are :meth:`member`). Retuning keeps ``x``; making the output
+    continuous across a retune is the caller's (:mod:`flexarm_core.retune`).
     """
 
     def __init__(self, gains: OuterGains, coefs: OuterDiscrete) -> None:
-        self.x = 0.0
+        self.x: Any = 0.0
         self.set_gains(gains, coefs)
+
+    @classmethod
+    def lanes(cls, gains: OuterGains, coefs: Sequence[OuterDiscrete]) -> OuterGPI:
+        """The outer loops of B members, member b's coefficients ``coefs[b]`` (``gains``: the design reported)."""
+        o = cls(gains, coefs[0])
+        o.x = np.zeros(len(coefs))
+        o._g1, o._c, o._ad, o._bd = (np.array([getattr(c, f) for c in coefs]) for f in ("d", "c", "ad", "bd"))
+        return o
 
     def set_gains(self, gains: OuterGains, coefs: OuterDiscrete) -> None:
         self.gains, self.coefs = gains, coefs
         self._g1, self._c, self._ad, self._bd = coefs.d, coefs.c, coefs.ad, coefs.bd
 
+    def member(self, b: int) -> OuterDiscrete:
+        """Member ``b``'s coefficients (of :meth:`lanes`)."""
+        return OuterDiscrete(d=float(self._g1[b]), c=float(self._c[b]), ad=float(self._ad[b]), bd=float(self._bd[b]))
+
+    def set_member(self, b: int, coefs: OuterDiscrete) -> None:
+        """Member ``b``'s coefficients from now on (of :meth:`lanes`; one run: :meth:`set_gains`)."""
+        self._g1[b], self._c[b], self._ad[b], self._bd[b] = coefs.d, coefs.c, coefs.ad, coefs.bd
+
     def output(self, e: float) -> float:
         """Output for the error ``e`` of this sample, without advancing the state."""
         return self._g1 * e + self._c * self.x
-
-    def step(self, e: float) -> float:
-        """Output for the error ``e`` of this sample, then advance the state with ``e`` held."""
-        x = self.x
-        self.x = self._ad * x + self._bd * e
-        return self._g1 * e + self._c * x
 
 
 class InnerGPI:
     """The discrete inner loop (35): ``u = d e + r1 w1 + r2 w2`` (:class:`InnerDiscrete`).
 
     ``w1`` is the integral action, ``w2`` the error filtered by the second
-    pole. Input ``e = theta_m_r - theta_m`` [rad], output ``u_c - u_c*`` [V].
-    With ``anti_windup`` the integral is held while the amplifier saturates
+    pole (floats, or (B,) arrays for B members with one design). Input ``e = theta_m_r - theta_m`` [rad],
+    output ``u_c - u_c*`` [V]. With ``anti_windup`` the integral is held while the amplifier saturates
     in the direction the error pushes.
     """
 
-    def __init__(self, gains: InnerGains, coefs: InnerDiscrete, *, anti_windup: bool) -> None:
+    def __init__(self, gains: InnerGains, coefs: InnerDiscrete, *, anti_windup: bool, size: int | None = None) -> None:
         self.anti_windup = anti_windup
-        self.w1 = 0.0
-        self.w2 = 0.0
+        self.w1: Any = 0.0 if size is None else np.zeros(size)
+        self.w2: Any = 0.0 if size is None else np.zeros(size)
         self.set_gains(gains, coefs)
 
     def set_gains(self, gains: InnerGains, coefs: InnerDiscrete) -> None:
@@ -167,9 +187,34 @@ class InnerGPI:
     def output(self, e: float) -> float:
         return self._d * e + self._r1 * self.w1 + self._r2 * self.w2
 
-    def update(self, e: float, saturation: float = 0.0) -> None:
-        """Advance one sample; ``saturation`` is +1/-1 when the amplifier clipped high/low (positional: every
-        period calls it)."""
-        if not (self.anti_windup and saturation * e > 0.0):
-            self.w1 += self.sample_time * e
-        self.w2 = self._ad * self.w2 + self._bd * e
+
+def outer_stage(o: OuterGPI, iw2: Any, e: Any, r0: Any, r1: Any, r2: Any, r3: Any, r4: Any, inv_A: float,
+                B_over_A: float) -> tuple[Any, Any]:  # fmt: skip
+    """The outer loop's period: ``theta_m_ref = theta_m* + C_o e`` [rad] (23), (28) and ``u_c*`` [V] (36).
+
+    ``iw2`` 1/omega0^2 [s^2], ``e`` the tip error [rad], ``r0..r4`` the tip reference and its derivatives
+    (rad, rad/s, ...), ``inv_A`` 1/A, ``B_over_A`` B/A of the motor (21); advances ``o.x`` with ``e`` held.
+    Floats or (B,) arrays; positional arguments (every period calls it).
+    """
+    x = o.x
+    o.x = o._ad * x + o._bd * e
+    theta_m_ref = (iw2 * r2 + r0) + (o._g1 * e + o._c * x)
+    return theta_m_ref, inv_A * (iw2 * r4 + r2) + B_over_A * (iw2 * r3 + r1)
+
+
+def inner_stage(i: InnerGPI, e: Any, u_ff: Any, gamma: Any, inv_k: float, limit: float) -> tuple[Any, Any]:
+    """The inner loop's period: ``u = u_c* + C_i e + Gamma_coup/k`` [V] (35), (18), saturated at ``limit`` [V].
+
+    ``e = theta_m_ref - theta_m`` [rad], ``gamma`` the coupling torque [N m], ``inv_k`` 1/k [V/(N m)]. Returns
+    (u, saturation: +1/-1 where clipped high/low, else 0); advances ``w1`` (held by the anti-windup where the
+    clip and the error push the same way) and ``w2``. Floats or (B,) arrays; positional arguments.
+    """
+    w1 = i.w1
+    u, sat = saturate(u_ff + (i._d * e + i._r1 * w1 + i._r2 * i.w2) + gamma * inv_k, limit)
+    hold = (sat * e > 0.0) & i.anti_windup
+    if hold.__class__ is np.ndarray:
+        i.w1 = np.where(hold, w1, w1 + i.sample_time * e)
+    elif not hold:
+        i.w1 = w1 + i.sample_time * e
+    i.w2 = i._ad * i.w2 + i._bd * e
+    return u, sat

@@ -58,3 +58,36 @@ def maximum(a: Any, b: Any) -> Any:
 def larger(a: float, b: float) -> float:
     """Python's ``max(a, b)`` of two floats (``b`` where ``b > a``, else ``a``), at a third of the builtin's cost."""
     return b if b > a else a
+
+
+def members(mask: Any) -> list[int]:
+    """The members where ``mask`` holds, in order (one run: ``[0]`` or ``[]``): a record is built one member at a
+    time."""
+    if mask.__class__ is np.ndarray:
+        return np.flatnonzero(mask).tolist()  # type: ignore[no-any-return]
+    return [0] if mask else []
+
+
+def at(x: Any, member: int) -> Any:
+    """Member ``member``'s value of ``x`` as a Python scalar (one run: ``x`` itself)."""
+    return x[member].item() if x.__class__ is np.ndarray else x
+
+
+def put(a: Any, member: int, value: Any) -> Any:
+    """``a`` with ``value`` for ``member``: an array set in place and returned, one run's value replaced."""
+    if a.__class__ is np.ndarray:
+        a[member] = value
+        return a
+    return value
+
+
+def saturate(u: Any, limit: float) -> tuple[Any, Any]:
+    """``u`` clipped to +/- ``limit``, and the saturation: +1.0/-1.0 where clipped high/low, else 0.0."""
+    if u.__class__ is np.ndarray:
+        hi, lo = u > limit, u < -limit
+        return np.where(hi, limit, np.where(lo, -limit, u)), np.where(hi, 1.0, np.where(lo, -1.0, 0.0))
+    if u > limit:
+        return limit, 1.0
+    if u < -limit:
+        return -limit, -1.0
+    return u, 0.0

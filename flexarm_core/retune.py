@@ -18,15 +18,17 @@ at a = 10 rad/s), the one in ``w1`` with the inner closed loop's.
 ``ramp_periods`` periods, the states untouched; the step per period is the
 raw step divided by ``ramp_periods``.
 
-The arithmetic is in plain functions on floats so that the batch engine
-(:mod:`flexarm_core.batch.loop`) applies it to each member with the same bits.
+The rules are one definition on one run's (or one batch member's) floats: :func:`request` at a retune,
+:func:`outer_step` and :func:`inner_step` at each period's law until the retune is done; the controller
+calls them for its run, the batch engine (:mod:`flexarm_core.batch.law`) for each member retuning, with the
+same bits.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from flexarm_core.gpi import InnerDiscrete, OuterDiscrete
+from flexarm_core.gpi import InnerDiscrete, InnerGPI, OuterDiscrete
 
 RETUNE_MODES = ("reinit", "ramp", "none")
 
@@ -79,3 +81,49 @@ def blend_inner(old: InnerDiscrete, new: InnerDiscrete, frac: float) -> InnerDis
         d=blend(old.d, new.d, frac), r1=blend(old.r1, new.r1, frac), r2=blend(old.r2, new.r2, frac),
         ad=new.ad, bd=new.bd, h=new.h,
     )  # fmt: skip
+
+
+def request(mode: str, pending: PendingRetune | None, *, outer: OuterDiscrete, inner: InnerDiscrete | None,
+            iw2: float, old_outer: OuterDiscrete, old_inner: InnerDiscrete | None,
+            old_iw2: float) -> PendingRetune | None:  # fmt: skip
+    """The retune to the new ``outer`` (``inner``: None, unchanged) and 1/omega0^2 ``iw2`` [s^2], from the law in
+    use (``old_*``), replacing ``pending``; None for ``mode`` ``none``: the caller swaps the coefficients at once
+    (the paper's raw swap, states untouched). A pole change still pending keeps its inner loop."""
+    if mode == "none":
+        return None
+    if pending is not None and inner is None:
+        inner = pending.inner
+    return PendingRetune(outer=outer, inner=inner, iw2=iw2, old_outer=old_outer, old_inner=old_inner, old_iw2=old_iw2)
+
+
+def outer_step(pending: PendingRetune, mode: str, periods: int, coefs: OuterDiscrete, iw2: float, x: float,
+               e: float, r2: float) -> tuple[OuterDiscrete, float, float]:  # fmt: skip
+    """The outer coefficients, 1/omega0^2 [s^2] and state ``x`` to run this period's law with, from those in use
+    (``coefs``, ``iw2``, ``x``) at this sample's error ``e`` [rad] and reference acceleration ``r2`` [rad/s^2]."""
+    if mode == "reinit":
+        y = outer_law(iw2, coefs.d, coefs.c, x, e, r2)  # what the old law outputs now
+        new = pending.outer
+        return new, pending.iw2, outer_reinit_x(y, pending.iw2, new.d, new.c, e, r2)
+    frac = min(1.0, pending.k / max(1, periods))
+    if frac >= 1.0:
+        return pending.outer, pending.iw2, x
+    assert pending.old_outer is not None
+    return blend_outer(pending.old_outer, pending.outer, frac), blend(pending.old_iw2, pending.iw2, frac), x
+
+
+def inner_step(pending: PendingRetune, mode: str, periods: int, inner: InnerGPI, e: float) -> bool:
+    """The pending retune's inner part applied to ``inner`` at its error ``e`` [rad] (where it has one), after
+    :func:`outer_step` in the same period; True when the retune is done."""
+    new = pending.inner
+    if mode == "reinit":
+        if new is not None:
+            u = inner.output(e)
+            inner.set_gains(inner.gains, new)
+            inner.w1 = inner_reinit_w1(u, new, e, inner.w2)
+        return True
+    frac = min(1.0, pending.k / max(1, periods))
+    if new is not None:
+        assert pending.old_inner is not None
+        inner.set_gains(inner.gains, blend_inner(pending.old_inner, new, frac) if frac < 1.0 else new)
+    pending.k += 1
+    return frac >= 1.0
