@@ -25,6 +25,7 @@ from typing import Any
 from flexarm_core import move_gate
 from flexarm_core import retune as rt
 from flexarm_core.backend import Measurement
+from flexarm_core.control_law import ControlLaw
 from flexarm_core.estimator import EstimatorStatus
 from flexarm_core.gpi import (
     InnerDiscrete,
@@ -33,8 +34,6 @@ from flexarm_core.gpi import (
     OuterGains,
     OuterGPI,
     inner_gains,
-    inner_stage,
-    outer_stage,
     transfer_functions,
 )
 from flexarm_core.identification import Identification, IdentificationSequence
@@ -96,10 +95,8 @@ class AdaptiveController:
         plant, ctrl, est = config.plant, config.controller, config.estimator
         h = config.run.sample_time
         self.n_over_c = plant.gear_ratio / plant.stiffness
-        self.inv_k = 1.0 / plant.torque_constant
         self.inv_A = 1.0 / plant.A
         self.B_over_A = plant.B / plant.A
-        self.limit = plant.voltage_limit
         self.reference = RestToRest(config.trajectory)
         # the probe sized to the noise measured at rest before it (probe.py); None: a fixed probe or none
         self.probe_sizer = ProbeSizer(config.trajectory) if sizes_to_noise(config.trajectory) else None
@@ -114,8 +111,8 @@ class AdaptiveController:
         self.design: tuple[OuterDiscrete, InnerDiscrete] = (plan.outer, plan.inner)
         self.outer = OuterGPI(plan.outer_gains, plan.outer)
         self.inner = InnerGPI(plan.inner_gains, plan.inner, anti_windup=ctrl.anti_windup)
-        self._inv_w2 = 1.0 / self.omega0**2
-        self._retune: rt.PendingRetune | None = None  # applied inside the next step (retune.py)
+        # the law and its retunes (control_law.py), the batch engine's too; a retune applies inside the next step
+        self.law = ControlLaw(config, self.outer, self.inner, 1.0 / self.omega0**2)
         self.adapt = ctrl.adapt
         # fixed for a run (estimator.* and trajectory.*: session._FIXED_DURING_RUN); read every period
         self._auto_reidentify = est.auto_reidentify
@@ -137,6 +134,36 @@ class AdaptiveController:
         """Whether the residual monitor may restart the identification: derived, so a mid-run change of
         ``adapt`` takes effect (with adaptation off the omega0 in use is knowingly wrong: it would always fire)."""
         return self._auto_reidentify and self.adapt
+
+    @property
+    def limit(self) -> float:
+        """The voltage limit [V] the law saturates at."""
+        return self.law.limit
+
+    @limit.setter
+    def limit(self, value: float) -> None:
+        self.law.limit = value
+
+    @property
+    def _inv_w2(self) -> float:
+        """1/omega0^2 [s^2] of the law in use (the feedforward (23), (36))."""
+        return float(self.law.iw2)
+
+    @_inv_w2.setter
+    def _inv_w2(self, value: float) -> None:
+        self.law.iw2 = value
+
+    @property
+    def _retune(self) -> rt.PendingRetune | None:
+        """The retune in progress (retune.py), None when there is none."""
+        return self.law.retunes.get(0)
+
+    @_retune.setter
+    def _retune(self, pending: rt.PendingRetune | None) -> None:
+        if pending is None:
+            self.law.retunes.pop(0, None)
+        else:
+            self.law.retunes[0] = pending
 
     # ---- commands (take effect at the next sample) ----
     def reidentify(self, reason: str = "command") -> None:
@@ -167,10 +194,9 @@ class AdaptiveController:
         restores the outer loop bumplessly (its re-initialisation starts from this law's output).
         """
         o = self.outer
-        self._retune = None
-        off = o.coefs.without_feedback()
-        o.set_gains(OuterGains(g2=o.gains.g2, g1=0.0, g0=0.0), off)
-        self.design = (off, self.design[1])
+        self.law.feedback_off(0)
+        o.gains = OuterGains(g2=o.gains.g2, g1=0.0, g0=0.0)
+        self.design = (o.coefs, self.design[1])
 
     def set_poles(self, *, outer_pole: float, inner_pole: float, config: Config, plan: RunPlan | None = None) -> None:
         """Move the closed-loop poles (a config already validated by the caller), bumpless like an omega0 update.
@@ -180,39 +206,17 @@ class AdaptiveController:
         if not plan.serves_change(config):
             raise ValueError("the run plan was prepared for another configuration (flexarm_core.plan.plan_change)")
         self.plan, self.config = plan, config
+        self.law.configure(config)
         plant = config.plant
         inner = plan.inner
         gains, outer = plan.outer_tuning(config, self.omega0)
         self.inner.gains = inner_gains(inner_pole, plant.A, plant.B)
-        self._retune_to(gains, outer, inner, self._retune_iw2())
-
-    def _retune_iw2(self) -> float:
-        return self._retune.iw2 if self._retune is not None else self._inv_w2
+        self._retune_to(gains, outer, inner, self.law.pending_iw2(0))
 
     def _retune_to(self, gains: Any, outer: OuterDiscrete, inner: InnerDiscrete | None, iw2: float) -> None:
         self.design = (outer, inner if inner is not None else self.design[1])
         self.outer.gains = gains  # the continuous form reported from now on
-        pending = rt.request(self.config.controller.retune, self._retune, outer=outer, inner=inner, iw2=iw2,
-                             old_outer=self.outer.coefs, old_inner=self.inner.coefs, old_iw2=self._inv_w2)  # fmt: skip
-        if pending is None:  # "none": the paper's raw swap, states untouched
-            self.outer.set_gains(gains, outer)
-            self._inv_w2 = iw2
-            if inner is not None:
-                self.inner.set_gains(self.inner.gains, inner)
-            return
-        self._retune = pending
-
-    def _retune_outer(self, pending: rt.PendingRetune, e: float, r2: float) -> None:
-        """Apply the pending retune's outer part at this sample's error ``e`` and reference acceleration ``r2``."""
-        o, ctrl = self.outer, self.config.controller
-        coefs, self._inv_w2, o.x = rt.outer_step(pending, ctrl.retune, ctrl.ramp_periods, o.coefs, self._inv_w2,
-                                                 o.x, e, r2)  # fmt: skip
-        o.set_gains(o.gains, coefs)
-
-    def _retune_inner(self, pending: rt.PendingRetune, e: float) -> None:
-        ctrl = self.config.controller
-        if rt.inner_step(pending, ctrl.retune, ctrl.ramp_periods, self.inner, e):
-            self._retune = None
+        self.law.retune(0, outer, inner, iw2)
 
     def transfer_functions(self) -> dict[str, dict[str, list[float]]]:
         """The continuous design in the paper's form (eqs 39, 41, 43); what runs is :attr:`design`."""
@@ -245,16 +249,7 @@ class AdaptiveController:
             r0, r1, r2, r3, r4 = self.reference.evaluate(t)
         else:
             r0, r1, r2, r3, r4 = self.replanner.reference(self, t, theta_m, gamma)
-        e_outer = r0 - theta_t
-        pending = self._retune
-        if pending is not None:
-            self._retune_outer(pending, e_outer, r2)
-        theta_m_ref, u_ff = outer_stage(self.outer, self._inv_w2, e_outer, r0, r1, r2, r3, r4, self.inv_A,
-                                        self.B_over_A)  # (23), (28), (36)  # fmt: skip
-        e_inner = theta_m_ref - theta_m
-        if pending is not None:
-            self._retune_inner(pending, e_inner)
-        u, sat = inner_stage(self.inner, e_inner, u_ff, gamma, self.inv_k, self.limit)  # (35), (18)
+        u, sat, theta_m_ref = self.law.step(theta_t, theta_m, gamma, r0, r1, r2, r3, r4)  # (23), (28), (35), (18)
 
         o, est = self.out, self.estimator
         o.t, o.theta_m, o.theta_t, o.theta_t_ref, o.theta_m_ref = t, theta_m, theta_t, r0, theta_m_ref

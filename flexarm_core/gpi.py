@@ -29,8 +29,6 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.lanes import saturate
-
 
 @dataclass(frozen=True)
 class OuterGains:
@@ -135,6 +133,11 @@ class OuterGPI:
     continuous across a retune is the caller's (:mod:`flexarm_core.retune`).
     """
 
+    _g1: Any  # the coefficients that run: floats, or (B,) arrays (lanes)
+    _c: Any
+    _ad: Any
+    _bd: Any
+
     def __init__(self, gains: OuterGains, coefs: OuterDiscrete) -> None:
         self.x: Any = 0.0
         self.set_gains(gains, coefs)
@@ -152,11 +155,16 @@ class OuterGPI:
         self._g1, self._c, self._ad, self._bd = coefs.d, coefs.c, coefs.ad, coefs.bd
 
     def member(self, b: int) -> OuterDiscrete:
-        """Member ``b``'s coefficients (of :meth:`lanes`)."""
+        """Member ``b``'s coefficients (of :meth:`lanes`; one run: ``coefs``)."""
+        if self.x.__class__ is not np.ndarray:
+            return self.coefs
         return OuterDiscrete(d=float(self._g1[b]), c=float(self._c[b]), ad=float(self._ad[b]), bd=float(self._bd[b]))
 
     def set_member(self, b: int, coefs: OuterDiscrete) -> None:
-        """Member ``b``'s coefficients from now on (of :meth:`lanes`; one run: :meth:`set_gains`)."""
+        """Member ``b``'s coefficients from now on (of :meth:`lanes`; one run: :meth:`set_gains`, the design kept)."""
+        if self.x.__class__ is not np.ndarray:
+            self.set_gains(self.gains, coefs)
+            return
         self._g1[b], self._c[b], self._ad[b], self._bd[b] = coefs.d, coefs.c, coefs.ad, coefs.bd
 
     def output(self, e: float) -> float:
@@ -186,35 +194,3 @@ class InnerGPI:
 
     def output(self, e: float) -> float:
         return self._d * e + self._r1 * self.w1 + self._r2 * self.w2
-
-
-def outer_stage(o: OuterGPI, iw2: Any, e: Any, r0: Any, r1: Any, r2: Any, r3: Any, r4: Any, inv_A: float,
-                B_over_A: float) -> tuple[Any, Any]:  # fmt: skip
-    """The outer loop's period: ``theta_m_ref = theta_m* + C_o e`` [rad] (23), (28) and ``u_c*`` [V] (36).
-
-    ``iw2`` 1/omega0^2 [s^2], ``e`` the tip error [rad], ``r0..r4`` the tip reference and its derivatives
-    (rad, rad/s, ...), ``inv_A`` 1/A, ``B_over_A`` B/A of the motor (21); advances ``o.x`` with ``e`` held.
-    Floats or (B,) arrays; positional arguments (every period calls it).
-    """
-    x = o.x
-    o.x = o._ad * x + o._bd * e
-    theta_m_ref = (iw2 * r2 + r0) + (o._g1 * e + o._c * x)
-    return theta_m_ref, inv_A * (iw2 * r4 + r2) + B_over_A * (iw2 * r3 + r1)
-
-
-def inner_stage(i: InnerGPI, e: Any, u_ff: Any, gamma: Any, inv_k: float, limit: float) -> tuple[Any, Any]:
-    """The inner loop's period: ``u = u_c* + C_i e + Gamma_coup/k`` [V] (35), (18), saturated at ``limit`` [V].
-
-    ``e = theta_m_ref - theta_m`` [rad], ``gamma`` the coupling torque [N m], ``inv_k`` 1/k [V/(N m)]. Returns
-    (u, saturation: +1/-1 where clipped high/low, else 0); advances ``w1`` (held by the anti-windup where the
-    clip and the error push the same way) and ``w2``. Floats or (B,) arrays; positional arguments.
-    """
-    w1 = i.w1
-    u, sat = saturate(u_ff + (i._d * e + i._r1 * w1 + i._r2 * i.w2) + gamma * inv_k, limit)
-    hold = (sat * e > 0.0) & i.anti_windup
-    if hold.__class__ is np.ndarray:
-        i.w1 = np.where(hold, w1, w1 + i.sample_time * e)
-    elif not hold:
-        i.w1 = w1 + i.sample_time * e
-    i.w2 = i._ad * i.w2 + i._bd * e
-    return u, sat

@@ -64,7 +64,7 @@ def members(mask: Any) -> list[int]:
     """The members where ``mask`` holds, in order (one run: ``[0]`` or ``[]``): a record is built one member at a
     time."""
     if mask.__class__ is np.ndarray:
-        return np.flatnonzero(mask).tolist()  # type: ignore[no-any-return]
+        return np.flatnonzero(mask).tolist()
     return [0] if mask else []
 
 

@@ -374,10 +374,4 @@ class Replanner:
         """The join from now; the omega0 update's retune applied at once (the error is zero, ``x`` with it)."""
         self.join = join
         self.joins.append({"t": t, "T": join.length, "omega0": ctl.omega0, "offset": join.offsets[0]})
-        pending = ctl._retune
-        if pending is not None:
-            o = ctl.outer
-            o.set_gains(o.gains, pending.outer)
-            ctl._inv_w2 = pending.iw2
-            ctl._retune = None
-        ctl.outer.x = 0.0
+        ctl.law.join_now(0)

@@ -28,14 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core import retune as rt
 from flexarm_core.batch.divergence import BatchDivergence
 from flexarm_core.batch.estimators import FROZEN, STATUS_NAMES
 from flexarm_core.batch.holds import BatchHolds
 from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.batch.replan import BatchReplan
 from flexarm_core.batch.result import RUN_FIELDS, BatchResult
-from flexarm_core.gpi import OuterDiscrete
+from flexarm_core.control_law import ControlLaw
+from flexarm_core.gpi import InnerGPI, OuterGPI
 from flexarm_core.params import Config
 from flexarm_core.plan import PlanCache, RunPlan
 from flexarm_core.plant import ArmBatch
@@ -134,48 +134,6 @@ def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool =
     return BatchResult(runs, columns, idents, events, losses)
 
 
-def _retune(
-    mode: str,
-    periods: int,
-    pending: dict[int, tuple[OuterDiscrete, float]],
-    ramps: dict[int, rt.PendingRetune],
-    state: tuple[np.ndarray, ...],
-    e_outer: np.ndarray,
-    r2: float | np.ndarray,
-) -> None:
-    """Apply the members' pending omega0 updates and running ramps to the outer arrays, in place.
-
-    ``r2`` [rad/s^2]: the reference's acceleration, one for all or (B,) once a member's move is held.
-    """
-    o_g1, o_c, o_ad, o_bd, iw2, ox = state
-
-    def put(b: int, c: OuterDiscrete) -> None:
-        o_g1[b], o_c[b], o_ad[b], o_bd[b] = c.d, c.c, c.ad, c.bd
-
-    for b, (new, iw2_new) in pending.items():
-        if mode == "reinit":
-            e, a = float(e_outer[b]), float(r2[b]) if isinstance(r2, np.ndarray) else r2
-            y = rt.outer_law(float(iw2[b]), float(o_g1[b]), float(o_c[b]), float(ox[b]), e, a)
-            put(b, new)
-            iw2[b] = iw2_new
-            ox[b] = rt.outer_reinit_x(y, iw2_new, new.d, new.c, e, a)
-        elif mode == "ramp":
-            old = OuterDiscrete(d=float(o_g1[b]), c=float(o_c[b]), ad=float(o_ad[b]), bd=float(o_bd[b]))
-            ramps[b] = rt.PendingRetune(outer=new, inner=None, iw2=iw2_new, old_outer=old, old_iw2=float(iw2[b]))
-        else:
-            put(b, new)
-            iw2[b] = iw2_new
-    pending.clear()
-    for b, r in list(ramps.items()):
-        assert r.old_outer is not None
-        frac = min(1.0, r.k / max(1, periods))
-        put(b, rt.blend_outer(r.old_outer, r.outer, frac) if frac < 1.0 else r.outer)
-        iw2[b] = rt.blend(r.old_iw2, r.iw2, frac) if frac < 1.0 else r.iw2
-        r.k += 1
-        if frac >= 1.0:
-            del ramps[b]
-
-
 def _noise(seeds: Sequence[int], stds: np.ndarray, n: int) -> np.ndarray:
     """(B, n) standard normals: member b's stream of ``default_rng(seeds[b])`` as Sensors draws it.
 
@@ -196,203 +154,216 @@ def _noise(seeds: Sequence[int], stds: np.ndarray, n: int) -> np.ndarray:
 
 def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[RunPlan], *,
                record: bool) -> BatchResult:
-    cfg = configs[0]
-    B = len(configs)
-    h = cfg.run.sample_time
-    n = round(cfg.run.duration / h)
-    plant, ctrl = cfg.plant, cfg.controller
+    group = _Group(configs, seeds, plans, record=record)
+    for k in range(group.n):
+        group.period(k)
+    return group.result()
 
-    arm = ArmBatch([c.plant for c in configs], sample_time=h)
-    std = np.array([c.sensors.torque_noise_std for c in configs])
-    q = np.array([c.sensors.encoder_resolution for c in configs])
-    noise = _noise(seeds, std, n)
-    has_noise, has_q = std != 0.0, q > 0.0
-    q_safe = np.where(has_q, q, 1.0)
-    limit = plant.voltage_limit
-    payload_due = cfg.payload.change_time  # RunSession._payload_due: the same for every member
 
-    # The controller's constants, computed as AdaptiveController.__init__ does.
-    n_over_c = plant.gear_ratio / plant.stiffness
-    inv_k, inv_A, B_over_A = 1.0 / plant.torque_constant, 1.0 / plant.A, plant.B / plant.A
-    reference = RestToRest(cfg.trajectory)
-    omega0 = np.array([p.first_tuning for p in plans])  # AdaptiveController's first tuning
-    ident = BatchIdentification(configs, omega0=omega0)  # updates omega0 in place
-    # held moves (trajectory.hold_probe): each member's own reference from its first hold on
-    holds = BatchHolds(cfg.trajectory, ident.adapt) if cfg.trajectory.hold_probe > 0.0 else None
-    judge = ident.estimator
-    div = BatchDivergence(cfg.divergence, size=B, sample_time=h, omega0=omega0)  # RunSession._watch's
-    iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
-    # The discrete GPI coefficients are the core's own (flexarm_core.discrete, as AdaptiveController builds them).
-    # Each member's outer pole is its own config's (tuning.py: its sensors' noise may lower it).
-    outers = [p.outer for p in plans]
-    o_g1 = np.array([o.d for o in outers])
-    o_c = np.array([o.c for o in outers])
-    o_ad = np.array([o.ad for o in outers])
-    o_bd = np.array([o.bd for o in outers])
-    inner = plans[0].inner  # one inner loop for all (VARYING_KEYS)
-    i_a2, i_r1, i_r2, i_ad, i_bd = inner.d, inner.r1, inner.r2, inner.ad, inner.bd
-    ox, w1, w2 = np.zeros(B), np.zeros(B), np.zeros(B)
-    # Retunes (AdaptiveController._retune_outer, per member with the same float arithmetic: retune.py).
-    pending: dict[int, tuple[OuterDiscrete, float]] = {}
-    ramps: dict[int, rt.PendingRetune] = {}
-    # re-planning at omega0 updates and provisional retunes (controller.replan, provisional_start): replan.py's
-    rp = None
-    if ctrl.replan or ctrl.provisional_start > 0.0:
-        rp = BatchReplan(configs, plans, reference=reference, refs=holds.refs if holds is not None else None,
-                         pending=pending, ramps=ramps, events=ident.events,
-                         t_retuned=holds.t_retuned if holds is not None else None)  # fmt: skip
+class _Tally:
+    """The online figures of B runs (summary.summarize's definitions), of the first identification where they
+    concern one."""
 
-    # Online figures (summary.summarize's definitions), of the first identification where they concern one.
-    w_true = arm.omega0
-    last_out = np.full(B, -1)  # last sample in the first identification's window with the estimate outside 1%
-    inside_end = np.zeros(B, dtype=bool)
-    max_dev = np.full(B, np.nan)
-    k_update = np.full(B, n)  # the first freeze's sample: "after the update" for accepted members (n: never)
-    sq_all, sq_after, max_after = np.zeros(B), np.zeros(B), np.zeros(B)
-    cnt_after = np.zeros(B)
-    max_u, n_sat = np.zeros(B), np.zeros(B)
-    cols = {c: np.empty((B, n)) for c in COLUMNS} if record else {}
+    def __init__(self, B: int, n: int, w_true: np.ndarray) -> None:
+        self.w_true = w_true
+        self.last_out = np.full(B, -1)  # last sample in the first identification's window with the estimate off 1%
+        self.inside_end = np.zeros(B, dtype=bool)
+        self.max_dev = np.full(B, np.nan)
+        self.k_update = np.full(B, n)  # the first freeze's sample: "after the update" for accepted members (n: never)
+        self.sq_all, self.sq_after, self.max_after = np.zeros(B), np.zeros(B), np.zeros(B)
+        self.cnt_after = np.zeros(B)
+        self.max_u, self.n_sat = np.zeros(B), np.zeros(B)
 
-    for k in range(n):
-        t = k * h
-        if payload_due is not None and t >= payload_due - 1e-9:  # RunSession._apply_payload, before the read
-            payload_due = None
-            arm.set_plants([dataclasses.replace(c.plant, tip_mass=c.payload.new_tip_mass) for c in configs])
-            w_true = arm.omega0
-            for b, c in enumerate(configs):
-                ident.events[b].append(
-                    {"t": t, "type": "payload_change", "tip_mass": c.payload.new_tip_mass, "reason": "scheduled"}
-                )
+    def window(self, k: int, window: np.ndarray, ident: BatchIdentification) -> None:
+        """Sample ``k`` of the first identification's window, for the ``window`` members."""
+        est, w_true = ident.estimator, self.w_true
+        with np.errstate(invalid="ignore"):
+            inside = np.abs(est.estimate - w_true) <= WITHIN * w_true
+            dev = np.abs(est.estimate - w_true) / w_true
+        self.last_out = np.where(window & ~inside, k, self.last_out)
+        self.inside_end = np.where(window, inside, self.inside_end)
+        settled = window & ~np.isnan(est.settled_at)
+        self.max_dev = np.where(settled & ~np.isnan(dev), np.fmax(self.max_dev, dev), self.max_dev)
+        self.k_update[window & ~ident.first_open] = k
+
+    def take(self, k: int, err: np.ndarray, u: np.ndarray, limit: float) -> None:
+        """Sample ``k``'s true tip error ``err`` [rad] and voltage ``u`` [V]."""
+        self.sq_all += err * err
+        after = k >= self.k_update
+        self.sq_after += np.where(after, err * err, 0.0)
+        self.cnt_after += after
+        self.max_after = np.where(after, np.maximum(self.max_after, np.abs(err)), self.max_after)
+        self.max_u = np.maximum(self.max_u, np.abs(u))
+        self.n_sat += np.abs(u) >= limit
+
+
+class _Group:
+    """B runs of one estimator method, stepped one period at a time (the module docstring's order)."""
+
+    def __init__(self, configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[RunPlan], *,
+                 record: bool) -> None:  # fmt: skip
+        self.configs, self.seeds, self.plans = configs, seeds, plans
+        self.cfg = cfg = configs[0]
+        B = self.B = len(configs)
+        h = self.h = cfg.run.sample_time
+        n = self.n = round(cfg.run.duration / h)
+        self.arm = ArmBatch([c.plant for c in configs], sample_time=h)
+        self.std = np.array([c.sensors.torque_noise_std for c in configs])
+        q = np.array([c.sensors.encoder_resolution for c in configs])
+        self.noise = _noise(seeds, self.std, n)
+        self.has_noise, self.has_q = self.std != 0.0, q > 0.0
+        self.q_safe = np.where(self.has_q, q, 1.0)
+        self.payload_due = cfg.payload.change_time  # RunSession._payload_due: the same for every member
+        self.n_over_c = cfg.plant.gear_ratio / cfg.plant.stiffness
+        self.reference = RestToRest(cfg.trajectory)
+        self.omega0 = omega0 = np.array([p.first_tuning for p in plans])  # AdaptiveController's first tuning
+        self.ident = ident = BatchIdentification(configs, omega0=omega0)  # updates omega0 in place
+        # held moves (trajectory.hold_probe): each member's own reference from its first hold on
+        self.holds = BatchHolds(cfg.trajectory, ident.adapt) if cfg.trajectory.hold_probe > 0.0 else None
+        self.div = BatchDivergence(cfg.divergence, size=B, sample_time=h, omega0=omega0)  # RunSession._watch's
+        # the law and its retunes, the controller's (control_law.py); each member's outer pole its own config's
+        outer = OuterGPI.lanes(plans[0].outer_gains, [p.outer for p in plans])
+        inner = InnerGPI(plans[0].inner_gains, plans[0].inner, anti_windup=cfg.controller.anti_windup, size=B)
+        self.law = ControlLaw(cfg, outer, inner, np.array([1.0 / w**2 for w in omega0.tolist()]))
+        # re-planning at omega0 updates and provisional retunes (controller.replan, provisional_start): replan.py's
+        self.rp = None
+        if cfg.controller.replan or cfg.controller.provisional_start > 0.0:
+            holds = self.holds
+            self.rp = BatchReplan(configs, plans, reference=self.reference, refs=holds.refs if holds else None,
+                                  law=self.law, retune=self.retune, events=ident.events)  # fmt: skip
+            ident.replan_window = self.rp.window
+        self.w_true = self.arm.omega0
+        self.tally = _Tally(B, n, self.w_true)
+        self.cols = {c: np.empty((B, n)) for c in COLUMNS} if record else {}
+
+    def retune(self, b: int, t: float) -> None:
+        """AdaptiveController._retune_omega0 for member ``b`` at ``t`` [s], to its ``omega0[b]``."""
+        w = float(self.omega0[b])
+        self.law.retune(b, self.plans[b].outer_tuning(self.configs[b], w)[1], None, 1.0 / (w * w))
+        if self.holds is not None:
+            self.holds.t_retuned[b] = t
+
+    def period(self, k: int) -> None:
+        """Sample ``k``: read, control, watch, write, record (``RunSession.step``)."""
+        t = k * self.h
+        if self.payload_due is not None and t >= self.payload_due - 1e-9:  # RunSession._apply_payload, before the read
+            self._payload_change(t)
+        arm, ident, holds = self.arm, self.ident, self.holds
         # --- read (SimulatedArm.read) ---
         x0 = arm.x[0]
-        theta_m = np.where(has_q, np.round(x0 / q_safe) * q_safe, x0)
+        theta_m = np.where(self.has_q, np.round(x0 / self.q_safe) * self.q_safe, x0)
         g_true = arm.coupling_torque()
-        gamma = np.where(has_noise, g_true + std * noise[:, k], g_true)
+        gamma = np.where(self.has_noise, g_true + self.std * self.noise[:, k], g_true)
         # --- controller.step ---
-        theta_t = theta_m - n_over_c * gamma
+        theta_t = theta_m - self.n_over_c * gamma
         first = ident.first_open.copy()
         if holds is not None:
             holds.gate(t, ident)  # AdaptiveController._gate_move, before the identification takes the sample
-        running, retuned = ident.step(t, theta_m, gamma)
-        if rp is not None and ident.failed.any():
-            rp.restart_failed(ident)  # AdaptiveController._finish_identification after provisional retunes
-        if holds is not None and retuned.any():
-            holds.retuned(t, retuned, accepted=True)
+        running, accepted = ident.take(t, theta_m, gamma)
+        if accepted.any():
+            if holds is not None:
+                holds.retuned(t, accepted, accepted=True)
+            for b in np.flatnonzero(accepted).tolist():  # AdaptiveController._retune_omega0: at this sample's law
+                self.retune(b, t)
         window = running & first
         if window.any():
-            with np.errstate(invalid="ignore"):
-                inside = np.abs(judge.estimate - w_true) <= WITHIN * w_true
-                dev = np.abs(judge.estimate - w_true) / w_true
-            last_out = np.where(window & ~inside, k, last_out)
-            inside_end = np.where(window, inside, inside_end)
-            settled = window & ~np.isnan(judge.settled_at)
-            max_dev = np.where(settled & ~np.isnan(dev), np.fmax(max_dev, dev), max_dev)
-            k_update[window & ~ident.first_open] = k
-        for b in np.flatnonzero(retuned).tolist():  # AdaptiveController.set_omega0, applied at this sample's law
-            w = float(omega0[b])
-            pending[b] = (plans[b].outer_tuning(configs[b], w)[1], 1.0 / (w * w))
-        r0, r1, r2, r3, r4 = reference.evaluate(t) if holds is None else holds.evaluate(t)
-        if rp is not None:  # AdaptiveController.step: Replanner.reference after the identification
-            r0, r1, r2, r3, r4 = rp.reference_at(t, theta_m, gamma, (r0, r1, r2, r3, r4), ident=ident,
-                                                 omega0=omega0, state=(o_g1, o_c, o_ad, o_bd, iw2, ox))
-        e_outer = r0 - theta_t
-        if pending or ramps:
-            _retune(ctrl.retune, ctrl.ramp_periods, pending, ramps, (o_g1, o_c, o_ad, o_bd, iw2, ox), e_outer, r2)
-        theta_m_star = iw2 * r2 + r0
-        y_outer = o_g1 * e_outer + o_c * ox
-        ox = o_ad * ox + o_bd * e_outer
-        theta_m_ref = theta_m_star + y_outer
-        u_ff = inv_A * (iw2 * r4 + r2) + B_over_A * (iw2 * r3 + r1)
-        e_inner = theta_m_ref - theta_m
-        u = u_ff + (i_a2 * e_inner + i_r1 * w1 + i_r2 * w2) + gamma * inv_k
-        hi, lo = u > limit, u < -limit
-        u = np.where(hi, limit, np.where(lo, -limit, u))
-        sat = np.where(hi, 1.0, np.where(lo, -1.0, 0.0))
-        hold = (sat * e_inner > 0.0) if ctrl.anti_windup else np.zeros(B, dtype=bool)
-        w1 = np.where(hold, w1, w1 + h * e_inner)
-        w2 = i_ad * w2 + i_bd * e_inner
-        # --- RunSession._watch: loss of control, then 0 V for the members stopped ---
-        omega0_used = omega0.copy() if record else omega0  # out.omega0_used was taken before the watch
-        if cfg.divergence.enabled:  # disabled, the detector cannot act: its figures are not reported
-            retune_to, feedback_off = div.watch(t, theta_t - r0, sat != 0.0, omega0, ident.events,
-                                                ident.identifications)
-            for b in retune_to:  # AdaptiveController.set_omega0: applied at the next sample's law
-                w = float(omega0[b])
-                pending[b] = (plans[b].outer_tuning(configs[b], w)[1], 1.0 / (w * w))
-                if holds is not None:
-                    holds.t_retuned[b] = t
-            for b in feedback_off:  # AdaptiveController.outer_feedback_off: a pending retune is dropped
-                o_g1[b] = o_c[b] = 0.0
-                pending.pop(b, None)
-                ramps.pop(b, None)
-            if div.stopped.any():
-                u = np.where(div.stopped, 0.0, u)
+            self.tally.window(k, window, ident)
+        r = self.reference.evaluate(t) if holds is None else holds.evaluate(t)
+        if self.rp is not None:  # AdaptiveController.step: Replanner.reference after the identification
+            r = self.rp.reference_at(t, theta_m, gamma, r, ident=ident, omega0=self.omega0)
+        u, sat, theta_m_ref = self.law.step(theta_t, theta_m, gamma, *r)
+        omega0_used = self.omega0.copy() if self.cols else self.omega0  # out.omega0_used was taken before the watch
+        if self.cfg.divergence.enabled:  # disabled, the detector cannot act: its figures are not reported
+            u = self._watch(t, theta_t - r[0], sat, u)
         # --- write (SimulatedArm.write: the voltage is already within the limit) ---
         tip_true = arm.x[2]  # sample k's true tip, before the plant moves on (as RunSession records it)
         arm.step(u)
-        err = tip_true - r0
-        sq_all += err * err
-        after = k >= k_update
-        sq_after += np.where(after, err * err, 0.0)
-        cnt_after += after
-        max_after = np.where(after, np.maximum(max_after, np.abs(err)), max_after)
-        max_u = np.maximum(max_u, np.abs(u))
-        n_sat += np.abs(u) >= limit
-        if record:
-            for name, v in (
-                ("t", t), ("theta_m", theta_m), ("theta_t", theta_t), ("theta_t_ref", r0),
-                ("theta_m_ref", theta_m_ref), ("u", u), ("gamma_coup", gamma), ("omega0_estimate", judge.estimate),
-                ("omega0_used", omega0_used), ("theta_t_true", tip_true), ("omega0_true", w_true),
-                ("residual_ratio", ident.monitor.ratio),
-                ("estimator_num", np.where(running, judge.numerator, np.nan)),
-                ("estimator_den", np.where(running, judge.denominator, np.nan)),
-            ):  # fmt: skip
-                cols[name][:, k] = v
+        self.tally.take(k, tip_true - r[0], u, self.cfg.plant.voltage_limit)
+        if self.cols:
+            self._record(k, t, (theta_m, theta_t, r[0], theta_m_ref, u, gamma, omega0_used, tip_true, running))
 
-    ident.close(n * h)  # RunSession.result -> AdaptiveController.finish at t = steps * Ts
-    adapt = ident.adapt
-    accepted = (ident.first_status == FROZEN) & adapt
-    has_after = cnt_after > 0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rms_after = np.sqrt(sq_after / cnt_after)
-    # (last_out + 1) * h is summary.time_within's t[first] - t_start, with t = k h as the backend computes it.
-    t_within = np.where(inside_end, (last_out + 1) * h, np.nan)
-    est = ident.first_value
-    idents = [[i.as_dict() for i in member] for member in ident.identifications]
-    w_initial = np.array([c.plant.omega0 for c in configs])
-    runs = {
-        "seed": np.asarray(seeds, dtype=np.int64),
-        "tip_mass": np.array([c.plant.tip_mass for c in configs]),
-        "omega0_true": w_initial,
-        "omega0_initial": np.array([c.controller.omega0_initial for c in configs]),
-        "torque_noise_std": std,
-        "adapt": adapt,
-        "method": np.array([c.estimator.method for c in configs]),
-        "status": np.array([STATUS_NAMES[s] for s in ident.first_status.tolist()]),
-        "omega0_estimate": est,
-        "rel_error": (est - w_initial) / w_initial,
-        "t_update": ident.first_t,
-        "accepted": accepted,
-        "omega0_final": omega0,
-        "t_within_1pct": t_within,
-        "settled_at": ident.first_settled_at,
-        "false_settle": ~np.isnan(ident.first_settled_at) & (np.nan_to_num(max_dev) > FALSE_SETTLE),
-        "max_rel_dev_after_settle": max_dev,
-        "rms_tip_error": np.sqrt(sq_all / n),
-        "rms_tip_error_after_update": np.where(accepted & has_after, rms_after, np.nan),
-        "max_abs_tip_error_after_update": np.where(accepted & has_after, max_after, np.nan),
-        "rms_tip_error_after_freeze": np.where(has_after, rms_after, np.nan),
-        "max_abs_tip_error_after_freeze": np.where(has_after, max_after, np.nan),
-        "max_abs_voltage": max_u,
-        "saturated_fraction": n_sat / n,
-        "identifications": np.array([len(m) for m in idents]),
-        "reidentifications": np.array([sum(i["reason"] == "residual" for i in m) for m in idents]),
-        "accepted_identifications": np.array([sum(bool(i["accepted"]) for i in m) for m in idents]),
-        "failed_identifications": np.array([sum(i["failure"] is not None for i in m) for m in idents]),
-        "omega0_true_final": w_true,
-        "final_rel_error": (omega0 - w_true) / w_true,
-        "loss_episodes": np.array([len(e) for e in div.episodes]),
-        "lost_at_end": div.lost.copy(),
-    }
-    assert set(runs) == set(RUN_FIELDS)
-    return BatchResult(runs, cols, idents, ident.events, [div.summary(b) for b in range(B)])
+    def _payload_change(self, t: float) -> None:
+        self.payload_due = None
+        configs = self.configs
+        self.arm.set_plants([dataclasses.replace(c.plant, tip_mass=c.payload.new_tip_mass) for c in configs])
+        self.w_true = self.tally.w_true = self.arm.omega0
+        for b, c in enumerate(configs):
+            self.ident.events[b].append(
+                {"t": t, "type": "payload_change", "tip_mass": c.payload.new_tip_mass, "reason": "scheduled"}
+            )
+
+    def _watch(self, t: float, tip_error: np.ndarray, sat: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """RunSession._watch: loss of control, its response; the voltage with 0 V for the members stopped."""
+        ident, div = self.ident, self.div
+        retune_to, feedback_off = div.watch(t, tip_error, sat != 0.0, self.omega0, ident.events,
+                                            ident.identifications)  # fmt: skip
+        for b in retune_to:  # AdaptiveController.set_omega0: applied at the next sample's law
+            self.retune(b, t)
+        for b in feedback_off:  # AdaptiveController.outer_feedback_off: a pending retune is dropped
+            self.law.feedback_off(b)
+        return np.where(div.stopped, 0.0, u) if div.stopped.any() else u
+
+    def _record(self, k: int, t: float, signals: tuple[Any, ...]) -> None:
+        theta_m, theta_t, r0, theta_m_ref, u, gamma, omega0_used, tip_true, running = signals
+        est, cols = self.ident.estimator, self.cols
+        for name, v in (
+            ("t", t), ("theta_m", theta_m), ("theta_t", theta_t), ("theta_t_ref", r0),
+            ("theta_m_ref", theta_m_ref), ("u", u), ("gamma_coup", gamma), ("omega0_estimate", est.estimate),
+            ("omega0_used", omega0_used), ("theta_t_true", tip_true), ("omega0_true", self.w_true),
+            ("residual_ratio", self.ident.monitor.ratio),
+            ("estimator_num", np.where(running, est.numerator, np.nan)),
+            ("estimator_den", np.where(running, est.denominator, np.nan)),
+        ):  # fmt: skip
+            cols[name][:, k] = v
+
+    def result(self) -> BatchResult:
+        """The runs' figures (RUN_FIELDS), columns, records."""
+        ident, n, h, omega0, w_true = self.ident, self.n, self.h, self.omega0, self.w_true
+        ident.end(n * h)  # RunSession.result -> AdaptiveController.finish at t = steps * Ts
+        configs, tally, div = self.configs, self.tally, self.div
+        adapt = ident.adapt
+        accepted = (ident.first_status == FROZEN) & adapt
+        has_after = tally.cnt_after > 0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rms_after = np.sqrt(tally.sq_after / tally.cnt_after)
+        # (last_out + 1) * h is summary.time_within's t[first] - t_start, with t = k h as the backend computes it.
+        t_within = np.where(tally.inside_end, (tally.last_out + 1) * h, np.nan)
+        est = ident.first_value
+        idents = [[i.as_dict() for i in member] for member in ident.identifications]
+        w_initial = np.array([c.plant.omega0 for c in configs])
+        runs = {
+            "seed": np.asarray(self.seeds, dtype=np.int64),
+            "tip_mass": np.array([c.plant.tip_mass for c in configs]),
+            "omega0_true": w_initial,
+            "omega0_initial": np.array([c.controller.omega0_initial for c in configs]),
+            "torque_noise_std": self.std,
+            "adapt": adapt,
+            "method": np.array([c.estimator.method for c in configs]),
+            "status": np.array([STATUS_NAMES[s] for s in ident.first_status.tolist()]),
+            "omega0_estimate": est,
+            "rel_error": (est - w_initial) / w_initial,
+            "t_update": ident.first_t,
+            "accepted": accepted,
+            "omega0_final": omega0,
+            "t_within_1pct": t_within,
+            "settled_at": ident.first_settled_at,
+            "false_settle": ~np.isnan(ident.first_settled_at) & (np.nan_to_num(tally.max_dev) > FALSE_SETTLE),
+            "max_rel_dev_after_settle": tally.max_dev,
+            "rms_tip_error": np.sqrt(tally.sq_all / n),
+            "rms_tip_error_after_update": np.where(accepted & has_after, rms_after, np.nan),
+            "max_abs_tip_error_after_update": np.where(accepted & has_after, tally.max_after, np.nan),
+            "rms_tip_error_after_freeze": np.where(has_after, rms_after, np.nan),
+            "max_abs_tip_error_after_freeze": np.where(has_after, tally.max_after, np.nan),
+            "max_abs_voltage": tally.max_u,
+            "saturated_fraction": tally.n_sat / n,
+            "identifications": np.array([len(m) for m in idents]),
+            "reidentifications": np.array([sum(i["reason"] == "residual" for i in m) for m in idents]),
+            "accepted_identifications": np.array([sum(bool(i["accepted"]) for i in m) for m in idents]),
+            "failed_identifications": np.array([sum(i["failure"] is not None for i in m) for m in idents]),
+            "omega0_true_final": w_true,
+            "final_rel_error": (omega0 - w_true) / w_true,
+            "loss_episodes": np.array([len(e) for e in div.episodes]),
+            "lost_at_end": div.lost.copy(),
+        }
+        assert set(runs) == set(RUN_FIELDS)
+        return BatchResult(runs, self.cols, idents, ident.events, [div.summary(b) for b in range(self.B)])

@@ -4,24 +4,23 @@ Per sample, as :meth:`flexarm_core.replan.Replanner.reference` does for one run:
 :class:`~flexarm_core.replan.ReplanWindow` (the same lanes-generic definition) takes the sample; the members
 whose provisional retune is due and passes :func:`~flexarm_core.replan.provisional_ok` are retuned; those whose
 omega0 moved get a join from :func:`~flexarm_core.replan.plan_join` (one member's floats, a Python loop at an
-update only), which applies their pending retune at once; the joins in progress are evaluated by
-:func:`~flexarm_core.replan.horner` over (B,) coefficient arrays, zero where a member has none. A member whose
-identification ended failed after provisional retunes restarts it (``AdaptiveController._finish_identification``).
+update only), which applies their pending retune at once (:meth:`flexarm_core.control_law.ControlLaw.join_now`);
+the joins in progress are evaluated by :func:`~flexarm_core.replan.horner` over (B,) coefficient arrays, zero
+where a member has none.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from flexarm_core.batch.identify import BatchIdentification
-from flexarm_core.gpi import OuterDiscrete
+from flexarm_core.control_law import ControlLaw
 from flexarm_core.params import Config
 from flexarm_core.plan import RunPlan
 from flexarm_core.replan import Join, ReplanWindow, horner, plan_join, provisional_ok
-from flexarm_core.retune import PendingRetune
 
 
 class JoinBank:
@@ -56,14 +55,14 @@ class JoinBank:
 class BatchReplan:
     """The re-plan of B members sharing ``configs[0]``'s controller keys (VARYING_KEYS: replan keys are common).
 
-    ``pending``, ``ramps``: the batch loop's retunes (member -> new outer, 1/omega0^2; member -> ramp), which a
-    provisional retune adds to and a join applies at once; ``reference`` the shared nominal, ``refs`` each
-    member's (a held move's) or None.
+    ``law``: the members' law, whose retune in progress a join applies at once; ``retune(b, t)``: member b
+    retuned at ``t`` [s] to its omega0 in use (a provisional retune); ``reference`` the shared nominal, ``refs``
+    each member's (a held move's) or None.
     """
 
     def __init__(self, configs: Sequence[Config], plans: Sequence[RunPlan], *, reference: Any, refs: Any,
-                 pending: dict[int, tuple[OuterDiscrete, float]], ramps: dict[int, PendingRetune],
-                 events: list[list[dict[str, Any]]], t_retuned: np.ndarray | None) -> None:  # fmt: skip
+                 law: ControlLaw, retune: Callable[[int, float], None],
+                 events: list[list[dict[str, Any]]]) -> None:  # fmt: skip
         B = len(configs)
         self.configs, self.plans = configs, plans
         self.enabled = configs[0].controller.replan
@@ -71,23 +70,16 @@ class BatchReplan:
         self.band = (np.array([p.band[0] for p in plans]), np.array([p.band[1] for p in plans]))
         self.bank = JoinBank(B)
         self.reference, self.refs = reference, refs
-        self.pending, self.ramps, self.events, self.t_retuned = pending, ramps, events, t_retuned
+        self.law, self.retune, self.events = law, retune, events
         self.joins: list[list[dict[str, float]]] = [[] for _ in range(B)]  # every re-plan, as Replanner.joins
         self._first = True
 
-    def restart_failed(self, ident: BatchIdentification) -> None:
-        """Members whose identification ended failed at this sample after provisional retunes restart it."""
-        for b in np.flatnonzero(ident.failed & (self.window.provisional_in_window > 0)).tolist():
-            ident.restart[b] = True
-            ident.restart_reason[b] = "provisional"
-
     def reference_at(self, t: float, theta_m: np.ndarray, gamma: np.ndarray, nominal: tuple[Any, ...], *,
-                     ident: BatchIdentification, omega0: np.ndarray,
-                     state: tuple[np.ndarray, ...]) -> tuple[Any, ...]:  # fmt: skip
+                     ident: BatchIdentification, omega0: np.ndarray) -> tuple[Any, ...]:  # fmt: skip
         """The members' tip references at ``t`` [s] (floats while no join is in progress, else (B,) arrays).
 
         ``nominal``: the members' nominal references and derivatives (floats or (B,)); ``omega0`` (B,) the omega0
-        in use, retuned in place; ``state``: the outer loop's arrays (g1, c, ad, bd, 1/omega0^2, x), set in place.
+        in use, retuned in place.
         """
         win, bank, est = self.window, self.bank, ident.estimator
         _, r1, r2, r3, r4 = nominal
@@ -103,7 +95,7 @@ class BatchReplan:
         changed = win.changed(omega0)
         if self.enabled and changed.any():
             for b in np.flatnonzero(changed & ident.adapt & win.covered()).tolist():
-                self._replan(b, t, float(gamma[b]), nominal, omega0, state)
+                self._replan(b, t, float(gamma[b]), nominal, omega0)
         if not bank.active.any():
             return nominal
         active = bank.active.copy()
@@ -114,14 +106,11 @@ class BatchReplan:
     def _provisional(self, b: int, t: float, w: float, omega0: np.ndarray) -> None:
         """AdaptiveController.set_omega0 with the running estimate ``w`` [rad/s] (event omega0_provisional)."""
         omega0[b] = w
-        self.pending[b] = (self.plans[b].outer_tuning(self.configs[b], w)[1], 1.0 / (w * w))
-        if self.t_retuned is not None:
-            self.t_retuned[b] = t
+        self.retune(b, t)
         self.events[b].append({"t": t, "type": "omega0_provisional", "omega0": w, "reason": "provisional"})
         self.window.provisional_in_window[b] += 1
 
-    def _replan(self, b: int, t: float, gamma: float, nominal: tuple[Any, ...], omega0: np.ndarray,
-                state: tuple[np.ndarray, ...]) -> None:  # fmt: skip
+    def _replan(self, b: int, t: float, gamma: float, nominal: tuple[Any, ...], omega0: np.ndarray) -> None:
         bank = self.bank
         mine = tuple(float(x[b]) if isinstance(x, np.ndarray) else x for x in nominal)
         d4 = bank.joins[b].evaluate(t)[4] if bank.active[b] else 0.0
@@ -133,13 +122,4 @@ class BatchReplan:
             return
         bank.put(b, join)
         self.joins[b].append({"t": t, "T": join.length, "omega0": w, "offset": join.offsets[0]})
-        o_g1, o_c, o_ad, o_bd, iw2, ox = state
-        ramp = self.ramps.pop(b, None)
-        new = self.pending.pop(b, None)
-        if new is None and ramp is not None:  # a ramp in progress: its end, at once
-            new = (ramp.outer, ramp.iw2)
-        if new is not None:
-            c = new[0]
-            o_g1[b], o_c[b], o_ad[b], o_bd[b] = c.d, c.c, c.ad, c.bd
-            iw2[b] = new[1]
-        ox[b] = 0.0
+        self.law.join_now(b)
