@@ -26,7 +26,6 @@ import numpy as np
 import pytest
 
 from flexarm_core import Config, RunResult, RunSession, apply_overrides, scenario_config, simulate
-from flexarm_core.batch import run_batch
 from flexarm_core.tuning import design
 from tests.mechanisms_on import with_mechanisms
 
@@ -119,20 +118,3 @@ def test_pole_change_mid_run_is_bumpless(method: str) -> None:
     # Equal up to rounding: theta_m_ref ~1 rad (eps 2e-16), u through gains up to ~1e5 V/rad.
     assert abs(changed.theta_m_ref - same.theta_m_ref) <= 1e-12
     assert abs(changed.u - same.u) <= 1e-9
-
-
-@pytest.mark.parametrize("method", ["emulation", "pole-placement"])
-@pytest.mark.parametrize("mode", ["reinit", "ramp", "none"])
-def test_batch_engine_retunes_bit_identically(method: str, mode: str) -> None:
-    base = apply_overrides(
-        scenario_config("paper-exp1"),
-        {"estimator.auto_reidentify": False, "divergence.enabled": False, "controller.discretisation": method,
-         "controller.retune": mode,
-         "run.duration": 0.8},
-    )  # fmt: skip
-    configs = [base, apply_overrides(base, {"controller.omega0_initial": 20.0, "plant.tip_mass": 0.02})]
-    batch = run_batch(configs, [1, 2], record=True)
-    for i, cfg in enumerate(configs):
-        single = simulate(cfg, seed=[1, 2][i]).columns
-        for name in ("theta_m_ref", "u", "theta_t_true"):
-            np.testing.assert_array_equal(batch.columns[name][i], single[name], err_msg=f"{i} {name}")

@@ -14,10 +14,15 @@ import numpy as np
 import pytest
 
 from flexarm_core import judge
+from flexarm_core.configure import apply_overrides
+from flexarm_core.control_law import ControlLaw
 from flexarm_core.estimator import STATUSES
+from flexarm_core.gpi import InnerGPI, OuterGPI
+from flexarm_core.identification import IdentificationSequence
 from flexarm_core.methods import ESTIMATORS
 from flexarm_core.monitor import ResidualMonitor
-from flexarm_core.params import EstimatorParams
+from flexarm_core.params import Config, EstimatorParams
+from flexarm_core.plan import RunPlan, prepare_run
 from flexarm_core.precision import FitNoise
 from flexarm_core.running_fit import RunningFit
 from flexarm_core.supervisor import Verdict, omega0_band
@@ -187,3 +192,116 @@ def test_the_estimator_on_a_batch_is_its_runs_one_by_one(method: str) -> None:
                 assert one.failure == (None if one.verdict is Verdict.ACCEPT else batch.reason(b)), (k, b)
     # accepted, refused for want of excitation (the arm at rest), for the latest data, unsettled, restarted
     assert {Verdict.ACCEPT, Verdict.NO_EXCITATION, Verdict.CHANGED, Verdict.RESTARTED} <= verdicts, verdicts
+
+
+def _laws(config: Config, omegas: np.ndarray) -> tuple[ControlLaw, list[ControlLaw], list[RunPlan]]:
+    """A law of SIZE members (each its own omega0's outer loop, as the batch engine builds it) and the SIZE
+    single runs' laws (as the controller builds its own)."""
+    plans = [prepare_run(apply_overrides(config, {"controller.omega0_initial": float(w)})) for w in omegas]
+    p0 = plans[0]
+    batch = ControlLaw(config, OuterGPI.lanes(p0.outer_gains, [p.outer for p in plans]),
+                       InnerGPI(p0.inner_gains, p0.inner, anti_windup=config.controller.anti_windup, size=SIZE),
+                       np.array([1.0 / p.first_tuning**2 for p in plans]))  # fmt: skip
+    singles = [ControlLaw(config, OuterGPI(p.outer_gains, p.outer),
+                          InnerGPI(p.inner_gains, p.inner, anti_windup=config.controller.anti_windup),
+                          1.0 / p.first_tuning**2) for p in plans]  # fmt: skip
+    return batch, singles, plans
+
+
+@pytest.mark.parametrize(("mode", "anti_windup"), [("reinit", True), ("ramp", True), ("none", False)])
+def test_the_control_law_and_its_retunes_on_a_batch_are_its_runs_one_by_one(mode: str, anti_windup: bool) -> None:
+    """The two-stage GPI law with retunes at random samples (a retune on top of one in progress too), the
+    loss-of-control fallback and a re-plan's join, on B members and on B single runs' laws: every voltage,
+    saturation, theta_m_ref and state the same to the bit."""
+    # the noise-voltage limit off: the outer pole as set, no pole table to build (the law does not read it)
+    config = apply_overrides(Config(), {"controller.retune": mode, "controller.ramp_periods": 7,
+                                        "controller.anti_windup": anti_windup, "controller.max_noise_voltage": 0.0})
+    rng = np.random.default_rng(17)
+    omegas = rng.uniform(8.0, 30.0, SIZE)
+    batch, singles, plans = _laws(config, omegas)
+    clipped = retuned = 0
+    for k in range(800):
+        theta_t, theta_m = rng.normal(0.0, 0.2, SIZE), rng.normal(0.0, 0.2, SIZE)
+        gamma = rng.normal(0.0, 0.01, SIZE)
+        shared = [float(x) for x in rng.normal(0.0, 1.0, 5) * (1.0, 3.0, 30.0, 300.0, 3000.0)]
+        r = [np.full(SIZE, x) for x in shared] if k % 2 else shared  # a shared reference, or one per member
+        u, sat, ref = batch.step(theta_t, theta_m, gamma, *r)
+        for b, one in enumerate(singles):
+            mine = [x if isinstance(x, float) else float(x[b]) for x in r]
+            ub, satb, refb = one.step(float(theta_t[b]), float(theta_m[b]), float(gamma[b]), *mine)
+            assert (ub, satb, refb) == (u[b], sat[b], ref[b]), (k, b)
+            o = batch.outer
+            assert (one.iw2, one.outer.x, one.inner.w1, one.inner.w2) == (batch.iw2[b], o.x[b], batch.inner.w1[b],
+                                                                         batch.inner.w2[b]), (k, b)  # fmt: skip
+            assert one.outer.coefs == o.member(b), (k, b)
+        clipped += int(np.count_nonzero(sat))
+        for b in np.flatnonzero(rng.random(SIZE) < 0.03).tolist():  # an omega0 update (set_omega0)
+            w = float(rng.uniform(6.0, 40.0))
+            outer = plans[b].outer_tuning(config, w)[1]
+            for law, member in ((batch, b), (singles[b], 0)):
+                law.retune(member, outer, None, 1.0 / (w * w))
+            retuned += 1
+        for b in np.flatnonzero(rng.random(SIZE) < 0.005).tolist():  # loss of control, or a re-plan's join
+            for law, member in ((batch, b), (singles[b], 0)):
+                law.join_now(member) if k % 3 == 0 else law.feedback_off(member)
+    assert retuned > 50 and 0 < clipped < SIZE * 800  # the retunes and both sides of the clip are exercised
+
+
+class _Window:
+    """A re-plan window's count of provisional retunes (replan.ReplanWindow.provisional_in_window)."""
+
+    def __init__(self, value: object) -> None:
+        self.provisional_in_window = value
+
+
+def test_the_identification_sequencing_on_a_batch_is_its_runs_one_by_one() -> None:
+    """Start, finish and restart of identifications (restarts asked at random samples for random reasons, some
+    members adapting and re-identifying on their own, a payload change of the link at 2.5 s, failures after
+    provisional retunes restarting) on B members and on B single runs: every record and event, every mask and
+    omega0 the same."""
+    c, gear = 1.2, 50.0
+    p = EstimatorParams(residual_time=0.02)
+    band = omega0_band(stiffness=c, length=0.5, sample_time=TS)
+    rng = np.random.default_rng(23)
+    t, theta_m, gamma = _link_signals(rng, 4500, c=c, gear=gear)
+    change = t > 2.5  # the payload: the link's omega0 changes on members 0-2 (gamma scales as 1/omega0^2)
+    gamma[change, :3] *= 2.0
+    theta_m[change, :3] -= (gear / c) * gamma[change, :3] / 2.0
+    cls = ESTIMATORS["algebraic"]
+    est = cls(p, stiffness=c, gear_ratio=gear, sample_time=TS, band=band, size=SIZE)
+    est.omega0_in_use = np.full(SIZE, 9.0)
+    provisional = np.zeros(SIZE, dtype=np.int64)
+    batch = IdentificationSequence(est, ResidualMonitor(p, sample_time=TS, fit=est.recent, size=SIZE), size=SIZE,
+                                   replan_window=_Window(provisional))  # fmt: skip
+    singles, windows = [], [_Window(0) for _ in range(SIZE)]
+    for b in range(SIZE):
+        one = cls(p, stiffness=c, gear_ratio=gear, sample_time=TS, band=band)
+        one.restart(0.0, omega0_in_use=9.0)
+        singles.append(IdentificationSequence(one, ResidualMonitor(p, sample_time=TS, fit=one.recent), size=None,
+                                              replan_window=windows[b]))  # fmt: skip
+    omega0, w_one = np.full(SIZE, 9.0), [9.0] * SIZE
+    adapt = np.array([True, True, True, True, False, True])
+    auto = adapt & np.array([True, True, True, False, True, True])
+    for k in range(t.size):
+        for b in np.flatnonzero(rng.random(SIZE) < 0.001).tolist():
+            reason = str(rng.choice(["command", "hold", "move"]))
+            batch.ask(b, reason)
+            singles[b].ask(0, reason)
+        provisional[:] = rng.random(SIZE) < 0.3
+        running, accepted, omega0 = batch.step(float(t[k]), theta_m[k], gamma[k], omega0, adapt, auto)
+        for b, one in enumerate(singles):
+            windows[b].provisional_in_window = int(provisional[b])
+            run_b, acc_b, w_one[b] = one.step(float(t[k]), float(theta_m[k, b]), float(gamma[k, b]), w_one[b],
+                                              bool(adapt[b]), bool(auto[b]))  # fmt: skip
+            assert (run_b, acc_b, w_one[b], one.restart) == (running[b], accepted[b], omega0[b], batch.restart[b]), k
+    batch.close(float(t[-1]) + TS, omega0, adapt)
+    reasons: set[str] = set()
+    for b, one in enumerate(singles):
+        one.close(float(t[-1]) + TS, w_one[b], bool(adapt[b]))
+        assert [i.as_dict() for i in one.identifications[0]] == [i.as_dict() for i in batch.identifications[b]], b
+        assert one.events[0] == batch.events[b], b
+        reasons |= {i.reason for i in one.identifications[0]}
+    kinds = {e["type"] for member in batch.events for e in member}
+    # restarted by the monitor, by an ask, after a failure with provisional retunes; accepted, failed, fired
+    assert {"residual", "provisional", "command"} <= reasons, reasons
+    assert {"omega0_update", "identification_failed", "residual_mismatch"} <= kinds, kinds
