@@ -11,7 +11,9 @@ adaptation on/off, sensor noise and encoder step, estimator method (members
 are grouped by method).
 
 The identification (estimator, acceptance, residual monitor and automatic
-re-identification) is :mod:`flexarm_core.batch.identify`'s; a scheduled
+re-identification) is the single run's sequencing (:mod:`flexarm_core.identification`, with the
+batch's figures in :mod:`flexarm_core.batch.identify`), the GPI law and its retunes the controller's
+(:mod:`flexarm_core.control_law`), both on (B,) arrays; a scheduled
 payload change (``payload.change_time``) is applied before the sample's read,
 as ``RunSession.step`` does; the loss-of-control detector and its response
 (:mod:`flexarm_core.batch.divergence`) run after the control law, as
