@@ -20,6 +20,8 @@ from flexarm_core.gpi import InnerDiscrete, InnerGPI, OuterDiscrete, OuterGPI
 from flexarm_core.lanes import at, put, saturate
 from flexarm_core.params import Config
 
+_ARRAY = np.ndarray  # (one lookup fewer in the period's type test)
+
 
 class ControlLaw:
     """The law of one run or of B members: ``outer`` and ``inner`` loops, ``iw2`` 1/omega0^2 [s^2] in use.
@@ -58,14 +60,22 @@ class ControlLaw:
         e = theta_m_ref - theta_m
         if retunes:
             self._retune_inner(e)
-        i = self.inner
+        i, limit = self.inner, self.limit
         w1 = i.w1
-        u, sat = saturate(u_ff + (i._d * e + i._r1 * w1 + i._r2 * i.w2) + gamma * self.inv_k, self.limit)  # (18)
-        hold = (sat * e > 0.0) & i.anti_windup  # the integral held while the clip pushes the error's way
-        if hold.__class__ is np.ndarray:
-            i.w1 = np.where(hold, w1, w1 + i.sample_time * e)
-        elif not hold:
-            i.w1 = w1 + i.sample_time * e
+        u = u_ff + (i._d * e + i._r1 * w1 + i._r2 * i.w2) + gamma * self.inv_k  # (18)
+        # the clip, and the integral held while the clip pushes the error's way (anti-windup); one run's floats
+        # take plain Python (no call: every period of a real-time loop takes it), a batch's arrays numpy's
+        if u.__class__ is not _ARRAY:
+            sat = 0.0
+            if u > limit:
+                u, sat = limit, 1.0
+            elif u < -limit:
+                u, sat = -limit, -1.0
+            if not (i.anti_windup and sat * e > 0.0):
+                i.w1 = w1 + i.sample_time * e
+        else:
+            u, sat = saturate(u, limit)
+            i.w1 = np.where((sat * e > 0.0) & i.anti_windup, w1, w1 + i.sample_time * e)
         i.w2 = i._ad * i.w2 + i._bd * e
         return u, sat, theta_m_ref
 

@@ -87,8 +87,8 @@ class IdentificationSequence:
         """Take sample ``t`` [s] (``theta_m`` [rad], ``gamma`` [N m]) with ``omega0`` [rad/s] in use.
 
         ``adapt``: an accepted estimate replaces the omega0 in use; ``auto``: the monitor may restart the
-        identification. Returns (the members that were identifying, those whose estimate was accepted now,
-        the omega0 in use: the accepted estimate there; a batch's array is updated in place). Positional
+        identification. Returns (the members that were identifying, those whose estimate was accepted now: False
+        where none was, the omega0 in use: the accepted estimate there; a batch's array is updated in place). Positional
         arguments (every period calls it).
         """
         est = self.estimator
@@ -97,11 +97,11 @@ class IdentificationSequence:
             self._start(t, started, omega0, adapt)
         running = est.running
         ended = est.update(t, theta_m, gamma)  # every sample: its link filter also feeds the monitor
-        accepted: Any = ended & False
+        accepted: Any = False  # (or a mask, where any ended)
         if ended if ended.__class__ is bool else ended.any():
             accepted, omega0 = self._finish(ended, t, omega0, adapt)
         m = self.monitor
-        fired = m.update(omega0, auto & (est.running ^ True) & (ended ^ True))  # est.recent took this sample
+        fired = m.update(omega0, auto & ((est.running | ended) ^ True))  # est.recent took this sample
         if fired if fired.__class__ is bool else fired.any():
             for b in members(fired):
                 self.events[b].append(mismatch_event(t, at(m.mismatch, b), at(m.significance, b)))

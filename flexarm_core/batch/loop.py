@@ -262,7 +262,7 @@ class _Group:
         if holds is not None:
             holds.gate(t, ident)  # AdaptiveController._gate_move, before the identification takes the sample
         running, accepted = ident.take(t, theta_m, gamma)
-        if accepted.any():
+        if accepted is not False and accepted.any():
             if holds is not None:
                 holds.retuned(t, accepted, accepted=True)
             for b in np.flatnonzero(accepted).tolist():  # AdaptiveController._retune_omega0: at this sample's law
