@@ -19,6 +19,7 @@ from flexarm_core.control_law import ControlLaw
 from flexarm_core.estimator import STATUSES
 from flexarm_core.gpi import InnerGPI, OuterGPI
 from flexarm_core.identification import IdentificationSequence
+from flexarm_core.lanes import at
 from flexarm_core.methods import ESTIMATORS
 from flexarm_core.monitor import ResidualMonitor
 from flexarm_core.params import Config, EstimatorParams
@@ -293,7 +294,8 @@ def test_the_identification_sequencing_on_a_batch_is_its_runs_one_by_one() -> No
             windows[b].provisional_in_window = int(provisional[b])
             run_b, acc_b, w_one[b] = one.step(float(t[k]), float(theta_m[k, b]), float(gamma[k, b]), w_one[b],
                                               bool(adapt[b]), bool(auto[b]))  # fmt: skip
-            assert (run_b, acc_b, w_one[b], one.restart) == (running[b], accepted[b], omega0[b], batch.restart[b]), k
+            mine = (running[b], at(accepted, b), omega0[b], batch.restart[b])
+            assert (run_b, acc_b, w_one[b], one.restart) == mine, k
     batch.close(float(t[-1]) + TS, omega0, adapt)
     reasons: set[str] = set()
     for b, one in enumerate(singles):
