@@ -23,7 +23,11 @@ of the same structure (:mod:`flexarm_core.control.discrete`).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,10 @@ class OuterDiscrete:
         ad = math.exp(-gains.g2 * h)
         return OuterDiscrete(d=gains.g1, c=gains.g0 - gains.g1 * gains.g2, ad=ad, bd=(1.0 - ad) / gains.g2)
 
+    def without_feedback(self) -> OuterDiscrete:
+        """The loss-of-control fallback's law (23) alone: no output, the state's filter kept."""
+        return OuterDiscrete(d=0.0, c=0.0, ad=self.ad, bd=self.bd)
+
 
 @dataclass(frozen=True)
 class InnerDiscrete:
@@ -117,46 +125,66 @@ class InnerDiscrete:
 
 
 class OuterGPI:
-    """The discrete outer loop (28) with its state ``x``.
+    """The discrete outer loop (28) with its state ``x``, for one run (floats) or B members ((B,) arrays).
 
     Input ``e = theta_t* - theta_t`` [rad]; output ``theta_m - theta_m*`` [rad].
     ``gains`` is the continuous design (the paper's printed form), ``coefs``
-    what runs. Retuning keeps ``x``; making the output continuous across a
-    retune is the caller's (:mod:`flexarm_core.control.retune`).
+    what runs (one run's; a batch's members' are :meth:`member`). Retuning keeps ``x``; making the output
+    continuous across a retune is the caller's (:mod:`flexarm_core.control.retune`).
     """
 
+    _g1: Any  # the coefficients that run: floats, or (B,) arrays (lanes)
+    _c: Any
+    _ad: Any
+    _bd: Any
+
     def __init__(self, gains: OuterGains, coefs: OuterDiscrete) -> None:
-        self.x = 0.0
+        self.x: Any = 0.0
         self.set_gains(gains, coefs)
+
+    @classmethod
+    def lanes(cls, gains: OuterGains, coefs: Sequence[OuterDiscrete]) -> OuterGPI:
+        """The outer loops of B members, member b's coefficients ``coefs[b]`` (``gains``: the design reported)."""
+        o = cls(gains, coefs[0])
+        o.x = np.zeros(len(coefs))
+        o._g1, o._c, o._ad, o._bd = (np.array([getattr(c, f) for c in coefs]) for f in ("d", "c", "ad", "bd"))
+        return o
 
     def set_gains(self, gains: OuterGains, coefs: OuterDiscrete) -> None:
         self.gains, self.coefs = gains, coefs
         self._g1, self._c, self._ad, self._bd = coefs.d, coefs.c, coefs.ad, coefs.bd
 
+    def member(self, b: int) -> OuterDiscrete:
+        """Member ``b``'s coefficients (of :meth:`lanes`; one run: ``coefs``)."""
+        if self.x.__class__ is not np.ndarray:
+            return self.coefs
+        return OuterDiscrete(d=float(self._g1[b]), c=float(self._c[b]), ad=float(self._ad[b]), bd=float(self._bd[b]))
+
+    def set_member(self, b: int, coefs: OuterDiscrete) -> None:
+        """Member ``b``'s coefficients from now on (of :meth:`lanes`; one run: :meth:`set_gains`, the design kept)."""
+        if self.x.__class__ is not np.ndarray:
+            self.set_gains(self.gains, coefs)
+            return
+        self._g1[b], self._c[b], self._ad[b], self._bd[b] = coefs.d, coefs.c, coefs.ad, coefs.bd
+
     def output(self, e: float) -> float:
         """Output for the error ``e`` of this sample, without advancing the state."""
         return self._g1 * e + self._c * self.x
-
-    def step(self, e: float) -> float:
-        """Output for the error ``e`` of this sample, then advance the state with ``e`` held."""
-        x = self.x
-        self.x = self._ad * x + self._bd * e
-        return self._g1 * e + self._c * x
 
 
 class InnerGPI:
     """The discrete inner loop (35): ``u = d e + r1 w1 + r2 w2`` (:class:`InnerDiscrete`).
 
     ``w1`` is the integral action, ``w2`` the error filtered by the second
-    pole. Input ``e = theta_m_r - theta_m`` [rad], output ``u_c - u_c*`` [V].
-    With ``anti_windup`` the integral is held while the amplifier saturates
+    pole (floats, or (B,) arrays for B members with one design). Input ``e = theta_m_r - theta_m`` [rad],
+    output ``u_c - u_c*`` [V]. With ``anti_windup`` the integral is held while the amplifier saturates
     in the direction the error pushes.
     """
 
-    def __init__(self, gains: InnerGains, coefs: InnerDiscrete, *, anti_windup: bool) -> None:
+    def __init__(self, gains: InnerGains, coefs: InnerDiscrete, *, anti_windup: bool, size: int | None = None) -> None:
         self.anti_windup = anti_windup
-        self.w1 = 0.0
-        self.w2 = 0.0
+        self.w1: Any = 0.0 if size is None else np.zeros(size)
+        self.w2: Any = 0.0 if size is None else np.zeros(size)
         self.set_gains(gains, coefs)
 
     def set_gains(self, gains: InnerGains, coefs: InnerDiscrete) -> None:
@@ -166,10 +194,3 @@ class InnerGPI:
 
     def output(self, e: float) -> float:
         return self._d * e + self._r1 * self.w1 + self._r2 * self.w2
-
-    def update(self, e: float, saturation: float = 0.0) -> None:
-        """Advance one sample; ``saturation`` is +1/-1 when the amplifier clipped high/low (positional: every
-        period calls it)."""
-        if not (self.anti_windup and saturation * e > 0.0):
-            self.w1 += self.sample_time * e
-        self.w2 = self._ad * self.w2 + self._bd * e
