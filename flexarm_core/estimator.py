@@ -27,11 +27,11 @@ from typing import Any, ClassVar, Protocol
 import numpy as np
 
 from flexarm_core import judge
-from flexarm_core.lanes import any_of, fmax, maximum, quotient, reset, select, sqrt
+from flexarm_core.lanes import any_of, fmax, quotient, reset, select
 from flexarm_core.lowpass import LowPass2, zoh_coefficients
 from flexarm_core.params import EstimatorParams
 from flexarm_core.precision import FitNoise
-from flexarm_core.residual import LinkFilter, LinkFit
+from flexarm_core.residual import LinkFilter, LinkFit, as_lane
 from flexarm_core.running_fit import RunningFit, contradicts, recent_words
 from flexarm_core.supervisor import (
     Verdict,
@@ -131,23 +131,35 @@ class Omega0Estimator:
         self._settle = judge.SettleRing(max(2, round(params.settle_window / sample_time)), size)
         # The link equation filtered by F, on every sample (also between identifications): the
         # acceptance's fit and the excitation come from it, and the residual monitor reads it.
-        self.link = LinkFilter(n_over_c=self.n_over_c, sample_time=sample_time)
+        # The three blocks below keep their state in one buffer, which one compiled call per sample updates
+        # (fit_kernel.observe: a call costs more than their arithmetic).
+        from flexarm_core import fit_kernel as fk  # numba, on the first estimator built (not for flexarm --help)
+
+        batch = size is not None
+        self._state = state = np.zeros((fk.ESTIMATOR_ROWS, size or 1))
+        self.link = LinkFilter(n_over_c=self.n_over_c, sample_time=sample_time, state=(state, 0, batch))
         self.fit = LinkFit(sample_time=sample_time)  # its sums over the identification window
-        self.noise = FitNoise(sample_time=sample_time)  # the fit's spread from the measured noise (precision.py)
+        # the fit's spread from the measured noise (precision.py)
+        self.noise = FitNoise(sample_time=sample_time, state=(state, fk.WINDOW, batch))
         # the link fit over the last residual_window, every sample: what the residual monitor judges, and
         # the acceptance's check that the latest data do not contradict a candidate (running_fit.py)
         self.recent = RunningFit(window=params.residual_window, sample_time=sample_time, n_over_c=self.n_over_c,
-                                 noise_like=self.noise)  # fmt: skip
-        # only the monitor (auto_reidentify) and the acceptance (acceptance) read it; estimator.* is fixed for a run
-        self._recent_read = params.auto_reidentify or params.acceptance
-        self._noise_read = params.acceptance  # the precision gate and its failure's words: the acceptance's
+                                 noise_like=self.noise, state=(state, fk.RECENT, batch))  # fmt: skip
+        self._constants = self.recent._c  # F's, n/c and the running fit's: all the sample's update reads
+        self._observe = fk.observe_batch if batch else fk.observe_compiled
+        # only the monitor (auto_reidentify) and the acceptance (acceptance) read the running fit; the precision
+        # gate and its failure's words (the acceptance's) the window's noise; estimator.* is fixed for a run
+        recent = fk.TAKE_RECENT if params.auto_reidentify or params.acceptance else 0
+        self._modes = (
+            recent | (fk.SKIP_WINDOW if params.acceptance else 0),
+            recent | (fk.TAKE_WINDOW if params.acceptance else 0),
+        )  # (not identifying, identifying)
         self._nan: Any = math.nan
         self._status: Any = STATUSES  # the status values of this lane type (floats: the enum; arrays: indices)
         self._verdict: Any = _one_verdict  # decide's code as a Verdict (one run) or the codes as they are
         if size is not None:
             self._nan, self._status, self._verdict = np.full(size, math.nan), range(len(STATUSES)), _codes
             self.fit.members(size)
-            self.recent.members(size)  # (self.noise's sums become (B,) at its first sample)
         nan = self._nan
         # the state of every member, restarted below (Any: floats for one run, (B,) arrays for a batch)
         self.t_start: Any = 0.0 if size is None else np.zeros(size)
@@ -193,24 +205,25 @@ class Omega0Estimator:
     def update(self, t: float, theta_m: Any, gamma_coup: Any) -> Any:
         """Take the sample at time ``t`` (every sample, identifying or not); True (the members' mask) on the
         sample it ends."""
-        link = self.link
-        link.step(theta_m, gamma_coup)
-        if self._recent_read:
-            self.recent.accumulate(link.accel, link.phi, gamma_coup)
+        running = self.running
+        identifying = running if running.__class__ is bool else running.any()  # (no call on one run's bool)
+        # the link filter, the running fit and the window's noise (or its torque history) take the sample
+        if self.size is None:
+            self._observe(self._state, self._constants, theta_m, gamma_coup, self._modes[identifying])
+        else:
+            state = self._state
+            self._observe(state, self._constants, as_lane(theta_m, state), as_lane(gamma_coup, state),
+                          self._modes[bool(identifying)])  # fmt: skip
         method = self.method
         if self._observes:
             method.observe(theta_m, gamma_coup)
-        running = self.running
-        if not (running if running.__class__ is bool else running.any()):  # (no call on one run's bool)
+        if not identifying:
             self.numerator = self.denominator = self._nan
-            if self._noise_read:
-                self.noise.skip(gamma_coup)
             return running
         tau = t - self.t_start
         self.samples = self.samples + running  # members not identifying add to stale sums a restart zeroes
+        link = self.link
         self.fit.add(link.accel, link.phi)
-        if self._noise_read:
-            self.noise.take(link.phi, gamma_coup)
         omega0_sq, conditioned = method.candidate(tau, theta_m, gamma_coup)
         self.numerator, self.denominator = method.numerator, method.denominator
         return self._judge(tau, omega0_sq, conditioned, running)
@@ -260,7 +273,7 @@ class Omega0Estimator:
             return judged
         with np.errstate(divide="ignore", invalid="ignore"):  # members without motion: not judged
             return contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
-                               significance=p.residual_significance, sqrt=sqrt, maximum=maximum)  # fmt: skip
+                               significance=p.residual_significance)  # fmt: skip
 
     def _excited(self, sum_pp: Any) -> Any:
         """The window's projected ``sum phi^2`` [rad^2] shows the excitation ``min_excitation`` asks for."""

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.lanes import any_of, larger, select
+from flexarm_core.lanes import any_of, select
 from flexarm_core.params import EstimatorParams
 from flexarm_core.running_fit import RunningFit, too_little_motion
 
@@ -81,11 +81,7 @@ class ResidualMonitor:
             self.rearm(quiet)
         if on is False or (on is not True and not any_of(on)):
             return on
-        if on.__class__ is bool:
-            m, diff, se = fit.statistics(omega0, math.sqrt, larger)
-        else:
-            with np.errstate(divide="ignore", invalid="ignore"):  # members without motion (s_pp 0) are not used
-                m, diff, se = fit.statistics(omega0, np.sqrt, np.maximum)
+        m, diff, se = fit.statistics(omega0)  # (compiled: members without motion give inf/NaN, not used)
         positive = se > 0.0
         z = diff / se if positive is True else select(positive, diff / select(positive, se, 1.0), math.inf)
         # one run: the float branch of select without its type test (a judged sample of a run calls it twice)

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.lowpass import zoh_coefficients
-from flexarm_core.residual import FIT_ZETA, filtered_second_derivative, fit_filter_wn
+from flexarm_core.residual import FIT_ZETA, as_lane, filtered_second_derivative, fit_filter_wn
 
 
 class FitNoise:
@@ -57,116 +57,92 @@ class FitNoise:
     sample outside one (only the torque's history, which the second differences need at a window's
     start); :meth:`reset` starts a new window, the filter at rest. The batch engine takes every sample
     for every member (those not identifying add to stale sums that their next restart zeroes).
+
+    The state lives in rows of a buffer (:mod:`flexarm_core.fit_kernel`, whose compiled code updates it):
+    its own, or ``state`` ``(buffer, offset, batch)`` shared with the other blocks of an estimator. The sums
+    read as floats for one run and as (B,) rows for a batch (:meth:`members`, or a batch's buffer of B columns).
     """
 
-    def __init__(self, *, sample_time: float, decay: float = 1.0, like: FitNoise | None = None) -> None:
+    def __init__(self, *, sample_time: float, decay: float = 1.0, like: FitNoise | None = None,
+                 state: tuple[np.ndarray, int, bool] | None = None) -> None:  # fmt: skip
+        from flexarm_core import fit_kernel as fk  # numba, on the first block built (not for flexarm --help)
+
+        self._fk = fk
         #: weight of the past per sample: 1 sums a window (the estimator's), 1 - alpha weighs it as the
         #: residual monitor's running sums do (alpha (1 - alpha)^k): state and sums shrink before each take
         self.decay = decay
         self._sample_time = sample_time
-        self._wn_sq: float
-        self._two_zeta_wn: float
-        self._c: tuple[float, float, float, float, float, float]
-        self._tail_terms: list[tuple[int, int, float, float, float]]
-        if like is not None and like._sample_time == sample_time:  # the same filter: its tables are values
-            self._wn_sq, self._two_zeta_wn, self._c = like._wn_sq, like._two_zeta_wn, like._c
-            self._tail_terms = like._tail_terms
-        else:
-            wn = fit_filter_wn(sample_time)
-            self._wn_sq = wn * wn
-            self._two_zeta_wn = 2.0 * FIT_ZETA * wn
-            coefficients = zoh_coefficients(wn, FIT_ZETA, sample_time)
-            self._c = coefficients
-            q_dd, q_d0, q_00 = _ring_out(coefficients, wn, sample_time)
-            #: (i, j, Q_dd, Q_d0 + Q_d0', Q_00) per element: energy()'s tail as plain floats (floats or arrays)
-            self._tail_terms = [
-                (i, j, float(q_dd[i, j]), float(q_d0[i, j] + q_d0[j, i]), float(q_00[i, j]))
-                for i in range(3)
-                for j in range(3)
-            ]
-        self._coef_w_sq = math.nan  # the w^2 of _coefs (energy(), floats)
-        self._coefs: tuple[float, ...] = ()
-        self._first = True
-        # Any: floats for a single run, (B,) arrays for a batch
-        self._y: Any = 0.0  # F phi_w and its rate: the filter's state after the latest sample taken
-        self._dy: Any = 0.0
-        self._phi_prev: Any = 0.0
-        self._g1: Any = 0.0  # the measured torque one and two samples back [N m]
-        self._g2: Any = 0.0
-        self.reset()
+        #: F and its ring-out (fit_kernel's constants): computed once per filter, shared with ``like``'s
+        self._c: np.ndarray = (
+            like._c if like is not None and like._sample_time == sample_time else noise_constants(sample_time)
+        )
+        self._bind(*(state or (np.zeros((fk.NOISE_ROWS, 1)), 0, False)))
+        self._s[self._o + fk.N_FIRST] = 1.0
+
+    def _bind(self, s: np.ndarray, o: int, batch: bool) -> None:
+        """Keep the state in rows ``o``.. of ``s`` (rows, B): read as floats for one run (B = 1), else as rows."""
+        self._s, self._o, self._batch = s, o, batch
+        self._get: Any = s.__getitem__ if batch else s.item
+
+    def members(self, size: int) -> None:
+        """A batch of ``size`` members, each at this one's state (before its first sample)."""
+        s = np.repeat(self._s[self._o : self._o + self._fk.NOISE_ROWS], size, axis=1)
+        self._bind(np.ascontiguousarray(s), 0, True)
+
+    # (the rows fit_kernel.S_DD.. of the state: tests/core/test_fit_kernel.py checks them)
+    s_dd = property(lambda self: self._get(self._o + 6), doc="sum (psi'')^2 [rad^2/s^4]")
+    s_d0 = property(lambda self: self._get(self._o + 7), doc="sum psi'' psi [rad^2/s^2]")
+    s_00 = property(lambda self: self._get(self._o + 8), doc="sum psi^2 [rad^2]")
+    s_g2 = property(lambda self: self._get(self._o + 9), doc="sum of squared second differences of Gamma [N^2 m^2]")
+
+    def _rows(self, first: int, last: int) -> np.ndarray:
+        return self._s[self._o + first : self._o + last]
 
     def reset(self) -> None:
         """Start a new window: the sums zero, and the filter on ``phi`` at rest (it filters the window's ``phi``)."""
-        self._y = 0.0 * self._y
-        self._dy = 0.0 * self._dy
-        self._phi_prev = 0.0 * self._phi_prev
-        self.s_dd: Any = 0.0
-        self.s_d0: Any = 0.0
-        self.s_00: Any = 0.0
-        self.s_g2: Any = 0.0
+        fk = self._fk
+        state = self._rows(fk.Y, fk.PHI_PREV + 1)
+        state *= 0.0  # as 0.0 * the old value (a sign or a NaN kept, as before)
+        self._rows(fk.S_DD, fk.S_G2 + 1)[:] = 0.0
 
     def reset_members(self, mask: np.ndarray) -> None:
-        """:meth:`reset` for the members in ``mask`` of a batch ((B,) arrays once taken)."""
-        for name in ("s_dd", "s_d0", "s_00", "s_g2", "_y", "_dy", "_phi_prev"):
-            value = getattr(self, name)
-            if isinstance(value, np.ndarray):
-                value[mask] = 0.0
+        """:meth:`reset` for the members in ``mask`` of a batch."""
+        fk = self._fk
+        self._rows(fk.Y, fk.PHI_PREV + 1)[:, mask] = 0.0
+        self._rows(fk.S_DD, fk.S_G2 + 1)[:, mask] = 0.0
 
     def skip(self, gamma: Any) -> None:
         """A sample outside a window: keep the measured torque ``gamma`` [N m] for the second differences."""
-        if self._first:
-            self._first = False
-            self._g1 = gamma
-        self._g2, self._g1 = self._g1, gamma
+        self._fk.skip_batch(self._s, self._o, as_lane(gamma, self._s))
 
     def take(self, phi: Any, gamma: Any) -> None:
         """A sample of the window: ``phi`` [rad] (LinkFilter's) and the measured torque ``gamma`` [N m]."""
-        # their own copies: a batch's caller may reuse its arrays, and reset_members zeroes _phi_prev in place
-        # (the estimator's and the residual monitor's FitNoise take the same phi array)
-        if gamma.__class__ is not float or phi.__class__ is not float:  # (a float is a value: no copy)
-            gamma, phi = 1.0 * gamma, 1.0 * phi
-        if self._first:
-            self._first = False
-            self._g1 = self._g2 = gamma
-        lam = self.decay
-        # the state and the sums in locals, each stored once (the single run's per-sample cost)
-        y, dy, phi_prev = self._y, self._dy, self._phi_prev
-        s_dd, s_d0, s_00, s_g2 = self.s_dd, self.s_d0, self.s_00, self.s_g2
-        if lam != 1.0:  # the weighted window: phi_k weighed lam^(K-k), so F's state and the sums shrink
-            y, dy, phi_prev = lam * y, lam * dy, lam * phi_prev
-            lam_sq = lam * lam
-            s_dd, s_d0, s_00 = lam_sq * s_dd, lam_sq * s_d0, lam_sq * s_00
-            s_g2 = lam * s_g2
-        # residual.filtered_second_derivative, inlined
-        dd = self._wn_sq * (0.5 * (phi_prev + phi) - y) - self._two_zeta_wn * dy
-        d2 = gamma - 2.0 * self._g1 + self._g2
-        self.s_dd = s_dd + dd * dd
-        self.s_d0 = s_d0 + dd * y
-        self.s_00 = s_00 + y * y
-        self.s_g2 = s_g2 + d2 * d2
-        p00, p01, p10, p11, g0, g1 = self._c  # lowpass.LowPass2.advance, inlined
-        self._y = p00 * y + p01 * dy + g0 * phi
-        self._dy = p10 * y + p11 * dy + g1 * phi
-        self._phi_prev = phi
-        self._g2, self._g1 = self._g1, gamma
+        s = self._s
+        self._fk.take_batch(s, self._o, self._c, self.decay, as_lane(phi, s), as_lane(gamma, s))
 
     def energy(self, w_sq: Any) -> Any:
         """``S_dd + 2 w^2 S_d0 + w^4 S_00`` of the module docstring: the window's sums and its ring-out."""
-        z = (self._y, self._dy, self._phi_prev)
-        tail = 0.0 * w_sq
-        if w_sq.__class__ is float:  # one run: the coefficients kept per w^2 (the omega0 in use, mostly)
-            if w_sq != self._coef_w_sq:
-                self._coef_w_sq = w_sq
-                self._coefs = tuple(qdd + w_sq * qd0 + w_sq * w_sq * q00 for _, _, qdd, qd0, q00 in self._tail_terms)
-            # the loop below written out, term by term in its order (i, j over 0..2): the same floats
-            k0, k1, k2, k3, k4, k5, k6, k7, k8 = self._coefs
-            y, dy, pp = z
-            tail = (tail + k0 * y * y + k1 * y * dy + k2 * y * pp + k3 * dy * y + k4 * dy * dy + k5 * dy * pp
-                    + k6 * pp * y + k7 * pp * dy + k8 * pp * pp)  # fmt: skip
-        else:
-            for i, j, qdd, qd0, q00 in self._tail_terms:
-                tail = tail + (qdd + w_sq * qd0 + w_sq * w_sq * q00) * z[i] * z[j]
-        return self.s_dd + 2.0 * w_sq * self.s_d0 + w_sq * w_sq * self.s_00 + tail
+        s = self._s
+        out = np.empty(s.shape[1])
+        self._fk.energy_batch(s, self._o, self._c, as_lane(w_sq, s), out)
+        return out if self._batch else float(out[0])
+
+
+def noise_constants(sample_time: float) -> np.ndarray:
+    """:mod:`flexarm_core.fit_kernel`'s constants of the fit's filter F at ``sample_time`` [s] and its ring-out
+    (the rest zero: the running fit's own are its to set)."""
+    from flexarm_core import fit_kernel as fk
+
+    c = fk.constants()
+    wn = fit_filter_wn(sample_time)
+    coefficients = zoh_coefficients(wn, FIT_ZETA, sample_time)
+    c[fk.WN_SQ], c[fk.TWO_ZETA_WN] = wn * wn, 2.0 * FIT_ZETA * wn
+    c[fk.P00 : fk.G1 + 1] = coefficients
+    q_dd, q_d0, q_00 = _ring_out(coefficients, wn, sample_time)
+    # (Q_dd, Q_d0 + Q_d0', Q_00) per element (i, j), i over the rows: the tail of energy()
+    c[fk.TAIL :] = [v for i in range(3) for j in range(3)
+                    for v in (float(q_dd[i, j]), float(q_d0[i, j] + q_d0[j, i]), float(q_00[i, j]))]  # fmt: skip
+    return c
 
 
 def _ring_out(

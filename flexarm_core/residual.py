@@ -23,7 +23,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from flexarm_core.lowpass import LowPass2, zoh_coefficients
+from flexarm_core.lowpass import zoh_coefficients
 
 F = TypeVar("F", float, np.ndarray)
 
@@ -55,40 +55,40 @@ class LinkFilter:
 
     Runs on every sample from the first (the filters start at rest at the first
     sample's values), so at a restart of the identification they are settled.
-    Works on floats or on (B,) arrays.
+    Its state lives in rows of a buffer that :mod:`flexarm_core.fit_kernel`'s compiled code updates (its
+    own, or ``state`` ``(buffer, offset, batch)``: the estimator's, whose one call per sample updates it):
+    floats read for one run, (B,) rows for a batch (``size``).
     """
 
-    def __init__(self, *, n_over_c: float, sample_time: float) -> None:
+    def __init__(self, *, n_over_c: float, sample_time: float, size: int | None = None,
+                 state: tuple[np.ndarray, int, bool] | None = None) -> None:  # fmt: skip
+        from flexarm_core import fit_kernel as fk  # numba, on the first block built (not for flexarm --help)
+
+        self._fk = fk
         wn = fit_filter_wn(sample_time)
-        coefficients = zoh_coefficients(wn, FIT_ZETA, sample_time)
         self.n_over_c = n_over_c
-        self._wn_sq = wn**2
-        self._two_zeta_wn = 2.0 * FIT_ZETA * wn
-        self._c = coefficients
-        self._fx = LowPass2(coefficients)
-        self._fg = LowPass2(coefficients)
-        self._first = True
-        # float for a single run, (B,) arrays for a batch: the same operations either way
-        self._xi_prev: Any = 0.0
-        self.accel: Any = 0.0
-        self.phi: Any = 0.0
+        c = self._c = fk.constants()
+        c[fk.WN_SQ], c[fk.TWO_ZETA_WN], c[fk.N_OVER_C] = wn**2, 2.0 * FIT_ZETA * wn, n_over_c
+        c[fk.P00 : fk.G1 + 1] = zoh_coefficients(wn, FIT_ZETA, sample_time)
+        s, o, batch = state or (np.zeros((fk.LINK_ROWS, size or 1)), 0, size is not None)
+        self._s, self._o = s, o
+        self._get: Any = s.__getitem__ if batch else s.item
+        s[o + fk.FIRST] = 1.0
+
+    accel = property(lambda self: self._get(self._o + 6), doc="(F xi)'' [rad/s^2] (fit_kernel.ACCEL)")
+    phi = property(lambda self: self._get(self._o + 7), doc="(n/c) F Gamma_coup [rad] (fit_kernel.PHI)")
 
     def step(self, theta_m: Any, gamma_coup: Any) -> None:
         """Take the sample ``theta_m`` [rad], ``gamma_coup`` [N m]; sets :attr:`accel` and :attr:`phi`."""
-        xi = theta_m - self.n_over_c * gamma_coup
-        fx, fg = self._fx, self._fg
-        if self._first:
-            self._first = False
-            fx.y, fg.y, self._xi_prev = xi, gamma_coup, xi
-        # filtered_second_derivative and LowPass2.advance, inlined (every sample of the single run pays them)
-        y, dy = fx.y, fx.dy
-        self.accel = self._wn_sq * (0.5 * (self._xi_prev + xi) - y) - self._two_zeta_wn * dy
-        self.phi = self.n_over_c * fg.y
-        p00, p01, p10, p11, g0, g1 = self._c
-        fx.y, fx.dy = p00 * y + p01 * dy + g0 * xi, p10 * y + p11 * dy + g1 * xi
-        y, dy = fg.y, fg.dy
-        fg.y, fg.dy = p00 * y + p01 * dy + g0 * gamma_coup, p10 * y + p11 * dy + g1 * gamma_coup
-        self._xi_prev = xi
+        s = self._s
+        self._fk.link_batch(s, self._o, self._c, as_lane(theta_m, s), as_lane(gamma_coup, s))
+
+
+def as_lane(x: Any, s: np.ndarray) -> np.ndarray:
+    """``x`` (a float, or (B,) values) as the contiguous (B,) float array a kernel on ``s`` (rows, B) takes."""
+    if x.__class__ is np.ndarray and x.dtype == np.float64 and x.flags.c_contiguous and x.shape == (s.shape[1],):
+        return x
+    return np.full(s.shape[1], x, dtype=float) if np.ndim(x) == 0 else np.array(x, dtype=float)  # (writable)
 
 
 class LinkFit:

@@ -71,7 +71,7 @@ def test_the_judges_steps_on_a_batch_are_its_runs_one_by_one() -> None:
     ap, pp = rng.normal(1.0, 1.0, n), rng.normal(0.01, 0.01, n)
     steady, excited, contradicted = (rng.random(n) < q for q in (0.5, 0.9, 0.1))
     noise, many = FitNoise(sample_time=TS), FitNoise(sample_time=TS)
-    many.s_dd, many.s_d0, many.s_00, many.s_g2 = (np.zeros(n) for _ in range(4))  # as a batch estimator's
+    many.members(n)  # as a batch estimator's
     for _ in range(50):  # the noise of a window of 50 samples, on floats and as arrays
         phi, gamma = float(rng.normal(0.0, 1e-3)), float(rng.normal(0.0, 1e-3))
         noise.take(phi, gamma)

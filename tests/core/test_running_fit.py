@@ -9,8 +9,6 @@ re-identified arms whose omega0 was right (bench/RESULTS.md, Trust: 'misfires' a
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -82,7 +80,7 @@ def test_the_monitors_standard_error_matches_a_monte_carlo(omega0: float) -> Non
             running.accumulate(link.accel, link.phi, float(gamma))
             if not running.quiet(est.residual_min_accel):  # where the monitor judges
                 fit[k] = running.s_ap / running.s_pp
-                se[k] = running.statistics(omega0, sqrt=math.sqrt, maximum=max)[2]
+                se[k] = running.statistics(omega0)[2]
         fits.append(fit)
         ses.append(se)
     f, s = np.array(fits), np.array(ses)
