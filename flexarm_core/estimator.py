@@ -136,7 +136,7 @@ class Omega0Estimator:
         from flexarm_core import fit_kernel as fk  # numba, on the first estimator built (not for flexarm --help)
 
         batch = size is not None
-        self._state = state = np.zeros((fk.ESTIMATOR_ROWS, size or 1))
+        self._state = state = np.zeros((size or 1, fk.ESTIMATOR_FIELDS))
         self.link = LinkFilter(n_over_c=self.n_over_c, sample_time=sample_time, state=(state, 0, batch))
         self.fit = LinkFit(sample_time=sample_time)  # its sums over the identification window
         # the fit's spread from the measured noise (precision.py)

@@ -58,9 +58,9 @@ class FitNoise:
     start); :meth:`reset` starts a new window, the filter at rest. The batch engine takes every sample
     for every member (those not identifying add to stale sums that their next restart zeroes).
 
-    The state lives in rows of a buffer (:mod:`flexarm_core.fit_kernel`, whose compiled code updates it):
+    The state lives in a buffer (B, fields) (:mod:`flexarm_core.fit_kernel`, whose compiled code updates it):
     its own, or ``state`` ``(buffer, offset, batch)`` shared with the other blocks of an estimator. The sums
-    read as floats for one run and as (B,) rows for a batch (:meth:`members`, or a batch's buffer of B columns).
+    read as floats for one run and as (B,) arrays for a batch (:meth:`members`, or a batch's buffer of B rows).
     """
 
     def __init__(self, *, sample_time: float, decay: float = 1.0, like: FitNoise | None = None,
@@ -76,40 +76,41 @@ class FitNoise:
         self._c: np.ndarray = (
             like._c if like is not None and like._sample_time == sample_time else noise_constants(sample_time)
         )
-        self._bind(*(state or (np.zeros((fk.NOISE_ROWS, 1)), 0, False)))
-        self._s[self._o + fk.N_FIRST] = 1.0
+        self._bind(*(state or (np.zeros((1, fk.NOISE_FIELDS)), 0, False)))
+        self._s[:, self._o + fk.N_FIRST] = 1.0
 
     def _bind(self, s: np.ndarray, o: int, batch: bool) -> None:
-        """Keep the state in rows ``o``.. of ``s`` (rows, B): read as floats for one run (B = 1), else as rows."""
+        """Keep the state in fields ``o``.. of ``s`` (B, fields): read as floats for one run (B = 1), else as (B,)
+        columns."""
         self._s, self._o, self._batch = s, o, batch
-        self._get: Any = s.__getitem__ if batch else s.item
+        self._get: Any = s.T.__getitem__ if batch else s.item
 
     def members(self, size: int) -> None:
         """A batch of ``size`` members, each at this one's state (before its first sample)."""
-        s = np.repeat(self._s[self._o : self._o + self._fk.NOISE_ROWS], size, axis=1)
+        s = np.repeat(self._s[:, self._o : self._o + self._fk.NOISE_FIELDS], size, axis=0)
         self._bind(np.ascontiguousarray(s), 0, True)
 
-    # (the rows fit_kernel.S_DD.. of the state: tests/core/test_fit_kernel.py checks them)
+    # (the fields fit_kernel.S_DD.. of the state: tests/core/test_fit_kernel.py checks them)
     s_dd = property(lambda self: self._get(self._o + 6), doc="sum (psi'')^2 [rad^2/s^4]")
     s_d0 = property(lambda self: self._get(self._o + 7), doc="sum psi'' psi [rad^2/s^2]")
     s_00 = property(lambda self: self._get(self._o + 8), doc="sum psi^2 [rad^2]")
     s_g2 = property(lambda self: self._get(self._o + 9), doc="sum of squared second differences of Gamma [N^2 m^2]")
 
-    def _rows(self, first: int, last: int) -> np.ndarray:
-        return self._s[self._o + first : self._o + last]
+    def _fields(self, first: int, last: int) -> np.ndarray:
+        return self._s[:, self._o + first : self._o + last]
 
     def reset(self) -> None:
         """Start a new window: the sums zero, and the filter on ``phi`` at rest (it filters the window's ``phi``)."""
         fk = self._fk
-        state = self._rows(fk.Y, fk.PHI_PREV + 1)
+        state = self._fields(fk.Y, fk.PHI_PREV + 1)
         state *= 0.0  # as 0.0 * the old value (a sign or a NaN kept, as before)
-        self._rows(fk.S_DD, fk.S_G2 + 1)[:] = 0.0
+        self._fields(fk.S_DD, fk.S_G2 + 1)[:] = 0.0
 
     def reset_members(self, mask: np.ndarray) -> None:
         """:meth:`reset` for the members in ``mask`` of a batch."""
         fk = self._fk
-        self._rows(fk.Y, fk.PHI_PREV + 1)[:, mask] = 0.0
-        self._rows(fk.S_DD, fk.S_G2 + 1)[:, mask] = 0.0
+        self._fields(fk.Y, fk.PHI_PREV + 1)[mask] = 0.0
+        self._fields(fk.S_DD, fk.S_G2 + 1)[mask] = 0.0
 
     def skip(self, gamma: Any) -> None:
         """A sample outside a window: keep the measured torque ``gamma`` [N m] for the second differences."""
@@ -123,7 +124,7 @@ class FitNoise:
     def energy(self, w_sq: Any) -> Any:
         """``S_dd + 2 w^2 S_d0 + w^4 S_00`` of the module docstring: the window's sums and its ring-out."""
         s = self._s
-        out = np.empty(s.shape[1])
+        out = np.empty(s.shape[0])
         self._fk.energy_batch(s, self._o, self._c, as_lane(w_sq, s), out)
         return out if self._batch else float(out[0])
 

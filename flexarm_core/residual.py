@@ -55,9 +55,9 @@ class LinkFilter:
 
     Runs on every sample from the first (the filters start at rest at the first
     sample's values), so at a restart of the identification they are settled.
-    Its state lives in rows of a buffer that :mod:`flexarm_core.fit_kernel`'s compiled code updates (its
+    Its state lives in a buffer (B, fields) that :mod:`flexarm_core.fit_kernel`'s compiled code updates (its
     own, or ``state`` ``(buffer, offset, batch)``: the estimator's, whose one call per sample updates it):
-    floats read for one run, (B,) rows for a batch (``size``).
+    floats read for one run, (B,) arrays for a batch (``size``).
     """
 
     def __init__(self, *, n_over_c: float, sample_time: float, size: int | None = None,
@@ -70,10 +70,10 @@ class LinkFilter:
         c = self._c = fk.constants()
         c[fk.WN_SQ], c[fk.TWO_ZETA_WN], c[fk.N_OVER_C] = wn**2, 2.0 * FIT_ZETA * wn, n_over_c
         c[fk.P00 : fk.G1 + 1] = zoh_coefficients(wn, FIT_ZETA, sample_time)
-        s, o, batch = state or (np.zeros((fk.LINK_ROWS, size or 1)), 0, size is not None)
+        s, o, batch = state or (np.zeros((size or 1, fk.LINK_FIELDS)), 0, size is not None)
         self._s, self._o = s, o
-        self._get: Any = s.__getitem__ if batch else s.item
-        s[o + fk.FIRST] = 1.0
+        self._get: Any = s.T.__getitem__ if batch else s.item
+        s[:, o + fk.FIRST] = 1.0
 
     accel = property(lambda self: self._get(self._o + 6), doc="(F xi)'' [rad/s^2] (fit_kernel.ACCEL)")
     phi = property(lambda self: self._get(self._o + 7), doc="(n/c) F Gamma_coup [rad] (fit_kernel.PHI)")
@@ -85,10 +85,10 @@ class LinkFilter:
 
 
 def as_lane(x: Any, s: np.ndarray) -> np.ndarray:
-    """``x`` (a float, or (B,) values) as the contiguous (B,) float array a kernel on ``s`` (rows, B) takes."""
-    if x.__class__ is np.ndarray and x.dtype == np.float64 and x.flags.c_contiguous and x.shape == (s.shape[1],):
+    """``x`` (a float, or (B,) values) as the contiguous (B,) float array a kernel on ``s`` (B, fields) takes."""
+    if x.__class__ is np.ndarray and x.dtype == np.float64 and x.flags.c_contiguous and x.shape == (s.shape[0],):
         return x
-    return np.full(s.shape[1], x, dtype=float) if np.ndim(x) == 0 else np.array(x, dtype=float)  # (writable)
+    return np.full(s.shape[0], x, dtype=float) if np.ndim(x) == 0 else np.array(x, dtype=float)  # (writable)
 
 
 class LinkFit:

@@ -44,9 +44,9 @@ from flexarm_core.residual import as_lane
 class RunningFit:
     """The running sums ``S_aa``, ``S_ap``, ``S_pp`` (weights ``alpha (1 - alpha)^k``) and the gauge noise's.
 
-    The state lives in rows of a buffer that :mod:`flexarm_core.fit_kernel`'s compiled code updates: its
+    The state lives in a buffer (B, fields) that :mod:`flexarm_core.fit_kernel`'s compiled code updates: its
     own, or ``state`` ``(buffer, offset, batch)`` shared with the estimator's other blocks (read as floats
-    for one run, as (B,) rows for a batch).
+    for one run, as (B,) arrays for a batch).
     """
 
     def __init__(
@@ -60,7 +60,7 @@ class RunningFit:
         # Weights alpha (1 - alpha)^k: sum of squares alpha / (2 - alpha) of their sum, i.e. this many samples.
         self.n_eff = (2.0 - self.alpha) / self.alpha
         self.n_over_c = n_over_c
-        s, o, batch = state or (np.zeros((fk.FIT_ROWS, 1)), 0, False)
+        s, o, batch = state or (np.zeros((1, fk.FIT_FIELDS)), 0, False)
         #: the gauge noise model's sums on the same weights (phi_k weighed (1 - alpha)^(K-k))
         # (``noise_like``: a FitNoise of this sample time whose filter tables it shares, :class:`FitNoise`)
         self.noise = FitNoise(sample_time=sample_time, decay=1.0 - self.alpha, like=noise_like,
@@ -71,25 +71,25 @@ class RunningFit:
 
     def _bind(self, s: np.ndarray, o: int, batch: bool) -> None:
         self._s, self._o, self._batch = s, o, batch
-        self._get: Any = s.__getitem__ if batch else s.item
+        self._get: Any = s.T.__getitem__ if batch else s.item
         self.noise._bind(s, o + self._fk.NOISE, batch)
 
-    # (the rows fit_kernel.SAMPLES.. of the state: tests/core/test_fit_kernel.py checks them)
+    # (the fields fit_kernel.SAMPLES.. of the state: tests/core/test_fit_kernel.py checks them)
     samples = property(lambda self: self._get(self._o), doc="sum of (1 - alpha)^k over the samples taken")
     s_aa = property(lambda self: self._get(self._o + 1), doc="[rad^2/s^4]")
     s_ap = property(lambda self: self._get(self._o + 2), doc="[rad^2/s^2]")
     s_pp = property(lambda self: self._get(self._o + 3), doc="[rad^2]")
 
     def members(self, size: int) -> None:
-        """Make the state (B,) rows, for a batch of ``size`` members (before the first sample)."""
-        s = np.repeat(self._s[self._o : self._o + self._fk.FIT_ROWS], size, axis=1)
+        """Make the state (B,) arrays, for a batch of ``size`` members (before the first sample)."""
+        s = np.repeat(self._s[:, self._o : self._o + self._fk.FIT_FIELDS], size, axis=0)
         self._bind(np.ascontiguousarray(s), 0, True)
 
     def member(self, b: int) -> RunningFit:
         """Member ``b``'s fit of a batch's, as floats (for its failure's words)."""
         one = copy.copy(self)
         one.noise = copy.copy(self.noise)
-        one._bind(self._s[self._o : self._o + self._fk.FIT_ROWS, b : b + 1].copy(), 0, False)
+        one._bind(self._s[b : b + 1, self._o : self._o + self._fk.FIT_FIELDS].copy(), 0, False)
         return one
 
     def accumulate(self, accel: Any, phi: Any, gamma: Any) -> None:
@@ -111,7 +111,7 @@ class RunningFit:
         s = self._s
         if not self._batch:
             return self._fk.statistics_compiled(s, self._o, self._c, omega0)
-        out = np.empty((3, s.shape[1]))
+        out = np.empty((3, s.shape[0]))
         self._fk.statistics_batch(s, self._o, self._c, as_lane(omega0, s), out)
         return out[0], out[1], out[2]
 
