@@ -1,4 +1,4 @@
-"""The loop process's warm-up loads the compiled plant step, so no run's first period pays numba's load."""
+"""The loop process's warm-up loads the compiled plant step and fit kernel: no run's first period pays their load."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import sys
 from server.rt.warmup import warm_up
 before = "numba" in sys.modules
 warm_up(None, steps=8)
-print(before, "flexarm_core.plant_kernel" in sys.modules)
+print(before, "flexarm_core.plant_kernel" in sys.modules, "flexarm_core.fit_kernel" in sys.modules)
 """
 
 
@@ -22,4 +22,4 @@ def test_the_warm_up_imports_numba_and_the_kernel_before_the_first_period() -> N
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, "-c", PROBE], env=env, cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["False", "True"]
+    assert out.stdout.split() == ["False", "True", "True"]
