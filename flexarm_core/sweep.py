@@ -32,7 +32,7 @@ from flexarm_core.configure import apply_overrides
 from flexarm_core.params import Config, ParamError, tip_mass_from_omega0
 from flexarm_core.plan import PlanCache, RunPlan
 
-#: at most this many runs per task: the batch engine's per-sample cost is mostly per call, not per member
+#: about this many runs per task: the batch engine's per-sample cost is mostly per call, not per member
 #: (10,000 runs on one worker: 7.2 s in chunks of 500, 3.9 s in chunks of 2,500); more only adds memory
 MAX_CHUNK = 2500
 EXECUTOR_CHUNK = 500  # runs per task on a caller's executor, whose size is not known here
@@ -78,6 +78,20 @@ def sweep_config(base: Config, point: SweepPoint) -> Config:
             "estimator.method": point.method,
         },
     )
+
+
+def sweep_configs(base: Config, points: Sequence[SweepPoint]) -> list[Config]:
+    """:func:`sweep_config` of each point, built once per distinct point but its seed and shared by that point's
+    runs (a Config is frozen: a value). 10,000 apply_overrides cost ~1 s before any run started, and a chunk
+    pickles each distinct config once. Raises ParamError at the first bad point."""
+    distinct: dict[tuple[object, ...], Config] = {}
+    configs = []
+    for p in points:
+        key = p[:4]  # the point without its seed
+        if key not in distinct:
+            distinct[key] = sweep_config(base, p)
+        configs.append(distinct[key])
+    return configs
 
 
 def grid_points(
@@ -154,14 +168,14 @@ def run_sweep(
     base : the config the points modify (default ``Config()``: the paper's arm, 2 s run).
     executor : where chunks run; default a spawn process pool of ``workers`` (default: CPU count);
         ``workers=1`` without an executor runs in this process.
-    chunk_size : runs per task; default an equal share of the runs per worker, at most MAX_CHUNK
+    chunk_size : runs per task; default a worker's share of the runs in equal tasks of about MAX_CHUNK
         (EXECUTOR_CHUNK on a caller's executor).
     progress : called with the number of runs finished so far after each chunk.
 
     Raises ParamError (before anything runs) if a point is out of range.
     """
     base = base or Config()
-    configs = [sweep_config(base, p) for p in points]
+    configs = sweep_configs(base, points)
     # each distinct configuration's plan (its outer-pole table: 60-140 ms), prepared here once and shipped
     # with the chunks, not rebuilt by every chunk in every worker
     cache = PlanCache()
@@ -171,7 +185,9 @@ def run_sweep(
     n_workers = workers or os.cpu_count() or 1
     # a caller's executor (a dask cluster) may have any number of workers: many tasks, as before
     share = EXECUTOR_CHUNK if executor is not None else math.ceil(len(order) / n_workers)
-    size = chunk_size or max(1, min(MAX_CHUNK, share))
+    # a worker's share in equal tasks of about MAX_CHUNK (10,008 runs on 2: 4 of 2,502, not 4 of 2,500 and
+    # one of 8, which a worker ran alone at the end for a task's fixed cost, ~0.25 s)
+    size = chunk_size or max(1, math.ceil(share / max(1, round(share / MAX_CHUNK))))
     chunks = [order[i : i + size] for i in range(0, len(order), size)]
     parts: dict[int, BatchResult] = {}
     done = 0

@@ -76,7 +76,11 @@ def check_batch(configs: Sequence[Config]) -> None:
     groups = [f.name for f in dataclasses.fields(Config)]
     base = configs[0]
     base_fields = {g: _fields(getattr(base, g), varying.get(g, set())) for g in groups}
+    checked = {id(base)}  # configs are values: a sweep's runs share one per point but their seed
     for i, c in enumerate(configs):
+        if id(c) in checked:
+            continue
+        checked.add(id(c))
         for g in groups:
             part = getattr(c, g)
             if part is getattr(base, g):  # apply_overrides keeps untouched groups: the common, cheap case

@@ -47,11 +47,9 @@ class BatchResult:
 
     def rows(self) -> list[dict[str, object]]:
         """One dict per run (for CSV/JSON), NaN as None."""
-        out: list[dict[str, object]] = []
-        for i in range(len(self)):
-            row: dict[str, object] = {}
-            for k in RUN_FIELDS:
-                v = self.runs[k][i].item()
-                row[k] = None if isinstance(v, float) and math.isnan(v) else v
-            out.append(row)
-        return out
+        # a field's values at once (tolist: the values .item() gives, at a third of 320,000 calls' cost)
+        columns = [self.runs[k].tolist() for k in RUN_FIELDS]
+        return [
+            {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in zip(RUN_FIELDS, values, strict=True)}
+            for values in zip(*columns, strict=True)
+        ]

@@ -50,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--plot", type=Path, default=None, metavar="PNG", help="also draw the figures to PNG")
     parser.add_argument("--workers", type=int, default=None, help="processes / dask workers (default: CPUs)")
     parser.add_argument("--chunk-size", type=int, default=None,
-                        help="runs per task (default: a worker's share, at most 2500; 500 on dask)")
+                        help="runs per task (default: a worker's share in tasks of about 2500; 500 on dask)")
     parser.add_argument("--engine", choices=("local", "dask"), default="local",
                         help="local process pool (default) or a dask.distributed cluster")
     parser.add_argument("--dask-address", default=None,
@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from flexarm_core import Config, ParamError, apply_overrides, scenario_config
     from flexarm_core.params import PARAM_SPECS
-    from flexarm_core.sweep import SWEEP_FIELDS, grid_points, random_points, run_sweep, summarize_sweep, sweep_config
+    from flexarm_core.sweep import SWEEP_FIELDS, grid_points, random_points, run_sweep, summarize_sweep, sweep_configs
 
     try:
         base = scenario_config(args.scenario) if args.scenario else Config()
@@ -163,8 +163,7 @@ def run(args: argparse.Namespace) -> int:
             if args.chunk_size < 1:
                 raise UsageError(f"--chunk-size: need at least 1, got {args.chunk_size}")
             kwargs["chunk_size"] = args.chunk_size
-        for p in points:  # validate every point before anything runs
-            sweep_config(base, p)
+        sweep_configs(base, points)  # validate every point before anything runs
         if args.engine == "dask":
             require_dask()
     except (ParamError, UsageError, KeyError) as exc:
