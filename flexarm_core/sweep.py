@@ -147,6 +147,14 @@ class SweepResult:
         ]
 
 
+def task_size(runs: int, workers: int) -> int:
+    """Runs per task: a worker's share of ``runs`` in equal tasks of about :data:`MAX_CHUNK` (10,008 runs on 2
+    workers: 4 of 2,502, not 4 of 2,500 and one of 8 that a worker runs alone at the end for a task's fixed
+    cost, ~0.25 s)."""
+    share = math.ceil(runs / workers)
+    return max(1, math.ceil(share / max(1, round(share / MAX_CHUNK))))
+
+
 def _run_chunk(configs: list[Config], seeds: list[int], plans: list[RunPlan]) -> BatchResult:
     return run_batch(configs, seeds, plans=plans)
 
@@ -184,10 +192,7 @@ def run_sweep(
     order = sorted(range(len(points)), key=lambda i: (points[i].method, points[i].omega0))
     n_workers = workers or os.cpu_count() or 1
     # a caller's executor (a dask cluster) may have any number of workers: many tasks, as before
-    share = EXECUTOR_CHUNK if executor is not None else math.ceil(len(order) / n_workers)
-    # a worker's share in equal tasks of about MAX_CHUNK (10,008 runs on 2: 4 of 2,502, not 4 of 2,500 and
-    # one of 8, which a worker ran alone at the end for a task's fixed cost, ~0.25 s)
-    size = chunk_size or max(1, math.ceil(share / max(1, round(share / MAX_CHUNK))))
+    size = chunk_size or (EXECUTOR_CHUNK if executor is not None else task_size(len(order), n_workers))
     chunks = [order[i : i + size] for i in range(0, len(order), size)]
     parts: dict[int, BatchResult] = {}
     done = 0

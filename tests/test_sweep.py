@@ -9,7 +9,7 @@ import pytest
 
 from flexarm_core import apply_overrides, simulate
 from flexarm_core.params import Config
-from flexarm_core.sweep import SWEEP_FIELDS, grid_points, run_sweep, sweep_config
+from flexarm_core.sweep import MAX_CHUNK, SWEEP_FIELDS, grid_points, run_sweep, sweep_config, sweep_configs, task_size
 from server.cli import main
 
 SHORT = apply_overrides(Config(), {"run.duration": 0.6})  # past Delta = 0.5 s: every figure is defined
@@ -98,3 +98,21 @@ def test_cli_dask_engine(tmp_path: Path) -> None:
                  "--no-progress", "--set", "run.duration=0.3", "--out", str(out)]) == 0  # fmt: skip
     with out.open() as fh:
         assert len(list(csv.DictReader(fh))) == 2 * 2  # 1 omega0 x 2 methods x 2 seeds
+
+
+def test_a_points_runs_share_one_config_equal_to_its_own() -> None:
+    """One Config per point but its seed (a sweep built 10,000 before its first run), each equal to the point's."""
+    points = grid_points([10.0, 20.0], [9.0], [1.0, 2.0], ["algebraic"], range(3))
+    configs = sweep_configs(SHORT, points)
+    assert configs == [sweep_config(SHORT, p) for p in points]
+    assert len({id(c) for c in configs}) == 4  # 2 omega0 x 2 noise, the 3 seeds of each share theirs
+
+
+@pytest.mark.parametrize(("runs", "workers", "size", "tasks"),
+                         [(10008, 2, 2502, 4), (10000, 2, 2500, 4), (1008, 2, 504, 2), (3, 2, 2, 2), (7, 1, 7, 1),
+                          (100000, 4, 2500, 40)])  # fmt: skip
+def test_a_sweep_is_cut_into_equal_tasks_of_about_max_chunk(runs: int, workers: int, size: int, tasks: int) -> None:
+    """No small last task that one worker runs alone at the end (10,008 on 2: 4 x 2,500 and one of 8 before)."""
+    got = task_size(runs, workers)
+    assert (got, -(-runs // got)) == (size, tasks)
+    assert got <= 1.25 * MAX_CHUNK or got == -(-runs // workers)  # rounds to the nearest count of tasks
