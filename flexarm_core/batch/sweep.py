@@ -32,7 +32,7 @@ from flexarm_core.control.plan import PlanCache, RunPlan
 from flexarm_core.identify import supervisor
 from flexarm_core.run.configure import apply_overrides
 
-#: at most this many runs per task: the batch engine's per-sample cost is mostly per call, not per member
+#: about this many runs per task: the batch engine's per-sample cost is mostly per call, not per member
 #: (10,000 runs on one worker: 7.2 s in chunks of 500, 3.9 s in chunks of 2,500); more only adds memory
 MAX_CHUNK = 2500
 EXECUTOR_CHUNK = 500  # runs per task on a caller's executor, whose size is not known here
@@ -79,6 +79,20 @@ def sweep_config(base: Config, point: SweepPoint) -> Config:
             "estimator.method": point.method,
         },
     )
+
+
+def sweep_configs(base: Config, points: Sequence[SweepPoint]) -> list[Config]:
+    """:func:`sweep_config` of each point, built once per distinct point but its seed and shared by that point's
+    runs (a Config is frozen: a value). 10,000 apply_overrides cost ~1 s before any run started, and a chunk
+    pickles each distinct config once. Raises ParamError at the first bad point."""
+    distinct: dict[tuple[object, ...], Config] = {}
+    configs = []
+    for p in points:
+        key = p[:4]  # the point without its seed
+        if key not in distinct:
+            distinct[key] = sweep_config(base, p)
+        configs.append(distinct[key])
+    return configs
 
 
 def grid_points(
@@ -134,6 +148,14 @@ class SweepResult:
         ]
 
 
+def task_size(runs: int, workers: int) -> int:
+    """Runs per task: a worker's share of ``runs`` in equal tasks of about :data:`MAX_CHUNK` (10,008 runs on 2
+    workers: 4 of 2,502, not 4 of 2,500 and one of 8 that a worker runs alone at the end for a task's fixed
+    cost, ~0.25 s)."""
+    share = math.ceil(runs / workers)
+    return max(1, math.ceil(share / max(1, round(share / MAX_CHUNK))))
+
+
 def _run_chunk(configs: list[Config], seeds: list[int], plans: list[RunPlan]) -> BatchResult:
     return run_batch(configs, seeds, plans=plans)
 
@@ -155,14 +177,14 @@ def run_sweep(
     base : the config the points modify (default ``Config()``: the paper's arm, 2 s run).
     executor : where chunks run; default a spawn process pool of ``workers`` (default: CPU count);
         ``workers=1`` without an executor runs in this process.
-    chunk_size : runs per task; default an equal share of the runs per worker, at most MAX_CHUNK
+    chunk_size : runs per task; default a worker's share of the runs in equal tasks of about MAX_CHUNK
         (EXECUTOR_CHUNK on a caller's executor).
     progress : called with the number of runs finished so far after each chunk.
 
     Raises ParamError (before anything runs) if a point is out of range.
     """
     base = base or Config()
-    configs = [sweep_config(base, p) for p in points]
+    configs = sweep_configs(base, points)
     # each distinct configuration's plan (its outer-pole table: 60-140 ms), prepared here once and shipped
     # with the chunks, not rebuilt by every chunk in every worker
     cache = PlanCache()
@@ -171,8 +193,7 @@ def run_sweep(
     order = sorted(range(len(points)), key=lambda i: (points[i].method, points[i].omega0))
     n_workers = workers or os.cpu_count() or 1
     # a caller's executor (a dask cluster) may have any number of workers: many tasks, as before
-    share = EXECUTOR_CHUNK if executor is not None else math.ceil(len(order) / n_workers)
-    size = chunk_size or max(1, min(MAX_CHUNK, share))
+    size = chunk_size or (EXECUTOR_CHUNK if executor is not None else task_size(len(order), n_workers))
     chunks = [order[i : i + size] for i in range(0, len(order), size)]
     parts: dict[int, BatchResult] = {}
     done = 0
