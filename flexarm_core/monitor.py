@@ -10,11 +10,12 @@ standard errors, for ``estimator.residual_time``.
 from __future__ import annotations
 
 import math
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
-from flexarm_core.lanes import any_of, larger, select
+from flexarm_core.lanes import larger
 from flexarm_core.params import EstimatorParams
 from flexarm_core.running_fit import RunningFit, too_little_motion
 
@@ -39,81 +40,86 @@ class ResidualMonitor:
     energy in the window), NaN where it did not (identifying, too little motion): what the
     dwell counts, for the plots and the record.
 
-    The state is floats for one run and (B,) arrays for a batch (``size``): the same rule, written
-    once over both (:mod:`flexarm_core.lanes`), judges one run or every member of a batch.
+    The rule is compiled (:mod:`flexarm_core.monitor_kernel`), its state a float64 array per run
+    (:attr:`state`; (B, 3) for a batch of ``size``): the same code judges one run or every member of a
+    batch, on the running fit's statistics (:mod:`flexarm_core.running_fit`).
     """
 
     def __init__(
         self, params: EstimatorParams, *, sample_time: float, fit: RunningFit, size: int | None = None
     ) -> None:
+        k = kernel()
         self.params = params
         self.fit = fit
-        self._dwell = max(1, round(params.residual_time / sample_time))
-        self._nan: Any = math.nan if size is None else np.full(size, math.nan)
-        self.ratio: Any = self._nan  # the latest sample's judged mismatch, NaN where none (class docstring)
-        self.mismatch: Any = 0.0 if size is None else np.zeros(size)  # w_fit^2 / omega0^2 - 1, last judged
-        self.significance: Any = 0.0 if size is None else np.zeros(size)  # |w_fit^2 - omega0^2| in std errors
-        self._count: Any = 0 if size is None else np.zeros(size, dtype=np.int64)
+        self._min_accel_sq = params.residual_min_accel * params.residual_min_accel
+        dwell = max(1, round(params.residual_time / sample_time))
+        self._plan = np.array([params.residual_threshold, params.residual_significance, float(dwell), RELEASE])
+        self._batch = size is not None
+        self.state = np.zeros(k.STATE_SIZE if size is None else (size, k.STATE_SIZE))
+        self._judge = k.judge_compiled
+        self._judge_batch = k.judge_batch
+        self._k = k
+        # the latest sample's judged mismatch, NaN where none (class docstring)
+        self.ratio: Any = math.nan if size is None else np.full(size, math.nan)
+        if size is not None:
+            self._fired = np.zeros(size, dtype=bool)
+            self._zeros = np.zeros(size)
+
+    @property
+    def mismatch(self) -> Any:
+        """``w_fit^2 / omega0^2 - 1`` at the last judged sample (0 after a rearm) [1]; (B,) for a batch."""
+        return self.state[..., self._k.MISMATCH] if self._batch else float(self.state[self._k.MISMATCH])
+
+    @property
+    def significance(self) -> Any:
+        """``|w_fit^2 - omega0^2|`` in standard errors at the last judged sample (0 after a rearm); (B,)."""
+        return self.state[..., self._k.Z] if self._batch else float(self.state[self._k.Z])
 
     def rearm(self, members: Any = True) -> None:
         """Forget the dwell so far (after an identification) of ``members`` (all, or a (B,) mask); the sums keep
         running."""
-        if members is True:  # all: what select(True, ...) gives, without its calls
-            self.mismatch = self.significance = 0.0
-            self._count = 0
-            return
-        self.mismatch = select(members, 0.0, self.mismatch)
-        self.significance = select(members, 0.0, self.significance)
-        self._count = select(members, 0, self._count)
+        self.state[members] = 0.0
 
     def update(self, omega0: Any, judge: Any) -> Any:
         """Judge this sample's running fit (already taken) against ``omega0`` [rad/s] where ``judge`` (a bool, or
         a (B,) mask); True (per member) when the mismatch has lasted the dwell. Positional arguments allowed
         (every period of a run calls it: a keyword call costs 2-3x a positional one)."""
-        self.ratio = self._nan
-        if judge is False or (judge is not True and not any_of(judge)):  # (one run: no call)
-            return judge
-        p, fit = self.params, self.fit
-        accel = p.residual_min_accel
-        idle = too_little_motion(fit.s_ap, fit.s_pp, accel * accel)  # fit.quiet(accel), a call fewer
-        quiet, on = judge & idle, judge & (idle ^ True)
-        if quiet is not False:
-            self.rearm(quiet)
-        if on is False or (on is not True and not any_of(on)):
-            return on
-        if on.__class__ is bool:
-            m, diff, se = fit.statistics(omega0, math.sqrt, larger)
-        else:
+        if self._batch:
+            return self._update_batch(omega0, judge)
+        if not judge:
+            self.ratio = math.nan
+            return False
+        fit = self.fit
+        if too_little_motion(fit.s_ap, fit.s_pp, self._min_accel_sq):  # fit.quiet(accel), a call fewer
+            self.ratio = math.nan
+            return self._judge(self._plan, self.state, True, 0.0, 0.0, 0.0)
+        m, diff, se = fit.statistics(omega0, math.sqrt, larger)
+        self.ratio = m
+        return self._judge(self._plan, self.state, False, m, diff, se)
+
+    def _update_batch(self, omega0: np.ndarray, judge: np.ndarray) -> np.ndarray:
+        fired, ratio = self._fired, self.ratio
+        if not judge.any():
+            ratio.fill(math.nan)
+            fired.fill(False)
+            return fired
+        fit = self.fit
+        quiet = too_little_motion(fit.s_ap, fit.s_pp, self._min_accel_sq)
+        m = diff = se = self._zeros
+        if (judge & ~quiet).any():
             with np.errstate(divide="ignore", invalid="ignore"):  # members without motion (s_pp 0) are not used
                 m, diff, se = fit.statistics(omega0, np.sqrt, np.maximum)
-        positive = se > 0.0
-        z = diff / se if positive is True else select(positive, diff / select(positive, se, 1.0), math.inf)
-        # one run: the float branch of select without its type test (a judged sample of a run calls it twice)
-        count = dwell_count(self._count, m, z, p.residual_threshold, p.residual_significance,
-                            _pick if on is True and z.__class__ is float else select)  # fmt: skip
-        if on is True:  # every member judged (one run: no call)
-            self.mismatch, self.significance, self.ratio, self._count = m, z, m, count
-        else:
-            self.mismatch, self.significance = select(on, m, self.mismatch), select(on, z, self.significance)
-            self.ratio, self._count = select(on, m, self._nan), select(on, count, self._count)
-        return on & (self._count >= self._dwell)
+        self._judge_batch(self._plan, self.state, judge, quiet, m, diff, se, ratio, fired)
+        return fired
 
 
-def _pick(cond: bool, a: Any, b: Any) -> Any:
-    """:func:`flexarm_core.lanes.select` on a bool ``cond``: ``a`` if it holds, else ``b``."""
-    return a if cond else b
+def kernel() -> ModuleType:
+    """:mod:`flexarm_core.monitor_kernel`, imported on first use: numba stays out of ``flexarm --help``."""
+    from flexarm_core import monitor_kernel
+
+    return monitor_kernel
 
 
 def mismatch_event(t: float, mismatch: float, significance: float) -> dict[str, Any]:
     """The ``residual_mismatch`` event of the monitor firing at ``t`` [s]."""
     return {"t": t, "type": "residual_mismatch", "ratio": mismatch, "significance": significance}
-
-
-def dwell_count(count: Any, mismatch: Any, z: Any, threshold: float, significance: float, where: Any) -> Any:
-    """The dwell count after one judged sample: +1 while ``|mismatch| > threshold`` and ``z >= significance``
-    standard errors, back to 0 once ``|mismatch|`` falls below :data:`RELEASE` ``threshold``, else held
-    (positional: every judged sample calls it)."""
-    size = abs(mismatch)
-    up = (size > threshold) & (z >= significance)
-    release = size < RELEASE * threshold
-    return where(up, count + 1, where(release, 0 * count, count))

@@ -27,7 +27,6 @@ from flexarm_core.divergence import (
     omega0_identified,
     respond,
 )
-from flexarm_core.divergence import step as divergence_step
 from flexarm_core.params import Config, ParamError
 from flexarm_core.plan import RunPlan
 from flexarm_core.record import Recorder
@@ -172,10 +171,10 @@ class RunSession:
         if self._stopped_by is None:
             # the detector takes the measured tip error (eq 30); its verdict acts at this sample
             det = self.divergence
-            newly, recovered = divergence_step(det.plan, det.state, self.t, out.theta_t - out.theta_t_ref,
-                                                out.saturated, ctrl.omega0)  # fmt: skip
-            if newly or recovered:
-                self._watched(newly)
+            code = det.step(det.plan.values, det.state, self.t, out.theta_t - out.theta_t_ref, out.saturated,
+                            ctrl.omega0)  # fmt: skip
+            if code:
+                self._watched(code == det.lost_now)
         if self._stopped_by is not None:
             u = out.u = 0.0
         backend.write(u)
@@ -234,7 +233,7 @@ class RunSession:
         """Act on the detector's verdict at this sample: control ``newly`` lost, else regained."""
         if newly:
             det = self.divergence
-            self._lose_control(det.state.verdict(det.plan))
+            self._lose_control(det.plan.verdict(det.state))
         else:
             self.loss_events[-1]["recovered_t"] = self.t
             self.controller.events.append({"t": self.t, "type": "control_recovered"})
@@ -242,7 +241,7 @@ class RunSession:
     def _lose_control(self, verdict: LossOfControl) -> None:
         """Apply :func:`flexarm_core.divergence.respond`'s response to the controller and log the loss."""
         ctl, params = self.controller, self.config.divergence
-        good = self.divergence.state.good_omega0
+        good = self.divergence.good_omega0
         code, text = respond(params, hardware=self.hardware, identified=omega0_identified(ctl.identifications,
                              ctl.omega0), good=good, now=ctl.omega0)  # fmt: skip
         if code is Response.STOP:

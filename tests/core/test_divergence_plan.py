@@ -1,19 +1,20 @@
-"""The detector's plan derives its calm bound from its params, at the start and after a mid-run change."""
+"""The detector's plan derives the compiled step's bounds from its params, at the start and after a mid-run change."""
 
 from __future__ import annotations
 
 import dataclasses
 
-from flexarm_core.divergence import _CALM, DivergenceDetector
+from flexarm_core import loss_kernel as k
+from flexarm_core.divergence import DivergenceDetector
 from flexarm_core.params import Config
 
 
-def test_calm_bound_follows_a_mid_run_change_of_the_bound() -> None:
+def test_the_kernels_bounds_follow_a_mid_run_change_of_the_params() -> None:
     params = Config().divergence
     det = DivergenceDetector(params, sample_time=2e-3, omega0=9.0)
-    bound = params.max_tip_error
-    # the same product as the detector's test once wrote inline, in its order: equal bit for bit
-    assert det.plan.calm_sq == _CALM * bound * bound
-    det.params = dataclasses.replace(params, max_tip_error=2.0 * bound)
-    assert det.plan.calm_sq == _CALM * (2.0 * bound) * (2.0 * bound)
-    assert det.plan.n == det.n  # the window stays
+    assert det.plan.values[k.MAX_TIP_ERROR] == params.max_tip_error and det.plan.values[k.ENABLED] == 1.0
+    det.params = dataclasses.replace(params, max_tip_error=2.0 * params.max_tip_error, enabled=False)
+    assert det.plan.values[k.MAX_TIP_ERROR] == 2.0 * params.max_tip_error and det.plan.values[k.ENABLED] == 0.0
+    assert det.plan.n == det.n and det.plan.values[k.N] == det.n  # the window stays
+    # a constant error far above the new bound: disabled, the detector never fires
+    assert all(det.update(10.0, saturated=False) is None for _ in range(3 * det.n)) and not det.lost

@@ -53,8 +53,7 @@ def test_the_residual_monitor_on_a_batch_is_its_runs_one_by_one() -> None:
             assert bool(m.update(9.0, judge=bool(judged[k, b]))) == bool(fired[b]), (k, b)
             if rearm[b]:
                 m.rearm()
-            assert (m.mismatch, m.significance, m._count) == (batch.mismatch[b], batch.significance[b],
-                                                               batch._count[b]), (k, b)  # fmt: skip
+            assert m.state.tolist() == batch.state[b].tolist(), (k, b)  # the dwell count, mismatch, significance
             assert m.ratio == batch.ratio[b] or (math.isnan(m.ratio) and math.isnan(batch.ratio[b]))
         fired_total += int(np.count_nonzero(fired))
     assert fired_total > 10  # the off members did fire, again and again

@@ -1,4 +1,5 @@
-"""The loop process's warm-up loads the compiled plant step, so no run's first period pays numba's load."""
+"""The loop process's warm-up loads the compiled kernels (plant, monitor, detector), so no run's first period pays
+numba's load."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ import sys
 from server.rt.warmup import warm_up
 before = "numba" in sys.modules
 warm_up(None, steps=8)
-print(before, "flexarm_core.plant_kernel" in sys.modules)
+kernels = ("plant_kernel", "monitor_kernel", "loss_kernel")
+print(before, all(f"flexarm_core.{name}" in sys.modules for name in kernels))
 """
 
 
