@@ -5,7 +5,7 @@ Issue 9, finding 5: with ``plant.tip_mass = 0.001`` and the initial guess
 identification; the tip error reaches 1.7-2.2 rad and the amplifier saturates
 for most of a second, and nothing said so. This block says so.
 
-Inputs, one call per control period (:func:`step`):
+Inputs, one call per control period (:attr:`DivergenceDetector.step`):
 
 - ``tip_error`` [rad]: ``theta_t - theta_t*`` with ``theta_t`` from the
   sensors by eq (30), never the simulator's truth, so the same test runs on

@@ -32,7 +32,6 @@ PLAN_SIZE = 6
 (SLOT, COUNT, SINCE, SUM_SQ, SUM_NEW, N_SAT, LOST, EPISODES, TRACKING, OMEGA0_NOW, CALM_SINCE, GOOD, RMS,
  FRACTION) = range(14)
 HEAD = 14
-_PARTIALS = 64
 
 #: trigger 2's error floor as a fraction of ``max_tip_error``: below it a growing error is noise or chatter
 SATURATION_ERROR_FLOOR = 0.1
@@ -50,43 +49,34 @@ BATCH_SIGNATURE = (
 )
 
 
-@njit(cache=True)
-def fsum(values):
-    """``math.fsum(values)`` of a float64 array: CPython's algorithm (Shewchuk's partials, rounded half-even)."""
-    partials = np.empty(_PARTIALS)  # non-overlapping partials of doubles: at most ~40 (2098 bits / 53)
-    used = 0
-    special = 0.0
-    inf_sum = 0.0
-    for k in range(values.shape[0]):
-        x = values[k]
-        xsave = x
-        i = 0
-        for j in range(used):
-            y = partials[j]
-            if abs(x) < abs(y):
-                x, y = y, x
-            hi = x + y
-            lo = y - (hi - x)
-            if lo != 0.0:
-                partials[i] = lo
-                i += 1
-            x = hi
-        used = i
-        if x != 0.0:
-            if not math.isfinite(x):
-                if math.isfinite(xsave):
-                    raise OverflowError("intermediate overflow in fsum")
-                if math.isinf(xsave):
-                    inf_sum += xsave
-                special += xsave
-                used = 0
-            else:
-                partials[used] = x
-                used += 1
-    if special != 0.0:
-        if math.isnan(inf_sum):
-            raise ValueError("-inf + inf in fsum")
-        return special
+@njit(cache=True, inline="always")
+def _partial(partials, used, x):
+    """Add ``x`` to the non-overlapping ``partials[:used]`` (Shewchuk); returns (used, the non-finite x or 0)."""
+    xsave = x
+    i = 0
+    for j in range(used):
+        y = partials[j]
+        if abs(x) < abs(y):
+            x, y = y, x
+        hi = x + y
+        lo = y - (hi - x)
+        if lo != 0.0:
+            partials[i] = lo
+            i += 1
+        x = hi
+    if x != 0.0:
+        if not math.isfinite(x):
+            if math.isfinite(xsave):
+                raise OverflowError("intermediate overflow in fsum")
+            return 0, xsave  # an infinity or NaN taken: the partials restart, the caller keeps it apart
+        partials[i] = x
+        i += 1
+    return i, 0.0
+
+
+@njit(cache=True, inline="always")
+def _rounded(partials, used):
+    """The correctly rounded sum of ``partials[:used]`` (half-even across partials), as CPython's fsum ends."""
     hi = 0.0
     n = used
     if n > 0:
@@ -111,22 +101,47 @@ def fsum(values):
 
 
 @njit(cache=True)
-def _resync(s, n, half):
-    """Re-sum the window exactly (:func:`fsum`): running sums drift by rounding; once per window."""
-    s[SINCE] = 0.0
-    i, count = int(s[SLOT]), int(s[COUNT])
-    newer = np.empty(min(half, count))  # the newer half, newest first
-    for k in range(newer.shape[0]):
-        newer[k] = s[HEAD + (i - k - 1 + n) % n]
-    sat = 0.0
-    for k in range(n):
-        sat += s[HEAD + n + k]
-    s[SUM_SQ] = fsum(s[HEAD : HEAD + n])
-    s[SUM_NEW] = fsum(newer)
-    s[N_SAT] = sat
+def fsum_ring(values, base, n, newest, count, partials):
+    """``math.fsum`` of ``count`` entries of the ring ``values[base : base + n]``: from slot ``newest``
+    backwards, or (``newest`` < 0) all n in slot order. CPython's algorithm (Shewchuk's partials, rounded
+    half-even); ``partials`` is scratch of at least ``count + 1`` (each value adds at most one partial)."""
+    used = 0
+    special = 0.0
+    inf_sum = 0.0
+    for k in range(count):
+        slot = k if newest < 0 else (newest - k if newest >= k else newest - k + n)
+        used, odd = _partial(partials, used, values[base + slot])
+        if odd != 0.0 or odd != odd:
+            if math.isinf(odd):
+                inf_sum += odd
+            special += odd
+    if special != 0.0 or special != special:
+        if math.isnan(inf_sum):
+            raise ValueError("-inf + inf in fsum")
+        return special
+    return _rounded(partials, used)
+
+
+def fsum(values: np.ndarray) -> float:
+    """``math.fsum`` of a float64 array, by :func:`fsum_ring` (for its test)."""
+    return float(fsum_ring(values, 0, values.shape[0], -1, values.shape[0], np.empty(values.shape[0] + 1)))
 
 
 @njit(cache=True)
+def _resync(s, n, half):
+    """Re-sum the window exactly (:func:`fsum_ring`): running sums drift by rounding; once per window."""
+    s[SINCE] = 0.0
+    i, count = int(s[SLOT]), int(s[COUNT])
+    partials = np.empty(n + 1)
+    sat = 0.0
+    for k in range(n):
+        sat += s[HEAD + n + k]
+    s[SUM_SQ] = fsum_ring(s, HEAD, n, -1, n, partials)
+    s[SUM_NEW] = fsum_ring(s, HEAD, n, i - 1 if i > 0 else n - 1, min(half, count), partials)  # newest first
+    s[N_SAT] = sat
+
+
+@njit(cache=True, inline="always")
 def _judge(plan, s, tip_error, saturated):
     """The ring and the triggers of :func:`take`: NOTHING, LOST_NOW or REGAINED."""
     n, half = int(plan[N]), int(plan[HALF])
@@ -134,7 +149,8 @@ def _judge(plan, s, tip_error, saturated):
     ring = HEAD
     sq = tip_error * tip_error
     flag = 1.0 if saturated else 0.0
-    old_sq, old_sat, leaving = s[ring + i], s[ring + n + i], s[ring + (i - half + n) % n]
+    mid = i - half if i >= half else i - half + n  # the sample leaving the newer half for the older one
+    old_sq, old_sat, leaving = s[ring + i], s[ring + n + i], s[ring + mid]
     s[SUM_SQ] = s[SUM_SQ] + (sq - old_sq)
     s[SUM_NEW] = s[SUM_NEW] + (sq - leaving)  # leaving: 0.0 while the ring fills
     s[N_SAT] = s[N_SAT] + flag - old_sat
@@ -143,7 +159,7 @@ def _judge(plan, s, tip_error, saturated):
     if count < n:
         count += 1.0
         s[COUNT] = count
-    s[SLOT] = float((i + 1) % n)
+    s[SLOT] = float(i + 1 if i + 1 < n else 0)
     s[SINCE] += 1.0
     if s[SINCE] >= n:
         _resync(s, n, half)
@@ -172,7 +188,7 @@ def _judge(plan, s, tip_error, saturated):
     return NOTHING
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def take(plan, s, t, tip_error, saturated, omega0, active):
     """Take the sample at ``t`` [s] where ``active``: the ring and triggers, then the tenure of ``omega0``.
 

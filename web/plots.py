@@ -196,7 +196,7 @@ _X: uplot.Series = {"label": "t (s)"}
 _OPTIONAL_STROKE = {"gamma": "#0c8599", "residual": "#9c36b5", "est_num": "#2b8a3e", "est_den": "#5f3dc4"}
 _AXES: tuple[uplot.Axis, ...] = ({"label": "t (s)"}, {"size": 52})
 #: the residual monitor's firing threshold on the residual-ratio plot: |ratio| beyond it (for the
-#: dwell, at the significance) starts a re-identification (flexarm_core.monitor.dwell_count)
+#: dwell, at the significance) starts a re-identification (flexarm_core.monitor_kernel.judge)
 _THRESHOLD_SERIES = (_series("+threshold", "#9c36b5", width=1, dash=(3, 3)),
                      _series("−threshold", "#9c36b5", width=1, dash=(3, 3)))
 
