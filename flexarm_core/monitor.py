@@ -56,6 +56,9 @@ class ResidualMonitor:
         self._plan = np.array([params.residual_threshold, params.residual_significance, float(dwell), RELEASE])
         self._batch = size is not None
         self.state = np.zeros(k.STATE_SIZE if size is None else (size, k.STATE_SIZE))
+        # one run: the state is rearmed (all zero), so the kernel's rearm on a quiet sample would change
+        # nothing: its call (0.35-0.45 us, half the samples of a default run are quiet) is skipped
+        self._rearmed = True
         self._judge = k.judge_compiled
         self._judge_batch = k.judge_batch
         self._k = k
@@ -79,6 +82,7 @@ class ResidualMonitor:
         """Forget the dwell so far (after an identification) of ``members`` (all, or a (B,) mask); the sums keep
         running."""
         self.state[members] = 0.0
+        self._rearmed = True  # (read by one run only)
 
     def update(self, omega0: Any, judge: Any) -> Any:
         """Judge this sample's running fit (already taken) against ``omega0`` [rad/s] where ``judge`` (a bool, or
@@ -92,9 +96,13 @@ class ResidualMonitor:
         fit = self.fit
         if too_little_motion(fit.s_ap, fit.s_pp, self._min_accel_sq):  # fit.quiet(accel), a call fewer
             self.ratio = math.nan
-            return self._judge(self._plan, self.state, True, 0.0, 0.0, 0.0)
+            if not self._rearmed:
+                self._rearmed = True
+                self._judge(self._plan, self.state, True, 0.0, 0.0, 0.0)
+            return False
         m, diff, se = fit.statistics(omega0, math.sqrt, larger)
         self.ratio = m
+        self._rearmed = False
         return self._judge(self._plan, self.state, False, m, diff, se)
 
     def _update_batch(self, omega0: np.ndarray, judge: np.ndarray) -> np.ndarray:
