@@ -7,8 +7,8 @@ replaced (bench/python_monitor.py, bench/python_divergence.py), fed the same inp
 - the detector: one run's tip error and saturation (a default run's recorded signals, 1,500 samples)
   through ``RunSession``'s call, and a batch of ``--members`` through the batch engine's;
 - the monitor: a running fit fed a moving, resting and noisy link (80 % of samples judged, as when not
-  identifying) through one run's ``update`` and a batch's; the fit's own cost (the same for both) is
-  timed alone and taken off.
+  identifying), its state after each sample copied beforehand, through one run's ``update`` and a
+  batch's (the running fit's statistics included: the monitor asks for them).
 
     PYTHONPATH=. python bench/bench_supervision_kernels.py [--rounds 5] [--members 1000]
 """
@@ -16,6 +16,7 @@ replaced (bench/python_monitor.py, bench/python_divergence.py), fed the same inp
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import statistics
 import time
@@ -81,27 +82,34 @@ def _link(steps: int, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
     return accel, phi, rng.normal(0.0, 1e-3, phi.shape), rng.random(phi.shape) < 0.8
 
 
-def _monitor(kind: str, accel: np.ndarray, phi: np.ndarray, gamma: np.ndarray, judged: np.ndarray) -> None:
+def _fits(accel: np.ndarray, phi: np.ndarray, gamma: np.ndarray) -> list[RunningFit]:
+    """The running fit after each sample (copies), so that the monitor's clock runs without the fit's."""
     cfg = Config()
     size = accel.shape[1]
-    batch = size > 1
     fit = RunningFit(window=cfg.estimator.residual_window, sample_time=TS, n_over_c=0.1)
-    if batch:
+    if size > 1:
         fit.members(size)
-    cls = PythonResidualMonitor if kind == "python" else ResidualMonitor
-    m = cls(cfg.estimator, sample_time=TS, fit=fit, size=size if batch else None)
-    w: object = np.full(size, 9.0) if batch else 9.0
-    if not batch:
-        a, p, g, j = accel[:, 0].tolist(), phi[:, 0].tolist(), gamma[:, 0].tolist(), judged[:, 0].tolist()
-        for i in range(len(a)):
-            fit.accumulate(a[i], p[i], g[i])
-            if kind != "fit":
-                m.update(w, j[i])
-        return
+    out = []
     for i in range(accel.shape[0]):
-        fit.accumulate(accel[i], phi[i], gamma[i])
-        if kind != "fit":
-            m.update(w, judged[i])
+        if size > 1:
+            fit.accumulate(accel[i], phi[i], gamma[i])
+        else:
+            fit.accumulate(float(accel[i, 0]), float(phi[i, 0]), float(gamma[i, 0]))
+        out.append(copy.deepcopy(fit))
+    return out
+
+
+def _monitor(python: bool, fits: list[RunningFit], judged: np.ndarray) -> None:
+    cfg = Config()
+    size = judged.shape[1]
+    batch = size > 1
+    cls = PythonResidualMonitor if python else ResidualMonitor
+    m = cls(cfg.estimator, sample_time=TS, fit=fits[0], size=size if batch else None)
+    w: object = np.full(size, 9.0) if batch else 9.0
+    j: object = judged if batch else judged[:, 0].tolist()
+    for i in range(len(fits)):
+        m.fit = fits[i]
+        m.update(w, j[i])  # type: ignore[index]
 
 
 def main() -> None:
@@ -120,6 +128,7 @@ def main() -> None:
     satb = np.ascontiguousarray(rng.random(eb.shape) < 0.1)
     wb = np.ascontiguousarray(np.array(w1)[:300, None] * np.ones(args.members))
     link1, linkb = _link(n, 1), _link(300, args.members)
+    fits1, fitsb = _fits(*link1[:3]), _fits(*linkb[:3])
     rows: dict[str, list[float]] = {}
     _detector_one(False, e1[:10], sat1[:10], w1[:10])  # compiled code loaded before the clock runs
     for _ in range(args.rounds):
@@ -129,13 +138,12 @@ def main() -> None:
                 _clock(_detector_one, python, e1, sat1, w1) / n * 1e6)
             rows.setdefault(f"detector, batch of {args.members} [us/sample] {name}", []).append(
                 _clock(_detector_batch, python, eb, satb, wb) / 300 * 1e6)
-        fit1 = _clock(_monitor, "fit", *link1) / n * 1e6
-        fitb = _clock(_monitor, "fit", *linkb) / 300 * 1e6
-        for kind in ("python", "compiled"):
-            rows.setdefault(f"monitor, one run [us/sample] {kind}", []).append(
-                _clock(_monitor, kind, *link1) / n * 1e6 - fit1)
-            rows.setdefault(f"monitor, batch of {args.members} [us/sample] {kind}", []).append(
-                _clock(_monitor, kind, *linkb) / 300 * 1e6 - fitb)
+        for python in (True, False):
+            name = "python" if python else "compiled"
+            rows.setdefault(f"monitor, one run [us/sample] {name}", []).append(
+                _clock(_monitor, python, fits1, link1[3]) / n * 1e6)
+            rows.setdefault(f"monitor, batch of {args.members} [us/sample] {name}", []).append(
+                _clock(_monitor, python, fitsb, linkb[3]) / 300 * 1e6)
     print(f"median of {args.rounds} rounds, thread CPU time, load {os.getloadavg()[0]:.1f}")
     print()
     print("| block | Python (before) | compiled | compiled / Python |")

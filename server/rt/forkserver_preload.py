@@ -13,8 +13,8 @@ import os
 
 os.environ["OPENBLAS_NUM_THREADS"] = "1"  # before numpy and scipy load their BLAS
 
-import flexarm_core.loss_kernel  # noqa: F401
-import flexarm_core.monitor_kernel  # noqa: F401
+import flexarm_core.loss_kernel
+import flexarm_core.monitor_kernel
 import flexarm_core.plant_kernel  # noqa: F401
 import server.rt.loop
 import server.rt.seat_process  # noqa: F401
