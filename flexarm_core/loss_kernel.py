@@ -141,7 +141,7 @@ def _resync(s, n, half):
     s[N_SAT] = sat
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _judge(plan, s, tip_error, saturated):
     """The ring and the triggers of :func:`take`: NOTHING, LOST_NOW or REGAINED."""
     n, half = int(plan[N]), int(plan[HALF])
@@ -188,7 +188,7 @@ def _judge(plan, s, tip_error, saturated):
     return NOTHING
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def take(plan, s, t, tip_error, saturated, omega0, active):
     """Take the sample at ``t`` [s] where ``active``: the ring and triggers, then the tenure of ``omega0``.
 
