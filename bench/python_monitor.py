@@ -13,7 +13,7 @@ import numpy as np
 from flexarm_core.config.params import EstimatorParams
 from flexarm_core.identify.monitor import RELEASE
 from flexarm_core.identify.running_fit import RunningFit, too_little_motion
-from flexarm_core.lanes import any_of, larger, select
+from flexarm_core.lanes import any_of, select
 
 
 class PythonResidualMonitor:
@@ -74,10 +74,10 @@ class PythonResidualMonitor:
         if on is False or (on is not True and not any_of(on)):
             return on
         if on.__class__ is bool:
-            m, diff, se = fit.statistics(omega0, math.sqrt, larger)
+            m, diff, se = fit.statistics(omega0)
         else:
             with np.errstate(divide="ignore", invalid="ignore"):  # members without motion (s_pp 0) are not used
-                m, diff, se = fit.statistics(omega0, np.sqrt, np.maximum)
+                m, diff, se = fit.statistics(omega0)
         positive = se > 0.0
         z = diff / se if positive is True else select(positive, diff / select(positive, se, 1.0), math.inf)
         # one run: the float branch of select without its type test (a judged sample of a run calls it twice)
