@@ -19,25 +19,17 @@ known
 paper
     ``paper-exp1`` (guess 9 rad/s, freeze at Delta = 0.5 s).
 defaults
-    ``Config()``, whatever the core's defaults are (since 2026-12-21: the early update and the held first
-    move, i.e. the early+hold loop, in a 3 s run).
+    ``Config()``, whatever the core's defaults are (since 2026-12-24: the early update with the re-planned
+    reference and provisional retunes from 0.12 s, i.e. the early+replan loop, the move at once).
 early
-    the defaults on the paper's schedule (:data:`UNHELD`: no hold, the freeze at Delta; the base of every
-    loop below) with ``estimator.early_update=true``.
-probe, early+probe
-    the same with the identification probe of scenario ``probe-first-move`` before the move
-    (:data:`PROBE`, ``trajectory.probe_*``): 0.2 s at rest measuring the strain gauge's noise, a
-    probe sized to it over 0.5 s (flexarm_core/probe.py), 1 s of rest; the move starts 1.7 s later
-    and is judged from its own start.
-early+fixed probe
-    the early update with the fixed 0.02 rad probe without listening (:data:`FIXED_PROBE`, the
-    scenario before the probe was sized to the noise; the move starts 1.5 s later).
-safe, safe+early
-    the defaults (and the early update) with ``controller.first_tuning=safe``: the first controller
-    tuned at the lowest omega0 whose loop is stable on the whole tip-mass range (14.1 rad/s).
+    the defaults on the paper's schedule without the re-plan (:data:`UNHELD`: the freeze at Delta, the
+    nominal reference; the base of the loops below) with ``estimator.early_update=true``.
+early+replan
+    the same with ``controller.replan=true`` and ``controller.provisional_start=0.12`` (the defaults'
+    loop in a 2 s run).
 
-``--loops early+probe,early+fixed probe`` runs only those loops (and the known one) and prints.
-``--set KEY=VALUE`` (repeatable) overrides the probe loops' settings (an exploration: with ``--loops``),
+``--loops early,early+replan`` runs only those loops (and the known one) and prints.
+``--set KEY=VALUE`` (repeatable) overrides the loops' settings (an exploration: with ``--loops``),
 ``--noise 1,2,4`` the noise factors.
 ``--payload-breakdown`` prints where the payload change's move-2 error comes from (1x noise, ``--seeds``):
 each (omega0, seed) by when the re-identification's update lands (never detected / before the first move
@@ -48,14 +40,12 @@ The ratio adaptive/known is taken per (omega0, seed, noise), then median and p95
 ``pre-update share``: the fraction of the squared error of the 1.5 s that falls before the update
 (where the error comes from). ``oracle``: the known loop's omega0 applied by hand at a fixed time
 (no estimator at all), the bound an identification finishing at that time can reach.
-Payload change: the payload-change scenario (27.7 g -> the mass of the cell's omega0 at 3.7 s, near
-the end of move 1; the moves held while omega0 is not identified, ``trajectory.hold_probe`` 0.05 rad),
-and the same without its holds (moves at 0, 1.5, 3, 4.5 s: the change falls in move 2), each judged on
-the first move that starts after the change against its known-omega0 shadow
+Payload change: the payload-change scenario (27.7 g -> the mass of the cell's omega0 at 3.7 s; moves at
+0, 1.5, 3, 4.5 s: the change falls in move 2), and the same without the re-plan and provisional retunes,
+each judged on the first move that starts after the change against its known-omega0 shadow
 (:func:`flexarm_core.known_shadow.shadow_columns`: the truth from the start, retuned to it at the
-change's sample, the same sensor noise, the run's holds replayed). Every run is
-:func:`flexarm_core.simulate` (single run: the batch engine has neither payload changes nor holds) in a
-pool of at most 2 processes; divergence detection is left at its default.
+change's sample, the same sensor noise). Every run of the main table is :func:`flexarm_core.simulate` in
+a pool of at most 2 processes; divergence detection is left at its default.
 """
 
 from __future__ import annotations
@@ -77,7 +67,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import sections  # bench/, this script's directory
-from first_move_payload import NOHOLD, payload_case, payload_run, payload_table
+from first_move_payload import NOREPLAN, payload_case, payload_run, payload_table
 from first_move_request import payload_request_table, payload_rows, request_rows, request_table
 from first_move_runs import (
     LOOPS,
@@ -101,7 +91,7 @@ NOISE = (1.0, 2.0)  # x the default torque noise
 ORACLE_TIMES = (0.02, 0.05, 0.08, 0.1, 0.14, 0.2)  # s after the move's start
 BEGIN, END = "<!-- bench_first_move:begin -->", "<!-- bench_first_move:end -->"
 def one(args: tuple[Any, ...]) -> dict[str, Any]:
-    """(omega0, noise, seed[, loops, probe overrides]): the row of one case."""
+    """(omega0, noise, seed[, loops, overrides]): the row of one case."""
     w, noise, seed = args[:3]
     loops = args[3] if len(args) > 3 else LOOPS
     sets = args[4] if len(args) > 4 else {}
@@ -114,7 +104,7 @@ def one(args: tuple[Any, ...]) -> dict[str, Any]:
         if name not in loops:
             continue
         base, extra = loop_spec(name, sets)
-        # "defaults" keeps its own 3 s run
+        # "defaults" keeps its own run length
         s = run_session(cfg_for(base, w, noise, {**extra} if name == "defaults" else {**first, **extra}), seed)
         out[name], out[name + "_pre"] = move_rms(s, 0)
         summ = s.result().summary
@@ -127,11 +117,11 @@ def one(args: tuple[Any, ...]) -> dict[str, Any]:
         for tu in ORACLE_TIMES:
             cfg = cfg_for(Config(), w, noise, {**first, "controller.adapt": False})
             out[f"oracle_{tu}"] = move_rms(run_session(cfg, seed, retune_at=tu), 0)[0]
-    # payload change: 27.7 g -> this omega0's mass during move 1; the first move that starts after it judged,
-    # with the scenario's holds and without them
+    # payload change: 27.7 g -> this omega0's mass during move 2; the first move that starts after it judged,
+    # with the scenario's re-plan and without it
     extra = {"payload.new_tip_mass": tip_mass_from_omega0(w), "sensors.torque_noise_std":
              noise * Config().sensors.torque_noise_std}  # fmt: skip
-    for key, more in (("pc", {}), ("pc_nohold", NOHOLD)):
+    for key, more in (("pc", {}), ("pc_noreplan", NOREPLAN)):
         ad, known, index = payload_run(apply_overrides(scenario_config("payload-change"), {**extra, **more}), seed)
         out[key + "_adaptive"] = move_rms(ad, index)[0]
         out[key + "_known"] = window_rms(known, ad.result().summary["moves"][index]["t_start"])
@@ -163,7 +153,7 @@ def table(rows: list[dict[str, Any]], seeds: int) -> list[str]:
             )
         if "pc_known" not in rows[0]:
             continue
-        for key, label in (("pc", "scenario's holds"), ("pc_nohold", "no hold")):
+        for key, label in (("pc", "the scenario's"), ("pc_noreplan", "no re-plan")):
             pc = [r[key + "_adaptive"] / r[key + "_known"] for r in rs]
             lines.append(
                 f"| {noise:g}x | payload change (first move after it, {label}) |"
@@ -299,7 +289,7 @@ def main() -> None:
     ap.add_argument("--guess-sweep", action="store_true", help="only the first controller's omega0 across the band")
     ap.add_argument("--validate", action="store_true", help="only the issue's first table at 15.2 rad/s, seed 1")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override the probe and hold loops' settings (with --loops; prints only)")
+                    help="override the loops' settings (with --loops; prints only)")
     ap.add_argument("--noise", help="comma-separated noise factors (default 1,2; with --loops)")
     ap.add_argument("--payload-breakdown", action="store_true", help="only the payload change's error sources")
     ap.add_argument("--loops", help=f"comma-separated subset of {', '.join(LOOPS)} (and the known loop); prints only")
@@ -331,7 +321,7 @@ def main() -> None:
     if args.loops and (not loops or args.out):
         ap.error(f"--loops takes names from {', '.join(LOOPS)} and writes no file (the section needs every loop)")
     if (args.set or args.noise) and not args.loops:
-        ap.error("--set and --noise explore: give --loops too (the section is written with the scenario's probe)")
+        ap.error("--set and --noise explore: give --loops too (the section is written with the loops as defined)")
     sets = parse_sets(args.set)
     apply_overrides(Config(), sets)  # a bad key or value: its ParamError now, not in a worker
     noises = tuple(float(x) for x in args.noise.split(",")) if args.noise else NOISE

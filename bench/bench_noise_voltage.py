@@ -7,8 +7,7 @@
    6 V) on the heavy end of the tip-mass range (omega0 6.5 down to 2.53 rad/s), the
    payload-change scenario's four moves without a change (guess 9, adaptive, seed 0, batch
    engine): the amplifier's saturated share over the run, the RMS true tip error over each move's
-   1.5 s (move + dwell) from its start on the run's own schedule (a move held for a probe starts
-   later: ``move_held`` events), and the runs that lost control.
+   1.5 s (move + dwell) from its start on the schedule, and the runs that lost control.
 
     python bench/bench_noise_voltage.py [--out bench/RESULTS.md] [--noise 1]
 """
@@ -19,7 +18,6 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -32,7 +30,6 @@ from flexarm_core.batch import run_batch
 from flexarm_core.noise_voltage import noise_voltage_rms
 from flexarm_core.params import tip_mass_from_omega0
 from flexarm_core.summary import moves_of
-from flexarm_core.trajectory import Hold
 from flexarm_core.tuning import outer_choice
 
 MODEL_OMEGA0 = (4.5, 6.0, 9.0, 15.0, 30.0, 80.0)
@@ -61,13 +58,10 @@ def model_rows(noise: float) -> list[str]:
     return lines
 
 
-def move_windows(cfg: Config, events: list[dict[str, Any]], *, t_last: float) -> list[tuple[float, float]]:
-    """Each started move's window [s]: from its start on the run's own schedule (after its holds,
-    ``move_held`` events: trajectory.hold_probe) over move_time + dwell_time."""
-    holds = [Hold(e["move"], e["t"], e["length"], e["base"], e["amplitude"]) for e in events
-             if e["type"] == "move_held"]  # fmt: skip
+def move_windows(cfg: Config, *, t_last: float) -> list[tuple[float, float]]:
+    """Each started move's window [s]: from its start on the schedule over move_time + dwell_time."""
     p = cfg.trajectory
-    return [(m.t_start, m.t_start + p.move_time + p.dwell_time) for m in moves_of(p, t_last=t_last, holds=holds)]
+    return [(m.t_start, m.t_start + p.move_time + p.dwell_time) for m in moves_of(p, t_last=t_last)]
 
 
 def tradeoff_rows(noise: float) -> list[str]:
@@ -76,7 +70,7 @@ def tradeoff_rows(noise: float) -> list[str]:
         f"{apply_overrides(base, {'plant.tip_mass': m}).plant.omega0:.2f} rad/s" for m in HEAVY_MASSES
     ) + " |"
     lines = ["Each cell: outer pole in use at the end [rad/s]; saturated share; RMS tip error of moves 1/2/3/4"
-             " [mrad] over each move's 1.5 s from its own start (after its hold, if held); L = a loss of control"
+             " [mrad] over each move's 1.5 s from its start; L = a loss of control"
              " was declared.", "", head,
              "|---|" + "---|" * len(HEAVY_MASSES)]  # fmt: skip
     for bound in BOUNDS:
@@ -90,7 +84,7 @@ def tradeoff_rows(noise: float) -> list[str]:
             t, u = b.columns["t"][j], b.columns["u"][j]
             e = b.columns["theta_t_true"][j] - b.columns["theta_t_ref"][j]
             moves = [float(np.sqrt(np.mean(e[(t >= lo - 1e-9) & (t < hi - 1e-9)] ** 2)))
-                     for lo, hi in move_windows(c, b.events[j], t_last=float(t[-1]))]  # fmt: skip
+                     for lo, hi in move_windows(c, t_last=float(t[-1]))]  # fmt: skip
             pole = outer_choice(c, float(b.runs["omega0_final"][j])).pole
             cells.append(f"{pole:.2f}; {100 * np.mean(np.abs(u) >= c.plant.voltage_limit):.0f} %; "
                          + "/".join(f"{1e3 * x:.1f}" for x in moves)

@@ -4,7 +4,6 @@
     python bench/bench_trust.py --quick                  # 16 runs per cell, prints only
     python bench/bench_trust.py --cells algebraic:1:no --runs 200 --failures   # one cell, its failing runs listed
     python bench/bench_trust.py --cells algebraic:2:yes --engine batch      # the same figures, batch engine (faster)
-    python bench/bench_trust.py --second-probe   # does a second hold probe help where the first failed? (~2 min)
 
 Each cell is (method, noise, payload change
 or not) and holds ``--runs`` 10 s runs: run i has seed i and a tip mass on a log grid
@@ -56,7 +55,6 @@ from trust_runs import (  # bench/, this script's directory
 )
 
 from flexarm_core import Config, apply_overrides, omega0_from_tip_mass, simulate
-from flexarm_core.batch import run_batch
 from flexarm_core.overrides import parse_sets
 
 BEGIN, END = "<!-- bench_trust:begin -->", "<!-- bench_trust:end -->"
@@ -167,40 +165,21 @@ def write_section(path: Path, section: str) -> None:
     sections.write_section(path, section, begin=BEGIN, end=END)
 
 
-def second_probes(noise: float, n: int) -> tuple[int, int]:
-    """(runs whose first identification, on the first move's probe, failed; of them, runs whose second probe
-    was accepted), algebraic at ``noise`` without a payload change, with ``trajectory.hold_max`` = 2 (the
-    measurement behind its default of 1)."""
-    cell = Cell("algebraic", noise, False, (("trajectory.hold_max", 2),))
-    cfgs = [config_of(cell, float(m)) for m in tip_masses(n)]
-    failed = second = 0
-    for idents in run_batch(cfgs, list(range(n))).identifications:
-        if idents[0]["accepted"]:
-            continue
-        failed += 1
-        hold = [d for d in idents[1:2] if d["reason"] == "hold"]
-        second += bool(hold) and bool(hold[0]["accepted"])
-    return failed, second
-
-
 def change_phases(noise: float, n: int, phases: int, extra: tuple[tuple[str, Any], ...]) -> list[str]:
     """Accepted identifications more than 2 % off (and the stale ones) with the payload change at ``phases``
-    times spread over one move period (1.5 s) from the scenario's, with and without the holds, both methods:
-    does a share of stale acceptances come from where the change falls in the schedule?"""
+    times spread over one move period (1.5 s) from the scenario's, both methods: does a share of stale
+    acceptances come from where the change falls in the schedule?"""
     lines = [f"Payload change at {phases} phases of the moves, {noise:g}x noise, {n} runs each (batch engine):", "",
-             "| method | holds | change at [s] | accepted | > 2 % off (stale) |", "|---|---|---|---|---|"]
+             "| method | change at [s] | accepted | > 2 % off (stale) |", "|---|---|---|---|"]
     for method in METHODS:
-        for held in (True, False):
-            more = extra if held else (*extra, ("trajectory.hold_probe", 0.0))
-            tot = off = stale = 0
-            for j in range(phases):
-                cell = Cell(method, noise, True, more, CHANGE_TIME + 1.5 * j / phases)
-                rows = batch_runs(cell, n)
-                a, o, st = (sum(r[k] for r in rows) for k in ("accepted", "off", "stale"))
-                tot, off, stale = tot + a, off + o, stale + st
-                lines.append(f"| {method} | {'yes' if held else 'no'} | {cell.change_time:.2f} | {a} | {o} ({st}) |")
-            lines.append(f"| {method} | {'yes' if held else 'no'} | all | {tot} | {off} ({stale}):"
-                         f" {100 * off / max(tot, 1):.2f} % |")
+        tot = off = stale = 0
+        for j in range(phases):
+            cell = Cell(method, noise, True, extra, CHANGE_TIME + 1.5 * j / phases)
+            rows = batch_runs(cell, n)
+            a, o, st = (sum(r[k] for r in rows) for k in ("accepted", "off", "stale"))
+            tot, off, stale = tot + a, off + o, stale + st
+            lines.append(f"| {method} | {cell.change_time:.2f} | {a} | {o} ({st}) |")
+        lines.append(f"| {method} | all | {tot} | {off} ({stale}): {100 * off / max(tot, 1):.2f} % |")
     return lines
 
 
@@ -216,26 +195,18 @@ def main() -> None:
     ap.add_argument("--saturated-retunes", action="store_true",
                     help="list each retune into saturation: the 5 voltages before it, its own, the run's chatter")
     ap.add_argument("--change-phases", type=int, metavar="K",
-                    help="only: the payload cells at --noise-of-phases with the change at K phases of one move period,"
-                    " with and without holds (where the change falls against the schedule)")
+                    help="only: the payload cells at --noise-of-phases with the change at K phases of one move period"
+                    " (where the change falls against the schedule)")
     ap.add_argument("--noise-of-phases", type=float, default=5.0, help="noise factor of --change-phases (5)")
-    ap.add_argument("--second-probe", action="store_true",
-                    help="only: how often a second hold probe is accepted where the first failed (hold_max = 2)")
     ap.add_argument(
         "--engine", choices=("single", "batch"), default="single",
         help="single: simulate() per run in --workers processes (the table's default: independent of the batch"
         " engine); batch: flexarm_core.batch in this process, bit-identical, several times faster (to iterate)",
     )  # fmt: skip
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="a parameter for every run on top of the cell's (e.g. controller.first_tuning=safe)")
+                    help="a parameter for every run on top of the cell's (e.g. estimator.settle_extension=0)")
     args = ap.parse_args()
     n = 16 if args.quick else args.runs
-    if args.second_probe:
-        for noise in (1.0, 2.0):
-            first_failed, second = second_probes(noise, n)
-            print(f"algebraic {noise:g}x, no payload change, {n} runs, hold_max = 2: the first probe's identification"
-                  f" failed in {first_failed}; the second probe's was accepted in {second} of them")
-        return
     extra = tuple(checked_sets(args.set).items())
     if args.change_phases:
         print("\n".join(change_phases(args.noise_of_phases, n, args.change_phases, extra)))
@@ -294,7 +265,8 @@ def main() -> None:
         "'accepted > 2 % off': share of accepted identifications, of them 'stale': within 2 % of the arm at the"
         " window's start, the payload changed inside the window (an estimate of the arm before it, accepted before"
         " the monitor, which does not judge while identifying, could see the change); 're-ids' (reason residual,"
-        " command or hold: a held move's probe, trajectory.hold_probe): re-identifications without a payload"
+        " command, move or provisional: a move that started unidentified, a failed window after provisional"
+        " retunes): re-identifications without a payload"
         " change (before it, in the payload cells); in brackets, first those that fired while the omega0 in use had"
         " been identified in the run and was within 2 % of the truth (misfires: the monitor firing on noise, the"
         " issue's 'spurious'), then those that fired while the identification before them had failed (retries:"

@@ -12,19 +12,19 @@ from flexarm_core import Config, RunSession, apply_overrides, scenario_config
 from flexarm_core.known_shadow import shadow_columns
 from flexarm_core.params import tip_mass_from_omega0
 
-#: the payload-change scenario without its holds: its moves at 0, 1.5, 3 and 4.5 s, the change at 3.7 s in move 2
-NOHOLD = {"trajectory.hold_probe": 0.0, "run.duration": 6.0}
+#: the payload-change scenario (moves at 0, 1.5, 3 and 4.5 s, the change at 3.7 s in move 2) without the re-plan and
+#: the provisional retunes: the error built under the old omega0 recovered at the outer pole
+NOREPLAN: dict[str, object] = {"controller.replan": False, "controller.provisional_start": 0.0}
 
 
 def payload_run(cfg: Config, seed: int) -> tuple[RunSession, dict[str, np.ndarray], int]:
     """The payload-change run of ``cfg``, its known-omega0 shadow and the index of the first move starting after
     the change. The shadow (known_shadow.shadow_columns) knows the truth from the start, is retuned to it at the
-    change's sample, has the same sensor noise and holds its moves where the run did."""
+    change's sample and has the same sensor noise."""
     s = run_session(apply_overrides(cfg, NO_SHADOW), seed)
     r = s.result()
     c = r.columns
-    known = shadow_columns(cfg, seed, c["omega0_true"], until=float(c["t"][-1]) + cfg.run.sample_time,
-                           holds=s.controller.reference.holds)  # fmt: skip
+    known = shadow_columns(cfg, seed, c["omega0_true"], until=float(c["t"][-1]) + cfg.run.sample_time)
     change = cfg.payload.change_time
     assert change is not None
     index = next(m["move"] for m in r.summary["moves"] if m["t_start"] >= change - 1e-9)

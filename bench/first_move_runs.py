@@ -10,52 +10,31 @@ from flexarm_core.scenarios import PAPER_SCHEDULE
 
 WINDOW = 1.5  # s of the move judged
 NO_SHADOW = {"run.known_shadow_max": 0.0}  # the bench runs its own known loop
-LOOPS = ("paper", "defaults", "early", "probe", "early+probe", "early+fixed probe", "safe", "safe+early", "hold",
-         "early+hold", "early+replan")
-#: the probe of scenario probe-first-move (trajectory.probe_*): 0.2 s listening, then out and back over 0.5 s
-#: by 3000 rad/(N m) x the measured noise std (at least 0.03 rad, at most 0.1), 1 s rest
-PROBE = {"trajectory.probe_amplitude": 0.03, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
-         "trajectory.probe_listen": 0.2, "trajectory.probe_per_noise": 3000.0, "trajectory.probe_amplitude_max": 0.1,
-         "run.duration": 3.7}  # fmt: skip
-#: the probe before it was sized to the noise: 0.02 rad out and back over 0.5 s, 1 s rest
-FIXED_PROBE = {"trajectory.probe_amplitude": 0.02, "trajectory.probe_time": 0.5, "trajectory.probe_rest": 1.0,
-               "run.duration": 3.5}  # fmt: skip
-#: the hold of scenario payload-change (trajectory.hold_probe): the first move, due while the first identification is
-#: open, waits for a 0.05 rad out-and-back probe over 0.5 s and 1 s of rest (and longer if it is still open then)
-HOLD = {"trajectory.hold_probe": 0.05, "run.duration": 3.5}
-#: the paper's schedule on the defaults: no hold, the update at the freeze at Delta, a 2 s run (the base of
-#: every loop but "paper" and "defaults", so the loops keep their meaning whatever the defaults are)
-UNHELD = PAPER_SCHEDULE
-#: the first controller tuned safe over the whole tip-mass range (flexarm_core/first_tuning.py)
-SAFE: dict[str, object] = {"controller.first_tuning": "safe"}
+LOOPS = ("paper", "defaults", "early", "early+replan")
+#: the paper's schedule on the defaults with the reference not re-planned: the update at the freeze at Delta, a 2 s
+#: run (the base of "early" and "early+replan", so the loops keep their meaning whatever the defaults are)
+UNHELD: dict[str, object] = {**PAPER_SCHEDULE, "controller.replan": False, "controller.provisional_start": 0.0}
 #: the move re-planned from the arm's state at each omega0 update, provisional retunes from 0.12 s into the move
-#: (flexarm_core/replan.py; the batch engine models it too)
+#: (flexarm_core/replan.py; the batch engine models it too): the defaults' since they won the figure from the request
 REPLAN: dict[str, object] = {"controller.replan": True, "controller.provisional_start": 0.12}
-
-
 
 
 def known_overrides(w: float) -> dict[str, object]:
     """The known-omega0 loop on the defaults: the true omega0 ``w`` [rad/s] from the start, no adaptation (so no
-    identification and no hold: it moves at once)."""
+    identification)."""
     return {"controller.omega0_initial": w, "controller.adapt": False}
 
 
 def loop_spec(name: str, sets: dict[str, object] | None = None) -> tuple[Config, dict[str, object]]:
-    """Loop ``name`` of :data:`LOOPS`: its base config and the overrides it adds (``sets`` on the probe and hold
-    loops'). Every loop but "paper" and "defaults" starts from the defaults on the paper's schedule (no hold,
-    the freeze at Delta), so each names what it adds; "defaults" is Config() itself (its held first move)."""
+    """Loop ``name`` of :data:`LOOPS`: its base config and the overrides it adds (``sets`` on top of them). "early"
+    and "early+replan" start from the defaults on the paper's schedule (:data:`UNHELD`), so each names what it
+    adds; "defaults" is Config() itself."""
     sets = sets or {}
-    probe: dict[str, object] = {**PROBE, **sets}
-    hold: dict[str, object] = {**HOLD, **sets}
     early: dict[str, object] = {"estimator.early_update": True}
     unheld = apply_overrides(Config(), UNHELD)
     specs: dict[str, tuple[Config, dict[str, object]]] = {
-        "paper": (scenario_config("paper-exp1"), {}), "defaults": (Config(), {}), "early": (unheld, early),
-        "probe": (unheld, probe), "early+probe": (unheld, {**early, **probe}),
-        "early+fixed probe": (unheld, {**early, **FIXED_PROBE}), "safe": (unheld, SAFE),
-        "safe+early": (unheld, {**SAFE, **early}), "hold": (unheld, hold), "early+hold": (unheld, {**early, **hold}),
-        "early+replan": (unheld, {**early, **REPLAN}),
+        "paper": (scenario_config("paper-exp1"), {}), "defaults": (Config(), {**sets}),
+        "early": (unheld, {**early, **sets}), "early+replan": (unheld, {**early, **REPLAN, **sets}),
     }  # fmt: skip
     if name not in specs:
         raise ValueError(f"unknown loop {name!r}; known: {', '.join(LOOPS)}")
@@ -95,7 +74,7 @@ def move_rms(s: RunSession, index: int) -> tuple[float, float]:
     e = (c["theta_t_true"] - c["theta_t_ref"])[sel]
     ups = [ev["t"] for ev in r.summary["events"] if ev["type"] == "omega0_update"]
     inside = [u for u in ups if u >= mv["t_start"] - 1e-9]
-    # the first update in the move; an update before the move (the probe's) puts nothing before it
+    # the first update in the move; an update before the move puts nothing before it
     tu = inside[0] if inside else (mv["t_start"] if ups else np.inf)
     pre = float(np.sum(e[t[sel] < tu] ** 2) / max(np.sum(e * e), 1e-300))
     return float(np.sqrt(np.mean(e * e))), pre

@@ -47,8 +47,10 @@ LONG_DELTA = 0.5  # s: Delta, the paper's freeze time (the default)
 
 def paper_schedule() -> Config:
     """The defaults on the paper's schedule: the identification runs on the first move, from rest at t = 0,
-    in a 2 s run (the defaults hold that move for a probe; bench_first_move measures what that buys)."""
-    return apply_overrides(Config(), PAPER_SCHEDULE)
+    in a 2 s run, on the nominal reference (no re-plan, no provisional retune: the estimators compared on the
+    same excitation; bench_first_move measures what the defaults' re-plan buys)."""
+    nominal = {"controller.replan": False, "controller.provisional_start": 0.0}
+    return apply_overrides(Config(), {**PAPER_SCHEDULE, **nominal})
 
 
 def _q(x: np.ndarray, p: float) -> float:

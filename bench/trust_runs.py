@@ -140,7 +140,7 @@ def figures(
     for d in spurious:
         before = [a for a in idents if a["accepted"] and a["t_update"] is not None and a["t_update"] <= d["t_start"]]
         right = before and abs(before[-1]["omega0_estimate"] / truth(before[-1]["t_update"]) - 1.0) <= OFF
-        if right and d["reason"] == "residual":  # a held move's restart (reason "hold") is not the monitor's
+        if right and d["reason"] == "residual":  # a move's restart (reason "move") is not the monitor's
             misfires += 1
         previous = [a for a in idents if a["t_start"] < d["t_start"]]
         retries += bool(previous) and not previous[-1]["accepted"]

@@ -8,9 +8,8 @@ One call of :meth:`AdaptiveController.step` is one control period:
    omega0 (certainty equivalence), when it ends failed the omega0 stays;
 3. between identifications, the residual monitor checks the model still fits
    and restarts the identification at the next sample when it does not (a
-   payload change); with ``trajectory.hold_probe`` > 0 a move due while omega0
-   is not identified is held, and the identification restarts on the hold's
-   probe (:meth:`AdaptiveController._gate_move`);
+   payload change); a move that starts while omega0 is not identified restarts
+   the identification on its first sample (:meth:`AdaptiveController._gate_move`);
 4. outer GPI (28) gives ``theta_m_r = theta_m* + C_o (theta_t* - theta_t)``;
 5. inner GPI (35) gives ``u_c = u_c* + C_i (theta_m_r - theta_m)``;
 6. compensation (18) ``u = u_c + Gamma_coup/k`` and saturation at the limit.
@@ -39,7 +38,6 @@ from flexarm_core.methods import make_estimator
 from flexarm_core.monitor import ResidualMonitor, mismatch_event
 from flexarm_core.params import Config
 from flexarm_core.plan import RunPlan, plan_change, prepare_run
-from flexarm_core.probe import ProbeSizer, sizes_to_noise
 from flexarm_core.replan import Replanner
 from flexarm_core.supervisor import Verdict
 from flexarm_core.trajectory import RestToRest
@@ -104,7 +102,7 @@ class AdaptiveController:
         estimator and trajectory settings.
     plan : RunPlan, optional
         What the run reads and never recomputes (:func:`flexarm_core.plan.prepare_run`: the outer-pole
-        table, the first tuning, the discrete controllers); prepared here if not given.
+        table, the discrete controllers); prepared here if not given.
     """
 
     def __init__(self, config: Config, plan: RunPlan | None = None) -> None:
@@ -123,10 +121,7 @@ class AdaptiveController:
         self.B_over_A = plant.B / plant.A
         self.limit = plant.voltage_limit
         self.reference = RestToRest(config.trajectory)
-        # the probe sized to the noise measured at rest before it (probe.py); None: a fixed probe or none
-        self.probe_sizer = ProbeSizer(config.trajectory) if sizes_to_noise(config.trajectory) else None
-        self.omega0 = plan.first_tuning  # the guess, or raised to a safe tuning (first_tuning.py)
-        self.omega0_first = self.omega0  # what the first controller was tuned with (the run summary)
+        self.omega0 = float(ctrl.omega0_initial)  # the guess
         self.estimator = make_estimator(
             est, stiffness=plant.stiffness, gear_ratio=plant.gear_ratio, sample_time=h,
             band=plan.band,
@@ -141,14 +136,11 @@ class AdaptiveController:
         self.adapt = ctrl.adapt
         # fixed for a run (estimator.* and trajectory.*: session._FIXED_DURING_RUN); read every period
         self._auto_reidentify = est.auto_reidentify
-        self._holds = config.trajectory.hold_probe > 0.0
         self.identifications: list[Identification] = [Identification(t_start=0.0, reason="start")]
         self.events: list[dict[str, Any]] = []
         self.controller_initial = self.transfer_functions()
         self.out = StepSignals(omega0_used=self.omega0)
         self._restart_at: str | None = None
-        self._probes = 0  # holds for a probe since the last accepted identification (move_gate.py)
-        self._t_retuned = -math.inf  # [s] of the last omega0 update
         # re-planning at an update during a move, provisional retunes (replan.py); None: neither
         self.replanner = Replanner(config, band=plan.band) if ctrl.replan or ctrl.provisional_start > 0.0 else None
 
@@ -169,7 +161,6 @@ class AdaptiveController:
         Bumpless per ``controller.retune`` (:mod:`flexarm_core.retune`).
         """
         self.omega0 = omega0
-        self._t_retuned = t
         # the set pole, or lower where the noise voltage needs it (the plan's table)
         gains, outer = self.plan.outer_tuning(self.config, omega0)
         self._retune_to(gains, outer, None, 1.0 / (omega0 * omega0))
@@ -272,9 +263,7 @@ class AdaptiveController:
         """One period: sample ``meas`` in, voltage [V] to hold until the next sample out."""
         t, theta_m, gamma, _ = meas
         theta_t = theta_m - self.n_over_c * gamma
-        if self.probe_sizer is not None:
-            self._size_probe(t, gamma)
-        if self._holds and self.reference.due(t) is not None:  # (asked here: a call fewer on most periods)
+        if self.reference.due(t) is not None:  # (asked here: a call fewer on most periods)
             self._gate_move(t)
         self._identify(t, theta_m, gamma)
 
@@ -319,45 +308,17 @@ class AdaptiveController:
         return move_gate.unidentified(open_=open_, last_accepted=last.accepted, last_verdict=last.verdict)
 
     def _gate_move(self, t: float) -> None:
-        """A move due at ``t`` [s] starts, waits for a probe or rests (:mod:`flexarm_core.move_gate`'s rule).
-
-        A probe hold restarts the identification on the probe's first sample, and a move that starts
-        unidentified on its own (one open since this very sample, the run's first, is kept), so the window
-        sees the excitation from its start. Without adaptation an estimate is never used: no hold.
-        """
-        ref = self.reference
-        if ref.due(t) is None:
-            return
+        """The move due at ``t`` [s] starts; unidentified, it restarts the identification on its first sample
+        (:mod:`flexarm_core.move_gate`'s rule; one open since this very sample, the run's first, is kept), so the
+        window sees the excitation from its start."""
         last = self.identifications[-1]
-        self._probes, event, reason = move_gate.due_move(
-            ref, t, adapt=self.adapt, running=self.estimator.running, restart_pending=self._restart_at is not None,
-            opened=last.t_start, last_accepted=last.accepted, last_verdict=last.verdict, t_retuned=self._t_retuned,
-            probes=self._probes, params=self.config.trajectory,
+        reason = move_gate.due_move(
+            self.reference, t, reidentify=self.auto_reidentify, running=self.estimator.running,
+            restart_pending=self._restart_at is not None, opened=last.t_start, last_accepted=last.accepted,
+            last_verdict=last.verdict,
         )  # fmt: skip
-        if event is not None:
-            self.events.append(event)
-        if reason is not None:  # one due at this sample (residual) starts anyway
+        if reason is not None:
             self._restart_at = reason
-
-    def _size_probe(self, t: float, gamma: float) -> None:
-        """Listening before the probe (probe.py); at its start, its amplitude and the first identification's start.
-
-        The first identification saw only the rest so far (it cannot end there: feasibility keeps
-        ``probe_listen`` below ``estimator.delta``, and a rest is not excited), so it restarts on the probe's
-        first sample: the freeze at Delta and the settle rule count from the probe, as without listening.
-        """
-        sizer = self.probe_sizer
-        assert sizer is not None
-        amplitude = sizer.step(t, gamma)
-        if amplitude is None:
-            return
-        self.reference.probe_amplitude = amplitude  # the reference is still at rest at this sample
-        self.events.append({"t": t, "type": "probe_sized", "noise_std": sizer.std, "amplitude": amplitude,
-                            "samples": sizer.count})  # fmt: skip
-        first = self.identifications[0]
-        if len(self.identifications) == 1 and self.estimator.running and first.reason == "start":
-            self.estimator.restart(t, omega0_in_use=self.omega0)
-            first.t_start = t
 
     def finish(self, t: float) -> None:
         """Close an identification still open at the end of the run (at ``t`` [s]) as failed, with its reason.
@@ -403,7 +364,6 @@ class AdaptiveController:
             ident.omega0_estimate = est.frozen_value
             ident.accepted = self.adapt
             if self.adapt:
-                self._probes = 0
                 self.set_omega0(est.frozen_value, t=t, reason=ident.reason)
         else:
             ident.failure = est.failure

@@ -48,8 +48,7 @@ class EstimatorParams:
         "update the controller once the estimate settles, not at the freeze at Delta",
         detail=(
             "update the controller as soon as the estimate has settled (and passes every acceptance test), "
-            "rather than at the freeze at Delta (false: the paper's, its presets' setting). Needed by the "
-            "held moves (trajectory.hold_probe): the probe's identification must end before the move"
+            "rather than at the freeze at Delta (false: the paper's, its presets' setting)"
         ),
     )
     settle_window: float = _p(0.05, "s", 0.004, 1.0, "window over which the estimate must stay put to count as settled")
@@ -105,7 +104,16 @@ class EstimatorParams:
             "that is not a positive number, or lies beyond 0.9 of the Nyquist frequency, still cannot be used"
         ),
     )
-    auto_reidentify: bool = _p(True, "", None, None, "restart identification when the model residual grows")
+    auto_reidentify: bool = _p(
+        True, "", None, None,
+        "restart identification when the model residual grows, or at a move with omega0 unidentified",
+        detail=(
+            "restart the identification when the residual monitor finds the model no longer fits (reason "
+            "residual), and on the first sample of a move that starts while omega0 is not identified (one "
+            "open, or the last one not accepted: reason move, so the window has the whole move; "
+            "flexarm_core/move_gate.py); false: the paper's, its presets' setting"
+        ),
+    )  # fmt: skip
     residual_threshold: float = _p(
         0.05, "", 0.01, 10.0,
         "model mismatch |w_fit^2/omega0^2 - 1| at which the monitor re-identifies",

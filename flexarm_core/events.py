@@ -8,7 +8,7 @@ from __future__ import annotations
 
 #: type -> what it means (the fields of each: docs/records.md "Events")
 EVENT_TYPES: dict[str, str] = {
-    "identification_start": "an identification window opened (reason: start, residual, command, hold, move)",
+    "identification_start": "an identification window opened (reason: start, residual, command, move, provisional)",
     "identification_failed": "a window ended without an accepted estimate (reason)",
     "omega0_update": "the controller was retuned to a new omega0",
     "omega0_provisional": "the controller was retuned to the running estimate, not yet accepted (omega0)",
@@ -18,8 +18,5 @@ EVENT_TYPES: dict[str, str] = {
     "param_change": "parameters changed during the run",
     "loss_of_control": "the divergence detector fired (trigger, reason, response)",
     "control_recovered": "the loop came back within the divergence bounds",
-    "probe_sized": "the identification probe was sized to the noise measured at rest",
-    "move_held": "a move due while omega0 was not identified waits for a probe, or for a retune to settle",
-    "move_unidentified": "a move started with omega0 not identified after trajectory.hold_max holds",
     "run_end": "how the run ended (status, fault_reason)",
 }

@@ -19,16 +19,11 @@ quantity and its allowed range. Checked, cheapest first:
    pole-placement design of the link model is singular at omega0 Ts = 2 pi);
 4. the simulated arm's friction sub-step: ``rho(M) Ts/SUBSTEPS <= SUBSTEP_LIMIT``
    (the sub-step holding a velocity reversal is a Taylor step, plant.py);
-5. a probe sized to the noise (``trajectory.probe_per_noise`` > 0, probe.py) has a probe
-   (``probe_amplitude`` > 0, its floor), at least two samples of ``probe_listen`` to
-   measure a standard deviation from, ``probe_listen`` shorter than ``estimator.delta`` (the
-   first identification restarts at the probe, so it must not end in the rest before it),
-   and ``probe_amplitude_max`` not below the floor;
-6. the discrete design (``controller.discretisation``) exists and is finite, its
+5. the discrete design (``controller.discretisation``) exists and is finite, its
    controllers' own poles lie inside the unit circle, and the closed loops
    built from it (inner, outer with omega0_initial, both around the arm
    model) have spectral radius below 1;
-7. the encoder's step is 0 (exact) or at least :data:`MIN_ENCODER_STEP`: a float
+6. the encoder's step is 0 (exact) or at least :data:`MIN_ENCODER_STEP`: a float
    range's subnormal steps (5e-324 rad) overflowed the rounding theta_m / step.
 
 What is not checked here: how well a wrong omega0 guess does against the
@@ -42,10 +37,8 @@ import math
 
 import numpy as np
 
-from flexarm_core.first_tuning import arm_range, safe_tuning
 from flexarm_core.params import PARAM_SPECS, Config, ParamError
 from flexarm_core.plant import SUBSTEPS
-from flexarm_core.tuning import pole_table_key
 
 # Largest |lambda| h of the Taylor step to tau^5 (plant_kernel._taylor_step) over one friction sub-step h = Ts/32: its
 # truncation (|lambda| h)^6/720 is 9e-8 relative at 0.2, and the crossing time from the 2nd-order series
@@ -105,7 +98,6 @@ def check_feasible(config: Config, *, checked: Config | None = None) -> None:
                 f"omega0 = {w:g} rad/s is at or above the Nyquist frequency pi/Ts = {math.pi / h:.4g} rad/s of"
                 f" run.sample_time = {h:g} s; allowed below {math.pi / h:.4g} rad/s (or a shorter sample time)",
             )
-    _check_probe(config)
     masses = [plant.tip_mass]
     if config.payload.change_time is not None:
         masses.append(config.payload.new_tip_mass)
@@ -118,45 +110,6 @@ def check_feasible(config: Config, *, checked: Config | None = None) -> None:
     if problem is not None:
         key, message = problem
         raise ParamError(key, message)
-    safe = ctrl.first_tuning == "safe" and ctrl.adapt
-    if safe and (checked is None or _safe_inputs(checked) != _safe_inputs(config)) and safe_tuning(config) is None:
-        lo, hi = arm_range(config)
-        raise ParamError(
-            "controller.first_tuning",
-            f"safe: no omega0 in the arms' range [{lo:.4g}, {hi:.4g}] rad/s (from plant.tip_mass's range) tunes a"
-            f" loop ({_DESIGN}) that is stable on all of it; allowed: guess, or poles for which one does",
-        )
-
-
-def _check_probe(config: Config) -> None:
-    """The noise-sized probe's derived constraints (module docstring, item 5)."""
-    tr, h = config.trajectory, config.run.sample_time
-    if tr.probe_per_noise <= 0.0:
-        return
-    if tr.probe_amplitude == 0.0:
-        raise ParamError(
-            "trajectory.probe_per_noise",
-            "sizes the identification probe, but there is none (trajectory.probe_amplitude = 0); allowed: 0, or"
-            " a trajectory.probe_amplitude > 0 (the smallest amplitude the sized probe takes)",
-        )
-    if tr.probe_listen < 2.0 * h - 1e-12:
-        raise ParamError(
-            "trajectory.probe_listen",
-            f"{tr.probe_listen:g} s holds fewer than the 2 samples (run.sample_time = {h:g} s) a noise std needs"
-            f" with trajectory.probe_per_noise > 0; allowed: at least {2.0 * h:g} s",
-        )
-    if tr.probe_listen >= config.estimator.delta:
-        raise ParamError(
-            "trajectory.probe_listen",
-            f"{tr.probe_listen:g} s is not shorter than estimator.delta = {config.estimator.delta:g} s: the first"
-            " identification would end at its freeze before the probe starts; allowed below estimator.delta",
-        )
-    if tr.probe_amplitude_max < tr.probe_amplitude:
-        raise ParamError(
-            "trajectory.probe_amplitude_max",
-            f"{tr.probe_amplitude_max:g} rad is below trajectory.probe_amplitude = {tr.probe_amplitude:g} rad (the"
-            " sized probe's floor); allowed: at least the floor",
-        )
 
 
 def _design_inputs(config: Config) -> tuple[float, float, float, float, float, float, float, str]:
@@ -165,11 +118,6 @@ def _design_inputs(config: Config) -> tuple[float, float, float, float, float, f
     kc = plant.stiffness / (plant.gear_ratio**2 * plant.motor_inertia)
     return (plant.A, plant.B, kc, ctrl.inner_pole, ctrl.outer_pole, ctrl.omega0_initial, config.run.sample_time,
             ctrl.discretisation)  # fmt: skip
-
-
-def _safe_inputs(config: Config) -> tuple[object, ...]:
-    """What the safe tuning's existence depends on (flexarm_core.first_tuning.safe_tuning)."""
-    return (pole_table_key(config), config.controller.first_tuning, config.controller.adapt)
 
 
 def _check_substep(J: float, v: float, c: float, n: float, L: float, m: float, h: float) -> None:

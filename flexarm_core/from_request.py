@@ -1,42 +1,30 @@
 """A move's cost counted from its request: when the tip arrives, and the error against the move as requested.
 
-A move is *requested* when it is due on the schedule (``trajectory.start_time`` for the first); a loop may
-start it later (an identification probe before it, ``trajectory.probe_*``, or a hold,
-``trajectory.hold_probe``). The yardstick is the *requested reference*: the move as if it started at its
-request, without probe or hold (:func:`requested_reference`). Two figures from the request on:
+A move is *requested* when it is due on the schedule (``trajectory.start_time`` for the first); the loop
+starts it then. The yardstick is the *requested reference*: the move as scheduled, moving at once
+(:func:`requested_reference`). Two figures from the request on:
 
 - :func:`band_entry_time`: the time [s] from the request until the tip stays within a band of the target
   (1 % of the move's amplitude) up to the end of the span judged;
 - :func:`abs_error_integral`: the integral of |tip - requested reference| [rad s] over the span, the samples
   held over their sample time (the zero-order hold the loop runs on).
 
-A loop that waits pays both; a loop that moves at once but tracks badly pays the integral.
+A loop that arrives late pays both; a loop that arrives on time but tracks badly pays the integral.
 """
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Sequence
-
 import numpy as np
 
 from flexarm_core.params import TrajectoryParams
-from flexarm_core.trajectory import Hold, RestToRest
+from flexarm_core.trajectory import RestToRest
 
 BAND = 0.01  # "within 1 % of the target": a fraction of the move's amplitude
 
 
-def requested_reference(
-    trajectory: TrajectoryParams, times: np.ndarray, *, holds: Sequence[Hold] = ()
-) -> np.ndarray:
-    """theta_t* [rad] (n,) at ``times`` [s] (n,) of the moves of ``trajectory`` without its probe, moving at once.
-
-    ``holds``: holds to keep (those of moves before the one judged, so that its request falls where the run
-    had it); the judged move and the later ones are not held.
-    """
-    ref = RestToRest(dataclasses.replace(trajectory, probe_amplitude=0.0))
-    for h in holds:
-        ref.insert(h)
+def requested_reference(trajectory: TrajectoryParams, times: np.ndarray) -> np.ndarray:
+    """theta_t* [rad] (n,) at ``times`` [s] (n,) of the moves of ``trajectory``, each moving at its request."""
+    ref = RestToRest(trajectory)
     return np.array([ref.evaluate(float(t))[0] for t in times])
 
 

@@ -7,21 +7,16 @@ replays the run's initial config with ``controller.omega0_initial`` = the true
 omega0, ``controller.adapt=false`` and the same seed (so the same sensor
 noise), and retunes it (bumpless, ``controller.retune``) to the truth at the
 very sample the run's true omega0 changed (a scheduled or commanded payload
-change, read from the run's ``omega0_true`` column). The run's held moves
-(``trajectory.hold_probe``) are held in the shadow at the same samples with the
-same probe, so both loops run the same reference. :func:`move_ratios` then
-divides each move's RMS of the true tip minus the reference by the shadow's
-over the same window.
-
-That ratio cannot see a move's delay: its known loop waits where the run did.
-:func:`first_move_from_request` counts the first move from its request instead,
-against a second known loop that moves at once (no probe, no hold), and gives
-the first move's hold time.
+change, read from the run's ``omega0_true`` column); both loops run the same
+reference. :func:`move_ratios` then divides each move's RMS of the true tip
+minus the reference by the shadow's over the same window, and
+:func:`first_move_from_request` counts the first move from its request (when
+the tip arrives, the error against the move as requested) against the same
+shadow.
 
 Cost: one more simulation of the run up to the last judged move's window
 (about the run's own simulation time: ~0.1 s of CPU per 2 s of run at 2 ms, measured),
-at most ``run.known_shadow_max`` seconds of run, and one of the first move's window
-for the figures from the request; 0 turns both off. Mid-run
+at most ``run.known_shadow_max`` seconds of run; 0 turns it off. Mid-run
 parameter changes other than the payload are not replayed: the shadow runs the
 run's initial controller settings.
 """
@@ -29,7 +24,6 @@ run's initial controller settings.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -39,31 +33,29 @@ from flexarm_core.from_request import abs_error_integral, band_entry_time, reque
 from flexarm_core.params import Config, ParamError, tip_mass_from_omega0
 from flexarm_core.plan import RunPlan, prepare_run
 from flexarm_core.session import RunResult, RunSession
-from flexarm_core.trajectory import Hold
 
 
 def known_config(config: Config) -> Config:
-    """``config`` with the controller knowing the true omega0 and not adapting (no detector, no payload schedule,
-    no holds of its own: :func:`shadow_columns` replays the run's)."""
+    """``config`` with the controller knowing the true omega0 and not adapting (no detector, no payload schedule:
+    :func:`shadow_columns` replays the run's change; nothing to re-plan)."""
     return apply_overrides(config, {
         "controller.omega0_initial": config.plant.omega0,
         "controller.adapt": False,
-        "controller.first_tuning": "guess",  # tuned with the truth itself
         "estimator.auto_reidentify": False,
         "divergence.enabled": False,
         "payload.change_time": None,
-        "trajectory.hold_probe": 0.0,
+        "controller.replan": False,  # a loop that does not adapt never re-plans: the window is not kept
+        "controller.provisional_start": 0.0,
     })  # fmt: skip
 
 
 def shadow_columns(
-    config: Config, seed: int, omega0_true: np.ndarray, *, until: float, holds: Sequence[Hold] = (),
-    plan: RunPlan | None = None,
+    config: Config, seed: int, omega0_true: np.ndarray, *, until: float, plan: RunPlan | None = None
 ) -> dict[str, np.ndarray]:
     """Run the known-omega0 loop of ``config`` with ``seed`` for ``until`` [s] and return its columns.
 
     ``omega0_true`` [rad/s] (n,): the run's true omega0 per sample; where it changes the shadow's tip
-    mass and controller change at the same sample. ``holds``: the run's held moves, held at the same samples.
+    mass and controller change at the same sample.
     ``plan``: the run's plan, whose outer-pole table the shadow shares where it serves (the same arm and loop).
     """
     cfg = known_config(config)
@@ -71,9 +63,7 @@ def shadow_columns(
     plant = cfg.plant
     n = min(round(until / cfg.run.sample_time), omega0_true.size)
     w_now = float(omega0_true[0]) if omega0_true.size else math.nan
-    pending = sorted(holds, key=lambda h: h.t)
     for k in range(n):
-        _insert_due(s, pending)
         w = float(omega0_true[k])
         if w != w_now and math.isfinite(w):
             w_now = w
@@ -83,44 +73,31 @@ def shadow_columns(
     return s.recorder.columns()
 
 
-def _insert_due(session: RunSession, pending: list[Hold]) -> None:
-    """Hold the moves of the ``pending`` holds (in time order) that are due at the session's next sample."""
-    while pending and pending[0].t <= session.t + 1e-9:
-        session.controller.reference.insert(pending.pop(0))
-
-
-def fixed_omega0_columns(
-    config: Config, seed: int, *, holds: Sequence[Hold] = (), until: float | None = None
-) -> dict[str, np.ndarray]:
+def fixed_omega0_columns(config: Config, seed: int, *, until: float | None = None) -> dict[str, np.ndarray]:
     """Fig. 6's comparison on the run's reference timeline: ``config`` with omega0 fixed at its guess.
 
-    ``config`` with ``controller.adapt`` off (a loop that never identifies holds nothing of its own), run
-    with ``seed`` for ``until`` [s] (default ``run.duration``) with the run's ``holds`` held at the same
-    samples and the same probes: its moves start when the run's do, and its ``theta_t_ref`` is the run's
-    (a loop that did not adapt would otherwise move 1.5 s ahead of a held run, on a reference of its own).
-    The payload schedule (``payload.change_time``) is the config's; a commanded change is not replayed.
-    Returns the recorder's columns (:data:`flexarm_core.record.COLUMNS`), arrays (n,).
+    ``config`` with ``controller.adapt`` off, run with ``seed`` for ``until`` [s] (default ``run.duration``):
+    its moves start when the run's do, and its ``theta_t_ref`` is the run's nominal one. The payload schedule
+    (``payload.change_time``) is the config's; a commanded change is not replayed. Returns the recorder's
+    columns (:data:`flexarm_core.record.COLUMNS`), arrays (n,).
     """
-    cfg = apply_overrides(config, {"controller.adapt": False, "trajectory.hold_probe": 0.0})
+    cfg = apply_overrides(config, {"controller.adapt": False})
     s = RunSession(cfg, seed=seed)
     n = round((cfg.run.duration if until is None else until) / cfg.run.sample_time)
-    pending = sorted(holds, key=lambda h: h.t)
     for _ in range(n):
-        _insert_due(s, pending)
         s.step()
     return s.recorder.columns()
 
 
 def move_ratios(
-    cols: dict[str, np.ndarray], moves: list[dict[str, Any]], config: Config, seed: int, *, holds: Sequence[Hold] = (),
+    cols: dict[str, np.ndarray], moves: list[dict[str, Any]], config: Config, seed: int, *,
     plan: RunPlan | None = None,
 ) -> dict[str, Any] | None:
     """Add ``known_true_rms_tip_error`` [rad] and ``ratio_to_known`` to each move's ``simulation_only``.
 
     Returns the run-level figures: ``first_move_ratio_to_known`` and ``payload_move_ratio_to_known``
     (the first move that starts after the first change of the true omega0), None where not computed,
-    ``first_move_from_request`` (:func:`first_move_from_request`: the first move counted from its request
-    against a known loop moving at once, where ``first_move_ratio_to_known`` replays the run's holds),
+    ``first_move_from_request`` (:func:`first_move_from_request`: the first move counted from its request),
     and ``unavailable``: why there is no shadow (no move judged, no valid known-omega0 controller).
     None (and the moves untouched) if the shadow is off or the run has no truth.
     """
@@ -135,8 +112,7 @@ def move_ratios(
         return {**none, "unavailable": f"no move ends by run.known_shadow_max = {limit:g} s"}
     until = min(max(m["window_end"] for m in judged), float(cols["t"][-1]) + config.run.sample_time)
     try:
-        plan = prepare_run(known_config(config), reuse=plan)  # one for both shadows: its table is 60-140 ms
-        shadow = shadow_columns(config, seed, w, until=until, holds=holds, plan=plan)
+        shadow = shadow_columns(config, seed, w, until=until, plan=plan)
     except ParamError as err:  # the true omega0 is no valid controller setting (above its 200 rad/s, say)
         return {**none, "unavailable": f"no known-omega0 loop for this arm: {err}"}
     t, ts = cols["t"], shadow["t"]
@@ -151,7 +127,7 @@ def move_ratios(
         so = m.setdefault("simulation_only", {})
         so["known_true_rms_tip_error"] = known
         so["ratio_to_known"] = rms / known if known > 0.0 else None
-    request = first_move_from_request(cols, moves, config, seed, holds=holds, plan=plan)
+    request = first_move_from_request(cols, moves, config, seed, known=shadow)
     changed = np.flatnonzero(w != w[0])
     t_change = float(t[changed[0]]) if changed.size else None
     after = [m for m in judged if t_change is not None and m["t_start"] >= t_change - 1e-9]
@@ -174,44 +150,39 @@ def result_with_shadow(session: RunSession) -> RunResult:
     if sim is not None and seed is not None:
         controller = session.controller
         sim["known_omega0"] = move_ratios(result.columns, result.summary["moves"], controller.config_initial, seed,
-                                          holds=controller.reference.holds, plan=controller.plan)  # fmt: skip
+                                          plan=controller.plan)  # fmt: skip
     return result
 
 
 def first_move_from_request(
-    cols: dict[str, np.ndarray], moves: list[dict[str, Any]], config: Config, seed: int, *, holds: Sequence[Hold] = (),
-    plan: RunPlan | None = None,
+    cols: dict[str, np.ndarray], moves: list[dict[str, Any]], config: Config, seed: int, *,
+    known: dict[str, np.ndarray] | None = None, plan: RunPlan | None = None,
 ) -> dict[str, Any] | None:
-    """The first move counted from its request (``trajectory.start_time``) against the known loop moving at once.
+    """The first move counted from its request (``trajectory.start_time``) against the known loop.
 
-    The span judged is [request, the run's first-move window end): the run's own window, after its probe and
-    holds. The known loop (:func:`known_config`, no probe, only the first move, no holds) runs over the same
-    span with the same seed; both are judged against the move as requested
-    (:func:`flexarm_core.from_request.requested_reference` of that one move). Returns ``hold_s`` [s] (the first
-    move's holds, ``trajectory.hold_probe``), ``t_start`` [s] (its start: after the probe and holds),
-    ``band_time`` / ``known_band_time`` [s] (from the request until the true tip stays within 1 % of the target
-    to the span's end; None: not by then), ``abs_error_integral`` / ``known_abs_error_integral`` [rad s]
-    (:func:`flexarm_core.from_request.abs_error_integral` over the span) and their ``ratio_to_known``,
-    ``t_to`` [s] the span's end (the run's end if that comes first). None if the first move's window ends after
-    ``run.known_shadow_max`` or the move has no amplitude.
+    The span judged is [request, the run's first-move window end). The known loop (:func:`shadow_columns`:
+    ``known``, the shadow :func:`move_ratios` ran, or run here with ``plan``) has the same seed; both are judged
+    against the move as requested (:func:`flexarm_core.from_request.requested_reference`). Returns ``t_start``
+    [s] (the move's start), ``band_time`` / ``known_band_time`` [s] (from the request until the true tip stays
+    within 1 % of the target to the span's end; None: not by then), ``abs_error_integral`` /
+    ``known_abs_error_integral`` [rad s] (:func:`flexarm_core.from_request.abs_error_integral` over the span)
+    and their ``ratio_to_known``, ``t_to`` [s] the span's end (the run's end if that comes first). None if the
+    first move's window ends after ``run.known_shadow_max`` or the move has no amplitude.
     """
     first = moves[0] if moves else None
     p = config.trajectory
     if first is None or first["window_end"] > config.run.known_shadow_max + 1e-9 or p.amplitude == 0.0:
         return None
-    one_move = apply_overrides(config, {"trajectory.moves": 1, "trajectory.probe_amplitude": 0.0,
-                                        "trajectory.probe_per_noise": 0.0})  # fmt: skip
-    # a run that ends inside the window (the defaults' 3 s run: the held move's window ends at 3.5 s) is judged
-    # to its end, as the move's own figures are
+    # a run that ends inside the window is judged to its end, as the move's own figures are
     t_to = min(float(first["window_end"]), float(cols["t"][-1]) + config.run.sample_time)
-    known = shadow_columns(one_move, seed, cols["omega0_true"], until=t_to, plan=plan)
-    out: dict[str, Any] = {"hold_s": float(sum(h.length for h in holds if h.move == 0)),
-                           "t_start": float(first["t_start"]), "t_to": t_to}  # fmt: skip
+    if known is None:
+        known = shadow_columns(config, seed, cols["omega0_true"], until=t_to, plan=plan)
+    out: dict[str, Any] = {"t_start": float(first["t_start"]), "t_to": t_to}
     for prefix, c in (("", cols), ("known_", known)):
         t = c["t"]
         sel = t < t_to - 1e-9
         t, tip = t[sel], c["theta_t_true"][sel]
-        requested = requested_reference(one_move.trajectory, t)
+        requested = requested_reference(p, t)
         out[prefix + "band_time"] = band_entry_time(t, tip, target=p.amplitude, amplitude=p.amplitude,
                                                     t_request=p.start_time)  # fmt: skip
         out[prefix + "abs_error_integral"] = abs_error_integral(

@@ -1,33 +1,20 @@
-"""Whether a due move starts, waits for a probe or rests (``trajectory.hold_probe`` > 0, issue 13).
+"""A move that starts while omega0 is not identified restarts the identification on its first sample.
 
-The one rule, for :class:`flexarm_core.controller.AdaptiveController` and the batch engine alike.
-When a move is due (its first sample, :meth:`flexarm_core.trajectory.RestToRest.due`):
-
-- omega0 not identified (an identification open or about to start, or the last one not accepted):
-  hold the move for a probe (the identification restarts on it), unless ``hold_max`` probes since
-  the last accepted identification have not given one (a probe too small for this arm: a stiff
-  link deflects little, a soft one's estimate does not settle on it); then the move starts with
-  the omega0 in use, and so do the later ones until an identification is accepted, so a run is
-  never delayed by more than ``hold_max`` holds in a row. Such a move restarts the identification
-  on its first sample (reason ``move``, the paper's schedule: the move is the excitation), so the
-  window has all of it: restarted by the monitor halfway through, the softest arms' windows did
-  not settle, and at 5x noise their moves lost control (:func:`restarts`);
-- identified, but retuned less than ``probe_rest`` ago: rest until then (the retune's transient
-  decays first: triple outer pole at -a, 0.85 s to 2 % at a = 10 rad/s);
-- else the move starts.
+The one rule, for :class:`flexarm_core.controller.AdaptiveController` and the batch engine alike. When a
+move is due (its first sample, :meth:`flexarm_core.trajectory.RestToRest.due`) it starts as scheduled;
+where omega0 is not identified (an identification open or about to start, or the last one not accepted)
+and the loop re-identifies on its own (``controller.adapt`` and ``estimator.auto_reidentify``), the
+identification restarts on the move's first sample (reason ``move``, the paper's schedule: the move is
+the excitation), so the window has all of it: restarted by the monitor halfway through, the softest
+arms' windows did not settle, and at 5x noise their moves lost control. One due at this sample anyway,
+or one that started at this very sample (the run's first), is kept.
 """
 
 from __future__ import annotations
 
-from typing import Any, Literal
-
-from flexarm_core.params import TrajectoryParams
 from flexarm_core.trajectory import RestToRest
 
 OPEN = "an identification is open"
-SETTLES = "the last retune settles"
-
-Action = Literal["go", "probe", "rest"]
 
 
 def unidentified(*, open_: bool, last_accepted: bool, last_verdict: str | None) -> str | None:
@@ -37,81 +24,36 @@ def unidentified(*, open_: bool, last_accepted: bool, last_verdict: str | None) 
     return None if last_accepted else f"the last identification ended {last_verdict}"
 
 
-def decide(
-    *, why: str | None, t: float, t_retuned: float, probe_rest: float, probes: int, hold_max: int
-) -> tuple[Action, float]:
-    """(what the due move does at ``t`` [s], the rest's length [s] for "rest", else 0).
-
-    ``why``: :func:`unidentified`'s answer; ``t_retuned`` [s]: the last omega0 update; ``probes``: holds for a
-    probe since the last accepted identification.
-    """
-    if why is not None:
-        return ("probe", 0.0) if probes < hold_max else ("go", 0.0)
-    settling = t_retuned + probe_rest - t
-    return ("rest", settling) if settling > 1e-9 else ("go", 0.0)
-
-
-def restarts(action: Action, why: str | None) -> str | None:
-    """The reason an identification restarts on the due move's first sample: ``hold`` for a probe, ``move``
-    for a move that starts while omega0 is not identified; None: none restarts."""
-    if action == "probe":
-        return "hold"
-    return "move" if action == "go" and why is not None else None
+def restarts(*, why: str | None, restart_pending: bool, started_now: bool) -> str | None:
+    """The reason an identification restarts on a due move's first sample (``move``), or None: omega0 is
+    identified (``why`` None, :func:`unidentified`), one is due to start at this sample anyway
+    (``restart_pending``), or the open one started at this very sample (``started_now``)."""
+    return None if why is None or restart_pending or started_now else "move"
 
 
 def due_move(
-    reference: RestToRest, t: float, *, adapt: bool, running: bool, restart_pending: bool, opened: float,
-    last_accepted: bool, last_verdict: str | None, t_retuned: float, probes: int, params: TrajectoryParams,
-) -> tuple[int, dict[str, Any] | None, str | None]:  # fmt: skip
-    """The move of ``reference`` due at ``t`` [s]: the controller's and each batch member's, from what it knows.
+    reference: RestToRest, t: float, *, reidentify: bool, running: bool, restart_pending: bool, opened: float,
+    last_accepted: bool, last_verdict: str | None,
+) -> str | None:  # fmt: skip
+    """Start the move of ``reference`` due at ``t`` [s]; the reason an identification restarts now, or None
+    (:func:`restart_at_move`'s, the controller's; a batch starts its shared reference's move once)."""
+    reference.go()
+    return restart_at_move(t, reidentify=reidentify, running=running, restart_pending=restart_pending,
+                           opened=opened, last_accepted=last_accepted, last_verdict=last_verdict)  # fmt: skip
 
-    ``adapt``: without adaptation an estimate is never used, so the move starts (no hold); ``running``: an
+
+def restart_at_move(
+    t: float, *, reidentify: bool, running: bool, restart_pending: bool, opened: float, last_accepted: bool,
+    last_verdict: str | None,
+) -> str | None:  # fmt: skip
+    """The reason an identification restarts at a move due at ``t`` [s] (``move``), or None; the controller's
+    and each batch member's, from what it knows.
+
+    ``reidentify``: the loop adapts and re-identifies on its own (else nothing restarts); ``running``: an
     identification is open; ``restart_pending``: one is due to start at this sample anyway; ``opened`` [s]:
-    the start of the latest identification, accepted (``last_accepted``) or not (``last_verdict``). Returns
-    :func:`gate`'s (probes, event or None, the reason an identification restarts now or None).
+    the start of the latest identification, accepted (``last_accepted``) or not (``last_verdict``).
     """
-    if not adapt:
-        reference.go()
-        return probes, None, None
+    if not reidentify:
+        return None
     why = unidentified(open_=restart_pending or running, last_accepted=last_accepted, last_verdict=last_verdict)
-    return gate(reference, t, why=why, t_retuned=t_retuned, probes=probes, params=params,
-                restart_pending=restart_pending, started_now=running and opened >= t - 1e-9)  # fmt: skip
-
-
-def gate(
-    reference: RestToRest, t: float, *, why: str | None, t_retuned: float, probes: int, params: TrajectoryParams,
-    restart_pending: bool, started_now: bool,
-) -> tuple[int, dict[str, Any] | None, str | None]:  # fmt: skip
-    """The due move of ``reference`` at ``t`` [s], for the controller and for each member of a batch alike.
-
-    ``why``: :func:`unidentified`'s answer; ``t_retuned`` [s]: the last omega0 update; ``probes``: holds
-    for a probe since the last accepted identification; ``restart_pending``: an identification is due
-    to start at this sample anyway; ``started_now``: the open one started at this very sample (the
-    run's first: it is kept). Returns (the probes counting this one, the event to log or None, the
-    reason an identification restarts now or None).
-    """
-    action, rest = decide(why=why, t=t, t_retuned=t_retuned, probe_rest=params.probe_rest, probes=probes,
-                          hold_max=params.hold_max)  # fmt: skip
-    probes += action == "probe"
-    event = act(reference, t, action, why=why, rest=rest, probes=probes, hold_probe=params.hold_probe)
-    reason = restarts(action, why)
-    return probes, event, (None if restart_pending or started_now else reason)
-
-
-def act(
-    reference: RestToRest, t: float, action: Action, *, why: str | None, rest: float, probes: int, hold_probe: float
-) -> dict[str, Any] | None:
-    """Carry out :func:`decide`'s ``action`` for the due move of ``reference`` at ``t`` [s]; the event to log.
-
-    ``probes``: the probe holds so far (counting this one, for a probe). None: the move starts identified.
-    """
-    i = reference.next_move
-    if action == "go":
-        reference.go()
-        return None if why is None else {"t": t, "type": "move_unidentified", "move": i, "reason": why,
-                                         "holds": probes}  # fmt: skip
-    if action == "rest":
-        hold = reference.hold(t, 0.0, length=rest)
-        return {"t": t, "type": "move_held", **hold.as_dict(), "reason": SETTLES}
-    hold = reference.hold(t, hold_probe)
-    return {"t": t, "type": "move_held", **hold.as_dict(), "reason": why}
+    return restarts(why=why, restart_pending=restart_pending, started_now=running and opened >= t - 1e-9)

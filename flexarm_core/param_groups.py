@@ -92,17 +92,6 @@ class ControllerParams:
 
     omega0_initial: float = _p(9.0, "rad/s", 0.5, 200.0, "initial guess of omega0 (paper: 9 or 20 rad/s)")
     adapt: bool = _p(True, "", None, None, "update the controller with the identified omega0")
-    first_tuning: str = _p(
-        "guess", "", None, None,
-        "tuning before the first identification: the guess, or safe (stable on every arm)",
-        detail=(
-            "what the controller is tuned with before its first identification: the guess omega0_initial (the "
-            "paper's), or safe: the guess raised, where it is lower, to the lowest omega0 whose loop is "
-            "stable on every arm the tip-mass range allows (about 15 rad/s with the default poles; guess 9 "
-            "diverges on arms stiffer than about 40 rad/s). A run that does not adapt keeps its guess"
-        ),
-        choices=("guess", "safe"),
-    )  # fmt: skip
     outer_pole: float = _p(10.0, "rad/s", 0.1, 200.0, "outer-loop closed-loop poles at -a (Sec. IV: 10)")
     inner_pole: float = _p(95.0, "rad/s", 1.0, 2000.0, "inner-loop closed-loop poles at -p (Sec. IV: 95)")
     max_noise_voltage: float = _p(
@@ -149,7 +138,7 @@ class ControllerParams:
     )  # fmt: skip
     ramp_periods: int = _p(25, "periods", 1, 1000, "length of the coefficient ramp when retune = ramp")
     replan: bool = _p(
-        False, "", None, None,
+        True, "", None, None,
         "at an omega0 update, re-plan the reference from the arm's state back to nominal",
         detail=(
             "at an omega0 update (or provisional retune) of an adapting loop, the reference is re-planned from "
@@ -160,7 +149,7 @@ class ControllerParams:
     )  # fmt: skip
     replan_voltage: float = _p(3.0, "V", 0.5, 10.0, "largest feedforward voltage of a re-planned join (replan)")
     provisional_start: float = _p(
-        0.0, "s", 0.0, 10.0,
+        0.12, "s", 0.0, 10.0,
         "retune to the running estimate from this long into a motion; 0 = off",
         detail=(
             "from this long after a motion began, for an identification open since then, every "
@@ -183,94 +172,6 @@ class TrajectoryParams:
     start_time: float = _p(0.0, "s", 0.0, 60.0, "time the first move starts")
     moves: int = _p(1, "", 1, 1000, "number of moves; even moves go back to the start")
     dwell_time: float = _p(0.5, "s", 0.0, 60.0, "rest between moves")
-    probe_amplitude: float = _p(
-        0.0, "rad", 0.0, 0.5,
-        "probe before the first move: tip travel out and back; 0 = none (the paper's)",
-        detail=(
-            "identification probe before the first move: the tip reference goes out by this much and back "
-            "over trajectory.probe_time, then rests trajectory.probe_rest, and only then do the moves start, "
-            "so the first move runs with the identified omega0; 0 = no probe (the paper's). Use it with "
-            "estimator.early_update=true (scenario probe-first-move): without it the freeze at Delta = 0.5 s "
-            "falls at the probe's end and 173 of 240 identifications failed. 0.02 rad with 0.5 s + 1 s: "
-            "first-move error 2x (median) / 9x (p95) the known-omega0 loop's over 8-30 rad/s at the default "
-            "noise, against 172x / 408x with the early update alone (bench/bench_first_move.py); at 2x noise "
-            "39 of 240 identifications failed on it (p95 251x: not settled by the freeze, the "
-            "excitation-to-noise ratio halved). With probe_per_noise > 0 this is the smallest amplitude of a "
-            "probe sized to the measured noise"
-        ),
-    )  # fmt: skip
-    probe_time: float = _p(
-        0.5, "s", 0.05, 10.0,
-        "duration of a probe's out-and-back",
-        detail=(
-            "duration of the probe's out-and-back (two degree-9 rest-to-rest halves); the identification must "
-            "end within probe_time + probe_rest (estimator.early_update, or estimator.delta within it)"
-        ),
-    )
-    probe_rest: float = _p(
-        1.0, "s", 0.0, 10.0,
-        "rest after a probe before the move starts",
-        detail=(
-            "rest after the probe before the first move: the retune's transient decays in it (triple outer "
-            "pole at -a: to 2% of the probe's error in about 8.5/a, 0.85 s at a = 10 rad/s)"
-        ),
-    )
-    probe_listen: float = _p(
-        0.0, "s", 0.0, 5.0,
-        "rest before the probe over which the strain gauge's noise std is measured",
-        detail=(
-            "rest at start_time before the probe, over which the strain gauge's noise std is measured (from "
-            "successive differences: the loop's slow motion at rest is not noise; flexarm_core/probe.py); the "
-            "probe starts after it and the first identification with the probe; 0.2 s: 100 samples, the std "
-            "within ~9 %"
-        ),
-    )
-    probe_per_noise: float = _p(
-        0.0, "rad/(N m)", 0.0, 1e6,
-        "probe amplitude per measured noise std; 0 = the fixed probe_amplitude",
-        detail=(
-            "probe amplitude per measured noise std, so the probe's excitation-to-noise ratio is fixed: "
-            "amplitude = clip(probe_per_noise * std, probe_amplitude, probe_amplitude_max); needs "
-            "probe_listen; 0 = the fixed probe_amplitude. 3000 with a 0.03 rad floor (scenario "
-            "probe-first-move: 0.03 rad at the default 1e-5 N m, 0.06 at 2x): first identification accepted "
-            "240/240 at 1x and 238/240 at 2x (fixed 0.02 rad: 240 and 201), first-move ratio to the known "
-            "loop median 1.5 / p95 6.4 at 2x (fixed: 2 / 251)"
-        ),
-    )
-    probe_amplitude_max: float = _p(
-        0.1, "rad", 0.0, 0.5,
-        "largest amplitude of the noise-sized probe",
-        detail=(
-            "largest amplitude the noise-sized probe may take (probe_per_noise; 0.1 rad: 3000 x the noise at "
-            "3.3x the default); at least probe_amplitude"
-        ),
-    )
-    hold_probe: float = _p(
-        0.05, "rad", 0.0, 0.5,
-        "probe before a move due while omega0 is not identified; 0 = never (the paper's)",
-        detail=(
-            "hold a move that is due while omega0 is not identified (an identification still open, e.g. after "
-            "a payload change, or the last one failed): the reference stays at rest and probes out by this "
-            "much toward the move and back over trajectory.probe_time, rests trajectory.probe_rest, and the "
-            "identification restarts on the probe; the move and all later ones start that much later "
-            "(trajectory.py); a move due less than probe_rest after a retune rests until then. 0 = never hold "
-            "(the paper's, its presets' setting). Needs controller.adapt; see hold_max. 0.05 rad (the "
-            "default, with estimator.early_update): first move 1x / 11x (median / p95) the known-omega0 "
-            "loop's over 8-30 rad/s, against 253x / 624x on the paper's schedule (bench/bench_first_move.py); "
-            "0.1 rad gave 1x / 6x but drove the amplifier to its 10 V limit"
-        ),
-    )  # fmt: skip
-    hold_max: int = _p(
-        1, "", 1, 100,
-        "probe holds in a row without an accepted identification before moves go on",
-        detail=(
-            "probe holds in a row without an accepted identification (trajectory.hold_probe), after which "
-            "moves start with the omega0 in use until one is accepted (flexarm_core/move_gate.py). 1: where a "
-            "first 0.05 rad probe failed (soft arms: not settled; the stiffest at 2x noise: no excitation), a "
-            "second one was accepted in 1 of 44 runs at 1x and 2 of 64 at 2x (python bench/bench_trust.py "
-            "--second-probe)"
-        ),
-    )
 
 
 @dataclass(frozen=True)
@@ -278,11 +179,11 @@ class RunParams:
     """Length and sampling of a run."""
 
     duration: float = _p(
-        3.0, "s", 0.01, 3600.0,
+        2.0, "s", 0.01, 3600.0,
         "run length",
         detail=(
-            "run length; 3 s: the default first move is held 1.5 s for its probe (trajectory.hold_probe) and "
-            "judged over the 1.5 s from its start (the paper's presets: 2 s)"
+            "run length; 2 s (the paper's): the default move starts at once and is judged over the 1.5 s from "
+            "its start"
         ),
     )
     sample_time: float = _p(2e-3, "s", 5e-4, 1e-2, "control period Ts (Sec. IV: 2 ms)")

@@ -32,6 +32,7 @@ from flexarm_core.param_spec import ParamError, ParamKind, ParamSpec
 
 __all__ = [
     "PARAM_SPECS",
+    "REMOVED_KEYS",
     "Config",
     "ControllerParams",
     "DivergenceParams",
@@ -51,6 +52,17 @@ __all__ = [
     "override_values",
     "tip_mass_from_omega0",
 ]
+
+_HOLDS = "the held moves were removed: every move starts on its schedule, re-planned from the arm's state"
+_PROBE = "the identification probe was removed: the first move is the excitation"
+#: keys of earlier versions, removed with the mechanism they set, and why: a saved record may still name them
+REMOVED_KEYS: Mapping[str, str] = MappingProxyType({
+    "trajectory.hold_probe": _HOLDS,
+    "trajectory.hold_max": _HOLDS,
+    **{f"trajectory.probe_{k}": _PROBE for k in ("amplitude", "time", "rest", "listen", "per_noise", "amplitude_max")},
+    "controller.first_tuning": "the safe first tuning was removed: the first controller is tuned with the guess",
+})
+
 
 @dataclass(frozen=True)
 class Config:
@@ -119,6 +131,9 @@ def override_values(config: Config, overrides: Mapping[str, object]) -> Config:
     changes: dict[str, dict[str, Any]] = {}
     for key, raw in overrides.items():
         spec = PARAM_SPECS.get(key)
+        if spec is None and key in REMOVED_KEYS:
+            raise ParamError(key, f"no longer a parameter ({REMOVED_KEYS[key]}); a record that names it was made by"
+                             " an earlier version")
         if spec is None:
             raise ParamError(key, "unknown parameter; known keys: " + ", ".join(sorted(PARAM_SPECS)))
         group, name = key.split(".", 1)

@@ -2,12 +2,11 @@
 
 :func:`prepare_run` builds a :class:`RunPlan` for a configuration: the plausible omega0 band, the
 outer-pole table over it (:func:`flexarm_core.tuning.pole_table`: 60-140 ms, where the noise-voltage
-limit is on), the first tuning (the guess, or the safe tuning searched for over the tip-mass range:
-:func:`flexarm_core.first_tuning.safe_tuning`, up to a second), and the discrete controllers the
-run starts with. A run is given its plan (``RunSession(config, plan=...)``, built for it if not),
-so nothing a run needs lives in a process-wide cache: on the server the API process prepares the
-plan and ships it to the loop process with the start, and the plan of a mid-run change
-(:func:`plan_change`) with the change, so the loop never builds one.
+limit is on) and the discrete controllers the run starts with (tuned with the guess). A run is given
+its plan (``RunSession(config, plan=...)``, built for it if not), so nothing a run needs lives in a
+process-wide cache: on the server the API process prepares the plan and ships it to the loop process
+with the start, and the plan of a mid-run change (:func:`plan_change`) with the change, so the loop
+never builds one.
 
 The plan is a value (frozen; its arrays read-only). A caller that meets the same few
 configurations again (the server's API process, a sweep, the batch engine) keeps a
@@ -24,7 +23,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from flexarm_core.discrete import inner_discrete
-from flexarm_core.first_tuning import first_tuning, safe_tuning
 from flexarm_core.gpi import InnerDiscrete, InnerGains, OuterDiscrete, OuterGains, inner_gains
 from flexarm_core.params import Config
 from flexarm_core.supervisor import omega0_band
@@ -36,10 +34,9 @@ PLANS_KEPT = 16
 
 
 def start_key(config: Config) -> tuple[object, ...]:
-    """What a plan's first tuning depends on beyond :func:`flexarm_core.tuning.pole_table_key` (fixed once
-    a run starts: ``controller.omega0_initial`` and ``controller.first_tuning`` cannot change during it)."""
-    c = config.controller
-    return (c.omega0_initial, c.first_tuning, c.adapt)
+    """What a plan's first controller depends on beyond :func:`flexarm_core.tuning.pole_table_key` (fixed
+    once a run starts: ``controller.omega0_initial`` cannot change during it)."""
+    return (config.controller.omega0_initial,)
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,17 +45,14 @@ class RunPlan:
 
     ``key``: the :func:`~flexarm_core.tuning.pole_table_key` of the configs it serves (everything a
     design depends on but omega0); ``start``: their :func:`start_key`; ``band``: the plausible omega0
-    band [rad/s]; ``pole_table``: None with the noise-voltage limit off; ``first_tuning`` [rad/s]
-    and ``safe_tuning`` [rad/s] (None: not searched for, or none exists); ``outer_gains`` /
-    ``outer``: the outer loop at the first tuning; ``inner_gains`` / ``inner``: the inner loop.
+    band [rad/s]; ``pole_table``: None with the noise-voltage limit off; ``outer_gains`` /
+    ``outer``: the outer loop tuned with the guess; ``inner_gains`` / ``inner``: the inner loop.
     """
 
     key: tuple[object, ...]
     start: tuple[object, ...]
     band: tuple[float, float]
     pole_table: PoleTable | None
-    first_tuning: float
-    safe_tuning: float | None
     outer_gains: OuterGains
     outer: OuterDiscrete
     inner_gains: InnerGains
@@ -80,10 +74,8 @@ class RunPlan:
 def prepare_run(config: Config, *, reuse: RunPlan | None = None, table: PoleTable | None = None) -> RunPlan:
     """The plan of a run of ``config``.
 
-    ``reuse``: an earlier plan, returned as is where it serves ``config``, else its table and safe tuning
-    taken where its key is config's; ``table``: config's outer-pole table where the caller has it. Raises
-    ValueError where ``controller.first_tuning = "safe"`` finds no tuning (check_feasible refuses such a
-    configuration before any run)."""
+    ``reuse``: an earlier plan, returned as is where it serves ``config``, else its table taken where its
+    key is config's; ``table``: config's outer-pole table where the caller has it."""
     if reuse is not None and reuse.serves(config):
         return reuse
     key = pole_table_key(config)
@@ -93,24 +85,18 @@ def prepare_run(config: Config, *, reuse: RunPlan | None = None, table: PoleTabl
     elif table is None or not table.serves(config):
         table = pole_table(config)
     ctrl, plant, h = config.controller, config.plant, config.run.sample_time
-    safe = None
-    if ctrl.first_tuning == "safe" and ctrl.adapt:
-        safe = kin.safe_tuning if kin is not None and kin.safe_tuning is not None else safe_tuning(config, table)
-        if safe is None:
-            raise ValueError("controller.first_tuning=safe: no tuning keeps the loop stable over the tip-mass range")
-    first = first_tuning(config, safe=safe, table=table)
-    gains, outer = outer_tuning(config, first, table)
+    gains, outer = outer_tuning(config, float(ctrl.omega0_initial), table)
     return RunPlan(
         key=key, start=start_key(config),
         band=omega0_band(stiffness=plant.stiffness, length=plant.length, sample_time=h),
-        pole_table=table, first_tuning=first, safe_tuning=safe, outer_gains=gains, outer=outer,
+        pole_table=table, outer_gains=gains, outer=outer,
         inner_gains=inner_gains(ctrl.inner_pole, plant.A, plant.B),
         inner=inner_discrete(ctrl.inner_pole, plant.A, plant.B, h, ctrl.discretisation),
     )  # fmt: skip
 
 
 def plan_change(plan: RunPlan, config: Config, *, table: PoleTable | None = None) -> RunPlan:
-    """The plan of a run on ``plan`` that changed to ``config`` mid-run: its start stays (the first tuning
+    """The plan of a run on ``plan`` that changed to ``config`` mid-run: its start stays (the first controller
     is past), the table and the inner loop follow ``config``; ``plan`` itself where its key is config's.
 
     ``table``: the table of ``config`` where the caller has it (else built here: 60-140 ms)."""

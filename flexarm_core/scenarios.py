@@ -1,6 +1,5 @@
 """Named experiment presets: the product's method on the paper's first experiment (the default), the paper's two
-experiments run as the paper runs them, Fig. 6's fixed-omega0 arm, a probed move, a payload change (with the moves
-held while omega0 is not identified)."""
+experiments run as the paper runs them, Fig. 6's fixed-omega0 arm, a payload change."""
 
 from __future__ import annotations
 
@@ -16,36 +15,35 @@ class Scenario:
     overrides: dict[str, object] = field(default_factory=dict)
 
 
-#: The paper's schedule: the first move at t = 0, unheld, the update at the freeze at Delta, a 2 s run (the
-#: defaults hold a move due while omega0 is not identified for a probe, update as soon as the estimate passes,
-#: and run 3 s: trajectory.hold_probe, estimator.early_update)
+#: The paper's schedule: the first move at t = 0, the update at the freeze at Delta, a 2 s run (the defaults
+#: update as soon as the estimate passes: estimator.early_update)
 PAPER_SCHEDULE: dict[str, object] = {
     "estimator.early_update": False,
-    "trajectory.hold_probe": 0.0,
     "run.duration": 2.0,
 }
 
 #: Every mechanism beyond the paper, off (each key's default turns it on): the acceptance tests, the residual
-#: monitor, the loss-of-control response, anti-windup, the bumpless retune (the paper swaps the gains raw),
-#: a first tuning other than the guess, a probe.
+#: monitor, the loss-of-control response, anti-windup, the bumpless retune (the paper swaps the gains raw);
+#: the settle extension, the noise-voltage limit, the re-plan and the provisional retunes: PAPER_RULES.
 PAPER_MECHANISMS_OFF: dict[str, object] = {
     "estimator.acceptance": False,
     "estimator.auto_reidentify": False,
     "controller.retune": "none",
     "controller.anti_windup": False,
-    "controller.first_tuning": "guess",
     "divergence.enabled": False,
-    "trajectory.probe_amplitude": 0.0,
 }
 
 #: The paper's method exactly (Sec. II-IV), on its schedule: the identification ends at the freeze at Delta
 #: and its quotient is taken as it is (no acceptance tests, no settle extension), the outer pole is the one
-#: set whatever the noise voltage (no limit), and every other mechanism beyond the paper is off
+#: set whatever the noise voltage (no limit), the reference is the nominal one (no re-plan, no provisional
+#: retune), and every other mechanism beyond the paper is off
 #: (PAPER_MECHANISMS_OFF). tests/core/test_paper_exact.py checks a run against the paper's equations
 #: written out independently, sample for sample.
 PAPER_RULES: dict[str, object] = {
     "estimator.settle_extension": 0.0,
     "controller.max_noise_voltage": 0.0,
+    "controller.replan": False,
+    "controller.provisional_start": 0.0,
     **PAPER_MECHANISMS_OFF,
     **PAPER_SCHEDULE,
 }
@@ -63,9 +61,10 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario(
             DEFAULT_SCENARIO,
             "the product's method (every mechanism on: the defaults) on Sec. IV's first experiment: true omega0"
-            " 15.2 rad/s, guess 9; the first move held 1.5 s for a 0.05 rad probe the estimator identifies on,"
-            " the update as soon as the estimate passes its tests, a 3 s run. The paper's method on the same"
-            " arm: paper-exp1",
+            " 15.2 rad/s, guess 9; the move starts at once and the estimator identifies on it, the controller"
+            " retunes provisionally from 0.12 s into it and at the update as soon as the estimate passes its"
+            " tests, the rest of the move re-planned from the arm's state each time; a 2 s run. The paper's"
+            " method on the same arm: paper-exp1",
             PAPER_EXP1_ARM,
         ),
         Scenario(
@@ -87,40 +86,20 @@ SCENARIOS: dict[str, Scenario] = {
             {"controller.omega0_initial": 9.0, "controller.adapt": False, **PAPER_RULES},
         ),
         Scenario(
-            "probe-first-move",
-            "identify before the first move: guess 9 rad/s; 0.2 s at rest measuring the strain gauge's noise,"
-            " then an out-and-back probe over 0.5 s sized to it (3000 rad/(N m) x the noise std, at least"
-            " 0.03 rad: 0.03 rad at the default noise, 0.06 at 2x) and 1 s of rest before the 1 rad move, the"
-            " update as soon as the estimate has settled: the move starts with the identified omega0",
-            {
-                "controller.omega0_initial": 9.0,
-                "estimator.early_update": True,
-                "trajectory.probe_amplitude": 0.03,
-                "trajectory.probe_time": 0.5,
-                "trajectory.probe_rest": 1.0,
-                "trajectory.probe_listen": 0.2,
-                "trajectory.probe_per_noise": 3000.0,
-                "trajectory.probe_amplitude_max": 0.1,
-                "trajectory.hold_probe": 0.0,  # its own probe before the first move, not a hold
-                "run.duration": 3.7,
-            },
-        ),
-        Scenario(
             "payload-change",
-            "back-and-forth moves; the tip mass goes from 27.7 g to 55 g at t = 3.7 s, near the second move's end, and"
-            " the arm re-identifies; a move due while omega0 is not identified (the first, and the one after the"
-            " change) is held 1.5 s for a 0.05 rad probe the estimator identifies on",
+            "back-and-forth moves; the tip mass goes from 27.7 g to 55 g at t = 3.7 s, near the third move's end, and"
+            " the arm re-identifies; a move that starts while omega0 is not identified restarts the identification"
+            " on it",
             {
                 "controller.omega0_initial": 9.0,
                 "trajectory.moves": 4,
                 "trajectory.move_time": 1.0,
                 "trajectory.dwell_time": 0.5,
-                "trajectory.hold_probe": 0.05,
-                "run.duration": 9.0,
+                "run.duration": 6.0,
                 "payload.change_time": 3.7,
                 "payload.new_tip_mass": 0.055,
-                # Update as soon as the estimate has settled and is precise, on the hold's probe
-                # or, without a hold, within 0.5 s of the change (detection takes ~0.1 s of it).
+                # Update as soon as the estimate has settled and is precise, within 0.5 s of the change
+                # (detection takes ~0.1 s of it).
                 "estimator.early_update": True,
             },
         ),

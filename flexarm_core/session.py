@@ -41,7 +41,6 @@ _FIXED_DURING_RUN = {
     "estimator.": "estimator settings take effect at the next run",
     "controller.anti_windup": "fixed for a run",
     "controller.omega0_initial": "the initial guess only matters at the start of a run",
-    "controller.first_tuning": "the first controller's tuning only matters at the start of a run",
     "divergence.window": "the detector's window is sized at the start of a run",
 }
 

@@ -15,7 +15,6 @@ update to the end of the window it falls in (``after_update``).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,7 +22,7 @@ import numpy as np
 
 from flexarm_core.controller import AdaptiveController, Identification
 from flexarm_core.params import TrajectoryParams
-from flexarm_core.trajectory import Hold, RestToRest
+from flexarm_core.trajectory import RestToRest
 
 WITHIN = 0.01  # "within 1% of the truth"
 #: s after a move's end that still belong to it: a triple closed-loop pole at -a settles to 2 % in
@@ -68,14 +67,12 @@ class Move:
     target: float
 
 
-def moves_of(trajectory: TrajectoryParams, *, t_last: float, holds: Sequence[Hold] = ()) -> list[Move]:
-    """The moves of a rest-to-rest reference that started by ``t_last`` [s], later by the run's ``holds`` (see
-    trajectory.RestToRest); a move's window ends at the next one's start, which counts a hold of it."""
+def moves_of(trajectory: TrajectoryParams, *, t_last: float) -> list[Move]:
+    """The moves of a rest-to-rest reference (trajectory.RestToRest) that started by ``t_last`` [s]; a move's
+    window ends at the next one's start."""
     p = trajectory
     out: list[Move] = []
-    reference = RestToRest(p)  # its schedule: after the identification probe, if any, and the holds
-    for h in holds:
-        reference.insert(h)
+    reference = RestToRest(p)  # its schedule
     for i in range(p.moves):
         start = reference.move_start(i)
         if start > t_last:
@@ -123,7 +120,7 @@ def tip_figures(
 
 
 def move_dicts(
-    cols: dict[str, np.ndarray], trajectory: TrajectoryParams, *, sample_time: float, holds: Sequence[Hold] = ()
+    cols: dict[str, np.ndarray], trajectory: TrajectoryParams, *, sample_time: float
 ) -> list[dict[str, Any]]:
     """Per-move figures from the measured tip, with the true tip's under ``simulation_only`` where known."""
     t = cols["t"]
@@ -132,7 +129,7 @@ def move_dicts(
     t_last = float(t[-1])
     true_tip = cols["theta_t_true"] if np.isfinite(cols["theta_t_true"]).all() else None
     out = []
-    for mv in moves_of(trajectory, t_last=t_last, holds=holds):
+    for mv in moves_of(trajectory, t_last=t_last):
         d: dict[str, Any] = {
             "move": mv.index, "t_start": mv.t_start, "t_end": mv.t_end, "window_end": mv.window_end,
             "amplitude": mv.target - mv.base, "complete": t_last + sample_time >= mv.window_end - 1e-9,
@@ -185,20 +182,17 @@ def summarize(cols: dict[str, np.ndarray], controller: AdaptiveController, *, vo
     cfg = controller.config
     t_end = float(t[-1]) if t.size else 0.0
     truth = bool(t.size) and bool(np.isfinite(cols["theta_t_true"]).all())
-    holds = controller.reference.holds
-    moves = moves_of(cfg.trajectory, t_last=t_end, holds=holds) if t.size else []
+    moves = moves_of(cfg.trajectory, t_last=t_end) if t.size else []
     idents = [_identification_dict(i, cols, moves, t_end=t_end, truth=truth) for i in controller.identifications]
     first = idents[0]
     u = cols["u"]
     updated = [e for e in controller.events if e["type"] == "omega0_update"]
-    move_list = move_dicts(cols, cfg.trajectory, sample_time=cfg.run.sample_time, holds=holds)
+    move_list = move_dicts(cols, cfg.trajectory, sample_time=cfg.run.sample_time)
     sim = _simulation_only(cols, first) if truth else None
     if sim is not None:
         sim["known_omega0"] = None  # filled in by the caller that runs the shadow (known_shadow.add_known_ratios)
     return {
         "omega0_initial": cfg.controller.omega0_initial,
-        # the guess, or the safe tuning it was raised to (controller.first_tuning)
-        "omega0_first_tuning": controller.omega0_first,
         "omega0_estimate": first["omega0_estimate"],
         "t_update": first["t_update"],
         "omega0_final": controller.omega0,
@@ -214,7 +208,6 @@ def summarize(cols: dict[str, np.ndarray], controller: AdaptiveController, *, vo
         "samples": int(t.size),
         "duration": t_end,
         "events": controller.events,
-        "holds": [h.as_dict() for h in holds],  # moves held for an identification (trajectory.hold_probe)
         "simulation_only": sim,
     }
 

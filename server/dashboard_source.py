@@ -23,7 +23,6 @@ import numpy as np
 
 from flexarm_core import COLUMNS, SCENARIOS, ParamError, config_to_nested
 from flexarm_core.known_shadow import fixed_omega0_columns
-from flexarm_core.trajectory import Hold
 from flexarm_core.tuning import transfer_functions_at
 from server.lab import LabService
 from server.lab.loop_supervisor import EstopResult
@@ -89,16 +88,13 @@ class LabDashboardSource:
         lab.row_listeners.append(self.buffer.add)
         self.last_error: str | None = None
         self._labels: tuple[str, str | None, str] | None = None  # (run id, scenario, mode)
-        # the fixed-omega0 comparison of the run started last and how many of its holds it replays, and the same
-        # cut where the run held a move it does not replay yet (:meth:`comparison`)
-        self._compared: tuple[dict[str, FloatArray], int] | None = None
-        self._cut: tuple[dict[str, FloatArray], tuple[int, int], dict[str, FloatArray] | None] | None = None
+        # the fixed-omega0 comparison of the run started last (:meth:`comparison`)
+        self._compared: dict[str, FloatArray] | None = None
         self._commands: queue.SimpleQueue[Command | None] = queue.SimpleQueue()
-        # a wake-up for the comparer: it simulates the newest run's comparison with the holds reported so far
+        # a wake-up for the comparer: it simulates the newest run's comparison
         self._compare_jobs: queue.SimpleQueue[bool | None] = queue.SimpleQueue()
         self._compare_gen = 0  # a newer start makes an older comparison stale
         self._compare_run: tuple[int, str, Any] | None = None  # (generation, run id, config) to compare with
-        self._compare_asked = 0  # the holds a comparison was last asked for
         self._worker = threading.Thread(target=self._work, name="dashboard-commands", daemon=True)
         self._worker.start()
         self._comparer = threading.Thread(target=self._compare_forever, name="dashboard-comparison",
@@ -145,7 +141,6 @@ class LabDashboardSource:
             "timing": {"p50_us": _num(timing.get("p50_us")), "p99_us": _num(timing.get("p99_us")),
                        "max_us": _num(timing.get("max_us")), "missed": int(timing.get("missed", 0))},
             "backend": "simulated" if lab.backend_spec.kind == "sim" else "udp-bridge",
-            "move_held_until": state.get("move_held_until"),
             "fault_reason": state["fault_reason"] or self.last_error,
             "params": shown, "scenario": lab.scenario,
             "run": self._labels_of(state["run_id"]),
@@ -168,28 +163,12 @@ class LabDashboardSource:
         return self.buffer.since(since_seq)
 
     def comparison(self) -> dict[str, FloatArray] | None:
-        """The fixed-omega0 comparison on the run's reference timeline (its holds replayed), cut before the first
-        hold the run reported after it was simulated (there the two timelines part) until the comparer, woken
-        here, has replayed that hold too; its ``theta_t_ref`` is its own. Never waits."""
-        compared = self._compared
-        if compared is None:
-            return None
-        columns, replayed = compared
-        run = self._compare_run
-        holds = self.lab.holds_of(run[1]) if run is not None else None
-        if holds is None:  # another run (started by the API) is the one shown: this comparison is not its
-            return None
-        if len(holds) <= replayed:
-            return columns
-        if len(holds) > self._compare_asked:
-            self._compare_asked = len(holds)
-            self._compare_jobs.put(True)
-        cut = self._cut
-        if cut is None or cut[0] is not columns or cut[1] != (replayed, len(holds)):
-            keep = columns["t"] < float(holds[replayed]["t"]) - 1e-9
-            cut = (columns, (replayed, len(holds)), {k: v[keep] for k, v in columns.items()} if keep.any() else None)
-            self._cut = cut  # the same object each frame: the plots redraw when it changes, not every frame
-        return cut[2]
+        """The fixed-omega0 comparison on the run's reference timeline (both start their moves on the schedule);
+        its ``theta_t_ref`` is the run's nominal one. Never waits."""
+        compared, run = self._compared, self._compare_run
+        if compared is None or run is None or not self.lab.is_latest(run[1]):
+            return None  # another run (started by the API) is the one shown: this comparison is not its
+        return compared
 
     def scenarios(self) -> list[str]:
         return list(SCENARIOS)
@@ -236,7 +215,7 @@ class LabDashboardSource:
                 full.setdefault(group, {}).update(values)
             run_id = lab.start_run(scenario=str(scenario) if scenario else None, params=full,
                                    mode=command.get("mode", "realtime"))  # type: ignore[arg-type]
-            self._compare_run, self._compare_asked = (self._compare_gen, run_id, lab.run_config), 0
+            self._compare_run = (self._compare_gen, run_id, lab.run_config)
             self._compare_jobs.put(True)
         elif kind == "payload":
             lab.command("payload", tip_mass_kg=float(command["tip_mass"]))  # type: ignore[typeddict-item]
@@ -252,24 +231,21 @@ class LabDashboardSource:
             run = self._compare_run
             if run is None:
                 continue
-            generation, run_id, config = run
-            holds = list(self.lab.holds_of(run_id) or [])  # the run's so far: a later one wakes this thread again
+            generation, _, config = run
             try:
-                comparison = self._compare(config, holds)
+                comparison = self._compare(config)
             except Exception as exc:  # a comparison is a nicety: it must not take the thread down
                 log.warning("fixed-omega0 comparison failed: %s", exc)
                 continue
             if generation == self._compare_gen and comparison is not None:  # not overtaken by a newer start
-                compared = self._compared
-                if compared is None or compared[1] <= len(holds):
-                    self._compared = (comparison, len(holds))
+                self._compared = comparison
 
-    def _compare(self, config: Any, holds: list[dict[str, float]]) -> dict[str, FloatArray] | None:
+    def _compare(self, config: Any) -> dict[str, FloatArray] | None:
         """The same run with omega0 fixed at the initial guess (Fig. 6), simulated aside on the run's reference
-        timeline: its ``holds`` replayed (:func:`flexarm_core.known_shadow.fixed_omega0_columns`)."""
+        timeline (:func:`flexarm_core.known_shadow.fixed_omega0_columns`)."""
         if config.run.duration > COMPARISON_MAX_S or self.lab.backend_spec.kind != "sim":
             return None
-        columns = fixed_omega0_columns(config, 0, holds=[Hold(**h) for h in holds])  # type: ignore[arg-type]
+        columns = fixed_omega0_columns(config, 0)
         return {"t": columns["t"], "theta_t": columns["theta_t_true"], "theta_t_ref": columns["theta_t_ref"]}
 
 
@@ -281,8 +257,8 @@ def _known_ratio(known: dict[str, Any] | None) -> KnownRatio | None:
     return {"status": known["status"], "first_move": known["first_move_ratio_to_known"],
             "payload_move": known["payload_move_ratio_to_known"], "unavailable": known["unavailable"],
             "from_request": None if request is None else {
-                "ratio": request["ratio_to_known"], "hold_s": request["hold_s"],
-                "band_time_s": request["band_time"], "known_band_time_s": request["known_band_time"]}}
+                "ratio": request["ratio_to_known"], "band_time_s": request["band_time"],
+                "known_band_time_s": request["known_band_time"]}}
 
 
 def _num(x: Any) -> float:

@@ -13,15 +13,13 @@ import numpy as np
 
 from flexarm_core import RunResult
 from flexarm_core.known_shadow import fixed_omega0_columns
-from flexarm_core.trajectory import Hold
 from server.textfiles import write_bytes_atomic
 
 
 def fixed_omega0_twin(result: RunResult, *, seed: int) -> dict[str, np.ndarray]:
-    """The same run (same seed, same noise) with adaptation off, its moves held where the run held them (the
-    run's reference timeline): Fig. 6's comparison, the recorder's columns."""
-    holds = [Hold(**h) for h in result.summary.get("holds") or []]
-    return fixed_omega0_columns(result.config, seed, holds=holds)
+    """The same run (same seed, same noise) with adaptation off, on the run's reference timeline: Fig. 6's
+    comparison, the recorder's columns."""
+    return fixed_omega0_columns(result.config, seed)
 
 
 def figure_titles(result: RunResult, *, comparison: bool) -> dict[str, str]:

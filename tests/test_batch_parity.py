@@ -18,7 +18,7 @@ from flexarm_core.batch import BatchResult, run_batch
 from flexarm_core.controller import Identification
 from tests.unheld import payload_unheld
 
-PAYLOAD = payload_unheld({"divergence.enabled": False})  # the batch engine refuses holds
+PAYLOAD = payload_unheld({"divergence.enabled": False})
 IDENT_KEYS = tuple(Identification(0.0, "start").as_dict())
 
 # (tip mass [kg], new tip mass [kg], method, torque noise std [N m], adapt, seed): the nominal arm at the
@@ -178,25 +178,23 @@ def test_a_heavy_payloads_kept_omega0_equals_single_runs() -> None:
     assert kept, batch.loss_of_control  # the branch under test was taken
 
 
-def test_held_moves_equal_single_runs() -> None:
-    """The payload-change scenario with its holds (trajectory.hold_probe): each member's reference is held
-    at its own samples (a probe, a rest after a retune, the probes cut by hold_max on a stiff arm) and the
-    batch runs it bit for bit as the single run, the loss-of-control detector on."""
-    base = apply_overrides(scenario_config("payload-change"), {"run.duration": 7.5})
-    members = [(0.0277, 0.0132, "algebraic", 1e-5, True, 21),  # 15.2 -> 22 rad/s: the move after it probed
-               (0.0277, 0.1, "algebraic", 1e-5, True, 2),  # -> 8 rad/s: identified in the rest, the move rests
+def test_the_payload_change_scenario_equals_single_runs() -> None:
+    """The payload-change scenario as it is (re-plan, provisional retunes, a move that starts unidentified
+    restarting the identification, the loss-of-control detector on): each member's identifications restart
+    at its own samples and the batch runs it bit for bit as the single run."""
+    base = scenario_config("payload-change")
+    members = [(0.0277, 0.0132, "algebraic", 1e-5, True, 21),  # 15.2 -> 22 rad/s
+               (0.0277, 0.1, "algebraic", 1e-5, True, 2),  # -> 8 rad/s
                (0.0277, 0.055, "svf-ls", 2e-5, True, 23),
-               (0.0277, 0.055, "algebraic", 1e-5, False, 24),  # no adaptation: no hold
-               (0.0019, 0.0038, "algebraic", 2e-5, True, 18),  # 58 rad/s: guess 9 loses control, probes fail
+               (0.0277, 0.055, "algebraic", 1e-5, False, 24),  # no adaptation: no restart of its own
+               (0.0019, 0.0038, "algebraic", 2e-5, True, 18),  # 58 rad/s: guess 9 loses control, ids fail
                (0.5, 0.25, "algebraic", 1e-5, True, 26)]  # fmt: skip
     configs, seeds = _configs(base, members)
     batch = run_batch(configs, seeds, record=True)
     for i, (config, seed) in enumerate(zip(configs, seeds, strict=True)):
         _assert_member_is_single_run(batch, i, config, seed)
-    kinds = [{(e["type"], e.get("reason")) for e in ev} for ev in batch.events]
-    assert all(("move_held", "an identification is open") in k for i, k in enumerate(kinds) if i != 3)
-    assert not any(e["type"] == "move_held" for e in batch.events[3])  # adaptation off
-    assert any(("move_held", "the last retune settles") in k for k in kinds)
     assert any(any(e["type"] == "loss_of_control" for e in ev) for ev in batch.events)
-    starts = {d["reason"] for member in batch.identifications for d in member}
-    assert "hold" in starts
+    assert any(any(e["type"] == "omega0_provisional" for e in ev) for ev in batch.events)
+    starts = [{d["reason"] for d in member} for member in batch.identifications]
+    assert any("move" in s for s in starts), starts  # the branch under test was taken
+    assert starts[3] == {"start"}  # adaptation off: nothing restarts

@@ -66,17 +66,14 @@ def test_rewrite_keeps_the_text_around_the_marked_sections(tmp_path: Path) -> No
     assert list(tmp_path.iterdir()) == [out]  # written whole: no temporary file left beside it
 
 
-def test_noise_voltage_windows_follow_the_runs_holds() -> None:
-    """bench_noise_voltage judged its moves at fixed i x 1.5 s; a held move starts later (the defaults hold the
-    first 1.5 s for a probe), so each move's window now starts where the run started it."""
-    from flexarm_core import Config, apply_overrides
-    from flexarm_core.batch import run_batch
+def test_noise_voltage_windows_are_the_moves_of_the_run() -> None:
+    """bench_noise_voltage judges each move over move_time + dwell_time from its start: the run's own starts, on
+    the schedule (the moves were once held for a probe, and the windows then fell a move off)."""
+    from flexarm_core import Config, apply_overrides, simulate
 
     noise = _module("bench_noise_voltage")
-    cfg = apply_overrides(Config(), {"trajectory.moves": 2, "run.duration": 5.0, "run.known_shadow_max": 0.0})
-    b = run_batch([cfg], [0])
-    held = [e for e in b.events[0] if e["type"] == "move_held"]
-    assert [h["move"] for h in held] == [0] and held[0]["length"] == 1.5  # the first move held, the second not
+    cfg = apply_overrides(Config(), {"trajectory.moves": 2, "run.duration": 3.0, "run.known_shadow_max": 0.0})
+    starts = [m["t_start"] for m in simulate(cfg, seed=0).summary["moves"]]
     period = cfg.trajectory.move_time + cfg.trajectory.dwell_time
-    # move 0 from the hold's end, move 1 a period later (exact: the schedule's own sums of 1.0, 0.5 and 1.5 s)
-    assert noise.move_windows(cfg, b.events[0], t_last=5.0) == [(1.5, 1.5 + period), (1.5 + period, 1.5 + 2 * period)]
+    assert starts == [0.0, period]
+    assert noise.move_windows(cfg, t_last=3.0) == [(0.0, period), (period, 2 * period)]

@@ -51,10 +51,10 @@ def test_simulate_without_a_scenario_runs_the_products_method(capsys: pytest.Cap
     assert main(["simulate", "--scenario", "flexarm-exp1", "--json", "--set", "run.known_shadow_max=0"]) == 0
     named = json.loads(capsys.readouterr().out)
     assert default["scenario"] == "flexarm-exp1" and default == named
-    assert default["holds"] and default["moves"][0]["t_start"] == 1.5  # its first move held for a probe
+    assert default["moves"][0]["t_start"] == 0.0 and default["t_update"] < 0.5  # the move at once, the early update
     assert main(["simulate", "--scenario", "paper-exp1", "--json", "--set", "run.known_shadow_max=0"]) == 0
     paper = json.loads(capsys.readouterr().out)
-    assert paper["holds"] == [] and paper["t_update"] == pytest.approx(0.5)  # the paper's: at Delta
+    assert paper["t_update"] == pytest.approx(0.5)  # the paper's: at Delta
 
 
 def test_simulate_csv_has_a_row_per_sample_at_full_precision(tmp_path: Path) -> None:

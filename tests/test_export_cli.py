@@ -81,14 +81,14 @@ def test_simulate_writes_mcap_and_mat(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("scenario", "sets"), [
-    ("probe-first-move", ()),  # its sized probe logs probe_sized
+    ("flexarm-exp1", ()),  # its provisional retunes log omega0_provisional
     ("paper-exp1", ("--set", "plant.tip_mass=0.001", "--set", "divergence.enabled=true")),  # a light tip on the
         # 9 rad/s guess: loss_of_control (the paper's preset turns the detector off)
 ])
 def test_every_event_of_a_run_validates_against_the_mcap_schema(tmp_path: Path, scenario: str,
                                                                 sets: tuple[str, ...]) -> None:
     """An exported event is valid under the events channel's own JSON schema (its type enum
-    came from a hand-kept list that missed probe_sized, loss_of_control and control_recovered)."""
+    came from a hand-kept list that missed loss_of_control and control_recovered)."""
     import jsonschema
 
     done = flexarm("simulate", "--scenario", scenario, *sets, "--mcap", "r.mcap", cwd=tmp_path)
@@ -97,6 +97,6 @@ def test_every_event_of_a_run_validates_against_the_mcap_schema(tmp_path: Path, 
     schema = mcap["schemas"]["/flexarm/events"]
     events = mcap["messages"]["/flexarm/events"]
     kinds = {e["type"] for e in events}
-    assert kinds & {"probe_sized", "loss_of_control"}, kinds  # the run under test logged what it is for
+    assert kinds & {"omega0_provisional", "loss_of_control"}, kinds  # the run under test logged what it is for
     for event in events:
         jsonschema.validate(event, schema)

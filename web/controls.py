@@ -72,8 +72,7 @@ PARAM_CONTROLS: tuple[ParamControl, ...] = (
     ParamControl("trajectory.amplitude", "amplitude (rad)", -3.2, 3.2, 0.05, folder="Run setup"),
 )
 #: Dropdowns of choice parameters, (dotted key, label); the options are PARAM_SPECS[key].choices.
-CHOICE_CONTROLS: tuple[tuple[str, str], ...] = (("estimator.method", "method"),
-                                                ("controller.first_tuning", "first tuning"))
+CHOICE_CONTROLS: tuple[tuple[str, str], ...] = (("estimator.method", "method"),)
 
 BUTTONS = ("start", "stop", "reset", "estop", "payload", "reidentify")
 #: "repeat for demos": how a started run repeats (the page's own choice; every repeat is the same

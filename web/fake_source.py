@@ -15,7 +15,6 @@ import queue
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -33,7 +32,6 @@ from flexarm_core.known_shadow import fixed_omega0_columns
 from flexarm_core.lifecycle import LifeCommand, Refusal, transition
 from flexarm_core.params import flatten
 from flexarm_core.scenarios import DEFAULT_SCENARIO
-from flexarm_core.trajectory import Hold
 from web.fake_records import FakeRecordLibrary
 from web.source import (
     TELEMETRY_COLUMNS,
@@ -74,7 +72,6 @@ class FakeSource:
         self._run_id = "run-0"
         self._fault: str | None = None
         self._comparison: dict[str, FloatArray] | None = None
-        self._compared_holds = 0  # the run's holds its comparison replays
         self._run_labels: RunLabels | None = None
         self._seq = 0  # sequence number of the newest sample ever produced
         self._chunks: deque[tuple[int, np.ndarray]] = deque()  # (seq of first row, rows)
@@ -148,7 +145,6 @@ class FakeSource:
                 "params": config_to_nested(config), "scenario": self._scenario,
                 "run": None if self._run_labels is None else RunLabels(**self._run_labels),
                 "known_omega0": None,  # no known-omega0 replay here (the server's runs have one)
-                "move_held_until": _held_until(session),
             }
 
     def close(self) -> None:
@@ -175,19 +171,6 @@ class FakeSource:
                 with self._lock:
                     self._handle(command)
             self._advance()
-            self._follow_holds()
-
-    def _follow_holds(self) -> None:
-        """A run that held a move since its comparison was simulated gets it again with that hold (outside the
-        lock: only this thread steps the session)."""
-        session = self._session
-        if session is None or len(session.controller.reference.holds) <= self._compared_holds:
-            return
-        holds = list(session.controller.reference.holds)
-        comparison = _fixed_omega0_run(session.controller.config_initial, self.seed, holds)
-        with self._lock:
-            if self._session is session:
-                self._comparison, self._compared_holds = comparison, len(holds)
 
     def _advance(self) -> None:
         with self._lock:
@@ -232,7 +215,7 @@ class FakeSource:
                 config = apply_overrides(scenario_config(command["scenario"]), flatten(command["params"]))
                 self._scenario, self._mode, self._fault = command["scenario"], command["mode"], None
                 self._session = RunSession(config, seed=self.seed)
-                self._comparison, self._compared_holds = _fixed_omega0_run(config, self.seed), 0
+                self._comparison = _fixed_omega0_run(config, self.seed)
                 self._new_run()
                 self._run_labels = run_labels(self._run_id, config, scenario=command["scenario"],
                                               mode=command["mode"])
@@ -293,18 +276,13 @@ _LIFE_COMMAND: dict[str, LifeCommand] = {
 }
 
 
-def _fixed_omega0_run(config: Config, seed: int, holds: Sequence[Hold] = ()) -> dict[str, FloatArray] | None:
-    """Fig. 6's comparison: the same run with adaptation off, its ``holds`` replayed (the run's reference
-    timeline, :func:`flexarm_core.known_shadow.fixed_omega0_columns`); None if the run does not adapt."""
+def _fixed_omega0_run(config: Config, seed: int) -> dict[str, FloatArray] | None:
+    """Fig. 6's comparison: the same run with adaptation off, on the run's reference timeline
+    (:func:`flexarm_core.known_shadow.fixed_omega0_columns`); None if the run does not adapt."""
     if not config.controller.adapt:
         return None
-    columns = fixed_omega0_columns(config, seed, holds=holds)
+    columns = fixed_omega0_columns(config, seed)
     tip = columns["theta_t_true"] if np.isfinite(columns["theta_t_true"]).all() else columns["theta_t"]
     return {"t": np.asarray(columns["t"], dtype=np.float64), "theta_t": np.asarray(tip, dtype=np.float64),
             "theta_t_ref": np.asarray(columns["theta_t_ref"], dtype=np.float64)}
 
-
-def _held_until(session: RunSession | None) -> float | None:
-    """Run time [s] the held move starts (trajectory.hold_probe), None when none is held."""
-    hold = session.controller.reference.hold_at(session.t) if session is not None else None
-    return hold.t + hold.length if hold is not None else None

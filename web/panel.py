@@ -225,16 +225,15 @@ def known_ratio_text(known: KnownRatio) -> str:
 
 
 def from_request_text(request: FromRequestFigures) -> str:
-    """The first move counted from its request against a known loop moving at once: the hold, the error
-    integral's ratio and when the tip arrived (within 1 % of the target to the span's end)."""
-    held = f"held {request['hold_s']:.2f} s, then" if request["hold_s"] > 0.0 else "not held;"
+    """The first move counted from its request against the known-omega0 loop: the error integral's ratio and
+    when the tip arrived (within 1 % of the target to the span's end)."""
     r = request["ratio"]
     ratio = "no ratio" if r is None else f"×{r:.3g}" if r < 1000.0 else f"×{r:,.0f}"  # ×4,930, not ×4.93e+03
 
     def arrived(t: float | None) -> str:
         return "not in the window" if t is None else f"at {t:.2f} s"
 
-    return (f"from the request: {held} ∫|error| {ratio} that of the known loop moving at once; within 1 %"
+    return (f"from the request: ∫|error| {ratio} that of the known loop; within 1 %"
             f" {arrived(request['band_time_s'])} (known loop {arrived(request['known_band_time_s'])})")
 
 
@@ -275,11 +274,6 @@ def status_html(snapshot: Snapshot) -> str:
         f"loop lateness p50 {timing['p50_us']:.0f} µs · p99 {timing['p99_us']:.0f} µs · "
         f"max {timing['max_us']:.0f} µs · missed {timing['missed']}",
     ]
-    held = snapshot.get("move_held_until")
-    if held is not None and phase == "running":
-        # not "t = ... s": the run time's own pattern, which readers of the page match
-        lines.append(f'<span data-testid="move-held">next move held until {held:.2f} s run time: identifying ω0'
-                     " on a probe, or letting a retune settle (trajectory.hold_probe)</span>")
     if fault:
         lines.append(f'<b style="color:#e03131">fault: {html.escape(fault)}</b>')
     return '<div style="font-size:0.85em;line-height:1.6">' + "<br>".join(lines) + "</div>"

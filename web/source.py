@@ -120,18 +120,17 @@ class KnownRatio(TypedDict):
     first_move: float | None
     payload_move: float | None
     unavailable: str | None
-    #: the first move counted from its request against a known loop that moves at once: the ratio of the
-    #: integrals of |true tip - the move as requested|, the run's hold [s] (0: none), and the times [s] from the
-    #: request until the tip stays within 1 % of the target, this run's and the known loop's (None: not by the
-    #: span's end); absent or None where the replay gave none
+    #: the first move counted from its request against the known-omega0 loop: the ratio of the integrals of
+    #: |true tip - the move as requested|, and the times [s] from the request until the tip stays within 1 % of
+    #: the target, this run's and the known loop's (None: not by the span's end); absent or None where the
+    #: replay gave none
     from_request: NotRequired[FromRequestFigures | None]
 
 
 class FromRequestFigures(TypedDict):
-    """:attr:`KnownRatio.from_request`: ``ratio``, ``hold_s`` [s], ``band_time_s`` / ``known_band_time_s`` [s]."""
+    """:attr:`KnownRatio.from_request`: ``ratio``, ``band_time_s`` / ``known_band_time_s`` [s]."""
 
     ratio: float | None
-    hold_s: float
     band_time_s: float | None
     known_band_time_s: float | None
 
@@ -161,7 +160,6 @@ class Snapshot(TypedDict):
     scenario: str  # the scenario the next run's parameters come from (the dropdown's)
     run: RunLabels | None  # the run whose data is shown; None before the first run
     known_omega0: NotRequired[KnownRatio | None]  # simulation only, after a run; absent on hardware
-    move_held_until: NotRequired[float | None]  # s, run time a held move starts (trajectory.hold_probe); None: none
 
 
 class StartCommand(TypedDict):

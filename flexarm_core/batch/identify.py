@@ -1,8 +1,8 @@
 """Identification over a batch: :meth:`flexarm_core.controller.AdaptiveController._identify` for B members.
 
 Per sample, in the single run's order: a restart asked for at the previous
-sample (the residual monitor fired) or at this one (a held move's probe,
-:mod:`flexarm_core.batch.holds`) starts a new identification; the
+sample (the residual monitor fired) or at this one (a move that starts
+unidentified, :mod:`flexarm_core.move_gate`) starts a new identification; the
 estimator takes the sample (its link filter on every sample); an
 identification that ended is finished (the monitor rearmed; accepted: the
 omega0 retuned; failed: the reason recorded); then the residual monitor takes
@@ -46,7 +46,7 @@ class BatchIdentification:
         self.identifications: list[list[Identification]] = [[Identification(0.0, "start")] for _ in range(B)]
         self.events: list[list[dict[str, Any]]] = [[] for _ in range(B)]
         self.restart = np.zeros(B, dtype=bool)  # the next sample starts an identification (reason "residual")
-        # members whose restart is the move gate's (move_gate.restarts: "hold", "move"); others' are "residual"
+        # members whose restart is the move gate's (move_gate.restarts: "move"); others' are "residual"
         self.restart_reason: dict[int, str] = {}
         self.started = np.zeros(B, dtype=bool)  # the members whose identification started at this sample
         self.failed = np.zeros(B, dtype=bool)  # the members whose identification ended failed at this sample

@@ -5,10 +5,9 @@ sensors (encoder rounding, strain-gauge noise from the member's own
 ``default_rng(seed)`` in blocks of 4096 as :class:`flexarm_core.sensors.Sensors`
 draws it), estimator and freeze/update, outer and inner GPI with the
 compensation (18) and saturation, plant. The reference is shared (one
-trajectory per batch) until a member's move is held (``trajectory.hold_probe``,
-:mod:`flexarm_core.batch.holds`); per member may differ: tip mass, initial omega0,
-adaptation on/off, sensor noise and encoder step, estimator method (members
-are grouped by method).
+trajectory per batch; :mod:`flexarm_core.batch.replan` re-plans it per member);
+per member may differ: tip mass, initial omega0, adaptation on/off, sensor noise
+and encoder step, estimator method (members are grouped by method).
 
 The identification (estimator, acceptance, residual monitor and automatic
 re-identification) is :mod:`flexarm_core.batch.identify`'s; a scheduled
@@ -28,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
+from flexarm_core import move_gate
 from flexarm_core import retune as rt
 from flexarm_core.batch.divergence import BatchDivergence
 from flexarm_core.batch.estimators import FROZEN, STATUS_NAMES
-from flexarm_core.batch.holds import BatchHolds
 from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.batch.replan import BatchReplan
 from flexarm_core.batch.result import RUN_FIELDS, BatchResult
@@ -63,12 +62,6 @@ def check_batch(configs: Sequence[Config]) -> None:
     """Raise ValueError if ``configs`` cannot share one batch (see :data:`VARYING_KEYS`)."""
     if not configs:
         raise ValueError("a batch needs at least one config")
-    if configs[0].trajectory.probe_per_noise > 0.0:  # one reference per batch; a sized probe is per member
-        raise ValueError(
-            "trajectory.probe_per_noise > 0 (a probe sized to each run's measured noise) is not modelled by the"
-            " batch engine, whose members share one reference; use flexarm_core.simulate, or"
-            " trajectory.probe_per_noise = 0 (a fixed probe_amplitude)"
-        )
     varying: dict[str, set[str]] = {}
     for key in VARYING_KEYS:
         group, name = key.split(".")
@@ -145,7 +138,7 @@ def _retune(
 ) -> None:
     """Apply the members' pending omega0 updates and running ramps to the outer arrays, in place.
 
-    ``r2`` [rad/s^2]: the reference's acceleration, one for all or (B,) once a member's move is held.
+    ``r2`` [rad/s^2]: the reference's acceleration, one for all or (B,) once a member's is re-planned.
     """
     o_g1, o_c, o_ad, o_bd, iw2, ox = state
 
@@ -174,6 +167,22 @@ def _retune(
         r.k += 1
         if frac >= 1.0:
             del ramps[b]
+
+
+def _gate_move(t: float, reference: RestToRest, ident: BatchIdentification) -> None:
+    """The shared reference's move due at ``t`` [s] starts; each member that re-identifies restarts its
+    identification where move_gate's rule says (AdaptiveController._gate_move per member)."""
+    reference.go()
+    est = ident.estimator
+    for b in np.flatnonzero(ident.auto).tolist():
+        last = ident.identifications[b][-1]
+        reason = move_gate.restart_at_move(
+            t, reidentify=True, running=bool(est.running[b]), restart_pending=bool(ident.restart[b]),
+            opened=last.t_start, last_accepted=last.accepted, last_verdict=last.verdict,
+        )  # fmt: skip
+        if reason is not None:
+            ident.restart[b] = True
+            ident.restart_reason[b] = reason
 
 
 def _noise(seeds: Sequence[int], stds: np.ndarray, n: int) -> np.ndarray:
@@ -215,10 +224,8 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
     n_over_c = plant.gear_ratio / plant.stiffness
     inv_k, inv_A, B_over_A = 1.0 / plant.torque_constant, 1.0 / plant.A, plant.B / plant.A
     reference = RestToRest(cfg.trajectory)
-    omega0 = np.array([p.first_tuning for p in plans])  # AdaptiveController's first tuning
+    omega0 = np.array([float(c.controller.omega0_initial) for c in configs])  # AdaptiveController's guess
     ident = BatchIdentification(configs, omega0=omega0)  # updates omega0 in place
-    # held moves (trajectory.hold_probe): each member's own reference from its first hold on
-    holds = BatchHolds(cfg.trajectory, ident.adapt) if cfg.trajectory.hold_probe > 0.0 else None
     judge = ident.estimator
     div = BatchDivergence(cfg.divergence, size=B, sample_time=h, omega0=omega0)  # RunSession._watch's
     iw2 = np.array([1.0 / w**2 for w in omega0.tolist()])
@@ -238,9 +245,8 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
     # re-planning at omega0 updates and provisional retunes (controller.replan, provisional_start): replan.py's
     rp = None
     if ctrl.replan or ctrl.provisional_start > 0.0:
-        rp = BatchReplan(configs, plans, reference=reference, refs=holds.refs if holds is not None else None,
-                         pending=pending, ramps=ramps, events=ident.events,
-                         t_retuned=holds.t_retuned if holds is not None else None)  # fmt: skip
+        rp = BatchReplan(configs, plans, reference=reference, refs=None, pending=pending, ramps=ramps,
+                         events=ident.events, t_retuned=None)  # fmt: skip
 
     # Online figures (summary.summarize's definitions), of the first identification where they concern one.
     w_true = arm.omega0
@@ -271,13 +277,11 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
         # --- controller.step ---
         theta_t = theta_m - n_over_c * gamma
         first = ident.first_open.copy()
-        if holds is not None:
-            holds.gate(t, ident)  # AdaptiveController._gate_move, before the identification takes the sample
+        if reference.due(t) is not None:  # AdaptiveController._gate_move, before the identification takes the sample
+            _gate_move(t, reference, ident)
         running, retuned = ident.step(t, theta_m, gamma)
         if rp is not None and ident.failed.any():
             rp.restart_failed(ident)  # AdaptiveController._finish_identification after provisional retunes
-        if holds is not None and retuned.any():
-            holds.retuned(t, retuned, accepted=True)
         window = running & first
         if window.any():
             with np.errstate(invalid="ignore"):
@@ -291,7 +295,7 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
         for b in np.flatnonzero(retuned).tolist():  # AdaptiveController.set_omega0, applied at this sample's law
             w = float(omega0[b])
             pending[b] = (plans[b].outer_tuning(configs[b], w)[1], 1.0 / (w * w))
-        r0, r1, r2, r3, r4 = reference.evaluate(t) if holds is None else holds.evaluate(t)
+        r0, r1, r2, r3, r4 = reference.evaluate(t)
         if rp is not None:  # AdaptiveController.step: Replanner.reference after the identification
             r0, r1, r2, r3, r4 = rp.reference_at(t, theta_m, gamma, (r0, r1, r2, r3, r4), ident=ident,
                                                  omega0=omega0, state=(o_g1, o_c, o_ad, o_bd, iw2, ox))
@@ -319,8 +323,6 @@ def _run_group(configs: Sequence[Config], seeds: Sequence[int], plans: Sequence[
             for b in retune_to:  # AdaptiveController.set_omega0: applied at the next sample's law
                 w = float(omega0[b])
                 pending[b] = (plans[b].outer_tuning(configs[b], w)[1], 1.0 / (w * w))
-                if holds is not None:
-                    holds.t_retuned[b] = t
             for b in feedback_off:  # AdaptiveController.outer_feedback_off: a pending retune is dropped
                 o_g1[b] = o_c[b] = 0.0
                 pending.pop(b, None)

@@ -86,8 +86,6 @@ class LabService:
         self.known_ratios = KnownRatios(self.store)
         #: identification windows of the live (or last) run, as the loop reports them
         self.identifications: list[dict[str, Any]] = []
-        #: the live (or last) run's held moves (flexarm_core.trajectory.Hold.as_dict), as the loop reports them
-        self.holds: list[dict[str, float]] = []
         # the serial and id of the run they belong to: a late report of an earlier run is dropped
         self._windows_of, self._windows_run_id = 0, ""
         self._windows_lock = threading.Lock()  # the pump's check-and-set against a start's reset
@@ -224,7 +222,7 @@ class LabService:
                 "duration": config.run.duration, "columns": list(COLUMNS), **(metadata or {}),
             }, store=store)
             with self._windows_lock:
-                self.identifications, self.holds, self._windows_of, self._windows_run_id = [], [], serial, run_id
+                self.identifications, self._windows_of, self._windows_run_id = [], serial, run_id
             self.param_store.begin_run(config, scenario)
             run_mode: m.Mode = "fast" if mode == "fast" else "realtime"
             plan = self.plans.plan(config)  # prepared here, not in the loop process (messages.Start)
@@ -312,7 +310,6 @@ class LabService:
             fault_reason=view.reason if view.phase == "fault" else None, backend=self.backend_spec.kind,
             voltage_written=None if st is None or not view.alive else st["last_voltage"],
             loss_of_control=None if st is None or not view.alive else _LOSS_OF_CONTROL[int(st["loss_of_control"])],
-            move_held_until=_finite(st["move_held_until"]) if st is not None and view.phase == "running" else None,
             **signals, timing=self._timing(view, run_id), input=_input(st) if view.alive else None,
         )
 
@@ -333,10 +330,10 @@ class LabService:
             of_run=run_id if view.serial else None, frozen=view.phase != "running",
         )
 
-    def holds_of(self, run_id: str) -> list[dict[str, float]] | None:
-        """The held moves of run ``run_id`` so far if it is the run started last, else None."""
+    def is_latest(self, run_id: str) -> bool:
+        """Whether run ``run_id`` is the run started last."""
         with self._windows_lock:
-            return self.holds if run_id == self._windows_run_id else None
+            return run_id == self._windows_run_id
 
     # ---- pump callbacks (engine thread) ----
     def _on_rows(self, serial: int, rows: np.ndarray) -> None:
@@ -345,7 +342,7 @@ class LabService:
     def _on_info(self, ev: m.Identifications) -> None:
         with self._windows_lock:
             if ev.serial == self._windows_of:  # the run started last, not one whose report came late
-                self.identifications, self.holds = ev.windows, ev.holds
+                self.identifications = ev.windows
 
     def _on_run_ended(self, ev: m.RunEnded) -> None:
         run_id = self.recorder.run_id_of(ev.serial) if ev.serial else None

@@ -25,7 +25,6 @@ from typing import Any
 
 from flexarm_core import ParamError, config_from_nested
 from flexarm_core.known_shadow import move_ratios
-from flexarm_core.trajectory import Hold
 from server.lab.state import FromRequest, KnownOmega0
 from server.records.atomic import write_json_atomic
 from server.records.store import RunStore
@@ -61,8 +60,7 @@ def _replay(store: RunStore, run_id: str) -> tuple[KnownOmega0, list[dict[str, A
     except ParamError as err:
         return KnownOmega0(run_id=run_id, status="unavailable", unavailable=f"its parameters do not load: {err}"), []
     moves = copy.deepcopy(summary.get("moves") or [])  # the summary itself stays as recorded
-    holds = [Hold(**h) for h in summary.get("holds") or []]  # the shadow holds its moves where the run did
-    figures = move_ratios(store.columns(run_id), moves, config, int(seed), holds=holds) if seed is not None else None
+    figures = move_ratios(store.columns(run_id), moves, config, int(seed)) if seed is not None else None
     if figures is None:
         why = ("run.known_shadow_max = 0 turns the replay off" if config.run.known_shadow_max <= 0.0
                else "no move was judged, or the run has no true omega0")

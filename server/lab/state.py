@@ -51,22 +51,21 @@ class InputCounters(BaseModel):
 
 NOTE = ("simulation only: RMS of the true tip minus the reference over the move's window, this run over the same "
         "run with the true omega0 known from the start (same seed, same noise); first_move_from_request counts the "
-        "first move from its request, against a known loop that moves at once; no arm on a bench knows its truth")
+        "first move from its request; no arm on a bench knows its truth")
 
 
 class FromRequest(BaseModel):
     """The first move counted from its request (``trajectory.start_time``) against a loop that knows the true omega0
-    and moves at once (:func:`flexarm_core.known_shadow.first_move_from_request`), simulation only."""
+    (:func:`flexarm_core.known_shadow.first_move_from_request`), simulation only."""
 
-    hold_s: float = Field(description="s the run held its first move for a probe (trajectory.hold_probe); 0: none")
-    t_start: float = Field(description="s, when the run's first move started (after its probe and holds)")
+    t_start: float = Field(description="s, when the run's first move started")
     t_to: float = Field(description="s, the end of the span judged (the first move's window, or the run's end)")
     band_time: float | None = Field(description="s from the request until the true tip stays within 1 % of the "
                                                 "target; None: not by t_to")
-    known_band_time: float | None = Field(description="the same for the known-omega0 loop moving at once")
+    known_band_time: float | None = Field(description="the same for the known-omega0 loop")
     abs_error_integral: float = Field(description="rad s, integral of |true tip - the move as requested| from the "
                                                   "request to t_to")
-    known_abs_error_integral: float = Field(description="the same for the known-omega0 loop moving at once")
+    known_abs_error_integral: float = Field(description="the same for the known-omega0 loop")
     ratio_to_known: float | None = Field(description="abs_error_integral over known_abs_error_integral (1 = no price)")
 
 
@@ -81,8 +80,8 @@ class KnownOmega0(BaseModel):
     payload_move_ratio_to_known: float | None = Field(
         default=None, description="the same for the first move after the true omega0 changed (a payload change)")
     first_move_from_request: FromRequest | None = Field(
-        default=None, description="the first move from its request against a known loop moving at once, with the "
-                                  "run's hold (first_move_ratio_to_known replays the holds, so it cannot see them)")
+        default=None, description="the first move from its request against the known-omega0 loop: when the tip "
+                                  "arrives, the error against the move as requested")
     unavailable: str | None = Field(default=None, description="why there is no ratio")
     simulation_only: bool = Field(default=True, description="always true: the truth is known only in simulation")
     note: str = NOTE
@@ -132,9 +131,6 @@ class LabState(BaseModel):
     voltage_written: float | None
     loss_of_control: Literal["none", "lost", "regained"] | None = Field(
         default=None, description="the run's control: never lost, lost now, or lost and regained (divergence.py)")
-    move_held_until: float | None = Field(
-        default=None, description="run time [s] the next move starts at while it is held for a probe the estimator"
-        " identifies omega0 on, or for a retune to settle (trajectory.hold_probe); null when no move is held")
     t: float | None = None
     theta_m: float | None = None
     theta_t: float | None = None

@@ -75,7 +75,7 @@ class ControlLoop:
         self.running = True
         self.exit_reason: str | None = None  # set by a signal handler; acted on at the next period
         self.last_voltage = 0.0
-        self._ids_marker: tuple[int, float | None, int] = (0, None, 0)
+        self._ids_marker: tuple[int, float | None] = (0, None)
         self._end_by: float | None = None  # the run's wall-clock end (messages.Start.end_by)
         self._estops_seen = 0.0  # the control block's e-stop counter this loop has carried out
         self.blocks.status[S.SAMPLE_TIME] = spec.sample_time_s
@@ -197,12 +197,11 @@ class ControlLoop:
             self.serial, *record_row(s, session.last_truth),
             ESTIMATOR_CODE.get(s.estimator_status, -1.0), float(s.saturated), tick.lateness_us,
         ))
-        ids, holds = session.controller.identifications, session.controller.reference.holds
-        marker = (len(ids), ids[-1].t_update if ids else None, len(holds))
+        ids = session.controller.identifications
+        marker = (len(ids), ids[-1].t_update if ids else None)
         if marker != self._ids_marker:  # a few times per run: cheap enough to send
             self._ids_marker = marker
-            self.events.put(m.Identifications(self.serial, [i.as_dict() for i in ids],
-                                              [h.as_dict() for h in holds]))
+            self.events.put(m.Identifications(self.serial, [i.as_dict() for i in ids]))
         wall_clock = not self.fast and backend.wall_clock  # a held voltage matters only there
         reason = self.watchdog.check(
             sample_ok=backend.last_ok, hold_s=backend.last_hold_s if wall_clock else None,
@@ -229,8 +228,6 @@ class ControlLoop:
         st[S.WATCHDOG_BAD] = self.watchdog.bad
         st[S.SAMPLE_TIME] = pacer.period_ns * 1e-9
         st[S.LOSS_OF_CONTROL] = self.session.control_code if self.session is not None else st[S.LOSS_OF_CONTROL]
-        hold = self.session.controller.reference.hold_at(self.session.t) if self.session is not None else None
-        st[S.MOVE_HELD_UNTIL] = hold.t + hold.length if hold is not None else math.nan
         if with_stats and self.backend is not None:
             counters = getattr(self.backend.inner, "counters", None)
             if counters is not None:
@@ -319,7 +316,7 @@ class ControlLoop:
         self.serial, self.fast, self.phase = cmd.serial, cmd.mode == "fast", PhaseCode.RUNNING
         self.blocks.set_reason("")
         self.watchdog.reset(HoldLimit.for_plant(cmd.config.plant))  # ~10 ms, before the run's first deadline
-        self._ids_marker = (0, None, 0)
+        self._ids_marker = (0, None)
         self._end_by = cmd.end_by
         self.pacer.set_period(cmd.config.run.sample_time)
         self.pacer.run_stats.reset()

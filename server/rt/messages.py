@@ -163,12 +163,10 @@ class RunEnded:
 
 @dataclass(frozen=True)
 class Identifications:
-    """The live run's identification windows or its held moves changed (a start, an update, a hold): all of
-    them, as dicts (``holds``: :meth:`flexarm_core.trajectory.Hold.as_dict`, in time order)."""
+    """The live run's identification windows changed (a start, an update): all of them, as dicts."""
 
     serial: int
     windows: list[dict[str, Any]]
-    holds: list[dict[str, float]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)

@@ -75,11 +75,10 @@ class S(enum.IntEnum):
     FRAMES_STALE = 22
     NON_FINITE_READS = 23  # measurements with NaN/inf, replaced by the last good one
     LOSS_OF_CONTROL = 24  # of the current (or last) run: RunSession.control_code (0 held, 1 lost now, 2 regained)
-    MOVE_HELD_UNTIL = 25  # run time [s] the move in hold starts (trajectory.hold_probe), NaN when none is held
-    ESTOPS_DONE = 26  # the control block's C.ESTOPS_REQUESTED the loop has carried out (0 V written)
-    ESTOP_AT = 27  # loop's monotonic clock [s] when it wrote the 0 V of the latest e-stop
-    ESTOP_T = 28  # run time [s] of the latest e-stop, NaN when no run was live
-    ESTOP_DRIVEN = 29  # 1 when the latest e-stop zeroed an open backend, 0 when nothing was driven
+    ESTOPS_DONE = 25  # the control block's C.ESTOPS_REQUESTED the loop has carried out (0 V written)
+    ESTOP_AT = 26  # loop's monotonic clock [s] when it wrote the 0 V of the latest e-stop
+    ESTOP_T = 27  # run time [s] of the latest e-stop, NaN when no run was live
+    ESTOP_DRIVEN = 28  # 1 when the latest e-stop zeroed an open backend, 0 when nothing was driven
 
 
 class C(enum.IntEnum):

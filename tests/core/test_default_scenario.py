@@ -42,15 +42,17 @@ def _value(config: Config, key: str) -> object:
     return getattr(getattr(config, group), name)
 
 def test_its_text_says_what_its_run_does() -> None:
-    """"the first move held 1.5 s for a 0.05 rad probe the estimator identifies on, the update as soon as the
-    estimate passes its tests, a 3 s run"."""
+    """"the move starts at once and the estimator identifies on it, the controller retunes provisionally from
+    0.12 s into it and at the update as soon as the estimate passes its tests, the rest of the move re-planned
+    from the arm's state each time; a 2 s run"."""
     text = SCENARIOS[DEFAULT_SCENARIO].description
-    assert "held 1.5 s for a 0.05 rad probe" in text and "a 3 s run" in text and "paper-exp1" in text
+    assert "starts at once" in text and "from 0.12 s" in text and "a 2 s run" in text and "paper-exp1" in text
     cfg = scenario_config(DEFAULT_SCENARIO)
     s = simulate(dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, known_shadow_max=0.0)), seed=0).summary
-    assert cfg.run.duration == 3.0
-    first = s["holds"][0]
-    assert (first["move"], first["t"], first["length"], first["amplitude"]) == (0, 0.0, 1.5, 0.05)
-    assert s["moves"][0]["t_start"] == 1.5
-    # identified on the probe, before the move starts: long before the paper's Delta = 0.5 s after the move
-    assert s["t_update"] is not None and s["t_update"] < 1.5
+    assert cfg.run.duration == 2.0 and cfg.controller.replan and cfg.controller.provisional_start == 0.12
+    assert s["moves"][0]["t_start"] == 0.0  # on its schedule: no hold, no probe
+    kinds = [e["type"] for e in s["events"]]
+    provisional = [e for e in s["events"] if e["type"] == "omega0_provisional"]
+    assert provisional and provisional[0]["t"] == pytest.approx(0.12)  # the first provisional retune at 0.12 s
+    # the update during the move, before the paper's Delta = 0.5 s, and the reference re-planned at it
+    assert s["t_update"] is not None and 0.12 < s["t_update"] < 0.5 and "omega0_update" in kinds

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -10,7 +9,7 @@ import pytest
 
 from flexarm_core.from_request import abs_error_integral, band_entry_time, requested_reference
 from flexarm_core.params import TrajectoryParams
-from flexarm_core.trajectory import Hold, RestToRest
+from flexarm_core.trajectory import RestToRest
 
 DT = 0.002  # s, the loop's sample time
 T = np.arange(0.0, 4.0, DT)  # 4 s of samples, as bench_first_move's runs
@@ -90,16 +89,7 @@ def test_a_move_made_late_costs_its_amplitude_times_the_delay() -> None:
         assert abs(got - A * d) <= 2.0 * A * DT
 
 
-def test_the_requested_reference_has_no_probe_and_keeps_only_the_holds_given() -> None:
+def test_the_requested_reference_is_the_schedule() -> None:
     plain = TrajectoryParams(moves=2)
-    probed = dataclasses.replace(plain, probe_amplitude=0.03, probe_listen=0.2)
-    # the probe loop's own reference starts its move 1.7 s later; the requested one is the plain move at once
-    assert RestToRest(probed).move_start(0) == pytest.approx(1.7)
-    np.testing.assert_array_equal(requested_reference(probed, T), requested_reference(plain, T))
+    np.testing.assert_array_equal(requested_reference(plain, T), RestToRest(plain).sample(T)[0])
     assert requested_reference(plain, np.array([0.5]))[0] == pytest.approx(0.5 * A)  # P(1/2) = 1/2 by symmetry
-    # a hold of move 0 kept: move 1's request falls after it, as in the held run
-    hold = Hold(move=0, t=0.0, length=1.5, base=0.0, amplitude=0.0)
-    kept = requested_reference(plain, T, holds=[hold])
-    ref = RestToRest(plain)
-    ref.insert(hold)
-    np.testing.assert_array_equal(kept, ref.sample(T)[0])

@@ -111,12 +111,15 @@ def test_noise_free_data_are_precise_and_the_gate_compares_squares() -> None:
 
 def _trust_run(max_sd: float) -> tuple[float, float, list[dict[str, object]]]:
     """Run 18 of bench_trust's 2x-noise cell without a payload change (seed 18, tip mass 18 of 200 on its
-    log grid: true omega0 58.5 rad/s), the first tuning safe and the freeze at Delta with a 0.5 s settle
-    extension: main accepted 59.72 rad/s there, +2.0 % off, settled and agreeing with the fit within 1 %."""
+    log grid: true omega0 58.5 rad/s), the first controller tuned at 14.115 rad/s (the lowest tuning stable on
+    every arm of the tip-mass range, where guess 9 loses control of this one), the freeze at Delta with a 0.5 s
+    settle extension, the reference not re-planned: main accepted 59.72 rad/s there, +2.0 % off, settled and
+    agreeing with the fit within 1 %."""
     masses = np.geomspace(0.001, 1.0, 200)
     cfg = payload_unheld({
         "plant.tip_mass": float(masses[18]), "sensors.torque_noise_std": 2e-5, "run.duration": 10.0,
-        "payload.change_time": None, "controller.first_tuning": "safe", "estimator.early_update": False,
+        "payload.change_time": None, "controller.omega0_initial": 14.115026453435972,
+        "controller.replan": False, "controller.provisional_start": 0.0, "estimator.early_update": False,
         "estimator.settle_extension": 0.5, "estimator.max_sd": max_sd, "run.known_shadow_max": 0.0,
     })  # fmt: skip
     truth = omega0_from_tip_mass(cfg.plant.tip_mass, stiffness=cfg.plant.stiffness, length=cfg.plant.length)

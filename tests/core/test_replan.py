@@ -29,8 +29,10 @@ from flexarm_core.replan import Join, provisional_ok
 
 IDENT_KEYS = tuple(Identification(0.0, "start").as_dict())
 
-#: the move at once (no hold), guess 9 rad/s on a 22 rad/s arm: the guess's error builds until the update
-BASE = {"trajectory.hold_probe": 0.0, "plant.tip_mass": tip_mass(22.0), "run.known_shadow_max": 0.0}
+#: the move at once, guess 9 rad/s on a 22 rad/s arm: the guess's error builds until the update (re-plan and
+#: provisional retunes off: the defaults' are ON)
+BASE = {"controller.replan": False, "controller.provisional_start": 0.0, "plant.tip_mass": tip_mass(22.0),
+        "run.known_shadow_max": 0.0}
 ON = {"controller.replan": True, "controller.provisional_start": 0.12}
 
 
@@ -178,7 +180,7 @@ def test_a_failed_identification_after_provisional_retunes_restarts_and_is_accep
     # a move and the rest after it) does not settle. Before, its provisional retunes had left the controller on
     # its own running estimate, close enough that the residual monitor did not fire again: the run ended on a
     # failed identification and an omega0 nobody vetted (16 of 16 runs of the trust cell). Now it restarts at once.
-    cfg = _trust_cell_run(6, 16, {"trajectory.hold_probe": 0.0, **ON})
+    cfg = _trust_cell_run(6, 16, ON)
     r = simulate(cfg, seed=6)
     idents = r.summary["identifications"]
     truth = omega0_from_tip_mass(2.0 * cfg.plant.tip_mass, stiffness=cfg.plant.stiffness, length=cfg.plant.length)
@@ -212,11 +214,9 @@ def test_a_batch_of_replanned_runs_is_its_single_runs() -> None:
     assert any(d["reason"] == "provisional" for m in batch.identifications for d in m)  # the restart was exercised
 
 
-def test_a_ramped_retune_and_held_moves_replanned_in_a_batch_are_its_single_runs() -> None:
-    # retune = ramp (a join applies the ramp's end at once) and trajectory.hold_probe > 0 (each member's own
-    # reference from its hold on): the other paths of batch/replan.py
-    base = apply_overrides(Config(), {**BASE, **ON, "run.duration": 3.5, "controller.retune": "ramp",
-                                      "trajectory.hold_probe": 0.05})  # fmt: skip
+def test_a_ramped_retune_replanned_in_a_batch_is_its_single_runs() -> None:
+    # retune = ramp (a join applies the ramp's end at once): the other path of batch/replan.py
+    base = apply_overrides(Config(), {**BASE, **ON, "run.duration": 3.5, "controller.retune": "ramp"})
     cfgs = [apply_overrides(base, {"plant.tip_mass": tip_mass(w)}) for w in (12.0, 25.0)]
     batch = run_batch(cfgs, [3, 4], record=True)
     for i, cfg in enumerate(cfgs):

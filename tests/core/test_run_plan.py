@@ -51,11 +51,11 @@ def test_one_table_serves_every_payload_and_a_change_gets_its_own() -> None:
     assert plan.serves(heavier)  # the tip mass is in no key
     other_start = apply_overrides(heavier, {"controller.omega0_initial": 12.0})
     reused = prepare_run(other_start, reuse=plan)
-    assert reused.pole_table is plan.pole_table and reused.first_tuning == 12.0
+    assert reused.pole_table is plan.pole_table and reused.start == (12.0,)
     noisier = apply_overrides(CONFIG, {"sensors.torque_noise_std": 2.0 * CONFIG.sensors.torque_noise_std})
     changed = plan_change(plan, noisier)
     assert changed.pole_table is not None and changed.pole_table.serves(noisier)
-    assert changed.first_tuning == plan.first_tuning  # the start is past: it stays
+    assert changed.start == plan.start and changed.outer == plan.outer  # the start is past: it stays
     table = pole_table(noisier)
     assert table is not None and np.array_equal(changed.pole_table.log_pole, table.log_pole)
     with pytest.raises(ValueError):  # a table is a value the runs share: read-only

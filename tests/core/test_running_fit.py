@@ -48,13 +48,13 @@ def test_weighted_noise_sums_equal_the_explicitly_weighted_window() -> None:
 
 
 def _known_loop_columns(omega0: float, seeds: int) -> tuple[Config, list[dict[str, np.ndarray]]]:
-    """Measured theta_m and gamma_coup of the payload-change scenario's moves (no change, no holds)
+    """Measured theta_m and gamma_coup of the payload-change scenario's moves (no change)
     under the loop that knows omega0, at 2x noise, for ``seeds`` seeds."""
     mass = tip_mass_from_omega0(omega0)
     config = apply_overrides(scenario_config("payload-change"), {
         "plant.tip_mass": mass, "controller.omega0_initial": omega0, "controller.adapt": False,
         "sensors.torque_noise_std": NOISE, "run.duration": 6.0, "payload.change_time": None,
-        "trajectory.hold_probe": 0.0, "estimator.auto_reidentify": False, "run.known_shadow_max": 0.0,
+        "estimator.auto_reidentify": False, "run.known_shadow_max": 0.0,
     })  # fmt: skip
     assert omega0_from_tip_mass(mass) == pytest.approx(omega0, rel=1e-9)
     return config, [simulate(config, seed=s).columns for s in range(seeds)]

@@ -129,41 +129,6 @@ def _max_noise_voltage() -> None:
     assert pole[2.5] < 3.0 * 10.0 - 1.0 and pole[0.0] == 3.0 * base.controller.outer_pole, pole
 
 
-def _hold_probe() -> None:
-    # the default run holds its first move for a probe; 0: no hold, whatever hold_max says
-    short = apply_overrides(Config(), {"run.duration": 1.0})
-    assert _events(simulate(short, seed=0), "move_held")
-    off = apply_overrides(short, {"trajectory.hold_probe": 0.0})
-    r = simulate(off, seed=0)
-    assert not _events(r, "move_held") and r.summary["holds"] in (0, [], None), r.summary["holds"]
-    _same_signals(r, simulate(apply_overrides(off, {"trajectory.hold_max": 5}), seed=0))
-
-
-def _probe_amplitude() -> None:
-    # a probe before the first move moves the reference before the move's start; 0: none, whatever its timing
-    base = apply_overrides(scenario_config("probe-first-move"), {"trajectory.probe_per_noise": 0.0,
-                                                                 "trajectory.probe_listen": 0.0,
-                                                                 "run.duration": 1.0})  # fmt: skip
-    on = simulate(base, seed=0)
-    assert np.max(np.abs(on.columns["theta_t_ref"][on.columns["t"] < 0.5])) > 0.01
-    off = apply_overrides(base, {"trajectory.probe_amplitude": 0.0})
-    r = simulate(off, seed=0)
-    first_move = r.columns["t"] < base.trajectory.start_time + 1e-9
-    assert np.all(r.columns["theta_t_ref"][first_move] == 0.0)
-    _same_signals(r, simulate(apply_overrides(off, {"trajectory.probe_time": 0.3, "trajectory.probe_rest": 0.2}),
-                              seed=0))  # fmt: skip
-
-
-def _probe_per_noise() -> None:
-    # probe-first-move sizes its probe to the noise it measures (probe_sized); 0: the fixed probe_amplitude
-    base = apply_overrides(scenario_config("probe-first-move"), {"run.duration": 1.0})
-    assert _events(simulate(base, seed=0), "probe_sized")
-    off = apply_overrides(base, {"trajectory.probe_per_noise": 0.0})
-    r = simulate(off, seed=0)
-    assert not _events(r, "probe_sized")
-    _same_signals(r, simulate(apply_overrides(off, {"trajectory.probe_amplitude_max": 0.4}), seed=0))
-
-
 def _known_shadow_max() -> None:
     # the replay with omega0 known reports each move's ratio to it; 0: no replay, no ratio
     short = apply_overrides(scenario_config("paper-exp1"), {"run.duration": 1.2})
@@ -183,9 +148,8 @@ def _encoder_resolution() -> None:
 
 
 def _provisional_start() -> None:
-    # the move at once (no hold): from 0.12 s into its identification the running estimate retunes; 0: never
-    base = apply_overrides(Config(), {"trajectory.hold_probe": 0.0, "run.duration": 0.4,
-                                      "controller.provisional_start": 0.12})  # fmt: skip
+    # the move at once: from 0.12 s into its identification (the default) the running estimate retunes; 0: never
+    base = apply_overrides(Config(), {"run.duration": 0.4, "controller.provisional_start": 0.12})
     assert _events(simulate(base, seed=0), "omega0_provisional")
     off = apply_overrides(base, {"controller.provisional_start": 0.0})
     r = simulate(off, seed=0)
@@ -201,9 +165,6 @@ CASES: dict[str, Callable[[], None]] = {
     "estimator.settle_extension": _settle_extension,
     "controller.max_noise_voltage": _max_noise_voltage,
     "controller.provisional_start": _provisional_start,
-    "trajectory.hold_probe": _hold_probe,
-    "trajectory.probe_amplitude": _probe_amplitude,
-    "trajectory.probe_per_noise": _probe_per_noise,
     "run.known_shadow_max": _known_shadow_max,
     "sensors.encoder_resolution": _encoder_resolution,
 }

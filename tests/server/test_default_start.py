@@ -38,7 +38,7 @@ def test_the_default_start_runs_the_default_scenario(fresh: LiveServer) -> None:
     data = fresh.lab.store.columns(run_id)
     # the same code path and seed as `flexarm simulate`: the same samples, bit for bit
     np.testing.assert_array_equal(data["u"], offline.columns["u"])
-    assert record["summary"]["holds"] == offline.summary["holds"] != []
+    assert record["summary"]["moves"] == offline.summary["moves"]
 
 
 def test_an_experiment_with_no_scenario_runs_the_default_one(fresh: LiveServer) -> None:

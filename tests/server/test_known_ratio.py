@@ -67,33 +67,33 @@ def test_an_adaptive_server_run_reports_the_offline_simulations_ratio(live: Live
     assert record["summary"]["simulation_only"]["known_omega0"] is None  # the loop's summary, as it ended
 
 
-def test_a_server_run_with_held_moves_replays_them(live: LiveServer) -> None:
-    """payload-change holds its first move and the one after the change (trajectory.hold_probe): the
-    server's replay holds the shadow's moves at the record's samples, so its ratios are the offline run's."""
-    body = {"mode": "fast", "seed": 3, "scenario": "payload-change", "duration_s": 7.5}
-    run_id, known = _run(live, body)
-    config = apply_overrides(scenario_config("payload-change"), {"run.duration": 7.5})
+def test_a_server_payload_change_run_replays_as_offline(live: LiveServer) -> None:
+    """payload-change: the server's replay retunes the shadow at the record's change, so its ratios are the
+    offline run's."""
+    body = {"mode": "fast", "seed": 3, "scenario": "payload-change", "duration_s": 6.0}
+    _, known = _run(live, body)
+    config = apply_overrides(scenario_config("payload-change"), {"run.duration": 6.0})
     offline = simulate(config, seed=3).summary
-    assert offline["holds"] and live.client.get(f"/api/runs/{run_id}").json()["summary"]["holds"] == offline["holds"]
     figures = offline["simulation_only"]["known_omega0"]
     assert figures["payload_move_ratio_to_known"] is not None
     for key in ("first_move_ratio_to_known", "payload_move_ratio_to_known"):  # rel 1e-12: summation order only
         assert known[key] == pytest.approx(figures[key], rel=1e-12), key
 
 
-def test_the_first_move_from_its_request_with_its_hold(live: LiveServer) -> None:
-    """The default scenario holds its first move 1.5 s for a probe: /api/state and the record carry the figure
-    from the request (against a known loop moving at once) and the hold, as the offline summary does."""
+def test_the_first_move_from_its_request(live: LiveServer) -> None:
+    """/api/state and the record carry the default scenario's first move counted from its request, as the
+    offline summary does."""
     run_id, known = _run(live, {"mode": "fast", "seed": 3})
     offline = simulate(scenario_config("flexarm-exp1"), seed=3).summary["simulation_only"]["known_omega0"]
     expected = offline["first_move_from_request"]
     got = known["first_move_from_request"]
-    assert got is not None and got["hold_s"] == expected["hold_s"] == 1.5 and got["t_start"] == 1.5
+    assert got is not None and got["t_start"] == expected["t_start"] == 0.0
     assert set(got) == set(expected)
     for key, value in expected.items():  # rel 1e-12: the same float64 operations, summation order only
         assert got[key] == (None if value is None else pytest.approx(value, rel=1e-12)), key
-    assert got["ratio_to_known"] > 100.0  # waiting 1.5 s costs what the own-window ratio cannot see
-    assert known["first_move_ratio_to_known"] < 10.0
+    # the move at once, re-planned at its updates: a few times the known loop's error (seed 3: 2.6), where the
+    # first move held 1.5 s for a probe had cost more than 1000 times
+    assert 1.0 < got["ratio_to_known"] < 10.0 and known["first_move_ratio_to_known"] < 10.0
     recorded = live.client.get(f"/api/runs/{run_id}").json()["known_omega0"]
     assert recorded["first_move_from_request"] == got
 

@@ -22,16 +22,14 @@ def test_the_ratio_is_shown_labelled_simulation_only() -> None:
     assert "×123" in with_payload and "after the payload change ×48.2" in with_payload
 
 
-def test_the_figure_from_the_request_says_how_long_the_move_was_held() -> None:
-    held = _known(first_move=1.43, from_request={"ratio": 4930.3, "hold_s": 1.5, "band_time_s": 2.33,
-                                                 "known_band_time_s": 0.83})
-    text = controller_html(snapshot(known_omega0=held))
-    assert "×1.43" in text and "from the request: held 1.50 s" in text
-    assert "×4,930 that of the known loop moving at once" in text
+def test_the_figure_from_the_request_says_when_the_tip_arrived() -> None:
+    late = _known(first_move=1.43, from_request={"ratio": 4930.3, "band_time_s": 2.33, "known_band_time_s": 0.83})
+    text = controller_html(snapshot(known_omega0=late))
+    assert "×1.43" in text and "from the request: ∫|error| ×4,930 that of the known loop" in text
     assert "within 1 % at 2.33 s (known loop at 0.83 s)" in text
-    unheld = _known(from_request={"ratio": 180.6, "hold_s": 0.0, "band_time_s": None, "known_band_time_s": 0.83})
-    text = controller_html(snapshot(known_omega0=unheld))
-    assert "not held" in text and "×181" in text and "within 1 % not in the window" in text
+    never = _known(from_request={"ratio": 180.6, "band_time_s": None, "known_band_time_s": 0.83})
+    text = controller_html(snapshot(known_omega0=never))
+    assert "×181" in text and "within 1 % not in the window" in text
     assert "from the request" not in controller_html(snapshot(known_omega0=_known()))  # an older record: none
 
 

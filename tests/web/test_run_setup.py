@@ -9,7 +9,6 @@ import pytest
 import viser
 
 from flexarm_core import PARAM_SPECS, config_from_nested
-from flexarm_core.first_tuning import safe_tuning
 from web.browser import wait_for
 from web.controls import CHOICE_CONTROLS, PARAM_CONTROLS, ClientControls, assign_value, slider_value
 from web.fake_source import FakeSource
@@ -27,8 +26,7 @@ def page() -> Iterator[tuple[ClientControls, FakeSource]]:
 
 def test_run_setup_controls_come_from_param_specs() -> None:
     keys = {c.key for c in PARAM_CONTROLS if c.folder == "Run setup"} | {k for k, _ in CHOICE_CONTROLS}
-    assert keys == {"run.duration", "trajectory.moves", "trajectory.amplitude", "estimator.method",
-                    "controller.first_tuning"}
+    assert keys == {"run.duration", "trajectory.moves", "trajectory.amplitude", "estimator.method"}
     for control in PARAM_CONTROLS:
         spec = PARAM_SPECS[control.key]
         low, high = control.span()
@@ -44,22 +42,18 @@ def test_the_pages_run_setup_reaches_the_run(page: tuple[ClientControls, FakeSou
     assign_value(controls.params["trajectory.moves"], 3.0)
     assign_value(controls.params["trajectory.amplitude"], -0.5)
     assign_value(controls.choices["estimator.method"], "svf-ls")
-    assign_value(controls.choices["controller.first_tuning"], "safe")
     command = controls._start_command()
     assert command["type"] == "start"
     params = command["params"]  # type: ignore[typeddict-item]
     assert params["run"]["duration"] == 3.5 and params["trajectory"]["moves"] == 3
     assert params["trajectory"]["amplitude"] == -0.5 and params["estimator"]["method"] == "svf-ls"
-    assert params["controller"]["first_tuning"] == "safe"
     source.send(command)
     wait_for(lambda: source.snapshot()["phase"] == "running", timeout_s=30, what="running")
     snap = source.snapshot()
     assert snap["run"] is not None and snap["run"]["method"] == "svf-ls"
     run = snap["params"]
     assert (run["run"]["duration"], run["trajectory"]["moves"], run["trajectory"]["amplitude"]) == (3.5, 3, -0.5)
-    # the first controller is tuned safe, not at the guess: the page's "omega0 in use" says so
-    assert run["controller"]["first_tuning"] == "safe"
-    assert snap["omega0_used"] == pytest.approx(safe_tuning(config_from_nested(run)))
+    assert config_from_nested(run).estimator.method == "svf-ls"
 
 
 def test_a_value_outside_the_spec_is_refused_and_changes_nothing(page: tuple[ClientControls, FakeSource]) -> None:
