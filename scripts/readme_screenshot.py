@@ -5,9 +5,9 @@
 
 
 Starts the server on free loopback ports, runs the payload-change scenario in real
-time with 40 moves (the first move held for a probe, omega0 identified on it at ~0.2 s, the
-tip mass doubled at 3.7 s and re-identified by ~4.1 s, the next move held until that retune has
-settled; at PAYLOAD_CHANGE_S with ``--sequence``) and takes the picture
+time with 40 moves (omega0 identified on the first move at ~0.3 s, the tip mass doubled at
+3.7 s, near the end of the third move, and re-identified by ~4.0 s; at PAYLOAD_CHANGE_S with
+``--sequence``) and takes the picture
 once the browser shows t >= ``--at`` (after the sequence's frames, with ``--sequence``).
 ``--sequence DIR`` also writes an image sequence of a run whose payload changes at 12 s
 (``DIR/01-t1.34s.png`` ..., asked for at 0.1, 4, 12.5 and 17 s: after the first
