@@ -105,8 +105,8 @@ class ControllerParams:
             "default noise the amplifier chattered at +-10 V in half the samples on the softest arm (2.53 "
             "rad/s, 14 V RMS predicted). 2.5 V: a quarter of the +-10 V limit, so noise alone reaches it less "
             "than once in 10^4 samples; the amplifier clipped in 0-1 % of the samples at 2.5-3.8 rad/s instead "
-            "of 10-44 %, but the slower loop recovers more slowly from the guess's error (second move at 2.53 "
-            "rad/s: 42.6 mrad RMS against 0.7; 4 V: 2 % and 15.0 mrad; bench/bench_noise_voltage.py); 0 = no "
+            "of 11-47 %, but the slower loop recovers more slowly from the guess's error (second move at 2.53 "
+            "rad/s: 6.2 mrad RMS against 0.3; 4 V: 2 % and 1.6 mrad; bench/bench_noise_voltage.py); 0 = no "
             "limit (the paper's presets)"
         ),
     )  # fmt: skip
