@@ -106,7 +106,7 @@ class EstimatorParams:
     )
     auto_reidentify: bool = _p(
         True, "", None, None,
-        "restart identification when the model residual grows, or at a move with omega0 unidentified",
+        "restart identification when the residual grows or a move starts unidentified",
         detail=(
             "restart the identification when the residual monitor finds the model no longer fits (reason "
             "residual), and on the first sample of a move that starts while omega0 is not identified (one "

@@ -36,7 +36,9 @@ def test_payload_change_sweep_rows_are_single_runs() -> None:
 def test_light_arm_sweep_rows_report_loss_of_control() -> None:
     """Issue 9 finding 5 in a sweep (true omega0 80 rad/s, guess 9): the row says control was lost, as
     the single run's summary does."""
-    base = apply_overrides(Config(), {"run.duration": 1.2})
+    # the nominal reference: the defaults' provisional retunes from 0.12 s retune this arm before it is lost
+    base = apply_overrides(Config(), {"run.duration": 1.2, "controller.replan": False,
+                                      "controller.provisional_start": 0.0})  # fmt: skip
     point = grid_points([80.0], [9.0], [1.0], ["algebraic"], [0])[0]
     row = run_sweep([point], base=base, workers=1).rows()[0]
     s = simulate(sweep_config(base, point), seed=0).summary

@@ -179,13 +179,14 @@ def test_a_failed_identification_after_provisional_retunes_restarts_and_is_accep
     # 5x noise, 20 rad/s, the tip mass doubled at 3.7 s: the re-identification's first window (3.79 s, the end of
     # a move and the rest after it) does not settle. Before, its provisional retunes had left the controller on
     # its own running estimate, close enough that the residual monitor did not fire again: the run ended on a
-    # failed identification and an omega0 nobody vetted (16 of 16 runs of the trust cell). Now it restarts at once.
+    # failed identification and an omega0 nobody vetted (16 of 16 runs of the trust cell). Now it restarts: here
+    # the next move restarts it first (reason move; the provisional restart itself: the batch test below).
     cfg = _trust_cell_run(6, 16, ON)
     r = simulate(cfg, seed=6)
     idents = r.summary["identifications"]
     truth = omega0_from_tip_mass(2.0 * cfg.plant.tip_mass, stiffness=cfg.plant.stiffness, length=cfg.plant.length)
     assert any(e["type"] == "omega0_provisional" and e["t"] > 3.7 for e in r.events)
-    assert [d["reason"] for d in idents[-2:]] == ["residual", "provisional"]
+    assert [d["reason"] for d in idents[-2:]] == ["residual", "move"]
     assert idents[-2]["failure"] is not None
     last = idents[-1]
     assert last["accepted"]

@@ -55,6 +55,7 @@ def _known_loop_columns(omega0: float, seeds: int) -> tuple[Config, list[dict[st
         "plant.tip_mass": mass, "controller.omega0_initial": omega0, "controller.adapt": False,
         "sensors.torque_noise_std": NOISE, "run.duration": 6.0, "payload.change_time": None,
         "estimator.auto_reidentify": False, "run.known_shadow_max": 0.0,
+        "controller.replan": False, "controller.provisional_start": 0.0,  # no adaptation: nothing to re-plan
     })  # fmt: skip
     assert omega0_from_tip_mass(mass) == pytest.approx(omega0, rel=1e-9)
     return config, [simulate(config, seed=s).columns for s in range(seeds)]
@@ -110,9 +111,11 @@ def test_the_noise_of_the_running_fit_is_the_gauges() -> None:
 
 
 # The trust bench's runs that misfired on today's main (bench_trust.py's grid: run i has seed i and tip
-# mass i of 200 log-spaced over the allowed range): svf-ls at 2x noise, the payload-change scenario's held
-# moves, no payload change. Each accepted a right omega0 (within 0.2 %) in its first 0.25 s, and then the
-# monitor fired on noise at the start or the end of a move (ratio 0.20-0.23, "significance" 8-11).
+# mass i of 200 log-spaced over the allowed range): svf-ls at 2x noise, the payload-change scenario's moves
+# (then held for a probe), no payload change. Each accepted a right omega0 (within 0.2 %) in its first 0.25 s,
+# and then the monitor fired on noise at the start or the end of a move (ratio 0.20-0.23, "significance"
+# 8-11). On the nominal reference: with the defaults' re-plan and provisional retunes the windows of these
+# stiff arms (58-72 rad/s) end imprecise at 2x noise, so no omega0 is accepted for the monitor to judge.
 MISFIRED = (1, 6, 7, 14)
 
 
@@ -122,7 +125,7 @@ def test_a_right_omega0_is_not_reidentified_on_noise(run: int) -> None:
     config = apply_overrides(scenario_config("payload-change"), {
         "plant.tip_mass": mass, "estimator.method": "svf-ls", "estimator.auto_reidentify": True,
         "sensors.torque_noise_std": NOISE, "run.duration": 10.0, "payload.change_time": None,
-        "run.known_shadow_max": 0.0,
+        "run.known_shadow_max": 0.0, "controller.replan": False, "controller.provisional_start": 0.0,
     })  # fmt: skip
     truth = omega0_from_tip_mass(mass)
     idents = simulate(config, seed=run).summary["identifications"]

@@ -1,5 +1,5 @@
 """The page's "θt fixed ω0" trace of a payload-change run on the real lab, in headless Chromium: it moves
-when the run does (the run's holds replayed), against the reference drawn beside it, not 1.5 s ahead."""
+when the run does (both on the schedule), against the reference drawn beside it."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def test_the_fixed_trace_moves_with_the_run(lab: tuple[LiveServer, LabDashboardS
     run_id = wait_for(lambda: server.state()["run_id"], timeout_s=60, what="the run to start")
     record = server.wait_run_status(run_id, {"finished"}, timeout_s=120)
     starts = [m["t_start"] for m in record["summary"]["moves"]]
-    assert starts[0] == 1.5 and starts[2] > 4.5  # the first move held for a probe, the third until a retune
+    assert starts == [0.0, 1.5, 3.0, 4.5]  # on the schedule
     with chromium() as browsers:
         page = open_dashboard(browsers.new_context(), handle.port)
 
@@ -56,14 +56,9 @@ def test_the_fixed_trace_moves_with_the_run(lab: tuple[LiveServer, LabDashboardS
             chart = _chart(page, FIXED)
             x, fixed = _series(chart, FIXED)
             _, ref = _series(chart, REF)
-            return (x, fixed, ref) if x.size and np.isfinite(fixed[x > 8.0]).any() else None
+            return (x, fixed, ref) if x.size and np.isfinite(fixed[x > 5.5]).any() else None
 
         x, fixed, ref = wait_for(drawn, timeout_s=TIMEOUT_MS / 1000, what="the whole fixed-omega0 trace drawn")
-    # held: during the first move's hold the fixed loop only probes too; the loop that did not replay the hold
-    # was past 0.9 rad at 1 s. 0.1 rad: on the 0.05 rad probe the tip peaks at 0.072 rad at 0.16 s (seed 0,
-    # offline), the run's own tip as well (both tuned at the guess of 9 rad/s until the run identifies)
-    during_hold = (x < starts[0]) & np.isfinite(fixed)
-    assert during_hold.any() and np.abs(fixed[during_hold]).max() < 0.1
     # the moves out start together: each trace is halfway within 0.1 s of its reference (Fig. 6's arm leads
     # the reference by at most 0.105 rad; the 1 rad move takes 1 s, so its lead is a few hundredths of a second)
     for start in (starts[0], starts[2]):
