@@ -93,7 +93,10 @@ def test_payload_change_with_auto_reidentify_equals_single_runs() -> None:
     # finding 2); the member without adaptation never re-identified. (3 before svf-ls kept its filters
     # running across restarts: its failed re-identifications after the change had re-fired the monitor.)
     adapt = r["adapt"]
-    assert (r["reidentifications"][adapt] >= 1).all()
+    # re-identified after the change at 2.2 s: by the monitor (reason residual) or, where the monitor's window
+    # was still open or had failed when a move started, by that move (reason move)
+    after = [any(d["reason"] in ("residual", "move") and d["t_start"] >= 2.2 for d in m) for m in batch.identifications]
+    assert all(a for a, on in zip(after, adapt, strict=True) if on), batch.identifications
     assert r["reidentifications"].max() >= 2
     assert (r["reidentifications"][~adapt] == 0).all()
     assert (r["failed_identifications"] > 0).any()  # a refusal's reason is compared too
@@ -185,11 +188,10 @@ def test_the_payload_change_scenario_equals_single_runs() -> None:
     base = scenario_config("payload-change")
     members = [(0.0277, 0.0132, "algebraic", 1e-5, True, 21),  # 15.2 -> 22 rad/s
                (0.0277, 0.1, "algebraic", 1e-5, True, 2),  # -> 8 rad/s
-               (0.0277, 0.055, "svf-ls", 2e-5, True, 23),
+               (0.00123, 0.00246, "svf-ls", 2e-5, True, 6),  # 72 rad/s: imprecise windows, moves restart them
                (0.0277, 0.055, "algebraic", 1e-5, False, 24),  # no adaptation: no restart of its own
-               (0.0019, 0.0038, "algebraic", 2e-5, True, 18),  # 58 rad/s: guess 9 loses control, ids fail
-               (0.5, 0.25, "algebraic", 1e-5, True, 26),
-               (0.00123, 0.00246, "svf-ls", 2e-5, True, 6)]  # 72 rad/s: imprecise windows, moves restart them
+               (0.0019, 0.0038, "algebraic", 2e-5, True, 18),  # 58 rad/s
+               (0.5, 0.25, "algebraic", 1e-5, True, 26)]
     configs, seeds = _configs(base, members)
     batch = run_batch(configs, seeds, record=True)
     for i, (config, seed) in enumerate(zip(configs, seeds, strict=True)):

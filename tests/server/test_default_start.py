@@ -38,7 +38,11 @@ def test_the_default_start_runs_the_default_scenario(fresh: LiveServer) -> None:
     data = fresh.lab.store.columns(run_id)
     # the same code path and seed as `flexarm simulate`: the same samples, bit for bit
     np.testing.assert_array_equal(data["u"], offline.columns["u"])
-    assert record["summary"]["moves"] == offline.summary["moves"]
+    # the same moves (the offline summary adds the known-omega0 shadow's figures to each: simulate's, not the loop's)
+    keys = ("move", "t_start", "t_end", "rms_tip_error", "max_abs_tip_error")
+    assert [[m[k] for k in keys] for m in record["summary"]["moves"]] == [
+        [m[k] for k in keys] for m in offline.summary["moves"]]
+    assert record["summary"]["moves"][0]["t_start"] == 0.0  # the move on its schedule: no hold
 
 
 def test_an_experiment_with_no_scenario_runs_the_default_one(fresh: LiveServer) -> None:
