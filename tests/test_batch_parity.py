@@ -97,7 +97,7 @@ def test_payload_change_with_auto_reidentify_equals_single_runs() -> None:
     # was still open or had failed when a move started, by that move (reason move)
     after = [any(d["reason"] in ("residual", "move") and d["t_start"] >= 2.2 for d in m) for m in batch.identifications]
     assert all(a for a, on in zip(after, adapt, strict=True) if on), batch.identifications
-    assert r["reidentifications"].max() >= 2
+    assert max(sum(d["reason"] != "start" for d in m) for m in batch.identifications) >= 2  # residual or move
     assert (r["reidentifications"][~adapt] == 0).all()
     assert (r["failed_identifications"] > 0).any()  # a refusal's reason is compared too
     assert {e["type"] for ev in batch.events for e in ev} >= {

@@ -92,8 +92,10 @@ def test_svf_ls_goes_through_the_same_acceptance() -> None:
     it is accepted, and within 2 %. With the default settle extension the first window is accepted once
     it settles, within 2 % too."""
     for extension in (0.0, Config().estimator.settle_extension):
-        # on the paper's schedule (the move at t = 0, the freeze at Delta), the case this was found in
-        config = apply_overrides(Config(), {**PAPER_SCHEDULE,
+        # on the paper's schedule (the move at t = 0, the freeze at Delta) and the nominal reference, the case this
+        # was found in
+        config = apply_overrides(Config(), {**PAPER_SCHEDULE, "controller.replan": False,
+            "controller.provisional_start": 0.0,
             "plant.tip_mass": 1.0, "estimator.method": "svf-ls", "estimator.settle_extension": extension})  # fmt: skip
         s = simulate(config, seed=0).summary
         for ident in s["identifications"]:

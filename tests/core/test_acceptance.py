@@ -75,7 +75,10 @@ def test_band_is_the_tip_mass_range() -> None:
 @pytest.mark.parametrize("method", ["algebraic", "svf-ls"])
 @pytest.mark.parametrize("overrides", FINDING_1, ids=["tip-1kg", "tip-0.8kg", "stiff-8"])
 def test_off_nominal_identification_is_right_or_fails(overrides: dict[str, object], method: str) -> None:
-    config = apply_overrides(Config(), {**overrides, "estimator.method": method})
+    # the nominal reference: the defaults' provisional retunes set the omega0 in use before an identification is
+    # accepted, by design (tests/core/test_replan.py); this checks what the acceptance lets through
+    config = apply_overrides(Config(), {**overrides, "estimator.method": method, "controller.replan": False,
+                                        "controller.provisional_start": 0.0})  # fmt: skip
     for seed in (0, 1):
         r = simulate(config, seed=seed)
         c = r.columns
