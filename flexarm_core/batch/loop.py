@@ -5,10 +5,9 @@ sensors (encoder rounding, strain-gauge noise from the member's own
 ``default_rng(seed)`` in blocks of 4096 as :class:`flexarm_core.arm.sensors.Sensors`
 draws it), estimator and freeze/update, outer and inner GPI with the
 compensation (18) and saturation, plant. The reference is shared (one
-trajectory per batch) until a member's move is held (``trajectory.hold_probe``,
-:mod:`flexarm_core.batch.holds`); per member may differ: tip mass, initial omega0,
-adaptation on/off, sensor noise and encoder step, estimator method (members
-are grouped by method).
+trajectory per batch; :mod:`flexarm_core.batch.replan` re-plans it per member);
+per member may differ: tip mass, initial omega0, adaptation on/off, sensor noise
+and encoder step, estimator method (members are grouped by method).
 
 The identification (estimator, acceptance, residual monitor and automatic
 re-identification) is the single run's sequencing (:mod:`flexarm_core.identify.identification`, with the
@@ -34,7 +33,6 @@ from flexarm_core.arm.plant import ArmBatch
 from flexarm_core.arm.sensors import _NOISE_BLOCK
 from flexarm_core.batch.divergence import BatchDivergence
 from flexarm_core.batch.estimators import FROZEN, STATUS_NAMES
-from flexarm_core.batch.holds import BatchHolds
 from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.batch.replan import BatchReplan
 from flexarm_core.batch.result import RUN_FIELDS, BatchResult
@@ -45,6 +43,7 @@ from flexarm_core.control.plan import PlanCache, RunPlan
 from flexarm_core.control.trajectory import RestToRest
 from flexarm_core.run.record import COLUMNS
 from flexarm_core.run.summary import WITHIN
+from flexarm_core.supervise import move_gate
 
 # Keys that may differ between the members of one batch; everything else must be equal.
 VARYING_KEYS = (
@@ -65,12 +64,6 @@ def check_batch(configs: Sequence[Config]) -> None:
     """Raise ValueError if ``configs`` cannot share one batch (see :data:`VARYING_KEYS`)."""
     if not configs:
         raise ValueError("a batch needs at least one config")
-    if configs[0].trajectory.probe_per_noise > 0.0:  # one reference per batch; a sized probe is per member
-        raise ValueError(
-            "trajectory.probe_per_noise > 0 (a probe sized to each run's measured noise) is not modelled by the"
-            " batch engine, whose members share one reference; use flexarm_core.simulate, or"
-            " trajectory.probe_per_noise = 0 (a fixed probe_amplitude)"
-        )
     varying: dict[str, set[str]] = {}
     for key in VARYING_KEYS:
         group, name = key.split(".")
@@ -138,6 +131,21 @@ def run_batch(configs: Sequence[Config], seeds: Sequence[int], *, record: bool =
     for k in ("method", "status"):
         runs[k] = runs[k].astype(str)
     return BatchResult(runs, columns, idents, events, losses)
+
+
+def _gate_move(t: float, reference: RestToRest, ident: BatchIdentification) -> None:
+    """The shared reference's move due at ``t`` [s] starts; each member that re-identifies restarts its
+    identification where move_gate's rule says (AdaptiveController._gate_move per member)."""
+    reference.go()
+    est = ident.estimator
+    for b in np.flatnonzero(ident.auto).tolist():
+        last = ident.identifications[b][-1]
+        reason = move_gate.restart_at_move(
+            t, reidentify=True, running=bool(est.running[b]), restart_pending=bool(ident.restart[b]),
+            opened=last.t_start, last_accepted=last.accepted, last_verdict=last.verdict,
+        )  # fmt: skip
+        if reason is not None:
+            ident.ask(b, reason)
 
 
 def _noise(seeds: Sequence[int], stds: np.ndarray, n: int) -> np.ndarray:
@@ -222,10 +230,8 @@ class _Group:
         self.payload_due = cfg.payload.change_time  # RunSession._payload_due: the same for every member
         self.n_over_c = cfg.plant.gear_ratio / cfg.plant.stiffness
         self.reference = RestToRest(cfg.trajectory)
-        self.omega0 = omega0 = np.array([p.first_tuning for p in plans])  # AdaptiveController's first tuning
+        self.omega0 = omega0 = np.array([float(c.controller.omega0_initial) for c in configs])  # the guess
         self.ident = ident = BatchIdentification(configs, omega0=omega0)  # updates omega0 in place
-        # held moves (trajectory.hold_probe): each member's own reference from its first hold on
-        self.holds = BatchHolds(cfg.trajectory, ident.adapt) if cfg.trajectory.hold_probe > 0.0 else None
         self.div = BatchDivergence(cfg.divergence, size=B, sample_time=h, omega0=omega0)  # RunSession._watch's
         # the law and its retunes, the controller's (control_law.py); each member's outer pole its own config's
         outer = OuterGPI.lanes(plans[0].outer_gains, [p.outer for p in plans])
@@ -234,8 +240,7 @@ class _Group:
         # re-planning at omega0 updates and provisional retunes (controller.replan, provisional_start): replan.py's
         self.rp = None
         if cfg.controller.replan or cfg.controller.provisional_start > 0.0:
-            holds = self.holds
-            self.rp = BatchReplan(configs, plans, reference=self.reference, refs=holds.refs if holds else None,
+            self.rp = BatchReplan(configs, plans, reference=self.reference, refs=None,
                                   law=self.law, retune=self.retune, events=ident.events)  # fmt: skip
             ident.replan_window = self.rp.window
         self.w_true = self.arm.omega0
@@ -246,15 +251,13 @@ class _Group:
         """AdaptiveController._retune_omega0 for member ``b`` at ``t`` [s], to its ``omega0[b]``."""
         w = float(self.omega0[b])
         self.law.retune(b, self.plans[b].outer_tuning(self.configs[b], w)[1], None, 1.0 / (w * w))
-        if self.holds is not None:
-            self.holds.t_retuned[b] = t
 
     def period(self, k: int) -> None:
         """Sample ``k``: read, control, watch, write, record (``RunSession.step``)."""
         t = k * self.h
         if self.payload_due is not None and t >= self.payload_due - 1e-9:  # RunSession._apply_payload, before the read
             self._payload_change(t)
-        arm, ident, holds = self.arm, self.ident, self.holds
+        arm, ident = self.arm, self.ident
         # --- read (SimulatedArm.read) ---
         x0 = arm.x[0]
         theta_m = np.where(self.has_q, np.round(x0 / self.q_safe) * self.q_safe, x0)
@@ -263,18 +266,16 @@ class _Group:
         # --- controller.step ---
         theta_t = theta_m - self.n_over_c * gamma
         first = ident.first_open.copy()
-        if holds is not None:
-            holds.gate(t, ident)  # AdaptiveController._gate_move, before the identification takes the sample
+        if self.reference.due(t) is not None:  # AdaptiveController._gate_move, before the identification's sample
+            _gate_move(t, self.reference, ident)
         running, accepted = ident.take(t, theta_m, gamma)
         if accepted is not False and accepted.any():
-            if holds is not None:
-                holds.retuned(t, accepted, accepted=True)
             for b in np.flatnonzero(accepted).tolist():  # AdaptiveController._retune_omega0: at this sample's law
                 self.retune(b, t)
         window = running & first
         if window.any():
             self.tally.window(k, window, ident)
-        r = self.reference.evaluate(t) if holds is None else holds.evaluate(t)
+        r = self.reference.evaluate(t)
         if self.rp is not None:  # AdaptiveController.step: Replanner.reference after the identification
             r = self.rp.reference_at(t, theta_m, gamma, r, ident=ident, omega0=self.omega0)
         u, sat, theta_m_ref = self.law.step(theta_t, theta_m, gamma, *r)

@@ -111,12 +111,15 @@ def test_noise_free_data_are_precise_and_the_gate_compares_squares() -> None:
 
 def _trust_run(max_sd: float) -> tuple[float, float, list[dict[str, object]]]:
     """Run 18 of bench_trust's 2x-noise cell without a payload change (seed 18, tip mass 18 of 200 on its
-    log grid: true omega0 58.5 rad/s), the first tuning safe and the freeze at Delta with a 0.5 s settle
-    extension: main accepted 59.72 rad/s there, +2.0 % off, settled and agreeing with the fit within 1 %."""
+    log grid: true omega0 58.5 rad/s), the first controller tuned at 14.115 rad/s (the lowest tuning stable on
+    every arm of the tip-mass range, where guess 9 loses control of this one), the freeze at Delta with a 0.5 s
+    settle extension, the reference not re-planned: main accepted 59.72 rad/s there, +2.0 % off, settled and
+    agreeing with the fit within 1 %."""
     masses = np.geomspace(0.001, 1.0, 200)
     cfg = payload_unheld({
         "plant.tip_mass": float(masses[18]), "sensors.torque_noise_std": 2e-5, "run.duration": 10.0,
-        "payload.change_time": None, "controller.first_tuning": "safe", "estimator.early_update": False,
+        "payload.change_time": None, "controller.omega0_initial": 14.115026453435972,
+        "controller.replan": False, "controller.provisional_start": 0.0, "estimator.early_update": False,
         "estimator.settle_extension": 0.5, "estimator.max_sd": max_sd, "run.known_shadow_max": 0.0,
     })  # fmt: skip
     truth = omega0_from_tip_mass(cfg.plant.tip_mass, stiffness=cfg.plant.stiffness, length=cfg.plant.length)
@@ -158,11 +161,13 @@ def test_the_defaults_wait_for_a_precise_window_where_main_accepted_an_early_upd
     """bench_trust with the defaults (guess 9, the payload-change scenario's early update), no payload
     change: main accepted the first identification 0.21-0.26 s into its window, ``main_off`` above the
     truth (52.7 and 53.7 rad/s, whose windows' spread was 1.1 and 1.7 %). With the defaults' max_sd and settle
-    extension the run's identifications that are accepted are within 2 %, and one is."""
+    extension the run's identifications that are accepted are within 2 %, and one is. On the nominal reference:
+    with the re-plan and provisional retunes this arm's windows end imprecise at 2x noise (none accepted)."""
     masses = np.geomspace(0.001, 1.0, 200)
     cfg = apply_overrides(scenario_config("payload-change"), {
         "plant.tip_mass": float(masses[index]), "sensors.torque_noise_std": noise, "run.duration": 10.0,
-        "payload.change_time": None, "run.known_shadow_max": 0.0,
+        "payload.change_time": None, "run.known_shadow_max": 0.0, "controller.replan": False,
+        "controller.provisional_start": 0.0,
     })  # fmt: skip
     truth = omega0_from_tip_mass(cfg.plant.tip_mass, stiffness=cfg.plant.stiffness, length=cfg.plant.length)
     idents = simulate(cfg, seed=index).summary["identifications"]
