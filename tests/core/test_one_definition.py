@@ -201,10 +201,10 @@ def _laws(config: Config, omegas: np.ndarray) -> tuple[ControlLaw, list[ControlL
     p0 = plans[0]
     batch = ControlLaw(config, OuterGPI.lanes(p0.outer_gains, [p.outer for p in plans]),
                        InnerGPI(p0.inner_gains, p0.inner, anti_windup=config.controller.anti_windup, size=SIZE),
-                       np.array([1.0 / p.first_tuning**2 for p in plans]))  # fmt: skip
+                       np.array([1.0 / float(w) ** 2 for w in omegas]))  # fmt: skip
     singles = [ControlLaw(config, OuterGPI(p.outer_gains, p.outer),
                           InnerGPI(p.inner_gains, p.inner, anti_windup=config.controller.anti_windup),
-                          1.0 / p.first_tuning**2) for p in plans]  # fmt: skip
+                          1.0 / float(w) ** 2) for p, w in zip(plans, omegas, strict=True)]  # fmt: skip
     return batch, singles, plans
 
 
