@@ -197,20 +197,30 @@ class ReplanWindow:
         h, g0 = self.h, self.g_last
         i2 = self.i2 + (h * self.i1 + h * h * (2.0 * g0 + gamma) / 6.0)
         i1 = self.i1 + h * (g0 + gamma) / 2.0
-        self.i2, self.i1 = select(new, 0.0, i2), select(new, 0.0, i1)
-        self.t_start = select(new, t_start, self.t_start)
-        self.n = select(new, 0, self.n) + 1
-        self.provisional_in_window = select(new, 0, self.provisional_in_window)
+        if new is False:  # one run's window goes on (select(False, a, b) is b: the same floats, fewer calls)
+            self.i2, self.i1 = i2, i1
+            self.n += 1
+        else:
+            self.i2, self.i1 = select(new, 0.0, i2), select(new, 0.0, i1)
+            self.t_start = select(new, t_start, self.t_start)
+            self.n = select(new, 0, self.n) + 1
+            self.provisional_in_window = select(new, 0, self.provisional_in_window)
         self.g_last = gamma
         tau, tip = t - self.t_start, theta_m - self.n_over_c * gamma
         i2 = self.i2
         terms = (1.0, tau, tau * tau, tip, tip * tau, i2, i2 * tau, tip * tip, tip * i2, i2 * i2)
-        self.sums = [select(new, 0.0, s) + x for s, x in zip(self.sums, terms, strict=True)]
+        if new is False:
+            self.sums = [s + x for s, x in zip(self.sums, terms, strict=True)]
+        else:
+            self.sums = [select(new, 0.0, s) + x for s, x in zip(self.sums, terms, strict=True)]
 
     def provisional_due(self, t: float, *, open_: Any, at_rest: Any, opened: Any) -> Any:
         """Whether a provisional retune is due at ``t`` [s]: ``open_`` (an adapting loop identifying), in motion,
         ``provisional_start`` after the motion began for an identification ``opened`` [s] since then (the motion's
         own excitation), then every ``provisional_period``."""
+        if open_ is False:  # one run not identifying: what the lines below give for it, in fewer calls
+            self.next_provisional = math.inf
+            return False
         nxt = select(open_, self.next_provisional, math.inf)
         nxt = select(open_ & at_rest, math.nan, nxt)  # armed: the schedule starts with the next motion
         moving = open_ & (at_rest ^ True)
@@ -224,6 +234,10 @@ class ReplanWindow:
     def changed(self, omega0: Any) -> Any:
         """Where ``omega0`` [rad/s] moved by more than :data:`STEP` since the last re-plan (or the start)."""
         last = self.omega0_last
+        if last.__class__ is float:  # one run: a float comparison with NaN warns of nothing
+            moved = (last == last) & (abs(omega0 - last) > STEP * last)
+            self.omega0_last = omega0 if moved or last != last else last
+            return moved
         with np.errstate(invalid="ignore"):
             moved = (last == last) & (abs(omega0 - last) > STEP * last)
         self.omega0_last = select(moved | (last != last), omega0, last)
