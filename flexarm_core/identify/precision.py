@@ -48,6 +48,7 @@ import numpy as np
 
 from flexarm_core.identify.lowpass import zoh_coefficients
 from flexarm_core.identify.residual import FIT_ZETA, as_lane, filtered_second_derivative, fit_filter_wn
+from flexarm_core.lanes import quotient
 
 
 class FitNoise:
@@ -184,7 +185,8 @@ def fit_variance(noise: FitNoise, samples: Any, w_sq: Any, s_pp: Any, n_over_c: 
 
     Positional arguments allowed: the residual monitor's running fit calls it on most samples of a run."""
     energy = noise.energy(w_sq)
-    return noise_variance(noise.s_g2, samples) * n_over_c * n_over_c * energy / (s_pp * s_pp)
+    # NaN where s_pp^2 underflows to 0 (s_pp ~ 1e-254 on a window that barely moved): no precision, not a crash
+    return quotient(noise_variance(noise.s_g2, samples) * n_over_c * n_over_c * energy, s_pp * s_pp)
 
 
 def relative_sd(variance: Any, w_sq: Any) -> Any:

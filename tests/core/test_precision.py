@@ -175,3 +175,14 @@ def test_the_defaults_wait_for_a_precise_window_where_main_accepted_an_early_upd
     assert accepted, idents
     for value in accepted:
         assert abs(value / truth - 1.0) <= 0.02 < main_off, (value, truth)
+
+
+def test_a_fit_whose_s_pp_squared_underflows_has_no_precision_and_does_not_crash() -> None:
+    """A random configuration's window that barely moved had S_pp = 1.55e-254 > 0: S_pp^2 underflows to 0 and the
+    float division raised ZeroDivisionError at the run's end (its failure reason). It is NaN, as on arrays."""
+    noise = FitNoise(sample_time=H)
+    for k in range(60):  # some noise measured, so only the denominator is degenerate
+        noise.take(1e-3 * math.sin(k), 1e-3 * math.cos(3 * k))
+    assert math.isnan(fit_variance(noise, 50, 5849.39, 1.5547653213734094e-254, N_OVER_C))
+    batch = fit_variance(noise, 50, np.array([5849.39]), np.array([1.5547653213734094e-254]), N_OVER_C)
+    assert np.isnan(batch).all()
