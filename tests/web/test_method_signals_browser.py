@@ -97,7 +97,10 @@ def test_the_picker_draws_the_methods_signals_and_disabled_sliders_keep_their_ha
         assert not set(labels.values()) & set(before)  # hidden until picked
         for key in KEYS:
             s = SIGNAL_BY_KEY[key]
-            _field(page, f"show {s.label} ({s.unit})").check(force=True, timeout=TIMEOUT_MS)
+            box = _field(page, f"show {s.label} ({s.unit})")
+            # a click event on the box itself, not at its screen spot: each plot the picker adds above it moves
+            # the picker, and a click at a spot read before the move can miss ("did not change its state")
+            box.dispatch_event("click", timeout=TIMEOUT_MS)
             # its plot appears above the picker and moves it: the next click waits for the layout
             page.wait_for_function(
                 "(l) => Object.values(window.__viserTestpoints.uplots).some(p => p.chart.series[1].label === l)",
