@@ -240,7 +240,7 @@ class _Group:
         # re-planning at omega0 updates and provisional retunes (controller.replan, provisional_start): replan.py's
         self.rp = None
         if cfg.controller.replan or cfg.controller.provisional_start > 0.0:
-            self.rp = BatchReplan(configs, plans, reference=self.reference, refs=None,
+            self.rp = BatchReplan(configs, plans, reference=self.reference,
                                   law=self.law, retune=self.retune, events=ident.events)  # fmt: skip
             ident.replan_window = self.rp.window
         self.w_true = self.arm.omega0

@@ -57,11 +57,10 @@ class BatchReplan:
     """The re-plan of B members sharing ``configs[0]``'s controller keys (VARYING_KEYS: replan keys are common).
 
     ``law``: the members' law, whose retune in progress a join applies at once; ``retune(b, t)``: member b
-    retuned at ``t`` [s] to its omega0 in use (a provisional retune); ``reference`` the shared nominal, ``refs``
-    each member's (a held move's) or None.
+    retuned at ``t`` [s] to its omega0 in use (a provisional retune); ``reference`` the shared nominal.
     """
 
-    def __init__(self, configs: Sequence[Config], plans: Sequence[RunPlan], *, reference: Any, refs: Any,
+    def __init__(self, configs: Sequence[Config], plans: Sequence[RunPlan], *, reference: Any,
                  law: ControlLaw, retune: Callable[[int, float], None],
                  events: list[list[dict[str, Any]]]) -> None:  # fmt: skip
         B = len(configs)
@@ -70,7 +69,7 @@ class BatchReplan:
         self.window = ReplanWindow(configs[0], size=B)
         self.band = (np.array([p.band[0] for p in plans]), np.array([p.band[1] for p in plans]))
         self.bank = JoinBank(B)
-        self.reference, self.refs = reference, refs
+        self.reference = reference
         self.law, self.retune, self.events = law, retune, events
         self.joins: list[list[dict[str, float]]] = [[] for _ in range(B)]  # every re-plan, as Replanner.joins
         self._first = True
@@ -115,9 +114,8 @@ class BatchReplan:
         bank = self.bank
         mine = tuple(float(x[b]) if isinstance(x, np.ndarray) else x for x in nominal)
         d4 = bank.joins[b].evaluate(t)[4] if bank.active[b] else 0.0
-        ref = self.refs[b] if self.refs is not None else self.reference
         w = float(omega0[b])
-        join = plan_join(self.window, b, reference=ref, t=t, omega0=w, gamma=gamma, nominal=mine, d4=d4,
+        join = plan_join(self.window, b, reference=self.reference, t=t, omega0=w, gamma=gamma, nominal=mine, d4=d4,
                          config=self.configs[b])  # fmt: skip
         if join is None:
             return
