@@ -8,8 +8,8 @@ from flexarm_core import Config, ParamError, apply_overrides, scenario_config, s
 from flexarm_core.config.params import TrajectoryParams
 from flexarm_core.config.scenarios import PAPER_SCHEDULE
 from flexarm_core.control.trajectory import RestToRest
+from flexarm_core.identify.acceptance import omega0_band
 from flexarm_core.identify.estimator import AlgebraicEstimator, EstimatorStatus, Omega0Estimator
-from flexarm_core.identify.supervisor import omega0_band
 from flexarm_core.identify.svf_ls import SVFLeastSquaresEstimator
 from flexarm_core.run.controller import AdaptiveController
 

@@ -11,9 +11,9 @@ member, ``tau = t - t_start`` too; a member's ``status`` is an index into
 from __future__ import annotations
 
 from flexarm_core.config.params import Config
+from flexarm_core.identify.acceptance import omega0_band
 from flexarm_core.identify.estimator import STATUSES, CandidateMethod, EstimatorStatus, Omega0Estimator
 from flexarm_core.identify.methods import ESTIMATORS
-from flexarm_core.identify.supervisor import omega0_band
 
 NOT_READY, READY, FROZEN, FAILED = (STATUSES.index(s) for s in EstimatorStatus)  # a member's status codes
 STATUS_NAMES = tuple(s.value for s in STATUSES)

@@ -29,7 +29,7 @@ import numpy as np
 from flexarm_core.batch import RUN_FIELDS, BatchResult, run_batch
 from flexarm_core.config.params import Config, ParamError, tip_mass_from_omega0
 from flexarm_core.control.plan import PlanCache, RunPlan
-from flexarm_core.identify import supervisor
+from flexarm_core.identify import acceptance
 from flexarm_core.run.configure import apply_overrides
 
 #: about this many runs per task: the batch engine's per-sample cost is mostly per call, not per member
@@ -54,11 +54,11 @@ SWEEP_FIELDS: tuple[str, ...] = ("index", "noise_scale", *RUN_FIELDS)  # the CSV
 def omega0_range(base: Config | None = None) -> tuple[float, float]:
     """The omega0 [rad/s] the tip-mass range of PARAM_SPECS allows for ``base``'s stiffness and length.
 
-    :func:`~flexarm_core.identify.supervisor.omega0_range`, the one definition the estimator's plausible band is
+    :func:`~flexarm_core.identify.acceptance.omega0_range`, the one definition the estimator's plausible band is
     built on.
     """
     plant = (base or Config()).plant
-    return supervisor.omega0_range(stiffness=plant.stiffness, length=plant.length)
+    return acceptance.omega0_range(stiffness=plant.stiffness, length=plant.length)
 
 
 def sweep_config(base: Config, point: SweepPoint) -> Config:

@@ -14,7 +14,7 @@ from flexarm_core.config.param_spec import param as _p
 class EstimatorParams:
     """omega0 estimator: the algebraic method (eqs 11, 15, 16) or the SVF least-squares baseline.
 
-    The freeze/settle/acceptance/residual rules are shared by both methods (:mod:`flexarm_core.identify.supervisor`);
+    The freeze/settle/acceptance/residual rules are shared by both methods (:mod:`flexarm_core.identify.acceptance`);
     the plausible omega0 band is not a setting: it follows from the plant.tip_mass range.
     """
 
@@ -99,7 +99,7 @@ class EstimatorParams:
         "judge each identification by the acceptance tests; false: the paper's (none)",
         detail=(
             "judge each identification by the acceptance tests (conditioning, plausible, excited, settled, "
-            "precise, recent, fits: flexarm_core/identify/supervisor.py) before the controller may use it; false: the "
+            "precise, recent, fits: flexarm_core/identify/acceptance.py) before the controller may use it; false: the "
             "candidate at the freeze is taken as it is, the paper's rule (its presets' setting); a quotient "
             "that is not a positive number, or lies beyond 0.9 of the Nyquist frequency, still cannot be used"
         ),

@@ -26,7 +26,7 @@ from flexarm_core.config.params import Config
 from flexarm_core.control.discrete import inner_discrete
 from flexarm_core.control.gpi import InnerDiscrete, InnerGains, OuterDiscrete, OuterGains, inner_gains
 from flexarm_core.control.tuning import PoleTable, outer_tuning, pole_table, pole_table_key
-from flexarm_core.identify.supervisor import omega0_band
+from flexarm_core.identify.acceptance import omega0_band
 
 #: plans and tables a :class:`PlanCache` keeps by default (a server meets one or two configurations
 #: per run; a sweep over noise levels one table per level)

@@ -39,7 +39,7 @@ from flexarm_core.control.gpi import (
     transfer_functions,
 )
 from flexarm_core.control.noise_voltage import noise_voltage_rms
-from flexarm_core.identify.supervisor import omega0_band
+from flexarm_core.identify.acceptance import omega0_band
 
 #: the slowest outer pole the limit may choose, as a fraction of controller.outer_pole (0.5 rad/s of
 #: the default 10): the tracking of the moves is then left to the feedforward (23) almost alone

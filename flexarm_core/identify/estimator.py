@@ -28,15 +28,15 @@ import numpy as np
 
 from flexarm_core.config.params import EstimatorParams
 from flexarm_core.identify import judge
-from flexarm_core.identify.lowpass import LowPass2, zoh_coefficients
-from flexarm_core.identify.precision import FitNoise
-from flexarm_core.identify.residual import LinkFilter, LinkFit, as_lane
-from flexarm_core.identify.running_fit import RunningFit, contradicts, recent_words
-from flexarm_core.identify.supervisor import (
+from flexarm_core.identify.acceptance import (
     Verdict,
     excitation_rms,
     excited,
 )
+from flexarm_core.identify.lowpass import LowPass2, zoh_coefficients
+from flexarm_core.identify.precision import FitNoise
+from flexarm_core.identify.residual import LinkFilter, LinkFit, as_lane
+from flexarm_core.identify.running_fit import RunningFit, contradicts, recent_words
 from flexarm_core.lanes import any_of, fmax, quotient, reset, select
 
 
@@ -75,7 +75,7 @@ class Omega0Estimator:
     """What every omega0 identification method shares: restart, the link fit, and judging by the supervisor.
 
     One definition for one run (``size`` None: floats, ``status`` an :class:`EstimatorStatus`, ``verdict``
-    a :class:`~flexarm_core.identify.supervisor.Verdict`, ``running`` a bool) and for the batch engine's B members
+    a :class:`~flexarm_core.identify.acceptance.Verdict`, ``running`` a bool) and for the batch engine's B members
     (``size`` B: (B,) arrays, ``status`` the index of the member's status in :data:`STATUSES`, ``verdict``
     the Verdict's int; members restart apart, ``restart(..., members=mask)``).
 
@@ -89,7 +89,7 @@ class Omega0Estimator:
     takes one sample of the window and returns the raw candidate omega0^2 [rad^2/s^2] with a flag
     saying whether the method considers it well conditioned. This class turns candidates into ``estimate``,
     ``status`` and ``settled_at``, and ends the identification with the
-    :func:`flexarm_core.identify.supervisor.verdict` on the candidate (:mod:`flexarm_core.identify.judge`'s steps), the
+    :func:`flexarm_core.identify.acceptance.verdict` on the candidate (:mod:`flexarm_core.identify.judge`'s steps), the
     same way for every method: ``frozen`` (accepted, ``frozen_value``) or ``failed`` (``failure``, or
     :meth:`reason` of a member, says why).
 
@@ -102,7 +102,7 @@ class Omega0Estimator:
     sample_time : float
         Ts [s].
     band : (float, float)
-        The plausible omega0 [rad/s], :func:`flexarm_core.identify.supervisor.omega0_band` of the plant.
+        The plausible omega0 [rad/s], :func:`flexarm_core.identify.acceptance.omega0_band` of the plant.
     size : int or None
         B members of a batch, or None for one run.
     """

@@ -18,9 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from flexarm_core.identify.acceptance import Verdict
 from flexarm_core.identify.estimator import Omega0Estimator
 from flexarm_core.identify.monitor import ResidualMonitor, mismatch_event
-from flexarm_core.identify.supervisor import Verdict
 from flexarm_core.lanes import any_of, at, members, put
 
 

@@ -10,10 +10,10 @@ the window's fit.
    last ``settle_window``'s have settled;
 3. :func:`gates`: whether an identification may end now (``may_accept``: an early update, or
    Delta reached) and whether it must (``final``: Delta and its settle extension over);
-4. :func:`fit_spread` and :func:`decide`: the verdict (:func:`flexarm_core.identify.supervisor.verdict`)
+4. :func:`fit_spread` and :func:`decide`: the verdict (:func:`flexarm_core.identify.acceptance.verdict`)
    on the six conditions,
    from the window's fit and its spread; with ``estimator.acceptance`` false (the paper's rule)
-   only the band of :func:`flexarm_core.identify.supervisor.acceptance_off_band` and the gates apply;
+   only the band of :func:`flexarm_core.identify.acceptance.acceptance_off_band` and the gates apply;
 5. :func:`failure_reason`: a failed identification's reason in words.
 """
 
@@ -25,8 +25,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.config.params import EstimatorParams
-from flexarm_core.identify.precision import FitNoise, fit_variance, precise, relative_sd
-from flexarm_core.identify.supervisor import (
+from flexarm_core.identify.acceptance import (
     Verdict,
     acceptance_off_band,
     excitation_rms,
@@ -36,6 +35,7 @@ from flexarm_core.identify.supervisor import (
     settled,
     verdict,
 )
+from flexarm_core.identify.precision import FitNoise, fit_variance, precise, relative_sd
 from flexarm_core.lanes import select, sqrt
 
 
@@ -51,7 +51,7 @@ def candidate(omega0_sq: Any, conditioned: Any, *, checks: bool) -> Any:
 def admitted(value: Any, tau: Any, *, params: EstimatorParams, band: tuple[float, float], sample_time: float) -> Any:
     """The candidate ``value`` [rad/s] at ``tau`` [s] since the restart counts: past ``min_time`` and in the band
     (the plant's with ``acceptance``, else
-     :func:`~flexarm_core.identify.supervisor.acceptance_off_band`); False for NaN."""
+     :func:`~flexarm_core.identify.acceptance.acceptance_off_band`); False for NaN."""
     lo, hi = band if params.acceptance else acceptance_off_band(sample_time)
     return (tau >= params.min_time) & plausible(value, lo, hi)
 
@@ -61,7 +61,7 @@ class SettleRing:
 
     One run keeps a list of n floats, a batch a (B, n) array with a slot per member (members restart
     apart); the rule is the same: a candidate not admitted empties the ring, and the window has
-    settled once it is full and its extremes pass :func:`flexarm_core.identify.supervisor.settled`.
+    settled once it is full and its extremes pass :func:`flexarm_core.identify.acceptance.settled`.
     """
 
     def __init__(self, n: int, size: int | None = None) -> None:
@@ -124,7 +124,7 @@ def decide(
     *, params: EstimatorParams, final: Any, may_accept: Any, good: Any, steady: Any, value: Any, sum_ap: Any,
     sum_pp: Any, variance: Any, w_sq: Any, excited: Any, contradicted: Any,
 ) -> np.ndarray:  # fmt: skip
-    """The :class:`~flexarm_core.identify.supervisor.Verdict` codes (int8; 0-d for one run)
+    """The :class:`~flexarm_core.identify.acceptance.Verdict` codes (int8; 0-d for one run)
     of the candidates judged now.
 
     ``good``: :func:`admitted`; ``steady``: settled over the last ``settle_window``; ``sum_ap``, ``sum_pp``:

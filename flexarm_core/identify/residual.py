@@ -11,7 +11,7 @@ noise; with ``phi = (n/c) F Gamma_coup``::
 is linear in omega0^2. Its least-squares fit over a window is an estimate of
 omega0^2 from measured signals only, independent of the method that
 identified omega0: the supervisor compares a candidate with the omega0 in use
-on the sums of a window (:func:`flexarm_core.identify.supervisor.fits`), and
+on the sums of a window (:func:`flexarm_core.identify.acceptance.fits`), and
 :class:`ResidualMonitor` compares the fit over the last ``residual_window``
 with the omega0 in use to detect a payload change
 (:class:`flexarm_core.identify.monitor.ResidualMonitor`).

@@ -4,7 +4,7 @@ One call of :meth:`AdaptiveController.step` is one control period:
 
 1. tip from the sensors, ``theta_t = theta_m - (n/c) Gamma_coup`` (30);
 2. the estimator takes the sample (:mod:`flexarm_core.identify.identification`); when its identification ends accepted
-   (:mod:`flexarm_core.identify.supervisor`) the outer loop is retuned with the new
+   (:mod:`flexarm_core.identify.acceptance`) the outer loop is retuned with the new
    omega0 (certainty equivalence), when it ends failed the omega0 stays;
 3. between identifications, the residual monitor checks the model still fits
    and restarts the identification at the next sample when it does not (a

@@ -12,7 +12,7 @@ from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Fie
 
 from flexarm_core import PARAM_SPECS, SCENARIOS
 from flexarm_core.config.scenarios import DEFAULT_SCENARIO
-from flexarm_core.identify.supervisor import omega0_range
+from flexarm_core.identify.acceptance import omega0_range
 from server.api.param_schema import PARAMS_REF, spec_schema
 
 #: checked by flexarm_core (ranges, feasibility); the schema shows every key with its range

@@ -27,7 +27,7 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
 from flexarm_core import Config
-from flexarm_core.identify.supervisor import omega0_range
+from flexarm_core.identify.acceptance import omega0_range
 from server.api.errors import PARAM_COMBINATION
 from server.api.param_schema import PARAMS_SCHEMA, params_schema
 from server.jobs.budget import BUDGET_EXCEEDED, MAX_RUNS, SAMPLE_BYTES

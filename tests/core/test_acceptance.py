@@ -15,8 +15,7 @@ from hypothesis import strategies as st
 from flexarm_core import Config, RunSession, apply_overrides, scenario_config, simulate
 from flexarm_core.batch.sweep import omega0_range as sweep_omega0_range
 from flexarm_core.config.params import PARAM_SPECS
-from flexarm_core.identify.precision import precise
-from flexarm_core.identify.supervisor import (
+from flexarm_core.identify.acceptance import (
     BAND_MARGIN,
     Verdict,
     excited,
@@ -27,6 +26,7 @@ from flexarm_core.identify.supervisor import (
     settled,
     verdict,
 )
+from flexarm_core.identify.precision import precise
 from tests.mechanisms_on import with_mechanisms
 from tests.unheld import payload_unheld
 

@@ -33,8 +33,8 @@ from scipy.integrate import cumulative_trapezoid
 from flexarm_core import Config, RunSession, apply_overrides, tip_mass_from_omega0
 from flexarm_core.arm.plant import ArmPlant
 from flexarm_core.config.scenarios import PAPER_SCHEDULE
+from flexarm_core.identify.acceptance import omega0_band
 from flexarm_core.identify.estimator import AlgebraicEstimator, EstimatorStatus
-from flexarm_core.identify.supervisor import omega0_band
 from tests.mechanisms_on import with_mechanisms
 
 TS = 2e-3  # s, the paper's sample time

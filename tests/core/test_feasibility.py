@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from flexarm_core import Config, RunSession, apply_overrides, config_from_nested, simulate
 from flexarm_core.config.params import PARAM_SPECS, ParamError, ParamSpec
-from flexarm_core.identify.supervisor import omega0_band
+from flexarm_core.identify.acceptance import omega0_band
 
 
 def test_the_issues_configuration_is_refused_naming_a3_and_the_motor() -> None:

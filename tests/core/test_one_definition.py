@@ -18,13 +18,13 @@ from flexarm_core.control.control_law import ControlLaw
 from flexarm_core.control.gpi import InnerGPI, OuterGPI
 from flexarm_core.control.plan import RunPlan, prepare_run
 from flexarm_core.identify import judge
+from flexarm_core.identify.acceptance import Verdict, omega0_band
 from flexarm_core.identify.estimator import STATUSES
 from flexarm_core.identify.identification import IdentificationSequence
 from flexarm_core.identify.methods import ESTIMATORS
 from flexarm_core.identify.monitor import ResidualMonitor
 from flexarm_core.identify.precision import FitNoise
 from flexarm_core.identify.running_fit import RunningFit
-from flexarm_core.identify.supervisor import Verdict, omega0_band
 from flexarm_core.lanes import at
 from flexarm_core.run.configure import apply_overrides
 

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from flexarm_core import apply_overrides, omega0_from_tip_mass, scenario_config, simulate
+from flexarm_core.identify.acceptance import Verdict, explain
 from flexarm_core.identify.precision import FitNoise, fit_variance, noise_variance, precise, relative_sd
 from flexarm_core.identify.residual import LinkFilter, LinkFit
-from flexarm_core.identify.supervisor import Verdict, explain
 from tests.unheld import payload_unheld
 
 H = 2e-3  # s, the default sample time

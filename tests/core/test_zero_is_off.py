@@ -21,7 +21,7 @@ import pytest
 from flexarm_core import PARAM_SPECS, Config, RunResult, RunSession, apply_overrides, scenario_config, simulate
 from flexarm_core import tip_mass_from_omega0 as tip_mass
 from flexarm_core.config.params import config_to_flat
-from flexarm_core.identify.supervisor import omega0_band
+from flexarm_core.identify.acceptance import omega0_band
 from tests.mechanisms_on import with_mechanisms
 
 DEFAULTS = config_to_flat(Config())
