@@ -12,8 +12,11 @@ from pathlib import Path
 import pytest
 
 CORE = Path(__file__).resolve().parent.parent / "flexarm_core"
-#: the layers in reading order; lanes.py is below all of them and ``flexarm_core/__init__`` above
-LAYERS = ["lanes", "config", "arm", "identify", "control", "supervise", "run", "batch"]
+#: the modules below every layer (no subpackage of their own)
+BELOW = ("lanes", "events")
+#: the layers in reading order; BELOW below all of them and ``flexarm_core/__init__`` above
+LAYERS = [*BELOW, "config", "arm", "identify", "control", "supervise", "run", "batch"]
+PACKAGES = LAYERS[len(BELOW):]  # the subpackages
 
 
 def _layer(path: Path) -> str:
@@ -46,9 +49,9 @@ def later_imports(files: list[Path]) -> list[str]:
 
 
 def test_every_module_is_in_a_layer() -> None:
-    strays = [f.name for f in CORE.glob("*.py") if f.stem not in {"__init__", "lanes"}]
+    strays = [f.name for f in CORE.glob("*.py") if f.stem not in {"__init__", *BELOW}]
     assert strays == [], f"modules outside the subpackages: {strays}"
-    assert sorted(p.name for p in CORE.iterdir() if p.is_dir() and p.name != "__pycache__") == sorted(LAYERS[1:])
+    assert sorted(p.name for p in CORE.iterdir() if p.is_dir() and p.name != "__pycache__") == sorted(PACKAGES)
 
 
 def test_no_layer_imports_a_later_one() -> None:
@@ -65,7 +68,7 @@ def test_the_check_sees_a_function_local_import(tmp_path: Path) -> None:
         fake.unlink()
 
 
-@pytest.mark.parametrize("layer", LAYERS[1:-1])  # batch/ exports run_batch: nothing light imports it
+@pytest.mark.parametrize("layer", PACKAGES[:-1])  # batch/ exports run_batch: nothing light imports it
 def test_a_layers_package_imports_nothing(layer: str) -> None:
     """``flexarm --help`` imports config/: no subpackage's ``__init__`` may pull in numpy or the rest."""
     assert _imports(CORE / layer / "__init__.py") == []

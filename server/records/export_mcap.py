@@ -26,7 +26,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from flexarm_core import Config, RunResult
-from flexarm_core.run.events import EVENT_TYPES
+from flexarm_core.events import EVENT_TYPES
 from flexarm_core.run.record import COLUMNS
 from server.jsonsafe import json_safe
 from server.records.export_source import (
