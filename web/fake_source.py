@@ -267,7 +267,7 @@ class FakeSource:
             identifications=[{"t_start": i.t_start, "t_update": i.t_update, "omega0_estimate": i.omega0_estimate}
                              for i in controller.identifications],
             params=config_to_nested(self._session.config),
-            payload_events=[e for e in controller.events if e["type"] == "payload_change"])
+            payload_events=[e.to_dict() for e in controller.events if e.type == "payload_change"])
 
 
 _LIFE_COMMAND: dict[str, LifeCommand] = {

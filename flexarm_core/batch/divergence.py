@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.config.params import DivergenceParams
+from flexarm_core.events import ControlRecovered, Event, Omega0Update
 from flexarm_core.run.controller import Identification
 from flexarm_core.supervise import divergence as dv
 
@@ -39,7 +40,7 @@ class BatchDivergence:
 
     def watch(
         self, t: float, tip_error: np.ndarray, saturated: np.ndarray, omega0: np.ndarray,
-        events: list[list[dict[str, Any]]], identifications: list[list[Identification]],
+        events: list[list[Event]], identifications: list[list[Identification]],
     ) -> tuple[list[int], list[int]]:  # fmt: skip
         """``RunSession._watch`` at sample ``t`` [s] for the members not stopped.
 
@@ -53,7 +54,7 @@ class BatchDivergence:
             return retune, off
         for b in np.flatnonzero(codes == k.REGAINED).tolist():
             self.episodes[b][-1]["recovered_t"] = t
-            events[b].append({"t": t, "type": "control_recovered"})
+            events[b].append(ControlRecovered(t))
         for b in np.flatnonzero(codes == k.LOST_NOW).tolist():
             good, now = float(self.states[b, k.GOOD]), float(omega0[b])
             code, text = dv.respond(plan.params, hardware=False, good=good, now=now,
@@ -62,7 +63,7 @@ class BatchDivergence:
                 self.stopped[b] = True
             elif code is dv.Response.RETUNE:
                 omega0[b] = good  # AdaptiveController.set_omega0
-                events[b].append({"t": t, "type": "omega0_update", "omega0": good, "reason": "loss_of_control"})
+                events[b].append(Omega0Update(t, omega0=good, reason="loss_of_control"))
                 retune.append(b)
             elif code is dv.Response.FEEDBACK_OFF:
                 off.append(b)

@@ -41,6 +41,7 @@ from flexarm_core.control.control_law import ControlLaw
 from flexarm_core.control.gpi import InnerGPI, OuterGPI
 from flexarm_core.control.plan import PlanCache, RunPlan
 from flexarm_core.control.trajectory import RestToRest
+from flexarm_core.events import PayloadChange
 from flexarm_core.run.record import COLUMNS
 from flexarm_core.run.summary import WITHIN
 from flexarm_core.supervise import move_gate
@@ -295,9 +296,7 @@ class _Group:
         self.arm.set_plants([dataclasses.replace(c.plant, tip_mass=c.payload.new_tip_mass) for c in configs])
         self.w_true = self.tally.w_true = self.arm.omega0
         for b, c in enumerate(configs):
-            self.ident.events[b].append(
-                {"t": t, "type": "payload_change", "tip_mass": c.payload.new_tip_mass, "reason": "scheduled"}
-            )
+            self.ident.events[b].append(PayloadChange(t, tip_mass=c.payload.new_tip_mass, reason="scheduled"))
 
     def _watch(self, t: float, tip_error: np.ndarray, sat: np.ndarray, u: np.ndarray) -> np.ndarray:
         """RunSession._watch: loss of control, its response; the voltage with 0 V for the members stopped."""
@@ -373,4 +372,5 @@ class _Group:
             "lost_at_end": div.lost.copy(),
         }
         assert set(runs) == set(RUN_FIELDS)
-        return BatchResult(runs, self.cols, idents, ident.events, [div.summary(b) for b in range(self.B)])
+        events = [[e.to_dict() for e in member] for member in ident.events]  # the record's form, as summarize's
+        return BatchResult(runs, self.cols, idents, events, [div.summary(b) for b in range(self.B)])

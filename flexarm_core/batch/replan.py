@@ -21,6 +21,7 @@ from flexarm_core.config.params import Config
 from flexarm_core.control.control_law import ControlLaw
 from flexarm_core.control.plan import RunPlan
 from flexarm_core.control.replan import Join, ReplanWindow, horner, plan_join, provisional_ok
+from flexarm_core.events import Event, Omega0Provisional
 
 
 class JoinBank:
@@ -62,7 +63,7 @@ class BatchReplan:
 
     def __init__(self, configs: Sequence[Config], plans: Sequence[RunPlan], *, reference: Any,
                  law: ControlLaw, retune: Callable[[int, float], None],
-                 events: list[list[dict[str, Any]]]) -> None:  # fmt: skip
+                 events: list[list[Event]]) -> None:  # fmt: skip
         B = len(configs)
         self.configs, self.plans = configs, plans
         self.enabled = configs[0].controller.replan
@@ -107,7 +108,7 @@ class BatchReplan:
         """AdaptiveController.set_omega0 with the running estimate ``w`` [rad/s] (event omega0_provisional)."""
         omega0[b] = w
         self.retune(b, t)
-        self.events[b].append({"t": t, "type": "omega0_provisional", "omega0": w, "reason": "provisional"})
+        self.events[b].append(Omega0Provisional(t, omega0=w, reason="provisional"))
         self.window.provisional_in_window[b] += 1
 
     def _replan(self, b: int, t: float, gamma: float, nominal: tuple[Any, ...], omega0: np.ndarray) -> None:

@@ -366,8 +366,7 @@ class Replanner:
         if win.provisional_start > 0.0:
             due = win.provisional_due(t, open_=est.running and ctl.adapt, at_rest=at_rest, opened=ident.t_start)
             if due and provisional_ok(est, ctl.omega0, self.band):
-                ctl.set_omega0(est.estimate, t=t, reason="provisional")
-                ctl.events[-1]["type"] = "omega0_provisional"
+                ctl.set_omega0(est.estimate, t=t, reason="provisional", provisional=True)
                 win.provisional_in_window += 1
         changed = win.changed(ctl.omega0)
         pending = ctl._retune

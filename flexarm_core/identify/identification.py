@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from flexarm_core.events import Event, IdentificationFailed, IdentificationStart, Omega0Update
 from flexarm_core.identify.acceptance import Verdict
 from flexarm_core.identify.estimator import Omega0Estimator
 from flexarm_core.identify.monitor import ResidualMonitor, mismatch_event
@@ -74,7 +75,7 @@ class IdentificationSequence:
         self.estimator, self.monitor, self.replan_window = estimator, monitor, replan_window
         n = 1 if size is None else size
         self.identifications: list[list[Identification]] = [[Identification(0.0, "start")] for _ in range(n)]
-        self.events: list[list[dict[str, Any]]] = [[] for _ in range(n)]
+        self.events: list[list[Event]] = [[] for _ in range(n)]
         self.restart: Any = estimator.running & False
         self.restart_reason: dict[int, str] = {}
         self.started: Any = self.restart
@@ -125,7 +126,7 @@ class IdentificationSequence:
         for b in members(mask):
             reason = reasons.get(b, "residual")
             self.identifications[b].append(Identification(t_start=t, reason=reason))
-            self.events[b].append({"t": t, "type": "identification_start", "reason": reason})
+            self.events[b].append(IdentificationStart(t, reason=reason))
         reasons.clear()  # (a restart asked by a closure here is dropped with it: this sample starts one)
         self.restart = self.restart & False
 
@@ -146,10 +147,10 @@ class IdentificationSequence:
                 ident.accepted = bool(at(adapt, b))
                 if ident.accepted:
                     omega0 = put(omega0, b, w)
-                    events.append({"t": t, "type": "omega0_update", "omega0": w, "reason": ident.reason})
+                    events.append(Omega0Update(t, omega0=w, reason=ident.reason))
             else:
                 ident.failure = est.failure if est.size is None else est.reason(b)
-                events.append({"t": t, "type": "identification_failed", "reason": ident.failure})
+                events.append(IdentificationFailed(t, reason=ident.failure))
                 if at(provisional, b):
                     # the omega0 in use is this window's own, not vetted; close to the truth, the monitor would
                     # not fire: the identification restarts at once (replan.py)

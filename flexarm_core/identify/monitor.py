@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.config.params import EstimatorParams
+from flexarm_core.events import ResidualMismatch
 from flexarm_core.identify.running_fit import RunningFit, too_little_motion
 
 # Hysteresis: the dwell count restarts only when the mismatch falls below this fraction of
@@ -127,6 +128,6 @@ def kernel() -> ModuleType:
     return monitor_kernel
 
 
-def mismatch_event(t: float, mismatch: float, significance: float) -> dict[str, Any]:
+def mismatch_event(t: float, mismatch: float, significance: float) -> ResidualMismatch:
     """The ``residual_mismatch`` event of the monitor firing at ``t`` [s]."""
-    return {"t": t, "type": "residual_mismatch", "ratio": mismatch, "significance": significance}
+    return ResidualMismatch(t, ratio=mismatch, significance=significance)

@@ -38,6 +38,7 @@ from flexarm_core.control.plan import RunPlan, plan_change, prepare_run
 from flexarm_core.control.replan import Replanner
 from flexarm_core.control.trajectory import RestToRest
 from flexarm_core.control.tuning import poles_report
+from flexarm_core.events import Event, Omega0Provisional, Omega0Update
 from flexarm_core.identify.estimator import EstimatorStatus
 from flexarm_core.identify.identification import Identification, IdentificationSequence
 from flexarm_core.identify.methods import make_estimator
@@ -120,7 +121,7 @@ class AdaptiveController:
         self.ident = IdentificationSequence(self.estimator, self.monitor, size=None,
                                             replan_window=self.replanner.window if self.replanner else None)
         self.identifications: list[Identification] = self.ident.identifications[0]
-        self.events: list[dict[str, Any]] = self.ident.events[0]
+        self.events: list[Event] = self.ident.events[0]
 
     @property
     def auto_reidentify(self) -> bool:
@@ -163,13 +164,14 @@ class AdaptiveController:
         """Restart the identification at the next sample."""
         self.ident.ask(0, reason)
 
-    def set_omega0(self, omega0: float, *, t: float, reason: str) -> None:
+    def set_omega0(self, omega0: float, *, t: float, reason: str, provisional: bool = False) -> None:
         """Retune the outer loop and the feedforward for ``omega0`` [rad/s], from the next sample on.
 
-        Bumpless per ``controller.retune`` (:mod:`flexarm_core.control.retune`).
+        Bumpless per ``controller.retune`` (:mod:`flexarm_core.control.retune`); logged as an ``omega0_update``,
+        or an ``omega0_provisional`` where ``provisional`` (the running estimate, not accepted).
         """
         self._retune_omega0(omega0, t)
-        self.events.append({"t": t, "type": "omega0_update", "omega0": omega0, "reason": reason})
+        self.events.append(Omega0Provisional(t, omega0, reason) if provisional else Omega0Update(t, omega0, reason))
 
     def _retune_omega0(self, omega0: float, t: float) -> None:
         self.omega0 = omega0

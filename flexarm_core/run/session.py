@@ -19,6 +19,7 @@ from flexarm_core.arm.backend import Backend, Measurement, SimulatedArm
 from flexarm_core.config.params import Config, ParamError
 from flexarm_core.control.plan import RunPlan
 from flexarm_core.control.tuning import tuning_inputs
+from flexarm_core.events import ControlRecovered, EmergencyStop, PayloadChange
 from flexarm_core.run.configure import apply_overrides
 from flexarm_core.run.controller import AdaptiveController, StepSignals
 from flexarm_core.run.record import Recorder
@@ -194,7 +195,7 @@ class RunSession:
         summary["backend"] = self.backend.name
         summary["emergency_stopped"] = self._estopped
         summary["loss_of_control"] = self._loss_summary()
-        return RunResult(self.config, cols, summary, self.controller.events, self.param_log)
+        return RunResult(self.config, cols, summary, summary["events"], self.param_log)
 
     # ---- applied at a sample boundary ----
     def _log(self, changes: dict[str, Any], reason: str) -> None:
@@ -203,7 +204,7 @@ class RunSession:
     def _apply_payload(self, tip_mass: float, reason: str) -> None:
         self.backend.set_tip_mass(tip_mass)
         self.config = dataclasses.replace(self.config, plant=dataclasses.replace(self.config.plant, tip_mass=tip_mass))
-        self.controller.events.append({"t": self.t, "type": "payload_change", "tip_mass": tip_mass, "reason": reason})
+        self.controller.events.append(PayloadChange(self.t, tip_mass=tip_mass, reason=reason))
         self._log({"plant.tip_mass": tip_mass}, reason)
 
     def _apply_params(self, new: Config, changes: dict[str, Any], plan: RunPlan | None) -> None:
@@ -225,7 +226,7 @@ class RunSession:
     def _estop(self) -> None:
         self._estopped = True
         self._stopped_by = "emergency_stop"
-        self.controller.events.append({"t": self.t, "type": "emergency_stop"})
+        self.controller.events.append(EmergencyStop(self.t))
 
     # ---- loss of control ----
     def _watched(self, newly: bool) -> None:
@@ -235,7 +236,7 @@ class RunSession:
             self._lose_control(det.plan.verdict(det.state))
         else:
             self.loss_events[-1]["recovered_t"] = self.t
-            self.controller.events.append({"t": self.t, "type": "control_recovered"})
+            self.controller.events.append(ControlRecovered(self.t))
 
     def _lose_control(self, verdict: LossOfControl) -> None:
         """Apply :func:`flexarm_core.supervise.divergence.respond`'s response to the controller and log the loss."""

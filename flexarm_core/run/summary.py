@@ -186,7 +186,7 @@ def summarize(cols: dict[str, np.ndarray], controller: AdaptiveController, *, vo
     idents = [_identification_dict(i, cols, moves, t_end=t_end, truth=truth) for i in controller.identifications]
     first = idents[0]
     u = cols["u"]
-    updated = [e for e in controller.events if e["type"] == "omega0_update"]
+    updated = [e for e in controller.events if e.type == "omega0_update"]
     move_list = move_dicts(cols, cfg.trajectory, sample_time=cfg.run.sample_time)
     sim = _simulation_only(cols, first) if truth else None
     if sim is not None:
@@ -207,7 +207,7 @@ def summarize(cols: dict[str, np.ndarray], controller: AdaptiveController, *, vo
         "saturated_fraction": float(np.mean(np.abs(u) >= voltage_limit)) if u.size else 0.0,
         "samples": int(t.size),
         "duration": t_end,
-        "events": controller.events,
+        "events": [e.to_dict() for e in controller.events],  # the record's form (flexarm_core.events)
         "simulation_only": sim,
     }
 

@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.config.params import DivergenceParams
+from flexarm_core.events import LossOfControl as LossOfControlEvent
 
 # An omega0 counts as good after this many detector windows in use under control (1 s at the default
 # 0.2 s): a loop made unstable by a retune is caught 0.3-0.35 s after it (issue 9 finding 5; the wrong-
@@ -168,12 +169,12 @@ def respond(
 
 def loss_records(
     t: float, verdict: LossOfControl, params: DivergenceParams, text: str
-) -> tuple[dict[str, Any], dict[str, Any]]:
+) -> tuple[dict[str, Any], LossOfControlEvent]:
     """(the episode for the summary's ``loss_of_control``, the ``loss_of_control`` event) of a loss at ``t`` [s]."""
     reason = verdict.reason(params)
     episode = {"t": t, "trigger": verdict.trigger, "reason": reason, "response": text, "recovered_t": None}
-    event = {"t": t, "type": "loss_of_control", "trigger": verdict.trigger, "reason": reason, "response": text,
-             "tip_error_rms": verdict.tip_error_rms, "saturated_fraction": verdict.saturated_fraction}  # fmt: skip
+    event = LossOfControlEvent(t, trigger=verdict.trigger, reason=reason, response=text,
+                               tip_error_rms=verdict.tip_error_rms, saturated_fraction=verdict.saturated_fraction)
     return episode, event
 
 

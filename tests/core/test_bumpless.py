@@ -94,7 +94,7 @@ def test_the_raw_swap_is_what_the_issue_measured() -> None:
 def test_ramp_ends_on_the_new_design() -> None:
     cfg = apply_overrides(scenario_config("paper-exp1"), {"controller.retune": "ramp", "controller.ramp_periods": 10})
     s = RunSession(cfg, seed=0)
-    while not any(e["type"] == "omega0_update" for e in s.controller.events):
+    while not any(e.type == "omega0_update" for e in s.controller.events):
         s.step()
     for _ in range(10):  # the ramp's fractions 0, 0.1, ..., 0.9; the update sample had 0
         assert s.controller.outer.coefs != s.controller.design[0]

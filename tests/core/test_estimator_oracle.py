@@ -251,4 +251,4 @@ def test_identification_at_rest_is_refused_and_the_last_omega0_kept() -> None:
     assert ident.failure is not None and "insufficient excitation" in ident.failure
     assert session.controller.omega0 == before
     assert session.out.estimator_status == "failed"
-    assert any(e["type"] == "identification_failed" for e in session.controller.events)
+    assert any(e.type == "identification_failed" for e in session.controller.events)

@@ -6,6 +6,7 @@ import dataclasses
 
 import pytest
 
+from flexarm_core import apply_overrides, scenario_config
 from flexarm_core.events import (
     EVENT_TYPES,
     KINDS,
@@ -23,6 +24,7 @@ from flexarm_core.events import (
     RunEnd,
     event_from_dict,
 )
+from flexarm_core.run.session import RunSession
 
 #: one of each kind, with the dict the record holds for it (the keys in the record's order)
 SAMPLES: list[tuple[Event, dict[str, object]]] = [
@@ -84,3 +86,20 @@ def test_a_missing_or_unexpected_field_is_refused_naming_it() -> None:
     with pytest.raises(ValueError, match=r"unexpected \['controller'\]"):
         event_from_dict({"t": 0.5, "type": "omega0_update", "omega0": 15.2, "reason": "start", "controller": {}})
 
+
+def test_a_runs_events_are_typed_and_its_record_their_dicts() -> None:
+    """A payload-change run with an emergency stop: the controller's events are the dataclasses, the summary's
+    and the result's the same events as dicts, each read back to its dataclass."""
+    config = apply_overrides(scenario_config("payload-change"), {"run.duration": 4.5})  # the change at 3.7 s
+    s = RunSession(config, seed=0)
+    while s.t < 4.0:
+        s.step()
+    s.emergency_stop()
+    while not s.done:
+        s.step()
+    r = s.result()
+    typed = s.controller.events
+    assert all(isinstance(e, Event) for e in typed)
+    assert {"identification_start", "payload_change", "emergency_stop"} <= {e.type for e in typed}
+    assert r.events == r.summary["events"] == [e.to_dict() for e in typed]
+    assert [event_from_dict(e) for e in r.events] == typed

@@ -91,7 +91,7 @@ def test_the_residual_ratio_is_the_monitors_mismatch_where_it_judged_else_nan() 
         judged += 1
     assert judged > 100
     cols = session.result().columns
-    fired = [e for e in c.events if e["type"] == "residual_mismatch"]
+    fired = [e.to_dict() for e in c.events if e.type == "residual_mismatch"]
     assert fired, "the payload change was not detected"
     for e in fired:  # the ratio the event reports is the recorded one at that sample
         k = int(np.argmin(np.abs(cols["t"] - e["t"])))

@@ -302,7 +302,7 @@ def test_the_identification_sequencing_on_a_batch_is_its_runs_one_by_one() -> No
         assert [i.as_dict() for i in one.identifications[0]] == [i.as_dict() for i in batch.identifications[b]], b
         assert one.events[0] == batch.events[b], b
         reasons |= {i.reason for i in one.identifications[0]}
-    kinds = {e["type"] for member in batch.events for e in member}
+    kinds = {e.type for member in batch.events for e in member}
     # restarted by the monitor, by an ask, after a failure with provisional retunes; accepted, failed, fired
     assert {"residual", "provisional", "command"} <= reasons, reasons
     assert {"omega0_update", "identification_failed", "residual_mismatch"} <= kinds, kinds

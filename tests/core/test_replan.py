@@ -102,7 +102,7 @@ def test_without_replan_the_tip_stays_off_its_reference_at_the_update() -> None:
     # the retune alone (bumpless reinit) keeps theta_m_ref continuous but leaves the tip's error to the outer loop
     quiet = {**BASE, "sensors.torque_noise_std": 0.0, "sensors.encoder_resolution": 0.0}
     s = RunSession(apply_overrides(Config(), quiet), seed=0)
-    while not any(e["type"] == "omega0_update" for e in s.controller.events):
+    while not any(e.type == "omega0_update" for e in s.controller.events):
         x = list(s.backend.plant.x)
         s.step()
     assert abs(s.controller.out.theta_t_ref - x[2]) > 2e-3

@@ -123,11 +123,11 @@ def test_retune_coefficients_follow_pole_changes() -> None:
     session = RunSession(config, seed=0)
     seen: list[dict[str, Any]] = []
     while not session.done:
-        n_updates = sum(e["type"] == "omega0_update" for e in session.controller.events)
+        n_updates = sum(e.type == "omega0_update" for e in session.controller.events)
         if session.steps == 1000:
             session.update_params({"controller.outer_pole": 14.0, "controller.inner_pole": 80.0})
         session.step()
-        if sum(e["type"] == "omega0_update" for e in session.controller.events) > n_updates:
+        if sum(e.type == "omega0_update" for e in session.controller.events) > n_updates:
             seen.append(session.controller.transfer_functions())
     result = session.result()
     assert len(seen) == 2 and seen[0] != seen[1]
