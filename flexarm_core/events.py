@@ -170,9 +170,10 @@ EVENT_TYPES: Mapping[str, str] = {name: (kind.__doc__ or "").split("\n")[0] for 
 
 def event_from_dict(record: Mapping[str, Any]) -> Event:
     """The event a record's dict (``to_dict``'s form) holds; ValueError naming an unknown type or a wrong field."""
-    kind = KINDS.get(record.get("type"))  # type: ignore[arg-type]
+    name = record.get("type")
+    kind = KINDS.get(name) if isinstance(name, str) else None
     if kind is None:
-        raise ValueError(f"unknown event type {record.get('type')!r}: one of {', '.join(KINDS)}")
+        raise ValueError(f"unknown event type {name!r}: one of {', '.join(KINDS)}")
     names = kind.__match_args__
     missing = [n for n in names if n not in record]
     extra = [k for k in record if k != "type" and k not in names]
