@@ -94,6 +94,19 @@ class EstimatorParams:
             "(bench/RESULTS.md, Trust); 0 = off"
         ),
     )
+    hold_significance: float = _p(
+        3.0, "", 0.0, 100.0,
+        "SEs at which the recent data off by fit_tolerance hold an acceptance; 0 = off",
+        detail=(
+            "an estimate is not accepted (the identification goes on) while the running fit of the last "
+            "residual_window misses its omega0^2 by more than fit_tolerance and by at least this many of the "
+            "fit's standard errors: a link change (a payload change) inside the window shows there first, "
+            "while the window's own fit still holds the arm before it. 3: none of the estimates accepted 20-46 "
+            "ms after bench_trust's payload change (the window opened 0.7 s before it, 40 % off), which the "
+            "monitor's own test (residual_threshold at residual_significance) let through at 3.2-4.7 SE "
+            "(bench/RESULTS.md, Trust); 0 = off"
+        ),
+    )
     acceptance: bool = _p(
         True, "", None, None,
         "judge each identification by the acceptance tests; false: the paper's (none)",

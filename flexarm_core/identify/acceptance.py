@@ -31,7 +31,12 @@ recent
     monitor's own test: its threshold and significance): a window whose arm
     changed before its end (a payload change) fits the arm before the change;
     on the heaviest arms at 5x noise such estimates, 26 % off, were accepted
-    0.2 s after the change (bench/RESULTS.md, Trust);
+    0.2 s after the change (bench/RESULTS.md, Trust); nor doubt it: while they
+    miss its omega0^2 by more than ``estimator.fit_tolerance`` at
+    ``estimator.hold_significance`` standard errors, the acceptance is held
+    (the window goes on) until they contradict it or agree again: 20-46 ms
+    after a change the monitor's test cannot tell yet, and estimates of the arm
+    before it, 40 % off, were accepted there;
 fits
     the candidate explains the window's measured data: it agrees with the
     least-squares fit of the link equation ``(F xi)'' = omega0^2 (n/c) F Gamma_coup``
@@ -170,16 +175,18 @@ def verdict(
     precise: Mask,
     recent: Mask,
     fits: Mask,
+    doubted: Mask,
 ) -> np.ndarray:
     """:class:`Verdict` codes (int8; 0-d for scalar inputs) for candidates judged now.
 
     ``final``: Delta (and its settle extension) is over, so the identification ends now either way;
     before it an identification ends only when ``early_update`` (an early update, or past Delta in
     the extension), and only when accepted or when the latest data contradict a candidate that passes
-    the rest (``CHANGED``: the window is spoiled, whatever comes after). The inputs are the
+    the rest (``CHANGED``: the window is spoiled, whatever comes after); where they only ``doubted`` it,
+    it goes on (at the end: ``CHANGED``). The inputs are the
     six conditions of the module docstring, as booleans (scalars or arrays of one shape).
     """
-    ok = excited & plausible & settled & precise & recent & fits
+    ok = excited & plausible & settled & precise & recent & fits & (doubted ^ True)
     if not final:
         # a candidate that passes all but the latest data ends the window at once: the arm changed in it,
         # and waiting would only let the data fall quiet (the running fit then judges nothing) and pass
@@ -192,7 +199,8 @@ def verdict(
             plausible,
             np.where(
                 settled,
-                np.where(precise, np.where(recent, Verdict.WORSE_FIT, Verdict.CHANGED), Verdict.IMPRECISE),
+                np.where(precise, np.where(recent & (doubted ^ True), Verdict.WORSE_FIT, Verdict.CHANGED),
+                         Verdict.IMPRECISE),
                 Verdict.NOT_SETTLED,
             ),
             Verdict.IMPLAUSIBLE,

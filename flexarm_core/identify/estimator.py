@@ -256,10 +256,11 @@ class Omega0Estimator:
             return due
         sum_ap, sum_pp = self.fit.projected()
         variance, w_sq = self._fit_spread(sum_ap, sum_pp)
+        contradicted, doubted = self._contradicted(value) if checks else (False, False)
         code = self._verdict(judge.decide(
             params=p, final=final, may_accept=may_accept, good=good, steady=steady, value=value, sum_ap=sum_ap,
             sum_pp=sum_pp, variance=variance, w_sq=w_sq, excited=checks and self._excited(sum_pp),
-            contradicted=checks and self._contradicted(value),
+            contradicted=contradicted, doubted=doubted,
         ))  # fmt: skip
         ended = due & (code != Verdict.CONTINUE)
         if any_of(ended):
@@ -271,15 +272,17 @@ class Omega0Estimator:
         ``ap``, ``pp``."""
         return judge.fit_spread(self.noise, samples=self.samples, sum_ap=ap, sum_pp=pp, n_over_c=self.n_over_c)
 
-    def _contradicted(self, value: Any) -> Any:
-        """The last residual_window's data contradict the candidate ``value`` [rad/s] (running_fit.contradicts)."""
+    def _contradicted(self, value: Any) -> tuple[Any, Any]:
+        """Whether the last residual_window's data contradict and doubt the candidate ``value`` [rad/s]
+        (running_fit.contradicts)."""
         p = self.params
         judged = self.recent.quiet(p.residual_min_accel) ^ True
         if not any_of(judged):  # nothing to judge (and floats must not divide by 0)
-            return judged
+            return judged, judged
         with np.errstate(divide="ignore", invalid="ignore"):  # members without motion: not judged
             return contradicts(self.recent, value, min_accel=p.residual_min_accel, threshold=p.residual_threshold,
-                               significance=p.residual_significance)  # fmt: skip
+                               significance=p.residual_significance, tolerance=p.fit_tolerance,
+                               hold=p.hold_significance)  # fmt: skip
 
     def _excited(self, sum_pp: Any) -> Any:
         """The window's projected ``sum phi^2`` [rad^2] shows the excitation ``min_excitation`` asks for."""

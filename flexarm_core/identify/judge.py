@@ -122,15 +122,16 @@ def gates(tau: Any, *, params: EstimatorParams, sample_time: float) -> tuple[Any
 
 def decide(
     *, params: EstimatorParams, final: Any, may_accept: Any, good: Any, steady: Any, value: Any, sum_ap: Any,
-    sum_pp: Any, variance: Any, w_sq: Any, excited: Any, contradicted: Any,
+    sum_pp: Any, variance: Any, w_sq: Any, excited: Any, contradicted: Any, doubted: Any,
 ) -> np.ndarray:  # fmt: skip
     """The :class:`~flexarm_core.identify.acceptance.Verdict` codes (int8; 0-d for one run)
     of the candidates judged now.
 
     ``good``: :func:`admitted`; ``steady``: settled over the last ``settle_window``; ``sum_ap``, ``sum_pp``:
     the window's projected fit sums; ``variance``, ``w_sq``: its spread (:mod:`flexarm_core.identify.precision`);
-    ``excited``: the window's energy; ``contradicted``: the latest data contradict ``value``. With
-    ``acceptance`` false the last four are not judged (pass anything).
+    ``excited``: the window's energy; ``contradicted``: the latest data contradict ``value``; ``doubted``: they
+    doubt it (:func:`flexarm_core.identify.running_fit.contradicts`). With ``acceptance`` false the last five are
+    not judged (pass anything).
     """
     p = params
     if p.acceptance:
@@ -139,8 +140,9 @@ def decide(
         recent = contradicted ^ True
     else:
         excited = precision = fit = recent = True
+        doubted = False
     cond = {"early_update": may_accept, "excited": excited, "plausible": good, "settled": steady,
-            "precise": precision, "recent": recent, "fits": fit}  # fmt: skip
+            "precise": precision, "recent": recent, "fits": fit, "doubted": doubted}  # fmt: skip
     if final.__class__ is not np.ndarray:
         return verdict(final=bool(final), **cond)
     return np.where(final, verdict(final=True, **cond), verdict(final=False, **cond)).astype(np.int8)

@@ -133,19 +133,30 @@ def off(mismatch: Any, diff: Any, se: Any, *, threshold: float, significance: fl
     return (abs(mismatch) > threshold) & (diff >= significance * se)
 
 
-def contradicts(fit: RunningFit, omega0: Any, *, min_accel: float, threshold: float, significance: float) -> Any:
-    """The recent data contradict ``omega0`` [rad/s], a candidate: there was motion to judge, and the running
-    fit is :func:`off` it by the residual monitor's own threshold and significance. False where ``omega0`` is
-    NaN or not positive (no candidate: other rules refuse it). (B,) arrays (under ``np.errstate``: members
-    without motion divide by 0), or floats where the fit is not :meth:`RunningFit.quiet` (the single run's
+def contradicts(
+    fit: RunningFit, omega0: Any, *, min_accel: float, threshold: float, significance: float, tolerance: float = 0.0,
+    hold: float = 0.0,
+) -> tuple[Any, Any]:  # fmt: skip
+    """(contradicted, doubted): the recent data contradict ``omega0`` [rad/s], a candidate (there was motion to
+    judge, and the running fit is :func:`off` it by the residual monitor's own ``threshold`` and
+    ``significance``), and they doubt it (off it by the acceptance's ``tolerance``, ``estimator.fit_tolerance``,
+    at ``hold`` standard errors, ``estimator.hold_significance``; False with either 0). Both False where
+    ``omega0`` is NaN or not positive (no candidate: other rules refuse it). (B,) arrays (under
+    ``np.errstate``: members without motion divide by 0), or floats where the fit is not
+    :meth:`RunningFit.quiet` (the single run's
     :meth:`~flexarm_core.identify.estimator.Omega0Estimator._contradicted` asks that first).
 
-    The fit sees a change of the arm ~0.15 s after it (F's memory and the window): an estimate accepted
-    sooner after a payload change is the arm's before it, and only the monitor, after the acceptance, sees it.
+    The fit sees a change of the arm ~0.15 s after it (F's memory and the window): 20-46 ms after a payload
+    change the monitor's test missed it at 3.2-4.7 standard errors in bench_trust, so a candidate it only
+    doubts is held (the window goes on) until the data tell; one accepted sooner after a change is the arm's
+    before it, and only the monitor, after the acceptance, sees it.
     """
     m, diff, se = fit.statistics(omega0)
-    bad = off(m, diff, se, threshold=threshold, significance=significance)
-    return np.logical_not(fit.quiet(min_accel)) & bad & (omega0 > 0.0)
+    judged = np.logical_not(fit.quiet(min_accel)) & (omega0 > 0.0)
+    bad = judged & off(m, diff, se, threshold=threshold, significance=significance)
+    if tolerance <= 0.0 or hold <= 0.0:
+        return bad, judged & False
+    return bad, judged & off(m, diff, se, threshold=tolerance, significance=hold)
 
 
 def recent_words(fit: RunningFit, omega0: float, *, window: float) -> str:

@@ -144,7 +144,7 @@ _floats = st.one_of(st.floats(-1e6, 1e6), st.just(math.nan))
 @settings(max_examples=200, deadline=None)
 @given(
     values=st.lists(st.tuples(_floats, _floats, _floats, _floats), min_size=1, max_size=8),
-    flags=st.lists(st.tuples(*[st.booleans()] * 6), min_size=8, max_size=8),
+    flags=st.lists(st.tuples(*[st.booleans()] * 7), min_size=8, max_size=8),
     lo=st.floats(0.1, 50.0),
     span=st.floats(0.0, 100.0),
     tolerance=st.floats(0.0, 0.5),
@@ -154,7 +154,7 @@ _floats = st.one_of(st.floats(-1e6, 1e6), st.just(math.nan))
 )
 def test_supervisor_gives_the_same_answer_on_floats_and_arrays(
     values: list[tuple[float, float, float, float]],
-    flags: list[tuple[bool, bool, bool, bool, bool, bool]],
+    flags: list[tuple[bool, bool, bool, bool, bool, bool, bool]],
     lo: float,
     span: float,
     tolerance: float,
@@ -179,18 +179,22 @@ def test_supervisor_gives_the_same_answer_on_floats_and_arrays(
         assert bool(excited(z, samples, c_over_n=0.032, threshold=tolerance)) == arrays["excited"][i]
         assert bool(fits(x, z, w, tolerance=tolerance)) == arrays["fits"][i]
         assert bool(precise(z, w, limit=tolerance)) == arrays["precise"][i]
-    e, p, s, q, r, f = (np.array(col) for col in zip(*flags, strict=True))
-    codes = verdict(final=final, early_update=early, excited=e, plausible=p, settled=s, precise=q, recent=r, fits=f)
-    for i, (ei, pi, si, qi, ri, fi) in enumerate(flags):
+    e, p, s, q, r, f, d = (np.array(col) for col in zip(*flags, strict=True))
+    codes = verdict(final=final, early_update=early, excited=e, plausible=p, settled=s, precise=q, recent=r, fits=f,
+                    doubted=d)  # fmt: skip
+    for i, (ei, pi, si, qi, ri, fi, di) in enumerate(flags):
         code = Verdict(int(verdict(
-            final=final, early_update=early, excited=ei, plausible=pi, settled=si, precise=qi, recent=ri, fits=fi
+            final=final, early_update=early, excited=ei, plausible=pi, settled=si, precise=qi, recent=ri, fits=fi,
+            doubted=di,
         )))  # fmt: skip
         assert code == codes[i]
-        if ei and pi and si and qi and ri and fi and (final or early):
+        if ei and pi and si and qi and ri and fi and not di and (final or early):
             assert code is Verdict.ACCEPT
         elif ei and pi and si and qi and not ri and (final or early):
             assert code is Verdict.CHANGED  # the latest data contradict an otherwise good candidate: ends now
-        elif not final:
+        elif ei and pi and si and qi and ri and di and final:
+            assert code is Verdict.CHANGED  # they still doubted it at the end
+        elif not final:  # (a candidate the latest data only doubt is held: the window goes on)
             assert code is Verdict.CONTINUE
         else:
             assert code is not Verdict.ACCEPT and code is not Verdict.CONTINUE

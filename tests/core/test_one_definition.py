@@ -74,7 +74,7 @@ def test_the_judges_steps_on_a_batch_are_its_runs_one_by_one() -> None:
     conditioned = rng.random(n) < 0.9
     tau = rng.uniform(0.0, 1.0, n)
     ap, pp = rng.normal(1.0, 1.0, n), rng.normal(0.01, 0.01, n)
-    steady, excited, contradicted = (rng.random(n) < q for q in (0.5, 0.9, 0.1))
+    steady, excited, contradicted, doubted = (rng.random(n) < q for q in (0.5, 0.9, 0.1, 0.2))
     noise, many = FitNoise(sample_time=TS), FitNoise(sample_time=TS)
     many.members(n)  # as a batch estimator's
     for _ in range(50):  # the noise of a window of 50 samples, on floats and as arrays
@@ -91,7 +91,7 @@ def test_the_judges_steps_on_a_batch_are_its_runs_one_by_one() -> None:
             variance, wsq = judge.fit_spread(many, samples=50, sum_ap=ap, sum_pp=pp, n_over_c=0.1)
             code = judge.decide(params=p, final=final, may_accept=may_accept, good=good, steady=steady, value=value,
                                 sum_ap=ap, sum_pp=pp, variance=variance, w_sq=wsq, excited=excited,
-                                contradicted=contradicted)  # fmt: skip
+                                contradicted=contradicted, doubted=doubted)  # fmt: skip
         for i in range(n):
             v = judge.candidate(float(w2[i]), bool(conditioned[i]), checks=p.acceptance)
             assert v == value[i] or (math.isnan(v) and math.isnan(value[i]))
@@ -102,7 +102,8 @@ def test_the_judges_steps_on_a_batch_are_its_runs_one_by_one() -> None:
             assert w == wsq[i] and (var == variance[i] or (math.isnan(var) and math.isnan(variance[i])))
             one = judge.decide(params=p, final=fi, may_accept=ma, good=g, steady=bool(steady[i]), value=v,
                                sum_ap=float(ap[i]), sum_pp=float(pp[i]), variance=var, w_sq=w,
-                               excited=bool(excited[i]), contradicted=bool(contradicted[i]))  # fmt: skip
+                               excited=bool(excited[i]), contradicted=bool(contradicted[i]),
+                               doubted=bool(doubted[i]))  # fmt: skip
             assert int(one) == int(code[i]), (p.acceptance, i)
         codes |= set(code.tolist())
     assert len(codes) >= 6  # accept, continue and several failures: the inputs reach every branch

@@ -157,8 +157,20 @@ def _provisional_start() -> None:
     _same_signals(r, simulate(apply_overrides(off, {"controller.provisional_period": 0.05}), seed=0))
 
 
+def _hold_significance() -> None:
+    # bench_trust's stale acceptance (tests/core/test_stale_acceptance.py): held at 3, the window that the payload
+    # change of 3.7 s cut ends changed; at 0 its estimate of the arm before the change, 40 % off, is accepted
+    from tests.core.test_stale_acceptance import stale_case
+
+    assert "changed" in _verdicts(simulate(stale_case(), seed=16))
+    off = simulate(stale_case(**{"estimator.hold_significance": 0.0}), seed=16)
+    cut = [i for i in off.summary["identifications"] if i["t_start"] < 3.7 <= (i["t_update"] or 0.0)]
+    assert [i["verdict"] for i in cut] == ["accept"] and cut[0]["omega0_estimate"] == pytest.approx(59.83, abs=0.01)
+
+
 CASES: dict[str, Callable[[], None]] = {
     "estimator.fit_tolerance": _fit_tolerance,
+    "estimator.hold_significance": _hold_significance,
     "estimator.max_sd": _max_sd,
     "estimator.min_excitation": _min_excitation,
     "estimator.conditioning": _conditioning,
