@@ -20,7 +20,7 @@ from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.config.params import Config
 from flexarm_core.control.control_law import ControlLaw
 from flexarm_core.control.plan import RunPlan
-from flexarm_core.control.replan import Join, ReplanWindow, horner, plan_join, provisional_ok
+from flexarm_core.control.replan import Join, ReplanWindow, check_grid, horner, plan_join, provisional_ok
 
 
 class JoinBank:
@@ -94,8 +94,9 @@ class BatchReplan:
                     self._provisional(b, t, float(est.estimate[b]), omega0)
         changed = win.changed(omega0)
         if self.enabled and changed.any():
+            shared: list[np.ndarray] = []  # the nominal on the check grid, sampled once for the members at t
             for b in np.flatnonzero(changed & ident.adapt & win.covered()).tolist():
-                self._replan(b, t, float(gamma[b]), nominal, omega0)
+                self._replan(b, t, float(gamma[b]), nominal, omega0, shared)
         if not bank.active.any():
             return nominal
         active = bank.active.copy()
@@ -110,13 +111,16 @@ class BatchReplan:
         self.events[b].append({"t": t, "type": "omega0_provisional", "omega0": w, "reason": "provisional"})
         self.window.provisional_in_window[b] += 1
 
-    def _replan(self, b: int, t: float, gamma: float, nominal: tuple[Any, ...], omega0: np.ndarray) -> None:
+    def _replan(self, b: int, t: float, gamma: float, nominal: tuple[Any, ...], omega0: np.ndarray,
+                shared: list[np.ndarray]) -> None:  # fmt: skip
         bank = self.bank
         mine = tuple(float(x[b]) if isinstance(x, np.ndarray) else x for x in nominal)
         d4 = bank.joins[b].evaluate(t)[4] if bank.active[b] else 0.0
         w = float(omega0[b])
+        if not shared:
+            shared.append(np.ascontiguousarray(self.reference.sample(check_grid(t, self.window.h))))
         join = plan_join(self.window, b, reference=self.reference, t=t, omega0=w, gamma=gamma, nominal=mine, d4=d4,
-                         config=self.configs[b])  # fmt: skip
+                         config=self.configs[b], nominal_on=shared[0])  # fmt: skip
         if join is None:
             return
         bank.put(b, join)

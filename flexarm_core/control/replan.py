@@ -81,22 +81,14 @@ MIN_WINDOW = 0.05
 SPEED_SAMPLES = 5
 
 
-def _hermite_inverse() -> np.ndarray:
-    """(10, 10): coefficients (ascending powers of s) of the polynomial on [0, 1] from its derivatives 0..4 at
-    s = 0 then at s = 1."""
-    m = np.zeros((10, 10))
-    for k in range(5):
-        for j in range(k, 10):
-            m[5 + k, j] = math.factorial(j) / math.factorial(j - k)
-        m[k, k] = math.factorial(k)
-    return np.linalg.inv(m)
+def powers(length: float) -> list[float]:
+    """``length**k`` [s^k] for k = 0..4, CPython's ``pow`` (the join's coefficients scale with them)."""
+    return [length**k for k in range(5)]
 
 
-_HINV = _hermite_inverse()
-
-
-#: (5, 10): FALLING[k, j] = (j + k)! / j!, the factor of s^j in the k-th derivative of s^(j + k)
-FALLING = np.array([[math.factorial(j + k) / math.factorial(j) for j in range(10)] for k in range(5)])
+#: :data:`JOIN_TIMES` and their :func:`powers`, (m,) and (m, 5), as the compiled search takes them
+_LENGTHS = np.array(JOIN_TIMES)
+_LENGTHS_K = np.array([powers(length) for length in JOIN_TIMES])
 
 
 def horner(coefs: Any, s: Any) -> Any:
@@ -114,18 +106,13 @@ class Join:
     """
 
     def __init__(self, t0: float, length: float, offsets: tuple[float, ...]) -> None:
-        self.t0, self.length, self.offsets = t0, length, offsets
-        scaled = np.array([offsets[k] * length**k for k in range(5)] + [0.0] * 5)
-        coefs = _HINV @ scaled  # ascending powers of s = (t - t0) / length
-        # derivative k in t, ascending powers of s: coefs[j + k] (j + k)!/j! / length^k for j = 0..9-k
-        self.coefs = [
-            [float(c) for c in coefs[k:] * FALLING[k, : 10 - k] / length**k] for k in range(5)
-        ]  # fmt: skip
+        from flexarm_core.control import join_kernel as jk  # numba: with the first join, not at import
 
-    def on(self, times: np.ndarray) -> np.ndarray:
-        """(5, n): delta and its derivatives 1..4 at ``times`` (n,) [s] within the join."""
-        s = (times - self.t0) / self.length
-        return np.array([horner(self.coefs[k], s) for k in range(5)])
+        self.t0, self.length, self.offsets = t0, length, offsets
+        # derivative k in t, ascending powers of s = (t - t0) / length (10 - k coefficients)
+        coefs = np.zeros((5, 10))
+        jk.coefficients(np.array(offsets, dtype=float), np.array(powers(length)), jk.HINV, jk.FALLING, coefs)
+        self.coefs = [[float(c) for c in coefs[k, : 10 - k]] for k in range(5)]
 
     def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
         s = (t - self.t0) / self.length
@@ -133,12 +120,6 @@ class Join:
             return 0.0, 0.0, 0.0, 0.0, 0.0
         c = self.coefs
         return horner(c[0], s), horner(c[1], s), horner(c[2], s), horner(c[3], s), horner(c[4], s)
-
-
-def feedforward_voltage(r: Any, *, iw2: float, A: float, B: float) -> Any:
-    """u_c* [V] of (36) with (23) for the tip reference ``r`` (derivatives 0..4, floats or (5, n) arrays) and
-    1/omega0^2 ``iw2`` [s^2]."""
-    return (iw2 * r[4] + r[2]) / A + B / A * (iw2 * r[3] + r[1])
 
 
 def provisional_ok(est: Any, in_use: Any, band: tuple[Any, Any]) -> Any:
@@ -270,12 +251,20 @@ def _at(x: Any, member: int | None) -> float:
     return x if member is None else float(x[member])
 
 
+def check_grid(t: float, h: float) -> np.ndarray:
+    """(n,): the samples [s] from ``t`` a join's voltage is checked at (every :data:`CHECK_EVERY` of the sample
+    time ``h`` [s], up to the longest join)."""
+    return t + h * CHECK_EVERY * np.arange(round(JOIN_TIMES[-1] / (h * CHECK_EVERY)) + 1)
+
+
 def plan_join(window: ReplanWindow, member: int | None, *, reference: Any, t: float, omega0: float, gamma: float,
-              nominal: tuple[float, ...], d4: float, config: Any) -> Join | None:  # fmt: skip
+              nominal: tuple[float, ...], d4: float, config: Any,
+              nominal_on: np.ndarray | None = None) -> Join | None:  # fmt: skip
     """The join from the arm's state (module docstring) with ``omega0`` [rad/s] at ``t`` [s], or None (the retune
     alone): one member's floats (``member`` of a batch's ``window``, None for one run). ``reference``: the
     member's nominal (:class:`flexarm_core.control.trajectory.RestToRest`), ``nominal`` its derivatives 0..4 at ``t``,
-    ``d4`` the fourth derivative of a join in progress (0 without)."""
+    ``d4`` the fourth derivative of a join in progress (0 without); ``nominal_on``: ``reference.sample`` on
+    :func:`check_grid` (contiguous), where the caller shares it between members at ``t`` (None: sampled here)."""
     plant = config.plant
     h, n_over_c, A, B = window.h, window.n_over_c, plant.A, plant.B
     w2 = omega0 * omega0
@@ -296,30 +285,17 @@ def plan_join(window: ReplanWindow, member: int | None, *, reference: Any, t: fl
     arm = (*tip, tip3)
     offsets = (*(a - n for a, n in zip(arm, nominal[:4], strict=True)), d4)
     # the nominal reference once on the longest join's check grid; each candidate on its part of it
-    grid = t + h * CHECK_EVERY * np.arange(round(JOIN_TIMES[-1] / (h * CHECK_EVERY)) + 1)
-    nominal_on = reference.sample(grid)
-    limit = config.controller.replan_voltage
+    grid = check_grid(t, h)
+    if nominal_on is None:
+        nominal_on = np.ascontiguousarray(reference.sample(grid))
+    from flexarm_core.control import join_kernel as jk  # numba: with the first join, not at import
 
-    def fits(length: float) -> Join | None:
-        join = Join(t, length, offsets)
-        inside = grid <= t + length + 1e-12
-        r = nominal_on[:, inside] + join.on(grid[inside])
-        peak = np.max(np.abs(feedforward_voltage(r, iw2=iw2, A=A, B=B)))
-        return join if peak <= limit else None
-
-    # bisection for the shortest that fits (the voltage falls as the join lengthens)
-    lo, hi = 0, len(JOIN_TIMES) - 1
-    join = fits(JOIN_TIMES[hi])
-    if join is None:  # no join within the voltage (an arm far off its reference): the retune alone
+    # the shortest whose feedforward voltage stays within the limit (bisection, compiled: join_kernel.shortest)
+    i = jk.shortest(np.array(offsets), nominal_on, grid, float(t), iw2, float(A), float(B),
+                    float(config.controller.replan_voltage), _LENGTHS, _LENGTHS_K, jk.HINV, jk.FALLING)  # fmt: skip
+    if i < 0:  # no join within the voltage (an arm far off its reference): the retune alone
         return None
-    while lo < hi:
-        mid = (lo + hi) // 2
-        trial = fits(JOIN_TIMES[mid])
-        if trial is not None:
-            hi, join = mid, trial
-        else:
-            lo = mid + 1
-    return join
+    return Join(t, JOIN_TIMES[i], offsets)
 
 
 class Replanner:

@@ -1,0 +1,112 @@
+"""The re-plan's join, compiled with numba: its coefficients and the search for the shortest that fits.
+
+One definition for :class:`flexarm_core.control.replan.Join` (its coefficients, :func:`coefficients`) and
+:func:`flexarm_core.control.replan.plan_join` (the bisection over the join times, :func:`shortest`), the single
+run's and the batch engine's alike. Compiled without fastmath, every operation is an IEEE double operation
+in the order the Python it replaced wrote it (``bench/python_join.py``, ``tests/core/test_join_kernel.py``):
+``np.dot`` calls the same BLAS ``dgemv`` as numpy's ``@``, the powers of a length come from CPython
+(:func:`flexarm_core.control.replan.powers`), so a join's coefficients and the voltage checked along it are
+the same to the bit.
+
+The Python search spent ~1 ms a join (a 10x10 solve, Horner over the check grid and the voltage for each
+of ~4.6 candidates, each a dozen numpy calls); compiled it is the call's cost (bench/RESULTS.md).
+
+Imported lazily (by :mod:`flexarm_core.control.replan` where a join is made): numba stays out of
+``flexarm --help``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+def _hermite_inverse() -> np.ndarray:
+    """(10, 10): coefficients (ascending powers of s) of the polynomial on [0, 1] from its derivatives 0..4 at
+    s = 0 then at s = 1."""
+    m = np.zeros((10, 10))
+    for k in range(5):
+        for j in range(k, 10):
+            m[5 + k, j] = math.factorial(j) / math.factorial(j - k)
+        m[k, k] = math.factorial(k)
+    return np.linalg.inv(m)
+
+
+#: (10, 10): the Hermite inverse (:func:`_hermite_inverse`)
+HINV = _hermite_inverse()
+#: (5, 10): FALLING[k, j] = (j + k)! / j!, the factor of s^j in the k-th derivative of s^(j + k)
+FALLING = np.array([[math.factorial(j + k) / math.factorial(j) for j in range(10)] for k in range(5)])
+
+
+@njit(cache=True)
+def coefficients(offsets: np.ndarray, lengths_k: np.ndarray, hinv: np.ndarray, falling: np.ndarray,
+                 out: np.ndarray) -> None:  # fmt: skip
+    """The join's polynomials into ``out`` (5, 10): row k the k-th derivative in t, ascending powers of
+    s = (t - t0) / length (10 - k of them, the rest left as they are).
+
+    ``offsets`` (5,): delta's derivatives 0..4 at t0; ``lengths_k`` (5,): the powers of its length
+    (:func:`flexarm_core.control.replan.powers`).
+    """
+    scaled = np.zeros(10)
+    for k in range(5):
+        scaled[k] = offsets[k] * lengths_k[k]
+    c = np.dot(hinv, scaled)  # ascending powers of s
+    for k in range(5):
+        for j in range(10 - k):
+            out[k, j] = c[j + k] * falling[k, j] / lengths_k[k]
+
+
+@njit(cache=True)
+def _fits(offsets: np.ndarray, nominal_on: np.ndarray, grid: np.ndarray, t: float, length: float,
+          lengths_k: np.ndarray, iw2: float, A: float, B: float, limit: float, hinv: np.ndarray,
+          falling: np.ndarray, coefs: np.ndarray) -> bool:  # fmt: skip
+    """Whether the feedforward voltage (36) along the nominal plus the join of ``length`` [s] stays within
+    ``limit`` [V] on the grid's samples within the join (the NaN of a diverged arm: it does not)."""
+    coefficients(offsets, lengths_k, hinv, falling, coefs)
+    end = t + length + 1e-12
+    peak = 0.0
+    b_over_a = B / A
+    r = np.empty(5)
+    for i in range(grid.shape[0]):
+        if not grid[i] <= end:
+            continue
+        s = (grid[i] - t) / length
+        for k in range(5):
+            acc = 0.0 * s
+            for j in range(9 - k, -1, -1):
+                acc = acc * s + coefs[k, j]
+            r[k] = nominal_on[k, i] + acc
+        v = abs((iw2 * r[4] + r[2]) / A + b_over_a * (iw2 * r[3] + r[1]))
+        if v != v:
+            return False
+        if v > peak:
+            peak = v
+    return peak <= limit
+
+
+@njit(cache=True)
+def shortest(offsets: np.ndarray, nominal_on: np.ndarray, grid: np.ndarray, t: float, iw2: float, A: float,
+             B: float, limit: float, lengths: np.ndarray, lengths_k: np.ndarray, hinv: np.ndarray,
+             falling: np.ndarray) -> int:  # fmt: skip
+    """The index of the shortest of ``lengths`` [s] (ascending; ``lengths_k`` (m, 5) their powers,
+    :func:`flexarm_core.control.replan.powers`)
+    whose join fits (:func:`_fits`), by bisection (the voltage falls as the join lengthens); -1 where even the
+    longest does not.
+
+    ``offsets`` (5,): delta's derivatives 0..4 at ``t`` [s]; ``nominal_on`` (5, n): the nominal reference and
+    its derivatives on ``grid`` (n,) [s]; ``iw2`` 1/omega0^2 [s^2]; ``A``, ``B`` the motor's (21).
+    """
+    coefs = np.zeros((5, 10))
+    lo, hi = 0, lengths.shape[0] - 1
+    if not _fits(offsets, nominal_on, grid, t, lengths[hi], lengths_k[hi], iw2, A, B, limit, hinv, falling, coefs):
+        return -1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if _fits(offsets, nominal_on, grid, t, lengths[mid], lengths_k[mid], iw2, A, B, limit, hinv, falling,
+                 coefs):  # fmt: skip
+            hi = mid
+        else:
+            lo = mid + 1
+    return hi
