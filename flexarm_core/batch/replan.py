@@ -1,12 +1,11 @@
 """Re-planning and provisional retunes over a batch: :mod:`flexarm_core.control.replan` for B members.
 
-Per sample, as :meth:`flexarm_core.control.replan.Replanner.reference` does for one run: the members'
-:class:`~flexarm_core.control.replan.ReplanWindow` (the same lanes-generic definition) takes the sample; the members
-whose provisional retune is due and passes :func:`~flexarm_core.control.replan.provisional_ok` are retuned; those whose
-omega0 moved get a join from :func:`~flexarm_core.control.replan.plan_join` (one member's floats, a Python loop at an
-update only), which applies their pending retune at once (:meth:`flexarm_core.control.control_law.ControlLaw.join_now`);
-the joins in progress are evaluated by :func:`~flexarm_core.control.replan.horner` over (B,) coefficient arrays, zero
-where a member has none.
+The step per sample is the single run's, :meth:`flexarm_core.control.replan.ReplanDriver.step` on (B,) arrays
+(the members' :class:`~flexarm_core.control.replan.ReplanWindow`, their provisional retunes, a join from
+:func:`~flexarm_core.control.replan.plan_join` for each member whose omega0 moved, one member's floats at an update
+only); what this adds is how B members' joins are kept (:class:`JoinBank`: evaluated by
+:func:`~flexarm_core.control.replan.horner` over (B,) coefficient arrays, zero where a member has none) and how a
+member is retuned (the batch loop's).
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.config.params import Config
 from flexarm_core.control.control_law import ControlLaw
 from flexarm_core.control.plan import RunPlan
-from flexarm_core.control.replan import Join, ReplanWindow, check_grid, horner, plan_join, provisional_ok
+from flexarm_core.control.replan import Join, ReplanDriver, horner
 
 
 class JoinBank:
@@ -52,8 +51,15 @@ class JoinBank:
         """The joins over at ``t`` [s] end (after this sample's evaluation, as the single run's)."""
         self.active &= (t >= self.t0 + self.length) ^ True
 
+    def add(self, nominal: tuple[Any, ...], t: float) -> tuple[Any, ...]:
+        """``nominal`` (floats or (B,)) plus each active member's join offsets at ``t`` [s]; the joins over end."""
+        active = self.active.copy()
+        d = self.offsets(t)
+        self.expire(t)
+        return tuple(np.where(active, n + dk, n) for n, dk in zip(nominal, d, strict=True))
 
-class BatchReplan:
+
+class BatchReplan(ReplanDriver):
     """The re-plan of B members sharing ``configs[0]``'s controller keys (VARYING_KEYS: replan keys are common).
 
     ``law``: the members' law, whose retune in progress a join applies at once; ``retune(b, t)``: member b
@@ -64,15 +70,15 @@ class BatchReplan:
                  law: ControlLaw, retune: Callable[[int, float], None],
                  events: list[list[dict[str, Any]]]) -> None:  # fmt: skip
         B = len(configs)
-        self.configs, self.plans = configs, plans
-        self.enabled = configs[0].controller.replan
-        self.window = ReplanWindow(configs[0], size=B)
-        self.band = (np.array([p.band[0] for p in plans]), np.array([p.band[1] for p in plans]))
-        self.bank = JoinBank(B)
+        band = (np.array([p.band[0] for p in plans]), np.array([p.band[1] for p in plans]))
+        super().__init__(configs, band, JoinBank(B), size=B)
+        self.plans = plans
         self.reference = reference
-        self.law, self.retune, self.events = law, retune, events
-        self.joins: list[list[dict[str, float]]] = [[] for _ in range(B)]  # every re-plan, as Replanner.joins
+        self.law, self._retune, self.events = law, retune, events
         self._first = True
+
+    def retune(self, b: int, t: float, w: float) -> None:
+        self._retune(b, t)  # (omega0[b] is w already: the driver's put)
 
     def reference_at(self, t: float, theta_m: np.ndarray, gamma: np.ndarray, nominal: tuple[Any, ...], *,
                      ident: BatchIdentification, omega0: np.ndarray) -> tuple[Any, ...]:  # fmt: skip
@@ -81,48 +87,7 @@ class BatchReplan:
         ``nominal``: the members' nominal references and derivatives (floats or (B,)); ``omega0`` (B,) the omega0
         in use, retuned in place.
         """
-        win, bank, est = self.window, self.bank, ident.estimator
-        _, r1, r2, r3, r4 = nominal
-        at_rest = (r1 == 0.0) & (r2 == 0.0) & (r3 == 0.0) & (r4 == 0.0) & (bank.active ^ True)
-        new = ident.started | self._first
+        new = ident.started | self._first  # a member's window starts at this sample (at t)
         self._first = False
-        win.take(t, theta_m, gamma, new=new, t_start=t, at_rest=at_rest)
-        if win.provisional_start > 0.0:
-            due = win.provisional_due(t, open_=est.running & ident.adapt, at_rest=at_rest, opened=win.t_start)
-            if due.any():
-                for b in np.flatnonzero(due & provisional_ok(est, omega0, self.band)).tolist():
-                    self._provisional(b, t, float(est.estimate[b]), omega0)
-        changed = win.changed(omega0)
-        if self.enabled and changed.any():
-            shared: list[np.ndarray] = []  # the nominal on the check grid, sampled once for the members at t
-            for b in np.flatnonzero(changed & ident.adapt & win.covered()).tolist():
-                self._replan(b, t, float(gamma[b]), nominal, omega0, shared)
-        if not bank.active.any():
-            return nominal
-        active = bank.active.copy()
-        d = bank.offsets(t)
-        bank.expire(t)
-        return tuple(np.where(active, n + dk, n) for n, dk in zip(nominal, d, strict=True))
-
-    def _provisional(self, b: int, t: float, w: float, omega0: np.ndarray) -> None:
-        """AdaptiveController.set_omega0 with the running estimate ``w`` [rad/s] (event omega0_provisional)."""
-        omega0[b] = w
-        self.retune(b, t)
-        self.events[b].append({"t": t, "type": "omega0_provisional", "omega0": w, "reason": "provisional"})
-        self.window.provisional_in_window[b] += 1
-
-    def _replan(self, b: int, t: float, gamma: float, nominal: tuple[Any, ...], omega0: np.ndarray,
-                shared: list[np.ndarray]) -> None:  # fmt: skip
-        bank = self.bank
-        mine = tuple(float(x[b]) if isinstance(x, np.ndarray) else x for x in nominal)
-        d4 = bank.joins[b].evaluate(t)[4] if bank.active[b] else 0.0
-        w = float(omega0[b])
-        if not shared:
-            shared.append(np.ascontiguousarray(self.reference.sample(check_grid(t, self.window.h))))
-        join = plan_join(self.window, b, reference=self.reference, t=t, omega0=w, gamma=gamma, nominal=mine, d4=d4,
-                         config=self.configs[b], nominal_on=shared[0])  # fmt: skip
-        if join is None:
-            return
-        bank.put(b, join)
-        self.joins[b].append({"t": t, "T": join.length, "omega0": w, "offset": join.offsets[0]})
-        self.law.join_now(b)
+        return self.step(t, theta_m, gamma, nominal, new, t, ident.estimator, omega0, ident.adapt, self.law,
+                         self.events, self.reference)  # fmt: skip

@@ -61,7 +61,7 @@ from typing import Any
 import numpy as np
 
 from flexarm_core.identify.precision import precise
-from flexarm_core.lanes import any_of, select
+from flexarm_core.lanes import any_of, at, members, put, select
 
 #: join times tried, shortest first [s]
 JOIN_TIMES = (0.04, 0.05, 0.06, 0.07, 0.08, 0.1, 0.12, 0.14, 0.17, 0.2, 0.25, 0.3, 0.4, 0.5)
@@ -298,9 +298,105 @@ def plan_join(window: ReplanWindow, member: int | None, *, reference: Any, t: fl
     return Join(t, JOIN_TIMES[i], offsets)
 
 
-class Replanner:
-    """What :class:`flexarm_core.run.controller.AdaptiveController` needs to re-plan: its :class:`ReplanWindow` and
-    the join in progress.
+class JoinSlot:
+    """The join in progress of one run, as :class:`flexarm_core.batch.replan.JoinBank` keeps B members': ``active``
+    (bool), ``joins`` (member 0 -> its latest :class:`Join`)."""
+
+    def __init__(self) -> None:
+        self.active = False
+        self.joins: dict[int, Join] = {}
+
+    def put(self, b: int, join: Join) -> None:
+        self.active = True
+        self.joins[b] = join
+
+    def add(self, nominal: tuple[float, ...], t: float) -> tuple[float, float, float, float, float]:
+        """``nominal`` plus the join's offsets at ``t`` [s] (zero past its end, after which it ends)."""
+        join = self.joins[0]
+        d = join.evaluate(t)
+        if t >= join.t0 + join.length:
+            self.active = False
+        return (nominal[0] + d[0], nominal[1] + d[1], nominal[2] + d[2], nominal[3] + d[3], nominal[4] + d[4])
+
+
+class ReplanDriver:
+    """The re-plan's step per sample (:meth:`step`), one definition for one run (floats, ``size`` None, ``store`` a
+    :class:`JoinSlot`) and B members ((B,) arrays, the batch's :class:`flexarm_core.batch.replan.JoinBank`).
+
+    ``configs``: each member's (plant constants, ``controller.replan_voltage``; ``replan``, ``provisional_*`` are
+    the first's: common to a batch); ``band``: the plausible omega0 [rad/s] a provisional estimate must lie in
+    (floats or (B,) arrays). A subclass says how a member is retuned (:meth:`retune`).
+    """
+
+    def __init__(self, configs: Any, band: tuple[Any, Any], store: Any, *, size: int | None) -> None:
+        self.configs, self.band, self.store, self.size = configs, band, store, size
+        self.enabled = configs[0].controller.replan
+        self.window = ReplanWindow(configs[0], size=size)
+        self.member_joins: list[list[dict[str, float]]] = [[] for _ in configs]  # every re-plan: t, T, omega0, offset
+
+    def retune(self, b: int, t: float, w: float) -> None:
+        """Member ``b`` retuned at ``t`` [s] to the omega0 ``w`` [rad/s] (a provisional retune; the event is
+        :meth:`step`'s)."""
+        raise NotImplementedError
+
+    def step(self, t: float, theta_m: Any, gamma: Any, nominal: tuple[Any, ...], new: Any, t_start: Any, est: Any,
+             omega0: Any, adapt: Any, law: Any, events: list[list[dict[str, Any]]],
+             reference: Any) -> tuple[Any, ...]:  # fmt: skip
+        """The tip reference at ``t`` [s] and its derivatives 1..4, re-planned where the omega0 in use changed.
+
+        ``nominal``: the nominal reference's (floats or (B,)); ``new``: a window starts at this sample, at
+        ``t_start`` [s]; ``est`` the estimator after this sample's identification step; ``omega0`` the omega0 in use
+        from this sample on (a batch's array retuned in place); ``adapt``; ``law`` the
+        :class:`flexarm_core.control.control_law.ControlLaw` whose retune in progress a join applies at once;
+        ``events`` per member; ``reference`` the nominal's :class:`flexarm_core.control.trajectory.RestToRest`.
+        Positional arguments (every period calls it).
+        """
+        win, store = self.window, self.store
+        _, r1, r2, r3, r4 = nominal
+        at_rest = (r1 == 0.0) & (r2 == 0.0) & (r3 == 0.0) & (r4 == 0.0) & (store.active ^ True)
+        win.take(t, theta_m, gamma, new=new, t_start=t_start, at_rest=at_rest)
+        if win.provisional_start > 0.0:
+            due = win.provisional_due(t, open_=est.running & adapt, at_rest=at_rest, opened=win.t_start)
+            if due if due.__class__ is bool else due.any():
+                for b in members(due & provisional_ok(est, omega0, self.band)):
+                    w = at(est.estimate, b)
+                    omega0 = put(omega0, b, w)
+                    self.retune(b, t, w)
+                    events[b].append({"t": t, "type": "omega0_provisional", "omega0": w, "reason": "provisional"})
+                    win.provisional_in_window = put(win.provisional_in_window, b, at(win.provisional_in_window, b) + 1)
+        changed = win.changed(omega0)
+        if self.enabled and (changed if changed.__class__ is bool else changed.any()):
+            shared: list[np.ndarray] = []  # the nominal on the check grid, sampled once for the members at t
+            for b in members(changed & adapt & win.covered()):
+                pending = law.retunes.get(b)
+                if pending is None or pending.inner is None:  # (a pole change's retune is not a join's to apply)
+                    self._replan(b, t, gamma, nominal, omega0, law, reference, shared)
+        active = store.active
+        if not (active if active.__class__ is bool else active.any()):
+            return nominal
+        return store.add(nominal, t)
+
+    def _replan(self, b: int, t: float, gamma: Any, nominal: tuple[Any, ...], omega0: Any, law: Any, reference: Any,
+                shared: list[np.ndarray]) -> None:  # fmt: skip
+        """Member ``b``'s join from now (:func:`plan_join`), its retune in progress applied at once (the error is
+        zero, ``x`` with it); none where :func:`plan_join` finds none."""
+        store, w = self.store, at(omega0, b)
+        d4 = store.joins[b].evaluate(t)[4] if at(store.active, b) else 0.0
+        if not shared:
+            shared.append(np.ascontiguousarray(reference.sample(check_grid(t, self.window.h))))
+        mine = nominal if self.size is None else tuple(at(x, b) for x in nominal)
+        join = plan_join(self.window, None if self.size is None else b, reference=reference, t=t, omega0=w,
+                         gamma=at(gamma, b), nominal=mine, d4=d4, config=self.configs[b],
+                         nominal_on=shared[0])  # fmt: skip
+        if join is None:
+            return
+        store.put(b, join)
+        self.member_joins[b].append({"t": t, "T": join.length, "omega0": w, "offset": join.offsets[0]})
+        law.join_now(b)
+
+
+class Replanner(ReplanDriver):
+    """What :class:`flexarm_core.run.controller.AdaptiveController` needs to re-plan: the driver of one run.
 
     Parameters
     ----------
@@ -311,57 +407,32 @@ class Replanner:
     """
 
     def __init__(self, config: Any, *, band: tuple[float, float]) -> None:
+        super().__init__([config], band, JoinSlot(), size=None)
         self.config = config
-        self.enabled = config.controller.replan
-        self.band = band
-        self.window = ReplanWindow(config)
         self._key: tuple[int, float] = (-1, math.nan)  # the identification the window belongs to
-        self.join: Join | None = None
-        self.joins: list[dict[str, float]] = []  # every re-plan: t, T, omega0, offset
+        self._ctl: Any = None
+
+    @property
+    def joins(self) -> list[dict[str, float]]:
+        """Every re-plan: t, T, omega0, offset."""
+        return self.member_joins[0]
 
     @property
     def provisional_in_window(self) -> int:
         return int(self.window.provisional_in_window)
 
-    def reference(self, ctl: Any, t: float, theta_m: float, gamma: float) -> tuple[float, float, float, float, float]:
-        """The tip reference at ``t`` [s] and its derivatives 1..4, re-planned where ``ctl``'s omega0 changed.
+    def retune(self, b: int, t: float, w: float) -> None:
+        self._ctl._retune_omega0(w, t)
+
+    def reference(self, ctl: Any, t: float, theta_m: float, gamma: float) -> tuple[float, ...]:
+        """The tip reference at ``t`` [s] and its derivatives 1..4 (:meth:`ReplanDriver.step`).
 
         ``ctl``: the :class:`flexarm_core.run.controller.AdaptiveController` after this sample's identification
         step (its omega0 is the one to use from this sample on; ``ctl.out.u`` still the last sample's voltage).
         """
-        nominal = ctl.reference.evaluate(t)
-        win = self.window
-        at_rest = nominal[1] == 0.0 and nominal[2] == 0.0 and nominal[3] == 0.0 and nominal[4] == 0.0
-        at_rest = at_rest and self.join is None
         ident = ctl.identifications[-1]
         key = (len(ctl.identifications) - 1, ident.t_start)
         new = key != self._key  # a new window (or the first one restarted on a probe): from this sample on
-        self._key = key
-        win.take(t, theta_m, gamma, new=new, t_start=ident.t_start, at_rest=at_rest)
-        est = ctl.estimator
-        if win.provisional_start > 0.0:
-            due = win.provisional_due(t, open_=est.running and ctl.adapt, at_rest=at_rest, opened=ident.t_start)
-            if due and provisional_ok(est, ctl.omega0, self.band):
-                ctl.set_omega0(est.estimate, t=t, reason="provisional")
-                ctl.events[-1]["type"] = "omega0_provisional"
-                win.provisional_in_window += 1
-        changed = win.changed(ctl.omega0)
-        pending = ctl._retune
-        if self.enabled and changed and ctl.adapt and win.covered() and (pending is None or pending.inner is None):
-            d4 = self.join.evaluate(t)[4] if self.join is not None else 0.0
-            join = plan_join(win, None, reference=ctl.reference, t=t, omega0=ctl.omega0, gamma=gamma,
-                             nominal=nominal, d4=d4, config=self.config)  # fmt: skip
-            if join is not None:
-                self._start(ctl, join, t, nominal)
-        if self.join is None:
-            return nominal
-        d = self.join.evaluate(t)
-        if t >= self.join.t0 + self.join.length:
-            self.join = None
-        return (nominal[0] + d[0], nominal[1] + d[1], nominal[2] + d[2], nominal[3] + d[3], nominal[4] + d[4])
-
-    def _start(self, ctl: Any, join: Join, t: float, nominal: tuple[float, ...]) -> None:
-        """The join from now; the omega0 update's retune applied at once (the error is zero, ``x`` with it)."""
-        self.join = join
-        self.joins.append({"t": t, "T": join.length, "omega0": ctl.omega0, "offset": join.offsets[0]})
-        ctl.law.join_now(0)
+        self._key, self._ctl = key, ctl
+        return self.step(t, theta_m, gamma, ctl.reference.evaluate(t), new, ident.t_start, ctl.estimator, ctl.omega0,
+                         ctl.adapt, ctl.law, ctl.ident.events, ctl.reference)  # fmt: skip
