@@ -30,15 +30,14 @@ class JoinBank:
         self.active = np.zeros(size, dtype=bool)
         self.t0 = np.zeros(size)  # [s]
         self.length = np.ones(size)  # [s]
-        self.coefs = [[np.zeros(size) for _ in range(10 - k)] for k in range(5)]
+        self.table = np.zeros((5, 10, size))  # Join.table per member
+        self.coefs = [[self.table[k, j] for j in range(10 - k)] for k in range(5)]  # (B,) views, for horner
         self.joins: dict[int, Join] = {}
 
     def put(self, b: int, join: Join) -> None:
         self.active[b] = True
         self.t0[b], self.length[b] = join.t0, join.length
-        for k, row in enumerate(join.coefs):
-            for j, c in enumerate(row):
-                self.coefs[k][j][b] = c
+        self.table[:, :, b] = join.table
         self.joins[b] = join
 
     def offsets(self, t: float) -> list[np.ndarray]:
@@ -89,5 +88,7 @@ class BatchReplan(ReplanDriver):
         """
         new = ident.started | self._first  # a member's window starts at this sample (at t)
         self._first = False
+        if not new.any():  # the window's mask-free path (select(no member, a, b) is b: the same floats)
+            new = False
         return self.step(t, theta_m, gamma, nominal, new, t, ident.estimator, omega0, ident.adapt, self.law,
                          self.events, self.reference)  # fmt: skip

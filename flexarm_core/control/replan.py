@@ -110,9 +110,10 @@ class Join:
 
         self.t0, self.length, self.offsets = t0, length, offsets
         # derivative k in t, ascending powers of s = (t - t0) / length (10 - k coefficients)
-        coefs = np.zeros((5, 10))
-        jk.coefficients(np.array(offsets, dtype=float), np.array(powers(length)), jk.HINV, jk.FALLING, coefs)
-        self.coefs = [[float(c) for c in coefs[k, : 10 - k]] for k in range(5)]
+        #: (5, 10): row k derivative k's coefficients (its last k zero)
+        self.table = table = np.zeros((5, 10))
+        jk.coefficients(np.array(offsets, dtype=float), np.array(powers(length)), jk.HINV, jk.FALLING, table)
+        self.coefs = [table[k, : 10 - k].tolist() for k in range(5)]
 
     def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
         s = (t - self.t0) / self.length
@@ -178,7 +179,7 @@ class ReplanWindow:
         h, g0 = self.h, self.g_last
         i2 = self.i2 + (h * self.i1 + h * h * (2.0 * g0 + gamma) / 6.0)
         i1 = self.i1 + h * (g0 + gamma) / 2.0
-        if new is False:  # one run's window goes on (select(False, a, b) is b: the same floats, fewer calls)
+        if new is False:  # the window goes on for every member (select(False, a, b) is b: the same floats)
             self.i2, self.i1 = i2, i1
             self.n += 1
         else:
