@@ -175,7 +175,10 @@ class ReplanWindow:
         """Sample ``t`` [s]: the integrals (trapezoidal: exact for a linear Gamma_coup) and sums; ``new``: a window
         starts at this sample (at ``t_start`` [s]; the integrals from it, its counts zero); ``at_rest``."""
         self.theta_m.append(1.0 * theta_m)  # a copy: a batch's caller may reuse its array
-        self.rest_end = select(at_rest, t, self.rest_end)
+        if at_rest is True:  # (one run: no call)
+            self.rest_end = t
+        elif at_rest is not False:
+            self.rest_end = select(at_rest, t, self.rest_end)
         h, g0 = self.h, self.g_last
         i2 = self.i2 + (h * self.i1 + h * h * (2.0 * g0 + gamma) / 6.0)
         i1 = self.i1 + h * (g0 + gamma) / 2.0
@@ -190,10 +193,12 @@ class ReplanWindow:
         self.g_last = gamma
         tau, tip = t - self.t_start, theta_m - self.n_over_c * gamma
         i2 = self.i2
-        terms = (1.0, tau, tau * tau, tip, tip * tau, i2, i2 * tau, tip * tip, tip * i2, i2 * i2)
-        if new is False:
-            self.sums = [s + x for s, x in zip(self.sums, terms, strict=True)]
+        if new is False:  # (written out: the same sums as below, without the tuple and the loop)
+            s = self.sums
+            self.sums = [s[0] + 1.0, s[1] + tau, s[2] + tau * tau, s[3] + tip, s[4] + tip * tau, s[5] + i2,
+                         s[6] + i2 * tau, s[7] + tip * tip, s[8] + tip * i2, s[9] + i2 * i2]  # fmt: skip
         else:
+            terms = (1.0, tau, tau * tau, tip, tip * tau, i2, i2 * tau, tip * tip, tip * i2, i2 * i2)
             self.sums = [select(new, 0.0, s) + x for s, x in zip(self.sums, terms, strict=True)]
 
     def provisional_due(self, t: float, *, open_: Any, at_rest: Any, opened: Any) -> Any:

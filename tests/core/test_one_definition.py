@@ -17,6 +17,7 @@ from flexarm_core.config.params import Config, EstimatorParams
 from flexarm_core.control.control_law import ControlLaw
 from flexarm_core.control.gpi import InnerGPI, OuterGPI
 from flexarm_core.control.plan import RunPlan, prepare_run
+from flexarm_core.control.replan import ReplanWindow
 from flexarm_core.identify import judge
 from flexarm_core.identify.acceptance import Verdict, omega0_band
 from flexarm_core.identify.estimator import STATUSES
@@ -306,3 +307,47 @@ def test_the_identification_sequencing_on_a_batch_is_its_runs_one_by_one() -> No
     # restarted by the monitor, by an ask, after a failure with provisional retunes; accepted, failed, fired
     assert {"residual", "provisional", "command"} <= reasons, reasons
     assert {"omega0_update", "identification_failed", "residual_mismatch"} <= kinds, kinds
+
+
+def test_the_replan_window_on_a_batch_is_its_runs_one_by_one() -> None:
+    """The re-plan's window (replan.ReplanWindow: the integrals, the line fit's sums, the rest, the provisional
+    schedule, the omega0 of the last re-plan) on B members and on B single windows: windows starting at random
+    samples (the batch's mask-free path, ``new=False``, where none starts, as BatchReplan passes it), rests and
+    motions, identifications open or not; every state field, schedule and change the same bits."""
+    cfg = apply_overrides(Config(), {"controller.provisional_start": 0.05, "controller.provisional_period": 0.02})
+    rng = np.random.default_rng(31)
+    n = 1500
+    theta_m = np.cumsum(rng.normal(0.0, 1e-3, (n, SIZE)), axis=0)
+    gamma = 1e-3 * np.sin(np.outer(np.arange(n) * TS, rng.uniform(5.0, 30.0, SIZE))) + rng.normal(0.0, 1e-5, (n, SIZE))
+    batch = ReplanWindow(cfg, size=SIZE)
+    singles = [ReplanWindow(cfg) for _ in range(SIZE)]
+    omega0, started, due_seen, moved_seen = np.full(SIZE, 9.0), 0, 0, 0
+    at_rest = np.ones(SIZE, dtype=bool)
+    open_ = np.zeros(SIZE, dtype=bool)
+    opened = np.zeros(SIZE)
+    for k in range(n):
+        t = k * TS
+        new = rng.random(SIZE) < 0.004 if k else np.ones(SIZE, dtype=bool)
+        opened = np.where(new, t, opened)
+        at_rest = np.where(rng.random(SIZE) < 0.01, at_rest ^ True, at_rest)  # rests and motions of ~0.2 s
+        open_ = np.where(new, True, np.where(rng.random(SIZE) < 0.003, False, open_))
+        omega0 = np.where(rng.random(SIZE) < 0.01, omega0 * rng.uniform(0.98, 1.02, SIZE), omega0)
+        batch.take(t, theta_m[k], gamma[k], new=new if new.any() else False, t_start=t, at_rest=at_rest)
+        due = batch.provisional_due(t, open_=open_, at_rest=at_rest, opened=opened)
+        moved = batch.changed(omega0)
+        started += int(new.sum())
+        due_seen += int(due.sum())
+        moved_seen += int(moved.sum())
+        for b, one in enumerate(singles):
+            one.take(t, float(theta_m[k, b]), float(gamma[k, b]), new=bool(new[b]), t_start=t, at_rest=bool(at_rest[b]))
+            assert one.provisional_due(t, open_=bool(open_[b]), at_rest=bool(at_rest[b]), opened=float(opened[b])) \
+                == due[b], k  # fmt: skip
+            assert one.changed(float(omega0[b])) == moved[b], k
+            mine = (one.i1, one.i2, one.g_last, one.t_start, one.n, one.rest_end, one.next_provisional,
+                    one.omega0_last, one.covered(), one.speed(), *one.sums)  # fmt: skip
+            theirs = (batch.i1[b], batch.i2[b], batch.g_last[b], batch.t_start[b], batch.n[b], batch.rest_end[b],
+                      batch.next_provisional[b], batch.omega0_last[b], batch.covered()[b], batch.speed(b),
+                      *(s[b] for s in batch.sums))  # fmt: skip
+            # NaN (a schedule armed, no re-plan yet) equals NaN here
+            assert np.array_equal(np.array(mine, dtype=float), np.array(theirs, dtype=float), equal_nan=True), k
+    assert started > 30 and due_seen > 20 and moved_seen > 20, "windows, provisional retunes and changes are exercised"
