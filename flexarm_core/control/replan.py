@@ -47,9 +47,10 @@ provisional retunes restarts at once (reason ``provisional``): the omega0 in use
 often close enough that the residual monitor does not fire, so without the restart the run ended on an omega0
 nobody accepted (16 of 16 runs of the trust cell algebraic, 5x, payload change).
 
-The per-sample state is :class:`ReplanWindow`, written once over ``float | ndarray`` (the batch engine's
-:mod:`flexarm_core.batch.replan` runs B members' lanes); the join at an update is :func:`plan_join`, one
-member's floats, called by both.
+The step per sample is :meth:`ReplanDriver.step` and its state :class:`ReplanWindow`, written once over
+``float | ndarray``: :class:`Replanner` drives one run, the batch engine's :mod:`flexarm_core.batch.replan` B
+members' lanes; the join at an update is :func:`plan_join`, one member's floats, its search compiled
+(:mod:`flexarm_core.control.join_kernel`).
 """
 
 from __future__ import annotations
