@@ -20,6 +20,7 @@ from flexarm_core.config.params import Config
 from flexarm_core.control.control_law import ControlLaw
 from flexarm_core.control.plan import RunPlan
 from flexarm_core.control.replan import Join, ReplanDriver, horner
+from flexarm_core.events import Event
 
 
 class JoinBank:
@@ -67,7 +68,7 @@ class BatchReplan(ReplanDriver):
 
     def __init__(self, configs: Sequence[Config], plans: Sequence[RunPlan], *, reference: Any,
                  law: ControlLaw, retune: Callable[[int, float], None],
-                 events: list[list[dict[str, Any]]]) -> None:  # fmt: skip
+                 events: list[list[Event]]) -> None:  # fmt: skip
         B = len(configs)
         band = (np.array([p.band[0] for p in plans]), np.array([p.band[1] for p in plans]))
         super().__init__(configs, band, JoinBank(B), size=B)

@@ -61,6 +61,7 @@ from typing import Any
 
 import numpy as np
 
+from flexarm_core.events import Event, Omega0Provisional
 from flexarm_core.identify.precision import precise
 from flexarm_core.lanes import any_of, at, members, put, select
 
@@ -347,7 +348,7 @@ class ReplanDriver:
         raise NotImplementedError
 
     def step(self, t: float, theta_m: Any, gamma: Any, nominal: tuple[Any, ...], new: Any, t_start: Any, est: Any,
-             omega0: Any, adapt: Any, law: Any, events: list[list[dict[str, Any]]],
+             omega0: Any, adapt: Any, law: Any, events: list[list[Event]],
              reference: Any) -> tuple[Any, ...]:  # fmt: skip
         """The tip reference at ``t`` [s] and its derivatives 1..4, re-planned where the omega0 in use changed.
 
@@ -369,7 +370,7 @@ class ReplanDriver:
                     w = at(est.estimate, b)
                     omega0 = put(omega0, b, w)
                     self.retune(b, t, w)
-                    events[b].append({"t": t, "type": "omega0_provisional", "omega0": w, "reason": "provisional"})
+                    events[b].append(Omega0Provisional(t, omega0=w, reason="provisional"))
                     win.provisional_in_window = put(win.provisional_in_window, b, at(win.provisional_in_window, b) + 1)
         changed = win.changed(omega0)
         if self.enabled and (changed if changed.__class__ is bool else changed.any()):
