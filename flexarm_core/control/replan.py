@@ -47,9 +47,10 @@ provisional retunes restarts at once (reason ``provisional``): the omega0 in use
 often close enough that the residual monitor does not fire, so without the restart the run ended on an omega0
 nobody accepted (16 of 16 runs of the trust cell algebraic, 5x, payload change).
 
-The per-sample state is :class:`ReplanWindow`, written once over ``float | ndarray`` (the batch engine's
-:mod:`flexarm_core.batch.replan` runs B members' lanes); the join at an update is :func:`plan_join`, one
-member's floats, called by both.
+The step per sample is :meth:`ReplanDriver.step` and its state :class:`ReplanWindow`, written once over
+``float | ndarray``: :class:`Replanner` drives one run, the batch engine's :mod:`flexarm_core.batch.replan` B
+members' lanes; the join at an update is :func:`plan_join`, one member's floats, its search compiled
+(:mod:`flexarm_core.control.join_kernel`).
 """
 
 from __future__ import annotations
@@ -60,8 +61,9 @@ from typing import Any
 
 import numpy as np
 
+from flexarm_core.events import Event, Omega0Provisional
 from flexarm_core.identify.precision import precise
-from flexarm_core.lanes import any_of, select
+from flexarm_core.lanes import any_of, at, members, put, select
 
 #: join times tried, shortest first [s]
 JOIN_TIMES = (0.04, 0.05, 0.06, 0.07, 0.08, 0.1, 0.12, 0.14, 0.17, 0.2, 0.25, 0.3, 0.4, 0.5)
@@ -81,22 +83,14 @@ MIN_WINDOW = 0.05
 SPEED_SAMPLES = 5
 
 
-def _hermite_inverse() -> np.ndarray:
-    """(10, 10): coefficients (ascending powers of s) of the polynomial on [0, 1] from its derivatives 0..4 at
-    s = 0 then at s = 1."""
-    m = np.zeros((10, 10))
-    for k in range(5):
-        for j in range(k, 10):
-            m[5 + k, j] = math.factorial(j) / math.factorial(j - k)
-        m[k, k] = math.factorial(k)
-    return np.linalg.inv(m)
+def powers(length: float) -> list[float]:
+    """``length**k`` [s^k] for k = 0..4, CPython's ``pow`` (the join's coefficients scale with them)."""
+    return [length**k for k in range(5)]
 
 
-_HINV = _hermite_inverse()
-
-
-#: (5, 10): FALLING[k, j] = (j + k)! / j!, the factor of s^j in the k-th derivative of s^(j + k)
-FALLING = np.array([[math.factorial(j + k) / math.factorial(j) for j in range(10)] for k in range(5)])
+#: :data:`JOIN_TIMES` and their :func:`powers`, (m,) and (m, 5), as the compiled search takes them
+_LENGTHS = np.array(JOIN_TIMES)
+_LENGTHS_K = np.array([powers(length) for length in JOIN_TIMES])
 
 
 def horner(coefs: Any, s: Any) -> Any:
@@ -114,18 +108,14 @@ class Join:
     """
 
     def __init__(self, t0: float, length: float, offsets: tuple[float, ...]) -> None:
-        self.t0, self.length, self.offsets = t0, length, offsets
-        scaled = np.array([offsets[k] * length**k for k in range(5)] + [0.0] * 5)
-        coefs = _HINV @ scaled  # ascending powers of s = (t - t0) / length
-        # derivative k in t, ascending powers of s: coefs[j + k] (j + k)!/j! / length^k for j = 0..9-k
-        self.coefs = [
-            [float(c) for c in coefs[k:] * FALLING[k, : 10 - k] / length**k] for k in range(5)
-        ]  # fmt: skip
+        from flexarm_core.control import join_kernel as jk  # numba: with the first join, not at import
 
-    def on(self, times: np.ndarray) -> np.ndarray:
-        """(5, n): delta and its derivatives 1..4 at ``times`` (n,) [s] within the join."""
-        s = (times - self.t0) / self.length
-        return np.array([horner(self.coefs[k], s) for k in range(5)])
+        self.t0, self.length, self.offsets = t0, length, offsets
+        # derivative k in t, ascending powers of s = (t - t0) / length (10 - k coefficients)
+        #: (5, 10): row k derivative k's coefficients (its last k zero)
+        self.table = table = np.zeros((5, 10))
+        jk.coefficients(np.array(offsets, dtype=float), np.array(powers(length)), jk.HINV, jk.FALLING, table)
+        self.coefs = [table[k, : 10 - k].tolist() for k in range(5)]
 
     def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
         s = (t - self.t0) / self.length
@@ -133,12 +123,6 @@ class Join:
             return 0.0, 0.0, 0.0, 0.0, 0.0
         c = self.coefs
         return horner(c[0], s), horner(c[1], s), horner(c[2], s), horner(c[3], s), horner(c[4], s)
-
-
-def feedforward_voltage(r: Any, *, iw2: float, A: float, B: float) -> Any:
-    """u_c* [V] of (36) with (23) for the tip reference ``r`` (derivatives 0..4, floats or (5, n) arrays) and
-    1/omega0^2 ``iw2`` [s^2]."""
-    return (iw2 * r[4] + r[2]) / A + B / A * (iw2 * r[3] + r[1])
 
 
 def provisional_ok(est: Any, in_use: Any, band: tuple[Any, Any]) -> Any:
@@ -193,11 +177,14 @@ class ReplanWindow:
         """Sample ``t`` [s]: the integrals (trapezoidal: exact for a linear Gamma_coup) and sums; ``new``: a window
         starts at this sample (at ``t_start`` [s]; the integrals from it, its counts zero); ``at_rest``."""
         self.theta_m.append(1.0 * theta_m)  # a copy: a batch's caller may reuse its array
-        self.rest_end = select(at_rest, t, self.rest_end)
+        if at_rest is True:  # (one run: no call)
+            self.rest_end = t
+        elif at_rest is not False:
+            self.rest_end = select(at_rest, t, self.rest_end)
         h, g0 = self.h, self.g_last
         i2 = self.i2 + (h * self.i1 + h * h * (2.0 * g0 + gamma) / 6.0)
         i1 = self.i1 + h * (g0 + gamma) / 2.0
-        if new is False:  # one run's window goes on (select(False, a, b) is b: the same floats, fewer calls)
+        if new is False:  # the window goes on for every member (select(False, a, b) is b: the same floats)
             self.i2, self.i1 = i2, i1
             self.n += 1
         else:
@@ -208,10 +195,12 @@ class ReplanWindow:
         self.g_last = gamma
         tau, tip = t - self.t_start, theta_m - self.n_over_c * gamma
         i2 = self.i2
-        terms = (1.0, tau, tau * tau, tip, tip * tau, i2, i2 * tau, tip * tip, tip * i2, i2 * i2)
-        if new is False:
-            self.sums = [s + x for s, x in zip(self.sums, terms, strict=True)]
+        if new is False:  # (written out: the same sums as below, without the tuple and the loop)
+            s = self.sums
+            self.sums = [s[0] + 1.0, s[1] + tau, s[2] + tau * tau, s[3] + tip, s[4] + tip * tau, s[5] + i2,
+                         s[6] + i2 * tau, s[7] + tip * tip, s[8] + tip * i2, s[9] + i2 * i2]  # fmt: skip
         else:
+            terms = (1.0, tau, tau * tau, tip, tip * tau, i2, i2 * tau, tip * tip, tip * i2, i2 * i2)
             self.sums = [select(new, 0.0, s) + x for s, x in zip(self.sums, terms, strict=True)]
 
     def provisional_due(self, t: float, *, open_: Any, at_rest: Any, opened: Any) -> Any:
@@ -270,12 +259,20 @@ def _at(x: Any, member: int | None) -> float:
     return x if member is None else float(x[member])
 
 
+def check_grid(t: float, h: float) -> np.ndarray:
+    """(n,): the samples [s] from ``t`` a join's voltage is checked at (every :data:`CHECK_EVERY` of the sample
+    time ``h`` [s], up to the longest join)."""
+    return t + h * CHECK_EVERY * np.arange(round(JOIN_TIMES[-1] / (h * CHECK_EVERY)) + 1)
+
+
 def plan_join(window: ReplanWindow, member: int | None, *, reference: Any, t: float, omega0: float, gamma: float,
-              nominal: tuple[float, ...], d4: float, config: Any) -> Join | None:  # fmt: skip
+              nominal: tuple[float, ...], d4: float, config: Any,
+              nominal_on: np.ndarray | None = None) -> Join | None:  # fmt: skip
     """The join from the arm's state (module docstring) with ``omega0`` [rad/s] at ``t`` [s], or None (the retune
     alone): one member's floats (``member`` of a batch's ``window``, None for one run). ``reference``: the
     member's nominal (:class:`flexarm_core.control.trajectory.RestToRest`), ``nominal`` its derivatives 0..4 at ``t``,
-    ``d4`` the fourth derivative of a join in progress (0 without)."""
+    ``d4`` the fourth derivative of a join in progress (0 without); ``nominal_on``: ``reference.sample`` on
+    :func:`check_grid` (contiguous), where the caller shares it between members at ``t`` (None: sampled here)."""
     plant = config.plant
     h, n_over_c, A, B = window.h, window.n_over_c, plant.A, plant.B
     w2 = omega0 * omega0
@@ -296,35 +293,118 @@ def plan_join(window: ReplanWindow, member: int | None, *, reference: Any, t: fl
     arm = (*tip, tip3)
     offsets = (*(a - n for a, n in zip(arm, nominal[:4], strict=True)), d4)
     # the nominal reference once on the longest join's check grid; each candidate on its part of it
-    grid = t + h * CHECK_EVERY * np.arange(round(JOIN_TIMES[-1] / (h * CHECK_EVERY)) + 1)
-    nominal_on = reference.sample(grid)
-    limit = config.controller.replan_voltage
+    grid = check_grid(t, h)
+    if nominal_on is None:
+        nominal_on = np.ascontiguousarray(reference.sample(grid))
+    from flexarm_core.control import join_kernel as jk  # numba: with the first join, not at import
 
-    def fits(length: float) -> Join | None:
-        join = Join(t, length, offsets)
-        inside = grid <= t + length + 1e-12
-        r = nominal_on[:, inside] + join.on(grid[inside])
-        peak = np.max(np.abs(feedforward_voltage(r, iw2=iw2, A=A, B=B)))
-        return join if peak <= limit else None
-
-    # bisection for the shortest that fits (the voltage falls as the join lengthens)
-    lo, hi = 0, len(JOIN_TIMES) - 1
-    join = fits(JOIN_TIMES[hi])
-    if join is None:  # no join within the voltage (an arm far off its reference): the retune alone
+    # the shortest whose feedforward voltage stays within the limit (bisection, compiled: join_kernel.shortest)
+    i = jk.shortest(np.array(offsets), nominal_on, grid, float(t), iw2, float(A), float(B),
+                    float(config.controller.replan_voltage), _LENGTHS, _LENGTHS_K, jk.HINV, jk.FALLING)  # fmt: skip
+    if i < 0:  # no join within the voltage (an arm far off its reference): the retune alone
         return None
-    while lo < hi:
-        mid = (lo + hi) // 2
-        trial = fits(JOIN_TIMES[mid])
-        if trial is not None:
-            hi, join = mid, trial
-        else:
-            lo = mid + 1
-    return join
+    return Join(t, JOIN_TIMES[i], offsets)
 
 
-class Replanner:
-    """What :class:`flexarm_core.run.controller.AdaptiveController` needs to re-plan: its :class:`ReplanWindow` and
-    the join in progress.
+class JoinSlot:
+    """The join in progress of one run, as :class:`flexarm_core.batch.replan.JoinBank` keeps B members': ``active``
+    (bool), ``joins`` (member 0 -> its latest :class:`Join`)."""
+
+    def __init__(self) -> None:
+        self.active = False
+        self.joins: dict[int, Join] = {}
+
+    def put(self, b: int, join: Join) -> None:
+        self.active = True
+        self.joins[b] = join
+
+    def add(self, nominal: tuple[float, ...], t: float) -> tuple[float, float, float, float, float]:
+        """``nominal`` plus the join's offsets at ``t`` [s] (zero past its end, after which it ends)."""
+        join = self.joins[0]
+        d = join.evaluate(t)
+        if t >= join.t0 + join.length:
+            self.active = False
+        return (nominal[0] + d[0], nominal[1] + d[1], nominal[2] + d[2], nominal[3] + d[3], nominal[4] + d[4])
+
+
+class ReplanDriver:
+    """The re-plan's step per sample (:meth:`step`), one definition for one run (floats, ``size`` None, ``store`` a
+    :class:`JoinSlot`) and B members ((B,) arrays, the batch's :class:`flexarm_core.batch.replan.JoinBank`).
+
+    ``configs``: each member's (plant constants, ``controller.replan_voltage``; ``replan``, ``provisional_*`` are
+    the first's: common to a batch); ``band``: the plausible omega0 [rad/s] a provisional estimate must lie in
+    (floats or (B,) arrays). A subclass says how a member is retuned (:meth:`retune`).
+    """
+
+    def __init__(self, configs: Any, band: tuple[Any, Any], store: Any, *, size: int | None) -> None:
+        self.configs, self.band, self.store, self.size = configs, band, store, size
+        self.enabled = configs[0].controller.replan
+        self.window = ReplanWindow(configs[0], size=size)
+        self.member_joins: list[list[dict[str, float]]] = [[] for _ in configs]  # every re-plan: t, T, omega0, offset
+
+    def retune(self, b: int, t: float, w: float) -> None:
+        """Member ``b`` retuned at ``t`` [s] to the omega0 ``w`` [rad/s] (a provisional retune; the event is
+        :meth:`step`'s)."""
+        raise NotImplementedError
+
+    def step(self, t: float, theta_m: Any, gamma: Any, nominal: tuple[Any, ...], new: Any, t_start: Any, est: Any,
+             omega0: Any, adapt: Any, law: Any, events: list[list[Event]],
+             reference: Any) -> tuple[Any, ...]:  # fmt: skip
+        """The tip reference at ``t`` [s] and its derivatives 1..4, re-planned where the omega0 in use changed.
+
+        ``nominal``: the nominal reference's (floats or (B,)); ``new``: a window starts at this sample, at
+        ``t_start`` [s]; ``est`` the estimator after this sample's identification step; ``omega0`` the omega0 in use
+        from this sample on (a batch's array retuned in place); ``adapt``; ``law`` the
+        :class:`flexarm_core.control.control_law.ControlLaw` whose retune in progress a join applies at once;
+        ``events`` per member; ``reference`` the nominal's :class:`flexarm_core.control.trajectory.RestToRest`.
+        Positional arguments (every period calls it).
+        """
+        win, store = self.window, self.store
+        _, r1, r2, r3, r4 = nominal
+        at_rest = (r1 == 0.0) & (r2 == 0.0) & (r3 == 0.0) & (r4 == 0.0) & (store.active ^ True)
+        win.take(t, theta_m, gamma, new=new, t_start=t_start, at_rest=at_rest)
+        if win.provisional_start > 0.0:
+            due = win.provisional_due(t, open_=est.running & adapt, at_rest=at_rest, opened=win.t_start)
+            if due if due.__class__ is bool else due.any():
+                for b in members(due & provisional_ok(est, omega0, self.band)):
+                    w = at(est.estimate, b)
+                    omega0 = put(omega0, b, w)
+                    self.retune(b, t, w)
+                    events[b].append(Omega0Provisional(t, omega0=w, reason="provisional"))
+                    win.provisional_in_window = put(win.provisional_in_window, b, at(win.provisional_in_window, b) + 1)
+        changed = win.changed(omega0)
+        if self.enabled and (changed if changed.__class__ is bool else changed.any()):
+            shared: list[np.ndarray] = []  # the nominal on the check grid, sampled once for the members at t
+            for b in members(changed & adapt & win.covered()):
+                pending = law.retunes.get(b)
+                if pending is None or pending.inner is None:  # (a pole change's retune is not a join's to apply)
+                    self._replan(b, t, gamma, nominal, omega0, law, reference, shared)
+        active = store.active
+        if not (active if active.__class__ is bool else active.any()):
+            return nominal
+        return store.add(nominal, t)
+
+    def _replan(self, b: int, t: float, gamma: Any, nominal: tuple[Any, ...], omega0: Any, law: Any, reference: Any,
+                shared: list[np.ndarray]) -> None:  # fmt: skip
+        """Member ``b``'s join from now (:func:`plan_join`), its retune in progress applied at once (the error is
+        zero, ``x`` with it); none where :func:`plan_join` finds none."""
+        store, w = self.store, at(omega0, b)
+        d4 = store.joins[b].evaluate(t)[4] if at(store.active, b) else 0.0
+        if not shared:
+            shared.append(np.ascontiguousarray(reference.sample(check_grid(t, self.window.h))))
+        mine = nominal if self.size is None else tuple(at(x, b) for x in nominal)
+        join = plan_join(self.window, None if self.size is None else b, reference=reference, t=t, omega0=w,
+                         gamma=at(gamma, b), nominal=mine, d4=d4, config=self.configs[b],
+                         nominal_on=shared[0])  # fmt: skip
+        if join is None:
+            return
+        store.put(b, join)
+        self.member_joins[b].append({"t": t, "T": join.length, "omega0": w, "offset": join.offsets[0]})
+        law.join_now(b)
+
+
+class Replanner(ReplanDriver):
+    """What :class:`flexarm_core.run.controller.AdaptiveController` needs to re-plan: the driver of one run.
 
     Parameters
     ----------
@@ -335,56 +415,32 @@ class Replanner:
     """
 
     def __init__(self, config: Any, *, band: tuple[float, float]) -> None:
+        super().__init__([config], band, JoinSlot(), size=None)
         self.config = config
-        self.enabled = config.controller.replan
-        self.band = band
-        self.window = ReplanWindow(config)
         self._key: tuple[int, float] = (-1, math.nan)  # the identification the window belongs to
-        self.join: Join | None = None
-        self.joins: list[dict[str, float]] = []  # every re-plan: t, T, omega0, offset
+        self._ctl: Any = None
+
+    @property
+    def joins(self) -> list[dict[str, float]]:
+        """Every re-plan: t, T, omega0, offset."""
+        return self.member_joins[0]
 
     @property
     def provisional_in_window(self) -> int:
         return int(self.window.provisional_in_window)
 
-    def reference(self, ctl: Any, t: float, theta_m: float, gamma: float) -> tuple[float, float, float, float, float]:
-        """The tip reference at ``t`` [s] and its derivatives 1..4, re-planned where ``ctl``'s omega0 changed.
+    def retune(self, b: int, t: float, w: float) -> None:
+        self._ctl._retune_omega0(w, t)
+
+    def reference(self, ctl: Any, t: float, theta_m: float, gamma: float) -> tuple[float, ...]:
+        """The tip reference at ``t`` [s] and its derivatives 1..4 (:meth:`ReplanDriver.step`).
 
         ``ctl``: the :class:`flexarm_core.run.controller.AdaptiveController` after this sample's identification
         step (its omega0 is the one to use from this sample on; ``ctl.out.u`` still the last sample's voltage).
         """
-        nominal = ctl.reference.evaluate(t)
-        win = self.window
-        at_rest = nominal[1] == 0.0 and nominal[2] == 0.0 and nominal[3] == 0.0 and nominal[4] == 0.0
-        at_rest = at_rest and self.join is None
         ident = ctl.identifications[-1]
         key = (len(ctl.identifications) - 1, ident.t_start)
         new = key != self._key  # a new window (or the first one restarted on a probe): from this sample on
-        self._key = key
-        win.take(t, theta_m, gamma, new=new, t_start=ident.t_start, at_rest=at_rest)
-        est = ctl.estimator
-        if win.provisional_start > 0.0:
-            due = win.provisional_due(t, open_=est.running and ctl.adapt, at_rest=at_rest, opened=ident.t_start)
-            if due and provisional_ok(est, ctl.omega0, self.band):
-                ctl.set_omega0(est.estimate, t=t, reason="provisional", provisional=True)
-                win.provisional_in_window += 1
-        changed = win.changed(ctl.omega0)
-        pending = ctl._retune
-        if self.enabled and changed and ctl.adapt and win.covered() and (pending is None or pending.inner is None):
-            d4 = self.join.evaluate(t)[4] if self.join is not None else 0.0
-            join = plan_join(win, None, reference=ctl.reference, t=t, omega0=ctl.omega0, gamma=gamma,
-                             nominal=nominal, d4=d4, config=self.config)  # fmt: skip
-            if join is not None:
-                self._start(ctl, join, t, nominal)
-        if self.join is None:
-            return nominal
-        d = self.join.evaluate(t)
-        if t >= self.join.t0 + self.join.length:
-            self.join = None
-        return (nominal[0] + d[0], nominal[1] + d[1], nominal[2] + d[2], nominal[3] + d[3], nominal[4] + d[4])
-
-    def _start(self, ctl: Any, join: Join, t: float, nominal: tuple[float, ...]) -> None:
-        """The join from now; the omega0 update's retune applied at once (the error is zero, ``x`` with it)."""
-        self.join = join
-        self.joins.append({"t": t, "T": join.length, "omega0": ctl.omega0, "offset": join.offsets[0]})
-        ctl.law.join_now(0)
+        self._key, self._ctl = key, ctl
+        return self.step(t, theta_m, gamma, ctl.reference.evaluate(t), new, ident.t_start, ctl.estimator, ctl.omega0,
+                         ctl.adapt, ctl.law, ctl.ident.events, ctl.reference)  # fmt: skip

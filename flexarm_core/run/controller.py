@@ -38,7 +38,7 @@ from flexarm_core.control.plan import RunPlan, plan_change, prepare_run
 from flexarm_core.control.replan import Replanner
 from flexarm_core.control.trajectory import RestToRest
 from flexarm_core.control.tuning import poles_report
-from flexarm_core.events import Event, Omega0Provisional, Omega0Update
+from flexarm_core.events import Event, Omega0Update
 from flexarm_core.identify.estimator import EstimatorStatus
 from flexarm_core.identify.identification import Identification, IdentificationSequence
 from flexarm_core.identify.methods import make_estimator
@@ -164,14 +164,14 @@ class AdaptiveController:
         """Restart the identification at the next sample."""
         self.ident.ask(0, reason)
 
-    def set_omega0(self, omega0: float, *, t: float, reason: str, provisional: bool = False) -> None:
+    def set_omega0(self, omega0: float, *, t: float, reason: str) -> None:
         """Retune the outer loop and the feedforward for ``omega0`` [rad/s], from the next sample on.
 
-        Bumpless per ``controller.retune`` (:mod:`flexarm_core.control.retune`); logged as an ``omega0_update``,
-        or an ``omega0_provisional`` where ``provisional`` (the running estimate, not accepted).
+        Bumpless per ``controller.retune`` (:mod:`flexarm_core.control.retune`); logged as an ``omega0_update``
+        (a provisional retune is the re-plan driver's: :mod:`flexarm_core.control.replan`).
         """
         self._retune_omega0(omega0, t)
-        self.events.append(Omega0Provisional(t, omega0, reason) if provisional else Omega0Update(t, omega0, reason))
+        self.events.append(Omega0Update(t, omega0, reason))
 
     def _retune_omega0(self, omega0: float, t: float) -> None:
         self.omega0 = omega0
