@@ -50,12 +50,15 @@ taken as it is, unless it is no positive number or lies beyond
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 from enum import IntEnum
+from types import MappingProxyType
 from typing import Any, TypeVar
 
 import numpy as np
 
-from flexarm_core.config.params import PARAM_SPECS, omega0_from_tip_mass
+from flexarm_core.config.params import PARAM_SPECS, EstimatorParams, omega0_from_tip_mass
 
 F = TypeVar("F", float, np.ndarray)
 Mask = bool | np.ndarray  # a condition per member: bool for a single run, a (B,) bool array for a batch
@@ -202,68 +205,66 @@ def verdict(
     return np.where(ok, Verdict.ACCEPT, why).astype(np.int8)
 
 
-def explain(
-    code: Verdict,
-    *,
-    value: float,
-    band: tuple[float, float],
-    excitation: float,
-    min_excitation: float,
-    settle_window: float,
-    settle_tolerance: float,
-    in_use: float,
-    least_squares: float,
-    fit_tolerance: float,
-    sd: float = math.nan,
-    max_sd: float = 0.0,
-    recent: str = "",
-) -> str:
+@dataclass(frozen=True)
+class Judged:
+    """What a failed identification's reason quotes (:func:`explain`): the limits it was judged by
+    (``params``) and its window's figures.
+
+    ``value`` [rad/s]: the candidate at the end (NaN: none); ``band`` [rad/s]: the plausible band;
+    ``excitation`` [N m]: the window's RMS of ``F Gamma_coup``; ``least_squares`` [rad/s]: the window's
+    fit of the link equation; ``sd``: its relative standard deviation; ``in_use`` [rad/s]: the omega0
+    the controller keeps (NaN: none); ``recent``: what the latest data say, in words.
+    """
+
+    params: EstimatorParams
+    value: float
+    band: tuple[float, float]
+    excitation: float = math.nan
+    least_squares: float = math.nan
+    sd: float = math.nan
+    in_use: float = math.nan
+    recent: str = ""
+
+
+#: each failure's words, formatted with ``j`` the :class:`Judged` and ``stays`` the omega0 in use's clause
+#: (:data:`_TOO_EARLY` and :data:`_NO_CANDIDATE` are IMPLAUSIBLE's other two cases)
+_REASONS: Mapping[Verdict, str] = MappingProxyType({
+    Verdict.NO_EXCITATION: "insufficient excitation: the coupling torque low-passed by F(s) had an RMS of"
+    " {j.excitation:.3g} N m over the window, below estimator.min_excitation = {j.params.min_excitation:g} N m"
+    " (did the arm move?)",
+    Verdict.IMPLAUSIBLE: "the estimate {j.value:.4g} rad/s is outside the plausible band [{j.band[0]:.3g},"
+    " {j.band[1]:.3g}] rad/s (the omega0 that the plant.tip_mass range allows with this stiffness and length)",
+    Verdict.NOT_SETTLED: "the estimate did not settle: it must stay within {j.params.settle_tolerance:.2%} over the"
+    " last {j.params.settle_window:g} s before the freeze; it was {j.value:.4g} rad/s at the freeze",
+    Verdict.IMPRECISE: "the data do not determine omega0 well enough: the window's fit of the link equation is"
+    " uncertain by {j.sd:.2%} (one standard deviation, from the strain gauge's noise measured over the window),"
+    " more than estimator.max_sd = {j.params.max_sd:.2%}; the estimate was {j.value:.4g} rad/s (more motion or"
+    " less noise gives a more precise window)",
+    Verdict.CHANGED: "the latest data contradict the estimate {j.value:.4g} rad/s: {j.recent}; the arm changed"
+    " during the window (a payload change?), so the window's estimate is not the arm's now{stays}",
+    Verdict.WORSE_FIT: "the estimate {j.value:.4g} rad/s does not explain the window's data: a least-squares fit of"
+    " the link equation over the window gives {j.least_squares:.4g} rad/s (allowed: omega0^2 within"
+    " estimator.fit_tolerance = {j.params.fit_tolerance:g}){stays}",
+    Verdict.RUN_ENDED: "the run ended before the identification finished",
+    Verdict.RESTARTED: "a new identification was started before this one finished",
+})  # fmt: skip
+_TOO_EARLY = "no estimate before the freeze: estimator.min_time is not shorter than estimator.delta"
+_NO_CANDIDATE = (
+    "no plausible estimate at the freeze: the estimator's quotient was ill-conditioned or negative"
+    " (a zero crossing of its filtered signals, or data that do not fit the link model)"
+)
+
+
+def explain(code: Verdict, judged: Judged) -> str:
     """The reason of a failed identification in words a user can act on (units: rad/s, N m, s)."""
-    if code is Verdict.NO_EXCITATION:
-        return (
-            f"insufficient excitation: the coupling torque low-passed by F(s) had an RMS of {excitation:.3g} N m"
-            f" over the window, below estimator.min_excitation = {min_excitation:g} N m (did the arm move?)"
-        )
+    if code not in _REASONS:
+        raise ValueError(f"{code!r} is not a failure")
     if code is Verdict.IMPLAUSIBLE:
-        lo, hi = band
-        if lo <= value <= hi:  # plausible, but too early (estimator.min_time >= Delta)
-            return "no estimate before the freeze: estimator.min_time is not shorter than estimator.delta"
-        if value != value:  # NaN
-            return (
-                "no plausible estimate at the freeze: the estimator's quotient was ill-conditioned or negative"
-                " (a zero crossing of its filtered signals, or data that do not fit the link model)"
-            )
-        return (
-            f"the estimate {value:.4g} rad/s is outside the plausible band [{lo:.3g}, {hi:.3g}] rad/s"
-            " (the omega0 that the plant.tip_mass range allows with this stiffness and length)"
-        )
-    if code is Verdict.NOT_SETTLED:
-        return (
-            f"the estimate did not settle: it must stay within {settle_tolerance:.2%} over the last"
-            f" {settle_window:g} s before the freeze; it was {value:.4g} rad/s at the freeze"
-        )
-    if code is Verdict.IMPRECISE:
-        return (
-            f"the data do not determine omega0 well enough: the window's fit of the link equation is uncertain"
-            f" by {sd:.2%} (one standard deviation, from the strain gauge's noise measured over the window),"
-            f" more than estimator.max_sd = {max_sd:.2%}; the estimate was {value:.4g} rad/s (more motion or"
-            " less noise gives a more precise window)"
-        )
-    if code is Verdict.CHANGED:
-        return (
-            f"the latest data contradict the estimate {value:.4g} rad/s: {recent}; the arm changed during the"
-            " window (a payload change?), so the window's estimate is not the arm's now"
-            + ("" if in_use != in_use else f"; the omega0 in use ({in_use:.4g} rad/s) stays")
-        )
-    if code is Verdict.WORSE_FIT:
-        return (
-            f"the estimate {value:.4g} rad/s does not explain the window's data: a least-squares fit of the"
-            f" link equation over the window gives {least_squares:.4g} rad/s (allowed: omega0^2 within"
-            f" estimator.fit_tolerance = {fit_tolerance:g})"
-            + ("" if in_use != in_use else f"; the omega0 in use ({in_use:.4g} rad/s) stays")
-        )
-    if code is Verdict.RUN_ENDED:
-        return "the run ended before the identification finished"
-    if code is Verdict.RESTARTED:
-        return "a new identification was started before this one finished"
-    raise ValueError(f"{code!r} is not a failure")
+        lo, hi = judged.band
+        if lo <= judged.value <= hi:  # plausible, but too early (estimator.min_time >= Delta)
+            return _TOO_EARLY
+        if judged.value != judged.value:  # NaN
+            return _NO_CANDIDATE
+    in_use = judged.in_use
+    stays = "" if in_use != in_use else f"; the omega0 in use ({in_use:.4g} rad/s) stays"
+    return _REASONS[code].format(j=judged, stays=stays)

@@ -26,6 +26,7 @@ import numpy as np
 
 from flexarm_core.config.params import EstimatorParams
 from flexarm_core.identify.acceptance import (
+    Judged,
     Verdict,
     acceptance_off_band,
     excitation_rms,
@@ -168,12 +169,8 @@ def failure_reason(
 ) -> str:  # fmt: skip
     """The reason of one identification that ended with ``code`` on the candidate ``value`` [rad/s], from its
     window's fit sums and spread (:func:`fit_spread`), ``in_use`` [rad/s] and the latest data's words."""
-    p = params
     least_squares = math.sqrt(sum_ap / sum_pp) if sum_pp > 0.0 and sum_ap > 0.0 else math.nan
     excitation = float(excitation_rms(max(sum_pp, 0.0), samples, c_over_n=c_over_n))
     sd = float(relative_sd(variance, w_sq)) if w_sq > 0.0 else math.nan
-    return explain(
-        code, value=value, band=band, excitation=excitation, min_excitation=p.min_excitation,
-        settle_window=p.settle_window, settle_tolerance=p.settle_tolerance, in_use=in_use,
-        least_squares=least_squares, fit_tolerance=p.fit_tolerance, sd=sd, max_sd=p.max_sd, recent=recent,
-    )  # fmt: skip
+    return explain(code, Judged(params=params, value=value, band=band, excitation=excitation,
+                                least_squares=least_squares, sd=sd, in_use=in_use, recent=recent))  # fmt: skip

@@ -7,13 +7,15 @@ run of the trust bench that today's acceptance gets wrong.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from flexarm_core import apply_overrides, omega0_from_tip_mass, scenario_config, simulate
-from flexarm_core.identify.acceptance import Verdict, explain
+from flexarm_core.config.params import EstimatorParams
+from flexarm_core.identify.acceptance import Judged, Verdict, explain
 from flexarm_core.identify.precision import FitNoise, fit_variance, noise_variance, precise, relative_sd
 from flexarm_core.identify.residual import LinkFilter, LinkFit
 from tests.unheld import payload_unheld
@@ -147,10 +149,10 @@ def test_the_gate_off_keeps_the_old_acceptance() -> None:
 
 
 def test_an_imprecise_window_is_explained_with_its_spread_and_the_limit() -> None:
-    why = explain(
-        Verdict.IMPRECISE, value=59.72, band=(2.5, 81.6), excitation=1e-4, min_excitation=2e-5, settle_window=0.05,
-        settle_tolerance=0.002, in_use=14.1, least_squares=59.75, fit_tolerance=0.02, sd=0.0129, max_sd=0.01,
-    )  # fmt: skip
+    params = dataclasses.replace(EstimatorParams(), max_sd=0.01)
+    judged = Judged(params=params, value=59.72, band=(2.5, 81.6), excitation=1e-4, least_squares=59.75, sd=0.0129,
+                    in_use=14.1)  # fmt: skip
+    why = explain(Verdict.IMPRECISE, judged)
     assert "1.29%" in why and "estimator.max_sd = 1.00%" in why and "59.72" in why
 
 
