@@ -60,8 +60,16 @@ def check_feasible(config: Config, *, checked: Config | None = None) -> None:
     checks whose inputs are all as they were there are not repeated (the discrete design, 1-30 ms; the
     safe tuning's search, up to a second), so a change of the payload or of a detector setting, or a
     sweep's point, is checked in microseconds without a cache."""
-    plant, ctrl, h = config.plant, config.controller, config.run.sample_time
-    p = ctrl.inner_pole
+    for check in _CHECKS:
+        check(config)
+    design = _design_inputs(config)
+    problem = _design_problem(*design) if checked is None or _design_inputs(checked) != design else None
+    if problem is not None:
+        raise ParamError(*problem)
+
+
+def _encoder_step(config: Config) -> None:
+    """The encoder's step is 0 (exact) or at least :data:`MIN_ENCODER_STEP`."""
     q = config.sensors.encoder_resolution
     if 0.0 < q < MIN_ENCODER_STEP:
         raise ParamError(
@@ -69,47 +77,68 @@ def check_feasible(config: Config, *, checked: Config | None = None) -> None:
             f"{q:g} rad is neither 0 (an exact encoder) nor at least {MIN_ENCODER_STEP:g} rad; allowed: 0, or"
             f" {MIN_ENCODER_STEP:g} to {PARAM_SPECS['sensors.encoder_resolution'].high:g} rad",
         )
+
+
+def _inner_pole_per_sample(config: Config) -> None:
+    """``p Ts <= 1``: the inner pole against the sample time."""
+    h, p = config.run.sample_time, config.controller.inner_pole
     if h * p > 1.0:
         raise ParamError(
             "controller.inner_pole",
             f"p * Ts must stay below 1 for the discrete loop; allowed up to {1.0 / h:g} rad/s at Ts = {h:g} s",
         )
+
+
+def _inner_own_pole(config: Config) -> None:
+    """``a3 = 4p - B > 0``: the inner controller's own pole stable (eq 38)."""
+    plant, h, p = config.plant, config.run.sample_time, config.controller.inner_pole
     B = plant.B
-    if 4.0 * p - B <= 0.0:
-        p_max = min(PARAM_SPECS["controller.inner_pole"].high or math.inf, 1.0 / h)  # its range and p Ts <= 1
-        hint = (
-            f"allowed: controller.inner_pole above B/4 = {B / 4:g} rad/s"
-            if p_max > B / 4
-            else f"no inner pole can (B/4 = {B / 4:g} rad/s is beyond the fastest allowed inner pole, {p_max:g}"
-            f" rad/s, from its range and p Ts <= 1); allowed: plant.viscous_friction below"
-            f" {4 * p_max * plant.motor_inertia:.4g} N m s at this plant.motor_inertia, or plant.motor_inertia above"
-            f" {plant.viscous_friction / (4 * p_max):.4g} kg m^2 at this plant.viscous_friction"
-        )
-        raise ParamError(
-            "controller.inner_pole",
-            f"a3 = 4p - B = {4 * p - B:g} 1/s must be positive (the inner controller's own pole, eq 38), with"
-            f" B = v/J = {B:g} 1/s from {_MOTOR}; {hint}",
-        )
-    # the guess and the configured arm's own omega0 (the plausible band follows the tip-mass range, supervisor.py)
-    for key, w in (("controller.omega0_initial", ctrl.omega0_initial), ("plant.tip_mass", plant.omega0)):
+    if 4.0 * p - B > 0.0:
+        return
+    p_max = min(PARAM_SPECS["controller.inner_pole"].high or math.inf, 1.0 / h)  # its range and p Ts <= 1
+    hint = (
+        f"allowed: controller.inner_pole above B/4 = {B / 4:g} rad/s"
+        if p_max > B / 4
+        else f"no inner pole can (B/4 = {B / 4:g} rad/s is beyond the fastest allowed inner pole, {p_max:g}"
+        f" rad/s, from its range and p Ts <= 1); allowed: plant.viscous_friction below"
+        f" {4 * p_max * plant.motor_inertia:.4g} N m s at this plant.motor_inertia, or plant.motor_inertia above"
+        f" {plant.viscous_friction / (4 * p_max):.4g} kg m^2 at this plant.viscous_friction"
+    )
+    raise ParamError(
+        "controller.inner_pole",
+        f"a3 = 4p - B = {4 * p - B:g} 1/s must be positive (the inner controller's own pole, eq 38), with"
+        f" B = v/J = {B:g} 1/s from {_MOTOR}; {hint}",
+    )
+
+
+def _below_nyquist(config: Config) -> None:
+    """The guess and the configured arm's own omega0 below pi/Ts (the plausible band follows the tip-mass
+    range, acceptance.omega0_band)."""
+    plant, h = config.plant, config.run.sample_time
+    for key, w in (("controller.omega0_initial", config.controller.omega0_initial), ("plant.tip_mass", plant.omega0)):
         if w * h >= math.pi:
             raise ParamError(
                 key,
                 f"omega0 = {w:g} rad/s is at or above the Nyquist frequency pi/Ts = {math.pi / h:.4g} rad/s of"
                 f" run.sample_time = {h:g} s; allowed below {math.pi / h:.4g} rad/s (or a shorter sample time)",
             )
+
+
+def _friction_substeps(config: Config) -> None:
+    """With Coulomb friction, :func:`_check_substep` for the tip mass and the payload's new one."""
+    plant, h = config.plant, config.run.sample_time
+    if plant.coulomb_torque <= 0.0:
+        return
     masses = [plant.tip_mass]
     if config.payload.change_time is not None:
         masses.append(config.payload.new_tip_mass)
-    if plant.coulomb_torque > 0.0:
-        for m in masses:
-            _check_substep(plant.motor_inertia, plant.viscous_friction, plant.stiffness, plant.gear_ratio,
-                           plant.length, m, h)  # fmt: skip
-    design = _design_inputs(config)
-    problem = _design_problem(*design) if checked is None or _design_inputs(checked) != design else None
-    if problem is not None:
-        key, message = problem
-        raise ParamError(key, message)
+    for m in masses:
+        _check_substep(plant.motor_inertia, plant.viscous_friction, plant.stiffness, plant.gear_ratio,
+                       plant.length, m, h)  # fmt: skip
+
+
+#: the cheap checks of :func:`check_feasible`, in the order they run (the discrete design follows them)
+_CHECKS = (_encoder_step, _inner_pole_per_sample, _inner_own_pole, _below_nyquist, _friction_substeps)
 
 
 def _design_inputs(config: Config) -> tuple[float, float, float, float, float, float, float, str]:

@@ -130,3 +130,48 @@ def test_omegas_above_nyquist_are_refused() -> None:
     assert err.value.key == "plant.tip_mass"
     # and the plausible band, the cap on every accepted estimate, stays below it (supervisor.omega0_band)
     assert omega0_band(stiffness=100.0, length=0.5, sample_time=1e-2)[1] < math.pi / 1e-2
+
+
+# ---- each refusal's words, pinned (check_feasible became a list of small checks without changing one) ----
+_DESIGN_KEYS = "controller.inner_pole, controller.outer_pole, controller.omega0_initial, run.sample_time"
+REFUSALS = [
+    ({"sensors.encoder_resolution": 5e-324}, "sensors.encoder_resolution",
+     "4.94066e-324 rad is neither 0 (an exact encoder) nor at least 1e-12 rad; allowed: 0, or 1e-12 to 0.01 rad"),
+    ({"controller.inner_pole": 600.0}, "controller.inner_pole",
+     "p * Ts must stay below 1 for the discrete loop; allowed up to 500 rad/s at Ts = 0.002 s"),
+    ({"plant.motor_inertia": 1e-5, "plant.viscous_friction": 1e-3, "controller.inner_pole": 20.0,
+      "controller.outer_pole": 2.0}, "controller.inner_pole",
+     "a3 = 4p - B = -20 1/s must be positive (the inner controller's own pole, eq 38), with B = v/J = 100 1/s from"
+     " plant.motor_inertia, plant.viscous_friction; allowed: controller.inner_pole above B/4 = 25 rad/s"),
+    ({"plant.motor_inertia": 1e-7, "plant.viscous_friction": 0.1}, "controller.inner_pole",
+     "a3 = 4p - B = -999620 1/s must be positive (the inner controller's own pole, eq 38), with B = v/J = 1e+06 1/s"
+     " from plant.motor_inertia, plant.viscous_friction; no inner pole can (B/4 = 250000 rad/s is beyond the"
+     " fastest allowed inner pole, 500 rad/s, from its range and p Ts <= 1); allowed: plant.viscous_friction below"
+     " 0.0002 N m s at this plant.motor_inertia, or plant.motor_inertia above 5e-05 kg m^2 at this"
+     " plant.viscous_friction"),
+    ({"run.sample_time": 1e-2, "plant.stiffness": 100.0, "plant.tip_mass": 1e-3}, "plant.tip_mass",
+     "omega0 = 632.456 rad/s is at or above the Nyquist frequency pi/Ts = 314.2 rad/s of run.sample_time = 0.01 s;"
+     " allowed below 314.2 rad/s (or a shorter sample time)"),
+    ({"plant.stiffness": 100.0, "plant.gear_ratio": 1.0, "plant.motor_inertia": 1e-5, "run.sample_time": 1e-2,
+      "controller.inner_pole": 95.0}, "run.sample_time",
+     "the simulated arm's fastest mode |lambda| = 3165 rad/s (from plant.motor_inertia, viscous_friction, stiffness,"
+     " gear_ratio, length, tip_mass or payload.new_tip_mass) times its friction sub-step Ts/32 = 0.000313 s is"
+     " 0.989; allowed up to 0.2 (sample time up to 0.00202 s), else the friction events are integrated wrongly"),
+    ({"controller.inner_pole": 450.0, "controller.discretisation": "emulation"}, "controller.inner_pole",
+     "the discrete inner loop as designed (emulation, poles at -450 and -10 rad/s, omega0 = 9 rad/s, Ts = 0.002 s)"
+     f" is unstable: spectral radius 1.53479, allowed below 1; change {_DESIGN_KEYS} or controller.discretisation"),
+    # two problems: the first check in check_feasible's order refuses (the encoder's step, then p Ts, a3, ...)
+    ({"sensors.encoder_resolution": 5e-324, "plant.motor_inertia": 1e-7, "plant.viscous_friction": 0.1},
+     "sensors.encoder_resolution", None),
+    ({"plant.motor_inertia": 1e-7, "plant.viscous_friction": 0.1, "run.sample_time": 1e-2, "plant.stiffness": 100.0,
+      "plant.tip_mass": 1e-3}, "controller.inner_pole", None),  # a3 before the Nyquist frequency
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("overrides", "key", "words"), REFUSALS)
+def test_each_refusal_is_worded_as_before(overrides: dict[str, object], key: str, words: str | None) -> None:
+    with pytest.raises(ParamError) as err:
+        apply_overrides(Config(), overrides)
+    assert err.value.key == key
+    if words is not None:
+        assert str(err.value) == f"{key}: {words}"
