@@ -19,6 +19,7 @@ from flexarm_core.batch.sweep import (
 )
 from flexarm_core.config.params import Config
 from server.cli import main
+from server.commands.sweep import LOOPBACK_ANY_PORT, dask_executor
 
 SHORT = apply_overrides(Config(), {"run.duration": 0.6})  # past Delta = 0.5 s: every figure is defined
 POINTS = grid_points([9.0, 20.0], [9.0], [1.0, 2.0], ["algebraic", "svf-ls"], [0, 1])  # 16 runs
@@ -87,9 +88,10 @@ def test_dask_local_cluster_gives_the_same_rows() -> None:
     distributed = pytest.importorskip("distributed")
     local = run_sweep(POINTS, base=SHORT, workers=1).rows()
     with (
-        # Threads in this process, but tcp on 127.0.0.1 (the threaded default is an in-process transport).
+        # Threads in this process, but tcp on 127.0.0.1 (the threaded default is an in-process transport);
+        # the scheduler's HTTP server on a free port (dashboard_address=None still binds 8787)
         distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp://",
-                                 host="127.0.0.1", dashboard_address=None) as cluster,  # fmt: skip
+                                 host="127.0.0.1", dashboard_address=LOOPBACK_ANY_PORT) as cluster,  # fmt: skip
         distributed.Client(cluster) as client,
     ):
         seen: list[int] = []
@@ -97,6 +99,20 @@ def test_dask_local_cluster_gives_the_same_rows() -> None:
                          progress=seen.append).rows()  # fmt: skip
     assert rows == local
     assert seen[-1] == len(POINTS)
+
+
+def test_the_clis_dask_cluster_serves_nothing_beyond_loopback_on_a_free_port() -> None:
+    """The scheduler's HTTP server bound 127.0.0.1:8787 with ``dashboard_address=None`` (and warned when that was
+    taken); every server of the cluster is on 127.0.0.1 at a port the system picked (Linux picks from
+    32768-60999: never 8787)."""
+    pytest.importorskip("distributed")
+    with dask_executor(None, workers=1, threads=True) as executor:
+        cluster = executor._client.cluster  # type: ignore[attr-defined]
+        servers = [cluster.scheduler, *cluster.workers.values()]
+        http = [(node.http_server.address, node.http_server.port) for node in servers]
+        tcp = [node.address for node in servers]
+    assert len(http) == 2 and all(host == "127.0.0.1" and port != 8787 for host, port in http), http
+    assert all(address.startswith("tcp://127.0.0.1:") for address in tcp), tcp
 
 
 def test_cli_dask_engine(tmp_path: Path) -> None:

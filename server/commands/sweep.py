@@ -107,6 +107,10 @@ def parse_values(text: str, *, name: str, sample: bool) -> list[float] | tuple[f
     return values
 
 
+#: where a LocalCluster's scheduler serves HTTP: loopback, a port the system picks
+LOOPBACK_ANY_PORT = "127.0.0.1:0"
+
+
 @contextlib.contextmanager
 def dask_executor(address: str | None, *, workers: int, threads: bool) -> Iterator[Executor]:
     """A concurrent.futures Executor on a dask.distributed cluster (LocalCluster on 127.0.0.1 unless ``address``)."""
@@ -117,9 +121,10 @@ def dask_executor(address: str | None, *, workers: int, threads: bool) -> Iterat
             yield client.get_executor()
         return
     with (
-        # tcp on 127.0.0.1 also for the threaded cluster (whose default transport is in-process).
+        # tcp on 127.0.0.1 also for the threaded cluster (whose default transport is in-process); the
+        # scheduler's HTTP server on a free port there (None still binds its default, 8787)
         LocalCluster(n_workers=workers, threads_per_worker=1, processes=not threads, protocol="tcp://",
-                     host="127.0.0.1", dashboard_address=None) as cluster,  # fmt: skip
+                     host="127.0.0.1", dashboard_address=LOOPBACK_ANY_PORT) as cluster,  # fmt: skip
         Client(cluster) as client,
     ):
         yield client.get_executor()
