@@ -14,6 +14,7 @@ import pytest
 import uvicorn
 
 from server.api.app import create_app
+from server.client import RUN_ENDED
 from server.lab import LabService
 from server.settings import Settings
 
@@ -84,6 +85,30 @@ class LiveServer:
             record: dict[str, Any] = self.client.get(f"/api/runs/{run_id}").json()
             return record if record.get("status") in statuses else None
         return wait_for(probe, timeout_s=timeout_s, what=f"run {run_id} to be {statuses}")
+
+    def wait_run_end(self, run_id: str, *, stall_s: float = 120.0) -> dict[str, Any]:
+        """The record of run ``run_id`` once it has ended (any status of RUN_ENDED), waiting as long as the run
+        progresses: fails only when ``stall_s`` pass with none of the loop's phase, its latest sample time,
+        its periods, the record's status or its rows changing (a bound on a stall, not on the run: a 2 s
+        real-time run passed a 120 s bound on the whole at load 35)."""
+        def probe() -> tuple[tuple[object, ...], dict[str, Any]]:
+            state = self.state()
+            record: dict[str, Any] = self.client.get(f"/api/runs/{run_id}").json()
+            timing = state.get("timing") or {}
+            return (state["phase"], state.get("t"), timing.get("periods"), record.get("status"),
+                    record.get("samples")), record  # fmt: skip
+
+        seen, record = probe()
+        since = time.monotonic()
+        while record.get("status") not in RUN_ENDED:
+            time.sleep(0.05)
+            now, record = probe()
+            if now != seen:
+                seen, since = now, time.monotonic()
+            elif time.monotonic() - since > stall_s:
+                raise AssertionError(f"run {run_id} made no progress for {stall_s:g} s (phase, t, periods, status,"
+                                     f" rows: {seen})")
+        return record
 
 
 def settings_for(data_dir: Path, **overrides: Any) -> Settings:

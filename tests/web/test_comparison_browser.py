@@ -48,7 +48,8 @@ def test_the_fixed_trace_moves_with_the_run(lab: tuple[LiveServer, LabDashboardS
     wait_for(lambda: server.lab.scenario == "payload-change", timeout_s=30, what="the scenario to load")
     source.send({"type": "start", "scenario": "payload-change", "params": {}, "mode": "fast"})
     run_id = wait_for(lambda: server.state()["run_id"], timeout_s=60, what="the run to start")
-    record = server.wait_run_status(run_id, {"finished"}, timeout_s=120)
+    record = server.wait_run_end(run_id)
+    assert record["status"] == "finished", record["fault_reason"]
     starts = [m["t_start"] for m in record["summary"]["moves"]]
     assert starts == [0.0, 1.5, 3.0, 4.5]  # on the schedule
     with chromium(browser=shared_chromium) as browsers:

@@ -49,6 +49,7 @@ def test_idle_status_and_dropdown_name_the_default_scenario_and_start_runs_it(
         assert dropdown.input_value() == DEFAULT_SCENARIO
         page.get_by_role("button", name="Start", exact=True).click()
         run_id = wait_for(lambda: server.state()["run_id"], timeout_s=60, what="the run to start")
-        record = server.wait_run_status(run_id, {"finished"}, timeout_s=120)
+        record = server.wait_run_end(run_id)
+    assert record["status"] == "finished", record["fault_reason"]
     assert record["scenario"] == DEFAULT_SCENARIO
     assert record["params"] == config_to_nested(scenario_config(DEFAULT_SCENARIO))  # the page changed nothing
