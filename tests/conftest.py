@@ -23,6 +23,11 @@ group is handed out whole), so no other test of the worker runs with Playwright'
 marked as running in its thread (asyncio.run would fail), and after a failed test, so a browser
 left wedged by a timeout does not fail the ones after it.
 
+One BLAS thread per test process, set here before numpy loads, as scripts/test.sh and the CLI set it: a
+bare ``python -m pytest`` otherwise gave OpenBLAS its thread pool, whose wake-ups made each 5x5 matrix
+exponential of a run's plan 8 ms of CPU instead of 25 us on two shared cores (the random-configuration
+test of tests/core/test_feasibility.py took 128 s instead of 10 s).
+
 Hypothesis runs without its per-example deadline (200 ms by default): on two shared cores an
 example can take longer for reasons that are not the code's, and the suite asserts no
 wall-clock time (the speed targets are benchmarks, in bench/).
@@ -36,6 +41,9 @@ from typing import Any
 
 import pytest
 from hypothesis import settings
+
+for _blas in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_blas, "1")  # none of the imports above loads numpy; the caller's value wins
 
 settings.register_profile("flexarm", deadline=None)
 settings.load_profile("flexarm")

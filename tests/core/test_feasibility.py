@@ -16,7 +16,10 @@ from hypothesis import strategies as st
 
 from flexarm_core import Config, RunSession, apply_overrides, config_from_nested, simulate
 from flexarm_core.config.params import PARAM_SPECS, ParamError, ParamSpec
+from flexarm_core.control.plan import PlanCache
 from flexarm_core.identify.acceptance import omega0_band
+from flexarm_core.run.known_shadow import result_with_shadow
+from flexarm_core.run.session import RunResult
 
 
 def test_the_issues_configuration_is_refused_naming_a3_and_the_motor() -> None:
@@ -95,6 +98,20 @@ def _value(spec: ParamSpec) -> st.SearchStrategy[object]:
 
 
 _CONFIGS = st.fixed_dictionaries({}, optional={key: _value(spec) for key, spec in PARAM_SPECS.items()})
+# A run's cost here is its plan, not its length (10-240 samples): the outer-pole table, 40-370 solves of the
+# noise model. Hypothesis mutates an example into near copies that keep the keys of its table (145 runs had 26
+# tables, seed 1), so the examples share one PlanCache, as the server's runs do: a table is built once per value
+# of its inputs (tuning.pole_table_key) and read by every run of that value. The same examples took 5.1-6.0 s of
+# CPU against 6.9-9.1 s (hypothesis seeds 1-3, one BLAS thread, load 5).
+_PLANS = PlanCache()
+
+
+def _simulate(config: Config) -> RunResult:
+    """:func:`flexarm_core.simulate` on the plan from :data:`_PLANS` (the same steps, the same shadow)."""
+    session = RunSession(config, seed=0, plan=_PLANS.plan(config))
+    for _ in range(round(config.run.duration / config.run.sample_time)):
+        session.step()
+    return result_with_shadow(session)
 
 
 @settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -111,7 +128,7 @@ def test_random_in_range_configurations_run_or_are_refused(overrides: dict[str, 
         cfg = apply_overrides(Config(), overrides)
     except ParamError:
         return  # refused up front: the one allowed outcome besides running
-    r = simulate(cfg, seed=0)  # any exception here fails the test
+    r = _simulate(cfg)  # any exception here fails the test
     for name in ("u", "theta_m", "theta_m_ref"):
         assert np.all(np.isfinite(r.columns[name])), name
 
