@@ -48,6 +48,13 @@ STEP_SIGNATURE = "int64(float64[::1], float64[::1], float64, float64, boolean, f
 BATCH_SIGNATURE = (
     "int64(float64[::1], float64[:, ::1], float64, float64[::1], boolean[::1], float64[::1], boolean[::1], int64[::1])"
 )
+# The helpers' signatures, given so each compiles once: inferred from their calls, fsum_ring compiled twice (a
+# literal -1 for ``newest`` and an int64) and take twice (a literal True for ``active`` and a bool). A cold
+# cache's import and first calls: 2.2-2.5 s of CPU against 3.4-3.7 s (load 5-6); the same code and speed
+_FSUM_SIGNATURE = "float64(float64[::1], int64, int64, int64, int64, float64[::1])"
+_RESYNC_SIGNATURE = "void(float64[::1], int64, int64)"
+_JUDGE_SIGNATURE = "int64(float64[::1], float64[::1], float64, boolean)"
+_TAKE_SIGNATURE = "int64(float64[::1], float64[::1], float64, float64, boolean, float64, boolean)"
 
 
 @njit(cache=True, inline="always")
@@ -101,7 +108,7 @@ def _rounded(partials, used):
     return hi
 
 
-@njit(cache=True)
+@njit(_FSUM_SIGNATURE, cache=True)
 def fsum_ring(values, base, n, newest, count, partials):
     """``math.fsum`` of ``count`` entries of the ring ``values[base : base + n]``: from slot ``newest``
     backwards, or (``newest`` < 0) all n in slot order. CPython's algorithm (Shewchuk's partials, rounded
@@ -128,7 +135,7 @@ def fsum(values: np.ndarray) -> float:
     return float(fsum_ring(values, 0, values.shape[0], -1, values.shape[0], np.empty(values.shape[0] + 1)))
 
 
-@njit(cache=True)
+@njit(_RESYNC_SIGNATURE, cache=True)
 def _resync(s, n, half):
     """Re-sum the window exactly (:func:`fsum_ring`): running sums drift by rounding; once per window."""
     s[SINCE] = 0.0
@@ -142,7 +149,7 @@ def _resync(s, n, half):
     s[N_SAT] = sat
 
 
-@njit(cache=True)
+@njit(_JUDGE_SIGNATURE, cache=True)
 def _judge(plan, s, tip_error, saturated):
     """The ring and the triggers of :func:`take`: NOTHING, LOST_NOW or REGAINED."""
     n, half = int(plan[N]), int(plan[HALF])
@@ -190,7 +197,7 @@ def _judge(plan, s, tip_error, saturated):
     return NOTHING
 
 
-@njit(cache=True)
+@njit(_TAKE_SIGNATURE, cache=True)
 def take(plan, s, t, tip_error, saturated, omega0, active):
     """Take the sample at ``t`` [s] where ``active``: the ring and triggers, then the tenure of ``omega0``.
 
