@@ -185,6 +185,10 @@ def _statistics(r, o, c, omega0):
 
 # ---- the entry points: one member (a single run, B = 1) and every member of a batch ----
 # (a loop per block: branches on the mode inside one loop made the batch's 5x slower)
+# What a single run calls (observe, statistics, energy_batch) is compiled at import, with its signature; the
+# rest only a batch calls, so each is compiled at its first call, for the types it is called with (the callers
+# pass C-contiguous float64 arrays: residual.as_lane): a cold cache's first single run compiled all nine,
+# 5.4-6.2 s of CPU (load 5), for three
 
 _S = "float64[:, ::1]"
 _C = "float64[::1]"
@@ -206,7 +210,7 @@ def observe(s, c, theta_m, gamma, mode):
         _skip(r, WINDOW, gamma)
 
 
-@njit(f"void({_S}, {_C}, {_V}, {_V}, int64)", cache=True)
+@njit(cache=True)  # compiled at its first call (a batch's)
 def observe_batch(s, c, theta_m, gamma, mode):
     """:func:`observe` for every member (``theta_m``, ``gamma`` (B,))."""
     k, n = _values(c), s.shape[0]
@@ -225,7 +229,7 @@ def observe_batch(s, c, theta_m, gamma, mode):
             _skip(s[i], WINDOW, gamma[i])
 
 
-@njit(f"void({_S}, int64, {_C}, {_V}, {_V})", cache=True)
+@njit(cache=True)  # compiled at its first call (a batch's)
 def link_batch(s, o, c, theta_m, gamma):
     """A link filter at ``o`` takes a sample per member (one run: B = 1)."""
     k = _values(c)
@@ -233,7 +237,7 @@ def link_batch(s, o, c, theta_m, gamma):
         _link(s[i], o, k, theta_m[i], gamma[i])
 
 
-@njit(f"void({_S}, int64, {_C}, {_V}, {_V}, {_V})", cache=True)
+@njit(cache=True)  # compiled at its first call (a batch's)
 def accumulate_batch(s, o, c, accel, phi, gamma):
     """A running fit at ``o`` takes a sample per member (one run: B = 1)."""
     k = _values(c)
@@ -241,7 +245,7 @@ def accumulate_batch(s, o, c, accel, phi, gamma):
         _accumulate(s[i], o, k, accel[i], phi[i], gamma[i])
 
 
-@njit(f"void({_S}, int64, {_C}, float64, {_V}, {_V})", cache=True)
+@njit(cache=True)  # compiled at its first call (a batch's)
 def take_batch(s, o, c, lam, phi, gamma):
     """A noise model at ``o`` (decay ``lam``) takes a sample of the window per member (one run: B = 1)."""
     k = _values(c)
@@ -249,7 +253,7 @@ def take_batch(s, o, c, lam, phi, gamma):
         _take(s[i], o, k, lam, phi[i], gamma[i])
 
 
-@njit(f"void({_S}, int64, {_V})", cache=True)
+@njit(cache=True)  # compiled at its first call (a batch's)
 def skip_batch(s, o, gamma):
     """A noise model at ``o`` keeps each member's torque (a sample outside a window)."""
     for i in range(s.shape[0]):
@@ -262,7 +266,7 @@ def statistics(s, o, c, omega0):
     return _statistics(s[0], o, c, omega0)
 
 
-@njit(f"void({_S}, int64, {_C}, {_V}, float64[:, ::1])", cache=True)
+@njit(cache=True)  # compiled at its first call (a batch's)
 def statistics_batch(s, o, c, omega0, out):
     """:func:`_statistics` per member into the rows of ``out`` (3, B)."""
     for i in range(s.shape[0]):
