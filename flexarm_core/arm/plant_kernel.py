@@ -181,7 +181,7 @@ def step(tab, x0, x1, x2, x3, stuck, voltage):
     return x, stuck
 
 
-@njit(BATCH_SIGNATURE, cache=True)
+@njit(cache=True)  # compiled at its first call (a batch's): a single run never calls it
 def step_batch(tabs, uid, x, stuck, voltage):
     """Every member ``i`` one sample: :func:`step` on ``tabs[uid[i]]``; ``x`` (4, B) and ``stuck`` (B,)
     are updated in place."""

@@ -71,7 +71,7 @@ def judge(plan, s, quiet, mismatch, diff, se):
     return count >= plan[DWELL]
 
 
-@njit(BATCH_SIGNATURE, cache=True)
+@njit(cache=True)  # compiled at its first call (a batch's): a single run never calls it
 def judge_batch(plan, states, judged, quiet, mismatch, diff, se, ratio, fired):
     """:func:`judge` for every member ``judged``; ``ratio[b]`` the mismatch judged, NaN where none."""
     count = 0

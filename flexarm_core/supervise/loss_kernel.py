@@ -225,7 +225,7 @@ def step(plan, s, t, tip_error, saturated, omega0):
     return take(plan, s, t, tip_error, saturated, omega0, True)
 
 
-@njit(BATCH_SIGNATURE, cache=True)
+@njit(cache=True)  # compiled at its first call (a batch's): a single run never calls it
 def step_batch(plan, states, t, tip_error, saturated, omega0, stopped, codes):
     """Every member ``b`` not ``stopped``: :func:`take` on ``states[b]``; ``codes[b]`` its result."""
     happened = 0

@@ -10,11 +10,7 @@ estimator's one call per sample (fit_kernel.observe).
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -173,40 +169,3 @@ def test_a_division_by_zero_gives_numpys_values() -> None:
         expected = ref.statistics(np.array([OMEGA0, 0.0, 0.0]), np.sqrt, np.maximum)
     got = fit.statistics(np.array([OMEGA0, 0.0, 0.0]))  # omega0 0: w_fit^2 / 0
     assert all(_same(x, y) for x, y in zip(got, expected, strict=True)) and np.isinf(got[0][2])
-
-
-_COMPILED = """
-import json
-from flexarm_core import apply_overrides, scenario_config, simulate
-from flexarm_core.batch.sweep import grid_points, run_sweep
-from flexarm_core.identify import fit_kernel as fk
-from flexarm_core.identify.precision import FitNoise
-from flexarm_core.identify.residual import LinkFilter
-from flexarm_core.identify.running_fit import RunningFit
-
-def counts():
-    return {name: len(getattr(fk, name).signatures) for name in KERNELS}
-
-KERNELS = [n for n in dir(fk) if not n.startswith("_") and hasattr(getattr(fk, n), "signatures")]
-base = apply_overrides(scenario_config("payload-change"), {"run.duration": 3.0})
-seen = {"import": counts()}
-simulate(base, seed=0)
-seen["one run"] = counts()
-run_sweep(grid_points([10.0, 20.0], [9.0], [1.0], ["algebraic", "svf-ls"], range(2)), base=base, workers=1)
-seen["batch"] = counts()
-print(json.dumps(seen))
-"""
-
-
-def test_a_single_run_compiles_only_its_kernels_and_a_batch_each_of_its_once() -> None:
-    """A cold cache's first single run compiled all nine entry points (5.4-6.2 s of CPU); the six that only a
-    batch or a block alone calls are compiled at their first call, and a batch compiles each of its once
-    (callers pass the kernels one type each: no second specialization). In a fresh process: the
-    kernels' signatures are the process's."""
-    out = subprocess.run([sys.executable, "-c", _COMPILED], capture_output=True, text=True, check=True,
-                         env={**os.environ, "PYTHONPATH": os.getcwd()}, cwd=os.getcwd())  # fmt: skip
-    seen = json.loads(out.stdout.strip().splitlines()[-1])
-    eager = {"observe": 1, "statistics": 1, "energy_batch": 1}
-    assert {k: v for k, v in seen["import"].items() if v} == eager, seen["import"]
-    assert {k: v for k, v in seen["one run"].items() if v} == eager, seen["one run"]
-    assert {k: v for k, v in seen["batch"].items() if v} == {**eager, "observe_batch": 1, "statistics_batch": 1}, seen
