@@ -23,8 +23,8 @@ def test_openblas_runs_one_thread() -> None:
     lib = _openblas()
     if lib is None:
         pytest.skip("numpy does not bundle OpenBLAS here")
-    getter = next((getattr(lib, name) for name in ("scipy_openblas_get_num_threads64_", "openblas_get_num_threads64_",
-                                                   "openblas_get_num_threads") if hasattr(lib, name)), None)  # fmt: skip
+    names = ("scipy_openblas_get_num_threads64_", "openblas_get_num_threads64_", "openblas_get_num_threads")
+    getter = next((getattr(lib, name) for name in names if hasattr(lib, name)), None)
     if getter is None:
         pytest.skip("this OpenBLAS does not export its thread count")
     assert getter() == 1
