@@ -11,8 +11,9 @@ the same to the bit.
 The Python search spent ~1 ms a join (a 10x10 solve, Horner over the check grid and the voltage for each
 of ~4.6 candidates, each a dozen numpy calls); compiled it is the call's cost (bench/RESULTS.md).
 
-Imported lazily (by :mod:`flexarm_core.control.replan` where a join is made): numba stays out of
-``flexarm --help``.
+Compiled at import with explicit signatures, as the other kernels a single run calls, and imported when a
+run's :class:`flexarm_core.control.replan.ReplanDriver` is built: a real-time loop's first join must not load
+(or compile) it inside a period. The fork server preloads it (``server/rt/forkserver_preload.py``).
 """
 
 from __future__ import annotations
@@ -40,7 +41,14 @@ HINV = _hermite_inverse()
 FALLING = np.array([[math.factorial(j + k) / math.factorial(j) for j in range(10)] for k in range(5)])
 
 
-@njit(cache=True)
+#: (offsets (5,), the length's powers (5,), HINV, FALLING, out (5, 10))
+COEFFICIENTS_SIGNATURE = "void(float64[::1], float64[::1], float64[:, ::1], float64[:, ::1], float64[:, ::1])"
+#: (offsets, nominal_on (5, n), grid (n,), t, iw2, A, B, limit, lengths (m,), lengths_k (m, 5), HINV, FALLING)
+SHORTEST_SIGNATURE = ("int64(float64[::1], float64[:, ::1], float64[::1], float64, float64, float64, float64,"
+                      " float64, float64[::1], float64[:, ::1], float64[:, ::1], float64[:, ::1])")
+
+
+@njit(COEFFICIENTS_SIGNATURE, cache=True)
 def coefficients(offsets: np.ndarray, lengths_k: np.ndarray, hinv: np.ndarray, falling: np.ndarray,
                  out: np.ndarray) -> None:  # fmt: skip
     """The join's polynomials into ``out`` (5, 10): row k the k-th derivative in t, ascending powers of
@@ -86,7 +94,7 @@ def _fits(offsets: np.ndarray, nominal_on: np.ndarray, grid: np.ndarray, t: floa
     return peak <= limit
 
 
-@njit(cache=True)
+@njit(SHORTEST_SIGNATURE, cache=True)
 def shortest(offsets: np.ndarray, nominal_on: np.ndarray, grid: np.ndarray, t: float, iw2: float, A: float,
              B: float, limit: float, lengths: np.ndarray, lengths_k: np.ndarray, hinv: np.ndarray,
              falling: np.ndarray) -> int:  # fmt: skip

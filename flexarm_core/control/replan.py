@@ -1,11 +1,11 @@
 """Re-planning the rest of a move at an omega0 update, and provisional updates from the move's own start.
 
-Before the first identification the controller runs on a guess: its feedforward (23), (36) and outer gains
-(32) are wrong, and the tip leaves the reference while the move starts. A retune alone (bumpless or not) leaves
-the error built so far to the outer loop's poles (-10 rad/s): most of the cost of not knowing omega0
-counted from the request (bench/RESULTS.md). With ``controller.replan`` the rest of the move is re-planned at
-each omega0 update of an adapting loop, from the arm's state, so that the loop with the new
-omega0 has no error to recover and the tip rejoins the nominal reference within a join time ``T``:
+Before the first identification the controller runs on a guess: its feedforward (23), (36) and outer gains (32) are
+wrong, and the tip leaves the reference while the move starts. A retune alone (bumpless or not) leaves the error
+built so far to the outer loop's poles (-10 rad/s): most of the cost of not knowing omega0 counted from the request
+(bench/RESULTS.md). With ``controller.replan`` the rest of the move is re-planned at each omega0 update of an
+adapting loop, from the arm's state, so that the loop with the new omega0 has no error to recover and the tip
+rejoins the nominal reference within a join time ``T``:
 
     theta_t*(t) = nominal(t) + delta(t),   delta the degree-9 polynomial on [t_u, t_u + T] whose
     derivatives 0..4 at t_u are the arm's (below) minus the nominal's and vanish at t_u + T.
@@ -19,33 +19,33 @@ tip ``theta_m - (n/c) Gamma_coup`` minus ``omega0^2 (n/c) I2`` over the window:
     theta_t'' = omega0^2 (n/c) Gamma_coup,   theta_t''' = omega0^2 (theta_m' - theta_t'),
     I1, I2 the single and double integrals of Gamma_coup from t_s;
 
-the fourth derivative is kept as the reference's (a join's in progress), so that u_c* (36) changes only by
-the new 1/omega0^2. The integrals average the strain gauge's noise and scale with the new omega0^2 (no
-speed of the tip from differences); one omega0 holds over the window (the identification's own assumption:
-a payload change restarts it); theta_m' is the encoder's difference over :data:`SPEED_SAMPLES` samples. With
-these, (23) gives ``theta_m* = theta_m`` at the switch: the outer error is zero, its state ``x`` is set to
-zero and theta_m_ref continues from the motor itself (bumpless with the right internal state, not only a
-continuous output). ``T`` is the shortest of :data:`JOIN_TIMES` whose feedforward voltage (36) along the
-re-planned reference stays within ``controller.replan_voltage`` (by bisection: the voltage falls as it
-lengthens). No re-plan (the retune alone, as without ``controller.replan``) where even the longest join
-does not, or where the window's line fit leaves more than ``fit_rms`` (3x the tip's noise from the gauge
-plus 0.5 mrad): the window does not fit the link with the new omega0 (a payload change inside it).
+the fourth derivative is kept as the reference's (a join's in progress), so that u_c* (36) changes only by the new
+1/omega0^2. The integrals average the strain gauge's noise and scale with the new omega0^2 (no speed of the tip from
+differences); one omega0 holds over the window (the identification's own assumption: a payload change restarts it);
+theta_m' is the encoder's difference over :data:`SPEED_SAMPLES` samples. With these, (23) gives ``theta_m* =
+theta_m`` at the switch: the outer error is zero, its state ``x`` is set to zero and theta_m_ref continues from the
+motor itself (bumpless with the right internal state, not only a continuous output). ``T`` is the shortest of
+:data:`JOIN_TIMES` whose feedforward voltage (36) along the re-planned reference stays within
+``controller.replan_voltage`` (by bisection: the voltage falls as it lengthens). No re-plan (the retune alone, as
+without ``controller.replan``) where even the longest join does not, or where the window's line fit leaves more than
+``fit_rms`` (3x the tip's noise from the gauge plus 0.5 mrad): the window does not fit the link with the new omega0
+(a payload change inside it).
 
 ``controller.provisional_start`` > 0: from that long after a motion began (its last sample at rest), for an
 identification open since then (the motion's own first milliseconds as its excitation), every
-``controller.provisional_period`` until it ends, the running estimate, where it lies in the plausible band and
-moves omega0 by more than :data:`STEP`, retunes the controller provisionally (event ``omega0_provisional``, not
-an accepted identification) and re-plans; the accepted update re-plans once more. An update during a rest
-re-plans too (the join then ends at the rest level: the ringing the retune would leave to the outer loop).
+``controller.provisional_period`` until it ends, the running estimate, where it lies in the plausible band and moves
+omega0 by more than :data:`STEP`, retunes the controller provisionally (event ``omega0_provisional``, not an
+accepted identification) and re-plans; the accepted update re-plans once more. An update during a rest re-plans too
+(the join then ends at the rest level: the ringing the retune would leave to the outer loop).
 
-A provisional retune is not vetted by the acceptance, so two guards (:func:`provisional_ok`): the step must
-exceed :data:`SIGNIFICANCE` standard deviations of the window's link fit (its noise measured over the window,
-:mod:`flexarm_core.identify.precision`), and the estimate must lie closer to that fit than the omega0 in use (it never
-moves the controller away from what the window's data say). At 5x noise, without them, the retunes put the
-controller 3-8 % off (up to 80 % on the stiffest arms). And an identification that ends failed after
-provisional retunes restarts at once (reason ``provisional``): the omega0 in use is its own unvetted estimate,
-often close enough that the residual monitor does not fire, so without the restart the run ended on an omega0
-nobody accepted (16 of 16 runs of the trust cell algebraic, 5x, payload change).
+A provisional retune is not vetted by the acceptance, so two guards (:func:`provisional_ok`): the step must exceed
+:data:`SIGNIFICANCE` standard deviations of the window's link fit (its noise measured over the window,
+:mod:`flexarm_core.identify.precision`), and the estimate must lie closer to that fit than the omega0 in use (it
+never moves the controller away from what the window's data say). At 5x noise, without them, the retunes put the
+controller 3-8 % off (up to 80 % on the stiffest arms). And an identification that ends failed after provisional
+retunes restarts at once (reason ``provisional``): the omega0 in use is its own unvetted estimate, often close
+enough that the residual monitor does not fire, so without the restart the run ended on an omega0 nobody accepted
+(16 of 16 runs of the trust cell algebraic, 5x, payload change).
 
 The step per sample is :meth:`ReplanDriver.step` and its state :class:`ReplanWindow`, written once over
 ``float | ndarray``: :class:`Replanner` drives one run, the batch engine's :mod:`flexarm_core.batch.replan` B
@@ -83,6 +83,12 @@ MIN_WINDOW = 0.05
 SPEED_SAMPLES = 5
 
 
+def _kernel() -> Any:
+    """:mod:`flexarm_core.control.join_kernel` on first use (a ReplanDriver's): numba out of ``flexarm --help``."""
+    from flexarm_core.control import join_kernel
+    return join_kernel
+
+
 def powers(length: float) -> list[float]:
     """``length**k`` [s^k] for k = 0..4, CPython's ``pow`` (the join's coefficients scale with them)."""
     return [length**k for k in range(5)]
@@ -108,8 +114,7 @@ class Join:
     """
 
     def __init__(self, t0: float, length: float, offsets: tuple[float, ...]) -> None:
-        from flexarm_core.control import join_kernel as jk  # numba: with the first join, not at import
-
+        jk = _kernel()
         self.t0, self.length, self.offsets = t0, length, offsets
         # derivative k in t, ascending powers of s = (t - t0) / length (10 - k coefficients)
         #: (5, 10): row k derivative k's coefficients (its last k zero)
@@ -296,9 +301,8 @@ def plan_join(window: ReplanWindow, member: int | None, *, reference: Any, t: fl
     grid = check_grid(t, h)
     if nominal_on is None:
         nominal_on = np.ascontiguousarray(reference.sample(grid))
-    from flexarm_core.control import join_kernel as jk  # numba: with the first join, not at import
-
     # the shortest whose feedforward voltage stays within the limit (bisection, compiled: join_kernel.shortest)
+    jk = _kernel()
     i = jk.shortest(np.array(offsets), nominal_on, grid, float(t), iw2, float(A), float(B),
                     float(config.controller.replan_voltage), _LENGTHS, _LENGTHS_K, jk.HINV, jk.FALLING)  # fmt: skip
     if i < 0:  # no join within the voltage (an arm far off its reference): the retune alone
@@ -340,6 +344,7 @@ class ReplanDriver:
         self.configs, self.band, self.store, self.size = configs, band, store, size
         self.enabled = configs[0].controller.replan
         self.window = ReplanWindow(configs[0], size=size)
+        _kernel()  # loaded (or compiled) now, not at the first join inside a period
         self.member_joins: list[list[dict[str, float]]] = [[] for _ in configs]  # every re-plan: t, T, omega0, offset
 
     def retune(self, b: int, t: float, w: float) -> None:
@@ -406,19 +411,15 @@ class ReplanDriver:
 class Replanner(ReplanDriver):
     """What :class:`flexarm_core.run.controller.AdaptiveController` needs to re-plan: the driver of one run.
 
-    Parameters
-    ----------
-    config : Config
-        The run's (plant constants A, B, c, n, k; ``controller.replan_voltage``, ``provisional_*``).
-    band : (float, float)
-        The plausible omega0 [rad/s] a provisional estimate must lie in (the run plan's).
+    ``config``: the run's (plant constants A, B, c, n, k; ``controller.replan_voltage``, ``provisional_*``);
+    ``band``: the plausible omega0 [rad/s] a provisional estimate must lie in (the run plan's).
     """
 
     def __init__(self, config: Any, *, band: tuple[float, float]) -> None:
         super().__init__([config], band, JoinSlot(), size=None)
         self.config = config
         self._key: tuple[int, float] = (-1, math.nan)  # the identification the window belongs to
-        self._ctl: Any = None
+        self._ctl: Any = None  # the controller, during a step only
 
     @property
     def joins(self) -> list[dict[str, float]]:
@@ -442,5 +443,8 @@ class Replanner(ReplanDriver):
         key = (len(ctl.identifications) - 1, ident.t_start)
         new = key != self._key  # a new window (or the first one restarted on a probe): from this sample on
         self._key, self._ctl = key, ctl
-        return self.step(t, theta_m, gamma, ctl.reference.evaluate(t), new, ident.t_start, ctl.estimator, ctl.omega0,
-                         ctl.adapt, ctl.law, ctl.ident.events, ctl.reference)  # fmt: skip
+        try:
+            return self.step(t, theta_m, gamma, ctl.reference.evaluate(t), new, ident.t_start, ctl.estimator,
+                             ctl.omega0, ctl.adapt, ctl.law, ctl.ident.events, ctl.reference)  # fmt: skip
+        finally:  # held only for this step's retune: kept, it would make a reference cycle with the controller
+            self._ctl = None

@@ -7,7 +7,7 @@ matrices are 5x5 and server/cli.py sets the same for the whole server, for the s
 The arm's compiled step (flexarm_core.arm.plant_kernel: numba, compiled on import) is loaded here too, so a
 loop or seat process forks with it in memory instead of loading it from numba's cache (~0.5 s) itself;
 so are the estimator's link filter and running fit (fit_kernel), the residual monitor's and the
-loss-of-control detector's (monitor_kernel, loss_kernel).
+loss-of-control detector's (monitor_kernel, loss_kernel), and the re-plan's join search (join_kernel).
 """
 
 import os
@@ -15,6 +15,7 @@ import os
 os.environ["OPENBLAS_NUM_THREADS"] = "1"  # before numpy and scipy load their BLAS
 
 import flexarm_core.arm.plant_kernel
+import flexarm_core.control.join_kernel
 import flexarm_core.identify.fit_kernel
 import flexarm_core.identify.monitor_kernel
 import flexarm_core.supervise.loss_kernel  # noqa: F401

@@ -19,11 +19,13 @@ import json
 from numba.core import sigutils
 from flexarm_core import apply_overrides, scenario_config, simulate
 from flexarm_core.arm import plant_kernel
+from flexarm_core.control import join_kernel
 from flexarm_core.batch.sweep import grid_points, run_sweep
 from flexarm_core.identify import fit_kernel, monitor_kernel
 from flexarm_core.supervise import loss_kernel
 
-MODULES = {"plant": plant_kernel, "fit": fit_kernel, "monitor": monitor_kernel, "loss": loss_kernel}
+MODULES = {"plant": plant_kernel, "join": join_kernel, "fit": fit_kernel, "monitor": monitor_kernel, "loss":
+loss_kernel}
 ENTRY_POINTS = ENTRY_POINTS_HERE
 
 def compiled():
@@ -56,8 +58,8 @@ print(json.dumps(seen))
 
 # the entry points Python calls (the helpers they call are compiled with them, or loaded with them from the
 # cache, which leaves their own dispatchers empty: not counted)
-ONE_RUN = {"plant.step": 1, "fit.observe": 1, "fit.statistics": 1, "fit.energy_batch": 1, "monitor.judge": 1,
-           "loss.step": 1}  # fmt: skip
+ONE_RUN = {"plant.step": 1, "join.coefficients": 1, "join.shortest": 1, "fit.observe": 1, "fit.statistics": 1,
+           "fit.energy_batch": 1, "monitor.judge": 1, "loss.step": 1}  # fmt: skip
 BATCH = {"plant.step_batch": 1, "fit.observe_batch": 1, "fit.statistics_batch": 1, "monitor.judge_batch": 1,
          "loss.step_batch": 1}  # fmt: skip
 ALONE = ["fit.link_batch", "fit.accumulate_batch", "fit.take_batch", "fit.skip_batch"]  # blocks built alone

@@ -1,5 +1,5 @@
-"""The loop process's warm-up loads the compiled kernels (plant, fit, monitor, detector), so no run's first period pays
-numba's load."""
+"""The loop process's warm-up loads the compiled kernels (plant, fit, monitor, detector, join search), so no
+run's first period pays numba's load."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ import sys
 from server.rt.warmup import warm_up
 before = "numba" in sys.modules
 warm_up(None, steps=8)
-kernels = ("arm.plant_kernel", "identify.fit_kernel", "identify.monitor_kernel", "supervise.loss_kernel")
+kernels = ("arm.plant_kernel", "control.join_kernel", "identify.fit_kernel", "identify.monitor_kernel",
+           "supervise.loss_kernel")
 print(before, all(f"flexarm_core.{name}" in sys.modules for name in kernels))
 """
 
