@@ -10,6 +10,7 @@ whose derivatives 1 to 4 vanish at both ends.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -117,5 +118,24 @@ class RestToRest:
         return _scaled(tau, base, span, p.move_time, self._move_scales[i % 2])
 
     def sample(self, times: np.ndarray) -> np.ndarray:
-        """Vectorised :meth:`evaluate`: (5, n) for ``times`` (n,)."""
-        return np.array([self.evaluate(float(t)) for t in times]).T
+        """:meth:`evaluate` at ``times`` (n,) [s]: (5, n), bit for bit (the same IEEE operations in the same order,
+        elementwise; ``**`` is C's ``pow`` in both). A re-plan samples 63 times: 1.3 us each through
+        :meth:`evaluate`, 0.3 us a period of the default run."""
+        p = self.params
+        since = np.asarray(times, dtype=float) - self._t0
+        i = np.minimum(since // self._period, p.moves - 1)  # an integer as a float (exact below 2**53)
+        tau = (since - i * self._period) / p.move_time
+        back = (i % 2) != 0
+        base: Any = 0.0
+        span: Any = p.amplitude
+        scales: Any = self._move_scales[0]
+        if back.any():  # a move back in the grid: each sample its move's base, span and scales
+            base, span = np.where(back, p.amplitude, 0.0), np.where(back, -p.amplitude, p.amplitude)
+            scales = tuple(np.where(back, b, o) for o, b in zip(*self._move_scales, strict=True))
+        rows = np.array(_scaled(tau, base, span, p.move_time, scales))  # (5, n): the arithmetic elementwise
+        ended = tau >= 1.0
+        if ended.any():
+            rows[:, ended] = 0.0
+            rows[0, ended] = (base + span + 0.0 * tau)[ended]  # the move's end level
+        rows[:, since <= 0.0] = 0.0
+        return rows

@@ -86,3 +86,15 @@ def test_derivatives_match_finite_differences(amplitude: float, move_time: float
         f_peak = PEAK[k] * abs(amplitude) / move_time**k
         bound = 2 * (h * h / 6 * f3_peak + 4 * EPS * f_peak / h)
         assert abs(central - exact) <= bound, (k, central, exact, bound)
+
+
+@settings(max_examples=60, deadline=None)
+@given(amplitudes, move_times, st.integers(1, 4), st.floats(-1.0, 25.0), st.sampled_from([0.001, 0.008, 0.37]))
+def test_sample_is_evaluate_bit_for_bit(amplitude: float, move_time: float, moves: int, start: float,
+                                        step: float) -> None:  # fmt: skip
+    """sample (the re-plan's check grid, vectorised) gives evaluate's floats exactly: no tolerance, the joins of
+    one run and of a batch are compared bit for bit (tests/core/test_replan.py), and signed zeros count too."""
+    ref = _ref(amplitude, move_time, moves)
+    times = start + step * np.arange(63)
+    expected = np.array([ref.evaluate(float(t)) for t in times]).T
+    assert ref.sample(times).tobytes() == expected.tobytes()
