@@ -28,6 +28,14 @@ class Sensors:
         self._rng = rng
         self._noise: list[float] = []
         self._next = 0
+        if params.torque_noise_std != 0.0:  # the first block now, not in the first period (0.1 ms: 4096 draws)
+            self._refill()
+
+    def _refill(self) -> None:
+        """The next :data:`_NOISE_BLOCK` draws (the generator is the sensors' alone: when it draws them does not
+        change what it draws)."""
+        self._noise = self._rng.standard_normal(_NOISE_BLOCK).tolist()
+        self._next = 0
 
     def encoder(self, theta_m: float) -> float:
         """Motor angle [rad] as the encoder reports it: rounded to the nearest step."""
@@ -40,8 +48,7 @@ class Sensors:
         if std == 0.0:
             return gamma_coup
         if self._next == len(self._noise):
-            self._noise = self._rng.standard_normal(_NOISE_BLOCK).tolist()
-            self._next = 0
+            self._refill()
         n = self._noise[self._next]
         self._next += 1
         return gamma_coup + std * n
