@@ -95,7 +95,7 @@ def _fits(accel: np.ndarray, phi: np.ndarray, gamma: np.ndarray) -> list[Running
             fit.accumulate(accel[i], phi[i], gamma[i])
         else:
             fit.accumulate(float(accel[i, 0]), float(phi[i, 0]), float(gamma[i, 0]))
-        out.append(copy.deepcopy(fit))
+        out.append(copy.deepcopy(fit, {id(fit._fk): fit._fk}))  # the kernel module is shared, not copied
     return out
 
 
