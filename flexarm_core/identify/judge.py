@@ -70,6 +70,9 @@ class SettleRing:
         self.values: Any = [0.0] * n if size is None else np.zeros((size, n))
         self.pos: Any = 0 if size is None else np.zeros(size, dtype=np.intp)
         self.count: Any = 0 if size is None else np.zeros(size, dtype=np.intp)
+        # one run: the extremes of the ring's candidates, kept as they are pushed (a min() and a max() of n
+        # floats cost ~1.3 us a sample at n = 25); a batch takes them from its (B, n) array where it judges
+        self.lowest = self.highest = 0.0
 
     def restart(self, members: Any = True) -> None:
         """Empty the ring (of ``members``, a (B,) mask, for a batch)."""
@@ -84,9 +87,17 @@ class SettleRing:
         n = self.n
         if self.values.__class__ is list:
             if good:
-                self.values[self.pos] = value
-                count = self.count + 1
-                self.pos, self.count = (self.pos + 1) % n, n if n < count else count  # min(count, n)
+                values, pos, count = self.values, self.pos, self.count
+                old, values[pos] = values[pos], value
+                if count == 0:
+                    self.lowest = self.highest = value
+                else:  # an extreme that leaves a full ring is searched again among the rest (candidates: no NaN)
+                    lo, hi = self.lowest, self.highest
+                    full = count == n
+                    self.lowest = min(values) if full and old == lo and value > lo else (value if value < lo else lo)
+                    self.highest = max(values) if full and old == hi and value < hi else (value if value > hi else hi)
+                count += 1
+                self.pos, self.count = (pos + 1) % n, n if n < count else count  # min(count, n)
             elif bad:
                 self.count = 0
             return
@@ -101,8 +112,7 @@ class SettleRing:
         """Whether the last ``n`` candidates of the members ``running`` settled within ``tolerance`` (a bool or a
         (B,) mask)."""
         if self.values.__class__ is list:
-            v = self.values
-            return bool(running) and self.count >= self.n and bool(settled(min(v), max(v), tolerance=tolerance))
+            return bool(running) and self.count >= self.n and settled(self.lowest, self.highest, tolerance=tolerance)
         steady = np.zeros_like(running)
         full = np.flatnonzero(running & (self.count >= self.n))
         if full.size:

@@ -19,7 +19,7 @@ from flexarm_core.control.gpi import InnerGPI, OuterGPI
 from flexarm_core.control.plan import RunPlan, prepare_run
 from flexarm_core.control.replan import ReplanWindow
 from flexarm_core.identify import judge
-from flexarm_core.identify.acceptance import Verdict, omega0_band
+from flexarm_core.identify.acceptance import Verdict, omega0_band, settled
 from flexarm_core.identify.estimator import STATUSES
 from flexarm_core.identify.identification import IdentificationSequence
 from flexarm_core.identify.methods import ESTIMATORS
@@ -352,3 +352,28 @@ def test_the_replan_window_on_a_batch_is_its_runs_one_by_one() -> None:
             # NaN (a schedule armed, no re-plan yet) equals NaN here
             assert np.array_equal(np.array(mine, dtype=float), np.array(theirs, dtype=float), equal_nan=True), k
     assert started > 30 and due_seen > 20 and moved_seen > 20, "windows, provisional retunes and changes are exercised"
+
+
+def test_the_settle_ring_of_one_run_keeps_its_window_extremes() -> None:
+    """One run's ring keeps the extremes as candidates arrive; they must be min() and max() of the window
+    exactly (a selection, no arithmetic), also where the one leaving a full ring was an extreme: trends
+    up and down make the oldest the extreme on every sample, noise and ties the other cases."""
+    rng = np.random.default_rng(5)
+    n = 7
+    ring, window = judge.SettleRing(n), []
+    for k in range(4000):
+        phase = (k // 50) % 3
+        value = (9.0 + 1e-3 * (k % 50), 9.0 - 1e-3 * (k % 50), round(9.0 + rng.normal(0.0, 0.02), 2))[phase]
+        if rng.random() < 0.02:
+            ring.restart()
+            window = []
+        elif rng.random() < 0.03:  # identifying, not admitted: the ring empties
+            ring.push(value, False, True)
+            window = []
+        else:
+            ring.push(value, True, False)
+            window = [*window, value][-n:]
+        if window:
+            assert (ring.lowest, ring.highest) == (min(window), max(window)), k
+        full = len(window) == n
+        assert ring.steady(True, tolerance=1e-3) == (full and settled(min(window), max(window), tolerance=1e-3)), k
