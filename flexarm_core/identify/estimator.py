@@ -128,7 +128,9 @@ class Omega0Estimator:
         self.method = self.candidate_method(params, n_over_c=self.n_over_c, c_over_n=self.c_over_n,
                                             sample_time=sample_time, size=size)  # fmt: skip
         self._observes = getattr(self.method, "observes", True)  # False: its observe() is a no-op
-        self._settle = judge.SettleRing(max(2, round(params.settle_window / sample_time)), size)
+        self._settle = judge.SettleRing(max(2, round(params.settle_window / sample_time)), size,
+                                        tolerance=params.settle_tolerance)  # fmt: skip
+        self._limits = judge.limits(params, band=band, sample_time=sample_time)  # fixed for the run
         # The link equation filtered by F, on every sample (also between identifications): the
         # acceptance's fit and the excitation come from it, and the residual monitor reads it.
         # The three blocks below keep their state in one buffer, which one compiled call per sample updates
@@ -235,22 +237,22 @@ class Omega0Estimator:
 
     def _judge(self, tau: Any, omega0_sq: Any, conditioned: Any, running: Any) -> Any:
         """:mod:`flexarm_core.identify.judge`'s steps on this sample's candidates; True (a mask) where it ends."""
-        p, h = self.params, self.h
+        p = self.params
         checks = p.acceptance  # false: the paper's quotient at Delta as it is (acceptance_off)
-        value = judge.candidate(omega0_sq, conditioned, checks=checks)
-        good = running & judge.admitted(value, tau, params=p, band=self.band, sample_time=h)
+        value, good, may_accept, final = judge.screen(omega0_sq, conditioned, tau, self._limits, checks)
+        good = running & good
         if good.__class__ is bool:  # one run, identifying: no mask
             self.estimate, self.status = (value, self._status[1]) if good else (math.nan, self._status[0])
         else:
             self.estimate = select(good, value, select(running, math.nan, self.estimate))
             self.status = select(good, self._status[1], select(running, self._status[0], self.status))
         bad = running ^ good  # identifying, not admitted
-        self._settle.push(value, good, bad)
-        steady = self._settle.steady(running, tolerance=p.settle_tolerance) if checks else good
+        steady = self._settle.push(value, good, bad, running)
+        if not checks:
+            steady = good
         fresh = steady & (self.settled_at != self.settled_at)  # steady, not settled before (NaN)
         if fresh if fresh.__class__ is bool else fresh.any():
             self.settled_at = select(fresh & self._excited(self.fit.projected()[1]), tau, self.settled_at)
-        may_accept, final = judge.gates(tau, params=p, sample_time=h)
         due = running & (final | (may_accept & steady))
         if not (due if due.__class__ is bool else due.any()):
             return due

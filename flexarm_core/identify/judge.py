@@ -4,12 +4,11 @@
 these steps, in this order, on every sample of an open identification; it keeps only the sums of
 the window's fit.
 
-1. :func:`candidate`: the method's omega0^2 as an omega0 [rad/s], NaN where none;
-2. :func:`admitted`: the ``estimator.min_time`` gate and the plausible band; the
-   :class:`SettleRing` takes the candidates admitted, restarts on any other, and says whether the
-   last ``settle_window``'s have settled;
-3. :func:`gates`: whether an identification may end now (``may_accept``: an early update, or
-   Delta reached) and whether it must (``final``: Delta and its settle extension over);
+1.-3. :func:`screen`, one call: the method's omega0^2 as an omega0 [rad/s], NaN where none; the
+   ``estimator.min_time`` gate and the plausible band (admitted); whether an identification may end
+   now (``may_accept``: an early update, or Delta reached) and whether it must (``final``: Delta and
+   its settle extension over); then the :class:`SettleRing` takes the candidates admitted, restarts
+   on any other, and says whether the last ``settle_window``'s have settled;
 4. :func:`fit_spread` and :func:`decide`: the verdict (:func:`flexarm_core.identify.acceptance.verdict`)
    on the six conditions,
    from the window's fit and its spread; with ``estimator.acceptance`` false (the paper's rule)
@@ -20,7 +19,7 @@ the window's fit.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -40,21 +39,46 @@ from flexarm_core.identify.precision import FitNoise, fit_variance, precise, rel
 from flexarm_core.lanes import select, sqrt
 
 
-def candidate(omega0_sq: Any, conditioned: Any, *, checks: bool) -> Any:
-    """omega0 [rad/s] of the method's ``omega0_sq`` [rad^2/s^2] where it is positive and, with ``checks``
-    (``estimator.acceptance``), well ``conditioned``; else NaN."""
+class Limits(NamedTuple):
+    """What :func:`screen` compares with, fixed for a run (:func:`limits`): the band [rad/s], ``min_time`` and the
+    two ends of the window [s] (Delta and Delta + ``settle_extension``, less 1e-9 Ts), and ``early_update``."""
+
+    lo: float
+    hi: float
+    min_time: float
+    accept_from: float
+    final_from: float
+    early_update: bool
+
+
+def limits(params: EstimatorParams, *, band: tuple[float, float], sample_time: float) -> Limits:
+    """The :class:`Limits` of ``params`` with the plausible ``band`` [rad/s] at sample time ``sample_time`` [s]: the
+    plant's band with ``acceptance``, else :func:`~flexarm_core.identify.acceptance.acceptance_off_band`. The 1e-9
+    Ts margin absorbs the rounding of ``t - t_start``."""
+    p = params
+    lo, hi = band if p.acceptance else acceptance_off_band(sample_time)
+    return Limits(lo, hi, p.min_time, p.delta - 1e-9 * sample_time,
+                  p.delta + p.settle_extension - 1e-9 * sample_time, p.early_update)  # fmt: skip
+
+
+def screen(omega0_sq: Any, conditioned: Any, tau: Any, limits: Limits, checks: bool) -> tuple[Any, Any, Any, Any]:
+    """Steps 1-3 at ``tau`` [s] since the restart: ``(value, admitted, may_accept, final)``. One call, positional:
+    every identifying sample makes it, and a Python call costs there about what its arithmetic does.
+
+    ``value`` [rad/s]: omega0 of the method's ``omega0_sq`` [rad^2/s^2] where it is positive and, with ``checks``
+    (``estimator.acceptance``), well ``conditioned``; else NaN. ``admitted``: ``value`` counts, past ``min_time``
+    and in the band of ``limits`` (False for NaN). ``may_accept``: before Delta only an early update may end the
+    identification (accepted); from Delta to Delta + ``settle_extension`` any sample that passes ends it;
+    ``final``: at the end of that the verdict is final either way.
+    """
     ok = (conditioned | (not checks)) & (omega0_sq > 0.0)
     if ok.__class__ is bool:  # one run: no call
-        return math.sqrt(omega0_sq) if ok else math.nan
-    return select(ok, sqrt(select(ok, omega0_sq, 1.0)), math.nan)
-
-
-def admitted(value: Any, tau: Any, *, params: EstimatorParams, band: tuple[float, float], sample_time: float) -> Any:
-    """The candidate ``value`` [rad/s] at ``tau`` [s] since the restart counts: past ``min_time`` and in the band
-    (the plant's with ``acceptance``, else
-     :func:`~flexarm_core.identify.acceptance.acceptance_off_band`); False for NaN."""
-    lo, hi = band if params.acceptance else acceptance_off_band(sample_time)
-    return (tau >= params.min_time) & plausible(value, lo, hi)
+        value = math.sqrt(omega0_sq) if ok else math.nan
+    else:
+        value = select(ok, sqrt(select(ok, omega0_sq, 1.0)), math.nan)
+    lo, hi, min_time, accept_from, final_from, early_update = limits
+    good = (tau >= min_time) & plausible(value, lo, hi)
+    return value, good, (tau >= accept_from) | early_update, tau >= final_from
 
 
 class SettleRing:
@@ -65,8 +89,8 @@ class SettleRing:
     settled once it is full and its extremes pass :func:`flexarm_core.identify.acceptance.settled`.
     """
 
-    def __init__(self, n: int, size: int | None = None) -> None:
-        self.n = n
+    def __init__(self, n: int, size: int | None = None, *, tolerance: float) -> None:
+        self.n, self.tolerance = n, tolerance
         self.values: Any = [0.0] * n if size is None else np.zeros((size, n))
         self.pos: Any = 0 if size is None else np.zeros(size, dtype=np.intp)
         self.count: Any = 0 if size is None else np.zeros(size, dtype=np.intp)
@@ -81,9 +105,10 @@ class SettleRing:
         else:
             self.count[members] = 0
 
-    def push(self, value: Any, good: Any, bad: Any) -> None:
-        """Take the candidates ``value`` where ``good`` (:func:`admitted`); empty the ring where ``bad`` (identifying,
-        not admitted); members neither (not identifying) keep theirs."""
+    def push(self, value: Any, good: Any, bad: Any, running: Any) -> Any:
+        """Take the candidates ``value`` where ``good`` (:func:`screen`'s admitted); empty the ring where ``bad``
+        (identifying, not admitted); members neither (not identifying) keep theirs. Returns whether the last ``n``
+        candidates of the members ``running`` settled within ``tolerance`` (a bool or a (B,) mask): one call."""
         n = self.n
         if self.values.__class__ is list:
             if good:
@@ -100,20 +125,14 @@ class SettleRing:
                 self.pos, self.count = (pos + 1) % n, n if n < count else count  # min(count, n)
             elif bad:
                 self.count = 0
-            return
+            return bool(running) and self.count >= n and settled(self.lowest, self.highest, tolerance=self.tolerance)
         g = np.flatnonzero(good)
         pos = self.pos[g]
         self.values[g, pos] = value[g]
         self.pos[g] = (pos + 1) % n
         self.count[g] = np.minimum(self.count[g] + 1, n)
         self.count[bad] = 0
-
-    def steady(self, running: Any, *, tolerance: float) -> Any:
-        """Whether the last ``n`` candidates of the members ``running`` settled within ``tolerance`` (a bool or a
-        (B,) mask)."""
-        if self.values.__class__ is list:
-            return bool(running) and self.count >= self.n and settled(self.lowest, self.highest, tolerance=tolerance)
-        steady = np.zeros_like(running)
+        steady, tolerance = np.zeros_like(running), self.tolerance
         full = np.flatnonzero(running & (self.count >= self.n))
         if full.size:
             r = self.values[full]
@@ -121,14 +140,11 @@ class SettleRing:
         return steady
 
 
-def gates(tau: Any, *, params: EstimatorParams, sample_time: float) -> tuple[Any, Any]:
+def gates(tau: Any, limits: Limits) -> tuple[Any, Any]:
     """(``may_accept``, ``final``) at ``tau`` [s] since the restart: before Delta only an early update may end
     it (accepted); from Delta to Delta + ``settle_extension`` any sample that passes ends it; at the end of
-    that the verdict is final either way. The 1e-9 Ts margin absorbs the rounding of ``t - t_start``."""
-    p = params
-    may_accept = (tau >= p.delta - 1e-9 * sample_time) | p.early_update
-    final = tau >= p.delta + p.settle_extension - 1e-9 * sample_time
-    return may_accept, final
+    that the verdict is final either way (:func:`limits`). Positional (every identifying sample calls it)."""
+    return (tau >= limits.accept_from) | limits.early_update, tau >= limits.final_from
 
 
 def decide(

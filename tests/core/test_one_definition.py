@@ -85,19 +85,16 @@ def test_the_judges_steps_on_a_batch_are_its_runs_one_by_one() -> None:
     codes = set()
     for p in (EstimatorParams(min_time=0.1, delta=0.5, settle_extension=0.2, early_update=True),
               EstimatorParams(min_time=0.1, delta=0.5, acceptance=False)):  # fmt: skip
-        value = judge.candidate(w2, conditioned, checks=p.acceptance)
-        good = judge.admitted(value, tau, params=p, band=band, sample_time=TS)
-        may_accept, final = judge.gates(tau, params=p, sample_time=TS)
+        limits = judge.limits(p, band=band, sample_time=TS)
+        value, good, may_accept, final = judge.screen(w2, conditioned, tau, limits, p.acceptance)
         with np.errstate(invalid="ignore"):
             variance, wsq = judge.fit_spread(many, samples=50, sum_ap=ap, sum_pp=pp, n_over_c=0.1)
             code = judge.decide(params=p, final=final, may_accept=may_accept, good=good, steady=steady, value=value,
                                 sum_ap=ap, sum_pp=pp, variance=variance, w_sq=wsq, excited=excited,
                                 contradicted=contradicted, doubted=doubted)  # fmt: skip
         for i in range(n):
-            v = judge.candidate(float(w2[i]), bool(conditioned[i]), checks=p.acceptance)
+            v, g, ma, fi = judge.screen(float(w2[i]), bool(conditioned[i]), float(tau[i]), limits, p.acceptance)
             assert v == value[i] or (math.isnan(v) and math.isnan(value[i]))
-            g = judge.admitted(v, float(tau[i]), params=p, band=band, sample_time=TS)
-            ma, fi = judge.gates(float(tau[i]), params=p, sample_time=TS)
             assert (g, ma, fi) == (good[i], may_accept[i], final[i])
             var, w = judge.fit_spread(noise, samples=50, sum_ap=float(ap[i]), sum_pp=float(pp[i]), n_over_c=0.1)
             assert w == wsq[i] and (var == variance[i] or (math.isnan(var) and math.isnan(variance[i])))
@@ -113,8 +110,8 @@ def test_the_judges_steps_on_a_batch_are_its_runs_one_by_one() -> None:
 def test_the_settle_ring_on_a_batch_is_its_runs_one_by_one() -> None:
     rng = np.random.default_rng(3)
     n, steps = 5, 3000
-    batch = judge.SettleRing(n, SIZE)
-    singles = [judge.SettleRing(n) for _ in range(SIZE)]
+    batch = judge.SettleRing(n, SIZE, tolerance=0.01)
+    singles = [judge.SettleRing(n, tolerance=0.01) for _ in range(SIZE)]
     settled_count = 0
     for _ in range(steps):
         value = 9.0 + rng.normal(0.0, 0.02, SIZE)  # within the 1 % tolerance most of the time
@@ -122,12 +119,10 @@ def test_the_settle_ring_on_a_batch_is_its_runs_one_by_one() -> None:
         good = running & (rng.random(SIZE) < 0.95)
         bad = running & ~good
         restart = rng.random(SIZE) < 0.01
-        batch.push(value, good, bad)
-        steady = batch.steady(running, tolerance=0.01)
+        steady = batch.push(value, good, bad, running)
         batch.restart(restart)
         for b, ring in enumerate(singles):
-            ring.push(float(value[b]), bool(good[b]), bool(bad[b]))
-            assert ring.steady(bool(running[b]), tolerance=0.01) == steady[b]
+            assert ring.push(float(value[b]), bool(good[b]), bool(bad[b]), bool(running[b])) == steady[b]
             if restart[b]:
                 ring.restart()
         settled_count += int(np.count_nonzero(steady))
@@ -360,20 +355,21 @@ def test_the_settle_ring_of_one_run_keeps_its_window_extremes() -> None:
     up and down make the oldest the extreme on every sample, noise and ties the other cases."""
     rng = np.random.default_rng(5)
     n = 7
-    ring, window = judge.SettleRing(n), []
+    ring, window = judge.SettleRing(n, tolerance=1e-3), []
     for k in range(4000):
         phase = (k // 50) % 3
         value = (9.0 + 1e-3 * (k % 50), 9.0 - 1e-3 * (k % 50), round(9.0 + rng.normal(0.0, 0.02), 2))[phase]
         if rng.random() < 0.02:
             ring.restart()
             window = []
-        elif rng.random() < 0.03:  # identifying, not admitted: the ring empties
-            ring.push(value, False, True)
+            continue
+        if rng.random() < 0.03:  # identifying, not admitted: the ring empties
+            steady = ring.push(value, False, True, True)
             window = []
         else:
-            ring.push(value, True, False)
+            steady = ring.push(value, True, False, True)
             window = [*window, value][-n:]
         if window:
             assert (ring.lowest, ring.highest) == (min(window), max(window)), k
         full = len(window) == n
-        assert ring.steady(True, tolerance=1e-3) == (full and settled(min(window), max(window), tolerance=1e-3)), k
+        assert steady == (full and settled(min(window), max(window), tolerance=1e-3)), k
