@@ -4,8 +4,8 @@ The step per sample is the single run's, :meth:`flexarm_core.control.replan.Repl
 (the members' :class:`~flexarm_core.control.replan.ReplanWindow`, their provisional retunes, a join from
 :func:`~flexarm_core.control.replan.plan_join` for each member whose omega0 moved, one member's floats at an update
 only); what this adds is how B members' joins are kept (:class:`JoinBank`: evaluated by
-:func:`~flexarm_core.control.replan.horner` over (B,) coefficient arrays, zero where a member has none) and how a
-member is retuned (the batch loop's).
+:func:`flexarm_core.control.join_kernel.evaluate_batch`, the single run's Horner compiled, zero where a member has
+none) and how a member is retuned (the batch loop's).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from flexarm_core.batch.identify import BatchIdentification
 from flexarm_core.config.params import Config
 from flexarm_core.control.control_law import ControlLaw
 from flexarm_core.control.plan import RunPlan
-from flexarm_core.control.replan import Join, ReplanDriver, horner
+from flexarm_core.control.replan import Join, ReplanDriver
 from flexarm_core.events import Event
 
 
@@ -32,7 +32,9 @@ class JoinBank:
         self.t0 = np.zeros(size)  # [s]
         self.length = np.ones(size)  # [s]
         self.table = np.zeros((5, 10, size))  # Join.table per member
-        self.coefs = [[self.table[k, j] for j in range(10 - k)] for k in range(5)]  # (B,) views, for horner
+        from flexarm_core.control import join_kernel  # (numba: loaded with the first batch, as the single run's)
+
+        self._evaluate, self._out = join_kernel.evaluate_batch, np.zeros((5, size))
         self.joins: dict[int, Join] = {}
 
     def put(self, b: int, join: Join) -> None:
@@ -45,7 +47,8 @@ class JoinBank:
         """delta and its derivatives 1..4 at ``t`` [s]: (B,) each, 0 past a join's end (Join.evaluate)."""
         s = (t - self.t0) / self.length
         ended = s >= 1.0
-        return [np.where(ended, 0.0, horner(self.coefs[k], s)) for k in range(5)]
+        self._evaluate(self.table, s, self._out)
+        return [np.where(ended, 0.0, self._out[k]) for k in range(5)]
 
     def expire(self, t: float) -> None:
         """The joins over at ``t`` [s] end (after this sample's evaluation, as the single run's)."""

@@ -66,6 +66,39 @@ def coefficients(offsets: np.ndarray, lengths_k: np.ndarray, hinv: np.ndarray, f
             out[k, j] = c[j + k] * falling[k, j] / lengths_k[k]
 
 
+#: (table (5, 10), s) -> the 5 values, and (table (5, 10, B), s (B,), out (5, B))
+EVALUATE_SIGNATURE = "UniTuple(float64, 5)(float64[:, ::1], float64)"
+EVALUATE_BATCH_SIGNATURE = "void(float64[:, :, ::1], float64[::1], float64[:, ::1])"
+
+
+@njit(EVALUATE_SIGNATURE, cache=True)
+def evaluate(table: np.ndarray, s: float) -> tuple[float, float, float, float, float]:
+    """The join's offset and its derivatives 1..4 at ``s`` = (t - t0) / length: Horner's rule on row k of ``table``
+    (:func:`coefficients`), highest power first, as ``replan.horner`` writes it."""
+    out = [0.0 * s] * 5
+    for k in range(5):
+        acc = 0.0 * s
+        for j in range(9 - k, -1, -1):
+            acc = acc * s + table[k, j]
+        out[k] = acc
+    return out[0], out[1], out[2], out[3], out[4]
+
+
+@njit(EVALUATE_BATCH_SIGNATURE, cache=True)
+def evaluate_batch(table: np.ndarray, s: np.ndarray, out: np.ndarray) -> None:
+    """:func:`evaluate` of B members: ``table`` (5, 10, B), ``s`` (B,), ``out`` (5, B)."""
+    for b in range(s.shape[0]):
+        for k in range(5):
+            acc = 0.0 * s[b]
+            for j in range(9 - k, -1, -1):
+                acc = acc * s[b] + table[k, j, b]
+            out[k, b] = acc
+
+
+#: the compiled entry point of :func:`evaluate` (numba's dispatcher costs ~2x the call from CPython)
+evaluate_compiled = evaluate.overloads[evaluate.signatures[0]].entry_point if hasattr(evaluate, "overloads") else evaluate  # type: ignore[attr-defined]  # noqa: E501
+
+
 @njit(cache=True)
 def _fits(offsets: np.ndarray, nominal_on: np.ndarray, grid: np.ndarray, t: float, length: float,
           lengths_k: np.ndarray, iw2: float, A: float, B: float, limit: float, hinv: np.ndarray,

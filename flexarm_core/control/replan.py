@@ -121,13 +121,13 @@ class Join:
         self.table = table = np.zeros((5, 10))
         jk.coefficients(np.array(offsets, dtype=float), np.array(powers(length)), jk.HINV, jk.FALLING, table)
         self.coefs = [table[k, : 10 - k].tolist() for k in range(5)]
+        self._evaluate = jk.evaluate_compiled  # Horner on the table, compiled (a run with a join: every period)
 
     def evaluate(self, t: float) -> tuple[float, float, float, float, float]:
         s = (t - self.t0) / self.length
         if s >= 1.0:
             return 0.0, 0.0, 0.0, 0.0, 0.0
-        c = self.coefs
-        return horner(c[0], s), horner(c[1], s), horner(c[2], s), horner(c[3], s), horner(c[4], s)
+        return self._evaluate(self.table, s)
 
 
 def provisional_ok(est: Any, in_use: Any, band: tuple[Any, Any]) -> Any:

@@ -13,9 +13,10 @@ import math
 
 import numpy as np
 
-from bench.python_join import PythonJoin, peak_voltage
+from bench.python_join import PythonJoin, horner, peak_voltage
 from bench.python_join import shortest as python_shortest
 from flexarm_core import Config
+from flexarm_core.batch.replan import JoinBank
 from flexarm_core.control import join_kernel as jk
 from flexarm_core.control.replan import _LENGTHS, _LENGTHS_K, JOIN_TIMES, Join, check_grid
 from flexarm_core.control.trajectory import RestToRest
@@ -85,3 +86,21 @@ def test_a_diverged_arm_has_no_join() -> None:
     assert python_shortest(bad, nominal_on, grid, t, iw2=iw2, A=A, B=B, limit=1e9) == -1
     assert jk.shortest(np.array(bad), nominal_on, grid, t, iw2, A, B, 1e9, _LENGTHS, _LENGTHS_K, jk.HINV,
                        jk.FALLING) == -1  # fmt: skip
+
+
+def test_join_values_are_the_python_horners_bits_for_a_run_and_a_batch() -> None:
+    """Join.evaluate (compiled) and JoinBank.offsets (compiled over members) against Horner in Python on the
+    reference join's coefficients, at s from 0 to past the end: the same bits (``==``)."""
+    rng = np.random.default_rng(11)
+    joins = [Join(0.1 * b, JOIN_TIMES[b % len(JOIN_TIMES)], _offsets(rng)) for b in range(6)]
+    bank = JoinBank(len(joins))
+    for b, join in enumerate(joins):
+        bank.put(b, join)
+    for t in np.linspace(0.0, 1.2, 241):
+        lanes = bank.offsets(float(t))
+        for b, join in enumerate(joins):
+            ref = PythonJoin(join.t0, join.length, join.offsets)
+            s = (float(t) - join.t0) / join.length
+            want = tuple(horner(c, s) for c in ref.coefs) if s < 1.0 else (0.0,) * 5
+            assert join.evaluate(float(t)) == want, (t, b)
+            assert tuple(float(x[b]) for x in lanes) == want, (t, b)
