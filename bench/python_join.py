@@ -10,7 +10,16 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_core.control.replan import JOIN_TIMES, horner
+from flexarm_core.control.replan import JOIN_TIMES
+
+
+def horner(coefs: Any, s: Any) -> Any:
+    """The polynomial with ``coefs`` (ascending powers; floats, or (B,) arrays one per member) at ``s``: the
+    product's before join_kernel.evaluate compiled it."""
+    acc = 0.0 * s
+    for c in reversed(coefs):
+        acc = acc * s + c
+    return acc
 
 
 def _hermite_inverse() -> np.ndarray:

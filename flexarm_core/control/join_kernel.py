@@ -74,7 +74,7 @@ EVALUATE_BATCH_SIGNATURE = "void(float64[:, :, ::1], float64[::1], float64[:, ::
 @njit(EVALUATE_SIGNATURE, cache=True)
 def evaluate(table: np.ndarray, s: float) -> tuple[float, float, float, float, float]:
     """The join's offset and its derivatives 1..4 at ``s`` = (t - t0) / length: Horner's rule on row k of ``table``
-    (:func:`coefficients`), highest power first, as ``replan.horner`` writes it."""
+    (:func:`coefficients`), highest power first, as the Python it replaced (``bench/python_join.py``)."""
     out = [0.0 * s] * 5
     for k in range(5):
         acc = 0.0 * s

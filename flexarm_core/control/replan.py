@@ -99,14 +99,6 @@ _LENGTHS = np.array(JOIN_TIMES)
 _LENGTHS_K = np.array([powers(length) for length in JOIN_TIMES])
 
 
-def horner(coefs: Any, s: Any) -> Any:
-    """The polynomial with ``coefs`` (ascending powers; floats, or (B,) arrays one per member) at ``s``."""
-    acc = 0.0 * s
-    for c in reversed(coefs):
-        acc = acc * s + c
-    return acc
-
-
 class Join:
     """The offset ``delta`` [rad] and its derivatives 1..4 from ``t0`` [s] over ``length`` [s], zero after it.
 
@@ -215,6 +207,14 @@ class ReplanWindow:
         if open_ is False:  # one run not identifying: what the lines below give for it, in fewer calls
             self.next_provisional = math.inf
             return False
+        if open_ is True and at_rest.__class__ is bool:  # one run identifying: the same, with no call
+            moving = not at_rest
+            nxt = self.next_provisional if moving else math.nan
+            if moving and nxt != nxt:
+                nxt = self.rest_end + self.provisional_start if opened <= self.rest_end + 0.5 * self.h else math.inf
+            due = moving and t >= nxt - 1e-9
+            self.next_provisional = nxt + self.provisional_period if due else nxt
+            return due
         nxt = select(open_, self.next_provisional, math.inf)
         nxt = select(open_ & at_rest, math.nan, nxt)  # armed: the schedule starts with the next motion
         moving = open_ & (at_rest ^ True)
