@@ -17,13 +17,13 @@ readouts and the status large, for a class at the back of a room.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import viser
 
 from web.controls import assign_value
+from web.page_script import run_js
 from web.plots import DEFAULT_WINDOW_S, MAX_WINDOW_S, PLOT_HEIGHT_PX, Plots
 from web.safety import SAFETY_HEIGHT_PX
 from web.scene import RigScene, fit_camera
@@ -34,10 +34,31 @@ from web.source import Snapshot
 #: Canvas height covered by the floating e-stop panel (web/safety.py floats it 12 px above the bottom).
 SAFETY_BOTTOM_PX = SAFETY_HEIGHT_PX + 12
 PANEL_WIDTH_PX = 560  # the plots' panel, docked right; web/plots.py PLOT_WIDTH_PX is what is left of it for a plot
-#: After the plots panel changes width: when (s) to ask the browser for its canvas size again
-#: (ClientView._ask_size), and the relative field-of-view change that asks it (invisible: 0.008 deg)
-SIZE_ASK_AFTER_S = (0.3, 1.0, 3.0)
-FOV_NUDGE = 1e-4
+#: The page sends its camera (with the canvas size) whenever the 3D canvas's drawing buffer
+#: changes size. viser 1.1 sends it only from a ResizeObserver on the canvas's CSS box, which can
+#: run before the renderer resizes the buffer (it reports the old size) and not again after. Asks
+#: from the server (a field-of-view nudge 0.3, 1 and 3 s after the projector switch, which this
+#: replaces) came before a slowed page's last resize: the Safety panel stayed floated for a size
+#: the page no longer had, over the Display labels. The renderer sets the buffer's width and
+#: height attributes, so a MutationObserver on them reports the size the page settles on, however
+#: late (``__viserMutable``: viser 1.1's page internals, exposed for its own E2E tests; web/gate.py
+#: pins the version).
+CANVAS_SIZE_JS = """(() => {
+  if (window.__flexarmCanvasSize) return;
+  window.__flexarmCanvasSize = true;
+  let watched = null;
+  const watch = () => {
+    const mutable = window.__viserMutable, canvas = mutable && mutable.canvas;
+    if (canvas && canvas !== watched) {
+      watched = canvas;
+      new MutationObserver(() => mutable.sendCamera && mutable.sendCamera())
+        .observe(canvas, {attributes: true, attributeFilter: ['width', 'height']});
+      mutable.sendCamera && mutable.sendCamera();
+    }
+  };
+  watch();
+  setInterval(watch, 1000);  // the page's canvas may not exist yet, or be re-created
+})();"""
 #: The projector view: plots panel width (px), ω0 plot height (px) and the readouts' CSS.
 PROJECTOR_WIDTH_PX = 760
 PROJECTOR_OMEGA0_HEIGHT_PX = 2 * PLOT_HEIGHT_PX
@@ -108,8 +129,6 @@ class ClientView:
     last_plot_key: tuple[object, ...] = field(default_factory=tuple)
     scroll: ScrollBack | None = None
     framed_for: tuple[int, int] = (0, 0)  # the canvas size (px) the camera was last framed for
-    size_asks: list[float] = field(default_factory=list)  # monotonic s at which to ask for the canvas size again
-    fov_nudge: float = FOV_NUDGE
 
     @classmethod
     def build(cls, client: viser.ClientHandle, *, exaggeration: float, window_s: float) -> ClientView:
@@ -127,6 +146,7 @@ class ClientView:
                 css = gui.add_html("")
         panel.dock_right()
         panel.set_width(PANEL_WIDTH_PX)
+        run_js(client, CANVAS_SIZE_JS)
         return cls(plots=plots, exaggeration_slider=sliders[0], window_slider=sliders[1], scene=RigScene(client),
                    scope=scope, client=client, panel=panel, projector_box=projector, projector_css=css,
                    exaggeration=exaggeration, window_s=window_s, scroll=scroll)
@@ -176,19 +196,6 @@ class ClientView:
         self.plots.omega0.height = PROJECTOR_OMEGA0_HEIGHT_PX if on else PLOT_HEIGHT_PX
         self.projector_css.content = PROJECTOR_CSS if on else ""
         self.projector = on  # last: a reader on another thread that sees the flag sees the view switched
-        now = time.monotonic()
-        self.size_asks = [now + after for after in SIZE_ASK_AFTER_S]
-
-    def _ask_size(self, camera: Any) -> None:
-        """Have the browser send its camera (and canvas size) again: a field of view changed by 0.01 %,
-        back the next time (viser's client answers a field-of-view message with its camera message).
-
-        The panel's width changes the canvas, but the browser reports that from a resize observer that
-        runs before the 3D canvas takes its new size, so the size it sends can be the old one, and
-        nothing sends it again until the camera moves (seen: the Safety panel left over the Display
-        labels at 1366 px after the projector view was switched on)."""
-        camera.fov = camera.fov * (1.0 + self.fov_nudge)
-        self.fov_nudge = -self.fov_nudge / (1.0 + self.fov_nudge)  # the next nudge returns it exactly enough
 
     def frame_rig(self) -> None:
         """Re-frame the camera on the whole rig when the browser's canvas changed size (frame thread).
@@ -199,9 +206,6 @@ class ClientView:
         camera = self.client.camera
         try:
             size = (int(camera.image_width), int(camera.image_height))
-            if self.size_asks and time.monotonic() >= self.size_asks[0]:
-                self.size_asks.pop(0)
-                self._ask_size(camera)
         except AssertionError:  # viser: no camera message from this browser yet
             return
         if min(size) <= 0 or size == self.framed_for:

@@ -283,3 +283,52 @@ def test_no_legend_covers_a_plots_traces(dashboard: tuple[DashboardHandle, FakeS
                 assert p["legend"] is not None and p["rows"] >= 2, (view, p)
                 assert not _overlaps(p["legend"], p["over"]), (f"{width}x{height} {view}: the legend of "
                                                                f"{p['plot']!r} covers its plot", p)
+
+
+#: The page's 3D canvas drawing-buffer size, and when (page ms) it last changed (observed from the test).
+CANVAS_WATCH_JS = """() => {
+  const c = window.__viserMutable.canvas;
+  window.__testCanvas = {changed_ms: performance.now()};
+  new MutationObserver(() => { window.__testCanvas.changed_ms = performance.now(); })
+    .observe(c, {attributes: true, attributeFilter: ['width', 'height']});
+}"""
+CANVAS_NOW_JS = """() => { const c = window.__viserMutable.canvas;
+  return {size: [c.width, c.height], quiet_ms: performance.now() - window.__testCanvas.changed_ms}; }"""
+#: CPU slow-down of the page (Chromium's DevTools throttling): at 4 the projector view's canvas
+#: resized twice, the second time after the server's last ask, and was never reported (5 runs of 6
+#: failed here before web/display.py's CANVAS_SIZE_JS; at 8, 0 of 3: the resizes came in time).
+SLOW_PAGE_RATE = 4
+#: How long (page ms) the canvas keeps its size before it counts as settled: its resizes after the
+#: projector switch came up to 2.6 s apart on the slowed page.
+SETTLED_MS = 5000
+
+
+def test_the_server_learns_the_canvas_size_a_slow_page_settles_on(
+        dashboard: tuple[DashboardHandle, FakeSource], shared_chromium: Any) -> None:
+    """The Safety panel is floated (and the camera framed) for the canvas size the browser
+    reported: on a loaded machine the page resized its 3D canvas after the projector switch and
+    said nothing, and the panel stayed over the Display labels (the test above, failed once in the
+    full suite). Whatever the page settles on, the server must hear."""
+    handle, _source = dashboard
+    with chromium(width=1366, height=768, browser=shared_chromium) as browsers:
+        context = browsers.new_context()
+        page = open_dashboard(context, handle.port)
+        page.add_style_tag(content=HIDE_TOAST)
+        page.evaluate(CANVAS_WATCH_JS)
+        cdp = context.new_cdp_session(page)
+        cdp.send("Emulation.setCPUThrottlingRate", {"rate": SLOW_PAGE_RATE})
+        page.get_by_text("projector view", exact=True).click()
+        (client,) = handle.server.get_clients().values()
+
+        def settled_and_known() -> bool:
+            now = page.evaluate(CANVAS_NOW_JS)
+            known = [int(client.camera.image_width), int(client.camera.image_height)]
+            settled_and_known.last = (now, known)  # type: ignore[attr-defined]
+            return now["quiet_ms"] > SETTLED_MS and now["size"] == known
+
+        with contextlib.suppress(TimeoutError):
+            wait_for(settled_and_known, timeout_s=60, what="the settled canvas size known to the server", poll_s=0.5)
+        cdp.send("Emulation.setCPUThrottlingRate", {"rate": 1})
+        now, known = settled_and_known.last  # type: ignore[attr-defined]
+        assert now["quiet_ms"] > SETTLED_MS, now  # the page settled (else the test says nothing)
+        assert now["size"] == known, f"the page's canvas is {now['size']}, the server was told {known}"
